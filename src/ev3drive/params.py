@@ -59,9 +59,9 @@ class MotorParams:
     inertia_kg_m2: float = 2.5e-3  # rotor + gears reflected to the output shaft
     viscous_n_m_s_rad: float = 1e-4  # viscous friction in the motor and gears
     coulomb_n_m: float = 0.017  # Coulomb friction in the motor and gears
-    friction_smoothing_rad_s: float = 0.05  # tanh-like smoothing width of Coulomb friction
+    friction_smoothing_rad_s: float = 0.05  # smoothing width of Coulomb friction
     backlash_deg: float = 3.0  # total free play between encoder and wheel hub
-    gear_stiffness_n_m_rad: float = 20.0  # compliance of plastic gears, hub and tyre once in contact
+    gear_stiffness_n_m_rad: float = 20.0  # plastic gears, hub and tyre, in contact
     gear_damping_n_m_s_rad: float = 0.05  # damping of that compliance (about 0.3 of critical)
 
     def __post_init__(self) -> None:
