@@ -7,8 +7,11 @@ One run, per sample ``k`` at ``t_k = k Ts``:
 3. round the command to an integer percent and saturate it to the firmware limit; with one sample
    of computation delay the command computed at ``t_k`` is applied from ``t_{k+1}``;
 4. hold the firmware duty ``offset + slope |u|`` over ``[t_k, t_{k+1})`` (zero-order hold) and
-   integrate the plant with ``substeps`` classical 4th-order Runge-Kutta steps (global error
-   O(h^4), ``h = Ts / substeps``); the disturbance torque is held over each sub-step;
+   integrate the plant with ``substeps`` classical 4th-order Runge-Kutta steps (order 4 on
+   smooth stretches, ``h = Ts / substeps``; the C1 corners of the backlash and the Coulomb
+   smoothing lower the observed convergence near contacts, and the solve_ivp cross-check in
+   the tests bounds the actual error: below 0.003 degree over 10 s at the default 4
+   sub-steps); the disturbance torque is held over each sub-step;
 5. advance the simplified model G(s) = Km / (s (Tm s + 1)) by its exact ZOH discretisation
    driven by the same applied command (the lab's green blocks).
 
@@ -23,6 +26,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from . import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
 from .plant import (
     B_RB,
     B_VOC,
@@ -32,6 +36,7 @@ from .plant import (
     CTRL_R,
     DELAY,
     ERR_WINDOW,
+    F_INT,
     F_LIM,
     F_OFF,
     F_SLOPE,
@@ -123,6 +128,7 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
     quant = p[S_QUANT] != 0.0
     delay = p[DELAY] != 0.0
     lim = p[F_LIM]
+    integer = p[F_INT] != 0.0
     win = p[ERR_WINDOW]
     for j in range(N_SUM):
         summary[j] = 0.0
@@ -160,7 +166,7 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
                 acc -= p[cb + 11 + i] * hist_out[w, i]
             u = acc / p[cb + 11]
             hist_out[w, 0] = u
-            cmd = min(max(_round_half_away(u), -lim), lim)
+            cmd = min(max(_round_half_away(u) if integer else u, -lim), lim)
             if delay:
                 applied[w] = held[w]
                 held[w] = cmd
@@ -199,8 +205,9 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
         if k == n_steps:
             break
         for j in range(m):
-            # the load torque is held over each sub-step (pushes start and end on that grid)
-            tq_l, tq_r = disturbance_torque(t + j * h, q, pushes)
+            # the load torque is held over each sub-step, read at its midpoint so that a push
+            # starting on a sample instant is not missed by floating-point rounding of k * Ts
+            tq_l, tq_r = disturbance_torque(t + (j + 0.5) * h, q, pushes)
             s = rk4_step(h, s, duty[0], duty[1], tq_l, tq_r, q)
         for w in range(2):
             u_m = applied[w]

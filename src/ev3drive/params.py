@@ -96,6 +96,7 @@ class FirmwareParams:
     pwm_offset_pct: float = 5.0
     pwm_slope: float = 0.95
     command_limit_pct: float = 100.0
+    integer_command: bool = True  # the command is an int8: rounded half away from zero
 
     def __post_init__(self) -> None:
         _validate_positive(self, "firmware.", allow_zero=("pwm_offset_pct",))
@@ -156,8 +157,10 @@ class Push:
 
 
 def _default_pushes() -> tuple[Push, ...]:
-    # A hand holds back the left wheel, later the right, then gives both a shove forward: enough to
-    # stall open-loop tracking visibly (about 40 % of the torque the motor gives at 30 %-ish load).
+    # On the default triangle reference: a hand holds back the left wheel while it drives forward
+    # (2 s), pushes the right wheel backward while it reverses (5 s), then shoves both forward
+    # (8 s). 0.06 N m is about the torque the motor spends on friction at 30 %, so open-loop
+    # speed visibly drops or races while feedback corrects it.
     return (
         Push(2.0, 0.5, left_n_m=-0.06),
         Push(5.0, 0.5, right_n_m=-0.06),

@@ -13,6 +13,7 @@ from typing import Literal
 import numpy as np
 from numba import njit
 
+from . import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
 from .errors import ParameterError, check_finite, check_positive
 
 __all__ = [

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from . import design_cmd, ident_cmd, sim_cmd  # noqa: F401  (each registers its commands)
+from . import design_cmd, ident_cmd, sim_cmd, workshop_cmd  # noqa: F401  (each registers)
 from .app import app
 
 __all__ = ["app", "main"]

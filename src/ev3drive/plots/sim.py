@@ -1,0 +1,104 @@
+"""Figures of simulation runs: the lab's scopes and the robot's XY path."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from ..results import SimResult
+from .common import new_figure
+
+__all__ = ["plot_angles", "plot_commands", "plot_xy", "run_title"]
+
+_WHEELS = ("left", "right")
+_COLORS = {"left": "tab:blue", "right": "tab:orange"}
+
+
+def run_title(result: SimResult) -> str:
+    """A short title naming the run's scenario and key parameters."""
+    c = result.config
+    lab = c.lab
+    parts = [c.mode]
+    if c.mode == "identify":
+        parts.append(f"Vm={lab.vm_pct:g} %, SqWaveFreq={lab.sq_wave_freq_hz:.3g} Hz")
+    elif c.mode == "open-loop":
+        parts.append(f"Km0={lab.km0:g}, Tm0={lab.tm0_s:g} s, To={lab.to_s:g} s")
+    else:
+        parts.append(f"Kc={lab.kc:g} %/deg")
+    parts.append(f"Ts={lab.ts_s * 1e3:g} ms")
+    if c.disturbance:
+        parts.append("disturbance on")
+    return ", ".join(parts)
+
+
+def plot_angles(result: SimResult) -> Figure:
+    """The 'motor angles' scope: measured (encoder) vs modelled G(s), per wheel, with reference.
+
+    Parameters
+    ----------
+    result : SimResult
+        A run.
+
+    Returns
+    -------
+    Figure
+    """
+    fig, axes = new_figure(2, 1, sharex=True, height_in=6.0)
+    t = result.time_s
+    lab = result.config.lab
+    for ax, (w, name) in zip(axes, enumerate(_WHEELS), strict=True):
+        ax.plot(t, result.angle_deg[:, w], color=_COLORS[name], label=f"measured ({name})")
+        ax.plot(t, result.model_angle_deg[:, w], "k--", lw=1.0,
+                label=f"model G(s), Km={lab.km:g}, Tm={lab.tm_s:g} s")
+        if result.config.mode != "identify":
+            ax.plot(t, result.ref_deg[:, w], color="0.6", lw=1.0, label="reference")
+        ax.set_ylabel(f"{name} angle (deg)")
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    axes[0].set_title(f"Motor angles: {run_title(result)}")
+    return fig
+
+
+def plot_commands(result: SimResult) -> Figure:
+    """The 'motor voltages' scope: controller output and applied command (%), with the limits."""
+    fig, ax = new_figure(height_in=4.0)
+    t = result.time_s
+    lim = result.config.robot.firmware.command_limit_pct
+    for w, name in enumerate(_WHEELS):
+        ax.plot(t, result.controller_pct[:, w], color=_COLORS[name], lw=1.0,
+                label=f"controller output ({name})")
+        ax.step(t, result.command_pct[:, w], where="post", color=_COLORS[name], lw=0.6,
+                alpha=0.6, label=f"applied, integer ({name})")
+    for y in (lim, -lim):
+        ax.axhline(y, color="tab:red", ls=":", lw=1.0)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("motor command (% of supply)")
+    ax.set_title(f"Motor voltages: {run_title(result)}")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    return fig
+
+
+def plot_xy(results: SimResult | Sequence[SimResult], labels: Sequence[str] | None = None
+            ) -> Figure:
+    """The robot's XY path for one or several runs (equal axes, start and end marked)."""
+    runs = [results] if isinstance(results, SimResult) else list(results)
+    labels = list(labels) if labels is not None else [run_title(r) for r in runs]
+    fig, ax = new_figure(width_in=7.0, height_in=5.0)
+    for r, lab in zip(runs, labels, strict=True):
+        x, y = r.x_m * 100, r.y_m * 100
+        (line,) = ax.plot(x, y, label=f"{lab} (final heading {r.heading_deg[-1]:+.1f} deg)")
+        ax.plot(x[-1], y[-1], "o", color=line.get_color())
+    ax.plot([0], [0], "k+", ms=10)
+    ax.set_xlabel("x (cm)")
+    ax.set_ylabel("y (cm)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title("Robot path (XY)")
+    if not np.all(np.isfinite(runs[0].x_m)):
+        ax.text(0.5, 0.5, "run diverged", transform=ax.transAxes, ha="center", color="red")
+    return fig
