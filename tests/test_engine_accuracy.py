@@ -32,7 +32,7 @@ def _reference_run(config: SimConfig) -> np.ndarray:
     q = derive_coeffs(pack_params(config))
     pushes = _pushes_array(config)
     ts = config.lab.ts_s
-    h = ts / config.substeps
+    h = ts / config.n_substeps
     x = np.zeros(12)
     angles = np.empty((config.n_steps + 1, 2))
     ref_sig = config.references()[0]
@@ -50,7 +50,7 @@ def _reference_run(config: SimConfig) -> np.ndarray:
         dl, dr = _duty(u[0], integer), _duty(u[1], integer)
         if k == config.n_steps:
             break
-        for j in range(config.substeps):  # the disturbance is held on the sub-step grid
+        for j in range(config.n_substeps):  # the disturbance is held on the sub-step grid
             tq = disturbance_torque(t + (j + 0.5) * h, q, pushes)
 
             def f(_t, s, dl=dl, dr=dr, tq=tq):

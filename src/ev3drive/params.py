@@ -336,9 +336,11 @@ def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
         elif (cls.__name__, k) == ("DisturbanceParams", "pushes"):
             kw[k] = tuple(_build(Push, p, f"{prefix}{k}.") for p in v)
         else:
-            if isinstance(v, str) or ftype == "bool" and not isinstance(v, bool):
-                raise ParameterError(f"{prefix}{k}", v, "must be a number")
-            if ftype == "float" and not isinstance(v, bool):
+            if ftype == "bool" and not isinstance(v, bool):
+                raise ParameterError(f"{prefix}{k}", v, "must be true or false")
+            if ftype == "float":
+                if isinstance(v, str | bool):
+                    raise ParameterError(f"{prefix}{k}", v, "must be a number")
                 v = check_finite(f"{prefix}{k}", v)
             kw[k] = v
     return cls(**kw)

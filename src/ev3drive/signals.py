@@ -31,9 +31,9 @@ __all__ = [
 SignalKind = Literal["zero", "step", "ramp", "square", "triangle"]
 SIGNAL_CODES: dict[str, int] = {"zero": 0, "step": 1, "ramp": 2, "square": 3, "triangle": 4}
 
-# A sample that falls on a switching instant (t = 3 s for 1/6 Hz) must land on the same side in
-# every run whatever the floating-point rounding of k * Ts; shifting the phase by 1e-9 periods
-# puts it after the switch.
+# A sample that falls on a switching instant of the square wave (t = 3 s for 1/6 Hz) must land
+# on the same side in every run whatever the floating-point rounding of k * Ts; shifting the
+# phase by 1e-9 periods puts it after the switch.
 _PHASE_EPS = 1e-9
 
 
@@ -93,10 +93,11 @@ def signal_value(code: int, amp: float, freq: float, start: float, t: float) -> 
         return amp
     if code == 2:
         return amp * tau
-    phase = (tau * freq + _PHASE_EPS) % 1.0
     if code == 3:
+        phase = (tau * freq + _PHASE_EPS) % 1.0
         return amp if phase < 0.5 else -amp
-    # triangle: integral of the square wave of speed amp
+    # triangle: integral of the square wave of speed amp; continuous, so no phase shift needed
+    phase = (tau * freq) % 1.0
     if phase < 0.5:
         return amp * phase / freq
     return amp * (1.0 - phase) / freq

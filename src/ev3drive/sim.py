@@ -65,6 +65,8 @@ __all__ = [
 ]
 
 Mode = Literal["identify", "open-loop", "closed-loop"]
+#: Default RK4 step: 4 sub-steps at the lab's Ts = 5 ms.
+DEFAULT_STEP_S = 1.25e-3
 MODES: tuple[str, ...] = ("identify", "open-loop", "closed-loop")
 
 _SWITCH_MODES = {
@@ -116,8 +118,11 @@ class SimConfig:
         The handout's SW5: apply ``robot.disturbance`` (a load-torque profile on the wheels).
     duration_s : float
         Length of the run; must be a whole number of sample periods.
-    substeps : int
-        RK4 steps per sample period (>= 1).
+    substeps : int, optional
+        RK4 steps per sample period. By default ``ceil(Ts / 1.25 ms)`` (4 at the lab's 5 ms),
+        which keeps the angles within 0.003 degree of a tight solve_ivp. A count whose step
+        exceeds twice the fastest electrical time constant L/R is refused: RK4 would be
+        unstable there.
     delay_samples : int
         0, or 1 for one sample of computation delay between reading the encoders and applying
         the command.
@@ -136,7 +141,7 @@ class SimConfig:
     lab: LabParams = field(default_factory=LabParams)
     disturbance: bool = False
     duration_s: float = 10.0
-    substeps: int = 4
+    substeps: int | None = None
     delay_samples: int = 0
     reference: Signal | tuple[Signal, Signal] | None = None
     test_signal: Signal | tuple[Signal, Signal] | None = None
@@ -149,8 +154,16 @@ class SimConfig:
             raise ParameterError("mode", self.mode, f"must be one of {list(MODES)}")
         check_positive("duration_s", self.duration_s)
         check_positive("error_window_start_s", self.error_window_start_s, allow_zero=True)
-        if not isinstance(self.substeps, int | np.integer) or self.substeps < 1:
+        if self.substeps is not None and (
+                not isinstance(self.substeps, int | np.integer) or self.substeps < 1):
             raise ParameterError("substeps", self.substeps, "must be an integer >= 1")
+        h = self.lab.ts_s / self.n_substeps
+        tau_e = min(m.inductance_h / m.resistance_ohm for m in (self.robot.left, self.robot.right))
+        if h > 2.0 * tau_e:
+            raise ParameterError(
+                "substeps", self.substeps, f"gives an RK4 step of {h * 1e3:.3g} ms, above the "
+                f"stability limit 2 L/R = {2e3 * tau_e:.3g} ms; use at least "
+                f"{math.ceil(self.lab.ts_s / (2.0 * tau_e))}")
         if self.delay_samples not in (0, 1):
             raise ParameterError("delay_samples", self.delay_samples, "must be 0 or 1")
         ts = self.lab.ts_s
@@ -166,6 +179,13 @@ class SimConfig:
                 )
         if self.mode == "open-loop" and self.controller_left is None and ts >= self.lab.to_s:
             raise ParameterError("ts_s", ts, f"must be smaller than To = {self.lab.to_s} s")
+
+    @property
+    def n_substeps(self) -> int:
+        """RK4 steps per sample period, the default resolved."""
+        if self.substeps is not None:
+            return int(self.substeps)
+        return max(1, math.ceil(self.lab.ts_s / DEFAULT_STEP_S - 1e-9))
 
     @property
     def n_steps(self) -> int:
@@ -211,7 +231,7 @@ class SimConfig:
         return {
             "sim": {
                 "mode": self.mode, "disturbance": self.disturbance,
-                "duration_s": self.duration_s, "substeps": int(self.substeps),
+                "duration_s": self.duration_s, "substeps": self.n_substeps,
                 "delay_samples": self.delay_samples,
                 "error_window_start_s": self.error_window_start_s,
             },
@@ -312,7 +332,7 @@ def pack_params(config: SimConfig) -> np.ndarray:
     p[idx["disturbance"]] = 1.0 if config.disturbance else 0.0
     p[idx["disturbance_scale"]] = 1.0
     p[idx["delay_samples"]] = config.delay_samples
-    p[idx["substeps"]] = config.substeps
+    p[idx["substeps"]] = config.n_substeps
     p[idx["error_window_start_s"]] = config.error_window_start_s
     refs, tests = config.references(), config.test_signals()
     for base, sig in zip((SIG_REF_L, SIG_REF_R, SIG_TEST_L, SIG_TEST_R), (*refs, *tests),

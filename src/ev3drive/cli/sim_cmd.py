@@ -86,7 +86,7 @@ def simulate_cmd(
     duration: Annotated[float | None, Opt("--duration", help="Run length, s (a whole number "
                         "of Ts). [default: 10]")] = None,
     substeps: Annotated[int | None, Opt("--substeps", help="RK4 steps per sample period "
-                        "(>= 1). [default: 4]")] = None,
+                        "(>= 1). [default: ceil(Ts / 1.25 ms), 4 at Ts = 5 ms]")] = None,
     delay: Annotated[int | None, Opt("--delay", help="Computation delay in samples, 0 or 1. "
                      "[default: 0]")] = None,
     battery_v: Annotated[float | None, Opt("--battery-v", help="Battery open-circuit voltage, "
