@@ -1,0 +1,190 @@
+"""Figures of identification: measured vs model, residuals, the sweep, and the mismatch account.
+
+Every function takes result objects of :mod:`ev3drive.ident`, :mod:`ev3drive.sweep` or
+:mod:`ev3drive.mismatch` and returns a matplotlib ``Figure`` (save it with
+:func:`~ev3drive.plots.common.save_figure`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from .common import new_figure
+
+__all__ = ["plot_compare", "plot_fit", "plot_sweep", "plot_mismatch"]
+
+_COLORS = {"left": "tab:blue", "right": "tab:red"}
+
+
+def _color(wheel: str, i: int) -> str:
+    return _COLORS.get(wheel, f"C{i}")
+
+
+def plot_compare(cmp: Any) -> Figure:
+    """Measured and modelled angles of every wheel for a by-hand (Km, Tm), and the residuals.
+
+    Parameters
+    ----------
+    cmp : CompareResult
+        From :func:`ev3drive.ident.compare` (the measured angle is model + residual).
+    """
+    fig, axes = new_figure(2, 1, height_in=6.0, sharex=True)
+    model = np.asarray(cmp.model_angle_deg)
+    meas = model + np.asarray(cmp.residual_deg)
+    t = np.asarray(cmp.time_s)
+    for i, w in enumerate(cmp.wheels):
+        c = _color(w, i)
+        axes[0].plot(t, meas[:, i], color=c, lw=1.2, label=f"{w} measured")
+        axes[0].plot(t, model[:, i], color=c, lw=1.0, ls="--",
+                     label=f"{w} model (fit {cmp.fit_pct[i]:.1f} %)")
+        axes[1].plot(t, meas[:, i] - model[:, i], color=c, lw=0.8, label=w)
+    axes[0].set_title(f"Motor angles: G(s) = {cmp.km:g}/(s({cmp.tm_s:g}s+1)) by hand")
+    axes[0].set_ylabel("angle (deg)")
+    axes[0].legend(fontsize=8, ncols=2)
+    axes[1].set_ylabel("measured - model (deg)")
+    axes[1].set_xlabel("time (s)")
+    axes[1].axhline(0, color="k", lw=0.5)
+    axes[1].legend(fontsize=8)
+    return fig
+
+
+def plot_fit(result: Any) -> Figure:
+    """Measured angles with each wheel's own fit and the shared pair, and the residuals.
+
+    Parameters
+    ----------
+    result : IdentResult
+        From :func:`ev3drive.ident.identify`.
+    """
+    data = result.data
+    fig, axes = new_figure(2, 1, height_in=6.0, sharex=True)
+    t = np.asarray(data.time_s) - data.time_s[0]
+    for i, w in enumerate(result.wheels):
+        c = _color(w.wheel, i)
+        axes[0].plot(t, data.angle_deg[:, i], color=c, lw=1.4, label=f"{w.wheel} measured")
+        axes[0].plot(t, w.model_angle_deg, color="k", lw=0.8, ls="--",
+                     label=f"{w.wheel}: Km {w.km:.3g}, Tm {w.tm_s:.3g} s (fit {w.fit_pct:.1f} %)")
+        axes[1].plot(t, w.residual_deg, color=c, lw=0.8, label=f"{w.wheel}, own fit")
+        if result.shared is not None:
+            axes[1].plot(t, data.angle_deg[:, i] - result.shared.model_angle_deg[:, i],
+                         color=c, lw=0.6, alpha=0.5, ls=":", label=f"{w.wheel}, shared pair")
+    title = "Least-squares fit of G(s) = Km/(s(Tm s+1))"
+    if result.shared is not None:
+        sh = result.shared
+        title += f"; shared Km {sh.km:.3g}, Tm {sh.tm_s:.3g} s (worst fit {sh.worst_fit_pct:.1f} %)"
+    axes[0].set_title(title, fontsize=10)
+    axes[0].set_ylabel("angle (deg)")
+    axes[0].legend(fontsize=7, ncols=2)
+    axes[1].set_ylabel("residual (deg)")
+    axes[1].set_xlabel("time (s)")
+    axes[1].axhline(0, color="k", lw=0.5)
+    axes[1].legend(fontsize=7, ncols=2)
+    return fig
+
+
+def plot_sweep(sw: Any) -> Figure:
+    """Km and Tm of each wheel against Vm (one line per frequency) and against frequency.
+
+    The shaded bands are the ranges written to ``ranges.json``; the dashed lines the nominal.
+
+    Parameters
+    ----------
+    sw : SweepResult
+        From :func:`ev3drive.sweep.run_sweep`.
+    """
+    fig, axes = new_figure(2, 2, width_in=10.0, height_in=7.0)
+    vm, fr = sw.column("vm_pct"), sw.column("freq_hz")
+    rg = sw.ranges
+    freqs = sorted(set(fr.tolist()))
+    vms = sorted(set(vm.tolist()))
+    for row, (key, unit, lo, hi, nom) in enumerate((
+            ("km", "Km (deg/(s %))", rg.km_min, rg.km_max, rg.km0),
+            ("tm", "Tm (s)", rg.tm_min_s, rg.tm_max_s, rg.tm0_s))):
+        for col, (xname, x, groups, gname, gvals) in enumerate((
+                ("Vm (%)", vm, fr, "f", freqs), ("square-wave frequency (Hz)", fr, vm, "Vm",
+                                                 vms))):
+            ax = axes[row, col]
+            ax.axhspan(lo, hi, color="0.9", zorder=0)
+            ax.axhline(nom, color="0.4", ls="--", lw=0.8)
+            for gi, g in enumerate(gvals):
+                sel = groups == g
+                order = np.argsort(x[sel])
+                for wi, w in enumerate(sw.wheels):
+                    name = f"{key}_{w}" if key == "km" else f"tm_{w}_s"
+                    y = sw.column(name)[sel][order]
+                    ax.plot(x[sel][order], y, marker="o" if wi == 0 else "s", ms=3, lw=0.8,
+                            color=f"C{gi % 10}", ls="-" if wi == 0 else ":",
+                            label=f"{gname}={g:.3g}" if wi == 0 else None)
+            ax.set_xlabel(xname)
+            ax.set_ylabel(unit)
+            if col == 1:
+                ax.set_xscale("log")
+            ax.legend(fontsize=6, ncols=2, title=f"solid {sw.wheels[0]}, dotted "
+                      f"{sw.wheels[-1]}", title_fontsize=6)
+    fig.suptitle(f"Km, Tm across conditions: Km in [{rg.km_min:.2f}, {rg.km_max:.2f}], "
+                 f"Tm in [{rg.tm_min_s:.3f}, {rg.tm_max_s:.3f}] s; nominal {rg.km0:.2f}, "
+                 f"{rg.tm0_s:.3f} s", fontsize=10)
+    return fig
+
+
+def plot_mismatch(rep: Any) -> Figure:
+    """The residual with reversal windows, the dead zone, and the ablation residuals.
+
+    Parameters
+    ----------
+    rep : MismatchReport
+        From :func:`ev3drive.mismatch.explain_mismatch`.
+    """
+    n = 1 + (rep.levels_pct is not None) + bool(rep.ablations)
+    fig, axes = new_figure(n, 1, height_in=2.8 * n + 0.5)
+    axes = np.atleast_1d(axes)
+    t = rep.time_s - rep.time_s[0]
+    ax = axes[0]
+    for tr in rep.reversal_times_s:
+        ax.axvspan(tr - rep.time_s[0], tr - rep.time_s[0] + rep.window_s, color="0.88")
+    for i, w in enumerate(rep.wheels):
+        ax.plot(t, rep.residual_deg[:, i], color=_color(w, i), lw=0.8, label=w)
+    ax.set_title("Residual (measured - fitted model); grey: after each reversal", fontsize=10)
+    ax.set_ylabel("deg")
+    ax.set_xlabel("time (s)")
+    ax.legend(fontsize=7)
+    k = 1
+    if rep.levels_pct is not None:
+        ax = axes[k]
+        k += 1
+        lv = np.asarray(rep.levels_pct)
+        x = np.linspace(0, lv.max() * 1.05, 50)
+        for i, w in enumerate(rep.wheels):
+            sp = np.asarray(rep.speeds_deg_s)[:, i]
+            ax.plot(lv, sp, "o", color=_color(w, i), ms=4, label=f"{w} steady speed")
+            if np.unique(lv).size >= 2:
+                kk, c = np.polyfit(lv, sp, 1)
+                ax.plot(x, kk * x + c, color=_color(w, i), lw=0.8,
+                        label=f"{w}: {kk:.2f} (u {-c / kk:+.1f} %)")
+        ax.plot(x, x * np.mean(np.asarray(rep.speeds_deg_s)[-1] / lv[-1]), color="0.5",
+                ls=":", lw=0.8, label="proportional (no dead zone)")
+        ax.set_title("Dead zone: steady speed against command", fontsize=10)
+        ax.set_xlabel("command (%)")
+        ax.set_ylabel("deg/s")
+        ax.legend(fontsize=7)
+    if rep.ablations:
+        ax = axes[k]
+        base = rep.ablations[0]
+        ts = float(np.median(np.diff(t)))
+        n_avg = max(1, round(0.1 / ts))
+        kernel = np.ones(n_avg) / n_avg
+        for j, a in enumerate(rep.ablations[1:]):
+            diff = np.convolve(base.residual_deg[:, 0] - a.residual_deg[:, 0], kernel, "same")
+            name = a.name.removeprefix("no ") if a.name != "all removed" else "all effects"
+            rms = float(np.sqrt(np.mean(diff ** 2)))
+            ax.plot(t, diff, lw=1.0 if a.name != "all removed" else 1.6, color=f"C{j}",
+                    label=f"{name} ({rms:.2f} deg RMS)")
+        ax.set_title(f"Ablation ({rep.wheels[0]} wheel): residual caused by each effect (as "
+                     "built minus effect removed, 0.1 s average)", fontsize=10)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("deg")
+        ax.legend(fontsize=7, ncols=3)
+    return fig
