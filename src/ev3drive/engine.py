@@ -77,6 +77,7 @@ SUMMARY = (
     "max_abs_error_left_deg", "max_abs_error_right_deg",
     "rms_error_left_deg", "rms_error_right_deg",
     "final_x_m", "final_y_m", "final_heading_deg", "diverged",
+    "mean_error_left_deg", "mean_error_right_deg",
 )
 N_SUM = len(SUMMARY)
 _RAD2DEG = 180.0 / math.pi
@@ -185,6 +186,7 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
                 if err > summary[4 + w]:
                     summary[4 + w] = err
                 summary[6 + w] += err * err
+                summary[12 + w] += ref - meas
             if store:
                 traces[k, w] = ref
                 traces[k, 2 + w] = u
@@ -227,6 +229,8 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
     if n_err > 0:
         summary[6] = math.sqrt(summary[6] / n_err)
         summary[7] = math.sqrt(summary[7] / n_err)
+        summary[12] /= n_err
+        summary[13] /= n_err
     r = p[BD_RW]
     summary[8] = s[10]
     summary[9] = s[11]

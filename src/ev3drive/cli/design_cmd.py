@@ -185,24 +185,22 @@ def design_command(
     figures: bool = _FIGS,
 ) -> None:
     """Certify proportional feedback Kc over a (Km, Tm) box (handout 3.2) and report it."""
-    from ..analysis import analyze_feedback, design_feedback, root_locus
+    from ..derivations import design_bundle
     from ..feedback import FeedbackSpecs
 
     _check_common(kc, to, ts, delay)
     box = _ranges(ranges, km_range, tm_range, km0, tm0)
     specs = FeedbackSpecs(speed_deg_s=speed, sq_wave_freq_hz=freq, ts_s=ts, delay_samples=delay)
-    res = design_feedback(box, specs, kc=kc, to_s=to)
+    bundle = design_bundle(box, specs, kc=kc, to_s=to)
+    res = bundle.result
     data = res.to_dict() | {"command": "design", "versions": versions()}
     with staged_output(out) as stage:
         written = []
         if figures:
             from ..plots.design import write_design_figures
 
-            chosen = res.interval.recommended_kc or kc
-            kcs = sorted({1.0, 2.0, chosen, kc, 2.0 * max(chosen, kc)})
-            fam = [analyze_feedback(k, box.km0, box.tm0_s, ts, delay, speed) for k in kcs]
-            rl = root_locus(box.km0, box.tm0_s, chosen, ts, delay, res.interval)
-            written = [p.name for p in write_design_figures(res, rl, fam, stage)]
+            written = [p.name for p in write_design_figures(res, bundle.root, bundle.family,
+                                                            stage)]
         data["figures"] = written
         write_json(stage / "design.json", data)
     if as_json:
@@ -222,14 +220,11 @@ class Which(StrEnum):
 _WHICH = typer.Argument(..., help="open-loop (handout 3.1) or closed-loop (3.2).")
 
 
-def _expr_table(title: str, rows: list[tuple[str, Any, str]]) -> dict[str, dict[str, str]]:
+def _print_formulas(title: str, formulas: dict[str, dict[str, str]]) -> None:
     err_console.print(f"[bold]{title}[/]")
-    out = {}
-    for name, expr, tex in rows:
-        err_console.print(f"  {name} = {expr}")
-        err_console.print(f"    [dim]LaTeX: {tex}[/]")
-        out[name] = {"expr": str(expr), "latex": tex}
-    return out
+    for name, f in formulas.items():
+        err_console.print(f"  {name} = {f['expr']}")
+        err_console.print(f"    [dim]LaTeX: {f['latex']}[/]")
 
 
 @app.command("analyze")
@@ -249,13 +244,7 @@ def analyze_command(
     figures: bool = _FIGS,
 ) -> None:
     """Print the symbolic derivations (formulas, LaTeX) and write their figures."""
-    import sympy as sp
-
-    from .. import symbolic as sy
-    from ..analysis import analyze_feedback, root_locus
-    from ..design import design_open_loop, feasible_kc_interval
-    from ..feedback import FeedbackSpecs
-    from ..openloop import ol_step_family, relative_sensitivity_tfs
+    from ..derivations import closed_loop_derivation, open_loop_derivation
 
     _check_common(kc, to, ts, 0)
     box = _ranges(ranges, km_range, tm_range, km0, tm0)
@@ -264,65 +253,37 @@ def analyze_command(
     if quiet:  # --json: human output suppressed
         err_console.quiet = True
     try:
-        sens = relative_sensitivity_tfs(box.km0, box.tm0_s, to, kc)
-        data: dict[str, Any] = {"command": f"analyze {which.value}", "versions": versions(),
-                                "ranges": json.loads(box.to_json()), "to_s": to, "ts_s": ts}
-        kms = sorted({box.km_min, box.km0, box.km_max})
-        tms = sorted({box.tm_min_s, box.tm0_s, box.tm_max_s})
         if which is Which.open_loop:
-            ol = design_open_loop(box.km0, box.tm0_s, to, ts)
-            step = sy.ol_step_response()
-            rel = sy.ol_relative_sensitivities()
-            data["formulas"] = _expr_table("Open-loop control (handout 3.1)", [
-                ("C_OL(s)", sy.ol_controller_expr(), sp.latex(sy.ol_controller_expr())),
-                ("T_OL(s) = G C_OL", sy.ol_transfer_expr(), sp.latex(sy.ol_transfer_expr())),
-                ("Y(s) (unit step)", step.laplace, step.latex["Y(s)"]),
-                ("y(t), t >= 0", step.time, step.latex["y(t)"]),
-                ("y(inf) (final value theorem)", step.final_value, step.latex["y(inf)"]),
-                ("(1/T_OL) dT_OL/dKm at nominal", rel["Km"].nominal, rel["Km"].latex),
-                ("(1/T_OL) dT_OL/dTm at nominal", rel["Tm"].nominal, rel["Tm"].latex),
-            ])
-            fam = ol_step_family(box.km0, box.tm0_s, to, ts, kms, tms)
-            data["tustin"] = ol.to_dict()
-            data["step_family"] = fam.to_dict()["cases"]
-            console_print(f"C_OL Tustin num (z^-1) = {list(ol.num_z)}, den = {list(ol.den_z)}")
-            for c in fam.cases:
+            der = open_loop_derivation(box, to, ts, kc)
+            _print_formulas("Open-loop control (handout 3.1)", der.formulas)
+            tustin = der.data["tustin"]
+            console_print(f"C_OL Tustin num (z^-1) = {tustin['num_z']}, den = {tustin['den_z']}")
+            for c in der.figures["family"].cases:
                 console_print(f"  Km={c.km:g} Tm={c.tm_s:g}: y(inf) = Km/Km0 = "
                               f"{c.final_value:.4f}; simulated {c.simulated[-1]:.4f}, sampled "
                               f"{c.sampled[-1]:.4f}, |closed form - sim| <= "
                               f"{c.max_abs_diff:.1e}")
-            figs = dict(family=fam, sens=sens)
         else:
-            rel = sy.cl_relative_sensitivities()
-            cmp = sy.compare_sensitivities()
-            data["formulas"] = _expr_table("Proportional feedback (handout 3.2)", [
-                ("L(s) = Kc G", sy.Kc * sy.plant_expr(), sp.latex(sy.Kc * sy.plant_expr())),
-                ("T_CL(s)", sy.cl_transfer_expr(), sp.latex(sy.cl_transfer_expr())),
-                ("S(s)", sy.sensitivity_expr(), sp.latex(sy.sensitivity_expr())),
-                ("(1/T_CL) dT_CL/dKm at nominal", rel["Km"].nominal, rel["Km"].latex),
-                ("(1/T_CL) dT_CL/dTm at nominal", rel["Tm"].nominal, rel["Tm"].latex),
-                ("closed-loop / open-loop (both parameters)", cmp.ratio["Km"], cmp.latex),
-            ])
-            data["ratio_equals_sensitivity"] = cmp.equals_sensitivity
-            a = analyze_feedback(kc, box.km0, box.tm0_s, ts)
-            data["nominal"] = a.to_dict()
-            console_print(f"ratio == S0 exactly: {cmp.equals_sensitivity}")
+            der = closed_loop_derivation(box, to, ts, kc)
+            _print_formulas("Proportional feedback (handout 3.2)", der.formulas)
+            nom = der.data["nominal"]
+            console_print(f"ratio == S0 exactly: {der.data['ratio_equals_sensitivity']}")
+            m, md = nom["margins"], nom["margins_sampled"]
             console_print(
-                f"Kc={kc:g} on the nominal plant: PM {a.margins.phase_margin_deg:.2f} deg at "
-                f"{a.margins.gain_crossover_rad_s:.3g} rad/s, GM inf (continuous) / "
-                f"{a.margins_d.gain_margin_db:.2f} dB (sampled at {ts:g} s), bandwidth "
-                f"{a.margins.bandwidth_rad_s:.3g} rad/s, ramp error {a.ramp_error_deg:.3g} deg"
+                f"Kc={kc:g} on the nominal plant: PM {m['phase_margin_deg']:.2f} deg at "
+                f"{m['gain_crossover_rad_s']:.3g} rad/s, GM inf (continuous) / "
+                f"{md['gain_margin_db']:.2f} dB (sampled at {ts:g} s), bandwidth "
+                f"{m['bandwidth_rad_s']:.3g} rad/s, ramp error {nom['ramp_error_deg']:.3g} deg"
             )
-            bode = [analyze_feedback(k, box.km0, box.tm0_s, ts) for k in
-                    sorted({1.0, 2.0, kc, 2.0 * kc})]
-            iv = feasible_kc_interval(box, FeedbackSpecs(ts_s=ts))
-            data["interval"] = iv.to_dict()
+            iv = der.data["interval"]
             console_print(
                 f"feasible Kc over the box (Ts={ts:g} s): "
-                + (f"({iv.kc_min:.4g}, {iv.kc_max:.4g})" if iv.feasible else iv.conflict)
+                + (f"({iv['kc_min']:.4g}, {iv['kc_max']:.4g})" if iv["feasible"]
+                   else str(iv["conflict"]))
             )
-            figs = dict(sens=sens, bode=bode,
-                        root=root_locus(box.km0, box.tm0_s, kc, ts, interval=iv))
+        figs = der.figures
+        data: dict[str, Any] = {"command": f"analyze {which.value}", "versions": versions(),
+                                **der.data}
         with staged_output(out) as stage:
             written = []
             if figures:
