@@ -112,7 +112,8 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
     ts = p[L_TS]
     m = int(p[SUBSTEPS])
     h = ts / m
-    s = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    # state (see plant): currents, angles, speeds, x, y, then cos/sin of the heading
+    s = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
     q = derive_coeffs(p)
     hist_in = np.zeros((2, 8))
     hist_out = np.zeros((2, 8))

@@ -1,13 +1,14 @@
 """The detailed nonlinear robot in continuous time: the equations the simulator integrates.
 
-State vector (12 entries, SI units, angles in rad at the motor output shafts and wheels)::
+State vector (14 entries, SI units, angles in rad at the motor output shafts and wheels)::
 
-    0 i_L   armature current, left (A)       6  thw_L  wheel angle, left (rad)
-    1 thm_L motor output angle, left (rad)   7  thw_R  wheel angle, right (rad)
-    2 wm_L  motor output speed, left (rad/s) 8  ww_L   wheel speed, left (rad/s)
-    3 i_R   armature current, right          9  ww_R   wheel speed, right
-    4 thm_R motor output angle, right        10 x      position (m)
-    5 wm_R  motor output speed, right        11 y      position (m)
+    0 i_L   armature current, left (A)       7  thw_R  wheel angle, right (rad)
+    1 thm_L motor output angle, left (rad)   8  ww_L   wheel speed, left (rad/s)
+    2 wm_L  motor output speed, left (rad/s) 9  ww_R   wheel speed, right
+    3 i_R   armature current, right          10 x      position (m)
+    4 thm_R motor output angle, right        11 y      position (m)
+    5 wm_R  motor output speed, right        12 cos psi, 13 sin psi (heading, rotated at the
+    6 thw_L wheel angle, left (rad)             yaw rate instead of calling cos/sin)
 
 Per motor (reference.md section 2)::
 
@@ -22,7 +23,7 @@ and the body couples both wheels (no slip, mass m, yaw inertia Iz, wheel radius 
     M [dww_L, dww_R] = [tau_gL - Tr sm(ww_L) + tau_dL, tau_gR - Tr sm(ww_R) + tau_dR]
     M = (m r^2/4) [[1, 1], [1, 1]] + (Iz r^2 / (4 b^2)) [[1, -1], [-1, 1]] + Jw I
     heading psi = r (thw_R - thw_L) / (2 b),  dx/dt = v cos psi,  dy/dt = v sin psi,
-    v = r (ww_L + ww_R) / 2
+    v = r (ww_L + ww_R) / 2,  d(cos psi)/dt = -sin psi dpsi/dt,  d(sin psi)/dt = cos psi dpsi/dt
 
 ``sm(w) = w / sqrt(w^2 + ws^2)`` smooths Coulomb friction so a fixed-step integrator stays well
 behaved through zero speed. All parameters come in one flat vector ``p`` whose layout
@@ -41,7 +42,10 @@ from . import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
 __all__ = ["N_STATE", "PARAM_NAMES", "P_SIZE", "Q_SIZE", "derive_coeffs",
            "disturbance_torque", "robot_rhs", "rk4_step"]
 
-N_STATE = 12
+N_STATE = 14
+# Floating-point licences for the right-hand side: fused multiply-add, reassociation, reciprocal
+# multiplication. Not 'nnan'/'ninf', so that a diverging run is still seen as non-finite.
+_FAST = {"contract", "reassoc", "arcp", "nsz"}
 #: Width over which the backlash dead zone's corners are rounded (deg at the output shaft).
 BACKLASH_SMOOTHING_DEG = 0.1
 
@@ -121,19 +125,20 @@ PARAM_NAMES = _param_names()
 
 
 # --- derived coefficients, computed once per run so the hot right-hand side only multiplies ---
-Q_INV_L, Q_R, Q_KE, Q_KT_J, Q_BV_J, Q_TC_J, Q_INV_J, Q_WS2, Q_HALF, Q_K, Q_C, Q_EPS = range(12)
-QM = 12  # offset of the right motor's block
-Q_VOC = 24
-Q_RB = 25
-Q_ROLL = 26
-Q_WWS2 = 27
-Q_MD = 28
-Q_MO = 29
-Q_PSI = 30
-Q_V = 31
-Q_DIST = 32
-Q_DSCALE = 33
-Q_SIZE = 34
+(Q_INV_L, Q_R, Q_KE, Q_KT_J, Q_BV_J, Q_TC_J, Q_INV_J, Q_WS2, Q_HALF, Q_K, Q_C, Q_BL_EPS,
+ Q_BL_LO, Q_BL_INV2EPS) = range(14)
+QM = 14  # offset of the right motor's block
+Q_VOC = 28
+Q_RB = 29
+Q_ROLL = 30
+Q_WWS2 = 31
+Q_MD = 32
+Q_MO = 33
+Q_PSI = 34
+Q_V = 35
+Q_DIST = 36
+Q_DSCALE = 37
+Q_SIZE = 38
 
 
 @njit(cache=True, error_model="numpy")
@@ -157,7 +162,10 @@ def derive_coeffs(p: np.ndarray) -> tuple:
         q[qb + Q_HALF] = 0.5 * p[base + M_BL] * (math.pi / 180.0)
         q[qb + Q_K] = p[base + M_K]
         q[qb + Q_C] = p[base + M_C]
-        q[qb + Q_EPS] = min(BACKLASH_SMOOTHING_DEG * math.pi / 180.0, 0.5 * q[qb + Q_HALF])
+        eps = min(BACKLASH_SMOOTHING_DEG * math.pi / 180.0, 0.5 * q[qb + Q_HALF])
+        q[qb + Q_BL_EPS] = eps
+        q[qb + Q_BL_LO] = q[qb + Q_HALF] - eps
+        q[qb + Q_BL_INV2EPS] = 0.5 / eps
     r = p[BD_RW]
     b = p[BD_B]
     trans = p[BD_M] * r * r / 4.0
@@ -177,7 +185,8 @@ def derive_coeffs(p: np.ndarray) -> tuple:
     q[Q_DSCALE] = p[DIST_SCALE]
     return (q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8], q[9], q[10], q[11], q[12],
             q[13], q[14], q[15], q[16], q[17], q[18], q[19], q[20], q[21], q[22], q[23], q[24],
-            q[25], q[26], q[27], q[28], q[29], q[30], q[31], q[32], q[33])
+            q[25], q[26], q[27], q[28], q[29], q[30], q[31], q[32], q[33], q[34], q[35], q[36],
+            q[37])
 
 
 @njit(cache=True, error_model="numpy")
@@ -193,31 +202,29 @@ def disturbance_torque(t: float, q: tuple, pushes: np.ndarray) -> tuple[float, f
     return tq_l * q[Q_DSCALE], tq_r * q[Q_DSCALE]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _gear_torque(q: tuple, qb: int, thm: float, thw: float, wm: float, ww: float) -> float:
     # Backlash: a dead zone of half-width `half` between motor and wheel, then a stiff damped
     # contact. The dead zone's corners are rounded by quadratic blends of half-width `eps`, so
     # the torque and its slope are continuous (C1) and RK4 keeps its accuracy through contacts;
-    # blends rather than sqrt-based smoothing keep the hot loop cheap (measured 1.8x faster).
-    half = q[qb + Q_HALF]
-    eps = q[qb + Q_EPS]
+    # blends rather than sqrt-based smoothing keep the hot loop cheap. Written on |d| with the
+    # free-play case first and reciprocals precomputed: the cheapest branch order measured.
     d = thm - thw
-    if d >= half + eps:
-        dz, engaged = d - half, 1.0
-    elif d > half - eps:
-        a = d - half + eps
-        dz, engaged = a * a / (4.0 * eps), a / (2.0 * eps)
-    elif d <= -half - eps:
-        dz, engaged = d + half, 1.0
-    elif d < -half + eps:
-        b = d + half - eps
-        dz, engaged = -b * b / (4.0 * eps), -b / (2.0 * eps)
-    else:
+    ad = abs(d)
+    lo = q[qb + Q_BL_LO]
+    if ad <= lo:
         return 0.0
-    return q[qb + Q_K] * dz + q[qb + Q_C] * engaged * (wm - ww)
+    a = ad - lo
+    if a >= 2.0 * q[qb + Q_BL_EPS]:
+        dz = ad - q[qb + Q_HALF]
+        engaged = 1.0
+    else:
+        dz = 0.5 * a * a * q[qb + Q_BL_INV2EPS]
+        engaged = a * q[qb + Q_BL_INV2EPS]
+    return math.copysign(q[qb + Q_K] * dz, d) + q[qb + Q_C] * engaged * (wm - ww)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _motor(q: tuple, qb: int, v_app: float, i: float, wm: float, tg: float
            ) -> tuple[float, float]:
     di = (v_app - q[qb + Q_R] * i - q[qb + Q_KE] * wm) * q[qb + Q_INV_L]
@@ -227,14 +234,14 @@ def _motor(q: tuple, qb: int, v_app: float, i: float, wm: float, tg: float
     return di, dw
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def robot_rhs(s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: float, q: tuple
               ) -> tuple:
-    """Return the time derivative of state ``s`` (a 12-tuple, see the module docstring).
+    """Return the time derivative of state ``s`` (a 14-tuple, see the module docstring).
 
     Parameters
     ----------
-    s : tuple of 12 float
+    s : tuple of 14 float
         State.
     duty_l, duty_r : float
         Signed PWM duty cycles in [-1, 1], held over the sample period.
@@ -245,7 +252,7 @@ def robot_rhs(s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: float, 
 
     Returns
     -------
-    tuple of 12 float
+    tuple of 14 float
     """
     v_bus = q[Q_VOC] - q[Q_RB] * (duty_l * s[0] + duty_r * s[3])
     tg_l = _gear_torque(q, 0, s[1], s[6], s[2], s[8])
@@ -255,22 +262,25 @@ def robot_rhs(s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: float, 
     ww2 = q[Q_WWS2]
     f_l = tg_l - q[Q_ROLL] * s[8] / math.sqrt(s[8] * s[8] + ww2) + tq_l
     f_r = tg_r - q[Q_ROLL] * s[9] / math.sqrt(s[9] * s[9] + ww2) + tq_r
-    psi = q[Q_PSI] * (s[7] - s[6])
+    # heading enters only through (cos psi, sin psi), carried as states 12-13 and rotated at
+    # the yaw rate: the same ODE as v (cos psi, sin psi) without trigonometry in the hot loop
+    yaw_rate = q[Q_PSI] * (s[9] - s[8])
     v = q[Q_V] * (s[8] + s[9])
     return (di_l, s[2], dw_l, di_r, s[5], dw_r, s[8], s[9],
             q[Q_MD] * f_l + q[Q_MO] * f_r, q[Q_MO] * f_l + q[Q_MD] * f_r,
-            v * math.cos(psi), v * math.sin(psi))
+            v * s[12], v * s[13], -s[13] * yaw_rate, s[12] * yaw_rate)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def axpy(s: tuple, a: float, k: tuple) -> tuple:
-    """Return the 12-tuple ``s + a k`` (the RK4 stage update, without arrays)."""
+    """Return the state tuple ``s + a k`` (the RK4 stage update, without arrays)."""
     return (s[0] + a * k[0], s[1] + a * k[1], s[2] + a * k[2], s[3] + a * k[3],
             s[4] + a * k[4], s[5] + a * k[5], s[6] + a * k[6], s[7] + a * k[7],
-            s[8] + a * k[8], s[9] + a * k[9], s[10] + a * k[10], s[11] + a * k[11])
+            s[8] + a * k[8], s[9] + a * k[9], s[10] + a * k[10], s[11] + a * k[11],
+            s[12] + a * k[12], s[13] + a * k[13])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
 def rk4_step(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: float,
              q: tuple) -> tuple:
     """One classical 4th-order Runge-Kutta step of length ``h`` with inputs held."""
