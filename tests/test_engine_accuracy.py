@@ -16,7 +16,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from ev3drive.params import RobotParams, SensorParams
-from ev3drive.plant import N_STATE, derive_coeffs, disturbance_torque, robot_rhs
+from ev3drive.plant import INITIAL_STATE, derive_coeffs, disturbance_torque, robot_rhs
 from ev3drive.sim import SimConfig, _pushes_array, pack_params, simulate
 
 
@@ -33,8 +33,7 @@ def _reference_run(config: SimConfig) -> np.ndarray:
     pushes = _pushes_array(config)
     ts = config.lab.ts_s
     h = ts / config.n_substeps
-    x = np.zeros(N_STATE)
-    x[12] = 1.0  # cos of the initial heading
+    x = np.array(INITIAL_STATE)
     angles = np.empty((config.n_steps + 1, 2))
     ref_sig = config.references()[0]
     test_sig = config.test_signals()[0]

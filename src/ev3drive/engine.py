@@ -40,6 +40,7 @@ from .plant import (
     F_LIM,
     F_OFF,
     F_SLOPE,
+    INITIAL_STATE,
     L_KM,
     L_TM,
     L_TS,
@@ -112,8 +113,7 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
     ts = p[L_TS]
     m = int(p[SUBSTEPS])
     h = ts / m
-    # state (see plant): currents, angles, speeds, x, y, then cos/sin of the heading
-    s = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0)
+    s = INITIAL_STATE
     q = derive_coeffs(p)
     hist_in = np.zeros((2, 8))
     hist_out = np.zeros((2, 8))

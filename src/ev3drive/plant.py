@@ -39,10 +39,12 @@ from numba import njit
 
 from . import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
 
-__all__ = ["N_STATE", "PARAM_NAMES", "P_SIZE", "Q_SIZE", "derive_coeffs",
+__all__ = ["INITIAL_STATE", "N_STATE", "PARAM_NAMES", "P_SIZE", "Q_SIZE", "derive_coeffs",
            "disturbance_torque", "robot_rhs", "rk4_step"]
 
 N_STATE = 14
+#: The robot at rest at the origin, heading along x (cos psi = 1), gears centred in their play.
+INITIAL_STATE = (0.0,) * 12 + (1.0, 0.0)
 # Floating-point licences for the right-hand side: fused multiply-add, reassociation, reciprocal
 # multiplication. Not 'nnan'/'ninf', so that a diverging run is still seen as non-finite.
 _FAST = {"contract", "reassoc", "arcp", "nsz"}

@@ -386,7 +386,8 @@ BATCH_ALIASES: dict[str, str] = {
     "mass_kg": "mass_kg",
 }
 _ALLOW_ZERO = {"robot.battery.internal_resistance_ohm", "robot.firmware.pwm_offset_pct",
-               "robot.body.rolling_load_n_m", "disturbance_scale", "error_window_start_s"}
+               "robot.body.rolling_load_n_m", "disturbance_scale", "error_window_start_s",
+               "robot.sensors.quantise", "robot.firmware.integer_command"}
 
 
 def _lab_defaults_used(config: SimConfig) -> dict[str, bool]:

@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
-from . import design_cmd, ident_cmd, sim_cmd, workshop_cmd  # noqa: F401  (each registers)
+from . import (  # noqa: F401  (each module registers its commands)
+    design_cmd,
+    ident_cmd,
+    sim_cmd,
+    verify_cmd,
+    workshop_cmd,
+)
 from .app import app
 
 __all__ = ["app", "main"]

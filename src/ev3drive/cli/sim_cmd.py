@@ -9,7 +9,6 @@ from typing import Annotated
 import typer
 
 from ..output import staged_output
-from ..results import SimResult
 from ..sim import simulate
 from .app import app, err_console, handle_errors, print_json
 from .common import build_config, parse_number
@@ -30,27 +29,12 @@ class Switch(StrEnum):
     down = "down"
 
 
-def run_stem(result: SimResult) -> str:
-    """File stem of a run: its mode, plus ``-disturbance`` when SW5 is up."""
-    return result.config.mode + ("-disturbance" if result.config.disturbance else "")
-
-
-def write_run(result: SimResult, out_dir: Path, *, figures: bool = True,
-              formats: tuple[str, ...] = ("png",)) -> list[Path]:
-    """Write a run's CSV, sidecar and scope figures into ``out_dir``; return the paths."""
-    stem = run_stem(result)
-    paths = list(result.write_csv(out_dir / f"{stem}.csv"))
-    if figures:
-        from ..plots import save_figure
-        from ..plots.sim import plot_angles, plot_commands, plot_xy
-
-        paths += save_figure(plot_angles(result), out_dir / f"{stem}_angles", formats)
-        paths += save_figure(plot_commands(result), out_dir / f"{stem}_voltages", formats)
-        paths += save_figure(plot_xy(result), out_dir / f"{stem}_xy", formats)
-    return paths
-
-
 Opt = typer.Option
+
+
+def _stem(result: object) -> str:
+    c = result.config  # type: ignore[attr-defined]
+    return c.mode + ("-disturbance" if c.disturbance else "")
 
 
 @app.command("simulate")
@@ -114,6 +98,7 @@ def simulate_cmd(
     sidecar (reproduce with --params), and *_angles.png (measured vs modelled), *_voltages.png
     (motor commands) and *_xy.png (robot path).
     """
+
     sw = tuple(s.value if s is not None else None for s in (sw1, sw2, sw3, sw4, sw5))
     config, notes = build_config(
         params, mode=mode.value if mode else None, switches=sw,
@@ -128,7 +113,12 @@ def simulate_cmd(
     result = simulate(config)
     formats = ("png", "svg") if svg else ("png",)
     with staged_output(out) as stage:
-        written = write_run(result, stage, figures=figures, formats=formats)
+        if figures:  # matplotlib is imported only when figures are asked for
+            from ..plots.sim import write_run
+
+            written = write_run(result, stage, formats=formats)
+        else:
+            written = list(result.write_csv(stage / f"{_stem(result)}.csv"))
     files = [str(out / p.name) for p in written]
     if json_out:
         print_json({"summary": {k: (None if v != v else v) for k, v in result.summary.items()},

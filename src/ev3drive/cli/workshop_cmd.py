@@ -6,13 +6,11 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.progress import Progress
+from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from ..output import staged_output, versions, write_json
-from ..sim import simulate
+from ..output import staged_output
 from .app import app, err_console, handle_errors, print_json
 from .common import build_config
-from .sim_cmd import run_stem, write_run
 
 
 @app.command("workshop")
@@ -21,28 +19,50 @@ def workshop_cmd(
     out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("out"),
     params: Annotated[Path | None, typer.Option("--params", help="Parameter file (TOML, "
                       "sidecar JSON or Robot_model_param.m) for the robot and the lab.")] = None,
-    json_out: Annotated[bool, typer.Option("--json", help="Print the results as JSON.")] = False,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of the random robots of the "
+                    "robustness study.")] = 0,
+    robots: Annotated[int, typer.Option("--robots", help="Number of random robots in the "
+                      "robustness study (plus 7 structured variations).")] = 200,
+    svg: Annotated[bool, typer.Option("--svg/--no-svg", help="Write figures as SVG too.")
+                   ] = True,
+    json_out: Annotated[bool, typer.Option("--json", help="Print results.json on stdout.")
+                        ] = False,
 ) -> None:
-    """Run the lab on the built-in robot: the three scenarios, with and without disturbance.
+    """Run the whole lab on the built-in robot: identification (with the sweep), design of the
+    open-loop and feedback controllers from the identified ranges, analysis, validation on the
+    detailed robot, and the report. Everything goes under OUT (results.json, figures, CSV)."""
+    from ..workshop import STAGES, run_workshop  # heavy (sympy, control): only when run
 
-    Writes under OUT/simulate/ one CSV, sidecar and scope figures per run, and OUT/workshop.json
-    with every run's summary and the library versions.
-    """
-    base, notes = build_config(params)
+    config, notes = build_config(params)
     for n in notes:
         err_console.print(f"[dim]{n}[/]")
-    runs = [(m, d) for m in ("identify", "open-loop", "closed-loop") for d in (False, True)]
-    summary: dict[str, dict[str, float | None]] = {}
-    with staged_output(out) as stage, Progress(console=err_console, transient=True) as bar:
-        task = bar.add_task("simulating the three scenarios", total=len(runs))
-        for mode, dist in runs:
-            result = simulate(base.replace(mode=mode, disturbance=dist))
-            write_run(result, stage / "simulate")
-            summary[run_stem(result)] = {k: (None if v != v else v)
-                                         for k, v in result.summary.items()}
-            bar.advance(task)
-        write_json(stage / "workshop.json", {"runs": summary, "versions": versions()})
+    formats = ("png", "svg") if svg else ("png",)
+    cols = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/"
+            "{task.total}"), TimeElapsedColumn())
+    with staged_output(out) as stage, Progress(*cols, console=err_console,
+                                               transient=True) as bar:
+        task = bar.add_task("workshop", total=len(STAGES))
+
+        def progress(stage_name: str) -> None:
+            bar.update(task, completed=STAGES.index(stage_name), description=stage_name)
+
+        outcome = run_workshop(stage, robot=config.robot, lab=config.lab, seed=seed,
+                               n_robots=robots, formats=formats, progress=progress)
+        bar.update(task, completed=len(STAGES))
+    res = outcome.results
     if json_out:
-        print_json({"runs": summary})
+        print_json(res)
         return
-    err_console.print(f"[bold green]workshop done[/]: {len(runs)} runs written under {out}/")
+    d = res["design"]["interval"]
+    v = res["validation"]["closed-loop"]
+    err_console.print(
+        f"[bold]workshop done[/] in {out}/: Km0 = {res['sweep']['design']['ranges']['km0']:.3f}, "
+        f"Tm0 = {res['sweep']['design']['ranges']['tm0_s']:.4f} s; feasible Kc "
+        + (f"({d['kc_min']:.3g}, {d['kc_max']:.3g}), recommended {d['recommended_kc']:.3g}"
+           if d["feasible"] else f"none ({d['conflict']})"))
+    verdict = "[green]PASS[/]" if outcome.passed else "[red]FAIL[/]"
+    err_console.print(f"feedback on the detailed robot: {verdict} (nominal "
+                      f"{v['nominal']['passed']}, disturbance {v['disturbance']['passed']}, "
+                      f"{v['robustness']['robots']} robots: {v['robustness']['failed']} failed)")
+    if not outcome.passed:
+        raise typer.Exit(code=1)

@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
 
 from ..results import SimResult
-from .common import new_figure
+from .common import new_figure, save_figure
 
-__all__ = ["plot_angles", "plot_commands", "plot_xy", "run_title"]
+__all__ = ["plot_angles", "plot_commands", "plot_xy", "run_title", "run_stem", "write_run"]
 
 _WHEELS = ("left", "right")
 _COLORS = {"left": "tab:blue", "right": "tab:orange"}
@@ -102,3 +103,20 @@ def plot_xy(results: SimResult | Sequence[SimResult], labels: Sequence[str] | No
     if not np.all(np.isfinite(runs[0].x_m)):
         ax.text(0.5, 0.5, "run diverged", transform=ax.transAxes, ha="center", color="red")
     return fig
+
+
+def run_stem(result: SimResult) -> str:
+    """File stem of a run: its mode, plus ``-disturbance`` when SW5 is up."""
+    return result.config.mode + ("-disturbance" if result.config.disturbance else "")
+
+
+def write_run(result: SimResult, out_dir: Path, *, figures: bool = True,
+              formats: Sequence[str] = ("png",)) -> list[Path]:
+    """Write a run's CSV, sidecar and scope figures into ``out_dir``; return the paths."""
+    stem = run_stem(result)
+    paths = list(result.write_csv(Path(out_dir) / f"{stem}.csv"))
+    if figures:
+        paths += save_figure(plot_angles(result), Path(out_dir) / f"{stem}_angles", formats)
+        paths += save_figure(plot_commands(result), Path(out_dir) / f"{stem}_voltages", formats)
+        paths += save_figure(plot_xy(result), Path(out_dir) / f"{stem}_xy", formats)
+    return paths
