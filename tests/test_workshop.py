@@ -1,0 +1,77 @@
+"""The whole lab in one command: verdicts read from results.json, files, reproducibility."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from ev3drive.cli import app
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def workshop(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("ws") / "out"
+    res = runner.invoke(app, ["workshop", "--out", str(out), "--no-svg", "--seed", "7"])
+    assert res.exit_code == 0, res.output
+    return out
+
+
+def _results(out: Path) -> dict:
+    return json.loads((out / "results.json").read_text())
+
+
+def test_recommended_feedback_passes_every_spec_per_results_file(workshop):
+    r = _results(workshop)
+    assert r["passed"] is True
+    iv = r["design"]["interval"]
+    assert iv["feasible"] and iv["kc_min"] < iv["recommended_kc"] < iv["kc_max"]
+    cl = r["validation"]["closed-loop"]
+    for part in ("nominal", "disturbance"):
+        checks = cl[part]["checks"]
+        assert len(checks) == 6 and all(c["passed"] for c in checks)
+        kc = cl[part]["controller_left"]["num"][0]
+        assert kc == pytest.approx(iv["recommended_kc"])
+    assert cl["robustness"]["failed"] == 0 and cl["robustness"]["robots"] == 207
+
+
+def test_identified_ranges_feed_the_design(workshop):
+    r = _results(workshop)
+    rg = r["sweep"]["design"]["ranges"]
+    assert 6.0 < rg["km_min"] < rg["km0"] < rg["km_max"] < 8.5
+    assert 0.07 < rg["tm_min_s"] < rg["tm0_s"] < rg["tm_max_s"] < 0.12
+    assert r["design"]["interval"]["lower"]["kc"] == pytest.approx(20.0 / rg["km_min"])
+    ranges_file = json.loads((workshop / "identify" / "ranges.json").read_text())
+    assert ranges_file["ranges"] == rg
+    # the open-loop scheme is not robust: it fails the ramp spec on the detailed robot
+    ol = r["validation"]["open-loop"]["nominal"]
+    assert not ol["passed"]
+    assert {c["spec"] for c in ol["checks"] if not c["passed"]} == {"ramp_error"}
+
+
+def test_every_named_figure_exists(workshop):
+    figs = _results(workshop)["figures"]
+    names = [p for paths in figs.values() for p in paths]
+    assert len(names) >= 20
+    for p in names:
+        assert (workshop / p).is_file(), p
+
+
+def test_same_seed_gives_identical_results(workshop, tmp_path):
+    again = tmp_path / "again"
+    res = runner.invoke(app, ["workshop", "--out", str(again), "--no-svg", "--seed", "7"])
+    assert res.exit_code == 0, res.output
+    assert (again / "results.json").read_bytes() == (workshop / "results.json").read_bytes()
+
+
+def test_bad_parameter_file_leaves_nothing(tmp_path):
+    bad = tmp_path / "p.toml"
+    bad.write_text("[lab]\nTm = -1\n")
+    out = tmp_path / "never"
+    res = runner.invoke(app, ["workshop", "--params", str(bad), "--out", str(out)])
+    assert res.exit_code == 2
+    assert not out.exists()
