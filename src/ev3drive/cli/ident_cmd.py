@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import csv
 import math
-from fractions import Fraction
 from pathlib import Path
 from typing import Any
 
@@ -22,21 +21,11 @@ from rich.table import Table
 
 from ..errors import ParameterError
 from .app import app, err_console, handle_errors, print_json
+from .common import parse_number
 
-__all__ = ["identify_command", "parse_number", "parse_list"]
+__all__ = ["identify_command", "parse_list"]
 
 _SCHEMA = 1
-
-
-def parse_number(name: str, text: str) -> float:
-    """Parse ``"0.5"`` or a fraction ``"1/6"``; raise :class:`ParameterError` naming ``name``."""
-    try:
-        v = float(Fraction(text.strip()))
-    except (ValueError, ZeroDivisionError):
-        raise ParameterError(name, text, "must be a number or a fraction like 1/6") from None
-    if not math.isfinite(v):
-        raise ParameterError(name, text, "must be finite")
-    return v
 
 
 def parse_list(name: str, text: str) -> list[float]:
