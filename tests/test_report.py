@@ -1,0 +1,388 @@
+"""The report engine (issue 5): document model, offline formulas, HTML and PDF renderers, checks."""
+
+from __future__ import annotations
+
+import base64
+import re
+from pathlib import Path
+
+import matplotlib
+import numpy as np
+import pytest
+import sympy as sp
+from matplotlib.figure import Figure as MplFigure
+from pypdf import PdfReader
+
+from ev3drive import symbolic
+from ev3drive.errors import Ev3DriveError
+from ev3drive.report import (
+    BulletList,
+    Document,
+    Equation,
+    Figure,
+    MathError,
+    Paragraph,
+    Section,
+    Table,
+    check_report,
+    escape_markup,
+    fmt,
+    fmt_pct,
+    fmt_range,
+    layout_equation,
+    network_references,
+    parse_inline,
+    render_html,
+    render_math,
+    render_pdf,
+    roman,
+    sanitize_latex,
+)
+from ev3drive.report.math import display_style, measure_math
+
+TEMPLATE = ("Introduction", "System modelling", "Control design", "Implementation and testing",
+            "Conclusions")
+
+# -- a realistic synthetic report ----------------------------------------------------------------
+
+_RESULTS = {"Km": 6.912, "Tm": 0.0874, "Km_lo": 6.41, "Km_hi": 7.38, "Tm_lo": 0.071,
+            "Tm_hi": 0.104, "To": 0.035, "Kc": 1.83, "overshoot": 0.0412, "rise": 0.197,
+            "settle": 0.412, "ess": 0.00031, "pm": 71.6, "wc": 11.9, "deadzone": 4.9,
+            "fit": 0.9867}
+
+
+def _figure(path: Path, k: int) -> Path:
+    fig = MplFigure(figsize=(6.4, 3.6))
+    ax = fig.subplots()
+    t = np.linspace(0.0, 2.0, 400)
+    for j in range(3):
+        ax.plot(t, (1 + 0.1 * j) * (1 - np.exp(-t / (0.08 * (k + 1)))) + 0.02 * np.sin(9 * t * j))
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("wheel angle (deg)")
+    ax.set_title(f"synthetic figure {k + 1}")
+    ax.grid(True)
+    fig.savefig(path, dpi=100, metadata={"Software": None})
+    return path
+
+
+_FILLER = (
+    "The measured response was compared with the simplified model over the whole test, and the "
+    "difference stayed within the identified parameter ranges except near the start of each "
+    "step, where static friction and the dead zone of the motor driver hold the wheel still. "
+    "This behaviour is not captured by the second-order model, which is linear and has no "
+    "memory of the direction of motion, so the design keeps a margin against it. "
+)
+
+
+def _words(n_sentences: int) -> str:
+    return (_FILLER * n_sentences).strip()
+
+
+def build_document(fig_dir: Path, *, filler: int = 3) -> Document:
+    """Return a five-section report like the lab's, with eight figures drawn into ``fig_dir``."""
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    figs = [_figure(fig_dir / f"fig{k}.png", k) for k in range(8)]
+    r = _RESULTS
+    st = symbolic.ol_step_response()
+    ol = symbolic.ol_relative_sensitivities()
+    cl = symbolic.cl_relative_sensitivities()
+    cmp_ = symbolic.compare_sensitivities()
+    g = sp.latex(symbolic.plant_expr())
+
+    def figure(k: int, caption: str, frac: float = 0.62) -> Figure:
+        return Figure(figs[k], caption, frac, label=f"f{k}")
+
+    s1 = Section(TEMPLATE[0], (
+        Paragraph("This report designs the drive-wheel motor control of a LEGO EV3 robot with a "
+                  "model-based approach, from identification to certification, entirely in "
+                  "Python instead of *Matlab and Simulink*. " + _words(filler)),
+        BulletList(("system modelling and parameter identification from measured data;",
+                    "open-loop and closed-loop design certified against the specifications;",
+                    "simulation and evaluation of the performance against the models.")),
+    ))
+    s2 = Section(TEMPLATE[1], (
+        Paragraph("The wheel angle responds to the motor command through the plant"),
+        Equation(f"G(s) = {g}", label="plant"),
+        Paragraph(f"with nominal gain $K_m$ = {fmt(r['Km'], 'deg/(s %)')} and time constant "
+                  f"$T_m$ = {fmt(r['Tm'], 's')}. The ranges over the repeated tests are "
+                  f"$K_m \\in$ {fmt_range(r['Km_lo'], r['Km_hi'])} and $T_m \\in$ "
+                  f"{fmt_range(r['Tm_lo'], r['Tm_hi'], 's')}; the fit explains "
+                  f"{fmt_pct(r['fit'])} of the variance (Fig. @{{f0}} and Fig. @{{f1}}). "
+                  + _words(filler)),
+        figure(0, "Step responses measured on the robot and simulated with the identified "
+                  "model."),
+        figure(1, "Identified parameters of every test, with the nominal values."),
+        Table(("Parameter", "Nominal", "Range", "Unit"), (
+            ("$K_m$", fmt(r["Km"]), fmt_range(r["Km_lo"], r["Km_hi"]), "deg/(s %)"),
+            ("$T_m$", fmt(r["Tm"]), fmt_range(r["Tm_lo"], r["Tm_hi"]), "s"),
+            ("dead zone", fmt(r["deadzone"]), "n/a", "%"),
+        ), caption="Identified model parameters.", label="params"),
+        Paragraph("The dead zone of Table @{params} explains most of the mismatch at small "
+                  "commands (Fig. @{f2}). " + _words(filler)),
+        figure(2, "Model mismatch: measured minus simulated wheel angle."),
+    ))
+    s3 = Section(TEMPLATE[2], (
+        Paragraph("The open-loop controller inverts the nominal plant with a double roll-off at "
+                  f"$T_o$ = {fmt(r['To'], 's')}. Its unit-step response with a perturbed plant "
+                  "is, in closed form,"),
+        Equation(f"y(t) = {st.latex['y(t)']}", label="step"),
+        Paragraph("and its final value follows from the final value theorem:"),
+        Equation(f"y(\\infty) = \\lim_{{s \\to 0}} s Y(s) = {st.latex['y(inf)']}"),
+        Paragraph("The relative sensitivities of the open and closed loops at the nominal point "
+                  "are"),
+        Equation(ol["Tm"].latex),
+        Equation(cl["Km"].latex),
+        Equation(cmp_.latex, label="ratio"),
+        Paragraph(f"so feedback with $K_c$ = {fmt(r['Kc'], '%/deg')} divides the effect of model "
+                  f"errors by $|S_0|$ (Eq. @{{ratio}}); the phase margin is {fmt(r['pm'], 'deg')} "
+                  f"at $\\omega_c$ = {fmt(r['wc'], 'rad/s')}. " + _words(filler)),
+        figure(3, "Bode plot of the loop gain $K_c G(j\\omega)$ over the parameter ranges."),
+        figure(4, "Magnitude of the open- and closed-loop relative sensitivities."),
+        Paragraph(_words(filler)),
+        figure(5, "Simulated closed-loop step responses against the specifications."),
+    ))
+    s4 = Section(TEMPLATE[3], (
+        Paragraph(f"On the detailed simulator the closed loop overshoots by "
+                  f"{fmt_pct(r['overshoot'])}, rises in {fmt(r['rise'], 's')} and settles in "
+                  f"{fmt(r['settle'], 's')}, with a steady-state error of "
+                  f"{fmt(r['ess'], 'deg')}. " + _words(filler)),
+        Table(("Specification", "Required", "Simplified $G(s)$", "Detailed model", "Met"), (
+            ("overshoot", "< 5 %", fmt_pct(r["overshoot"]), fmt_pct(r["overshoot"] * 1.1), "yes"),
+            ("rise time", "< 0.3 s", fmt(r["rise"], "s"), fmt(r["rise"] * 1.05, "s"), "yes"),
+            ("settling time", "< 0.6 s", fmt(r["settle"], "s"), fmt(r["settle"] * 1.2, "s"),
+             "yes"),
+        ), caption="Performance against the specifications."),
+        figure(6, "Open- and closed-loop responses on the detailed model and on $G(s)$."),
+        figure(7, "Disturbance rejection: a push on the wheel during the test."),
+        Paragraph(_words(filler)),
+    ))
+    s5 = Section(TEMPLATE[4], (
+        Paragraph("Feedback made the response robust to the identified spread of $K_m$ and "
+                  "$T_m$, which the open loop passes straight to the output. " + _words(filler)),
+        BulletList(("add friction compensation for the dead zone;",
+                    "use a two-degree-of-freedom controller to shape the reference response.")),
+    ))
+    return Document("Workshop 3: drive-wheel motor control of a LEGO EV3 robot",
+                    (s1, s2, s3, s4, s5), subtitle="Generated by *ev3drive* from the results",
+                    authors=("Student A", "Student B"))
+
+
+def _word_count(doc: Document) -> int:
+    return sum(len(t.split()) for t in doc.texts())
+
+
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    base = tmp_path_factory.mktemp("report")
+    doc = build_document(base / "figs")
+    cache = base / "math"
+    html_path = render_html(doc, base / "out" / "report.html", cache_dir=cache)
+    pages = render_pdf(doc, base / "out" / "report.pdf", cache_dir=cache)
+    return {"doc": doc, "base": base, "cache": cache, "html": html_path,
+            "pdf": base / "out" / "report.pdf", "pages": pages}
+
+
+# -- document model ------------------------------------------------------------------------------
+
+def test_inline_markup() -> None:
+    spans = parse_inline(r"gain *nominal* $K_m$ = 3 \$ and \* and @{fig1}.")
+    assert [(s.kind, s.text) for s in spans] == [
+        ("text", "gain "), ("em", "nominal"), ("text", " "), ("math", "K_m"),
+        ("text", " = 3 $ and * and "), ("ref", "fig1"), ("text", ".")]
+    for bad in ("unclosed *em", "unclosed $x", "empty $$ math", "bad @{ ref"):
+        with pytest.raises(Ev3DriveError):
+            parse_inline(bad)
+    assert [s.text for s in parse_inline(escape_markup("a*b$c@{d}\\"))] == ["a*b$c@{d}\\"]
+
+
+def test_document_validation(tmp_path: Path) -> None:
+    with pytest.raises(Ev3DriveError, match="width_frac"):
+        Figure(tmp_path / "x.png", "c", 1.5)
+    with pytest.raises(Ev3DriveError, match="cells"):
+        Table(("a", "b"), (("1",),))
+    with pytest.raises(Ev3DriveError, match="names no figure"):
+        Document("t", (Section("s", (Paragraph("see @{nowhere}"),)),))
+    with pytest.raises(Ev3DriveError, match="twice"):
+        Document("t", (Section("s", (Equation("x", label="a"), Equation("y", label="a"))),))
+    assert [roman(k) for k in (1, 2, 3, 4, 5, 9, 14)] == ["I", "II", "III", "IV", "V", "IX", "XIV"]
+
+
+def test_number_formatting() -> None:
+    nb = "\u00a0"
+    assert fmt(0.08743, "s") == f"0.0874{nb}s"
+    assert fmt(6.9124) == "6.91"
+    assert fmt(0.0999999) == "0.100"
+    assert fmt(1234.5, digits=3) == "1230"
+    assert fmt(2.5e-5, "s", 2) == f"$2.5 \\times 10^{{-5}}${nb}s"
+    assert fmt(float("nan")) == fmt(None) == "n/a"
+    assert fmt_pct(0.0412) == f"4.12{nb}%"
+    assert fmt_range(0.071, 0.104, "s") == f"[0.0710, 0.104]{nb}s"
+    for text in (fmt(3.2e7), fmt(float("inf"))):
+        parse_inline(text)  # valid inline markup
+
+
+# -- formulas ------------------------------------------------------------------------------------
+
+def _symbolic_latex() -> list[str]:
+    st = symbolic.ol_step_response()
+    out = list(st.latex.values())
+    for d in (symbolic.ol_relative_sensitivities(), symbolic.cl_relative_sensitivities()):
+        out += [v.latex for v in d.values()]
+    out.append(symbolic.compare_sensitivities().latex)
+    km, tm, s = sp.symbols("K_m T_m s", positive=True)
+    out += [sp.latex(km / (s * (tm * s + 1))), sp.latex(symbolic.cl_transfer_expr()),
+            sp.latex(symbolic.sensitivity_expr())]
+    x, w, z = sp.symbols("x omega_n zeta")
+    out += [sp.latex(e) for e in (sp.atan2(z, x), sp.Abs(x), sp.sqrt(x**2 + 1), sp.re(x),
+                                  sp.exp(-z * w * x), sp.Heaviside(x), sp.Float(1.25e-5),
+                                  sp.Integral(sp.exp(-x), (x, 0, sp.oo)), sp.sin(w * x))]
+    return out
+
+
+def test_formulas_render_offline(tmp_path: Path) -> None:
+    for tex in _symbolic_latex():
+        for kind in ("svg", "png"):
+            img = render_math(tex, kind, cache_dir=tmp_path)
+            assert img.path.is_file() and img.width_pt > 0 and img.height_pt > img.depth_pt >= 0
+    svg = render_math(r"\frac{K_m}{s(T_m s + 1)}", "svg", cache_dir=tmp_path)
+    again = render_math(r"\frac{K_m}{s(T_m s + 1)}", "svg", cache_dir=tmp_path)
+    assert again.path == svg.path  # cached by content hash
+    assert b"<svg" in svg.read() and b"<text" not in svg.read()  # glyphs as paths
+    png = render_math(r"\frac{K_m}{s(T_m s + 1)}", "png", cache_dir=tmp_path)
+    assert png.read()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_sanitize_latex() -> None:
+    assert (sanitize_latex(r"\operatorname{sat}(x) \le \tfrac{1}{2}")
+            == r"\mathrm{sat}(x) \leq \frac{1}{2}")
+    assert sanitize_latex(r"\left( x \right) \ne 0") == r"\left( x \right) \neq 0"
+    assert sanitize_latex(r"\displaystyle \lvert x \rvert") == "| x |"
+    for tex in (r"\dfrac{a}{b}", r"\operatorname{atan}{\left(x \right)}", r"\Big( x \Big)",
+                r"\textrm{gain} \cdotp x"):
+        measure_math(tex)
+    with pytest.raises(MathError, match="matrix"):
+        sanitize_latex(sp.latex(sp.Matrix([[1, 2], [3, 4]])))
+    x = sp.Symbol("x")
+    with pytest.raises(MathError, match="cases"):
+        sanitize_latex(sp.latex(sp.Piecewise((x, x > 0), (0, True))))
+    with pytest.raises(MathError, match="cannot parse"):
+        measure_math(r"\unknowncommand x")
+
+
+def test_long_equations_break_into_lines() -> None:
+    tex = "y(t) = " + symbolic.ol_step_response().latex["y(t)"]
+    wide = layout_equation(tex, 2000.0)
+    assert len(wide) == 1
+    lines = layout_equation(tex, 200.0)
+    assert len(lines) >= 3
+    assert all(ln.lstrip().startswith(("+", "-", "=")) for ln in lines[1:])
+    assert "".join(lines).replace(" ", "") == display_style(sanitize_latex(tex)).replace(" ", "")
+    assert layout_equation(r"\begin{aligned} a &= b \\ c &= d \end{aligned}", 400.0) == [
+        "a = b", "c = d"]
+
+
+# -- renderers -----------------------------------------------------------------------------------
+
+def test_sample_document_is_realistic(rendered: dict) -> None:
+    doc = rendered["doc"]
+    assert len(doc.sections) == 5 and len(doc.figures()) == 8 and len(doc.equations()) >= 5
+    assert 1300 <= _word_count(doc) <= 2200
+
+
+def test_pdf_fits_the_page_limit(rendered: dict) -> None:
+    reader = PdfReader(str(rendered["pdf"]))
+    assert rendered["pages"] == len(reader.pages) <= 6
+    for page in reader.pages:
+        w, h = float(page.mediabox.width), float(page.mediabox.height)
+        assert abs(w - 595.28) < 0.5 and abs(h - 841.89) < 0.5  # A4 portrait
+    text = " ".join(p.extract_text() for p in reader.pages)
+    text = " ".join(text.split())
+    for k, title in enumerate(TEMPLATE, start=1):
+        assert f"{roman(k)}. {title}" in text
+    assert "6.91" in text and "Figure 8:" in text and "Table 2:" in text
+
+
+def test_html_is_self_contained(rendered: dict) -> None:
+    page = rendered["html"].read_text(encoding="utf-8")
+    assert network_references(page) == []
+    for needle in ("http://", "https://", "//cdn", "<link", "<script", "@import"):
+        assert needle not in page
+    for attr in re.findall(r"""\b(?:src|href)\s*=\s*["']([^"']*)""", page):
+        assert attr.startswith(("data:", "#"))
+    for k, title in enumerate(TEMPLATE, start=1):
+        assert f"<h2>{roman(k)}. {title}</h2>" in page
+    assert page.count("<figure") == 8
+    for fig in rendered["doc"].figures():  # every figure embedded, byte for byte
+        assert base64.b64encode(fig.path.read_bytes()).decode("ascii") in page
+    assert page.count('class="eqnum"') == len(rendered["doc"].equations())
+    assert page.count('<svg class="m"') >= 10  # inline formulas
+    ids = re.findall(r'\bid="([^"]+)"', page)
+    assert len(ids) == len(set(ids))  # inline SVGs do not clash
+
+
+def test_check_report(rendered: dict, tmp_path: Path) -> None:
+    figs = [f.path for f in rendered["doc"].figures()]
+    assert check_report(rendered["html"], rendered["pdf"], figs) == []
+    bad_html = tmp_path / "bad.html"
+    bad_html.write_text('<html><script src="https://cdn.example.org/mathjax.js"></script>'
+                        '<link href="//cdn.example.org/x.css"></html>')
+    problems = check_report(bad_html, rendered["pdf"], [*figs, tmp_path / "gone.png"],
+                            max_pages=rendered["pages"] - 1)
+    text = "\n".join(problems)
+    assert "network resource" in text and "missing figure" in text
+    assert f"PDF has {rendered['pages']} pages" in text and "not embedded" in text
+
+
+def test_renders_are_deterministic(rendered: dict, tmp_path: Path) -> None:
+    doc = rendered["doc"]
+    html2 = render_html(doc, tmp_path / "again.html", cache_dir=tmp_path / "fresh-cache")
+    assert html2.read_bytes() == rendered["html"].read_bytes()
+    render_pdf(doc, tmp_path / "again.pdf", cache_dir=tmp_path / "fresh-cache-2")
+    assert (tmp_path / "again.pdf").read_bytes() == rendered["pdf"].read_bytes()
+
+
+def test_figures_shrink_to_fit(tmp_path: Path) -> None:
+    figs = [_figure(tmp_path / f"f{k}.png", k) for k in range(10)]
+    blocks = [Paragraph(_words(2))] + [Figure(p, f"figure {k}", 1.0) for k, p in enumerate(figs)]
+    doc = Document("Many figures", (Section("Results", tuple(blocks)),))
+    # 6 pages at full width; fits 3 only with the figures two per row
+    pages = render_pdf(doc, tmp_path / "many.pdf", max_pages=3, cache_dir=tmp_path / "m")
+    assert pages == len(PdfReader(str(tmp_path / "many.pdf")).pages) <= 3
+
+
+def test_too_long_raises_and_writes_nothing(tmp_path: Path) -> None:
+    doc = build_document(tmp_path / "figs", filler=12)
+    out = tmp_path / "out"
+    with pytest.raises(Ev3DriveError, match=r"needs (\d+) pages, more than the limit of 6") as e:
+        render_pdf(doc, out / "long.pdf", cache_dir=tmp_path / "m")
+    assert int(re.search(r"needs (\d+) pages", str(e.value)).group(1)) > 6
+    assert not out.exists() or list(out.iterdir()) == []
+
+
+def test_failure_leaves_no_half_written_file(tmp_path: Path) -> None:
+    missing = Figure(tmp_path / "nope.png", "a figure that was never plotted")
+    doc = Document("t", (Section("s", (Paragraph("text"), missing)),))
+    with pytest.raises(Ev3DriveError, match="not found"):
+        render_html(doc, tmp_path / "r.html", cache_dir=tmp_path / "m")
+    with pytest.raises(Ev3DriveError, match="not found"):
+        render_pdf(doc, tmp_path / "r.pdf", cache_dir=tmp_path / "m")
+    assert not [p for p in tmp_path.iterdir() if p.suffix in (".html", ".pdf", ".tmp")]
+
+
+def test_svg_figures(tmp_path: Path) -> None:
+    fig = MplFigure(figsize=(4, 3))
+    fig.subplots().plot([0, 1, 2], [0, 1, 0])
+    svg_path = tmp_path / "plot.svg"
+    with matplotlib.rc_context({"svg.hashsalt": "t"}):
+        fig.savefig(svg_path, metadata={"Date": None})
+    doc = Document("t", (Section("s", (Figure(svg_path, "an SVG figure"),
+                                       Figure(svg_path, "the same figure twice"))),))
+    page = render_html(doc, tmp_path / "r.html", cache_dir=tmp_path / "m").read_text()
+    assert page.count("<svg") == 2 and network_references(page) == []
+    ids = re.findall(r'\bid="([^"]+)"', page)
+    assert len(ids) == len(set(ids))
+    assert check_report(tmp_path / "r.html", None, [svg_path]) == []
+    with pytest.raises(Ev3DriveError, match="needs a PNG or JPEG"):
+        render_pdf(doc, tmp_path / "r.pdf", cache_dir=tmp_path / "m")
+    fig.savefig(svg_path.with_suffix(".png"), dpi=80)  # the sibling PNG plots/ writes
+    assert render_pdf(doc, tmp_path / "r.pdf", cache_dir=tmp_path / "m") == 1
