@@ -61,6 +61,29 @@ def test_every_named_figure_exists(workshop):
         assert (workshop / p).is_file(), p
 
 
+def test_report_fits_the_page_limit_and_is_offline(workshop):
+    from pypdf import PdfReader
+
+    from ev3drive.report import network_references
+
+    rep = _results(workshop)["report"]
+    pdf = workshop / rep["pdf"]
+    pages = len(PdfReader(pdf).pages)  # read back from the file, not from the renderer
+    assert 1 <= pages <= 6 and pages == rep["pdf_pages"]
+    text = " ".join(p.extract_text() for p in PdfReader(pdf).pages)
+    for title in ("Introduction", "System modelling", "Control design",
+                  "Implementation and testing", "Conclusions"):
+        assert title in text
+    for fig in rep["figures"]:
+        assert (workshop / fig).is_file(), fig
+    html = (workshop / rep["html"]).read_text()
+    assert network_references(html) == []
+    assert html.count("<img") + html.count("<svg") >= len(rep["figures"])
+    # a number in the text comes from the results: the recommended gain, formatted
+    kc = _results(workshop)["design"]["interval"]["recommended_kc"]
+    assert f"{kc:.3g}" in text
+
+
 def test_same_seed_gives_identical_results(workshop, tmp_path):
     again = tmp_path / "again"
     res = runner.invoke(app, ["workshop", "--out", str(again), "--no-svg", "--seed", "7"])

@@ -38,7 +38,7 @@ __all__ = ["DESIGN_VM_PCT", "DESIGN_FREQ_HZ", "STAGES", "WorkshopOutcome", "run_
 DESIGN_VM_PCT: tuple[float, ...] = (20.0, 30.0, 40.0, 50.0, 60.0)
 DESIGN_FREQ_HZ: tuple[float, ...] = (1 / 12, 1 / 6, 1 / 3)
 STAGES = ("scenarios", "identification", "sweep", "design", "analysis", "validation",
-          "robustness", "figures")
+          "robustness", "figures", "report")
 
 Progress = Callable[[str], None]
 
@@ -174,10 +174,36 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     res["figures"] = _figures(out, objs, formats)
     outcome = WorkshopOutcome(res, objs)
     res["passed"] = outcome.passed
-    write_json(out / "results.json", json.loads(json.dumps(res, default=_jsonable)))
+    res = json.loads(json.dumps(res, default=_jsonable))
+
+    say("report")
+    res["report"] = _report(res, out)
+    write_json(out / "results.json", res)
+    outcome = WorkshopOutcome(res, objs)
     ranges_doc = chosen.ranges_document()
     write_json(out / "identify" / "ranges.json", ranges_doc)
     return outcome
+
+
+def _report(res: dict[str, Any], out: Path) -> dict[str, Any]:
+    from .errors import Ev3DriveError
+    from .report import check_report, render_html, render_pdf
+    from .report.content import build_report
+
+    doc = build_report(res, out)
+    rdir = out / "report"
+    cache = rdir / ".math"  # formula images, kept beside the report (and removed after)
+    html = render_html(doc, rdir / "report.html", cache_dir=cache)
+    pages = render_pdf(doc, rdir / "report.pdf", cache_dir=cache)
+    import shutil
+
+    shutil.rmtree(cache, ignore_errors=True)
+    figures = [f.path for f in doc.figures()]
+    problems = check_report(html, rdir / "report.pdf", figures)
+    if problems:
+        raise Ev3DriveError("the report failed its checks: " + "; ".join(problems))
+    return {"html": "report/report.html", "pdf": "report/report.pdf", "pdf_pages": pages,
+            "figures": [str(p.relative_to(out)) for p in figures]}
 
 
 def _jsonable(x: Any) -> Any:
