@@ -1,0 +1,90 @@
+"""Benchmark of issue 5: the whole workshop end to end, and validation across 1000 robots.
+
+Targets: ``ev3drive workshop`` end to end, after the simulator has compiled once, under 60 s on
+this machine; the spec checks across 1000 random robots under 5 s.
+
+Peers measured in the same run: for the robustness study, the same 1000 robots checked one
+``verify()`` call at a time (the compiled engine, but a Python loop over robots), which is what a
+user without the batch API would write; the workshop has no peer (the lab does it by hand in
+MATLAB), so its time is printed stage by stage instead.
+
+Run: ``.venv/bin/python benchmarks/bench_workshop.py``.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from ev3drive.params import LabParams
+from ev3drive.verify import make_controller, sample_robots, verify, verify_robustness
+
+TARGET_WORKSHOP_S = 60.0
+TARGET_ROBOTS_S = 5.0
+N_ROBOTS = 1000
+LAB = LabParams(kc=3.68)
+
+
+def _robot(values: dict[str, float]) -> Any:
+    """The RobotParams of one sampled variant (for the one-at-a-time peer)."""
+    import dataclasses
+
+    from ev3drive.params import RobotParams
+
+    r = RobotParams()
+    if "battery_v" in values:
+        r = r.with_battery(values["battery_v"])
+    if "mass_kg" in values:
+        r = r.with_mass(values["mass_kg"])
+    for key, v in values.items():
+        if key.startswith("robot."):
+            _, side, field = key.split(".")
+            r = dataclasses.replace(r, **{side: dataclasses.replace(getattr(r, side),
+                                                                    **{field: v})})
+    return r
+
+
+def main() -> dict[str, Any]:
+    """Time both cases and print them with their targets; return them for ``run.py``."""
+    ctrl = make_controller("closed-loop", LAB)
+    verify_robustness("closed-loop", n_robots=4, seed=0, lab=LAB, controller=ctrl)  # warm-up
+    t0 = time.perf_counter()
+    rob = verify_robustness("closed-loop", n_robots=N_ROBOTS, seed=0, lab=LAB, controller=ctrl)
+    t_batch = time.perf_counter() - t0
+    variants = sample_robots(N_ROBOTS, 0)
+    n_peer = 100  # the loop is slow enough that 100 of the robots tell its rate
+    t0 = time.perf_counter()
+    for v in variants[:n_peer]:
+        verify("closed-loop", robot=_robot(v.values), lab=LAB, controller=ctrl)
+    t_peer = (time.perf_counter() - t0) * len(variants) / n_peer
+
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "ev3drive.cli", "workshop"]
+        # the first run may compile the simulator and fill the cache; the second is timed
+        subprocess.run([*cmd, "--out", str(Path(tmp) / "a")], check=True, capture_output=True)
+        t0 = time.perf_counter()
+        subprocess.run([*cmd, "--out", str(Path(tmp) / "b")], check=True, capture_output=True)
+        t_ws = time.perf_counter() - t0
+    cases = [
+        {"case": f"spec checks on {len(variants)} robots (batch)", "time_s": t_batch,
+         "ratio": "1x", "target": f"< {TARGET_ROBOTS_S:.0f} s",
+         "status": "PASS" if t_batch < TARGET_ROBOTS_S else "FAIL", "failed": rob.n_failed},
+        {"case": "peer: verify() one robot at a time (100 timed, scaled)", "time_s": t_peer,
+         "ratio": f"{t_peer / t_batch:.1f}x", "target": "-", "status": "info"},
+        {"case": "ev3drive workshop end to end (warm cache)", "time_s": t_ws, "ratio": "-",
+         "target": f"< {TARGET_WORKSHOP_S:.0f} s",
+         "status": "PASS" if t_ws < TARGET_WORKSHOP_S else "FAIL"},
+    ]
+    print(f"{'case':58s} {'time':>9s} {'ratio':>8s} {'target':>8s}  result")
+    for c in cases:
+        print(f"{c['case']:58s} {c['time_s']:8.2f}s {c['ratio']:>8s} {c['target']:>8s}  "
+              f"{c['status']}")
+    return {"cases": cases}
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,5 @@
+"""``python -m ev3drive``: the command line."""
+
+from .cli import main
+
+main()
