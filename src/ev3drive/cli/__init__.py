@@ -6,6 +6,7 @@ from . import (  # noqa: F401  (each module registers its commands)
     design_cmd,
     ident_cmd,
     sim_cmd,
+    studio_cmd,
     verify_cmd,
     workshop_cmd,
 )

@@ -1,0 +1,392 @@
+"""The design studio's server and views, in-process on an ephemeral port of 127.0.0.1."""
+
+from __future__ import annotations
+
+import http.client
+import json
+import math
+import socket
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from ev3drive.analysis import analyze_feedback
+from ev3drive.cli import app, studio_cmd  # noqa: F401  (studio_cmd registers `studio`)
+from ev3drive.controllers import open_loop_inverse
+from ev3drive.design import design_open_loop, feasible_kc_interval
+from ev3drive.feedback import (
+    FeedbackSpecs,
+    closed_loop_poles,
+    peak_command_pct,
+    saturation_limit_kc,
+    stability_limit_kc,
+)
+from ev3drive.paramfile import load_param_file
+from ev3drive.params import ModelRanges
+from ev3drive.sim import SimConfig
+from ev3drive.studio import server as server_mod
+from ev3drive.studio import start_background
+from ev3drive.studio.controls import Controls, parse_controls
+from ev3drive.studio.views import ramp_error_ss
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def srv():
+    s, _ = start_background("127.0.0.1", 0)
+    yield s
+    s.shutdown()
+    s.server_close()
+
+
+def request(srv, method: str, path: str, body: Any = None, *, raw: bytes | None = None,
+            headers: dict[str, str] | None = None) -> tuple[int, dict[str, str], bytes]:
+    host, port = srv.server_address[:2]
+    conn = http.client.HTTPConnection(host, port, timeout=30)
+    data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
+    conn.request(method, path, data, {"Content-Type": "application/json", **(headers or {})})
+    r = conn.getresponse()
+    out = r.status, {k.lower(): v for k, v in r.getheaders()}, r.read()
+    conn.close()
+    return out
+
+
+def post(srv, path: str, body: Any) -> tuple[int, dict[str, Any]]:
+    status, _, data = request(srv, "POST", path, body)
+    return status, json.loads(data)
+
+
+def spec_row(views: dict[str, Any], key: str) -> dict[str, Any]:
+    return next(r for r in views["specs"] if r["key"] == key)
+
+
+# --- page and routing ---------------------------------------------------------------------------
+
+
+def test_page_and_static_files_are_served_locally(srv):
+    status, hdr, body = request(srv, "GET", "/")
+    assert status == 200 and hdr["content-type"].startswith("text/html")
+    html = body.decode()
+    assert '<script src="/static/app.js"' in html and "/static/style.css" in html
+    assert "http://" not in html and "https://" not in html  # nothing from elsewhere
+    assert "default-src 'self'" in hdr["content-security-policy"]
+    for name, ctype in (("app.js", "text/javascript"), ("style.css", "text/css")):
+        status, hdr, body = request(srv, "GET", f"/static/{name}")
+        assert status == 200 and hdr["content-type"].startswith(ctype)
+        assert b"http://" not in body and b"https://" not in body and b"@import" not in body
+    status, _, body = request(srv, "GET", "/api/schema")
+    schema = json.loads(body)
+    labels = {c["label"] for c in schema["controls"]}
+    assert {"Km", "Tm", "Km0", "Tm0", "To", "Kc", "Ts", "ThDotRef", "SqWaveFreq", "Vm",
+            "Battery", "Mass"} <= labels
+    assert schema["defaults"] == Controls().to_dict()
+
+
+@pytest.mark.parametrize(("method", "path", "status"), [
+    ("GET", "/nope", 404), ("GET", "/static/../server.py", 404), ("GET", "/api/update", 405),
+    ("POST", "/api/nope", 404), ("DELETE", "/", 405), ("PUT", "/api/update", 405),
+])
+def test_unknown_routes_answer_json(srv, method, path, status):
+    got, hdr, body = request(srv, method, path, {})
+    assert got == status
+    assert hdr["content-type"] == "application/json" and "error" in json.loads(body)
+
+
+def test_foreign_host_header_is_refused(srv):
+    status, _, body = request(srv, "GET", "/", headers={"Host": "evil.example:8050"})
+    assert status == 403 and "127.0.0.1" in json.loads(body)["error"]
+
+
+# --- the views ----------------------------------------------------------------------------------
+
+
+def test_default_views_agree_with_the_library(srv):
+    status, v = post(srv, "/api/update", {})
+    assert status == 200
+    for key in ("bode", "root_locus", "step", "triangle", "command", "xy", "specs", "ident",
+                "kc_limits", "server_ms"):
+        assert key in v
+    assert all(r["linear"]["ok"] and r["robot"]["ok"] for r in v["specs"])
+    c = Controls()
+    a = analyze_feedback(c.kc, c.km, c.tm_s, c.ts_s)  # python-control's margins
+    m = v["bode"]["margins"]
+    assert m["phase_margin_deg"] == pytest.approx(a.margins_d.phase_margin_deg, abs=0.05)
+    assert m["gain_margin"] == pytest.approx(a.margins_d.gain_margin, rel=1e-3)
+    assert m["phase_margin_continuous_deg"] == pytest.approx(a.margins.phase_margin_deg, abs=1e-3)
+    assert m["kc_stability_limit"] == pytest.approx(stability_limit_kc(c.km, c.tm_s, c.ts_s),
+                                                    rel=1e-5)
+    poles = np.sort_complex([complex(*p) for p in v["root_locus"]["poles_sampled_z"]])
+    want = np.sort_complex(closed_loop_poles(c.kc, c.km, c.tm_s, c.ts_s))
+    assert np.allclose(poles, want, atol=1e-5)
+    specs = FeedbackSpecs.from_lab(c.lab())
+    sat = spec_row(v, "saturation")["linear"]
+    assert sat["value"] == pytest.approx(peak_command_pct(c.kc, c.km, c.tm_s, specs), rel=1e-5)
+    assert v["kc_limits"]["saturation"] == pytest.approx(
+        saturation_limit_kc(c.km, c.tm_s, specs), rel=1e-5)
+    ramp = spec_row(v, "ramp")["linear"]
+    assert ramp["value"] == pytest.approx(c.thdot_ref_deg_s / (c.kc * c.km), rel=1e-6)
+    # the robot's ramp error is what the reference (reference.md) says: 7-8 deg at Kc = 4
+    assert 6.5 < spec_row(v, "ramp")["robot"]["value"] < 8.5
+    n = len(v["triangle"]["t"])
+    assert n <= 1200 and all(len(v["triangle"][k]) == n for k in ("ref", "linear", "robot_left"))
+    assert v["ident"]["fit_pct"]["left"] > 80
+
+
+def test_kc_past_the_saturation_bound_fails_and_back_passes(srv):
+    bound = saturation_limit_kc(7.0, 0.1, FeedbackSpecs())
+    _, hi = post(srv, "/api/update", {"kc": str(1.3 * bound)})
+    sat = spec_row(hi, "saturation")
+    assert not sat["linear"]["ok"] and not sat["robot"]["ok"]
+    assert sat["linear"]["margin"] < 0 and "clamped" in sat["robot"]["text"]
+    _, lo = post(srv, "/api/update", {"kc": 4})
+    assert spec_row(lo, "saturation")["linear"]["ok"] and spec_row(lo, "saturation")["robot"]["ok"]
+
+
+def test_unstable_gain_fails_stability_on_both_models(srv):
+    _, v = post(srv, "/api/update", {"kc": 80})
+    st = spec_row(v, "stability")
+    assert not st["linear"]["ok"] and st["linear"]["margin"] < 1
+    assert not st["robot"]["ok"]  # a saturated limit cycle, not a settled servo
+    status, _, data = request(srv, "POST", "/api/update", {"kc": 1000})  # diverging G(s) loop
+    assert status == 200
+    v = json.loads(data)
+    assert None in v["triangle"]["linear"]  # the diverged part is a gap, not 1e300
+    assert not spec_row(v, "saturation")["linear"]["ok"]
+
+
+def test_open_loop_ramp_error_needs_km_equal_km0(srv):
+    _, v = post(srv, "/api/update", {"mode": "open-loop"})
+    assert not spec_row(v, "ramp")["linear"]["ok"]
+    assert "without bound" in spec_row(v, "ramp")["linear"]["text"]
+    assert not spec_row(v, "ramp")["robot"]["ok"]  # the robot is not the model: it drifts
+    _, v = post(srv, "/api/update", {"mode": "open-loop", "km": 6.95, "tm_s": 0.095})
+    e = spec_row(v, "ramp")["linear"]["value"]
+    # G = G0: ThDotRef (2 To + Ts/2), the roll-off's lag plus the hold's half sample
+    assert e == pytest.approx(210.0 * (2 * 0.02 + 0.005 / 2), rel=1e-6)
+    assert "tol_mag_db" in v["bode"]
+
+
+def test_ramp_error_by_final_value_theorem_matches_a_long_simulation():
+    from scipy.signal import lfilter
+
+    c = parse_controls({"mode": "open-loop", "km": 6.95, "tm_s": 0.12})
+    ol = open_loop_inverse(c.km0, c.tm0_s, c.to_s, c.ts_s)
+    from ev3drive.studio.views import _zoh
+
+    b, a = _zoh(c.km, c.tm_s, c.ts_s)
+    num, den = np.convolve(ol.num, b), np.convolve(ol.den, a)
+    e_ss, t1 = ramp_error_ss(num, den, 210.0, c.ts_s)
+    t = np.arange(4000) * c.ts_s
+    y = lfilter(num, den, 210.0 * t)
+    assert t1 == pytest.approx(1.0)
+    assert e_ss == pytest.approx(210.0 * t[-1] - y[-1], rel=1e-6)
+    assert math.isinf(ramp_error_ss(num * 1.01, den, 210.0, c.ts_s)[0])
+
+
+# --- bad input ----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("body", "needle", "field"), [
+    ({"kc": "abc"}, "Kc = 'abc': is not a number", "kc"),
+    ({"kc": -1}, "Kc = -1: must be in [0.01, 1000]", "kc"),
+    ({"kc": "nan"}, "Kc", "kc"),
+    ({"kc": 1e9}, "Kc = 1000000000.0", "kc"),
+    ({"kc": True}, "Kc = True: must be a number", "kc"),
+    ({"kc": None}, "must be a number", "kc"),
+    ({"kc": [4]}, "must be a number", "kc"),
+    ({"kc": ""}, "is empty", "kc"),
+    ({"tm_s": "__import__('os')"}, "Tm", "tm_s"),
+    ({"mode": "identify"}, "mode = 'identify'", "mode"),
+    ({"disturbance": "yes"}, "disturbance (SW5) = 'yes'", "disturbance"),
+    ({"colour": 1}, "unknown control", None),
+    ({"mode": "open-loop", "ts_s": 0.03}, "Ts = 0.03: must be smaller than To = 0.02", "ts_s"),
+    ({"km_min": 8, "km_max": 7}, "Km min = 8.0: must be <= Km max", "km_min"),
+    ({"battery_v": 50}, "Battery = 50", "battery_v"),
+])
+def test_bad_controls_are_named_and_the_server_keeps_serving(srv, body, needle, field):
+    for path in ("/api/update", "/api/save", "/api/export", "/api/interval", "/api/identify"):
+        status, hdr, data = request(srv, "POST", path, body)
+        assert status == 400, (path, data)
+        err = json.loads(data)
+        assert needle in err["error"]
+        assert err.get("field") == field
+        assert b"Traceback" not in data and b'File "' not in data
+    assert post(srv, "/api/update", {"kc": 4})[0] == 200
+
+
+@pytest.mark.parametrize(("raw", "headers", "status", "needle"), [
+    (b"{not json", {}, 400, "not JSON"),
+    (b'{"kc": NaN}', {}, 400, "not JSON"),
+    (b"\xff\xfe", {}, 400, "not JSON"),
+    (b"[1, 2]", {}, 400, "must be a JSON object"),
+    (b"{}", {"Content-Length": "abc"}, 400, "Content-Length"),
+    (b"{}", {"Content-Length": str(server_mod.MAX_BODY_BYTES + 1)}, 413, "refused"),
+])
+def test_malformed_requests_get_clear_answers(srv, raw, headers, status, needle):
+    got, _, data = request(srv, "POST", "/api/update", raw=raw, headers=headers)
+    assert got == status
+    assert needle in json.loads(data)["error"]
+    assert post(srv, "/api/update", {})[0] == 200
+
+
+def test_missing_content_length_is_refused(srv):
+    host, port = srv.server_address[:2]
+    with socket.create_connection((host, port), timeout=10) as s:
+        s.sendall(b"POST /api/update HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")
+        reply = s.recv(65536).decode()
+    assert reply.startswith("HTTP/1.1 411") and "Content-Length" in reply
+
+
+def test_an_internal_error_is_a_short_message_not_a_traceback(srv, monkeypatch):
+    def boom(_c):
+        raise RuntimeError("secret detail")
+
+    monkeypatch.setattr(server_mod, "update_views", boom)
+    status, _, data = request(srv, "POST", "/api/update", {})
+    assert status == 500
+    assert json.loads(data)["error"] == "internal error (RuntimeError); the server keeps running"
+    assert b"secret" not in data and b"Traceback" not in data
+    monkeypatch.undo()
+    assert post(srv, "/api/update", {})[0] == 200
+
+
+def test_a_stalled_client_does_not_block_the_others(srv):
+    host, port = srv.server_address[:2]
+    with socket.create_connection((host, port), timeout=10) as s:
+        s.sendall(b"POST /api/update HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 100\r\n"
+                  b"\r\n{\"kc\"")  # and then nothing
+        assert post(srv, "/api/update", {"kc": 3})[0] == 200
+
+
+def test_concurrent_updates_all_succeed(srv):
+    bodies = [{"kc": 2 + i % 4} for i in range(8)]
+    with ThreadPoolExecutor(4) as ex:
+        results = list(ex.map(lambda b: post(srv, "/api/update", b), bodies))
+    assert all(s == 200 for s, _ in results)
+    assert results[0][1]["specs"] == results[4][1]["specs"]  # same Kc, same answer
+
+
+# --- interval, identification, save/load, export -------------------------------------------------
+
+
+def test_interval_matches_the_certification_and_is_cached(srv):
+    status, iv = post(srv, "/api/interval", {"km_min": 6.6, "km_max": 7.4})
+    assert status == 200
+    ref = feasible_kc_interval(ModelRanges(7.0, 0.1, 6.6, 7.4, 0.08, 0.12), FeedbackSpecs())
+    assert iv["kc_min"] == pytest.approx(ref.kc_min, rel=1e-5)
+    assert iv["kc_max"] == pytest.approx(ref.kc_max, rel=1e-5)
+    assert iv["upper"]["where"] == ref.upper.where
+    _, v = post(srv, "/api/update", {"km_min": 6.6, "km_max": 7.4})
+    assert v["interval"] == iv and v["interval_key"] == iv["key"]
+    _, other = post(srv, "/api/update", {"km_min": 6.6, "km_max": 7.45})
+    assert other["interval"] is None  # not computed yet: the page fetches it separately
+
+
+def test_identify_fits_both_wheels(srv):
+    from ev3drive.ident import fit_percent, identify, simulate_model
+    from ev3drive.logs import IdentData
+    from ev3drive.sim import simulate
+
+    status, r = post(srv, "/api/identify", {"vm_pct": 40})
+    assert status == 200
+    c = parse_controls({"vm_pct": 40})
+    res = simulate(c.sim_config(mode="identify"))
+    want = identify(IdentData.from_sim(res)).shared
+    assert r["ident"]["km"] == pytest.approx(want.km, rel=1e-5)
+    assert r["ident"]["tm_s"] == pytest.approx(want.tm_s, rel=1e-5)
+    assert set(r["wheels"]) == {"left", "right"} and r["wheels"]["left"]["km_ci95"][0] > 0
+
+    def scope_fits(km: float, tm: float) -> list[float]:  # the green block, as the view shows
+        return [fit_percent(res.angle_deg[:, i], simulate_model(res.time_s, res.command_pct[:, i],
+                                                                km, tm)) for i in range(2)]
+
+    got = scope_fits(r["km"], r["tm_s"])
+    assert got == pytest.approx(list(r["fit_pct"].values()), abs=0.01)
+    assert got[0] == pytest.approx(got[1], abs=0.01)  # both wheels matched equally well
+    for km, tm in ((want.km, want.tm_s), (7.0, 0.1), (r["km"] * 1.02, r["tm_s"]),
+                   (r["km"], r["tm_s"] * 1.03)):
+        assert min(got) >= min(scope_fits(km, tm)) - 1e-3  # the worse wheel cannot do better
+
+
+DESIGN = {"mode": "open-loop", "disturbance": True, "kc": "3.5", "km": 7.2, "tm_s": 0.09,
+          "km0": 7.1, "tm0_s": 0.1, "to_s": 0.03, "ts_s": 0.004, "thdot_ref_deg_s": 180,
+          "sq_wave_freq_hz": "1/4", "battery_v": 7.0, "mass_kg": 1.2, "vm_pct": 45,
+          "step_deg": 30, "km_min": 6.2, "km_max": 7.9, "tm_min_s": 0.07, "tm_max_s": 0.13}
+
+
+def test_save_load_round_trip_through_the_cli_reader(srv, tmp_path: Path):
+    status, saved = post(srv, "/api/save", DESIGN)
+    assert status == 200 and saved["filename"].endswith(".toml")
+    path = tmp_path / saved["filename"]
+    path.write_text(saved["toml"])
+    pf = load_param_file(path)
+    cfg = SimConfig.from_dict(pf.data)
+    want = parse_controls(DESIGN)
+    ref = want.sim_config()
+    assert cfg.lab == ref.lab and cfg.robot == ref.robot
+    assert (cfg.mode, cfg.disturbance, cfg.duration_s) == ("open-loop", True, ref.duration_s)
+    status, loaded = post(srv, "/api/load", {"text": saved["toml"], "name": path.name})
+    assert status == 200 and loaded["notes"] == []
+    assert loaded["controls"] == want.to_dict()
+    out = runner.invoke(app, ["simulate", "--params", str(path), "--no-figures", "--json",
+                              "--out", str(tmp_path / "run")])
+    assert out.exit_code == 0, out.output
+    run = json.loads(out.stdout)["config"]
+    assert run["lab"]["kc"] == 3.5 and run["lab"]["sq_wave_freq_hz"] == 0.25
+    assert run["robot"]["body"]["mass_kg"] == 1.2 and run["sim"]["mode"] == "open-loop"
+
+
+def test_load_reports_what_it_cannot_show_and_refuses_bad_files(srv):
+    text = "[lab]\nKc = 3.0\n[robot.left]\nresistance_ohm = 6.0\n[sim]\ndelay_samples = 1\n"
+    status, r = post(srv, "/api/load", {"text": text, "name": "x.toml"})
+    assert status == 200 and r["controls"]["kc"] == 3.0
+    assert any("robot.left.resistance_ohm" in n for n in r["notes"])
+    assert any("delay_samples" in n for n in r["notes"])
+    status, r = post(srv, "/api/load", {"text": "Kc = 2.5; Ts = 0.005;\nKm0 = 6.9\n",
+                                        "name": "Robot_model_param.m"})
+    assert status == 200 and r["controls"]["kc"] == 2.5 and r["controls"]["km0"] == 6.9
+    for body, needle in (({"text": "[lab\nKc=1", "name": "a.toml"}, "malformed TOML"),
+                         ({"text": "[colour]\nx = 1\n"}, "unknown section"),
+                         ({"text": "[lab]\nKc = 5000\n"}, "Kc = 5000: must be in"),
+                         ({"text": "{", "name": "a.json"}, "malformed JSON"),
+                         ({"name": "a.toml"}, "send {"),
+                         ({"text": "[lab]\nKc = 3\n", "name": 5}, "must be a file name")):
+        status, r = post(srv, "/api/load", body)
+        assert status == 400 and needle in r["error"], r
+
+
+def test_export_gives_the_lab_controller_coefficients(srv):
+    status, r = post(srv, "/api/export", DESIGN)
+    assert status == 200
+    c = parse_controls(DESIGN)
+    ol = open_loop_inverse(c.km0, c.tm0_s, c.to_s, c.ts_s)
+    assert r["open_loop"]["num_z"] == list(ol.num) and r["open_loop"]["den_z"] == list(ol.den)
+    ref = design_open_loop(c.km0, c.tm0_s, c.to_s, c.ts_s)  # MATLAB's c2d(COL, Ts, 'tustin')
+    assert np.allclose(r["open_loop"]["num_z"], ref.num_z, rtol=1e-9)
+    assert np.allclose(r["open_loop"]["den_z"], ref.den_z, rtol=1e-9)
+    assert r["feedback"] == {**r["feedback"], "num_z": [3.5], "den_z": [1.0]}
+    assert "COLnum = [" in r["matlab"]
+    status, err = post(srv, "/api/export", {"ts_s": 0.03})  # closed loop accepts it; C_OL not
+    assert status == 400 and "To" in err["error"]
+
+
+# --- the command ----------------------------------------------------------------------------------
+
+
+def test_studio_command_help_and_bad_ports():
+    res = runner.invoke(app, ["studio", "--help"])
+    assert res.exit_code == 0
+    for word in ("--port", "--host", "--open", "%/deg", "deg/s", "Hz", "127.0.0.1"):
+        assert word in res.output
+    bad = runner.invoke(app, ["studio", "--port", "70000"])
+    assert bad.exit_code == 2 and "--port" in bad.output
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen(1)
+        busy = runner.invoke(app, ["studio", "--port", str(s.getsockname()[1])])
+    assert busy.exit_code == 2 and "cannot serve" in busy.output

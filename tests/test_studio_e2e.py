@@ -1,0 +1,231 @@
+"""The design studio end to end: headless Chromium (Debian's) driven by Playwright.
+
+Every request the page makes is routed through the test: those to 127.0.0.1 go on, any other is
+aborted and recorded, and the last test asserts there were none.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlparse
+
+import pytest
+
+pw = pytest.importorskip("playwright.sync_api")
+
+from ev3drive.controllers import open_loop_inverse  # noqa: E402
+from ev3drive.feedback import FeedbackSpecs, saturation_limit_kc  # noqa: E402
+from ev3drive.paramfile import load_param_file  # noqa: E402
+from ev3drive.sim import SimConfig  # noqa: E402
+from ev3drive.studio import start_background  # noqa: E402
+
+CHROMIUM = Path("/usr/bin/chromium")
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+        "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic"]
+
+if not CHROMIUM.exists():
+    pytest.skip(f"{CHROMIUM} not found (apt-get install chromium)", allow_module_level=True)
+
+
+class Requests:
+    """Every URL the browser asked for, and those that did not go to 127.0.0.1."""
+
+    def __init__(self) -> None:
+        self.seen: list[str] = []
+        self.blocked: list[str] = []
+
+    def route(self, route: Any) -> None:
+        url = route.request.url
+        self.seen.append(url)
+        if urlparse(url).hostname == "127.0.0.1":
+            route.continue_()
+        else:
+            self.blocked.append(url)
+            route.abort()
+
+
+@pytest.fixture(scope="module")
+def studio(tmp_path_factory):
+    srv, _ = start_background("127.0.0.1", 0)
+    reqs = Requests()
+    with pw.sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(
+            str(tmp_path_factory.mktemp("chromium-profile")), executable_path=str(CHROMIUM),
+            headless=True, args=ARGS, accept_downloads=True,
+            viewport={"width": 1500, "height": 1400})
+        ctx.route("**/*", reqs.route)
+        page = ctx.new_page()
+        errors: list[str] = []
+        page.on("pageerror", lambda e: errors.append(str(e)))
+        page.goto(srv.url)
+        wait(page, "window.studio && window.studio.updates >= 1 && !window.studio.busy")
+        yield page, reqs, errors
+        ctx.close()
+    srv.shutdown()
+    srv.server_close()
+
+
+def wait(page: Any, expr: str, timeout_s: float = 30.0) -> Any:
+    # page.wait_for_function evaluates with eval(), which the page's CSP forbids (as it should).
+    end = time.monotonic() + timeout_s
+    while True:
+        v = page.evaluate(expr)
+        if v:
+            return v
+        if time.monotonic() > end:
+            raise AssertionError(f"timed out waiting for {expr}")
+        time.sleep(0.02)
+
+
+def settle(page: Any, n_before: int) -> None:
+    """Wait until an update newer than ``n_before`` is shown and none is pending."""
+    wait(page, f"window.studio.updates > {n_before} && !window.studio.busy")
+
+
+def verdict(page: Any, spec: str, model: str) -> str:
+    return page.inner_text(f'#specs td[data-spec="{spec}"][data-model="{model}"] b')
+
+
+def test_page_draws_every_view_from_its_own_server(studio):
+    page, reqs, errors = studio
+    assert errors == []
+    assert page.locator("#specs td.verdict").count() == 6
+    for spec in ("stability", "ramp", "saturation"):
+        assert verdict(page, spec, "linear") == "PASS" and verdict(page, spec, "robot") == "PASS"
+    for svg in ("bode-mag", "bode-phase", "locus", "step-lin", "step-robot", "tri-lin",
+                "tri-robot", "command", "xy", "ident"):
+        assert page.locator(f"#plot-{svg} path.series").count() >= 1, svg
+    assert "gain margin" in page.inner_text("#margins")
+    assert re.search(r"left \d+(\.\d+)? %", page.inner_text("#fit"))
+    wait(page, "window.studio.intervals >= 1")
+    assert "Feasible Kc over the box" in page.inner_text("#interval-text")
+    assert page.locator("#kcbar .band").count() == 1
+    assert reqs.blocked == []
+    assert {urlparse(u).path for u in reqs.seen} >= {"/", "/static/app.js", "/static/style.css",
+                                                      "/api/schema", "/api/update"}
+
+
+def test_moving_kc_past_the_saturation_bound_fails_the_spec_and_back_passes(studio):
+    page, _, _ = studio
+    bound = saturation_limit_kc(7.0, 0.1, FeedbackSpecs())  # the model point's bound, 4.9
+    page.focus("#rng-kc")
+    n = page.evaluate("window.studio.updates")
+    presses = 0
+    while float(page.input_value("#num-kc")) < 1.25 * bound:  # a drag, one key step at a time
+        page.keyboard.press("ArrowRight")
+        presses += 1
+        assert presses < 200
+    settle(page, n)
+    kc = float(page.input_value("#num-kc"))
+    assert kc > bound
+    assert verdict(page, "saturation", "linear") == "FAIL"
+    assert verdict(page, "saturation", "robot") == "FAIL"
+    assert verdict(page, "ramp", "linear") == "PASS"  # a higher gain only helps spec 2
+    n = page.evaluate("window.studio.updates")
+    for _ in range(presses):
+        page.keyboard.press("ArrowLeft")
+    settle(page, n)
+    assert float(page.input_value("#num-kc")) == pytest.approx(4.0, rel=0.01)
+    assert verdict(page, "saturation", "linear") == "PASS"
+    assert verdict(page, "saturation", "robot") == "PASS"
+    assert page.evaluate("window.studio.lastMs") < 2000
+
+
+def _type(page: Any, box: str, text: str) -> None:
+    page.fill(box, text)
+    page.press(box, "Enter")
+
+
+def test_bad_input_shows_a_message_and_the_page_recovers(studio):
+    page, _, _ = studio
+    for text, needle in (("abc", "Kc = 'abc': is not a number"),
+                         ("-2", "Kc = '-2': must be in [0.01, 1000] %/deg"),
+                         ("1e400", "Kc = '1e400'")):
+        e = page.evaluate("window.studio.errors")
+        _type(page, "#num-kc", text)
+        wait(page, f"window.studio.errors > {e}")
+        msg = page.inner_text("#error")
+        assert page.is_visible("#error") and needle in msg, msg
+        assert "Traceback" not in msg and "File " not in msg
+        assert "invalid" in page.get_attribute("#num-kc", "class")
+    # a combination: open loop needs Ts < To
+    page.fill("#num-kc", "4")
+    e = page.evaluate("window.studio.errors")
+    page.select_option("#mode", "open-loop")
+    _type(page, "#num-ts_s", "0.03")
+    wait(page, f"window.studio.errors > {e}")
+    assert "must be smaller than To" in page.inner_text("#error")
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-ts_s", "0.005")
+    page.select_option("#mode", "closed-loop")
+    settle(page, n)
+    assert not page.is_visible("#error")
+    assert page.locator("input.num.invalid").count() == 0
+    assert verdict(page, "saturation", "linear") == "PASS"
+
+
+def test_auto_fit_sets_km_and_tm_from_the_robot(studio):
+    page, _, _ = studio
+
+    def fits() -> list[float]:  # "fit of G(s) ... at Vm = 30 %: left 95.17 %, right 94.22 %"
+        text = page.inner_text("#fit")
+        return [float(v) for v in re.findall(r"(?:left|right) (\d+(?:\.\d+)?) %", text)]
+
+    before = fits()
+    n = page.evaluate("window.studio.updates")
+    page.click("#autofit")
+    settle(page, n)
+    km, tm = float(page.input_value("#num-km")), float(page.input_value("#num-tm_s"))
+    assert 6.5 < km < 7.5 and 0.08 < tm < 0.11  # reference.md: Km about 7, Tm about 0.095
+    assert "Auto-fit" in page.inner_text("#autofit-result")
+    after = fits()
+    assert len(after) == 2 and min(after) > 90
+    assert min(after) >= min(before) - 1e-9  # the worse wheel is matched at least as well
+    assert after[0] == pytest.approx(after[1], abs=0.02)  # both wheels equally well
+
+
+def test_save_downloads_a_file_the_cli_reads_and_load_reads_it_back(studio, tmp_path):
+    page, _, _ = studio
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "3.3")
+    settle(page, n)
+    with page.expect_download() as dl:
+        page.click("#save")
+    path = tmp_path / dl.value.suggested_filename
+    dl.value.save_as(path)
+    cfg = SimConfig.from_dict(load_param_file(path).data)
+    assert cfg.lab.kc == 3.3 and cfg.mode == "closed-loop"
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    edited = tmp_path / "edited.toml"
+    edited.write_text(path.read_text().replace("Kc = 3.3", "Kc = 2.75"))
+    n = page.evaluate("window.studio.updates")
+    page.set_input_files("#load", str(edited))
+    settle(page, n)
+    assert page.input_value("#num-kc") == "2.75"
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+
+
+def test_export_shows_the_discrete_controller(studio):
+    page, _, _ = studio
+    page.click("#export")
+    wait(page, "!document.getElementById('panel-export').hidden")
+    text = page.inner_text("#export-text")
+    num = re.search(r"num = \[([^\]]+)\]", text).group(1)
+    den = re.search(r"den = \[([^\]]+)\]", text).group(1)
+    ol = open_loop_inverse(6.95, 0.095, 0.02, 0.005)
+    assert [float(v) for v in num.split(",")] == pytest.approx(ol.num, rel=1e-12)
+    assert [float(v) for v in den.split(",")] == pytest.approx(ol.den, rel=1e-12)
+
+
+def test_nothing_was_requested_outside_127_0_0_1(studio):
+    page, reqs, errors = studio
+    assert errors == []
+    assert reqs.seen and reqs.blocked == []
+    assert all(urlparse(u).hostname == "127.0.0.1" for u in reqs.seen)
