@@ -155,12 +155,12 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
                 inp = ref
             else:
                 inp = ref - meas
-            for i in range(7, 0, -1):
+            nb = int(p[cb + 1])
+            na = int(p[cb + 2])
+            for i in range(max(nb, na) - 1, 0, -1):  # only the history the controller uses
                 hist_in[w, i] = hist_in[w, i - 1]
                 hist_out[w, i] = hist_out[w, i - 1]
             hist_in[w, 0] = inp
-            nb = int(p[cb + 1])
-            na = int(p[cb + 2])
             acc = 0.0
             for i in range(nb):
                 acc += p[cb + 3 + i] * hist_in[w, i]

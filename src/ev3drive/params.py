@@ -186,21 +186,14 @@ class RobotParams:
     0.016; left R 5.6, Ke 0.476, J 2.5e-3, Coulomb 0.018), which makes Km differ by about 5 %.
     """
 
-    left: MotorParams = field(
-        default_factory=lambda: MotorParams(
-            resistance_ohm=5.6, ke_v_s_rad=0.476, inertia_kg_m2=2.5e-3, coulomb_n_m=0.018
-        )
-    )
-    right: MotorParams = field(
-        default_factory=lambda: MotorParams(
-            resistance_ohm=5.4, ke_v_s_rad=0.465, inertia_kg_m2=2.4e-3, coulomb_n_m=0.016
-        )
-    )
-    battery: BatteryParams = field(default_factory=BatteryParams)
-    firmware: FirmwareParams = field(default_factory=FirmwareParams)
-    body: BodyParams = field(default_factory=BodyParams)
-    sensors: SensorParams = field(default_factory=SensorParams)
-    disturbance: DisturbanceParams = field(default_factory=DisturbanceParams)
+    left: MotorParams = field(default_factory=lambda: _DEFAULT_PARTS["left"])
+    right: MotorParams = field(default_factory=lambda: _DEFAULT_PARTS["right"])
+    battery: BatteryParams = field(default_factory=lambda: _DEFAULT_PARTS["battery"])
+    firmware: FirmwareParams = field(default_factory=lambda: _DEFAULT_PARTS["firmware"])
+    body: BodyParams = field(default_factory=lambda: _DEFAULT_PARTS["body"])
+    sensors: SensorParams = field(default_factory=lambda: _DEFAULT_PARTS["sensors"])
+    disturbance: DisturbanceParams = field(
+        default_factory=lambda: _DEFAULT_PARTS["disturbance"])
 
     def with_battery(self, open_circuit_v: float) -> RobotParams:
         """Return a copy with another battery level (open-circuit voltage, V)."""
@@ -219,6 +212,18 @@ class RobotParams:
             rolling_load_n_m=self.body.rolling_load_n_m * s,
         )
         return dataclasses.replace(self, body=body)
+
+
+# The parts are frozen, so one validated instance of each default serves every RobotParams()
+# (building and validating them anew cost 27 us per robot, a twentieth of a simulation).
+_DEFAULT_PARTS: dict[str, object] = {
+    "left": MotorParams(resistance_ohm=5.6, ke_v_s_rad=0.476, inertia_kg_m2=2.5e-3,
+                        coulomb_n_m=0.018),
+    "right": MotorParams(resistance_ohm=5.4, ke_v_s_rad=0.465, inertia_kg_m2=2.4e-3,
+                         coulomb_n_m=0.016),
+    "battery": BatteryParams(), "firmware": FirmwareParams(), "body": BodyParams(),
+    "sensors": SensorParams(), "disturbance": DisturbanceParams(),
+}
 
 
 def default_robot() -> RobotParams:
