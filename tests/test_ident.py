@@ -21,12 +21,12 @@ from hypothesis import strategies as st
 from ev3drive.errors import ParameterError
 from ev3drive.ident import (
     SHARED_CRITERION,
-    _minimax_km,
     compare,
     fit_percent,
     fit_shared,
     fit_wheel,
     identify,
+    minimax_km,
     simulate_model,
     zoh_coefficients,
 )
@@ -192,7 +192,7 @@ def test_minimax_km_matches_brute_force() -> None:
             k0 = rng.uniform(3, 9)
             c0 = rng.uniform(0, 0.2)
             q.append((a, a * k0, a * k0 * k0 + c0))
-        k, v = _minimax_km(q)
+        k, v = minimax_km(q)
         grid = np.linspace(0.01, 12, 120001)
         vals = np.max([a * grid ** 2 - 2 * b * grid + c for a, b, c in q], axis=0)
         assert v <= vals.min() + 1e-9

@@ -36,6 +36,7 @@ from .errors import Ev3DriveError, ParameterError, check_positive
 from .logs import IdentData, rough_gain
 
 __all__ = [
+    "minimax_km",
     "IdentData",
     "WheelFit",
     "SharedFit",
@@ -546,7 +547,7 @@ def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
         residual_deg=_frozen(prob.y - yhat))
 
 
-def _minimax_km(q: list[tuple[float, float, float]]) -> tuple[float, float]:
+def minimax_km(q: list[tuple[float, float, float]]) -> tuple[float, float]:
     """Minimise ``max_i (A_i k^2 - 2 B_i k + C_i)`` over k > 0; return (k, max value).
 
     The maximum of convex parabolas is smallest at one parabola's vertex or where two cross.
@@ -616,7 +617,7 @@ def fit_shared(data: IdentData, fits: Sequence[WheelFit], *,
             yy = project(pr, tm, pr.y)
             q.append((float(s @ s) / norms2[j], float(s @ yy) / norms2[j],
                       float(yy @ yy) / norms2[j]))
-        return _minimax_km(q)
+        return minimax_km(q)
 
     tms = [f.tm_s for f in fits]
     lo, hi = math.log(0.5 * min(tms)), math.log(2.0 * max(tms))

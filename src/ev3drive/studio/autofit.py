@@ -14,37 +14,12 @@ from typing import Any
 import numpy as np
 
 from ..errors import Ev3DriveError
+from ..ident import minimax_km
 from ..results import SimResult
 from .controls import Controls
 from .views import _num, ident_run
 
 __all__ = ["identify_view"]
-
-
-def _minimax_gain(quads: list[tuple[float, float, float]]) -> tuple[float, float]:
-    """Minimise ``max_i (A_i k^2 - 2 B_i k + C_i)`` over ``k > 0``; return ``(k, value)``.
-
-    The maximum of convex parabolas is smallest at a parabola's vertex or where two cross.
-    """
-    cand = [b / a for a, b, _ in quads if a > 0]
-    for i in range(len(quads)):
-        for j in range(i + 1, len(quads)):
-            da, db, dc = (quads[i][n] - quads[j][n] for n in range(3))
-            if abs(da) < 1e-300:
-                if db:
-                    cand.append(dc / (2 * db))
-                continue
-            disc = db * db - da * dc
-            if disc >= 0:
-                r = math.sqrt(disc)
-                cand += [(db + r) / da, (db - r) / da]
-    best = (math.nan, math.inf)
-    for k in cand:
-        if k > 0:
-            v = max(a * k * k - 2 * b * k + c for a, b, c in quads)
-            if v < best[1]:
-                best = (k, v)
-    return best
 
 
 def _scope_fit(res: SimResult, tm_guess_s: float) -> tuple[float, float]:
@@ -68,7 +43,7 @@ def _scope_fit(res: SimResult, tm_guess_s: float) -> tuple[float, float]:
             unit = simulate_model(t, u[:, i], 1.0, math.exp(log_tm))
             quads.append((float(unit @ unit) / norms[i], float(unit @ y[:, i]) / norms[i],
                           float(y[:, i] @ y[:, i]) / norms[i]))
-        return _minimax_gain(quads)
+        return minimax_km(quads)
 
     g = math.log(tm_guess_s)
     sol = minimize_scalar(lambda x: inner(x)[1], bounds=(g - math.log(5), g + math.log(5)),
