@@ -53,7 +53,11 @@ def test_identified_ranges_feed_the_design(workshop):
     assert {c["spec"] for c in ol["checks"] if not c["passed"]} == {"ramp_error"}
 
 
-def test_every_named_figure_exists(workshop):
+def test_every_named_figure_and_data_file_exists(workshop):
+    data = _results(workshop)["data"]
+    assert "identify/test.csv" in data and "validation/closed-loop_ramp.csv" in data
+    for p in data:
+        assert (workshop / p).is_file(), p
     figs = _results(workshop)["figures"]
     names = [p for paths in figs.values() for p in paths]
     assert len(names) >= 20

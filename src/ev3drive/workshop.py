@@ -111,6 +111,7 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     test = simulate(SimConfig(mode="identify", robot=robot, lab=lab))
     data = IdentData.from_sim(test, source=f"simulator: Vm={lab.vm_pct:g} %, "
                                            f"SqWaveFreq={lab.sq_wave_freq_hz:.4g} Hz")
+    test.write_csv(out / "identify" / "test.csv")
     ident = identify(data, fit_delay=False)
     mis = explain_mismatch(ident, config=test.config)
     objs.update(ident=ident, mismatch=mis)
@@ -152,6 +153,9 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
         cfg = SimConfig(mode=kind, robot=robot, lab=lab_d, duration_s=n * lab.ts_s,
                         reference=ref, controller_left=ctrl, controller_right=ctrl)
         cmp = compare_with_model(cfg, ranges.km0, ranges.tm0_s)
+        for tag, v in (("", nominal), ("-disturbance", pushed)):
+            v.triangle.write_csv(out / "validation" / f"{kind}{tag}_triangle.csv")
+            v.ramp.write_csv(out / "validation" / f"{kind}{tag}_ramp.csv")
         objs[f"verify_{kind}"] = nominal
         objs[f"verify_{kind}_disturbance"] = pushed
         objs[f"compare_{kind}"] = cmp
@@ -172,6 +176,7 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
 
     say("figures")
     res["figures"] = _figures(out, objs, formats)
+    res["data"] = sorted(str(p.relative_to(out)) for p in out.rglob("*.csv"))
     outcome = WorkshopOutcome(res, objs)
     res["passed"] = outcome.passed
     res = json.loads(json.dumps(res, default=_jsonable))
