@@ -7,12 +7,14 @@ import dataclasses
 import control
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from ev3drive.controllers import discrete_tf
 from ev3drive.errors import ParameterError
 from ev3drive.params import LabParams, RobotParams
 from ev3drive.results import CSV_COLUMNS, SimResult
-from ev3drive.signals import ramp
+from ev3drive.signals import ramp, zero
 from ev3drive.sim import SimConfig, mode_from_switches, simulate, simulate_batch
 
 
@@ -175,3 +177,23 @@ def test_csv_round_trip_reproduces_the_run(tmp_path, runs):
     # the sidecar alone reproduces the run exactly
     np.testing.assert_array_equal(simulate(back.config).traces, r.traces)
     assert "numpy" in side.read_text()
+
+
+@settings(max_examples=15, deadline=None)
+@given(kc=st.floats(1.0, 8.0), battery=st.floats(6.8, 8.4), mass=st.floats(0.5, 2.0))
+def test_identical_motors_drive_straight(kc, battery, mass):
+    # invariant: with both motors alike and the same reference, nothing can turn the robot
+    base = RobotParams().with_battery(battery).with_mass(mass)
+    robot = dataclasses.replace(base, right=base.left)
+    r = simulate(SimConfig(mode="closed-loop", robot=robot, duration_s=3.0,
+                           lab=LabParams(kc=kc)))
+    np.testing.assert_array_equal(r.angle_deg[:, 0], r.angle_deg[:, 1])
+    assert np.max(np.abs(r.heading_deg)) < 1e-9 and np.max(np.abs(r.y_m)) < 1e-12
+    assert r.x_m[-1] > 0.05  # and it did drive forward
+
+
+def test_no_command_no_motion():
+    r = simulate(SimConfig(mode="identify", test_signal=zero(), duration_s=2.0,
+                           disturbance=False))
+    assert np.all(r.angle_deg == 0) and np.all(r.command_pct == 0)
+    assert np.max(np.abs(r.x_m)) == 0.0
