@@ -1,16 +1,8 @@
 """Identification of G(s) = Km / (s (Tm s + 1)) from motor tests: by hand and by least squares.
 
 The model is the handout's green block, driven by the logged command exactly as the brick applies
-it: the command is held constant between samples (zero-order hold), so the exact discretisation at
-the data's sample period ``Ts`` is, with ``a = exp(-Ts/Tm)``,
-
-.. math::
-
-    H(z) = K_m \\frac{(T_s - T_m(1-a)) z + (T_m(1-a) - a T_s)}{(z-1)(z-a)},
-
-which equals ``control.c2d(G, Ts, 'zoh')``. A transport delay ``d`` (the log's start delay, loop
-latency) is exact too: a fractional delay splits each hold interval in two. Logs whose time stamps
-jitter are simulated step by step with the actual intervals (:func:`simulate_model`).
+it (zero-order hold), simulated by :mod:`ev3drive.gmodel`: the exact discretisation at the data's
+sample period, an exact fractional delay, and step by step for logs whose time stamps jitter.
 
 Fit figures follow MATLAB's ``compare``: ``fit = 100 (1 - ||y - yhat|| / ||y - mean(y)||)`` in %.
 
@@ -29,10 +21,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numba import njit
-from scipy import optimize, signal, stats
+from scipy import optimize, stats
 
-from .errors import Ev3DriveError, ParameterError, check_positive
+from .errors import ParameterError, check_positive
+from .gmodel import _frozen, _unit_response, fit_percent, simulate_model, zoh_coefficients
 from .logs import IdentData, rough_gain
 
 __all__ = [
@@ -55,143 +47,6 @@ __all__ = [
 #: The criterion of the shared pair, recorded in every result.
 SHARED_CRITERION = "minimax: maximise the worse of the wheels' fit figures (NRMSE %)"
 
-_UNIFORM_RTOL = 1e-3
-
-
-def _frozen(a: Any) -> np.ndarray:
-    arr = np.array(a, dtype=float, copy=True)
-    arr.flags.writeable = False
-    return arr
-
-
-def zoh_coefficients(km: float, tm_s: float, ts_s: float,
-                     delay_s: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Return ``(b, a)`` in powers of ``z^-1`` of the exact ZOH discretisation of G(s) e^(-s d).
-
-    Parameters
-    ----------
-    km : float
-        Gain, deg/(s %).
-    tm_s : float
-        Time constant, s.
-    ts_s : float
-        Sample period, s.
-    delay_s : float
-        Input delay, s (``>= -ts_s``; the fractional part splits each hold interval).
-
-    Returns
-    -------
-    b, a : ndarray
-        Numerator and denominator for :func:`scipy.signal.lfilter`; with ``delay_s = 0`` they
-        equal ``control.c2d(G, Ts, 'zoh')``.
-    """
-    d = delay_s / ts_s
-    n = math.floor(d + 1e-12)
-    f = min(max(d - n, 0.0), 1.0)
-    a = math.exp(-ts_s / tm_s)
-    one_a = -math.expm1(-ts_s / tm_s)
-
-    def gam(tau: float) -> tuple[float, float]:
-        e1 = -math.expm1(-tau / tm_s)
-        return km * (tau - tm_s * e1), km * e1
-
-    g0 = gam((1.0 - f) * ts_s)
-    gf = gam(f * ts_s)
-    e1 = -math.expm1(-(1.0 - f) * ts_s / tm_s)
-    g1 = (gf[0] + tm_s * e1 * gf[1], (1.0 - e1) * gf[1])
-    b = np.zeros(n + 4)
-    for g, lag in ((g0, n + 1), (g1, n + 2)):
-        b[lag] += g[0]
-        b[lag + 1] += tm_s * one_a * g[1] - a * g[0]
-    return b, np.array([1.0, -(1.0 + a), a])
-
-
-@njit(cache=True)  # the step-by-step kernel for logs with jittery time stamps
-def _events_kernel(t: np.ndarray, u: np.ndarray, km: float, tm: float, delay: float,
-                   theta0: float, w0: float, out: np.ndarray) -> None:  # pragma: no cover
-    k_n = t.size
-    th = theta0
-    w = w0
-    out[0] = th
-    tc = t[0]
-    j = -1
-    while j + 1 < k_n and t[j + 1] + delay <= tc:
-        j += 1
-    for k in range(1, k_n):
-        tend = t[k]
-        while True:
-            nxt = t[j + 1] + delay if j + 1 < k_n else np.inf
-            seg = min(nxt, tend)
-            h = seg - tc
-            if h > 0.0:
-                uj = u[j] if j >= 0 else 0.0
-                e1 = -np.expm1(-h / tm)
-                th = th + tm * e1 * w + km * uj * (h - tm * e1)
-                w = (1.0 - e1) * w + km * e1 * uj
-                tc = seg
-            if nxt <= tend:
-                j += 1
-            else:
-                break
-        out[k] = th
-
-
-def _unit_response(t: np.ndarray, u: np.ndarray, tm: float, delay: float, ts: float,
-                   uniform: bool) -> np.ndarray:
-    """Response to ``u`` of G with Km = 1 and zero initial state."""
-    if uniform:
-        b, a = zoh_coefficients(1.0, tm, ts, delay)
-        return signal.lfilter(b, a, u)
-    out = np.empty(t.size)
-    _events_kernel(t, u, 1.0, tm, delay, 0.0, 0.0, out)
-    return out
-
-
-def simulate_model(time_s: np.ndarray, command_pct: np.ndarray, km: float, tm_s: float, *,
-                   delay_s: float = 0.0, theta0_deg: float = 0.0,
-                   speed0_deg_s: float = 0.0) -> np.ndarray:
-    """Return the angle of G(s) = Km/(s(Tm s+1)) driven by a held command, at the sample times.
-
-    Exact for any time stamps: uniform ones use the ZOH transfer function
-    (:func:`zoh_coefficients`), jittery ones propagate the state over each actual interval.
-    The command before the first sample is taken as 0 (robot at rest).
-
-    Parameters
-    ----------
-    time_s : ndarray, shape (K,)
-        Sample times, s, strictly increasing.
-    command_pct : ndarray, shape (K,)
-        Command held over ``[t_k, t_{k+1})``, %.
-    km, tm_s : float
-        Model gain deg/(s %) and time constant s.
-    delay_s : float
-        Input delay, s.
-    theta0_deg, speed0_deg_s : float
-        Initial angle (deg) and speed (deg/s).
-
-    Returns
-    -------
-    ndarray, shape (K,)
-        Model angle, deg.
-    """
-    t = np.asarray(time_s, dtype=float)
-    u = np.asarray(command_pct, dtype=float)
-    dt = np.diff(t)
-    ts = float(np.median(dt))
-    uniform = bool(np.max(np.abs(dt - ts)) <= _UNIFORM_RTOL * ts)
-    y = km * _unit_response(t, u, tm_s, delay_s, ts, uniform) + theta0_deg
-    if speed0_deg_s:
-        y = y + speed0_deg_s * tm_s * -np.expm1(-(t - t[0]) / tm_s)
-    return y
-
-
-def fit_percent(y: np.ndarray, yhat: np.ndarray) -> float:
-    """Return MATLAB ``compare``'s fit figure ``100 (1 - ||y - yhat|| / ||y - mean(y)||)``, %."""
-    y = np.asarray(y, dtype=float)
-    den = float(np.linalg.norm(y - y.mean()))
-    if den == 0.0:
-        raise Ev3DriveError("fit figure undefined: the measured angle is constant")
-    return 100.0 * (1.0 - float(np.linalg.norm(y - np.asarray(yhat))) / den)
 
 
 @dataclass(frozen=True, eq=False)
