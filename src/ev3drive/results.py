@@ -62,6 +62,15 @@ class SimResult:
         t = np.arange(traces.shape[0]) * config.lab.ts_s
         return cls(config, t, traces, dict(zip(SUMMARY, map(float, summary), strict=True)))
 
+    @property
+    def stem(self) -> str:
+        """File stem of the run: its mode, plus ``-disturbance`` when SW5 is up."""
+        return self.config.mode + ("-disturbance" if self.config.disturbance else "")
+
+    def summary_json(self) -> dict[str, float | None]:
+        """:attr:`summary` with NaN (e.g. "never saturated") as None, for strict JSON."""
+        return {k: (None if np.isnan(v) else v) for k, v in self.summary.items()}
+
     def channel(self, name: str) -> np.ndarray:
         """Return one channel by its CSV name (e.g. ``"angle_left_deg"``)."""
         if name not in _CH:
@@ -130,8 +139,7 @@ class SimResult:
                 w.writerow([f"{v:.10g}" for v in row])
         side = sidecar_path(path)
         meta = {**self.config.to_dict(), "versions": versions(),
-                "provenance": {"summary": {k: (None if np.isnan(v) else v)
-                                           for k, v in self.summary.items()},
+                "provenance": {"summary": self.summary_json(),
                                "csv": path.name}}
         side.write_text(json.dumps(meta, indent=2, sort_keys=True, allow_nan=False) + "\n")
         return path, side

@@ -43,7 +43,6 @@ from .plant import (
     BD_ROLL,
     CTRL_L,
     CTRL_R,
-    L_TS,
     P_SIZE,
     PARAM_NAMES,
     SIG_REF_L,
@@ -496,8 +495,6 @@ def simulate_batch(config: SimConfig, variations: dict[str, Any] | None = None, 
         if values.ndim != 1:
             raise ParameterError(name, values.shape, "must be a 1-D array")
         _apply_variation(P, name, values, config)
-    if not math.isclose(P[0, L_TS], config.lab.ts_s):
-        raise AssertionError("Ts must not vary")  # guarded above; the time grid is shared
     k = config.n_steps + 1
     tr = np.empty((n, k if traces else 1, N_CH))
     summ = np.empty((n, N_SUM))

@@ -25,6 +25,7 @@ from typing import Literal
 import numpy as np
 
 from .controllers import DiscreteController, discrete_tf, open_loop_inverse, proportional
+from .engine import SUMMARY
 from .errors import ParameterError, check_positive
 from .params import LabParams, RobotParams
 from .results import SimResult
@@ -350,8 +351,6 @@ def verify_robustness(kind: ControllerKind, *, n_robots: int = 100, seed: int = 
     tri = simulate_batch(tri_cfg, variations, traces=False)
     rmp = simulate_batch(ramp_cfg, variations, traces=False)
     limits = _limits(lab, robot)
-    from .engine import SUMMARY
-
     checks = []
     for i in range(len(variants)):
         ts = dict(zip(SUMMARY, map(float, tri.summary[i]), strict=True))

@@ -60,14 +60,14 @@ class WorkshopOutcome:
 
 
 def _scenarios(base: SimConfig, out: Path, formats: tuple[str, ...]) -> dict[str, Any]:
-    from .plots.sim import run_stem, write_run  # the same files as `ev3drive simulate`
+    from .plots.sim import write_run  # the same files as `ev3drive simulate`
 
     summary = {}
     for mode in ("identify", "open-loop", "closed-loop"):
         for dist in (False, True):
             r = simulate(base.replace(mode=mode, disturbance=dist))
             write_run(r, out / "simulate", formats=formats)
-            summary[run_stem(r)] = {k: (None if v != v else v) for k, v in r.summary.items()}
+            summary[r.stem] = r.summary_json()
     return summary
 
 
@@ -177,17 +177,14 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     say("figures")
     res["figures"] = _figures(out, objs, formats)
     res["data"] = sorted(str(p.relative_to(out)) for p in out.rglob("*.csv"))
-    outcome = WorkshopOutcome(res, objs)
-    res["passed"] = outcome.passed
+    res["passed"] = WorkshopOutcome(res, objs).passed
     res = json.loads(json.dumps(res, default=_jsonable))
 
     say("report")
     res["report"] = _report(res, out)
     write_json(out / "results.json", res)
-    outcome = WorkshopOutcome(res, objs)
-    ranges_doc = chosen.ranges_document()
-    write_json(out / "identify" / "ranges.json", ranges_doc)
-    return outcome
+    write_json(out / "identify" / "ranges.json", res["sweep"]["design"])
+    return WorkshopOutcome(res, objs)
 
 
 def _report(res: dict[str, Any], out: Path) -> dict[str, Any]:

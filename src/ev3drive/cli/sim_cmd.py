@@ -32,11 +32,6 @@ class Switch(StrEnum):
 Opt = typer.Option
 
 
-def _stem(result: object) -> str:
-    c = result.config  # type: ignore[attr-defined]
-    return c.mode + ("-disturbance" if c.disturbance else "")
-
-
 @app.command("simulate")
 @handle_errors
 def simulate_cmd(
@@ -118,10 +113,10 @@ def simulate_cmd(
 
             written = write_run(result, stage, formats=formats)
         else:
-            written = list(result.write_csv(stage / f"{_stem(result)}.csv"))
+            written = list(result.write_csv(stage / f"{result.stem}.csv"))
     files = [str(out / p.name) for p in written]
     if json_out:
-        print_json({"summary": {k: (None if v != v else v) for k, v in result.summary.items()},
+        print_json({"summary": result.summary_json(),
                     "files": files, "config": config.to_dict()})
         return
     s = result.summary

@@ -11,7 +11,7 @@ from matplotlib.figure import Figure
 from ..results import SimResult
 from .common import new_figure, save_figure
 
-__all__ = ["plot_angles", "plot_commands", "plot_xy", "run_title", "run_stem", "write_run"]
+__all__ = ["plot_angles", "plot_commands", "plot_xy", "run_title", "write_run"]
 
 _WHEELS = ("left", "right")
 _COLORS = {"left": "tab:blue", "right": "tab:orange"}
@@ -105,15 +105,10 @@ def plot_xy(results: SimResult | Sequence[SimResult], labels: Sequence[str] | No
     return fig
 
 
-def run_stem(result: SimResult) -> str:
-    """File stem of a run: its mode, plus ``-disturbance`` when SW5 is up."""
-    return result.config.mode + ("-disturbance" if result.config.disturbance else "")
-
-
 def write_run(result: SimResult, out_dir: Path, *, figures: bool = True,
               formats: Sequence[str] = ("png",)) -> list[Path]:
     """Write a run's CSV, sidecar and scope figures into ``out_dir``; return the paths."""
-    stem = run_stem(result)
+    stem = result.stem
     paths = list(result.write_csv(Path(out_dir) / f"{stem}.csv"))
     if figures:
         paths += save_figure(plot_angles(result), Path(out_dir) / f"{stem}_angles", formats)
