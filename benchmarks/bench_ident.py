@@ -21,11 +21,12 @@ from typing import Any
 import numpy as np
 from scipy import optimize, signal
 
-from ev3drive.ident import identify
-from ev3drive.logs import IdentData
-from ev3drive.params import LabParams
-from ev3drive.sim import SimConfig, simulate
-from ev3drive.sweep import run_sweep
+from ev3drive.ident.fit import identify
+from ev3drive.ident.logs import IdentData
+from ev3drive.ident.sweep import run_sweep
+from ev3drive.model.params import LabParams
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.run import simulate
 
 TARGET_FIT_S = 0.100
 TARGET_SWEEP_S = 5.0
@@ -103,7 +104,7 @@ def main() -> dict[str, Any]:
     subset = [p for i, p in enumerate(sw.points) if i % nf == (i // nf) % nf]
 
     def peer_sweep() -> None:
-        from ev3drive.sim import simulate_batch  # the peer gets the same simulations
+        from ev3drive.sim.run import simulate_batch  # the peer gets the same simulations
 
         for p in subset:
             c = SimConfig(mode="identify", lab=LabParams(vm_pct=p.vm_pct,

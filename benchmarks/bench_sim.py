@@ -60,9 +60,11 @@ import numpy as np  # noqa: E402
 from numba.core.dispatcher import Dispatcher  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
-from ev3drive import engine, plant, signals  # noqa: E402
-from ev3drive.engine import N_CH, N_SUM, SUMMARY  # noqa: E402
-from ev3drive.sim import SimConfig, _pushes_array, pack_params, simulate, simulate_batch  # noqa: E402
+from ev3drive.model import plant, signals  # noqa: E402
+from ev3drive.sim import engine  # noqa: E402
+from ev3drive.sim.config import SimConfig, _pushes_array, pack_params  # noqa: E402
+from ev3drive.sim.engine import N_CH, N_SUM, SUMMARY  # noqa: E402
+from ev3drive.sim.run import simulate, simulate_batch  # noqa: E402
 
 __all__ = ["main", "pure_python", "PeerController"]
 

@@ -79,7 +79,7 @@ def main() -> dict[str, Any]:
         print(f"SKIP: {CHROMIUM} not found (apt-get install chromium)")
         return {"case": case, "status": "SKIP", "reason": f"{CHROMIUM} missing"}
 
-    from ev3drive.studio import start_background
+    from ev3drive.apps.studio.server import start_background
 
     srv, _ = start_background("127.0.0.1", 0)
     profile = tempfile.mkdtemp(prefix="ev3drive-bench-chromium-")

@@ -20,8 +20,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ev3drive.params import LabParams
-from ev3drive.verify import make_controller, sample_robots, verify, verify_robustness
+from ev3drive.model.params import LabParams
+from ev3drive.validate.verify import make_controller, sample_robots, verify, verify_robustness
 
 TARGET_WORKSHOP_S = 60.0
 TARGET_ROBOTS_S = 5.0
@@ -33,7 +33,7 @@ def _robot(values: dict[str, float]) -> Any:
     """The RobotParams of one sampled variant (for the one-at-a-time peer)."""
     import dataclasses
 
-    from ev3drive.params import RobotParams
+    from ev3drive.model.params import RobotParams
 
     r = RobotParams()
     if "battery_v" in values:
@@ -63,7 +63,7 @@ def main() -> dict[str, Any]:
     t_peer = (time.perf_counter() - t0) * len(variants) / n_peer
 
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "ev3drive.cli", "workshop"]
+        cmd = [sys.executable, "-m", "ev3drive.apps.cli", "workshop"]
         # the first run may compile the simulator and fill the cache; the second is timed
         subprocess.run([*cmd, "--out", str(Path(tmp) / "a")], check=True, capture_output=True)
         t0 = time.perf_counter()

@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=ROOT / "out", help="output folder")
     args = ap.parse_args(argv)
 
-    from ev3drive.output import versions, write_json
+    from ev3drive.io.output import versions, write_json
 
     mods = discover(args.names)
     if not mods:

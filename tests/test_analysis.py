@@ -10,19 +10,19 @@ import control
 import numpy as np
 import pytest
 
-from ev3drive.analysis import (
+from ev3drive.analysis.feedback import (
     analyze_feedback,
     design_feedback,
     loop_margins,
-    ol_step_family,
     peak_vs_kc,
-    relative_sensitivity_tfs,
     root_locus,
     ts_study,
 )
-from ev3drive.design import FeedbackSpecs, feasible_kc_interval, stability_limit_kc
+from ev3drive.analysis.openloop import ol_step_family, relative_sensitivity_tfs
+from ev3drive.design.proportional import feasible_kc_interval
 from ev3drive.errors import ParameterError
-from ev3drive.params import ModelRanges
+from ev3drive.model.loop import FeedbackSpecs, stability_limit_kc
+from ev3drive.model.params import ModelRanges
 
 LAB_BOX = ModelRanges(6.95, 0.095, 6.5, 7.5, 0.08, 0.12)
 CASES = [(4.0, 7.0, 0.1), (4.0, 6.95, 0.095), (3.47, 6.5, 0.12), (10.0, 7.5, 0.08)]

@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from ev3drive.params import LabParams
-from ev3drive.sim import SimConfig, simulate
+from ev3drive.model.params import LabParams
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.run import simulate
 
 
 def _fit(time_s: np.ndarray, u: np.ndarray, y: np.ndarray, ts: float) -> tuple[float, float]:

@@ -9,10 +9,11 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-import ev3drive.cli  # noqa: F401  (registers every command)
-from ev3drive.cli.app import app
-from ev3drive.design import FeedbackSpecs, design_open_loop, feasible_kc_interval
-from ev3drive.params import ModelRanges
+import ev3drive.apps.cli  # noqa: F401  (registers every command)
+from ev3drive.apps.cli.app import app
+from ev3drive.design.proportional import design_open_loop, feasible_kc_interval
+from ev3drive.model.loop import FeedbackSpecs
+from ev3drive.model.params import ModelRanges
 
 runner = CliRunner()
 

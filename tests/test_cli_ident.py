@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from ev3drive.cli import app
-from ev3drive.ident import compare, simulate_model
-from ev3drive.logs import IdentData, write_log
-from ev3drive.params import LabParams, ModelRanges
-from ev3drive.sim import SimConfig, simulate
+from ev3drive.apps.cli.app import app
+from ev3drive.ident.fit import compare_by_hand
+from ev3drive.ident.logs import IdentData, write_log
+from ev3drive.ident.response import simulate_model
+from ev3drive.model.params import LabParams, ModelRanges
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.run import simulate
 
 runner = CliRunner()
 
@@ -57,7 +59,7 @@ def test_by_hand_with_lab_names(tmp_path: Path) -> None:
     doc = json.loads(r.stdout)
     assert doc["mode"] == "by_hand" and doc["km"] == 7.0
     cfg = SimConfig(lab=LabParams(vm_pct=30, sq_wave_freq_hz=1 / 6))
-    c = compare(IdentData.from_sim(simulate(cfg)), 7.0, 0.1)
+    c = compare_by_hand(IdentData.from_sim(simulate(cfg)), 7.0, 0.1)
     assert doc["fit_pct"]["left"] == pytest.approx(c.fit_pct[0], rel=1e-12)
     assert sorted(p.name for p in (tmp_path / "h").iterdir()) == ["compare.png", "identify.json"]
 

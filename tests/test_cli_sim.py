@@ -7,8 +7,8 @@ import json
 import pytest
 from typer.testing import CliRunner
 
-from ev3drive.cli import app
-from ev3drive.results import SimResult
+from ev3drive.apps.cli.app import app
+from ev3drive.sim.results import SimResult
 
 runner = CliRunner()
 

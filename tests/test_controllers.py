@@ -8,14 +8,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from ev3drive.controllers import (
+from ev3drive.errors import ParameterError
+from ev3drive.model.controllers import (
     DiscreteController,
     discrete_tf,
     open_loop_inverse,
     proportional,
     tustin_open_loop_coeffs,
 )
-from ev3drive.errors import ParameterError
 
 
 def _matlab_way(km0, tm0, to, ts):

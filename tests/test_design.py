@@ -17,27 +17,29 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ev3drive.design import (
+from ev3drive.design.proportional import (
     RECOMMENDATION_RULE,
-    FeedbackSpecs,
     box_points,
     check_kc,
     check_point,
-    command_response,
     design_open_loop,
     feasible_kc_interval,
-    max_pole_radius,
     ol_controller,
+    recommend_kc,
+)
+from ev3drive.errors import ParameterError
+from ev3drive.model.loop import (
+    FeedbackSpecs,
+    command_response,
+    max_pole_radius,
     peak_command_pct,
     plant_zoh,
     ramp_error_deg,
-    recommend_kc,
     saturation_limit_kc,
     stability_limit_kc,
     triangle_reference,
 )
-from ev3drive.errors import ParameterError
-from ev3drive.params import LabParams, ModelRanges
+from ev3drive.model.params import LabParams, ModelRanges
 
 LAB_BOX = ModelRanges(6.95, 0.095, 6.5, 7.5, 0.08, 0.12)
 SPECS = FeedbackSpecs()
@@ -100,7 +102,7 @@ def test_tustin_matches_sympy_substitution(params: tuple[float, ...]) -> None:
 def test_tustin_agrees_with_simulator_controllers() -> None:
     # The simulator's controller module (another issue) has its own vectorised formula and
     # takes the coefficients as a discrete-transfer-function controller.
-    controllers = pytest.importorskip("ev3drive.controllers")
+    controllers = pytest.importorskip("ev3drive.model.controllers")
     d = design_open_loop(6.95, 0.095, 0.02, 0.005)
     num, den = controllers.tustin_open_loop_coeffs(6.95, 0.095, 0.02, 0.005)
     np.testing.assert_allclose(d.num_z, num, rtol=1e-10)
@@ -202,7 +204,7 @@ def test_triangle_reference_definition() -> None:
 
 
 def test_triangle_reference_matches_signals_module() -> None:
-    signals = pytest.importorskip("ev3drive.signals")
+    signals = pytest.importorskip("ev3drive.model.signals")
     t, r = triangle_reference(0.005, 210.0, 1 / 6, 2)
     # Same definition (sign, phase, amplitude); the simulator's signal may carry a tiny time
     # epsilon at the sample instants, hence 1e-4 deg.

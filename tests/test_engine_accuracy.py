@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from ev3drive.params import RobotParams, SensorParams
-from ev3drive.plant import INITIAL_STATE, derive_coeffs, disturbance_torque, robot_rhs
-from ev3drive.sim import SimConfig, _pushes_array, pack_params, simulate
+from ev3drive.model.params import RobotParams, SensorParams
+from ev3drive.model.plant import INITIAL_STATE, derive_coeffs, disturbance_torque, robot_rhs
+from ev3drive.sim.config import SimConfig, _pushes_array, pack_params
+from ev3drive.sim.run import simulate
 
 
 def _duty(u: float, integer: bool) -> float:

@@ -19,18 +19,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ev3drive.errors import ParameterError
-from ev3drive.ident import (
+from ev3drive.ident.fit import (
     SHARED_CRITERION,
-    compare,
-    fit_percent,
+    compare_by_hand,
     fit_shared,
     fit_wheel,
     identify,
     minimax_km,
-    simulate_model,
-    zoh_coefficients,
 )
-from ev3drive.logs import IdentData
+from ev3drive.ident.logs import IdentData
+from ev3drive.ident.response import fit_percent, simulate_model
+from ev3drive.model.motor import zoh_coefficients
 
 
 def square(t: np.ndarray, vm: float = 30.0, f: float = 1 / 6, start: float = 0.0) -> np.ndarray:
@@ -212,9 +211,9 @@ def test_shared_pair_is_minimax_and_between_the_wheels() -> None:
     worst = []
     for k in np.linspace(kl, kr, 21):
         for tm in np.linspace(0.09, 0.11, 21):
-            c = compare(d, k, tm)
+            c = compare_by_hand(d, k, tm)
             worst.append(min(c.fit_pct))
-    assert sh.worst_fit_pct >= max(worst) - 0.05  # compare() starts from y[0], not fitted
+    assert sh.worst_fit_pct >= max(worst) - 0.05  # compare_by_hand() starts from y[0], not fitted
 
 
 def test_fit_shared_with_one_wheel_per_fit() -> None:
@@ -237,22 +236,23 @@ def test_one_wheel_log_has_no_shared_pair() -> None:
 
 def test_compare_by_hand_is_best_at_the_truth() -> None:
     d = synthetic(7.0, 0.1, 0.005, 9, wheels=2, sd=0.0)
-    right = compare(d, 7.0, 0.1)
-    wrong = compare(d, 8.0, 0.2)
+    right = compare_by_hand(d, 7.0, 0.1)
+    wrong = compare_by_hand(d, 8.0, 0.2)
     assert right.fit_pct[0] > 99.5
     assert all(w < r - 5 for w, r in zip(wrong.fit_pct, right.fit_pct, strict=True))
     np.testing.assert_allclose(right.model_angle_deg + right.residual_deg, d.angle_deg)
     assert right.to_dict()["worst_fit_pct"] == min(right.fit_pct)
     with pytest.raises(ParameterError, match="tm_s"):
-        compare(d, 7.0, -0.1)
+        compare_by_hand(d, 7.0, -0.1)
 
 
 # --- the default simulated robot --------------------------------------------------------------
 
 
 def test_default_robot_at_30_percent_falls_in_the_calibration_bands() -> None:
-    from ev3drive.params import LabParams
-    from ev3drive.sim import SimConfig, simulate
+    from ev3drive.model.params import LabParams
+    from ev3drive.sim.config import SimConfig
+    from ev3drive.sim.run import simulate
 
     cfg = SimConfig(mode="identify", lab=LabParams(vm_pct=30, sq_wave_freq_hz=1 / 6),
                     duration_s=10.0)
@@ -266,6 +266,6 @@ def test_default_robot_at_30_percent_falls_in_the_calibration_bands() -> None:
     assert 0.02 <= spread <= 0.08
     assert res.shared is not None and 6.5 <= res.shared.km <= 7.5
     # by hand with the lab's starting guess Km = 7, Tm = 0.1 the fit is good but not the best
-    c = compare(IdentData.from_sim(simulate(cfg)), 7.0, 0.1)
+    c = compare_by_hand(IdentData.from_sim(simulate(cfg)), 7.0, 0.1)
     assert all(90 < f < w.fit_pct for f, w in zip(c.fit_pct, res.wheels, strict=True))
     assert math.isfinite(res.wheels[0].km_se) and res.wheels[0].km_se > 0

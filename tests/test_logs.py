@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from ev3drive.errors import ParameterError
-from ev3drive.ident import identify, simulate_model
-from ev3drive.logs import IdentData, read_log, write_log
+from ev3drive.ident.fit import identify
+from ev3drive.ident.logs import IdentData, read_log, write_log
+from ev3drive.ident.response import simulate_model
 
 
 def _test(km: tuple[float, float] = (6.9, 7.2), ts: float = 0.005, n: int = 2001,

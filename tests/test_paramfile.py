@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 
 from ev3drive.errors import Ev3DriveError, ParameterError
-from ev3drive.paramfile import load_param_file, parse_matlab_script, safe_eval
-from ev3drive.sim import SimConfig
+from ev3drive.io.paramfile import load_param_file, parse_matlab_script, safe_eval
+from ev3drive.sim.config import SimConfig
 
 # The public Robot_model_param.m as reference.md section 1 describes it.
 LAB_SCRIPT = """\

@@ -11,7 +11,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from ev3drive.errors import ParameterError
-from ev3drive.params import (
+from ev3drive.model.params import (
     LabParams,
     ModelRanges,
     MotorParams,
@@ -20,7 +20,7 @@ from ev3drive.params import (
     from_dict,
     to_dict,
 )
-from ev3drive.signals import Signal, ramp, square_wave, step, triangle_wave
+from ev3drive.model.signals import Signal, ramp, square_wave, step, triangle_wave
 
 
 @pytest.mark.parametrize(

@@ -13,32 +13,34 @@ import sympy as sp
 from matplotlib.figure import Figure as MplFigure
 from pypdf import PdfReader
 
-from ev3drive import symbolic
+from ev3drive.analysis import symbolic
 from ev3drive.errors import Ev3DriveError
-from ev3drive.report import (
+from ev3drive.report.checks import check_report
+from ev3drive.report.document import (
     BulletList,
     Document,
     Equation,
     Figure,
-    MathError,
     Paragraph,
     Section,
     Table,
-    check_report,
     escape_markup,
     fmt,
     fmt_pct,
     fmt_range,
-    layout_equation,
-    network_references,
     parse_inline,
-    render_html,
-    render_math,
-    render_pdf,
     roman,
+)
+from ev3drive.report.html import network_references, render_html
+from ev3drive.report.math import (
+    MathError,
+    display_style,
+    layout_equation,
+    measure_math,
+    render_math,
     sanitize_latex,
 )
-from ev3drive.report.math import display_style, measure_math
+from ev3drive.report.pdf import render_pdf
 
 TEMPLATE = ("Introduction", "System modelling", "Control design", "Implementation and testing",
             "Conclusions")

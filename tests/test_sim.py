@@ -10,12 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ev3drive.controllers import discrete_tf
 from ev3drive.errors import ParameterError
-from ev3drive.params import LabParams, RobotParams
-from ev3drive.results import CSV_COLUMNS, SimResult
-from ev3drive.signals import ramp, zero
-from ev3drive.sim import SimConfig, mode_from_switches, simulate, simulate_batch
+from ev3drive.model.controllers import discrete_tf
+from ev3drive.model.params import LabParams, RobotParams
+from ev3drive.model.signals import ramp, zero
+from ev3drive.sim.config import SimConfig, mode_from_switches
+from ev3drive.sim.results import CSV_COLUMNS, SimResult
+from ev3drive.sim.run import simulate, simulate_batch
 
 
 @pytest.fixture(scope="module")

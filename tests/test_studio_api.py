@@ -14,24 +14,24 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from ev3drive.analysis import analyze_feedback
-from ev3drive.cli import app, studio_cmd  # noqa: F401  (studio_cmd registers `studio`)
-from ev3drive.controllers import open_loop_inverse
-from ev3drive.design import design_open_loop, feasible_kc_interval
-from ev3drive.feedback import (
+from ev3drive.analysis.feedback import analyze_feedback
+from ev3drive.apps.cli.app import app  # noqa: F401  (studio_cmd registers `studio`)
+from ev3drive.apps.studio import server as server_mod
+from ev3drive.apps.studio.controls import Controls, parse_controls
+from ev3drive.apps.studio.server import start_background
+from ev3drive.apps.studio.views import ramp_error_ss
+from ev3drive.design.proportional import design_open_loop, feasible_kc_interval
+from ev3drive.io.paramfile import load_param_file
+from ev3drive.model.controllers import open_loop_inverse
+from ev3drive.model.loop import (
     FeedbackSpecs,
     closed_loop_poles,
     peak_command_pct,
     saturation_limit_kc,
     stability_limit_kc,
 )
-from ev3drive.paramfile import load_param_file
-from ev3drive.params import ModelRanges
-from ev3drive.sim import SimConfig
-from ev3drive.studio import server as server_mod
-from ev3drive.studio import start_background
-from ev3drive.studio.controls import Controls, parse_controls
-from ev3drive.studio.views import ramp_error_ss
+from ev3drive.model.params import ModelRanges
+from ev3drive.sim.config import SimConfig
 
 runner = CliRunner()
 
@@ -176,7 +176,7 @@ def test_ramp_error_by_final_value_theorem_matches_a_long_simulation():
 
     c = parse_controls({"mode": "open-loop", "km": 6.95, "tm_s": 0.12})
     ol = open_loop_inverse(c.km0, c.tm0_s, c.to_s, c.ts_s)
-    from ev3drive.studio.views import _zoh
+    from ev3drive.apps.studio.views import _zoh
 
     b, a = _zoh(c.km, c.tm_s, c.ts_s)
     num, den = np.convolve(ol.num, b), np.convolve(ol.den, a)
@@ -288,9 +288,10 @@ def test_interval_matches_the_certification_and_is_cached(srv):
 
 
 def test_identify_fits_both_wheels(srv):
-    from ev3drive.ident import fit_percent, identify, simulate_model
-    from ev3drive.logs import IdentData
-    from ev3drive.sim import simulate
+    from ev3drive.ident.fit import identify
+    from ev3drive.ident.logs import IdentData
+    from ev3drive.ident.response import fit_percent, simulate_model
+    from ev3drive.sim.run import simulate
 
     status, r = post(srv, "/api/identify", {"vm_pct": 40})
     assert status == 200

@@ -16,11 +16,11 @@ import pytest
 
 pw = pytest.importorskip("playwright.sync_api")
 
-from ev3drive.controllers import open_loop_inverse  # noqa: E402
-from ev3drive.feedback import FeedbackSpecs, saturation_limit_kc  # noqa: E402
-from ev3drive.paramfile import load_param_file  # noqa: E402
-from ev3drive.sim import SimConfig  # noqa: E402
-from ev3drive.studio import start_background  # noqa: E402
+from ev3drive.apps.studio.server import start_background  # noqa: E402
+from ev3drive.io.paramfile import load_param_file  # noqa: E402
+from ev3drive.model.controllers import open_loop_inverse  # noqa: E402
+from ev3drive.model.loop import FeedbackSpecs, saturation_limit_kc  # noqa: E402
+from ev3drive.sim.config import SimConfig  # noqa: E402
 
 CHROMIUM = Path("/usr/bin/chromium")
 ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",

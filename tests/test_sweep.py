@@ -13,12 +13,13 @@ import numpy as np
 import pytest
 
 from ev3drive.errors import ParameterError
-from ev3drive.ident import identify
-from ev3drive.logs import IdentData
-from ev3drive.mismatch import dead_zone_fit, explain_mismatch, steady_speeds
-from ev3drive.params import LabParams, ModelRanges
-from ev3drive.sim import SimConfig, simulate
-from ev3drive.sweep import DEFAULT_FREQ_HZ, DEFAULT_VM_PCT, run_sweep
+from ev3drive.ident.fit import identify
+from ev3drive.ident.logs import IdentData
+from ev3drive.ident.mismatch import dead_zone_fit, explain_mismatch, steady_speeds
+from ev3drive.ident.sweep import DEFAULT_FREQ_HZ, DEFAULT_VM_PCT, run_sweep
+from ev3drive.model.params import LabParams, ModelRanges
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.run import simulate
 
 
 @pytest.fixture(scope="module")
@@ -181,7 +182,7 @@ def test_mismatch_from_a_log_alone(mismatch_30) -> None:
 
 
 def test_steady_speeds_and_dead_zone_fit_on_exact_data() -> None:
-    from ev3drive.ident import simulate_model
+    from ev3drive.ident.response import simulate_model
 
     t = np.arange(4001) * 0.005
     u = np.where((t / 8) % 1 < 0.5, 40.0, -20.0)

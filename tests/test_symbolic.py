@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from ev3drive import symbolic as sy
+from ev3drive.analysis import symbolic as sy
 from ev3drive.errors import ParameterError
 
 KM0, TM0, TO, KC = 6.95, 0.095, 0.02, 4.0

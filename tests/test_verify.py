@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from ev3drive.cli import app
-from ev3drive.compare import compare_with_model, linear_response, path_study
-from ev3drive.controllers import open_loop_inverse, proportional
+from ev3drive.apps.cli.app import app
 from ev3drive.errors import ParameterError
-from ev3drive.feedback import FeedbackSpecs, command_response
-from ev3drive.params import LabParams, RobotParams
-from ev3drive.signals import triangle_wave
-from ev3drive.sim import SimConfig
-from ev3drive.verify import make_controller, sample_robots, verify, verify_robustness
+from ev3drive.model.controllers import open_loop_inverse, proportional
+from ev3drive.model.loop import FeedbackSpecs, command_response
+from ev3drive.model.params import LabParams, RobotParams
+from ev3drive.model.signals import triangle_wave
+from ev3drive.sim.config import SimConfig
+from ev3drive.validate.detailed_vs_linear import compare_with_model, linear_response, path_study
+from ev3drive.validate.verify import make_controller, sample_robots, verify, verify_robustness
 
 runner = CliRunner()
 LAB = LabParams(kc=3.6)

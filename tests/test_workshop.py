@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from ev3drive.cli import app
+from ev3drive.apps.cli.app import app
 
 runner = CliRunner()
 
@@ -68,7 +68,7 @@ def test_every_named_figure_and_data_file_exists(workshop):
 def test_report_fits_the_page_limit_and_is_offline(workshop):
     from pypdf import PdfReader
 
-    from ev3drive.report import network_references
+    from ev3drive.report.html import network_references
 
     rep = _results(workshop)["report"]
     pdf = workshop / rep["pdf"]

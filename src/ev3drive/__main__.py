@@ -1,5 +1,5 @@
 """``python -m ev3drive``: the command line."""
 
-from .cli import main
+from ev3drive.apps.cli import main
 
 main()

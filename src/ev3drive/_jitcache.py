@@ -1,9 +1,10 @@
 """Where the compiled simulator caches its machine code, keyed by the compiled sources.
 
 numba's on-disk cache checks only the timestamp of the file that holds the cached function, not
-the files it calls into: after an edit of ``plant.py`` alone, ``engine.py``'s cached loop would
-still run the old equations. Keying the cache folder by a hash of every compiled module makes a
-changed source compile afresh, and a second process with unchanged sources loads the cache.
+the files it calls into: after an edit of ``model/plant.py`` alone, the cached loop of
+``sim/engine.py`` would still run the old equations. Keying the cache folder by a hash of every
+compiled module makes a changed source compile afresh, and a second process with unchanged
+sources loads the cache.
 The base folder is ``$NUMBA_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/ev3drive`` (default
 ``~/.cache/ev3drive``).
 """
@@ -14,7 +15,7 @@ import hashlib
 import os
 from pathlib import Path
 
-_COMPILED = ("signals.py", "plant.py", "engine.py")
+_COMPILED = ("model/signals.py", "model/plant.py", "sim/engine.py")
 
 
 def cache_dir() -> Path:

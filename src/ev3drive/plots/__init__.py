@@ -6,6 +6,6 @@ Every function takes result data (dataclasses, arrays) and returns a matplotlib 
 
 from __future__ import annotations
 
-from .common import save_figure
+from ev3drive.plots.common import save_figure
 
 __all__ = ["save_figure"]

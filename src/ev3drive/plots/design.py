@@ -15,10 +15,17 @@ import control
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..analysis import FeedbackAnalysis, FeedbackDesign, RootLocus, TsStudyRow, peak_vs_kc
-from ..design import FeasibleInterval, command_response
-from ..openloop import OpenLoopStepFamily, RelativeSensitivityTFs
-from .common import new_figure, save_figure
+from ev3drive.analysis.feedback import (
+    FeedbackAnalysis,
+    FeedbackDesign,
+    RootLocus,
+    TsStudyRow,
+    peak_vs_kc,
+)
+from ev3drive.analysis.openloop import OpenLoopStepFamily, RelativeSensitivityTFs
+from ev3drive.design.proportional import FeasibleInterval
+from ev3drive.model.loop import command_response
+from ev3drive.plots.common import new_figure, save_figure
 
 __all__ = [
     "fig_ol_step_family",

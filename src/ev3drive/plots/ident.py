@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
-from .common import new_figure
+from ev3drive.plots.common import new_figure
 
 __all__ = ["plot_compare", "plot_fit", "plot_sweep", "plot_mismatch"]
 

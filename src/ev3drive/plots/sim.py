@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..results import SimResult
-from .common import new_figure, save_figure
+from ev3drive.plots.common import new_figure, save_figure
+from ev3drive.sim.results import SimResult
 
 __all__ = ["plot_angles", "plot_commands", "plot_xy", "run_title", "write_run"]
 

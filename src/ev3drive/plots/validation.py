@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
-from ..compare import ModelComparison, PathStudy
-from ..verify import RobustnessResult, Verification
-from .common import new_figure
-from .sim import plot_xy
+from ev3drive.plots.common import new_figure
+from ev3drive.plots.sim import plot_xy
+from ev3drive.validate.detailed_vs_linear import ModelComparison, PathStudy
+from ev3drive.validate.verify import RobustnessResult, Verification
 
 __all__ = ["plot_verification", "plot_paths", "plot_model_comparison", "plot_robustness"]
 

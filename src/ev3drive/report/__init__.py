@@ -13,8 +13,8 @@ Only this package and :mod:`ev3drive.plots` import matplotlib; the report uses i
 
 from __future__ import annotations
 
-from .checks import check_report
-from .document import (
+from ev3drive.report.checks import check_report
+from ev3drive.report.document import (
     BulletList,
     Document,
     Equation,
@@ -30,9 +30,9 @@ from .document import (
     parse_inline,
     roman,
 )
-from .html import network_references, render_html
-from .math import MathError, layout_equation, render_math, sanitize_latex
-from .pdf import pdf_page_count, render_pdf
+from ev3drive.report.html import network_references, render_html
+from ev3drive.report.math import MathError, layout_equation, render_math, sanitize_latex
+from ev3drive.report.pdf import pdf_page_count, render_pdf
 
 __all__ = [
     "Document",

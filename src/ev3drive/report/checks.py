@@ -12,7 +12,7 @@ import re
 from collections.abc import Iterable
 from pathlib import Path
 
-from .html import network_references
+from ev3drive.report.html import network_references
 
 __all__ = ["check_report"]
 
@@ -47,7 +47,9 @@ def check_report(html_path: str | Path | None, pdf_path: str | Path | None,
         if not pdf.is_file():
             problems.append(f"missing PDF: {pdf}")
         else:
-            from .pdf import pdf_page_count  # reportlab/pypdf only when a PDF is checked
+            from ev3drive.report.pdf import (
+                pdf_page_count,  # reportlab/pypdf only when a PDF is checked
+            )
 
             try:
                 pages = pdf_page_count(pdf)

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from .document import (
+from ev3drive.report.document import (
     BulletList,
     Document,
     Equation,

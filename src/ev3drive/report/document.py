@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from ..errors import Ev3DriveError
+from ev3drive.errors import Ev3DriveError
 
 __all__ = [
     "Span",

@@ -15,8 +15,8 @@ import os
 import re
 from pathlib import Path
 
-from ..errors import Ev3DriveError
-from .document import (
+from ev3drive.errors import Ev3DriveError
+from ev3drive.report.document import (
     BulletList,
     Document,
     Equation,
@@ -28,7 +28,7 @@ from .document import (
     parse_inline,
     roman,
 )
-from .math import layout_equation, render_math
+from ev3drive.report.math import layout_equation, render_math
 
 __all__ = ["render_html", "network_references", "HTML_FONT_PT"]
 

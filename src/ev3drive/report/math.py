@@ -26,7 +26,7 @@ from matplotlib.figure import Figure as MplFigure
 from matplotlib.font_manager import FontProperties
 from matplotlib.mathtext import MathTextParser
 
-from ..errors import Ev3DriveError
+from ev3drive.errors import Ev3DriveError
 
 __all__ = [
     "MathError",

@@ -37,8 +37,8 @@ from reportlab.platypus import (
 )
 from reportlab.platypus import Table as RLTable
 
-from ..errors import Ev3DriveError
-from .document import (
+from ev3drive.errors import Ev3DriveError
+from ev3drive.report.document import (
     BulletList,
     Document,
     Equation,
@@ -49,8 +49,8 @@ from .document import (
     parse_inline,
     roman,
 )
-from .document import Paragraph as DocParagraph
-from .math import MathImage, layout_equation, measure_math, render_math
+from ev3drive.report.document import Paragraph as DocParagraph
+from ev3drive.report.math import MathImage, layout_equation, measure_math, render_math
 
 __all__ = ["render_pdf", "pdf_page_count", "BODY_FONT_PT", "LEADING_PT", "PAGE_SIZE", "MARGIN_PT"]
 

@@ -1,0 +1,163 @@
+"""Open-loop analysis (handout 3.1) and the relative sensitivities as transfer functions.
+
+* :func:`ol_step_family`: step responses of ``G C_OL`` for a grid of perturbed plants with the
+  controller fixed: the sympy closed form, python-control's continuous simulation, and the
+  sampled-data realisation (Tustin controller on the ZOH plant), with the final value ``Km/Km0``.
+* :func:`relative_sensitivity_tfs`: the symbolic relative-error transfer functions of ``T_OL`` and
+  ``T_CL`` turned into python-control systems for given numbers.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import control
+import numpy as np
+import sympy as sp
+
+from ev3drive.analysis.symbolic import (
+    SYMBOLS,
+    cl_relative_sensitivities,
+    compare_sensitivities,
+    expr_to_tf,
+    ol_relative_sensitivities,
+    ol_step_numeric,
+)
+from ev3drive.design.proportional import OpenLoopDesign, design_open_loop
+from ev3drive.errors import ParameterError, check_positive
+from ev3drive.model.loop import plant, plant_zoh
+
+__all__ = [
+    "StepCase",
+    "OpenLoopStepFamily",
+    "RelativeSensitivityTFs",
+    "ol_step_family",
+    "relative_sensitivity_tfs",
+]
+
+
+@dataclass(frozen=True)
+class StepCase:
+    """The open-loop step response for one perturbed plant.
+
+    Attributes
+    ----------
+    km, tm_s : float
+    closed_form : ndarray
+        The sympy-derived ``y(t)`` on :attr:`OpenLoopStepFamily.t_s`.
+    simulated : ndarray
+        python-control's step response of ``G C_OL`` (continuous) on the same times.
+    t_sampled_s, sampled : ndarray
+        The sampled-data realisation: Tustin ``C_OL(z)`` driving the ZOH plant.
+    final_value : float
+        ``Km / Km0`` by the final value theorem.
+    """
+
+    km: float
+    tm_s: float
+    closed_form: np.ndarray
+    simulated: np.ndarray
+    t_sampled_s: np.ndarray
+    sampled: np.ndarray
+    final_value: float
+
+    @property
+    def max_abs_diff(self) -> float:
+        """``max |closed form - simulation|`` (continuous)."""
+        return float(np.max(np.abs(self.closed_form - self.simulated)))
+
+
+@dataclass(frozen=True)
+class OpenLoopStepFamily:
+    """Step responses of ``G C_OL`` for a grid of plant perturbations, controller fixed."""
+
+    design: OpenLoopDesign
+    t_s: np.ndarray
+    cases: tuple[StepCase, ...]
+
+    def to_dict(self) -> dict[str, object]:
+        """Return a JSON-ready summary (final values, agreement, end values)."""
+        return {"controller": self.design.to_dict(), "cases": [
+            {"km": c.km, "tm_s": c.tm_s, "final_value_fvt": c.final_value,
+             "final_value_sim": float(c.simulated[-1]),
+             "final_value_sampled": float(c.sampled[-1]),
+             "max_abs_diff_closed_form_vs_sim": c.max_abs_diff} for c in self.cases]}
+
+
+def ol_step_family(
+    km0: float, tm0_s: float, to_s: float, ts_s: float, km_values: Sequence[float],
+    tm_values: Sequence[float], t_end_s: float | None = None, n_t: int = 2001,
+) -> OpenLoopStepFamily:
+    """Step responses of the open-loop scheme with perturbed plants and the nominal controller.
+
+    Parameters
+    ----------
+    km0, tm0_s, to_s, ts_s : float
+        The controller (nominal plant, roll-off, sampling period).
+    km_values, tm_values : sequence of float
+        The plant grid (every pair is simulated).
+    t_end_s : float, optional
+        Horizon; by default ten times the slowest time constant.
+    n_t : int
+        Number of time points of the continuous responses.
+    """
+    design = design_open_loop(km0, tm0_s, to_s, ts_s)
+    if not km_values or not tm_values:
+        raise ParameterError("km_values/tm_values", (km_values, tm_values), "must be non-empty")
+    t_end = t_end_s or 10.0 * max(max(tm_values), to_s)
+    check_positive("t_end_s", t_end)
+    t = np.linspace(0.0, t_end, n_t)
+    n_d = int(round(t_end / ts_s)) + 1
+    cases = []
+    for km in km_values:
+        for tm in tm_values:
+            sim = control.step_response(plant(km, tm) * design.controller, T=t).outputs
+            sd = control.step_response(plant_zoh(km, tm, ts_s) * design.discrete,
+                                       T=np.arange(n_d) * ts_s)
+            cases.append(StepCase(
+                float(km), float(tm), ol_step_numeric(t, km, tm, km0, tm0_s, to_s),
+                np.asarray(sim, dtype=float), np.asarray(sd.time), np.asarray(sd.outputs),
+                float(km / km0),
+            ))
+    return OpenLoopStepFamily(design, t, tuple(cases))
+
+
+@dataclass(frozen=True)
+class RelativeSensitivityTFs:
+    """The relative-error transfer functions at the nominal point as python-control systems.
+
+    Attributes
+    ----------
+    ol_km, ol_tm, cl_km, cl_tm : control.TransferFunction
+        ``(1/T) dT/dKm`` and ``(1/T) dT/dTm`` of ``T_OL`` and ``T_CL``.
+    sensitivity : control.TransferFunction
+        The nominal ``S0``; ``cl_* = S0 * ol_*`` (proved in :mod:`ev3drive.symbolic`).
+    latex : dict of str to str
+        The formulas.
+    """
+
+    ol_km: control.TransferFunction
+    ol_tm: control.TransferFunction
+    cl_km: control.TransferFunction
+    cl_tm: control.TransferFunction
+    sensitivity: control.TransferFunction
+    latex: dict[str, str]
+
+
+def relative_sensitivity_tfs(
+    km0: float, tm0_s: float, to_s: float, kc: float
+) -> RelativeSensitivityTFs:
+    """Turn the symbolic relative sensitivities into transfer functions for given numbers."""
+    vals = {"Km0": km0, "Tm0": tm0_s, "To": to_s, "Kc": kc}
+    ol, cl, cmp = ol_relative_sensitivities(), cl_relative_sensitivities(), compare_sensitivities()
+
+    def tf(e: sp.Expr) -> control.TransferFunction:
+        return expr_to_tf(e, {k: v for k, v in vals.items() if SYMBOLS[k] in e.free_symbols})
+
+    latex = {f"ol_{p}": ol[p].latex for p in ol} | {f"cl_{p}": cl[p].latex for p in cl}
+    latex["ratio"] = cmp.latex
+    return RelativeSensitivityTFs(
+        tf(ol["Km"].nominal), tf(ol["Tm"].nominal), tf(cl["Km"].nominal), tf(cl["Tm"].nominal),
+        tf(cmp.nominal_sensitivity), latex,
+    )

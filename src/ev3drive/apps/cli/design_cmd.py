@@ -1,0 +1,299 @@
+"""The ``design`` and ``analyze`` commands (handout section 3).
+
+``ev3drive design`` certifies proportional feedback over a (Km, Tm) box: the feasible Kc interval
+with its binding corners, a recommendation, margins, the Ts study, the controller coefficients,
+and the figures. ``ev3drive analyze open-loop|closed-loop`` prints the symbolic derivations and
+writes their figures. Both write ``<out>/<name>.json`` with the library versions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+import typer
+from rich.table import Table
+
+from ev3drive.apps.cli.app import app, err_console, handle_errors, print_json
+from ev3drive.errors import ParameterError, check_positive
+from ev3drive.io.output import staged_output, versions, write_json
+from ev3drive.model.params import LabParams, ModelRanges
+
+_LAB = LabParams()
+_DEFAULT_KM_RANGE = (6.5, 7.5)
+_DEFAULT_TM_RANGE = (0.08, 0.12)
+
+# Shared option declarations (the lab's names are accepted as aliases).
+_RANGES = typer.Option(None, "--ranges", help="ranges.json written by `ev3drive identify` "
+                       "(km0, tm0_s, km_min, km_max, tm_min_s, tm_max_s); excludes --km-range/"
+                       "--tm-range.")
+# (Parentheses, not brackets, in help texts: typer renders them with rich markup.)
+_KM_RANGE = typer.Option(None, "--km-range", help="Km box MIN MAX, deg/(s %) "
+                         f"(default {_DEFAULT_KM_RANGE[0]} {_DEFAULT_KM_RANGE[1]}).")
+_TM_RANGE = typer.Option(None, "--tm-range", help="Tm box MIN MAX, s "
+                         f"(default {_DEFAULT_TM_RANGE[0]} {_DEFAULT_TM_RANGE[1]}).")
+_KM0 = typer.Option(None, "--km0", "--Km0", help="Nominal Km0, deg/(s %) (default from "
+                    f"--ranges, else {_LAB.km0}).")
+_TM0 = typer.Option(None, "--tm0", "--Tm0", help="Nominal Tm0, s (default from --ranges, "
+                    f"else {_LAB.tm0_s}).")
+_TO = typer.Option(_LAB.to_s, "--to", "--To", help="Open-loop roll-off time constant To, s (> 0).")
+_KC = typer.Option(_LAB.kc, "--kc", "--Kc", help="Proportional gain Kc to study, %/deg (> 0).")
+_TS = typer.Option(_LAB.ts_s, "--ts", "--Ts", help="Sampling period Ts, s (> 0, < To).")
+_DELAY = typer.Option(0, "--delay", help="Controller computation delay, samples (0 or more).")
+_SPEED = typer.Option(_LAB.thdot_ref_deg_s, "--speed", "--ThDotRef",
+                      help="Ramp/triangle reference speed ThDotRef, deg/s.")
+_FREQ = typer.Option(_LAB.sq_wave_freq_hz, "--freq", "--SqWaveFreq",
+                     help="Triangle reference frequency SqWaveFreq, Hz.")
+_JSON = typer.Option(False, "--json", help="Print the results as JSON on stdout.")
+_FIGS = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures.")
+_OUT_DESIGN = typer.Option(Path("out/design"), "--out", help="Folder for design.json and the "
+                           "figures (written atomically).")
+_OUT_ANALYSIS = typer.Option(Path("out/analysis"), "--out", help="Folder for the JSON and the "
+                             "figures (written atomically).")
+
+
+def _ranges(
+    ranges_file: Path | None, km_range: tuple[float, float] | None,
+    tm_range: tuple[float, float] | None, km0: float | None, tm0: float | None,
+) -> ModelRanges:
+    """Build the (Km, Tm) box from ``--ranges`` or the range options, with clear errors."""
+    if ranges_file is not None:
+        if km_range is not None or tm_range is not None:
+            raise ParameterError("--ranges", str(ranges_file),
+                                 "give either --ranges or --km-range/--tm-range, not both")
+        try:
+            base = ModelRanges.from_json(Path(ranges_file).read_text())
+        except OSError as exc:
+            raise ParameterError("--ranges", str(ranges_file), f"cannot read: {exc}") from None
+        except (json.JSONDecodeError, TypeError, AttributeError) as exc:
+            raise ParameterError("--ranges", str(ranges_file),
+                                 f"not a ranges file: {exc}") from None
+        return dataclasses.replace(
+            base, km0=base.km0 if km0 is None else km0, tm0_s=base.tm0_s if tm0 is None else tm0
+        )
+    kr = km_range or _DEFAULT_KM_RANGE
+    tr = tm_range or _DEFAULT_TM_RANGE
+    for name, (lo, hi) in (("--km-range", kr), ("--tm-range", tr)):
+        if not (lo <= hi):  # also catches NaN
+            raise ParameterError(name, (lo, hi), "empty or inverted: MIN must be <= MAX")
+        check_positive(f"{name} MIN", lo)
+    return ModelRanges(
+        _LAB.km0 if km0 is None else km0, _LAB.tm0_s if tm0 is None else tm0,
+        kr[0], kr[1], tr[0], tr[1],
+    )
+
+
+def _check_common(kc: float, to: float, ts: float, delay: int) -> None:
+    check_positive("--kc", kc)
+    check_positive("--to", to)
+    check_positive("--ts", ts)
+    if ts >= to:
+        raise ParameterError("--ts", ts, f"must be < --to = {to} s (sample faster than To)")
+    if delay < 0:
+        raise ParameterError("--delay", delay, "must be >= 0 samples")
+
+
+def _fmt(v: float | None, spec: str = ".4g") -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return format(v, spec)
+
+
+def _report_design(res: Any) -> None:
+    iv = res.interval
+    r = iv.ranges
+    err_console.print(
+        f"[bold]Box[/] Km in [{r.km_min:g}, {r.km_max:g}] deg/(s %), Tm in [{r.tm_min_s:g}, "
+        f"{r.tm_max_s:g}] s; nominal Km0={r.km0:g}, Tm0={r.tm0_s:g} s; Ts={iv.specs.ts_s:g} s, "
+        f"delay={iv.specs.delay_samples}"
+    )
+    t = Table(title="Feasible Kc interval (%/deg)")
+    for col in ("bound", "spec", "Kc", "binding point"):
+        t.add_column(col)
+    t.add_row("lower", iv.lower.spec, _fmt(iv.lower.kc), iv.lower.where)
+    for b in (iv.upper_saturation, iv.upper_stability):
+        mark = " (binds)" if b is iv.upper else ""
+        t.add_row("upper" + mark, b.spec, _fmt(b.kc), b.where)
+    err_console.print(t)
+    if iv.feasible:
+        m = iv.margin_ratio
+        err_console.print(
+            f"[green]feasible:[/] Kc in ({iv.kc_min:.4g}, {iv.kc_max:.4g}); recommended "
+            f"Kc = {_fmt(iv.recommended_kc)} (margin x{_fmt(m)} = {_fmt(20 * math.log10(m), '.2f')}"
+            " dB to both bounds; rule: geometric mean)"
+        )
+    else:
+        err_console.print(f"[red]infeasible:[/] {iv.conflict}")
+    c = res.kc_check
+    err_console.print(
+        f"Kc = {res.kc:g}: {'meets' if c.ok else '[red]fails[/]'} the specs over the box; worst "
+        f"ramp error {c.worst_ramp.ramp_error_deg:.3g} deg (limit "
+        f"{iv.specs.ramp_error_limit_deg:g}) at {c.worst_ramp.where}, worst peak |u| "
+        f"{c.worst_saturation.peak_u_pct:.1f} % at {c.worst_saturation.where}"
+    )
+    mt = Table(title="Margins on the nominal plant")
+    for col in ("Kc", "loop", "GM (dB)", "PM (deg)", "w_gc (rad/s)", "w_pc (rad/s)",
+                "BW (rad/s)", "max|S|"):
+        mt.add_column(col)
+    for a in filter(None, (res.nominal, res.recommended)):
+        for name, mg in (("continuous", a.margins), ("sampled", a.margins_d)):
+            mt.add_row(f"{a.kc:.4g}", name, _fmt(mg.gain_margin_db, ".2f"),
+                       _fmt(mg.phase_margin_deg, ".2f"), _fmt(mg.gain_crossover_rad_s, ".3g"),
+                       _fmt(mg.phase_crossover_rad_s, ".3g"), _fmt(mg.bandwidth_rad_s, ".3g"),
+                       _fmt(mg.peak_sensitivity, ".3g"))
+    err_console.print(mt)
+    tt = Table(title=f"Sampled-data loop vs Ts (Kc = {res.kc:g}, nominal plant)")
+    for col in ("Ts (ms)", "delay", "GM (dB)", "PM (deg)", "max stable Kc", "peak |u| (%)",
+                "Kc_max over box"):
+        tt.add_column(col)
+    for row in res.ts_rows:
+        tt.add_row(f"{1e3 * row.ts_s:g}", str(row.delay_samples),
+                   _fmt(row.margins.gain_margin_db, ".2f"),
+                   _fmt(row.margins.phase_margin_deg, ".2f"),
+                   _fmt(row.stability_limit_kc), _fmt(row.peak_u_pct, ".1f"),
+                   _fmt(row.kc_max_box))
+    err_console.print(tt)
+    ol = res.open_loop
+    err_console.print(
+        f"C_OL Tustin (Ts={ol.ts_s:g} s), powers of z^-1: num = "
+        f"[{', '.join(f'{v:.10g}' for v in ol.num_z)}], den = "
+        f"[{', '.join(f'{v:.10g}' for v in ol.den_z)}]; P controller: u[k] = Kc e[k"
+        f"{'-' + str(iv.specs.delay_samples) if iv.specs.delay_samples else ''}]"
+    )
+
+
+@app.command("design")
+@handle_errors
+def design_command(
+    ranges: Path | None = _RANGES,
+    km_range: tuple[float, float] | None = _KM_RANGE,
+    tm_range: tuple[float, float] | None = _TM_RANGE,
+    km0: float | None = _KM0,
+    tm0: float | None = _TM0,
+    to: float = _TO,
+    kc: float = _KC,
+    ts: float = _TS,
+    delay: int = _DELAY,
+    speed: float = _SPEED,
+    freq: float = _FREQ,
+    out: Path = _OUT_DESIGN,
+    as_json: bool = _JSON,
+    figures: bool = _FIGS,
+) -> None:
+    """Certify proportional feedback Kc over a (Km, Tm) box (handout 3.2) and report it."""
+    from ev3drive.analysis.derivations import design_bundle
+    from ev3drive.model.loop import FeedbackSpecs
+
+    _check_common(kc, to, ts, delay)
+    box = _ranges(ranges, km_range, tm_range, km0, tm0)
+    specs = FeedbackSpecs(speed_deg_s=speed, sq_wave_freq_hz=freq, ts_s=ts, delay_samples=delay)
+    bundle = design_bundle(box, specs, kc=kc, to_s=to)
+    res = bundle.result
+    data = res.to_dict() | {"command": "design", "versions": versions()}
+    with staged_output(out) as stage:
+        written = []
+        if figures:
+            from ev3drive.plots.design import write_design_figures
+
+            written = [p.name for p in write_design_figures(res, bundle.root, bundle.family,
+                                                            stage)]
+        data["figures"] = written
+        write_json(stage / "design.json", data)
+    if as_json:
+        print_json(data)
+    else:
+        _report_design(res)
+        err_console.print(f"wrote {out / 'design.json'} and {len(written)} figures")
+
+
+class Which(StrEnum):
+    """Which part of the handout's section 3 to derive."""
+
+    open_loop = "open-loop"
+    closed_loop = "closed-loop"
+
+
+_WHICH = typer.Argument(..., help="open-loop (handout 3.1) or closed-loop (3.2).")
+
+
+def _print_formulas(title: str, formulas: dict[str, dict[str, str]]) -> None:
+    err_console.print(f"[bold]{title}[/]")
+    for name, f in formulas.items():
+        err_console.print(f"  {name} = {f['expr']}")
+        err_console.print(f"    [dim]LaTeX: {f['latex']}[/]")
+
+
+@app.command("analyze")
+@handle_errors
+def analyze_command(
+    which: Which = _WHICH,
+    ranges: Path | None = _RANGES,
+    km_range: tuple[float, float] | None = _KM_RANGE,
+    tm_range: tuple[float, float] | None = _TM_RANGE,
+    km0: float | None = _KM0,
+    tm0: float | None = _TM0,
+    to: float = _TO,
+    kc: float = _KC,
+    ts: float = _TS,
+    out: Path = _OUT_ANALYSIS,
+    as_json: bool = _JSON,
+    figures: bool = _FIGS,
+) -> None:
+    """Print the symbolic derivations (formulas, LaTeX) and write their figures."""
+    from ev3drive.analysis.derivations import closed_loop_derivation, open_loop_derivation
+
+    _check_common(kc, to, ts, 0)
+    box = _ranges(ranges, km_range, tm_range, km0, tm0)
+    quiet = as_json
+    console_print = err_console.print
+    if quiet:  # --json: human output suppressed
+        err_console.quiet = True
+    try:
+        if which is Which.open_loop:
+            der = open_loop_derivation(box, to, ts, kc)
+            _print_formulas("Open-loop control (handout 3.1)", der.formulas)
+            tustin = der.data["tustin"]
+            console_print(f"C_OL Tustin num (z^-1) = {tustin['num_z']}, den = {tustin['den_z']}")
+            for c in der.figures["family"].cases:
+                console_print(f"  Km={c.km:g} Tm={c.tm_s:g}: y(inf) = Km/Km0 = "
+                              f"{c.final_value:.4f}; simulated {c.simulated[-1]:.4f}, sampled "
+                              f"{c.sampled[-1]:.4f}, |closed form - sim| <= "
+                              f"{c.max_abs_diff:.1e}")
+        else:
+            der = closed_loop_derivation(box, to, ts, kc)
+            _print_formulas("Proportional feedback (handout 3.2)", der.formulas)
+            nom = der.data["nominal"]
+            console_print(f"ratio == S0 exactly: {der.data['ratio_equals_sensitivity']}")
+            m, md = nom["margins"], nom["margins_sampled"]
+            console_print(
+                f"Kc={kc:g} on the nominal plant: PM {m['phase_margin_deg']:.2f} deg at "
+                f"{m['gain_crossover_rad_s']:.3g} rad/s, GM inf (continuous) / "
+                f"{md['gain_margin_db']:.2f} dB (sampled at {ts:g} s), bandwidth "
+                f"{m['bandwidth_rad_s']:.3g} rad/s, ramp error {nom['ramp_error_deg']:.3g} deg"
+            )
+            iv = der.data["interval"]
+            console_print(
+                f"feasible Kc over the box (Ts={ts:g} s): "
+                + (f"({iv['kc_min']:.4g}, {iv['kc_max']:.4g})" if iv["feasible"]
+                   else str(iv["conflict"]))
+            )
+        figs = der.figures
+        data: dict[str, Any] = {"command": f"analyze {which.value}", "versions": versions(),
+                                **der.data}
+        with staged_output(out) as stage:
+            written = []
+            if figures:
+                from ev3drive.plots.design import write_analysis_figures
+
+                written = [p.name for p in write_analysis_figures(which.value, stage, **figs)]
+            data["figures"] = written
+            write_json(stage / f"analyze_{which.value.replace('-', '_')}.json", data)
+        console_print(f"wrote {len(written)} figures and the JSON into {out}")
+    finally:
+        err_console.quiet = False
+    if as_json:
+        print_json(data)

@@ -1,0 +1,303 @@
+"""``ev3drive identify``: Km and Tm by hand, by least squares, or across operating conditions.
+
+Files written to ``--out`` (all or nothing, through :func:`ev3drive.output.staged_output`):
+
+* by hand (``--km`` and ``--tm``): ``identify.json``, ``compare.png``;
+* fit (default): ``identify.json``, ``residuals.csv``, ``fit.png``, ``mismatch.png``;
+* ``--sweep``: ``sweep.json`` (ranges, provenance and the table), ``ranges.json`` (what the design
+  step reads), ``sweep.png``.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import typer
+from rich.table import Table
+
+from ev3drive.apps.cli.app import app, err_console, handle_errors, print_json
+from ev3drive.apps.cli.common import parse_number
+from ev3drive.errors import ParameterError
+
+__all__ = ["identify_command", "parse_list"]
+
+_SCHEMA = 1
+
+
+def parse_list(name: str, text: str) -> list[float]:
+    """Parse a comma-separated list of numbers or fractions (``"1/12,1/6,1"``)."""
+    vals = [parse_number(name, part) for part in text.split(",") if part.strip()]
+    if not vals:
+        raise ParameterError(name, text, "needs at least one value")
+    return vals
+
+
+def _robot(battery: float | None, mass: float | None) -> Any:
+    from ev3drive.model.params import default_robot
+
+    robot = default_robot()
+    if battery is not None:
+        robot = robot.with_battery(battery)
+    if mass is not None:
+        robot = robot.with_mass(mass)
+    return robot
+
+
+def _table(title: str, columns: list[str], rows: list[list[str]]) -> Table:
+    t = Table(title=title)
+    for c in columns:
+        t.add_column(c, justify="right" if c not in ("wheel", "effect") else "left")
+    for r in rows:
+        t.add_row(*r)
+    return t
+
+
+def _ci(ci: tuple[float, float] | list[Any], digits: int) -> str:
+    lo, hi = ci
+    if lo is None or hi is None or not (math.isfinite(lo) and math.isfinite(hi)):
+        return "-"
+    return f"[{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def _write_residuals(path: Path, res: Any) -> None:
+    d = res.data
+    cols = ["time_s"]
+    for w in d.wheels:
+        cols += [f"angle_{w}_deg", f"model_{w}_deg", f"residual_{w}_deg"]
+        if res.shared is not None:
+            cols.append(f"shared_model_{w}_deg")
+    with path.open("w", newline="") as fh:
+        wr = csv.writer(fh)
+        wr.writerow(cols)
+        for k in range(d.n_samples):
+            row = [float(d.time_s[k])]
+            for i, w in enumerate(res.wheels):
+                row += [float(d.angle_deg[k, i]), float(w.model_angle_deg[k]),
+                        float(w.residual_deg[k])]
+                if res.shared is not None:
+                    row.append(float(res.shared.model_angle_deg[k, i]))
+            wr.writerow([f"{v:.10g}" for v in row])
+
+
+def _source(log: Path | None, cfg: Any) -> dict[str, Any]:
+    if log is not None:
+        return {"type": "log", "path": str(log)}
+    return {"type": "simulator", "config": cfg.to_dict()}
+
+
+def _progress_bar() -> Any:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}"
+                    "/{task.total}"), TimeElapsedColumn(), console=err_console, transient=True)
+
+
+@app.command("identify")
+@handle_errors
+def identify_command(
+    vm: float = typer.Option(30.0, "--vm", "--Vm",
+                             help="Test voltage magnitude Vm, % of supply (0 < Vm <= 100)."),
+    freq: str = typer.Option("1/6", "--freq", "--SqWaveFreq",
+                             help="Square-wave frequency SqWaveFreq, Hz (a number or a fraction "
+                                  "such as 1/6)."),
+    km: float | None = typer.Option(None, "--km", "--Km",
+                                    help="By hand: model gain Km, deg/(s %) (with --tm)."),
+    tm: float | None = typer.Option(None, "--tm", "--Tm",
+                                    help="By hand: model time constant Tm, s (with --km)."),
+    sweep: bool = typer.Option(False, "--sweep",
+                               help="Sweep operating conditions (Vm, frequency, optionally "
+                                    "battery, mass) and write ranges.json for the design."),
+    sweep_vm: str = typer.Option("10,20,30,40,50,60,70,80", "--sweep-vm",
+                                 help="Sweep test voltages, % of supply (comma list)."),
+    sweep_freq: str = typer.Option("1/12,1/6,1/3,1,2", "--sweep-freq",
+                                   help="Sweep square-wave frequencies, Hz (comma list, "
+                                        "fractions allowed)."),
+    sweep_battery: str | None = typer.Option(None, "--sweep-battery",
+                                             help="Sweep battery open-circuit voltages, V "
+                                                  "(comma list; default: the robot's 7.4 V)."),
+    sweep_mass: str | None = typer.Option(None, "--sweep-mass",
+                                          help="Sweep robot masses, kg (comma list; default: "
+                                               "the robot's 0.9 kg)."),
+    log: Path | None = typer.Option(None, "--log",
+                                    help="Identify from a real EV3 log instead of the simulator: "
+                                         "CSV (Pybricks DataLog or header-named) with time in s "
+                                         "or ms, command in %, encoder angle in deg."),
+    columns: str | None = typer.Option(None, "--columns",
+                                       help="Column names of a log without a header line, "
+                                            "comma list (e.g. time_ms,command,angle_left,"
+                                            "angle_right)."),
+    duration: float | None = typer.Option(None, "--duration",
+                                          help="Simulated test length, s (default: the "
+                                               "handout's 10 s, or 2 periods if 10 s holds fewer "
+                                               "than 1.5)."),
+    delay: str = typer.Option("auto", "--delay",
+                              help="Fit an input delay, s: 'fit', 'none', or 'auto' (fit for "
+                                   "logs; none for the simulator, which has no latency)."),
+    battery: float | None = typer.Option(None, "--battery",
+                                         help="Battery open-circuit voltage of the simulated "
+                                              "robot, V."),
+    mass: float | None = typer.Option(None, "--mass", help="Mass of the simulated robot, kg."),
+    out: Path = typer.Option(Path("out/identify"), "--out",
+                             help="Folder for the figures and the results file."),
+    json_out: bool = typer.Option(False, "--json",
+                                  help="Print the results as JSON on stdout (no table)."),
+) -> None:
+    """Identify G(s) = Km/(s(Tm s+1)) of both drive motors: by hand, automatically, or across
+    operating conditions (Vm in %, frequency in Hz, battery in V, mass in kg)."""
+    from ev3drive.io.output import staged_output, versions, write_json
+    from ev3drive.plots.common import save_figure
+
+    if (km is None) != (tm is None):
+        raise ParameterError("--km/--tm", (km, tm), "by hand needs both --km and --tm")
+    if delay not in ("auto", "fit", "none"):
+        raise ParameterError("--delay", delay, "must be 'auto', 'fit' or 'none'")
+    if sweep and (log is not None or km is not None):
+        raise ParameterError("--sweep", True, "runs the simulator; not with --log or --km/--tm")
+    f_hz = parse_number("--freq", freq)
+    robot = _robot(battery, mass)
+
+    if sweep:
+        _run_sweep(robot, sweep_vm, sweep_freq, sweep_battery, sweep_mass, delay, out, json_out)
+        return
+
+    from ev3drive.ident.fit import compare_by_hand, identify
+    from ev3drive.ident.logs import IdentData, read_log
+
+    cfg = None
+    if log is not None:
+        cols = [c.strip() for c in columns.split(",")] if columns else None
+        data = read_log(log, columns=cols)
+    else:
+        from ev3drive.model.params import LabParams
+        from ev3drive.sim.config import SimConfig
+        from ev3drive.sim.run import simulate
+
+        lab = LabParams(vm_pct=vm, sq_wave_freq_hz=f_hz, km=km or 7.0, tm_s=tm or 0.1)
+        dur = duration if duration is not None else _default_duration(f_hz, lab.ts_s)
+        cfg = SimConfig(mode="identify", robot=robot, lab=lab, duration_s=round(dur, 9))
+        data = IdentData.from_sim(simulate(cfg),
+                                  source=f"simulator: Vm={vm:g} %, SqWaveFreq={f_hz:.4g} Hz")
+    doc: dict[str, Any] = {"kind": "ev3drive.identify", "schema_version": _SCHEMA,
+                           "source": _source(log, cfg), "versions": versions()}
+    if km is not None and tm is not None:
+        from ev3drive.plots.ident import plot_compare
+
+        cmp = compare_by_hand(data, km, tm)
+        doc.update(mode="by_hand", data=_data_summary(data), **cmp.to_dict())
+        with staged_output(out) as stage:
+            save_figure(plot_compare(cmp), stage / "compare.png")
+            doc["files"] = ["identify.json", "compare.png"]
+            write_json(stage / "identify.json", doc)
+        if json_out:
+            print_json(doc)
+            return
+        rows = [[w, f"{cmp.fit_pct[i]:.2f}", f"{cmp.to_dict()['rms_residual_deg'][w]:.2f}"]
+                for i, w in enumerate(data.wheels)]
+        from ev3drive.apps.cli.app import out_console
+
+        out_console.print(_table(f"By hand: Km = {km:g} deg/(s %), Tm = {tm:g} s",
+                                 ["wheel", "fit (%)", "RMS error (deg)"], rows))
+        out_console.print(f"files in {out}: {', '.join(doc['files'])}")
+        return
+
+    from ev3drive.ident.mismatch import explain_mismatch
+    from ev3drive.plots.ident import plot_fit, plot_mismatch
+
+    fit_delay = delay == "fit" or (delay == "auto" and log is not None)
+    res = identify(data, fit_delay=fit_delay)
+    mis = explain_mismatch(res, config=cfg)
+    doc.update(mode="fit", fit_delay=fit_delay, **res.to_dict(), mismatch=mis.to_dict())
+    with staged_output(out) as stage:
+        save_figure(plot_fit(res), stage / "fit.png")
+        save_figure(plot_mismatch(mis), stage / "mismatch.png")
+        _write_residuals(stage / "residuals.csv", res)
+        doc["files"] = ["identify.json", "residuals.csv", "fit.png", "mismatch.png"]
+        write_json(stage / "identify.json", doc)
+    if json_out:
+        print_json(doc)
+        return
+    from ev3drive.apps.cli.app import out_console
+
+    rows = []
+    for w in res.wheels:
+        rows.append([w.wheel, f"{w.km:.3f}", _ci(w.km_ci95, 3), f"{w.tm_s:.4f}",
+                     _ci(w.tm_ci95_s, 4), f"{w.delay_s * 1000:.1f}" if fit_delay else "-",
+                     f"{w.fit_pct:.2f}"])
+    if res.shared is not None:
+        sh = res.shared
+        rows.append(["shared", f"{sh.km:.3f}", "-", f"{sh.tm_s:.4f}", "-", "-",
+                     f"{sh.worst_fit_pct:.2f} (worst)"])
+    out_console.print(_table(f"Fit of G(s) = Km/(s(Tm s+1)): {data.source}",
+                             ["wheel", "Km (deg/(s %))", "95 % CI", "Tm (s)", "95 % CI",
+                              "delay (ms)", "fit (%)"], rows))
+    out_console.print("[bold]What the model misses[/]")
+    out_console.print(mis.text(), soft_wrap=True)
+    out_console.print(f"files in {out}: {', '.join(doc['files'])}")
+
+
+def _default_duration(f_hz: float, ts_s: float) -> float:
+    """The handout's 10 s, or 2 periods when 10 s holds fewer than 1.5 periods."""
+    if 10.0 * f_hz >= 1.5:
+        return 10.0
+    return math.ceil(2.0 / f_hz / ts_s - 1e-9) * ts_s
+
+
+def _data_summary(data: Any) -> dict[str, Any]:
+    return {"source": data.source, "n_samples": data.n_samples, "ts_s": data.ts_s,
+            "duration_s": data.duration_s, "uniform_sampling": data.uniform}
+
+
+def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | None,
+               sweep_mass: str | None, delay: str, out: Path, json_out: bool) -> None:
+    from ev3drive.ident.sweep import run_sweep as run
+    from ev3drive.io.output import staged_output, write_json
+    from ev3drive.plots.common import save_figure
+    from ev3drive.plots.ident import plot_sweep
+
+    vms = parse_list("--sweep-vm", sweep_vm)
+    freqs = parse_list("--sweep-freq", sweep_freq)
+    bats = parse_list("--sweep-battery", sweep_battery) if sweep_battery else None
+    masses = parse_list("--sweep-mass", sweep_mass) if sweep_mass else None
+    with _progress_bar() as bar:
+        task = bar.add_task("sweep", total=1)
+
+        def progress(done: int, total: int, msg: str) -> None:
+            bar.update(task, completed=done, total=total, description=msg)
+
+        sw = run(vm_pct=vms, freq_hz=freqs, battery_v=bats, mass_kg=masses, robot=robot,
+                 fit_delay=delay == "fit", progress=progress)
+    doc = {**sw.to_dict(), "mode": "sweep", "files": ["sweep.json", "ranges.json", "sweep.png"]}
+    with staged_output(out) as stage:
+        save_figure(plot_sweep(sw), stage / "sweep.png")
+        sw.write_ranges(stage / "ranges.json")
+        write_json(stage / "sweep.json", doc)
+    if json_out:
+        print_json(doc)
+        return
+    from ev3drive.apps.cli.app import out_console
+
+    rows = []
+    for r in sw.table():
+        rows.append([f"{r['vm_pct']:g}", f"{r['freq_hz']:.3g}", f"{r['battery_v']:g}",
+                     f"{r['mass_kg']:g}"]
+                    + [f"{r[f'km_{w}']:.3f}" for w in sw.wheels]
+                    + [f"{r[f'tm_{w}_s']:.4f}" for w in sw.wheels]
+                    + [f"{min(r[f'fit_{w}_pct'] for w in sw.wheels):.1f}"])
+    cols = (["Vm (%)", "f (Hz)", "bat. (V)", "mass (kg)"]
+            + [f"Km {w[0].upper()}" for w in sw.wheels]
+            + [f"Tm {w[0].upper()} (s)" for w in sw.wheels] + ["worst fit (%)"])
+    out_console.print(_table("Km (deg/(s %)) and Tm across conditions (L = "
+                             f"{sw.wheels[0]}, R = {sw.wheels[-1]})", cols, rows))
+    rg = sw.ranges
+    out_console.print(f"nominal Km0 = {rg.km0:.3f} deg/(s %), Tm0 = {rg.tm0_s:.4f} s; "
+                      f"Km in [{rg.km_min:.3f}, {rg.km_max:.3f}], "
+                      f"Tm in [{rg.tm_min_s:.4f}, {rg.tm_max_s:.4f}] s")
+    if len(set(vms)) > 1:
+        km_vm = np.corrcoef(sw.column("vm_pct"),
+                            np.mean([sw.column(f"km_{w}") for w in sw.wheels], axis=0))[0, 1]
+        out_console.print(f"Km against Vm: correlation {km_vm:+.2f}")
+    out_console.print(f"files in {out}: {', '.join(doc['files'])}")

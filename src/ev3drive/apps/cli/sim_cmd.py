@@ -1,0 +1,133 @@
+"""``ev3drive simulate``: one run of the detailed robot, written as CSV, sidecar and figures."""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ev3drive.apps.cli.app import app, err_console, handle_errors, print_json
+from ev3drive.apps.cli.common import build_config, parse_number
+from ev3drive.io.output import staged_output
+from ev3drive.sim.run import simulate
+
+
+class ModeOpt(StrEnum):
+    """The handout's three scenarios."""
+
+    identify = "identify"
+    open_loop = "open-loop"
+    closed_loop = "closed-loop"
+
+
+class Switch(StrEnum):
+    """A magenta switch position."""
+
+    up = "up"
+    down = "down"
+
+
+Opt = typer.Option
+
+
+@app.command("simulate")
+@handle_errors
+def simulate_cmd(
+    mode: Annotated[ModeOpt | None, Opt("--mode", help="Scenario: identify (test voltage), "
+                    "open-loop (C_OL(z) on the reference) or closed-loop (Kc feedback). "
+                    "[default: identify]")] = None,
+    disturbance: Annotated[bool | None, Opt("--disturbance/--no-disturbance",
+                           help="The handout's SW5: push the wheels (load-torque profile).")
+                           ] = None,
+    vm: Annotated[float | None, Opt("--vm", "--Vm", help="Test voltage magnitude Vm, % of "
+                  "supply. [default: 30]")] = None,
+    freq: Annotated[str | None, Opt("--freq", "--SqWaveFreq", help="Square-wave / triangle "
+                    "frequency SqWaveFreq in Hz; fractions such as 1/6 accepted. "
+                    "[default: 1/6]")] = None,
+    km: Annotated[float | None, Opt("--km", "--Km", help="Km of the model G(s) shown next to "
+                  "the measurement, deg/(s %). [default: 7]")] = None,
+    tm: Annotated[float | None, Opt("--tm", "--Tm", help="Tm of the model G(s), s. "
+                  "[default: 0.1]")] = None,
+    kc: Annotated[float | None, Opt("--kc", "--Kc", help="Proportional gain Kc, %/deg. "
+                  "[default: 4]")] = None,
+    km0: Annotated[float | None, Opt("--km0", "--Km0", help="Km0 of the open-loop controller, "
+                   "deg/(s %). [default: 6.95]")] = None,
+    tm0: Annotated[float | None, Opt("--tm0", "--Tm0", help="Tm0 of the open-loop controller, "
+                   "s. [default: 0.095]")] = None,
+    to: Annotated[float | None, Opt("--to", "--To", help="Roll-off time constant To of the "
+                  "open-loop controller, s. [default: 0.02]")] = None,
+    thdot: Annotated[float | None, Opt("--thdot", "--ThDotRef", help="Triangle reference "
+                     "speed ThDotRef, deg/s. [default: 210]")] = None,
+    ts: Annotated[str | None, Opt("--ts", "--Ts", help="Sample period Ts, s. "
+                  "[default: 0.005]")] = None,
+    duration: Annotated[float | None, Opt("--duration", help="Run length, s (a whole number "
+                        "of Ts). [default: 10]")] = None,
+    substeps: Annotated[int | None, Opt("--substeps", help="RK4 steps per sample period "
+                        "(>= 1). [default: ceil(Ts / 1.25 ms), 4 at Ts = 5 ms]")] = None,
+    delay: Annotated[int | None, Opt("--delay", help="Computation delay in samples, 0 or 1. "
+                     "[default: 0]")] = None,
+    battery_v: Annotated[float | None, Opt("--battery-v", help="Battery open-circuit voltage, "
+                         "V (battery level). [default: 7.4]")] = None,
+    mass_kg: Annotated[float | None, Opt("--mass-kg", help="Robot mass, kg (scales yaw inertia "
+                       "and rolling load). [default: 0.9]")] = None,
+    sw1: Annotated[Switch | None, Opt("--sw1", help="Handout switch SW1 (up/down).")] = None,
+    sw2: Annotated[Switch | None, Opt("--sw2", help="Handout switch SW2.")] = None,
+    sw3: Annotated[Switch | None, Opt("--sw3", help="Handout switch SW3.")] = None,
+    sw4: Annotated[Switch | None, Opt("--sw4", help="Handout switch SW4.")] = None,
+    sw5: Annotated[Switch | None, Opt("--sw5", help="Handout switch SW5 (up = disturbance).")
+                   ] = None,
+    params: Annotated[Path | None, Opt("--params", help="Parameter file: TOML, a run's "
+                      ".params.json sidecar, or the lab's Robot_model_param.m.")] = None,
+    out: Annotated[Path, Opt("--out", help="Output folder.")] = Path("out"),
+    figures: Annotated[bool, Opt("--figures/--no-figures", help="Write the scope and XY "
+                       "figures (PNG).")] = True,
+    svg: Annotated[bool, Opt("--svg", help="Also write figures as SVG.")] = False,
+    json_out: Annotated[bool, Opt("--json", help="Print the run summary and written files as "
+                        "JSON on stdout.")] = False,
+) -> None:
+    """Run the detailed EV3 robot once and write CSV, parameters and the lab's scopes.
+
+    Writes OUT/MODE[-disturbance].csv (columns documented in the README), its .params.json
+    sidecar (reproduce with --params), and *_angles.png (measured vs modelled), *_voltages.png
+    (motor commands) and *_xy.png (robot path).
+    """
+
+    sw = tuple(s.value if s is not None else None for s in (sw1, sw2, sw3, sw4, sw5))
+    config, notes = build_config(
+        params, mode=mode.value if mode else None, switches=sw,
+        lab={"vm_pct": vm, "sq_wave_freq_hz": parse_number("--freq", freq), "km": km,
+             "tm_s": tm, "kc": kc, "km0": km0, "tm0_s": tm0, "to_s": to,
+             "thdot_ref_deg_s": thdot, "ts_s": parse_number("--ts", ts)},
+        sim={"disturbance": disturbance, "duration_s": duration, "substeps": substeps,
+             "delay_samples": delay},
+        battery_v=battery_v, mass_kg=mass_kg)
+    for n in notes:
+        err_console.print(f"[dim]{n}[/]")
+    result = simulate(config)
+    formats = ("png", "svg") if svg else ("png",)
+    with staged_output(out) as stage:
+        if figures:  # matplotlib is imported only when figures are asked for
+            from ev3drive.plots.sim import write_run
+
+            written = write_run(result, stage, formats=formats)
+        else:
+            written = list(result.write_csv(stage / f"{result.stem}.csv"))
+    files = [str(out / p.name) for p in written]
+    if json_out:
+        print_json({"summary": result.summary_json(),
+                    "files": files, "config": config.to_dict()})
+        return
+    s = result.summary
+    err_console.print(f"[bold]{config.mode}[/] run of {config.duration_s:g} s "
+                      f"({config.n_steps} samples at Ts = {config.lab.ts_s * 1e3:g} ms)"
+                      + (", disturbance on" if config.disturbance else ""))
+    err_console.print(f"  final angles: left {result.angle_deg[-1, 0]:.0f} deg, right "
+                      f"{result.angle_deg[-1, 1]:.0f} deg; peak command: left "
+                      f"{s['max_abs_controller_left_pct']:.1f} %, right "
+                      f"{s['max_abs_controller_right_pct']:.1f} %")
+    err_console.print(f"  robot at x = {s['final_x_m'] * 100:.1f} cm, y = "
+                      f"{s['final_y_m'] * 100:.1f} cm, heading {s['final_heading_deg']:+.1f} deg")
+    for f in files:
+        err_console.print(f"  wrote {f}")

@@ -1,0 +1,64 @@
+"""``ev3drive studio``: the design studio, a live page served on this machine."""
+
+from __future__ import annotations
+
+import webbrowser
+from typing import Annotated
+
+import typer
+
+from ev3drive.apps.cli.app import app, err_console, handle_errors
+from ev3drive.errors import Ev3DriveError, ParameterError
+
+__all__ = ["studio_cmd"]
+
+Opt = typer.Option
+_LOOPBACK = ("127.0.0.1", "localhost", "::1")
+
+
+@app.command("studio")
+@handle_errors
+def studio_cmd(
+    port: Annotated[int, Opt("--port", help="TCP port of the page, 0-65535 (0 picks a free "
+                             "one).")] = 8050,
+    host: Annotated[str, Opt("--host", help="Address to bind. The default 127.0.0.1 keeps the "
+                             "studio on this machine; it has no login, so bind another address "
+                             "only on a network you trust.")] = "127.0.0.1",
+    open_browser: Annotated[bool, Opt("--open/--no-open", help="Open the page in the default "
+                                      "web browser.")] = False,
+) -> None:
+    """Serve the design studio: move Km, Tm, Km0, Tm0, To, Kc (%/deg), Ts (s), ThDotRef (deg/s),
+    SqWaveFreq (Hz), battery (V) and mass (kg) and see every view update live.
+
+    Views: Bode of L with margins, root locus with the current poles, step and triangle
+    responses on G(s) and on the detailed robot, the command against +/-100 %, the XY path, the
+    three specs (pass/fail and margin) on both models, the feasible Kc interval over a model
+    box, and the identification test with an auto-fit. Designs save as TOML files that
+    `ev3drive simulate --params FILE` reads. Everything is served locally: no internet needed.
+    Stop with Ctrl-C.
+    """
+    from ev3drive.apps.studio.server import make_server
+    from ev3drive.apps.studio.views import warm_up
+
+    if not 0 <= port <= 65535:
+        raise ParameterError("--port", port, "must be in [0, 65535]")
+    try:
+        server = make_server(host, port)
+    except OSError as exc:
+        raise Ev3DriveError(f"cannot serve on {host}:{port}: {exc.strerror or exc} "
+                            "(is the port in use? try --port 0)") from None
+    if host not in _LOOPBACK:
+        err_console.print(f"[bold yellow]warning:[/] bound to {host}: anyone who can reach "
+                          "this address can use the studio")
+    url = server.url
+    err_console.print("loading the simulator...")
+    warm_up()
+    err_console.print(f"ev3drive studio at [bold]{url}[/]  (Ctrl-C stops it)")
+    if open_browser:
+        webbrowser.open(url)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        err_console.print("studio stopped")
+    finally:
+        server.server_close()

@@ -1,0 +1,17 @@
+"""Design studio: the lab as a live page in the browser (``ev3drive studio``).
+
+Every control change re-simulates the detailed robot (a millisecond a run) and the linear model,
+and the page redraws Bode, root locus, responses, command, XY path, the three specs on both models,
+the feasible Kc interval and the identification test. The server is the standard library's
+:class:`http.server.ThreadingHTTPServer`; the page is plain HTML, CSS and JavaScript served by the
+package itself, so it needs no internet.
+"""
+
+from __future__ import annotations
+
+from ev3drive.apps.studio.controls import Controls, parse_controls
+from ev3drive.apps.studio.server import StudioServer, make_server, start_background
+from ev3drive.apps.studio.views import update_views
+
+__all__ = ["Controls", "parse_controls", "StudioServer", "make_server", "start_background",
+           "update_views"]

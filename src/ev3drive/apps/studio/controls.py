@@ -1,0 +1,452 @@
+"""The studio's controls: their table, validation, and the design as a parameter file.
+
+Every value the page sends passes through :func:`parse_controls`, which refuses anything that
+is not a finite number inside the control's range (or a lab-style fraction such as ``1/6``), an
+unknown name, a bad mode, a non-boolean switch, or a combination the simulator cannot run
+(``Ts >= To`` in open loop, ``Ts`` too coarse for the reference period, an inverted model box).
+Each refusal is a :class:`~ev3drive.errors.ParameterError` naming the control by its lab label
+(``Kc``, ``Ts``, ...) and the value, which the server turns into a 400 answer the page shows.
+
+:func:`save_toml` writes the design as a TOML file that ``ev3drive simulate --params FILE``
+reads; :func:`load_design` reads such a file back (or any ``.toml``/``.json`` parameter file the
+CLI accepts) and reports what the studio has no control for. :func:`export_controllers` gives
+the discrete controllers' coefficients.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import re
+import tomllib
+from dataclasses import dataclass, fields
+from typing import Any
+
+from ev3drive.errors import Ev3DriveError, ParameterError
+from ev3drive.io.paramfile import parse_matlab_script, safe_eval
+from ev3drive.model.controllers import open_loop_inverse
+from ev3drive.model.loop import FeedbackSpecs
+from ev3drive.model.params import (
+    LAB_ALIASES,
+    LabParams,
+    ModelRanges,
+    RobotParams,
+    default_robot,
+    to_dict,
+)
+from ev3drive.sim.config import SimConfig
+
+__all__ = [
+    "ControlSpec",
+    "CONTROL_SPECS",
+    "MODES",
+    "Controls",
+    "parse_controls",
+    "controls_schema",
+    "run_length_s",
+    "save_toml",
+    "load_design",
+    "export_controllers",
+]
+
+#: The studio runs the two control scenarios; identification has its own view.
+MODES = ("closed-loop", "open-loop")
+#: The lab runs every scenario for 10 s ("Run the simulation for 10s").
+LAB_RUN_S = 10.0
+_MAX_TEXT = 200  # longer strings are not numbers anyone types
+
+
+@dataclass(frozen=True)
+class ControlSpec:
+    """One numeric control of the page.
+
+    Attributes
+    ----------
+    name : str
+        Field name with its unit (``kc``, ``ts_s``).
+    label : str
+        The lab's name shown on the page (``Kc``).
+    unit : str
+        Unit shown next to the label.
+    lo, hi : float
+        Accepted range, inclusive.
+    default : float
+    slider_lo, slider_hi : float
+        Range of the slider (the text box accepts the whole ``[lo, hi]``).
+    log : bool
+        Slider moves on a logarithmic scale (gains and time constants).
+    group : str
+        Panel of the sidebar.
+    help : str
+        Tooltip.
+    """
+
+    name: str
+    label: str
+    unit: str
+    lo: float
+    hi: float
+    default: float
+    slider_lo: float
+    slider_hi: float
+    log: bool
+    group: str
+    help: str
+
+
+def _c(name: str, label: str, unit: str, lo: float, hi: float, default: float,
+       slider: tuple[float, float], log: bool, group: str, help: str) -> ControlSpec:
+    return ControlSpec(name, label, unit, lo, hi, default, slider[0], slider[1], log, group, help)
+
+
+_LAB = LabParams()
+_BODY = default_robot().body
+#: Numeric controls in page order. Ranges keep the simulator inside its validated domain
+#: (e.g. Ts >= 1 ms keeps the RK4 sub-steps cheap, Ts <= 50 ms keeps the loop meaningful).
+CONTROL_SPECS: tuple[ControlSpec, ...] = (
+    _c("km", "Km", "deg/(s %)", 0.1, 100.0, _LAB.km, (1.0, 20.0), True, "Model G(s)",
+       "Gain of G(s) = Km/(s(Tm s+1)), the green model block"),
+    _c("tm_s", "Tm", "s", 1e-3, 10.0, _LAB.tm_s, (0.01, 1.0), True, "Model G(s)",
+       "Time constant of G(s)"),
+    _c("km0", "Km0", "deg/(s %)", 0.1, 100.0, _LAB.km0, (1.0, 20.0), True,
+       "Open-loop controller", "Nominal Km of C_OL(s) = s(Tm0 s+1)/(Km0 (To s+1)^2)"),
+    _c("tm0_s", "Tm0", "s", 1e-3, 10.0, _LAB.tm0_s, (0.01, 1.0), True, "Open-loop controller",
+       "Nominal Tm of C_OL"),
+    _c("to_s", "To", "s", 1e-3, 10.0, _LAB.to_s, (0.002, 0.5), True, "Open-loop controller",
+       "Roll-off time constant of C_OL (must exceed Ts)"),
+    _c("kc", "Kc", "%/deg", 0.01, 1000.0, _LAB.kc, (0.2, 100.0), True, "Feedback",
+       "Proportional gain of C_CL = Kc"),
+    _c("ts_s", "Ts", "s", 1e-3, 0.05, _LAB.ts_s, (1e-3, 0.05), True, "Sampling and reference",
+       "Sampling period of the sensors and the controller"),
+    _c("thdot_ref_deg_s", "ThDotRef", "deg/s", 1.0, 5000.0, _LAB.thdot_ref_deg_s,
+       (10.0, 1000.0), True, "Sampling and reference",
+       "Speed of the triangle (and ramp) angle reference"),
+    _c("sq_wave_freq_hz", "SqWaveFreq", "Hz", 0.05, 5.0, _LAB.sq_wave_freq_hz, (0.05, 2.0), True,
+       "Sampling and reference", "Frequency of the triangle reference and of the square-wave "
+       "test (fractions such as 1/6 accepted)"),
+    _c("step_deg", "Step", "deg", 0.1, 3600.0, 20.0, (1.0, 360.0), True,
+       "Sampling and reference", "Height of the step reference of the step-response view"),
+    _c("battery_v", "Battery", "V", 5.0, 10.0, default_robot().battery.open_circuit_v,
+       (6.0, 9.0), False, "Detailed robot", "Battery open-circuit voltage (battery level)"),
+    _c("mass_kg", "Mass", "kg", 0.2, 5.0, _BODY.mass_kg, (0.3, 3.0), False, "Detailed robot",
+       "Robot mass; yaw inertia and rolling load scale with it"),
+    _c("vm_pct", "Vm", "%", 1.0, 100.0, _LAB.vm_pct, (5.0, 100.0), False, "Identification",
+       "Magnitude of the square-wave test voltage"),
+    _c("km_min", "Km min", "deg/(s %)", 0.1, 100.0, 6.5, (1.0, 20.0), True,
+       "Model box (feasible Kc)", "Smallest Km the design must cover"),
+    _c("km_max", "Km max", "deg/(s %)", 0.1, 100.0, 7.5, (1.0, 20.0), True,
+       "Model box (feasible Kc)", "Largest Km the design must cover"),
+    _c("tm_min_s", "Tm min", "s", 1e-3, 10.0, 0.08, (0.01, 1.0), True,
+       "Model box (feasible Kc)", "Smallest Tm the design must cover"),
+    _c("tm_max_s", "Tm max", "s", 1e-3, 10.0, 0.12, (0.01, 1.0), True,
+       "Model box (feasible Kc)", "Largest Tm the design must cover"),
+)
+_SPECS = {s.name: s for s in CONTROL_SPECS}
+
+
+@dataclass(frozen=True)
+class Controls:
+    """Every setting of the page, validated (see :func:`parse_controls`)."""
+
+    mode: str = "closed-loop"
+    disturbance: bool = False
+    km: float = _SPECS["km"].default
+    tm_s: float = _SPECS["tm_s"].default
+    km0: float = _SPECS["km0"].default
+    tm0_s: float = _SPECS["tm0_s"].default
+    to_s: float = _SPECS["to_s"].default
+    kc: float = _SPECS["kc"].default
+    ts_s: float = _SPECS["ts_s"].default
+    thdot_ref_deg_s: float = _SPECS["thdot_ref_deg_s"].default
+    sq_wave_freq_hz: float = _SPECS["sq_wave_freq_hz"].default
+    step_deg: float = _SPECS["step_deg"].default
+    battery_v: float = _SPECS["battery_v"].default
+    mass_kg: float = _SPECS["mass_kg"].default
+    vm_pct: float = _SPECS["vm_pct"].default
+    km_min: float = _SPECS["km_min"].default
+    km_max: float = _SPECS["km_max"].default
+    tm_min_s: float = _SPECS["tm_min_s"].default
+    tm_max_s: float = _SPECS["tm_max_s"].default
+
+    def lab(self) -> LabParams:
+        """The lab's parameters (Robot_model_param.m) of this design."""
+        return LabParams(
+            ts_s=self.ts_s, sq_wave_freq_hz=self.sq_wave_freq_hz, vm_pct=self.vm_pct,
+            km=self.km, tm_s=self.tm_s, km0=self.km0, tm0_s=self.tm0_s, to_s=self.to_s,
+            thdot_ref_deg_s=self.thdot_ref_deg_s, kc=self.kc)
+
+    def robot(self) -> RobotParams:
+        """The detailed robot at this battery level and mass."""
+        return default_robot().with_battery(self.battery_v).with_mass(self.mass_kg)
+
+    def specs(self) -> FeedbackSpecs:
+        """The handout's three specs on the sampled-data loop (ThDotRef, SqWaveFreq, Ts)."""
+        return FeedbackSpecs.from_lab(self.lab())
+
+    def ranges(self) -> ModelRanges:
+        """The model box; the nominal point is its centre (the bounds do not depend on it)."""
+        return ModelRanges(0.5 * (self.km_min + self.km_max), 0.5 * (self.tm_min_s + self.tm_max_s),
+                           self.km_min, self.km_max, self.tm_min_s, self.tm_max_s)
+
+    def sim_config(self, **changes: Any) -> SimConfig:
+        """The detailed robot's run of this design (the lab's 10 s, or two reference periods)."""
+        kw: dict[str, Any] = {"mode": self.mode, "robot": self.robot(), "lab": self.lab(),
+                              "disturbance": self.disturbance,
+                              "duration_s": run_length_s(self, LAB_RUN_S)}
+        kw.update(changes)
+        return SimConfig(**kw)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the controls as a JSON-ready dict."""
+        return dataclasses.asdict(self)
+
+
+def run_length_s(c: Controls, at_least_s: float) -> float:
+    """Return a run length of at least ``at_least_s`` and two reference periods, in whole Ts."""
+    want = max(at_least_s, 2.0 / c.sq_wave_freq_hz)
+    return round(want / c.ts_s) * c.ts_s
+
+
+def _number(spec: ControlSpec, value: Any) -> float:
+    label = spec.label
+    if isinstance(value, bool) or value is None or isinstance(value, list | dict):
+        raise ParameterError(label, value, "must be a number")
+    if isinstance(value, str):
+        text = value.strip()
+        if not text:
+            raise ParameterError(label, value, "is empty: type a number")
+        if len(text) > _MAX_TEXT:
+            raise ParameterError(label, text[:20] + "...", "is not a number")
+        try:
+            v = safe_eval(text)  # the lab's fractions (1/6) and simple arithmetic (2*Ts is not)
+        except ValueError:
+            raise ParameterError(label, value, "is not a number") from None
+    elif isinstance(value, int | float):
+        v = float(value)
+    else:
+        raise ParameterError(label, value, "must be a number")
+    if not math.isfinite(v):
+        raise ParameterError(label, value, "must be finite")
+    if not spec.lo <= v <= spec.hi:
+        raise ParameterError(label, value, f"must be in [{spec.lo:g}, {spec.hi:g}] {spec.unit}")
+    return v
+
+
+def parse_controls(data: Any) -> Controls:
+    """Validate the page's controls; missing ones take their defaults.
+
+    Parameters
+    ----------
+    data : dict
+        Control names (:class:`Controls` fields) to values: numbers, numeric strings (fractions
+        such as ``"1/6"`` allowed), ``mode`` one of :data:`MODES`, ``disturbance`` a boolean.
+
+    Returns
+    -------
+    Controls
+
+    Raises
+    ------
+    ParameterError
+        Naming the control (its lab label) and the refused value.
+    """
+    if not isinstance(data, dict):
+        raise ParameterError("controls", type(data).__name__, "must be a JSON object")
+    known = {f.name for f in fields(Controls)}
+    kw: dict[str, Any] = {}
+    for key, value in data.items():
+        if key not in known:
+            raise ParameterError(str(key)[:40], value, f"unknown control (known: {sorted(known)})")
+        if key == "mode":
+            if value not in MODES:
+                raise ParameterError("mode", value, f"must be one of {list(MODES)}")
+            kw[key] = value
+        elif key == "disturbance":
+            if not isinstance(value, bool):
+                raise ParameterError("disturbance (SW5)", value, "must be true or false")
+            kw[key] = value
+        else:
+            kw[key] = _number(_SPECS[key], value)
+    c = Controls(**kw)
+    _check_combination(c)
+    return c
+
+
+def _check_combination(c: Controls) -> None:
+    period = 1.0 / c.sq_wave_freq_hz
+    if c.ts_s * 4 > period:
+        # FeedbackSpecs and the square-wave test need several samples per half period.
+        raise ParameterError("Ts", c.ts_s, f"must be at most a quarter of the reference period "
+                             f"1/SqWaveFreq = {period:.4g} s")
+    if c.mode == "open-loop" and c.ts_s >= c.to_s:
+        raise ParameterError("Ts", c.ts_s, f"must be smaller than To = {c.to_s:g} s in open loop "
+                             "(sample faster than the roll-off C_OL imposes)")
+    if c.km_min > c.km_max:
+        raise ParameterError("Km min", c.km_min, f"must be <= Km max = {c.km_max:g}")
+    if c.tm_min_s > c.tm_max_s:
+        raise ParameterError("Tm min", c.tm_min_s, f"must be <= Tm max = {c.tm_max_s:g}")
+
+
+def controls_schema() -> dict[str, Any]:
+    """Return the controls' table and defaults for the page (it builds its sidebar from it)."""
+    return {"controls": [dataclasses.asdict(s) for s in CONTROL_SPECS], "modes": list(MODES),
+            "defaults": Controls().to_dict()}
+
+
+# --- the design as a parameter file ----------------------------------------------------------
+
+_STUDIO_KEYS = ("step_deg", "km_min", "km_max", "tm_min_s", "tm_max_s")
+_STUDIO_LINE = re.compile(r"^#\s*studio\.(\w+)\s*=\s*(\S+)\s*$")
+_LAB_NAMES = {v: k for k, v in LAB_ALIASES.items()}
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)  # a JSON string is a valid TOML basic string
+    return repr(float(v))  # repr round-trips every float exactly
+
+
+def save_toml(c: Controls) -> str:
+    """Return the design as TOML that ``ev3drive simulate --params FILE`` reads.
+
+    Sections ``sim``, ``lab`` (the lab's names), ``robot.battery`` and ``robot.body`` (the mass
+    with the yaw inertia and rolling load it implies, so the CLI rebuilds the same robot). The
+    studio-only settings (step height, model box) are ``# studio.NAME = VALUE`` comments, which
+    TOML and the CLI ignore and :func:`load_design` reads back.
+    """
+    cfg = c.sim_config()
+    body = cfg.robot.body
+    lines = [
+        "# ev3drive design saved by `ev3drive studio`",
+        "# run it with: ev3drive simulate --params THIS_FILE",
+        *(f"# studio.{k} = {_toml_value(getattr(c, k))}" for k in _STUDIO_KEYS),
+        "",
+        "[sim]",
+        f"mode = {_toml_value(c.mode)}",
+        f"disturbance = {_toml_value(c.disturbance)}",
+        f"duration_s = {_toml_value(cfg.duration_s)}",
+        "",
+        "[lab]",
+    ]
+    lab = cfg.lab
+    for f in fields(LabParams):
+        lines.append(f"{_LAB_NAMES[f.name]} = {_toml_value(getattr(lab, f.name))}")
+    lines += ["", "[robot.battery]",
+              f"open_circuit_v = {_toml_value(cfg.robot.battery.open_circuit_v)}",
+              "", "[robot.body]",
+              f"mass_kg = {_toml_value(body.mass_kg)}",
+              f"yaw_inertia_kg_m2 = {_toml_value(body.yaw_inertia_kg_m2)}",
+              f"rolling_load_n_m = {_toml_value(body.rolling_load_n_m)}", ""]
+    return "\n".join(lines)
+
+
+def _diff(base: Any, new: Any, prefix: str, out: list[str]) -> None:
+    if isinstance(base, dict) and isinstance(new, dict):
+        for k in new:
+            _diff(base.get(k), new[k], f"{prefix}{k}.", out)
+    elif base != new:
+        out.append(prefix.rstrip("."))
+
+
+def load_design(text: str, name: str = "design.toml") -> tuple[Controls, list[str]]:
+    """Read a design back: a file written by :func:`save_toml` or any TOML/JSON parameter file.
+
+    The file is validated by :meth:`ev3drive.sim.SimConfig.from_dict`, exactly as the CLI reads
+    it; then its values go through :func:`parse_controls`.
+
+    Returns
+    -------
+    controls : Controls
+    notes : list of str
+        Settings of the file the studio has no control for (they are not used).
+
+    Raises
+    ------
+    Ev3DriveError
+        For malformed TOML/JSON, an unknown section or field, or an out-of-range value.
+    """
+    if not isinstance(text, str):
+        raise ParameterError("file", type(text).__name__, "must be the file's text")
+    lower = name.lower()
+    if lower.endswith(".m"):
+        values, _ = parse_matlab_script(text, name)
+        data: dict[str, Any] = {"lab": values}
+    elif lower.endswith(".json"):
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ParameterError("file", name, f"malformed JSON: {exc}") from None
+        if not isinstance(data, dict):
+            raise ParameterError("file", name, "JSON must hold an object of sections")
+    else:
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise ParameterError("file", name, f"malformed TOML: {exc}") from None
+    try:
+        cfg = SimConfig.from_dict(data)
+    except (TypeError, KeyError) as exc:  # e.g. a controller entry without num/den
+        raise Ev3DriveError(f"file {name!r}: not a parameter file ({exc})") from None
+    notes: list[str] = []
+    if cfg.mode not in MODES:
+        notes.append(f"sim.mode = {cfg.mode!r}: the studio runs {list(MODES)}; using closed-loop")
+    for key in sorted(set(data.get("sim", {})) - {"mode", "disturbance", "duration_s"}):
+        notes.append(f"sim.{key}: no studio control; the studio uses the default")
+    for key in ("signals", "controllers"):
+        if key in data:
+            notes.append(f"[{key}]: the studio uses the lab's default signals and controllers; "
+                         "ignored")
+    lab = cfg.lab
+    values: dict[str, Any] = {f.name: getattr(lab, f.name) for f in fields(LabParams)}
+    values.update(mode=cfg.mode if cfg.mode in MODES else "closed-loop",
+                  disturbance=cfg.disturbance, battery_v=cfg.robot.battery.open_circuit_v,
+                  mass_kg=cfg.robot.body.mass_kg)
+    for line in text.splitlines():
+        m = _STUDIO_LINE.match(line.strip())
+        if m and m.group(1) in _STUDIO_KEYS:
+            values[m.group(1)] = m.group(2)
+    c = parse_controls(values)
+    # Anything of the robot the studio would not rebuild from battery and mass is reported.
+    unused: list[str] = []
+    _diff(to_dict(c.robot()), to_dict(cfg.robot), "robot.", unused)
+    notes += [f"{k}: no studio control (the studio derives the robot from battery and mass); "
+              "ignored" for k in unused]
+    return c, notes
+
+
+def export_controllers(c: Controls) -> dict[str, Any]:
+    """Return the discrete controllers of the design: coefficients in powers of ``z^-1``.
+
+    ``open_loop``: the Tustin ``C_OL(z)`` (``COLnum``, ``COLden`` of the lab's script, from
+    :func:`ev3drive.controllers.open_loop_inverse`); ``feedback``: ``C_CL = Kc``. Both with
+    their difference equation and MATLAB lines.
+    """
+    if c.ts_s >= c.to_s:
+        raise ParameterError("Ts", c.ts_s, f"must be smaller than To = {c.to_s:g} s to build "
+                             "the open-loop controller")
+    ol = open_loop_inverse(c.km0, c.tm0_s, c.to_s, c.ts_s)
+    b, a = ol.num, ol.den
+
+    def fmt(v: tuple[float, ...]) -> str:
+        return " ".join(f"{x:.17g}" for x in v)
+
+    diff_eq = (f"u[k] = {b[0]:.10g} r[k] + {b[1]:.10g} r[k-1] + {b[2]:.10g} r[k-2] "
+               f"- ({a[1]:.10g}) u[k-1] - ({a[2]:.10g}) u[k-2]")
+    matlab = "\n".join([
+        f"Ts = {c.ts_s!r}; Km0 = {c.km0!r}; Tm0 = {c.tm0_s!r}; To = {c.to_s!r}; Kc = {c.kc!r};",
+        f"COLnum = [{fmt(b)}];", f"COLden = [{fmt(a)}];",
+    ])
+    return {
+        "ts_s": c.ts_s,
+        "open_loop": {"num_z": list(b), "den_z": list(a), "input": ol.input,
+                      "km0": c.km0, "tm0_s": c.tm0_s, "to_s": c.to_s,
+                      "difference_equation": diff_eq},
+        "feedback": {"num_z": [c.kc], "den_z": [1.0], "input": "error",
+                     "difference_equation": f"u[k] = {c.kc:.10g} (r[k] - theta[k])"},
+        "matlab": matlab,
+        "note": "coefficients of z^0, z^-1, ... (MATLAB tfdata order), den[0] = 1; u in %, "
+                "r and theta in deg",
+    }

@@ -1,0 +1,265 @@
+"""The whole lab in one call: identification -> design -> analysis -> validation -> report.
+
+Orchestration only: every number comes from the public API of the other modules. The results
+and figures go under one output folder (see :func:`run_workshop`); ``results.json`` holds every
+number the report quotes, so a test (or a grader) can read the verdicts without the prose.
+
+Why the design ranges use a narrower sweep than the overview: the wheel controller works with
+commands of about 20-60 % (the 210 deg/s triangle needs about 30 %, its reversals briefly more)
+and on motions of seconds, like the 6 s reference. At 10 % friction dominates (the fitted Tm
+collapses to 0.02 s) and at 1-2 Hz the motor never reaches speed; those conditions are shown in
+the overview sweep but would make the box so wide that no gain could be certified.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ev3drive.analysis.derivations import (
+    closed_loop_derivation,
+    design_bundle,
+    open_loop_derivation,
+)
+from ev3drive.ident.fit import identify
+from ev3drive.ident.logs import IdentData
+from ev3drive.ident.mismatch import explain_mismatch
+from ev3drive.ident.sweep import run_sweep
+from ev3drive.io.output import versions, write_json
+from ev3drive.model.loop import FeedbackSpecs
+from ev3drive.model.params import LabParams, RobotParams
+from ev3drive.model.signals import triangle_wave
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.run import simulate
+from ev3drive.validate.detailed_vs_linear import compare_with_model, path_study
+from ev3drive.validate.verify import make_controller, verify, verify_robustness
+
+__all__ = ["DESIGN_VM_PCT", "DESIGN_FREQ_HZ", "STAGES", "WorkshopOutcome", "run_workshop"]
+
+DESIGN_VM_PCT: tuple[float, ...] = (20.0, 30.0, 40.0, 50.0, 60.0)
+DESIGN_FREQ_HZ: tuple[float, ...] = (1 / 12, 1 / 6, 1 / 3)
+STAGES = ("scenarios", "identification", "sweep", "design", "analysis", "validation",
+          "robustness", "figures", "report")
+
+Progress = Callable[[str], None]
+
+
+@dataclass(frozen=True, eq=False)
+class WorkshopOutcome:
+    """What :func:`run_workshop` computed: the results document and the objects behind it."""
+
+    results: dict[str, Any]
+    objects: dict[str, Any]
+
+    @property
+    def passed(self) -> bool:
+        """True when the recommended feedback controller passes every spec on the detailed
+        robot, nominal and across the robustness sample."""
+        v = self.results["validation"]["closed-loop"]
+        return bool(v["nominal"]["passed"] and v["disturbance"]["passed"]
+                    and v["robustness"]["passed"])
+
+
+def _scenarios(base: SimConfig, out: Path, formats: tuple[str, ...]) -> dict[str, Any]:
+    from ev3drive.plots.sim import write_run  # the same files as `ev3drive simulate`
+
+    summary = {}
+    for mode in ("identify", "open-loop", "closed-loop"):
+        for dist in (False, True):
+            r = simulate(base.replace(mode=mode, disturbance=dist))
+            write_run(r, out / "simulate", formats=formats)
+            summary[r.stem] = r.summary_json()
+    return summary
+
+
+def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams | None = None,
+                 seed: int = 0, n_robots: int = 200, formats: tuple[str, ...] = ("png", "svg"),
+                 progress: Progress | None = None) -> WorkshopOutcome:
+    """Run the lab on ``robot`` and write every result under ``out``.
+
+    Parameters
+    ----------
+    out : Path
+        Output folder (the caller stages it, so a failure leaves nothing half-written).
+    robot, lab : optional
+        The detailed robot and the lab's parameters (defaults: the built-in robot and the lab
+        script's values; Km0, Tm0 and Kc are then replaced by the identified and designed ones).
+    seed, n_robots : int
+        The random robots of the robustness study.
+    formats : tuple of str
+        Figure formats.
+    progress : callable, optional
+        Called with the name of each stage as it starts.
+
+    Returns
+    -------
+    WorkshopOutcome
+    """
+    robot = robot or RobotParams()
+    lab = lab or LabParams()
+    say = progress or (lambda _stage: None)
+    out = Path(out)
+    objs: dict[str, Any] = {}
+    res: dict[str, Any] = {"kind": "ev3drive.workshop", "schema_version": 1,
+                           "seed": seed, "n_robots": n_robots, "versions": versions(),
+                           "robot": dataclasses.asdict(robot), "lab": dataclasses.asdict(lab)}
+
+    say("scenarios")
+    base = SimConfig(robot=robot, lab=lab)
+    res["scenarios"] = _scenarios(base, out, formats)
+
+    say("identification")
+    test = simulate(SimConfig(mode="identify", robot=robot, lab=lab))
+    data = IdentData.from_sim(test, source=f"simulator: Vm={lab.vm_pct:g} %, "
+                                           f"SqWaveFreq={lab.sq_wave_freq_hz:.4g} Hz")
+    test.write_csv(out / "identify" / "test.csv")
+    ident = identify(data, fit_delay=False)
+    mis = explain_mismatch(ident, config=test.config)
+    objs.update(ident=ident, mismatch=mis)
+    res["identification"] = {**ident.to_dict(), "mismatch": mis.to_dict(), "text": mis.text()}
+
+    say("sweep")
+    overview = run_sweep(robot=robot, lab=lab)
+    chosen = run_sweep(vm_pct=DESIGN_VM_PCT, freq_hz=DESIGN_FREQ_HZ, robot=robot, lab=lab)
+    ranges = chosen.ranges
+    objs.update(overview=overview, sweep=chosen, ranges=ranges)
+    res["sweep"] = {"overview": overview.ranges_document()["ranges"],
+                    "overview_table": overview.table(), "design": chosen.ranges_document(),
+                    "design_vm_pct": list(DESIGN_VM_PCT), "design_freq_hz": list(DESIGN_FREQ_HZ)}
+
+    say("design")
+    specs = FeedbackSpecs.from_lab(lab)
+    bundle = design_bundle(ranges, specs, kc=lab.kc, to_s=lab.to_s)
+    interval = bundle.result.interval
+    kc = interval.recommended_kc
+    objs.update(design=bundle)
+    res["design"] = {**bundle.result.to_dict(), "specs": specs.to_dict()}
+
+    say("analysis")
+    kc_used = kc if kc is not None else lab.kc
+    ol_der = open_loop_derivation(ranges, lab.to_s, lab.ts_s, kc_used)
+    cl_der = closed_loop_derivation(ranges, lab.to_s, lab.ts_s, kc_used)
+    objs.update(ol_derivation=ol_der, cl_derivation=cl_der)
+    res["analysis"] = {"open-loop": ol_der.data, "closed-loop": cl_der.data}
+
+    say("validation")
+    lab_d = dataclasses.replace(lab, km0=ranges.km0, tm0_s=ranges.tm0_s, kc=kc_used)
+    ref = triangle_wave(lab.thdot_ref_deg_s, lab.sq_wave_freq_hz)
+    n = round(2 / lab.sq_wave_freq_hz / lab.ts_s)
+    val: dict[str, Any] = {}
+    for kind in ("open-loop", "closed-loop"):
+        ctrl = make_controller(kind, lab_d)
+        nominal = verify(kind, robot=robot, lab=lab_d, controller=ctrl)
+        pushed = verify(kind, robot=robot, lab=lab_d, controller=ctrl, disturbance=True)
+        cfg = SimConfig(mode=kind, robot=robot, lab=lab_d, duration_s=n * lab.ts_s,
+                        reference=ref, controller_left=ctrl, controller_right=ctrl)
+        cmp = compare_with_model(cfg, ranges.km0, ranges.tm0_s)
+        for tag, v in (("", nominal), ("-disturbance", pushed)):
+            v.triangle.write_csv(out / "validation" / f"{kind}{tag}_triangle.csv")
+            v.ramp.write_csv(out / "validation" / f"{kind}{tag}_ramp.csv")
+        objs[f"verify_{kind}"] = nominal
+        objs[f"verify_{kind}_disturbance"] = pushed
+        objs[f"compare_{kind}"] = cmp
+        val[kind] = {"nominal": nominal.to_dict(), "disturbance": pushed.to_dict(),
+                     "model_comparison": {**cmp.to_dict(), "text": cmp.text()}}
+    paths = path_study(make_controller("open-loop", lab_d), make_controller("closed-loop", lab_d),
+                       robot=robot, lab=lab_d)
+    objs["paths"] = paths
+    val["paths"] = {"metrics": paths.metrics(), "text": paths.text()}
+
+    say("robustness")
+    for kind in ("open-loop", "closed-loop"):
+        rob = verify_robustness(kind, n_robots=n_robots, seed=seed, robot=robot, lab=lab_d,
+                                controller=make_controller(kind, lab_d))
+        objs[f"robustness_{kind}"] = rob
+        val[kind]["robustness"] = rob.to_dict()
+    res["validation"] = val
+
+    say("figures")
+    res["figures"] = _figures(out, objs, formats)
+    res["data"] = sorted(str(p.relative_to(out)) for p in out.rglob("*.csv"))
+    res["passed"] = WorkshopOutcome(res, objs).passed
+    res = json.loads(json.dumps(res, default=_jsonable))
+
+    say("report")
+    res["report"] = _report(res, out)
+    write_json(out / "results.json", res)
+    write_json(out / "identify" / "ranges.json", res["sweep"]["design"])
+    return WorkshopOutcome(res, objs)
+
+
+def _report(res: dict[str, Any], out: Path) -> dict[str, Any]:
+    from ev3drive.errors import Ev3DriveError
+    from ev3drive.report.checks import check_report
+    from ev3drive.report.content import build_report
+    from ev3drive.report.html import render_html
+    from ev3drive.report.pdf import render_pdf
+
+    doc = build_report(res, out)
+    rdir = out / "report"
+    cache = rdir / ".math"  # formula images, kept beside the report (and removed after)
+    html = render_html(doc, rdir / "report.html", cache_dir=cache)
+    pages = render_pdf(doc, rdir / "report.pdf", cache_dir=cache)
+    import shutil
+
+    shutil.rmtree(cache, ignore_errors=True)
+    figures = [f.path for f in doc.figures()]
+    problems = check_report(html, rdir / "report.pdf", figures)
+    if problems:
+        raise Ev3DriveError("the report failed its checks: " + "; ".join(problems))
+    return {"html": "report/report.html", "pdf": "report/report.pdf", "pdf_pages": pages,
+            "figures": [str(p.relative_to(out)) for p in figures]}
+
+
+def _jsonable(x: Any) -> Any:
+    if hasattr(x, "tolist"):
+        return x.tolist()
+    if dataclasses.is_dataclass(x):
+        return dataclasses.asdict(x)
+    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
+
+
+def _figures(out: Path, objs: dict[str, Any], formats: tuple[str, ...]) -> dict[str, list[str]]:
+    from ev3drive.plots.common import save_figure
+    from ev3drive.plots.design import write_analysis_figures, write_design_figures
+    from ev3drive.plots.ident import plot_fit, plot_mismatch, plot_sweep
+    from ev3drive.plots.validation import (
+        plot_model_comparison,
+        plot_paths,
+        plot_robustness,
+        plot_verification,
+    )
+
+    def rel(paths: list[Path]) -> list[str]:
+        return [str(p.relative_to(out)) for p in paths]
+
+    figs: dict[str, list[str]] = {}
+    ident_dir = out / "identify"
+    figs["fit"] = rel(save_figure(plot_fit(objs["ident"]), ident_dir / "fit", formats))
+    figs["mismatch"] = rel(save_figure(plot_mismatch(objs["mismatch"]), ident_dir / "mismatch",
+                                       formats))
+    figs["sweep"] = rel(save_figure(plot_sweep(objs["overview"]), ident_dir / "sweep", formats))
+    figs["sweep_design"] = rel(save_figure(plot_sweep(objs["sweep"]), ident_dir / "sweep_design",
+                                           formats))
+    b = objs["design"]
+    figs["design"] = rel(write_design_figures(b.result, b.root, b.family, out / "design",
+                                              formats))
+    for key, der in (("open-loop", objs["ol_derivation"]), ("closed-loop",
+                                                            objs["cl_derivation"])):
+        figs[f"analysis_{key}"] = rel(write_analysis_figures(
+            key, out / "analysis" / key, formats=formats, **der.figures))
+    val = out / "validation"
+    for kind in ("open-loop", "closed-loop"):
+        figs[f"verify_{kind}"] = rel(save_figure(plot_verification(objs[f"verify_{kind}"]),
+                                                 val / f"verify_{kind}", formats))
+        figs[f"compare_{kind}"] = rel(save_figure(
+            plot_model_comparison(objs[f"compare_{kind}"]), val / f"compare_{kind}", formats))
+        figs[f"robustness_{kind}"] = rel(save_figure(
+            plot_robustness(objs[f"robustness_{kind}"], kind), val / f"robustness_{kind}",
+            formats))
+    figs["paths"] = rel(save_figure(plot_paths(objs["paths"]), val / "paths", formats))
+    return figs

@@ -1,0 +1,410 @@
+"""Motor-test data: the validated container and readers of real EV3 logs.
+
+:class:`IdentData` holds one test (time, command and encoder angle of each wheel) and refuses
+data that cannot be identified, naming the problem. :func:`read_log` reads
+
+* **Pybricks DataLog** files: ``DataLog('time', 'command', 'angle_left', ...)`` writes the header
+  line and then one line per ``log()`` call, values separated by ``", "``, time usually from a
+  ``StopWatch`` in milliseconds;
+* **plain CSV** with a header naming the columns (``,``, ``;``, tab or blank separated), e.g.
+  ``time_s,command_left,command_right,angle_left,angle_right``.
+
+Columns are recognised by name: time (``time``, ``t``, ``timestamp``, ``elapsed``), command
+(``command``, ``cmd``, ``u``, ``duty``, ``dc``, ``power``, ``pwm``, ``input``) and angle
+(``angle``, ``theta``, ``encoder``, ``enc``, ``position``, ``pos``, ``rotation``), each optionally
+tagged with a wheel (``left``/``l``/``b`` for port B, ``right``/``r``/``c`` for port C) and a
+unit (``time_ms``, ``time (s)``, ``angle [deg]``, ``angle_rad``). One command column drives every
+angle column. Time in milliseconds is detected from the unit tag or, without one, from a median
+step of 0.5 or more (no motor test is sampled slower than twice a second).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ev3drive.errors import ParameterError
+
+__all__ = ["IdentData", "read_log", "write_log", "rough_gain", "LOG_LAYOUTS"]
+
+#: Layouts :func:`write_log` writes (and :func:`read_log` reads back).
+LOG_LAYOUTS = ("pybricks", "csv")
+
+#: Plausible gains of an EV3 motor in deg/(s %); outside them the units must be wrong.
+_KM_PLAUSIBLE = (0.3, 100.0)
+_MIN_TRAVEL_DEG = 5.0
+_MIN_LEVEL_CHANGES = 3
+_UNIFORM_RTOL = 1e-3
+
+
+def _frozen(a: Any) -> np.ndarray:
+    arr = np.array(a, dtype=float, copy=True)
+    arr.flags.writeable = False
+    return arr
+
+
+@dataclass(frozen=True, eq=False)
+class IdentData:
+    """A motor test: time stamps, the command of each wheel and its encoder angle.
+
+    Construction validates the data and raises :class:`~ev3drive.errors.ParameterError` naming
+    the problem: NaN or infinite values, time stamps that are not strictly increasing (repeated or
+    going back), fewer than 3 level changes of the command (1.5 periods of a square wave), a
+    constant command, an angle that never moves (< 5 deg), or a gain outside 0.3-100 deg/(s %)
+    or negative, meaning wrong units (radians, a fraction, ms read as s) or reversed polarity.
+
+    Parameters
+    ----------
+    time_s : array_like, shape (K,)
+        Sample times in seconds (any origin), strictly increasing, K >= 20.
+    command_pct : array_like, shape (K,) or (K, M)
+        Command in percent of supply, held from ``t_k`` to ``t_{k+1}``; one column drives all.
+    angle_deg : array_like, shape (K,) or (K, M)
+        Encoder angle at ``t_k`` in degrees.
+    wheels : sequence of str
+        Names of the M wheels; default ``("left", "right")`` for two, ``("motor",)`` for one.
+    source : str
+        Where the data came from (recorded in results).
+
+    Attributes
+    ----------
+    ts_s : float
+        Median sample period, s.
+    uniform : bool
+        Whether every step is within 0.1 % of ``ts_s`` (then the ZOH transfer function is used).
+    """
+
+    time_s: np.ndarray
+    command_pct: np.ndarray
+    angle_deg: np.ndarray
+    wheels: tuple[str, ...] = ()
+    source: str = ""
+    ts_s: float = field(init=False)
+    uniform: bool = field(init=False)
+
+    def __post_init__(self) -> None:
+        t = _as_float("time_s", self.time_s)
+        if t.ndim != 1:
+            raise ParameterError("time_s", t.shape, "must be one-dimensional")
+        u = _as_float("command_pct", self.command_pct)
+        y = _as_float("angle_deg", self.angle_deg)
+        u = u[:, None] if u.ndim == 1 else u
+        y = y[:, None] if y.ndim == 1 else y
+        for name, a in (("angle_deg", y), ("command_pct", u)):
+            if a.ndim != 2 or a.shape[0] != t.size:
+                raise ParameterError(name, a.shape, f"must have {t.size} rows like time_s")
+        if u.shape[1] == 1 and y.shape[1] > 1:
+            u = np.repeat(u, y.shape[1], axis=1)
+        if u.shape != y.shape:
+            raise ParameterError("command_pct", u.shape, f"must match angle_deg {y.shape}")
+        m = y.shape[1]
+        default = ("left", "right") if m == 2 else ("motor",) if m == 1 else tuple(
+            f"motor{i + 1}" for i in range(m))
+        wheels = tuple(self.wheels) or default
+        if len(wheels) != m:
+            raise ParameterError("wheels", wheels, f"must name the {m} angle columns")
+        ts, uniform = _check_time(t)
+        for i, w in enumerate(wheels):
+            _check_channel(t, u[:, i], y[:, i], w)
+        object.__setattr__(self, "time_s", _frozen(t))
+        object.__setattr__(self, "command_pct", _frozen(u))
+        object.__setattr__(self, "angle_deg", _frozen(y))
+        object.__setattr__(self, "wheels", wheels)
+        object.__setattr__(self, "ts_s", ts)
+        object.__setattr__(self, "uniform", uniform)
+
+    @classmethod
+    def from_sim(cls, res: Any, *, source: str = "simulator") -> IdentData:
+        """Build from a simulator result (``time_s``, ``command_pct``, ``angle_deg`` (K, 2))."""
+        return cls(res.time_s, res.command_pct, res.angle_deg, ("left", "right"), source)
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples K."""
+        return int(self.time_s.size)
+
+    @property
+    def duration_s(self) -> float:
+        """Time from the first to the last sample, s."""
+        return float(self.time_s[-1] - self.time_s[0])
+
+
+def _as_float(name: str, a: Any) -> np.ndarray:
+    try:
+        arr = np.asarray(a, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(name, "<array>", "must contain numbers only") from None
+    if arr.size == 0:
+        raise ParameterError(name, "[]", "is empty")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        row = int(np.flatnonzero(bad.reshape(arr.shape[0], -1).any(axis=1))[0])
+        raise ParameterError(name, f"row {row}", f"NaN or infinite values ({int(bad.sum())})")
+    return arr
+
+
+def _check_time(t: np.ndarray) -> tuple[float, bool]:
+    if t.size < 20:
+        raise ParameterError("time_s", f"{t.size} samples", "too few samples (need >= 20)")
+    dt = np.diff(t)
+    if (dt == 0).any():
+        k = int(np.flatnonzero(dt == 0)[0]) + 1
+        raise ParameterError("time_s", f"row {k}: {t[k]!r}", "repeated time stamp")
+    if (dt < 0).any():
+        k = int(np.flatnonzero(dt < 0)[0]) + 1
+        raise ParameterError("time_s", f"row {k}: {t[k]!r} after {t[k - 1]!r}",
+                             "time stamps go backwards (not monotonic)")
+    ts = float(np.median(dt))
+    uniform = bool(np.max(np.abs(dt - ts)) <= _UNIFORM_RTOL * ts)
+    return float(f"{ts:.12g}"), uniform
+
+
+def _check_channel(t: np.ndarray, u: np.ndarray, y: np.ndarray, wheel: str) -> None:
+    span = float(u.max() - u.min())
+    if span == 0.0:
+        raise ParameterError(f"command_pct[{wheel}]", float(u[0]),
+                             "command is constant: nothing to identify from")
+    n = int(np.count_nonzero(np.abs(np.diff(u)) >= 0.25 * span))
+    if n < _MIN_LEVEL_CHANGES:
+        raise ParameterError(
+            f"command_pct[{wheel}]", f"{n} level changes",
+            f"too few periods of the test signal (need >= {_MIN_LEVEL_CHANGES} level changes, "
+            "i.e. 1.5 periods of a square wave)")
+    travel = float(y.max() - y.min())
+    if travel < _MIN_TRAVEL_DEG:
+        raise ParameterError(f"angle_deg[{wheel}]", f"range {travel:g}",
+                             f"angle never moves (< {_MIN_TRAVEL_DEG:g} deg): is it the encoder "
+                             "angle in degrees?")
+    km = rough_gain(t, u, y)
+    if km < 0:
+        raise ParameterError(f"angle_deg[{wheel}]", f"gain {km:.3g} deg/(s %)",
+                             "angle falls for a positive command: encoder polarity reversed?")
+    if not _KM_PLAUSIBLE[0] <= km <= _KM_PLAUSIBLE[1]:
+        raise ParameterError(
+            f"angle_deg[{wheel}]", f"gain {km:.3g} deg/(s %)",
+            f"implausible units: an EV3 motor gives {_KM_PLAUSIBLE[0]:g}-{_KM_PLAUSIBLE[1]:g} "
+            "deg/(s %); check angle in degrees, command in percent, time in s or ms")
+
+
+def rough_gain(t: np.ndarray, u: np.ndarray, y: np.ndarray) -> float:
+    """Return a rough Km in deg/(s %): the angle's speed regressed on the command (no dynamics)."""
+    v = np.diff(y) / np.diff(t)
+    uu = u[:-1]
+    den = float(uu @ uu)
+    return float(v @ uu) / den if den > 0 else 0.0
+
+
+# --------------------------------------------------------------------------------------------
+# Reading logs
+# --------------------------------------------------------------------------------------------
+
+_ROLES = {
+    "time": {"time", "t", "timestamp", "elapsed", "clock", "stopwatch"},
+    "command": {"command", "cmd", "u", "duty", "dc", "power", "pwm", "input", "vm"},
+    "angle": {"angle", "theta", "encoder", "enc", "position", "pos", "rotation", "th"},
+}
+_WHEELS = {"left": "left", "l": "left", "b": "left", "right": "right", "r": "right",
+           "c": "right"}
+_UNITS = {"s", "sec", "ms", "msec", "us", "deg", "degrees", "rad", "pct", "percent", "v"}
+_UNIT_SCALE = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "msec": 1e-3, "us": 1e-6}
+
+
+def _tokens(name: str) -> list[str]:
+    s = name.replace("%", " pct ")
+    s = re.sub(r"([a-z])([A-Z])", r"\1 \2", s)
+    return [tok for tok in re.split(r"[^A-Za-z0-9]+", s.lower()) if tok]
+
+
+def _classify(name: str) -> tuple[str | None, str | None, str | None]:
+    """Return (role, wheel, unit) of a header name."""
+    toks = _tokens(name)
+    role = next((r for tok in toks for r, vocab in _ROLES.items() if tok in vocab), None)
+    if role is None and toks and toks[0] in {"s", "ms"}:
+        role = "time"
+    wheel = next((_WHEELS[tok] for tok in toks if tok in _WHEELS), None)
+    unit = next((tok for tok in toks[1:] if tok in _UNITS), None)
+    if role == "time" and unit is None and toks and toks[0] in {"s", "ms"}:
+        unit = toks[0]
+    return role, wheel, unit
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+    except ValueError:
+        return False
+    return True
+
+
+def _split_rows(text: str) -> list[list[str]]:
+    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
+    if not lines:
+        raise ParameterError("log", "empty", "no data lines")
+    sample = "\n".join(lines[:20])
+    if "," in sample:
+        delim = ","
+    elif ";" in sample:
+        delim = ";"
+    elif "\t" in sample:
+        delim = "\t"
+    else:
+        return [ln.split() for ln in lines]
+    return [[c.strip() for c in row] for row in csv.reader(io.StringIO("\n".join(lines)),
+                                                          delimiter=delim)]
+
+
+def read_log(path: str | Path, *, columns: list[str] | None = None, time_unit: str = "auto",
+             source: str | None = None) -> IdentData:
+    """Read a motor-test log (Pybricks DataLog or header-named CSV) into :class:`IdentData`.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file.
+    columns : list of str, optional
+        Names for the columns of a file without a header line (e.g.
+        ``["time_ms", "command", "angle_left", "angle_right"]``), or to override the header.
+    time_unit : {"auto", "s", "ms"}
+        Unit of the time column; ``"auto"`` uses the column's unit tag, else a median step
+        >= 0.5 means milliseconds.
+    source : str, optional
+        Description recorded in results (default: the path).
+
+    Returns
+    -------
+    IdentData
+        Wheels named ``left``/``right`` when tagged, else ``motor`` (one) or ``motor1``, ...
+
+    Raises
+    ------
+    ParameterError
+        Unreadable file, missing or ambiguous columns, non-numeric cells, or data that fails the
+        checks of :class:`IdentData`.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParameterError("log", str(p), f"cannot be read ({exc.__class__.__name__})") from None
+    rows = _split_rows(text)
+    has_header = not all(_is_number(c) for c in rows[0] if c)
+    header = rows[0] if has_header else None
+    body = rows[1:] if has_header else rows
+    if columns is not None:
+        header = list(columns)
+    if header is None:
+        raise ParameterError("log", str(p), "has no header line: name the columns (columns=...)")
+    ncol = len(header)
+    data = []
+    for k, row in enumerate(body, start=2 if has_header else 1):
+        row = [c for c in row if c != ""] if len(row) > ncol else row
+        if len(row) != ncol:
+            raise ParameterError("log", f"{p.name}:{k}", f"has {len(row)} cells, header {ncol}")
+        try:
+            data.append([float(c) for c in row])
+        except ValueError:
+            raise ParameterError("log", f"{p.name}:{k}", f"non-numeric cell in {row!r}") from None
+    if not data:
+        raise ParameterError("log", str(p), "has a header but no data rows")
+    arr = np.array(data)
+    return _assemble(arr, header, time_unit, source or str(p))
+
+
+def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str) -> IdentData:
+    found: dict[str, list[tuple[str | None, str | None, int]]] = {r: [] for r in _ROLES}
+    for j, name in enumerate(header):
+        role, wheel, unit = _classify(name)
+        if role is not None:
+            found[role].append((wheel, unit, j))
+    for role in ("time", "command", "angle"):
+        if not found[role]:
+            raise ParameterError("log", header, f"no {role} column (named e.g. "
+                                 f"{sorted(_ROLES[role])[:4]})")
+    if len(found["time"]) > 1:
+        raise ParameterError("log", header, "more than one time column")
+    _, tunit, tj = found["time"][0]
+    t = arr[:, tj]
+    if time_unit not in ("auto", "s", "ms"):
+        raise ParameterError("time_unit", time_unit, "must be 'auto', 's' or 'ms'")
+    if time_unit != "auto":
+        tunit = time_unit
+    if tunit is None:
+        steps = np.diff(t)
+        tunit = "ms" if steps.size and float(np.median(steps)) >= 0.5 else "s"
+    if tunit not in _UNIT_SCALE:
+        raise ParameterError("log", header[tj], f"time unit {tunit!r} is not s or ms")
+    t = t * _UNIT_SCALE[tunit]
+    angles = found["angle"]
+    cmds = found["command"]
+    names = _wheel_names(angles, "angle", header)
+    ang = np.empty((t.size, len(angles)))
+    for i, (_, unit, j) in enumerate(angles):
+        ang[:, i] = arr[:, j] * (180.0 / math.pi if unit == "rad" else 1.0)
+    for _, unit, j in cmds:
+        if unit == "v":
+            raise ParameterError("log", header[j], "command must be in percent of supply, not V")
+    if len(cmds) == 1:
+        cmd = np.repeat(arr[:, cmds[0][2]][:, None], len(angles), axis=1)
+    else:
+        by_wheel = {w: j for w, _, j in cmds}
+        if len(by_wheel) != len(cmds) or None in by_wheel or set(by_wheel) != set(names):
+            raise ParameterError("log", header, "command columns must match the angle columns "
+                                 "wheel by wheel (e.g. command_left/angle_left), or be one")
+        cmd = np.column_stack([arr[:, by_wheel[w]] for w in names])
+    return IdentData(t, cmd, ang, tuple(names), source)
+
+
+def _wheel_names(cols: list[tuple[str | None, str | None, int]], role: str,
+                 header: list[str]) -> list[str]:
+    wheels = [w for w, _, _ in cols]
+    if len(cols) == 1:
+        return [wheels[0] or "motor"]
+    if None in wheels or len(set(wheels)) != len(wheels):
+        if None not in wheels:
+            raise ParameterError("log", header, f"two {role} columns for the same wheel")
+        return [f"motor{i + 1}" for i in range(len(cols))]
+    return [str(w) for w in wheels]
+
+
+def write_log(path: str | Path, data: IdentData, *, layout: str = "pybricks") -> Path:
+    """Write ``data`` as a log :func:`read_log` reads back (e.g. a simulated test).
+
+    Parameters
+    ----------
+    path : str or Path
+        Output file.
+    data : IdentData
+        The test.
+    layout : {"pybricks", "csv"}
+        ``"pybricks"``: DataLog style, ``", "`` separated, time in integer ms;
+        ``"csv"``: plain CSV with ``time_s`` and full precision.
+
+    Returns
+    -------
+    Path
+    """
+    if layout not in LOG_LAYOUTS:
+        raise ParameterError("layout", layout, f"must be one of {LOG_LAYOUTS}")
+    p = Path(path)
+    names = [f"command_{w}" for w in data.wheels] + [f"angle_{w}" for w in data.wheels]
+    t = data.time_s - data.time_s[0]
+    cols = np.column_stack([data.command_pct, data.angle_deg])
+    lines = []
+    if layout == "pybricks":
+        lines.append(", ".join(["time"] + names))
+        for k in range(t.size):
+            vals = [f"{round(t[k] * 1000)}"] + [f"{v:g}" for v in cols[k]]
+            lines.append(", ".join(vals))
+    else:
+        lines.append(",".join(["time_s"] + names))
+        for k in range(t.size):
+            lines.append(",".join([repr(float(t[k]))] + [repr(float(v)) for v in cols[k]]))
+    p.write_text("\n".join(lines) + "\n")
+    return p

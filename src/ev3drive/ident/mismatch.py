@@ -1,0 +1,443 @@
+"""What the simple model G(s) = Km/(s(Tm s+1)) misses, computed (the report's section II).
+
+From any test (a log or a simulation) :func:`explain_mismatch` measures
+
+* **reversals** (backlash, friction changing sign): the residual's share and its sign-aligned
+  step in the windows that follow each command reversal;
+* **dead zone** (Coulomb friction against the firmware's +5 % duty offset): steady speeds at two
+  or more command levels fit ``speed = k (u - u0)``; ``u0`` > 0 means friction wins, and it is
+  why Km rises with Vm (``Km(Vm) = k (1 - u0/Vm)``);
+* **saturation**: the share of samples at the command limit (the linear model has none);
+* **battery sag / drift**: Km fitted on each half of the test with Tm held;
+* **left/right spread**: the wheels' Km and Tm and the fit the shared pair gives up.
+
+With the simulator configuration it also runs an **ablation**: the same test on the detailed
+robot with each effect removed in turn (backlash, friction, firmware offset, battery sag, motor
+spread, then all of them), refits, and reports what each effect costs in fit figure and Km; the
+residual differences are the part of the residual each effect causes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ev3drive.ident.fit import IdentResult, identify
+from ev3drive.ident.logs import IdentData
+from ev3drive.ident.response import simulate_model
+
+__all__ = ["MismatchItem", "Ablation", "MismatchReport", "explain_mismatch", "ABLATIONS",
+           "steady_speeds", "dead_zone_fit"]
+
+_TINY = 1e-9
+#: Effects the ablation removes: name -> {batch parameter: value, or "left" to copy the left
+#: motor's value} (backlash and Coulomb friction must stay > 0 in the engine).
+ABLATIONS: dict[str, dict[str, Any]] = {
+    "no backlash": {"robot.left.backlash_deg": 1e-6, "robot.right.backlash_deg": 1e-6},
+    "no friction": {"robot.left.coulomb_n_m": _TINY, "robot.right.coulomb_n_m": _TINY,
+                    "robot.body.rolling_load_n_m": 0.0},
+    "no firmware offset": {"robot.firmware.pwm_offset_pct": 0.0},
+    "no battery sag": {"robot.battery.internal_resistance_ohm": 0.0},
+    "identical motors": {f"robot.right.{k}": "left" for k in
+                         ("resistance_ohm", "ke_v_s_rad", "inertia_kg_m2", "coulomb_n_m")},
+}
+
+
+@dataclass(frozen=True)
+class MismatchItem:
+    """One effect: a headline figure, what it means, and the numbers behind it."""
+
+    effect: str
+    value: float | None
+    unit: str
+    explanation: str
+    evidence: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return {"effect": self.effect, "value": self.value, "unit": self.unit,
+                "explanation": self.explanation, "evidence": _jsonable(self.evidence)}
+
+
+@dataclass(frozen=True, eq=False)
+class Ablation:
+    """The test refitted on the robot with one effect removed."""
+
+    name: str
+    km: tuple[float, ...]
+    tm_s: tuple[float, ...]
+    fit_pct: tuple[float, ...]
+    residual_deg: np.ndarray = field(repr=False)
+
+
+@dataclass(frozen=True, eq=False)
+class MismatchReport:
+    """Items of the account plus the arrays the residual figure shows."""
+
+    items: tuple[MismatchItem, ...]
+    wheels: tuple[str, ...]
+    time_s: np.ndarray = field(repr=False)
+    residual_deg: np.ndarray = field(repr=False)
+    reversal_times_s: np.ndarray = field(repr=False)
+    window_s: float = 0.0
+    ablations: tuple[Ablation, ...] = ()
+    levels_pct: np.ndarray | None = field(default=None, repr=False)
+    speeds_deg_s: np.ndarray | None = field(default=None, repr=False)
+
+    def item(self, effect: str) -> MismatchItem:
+        """Return the item named ``effect``."""
+        for it in self.items:
+            if it.effect == effect:
+                return it
+        raise KeyError(effect)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (items and ablation table; no arrays)."""
+        return {
+            "items": [it.to_dict() for it in self.items],
+            "ablations": [{"name": a.name, "km": dict(zip(self.wheels, a.km, strict=True)),
+                           "tm_s": dict(zip(self.wheels, a.tm_s, strict=True)),
+                           "fit_pct": dict(zip(self.wheels, a.fit_pct, strict=True))}
+                          for a in self.ablations],
+        }
+
+    def text(self) -> str:
+        """The account as short paragraphs, one per effect."""
+        return "\n".join(f"- {it.effect}: {it.explanation}" for it in self.items)
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, dict):
+        return {k: _jsonable(x) for k, x in v.items()}
+    if isinstance(v, list | tuple | np.ndarray):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.generic):
+        v = v.item()
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+# --------------------------------------------------------------------------------------------
+# Measurements on one test
+# --------------------------------------------------------------------------------------------
+
+
+def _segments(u: np.ndarray) -> list[tuple[int, int]]:
+    """Index ranges [start, stop) over which the command is constant."""
+    edges = np.flatnonzero(np.diff(u) != 0) + 1
+    bounds = np.concatenate([[0], edges, [u.size]])
+    return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
+
+
+def steady_speeds(data: IdentData, wheel: int, tm_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return (command level %, steady speed deg/s) of every constant-command segment.
+
+    The speed is the angle's slope over the second half of a segment that lasts at least
+    ``8 Tm`` (so the transient has died out); shorter segments are skipped.
+    """
+    t, u, y = data.time_s, data.command_pct[:, wheel], data.angle_deg[:, wheel]
+    lv, sp = [], []
+    for a, b in _segments(u):
+        if u[a] == 0 or t[b - 1] - t[a] < 8 * tm_s:
+            continue
+        m = (a + b) // 2
+        if b - m < 5:
+            continue
+        slope = np.polyfit(t[m:b] - t[m], y[m:b], 1)[0]
+        lv.append(float(u[a]))
+        sp.append(float(slope))
+    return np.array(lv), np.array(sp)
+
+
+def dead_zone_fit(levels: np.ndarray, speeds: np.ndarray) -> tuple[float, float] | None:
+    """Fit ``|speed| = k (|u| - u0)``; return ``(k, u0)`` or None with fewer than 2 levels."""
+    a, s = np.abs(levels), np.abs(speeds)
+    if np.unique(np.round(a, 6)).size < 2:
+        return None
+    k, c = np.polyfit(a, s, 1)
+    return float(k), float(-c / k)
+
+
+def _reversals(u: np.ndarray) -> np.ndarray:
+    su = np.sign(u)
+    return np.flatnonzero((su[1:] * su[:-1] < 0) | ((su[1:] != su[:-1]) & (su[1:] != 0))) + 1
+
+
+def _reversal_item(data: IdentData, result: IdentResult) -> tuple[MismatchItem, np.ndarray,
+                                                                   float]:
+    t = data.time_s
+    tm = float(np.median([w.tm_s for w in result.wheels]))
+    win = max(3.0 * tm, 5 * data.ts_s)
+    steps, shares, fracs = [], [], []
+    rev_all = set()
+    for i, w in enumerate(result.wheels):
+        u, r = data.command_pct[:, i], np.asarray(w.residual_deg)
+        rev = _reversals(u)
+        rev_all.update(rev.tolist())
+        mask = np.zeros(t.size, bool)
+        st = []
+        for k in rev:
+            kend = int(np.searchsorted(t, t[k] + win))
+            mask[k:kend] = True
+            if kend < t.size:
+                st.append(np.sign(u[k]) * (r[kend] - r[k - 1]))
+        steps.append(float(np.mean(st)) if st else math.nan)
+        energy = float(r @ r)
+        shares.append(100 * float(r[mask] @ r[mask]) / energy if energy > 0 else math.nan)
+        fracs.append(100 * float(mask.mean()))
+    rev_t = t[np.array(sorted(rev_all), dtype=int)] if rev_all else np.array([])
+    share = float(np.nanmean(shares))
+    frac = float(np.mean(fracs))
+    expl = (f"{len(rev_t)} reversals; the {win:.2f} s after each ({frac:.0f} % of the time) "
+            f"hold {share:.0f} % of the squared residual. The measured angle then ends "
+            f"{np.nanmean(steps):+.1f} deg (along the new direction) from the model: Coulomb "
+            "friction flips sign and the gears' free play is crossed there, neither of which a "
+            "linear model has (the ablation, with the simulator, tells them apart).")
+    ev = {"window_s": win, "n_reversals": len(rev_t),
+          "residual_share_pct": dict(zip(data.wheels, shares, strict=True)),
+          "time_share_pct": frac,
+          "step_after_reversal_deg": dict(zip(data.wheels, steps, strict=True))}
+    item = MismatchItem("reversals (friction, backlash)", share, "% of squared residual", expl,
+                        ev)
+    return item, rev_t, win
+
+
+def _spread_item(result: IdentResult) -> MismatchItem | None:
+    if len(result.wheels) < 2 or result.shared is None:
+        return None
+    km = np.array([w.km for w in result.wheels])
+    tm = np.array([w.tm_s for w in result.wheels])
+    dkm = 100 * float((km.max() - km.min()) / km.mean())
+    dtm = 100 * float((tm.max() - tm.min()) / tm.mean())
+    own = [w.fit_pct for w in result.wheels]
+    loss = [o - s for o, s in zip(own, result.shared.fit_pct, strict=True)]
+    names = [w.wheel for w in result.wheels]
+    expl = (f"Km differs by {dkm:.1f} % and Tm by {dtm:.1f} % between the wheels "
+            f"({', '.join(f'{n} {k:.2f}' for n, k in zip(names, km, strict=True))}); one shared "
+            f"pair costs {max(loss):.1f} points of fit on the worse wheel. An open-loop robot "
+            "with equal commands therefore veers.")
+    return MismatchItem("left/right spread", dkm, "% Km difference", expl,
+                        {"km": dict(zip(names, km.tolist(), strict=True)),
+                         "tm_s": dict(zip(names, tm.tolist(), strict=True)),
+                         "tm_difference_pct": dtm,
+                         "fit_loss_of_shared_pair_pct": dict(zip(names, loss, strict=True))})
+
+
+def _saturation_item(data: IdentData, limit: float) -> MismatchItem:
+    u = np.abs(data.command_pct)
+    share = 100 * float(np.mean(u >= limit - 1e-9))
+    if share == 0:
+        expl = (f"not reached in this test (|u| <= {u.max():g} % < {limit:g} %); the model is "
+                f"linear for any command but the brick clips at +/-{limit:g} %, so a controller "
+                "that asks for more gets less (the design must keep |u| below it).")
+    else:
+        expl = (f"{share:.1f} % of the samples sit at the {limit:g} % limit, where the real "
+                "response stops growing with the command and the model overshoots.")
+    return MismatchItem("saturation", share, "% of samples at the limit", expl,
+                        {"limit_pct": limit, "max_abs_command_pct": float(u.max())})
+
+
+def _drift_item(data: IdentData, result: IdentResult) -> MismatchItem:
+    t = data.time_s
+    half = t[0] + 0.5 * (t[-1] - t[0])
+    drifts = []
+    for i, w in enumerate(result.wheels):
+        u, y = data.command_pct[:, i], data.angle_deg[:, i]
+        s = simulate_model(t, u, 1.0, w.tm_s, delay_s=w.delay_s)
+        # Km on each half by least squares on the increments (offset-free), Tm held
+        ks = []
+        for sel in (t <= half, t > half):
+            ds, dy = np.diff(s[sel]), np.diff(y[sel])
+            ks.append(float(ds @ dy / (ds @ ds)) if ds @ ds > 0 else math.nan)
+        drifts.append(100 * (ks[1] - ks[0]) / ks[0])
+    d = float(np.nanmean(drifts))
+    expl = (f"Km of the second half differs by {d:+.1f} % from the first (Tm held): a battery "
+            "that sags under load, or a motor warming up, changes the gain the model keeps "
+            "constant.")
+    return MismatchItem("gain drift (battery sag)", d, "% Km change, 2nd vs 1st half", expl,
+                        {"drift_pct": dict(zip(data.wheels, drifts, strict=True))})
+
+
+# --------------------------------------------------------------------------------------------
+# With the simulator
+# --------------------------------------------------------------------------------------------
+
+
+def _ablation_batch(config: Any) -> list[tuple[str, dict[str, float]]]:
+    from ev3drive.sim.config import pack_params  # noqa: F401  (the simulator must be importable)
+
+    robot = config.robot
+    left = robot.left
+    variants: list[tuple[str, dict[str, float]]] = [("as built", {})]
+    for name, changes in ABLATIONS.items():
+        resolved = {k: float(getattr(left, k.rsplit(".", 1)[1])) if v == "left" else float(v)
+                    for k, v in changes.items()}
+        variants.append((name, resolved))
+    # all removed: copy the left motor first, then remove friction etc. from both
+    everything = dict(variants[-1][1]) if variants[-1][0] == "identical motors" else {}
+    for name, resolved in variants[1:]:
+        if name != "identical motors":
+            everything.update(resolved)
+    variants.append(("all removed", everything))
+    return variants
+
+
+def _current(config: Any, key: str) -> float:
+    obj: Any = config
+    for part in key.split("."):
+        obj = getattr(obj, part)
+    return float(obj)
+
+
+def _ablations(config: Any) -> tuple[Ablation, ...]:
+    from ev3drive.sim.run import simulate_batch
+
+    variants = _ablation_batch(config)
+    keys = sorted({k for _, ch in variants for k in ch})
+    var = {k: np.array([ch.get(k, _current(config, k)) for _, ch in variants]) for k in keys}
+    batch = simulate_batch(config.replace(mode="identify", disturbance=False), var)
+    out = []
+    for j, (name, _) in enumerate(variants):
+        data = IdentData(batch.time_s, batch.command_pct[j], batch.angle_deg[j])
+        res = identify(data, fit_delay=False)
+        out.append(Ablation(name, tuple(w.km for w in res.wheels),
+                            tuple(w.tm_s for w in res.wheels),
+                            tuple(w.fit_pct for w in res.wheels),
+                            np.column_stack([w.residual_deg for w in res.wheels])))
+    return tuple(out)
+
+
+def _ablation_item(abl: tuple[Ablation, ...]) -> MismatchItem:
+    base = abl[0]
+
+    def rms(a: Ablation) -> float:
+        return float(np.sqrt(np.mean(a.residual_deg ** 2)))
+
+    rows: dict[str, Any] = {"as built": {"rms_residual_deg": rms(base), "km": list(base.km),
+                                         "tm_s": list(base.tm_s), "fit_pct": list(base.fit_pct)}}
+    parts = []
+    for a in abl[1:]:
+        dfit = float(np.mean(a.fit_pct) - np.mean(base.fit_pct))
+        dkm = float(100 * (np.mean(a.km) / np.mean(base.km) - 1))
+        dtm = float(100 * (np.mean(a.tm_s) / np.mean(base.tm_s) - 1))
+        rows[a.name] = {"fit_gain_pct_points": dfit, "km_change_pct": dkm,
+                        "tm_change_pct": dtm, "rms_residual_deg": rms(a),
+                        "km": list(a.km), "tm_s": list(a.tm_s), "fit_pct": list(a.fit_pct)}
+        parts.append(f"{a.name}: RMS residual {rms(a):.2f} deg, Km {dkm:+.1f} %, "
+                     f"Tm {dtm:+.1f} %")
+    expl = (f"as built the residual is {rms(base):.2f} deg RMS (1-deg encoder steps alone give "
+            "0.29); the same test with each effect removed and refitted gives "
+            + "; ".join(parts) + ".")
+    return MismatchItem("ablation", rms(base) - rms(abl[-1]),
+                        "deg RMS residual caused by the effects together", expl, rows)
+
+
+def _dead_zone_sim(config: Any, levels: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+    from ev3drive.sim.run import simulate_batch
+
+    cfg = config.replace(mode="identify", disturbance=False)
+    batch = simulate_batch(cfg, {"lab.vm_pct": np.array(levels)})
+    lv, sp = [], []
+    for j in range(batch.n_runs):
+        data = IdentData(batch.time_s, batch.command_pct[j], batch.angle_deg[j])
+        per = [steady_speeds(data, i, 0.1) for i in range(2)]
+        lv.append(np.abs(per[0][0]).mean())
+        sp.append([np.abs(p[1]).mean() for p in per])
+    return np.array(lv), np.array(sp)
+
+
+def _physics_dead_zone(robot: Any, wheel: str) -> float:
+    """Command (%) whose duty just balances Coulomb + rolling friction, from the robot's data."""
+    m = getattr(robot, wheel)
+    torque = m.coulomb_n_m + robot.body.rolling_load_n_m
+    volts = m.resistance_ohm * torque / (m.gear_efficiency * m.ke_v_s_rad)
+    duty = 100 * volts / robot.battery.open_circuit_v
+    fw = robot.firmware
+    return (duty - fw.pwm_offset_pct) / fw.pwm_slope
+
+
+def _dead_zone_item(levels: np.ndarray, speeds: np.ndarray, wheels: tuple[str, ...],
+                    robot: Any | None, offset_pct: float | None) -> MismatchItem | None:
+    fits = [dead_zone_fit(levels, speeds[:, i]) for i in range(speeds.shape[1])]
+    if any(f is None for f in fits):
+        return None
+    u0 = [f[1] for f in fits]  # type: ignore[index]
+    k = [f[0] for f in fits]  # type: ignore[index]
+    u0m = float(np.mean(u0))
+    lo, hi = float(levels.min()), float(levels.max())
+    km_lo = float(np.mean(k)) * (1 - u0m / lo)
+    km_hi = float(np.mean(k)) * (1 - u0m / hi)
+    expl = (f"steady speed grows like k (u - u0) with u0 = {u0m:+.1f} % (per wheel "
+            f"{', '.join(f'{w} {v:+.1f}' for w, v in zip(wheels, u0, strict=True))}): friction "
+            "eats the first few percent of command, partly cancelled by the firmware's duty "
+            f"offset{'' if offset_pct is None else f' (+{offset_pct:g} %)'}. Hence Km = k (1 - "
+            f"u0/Vm) rises with Vm: {km_lo:.2f} at {lo:g} % to {km_hi:.2f} at {hi:g} %, while "
+            "the model's Km is one number.")
+    ev: dict[str, Any] = {"u0_pct": dict(zip(wheels, u0, strict=True)),
+                          "k_deg_s_per_pct": dict(zip(wheels, k, strict=True)),
+                          "levels_pct": levels.tolist()}
+    if robot is not None:
+        ev["u0_from_robot_physics_pct"] = {w: _physics_dead_zone(robot, w) for w in wheels}
+        expl += (" The robot's friction, resistance and constants predict u0 = "
+                 + ", ".join(f"{w} {v:+.1f}" for w, v in ev["u0_from_robot_physics_pct"].items())
+                 + " % (static balance, no back-EMF).")
+    return MismatchItem("dead zone (friction vs firmware offset)", u0m, "% command", expl, ev)
+
+
+def explain_mismatch(result: IdentResult, *, config: Any | None = None,
+                     dead_zone_levels_pct: tuple[float, ...] = (10, 15, 20, 30, 45, 60, 80),
+                     ) -> MismatchReport:
+    """Compute the account of what G(s) misses for the test behind ``result``.
+
+    Parameters
+    ----------
+    result : IdentResult
+        The identification of the test (its residuals are analysed).
+    config : SimConfig, optional
+        The simulator configuration of the test; adds the ablation study and a dead-zone batch
+        at ``dead_zone_levels_pct`` (a log can show the dead zone only if it holds two or more
+        command levels).
+    dead_zone_levels_pct : tuple of float
+        Test voltages of the dead-zone batch, %.
+
+    Returns
+    -------
+    MismatchReport
+    """
+    data = result.data
+    items: list[MismatchItem] = []
+    rev_item, rev_t, win = _reversal_item(data, result)
+    items.append(rev_item)
+    robot = config.robot if config is not None else None
+    if config is not None:
+        levels, speeds = _dead_zone_sim(config, dead_zone_levels_pct)
+    else:
+        tm = float(np.median([w.tm_s for w in result.wheels]))
+        per = [steady_speeds(data, i, tm) for i in range(len(data.wheels))]
+        common = min(p[0].size for p in per)
+        levels = per[0][0][:common]
+        speeds = np.column_stack([p[1][:common] for p in per]) if common else np.empty((0, 1))
+    dz = _dead_zone_item(levels, speeds, data.wheels, robot,
+                         robot.firmware.pwm_offset_pct if robot is not None else None) \
+        if levels.size else None
+    items.append(dz or MismatchItem(
+        "dead zone (friction vs firmware offset)", None, "% command",
+        "not measurable from one command level: run tests at two or more Vm (the sweep does)."))
+    limit = robot.firmware.command_limit_pct if robot is not None else 100.0
+    items.append(_saturation_item(data, limit))
+    items.append(_drift_item(data, result))
+    spread = _spread_item(result)
+    if spread is not None:
+        items.append(spread)
+    abl: tuple[Ablation, ...] = ()
+    if config is not None:
+        abl = _ablations(config)
+        items.append(_ablation_item(abl))
+    resid = np.column_stack([w.residual_deg for w in result.wheels])
+    return MismatchReport(tuple(items), data.wheels, np.asarray(data.time_s), resid, rev_t, win,
+                          abl, levels if levels.size else None,
+                          speeds if levels.size else None)

@@ -1,0 +1,1 @@
+"""ev3drive stage: io."""

@@ -1,0 +1,370 @@
+"""Parameters of the detailed EV3 robot and of the lab, as frozen dataclasses.
+
+Every physical quantity carries its unit in its name and its source in the field's comment. The
+default robot reproduces the behaviour the lab's parameter script expects of its protected model
+(``Km0 = 6.95``, ``Tm0 = 0.095``); see ``shared/reference.md`` section 2 for the evidence.
+
+The lab's own names (``Km``, ``Tm``, ``Kc``, ``To``, ``Ts``, ``Vm``, ``ThDotRef``, ``SqWaveFreq``,
+``Km0``, ``Tm0``) map onto :class:`LabParams` fields through :data:`LAB_ALIASES`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from ev3drive.errors import ParameterError, check_finite, check_positive, check_range
+
+__all__ = [
+    "MotorParams",
+    "BatteryParams",
+    "FirmwareParams",
+    "BodyParams",
+    "SensorParams",
+    "Push",
+    "DisturbanceParams",
+    "RobotParams",
+    "LabParams",
+    "ModelRanges",
+    "LAB_ALIASES",
+    "default_robot",
+    "to_dict",
+    "from_dict",
+]
+
+
+def _validate_positive(obj: Any, prefix: str, allow_zero: tuple[str, ...] = ()) -> None:
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        if isinstance(v, bool) or not isinstance(v, int | float):
+            continue
+        check_positive(f"{prefix}{f.name}", v, allow_zero=f.name in allow_zero)
+
+
+@dataclass(frozen=True)
+class MotorParams:
+    """One EV3 Large Motor with its gear train, all quantities at the output shaft.
+
+    Sources: pybricks-micropython and ev3dev motor data (no-load 1050 deg/s and 0.06 A at 9 V,
+    0.173 N m at 105 rpm and 0.69 A), from which the constants below are derived; inductance from
+    hobbyist measurements; backlash from teardown reports (``shared/reference.md`` section 2).
+    """
+
+    resistance_ohm: float = 5.5  # armature resistance
+    inductance_h: float = 5e-3  # armature inductance, L/R about 1 ms
+    ke_v_s_rad: float = 0.47  # back-EMF constant at the output shaft
+    gear_efficiency: float = 0.60  # output torque = efficiency * ke * i (Kt != Ke on the brick)
+    inertia_kg_m2: float = 2.5e-3  # rotor + gears reflected to the output shaft
+    viscous_n_m_s_rad: float = 1e-4  # viscous friction in the motor and gears
+    coulomb_n_m: float = 0.017  # Coulomb friction in the motor and gears
+    friction_smoothing_rad_s: float = 0.05  # smoothing width of Coulomb friction
+    backlash_deg: float = 3.0  # total free play between encoder and wheel hub
+    gear_stiffness_n_m_rad: float = 20.0  # plastic gears, hub and tyre, in contact
+    gear_damping_n_m_s_rad: float = 0.05  # damping of that compliance (about 0.3 of critical)
+
+    def __post_init__(self) -> None:
+        _validate_positive(self, "motor.")
+        check_range("motor.gear_efficiency", self.gear_efficiency, 1e-3, 1.0)
+
+
+@dataclass(frozen=True)
+class BatteryParams:
+    """The EV3 battery: an open-circuit voltage behind an internal resistance (sag under load).
+
+    Source: 6 AA cells or the Li-ion pack give about 7.0-8.3 V under load with about 0.25 ohm.
+    ``open_circuit_v`` is the battery-level knob: Km rises with it.
+    """
+
+    open_circuit_v: float = 7.4
+    internal_resistance_ohm: float = 0.25
+
+    def __post_init__(self) -> None:
+        _validate_positive(self, "battery.", allow_zero=("internal_resistance_ohm",))
+
+
+@dataclass(frozen=True)
+class FirmwareParams:
+    """The command path: int8 percent command, firmware PWM map, average-voltage PWM.
+
+    Source: LEGO lms2012 firmware ``d_pwm.c``: duty = offset + slope * |u| for u != 0, and u = 0
+    brakes (the bridge shorts the winding). At about 13 kHz with slow decay the average-voltage
+    model is valid (ev3dev).
+    """
+
+    pwm_offset_pct: float = 5.0
+    pwm_slope: float = 0.95
+    command_limit_pct: float = 100.0
+    integer_command: bool = True  # the command is an int8: rounded half away from zero
+
+    def __post_init__(self) -> None:
+        _validate_positive(self, "firmware.", allow_zero=("pwm_offset_pct",))
+        if self.pwm_offset_pct + self.pwm_slope * self.command_limit_pct > 100.0 + 1e-9:
+            raise ParameterError(
+                "firmware.pwm_slope", self.pwm_slope, "offset + slope * limit must not exceed 100 %"
+            )
+
+
+@dataclass(frozen=True)
+class BodyParams:
+    """The two-wheeled body: no-slip differential drive with a front skid.
+
+    ``mass_kg`` is a user knob; :meth:`RobotParams.with_mass` scales the yaw inertia and the rolling
+    and skid load with it. Wheel size and track from pybricks DriveBase examples.
+    """
+
+    mass_kg: float = 0.9
+    wheel_radius_m: float = 0.028
+    half_track_m: float = 0.06
+    yaw_inertia_kg_m2: float = 4e-3
+    wheel_inertia_kg_m2: float = 2e-5  # wheel and tyre, each
+    rolling_load_n_m: float = 0.02  # rolling and skid resistance at each wheel (Coulomb-like)
+
+    def __post_init__(self) -> None:
+        _validate_positive(self, "body.", allow_zero=("rolling_load_n_m",))
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Encoders: 360 counts per revolution, integer degrees, sampled every ``Ts``."""
+
+    encoder_resolution_deg: float = 1.0
+    quantise: bool = True
+
+    def __post_init__(self) -> None:
+        check_positive("sensors.encoder_resolution_deg", self.encoder_resolution_deg)
+
+
+@dataclass(frozen=True)
+class Push:
+    """A constant load torque on the wheels over ``[start_s, start_s + duration_s)``.
+
+    Positive torque acts along positive wheel rotation (forward); a hand holding the robot back
+    is negative.
+    """
+
+    start_s: float
+    duration_s: float
+    left_n_m: float = 0.0
+    right_n_m: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_positive("push.start_s", self.start_s, allow_zero=True)
+        check_positive("push.duration_s", self.duration_s)
+        check_finite("push.left_n_m", self.left_n_m)
+        check_finite("push.right_n_m", self.right_n_m)
+
+
+def _default_pushes() -> tuple[Push, ...]:
+    # On the default triangle reference: a hand holds back the left wheel while it drives forward
+    # (2 s), pushes the right wheel backward while it reverses (5 s), then shoves both forward
+    # (8 s). 0.06 N m is about the torque the motor spends on friction at 30 %, so open-loop
+    # speed visibly drops or races while feedback corrects it.
+    return (
+        Push(2.0, 0.5, left_n_m=-0.06),
+        Push(5.0, 0.5, right_n_m=-0.06),
+        Push(8.0, 0.5, left_n_m=0.04, right_n_m=0.04),
+    )
+
+
+@dataclass(frozen=True)
+class DisturbanceParams:
+    """The handout's SW5: a load-torque profile on either or both wheels (a list of pushes)."""
+
+    pushes: tuple[Push, ...] = field(default_factory=_default_pushes)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pushes", tuple(self.pushes))
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """The whole detailed robot: two motors (left, right), battery, firmware, body, sensors.
+
+    The default motors differ by 2-4 % (reference.md: right R 5.4, Ke 0.465, J 2.4e-3, Coulomb
+    0.016; left R 5.6, Ke 0.476, J 2.5e-3, Coulomb 0.018), which makes Km differ by about 5 %.
+    """
+
+    left: MotorParams = field(default_factory=lambda: _DEFAULT_PARTS["left"])
+    right: MotorParams = field(default_factory=lambda: _DEFAULT_PARTS["right"])
+    battery: BatteryParams = field(default_factory=lambda: _DEFAULT_PARTS["battery"])
+    firmware: FirmwareParams = field(default_factory=lambda: _DEFAULT_PARTS["firmware"])
+    body: BodyParams = field(default_factory=lambda: _DEFAULT_PARTS["body"])
+    sensors: SensorParams = field(default_factory=lambda: _DEFAULT_PARTS["sensors"])
+    disturbance: DisturbanceParams = field(
+        default_factory=lambda: _DEFAULT_PARTS["disturbance"])
+
+    def with_battery(self, open_circuit_v: float) -> RobotParams:
+        """Return a copy with another battery level (open-circuit voltage, V)."""
+        return dataclasses.replace(
+            self, battery=dataclasses.replace(self.battery, open_circuit_v=open_circuit_v)
+        )
+
+    def with_mass(self, mass_kg: float) -> RobotParams:
+        """Return a copy with another robot mass; yaw inertia and rolling load scale with it."""
+        check_positive("mass_kg", mass_kg)
+        s = mass_kg / self.body.mass_kg
+        body = dataclasses.replace(
+            self.body,
+            mass_kg=mass_kg,
+            yaw_inertia_kg_m2=self.body.yaw_inertia_kg_m2 * s,
+            rolling_load_n_m=self.body.rolling_load_n_m * s,
+        )
+        return dataclasses.replace(self, body=body)
+
+
+# The parts are frozen, so one validated instance of each default serves every RobotParams()
+# (building and validating them anew cost 27 us per robot, a twentieth of a simulation).
+_DEFAULT_PARTS: dict[str, object] = {
+    "left": MotorParams(resistance_ohm=5.6, ke_v_s_rad=0.476, inertia_kg_m2=2.5e-3,
+                        coulomb_n_m=0.018),
+    "right": MotorParams(resistance_ohm=5.4, ke_v_s_rad=0.465, inertia_kg_m2=2.4e-3,
+                         coulomb_n_m=0.016),
+    "battery": BatteryParams(), "firmware": FirmwareParams(), "body": BodyParams(),
+    "sensors": SensorParams(), "disturbance": DisturbanceParams(),
+}
+
+
+def default_robot() -> RobotParams:
+    """Return the built-in robot that reproduces the lab's protected model."""
+    return RobotParams()
+
+
+#: The lab's own names (Robot_model_param.m, the handout) and the LabParams field each maps to.
+LAB_ALIASES: dict[str, str] = {
+    "Ts": "ts_s",
+    "SqWaveFreq": "sq_wave_freq_hz",
+    "Vm": "vm_pct",
+    "Km": "km",
+    "Tm": "tm_s",
+    "Km0": "km0",
+    "Tm0": "tm0_s",
+    "To": "to_s",
+    "ThDotRef": "thdot_ref_deg_s",
+    "Kc": "kc",
+}
+
+
+@dataclass(frozen=True)
+class LabParams:
+    """The lab's parameter script ``Robot_model_param.m``, with units in the names.
+
+    Defaults are the script's, except ``tm_s``: the script's starting guess is 0.4 s, far from
+    the robot; 0.1 s is the handout-consistent starting point for the green model block.
+    """
+
+    ts_s: float = 0.005  # Ts: sensor and control sampling period
+    sq_wave_freq_hz: float = 1.0 / 6.0  # SqWaveFreq: test signal and reference repetition
+    vm_pct: float = 30.0  # Vm: test voltage magnitude, percent of supply
+    km: float = 7.0  # Km of the green model block, deg/(s %)
+    tm_s: float = 0.1  # Tm of the green model block
+    km0: float = 6.95  # Km0: nominal Km of the open-loop controller, deg/(s %)
+    tm0_s: float = 0.095  # Tm0: nominal Tm of the open-loop controller
+    to_s: float = 0.02  # To: roll-off time constant of the open-loop controller
+    thdot_ref_deg_s: float = 210.0  # ThDotRef: speed of the triangle reference
+    kc: float = 4.0  # Kc: proportional feedback gain, %/deg
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            check_positive(f.name, getattr(self, f.name))
+        if self.vm_pct > 100:
+            raise ParameterError("vm_pct", self.vm_pct, "must be <= 100 (percent of supply)")
+
+    @classmethod
+    def from_mapping(cls, values: dict[str, Any]) -> LabParams:
+        """Build from a mapping that may use the lab's names (``Km``) or the fields (``km``)."""
+        known = {f.name for f in fields(cls)}
+        kw: dict[str, float] = {}
+        for k, v in values.items():
+            name = LAB_ALIASES.get(k, k)
+            if name not in known:
+                raise ParameterError(k, v, f"unknown lab parameter (known: {sorted(LAB_ALIASES)})")
+            kw[name] = v
+        return cls(**kw)
+
+
+@dataclass(frozen=True)
+class ModelRanges:
+    """Nominal values and ranges of G(s) = Km/(s(Tm s+1)) across operating conditions.
+
+    Written by identification (``ranges.json``) and read by design.
+    """
+
+    km0: float
+    tm0_s: float
+    km_min: float
+    km_max: float
+    tm_min_s: float
+    tm_max_s: float
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            check_positive(f.name, getattr(self, f.name))
+        if not self.km_min <= self.km_max:
+            raise ParameterError("km_range", (self.km_min, self.km_max), "min must be <= max")
+        if not self.tm_min_s <= self.tm_max_s:
+            raise ParameterError("tm_range", (self.tm_min_s, self.tm_max_s), "min must be <= max")
+
+    def to_json(self) -> str:
+        """Return the ranges as a JSON document."""
+        return json.dumps(dataclasses.asdict(self), indent=2)
+
+    @classmethod
+    def from_json(cls, text: str) -> ModelRanges:
+        """Parse :meth:`to_json` output (extra keys are ignored, e.g. provenance)."""
+        d = json.loads(text)
+        if "ranges" in d and isinstance(d["ranges"], dict):
+            d = d["ranges"]
+        names = {f.name for f in fields(cls)}
+        missing = names - d.keys()
+        if missing:
+            raise ParameterError("ranges", sorted(missing), "missing keys in the ranges file")
+        return cls(**{k: d[k] for k in names})
+
+
+def to_dict(obj: Any) -> dict[str, Any]:
+    """Return a JSON-ready nested dict of a parameter dataclass (tuples become lists)."""
+    return json.loads(json.dumps(dataclasses.asdict(obj)))
+
+
+def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
+    kw: dict[str, Any] = {}
+    by_name = {f.name: f for f in fields(cls)}
+    for k, v in data.items():
+        if k not in by_name:
+            raise ParameterError(f"{prefix}{k}", v, f"unknown field of {cls.__name__}")
+        ftype = by_name[k].type
+        sub = _NESTED.get((cls.__name__, k))
+        if sub is not None and isinstance(v, dict):
+            kw[k] = _build(sub, v, f"{prefix}{k}.")
+        elif (cls.__name__, k) == ("DisturbanceParams", "pushes"):
+            kw[k] = tuple(_build(Push, p, f"{prefix}{k}.") for p in v)
+        else:
+            if ftype == "bool" and not isinstance(v, bool):
+                raise ParameterError(f"{prefix}{k}", v, "must be true or false")
+            if ftype == "float":
+                if isinstance(v, str | bool):
+                    raise ParameterError(f"{prefix}{k}", v, "must be a number")
+                v = check_finite(f"{prefix}{k}", v)
+            kw[k] = v
+    return cls(**kw)
+
+
+_NESTED: dict[tuple[str, str], type] = {
+    ("RobotParams", "left"): MotorParams,
+    ("RobotParams", "right"): MotorParams,
+    ("RobotParams", "battery"): BatteryParams,
+    ("RobotParams", "firmware"): FirmwareParams,
+    ("RobotParams", "body"): BodyParams,
+    ("RobotParams", "sensors"): SensorParams,
+    ("RobotParams", "disturbance"): DisturbanceParams,
+}
+
+
+def from_dict(cls: type, data: dict[str, Any]) -> Any:
+    """Rebuild a parameter dataclass from :func:`to_dict` output, validating every field."""
+    try:
+        return _build(cls, data, "")
+    except TypeError as exc:  # a missing required field, e.g. a Push without start_s
+        raise ParameterError(cls.__name__, data, str(exc)) from None

@@ -1,0 +1,296 @@
+"""The detailed nonlinear robot in continuous time: the equations the simulator integrates.
+
+State vector (14 entries, SI units, angles in rad at the motor output shafts and wheels)::
+
+    0 i_L   armature current, left (A)       7  thw_R  wheel angle, right (rad)
+    1 thm_L motor output angle, left (rad)   8  ww_L   wheel speed, left (rad/s)
+    2 wm_L  motor output speed, left (rad/s) 9  ww_R   wheel speed, right
+    3 i_R   armature current, right          10 x      position (m)
+    4 thm_R motor output angle, right        11 y      position (m)
+    5 wm_R  motor output speed, right        12 cos psi, 13 sin psi (heading, rotated at the
+    6 thw_L wheel angle, left (rad)             yaw rate instead of calling cos/sin)
+
+Per motor (reference.md section 2)::
+
+    L di/dt   = d V_bus - R i - Ke wm                     (average-voltage PWM, duty d in [-1, 1])
+    J dwm/dt  = eta Ke i - b wm - Tc sm(wm) - tau_g       (gear efficiency eta < 1)
+    tau_g     = k dz(thm - thw) + c dz' (wm - ww)        (backlash: dead zone of width 2 * half,
+                                                          corners rounded over +/-0.1 deg)
+    V_bus     = Voc - Rb (d_L i_L + d_R i_R)              (battery sag under load)
+
+and the body couples both wheels (no slip, mass m, yaw inertia Iz, wheel radius r, half track b)::
+
+    M [dww_L, dww_R] = [tau_gL - Tr sm(ww_L) + tau_dL, tau_gR - Tr sm(ww_R) + tau_dR]
+    M = (m r^2/4) [[1, 1], [1, 1]] + (Iz r^2 / (4 b^2)) [[1, -1], [-1, 1]] + Jw I
+    heading psi = r (thw_R - thw_L) / (2 b),  dx/dt = v cos psi,  dy/dt = v sin psi,
+    v = r (ww_L + ww_R) / 2,  d(cos psi)/dt = -sin psi dpsi/dt,  d(sin psi)/dt = cos psi dpsi/dt
+
+``sm(w) = w / sqrt(w^2 + ws^2)`` smooths Coulomb friction so a fixed-step integrator stays well
+behaved through zero speed. All parameters come in one flat vector ``p`` whose layout
+(:data:`PARAM_NAMES`) the compiled code reads through the integer offsets defined here.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
+
+__all__ = ["INITIAL_STATE", "N_STATE", "PARAM_NAMES", "P_SIZE", "Q_SIZE", "derive_coeffs",
+           "disturbance_torque", "robot_rhs", "rk4_step"]
+
+N_STATE = 14
+#: The robot at rest at the origin, heading along x (cos psi = 1), gears centred in their play.
+INITIAL_STATE = (0.0,) * 12 + (1.0, 0.0)
+# Floating-point licences for the right-hand side: fused multiply-add, reassociation, reciprocal
+# multiplication. Not 'nnan'/'ninf', so that a diverging run is still seen as non-finite.
+_FAST = {"contract", "reassoc", "arcp", "nsz"}
+#: Width over which the backlash dead zone's corners are rounded (deg at the output shaft).
+BACKLASH_SMOOTHING_DEG = 0.1
+
+# --- flat parameter vector layout (module constants are compile-time constants for numba) ---
+MOTOR_FIELDS = (
+    "resistance_ohm", "inductance_h", "ke_v_s_rad", "gear_efficiency", "inertia_kg_m2",
+    "viscous_n_m_s_rad", "coulomb_n_m", "friction_smoothing_rad_s", "backlash_deg",
+    "gear_stiffness_n_m_rad", "gear_damping_n_m_s_rad",
+)
+M_R, M_L, M_KE, M_ETA, M_J, M_BV, M_TC, M_WS, M_BL, M_K, M_C = range(11)
+NM = 11
+LEFT = 0
+RIGHT = NM
+B_VOC = 22
+B_RB = 23
+F_OFF = 24
+F_SLOPE = 25
+F_LIM = 26
+BD_M = 27
+BD_RW = 28
+BD_B = 29
+BD_IZ = 30
+BD_JW = 31
+BD_ROLL = 32
+S_RES = 33
+S_QUANT = 34
+L_TS = 35
+L_KM = 36
+L_TM = 37
+DIST_ON = 38
+DIST_SCALE = 39
+DELAY = 40
+SUBSTEPS = 41
+# four signals (reference left/right, test left/right), each (code, amplitude, freq, start)
+SIG_BASE = 42
+SIG_REF_L = SIG_BASE
+SIG_REF_R = SIG_BASE + 4
+SIG_TEST_L = SIG_BASE + 8
+SIG_TEST_R = SIG_BASE + 12
+# two controllers, each (input code, n_num, n_den, num[8], den[8])
+CTRL_BASE = 58
+CTRL_SIZE = 19
+CTRL_L = CTRL_BASE
+CTRL_R = CTRL_BASE + CTRL_SIZE
+ERR_WINDOW = CTRL_BASE + 2 * CTRL_SIZE  # 96: error statistics start here (s)
+F_INT = ERR_WINDOW + 1  # 1: the command is rounded to an integer percent (the firmware's int8)
+P_SIZE = F_INT + 1
+
+
+def _param_names() -> tuple[str, ...]:
+    names: list[str] = []
+    for side in ("left", "right"):
+        names += [f"robot.{side}.{f}" for f in MOTOR_FIELDS]
+    names += ["robot.battery.open_circuit_v", "robot.battery.internal_resistance_ohm",
+              "robot.firmware.pwm_offset_pct", "robot.firmware.pwm_slope",
+              "robot.firmware.command_limit_pct",
+              "robot.body.mass_kg", "robot.body.wheel_radius_m", "robot.body.half_track_m",
+              "robot.body.yaw_inertia_kg_m2", "robot.body.wheel_inertia_kg_m2",
+              "robot.body.rolling_load_n_m",
+              "robot.sensors.encoder_resolution_deg", "robot.sensors.quantise",
+              "lab.ts_s", "lab.km", "lab.tm_s", "disturbance", "disturbance_scale",
+              "delay_samples", "substeps"]
+    for sig in ("reference_left", "reference_right", "test_left", "test_right"):
+        names += [f"{sig}.{f}" for f in ("code", "amplitude", "freq_hz", "start_s")]
+    for side in ("left", "right"):
+        names += [f"controller_{side}.{f}" for f in ("input", "n_num", "n_den")]
+        names += [f"controller_{side}.num{i}" for i in range(8)]
+        names += [f"controller_{side}.den{i}" for i in range(8)]
+    names.append("error_window_start_s")
+    names.append("robot.firmware.integer_command")
+    assert len(names) == P_SIZE
+    return tuple(names)
+
+
+#: Name of every entry of the flat parameter vector, in order.
+PARAM_NAMES = _param_names()
+
+
+# --- derived coefficients, computed once per run so the hot right-hand side only multiplies ---
+(Q_INV_L, Q_R, Q_KE, Q_KT_J, Q_BV_J, Q_TC_J, Q_INV_J, Q_WS2, Q_HALF, Q_K, Q_C, Q_BL_EPS,
+ Q_BL_LO, Q_BL_INV2EPS) = range(14)
+QM = 14  # offset of the right motor's block
+Q_VOC = 28
+Q_RB = 29
+Q_ROLL = 30
+Q_WWS2 = 31
+Q_MD = 32
+Q_MO = 33
+Q_PSI = 34
+Q_V = 35
+Q_DIST = 36
+Q_DSCALE = 37
+Q_SIZE = 38
+
+
+@njit(cache=True, error_model="numpy")
+def derive_coeffs(p: np.ndarray) -> tuple:
+    """Return the derived coefficients the right-hand side uses (reciprocals, mass matrix).
+
+    A tuple rather than an array: tuples pass by value, so the compiled right-hand side needs no
+    reference counting per call (measured: 1.8x faster RK4 steps).
+    """
+    q = np.zeros(Q_SIZE)
+    for base, qb in ((LEFT, 0), (RIGHT, QM)):
+        inv_j = 1.0 / p[base + M_J]
+        q[qb + Q_INV_L] = 1.0 / p[base + M_L]
+        q[qb + Q_R] = p[base + M_R]
+        q[qb + Q_KE] = p[base + M_KE]
+        q[qb + Q_KT_J] = p[base + M_ETA] * p[base + M_KE] * inv_j
+        q[qb + Q_BV_J] = p[base + M_BV] * inv_j
+        q[qb + Q_TC_J] = p[base + M_TC] * inv_j
+        q[qb + Q_INV_J] = inv_j
+        q[qb + Q_WS2] = p[base + M_WS] ** 2
+        q[qb + Q_HALF] = 0.5 * p[base + M_BL] * (math.pi / 180.0)
+        q[qb + Q_K] = p[base + M_K]
+        q[qb + Q_C] = p[base + M_C]
+        eps = min(BACKLASH_SMOOTHING_DEG * math.pi / 180.0, 0.5 * q[qb + Q_HALF])
+        q[qb + Q_BL_EPS] = eps
+        q[qb + Q_BL_LO] = q[qb + Q_HALF] - eps
+        q[qb + Q_BL_INV2EPS] = 0.5 / eps
+    r = p[BD_RW]
+    b = p[BD_B]
+    trans = p[BD_M] * r * r / 4.0
+    rot = p[BD_IZ] * r * r / (4.0 * b * b)
+    a = trans + rot + p[BD_JW]
+    c = trans - rot
+    det = a * a - c * c
+    q[Q_VOC] = p[B_VOC]
+    q[Q_RB] = p[B_RB]
+    q[Q_ROLL] = p[BD_ROLL]
+    q[Q_WWS2] = p[LEFT + M_WS] ** 2
+    q[Q_MD] = a / det  # inverse of the 2x2 wheel mass matrix [[a, c], [c, a]]
+    q[Q_MO] = -c / det
+    q[Q_PSI] = r / (2.0 * b)
+    q[Q_V] = 0.5 * r
+    q[Q_DIST] = p[DIST_ON]
+    q[Q_DSCALE] = p[DIST_SCALE]
+    return (q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8], q[9], q[10], q[11], q[12],
+            q[13], q[14], q[15], q[16], q[17], q[18], q[19], q[20], q[21], q[22], q[23], q[24],
+            q[25], q[26], q[27], q[28], q[29], q[30], q[31], q[32], q[33], q[34], q[35], q[36],
+            q[37])
+
+
+@njit(cache=True, error_model="numpy")
+def disturbance_torque(t: float, q: tuple, pushes: np.ndarray) -> tuple[float, float]:
+    """Load torques (left, right) in N m of the disturbance profile at time ``t``."""
+    tq_l = 0.0
+    tq_r = 0.0
+    if q[Q_DIST] != 0.0:
+        for j in range(pushes.shape[0]):
+            if pushes[j, 0] <= t < pushes[j, 0] + pushes[j, 1]:
+                tq_l += pushes[j, 2]
+                tq_r += pushes[j, 3]
+    return tq_l * q[Q_DSCALE], tq_r * q[Q_DSCALE]
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _gear_torque(q: tuple, qb: int, thm: float, thw: float, wm: float, ww: float) -> float:
+    # Backlash: a dead zone of half-width `half` between motor and wheel, then a stiff damped
+    # contact. The dead zone's corners are rounded by quadratic blends of half-width `eps`, so
+    # the torque and its slope are continuous (C1) and RK4 keeps its accuracy through contacts;
+    # blends rather than sqrt-based smoothing keep the hot loop cheap. Written on |d| with the
+    # free-play case first and reciprocals precomputed: the cheapest branch order measured.
+    d = thm - thw
+    ad = abs(d)
+    lo = q[qb + Q_BL_LO]
+    if ad <= lo:
+        return 0.0
+    a = ad - lo
+    if a >= 2.0 * q[qb + Q_BL_EPS]:
+        dz = ad - q[qb + Q_HALF]
+        engaged = 1.0
+    else:
+        dz = 0.5 * a * a * q[qb + Q_BL_INV2EPS]
+        engaged = a * q[qb + Q_BL_INV2EPS]
+    return math.copysign(q[qb + Q_K] * dz, d) + q[qb + Q_C] * engaged * (wm - ww)
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _motor(q: tuple, qb: int, v_app: float, i: float, wm: float, tg: float
+           ) -> tuple[float, float]:
+    di = (v_app - q[qb + Q_R] * i - q[qb + Q_KE] * wm) * q[qb + Q_INV_L]
+    dw = (q[qb + Q_KT_J] * i - q[qb + Q_BV_J] * wm
+          - q[qb + Q_TC_J] * wm / math.sqrt(wm * wm + q[qb + Q_WS2])
+          - q[qb + Q_INV_J] * tg)
+    return di, dw
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def robot_rhs(s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: float, q: tuple
+              ) -> tuple:
+    """Return the time derivative of state ``s`` (a 14-tuple, see the module docstring).
+
+    Parameters
+    ----------
+    s : tuple of 14 float
+        State.
+    duty_l, duty_r : float
+        Signed PWM duty cycles in [-1, 1], held over the sample period.
+    tq_l, tq_r : float
+        Disturbance load torques on the wheels (N m), from :func:`disturbance_torque`.
+    q : tuple of Q_SIZE float
+        Derived coefficients, :func:`derive_coeffs` of the flat parameter vector.
+
+    Returns
+    -------
+    tuple of 14 float
+    """
+    v_bus = q[Q_VOC] - q[Q_RB] * (duty_l * s[0] + duty_r * s[3])
+    tg_l = _gear_torque(q, 0, s[1], s[6], s[2], s[8])
+    tg_r = _gear_torque(q, QM, s[4], s[7], s[5], s[9])
+    di_l, dw_l = _motor(q, 0, duty_l * v_bus, s[0], s[2], tg_l)
+    di_r, dw_r = _motor(q, QM, duty_r * v_bus, s[3], s[5], tg_r)
+    ww2 = q[Q_WWS2]
+    f_l = tg_l - q[Q_ROLL] * s[8] / math.sqrt(s[8] * s[8] + ww2) + tq_l
+    f_r = tg_r - q[Q_ROLL] * s[9] / math.sqrt(s[9] * s[9] + ww2) + tq_r
+    # heading enters only through (cos psi, sin psi), carried as states 12-13 and rotated at
+    # the yaw rate: the same ODE as v (cos psi, sin psi) without trigonometry in the hot loop
+    yaw_rate = q[Q_PSI] * (s[9] - s[8])
+    v = q[Q_V] * (s[8] + s[9])
+    return (di_l, s[2], dw_l, di_r, s[5], dw_r, s[8], s[9],
+            q[Q_MD] * f_l + q[Q_MO] * f_r, q[Q_MO] * f_l + q[Q_MD] * f_r,
+            v * s[12], v * s[13], -s[13] * yaw_rate, s[12] * yaw_rate)
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def axpy(s: tuple, a: float, k: tuple) -> tuple:
+    """Return the state tuple ``s + a k`` (the RK4 stage update, without arrays)."""
+    return (s[0] + a * k[0], s[1] + a * k[1], s[2] + a * k[2], s[3] + a * k[3],
+            s[4] + a * k[4], s[5] + a * k[5], s[6] + a * k[6], s[7] + a * k[7],
+            s[8] + a * k[8], s[9] + a * k[9], s[10] + a * k[10], s[11] + a * k[11],
+            s[12] + a * k[12], s[13] + a * k[13])
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def rk4_step(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: float,
+             q: tuple) -> tuple:
+    """One classical 4th-order Runge-Kutta step of length ``h`` with inputs held."""
+    k1 = robot_rhs(s, duty_l, duty_r, tq_l, tq_r, q)
+    k2 = robot_rhs(axpy(s, 0.5 * h, k1), duty_l, duty_r, tq_l, tq_r, q)
+    k3 = robot_rhs(axpy(s, 0.5 * h, k2), duty_l, duty_r, tq_l, tq_r, q)
+    k4 = robot_rhs(axpy(s, h, k3), duty_l, duty_r, tq_l, tq_r, q)
+    s = axpy(s, h / 6.0, k1)
+    s = axpy(s, h / 3.0, k2)
+    s = axpy(s, h / 3.0, k3)
+    return axpy(s, h / 6.0, k4)

@@ -1,0 +1,128 @@
+"""Test and reference signals: square-wave voltage, triangle-wave angle, ramp, step.
+
+A :class:`Signal` is data; :func:`signal_value` evaluates it at a time and is compiled, so the
+simulator's hot loop evaluates signals itself instead of reading pre-computed arrays (a batch of
+10,000 runs would otherwise need gigabytes of signal samples).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numba import njit
+
+from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
+from ev3drive.errors import ParameterError, check_finite, check_positive
+
+__all__ = [
+    "Signal",
+    "SignalKind",
+    "SIGNAL_CODES",
+    "signal_value",
+    "square_wave",
+    "triangle_wave",
+    "ramp",
+    "step",
+    "zero",
+]
+
+SignalKind = Literal["zero", "step", "ramp", "square", "triangle"]
+SIGNAL_CODES: dict[str, int] = {"zero": 0, "step": 1, "ramp": 2, "square": 3, "triangle": 4}
+
+# A sample that falls on a switching instant of the square wave (t = 3 s for 1/6 Hz) must land
+# on the same side in every run whatever the floating-point rounding of k * Ts; shifting the
+# phase by 1e-9 periods puts it after the switch.
+_PHASE_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class Signal:
+    """A scalar signal of time.
+
+    Parameters
+    ----------
+    kind : {"zero", "step", "ramp", "square", "triangle"}
+        ``step``: ``amplitude`` after ``start_s``. ``ramp``: slope ``amplitude`` per second after
+        ``start_s``. ``square``: ``+amplitude`` for the first half period, ``-amplitude`` for the
+        second. ``triangle``: the integral of a square wave of speed ``amplitude`` (per second):
+        it rises for half a period to ``amplitude / (2 freq_hz)`` and falls back to 0.
+    amplitude : float
+        Units of the signal (percent for a test voltage, deg or deg/s for a reference).
+    freq_hz : float
+        Repetition frequency of ``square`` and ``triangle``; ignored otherwise.
+    start_s : float
+        The signal is 0 before this time.
+    """
+
+    kind: SignalKind = "zero"
+    amplitude: float = 0.0
+    freq_hz: float = 1.0
+    start_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.kind not in SIGNAL_CODES:
+            raise ParameterError("signal.kind", self.kind, f"must be one of {list(SIGNAL_CODES)}")
+        check_finite("signal.amplitude", self.amplitude)
+        check_positive("signal.freq_hz", self.freq_hz)
+        check_positive("signal.start_s", self.start_s, allow_zero=True)
+
+    @property
+    def code(self) -> int:
+        """Integer code of the kind, as the compiled simulator reads it."""
+        return SIGNAL_CODES[self.kind]
+
+    def __call__(self, t_s: np.ndarray | float) -> np.ndarray:
+        """Evaluate the signal at times ``t_s`` (s)."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        out = np.empty_like(t)
+        for i in range(t.size):
+            out.flat[i] = signal_value(self.code, self.amplitude, self.freq_hz, self.start_s,
+                                       t.flat[i])
+        return out if np.ndim(t_s) else out[0]
+
+
+@njit(cache=True)
+def signal_value(code: int, amp: float, freq: float, start: float, t: float) -> float:
+    """Value of a signal given by its code and parameters at time ``t`` (compiled)."""
+    if code == 0 or t < start:
+        return 0.0
+    tau = t - start
+    if code == 1:
+        return amp
+    if code == 2:
+        return amp * tau
+    if code == 3:
+        phase = (tau * freq + _PHASE_EPS) % 1.0
+        return amp if phase < 0.5 else -amp
+    # triangle: integral of the square wave of speed amp; continuous, so no phase shift needed
+    phase = (tau * freq) % 1.0
+    if phase < 0.5:
+        return amp * phase / freq
+    return amp * (1.0 - phase) / freq
+
+
+def square_wave(amplitude: float, freq_hz: float, start_s: float = 0.0) -> Signal:
+    """The handout's motor test voltage: ``+/-amplitude`` (%) at ``freq_hz``."""
+    return Signal("square", amplitude, freq_hz, start_s)
+
+
+def triangle_wave(speed: float, freq_hz: float, start_s: float = 0.0) -> Signal:
+    """The handout's angle reference: integral of a square wave of ``speed`` (deg/s)."""
+    return Signal("triangle", speed, freq_hz, start_s)
+
+
+def ramp(slope: float, start_s: float = 0.0) -> Signal:
+    """A ramp of ``slope`` per second from ``start_s``."""
+    return Signal("ramp", slope, 1.0, start_s)
+
+
+def step(amplitude: float, start_s: float = 0.0) -> Signal:
+    """A step of ``amplitude`` at ``start_s``."""
+    return Signal("step", amplitude, 1.0, start_s)
+
+
+def zero() -> Signal:
+    """The zero signal."""
+    return Signal()

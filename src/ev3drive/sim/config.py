@@ -1,0 +1,445 @@
+"""What one run of the detailed robot is: :class:`SimConfig`, the switch map, the packed vector.
+
+:class:`SimConfig` says what to run (robot, lab parameters, mode, disturbance, duration, integrator
+sub-steps, computation delay, and optionally explicit signals and controllers);
+:func:`pack_params` turns it into the flat vector the compiled engine reads, and
+:func:`_apply_variation` fills a batch's rows. Running it is :mod:`ev3drive.sim.run`.
+
+Modes (the handout's switch settings):
+
+=============  ==========================  ===============================================
+mode           SW1 SW2 SW3 SW4             motor command
+=============  ==========================  ===============================================
+identify       down up down up             the square-wave test voltage (Vm, SqWaveFreq)
+open-loop      down up up down             C_OL(z) (Tustin, Km0, Tm0, To, Ts) on the reference
+closed-loop    up down up down             Kc (reference - measured angle)
+=============  ==========================  ===============================================
+
+SW5 = up adds the disturbance (``disturbance=True``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from ev3drive.errors import ParameterError, check_positive
+from ev3drive.model.controllers import (
+    MAX_COEFFS,
+    DiscreteController,
+    direct_voltage,
+    open_loop_inverse,
+    proportional,
+    tustin_open_loop_coeffs,
+)
+from ev3drive.model.params import (
+    LAB_ALIASES,
+    LabParams,
+    MotorParams,
+    RobotParams,
+    from_dict,
+    to_dict,
+)
+from ev3drive.model.plant import (
+    BD_IZ,
+    BD_ROLL,
+    CTRL_L,
+    CTRL_R,
+    P_SIZE,
+    PARAM_NAMES,
+    SIG_REF_L,
+    SIG_REF_R,
+    SIG_TEST_L,
+    SIG_TEST_R,
+)
+from ev3drive.model.signals import Signal, square_wave, triangle_wave, zero
+
+__all__ = [
+    "Mode",
+    "MODES",
+    "SimConfig",
+    "mode_from_switches",
+    "pack_params",
+    "BATCH_ALIASES",
+]
+
+Mode = Literal["identify", "open-loop", "closed-loop"]
+#: Default RK4 step: 4 sub-steps at the lab's Ts = 5 ms.
+DEFAULT_STEP_S = 1.25e-3
+MODES: tuple[str, ...] = ("identify", "open-loop", "closed-loop")
+
+_SWITCH_MODES = {
+    ("down", "up", "down", "up"): "identify",
+    ("down", "up", "up", "down"): "open-loop",
+    ("up", "down", "up", "down"): "closed-loop",
+}
+
+
+def mode_from_switches(sw1: str, sw2: str, sw3: str, sw4: str, sw5: str = "down"
+                       ) -> tuple[str, bool]:
+    """Map the handout's magenta switches to ``(mode, disturbance)``.
+
+    Raises
+    ------
+    ParameterError
+        For a position other than ``up``/``down`` or a combination the lab does not use, naming
+        the switches.
+    """
+    pos = [str(x).lower() for x in (sw1, sw2, sw3, sw4, sw5)]
+    for i, v in enumerate(pos, 1):
+        if v not in ("up", "down"):
+            raise ParameterError(f"SW{i}", v, "must be 'up' or 'down'")
+    mode = _SWITCH_MODES.get(tuple(pos[:4]))
+    if mode is None:
+        given = " ".join(f"SW{i}={v}" for i, v in enumerate(pos[:4], 1))
+        known = "; ".join(
+            f"{m}: " + " ".join(f"SW{i}={v}" for i, v in enumerate(k, 1))
+            for k, m in _SWITCH_MODES.items()
+        )
+        raise ParameterError("switches", given, f"inconsistent combination (lab uses {known})")
+    return mode, pos[4] == "up"
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything one run of the detailed robot needs.
+
+    Parameters
+    ----------
+    mode : {"identify", "open-loop", "closed-loop"}
+        Which scenario (see the module docstring). It chooses the default signals and controllers.
+    robot : RobotParams
+        The detailed robot.
+    lab : LabParams
+        The lab's parameters: Ts, Vm, SqWaveFreq, ThDotRef, Km and Tm of the green model block,
+        Km0, Tm0, To of the open-loop controller, Kc of the feedback.
+    disturbance : bool
+        The handout's SW5: apply ``robot.disturbance`` (a load-torque profile on the wheels).
+    duration_s : float
+        Length of the run; must be a whole number of sample periods.
+    substeps : int, optional
+        RK4 steps per sample period. By default ``ceil(Ts / 1.25 ms)`` (4 at the lab's 5 ms),
+        which keeps the angles within 0.003 degree of a tight solve_ivp. A count whose step
+        exceeds twice the fastest electrical time constant L/R is refused: RK4 would be
+        unstable there.
+    delay_samples : int
+        0, or 1 for one sample of computation delay between reading the encoders and applying
+        the command.
+    reference, test_signal : Signal or (Signal, Signal), optional
+        Angle reference (deg) and test voltage (%), for both wheels or per wheel (left, right).
+        By default: the triangle wave (ThDotRef, SqWaveFreq) in the control modes, zero in
+        ``identify``; the square wave (Vm, SqWaveFreq).
+    controller_left, controller_right : DiscreteController, optional
+        By default from ``mode``: the test voltage, the Tustin C_OL, or proportional Kc.
+    error_window_start_s : float
+        Error statistics of the run summary start here (after the start-up transient).
+    """
+
+    mode: Mode = "identify"
+    robot: RobotParams = field(default_factory=RobotParams)
+    lab: LabParams = field(default_factory=LabParams)
+    disturbance: bool = False
+    duration_s: float = 10.0
+    substeps: int | None = None
+    delay_samples: int = 0
+    reference: Signal | tuple[Signal, Signal] | None = None
+    test_signal: Signal | tuple[Signal, Signal] | None = None
+    controller_left: DiscreteController | None = None
+    controller_right: DiscreteController | None = None
+    error_window_start_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ParameterError("mode", self.mode, f"must be one of {list(MODES)}")
+        check_positive("duration_s", self.duration_s)
+        check_positive("error_window_start_s", self.error_window_start_s, allow_zero=True)
+        if self.substeps is not None and (
+                not isinstance(self.substeps, int | np.integer) or self.substeps < 1):
+            raise ParameterError("substeps", self.substeps, "must be an integer >= 1")
+        h = self.lab.ts_s / self.n_substeps
+        tau_e = min(m.inductance_h / m.resistance_ohm for m in (self.robot.left, self.robot.right))
+        if h > 2.0 * tau_e:
+            raise ParameterError(
+                "substeps", self.substeps, f"gives an RK4 step of {h * 1e3:.3g} ms, above the "
+                f"stability limit 2 L/R = {2e3 * tau_e:.3g} ms; use at least "
+                f"{math.ceil(self.lab.ts_s / (2.0 * tau_e))}")
+        if self.delay_samples not in (0, 1):
+            raise ParameterError("delay_samples", self.delay_samples, "must be 0 or 1")
+        ts = self.lab.ts_s
+        n = self.duration_s / ts
+        if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
+            raise ParameterError(
+                "duration_s", self.duration_s, f"must be a whole number (>= 1) of Ts = {ts} s"
+            )
+        for sig in (*self.references(), *self.test_signals()):
+            if sig.kind in ("square", "triangle") and ts >= 0.5 / sig.freq_hz:
+                raise ParameterError(
+                    "ts_s", ts, f"must be below half the signal period {0.5 / sig.freq_hz:g} s"
+                )
+        if self.mode == "open-loop" and self.controller_left is None and ts >= self.lab.to_s:
+            raise ParameterError("ts_s", ts, f"must be smaller than To = {self.lab.to_s} s")
+
+    @property
+    def n_substeps(self) -> int:
+        """RK4 steps per sample period, the default resolved."""
+        if self.substeps is not None:
+            return int(self.substeps)
+        return max(1, math.ceil(self.lab.ts_s / DEFAULT_STEP_S - 1e-9))
+
+    @property
+    def n_steps(self) -> int:
+        """Number of sample periods in the run."""
+        return round(self.duration_s / self.lab.ts_s)
+
+    def references(self) -> tuple[Signal, Signal]:
+        """The (left, right) angle references, defaults resolved."""
+        if self.reference is None:
+            if self.mode == "identify":
+                return zero(), zero()
+            sig = triangle_wave(self.lab.thdot_ref_deg_s, self.lab.sq_wave_freq_hz)
+            return sig, sig
+        return _pair(self.reference)
+
+    def test_signals(self) -> tuple[Signal, Signal]:
+        """The (left, right) test voltages, defaults resolved."""
+        if self.test_signal is None:
+            sig = square_wave(self.lab.vm_pct, self.lab.sq_wave_freq_hz)
+            return sig, sig
+        return _pair(self.test_signal)
+
+    def controllers(self) -> tuple[DiscreteController, DiscreteController]:
+        """The (left, right) controllers, defaults resolved from ``mode``."""
+        default = self._default_controller()
+        return (self.controller_left or default, self.controller_right or default)
+
+    def _default_controller(self) -> DiscreteController:
+        lab = self.lab
+        if self.mode == "identify":
+            return direct_voltage()
+        if self.mode == "open-loop":
+            return open_loop_inverse(lab.km0, lab.tm0_s, lab.to_s, lab.ts_s)
+        return proportional(lab.kc)
+
+    def replace(self, **changes: Any) -> SimConfig:
+        """Return a copy with ``changes`` applied (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Return the full configuration as a JSON-ready nested dict (see :meth:`from_dict`)."""
+        refs, tests, ctrls = self.references(), self.test_signals(), self.controllers()
+        return {
+            "sim": {
+                "mode": self.mode, "disturbance": self.disturbance,
+                "duration_s": self.duration_s, "substeps": self.n_substeps,
+                "delay_samples": self.delay_samples,
+                "error_window_start_s": self.error_window_start_s,
+            },
+            "lab": to_dict(self.lab),
+            "robot": to_dict(self.robot),
+            "signals": {
+                "reference_left": to_dict(refs[0]), "reference_right": to_dict(refs[1]),
+                "test_left": to_dict(tests[0]), "test_right": to_dict(tests[1]),
+            },
+            "controllers": {"left": to_dict(ctrls[0]), "right": to_dict(ctrls[1])},
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SimConfig:
+        """Build from a nested mapping; missing entries take their defaults.
+
+        Sections: ``sim`` (mode, disturbance, duration_s, substeps, delay_samples,
+        error_window_start_s), ``lab`` (lab names such as ``Km`` or field names such as ``km``),
+        ``robot`` (nested ``left``, ``right``, ``battery``, ``firmware``, ``body``, ``sensors``,
+        ``disturbance``), ``signals`` (``reference_left`` ... ``test_right``) and ``controllers``
+        (``left``, ``right`` with ``num``, ``den``, ``input``).
+        """
+        known = {"sim", "lab", "robot", "signals", "controllers", "versions", "provenance"}
+        for k in data:
+            if k not in known:
+                raise ParameterError(k, data[k], f"unknown section (known: {sorted(known)})")
+        kw: dict[str, Any] = {}
+        sim = dict(data.get("sim", {}))
+        fields = {f.name for f in dataclasses.fields(cls)}
+        for k, v in sim.items():
+            if k not in fields or k in ("robot", "lab"):
+                raise ParameterError(f"sim.{k}", v, "unknown simulation setting")
+            kw[k] = v
+        kw["lab"] = LabParams.from_mapping(data.get("lab", {}))
+        kw["robot"] = _merge_robot(data.get("robot", {}))
+        sigs = data.get("signals", {})
+        for key, pair in (("reference", ("reference_left", "reference_right")),
+                          ("test_signal", ("test_left", "test_right"))):
+            if any(p in sigs for p in pair):
+                if not all(p in sigs for p in pair):
+                    raise ParameterError("signals", sorted(sigs), f"give both {pair}")
+                kw[key] = tuple(from_dict(Signal, sigs[p]) for p in pair)
+        ctrls = data.get("controllers", {})
+        for side in ("left", "right"):
+            if side in ctrls:
+                c = ctrls[side]
+                kw[f"controller_{side}"] = DiscreteController(
+                    tuple(c["num"]), tuple(c["den"]), c.get("input", "reference"))
+        unknown = set(sigs) - {"reference_left", "reference_right", "test_left", "test_right"}
+        unknown |= {f"controllers.{k}" for k in set(ctrls) - {"left", "right"}}
+        if unknown:
+            raise ParameterError("signals/controllers", sorted(unknown), "unknown entries")
+        return cls(**kw)
+
+
+def _pair(x: Signal | tuple[Signal, Signal]) -> tuple[Signal, Signal]:
+    if isinstance(x, Signal):
+        return x, x
+    a, b = x
+    return a, b
+
+
+def _merge_robot(data: dict[str, Any]) -> RobotParams:
+    base = to_dict(RobotParams())
+    for k, v in data.items():
+        if isinstance(v, dict) and isinstance(base.get(k), dict):
+            base[k] = {**base[k], **v}
+        else:
+            base[k] = v
+    return from_dict(RobotParams, base)
+
+
+def _pushes_array(config: SimConfig) -> np.ndarray:
+    pushes = config.robot.disturbance.pushes
+    if not pushes:
+        return np.zeros((0, 4))
+    return np.array([[p.start_s, p.duration_s, p.left_n_m, p.right_n_m] for p in pushes],
+                    dtype=float)
+
+
+def pack_params(config: SimConfig) -> np.ndarray:
+    """Return the flat parameter vector the compiled engine reads (see ``plant.PARAM_NAMES``)."""
+    p = np.zeros(P_SIZE)
+    idx = _INDEX
+    robot = config.robot
+    for side in ("left", "right"):
+        motor = getattr(robot, side)
+        for f in _MOTOR_FIELDS:
+            p[idx[f"robot.{side}.{f}"]] = getattr(motor, f)
+    for group, names in _GROUP_FIELDS.items():
+        obj = getattr(robot, group)
+        for f in names:
+            p[idx[f"robot.{group}.{f}"]] = float(getattr(obj, f))
+    lab = config.lab
+    p[idx["lab.ts_s"]] = lab.ts_s
+    p[idx["lab.km"]] = lab.km
+    p[idx["lab.tm_s"]] = lab.tm_s
+    p[idx["disturbance"]] = 1.0 if config.disturbance else 0.0
+    p[idx["disturbance_scale"]] = 1.0
+    p[idx["delay_samples"]] = config.delay_samples
+    p[idx["substeps"]] = config.n_substeps
+    p[idx["error_window_start_s"]] = config.error_window_start_s
+    refs, tests = config.references(), config.test_signals()
+    for base, sig in zip((SIG_REF_L, SIG_REF_R, SIG_TEST_L, SIG_TEST_R), (*refs, *tests),
+                         strict=True):
+        p[base:base + 4] = (sig.code, sig.amplitude, sig.freq_hz, sig.start_s)
+    for base, c in zip((CTRL_L, CTRL_R), config.controllers(), strict=True):
+        p[base] = c.input_code
+        p[base + 1] = len(c.num)
+        p[base + 2] = len(c.den)
+        p[base + 3:base + 3 + len(c.num)] = c.num
+        p[base + 3 + MAX_COEFFS:base + 3 + MAX_COEFFS + len(c.den)] = c.den
+    return p
+
+
+_INDEX = {name: i for i, name in enumerate(PARAM_NAMES)}
+_MOTOR_FIELDS = tuple(f.name for f in dataclasses.fields(MotorParams))
+_GROUP_FIELDS = {
+    g: tuple(n.split(".")[2] for n in PARAM_NAMES if n.startswith(f"robot.{g}."))
+    for g in ("battery", "firmware", "body", "sensors")
+}
+
+
+
+
+# --- batch --------------------------------------------------------------------------------
+
+#: Short names accepted by :func:`simulate_batch` besides the dotted ``PARAM_NAMES``.
+BATCH_ALIASES: dict[str, str] = {
+    **{k: f"lab.{v}" for k, v in LAB_ALIASES.items()},
+    "battery_v": "robot.battery.open_circuit_v",
+    "mass_kg": "mass_kg",
+}
+_ALLOW_ZERO = {"robot.battery.internal_resistance_ohm", "robot.firmware.pwm_offset_pct",
+               "robot.body.rolling_load_n_m", "disturbance_scale", "error_window_start_s",
+               "robot.sensors.quantise", "robot.firmware.integer_command"}
+
+
+def _lab_defaults_used(config: SimConfig) -> dict[str, bool]:
+    return {
+        "test": config.test_signal is None,
+        "ref": config.reference is None and config.mode != "identify",
+        "ol": config.mode == "open-loop" and config.controller_left is None,
+        "cl": config.mode == "closed-loop" and config.controller_left is None,
+    }
+
+
+def _apply_variation(P: np.ndarray, name: str, values: np.ndarray, config: SimConfig) -> None:
+    key = BATCH_ALIASES.get(name, name)
+    if not np.all(np.isfinite(values)):
+        raise ParameterError(name, values[~np.isfinite(values)][0], "must be finite")
+    if key not in _ALLOW_ZERO and not key.startswith(("controller_", "reference_", "test_")) \
+            and key != "disturbance" and np.any(values <= 0):
+        raise ParameterError(name, values[values <= 0][0], "must be > 0")
+    used = _lab_defaults_used(config)
+    lab = config.lab
+    if key in ("lab.ts_s", "substeps", "delay_samples"):
+        raise ParameterError(name, values[0], "cannot vary within a batch (it changes the "
+                             "time grid or the loop structure); run one batch per value")
+    if key == "mass_kg":
+        s = values / config.robot.body.mass_kg
+        P[:, _INDEX["robot.body.mass_kg"]] = values
+        P[:, BD_IZ] = config.robot.body.yaw_inertia_kg_m2 * s
+        P[:, BD_ROLL] = config.robot.body.rolling_load_n_m * s
+        return
+    if key in _INDEX:
+        P[:, _INDEX[key]] = values
+        return
+    if key == "lab.vm_pct" and used["test"]:
+        if np.any(values > 100):
+            raise ParameterError(name, values[values > 100][0], "must be <= 100 %")
+        P[:, SIG_TEST_L + 1] = values
+        P[:, SIG_TEST_R + 1] = values
+        return
+    if key == "lab.sq_wave_freq_hz" and (used["test"] or used["ref"]):
+        if np.any(lab.ts_s >= 0.5 / values):
+            raise ParameterError(name, values.max(), f"half its period must exceed Ts={lab.ts_s}")
+        for base, on in ((SIG_TEST_L, used["test"]), (SIG_TEST_R, used["test"]),
+                         (SIG_REF_L, used["ref"]), (SIG_REF_R, used["ref"])):
+            if on:
+                P[:, base + 2] = values
+        return
+    if key == "lab.thdot_ref_deg_s" and used["ref"]:
+        P[:, SIG_REF_L + 1] = values
+        P[:, SIG_REF_R + 1] = values
+        return
+    if key == "lab.kc" and used["cl"]:
+        P[:, CTRL_L + 3] = values
+        P[:, CTRL_R + 3] = values
+        return
+    if key in ("lab.km0", "lab.tm0_s", "lab.to_s") and used["ol"]:
+        cols = {"lab.km0": lab.km0, "lab.tm0_s": lab.tm0_s, "lab.to_s": lab.to_s}
+        cols[key] = values
+        if np.any(np.asarray(cols["lab.to_s"]) <= lab.ts_s):
+            raise ParameterError(name, values.min(), f"To must exceed Ts = {lab.ts_s}")
+        num, den = tustin_open_loop_coeffs(cols["lab.km0"], cols["lab.tm0_s"], cols["lab.to_s"],
+                                           lab.ts_s)
+        for base in (CTRL_L, CTRL_R):
+            P[:, base + 3:base + 6] = num
+            P[:, base + 3 + MAX_COEFFS:base + 6 + MAX_COEFFS] = den
+        return
+    known = sorted(set(BATCH_ALIASES) | set(PARAM_NAMES))
+    raise ParameterError(
+        name, values[0], "is not a batch parameter of this configuration (for lab.* values the "
+        f"mode must use that value's default signal/controller); known names: {known[:12]}...")
+
+
+

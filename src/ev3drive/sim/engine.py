@@ -1,0 +1,253 @@
+"""The compiled sampled-data engine: controller every Ts, zero-order hold, RK4 plant in between.
+
+One run, per sample ``k`` at ``t_k = k Ts``:
+
+1. read the encoders (integer degrees when quantising), evaluate the reference and test signals;
+2. update each wheel's discrete controller on its input (test, reference or error);
+3. round the command to an integer percent and saturate it to the firmware limit; with one sample
+   of computation delay the command computed at ``t_k`` is applied from ``t_{k+1}``;
+4. hold the firmware duty ``offset + slope |u|`` over ``[t_k, t_{k+1})`` (zero-order hold) and
+   integrate the plant with ``substeps`` classical 4th-order Runge-Kutta steps (order 4 on
+   smooth stretches, ``h = Ts / substeps``; the C1 corners of the backlash and the Coulomb
+   smoothing lower the observed convergence near contacts, and the solve_ivp cross-check in
+   the tests bounds the actual error: below 0.003 degree over 10 s at the default 4
+   sub-steps); the disturbance torque is held over each sub-step;
+5. advance the simplified model G(s) = Km / (s (Tm s + 1)) by its exact ZOH discretisation
+   driven by the same applied command (the lab's green blocks).
+
+Everything is compiled with ``@njit(cache=True)`` so a batch of runs executes in parallel
+without Python in the loop, and a second process loads the machine code from the disk cache.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
+from ev3drive.model.plant import (
+    B_RB,
+    B_VOC,
+    BD_B,
+    BD_RW,
+    CTRL_L,
+    CTRL_R,
+    DELAY,
+    ERR_WINDOW,
+    F_INT,
+    F_LIM,
+    F_OFF,
+    F_SLOPE,
+    INITIAL_STATE,
+    L_KM,
+    L_TM,
+    L_TS,
+    S_QUANT,
+    S_RES,
+    SIG_REF_L,
+    SIG_REF_R,
+    SIG_TEST_L,
+    SIG_TEST_R,
+    SUBSTEPS,
+    derive_coeffs,
+    disturbance_torque,
+    rk4_step,
+)
+from ev3drive.model.signals import signal_value
+
+__all__ = ["CHANNELS", "SUMMARY", "run_one", "run_batch"]
+
+#: Trace channels, in column order.
+CHANNELS = (
+    "ref_left_deg", "ref_right_deg",
+    "controller_left_pct", "controller_right_pct",
+    "command_left_pct", "command_right_pct",
+    "angle_left_deg", "angle_right_deg",
+    "model_angle_left_deg", "model_angle_right_deg",
+    "x_m", "y_m", "heading_deg",
+    "voltage_left_v", "voltage_right_v", "battery_v",
+)
+N_CH = len(CHANNELS)
+
+#: Per-run summary entries, computed in the loop so a large batch need not keep traces.
+SUMMARY = (
+    "max_abs_controller_left_pct", "max_abs_controller_right_pct",
+    "first_saturation_left_s", "first_saturation_right_s",
+    "max_abs_error_left_deg", "max_abs_error_right_deg",
+    "rms_error_left_deg", "rms_error_right_deg",
+    "final_x_m", "final_y_m", "final_heading_deg", "diverged",
+    "mean_error_left_deg", "mean_error_right_deg",
+)
+N_SUM = len(SUMMARY)
+_RAD2DEG = 180.0 / math.pi
+_DIVERGED_RAD = 1e6  # a wheel beyond ~160,000 turns in 10 s has left physics behind
+
+
+@njit(cache=True, error_model="numpy")
+def _round_half_away(x: float) -> float:
+    return math.copysign(math.floor(abs(x) + 0.5), x)
+
+
+@njit(cache=True, error_model="numpy")
+def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
+            store: bool, summary: np.ndarray) -> None:
+    """Simulate one run of ``n_steps`` sample periods; fill ``traces`` and ``summary``.
+
+    Parameters
+    ----------
+    p : ndarray, shape (P_SIZE,)
+        Flat parameter vector (:data:`ev3drive.plant.PARAM_NAMES`).
+    pushes : ndarray, shape (n, 4)
+        Disturbance profile.
+    n_steps : int
+        Number of sample periods; ``n_steps + 1`` samples are recorded.
+    traces : ndarray, shape (n_steps + 1, len(CHANNELS))
+        Output traces, written only when ``store``.
+    store : bool
+        Whether to write traces.
+    summary : ndarray, shape (len(SUMMARY),)
+        Output summary.
+    """
+    ts = p[L_TS]
+    m = int(p[SUBSTEPS])
+    h = ts / m
+    s = INITIAL_STATE
+    q = derive_coeffs(p)
+    hist_in = np.zeros((2, 8))
+    hist_out = np.zeros((2, 8))
+    held = np.zeros(2)
+    applied = np.zeros(2)
+    duty = np.zeros(2)
+    # exact ZOH discretisation of Km / (s (Tm s + 1)), state (angle deg, speed deg/s)
+    km = p[L_KM]
+    tm = p[L_TM]
+    ez = math.exp(-ts / tm)
+    model_th = np.zeros(2)
+    model_w = np.zeros(2)
+    res = p[S_RES]
+    quant = p[S_QUANT] != 0.0
+    delay = p[DELAY] != 0.0
+    lim = p[F_LIM]
+    integer = p[F_INT] != 0.0
+    win = p[ERR_WINDOW]
+    for j in range(N_SUM):
+        summary[j] = 0.0
+    summary[2] = np.nan
+    summary[3] = np.nan
+    n_err = 0
+    diverged = False
+    for k in range(n_steps + 1):
+        t = k * ts
+        for w in range(2):
+            theta = s[1 + 3 * w] * _RAD2DEG
+            meas = math.floor(theta / res + 0.5) * res if quant else theta
+            sr = SIG_REF_L if w == 0 else SIG_REF_R
+            st = SIG_TEST_L if w == 0 else SIG_TEST_R
+            ref = signal_value(int(p[sr]), p[sr + 1], p[sr + 2], p[sr + 3], t)
+            test = signal_value(int(p[st]), p[st + 1], p[st + 2], p[st + 3], t)
+            cb = CTRL_L if w == 0 else CTRL_R
+            code = int(p[cb])
+            if code == 0:
+                inp = test
+            elif code == 1:
+                inp = ref
+            else:
+                inp = ref - meas
+            nb = int(p[cb + 1])
+            na = int(p[cb + 2])
+            for i in range(max(nb, na) - 1, 0, -1):  # only the history the controller uses
+                hist_in[w, i] = hist_in[w, i - 1]
+                hist_out[w, i] = hist_out[w, i - 1]
+            hist_in[w, 0] = inp
+            acc = 0.0
+            for i in range(nb):
+                acc += p[cb + 3 + i] * hist_in[w, i]
+            for i in range(1, na):
+                acc -= p[cb + 11 + i] * hist_out[w, i]
+            u = acc / p[cb + 11]
+            hist_out[w, 0] = u
+            cmd = min(max(_round_half_away(u) if integer else u, -lim), lim)
+            if delay:
+                applied[w] = held[w]
+                held[w] = cmd
+            else:
+                applied[w] = cmd
+            a = applied[w]
+            duty[w] = 0.0 if a == 0.0 else math.copysign(p[F_OFF] + p[F_SLOPE] * abs(a), a) / 100.0
+            # summary
+            au = abs(u)
+            if au > summary[w]:
+                summary[w] = au
+            if au > lim and math.isnan(summary[2 + w]):
+                summary[2 + w] = t
+            if t >= win - 1e-12:
+                err = abs(ref - meas)
+                if err > summary[4 + w]:
+                    summary[4 + w] = err
+                summary[6 + w] += err * err
+                summary[12 + w] += ref - meas
+            if store:
+                traces[k, w] = ref
+                traces[k, 2 + w] = u
+                traces[k, 4 + w] = a
+                traces[k, 6 + w] = meas
+                traces[k, 8 + w] = model_th[w]
+        if t >= win - 1e-12:
+            n_err += 1
+        v_bus = p[B_VOC] - p[B_RB] * (duty[0] * s[0] + duty[1] * s[3])
+        if store:
+            r = p[BD_RW]
+            traces[k, 10] = s[10]
+            traces[k, 11] = s[11]
+            traces[k, 12] = r * (s[7] - s[6]) / (2.0 * p[BD_B]) * _RAD2DEG
+            traces[k, 13] = duty[0] * v_bus
+            traces[k, 14] = duty[1] * v_bus
+            traces[k, 15] = v_bus
+        if k == n_steps:
+            break
+        for j in range(m):
+            # the load torque is held over each sub-step, read at its midpoint so that a push
+            # starting on a sample instant is not missed by floating-point rounding of k * Ts
+            tq_l, tq_r = disturbance_torque(t + (j + 0.5) * h, q, pushes)
+            s = rk4_step(h, s, duty[0], duty[1], tq_l, tq_r, q)
+        for w in range(2):
+            u_m = applied[w]
+            model_th[w] += tm * (1.0 - ez) * model_w[w] + km * (ts - tm * (1.0 - ez)) * u_m
+            model_w[w] = ez * model_w[w] + km * (1.0 - ez) * u_m
+        bad = False
+        for v in s:
+            if not math.isfinite(v):
+                bad = True
+        if bad or abs(s[1]) > _DIVERGED_RAD or abs(s[4]) > _DIVERGED_RAD:
+            diverged = True
+            if store:
+                for kk in range(k + 1, n_steps + 1):
+                    for c in range(traces.shape[1]):
+                        traces[kk, c] = np.nan
+            break
+    if n_err > 0:
+        summary[6] = math.sqrt(summary[6] / n_err)
+        summary[7] = math.sqrt(summary[7] / n_err)
+        summary[12] /= n_err
+        summary[13] /= n_err
+    r = p[BD_RW]
+    summary[8] = s[10]
+    summary[9] = s[11]
+    summary[10] = r * (s[7] - s[6]) / (2.0 * p[BD_B]) * _RAD2DEG
+    summary[11] = 1.0 if diverged else 0.0
+
+
+@njit(cache=True, error_model="numpy", parallel=True)
+def run_batch(params: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
+              store: bool, summaries: np.ndarray) -> None:
+    """Run every row of ``params`` in parallel (numba ``prange`` over runs).
+
+    ``traces`` has shape ``(N, n_steps + 1, len(CHANNELS))`` when ``store`` and ``(N, 1, ...)``
+    otherwise; ``summaries`` has shape ``(N, len(SUMMARY))``.
+    """
+    n = params.shape[0]
+    for i in prange(n):
+        run_one(params[i], pushes, n_steps, traces[i], store, summaries[i])
+

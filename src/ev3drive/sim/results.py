@@ -1,0 +1,241 @@
+"""Results of simulation runs, and their CSV files with a parameter sidecar.
+
+A run's CSV has one row per sample and the columns of :data:`CSV_COLUMNS` (wheel and unit in
+every name). Beside ``NAME.csv`` the sidecar ``NAME.params.json`` holds the full configuration
+and the library versions, so ``SimResult.read_csv`` (or ``ev3drive simulate --params
+NAME.params.json``) reproduces the run from the output folder alone.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ev3drive.errors import Ev3DriveError
+from ev3drive.io.output import versions
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.engine import CHANNELS, SUMMARY
+
+__all__ = ["SimResult", "BatchResult", "CSV_COLUMNS"]
+
+#: Columns of a run's CSV file, in order.
+CSV_COLUMNS: tuple[str, ...] = ("time_s", *CHANNELS)
+_CH = {name: i for i, name in enumerate(CHANNELS)}
+
+
+def _pair(traces: np.ndarray, stem: str, unit: str) -> np.ndarray:
+    return traces[..., [_CH[f"{stem}_left_{unit}"], _CH[f"{stem}_right_{unit}"]]]
+
+
+@dataclass(frozen=True, eq=False)
+class SimResult:
+    """One run of the detailed robot.
+
+    Attributes
+    ----------
+    config : SimConfig
+        What produced it.
+    time_s : ndarray, shape (K,)
+        Sample times ``0, Ts, ..., duration``.
+    traces : ndarray, shape (K, len(CHANNELS))
+        All channels; the properties below are views of it, columns ``[left, right]``.
+    summary : dict of str to float
+        Per-run figures computed in the loop (:data:`ev3drive.engine.SUMMARY`).
+    """
+
+    config: SimConfig
+    time_s: np.ndarray
+    traces: np.ndarray
+    summary: dict[str, float]
+
+    @classmethod
+    def from_traces(cls, config: SimConfig, traces: np.ndarray, summary: np.ndarray
+                    ) -> SimResult:
+        """Wrap engine output."""
+        t = np.arange(traces.shape[0]) * config.lab.ts_s
+        return cls(config, t, traces, dict(zip(SUMMARY, map(float, summary), strict=True)))
+
+    @property
+    def stem(self) -> str:
+        """File stem of the run: its mode, plus ``-disturbance`` when SW5 is up."""
+        return self.config.mode + ("-disturbance" if self.config.disturbance else "")
+
+    def summary_json(self) -> dict[str, float | None]:
+        """:attr:`summary` with NaN (e.g. "never saturated") as None, for strict JSON."""
+        return {k: (None if np.isnan(v) else v) for k, v in self.summary.items()}
+
+    def channel(self, name: str) -> np.ndarray:
+        """Return one channel by its CSV name (e.g. ``"angle_left_deg"``)."""
+        if name not in _CH:
+            raise Ev3DriveError(f"unknown channel {name!r}; known: {list(CHANNELS)}")
+        return self.traces[:, _CH[name]]
+
+    @property
+    def ref_deg(self) -> np.ndarray:
+        """Angle reference (deg), shape (K, 2)."""
+        return _pair(self.traces, "ref", "deg")
+
+    @property
+    def controller_pct(self) -> np.ndarray:
+        """Controller output before rounding and saturation (%), shape (K, 2)."""
+        return _pair(self.traces, "controller", "pct")
+
+    @property
+    def command_pct(self) -> np.ndarray:
+        """Integer, saturated command applied over ``[t_k, t_k + Ts)`` (%), shape (K, 2)."""
+        return _pair(self.traces, "command", "pct")
+
+    @property
+    def angle_deg(self) -> np.ndarray:
+        """Encoder angle (deg; integer when quantising), shape (K, 2)."""
+        return _pair(self.traces, "angle", "deg")
+
+    @property
+    def model_angle_deg(self) -> np.ndarray:
+        """G(s) = Km/(s(Tm s+1)) with the lab's Km, Tm driven by the same command, (K, 2)."""
+        return _pair(self.traces, "model_angle", "deg")
+
+    @property
+    def voltage_v(self) -> np.ndarray:
+        """Average voltage applied to each motor (V), shape (K, 2)."""
+        return _pair(self.traces, "voltage", "v")
+
+    @property
+    def x_m(self) -> np.ndarray:
+        """Robot x position (m)."""
+        return self.traces[:, _CH["x_m"]]
+
+    @property
+    def y_m(self) -> np.ndarray:
+        """Robot y position (m)."""
+        return self.traces[:, _CH["y_m"]]
+
+    @property
+    def heading_deg(self) -> np.ndarray:
+        """Robot heading (deg, counter-clockwise positive)."""
+        return self.traces[:, _CH["heading_deg"]]
+
+    @property
+    def battery_v(self) -> np.ndarray:
+        """Battery terminal voltage (V)."""
+        return self.traces[:, _CH["battery_v"]]
+
+    def write_csv(self, path: str | Path) -> tuple[Path, Path]:
+        """Write ``path`` (CSV) and its sidecar ``*.params.json``; return both paths."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        data = np.column_stack([self.time_s, self.traces])
+        with path.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(CSV_COLUMNS)
+            for row in data:
+                w.writerow([f"{v:.10g}" for v in row])
+        side = sidecar_path(path)
+        meta = {**self.config.to_dict(), "versions": versions(),
+                "provenance": {"summary": self.summary_json(),
+                               "csv": path.name}}
+        side.write_text(json.dumps(meta, indent=2, sort_keys=True, allow_nan=False) + "\n")
+        return path, side
+
+    @classmethod
+    def read_csv(cls, path: str | Path) -> SimResult:
+        """Read a CSV written by :meth:`write_csv` (with its sidecar)."""
+        path = Path(path)
+        side = sidecar_path(path)
+        if not side.exists():
+            raise Ev3DriveError(f"{path}: sidecar {side.name} with the parameters is missing")
+        with path.open(newline="") as fh:
+            header = next(csv.reader(fh))
+        if tuple(header) != CSV_COLUMNS:
+            raise Ev3DriveError(f"{path}: columns {header} are not ev3drive's {CSV_COLUMNS}")
+        data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+        meta = json.loads(side.read_text())
+        summary = {k: (np.nan if v is None else v)
+                   for k, v in meta.get("provenance", {}).get("summary", {}).items()}
+        config = SimConfig.from_dict(meta)
+        return cls(config, data[:, 0], data[:, 1:], summary)
+
+
+def sidecar_path(csv_path: str | Path) -> Path:
+    """The parameter sidecar of a run's CSV file: ``NAME.params.json``."""
+    p = Path(csv_path)
+    return p.with_name(p.stem + ".params.json")
+
+
+@dataclass(frozen=True, eq=False)
+class BatchResult:
+    """N runs of one configuration with some parameters varied.
+
+    Attributes
+    ----------
+    config : SimConfig
+        The base configuration.
+    variations : dict of str to ndarray
+        What was varied, each of length N.
+    params : ndarray, shape (N, P_SIZE)
+        The flat parameter vector of every run.
+    time_s : ndarray, shape (K,)
+        Shared sample times.
+    traces : ndarray, shape (N, K, len(CHANNELS)), or None
+        All channels of every run, if kept.
+    summary : ndarray, shape (N, len(SUMMARY))
+        Per-run figures (:data:`ev3drive.engine.SUMMARY`).
+    """
+
+    config: SimConfig
+    variations: dict[str, np.ndarray]
+    params: np.ndarray
+    time_s: np.ndarray
+    traces: np.ndarray | None
+    summary: np.ndarray
+
+    @property
+    def n_runs(self) -> int:
+        """Number of runs."""
+        return self.params.shape[0]
+
+    def _need_traces(self) -> np.ndarray:
+        if self.traces is None:
+            raise Ev3DriveError("this batch kept no traces; run simulate_batch(traces=True)")
+        return self.traces
+
+    @property
+    def angle_deg(self) -> np.ndarray:
+        """Encoder angles, shape (N, K, 2)."""
+        return _pair(self._need_traces(), "angle", "deg")
+
+    @property
+    def command_pct(self) -> np.ndarray:
+        """Applied commands, shape (N, K, 2)."""
+        return _pair(self._need_traces(), "command", "pct")
+
+    @property
+    def controller_pct(self) -> np.ndarray:
+        """Controller outputs before rounding and saturation, shape (N, K, 2)."""
+        return _pair(self._need_traces(), "controller", "pct")
+
+    @property
+    def ref_deg(self) -> np.ndarray:
+        """References, shape (N, K, 2)."""
+        return _pair(self._need_traces(), "ref", "deg")
+
+    @property
+    def model_angle_deg(self) -> np.ndarray:
+        """Green-block model angles, shape (N, K, 2)."""
+        return _pair(self._need_traces(), "model_angle", "deg")
+
+    def summary_of(self, name: str) -> np.ndarray:
+        """One summary column (e.g. ``"max_abs_controller_left_pct"``), shape (N,)."""
+        if name not in SUMMARY:
+            raise Ev3DriveError(f"unknown summary {name!r}; known: {list(SUMMARY)}")
+        return self.summary[:, SUMMARY.index(name)]
+
+    def run(self, i: int) -> SimResult:
+        """Run ``i`` as a :class:`SimResult` (its config is the base config; see ``params``)."""
+        tr = self._need_traces()
+        return SimResult(self.config, self.time_s, tr[i],
+                         dict(zip(SUMMARY, map(float, self.summary[i]), strict=True)))

@@ -1,0 +1,246 @@
+"""The detailed robot next to the simplified model G(s), and the robot's path, for a controller.
+
+:func:`compare_with_model` runs a controller on the triangle reference on both the detailed
+robot and the linear sampled-data model G(s) = Km0/(s(Tm0 s+1)) (ZOH at Ts), and attributes the
+difference to its causes by ablation: the detailed robot is run again with one effect removed at
+a time (dead zone from friction and the PWM offset, backlash, quantisation, battery sag,
+left/right spread) in one compiled batch; the share of the difference each removal takes away is
+that effect's contribution. Saturation is reported from the run itself.
+
+:func:`path_study` runs the open-loop and feedback controllers with and without the disturbance
+and measures heading drift, how far the pushes move the wheels and whether they recover.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+from ev3drive.model.controllers import DiscreteController
+from ev3drive.model.loop import plant_zoh
+from ev3drive.model.params import LabParams, RobotParams
+from ev3drive.model.plant import PARAM_NAMES
+from ev3drive.model.signals import triangle_wave
+from ev3drive.sim.config import SimConfig, pack_params
+from ev3drive.sim.results import SimResult
+from ev3drive.sim.run import simulate, simulate_batch
+
+__all__ = ["Effect", "ModelComparison", "PathStudy", "compare_with_model", "path_study",
+           "linear_response"]
+
+WHEELS = ("left", "right")
+_TINY = 1e-9  # "removed" for parameters that must stay positive
+
+
+def linear_response(controller: DiscreteController, km: float, tm_s: float, ts_s: float,
+                    ref_deg: np.ndarray, delay_samples: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Angle (deg) and command (%) of the controller on G(s) sampled by ZOH, from rest.
+
+    Open-loop (input ``reference``): ``u = C(z) r`` and ``theta = Gd(z) u``. Feedback (input
+    ``error``): ``u = z^-d C(z) (r - theta)`` solved as one rational closed loop.
+    """
+    g = plant_zoh(km, tm_s, ts_s)
+    gn, gd = np.asarray(g.num[0][0], float), np.asarray(g.den[0][0], float)
+    cn, cd = np.asarray(controller.num, float), np.asarray(controller.den, float)
+    # Gd in powers of z^-1: pad the numerator to the denominator's length (strictly proper)
+    gn = np.concatenate([np.zeros(len(gd) - len(gn)), gn])
+    if controller.input == "reference":
+        u = lfilter(cn, cd, ref_deg)
+        return lfilter(gn, gd, u), u
+    dn = np.concatenate([np.zeros(delay_samples), cn])
+    # theta/r = C G / (1 + C G), u/r = C / (1 + C G), all in z^-1 polynomials
+    char = np.polyadd(np.convolve(cd, gd), np.convolve(dn, gn))
+    theta = lfilter(np.convolve(dn, gn), char, ref_deg)
+    u = lfilter(np.convolve(dn, gd), char, ref_deg)
+    return theta, u
+
+
+@dataclass(frozen=True)
+class Effect:
+    """One cause of the difference between the detailed robot and G(s)."""
+
+    name: str
+    rms_without_deg: float  # RMS angle difference to G(s) with the effect removed
+    share_pct: float  # share of the full difference this removal takes away
+    explanation: str
+
+
+@dataclass(frozen=True, eq=False)
+class ModelComparison:
+    """Detailed robot vs G(s) for one controller on the triangle reference."""
+
+    controller: str
+    km0: float
+    tm0_s: float
+    detailed: SimResult
+    linear_angle_deg: np.ndarray
+    linear_command_pct: np.ndarray
+    rms_diff_deg: tuple[float, float]
+    peak_command_pct: tuple[float, float]
+    linear_peak_command_pct: float
+    saturation_s: tuple[float | None, float | None]
+    effects: tuple[Effect, ...]
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready summary."""
+        return {
+            "controller": self.controller, "km0": self.km0, "tm0_s": self.tm0_s,
+            "rms_diff_deg": dict(zip(WHEELS, self.rms_diff_deg, strict=True)),
+            "peak_command_pct": dict(zip(WHEELS, self.peak_command_pct, strict=True)),
+            "linear_peak_command_pct": self.linear_peak_command_pct,
+            "saturation_s": dict(zip(WHEELS, self.saturation_s, strict=True)),
+            "effects": [e.__dict__ for e in self.effects],
+        }
+
+    def text(self) -> str:
+        """The computed account, one line per effect, largest first."""
+        lines = [f"{self.controller}: the detailed robot differs from G(s) (Km0={self.km0:.3g}, "
+                 f"Tm0={self.tm0_s:.3g} s) by {self.rms_diff_deg[0]:.1f} / "
+                 f"{self.rms_diff_deg[1]:.1f} deg RMS (left / right)."]
+        for e in sorted(self.effects, key=lambda e: -e.share_pct):
+            lines.append(f"- {e.name}: {e.share_pct:.0f} % of it; {e.explanation}")
+        rest = max(0.0, 100.0 - sum(e.share_pct for e in self.effects))
+        lines.append(f"- the rest ({rest:.0f} %): one pair (Km0, Tm0) for a motor whose gain "
+                     "and time constant change with the operating point (back-EMF, gear "
+                     "efficiency, inductance), and the effects' interactions")
+        sat = [f"{w} at {t:.2f} s" for w, t in zip(WHEELS, self.saturation_s, strict=True)
+               if t is not None]
+        lines.append("- saturation: " + (", ".join(sat) if sat else "none (|command| <= 100 %)"))
+        return "\n".join(lines)
+
+
+def _ablations(robot: RobotParams) -> list[tuple[str, dict[str, float], str]]:
+    left = robot.left
+    out = [
+        ("dead zone (friction and PWM offset)",
+         {"robot.left.coulomb_n_m": _TINY, "robot.right.coulomb_n_m": _TINY,
+          "robot.body.rolling_load_n_m": 0.0, "robot.firmware.pwm_offset_pct": 0.0},
+         "Coulomb friction and rolling load need a few % of command before the wheel moves; "
+         "the firmware's 5 % offset partly cancels it"),
+        ("backlash", {"robot.left.backlash_deg": 1e-3, "robot.right.backlash_deg": 1e-3},
+         "at every reversal the motor crosses its gear play before the wheel follows"),
+        ("quantisation", {"robot.sensors.quantise": 0.0, "robot.firmware.integer_command": 0.0},
+         "integer-degree encoders and integer-percent commands"),
+        ("battery sag", {"robot.battery.internal_resistance_ohm": 0.0},
+         "the battery voltage drops under load, so a percent gives fewer volts"),
+        ("left/right spread",
+         {f"robot.right.{f}": getattr(left, f) for f in
+          ("resistance_ohm", "ke_v_s_rad", "inertia_kg_m2", "coulomb_n_m")},
+         "the two motors differ by a few %, one model cannot fit both"),
+    ]
+    return out
+
+
+def compare_with_model(config: SimConfig, km0: float, tm0_s: float) -> ModelComparison:
+    """Compare ``config`` (a triangle-reference run) on the detailed robot with G(s).
+
+    Parameters
+    ----------
+    config : SimConfig
+        The detailed run (mode, controllers, reference, robot).
+    km0, tm0_s : float
+        The simplified model the controller was designed on.
+    """
+    ablations = _ablations(config.robot)
+    base = simulate(config)
+    rows = 1 + len(ablations)
+    keys = sorted({k for _, v, _ in ablations for k in v})
+    p0 = pack_params(config)
+    idx = {n: i for i, n in enumerate(PARAM_NAMES)}
+    variations = {k: np.full(rows, p0[idx[k]]) for k in keys}
+    for r, (_, change, _) in enumerate(ablations, start=1):
+        for k, v in change.items():
+            variations[k][r] = v
+    batch = simulate_batch(config, variations)
+    ctrl = config.controllers()[0]
+    lin_th, lin_u = linear_response(ctrl, km0, tm0_s, config.lab.ts_s, base.ref_deg[:, 0],
+                                    config.delay_samples)
+    win = base.time_s >= config.error_window_start_s
+
+    def rms(angles: np.ndarray) -> np.ndarray:
+        d = angles[win] - lin_th[win, None]
+        return np.sqrt(np.mean(d * d, axis=0))
+
+    full = rms(base.angle_deg)
+    total = float(np.mean(full))
+    effects = []
+    for r, (name, _, why) in enumerate(ablations, start=1):
+        without = float(np.mean(rms(batch.angle_deg[r])))
+        share = 100.0 * (total - without) / total if total > 0 else 0.0
+        effects.append(Effect(name, without, max(share, 0.0), why))
+    sat = tuple(None if math.isnan(base.summary[f"first_saturation_{w}_s"])
+                else base.summary[f"first_saturation_{w}_s"] for w in WHEELS)
+    return ModelComparison(
+        config.mode, km0, tm0_s, base, lin_th, lin_u, (float(full[0]), float(full[1])),
+        tuple(base.summary[f"max_abs_controller_{w}_pct"] for w in WHEELS),
+        float(np.max(np.abs(lin_u))), sat, tuple(effects))
+
+
+@dataclass(frozen=True, eq=False)
+class PathStudy:
+    """Open loop vs feedback on the same reference, without and with the disturbance."""
+
+    runs: dict[str, SimResult]  # keys "open-loop", "closed-loop", "...-disturbance"
+
+    def metrics(self) -> dict[str, dict[str, float | bool]]:
+        """Heading drift, lateral offset, and the disturbance's lasting effect, per run."""
+        out: dict[str, dict[str, float | bool]] = {}
+        for name, r in self.runs.items():
+            m: dict[str, float | bool] = {
+                "final_heading_deg": float(r.heading_deg[-1]),
+                "max_abs_heading_deg": float(np.max(np.abs(r.heading_deg))),
+                "final_y_cm": float(r.y_m[-1] * 100),
+                "wheel_travel_diff_pct": float(
+                    100 * (np.sum(np.abs(np.diff(r.angle_deg[:, 1])))
+                           / max(np.sum(np.abs(np.diff(r.angle_deg[:, 0]))), 1e-9) - 1)),
+            }
+            base = name.removesuffix("-disturbance")
+            if name != base:
+                calm = self.runs[base]
+                offset = r.angle_deg[-1] - calm.angle_deg[-1]
+                m["push_offset_left_deg"] = float(offset[0])
+                m["push_offset_right_deg"] = float(offset[1])
+                m["push_heading_change_deg"] = float(r.heading_deg[-1] - calm.heading_deg[-1])
+                m["recovers"] = bool(np.all(np.abs(offset) <= 3.0))
+            out[name] = m
+        return out
+
+    def text(self) -> str:
+        """Why each controller drifts and whether it recovers, from the numbers."""
+        m = self.metrics()
+        ol, cl = m["open-loop"], m["closed-loop"]
+        lines = [
+            f"Open loop turns the robot by up to {ol['max_abs_heading_deg']:.1f} deg: the right "
+            f"wheel travels {ol['wheel_travel_diff_pct']:+.1f} % more than the left, because the "
+            "same command drives two motors whose Km differ and nothing corrects it.",
+            f"Feedback turns it by at most {cl['max_abs_heading_deg']:.1f} deg (wheel travel "
+            f"differs by {cl['wheel_travel_diff_pct']:+.1f} %): each wheel follows the same "
+            "angle reference.",
+        ]
+        for k in ("open-loop-disturbance", "closed-loop-disturbance"):
+            if k in m:
+                d = m[k]
+                lines.append(
+                    f"{k}: the pushes leave the wheels {d['push_offset_left_deg']:+.0f} / "
+                    f"{d['push_offset_right_deg']:+.0f} deg off and the heading "
+                    f"{d['push_heading_change_deg']:+.1f} deg off; "
+                    + ("it recovers." if d["recovers"] else "it does not recover."))
+        return "\n".join(lines)
+
+
+def path_study(ol: DiscreteController, cl: DiscreteController, *, robot: RobotParams,
+               lab: LabParams, periods: int = 2) -> PathStudy:
+    """Run both controllers on the triangle reference with and without the disturbance."""
+    n = round(periods / lab.sq_wave_freq_hz / lab.ts_s)
+    ref = triangle_wave(lab.thdot_ref_deg_s, lab.sq_wave_freq_hz)
+    runs = {}
+    for mode, c in (("open-loop", ol), ("closed-loop", cl)):
+        for dist in (False, True):
+            cfg = SimConfig(mode=mode, robot=robot, lab=lab, disturbance=dist,
+                            duration_s=n * lab.ts_s, reference=ref, controller_left=c,
+                            controller_right=c)
+            runs[mode + ("-disturbance" if dist else "")] = simulate(cfg)
+    return PathStudy(runs)

@@ -1,0 +1,145 @@
+"""The package's data flow: every import goes down the stages, never up, and no module imports
+itself back through a circle.
+
+The stages (``shared/architecture.md``)::
+
+    base (errors, JSON encoding, jit cache) -> model -> io -> sim -> specs -> ident | design
+         -> analysis | validate -> plots -> report -> export -> apps
+
+A module may import from its own stage and from any stage to its left. Imports inside functions
+count too: a lazy import against the flow is still a dependency against the flow.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+SRC = Path(__file__).resolve().parents[1] / "src" / "ev3drive"
+
+#: rank of each stage; equal ranks may not import each other (ident and design are siblings)
+STAGES: dict[str, int] = {
+    "base": 0, "model": 1, "io": 2, "sim": 3, "specs": 4, "ident": 5, "design": 5,
+    "analysis": 6, "validate": 6, "plots": 7, "report": 8, "export": 9, "apps": 10,
+}
+BASE_MODULES = {"errors", "encoding", "_jitcache"}
+ENTRY_MODULES = {"ev3drive", "ev3drive.__main__"}  # the lazy public API and python -m
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(SRC.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def _stage(module: str) -> str | None:
+    parts = module.split(".")
+    if parts[0] != "ev3drive":
+        return None
+    if module in ENTRY_MODULES:
+        return "root"
+    if parts[1] in STAGES:
+        return parts[1]
+    if parts[1] in BASE_MODULES:
+        return "base"
+    raise AssertionError(f"{module} is in no stage: add it to a stage folder")
+
+
+def _imports(path: Path, me: str | None = None) -> list[tuple[int, str]]:
+    me = me or _module_name(path)
+    is_pkg = path.name == "__init__.py"
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name) for a in node.names if a.name.startswith("ev3drive")]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = me.split(".") if is_pkg else me.split(".")[:-1]
+                base = base[: len(base) - (node.level - 1)]
+                mod = ".".join([*base, *([node.module] if node.module else [])])
+            else:
+                mod = node.module or ""
+            if mod.startswith("ev3drive"):
+                # "from ev3drive.x import y" may name a submodule y
+                for a in node.names:
+                    sub = f"{mod}.{a.name}"
+                    known = (SRC.parent / Path(*sub.split("."))).with_suffix(".py").exists() or \
+                        (SRC.parent / Path(*sub.split(".")) / "__init__.py").exists()
+                    out.append((node.lineno, sub if known else mod))
+    return out
+
+
+FILES = sorted(SRC.rglob("*.py"))
+
+
+def test_every_module_is_in_a_stage() -> None:
+    for f in FILES:
+        assert _stage(_module_name(f)) is not None
+
+
+def _violations(path: Path, me: str | None = None) -> list[str]:
+    me = me or _module_name(path)
+    mine = _stage(me)
+    if mine == "root":  # the lazy public API and the entry point name every stage
+        return []
+    bad = []
+    for line, target in sorted(_imports(path, me)):
+        theirs = _stage(target)
+        if theirs is None:
+            continue
+        if theirs == "root":
+            bad.append(f"{me}:{line} imports {target}: import the owner module, not the root")
+        elif theirs != mine and STAGES[theirs] >= STAGES[mine]:
+            bad.append(f"{me}:{line} imports {target}: stage {mine} may not depend on {theirs}")
+    return bad
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: str(p.relative_to(SRC)))
+def test_imports_follow_the_flow(path: Path) -> None:
+    assert _violations(path) == []
+
+
+def test_no_import_circle() -> None:
+    graph: dict[str, set[str]] = {}
+    for f in FILES:
+        me = _module_name(f)
+        graph[me] = {t for _, t in _imports(f) if t != me and t != "ev3drive"}
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(n: str) -> None:
+        state[n] = 1
+        stack.append(n)
+        for m in sorted(graph.get(n, ())):
+            if m not in graph:
+                continue
+            if state.get(m) == 1:
+                cycle = stack[stack.index(m):] + [m]
+                raise AssertionError("import circle: " + " -> ".join(cycle))
+            if m not in state:
+                visit(m)
+        stack.pop()
+        state[n] = 2
+
+    for n in sorted(graph):
+        if n not in state:
+            visit(n)
+
+
+def test_the_checker_sees_a_violation(tmp_path: Path) -> None:
+    # a test that cannot fail is a defect: upward, sibling and root imports must be caught,
+    # at module level and inside a function, absolute and relative
+    f = tmp_path / "fake.py"
+    f.write_text("from ev3drive.sim.run import simulate\n"
+                 "def g():\n    from ..design.proportional import check_kc\n"
+                 "from ev3drive import simulate_batch\n"
+                 "from ..model.params import LabParams\n")
+    bad = _violations(f, "ev3drive.ident.fake")
+    assert len(bad) == 2 and "depend on design" in bad[0] and "not the root" in bad[1]
+    assert len(_violations(f, "ev3drive.model.fake")) == 3  # sim is downstream of model
+    with pytest.raises(AssertionError, match="in no stage"):
+        _stage("ev3drive.nowhere")
