@@ -10,19 +10,12 @@ import control
 import numpy as np
 import pytest
 
-from ev3drive.analysis.feedback import (
-    analyze_feedback,
-    design_feedback,
-    loop_margins,
-    peak_vs_kc,
-    root_locus,
-    ts_study,
-)
 from ev3drive.analysis.openloop import ol_step_family, relative_sensitivity_tfs
-from ev3drive.design.proportional import feasible_kc_interval
+from ev3drive.analysis.root_locus import root_locus
+from ev3drive.design.proportional import design_feedback, feasible_kc_interval, peak_vs_kc, ts_study
 from ev3drive.errors import ParameterError
-from ev3drive.model.loop import FeedbackSpecs, stability_limit_kc
-from ev3drive.model.params import ModelRanges
+from ev3drive.model.loop import analyze_feedback, stability_limit_kc
+from ev3drive.model.params import FeedbackSpecs, ModelRanges
 
 LAB_BOX = ModelRanges(6.95, 0.095, 6.5, 7.5, 0.08, 0.12)
 CASES = [(4.0, 7.0, 0.1), (4.0, 6.95, 0.095), (3.47, 6.5, 0.12), (10.0, 7.5, 0.08)]
@@ -124,11 +117,11 @@ def test_ts_study_with_box_reports_interval_top() -> None:
     assert rows[1].kc_max_box < rows[0].kc_max_box  # slower sampling shrinks the interval
 
 
-def test_loop_margins_on_discrete_loop_emits_no_warning() -> None:
-    a = analyze_feedback(4.0, 7.0, 0.1)
+def test_analyze_feedback_emits_no_warning() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        loop_margins(a.loop_d)
+        a = analyze_feedback(4.0, 7.0, 0.1)
+        assert a.margins_d.gain_margin > 1
 
 
 def test_ol_step_family() -> None:

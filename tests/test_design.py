@@ -17,29 +17,27 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ev3drive.design.openloop import design_open_loop, ol_controller
 from ev3drive.design.proportional import (
     RECOMMENDATION_RULE,
     box_points,
     check_kc,
     check_point,
-    design_open_loop,
     feasible_kc_interval,
-    ol_controller,
     recommend_kc,
+    saturation_limit_kc,
 )
 from ev3drive.errors import ParameterError
 from ev3drive.model.loop import (
-    FeedbackSpecs,
     command_response,
     max_pole_radius,
     peak_command_pct,
-    plant_zoh,
     ramp_error_deg,
-    saturation_limit_kc,
     stability_limit_kc,
     triangle_reference,
 )
-from ev3drive.model.params import LabParams, ModelRanges
+from ev3drive.model.motor import motor_tf_zoh
+from ev3drive.model.params import FeedbackSpecs, LabParams, ModelRanges
 
 LAB_BOX = ModelRanges(6.95, 0.095, 6.5, 7.5, 0.08, 0.12)
 SPECS = FeedbackSpecs()
@@ -140,7 +138,7 @@ def test_zoh_plant_matches_closed_form() -> None:
     # / ((z-1)(z-p)) (Franklin, Powell & Workman, Digital Control, table of ZOH equivalents).
     km, tm, ts = 7.0, 0.1, 0.005
     p = math.exp(-ts / tm)
-    gd = plant_zoh(km, tm, ts)
+    gd = motor_tf_zoh(km, tm, ts)
     b1, b0 = km * (ts - tm * (1 - p)), km * (tm * (1 - p) - p * ts)
     np.testing.assert_allclose(gd.num[0][0], [b1, b0], rtol=1e-9)
     np.testing.assert_allclose(gd.den[0][0], [1.0, -(1 + p), p], rtol=1e-12)
@@ -229,12 +227,12 @@ def test_stability_limit_against_jury_and_gain_margin(km: float, tm: float, ts: 
     assert max_pole_radius(k * (1 - 1e-6), km, tm, ts) < 1 < max_pole_radius(k * (1 + 1e-6), km,
                                                                             tm, ts)
     with pytest.warns(UserWarning):  # python-control's frd fallback notice for discrete loops
-        gm = control.stability_margins(plant_zoh(km, tm, ts))[0]
+        gm = control.stability_margins(motor_tf_zoh(km, tm, ts))[0]
     assert k == pytest.approx(gm, rel=1e-5)
 
 
 def test_stability_limit_with_delay_against_gain_margin() -> None:
-    gd = plant_zoh(7.0, 0.1, 0.005) * control.tf([1], [1, 0], 0.005)
+    gd = motor_tf_zoh(7.0, 0.1, 0.005) * control.tf([1], [1, 0], 0.005)
     with pytest.warns(UserWarning):
         gm = control.stability_margins(gd)[0]
     k = stability_limit_kc(7.0, 0.1, 0.005, 1)

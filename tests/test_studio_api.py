@@ -14,23 +14,22 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from ev3drive.analysis.feedback import analyze_feedback
 from ev3drive.apps.cli.app import app  # noqa: F401  (studio_cmd registers `studio`)
 from ev3drive.apps.studio import server as server_mod
 from ev3drive.apps.studio.controls import Controls, parse_controls
 from ev3drive.apps.studio.server import start_background
 from ev3drive.apps.studio.views import ramp_error_ss
-from ev3drive.design.proportional import design_open_loop, feasible_kc_interval
+from ev3drive.design.openloop import design_open_loop
+from ev3drive.design.proportional import feasible_kc_interval, saturation_limit_kc
 from ev3drive.io.paramfile import load_param_file
 from ev3drive.model.controllers import open_loop_inverse
 from ev3drive.model.loop import (
-    FeedbackSpecs,
+    analyze_feedback,
     closed_loop_poles,
     peak_command_pct,
-    saturation_limit_kc,
     stability_limit_kc,
 )
-from ev3drive.model.params import ModelRanges
+from ev3drive.model.params import FeedbackSpecs, ModelRanges
 from ev3drive.sim.config import SimConfig
 
 runner = CliRunner()

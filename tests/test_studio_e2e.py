@@ -17,9 +17,10 @@ import pytest
 pw = pytest.importorskip("playwright.sync_api")
 
 from ev3drive.apps.studio.server import start_background  # noqa: E402
+from ev3drive.design.proportional import saturation_limit_kc  # noqa: E402
 from ev3drive.io.paramfile import load_param_file  # noqa: E402
 from ev3drive.model.controllers import open_loop_inverse  # noqa: E402
-from ev3drive.model.loop import FeedbackSpecs, saturation_limit_kc  # noqa: E402
+from ev3drive.model.params import FeedbackSpecs  # noqa: E402
 from ev3drive.sim.config import SimConfig  # noqa: E402
 
 CHROMIUM = Path("/usr/bin/chromium")

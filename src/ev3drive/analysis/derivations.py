@@ -14,16 +14,12 @@ from typing import Any
 import sympy as sp
 
 from ev3drive.analysis import symbolic as sy
-from ev3drive.analysis.feedback import (
-    FeedbackDesign,
-    analyze_feedback,
-    design_feedback,
-    root_locus,
-)
 from ev3drive.analysis.openloop import ol_step_family, relative_sensitivity_tfs
-from ev3drive.design.proportional import design_open_loop, feasible_kc_interval
-from ev3drive.model.loop import FeedbackSpecs
-from ev3drive.model.params import ModelRanges
+from ev3drive.analysis.root_locus import root_locus
+from ev3drive.design.openloop import design_open_loop
+from ev3drive.design.proportional import FeedbackDesign, design_feedback, feasible_kc_interval
+from ev3drive.model.loop import analyze_feedback
+from ev3drive.model.params import FeedbackSpecs, ModelRanges
 
 __all__ = ["Derivation", "DesignBundle", "design_bundle", "open_loop_derivation",
            "closed_loop_derivation"]

@@ -24,9 +24,9 @@ from ev3drive.analysis.symbolic import (
     ol_relative_sensitivities,
     ol_step_numeric,
 )
-from ev3drive.design.proportional import OpenLoopDesign, design_open_loop
+from ev3drive.design.openloop import OpenLoopDesign, design_open_loop
 from ev3drive.errors import ParameterError, check_positive
-from ev3drive.model.loop import plant, plant_zoh
+from ev3drive.model.motor import motor_tf, motor_tf_zoh
 
 __all__ = [
     "StepCase",
@@ -112,8 +112,8 @@ def ol_step_family(
     cases = []
     for km in km_values:
         for tm in tm_values:
-            sim = control.step_response(plant(km, tm) * design.controller, T=t).outputs
-            sd = control.step_response(plant_zoh(km, tm, ts_s) * design.discrete,
+            sim = control.step_response(motor_tf(km, tm) * design.controller, T=t).outputs
+            sd = control.step_response(motor_tf_zoh(km, tm, ts_s) * design.discrete,
                                        T=np.arange(n_d) * ts_s)
             cases.append(StepCase(
                 float(km), float(tm), ol_step_numeric(t, km, tm, km0, tm0_s, to_s),

@@ -30,8 +30,7 @@ from ev3drive.ident.logs import IdentData
 from ev3drive.ident.mismatch import explain_mismatch
 from ev3drive.ident.sweep import run_sweep
 from ev3drive.io.output import versions, write_json
-from ev3drive.model.loop import FeedbackSpecs
-from ev3drive.model.params import LabParams, RobotParams
+from ev3drive.model.params import FeedbackSpecs, LabParams, RobotParams
 from ev3drive.model.signals import triangle_wave
 from ev3drive.sim.config import SimConfig
 from ev3drive.sim.run import simulate

@@ -1,11 +1,8 @@
-"""Controller design for the handout's section 3: the open-loop inverse and proportional feedback.
+"""Proportional feedback of handout 3.2 certified over a (Km, Tm) box: the feasible Kc interval.
 
-Open loop (handout 3.1): ``C_OL(s) = s (Tm0 s + 1) / (Km0 (To s + 1)^2)`` and its Tustin
-discretisation at ``Ts``, with the coefficients MATLAB's ``c2d(COL, Ts, 'tustin')`` and
-``tfdata(..., 'v')`` give (powers of ``z^-1``, ``den[0] = 1``).
-
-Feedback (handout 3.2): ``C_CL = Kc`` on ``G(s) = Km / (s (Tm s + 1))``. The three specs are
-checked on the linear *sampled-data* loop (G discretised by ZOH at ``Ts``, the error sampled every
+``C_CL = Kc`` on ``G(s) = Km / (s (Tm s + 1))``. The three specs are judged by
+:func:`ev3drive.specs.judge.judge_linear` on the linear *sampled-data* loop
+(:class:`ev3drive.model.loop.SampledLoop`: G discretised by ZOH at ``Ts``, the error sampled every
 ``Ts``, optionally ``d`` samples of computation delay), which is exact at the sampling instants
 because the command is piecewise constant:
 
@@ -19,167 +16,74 @@ because the command is piecewise constant:
    gives the other upper bound.
 
 :func:`feasible_kc_interval` finds the set of ``Kc`` meeting all three for every ``(Km, Tm)`` in a
-:class:`~ev3drive.params.ModelRanges` box, names the binding point of each bound, and recommends a
-gain.
+:class:`~ev3drive.model.params.ModelRanges` box, names the binding point of each bound, and
+recommends a gain; :func:`design_feedback` adds margins (nominal and at the worst corner), the
+Ts study and the open-loop controller, computing the box's interval once and handing it on.
+This is a worst case over a model box; :mod:`ev3drive.validate.verify` checks particular
+detailed robots (:data:`ev3drive.specs.judge.SCOPE_NOTE` says why the two can differ).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-import control
 import numpy as np
+from scipy.optimize import brentq
 
+from ev3drive.design.openloop import OpenLoopDesign, design_open_loop
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model.loop import (
-    CommandResponse,
-    FeedbackSpecs,
-    closed_loop_poles,
-    command_response,
-    max_pole_radius,
+    FeedbackAnalysis,
+    Margins,
+    SampledLoop,
+    analyze_feedback,
     peak_command_pct,
-    plant,
-    plant_zoh,
-    ramp_error_deg,
-    saturation_limit_kc,
+    reference_samples,
     stability_limit_kc,
-    triangle_reference,
 )
-from ev3drive.model.params import ModelRanges
+from ev3drive.model.params import FeedbackSpecs, ModelRanges
+from ev3drive.specs.judge import SCOPE_NOTE, SpecCheck, judge_linear
 
 __all__ = [
-    "OpenLoopDesign",
     "PointCheck",
     "KcCheck",
     "Bound",
     "FeasibleInterval",
-    "ol_controller",
-    "design_open_loop",
+    "TsStudyRow",
+    "FeedbackDesign",
     "box_points",
     "check_point",
     "check_kc",
     "feasible_kc_interval",
     "recommend_kc",
-    "RECOMMENDATION_RULE",
-    # re-exported from ev3drive.feedback, the sampled-data loop the specs are checked on
-    "FeedbackSpecs",
-    "CommandResponse",
-    "plant",
-    "plant_zoh",
-    "triangle_reference",
-    "command_response",
-    "peak_command_pct",
-    "ramp_error_deg",
-    "closed_loop_poles",
-    "max_pole_radius",
-    "stability_limit_kc",
     "saturation_limit_kc",
+    "peak_vs_kc",
+    "ts_study",
+    "design_feedback",
+    "delay_assumption",
+    "worst_corner_analysis",
+    "RECOMMENDATION_RULE",
 ]
 
 
-# --------------------------------------------------------------------------------------------
-# Open-loop control (handout 3.1)
+def _fin(v: float | None) -> float | None:
+    return float(v) if v is not None and math.isfinite(v) else None
 
 
-def _check_to_ts(to_s: float, ts_s: float) -> None:
-    check_positive("to_s", to_s)
-    check_positive("ts_s", ts_s)
-    if ts_s >= to_s:
-        # Sampling must be faster than the time constant the controller imposes, else the
-        # Tustin map warps the roll-off beyond recognition (and To loses its meaning).
-        raise ParameterError("ts_s", ts_s, f"must be < to_s = {to_s} s (sample faster than To)")
+def delay_assumption(specs: FeedbackSpecs) -> str:
+    """The timing a Kc bound assumes, in words (printed beside every bound)."""
+    d = specs.delay_samples
+    return (f"Ts = {specs.ts_s * 1e3:g} ms, "
+            + ("no computation delay (u[k] = Kc e[k])" if d == 0 else
+               f"{d} sample{'s' if d > 1 else ''} of computation delay (u[k] = Kc e[k-{d}])"))
 
 
-def ol_controller(km0: float, tm0_s: float, to_s: float) -> control.TransferFunction:
-    """Return ``C_OL(s) = s (Tm0 s + 1) / (Km0 (To s + 1)^2)``, the lab's ``COL``.
-
-    Parameters
-    ----------
-    km0 : float
-        Nominal plant gain, deg/(s %).
-    tm0_s : float
-        Nominal plant time constant, s.
-    to_s : float
-        Roll-off time constant of the controlled system, s.
-    """
-    check_positive("km0", km0)
-    check_positive("tm0_s", tm0_s)
-    check_positive("to_s", to_s)
-    # Same polynomial layout as the lab script: tf([Tm0 1 0], Km0*[To*To 2*To 1]).
-    return control.tf([tm0_s, 1.0, 0.0], [km0 * to_s**2, km0 * 2.0 * to_s, km0])
-
-
-@dataclass(frozen=True)
-class OpenLoopDesign:
-    """The open-loop controller, continuous and Tustin-discretised.
-
-    Attributes
-    ----------
-    km0, tm0_s, to_s, ts_s : float
-        Nominal gain deg/(s %), nominal time constant s, roll-off time constant s, sampling s.
-    controller : control.TransferFunction
-        ``C_OL(s)``.
-    discrete : control.TransferFunction
-        ``C_OL(z)`` by Tustin at ``ts_s``.
-    num_z, den_z : tuple of float
-        ``COLnum``, ``COLden``: coefficients in powers of ``z^-1``, ``den_z[0] = 1`` (MATLAB's
-        ``tfdata(COLdisc, 'v')``), ready for a discrete-transfer-function block.
-    """
-
-    km0: float
-    tm0_s: float
-    to_s: float
-    ts_s: float
-    controller: control.TransferFunction
-    discrete: control.TransferFunction
-    num_z: tuple[float, ...]
-    den_z: tuple[float, ...]
-
-    def to_dict(self) -> dict[str, object]:
-        """Return the numbers as a JSON-ready dict."""
-        return {
-            "km0": self.km0, "tm0_s": self.tm0_s, "to_s": self.to_s, "ts_s": self.ts_s,
-            "num_z": list(self.num_z), "den_z": list(self.den_z),
-        }
-
-
-def design_open_loop(km0: float, tm0_s: float, to_s: float, ts_s: float) -> OpenLoopDesign:
-    """Build ``C_OL`` and its Tustin discretisation (``c2d(COL, Ts, 'tustin')``).
-
-    Parameters
-    ----------
-    km0 : float
-        Nominal plant gain, deg/(s %).
-    tm0_s : float
-        Nominal plant time constant, s.
-    to_s : float
-        Roll-off time constant, s; must be > 0.
-    ts_s : float
-        Sampling period, s; must be > 0 and < ``to_s``.
-
-    Returns
-    -------
-    OpenLoopDesign
-
-    Raises
-    ------
-    ParameterError
-        For a non-positive argument or ``ts_s >= to_s``.
-    """
-    _check_to_ts(to_s, ts_s)
-    c = ol_controller(km0, tm0_s, to_s)
-    cd = control.c2d(c, ts_s, method="tustin")
-    num = np.asarray(cd.num[0][0], dtype=float)
-    den = np.asarray(cd.den[0][0], dtype=float)
-    # Polynomials in z of equal degree (C_OL is biproper), so dividing by z^n gives z^-1 powers;
-    # normalise den[0] = 1 as tfdata does.
-    num = np.concatenate([np.zeros(len(den) - len(num)), num]) / den[0]
-    den = den / den[0]
-    return OpenLoopDesign(
-        float(km0), float(tm0_s), float(to_s), float(ts_s), c, cd,
-        tuple(float(v) for v in num), tuple(float(v) for v in den),
-    )
+def _peak(kc: float, km: float, tm_s: float, specs: FeedbackSpecs, r: np.ndarray) -> float:
+    loop = SampledLoop.proportional(kc, km, tm_s, specs.ts_s, specs.delay_samples)
+    return loop.peak_command_pct(r)
 
 
 # --------------------------------------------------------------------------------------------
@@ -230,6 +134,8 @@ class PointCheck:
     max_pole_radius : float
         Largest ``|z|`` of the sampled-data closed loop.
     ramp_ok, saturation_ok, stable : bool
+    checks : tuple of SpecCheck
+        The judge's three verdicts behind them.
     """
 
     where: str
@@ -242,6 +148,7 @@ class PointCheck:
     ramp_ok: bool
     saturation_ok: bool
     stable: bool
+    checks: tuple[SpecCheck, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -252,13 +159,14 @@ class PointCheck:
 def check_point(
     kc: float, km: float, tm_s: float, specs: FeedbackSpecs, where: str = ""
 ) -> PointCheck:
-    """Check the three specs for gain ``kc`` at one plant ``(km, tm_s)``."""
-    e = ramp_error_deg(kc, km, specs.speed_deg_s)
-    rad = max_pole_radius(kc, km, tm_s, specs.ts_s, specs.delay_samples)
-    peak = peak_command_pct(kc, km, tm_s, specs)
+    """Judge the three specs (:func:`~ev3drive.specs.judge.judge_linear`) for gain ``kc`` at
+    one plant ``(km, tm_s)``; an unstable point's ramp error and peak are ``inf``."""
+    loop = SampledLoop.proportional(kc, km, tm_s, specs.ts_s, specs.delay_samples)
+    st, ramp, sat = judge_linear(loop, specs)
     return PointCheck(
-        where or f"(Km={km:.4g}, Tm={tm_s:.4g} s)", float(km), float(tm_s), float(kc), e, peak,
-        rad, e < specs.ramp_error_limit_deg, peak <= specs.u_limit_pct, rad < 1.0,
+        where or f"(Km={km:.4g}, Tm={tm_s:.4g} s)", float(km), float(tm_s), float(kc),
+        ramp.measured, sat.measured, st.measured, ramp.passed, sat.passed, st.passed,
+        (st, ramp, sat),
     )
 
 
@@ -434,6 +342,7 @@ class FeasibleInterval:
             "margin_db": None if m is None else 20.0 * math.log10(m),
             "conflict": self.conflict,
             "points_checked": self.points_checked,
+            "timing_assumption": delay_assumption(self.specs),
         }
 
 
@@ -505,7 +414,8 @@ def feasible_kc_interval(
                 pts[name] = (km, tm)
                 up_sat = _upper_bound("no saturation", {**up_sat.per_point, name: s_val}, pts)
             kc_in = up_stab.kc * (1 - 1e-9)
-            if max_pole_radius(kc_in, km, tm, specs.ts_s, specs.delay_samples) >= 1.0:
+            if not SampledLoop.proportional(kc_in, km, tm, specs.ts_s,
+                                            specs.delay_samples).stable:
                 s_val = stability_limit_kc(km, tm, specs.ts_s, specs.delay_samples)
                 pts[name] = (km, tm)
                 up_stab = _upper_bound("stability", {**up_stab.per_point, name: s_val}, pts)
@@ -524,3 +434,259 @@ def feasible_kc_interval(
         )
     return FeasibleInterval(ranges, specs, lower, up_sat, up_stab, upper, feasible, rec,
                             conflict, checked)
+
+
+def saturation_limit_kc(
+    km: float, tm_s: float, specs: FeedbackSpecs, *, kc_stability: float | None = None
+) -> float:
+    """Return the smallest ``Kc`` at which ``max |u|`` reaches ``u_limit_pct`` (spec 3).
+
+    The peak grows with ``Kc`` (about ``Kc Tm speed`` at the reversals plus ``speed / Km``); the
+    first crossing is bracketed on a logarithmic scan up to the stability limit and refined by
+    ``brentq``. Returns ``inf`` if the peak stays below the limit up to instability.
+    """
+    check_positive("km", km)
+    check_positive("tm_s", tm_s)
+    kmax = kc_stability or stability_limit_kc(km, tm_s, specs.ts_s, specs.delay_samples)
+    r = reference_samples(specs)
+    lim = specs.u_limit_pct
+    grid = np.geomspace(kmax * 1e-5, kmax * (1.0 - 1e-9), 60)
+    prev = grid[0]
+    if _peak(prev, km, tm_s, specs, r) >= lim:
+        return float(prev)
+    for k in grid[1:]:
+        if _peak(k, km, tm_s, specs, r) >= lim:
+            return float(brentq(lambda x: _peak(x, km, tm_s, specs, r) - lim, prev, k,
+                                xtol=1e-12, rtol=1e-13, maxiter=200))
+        prev = k
+    return math.inf
+
+
+@dataclass(frozen=True)
+class TsStudyRow:
+    """The sampled-data loop at one sampling period and delay.
+
+    Attributes
+    ----------
+    ts_s : float
+    delay_samples : int
+    margins : Margins
+        Of ``Kc z^-d Gd(z)``.
+    stability_limit_kc : float
+        Largest stable gain, %/deg.
+    peak_u_pct : float
+        ``max |u|`` on the triangle reference at ``Kc`` (``inf`` if unstable).
+    kc_max_box : float or None
+        Upper end of the feasible interval over the box at this ``Ts`` and delay (if a box
+        was given).
+    kc_max_where : str or None
+        Its binding spec and point.
+    """
+
+    ts_s: float
+    delay_samples: int
+    margins: Margins
+    stability_limit_kc: float
+    peak_u_pct: float
+    kc_max_box: float | None = None
+    kc_max_where: str | None = None
+
+    def to_dict(self) -> dict[str, object]:
+        """Return a JSON-ready dict."""
+        return {"ts_s": self.ts_s, "delay_samples": self.delay_samples,
+                "margins": self.margins.to_dict(),
+                "stability_limit_kc": _fin(self.stability_limit_kc),
+                "peak_u_pct": _fin(self.peak_u_pct),
+                "kc_max_box": None if self.kc_max_box is None else _fin(self.kc_max_box),
+                "kc_max_where": self.kc_max_where}
+
+
+def ts_study(
+    kc: float, km: float, tm_s: float, ts_values: Sequence[float] = (0.005, 0.008, 0.010),
+    delays: Sequence[int] = (0, 1), specs: FeedbackSpecs | None = None,
+    ranges: ModelRanges | None = None, intervals: Sequence[FeasibleInterval] = (),
+) -> tuple[TsStudyRow, ...]:
+    """Margins of the sampled-data loop at several sampling periods (EV3 loops miss 5 ms).
+
+    Parameters
+    ----------
+    kc, km, tm_s : float
+        Gain and plant.
+    ts_values : sequence of float
+        Sampling periods, s.
+    delays : sequence of int
+        Controller delays, samples.
+    specs : FeedbackSpecs, optional
+        Reference for the peak command; its ``ts_s`` and ``delay_samples`` are replaced.
+    ranges : ModelRanges, optional
+        If given, the feasible interval's upper end over this box is added to each row.
+    intervals : sequence of FeasibleInterval
+        Intervals already computed for ``ranges``; a row whose ``(Ts, delay)`` matches one reuses
+        it instead of certifying the box again.
+    """
+    specs = specs or FeedbackSpecs()
+    known = {(iv.specs.ts_s, iv.specs.delay_samples): iv for iv in intervals
+             if iv.ranges == ranges}
+    rows = []
+    for ts in ts_values:
+        for d in delays:
+            sp = dataclasses.replace(specs, ts_s=float(ts), delay_samples=int(d))
+            a = analyze_feedback(kc, km, tm_s, ts, d, sp.speed_deg_s)
+            peak = peak_command_pct(kc, km, tm_s, sp) if a.stable_d else math.inf
+            top = where = None
+            if ranges is not None:
+                iv = known.get((sp.ts_s, sp.delay_samples)) or feasible_kc_interval(ranges, sp)
+                up = iv.upper
+                top, where = up.kc, f"{up.spec}, {up.where}"
+            rows.append(TsStudyRow(float(ts), int(d), a.margins_d, a.stability_limit_kc, peak,
+                                   top, where))
+    return tuple(rows)
+
+
+def peak_vs_kc(
+    ranges: ModelRanges, specs: FeedbackSpecs, kcs: Sequence[float]
+) -> dict[str, np.ndarray]:
+    """Return ``max |u|`` (%) against ``Kc`` at each corner of the box (for the interval figure).
+
+    Parameters
+    ----------
+    ranges : ModelRanges
+    specs : FeedbackSpecs
+    kcs : sequence of float
+        Gains, %/deg; an unstable gain gives ``inf``.
+    """
+    out = {}
+    for name, km, tm in box_points(ranges, 2):
+        lim = stability_limit_kc(km, tm, specs.ts_s, specs.delay_samples)
+        out[name] = np.array([peak_command_pct(k, km, tm, specs) if k < lim else math.inf
+                              for k in kcs])
+    return out
+
+
+@dataclass(frozen=True)
+class FeedbackDesign:
+    """Everything ``ev3drive design`` reports.
+
+    Attributes
+    ----------
+    interval : FeasibleInterval
+        The certified gains and the recommendation.
+    kc : float
+        The gain under study (the user's ``--kc``).
+    kc_check : KcCheck
+        That gain checked over the box.
+    nominal : FeedbackAnalysis
+        That gain on the nominal plant ``(Km0, Tm0)``.
+    recommended : FeedbackAnalysis or None
+        The recommended gain on the nominal plant.
+    recommended_check : KcCheck or None
+        The recommended gain checked over the box.
+    ts_rows : tuple of TsStudyRow
+        The user's gain on the nominal plant at 5, 8, 10 ms, with and without delay, and the
+        feasible interval's upper end over the box at each.
+    open_loop : OpenLoopDesign
+        The Tustin open-loop controller for the same nominal plant.
+    worst_corner : FeedbackAnalysis or None
+        The recommended gain (the studied one if none is feasible) at the corner of the box
+        with the smallest sampled phase margin.
+    """
+
+    interval: FeasibleInterval
+    kc: float
+    kc_check: KcCheck
+    nominal: FeedbackAnalysis
+    recommended: FeedbackAnalysis | None
+    recommended_check: KcCheck | None
+    ts_rows: tuple[TsStudyRow, ...]
+    open_loop: OpenLoopDesign
+    worst_corner: FeedbackAnalysis | None = None
+
+    def to_dict(self) -> dict[str, object]:
+        """Return a JSON-ready dict."""
+        def chk(c: KcCheck | None) -> dict[str, object] | None:
+            if c is None:
+                return None
+            return {"kc": c.kc, "ok": c.ok, "points_checked": len(c.points),
+                    "worst_ramp_error_deg": c.worst_ramp.ramp_error_deg,
+                    "worst_ramp_where": c.worst_ramp.where,
+                    "worst_peak_u_pct": c.worst_saturation.peak_u_pct,
+                    "worst_peak_where": c.worst_saturation.where,
+                    "worst_pole_radius": c.worst_stability.max_pole_radius,
+                    "worst_pole_where": c.worst_stability.where}
+
+        return {
+            "interval": self.interval.to_dict(), "kc": self.kc, "kc_check": chk(self.kc_check),
+            "nominal": self.nominal.to_dict(),
+            "recommended": None if self.recommended is None else self.recommended.to_dict(),
+            "recommended_check": chk(self.recommended_check),
+            "ts_study": [r.to_dict() for r in self.ts_rows],
+            "open_loop_controller": self.open_loop.to_dict(),
+            "p_controller_z": {"num_z": [self.kc], "den_z": [1.0]},
+            "worst_corner": None if self.worst_corner is None else self.worst_corner.to_dict(),
+            "scope": "worst case over the (Km, Tm) box on the linear sampled-data model",
+            "scope_note": SCOPE_NOTE,
+            "timing_assumption": delay_assumption(self.interval.specs),
+        }
+
+
+def design_feedback(
+    ranges: ModelRanges, specs: FeedbackSpecs | None = None, *, kc: float = 4.0,
+    to_s: float = 0.02, ts_values: Sequence[float] = (0.005, 0.008, 0.010),
+    interval: FeasibleInterval | None = None,
+) -> FeedbackDesign:
+    """Certify proportional feedback over ``ranges``: interval, recommendation, margins.
+
+    Parameters
+    ----------
+    ranges : ModelRanges
+        Nominal plant and box.
+    specs : FeedbackSpecs, optional
+        The handout's specs by default.
+    kc : float
+        A gain to study as well (the lab's default is 4 %/deg).
+    to_s : float
+        Roll-off of the open-loop controller reported alongside.
+    ts_values : sequence of float
+        Sampling periods of the Ts study.
+    interval : FeasibleInterval, optional
+        The box's interval if already computed (for the same ``ranges`` and ``specs``).
+    """
+    specs = specs or FeedbackSpecs()
+    check_positive("kc", kc)
+    ol = design_open_loop(ranges.km0, ranges.tm0_s, to_s, specs.ts_s)
+    if interval is None or interval.ranges != ranges or interval.specs != specs:
+        interval = feasible_kc_interval(ranges, specs)
+    km0, tm0 = ranges.km0, ranges.tm0_s
+    d = specs.delay_samples
+    nominal = analyze_feedback(kc, km0, tm0, specs.ts_s, d, specs.speed_deg_s)
+    rec = rec_chk = None
+    if interval.recommended_kc is not None:
+        rec = analyze_feedback(interval.recommended_kc, km0, tm0, specs.ts_s, d,
+                               specs.speed_deg_s)
+        rec_chk = check_kc(interval.recommended_kc, ranges, specs)
+    rows = ts_study(kc, km0, tm0, ts_values, delays=(0, 1), specs=specs, ranges=ranges,
+                    intervals=(interval,))
+    chosen = interval.recommended_kc or kc
+    worst = worst_corner_analysis(chosen, ranges, specs)
+    return FeedbackDesign(interval, float(kc), check_kc(kc, ranges, specs), nominal, rec, rec_chk,
+                          rows, ol, worst)
+
+
+def worst_corner_analysis(kc: float, ranges: ModelRanges, specs: FeedbackSpecs
+                          ) -> FeedbackAnalysis:
+    """The gain on the corner of the box with the smallest sampled phase margin.
+
+    The nominal point's margins flatter the design; the corner (usually ``(Km_max, Tm_max)``,
+    the strongest and slowest motor) is where the loop is closest to oscillating.
+    """
+    best: FeedbackAnalysis | None = None
+    for _, km, tm in box_points(ranges, 2):
+        a = analyze_feedback(kc, km, tm, specs.ts_s, specs.delay_samples, specs.speed_deg_s)
+        pm = a.margins_d.phase_margin_deg
+        key = pm if math.isfinite(pm) else -math.inf
+        if best is None or key < (best.margins_d.phase_margin_deg
+                                  if math.isfinite(best.margins_d.phase_margin_deg)
+                                  else -math.inf):
+            best = a
+    assert best is not None  # a box has at least one corner
+    return best

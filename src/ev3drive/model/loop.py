@@ -1,15 +1,28 @@
-"""The proportional loop of handout 3.2 on the linear sampled-data model, and its three specs.
+"""The linear sampled-data loop of handout section 3, in one object: :class:`SampledLoop`.
 
-``C_CL = Kc`` on ``G(s) = Km / (s (Tm s + 1))``, with G discretised by zero-order hold at ``Ts``
-(exact at the sampling instants because the command is held), the error sampled every ``Ts`` and
-optionally ``d`` samples of computation delay:
+A discrete controller ``C(z) = N/D`` (powers of ``z^-1``, :class:`DiscreteController`) runs every
+``Ts`` on the error (feedback, handout 3.2) or on the reference (open loop, handout 3.1), its
+output is held (ZOH) and optionally delayed by ``d`` samples, and drives
+``G(s) = Km / (s (Tm s + 1))``. Because the command is piecewise constant, the exact ZOH
+discretisation ``Gd = B/A`` (:func:`ev3drive.model.motor.zoh_coefficients`) makes the loop exact at
+the sampling instants::
 
-1. stability: every closed-loop pole inside the unit circle (:func:`stability_limit_kc`);
-2. ramp error: ``e_ss = speed / (Kc Km) < 0.05 * speed * 1 s`` (:func:`ramp_error_deg`);
-3. no saturation: ``max |u| <= 100 %`` on the triangle reference (:func:`peak_command_pct`,
-   :func:`saturation_limit_kc`).
+    feedback:   u = z^-d C (r - y),  y = Gd u   ->  char = D A + z^-d N B
+                u/r = z^-d N A / char,  y/r = z^-d N B / char,  e/r = D A / char
+    open loop:  u = z^-d C r,        y = Gd u   ->  y/r = z^-d N B / (D A)
 
-:mod:`ev3drive.design` certifies these over a box of plants.
+Everything the design, the analysis, the studio, the report and the comparisons need from the
+linear loop is a method here: poles and the stability limit (pole-based, exact), responses to
+any sampled reference (``lfilter``), the steady ramp error (final-value theorem, exact), the peak
+command, the frequency responses of L, S and T (sampled, and continuous for a constant gain),
+margins, crossover and bandwidth. Closed forms in numpy; python-control is the test oracle
+(``tests/test_loop.py``) and is imported only to build the transfer-function objects the plots
+draw.
+
+Stability means internal stability for a feedback loop (every root of ``char`` inside the unit
+circle, no cancellation: C_OL's zero at ``z = 1`` used as feedback leaves the integrator's pole
+on the circle) and bounded reference-to-angle response for the open-loop series (C_OL's zero at
+``z = 1`` cancels the integrator of G, which is what the handout's open-loop scheme relies on).
 """
 
 from __future__ import annotations
@@ -17,20 +30,24 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from functools import cached_property
+from typing import Any
 
-import control
 import numpy as np
-from scipy.optimize import brentq
+from scipy.optimize import brentq, minimize_scalar
 from scipy.signal import lfilter
 
 from ev3drive.errors import ParameterError, check_positive
-from ev3drive.model.params import LabParams
+from ev3drive.model.controllers import DiscreteController, proportional
+from ev3drive.model.motor import zoh_coefficients
+from ev3drive.model.params import FeedbackSpecs
 
 __all__ = [
-    "FeedbackSpecs",
+    "Margins",
+    "SampledLoop",
+    "FeedbackAnalysis",
     "CommandResponse",
-    "plant",
-    "plant_zoh",
+    "analyze_feedback",
     "triangle_reference",
     "command_response",
     "peak_command_pct",
@@ -38,102 +55,116 @@ __all__ = [
     "closed_loop_poles",
     "max_pole_radius",
     "stability_limit_kc",
-    "saturation_limit_kc",
 ]
 
-
-def plant(km: float, tm_s: float) -> control.TransferFunction:
-    """Return ``G(s) = Km / (s (Tm s + 1))`` (deg per %), handout eq. (3)."""
-    check_positive("km", km)
-    check_positive("tm_s", tm_s)
-    return control.tf([km], [tm_s, 1.0, 0.0])
+#: A pole this close to the unit circle counts as on it (marginal, not stable).
+STABILITY_TOL = 1e-9
+_N_FREQ = 2000  # log-spaced points up to Nyquist for the frequency-domain searches
 
 
-@functools.lru_cache(maxsize=4096)
-def _zoh_coeffs(km: float, tm_s: float, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
-    gd = control.c2d(plant(km, tm_s), ts_s, method="zoh")
-    num = np.asarray(gd.num[0][0], dtype=float)
-    den = np.asarray(gd.den[0][0], dtype=float)
-    num, den = num / den[0], den / den[0]
-    num.flags.writeable = False
-    den.flags.writeable = False
+def _pad(p: np.ndarray, n: int) -> np.ndarray:
+    out = np.zeros(n)
+    out[: p.size] = p
+    return out
+
+
+def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.convolve(a, b)
+
+
+def _add(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    n = max(a.size, b.size)
+    return _pad(a, n) + _pad(b, n)
+
+
+def _shift(p: np.ndarray, d: int) -> np.ndarray:
+    return np.concatenate([np.zeros(d), p]) if d else p
+
+
+def _cancel_unit_roots(num: np.ndarray, den: np.ndarray, tol: float = 1e-9
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Remove common factors ``(1 - z^-1)`` (roots at ``z = 1``) from a z^-1 fraction."""
+    one = np.array([1.0, -1.0])
+    while den.size > 1 and num.size > 1:
+        if abs(den.sum()) > tol * np.abs(den).sum() or abs(num.sum()) > tol * max(
+                np.abs(num).sum(), 1e-300):
+            break
+        num = np.polydiv(num, one)[0]
+        den = np.polydiv(den, one)[0]
     return num, den
 
 
-def plant_zoh(km: float, tm_s: float, ts_s: float) -> control.TransferFunction:
-    """Return ``G`` discretised by zero-order hold at ``ts_s`` (exact for a held command)."""
-    check_positive("ts_s", ts_s)
-    num, den = _zoh_coeffs(float(km), float(tm_s), float(ts_s))
-    return control.tf(num, den, ts_s)
+def _freeze(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    a.flags.writeable = False
+    return a
+
+
+def _fin(v: float | None) -> float | None:
+    return float(v) if v is not None and math.isfinite(v) else None
+
+
+def _peak_of(f: Any, w: np.ndarray) -> float:
+    """``max f`` over ``w``: the grid's best point refined by a bounded 1-D search."""
+    vals = f(w)
+    i = int(np.argmax(vals))
+    lo, hi = w[max(i - 1, 0)], w[min(i + 1, w.size - 1)]
+    if hi <= lo:
+        return float(vals[i])
+    res = minimize_scalar(lambda x: -float(f(np.array([x]))[0]), bounds=(lo, hi),
+                          method="bounded", options={"xatol": 1e-10 * hi})
+    return max(float(vals[i]), -float(res.fun))
+
+
+def _polyval_zi(p: np.ndarray, zi: np.ndarray) -> np.ndarray:
+    """Evaluate ``sum p_i z^-i`` at ``zi = z^-1`` (Horner in z^-1)."""
+    out = np.zeros_like(zi, dtype=complex)
+    for c in p[::-1]:
+        out = out * zi + c
+    return out
 
 
 @dataclass(frozen=True)
-class FeedbackSpecs:
-    """The handout's three specs and the sampled-data loop they are checked on.
+class Margins:
+    """Stability margins of a loop ``L`` and the bandwidth of ``T = L / (1 + L)``.
 
     Attributes
     ----------
-    speed_deg_s : float
-        ``ThDotRef``, speed of the ramp and of the triangle reference, deg/s.
-    sq_wave_freq_hz : float
-        ``SqWaveFreq``, frequency of the triangle reference, Hz.
-    ramp_error_frac : float
-        Spec 2: steady ramp error < ``ramp_error_frac * speed * 1 s``.
-    u_limit_pct : float
-        Spec 3: ``|u|`` must stay within this, % of supply.
-    ts_s : float
-        Sampling period of the controller, s.
-    delay_samples : int
-        Computation delay of the controller in samples (0: ``u[k] = Kc e[k]``; 1:
-        ``u[k] = Kc e[k-1]``).
-    periods : int
-        Periods of the triangle reference simulated from rest for spec 3.
+    gain_margin : float
+        Ratio (``inf`` if the phase never reaches -180 deg, as for the continuous P loop).
+    gain_margin_db : float
+    phase_margin_deg : float
+    phase_crossover_rad_s : float
+        Where the phase is -180 deg (``nan`` if nowhere).
+    gain_crossover_rad_s : float
+        Where ``|L| = 1``.
+    bandwidth_rad_s : float
+        First frequency where ``|T|`` drops 3 dB below ``|T(0)|`` (``nan`` if ``T`` is
+        unstable).
+    peak_sensitivity : float
+        ``max |S|`` (``1 / stability margin``, the distance of ``L`` from -1).
+    ts_s : float or None
+        Sampling period for a discrete loop, ``None`` for a continuous one.
     """
 
-    speed_deg_s: float = 210.0
-    sq_wave_freq_hz: float = 1.0 / 6.0
-    ramp_error_frac: float = 0.05
-    u_limit_pct: float = 100.0
-    ts_s: float = 0.005
-    delay_samples: int = 0
-    periods: int = 2
+    gain_margin: float
+    gain_margin_db: float
+    phase_margin_deg: float
+    phase_crossover_rad_s: float
+    gain_crossover_rad_s: float
+    bandwidth_rad_s: float
+    peak_sensitivity: float
+    ts_s: float | None
 
-    def __post_init__(self) -> None:
-        for name in ("speed_deg_s", "sq_wave_freq_hz", "ramp_error_frac", "u_limit_pct", "ts_s"):
-            check_positive(name, getattr(self, name))
-        if not isinstance(self.delay_samples, int) or not 0 <= self.delay_samples <= 10:
-            raise ParameterError("delay_samples", self.delay_samples, "must be an int in [0, 10]")
-        if not isinstance(self.periods, int) or self.periods < 1:
-            raise ParameterError("periods", self.periods, "must be an int >= 1")
-        if self.ts_s * 4 > 1.0 / self.sq_wave_freq_hz:
-            raise ParameterError("ts_s", self.ts_s, "must be well below the reference period")
-
-    @property
-    def ramp_error_limit_deg(self) -> float:
-        """Spec 2's limit on the steady ramp error, deg (``frac * speed * 1 s``)."""
-        return self.ramp_error_frac * self.speed_deg_s * 1.0
-
-    @property
-    def min_loop_gain_per_s(self) -> float:
-        """Spec 2 as a velocity constant: ``Kc Km > 1 / (frac * 1 s)`` (20 /s by default)."""
-        return 1.0 / (self.ramp_error_frac * 1.0)
-
-    @classmethod
-    def from_lab(cls, lab: LabParams, *, delay_samples: int = 0) -> FeedbackSpecs:
-        """Take speed, frequency and sampling period from :class:`LabParams`."""
-        return cls(
-            speed_deg_s=lab.thdot_ref_deg_s, sq_wave_freq_hz=lab.sq_wave_freq_hz,
-            ts_s=lab.ts_s, delay_samples=delay_samples,
-        )
-
-    def to_dict(self) -> dict[str, float | int]:
-        """Return the specs as a JSON-ready dict."""
+    def to_dict(self) -> dict[str, float | None]:
+        """Return a JSON-ready dict (``inf``/``nan`` as ``None``)."""
         return {
-            "speed_deg_s": self.speed_deg_s, "sq_wave_freq_hz": self.sq_wave_freq_hz,
-            "ramp_error_frac": self.ramp_error_frac,
-            "ramp_error_limit_deg": self.ramp_error_limit_deg,
-            "min_loop_gain_per_s": self.min_loop_gain_per_s, "u_limit_pct": self.u_limit_pct,
-            "ts_s": self.ts_s, "delay_samples": self.delay_samples, "periods": self.periods,
+            "gain_margin": _fin(self.gain_margin), "gain_margin_db": _fin(self.gain_margin_db),
+            "phase_margin_deg": _fin(self.phase_margin_deg),
+            "phase_crossover_rad_s": _fin(self.phase_crossover_rad_s),
+            "gain_crossover_rad_s": _fin(self.gain_crossover_rad_s),
+            "bandwidth_rad_s": _fin(self.bandwidth_rad_s),
+            "peak_sensitivity": _fin(self.peak_sensitivity), "ts_s": self.ts_s,
         }
 
 
@@ -156,60 +187,399 @@ def triangle_reference(
     return t, speed_deg_s * (period / 2.0 - np.abs(phase - period / 2.0))
 
 
-def _loop_polys(
-    kc: float, km: float, tm_s: float, ts_s: float, delay: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Return (characteristic polynomial, r->u numerator, r->y numerator) in descending z.
+@dataclass(frozen=True, eq=False)
+class SampledLoop:
+    """A discrete controller on the ZOH-sampled motor model: the linear loop of handout 3.
 
-    With ``Gd = N/D`` and ``u = Kc z^-d (r - y)``: ``U/R = Kc D / (z^d D + Kc N)`` and
-    ``Y/R = Kc N / (z^d D + Kc N)``; equal-length arrays, so they are also ``z^-1`` coefficients.
+    Parameters
+    ----------
+    controller : DiscreteController
+        ``C(z)`` in powers of ``z^-1``; ``input="error"`` closes the loop, ``"reference"`` is
+        the open-loop series.
+    km : float
+        Plant gain, deg/(s %).
+    tm_s : float
+        Plant time constant, s.
+    ts_s : float
+        Sampling period, s.
+    delay_samples : int
+        Computation delay between sampling and applying the command, samples (>= 0).
     """
-    num, den = _zoh_coeffs(float(km), float(tm_s), float(ts_s))
-    n = len(den) + delay
-    a = np.zeros(n)
-    a[: len(den)] += den
-    a[n - len(num):] += kc * num
-    b_u = np.zeros(n)
-    b_u[delay:] = kc * den
-    b_y = np.zeros(n)
-    b_y[n - len(num):] = kc * num
-    return a, b_u, b_y
+
+    controller: DiscreteController
+    km: float
+    tm_s: float
+    ts_s: float
+    delay_samples: int = 0
+
+    def __post_init__(self) -> None:
+        check_positive("km", self.km)
+        check_positive("tm_s", self.tm_s)
+        check_positive("ts_s", self.ts_s)
+        if self.controller.input not in ("error", "reference"):
+            raise ParameterError("controller.input", self.controller.input,
+                                 "the linear loop needs 'error' (feedback) or 'reference'")
+        if (isinstance(self.delay_samples, bool) or not isinstance(self.delay_samples, int)
+                or self.delay_samples < 0):
+            raise ParameterError("delay_samples", self.delay_samples, "must be an int >= 0")
+
+    # --- construction -----------------------------------------------------------------------
+
+    @classmethod
+    def proportional(cls, kc: float, km: float, tm_s: float, ts_s: float,
+                     delay_samples: int = 0) -> SampledLoop:
+        """The handout's ``C_CL = Kc`` feedback loop."""
+        check_positive("kc", kc)
+        return cls(proportional(kc), float(km), float(tm_s), float(ts_s), delay_samples)
+
+    def with_gain(self, k: float) -> SampledLoop:
+        """The same loop with the controller scaled by ``k`` (``k C(z)``)."""
+        c = self.controller
+        return SampledLoop(DiscreteController(tuple(k * v for v in c.num), c.den, c.input),
+                           self.km, self.tm_s, self.ts_s, self.delay_samples)
+
+    @property
+    def feedback(self) -> bool:
+        """True for a feedback loop (controller on the error)."""
+        return self.controller.input == "error"
+
+    @property
+    def kc(self) -> float | None:
+        """The gain, if the controller is a constant gain (``num = (Kc,), den = (1,)``)."""
+        c = self.controller
+        if len(c.num) == 1 and len(c.den) == 1:
+            return c.num[0] / c.den[0]
+        return None
+
+    # --- polynomials (powers of z^-1) -------------------------------------------------------
+
+    @cached_property
+    def plant_z(self) -> tuple[np.ndarray, np.ndarray]:
+        b, a = _zoh_cached(self.km, self.tm_s, self.ts_s)
+        return np.trim_zeros(b, "b"), a
+
+    @cached_property
+    def controller_z(self) -> tuple[np.ndarray, np.ndarray]:
+        c = self.controller
+        return np.asarray(c.num, dtype=float), np.asarray(c.den, dtype=float)
+
+    @cached_property
+    def characteristic(self) -> np.ndarray:
+        """Denominator of the loop's transfer functions, powers of ``z^-1``.
+
+        Feedback: ``D A + z^-d N B``; open loop: ``D A`` (before cancellation).
+        """
+        b, a = self.plant_z
+        n, d = self.controller_z
+        if self.feedback:
+            return _freeze(_add(_mul(d, a), _shift(_mul(n, b), self.delay_samples)))
+        return _freeze(_mul(d, a))
+
+    @cached_property
+    def r_to_u(self) -> tuple[np.ndarray, np.ndarray]:
+        """Reference to applied command ``(num, den)``, powers of ``z^-1``."""
+        b, a = self.plant_z
+        n, d = self.controller_z
+        if self.feedback:
+            return _freeze(_shift(_mul(n, a), self.delay_samples)), self.characteristic
+        return _freeze(_shift(n, self.delay_samples)), _freeze(d)
+
+    @cached_property
+    def r_to_y(self) -> tuple[np.ndarray, np.ndarray]:
+        """Reference to angle ``(num, den)``, powers of ``z^-1`` (open loop: unit roots
+        cancelled)."""
+        b, _ = self.plant_z
+        n, _ = self.controller_z
+        num = _shift(_mul(n, b), self.delay_samples)
+        if self.feedback:
+            return _freeze(num), self.characteristic
+        num, den = _cancel_unit_roots(num, np.array(self.characteristic))
+        return _freeze(num), _freeze(den)
+
+    # --- stability --------------------------------------------------------------------------
+
+    @cached_property
+    def poles(self) -> np.ndarray:
+        """Poles (z-plane) that decide stability (see the module docstring)."""
+        den = self.characteristic if self.feedback else self.r_to_y[1]
+        den = np.trim_zeros(np.asarray(den), "b")
+        if den.size <= 1:
+            return np.zeros(0, dtype=complex)
+        return np.roots(den).astype(complex)
+
+    @property
+    def max_pole_radius(self) -> float:
+        """Largest ``|z|`` of :attr:`poles` (0 for a loop without poles)."""
+        return float(np.max(np.abs(self.poles))) if self.poles.size else 0.0
+
+    @property
+    def stable(self) -> bool:
+        """Every pole strictly inside the unit circle (within :data:`STABILITY_TOL`)."""
+        return self.max_pole_radius < 1.0 - STABILITY_TOL
+
+    @cached_property
+    def gain_limit(self) -> float:
+        """The factor ``k`` at which the feedback loop with ``k C`` reaches the unit circle.
+
+        Equal to the gain margin of the sampled loop; ``Kc * gain_limit`` is the stability
+        limit of a proportional loop. ``inf`` for the open-loop series (no feedback), 0 if the
+        loop is not stable for any small gain (a controller that cancels the integrator).
+        Found by ``brentq`` on ``max|pole|(k) - 1`` after a doubling bracket.
+        """
+        if not self.feedback:
+            return math.inf
+        return _gain_limit_cached(self.controller, self.km, self.tm_s, self.ts_s,
+                                  self.delay_samples)
+
+    @cached_property
+    def critical_pole(self) -> complex | None:
+        """The pole on the unit circle at :attr:`gain_limit` (``None`` if there is none)."""
+        k = self.gain_limit
+        if not (math.isfinite(k) and k > 0):
+            return None
+        p = self.with_gain(k).poles
+        return complex(p[np.argmax(np.abs(p))])
+
+    # --- time responses ---------------------------------------------------------------------
+
+    def respond(self, ref_deg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``(u_pct, theta_deg)`` for reference samples ``ref_deg`` from rest.
+
+        An unstable loop's response overflows to ``inf``/``nan`` without a warning.
+        """
+        r = np.asarray(ref_deg, dtype=float)
+        with np.errstate(over="ignore", invalid="ignore"):
+            return lfilter(*self.r_to_u, r), lfilter(*self.r_to_y, r)
+
+    def triangle_response(self, speed_deg_s: float, freq_hz: float, periods: int = 2
+                          ) -> CommandResponse:
+        """The response to the handout's triangle reference, from rest."""
+        t, r = triangle_reference(self.ts_s, speed_deg_s, freq_hz, periods)
+        u, y = self.respond(r)
+        return CommandResponse(*(_freeze(v) for v in (t, r, u, y)), self)
+
+    def peak_command_pct(self, ref_deg: np.ndarray) -> float:
+        """``max |u|`` (%) on ``ref_deg``; ``inf`` if the response is not finite."""
+        u, _ = self.respond(ref_deg)
+        with np.errstate(invalid="ignore"):
+            peak = float(np.max(np.abs(u)))
+        return peak if math.isfinite(peak) else math.inf
+
+    def ramp_error_deg(self, speed_deg_s: float) -> float:
+        """Steady-state error ``lim (r - y)`` for a ramp of ``speed_deg_s``, deg (exact, FVT).
+
+        With ``R(z) = speed Ts z^-1 / (1 - z^-1)^2``, ``e_ss = speed Ts lim (1 - T)/(1 - z^-1)``
+        at ``z = 1``; finite only if ``T(1) = 1``. ``inf`` if the error grows without bound or
+        the loop is unstable. For ``C = Kc`` it is ``speed / (Kc Km)`` (ZOH keeps the velocity
+        constant and a delay is 1 at ``z = 1``).
+        """
+        if not self.stable:
+            return math.inf
+        num, den = self.r_to_y
+        n = max(num.size, den.size)
+        err = _pad(den, n) - _pad(num, n)  # (1 - T) den
+        d1 = float(den.sum())
+        if abs(err.sum()) > 1e-9 * np.abs(den).sum():
+            return math.inf  # T(1) != 1: the error of a ramp grows without bound
+        q = np.polydiv(err, np.array([1.0, -1.0]))[0]
+        return abs(speed_deg_s * self.ts_s * float(q.sum()) / d1)
+
+    @property
+    def dc_gain(self) -> float:
+        """``T(1)``, reference to angle at DC (1 for a stable type-1 feedback loop)."""
+        num, den = self.r_to_y
+        d1 = float(den.sum())
+        return float(num.sum()) / d1 if d1 != 0 else math.inf
+
+    # --- frequency responses ----------------------------------------------------------------
+
+    def loop_at(self, w_rad_s: np.ndarray | float) -> np.ndarray:
+        """``L(e^{j w Ts}) = z^-d C Gd`` at frequencies ``w`` (rad/s)."""
+        zi = np.exp(-1j * np.asarray(w_rad_s, dtype=float) * self.ts_s)
+        b, a = self.plant_z
+        n, d = self.controller_z
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return (zi ** self.delay_samples * _polyval_zi(n, zi) * _polyval_zi(b, zi)
+                    / (_polyval_zi(d, zi) * _polyval_zi(a, zi)))
+
+    def frequency_response(self, w_rad_s: np.ndarray) -> dict[str, np.ndarray]:
+        """Complex ``L``, ``S = 1/(1+L)``, ``T = L/(1+L)`` (sampled) at ``w`` (rad/s).
+
+        For the open-loop series ``T = L`` and ``S = 1 - T``. For a constant gain the
+        continuous ``Lc = Kc G(jw)``, ``Sc``, ``Tc`` are added.
+        """
+        w = np.asarray(w_rad_s, dtype=float)
+        loop = self.loop_at(w)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = loop / (1.0 + loop) if self.feedback else loop
+        out = {"L": loop, "S": 1.0 - t, "T": t}
+        if self.kc is not None and self.feedback:
+            s = 1j * w
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lc = self.kc * self.km / (s * (self.tm_s * s + 1.0))
+            out |= {"Lc": lc, "Sc": 1.0 / (1.0 + lc), "Tc": lc / (1.0 + lc)}
+        return out
+
+    def frequency_grid(self, n: int = _N_FREQ) -> np.ndarray:
+        """Log-spaced frequencies from well below the loop's dynamics up to Nyquist, rad/s."""
+        w_nyq = math.pi / self.ts_s
+        lo = min(1e-2, 0.01 / self.tm_s, 1e-3 * w_nyq)
+        return np.geomspace(lo, w_nyq * (1 - 1e-9), n)
+
+    def margins(self) -> Margins:
+        """Margins of the sampled loop; pole-based gain margin (exact), searched crossovers.
+
+        The gain margin is :attr:`gain_limit` and the phase crossover is the frequency of
+        :attr:`critical_pole`; the gain crossover is the first ``|L| = 1`` below Nyquist
+        (``brentq`` on a 2000-point log grid); the bandwidth the first frequency where ``|T|``
+        falls 3 dB below ``|T(1)|``. Agrees with ``control.stability_margins`` and a fine
+        frequency search (``tests/test_loop.py``).
+        """
+        if not self.feedback:
+            raise ParameterError("controller.input", "reference",
+                                 "an open-loop series has no feedback margins")
+        w = self.frequency_grid()
+        gm = self.gain_limit
+        cp = self.critical_pole
+        w_pc = abs(math.atan2(cp.imag, cp.real)) / self.ts_s if cp is not None else math.nan
+        mag = np.abs(self.loop_at(w))
+        pm = w_gc = math.nan
+        cross = np.flatnonzero((mag[:-1] >= 1.0) & (mag[1:] < 1.0))
+        if cross.size:
+            i = int(cross[0])
+            w_gc = float(brentq(lambda x: abs(complex(self.loop_at(x))) - 1.0, w[i], w[i + 1],
+                                xtol=1e-12, rtol=1e-13))
+            ph = math.degrees(np.angle(complex(self.loop_at(w_gc))))
+            pm = 180.0 + ph if ph <= 0 else ph - 180.0
+        peak_s = _peak_of(lambda x: np.abs(self.frequency_response(x)["S"]), w)
+        bw = (self._bandwidth(w, lambda x: self.frequency_response(np.atleast_1d(x))["T"])
+              if self.stable else math.nan)  # the bandwidth of an unstable loop means nothing
+        return Margins(gm, 20 * math.log10(gm) if math.isfinite(gm) and gm > 0 else
+                       (math.inf if gm == math.inf else -math.inf), pm, w_pc, w_gc, bw,
+                       peak_s, self.ts_s)
+
+    def continuous_margins(self) -> Margins:
+        """Margins of the continuous ``Kc G(s)`` (closed forms; only for a constant gain)."""
+        kc = self.kc
+        if kc is None or not self.feedback:
+            raise ParameterError("controller", self.controller,
+                                 "continuous margins are defined for a constant gain only")
+        tm, kv = self.tm_s, kc * self.km
+        # |L(jw)| = 1: w^2 (1 + w^2 Tm^2) = Kv^2
+        wgc = math.sqrt((-1.0 + math.sqrt(1.0 + 4.0 * tm * tm * kv * kv)) / (2.0 * tm * tm))
+        pm = 90.0 - math.degrees(math.atan(wgc * tm))
+        # |T(jw)|^2 = g (3 dB below 1, as control.bandwidth) with T = Kv / (Tm s^2 + s + Kv):
+        # Tm^2 x^2 + (1 - 2 Tm Kv) x + Kv^2 (1 - 1/g) = 0 in x = w^2
+        g = 10 ** (-3.0 / 10.0)
+        bq = 1.0 - 2.0 * tm * kv
+        x = (-bq + math.sqrt(bq * bq - 4.0 * tm * tm * kv * kv * (1.0 - 1.0 / g))) / (
+            2.0 * tm * tm)
+        def sens(x: np.ndarray) -> np.ndarray:
+            s = 1j * x
+            return np.abs(s * (tm * s + 1.0) / (tm * s * s + s + kv))
+
+        peak_s = _peak_of(sens, np.geomspace(1e-3 * wgc, 1e3 * wgc, 4000))
+        return Margins(math.inf, math.inf, pm, math.nan, wgc, math.sqrt(x), peak_s, None)
+
+    @staticmethod
+    def _bandwidth(w: np.ndarray, t_of: Any) -> float:
+        mag = np.abs(t_of(w))
+        if not np.all(np.isfinite(mag)):
+            return math.nan
+        target = mag[0] * 10 ** (-3.0 / 20.0)
+        below = np.flatnonzero(mag < target)
+        if below.size == 0:
+            return math.inf
+        i = int(below[0])
+        if i == 0:
+            return float(w[0])
+        return float(brentq(lambda x: abs(complex(t_of(x)[0])) - target, w[i - 1], w[i],
+                            xtol=1e-12))
+
+    # --- python-control objects, for plots and cross-checks ----------------------------------
+
+    def transfer_functions(self) -> dict[str, Any]:
+        """``L``, ``S``, ``T`` (sampled; continuous ``Lc``, ``Sc``, ``Tc`` for a gain) as
+        python-control transfer functions (imported here)."""
+        import control
+
+        def tf(num: np.ndarray, den: np.ndarray) -> Any:
+            m = max(num.size, den.size)
+            return control.tf(np.trim_zeros(_pad(num, m), "f") if np.any(num) else [0.0],
+                              _pad(den, m), self.ts_s)
+
+        b, a = self.plant_z
+        n, d = self.controller_z
+        ln, ld = _shift(_mul(n, b), self.delay_samples), _mul(d, a)
+        out = {"L": tf(ln, ld)}
+        if self.feedback:
+            out["T"] = tf(*self.r_to_y)
+            out["S"] = tf(_mul(d, a), self.characteristic)
+        if self.kc is not None and self.feedback:
+            lc = control.tf([self.kc * self.km], [self.tm_s, 1.0, 0.0])
+            out |= {"Lc": lc, "Sc": control.feedback(1, lc), "Tc": control.feedback(lc, 1)}
+        return out
 
 
-def closed_loop_poles(
-    kc: float, km: float, tm_s: float, ts_s: float, delay_samples: int = 0
-) -> np.ndarray:
-    """Return the poles (z-plane) of the sampled-data proportional loop."""
-    a, _, _ = _loop_polys(kc, km, tm_s, ts_s, delay_samples)
-    return np.roots(a)
+@functools.lru_cache(maxsize=4096)
+def _zoh_cached(km: float, tm_s: float, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
+    b, a = zoh_coefficients(km, tm_s, ts_s)
+    return _freeze(b), _freeze(a)
 
 
-def max_pole_radius(
-    kc: float, km: float, tm_s: float, ts_s: float, delay_samples: int = 0
-) -> float:
-    """Return the largest ``|z|`` of the sampled-data closed-loop poles (stable iff < 1)."""
-    return float(np.max(np.abs(closed_loop_poles(kc, km, tm_s, ts_s, delay_samples))))
+@functools.lru_cache(maxsize=4096)
+def _gain_limit_cached(controller: DiscreteController, km: float, tm_s: float, ts_s: float,
+                       delay: int) -> float:
+    base = SampledLoop(controller, km, tm_s, ts_s, delay)
+
+    def radius(k: float) -> float:
+        return base.with_gain(k).max_pole_radius
+
+    # a small gain moves the integrator's pole to about 1 - k Kv Ts: find one that is stable
+    lo = next((k for k in (1e-6, 1e-4, 1e-2) if radius(k) < 1.0 - STABILITY_TOL), None)
+    if lo is None:
+        return 0.0  # no small gain stabilises it (e.g. the controller cancels the integrator)
+    hi = 1.0
+    while radius(hi) < 1.0:
+        lo, hi = hi, hi * 2.0
+        if hi > 1e15:  # pragma: no cover - a sampled loop around an integrator always has one
+            return math.inf
+    return float(brentq(lambda k: radius(k) - 1.0, lo, hi, xtol=1e-14, rtol=1e-14,
+                        maxiter=300))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class CommandResponse:
     """The sampled-data loop's response to the triangle reference (values at ``k Ts``).
 
     Attributes
     ----------
     t_s, ref_deg, u_pct, theta_deg : ndarray
-        Sample times s, reference deg, command % (held over each sample), wheel angle deg.
-    kc, km, tm_s : float
-        Gain %/deg and plant.
+        Sample times s, reference deg, applied command % (held over each sample), angle deg.
+    loop : SampledLoop
+        The loop that produced it.
     """
 
     t_s: np.ndarray
     ref_deg: np.ndarray
     u_pct: np.ndarray
     theta_deg: np.ndarray
-    kc: float
-    km: float
-    tm_s: float
+    loop: SampledLoop
+
+    @property
+    def kc(self) -> float | None:
+        """The loop's gain (``None`` for a dynamic controller)."""
+        return self.loop.kc
+
+    @property
+    def km(self) -> float:
+        """Plant gain, deg/(s %)."""
+        return self.loop.km
+
+    @property
+    def tm_s(self) -> float:
+        """Plant time constant, s."""
+        return self.loop.tm_s
 
     @property
     def peak_u_pct(self) -> float:
@@ -217,111 +587,178 @@ class CommandResponse:
         return float(np.max(np.abs(self.u_pct)))
 
 
-def _check_kc_plant(kc: float, km: float, tm_s: float) -> None:
-    check_positive("kc", kc)
-    check_positive("km", km)
-    check_positive("tm_s", tm_s)
+@dataclass(frozen=True, eq=False)
+class FeedbackAnalysis:
+    """The proportional loop for one ``(Kc, Km, Tm)``, continuous and sampled-data.
+
+    Numbers come from :class:`SampledLoop` (``loop``); the python-control transfer functions
+    the plots draw (``loop_tf``, ``sensitivity``, ...) are built on first access.
+
+    Attributes
+    ----------
+    sampled : SampledLoop
+    speed_deg_s : float
+        Ramp speed for ``ramp_error_deg``.
+    margins, margins_d : Margins
+        Continuous ``Kc G(s)`` and sampled ``Kc z^-d Gd(z)``.
+    """
+
+    sampled: SampledLoop
+    speed_deg_s: float
+    margins: Margins
+    margins_d: Margins
+
+    kc = property(lambda self: float(self.sampled.kc))
+    km = property(lambda self: self.sampled.km)
+    tm_s = property(lambda self: self.sampled.tm_s)
+    ts_s = property(lambda self: self.sampled.ts_s)
+    delay_samples = property(lambda self: self.sampled.delay_samples)
+
+    @cached_property
+    def _tfs(self) -> dict[str, Any]:
+        return self.sampled.transfer_functions()
+
+    loop = property(lambda self: self._tfs["Lc"], doc="Continuous ``L = Kc G``.")
+    sensitivity = property(lambda self: self._tfs["Sc"], doc="Continuous ``S``.")
+    complementary = property(lambda self: self._tfs["Tc"], doc="Continuous ``T``.")
+    loop_d = property(lambda self: self._tfs["L"], doc="Sampled ``L``.")
+    sensitivity_d = property(lambda self: self._tfs["S"], doc="Sampled ``S``.")
+    complementary_d = property(lambda self: self._tfs["T"], doc="Sampled ``T``.")
+
+    @property
+    def ramp_error_deg(self) -> float:
+        """Steady ramp error, deg (``speed / (Kc Km)`` when stable)."""
+        return self.sampled.ramp_error_deg(self.speed_deg_s)
+
+    @property
+    def poles(self) -> np.ndarray:
+        """Continuous closed-loop poles, roots of ``Tm s^2 + s + Kc Km``."""
+        return np.roots([self.tm_s, 1.0, self.kc * self.km]).astype(complex)
+
+    @property
+    def poles_d(self) -> np.ndarray:
+        """Sampled closed-loop poles (z-plane)."""
+        return self.sampled.poles
+
+    @property
+    def natural_freq_rad_s(self) -> float:
+        """``sqrt(Kc Km / Tm)`` of the continuous closed loop."""
+        return math.sqrt(self.kc * self.km / self.tm_s)
+
+    @property
+    def damping(self) -> float:
+        """Damping ratio ``1 / (2 Tm wn)`` of the continuous closed loop."""
+        return 1.0 / (2.0 * self.tm_s * self.natural_freq_rad_s)
+
+    @property
+    def stability_limit_kc(self) -> float:
+        """The largest stable ``Kc`` of the sampled-data loop."""
+        return self.kc * self.sampled.gain_limit
+
+    @property
+    def stable(self) -> bool:
+        """Continuous closed loop stable (always, for ``Kc > 0``)."""
+        return bool(np.all(self.poles.real < 0))
+
+    @property
+    def stable_d(self) -> bool:
+        """Sampled-data closed loop stable."""
+        return self.sampled.stable
+
+    def to_dict(self) -> dict[str, object]:
+        """Return the numbers as a JSON-ready dict."""
+        return {
+            "kc": self.kc, "km": self.km, "tm_s": self.tm_s, "ts_s": self.ts_s,
+            "delay_samples": self.delay_samples, "margins": self.margins.to_dict(),
+            "margins_sampled": self.margins_d.to_dict(),
+            "ramp_error_deg": _fin(self.ramp_error_deg),
+            "natural_freq_rad_s": self.natural_freq_rad_s, "damping": self.damping,
+            "stable": self.stable, "stable_sampled": self.stable_d,
+            "stability_limit_kc": self.stability_limit_kc,
+            "poles": [[float(p.real), float(p.imag)] for p in self.poles],
+            "poles_sampled": [[float(p.real), float(p.imag)] for p in self.poles_d],
+        }
 
 
-def command_response(kc: float, km: float, tm_s: float, specs: FeedbackSpecs) -> CommandResponse:
-    """Simulate the linear sampled-data loop on the triangle reference from rest.
+def analyze_feedback(
+    kc: float, km: float, tm_s: float, ts_s: float = 0.005, delay_samples: int = 0,
+    speed_deg_s: float = 210.0,
+) -> FeedbackAnalysis:
+    """Analyse ``C = Kc`` on ``G = Km / (s (Tm s + 1))``, continuous and sampled at ``ts_s``.
 
     Parameters
     ----------
     kc : float
-        Proportional gain, %/deg.
+        Gain, %/deg (> 0).
     km, tm_s : float
-        Plant gain deg/(s %) and time constant s.
-    specs : FeedbackSpecs
-        Reference, sampling period, delay and number of periods.
-
-    Returns
-    -------
-    CommandResponse
+        Plant, deg/(s %) and s.
+    ts_s : float
+        Sampling period, s.
+    delay_samples : int
+        Computation delay of the controller, samples.
+    speed_deg_s : float
+        Ramp speed for the ramp error, deg/s.
     """
-    _check_kc_plant(kc, km, tm_s)
-    t, r = triangle_reference(specs.ts_s, specs.speed_deg_s, specs.sq_wave_freq_hz, specs.periods)
-    a, b_u, b_y = _loop_polys(kc, km, tm_s, specs.ts_s, specs.delay_samples)
-    u = lfilter(b_u, a, r)
-    y = lfilter(b_y, a, r)
-    for arr in (t, r, u, y):
-        arr.flags.writeable = False
-    return CommandResponse(t, r, u, y, float(kc), float(km), float(tm_s))
+    loop = SampledLoop.proportional(kc, km, tm_s, ts_s, delay_samples)
+    return FeedbackAnalysis(loop, float(speed_deg_s), loop.continuous_margins(), loop.margins())
 
 
-def _peak(kc: float, km: float, tm_s: float, specs: FeedbackSpecs, r: np.ndarray) -> float:
-    a, b_u, _ = _loop_polys(kc, km, tm_s, specs.ts_s, specs.delay_samples)
-    with np.errstate(over="ignore", invalid="ignore"):
-        u = lfilter(b_u, a, r)
-    peak = float(np.max(np.abs(u)))
-    return peak if math.isfinite(peak) else math.inf
+# --- the proportional loop's numbers as functions (design and the tests call these) ----------
+
+
+def closed_loop_poles(kc: float, km: float, tm_s: float, ts_s: float,
+                      delay_samples: int = 0) -> np.ndarray:
+    """Return the poles (z-plane) of the sampled-data proportional loop."""
+    return SampledLoop.proportional(kc, km, tm_s, ts_s, delay_samples).poles
+
+
+def max_pole_radius(kc: float, km: float, tm_s: float, ts_s: float,
+                    delay_samples: int = 0) -> float:
+    """Return the largest ``|z|`` of the sampled-data closed-loop poles (stable iff < 1)."""
+    return SampledLoop.proportional(kc, km, tm_s, ts_s, delay_samples).max_pole_radius
+
+
+def stability_limit_kc(km: float, tm_s: float, ts_s: float, delay_samples: int = 0) -> float:
+    """Return the ``Kc`` at which the sampled-data P loop reaches the unit circle (spec 1).
+
+    Equal to the gain margin of ``z^-d Gd(z)``; the loop is stable for ``0 < Kc <`` this.
+    """
+    return SampledLoop.proportional(1.0, km, tm_s, ts_s, delay_samples).gain_limit
+
+
+def command_response(kc: float, km: float, tm_s: float, specs: FeedbackSpecs
+                     ) -> CommandResponse:
+    """The sampled-data P loop on the triangle reference of ``specs`` from rest."""
+    loop = SampledLoop.proportional(kc, km, tm_s, specs.ts_s, specs.delay_samples)
+    return loop.triangle_response(specs.speed_deg_s, specs.sq_wave_freq_hz, specs.periods)
 
 
 @functools.lru_cache(maxsize=64)
 def _reference(specs: FeedbackSpecs) -> np.ndarray:
-    return triangle_reference(
-        specs.ts_s, specs.speed_deg_s, specs.sq_wave_freq_hz, specs.periods
-    )[1]
+    r = triangle_reference(specs.ts_s, specs.speed_deg_s, specs.sq_wave_freq_hz,
+                           specs.periods)[1]
+    return _freeze(r)
 
 
 def peak_command_pct(kc: float, km: float, tm_s: float, specs: FeedbackSpecs) -> float:
-    """Return ``max |u|`` (%) of the sampled-data loop on the triangle reference (spec 3)."""
-    _check_kc_plant(kc, km, tm_s)
-    return _peak(kc, km, tm_s, specs, _reference(specs))
+    """Return ``max |u|`` (%) of the sampled-data P loop on the triangle reference (spec 3)."""
+    loop = SampledLoop.proportional(kc, km, tm_s, specs.ts_s, specs.delay_samples)
+    return loop.peak_command_pct(_reference(specs))
+
+
+def reference_samples(specs: FeedbackSpecs) -> np.ndarray:
+    """The triangle reference of ``specs`` (cached, read-only)."""
+    return _reference(specs)
 
 
 def ramp_error_deg(kc: float, km: float, speed_deg_s: float) -> float:
-    """Return the steady ramp error ``speed / (Kc Km)``, deg (type-1 loop, velocity constant).
+    """Return the steady ramp error ``speed / (Kc Km)``, deg, of a stable P loop.
 
     The same holds for the sampled-data loop: ZOH keeps the velocity constant ``Kc Km`` and a
-    delay ``z^-d`` is 1 at ``z = 1``.
+    delay ``z^-d`` is 1 at ``z = 1`` (:meth:`SampledLoop.ramp_error_deg` computes it from the
+    final-value theorem for any controller; the tests check that they agree).
     """
     check_positive("kc", kc)
     check_positive("km", km)
     check_positive("speed_deg_s", speed_deg_s)
     return speed_deg_s / (kc * km)
-
-
-def stability_limit_kc(km: float, tm_s: float, ts_s: float, delay_samples: int = 0) -> float:
-    """Return the ``Kc`` at which the sampled-data loop reaches the unit circle (spec 1).
-
-    Found by ``brentq`` on ``max|pole|(Kc) - 1``; equal to the gain margin of ``z^-d Gd(z)``.
-    The loop is stable for ``0 < Kc <`` this value.
-    """
-    check_positive("km", km)
-    check_positive("tm_s", tm_s)
-    check_positive("ts_s", ts_s)
-    lo = 1e-6 / (km * ts_s)  # pole at 1 moves to about 1 - Kc Km Ts: stable, barely
-    hi = 1.0 / (km * ts_s)
-    while max_pole_radius(hi, km, tm_s, ts_s, delay_samples) < 1.0:
-        lo, hi = hi, hi * 2.0
-        if hi > 1e12:  # pragma: no cover - a sampled type-1 loop always has a finite limit
-            return math.inf
-    return float(brentq(lambda k: max_pole_radius(k, km, tm_s, ts_s, delay_samples) - 1.0, lo, hi,
-                        xtol=1e-13, rtol=1e-14, maxiter=200))
-
-
-def saturation_limit_kc(
-    km: float, tm_s: float, specs: FeedbackSpecs, *, kc_stability: float | None = None
-) -> float:
-    """Return the smallest ``Kc`` at which ``max |u|`` reaches ``u_limit_pct`` (spec 3).
-
-    The peak grows with ``Kc`` (about ``Kc Tm speed`` at the reversals plus ``speed / Km``); the
-    first crossing is bracketed on a logarithmic scan up to the stability limit and refined by
-    ``brentq``. Returns ``inf`` if the peak stays below the limit up to instability.
-    """
-    check_positive("km", km)
-    check_positive("tm_s", tm_s)
-    kmax = kc_stability or stability_limit_kc(km, tm_s, specs.ts_s, specs.delay_samples)
-    r = _reference(specs)
-    lim = specs.u_limit_pct
-    grid = np.geomspace(kmax * 1e-5, kmax * (1.0 - 1e-9), 60)
-    prev = grid[0]
-    if _peak(prev, km, tm_s, specs, r) >= lim:
-        return float(prev)
-    for k in grid[1:]:
-        if _peak(k, km, tm_s, specs, r) >= lim:
-            return float(brentq(lambda x: _peak(x, km, tm_s, specs, r) - lim, prev, k,
-                                xtol=1e-12, rtol=1e-13, maxiter=200))
-        prev = k
-    return math.inf

@@ -27,6 +27,8 @@ __all__ = [
     "DisturbanceParams",
     "RobotParams",
     "LabParams",
+    "FeedbackSpecs",
+    "LAB_MODEL_BOX",
     "ModelRanges",
     "LAB_ALIASES",
     "default_robot",
@@ -321,6 +323,83 @@ class ModelRanges:
         if missing:
             raise ParameterError("ranges", sorted(missing), "missing keys in the ranges file")
         return cls(**{k: d[k] for k in names})
+
+
+#: The lab's default model box (handout 3.2: "a suitable range of motor parameter values"):
+#: Km 6.5-7.5 deg/(s %) and Tm 0.08-0.12 s around the script's nominal Km0 = 6.95, Tm0 = 0.095 s.
+#: The one home of the box that ``design``, ``analyze`` and the studio fall back on.
+LAB_MODEL_BOX = ModelRanges(km0=LabParams().km0, tm0_s=LabParams().tm0_s, km_min=6.5,
+                            km_max=7.5, tm_min_s=0.08, tm_max_s=0.12)
+
+
+@dataclass(frozen=True)
+class FeedbackSpecs:
+    """The handout's three specs and the sampled-data loop they are checked on.
+
+    Attributes
+    ----------
+    speed_deg_s : float
+        ``ThDotRef``, speed of the ramp and of the triangle reference, deg/s.
+    sq_wave_freq_hz : float
+        ``SqWaveFreq``, frequency of the triangle reference, Hz.
+    ramp_error_frac : float
+        Spec 2: steady ramp error < ``ramp_error_frac * speed * 1 s``.
+    u_limit_pct : float
+        Spec 3: ``|u|`` must stay within this, % of supply.
+    ts_s : float
+        Sampling period of the controller, s.
+    delay_samples : int
+        Computation delay of the controller in samples (0: ``u[k] = Kc e[k]``; 1:
+        ``u[k] = Kc e[k-1]``).
+    periods : int
+        Periods of the triangle reference simulated from rest for spec 3.
+    """
+
+    speed_deg_s: float = 210.0
+    sq_wave_freq_hz: float = 1.0 / 6.0
+    ramp_error_frac: float = 0.05
+    u_limit_pct: float = 100.0
+    ts_s: float = 0.005
+    delay_samples: int = 0
+    periods: int = 2
+
+    def __post_init__(self) -> None:
+        for name in ("speed_deg_s", "sq_wave_freq_hz", "ramp_error_frac", "u_limit_pct", "ts_s"):
+            check_positive(name, getattr(self, name))
+        if not isinstance(self.delay_samples, int) or not 0 <= self.delay_samples <= 10:
+            raise ParameterError("delay_samples", self.delay_samples, "must be an int in [0, 10]")
+        if not isinstance(self.periods, int) or self.periods < 1:
+            raise ParameterError("periods", self.periods, "must be an int >= 1")
+        if self.ts_s * 4 > 1.0 / self.sq_wave_freq_hz:
+            raise ParameterError("ts_s", self.ts_s, "must be well below the reference period")
+
+    @property
+    def ramp_error_limit_deg(self) -> float:
+        """Spec 2's limit on the steady ramp error, deg (``frac * speed * 1 s``)."""
+        return self.ramp_error_frac * self.speed_deg_s * 1.0
+
+    @property
+    def min_loop_gain_per_s(self) -> float:
+        """Spec 2 as a velocity constant: ``Kc Km > 1 / (frac * 1 s)`` (20 /s by default)."""
+        return 1.0 / (self.ramp_error_frac * 1.0)
+
+    @classmethod
+    def from_lab(cls, lab: LabParams, *, delay_samples: int = 0) -> FeedbackSpecs:
+        """Take speed, frequency and sampling period from :class:`LabParams`."""
+        return cls(
+            speed_deg_s=lab.thdot_ref_deg_s, sq_wave_freq_hz=lab.sq_wave_freq_hz,
+            ts_s=lab.ts_s, delay_samples=delay_samples,
+        )
+
+    def to_dict(self) -> dict[str, float | int]:
+        """Return the specs as a JSON-ready dict."""
+        return {
+            "speed_deg_s": self.speed_deg_s, "sq_wave_freq_hz": self.sq_wave_freq_hz,
+            "ramp_error_frac": self.ramp_error_frac,
+            "ramp_error_limit_deg": self.ramp_error_limit_deg,
+            "min_loop_gain_per_s": self.min_loop_gain_per_s, "u_limit_pct": self.u_limit_pct,
+            "ts_s": self.ts_s, "delay_samples": self.delay_samples, "periods": self.periods,
+        }
 
 
 def to_dict(obj: Any) -> dict[str, Any]:

@@ -17,10 +17,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 from ev3drive.model.controllers import DiscreteController
-from ev3drive.model.loop import plant_zoh
+from ev3drive.model.loop import SampledLoop
 from ev3drive.model.params import LabParams, RobotParams
 from ev3drive.model.plant import PARAM_NAMES
 from ev3drive.model.signals import triangle_wave
@@ -39,22 +38,10 @@ def linear_response(controller: DiscreteController, km: float, tm_s: float, ts_s
                     ref_deg: np.ndarray, delay_samples: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Angle (deg) and command (%) of the controller on G(s) sampled by ZOH, from rest.
 
-    Open-loop (input ``reference``): ``u = C(z) r`` and ``theta = Gd(z) u``. Feedback (input
-    ``error``): ``u = z^-d C(z) (r - theta)`` solved as one rational closed loop.
+    The linear loop is :class:`ev3drive.model.loop.SampledLoop` (open loop for a controller on
+    the reference, feedback for one on the error).
     """
-    g = plant_zoh(km, tm_s, ts_s)
-    gn, gd = np.asarray(g.num[0][0], float), np.asarray(g.den[0][0], float)
-    cn, cd = np.asarray(controller.num, float), np.asarray(controller.den, float)
-    # Gd in powers of z^-1: pad the numerator to the denominator's length (strictly proper)
-    gn = np.concatenate([np.zeros(len(gd) - len(gn)), gn])
-    if controller.input == "reference":
-        u = lfilter(cn, cd, ref_deg)
-        return lfilter(gn, gd, u), u
-    dn = np.concatenate([np.zeros(delay_samples), cn])
-    # theta/r = C G / (1 + C G), u/r = C / (1 + C G), all in z^-1 polynomials
-    char = np.polyadd(np.convolve(cd, gd), np.convolve(dn, gn))
-    theta = lfilter(np.convolve(dn, gn), char, ref_deg)
-    u = lfilter(np.convolve(dn, gd), char, ref_deg)
+    u, theta = SampledLoop(controller, km, tm_s, ts_s, delay_samples).respond(ref_deg)
     return theta, u
 
 

@@ -1,23 +1,26 @@
 """Validation of a controller on the detailed nonlinear robot, against the handout's three specs.
 
 A controller is checked on two runs of the detailed robot (sampled at the lab's Ts, encoders in
-integer degrees, int8 commands, battery sag, backlash, friction):
+integer degrees, int8 commands, battery sag, backlash, friction), and the verdicts come from the
+one judge, :func:`ev3drive.specs.judge.judge_robot`:
 
-* **stable**: on the triangle reference (ThDotRef, SqWaveFreq) for two periods, the run does not
-  diverge and the angle error stays below the reference's own amplitude (``ThDotRef / (2 f)``);
-* **ramp error**: on a ramp of ThDotRef from rest, the mean angle error over the steady window
-  (from 3 s to the end of a 6 s run) is below ``5 % x ThDotRef x 1 s``;
-* **no saturation**: on the triangle reference, the controller output never exceeds 100 %; the
-  first time and wheel it does are reported.
+* the triangle reference (ThDotRef, SqWaveFreq) for two periods, then a hold of
+  :data:`~ev3drive.specs.judge.HOLD_S` s: spec 1 (the motion converges: the error's
+  peak-to-peak over the last :data:`~ev3drive.specs.judge.SETTLE_S` s stays within
+  :data:`~ev3drive.specs.judge.SETTLE_BAND_DEG`; a limit cycle or divergence fails, named) and
+  spec 3 (the controller output never passes 100 %; the first time and wheel are reported);
+* a ramp of ThDotRef from rest for 6 s: spec 2 (mean error from 3 s below 5 % x ThDotRef x 1 s).
 
+Specs 2 and 3 on a run that does not converge are "not meaningful" and do not pass.
 :func:`verify_robustness` repeats the checks over robot variations (battery level, mass, motor
-spread) and a seeded random sample of N robots in two compiled batches.
+spread) and a seeded random sample of N robots in two compiled batches. This checks particular
+robots; :mod:`ev3drive.design.proportional` certifies the worst case over a model box
+(:data:`~ev3drive.specs.judge.SCOPE_NOTE`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Literal
@@ -31,12 +34,23 @@ from ev3drive.model.controllers import (
     open_loop_inverse,
     proportional,
 )
-from ev3drive.model.params import LabParams, RobotParams
+from ev3drive.model.params import FeedbackSpecs, LabParams, RobotParams
 from ev3drive.model.signals import ramp, triangle_wave
 from ev3drive.sim.config import SimConfig
 from ev3drive.sim.engine import SUMMARY
 from ev3drive.sim.results import SimResult
-from ev3drive.sim.run import simulate, simulate_batch
+from ev3drive.sim.run import simulate_batch
+from ev3drive.specs.judge import (
+    HOLD_S,
+    RAMP_DURATION_S,
+    RAMP_WINDOW_S,
+    SCOPE_NOTE,
+    SETTLE_S,
+    TRIANGLE_PERIODS,
+    SpecCheck,
+    judge_robot,
+    worst_by_spec,
+)
 
 __all__ = [
     "ControllerKind",
@@ -48,55 +62,10 @@ __all__ = [
     "verify",
     "verify_robustness",
     "sample_robots",
-    "RAMP_DURATION_S",
-    "RAMP_WINDOW_S",
 ]
 
 ControllerKind = Literal["open-loop", "closed-loop"]
 WHEELS = ("left", "right")
-#: Ramp test: 6 s from rest, steady-state error averaged from 3 s on.
-RAMP_DURATION_S = 6.0
-RAMP_WINDOW_S = 3.0
-#: Triangle test: two periods of the reference, statistics after the first second.
-TRIANGLE_PERIODS = 2
-TRIANGLE_WINDOW_S = 1.0
-
-
-@dataclass(frozen=True)
-class SpecCheck:
-    """One spec checked on one wheel.
-
-    Attributes
-    ----------
-    spec : {"stable", "ramp_error", "no_saturation"}
-    wheel : {"left", "right"}
-    measured, limit : float
-        The measured value and the limit it must stay below, in ``unit``.
-    unit : str
-    passed : bool
-    detail : str
-        Context: where the worst value happened, the first saturation time, ...
-    """
-
-    spec: str
-    wheel: str
-    measured: float
-    limit: float
-    unit: str
-    passed: bool
-    detail: str = ""
-
-    @property
-    def margin(self) -> float:
-        """``limit - measured``: positive when the spec passes (in ``unit``)."""
-        return self.limit - self.measured
-
-    def to_dict(self) -> dict[str, object]:
-        """JSON-ready dict (infinite values as None)."""
-        d = dataclasses.asdict(self)
-        d["margin"] = self.margin
-        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                for k, v in d.items()}
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,6 +95,8 @@ class Verification:
             "controller_left": dataclasses.asdict(self.controller_left),
             "controller_right": dataclasses.asdict(self.controller_right),
             "checks": [c.to_dict() for c in self.checks],
+            "scope": "the detailed robot given (one robot, nominal)",
+            "scope_note": SCOPE_NOTE,
         }
 
 
@@ -161,48 +132,23 @@ def _configs(kind: ControllerKind, controller: DiscreteController, robot: RobotP
     common = dict(mode=mode, robot=robot, lab=lab, delay_samples=delay_samples,
                   disturbance=disturbance, controller_left=controller,
                   controller_right=controller)
-    n = round(TRIANGLE_PERIODS * period / lab.ts_s)
-    tri = SimConfig(**common, duration_s=n * lab.ts_s,
-                    reference=triangle_wave(lab.thdot_ref_deg_s, lab.sq_wave_freq_hz),
-                    error_window_start_s=TRIANGLE_WINDOW_S)
+    n_tri = round(TRIANGLE_PERIODS * period / lab.ts_s)
+    n_hold = round(HOLD_S / lab.ts_s)
+    t_hold = n_tri * lab.ts_s
+    end = (n_tri + n_hold) * lab.ts_s
+    tri = SimConfig(**common, duration_s=end,
+                    reference=triangle_wave(lab.thdot_ref_deg_s, lab.sq_wave_freq_hz,
+                                            hold_s=t_hold),
+                    error_window_start_s=1.0, settle_window_start_s=end - SETTLE_S)
     rmp = SimConfig(**common, duration_s=RAMP_DURATION_S, reference=ramp(lab.thdot_ref_deg_s),
                     error_window_start_s=RAMP_WINDOW_S)
     return tri, rmp
 
 
-def _limits(lab: LabParams, robot: RobotParams) -> dict[str, float]:
-    return {
-        "stable": lab.thdot_ref_deg_s / (2.0 * lab.sq_wave_freq_hz),
-        "ramp_error": 0.05 * lab.thdot_ref_deg_s * 1.0,
-        "no_saturation": robot.firmware.command_limit_pct,
-    }
-
-
-def _checks_from_summaries(tri: dict[str, float], rmp: dict[str, float],
-                           limits: dict[str, float]) -> list[SpecCheck]:
-    checks: list[SpecCheck] = []
-    for w in WHEELS:
-        diverged = bool(tri["diverged"]) or bool(rmp["diverged"])
-        err = tri[f"max_abs_error_{w}_deg"]
-        checks.append(SpecCheck(
-            "stable", w, math.inf if diverged else err, limits["stable"], "deg",
-            not diverged and err < limits["stable"],
-            "diverged" if diverged else f"max |error| after {TRIANGLE_WINDOW_S:g} s on the "
-            "triangle reference"))
-        ramp_err = abs(rmp[f"mean_error_{w}_deg"]) if not diverged else math.inf
-        checks.append(SpecCheck(
-            "ramp_error", w, ramp_err, limits["ramp_error"], "deg",
-            ramp_err < limits["ramp_error"],
-            f"mean error from {RAMP_WINDOW_S:g} s to {RAMP_DURATION_S:g} s on the ramp "
-            f"(max {rmp[f'max_abs_error_{w}_deg']:.1f} deg)"))
-        peak = tri[f"max_abs_controller_{w}_pct"]
-        t_sat = tri[f"first_saturation_{w}_s"]
-        saturated = not math.isnan(t_sat)
-        checks.append(SpecCheck(
-            "no_saturation", w, peak, limits["no_saturation"], "%", not saturated,
-            f"first saturation at {t_sat:.3f} s on the {w} wheel" if saturated
-            else "peak |command| on the triangle reference"))
-    return checks
+def _judge(tri: dict[str, float], rmp: dict[str, float], lab: LabParams,
+           robot: RobotParams) -> list[SpecCheck]:
+    return judge_robot(tri, rmp, specs=FeedbackSpecs.from_lab(lab),
+                       u_limit_pct=robot.firmware.command_limit_pct)
 
 
 def verify(kind: ControllerKind, *, robot: RobotParams | None = None,
@@ -232,8 +178,8 @@ def verify(kind: ControllerKind, *, robot: RobotParams | None = None,
     lab = lab or LabParams()
     controller = controller or make_controller(kind, lab)
     tri_cfg, ramp_cfg = _configs(kind, controller, robot, lab, delay_samples, disturbance)
-    tri, rmp = simulate(tri_cfg), simulate(ramp_cfg)
-    checks = _checks_from_summaries(tri.summary, rmp.summary, _limits(lab, robot))
+    tri, rmp = simulate_batch(tri_cfg).run(0), simulate_batch(ramp_cfg).run(0)
+    checks = _judge(tri.summary, rmp.summary, lab, robot)
     return Verification(kind, controller, controller, tuple(checks), tri, rmp)
 
 
@@ -317,20 +263,22 @@ class RobustnessResult:
         return sum(not all(c.passed for c in cs) for cs in self.checks)
 
     def worst(self) -> dict[str, tuple[SpecCheck, RobotVariant]]:
-        """For each spec, the check with the smallest relative margin and its robot."""
+        """For each spec, the check with the smallest relative margin (failures first) and its
+        robot."""
         out: dict[str, tuple[SpecCheck, RobotVariant]] = {}
         for cs, v in zip(self.checks, self.variants, strict=True):
-            for c in cs:
-                rel = c.margin / c.limit if math.isfinite(c.margin) else -math.inf
-                best = out.get(c.spec)
-                if best is None or rel < best[0].margin / best[0].limit:
-                    out[c.spec] = (c, v)
+            for spec, c in worst_by_spec(cs).items():
+                best = out.get(spec)
+                if best is None or (c.passed, c.relative_margin) < (best[0].passed,
+                                                                    best[0].relative_margin):
+                    out[spec] = (c, v)
         return out
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready summary: counts and the worst case per spec with its robot."""
         return {
             "robots": len(self.variants), "failed": self.n_failed, "passed": self.passed,
+            "scope": f"{len(self.variants)} detailed robots (structured and seeded random)",
             "worst": {spec: {"check": c.to_dict(), "robot": v.label, "values": v.values}
                       for spec, (c, v) in self.worst().items()},
         }
@@ -356,12 +304,11 @@ def verify_robustness(kind: ControllerKind, *, n_robots: int = 100, seed: int = 
     variations = {k: np.array([v.values.get(k, defaults[k]) for v in variants]) for k in keys}
     tri = simulate_batch(tri_cfg, variations, traces=False)
     rmp = simulate_batch(ramp_cfg, variations, traces=False)
-    limits = _limits(lab, robot)
     checks = []
     for i in range(len(variants)):
         ts = dict(zip(SUMMARY, map(float, tri.summary[i]), strict=True))
         rs = dict(zip(SUMMARY, map(float, rmp.summary[i]), strict=True))
-        checks.append(_checks_from_summaries(ts, rs, limits))
+        checks.append(_judge(ts, rs, lab, robot))
     return RobustnessResult(variants, checks)
 
 

@@ -21,11 +21,11 @@ from rich.table import Table
 from ev3drive.apps.cli.app import app, err_console, handle_errors, print_json
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.io.output import staged_output, versions, write_json
-from ev3drive.model.params import LabParams, ModelRanges
+from ev3drive.model.params import LAB_MODEL_BOX, LabParams, ModelRanges
 
 _LAB = LabParams()
-_DEFAULT_KM_RANGE = (6.5, 7.5)
-_DEFAULT_TM_RANGE = (0.08, 0.12)
+_DEFAULT_KM_RANGE = (LAB_MODEL_BOX.km_min, LAB_MODEL_BOX.km_max)
+_DEFAULT_TM_RANGE = (LAB_MODEL_BOX.tm_min_s, LAB_MODEL_BOX.tm_max_s)
 
 # Shared option declarations (the lab's names are accepted as aliases).
 _RANGES = typer.Option(None, "--ranges", help="ranges.json written by `ev3drive identify` "
@@ -186,7 +186,7 @@ def design_command(
 ) -> None:
     """Certify proportional feedback Kc over a (Km, Tm) box (handout 3.2) and report it."""
     from ev3drive.analysis.derivations import design_bundle
-    from ev3drive.model.loop import FeedbackSpecs
+    from ev3drive.model.params import FeedbackSpecs
 
     _check_common(kc, to, ts, delay)
     box = _ranges(ranges, km_range, tm_range, km0, tm0)

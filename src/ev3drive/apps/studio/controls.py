@@ -26,9 +26,10 @@ from typing import Any
 from ev3drive.errors import Ev3DriveError, ParameterError
 from ev3drive.io.paramfile import parse_matlab_script, safe_eval
 from ev3drive.model.controllers import open_loop_inverse
-from ev3drive.model.loop import FeedbackSpecs
 from ev3drive.model.params import (
     LAB_ALIASES,
+    LAB_MODEL_BOX,
+    FeedbackSpecs,
     LabParams,
     ModelRanges,
     RobotParams,
@@ -133,13 +134,13 @@ CONTROL_SPECS: tuple[ControlSpec, ...] = (
        "Robot mass; yaw inertia and rolling load scale with it"),
     _c("vm_pct", "Vm", "%", 1.0, 100.0, _LAB.vm_pct, (5.0, 100.0), False, "Identification",
        "Magnitude of the square-wave test voltage"),
-    _c("km_min", "Km min", "deg/(s %)", 0.1, 100.0, 6.5, (1.0, 20.0), True,
+    _c("km_min", "Km min", "deg/(s %)", 0.1, 100.0, LAB_MODEL_BOX.km_min, (1.0, 20.0), True,
        "Model box (feasible Kc)", "Smallest Km the design must cover"),
-    _c("km_max", "Km max", "deg/(s %)", 0.1, 100.0, 7.5, (1.0, 20.0), True,
+    _c("km_max", "Km max", "deg/(s %)", 0.1, 100.0, LAB_MODEL_BOX.km_max, (1.0, 20.0), True,
        "Model box (feasible Kc)", "Largest Km the design must cover"),
-    _c("tm_min_s", "Tm min", "s", 1e-3, 10.0, 0.08, (0.01, 1.0), True,
+    _c("tm_min_s", "Tm min", "s", 1e-3, 10.0, LAB_MODEL_BOX.tm_min_s, (0.01, 1.0), True,
        "Model box (feasible Kc)", "Smallest Tm the design must cover"),
-    _c("tm_max_s", "Tm max", "s", 1e-3, 10.0, 0.12, (0.01, 1.0), True,
+    _c("tm_max_s", "Tm max", "s", 1e-3, 10.0, LAB_MODEL_BOX.tm_max_s, (0.01, 1.0), True,
        "Model box (feasible Kc)", "Largest Tm the design must cover"),
 )
 _SPECS = {s.name: s for s in CONTROL_SPECS}

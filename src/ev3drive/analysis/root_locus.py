@@ -1,0 +1,85 @@
+"""The root locus of the proportional loop, continuous and sampled (handout 3.2).
+
+Computed with :func:`control.root_locus_map` and returned as data; drawn by
+:mod:`ev3drive.plots.design`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ev3drive.design.proportional import FeasibleInterval
+from ev3drive.errors import check_positive
+from ev3drive.model.loop import stability_limit_kc
+from ev3drive.model.motor import motor_tf, motor_tf_zoh
+
+__all__ = ["RootLocus", "root_locus"]
+
+
+@dataclass(frozen=True)
+class RootLocus:
+    """Closed-loop poles of ``Kc G`` (s-plane) and ``Kc z^-d Gd`` (z-plane) against ``Kc``.
+
+    Attributes
+    ----------
+    km, tm_s, ts_s : float
+    gains : ndarray
+    loci, loci_d : ndarray
+        Poles per gain (rows), continuous and sampled-data.
+    kc : float
+        The chosen gain; ``poles``/``poles_d`` its poles.
+    kc_min, kc_max : float or None
+        The feasible interval (the spec-derived region), if given.
+    wn_bounds_rad_s : tuple of float or None
+        The natural-frequency annulus ``sqrt(Kc Km / Tm)`` the feasible gains map to.
+    """
+
+    km: float
+    tm_s: float
+    ts_s: float
+    delay_samples: int
+    gains: np.ndarray
+    loci: np.ndarray
+    loci_d: np.ndarray
+    kc: float
+    poles: np.ndarray
+    poles_d: np.ndarray
+    kc_min: float | None
+    kc_max: float | None
+    wn_bounds_rad_s: tuple[float, float] | None
+
+
+def root_locus(
+    km: float, tm_s: float, kc: float, ts_s: float = 0.005, delay_samples: int = 0,
+    interval: FeasibleInterval | None = None, kc_top: float | None = None,
+) -> RootLocus:
+    """Compute the root loci with :func:`control.root_locus_map` and mark the chosen gain.
+
+    The spec-derived region: for the second-order closed loop ``Tm s^2 + s + Kc Km`` the poles'
+    natural frequency is ``sqrt(Kc Km / Tm)``, so the feasible ``[Kc_min, Kc_max]`` is an annulus
+    of the s-plane (ramp spec inside radius, saturation/stability outside radius).
+    """
+    check_positive("kc", kc)
+    top = kc_top or 1.2 * stability_limit_kc(km, tm_s, ts_s, delay_samples)
+    gains = np.unique(np.concatenate([np.geomspace(top * 1e-4, top, 400), [kc]]))
+    import control
+
+    g = motor_tf(km, tm_s)
+    gd = motor_tf_zoh(km, tm_s, ts_s, delay_samples)
+    loci = control.root_locus_map(g, gains).loci
+    loci_d = control.root_locus_map(gd, gains).loci
+    lo = hi = None
+    wn = None
+    if interval is not None and interval.feasible:
+        lo, hi = interval.kc_min, interval.kc_max
+        wn = (math.sqrt(lo * km / tm_s), math.sqrt(hi * km / tm_s))
+    return RootLocus(
+        float(km), float(tm_s), float(ts_s), delay_samples, gains, np.asarray(loci),
+        np.asarray(loci_d), float(kc), np.asarray(control.feedback(kc * g, 1).poles()),
+        np.asarray(control.feedback(kc * gd, 1).poles()), lo, hi, wn,
+    )
+
+

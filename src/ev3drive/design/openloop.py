@@ -1,0 +1,121 @@
+"""The open-loop controller of handout 3.1: an approximate inverse of G, Tustin-discretised.
+
+``C_OL(s) = s (Tm0 s + 1) / (Km0 (To s + 1)^2)`` and its Tustin discretisation at ``Ts``, with the
+coefficients MATLAB's ``c2d(COL, Ts, 'tustin')`` and ``tfdata(..., 'v')`` give (powers of
+``z^-1``, ``den[0] = 1``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ev3drive.errors import ParameterError, check_positive
+
+__all__ = ["OpenLoopDesign", "ol_controller", "design_open_loop"]
+
+
+def _check_to_ts(to_s: float, ts_s: float) -> None:
+    check_positive("to_s", to_s)
+    check_positive("ts_s", ts_s)
+    if ts_s >= to_s:
+        # Sampling must be faster than the time constant the controller imposes, else the
+        # Tustin map warps the roll-off beyond recognition (and To loses its meaning).
+        raise ParameterError("ts_s", ts_s, f"must be < to_s = {to_s} s (sample faster than To)")
+
+
+def ol_controller(km0: float, tm0_s: float, to_s: float) -> Any:
+    """Return ``C_OL(s) = s (Tm0 s + 1) / (Km0 (To s + 1)^2)``, the lab's ``COL``.
+
+    Parameters
+    ----------
+    km0 : float
+        Nominal plant gain, deg/(s %).
+    tm0_s : float
+        Nominal plant time constant, s.
+    to_s : float
+        Roll-off time constant of the controlled system, s.
+    """
+    import control
+
+    check_positive("km0", km0)
+    check_positive("tm0_s", tm0_s)
+    check_positive("to_s", to_s)
+    # Same polynomial layout as the lab script: tf([Tm0 1 0], Km0*[To*To 2*To 1]).
+    return control.tf([tm0_s, 1.0, 0.0], [km0 * to_s**2, km0 * 2.0 * to_s, km0])
+
+
+@dataclass(frozen=True)
+class OpenLoopDesign:
+    """The open-loop controller, continuous and Tustin-discretised.
+
+    Attributes
+    ----------
+    km0, tm0_s, to_s, ts_s : float
+        Nominal gain deg/(s %), nominal time constant s, roll-off time constant s, sampling s.
+    controller : control.TransferFunction
+        ``C_OL(s)``.
+    discrete : control.TransferFunction
+        ``C_OL(z)`` by Tustin at ``ts_s``.
+    num_z, den_z : tuple of float
+        ``COLnum``, ``COLden``: coefficients in powers of ``z^-1``, ``den_z[0] = 1`` (MATLAB's
+        ``tfdata(COLdisc, 'v')``), ready for a discrete-transfer-function block.
+    """
+
+    km0: float
+    tm0_s: float
+    to_s: float
+    ts_s: float
+    controller: Any
+    discrete: Any
+    num_z: tuple[float, ...]
+    den_z: tuple[float, ...]
+
+    def to_dict(self) -> dict[str, object]:
+        """Return the numbers as a JSON-ready dict."""
+        return {
+            "km0": self.km0, "tm0_s": self.tm0_s, "to_s": self.to_s, "ts_s": self.ts_s,
+            "num_z": list(self.num_z), "den_z": list(self.den_z),
+        }
+
+
+def design_open_loop(km0: float, tm0_s: float, to_s: float, ts_s: float) -> OpenLoopDesign:
+    """Build ``C_OL`` and its Tustin discretisation (``c2d(COL, Ts, 'tustin')``).
+
+    Parameters
+    ----------
+    km0 : float
+        Nominal plant gain, deg/(s %).
+    tm0_s : float
+        Nominal plant time constant, s.
+    to_s : float
+        Roll-off time constant, s; must be > 0.
+    ts_s : float
+        Sampling period, s; must be > 0 and < ``to_s``.
+
+    Returns
+    -------
+    OpenLoopDesign
+
+    Raises
+    ------
+    ParameterError
+        For a non-positive argument or ``ts_s >= to_s``.
+    """
+    import control
+
+    _check_to_ts(to_s, ts_s)
+    c = ol_controller(km0, tm0_s, to_s)
+    cd = control.c2d(c, ts_s, method="tustin")
+    num = np.asarray(cd.num[0][0], dtype=float)
+    den = np.asarray(cd.den[0][0], dtype=float)
+    # Polynomials in z of equal degree (C_OL is biproper), so dividing by z^n gives z^-1 powers;
+    # normalise den[0] = 1 as tfdata does.
+    num = np.concatenate([np.zeros(len(den) - len(num)), num]) / den[0]
+    den = den / den[0]
+    return OpenLoopDesign(
+        float(km0), float(tm0_s), float(to_s), float(ts_s), c, cd,
+        tuple(float(v) for v in num), tuple(float(v) for v in den),
+    )

@@ -1,0 +1,300 @@
+"""The handout's three specifications, each defined once, and the one judge of them.
+
+Handout section 3: (1) the controlled system is stable; (2) the angle error for a ramp reference
+is below 5 % of its speed x 1 s in steady state; (3) the command for the triangle reference
+(ThDotRef = 210 deg/s, SqWaveFreq = 1/6 Hz) never exceeds 100 %. Every verdict is a
+:class:`SpecCheck` with its measured value, limit, margin and a status:
+
+* ``"pass"`` / ``"fail"``;
+* ``"not meaningful"`` for spec 2 or 3 on a loop that is not stable: a ramp error or a peak
+  command of a loop that does not converge is no evidence of anything, so it never passes.
+
+How each spec is judged, and why:
+
+=================  ===========================================  =================================
+spec               linear model (:class:`SampledLoop`)          detailed robot (one simulated run)
+=================  ===========================================  =================================
+1 stable           every closed-loop pole strictly inside       the motion converges: after two
+                   ``|z| = 1`` (feedback: internal stability;   periods of the triangle the
+                   open loop: reference-to-angle poles after    reference holds still for
+                   C_OL's zero cancels the integrator); margin  ``HOLD_S``; over the last
+                   ``1 - max|z|``                               ``SETTLE_S`` the error's
+                                                                peak-to-peak must stay within
+                                                                :data:`SETTLE_BAND_DEG`. Larger
+                                                                is a sustained oscillation (a
+                                                                limit cycle held by saturation
+                                                                or backlash), named with its
+                                                                amplitude and frequency;
+                                                                divergence fails too
+2 ramp error       exact steady state by the final-value        mean error from 3 s to 6 s of a
+                   theorem on the sampled loop                  ramp from rest
+3 no saturation    ``max |u|`` on two periods of the triangle   the controller output (before
+                   from rest                                    the +/-100 % clamp) on the
+                                                                triangle, first time it passes
+=================  ===========================================  =================================
+
+The band of spec 1 on the robot: a P servo at rest with integer-degree encoders dithers by one
+count either way (2 deg peak-to-peak), and the 3 deg gear play lets the motor hunt inside the
+backlash without moving the wheel; a settled loop therefore shows up to 2 counts + the play,
+5 deg, and anything beyond is motion that does not die out. The measured values that justify it
+are in ``tests/test_specs.py`` (Kc = 3.5 and 4 settle within 1-2 deg; Kc = 60 and 200 cycle
+with tens of degrees).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Literal
+
+from ev3drive.model.loop import SampledLoop, reference_samples
+from ev3drive.model.params import FeedbackSpecs
+
+__all__ = [
+    "SPECS",
+    "SPEC_TITLES",
+    "Status",
+    "SpecCheck",
+    "judge_linear",
+    "judge_robot",
+    "overall",
+    "worst_by_spec",
+    "SCOPE_NOTE",
+    "RAMP_DURATION_S",
+    "RAMP_WINDOW_S",
+    "TRIANGLE_PERIODS",
+    "HOLD_S",
+    "SETTLE_S",
+    "SETTLE_BAND_DEG",
+]
+
+SPECS = ("stable", "ramp_error", "no_saturation")
+SPEC_TITLES = {"stable": "1 stable", "ramp_error": "2 ramp error",
+               "no_saturation": "3 no saturation"}
+Status = Literal["pass", "fail", "not meaningful"]
+WHEELS = ("left", "right")
+
+#: The robot's ramp test: 6 s from rest, steady error averaged from 3 s on.
+RAMP_DURATION_S = 6.0
+RAMP_WINDOW_S = 3.0
+#: The robot's triangle test: two periods of the reference, then a hold of HOLD_S s whose last
+#: SETTLE_S s decide convergence (the first second of the hold lets a stable loop settle).
+TRIANGLE_PERIODS = 2
+HOLD_S = 3.0
+SETTLE_S = 2.0
+#: Allowed peak-to-peak error over the settle window, deg (see the module docstring).
+SETTLE_BAND_DEG = 5.0
+
+#: Why ``design`` (worst case over a model box) and ``verify`` (particular robots) can differ.
+SCOPE_NOTE = (
+    "design certifies the worst case over the whole (Km, Tm) box on the linear model; verify "
+    "checks particular detailed robots. A gain can fail at a corner of the box (a slow, weak "
+    "motor) and still pass on robots whose behaviour lies away from that corner, and a gain "
+    "certified on the box can still fail on a robot whose nonlinear effects (friction, "
+    "backlash, battery sag) the linear model leaves out."
+)
+
+
+@dataclass(frozen=True)
+class SpecCheck:
+    """One spec judged on one model (and one wheel of the robot).
+
+    Attributes
+    ----------
+    spec : {"stable", "ramp_error", "no_saturation"}
+    wheel : str
+        ``"left"``/``"right"`` on the robot, ``""`` on the linear model.
+    measured, limit : float
+        The measured value and the limit it must stay below, in ``unit``.
+    unit : str
+    status : {"pass", "fail", "not meaningful"}
+    detail : str
+        What was measured where, and for a failure why.
+    model : {"linear", "robot"}
+    """
+
+    spec: str
+    wheel: str
+    measured: float
+    limit: float
+    unit: str
+    status: Status
+    detail: str = ""
+    model: str = "robot"
+
+    @property
+    def passed(self) -> bool:
+        """True only for ``"pass"`` (a not-meaningful verdict does not pass)."""
+        return self.status == "pass"
+
+    @property
+    def margin(self) -> float:
+        """``limit - measured``: positive when the spec passes (in ``unit``)."""
+        return self.limit - self.measured
+
+    @property
+    def relative_margin(self) -> float:
+        """``margin / limit`` (``-inf`` when the measured value is not finite)."""
+        m = self.margin
+        return m / self.limit if math.isfinite(m) and self.limit else -math.inf
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready dict (infinite values as None), with ``passed`` and ``margin``."""
+        d = dataclasses.asdict(self)
+        d["passed"] = self.passed
+        d["margin"] = self.margin
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in d.items()}
+
+
+def overall(checks: list[SpecCheck] | tuple[SpecCheck, ...]) -> bool:
+    """True when every check passes."""
+    return all(c.passed for c in checks)
+
+
+def _status(ok: bool) -> Status:
+    return "pass" if ok else "fail"
+
+
+# --- the linear model -----------------------------------------------------------------------
+
+
+def judge_linear(loop: SampledLoop, specs: FeedbackSpecs) -> tuple[SpecCheck, ...]:
+    """The three specs on the linear sampled-data loop.
+
+    Parameters
+    ----------
+    loop : SampledLoop
+        Controller and plant (its ``ts_s`` and ``delay_samples`` are the ones judged).
+    specs : FeedbackSpecs
+        Speed, frequency, limits and periods of the references.
+
+    Returns
+    -------
+    tuple of SpecCheck
+        ``stable``, ``ramp_error``, ``no_saturation``, with ``model="linear"``.
+    """
+    rad = loop.max_pole_radius
+    stable = loop.stable
+    if loop.feedback:
+        gm = loop.gain_limit
+        how = (f"max |z| = {rad:.4f}; gain margin x{gm:.3g}" if math.isfinite(gm) and gm > 0
+               else f"max |z| = {rad:.4f}")
+        if loop.kc is not None and math.isfinite(gm):
+            how += f", stable for Kc < {loop.kc * gm:.4g}"
+        if not stable and rad >= 1.0 - 1e-6 and rad <= 1.0 + 1e-6:
+            how += " (a pole on the unit circle: the controller cancels the integrator)"
+    else:
+        how = (f"max |z| = {rad:.4f}: poles of C and of G after C's zero at z = 1 cancels "
+               "the integrator")
+    st = SpecCheck("stable", "", rad, 1.0, "|z|", _status(stable),
+                   ("" if stable else "unstable: ") + how, "linear")
+    lim2 = specs.ramp_error_limit_deg
+    lim3 = specs.u_limit_pct
+    if not stable:
+        why = "not meaningful: the loop is unstable"
+        return (st,
+                SpecCheck("ramp_error", "", math.inf, lim2, "deg", "not meaningful", why,
+                          "linear"),
+                SpecCheck("no_saturation", "", math.inf, lim3, "%", "not meaningful", why,
+                          "linear"))
+    e = loop.ramp_error_deg(specs.speed_deg_s)
+    if math.isfinite(e):
+        txt = f"steady error {e:.3g} deg on a {specs.speed_deg_s:g} deg/s ramp"
+    else:
+        txt = (f"grows without bound: the reference-to-angle DC gain is {loop.dc_gain:.4g}, "
+               "not 1")
+    ramp = SpecCheck("ramp_error", "", e, lim2, "deg", _status(e < lim2),
+                     txt + f" (limit {lim2:g} deg)", "linear")
+    peak = loop.peak_command_pct(reference_samples(
+        dataclasses.replace(specs, ts_s=loop.ts_s, delay_samples=loop.delay_samples)))
+    sat = SpecCheck("no_saturation", "", peak, lim3, "%", _status(peak <= lim3),
+                    f"max |u| {peak:.1f} % on {specs.periods} periods of the triangle from rest",
+                    "linear")
+    return st, ramp, sat
+
+
+# --- the detailed robot ---------------------------------------------------------------------
+
+
+def _oscillation(s: Mapping[str, float], w: str) -> tuple[float, float]:
+    """Peak-to-peak error (deg) and frequency (Hz) over the settle window of one wheel."""
+    pp = s[f"settle_error_max_{w}_deg"] - s[f"settle_error_min_{w}_deg"]
+    freq = s[f"settle_reversals_{w}"] / (2.0 * SETTLE_S)
+    return float(pp), float(freq)
+
+
+def judge_robot(triangle: Mapping[str, float], ramp: Mapping[str, float], *,
+                specs: FeedbackSpecs, u_limit_pct: float) -> list[SpecCheck]:
+    """The three specs on the detailed robot, per wheel, from the two runs' summaries.
+
+    Parameters
+    ----------
+    triangle : mapping
+        Summary (:data:`ev3drive.sim.engine.SUMMARY`) of the triangle-then-hold run, with its
+        settle window over the last :data:`SETTLE_S` s.
+    ramp : mapping
+        Summary of the ramp run (error window from :data:`RAMP_WINDOW_S`).
+    specs : FeedbackSpecs
+        Speed and limits.
+    u_limit_pct : float
+        The firmware's command limit (100 %).
+    """
+    checks: list[SpecCheck] = []
+    lim2 = specs.ramp_error_limit_deg
+    for w in WHEELS:
+        diverged = bool(triangle["diverged"]) or bool(ramp["diverged"])
+        if diverged:
+            st = SpecCheck("stable", w, math.inf, SETTLE_BAND_DEG, "deg p-p", "fail",
+                           "diverged: the simulated state left the physical range")
+        else:
+            pp, freq = _oscillation(triangle, w)
+            if not math.isfinite(pp):
+                pp = math.inf
+            ok = pp <= SETTLE_BAND_DEG
+            txt = (f"error moves {pp:.1f} deg peak-to-peak over the last {SETTLE_S:g} s of a "
+                   f"{HOLD_S:g} s hold after the triangle")
+            if not ok:
+                txt = (f"sustained oscillation: {pp:.1f} deg peak-to-peak at about "
+                       f"{freq:.2g} Hz over the last {SETTLE_S:g} s of the hold (a limit "
+                       "cycle; a settled loop stays within "
+                       f"{SETTLE_BAND_DEG:g} deg)")
+            st = SpecCheck("stable", w, pp, SETTLE_BAND_DEG, "deg p-p", _status(ok), txt)
+        checks.append(st)
+        meaningful = st.passed
+        why = "not meaningful: the motion does not converge (spec 1)"
+        if meaningful:
+            e = abs(float(ramp[f"mean_error_{w}_deg"]))
+            checks.append(SpecCheck(
+                "ramp_error", w, e, lim2, "deg", _status(e < lim2),
+                f"mean error from {RAMP_WINDOW_S:g} s to {RAMP_DURATION_S:g} s of a "
+                f"{specs.speed_deg_s:g} deg/s ramp (max {ramp[f'max_abs_error_{w}_deg']:.1f}"
+                " deg)"))
+        else:
+            checks.append(SpecCheck("ramp_error", w, math.inf, lim2, "deg", "not meaningful",
+                                    why))
+        peak = float(triangle[f"max_abs_controller_{w}_pct"])
+        t_sat = float(triangle[f"first_saturation_{w}_s"])
+        if meaningful:
+            sat = not math.isnan(t_sat)
+            checks.append(SpecCheck(
+                "no_saturation", w, peak, u_limit_pct, "%", _status(not sat),
+                f"controller output first passes {u_limit_pct:g} % at {t_sat:.3f} s" if sat
+                else "peak |controller output| on the triangle reference"))
+        else:
+            checks.append(SpecCheck("no_saturation", w, peak if math.isfinite(peak)
+                                    else math.inf, u_limit_pct, "%", "not meaningful", why))
+    return checks
+
+
+def worst_by_spec(checks: list[SpecCheck]) -> dict[str, SpecCheck]:
+    """For each spec, the check with the smallest relative margin (failures first)."""
+    out: dict[str, SpecCheck] = {}
+    for c in checks:
+        best = out.get(c.spec)
+        if best is None or (c.passed, c.relative_margin) < (best.passed, best.relative_margin):
+            out[c.spec] = c
+    return out
+

@@ -1,0 +1,155 @@
+"""The one sampled-data loop (ev3drive.model.loop.SampledLoop) against python-control.
+
+python-control 0.10 is the oracle: ``c2d(G, Ts, 'zoh')`` for the plant, ``feedback`` for the
+closed loop and its poles, ``stability_margins`` for margins, ``forced_response`` for time
+responses. Tolerances are stated where each comparison is made.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import control
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from ev3drive.errors import ParameterError
+from ev3drive.model.controllers import discrete_tf, open_loop_inverse, proportional
+from ev3drive.model.loop import SampledLoop, triangle_reference
+
+CASES = [(4.0, 7.0, 0.1, 0.005, 0), (3.5, 6.95, 0.095, 0.005, 0), (10.0, 7.5, 0.08, 0.01, 1),
+         (2.0, 6.5, 0.12, 0.008, 0), (20.0, 7.0, 0.1, 0.005, 1)]
+
+
+def _oracle_loop(kc: float, km: float, tm: float, ts: float, d: int) -> control.TransferFunction:
+    gd = control.c2d(control.tf([km], [tm, 1.0, 0.0]), ts, method="zoh")
+    if d:
+        gd = gd * control.tf([1.0], [1.0] + [0.0] * d, ts)
+    return kc * gd
+
+
+@pytest.mark.parametrize(("kc", "km", "tm", "ts", "d"), CASES)
+def test_poles_match_python_control(kc: float, km: float, tm: float, ts: float, d: int) -> None:
+    loop = SampledLoop.proportional(kc, km, tm, ts, d)
+    want = np.sort_complex(control.feedback(_oracle_loop(kc, km, tm, ts, d), 1).poles())
+    got = np.sort_complex(loop.poles[np.abs(loop.poles) > 1e-12])
+    want = want[np.abs(want) > 1e-12]
+    np.testing.assert_allclose(got, want, atol=1e-10)
+
+
+@pytest.mark.parametrize(("kc", "km", "tm", "ts", "d"), CASES)
+def test_margins_match_python_control(kc: float, km: float, tm: float, ts: float, d: int) -> None:
+    m = SampledLoop.proportional(kc, km, tm, ts, d).margins()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        gm, pm, _, wpc, wgc, _ = control.stability_margins(_oracle_loop(kc, km, tm, ts, d))
+    # python-control falls back to a frequency-response search for discrete loops: 1e-4
+    assert m.gain_margin == pytest.approx(gm, rel=1e-4)
+    assert m.phase_margin_deg == pytest.approx(pm, abs=1e-3)
+    assert m.phase_crossover_rad_s == pytest.approx(wpc, rel=1e-4)
+    assert m.gain_crossover_rad_s == pytest.approx(wgc, rel=1e-4)
+
+
+@pytest.mark.parametrize(("kc", "km", "tm", "ts", "d"), CASES)
+def test_gain_limit_is_where_a_pole_reaches_the_circle(kc: float, km: float, tm: float,
+                                                        ts: float, d: int) -> None:
+    loop = SampledLoop.proportional(kc, km, tm, ts, d)
+    k = kc * loop.gain_limit
+    below = SampledLoop.proportional(k * (1 - 1e-7), km, tm, ts, d)
+    above = SampledLoop.proportional(k * (1 + 1e-7), km, tm, ts, d)
+    assert below.max_pole_radius < 1.0 < above.max_pole_radius
+    assert abs(loop.critical_pole) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_continuous_margins_closed_forms_match_python_control() -> None:
+    loop = SampledLoop.proportional(4.0, 7.0, 0.1, 0.005)
+    m = loop.continuous_margins()
+    lc = control.tf([28.0], [0.1, 1.0, 0.0])
+    gm, pm, _, _, wgc, _ = control.stability_margins(lc)
+    assert math.isinf(m.gain_margin) and math.isinf(gm)
+    assert m.phase_margin_deg == pytest.approx(pm, abs=1e-9)
+    assert m.gain_crossover_rad_s == pytest.approx(wgc, rel=1e-9)
+    assert m.bandwidth_rad_s == pytest.approx(control.bandwidth(control.feedback(lc, 1)), rel=1e-6)
+
+
+def test_sampled_bandwidth_and_peak_sensitivity_from_a_fine_search() -> None:
+    loop = SampledLoop.proportional(4.0, 7.0, 0.1, 0.005)
+    m = loop.margins()
+    w = np.linspace(1e-3, math.pi / 0.005 * 0.999999, 400_000)
+    fr = loop.frequency_response(w)
+    t = np.abs(fr["T"])
+    target = t[0] * 10 ** (-3.0 / 20.0)  # 3 dB, as control.bandwidth
+    assert m.bandwidth_rad_s == pytest.approx(w[np.argmax(t < target)], rel=1e-4)
+    assert m.peak_sensitivity == pytest.approx(np.max(np.abs(fr["S"])), rel=1e-4)
+
+
+@pytest.mark.parametrize("d", [0, 1])
+def test_triangle_response_matches_forced_response(d: int) -> None:
+    loop = SampledLoop.proportional(4.0, 7.0, 0.1, 0.005, d)
+    res = loop.triangle_response(210.0, 1 / 6)
+    t, r = triangle_reference(0.005, 210.0, 1 / 6)
+    cl = control.feedback(_oracle_loop(4.0, 7.0, 0.1, 0.005, d), 1)
+    y = control.forced_response(cl, t, r).outputs
+    np.testing.assert_allclose(res.theta_deg, y, atol=1e-8)
+    # u = e * Kc delayed; e = r - y
+    e = r - y
+    u = 4.0 * np.concatenate([np.zeros(d), e[: e.size - d]])
+    np.testing.assert_allclose(res.u_pct, u, atol=1e-8)
+
+
+@settings(max_examples=40, deadline=None, derandomize=True)
+@given(kc=st.floats(0.5, 30.0), km=st.floats(3.0, 12.0), tm=st.floats(0.03, 0.3),
+       d=st.integers(0, 2))
+def test_ramp_error_fvt_equals_velocity_constant(kc: float, km: float, tm: float, d: int) -> None:
+    # Analytic: a type-1 loop's ramp error is speed / (Kc Km) (ZOH keeps Kv, z^-d is 1 at z=1)
+    loop = SampledLoop.proportional(kc, km, tm, 0.005, d)
+    if loop.stable:
+        assert loop.ramp_error_deg(210.0) == pytest.approx(210.0 / (kc * km), rel=1e-7)
+    else:
+        assert math.isinf(loop.ramp_error_deg(210.0))
+
+
+def test_ramp_error_of_a_dynamic_controller_matches_a_long_simulation() -> None:
+    # a lead controller (Tustin of (0.1 s + 1)/(0.02 s + 1), gain 3): the FVT value against the
+    # error at the end of a 20 s ramp
+    c = control.c2d(control.tf([0.3, 3.0], [0.02, 1.0]), 0.005, method="tustin")
+    num = tuple(float(v) for v in c.num[0][0])
+    den = tuple(float(v) for v in c.den[0][0])
+    loop = SampledLoop(discrete_tf(num, den, on="error"), 7.0, 0.1, 0.005)
+    t = np.arange(4001) * 0.005
+    _, y = loop.respond(210.0 * t)
+    assert loop.ramp_error_deg(210.0) == pytest.approx(210.0 * t[-1] - y[-1], rel=1e-6)
+    assert loop.ramp_error_deg(210.0) == pytest.approx(210.0 / (3.0 * 7.0), rel=1e-9)
+
+
+def test_open_loop_inverse_is_stable_in_series_and_marginal_as_feedback() -> None:
+    c_ol = open_loop_inverse(6.95, 0.095, 0.02, 0.005)
+    series = SampledLoop(c_ol, 7.0, 0.1, 0.005)
+    assert series.stable and not series.feedback
+    assert series.dc_gain == pytest.approx(7.0 / 6.95, rel=1e-9)  # y(inf) = Km / Km0
+    assert math.isinf(series.ramp_error_deg(210.0))  # T(1) != 1: the ramp error grows
+    as_fb = SampledLoop(discrete_tf(c_ol.num, c_ol.den, on="error"), 7.0, 0.1, 0.005)
+    assert as_fb.max_pole_radius == pytest.approx(1.0, abs=1e-9)  # the integrator's pole
+    assert not as_fb.stable and as_fb.gain_limit == 0.0
+
+
+def test_unstable_loop_responses_grow_without_error() -> None:
+    loop = SampledLoop.proportional(200.0, 7.0, 0.1, 0.005)
+    assert not loop.stable
+    r = triangle_reference(0.005, 210.0, 1 / 6)[1]
+    assert loop.peak_command_pct(r) > 1e30  # grows without bound, never a warning
+
+
+def test_open_loop_has_no_feedback_margins() -> None:
+    with pytest.raises(ParameterError, match="open-loop series has no feedback margins"):
+        SampledLoop(open_loop_inverse(6.95, 0.095, 0.02, 0.005), 7.0, 0.1, 0.005).margins()
+
+
+def test_bad_loops_are_refused() -> None:
+    with pytest.raises(ParameterError, match="km"):
+        SampledLoop(proportional(4.0), -7.0, 0.1, 0.005)
+    with pytest.raises(ParameterError, match="delay_samples"):
+        SampledLoop(proportional(4.0), 7.0, 0.1, 0.005, -1)
