@@ -52,78 +52,126 @@ _FAST = {"contract", "reassoc", "arcp", "nsz"}
 BACKLASH_SMOOTHING_DEG = 0.1
 
 # --- flat parameter vector layout (module constants are compile-time constants for numba) ---
+# The layout is generated from the field-name tuples below; every offset constant is looked up
+# in it by name, so adding a field cannot leave a hand-numbered offset behind. The constants stay
+# plain module-level ints, which numba freezes into the compiled code.
 MOTOR_FIELDS = (
     "resistance_ohm", "inductance_h", "ke_v_s_rad", "gear_efficiency", "inertia_kg_m2",
     "viscous_n_m_s_rad", "coulomb_n_m", "friction_smoothing_rad_s", "backlash_deg",
     "gear_stiffness_n_m_rad", "gear_damping_n_m_s_rad",
 )
-M_R, M_L, M_KE, M_ETA, M_J, M_BV, M_TC, M_WS, M_BL, M_K, M_C = range(11)
-NM = 11
-LEFT = 0
-RIGHT = NM
-B_VOC = 22
-B_RB = 23
-F_OFF = 24
-F_SLOPE = 25
-F_LIM = 26
-BD_M = 27
-BD_RW = 28
-BD_B = 29
-BD_IZ = 30
-BD_JW = 31
-BD_ROLL = 32
-S_RES = 33
-S_QUANT = 34
-L_TS = 35
-L_KM = 36
-L_TM = 37
-DIST_ON = 38
-DIST_SCALE = 39
-DELAY = 40
-SUBSTEPS = 41
-# four signals (reference left/right, test left/right), each (code, amplitude, freq, start)
-SIG_BASE = 42
-SIG_REF_L = SIG_BASE
-SIG_REF_R = SIG_BASE + 4
-SIG_TEST_L = SIG_BASE + 8
-SIG_TEST_R = SIG_BASE + 12
-# two controllers, each (input code, n_num, n_den, num[8], den[8])
-CTRL_BASE = 58
-CTRL_SIZE = 19
-CTRL_L = CTRL_BASE
-CTRL_R = CTRL_BASE + CTRL_SIZE
-ERR_WINDOW = CTRL_BASE + 2 * CTRL_SIZE  # 96: error statistics start here (s)
-F_INT = ERR_WINDOW + 1  # 1: the command is rounded to an integer percent (the firmware's int8)
-P_SIZE = F_INT + 1
+ROBOT_GROUP_FIELDS = {
+    "battery": ("open_circuit_v", "internal_resistance_ohm"),
+    "firmware": ("pwm_offset_pct", "pwm_slope", "command_limit_pct"),
+    "body": ("mass_kg", "wheel_radius_m", "half_track_m", "yaw_inertia_kg_m2",
+             "wheel_inertia_kg_m2", "rolling_load_n_m"),
+    "sensors": ("encoder_resolution_deg", "quantise"),
+}
+RUN_FIELDS = ("lab.ts_s", "lab.km", "lab.tm_s", "disturbance", "disturbance_scale",
+              "delay_samples", "substeps")
+#: The four signals (reference left/right, test left/right) and the slots of each.
+SIGNALS = ("reference_left", "reference_right", "test_left", "test_right")
+SIGNAL_FIELDS = ("code", "amplitude", "freq_hz", "start_s")
+#: Coefficient slots per controller polynomial (numerator and denominator, 8 each).
+N_COEFFS = 8
+CONTROLLER_FIELDS = ("input", "n_num", "n_den", *(f"num{i}" for i in range(N_COEFFS)),
+                     *(f"den{i}" for i in range(N_COEFFS)))
+#: Entries after the controllers, in order.
+TAIL_FIELDS = ("error_window_start_s", "robot.firmware.integer_command")
 
 
 def _param_names() -> tuple[str, ...]:
     names: list[str] = []
     for side in ("left", "right"):
         names += [f"robot.{side}.{f}" for f in MOTOR_FIELDS]
-    names += ["robot.battery.open_circuit_v", "robot.battery.internal_resistance_ohm",
-              "robot.firmware.pwm_offset_pct", "robot.firmware.pwm_slope",
-              "robot.firmware.command_limit_pct",
-              "robot.body.mass_kg", "robot.body.wheel_radius_m", "robot.body.half_track_m",
-              "robot.body.yaw_inertia_kg_m2", "robot.body.wheel_inertia_kg_m2",
-              "robot.body.rolling_load_n_m",
-              "robot.sensors.encoder_resolution_deg", "robot.sensors.quantise",
-              "lab.ts_s", "lab.km", "lab.tm_s", "disturbance", "disturbance_scale",
-              "delay_samples", "substeps"]
-    for sig in ("reference_left", "reference_right", "test_left", "test_right"):
-        names += [f"{sig}.{f}" for f in ("code", "amplitude", "freq_hz", "start_s")]
+    for group, fields in ROBOT_GROUP_FIELDS.items():
+        names += [f"robot.{group}.{f}" for f in fields]
+    names += list(RUN_FIELDS)
+    for sig in SIGNALS:
+        names += [f"{sig}.{f}" for f in SIGNAL_FIELDS]
     for side in ("left", "right"):
-        names += [f"controller_{side}.{f}" for f in ("input", "n_num", "n_den")]
-        names += [f"controller_{side}.num{i}" for i in range(8)]
-        names += [f"controller_{side}.den{i}" for i in range(8)]
-    names.append("error_window_start_s")
-    names.append("robot.firmware.integer_command")
-    assert len(names) == P_SIZE
+        names += [f"controller_{side}.{f}" for f in CONTROLLER_FIELDS]
+    names += list(TAIL_FIELDS)
+    if len(set(names)) != len(names):
+        raise AssertionError("duplicate parameter names")
     return tuple(names)
 
 
 #: Name of every entry of the flat parameter vector, in order.
 PARAM_NAMES = _param_names()
+_OFFSET = {name: i for i, name in enumerate(PARAM_NAMES)}
+P_SIZE = len(PARAM_NAMES)
+
+# offsets within a motor's block, and the two blocks
+M_R = MOTOR_FIELDS.index("resistance_ohm")
+M_L = MOTOR_FIELDS.index("inductance_h")
+M_KE = MOTOR_FIELDS.index("ke_v_s_rad")
+M_ETA = MOTOR_FIELDS.index("gear_efficiency")
+M_J = MOTOR_FIELDS.index("inertia_kg_m2")
+M_BV = MOTOR_FIELDS.index("viscous_n_m_s_rad")
+M_TC = MOTOR_FIELDS.index("coulomb_n_m")
+M_WS = MOTOR_FIELDS.index("friction_smoothing_rad_s")
+M_BL = MOTOR_FIELDS.index("backlash_deg")
+M_K = MOTOR_FIELDS.index("gear_stiffness_n_m_rad")
+M_C = MOTOR_FIELDS.index("gear_damping_n_m_s_rad")
+NM = len(MOTOR_FIELDS)
+LEFT = _OFFSET["robot.left.resistance_ohm"]
+RIGHT = _OFFSET["robot.right.resistance_ohm"]
+B_VOC = _OFFSET["robot.battery.open_circuit_v"]
+B_RB = _OFFSET["robot.battery.internal_resistance_ohm"]
+F_OFF = _OFFSET["robot.firmware.pwm_offset_pct"]
+F_SLOPE = _OFFSET["robot.firmware.pwm_slope"]
+F_LIM = _OFFSET["robot.firmware.command_limit_pct"]
+BD_M = _OFFSET["robot.body.mass_kg"]
+BD_RW = _OFFSET["robot.body.wheel_radius_m"]
+BD_B = _OFFSET["robot.body.half_track_m"]
+BD_IZ = _OFFSET["robot.body.yaw_inertia_kg_m2"]
+BD_JW = _OFFSET["robot.body.wheel_inertia_kg_m2"]
+BD_ROLL = _OFFSET["robot.body.rolling_load_n_m"]
+S_RES = _OFFSET["robot.sensors.encoder_resolution_deg"]
+S_QUANT = _OFFSET["robot.sensors.quantise"]
+L_TS = _OFFSET["lab.ts_s"]
+L_KM = _OFFSET["lab.km"]
+L_TM = _OFFSET["lab.tm_s"]
+DIST_ON = _OFFSET["disturbance"]
+DIST_SCALE = _OFFSET["disturbance_scale"]
+DELAY = _OFFSET["delay_samples"]
+SUBSTEPS = _OFFSET["substeps"]
+# four signals, each (code, amplitude, freq_hz, start_s)
+SIG_SIZE = len(SIGNAL_FIELDS)
+SIG_BASE = _OFFSET["reference_left.code"]
+SIG_REF_L = _OFFSET["reference_left.code"]
+SIG_REF_R = _OFFSET["reference_right.code"]
+SIG_TEST_L = _OFFSET["test_left.code"]
+SIG_TEST_R = _OFFSET["test_right.code"]
+# two controllers, each (input code, n_num, n_den, num[8], den[8])
+CTRL_SIZE = len(CONTROLLER_FIELDS)
+CTRL_BASE = _OFFSET["controller_left.input"]
+CTRL_L = _OFFSET["controller_left.input"]
+CTRL_R = _OFFSET["controller_right.input"]
+C_NUM = CONTROLLER_FIELDS.index("num0")  # offsets within a controller block
+C_DEN = CONTROLLER_FIELDS.index("den0")
+ERR_WINDOW = _OFFSET["error_window_start_s"]  # error statistics start here (s)
+F_INT = _OFFSET["robot.firmware.integer_command"]  # 1: the command is rounded to an integer %
+
+#: Every offset constant above and the parameter it points at (tested against PARAM_NAMES).
+OFFSETS: dict[str, str] = {
+    "LEFT": "robot.left.resistance_ohm", "RIGHT": "robot.right.resistance_ohm",
+    "B_VOC": "robot.battery.open_circuit_v", "B_RB": "robot.battery.internal_resistance_ohm",
+    "F_OFF": "robot.firmware.pwm_offset_pct", "F_SLOPE": "robot.firmware.pwm_slope",
+    "F_LIM": "robot.firmware.command_limit_pct", "BD_M": "robot.body.mass_kg",
+    "BD_RW": "robot.body.wheel_radius_m", "BD_B": "robot.body.half_track_m",
+    "BD_IZ": "robot.body.yaw_inertia_kg_m2", "BD_JW": "robot.body.wheel_inertia_kg_m2",
+    "BD_ROLL": "robot.body.rolling_load_n_m", "S_RES": "robot.sensors.encoder_resolution_deg",
+    "S_QUANT": "robot.sensors.quantise", "L_TS": "lab.ts_s", "L_KM": "lab.km",
+    "L_TM": "lab.tm_s", "DIST_ON": "disturbance", "DIST_SCALE": "disturbance_scale",
+    "DELAY": "delay_samples", "SUBSTEPS": "substeps", "SIG_BASE": "reference_left.code",
+    "SIG_REF_L": "reference_left.code", "SIG_REF_R": "reference_right.code",
+    "SIG_TEST_L": "test_left.code", "SIG_TEST_R": "test_right.code",
+    "CTRL_BASE": "controller_left.input", "CTRL_L": "controller_left.input",
+    "CTRL_R": "controller_right.input", "ERR_WINDOW": "error_window_start_s",
+    "F_INT": "robot.firmware.integer_command",
+}
 
 
 # --- derived coefficients, computed once per run so the hot right-hand side only multiplies ---

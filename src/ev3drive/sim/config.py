@@ -29,7 +29,6 @@ import numpy as np
 
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model.controllers import (
-    MAX_COEFFS,
     DiscreteController,
     direct_voltage,
     open_loop_inverse,
@@ -47,6 +46,8 @@ from ev3drive.model.params import (
 from ev3drive.model.plant import (
     BD_IZ,
     BD_ROLL,
+    C_DEN,
+    C_NUM,
     CTRL_L,
     CTRL_R,
     P_SIZE,
@@ -345,8 +346,8 @@ def pack_params(config: SimConfig) -> np.ndarray:
         p[base] = c.input_code
         p[base + 1] = len(c.num)
         p[base + 2] = len(c.den)
-        p[base + 3:base + 3 + len(c.num)] = c.num
-        p[base + 3 + MAX_COEFFS:base + 3 + MAX_COEFFS + len(c.den)] = c.den
+        p[base + C_NUM:base + C_NUM + len(c.num)] = c.num
+        p[base + C_DEN:base + C_DEN + len(c.den)] = c.den
     return p
 
 
@@ -422,8 +423,8 @@ def _apply_variation(P: np.ndarray, name: str, values: np.ndarray, config: SimCo
         P[:, SIG_REF_R + 1] = values
         return
     if key == "lab.kc" and used["cl"]:
-        P[:, CTRL_L + 3] = values
-        P[:, CTRL_R + 3] = values
+        P[:, CTRL_L + C_NUM] = values
+        P[:, CTRL_R + C_NUM] = values
         return
     if key in ("lab.km0", "lab.tm0_s", "lab.to_s") and used["ol"]:
         cols = {"lab.km0": lab.km0, "lab.tm0_s": lab.tm0_s, "lab.to_s": lab.to_s}
@@ -433,8 +434,8 @@ def _apply_variation(P: np.ndarray, name: str, values: np.ndarray, config: SimCo
         num, den = tustin_open_loop_coeffs(cols["lab.km0"], cols["lab.tm0_s"], cols["lab.to_s"],
                                            lab.ts_s)
         for base in (CTRL_L, CTRL_R):
-            P[:, base + 3:base + 6] = num
-            P[:, base + 3 + MAX_COEFFS:base + 6 + MAX_COEFFS] = den
+            P[:, base + C_NUM:base + C_NUM + 3] = num
+            P[:, base + C_DEN:base + C_DEN + 3] = den
         return
     known = sorted(set(BATCH_ALIASES) | set(PARAM_NAMES))
     raise ParameterError(

@@ -32,6 +32,8 @@ from ev3drive.model.plant import (
     B_VOC,
     BD_B,
     BD_RW,
+    C_DEN,
+    C_NUM,
     CTRL_L,
     CTRL_R,
     DELAY,
@@ -163,10 +165,10 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
             hist_in[w, 0] = inp
             acc = 0.0
             for i in range(nb):
-                acc += p[cb + 3 + i] * hist_in[w, i]
+                acc += p[cb + C_NUM + i] * hist_in[w, i]
             for i in range(1, na):
-                acc -= p[cb + 11 + i] * hist_out[w, i]
-            u = acc / p[cb + 11]
+                acc -= p[cb + C_DEN + i] * hist_out[w, i]
+            u = acc / p[cb + C_DEN]
             hist_out[w, 0] = u
             cmd = min(max(_round_half_away(u) if integer else u, -lim), lim)
             if delay:
