@@ -71,7 +71,7 @@ RUN_FIELDS = ("lab.ts_s", "lab.km", "lab.tm_s", "disturbance", "disturbance_scal
               "delay_samples", "substeps")
 #: The four signals (reference left/right, test left/right) and the slots of each.
 SIGNALS = ("reference_left", "reference_right", "test_left", "test_right")
-SIGNAL_FIELDS = ("code", "amplitude", "freq_hz", "start_s")
+SIGNAL_FIELDS = ("code", "amplitude", "freq_hz", "start_s", "hold_s")
 #: Coefficient slots per controller polynomial (numerator and denominator, 8 each).
 N_COEFFS = 8
 CONTROLLER_FIELDS = ("input", "n_num", "n_den", *(f"num{i}" for i in range(N_COEFFS)),
@@ -137,7 +137,7 @@ DIST_ON = _OFFSET["disturbance"]
 DIST_SCALE = _OFFSET["disturbance_scale"]
 DELAY = _OFFSET["delay_samples"]
 SUBSTEPS = _OFFSET["substeps"]
-# four signals, each (code, amplitude, freq_hz, start_s)
+# four signals, each (code, amplitude, freq_hz, start_s, hold_s)
 SIG_SIZE = len(SIGNAL_FIELDS)
 SIG_BASE = _OFFSET["reference_left.code"]
 SIG_REF_L = _OFFSET["reference_left.code"]

@@ -7,6 +7,7 @@ simulator's hot loop evaluates signals itself instead of reading pre-computed ar
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -54,12 +55,17 @@ class Signal:
         Repetition frequency of ``square`` and ``triangle``; ignored otherwise.
     start_s : float
         The signal is 0 before this time.
+    hold_s : float
+        From this time on the signal keeps the value it had at ``hold_s`` (``inf``: never
+        held). ``triangle_wave(210, 1/6, hold_s=12.0)`` is two periods of the triangle, then
+        the hold. Must be >= ``start_s``.
     """
 
     kind: SignalKind = "zero"
     amplitude: float = 0.0
     freq_hz: float = 1.0
     start_s: float = 0.0
+    hold_s: float = math.inf
 
     def __post_init__(self) -> None:
         if self.kind not in SIGNAL_CODES:
@@ -67,6 +73,13 @@ class Signal:
         check_finite("signal.amplitude", self.amplitude)
         check_positive("signal.freq_hz", self.freq_hz)
         check_positive("signal.start_s", self.start_s, allow_zero=True)
+        try:
+            hold = float(self.hold_s)
+        except (TypeError, ValueError):
+            raise ParameterError("signal.hold_s", self.hold_s, "must be a number") from None
+        if math.isnan(hold) or hold < self.start_s:
+            raise ParameterError("signal.hold_s", self.hold_s,
+                                 f"must be >= signal.start_s = {self.start_s!r} (inf: no hold)")
 
     @property
     def code(self) -> int:
@@ -79,13 +92,20 @@ class Signal:
         out = np.empty_like(t)
         for i in range(t.size):
             out.flat[i] = signal_value(self.code, self.amplitude, self.freq_hz, self.start_s,
-                                       t.flat[i])
+                                       t.flat[i], self.hold_s)
         return out if np.ndim(t_s) else out[0]
 
 
 @njit(cache=True)
-def signal_value(code: int, amp: float, freq: float, start: float, t: float) -> float:
-    """Value of a signal given by its code and parameters at time ``t`` (compiled)."""
+def signal_value(code: int, amp: float, freq: float, start: float, t: float,
+                 hold: float = math.inf) -> float:
+    """Value of a signal given by its code and parameters at time ``t`` (compiled).
+
+    From ``hold`` on the value is the one at ``hold``. ``hold`` comes last, after ``t``, so
+    callers that predate it (five arguments) keep working.
+    """
+    if t > hold:
+        t = hold
     if code == 0 or t < start:
         return 0.0
     tau = t - start
@@ -103,24 +123,28 @@ def signal_value(code: int, amp: float, freq: float, start: float, t: float) -> 
     return amp * (1.0 - phase) / freq
 
 
-def square_wave(amplitude: float, freq_hz: float, start_s: float = 0.0) -> Signal:
-    """The handout's motor test voltage: ``+/-amplitude`` (%) at ``freq_hz``."""
-    return Signal("square", amplitude, freq_hz, start_s)
+def square_wave(amplitude: float, freq_hz: float, start_s: float = 0.0, *,
+                hold_s: float = math.inf) -> Signal:
+    """The handout's motor test voltage: ``+/-amplitude`` (%) at ``freq_hz``, held from
+    ``hold_s``."""
+    return Signal("square", amplitude, freq_hz, start_s, hold_s)
 
 
-def triangle_wave(speed: float, freq_hz: float, start_s: float = 0.0) -> Signal:
-    """The handout's angle reference: integral of a square wave of ``speed`` (deg/s)."""
-    return Signal("triangle", speed, freq_hz, start_s)
+def triangle_wave(speed: float, freq_hz: float, start_s: float = 0.0, *,
+                  hold_s: float = math.inf) -> Signal:
+    """The handout's angle reference: integral of a square wave of ``speed`` (deg/s), held
+    from ``hold_s``."""
+    return Signal("triangle", speed, freq_hz, start_s, hold_s)
 
 
-def ramp(slope: float, start_s: float = 0.0) -> Signal:
-    """A ramp of ``slope`` per second from ``start_s``."""
-    return Signal("ramp", slope, 1.0, start_s)
+def ramp(slope: float, start_s: float = 0.0, *, hold_s: float = math.inf) -> Signal:
+    """A ramp of ``slope`` per second from ``start_s``, held from ``hold_s``."""
+    return Signal("ramp", slope, 1.0, start_s, hold_s)
 
 
-def step(amplitude: float, start_s: float = 0.0) -> Signal:
-    """A step of ``amplitude`` at ``start_s``."""
-    return Signal("step", amplitude, 1.0, start_s)
+def step(amplitude: float, start_s: float = 0.0, *, hold_s: float = math.inf) -> Signal:
+    """A step of ``amplitude`` at ``start_s`` (``hold_s`` is accepted for symmetry)."""
+    return Signal("step", amplitude, 1.0, start_s, hold_s)
 
 
 def zero() -> Signal:

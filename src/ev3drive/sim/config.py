@@ -54,6 +54,7 @@ from ev3drive.model.plant import (
     PARAM_NAMES,
     SIG_REF_L,
     SIG_REF_R,
+    SIG_SIZE,
     SIG_TEST_L,
     SIG_TEST_R,
 )
@@ -242,8 +243,9 @@ class SimConfig:
             "lab": to_dict(self.lab),
             "robot": to_dict(self.robot),
             "signals": {
-                "reference_left": to_dict(refs[0]), "reference_right": to_dict(refs[1]),
-                "test_left": to_dict(tests[0]), "test_right": to_dict(tests[1]),
+                "reference_left": _signal_to_dict(refs[0]),
+                "reference_right": _signal_to_dict(refs[1]),
+                "test_left": _signal_to_dict(tests[0]), "test_right": _signal_to_dict(tests[1]),
             },
             "controllers": {"left": to_dict(ctrls[0]), "right": to_dict(ctrls[1])},
         }
@@ -277,7 +279,7 @@ class SimConfig:
             if any(p in sigs for p in pair):
                 if not all(p in sigs for p in pair):
                     raise ParameterError("signals", sorted(sigs), f"give both {pair}")
-                kw[key] = tuple(from_dict(Signal, sigs[p]) for p in pair)
+                kw[key] = tuple(_signal_from_dict(sigs[p], f"signals.{p}") for p in pair)
         ctrls = data.get("controllers", {})
         for side in ("left", "right"):
             if side in ctrls:
@@ -296,6 +298,37 @@ def _pair(x: Signal | tuple[Signal, Signal]) -> tuple[Signal, Signal]:
         return x, x
     a, b = x
     return a, b
+
+
+def _json_time(t: float) -> float | None:
+    """A time for strict JSON: ``inf`` ("never") as None."""
+    return None if math.isinf(t) else t
+
+
+def _time_from_json(name: str, v: Any) -> float:
+    """Inverse of :func:`_json_time`: None (or a missing entry) is ``inf``; TOML's ``inf`` too."""
+    if v is None:
+        return math.inf
+    if isinstance(v, str | bool):
+        raise ParameterError(name, v, "must be a number (or null for never)")
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        raise ParameterError(name, v, "must be a number (or null for never)") from None
+
+
+def _signal_to_dict(sig: Signal) -> dict[str, Any]:
+    d = to_dict(sig)
+    d["hold_s"] = _json_time(sig.hold_s)
+    return d
+
+
+def _signal_from_dict(data: Any, where: str) -> Signal:
+    if not isinstance(data, dict):
+        return from_dict(Signal, data)
+    data = dict(data)
+    hold = _time_from_json(f"{where}.hold_s", data.pop("hold_s", None))
+    return dataclasses.replace(from_dict(Signal, data), hold_s=hold)
 
 
 def _merge_robot(data: dict[str, Any]) -> RobotParams:
@@ -341,7 +374,8 @@ def pack_params(config: SimConfig) -> np.ndarray:
     refs, tests = config.references(), config.test_signals()
     for base, sig in zip((SIG_REF_L, SIG_REF_R, SIG_TEST_L, SIG_TEST_R), (*refs, *tests),
                          strict=True):
-        p[base:base + 4] = (sig.code, sig.amplitude, sig.freq_hz, sig.start_s)
+        p[base:base + SIG_SIZE] = (sig.code, sig.amplitude, sig.freq_hz, sig.start_s,
+                                   sig.hold_s)
     for base, c in zip((CTRL_L, CTRL_R), config.controllers(), strict=True):
         p[base] = c.input_code
         p[base + 1] = len(c.num)

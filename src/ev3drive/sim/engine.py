@@ -147,8 +147,8 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
             meas = math.floor(theta / res + 0.5) * res if quant else theta
             sr = SIG_REF_L if w == 0 else SIG_REF_R
             st = SIG_TEST_L if w == 0 else SIG_TEST_R
-            ref = signal_value(int(p[sr]), p[sr + 1], p[sr + 2], p[sr + 3], t)
-            test = signal_value(int(p[st]), p[st + 1], p[st + 2], p[st + 3], t)
+            ref = signal_value(int(p[sr]), p[sr + 1], p[sr + 2], p[sr + 3], t, p[sr + 4])
+            test = signal_value(int(p[st]), p[st + 1], p[st + 2], p[st + 3], t, p[st + 4])
             cb = CTRL_L if w == 0 else CTRL_R
             code = int(p[cb])
             if code == 0:
