@@ -77,7 +77,8 @@ N_COEFFS = 8
 CONTROLLER_FIELDS = ("input", "n_num", "n_den", *(f"num{i}" for i in range(N_COEFFS)),
                      *(f"den{i}" for i in range(N_COEFFS)))
 #: Entries after the controllers, in order.
-TAIL_FIELDS = ("error_window_start_s", "robot.firmware.integer_command")
+TAIL_FIELDS = ("error_window_start_s", "robot.firmware.integer_command",
+               "settle_window_start_s")
 
 
 def _param_names() -> tuple[str, ...]:
@@ -153,6 +154,7 @@ C_NUM = CONTROLLER_FIELDS.index("num0")  # offsets within a controller block
 C_DEN = CONTROLLER_FIELDS.index("den0")
 ERR_WINDOW = _OFFSET["error_window_start_s"]  # error statistics start here (s)
 F_INT = _OFFSET["robot.firmware.integer_command"]  # 1: the command is rounded to an integer %
+SETTLE_WINDOW = _OFFSET["settle_window_start_s"]  # settling statistics from here (s); inf: off
 
 #: Every offset constant above and the parameter it points at (tested against PARAM_NAMES).
 OFFSETS: dict[str, str] = {
@@ -170,7 +172,7 @@ OFFSETS: dict[str, str] = {
     "SIG_TEST_L": "test_left.code", "SIG_TEST_R": "test_right.code",
     "CTRL_BASE": "controller_left.input", "CTRL_L": "controller_left.input",
     "CTRL_R": "controller_right.input", "ERR_WINDOW": "error_window_start_s",
-    "F_INT": "robot.firmware.integer_command",
+    "F_INT": "robot.firmware.integer_command", "SETTLE_WINDOW": "settle_window_start_s",
 }
 
 

@@ -139,6 +139,10 @@ class SimConfig:
         By default from ``mode``: the test voltage, the Tustin C_OL, or proportional Kc.
     error_window_start_s : float
         Error statistics of the run summary start here (after the start-up transient).
+    settle_window_start_s : float
+        The summary's settling statistics (``settle_error_min/max_*_deg``,
+        ``settle_reversals_*``) cover the samples with ``t >=`` this; ``inf`` (the default)
+        disables them. Written as null in the sidecar when infinite.
     """
 
     mode: Mode = "identify"
@@ -153,12 +157,18 @@ class SimConfig:
     controller_left: DiscreteController | None = None
     controller_right: DiscreteController | None = None
     error_window_start_s: float = 1.0
+    settle_window_start_s: float = math.inf
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ParameterError("mode", self.mode, f"must be one of {list(MODES)}")
         check_positive("duration_s", self.duration_s)
         check_positive("error_window_start_s", self.error_window_start_s, allow_zero=True)
+        sw = self.settle_window_start_s
+        if isinstance(sw, str | bool) or not isinstance(sw, int | float | np.number) \
+                or math.isnan(sw) or sw < 0:
+            raise ParameterError("settle_window_start_s", sw, "must be a number >= 0 "
+                                 "(inf: no settling window)")
         if self.substeps is not None and (
                 not isinstance(self.substeps, int | np.integer) or self.substeps < 1):
             raise ParameterError("substeps", self.substeps, "must be an integer >= 1")
@@ -239,6 +249,7 @@ class SimConfig:
                 "duration_s": self.duration_s, "substeps": self.n_substeps,
                 "delay_samples": self.delay_samples,
                 "error_window_start_s": self.error_window_start_s,
+                "settle_window_start_s": _json_time(self.settle_window_start_s),
             },
             "lab": to_dict(self.lab),
             "robot": to_dict(self.robot),
@@ -255,7 +266,8 @@ class SimConfig:
         """Build from a nested mapping; missing entries take their defaults.
 
         Sections: ``sim`` (mode, disturbance, duration_s, substeps, delay_samples,
-        error_window_start_s), ``lab`` (lab names such as ``Km`` or field names such as ``km``),
+        error_window_start_s, settle_window_start_s: null or missing is inf), ``lab`` (lab names
+        such as ``Km`` or field names such as ``km``),
         ``robot`` (nested ``left``, ``right``, ``battery``, ``firmware``, ``body``, ``sensors``,
         ``disturbance``), ``signals`` (``reference_left`` ... ``test_right``) and ``controllers``
         (``left``, ``right`` with ``num``, ``den``, ``input``).
@@ -270,6 +282,8 @@ class SimConfig:
         for k, v in sim.items():
             if k not in fields or k in ("robot", "lab"):
                 raise ParameterError(f"sim.{k}", v, "unknown simulation setting")
+            if k == "settle_window_start_s":
+                v = _time_from_json(f"sim.{k}", v)
             kw[k] = v
         kw["lab"] = LabParams.from_mapping(data.get("lab", {}))
         kw["robot"] = _merge_robot(data.get("robot", {}))
@@ -371,6 +385,7 @@ def pack_params(config: SimConfig) -> np.ndarray:
     p[idx["delay_samples"]] = config.delay_samples
     p[idx["substeps"]] = config.n_substeps
     p[idx["error_window_start_s"]] = config.error_window_start_s
+    p[idx["settle_window_start_s"]] = config.settle_window_start_s
     refs, tests = config.references(), config.test_signals()
     for base, sig in zip((SIG_REF_L, SIG_REF_R, SIG_TEST_L, SIG_TEST_R), (*refs, *tests),
                          strict=True):
@@ -405,6 +420,7 @@ BATCH_ALIASES: dict[str, str] = {
 }
 _ALLOW_ZERO = {"robot.battery.internal_resistance_ohm", "robot.firmware.pwm_offset_pct",
                "robot.body.rolling_load_n_m", "disturbance_scale", "error_window_start_s",
+               "settle_window_start_s",
                "robot.sensors.quantise", "robot.firmware.integer_command"}
 
 

@@ -48,6 +48,7 @@ from ev3drive.model.plant import (
     L_TS,
     S_QUANT,
     S_RES,
+    SETTLE_WINDOW,
     SIG_REF_L,
     SIG_REF_R,
     SIG_TEST_L,
@@ -81,6 +82,11 @@ SUMMARY = (
     "rms_error_left_deg", "rms_error_right_deg",
     "final_x_m", "final_y_m", "final_heading_deg", "diverged",
     "mean_error_left_deg", "mean_error_right_deg",
+    # settling window (t >= settle_window_start_s): extremes of the angle error ref - measured
+    # and the number of direction reversals of the measured angle (NaN / 0 when disabled)
+    "settle_error_min_left_deg", "settle_error_min_right_deg",
+    "settle_error_max_left_deg", "settle_error_max_right_deg",
+    "settle_reversals_left", "settle_reversals_right",
 )
 N_SUM = len(SUMMARY)
 _RAD2DEG = 180.0 / math.pi
@@ -139,6 +145,14 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
     summary[2] = np.nan
     summary[3] = np.nan
     n_err = 0
+    swin = p[SETTLE_WINDOW]
+    n_settle = 0
+    summary[14] = np.inf
+    summary[15] = np.inf
+    summary[16] = -np.inf
+    summary[17] = -np.inf
+    prev_meas = np.zeros(2)
+    last_dir = np.zeros(2)  # sign of the last non-zero encoder increment in the window
     diverged = False
     for k in range(n_steps + 1):
         t = k * ts
@@ -190,6 +204,20 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
                     summary[4 + w] = err
                 summary[6 + w] += err * err
                 summary[12 + w] += ref - meas
+            if t >= swin - 1e-12:
+                e = ref - meas
+                if e < summary[14 + w]:
+                    summary[14 + w] = e
+                if e > summary[16 + w]:
+                    summary[16 + w] = e
+                if n_settle > 0:  # the previous sample was in the window too
+                    dm = meas - prev_meas[w]
+                    if dm != 0.0:
+                        sgn = 1.0 if dm > 0.0 else -1.0
+                        if sgn != last_dir[w] and last_dir[w] != 0.0:
+                            summary[18 + w] += 1.0
+                        last_dir[w] = sgn
+                prev_meas[w] = meas
             if store:
                 traces[k, w] = ref
                 traces[k, 2 + w] = u
@@ -198,6 +226,8 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
                 traces[k, 8 + w] = model_th[w]
         if t >= win - 1e-12:
             n_err += 1
+        if t >= swin - 1e-12:
+            n_settle += 1
         v_bus = p[B_VOC] - p[B_RB] * (duty[0] * s[0] + duty[1] * s[3])
         if store:
             r = p[BD_RW]
@@ -234,6 +264,9 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
         summary[7] = math.sqrt(summary[7] / n_err)
         summary[12] /= n_err
         summary[13] /= n_err
+    if n_settle == 0:
+        for j in range(14, 18):
+            summary[j] = np.nan
     r = p[BD_RW]
     summary[8] = s[10]
     summary[9] = s[11]
