@@ -42,7 +42,7 @@ def _check_against_traces(r: SimResult, t0: float) -> None:
 
 
 def test_summary_names_are_appended():
-    assert SUMMARY[-6:] == (
+    assert SUMMARY[14:20] == (
         "settle_error_min_left_deg", "settle_error_min_right_deg",
         "settle_error_max_left_deg", "settle_error_max_right_deg",
         "settle_reversals_left", "settle_reversals_right")
@@ -128,4 +128,6 @@ def test_window_is_packed_validated_and_round_tripped(tmp_path):
     back = SimResult.read_csv(csv_path)
     assert back.config.settle_window_start_s == 13.0
     assert back.config.to_dict() == r.config.to_dict()
-    assert simulate(back.config).summary == r.summary
+    again = simulate(back.config).summary
+    assert again.keys() == r.summary.keys()
+    np.testing.assert_array_equal(list(again.values()), list(r.summary.values()))

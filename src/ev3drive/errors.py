@@ -9,7 +9,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["Ev3DriveError", "ParameterError", "check_positive", "check_finite", "check_range"]
+__all__ = ["Ev3DriveError", "ParameterError", "DivergenceError", "check_positive", "check_finite",
+           "check_range"]
 
 
 class Ev3DriveError(ValueError):
@@ -34,6 +35,43 @@ class ParameterError(Ev3DriveError):
         self.value = value
         self.reason = reason
         super().__init__(f"{name} = {value!r}: {reason}")
+
+
+class DivergenceError(Ev3DriveError):
+    """A simulation left the physically plausible range (or became non-finite).
+
+    Parameters
+    ----------
+    time_s : float
+        Time of the first implausible state (s).
+    wheel : str
+        ``"left"``, ``"right"`` or ``"body"``.
+    state : str
+        Which state, e.g. ``"motor speed"``.
+    value : float
+        Its value (NaN when it was not finite).
+    detail : str
+        What the plausible range was.
+    cause : str
+        The likely cause (the largest push, or the parameter nearest its stability limit).
+    unit : str
+        Unit of ``value``.
+    """
+
+    def __init__(self, time_s: float, wheel: str, state: str, value: float, detail: str,
+                 cause: str, unit: str = "") -> None:
+        self.time_s = time_s
+        self.wheel = wheel
+        self.state = state
+        self.value = value
+        self.detail = detail
+        self.cause = cause
+        self.unit = unit
+        what = f"the {wheel} {state}" if wheel != "body" else f"the robot's {state}"
+        got = (f"became {value!r}" if not math.isfinite(value)
+               else f"reached {value:.4g}{' ' + unit if unit else ''}")
+        super().__init__(f"the simulation diverged at t = {time_s:.6g} s: {what} {got}"
+                         f"{', ' + detail if detail else ''}; likely cause: {cause}")
 
 
 def check_finite(name: str, value: float) -> float:

@@ -46,6 +46,10 @@ from ev3drive.model.plant import (
     L_KM,
     L_TM,
     L_TS,
+    LEFT,
+    M_KE,
+    M_R,
+    RIGHT,
     S_QUANT,
     S_RES,
     SETTLE_WINDOW,
@@ -60,7 +64,7 @@ from ev3drive.model.plant import (
 )
 from ev3drive.model.signals import signal_value
 
-__all__ = ["CHANNELS", "SUMMARY", "run_one", "run_batch"]
+__all__ = ["CHANNELS", "DIVERGED_STATES", "PLAUSIBLE_FACTOR", "SUMMARY", "run_one", "run_batch"]
 
 #: Trace channels, in column order.
 CHANNELS = (
@@ -87,10 +91,50 @@ SUMMARY = (
     "settle_error_min_left_deg", "settle_error_min_right_deg",
     "settle_error_max_left_deg", "settle_error_max_right_deg",
     "settle_reversals_left", "settle_reversals_right",
+    # divergence (NaN when the run did not diverge): the time of the first implausible state,
+    # its wheel (0 left, 1 right, -1 the body), which state (DIVERGED_STATES) and its value
+    "diverged_at_s", "diverged_wheel", "diverged_state", "diverged_value",
 )
 N_SUM = len(SUMMARY)
 _RAD2DEG = 180.0 / math.pi
 _DIVERGED_RAD = 1e6  # a wheel beyond ~160,000 turns in 10 s has left physics behind
+#: A run is marked diverged when a state becomes non-finite or leaves the plausible range: a
+#: current beyond PLAUSIBLE_FACTOR times the stall current Voc / R, or a motor or wheel speed
+#: beyond PLAUSIBLE_FACTOR times the no-load speed Voc / Ke (both at the full open-circuit
+#: voltage, the most the battery can drive). A push back-driving the motor can legitimately
+#: exceed the no-load speed (a push of the stall torque, about 0.4 N m, roughly doubles it), so
+#: the factor is 10: room for any push a hand gives, while a speed of 10x no-load (about 1500
+#: rpm at the output shaft) is beyond what the plastic gears survive and only an unstable or
+#: absurdly driven integration reaches it.
+PLAUSIBLE_FACTOR = 10.0
+#: Names of the summary's ``diverged_state`` codes.
+DIVERGED_STATES = ("motor current", "motor speed", "wheel speed", "motor angle", "wheel angle",
+                   "position or heading")
+
+
+@njit(cache=True, error_model="numpy")
+def _implausible(s: tuple, i_lim: np.ndarray, w_lim: np.ndarray) -> tuple[int, int, float]:
+    """``(state code, wheel, value)`` of the first implausible state, or ``(-1, -1, 0.0)``."""
+    for w in range(2):
+        i = s[3 * w]
+        if not abs(i) <= i_lim[w]:
+            return 0, w, i
+        wm = s[3 * w + 2]
+        if not abs(wm) <= w_lim[w]:
+            return 1, w, wm
+        ww = s[8 + w]
+        if not abs(ww) <= w_lim[w]:
+            return 2, w, ww
+        thm = s[3 * w + 1]
+        if not abs(thm) <= _DIVERGED_RAD:
+            return 3, w, thm
+        thw = s[6 + w]
+        if not abs(thw) <= _DIVERGED_RAD:
+            return 4, w, thw
+    for j in range(10, 14):
+        if not math.isfinite(s[j]):
+            return 5, -1, s[j]
+    return -1, -1, 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -152,6 +196,14 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
     summary[16] = -np.inf
     summary[17] = -np.inf
     prev_meas = np.zeros(2)
+    i_lim = np.empty(2)
+    w_lim = np.empty(2)
+    for w in range(2):
+        mb = LEFT if w == 0 else RIGHT
+        i_lim[w] = PLAUSIBLE_FACTOR * p[B_VOC] / p[mb + M_R]
+        w_lim[w] = PLAUSIBLE_FACTOR * p[B_VOC] / p[mb + M_KE]
+    for j in range(20, 24):
+        summary[j] = np.nan
     last_dir = np.zeros(2)  # sign of the last non-zero encoder increment in the window
     diverged = False
     for k in range(n_steps + 1):
@@ -248,12 +300,13 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
             u_m = applied[w]
             model_th[w] += tm * (1.0 - ez) * model_w[w] + km * (ts - tm * (1.0 - ez)) * u_m
             model_w[w] = ez * model_w[w] + km * (1.0 - ez) * u_m
-        bad = False
-        for v in s:
-            if not math.isfinite(v):
-                bad = True
-        if bad or abs(s[1]) > _DIVERGED_RAD or abs(s[4]) > _DIVERGED_RAD:
+        code, wh, val = _implausible(s, i_lim, w_lim)
+        if code >= 0:
             diverged = True
+            summary[20] = t + ts
+            summary[21] = wh
+            summary[22] = code
+            summary[23] = val if math.isfinite(val) else np.nan
             if store:
                 for kk in range(k + 1, n_steps + 1):
                     for c in range(traces.shape[1]):

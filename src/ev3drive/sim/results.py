@@ -65,8 +65,8 @@ class SimResult:
         return self.config.mode + ("-disturbance" if self.config.disturbance else "")
 
     def summary_json(self) -> dict[str, float | None]:
-        """:attr:`summary` with NaN (e.g. "never saturated") as None, for strict JSON."""
-        return {k: (None if np.isnan(v) else v) for k, v in self.summary.items()}
+        """:attr:`summary` with NaN (e.g. "never saturated") and inf as None, for strict JSON."""
+        return {k: (v if np.isfinite(v) else None) for k, v in self.summary.items()}
 
     def channel(self, name: str) -> np.ndarray:
         """Return one channel by its CSV name (e.g. ``"angle_left_deg"``)."""
@@ -227,6 +227,11 @@ class BatchResult:
     def model_angle_deg(self) -> np.ndarray:
         """Green-block model angles, shape (N, K, 2)."""
         return _pair(self._need_traces(), "model_angle", "deg")
+
+    @property
+    def diverged(self) -> np.ndarray:
+        """Which runs diverged (left the plausible range), boolean, shape (N,)."""
+        return self.summary[:, SUMMARY.index("diverged")] != 0.0
 
     def summary_of(self, name: str) -> np.ndarray:
         """One summary column (e.g. ``"max_abs_controller_left_pct"``), shape (N,)."""

@@ -3,16 +3,32 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
-from ev3drive.errors import ParameterError
-from ev3drive.sim.config import SimConfig, _apply_variation, _pushes_array, pack_params
-from ev3drive.sim.engine import N_CH, N_SUM, run_batch, run_one
+from ev3drive.errors import DivergenceError, ParameterError
+from ev3drive.sim.config import (
+    SimConfig,
+    _apply_variation,
+    _pushes_array,
+    gear_modes,
+    pack_params,
+)
+from ev3drive.sim.engine import (
+    _DIVERGED_RAD,
+    DIVERGED_STATES,
+    N_CH,
+    N_SUM,
+    PLAUSIBLE_FACTOR,
+    SUMMARY,
+    run_batch,
+    run_one,
+)
 from ev3drive.sim.results import BatchResult, SimResult
 
-__all__ = ["simulate", "simulate_batch"]
+__all__ = ["divergence_error", "simulate", "simulate_batch"]
 
 
 def simulate(config: SimConfig | None = None) -> SimResult:
@@ -28,13 +44,77 @@ def simulate(config: SimConfig | None = None) -> SimResult:
     SimResult
         Time, per-wheel reference, controller output, command, measured and modelled angles,
         x, y, heading, voltages, the run summary and the configuration.
+
+    Raises
+    ------
+    DivergenceError
+        When a state becomes non-finite or physically implausible (see
+        :data:`ev3drive.sim.engine.PLAUSIBLE_FACTOR`), naming the time, wheel, state and the
+        likely cause. (:func:`simulate_batch` marks such runs instead.)
     """
     config = config or SimConfig()
     p = pack_params(config)
     traces = np.empty((config.n_steps + 1, N_CH))
     summary = np.empty(N_SUM)
     run_one(p, _pushes_array(config), config.n_steps, traces, True, summary)
+    if summary[SUMMARY.index("diverged")] != 0.0:
+        raise divergence_error(config, summary)
     return SimResult.from_traces(config, traces, summary)
+
+
+def divergence_error(config: SimConfig, summary: np.ndarray) -> DivergenceError:
+    """The :class:`DivergenceError` of a diverged run from its summary row."""
+    s = dict(zip(SUMMARY, map(float, summary), strict=True))
+    t = s["diverged_at_s"]
+    wi = int(s["diverged_wheel"])
+    code = int(s["diverged_state"])
+    wheel = ("left", "right")[wi] if wi in (0, 1) else "body"
+    robot = config.robot
+    voc = robot.battery.open_circuit_v
+    f = PLAUSIBLE_FACTOR
+    detail, unit = "", ""
+    if wheel != "body":
+        m = getattr(robot, wheel)
+        if code == 0:
+            unit = "A"
+            detail = (f"beyond the plausible +/-{f * voc / m.resistance_ohm:.3g} A ({f:g}x the "
+                      f"stall current Voc/R = {voc / m.resistance_ohm:.3g} A)")
+        elif code in (1, 2):
+            unit = "rad/s"
+            detail = (f"beyond the plausible +/-{f * voc / m.ke_v_s_rad:.3g} rad/s ({f:g}x the "
+                      f"no-load speed Voc/Ke = {voc / m.ke_v_s_rad:.3g} rad/s)")
+        else:
+            unit = "rad"
+            detail = f"beyond +/-{_DIVERGED_RAD:.0e} rad"
+    return DivergenceError(t, wheel, DIVERGED_STATES[code], s["diverged_value"], detail,
+                           _likely_cause(config, t), unit)
+
+
+def _likely_cause(config: SimConfig, t: float) -> str:
+    robot = config.robot
+    stall = min(m.gear_efficiency * m.ke_v_s_rad * robot.battery.open_circuit_v
+                / m.resistance_ohm for m in (robot.left, robot.right))
+    pushes = [(abs(tq), tq, side, p.start_s)
+              for p in (robot.disturbance.pushes if config.disturbance else ())
+              if p.start_s <= t + 1e-12
+              for side, tq in (("left", p.left_n_m), ("right", p.right_n_m))]
+    if pushes:
+        mag, tq, side, start = max(pushes)
+        if mag > 2.0 * stall:
+            return (f"the push of {tq:g} N m on the {side} wheel from {start:g} s, "
+                    f"{mag / stall:.3g}x the motor's stall torque {stall:.3g} N m")
+    h = config.lab.ts_s / config.n_substeps
+    mode = max(gear_modes(robot), key=lambda g: h / g.h_limit_s)
+    ratio = h / mode.h_limit_s
+    motor = getattr(robot, mode.side)
+    value = getattr(motor, mode.blame.rsplit(".", 1)[1])
+    if ratio > 0.5 or not math.isfinite(ratio):
+        return (f"{mode.blame} = {value!r}: the RK4 step {h * 1e3:.3g} ms is "
+                f"{100 * ratio:.0f} % of the gear contact's stability limit "
+                f"{mode.h_limit_s * 1e3:.3g} ms; use more substeps or a softer contact")
+    return ("no push beyond the stall torque and no gear contact near its stability limit "
+            f"(the nearest: {mode.blame} = {value!r} at {100 * ratio:.0f} %); check the "
+            "controller, the signals and the firmware limits against the lab's values")
 
 
 def simulate_batch(config: SimConfig, variations: dict[str, Any] | None = None, *,
@@ -59,6 +139,8 @@ def simulate_batch(config: SimConfig, variations: dict[str, Any] | None = None, 
     Returns
     -------
     BatchResult
+        A run that diverges does not raise: it is marked (:attr:`BatchResult.diverged`, summary
+        ``diverged``) and its traces after the divergence are NaN.
     """
     variations = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in
                   (variations or {}).items()}
