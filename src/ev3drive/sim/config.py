@@ -21,15 +21,15 @@ SW5 = up adds the disturbance (``disturbance=True``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model.controllers import (
-    MAX_COEFFS,
     DiscreteController,
     direct_voltage,
     open_loop_inverse,
@@ -47,12 +47,15 @@ from ev3drive.model.params import (
 from ev3drive.model.plant import (
     BD_IZ,
     BD_ROLL,
+    C_DEN,
+    C_NUM,
     CTRL_L,
     CTRL_R,
     P_SIZE,
     PARAM_NAMES,
     SIG_REF_L,
     SIG_REF_R,
+    SIG_SIZE,
     SIG_TEST_L,
     SIG_TEST_R,
 )
@@ -65,12 +68,97 @@ __all__ = [
     "mode_from_switches",
     "pack_params",
     "BATCH_ALIASES",
+    "GearMode",
+    "RK4_SAFETY",
+    "gear_modes",
+    "rk4_step_limit",
 ]
 
 Mode = Literal["identify", "open-loop", "closed-loop"]
 #: Default RK4 step: 4 sub-steps at the lab's Ts = 5 ms.
 DEFAULT_STEP_S = 1.25e-3
 MODES: tuple[str, ...] = ("identify", "open-loop", "closed-loop")
+
+#: Fraction of RK4's exact linear stability limit a step may use. The gear contact is linear
+#: beyond the play, so past the limit the run truly diverges; the 20 % margin covers what the
+#: linearisation leaves out (the rounded corners of the dead zone, the friction and back-EMF
+#: coupling, the other wheel's gear engaging at the same time).
+RK4_SAFETY = 0.8
+
+
+def _rk4_gain(z: np.ndarray) -> np.ndarray:
+    return np.abs(1.0 + z * (1.0 + z * (0.5 + z * (1.0 / 6.0 + z / 24.0))))
+
+
+@functools.lru_cache(maxsize=512)
+def rk4_step_limit(lam: complex) -> float:
+    """Largest step ``h`` (s) for which classical RK4 is stable on ``dx/dt = lam x``.
+
+    Exact for the linear test equation: the first ``|lam h|`` along the ray of ``lam`` where
+    the amplification ``|1 + z + z^2/2 + z^3/6 + z^4/24|`` exceeds 1 (2.785 on the negative
+    real axis, 2 sqrt 2 = 2.83 on the imaginary axis). ``inf`` for ``lam = 0``.
+    """
+    mag = abs(lam)
+    if mag == 0.0:
+        return math.inf
+    u = lam / mag
+    r = np.linspace(0.0, 4.0, 401)[1:]
+    bad = np.nonzero(_rk4_gain(r * u) > 1.0 + 1e-12)[0]
+    if bad.size == 0:  # only in the right half plane, never for a passive contact
+        return 0.0
+    lo, hi = (r[bad[0] - 1] if bad[0] > 0 else 0.0), r[bad[0]]
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if _rk4_gain(np.array(mid * u)) > 1.0 + 1e-12:
+            hi = mid
+        else:
+            lo = mid
+    return lo / mag
+
+
+class GearMode(NamedTuple):
+    """The stiff mode of one motor's gear contact (backlash engaged), linearised."""
+
+    side: str  #: "left" or "right"
+    j_motor_kg_m2: float  #: the motor's inertia at the output shaft
+    j_wheel_kg_m2: float  #: wheel-side inertia: the smallest eigenvalue of the wheel mass matrix
+    freq_hz: float  #: undamped natural frequency sqrt(k / J_red) / 2 pi
+    zeta: float  #: damping ratio c / (2 sqrt(k J_red))
+    eigenvalue: complex  #: the fastest root of J_red s^2 + c s + k
+    h_limit_s: float  #: RK4_SAFETY times RK4's exact stability limit for that root
+    blame: str  #: the parameter that makes the mode fast (stiffness, or damping if overdamped)
+
+
+def gear_modes(robot: RobotParams) -> tuple[GearMode, GearMode]:
+    """The (left, right) gear-contact modes and the largest RK4 step each allows.
+
+    When the play is taken up, the contact (stiffness k, damping c) couples the motor inertia
+    J_m to the wheel side. The wheel side's smallest inertia is the smallest eigenvalue
+    ``a - |c_M|`` of the wheel mass matrix ``[[a, c_M], [c_M, a]]`` (the in- or anti-phase motion
+    of both wheels); with the reduced inertia ``J_red = J_m J_w / (J_m + J_w)`` the contact obeys
+    ``J_red x'' + c x' + k x = 0``.
+    """
+    b = robot.body
+    r = b.wheel_radius_m
+    trans = b.mass_kg * r * r / 4.0
+    rot = b.yaw_inertia_kg_m2 * r * r / (4.0 * b.half_track_m ** 2)
+    j_w = trans + rot + b.wheel_inertia_kg_m2 - abs(trans - rot)
+    return tuple(_gear_mode(side, getattr(robot, side), j_w)  # type: ignore[return-value]
+                 for side in ("left", "right"))
+
+
+def _gear_mode(side: str, m: MotorParams, j_w: float) -> GearMode:
+    j_m = m.inertia_kg_m2
+    j_red = j_m * j_w / (j_m + j_w)
+    k, c = m.gear_stiffness_n_m_rad, m.gear_damping_n_m_s_rad
+    disc = complex(c * c - 4.0 * k * j_red) ** 0.5
+    roots = ((-c + disc) / (2.0 * j_red), (-c - disc) / (2.0 * j_red))
+    lam = max(roots, key=abs)
+    zeta = c / (2.0 * math.sqrt(k * j_red)) if k > 0 else math.inf
+    blame = "gear_damping_n_m_s_rad" if zeta > 1.0 else "gear_stiffness_n_m_rad"
+    return GearMode(side, j_m, j_w, math.sqrt(k / j_red) / (2.0 * math.pi), zeta, lam,
+                    float(RK4_SAFETY * rk4_step_limit(lam)), f"robot.{side}.{blame}")
+
 
 _SWITCH_MODES = {
     ("down", "up", "down", "up"): "identify",
@@ -137,6 +225,10 @@ class SimConfig:
         By default from ``mode``: the test voltage, the Tustin C_OL, or proportional Kc.
     error_window_start_s : float
         Error statistics of the run summary start here (after the start-up transient).
+    settle_window_start_s : float
+        The summary's settling statistics (``settle_error_min/max_*_deg``,
+        ``settle_reversals_*``) cover the samples with ``t >=`` this; ``inf`` (the default)
+        disables them. Written as null in the sidecar when infinite.
     """
 
     mode: Mode = "identify"
@@ -151,12 +243,18 @@ class SimConfig:
     controller_left: DiscreteController | None = None
     controller_right: DiscreteController | None = None
     error_window_start_s: float = 1.0
+    settle_window_start_s: float = math.inf
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ParameterError("mode", self.mode, f"must be one of {list(MODES)}")
         check_positive("duration_s", self.duration_s)
         check_positive("error_window_start_s", self.error_window_start_s, allow_zero=True)
+        sw = self.settle_window_start_s
+        if isinstance(sw, str | bool) or not isinstance(sw, int | float | np.number) \
+                or math.isnan(sw) or sw < 0:
+            raise ParameterError("settle_window_start_s", sw, "must be a number >= 0 "
+                                 "(inf: no settling window)")
         if self.substeps is not None and (
                 not isinstance(self.substeps, int | np.integer) or self.substeps < 1):
             raise ParameterError("substeps", self.substeps, "must be an integer >= 1")
@@ -167,6 +265,23 @@ class SimConfig:
                 "substeps", self.substeps, f"gives an RK4 step of {h * 1e3:.3g} ms, above the "
                 f"stability limit 2 L/R = {2e3 * tau_e:.3g} ms; use at least "
                 f"{math.ceil(self.lab.ts_s / (2.0 * tau_e))}")
+        for mode in gear_modes(self.robot):
+            if h > mode.h_limit_s:
+                motor = getattr(self.robot, mode.side)
+                name = mode.blame
+                value = getattr(motor, name.rsplit(".", 1)[1])
+                need = math.ceil(self.lab.ts_s / mode.h_limit_s - 1e-9)
+                fix = "smaller damping" if name.endswith("damping_n_m_s_rad") \
+                    else "smaller stiffness"
+                raise ParameterError(
+                    name, value,
+                    f"with the {mode.side} motor inertia {mode.j_motor_kg_m2:.3g} kg m^2 and "
+                    f"the wheel-side inertia {mode.j_wheel_kg_m2:.3g} kg m^2 the gear contact "
+                    f"has its natural frequency at {mode.freq_hz:.3g} Hz (damping ratio "
+                    f"{mode.zeta:.2g}); the RK4 step {h * 1e3:.3g} ms exceeds the stability limit "
+                    f"{mode.h_limit_s * 1e3:.3g} ms ({RK4_SAFETY:g} of RK4's bound "
+                    f"|lambda h| <= {abs(mode.eigenvalue) * mode.h_limit_s / RK4_SAFETY:.3g}); "
+                    f"use substeps >= {need} or a {fix}")
         if self.delay_samples not in (0, 1):
             raise ParameterError("delay_samples", self.delay_samples, "must be 0 or 1")
         ts = self.lab.ts_s
@@ -237,12 +352,14 @@ class SimConfig:
                 "duration_s": self.duration_s, "substeps": self.n_substeps,
                 "delay_samples": self.delay_samples,
                 "error_window_start_s": self.error_window_start_s,
+                "settle_window_start_s": _json_time(self.settle_window_start_s),
             },
             "lab": to_dict(self.lab),
             "robot": to_dict(self.robot),
             "signals": {
-                "reference_left": to_dict(refs[0]), "reference_right": to_dict(refs[1]),
-                "test_left": to_dict(tests[0]), "test_right": to_dict(tests[1]),
+                "reference_left": _signal_to_dict(refs[0]),
+                "reference_right": _signal_to_dict(refs[1]),
+                "test_left": _signal_to_dict(tests[0]), "test_right": _signal_to_dict(tests[1]),
             },
             "controllers": {"left": to_dict(ctrls[0]), "right": to_dict(ctrls[1])},
         }
@@ -252,7 +369,8 @@ class SimConfig:
         """Build from a nested mapping; missing entries take their defaults.
 
         Sections: ``sim`` (mode, disturbance, duration_s, substeps, delay_samples,
-        error_window_start_s), ``lab`` (lab names such as ``Km`` or field names such as ``km``),
+        error_window_start_s, settle_window_start_s: null or missing is inf), ``lab`` (lab names
+        such as ``Km`` or field names such as ``km``),
         ``robot`` (nested ``left``, ``right``, ``battery``, ``firmware``, ``body``, ``sensors``,
         ``disturbance``), ``signals`` (``reference_left`` ... ``test_right``) and ``controllers``
         (``left``, ``right`` with ``num``, ``den``, ``input``).
@@ -267,6 +385,8 @@ class SimConfig:
         for k, v in sim.items():
             if k not in fields or k in ("robot", "lab"):
                 raise ParameterError(f"sim.{k}", v, "unknown simulation setting")
+            if k == "settle_window_start_s":
+                v = _time_from_json(f"sim.{k}", v)
             kw[k] = v
         kw["lab"] = LabParams.from_mapping(data.get("lab", {}))
         kw["robot"] = _merge_robot(data.get("robot", {}))
@@ -276,7 +396,7 @@ class SimConfig:
             if any(p in sigs for p in pair):
                 if not all(p in sigs for p in pair):
                     raise ParameterError("signals", sorted(sigs), f"give both {pair}")
-                kw[key] = tuple(from_dict(Signal, sigs[p]) for p in pair)
+                kw[key] = tuple(_signal_from_dict(sigs[p], f"signals.{p}") for p in pair)
         ctrls = data.get("controllers", {})
         for side in ("left", "right"):
             if side in ctrls:
@@ -295,6 +415,37 @@ def _pair(x: Signal | tuple[Signal, Signal]) -> tuple[Signal, Signal]:
         return x, x
     a, b = x
     return a, b
+
+
+def _json_time(t: float) -> float | None:
+    """A time for strict JSON: ``inf`` ("never") as None."""
+    return None if math.isinf(t) else t
+
+
+def _time_from_json(name: str, v: Any) -> float:
+    """Inverse of :func:`_json_time`: None (or a missing entry) is ``inf``; TOML's ``inf`` too."""
+    if v is None:
+        return math.inf
+    if isinstance(v, str | bool):
+        raise ParameterError(name, v, "must be a number (or null for never)")
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        raise ParameterError(name, v, "must be a number (or null for never)") from None
+
+
+def _signal_to_dict(sig: Signal) -> dict[str, Any]:
+    d = to_dict(sig)
+    d["hold_s"] = _json_time(sig.hold_s)
+    return d
+
+
+def _signal_from_dict(data: Any, where: str) -> Signal:
+    if not isinstance(data, dict):
+        return from_dict(Signal, data)
+    data = dict(data)
+    hold = _time_from_json(f"{where}.hold_s", data.pop("hold_s", None))
+    return dataclasses.replace(from_dict(Signal, data), hold_s=hold)
 
 
 def _merge_robot(data: dict[str, Any]) -> RobotParams:
@@ -337,16 +488,18 @@ def pack_params(config: SimConfig) -> np.ndarray:
     p[idx["delay_samples"]] = config.delay_samples
     p[idx["substeps"]] = config.n_substeps
     p[idx["error_window_start_s"]] = config.error_window_start_s
+    p[idx["settle_window_start_s"]] = config.settle_window_start_s
     refs, tests = config.references(), config.test_signals()
     for base, sig in zip((SIG_REF_L, SIG_REF_R, SIG_TEST_L, SIG_TEST_R), (*refs, *tests),
                          strict=True):
-        p[base:base + 4] = (sig.code, sig.amplitude, sig.freq_hz, sig.start_s)
+        p[base:base + SIG_SIZE] = (sig.code, sig.amplitude, sig.freq_hz, sig.start_s,
+                                   sig.hold_s)
     for base, c in zip((CTRL_L, CTRL_R), config.controllers(), strict=True):
         p[base] = c.input_code
         p[base + 1] = len(c.num)
         p[base + 2] = len(c.den)
-        p[base + 3:base + 3 + len(c.num)] = c.num
-        p[base + 3 + MAX_COEFFS:base + 3 + MAX_COEFFS + len(c.den)] = c.den
+        p[base + C_NUM:base + C_NUM + len(c.num)] = c.num
+        p[base + C_DEN:base + C_DEN + len(c.den)] = c.den
     return p
 
 
@@ -370,6 +523,7 @@ BATCH_ALIASES: dict[str, str] = {
 }
 _ALLOW_ZERO = {"robot.battery.internal_resistance_ohm", "robot.firmware.pwm_offset_pct",
                "robot.body.rolling_load_n_m", "disturbance_scale", "error_window_start_s",
+               "settle_window_start_s",
                "robot.sensors.quantise", "robot.firmware.integer_command"}
 
 
@@ -422,8 +576,8 @@ def _apply_variation(P: np.ndarray, name: str, values: np.ndarray, config: SimCo
         P[:, SIG_REF_R + 1] = values
         return
     if key == "lab.kc" and used["cl"]:
-        P[:, CTRL_L + 3] = values
-        P[:, CTRL_R + 3] = values
+        P[:, CTRL_L + C_NUM] = values
+        P[:, CTRL_R + C_NUM] = values
         return
     if key in ("lab.km0", "lab.tm0_s", "lab.to_s") and used["ol"]:
         cols = {"lab.km0": lab.km0, "lab.tm0_s": lab.tm0_s, "lab.to_s": lab.to_s}
@@ -433,8 +587,8 @@ def _apply_variation(P: np.ndarray, name: str, values: np.ndarray, config: SimCo
         num, den = tustin_open_loop_coeffs(cols["lab.km0"], cols["lab.tm0_s"], cols["lab.to_s"],
                                            lab.ts_s)
         for base in (CTRL_L, CTRL_R):
-            P[:, base + 3:base + 6] = num
-            P[:, base + 3 + MAX_COEFFS:base + 6 + MAX_COEFFS] = den
+            P[:, base + C_NUM:base + C_NUM + 3] = num
+            P[:, base + C_DEN:base + C_DEN + 3] = den
         return
     known = sorted(set(BATCH_ALIASES) | set(PARAM_NAMES))
     raise ParameterError(

@@ -32,6 +32,8 @@ from ev3drive.model.plant import (
     B_VOC,
     BD_B,
     BD_RW,
+    C_DEN,
+    C_NUM,
     CTRL_L,
     CTRL_R,
     DELAY,
@@ -44,8 +46,13 @@ from ev3drive.model.plant import (
     L_KM,
     L_TM,
     L_TS,
+    LEFT,
+    M_KE,
+    M_R,
+    RIGHT,
     S_QUANT,
     S_RES,
+    SETTLE_WINDOW,
     SIG_REF_L,
     SIG_REF_R,
     SIG_TEST_L,
@@ -57,7 +64,7 @@ from ev3drive.model.plant import (
 )
 from ev3drive.model.signals import signal_value
 
-__all__ = ["CHANNELS", "SUMMARY", "run_one", "run_batch"]
+__all__ = ["CHANNELS", "DIVERGED_STATES", "PLAUSIBLE_FACTOR", "SUMMARY", "run_one", "run_batch"]
 
 #: Trace channels, in column order.
 CHANNELS = (
@@ -79,10 +86,55 @@ SUMMARY = (
     "rms_error_left_deg", "rms_error_right_deg",
     "final_x_m", "final_y_m", "final_heading_deg", "diverged",
     "mean_error_left_deg", "mean_error_right_deg",
+    # settling window (t >= settle_window_start_s): extremes of the angle error ref - measured
+    # and the number of direction reversals of the measured angle (NaN / 0 when disabled)
+    "settle_error_min_left_deg", "settle_error_min_right_deg",
+    "settle_error_max_left_deg", "settle_error_max_right_deg",
+    "settle_reversals_left", "settle_reversals_right",
+    # divergence (NaN when the run did not diverge): the time of the first implausible state,
+    # its wheel (0 left, 1 right, -1 the body), which state (DIVERGED_STATES) and its value
+    "diverged_at_s", "diverged_wheel", "diverged_state", "diverged_value",
 )
 N_SUM = len(SUMMARY)
 _RAD2DEG = 180.0 / math.pi
 _DIVERGED_RAD = 1e6  # a wheel beyond ~160,000 turns in 10 s has left physics behind
+#: A run is marked diverged when a state becomes non-finite or leaves the plausible range: a
+#: current beyond PLAUSIBLE_FACTOR times the stall current Voc / R, or a motor or wheel speed
+#: beyond PLAUSIBLE_FACTOR times the no-load speed Voc / Ke (both at the full open-circuit
+#: voltage, the most the battery can drive). A push back-driving the motor can legitimately
+#: exceed the no-load speed (a push of the stall torque, about 0.4 N m, roughly doubles it), so
+#: the factor is 10: room for any push a hand gives, while a speed of 10x no-load (about 1500
+#: rpm at the output shaft) is beyond what the plastic gears survive and only an unstable or
+#: absurdly driven integration reaches it.
+PLAUSIBLE_FACTOR = 10.0
+#: Names of the summary's ``diverged_state`` codes.
+DIVERGED_STATES = ("motor current", "motor speed", "wheel speed", "motor angle", "wheel angle",
+                   "position or heading")
+
+
+@njit(cache=True, error_model="numpy")
+def _implausible(s: tuple, i_lim: np.ndarray, w_lim: np.ndarray) -> tuple[int, int, float]:
+    """``(state code, wheel, value)`` of the first implausible state, or ``(-1, -1, 0.0)``."""
+    for w in range(2):
+        i = s[3 * w]
+        if not abs(i) <= i_lim[w]:
+            return 0, w, i
+        wm = s[3 * w + 2]
+        if not abs(wm) <= w_lim[w]:
+            return 1, w, wm
+        ww = s[8 + w]
+        if not abs(ww) <= w_lim[w]:
+            return 2, w, ww
+        thm = s[3 * w + 1]
+        if not abs(thm) <= _DIVERGED_RAD:
+            return 3, w, thm
+        thw = s[6 + w]
+        if not abs(thw) <= _DIVERGED_RAD:
+            return 4, w, thw
+    for j in range(10, 14):
+        if not math.isfinite(s[j]):
+            return 5, -1, s[j]
+    return -1, -1, 0.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -137,6 +189,22 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
     summary[2] = np.nan
     summary[3] = np.nan
     n_err = 0
+    swin = p[SETTLE_WINDOW]
+    n_settle = 0
+    summary[14] = np.inf
+    summary[15] = np.inf
+    summary[16] = -np.inf
+    summary[17] = -np.inf
+    prev_meas = np.zeros(2)
+    i_lim = np.empty(2)
+    w_lim = np.empty(2)
+    for w in range(2):
+        mb = LEFT if w == 0 else RIGHT
+        i_lim[w] = PLAUSIBLE_FACTOR * p[B_VOC] / p[mb + M_R]
+        w_lim[w] = PLAUSIBLE_FACTOR * p[B_VOC] / p[mb + M_KE]
+    for j in range(20, 24):
+        summary[j] = np.nan
+    last_dir = np.zeros(2)  # sign of the last non-zero encoder increment in the window
     diverged = False
     for k in range(n_steps + 1):
         t = k * ts
@@ -145,8 +213,8 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
             meas = math.floor(theta / res + 0.5) * res if quant else theta
             sr = SIG_REF_L if w == 0 else SIG_REF_R
             st = SIG_TEST_L if w == 0 else SIG_TEST_R
-            ref = signal_value(int(p[sr]), p[sr + 1], p[sr + 2], p[sr + 3], t)
-            test = signal_value(int(p[st]), p[st + 1], p[st + 2], p[st + 3], t)
+            ref = signal_value(int(p[sr]), p[sr + 1], p[sr + 2], p[sr + 3], t, p[sr + 4])
+            test = signal_value(int(p[st]), p[st + 1], p[st + 2], p[st + 3], t, p[st + 4])
             cb = CTRL_L if w == 0 else CTRL_R
             code = int(p[cb])
             if code == 0:
@@ -163,10 +231,10 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
             hist_in[w, 0] = inp
             acc = 0.0
             for i in range(nb):
-                acc += p[cb + 3 + i] * hist_in[w, i]
+                acc += p[cb + C_NUM + i] * hist_in[w, i]
             for i in range(1, na):
-                acc -= p[cb + 11 + i] * hist_out[w, i]
-            u = acc / p[cb + 11]
+                acc -= p[cb + C_DEN + i] * hist_out[w, i]
+            u = acc / p[cb + C_DEN]
             hist_out[w, 0] = u
             cmd = min(max(_round_half_away(u) if integer else u, -lim), lim)
             if delay:
@@ -188,6 +256,20 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
                     summary[4 + w] = err
                 summary[6 + w] += err * err
                 summary[12 + w] += ref - meas
+            if t >= swin - 1e-12:
+                e = ref - meas
+                if e < summary[14 + w]:
+                    summary[14 + w] = e
+                if e > summary[16 + w]:
+                    summary[16 + w] = e
+                if n_settle > 0:  # the previous sample was in the window too
+                    dm = meas - prev_meas[w]
+                    if dm != 0.0:
+                        sgn = 1.0 if dm > 0.0 else -1.0
+                        if sgn != last_dir[w] and last_dir[w] != 0.0:
+                            summary[18 + w] += 1.0
+                        last_dir[w] = sgn
+                prev_meas[w] = meas
             if store:
                 traces[k, w] = ref
                 traces[k, 2 + w] = u
@@ -196,6 +278,8 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
                 traces[k, 8 + w] = model_th[w]
         if t >= win - 1e-12:
             n_err += 1
+        if t >= swin - 1e-12:
+            n_settle += 1
         v_bus = p[B_VOC] - p[B_RB] * (duty[0] * s[0] + duty[1] * s[3])
         if store:
             r = p[BD_RW]
@@ -216,12 +300,13 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
             u_m = applied[w]
             model_th[w] += tm * (1.0 - ez) * model_w[w] + km * (ts - tm * (1.0 - ez)) * u_m
             model_w[w] = ez * model_w[w] + km * (1.0 - ez) * u_m
-        bad = False
-        for v in s:
-            if not math.isfinite(v):
-                bad = True
-        if bad or abs(s[1]) > _DIVERGED_RAD or abs(s[4]) > _DIVERGED_RAD:
+        code, wh, val = _implausible(s, i_lim, w_lim)
+        if code >= 0:
             diverged = True
+            summary[20] = t + ts
+            summary[21] = wh
+            summary[22] = code
+            summary[23] = val if math.isfinite(val) else np.nan
             if store:
                 for kk in range(k + 1, n_steps + 1):
                     for c in range(traces.shape[1]):
@@ -232,6 +317,9 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
         summary[7] = math.sqrt(summary[7] / n_err)
         summary[12] /= n_err
         summary[13] /= n_err
+    if n_settle == 0:
+        for j in range(14, 18):
+            summary[j] = np.nan
     r = p[BD_RW]
     summary[8] = s[10]
     summary[9] = s[11]
