@@ -18,12 +18,13 @@ from ev3drive.apps.cli.app import app  # noqa: F401  (studio_cmd registers `stud
 from ev3drive.apps.studio import server as server_mod
 from ev3drive.apps.studio.controls import Controls, parse_controls
 from ev3drive.apps.studio.server import start_background
-from ev3drive.apps.studio.views import ramp_error_ss
+from ev3drive.apps.studio.views import linear_loop
 from ev3drive.design.openloop import design_open_loop
 from ev3drive.design.proportional import feasible_kc_interval, saturation_limit_kc
 from ev3drive.io.paramfile import load_param_file
 from ev3drive.model.controllers import open_loop_inverse
 from ev3drive.model.loop import (
+    SampledLoop,
     analyze_feedback,
     closed_loop_poles,
     peak_command_pct,
@@ -141,7 +142,7 @@ def test_kc_past_the_saturation_bound_fails_and_back_passes(srv):
     _, hi = post(srv, "/api/update", {"kc": str(1.3 * bound)})
     sat = spec_row(hi, "saturation")
     assert not sat["linear"]["ok"] and not sat["robot"]["ok"]
-    assert sat["linear"]["margin"] < 0 and "clamped" in sat["robot"]["text"]
+    assert sat["linear"]["margin"] < 0 and "first saturation at" in sat["robot"]["text"]
     _, lo = post(srv, "/api/update", {"kc": 4})
     assert spec_row(lo, "saturation")["linear"]["ok"] and spec_row(lo, "saturation")["robot"]["ok"]
 
@@ -170,21 +171,16 @@ def test_open_loop_ramp_error_needs_km_equal_km0(srv):
     assert "tol_mag_db" in v["bode"]
 
 
-def test_ramp_error_by_final_value_theorem_matches_a_long_simulation():
-    from scipy.signal import lfilter
-
+def test_open_loop_ramp_error_by_final_value_theorem_matches_a_long_simulation():
+    # the studio's linear view is the library's SampledLoop: FVT against a 20 s ramp
     c = parse_controls({"mode": "open-loop", "km": 6.95, "tm_s": 0.12})
-    ol = open_loop_inverse(c.km0, c.tm0_s, c.to_s, c.ts_s)
-    from ev3drive.apps.studio.views import _zoh
-
-    b, a = _zoh(c.km, c.tm_s, c.ts_s)
-    num, den = np.convolve(ol.num, b), np.convolve(ol.den, a)
-    e_ss, t1 = ramp_error_ss(num, den, 210.0, c.ts_s)
+    loop = linear_loop(c)
     t = np.arange(4000) * c.ts_s
-    y = lfilter(num, den, 210.0 * t)
-    assert t1 == pytest.approx(1.0)
-    assert e_ss == pytest.approx(210.0 * t[-1] - y[-1], rel=1e-6)
-    assert math.isinf(ramp_error_ss(num * 1.01, den, 210.0, c.ts_s)[0])
+    _, y = loop.respond(210.0 * t)
+    assert loop.dc_gain == pytest.approx(1.0)
+    assert loop.ramp_error_deg(210.0) == pytest.approx(210.0 * t[-1] - y[-1], rel=1e-6)
+    off = SampledLoop(loop.controller, 6.95 * 1.01, 0.12, c.ts_s)
+    assert math.isinf(off.ramp_error_deg(210.0))
 
 
 # --- bad input ----------------------------------------------------------------------------------

@@ -18,14 +18,16 @@ spec               linear model (:class:`SampledLoop`)          detailed robot (
                    ``|z| = 1`` (feedback: internal stability;   periods of the triangle the
                    open loop: reference-to-angle poles after    reference holds still for
                    C_OL's zero cancels the integrator); margin  ``HOLD_S``; over the last
-                   ``1 - max|z|``                               ``SETTLE_S`` the error's
-                                                                peak-to-peak must stay within
-                                                                :data:`SETTLE_BAND_DEG`. Larger
-                                                                is a sustained oscillation (a
-                                                                limit cycle held by saturation
-                                                                or backlash), named with its
-                                                                amplitude and frequency;
-                                                                divergence fails too
+                   ``1 - max|z|``                               ``SETTLE_S`` the encoder may
+                                                                reverse direction at most
+                                                                :data:`SETTLE_REVERSALS` times
+                                                                and the error stay within
+                                                                :data:`SETTLE_BAND_DEG` peak to
+                                                                peak. More is a sustained
+                                                                oscillation (a limit cycle held
+                                                                by saturation or backlash),
+                                                                named with its amplitude and
+                                                                frequency; divergence fails
 2 ramp error       exact steady state by the final-value        mean error from 3 s to 6 s of a
                    theorem on the sampled loop                  ramp from rest
 3 no saturation    ``max |u|`` on two periods of the triangle   the controller output (before
@@ -33,12 +35,15 @@ spec               linear model (:class:`SampledLoop`)          detailed robot (
                                                                 triangle, first time it passes
 =================  ===========================================  =================================
 
-The band of spec 1 on the robot: a P servo at rest with integer-degree encoders dithers by one
-count either way (2 deg peak-to-peak), and the 3 deg gear play lets the motor hunt inside the
-backlash without moving the wheel; a settled loop therefore shows up to 2 counts + the play,
-5 deg, and anything beyond is motion that does not die out. The measured values that justify it
-are in ``tests/test_specs.py`` (Kc = 3.5 and 4 settle within 1-2 deg; Kc = 60 and 200 cycle
-with tens of degrees).
+The thresholds of spec 1 on the robot. A servo with friction comes to rest: on the built-in
+robot every gain from Kc = 2 to 40 leaves the encoder still over the last 2 s of the hold (0
+reversals, 0 deg peak-to-peak), while Kc = 60 and 200 chatter at 11-13 Hz (44-54 reversals,
++/-1 to +/-2 deg, the command swinging over 120-800 % peak to peak) inside the gear play:
+a limit cycle the encoder sees as one or two counts. The amplitude alone cannot tell them apart,
+so the verdict counts reversals: up to :data:`SETTLE_REVERSALS` (an encoder flipping on a count
+boundary twice) is rest, more is oscillation. The band :data:`SETTLE_BAND_DEG` = 2 encoder
+counts + the 3 deg play bounds a slow creep or a drift that never reverses.
+(``tests/test_specs.py`` measures these cases.)
 """
 
 from __future__ import annotations
@@ -68,6 +73,7 @@ __all__ = [
     "HOLD_S",
     "SETTLE_S",
     "SETTLE_BAND_DEG",
+    "SETTLE_REVERSALS",
 ]
 
 SPECS = ("stable", "ramp_error", "no_saturation")
@@ -86,6 +92,8 @@ HOLD_S = 3.0
 SETTLE_S = 2.0
 #: Allowed peak-to-peak error over the settle window, deg (see the module docstring).
 SETTLE_BAND_DEG = 5.0
+#: Allowed direction reversals of the encoder over the settle window (two flips at rest).
+SETTLE_REVERSALS = 4
 
 #: Why ``design`` (worst case over a model box) and ``verify`` (particular robots) can differ.
 SCOPE_NOTE = (
@@ -219,11 +227,11 @@ def judge_linear(loop: SampledLoop, specs: FeedbackSpecs) -> tuple[SpecCheck, ..
 # --- the detailed robot ---------------------------------------------------------------------
 
 
-def _oscillation(s: Mapping[str, float], w: str) -> tuple[float, float]:
-    """Peak-to-peak error (deg) and frequency (Hz) over the settle window of one wheel."""
+def _oscillation(s: Mapping[str, float], w: str) -> tuple[float, float, float]:
+    """Peak-to-peak error (deg), reversals and their frequency (Hz) over the settle window."""
     pp = s[f"settle_error_max_{w}_deg"] - s[f"settle_error_min_{w}_deg"]
-    freq = s[f"settle_reversals_{w}"] / (2.0 * SETTLE_S)
-    return float(pp), float(freq)
+    rev = float(s[f"settle_reversals_{w}"])
+    return float(pp), rev, rev / (2.0 * SETTLE_S)
 
 
 def judge_robot(triangle: Mapping[str, float], ramp: Mapping[str, float], *,
@@ -247,21 +255,26 @@ def judge_robot(triangle: Mapping[str, float], ramp: Mapping[str, float], *,
     for w in WHEELS:
         diverged = bool(triangle["diverged"]) or bool(ramp["diverged"])
         if diverged:
-            st = SpecCheck("stable", w, math.inf, SETTLE_BAND_DEG, "deg p-p", "fail",
+            st = SpecCheck("stable", w, math.inf, SETTLE_REVERSALS, "reversals", "fail",
                            "diverged: the simulated state left the physical range")
         else:
-            pp, freq = _oscillation(triangle, w)
-            if not math.isfinite(pp):
-                pp = math.inf
-            ok = pp <= SETTLE_BAND_DEG
-            txt = (f"error moves {pp:.1f} deg peak-to-peak over the last {SETTLE_S:g} s of a "
-                   f"{HOLD_S:g} s hold after the triangle")
-            if not ok:
-                txt = (f"sustained oscillation: {pp:.1f} deg peak-to-peak at about "
-                       f"{freq:.2g} Hz over the last {SETTLE_S:g} s of the hold (a limit "
-                       "cycle; a settled loop stays within "
-                       f"{SETTLE_BAND_DEG:g} deg)")
-            st = SpecCheck("stable", w, pp, SETTLE_BAND_DEG, "deg p-p", _status(ok), txt)
+            pp, rev, freq = _oscillation(triangle, w)
+            pp = pp if math.isfinite(pp) else math.inf
+            cycling = rev > SETTLE_REVERSALS
+            drifting = pp > SETTLE_BAND_DEG
+            where = f"over the last {SETTLE_S:g} s of a {HOLD_S:g} s hold after the triangle"
+            if cycling:
+                txt = (f"sustained oscillation: {pp / 2:.1f} deg amplitude ({pp:.0f} deg "
+                       f"peak-to-peak) at about {freq:.2g} Hz, {rev:.0f} reversals {where} (a "
+                       f"limit cycle; at rest the encoder reverses at most {SETTLE_REVERSALS} "
+                       "times)")
+            elif drifting:
+                txt = (f"not settled: the error moves {pp:.1f} deg peak-to-peak {where} "
+                       f"(band {SETTLE_BAND_DEG:g} deg)")
+            else:
+                txt = (f"settled: {rev:.0f} reversals and {pp:.0f} deg peak-to-peak {where}")
+            st = SpecCheck("stable", w, rev, SETTLE_REVERSALS, "reversals",
+                           _status(not (cycling or drifting)), txt)
         checks.append(st)
         meaningful = st.passed
         why = "not meaningful: the motion does not converge (spec 1)"
@@ -281,8 +294,9 @@ def judge_robot(triangle: Mapping[str, float], ramp: Mapping[str, float], *,
             sat = not math.isnan(t_sat)
             checks.append(SpecCheck(
                 "no_saturation", w, peak, u_limit_pct, "%", _status(not sat),
-                f"controller output first passes {u_limit_pct:g} % at {t_sat:.3f} s" if sat
-                else "peak |controller output| on the triangle reference"))
+                f"first saturation at {t_sat:.3f} s on the {w} wheel: the controller output "
+                f"passes {u_limit_pct:g} % (peak {peak:.1f} %, before the clamp)" if sat
+                else "peak |controller output| (before the clamp) on the triangle reference"))
         else:
             checks.append(SpecCheck("no_saturation", w, peak if math.isfinite(peak)
                                     else math.inf, u_limit_pct, "%", "not meaningful", why))
