@@ -114,3 +114,46 @@ def test_latex_has_left_hand_sides() -> None:
         for p, r in d.items():
             assert r.latex.startswith(r"\left.\frac{1}{T_{")
             assert f"\\partial {sp.latex(sy.SYMBOLS[p])}" in r.latex
+
+
+_DERIVE = """
+import sys
+from ev3drive.analysis.derivations import closed_loop_derivation, open_loop_derivation
+from ev3drive.encoding import dumps
+from ev3drive.model.params import ModelRanges
+box = ModelRanges(km0=6.95, tm0_s=0.095, km_min=6.5, km_max=7.4, tm_min_s=0.085, tm_max_s=0.11)
+ol = open_loop_derivation(box, 0.02, 0.01, 4.0)
+cl = closed_loop_derivation(box, 0.02, 0.01, 4.0)
+sys.stdout.write(dumps({"open-loop": ol.data, "closed-loop": cl.data}))
+"""
+
+
+def test_formulas_do_not_depend_on_the_hash_seed() -> None:
+    # sympy's term order and polynomial generator ties follow set iteration: before the formulas
+    # were canonical, y(t) came out as K (T_m0 - T_m) ... under seeds 0-4 and -K (T_m - T_m0) ...
+    # under 5-7. Two processes, two seeds, the same bytes (formulas and the numbers beside them).
+    import os
+    import subprocess
+    import sys
+
+    outs = []
+    procs = [subprocess.Popen([sys.executable, "-c", _DERIVE], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True,
+                              env={**os.environ, "PYTHONHASHSEED": seed})
+             for seed in ("0", "5")]
+    for p in procs:
+        out, err = p.communicate(timeout=300)
+        assert p.returncode == 0, err
+        outs.append(out)
+    assert '"y(t), t >= 0"' in outs[0]
+    assert outs[0] == outs[1]
+
+
+def test_canonical_form_is_unique() -> None:
+    # the two forms apart() returned before, depending on the seed, are one expression now
+    a = sy.Km * sy.Tm**2 * (sy.Tm0 - sy.Tm) / (sy.Km0 * (sy.Tm * sy.s + 1))
+    b = -sy.Km * sy.Tm**2 * (sy.Tm - sy.Tm0) / (sy.Km0 * (sy.Tm * sy.s + 1))
+    assert a != b and sp.simplify(a - b) == 0
+    assert sy.canonical(a) == sy.canonical(b)
+    assert sy.text(sy.canonical(a + 1)) == sy.text(sy.canonical(1 + b))
+    assert sy.latex(sy.canonical(a)) == sy.latex(sy.canonical(b))

@@ -11,8 +11,6 @@ import json
 from dataclasses import dataclass, field
 from typing import Any
 
-import sympy as sp
-
 from ev3drive.analysis import symbolic as sy
 from ev3drive.analysis.feedback import (
     FeedbackDesign,
@@ -42,8 +40,11 @@ class Derivation:
     figures: dict[str, Any] = field(default_factory=dict)
 
 
-def _formulas(rows: list[tuple[str, Any, str]]) -> dict[str, dict[str, str]]:
-    return {name: {"expr": str(expr), "latex": tex} for name, expr, tex in rows}
+def _formulas(rows: list[tuple[str, Any, str | None]]) -> dict[str, dict[str, str]]:
+    # Text and LaTeX through symbolic's printers (fixed term order, canonical expressions), so
+    # results.json has the same bytes under every PYTHONHASHSEED; ``None`` means "print expr".
+    return {name: {"expr": sy.text(expr), "latex": sy.latex(expr) if tex is None else tex}
+            for name, expr, tex in rows}
 
 
 def open_loop_derivation(box: ModelRanges, to_s: float, ts_s: float, kc: float) -> Derivation:
@@ -53,8 +54,8 @@ def open_loop_derivation(box: ModelRanges, to_s: float, ts_s: float, kc: float) 
     step = sy.ol_step_response()
     rel = sy.ol_relative_sensitivities()
     formulas = _formulas([
-        ("C_OL(s)", sy.ol_controller_expr(), sp.latex(sy.ol_controller_expr())),
-        ("T_OL(s) = G C_OL", sy.ol_transfer_expr(), sp.latex(sy.ol_transfer_expr())),
+        ("C_OL(s)", sy.ol_controller_expr(), None),
+        ("T_OL(s) = G C_OL", sy.ol_transfer_expr(), None),
         ("Y(s) (unit step)", step.laplace, step.latex["Y(s)"]),
         ("y(t), t >= 0", step.time, step.latex["y(t)"]),
         ("y(inf) (final value theorem)", step.final_value, step.latex["y(inf)"]),
@@ -77,9 +78,9 @@ def closed_loop_derivation(box: ModelRanges, to_s: float, ts_s: float, kc: float
     rel = sy.cl_relative_sensitivities()
     cmp = sy.compare_sensitivities()
     formulas = _formulas([
-        ("L(s) = Kc G", sy.Kc * sy.plant_expr(), sp.latex(sy.Kc * sy.plant_expr())),
-        ("T_CL(s)", sy.cl_transfer_expr(), sp.latex(sy.cl_transfer_expr())),
-        ("S(s)", sy.sensitivity_expr(), sp.latex(sy.sensitivity_expr())),
+        ("L(s) = Kc G", sy.Kc * sy.plant_expr(), None),
+        ("T_CL(s)", sy.cl_transfer_expr(), None),
+        ("S(s)", sy.sensitivity_expr(), None),
         ("(1/T_CL) dT_CL/dKm at nominal", rel["Km"].nominal, rel["Km"].latex),
         ("(1/T_CL) dT_CL/dTm at nominal", rel["Tm"].nominal, rel["Tm"].latex),
         ("closed-loop / open-loop (both parameters)", cmp.ratio["Km"], cmp.latex),

@@ -38,6 +38,9 @@ __all__ = [
     "cl_relative_sensitivities",
     "compare_sensitivities",
     "expr_to_tf",
+    "canonical",
+    "latex",
+    "text",
 ]
 
 s, t = sp.symbols("s t")
@@ -52,6 +55,40 @@ SYMBOLS: dict[str, sp.Symbol] = {
 _PARAMS = ["Km", "Tm", "Km0", "Tm0", "To", "Kc"]
 
 
+# sympy's polynomial code (behind cancel and factor) orders its generators by the name without
+# its trailing digits, so K_m and K_m0 (and T_m and T_m0) tie, and the tie is broken by set
+# iteration order, that is by the hash seed: the same factor comes out as (T_m0 - T_m) in one
+# process and -(T_m - T_m0) in another. Stand-ins whose names do not tie fix the order.
+_STANDINS = {sym: sp.Symbol(f"{sym.name}_", positive=True) for sym in (Km, Tm, Km0, Tm0, To, Kc)}
+_BACK = {v: k for k, v in _STANDINS.items()}
+
+
+def _factor(expr: sp.Expr) -> sp.Expr:
+    """``sp.factor(sp.cancel(expr))`` with a generator order that does not depend on the seed."""
+    return sp.factor(sp.cancel(sp.sympify(expr).xreplace(_STANDINS))).xreplace(_BACK)
+
+
+def canonical(expr: sp.Expr) -> sp.Expr:
+    """Return ``expr`` in a form that does not depend on the interpreter's hash seed.
+
+    ``sp.apart`` and ``sp.inverse_laplace_transform`` build their terms through set iteration,
+    so the same sum can come back as ``K (T_m0 - T_m)`` in one process and ``-K (T_m - T_m0)``
+    in another. Each term is put over one numerator and denominator and factored, with the
+    generators in a fixed order (see ``_factor``).
+    """
+    return sp.Add(*(_factor(term) for term in sp.Add.make_args(sp.sympify(expr))))
+
+
+def latex(expr: sp.Expr) -> str:
+    """LaTeX of ``expr`` with a fixed term order (the same text in every process)."""
+    return sp.latex(expr, order="lex")
+
+
+def text(expr: sp.Expr) -> str:
+    """Plain text of ``expr`` with a fixed term order (the same text in every process)."""
+    return sp.sstr(expr, order="lex")
+
+
 def plant_expr(km: sp.Expr = Km, tm: sp.Expr = Tm) -> sp.Expr:
     """Return ``G(s) = Km / (s (Tm s + 1))`` (handout eq. 3) as a sympy expression."""
     return km / (s * (tm * s + 1))
@@ -64,18 +101,18 @@ def ol_controller_expr() -> sp.Expr:
 
 def ol_transfer_expr() -> sp.Expr:
     """Return ``T_OL = G C_OL = Km (Tm0 s + 1) / (Km0 (Tm s + 1) (To s + 1)^2)``."""
-    return sp.factor(sp.cancel(plant_expr() * ol_controller_expr()))
+    return _factor(plant_expr() * ol_controller_expr())
 
 
 def cl_transfer_expr() -> sp.Expr:
     """Return ``T_CL = Kc G / (1 + Kc G) = Kc Km / (Tm s^2 + s + Kc Km)``."""
     loop = Kc * plant_expr()
-    return sp.factor(sp.cancel(loop / (1 + loop)))
+    return _factor(loop / (1 + loop))
 
 
 def sensitivity_expr() -> sp.Expr:
     """Return ``S = 1 / (1 + Kc G) = s (Tm s + 1) / (Tm s^2 + s + Kc Km)``."""
-    return sp.factor(sp.cancel(1 / (1 + Kc * plant_expr())))
+    return _factor(1 / (1 + Kc * plant_expr()))
 
 
 @dataclass(frozen=True)
@@ -123,16 +160,16 @@ def ol_step_response() -> OpenLoopStep:
         because every pole of ``s Y(s)`` is in the open left half plane).
     """
     big_y = ol_transfer_expr() / s
-    pf = sp.apart(big_y, s)
-    y = _inverse_laplace(big_y)
-    fv = sp.limit(s * big_y, s, 0)
-    latex = {
-        "Y(s)": sp.latex(big_y),
-        "partial fractions": sp.latex(pf),
-        "y(t)": sp.latex(y),
-        "y(inf)": sp.latex(fv),
+    pf = canonical(sp.apart(big_y, s))
+    y = canonical(_inverse_laplace(big_y))
+    fv = canonical(sp.limit(s * big_y, s, 0))
+    tex = {
+        "Y(s)": latex(big_y),
+        "partial fractions": latex(pf),
+        "y(t)": latex(y),
+        "y(inf)": latex(fv),
     }
-    return OpenLoopStep(big_y, pf, y, fv, latex)
+    return OpenLoopStep(big_y, pf, y, fv, tex)
 
 
 @functools.cache
@@ -215,11 +252,11 @@ class RelativeSensitivity:
 
 
 def _relative(transfer: sp.Expr, param: sp.Symbol) -> sp.Expr:
-    return sp.factor(sp.cancel(sp.diff(transfer, param) / transfer))
+    return _factor(sp.diff(transfer, param) / transfer)
 
 
 def _nominal(expr: sp.Expr) -> sp.Expr:
-    return sp.factor(sp.cancel(expr.subs({Km: Km0, Tm: Tm0})))
+    return _factor(expr.subs({Km: Km0, Tm: Tm0}))
 
 
 def _make(system: str, transfer: sp.Expr, label: str) -> dict[str, RelativeSensitivity]:
@@ -229,9 +266,9 @@ def _make(system: str, transfer: sp.Expr, label: str) -> dict[str, RelativeSensi
         nom = _nominal(gen)
         lhs = (
             rf"\left.\frac{{1}}{{T_{{{label}}}}}\frac{{\partial T_{{{label}}}}}"
-            rf"{{\partial {sp.latex(sym)}}}\right|_{{(K_m, T_m) = (K_{{m0}}, T_{{m0}})}}"
+            rf"{{\partial {latex(sym)}}}\right|_{{(K_m, T_m) = (K_{{m0}}, T_{{m0}})}}"
         )
-        out[pname] = RelativeSensitivity(system, pname, gen, nom, f"{lhs} = {sp.latex(nom)}")
+        out[pname] = RelativeSensitivity(system, pname, gen, nom, f"{lhs} = {latex(nom)}")
     return out
 
 
@@ -297,11 +334,11 @@ def compare_sensitivities() -> SensitivityComparison:
     """
     ol, cl = ol_relative_sensitivities(), cl_relative_sensitivities()
     s0 = _nominal(sensitivity_expr())
-    ratio = {p: sp.factor(sp.cancel(cl[p].nominal / ol[p].nominal)) for p in ("Km", "Tm")}
+    ratio = {p: _factor(cl[p].nominal / ol[p].nominal) for p in ("Km", "Tm")}
     equal = {p: sp.simplify(ratio[p] - s0) == 0 for p in ratio}
     tex = (
         r"\frac{(1/T_{CL})\,\partial T_{CL}/\partial p}{(1/T_{OL})\,\partial T_{OL}/\partial p}"
-        rf" = S_0(s) = {sp.latex(s0)}, \quad p \in \{{K_m, T_m\}}"
+        rf" = S_0(s) = {latex(s0)}, \quad p \in \{{K_m, T_m\}}"
     )
     return SensitivityComparison(ratio, s0, equal, tex)
 
