@@ -14,7 +14,6 @@ the overview sweep but would make the box so wide that no gain could be certifie
 from __future__ import annotations
 
 import dataclasses
-import json
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,6 +24,7 @@ from ev3drive.analysis.derivations import (
     design_bundle,
     open_loop_derivation,
 )
+from ev3drive.encoding import jsonable
 from ev3drive.ident.fit import identify
 from ev3drive.ident.logs import IdentData
 from ev3drive.ident.mismatch import explain_mismatch
@@ -183,7 +183,7 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     res["figures"] = _figures(out, objs, formats)
     res["data"] = sorted(str(p.relative_to(out)) for p in out.rglob("*.csv"))
     res["passed"] = WorkshopOutcome(res, objs).passed
-    res = json.loads(json.dumps(res, default=_jsonable))
+    res = jsonable(res)  # plain JSON data: what results.json holds and the report reads
 
     say("report")
     res["report"] = _report(res, out)
@@ -213,14 +213,6 @@ def _report(res: dict[str, Any], out: Path) -> dict[str, Any]:
         raise Ev3DriveError("the report failed its checks: " + "; ".join(problems))
     return {"html": "report/report.html", "pdf": "report/report.pdf", "pdf_pages": pages,
             "figures": [str(p.relative_to(out)) for p in figures]}
-
-
-def _jsonable(x: Any) -> Any:
-    if hasattr(x, "tolist"):
-        return x.tolist()
-    if dataclasses.is_dataclass(x):
-        return dataclasses.asdict(x)
-    raise TypeError(f"not JSON serialisable: {type(x).__name__}")
 
 
 def _figures(out: Path, objs: dict[str, Any], formats: tuple[str, ...]) -> dict[str, list[str]]:

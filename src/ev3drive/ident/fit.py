@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize, stats
 
+from ev3drive.encoding import finite_or_none
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.ident.logs import IdentData, rough_gain
 from ev3drive.ident.response import _frozen, _unit_response, fit_percent, simulate_model
@@ -128,9 +129,7 @@ class WheelFit:
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-ready summary (no arrays; undefined errors become ``None``)."""
-        def num(v: float) -> float | None:
-            return float(v) if math.isfinite(v) else None
-
+        num = finite_or_none
         return {
             "km": self.km, "km_se": num(self.km_se), "km_ci95": [num(v) for v in self.km_ci95],
             "tm_s": self.tm_s, "tm_se_s": num(self.tm_se_s),

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from ev3drive.encoding import jsonable
 from ev3drive.ident.fit import IdentResult, identify
 from ev3drive.ident.logs import IdentData
 from ev3drive.ident.response import simulate_model
@@ -59,7 +60,7 @@ class MismatchItem:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
         return {"effect": self.effect, "value": self.value, "unit": self.unit,
-                "explanation": self.explanation, "evidence": _jsonable(self.evidence)}
+                "explanation": self.explanation, "evidence": jsonable(self.evidence)}
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,18 +108,6 @@ class MismatchReport:
     def text(self) -> str:
         """The account as short paragraphs, one per effect."""
         return "\n".join(f"- {it.effect}: {it.explanation}" for it in self.items)
-
-
-def _jsonable(v: Any) -> Any:
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, list | tuple | np.ndarray):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
 
 
 # --------------------------------------------------------------------------------------------

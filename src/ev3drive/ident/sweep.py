@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from ev3drive.encoding import finite_or_none
 from ev3drive.errors import ParameterError, check_positive, check_range
 from ev3drive.ident.fit import IdentResult, identify
 from ev3drive.ident.logs import IdentData
@@ -84,9 +85,9 @@ class SweepPoint:
                              "duration_s": self.duration_s}
         for w in self.result.wheels:
             r[f"km_{w.wheel}"] = w.km
-            r[f"km_se_{w.wheel}"] = w.km_se if math.isfinite(w.km_se) else None
+            r[f"km_se_{w.wheel}"] = finite_or_none(w.km_se)
             r[f"tm_{w.wheel}_s"] = w.tm_s
-            r[f"tm_se_{w.wheel}_s"] = w.tm_se_s if math.isfinite(w.tm_se_s) else None
+            r[f"tm_se_{w.wheel}_s"] = finite_or_none(w.tm_se_s)
             r[f"fit_{w.wheel}_pct"] = w.fit_pct
         sh = self.result.shared
         if sh is not None:

@@ -8,12 +8,13 @@ the target folder is left as it was.
 from __future__ import annotations
 
 import contextlib
-import json
 import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from ev3drive.encoding import dumps
 
 __all__ = ["staged_output", "versions", "write_json"]
 
@@ -66,8 +67,9 @@ def versions() -> dict[str, str]:
 
 
 def write_json(path: str | Path, data: Any) -> Path:
-    """Write ``data`` as indented, key-sorted JSON (deterministic bytes for the same data)."""
+    """Write ``data`` as canonical JSON (:func:`ev3drive.encoding.dumps`: non-finite floats as
+    null, keys sorted, indented), so the same data gives the same bytes."""
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(data, indent=2, sort_keys=True, allow_nan=False) + "\n")
+    p.write_text(dumps(data), encoding="utf-8")
     return p

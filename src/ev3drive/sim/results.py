@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ev3drive.encoding import finite_or_none
 from ev3drive.errors import Ev3DriveError
 from ev3drive.io.output import versions
 from ev3drive.sim.config import SimConfig
@@ -65,8 +66,8 @@ class SimResult:
         return self.config.mode + ("-disturbance" if self.config.disturbance else "")
 
     def summary_json(self) -> dict[str, float | None]:
-        """:attr:`summary` with NaN (e.g. "never saturated") as None, for strict JSON."""
-        return {k: (None if np.isnan(v) else v) for k, v in self.summary.items()}
+        """:attr:`summary` with NaN (e.g. "never saturated") and inf as None, for strict JSON."""
+        return {k: finite_or_none(v) for k, v in self.summary.items()}
 
     def channel(self, name: str) -> np.ndarray:
         """Return one channel by its CSV name (e.g. ``"angle_left_deg"``)."""

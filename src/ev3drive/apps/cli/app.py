@@ -8,7 +8,6 @@ call the library, print a rich table or ``--json``, and exit non-zero on failure
 from __future__ import annotations
 
 import functools
-import json
 import sys
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -16,6 +15,7 @@ from typing import Any, TypeVar
 import typer
 from rich.console import Console
 
+from ev3drive.encoding import dumps
 from ev3drive.errors import Ev3DriveError
 
 app = typer.Typer(
@@ -48,5 +48,6 @@ def handle_errors(func: F) -> F:
 
 
 def print_json(data: Any) -> None:
-    """Print ``data`` as JSON on stdout (for scripts)."""
-    sys.stdout.write(json.dumps(data, indent=2, sort_keys=True, allow_nan=False) + "\n")
+    """Print ``data`` as canonical JSON on stdout (for scripts; see
+    :func:`ev3drive.encoding.dumps`)."""
+    sys.stdout.write(dumps(data))
