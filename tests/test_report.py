@@ -388,3 +388,37 @@ def test_svg_figures(tmp_path: Path) -> None:
         render_pdf(doc, tmp_path / "r.pdf", cache_dir=tmp_path / "m")
     fig.savefig(svg_path.with_suffix(".png"), dpi=80)  # the sibling PNG plots/ writes
     assert render_pdf(doc, tmp_path / "r.pdf", cache_dir=tmp_path / "m") == 1
+
+
+_RENDER = """
+import sys
+from pathlib import Path
+sys.path.insert(0, sys.argv[1])
+from test_report import build_document
+from ev3drive.report.html import render_html
+from ev3drive.report.pdf import render_pdf
+base = Path(sys.argv[2])
+doc = build_document(base / "figs")
+render_html(doc, base / "report.html", cache_dir=base / "math")
+render_pdf(doc, base / "report.pdf", cache_dir=base / "math")
+"""
+
+
+def test_renders_are_identical_across_processes(tmp_path: Path) -> None:
+    # the same document in two processes under two hash seeds (sympy's printing followed the
+    # seed before the formulas were canonical) gives the same HTML and PDF bytes
+    import os
+    import subprocess
+    import sys
+
+    here = str(Path(__file__).parent)
+    procs = []
+    for seed in ("0", "5"):
+        env = {**os.environ, "PYTHONHASHSEED": seed, "MPLBACKEND": "Agg"}
+        procs.append(subprocess.Popen([sys.executable, "-c", _RENDER, here, str(tmp_path / seed)],
+                                      stderr=subprocess.PIPE, text=True, env=env))
+    for p in procs:
+        _, err = p.communicate(timeout=600)
+        assert p.returncode == 0, err
+    for name in ("report.html", "report.pdf"):
+        assert (tmp_path / "0" / name).read_bytes() == (tmp_path / "5" / name).read_bytes(), name
