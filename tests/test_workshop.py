@@ -1,8 +1,17 @@
-"""The whole lab in one command: verdicts read from results.json, files, reproducibility."""
+"""The whole lab in one command: verdicts read from results.json, files, reproducibility.
+
+The workshop runs in subprocesses (two in all, under different PYTHONHASHSEED values), so the
+reproducibility test compares two processes, as a grader re-running the command would: a run in
+the same process as the first cannot see anything that follows the hash seed (the sympy text of
+y(t) did, before the formulas were canonical).
+"""
 
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -13,11 +22,34 @@ from ev3drive.apps.cli.app import app
 runner = CliRunner()
 
 
+_WARM = ("from ev3drive.sim.config import SimConfig\n"
+         "from ev3drive.sim.run import simulate, simulate_batch\n"
+         "simulate(SimConfig(duration_s=0.1))\n"
+         "simulate_batch(SimConfig(duration_s=0.1), {'Vm': [20.0, 30.0]})\n")
+
+
+def _env(hash_seed: str) -> dict[str, str]:
+    return {**os.environ, "PYTHONHASHSEED": hash_seed, "MPLBACKEND": "Agg"}
+
+
+def _run_workshop(out: Path, hash_seed: str) -> None:
+    cmd = [sys.executable, "-m", "ev3drive", "workshop", "--out", str(out), "--no-svg",
+           "--seed", "7"]
+    res = subprocess.run(cmd, capture_output=True, text=True, env=_env(hash_seed), timeout=900)
+    assert res.returncode == 0, res.stdout + res.stderr
+
+
 @pytest.fixture(scope="module")
 def workshop(tmp_path_factory) -> Path:
+    # Compile (or load) the simulator once before either workshop process: numba's freshly
+    # compiled machine code and the same code loaded from its cache differ in the last bits
+    # (sim/engine.py, model/plant.py), so a cold cache would make the first run differ from the
+    # second for a reason that is not the workshop's.
+    warm = subprocess.run([sys.executable, "-c", _WARM], capture_output=True, text=True,
+                          env=_env("0"), timeout=900)
+    assert warm.returncode == 0, warm.stderr
     out = tmp_path_factory.mktemp("ws") / "out"
-    res = runner.invoke(app, ["workshop", "--out", str(out), "--no-svg", "--seed", "7"])
-    assert res.exit_code == 0, res.output
+    _run_workshop(out, "0")
     return out
 
 
@@ -89,10 +121,12 @@ def test_report_fits_the_page_limit_and_is_offline(workshop):
 
 
 def test_same_seed_gives_identical_results(workshop, tmp_path):
+    # another process, another hash seed: the same results.json, HTML and PDF bytes
     again = tmp_path / "again"
-    res = runner.invoke(app, ["workshop", "--out", str(again), "--no-svg", "--seed", "7"])
-    assert res.exit_code == 0, res.output
-    assert (again / "results.json").read_bytes() == (workshop / "results.json").read_bytes()
+    _run_workshop(again, "5")
+    for name in ("results.json", "identify/ranges.json", "report/report.html",
+                 "report/report.pdf"):
+        assert (again / name).read_bytes() == (workshop / name).read_bytes(), name
 
 
 def test_bad_parameter_file_leaves_nothing(tmp_path):
