@@ -1,0 +1,493 @@
+"""Generated C (C99) for ev3dev's sysfs tacho-motor interface.
+
+Files: ``controller.h``/``controller.c`` (the hardware-free controller core: coefficient arrays
+as exact hexadecimal literals, the direct-form difference equation, rounding, saturation, the
+reference and the test signal), ``ev3_sysfs.h`` (motor lookup by port address, ``run-direct``,
+``duty_cycle_sp``, ``position``), ``control_loop.c``, ``ident_test.c`` and a ``Makefile``.
+"""
+
+from __future__ import annotations
+
+from string import Template
+
+from ev3drive.export.python_targets import CONTROL_COLUMNS, IDENT_COLUMNS, header_comment
+from ev3drive.export.spec import PHASE_EPS, ExportSpec, c_float
+
+__all__ = ["c_programs", "CFLAGS"]
+
+#: The flags the SIL test compiles with (and the generated Makefile uses).
+CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2")
+
+
+def _comment(spec: ExportSpec, what: str) -> str:
+    body = header_comment(spec, what, " * ")
+    return "/*\n" + body + "\n */"
+
+
+_H = Template('''\
+$comment
+#ifndef EV3DRIVE_CONTROLLER_H
+#define EV3DRIVE_CONTROLLER_H
+
+#define EV3_NB $nb /* numerator coefficients */
+#define EV3_NA $na /* denominator coefficients */
+#define EV3_NH $nh /* history length max(NB, NA) */
+#define EV3_INPUT_ERROR $input_error /* 1: x = ref - angle; 0: x = ref */
+#define EV3_DELAY $delay /* 1: the command computed at t_k is applied at t_{k+1} */
+#define EV3_N_STEPS $n_steps /* control run: EV3_N_STEPS + 1 samples */
+#define EV3_IDENT_N_STEPS $ident_n_steps /* identification test */
+#define EV3_LEFT_PORT '$left'
+#define EV3_RIGHT_PORT '$right'
+
+extern const double EV3_TS; /* s */
+extern const double EV3_NUM[EV3_NB];
+extern const double EV3_DEN[EV3_NA];
+extern const double EV3_LIM;
+
+/* One wheel's controller state: input and output histories, newest first. */
+typedef struct {
+    double in[EV3_NH];
+    double out[EV3_NH];
+} ev3_ctrl;
+
+void ev3_ctrl_init(ev3_ctrl *c);
+/* Advance one sample on input x; return the unrounded output u. */
+double ev3_ctrl_step(ev3_ctrl *c, double x);
+/* Form the input from ref and the measured angle (deg), step; store u, return the command. */
+double ev3_ctrl_update(ev3_ctrl *c, double ref, double angle, double *u);
+double ev3_round_half_away(double x);
+double ev3_saturate(double x);
+/* The angle reference at sample k (t = k * EV3_TS), deg. */
+double ev3_reference(long k);
+/* The identification test's command at sample k (square wave, rounded, saturated), %. */
+double ev3_test_command(long k);
+
+#endif
+''')
+
+_C = Template('''\
+$comment
+#include <math.h>
+
+#include "controller.h"
+
+const double EV3_TS = $ts; /* $ts_dec */
+const double EV3_NUM[EV3_NB] = {$num}; /* $num_dec */
+const double EV3_DEN[EV3_NA] = {$den}; /* $den_dec */
+const double EV3_LIM = $lim;
+
+static const int REF_RAMP = $ref_ramp; /* 1: ramp REF_AMP * t; 0: triangle */
+static const double REF_AMP = $ref_amp; /* $ref_amp_dec */
+static const double REF_FREQ = $ref_freq; /* Hz, $ref_freq_dec */
+static const double REF_START = $ref_start;
+static const double TEST_AMP = $test_amp; /* %, $test_amp_dec */
+static const double TEST_FREQ = $test_freq; /* Hz, $test_freq_dec */
+static const double PHASE_EPS = $phase_eps; /* 1e-9 periods */
+
+void ev3_ctrl_init(ev3_ctrl *c)
+{
+    int i;
+    for (i = 0; i < EV3_NH; i++) {
+        c->in[i] = 0.0;
+        c->out[i] = 0.0;
+    }
+}
+
+double ev3_ctrl_step(ev3_ctrl *c, double x)
+{
+    int i;
+    double acc, u;
+    for (i = EV3_NH - 1; i > 0; i--) {
+        c->in[i] = c->in[i - 1];
+        c->out[i] = c->out[i - 1];
+    }
+    c->in[0] = x;
+    acc = 0.0;
+    for (i = 0; i < EV3_NB; i++)
+        acc += EV3_NUM[i] * c->in[i];
+    for (i = 1; i < EV3_NA; i++)
+        acc -= EV3_DEN[i] * c->out[i];
+    u = acc / EV3_DEN[0];
+    c->out[0] = u;
+    return u;
+}
+
+double ev3_round_half_away(double x)
+{
+    return copysign(floor(fabs(x) + 0.5), x);
+}
+
+double ev3_saturate(double x)
+{
+    double y = (-EV3_LIM > x) ? -EV3_LIM : x; /* max(x, -LIM) */
+    return (EV3_LIM < y) ? EV3_LIM : y;       /* min(y, LIM) */
+}
+
+double ev3_ctrl_update(ev3_ctrl *c, double ref, double angle, double *u)
+{
+    double x = EV3_INPUT_ERROR ? ref - angle : ref;
+    *u = ev3_ctrl_step(c, x);
+    return ev3_saturate(ev3_round_half_away(*u));
+}
+
+double ev3_reference(long k)
+{
+    double t = (double)k * EV3_TS, tau, phase;
+    if (t < REF_START)
+        return 0.0;
+    tau = t - REF_START;
+    if (REF_RAMP)
+        return REF_AMP * tau;
+    phase = fmod(tau * REF_FREQ, 1.0);
+    if (phase < 0.5)
+        return REF_AMP * phase / REF_FREQ;
+    return REF_AMP * (1.0 - phase) / REF_FREQ;
+}
+
+double ev3_test_command(long k)
+{
+    double t = (double)k * EV3_TS;
+    double phase = fmod(t * TEST_FREQ + PHASE_EPS, 1.0);
+    double v = phase < 0.5 ? TEST_AMP : -TEST_AMP;
+    return ev3_saturate(ev3_round_half_away(v));
+}
+''')
+
+_SYSFS = Template('''\
+/* ev3dev sysfs tacho-motor access, generated by ev3drive $version.
+ * A motor is /sys/class/tacho-motor/motorN; its "address" names the port (ev3-ports:outB).
+ * Compile with -DEV3_SYSFS_ROOT='"/some/dir"' to point it elsewhere. */
+#ifndef EV3DRIVE_SYSFS_H
+#define EV3DRIVE_SYSFS_H
+
+#include <dirent.h>
+#include <fcntl.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <time.h>
+#include <unistd.h>
+
+#ifndef EV3_SYSFS_ROOT
+#define EV3_SYSFS_ROOT "/sys/class/tacho-motor"
+#endif
+
+typedef struct {
+    char dir[512];
+    int duty_fd;
+    int pos_fd;
+} ev3_motor;
+
+static int ev3_write_attr(const char *dir, const char *attr, const char *value)
+{
+    char path[600];
+    int fd;
+    ssize_t n;
+    snprintf(path, sizeof path, "%s/%s", dir, attr);
+    fd = open(path, O_WRONLY);
+    if (fd < 0)
+        return -1;
+    n = write(fd, value, strlen(value));
+    close(fd);
+    return n < 0 ? -1 : 0;
+}
+
+/* Find the tacho motor on output port `port` ('A'..'D'); open duty_cycle_sp and position. */
+static int ev3_motor_open(ev3_motor *m, char port)
+{
+    DIR *d = opendir(EV3_SYSFS_ROOT);
+    struct dirent *e;
+    char path[600], addr[64];
+    if (d == NULL)
+        return -1;
+    while ((e = readdir(d)) != NULL) {
+        FILE *f;
+        size_t len;
+        if (strncmp(e->d_name, "motor", 5) != 0)
+            continue;
+        snprintf(m->dir, sizeof m->dir, "%s/%s", EV3_SYSFS_ROOT, e->d_name);
+        snprintf(path, sizeof path, "%s/address", m->dir);
+        f = fopen(path, "r");
+        if (f == NULL)
+            continue;
+        if (fgets(addr, sizeof addr, f) == NULL)
+            addr[0] = 0;
+        fclose(f);
+        len = strcspn(addr, "\\r\\n");
+        addr[len] = 0;
+        if (len >= 4 && addr[len - 1] == port && strncmp(addr + len - 4, "out", 3) == 0) {
+            closedir(d);
+            snprintf(path, sizeof path, "%s/duty_cycle_sp", m->dir);
+            m->duty_fd = open(path, O_WRONLY);
+            snprintf(path, sizeof path, "%s/position", m->dir);
+            m->pos_fd = open(path, O_RDONLY);
+            return (m->duty_fd < 0 || m->pos_fd < 0) ? -1 : 0;
+        }
+    }
+    closedir(d);
+    return -1;
+}
+
+static long ev3_motor_position(ev3_motor *m)
+{
+    char buf[32];
+    ssize_t n = pread(m->pos_fd, buf, sizeof buf - 1, 0);
+    if (n <= 0)
+        return 0;
+    buf[n] = 0;
+    return strtol(buf, NULL, 10);
+}
+
+static void ev3_motor_duty(ev3_motor *m, int duty)
+{
+    char buf[16];
+    int n = snprintf(buf, sizeof buf, "%d", duty);
+    if (pwrite(m->duty_fd, buf, (size_t)n, 0) < 0)
+        perror("duty_cycle_sp");
+}
+
+static double ev3_now(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+/* Sleep until t0 + offset_s (absolute CLOCK_MONOTONIC deadline). */
+static void ev3_sleep_until(double t0, double offset_s)
+{
+    struct timespec ts;
+    double t = t0 + offset_s;
+    ts.tv_sec = (time_t)t;
+    ts.tv_nsec = (long)((t - (double)ts.tv_sec) * 1e9);
+    if (ts.tv_nsec >= 1000000000L) {
+        ts.tv_sec += 1;
+        ts.tv_nsec -= 1000000000L;
+    }
+    while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) != 0) {
+    }
+}
+
+static int ev3_open_both(ev3_motor *left, ev3_motor *right)
+{
+    if (ev3_motor_open(left, EV3_LEFT_PORT) != 0 || ev3_motor_open(right, EV3_RIGHT_PORT) != 0) {
+        fprintf(stderr, "no tacho motor on port %c and %c under %s\\n", EV3_LEFT_PORT,
+                EV3_RIGHT_PORT, EV3_SYSFS_ROOT);
+        return -1;
+    }
+    ev3_motor_duty(left, 0);
+    ev3_motor_duty(right, 0);
+    ev3_write_attr(left->dir, "command", "run-direct");
+    ev3_write_attr(right->dir, "command", "run-direct");
+    return 0;
+}
+
+static void ev3_stop_both(ev3_motor *left, ev3_motor *right)
+{
+    ev3_motor_duty(left, 0);
+    ev3_motor_duty(right, 0);
+    ev3_write_attr(left->dir, "command", "stop");
+    ev3_write_attr(right->dir, "command", "stop");
+}
+
+#endif
+''')
+
+_CONTROL = Template('''\
+$comment
+#define _POSIX_C_SOURCE 200809L
+#include "controller.h"
+#include "ev3_sysfs.h"
+
+/* Control loop: both wheels follow the reference. Writes control.csv (or argv[1]): time and
+ * period in s (actual start of each sample, time since the previous one), reference, u,
+ * command and angle per wheel, and overrun = 1 when the sample's work ended after the next
+ * sample's deadline. */
+
+typedef struct {
+    double t, period, ref, u[2], cmd[2];
+    long angle[2];
+    int late;
+} row_t;
+
+static row_t rows[EV3_N_STEPS + 1];
+
+int main(int argc, char **argv)
+{
+    const char *path = argc > 1 ? argv[1] : "control.csv";
+    ev3_motor m[2];
+    ev3_ctrl c[2];
+    double held[2] = {0.0, 0.0}, t0, prev = 0.0;
+    long k, a0[2], overruns = 0;
+    int w;
+    FILE *f;
+    if (ev3_open_both(&m[0], &m[1]) != 0)
+        return 1;
+    for (w = 0; w < 2; w++) {
+        ev3_ctrl_init(&c[w]);
+        a0[w] = ev3_motor_position(&m[w]);
+    }
+    t0 = ev3_now();
+    for (k = 0; k <= EV3_N_STEPS; k++) {
+        double deadline = (double)k * EV3_TS, start, ref;
+        row_t *r = &rows[k];
+        if (ev3_now() - t0 < deadline)
+            ev3_sleep_until(t0, deadline);
+        start = ev3_now() - t0;
+        for (w = 0; w < 2; w++)
+            r->angle[w] = ev3_motor_position(&m[w]) - a0[w];
+        ref = ev3_reference(k);
+        for (w = 0; w < 2; w++) {
+            double cmd = ev3_ctrl_update(&c[w], ref, (double)r->angle[w], &r->u[w]);
+            if (EV3_DELAY) {
+                double next = cmd;
+                cmd = held[w];
+                held[w] = next;
+            }
+            r->cmd[w] = cmd;
+            ev3_motor_duty(&m[w], (int)cmd);
+        }
+        r->late = (ev3_now() - t0 > deadline + EV3_TS) ? 1 : 0;
+        overruns += r->late;
+        r->t = start;
+        r->period = k ? start - prev : 0.0;
+        r->ref = ref;
+        prev = start;
+    }
+    ev3_stop_both(&m[0], &m[1]);
+    f = fopen(path, "w");
+    if (f == NULL) {
+        perror(path);
+        return 1;
+    }
+    fprintf(f, "$columns\\n");
+    for (k = 0; k <= EV3_N_STEPS; k++) {
+        row_t *r = &rows[k];
+        fprintf(f, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%ld,%ld,%d\\n", r->t, r->period,
+                r->ref, r->ref, r->u[0], r->u[1], (int)r->cmd[0], (int)r->cmd[1], r->angle[0],
+                r->angle[1], r->late);
+    }
+    fclose(f);
+    printf("control: %ld samples, %ld overruns, written to %s\\n", (long)EV3_N_STEPS + 1,
+           overruns, path);
+    return 0;
+}
+''')
+
+_IDENT = Template('''\
+$comment
+#define _POSIX_C_SOURCE 200809L
+#include "controller.h"
+#include "ev3_sysfs.h"
+
+/* Identification test: square wave on both motors. Writes ident.csv (or argv[1]) with time in
+ * s, command % and angles deg, which `ev3drive identify --log ident.csv` reads. */
+
+typedef struct {
+    double t;
+    int cmd;
+    long angle[2];
+} row_t;
+
+static row_t rows[EV3_IDENT_N_STEPS + 1];
+
+int main(int argc, char **argv)
+{
+    const char *path = argc > 1 ? argv[1] : "ident.csv";
+    ev3_motor m[2];
+    double t0;
+    long k, a0[2];
+    int w;
+    FILE *f;
+    if (ev3_open_both(&m[0], &m[1]) != 0)
+        return 1;
+    for (w = 0; w < 2; w++)
+        a0[w] = ev3_motor_position(&m[w]);
+    t0 = ev3_now();
+    for (k = 0; k <= EV3_IDENT_N_STEPS; k++) {
+        double deadline = (double)k * EV3_TS;
+        row_t *r = &rows[k];
+        if (ev3_now() - t0 < deadline)
+            ev3_sleep_until(t0, deadline);
+        r->t = ev3_now() - t0;
+        for (w = 0; w < 2; w++)
+            r->angle[w] = ev3_motor_position(&m[w]) - a0[w];
+        r->cmd = (int)ev3_test_command(k);
+        for (w = 0; w < 2; w++)
+            ev3_motor_duty(&m[w], r->cmd);
+    }
+    ev3_stop_both(&m[0], &m[1]);
+    f = fopen(path, "w");
+    if (f == NULL) {
+        perror(path);
+        return 1;
+    }
+    fprintf(f, "$columns\\n");
+    for (k = 0; k <= EV3_IDENT_N_STEPS; k++)
+        fprintf(f, "%.17g,%d,%d,%ld,%ld\\n", rows[k].t, rows[k].cmd, rows[k].cmd,
+                rows[k].angle[0], rows[k].angle[1]);
+    fclose(f);
+    printf("ident: %ld samples written to %s\\n", (long)EV3_IDENT_N_STEPS + 1, path);
+    return 0;
+}
+''')
+
+_MAKEFILE = Template('''\
+# generated by ev3drive $version; on the brick: make && ./ident_test && ./control_loop
+CC ?= gcc
+CFLAGS ?= $cflags
+
+all: control_loop ident_test
+
+control_loop: control_loop.c controller.c controller.h ev3_sysfs.h
+\t$$(CC) $$(CFLAGS) -o $$@ control_loop.c controller.c -lm
+
+ident_test: ident_test.c controller.c controller.h ev3_sysfs.h
+\t$$(CC) $$(CFLAGS) -o $$@ ident_test.c controller.c -lm
+
+clean:
+\trm -f control_loop ident_test
+
+.PHONY: all clean
+''')
+
+
+def _cols(names: tuple[str, ...]) -> str:
+    return ",".join(f"{n}_s" if n in ("time", "period") else n for n in names)
+
+
+def c_programs(spec: ExportSpec) -> dict[str, str]:
+    """The C target's files, name -> text."""
+    c = spec.controller
+    ref, test = spec.reference, spec.test_signal
+    comment = _comment(spec, "C controller core")
+    consts = dict(
+        nb=len(c.num), na=len(c.den), nh=max(len(c.num), len(c.den)),
+        input_error=1 if c.input == "error" else 0, delay=spec.delay_samples,
+        n_steps=spec.n_steps, ident_n_steps=spec.ident_n_steps,
+        left=spec.left_port, right=spec.right_port,
+    )
+    core = dict(
+        ts=c_float(spec.lab.ts_s), ts_dec=repr(spec.lab.ts_s),
+        num=", ".join(c_float(v) for v in c.num), num_dec=" ".join(repr(v) for v in c.num),
+        den=", ".join(c_float(v) for v in c.den), den_dec=" ".join(repr(v) for v in c.den),
+        lim=c_float(spec.command_limit_pct), ref_ramp=1 if ref.kind == "ramp" else 0,
+        ref_amp=c_float(ref.amplitude), ref_amp_dec=repr(ref.amplitude),
+        ref_freq=c_float(ref.freq_hz), ref_freq_dec=repr(ref.freq_hz),
+        ref_start=c_float(ref.start_s),
+        test_amp=c_float(test.amplitude), test_amp_dec=repr(test.amplitude),
+        test_freq=c_float(test.freq_hz), test_freq_dec=repr(test.freq_hz),
+        phase_eps=c_float(PHASE_EPS),
+    )
+    return {
+        "controller.h": _H.substitute(comment=comment, **consts),
+        "controller.c": _C.substitute(comment=comment, **core),
+        "ev3_sysfs.h": _SYSFS.substitute(version=spec.version),
+        "control_loop.c": _CONTROL.substitute(
+            comment=_comment(spec, "C control loop (ev3dev sysfs)"),
+            columns=_cols(CONTROL_COLUMNS)),
+        "ident_test.c": _IDENT.substitute(
+            comment=_comment(spec, "C identification test (ev3dev sysfs)"),
+            columns=_cols(IDENT_COLUMNS)),
+        "Makefile": _MAKEFILE.substitute(version=spec.version, cflags=" ".join(CFLAGS)),
+    }

@@ -1,0 +1,366 @@
+"""Software in the loop: run a generated program against stand-ins of the brick's APIs.
+
+The stand-ins (:data:`STUBS`: small ``pybricks`` and ``ev3dev2`` packages) keep a virtual clock
+(``StopWatch``, ``wait``, ``time.monotonic`` and ``time.sleep`` read and advance it; nothing
+really sleeps) and replay encoder angles: the n-th read of a motor's ``angle()`` /
+``position`` returns the n-th replayed angle of that port, and every ``dc()`` /
+``duty_cycle_sp`` write is recorded against the sample it belongs to. Feeding a program the
+encoder angles of an ev3drive simulation of the same controller and reference, its commands
+must equal the simulation's ``command_pct`` at every sample: if they agree at every step the
+closed loop is the same loop.
+
+:func:`run_c_core` compiles the C target's controller core with a small driver that reads the
+replayed angles on stdin and prints the commands, for the same comparison.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ev3drive.errors import Ev3DriveError
+
+__all__ = ["SilRun", "STUBS", "write_stubs", "run_python_program", "run_c_core", "C_DRIVER",
+           "find_c_compiler"]
+
+_STATE = r'''
+"""Shared state of the SIL stand-ins: virtual clock, replayed angles, recorded commands."""
+import atexit
+import json
+import os
+
+with open(os.environ["SIL_REPLAY"]) as _fh:
+    REPLAY = json.load(_fh)  # port letter -> list of angles (deg)
+READ_COST_NS = int(round(float(os.environ.get("SIL_READ_COST_S", "0")) * 1e9))
+NOW_NS = [0]
+READS = {}
+WRITES = {}  # port -> list of (reads so far, value)
+
+
+def now_s():
+    return NOW_NS[0] / 1e9
+
+
+def advance_s(dt):
+    if dt > 0:
+        NOW_NS[0] += int(round(dt * 1e9))
+
+
+def read_angle(port, offset):
+    n = READS.get(port, 0)
+    seq = REPLAY[port]
+    if n >= len(seq):
+        raise RuntimeError("SIL: port %s read %d times, only %d angles to replay"
+                           % (port, n + 1, len(seq)))
+    READS[port] = n + 1
+    NOW_NS[0] += READ_COST_NS
+    return int(seq[n]) + offset
+
+
+def peek_angle(port):
+    n = READS.get(port, 0)
+    seq = REPLAY[port]
+    return int(seq[min(n, len(seq) - 1)])
+
+
+def write_duty(port, value):
+    WRITES.setdefault(port, []).append((READS.get(port, 0), value))
+
+
+def _dump():
+    with open(os.environ["SIL_RECORD"], "w") as fh:
+        json.dump({"reads": READS, "writes": WRITES, "now_s": now_s()}, fh)
+
+
+atexit.register(_dump)
+'''
+
+_RUNNER = r'''
+"""Run a generated program under the SIL stand-ins with a virtual time module."""
+import runpy
+import sys
+import time
+
+import _sil_state as S
+
+time.monotonic = S.now_s
+time.time = S.now_s
+time.perf_counter = S.now_s
+time.sleep = S.advance_s
+sys.argv = sys.argv[1:]
+runpy.run_path(sys.argv[0], run_name="__main__")
+'''
+
+STUBS: dict[str, str] = {
+    "_sil_state.py": _STATE,
+    "_sil_run.py": _RUNNER,
+    "pybricks/__init__.py": '"""SIL stand-in of Pybricks (EV3 MicroPython) for tests."""\n',
+    "pybricks/parameters.py": '''
+class Port:
+    A = "A"
+    B = "B"
+    C = "C"
+    D = "D"
+''',
+    "pybricks/ev3devices.py": '''
+import _sil_state as S
+
+
+class Motor:
+    def __init__(self, port, positive_direction=None, gears=None):
+        self.port = port
+        self.offset = 0
+
+    def angle(self):
+        return S.read_angle(self.port, self.offset)
+
+    def reset_angle(self, angle):
+        self.offset = int(angle) - S.peek_angle(self.port)
+
+    def dc(self, duty):
+        if not -100 <= duty <= 100:
+            raise ValueError("duty %r out of -100..100" % (duty,))
+        S.write_duty(self.port, duty)
+
+    def stop(self):
+        S.write_duty(self.port, "stop")
+
+    def brake(self):
+        S.write_duty(self.port, "stop")
+''',
+    "pybricks/tools.py": '''
+import _sil_state as S
+
+
+def wait(time):
+    S.advance_s(time / 1000.0)
+
+
+class StopWatch:
+    def __init__(self):
+        self.t0 = S.now_s()
+
+    def time(self):
+        return int((S.now_s() - self.t0) * 1000.0 + 1e-6)
+
+    def reset(self):
+        self.t0 = S.now_s()
+
+
+class DataLog:
+    def __init__(self, *headers, name="log", timestamp=True, extension="csv", append=False):
+        fname = name + ("_2020_01_01_00_00_00_000000" if timestamp else "") + "." + extension
+        self.fh = open(fname, "a" if append else "w")
+        if headers:
+            self.fh.write(", ".join(str(h) for h in headers) + "\\n")
+            self.fh.flush()
+
+    def log(self, *values):
+        self.fh.write(", ".join(str(v) for v in values) + "\\n")
+        self.fh.flush()
+''',
+    "ev3dev2/__init__.py": '"""SIL stand-in of python-ev3dev2 for tests."""\n',
+    "ev3dev2/motor.py": '''
+import _sil_state as S
+
+OUTPUT_A = "outA"
+OUTPUT_B = "outB"
+OUTPUT_C = "outC"
+OUTPUT_D = "outD"
+
+
+class LargeMotor:
+    def __init__(self, address=None):
+        self.port = address[-1]
+        self.offset = 0
+        self._duty = 0
+        self.command = None
+
+    @property
+    def position(self):
+        return S.read_angle(self.port, self.offset)
+
+    @position.setter
+    def position(self, value):
+        self.offset = int(value) - S.peek_angle(self.port)
+
+    @property
+    def duty_cycle_sp(self):
+        return self._duty
+
+    @duty_cycle_sp.setter
+    def duty_cycle_sp(self, value):
+        if not isinstance(value, int) or not -100 <= value <= 100:
+            raise ValueError("duty_cycle_sp %r is not an int in -100..100" % (value,))
+        self._duty = value
+        S.write_duty(self.port, value)
+
+    def run_direct(self, **kwargs):
+        self.command = "run-direct"
+
+    def stop(self, **kwargs):
+        self.command = "stop"
+        S.write_duty(self.port, "stop")
+''',
+}
+
+
+@dataclass(frozen=True)
+class SilRun:
+    """What a program did in the loop.
+
+    Attributes
+    ----------
+    commands : ndarray, shape (K, 2)
+        The last command written to the left and right motor during each sample (NaN if none);
+        sample k is the time between the (k+1)-th and (k+2)-th angle read.
+    reads : tuple of int
+        Angle reads per motor (left, right).
+    stdout : str
+        What the program printed.
+    workdir : Path
+        Where it ran (its logs are there).
+    """
+
+    commands: np.ndarray
+    reads: tuple[int, int]
+    stdout: str
+    workdir: Path
+
+
+def write_stubs(directory: str | Path) -> Path:
+    """Write the stand-in packages into ``directory``; return it."""
+    d = Path(directory)
+    for name, text in STUBS.items():
+        p = d / name
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(text.lstrip("\n"))
+    return d
+
+
+def run_python_program(program: str | Path, angles_deg: np.ndarray, workdir: str | Path, *,
+                       ports: tuple[str, str] = ("B", "C"), read_cost_s: float = 0.0,
+                       python: str | None = None, timeout_s: float = 120.0) -> SilRun:
+    """Run a generated Python program with replayed encoder angles.
+
+    Parameters
+    ----------
+    program : path
+        ``control_loop.py`` or ``ident_test.py`` of the pybricks or ev3dev target.
+    angles_deg : ndarray, shape (K, 2)
+        Integer encoder angles of the left and right wheel, one row per sample.
+    workdir : path
+        Created if needed; the program runs there (its CSV logs land there).
+    ports : (str, str)
+        Ports of the left and right motor.
+    read_cost_s : float
+        Virtual time each angle read takes (to exercise overrun detection).
+    python : str, optional
+        Interpreter (default: this one).
+
+    Raises
+    ------
+    Ev3DriveError
+        If the program fails (its stderr in the message).
+    """
+    wd = Path(workdir)
+    wd.mkdir(parents=True, exist_ok=True)
+    stubs = write_stubs(wd / "_sil_stubs")
+    a = np.asarray(angles_deg)
+    replay = {ports[0]: [int(v) for v in a[:, 0]], ports[1]: [int(v) for v in a[:, 1]]}
+    (wd / "_replay.json").write_text(json.dumps(replay))
+    env = {**os.environ, "PYTHONPATH": str(stubs), "SIL_REPLAY": str(wd / "_replay.json"),
+           "SIL_RECORD": str(wd / "_record.json"), "SIL_READ_COST_S": repr(read_cost_s)}
+    proc = subprocess.run([python or sys.executable, str(stubs / "_sil_run.py"),
+                           str(Path(program).resolve())], cwd=wd, env=env, capture_output=True,
+                          text=True, timeout=timeout_s)
+    if proc.returncode != 0:
+        raise Ev3DriveError(f"{program} failed in the loop:\n{proc.stderr[-3000:]}")
+    rec = json.loads((wd / "_record.json").read_text())
+    reads = tuple(int(rec["reads"].get(p, 0)) for p in ports)
+    k = max(reads) if reads else 0
+    cmds = np.full((k, 2), np.nan)
+    for w, port in enumerate(ports):
+        for n, value in rec["writes"].get(port, []):
+            if n >= 1 and value != "stop":
+                cmds[n - 1, w] = value
+    return SilRun(cmds, (reads[0], reads[1]), proc.stdout, wd)
+
+
+C_DRIVER = r'''
+/* SIL driver of the generated controller core: reads "K" then K lines "angle_left angle_right"
+ * on stdin and prints "command_left command_right u_left u_right" per sample (%.17g). */
+#include <stdio.h>
+
+#include "controller.h"
+
+int main(void)
+{
+    long k, n;
+    ev3_ctrl c[2];
+    double held[2] = {0.0, 0.0};
+    int w;
+    if (scanf("%ld", &n) != 1)
+        return 1;
+    ev3_ctrl_init(&c[0]);
+    ev3_ctrl_init(&c[1]);
+    for (k = 0; k < n; k++) {
+        double a[2], u[2], cmd[2], ref;
+        if (scanf("%lf %lf", &a[0], &a[1]) != 2)
+            return 1;
+        ref = ev3_reference(k);
+        for (w = 0; w < 2; w++) {
+            cmd[w] = ev3_ctrl_update(&c[w], ref, a[w], &u[w]);
+            if (EV3_DELAY) {
+                double next = cmd[w];
+                cmd[w] = held[w];
+                held[w] = next;
+            }
+        }
+        printf("%.17g %.17g %.17g %.17g %.17g\n", cmd[0], cmd[1], u[0], u[1], ref);
+    }
+    return 0;
+}
+'''
+
+
+def find_c_compiler() -> str | None:
+    """Return a C compiler on PATH (``$CC``, gcc, cc, clang) or None."""
+    for cc in (os.environ.get("CC"), "gcc", "cc", "clang"):
+        if cc and shutil.which(cc):
+            return cc
+    return None
+
+
+def run_c_core(c_dir: str | Path, angles_deg: np.ndarray, *, cc: str | None = None,
+               cflags: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
+    """Compile the C core of ``c_dir`` with :data:`C_DRIVER` and run it on replayed angles.
+
+    Returns ``{"command": (K, 2), "u": (K, 2), "ref": (K,)}``.
+    """
+    from ev3drive.export.c_target import CFLAGS
+
+    cc = cc or find_c_compiler()
+    if cc is None:
+        raise Ev3DriveError("no C compiler found (set CC)")
+    d = Path(c_dir)
+    (d / "_sil_driver.c").write_text(C_DRIVER.lstrip("\n"))
+    exe = d / "_sil_driver"
+    build = subprocess.run([cc, *(cflags or CFLAGS), "-o", str(exe), str(d / "_sil_driver.c"),
+                            str(d / "controller.c"), "-lm"], capture_output=True, text=True)
+    if build.returncode != 0:
+        raise Ev3DriveError(f"compiling the C core failed:\n{build.stderr[-3000:]}")
+    a = np.asarray(angles_deg)
+    stdin = f"{a.shape[0]}\n" + "".join(f"{int(x)} {int(y)}\n" for x, y in a)
+    run = subprocess.run([str(exe)], input=stdin, capture_output=True, text=True, timeout=60)
+    if run.returncode != 0:
+        raise Ev3DriveError(f"the C core driver failed ({run.returncode}): {run.stderr}")
+    out = np.array([[float(v) for v in ln.split()] for ln in run.stdout.splitlines()])
+    return {"command": out[:, 0:2], "u": out[:, 2:4], "ref": out[:, 4]}

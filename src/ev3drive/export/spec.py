@@ -1,0 +1,241 @@
+"""What an exported brick program runs: :class:`ExportSpec` and :func:`build_spec`.
+
+An :class:`ExportSpec` holds one discrete controller (the same on both wheels), the lab's
+signals (square-wave test voltage for the identification test; triangle or ramp reference for
+the control loop), the sample period, the ports and a provenance record (which ev3drive version,
+which design, which parameters, which c2d method) that every generated file repeats in its
+header comment.
+
+Exact coefficients: generated code never spells a coefficient as a rounded decimal. Python
+targets write ``_f(mantissa, exponent)`` (``math.ldexp`` of two integers, exact on any IEEE
+double) and C writes C99 hexadecimal literals; the decimal value is kept in a comment.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+from ev3drive.errors import ParameterError
+from ev3drive.model.controllers import (
+    DiscreteController,
+    discrete_tf,
+    open_loop_inverse,
+    proportional,
+)
+from ev3drive.model.params import LabParams
+from ev3drive.model.signals import Signal, ramp, square_wave, triangle_wave
+
+__all__ = ["TARGETS", "PORTS", "ExportSpec", "build_spec", "py_float", "c_float"]
+
+Target = Literal["pybricks", "ev3dev", "c"]
+TARGETS: tuple[str, ...] = ("pybricks", "ev3dev", "c")
+PORTS: tuple[str, ...] = ("A", "B", "C", "D")
+#: Phase shift of the square wave, as in :mod:`ev3drive.model.signals` (kept in sync by a test).
+PHASE_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class ExportSpec:
+    """Everything a generated program needs.
+
+    Parameters
+    ----------
+    controller : DiscreteController
+        The controller of both wheels (input ``reference`` or ``error``).
+    lab : LabParams
+        Ts, Vm, SqWaveFreq, ThDotRef and the design parameters (for provenance).
+    reference : Signal
+        The control loop's angle reference (triangle or ramp), deg.
+    test_signal : Signal
+        The identification test voltage (square wave), %.
+    design : dict
+        Provenance of the coefficients: ``name``, ``method`` and the parameters used.
+    left_port, right_port : str
+        Output ports of the left and right motor ("A" to "D").
+    duration_s, ident_duration_s : float
+        Length of the control run and of the identification test, s.
+    delay_samples : int
+        0: the command computed at ``t_k`` is applied at ``t_k``; 1: it is applied at
+        ``t_{k+1}`` (the simulator's ``delay_samples``).
+    command_limit_pct : float
+        Saturation of the int8 command, % (the firmware's +/-100).
+    version : str
+        ev3drive version that generated the code.
+    """
+
+    controller: DiscreteController
+    lab: LabParams
+    reference: Signal
+    test_signal: Signal
+    design: dict[str, Any] = field(default_factory=dict)
+    left_port: str = "B"
+    right_port: str = "C"
+    duration_s: float = 10.0
+    ident_duration_s: float = 10.0
+    delay_samples: int = 0
+    command_limit_pct: float = 100.0
+    version: str = ""
+
+    def __post_init__(self) -> None:
+        for name, port in (("--left-port", self.left_port), ("--right-port", self.right_port)):
+            if port not in PORTS:
+                raise ParameterError(name, port, f"must be one of {list(PORTS)}")
+        if self.left_port == self.right_port:
+            raise ParameterError("--right-port", self.right_port, "must differ from --left-port")
+        if self.controller.input not in ("reference", "error"):
+            raise ParameterError("controller.input", self.controller.input,
+                                 "must be 'reference' or 'error' for a control loop")
+        if self.delay_samples not in (0, 1):
+            raise ParameterError("--delay", self.delay_samples, "must be 0 or 1")
+        ts = self.lab.ts_s
+        for name, d in (("--duration", self.duration_s),
+                        ("ident_duration_s", self.ident_duration_s)):
+            n = d / ts
+            if not math.isfinite(n) or n < 1 or abs(n - round(n)) > 1e-6 * max(1.0, n):
+                raise ParameterError(name, d, f"must be a whole number (>= 1) of Ts = {ts} s")
+
+    @property
+    def n_steps(self) -> int:
+        """Sample periods of the control run (``n_steps + 1`` samples, as the simulator)."""
+        return round(self.duration_s / self.lab.ts_s)
+
+    @property
+    def ident_n_steps(self) -> int:
+        """Sample periods of the identification test."""
+        return round(self.ident_duration_s / self.lab.ts_s)
+
+    def provenance(self) -> dict[str, Any]:
+        """JSON-ready provenance: version, design, coefficients, signals, ports."""
+        c = self.controller
+        return {
+            "ev3drive_version": self.version,
+            "design": dict(self.design),
+            "controller": {"num": list(c.num), "den": list(c.den), "input": c.input,
+                           "num_hex": [v.hex() for v in c.num],
+                           "den_hex": [v.hex() for v in c.den]},
+            "ts_s": self.lab.ts_s,
+            "reference": {"kind": self.reference.kind, "amplitude": self.reference.amplitude,
+                          "freq_hz": self.reference.freq_hz,
+                          "start_s": self.reference.start_s},
+            "test_signal": {"kind": self.test_signal.kind,
+                            "amplitude": self.test_signal.amplitude,
+                            "freq_hz": self.test_signal.freq_hz},
+            "ports": {"left": self.left_port, "right": self.right_port},
+            "duration_s": self.duration_s,
+            "ident_duration_s": self.ident_duration_s,
+            "delay_samples": self.delay_samples,
+            "command_limit_pct": self.command_limit_pct,
+            "rounding": "round half away from zero: copysign(floor(|u| + 0.5), u)",
+        }
+
+
+def _coeffs(option: str, values: list[float] | None) -> tuple[float, ...] | None:
+    if values is None:
+        return None
+    if not values:
+        raise ParameterError(option, values, "needs at least one coefficient")
+    return tuple(float(v) for v in values)
+
+
+def build_spec(*, controller: str = "closed-loop", kc: float | None = None,
+               num: list[float] | None = None, den: list[float] | None = None,
+               lab: LabParams | None = None, reference: str = "triangle",
+               ramp_slope_deg_s: float | None = None, **kw: Any) -> ExportSpec:
+    """Build the :class:`ExportSpec` of one of ev3drive's controllers.
+
+    Parameters
+    ----------
+    controller : {"closed-loop", "open-loop"}
+        ``closed-loop``: ``Kc`` (or ``num``/``den``) on the angle error; ``open-loop``: the
+        Tustin C_OL from Km0, Tm0, To, Ts (or ``num``/``den``) on the reference.
+    kc : float, optional
+        Proportional gain, %/deg (default ``lab.kc``).
+    num, den : list of float, optional
+        A discrete transfer function in powers of z^-1 instead of the lab's controller.
+    lab : LabParams, optional
+        The lab's parameters (Ts, Vm, SqWaveFreq, ThDotRef, Km0, Tm0, To, Kc).
+    reference : {"triangle", "ramp"}
+        The control loop's reference: the lab's triangle (ThDotRef, SqWaveFreq) or a ramp.
+    ramp_slope_deg_s : float, optional
+        Slope of the ramp (default ThDotRef).
+    **kw
+        Further :class:`ExportSpec` fields (ports, durations, delay_samples).
+
+    Raises
+    ------
+    ParameterError
+        Naming the command-line option at fault (``--num``, ``--kc``, ``--Ts``, ...).
+    """
+    from ev3drive import __version__
+
+    lab = lab or LabParams()
+    if controller not in ("closed-loop", "open-loop"):
+        raise ParameterError("--controller", controller, "must be 'closed-loop' or 'open-loop'")
+    nums, dens = _coeffs("--num", num), _coeffs("--den", den)
+    if nums is not None and dens is None:
+        raise ParameterError("--num", " ".join(map(repr, nums)), "needs --den as well")
+    if dens is not None and nums is None:
+        raise ParameterError("--den", " ".join(map(repr, dens)), "needs --num as well")
+    on = "reference" if controller == "open-loop" else "error"
+    if nums is not None and dens is not None:
+        if kc is not None:
+            raise ParameterError("--kc", kc, "give either --kc or --num/--den, not both")
+        ctrl = discrete_tf(nums, dens, on=on)  # type: ignore[arg-type]
+        design = {"name": f"discrete transfer function on the {on}, given as num/den",
+                  "method": "none (coefficients used as given, powers of z^-1)",
+                  "num": list(nums), "den": list(dens), "Ts": lab.ts_s}
+    elif controller == "closed-loop":
+        gain = lab.kc if kc is None else kc
+        try:
+            ctrl = proportional(gain)
+        except ParameterError as exc:
+            raise ParameterError("--kc", gain, "must be finite and > 0") from exc
+        design = {"name": "proportional feedback P = Kc on the angle error",
+                  "method": "none (static gain)", "Kc": gain, "Ts": lab.ts_s}
+    else:
+        if kc is not None:
+            raise ParameterError("--kc", kc, "Kc is for closed-loop; open-loop uses C_OL")
+        if lab.ts_s >= lab.to_s:
+            raise ParameterError("--Ts", lab.ts_s, f"must be smaller than --To = {lab.to_s}")
+        ctrl = open_loop_inverse(lab.km0, lab.tm0_s, lab.to_s, lab.ts_s)
+        design = {"name": "open-loop inverse C_OL(s) = s (Tm0 s + 1) / (Km0 (To s + 1)^2) "
+                          "on the reference",
+                  "method": "Tustin (bilinear) c2d in closed form, den normalised to den[0] = 1 "
+                            "(ev3drive.model.controllers.tustin_open_loop_coeffs)",
+                  "Km0": lab.km0, "Tm0": lab.tm0_s, "To": lab.to_s, "Ts": lab.ts_s}
+    if reference == "triangle":
+        ref = triangle_wave(lab.thdot_ref_deg_s, lab.sq_wave_freq_hz)
+    elif reference == "ramp":
+        ref = ramp(lab.thdot_ref_deg_s if ramp_slope_deg_s is None else ramp_slope_deg_s)
+    else:
+        raise ParameterError("--reference", reference, "must be 'triangle' or 'ramp'")
+    test = square_wave(lab.vm_pct, lab.sq_wave_freq_hz)
+    return ExportSpec(controller=ctrl, lab=lab, reference=ref, test_signal=test, design=design,
+                      version=__version__, **kw)
+
+
+def py_float(x: float) -> str:
+    """An exact Python/MicroPython expression of ``x``: ``_f(mantissa, exponent)``."""
+    x = float(x)
+    if not math.isfinite(x):
+        raise ParameterError("coefficient", x, "must be finite")
+    if x == 0.0:
+        return "0.0"
+    m, e = math.frexp(x)
+    mant, exp = int(m * (1 << 53)), e - 53
+    while mant % 2 == 0:
+        mant //= 2
+        exp += 1
+    if exp == 0:
+        return f"{mant}.0"
+    return f"_f({mant}, {exp})"
+
+
+def c_float(x: float) -> str:
+    """An exact C99 literal of ``x`` (hexadecimal floating constant)."""
+    x = float(x)
+    if not math.isfinite(x):
+        raise ParameterError("coefficient", x, "must be finite")
+    return "0.0" if x == 0.0 else x.hex()
