@@ -14,8 +14,11 @@ Columns are recognised by name: time (``time``, ``t``, ``timestamp``, ``elapsed`
 (``angle``, ``theta``, ``encoder``, ``enc``, ``position``, ``pos``, ``rotation``), each optionally
 tagged with a wheel (``left``/``l``/``b`` for port B, ``right``/``r``/``c`` for port C) and a
 unit (``time_ms``, ``time (s)``, ``angle [deg]``, ``angle_rad``). One command column drives every
-angle column. Time in milliseconds is detected from the unit tag or, without one, from a median
-step of 0.5 or more (no motor test is sampled slower than twice a second).
+angle column. Columns tagged ``model``, ``ref``/``reference``, ``controller``, ``setpoint``,
+``target``, ``desired`` or ``predicted`` are not measurements and are ignored, so ev3drive's own
+simulation CSVs (``model_angle_left_deg``, ``ref_left_deg``, ...) read back. Time in
+milliseconds is detected from the unit tag or, without one, from a median step of 0.5 or more
+(no motor test is sampled slower than twice a second).
 """
 
 from __future__ import annotations
@@ -212,6 +215,11 @@ _ROLES = {
 }
 _WHEELS = {"left": "left", "l": "left", "b": "left", "right": "right", "r": "right",
            "c": "right"}
+#: A column with one of these tokens is not the measured angle or the applied command, whatever
+#: else it says: ``model_angle_left_deg`` is the green block's angle, ``ref_left_deg`` the
+#: reference, ``controller_left_pct`` the unsaturated controller output (ev3drive's own CSVs).
+_NOT_MEASURED = {"model", "ref", "reference", "controller", "setpoint", "target", "desired",
+                 "predicted"}
 _UNITS = {"s", "sec", "ms", "msec", "us", "deg", "degrees", "rad", "pct", "percent", "v"}
 _UNIT_SCALE = {"s": 1.0, "sec": 1.0, "ms": 1e-3, "msec": 1e-3, "us": 1e-6}
 
@@ -226,6 +234,8 @@ def _classify(name: str) -> tuple[str | None, str | None, str | None]:
     """Return (role, wheel, unit) of a header name."""
     toks = _tokens(name)
     role = next((r for tok in toks for r, vocab in _ROLES.items() if tok in vocab), None)
+    if role in ("angle", "command") and any(tok in _NOT_MEASURED for tok in toks):
+        role = None
     if role is None and toks and toks[0] in {"s", "ms"}:
         role = "time"
     wheel = next((_WHEELS[tok] for tok in toks if tok in _WHEELS), None)
