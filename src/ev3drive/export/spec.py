@@ -168,7 +168,7 @@ def build_spec(*, controller: str = "closed-loop", kc: float | None = None,
     ParameterError
         Naming the command-line option at fault (``--num``, ``--kc``, ``--Ts``, ...).
     """
-    from ev3drive import __version__
+    from ev3drive.io.output import versions
 
     lab = lab or LabParams()
     if controller not in ("closed-loop", "open-loop"):
@@ -213,7 +213,7 @@ def build_spec(*, controller: str = "closed-loop", kc: float | None = None,
         raise ParameterError("--reference", reference, "must be 'triangle' or 'ramp'")
     test = square_wave(lab.vm_pct, lab.sq_wave_freq_hz)
     return ExportSpec(controller=ctrl, lab=lab, reference=ref, test_signal=test, design=design,
-                      version=__version__, **kw)
+                      version=versions()["ev3drive"], **kw)
 
 
 def py_float(x: float) -> str:

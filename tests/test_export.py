@@ -1,0 +1,284 @@
+"""``ev3drive export``: the generated brick programs, in the loop against the simulator.
+
+Software in the loop: each generated program runs (Python under CPython with stand-in
+``pybricks``/``ev3dev2`` packages and a virtual clock; the C core compiled with gcc and a test
+driver) on the encoder angles of an ev3drive simulation of the same controller and reference,
+and its commands must equal the simulation's ``command_pct`` at every sample, bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from ev3drive.apps.cli.app import app
+from ev3drive.export import build_spec, programs, write_programs
+from ev3drive.export.c_target import CFLAGS
+from ev3drive.export.sil import find_c_compiler, run_c_core, run_python_program
+from ev3drive.export.spec import PHASE_EPS, ExportSpec, c_float, py_float
+from ev3drive.ident.logs import read_log
+from ev3drive.model import signals
+from ev3drive.model.params import LabParams
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.run import simulate
+
+runner = CliRunner()
+CC = find_c_compiler()
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler (gcc, cc, clang or $CC) on PATH")
+
+# a non-trivial controller on the error: two zeros, poles 0.5 and 0.4, den[0] != 1
+NUM_ERR = [10.0, -14.0, 4.8]
+DEN_ERR = [2.0, -1.8, 0.4]
+
+CASES = {
+    "P4": dict(controller="closed-loop", kc=4.0),
+    "P12-saturating": dict(controller="closed-loop", kc=12.0),
+    "C_OL": dict(controller="open-loop"),
+    "numden-error": dict(controller="closed-loop", num=NUM_ERR, den=DEN_ERR),
+    "P4-delay": dict(controller="closed-loop", kc=4.0, delay_samples=1),
+    "C_OL-ramp": dict(controller="open-loop", reference="ramp", ramp_slope_deg_s=150.0),
+}
+
+
+def _sim(spec: ExportSpec):
+    mode = "open-loop" if spec.controller.input == "reference" else "closed-loop"
+    cfg = SimConfig(mode=mode, lab=spec.lab, reference=spec.reference,
+                    controller_left=spec.controller, controller_right=spec.controller,
+                    delay_samples=spec.delay_samples, duration_s=spec.duration_s)
+    return simulate(cfg)
+
+
+@pytest.fixture(scope="module", params=sorted(CASES))
+def case(request, tmp_path_factory):
+    name = request.param
+    spec = build_spec(**CASES[name])
+    res = _sim(spec)
+    assert np.isfinite(res.angle_deg).all()
+    return name, spec, res, tmp_path_factory.mktemp(name)
+
+
+def _read_csv(path: Path) -> dict[str, np.ndarray]:
+    lines = path.read_text().splitlines()
+    header = [h.strip() for h in lines[0].split(",")]
+    data = np.array([[float(c) for c in ln.split(",")] for ln in lines[1:]])
+    return {h: data[:, j] for j, h in enumerate(header)}
+
+
+def test_saturating_case_saturates() -> None:
+    res = _sim(build_spec(controller="closed-loop", kc=12.0))
+    assert np.abs(res.controller_pct).max() > 100.0
+    assert np.abs(res.command_pct).max() == 100.0
+
+
+@pytest.mark.parametrize("target", ["pybricks", "ev3dev"])
+def test_python_control_loop_equals_simulator_bit_for_bit(case, target: str) -> None:
+    name, spec, res, tmp = case
+    prog = tmp / target
+    write_programs(spec, target, prog)
+    run = run_python_program(prog / "control_loop.py", res.angle_deg, tmp / f"run-{target}")
+    k = res.time_s.size
+    assert run.reads == (k, k)
+    # every sample's command equals the simulated run's, exactly
+    mismatch = np.flatnonzero((run.commands != res.command_pct).any(axis=1))
+    assert mismatch.size == 0, f"{name}/{target}: first mismatch at sample {mismatch[:1]}"
+    log = _read_csv(run.workdir / "control.csv")
+    for w, side in enumerate(("left", "right")):
+        assert np.array_equal(log[f"controller_{side}_pct"], res.controller_pct[:, w])
+        assert np.array_equal(log[f"ref_{side}_deg"], res.ref_deg[:, w])
+        assert np.array_equal(log[f"command_{side}_pct"], res.command_pct[:, w])
+        assert np.array_equal(log[f"angle_{side}_deg"], res.angle_deg[:, w])
+    assert not log["overrun"].any() and "0 overruns" in run.stdout
+
+
+@needs_cc
+def test_c_core_equals_simulator_bit_for_bit(case) -> None:
+    name, spec, res, tmp = case
+    d = tmp / "c"
+    write_programs(spec, "c", d)
+    out = run_c_core(d, res.angle_deg, cc=CC)
+    mismatch = np.flatnonzero((out["command"] != res.command_pct).any(axis=1))
+    assert mismatch.size == 0, f"{name}/c: first mismatch at sample {mismatch[:1]}"
+    assert np.array_equal(out["u"], res.controller_pct)
+    assert np.array_equal(out["ref"], res.ref_deg[:, 0])
+
+
+@needs_cc
+@pytest.mark.parametrize("controller", ["closed-loop", "open-loop"])
+def test_c_programs_compile_with_werror(tmp_path: Path, controller: str) -> None:
+    d = tmp_path / "c"
+    write_programs(build_spec(controller=controller), "c", d)
+    for prog in ("control_loop", "ident_test"):
+        r = subprocess.run([CC, *CFLAGS, "-o", str(d / prog), str(d / f"{prog}.c"),
+                            str(d / "controller.c"), "-lm"], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+    assert "-Werror" in (d / "Makefile").read_text()
+
+
+@pytest.fixture(scope="module")
+def ident_run():
+    spec = build_spec()
+    res = simulate(SimConfig(mode="identify", lab=spec.lab))
+    return spec, res
+
+
+@pytest.mark.parametrize("target", ["pybricks", "ev3dev"])
+def test_ident_program_log_reads_back(ident_run, tmp_path: Path, target: str) -> None:
+    spec, res = ident_run
+    write_programs(spec, target, tmp_path / "p")
+    run = run_python_program(tmp_path / "p" / "ident_test.py", res.angle_deg, tmp_path / "run")
+    assert np.array_equal(run.commands, res.command_pct)
+    data = read_log(run.workdir / "ident.csv")
+    assert data.wheels == ("left", "right")
+    assert data.uniform and data.ts_s == pytest.approx(spec.lab.ts_s, rel=1e-9)
+    assert np.array_equal(data.angle_deg, res.angle_deg)
+    assert np.array_equal(data.command_pct, res.command_pct)
+
+
+def test_ident_program_log_is_identified_by_the_cli(ident_run, tmp_path: Path) -> None:
+    spec, res = ident_run
+    write_programs(spec, "pybricks", tmp_path / "p")
+    run = run_python_program(tmp_path / "p" / "ident_test.py", res.angle_deg, tmp_path / "run")
+    r = runner.invoke(app, ["identify", "--log", str(run.workdir / "ident.csv"), "--out",
+                            str(tmp_path / "id"), "--json"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["data"]["n_samples"] == res.time_s.size
+
+
+def test_overruns_are_counted_and_logged(tmp_path: Path) -> None:
+    spec = build_spec(duration_s=1.0, ident_duration_s=1.0)
+    res = _sim(spec)
+    write_programs(spec, "ev3dev", tmp_path / "p")
+    # each angle read costs 3 ms of virtual time: 6 ms of work per 5 ms period
+    run = run_python_program(tmp_path / "p" / "control_loop.py", res.angle_deg, tmp_path / "r",
+                             read_cost_s=0.003)
+    log = _read_csv(run.workdir / "control.csv")
+    k = res.time_s.size
+    assert log["overrun"].sum() == k and f"{k} overruns" in run.stdout
+    assert log["period_s"][1:] == pytest.approx(0.006)
+    assert np.array_equal(run.commands, res.command_pct)  # late, but the same commands
+    on_time = run_python_program(tmp_path / "p" / "control_loop.py", res.angle_deg,
+                                 tmp_path / "r0")
+    log0 = _read_csv(on_time.workdir / "control.csv")
+    assert log0["period_s"][1:] == pytest.approx(spec.lab.ts_s)
+    assert log0["overrun"].sum() == 0
+
+
+def test_exact_literals_and_signal_constants() -> None:
+    rng = np.random.default_rng(0)
+    for x in [*rng.normal(0, 50, 200), 1 / 6, 0.005, -1e-300, 1e300, 1.0, 100.0, 1e-9]:
+        x = float(x)
+        assert eval(py_float(x), {"_f": math.ldexp}) == x  # noqa: S307
+        assert float.fromhex(c_float(x)) == x
+    assert PHASE_EPS == signals._PHASE_EPS
+
+
+def test_headers_name_the_provenance() -> None:
+    spec = build_spec(controller="open-loop", lab=LabParams(km0=7.1, tm0_s=0.09, to_s=0.02))
+    for target in ("pybricks", "ev3dev", "c"):
+        files = programs(spec, target)
+        main = files["control_loop.c" if target == "c" else "control_loop.py"]
+        core = files["controller.c"] if target == "c" else main
+        for text in ("Tustin", "Km0=7.1", "Tm0=0.09", "To=0.02", "Ts=0.005", "ev3drive 0.1.0",
+                     "acc -= den[i] * out[i]", "round half away from zero"):
+            assert text in core, (target, text)
+        manifest = json.loads(files["export.json"])
+        assert manifest["controller"]["num"] == list(spec.controller.num)
+
+
+# --- CLI ---------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("target,files", [
+    ("pybricks", {"ident_test.py", "control_loop.py", "export.json"}),
+    ("ev3dev", {"ident_test.py", "control_loop.py", "export.json"}),
+    ("c", {"controller.h", "controller.c", "ev3_sysfs.h", "control_loop.c", "ident_test.c",
+           "Makefile", "export.json"}),
+])
+def test_cli_writes_the_programs(tmp_path: Path, target: str, files: set[str]) -> None:
+    out = tmp_path / "o"
+    r = runner.invoke(app, ["export", "--target", target, "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    assert {p.name for p in out.iterdir()} == files
+    assert r.stdout.split() == [str(out / f) for f in sorted(files)]
+
+
+def test_cli_json_and_options(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    r = runner.invoke(app, ["export", "--target", "ev3dev", "--controller", "open-loop",
+                            "--Km0", "7", "--Tm0", "0.1", "--To", "0.02", "--Ts", "0.01",
+                            "--left-port", "a", "--right-port", "D", "--out", str(out),
+                            "--json"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["design"]["Km0"] == 7.0 and doc["ts_s"] == 0.01
+    assert doc["ports"] == {"left": "A", "right": "D"}
+    assert "OUTPUT_A, OUTPUT_D" in (out / "control_loop.py").read_text()
+    r = runner.invoke(app, ["export", "--target", "c", "--num", "10 -14 4.8", "--den",
+                            "2 -1.8 0.4", "--out", str(tmp_path / "c")])
+    assert r.exit_code == 0, r.output
+    assert "0x1.4000000000000p+3" in (tmp_path / "c" / "controller.c").read_text()
+
+
+@pytest.mark.parametrize("args,option,value", [
+    (["--target", "arduino"], "--target", "arduino"),
+    (["--target", "c", "--Ts", "0"], "--Ts", "0"),
+    (["--target", "c", "--Ts", "-0.005"], "--Ts", "-0.005"),
+    (["--target", "pybricks", "--num", "1 2"], "--num", "1 2"),
+    (["--target", "ev3dev", "--den", "1 -0.5"], "--den", "1 -0.5"),
+    (["--target", "c", "--left-port", "C"], "--right-port", "C"),
+    (["--target", "pybricks", "--Ts", "0.0025"], "--Ts", "0.0025"),
+    (["--target", "c", "--controller", "open-loop", "--Ts", "0.025"], "--Ts", "0.025"),
+    (["--target", "c", "--num", "1", "--den", "1 -2"], "den", "-2"),
+])
+def test_cli_bad_input_exit_2_nothing_written(tmp_path: Path, args: list[str], option: str,
+                                              value: str) -> None:
+    out = tmp_path / "o"
+    r = runner.invoke(app, ["export", *args, "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    msg = " ".join(r.output.split())
+    assert option in msg and value in msg, msg
+    assert not out.exists()
+    assert not list(tmp_path.iterdir())  # no staging folder left either
+
+
+# --- identify --log on ev3drive's own CSVs ------------------------------------------------
+
+def test_simulate_csv_is_read_back_and_identified(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["simulate", "--mode", "identify", "--out", str(tmp_path / "s")])
+    assert r.exit_code == 0, r.output
+    csv = tmp_path / "s" / "identify.csv"
+    header = csv.read_text().splitlines()[0]
+    assert "model_angle_left_deg" in header and "ref_left_deg" in header
+    data = read_log(csv)
+    res = simulate(SimConfig(mode="identify"))
+    assert data.wheels == ("left", "right")
+    assert np.array_equal(data.angle_deg, res.angle_deg)
+    assert np.array_equal(data.command_pct, res.command_pct)
+    r = runner.invoke(app, ["identify", "--log", str(csv), "--out", str(tmp_path / "i"),
+                            "--json"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["data"]["n_samples"] == res.time_s.size
+
+
+@pytest.mark.parametrize("target", ["pybricks", "ev3dev"])
+def test_python_programs_avoid_syntax_the_brick_lacks(target: str) -> None:
+    """Pybricks 2.x is MicroPython 1.11-era and ev3dev-stretch ships Python 3.5: no f-strings,
+    annotations or assignment expressions."""
+    import ast
+
+    for name, text in programs(build_spec(), target).items():
+        if not name.endswith(".py"):
+            continue
+        for node in ast.walk(ast.parse(text)):
+            assert not isinstance(node, ast.JoinedStr | ast.AnnAssign | ast.NamedExpr), (
+                name, ast.dump(node)[:80])
+            if isinstance(node, ast.FunctionDef):
+                assert node.returns is None and all(a.annotation is None
+                                                    for a in node.args.args), name
