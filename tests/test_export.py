@@ -282,3 +282,42 @@ def test_python_programs_avoid_syntax_the_brick_lacks(target: str) -> None:
             if isinstance(node, ast.FunctionDef):
                 assert node.returns is None and all(a.annotation is None
                                                     for a in node.args.args), name
+
+
+def _fake_sysfs(root: Path) -> None:
+    for n, port in ((0, "B"), (1, "C")):
+        d = root / f"motor{n}"
+        d.mkdir(parents=True)
+        (d / "address").write_text(f"ev3-ports:out{port}\n")
+        (d / "position").write_text("0\n")
+        (d / "command").write_text("")
+        (d / "duty_cycle_sp").write_text("0")
+
+
+@needs_cc
+def test_c_programs_run_against_a_fake_sysfs(tmp_path: Path) -> None:
+    """The whole C programs (sysfs lookup by address, run-direct, duty, position, timing, CSV)
+    run for 20 samples on a directory laid out like /sys/class/tacho-motor."""
+    d = tmp_path / "c"
+    write_programs(build_spec(), "c", d)
+    root = tmp_path / "sys"
+    _fake_sysfs(root)
+    flags = [*CFLAGS, f'-DEV3_SYSFS_ROOT="{root}"', "-DEV3_N_STEPS=20", "-DEV3_IDENT_N_STEPS=20"]
+    for prog in ("control_loop", "ident_test"):
+        r = subprocess.run([CC, *flags, "-o", str(d / prog), str(d / f"{prog}.c"),
+                            str(d / "controller.c"), "-lm"], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        run = subprocess.run([str(d / prog), str(tmp_path / f"{prog}.csv")], capture_output=True,
+                             text=True, timeout=30)
+        assert run.returncode == 0, run.stderr
+        assert (root / "motor0" / "command").read_text() == "stop"
+        assert (root / "motor1" / "duty_cycle_sp").read_text().startswith("0")
+    log = _read_csv(tmp_path / "control_loop.csv")
+    assert log["time_s"].size == 21 and log["time_s"][-1] >= 20 * 0.005 - 1e-9
+    assert np.array_equal(log["ref_left_deg"], build_spec().reference(np.arange(21) * 0.005))
+    # the identification log's columns are recognised; 0.1 s of a 1/6 Hz square wave on a motor
+    # that never moves is refused by the data checks, not by the column detection
+    with pytest.raises(Exception, match="command is constant"):
+        read_log(tmp_path / "ident_test.csv")
+    head = (tmp_path / "ident_test.csv").read_text().splitlines()[0]
+    assert head == "time_s,command_left_pct,command_right_pct,angle_left_deg,angle_right_deg"

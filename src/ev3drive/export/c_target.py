@@ -34,8 +34,12 @@ $comment
 #define EV3_NH $nh /* history length max(NB, NA) */
 #define EV3_INPUT_ERROR $input_error /* 1: x = ref - angle; 0: x = ref */
 #define EV3_DELAY $delay /* 1: the command computed at t_k is applied at t_{k+1} */
+#ifndef EV3_N_STEPS
 #define EV3_N_STEPS $n_steps /* control run: EV3_N_STEPS + 1 samples */
+#endif
+#ifndef EV3_IDENT_N_STEPS
 #define EV3_IDENT_N_STEPS $ident_n_steps /* identification test */
+#endif
 #define EV3_LEFT_PORT '$left'
 #define EV3_RIGHT_PORT '$right'
 
@@ -184,7 +188,7 @@ static int ev3_write_attr(const char *dir, const char *attr, const char *value)
     int fd;
     ssize_t n;
     snprintf(path, sizeof path, "%s/%s", dir, attr);
-    fd = open(path, O_WRONLY);
+    fd = open(path, O_WRONLY | O_TRUNC);
     if (fd < 0)
         return -1;
     n = write(fd, value, strlen(value));
