@@ -34,6 +34,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from ev3drive.design.openloop import OpenLoopDesign, design_open_loop
+from ev3drive.encoding import finite_or_none as _fin
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model.loop import (
     FeedbackAnalysis,
@@ -67,10 +68,6 @@ __all__ = [
     "worst_corner_analysis",
     "RECOMMENDATION_RULE",
 ]
-
-
-def _fin(v: float | None) -> float | None:
-    return float(v) if v is not None and math.isfinite(v) else None
 
 
 def delay_assumption(specs: FeedbackSpecs) -> str:
@@ -238,7 +235,7 @@ class Bound:
 
     def to_dict(self) -> dict[str, object]:
         """Return a JSON-ready dict (``inf`` as ``None``)."""
-        fin = lambda v: v if math.isfinite(v) else None  # noqa: E731
+        fin = _fin
         return {
             "kind": self.kind, "spec": self.spec, "kc": fin(self.kc), "where": self.where,
             "km": self.km, "tm_s": self.tm_s, "is_corner": self.is_corner,
@@ -330,7 +327,7 @@ class FeasibleInterval:
                        ("km0", "tm0_s", "km_min", "km_max", "tm_min_s", "tm_max_s")},
             "specs": self.specs.to_dict(),
             "kc_min": self.kc_min,
-            "kc_max": self.kc_max if math.isfinite(self.kc_max) else None,
+            "kc_max": _fin(self.kc_max),
             "lower": self.lower.to_dict(),
             "upper": self.upper.to_dict(),
             "upper_saturation": self.upper_saturation.to_dict(),

@@ -37,6 +37,7 @@ import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 from scipy.signal import lfilter
 
+from ev3drive.encoding import finite_or_none as _fin
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model.controllers import DiscreteController, proportional
 from ev3drive.model.motor import zoh_coefficients
@@ -98,10 +99,6 @@ def _freeze(a: np.ndarray) -> np.ndarray:
     a = np.array(a, dtype=float)
     a.flags.writeable = False
     return a
-
-
-def _fin(v: float | None) -> float | None:
-    return float(v) if v is not None and math.isfinite(v) else None
 
 
 def _peak_of(f: Any, w: np.ndarray) -> float:

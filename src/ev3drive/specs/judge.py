@@ -54,6 +54,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
 
+from ev3drive.encoding import finite_or_none
 from ev3drive.model.loop import SampledLoop, reference_samples
 from ev3drive.model.params import FeedbackSpecs
 
@@ -153,8 +154,7 @@ class SpecCheck:
         d = dataclasses.asdict(self)
         d["passed"] = self.passed
         d["margin"] = self.margin
-        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                for k, v in d.items()}
+        return {k: finite_or_none(v) for k, v in d.items()}
 
 
 def overall(checks: list[SpecCheck] | tuple[SpecCheck, ...]) -> bool:

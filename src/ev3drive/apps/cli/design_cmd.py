@@ -19,9 +19,11 @@ import typer
 from rich.table import Table
 
 from ev3drive.apps.cli.app import app, err_console, handle_errors, print_json
+from ev3drive.design.proportional import delay_assumption
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.io.output import staged_output, versions, write_json
 from ev3drive.model.params import LAB_MODEL_BOX, LabParams, ModelRanges
+from ev3drive.specs.judge import SCOPE_NOTE
 
 _LAB = LabParams()
 _DEFAULT_KM_RANGE = (LAB_MODEL_BOX.km_min, LAB_MODEL_BOX.km_max)
@@ -108,8 +110,11 @@ def _report_design(res: Any) -> None:
     r = iv.ranges
     err_console.print(
         f"[bold]Box[/] Km in [{r.km_min:g}, {r.km_max:g}] deg/(s %), Tm in [{r.tm_min_s:g}, "
-        f"{r.tm_max_s:g}] s; nominal Km0={r.km0:g}, Tm0={r.tm0_s:g} s; Ts={iv.specs.ts_s:g} s, "
-        f"delay={iv.specs.delay_samples}"
+        f"{r.tm_max_s:g}] s; nominal Km0={r.km0:g}, Tm0={r.tm0_s:g} s"
+    )
+    err_console.print(
+        "[bold]Scope:[/] worst case over this box on the linear sampled-data model, assuming "
+        + delay_assumption(iv.specs) + "."
     )
     t = Table(title="Feasible Kc interval (%/deg)")
     for col in ("bound", "spec", "Kc", "binding point"):
@@ -135,13 +140,17 @@ def _report_design(res: Any) -> None:
         f"{iv.specs.ramp_error_limit_deg:g}) at {c.worst_ramp.where}, worst peak |u| "
         f"{c.worst_saturation.peak_u_pct:.1f} % at {c.worst_saturation.where}"
     )
-    mt = Table(title="Margins on the nominal plant")
+    mt = Table(title="Margins (nominal plant, and the corner with the least phase margin)")
     for col in ("Kc", "loop", "GM (dB)", "PM (deg)", "w_gc (rad/s)", "w_pc (rad/s)",
                 "BW (rad/s)", "max|S|"):
         mt.add_column(col)
-    for a in filter(None, (res.nominal, res.recommended)):
+    rows = [(a, "") for a in filter(None, (res.nominal, res.recommended))]
+    if res.worst_corner is not None:
+        rows.append((res.worst_corner, f" at (Km={res.worst_corner.km:g}, "
+                     f"Tm={res.worst_corner.tm_s:g}), the worst corner"))
+    for a, where in rows:
         for name, mg in (("continuous", a.margins), ("sampled", a.margins_d)):
-            mt.add_row(f"{a.kc:.4g}", name, _fmt(mg.gain_margin_db, ".2f"),
+            mt.add_row(f"{a.kc:.4g}", name + where, _fmt(mg.gain_margin_db, ".2f"),
                        _fmt(mg.phase_margin_deg, ".2f"), _fmt(mg.gain_crossover_rad_s, ".3g"),
                        _fmt(mg.phase_crossover_rad_s, ".3g"), _fmt(mg.bandwidth_rad_s, ".3g"),
                        _fmt(mg.peak_sensitivity, ".3g"))
@@ -157,6 +166,7 @@ def _report_design(res: Any) -> None:
                    _fmt(row.stability_limit_kc), _fmt(row.peak_u_pct, ".1f"),
                    _fmt(row.kc_max_box))
     err_console.print(tt)
+    err_console.print(f"[dim]{SCOPE_NOTE}[/]")
     ol = res.open_loop
     err_console.print(
         f"C_OL Tustin (Ts={ol.ts_s:g} s), powers of z^-1: num = "

@@ -13,6 +13,7 @@ from ev3drive.apps.cli.app import app, err_console, handle_errors, out_console, 
 from ev3drive.apps.cli.common import build_config, parse_number
 from ev3drive.errors import ParameterError
 from ev3drive.io.output import staged_output, versions, write_json
+from ev3drive.specs.judge import SCOPE_NOTE
 
 
 class Kind(StrEnum):
@@ -102,6 +103,8 @@ def verify_cmd(
                       f"{c.margin:+.2f}", "[green]PASS[/]" if c.passed else "[red]FAIL[/]",
                       c.detail)
         out_console.print(t)
+        err_console.print("[bold]Scope:[/] the detailed robot(s) simulated here, not a worst "
+                          f"case over a model box. [dim]{SCOPE_NOTE}[/]")
         if rob is not None:
             out_console.print(f"{len(rob.variants)} robots: {rob.n_failed} failed")
             for spec, (c, v) in rob.worst().items():
