@@ -147,6 +147,7 @@ def gear_modes(robot: RobotParams) -> tuple[GearMode, GearMode]:
                  for side in ("left", "right"))
 
 
+@functools.lru_cache(maxsize=256)  # SimConfig checks it on every construction
 def _gear_mode(side: str, m: MotorParams, j_w: float) -> GearMode:
     j_m = m.inertia_kg_m2
     j_red = j_m * j_w / (j_m + j_w)
