@@ -1,0 +1,109 @@
+"""The one spec judge (ev3drive.specs.judge): the same verdict wherever the question is asked.
+
+Numbers measured on the built-in robot (triangle for two periods, a 3 s hold, the last 2 s
+judged): Kc = 3.5 and 4 come to rest (0 encoder reversals); Kc = 60 and 200 chatter at 11-13 Hz
+(44-54 reversals) inside the gear play; C_OL's coefficients used as error feedback chatter by
+one count (132 reversals) and lag the ramp by about 500 deg.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+from typer.testing import CliRunner
+
+from ev3drive.apps.cli.app import app
+from ev3drive.apps.studio.controls import parse_controls
+from ev3drive.apps.studio.views import update_views
+from ev3drive.design.proportional import check_point
+from ev3drive.model.controllers import discrete_tf, open_loop_inverse, proportional
+from ev3drive.model.loop import SampledLoop
+from ev3drive.model.params import FeedbackSpecs, LabParams
+from ev3drive.specs.judge import SETTLE_REVERSALS, judge_linear, worst_by_spec
+from ev3drive.validate.verify import verify
+
+runner = CliRunner()
+
+
+@pytest.mark.parametrize("kc", [60.0, 200.0])
+def test_high_gains_fail_stability_on_the_robot_with_the_oscillation_named(kc: float) -> None:
+    v = verify("closed-loop", lab=LabParams(kc=kc))
+    st = [c for c in v.checks if c.spec == "stable"]
+    assert st and all(c.status == "fail" for c in st)
+    assert all("sustained oscillation" in c.detail and "Hz" in c.detail for c in st)
+    assert all(c.measured > 10 * SETTLE_REVERSALS for c in st)
+    # specs 2 and 3 of a loop that does not converge say so instead of passing
+    rest = [c for c in v.checks if c.spec != "stable"]
+    assert all(c.status == "not meaningful" and not c.passed for c in rest)
+
+
+@pytest.mark.parametrize("kc", [3.5, 4.0])
+def test_lab_gains_pass_every_spec_on_the_robot(kc: float) -> None:
+    v = verify("closed-loop", lab=LabParams(kc=kc))
+    assert v.passed, [c.detail for c in v.failures()]
+    assert all(c.measured == 0 for c in v.checks if c.spec == "stable")
+
+
+def test_open_loop_inverse_as_feedback_fails() -> None:
+    c = open_loop_inverse(6.95, 0.095, 0.02, 0.005)
+    fb = discrete_tf(c.num, c.den, on="error")
+    v = verify("closed-loop", controller=fb)
+    assert not v.passed
+    assert all(c.status == "fail" for c in v.checks if c.spec == "stable")
+    # the linear judge agrees: the integrator's pole stays on the unit circle
+    lin = judge_linear(SampledLoop(fb, 6.95, 0.095, 0.005), FeedbackSpecs())
+    assert lin[0].status == "fail" and "cancels the integrator" in lin[0].detail
+    assert [c.status for c in lin[1:]] == ["not meaningful", "not meaningful"]
+
+
+def test_cli_verify_kc_60_exits_1_with_spec_1_failed() -> None:
+    res = runner.invoke(app, ["verify", "--controller", "closed-loop", "--kc", "60", "--json"])
+    assert res.exit_code == 1
+    doc = json.loads(res.stdout)
+    st = [c for c in doc["checks"] if c["spec"] == "stable"]
+    assert st and all(not c["passed"] and "sustained oscillation" in c["detail"] for c in st)
+    assert doc["scope_note"].startswith("design certifies the worst case")
+
+
+@pytest.mark.parametrize("kc", [3.5, 4.0])
+def test_cli_verify_lab_gains_exit_0(kc: float) -> None:
+    res = runner.invoke(app, ["verify", "--controller", "closed-loop", "--kc", str(kc),
+                              "--json"])
+    assert res.exit_code == 0, res.stdout
+
+
+@pytest.mark.parametrize("kc", [4.0, 80.0])
+def test_cli_studio_and_design_give_one_answer(kc: float) -> None:
+    """The studio's spec panel is the library's judge: same status and values as verify and
+    as the design's point check."""
+    views = update_views(parse_controls({"kc": kc, "km": 7.0, "tm_s": 0.1}))
+    rows = {r["key"]: r for r in views["specs"]}
+    ver = verify("closed-loop", lab=LabParams(kc=kc, km=7.0, tm_s=0.1))
+    worst = worst_by_spec(list(ver.checks))  # the studio shows the worse wheel
+    for key, spec in (("stability", "stable"), ("ramp", "ramp_error"),
+                      ("saturation", "no_saturation")):
+        assert rows[key]["robot"]["status"] in {"pass", "fail", "not meaningful"}
+        assert (rows[key]["robot"]["status"] == "pass") == all(
+            c.passed for c in ver.checks if c.spec == spec)
+        if math.isfinite(worst[spec].measured) and spec == "stable":
+            assert rows[key]["robot"]["value"] == pytest.approx(worst[spec].measured)
+    point = check_point(kc, 7.0, 0.1, FeedbackSpecs())
+    lin = judge_linear(SampledLoop(proportional(kc), 7.0, 0.1, 0.005), FeedbackSpecs())
+    assert rows["stability"]["linear"]["ok"] == point.stable == lin[0].passed
+    assert rows["saturation"]["linear"]["ok"] == point.saturation_ok == lin[2].passed
+
+
+def test_design_states_its_scope_and_timing(tmp_path) -> None:
+    res = runner.invoke(app, ["design", "--no-figures", "--json", "--delay", "1",
+                              "--out", str(tmp_path / "d")])
+    assert res.exit_code == 0
+    doc = json.loads(res.stdout)
+    assert doc["scope"].startswith("worst case over the (Km, Tm) box")
+    assert doc["timing_assumption"] == ("Ts = 5 ms, 1 sample of computation delay "
+                                        "(u[k] = Kc e[k-1])")
+    assert doc["interval"]["timing_assumption"] == doc["timing_assumption"]
+    wc = doc["worst_corner"]
+    assert wc["margins_sampled"]["phase_margin_deg"] <= (
+        doc["recommended"]["margins_sampled"]["phase_margin_deg"])
