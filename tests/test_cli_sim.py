@@ -58,11 +58,11 @@ def test_switches_select_the_mode_and_conflicts_are_refused(tmp_path):
     ["--mode", "feedback"], ["--ts", "4", "--duration", "8"], ["--vm", "nan"],
     ["--params", "missing.toml"], ["--kc", "0"],
 ])
-def test_bad_input_exits_non_zero_and_writes_nothing(tmp_path, args):
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, args):
     out = tmp_path / "never"
     res = runner.invoke(app, ["simulate", "--mode", "closed-loop", *args, "--out", str(out)]
                         if "--mode" not in args else ["simulate", *args, "--out", str(out)])
-    assert res.exit_code != 0
+    assert res.exit_code == 2, res.output  # bad input, never a traceback (exit 1)
     assert not out.exists()
     assert not list(tmp_path.glob(".never.staging-*"))
 
