@@ -1,7 +1,7 @@
 """The one spec judge (ev3drive.specs.judge): the same verdict wherever the question is asked.
 
 Numbers measured on the built-in robot (triangle for two periods, a 3 s hold, the last 2 s
-judged): Kc = 3.5 and 4 come to rest (0 encoder reversals); Kc = 60 and 200 chatter at 11-13 Hz
+judged): Kc = 3.5 and 4 come to rest (0 encoder reversals); Kc = 60 and 200 chatter at 11-13.5 Hz
 (44-54 reversals) inside the gear play; C_OL's coefficients used as error feedback chatter by
 one count (132 reversals) and lag the ramp by about 500 deg.
 """
@@ -37,6 +37,21 @@ def test_high_gains_fail_stability_on_the_robot_with_the_oscillation_named(kc: f
     # specs 2 and 3 of a loop that does not converge say so instead of passing
     rest = [c for c in v.checks if c.spec != "stable"]
     assert all(c.status == "not meaningful" and not c.passed for c in rest)
+
+
+@pytest.mark.parametrize("kc", [2.0, 10.0, 20.0, 40.0])
+def test_gains_up_to_40_come_to_rest(kc: float) -> None:
+    # the judge's docstring and the README: Kc 2-40 leave the encoder still during the hold
+    v = verify("closed-loop", lab=LabParams(kc=kc))
+    assert all(c.passed and c.measured == 0 for c in v.checks if c.spec == "stable")
+
+
+@pytest.mark.parametrize("kc", [60.0, 200.0])
+def test_high_gains_chatter_at_11_to_13_5_hz(kc: float) -> None:
+    v = verify("closed-loop", lab=LabParams(kc=kc))
+    freqs = [float(c.detail.split("at about ")[1].split(" Hz")[0])
+             for c in v.checks if c.spec == "stable"]
+    assert freqs and all(11.0 <= f <= 13.5 for f in freqs), freqs
 
 
 @pytest.mark.parametrize("kc", [3.5, 4.0])

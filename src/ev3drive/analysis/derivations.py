@@ -15,7 +15,12 @@ from ev3drive.analysis import symbolic as sy
 from ev3drive.analysis.openloop import ol_step_family, relative_sensitivity_tfs
 from ev3drive.analysis.root_locus import root_locus
 from ev3drive.design.openloop import design_open_loop
-from ev3drive.design.proportional import FeedbackDesign, design_feedback, feasible_kc_interval
+from ev3drive.design.proportional import (
+    FeasibleInterval,
+    FeedbackDesign,
+    design_feedback,
+    feasible_kc_interval,
+)
 from ev3drive.model.loop import analyze_feedback
 from ev3drive.model.params import FeedbackSpecs, ModelRanges
 
@@ -68,9 +73,14 @@ def open_loop_derivation(box: ModelRanges, to_s: float, ts_s: float, kc: float) 
     return Derivation("open-loop", formulas, data, {"family": fam, "sens": sens})
 
 
-def closed_loop_derivation(box: ModelRanges, to_s: float, ts_s: float, kc: float) -> Derivation:
+def closed_loop_derivation(box: ModelRanges, to_s: float, ts_s: float, kc: float, *,
+                           interval: FeasibleInterval | None = None) -> Derivation:
     """Handout 3.2: L, T_CL, S, the closed-loop relative sensitivities and their ratio to the
-    open-loop ones (= S), margins at ``kc`` on the nominal plant, Bode family, root locus."""
+    open-loop ones (= S), margins at ``kc`` on the nominal plant, Bode family, root locus.
+
+    ``interval`` is the box's feasible interval if already computed (the workshop hands down the
+    design's); it is certified here only when missing or for another box or sampling period.
+    """
     rel = sy.cl_relative_sensitivities()
     cmp = sy.compare_sensitivities()
     formulas = _formulas([
@@ -83,7 +93,9 @@ def closed_loop_derivation(box: ModelRanges, to_s: float, ts_s: float, kc: float
     ])
     a = analyze_feedback(kc, box.km0, box.tm0_s, ts_s)
     bode = [analyze_feedback(k, box.km0, box.tm0_s, ts_s) for k in sorted({1.0, 2.0, kc, 2 * kc})]
-    iv = feasible_kc_interval(box, FeedbackSpecs(ts_s=ts_s))
+    iv = interval
+    if iv is None or iv.ranges != box or iv.specs.ts_s != ts_s:
+        iv = feasible_kc_interval(box, FeedbackSpecs(ts_s=ts_s))
     data = {"ranges": json.loads(box.to_json()), "to_s": to_s, "ts_s": ts_s,
             "formulas": formulas, "ratio_equals_sensitivity": cmp.equals_sensitivity,
             "nominal": a.to_dict(), "interval": iv.to_dict()}
@@ -94,7 +106,8 @@ def closed_loop_derivation(box: ModelRanges, to_s: float, ts_s: float, kc: float
 
 @dataclass(frozen=True, eq=False)
 class DesignBundle:
-    """:func:`ev3drive.analysis.design_feedback` plus the Bode family and root locus to draw."""
+    """:func:`ev3drive.design.proportional.design_feedback` plus the Bode family and root locus
+    to draw."""
 
     result: FeedbackDesign
     family: list[Any]

@@ -141,7 +141,7 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     say("analysis")
     kc_used = kc if kc is not None else lab.kc
     ol_der = open_loop_derivation(ranges, lab.to_s, lab.ts_s, kc_used)
-    cl_der = closed_loop_derivation(ranges, lab.to_s, lab.ts_s, kc_used)
+    cl_der = closed_loop_derivation(ranges, lab.to_s, lab.ts_s, kc_used, interval=interval)
     objs.update(ol_derivation=ol_der, cl_derivation=cl_der)
     res["analysis"] = {"open-loop": ol_der.data, "closed-loop": cl_der.data}
 

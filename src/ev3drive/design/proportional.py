@@ -42,7 +42,6 @@ from ev3drive.model.loop import (
     SampledLoop,
     analyze_feedback,
     peak_command_pct,
-    reference_samples,
     stability_limit_kc,
 )
 from ev3drive.model.params import FeedbackSpecs, ModelRanges
@@ -76,11 +75,6 @@ def delay_assumption(specs: FeedbackSpecs) -> str:
     return (f"Ts = {specs.ts_s * 1e3:g} ms, "
             + ("no computation delay (u[k] = Kc e[k])" if d == 0 else
                f"{d} sample{'s' if d > 1 else ''} of computation delay (u[k] = Kc e[k-{d}])"))
-
-
-def _peak(kc: float, km: float, tm_s: float, specs: FeedbackSpecs, r: np.ndarray) -> float:
-    loop = SampledLoop.proportional(kc, km, tm_s, specs.ts_s, specs.delay_samples)
-    return loop.peak_command_pct(r)
 
 
 # --------------------------------------------------------------------------------------------
@@ -445,15 +439,14 @@ def saturation_limit_kc(
     check_positive("km", km)
     check_positive("tm_s", tm_s)
     kmax = kc_stability or stability_limit_kc(km, tm_s, specs.ts_s, specs.delay_samples)
-    r = reference_samples(specs)
     lim = specs.u_limit_pct
     grid = np.geomspace(kmax * 1e-5, kmax * (1.0 - 1e-9), 60)
     prev = grid[0]
-    if _peak(prev, km, tm_s, specs, r) >= lim:
+    if peak_command_pct(prev, km, tm_s, specs) >= lim:
         return float(prev)
     for k in grid[1:]:
-        if _peak(k, km, tm_s, specs, r) >= lim:
-            return float(brentq(lambda x: _peak(x, km, tm_s, specs, r) - lim, prev, k,
+        if peak_command_pct(k, km, tm_s, specs) >= lim:
+            return float(brentq(lambda x: peak_command_pct(x, km, tm_s, specs) - lim, prev, k,
                                 xtol=1e-12, rtol=1e-13, maxiter=200))
         prev = k
     return math.inf
@@ -676,14 +669,9 @@ def worst_corner_analysis(kc: float, ranges: ModelRanges, specs: FeedbackSpecs
     The nominal point's margins flatter the design; the corner (usually ``(Km_max, Tm_max)``,
     the strongest and slowest motor) is where the loop is closest to oscillating.
     """
-    best: FeedbackAnalysis | None = None
-    for _, km, tm in box_points(ranges, 2):
-        a = analyze_feedback(kc, km, tm, specs.ts_s, specs.delay_samples, specs.speed_deg_s)
-        pm = a.margins_d.phase_margin_deg
-        key = pm if math.isfinite(pm) else -math.inf
-        if best is None or key < (best.margins_d.phase_margin_deg
-                                  if math.isfinite(best.margins_d.phase_margin_deg)
-                                  else -math.inf):
-            best = a
-    assert best is not None  # a box has at least one corner
-    return best
+    def pm(a: FeedbackAnalysis) -> float:
+        v = a.margins_d.phase_margin_deg
+        return v if math.isfinite(v) else -math.inf  # no crossover: the worst
+
+    return min((analyze_feedback(kc, km, tm, specs.ts_s, specs.delay_samples, specs.speed_deg_s)
+                for _, km, tm in box_points(ranges, 2)), key=pm)

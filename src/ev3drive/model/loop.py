@@ -252,11 +252,13 @@ class SampledLoop:
 
     @cached_property
     def plant_z(self) -> tuple[np.ndarray, np.ndarray]:
+        """``Gd = B/A`` by ZOH, powers of ``z^-1`` (``B[0] = 0``: one sample of lag)."""
         b, a = _zoh_cached(self.km, self.tm_s, self.ts_s)
         return np.trim_zeros(b, "b"), a
 
     @cached_property
     def controller_z(self) -> tuple[np.ndarray, np.ndarray]:
+        """``C = N/D``, powers of ``z^-1``."""
         c = self.controller
         return np.asarray(c.num, dtype=float), np.asarray(c.den, dtype=float)
 

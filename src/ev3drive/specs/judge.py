@@ -35,14 +35,13 @@ spec               linear model (:class:`SampledLoop`)          detailed robot (
                                                                 triangle, first time it passes
 =================  ===========================================  =================================
 
-The thresholds of spec 1 on the robot. A servo with friction comes to rest: on the built-in
-robot every gain from Kc = 2 to 40 leaves the encoder still over the last 2 s of the hold (0
-reversals, 0 deg peak-to-peak), while Kc = 60 and 200 chatter at 11-13 Hz (44-54 reversals,
-+/-1 to +/-2 deg, the command swinging over 120-800 % peak to peak) inside the gear play:
-a limit cycle the encoder sees as one or two counts. The amplitude alone cannot tell them apart,
-so the verdict counts reversals: up to :data:`SETTLE_REVERSALS` (an encoder flipping on a count
-boundary twice) is rest, more is oscillation. The band :data:`SETTLE_BAND_DEG` = 2 encoder
-counts + the 3 deg play bounds a slow creep or a drift that never reverses.
+The thresholds of spec 1 on the robot. A servo with friction comes to rest: on the built-in robot
+every gain from Kc = 2 to 40 leaves the encoder still over the last 2 s of the hold (0 reversals, 0
+deg peak-to-peak), while Kc = 60 and 200 chatter at 11-13.5 Hz (44-54 reversals, +/-1 to +/-2 deg)
+inside the gear play: a limit cycle the encoder sees as one or two counts. The amplitude alone
+cannot tell them apart, so the verdict counts reversals: up to :data:`SETTLE_REVERSALS` (an encoder
+flipping on a count boundary twice) is rest, more is oscillation. The band :data:`SETTLE_BAND_DEG`
+= 2 encoder counts + the 3 deg play bounds a slow creep or a drift that never reverses.
 (``tests/test_specs.py`` measures these cases.)
 """
 
@@ -59,13 +58,11 @@ from ev3drive.model.loop import SampledLoop, reference_samples
 from ev3drive.model.params import FeedbackSpecs
 
 __all__ = [
-    "SPECS",
     "SPEC_TITLES",
     "Status",
     "SpecCheck",
     "judge_linear",
     "judge_robot",
-    "overall",
     "worst_by_spec",
     "SCOPE_NOTE",
     "RAMP_DURATION_S",
@@ -77,7 +74,6 @@ __all__ = [
     "SETTLE_REVERSALS",
 ]
 
-SPECS = ("stable", "ramp_error", "no_saturation")
 SPEC_TITLES = {"stable": "1 stable", "ramp_error": "2 ramp error",
                "no_saturation": "3 no saturation"}
 Status = Literal["pass", "fail", "not meaningful"]
@@ -157,11 +153,6 @@ class SpecCheck:
         return {k: finite_or_none(v) for k, v in d.items()}
 
 
-def overall(checks: list[SpecCheck] | tuple[SpecCheck, ...]) -> bool:
-    """True when every check passes."""
-    return all(c.passed for c in checks)
-
-
 def _status(ok: bool) -> Status:
     return "pass" if ok else "fail"
 
@@ -195,8 +186,8 @@ def judge_linear(loop: SampledLoop, specs: FeedbackSpecs) -> tuple[SpecCheck, ..
         if not stable and rad >= 1.0 - 1e-6 and rad <= 1.0 + 1e-6:
             how += " (a pole on the unit circle: the controller cancels the integrator)"
     else:
-        how = (f"max |z| = {rad:.4f}: poles of C and of G after C's zero at z = 1 cancels "
-               "the integrator")
+        how = (f"max |z| = {rad:.4f}: poles of the reference-to-angle series, after common "
+               "roots at z = 1 cancel (C_OL's zero cancels the integrator of G)")
     st = SpecCheck("stable", "", rad, 1.0, "|z|", _status(stable),
                    ("" if stable else "unstable: ") + how, "linear")
     lim2 = specs.ramp_error_limit_deg
@@ -265,7 +256,7 @@ def judge_robot(triangle: Mapping[str, float], ramp: Mapping[str, float], *,
             where = f"over the last {SETTLE_S:g} s of a {HOLD_S:g} s hold after the triangle"
             if cycling:
                 txt = (f"sustained oscillation: {pp / 2:.1f} deg amplitude ({pp:.0f} deg "
-                       f"peak-to-peak) at about {freq:.2g} Hz, {rev:.0f} reversals {where} (a "
+                       f"peak-to-peak) at about {freq:.1f} Hz, {rev:.0f} reversals {where} (a "
                        f"limit cycle; at rest the encoder reverses at most {SETTLE_REVERSALS} "
                        "times)")
             elif drifting:

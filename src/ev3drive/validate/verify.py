@@ -66,6 +66,8 @@ __all__ = [
 
 ControllerKind = Literal["open-loop", "closed-loop"]
 WHEELS = ("left", "right")
+#: Error statistics of the triangle run start after its first second (the start-up transient).
+TRIANGLE_WINDOW_S = 1.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,7 +141,8 @@ def _configs(kind: ControllerKind, controller: DiscreteController, robot: RobotP
     tri = SimConfig(**common, duration_s=end,
                     reference=triangle_wave(lab.thdot_ref_deg_s, lab.sq_wave_freq_hz,
                                             hold_s=t_hold),
-                    error_window_start_s=1.0, settle_window_start_s=end - SETTLE_S)
+                    error_window_start_s=TRIANGLE_WINDOW_S,
+                    settle_window_start_s=end - SETTLE_S)
     rmp = SimConfig(**common, duration_s=RAMP_DURATION_S, reference=ramp(lab.thdot_ref_deg_s),
                     error_window_start_s=RAMP_WINDOW_S)
     return tri, rmp
@@ -178,6 +181,7 @@ def verify(kind: ControllerKind, *, robot: RobotParams | None = None,
     lab = lab or LabParams()
     controller = controller or make_controller(kind, lab)
     tri_cfg, ramp_cfg = _configs(kind, controller, robot, lab, delay_samples, disturbance)
+    # a batch of one marks a diverged run instead of raising: divergence is a failed verdict
     tri, rmp = simulate_batch(tri_cfg).run(0), simulate_batch(ramp_cfg).run(0)
     checks = _judge(tri.summary, rmp.summary, lab, robot)
     return Verification(kind, controller, controller, tuple(checks), tri, rmp)

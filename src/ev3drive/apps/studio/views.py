@@ -75,13 +75,10 @@ def _stride(n: int) -> int:
 
 
 @functools.lru_cache(maxsize=256)
-def _stability_limit(km: float, tm_s: float, ts_s: float) -> float:
-    return stability_limit_kc(km, tm_s, ts_s)
-
-
-@functools.lru_cache(maxsize=256)
 def _saturation_limit(km: float, tm_s: float, specs: FeedbackSpecs) -> float:
-    return saturation_limit_kc(km, tm_s, specs, kc_stability=_stability_limit(km, tm_s, specs.ts_s))
+    # a bisection of simulations: cached per plant, unlike the pole-based stability limit,
+    # which the loop caches itself
+    return saturation_limit_kc(km, tm_s, specs)
 
 
 def linear_loop(c: Controls) -> SampledLoop:
@@ -96,14 +93,12 @@ def linear_loop(c: Controls) -> SampledLoop:
 
 def _bode(c: Controls, lin: SampledLoop) -> dict[str, Any]:
     km, tm, ts, kc = c.km, c.tm_s, c.ts_s, c.kc
-    kv = kc * km
-    wgc_c = math.sqrt((-1.0 + math.sqrt(1.0 + 4.0 * tm * tm * kv * kv)) / (2.0 * tm * tm))
-    w_nyq = math.pi / ts
-    w = np.geomspace(min(0.1, 0.1 * wgc_c, 0.1 / tm), 0.999 * w_nyq, _N_BODE)
-    s = 1j * w
-    lc = kv / (s * (tm * s + 1.0))
     p_loop = SampledLoop.proportional(kc, km, tm, ts)  # the feedback view, in both modes
-    ld = p_loop.loop_at(w)
+    m, mc = p_loop.margins(), p_loop.continuous_margins()
+    w_nyq = math.pi / ts
+    w = np.geomspace(min(0.1, 0.1 * mc.gain_crossover_rad_s, 0.1 / tm), 0.999 * w_nyq, _N_BODE)
+    resp = p_loop.frequency_response(w)
+    lc, ld = resp["Lc"], resp["L"]
     ph_d = np.degrees(np.unwrap(np.angle(ld)))
     if ph_d[0] > 0:
         ph_d -= 360.0
@@ -118,9 +113,7 @@ def _bode(c: Controls, lin: SampledLoop) -> dict[str, Any]:
         tol = lin.loop_at(w)
         out["tol_mag_db"] = _arr(20 * np.log10(np.abs(tol)), decimals=3)
         out["tol_phase_deg"] = _arr(np.degrees(np.unwrap(np.angle(tol))), decimals=3)
-    # Margins of the sampled loop (the continuous one has an infinite gain margin), from the
-    # library's one sampled loop.
-    m, mc = p_loop.margins(), p_loop.continuous_margins()
+    # margins of the sampled loop (the continuous one has an infinite gain margin)
     out["margins"] = {
         "gain_margin": _num(m.gain_margin), "gain_margin_db": _num(m.gain_margin_db),
         "phase_crossover_rad_s": _num(m.phase_crossover_rad_s),
@@ -135,7 +128,8 @@ def _bode(c: Controls, lin: SampledLoop) -> dict[str, Any]:
 
 def _root_locus(c: Controls, lin: SampledLoop) -> dict[str, Any]:
     km, tm, ts = c.km, c.tm_s, c.ts_s
-    kc_lim = _stability_limit(km, tm, ts)
+    p_loop = SampledLoop.proportional(c.kc, km, tm, ts)
+    kc_lim = c.kc * p_loop.gain_limit
     top = max(1.5 * kc_lim, 1.2 * c.kc)
     k = np.geomspace(top * 1e-3, top, _N_LOCUS)
     # continuous: Tm s^2 + s + K Km = 0
@@ -149,9 +143,8 @@ def _root_locus(c: Controls, lin: SampledLoop) -> dict[str, Any]:
     with np.errstate(divide="ignore", invalid="ignore"):
         samp = [np.log((-p + disc) / 2) / ts, np.log((-p - disc) / 2) / ts]
     pc = np.roots([tm, 1.0, c.kc * km])
-    p_loop = SampledLoop.proportional(c.kc, km, tm, ts)
     with np.errstate(divide="ignore"):
-        pd = np.log(SampledLoop.proportional(c.kc, km, tm, ts).poles.astype(complex)) / ts
+        pd = np.log(p_loop.poles) / ts
     pts = np.concatenate([*cont, *samp, pc, pd])
     vis = pts[np.isfinite(pts) & (np.abs(pts.imag) < 0.9 * math.pi / ts)]
     xmin = min(-1.2 / tm, float(vis.real.min()) * 1.1)
@@ -270,7 +263,7 @@ def update_views(c: Controls) -> dict[str, Any]:
         "specs": _specs(c, lin, list(ver.checks)),
         "ident": _ident(c, ide),
         "kc_limits": {"saturation": _num(_saturation_limit(c.km, c.tm_s, specs)),
-                      "stability": _num(_stability_limit(c.km, c.tm_s, ts))},
+                      "stability": _num(stability_limit_kc(c.km, c.tm_s, ts))},
         "interval": cached_interval(c),
         "interval_key": _key_text(c),
     }
