@@ -19,13 +19,16 @@ from hypothesis import strategies as st
 
 from ev3drive.design.openloop import design_open_loop, ol_controller
 from ev3drive.design.proportional import (
+    HEADROOM_CONDITIONS,
     RECOMMENDATION_RULE,
     box_points,
     check_kc,
     check_point,
+    design_feedback,
     feasible_kc_interval,
     recommend_kc,
     saturation_limit_kc,
+    spec_headroom,
 )
 from ev3drive.errors import ParameterError
 from ev3drive.model.loop import (
@@ -264,7 +267,16 @@ def test_default_lab_interval_and_binding_corners() -> None:
     assert iv.upper_stability.where == "corner (Km_max, Tm_max)"
     assert iv.upper_stability.kc == pytest.approx(_jury_limit(7.5, 0.12, 0.005), rel=1e-9)
     assert 3.85 < iv.kc_max < 3.95
-    assert iv.recommended_kc == pytest.approx(math.sqrt(iv.kc_min * iv.kc_max), rel=1e-15)
+    # Max-min headroom (issue 10): ramp and saturation headrooms equal, 8.48 % each; the
+    # geometric mean 3.470 would leave 11.3 % on the ramp error but only 6.75 % on saturation.
+    assert 3.36 < iv.recommended_kc < 3.37
+    h = iv.headroom
+    assert h.ramp == pytest.approx(h.saturation, abs=1e-9)
+    assert h.ramp == pytest.approx(1 - iv.kc_min / iv.recommended_kc, rel=1e-12)
+    assert h.ramp == pytest.approx(0.0848, abs=5e-4)
+    geo = spec_headroom(math.sqrt(iv.kc_min * iv.kc_max), LAB_BOX, SPECS)
+    assert geo.ramp == pytest.approx(0.1134, abs=5e-4)
+    assert geo.saturation == pytest.approx(0.0675, abs=5e-4)
     # The lab's default Kc = 4 is just outside: 101.2 % at the binding corner.
     chk = check_kc(4.0, LAB_BOX, SPECS)
     assert not chk.ok and chk.worst_saturation.where == "corner (Km_min, Tm_max)"
@@ -295,11 +307,40 @@ def test_infeasible_box_names_the_conflict() -> None:
 
 
 def test_recommendation_rule() -> None:
+    # Without a box there is no peak command to weigh: the geometric mean.
     k = recommend_kc(2.0, 8.0)
     assert k == 4.0 and k / 2.0 == 8.0 / k
-    assert "geometric mean" in RECOMMENDATION_RULE
+    assert "max-min headroom" in RECOMMENDATION_RULE
     with pytest.raises(ParameterError):
         recommend_kc(3.0, 3.0)
+
+
+def test_recommendation_maximises_the_smallest_headroom() -> None:
+    # Independent cross-check of the brentq crossing: a plain scan of min(headroom) over the
+    # interval peaks at the recommendation (to the scan's step).
+    iv = feasible_kc_interval(LAB_BOX, SPECS)
+    kcs = np.linspace(iv.kc_min * 1.001, iv.kc_max * 0.999, 121)
+    worst = [spec_headroom(k, LAB_BOX, SPECS).smallest[1] for k in kcs]
+    best = kcs[int(np.argmax(worst))]
+    assert abs(best - iv.recommended_kc) <= kcs[1] - kcs[0]
+    assert max(worst) <= iv.headroom.smallest[1] + 1e-9
+
+
+def test_headroom_rows_delay_and_quantised() -> None:
+    res = design_feedback(LAB_BOX, SPECS)
+    conds = [h.condition for h in res.headroom]
+    assert conds == list(HEADROOM_CONDITIONS)
+    nominal, delayed, quant = res.headroom
+    # A sample of delay leaves the ramp headroom (FVT: the delay is 1 at z = 1) and costs
+    # saturation and stability headroom.
+    assert delayed.ramp == pytest.approx(nominal.ramp, rel=1e-12)
+    assert delayed.saturation < nominal.saturation and delayed.stability < nominal.stability
+    # Whole-degree encoders and whole-percent commands: within 2 % of the limit of the linear
+    # headroom on this box (the quantisers' errors average out over the ramp window).
+    assert abs(quant.ramp - nominal.ramp) < 0.02
+    assert abs(quant.saturation - nominal.saturation) < 0.02
+    assert quant.stability == nominal.stability
+    assert res.ts_study_kc == res.interval.recommended_kc
 
 
 def test_box_points_corners_first_and_degenerate() -> None:

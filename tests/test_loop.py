@@ -153,3 +153,26 @@ def test_bad_loops_are_refused() -> None:
         SampledLoop(proportional(4.0), -7.0, 0.1, 0.005)
     with pytest.raises(ParameterError, match="delay_samples"):
         SampledLoop(proportional(4.0), 7.0, 0.1, 0.005, -1)
+
+
+@pytest.mark.parametrize("delay", [0, 1, 2])
+def test_quantised_response_reduces_to_lfilter_without_quantisers(delay: int) -> None:
+    # With a vanishing encoder step and no command rounding the difference-equation loop is the
+    # linear one: the same samples as lfilter on the loop's transfer functions.
+    loop = SampledLoop.proportional(3.4, 6.9, 0.1, 0.005, delay)
+    ref = 210.0 * np.arange(400) * 0.005
+    u, y = loop.respond(ref)
+    uq, yq = loop.respond_quantised(ref, resolution_deg=1e-12, integer_command=False)
+    # respond() gives the applied (delayed) command, respond_quantised() the controller output
+    # when it is computed: the same samples shifted by the delay.
+    assert np.allclose(uq[: uq.size - delay], u[delay:], rtol=0, atol=1e-8)
+    assert np.allclose(yq, y, rtol=0, atol=1e-8)
+
+
+def test_quantised_response_uses_whole_degrees_and_percents() -> None:
+    # Kc = 0.5 on a 1 deg step reference: the encoder reads 0 until the wheel passes 0.5 deg, so
+    # the controller output is a multiple of 0.5 and the applied command (rounded) moves in 1 %.
+    loop = SampledLoop.proportional(0.5, 6.9, 0.1, 0.005)
+    u, y = loop.respond_quantised(np.full(200, 10.0))
+    assert np.allclose(u * 2, np.round(u * 2))
+    assert u[0] == 5.0 and np.all(np.isfinite(y))

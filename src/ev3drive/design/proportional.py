@@ -26,6 +26,7 @@ detailed robots (:data:`ev3drive.specs.judge.SCOPE_NOTE` says why the two can di
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -42,6 +43,7 @@ from ev3drive.model.loop import (
     SampledLoop,
     analyze_feedback,
     peak_command_pct,
+    reference_samples,
     stability_limit_kc,
 )
 from ev3drive.model.params import FeedbackSpecs, ModelRanges
@@ -66,6 +68,10 @@ __all__ = [
     "delay_assumption",
     "worst_corner_analysis",
     "RECOMMENDATION_RULE",
+    "HEADROOM_CONDITIONS",
+    "Headroom",
+    "spec_headroom",
+    "quantised_headroom",
 ]
 
 
@@ -239,22 +245,151 @@ class Bound:
 
 #: How :func:`recommend_kc` picks a gain inside the feasible interval.
 RECOMMENDATION_RULE = (
-    "geometric mean sqrt(Kc_min Kc_max): it maximises the smaller of the two gain-ratio margins "
-    "Kc/Kc_min and Kc_max/Kc, which it makes equal"
+    "max-min headroom: the Kc that maximises the smallest spec headroom over the box, each "
+    "headroom being 1 - worst/limit (ramp error, peak command, gain against the stability "
+    "limit); the ramp headroom 1 - Kc_min/Kc is also the tolerated relative drop of Km below "
+    "Km_min"
 )
 
+#: The conditions under which :func:`design_feedback` reports the recommendation's headroom.
+HEADROOM_CONDITIONS = ("as designed", "one sample of delay", "1-deg encoder, int8 command")
 
-def recommend_kc(kc_min: float, kc_max: float) -> float:
-    """Return the recommended gain ``sqrt(Kc_min Kc_max)`` (see :data:`RECOMMENDATION_RULE`).
 
-    A model error in ``Km`` scales the loop gain, so margins are ratios; the geometric mean makes
-    ``Kc / Kc_min = Kc_max / Kc``, the largest possible value of the smaller margin.
+@dataclass(frozen=True)
+class Headroom:
+    """Each spec's headroom at one gain over the box: ``1 - worst / limit`` (fractions).
+
+    A headroom of 0.1 means the worst point of the box is 10 % of the limit away from failing
+    (ramp error and peak command), or that the gain can grow by 10 % of the stability limit
+    before a pole reaches the unit circle. Negative: the spec fails somewhere in the box.
+
+    Attributes
+    ----------
+    condition : str
+        One of :data:`HEADROOM_CONDITIONS` (or a caller's label).
+    kc : float
+        The gain, %/deg.
+    ramp, saturation, stability : float
+        Headroom of spec 2, spec 3 and spec 1.
+    ramp_where, saturation_where, stability_where : str
+        The point of the box where each is smallest.
+    """
+
+    condition: str
+    kc: float
+    ramp: float
+    saturation: float
+    stability: float
+    ramp_where: str
+    saturation_where: str
+    stability_where: str
+
+    @property
+    def smallest(self) -> tuple[str, float]:
+        """``(spec, headroom)`` of the spec closest to failing."""
+        return min((("ramp error", self.ramp), ("no saturation", self.saturation),
+                    ("stability", self.stability)), key=lambda t: t[1])
+
+    def to_dict(self) -> dict[str, object]:
+        """Return a JSON-ready dict."""
+        spec, val = self.smallest
+        return {"condition": self.condition, "kc": self.kc, "ramp": _fin(self.ramp),
+                "saturation": _fin(self.saturation), "stability": _fin(self.stability),
+                "ramp_where": self.ramp_where, "saturation_where": self.saturation_where,
+                "stability_where": self.stability_where, "smallest_spec": spec,
+                "smallest": _fin(val)}
+
+
+def spec_headroom(kc: float, ranges: ModelRanges, specs: FeedbackSpecs, *, n: int = 5,
+                  condition: str = "as designed") -> Headroom:
+    """Headroom of the three specs at ``kc`` over the ``n x n`` grid of the box (linear loop).
+
+    Ramp: ``1 - (speed / (Kc Km_min)) / limit = 1 - Kc_min / Kc``; saturation:
+    ``1 - max |u| / 100 %`` at the worst grid point; stability: ``1 - Kc / Kc_stab`` at the grid
+    point with the smallest sampled-data stability limit.
+    """
+    check_positive("kc", kc)
+    pts = box_points(ranges, n)
+    lim_e = specs.ramp_error_limit_deg
+    ramp = 1.0 - specs.speed_deg_s / (kc * ranges.km_min) / lim_e
+    peaks = {name: peak_command_pct(kc, km, tm, specs) for name, km, tm in pts}
+    stab = {name: stability_limit_kc(km, tm, specs.ts_s, specs.delay_samples)
+            for name, km, tm in pts}
+    sat_where = max(peaks, key=peaks.__getitem__)
+    stab_where = min(stab, key=stab.__getitem__)
+    return Headroom(condition, float(kc), ramp, 1.0 - peaks[sat_where] / specs.u_limit_pct,
+                    1.0 - kc / stab[stab_where], f"edge Km_min = {ranges.km_min:.4g}",
+                    sat_where, stab_where)
+
+
+def quantised_headroom(kc: float, ranges: ModelRanges, specs: FeedbackSpecs, *,
+                       resolution_deg: float = 1.0) -> Headroom:
+    """Headroom at ``kc`` with whole-degree encoders and whole-percent commands in the loop.
+
+    Evaluated at the four corners with :meth:`SampledLoop.respond_quantised`: the ramp error as
+    the robot test measures it (mean error from 3 s to 6 s of a ramp from rest, the slow
+    corners ``Km_min``), the peak controller output on the triangle reference. Quantisation does
+    not move the poles of the linear part, so the stability headroom is the linear one.
+    """
+    from ev3drive.specs.judge import RAMP_DURATION_S, RAMP_WINDOW_S
+
+    lin = spec_headroom(kc, ranges, specs, n=2)
+    tri = reference_samples(specs)
+    nk = round(RAMP_DURATION_S / specs.ts_s) + 1
+    t = np.arange(nk) * specs.ts_s
+    ramp_ref = specs.speed_deg_s * t
+    win = t >= RAMP_WINDOW_S
+    errs: dict[str, float] = {}
+    peaks: dict[str, float] = {}
+    for name, km, tm in box_points(ranges, 2):
+        loop = SampledLoop.proportional(kc, km, tm, specs.ts_s, specs.delay_samples)
+        u, _ = loop.respond_quantised(tri, resolution_deg)
+        peaks[name] = float(np.max(np.abs(u))) if np.all(np.isfinite(u)) else math.inf
+        if km == ranges.km_min:
+            _, y = loop.respond_quantised(ramp_ref, resolution_deg)
+            errs[name] = abs(float(np.mean(ramp_ref[win] - y[win])))
+    ramp_where = max(errs, key=errs.__getitem__)
+    sat_where = max(peaks, key=peaks.__getitem__)
+    return Headroom(HEADROOM_CONDITIONS[2], float(kc),
+                    1.0 - errs[ramp_where] / specs.ramp_error_limit_deg,
+                    1.0 - peaks[sat_where] / specs.u_limit_pct, lin.stability, ramp_where,
+                    sat_where, lin.stability_where)
+
+
+def recommend_kc(kc_min: float, kc_max: float, ranges: ModelRanges | None = None,
+                 specs: FeedbackSpecs | None = None) -> float:
+    """Return the recommended gain (see :data:`RECOMMENDATION_RULE`).
+
+    The ramp headroom ``1 - Kc_min/Kc`` grows with ``Kc`` and the saturation and stability
+    headrooms shrink, so the smallest of the three is largest where the ramp headroom meets the
+    smaller of the other two: found by ``brentq`` on the difference inside
+    ``(Kc_min, Kc_max)``. Without a box (``ranges`` None) the peak command cannot be evaluated
+    and the geometric mean ``sqrt(Kc_min Kc_max)`` is returned, which equalises the gain ratios
+    ``Kc/Kc_min`` and ``Kc_max/Kc``.
+
+    Why not the geometric mean with a box: ``Kc/Kc_min`` is a real tolerance on ``Km`` (spec 2
+    scales with ``1/(Kc Km)``) but ``Kc_max/Kc`` is not one, because the peak command is about
+    affine in ``Kc`` (``speed/Km`` plus ``Kc Tm speed`` at the reversals): equal gain ratios
+    leave unequal headrooms.
     """
     check_positive("kc_min", kc_min)
     check_positive("kc_max", kc_max)
     if kc_min >= kc_max:
         raise ParameterError("kc_min", kc_min, f"must be < kc_max = {kc_max} (empty interval)")
-    return math.sqrt(kc_min * kc_max)
+    if ranges is None or not math.isfinite(kc_max):
+        return math.sqrt(kc_min * kc_max)
+    specs = specs or FeedbackSpecs()
+
+    def gap(k: float) -> float:
+        h = spec_headroom(k, ranges, specs)
+        return h.ramp - min(h.saturation, h.stability)
+
+    lo, hi = kc_min * (1 + 1e-9), kc_max * (1 - 1e-9)
+    if gap(lo) >= 0:  # cannot happen for a feasible box; keep the bound safe
+        return lo
+    if gap(hi) <= 0:
+        return hi
+    return float(brentq(gap, lo, hi, xtol=1e-10, rtol=1e-12))
 
 
 @dataclass(frozen=True)
@@ -304,10 +439,18 @@ class FeasibleInterval:
 
     @property
     def margin_ratio(self) -> float | None:
-        """``Kc/Kc_min = Kc_max/Kc`` at the recommendation (``None`` if infeasible)."""
+        """``Kc/Kc_min`` at the recommendation: the factor by which ``Km`` may fall below
+        ``Km_min`` before spec 2 fails (``None`` if infeasible)."""
         if self.recommended_kc is None:
             return None
         return self.recommended_kc / self.kc_min
+
+    @functools.cached_property
+    def headroom(self) -> Headroom | None:
+        """The recommendation's headroom on each spec over the box (``None`` if infeasible)."""
+        if self.recommended_kc is None:
+            return None
+        return spec_headroom(self.recommended_kc, self.ranges, self.specs)
 
     def contains(self, kc: float) -> bool:
         """Whether ``kc`` lies strictly inside the interval (all specs met everywhere)."""
@@ -331,6 +474,7 @@ class FeasibleInterval:
             "recommendation_rule": RECOMMENDATION_RULE,
             "margin_ratio": m,
             "margin_db": None if m is None else 20.0 * math.log10(m),
+            "headroom": None if self.headroom is None else self.headroom.to_dict(),
             "conflict": self.conflict,
             "points_checked": self.points_checked,
             "timing_assumption": delay_assumption(self.specs),
@@ -416,7 +560,8 @@ def feasible_kc_interval(
     conflict = ""
     rec = None
     if feasible:
-        rec = recommend_kc(kc_lo, upper.kc) if math.isfinite(upper.kc) else None
+        rec = (recommend_kc(kc_lo, upper.kc, ranges, specs) if math.isfinite(upper.kc)
+               else None)
     else:
         conflict = (
             f"no Kc meets all specs: ramp error needs Kc > {kc_lo:.4g} %/deg (Kc Km > "
@@ -572,13 +717,17 @@ class FeedbackDesign:
     recommended_check : KcCheck or None
         The recommended gain checked over the box.
     ts_rows : tuple of TsStudyRow
-        The user's gain on the nominal plant at 5, 8, 10 ms, with and without delay, and the
-        feasible interval's upper end over the box at each.
+        The recommended gain (the user's if none is feasible) on the nominal plant at 5, 8,
+        10 ms, with and without delay, and the feasible interval's upper end over the box at
+        each.
     open_loop : OpenLoopDesign
         The Tustin open-loop controller for the same nominal plant.
     worst_corner : FeedbackAnalysis or None
         The recommended gain (the studied one if none is feasible) at the corner of the box
         with the smallest sampled phase margin.
+    headroom : tuple of Headroom
+        The recommended gain's headroom on each spec over the box under each of
+        :data:`HEADROOM_CONDITIONS` (empty if no gain is feasible).
     """
 
     interval: FeasibleInterval
@@ -590,6 +739,12 @@ class FeedbackDesign:
     ts_rows: tuple[TsStudyRow, ...]
     open_loop: OpenLoopDesign
     worst_corner: FeedbackAnalysis | None = None
+    headroom: tuple[Headroom, ...] = ()
+
+    @property
+    def ts_study_kc(self) -> float:
+        """The gain of the Ts study: the recommended one, else the studied one."""
+        return self.interval.recommended_kc or self.kc
 
     def to_dict(self) -> dict[str, object]:
         """Return a JSON-ready dict."""
@@ -610,6 +765,8 @@ class FeedbackDesign:
             "recommended": None if self.recommended is None else self.recommended.to_dict(),
             "recommended_check": chk(self.recommended_check),
             "ts_study": [r.to_dict() for r in self.ts_rows],
+            "ts_study_kc": self.ts_study_kc,
+            "headroom": [h.to_dict() for h in self.headroom],
             "open_loop_controller": self.open_loop.to_dict(),
             "p_controller_z": {"num_z": [self.kc], "den_z": [1.0]},
             "worst_corner": None if self.worst_corner is None else self.worst_corner.to_dict(),
@@ -654,12 +811,18 @@ def design_feedback(
         rec = analyze_feedback(interval.recommended_kc, km0, tm0, specs.ts_s, d,
                                specs.speed_deg_s)
         rec_chk = check_kc(interval.recommended_kc, ranges, specs)
-    rows = ts_study(kc, km0, tm0, ts_values, delays=(0, 1), specs=specs, ranges=ranges,
-                    intervals=(interval,))
     chosen = interval.recommended_kc or kc
+    rows = ts_study(chosen, km0, tm0, ts_values, delays=(0, 1), specs=specs, ranges=ranges,
+                    intervals=(interval,))
     worst = worst_corner_analysis(chosen, ranges, specs)
+    head: tuple[Headroom, ...] = ()
+    if interval.recommended_kc is not None and interval.headroom is not None:
+        delayed = dataclasses.replace(specs, delay_samples=specs.delay_samples + 1)
+        head = (interval.headroom,
+                spec_headroom(chosen, ranges, delayed, condition=HEADROOM_CONDITIONS[1]),
+                quantised_headroom(chosen, ranges, specs))
     return FeedbackDesign(interval, float(kc), check_kc(kc, ranges, specs), nominal, rec, rec_chk,
-                          rows, ol, worst)
+                          rows, ol, worst, head)
 
 
 def worst_corner_analysis(kc: float, ranges: ModelRanges, specs: FeedbackSpecs

@@ -350,6 +350,47 @@ class SampledLoop:
         with np.errstate(over="ignore", invalid="ignore"):
             return lfilter(*self.r_to_u, r), lfilter(*self.r_to_y, r)
 
+    def respond_quantised(self, ref_deg: np.ndarray, resolution_deg: float = 1.0,
+                          integer_command: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``(u_pct, theta_deg)`` with the EV3's quantisers in the loop, from rest.
+
+        The feedback uses the encoder reading ``round(theta / res) res`` (the brick reports
+        whole degrees) and the applied command is rounded half away from zero to a whole
+        percent (the firmware's int8 duty), as in :mod:`ev3drive.sim.engine`; ``u_pct`` is the
+        controller output before that rounding, at the sample it is computed (:meth:`respond`
+        gives the applied command, ``delay_samples`` later). Not linear any more, so it is a
+        sample-by-sample difference-equation loop rather than ``lfilter``; ``nan``/``inf`` if it
+        diverges.
+        """
+        check_positive("resolution_deg", resolution_deg)
+        r = np.asarray(ref_deg, dtype=float)
+        b, a = self.plant_z
+        n, d = self.controller_z
+        dl = self.delay_samples
+        nk = r.size
+        y = np.zeros(nk)
+        u = np.zeros(nk)
+        e = np.zeros(nk)
+        v = np.zeros(nk)  # applied (rounded, delayed) command
+        with np.errstate(over="ignore", invalid="ignore"):
+            for k in range(nk):
+                # plant: A y = B v (B[0] = 0, so y[k] needs v up to k-1 only)
+                acc = sum(b[i] * v[k - i] for i in range(1, min(b.size, k + 1)))
+                acc -= sum(a[i] * y[k - i] for i in range(1, min(a.size, k + 1)))
+                y[k] = acc / a[0]
+                meas = math.floor(y[k] / resolution_deg + 0.5) * resolution_deg \
+                    if math.isfinite(y[k]) else y[k]
+                e[k] = (r[k] - meas) if self.feedback else r[k]
+                acc = sum(n[i] * e[k - i] for i in range(min(n.size, k + 1)))
+                acc -= sum(d[i] * u[k - i] for i in range(1, min(d.size, k + 1)))
+                u[k] = acc / d[0]
+                if k + dl < nk:
+                    c = u[k]
+                    if integer_command and math.isfinite(c):
+                        c = math.copysign(math.floor(abs(c) + 0.5), c)
+                    v[k + dl] = c
+        return u, y
+
     def triangle_response(self, speed_deg_s: float, freq_hz: float, periods: int = 2
                           ) -> CommandResponse:
         """The response to the handout's triangle reference, from rest."""

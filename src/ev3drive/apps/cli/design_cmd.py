@@ -125,11 +125,13 @@ def _report_design(res: Any) -> None:
         t.add_row("upper" + mark, b.spec, _fmt(b.kc), b.where)
     err_console.print(t)
     if iv.feasible:
-        m = iv.margin_ratio
+        h = iv.headroom
+        spec = h.smallest[0]
         err_console.print(
             f"[green]feasible:[/] Kc in ({iv.kc_min:.4g}, {iv.kc_max:.4g}); recommended "
-            f"Kc = {_fmt(iv.recommended_kc)} (margin x{_fmt(m)} = {_fmt(20 * math.log10(m), '.2f')}"
-            " dB to both bounds; rule: geometric mean)"
+            f"Kc = {_fmt(iv.recommended_kc)}: headroom over the box {100 * h.ramp:.1f} % on the "
+            f"ramp error, {100 * h.saturation:.1f} % on saturation, {100 * h.stability:.1f} % on "
+            f"stability (rule: max-min headroom; smallest: {spec})"
         )
     else:
         err_console.print(f"[red]infeasible:[/] {iv.conflict}")
