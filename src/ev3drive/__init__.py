@@ -83,6 +83,8 @@ _EXPORTS: dict[str, str] = {
     "feasible_kc_interval": "design.proportional",
     "check_kc": "design.proportional",
     "recommend_kc": "design.proportional",
+    "spec_headroom": "design.proportional",
+    "Headroom": "design.proportional",
     "FeedbackSpecs": "model.params",
     "CommandResponse": "model.loop",
     "command_response": "model.loop",

@@ -32,6 +32,7 @@ from ev3drive.ident.sweep import run_sweep
 from ev3drive.io.output import versions, write_json
 from ev3drive.model.params import FeedbackSpecs, LabParams, RobotParams
 from ev3drive.model.signals import triangle_wave
+from ev3drive.report.build import check_report_meta, write_report
 from ev3drive.sim.config import SimConfig
 from ev3drive.sim.run import simulate
 from ev3drive.validate.detailed_vs_linear import compare_with_model, path_study
@@ -76,7 +77,8 @@ def _scenarios(base: SimConfig, out: Path, formats: tuple[str, ...]) -> dict[str
 
 
 def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams | None = None,
-                 seed: int = 0, n_robots: int = 200, formats: tuple[str, ...] = ("png", "svg"),
+                 seed: int = 0, n_robots: int = 200, formats: tuple[str, ...] = ("png",),
+                 meta: dict[str, str] | None = None,
                  progress: Progress | None = None) -> WorkshopOutcome:
     """Run the lab on ``robot`` and write every result under ``out``.
 
@@ -90,7 +92,11 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     seed, n_robots : int
         The random robots of the robustness study.
     formats : tuple of str
-        Figure formats.
+        Formats of the lab's figures (PNG by default; add ``"svg"`` for vector copies). The
+        report's own figures are PNG drawn at their printed size.
+    meta : dict, optional
+        The report's title block: ``author`` (several separated by ``;``), ``group``,
+        ``date``; without them the report is titled "ev3drive reference solution".
     progress : callable, optional
         Called with the name of each stage as it starts.
 
@@ -103,7 +109,9 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     say = progress or (lambda _stage: None)
     out = Path(out)
     objs: dict[str, Any] = {}
-    res: dict[str, Any] = {"kind": "ev3drive.workshop", "schema_version": 1,
+    meta = check_report_meta(meta or {})
+    res: dict[str, Any] = {"kind": "ev3drive.workshop", "schema_version": 2,
+                           "report_meta": meta,
                            "seed": seed, "n_robots": n_robots, "versions": versions(),
                            "robot": dataclasses.asdict(robot), "lab": dataclasses.asdict(lab)}
 
@@ -185,33 +193,10 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     res = jsonable(res)  # plain JSON data: what results.json holds and the report reads
 
     say("report")
-    res["report"] = _report(res, out)
+    res["report"] = write_report(res, out)
     write_json(out / "results.json", res)
     write_json(out / "identify" / "ranges.json", res["sweep"]["design"])
     return WorkshopOutcome(res, objs)
-
-
-def _report(res: dict[str, Any], out: Path) -> dict[str, Any]:
-    from ev3drive.errors import Ev3DriveError
-    from ev3drive.report.checks import check_report
-    from ev3drive.report.content import build_report
-    from ev3drive.report.html import render_html
-    from ev3drive.report.pdf import render_pdf
-
-    doc = build_report(res, out)
-    rdir = out / "report"
-    cache = rdir / ".math"  # formula images, kept beside the report (and removed after)
-    html = render_html(doc, rdir / "report.html", cache_dir=cache)
-    pages = render_pdf(doc, rdir / "report.pdf", cache_dir=cache)
-    import shutil
-
-    shutil.rmtree(cache, ignore_errors=True)
-    figures = [f.path for f in doc.figures()]
-    problems = check_report(html, rdir / "report.pdf", figures)
-    if problems:
-        raise Ev3DriveError("the report failed its checks: " + "; ".join(problems))
-    return {"html": "report/report.html", "pdf": "report/report.pdf", "pdf_pages": pages,
-            "figures": [str(p.relative_to(out)) for p in figures]}
 
 
 def _figures(out: Path, objs: dict[str, Any], formats: tuple[str, ...]) -> dict[str, list[str]]:
@@ -253,4 +238,8 @@ def _figures(out: Path, objs: dict[str, Any], formats: tuple[str, ...]) -> dict[
             plot_robustness(objs[f"robustness_{kind}"], kind), val / f"robustness_{kind}",
             formats))
     figs["paths"] = rel(save_figure(plot_paths(objs["paths"]), val / "paths", formats))
+    from ev3drive.plots.paper import write_paper_figures
+
+    figs["paper"] = {k: str(p.relative_to(out))  # type: ignore[dict-item]
+                     for k, p in write_paper_figures(out / "report" / "figures", objs).items()}
     return figs

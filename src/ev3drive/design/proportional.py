@@ -71,6 +71,7 @@ __all__ = [
     "HEADROOM_CONDITIONS",
     "Headroom",
     "spec_headroom",
+    "headroom_curve",
     "quantised_headroom",
 ]
 
@@ -354,6 +355,21 @@ def quantised_headroom(kc: float, ranges: ModelRanges, specs: FeedbackSpecs, *,
                     1.0 - errs[ramp_where] / specs.ramp_error_limit_deg,
                     1.0 - peaks[sat_where] / specs.u_limit_pct, lin.stability, ramp_where,
                     sat_where, lin.stability_where)
+
+
+def headroom_curve(ranges: ModelRanges, specs: FeedbackSpecs, kcs: Sequence[float], *,
+                   n: int = 5) -> dict[str, np.ndarray]:
+    """Each spec's headroom over the box against ``Kc`` (for the recommendation's figure).
+
+    Returns
+    -------
+    dict
+        ``kc``, ``ramp``, ``saturation``, ``stability``: arrays of :func:`spec_headroom` fields.
+    """
+    rows = [spec_headroom(float(k), ranges, specs, n=n) for k in kcs]
+    return {"kc": np.asarray(kcs, dtype=float),
+            **{f: np.array([getattr(h, f) for h in rows])
+               for f in ("ramp", "saturation", "stability")}}
 
 
 def recommend_kc(kc_min: float, kc_max: float, ranges: ModelRanges | None = None,

@@ -12,7 +12,7 @@ matplotlib.rcParams["svg.hashsalt"] = "ev3drive"  # stable SVG ids across runs
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-__all__ = ["new_figure", "save_figure"]
+__all__ = ["new_figure", "save_figure", "min_font_pt", "PRINT_WIDTH_KEY", "MIN_FONT_KEY"]
 
 # Fixed metadata so two runs write byte-identical SVG/PNG files.
 _META_PNG = {"Software": None}
@@ -27,15 +27,38 @@ def new_figure(nrows: int = 1, ncols: int = 1, *, width_in: float = 8.0, height_
     return fig, axes
 
 
+def min_font_pt(fig: Figure) -> float:
+    """The smallest font size (pt) of any visible, non-empty text in ``fig`` as drawn."""
+    from matplotlib.text import Text
+
+    fig.draw_without_rendering()  # tick labels exist only once the figure is laid out
+    sizes = [t.get_fontsize() for t in fig.findobj(Text)
+             if t.get_visible() and t.get_text().strip()]
+    return float(min(sizes)) if sizes else float("inf")
+
+
+#: PNG text keys of a figure drawn at its printed size (read by the report's legibility check).
+PRINT_WIDTH_KEY = "ev3drive:print_width_in"
+MIN_FONT_KEY = "ev3drive:min_font_pt"
+
+
 def save_figure(fig: Figure, path: str | Path, formats: Iterable[str] = ("png",),
-                dpi: int = 120) -> list[Path]:
-    """Save ``fig`` as ``path`` with each suffix in ``formats``; return the written paths."""
+                dpi: int = 120, *, print_width_in: float | None = None) -> list[Path]:
+    """Save ``fig`` as ``path`` with each suffix in ``formats``; return the written paths.
+
+    With ``print_width_in`` (a figure drawn at the size it is printed) the PNG records that
+    width and the smallest font of the figure (:data:`PRINT_WIDTH_KEY`, :data:`MIN_FONT_KEY`).
+    """
     base = Path(path).with_suffix("")
     base.parent.mkdir(parents=True, exist_ok=True)
+    png_meta: dict[str, str | None] = dict(_META_PNG)
+    if print_width_in is not None:
+        png_meta[PRINT_WIDTH_KEY] = f"{print_width_in:.4f}"
+        png_meta[MIN_FONT_KEY] = f"{min_font_pt(fig):.2f}"
     written = []
     for fmt in formats:
         p = base.with_suffix(f".{fmt}")
-        meta = _META_SVG if fmt == "svg" else _META_PNG if fmt == "png" else None
+        meta = _META_SVG if fmt == "svg" else png_meta if fmt == "png" else None
         fig.savefig(p, dpi=dpi, metadata=meta)
         written.append(p)
     plt.close(fig)

@@ -1,12 +1,17 @@
 """The lab report's content, built from the workshop's ``results.json`` and figures.
 
-Every number in the text is read from the results and formatted with :func:`fmt`; the prose
-around it follows the handout's template (I Introduction, II System modelling, III Control
-design, IV Implementation and testing, V Conclusions).
+Every number in the text is read from the results through :class:`Sources`, which formats it
+with :func:`fmt` and records the key it came from (``Document.sources``; the tests check that
+every number the report prints has one). The prose follows the handout's template (I
+Introduction, II System modelling, III Control design, IV Implementation and testing, V
+Conclusions) and its sections 2-4 item by item; the figures are the print-sized ones of
+:mod:`ev3drive.plots.paper` (``results["figures"]["paper"]``).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -20,266 +25,601 @@ from ev3drive.report.document import (
     Table,
     escape_markup,
     fmt,
-    fmt_range,
 )
 
-__all__ = ["build_report"]
+__all__ = ["build_report", "Sources", "REPORT_META_KEYS", "HANDOUT_ITEMS", "handout_map"]
 
 WHEELS = ("left", "right")
-_LIMITS = {"no saturation": "saturation", "ramp error": "the ramp error"}
+#: The title-block keys (``ev3drive workshop --author/--group/--date``, or a TOML ``[report]``).
+REPORT_META_KEYS = ("author", "group", "date")
+_SPEC_NAMES = {"stable": "stability", "ramp_error": "ramp error",
+               "no_saturation": "no saturation"}
+_CONDITION_TEXT = {"as designed": "as designed", "one sample of delay": "one sample of delay",
+                   "1-deg encoder, int8 command": "whole-degree encoder, whole-% command"}
+
+#: What the handout asks for, and the labels of the report's blocks that answer it
+#: (:func:`handout_map` resolves them to "Figure 3, Table 1"; the README's table is its output).
+HANDOUT_ITEMS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("2: Km, Tm of both motors from voltage tests", ("tab:ident", "fig:fit")),
+    ("2: parameter ranges across operating conditions", ("fig:sweep",)),
+    ("2, II: behaviour the simple model does not capture", ("sec:II", "sec:IV")),
+    ("3.1: analytic step response with perturbed Km, Tm", ("eq:step", "fig:olstep")),
+    ("3.1: final value theorem, justified by simulation", ("fig:olstep",)),
+    ("3.1: relative-error transfer functions of T_OL", ("eq:olkm", "eq:oltm", "fig:sens")),
+    ("3.1: open loop on the robot: XY path, SW5 pushes", ("tab:verify", "fig:cmp",
+                                                          "fig:paths")),
+    ("3.2: Kc meeting the specs over the parameter ranges", ("fig:headroom", "tab:head")),
+    ("3.2: Bode of the loop and the sensitivity against Kc", ("fig:bode",)),
+    ("3.2: root locus", ("fig:rl",)),
+    ("3.2: simulated closed-loop response", ("fig:cllin",)),
+    ("3.2: feedback on the robot: XY path, SW5 pushes", ("tab:verify", "fig:verify",
+                                                         "fig:paths")),
+    ("3.2: relative-error transfer functions of T_CL vs T_OL", ("eq:clkm", "eq:cltm",
+                                                                 "fig:sens")),
+    ("IV: specifications validated on the detailed robot", ("tab:verify", "fig:verify")),
+    ("IV: detailed robot against G(s)", ("fig:cmp",)),
+    ("V: directions for improving the design", ("sec:V",)),
+    ("(beyond the handout) sampling period and delay", ("tab:ts",)),
+)
 
 
-def _fig(out: Path, results: dict[str, Any], key: str, stem: str, caption: str,
-         width: float = 0.48, label: str | None = None) -> Figure:
-    """The PNG of figure group ``key`` whose name ends with ``stem``."""
-    paths = [p for p in results["figures"][key] if p.endswith(f"{stem}.png")]
-    if not paths:
-        raise KeyError(f"no figure {stem}.png in results['figures'][{key!r}]")
-    return Figure(out / paths[0], caption, width, label)
+def handout_map(doc: Document) -> list[tuple[str, str]]:
+    """``(handout item, "Figure 3, Table 1")`` for every :data:`HANDOUT_ITEMS` entry."""
+    from ev3drive.report.document import number_labels
+
+    nums = number_labels(doc)
+    kinds = {"fig": "Figure", "tab": "Table", "eq": "Equation"}
+    out = []
+    for item, labels in HANDOUT_ITEMS:
+        where = []
+        for lab in labels:
+            if lab.startswith("sec:"):
+                where.append(f"Section {lab[4:]}")
+                continue
+            kind = kinds.get(lab.split(":")[0], "Equation")
+            if lab not in nums:
+                raise KeyError(f"handout item {item!r}: no block labelled {lab!r}")
+            where.append(f"{kind} {nums[lab]}")
+        out.append((item, ", ".join(where)))
+    return out
 
 
-def _check_rows(v: dict[str, Any]) -> list[tuple[str, ...]]:
-    rows = []
-    for spec in ("stable", "ramp_error", "no_saturation"):
-        cs = [c for c in v["checks"] if c["spec"] == spec]
-        worst = min(cs, key=lambda c: (c["margin"] if c["margin"] is not None
-                                       else -float("inf")) / c["limit"])
-        meas = ("diverged" if worst["measured"] is None
-                else fmt(worst["measured"], worst["unit"]))
-        rows.append((spec.replace("_", " "), worst["wheel"], meas, fmt(worst["limit"],
-                     worst["unit"]), "pass" if all(c["passed"] for c in cs) else "*fail*"))
-    return rows
+class Sources:
+    """Read values from the results and format them, recording where each came from.
+
+    Parameters
+    ----------
+    results : dict
+        The workshop's results document.
+    """
+
+    def __init__(self, results: dict[str, Any]) -> None:
+        self.results = results
+        self.used: list[tuple[str, str]] = []
+
+    def get(self, *path: str | int) -> Any:
+        """The value at ``path`` (keys and list indexes)."""
+        v: Any = self.results
+        for p in path:
+            v = v[p]
+        return v
+
+    def num(self, *path: str | int, unit: str = "", digits: int = 3, scale: float = 1.0) -> str:
+        """``fmt(value * scale, unit, digits)``, recorded under ``path``."""
+        v = self.get(*path)
+        text = fmt(None if v is None else float(v) * scale, unit, digits)
+        self.used.append(("/".join(map(str, path)), text))
+        return text
+
+    def pct(self, *path: str | int, digits: int = 3) -> str:
+        """A fraction at ``path`` as a percentage."""
+        return self.num(*path, unit="%", digits=digits, scale=100.0)
+
+    def rng(self, lo: Sequence[str | int], hi: Sequence[str | int], unit: str = "",
+            digits: int = 3) -> str:
+        """``[lo, hi] unit``."""
+        a, b = self.num(*lo, digits=digits), self.num(*hi, digits=digits)
+        return f"[{a}, {b}]\u00a0{unit}" if unit else f"[{a}, {b}]"
+
+    def text(self, *path: str | int) -> str:
+        """A string from the results (numbers inside it are sourced by the string)."""
+        v = str(self.get(*path))
+        self.used.append(("/".join(map(str, path)), v))
+        return escape_markup(v)
+
+    def value(self, label: str, v: float, unit: str = "", digits: int = 3) -> str:
+        """A number derived here from sourced ones (a ratio, a difference); ``label`` says how."""
+        text = fmt(v, unit, digits)
+        self.used.append((label, text))
+        return text
 
 
-def _verdict(v: dict[str, Any]) -> str:
-    """'passes every specification' or 'fails the ramp error specification', from checks."""
-    failed = sorted({c["spec"].replace("_", " ") for c in v["checks"] if not c["passed"]})
-    if not failed:
-        return "passes every specification"
-    return "fails the " + " and ".join(failed) + " specification" + ("s" if len(failed) > 1
-                                                                     else "")
+def _paper(out: Path, r: dict[str, Any], key: str, caption: str, label: str) -> Figure:
+    """The print-sized figure ``key`` (``results["figures"]["paper"]``)."""
+    rel = r["figures"]["paper"][key]
+    return Figure(out / rel, caption, 1.0, label)
 
 
-def _section_intro(r: dict[str, Any]) -> Section:
-    lab = r["lab"]
+def _sentences(text: str, n: int) -> str:
+    """The first ``n`` sentences of ``text`` (split at ". " followed by a capital)."""
+    import re
+
+    parts = re.split(r"(?<=\.) (?=[A-Z])", text)
+    return " ".join(parts[:n])
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+# --- I -------------------------------------------------------------------------------------------
+
+def _section_intro(s: Sources) -> Section:
     return Section("Introduction", (
         Paragraph(
             "The aim is to command the angle of each drive wheel of a LEGO EV3 robot so that it "
-            "tracks a reference under load. A simple model "
-            "$G(s) = K_m / (s (T_m s + 1))$ is identified from square-wave voltage tests on a "
-            "detailed nonlinear simulation of the robot (two DC motors with friction, backlash "
-            "and inductance, int8 commands, the firmware's PWM map, battery sag, a no-slip "
-            "differential-drive body), then an open-loop model inverse and a proportional "
-            f"feedback are designed at $T_s$ = {fmt(lab['ts_s'] * 1e3, 'ms')} and validated on "
-            "the detailed robot against three specifications: stability; a steady ramp error "
-            "below 5 % of the speed times 1 s; no voltage saturation on the triangle reference "
-            f"of {fmt(lab['thdot_ref_deg_s'], 'deg/s')} at {fmt(lab['sq_wave_freq_hz'], 'Hz')}."),
+            "tracks a reference under load. A simple model $G(s) = K_m / (s (T_m s + 1))$ "
+            "(motor angle in deg per % of command) is identified from voltage tests, an "
+            "open-loop model inverse and a proportional feedback are designed on it, and both "
+            "are validated on a detailed nonlinear robot against the handout's three "
+            "specifications: (1) stability; (2) a steady error on a ramp reference below "
+            f"{s.pct('design', 'specs', 'ramp_error_frac', digits=1)} of the speed times 1 s; "
+            "(3) no "
+            "voltage saturation (command within ±"
+            f"{s.num('design', 'specs', 'u_limit_pct', unit='%')}) on a triangle reference of "
+            f"{s.num('lab', 'thdot_ref_deg_s', unit='deg/s')} at "
+            f"{s.num('lab', 'sq_wave_freq_hz', unit='Hz')}; the controller runs every "
+            f"$T_s$ = {s.num('lab', 'ts_s', unit='ms', scale=1e3)}."),
         Paragraph(
-            "Instead of MATLAB and Simulink the whole lab is done with *ev3drive*, which "
-            "plays the protected Simulink model (its simulator is compiled with numba), "
-            "identifies with scipy's least squares, designs and analyses with python-control "
-            "and sympy, and wrote this report from its own results file: no number here was "
-            "typed by hand."),
+            "The lab's MATLAB and Simulink roles are played by the open-source toolkit "
+            "*ev3drive*: its compiled simulator of the two motors (friction, gear backlash, "
+            "inductance, battery sag, whole-percent (int8) commands, whole-degree encoders, a "
+            "differential-drive body with the SW5 pushes) stands in for the protected Simulink "
+            "model; scipy fits the model, python-control and sympy do the design and analysis, "
+            "and this report was written from the run's results file, so no number was typed "
+            "by hand."),
     ))
 
 
-def _section_modelling(r: dict[str, Any], out: Path) -> Section:
-    ident = r["identification"]
-    lab = r["lab"]
-    w = ident["wheels"]
-    sh = ident["shared"]
-    sw = r["sweep"]
-    rg = sw["design"]["ranges"]
-    ov = sw["overview"]
-    rows = [(name, fmt(w[name]["km"]), fmt_range(*w[name]["km_ci95"]),
-             fmt(w[name]["tm_s"]), fmt_range(*w[name]["tm_ci95_s"]),
-             fmt(w[name]["fit_pct"], "%", 4)) for name in WHEELS]
-    rows.append(("shared", fmt(sh["km"]), "", fmt(sh["tm_s"]), "", fmt(sh["worst_fit_pct"],
-                                                                        "%", 4)))
-    mism = [escape_markup(line.lstrip("- ").strip()) for line in ident["text"].splitlines()
-            if line.strip().startswith("-")][:5]
+# --- II ------------------------------------------------------------------------------------------
+
+def _section_modelling(s: Sources, r: dict[str, Any], out: Path) -> Section:
+    w = ("identification", "wheels")
+    rows = [(name, s.num(*w, name, "km"), s.rng((*w, name, "km_ci95", 0),
+                                                (*w, name, "km_ci95", 1)),
+             s.num(*w, name, "tm_s"), s.rng((*w, name, "tm_ci95_s", 0),
+                                             (*w, name, "tm_ci95_s", 1)),
+             s.num(*w, name, "fit_pct", unit="%", digits=4)) for name in WHEELS]
+    rows.append(("shared", s.num("identification", "shared", "km"), "",
+                 s.num("identification", "shared", "tm_s"), "",
+                 s.num("identification", "shared", "worst_fit_pct", unit="%", digits=4)))
+    dv = s.get("sweep", "design_vm_pct")
+    ov, rg = ("sweep", "overview"), ("sweep", "design", "ranges")
+    mism = [escape_markup(line.lstrip("- ").strip())
+            for line in r["identification"]["text"].splitlines()
+            if line.strip().startswith("-")]
+    s.used.append(("identification/text", r["identification"]["text"]))
+    keep = [_sentences(m, 2) for m in mism
+            if m.startswith(("reversals", "dead zone", "left/right"))]
     return Section("System modelling", (
         Paragraph(
-            "With the armature inductance neglected, Newton's and Kirchhoff's laws for a DC "
-            "motor driving an inertial load with viscous friction give the model of the handout"),
+            "Neglecting the armature inductance, Newton's and Kirchhoff's laws for a DC motor "
+            "driving an inertia with viscous friction give the handout's model"),
         Equation(r"G(s) = \frac{\Theta(s)}{U(s)} = \frac{K_m}{s\,(T_m s + 1)}", "plant"),
         Paragraph(
-            "assuming a linear motor (no Coulomb friction, no dead zone, no backlash), no "
-            "saturation, a constant supply and no wheel slip. Its parameters were found "
-            f"systematically: a ±{lab['vm_pct']:g} % square wave at "
-            f"{fmt(lab['sq_wave_freq_hz'], 'Hz')} drove both motors for 10 s and $K_m$, $T_m$ "
-            "were fitted per wheel by nonlinear least squares on the exact zero-order-hold "
-            "discretisation of $G$ at $T_s$ (the 95 % intervals use autocorrelation-corrected "
-            "standard errors); one shared pair maximises the worse wheel's fit figure "
-            "(MATLAB's NRMSE, Table @{tab:ident})."),
+            "which also assumes no Coulomb friction, dead zone or backlash, no saturation, a "
+            "constant supply and no wheel slip. Instead of trial and error, a ±"
+            f"{s.num('lab', 'vm_pct', unit='%', digits=2)} square wave at "
+            f"{s.num('lab', 'sq_wave_freq_hz', unit='Hz')} drove both motors for 10 s and "
+            "$K_m$, $T_m$ were fitted per wheel by nonlinear least squares on the exact "
+            "zero-order-hold discretisation of $G$ at $T_s$. Table @{tab:ident} gives 95 % "
+            "confidence intervals (from autocorrelation-corrected standard errors) and the fit "
+            "figure, MATLAB's normalised RMS error measure: 100 % means the model reproduces "
+            "the measured angle exactly, 0 % no better than its mean. The shared pair "
+            "maximises the worse wheel's fit, as the handout asks for one model matching both "
+            "motors equally well (Figure @{fig:fit})."),
         Table(("wheel", "$K_m$ (deg/(s %))", "95 % CI", "$T_m$ (s)", "95 % CI", "fit"),
               rows, "Identification at the lab's test voltage.", "tab:ident"),
         Paragraph(
-            "Across operating conditions (Vm 10-80 %, 1/12-2 Hz, Figure @{fig:sweep}) $K_m$ "
-            f"spans "
-            f"{fmt_range(ov['km_min'], ov['km_max'])} and $T_m$ "
-            f"{fmt_range(ov['tm_min_s'], ov['tm_max_s'], 's')}: $K_m$ rises with Vm because "
-            "friction takes the first few percent of command. For the design the conditions "
-            "the wheel controller meets were used (Vm "
-            f"{min(sw['design_vm_pct']):g}-{max(sw['design_vm_pct']):g} %, periods of "
-            "3 to 12 s): nominal $K_{m0}$ = " + fmt(rg["km0"]) + ", $T_{m0}$ = "
-            + fmt(rg["tm0_s"], "s") + f", ranges $K_m \\in$ {fmt_range(rg['km_min'], rg['km_max'])}"
-            f" and $T_m \\in$ {fmt_range(rg['tm_min_s'], rg['tm_max_s'], 's')}."),
-        _fig(out, r, "fit", "fit", "Measured and modelled angles of both wheels and residuals.",
-             label="fig:fit"),
-        _fig(out, r, "sweep", "sweep", "$K_m$ and $T_m$ against test voltage and frequency.",
-             label="fig:sweep"),
-        Paragraph("What the simple model misses, computed from the residuals and by removing "
-                  "each effect from the simulator in turn:"),
-        BulletList(tuple(mism)),
+            f"Repeating the test at Vm {s.num('sweep', 'design_vm_pct', 0, digits=2)} to "
+            f"{s.num('sweep', 'design_vm_pct', len(dv) - 1, unit='%', digits=2)} and square-wave "
+            f"frequencies {s.num('sweep', 'design_freq_hz', 0, digits=2)} to "
+            f"{s.num('sweep', 'design_freq_hz', -1, digits=2, unit='Hz')}, the conditions the "
+            "wheel controller meets, gives the ranges $K_m \\in$ "
+            f"{s.rng((*rg, 'km_min'), (*rg, 'km_max'))} and $T_m \\in$ "
+            f"{s.rng((*rg, 'tm_min_s'), (*rg, 'tm_max_s'), 's')} (Figure @{{fig:sweep}}) and "
+            f"the nominal $K_{{m0}}$ = {s.num(*rg, 'km0')}, $T_{{m0}}$ = "
+            f"{s.num(*rg, 'tm0_s', unit='s')} (medians over the tests). $K_m$ rises with Vm "
+            "because friction takes the first few percent of every command. Wider conditions "
+            f"(Vm down to 10 %, up to 2 Hz) spread $K_m$ over "
+            f"{s.rng((*ov, 'km_min'), (*ov, 'km_max'))}: there friction dominates and no "
+            "single gain could be certified, so they were left out of the design box."),
+        _paper(out, r, "fit", "Test at the lab's voltage: measured angles and the fitted "
+               "$G(s)$ (top), residuals (bottom).", "fig:fit"),
+        _paper(out, r, "sweep", "$K_m$, $T_m$ against test voltage; grey: the design ranges, "
+               "dashed: nominal.", "fig:sweep"),
+        Paragraph("What the simple model misses, from the residuals and by removing each "
+                  "effect from the simulator in turn:"),
+        BulletList(tuple(keep)),
     ))
 
 
-def _section_design(r: dict[str, Any], out: Path) -> Section:
+# --- III -----------------------------------------------------------------------------------------
+
+def _interval_text(s: Sources) -> str:
+    iv = ("design", "interval")
+    if not s.get(*iv, "feasible"):
+        return ("No gain meets every specification over the box: " + s.text(*iv, "conflict")
+                + ". A smaller box (more consistent tests), a faster loop or a controller "
+                "with integral action or feedforward would be needed.")
+    return (
+        "All three specifications hold over the whole box for $K_c \\in$ "
+        f"{s.rng((*iv, 'kc_min'), (*iv, 'kc_max'), '%/deg')}: the lower bound "
+        "$20/K_{m,min}$ comes from the ramp error at the weakest motor, the upper bound from "
+        f"saturation at the {s.text(*iv, 'upper_saturation', 'where')}; sampled-data "
+        f"stability alone would allow {s.num(*iv, 'upper_stability', 'kc')} (Figures "
+        "@{fig:rl}, @{fig:headroom}).")
+
+
+def _section_design(s: Sources, r: dict[str, Any], out: Path) -> Section:
     an = r["analysis"]
     olf = an["open-loop"]["formulas"]
     clf = an["closed-loop"]["formulas"]
-    d = r["design"]
-    iv = d["interval"]
-    rec = d["recommended"]
-    ol = d["open_loop_controller"]
-    lab = r["lab"]
     fam = an["open-loop"]["step_family"]
-    worst_fv = min(fam, key=lambda c: c["final_value_fvt"])
-    ts_rows = tuple(
-        (fmt(row["ts_s"] * 1e3, "ms"), str(row["delay_samples"]),
-         fmt(row["margins"]["phase_margin_deg"], "deg"),
-         fmt(row["margins"]["gain_margin_db"], "dB"), fmt(row["kc_max_box"]))
-        for row in d["ts_study"])
-    if iv["feasible"]:
-        interval_text = (
-            f"All three specifications hold over the whole box for $K_c \\in$ "
-            f"{fmt_range(iv['kc_min'], iv['kc_max'], '%/deg')}: the lower bound "
-            f"$20/K_{{m,min}}$ = {fmt(iv['lower']['kc'])} comes from the ramp error, the upper "
-            f"bound {fmt(iv['upper']['kc'])} from saturation at the "
-            f"{escape_markup(iv['upper_saturation']['where'])}; sampled-data stability alone "
-            f"would allow {fmt(iv['upper_stability']['kc'])}. The recommended gain, the "
-            f"geometric mean of the bounds, is $K_c$ = {fmt(iv['recommended_kc'])} %/deg "
-            f"(margin ×{fmt(iv['margin_ratio'])} to each bound). On the nominal plant it gives a "
-            f"phase margin of {fmt(rec['margins']['phase_margin_deg'], 'deg')} at "
-            f"{fmt(rec['margins']['gain_crossover_rad_s'], 'rad/s')} (sampled: "
-            f"{fmt(rec['margins_sampled']['phase_margin_deg'], 'deg')}, gain margin "
-            f"{fmt(rec['margins_sampled']['gain_margin_db'], 'dB')}), a bandwidth of "
-            f"{fmt(rec['margins']['bandwidth_rad_s'], 'rad/s')} and a damping of "
-            f"{fmt(rec['damping'])}.")
-    else:
-        interval_text = ("No gain meets every specification over the box: "
-                         + escape_markup(str(iv["conflict"])) + ".")
-    return Section("Control design", (
+    iw = min(range(len(fam)), key=lambda i: fam[i]["final_value_fvt"])
+    feasible = bool(s.get("design", "interval", "feasible"))
+    blocks: list[Any] = [
         Paragraph(
             "*Open loop.* The controller inverts the nominal model, "
-            f"$C_{{OL}}(s) = s(T_{{m0}} s + 1)/(K_{{m0}}(T_o s + 1)^2)$ with $T_o$ = "
-            f"{fmt(lab['to_s'], 's')}; Tustin at $T_s$ gives numerator "
-            f"[{', '.join(fmt(c, digits=5) for c in ol['num_z'])}] and denominator "
-            f"[{', '.join(fmt(c, digits=5) for c in ol['den_z'])}] in powers of $z^{{-1}}$. "
-            "With a perturbed plant the unit-step response is, in closed form (sympy),"),
+            "$C_{OL}(s) = s(T_{m0} s + 1)/(K_{m0}(T_o s + 1)^2)$ with the roll-off $T_o$ = "
+            f"{s.num('lab', 'to_s', unit='s')}, so that $G C_{{OL}} = 1/(T_o s + 1)^2$ when "
+            "the plant is nominal. Tustin at $T_s$ gives the difference equation with "
+            "numerator ["
+            + ", ".join(s.num("design", "open_loop_controller", "num_z", i, digits=5)
+                        for i in range(len(s.get("design", "open_loop_controller", "num_z"))))
+            + "] and denominator ["
+            + ", ".join(s.num("design", "open_loop_controller", "den_z", i, digits=5)
+                        for i in range(len(s.get("design", "open_loop_controller", "den_z"))))
+            + "] in powers of $z^{-1}$. With a perturbed plant ($K_m$, $T_m$ instead of "
+            "$K_{m0}$, $T_{m0}$) the unit-step response is, in closed form (sympy),"),
         Equation(olf["y(t), t >= 0"]["latex"], "eq:step"),
         Paragraph(
-            "and the final value theorem gives $y(\\infty) = K_m/K_{m0}$: at the box corner "
-            f"$K_m$ = {fmt(worst_fv['km'])} the output settles at "
-            f"{fmt(worst_fv['final_value_fvt'])} (simulated {fmt(worst_fv['final_value_sim'])}). "
-            "The relative-error transfer functions at the nominal point are"),
-        Equation(olf["(1/T_OL) dT_OL/dKm at nominal"]["latex"]),
-        Equation(olf["(1/T_OL) dT_OL/dTm at nominal"]["latex"]),
+            "and the final value theorem gives $y(\\infty) = K_m/K_{m0}$: at the weakest motor "
+            f"of the box ($K_m$ = {s.num('analysis', 'open-loop', 'step_family', iw, 'km')}) "
+            "the output settles at "
+            f"{s.num('analysis', 'open-loop', 'step_family', iw, 'final_value_fvt')} of the "
+            "step, and the sampled-data simulation agrees to four digits ("
+            f"{s.num('analysis', 'open-loop', 'step_family', iw, 'final_value_sampled', digits=4)}"
+            ", Figure @{fig:olstep}). The relative-error transfer functions at the nominal point "
+            "are"),
+        Equation(olf["(1/T_OL) dT_OL/dKm at nominal"]["latex"], "eq:olkm"),
+        Equation(olf["(1/T_OL) dT_OL/dTm at nominal"]["latex"], "eq:oltm"),
         Paragraph(
-            "so a gain error passes one to one to the output at all frequencies: open-loop "
-            "control cannot be robust. *Feedback.* With $C_{CL} = K_c$ the loop "
-            "$L = K_c G$ is type 1, so the ramp error is $\\dot\\theta_{ref}/(K_c K_m)$ and "
-            "spec 2 needs $K_c K_m > 20$ s$^{-1}$; spec 3 is checked by simulating the "
-            "sampled-data loop on the triangle reference. The closed-loop relative "
-            "sensitivities are the open-loop ones times $S = 1/(1 + L)$:"),
-        Equation(clf["(1/T_CL) dT_CL/dKm at nominal"]["latex"]),
-        Paragraph(interval_text),
-        _fig(out, r, "design", "feasible_kc", "Spec bounds on $K_c$ over the (Km, Tm) box.",
-             label="fig:kc"),
-        _fig(out, r, "design", "bode_family", "Bode of $L$, $S$ and $T$ for a family of $K_c$."),
-        Table(("$T_s$", "delay", "phase margin", "gain margin", "max $K_c$ over box"), ts_rows,
-              f"Sampling period study at $K_c$ = {fmt(d['kc'])} (EV3 loops often miss 5 ms).",
-              "tab:ts"),
-    ))
+            "so a relative gain error reaches the output one to one at every frequency and "
+            "nothing corrects it: open-loop control cannot be robust. *Feedback.* With "
+            "$C_{CL} = K_c$ the loop $L = K_c G$ has one integrator, so a ramp of speed "
+            "$\\dot\\theta_{ref}$ leaves the steady error $\\dot\\theta_{ref}/(K_c K_m)$ (final "
+            "value theorem; unchanged by sampling and delay) and spec 2 needs "
+            "$K_c K_m > 20$ s$^{-1}$; spec 3 is checked by simulating the sampled-data loop on "
+            "the triangle, and spec 1 by its poles. The closed-loop relative sensitivities are "
+            "the open-loop ones times $S = 1/(1 + L)$, small at low frequency:"),
+        Equation(clf["(1/T_CL) dT_CL/dKm at nominal"]["latex"], "eq:clkm"),
+        Equation(clf["(1/T_CL) dT_CL/dTm at nominal"]["latex"], "eq:cltm"),
+        _paper(out, r, "ol_steps", "Open-loop step responses over the box: closed form "
+               "(lines), sampled-data simulation (dots).", "fig:olstep"),
+        _paper(out, r, "sensitivity", "Relative sensitivity to $K_m$ and $T_m$: open loop "
+               "(solid) against feedback (dashed).", "fig:sens"),
+        Paragraph(_interval_text(s)),
+    ]
+    if feasible:
+        iv = ("design", "interval")
+        hd = ("design", "headroom")
+        rows = []
+        for i, h in enumerate(s.get(*hd)):
+            rows.append((_CONDITION_TEXT.get(h["condition"], escape_markup(h["condition"])),
+                         s.pct(*hd, i, "ramp"), s.pct(*hd, i, "saturation"),
+                         s.pct(*hd, i, "stability")))
+        delayed = s.get(*hd, 1)
+        blocks += [
+            Paragraph(
+                "*Choice of $K_c$.* For each spec the headroom is how far the worst point of "
+                "the box is from its limit, as a fraction of the limit: $1 - K_{c,min}/K_c$ "
+                "for the ramp error (also the relative drop of $K_m$ below the box that the "
+                "gain tolerates), $1 - \\max|u|/100\\,\\%$ for saturation and "
+                "$1 - K_c/K_{c,stab}$ for stability. The recommended gain maximises the "
+                f"smallest headroom: $K_c$ = {s.num(*iv, 'recommended_kc')} %/deg leaves "
+                f"{s.pct(*hd, 0, 'smallest')} on both the ramp error and saturation (Table "
+                "@{tab:head}); the geometric mean of the bounds would leave more on the ramp "
+                "error but less on saturation, because the peak command grows about linearly "
+                "with $K_c$ while the ramp error falls like $1/K_c$. One sample of "
+                f"computation delay cuts the saturation headroom to "
+                f"{s.pct(*hd, 1, 'saturation')}"
+                + (" and so breaks the design" if delayed["saturation"] < 0 else "")
+                + "; the encoder's whole degrees and the whole-percent command change little."),
+            Table(("condition", "ramp error", "saturation", "stability"), rows,
+                  f"Worst-case headroom over the box at $K_c$ = "
+                  f"{s.num(*iv, 'recommended_kc')}.", "tab:head"),
+        ]
+    blocks += [
+        _paper(out, r, "root_locus", "Root locus of $K_c G$ at the nominal plant: feasible "
+               "gains thick, chosen poles as squares.", "fig:rl"),
+        _paper(out, r, "headroom", "Worst headroom of each spec over the box against $K_c$; "
+               "shaded: all specs met.", "fig:headroom"),
+    ]
+    rec = ("design", "recommended")
+    if feasible:
+        blocks.append(Paragraph(
+            "On the nominal plant the chosen gain gives a phase margin of "
+            f"{s.num(*rec, 'margins', 'phase_margin_deg', unit='deg')} at "
+            f"{s.num(*rec, 'margins', 'gain_crossover_rad_s', unit='rad/s')} (with sampling: "
+            f"{s.num(*rec, 'margins_sampled', 'phase_margin_deg', unit='deg')}), a gain "
+            f"margin of {s.num(*rec, 'margins_sampled', 'gain_margin_db', unit='dB')} (from "
+            "sampling alone: the continuous loop never reaches -180 deg), a closed-loop "
+            f"bandwidth of {s.num(*rec, 'margins', 'bandwidth_rad_s', unit='rad/s')} and a "
+            f"damping ratio of {s.num(*rec, 'damping')} (Figure @{{fig:bode}}: a larger $K_c$ "
+            "raises $|L|$, not its phase, and so moves the crossover to where the phase is "
+            "lower and the peak of $|S|$ higher). Simulating the linear loop on the triangle "
+            "at the four corners of the box (Figure @{fig:cllin}) shows the command within "
+            "±100 % and the steady error on each ramp of the triangle within the spec-2 "
+            "limit; the brief excursions at the reversals are not ramps and do not count."))
+    blocks += [
+        _paper(out, r, "bode", "Bode of $L = K_c G$ (sampled) and of $S = 1/(1+L)$ for a "
+               "family of gains; the phase does not depend on $K_c$.", "fig:bode"),
+        _paper(out, r, "cl_linear", "Linear sampled-data loop at the box corners on the "
+               "triangle: command and tracking error, with the limits.", "fig:cllin"),
+    ]
+    blocks += _ts_blocks(s)
+    return Section("Control design", tuple(blocks))
 
 
-def _section_testing(r: dict[str, Any], out: Path) -> Section:
+def _ts_blocks(s: Sources) -> list[Any]:
+    ts = s.get("design", "ts_study")
+    kc_min = float(s.get("design", "interval", "kc_min"))
+    rows = []
+    for i, row in enumerate(ts):
+        top = row["kc_max_box"]
+        ok = top is not None and top > kc_min
+        rows.append((s.num("design", "ts_study", i, "ts_s", unit="ms", scale=1e3),
+                     str(row["delay_samples"]),
+                     s.num("design", "ts_study", i, "margins", "phase_margin_deg", unit="deg"),
+                     s.num("design", "ts_study", i, "margins", "gain_margin_db", unit="dB"),
+                     s.num("design", "ts_study", i, "kc_max_box"),
+                     "yes" if ok else "*no*"))
+    bad = [i for i, row in enumerate(ts)
+           if row["kc_max_box"] is None or row["kc_max_box"] <= kc_min]
+    if bad:
+        cases = "; ".join(
+            f"{s.num('design', 'ts_study', i, 'ts_s', unit='ms', scale=1e3)} with "
+            f"{_plural(ts[i]['delay_samples'], 'sample')} of delay ($K_{{c,max}}$ "
+            f"{s.num('design', 'ts_study', i, 'kc_max_box')})" for i in bad)
+        verdict = (f"No $K_c$ meets the specifications at {cases}, below $K_{{c,min}}$ = "
+                   f"{s.num('design', 'interval', 'kc_min')}: a slower or late loop "
+                   "saturates earlier.")
+    else:
+        verdict = "Every period and delay studied keeps a feasible interval."
+    return [
+        Paragraph(
+            "EV3 programs often miss the 5 ms period; Table @{tab:ts} repeats the design for "
+            "slower loops and one sample of delay. " + verdict),
+        Table(("$T_s$", "delay", "phase margin", "gain margin", "$K_{c,max}$ over box",
+               "feasible"), tuple(rows),
+              f"Sampling period study at $K_c$ = {s.num('design', 'ts_study_kc')} "
+              "(margins at the nominal plant).", "tab:ts"),
+    ]
+
+
+# --- IV ------------------------------------------------------------------------------------------
+
+def _check_row(s: Sources, who: str, path: tuple[str, ...]) -> tuple[str, ...]:
+    """One controller's row: for each spec the worst wheel's value and the verdict."""
+    checks = s.get(*path, "checks")
+    cells = [who]
+    for spec in ("stable", "ramp_error", "no_saturation"):
+        idx = [i for i, c in enumerate(checks) if c["spec"] == spec]
+        worst = min(idx, key=lambda i: (checks[i]["margin"] if checks[i]["margin"] is not None
+                                        else -math.inf) / checks[i]["limit"])
+        c = checks[worst]
+        unit = "" if c["unit"] == "reversals" else escape_markup(c["unit"])
+        meas = ("diverged" if c["measured"] is None
+                else s.num(*path, "checks", worst, "measured", unit=unit))
+        ok = all(checks[i]["passed"] for i in idx)
+        cells.append(f"{meas} ({c['wheel']}): " + ("pass" if ok else "*fail*"))
+    return tuple(cells)
+
+
+def _verdict(v: dict[str, Any]) -> str:
+    failed = sorted({_SPEC_NAMES[c["spec"]] for c in v["checks"] if not c["passed"]})
+    if not failed:
+        return "passes every specification"
+    return ("fails the " + " and ".join(failed) + " specification"
+            + ("s" if len(failed) > 1 else ""))
+
+
+def _effects_text(s: Sources, kind: str) -> str:
+    base = ("validation", kind, "model_comparison")
+    effects = s.get(*base, "effects")
+    rms = float(s.get(*base, "rms_diff_deg", "left"))
+    named = [i for i, e in enumerate(effects) if e["share_pct"] > 0.5]
+    worse = [i for i, e in enumerate(effects) if e["rms_without_deg"] > rms * 1.05]
+    parts = [f"{escape_markup(effects[i]['name'])} "
+             f"{s.num(*base, 'effects', i, 'share_pct', unit='%', digits=2)}" for i in named]
+    rest = 100.0 - sum(effects[i]["share_pct"] for i in named)
+    text = ("Taking each effect out of the simulator in turn removes part of the "
+            "difference: " + (", ".join(parts) if parts else "no single effect more than 1 %")
+            + "; the other "
+            + s.value(f"validation/{kind}/100 - sum of shares", rest, "%", 2)
+            + " is what one pair ($K_{m0}$, $T_{m0}$) cannot describe: gain and time constant "
+            "change with the operating point (back-EMF, gear efficiency, inductance), and the "
+            "effects interact, so their shares do not add up.")
+    if worse:
+        text += (" Removing the " + " and the ".join(escape_markup(effects[i]["name"])
+                                                     for i in worse)
+                 + " makes the difference larger, because $K_{m0}$ was fitted with it present.")
+    return text
+
+
+def _push_text(s: Sources, key: str, who: str) -> str:
+    m = ("validation", "paths", "metrics", key)
+    left = float(s.get(*m, "push_offset_left_deg"))
+    right = float(s.get(*m, "push_offset_right_deg"))
+    if max(abs(left), abs(right)) < 0.5:
+        return f"with the pushes {who} returns each wheel to its reference (no lasting offset)"
+    return (f"with the pushes {who} leaves the wheels "
+            f"{s.num(*m, 'push_offset_left_deg', digits=2)} / "
+            f"{s.num(*m, 'push_offset_right_deg', unit='deg', digits=2)} behind for good")
+
+
+def _section_testing(s: Sources, r: dict[str, Any], out: Path) -> Section:
     val = r["validation"]
+    rows = [_check_row(s, "open loop", ("validation", "open-loop", "nominal")),
+            _check_row(s, "feedback", ("validation", "closed-loop", "nominal")),
+            _check_row(s, "feedback, pushed", ("validation", "closed-loop", "disturbance"))]
+    lim = ("validation", "closed-loop", "nominal", "checks")
+    ck = s.get(*lim)
+    li = {c["spec"]: i for i, c in reversed(list(enumerate(ck)))}
+    header = ("controller",
+              f"1: reversals (limit {s.num(*lim, li['stable'], 'limit', digits=1)})",
+              f"2: ramp error (limit {s.num(*lim, li['ramp_error'], 'limit', unit='deg')})",
+              f"3: peak output (limit {s.num(*lim, li['no_saturation'], 'limit', unit='%')})")
     ol, cl = val["open-loop"], val["closed-loop"]
-    rob = cl["robustness"]
-    rows = [("open loop", *row[:4], row[4]) for row in _check_rows(ol["nominal"])]
-    rows += [("feedback", *row[:4], row[4]) for row in _check_rows(cl["nominal"])]
-    rows += [("feedback + pushes", *row[:4], row[4]) for row in _check_rows(cl["disturbance"])]
-    paths = val["paths"]["text"].splitlines()
-    cmp_cl = cl["model_comparison"]
-    cmp_ol = ol["model_comparison"]
-    worst = rob["worst"]
+    rob = ("validation", "closed-loop", "robustness")
+    pm = ("validation", "paths", "metrics")
+    mc = ("validation", "{}", "model_comparison", "rms_diff_deg", "left")
+    rms_ol = s.num(*(p.format("open-loop") for p in mc), unit="deg")
+    rms_cl = s.num(*(p.format("closed-loop") for p in mc), unit="deg")
+    turn_ol = s.num(*pm, "open-loop", "max_abs_heading_deg", unit="deg", digits=2)
+    travel = s.num(*pm, "open-loop", "wheel_travel_diff_pct", unit="%", digits=2)
+    turn_olp = s.num(*pm, "open-loop-disturbance", "max_abs_heading_deg", unit="deg", digits=2)
+    turn_cl = s.num(*pm, "closed-loop", "max_abs_heading_deg", unit="deg", digits=1)
     return Section("Implementation and testing", (
         Paragraph(
-            "Both controllers ran on the detailed robot (Table @{tab:verify}; worst wheel "
-            f"shown). The open-loop inverse {_verdict(ol['nominal'])}"
-            + (": the robot's gain differs from $K_{m0}$ and nothing corrects it"
+            "Both controllers ran on the detailed robot with the switches of the handout "
+            "(Table @{tab:verify}, worst wheel). The robot measures spec 1 as settling after "
+            "the triangle (the angle must stop oscillating within 2 s: at most 4 reversals "
+            "and 5 deg peak to peak), spec 2 as the mean error over the last 3 s of a 6 s "
+            "ramp, spec 3 as the peak controller output before the brick clips it. "
+            f"The open-loop inverse {_verdict(ol['nominal'])}"
+            + (": the robot's gain is not $K_{m0}$ and nothing corrects it, so the angle "
+               "drifts away along every ramp (Figure @{fig:cmp})"
                if not ol["nominal"]["passed"] else "")
-            + f". Feedback {_verdict(cl['nominal'])}, and with the wheels pushed (the "
-            f"handout's SW5) it {_verdict(cl['disturbance'])}."),
-        Table(("controller", "spec", "wheel", "measured", "limit", "result"), rows,
-              "Specifications on the detailed robot.", "tab:verify"),
+            + f". Feedback {_verdict(cl['nominal'])}, and with the pushes (SW5) it "
+            f"{_verdict(cl['disturbance'])} (Figure @{{fig:verify}})."),
+        Table(header, tuple(rows), "Specifications on the detailed robot (worst wheel).",
+              "tab:verify"),
+        _paper(out, r, "verify", "Feedback on the detailed robot, without (solid) and with "
+               "(dotted) the pushes: controller output on the triangle, error on the ramp "
+               "(grey: the window spec 2 is judged on).", "fig:verify"),
         Paragraph(
-            f"Over {rob['robots']} robots (battery 7.0-8.2 V, mass 0.7-1.3 kg, motor spread; "
-            f"seed {r['seed']}) feedback failed on {rob['failed']}; the worst ramp error was "
-            f"{fmt(worst['ramp_error']['check']['measured'], 'deg')} and the worst peak command "
-            f"{fmt(worst['no_saturation']['check']['measured'], '%')}. "
-            + " ".join(escape_markup(p) for p in paths[:2])),
-        _fig(out, r, "paths", "paths", "Robot paths: open loop and feedback, without and with "
-             "the pushes.", label="fig:paths"),
-        _fig(out, r, "compare_closed-loop", "compare_closed-loop",
-             "Feedback on the detailed robot against $G(s)$, and the causes of the difference."),
+            f"Against $G(s)$ under the same controller, the open-loop robot is off by {rms_ol}"
+            f" RMS (left wheel), the feedback robot by only {rms_cl}: feedback makes the "
+            "detailed robot behave like the model it was designed on "
+            "(Figure @{fig:cmp}). " + _effects_text(s, "closed-loop")),
         Paragraph(
-            f"Against the simplified model the feedback loop differs by "
-            f"{fmt(cmp_cl['rms_diff_deg']['left'], 'deg')} RMS, the open loop by "
-            f"{fmt(cmp_ol['rms_diff_deg']['left'], 'deg')}: feedback makes the detailed robot "
-            "behave like the model it was designed on. "
-            + escape_markup(" ".join(paths[2:]))),
+            f"The open-loop robot does not drive straight: it turns by up to {turn_ol} because "
+            f"the right wheel travels {travel} more than the left (the same command drives "
+            "two motors of different $K_m$); "
+            + _push_text(s, "open-loop-disturbance", "it")
+            + f" and turns by up to {turn_olp}. Feedback turns it by at most {turn_cl}, since "
+            "each wheel follows the same angle reference, and "
+            + _push_text(s, "closed-loop-disturbance", "it") + " (Figure @{fig:paths}). Over "
+            f"{s.num(*rob, 'robots')} robots (battery 7.0-8.2 V, mass 0.7-1.3 kg, "
+            f"motor spread; seed {s.num('seed')}) feedback failed on "
+            f"{s.num(*rob, 'failed')}; the worst ramp error was "
+            f"{s.num(*rob, 'worst', 'ramp_error', 'check', 'measured', unit='deg')} and the "
+            "worst peak command "
+            f"{s.num(*rob, 'worst', 'no_saturation', 'check', 'measured', unit='%')} "
+            "."),
+        _paper(out, r, "compare_ol", "Open loop on the robot against $G(s)$: angles and "
+               "difference.", "fig:cmp"),
+        _paper(out, r, "paths", "Robot paths (XY) of open loop and feedback, without and "
+               "with the pushes.", "fig:paths"),
     ))
 
 
-def _section_conclusions(r: dict[str, Any]) -> Section:
-    iv = r["design"]["interval"]
+# --- V -------------------------------------------------------------------------------------------
+
+def _section_conclusions(s: Sources, r: dict[str, Any]) -> Section:
+    iv = ("design", "interval")
     cl = r["validation"]["closed-loop"]
-    ts = r["design"]["ts_study"]
-    slow = max(ts, key=lambda row: (row["ts_s"], row["delay_samples"]))
-    verdict = ("every specification passed on the detailed robot, nominal, pushed and over "
-               f"{cl['robustness']['robots']} robots" if r["passed"]
-               else "the feedback design did not pass every specification on the detailed robot")
-    items = [
-        f"With the recommended $K_c$ = {fmt(iv['recommended_kc'])} %/deg {verdict}; the "
-        f"open-loop inverse {_verdict(r['validation']['open-loop']['nominal'])}.",
-        (f"The design is limited by {_LIMITS.get(iv['upper']['spec'], iv['upper']['spec'])}: "
-         "the feasible "
-         f"interval is only ×{fmt(iv['kc_max'] / iv['kc_min'])} wide, bounded below by the ramp "
-         "error at the smallest $K_m$ and above at the "
-         f"{escape_markup(iv['upper']['where'])}." if iv["feasible"] else
-         "No gain is feasible: " + escape_markup(str(iv["conflict"])) + "."),
-        f"A slower loop shrinks it further: at {fmt(slow['ts_s'] * 1e3, 'ms')} with "
-        f"{slow['delay_samples']} sample of delay the largest admissible gain is "
-        f"{fmt(slow['kc_max_box'])} %/deg.",
-        "Improvements: feed the reference speed forward (the open-loop inverse) and let "
-        "feedback correct the rest, which lowers the ramp error without a higher gain; shape "
-        "the reference at the reversals to cut the peak command; add integral action for the "
-        "constant disturbance.",
-    ]
+    feasible = bool(s.get(*iv, "feasible"))
+    ts = s.get("design", "ts_study")
+    kc_min = float(s.get(*iv, "kc_min"))
+    bad = [i for i, row in enumerate(ts)
+           if row["kc_max_box"] is None or row["kc_max_box"] <= kc_min]
+    if r["passed"]:
+        verdict = ("every specification passed on the detailed robot, nominal, pushed and "
+                   f"over {s.num('validation', 'closed-loop', 'robustness', 'robots')}"
+                   " robots")
+    else:
+        failed = [k for k in ("nominal", "disturbance", "robustness")
+                  if not cl[k]["passed"]]
+        verdict = ("the feedback design failed on the detailed robot ("
+                   + ", ".join(failed) + "); Section IV names the specs and why")
+    items = []
+    if feasible:
+        items.append(
+            f"With $K_c$ = {s.num(*iv, 'recommended_kc')} %/deg {verdict}; the open-loop "
+            f"inverse {_verdict(r['validation']['open-loop']['nominal'])}, as the final value "
+            "theorem predicts for any gain error.")
+        items.append(
+            "The design is tight: the feasible interval is only "
+            + s.value("design/interval/kc_max / kc_min",
+                      float(s.get(*iv, 'kc_max')) / kc_min)
+            + " times wide, bounded by the ramp error at the weakest motor and by saturation "
+            f"at the {s.text(*iv, 'upper', 'where')}, and leaves "
+            f"{s.pct('design', 'headroom', 0, 'smallest')} headroom on both.")
+    else:
+        items.append("No proportional gain meets the specifications on the identified box: "
+                     + s.text(*iv, "conflict") + ".")
+    if bad:
+        items.append(
+            "A slow or late loop has no feasible gain at all: "
+            + "; ".join(f"{s.num('design', 'ts_study', i, 'ts_s', unit='ms', scale=1e3)}"
+                        f" with {_plural(ts[i]['delay_samples'], 'sample')} of delay"
+                        for i in bad)
+            + ". The loop must run at 5 ms without a computation delay, or the specs relaxed.")
+    items.append(
+        "Improvements: feed the reference forward through the open-loop inverse and let "
+        "feedback correct the rest (the ramp error no longer needs a high gain), add integral "
+        "action against the pushes and the dead zone, shape the reference at the reversals to "
+        "cut the peak command, and re-identify on the real brick.")
+    items.append(
+        "Learned: a model fitted at one operating point is a range, not a number; designing "
+        "for the worst corner of that range, and checking it on a richer model, is what makes "
+        "a simple gain trustworthy.")
     return Section("Conclusions", (BulletList(tuple(items)),))
 
 
-def build_report(results: dict[str, Any], out_dir: Path) -> Document:
+def build_report(results: dict[str, Any], out_dir: Path,
+                 meta: dict[str, str] | None = None) -> Document:
     """Build the report from ``results`` (the workshop's results document) and the figures
-    under ``out_dir``."""
+    under ``out_dir``.
+
+    Parameters
+    ----------
+    results : dict
+        The workshop's results (``results.json``).
+    out_dir : Path
+        The folder the figure paths in ``results["figures"]`` are relative to.
+    meta : dict, optional
+        ``author``, ``group``, ``date`` for the title block (default: ``results["report_meta"]``;
+        without them the report is titled as ev3drive's reference solution).
+    """
     out = Path(out_dir)
-    return Document(
-        "EV3 drive-wheel modelling and control",
-        (_section_intro(results), _section_modelling(results, out),
-         _section_design(results, out), _section_testing(results, out),
-         _section_conclusions(results)),
-        subtitle=f"Workshop 3 report, generated by ev3drive {results['versions']['ev3drive']}",
-    )
+    meta = dict(meta if meta is not None else results.get("report_meta") or {})
+    s = Sources(results)
+    sections = (_section_intro(s), _section_modelling(s, results, out),
+                _section_design(s, results, out), _section_testing(s, results, out),
+                _section_conclusions(s, results))
+    version = results["versions"]["ev3drive"]
+    parts = ["Workshop 3 report"]
+    if meta.get("group"):
+        parts.append("Group " + escape_markup(meta["group"]))
+    if meta.get("date"):
+        parts.append(escape_markup(meta["date"]))
+    if not (meta.get("author") or meta.get("group")):
+        parts = ["ev3drive reference solution"] + parts[1:]
+    subtitle = " · ".join(parts) + f" (generated by ev3drive {escape_markup(version)})"
+    authors = tuple(a.strip() for a in meta.get("author", "").split(";") if a.strip())
+    return Document("EV3 drive-wheel modelling and control", sections, subtitle=subtitle,
+                    authors=authors, sources=tuple(s.used))

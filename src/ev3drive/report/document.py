@@ -306,12 +306,16 @@ class Document:
         One line under the title (inline markup allowed), may be empty.
     authors : tuple of str
         Shown under the subtitle, comma-separated.
+    sources : tuple of (str, str)
+        ``(results key, printed text)`` for every number the content printed (see
+        :class:`ev3drive.report.content.Sources`); not rendered.
     """
 
     title: str
     sections: tuple[Section, ...]
     subtitle: str = ""
     authors: tuple[str, ...] = field(default=())
+    sources: tuple[tuple[str, str], ...] = field(default=(), repr=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.title, str) or not self.title.strip():

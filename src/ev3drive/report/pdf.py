@@ -38,6 +38,7 @@ from reportlab.platypus import (
 from reportlab.platypus import Table as RLTable
 
 from ev3drive.errors import Ev3DriveError
+from ev3drive.plots.common import PRINT_WIDTH_KEY
 from ev3drive.report.document import (
     BulletList,
     Document,
@@ -278,18 +279,56 @@ class _Builder:
             raise Ev3DriveError(f"figure {path}: unsupported format for the PDF (PNG, JPEG)")
         return path
 
-    def _figure_cell(self, fig: Figure, number: int, width: float) -> list[Flowable]:
+    def _figure_cell(self, fig: Figure, number: int, width: float, *, exact: bool = False
+                     ) -> list[Flowable]:
         path = self._raster(fig, number)
         iw, ih = ImageReader(str(path)).getSize()
         h = width * ih / iw
-        if h > _MAX_FIG_HEIGHT:
+        if h > _MAX_FIG_HEIGHT and not exact:
             width, h = width * _MAX_FIG_HEIGHT / h, _MAX_FIG_HEIGHT
         img = _ImageFlowable(path, width, h)
         cap = Paragraph(f"<b>Figure {number}:</b> {self.markup(fig.caption, CAPTION_FONT_PT)}",
                         self.styles["caption"])
         return [img, Spacer(1, 3), cap]
 
+    def _row(self, cells: list[list[Flowable]]) -> Flowable:
+        half = (TEXT_WIDTH_PT - _PAIR_GAP_PT) / 2.0
+        t = RLTable([cells], colWidths=[half + _PAIR_GAP_PT / 2] * 2)
+        t.setStyle(TableStyle([("VALIGN", (0, 0), (-1, -1), "TOP"),
+                               ("LEFTPADDING", (0, 0), (-1, -1), 0),
+                               ("RIGHTPADDING", (0, 0), (-1, -1), 0)]))
+        return KeepTogether([Spacer(1, 4), t, Spacer(1, 6)])
+
     def figures(self, run: list[Figure], n: dict[str, int], layout: _Layout) -> list[Flowable]:
+        # Figures drawn at their printed size (a width recorded in the PNG) are set at exactly
+        # that size, two half-width ones per row, and never shrunk: their fonts are the
+        # printed fonts. Other figures follow the layout's scale.
+        out: list[Flowable] = []
+        printed = [print_width_pt(self._raster(f, 0)) for f in run]
+        half = (TEXT_WIDTH_PT - _PAIR_GAP_PT) / 2.0
+        j = 0
+        while j < len(run):
+            fig, pw = run[j], printed[j]
+            if pw is not None:
+                nxt = printed[j + 1] if j + 1 < len(run) else None
+                if pw <= half * 1.01 and nxt is not None and nxt <= half * 1.01:
+                    cells = []
+                    for f, w in ((fig, pw), (run[j + 1], nxt)):
+                        n["fig"] += 1
+                        cells.append(self._figure_cell(f, n["fig"], w, exact=True))
+                    out.append(self._row(cells))
+                    j += 2
+                    continue
+                n["fig"] += 1
+                cell = self._figure_cell(fig, n["fig"], min(pw, TEXT_WIDTH_PT), exact=True)
+                out.append(KeepTogether([Spacer(1, 4), *cell, Spacer(1, 6)]))
+                j += 1
+                continue
+            j += 1
+            out.extend(self._scaled([fig], n, layout))
+        return out
+
+    def _scaled(self, run: list[Figure], n: dict[str, int], layout: _Layout) -> list[Flowable]:
         out: list[Flowable] = []
         floor = MIN_FIGURE_FRAC
         if not layout.pairs:
@@ -310,11 +349,7 @@ class _Builder:
             if len(cells) == 1:
                 out.append(KeepTogether([Spacer(1, 4), *cells[0], Spacer(1, 6)]))
                 continue
-            t = RLTable([cells], colWidths=[half + _PAIR_GAP_PT / 2] * 2)
-            t.setStyle(TableStyle([("VALIGN", (0, 0), (-1, -1), "TOP"),
-                                   ("LEFTPADDING", (0, 0), (-1, -1), 0),
-                                   ("RIGHTPADDING", (0, 0), (-1, -1), 0)]))
-            out.append(KeepTogether([Spacer(1, 4), t, Spacer(1, 6)]))
+            out.append(self._row(cells))
         return out
 
     def table(self, tab: Table, number: int) -> Flowable:
@@ -364,6 +399,20 @@ class _Builder:
 
         tpl.build(self.story(layout), onFirstPage=footer, onLaterPages=footer)
         return buf.getvalue()
+
+
+def print_width_pt(path: Path) -> float | None:
+    """The printed width (pt) a PNG was drawn for, or ``None`` for an ordinary figure.
+
+    See :func:`ev3drive.plots.common.save_figure` (``print_width_in``).
+    """
+    if path.suffix.lower() != ".png":
+        return None
+    from PIL import Image
+
+    with Image.open(path) as im:
+        val = getattr(im, "text", {}).get(PRINT_WIDTH_KEY)
+    return None if val is None else 72.0 * float(val)
 
 
 def _plain(text: str) -> str:

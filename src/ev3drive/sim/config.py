@@ -374,9 +374,11 @@ class SimConfig:
         such as ``Km`` or field names such as ``km``),
         ``robot`` (nested ``left``, ``right``, ``battery``, ``firmware``, ``body``, ``sensors``,
         ``disturbance``), ``signals`` (``reference_left`` ... ``test_right``) and ``controllers``
-        (``left``, ``right`` with ``num``, ``den``, ``input``).
+        (``left``, ``right`` with ``num``, ``den``, ``input``). A ``report`` section (the
+        workshop report's title block) is allowed and ignored here.
         """
-        known = {"sim", "lab", "robot", "signals", "controllers", "versions", "provenance"}
+        known = {"sim", "lab", "robot", "signals", "controllers", "versions", "provenance",
+                 "report"}
         for k in data:
             if k not in known:
                 raise ParameterError(k, data[k], f"unknown section (known: {sorted(known)})")

@@ -7,6 +7,7 @@ from ev3drive.apps.cli import (  # noqa: F401
     design_cmd,
     export_cmd,
     ident_cmd,
+    report_cmd,
     sim_cmd,
     studio_cmd,
     verify_cmd,

@@ -23,8 +23,14 @@ def workshop_cmd(
                     "robustness study.")] = 0,
     robots: Annotated[int, typer.Option("--robots", help="Number of random robots in the "
                       "robustness study (plus 7 structured variations).")] = 200,
-    svg: Annotated[bool, typer.Option("--svg/--no-svg", help="Write figures as SVG too.")
-                   ] = True,
+    svg: Annotated[bool, typer.Option("--svg/--no-svg", help="Write the lab's figures as SVG "
+                   "too (slower; the report uses PNG drawn at print size).")] = False,
+    author: Annotated[str | None, typer.Option("--author", help="Report title block: "
+                      "author name(s), several separated by ';'.")] = None,
+    group: Annotated[str | None, typer.Option("--group", help="Report title block: group.")
+                     ] = None,
+    date: Annotated[str | None, typer.Option("--date", help="Report title block: date, "
+                    "YYYY-MM-DD.")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print results.json on stdout.")
                         ] = False,
 ) -> None:
@@ -32,10 +38,18 @@ def workshop_cmd(
     open-loop and feedback controllers from the identified ranges, analysis, validation on the
     detailed robot, and the report. Everything goes under OUT (results.json, figures, CSV)."""
     from ev3drive.apps.workshop import STAGES, run_workshop  # heavy (sympy, control): only when run
+    from ev3drive.report.build import check_report_meta
 
     config, notes = build_config(params)
     for n in notes:
         err_console.print(f"[dim]{n}[/]")
+    meta: dict[str, str] = {}
+    if params is not None and params.suffix.lower() == ".toml":
+        from ev3drive.io.paramfile import load_param_file
+
+        meta = check_report_meta(dict(load_param_file(params).data).get("report", {}),
+                                 f"{params} [report]")
+    meta.update(check_report_meta({"author": author, "group": group, "date": date}))
     formats = ("png", "svg") if svg else ("png",)
     cols = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/"
             "{task.total}"), TimeElapsedColumn())
@@ -47,7 +61,8 @@ def workshop_cmd(
             bar.update(task, completed=STAGES.index(stage_name), description=stage_name)
 
         outcome = run_workshop(stage, robot=config.robot, lab=config.lab, seed=seed,
-                               n_robots=robots, formats=formats, progress=progress)
+                               n_robots=robots, formats=formats, meta=meta,
+                               progress=progress)
         bar.update(task, completed=len(STAGES))
     res = outcome.results
     if json_out:

@@ -1,0 +1,38 @@
+"""``ev3drive report --from results.json``: rebuild the report without rerunning the lab."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from ev3drive.apps.cli.app import app, err_console, handle_errors, print_json
+
+
+@app.command("report")
+@handle_errors
+def report_cmd(
+    from_: Annotated[Path, typer.Option("--from", help="The workshop's results.json; the "
+                     "report is written beside it, in report/.")],
+    author: Annotated[str | None, typer.Option("--author", help="Title block: author "
+                      "name(s), several separated by ';' (default: the workshop's).")] = None,
+    group: Annotated[str | None, typer.Option("--group", help="Title block: group.")] = None,
+    date: Annotated[str | None, typer.Option("--date", help="Title block: date, YYYY-MM-DD."
+                                             )] = None,
+    json_out: Annotated[bool, typer.Option("--json", help="Print what was written as JSON.")
+                        ] = False,
+) -> None:
+    """Rebuild report/report.html and report/report.pdf from an existing results file and its
+    figures, in seconds (no simulation is rerun): edit the prose layer, run this, read again."""
+    from ev3drive.report.build import check_report_meta, load_results, write_report
+
+    res = load_results(from_)
+    meta = dict(res.get("report_meta") or {})
+    meta.update(check_report_meta({"author": author, "group": group, "date": date}))
+    written = write_report(res, from_.parent, meta)
+    if json_out:
+        print_json(written)
+        return
+    err_console.print(f"[bold]report written[/]: {from_.parent / written['pdf']} "
+                      f"({written['pdf_pages']} pages) and {from_.parent / written['html']}")

@@ -1,0 +1,127 @@
+"""Write the report (HTML and PDF) from a results document: the workshop's last stage, and
+``ev3drive report --from results.json`` on its own.
+
+Rebuilding from a results file needs only that file and the figures it names (the paths in
+``results["figures"]`` are relative to the file's folder): no simulation is rerun, so a student
+can edit the prose layer (:mod:`ev3drive.report.content`) and see the report again in seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+from ev3drive.errors import Ev3DriveError
+from ev3drive.report.content import REPORT_META_KEYS
+
+__all__ = ["write_report", "load_results", "check_report_meta", "REPORT_META_KEYS"]
+
+
+def check_report_meta(meta: dict[str, Any], source: str = "--author/--group/--date"
+                      ) -> dict[str, str]:
+    """Validate a title block: known keys, short single-line strings, ``date`` as YYYY-MM-DD.
+
+    Parameters
+    ----------
+    meta : dict
+        ``author`` (several separated by ``;``), ``group``, ``date``; ``None`` values dropped.
+    source : str
+        Where the values came from, for the message (an option or ``FILE [report]``).
+    """
+    import datetime
+
+    if not isinstance(meta, dict):
+        raise Ev3DriveError(f"{source}: the report title block must be a table of "
+                            f"{', '.join(REPORT_META_KEYS)}, got {meta!r}")
+    out: dict[str, str] = {}
+    for k, v in meta.items():
+        if v is None:
+            continue
+        if k not in REPORT_META_KEYS:
+            raise Ev3DriveError(f"{source}: unknown report key {k!r} (known: "
+                                f"{', '.join(REPORT_META_KEYS)})")
+        if not isinstance(v, str | datetime.date) or isinstance(v, bool):
+            raise Ev3DriveError(f"{source}: report {k} = {v!r} must be text")
+        text = v.isoformat() if isinstance(v, datetime.date) else v.strip()
+        if not text or len(text) > 200 or "\n" in text or "\r" in text:
+            raise Ev3DriveError(f"{source}: report {k} = {v!r} must be one line of 1 to 200 "
+                                "characters")
+        if k == "date":
+            try:
+                datetime.date.fromisoformat(text)
+            except ValueError:
+                raise Ev3DriveError(f"{source}: report date = {text!r} is not a date "
+                                    "YYYY-MM-DD") from None
+        out[k] = text
+    return out
+
+
+def load_results(path: str | Path) -> dict[str, Any]:
+    """Read a workshop ``results.json``, refusing anything else with a message naming it."""
+    p = Path(path)
+    if not p.is_file():
+        raise Ev3DriveError(f"--from {p}: no such file (give the workshop's results.json)")
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise Ev3DriveError(f"--from {p}: not a JSON results file ({exc})") from None
+    if not isinstance(data, dict) or data.get("kind") != "ev3drive.workshop":
+        raise Ev3DriveError(f"--from {p}: not a workshop results file (its \"kind\" is "
+                            f"{data.get('kind') if isinstance(data, dict) else None!r}, "
+                            "expected 'ev3drive.workshop')")
+    if "paper" not in data.get("figures", {}):
+        raise Ev3DriveError(f"--from {p}: written by an older ev3drive without the report "
+                            "figures; rerun `ev3drive workshop`")
+    return data
+
+
+def write_report(results: dict[str, Any], out_dir: str | Path,
+                 meta: dict[str, str] | None = None) -> dict[str, Any]:
+    """Render ``out_dir/report/report.html`` and ``report.pdf`` and check them.
+
+    Parameters
+    ----------
+    results : dict
+        The workshop's results document (figure paths relative to ``out_dir``).
+    out_dir : str or Path
+        The workshop's output folder.
+    meta : dict, optional
+        ``author``, ``group``, ``date`` for the title block (see
+        :func:`ev3drive.report.content.build_report`).
+
+    Returns
+    -------
+    dict
+        ``html``, ``pdf`` (relative paths), ``pdf_pages`` and ``figures``.
+
+    Raises
+    ------
+    Ev3DriveError
+        If a figure is missing, the report is longer than 6 pages or any text or figure would
+        print below 7 pt (:func:`ev3drive.report.checks.check_report`).
+    """
+    from ev3drive.report.checks import check_report
+    from ev3drive.report.content import build_report
+    from ev3drive.report.html import render_html
+    from ev3drive.report.pdf import render_pdf
+
+    out = Path(out_dir)
+    for key, rel in results["figures"]["paper"].items():
+        if not (out / rel).is_file():
+            raise Ev3DriveError(f"report figure {key!r} missing: {out / rel}")
+    doc = build_report(results, out, meta)
+    rdir = out / "report"
+    cache = rdir / ".math"  # formula images, kept beside the report (and removed after)
+    try:
+        html = render_html(doc, rdir / "report.html", cache_dir=cache)
+        pages = render_pdf(doc, rdir / "report.pdf", cache_dir=cache)
+    finally:
+        shutil.rmtree(cache, ignore_errors=True)
+    figures = [f.path for f in doc.figures()]
+    problems = check_report(html, rdir / "report.pdf", figures)
+    if problems:
+        raise Ev3DriveError("the report failed its checks: " + "; ".join(problems))
+    return {"html": "report/report.html", "pdf": "report/report.pdf", "pdf_pages": pages,
+            "figures": [str(Path(p).relative_to(out)) for p in figures]}
