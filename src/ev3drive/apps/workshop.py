@@ -64,16 +64,17 @@ class WorkshopOutcome:
                     and v["robustness"]["passed"])
 
 
-def _scenarios(base: SimConfig, out: Path, formats: tuple[str, ...]) -> dict[str, Any]:
+def _scenarios(base: SimConfig, out: Path) -> tuple[dict[str, Any], list[Any]]:
     from ev3drive.plots.sim import write_run  # the same files as `ev3drive simulate`
 
-    summary = {}
+    summary, runs = {}, []
     for mode in ("identify", "open-loop", "closed-loop"):
         for dist in (False, True):
             r = simulate(base.replace(mode=mode, disturbance=dist))
-            write_run(r, out / "simulate", formats=formats)
+            write_run(r, out / "simulate", figures=False)  # figures with the others, later
             summary[r.stem] = r.summary_json()
-    return summary
+            runs.append(r)
+    return summary, runs
 
 
 def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams | None = None,
@@ -117,7 +118,7 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
 
     say("scenarios")
     base = SimConfig(robot=robot, lab=lab)
-    res["scenarios"] = _scenarios(base, out, formats)
+    res["scenarios"], objs["scenarios"] = _scenarios(base, out)
 
     say("identification")
     test = simulate(SimConfig(mode="identify", robot=robot, lab=lab))
@@ -187,7 +188,7 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     res["validation"] = val
 
     say("figures")
-    res["figures"] = _figures(out, objs, formats)
+    res["figures"], res["report_figures"] = _figures(out, objs, formats)
     res["data"] = sorted(str(p.relative_to(out)) for p in out.rglob("*.csv"))
     res["passed"] = WorkshopOutcome(res, objs).passed
     res = jsonable(res)  # plain JSON data: what results.json holds and the report reads
@@ -199,10 +200,18 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     return WorkshopOutcome(res, objs)
 
 
-def _figures(out: Path, objs: dict[str, Any], formats: tuple[str, ...]) -> dict[str, list[str]]:
+def _figures(out: Path, objs: dict[str, Any], formats: tuple[str, ...]
+             ) -> tuple[dict[str, list[str]], dict[str, str]]:
+    """Draw every figure (the lab's and the report's) in parallel processes.
+
+    Returns the lab's figures by group and the report's by key, as paths relative to ``out``.
+    """
     from ev3drive.plots.common import save_figure
     from ev3drive.plots.design import write_analysis_figures, write_design_figures
     from ev3drive.plots.ident import plot_fit, plot_mismatch, plot_sweep
+    from ev3drive.plots.paper import paper_figure_jobs
+    from ev3drive.plots.parallel import render_jobs
+    from ev3drive.plots.sim import plot_angles, plot_commands, plot_xy
     from ev3drive.plots.validation import (
         plot_model_comparison,
         plot_paths,
@@ -210,36 +219,50 @@ def _figures(out: Path, objs: dict[str, Any], formats: tuple[str, ...]) -> dict[
         plot_verification,
     )
 
-    def rel(paths: list[Path]) -> list[str]:
-        return [str(p.relative_to(out)) for p in paths]
+    jobs: list[tuple[str, Callable[[], list[Path]]]] = []
 
-    figs: dict[str, list[str]] = {}
+    def add(group: str, make: Callable[[], Any], path: Path) -> None:
+        jobs.append((group, lambda: save_figure(make(), path, formats)))
+
+    sim_dir = out / "simulate"
+    for r in objs["scenarios"]:
+        for suffix, plot in (("angles", plot_angles), ("voltages", plot_commands),
+                             ("xy", plot_xy)):
+            add("simulate", lambda r=r, plot=plot: plot(r), sim_dir / f"{r.stem}_{suffix}")
     ident_dir = out / "identify"
-    figs["fit"] = rel(save_figure(plot_fit(objs["ident"]), ident_dir / "fit", formats))
-    figs["mismatch"] = rel(save_figure(plot_mismatch(objs["mismatch"]), ident_dir / "mismatch",
-                                       formats))
-    figs["sweep"] = rel(save_figure(plot_sweep(objs["overview"]), ident_dir / "sweep", formats))
-    figs["sweep_design"] = rel(save_figure(plot_sweep(objs["sweep"]), ident_dir / "sweep_design",
-                                           formats))
+    add("fit", lambda: plot_fit(objs["ident"]), ident_dir / "fit")
+    add("mismatch", lambda: plot_mismatch(objs["mismatch"]), ident_dir / "mismatch")
+    add("sweep", lambda: plot_sweep(objs["overview"]), ident_dir / "sweep")
+    add("sweep_design", lambda: plot_sweep(objs["sweep"]), ident_dir / "sweep_design")
     b = objs["design"]
-    figs["design"] = rel(write_design_figures(b.result, b.root, b.family, out / "design",
-                                              formats))
-    for key, der in (("open-loop", objs["ol_derivation"]), ("closed-loop",
-                                                            objs["cl_derivation"])):
-        figs[f"analysis_{key}"] = rel(write_analysis_figures(
-            key, out / "analysis" / key, formats=formats, **der.figures))
+    jobs.append(("design", lambda: write_design_figures(b.result, b.root, b.family,
+                                                        out / "design", formats)))
+    for key in ("open-loop", "closed-loop"):
+        der = objs["ol_derivation" if key == "open-loop" else "cl_derivation"]
+        # the closed loop's Bode family is the design's (design/bode_family): drawn once
+        kw = {k: v for k, v in der.figures.items() if k != "bode"}
+        jobs.append((f"analysis_{key}", lambda key=key, kw=kw: write_analysis_figures(
+            key, out / "analysis" / key, formats=formats, **kw)))
     val = out / "validation"
     for kind in ("open-loop", "closed-loop"):
-        figs[f"verify_{kind}"] = rel(save_figure(plot_verification(objs[f"verify_{kind}"]),
-                                                 val / f"verify_{kind}", formats))
-        figs[f"compare_{kind}"] = rel(save_figure(
-            plot_model_comparison(objs[f"compare_{kind}"]), val / f"compare_{kind}", formats))
-        figs[f"robustness_{kind}"] = rel(save_figure(
-            plot_robustness(objs[f"robustness_{kind}"], kind), val / f"robustness_{kind}",
-            formats))
-    figs["paths"] = rel(save_figure(plot_paths(objs["paths"]), val / "paths", formats))
-    from ev3drive.plots.paper import write_paper_figures
+        add(f"verify_{kind}", lambda kind=kind: plot_verification(objs[f"verify_{kind}"]),
+            val / f"verify_{kind}")
+        add(f"compare_{kind}", lambda kind=kind: plot_model_comparison(
+            objs[f"compare_{kind}"]), val / f"compare_{kind}")
+        add(f"robustness_{kind}", lambda kind=kind: plot_robustness(
+            objs[f"robustness_{kind}"], kind), val / f"robustness_{kind}")
+    add("paths", lambda: plot_paths(objs["paths"]), val / "paths")
+    paper = paper_figure_jobs(out / "report" / "figures", objs)
+    for key, run in paper.items():
+        jobs.append((f"report:{key}", run))
 
-    figs["paper"] = {k: str(p.relative_to(out))  # type: ignore[dict-item]
-                     for k, p in write_paper_figures(out / "report" / "figures", objs).items()}
-    return figs
+    written = render_jobs([j for _, j in jobs])
+    figs: dict[str, list[str]] = {}
+    report: dict[str, str] = {}
+    for (group, _), paths in zip(jobs, written, strict=True):
+        rel = [str(p.relative_to(out)) for p in paths]
+        if group.startswith("report:"):
+            report[group.removeprefix("report:")] = rel[0]
+        else:
+            figs.setdefault(group, []).extend(rel)
+    return figs, report

@@ -28,12 +28,18 @@ def new_figure(nrows: int = 1, ncols: int = 1, *, width_in: float = 8.0, height_
 
 
 def min_font_pt(fig: Figure) -> float:
-    """The smallest font size (pt) of any visible, non-empty text in ``fig`` as drawn."""
+    """The smallest font size (pt) of any visible text artist of ``fig``.
+
+    Conservative without a draw: tick labels are created (``get_major_ticks``) but not yet
+    formatted, so every visible text counts, written or not.
+    """
     from matplotlib.text import Text
 
-    fig.draw_without_rendering()  # tick labels exist only once the figure is laid out
-    sizes = [t.get_fontsize() for t in fig.findobj(Text)
-             if t.get_visible() and t.get_text().strip()]
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.get_major_ticks()
+            axis.get_minor_ticks()
+    sizes = [t.get_fontsize() for t in fig.findobj(Text) if t.get_visible()]
     return float(min(sizes)) if sizes else float("inf")
 
 

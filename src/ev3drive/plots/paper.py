@@ -14,7 +14,7 @@ Every curve is computed by the library (:mod:`ev3drive.model.loop`, :mod:`ev3dri
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +43,7 @@ __all__ = [
     "paper_paths",
     "paper_robustness",
     "write_paper_figures",
+    "paper_figure_jobs",
 ]
 
 #: A4 (21 cm) less two 2 cm margins: the report's text width.
@@ -387,13 +388,12 @@ def paper_robustness(rob: Any) -> Figure:
     return fig
 
 
-def write_paper_figures(out_dir: Path, objs: dict[str, Any]) -> dict[str, Path]:
-    """Draw every report figure from the workshop's objects into ``out_dir`` (PNG only).
+def paper_figure_jobs(out_dir: Path, objs: dict[str, Any]
+                      ) -> dict[str, Callable[[], list[Path]]]:
+    """One job per report figure (for :func:`ev3drive.plots.parallel.render_jobs`).
 
-    Returns
-    -------
-    dict of str to Path
-        Figure key to PNG path (the keys :mod:`ev3drive.report.content` asks for).
+    Each job draws its figure from the workshop's objects and saves it as ``out_dir/KEY.png``
+    at :data:`_DPI`, recording its print width and smallest font.
     """
     out = Path(out_dir)
     b = objs["design"]
@@ -401,7 +401,7 @@ def write_paper_figures(out_dir: Path, objs: dict[str, Any]) -> dict[str, Path]:
     kc = iv.recommended_kc if iv.recommended_kc is not None else b.result.kc
     cl = objs["cl_derivation"].figures
     ol = objs["ol_derivation"].figures
-    jobs: dict[str, Any] = {
+    makers: dict[str, Callable[[], Figure]] = {
         "fit": lambda: paper_fit(objs["ident"]),
         "sweep": lambda: paper_sweep(objs["sweep"]),
         "ol_steps": lambda: paper_ol_steps(ol["family"]),
@@ -415,9 +415,23 @@ def write_paper_figures(out_dir: Path, objs: dict[str, Any]) -> dict[str, Path]:
         "compare_ol": lambda: paper_model_comparison(objs["compare_open-loop"]),
         "paths": lambda: paper_paths(objs["paths"]),
     }
-    paths = {}
-    for key, make in jobs.items():
-        fig = make()
-        paths[key] = save_figure(fig, out / key, ("png",), dpi=_DPI,
-                                 print_width_in=fig.get_figwidth())[0]
-    return paths
+
+    def job(key: str, make: Callable[[], Figure]) -> Callable[[], list[Path]]:
+        def run() -> list[Path]:
+            fig = make()
+            return save_figure(fig, out / key, ("png",), dpi=_DPI,
+                               print_width_in=fig.get_figwidth())
+        return run
+
+    return {key: job(key, make) for key, make in makers.items()}
+
+
+def write_paper_figures(out_dir: Path, objs: dict[str, Any]) -> dict[str, Path]:
+    """Draw every report figure from the workshop's objects into ``out_dir`` (PNG only).
+
+    Returns
+    -------
+    dict of str to Path
+        Figure key to PNG path (the keys :mod:`ev3drive.report.content` asks for).
+    """
+    return {key: run()[0] for key, run in paper_figure_jobs(out_dir, objs).items()}

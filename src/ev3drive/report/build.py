@@ -71,7 +71,7 @@ def load_results(path: str | Path) -> dict[str, Any]:
         raise Ev3DriveError(f"--from {p}: not a workshop results file (its \"kind\" is "
                             f"{data.get('kind') if isinstance(data, dict) else None!r}, "
                             "expected 'ev3drive.workshop')")
-    if "paper" not in data.get("figures", {}):
+    if "report_figures" not in data:
         raise Ev3DriveError(f"--from {p}: written by an older ev3drive without the report "
                             "figures; rerun `ev3drive workshop`")
     return data
@@ -108,7 +108,7 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
     from ev3drive.report.pdf import render_pdf
 
     out = Path(out_dir)
-    for key, rel in results["figures"]["paper"].items():
+    for key, rel in results["report_figures"].items():
         if not (out / rel).is_file():
             raise Ev3DriveError(f"report figure {key!r} missing: {out / rel}")
     doc = build_report(results, out, meta)

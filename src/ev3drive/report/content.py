@@ -5,7 +5,7 @@ with :func:`fmt` and records the key it came from (``Document.sources``; the tes
 every number the report prints has one). The prose follows the handout's template (I
 Introduction, II System modelling, III Control design, IV Implementation and testing, V
 Conclusions) and its sections 2-4 item by item; the figures are the print-sized ones of
-:mod:`ev3drive.plots.paper` (``results["figures"]["paper"]``).
+:mod:`ev3drive.plots.paper` (``results["report_figures"]``).
 """
 
 from __future__ import annotations
@@ -135,8 +135,8 @@ class Sources:
 
 
 def _paper(out: Path, r: dict[str, Any], key: str, caption: str, label: str) -> Figure:
-    """The print-sized figure ``key`` (``results["figures"]["paper"]``)."""
-    rel = r["figures"]["paper"][key]
+    """The print-sized figure ``key`` (``results["report_figures"]``)."""
+    rel = r["report_figures"][key]
     return Figure(out / rel, caption, 1.0, label)
 
 
