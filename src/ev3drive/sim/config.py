@@ -72,6 +72,7 @@ __all__ = [
     "RK4_SAFETY",
     "gear_modes",
     "rk4_step_limit",
+    "lab_with",
 ]
 
 Mode = Literal["identify", "open-loop", "closed-loop"]
@@ -344,6 +345,61 @@ class SimConfig:
         """Return a copy with ``changes`` applied (validated again)."""
         return dataclasses.replace(self, **changes)
 
+    # --- keyword shortcuts for notebooks: the lab's names, no nested dataclasses to build ---
+
+    @classmethod
+    def lab_run(cls, mode: Mode = "identify", *, disturbance: bool = False,
+                duration_s: float = 10.0, delay_samples: int = 0,
+                robot: RobotParams | None = None, battery_v: float | None = None,
+                mass_kg: float | None = None, **lab: float) -> SimConfig:
+        """A run set up as in the lab: the mode and the script's parameters as keywords.
+
+        ``SimConfig.lab_run("closed-loop", Kc=3.5, disturbance=True)`` is
+        ``SimConfig(mode="closed-loop", lab=LabParams(kc=3.5), disturbance=True)``.
+
+        Parameters
+        ----------
+        mode : {"identify", "open-loop", "closed-loop"}
+            The handout's switch setting (:func:`mode_from_switches` maps the switches).
+        disturbance : bool
+            SW5 up: the wheel pushes.
+        duration_s : float
+            Length of the run, a whole number of ``Ts``.
+        delay_samples : int
+            0, or 1 sample of computation delay.
+        robot : RobotParams, optional
+            The detailed robot (default the built-in one).
+        battery_v, mass_kg : float, optional
+            Battery open-circuit voltage (V) and robot mass (kg) of that robot, as the CLI's
+            ``--battery-v`` and ``--mass-kg``.
+        **lab : float
+            :class:`~ev3drive.model.params.LabParams` values by the lab's names (``Ts``,
+            ``SqWaveFreq``, ``Vm``, ``Km``, ``Tm``, ``Km0``, ``Tm0``, ``To``, ``ThDotRef``,
+            ``Kc``: :data:`~ev3drive.model.params.LAB_ALIASES`) or the field names (``ts_s``,
+            ``kc``, ...); the rest keep the script's defaults. The ``lab`` values of
+            :func:`ev3drive.io.paramfile.load_param_file` pass straight in.
+
+        Raises
+        ------
+        ParameterError
+            For an unknown keyword (naming the known ones), a value that is not a number, one
+            parameter given by both names, or a value :class:`LabParams` refuses.
+        """
+        base = robot if robot is not None else RobotParams()
+        if battery_v is not None:
+            base = base.with_battery(check_positive("battery_v", battery_v))
+        if mass_kg is not None:
+            base = base.with_mass(mass_kg)
+        return cls(mode=mode, robot=base, lab=lab_with(LabParams(), lab),
+                   disturbance=disturbance, duration_s=duration_s, delay_samples=delay_samples)
+
+    def with_lab(self, **lab: float) -> SimConfig:
+        """A copy with some lab parameters changed, by the lab's or the field names.
+
+        ``config.with_lab(Kc=5)``; see :meth:`lab_run` for the names.
+        """
+        return self.replace(lab=lab_with(self.lab, lab))
+
     def to_dict(self) -> dict[str, Any]:
         """Return the full configuration as a JSON-ready nested dict (see :meth:`from_dict`)."""
         refs, tests, ctrls = self.references(), self.test_signals(), self.controllers()
@@ -409,6 +465,40 @@ class SimConfig:
         if unknown:
             raise ParameterError("signals/controllers", sorted(unknown), "unknown entries")
         return cls(**kw)
+
+
+_LAB_FIELDS = tuple(f.name for f in dataclasses.fields(LabParams))
+
+
+def lab_with(base: LabParams, values: dict[str, Any]) -> LabParams:
+    """``base`` with ``values`` applied, keyed by the lab's names (``Kc``) or the fields (``kc``).
+
+    Raises
+    ------
+    ParameterError
+        For an unknown name (listing the known ones), a value that is not a real number (a
+        bool or a string is refused, not converted), or one parameter given by both names.
+    """
+    changes: dict[str, float] = {}
+    given: dict[str, str] = {}
+    for name, value in values.items():
+        field_name = LAB_ALIASES.get(name, name)
+        if field_name not in _LAB_FIELDS:
+            raise ParameterError(name, value, "unknown lab parameter (the lab's names: "
+                                 f"{', '.join(LAB_ALIASES)}; or the fields: "
+                                 f"{', '.join(_LAB_FIELDS)})")
+        if field_name in given:
+            raise ParameterError(name, value, f"given twice (also as {given[field_name]})")
+        if isinstance(value, bool) or not isinstance(value, int | float | np.integer
+                                                     | np.floating):
+            raise ParameterError(name, value, "must be a number")
+        given[field_name] = name
+        changes[field_name] = float(value)
+    try:
+        return dataclasses.replace(base, **changes)
+    except ParameterError as exc:  # name the keyword as the user wrote it (Kc, not kc)
+        name = given.get(exc.name, exc.name)
+        raise ParameterError(name, values.get(name, exc.value), exc.reason) from None
 
 
 def _pair(x: Signal | tuple[Signal, Signal]) -> tuple[Signal, Signal]:
