@@ -8,6 +8,12 @@ The stages (``shared/architecture.md``)::
 
 A module may import from its own stage and from any stage to its left. Imports inside functions
 count too: a lazy import against the flow is still a dependency against the flow.
+
+Imports by name (``importlib.import_module``, ``__import__``) of ev3drive modules are refused
+too, all but one: ``ev3drive.display`` (base) looks up ``ev3drive.plots.dispatch`` when a result's
+``.plot()`` is called, so that results can draw themselves without their stages importing the
+plotting layer (``ev3drive.display`` explains the choice). That edge is a call-time lookup,
+not an import-time dependency, so it is not part of the circle check.
 """
 
 from __future__ import annotations
@@ -24,8 +30,10 @@ STAGES: dict[str, int] = {
     "base": 0, "model": 1, "io": 2, "sim": 3, "specs": 4, "ident": 5, "design": 5,
     "analysis": 6, "validate": 6, "plots": 7, "report": 8, "export": 9, "apps": 10,
 }
-BASE_MODULES = {"errors", "encoding", "_jitcache"}
+BASE_MODULES = {"errors", "encoding", "_jitcache", "display"}
 ENTRY_MODULES = {"ev3drive", "ev3drive.__main__"}  # the lazy public API and python -m
+#: The only import by name the package may make: (importing module, imported module).
+ALLOWED_STRING_IMPORTS = {("ev3drive.display", "ev3drive.plots.dispatch")}
 
 
 def _module_name(path: Path) -> str:
@@ -73,6 +81,51 @@ def _imports(path: Path, me: str | None = None) -> list[tuple[int, str]]:
     return out
 
 
+def _string_imports(path: Path) -> list[tuple[int, str | None]]:
+    """Calls of ``import_module``/``__import__``: (line, target), ``None`` if the target is not
+    a string literal or a module-level string constant (then it cannot be checked)."""
+    tree = ast.parse(path.read_text())
+    consts = {}
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and isinstance(node.value, ast.Constant) \
+                and isinstance(node.value.value, str):
+            consts.update({t.id: node.value.value for t in node.targets
+                           if isinstance(t, ast.Name)})
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) \
+                and isinstance(node.value, ast.Constant) and isinstance(node.value.value, str):
+            consts[node.target.id] = node.value.value
+    out: list[tuple[int, str | None]] = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Call) or not node.args:
+            continue
+        f = node.func
+        name = f.attr if isinstance(f, ast.Attribute) else f.id if isinstance(f, ast.Name) \
+            else None
+        if name not in ("import_module", "__import__"):
+            continue
+        arg = node.args[0]
+        if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
+            out.append((node.lineno, arg.value))
+        elif isinstance(arg, ast.Name) and arg.id in consts:
+            out.append((node.lineno, consts[arg.id]))
+        else:
+            out.append((node.lineno, None))
+    return out
+
+
+def _string_violations(path: Path, me: str | None = None) -> list[str]:
+    me = me or _module_name(path)
+    if _stage(me) == "root":  # the lazy public API resolves its names by design
+        return []
+    bad = []
+    for line, target in _string_imports(path):
+        if target is None:
+            bad.append(f"{me}:{line} imports a module by a name that cannot be checked")
+        elif target.startswith("ev3drive") and (me, target) not in ALLOWED_STRING_IMPORTS:
+            bad.append(f"{me}:{line} imports {target} by name: import it (down the stages)")
+    return bad
+
+
 FILES = sorted(SRC.rglob("*.py"))
 
 
@@ -101,6 +154,14 @@ def _violations(path: Path, me: str | None = None) -> list[str]:
 @pytest.mark.parametrize("path", FILES, ids=lambda p: str(p.relative_to(SRC)))
 def test_imports_follow_the_flow(path: Path) -> None:
     assert _violations(path) == []
+    assert _string_violations(path) == []
+
+
+def test_the_one_import_by_name_is_the_plot_lookup() -> None:
+    # exactly one string import in the package, and it is the allowed one
+    found = {(_module_name(f), t) for f in FILES for _, t in _string_imports(f)
+             if _stage(_module_name(f)) != "root"}
+    assert found == ALLOWED_STRING_IMPORTS
 
 
 def test_no_import_circle() -> None:
@@ -143,3 +204,18 @@ def test_the_checker_sees_a_violation(tmp_path: Path) -> None:
     assert len(_violations(f, "ev3drive.model.fake")) == 3  # sim is downstream of model
     with pytest.raises(AssertionError, match="in no stage"):
         _stage("ev3drive.nowhere")
+
+
+def test_the_checker_sees_an_import_by_name(tmp_path: Path) -> None:
+    f = tmp_path / "fake.py"
+    f.write_text("import importlib\nMOD = 'ev3drive.plots.dispatch'\n"
+                 "def g(name):\n    importlib.import_module('ev3drive.sim.run')\n"
+                 "    importlib.import_module(MOD)\n    __import__(name)\n")
+    assert _string_violations(f, "ev3drive.model.fake") == [
+        "ev3drive.model.fake:4 imports ev3drive.sim.run by name: import it (down the stages)",
+        "ev3drive.model.fake:5 imports ev3drive.plots.dispatch by name: import it (down the "
+        "stages)",
+        "ev3drive.model.fake:6 imports a module by a name that cannot be checked",
+    ]
+    # the allowance names the importer: the same lookup from display itself passes
+    assert len(_string_violations(f, "ev3drive.display")) == 2

@@ -21,6 +21,7 @@ from ev3drive.design.proportional import (
     design_feedback,
     feasible_kc_interval,
 )
+from ev3drive.display import Item, Summary, num
 from ev3drive.model.loop import analyze_feedback
 from ev3drive.model.params import FeedbackSpecs, ModelRanges
 
@@ -28,8 +29,8 @@ __all__ = ["Derivation", "DesignBundle", "design_bundle", "open_loop_derivation"
            "closed_loop_derivation"]
 
 
-@dataclass(frozen=True, eq=False)
-class Derivation:
+@dataclass(frozen=True, eq=False, repr=False)
+class Derivation(Summary):
     """Formulas (name -> expression and LaTeX), numbers, and the objects to plot.
 
     ``figures`` holds keyword arguments of :func:`ev3drive.plots.design.write_analysis_figures`.
@@ -39,6 +40,15 @@ class Derivation:
     formulas: dict[str, dict[str, str]]
     data: dict[str, Any]
     figures: dict[str, Any] = field(default_factory=dict)
+
+    def _summary_items(self) -> list[Item]:
+        names = list(self.formulas)
+        shown = ", ".join(names[:4]) + (f" and {len(names) - 4} more" if len(names) > 4 else "")
+        return [Item("which", self.which, False), Item("formulas", shown),
+                Item("figures", ", ".join(self.figures) or "none")]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item(k, v["expr"]) for k, v in self.formulas.items()]
 
 
 def _formulas(rows: list[tuple[str, Any, str | None]]) -> dict[str, dict[str, str]]:
@@ -104,14 +114,21 @@ def closed_loop_derivation(box: ModelRanges, to_s: float, ts_s: float, kc: float
     return Derivation("closed-loop", formulas, data, figures)
 
 
-@dataclass(frozen=True, eq=False)
-class DesignBundle:
+@dataclass(frozen=True, eq=False, repr=False)
+class DesignBundle(Summary):
     """:func:`ev3drive.design.proportional.design_feedback` plus the Bode family and root locus
     to draw."""
 
     result: FeedbackDesign
     family: list[Any]
     root: Any
+
+    def _summary_items(self) -> list[Item]:
+        iv = self.result.interval
+        return [Item("Kc in", f"({num(iv.kc_min)}, {num(iv.kc_max)})"),
+                Item("recommended", num(iv.recommended_kc)),
+                Item("Bode family", "Kc " + ", ".join(f"{a.kc:.3g}" for a in self.family)),
+                Item("root locus at Kc", f"{self.root.kc:.3g}")]
 
 
 def design_bundle(box: ModelRanges, specs: FeedbackSpecs, *, kc: float, to_s: float

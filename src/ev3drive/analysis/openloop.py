@@ -25,6 +25,7 @@ from ev3drive.analysis.symbolic import (
     ol_step_numeric,
 )
 from ev3drive.design.openloop import OpenLoopDesign, design_open_loop
+from ev3drive.display import Item, PlotMixin, Summary, ms, num, span
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model.motor import motor_tf, motor_tf_zoh
 
@@ -37,8 +38,8 @@ __all__ = [
 ]
 
 
-@dataclass(frozen=True)
-class StepCase:
+@dataclass(frozen=True, repr=False)
+class StepCase(Summary):
     """The open-loop step response for one perturbed plant.
 
     Attributes
@@ -67,14 +68,34 @@ class StepCase:
         """``max |closed form - simulation|`` (continuous)."""
         return float(np.max(np.abs(self.closed_form - self.simulated)))
 
+    def _summary_items(self) -> list[Item]:
+        return [Item("Km", f"{self.km:.4g}"), Item("Tm", f"{self.tm_s:.4g} s"),
+                Item("y(inf)", f"{self.final_value:.4g}"),
+                Item("max |closed form - simulation|", num(self.max_abs_diff, 2))]
 
-@dataclass(frozen=True)
-class OpenLoopStepFamily:
-    """Step responses of ``G C_OL`` for a grid of plant perturbations, controller fixed."""
+
+@dataclass(frozen=True, repr=False)
+class OpenLoopStepFamily(Summary, PlotMixin):
+    """Step responses of ``G C_OL`` for a grid of plant perturbations, controller fixed.
+
+    ``.plot()`` draws the closed forms with the sampled-data responses and the final values.
+    """
 
     design: OpenLoopDesign
     t_s: np.ndarray
     cases: tuple[StepCase, ...]
+
+    def _summary_items(self) -> list[Item]:
+        d, cs = self.design, self.cases
+        return [Item("C_OL from", f"Km0 {d.km0:.4g}, Tm0 {d.tm0_s:.4g} s, To {d.to_s:.4g} s"),
+                Item("plants", f"{len(cs)} with Km {span([c.km for c in cs])}, Tm "
+                               f"{span([c.tm_s for c in cs], 's')}", False),
+                Item("y(inf) = Km/Km0", span([c.final_value for c in cs], fmt=lambda v:
+                                             f"{v:.4g}"))]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item(f"Km {c.km:.4g}, Tm {c.tm_s:.4g} s", f"y(inf) {c.final_value:.4g}")
+                for c in self.cases] + [Item("sampled at Ts", ms(self.design.ts_s))]
 
     def to_dict(self) -> dict[str, object]:
         """Return a JSON-ready summary (final values, agreement, end values)."""
@@ -123,8 +144,8 @@ def ol_step_family(
     return OpenLoopStepFamily(design, t, tuple(cases))
 
 
-@dataclass(frozen=True)
-class RelativeSensitivityTFs:
+@dataclass(frozen=True, repr=False)
+class RelativeSensitivityTFs(Summary, PlotMixin):
     """The relative-error transfer functions at the nominal point as python-control systems.
 
     Attributes
@@ -143,6 +164,14 @@ class RelativeSensitivityTFs:
     cl_tm: control.TransferFunction
     sensitivity: control.TransferFunction
     latex: dict[str, str]
+
+    def _summary_items(self) -> list[Item]:
+        return [Item("open loop", "ol_km, ol_tm", False), Item("closed loop", "cl_km, cl_tm",
+                                                              False),
+                Item("nominal S0", "cl = S0 ol", False)]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item(k, v) for k, v in self.latex.items()]
 
 
 def relative_sensitivity_tfs(

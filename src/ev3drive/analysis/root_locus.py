@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ev3drive.design.proportional import FeasibleInterval
+from ev3drive.display import Item, PlotMixin, Summary, ms, num
 from ev3drive.errors import check_positive
 from ev3drive.model.loop import stability_limit_kc
 from ev3drive.model.motor import motor_tf, motor_tf_zoh
@@ -19,9 +20,11 @@ from ev3drive.model.motor import motor_tf, motor_tf_zoh
 __all__ = ["RootLocus", "root_locus"]
 
 
-@dataclass(frozen=True)
-class RootLocus:
+@dataclass(frozen=True, repr=False)
+class RootLocus(Summary, PlotMixin):
     """Closed-loop poles of ``Kc G`` (s-plane) and ``Kc z^-d Gd`` (z-plane) against ``Kc``.
+
+    ``.plot()`` draws both loci with the chosen gain's poles and the feasible region.
 
     Attributes
     ----------
@@ -50,6 +53,23 @@ class RootLocus:
     kc_min: float | None
     kc_max: float | None
     wn_bounds_rad_s: tuple[float, float] | None
+
+    def _summary_items(self) -> list[Item]:
+        items = [Item("on", f"Km {self.km:.4g}, Tm {self.tm_s:.4g} s"),
+                 Item("at Ts", ms(self.ts_s)), Item("Kc", f"{self.kc:.4g}")]
+        if self.kc_min is not None and self.kc_max is not None:
+            items.append(Item("feasible", f"({num(self.kc_min)}, {num(self.kc_max)})"))
+        items.append(Item("gains", f"{self.gains.size} from {num(self.gains.min())} to "
+                                   f"{num(self.gains.max())}", False))
+        return items
+
+    def _detail_items(self) -> list[Item]:
+        rows = [Item("delay", f"{self.delay_samples} samples"),
+                Item("poles at Kc (z)", ", ".join(f"{complex(p):.4f}" for p in self.poles_d))]
+        if self.wn_bounds_rad_s is not None:
+            lo, hi = self.wn_bounds_rad_s
+            rows.append(Item("wn of the feasible gains", f"{num(lo)}..{num(hi)} rad/s"))
+        return rows
 
 
 def root_locus(

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from ev3drive.display import Item, Summary, ms
 from ev3drive.errors import ParameterError, check_positive
 
 __all__ = ["OpenLoopDesign", "ol_controller", "design_open_loop"]
@@ -47,8 +48,12 @@ def ol_controller(km0: float, tm0_s: float, to_s: float) -> Any:
     return control.tf([tm0_s, 1.0, 0.0], [km0 * to_s**2, km0 * 2.0 * to_s, km0])
 
 
-@dataclass(frozen=True)
-class OpenLoopDesign:
+def _coeffs(c: tuple[float, ...]) -> str:
+    return "[" + ", ".join(f"{v:.4g}" for v in c) + "]"
+
+
+@dataclass(frozen=True, repr=False)
+class OpenLoopDesign(Summary):
     """The open-loop controller, continuous and Tustin-discretised.
 
     Attributes
@@ -72,6 +77,16 @@ class OpenLoopDesign:
     discrete: Any
     num_z: tuple[float, ...]
     den_z: tuple[float, ...]
+
+    def _summary_items(self) -> list[Item]:
+        return [Item("from", f"Km0 {self.km0:g}, Tm0 {self.tm0_s:g} s, To {self.to_s:g} s"),
+                Item("Tustin at Ts", ms(self.ts_s)),
+                Item("COLnum", _coeffs(self.num_z)), Item("COLden", _coeffs(self.den_z))]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item("C_OL(s)", "s (Tm0 s + 1) / (Km0 (To s + 1)^2)"),
+                Item("coefficients", "powers of z^-1 (MATLAB tfdata order), full precision "
+                                     "in num_z / den_z")]
 
     def to_dict(self) -> dict[str, object]:
         """Return the numbers as a JSON-ready dict."""

@@ -34,6 +34,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from ev3drive.design.openloop import OpenLoopDesign, design_open_loop
+from ev3drive.display import Item, PlotMixin, Summary, ms, num
 from ev3drive.encoding import finite_or_none as _fin
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model.loop import (
@@ -77,6 +78,15 @@ def delay_assumption(specs: FeedbackSpecs) -> str:
                f"{d} sample{'s' if d > 1 else ''} of computation delay (u[k] = Kc e[k-{d}])"))
 
 
+def _at(km: float, tm_s: float) -> str:
+    """A plant of the box in the repr's words: ``(Km 6.5, Tm 0.12 s)``."""
+    return f"(Km {km:.4g}, Tm {tm_s:.4g} s)"
+
+
+def _timing(specs: FeedbackSpecs) -> str:
+    return f"Ts {ms(specs.ts_s)}, delay {specs.delay_samples}"
+
+
 # --------------------------------------------------------------------------------------------
 # Certification over the (Km, Tm) box
 
@@ -109,8 +119,8 @@ def box_points(ranges: ModelRanges, n: int = 5) -> list[tuple[str, float, float]
     return [(name, km, tm) for _, name, km, tm in pts]
 
 
-@dataclass(frozen=True)
-class PointCheck:
+@dataclass(frozen=True, repr=False)
+class PointCheck(Summary):
     """The three specs at one ``(Km, Tm)`` for one ``Kc``.
 
     Attributes
@@ -146,6 +156,19 @@ class PointCheck:
         """All three specs met."""
         return self.ramp_ok and self.saturation_ok and self.stable
 
+    def _summary_items(self) -> list[Item]:
+        failed = [name for name, ok in (("stability", self.stable), ("ramp error", self.ramp_ok),
+                                        ("no saturation", self.saturation_ok)) if not ok]
+        return [Item("Kc", f"{self.kc:.4g}"), Item("at", _at(self.km, self.tm_s)),
+                Item("ramp error", f"{num(self.ramp_error_deg)} deg"),
+                Item("peak", f"{num(self.peak_u_pct, 4)} %"),
+                Item("max |z|", num(self.max_pole_radius, 4)),
+                Item("verdict", "meets all specs" if not failed
+                     else "fails " + ", ".join(failed), False)]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item("point", self.where)]
+
 
 def check_point(
     kc: float, km: float, tm_s: float, specs: FeedbackSpecs, where: str = ""
@@ -161,8 +184,8 @@ def check_point(
     )
 
 
-@dataclass(frozen=True)
-class KcCheck:
+@dataclass(frozen=True, repr=False)
+class KcCheck(Summary):
     """One ``Kc`` checked over the grid of a box; the worst point of each spec.
 
     Attributes
@@ -184,6 +207,23 @@ class KcCheck:
         """All specs met at every point checked."""
         return all(p.ok for p in self.points)
 
+    def _summary_items(self) -> list[Item]:
+        bad = sum(not p.ok for p in self.points)
+        n = len(self.points)
+        sat, ramp = self.worst_saturation, self.worst_ramp
+        return [Item("Kc", f"{self.kc:.4g}"),
+                Item("verdict", f"passes at all {n} points" if not bad
+                     else f"fails at {bad} of {n} points", False),
+                Item("worst peak", f"{num(sat.peak_u_pct, 4)} % at {_at(sat.km, sat.tm_s)}"),
+                Item("worst ramp error", f"{num(ramp.ramp_error_deg)} deg at "
+                                         f"{_at(ramp.km, ramp.tm_s)}")]
+
+    def _detail_items(self) -> list[Item]:
+        st = self.worst_stability
+        return [Item("largest |z|", f"{num(st.max_pole_radius, 4)} at {_at(st.km, st.tm_s)}"),
+                Item("worst peak point", self.worst_saturation.where),
+                Item("worst ramp point", self.worst_ramp.where)]
+
 
 def check_kc(kc: float, ranges: ModelRanges, specs: FeedbackSpecs, n: int = 5) -> KcCheck:
     """Check gain ``kc`` at every point of an ``n x n`` grid of the box (corners included)."""
@@ -197,8 +237,8 @@ def check_kc(kc: float, ranges: ModelRanges, specs: FeedbackSpecs, n: int = 5) -
     )
 
 
-@dataclass(frozen=True)
-class Bound:
+@dataclass(frozen=True, repr=False)
+class Bound(Summary):
     """One end of the feasible ``Kc`` interval and the point of the box that sets it.
 
     Attributes
@@ -226,6 +266,14 @@ class Bound:
     tm_s: float
     is_corner: bool
     per_point: dict[str, float] = field(default_factory=dict)
+
+    def _summary_items(self) -> list[Item]:
+        return [Item("bound", f"{self.kind} Kc {num(self.kc, 4)}", False),
+                Item("spec", self.spec, False), Item("at", self.where)]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item("plant", _at(self.km, self.tm_s)),
+                Item("points evaluated", str(len(self.per_point)))]
 
     def to_dict(self) -> dict[str, object]:
         """Return a JSON-ready dict (``inf`` as ``None``)."""
@@ -257,9 +305,12 @@ def recommend_kc(kc_min: float, kc_max: float) -> float:
     return math.sqrt(kc_min * kc_max)
 
 
-@dataclass(frozen=True)
-class FeasibleInterval:
+@dataclass(frozen=True, repr=False)
+class FeasibleInterval(Summary, PlotMixin):
     """The gains meeting all three specs over the whole box, and a recommendation.
+
+    ``repr`` gives the interval, the recommendation and the binding specs; ``.plot()`` the peak
+    command against Kc at the corners with the bounds marked.
 
     Attributes
     ----------
@@ -312,6 +363,41 @@ class FeasibleInterval:
     def contains(self, kc: float) -> bool:
         """Whether ``kc`` lies strictly inside the interval (all specs met everywhere)."""
         return self.kc_min < kc < self.kc_max
+
+    def _summary_items(self) -> list[Item]:
+        up = self.upper
+        where = _at(up.km, up.tm_s)
+        if not self.feasible:
+            return [Item("verdict", "no feasible Kc", False),
+                    Item("ramp error needs Kc >", f"{num(self.kc_min)}"),
+                    Item(f"{up.spec} needs Kc <", f"{num(self.kc_max)} at {where}"),
+                    Item("timing", _timing(self.specs), False)]
+        items = [Item("Kc in", f"({num(self.kc_min)}, {num(self.kc_max)}) %/deg")]
+        if self.recommended_kc is not None:
+            items.append(Item("recommended", num(self.recommended_kc)))
+        items += [Item("lower", self.lower.spec),
+                  Item("upper", f"{up.spec} at {where}" if math.isfinite(up.kc) else "none"),
+                  Item("timing", _timing(self.specs), False)]
+        return items
+
+    def _detail_items(self) -> list[Item]:
+        r = self.ranges
+        m = self.margin_ratio
+        return [
+            Item("box", f"Km {r.km_min:g}..{r.km_max:g}, Tm {r.tm_min_s:g}..{r.tm_max_s:g} s "
+                        f"(nominal {r.km0:g}, {r.tm0_s:g} s)"),
+            Item("lower bound point", self.lower.where),
+            Item("upper bound point", self.upper.where),
+            Item("saturation bound", f"Kc < {num(self.upper_saturation.kc, 4)} at "
+                                     f"{self.upper_saturation.where}"),
+            Item("stability bound", f"Kc < {num(self.upper_stability.kc, 4)} at "
+                                    f"{self.upper_stability.where}"),
+            Item("margin", "n/a" if m is None
+                 else f"x{m:.3f} ({20.0 * math.log10(m):.2f} dB) to either bound"),
+            Item("rule", RECOMMENDATION_RULE),
+            Item("points checked", str(self.points_checked)),
+            Item("timing assumed", delay_assumption(self.specs)),
+        ]
 
     def to_dict(self) -> dict[str, object]:
         """Return a JSON-ready dict."""
@@ -452,8 +538,8 @@ def saturation_limit_kc(
     return math.inf
 
 
-@dataclass(frozen=True)
-class TsStudyRow:
+@dataclass(frozen=True, repr=False)
+class TsStudyRow(Summary):
     """The sampled-data loop at one sampling period and delay.
 
     Attributes
@@ -480,6 +566,20 @@ class TsStudyRow:
     peak_u_pct: float
     kc_max_box: float | None = None
     kc_max_where: str | None = None
+
+    def _summary_items(self) -> list[Item]:
+        m = self.margins
+        items = [Item("Ts", ms(self.ts_s)), Item("delay", str(self.delay_samples)),
+                 Item("GM", f"{num(m.gain_margin_db)} dB"),
+                 Item("PM", f"{num(m.phase_margin_deg)} deg"),
+                 Item("stable up to Kc", num(self.stability_limit_kc)),
+                 Item("peak", f"{num(self.peak_u_pct, 4)} %")]
+        if self.kc_max_box is not None:
+            items.append(Item("box Kc_max", num(self.kc_max_box)))
+        return items
+
+    def _detail_items(self) -> list[Item]:
+        return [] if self.kc_max_where is None else [Item("box bound", self.kc_max_where)]
 
     def to_dict(self) -> dict[str, object]:
         """Return a JSON-ready dict."""
@@ -553,9 +653,14 @@ def peak_vs_kc(
     return out
 
 
-@dataclass(frozen=True)
-class FeedbackDesign:
+@dataclass(frozen=True, repr=False)
+class FeedbackDesign(Summary, PlotMixin):
     """Everything ``ev3drive design`` reports.
+
+    ``repr`` gives the feasible interval with the recommended gain, its phase margins (nominal
+    and at the worst corner) and the verdict on the studied gain; the notebook table adds the
+    margins, the Ts study and C_OL. ``.plot()`` draws ``"interval"`` (default), ``"triangle"``,
+    ``"bode"`` or ``"ts"``.
 
     Attributes
     ----------
@@ -590,6 +695,67 @@ class FeedbackDesign:
     ts_rows: tuple[TsStudyRow, ...]
     open_loop: OpenLoopDesign
     worst_corner: FeedbackAnalysis | None = None
+
+    def _verdict(self) -> str:
+        c = self.kc_check
+        if c.ok:
+            return f"passes the box (worst peak {num(c.worst_saturation.peak_u_pct, 4)} %)"
+        parts = []
+        if not c.worst_stability.stable:
+            p = c.worst_stability
+            parts.append(f"unstable (|z| {num(p.max_pole_radius, 4)}) at {_at(p.km, p.tm_s)}")
+        if not c.worst_saturation.saturation_ok:
+            p = c.worst_saturation
+            parts.append(f"peak {num(p.peak_u_pct, 4)} % at {_at(p.km, p.tm_s)}")
+        if not c.worst_ramp.ramp_ok:
+            p = c.worst_ramp
+            parts.append(f"ramp error {num(p.ramp_error_deg)} deg at {_at(p.km, p.tm_s)}")
+        return "fails the box: " + "; ".join(parts[:2])
+
+    def _summary_items(self) -> list[Item]:
+        iv = self.interval
+        items = []
+        if iv.recommended_kc is not None:
+            items.append(Item("recommended Kc", f"{num(iv.recommended_kc)} in "
+                                                f"({num(iv.kc_min)}, {num(iv.kc_max)})"))
+        elif iv.feasible:
+            items.append(Item("Kc >", f"{num(iv.kc_min)} (no upper bound)"))
+        else:
+            items.append(Item("verdict", f"no feasible Kc (ramp error needs > {num(iv.kc_min)}, "
+                                         f"{iv.upper.spec} < {num(iv.kc_max)})", False))
+        if self.recommended is not None:
+            pm = f"{self.recommended.margins_d.phase_margin_deg:.1f} deg nominal"
+            wc = self.worst_corner
+            if wc is not None:
+                pm += f", {wc.margins_d.phase_margin_deg:.1f} at {_at(wc.km, wc.tm_s)}"
+            items.append(Item("PM", pm))
+        if iv.recommended_kc is None or not math.isclose(self.kc, iv.recommended_kc):
+            items.append(Item(f"Kc {self.kc:g}", self._verdict()))
+        return items
+
+    def _detail_items(self) -> list[Item]:
+        rows = [Item("timing assumed", delay_assumption(self.interval.specs))]
+        for name, a in (("recommended, nominal", self.recommended),
+                        ("recommended, worst corner" if self.recommended is not None
+                         else f"Kc {self.kc:g}, worst corner", self.worst_corner),
+                        (f"Kc {self.kc:g}, nominal", self.nominal)):
+            if a is not None:
+                m = a.margins_d
+                rows.append(Item(f"{name}", f"Kc {a.kc:.4g} on {_at(a.km, a.tm_s)}: GM "
+                                 f"{num(m.gain_margin_db)} dB, PM {num(m.phase_margin_deg)} deg, "
+                                 f"crossover {num(m.gain_crossover_rad_s)} rad/s, bandwidth "
+                                 f"{num(m.bandwidth_rad_s)} rad/s"))
+        for r in self.ts_rows:
+            top = "" if r.kc_max_box is None else f", box Kc_max {num(r.kc_max_box)}"
+            rows.append(Item(f"Kc {self.kc:g} at Ts {ms(r.ts_s)}, delay {r.delay_samples}",
+                             f"GM {num(r.margins.gain_margin_db)} dB, PM "
+                             f"{num(r.margins.phase_margin_deg)} deg{top}"))
+        ol = self.open_loop
+        rows.append(Item("C_OL(z)", f"COLnum {[round(v, 4) for v in ol.num_z]}, "
+                                    f"COLden {[round(v, 4) for v in ol.den_z]}"))
+        rows.append(Item("scope", "worst case over the (Km, Tm) box on the linear "
+                                  "sampled-data model"))
+        return rows
 
     def to_dict(self) -> dict[str, object]:
         """Return a JSON-ready dict."""

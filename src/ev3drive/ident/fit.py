@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize, stats
 
+from ev3drive.display import Item, PlotMixin, Summary, ms, num
 from ev3drive.encoding import finite_or_none
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.ident.logs import IdentData, rough_gain
@@ -50,10 +51,15 @@ __all__ = [
 SHARED_CRITERION = "minimax: maximise the worse of the wheels' fit figures (NRMSE %)"
 
 
+def _ci(lo_hi: tuple[float, float], digits: int) -> str:
+    return f"({num(lo_hi[0], digits)}, {num(lo_hi[1], digits)})"
 
-@dataclass(frozen=True, eq=False)
-class CompareResult:
+
+@dataclass(frozen=True, eq=False, repr=False)
+class CompareResult(Summary, PlotMixin):
     """Measured against modelled angles for given Km, Tm (the handout's trial-and-error loop).
+
+    ``.plot()`` overlays measured and modelled angles with the residuals.
 
     Attributes
     ----------
@@ -76,6 +82,14 @@ class CompareResult:
     residual_deg: np.ndarray = field(repr=False)
     fit_pct: tuple[float, ...] = ()
 
+    def _summary_items(self) -> list[Item]:
+        items = [Item("model", f"by hand Km {self.km:g}, Tm {self.tm_s:g} s", False)]
+        if self.delay_s:
+            items.append(Item("delay", ms(self.delay_s)))
+        items += [Item(f"fit {w}", f"{f:.1f} %") for w, f in zip(self.wheels, self.fit_pct,
+                                                                 strict=True)]
+        return items
+
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-ready summary (no arrays)."""
         return {"km": self.km, "tm_s": self.tm_s, "delay_s": self.delay_s,
@@ -85,8 +99,8 @@ class CompareResult:
                                      for i, w in enumerate(self.wheels)}}
 
 
-@dataclass(frozen=True, eq=False)
-class WheelFit:
+@dataclass(frozen=True, eq=False, repr=False)
+class WheelFit(Summary):
     """The least-squares fit of one wheel.
 
     Attributes
@@ -127,6 +141,22 @@ class WheelFit:
     model_angle_deg: np.ndarray = field(repr=False)
     residual_deg: np.ndarray = field(repr=False)
 
+    def _summary_items(self) -> list[Item]:
+        items = [Item("wheel", self.wheel, False),
+                 Item("Km", f"{self.km:.4g} {_ci(self.km_ci95, 4)}"),
+                 Item("Tm", f"{self.tm_s:.3g} s {_ci(self.tm_ci95_s, 3)}")]
+        if self.delay_s:
+            items.append(Item("delay", ms(self.delay_s)))
+        items.append(Item("fit", f"{self.fit_pct:.2f} %"))
+        return items
+
+    def _detail_items(self) -> list[Item]:
+        return [Item("intervals", "95 % (Student t, Newey-West standard errors)"),
+                Item("corr(Km, Tm)", num(self.corr_km_tm)),
+                Item("RMS residual", f"{num(self.rms_deg)} deg"),
+                Item("initial angle", f"{num(self.offset_deg)} deg"),
+                Item("samples", str(self.n_samples))]
+
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-ready summary (no arrays; undefined errors become ``None``)."""
         num = finite_or_none
@@ -142,8 +172,8 @@ class WheelFit:
         }
 
 
-@dataclass(frozen=True, eq=False)
-class SharedFit:
+@dataclass(frozen=True, eq=False, repr=False)
+class SharedFit(Summary):
     """One (Km, Tm) for all wheels, by the minimax criterion :data:`SHARED_CRITERION`.
 
     Each wheel keeps its own delay (from its own fit) and its own initial angle.
@@ -161,6 +191,15 @@ class SharedFit:
         """The worse wheel's fit figure, %."""
         return min(self.fit_pct)
 
+    def _summary_items(self) -> list[Item]:
+        return [Item("Km", f"{self.km:.4g}"), Item("Tm", f"{self.tm_s:.3g} s"),
+                *(Item(f"fit {w}", f"{f:.2f} %")
+                  for w, f in zip(self.wheels, self.fit_pct, strict=True)),
+                Item("criterion", "minimax", False)]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item("criterion", self.criterion)]
+
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-ready summary."""
         return {"km": self.km, "tm_s": self.tm_s, "criterion": self.criterion,
@@ -168,13 +207,35 @@ class SharedFit:
                 "worst_fit_pct": self.worst_fit_pct}
 
 
-@dataclass(frozen=True, eq=False)
-class IdentResult:
-    """Fits of every wheel of a test and the shared pair (``None`` for a one-wheel log)."""
+@dataclass(frozen=True, eq=False, repr=False)
+class IdentResult(Summary, PlotMixin):
+    """Fits of every wheel of a test and the shared pair (``None`` for a one-wheel log).
+
+    ``repr`` gives each wheel's Km, Tm and fit figure and the shared pair; ``.plot()`` the
+    measured angles with the fits and the residuals.
+    """
 
     data: IdentData = field(repr=False)
     wheels: tuple[WheelFit, ...]
     shared: SharedFit | None
+
+    def _summary_items(self) -> list[Item]:
+        items = [Item(w.wheel, f"Km {w.km:.3g}, Tm {w.tm_s:.3g} s, fit {w.fit_pct:.1f} %")
+                 for w in self.wheels]
+        if self.shared is not None:
+            sh = self.shared
+            items.append(Item("shared", f"Km {sh.km:.3g}, Tm {sh.tm_s:.3g} s, worst fit "
+                                        f"{sh.worst_fit_pct:.1f} %"))
+        return items
+
+    def _detail_items(self) -> list[Item]:
+        d = self.data
+        rows = [Item(f"{w.wheel} 95 % intervals", f"Km {_ci(w.km_ci95, 4)}, Tm "
+                     f"{_ci(w.tm_ci95_s, 3)} s") for w in self.wheels]
+        rows += [Item("data", f"{d.n_samples} samples over {d.duration_s:g} s at Ts "
+                              f"{ms(d.ts_s)}"),
+                 Item("source", d.source or "n/a")]
+        return rows
 
     def wheel(self, name: str) -> WheelFit:
         """Return the fit of the wheel called ``name``."""

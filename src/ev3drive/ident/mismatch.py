@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from ev3drive.display import Item, PlotMixin, Summary, num
 from ev3drive.encoding import jsonable
 from ev3drive.ident.fit import IdentResult, identify
 from ev3drive.ident.logs import IdentData
@@ -47,8 +48,8 @@ ABLATIONS: dict[str, dict[str, Any]] = {
 }
 
 
-@dataclass(frozen=True)
-class MismatchItem:
+@dataclass(frozen=True, repr=False)
+class MismatchItem(Summary):
     """One effect: a headline figure, what it means, and the numbers behind it."""
 
     effect: str
@@ -57,14 +58,21 @@ class MismatchItem:
     explanation: str
     evidence: dict[str, Any] = field(default_factory=dict)
 
+    def _summary_items(self) -> list[Item]:
+        return [Item("effect", self.effect, False),
+                Item("value", f"{num(self.value)} {self.unit}".strip(), False)]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item("explanation", self.explanation)]
+
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
         return {"effect": self.effect, "value": self.value, "unit": self.unit,
                 "explanation": self.explanation, "evidence": jsonable(self.evidence)}
 
 
-@dataclass(frozen=True, eq=False)
-class Ablation:
+@dataclass(frozen=True, eq=False, repr=False)
+class Ablation(Summary):
     """The test refitted on the robot with one effect removed."""
 
     name: str
@@ -73,10 +81,20 @@ class Ablation:
     fit_pct: tuple[float, ...]
     residual_deg: np.ndarray = field(repr=False)
 
+    def _summary_items(self) -> list[Item]:
+        return [Item("without", self.name, False),
+                Item("Km", "/".join(f"{v:.3g}" for v in self.km)),
+                Item("Tm", "/".join(f"{v:.3g}" for v in self.tm_s) + " s"),
+                Item("fit", "/".join(f"{v:.1f}" for v in self.fit_pct) + " %")]
 
-@dataclass(frozen=True, eq=False)
-class MismatchReport:
-    """Items of the account plus the arrays the residual figure shows."""
+
+@dataclass(frozen=True, eq=False, repr=False)
+class MismatchReport(Summary, PlotMixin):
+    """Items of the account plus the arrays the residual figure shows.
+
+    ``repr`` names the effects with their headline figures; ``.plot()`` the residual with the
+    reversal windows, the dead zone and the ablations.
+    """
 
     items: tuple[MismatchItem, ...]
     wheels: tuple[str, ...]
@@ -108,6 +126,15 @@ class MismatchReport:
     def text(self) -> str:
         """The account as short paragraphs, one per effect."""
         return "\n".join(f"- {it.effect}: {it.explanation}" for it in self.items)
+
+    def _summary_items(self) -> list[Item]:
+        items = [Item(it.effect, f"{num(it.value)} {it.unit}".strip()) for it in self.items[:3]]
+        if len(self.items) > 3:
+            items.append(Item("more", f"and {len(self.items) - 3} more effects", False))
+        return items
+
+    def _detail_items(self) -> list[Item]:
+        return [Item(it.effect, it.explanation) for it in self.items]
 
 
 # --------------------------------------------------------------------------------------------

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from ev3drive.display import Item, PlotMixin, Summary, freq, num, span
 from ev3drive.encoding import finite_or_none
 from ev3drive.errors import ParameterError, check_positive, check_range
 from ev3drive.ident.fit import IdentResult, identify
@@ -56,8 +57,8 @@ RANGE_RULE = "min/max over sweep points and wheels of the per-wheel least-square
 ProgressCallback = Callable[[int, int, str], None]
 
 
-@dataclass(frozen=True, eq=False)
-class SweepPoint:
+@dataclass(frozen=True, eq=False, repr=False)
+class SweepPoint(Summary):
     """One operating condition and its identification.
 
     Attributes
@@ -78,6 +79,14 @@ class SweepPoint:
     duration_s: float
     result: IdentResult = field(repr=False)
 
+    def _summary_items(self) -> list[Item]:
+        ws = self.result.wheels
+        return [Item("condition", f"Vm {self.vm_pct:g} % at {freq(self.freq_hz)}", False),
+                Item("battery", f"{self.battery_v:g} V"), Item("mass", f"{self.mass_kg:g} kg"),
+                Item("Km", "/".join(f"{w.km:.3g}" for w in ws)),
+                Item("Tm", "/".join(f"{w.tm_s:.3g}" for w in ws) + " s"),
+                Item("fit", "/".join(f"{w.fit_pct:.1f}" for w in ws) + " %")]
+
     def row(self) -> dict[str, Any]:
         """Return the table row: the condition, per-wheel Km/Tm/fit and the shared pair."""
         r: dict[str, Any] = {"vm_pct": self.vm_pct, "freq_hz": self.freq_hz,
@@ -95,9 +104,12 @@ class SweepPoint:
         return r
 
 
-@dataclass(frozen=True, eq=False)
-class SweepResult:
-    """A sweep: its points, the reduced ranges, and how they were obtained."""
+@dataclass(frozen=True, eq=False, repr=False)
+class SweepResult(Summary, PlotMixin):
+    """A sweep: its points, the reduced ranges, and how they were obtained.
+
+    ``repr`` gives the grid and the ranges; ``.plot()`` Km and Tm against Vm and frequency.
+    """
 
     points: tuple[SweepPoint, ...]
     ranges: ModelRanges
@@ -112,6 +124,27 @@ class SweepResult:
     def wheels(self) -> tuple[str, ...]:
         """Wheel names."""
         return self.points[0].result.data.wheels
+
+    def _grid(self) -> str:
+        a = self.axes
+        parts = [span(a["vm_pct"], "%"), span(a["freq_hz"], "Hz", lambda f: freq(f, ""))]
+        for key, unit in (("battery_v", "V"), ("mass_kg", "kg")):
+            if len(set(a.get(key, ()))) > 1:
+                parts.append(span(a[key], unit))
+        return " x ".join(parts)
+
+    def _summary_items(self) -> list[Item]:
+        r = self.ranges
+        return [Item("points", f"{len(self.points)} points over Vm {self._grid()}", False),
+                Item("Km", f"{r.km_min:.3g}..{r.km_max:.3g} (nominal {r.km0:.3g})"),
+                Item("Tm", f"{r.tm_min_s:.3g}..{r.tm_max_s:.3g} s (nominal {r.tm0_s:.3g} s)"),
+                Item("excluded", str(len(self.excluded)))]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item("range rule", RANGE_RULE), Item("nominal rule", NOMINAL_RULE),
+                Item("delay fitted", str(self.fit_delay)),
+                Item("minimum fit", "none" if self.min_fit_pct is None
+                     else f"{num(self.min_fit_pct)} %")]
 
     def table(self) -> list[dict[str, Any]]:
         """Return one row per point (see :meth:`SweepPoint.row`)."""

@@ -37,6 +37,7 @@ import numpy as np
 from scipy.optimize import brentq, minimize_scalar
 from scipy.signal import lfilter
 
+from ev3drive.display import Item, PlotMixin, Summary, ms, num
 from ev3drive.encoding import finite_or_none as _fin
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model.controllers import DiscreteController, proportional
@@ -121,8 +122,8 @@ def _polyval_zi(p: np.ndarray, zi: np.ndarray) -> np.ndarray:
     return out
 
 
-@dataclass(frozen=True)
-class Margins:
+@dataclass(frozen=True, repr=False)
+class Margins(Summary):
     """Stability margins of a loop ``L`` and the bandwidth of ``T = L / (1 + L)``.
 
     Attributes
@@ -152,6 +153,19 @@ class Margins:
     bandwidth_rad_s: float
     peak_sensitivity: float
     ts_s: float | None
+
+    def _summary_items(self) -> list[Item]:
+        return [Item("GM", f"{num(self.gain_margin_db)} dB"),
+                Item("PM", f"{num(self.phase_margin_deg)} deg"),
+                Item("crossover", f"{num(self.gain_crossover_rad_s)} rad/s"),
+                Item("bandwidth", f"{num(self.bandwidth_rad_s)} rad/s"),
+                Item("max |S|", num(self.peak_sensitivity)),
+                Item("loop", "continuous" if self.ts_s is None
+                     else f"sampled at Ts {ms(self.ts_s)}", False)]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item("phase crossover", f"{num(self.phase_crossover_rad_s)} rad/s"),
+                Item("gain margin (ratio)", num(self.gain_margin))]
 
     def to_dict(self) -> dict[str, float | None]:
         """Return a JSON-ready dict (``inf``/``nan`` as ``None``)."""
@@ -547,8 +561,8 @@ def _gain_limit_cached(controller: DiscreteController, km: float, tm_s: float, t
                         maxiter=300))
 
 
-@dataclass(frozen=True, eq=False)
-class CommandResponse:
+@dataclass(frozen=True, eq=False, repr=False)
+class CommandResponse(Summary):
     """The sampled-data loop's response to the triangle reference (values at ``k Ts``).
 
     Attributes
@@ -585,10 +599,19 @@ class CommandResponse:
         """``max |u|``, %."""
         return float(np.max(np.abs(self.u_pct)))
 
+    def _summary_items(self) -> list[Item]:
+        k = self.kc
+        return [Item("controller", f"Kc {k:.4g}" if k is not None else "C(z)", False),
+                Item("on", f"Km {self.km:.4g}, Tm {self.tm_s:.4g} s"),
+                Item("peak |u|", f"{num(self.peak_u_pct, 4)} %"),
+                Item("over", f"{num(self.t_s[-1])} s at Ts {ms(self.loop.ts_s)}")]
 
-@dataclass(frozen=True, eq=False)
-class FeedbackAnalysis:
+
+@dataclass(frozen=True, eq=False, repr=False)
+class FeedbackAnalysis(Summary, PlotMixin):
     """The proportional loop for one ``(Kc, Km, Tm)``, continuous and sampled-data.
+
+    ``repr`` gives the sampled loop's margins; ``.plot()`` its Bode diagram.
 
     Numbers come from :class:`SampledLoop` (``loop``); the python-control transfer functions
     the plots draw (``loop_tf``, ``sensitivity``, ...) are built on first access.
@@ -663,6 +686,27 @@ class FeedbackAnalysis:
     def stable_d(self) -> bool:
         """Sampled-data closed loop stable."""
         return self.sampled.stable
+
+    def _summary_items(self) -> list[Item]:
+        m = self.margins_d
+        items = [Item("Kc", f"{self.kc:.4g}"),
+                 Item("on", f"Km {self.km:.4g}, Tm {self.tm_s:.4g} s"),
+                 Item("at Ts", ms(self.ts_s))]
+        if self.delay_samples:
+            items.append(Item("delay", f"{self.delay_samples} samples"))
+        items += [Item("GM", f"{num(m.gain_margin_db)} dB"),
+                  Item("PM", f"{num(m.phase_margin_deg)} deg"),
+                  Item("crossover", f"{num(m.gain_crossover_rad_s)} rad/s")]
+        return items
+
+    def _detail_items(self) -> list[Item]:
+        m, c = self.margins_d, self.margins
+        return [Item("sampled bandwidth", f"{num(m.bandwidth_rad_s)} rad/s"),
+                Item("sampled max |S|", num(m.peak_sensitivity)),
+                Item("continuous Kc G(s)", f"PM {num(c.phase_margin_deg)} deg, crossover "
+                                           f"{num(c.gain_crossover_rad_s)} rad/s"),
+                Item("continuous closed loop", f"wn {num(self.natural_freq_rad_s)} rad/s, "
+                                               f"damping {num(self.damping)}")]
 
     def to_dict(self) -> dict[str, object]:
         """Return the numbers as a JSON-ready dict."""

@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from ev3drive.display import Item, PlotMixin, Summary, freq, ms, num, pair
 from ev3drive.encoding import finite_or_none
 from ev3drive.errors import Ev3DriveError
 from ev3drive.io.output import versions
@@ -32,9 +34,31 @@ def _pair(traces: np.ndarray, stem: str, unit: str) -> np.ndarray:
     return traces[..., [_CH[f"{stem}_left_{unit}"], _CH[f"{stem}_right_{unit}"]]]
 
 
-@dataclass(frozen=True, eq=False)
-class SimResult:
+def _controller_text(config: SimConfig) -> str:
+    """What drives the motors, in the lab's words (the mode's default or the given controller)."""
+    lab = config.lab
+    left, right = config.controller_left, config.controller_right
+    if left is None and right is None:
+        if config.mode == "identify":
+            return f"Vm {lab.vm_pct:g} % at {freq(lab.sq_wave_freq_hz)}"
+        if config.mode == "open-loop":
+            return f"C_OL from Km0 {lab.km0:g}, Tm0 {lab.tm0_s:g} s, To {lab.to_s:g} s"
+        return f"Kc {lab.kc:g}"
+    if left != right:
+        return "a controller per wheel"
+    c = left if left is not None else right
+    assert c is not None
+    if len(c.num) == 1 and len(c.den) == 1 and c.input == "error":
+        return f"Kc {c.num[0] / c.den[0]:g}"
+    return f"C(z) of order {max(len(c.num), len(c.den)) - 1} on the {c.input}"
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class SimResult(Summary, PlotMixin):
     """One run of the detailed robot.
+
+    ``repr`` and the notebook table give the scenario and the run's summary figures;
+    ``.plot()`` draws the lab's scopes (``"angles"``, ``"commands"``, ``"xy"``).
 
     Attributes
     ----------
@@ -59,6 +83,38 @@ class SimResult:
         """Wrap engine output."""
         t = np.arange(traces.shape[0]) * config.lab.ts_s
         return cls(config, t, traces, dict(zip(SUMMARY, map(float, summary), strict=True)))
+
+    def _summary(self, name: str) -> float:
+        return self.summary.get(name, math.nan)
+
+    def _wheels(self, stem: str) -> str:
+        return pair([self._summary(stem.format(w)) for w in ("left", "right")])
+
+    def _summary_items(self) -> list[Item]:
+        c = self.config
+        items = [Item("mode", c.mode + (" + disturbance" if c.disturbance else ""), False),
+                 Item("controller", _controller_text(c), False),
+                 Item("run", f"{c.duration_s:g} s at Ts {ms(c.lab.ts_s)}", False),
+                 Item("peak controller output", self._wheels("max_abs_controller_{}_pct") + " %")]
+        if c.mode != "identify":
+            items.append(Item("max error", self._wheels("max_abs_error_{}_deg") + " deg"))
+        items.append(Item("final x", f"{self._summary('final_x_m'):.3f} m, heading "
+                                     f"{self._summary('final_heading_deg'):.1f} deg"))
+        if self._summary("diverged") == 1.0:
+            items.append(Item("DIVERGED at", f"{num(self._summary('diverged_at_s'))} s"))
+        return items
+
+    def _detail_items(self) -> list[Item]:
+        c = self.config
+        return [
+            Item("wheels", "per-wheel values are left/right"),
+            Item("samples", f"{self.time_s.size}"),
+            Item("model block G(s)", f"Km {c.lab.km:g}, Tm {c.lab.tm_s:g} s"),
+            Item("computation delay", f"{c.delay_samples} samples"),
+            Item("RMS error", self._wheels("rms_error_{}_deg") + " deg"),
+            Item("first saturation", self._wheels("first_saturation_{}_s") + " s (nan: never)"),
+            Item("final y", f"{self._summary('final_y_m'):.3f} m"),
+        ]
 
     @property
     def stem(self) -> str:
@@ -167,8 +223,8 @@ def sidecar_path(csv_path: str | Path) -> Path:
     return p.with_name(p.stem + ".params.json")
 
 
-@dataclass(frozen=True, eq=False)
-class BatchResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class BatchResult(Summary):
     """N runs of one configuration with some parameters varied.
 
     Attributes
@@ -198,6 +254,29 @@ class BatchResult:
     def n_runs(self) -> int:
         """Number of runs."""
         return self.params.shape[0]
+
+    def _summary_items(self) -> list[Item]:
+        items = [Item("runs", f"{self.n_runs} runs of {self.config.mode}"
+                      + (" + disturbance" if self.config.disturbance else ""), False)]
+        names = list(self.variations)
+        for k in names[:3]:
+            v = np.asarray(self.variations[k], dtype=float)
+            items.append(Item(f"varied {k}", f"{k} {num(v.min())}..{num(v.max())}", False))
+        if len(names) > 3:
+            items.append(Item("varied", f"and {len(names) - 3} more varied", False))
+        items.append(Item("traces", "traces kept" if self.traces is not None
+                          else "summaries only", False))
+        items.append(Item("diverged", str(int(np.count_nonzero(self.diverged)))))
+        return items
+
+    def _detail_items(self) -> list[Item]:
+        rows = []
+        for w in ("left", "right"):
+            v = self.summary_of(f"max_abs_controller_{w}_pct")
+            v = v[np.isfinite(v)]
+            span = f"{num(v.min())}..{num(v.max())} %" if v.size else "n/a"
+            rows.append(Item(f"peak controller output, {w}", f"{span} over the runs"))
+        return rows
 
     def _need_traces(self) -> np.ndarray:
         if self.traces is None:

@@ -53,6 +53,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal
 
+from ev3drive.display import Item, Summary, num
 from ev3drive.encoding import finite_or_none
 from ev3drive.model.loop import SampledLoop, reference_samples
 from ev3drive.model.params import FeedbackSpecs
@@ -102,8 +103,8 @@ SCOPE_NOTE = (
 )
 
 
-@dataclass(frozen=True)
-class SpecCheck:
+@dataclass(frozen=True, repr=False)
+class SpecCheck(Summary):
     """One spec judged on one model (and one wheel of the robot).
 
     Attributes
@@ -144,6 +145,16 @@ class SpecCheck:
         """``margin / limit`` (``-inf`` when the measured value is not finite)."""
         m = self.margin
         return m / self.limit if math.isfinite(m) and self.limit else -math.inf
+
+    def _summary_items(self) -> list[Item]:
+        return [Item("spec", SPEC_TITLES.get(self.spec, self.spec)
+                     + (f", {self.wheel}" if self.wheel else ""), False),
+                Item("measured", f"{num(self.measured)} {self.unit}", False),
+                Item("limit", f"{num(self.limit)} {self.unit}"),
+                Item("status", self.status, False)]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item("model", self.model), Item("detail", self.detail)]
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready dict (infinite values as None), with ``passed`` and ``margin``."""

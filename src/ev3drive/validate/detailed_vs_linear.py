@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ev3drive.display import Item, PlotMixin, Summary, num, pair
 from ev3drive.model.controllers import DiscreteController
 from ev3drive.model.loop import SampledLoop
 from ev3drive.model.params import LabParams, RobotParams
@@ -55,9 +56,13 @@ class Effect:
     explanation: str
 
 
-@dataclass(frozen=True, eq=False)
-class ModelComparison:
-    """Detailed robot vs G(s) for one controller on the triangle reference."""
+@dataclass(frozen=True, eq=False, repr=False)
+class ModelComparison(Summary, PlotMixin):
+    """Detailed robot vs G(s) for one controller on the triangle reference.
+
+    ``repr`` gives the RMS difference, the peaks and the largest effect; ``.plot()`` the
+    difference, the commands and the effects' shares.
+    """
 
     controller: str
     km0: float
@@ -70,6 +75,21 @@ class ModelComparison:
     linear_peak_command_pct: float
     saturation_s: tuple[float | None, float | None]
     effects: tuple[Effect, ...]
+
+    def _summary_items(self) -> list[Item]:
+        items = [Item("controller", f"{self.controller} vs G(s) with Km0 {self.km0:.4g}, Tm0 "
+                                    f"{self.tm0_s:.4g} s", False),
+                 Item("RMS difference", f"{pair(self.rms_diff_deg)} deg"),
+                 Item("peak controller output", f"{pair(self.peak_command_pct)} % (G(s) "
+                                                f"{num(self.linear_peak_command_pct)} %)")]
+        if self.effects:
+            top = max(self.effects, key=lambda e: e.share_pct)
+            items.append(Item("largest effect", f"{top.name} {top.share_pct:.0f} %"))
+        return items
+
+    def _detail_items(self) -> list[Item]:
+        return [Item(e.name, f"{e.share_pct:.0f} % of the difference; {e.explanation}")
+                for e in sorted(self.effects, key=lambda e: -e.share_pct)]
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready summary."""
@@ -166,11 +186,23 @@ def compare_with_model(config: SimConfig, km0: float, tm0_s: float) -> ModelComp
         float(np.max(np.abs(lin_u))), sat, tuple(effects))
 
 
-@dataclass(frozen=True, eq=False)
-class PathStudy:
-    """Open loop vs feedback on the same reference, without and with the disturbance."""
+@dataclass(frozen=True, eq=False, repr=False)
+class PathStudy(Summary, PlotMixin):
+    """Open loop vs feedback on the same reference, without and with the disturbance.
+
+    ``repr`` gives each run's final heading; ``.plot()`` the XY paths.
+    """
 
     runs: dict[str, SimResult]  # keys "open-loop", "closed-loop", "...-disturbance"
+
+    def _summary_items(self) -> list[Item]:
+        return [Item(name, f"heading {r.summary['final_heading_deg']:.1f} deg")
+                for name, r in self.runs.items()]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item(f"{name} final position", f"x {r.summary['final_x_m']:.3f} m, y "
+                                               f"{r.summary['final_y_m']:.3f} m")
+                for name, r in self.runs.items()]
 
     def metrics(self) -> dict[str, dict[str, float | bool]]:
         """Heading drift, lateral offset, and the disturbance's lasting effect, per run."""

@@ -27,6 +27,7 @@ from typing import Literal
 
 import numpy as np
 
+from ev3drive.display import Item, PlotMixin, Summary, num, pair
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model.controllers import (
     DiscreteController,
@@ -46,6 +47,7 @@ from ev3drive.specs.judge import (
     RAMP_WINDOW_S,
     SCOPE_NOTE,
     SETTLE_S,
+    SPEC_TITLES,
     TRIANGLE_PERIODS,
     SpecCheck,
     judge_robot,
@@ -70,9 +72,40 @@ WHEELS = ("left", "right")
 TRIANGLE_WINDOW_S = 1.0
 
 
-@dataclass(frozen=True, eq=False)
-class Verification:
-    """The three specs on the nominal detailed robot, per wheel, with the runs behind them."""
+def _controller_name(kind: str, c: DiscreteController) -> str:
+    if len(c.num) == 1 and len(c.den) == 1:
+        return f"Kc {c.num[0] / c.den[0]:.4g}" + ("" if c.input == "error" else " on the reference")
+    order = max(len(c.num), len(c.den)) - 1
+    return f"{'C_OL' if kind == 'open-loop' else 'C'}(z) of order {order}"
+
+
+_STATUS = {"pass": "pass", "fail": "FAIL", "not meaningful": "not meaningful"}
+#: What each spec's measured value is, in the reprs (spec 3 measures the controller output,
+#: before the clamp, not the applied command).
+_MEASURED = {"stable": "stable", "ramp_error": "ramp error",
+             "no_saturation": "peak controller output"}
+
+
+def _spec_items(checks: Sequence[SpecCheck]) -> list[Item]:
+    """One item per spec with the wheels' values (left/right), the limit and the verdicts."""
+    items = []
+    for spec in ("stable", "ramp_error", "no_saturation"):
+        cs = [c for c in checks if c.spec == spec]
+        if not cs:
+            continue
+        status = "/".join(dict.fromkeys(_STATUS[c.status] for c in cs))
+        items.append(Item(_MEASURED[spec], f"{pair([c.measured for c in cs])} {cs[0].unit} "
+                                 f"(limit {num(cs[0].limit)}) {status}"))
+    return items
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Verification(Summary, PlotMixin):
+    """The three specs on the nominal detailed robot, per wheel, with the runs behind them.
+
+    ``repr`` gives the verdict and each spec's left/right values; ``.plot()`` the triangle and
+    ramp runs' errors and commands against the limits.
+    """
 
     controller: ControllerKind
     controller_left: DiscreteController
@@ -89,6 +122,18 @@ class Verification:
     def failures(self) -> list[SpecCheck]:
         """The checks that failed."""
         return [c for c in self.checks if not c.passed]
+
+    def _summary_items(self) -> list[Item]:
+        same = self.controller_left == self.controller_right
+        name = (_controller_name(self.controller, self.controller_left) if same
+                else "a controller per wheel")
+        return [Item("controller", f"{name} on the detailed robot", False),
+                Item("verdict", "PASS" if self.passed else "FAIL", False),
+                *_spec_items(self.checks)]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item(f"{SPEC_TITLES[c.spec]}, {c.wheel}", f"{c.status}: {c.detail}")
+                for c in self.checks]
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready summary (the runs are written separately as CSV)."""
@@ -192,12 +237,19 @@ def verify(kind: ControllerKind, *, robot: RobotParams | None = None,
 _MOTOR_SPREAD = ("resistance_ohm", "ke_v_s_rad", "inertia_kg_m2", "coulomb_n_m")
 
 
-@dataclass(frozen=True)
-class RobotVariant:
+@dataclass(frozen=True, repr=False)
+class RobotVariant(Summary):
     """One robot of a robustness study: its label and the parameters that differ."""
 
     label: str
     values: dict[str, float]
+
+    def _summary_items(self) -> list[Item]:
+        return [Item("label", self.label, False),
+                Item("values changed", str(len(self.values)))]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item(k, num(v, 4)) for k, v in self.values.items()]
 
 
 def sample_robots(n: int, seed: int, robot: RobotParams | None = None, *,
@@ -242,9 +294,12 @@ def sample_robots(n: int, seed: int, robot: RobotParams | None = None, *,
     return variants
 
 
-@dataclass(frozen=True, eq=False)
-class RobustnessResult:
+@dataclass(frozen=True, eq=False, repr=False)
+class RobustnessResult(Summary, PlotMixin):
     """The three specs over many robots.
+
+    ``repr`` gives the count of failed robots and the tightest robot per spec; ``.plot()`` the
+    distribution of each spec's value over the robots.
 
     Attributes
     ----------
@@ -277,6 +332,21 @@ class RobustnessResult:
                                                                     best[0].relative_margin):
                     out[spec] = (c, v)
         return out
+
+    def _summary_items(self) -> list[Item]:
+        items = [Item("robots", f"{len(self.variants)} robots", False),
+                 Item("failed", str(self.n_failed))]
+        for spec, (c, v) in self.worst().items():
+            if spec == "stable" and c.passed:
+                continue  # reversals at rest say little; shown in the table
+            items.append(Item(f"tightest {_MEASURED[spec]}",
+                              f"{num(c.measured)} {c.unit} ({v.label})"))
+        return items
+
+    def _detail_items(self) -> list[Item]:
+        return [Item(f"worst {SPEC_TITLES[spec]}",
+                     f"{c.status}: {num(c.measured)} {c.unit} (limit {num(c.limit)}) on the "
+                     f"{c.wheel} wheel of {v.label}") for spec, (c, v) in self.worst().items()]
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready summary: counts and the worst case per spec with its robot."""
