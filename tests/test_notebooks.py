@@ -1,0 +1,47 @@
+"""The handout notebooks: committed without outputs, and they run, asserting their own numbers.
+
+Each notebook is executed in a fresh Jupyter kernel (nbclient, the kernel of this interpreter) from
+``notebooks/``; a failed ``assert`` in its last cell, or any error, fails the test with the cell.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+nbformat = pytest.importorskip("nbformat", reason="the test extras install nbformat")
+nbclient = pytest.importorskip("nbclient", reason="the test extras install nbclient")
+
+NOTEBOOKS = Path(__file__).resolve().parents[1] / "notebooks"
+NAMES = ["01_identification.ipynb", "02_open_loop.ipynb", "03_closed_loop_design.ipynb",
+         "04_validation.ipynb"]
+
+
+def test_one_notebook_per_handout_section() -> None:
+    assert sorted(p.name for p in NOTEBOOKS.glob("*.ipynb")) == NAMES
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_notebooks_are_committed_without_outputs(name: str) -> None:
+    book = nbformat.read(NOTEBOOKS / name, as_version=4)
+    nbformat.validate(book)
+    code = [c for c in book.cells if c.cell_type == "code"]
+    assert code and all(c.outputs == [] and c.execution_count is None for c in code)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", NAMES)
+def test_notebook_runs_and_its_numbers_hold(name: str) -> None:
+    book = nbformat.read(NOTEBOOKS / name, as_version=4)
+    client = nbclient.NotebookClient(book, timeout=300, kernel_name="python3",
+                                     resources={"metadata": {"path": str(NOTEBOOKS)}})
+    client.execute()  # raises CellExecutionError naming the cell on any error or failed assert
+    outputs = [o for c in book.cells if c.cell_type == "code" for o in c.outputs]
+    assert not [o for o in outputs if o.output_type == "error"]
+    # the last cell holds the notebook's assertions, and it ran
+    last = [c for c in book.cells if c.cell_type == "code"][-1]
+    assert last.source.count("assert ") >= 4 and last.execution_count is not None
+    # results show as tables and figures inline, as in a user's Jupyter
+    kinds = {k for o in outputs for k in o.get("data", {})}
+    assert {"text/html", "image/png"} <= kinds
