@@ -2,7 +2,13 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed
+# One venv, two levels: the demo needs the package alone; the tests add the test extras
+# (pytest, hypothesis, ruff, playwright, the Jupyter kernel for the notebooks). Each stamp
+# records what was installed, so `make demo` on a fresh clone never pulls the test tools and a
+# later `make test` adds them to the same venv.
+VENV_STAMP := $(VENV)/.created
+DEMO_STAMP := $(VENV)/.installed-demo
+TEST_STAMP := $(VENV)/.installed-test
 OUT ?= out
 # The compiled simulator caches its machine code here, so a second process does not recompile.
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba_cache
@@ -10,26 +16,33 @@ export MPLBACKEND := Agg
 
 .PHONY: demo test bench lint clean venv
 
-$(STAMP): pyproject.toml
+$(VENV_STAMP):
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
+	touch $@
+
+$(DEMO_STAMP): pyproject.toml | $(VENV_STAMP)
+	$(BIN)/python -m pip install --quiet -e .
+	touch $@
+
+$(TEST_STAMP): pyproject.toml | $(VENV_STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test]"
-	touch $(STAMP)
+	touch $@
 
-venv: $(STAMP)
+venv: $(TEST_STAMP)
 
-demo: $(STAMP)
+demo: $(DEMO_STAMP)
 	$(BIN)/ev3drive workshop --out $(OUT)
 
-test: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
+test: $(TEST_STAMP)
+	$(BIN)/ruff check src tests benchmarks notebooks
 	$(BIN)/python -m pytest
 
-bench: $(STAMP)
+bench: $(TEST_STAMP)
 	$(BIN)/python benchmarks/run.py
 
-lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
+lint: $(TEST_STAMP)
+	$(BIN)/ruff check src tests benchmarks notebooks
 
 clean:
 	rm -rf $(VENV) $(OUT) .numba_cache build src/*.egg-info .pytest_cache
