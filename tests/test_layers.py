@@ -3,8 +3,8 @@ itself back through a circle.
 
 The stages (``shared/architecture.md``)::
 
-    base (errors, JSON encoding, jit cache) -> model -> io -> sim -> specs -> ident | design
-         -> analysis | validate -> plots -> report -> export -> apps
+    base (errors, JSON encoding, jit cache, notebook display) -> model -> io -> sim -> specs
+         -> ident | design -> analysis | validate -> plots -> report -> export -> apps
 
 A module may import from its own stage and from any stage to its left. Imports inside functions
 count too: a lazy import against the flow is still a dependency against the flow.
