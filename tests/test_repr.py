@@ -212,8 +212,13 @@ def test_reprs_read_the_numbers_the_object_holds(objs: dict[str, Any]) -> None:
 
 def test_a_failed_verdict_is_loud(objs: dict[str, Any]) -> None:
     v = verify_controller("closed-loop", controller=proportional(60.0))
-    assert repr(v).startswith("Verification(Kc 60 on the detailed robot, FAIL, stable ")
-    assert "FAIL" in repr(v).split("stable ", 1)[1]
+    assert repr(v) == (
+        "Verification(Kc 60 on the detailed robot, FAIL, stable 44/44 reversals (limit 4) FAIL, "
+        "ramp error not meaningful, peak controller output not meaningful)")
+    r = verify_robustness("closed-loop", n_robots=0, controller=proportional(12.0))
+    assert repr(r) == (
+        "RobustnessResult(7 robots, failed 7, tightest ramp error 2.75 deg (mass 1.3 kg), "
+        "tightest peak controller output 191 % FAIL (battery 7.0 V))")
 
 
 class _Table(HTMLParser):

@@ -93,9 +93,12 @@ def _spec_items(checks: Sequence[SpecCheck]) -> list[Item]:
         cs = [c for c in checks if c.spec == spec]
         if not cs:
             continue
+        if all(c.status == "not meaningful" for c in cs):  # its numbers are no evidence
+            items.append(Item(_MEASURED[spec], "not meaningful"))
+            continue
         status = "/".join(dict.fromkeys(_STATUS[c.status] for c in cs))
         items.append(Item(_MEASURED[spec], f"{pair([c.measured for c in cs])} {cs[0].unit} "
-                                 f"(limit {num(cs[0].limit)}) {status}"))
+                                           f"(limit {num(cs[0].limit)}) {status}"))
     return items
 
 
@@ -339,8 +342,9 @@ class RobustnessResult(Summary, PlotMixin):
         for spec, (c, v) in self.worst().items():
             if spec == "stable" and c.passed:
                 continue  # reversals at rest say little; shown in the table
+            verdict = "" if c.passed else f" {_STATUS[c.status]}"
             items.append(Item(f"tightest {_MEASURED[spec]}",
-                              f"{num(c.measured)} {c.unit} ({v.label})"))
+                              f"{num(c.measured)} {c.unit}{verdict} ({v.label})"))
         return items
 
     def _detail_items(self) -> list[Item]:
