@@ -147,10 +147,10 @@ def test_reprs_are_one_short_line(objs: dict[str, Any]) -> None:
 
 def test_design_repr_names_the_interval_margins_and_the_failing_corner(objs) -> None:
     assert repr(objs["FeedbackDesign"]) == (
-        "FeedbackDesign(recommended Kc 3.47 in (3.08, 3.91), PM 34.3 deg nominal, 29.6 at "
+        "FeedbackDesign(recommended Kc 3.36 in (3.08, 3.91), PM 34.9 deg nominal, 30.1 at "
         "(Km 7.5, Tm 0.12 s), Kc 4 fails the box: peak 101.2 % at (Km 6.5, Tm 0.12 s))")
     assert repr(objs["FeasibleInterval"]) == (
-        "FeasibleInterval(Kc in (3.08, 3.91) %/deg, recommended 3.47, lower ramp error, upper "
+        "FeasibleInterval(Kc in (3.08, 3.91) %/deg, recommended 3.36, lower ramp error, upper "
         "no saturation at (Km 6.5, Tm 0.12 s), Ts 5 ms, delay 0)")
     assert repr(objs["KcCheck"]) == (
         "KcCheck(Kc 4, fails at 1 of 25 points, worst peak 101.2 % at (Km 6.5, Tm 0.12 s), "
@@ -161,8 +161,8 @@ def test_design_repr_names_the_interval_margins_and_the_failing_corner(objs) -> 
         "OpenLoopDesign(from Km0 6.95, Tm0 0.095 s, To 0.02 s, Tustin at Ts 5 ms, COLnum "
         "[27.71, -54, 26.29], COLden [1, -1.556, 0.6049])")
     assert repr(objs["TsStudyRow"]) == (
-        "TsStudyRow(Ts 5 ms, delay 1, GM 13.7 dB, PM 27.4 deg, stable up to Kc 19.5, "
-        "peak 92.81 %, box Kc_max 3.55)")
+        "TsStudyRow(Ts 5 ms, delay 1, GM 15.3 dB, PM 30.9 deg, stable up to Kc 19.5, "
+        "peak 83.35 %, box Kc_max 3.55)")
 
 
 def test_infeasible_design_says_which_specs_conflict() -> None:
