@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -136,3 +137,173 @@ def test_bad_parameter_file_leaves_nothing(tmp_path):
     res = runner.invoke(app, ["workshop", "--params", str(bad), "--out", str(out)])
     assert res.exit_code == 2
     assert not out.exists()
+
+
+# --- issue 10: the report an instructor would mark full ------------------------------------------
+
+_NUMBER = re.compile(r"(?<![\w.])-?\d+(?:\.\d+)?(?![\w.])")
+#: Numbers the prose may state as definitions rather than results: spec and section numbers
+#: (1-3), "95 %" intervals, the fit figure's 0 % and 100 %, the "-180 deg" of a phase margin,
+#: the handout's "times 1 s".
+_DEFINITIONS = {"0", "1", "2", "3", "95", "100", "-180"}
+
+
+def _doc(out: Path):
+    from ev3drive.report.content import build_report
+
+    return build_report(_results(out), out)
+
+
+def test_every_number_the_report_prints_comes_from_the_results(workshop):
+    from ev3drive.report.document import parse_inline
+
+    doc = _doc(workshop)
+    sourced = [text for _, text in doc.sources]
+    assert len(sourced) > 100
+    unsourced = []
+    for text in doc.texts():
+        for sp in parse_inline(text):
+            if sp.kind != "text":
+                continue  # formulas are sympy's; refs are numbered by the renderer
+            for tok in _NUMBER.findall(sp.text.replace("\u00a0", " ")):
+                if tok not in _DEFINITIONS and not any(tok in s for s in sourced):
+                    unsourced.append((tok, sp.text[:60]))
+    assert unsourced == []
+    # and the sources are the results' values: spot-check three of them by key
+    keys = dict(doc.sources)
+    r = _results(workshop)
+    kc = r["design"]["interval"]["recommended_kc"]
+    assert keys["design/interval/recommended_kc"] == f"{kc:.3g}"
+    assert "design/headroom/1/saturation" in keys and "protocol/ramp_window_s" in keys
+
+
+def test_report_covers_every_handout_item(workshop):
+    from ev3drive.report.content import HANDOUT_ITEMS, handout_map
+
+    doc = _doc(workshop)
+    rows = handout_map(doc)
+    assert len(rows) == len(HANDOUT_ITEMS) >= 16
+    assert all(where for _, where in rows)
+    labels = {b.label for s in doc.sections for b in s.blocks if getattr(b, "label", None)}
+    # the items the issue named as missing are now there
+    for lab in ("fig:rl", "eq:cltm", "fig:cllin", "fig:verify", "fig:cmp", "fig:sens",
+                "fig:bode", "tab:head"):
+        assert lab in labels, lab
+
+
+def test_readme_maps_the_handout_as_the_report_does(workshop):
+    from ev3drive.report.content import handout_map
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    for item, where in handout_map(_doc(workshop)):
+        assert f"| {item} | {where} |" in readme, item
+
+
+def test_report_prints_nothing_below_seven_points(workshop):
+    from pypdf import PdfReader
+
+    from ev3drive.report.checks import MIN_PRINT_PT, pdf_print_sizes
+
+    r = _results(workshop)
+    pdf = workshop / r["report"]["pdf"]
+    figs = [workshop / p for p in r["report_figures"].values()]
+    sizes = pdf_print_sizes(pdf, figs)
+    placed = [s for s in sizes if s.kind == "figure"]
+    assert len(placed) == len(figs) == 11  # every report figure found in the PDF, measured
+    assert min(s.size_pt for s in placed) >= MIN_PRINT_PT
+    assert min(s.size_pt for s in sizes if s.kind == "text") >= 9.0  # footer 9, body 11
+    # rendered page by page (pdfium, not the writer's own reader): as many pages, none blank
+    import numpy as np
+    import pypdfium2
+
+    pages = pypdfium2.PdfDocument(str(pdf))
+    assert len(pages) == len(PdfReader(pdf).pages) == r["report"]["pdf_pages"] <= 6
+    for i in range(len(pages)):
+        ink = np.asarray(pages[i].render(scale=0.5).to_pil().convert("L")) < 128
+        assert ink.mean() > 0.003, f"page {i + 1} is blank"  # the page number alone: 0.0002
+
+
+def test_the_legibility_check_catches_a_shrunk_figure(workshop, tmp_path):
+    # A figure drawn for 6.7 in and placed at about half that width prints its 7.5 pt labels
+    # at under 4 pt.
+    from ev3drive.report.checks import check_report
+    from ev3drive.report.document import Document, Figure, Section
+    from ev3drive.report.pdf import render_pdf
+
+    r = _results(workshop)
+    big = workshop / r["report_figures"]["bode"]
+    doc = Document("t", (Section("s", (Figure(big, "x", 0.5),)),))
+    import ev3drive.report.pdf as pdfmod
+
+    # place it as an ordinary (scaled) figure, not at its print size
+    orig = pdfmod.print_width_pt
+    pdfmod.print_width_pt = lambda _p: None
+    try:
+        render_pdf(doc, tmp_path / "r.pdf")
+    finally:
+        pdfmod.print_width_pt = orig
+    problems = check_report(None, tmp_path / "r.pdf", [big])
+    assert any(re.search(r"figure 'bode.png' prints at [1-6]\.\d pt, below 7 pt", p)
+               for p in problems), problems
+
+
+def test_ts_table_and_conclusions_state_the_infeasible_loops(workshop):
+    r = _results(workshop)
+    d = r["design"]
+    assert d["ts_study_kc"] == d["interval"]["recommended_kc"]
+    bad = [row for row in d["ts_study"] if row["kc_max_box"] <= d["interval"]["kc_min"]]
+    from pypdf import PdfReader
+
+    text = " ".join(p.extract_text() for p in PdfReader(workshop / r["report"]["pdf"]).pages)
+    text = " ".join(text.split())
+    assert bad, "the identified box has no feasible Kc at 10 ms with a sample of delay"
+    assert "A slow or late loop has no feasible gain at all" in text
+    from ev3drive.report.document import fmt
+
+    for row in bad:
+        ms = fmt(1e3 * row["ts_s"], "ms").replace("\u00a0", " ")
+        assert f"{ms} with {row['delay_samples']} sample" in text
+
+
+def test_report_from_results_rebuilds_the_same_pdf_and_takes_a_title_block(workshop, tmp_path):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(workshop, copy)
+    (copy / "report" / "report.pdf").unlink()
+    res = runner.invoke(app, ["report", "--from", str(copy / "results.json"), "--json"])
+    assert res.exit_code == 0, res.output
+    assert (copy / "report" / "report.pdf").read_bytes() == \
+        (workshop / "report" / "report.pdf").read_bytes()
+    res = runner.invoke(app, ["report", "--from", str(copy / "results.json"), "--author",
+                              "A. Student; B. Student", "--group", "Tue-3", "--date",
+                              "2026-12-16"])
+    assert res.exit_code == 0, res.output
+    from pypdf import PdfReader
+
+    first = PdfReader(copy / "report" / "report.pdf").pages[0].extract_text()
+    assert "Group Tue-3 · 2026-12-16" in first and "A. Student, B. Student" in first
+    assert "reference solution" not in first
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--date", "2026-13-45"], "report date = '2026-13-45' is not a date YYYY-MM-DD"),
+    (["--group", "x" * 201], "must be one line of 1 to 200 characters"),
+])
+def test_bad_title_block_is_refused_before_anything_runs(args, message, tmp_path):
+    out = tmp_path / "never"
+    res = runner.invoke(app, ["workshop", "--out", str(out), *args])
+    assert res.exit_code == 2
+    assert message in " ".join(res.output.split())
+    assert not out.exists()
+
+
+def test_report_from_a_file_that_is_not_results(tmp_path):
+    bad = tmp_path / "x.json"
+    bad.write_text('{"kind": "something"}')
+    res = runner.invoke(app, ["report", "--from", str(bad)])
+    assert res.exit_code == 2
+    assert "not a workshop results file" in " ".join(res.output.split())
+    res = runner.invoke(app, ["report", "--from", str(tmp_path / "none.json")])
+    assert res.exit_code == 2
+    assert "none.json: no such file" in " ".join(res.output.split()).replace("\n", "")

@@ -187,6 +187,20 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
         val[kind]["robustness"] = rob.to_dict()
     res["validation"] = val
 
+    from ev3drive.ident.sweep import DEFAULT_FREQ_HZ, DEFAULT_VM_PCT
+    from ev3drive.specs import judge
+    from ev3drive.validate.verify import ROBOT_BATTERY_V, ROBOT_MASS_KG
+
+    # the test protocols the report describes, so every number it prints has a source
+    res["protocol"] = {
+        "ident_test_duration_s": test.config.duration_s,
+        "overview_vm_pct": list(DEFAULT_VM_PCT), "overview_freq_hz": list(DEFAULT_FREQ_HZ),
+        "ramp_duration_s": judge.RAMP_DURATION_S, "ramp_window_s": judge.RAMP_WINDOW_S,
+        "hold_s": judge.HOLD_S, "settle_s": judge.SETTLE_S,
+        "settle_band_deg": judge.SETTLE_BAND_DEG, "settle_reversals": judge.SETTLE_REVERSALS,
+        "robot_battery_v": list(ROBOT_BATTERY_V), "robot_mass_kg": list(ROBOT_MASS_KG),
+    }
+
     say("figures")
     res["figures"], res["report_figures"] = _figures(out, objs, formats)
     res["data"] = sorted(str(p.relative_to(out)) for p in out.rglob("*.csv"))

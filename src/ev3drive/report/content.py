@@ -210,7 +210,8 @@ def _section_modelling(s: Sources, r: dict[str, Any], out: Path) -> Section:
             "which also assumes no Coulomb friction, dead zone or backlash, no saturation, a "
             "constant supply and no wheel slip. Instead of trial and error, a ±"
             f"{s.num('lab', 'vm_pct', unit='%', digits=2)} square wave at "
-            f"{s.num('lab', 'sq_wave_freq_hz', unit='Hz')} drove both motors for 10 s and "
+            f"{s.num('lab', 'sq_wave_freq_hz', unit='Hz')} drove both motors for "
+            f"{s.num('protocol', 'ident_test_duration_s', unit='s', digits=2)} and "
             "$K_m$, $T_m$ were fitted per wheel by nonlinear least squares on the exact "
             "zero-order-hold discretisation of $G$ at $T_s$. Table @{tab:ident} gives 95 % "
             "confidence intervals (from autocorrelation-corrected standard errors) and the fit "
@@ -231,7 +232,9 @@ def _section_modelling(s: Sources, r: dict[str, Any], out: Path) -> Section:
             f"the nominal $K_{{m0}}$ = {s.num(*rg, 'km0')}, $T_{{m0}}$ = "
             f"{s.num(*rg, 'tm0_s', unit='s')} (medians over the tests). $K_m$ rises with Vm "
             "because friction takes the first few percent of every command. Wider conditions "
-            f"(Vm down to 10 %, up to 2 Hz) spread $K_m$ over "
+            f"(Vm down to {s.num('protocol', 'overview_vm_pct', 0, unit='%', digits=2)}, up to "
+            f"{s.num('protocol', 'overview_freq_hz', -1, unit='Hz', digits=2)}) spread $K_m$ "
+            "over "
             f"{s.rng((*ov, 'km_min'), (*ov, 'km_max'))}: there friction dominates and no "
             "single gain could be certified, so they were left out of the design box."),
         _paper(out, r, "fit", "Test at the lab's voltage: measured angles and the fitted "
@@ -360,8 +363,10 @@ def _section_design(s: Sources, r: dict[str, Any], out: Path) -> Section:
             "raises $|L|$, not its phase, and so moves the crossover to where the phase is "
             "lower and the peak of $|S|$ higher). Simulating the linear loop on the triangle "
             "at the four corners of the box (Figure @{fig:cllin}) shows the command within "
-            "±100 % and the steady error on each ramp of the triangle within the spec-2 "
-            "limit; the brief excursions at the reversals are not ramps and do not count."))
+            f"±{s.num('design', 'specs', 'u_limit_pct', unit='%')} and the steady error on "
+            "each ramp of the triangle within the limit of spec 2 ("
+            f"{s.num('design', 'specs', 'ramp_error_limit_deg', unit='deg')}); the brief "
+            "excursions at the reversals are not ramps and do not count."))
     blocks += [
         _paper(out, r, "bode", "Bode of $L = K_c G$ (sampled) and of $S = 1/(1+L)$ for a "
                "family of gains; the phase does not depend on $K_c$.", "fig:bode"),
@@ -399,7 +404,8 @@ def _ts_blocks(s: Sources) -> list[Any]:
         verdict = "Every period and delay studied keeps a feasible interval."
     return [
         Paragraph(
-            "EV3 programs often miss the 5 ms period; Table @{tab:ts} repeats the design for "
+            f"EV3 programs often miss the {s.num('lab', 'ts_s', unit='ms', scale=1e3, digits=1)}"
+            " period; Table @{tab:ts} repeats the design for "
             "slower loops and one sample of delay. " + verdict),
         Table(("$T_s$", "delay", "phase margin", "gain margin", "$K_{c,max}$ over box",
                "feasible"), tuple(rows),
@@ -491,13 +497,22 @@ def _section_testing(s: Sources, r: dict[str, Any], out: Path) -> Section:
     travel = s.num(*pm, "open-loop", "wheel_travel_diff_pct", unit="%", digits=2)
     turn_olp = s.num(*pm, "open-loop-disturbance", "max_abs_heading_deg", unit="deg", digits=2)
     turn_cl = s.num(*pm, "closed-loop", "max_abs_heading_deg", unit="deg", digits=1)
+    pr = ("protocol",)
+    battery = s.rng((*pr, "robot_battery_v", 0), (*pr, "robot_battery_v", 1), "V", digits=2)
+    mass = s.rng((*pr, "robot_mass_kg", 0), (*pr, "robot_mass_kg", 1), "kg", digits=2)
     return Section("Implementation and testing", (
         Paragraph(
             "Both controllers ran on the detailed robot with the switches of the handout "
             "(Table @{tab:verify}, worst wheel). The robot measures spec 1 as settling after "
-            "the triangle (the angle must stop oscillating within 2 s: at most 4 reversals "
-            "and 5 deg peak to peak), spec 2 as the mean error over the last 3 s of a 6 s "
-            "ramp, spec 3 as the peak controller output before the brick clips it. "
+            "the triangle (over the last "
+            f"{s.num('protocol', 'settle_s', unit='s', digits=1)} of a "
+            f"{s.num('protocol', 'hold_s', unit='s', digits=1)} hold: at most "
+            f"{s.num('protocol', 'settle_reversals', digits=1)} reversals and "
+            f"{s.num('protocol', 'settle_band_deg', unit='deg', digits=1)} peak to peak), "
+            "spec 2 as the mean error from "
+            f"{s.num('protocol', 'ramp_window_s', unit='s', digits=1)} to "
+            f"{s.num('protocol', 'ramp_duration_s', unit='s', digits=1)} of a ramp from rest, "
+            "spec 3 as the peak controller output before the brick clips it. "
             f"The open-loop inverse {_verdict(ol['nominal'])}"
             + (": the robot's gain is not $K_{m0}$ and nothing corrects it, so the angle "
                "drifts away along every ramp (Figure @{fig:cmp})"
@@ -522,7 +537,7 @@ def _section_testing(s: Sources, r: dict[str, Any], out: Path) -> Section:
             + f" and turns by up to {turn_olp}. Feedback turns it by at most {turn_cl}, since "
             "each wheel follows the same angle reference, and "
             + _push_text(s, "closed-loop-disturbance", "it") + " (Figure @{fig:paths}). Over "
-            f"{s.num(*rob, 'robots')} robots (battery 7.0-8.2 V, mass 0.7-1.3 kg, "
+            f"{s.num(*rob, 'robots')} robots (battery {battery}, mass {mass}, "
             f"motor spread; seed {s.num('seed')}) feedback failed on "
             f"{s.num(*rob, 'failed')}; the worst ramp error was "
             f"{s.num(*rob, 'worst', 'ramp_error', 'check', 'measured', unit='deg')} and the "
@@ -577,7 +592,9 @@ def _section_conclusions(s: Sources, r: dict[str, Any]) -> Section:
             + "; ".join(f"{s.num('design', 'ts_study', i, 'ts_s', unit='ms', scale=1e3)}"
                         f" with {_plural(ts[i]['delay_samples'], 'sample')} of delay"
                         for i in bad)
-            + ". The loop must run at 5 ms without a computation delay, or the specs relaxed.")
+            + ". The loop must run at "
+            + s.num("lab", "ts_s", unit="ms", scale=1e3, digits=1)
+            + " without a computation delay, or the specs be relaxed.")
     items.append(
         "Improvements: feed the reference forward through the open-loop inverse and let "
         "feedback correct the rest (the ramp error no longer needs a high gain), add integral "

@@ -255,6 +255,11 @@ class RobotVariant(Summary):
         return [Item(k, num(v, 4)) for k, v in self.values.items()]
 
 
+#: The robot population of :func:`sample_robots`: battery open-circuit voltage, V, and mass, kg.
+ROBOT_BATTERY_V: tuple[float, float] = (7.0, 8.2)
+ROBOT_MASS_KG: tuple[float, float] = (0.7, 1.3)
+
+
 def sample_robots(n: int, seed: int, robot: RobotParams | None = None, *,
                   spread: float = 0.05) -> list[RobotVariant]:
     """Structured variations plus ``n`` random robots drawn with ``seed``.
@@ -277,19 +282,20 @@ def sample_robots(n: int, seed: int, robot: RobotParams | None = None, *,
         mid = 0.5 * (lo + ro)
         doubled[f"robot.left.{f}"] = mid + 2 * (lo - mid)
         doubled[f"robot.right.{f}"] = mid + 2 * (ro - mid)
+    (b_lo, b_hi), (m_lo, m_hi) = ROBOT_BATTERY_V, ROBOT_MASS_KG
     variants = [
         RobotVariant("nominal", {}),
-        RobotVariant("battery 7.0 V", {"battery_v": 7.0}),
-        RobotVariant("battery 8.2 V", {"battery_v": 8.2}),
-        RobotVariant("mass 0.7 kg", {"mass_kg": 0.7}),
-        RobotVariant("mass 1.3 kg", {"mass_kg": 1.3}),
+        RobotVariant(f"battery {b_lo:.1f} V", {"battery_v": b_lo}),
+        RobotVariant(f"battery {b_hi:.1f} V", {"battery_v": b_hi}),
+        RobotVariant(f"mass {m_lo:.1f} kg", {"mass_kg": m_lo}),
+        RobotVariant(f"mass {m_hi:.1f} kg", {"mass_kg": m_hi}),
         RobotVariant("identical motors", same),
         RobotVariant("doubled motor spread", doubled),
     ]
     rng = np.random.Generator(np.random.PCG64(seed))
     for i in range(n):
-        v: dict[str, float] = {"battery_v": float(rng.uniform(7.0, 8.2)),
-                               "mass_kg": float(rng.uniform(0.7, 1.3))}
+        v: dict[str, float] = {"battery_v": float(rng.uniform(b_lo, b_hi)),
+                               "mass_kg": float(rng.uniform(m_lo, m_hi))}
         for key, val in base.items():
             s = 4 * spread if key.endswith("coulomb_n_m") else spread
             v[key] = float(val * rng.uniform(1 - s, 1 + s))

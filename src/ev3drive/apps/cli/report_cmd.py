@@ -22,12 +22,23 @@ def report_cmd(
                                              )] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print what was written as JSON.")
                         ] = False,
+    handout: Annotated[bool, typer.Option("--handout-map", help="Print, as a Markdown table, "
+                       "where the report answers each item of the handout (no files "
+                       "written).")] = False,
 ) -> None:
     """Rebuild report/report.html and report/report.pdf from an existing results file and its
     figures, in seconds (no simulation is rerun): edit the prose layer, run this, read again."""
     from ev3drive.report.build import check_report_meta, load_results, write_report
 
     res = load_results(from_)
+    if handout:
+        from ev3drive.report.content import build_report, handout_map
+
+        rows = handout_map(build_report(res, from_.parent))
+        lines = ["| handout item | where in the report |", "|---|---|"]
+        lines += [f"| {item} | {where} |" for item, where in rows]
+        typer.echo("\n".join(lines))
+        return
     meta = dict(res.get("report_meta") or {})
     meta.update(check_report_meta({"author": author, "group": group, "date": date}))
     written = write_report(res, from_.parent, meta)
