@@ -2,52 +2,312 @@
 
 Commands live in their own modules (``sim_cmd``, ``ident_cmd``, ``design_cmd``, ...) and register
 themselves on :data:`app` when imported. They are thin shells over the public API: parse options,
-call the library, print a rich table or ``--json``, and exit non-zero on failure.
+call the library, print a rich table or ``--json``.
+
+The conventions, kept here once for every command:
+
+* **Streams.** Results (tables, JSON, the summary of what was computed, the files written) go to
+  stdout (:data:`out_console`, :func:`print_json`); progress and notes go to stderr
+  (:data:`err_console`, :func:`progress`, :func:`note`). ``ev3drive design > d.txt`` holds the
+  table, ``--json`` stdout is JSON only.
+* **Progress.** On a terminal a transient bar; when stderr is a file or a pipe, one line per stage
+  (``[3/9] design``), so a piped run shows where it is.
+* **Exit codes.** 0 done; 1 a spec failed (``verify``, ``workshop``); 2 bad input (an
+  :class:`~ev3drive.errors.Ev3DriveError` or an option typer refuses), one line ``error: ...``;
+  3 an unexpected exception, one line naming its type and a pointer to ``--debug``; 130 after
+  Ctrl-C (SIGINT) and 143 after SIGTERM, with a line; 141 when stdout was closed (``| head``).
+* **Markup.** Text that comes from the user or the data is escaped before rich prints it, so a
+  note quoting ``[numCOLd,denCOLd]`` keeps its brackets.
 """
 
 from __future__ import annotations
 
-import functools
+import contextlib
+import importlib.metadata
+import os
+import signal
 import sys
-from collections.abc import Callable
+import threading
+import traceback
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
 
 import typer
 from rich.console import Console
+from rich.markup import escape
+from typer.core import TyperGroup
 
 from ev3drive.encoding import dumps
 from ev3drive.errors import Ev3DriveError
 
+try:  # typer >= 0.26 vendors click; before, its errors are click's own
+    from typer import TyperException as _CliError
+except ImportError:  # pragma: no cover - older typer
+    from click import ClickException as _CliError
+
+__all__ = ["app", "err_console", "out_console", "handle_errors", "print_json", "note",
+           "progress", "status", "escape", "Interrupted", "EXIT_BAD_INPUT", "EXIT_UNEXPECTED",
+           "DEBUG_ENV"]
+
+#: Exit code of bad input (an :class:`Ev3DriveError` or a refused option).
+EXIT_BAD_INPUT = 2
+#: Exit code of an unexpected exception (a bug, or an input nobody foresaw).
+EXIT_UNEXPECTED = 3
+#: Environment variable that turns ``--debug`` on (any value but "", "0", "false", "no").
+DEBUG_ENV = "EV3DRIVE_DEBUG"
+_EXIT_BROKEN_PIPE = 128 + 13  # what a shell reports for a process killed by SIGPIPE
+
+#: Human-facing progress, notes and errors (stderr).
+err_console = Console(stderr=True)
+#: Results: tables and the summary of what was computed (stdout).
+out_console = Console()
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM arrived while a command ran.
+
+    A :class:`BaseException` like :class:`KeyboardInterrupt`, so ``except Exception`` blocks do
+    not swallow it and :func:`ev3drive.io.output.staged_output` removes its staging folder.
+
+    Parameters
+    ----------
+    signum : int
+        The signal number.
+    """
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(signal.Signals(signum).name)
+
+
+class _State:
+    debug = False
+
+
+def _debug_from_env() -> bool:
+    return os.environ.get(DEBUG_ENV, "").strip().lower() not in ("", "0", "false", "no")
+
+
+@contextlib.contextmanager
+def _interrupts_raise() -> Iterator[None]:
+    """Make SIGINT and SIGTERM raise :class:`Interrupted` for the duration of a command.
+
+    Python's default SIGTERM kills the process without unwinding, so a staging folder would
+    stay; raising instead lets every ``finally`` and ``staged_output`` clean up. Signal handlers
+    can only be set in the main thread; elsewhere (a test runner's worker) nothing changes.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, _frame: Any) -> None:
+        raise Interrupted(signum)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _error(text: str) -> None:
+    # soft_wrap: one line however long (rich would break it at 80 columns in a pipe)
+    err_console.print(f"[bold red]error:[/] {escape(text)}", soft_wrap=True, highlight=False)
+
+
+def _usage_hint(exc: BaseException) -> str:
+    ctx = getattr(exc, "ctx", None)
+    if ctx is None or type(exc).__name__ == "BadParameter":
+        return ""
+    return f" (see '{ctx.command_path} --help')"
+
+
+def run_guarded(body: Callable[[], Any]) -> int:
+    """Run ``body`` under the CLI's error convention and return the exit code.
+
+    Parameters
+    ----------
+    body : callable
+        Parses the command line and runs the command.
+
+    Returns
+    -------
+    int
+        The exit code (see the module docstring).
+    """
+    exc: BaseException
+    try:
+        with _interrupts_raise():
+            body()
+        return 0
+    except typer.Exit as e:
+        return e.exit_code
+    except _CliError as e:  # typer refused an option: it names the option and the value
+        if type(e).__name__ == "NoArgsIsHelpError":  # the help is already printed
+            return EXIT_BAD_INPUT
+        _error(e.format_message() + _usage_hint(e))
+        return e.exit_code
+    except Ev3DriveError as e:
+        exc = e
+        code, line = EXIT_BAD_INPUT, str(e)
+    except Interrupted as e:
+        exc = e
+        code = 128 + e.signum
+        line = f"interrupted by {e}; unfinished output was discarded"
+    except KeyboardInterrupt as e:
+        exc = e
+        code, line = 128 + signal.SIGINT, "interrupted; unfinished output was discarded"
+    except BrokenPipeError:
+        # the reader went away (`ev3drive design | head`): nothing left to say to it
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return _EXIT_BROKEN_PIPE
+    except Exception as e:
+        exc = e
+        code = EXIT_UNEXPECTED
+        msg = " ".join(str(e).split())
+        line = (f"unexpected {type(e).__name__}{': ' + msg if msg else ''}"
+                + ("" if _State.debug else " (run with --debug for the trace)"))
+    if _State.debug:
+        traceback.print_exception(exc, file=sys.stderr)
+    _error(line)
+    return code
+
+
+class Ev3DriveGroup(TyperGroup):
+    """The ``ev3drive`` command group: typer's, with :func:`run_guarded` around every run.
+
+    typer's own ``main`` turns ``KeyboardInterrupt`` into a silent exit 130 and prints usage
+    errors in a box that rich wraps at the terminal width; here every failure becomes one line.
+    """
+
+    def main(self, args: Sequence[str] | None = None, prog_name: str | None = None,
+             complete_var: str | None = None, standalone_mode: bool = True,
+             **extra: Any) -> Any:
+        """Run the command line ``args`` (default ``sys.argv[1:]``) and exit with its code."""
+        argv = list(sys.argv[1:] if args is None else args)
+        _State.debug = _debug_from_env()
+
+        def body() -> None:
+            with self.make_context(prog_name or "ev3drive", argv, **extra) as ctx:
+                self.invoke(ctx)
+
+        code = run_guarded(body)
+        if standalone_mode:
+            sys.exit(code)
+        return code
+
+
 app = typer.Typer(
     name="ev3drive",
+    cls=Ev3DriveGroup,
     help="EV3 drive-wheel modelling and control: simulate, identify, design, verify, report.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
 )
 
-#: Human-facing output and progress go to stderr so ``--json`` stdout stays machine-readable.
-err_console = Console(stderr=True)
-out_console = Console()
 
-F = TypeVar("F", bound=Callable[..., Any])
+def _version() -> str:
+    try:
+        return importlib.metadata.version("ev3drive")
+    except importlib.metadata.PackageNotFoundError:  # a source tree on PYTHONPATH, not installed
+        return "unknown (not installed)"
+
+
+def _print_version(value: bool) -> None:
+    if value:
+        typer.echo(f"ev3drive {_version()}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _root(
+    debug: bool = typer.Option(False, "--debug", help="Print the full trace of an unexpected "
+                               f"error (also: environment {DEBUG_ENV}=1)."),
+    version: bool = typer.Option(False, "--version", is_eager=True, callback=_print_version,
+                                 help="Print the version and exit."),
+) -> None:
+    """EV3 drive-wheel modelling and control: simulate, identify, design, verify, report."""
+    if debug:
+        _State.debug = True
 
 
 def handle_errors(func: F) -> F:
-    """Turn :class:`Ev3DriveError` (bad input) into a one-line message and exit code 2."""
+    """Mark a command as following the CLI's error convention.
 
-    @functools.wraps(func)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return func(*args, **kwargs)
-        except Ev3DriveError as exc:
-            err_console.print(f"[bold red]error:[/] {exc}")
-            raise typer.Exit(code=2) from None
-
-    return wrapper  # type: ignore[return-value]
+    The work is done once, by :class:`Ev3DriveGroup` around every command (exit 2 for
+    :class:`Ev3DriveError`, 3 for anything unexpected, 130/143 on interruption); the decorator
+    stays so a command's module says which convention it follows.
+    """
+    return func
 
 
 def print_json(data: Any) -> None:
     """Print ``data`` as canonical JSON on stdout (for scripts; see
     :func:`ev3drive.encoding.dumps`)."""
     sys.stdout.write(dumps(data))
+
+
+def note(text: str) -> None:
+    """Print a note (not a result) on stderr, dimmed; ``text`` is printed as is (no markup)."""
+    err_console.print(f"[dim]{escape(text)}[/]", soft_wrap=True, highlight=False)
+
+
+@contextlib.contextmanager
+def progress(description: str, total: int) -> Iterator[Callable[..., None]]:
+    """Show the progress of a multi-stage computation on stderr.
+
+    Parameters
+    ----------
+    description : str
+        What runs (shown until the first update).
+    total : int
+        Number of stages.
+
+    Yields
+    ------
+    callable
+        ``update(done, text, *, total=None, step=None)``: ``done`` stages finished, ``text`` what
+        runs now. On a terminal it moves a transient bar; otherwise it prints one line
+        ``[step/total] text`` (``step`` defaults to ``done``; a stage that is starting passes
+        ``step=done + 1``).
+    """
+    if err_console.is_terminal:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        cols = (TextColumn("{task.description}"), BarColumn(),
+                TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn())
+        with Progress(*cols, console=err_console, transient=True) as bar:
+            task = bar.add_task(escape(description), total=total)
+
+            def update_bar(done: int, text: str, *, total: int | None = None,
+                           step: int | None = None) -> None:
+                bar.update(task, completed=done, total=total, description=escape(text))
+
+            yield update_bar
+        return
+    state = {"total": total}
+
+    def update_line(done: int, text: str, *, total: int | None = None,
+                    step: int | None = None) -> None:
+        if total is not None:
+            state["total"] = total
+        err_console.print(f"[{done if step is None else step}/{state['total']}] {text}",
+                          markup=False, highlight=False, soft_wrap=True)
+
+    yield update_line
+
+
+@contextlib.contextmanager
+def status(text: str) -> Iterator[None]:
+    """A one-stage computation: a spinner on a terminal, else one line ``text...`` on stderr."""
+    if err_console.is_terminal:
+        with err_console.status(escape(text)):
+            yield
+        return
+    err_console.print(f"{text}...", markup=False, highlight=False, soft_wrap=True)
+    yield
