@@ -39,10 +39,13 @@ def build_config(params: Path | None, *, mode: str | None = None,
                  lab: dict[str, float | None] | None = None,
                  sim: dict[str, Any] | None = None,
                  battery_v: float | None = None, mass_kg: float | None = None,
+                 allow_implausible: bool = False,
                  ) -> tuple[SimConfig, tuple[str, ...]]:
     """Build a :class:`SimConfig` from a parameter file and command-line overrides.
 
     Options given on the command line win over the file; ``None`` means "not given".
+    ``allow_implausible`` is accepted for the parameter schema's plausibility ranges (the CLI's
+    ``--allow-implausible``); this version has no such ranges, so it changes nothing yet.
 
     Returns
     -------

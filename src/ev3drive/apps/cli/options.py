@@ -1,0 +1,173 @@
+"""Option parsing shared by every command: numbers, whole numbers, output folders, and the
+options that name the same quantity in several commands.
+
+Every numeric option goes through :func:`number` (or :func:`whole`), so ``1/6`` works wherever a
+number is asked for and ``10^400``, ``1e400`` or ``nan`` is refused with exit 2 naming the option
+and the value, before anything runs. A quantity that several commands take is declared here once
+(:func:`battery_opt`, :func:`mass_opt`, :func:`thdot_ref_opt`, ...), so it has the same names
+everywhere: the unit-suffixed long form first (``--battery-v``), then the short form and the
+lab's name as aliases.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import typer
+
+from ev3drive.apps.cli.common import parse_number
+from ev3drive.errors import Ev3DriveError, ParameterError
+
+__all__ = ["number", "number_list", "whole", "battery_opt", "mass_opt", "thdot_ref_opt",
+           "allow_implausible_opt", "MAX_NUMBER_CHARS", "MAX_ROBOTS"]
+
+#: Longer option values are refused unread: no number needs them, and they are how a fuzzer
+#: reaches the evaluator's recursion limit.
+MAX_NUMBER_CHARS = 100
+
+#: Upper bound of ``--robots``: more is a slip of the keyboard, not a study (the run time grows
+#: with the number of robots).
+MAX_ROBOTS = 100_000
+
+
+def _shown(value: Any) -> str:
+    return repr(value) if isinstance(value, str) else f"{value:g}"
+
+
+def number(value: Any) -> float:
+    """Parse an option value into a finite float; fractions and products such as ``1/6``,
+    ``2*pi`` are evaluated (:func:`ev3drive.io.paramfile.safe_eval`, nothing executed).
+
+    Parameters
+    ----------
+    value : str or float
+        What the user typed (or an option's default).
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    typer.BadParameter
+        Not a number, too large, or not finite; typer adds the option's name.
+    """
+    if isinstance(value, bool):
+        raise typer.BadParameter(f"{value!r} is not a number")
+    if isinstance(value, int | float):
+        v = float(value)
+    else:
+        text = str(value)
+        if len(text) > MAX_NUMBER_CHARS:
+            raise typer.BadParameter(f"{text[:20]!r}... is {len(text)} characters long, not a "
+                                     f"number (at most {MAX_NUMBER_CHARS})")
+        try:
+            v = parse_number("value", text)  # type: ignore[assignment]
+        except ParameterError as exc:
+            raise typer.BadParameter(f"{text!r} is {exc.reason}") from None
+        except (OverflowError, ArithmeticError):
+            raise typer.BadParameter(f"{text!r} is too large to be a number") from None
+        except RecursionError:
+            raise typer.BadParameter(f"{text!r} is nested too deeply to be a number") from None
+        except Ev3DriveError as exc:  # a stricter evaluator's own refusal
+            raise typer.BadParameter(f"{text!r}: {exc}") from None
+    if not isinstance(v, float) or not math.isfinite(v):
+        raise typer.BadParameter(f"{_shown(value)} is not a finite number")
+    return v
+
+
+def number_list(option: str, text: str | None, what: str = "value") -> list[float] | None:
+    """Parse a list of numbers separated by commas or spaces (``"1/12,1/6,1"``, ``"27.7 -54"``).
+
+    Parameters
+    ----------
+    option : str
+        The option, for the message (``--sweep-vm``).
+    text : str or None
+        What the user typed; None (option not given) gives None.
+    what : str
+        What one element is, for the message when there is none (``"coefficient"``).
+
+    Returns
+    -------
+    list of float or None
+
+    Raises
+    ------
+    ParameterError
+        Naming ``option`` and the element that is not a finite number, or an empty list.
+    """
+    if text is None:
+        return None
+    parts = text.replace(",", " ").split()
+    if not parts:
+        raise ParameterError(option, text, f"needs at least one {what}")
+    out = []
+    for part in parts:
+        try:
+            out.append(number(part))
+        except typer.BadParameter as exc:
+            raise ParameterError(option, text, exc.message) from None
+    return out
+
+
+def whole(lo: int | None = None, hi: int | None = None) -> Callable[[Any], int]:
+    """Return a parser of whole numbers in ``[lo, hi]`` (either end open when None).
+
+    ``4``, ``8/2`` and ``1e3`` are whole; ``2.5`` is not. Digits are read exactly (a 30-digit
+    seed stays exact).
+
+    Parameters
+    ----------
+    lo, hi : int, optional
+        The accepted range.
+
+    Returns
+    -------
+    callable
+        ``parse(value) -> int``, raising :class:`typer.BadParameter`.
+    """
+    def parse(value: Any) -> int:
+        text = str(value).strip()
+        if text.lstrip("+-").isdigit() and len(text) <= MAX_NUMBER_CHARS:
+            n = int(text)
+        else:
+            v = number(value)
+            if not v.is_integer():
+                raise typer.BadParameter(f"{_shown(value)} is not a whole number")
+            n = int(v)
+        if lo is not None and n < lo:
+            raise typer.BadParameter(f"{_shown(value)} is below the minimum {lo}")
+        if hi is not None and n > hi:
+            raise typer.BadParameter(f"{_shown(value)} is above the maximum {hi}")
+        return n
+
+    return parse
+
+
+def battery_opt(default_help: str) -> Any:
+    """``--battery-v`` (alias ``--battery``): the battery's open-circuit voltage, V."""
+    return typer.Option("--battery-v", "--battery", parser=number,
+                        help="Battery open-circuit voltage, V (battery level; alias --battery). "
+                             + default_help)
+
+
+def mass_opt(default_help: str) -> Any:
+    """``--mass-kg`` (alias ``--mass``): the robot's mass, kg."""
+    return typer.Option("--mass-kg", "--mass", parser=number,
+                        help="Robot mass, kg (scales yaw inertia and rolling load; alias "
+                             "--mass). " + default_help)
+
+
+def thdot_ref_opt(help_text: str, *legacy: str) -> Any:
+    """``--thdot-ref`` (alias ``--ThDotRef``, plus the name a command used before, ``legacy``):
+    the reference speed, deg/s (the triangle's slope, or the ramp's)."""
+    return typer.Option("--thdot-ref", "--ThDotRef", *legacy, parser=number, help=help_text)
+
+
+def allow_implausible_opt() -> Any:
+    """``--allow-implausible``: accept physical values outside the plausible ranges."""
+    return typer.Option("--allow-implausible", help="Accept physical values outside their "
+                        "plausible ranges (for research).")
