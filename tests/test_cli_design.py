@@ -50,8 +50,8 @@ def test_design_writes_figures_and_human_report(tmp_path: Path) -> None:
     out = tmp_path / "d"
     r = _run(["design", "--out", str(out)])
     assert r.exit_code == 0, r.output
-    assert r.stdout == ""  # human output goes to stderr
-    assert "Feasible Kc interval" in r.stderr and "recommended" in r.stderr
+    assert r.stderr == ""  # results go to stdout (`ev3drive design > d.txt` holds the table)
+    assert "Feasible Kc interval" in r.stdout and "recommended Kc = 3.47" in r.stdout
     names = {"feasible_kc.png", "triangle_response.png", "bode_family.png", "root_locus.png",
              "ts_study.png", "design.json"}
     assert names <= {p.name for p in out.iterdir()}
@@ -122,7 +122,7 @@ def test_design_infeasible_box_reports_conflict(tmp_path: Path) -> None:
     assert "ramp error" in d["interval"]["conflict"]
     r = _run(["design", "--km-range", "3", "8", "--tm-range", "0.08", "0.2", "--out",
               str(tmp_path / "o2")])
-    assert r.exit_code == 0 and "infeasible" in r.stderr
+    assert r.exit_code == 0 and "infeasible:" in r.stdout
 
 
 def test_analyze_open_loop(tmp_path: Path) -> None:
@@ -143,7 +143,7 @@ def test_analyze_open_loop(tmp_path: Path) -> None:
 def test_analyze_closed_loop(tmp_path: Path) -> None:
     r = _run(["analyze", "closed-loop", "--Kc", "3.5", "--out", str(tmp_path / "c")])
     assert r.exit_code == 0, r.output
-    assert "ratio == S0 exactly" in r.stderr and "T_CL(s)" in r.stderr
+    assert "ratio == S0 exactly" in r.stdout and "T_CL(s)" in r.stdout and r.stderr == ""
     d = json.loads((tmp_path / "c" / "analyze_closed_loop.json").read_text())
     assert d["ratio_equals_sensitivity"] == {"Km": True, "Tm": True}
     assert d["nominal"]["kc"] == 3.5 and math.isfinite(d["nominal"]["margins"]["phase_margin_deg"])

@@ -205,7 +205,10 @@ def test_cli_writes_the_programs(tmp_path: Path, target: str, files: set[str]) -
     r = runner.invoke(app, ["export", "--target", target, "--out", str(out)])
     assert r.exit_code == 0, r.output
     assert {p.name for p in out.iterdir()} == files
-    assert r.stdout.split() == [str(out / f) for f in sorted(files)]
+    summary, *paths = r.stdout.splitlines()
+    assert summary == (f"{target}: proportional feedback P = Kc on the angle error; "
+                       f"{len(files)} files in {out}")
+    assert paths == [str(out / f) for f in sorted(files)]
 
 
 def test_cli_json_and_options(tmp_path: Path) -> None:

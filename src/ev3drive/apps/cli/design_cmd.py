@@ -13,15 +13,16 @@ import json
 import math
 from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import typer
 from rich.table import Table
 
-from ev3drive.apps.cli.app import app, err_console, handle_errors, print_json
+from ev3drive.apps.cli.app import app, escape, handle_errors, out_console, print_json
+from ev3drive.apps.cli.options import number, thdot_ref_opt, whole
 from ev3drive.design.proportional import delay_assumption
 from ev3drive.errors import ParameterError, check_positive
-from ev3drive.io.output import staged_output, versions, write_json
+from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
 from ev3drive.model.params import LAB_MODEL_BOX, LabParams, ModelRanges
 from ev3drive.specs.judge import SCOPE_NOTE
 
@@ -34,28 +35,33 @@ _RANGES = typer.Option(None, "--ranges", help="ranges.json written by `ev3drive 
                        "(km0, tm0_s, km_min, km_max, tm_min_s, tm_max_s); excludes --km-range/"
                        "--tm-range.")
 # (Parentheses, not brackets, in help texts: typer renders them with rich markup.)
-_KM_RANGE = typer.Option(None, "--km-range", help="Km box MIN MAX, deg/(s %) "
+_KM_RANGE = typer.Option(None, "--km-range", parser=number, help="Km box MIN MAX, deg/(s %) "
                          f"(default {_DEFAULT_KM_RANGE[0]} {_DEFAULT_KM_RANGE[1]}).")
-_TM_RANGE = typer.Option(None, "--tm-range", help="Tm box MIN MAX, s "
+_TM_RANGE = typer.Option(None, "--tm-range", parser=number, help="Tm box MIN MAX, s "
                          f"(default {_DEFAULT_TM_RANGE[0]} {_DEFAULT_TM_RANGE[1]}).")
-_KM0 = typer.Option(None, "--km0", "--Km0", help="Nominal Km0, deg/(s %) (default from "
-                    f"--ranges, else {_LAB.km0}).")
-_TM0 = typer.Option(None, "--tm0", "--Tm0", help="Nominal Tm0, s (default from --ranges, "
-                    f"else {_LAB.tm0_s}).")
-_TO = typer.Option(_LAB.to_s, "--to", "--To", help="Open-loop roll-off time constant To, s (> 0).")
-_KC = typer.Option(_LAB.kc, "--kc", "--Kc", help="Proportional gain Kc to study, %/deg (> 0).")
-_TS = typer.Option(_LAB.ts_s, "--ts", "--Ts", help="Sampling period Ts, s (> 0, < To).")
-_DELAY = typer.Option(0, "--delay", help="Controller computation delay, samples (0 or more).")
-_SPEED = typer.Option(_LAB.thdot_ref_deg_s, "--speed", "--ThDotRef",
-                      help="Ramp/triangle reference speed ThDotRef, deg/s.")
-_FREQ = typer.Option(_LAB.sq_wave_freq_hz, "--freq", "--SqWaveFreq",
-                     help="Triangle reference frequency SqWaveFreq, Hz.")
+_KM0 = typer.Option(None, "--km0", "--Km0", parser=number, help="Nominal Km0, deg/(s %) "
+                    f"(default from --ranges, else {_LAB.km0}).")
+_TM0 = typer.Option(None, "--tm0", "--Tm0", parser=number, help="Nominal Tm0, s (default from "
+                    f"--ranges, else {_LAB.tm0_s}).")
+_TO = typer.Option(_LAB.to_s, "--to", "--To", parser=number,
+                   help="Open-loop roll-off time constant To, s (> 0).")
+_KC = typer.Option(_LAB.kc, "--kc", "--Kc", parser=number,
+                   help="Proportional gain Kc to study, %/deg (> 0).")
+_TS = typer.Option(_LAB.ts_s, "--ts", "--Ts", parser=number,
+                   help="Sampling period Ts, s (> 0, < To).")
+#: FeedbackSpecs accepts 0..10 samples; the parser says so before anything runs
+_MAX_DELAY = 10
+_DELAY = typer.Option(0, "--delay", parser=whole(0, _MAX_DELAY),
+                      help=f"Controller computation delay, whole samples from 0 to {_MAX_DELAY}.")
+_FREQ = typer.Option(_LAB.sq_wave_freq_hz, "--freq", "--SqWaveFreq", parser=number,
+                     help="Triangle reference frequency SqWaveFreq, Hz (fractions such as 1/6 "
+                          "accepted).")
 _JSON = typer.Option(False, "--json", help="Print the results as JSON on stdout.")
 _FIGS = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures.")
-_OUT_DESIGN = typer.Option(Path("out/design"), "--out", help="Folder for design.json and the "
-                           "figures (written atomically).")
-_OUT_ANALYSIS = typer.Option(Path("out/analysis"), "--out", help="Folder for the JSON and the "
-                             "figures (written atomically).")
+_OUT_DESIGN = typer.Option("out/design", "--out", help="Folder for design.json and the "
+                           "figures (written atomically; checked before the run).")
+_OUT_ANALYSIS = typer.Option("out/analysis", "--out", help="Folder for the JSON and the "
+                             "figures (written atomically; checked before the run).")
 
 
 def _ranges(
@@ -105,41 +111,40 @@ def _fmt(v: float | None, spec: str = ".4g") -> str:
     return format(v, spec)
 
 
+def _say(text: str) -> None:
+    """Print a result line on stdout; ``text`` is rich markup with its data already escaped."""
+    out_console.print(text, soft_wrap=True, highlight=False)
+
+
 def _report_design(res: Any) -> None:
     iv = res.interval
     r = iv.ranges
-    err_console.print(
-        f"[bold]Box[/] Km in [{r.km_min:g}, {r.km_max:g}] deg/(s %), Tm in [{r.tm_min_s:g}, "
-        f"{r.tm_max_s:g}] s; nominal Km0={r.km0:g}, Tm0={r.tm0_s:g} s"
-    )
-    err_console.print(
-        "[bold]Scope:[/] worst case over this box on the linear sampled-data model, assuming "
-        + delay_assumption(iv.specs) + "."
-    )
+    _say(f"[bold]Box[/] Km in \\[{r.km_min:g}, {r.km_max:g}] deg/(s %), Tm in \\[{r.tm_min_s:g}, "
+         f"{r.tm_max_s:g}] s; nominal Km0={r.km0:g}, Tm0={r.tm0_s:g} s")
+    _say("[bold]Scope:[/] worst case over this box on the linear sampled-data model, assuming "
+         + escape(delay_assumption(iv.specs)) + ".")
     t = Table(title="Feasible Kc interval (%/deg)")
     for col in ("bound", "spec", "Kc", "binding point"):
         t.add_column(col)
-    t.add_row("lower", iv.lower.spec, _fmt(iv.lower.kc), iv.lower.where)
+    t.add_row("lower", escape(iv.lower.spec), _fmt(iv.lower.kc), escape(iv.lower.where))
     for b in (iv.upper_saturation, iv.upper_stability):
         mark = " (binds)" if b is iv.upper else ""
-        t.add_row("upper" + mark, b.spec, _fmt(b.kc), b.where)
-    err_console.print(t)
+        t.add_row("upper" + mark, escape(b.spec), _fmt(b.kc), escape(b.where))
+    out_console.print(t)
     if iv.feasible:
         m = iv.margin_ratio
-        err_console.print(
-            f"[green]feasible:[/] Kc in ({iv.kc_min:.4g}, {iv.kc_max:.4g}); recommended "
-            f"Kc = {_fmt(iv.recommended_kc)} (margin x{_fmt(m)} = {_fmt(20 * math.log10(m), '.2f')}"
-            " dB to both bounds; rule: geometric mean)"
-        )
+        _say(f"[green]feasible:[/] Kc in ({iv.kc_min:.4g}, {iv.kc_max:.4g}); recommended "
+             f"Kc = {_fmt(iv.recommended_kc)} (margin x{_fmt(m)} = "
+             f"{_fmt(20 * math.log10(m), '.2f')} dB to both bounds; rule: geometric mean)")
     else:
-        err_console.print(f"[red]infeasible:[/] {iv.conflict}")
+        _say(f"[red]infeasible:[/] {escape(str(iv.conflict))}")
     c = res.kc_check
-    err_console.print(
-        f"Kc = {res.kc:g}: {'meets' if c.ok else '[red]fails[/]'} the specs over the box; worst "
-        f"ramp error {c.worst_ramp.ramp_error_deg:.3g} deg (limit "
-        f"{iv.specs.ramp_error_limit_deg:g}) at {c.worst_ramp.where}, worst peak |u| "
-        f"{c.worst_saturation.peak_u_pct:.1f} % at {c.worst_saturation.where}"
-    )
+    # |u| of the linear loop is the controller output: no clamp in the model that certifies
+    _say(f"Kc = {res.kc:g}: {'meets' if c.ok else '[red]fails[/]'} the specs over the box; worst "
+         f"ramp error {c.worst_ramp.ramp_error_deg:.3g} deg (limit "
+         f"{iv.specs.ramp_error_limit_deg:g}) at {escape(c.worst_ramp.where)}, worst peak "
+         f"controller output |u| {c.worst_saturation.peak_u_pct:.1f} % at "
+         f"{escape(c.worst_saturation.where)}")
     mt = Table(title="Margins (nominal plant, and the corner with the least phase margin)")
     for col in ("Kc", "loop", "GM (dB)", "PM (deg)", "w_gc (rad/s)", "w_pc (rad/s)",
                 "BW (rad/s)", "max|S|"):
@@ -154,10 +159,10 @@ def _report_design(res: Any) -> None:
                        _fmt(mg.phase_margin_deg, ".2f"), _fmt(mg.gain_crossover_rad_s, ".3g"),
                        _fmt(mg.phase_crossover_rad_s, ".3g"), _fmt(mg.bandwidth_rad_s, ".3g"),
                        _fmt(mg.peak_sensitivity, ".3g"))
-    err_console.print(mt)
+    out_console.print(mt)
     tt = Table(title=f"Sampled-data loop vs Ts (Kc = {res.kc:g}, nominal plant)")
-    for col in ("Ts (ms)", "delay", "GM (dB)", "PM (deg)", "max stable Kc", "peak |u| (%)",
-                "Kc_max over box"):
+    for col in ("Ts (ms)", "delay", "GM (dB)", "PM (deg)", "max stable Kc",
+                "peak controller output |u| (%)", "Kc_max over box"):
         tt.add_column(col)
     for row in res.ts_rows:
         tt.add_row(f"{1e3 * row.ts_s:g}", str(row.delay_samples),
@@ -165,15 +170,15 @@ def _report_design(res: Any) -> None:
                    _fmt(row.margins.phase_margin_deg, ".2f"),
                    _fmt(row.stability_limit_kc), _fmt(row.peak_u_pct, ".1f"),
                    _fmt(row.kc_max_box))
-    err_console.print(tt)
-    err_console.print(f"[dim]{SCOPE_NOTE}[/]")
+    out_console.print(tt)
+    _say(f"[dim]{escape(SCOPE_NOTE)}[/]")
     ol = res.open_loop
-    err_console.print(
+    d = iv.specs.delay_samples
+    _say(escape(
         f"C_OL Tustin (Ts={ol.ts_s:g} s), powers of z^-1: num = "
         f"[{', '.join(f'{v:.10g}' for v in ol.num_z)}], den = "
         f"[{', '.join(f'{v:.10g}' for v in ol.den_z)}]; P controller: u[k] = Kc e[k"
-        f"{'-' + str(iv.specs.delay_samples) if iv.specs.delay_samples else ''}]"
-    )
+        f"{'-' + str(d) if d else ''}]"))
 
 
 @app.command("design")
@@ -188,9 +193,10 @@ def design_command(
     kc: float = _KC,
     ts: float = _TS,
     delay: int = _DELAY,
-    speed: float = _SPEED,
+    speed: Annotated[float, thdot_ref_opt("Ramp/triangle reference speed ThDotRef, deg/s.",
+                                          "--speed")] = _LAB.thdot_ref_deg_s,
     freq: float = _FREQ,
-    out: Path = _OUT_DESIGN,
+    out: str = _OUT_DESIGN,
     as_json: bool = _JSON,
     figures: bool = _FIGS,
 ) -> None:
@@ -198,13 +204,14 @@ def design_command(
     from ev3drive.analysis.derivations import design_bundle
     from ev3drive.model.params import FeedbackSpecs
 
+    out_path = check_out_dir("--out", out)
     _check_common(kc, to, ts, delay)
     box = _ranges(ranges, km_range, tm_range, km0, tm0)
     specs = FeedbackSpecs(speed_deg_s=speed, sq_wave_freq_hz=freq, ts_s=ts, delay_samples=delay)
     bundle = design_bundle(box, specs, kc=kc, to_s=to)
     res = bundle.result
     data = res.to_dict() | {"command": "design", "versions": versions()}
-    with staged_output(out) as stage:
+    with staged_output(out_path) as stage:
         written = []
         if figures:
             from ev3drive.plots.design import write_design_figures
@@ -217,7 +224,7 @@ def design_command(
         print_json(data)
     else:
         _report_design(res)
-        err_console.print(f"wrote {out / 'design.json'} and {len(written)} figures")
+        _say(f"wrote {out_path / 'design.json'} and {len(written)} figures")
 
 
 class Which(StrEnum):
@@ -230,11 +237,12 @@ class Which(StrEnum):
 _WHICH = typer.Argument(..., help="open-loop (handout 3.1) or closed-loop (3.2).")
 
 
-def _print_formulas(title: str, formulas: dict[str, dict[str, str]]) -> None:
-    err_console.print(f"[bold]{title}[/]")
+def _formula_lines(title: str, formulas: dict[str, dict[str, str]]) -> list[str]:
+    lines = [f"[bold]{escape(title)}[/]"]
     for name, f in formulas.items():
-        err_console.print(f"  {name} = {f['expr']}")
-        err_console.print(f"    [dim]LaTeX: {f['latex']}[/]")
+        lines.append(escape(f"  {name} = {f['expr']}"))
+        lines.append(f"    [dim]{escape('LaTeX: ' + f['latex'])}[/]")
+    return lines
 
 
 @app.command("analyze")
@@ -249,61 +257,56 @@ def analyze_command(
     to: float = _TO,
     kc: float = _KC,
     ts: float = _TS,
-    out: Path = _OUT_ANALYSIS,
+    out: str = _OUT_ANALYSIS,
     as_json: bool = _JSON,
     figures: bool = _FIGS,
 ) -> None:
     """Print the symbolic derivations (formulas, LaTeX) and write their figures."""
     from ev3drive.analysis.derivations import closed_loop_derivation, open_loop_derivation
 
+    out_path = check_out_dir("--out", out)
     _check_common(kc, to, ts, 0)
     box = _ranges(ranges, km_range, tm_range, km0, tm0)
-    quiet = as_json
-    console_print = err_console.print
-    if quiet:  # --json: human output suppressed
-        err_console.quiet = True
-    try:
-        if which is Which.open_loop:
-            der = open_loop_derivation(box, to, ts, kc)
-            _print_formulas("Open-loop control (handout 3.1)", der.formulas)
-            tustin = der.data["tustin"]
-            console_print(f"C_OL Tustin num (z^-1) = {tustin['num_z']}, den = {tustin['den_z']}")
-            for c in der.figures["family"].cases:
-                console_print(f"  Km={c.km:g} Tm={c.tm_s:g}: y(inf) = Km/Km0 = "
-                              f"{c.final_value:.4f}; simulated {c.simulated[-1]:.4f}, sampled "
-                              f"{c.sampled[-1]:.4f}, |closed form - sim| <= "
-                              f"{c.max_abs_diff:.1e}")
-        else:
-            der = closed_loop_derivation(box, to, ts, kc)
-            _print_formulas("Proportional feedback (handout 3.2)", der.formulas)
-            nom = der.data["nominal"]
-            console_print(f"ratio == S0 exactly: {der.data['ratio_equals_sensitivity']}")
-            m, md = nom["margins"], nom["margins_sampled"]
-            console_print(
-                f"Kc={kc:g} on the nominal plant: PM {m['phase_margin_deg']:.2f} deg at "
-                f"{m['gain_crossover_rad_s']:.3g} rad/s, GM inf (continuous) / "
-                f"{md['gain_margin_db']:.2f} dB (sampled at {ts:g} s), bandwidth "
-                f"{m['bandwidth_rad_s']:.3g} rad/s, ramp error {nom['ramp_error_deg']:.3g} deg"
-            )
-            iv = der.data["interval"]
-            console_print(
-                f"feasible Kc over the box (Ts={ts:g} s): "
-                + (f"({iv['kc_min']:.4g}, {iv['kc_max']:.4g})" if iv["feasible"]
-                   else str(iv["conflict"]))
-            )
-        figs = der.figures
-        data: dict[str, Any] = {"command": f"analyze {which.value}", "versions": versions(),
-                                **der.data}
-        with staged_output(out) as stage:
-            written = []
-            if figures:
-                from ev3drive.plots.design import write_analysis_figures
+    # the report is printed after the files are in place, so a failed write prints no results
+    if which is Which.open_loop:
+        der = open_loop_derivation(box, to, ts, kc)
+        lines = _formula_lines("Open-loop control (handout 3.1)", der.formulas)
+        tustin = der.data["tustin"]
+        lines.append(escape(f"C_OL Tustin num (z^-1) = {tustin['num_z']}, den = "
+                            f"{tustin['den_z']}"))
+        for c in der.figures["family"].cases:
+            lines.append(f"  Km={c.km:g} Tm={c.tm_s:g}: y(inf) = Km/Km0 = "
+                         f"{c.final_value:.4f}; simulated {c.simulated[-1]:.4f}, sampled "
+                         f"{c.sampled[-1]:.4f}, |closed form - sim| <= {c.max_abs_diff:.1e}")
+    else:
+        der = closed_loop_derivation(box, to, ts, kc)
+        lines = _formula_lines("Proportional feedback (handout 3.2)", der.formulas)
+        nom = der.data["nominal"]
+        lines.append(escape(f"ratio == S0 exactly: {der.data['ratio_equals_sensitivity']}"))
+        m, md = nom["margins"], nom["margins_sampled"]
+        lines.append(
+            f"Kc={kc:g} on the nominal plant: PM {m['phase_margin_deg']:.2f} deg at "
+            f"{m['gain_crossover_rad_s']:.3g} rad/s, GM inf (continuous) / "
+            f"{md['gain_margin_db']:.2f} dB (sampled at {ts:g} s), bandwidth "
+            f"{m['bandwidth_rad_s']:.3g} rad/s, ramp error {nom['ramp_error_deg']:.3g} deg")
+        iv = der.data["interval"]
+        lines.append(f"feasible Kc over the box (Ts={ts:g} s): "
+                     + (f"({iv['kc_min']:.4g}, {iv['kc_max']:.4g})" if iv["feasible"]
+                        else escape(str(iv["conflict"]))))
+    figs = der.figures
+    data: dict[str, Any] = {"command": f"analyze {which.value}", "versions": versions(),
+                            **der.data}
+    with staged_output(out_path) as stage:
+        written = []
+        if figures:
+            from ev3drive.plots.design import write_analysis_figures
 
-                written = [p.name for p in write_analysis_figures(which.value, stage, **figs)]
-            data["figures"] = written
-            write_json(stage / f"analyze_{which.value.replace('-', '_')}.json", data)
-        console_print(f"wrote {len(written)} figures and the JSON into {out}")
-    finally:
-        err_console.quiet = False
+            written = [p.name for p in write_analysis_figures(which.value, stage, **figs)]
+        data["figures"] = written
+        write_json(stage / f"analyze_{which.value.replace('-', '_')}.json", data)
+    if not as_json:
+        for line in lines:
+            _say(line)
+        _say(escape(f"wrote {len(written)} figures and the JSON into {out_path}"))
     if as_json:
         print_json(data)

@@ -9,9 +9,17 @@ from typing import Annotated
 
 import typer
 
-from ev3drive.apps.cli.app import app, err_console, handle_errors, print_json
-from ev3drive.apps.cli.common import build_config, parse_number
+from ev3drive.apps.cli.app import app, handle_errors, note, out_console, print_json
+from ev3drive.apps.cli.common import build_config
+from ev3drive.apps.cli.options import (
+    allow_implausible_opt,
+    number,
+    number_list,
+    thdot_ref_opt,
+    whole,
+)
 from ev3drive.errors import ParameterError
+from ev3drive.io.output import check_out_dir
 
 
 class Target(StrEnum):
@@ -36,15 +44,6 @@ class RefKind(StrEnum):
     ramp = "ramp"
 
 
-def _coeffs(option: str, text: str | None) -> list[float] | None:
-    if text is None:
-        return None
-    parts = [p for p in text.replace(",", " ").split() if p]
-    if not parts:
-        raise ParameterError(option, text, "needs at least one coefficient")
-    return [parse_number(option, p) for p in parts]  # type: ignore[misc]
-
-
 def _positive(option: str, value: float | None) -> float | None:
     if value is not None and not (math.isfinite(value) and value > 0):
         raise ParameterError(option, value, "must be finite and > 0")
@@ -61,36 +60,40 @@ def export_cmd(
                       "(ev3dev2 Python) or c (C over ev3dev's sysfs tacho-motor interface).")],
     controller: Annotated[Kind, Opt("--controller", help="closed-loop (on the angle error) or "
                           "open-loop (C_OL on the reference).")] = Kind.closed_loop,
-    kc: Annotated[float | None, Opt("--kc", "--Kc", help="Proportional gain Kc, %/deg "
-                  "(closed-loop). [default: the lab's 4]")] = None,
+    kc: Annotated[float | None, Opt("--kc", "--Kc", parser=number, help="Proportional gain "
+                  "Kc, %/deg (closed-loop). (default the lab's 4)")] = None,
     num: Annotated[str | None, Opt("--num", help="Discrete controller numerator in powers of "
                    "z^-1, e.g. '27.7 -54.0 26.3' (with --den).")] = None,
     den: Annotated[str | None, Opt("--den", help="Discrete controller denominator in powers of "
                    "z^-1, den[0] != 0 (with --num).")] = None,
-    km0: Annotated[float | None, Opt("--km0", "--Km0", help="Km0 of C_OL, deg/(s %).")] = None,
-    tm0: Annotated[float | None, Opt("--tm0", "--Tm0", help="Tm0 of C_OL, s.")] = None,
-    to: Annotated[float | None, Opt("--to", "--To", help="To of C_OL, s.")] = None,
-    ts: Annotated[str | None, Opt("--ts", "--Ts", help="Sample period Ts, s. [default: 0.005]")
+    km0: Annotated[float | None, Opt("--km0", "--Km0", parser=number,
+                   help="Km0 of C_OL, deg/(s %).")] = None,
+    tm0: Annotated[float | None, Opt("--tm0", "--Tm0", parser=number, help="Tm0 of C_OL, s.")
+                   ] = None,
+    to: Annotated[float | None, Opt("--to", "--To", parser=number, help="To of C_OL, s.")
                   ] = None,
-    vm: Annotated[float | None, Opt("--vm", "--Vm", help="Identification test voltage, %. "
-                  "[default: 30]")] = None,
-    freq: Annotated[str | None, Opt("--freq", "--SqWaveFreq", help="Square wave / triangle "
-                    "frequency, Hz (1/6 accepted). [default: 1/6]")] = None,
-    thdot_ref: Annotated[float | None, Opt("--thdot-ref", "--ThDotRef", help="Reference speed "
-                         "(triangle) or ramp slope, deg/s. [default: 210]")] = None,
+    ts: Annotated[float | None, Opt("--ts", "--Ts", parser=number, help="Sample period Ts, s. "
+                  "(default 0.005)")] = None,
+    vm: Annotated[float | None, Opt("--vm", "--Vm", parser=number, help="Identification test "
+                  "voltage, %. (default 30)")] = None,
+    freq: Annotated[float | None, Opt("--freq", "--SqWaveFreq", parser=number, help="Square "
+                    "wave / triangle frequency, Hz (1/6 accepted). (default 1/6)")] = None,
+    thdot_ref: Annotated[float | None, thdot_ref_opt("Reference speed (triangle) or ramp slope, "
+                         "deg/s. (default 210)")] = None,
     reference: Annotated[RefKind, Opt("--reference", help="Control loop reference: the lab's "
                          "triangle or a ramp.")] = RefKind.triangle,
-    duration: Annotated[float, Opt("--duration", help="Length of the control run and of the "
-                        "identification test, s.")] = 10.0,
-    delay: Annotated[int, Opt("--delay", help="Apply the command one sample later (0 or 1), "
-                     "as the simulator's --delay.")] = 0,
+    duration: Annotated[float, Opt("--duration", parser=number, help="Length of the control "
+                        "run and of the identification test, s.")] = 10.0,
+    delay: Annotated[int, Opt("--delay", parser=whole(0, 1), help="Apply the command one "
+                     "sample later (0 or 1), as the simulator's --delay.")] = 0,
     left_port: Annotated[str, Opt("--left-port", help="Output port of the left motor.")] = "B",
     right_port: Annotated[str, Opt("--right-port", help="Output port of the right motor.")
                           ] = "C",
     params: Annotated[Path | None, Opt("--params", help="Parameter file (TOML, sidecar JSON "
                       "or Robot_model_param.m).")] = None,
-    out: Annotated[Path | None, Opt("--out", help="Folder to write the programs into. "
-                   "[default: out/export-TARGET]")] = None,
+    out: Annotated[str | None, Opt("--out", help="Folder to write the programs into (checked "
+                   "before anything is built). (default out/export-TARGET)")] = None,
+    allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
     json_out: Annotated[bool, Opt("--json", help="Print the manifest (provenance, files) as "
                         "JSON on stdout.")] = False,
 ) -> None:
@@ -98,13 +101,16 @@ def export_cmd(
     that `identify --log` reads) and control_loop (the controller at Ts with the simulator's
     int8 rounding and +/-100 saturation, loop-time measurement and a full log).
 
-    Prints the files written (one per line); exits 2 on bad input without writing anything."""
+    Prints a summary line, then the files written (one per line); exits 2 on bad input without
+    writing anything."""
     import json
 
     from ev3drive.export import MANIFEST, build_spec, write_programs
 
-    ts_v = _positive("--Ts", parse_number("--Ts", ts))
-    freq_v = _positive("--SqWaveFreq", parse_number("--SqWaveFreq", freq))
+    out_dir = check_out_dir("--out", out if out is not None
+                            else Path("out") / f"export-{target.value}")
+    ts_v = _positive("--Ts", ts)
+    freq_v = _positive("--SqWaveFreq", freq)
     for opt, v in (("--kc", kc), ("--Km0", km0), ("--Tm0", tm0), ("--To", to), ("--Vm", vm),
                    ("--ThDotRef", thdot_ref), ("--duration", duration)):
         _positive(opt, v)
@@ -112,23 +118,27 @@ def export_cmd(
         raise ParameterError("--num", num, "needs --den as well")
     if den is not None and num is None:
         raise ParameterError("--den", den, "needs --num as well")
-    num_v, den_v = _coeffs("--num", num), _coeffs("--den", den)
+    num_v = number_list("--num", num, "coefficient")
+    den_v = number_list("--den", den, "coefficient")
     left_port, right_port = left_port.upper(), right_port.upper()
     config, notes = build_config(params, lab={
         "km0": km0, "tm0_s": tm0, "to_s": to, "ts_s": ts_v, "vm_pct": vm,
-        "sq_wave_freq_hz": freq_v, "thdot_ref_deg_s": thdot_ref})
+        "sq_wave_freq_hz": freq_v, "thdot_ref_deg_s": thdot_ref},
+        allow_implausible=allow_implausible)
     for n in notes:
-        err_console.print(f"note: {n}")
+        note(n)
     spec = build_spec(controller=controller.value, kc=kc, num=num_v, den=den_v,
                       lab=config.lab, reference=reference.value,
                       left_port=left_port, right_port=right_port, duration_s=duration,
                       ident_duration_s=duration, delay_samples=delay)
-    out_dir = out if out is not None else Path("out") / f"export-{target.value}"
     paths = write_programs(spec, target.value, out_dir)
-    err_console.print(f"{target.value}: {spec.design['name']}; {len(paths)} files in {out_dir}")
     if json_out:
         manifest = json.loads((out_dir / MANIFEST).read_text())
         print_json({**manifest, "out": str(out_dir), "paths": [str(p) for p in paths]})
     else:
+        # the summary names what was built; then the paths, one a line, for scripts
+        # (`ev3drive export ... | tail -n +2`)
+        out_console.print(f"{target.value}: {spec.design['name']}; {len(paths)} files in "
+                          f"{out_dir}", markup=False, highlight=False, soft_wrap=True)
         for p in paths:
             typer.echo(str(p))

@@ -13,15 +13,23 @@ from __future__ import annotations
 import csv
 import math
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 import typer
 from rich.table import Table
 
-from ev3drive.apps.cli.app import app, err_console, handle_errors, print_json
-from ev3drive.apps.cli.common import parse_number
+from ev3drive.apps.cli.app import app, escape, handle_errors, out_console, print_json, progress
+from ev3drive.apps.cli.common import build_config
+from ev3drive.apps.cli.options import (
+    allow_implausible_opt,
+    battery_opt,
+    mass_opt,
+    number,
+    number_list,
+)
 from ev3drive.errors import ParameterError
+from ev3drive.io.output import check_out_dir
 
 __all__ = ["identify_command", "parse_list"]
 
@@ -30,21 +38,9 @@ _SCHEMA = 1
 
 def parse_list(name: str, text: str) -> list[float]:
     """Parse a comma-separated list of numbers or fractions (``"1/12,1/6,1"``)."""
-    vals = [parse_number(name, part) for part in text.split(",") if part.strip()]
-    if not vals:
-        raise ParameterError(name, text, "needs at least one value")
+    vals = number_list(name, text)
+    assert vals is not None  # text is a str
     return vals
-
-
-def _robot(battery: float | None, mass: float | None) -> Any:
-    from ev3drive.model.params import default_robot
-
-    robot = default_robot()
-    if battery is not None:
-        robot = robot.with_battery(battery)
-    if mass is not None:
-        robot = robot.with_mass(mass)
-    return robot
 
 
 def _table(title: str, columns: list[str], rows: list[list[str]]) -> Table:
@@ -89,24 +85,17 @@ def _source(log: Path | None, cfg: Any) -> dict[str, Any]:
     return {"type": "simulator", "config": cfg.to_dict()}
 
 
-def _progress_bar() -> Any:
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    return Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}"
-                    "/{task.total}"), TimeElapsedColumn(), console=err_console, transient=True)
-
-
 @app.command("identify")
 @handle_errors
 def identify_command(
-    vm: float = typer.Option(30.0, "--vm", "--Vm",
+    vm: float = typer.Option(30.0, "--vm", "--Vm", parser=number,
                              help="Test voltage magnitude Vm, % of supply (0 < Vm <= 100)."),
-    freq: str = typer.Option("1/6", "--freq", "--SqWaveFreq",
-                             help="Square-wave frequency SqWaveFreq, Hz (a number or a fraction "
-                                  "such as 1/6)."),
-    km: float | None = typer.Option(None, "--km", "--Km",
+    freq: float = typer.Option("1/6", "--freq", "--SqWaveFreq", parser=number,
+                               help="Square-wave frequency SqWaveFreq, Hz (a number or a "
+                                    "fraction such as 1/6)."),
+    km: float | None = typer.Option(None, "--km", "--Km", parser=number,
                                     help="By hand: model gain Km, deg/(s %) (with --tm)."),
-    tm: float | None = typer.Option(None, "--tm", "--Tm",
+    tm: float | None = typer.Option(None, "--tm", "--Tm", parser=number,
                                     help="By hand: model time constant Tm, s (with --km)."),
     sweep: bool = typer.Option(False, "--sweep",
                                help="Sweep operating conditions (Vm, frequency, optionally "
@@ -130,19 +119,20 @@ def identify_command(
                                        help="Column names of a log without a header line, "
                                             "comma list (e.g. time_ms,command,angle_left,"
                                             "angle_right)."),
-    duration: float | None = typer.Option(None, "--duration",
+    duration: float | None = typer.Option(None, "--duration", parser=number,
                                           help="Simulated test length, s (default: the "
                                                "handout's 10 s, or 2 periods if 10 s holds fewer "
                                                "than 1.5)."),
     delay: str = typer.Option("auto", "--delay",
                               help="Fit an input delay, s: 'fit', 'none', or 'auto' (fit for "
                                    "logs; none for the simulator, which has no latency)."),
-    battery: float | None = typer.Option(None, "--battery",
-                                         help="Battery open-circuit voltage of the simulated "
-                                              "robot, V."),
-    mass: float | None = typer.Option(None, "--mass", help="Mass of the simulated robot, kg."),
-    out: Path = typer.Option(Path("out/identify"), "--out",
-                             help="Folder for the figures and the results file."),
+    battery: Annotated[float | None, battery_opt("Of the simulated robot (default 7.4).")
+                       ] = None,
+    mass: Annotated[float | None, mass_opt("Of the simulated robot (default 0.9).")] = None,
+    out: str = typer.Option("out/identify", "--out",
+                            help="Folder for the figures and the results file (checked before "
+                                 "the run)."),
+    allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
     json_out: bool = typer.Option(False, "--json",
                                   help="Print the results as JSON on stdout (no table)."),
 ) -> None:
@@ -151,34 +141,41 @@ def identify_command(
     from ev3drive.io.output import staged_output, versions, write_json
     from ev3drive.plots.common import save_figure
 
+    out_path = check_out_dir("--out", out)
     if (km is None) != (tm is None):
         raise ParameterError("--km/--tm", (km, tm), "by hand needs both --km and --tm")
     if delay not in ("auto", "fit", "none"):
         raise ParameterError("--delay", delay, "must be 'auto', 'fit' or 'none'")
     if sweep and (log is not None or km is not None):
         raise ParameterError("--sweep", True, "runs the simulator; not with --log or --km/--tm")
-    f_hz = parse_number("--freq", freq)
-    robot = _robot(battery, mass)
+    f_hz = freq
+    cfg, _ = build_config(None, mode="identify", battery_v=battery, mass_kg=mass,
+                          allow_implausible=allow_implausible)
 
     if sweep:
-        _run_sweep(robot, sweep_vm, sweep_freq, sweep_battery, sweep_mass, delay, out, json_out)
+        _run_sweep(cfg.robot, sweep_vm, sweep_freq, sweep_battery, sweep_mass, delay, out_path,
+                   json_out)
         return
 
     from ev3drive.ident.fit import compare_by_hand, identify
     from ev3drive.ident.logs import IdentData, read_log
 
-    cfg = None
     if log is not None:
         cols = [c.strip() for c in columns.split(",")] if columns else None
         data = read_log(log, columns=cols)
+        cfg = None
     else:
-        from ev3drive.model.params import LabParams
-        from ev3drive.sim.config import SimConfig
         from ev3drive.sim.run import simulate
 
-        lab = LabParams(vm_pct=vm, sq_wave_freq_hz=f_hz, km=km or 7.0, tm_s=tm or 0.1)
-        dur = duration if duration is not None else _default_duration(f_hz, lab.ts_s)
-        cfg = SimConfig(mode="identify", robot=robot, lab=lab, duration_s=round(dur, 9))
+        lab = {"vm_pct": vm, "sq_wave_freq_hz": f_hz, "km": km or 7.0, "tm_s": tm or 0.1}
+        # validated first without the duration, which is derived from a frequency that must
+        # be known good (> 0) to divide by
+        cfg, _ = build_config(None, mode="identify", lab=lab, battery_v=battery, mass_kg=mass,
+                              allow_implausible=allow_implausible)
+        dur = duration if duration is not None else _default_duration(f_hz, cfg.lab.ts_s)
+        cfg, _ = build_config(None, mode="identify", lab=lab, sim={"duration_s": round(dur, 9)},
+                              battery_v=battery, mass_kg=mass,
+                              allow_implausible=allow_implausible)
         data = IdentData.from_sim(simulate(cfg),
                                   source=f"simulator: Vm={vm:g} %, SqWaveFreq={f_hz:.4g} Hz")
     doc: dict[str, Any] = {"kind": "ev3drive.identify", "schema_version": _SCHEMA,
@@ -188,7 +185,7 @@ def identify_command(
 
         cmp = compare_by_hand(data, km, tm)
         doc.update(mode="by_hand", data=_data_summary(data), **cmp.to_dict())
-        with staged_output(out) as stage:
+        with staged_output(out_path) as stage:
             save_figure(plot_compare(cmp), stage / "compare.png")
             doc["files"] = ["identify.json", "compare.png"]
             write_json(stage / "identify.json", doc)
@@ -197,11 +194,9 @@ def identify_command(
             return
         rows = [[w, f"{cmp.fit_pct[i]:.2f}", f"{cmp.to_dict()['rms_residual_deg'][w]:.2f}"]
                 for i, w in enumerate(data.wheels)]
-        from ev3drive.apps.cli.app import out_console
-
         out_console.print(_table(f"By hand: Km = {km:g} deg/(s %), Tm = {tm:g} s",
                                  ["wheel", "fit (%)", "RMS error (deg)"], rows))
-        out_console.print(f"files in {out}: {', '.join(doc['files'])}")
+        _files_line(out_path, doc["files"])
         return
 
     from ev3drive.ident.mismatch import explain_mismatch
@@ -211,7 +206,7 @@ def identify_command(
     res = identify(data, fit_delay=fit_delay)
     mis = explain_mismatch(res, config=cfg)
     doc.update(mode="fit", fit_delay=fit_delay, **res.to_dict(), mismatch=mis.to_dict())
-    with staged_output(out) as stage:
+    with staged_output(out_path) as stage:
         save_figure(plot_fit(res), stage / "fit.png")
         save_figure(plot_mismatch(mis), stage / "mismatch.png")
         _write_residuals(stage / "residuals.csv", res)
@@ -220,8 +215,6 @@ def identify_command(
     if json_out:
         print_json(doc)
         return
-    from ev3drive.apps.cli.app import out_console
-
     rows = []
     for w in res.wheels:
         rows.append([w.wheel, f"{w.km:.3f}", _ci(w.km_ci95, 3), f"{w.tm_s:.4f}",
@@ -231,12 +224,17 @@ def identify_command(
         sh = res.shared
         rows.append(["shared", f"{sh.km:.3f}", "-", f"{sh.tm_s:.4f}", "-", "-",
                      f"{sh.worst_fit_pct:.2f} (worst)"])
-    out_console.print(_table(f"Fit of G(s) = Km/(s(Tm s+1)): {data.source}",
+    out_console.print(_table(f"Fit of G(s) = Km/(s(Tm s+1)): {escape(data.source)}",
                              ["wheel", "Km (deg/(s %))", "95 % CI", "Tm (s)", "95 % CI",
                               "delay (ms)", "fit (%)"], rows))
     out_console.print("[bold]What the model misses[/]")
-    out_console.print(mis.text(), soft_wrap=True)
-    out_console.print(f"files in {out}: {', '.join(doc['files'])}")
+    out_console.print(mis.text(), soft_wrap=True, markup=False)
+    _files_line(out_path, doc["files"])
+
+
+def _files_line(out: Path, files: list[str]) -> None:
+    out_console.print(f"files in {out}: {', '.join(files)}", markup=False, highlight=False,
+                      soft_wrap=True)
 
 
 def _default_duration(f_hz: float, ts_s: float) -> float:
@@ -262,14 +260,10 @@ def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | 
     freqs = parse_list("--sweep-freq", sweep_freq)
     bats = parse_list("--sweep-battery", sweep_battery) if sweep_battery else None
     masses = parse_list("--sweep-mass", sweep_mass) if sweep_mass else None
-    with _progress_bar() as bar:
-        task = bar.add_task("sweep", total=1)
-
-        def progress(done: int, total: int, msg: str) -> None:
-            bar.update(task, completed=done, total=total, description=msg)
-
+    with progress("sweep", total=1) as update:
         sw = run(vm_pct=vms, freq_hz=freqs, battery_v=bats, mass_kg=masses, robot=robot,
-                 fit_delay=delay == "fit", progress=progress)
+                 fit_delay=delay == "fit",
+                 progress=lambda done, total, msg: update(done, msg, total=total))
     doc = {**sw.to_dict(), "mode": "sweep", "files": ["sweep.json", "ranges.json", "sweep.png"]}
     with staged_output(out) as stage:
         save_figure(plot_sweep(sw), stage / "sweep.png")
@@ -278,8 +272,6 @@ def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | 
     if json_out:
         print_json(doc)
         return
-    from ev3drive.apps.cli.app import out_console
-
     rows = []
     for r in sw.table():
         rows.append([f"{r['vm_pct']:g}", f"{r['freq_hz']:.3g}", f"{r['battery_v']:g}",
@@ -300,4 +292,4 @@ def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | 
         km_vm = np.corrcoef(sw.column("vm_pct"),
                             np.mean([sw.column(f"km_{w}") for w in sw.wheels], axis=0))[0, 1]
         out_console.print(f"Km against Vm: correlation {km_vm:+.2f}")
-    out_console.print(f"files in {out}: {', '.join(doc['files'])}")
+    _files_line(out, doc["files"])

@@ -8,9 +8,18 @@ from typing import Annotated
 
 import typer
 
-from ev3drive.apps.cli.app import app, err_console, handle_errors, print_json
-from ev3drive.apps.cli.common import build_config, parse_number
-from ev3drive.io.output import staged_output
+from ev3drive.apps.cli.app import app, escape, handle_errors, note, out_console, print_json
+from ev3drive.apps.cli.common import build_config
+from ev3drive.apps.cli.options import (
+    allow_implausible_opt,
+    battery_opt,
+    mass_opt,
+    number,
+    thdot_ref_opt,
+    whole,
+)
+from ev3drive.errors import ParameterError
+from ev3drive.io.output import check_out_dir, staged_output
 from ev3drive.sim.run import simulate
 
 
@@ -37,53 +46,53 @@ Opt = typer.Option
 def simulate_cmd(
     mode: Annotated[ModeOpt | None, Opt("--mode", help="Scenario: identify (test voltage), "
                     "open-loop (C_OL(z) on the reference) or closed-loop (Kc feedback). "
-                    "[default: identify]")] = None,
+                    "(default identify)")] = None,
     disturbance: Annotated[bool | None, Opt("--disturbance/--no-disturbance",
                            help="The handout's SW5: push the wheels (load-torque profile).")
                            ] = None,
-    vm: Annotated[float | None, Opt("--vm", "--Vm", help="Test voltage magnitude Vm, % of "
-                  "supply. [default: 30]")] = None,
-    freq: Annotated[str | None, Opt("--freq", "--SqWaveFreq", help="Square-wave / triangle "
-                    "frequency SqWaveFreq in Hz; fractions such as 1/6 accepted. "
-                    "[default: 1/6]")] = None,
-    km: Annotated[float | None, Opt("--km", "--Km", help="Km of the model G(s) shown next to "
-                  "the measurement, deg/(s %). [default: 7]")] = None,
-    tm: Annotated[float | None, Opt("--tm", "--Tm", help="Tm of the model G(s), s. "
-                  "[default: 0.1]")] = None,
-    kc: Annotated[float | None, Opt("--kc", "--Kc", help="Proportional gain Kc, %/deg. "
-                  "[default: 4]")] = None,
-    km0: Annotated[float | None, Opt("--km0", "--Km0", help="Km0 of the open-loop controller, "
-                   "deg/(s %). [default: 6.95]")] = None,
-    tm0: Annotated[float | None, Opt("--tm0", "--Tm0", help="Tm0 of the open-loop controller, "
-                   "s. [default: 0.095]")] = None,
-    to: Annotated[float | None, Opt("--to", "--To", help="Roll-off time constant To of the "
-                  "open-loop controller, s. [default: 0.02]")] = None,
-    thdot: Annotated[float | None, Opt("--thdot", "--ThDotRef", help="Triangle reference "
-                     "speed ThDotRef, deg/s. [default: 210]")] = None,
-    ts: Annotated[str | None, Opt("--ts", "--Ts", help="Sample period Ts, s. "
-                  "[default: 0.005]")] = None,
-    duration: Annotated[float | None, Opt("--duration", help="Run length, s (a whole number "
-                        "of Ts). [default: 10]")] = None,
-    substeps: Annotated[int | None, Opt("--substeps", help="RK4 steps per sample period "
-                        "(>= 1). [default: ceil(Ts / 1.25 ms), 4 at Ts = 5 ms]")] = None,
-    delay: Annotated[int | None, Opt("--delay", help="Computation delay in samples, 0 or 1. "
-                     "[default: 0]")] = None,
-    battery_v: Annotated[float | None, Opt("--battery-v", help="Battery open-circuit voltage, "
-                         "V (battery level). [default: 7.4]")] = None,
-    mass_kg: Annotated[float | None, Opt("--mass-kg", help="Robot mass, kg (scales yaw inertia "
-                       "and rolling load). [default: 0.9]")] = None,
+    vm: Annotated[float | None, Opt("--vm", "--Vm", parser=number, help="Test voltage "
+                  "magnitude Vm, % of supply. (default 30)")] = None,
+    freq: Annotated[float | None, Opt("--freq", "--SqWaveFreq", parser=number,
+                    help="Square-wave / triangle frequency SqWaveFreq in Hz; fractions such as "
+                    "1/6 accepted. (default 1/6)")] = None,
+    km: Annotated[float | None, Opt("--km", "--Km", parser=number, help="Km of the model G(s) "
+                  "shown next to the measurement, deg/(s %). (default 7)")] = None,
+    tm: Annotated[float | None, Opt("--tm", "--Tm", parser=number, help="Tm of the model G(s), "
+                  "s. (default 0.1)")] = None,
+    kc: Annotated[float | None, Opt("--kc", "--Kc", parser=number, help="Proportional gain Kc, "
+                  "%/deg. (default 4)")] = None,
+    km0: Annotated[float | None, Opt("--km0", "--Km0", parser=number, help="Km0 of the "
+                   "open-loop controller, deg/(s %). (default 6.95)")] = None,
+    tm0: Annotated[float | None, Opt("--tm0", "--Tm0", parser=number, help="Tm0 of the "
+                   "open-loop controller, s. (default 0.095)")] = None,
+    to: Annotated[float | None, Opt("--to", "--To", parser=number, help="Roll-off time "
+                  "constant To of the open-loop controller, s. (default 0.02)")] = None,
+    thdot: Annotated[float | None, thdot_ref_opt("Triangle reference speed ThDotRef, deg/s. "
+                     "(default 210)", "--thdot")] = None,
+    ts: Annotated[float | None, Opt("--ts", "--Ts", parser=number, help="Sample period Ts, s. "
+                  "(default 0.005)")] = None,
+    duration: Annotated[float | None, Opt("--duration", parser=number, help="Run length, s (a "
+                        "whole number of Ts). (default 10)")] = None,
+    substeps: Annotated[int | None, Opt("--substeps", parser=whole(1), help="RK4 steps per "
+                        "sample period (>= 1). (default ceil(Ts / 1.25 ms), 4 at Ts = 5 ms)")
+                        ] = None,
+    delay: Annotated[int | None, Opt("--delay", parser=whole(0, 1), help="Computation delay "
+                     "in samples, 0 or 1. (default 0)")] = None,
+    battery_v: Annotated[float | None, battery_opt("(default 7.4)")] = None,
+    mass_kg: Annotated[float | None, mass_opt("(default 0.9)")] = None,
     sw1: Annotated[Switch | None, Opt("--sw1", help="Handout switch SW1 (up/down).")] = None,
     sw2: Annotated[Switch | None, Opt("--sw2", help="Handout switch SW2.")] = None,
     sw3: Annotated[Switch | None, Opt("--sw3", help="Handout switch SW3.")] = None,
     sw4: Annotated[Switch | None, Opt("--sw4", help="Handout switch SW4.")] = None,
-    sw5: Annotated[Switch | None, Opt("--sw5", help="Handout switch SW5 (up = disturbance).")
-                   ] = None,
+    sw5: Annotated[Switch | None, Opt("--sw5", help="Handout switch SW5 (up = disturbance; "
+                   "the same as --disturbance, so the two must agree).")] = None,
     params: Annotated[Path | None, Opt("--params", help="Parameter file: TOML, a run's "
                       ".params.json sidecar, or the lab's Robot_model_param.m.")] = None,
-    out: Annotated[Path, Opt("--out", help="Output folder.")] = Path("out"),
+    out: Annotated[str, Opt("--out", help="Output folder (checked before the run).")] = "out",
     figures: Annotated[bool, Opt("--figures/--no-figures", help="Write the scope and XY "
                        "figures (PNG).")] = True,
     svg: Annotated[bool, Opt("--svg", help="Also write figures as SVG.")] = False,
+    allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
     json_out: Annotated[bool, Opt("--json", help="Print the run summary and written files as "
                         "JSON on stdout.")] = False,
 ) -> None:
@@ -91,43 +100,54 @@ def simulate_cmd(
 
     Writes OUT/MODE[-disturbance].csv (columns documented in the README), its .params.json
     sidecar (reproduce with --params), and *_angles.png (measured vs modelled), *_voltages.png
-    (motor commands) and *_xy.png (robot path).
+    (motor commands) and *_xy.png (robot path). The summary on stdout gives both command
+    signals: the controller output (CSV controller_*_pct, before rounding and the +/-100 %
+    clamp) and the applied command (CSV command_*_pct).
     """
-
+    out_path = check_out_dir("--out", out)
+    if sw5 is not None and disturbance is not None and (sw5 is Switch.up) != disturbance:
+        raise ParameterError("--sw5", sw5.value, "conflicts with --"
+                             + ("disturbance" if disturbance else "no-disturbance")
+                             + " (SW5 up is the disturbance): give one of them")
     sw = tuple(s.value if s is not None else None for s in (sw1, sw2, sw3, sw4, sw5))
     config, notes = build_config(
         params, mode=mode.value if mode else None, switches=sw,
-        lab={"vm_pct": vm, "sq_wave_freq_hz": parse_number("--freq", freq), "km": km,
-             "tm_s": tm, "kc": kc, "km0": km0, "tm0_s": tm0, "to_s": to,
-             "thdot_ref_deg_s": thdot, "ts_s": parse_number("--ts", ts)},
+        lab={"vm_pct": vm, "sq_wave_freq_hz": freq, "km": km, "tm_s": tm, "kc": kc,
+             "km0": km0, "tm0_s": tm0, "to_s": to, "thdot_ref_deg_s": thdot, "ts_s": ts},
         sim={"disturbance": disturbance, "duration_s": duration, "substeps": substeps,
              "delay_samples": delay},
-        battery_v=battery_v, mass_kg=mass_kg)
+        battery_v=battery_v, mass_kg=mass_kg, allow_implausible=allow_implausible)
     for n in notes:
-        err_console.print(f"[dim]{n}[/]")
+        note(n)
     result = simulate(config)
     formats = ("png", "svg") if svg else ("png",)
-    with staged_output(out) as stage:
+    with staged_output(out_path) as stage:
         if figures:  # matplotlib is imported only when figures are asked for
             from ev3drive.plots.sim import write_run
 
             written = write_run(result, stage, formats=formats)
         else:
             written = list(result.write_csv(stage / f"{result.stem}.csv"))
-    files = [str(out / p.name) for p in written]
+    files = [str(out_path / p.name) for p in written]
+    applied = [float(abs(result.command_pct[:, i]).max()) for i in (0, 1)]
     if json_out:
         print_json({"summary": result.summary_json(),
+                    "peak_applied_command_pct": {"left": applied[0], "right": applied[1]},
                     "files": files, "config": config.to_dict()})
         return
     s = result.summary
-    err_console.print(f"[bold]{config.mode}[/] run of {config.duration_s:g} s "
-                      f"({config.n_steps} samples at Ts = {config.lab.ts_s * 1e3:g} ms)"
-                      + (", disturbance on" if config.disturbance else ""))
-    err_console.print(f"  final angles: left {result.angle_deg[-1, 0]:.0f} deg, right "
-                      f"{result.angle_deg[-1, 1]:.0f} deg; peak command: left "
-                      f"{s['max_abs_controller_left_pct']:.1f} %, right "
-                      f"{s['max_abs_controller_right_pct']:.1f} %")
-    err_console.print(f"  robot at x = {s['final_x_m'] * 100:.1f} cm, y = "
-                      f"{s['final_y_m'] * 100:.1f} cm, heading {s['final_heading_deg']:+.1f} deg")
+    say = out_console.print
+    say(f"[bold]{config.mode}[/] run of {config.duration_s:g} s ({config.n_steps} samples at "
+        f"Ts = {config.lab.ts_s * 1e3:g} ms)" + (", disturbance on" if config.disturbance else ""),
+        soft_wrap=True)
+    say(f"  final angles: left {result.angle_deg[-1, 0]:.0f} deg, right "
+        f"{result.angle_deg[-1, 1]:.0f} deg", soft_wrap=True)
+    say(f"  peak controller output (before rounding and the +/-100 % clamp): left "
+        f"{s['max_abs_controller_left_pct']:.1f} %, right "
+        f"{s['max_abs_controller_right_pct']:.1f} %", soft_wrap=True)
+    say(f"  peak applied command (the CSV's command column): left {applied[0]:.0f} %, right "
+        f"{applied[1]:.0f} %", soft_wrap=True)
+    say(f"  robot at x = {s['final_x_m'] * 100:.1f} cm, y = {s['final_y_m'] * 100:.1f} cm, "
+        f"heading {s['final_heading_deg']:+.1f} deg", soft_wrap=True)
     for f in files:
-        err_console.print(f"  wrote {f}")
+        say(f"  wrote {escape(f)}", soft_wrap=True, highlight=False)

@@ -7,8 +7,9 @@ from typing import Annotated
 
 import typer
 
-from ev3drive.apps.cli.app import app, err_console, handle_errors
-from ev3drive.errors import Ev3DriveError, ParameterError
+from ev3drive.apps.cli.app import Interrupted, app, err_console, escape, handle_errors, out_console
+from ev3drive.apps.cli.options import whole
+from ev3drive.errors import Ev3DriveError
 
 __all__ = ["studio_cmd"]
 
@@ -19,8 +20,8 @@ _LOOPBACK = ("127.0.0.1", "localhost", "::1")
 @app.command("studio")
 @handle_errors
 def studio_cmd(
-    port: Annotated[int, Opt("--port", help="TCP port of the page, 0-65535 (0 picks a free "
-                             "one).")] = 8050,
+    port: Annotated[int, Opt("--port", parser=whole(0, 65535), help="TCP port of the page, "
+                             "0-65535 (0 picks a free one).")] = 8050,
     host: Annotated[str, Opt("--host", help="Address to bind. The default 127.0.0.1 keeps the "
                              "studio on this machine; it has no login, so bind another address "
                              "only on a network you trust.")] = "127.0.0.1",
@@ -40,25 +41,26 @@ def studio_cmd(
     from ev3drive.apps.studio.server import make_server
     from ev3drive.apps.studio.views import warm_up
 
-    if not 0 <= port <= 65535:
-        raise ParameterError("--port", port, "must be in [0, 65535]")
     try:
         server = make_server(host, port)
     except OSError as exc:
         raise Ev3DriveError(f"cannot serve on {host}:{port}: {exc.strerror or exc} "
                             "(is the port in use? try --port 0)") from None
     if host not in _LOOPBACK:
-        err_console.print(f"[bold yellow]warning:[/] bound to {host}: anyone who can reach "
-                          "this address can use the studio")
+        err_console.print(f"[bold yellow]warning:[/] bound to {escape(host)}: anyone who can "
+                          "reach this address can use the studio", soft_wrap=True)
     url = server.url
     err_console.print("loading the simulator...")
     warm_up()
-    err_console.print(f"ev3drive studio at [bold]{url}[/]  (Ctrl-C stops it)")
+    # the address is the command's result: stdout, flushed at once for a script waiting on it
+    out_console.print(f"ev3drive studio at [bold]{escape(url)}[/]  (Ctrl-C stops it)",
+                      soft_wrap=True)
+    out_console.file.flush()
     if open_browser:
         webbrowser.open(url)
     try:
         server.serve_forever()
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Interrupted):  # stopping a server is its normal end: exit 0
         err_console.print("studio stopped")
     finally:
         server.server_close()

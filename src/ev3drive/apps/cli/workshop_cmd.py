@@ -6,25 +6,36 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-from ev3drive.apps.cli.app import app, err_console, handle_errors, print_json
+from ev3drive.apps.cli.app import (
+    app,
+    escape,
+    handle_errors,
+    note,
+    out_console,
+    print_json,
+    progress,
+)
 from ev3drive.apps.cli.common import build_config
-from ev3drive.io.output import staged_output
+from ev3drive.apps.cli.options import MAX_ROBOTS, allow_implausible_opt, whole
+from ev3drive.io.output import check_out_dir, staged_output
 
 
 @app.command("workshop")
 @handle_errors
 def workshop_cmd(
-    out: Annotated[Path, typer.Option("--out", help="Output folder.")] = Path("out"),
+    out: Annotated[str, typer.Option("--out", help="Output folder (checked before the run).")
+                   ] = "out",
     params: Annotated[Path | None, typer.Option("--params", help="Parameter file (TOML, "
                       "sidecar JSON or Robot_model_param.m) for the robot and the lab.")] = None,
-    seed: Annotated[int, typer.Option("--seed", help="Seed of the random robots of the "
-                    "robustness study.")] = 0,
-    robots: Annotated[int, typer.Option("--robots", help="Number of random robots in the "
-                      "robustness study (plus 7 structured variations).")] = 200,
+    seed: Annotated[int, typer.Option("--seed", parser=whole(0), help="Seed of the random "
+                    "robots of the robustness study (>= 0).")] = 0,
+    robots: Annotated[int, typer.Option("--robots", parser=whole(0, MAX_ROBOTS), help="Number "
+                      "of random robots in the robustness study (plus 7 structured "
+                      f"variations), 0 to {MAX_ROBOTS}.")] = 200,
     svg: Annotated[bool, typer.Option("--svg/--no-svg", help="Write figures as SVG too.")
                    ] = True,
+    allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print results.json on stdout.")
                         ] = False,
 ) -> None:
@@ -33,36 +44,34 @@ def workshop_cmd(
     detailed robot, and the report. Everything goes under OUT (results.json, figures, CSV)."""
     from ev3drive.apps.workshop import STAGES, run_workshop  # heavy (sympy, control): only when run
 
-    config, notes = build_config(params)
+    out_path = check_out_dir("--out", out)
+    config, notes = build_config(params, allow_implausible=allow_implausible)
     for n in notes:
-        err_console.print(f"[dim]{n}[/]")
+        note(n)
     formats = ("png", "svg") if svg else ("png",)
-    cols = (TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/"
-            "{task.total}"), TimeElapsedColumn())
-    with staged_output(out) as stage, Progress(*cols, console=err_console,
-                                               transient=True) as bar:
-        task = bar.add_task("workshop", total=len(STAGES))
-
-        def progress(stage_name: str) -> None:
-            bar.update(task, completed=STAGES.index(stage_name), description=stage_name)
-
-        outcome = run_workshop(stage, robot=config.robot, lab=config.lab, seed=seed,
-                               n_robots=robots, formats=formats, progress=progress)
-        bar.update(task, completed=len(STAGES))
+    n_stages = len(STAGES)
+    with staged_output(out_path) as stage, progress("workshop", n_stages) as update:
+        outcome = run_workshop(
+            stage, robot=config.robot, lab=config.lab, seed=seed, n_robots=robots,
+            formats=formats,
+            progress=lambda name: update(STAGES.index(name), name,
+                                         step=STAGES.index(name) + 1))
     res = outcome.results
     if json_out:
         print_json(res)
         return
     d = res["design"]["interval"]
     v = res["validation"]["closed-loop"]
-    err_console.print(
-        f"[bold]workshop done[/] in {out}/: Km0 = {res['sweep']['design']['ranges']['km0']:.3f}, "
+    say = out_console.print
+    say(f"[bold]workshop done[/] in {escape(str(out_path))}/: Km0 = "
+        f"{res['sweep']['design']['ranges']['km0']:.3f}, "
         f"Tm0 = {res['sweep']['design']['ranges']['tm0_s']:.4f} s; feasible Kc "
         + (f"({d['kc_min']:.3g}, {d['kc_max']:.3g}), recommended {d['recommended_kc']:.3g}"
-           if d["feasible"] else f"none ({d['conflict']})"))
+           if d["feasible"] else f"none ({escape(str(d['conflict']))})"), soft_wrap=True)
     verdict = "[green]PASS[/]" if outcome.passed else "[red]FAIL[/]"
-    err_console.print(f"feedback on the detailed robot: {verdict} (nominal "
-                      f"{v['nominal']['passed']}, disturbance {v['disturbance']['passed']}, "
-                      f"{v['robustness']['robots']} robots: {v['robustness']['failed']} failed)")
+    say(f"feedback on the detailed robot: {verdict} (nominal "
+        f"{v['nominal']['passed']}, disturbance {v['disturbance']['passed']}, "
+        f"{v['robustness']['robots']} robots: {v['robustness']['failed']} failed)",
+        soft_wrap=True)
     if not outcome.passed:
         raise typer.Exit(code=1)
