@@ -17,7 +17,7 @@ The conventions, kept here once for every command:
   3 an unexpected exception, one line naming its type and a pointer to ``--debug``; 130 after
   Ctrl-C (SIGINT) and 143 after SIGTERM, with a line; 141 when stdout was closed (``| head``).
 * **Markup.** Text that comes from the user or the data is escaped before rich prints it, so a
-  note quoting ``[numCOLd,denCOLd]`` keeps its brackets.
+  note quoting ``[numCOLd,denCOLd]`` keeps its brackets; the ``error:`` line bypasses rich.
 """
 
 from __future__ import annotations
@@ -114,8 +114,15 @@ def _interrupts_raise() -> Iterator[None]:
 
 
 def _error(text: str) -> None:
-    # soft_wrap: one line however long (rich would break it at 80 columns in a pipe)
-    err_console.print(f"[bold red]error:[/] {escape(text)}", soft_wrap=True, highlight=False)
+    """Print ``error: text`` on stderr as one line.
+
+    Written directly, not through rich: nothing to escape, no wrapping at 80 columns in a pipe,
+    and a signal that interrupted a rich print cannot make rich repeat its half-flushed buffer.
+    """
+    err = sys.stderr
+    tty = getattr(err, "isatty", lambda: False)() and "NO_COLOR" not in os.environ
+    err.write(("\x1b[1;31merror:\x1b[0m " if tty else "error: ") + text + "\n")
+    err.flush()
 
 
 def _usage_hint(exc: BaseException) -> str:
