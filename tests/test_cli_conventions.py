@@ -340,3 +340,16 @@ def test_the_same_quantity_has_the_same_names(cmd: str, names: tuple[str, ...]) 
     command = get_command(app).commands[cmd]  # type: ignore[attr-defined]
     declared = {o for p in command.params for o in p.opts}
     assert set(names) <= declared, set(names) - declared
+
+
+def test_closed_stdout_exits_141_without_a_trace(tmp_path: Path) -> None:
+    # `ev3drive design | head -1`: the reader is gone before the table is printed
+    proc = subprocess.Popen([sys.executable, "-m", "ev3drive", "design", "--no-figures",
+                             "--out", str(tmp_path / "d")], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()
+    stderr = proc.stderr.read()
+    assert proc.wait(timeout=600) == 141
+    assert stderr == ""
+    assert (tmp_path / "d" / "design.json").exists()  # the results were written before

@@ -57,10 +57,20 @@ EXIT_UNEXPECTED = 3
 DEBUG_ENV = "EV3DRIVE_DEBUG"
 _EXIT_BROKEN_PIPE = 128 + 13  # what a shell reports for a process killed by SIGPIPE
 
+
+
+class _Console(Console):
+    """rich's Console, but a closed pipe is reported like any other (exit 141, not rich's 1,
+    which here means "a spec failed")."""
+
+    def on_broken_pipe(self) -> None:
+        raise BrokenPipeError
+
+
 #: Human-facing progress, notes and errors (stderr).
-err_console = Console(stderr=True)
+err_console = _Console(stderr=True)
 #: Results: tables and the summary of what was computed (stdout).
-out_console = Console()
+out_console = _Console()
 
 F = TypeVar("F", bound=Callable[..., Any])
 
