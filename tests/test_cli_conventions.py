@@ -353,3 +353,10 @@ def test_closed_stdout_exits_141_without_a_trace(tmp_path: Path) -> None:
     assert proc.wait(timeout=600) == 141
     assert stderr == ""
     assert (tmp_path / "d" / "design.json").exists()  # the results were written before
+
+
+def test_a_missing_choice_is_one_line_listing_the_choices() -> None:
+    res = runner.invoke(app, ["analyze"])
+    assert res.exit_code == 2
+    assert res.stderr == ("error: Missing argument 'which'. Choose from: open-loop, closed-loop "
+                          "(see 'ev3drive analyze --help')\n")

@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import importlib.metadata
 import os
+import re
 import signal
 import sys
 import threading
@@ -165,7 +166,8 @@ def run_guarded(body: Callable[[], Any]) -> int:
     except _CliError as e:  # typer refused an option: it names the option and the value
         if type(e).__name__ == "NoArgsIsHelpError":  # the help is already printed
             return EXIT_BAD_INPUT
-        _error(e.format_message() + _usage_hint(e))
+        # click lists choices on indented lines: one line here
+        _error(re.sub(r"\s*\n\s*", " ", e.format_message()) + _usage_hint(e))
         return e.exit_code
     except Ev3DriveError as e:
         exc = e
