@@ -1,6 +1,6 @@
 """``ev3drive identify``: Km and Tm by hand, by least squares, or across operating conditions.
 
-Files written to ``--out`` (all or nothing, through :func:`ev3drive.output.staged_output`):
+Files written to ``--out`` (all or nothing, through :func:`ev3drive.io.output.staged_output`):
 
 * by hand (``--km`` and ``--tm``): ``identify.json``, ``compare.png``;
 * fit (default): ``identify.json``, ``residuals.csv``, ``fit.png``, ``mismatch.png``;
