@@ -40,6 +40,7 @@ BAD_OPTIONS: list[tuple[list[str], str, str]] = [
     (["simulate", "--mass", "heavy"], "--mass-kg", "heavy"),  # the alias names the long form
     (["simulate", "--sw5", "up", "--no-disturbance"], "--sw5", "--no-disturbance"),
     (["simulate", "--sw5", "down", "--disturbance"], "--sw5", "--disturbance"),
+    (["simulate", "--ts", "1+" * 60 + "1"], "--ts", "'1+1+1+1+1+1+1+1+1+1+'... is 121 characters"),
     (["simulate", "--out", ""], "--out", "''"),
     (["simulate", "--out", "/proc/x"], "--out", "/proc/x"),
     (["simulate", "--out", "afile"], "--out", "afile"),
