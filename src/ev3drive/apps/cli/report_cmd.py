@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from ev3drive.apps.cli.app import app, err_console, handle_errors, print_json
+from ev3drive.apps.cli.app import app, handle_errors, out_console, print_json
 
 
 @app.command("report")
@@ -45,5 +45,6 @@ def report_cmd(
     if json_out:
         print_json(written)
         return
-    err_console.print(f"[bold]report written[/]: {from_.parent / written['pdf']} "
-                      f"({written['pdf_pages']} pages) and {from_.parent / written['html']}")
+    out_console.print(f"report written: {from_.parent / written['pdf']} "
+                      f"({written['pdf_pages']} pages) and {from_.parent / written['html']}",
+                      markup=False, highlight=False)
