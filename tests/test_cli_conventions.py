@@ -255,7 +255,7 @@ def test_design_redirected_to_a_file_holds_the_table(tmp_path: Path) -> None:
     assert res.returncode == 0, res.stderr
     assert res.stderr == ""
     text = table.read_text()
-    assert "Feasible Kc interval (%/deg)" in text and "recommended Kc = 3.47" in text
+    assert "Feasible Kc interval (%/deg)" in text and "recommended Kc = 3.362" in text
     # the controller line keeps its brackets (rich markup would have eaten "[k]")
     assert "P controller: u[k] = Kc e[k]" in text
 

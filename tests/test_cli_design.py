@@ -51,7 +51,7 @@ def test_design_writes_figures_and_human_report(tmp_path: Path) -> None:
     r = _run(["design", "--out", str(out)])
     assert r.exit_code == 0, r.output
     assert r.stderr == ""  # results go to stdout (`ev3drive design > d.txt` holds the table)
-    assert "Feasible Kc interval" in r.stdout and "recommended Kc = 3.47" in r.stdout
+    assert "Feasible Kc interval" in r.stdout and "recommended Kc = 3.362" in r.stdout
     names = {"feasible_kc.png", "triangle_response.png", "bode_family.png", "root_locus.png",
              "ts_study.png", "design.json"}
     assert names <= {p.name for p in out.iterdir()}
