@@ -1,12 +1,15 @@
-"""Benchmark of issue 5: the whole workshop end to end, and validation across 1000 robots.
+"""Benchmark of issues 5 and 10: the whole workshop end to end, and validation across 1000 robots.
 
-Targets: ``ev3drive workshop`` end to end, after the simulator has compiled once, under 60 s on
-this machine; the spec checks across 1000 random robots under 5 s.
+Targets: ``ev3drive workshop`` end to end, warm (the simulator's compiled cache present),
+within 15 s on this 2-core machine (issue 10); the spec checks across 1000 random robots under
+5 s.
 
-Peers measured in the same run: for the robustness study, the same 1000 robots checked one
-``verify()`` call at a time (the compiled engine, but a Python loop over robots), which is what a
-user without the batch API would write; the workshop has no peer (the lab does it by hand in
-MATLAB), so its time is printed stage by stage instead.
+Baselines measured in the same run: for the workshop, the figure pipeline as it was before
+issue 10 (every figure drawn one after the other in one process, SVG copies too:
+``EV3DRIVE_JOBS=1 ev3drive workshop --svg``), against today's default (figures spread over
+forked processes, PNG only); each is the median of ``N_WORKSHOP`` runs after a warm-up. For the
+robustness study, the same 1000 robots checked one ``verify()`` call at a time (the compiled
+engine, but a Python loop over robots), which is what a user without the batch API would write.
 
 Run: ``.venv/bin/python benchmarks/bench_workshop.py``.
 """
@@ -23,10 +26,11 @@ from typing import Any
 from ev3drive.model.params import LabParams
 from ev3drive.validate.verify import make_controller, sample_robots, verify, verify_robustness
 
-TARGET_WORKSHOP_S = 60.0
+TARGET_WORKSHOP_S = 15.0
+N_WORKSHOP = 3
 TARGET_ROBOTS_S = 5.0
 N_ROBOTS = 1000
-LAB = LabParams(kc=3.68)
+LAB = LabParams(kc=3.57)  # the workshop's recommended gain
 
 
 def _robot(values: dict[str, float]) -> Any:
@@ -48,6 +52,30 @@ def _robot(values: dict[str, float]) -> Any:
     return r
 
 
+def _workshop_times() -> tuple[float, float]:
+    """Median wall time of today's workshop and of the pre-issue-10 figure pipeline."""
+    import os
+    import statistics
+
+    cmd = [sys.executable, "-m", "ev3drive.apps.cli", "workshop", "--robots", "200"]
+    env_old = {**os.environ, "EV3DRIVE_JOBS": "1"}
+    new, old = [], []
+    with tempfile.TemporaryDirectory() as tmp:
+        # the first run may compile the simulator and fill the cache: not timed
+        subprocess.run([*cmd, "--out", str(Path(tmp) / "warm")], check=True,
+                       capture_output=True)
+        for i in range(N_WORKSHOP):  # interleaved, so both see the same machine load
+            t0 = time.perf_counter()
+            subprocess.run([*cmd, "--out", str(Path(tmp) / f"new{i}")], check=True,
+                           capture_output=True)
+            new.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            subprocess.run([*cmd, "--svg", "--out", str(Path(tmp) / f"old{i}")], check=True,
+                           capture_output=True, env=env_old)
+            old.append(time.perf_counter() - t0)
+    return statistics.median(new), statistics.median(old)
+
+
 def main() -> dict[str, Any]:
     """Time both cases and print them with their targets; return them for ``run.py``."""
     ctrl = make_controller("closed-loop", LAB)
@@ -62,22 +90,18 @@ def main() -> dict[str, Any]:
         verify("closed-loop", robot=_robot(v.values), lab=LAB, controller=ctrl)
     t_peer = (time.perf_counter() - t0) * len(variants) / n_peer
 
-    with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "ev3drive.apps.cli", "workshop"]
-        # the first run may compile the simulator and fill the cache; the second is timed
-        subprocess.run([*cmd, "--out", str(Path(tmp) / "a")], check=True, capture_output=True)
-        t0 = time.perf_counter()
-        subprocess.run([*cmd, "--out", str(Path(tmp) / "b")], check=True, capture_output=True)
-        t_ws = time.perf_counter() - t0
+    t_ws, t_old = _workshop_times()
     cases = [
         {"case": f"spec checks on {len(variants)} robots (batch)", "time_s": t_batch,
          "ratio": "1x", "target": f"< {TARGET_ROBOTS_S:.0f} s",
          "status": "PASS" if t_batch < TARGET_ROBOTS_S else "FAIL", "failed": rob.n_failed},
         {"case": "peer: verify() one robot at a time (100 timed, scaled)", "time_s": t_peer,
          "ratio": f"{t_peer / t_batch:.1f}x", "target": "-", "status": "info"},
-        {"case": "ev3drive workshop end to end (warm cache)", "time_s": t_ws, "ratio": "-",
-         "target": f"< {TARGET_WORKSHOP_S:.0f} s",
-         "status": "PASS" if t_ws < TARGET_WORKSHOP_S else "FAIL"},
+        {"case": "ev3drive workshop end to end (warm cache)", "time_s": t_ws, "ratio": "1x",
+         "target": f"<= {TARGET_WORKSHOP_S:.0f} s",
+         "status": "PASS" if t_ws <= TARGET_WORKSHOP_S else "FAIL"},
+        {"case": "baseline: serial figures with SVG (before issue 10)", "time_s": t_old,
+         "ratio": f"{t_old / t_ws:.2f}x", "target": "-", "status": "info"},
     ]
     print(f"{'case':58s} {'time':>9s} {'ratio':>8s} {'target':>8s}  result")
     for c in cases:

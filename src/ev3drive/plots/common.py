@@ -65,7 +65,9 @@ def save_figure(fig: Figure, path: str | Path, formats: Iterable[str] = ("png",)
     for fmt in formats:
         p = base.with_suffix(f".{fmt}")
         meta = _META_SVG if fmt == "svg" else png_meta if fmt == "png" else None
-        fig.savefig(p, dpi=dpi, metadata=meta)
+        # zlib level 1: about 3x faster to write than the default 6, files about 30 % larger
+        kw = {"pil_kwargs": {"compress_level": 1}} if fmt == "png" else {}
+        fig.savefig(p, dpi=dpi, metadata=meta, **kw)
         written.append(p)
     plt.close(fig)
     return written
