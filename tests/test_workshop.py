@@ -307,3 +307,15 @@ def test_report_from_a_file_that_is_not_results(tmp_path):
     res = runner.invoke(app, ["report", "--from", str(tmp_path / "none.json")])
     assert res.exit_code == 2
     assert "none.json: no such file" in " ".join(res.output.split()).replace("\n", "")
+
+
+def test_report_repeats_no_sentence_and_starts_none_with_an_identifier(workshop):
+    from ev3drive.report.document import parse_inline
+
+    doc = _doc(workshop)
+    plain = " ".join("".join(sp.text for sp in parse_inline(t)) for t in doc.texts())
+    sentences = [s.strip() for s in re.split(r"(?<=[.;:])\s+", plain) if len(s.strip()) > 40]
+    repeated = sorted({s for s in sentences if sentences.count(s) > 1})
+    assert repeated == []
+    # no raw result keys ("open-loop-disturbance:") or "+0 / +0" offsets in the prose
+    assert "-disturbance" not in plain and "+0 / +0" not in plain

@@ -110,7 +110,8 @@ def fig_bode_family(analyses: Sequence[FeedbackAnalysis]) -> Figure:
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize=7)
     a0 = analyses[0]
-    fig.suptitle(f"P control of Km={a0.km:g}, Tm={a0.tm_s:g} s (Ts={a0.ts_s:g} s)")
+    fig.suptitle(f"P control of Km = {a0.km:.3g}, Tm = {a0.tm_s:.3g} s "
+                 f"(Ts = {1e3 * a0.ts_s:.3g} ms)")
     return fig
 
 

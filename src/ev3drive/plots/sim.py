@@ -91,7 +91,9 @@ def plot_xy(results: SimResult | Sequence[SimResult], labels: Sequence[str] | No
     fig, ax = new_figure(width_in=7.0, height_in=5.0)
     for r, lab in zip(runs, labels, strict=True):
         x, y = r.x_m * 100, r.y_m * 100
-        (line,) = ax.plot(x, y, label=f"{lab} (final heading {r.heading_deg[-1]:+.1f} deg)")
+        turn = float(np.max(np.abs(r.heading_deg))) if r.heading_deg.size else 0.0
+        (line,) = ax.plot(x, y, label=f"{lab} (turns up to {turn:.1f} deg, ends at "
+                                      f"{r.heading_deg[-1]:+.1f} deg)")
         ax.plot(x[-1], y[-1], "o", color=line.get_color())
     ax.plot([0], [0], "k+", ms=10)
     ax.set_xlabel("x (cm)")

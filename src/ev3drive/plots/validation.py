@@ -66,7 +66,11 @@ def plot_model_comparison(cmp: ModelComparison) -> Figure:
     axes[1].set_ylabel("command (%)")
     axes[1].set_xlabel("time (s)")
     effects = sorted(cmp.effects, key=lambda e: e.share_pct)
-    axes[2].barh([e.name for e in effects], [e.share_pct for e in effects], color="0.5")
+    rest = max(0.0, 100.0 - sum(e.share_pct for e in effects))
+    names = ["the rest: one (Km0, Tm0) for a changing motor, interactions"]
+    names += [e.name for e in effects]
+    axes[2].barh(names, [rest] + [e.share_pct for e in effects],
+                 color=["0.8"] + ["0.5"] * len(effects))
     axes[2].set_xlabel("share of the RMS difference removed by taking the effect out (%)")
     for ax in axes[:2]:
         ax.grid(True, alpha=0.3)

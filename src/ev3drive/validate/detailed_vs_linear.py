@@ -239,14 +239,19 @@ class PathStudy(Summary, PlotMixin):
             f"differs by {cl['wheel_travel_diff_pct']:+.1f} %): each wheel follows the same "
             "angle reference.",
         ]
-        for k in ("open-loop-disturbance", "closed-loop-disturbance"):
+        for k, who in (("open-loop-disturbance", "With the pushes, open loop"),
+                       ("closed-loop-disturbance", "With the pushes, feedback")):
             if k in m:
                 d = m[k]
-                lines.append(
-                    f"{k}: the pushes leave the wheels {d['push_offset_left_deg']:+.0f} / "
-                    f"{d['push_offset_right_deg']:+.0f} deg off and the heading "
-                    f"{d['push_heading_change_deg']:+.1f} deg off; "
-                    + ("it recovers." if d["recovers"] else "it does not recover."))
+                left, right = d["push_offset_left_deg"], d["push_offset_right_deg"]
+                if max(abs(left), abs(right)) < 0.5:
+                    lines.append(f"{who} returns each wheel to its reference (no lasting "
+                                 "offset): it recovers.")
+                else:
+                    lines.append(
+                        f"{who} leaves the wheels {left:+.0f} / {right:+.0f} deg behind and "
+                        f"the heading {d['push_heading_change_deg']:+.1f} deg off: it does not "
+                        "recover.")
         return "\n".join(lines)
 
 
