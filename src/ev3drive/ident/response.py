@@ -23,7 +23,7 @@ from scipy import signal
 
 from ev3drive.errors import Ev3DriveError
 from ev3drive.ident.logs import _UNIFORM_RTOL  # the same test of uniform sampling as the logs'
-from ev3drive.model.motor import zoh_coefficients
+from ev3drive.model.motor import zoh_coefficients, zoh_terms
 
 __all__ = ["simulate_model", "fit_percent"]
 
@@ -32,6 +32,9 @@ def _frozen(a: Any) -> np.ndarray:
     arr = np.array(a, dtype=float, copy=True)
     arr.flags.writeable = False
     return arr
+
+
+_zoh_terms = njit(cache=True)(zoh_terms)  # the one ZOH formula, compiled for the kernel
 
 
 @njit(cache=True)  # the step-by-step kernel for logs with jittery time stamps
@@ -53,8 +56,8 @@ def _events_kernel(t: np.ndarray, u: np.ndarray, km: float, tm: float, delay: fl
             h = seg - tc
             if h > 0.0:
                 uj = u[j] if j >= 0 else 0.0
-                e1 = -np.expm1(-h / tm)
-                th = th + tm * e1 * w + km * uj * (h - tm * e1)
+                e1, g = _zoh_terms(h, tm)  # g = h - tm e1 without cancellation
+                th = th + tm * e1 * w + km * uj * g
                 w = (1.0 - e1) * w + km * e1 * uj
                 tc = seg
             if nxt <= tend:

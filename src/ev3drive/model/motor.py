@@ -15,7 +15,43 @@ import numpy as np
 
 from ev3drive.errors import check_positive
 
-__all__ = ["zoh_coefficients", "motor_tf", "motor_tf_zoh"]
+__all__ = ["zoh_terms", "zoh_coefficients", "motor_tf", "motor_tf_zoh"]
+
+
+def zoh_terms(tau_s: float, tm_s: float) -> tuple[float, float]:
+    """Return ``e1 = 1 - exp(-tau/Tm)`` and ``g = tau - Tm (1 - exp(-tau/Tm))``, both accurate.
+
+    Over a hold of length ``tau``, G(s) = Km/(s(Tm s+1)) moves its speed by ``Km e1 u`` and
+    its angle by ``Tm e1 w + Km g u``. Written as a difference, ``g`` cancels: for
+    ``Tm >> tau`` both terms are nearly ``tau`` and their difference ``tau^2/(2 Tm)`` is lost
+    (at ``Tm = 1e308`` it is exactly 0 and the angle follows a pure integrator, ``Km tau u``
+    per hold). Here ``g = tau psi(x)`` with ``x = tau/Tm`` and
+    ``psi(x) = 1 - (1 - e^-x)/x = x/2 - x^2/6 + x^3/24 - ...``, summed as a series for
+    ``x < 0.5`` (where the difference would lose digits) and directly above.
+
+    Plain ``math`` only, so the compiled simulator compiles the same function
+    (``numba.njit(zoh_terms)``): one formula for every copy of the ZOH.
+
+    Parameters
+    ----------
+    tau_s : float
+        Hold length, s (>= 0).
+    tm_s : float
+        Time constant, s (> 0).
+    """
+    x = tau_s / tm_s
+    e1 = -math.expm1(-x)
+    if x < 0.5:
+        term = 0.5 * x  # the n = 1 term of sum (-1)^(n+1) x^n / (n+1)!
+        psi = term
+        n = 1
+        while n < 40 and abs(term) > 1e-17 * abs(psi):
+            n += 1
+            term *= -x / (n + 1)
+            psi += term
+    else:
+        psi = 1.0 - e1 / x
+    return e1, tau_s * psi
 
 
 def zoh_coefficients(km: float, tm_s: float, ts_s: float,
@@ -46,8 +82,8 @@ def zoh_coefficients(km: float, tm_s: float, ts_s: float,
     one_a = -math.expm1(-ts_s / tm_s)
 
     def gam(tau: float) -> tuple[float, float]:
-        e1 = -math.expm1(-tau / tm_s)
-        return km * (tau - tm_s * e1), km * e1
+        e1, g = zoh_terms(tau, tm_s)  # g = tau - tm (1 - e^(-tau/tm)) without cancellation
+        return km * g, km * e1
 
     g0 = gam((1.0 - f) * ts_s)
     gf = gam(f * ts_s)

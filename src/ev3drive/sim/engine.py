@@ -27,6 +27,7 @@ import numpy as np
 from numba import njit, prange
 
 from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
+from ev3drive.model.motor import zoh_terms
 from ev3drive.model.plant import (
     B_RB,
     B_VOC,
@@ -63,6 +64,9 @@ from ev3drive.model.plant import (
     rk4_step,
 )
 from ev3drive.model.signals import signal_value
+
+#: The one ZOH formula of model/motor.py, compiled for the loop.
+_zoh_terms = njit(cache=True)(zoh_terms)
 
 __all__ = ["CHANNELS", "DIVERGED_STATES", "PLAUSIBLE_FACTOR", "SUMMARY", "run_one", "run_batch"]
 
@@ -176,6 +180,7 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
     km = p[L_KM]
     tm = p[L_TM]
     ez = math.exp(-ts / tm)
+    e1, g = _zoh_terms(ts, tm)  # 1 - ez and ts - tm (1 - ez), accurate for any Tm
     model_th = np.zeros(2)
     model_w = np.zeros(2)
     res = p[S_RES]
@@ -298,8 +303,8 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
             s = rk4_step(h, s, duty[0], duty[1], tq_l, tq_r, q)
         for w in range(2):
             u_m = applied[w]
-            model_th[w] += tm * (1.0 - ez) * model_w[w] + km * (ts - tm * (1.0 - ez)) * u_m
-            model_w[w] = ez * model_w[w] + km * (1.0 - ez) * u_m
+            model_th[w] += tm * e1 * model_w[w] + km * g * u_m
+            model_w[w] = ez * model_w[w] + km * e1 * u_m
         code, wh, val = _implausible(s, i_lim, w_lim)
         if code >= 0:
             diverged = True
