@@ -24,7 +24,6 @@ milliseconds is detected from the unit tag or, without one, from a median step o
 from __future__ import annotations
 
 import csv
-import io
 import math
 import re
 from dataclasses import dataclass, field
@@ -153,16 +152,22 @@ def _as_float(name: str, a: Any) -> np.ndarray:
     return arr
 
 
-def _check_time(t: np.ndarray) -> tuple[float, bool]:
+def _at_index(k: int) -> str:
+    return f"row {k}"  # of the arrays, counted from 0
+
+
+def _check_time(t: np.ndarray, at: Any = _at_index) -> tuple[float, bool]:
+    """Median step and uniformity of ``t``; ``at(k)`` names sample ``k`` in messages (its index
+    in an array, its line in a file)."""
     if t.size < 20:
         raise ParameterError("time_s", f"{t.size} samples", "too few samples (need >= 20)")
     dt = np.diff(t)
     if (dt == 0).any():
         k = int(np.flatnonzero(dt == 0)[0]) + 1
-        raise ParameterError("time_s", f"row {k}: {t[k]!r}", "repeated time stamp")
+        raise ParameterError("time_s", f"{at(k)}: {float(t[k])!r}", "repeated time stamp")
     if (dt < 0).any():
         k = int(np.flatnonzero(dt < 0)[0]) + 1
-        raise ParameterError("time_s", f"row {k}: {t[k]!r} after {t[k - 1]!r}",
+        raise ParameterError("time_s", f"{at(k)}: {float(t[k])!r} after {float(t[k - 1])!r}",
                              "time stamps go backwards (not monotonic)")
     ts = float(np.median(dt))
     uniform = bool(np.max(np.abs(dt - ts)) <= _UNIFORM_RTOL * ts)
@@ -253,10 +258,15 @@ def _is_number(s: str) -> bool:
     return True
 
 
-def _split_rows(text: str) -> list[list[str]]:
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
+def _split_rows(text: str) -> tuple[list[list[str]], list[int]]:
+    """The cells of each data line and the line's number in the file (blank and ``#`` comment
+    lines are skipped, so the two differ)."""
+    numbered = [(no, ln) for no, ln in enumerate(text.splitlines(), 1)
+                if ln.strip() and not ln.lstrip().startswith("#")]
+    if not numbered:
         raise ParameterError("log", "empty", "no data lines")
+    numbers = [no for no, _ in numbered]
+    lines = [ln for _, ln in numbered]
     sample = "\n".join(lines[:20])
     if "," in sample:
         delim = ","
@@ -265,9 +275,10 @@ def _split_rows(text: str) -> list[list[str]]:
     elif "\t" in sample:
         delim = "\t"
     else:
-        return [ln.split() for ln in lines]
-    return [[c.strip() for c in row] for row in csv.reader(io.StringIO("\n".join(lines)),
-                                                          delimiter=delim)]
+        return [ln.split() for ln in lines], numbers
+    # one line at a time, so a quoted cell cannot swallow line breaks and shift the numbers
+    rows = [[c.strip() for c in next(csv.reader([ln], delimiter=delim), [])] for ln in lines]
+    return rows, numbers
 
 
 def read_log(path: str | Path, *, columns: list[str] | None = None, time_unit: str = "auto",
@@ -303,17 +314,18 @@ def read_log(path: str | Path, *, columns: list[str] | None = None, time_unit: s
         text = p.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
         raise ParameterError("log", str(p), f"cannot be read ({exc.__class__.__name__})") from None
-    rows = _split_rows(text)
+    rows, numbers = _split_rows(text)
     has_header = not all(_is_number(c) for c in rows[0] if c)
     header = rows[0] if has_header else None
     body = rows[1:] if has_header else rows
+    body_lines = numbers[1:] if has_header else numbers
     if columns is not None:
         header = list(columns)
     if header is None:
         raise ParameterError("log", str(p), "has no header line: name the columns (columns=...)")
     ncol = len(header)
     data = []
-    for k, row in enumerate(body, start=2 if has_header else 1):
+    for k, row in zip(body_lines, body, strict=True):
         row = [c for c in row if c != ""] if len(row) > ncol else row
         if len(row) != ncol:
             raise ParameterError("log", f"{p.name}:{k}", f"has {len(row)} cells, header {ncol}")
@@ -324,10 +336,17 @@ def read_log(path: str | Path, *, columns: list[str] | None = None, time_unit: s
     if not data:
         raise ParameterError("log", str(p), "has a header but no data rows")
     arr = np.array(data)
-    return _assemble(arr, header, time_unit, source or str(p))
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        k = int(np.flatnonzero(bad.any(axis=1))[0])
+        raise ParameterError("log", f"{p.name}:{body_lines[k]}", f"NaN or infinite value in "
+                             f"{body[k]!r}")
+    return _assemble(arr, header, time_unit, source or str(p),
+                     at=lambda k: f"{p.name}:{body_lines[k]}")
 
 
-def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str) -> IdentData:
+def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str,
+              at: Any = _at_index) -> IdentData:
     found: dict[str, list[tuple[str | None, str | None, int]]] = {r: [] for r in _ROLES}
     for j, name in enumerate(header):
         role, wheel, unit = _classify(name)
@@ -368,6 +387,7 @@ def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str) -
             raise ParameterError("log", header, "command columns must match the angle columns "
                                  "wheel by wheel (e.g. command_left/angle_left), or be one")
         cmd = np.column_stack([arr[:, by_wheel[w]] for w in names])
+    _check_time(t, at)  # here, so a bad time stamp is named by its line in the file
     return IdentData(t, cmd, ang, tuple(names), source)
 
 
