@@ -84,7 +84,8 @@ def test_stiff_gear_file_via_the_cli_exits_2_and_writes_nothing(tmp_path):
     out = tmp_path / "DIR"
     res = runner.invoke(app, ["simulate", "--params", str(bad), "--out", str(out)])
     assert res.exit_code == 2
-    assert _one_line(res.output) == f"error: {STIFF_MSG}"
+    # the CLI names the file and the line the stiffness was written on
+    assert _one_line(res.output) == f"error: bad.toml:4: {STIFF_MSG}"
     assert not out.exists()
     assert not list(tmp_path.glob(".DIR.staging-*"))
 

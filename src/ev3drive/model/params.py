@@ -6,12 +6,17 @@ default robot reproduces the behaviour the lab's parameter script expects of its
 
 The lab's own names (``Km``, ``Tm``, ``Kc``, ``To``, ``Ts``, ``Vm``, ``ThDotRef``, ``SqWaveFreq``,
 ``Km0``, ``Tm0``) map onto :class:`LabParams` fields through :data:`LAB_ALIASES`.
+
+:data:`PLAUSIBLE_RANGES` says what values an EV3 robot plausibly has (with units and the likely
+unit mix-ups); every parameter source is checked against it at the boundary
+(:mod:`ev3drive.io.schema`).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -31,6 +36,8 @@ __all__ = [
     "LAB_MODEL_BOX",
     "ModelRanges",
     "LAB_ALIASES",
+    "PLAUSIBLE_RANGES",
+    "PlausibleRange",
     "default_robot",
     "to_dict",
     "from_dict",
@@ -447,3 +454,120 @@ def from_dict(cls: type, data: dict[str, Any]) -> Any:
         return _build(cls, data, "")
     except TypeError as exc:  # a missing required field, e.g. a Push without start_s
         raise ParameterError(cls.__name__, data, str(exc)) from None
+
+
+# --------------------------------------------------------------------------------------------
+# Plausible ranges: the validation hook of every parameter source
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class PlausibleRange:
+    """The plausible values of one parameter, its hard limits, and its likely unit mix-ups.
+
+    The dataclasses above refuse what cannot be simulated (a negative resistance); this table
+    says what an EV3 robot plausibly has, so that a parameter file or an option with a value
+    outside it (a 7400 V battery, a 900 kg robot, Km in rad/(s %)) is refused at the boundary
+    (:mod:`ev3drive.io.schema`) unless the caller allows implausible values.
+
+    Attributes
+    ----------
+    lo, hi : float
+        Plausible range, inclusive, in ``unit`` (``-inf``/``inf``: no plausibility check).
+    unit : str
+        Unit of the value, for messages.
+    what : str
+        What the quantity is, for messages.
+    minimum : float
+        Hard lower limit, never waived.
+    minimum_open : bool
+        Whether ``minimum`` itself is refused (``> 0`` rather than ``>= 0``).
+    maximum : float
+        Hard upper limit, never waived (``inf``: none).
+    mixups : tuple of (float, str)
+        A factor that would bring a value into range and the mix-up it reveals, e.g.
+        ``(1e-3, "milliseconds rather than seconds")``.
+    """
+
+    lo: float
+    hi: float
+    unit: str
+    what: str
+    minimum: float = 0.0
+    minimum_open: bool = True
+    maximum: float = math.inf
+    mixups: tuple[tuple[float, str], ...] = ()
+
+
+_MS = ((1e-3, "milliseconds rather than seconds"),)
+_MM = ((1e-3, "millimetres rather than metres"),)
+_KM = ((180.0 / math.pi, "rad/(s %) rather than deg/(s %)"),
+       (1e-2, "deg/s per unit command (u in -1..1) rather than per percent"))
+_ANY = (-math.inf, math.inf)
+
+
+def _pr(lo: float, hi: float, unit: str, what: str, **kw: Any) -> PlausibleRange:
+    return PlausibleRange(lo, hi, unit, what, **kw)
+
+
+#: Plausible ranges by setting: ``lab.FIELD``, ``sim.FIELD``, ``robot.motor.FIELD`` (either
+#: motor), ``robot.PART.FIELD``, ``robot.push.FIELD`` (each push) and ``signal.FIELD`` (each
+#: signal). Sources: ``shared/reference.md`` section 2 (the EV3 Large Motor, 6 AA or Li-ion
+#: battery 7.0-8.3 V under load, a 0.9 kg robot on 56 mm wheels, 5 ms loops on the brick) and
+#: the studio's control ranges; a setting without an entry has only its dataclass's checks.
+PLAUSIBLE_RANGES: dict[str, PlausibleRange] = {
+    "lab.ts_s": _pr(1e-3, 0.1, "s", "the sample period Ts", mixups=_MS),
+    "lab.sq_wave_freq_hz": _pr(0.01, 10.0, "Hz", "the square-wave frequency SqWaveFreq"),
+    "lab.vm_pct": _pr(1.0, 100.0, "%", "the test voltage Vm", maximum=100.0,
+                      mixups=((100.0, "a fraction rather than percent of supply"),)),
+    "lab.km": _pr(1.0, 100.0, "deg/(s %)", "the motor gain Km of G(s) = Km/(s(Tm s+1))",
+                  mixups=_KM),
+    "lab.tm_s": _pr(1e-3, 10.0, "s", "the time constant Tm of G(s)", mixups=_MS),
+    "lab.km0": _pr(1.0, 100.0, "deg/(s %)", "the nominal gain Km0 of C_OL", mixups=_KM),
+    "lab.tm0_s": _pr(1e-3, 10.0, "s", "the nominal time constant Tm0 of C_OL", mixups=_MS),
+    "lab.to_s": _pr(1e-3, 10.0, "s", "the roll-off time constant To of C_OL", mixups=_MS),
+    "lab.thdot_ref_deg_s": _pr(1.0, 5000.0, "deg/s", "the reference speed ThDotRef",
+                               mixups=((180.0 / math.pi, "rad/s rather than deg/s"),)),
+    "lab.kc": _pr(0.01, 1000.0, "%/deg", "the proportional gain Kc"),
+    "sim.duration_s": _pr(0.005, 600.0, "s", "the run length", mixups=_MS),
+    "sim.error_window_start_s": _pr(0.0, 600.0, "s", "the start of the error window",
+                                    minimum_open=False),
+    "sim.settle_window_start_s": _pr(*_ANY, "s", "the start of the settling window",
+                                     minimum_open=False),
+    "sim.substeps": _pr(1.0, 1000.0, "", "the RK4 steps per sample period", minimum=1.0,
+                        minimum_open=False),
+    "robot.battery.open_circuit_v": _pr(5.0, 10.0, "V", "the battery's open-circuit voltage",
+                                        mixups=((1e-3, "millivolts rather than volts"),)),
+    "robot.battery.internal_resistance_ohm": _pr(0.0, 5.0, "ohm", "the battery's internal "
+                                                 "resistance", minimum_open=False),
+    "robot.body.mass_kg": _pr(0.2, 5.0, "kg", "the robot's mass",
+                              mixups=((1e-3, "grams rather than kilograms"),)),
+    "robot.body.wheel_radius_m": _pr(0.005, 0.15, "m", "the wheel radius", mixups=_MM),
+    "robot.body.half_track_m": _pr(0.02, 0.5, "m", "half the track width", mixups=_MM),
+    "robot.body.yaw_inertia_kg_m2": _pr(1e-5, 1.0, "kg m^2", "the yaw inertia"),
+    "robot.body.wheel_inertia_kg_m2": _pr(1e-8, 1e-2, "kg m^2", "a wheel's inertia"),
+    "robot.body.rolling_load_n_m": _pr(0.0, 1.0, "N m", "the rolling load", minimum_open=False),
+    "robot.motor.resistance_ohm": _pr(0.5, 50.0, "ohm", "the armature resistance"),
+    "robot.motor.inductance_h": _pr(1e-5, 0.1, "H", "the armature inductance"),
+    "robot.motor.ke_v_s_rad": _pr(0.05, 5.0, "V s/rad", "the back-EMF constant",
+                                  mixups=((180.0 / math.pi, "V s/deg rather than V s/rad"),)),
+    "robot.motor.gear_efficiency": _pr(0.05, 1.0, "", "the gear efficiency", maximum=1.0),
+    "robot.motor.inertia_kg_m2": _pr(1e-5, 0.1, "kg m^2", "the motor inertia"),
+    "robot.motor.viscous_n_m_s_rad": _pr(1e-7, 0.1, "N m s/rad", "the viscous friction"),
+    "robot.motor.coulomb_n_m": _pr(1e-4, 0.5, "N m", "the Coulomb friction"),
+    "robot.motor.friction_smoothing_rad_s": _pr(1e-4, 10.0, "rad/s", "the friction smoothing"),
+    "robot.motor.backlash_deg": _pr(0.01, 30.0, "deg", "the backlash"),
+    # stiffness and damping: SimConfig's RK4 guard judges them with the step they need
+    "robot.motor.gear_stiffness_n_m_rad": _pr(*_ANY, "N m/rad", "the gear stiffness"),
+    "robot.motor.gear_damping_n_m_s_rad": _pr(*_ANY, "N m s/rad", "the gear damping"),
+    "robot.firmware.pwm_offset_pct": _pr(0.0, 30.0, "%", "the PWM offset", minimum_open=False,
+                                         maximum=100.0),
+    "robot.firmware.pwm_slope": _pr(0.1, 1.0, "", "the PWM slope"),
+    "robot.firmware.command_limit_pct": _pr(1.0, 100.0, "%", "the command limit",
+                                            maximum=100.0),
+    "robot.sensors.encoder_resolution_deg": _pr(0.01, 10.0, "deg", "the encoder resolution"),
+    "robot.push.start_s": _pr(0.0, 600.0, "s", "a push's start", minimum_open=False),
+    "robot.push.duration_s": _pr(1e-3, 600.0, "s", "a push's length"),
+    # a push's torque is judged at run time: the divergence guard names its stall-torque multiple
+    "signal.freq_hz": _pr(0.01, 10.0, "Hz", "a signal's frequency"),
+    "signal.start_s": _pr(0.0, 600.0, "s", "a signal's start", minimum_open=False),
+}

@@ -23,12 +23,14 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
 from ev3drive.errors import ParameterError, check_positive
+from ev3drive.io.schema import Origins, validate_sections
 from ev3drive.model.controllers import (
     DiscreteController,
     direct_voltage,
@@ -64,6 +66,7 @@ from ev3drive.model.signals import Signal, square_wave, triangle_wave, zero
 __all__ = [
     "Mode",
     "MODES",
+    "MAX_SAMPLES",
     "SimConfig",
     "mode_from_switches",
     "pack_params",
@@ -75,6 +78,9 @@ __all__ = [
 ]
 
 Mode = Literal["identify", "open-loop", "closed-loop"]
+#: Most samples one run may hold: its traces take 16 channels x 8 bytes a sample (128 MB here),
+#: so ``duration_s = 1e12`` is refused before anything is allocated.
+MAX_SAMPLES = 1_000_000
 #: Default RK4 step: 4 sub-steps at the lab's Ts = 5 ms.
 DEFAULT_STEP_S = 1.25e-3
 MODES: tuple[str, ...] = ("identify", "open-loop", "closed-loop")
@@ -287,6 +293,10 @@ class SimConfig:
             raise ParameterError("delay_samples", self.delay_samples, "must be 0 or 1")
         ts = self.lab.ts_s
         n = self.duration_s / ts
+        if n > MAX_SAMPLES:  # refused before the engine allocates n samples of every channel
+            raise ParameterError(
+                "duration_s", self.duration_s, f"is {n:.3g} samples at Ts = {ts:g} s; a run "
+                f"holds at most {MAX_SAMPLES:,} ({MAX_SAMPLES * ts:g} s at this Ts)")
         if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
             raise ParameterError(
                 "duration_s", self.duration_s, f"must be a whole number (>= 1) of Ts = {ts} s"
@@ -366,7 +376,8 @@ class SimConfig:
         }
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> SimConfig:
+    def from_dict(cls, data: Mapping[str, Any], *, allow_implausible: bool = False,
+                  origins: Origins | None = None) -> SimConfig:
         """Build from a nested mapping; missing entries take their defaults.
 
         Sections: ``sim`` (mode, disturbance, duration_s, substeps, delay_samples,
@@ -374,21 +385,42 @@ class SimConfig:
         such as ``Km`` or field names such as ``km``),
         ``robot`` (nested ``left``, ``right``, ``battery``, ``firmware``, ``body``, ``sensors``,
         ``disturbance``), ``signals`` (``reference_left`` ... ``test_right``) and ``controllers``
-        (``left``, ``right`` with ``num``, ``den``, ``input``).
+        (``left``, ``right`` with ``num``, ``den``, ``input``); a sidecar's ``versions`` and
+        ``provenance`` are accepted and not used.
+
+        Parameters
+        ----------
+        data : mapping
+            The sections, e.g. :meth:`to_dict` output or a parsed parameter file.
+        allow_implausible : bool
+            Accept values outside their plausible physical ranges
+            (:data:`ev3drive.model.params.PLAUSIBLE_RANGES`); the hard limits still hold.
+        origins : Origins, optional
+            What the user wrote for each setting (file, line, key or option), so that every
+            error names it.
+
+        Raises
+        ------
+        ParameterError
+            A :class:`~ev3drive.io.schema.SchemaError` for a wrong type, shape or unknown entry
+            (:func:`ev3drive.io.schema.validate_sections`), an
+            :class:`~ev3drive.io.schema.ImplausibleValueError`, or the parameters' own checks,
+            each naming the setting as the user wrote it.
         """
-        known = {"sim", "lab", "robot", "signals", "controllers", "versions", "provenance"}
-        for k in data:
-            if k not in known:
-                raise ParameterError(k, data[k], f"unknown section (known: {sorted(known)})")
-        kw: dict[str, Any] = {}
-        sim = dict(data.get("sim", {}))
-        fields = {f.name for f in dataclasses.fields(cls)}
-        for k, v in sim.items():
-            if k not in fields or k in ("robot", "lab"):
-                raise ParameterError(f"sim.{k}", v, "unknown simulation setting")
-            if k == "settle_window_start_s":
-                v = _time_from_json(f"sim.{k}", v)
-            kw[k] = v
+        clean = validate_sections(data, origins=origins, allow_implausible=allow_implausible)
+        names = origins or Origins({f"lab.{LAB_ALIASES.get(k, k)}": f"lab.{k}"
+                                    for k in (data.get("lab") or {})})
+        try:
+            return cls._from_clean(clean)
+        except ParameterError as exc:
+            raise names.rename(exc) from None
+
+    @classmethod
+    def _from_clean(cls, data: dict[str, Any]) -> SimConfig:
+        kw: dict[str, Any] = dict(data.get("sim", {}))
+        if "settle_window_start_s" in kw:
+            kw["settle_window_start_s"] = _time_from_json("sim.settle_window_start_s",
+                                                          kw["settle_window_start_s"])
         kw["lab"] = LabParams.from_mapping(data.get("lab", {}))
         kw["robot"] = _merge_robot(data.get("robot", {}))
         sigs = data.get("signals", {})
@@ -398,16 +430,9 @@ class SimConfig:
                 if not all(p in sigs for p in pair):
                     raise ParameterError("signals", sorted(sigs), f"give both {pair}")
                 kw[key] = tuple(_signal_from_dict(sigs[p], f"signals.{p}") for p in pair)
-        ctrls = data.get("controllers", {})
-        for side in ("left", "right"):
-            if side in ctrls:
-                c = ctrls[side]
-                kw[f"controller_{side}"] = DiscreteController(
-                    tuple(c["num"]), tuple(c["den"]), c.get("input", "reference"))
-        unknown = set(sigs) - {"reference_left", "reference_right", "test_left", "test_right"}
-        unknown |= {f"controllers.{k}" for k in set(ctrls) - {"left", "right"}}
-        if unknown:
-            raise ParameterError("signals/controllers", sorted(unknown), "unknown entries")
+        for side, c in data.get("controllers", {}).items():
+            kw[f"controller_{side}"] = DiscreteController(
+                tuple(c["num"]), tuple(c["den"]), c.get("input", "reference"))
         return cls(**kw)
 
 
