@@ -242,3 +242,18 @@ def test_a_file_value_overridden_by_an_option_is_named_by_the_option(tmp_path: P
     with pytest.raises(ParameterError) as exc:
         build_config(f, sim={"duration_s": 1.0}, lab={"to_s": 0.01}, mode="open-loop")
     assert str(exc.value) == "p.toml:2: lab.Ts = 0.01: must be smaller than To = 0.01 s"
+
+
+def test_an_implausible_run_reads_back_but_reruns_only_when_allowed(tmp_path: Path) -> None:
+    from ev3drive.sim.results import SimResult
+    from ev3drive.sim.run import simulate
+
+    config, _ = build_config(None, sim={"duration_s": 1.0}, battery_v=12.0,
+                             allow_implausible=True)
+    csv, side = simulate(config).write_csv(tmp_path / "run.csv")
+    # its own output is read back as it ran (the sidecar holds the defaults resolved)
+    assert SimResult.read_csv(csv).config.to_dict() == config.to_dict()
+    with pytest.raises(ImplausibleValueError, match=r"^run\.params\.json: "
+                       r"robot\.battery\.open_circuit_v = 12\.0: implausible"):
+        build_config(side)
+    assert build_config(side, allow_implausible=True)[0].to_dict() == config.to_dict()

@@ -157,7 +157,9 @@ class SimResult:
         meta = json.loads(side.read_text())
         summary = {k: (np.nan if v is None else v)
                    for k, v in meta.get("provenance", {}).get("summary", {}).items()}
-        config = SimConfig.from_dict(meta)
+        # ev3drive's own sidecar: the run was validated when it ran, perhaps with
+        # allow_implausible, so reading it back must not refuse what it holds
+        config = SimConfig.from_dict(meta, allow_implausible=True)
         return cls(config, data[:, 0], data[:, 1:], summary)
 
 
