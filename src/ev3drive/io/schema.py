@@ -463,8 +463,8 @@ def validate_sections(data: Any, *, origins: Origins | None = None,
     Returns
     -------
     dict
-        Only the entries given, validated: ints of float settings as floats, ``lab`` keyed by
-        field names (``km``), NumPy scalars as Python ones.
+        Only the entries given, validated, with their values as given (an int stays an int),
+        ``lab`` keyed by field names (``km``), NumPy scalars as Python ones.
 
     Raises
     ------
@@ -514,4 +514,16 @@ def validate_sections(data: Any, *, origins: Origins | None = None,
             continue
         _check_range(given.get(path, value), rule, names.name(path), names.hints.get(path),
                      allow_implausible)
+    return _as_given(clean, data)
+
+
+def _as_given(clean: Any, given: Any) -> Any:
+    """``clean`` with the ints the user gave kept as ints (validated, not converted: a value
+    reads back as written, ``Kc = 5000`` rather than ``5000.0``)."""
+    if isinstance(clean, dict) and isinstance(given, Mapping):
+        return {k: _as_given(v, given.get(k)) for k, v in clean.items()}
+    if isinstance(clean, list) and isinstance(given, list) and len(clean) == len(given):
+        return [_as_given(c, g) for c, g in zip(clean, given, strict=True)]
+    if isinstance(clean, float) and isinstance(given, int) and not isinstance(given, bool):
+        return given
     return clean

@@ -388,7 +388,9 @@ def load_design(text: str, name: str = "design.toml") -> tuple[Controls, list[st
         except tomllib.TOMLDecodeError as exc:
             raise ParameterError("file", name, f"malformed TOML: {exc}") from None
     try:
-        cfg = SimConfig.from_dict(data)
+        # the page's own control ranges judge plausibility (below, with the page's messages);
+        # the schema still checks types, shapes and hard limits
+        cfg = SimConfig.from_dict(data, allow_implausible=True)
     except (TypeError, KeyError) as exc:  # e.g. a controller entry without num/den
         raise Ev3DriveError(f"file {name!r}: not a parameter file ({exc})") from None
     notes: list[str] = []
