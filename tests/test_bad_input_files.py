@@ -149,7 +149,7 @@ CORPUS: list[tuple[str, bytes, type, str]] = [
      "Tm0, To, ThDotRef, Kc, or their field names such as km)"),
     ("section.json", b'{"labs": {"Kc": 4}}', SchemaError,
      "section.json: labs = {'Kc': 4}: unknown section (known: sim, lab, robot, signals, "
-     "controllers, versions, provenance)"),
+     "controllers, versions, provenance, report)"),
     ("loop.m", b"Ts = 0.005;\nfor k = 1:3\n  Kc = 2*k;\nend\n", ParameterError,
      "loop.m:3 = 'Kc': the run needs Kc: Kc is assigned only inside the for loop at lines 2-4, "
      "which ev3drive does not run; assign it outside the block"),

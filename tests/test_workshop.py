@@ -319,3 +319,20 @@ def test_report_repeats_no_sentence_and_starts_none_with_an_identifier(workshop)
     assert repeated == []
     # no raw result keys ("open-loop-disturbance:") or "+0 / +0" offsets in the prose
     assert "-disturbance" not in plain and "+0 / +0" not in plain
+
+
+def test_title_block_from_a_params_toml(tmp_path):
+    # the [report] table of a parameter file is read by the workshop only; bad keys refused
+    bad = tmp_path / "p.toml"
+    bad.write_text('[report]\nauthor = "A"\nteacher = "B"\n')
+    out = tmp_path / "never"
+    res = runner.invoke(app, ["workshop", "--params", str(bad), "--out", str(out)])
+    assert res.exit_code == 2
+    assert "report.teacher" in res.output and not out.exists()
+    from ev3drive.io.paramfile import load_param_file
+    from ev3drive.report.build import check_report_meta
+
+    good = tmp_path / "g.toml"
+    good.write_text('[report]\nauthor = "A. Student"\ngroup = "G1"\ndate = "2026-12-16"\n')
+    meta = check_report_meta(dict(load_param_file(good).data)["report"], "g.toml [report]")
+    assert meta == {"author": "A. Student", "group": "G1", "date": "2026-12-16"}
