@@ -192,11 +192,11 @@ def test_bad_file_via_the_cli_exits_2_and_writes_nothing(tmp_path: Path, name: s
     (["--tm", "-0.1"], "--tm/--Tm = -0.1: must be > 0 s"),
     (["--Vm", "0"], "--vm/--Vm = 0.0: must be > 0 %"),
     (["--kc", "0"], "--kc/--Kc = 0.0: must be > 0 %/deg"),
-    (["--substeps", "0"], "--substeps = 0: must be >= 1"),
+    (["--substeps", "0"], "Invalid value for '--substeps': '0' is below the minimum 1"),
     (["--duration", "10.001"], "--duration = 10.001: must be a whole number (>= 1) of Ts = "
                                "0.005 s"),
-    (["--freq", "10^400"], "--freq = '10^400': not a number (10^400 overflows (beyond "
-                           "1.8e+308))"),
+    (["--freq", "10^400"], "Invalid value for '--freq' / '--SqWaveFreq': '10^400' is not a "
+                           "number (10^400 overflows (beyond 1.8e+308))"),
     (["--tm", "1e308"], "--tm/--Tm = 1e+308: implausible for the time constant Tm of G(s): "
                         f"outside 0.001 to 10 s; {ALLOW}"),
     (["--ts", "4", "--duration", "8"], "--ts/--Ts = 4.0: implausible for the sample period Ts: "
@@ -207,7 +207,8 @@ def test_bad_file_via_the_cli_exits_2_and_writes_nothing(tmp_path: Path, name: s
     (["--battery-v", "7400"], "--battery-v = 7400.0: implausible for the battery's "
      "open-circuit voltage: outside 5 to 10 V; likely mix-up: millivolts rather than volts "
      f"(that would be 7.4 V); {ALLOW}"),
-    (["--sw5", "up", "--no-disturbance"], "--sw5 = 'up': conflicts with --no-disturbance"),
+    (["--sw5", "up", "--no-disturbance"], "--sw5 = 'up': conflicts with --no-disturbance "
+     "(SW5 up is the disturbance): give one of them"),
 ])
 def test_bad_option_exits_2_naming_the_option(tmp_path: Path, args: list[str],
                                               message: str) -> None:

@@ -36,7 +36,8 @@ BAD_OPTIONS: list[tuple[list[str], str, str]] = [
     (["simulate", "--duration", "nan"], "--duration", "nan"),
     (["simulate", "--substeps", "2.5"], "--substeps", "2.5"),
     (["simulate", "--delay", "2"], "--delay", "2"),
-    (["simulate", "--battery-v", "9^9^9"], "--battery-v", "9^9^9"),
+    # (9^9)^9, MATLAB's left-to-right power, is 1.97e77 V: refused as implausible, by value
+    (["simulate", "--battery-v", "9^9^9"], "--battery-v", "1.9662705047555292e+77"),
     (["simulate", "--mass", "heavy"], "--mass-kg", "heavy"),  # the alias names the long form
     (["simulate", "--sw5", "up", "--no-disturbance"], "--sw5", "--no-disturbance"),
     (["simulate", "--sw5", "down", "--disturbance"], "--sw5", "--disturbance"),

@@ -99,11 +99,11 @@ def test_real_log_identified_with_its_delay(tmp_path: Path) -> None:
     (["--freq", "abc"], "--freq"),
     (["--freq", "1/0"], "--freq"),
     (["--km", "7"], "both --km and --tm"),
-    (["--vm", "150"], "vm_pct"),
+    (["--vm", "150"], "--vm/--Vm = 150.0: must be <= 100 %"),
     (["--delay", "maybe"], "--delay"),
     (["--sweep", "--km", "7", "--tm", "0.1"], "--sweep"),
     (["--sweep", "--sweep-vm", "10,x"], "--sweep-vm"),
-    (["--duration", "10.0001"], "duration_s"),
+    (["--duration", "10.0001"], "--duration = 10.0001: must be a whole number"),
 ])
 def test_bad_options_exit_2_and_write_nothing(tmp_path: Path, args: list[str],
                                               match: str) -> None:

@@ -49,9 +49,10 @@ def test_the_readme_quickstart_prints_what_it_shows(tmp_path, monkeypatch) -> No
 
 def test_the_example_script_holds_the_handouts_values() -> None:
     pf = load_param_file(EXAMPLE)
-    assert pf.data == {"lab": {"Ts": 0.005, "SqWaveFreq": 1 / 6, "Vm": 30.0, "Km": 7.0,
-                               "Tm": 0.4, "Km0": 6.95, "Tm0": 0.095, "To": 0.02,
-                               "ThDotRef": 210.0, "Kc": 4.0}}
+    # read under the field names (the schema maps the lab's names, Ts -> ts_s)
+    assert pf.data == {"lab": {"ts_s": 0.005, "sq_wave_freq_hz": 1 / 6, "vm_pct": 30.0,
+                               "km": 7.0, "tm_s": 0.4, "km0": 6.95, "tm0_s": 0.095,
+                               "to_s": 0.02, "thdot_ref_deg_s": 210.0, "kc": 4.0}}
     # the three controller lines are recognised as computed by ev3drive, nothing else is noted
     assert [n.split(":")[1] for n in pf.notes] == ["23", "24", "25"]
     assert all("is computed by ev3drive itself" in n for n in pf.notes)
