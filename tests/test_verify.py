@@ -153,3 +153,17 @@ def test_summary_mean_error_is_the_signed_steady_ramp_error():
     mean = np.mean(r.ref_deg[win, 0] - r.angle_deg[win, 0])
     assert r.summary["mean_error_left_deg"] == pytest.approx(mean, rel=1e-9)
     assert not math.isnan(r.summary["mean_error_left_deg"])
+
+
+def test_verify_prints_the_parameter_files_notes() -> None:
+    # the same notes as `simulate --params`: which lines of the lab's script were skipped
+    from pathlib import Path
+
+    from typer.testing import CliRunner
+
+    from ev3drive.apps.cli.app import app
+
+    script = Path(__file__).resolve().parents[1] / "examples" / "Robot_model_param.m"
+    res = CliRunner().invoke(app, ["verify", "--params", str(script), "--robots", "0"])
+    assert res.exit_code == 0, res.output  # Kc = 4 of the script passes the built-in robot
+    assert "Robot_model_param.m:23: COL is C_OL(s)" in " ".join(res.stderr.split())

@@ -9,7 +9,15 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ev3drive.apps.cli.app import app, escape, handle_errors, out_console, print_json, status
+from ev3drive.apps.cli.app import (
+    app,
+    escape,
+    handle_errors,
+    note,
+    out_console,
+    print_json,
+    status,
+)
 from ev3drive.apps.cli.common import build_config
 from ev3drive.apps.cli.options import (
     MAX_ROBOTS,
@@ -76,8 +84,10 @@ def verify_cmd(
     from ev3drive.validate.verify import make_controller, verify, verify_robustness
 
     out_path = check_out_dir("--out", out) if out is not None else None
-    config, _ = build_config(params, lab={"km0": km0, "tm0_s": tm0, "to_s": to, "ts_s": ts},
-                             allow_implausible=allow_implausible)
+    config, notes = build_config(params, lab={"km0": km0, "tm0_s": tm0, "to_s": to,
+                                              "ts_s": ts}, allow_implausible=allow_implausible)
+    for n in notes:  # what the parameter file's reader skipped, as `simulate` prints it
+        note(n)
     lab = config.lab
     ctrl = make_controller(controller.value, lab, kc=kc,
                            num=number_list("--num", num, "coefficient"),
