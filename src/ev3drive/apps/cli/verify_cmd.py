@@ -9,7 +9,16 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from ev3drive.apps.cli.app import app, escape, handle_errors, out_console, print_json, status
+from ev3drive.apps.cli.app import (
+    app,
+    escape,
+    handle_errors,
+    note,
+    out_console,
+    print_json,
+    progress,
+    status,
+)
 from ev3drive.apps.cli.common import build_config
 from ev3drive.apps.cli.options import (
     MAX_ROBOTS,
@@ -18,8 +27,17 @@ from ev3drive.apps.cli.options import (
     number_list,
     whole,
 )
+from ev3drive.errors import ParameterError
 from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
 from ev3drive.specs.judge import SCOPE_NOTE
+from ev3drive.validate.certificate import DEFAULT_CHUNK, MAX_CERT_ROBOTS
+
+
+class BoundKind(StrEnum):
+    """The form of a probabilistic certificate."""
+
+    worst_case = "worst-case"
+    estimate = "estimate"
 
 
 class Kind(StrEnum):
@@ -67,6 +85,29 @@ def verify_cmd(
     allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
     json_out: Annotated[bool, Opt("--json", help="Print the results as JSON on stdout.")
                         ] = False,
+    epsilon: Annotated[float | None, Opt("--epsilon", parser=number, help="Certify: the "
+                       "failure probability (worst-case) or the pass-rate accuracy (estimate) "
+                       "to state, in (0, 1); draws the number of robots the bound needs.")
+                       ] = None,
+    delta: Annotated[float | None, Opt("--delta", parser=number, help="Certificate: one minus "
+                     "its confidence, in (0, 1). (default: 1e-6)")] = None,
+    bound: Annotated[BoundKind | None, Opt("--bound", help="Certificate form: worst-case (all "
+                     "N pass => P(fail) <= E) or estimate (pass rate +/- E). (default: "
+                     "worst-case)")] = None,
+    dry_run: Annotated[bool, Opt("--dry-run", help="Print the certificate's N and statement "
+                       "and stop (nothing runs).")] = False,
+    workers: Annotated[int | None, Opt("--workers", parser=whole(1, 64), help="Run the "
+                       "certificate on a local Dask cluster of N worker processes (1 to 64).")
+                       ] = None,
+    scheduler: Annotated[str | None, Opt("--scheduler", help="Run the certificate on an "
+                         "existing Dask cluster, e.g. tcp://host:8786.")] = None,
+    store: Annotated[str | None, Opt("--store", help="Write each chunk of the certificate "
+                     "as Parquet here; a rerun resumes from the stored chunks.")] = None,
+    chunk_size: Annotated[int | None, Opt("--chunk-size", parser=whole(1, 1_000_000),
+                          help=f"Robots per chunk. (default: {DEFAULT_CHUNK})")] = None,
+    population: Annotated[Path | None, Opt("--population", help="Robot population file "
+                          "(TOML/JSON; default: sample_robots' battery, mass and motor "
+                          "spread).")] = None,
 ) -> None:
     """Run a controller on the detailed nonlinear robot and check: stable (bounded error),
     ramp error < 5 % of ThDotRef x 1 s, no saturation on the 210 deg/s, 1/6 Hz triangle.
@@ -75,7 +116,28 @@ def verify_cmd(
     spec fails (2 on bad input)."""
     from ev3drive.validate.verify import make_controller, verify, verify_robustness
 
+    cert_opts = {"--delta": delta, "--bound": bound, "--dry-run": dry_run or None,
+                 "--workers": workers, "--scheduler": scheduler, "--store": store,
+                 "--chunk-size": chunk_size, "--population": population}
+    if epsilon is None:
+        given = [k for k, v in cert_opts.items() if v is not None]
+        if given:
+            raise ParameterError(given[0], cert_opts[given[0]], "needs --epsilon (a "
+                                 "certificate option)")
+    elif robots:
+        raise ParameterError("--robots", robots, "conflicts with --epsilon: the certificate "
+                             "draws the number of robots its bound needs")
     out_path = check_out_dir("--out", out) if out is not None else None
+    if epsilon is not None:
+        _certificate(controller=controller, kc=kc, num=num, den=den, lab_over={
+            "km0": km0, "tm0_s": tm0, "to_s": to, "ts_s": ts}, delay=delay,
+            disturbance=disturbance, seed=seed, params=params, out_path=out_path,
+            allow_implausible=allow_implausible, json_out=json_out, epsilon=epsilon,
+            delta=1e-6 if delta is None else delta,
+            bound=(bound or BoundKind.worst_case).value, dry_run=dry_run, workers=workers,
+            scheduler=scheduler, store=store, chunk_size=chunk_size or DEFAULT_CHUNK,
+            population=population)
+        return
     config, _ = build_config(params, lab={"km0": km0, "tm0_s": tm0, "to_s": to, "ts_s": ts},
                              allow_implausible=allow_implausible)
     lab = config.lab
@@ -118,5 +180,80 @@ def verify_cmd(
                 out_console.print(escape(f"  worst {spec}: {c.measured:.2f} {c.unit} (limit "
                                          f"{c.limit:.4g}) on {v.label}, {c.wheel} wheel"),
                                   soft_wrap=True)
+    if not passed:
+        raise typer.Exit(code=1)
+
+
+def _certificate(*, controller: Kind, kc: float | None, num: str | None, den: str | None,
+                 lab_over: dict[str, float | None], delay: int, disturbance: bool, seed: int,
+                 params: Path | None, out_path: Path | None, allow_implausible: bool,
+                 json_out: bool, epsilon: float, delta: float, bound: str, dry_run: bool,
+                 workers: int | None, scheduler: str | None, store: str | None,
+                 chunk_size: int, population: Path | None) -> None:
+    """``verify --epsilon``: plan, (dry run or) run and state a probabilistic certificate."""
+    from ev3drive.validate.certificate import CertificatePlan, Design, certify, open_client
+    from ev3drive.validate.population import default_population, load_population
+    from ev3drive.validate.verify import make_controller, verify
+
+    if workers is not None and scheduler is not None:
+        raise ParameterError("--workers", workers, "give --workers or --scheduler, not both")
+    plan = CertificatePlan.make(bound, epsilon, delta)
+    pop = load_population(population) if population is not None else default_population()
+    store_path = check_out_dir("--store", store) if store is not None else None
+    config, _ = build_config(params, lab=lab_over, allow_implausible=allow_implausible)
+    lab = config.lab
+    ctrl = make_controller(controller.value, lab, kc=kc,
+                           num=number_list("--num", num, "coefficient"),
+                           den=number_list("--den", den, "coefficient"))
+    if dry_run:
+        doc = {"kind": "ev3drive.verify.plan", "plan": plan.to_dict(),
+               "population": pop.to_dict(), "seed": seed, "chunk_size": chunk_size,
+               "chunks": -(-plan.n_robots // chunk_size)}
+        if json_out:
+            print_json(doc)
+        else:
+            out_console.print(f"robots needed: {plan.n_robots} ({escape(plan.formula())})",
+                              soft_wrap=True)
+            out_console.print(escape(plan.statement()), soft_wrap=True)
+            out_console.print(f"population: {escape(pop.describe())}", soft_wrap=True)
+            out_console.print(f"{doc['chunks']} chunks of up to {chunk_size} robots, seed "
+                              f"{seed}; dry run, nothing ran", soft_wrap=True)
+        return
+    if plan.n_robots > MAX_CERT_ROBOTS:
+        raise ParameterError("--epsilon", epsilon, f"the {bound} bound needs {plan.n_robots} "
+                             f"robots, above the maximum {MAX_CERT_ROBOTS}; loosen --epsilon "
+                             "or --delta")
+    res = verify(controller.value, robot=config.robot, lab=lab, controller=ctrl,
+                 delay_samples=delay, disturbance=disturbance)
+    design = Design(controller.value, ctrl, lab, config.robot, delay, disturbance)
+    where = (f"a local Dask cluster of {workers} workers" if workers else
+             f"the Dask cluster at {scheduler}" if scheduler else "this process")
+    note(f"certificate: {plan.n_robots} robots in chunks of {chunk_size} on {where}")
+    with open_client(workers, scheduler) as (client, threads), \
+            progress(f"{plan.n_robots} robots", -(-plan.n_robots // chunk_size)) as update:
+        cert = certify(design, epsilon=epsilon, delta=delta, bound=bound, population=pop,
+                       seed=seed, chunk_size=chunk_size, store=store_path, client=client,
+                       threads=threads,
+                       on_chunk=lambda done, total: update(done, f"chunk {done}/{total}"))
+    passed = res.passed and cert.passed
+    doc = {"kind": "ev3drive.verify", "versions": versions(), **res.to_dict(),
+           "certificate": cert.to_dict(), "passed": passed}
+    if out_path is not None:
+        with staged_output(out_path) as stage:
+            write_json(stage / "verify.json", doc)
+    if json_out:
+        print_json(doc)
+    else:
+        out_console.print(f"nominal robot: {'PASS' if res.passed else 'FAIL'}")
+        out_console.print(f"{cert.n_robots} random robots ({plan.bound} bound): "
+                          f"{cert.n_failed} failed", soft_wrap=True)
+        out_console.print(escape(cert.statement()), soft_wrap=True)
+        for spec, w in cert.worst.items():
+            out_console.print(escape(f"  worst {spec}: {w['measured']:.4g} (limit "
+                                     f"{w['limit']:.4g}) on robot #{w['robot']}"
+                                     f"{'' if w['passed'] else ' FAIL'}"), soft_wrap=True)
+        out_console.print(f"population: {escape(pop.describe())}", soft_wrap=True)
+        if store_path is not None:
+            out_console.print(f"chunks: {escape(str(store_path))}", soft_wrap=True)
     if not passed:
         raise typer.Exit(code=1)
