@@ -51,7 +51,8 @@ from ev3drive.validate.verify import ControllerKind, _configs, _judge
 __all__ = ["BOUNDS", "Bound", "SPECS", "worst_case_n", "estimate_n", "required_robots",
            "clopper_pearson", "CertificatePlan", "Design", "chunk_seed", "run_chunk",
            "ChunkStore", "run_chunks", "open_client", "Certificate", "certificate_from_table",
-           "certify", "DEFAULT_CHUNK", "MAX_CERT_ROBOTS"]
+           "certify", "DEFAULT_CHUNK", "MAX_CERT_ROBOTS", "MAX_MAP_CELLS", "PassRateMap",
+           "pass_rate_map", "manifest"]
 
 Bound = Literal["worst-case", "estimate"]
 BOUNDS: tuple[str, ...] = ("worst-case", "estimate")
@@ -617,3 +618,156 @@ def certify(design: Design, *, epsilon: float, delta: float, bound: str = "worst
     table = run_chunks(design, population, plan.n_robots, seed, chunk_size=chunk_size,
                        store=cs, client=client, threads=threads, on_chunk=on_chunk)
     return certificate_from_table(plan, population, seed, table)
+
+
+# --- maps ------------------------------------------------------------------------------------
+
+#: The largest map grid accepted (cells), and the largest total of robot runs.
+MAX_MAP_CELLS = 10_000
+
+
+@dataclass(frozen=True)
+class PassRateMap:
+    """Pass rate and worst spec values of the feedback gain over a Kc x Ts x delay grid.
+
+    Every cell runs the same robots (the same seed), so cells differ by the design only.
+
+    Attributes
+    ----------
+    kc, ts_s : ndarray
+        The grid's gains (%/deg) and sample periods (s).
+    delays : tuple of int
+        Computation delays, samples.
+    robots, seed : int
+    failed : ndarray of int, shape (delays, ts, kc)
+        Failed robots per cell.
+    worst : dict of str to ndarray
+        Per spec, the worst robot's measured value per cell (same shape).
+    limits : dict of str to float
+        Per spec, the limit (the same in every cell).
+    population : RobotPopulation
+    """
+
+    kc: np.ndarray
+    ts_s: np.ndarray
+    delays: tuple[int, ...]
+    robots: int
+    seed: int
+    failed: np.ndarray
+    worst: dict[str, np.ndarray]
+    limits: dict[str, float]
+    population: RobotPopulation
+
+    @property
+    def pass_rate(self) -> np.ndarray:
+        """Fraction of the robots that pass every spec, per cell."""
+        return 1.0 - self.failed / self.robots
+
+    @property
+    def feasible(self) -> np.ndarray:
+        """Cells where every robot passed."""
+        return self.failed == 0
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One row per cell (the CSV's), delay-major, then Ts, then Kc."""
+        out = []
+        for d, delay in enumerate(self.delays):
+            for t, ts in enumerate(self.ts_s):
+                for k, kc in enumerate(self.kc):
+                    row = {"kc": float(kc), "ts_s": float(ts), "delay": delay,
+                           "robots": self.robots, "failed": int(self.failed[d, t, k]),
+                           "pass_rate": float(self.pass_rate[d, t, k])}
+                    row.update({f"worst_{s}": float(self.worst[s][d, t, k]) for s in SPECS})
+                    out.append(row)
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready map (grid, counts, worst values, limits, population)."""
+        return {"kind": "ev3drive.map", "kc": self.kc.tolist(), "ts_s": self.ts_s.tolist(),
+                "delays": list(self.delays), "robots": self.robots, "seed": self.seed,
+                "failed": self.failed.tolist(), "pass_rate": self.pass_rate.tolist(),
+                "feasible": self.feasible.tolist(),
+                "worst": {s: v.tolist() for s, v in self.worst.items()},
+                "limits": self.limits, "population": self.population.to_dict(),
+                "axes": "[delay][ts][kc]"}
+
+
+def pass_rate_map(kc: Sequence[float], ts_s: Sequence[float], delays: Sequence[int], *,
+                  robots: int, seed: int = 0, lab: LabParams | None = None,
+                  robot: RobotParams | None = None, population: RobotPopulation | None = None,
+                  disturbance: bool = False, chunk_size: int = DEFAULT_CHUNK,
+                  client: Any = None, threads: int | None = None,
+                  on_chunk: Callable[[int, int], None] | None = None) -> PassRateMap:
+    """The pass rate of ``Kc`` feedback over a grid, on the certificate's engine.
+
+    Parameters
+    ----------
+    kc, ts_s : sequence of float
+        Gains (%/deg) and sample periods (s) of the grid.
+    delays : sequence of int
+        Computation delays (0 or 1).
+    robots : int
+        Robots per cell (drawn once: every cell runs the same robots).
+    seed, lab, robot, population, disturbance, chunk_size, client, threads, on_chunk
+        As in :func:`certify`.
+
+    Returns
+    -------
+    PassRateMap
+    """
+    from ev3drive.model.controllers import proportional
+
+    lab = lab or LabParams()
+    robot = robot or RobotParams()
+    population = population or default_population()
+    kcs, tss = np.asarray(kc, dtype=float), np.asarray(ts_s, dtype=float)
+    delays = tuple(int(d) for d in delays)
+    cells = kcs.size * tss.size * len(delays)
+    if not 1 <= cells <= MAX_MAP_CELLS:
+        raise ParameterError("grid", cells, f"needs 1 to {MAX_MAP_CELLS} cells")
+    if isinstance(robots, bool) or not isinstance(robots, int) or robots < 1 \
+            or cells * robots > MAX_CERT_ROBOTS:
+        raise ParameterError("--robots", robots, f"must be >= 1, and cells x robots at most "
+                             f"{MAX_CERT_ROBOTS} ({cells} cells)")
+    import dataclasses
+
+    tasks = []
+    for d, delay in enumerate(delays):
+        for t, ts in enumerate(tss):
+            for k, g in enumerate(kcs):
+                design = Design("closed-loop", proportional(float(g)),
+                                dataclasses.replace(lab, ts_s=float(ts), kc=float(g)), robot,
+                                delay, disturbance)
+                tasks += [((d, t, k), design, i, s, n) for i, s, n in _chunks(robots,
+                                                                             chunk_size)]
+    parts: dict[tuple[int, int, int], list[tuple[int, dict[str, np.ndarray]]]] = {}
+    count = 0
+
+    def finished(cell: tuple[int, int, int], index: int, table: dict[str, np.ndarray]) -> None:
+        nonlocal count
+        parts.setdefault(cell, []).append((index, table))
+        count += 1
+        if on_chunk is not None:
+            on_chunk(count, len(tasks))
+
+    if client is None:
+        for cell, design, i, s, n in tasks:
+            finished(cell, i, run_chunk(design, population, seed, i, s, n, threads))
+    else:
+        from distributed import as_completed
+
+        futures = {client.submit(run_chunk, design, population, seed, i, s, n, threads,
+                                 pure=False): (cell, i) for cell, design, i, s, n in tasks}
+        for fut in as_completed(futures):
+            finished(*futures[fut], fut.result())
+    shape = (len(delays), tss.size, kcs.size)
+    failed = np.zeros(shape, dtype=np.int64)
+    worst = {s: np.empty(shape) for s in SPECS}
+    limits: dict[str, float] = {}
+    for cell, chunks in parts.items():
+        table = _concat([tb for _, tb in sorted(chunks, key=lambda c: c[0])])
+        failed[cell] = table["robot"].size - np.count_nonzero(table["passed"])
+        for s, w in _worst(table).items():
+            worst[s][cell] = w["measured"]
+            limits[s] = w["limit"]
+    return PassRateMap(kcs, tss, delays, robots, seed, failed, worst, limits, population)
