@@ -6,7 +6,9 @@ from __future__ import annotations
 from ev3drive.apps.cli import (  # noqa: F401
     design_cmd,
     export_cmd,
+    grade_cmd,
     ident_cmd,
+    map_cmd,
     report_cmd,
     sim_cmd,
     studio_cmd,
