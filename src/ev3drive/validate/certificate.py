@@ -477,7 +477,7 @@ def open_client(workers: int | None = None, scheduler: str | None = None
     cores = os.cpu_count() or 1
     # one thread per worker process; numba's prange inside gets the worker's share of the cores
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+                      dashboard_address=":0") as cluster, Client(cluster) as client:
         yield client, max(1, cores // workers)
 
 

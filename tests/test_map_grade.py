@@ -1,0 +1,193 @@
+"""The certificate on the command line: ``verify --epsilon``, ``ev3drive map``, ``ev3drive grade``.
+
+Bad input exits 2 with one ``error:`` line naming the option and writes nothing; results go to
+stdout; resuming from ``--store`` runs no chunk twice.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from ev3drive.apps.cli.app import app
+from ev3drive.plots.certmap import feasible_outline
+
+runner = CliRunner()
+# E 0.2, D 0.01: 21 robots (tests/test_certificate.py)
+CERT = ["verify", "--kc", "3.6", "--epsilon", "0.2", "--delta", "0.01", "--chunk-size", "8"]
+
+BAD: list[tuple[list[str], str, str]] = [
+    (["verify", "--delta", "0.1"], "--delta", "0.1"),
+    (["verify", "--dry-run"], "--dry-run", "True"),
+    (["verify", "--store", "st"], "--store", "st"),
+    (["verify", "--workers", "2"], "--workers", "2"),
+    (["verify", "--epsilon", "0"], "--epsilon", "0"),
+    (["verify", "--epsilon", "1.5"], "--epsilon", "1.5"),
+    (["verify", "--epsilon", "x"], "--epsilon", "x"),
+    (["verify", "--epsilon", "0.1", "--delta", "1"], "--delta", "1"),
+    (["verify", "--epsilon", "0.1", "--robots", "5"], "--robots", "5"),
+    (["verify", "--epsilon", "0.1", "--bound", "best"], "--bound", "best"),
+    (["verify", "--epsilon", "0.1", "--workers", "0"], "--workers", "0"),
+    (["verify", "--epsilon", "0.1", "--workers", "2", "--scheduler", "tcp://h:1"],
+     "--workers", "2"),
+    (["verify", "--epsilon", "0.1", "--chunk-size", "0"], "--chunk-size", "0"),
+    (["verify", "--epsilon", "0.1", "--store", "afile"], "--store", "afile"),
+    (["verify", "--epsilon", "1e-4", "--bound", "estimate"], "--epsilon", "0.0001"),
+    (["verify", "--epsilon", "0.1", "--population", "nofile.toml"], "nofile.toml", "read"),
+    (["map", "--kc", "2:6"], "--kc", "2:6"),
+    (["map", "--kc", "6:2:5"], "--kc", "6:2:5"),
+    (["map", "--kc", "2:6:0"], "--kc", "2:6:0"),
+    (["map", "--kc", "-1,2"], "--kc", "-1,2"),
+    (["map", "--ts", "0.01,x"], "--ts", "x"),
+    (["map", "--delay", "2"], "--delay", "2"),
+    (["map", "--delay", "0,0"], "--delay", "0,0"),
+    (["map", "--robots", "0"], "--robots", "0"),
+    (["map", "--kc", "1:9:101", "--ts", "1:2:101"], "--kc", "10201 cells"),
+    (["map", "--out", "afile"], "--out", "afile"),
+    (["map", "--workers", "1", "--scheduler", "tcp://h:1"], "--workers", "1"),
+    (["grade", "nodir"], "DIR", "nodir"),
+    (["grade", "empty"], "DIR", "no design files"),
+    (["grade", "empty", "--epsilon", "2"], "--epsilon", "2"),
+    (["grade", "empty", "--out", "afile"], "--out", "afile"),
+]
+
+
+@pytest.mark.parametrize(("args", "option", "value"), BAD, ids=[" ".join(a) for a, _, _ in BAD])
+def test_bad_option_exits_2_naming_it_and_writes_nothing(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, args: list[str], option: str,
+        value: str) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "afile").write_text("keep")
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "readme.txt").write_text("no designs")
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2, res.output
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), res.stderr
+    assert option in lines[0] and value in lines[0], lines[0]
+    assert res.stdout == ""
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "empty"]
+    assert sorted(p.name for p in (tmp_path / "empty").iterdir()) == ["readme.txt"]
+
+
+def test_dry_run_prints_n_and_the_statement_and_runs_nothing(tmp_path: Path) -> None:
+    res = runner.invoke(app, ["verify", "--epsilon", "0.001", "--delta", "1e-6", "--dry-run",
+                              "--store", str(tmp_path / "st")])
+    assert res.exit_code == 0, res.output
+    lines = res.stdout.splitlines()
+    assert lines[0] == ("robots needed: 13809 (N >= ln(1/D) / ln(1/(1 - E)) = ln(1/1e-06) / "
+                        "ln(1/(1 - 0.001)), so N = 13809)")
+    assert lines[1].startswith("If all 13809 random robots pass, a robot of the population "
+                               "fails with probability at most 0.001")
+    assert lines[-1] == "7 chunks of up to 2000 robots, seed 0; dry run, nothing ran"
+    assert not (tmp_path / "st").exists()
+    res = runner.invoke(app, ["verify", "--epsilon", "0.01", "--bound", "estimate",
+                              "--dry-run", "--json"])
+    doc = json.loads(res.stdout)
+    assert (doc["plan"]["n_robots"], doc["chunks"]) == (72_544, 37)
+    assert doc["population"]["parameters"][0]["name"] == "battery_v"
+
+
+def test_certificate_run_stores_chunks_and_a_rerun_resumes(tmp_path: Path) -> None:
+    store = tmp_path / "st"
+    res = runner.invoke(app, [*CERT, "--store", str(store), "--json"])
+    assert res.exit_code == 0, res.output
+    cert = json.loads(res.stdout)["certificate"]
+    assert (cert["robots"], cert["failed"], cert["holds"]) == (21, 0, True)
+    assert res.stderr.splitlines() == ["certificate: 21 robots in chunks of 8 on this process",
+                                       "[1/3] chunk 1/3", "[2/3] chunk 2/3", "[3/3] chunk 3/3"]
+    assert sorted(p.name for p in store.iterdir()) == [
+        "chunk-000000.parquet", "chunk-000001.parquet", "chunk-000002.parquet",
+        "manifest.json"]
+    # an interrupted run lost its last chunk: the rerun runs that one only, same answer
+    (store / "chunk-000002.parquet").unlink()
+    again = runner.invoke(app, [*CERT, "--store", str(store), "--json"])
+    assert again.exit_code == 0, again.output
+    assert "[3/3] chunk 3/3" in again.stderr and "chunk 1/3" not in again.stderr
+    assert json.loads(again.stdout)["certificate"] == cert
+    # another seed on the same store is refused, and the store is left as it was
+    other = runner.invoke(app, [*CERT, "--store", str(store), "--seed", "1"])
+    assert other.exit_code == 2 and "--store" in other.stderr and "'seed'" in other.stderr
+    assert len(list(store.iterdir())) == 4
+
+
+def test_certificate_failure_exits_1_with_the_statement() -> None:
+    res = runner.invoke(app, [*CERT[:1], "--kc", "8", *CERT[3:]])
+    assert res.exit_code == 1, res.output
+    assert "No certificate: 21 of 21 random robots failed" in res.stdout
+
+
+@pytest.mark.slow
+def test_workers_2_on_a_local_cluster_gives_the_in_process_certificate() -> None:
+    # the CLI starts a LocalCluster of two worker processes and closes it
+    plain = runner.invoke(app, [*CERT, "--json"])
+    dask = runner.invoke(app, [*CERT, "--json", "--workers", "2"])
+    assert dask.exit_code == 0, dask.output
+    assert "local Dask cluster of 2 workers" in dask.stderr
+    assert json.loads(dask.stdout)["certificate"] == json.loads(plain.stdout)["certificate"]
+
+
+def test_map_writes_the_grid_and_outlines_the_feasible_cells(tmp_path: Path) -> None:
+    out = tmp_path / "m"
+    res = runner.invoke(app, ["map", "--kc", "2,3.6,8", "--ts", "0.005,0.01", "--delay", "0,1",
+                              "--robots", "10", "--chunk-size", "5", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert sorted(p.name for p in out.iterdir()) == ["map.csv", "map.json", "map.png"]
+    with open(out / "map.csv", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 12
+    by = {(float(r["kc"]), float(r["ts_s"]), int(r["delay"])): r for r in rows}
+    for ts in (0.005, 0.01):
+        for delay in (0, 1):
+            # Kc 2 misses the ramp spec and Kc 8 saturates on every robot; 3.6 passes all
+            assert int(by[(2.0, ts, delay)]["failed"]) == 10
+            assert float(by[(2.0, ts, delay)]["worst_ramp_error"]) > 10.5
+            assert int(by[(8.0, ts, delay)]["failed"]) == 10
+            assert float(by[(8.0, ts, delay)]["worst_no_saturation"]) > 100
+            assert by[(3.6, ts, delay)]["pass_rate"] == "1.0"
+    doc = json.loads((out / "map.json").read_text())
+    assert doc["feasible"] == [[[False, True, False]] * 2] * 2
+    assert "3.6 to 3.6 (1 of 3)" in res.stdout
+
+
+def test_feasible_outline_follows_the_cells() -> None:
+    mask = np.array([[True, True], [True, False]])  # an L of three cells
+    segs = feasible_outline(mask)
+    assert len(segs) == 8  # the L's perimeter in unit edges
+    assert ((1, 1), (2, 1)) in segs and ((1, 1), (1, 2)) in segs  # the inner corner
+    assert feasible_outline(np.zeros((2, 2), bool)) == []
+
+
+def test_grade_writes_one_row_per_design_and_keeps_going_past_a_bad_file(
+        tmp_path: Path) -> None:
+    cls = tmp_path / "class"
+    cls.mkdir()
+    (cls / "alice.toml").write_text('[sim]\nmode = "closed-loop"\n[lab]\nKc = 3.6\n')
+    (cls / "bob.toml").write_text('[sim]\nmode = "closed-loop"\n[lab]\nKc = 8\n')
+    (cls / "carol.json").write_text('{"num_z": [3.8], "den_z": [1], "input": "error"}')
+    (cls / "dave.json").write_text("garbage")
+    (cls / "notes.txt").write_text("not a design")
+    out = tmp_path / "g"
+    res = runner.invoke(app, ["grade", str(cls), "--epsilon", "0.2", "--delta", "0.01",
+                              "--seed", "11", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "skipped notes.txt" in res.stderr
+    with open(out / "grade.csv", encoding="utf-8") as f:
+        rows = {r["file"]: r for r in csv.DictReader(f)}
+    assert sorted(rows) == ["alice.toml", "bob.toml", "carol.json", "dave.json"]
+    assert (rows["alice.toml"]["nominal"], rows["alice.toml"]["failed"],
+            rows["alice.toml"]["certificate"]) == ("PASS", "0", "holds")
+    assert (rows["bob.toml"]["nominal"], rows["bob.toml"]["failed"],
+            rows["bob.toml"]["certificate"]) == ("FAIL", "21", "fails")
+    assert float(rows["bob.toml"]["output_margin_pct"]) < 0
+    assert rows["carol.json"]["certificate"] == "holds"
+    assert rows["dave.json"]["certificate"] == "unreadable"
+    assert rows["dave.json"]["statement"].startswith("not readable JSON")
+    page = (out / "grade.html").read_text()
+    assert page.count('<tr class="ok">') == 2 and page.count('<tr class="bad">') == 2
+    assert json.loads((out / "grade.json").read_text())["seed"] == 11
