@@ -90,16 +90,64 @@ def test_page_and_static_files_are_served_locally(srv):
 @pytest.mark.parametrize(("method", "path", "status"), [
     ("GET", "/nope", 404), ("GET", "/static/../server.py", 404), ("GET", "/api/update", 405),
     ("POST", "/api/nope", 404), ("DELETE", "/", 405), ("PUT", "/api/update", 405),
+    ("TRACE", "/", 405), ("OPTIONS", "/api/update", 405), ("POST", "/", 405),
 ])
 def test_unknown_routes_answer_json(srv, method, path, status):
     got, hdr, body = request(srv, method, path, {})
     assert got == status
-    assert hdr["content-type"] == "application/json" and "error" in json.loads(body)
+    assert hdr["content-type"] == "application/json"
+    err = json.loads(body)
+    assert err["status"] == status and (path in err["error"] or method in err["error"])
+    assert "server" not in hdr  # no banner (the stdlib sent "Python/3.11.7")
+
+
+def test_garbage_request_line_gets_no_html_and_no_banner(srv):
+    host, port = srv.server_address[:2]
+    with socket.create_connection((host, port), timeout=10) as s:
+        s.sendall(b"\x16\x03\x01 garbage\r\n\r\n")
+        reply = s.recv(65536)
+    assert reply.startswith(b"HTTP/1.1 400")
+    head, _, body = reply.partition(b"\r\n\r\n")
+    assert b"server:" not in head.lower() and b"application/json" in head
+    assert json.loads(body) == {"error": "not a valid HTTP/1.1 request (Invalid HTTP request "
+                                         "received)", "status": 400}
+    assert post(srv, "/api/update", {})[0] == 200
 
 
 def test_foreign_host_header_is_refused(srv):
     status, _, body = request(srv, "GET", "/", headers={"Host": "evil.example:8050"})
     assert status == 403 and "127.0.0.1" in json.loads(body)["error"]
+
+
+def test_foreign_origin_is_refused_before_anything_is_computed(srv, monkeypatch):
+    calls: list[Any] = []
+    monkeypatch.setattr(server_mod, "identify_view", lambda c: calls.append(c) or {})
+    host, port = srv.server_address[:2]
+    for origin in ("http://evil.example", f"http://localhost:{port}", "null",
+                   f"http://127.0.0.1:{port + 1}"):
+        status, _, body = request(srv, "POST", "/api/identify", {},
+                                  headers={"Origin": origin})
+        assert status == 403, origin
+        assert json.loads(body) == {
+            "error": f"Origin {origin!r} refused: only the studio's own page "
+                     f"(http://{host}:{port}) may call it", "status": 403}
+    assert calls == []
+    status, _, _ = request(srv, "POST", "/api/identify", {},
+                           headers={"Origin": f"http://{host}:{port}"})
+    assert status == 200 and len(calls) == 1  # the studio's own page is served
+
+
+@pytest.mark.parametrize("ctype", ["text/plain", "application/x-www-form-urlencoded",
+                                   "multipart/form-data; boundary=x", ""])
+def test_post_must_be_application_json(srv, ctype, monkeypatch):
+    calls: list[Any] = []
+    monkeypatch.setattr(server_mod, "update_views", lambda c: calls.append(c) or {})
+    status, _, body = request(srv, "POST", "/api/update", raw=b"{}",
+                              headers={"Content-Type": ctype})
+    assert status == 415
+    assert json.loads(body) == {"error": f"Content-Type {ctype!r} refused: send "
+                                         "application/json", "status": 415}
+    assert calls == []
 
 
 # --- the views ----------------------------------------------------------------------------------
@@ -202,6 +250,8 @@ def test_open_loop_ramp_error_by_final_value_theorem_matches_a_long_simulation()
     ({"mode": "open-loop", "ts_s": 0.03}, "Ts = 0.03: must be smaller than To = 0.02", "ts_s"),
     ({"km_min": 8, "km_max": 7}, "Km min = 8.0: must be <= Km max", "km_min"),
     ({"battery_v": 50}, "Battery = 50", "battery_v"),
+    ({"kc": "9^999"}, "Kc = '9^999': is too large to be a number", "kc"),
+    ({"kc": "2^2^2^2^2^2"}, "Kc = '2^2^2^2^2^2': is too large to be a number", "kc"),
 ])
 def test_bad_controls_are_named_and_the_server_keeps_serving(srv, body, needle, field):
     for path in ("/api/update", "/api/save", "/api/export", "/api/interval", "/api/identify"):
@@ -219,22 +269,90 @@ def test_bad_controls_are_named_and_the_server_keeps_serving(srv, body, needle, 
     (b'{"kc": NaN}', {}, 400, "not JSON"),
     (b"\xff\xfe", {}, 400, "not JSON"),
     (b"[1, 2]", {}, 400, "must be a JSON object"),
-    (b"{}", {"Content-Length": "abc"}, 400, "Content-Length"),
+    (b"{}", {"Content-Length": "abc"}, 400, "not a valid HTTP/1.1 request"),
     (b"{}", {"Content-Length": str(server_mod.MAX_BODY_BYTES + 1)}, 413, "refused"),
+    (b"[" * 200_000, {}, 400, "nested more than 16 levels"),
+    (b'{"kc": ' + b"[" * 20 + b"]" * 20 + b"}", {}, 400, "nested more than 16 levels"),
+    (b"1" * 5000, {}, 400, "not JSON"),
 ])
 def test_malformed_requests_get_clear_answers(srv, raw, headers, status, needle):
     got, _, data = request(srv, "POST", "/api/update", raw=raw, headers=headers)
     assert got == status
-    assert needle in json.loads(data)["error"]
+    err = json.loads(data)
+    assert needle in err["error"] and err["status"] == status
     assert post(srv, "/api/update", {})[0] == 200
 
 
-def test_missing_content_length_is_refused(srv):
+def test_a_chunked_body_over_the_limit_is_refused_while_streaming(srv):
+    host, port = srv.server_address[:2]
+    conn = http.client.HTTPConnection(host, port, timeout=30)
+    chunk = b"x" * 100_000
+    conn.request("POST", "/api/update", body=iter([chunk] * 11),
+                 headers={"Content-Type": "application/json"}, encode_chunked=True)
+    r = conn.getresponse()
+    assert r.status == 413
+    assert json.loads(r.read()) == {"error": "request body over 1000000 bytes refused",
+                                    "status": 413}
+    conn.close()
+
+
+def test_an_empty_body_is_refused(srv):
     host, port = srv.server_address[:2]
     with socket.create_connection((host, port), timeout=10) as s:
-        s.sendall(b"POST /api/update HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n")
+        s.sendall(b"POST /api/update HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: "
+                  b"application/json\r\nConnection: close\r\n\r\n")
         reply = s.recv(65536).decode()
-    assert reply.startswith("HTTP/1.1 411") and "Content-Length" in reply
+    assert reply.startswith("HTTP/1.1 400") and "the request body is empty" in reply
+
+
+def test_an_older_request_of_the_same_page_is_superseded(srv, monkeypatch):
+    calls: list[float] = []
+    monkeypatch.setattr(server_mod, "update_views", lambda c: calls.append(c.kc) or {"kc": c.kc})
+    hdr = {"X-Studio-Client": "page-1"}
+    status, h, body = request(srv, "POST", "/api/update", {"kc": 5},
+                              headers={**hdr, "X-Studio-Seq": "7"})
+    assert status == 200 and h["x-studio-seq"] == "7" and json.loads(body) == {"kc": 5.0}
+    status, _, body = request(srv, "POST", "/api/update", {"kc": 3},
+                              headers={**hdr, "X-Studio-Seq": "6"})
+    assert status == 409
+    assert json.loads(body) == {"error": "superseded by a newer request of the same page",
+                                "status": 409}
+    # another page has its own sequence
+    status, _, _ = request(srv, "POST", "/api/update", {"kc": 3},
+                           headers={"X-Studio-Client": "page-2", "X-Studio-Seq": "1"})
+    assert status == 200 and calls == [5.0, 3.0]
+    status, _, body = request(srv, "POST", "/api/update", {},
+                              headers={**hdr, "X-Studio-Seq": "x1"})
+    assert status == 400 and "X-Studio-Seq" in json.loads(body)["error"]
+
+
+def test_heavy_jobs_are_capped_and_time_limited(srv, monkeypatch):
+    import threading
+
+    release = threading.Event()
+    started = threading.Event()
+
+    def slow(_c):
+        started.set()
+        release.wait(20)
+        return {"done": True}
+
+    monkeypatch.setattr(server_mod, "identify_view", slow)
+    monkeypatch.setattr(server_mod, "HEAVY_QUEUE_S", 0.3)
+    monkeypatch.setattr(server_mod, "HEAVY_TIMEOUT_S", 0.5)
+    with ThreadPoolExecutor(1) as ex:
+        first = ex.submit(request, srv, "POST", "/api/identify", {})
+        assert started.wait(10)
+        # the one heavy slot is taken: a second heavy job waits 0.3 s, then is told so
+        status, hdr, body = request(srv, "POST", "/api/interval", {})
+        assert status == 503 and hdr["retry-after"] == "2"
+        assert json.loads(body)["error"].startswith("busy: 1 heavy job(s) already running")
+        # light requests are not held up by it
+        assert post(srv, "/api/update", {})[0] == 200
+        status, _, body = first.result(30)
+        assert status == 503  # it ran past HEAVY_QUEUE_S + HEAVY_TIMEOUT_S
+        assert "ran longer than 0.5 s and was abandoned" in json.loads(body)["error"]
+        release.set()
 
 
 def test_an_internal_error_is_a_short_message_not_a_traceback(srv, monkeypatch):
@@ -351,7 +469,15 @@ def test_load_reports_what_it_cannot_show_and_refuses_bad_files(srv):
                          ({"text": "[lab]\nKc = 5000\n"}, "Kc = 5000: must be in"),
                          ({"text": "{", "name": "a.json"}, "malformed JSON"),
                          ({"name": "a.toml"}, "send {"),
-                         ({"text": "[lab]\nKc = 3\n", "name": 5}, "must be a file name")):
+                         ({"text": "[lab]\nKc = 3\n", "name": 5}, "must be a file name"),
+                         ({"text": "Kc = 9^999;\n", "name": "p.m"},
+                          "file = 'p.m': a value is too large to be a number"),
+                         ({"text": "[robot]\nbattery = 1\n", "name": "a.toml"},
+                          "file 'a.toml': not a parameter file (AttributeError"),
+                         ({"text": "[[lab]]\n", "name": "a.toml"},
+                          "file 'a.toml': not a parameter file (AttributeError"),
+                         ({"text": '{"lab": 5}', "name": "a.json"},
+                          "file 'a.json': not a parameter file (AttributeError")):
         status, r = post(srv, "/api/load", body)
         assert status == 400 and needle in r["error"], r
 
@@ -386,3 +512,23 @@ def test_studio_command_help_and_bad_ports():
         s.listen(1)
         busy = runner.invoke(app, ["studio", "--port", str(s.getsockname()[1])])
     assert busy.exit_code == 2 and "cannot serve" in busy.output
+
+
+@pytest.mark.parametrize("target", ["pybricks", "ev3dev", "c"])
+def test_programs_are_the_files_the_export_command_writes(srv, target, tmp_path: Path):
+    status, r = post(srv, "/api/programs", {"controls": {"kc": 3.5}, "target": target})
+    assert status == 200 and r["target"] == target
+    out = runner.invoke(app, ["export", "--target", target, "--kc", "3.5", "--out",
+                              str(tmp_path / "x")])
+    assert out.exit_code == 0, out.output
+    written = {p.name: p.read_text() for p in (tmp_path / "x").iterdir()}
+    manifest = json.loads(r["files"].pop("export.json"))
+    want = json.loads(written.pop("export.json"))
+    assert manifest["files"] == want["files"] and manifest["design"] == want["design"]
+    assert r["files"] == written
+    for name, text in r["files"].items():
+        if name.endswith(".py"):
+            compile(text, name, "exec")  # parses
+    status, err = post(srv, "/api/programs", {"controls": {}, "target": "arduino"})
+    assert status == 400
+    assert err["error"] == "target = 'arduino': must be one of ['pybricks', 'ev3dev', 'c']"

@@ -49,6 +49,7 @@ __all__ = [
     "save_toml",
     "load_design",
     "export_controllers",
+    "export_programs",
 ]
 
 #: The studio runs the two control scenarios; identification has its own view.
@@ -223,6 +224,8 @@ def _number(spec: ControlSpec, value: Any) -> float:
             v = safe_eval(text)  # the lab's fractions (1/6) and simple arithmetic (2*Ts is not)
         except ValueError:
             raise ParameterError(label, value, "is not a number") from None
+        except (ArithmeticError, RecursionError):  # "9^999": the evaluator's float overflows
+            raise ParameterError(label, value, "is too large to be a number") from None
     elif isinstance(value, int | float):
         v = float(value)
     else:
@@ -373,7 +376,10 @@ def load_design(text: str, name: str = "design.toml") -> tuple[Controls, list[st
         raise ParameterError("file", type(text).__name__, "must be the file's text")
     lower = name.lower()
     if lower.endswith(".m"):
-        values, _ = parse_matlab_script(text, name)
+        try:
+            values, _ = parse_matlab_script(text, name)
+        except (ArithmeticError, RecursionError):  # "Kc = 9^999;" overflows the evaluator
+            raise ParameterError("file", name, "a value is too large to be a number") from None
         data: dict[str, Any] = {"lab": values}
     elif lower.endswith(".json"):
         try:
@@ -388,9 +394,18 @@ def load_design(text: str, name: str = "design.toml") -> tuple[Controls, list[st
         except tomllib.TOMLDecodeError as exc:
             raise ParameterError("file", name, f"malformed TOML: {exc}") from None
     try:
-        cfg = SimConfig.from_dict(data)
-    except (TypeError, KeyError) as exc:  # e.g. a controller entry without num/den
-        raise Ev3DriveError(f"file {name!r}: not a parameter file ({exc})") from None
+        return _design_of(data, text)
+    except (TypeError, KeyError, AttributeError, IndexError, ArithmeticError,
+            RecursionError) as exc:
+        # A file is data from anywhere: a section that is a number ("[robot] battery = 1"),
+        # an array of tables ("[[lab]]") or a controller without num/den is a bad file, not a
+        # bug of the studio, so it is refused like any other bad input.
+        raise Ev3DriveError(f"file {name!r}: not a parameter file ({type(exc).__name__}: "
+                            f"{str(exc)[:120]})") from None
+
+
+def _design_of(data: dict[str, Any], text: str) -> tuple[Controls, list[str]]:
+    cfg = SimConfig.from_dict(data)
     notes: list[str] = []
     if cfg.mode not in MODES:
         notes.append(f"sim.mode = {cfg.mode!r}: the studio runs {list(MODES)}; using closed-loop")
@@ -451,3 +466,35 @@ def export_controllers(c: Controls) -> dict[str, Any]:
         "note": "coefficients of z^0, z^-1, ... (MATLAB tfdata order), den[0] = 1; u in %, "
                 "r and theta in deg",
     }
+
+
+def export_programs(c: Controls, target: str) -> dict[str, Any]:
+    """Return the programs ``ev3drive export --target TARGET`` writes for this design.
+
+    The controller of the design's mode (``Kc`` on the error, or the Tustin ``C_OL`` on the
+    reference) with the lab's triangle reference, built by :func:`ev3drive.export.build_spec`
+    and rendered by :func:`ev3drive.export.programs`: the same files, byte for byte, as the CLI.
+
+    Returns
+    -------
+    dict
+        ``target``, ``files`` (``{name: text}``, the manifest ``export.json`` included).
+
+    Raises
+    ------
+    ParameterError
+        For an unknown ``target`` (or a design the exporter refuses, such as ``Ts >= To``).
+    """
+    from ev3drive.export.programs import programs
+    from ev3drive.export.spec import TARGETS, build_spec
+
+    if not isinstance(target, str) or target not in TARGETS:
+        raise ParameterError("target", str(target)[:40], f"must be one of {list(TARGETS)}")
+    duration = round(LAB_RUN_S / c.ts_s) * c.ts_s  # the CLI's default --duration, in whole Ts
+    if c.mode == "closed-loop":
+        spec = build_spec(controller="closed-loop", kc=c.kc, lab=c.lab(), duration_s=duration,
+                          ident_duration_s=duration)
+    else:
+        spec = build_spec(controller="open-loop", lab=c.lab(), duration_s=duration,
+                          ident_duration_s=duration)
+    return {"target": target, "files": programs(spec, target)}

@@ -1,42 +1,71 @@
-"""The studio's local web server: static page plus a small JSON API (stdlib only).
+"""The studio's local web server: Starlette on uvicorn, the page plus a small JSON API.
 
 Routes
 ------
-``GET /``, ``GET /static/{app.js,style.css}``
-    The page; every script and style comes from the package itself.
+``GET /``, ``GET /static/{app.js,style.css,vendor/uPlot...}``
+    The page; every script and style comes from the package itself (uPlot is vendored).
 ``GET /api/schema``
     The controls' table (labels, units, ranges, defaults).
 ``POST /api/update``
     Controls -> every view (:func:`ev3drive.apps.studio.views.update_views`).
 ``POST /api/interval``
-    Controls -> the feasible-Kc interval over the model box (slow the first time; cached).
+    Controls -> the feasible-Kc interval over the model box (heavy; cached).
 ``POST /api/identify``
-    Controls -> least-squares fit of Km, Tm on the detailed robot's square-wave test.
+    Controls -> least-squares fit of Km, Tm on the detailed robot's square-wave test (heavy).
 ``POST /api/save``
     Controls -> ``{"toml": ..., "filename": ...}``, a file ``ev3drive simulate --params`` reads.
 ``POST /api/load``
     ``{"text": ..., "name": ...}`` -> ``{"controls": ..., "notes": [...]}``.
 ``POST /api/export``
     Controls -> the discrete controllers' coefficients.
+``POST /api/programs``
+    ``{"controls": ..., "target": "pybricks"|"ev3dev"|"c"}`` -> the files ``ev3drive export``
+    writes for that target.
 
-A POST body is the controls as a JSON object (or ``{"controls": {...}}``). Every input is
-validated; a bad one is answered ``400 {"error": "Kc = 'abc': is not a number", "field": "kc"}``,
-an unexpected failure ``500 {"error": ...}`` -- never a traceback -- and the server keeps
-serving. Bound to 127.0.0.1 by default; requests whose ``Host`` is not the loopback address are
-refused then (a web page elsewhere cannot reach the studio through DNS rebinding).
+What the server refuses, always as a JSON body ``{"error": MESSAGE, "status": CODE}``
+(``"field"`` names the control at fault when there is one):
+
+* a ``Host`` that is not the loopback address when bound to it (DNS rebinding), and a request
+  whose ``Origin`` is not the studio's own page: 403, before anything is read or computed;
+* a POST whose ``Content-Type`` is not ``application/json``: 415 (a form or ``text/plain``
+  POST is what a page of another origin can send without asking);
+* a body over :data:`MAX_BODY_BYTES`: 413 (refused from its ``Content-Length`` unread, or
+  while streaming); JSON that does not parse, nests deeper than :data:`MAX_JSON_DEPTH` or holds
+  a value the controls refuse (``"9^999"``): 400;
+* an unknown path: 404; a method a path does not take (``TRACE``, ``PUT``...): 405;
+* a heavy job (identify, interval, programs) while :data:`HEAVY_SLOTS` are busy for more than
+  :data:`HEAVY_QUEUE_S`, or one that runs past :data:`HEAVY_TIMEOUT_S`: 503.
+
+A request that carries ``X-Studio-Client`` and ``X-Studio-Seq`` headers is *superseded* when a
+newer one (larger sequence number) of the same client arrived before it started computing: it
+is answered 409 at once instead of computed, so a drag always converges on its last value.
+The server sends no ``Server`` banner. A bug is answered 500 with a one-line message and
+logged; the server keeps serving.
 """
 
 from __future__ import annotations
 
+import asyncio
+import functools
 import json
 import logging
+import socket
 import threading
-import traceback
-from collections.abc import Callable
-from http import HTTPStatus
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+import time
+from collections import OrderedDict
+from collections.abc import Awaitable, Callable
 from importlib import resources
 from typing import Any
+
+import anyio
+import h11
+import uvicorn
+from starlette.applications import Starlette
+from starlette.requests import Request
+from starlette.responses import JSONResponse, Response
+from starlette.routing import Route
+from starlette.types import ASGIApp, Receive, Scope, Send
+from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from ev3drive.apps.studio.autofit import identify_view
 from ev3drive.apps.studio.controls import (
@@ -44,28 +73,50 @@ from ev3drive.apps.studio.controls import (
     Controls,
     controls_schema,
     export_controllers,
+    export_programs,
     load_design,
     parse_controls,
     save_toml,
 )
 from ev3drive.apps.studio.views import interval_view, update_views, warm_up
+from ev3drive.encoding import jsonable
 from ev3drive.errors import Ev3DriveError, ParameterError
 
-__all__ = ["StudioServer", "make_server", "start_background", "MAX_BODY_BYTES"]
+__all__ = ["StudioServer", "make_server", "start_background", "MAX_BODY_BYTES",
+           "MAX_JSON_DEPTH", "HEAVY_SLOTS", "HEAVY_QUEUE_S", "HEAVY_TIMEOUT_S", "create_app"]
 
 log = logging.getLogger("ev3drive.studio")
 
 #: Largest request body accepted (a parameter file is a few kB).
 MAX_BODY_BYTES = 1_000_000
+#: Deepest JSON nesting accepted: a design is two levels deep; 200k levels crash a parser.
+MAX_JSON_DEPTH = 16
+#: Heavy jobs (identification 1-5 s, an uncached wide-box interval 2-3 s) that run at once:
+#: the machine the lab uses has 2 cores, and the views of every other client need one.
+HEAVY_SLOTS = 1
+#: How long a heavy job waits for a slot before it is answered 503, s.
+HEAVY_QUEUE_S = 15.0
+#: How long a heavy job may run before its request is answered 503, s (the worst case the
+#: issue measured is 5.4 s; the library call cannot be interrupted, so its thread finishes and
+#: only then frees the slot).
+HEAVY_TIMEOUT_S = 30.0
+#: Threads computing views at once (light jobs): more only adds GIL contention on 2 cores.
+LIGHT_THREADS = 4
+
 _STATIC = {
     "index.html": "text/html; charset=utf-8",
     "app.js": "text/javascript; charset=utf-8",
     "style.css": "text/css; charset=utf-8",
+    "vendor/uPlot.iife.min.js": "text/javascript; charset=utf-8",
+    "vendor/uPlot.min.css": "text/css; charset=utf-8",
+    "vendor/LICENSE": "text/plain; charset=utf-8",
 }
 # The page may talk to this server only: no CDN, no fonts, no beacons, even by mistake.
 _CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; "
         "connect-src 'self'; font-src 'self'; object-src 'none'; base-uri 'none'; "
         "form-action 'none'; frame-ancestors 'none'")
+_HEADERS = {"Cache-Control": "no-store", "X-Content-Type-Options": "nosniff",
+            "Content-Security-Policy": _CSP, "Referrer-Policy": "no-referrer"}
 _LOOPBACK = {"127.0.0.1", "localhost", "::1", "[::1]"}
 #: Error names (the lab's labels, or field names from the library) -> the control to highlight.
 _LABEL_TO_FIELD = {
@@ -73,36 +124,134 @@ _LABEL_TO_FIELD = {
     "mode": "mode", "disturbance (SW5)": "disturbance"}
 
 
-class _BadRequest(Exception):
-    """A request the server refuses with 4xx and a message."""
+class _Refused(Exception):
+    """A request the server refuses with 4xx/5xx and a message."""
 
-    def __init__(self, status: HTTPStatus, message: str, field: str | None = None) -> None:
+    def __init__(self, status: int, message: str, field: str | None = None) -> None:
         super().__init__(message)
         self.status = status
         self.message = message
         self.field = field
 
 
-def _static(name: str) -> bytes:
-    return (resources.files("ev3drive.apps.studio") / "static" / name).read_bytes()
+def _error(status: int, message: str, field: str | None = None,
+           headers: dict[str, str] | None = None) -> JSONResponse:
+    data: dict[str, Any] = {"error": message, "status": status}
+    if field:
+        data["field"] = field
+    return JSONResponse(data, status_code=status, headers={**_HEADERS, **(headers or {})})
+
+
+def _ok(data: Any) -> Response:
+    # encoding.jsonable turns numpy scalars and inf/nan into JSON's numbers and nulls
+    body = json.dumps(jsonable(data), allow_nan=False, separators=(",", ":")).encode()
+    return Response(body, media_type="application/json", headers=_HEADERS)
+
+
+# --- request checks ---------------------------------------------------------------------------
+
+
+def _host_name(host: str) -> str:
+    if host.startswith("["):
+        return host.split("]")[0] + "]"
+    return host.rsplit(":", 1)[0]
+
+
+class _Guard:
+    """ASGI middleware: Host and Origin checks before any route runs, and no 500 tracebacks.
+
+    ``Origin`` is sent by browsers on every cross-origin request and on same-origin POSTs; when
+    present it must be this server's own ``http://HOST:PORT`` (with a loopback host when bound
+    to loopback). Requests without it (curl, the tests) pass: they are not a web page acting on
+    a visitor's behalf.
+    """
+
+    def __init__(self, app: ASGIApp, loopback_only: bool) -> None:
+        self.app = app
+        self.loopback_only = loopback_only
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        headers = {k.decode("latin-1").lower(): v.decode("latin-1")
+                   for k, v in scope.get("headers", [])}
+        host = headers.get("host", "").strip()
+        refusal: JSONResponse | None = None
+        if self.loopback_only and _host_name(host) not in _LOOPBACK:
+            refusal = _error(403, f"Host {host[:80]!r} refused: the studio answers requests for "
+                                  "127.0.0.1 only")
+        origin = headers.get("origin")
+        if refusal is None and origin is not None and origin != f"http://{host}":
+            refusal = _error(403, f"Origin {origin[:80]!r} refused: only the studio's own page "
+                                  f"(http://{host[:80]}) may call it")
+        if refusal is not None:
+            await refusal(scope, receive, send)
+            return
+        await self.app(scope, receive, send)
+
+
+async def _read_json(request: Request) -> Any:
+    ctype = request.headers.get("content-type", "")
+    if ctype.split(";", 1)[0].strip().lower() != "application/json":
+        raise _Refused(415, f"Content-Type {ctype[:60]!r} refused: send application/json")
+    length = request.headers.get("content-length")
+    if length is not None:
+        try:
+            n = int(length)
+        except ValueError:
+            raise _Refused(400, f"Content-Length {length[:40]!r} is not a number") from None
+        if n > MAX_BODY_BYTES:  # refused unread
+            raise _Refused(413, f"request body of {n} bytes refused (at most {MAX_BODY_BYTES} "
+                                "bytes)")
+    chunks: list[bytes] = []
+    size = 0
+    async for chunk in request.stream():  # a chunked body has no length: count as it comes
+        size += len(chunk)
+        if size > MAX_BODY_BYTES:
+            raise _Refused(413, f"request body over {MAX_BODY_BYTES} bytes refused")
+        chunks.append(chunk)
+    raw = b"".join(chunks)
+    if not raw.strip():
+        raise _Refused(400, "the request body is empty: send a JSON object")
+    try:
+        data = json.loads(raw.decode("utf-8"), parse_constant=_refuse_constant)
+    except RecursionError:
+        raise _Refused(400, f"the request body is not JSON this server reads: nested more than "
+                            f"{MAX_JSON_DEPTH} levels") from None
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise _Refused(400, f"the request body is not JSON: {str(exc)[:160]}") from None
+    if _depth(data) > MAX_JSON_DEPTH:
+        raise _Refused(400, f"the request body is not JSON this server reads: nested more than "
+                            f"{MAX_JSON_DEPTH} levels")
+    return data
+
+
+def _depth(obj: Any) -> int:
+    """Nesting depth of parsed JSON, iteratively (a recursive walk would itself overflow)."""
+    deepest, stack = 0, [(obj, 1)]
+    while stack:
+        o, d = stack.pop()
+        if isinstance(o, dict | list):
+            deepest = max(deepest, d)
+            if d > MAX_JSON_DEPTH:
+                return d
+            stack.extend((v, d + 1) for v in (o.values() if isinstance(o, dict) else o))
+    return deepest
+
+
+def _refuse_constant(name: str) -> float:
+    # JSON has no NaN/Infinity; Python's parser accepts them unless told otherwise.
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
+# --- the jobs ---------------------------------------------------------------------------------
 
 
 def _controls_of(body: Any) -> Controls:
     if isinstance(body, dict) and set(body) == {"controls"}:
         body = body["controls"]
     return parse_controls(body)
-
-
-def _api_update(body: Any) -> dict[str, Any]:
-    return update_views(_controls_of(body))
-
-
-def _api_interval(body: Any) -> dict[str, Any]:
-    return interval_view(_controls_of(body))
-
-
-def _api_identify(body: Any) -> dict[str, Any]:
-    return identify_view(_controls_of(body))
 
 
 def _api_save(body: Any) -> dict[str, Any]:
@@ -120,155 +269,218 @@ def _api_load(body: Any) -> dict[str, Any]:
     return {"controls": c.to_dict(), "notes": notes}
 
 
-def _api_export(body: Any) -> dict[str, Any]:
-    return export_controllers(_controls_of(body))
+def _api_programs(body: Any) -> dict[str, Any]:
+    if not isinstance(body, dict) or set(body) - {"controls", "target"}:
+        raise ParameterError("programs", type(body).__name__,
+                             'send {"controls": {...}, "target": "pybricks" | "ev3dev" | "c"}')
+    return export_programs(parse_controls(body.get("controls", {})),
+                           body.get("target", "pybricks"))
 
 
-_POST: dict[str, Callable[[Any], dict[str, Any]]] = {
-    "/api/update": _api_update,
-    "/api/interval": _api_interval,
-    "/api/identify": _api_identify,
-    "/api/save": _api_save,
-    "/api/load": _api_load,
-    "/api/export": _api_export,
+#: path -> (job, heavy)
+_POST: dict[str, tuple[Callable[[Any], dict[str, Any]], bool]] = {
+    "/api/update": (lambda b: update_views(_controls_of(b)), False),
+    "/api/interval": (lambda b: interval_view(_controls_of(b)), True),
+    "/api/identify": (lambda b: identify_view(_controls_of(b)), True),
+    "/api/save": (_api_save, False),
+    "/api/load": (_api_load, False),
+    "/api/export": (lambda b: export_controllers(_controls_of(b)), False),
+    "/api/programs": (_api_programs, True),
 }
 
 
-class _Handler(BaseHTTPRequestHandler):
-    server: StudioServer
-    protocol_version = "HTTP/1.1"  # keep-alive: one connection serves a whole drag
-    server_version = "ev3drive-studio"
-    timeout = 60  # s; a client that stops mid-request frees its thread (stdlib closes it)
+class _Sequencer:
+    """The newest sequence number seen per client (bounded: old clients are forgotten)."""
 
-    # -- plumbing ---------------------------------------------------------------------------
+    def __init__(self, size: int = 256) -> None:
+        self._latest: OrderedDict[str, int] = OrderedDict()
+        self._lock = threading.Lock()
+        self._size = size
 
-    def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - stdlib signature
-        log.debug("%s %s", self.address_string(), format % args)
+    def see(self, client: str, seq: int) -> None:
+        with self._lock:
+            if seq > self._latest.get(client, -1):
+                self._latest[client] = seq
+            self._latest.move_to_end(client)
+            while len(self._latest) > self._size:
+                self._latest.popitem(last=False)
 
-    def _send(self, status: HTTPStatus, body: bytes, ctype: str) -> None:
-        self.send_response(status)
-        self.send_header("Content-Type", ctype)
-        self.send_header("Content-Length", str(len(body)))
-        self.send_header("Cache-Control", "no-store")
-        self.send_header("X-Content-Type-Options", "nosniff")
-        self.send_header("Content-Security-Policy", _CSP)
-        self.send_header("Referrer-Policy", "no-referrer")
-        self.end_headers()
-        if self.command != "HEAD":
-            self.wfile.write(body)
+    def superseded(self, client: str, seq: int) -> bool:
+        with self._lock:
+            return self._latest.get(client, -1) > seq
 
-    def _json(self, status: HTTPStatus, data: Any) -> None:
-        body = json.dumps(data, allow_nan=False, separators=(",", ":")).encode()
-        self._send(status, body, "application/json")
 
-    def _error(self, status: HTTPStatus, message: str, field: str | None = None) -> None:
-        data: dict[str, Any] = {"error": message}
-        if field:
-            data["field"] = field
-        self._json(status, data)
+def _sequence(request: Request) -> tuple[str, int] | None:
+    client = request.headers.get("x-studio-client")
+    seq = request.headers.get("x-studio-seq")
+    if client is None or seq is None:
+        return None
+    if len(client) > 64 or not seq.isdigit() or len(seq) > 15:
+        raise _Refused(400, "X-Studio-Client must be at most 64 characters and X-Studio-Seq a "
+                            "whole number")
+    return client, int(seq)
 
-    def _check_host(self) -> None:
-        if not self.server.loopback_only:
-            return
-        host = (self.headers.get("Host") or "").strip()
-        name = host.rsplit(":", 1)[0] if not host.startswith("[") else host.split("]")[0] + "]"
-        if name not in _LOOPBACK:
-            raise _BadRequest(HTTPStatus.FORBIDDEN, f"Host {host!r} refused: the studio answers "
-                              "requests for 127.0.0.1 only")
 
-    def _read_json(self) -> Any:
-        length_text = self.headers.get("Content-Length")
-        if length_text is None:
-            self.close_connection = True  # a body of unknown length cannot be skipped
-            raise _BadRequest(HTTPStatus.LENGTH_REQUIRED, "the request needs a Content-Length")
+class _Jobs:
+    """Runs the blocking library calls in threads: light ones on a small pool, heavy ones one
+    (:data:`HEAVY_SLOTS`) at a time with a queue limit and a time limit."""
+
+    def __init__(self) -> None:
+        self.light = anyio.CapacityLimiter(LIGHT_THREADS)
+        # a threading semaphore, held by the worker thread itself: a job whose request timed
+        # out keeps its slot until its thread really ends, so the cap bounds the CPU work
+        self.heavy = threading.BoundedSemaphore(HEAVY_SLOTS)
+        self.sequencer = _Sequencer()
+        self.heavy_limiter = anyio.CapacityLimiter(HEAVY_SLOTS + 8)  # threads waiting + running
+
+    async def run(self, job: Callable[[Any], dict[str, Any]], heavy: bool, body: Any,
+                  seq: tuple[str, int] | None) -> dict[str, Any]:
+        if seq is not None:
+            self.sequencer.see(*seq)
+
+        def work() -> dict[str, Any]:
+            if seq is not None and self.sequencer.superseded(*seq):
+                raise _Refused(409, "superseded by a newer request of the same page")
+            if not heavy:
+                return job(body)
+            if not self.heavy.acquire(timeout=HEAVY_QUEUE_S):
+                raise _Refused(503, f"busy: {HEAVY_SLOTS} heavy job(s) already running for "
+                                    f"more than {HEAVY_QUEUE_S:g} s; try again",)
+            try:
+                if seq is not None and self.sequencer.superseded(*seq):
+                    raise _Refused(409, "superseded by a newer request of the same page")
+                return job(body)
+            finally:
+                self.heavy.release()
+
+        if not heavy:
+            return await anyio.to_thread.run_sync(work, limiter=self.light)
         try:
-            length = int(length_text)
-        except ValueError:
-            self.close_connection = True
-            raise _BadRequest(HTTPStatus.BAD_REQUEST,
-                              f"Content-Length {length_text!r} is not a number") from None
-        if length < 0 or length > MAX_BODY_BYTES:
-            # Do not read it: close the connection instead of draining an oversized body.
-            self.close_connection = True
-            raise _BadRequest(HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
-                              f"request body of {length} bytes refused (at most "
-                              f"{MAX_BODY_BYTES} bytes)")
-        raw = self.rfile.read(length)
-        try:
-            return json.loads(raw.decode("utf-8"), parse_constant=_refuse_constant)
-        except (UnicodeDecodeError, json.JSONDecodeError, ValueError) as exc:
-            raise _BadRequest(HTTPStatus.BAD_REQUEST, f"the request body is not JSON: {exc}"
-                              ) from None
+            with anyio.fail_after(HEAVY_QUEUE_S + HEAVY_TIMEOUT_S):
+                return await anyio.to_thread.run_sync(work, limiter=self.heavy_limiter,
+                                                      abandon_on_cancel=True)
+        except TimeoutError:
+            raise _Refused(503, f"the job ran longer than {HEAVY_TIMEOUT_S:g} s and was "
+                                "abandoned; try a narrower model box") from None
 
-    def _guarded(self, work: Callable[[], None]) -> None:
+
+# --- routes -----------------------------------------------------------------------------------
+
+
+def _static(name: str) -> bytes:
+    return (resources.files("ev3drive.apps.studio") / "static" / name).read_bytes()
+
+
+_Endpoint = Callable[[Request], Awaitable[Response]]
+
+
+def _answered(endpoint: _Endpoint) -> _Endpoint:
+    """Every failure of ``endpoint`` as a JSON answer, caught here rather than by Starlette's
+    error middleware (which re-raises, so uvicorn would log a traceback per bad request)."""
+
+    @functools.wraps(endpoint)
+    async def wrapped(request: Request) -> Response:
         try:
-            self._check_host()
-            work()
-        except _BadRequest as exc:
-            self._error(exc.status, exc.message, exc.field)
+            return await endpoint(request)
+        except _Refused as exc:
+            extra = {"Retry-After": "2"} if exc.status == 503 else None
+            return _error(exc.status, exc.message, exc.field, extra)
         except ParameterError as exc:
-            self._error(HTTPStatus.BAD_REQUEST, str(exc), _LABEL_TO_FIELD.get(exc.name))
+            return _error(400, str(exc), _LABEL_TO_FIELD.get(exc.name))
         except Ev3DriveError as exc:
-            self._error(HTTPStatus.BAD_REQUEST, str(exc))
-        except (BrokenPipeError, ConnectionResetError, TimeoutError):  # the client went away
-            self.close_connection = True
+            return _error(400, str(exc))
         except Exception as exc:  # a bug: answer briefly, log the details, keep serving
-            log.error("studio: %s %s failed:\n%s", self.command, self.path,
-                      traceback.format_exc())
-            self._error(HTTPStatus.INTERNAL_SERVER_ERROR,
-                        f"internal error ({type(exc).__name__}); the server keeps running")
+            log.error("studio: %s %s failed", request.method, request.url.path[:80],
+                      exc_info=(type(exc), exc, exc.__traceback__))
+            return _error(500, f"internal error ({type(exc).__name__}); the server keeps "
+                               "running")
 
-    # -- routes -----------------------------------------------------------------------------
-
-    def do_GET(self) -> None:  # noqa: N802 - stdlib name
-        self._guarded(self._get)
-
-    def do_HEAD(self) -> None:  # noqa: N802 - stdlib name
-        self._guarded(self._get)
-
-    def do_POST(self) -> None:  # noqa: N802 - stdlib name
-        self._guarded(self._post)
-
-    def _other(self) -> None:
-        self._guarded(lambda: self._error(HTTPStatus.METHOD_NOT_ALLOWED,
-                                          f"method {self.command} not allowed"))
-
-    do_PUT = do_DELETE = do_PATCH = do_OPTIONS = _other  # noqa: N815 - stdlib names
-
-    def _get(self) -> None:
-        path = self.path.split("?", 1)[0]
-        if path in ("/", "/index.html"):
-            name = "index.html"
-        elif path.startswith("/static/") and path[len("/static/"):] in _STATIC:
-            name = path[len("/static/"):]
-        elif path == "/api/schema":
-            self._json(HTTPStatus.OK, controls_schema())
-            return
-        elif path == "/favicon.ico":
-            self._send(HTTPStatus.NO_CONTENT, b"", "image/x-icon")
-            return
-        elif path in _POST:
-            raise _BadRequest(HTTPStatus.METHOD_NOT_ALLOWED, f"{path} needs POST")
-        else:
-            raise _BadRequest(HTTPStatus.NOT_FOUND, f"no such page: {path[:80]}")
-        self._send(HTTPStatus.OK, _static(name), _STATIC[name])
-
-    def _post(self) -> None:
-        path = self.path.split("?", 1)[0]
-        handler = _POST.get(path)
-        if handler is None:
-            raise _BadRequest(HTTPStatus.NOT_FOUND, f"no such API: {path[:80]}")
-        body = self._read_json()
-        self._json(HTTPStatus.OK, handler(body))
+    return wrapped
 
 
-def _refuse_constant(name: str) -> float:
-    # JSON has no NaN/Infinity; Python's parser accepts them unless told otherwise.
-    raise ValueError(f"{name} is not a number JSON allows")
+async def _not_found(request: Request, exc: Exception) -> Response:
+    return _error(404, f"no such page: {request.url.path[:80]}")
 
 
-class StudioServer(ThreadingHTTPServer):
-    """The studio's HTTP server (threads, so a slow interval request never blocks an update).
+async def _not_allowed(request: Request, exc: Exception) -> Response:
+    return _error(405, f"method {request.method[:20]} not allowed on {request.url.path[:80]}")
+
+
+def create_app(loopback_only: bool = True) -> ASGIApp:
+    """Return the studio's ASGI application (wrapped in the Host/Origin guard)."""
+    jobs = _Jobs()
+
+    @_answered
+    async def page(request: Request) -> Response:
+        path = request.url.path
+        if request.method not in ("GET", "HEAD"):
+            raise _Refused(405, f"method {request.method[:20]} not allowed on {path[:80]}")
+        name = "index.html" if path in ("/", "/index.html") else path[len("/static/"):]
+        if name not in _STATIC or not (path.startswith("/static/") or name == "index.html"):
+            raise _Refused(404, f"no such page: {path[:80]}")
+        return Response(_static(name), media_type=_STATIC[name], headers=_HEADERS)
+
+    @_answered
+    async def schema(request: Request) -> Response:
+        if request.method not in ("GET", "HEAD"):
+            raise _Refused(405, f"method {request.method[:20]} not allowed on /api/schema")
+        return _ok(controls_schema())
+
+    @_answered
+    async def api(request: Request) -> Response:
+        path = request.url.path
+        entry = _POST.get(path)
+        if entry is None:
+            raise _Refused(404, f"no such API: {path[:80]}")
+        if request.method != "POST":
+            raise _Refused(405, f"{path} needs POST (got {request.method[:20]})")
+        seq = _sequence(request)
+        body = await _read_json(request)
+        result = await jobs.run(entry[0], entry[1], body, seq)
+        resp = _ok(result)
+        if seq is not None:
+            resp.headers["X-Studio-Seq"] = str(seq[1])
+        return resp
+
+    @_answered
+    async def other(request: Request) -> Response:
+        raise _Refused(404, f"no such page: {request.url.path[:80]}")
+
+    async def favicon(request: Request) -> Response:
+        return Response(b"", status_code=204, headers=_HEADERS)
+
+    every = ["GET", "HEAD", "POST", "PUT", "DELETE", "PATCH", "OPTIONS", "TRACE", "CONNECT"]
+    app = Starlette(
+        routes=[Route("/", page, methods=every), Route("/index.html", page, methods=every),
+                Route("/static/{name:path}", page, methods=every),
+                Route("/favicon.ico", favicon, methods=["GET", "HEAD"]),
+                Route("/api/schema", schema, methods=every),
+                Route("/api/{name:path}", api, methods=every),
+                Route("/{rest:path}", other, methods=every)],
+        exception_handlers={404: _not_found, 405: _not_allowed})
+    return _Guard(app, loopback_only)
+
+
+# --- the server -------------------------------------------------------------------------------
+
+
+class _JSONh11(H11Protocol):
+    """uvicorn's h11 protocol, answering a request it cannot parse (a garbage request line, a
+    ``Content-Length: abc``) with a JSON body like every other error, instead of plain text."""
+
+    def send_400_response(self, msg: str) -> None:  # noqa: D102 - uvicorn's hook
+        body = json.dumps({"error": f"not a valid HTTP/1.1 request ({msg.rstrip('.')})",
+                           "status": 400}).encode()
+        headers = [(b"content-type", b"application/json"), (b"connection", b"close"),
+                   (b"content-length", str(len(body)).encode())]
+        for event in (h11.Response(status_code=400, headers=headers, reason=b"Bad Request"),
+                      h11.Data(data=body), h11.EndOfMessage()):
+            self.transport.write(self.conn.send(event))
+        self.transport.close()
+
+
+class StudioServer:
+    """The studio's HTTP server: uvicorn (h11) serving :func:`create_app` on a bound socket.
 
     Parameters
     ----------
@@ -276,26 +488,37 @@ class StudioServer(ThreadingHTTPServer):
         Address to bind; ``127.0.0.1`` keeps the studio on this machine.
     port : int
         TCP port; 0 picks a free one (see :attr:`url`).
-    """
 
-    daemon_threads = True
-    allow_reuse_address = True
+    Raises
+    ------
+    ParameterError
+        For a port outside ``[0, 65535]``.
+    OSError
+        When the address cannot be bound (port in use).
+    """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8050) -> None:
         if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
             raise ParameterError("--port", port, "must be an integer in [0, 65535]")
-        super().__init__((host, port), _Handler)
+        family = socket.AF_INET6 if ":" in host else socket.AF_INET
+        sock = socket.socket(family, socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((host, port))
+        except OSError:
+            sock.close()
+            raise
+        # the stdlib server listened with a backlog of 5, which reset bursts of 20 connections
+        sock.listen(2048)
+        sock.setblocking(False)
+        self._sock = sock
         self.loopback_only = host in _LOOPBACK
-
-    def handle_error(self, request: Any, client_address: Any) -> None:
-        """A client that hangs up mid-reply is routine for a page that re-requests on every
-        slider move: say nothing. Anything else is still reported, in one line."""
-        import sys
-
-        exc = sys.exc_info()[1]
-        if isinstance(exc, ConnectionError | TimeoutError):
-            return
-        sys.stderr.write(f"studio: request from {client_address[0]} failed: {exc!r}\n")
+        self.server_address = sock.getsockname()
+        config = uvicorn.Config(
+            create_app(self.loopback_only), http=_JSONh11, ws="none", lifespan="off",
+            log_config=None, access_log=False, server_header=False, date_header=False,
+            timeout_keep_alive=30, timeout_graceful_shutdown=2)
+        self._server = uvicorn.Server(config)
 
     @property
     def url(self) -> str:
@@ -303,6 +526,26 @@ class StudioServer(ThreadingHTTPServer):
         host, port = self.server_address[:2]
         shown = f"[{host}]" if ":" in str(host) else host
         return f"http://{shown}:{port}/"
+
+    @property
+    def started(self) -> bool:
+        """True once uvicorn accepts connections."""
+        return bool(self._server.started)
+
+    def serve_forever(self) -> None:
+        """Serve until :meth:`shutdown` (or Ctrl-C, when called from the main thread)."""
+        self._server.run(sockets=[self._sock])
+
+    def shutdown(self) -> None:
+        """Ask the server to stop and wait (a few seconds at most) for it."""
+        self._server.should_exit = True
+        end = time.monotonic() + 5.0
+        while self._server.started and time.monotonic() < end:
+            time.sleep(0.01)
+
+    def server_close(self) -> None:
+        """Close the listening socket."""
+        self._sock.close()
 
 
 def make_server(host: str = "127.0.0.1", port: int = 8050) -> StudioServer:
@@ -326,6 +569,13 @@ def start_background(host: str = "127.0.0.1", port: int = 0, *, warm: bool = Tru
     srv = make_server(host, port)
     if warm:
         warm_up()
-    th = threading.Thread(target=srv.serve_forever, name="ev3drive-studio", daemon=True)
+
+    def run() -> None:
+        asyncio.run(srv._server.serve(sockets=[srv._sock]))
+
+    th = threading.Thread(target=run, name="ev3drive-studio", daemon=True)
     th.start()
+    end = time.monotonic() + 10.0
+    while not srv.started and th.is_alive() and time.monotonic() < end:
+        time.sleep(0.005)
     return srv, th
