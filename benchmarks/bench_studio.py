@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import math
 import statistics
 import sys
 import tempfile
@@ -65,6 +66,139 @@ def _press(page: Any, slider: str, key: str) -> dict[str, float]:
     _poll(page, f"window.studio.updates > {n}")
     h = page.evaluate("window.studio.history[window.studio.history.length - 1]")
     return {k: float(v) for k, v in h.items()}
+
+
+# --- load test: 20 concurrent keep-alive clients against a studio in its own process -----------
+
+LOAD_CLIENTS = 20
+LOAD_SECONDS = 20.0
+LOAD_P99_TARGET_MS = 1000.0
+#: Each client waits this long after an answer before its next request: a student's page sends
+#: one request at a time, at most one per control change (the page keeps one in flight).
+LOAD_THINK_S = 0.5
+
+
+def _start_studio_process() -> tuple[Any, str]:
+    """``ev3drive studio --port 0`` in a subprocess (its own GIL, as a user runs it)."""
+    import subprocess
+
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT / "src"), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    proc = subprocess.Popen([sys.executable, "-m", "ev3drive.apps.cli", "studio", "--port", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env)
+    assert proc.stdout is not None
+    line = proc.stdout.readline()  # printed once the simulator is warm and the port bound
+    url = line.split(" at ", 1)[1].split()[0]
+    return proc, url
+
+
+def load_test(clients: int = LOAD_CLIENTS, seconds: float = LOAD_SECONDS,
+              think_s: float = LOAD_THINK_S) -> dict[str, Any]:
+    """A burst of ``clients`` simultaneous connections, then ``clients`` keep-alive clients for
+    ``seconds`` (POST /api/update with each client's own Kc, Km and Ts, ``think_s`` apart).
+
+    Counts connection resets/refusals and non-200 answers; latency percentiles of the answers.
+    All traffic goes to 127.0.0.1; every loop is bounded by ``seconds``.
+    """
+    import http.client
+    import json
+    import threading
+    from urllib.parse import urlparse
+
+    proc, url = _start_studio_process()
+    u = urlparse(url)
+    host, port = u.hostname, u.port
+    lat: list[float] = []
+    resets = 0
+    bad: dict[int, int] = {}
+    lock = threading.Lock()
+    try:
+        # 1. the burst: every client opens its connection at the same moment
+        barrier = threading.Barrier(clients)
+        burst_ok = [0]
+
+        def burst(i: int) -> None:
+            nonlocal resets
+            barrier.wait()
+            try:
+                c = http.client.HTTPConnection(host, port, timeout=60)
+                c.request("GET", "/")
+                r = c.getresponse()
+                r.read()
+                c.request("POST", "/api/update", json.dumps({"kc": 2 + 0.1 * i}),
+                          {"Content-Type": "application/json"})
+                r2 = c.getresponse()
+                r2.read()
+                with lock:
+                    burst_ok[0] += r.status == 200 and r2.status == 200
+                c.close()
+            except (ConnectionError, OSError):
+                with lock:
+                    resets += 1
+
+        ts = [threading.Thread(target=burst, args=(i,)) for i in range(clients)]
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join()
+        burst_resets = resets
+
+        # 2. sustained: keep-alive clients for `seconds`
+        end = time.monotonic() + seconds
+
+        def client(i: int) -> None:
+            nonlocal resets
+            c = http.client.HTTPConnection(host, port, timeout=60)
+            k = 0
+            while time.monotonic() < end:
+                body = json.dumps({"kc": 2 + 0.05 * ((i * 7 + k) % 40), "km": 6.5 + 0.05 * i,
+                                   "ts_s": (0.004, 0.005, 0.01)[(i + k) % 3]})
+                t0 = time.perf_counter()
+                try:
+                    c.request("POST", "/api/update", body, {"Content-Type": "application/json"})
+                    r = c.getresponse()
+                    r.read()
+                except (ConnectionError, OSError):
+                    with lock:
+                        resets += 1
+                    c.close()
+                    c = http.client.HTTPConnection(host, port, timeout=60)
+                    continue
+                dt = (time.perf_counter() - t0) * 1e3
+                with lock:
+                    lat.append(dt)
+                    if r.status != 200:
+                        bad[r.status] = bad.get(r.status, 0) + 1
+                k += 1
+                time.sleep(think_s)
+            c.close()
+
+        ts = [threading.Thread(target=client, args=(i,)) for i in range(clients)]
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join()
+    finally:
+        proc.terminate()
+        proc.wait(10)
+    lat.sort()
+
+    def pct(q: float) -> float:
+        return lat[min(len(lat) - 1, int(q * len(lat)))] if lat else math.nan
+
+    ok = resets == 0 and not bad and pct(0.99) <= LOAD_P99_TARGET_MS
+    res = {"case": f"{clients} keep-alive clients for {seconds:g} s, {think_s:g} s think time",
+           "burst_ok": burst_ok[0], "burst_resets": burst_resets, "resets": resets,
+           "non_200": bad, "requests": len(lat), "p50_ms": pct(0.5), "p90_ms": pct(0.9),
+           "p99_ms": pct(0.99), "max_ms": lat[-1] if lat else math.nan,
+           "target_p99_ms": LOAD_P99_TARGET_MS, "status": "PASS" if ok else "FAIL"}
+    print(f"{'burst of ' + str(clients) + ' connections: ok / reset':46s} "
+          f"{burst_ok[0]:5d} / {burst_resets}")
+    print(f"{'sustained: requests, resets, non-200':46s} {len(lat):5d}, {resets}, {bad}")
+    print(f"{'  latency p50 / p90 / p99 / max':46s} {res['p50_ms']:.0f} / {res['p90_ms']:.0f} / "
+          f"{res['p99_ms']:.0f} / {res['max_ms']:.0f} ms   [{res['status']} vs p99 "
+          f"{LOAD_P99_TARGET_MS:g} ms, no reset]")
+    return res
 
 
 def main() -> dict[str, Any]:

@@ -24,7 +24,11 @@ from typing import Any
 import numpy as np
 
 from ev3drive.apps.studio.controls import LAB_RUN_S, Controls, run_length_s
-from ev3drive.design.proportional import feasible_kc_interval, saturation_limit_kc
+from ev3drive.design.proportional import (
+    feasible_kc_interval,
+    saturation_limit_kc,
+    spec_headroom,
+)
 from ev3drive.errors import Ev3DriveError
 from ev3drive.model.controllers import open_loop_inverse
 from ev3drive.model.loop import SampledLoop, stability_limit_kc
@@ -102,8 +106,18 @@ def _bode(c: Controls, lin: SampledLoop) -> dict[str, Any]:
     ph_d = np.degrees(np.unwrap(np.angle(ld)))
     if ph_d[0] > 0:
         ph_d -= 360.0
+    s_d, t_d = resp["S"], resp["T"]
+    with np.errstate(divide="ignore"):
+        db = lambda x: 20 * np.log10(np.abs(x))  # noqa: E731 - a one-line unit conversion
     out: dict[str, Any] = {
         "w": _arr(w, decimals=5), "nyquist_rad_s": _num(w_nyq),
+        # the closed loop's sensitivity S = 1/(1+L) and complementary T = L/(1+L), sampled and
+        # continuous, from the same SampledLoop.frequency_response
+        "s_mag_db": _arr(db(s_d), decimals=3), "t_mag_db": _arr(db(t_d), decimals=3),
+        "sc_mag_db": _arr(db(resp["Sc"]), decimals=3),
+        "tc_mag_db": _arr(db(resp["Tc"]), decimals=3),
+        # Nyquist: L(e^{jwTs}) from 0+ to the Nyquist frequency (the mirror half is the conjugate)
+        "ld_re": _arr(ld.real, decimals=4), "ld_im": _arr(ld.imag, decimals=4),
         "lc_mag_db": _arr(20 * np.log10(np.abs(lc)), decimals=3),
         "lc_phase_deg": _arr(np.degrees(np.unwrap(np.angle(lc))), decimals=3),
         "ld_mag_db": _arr(20 * np.log10(np.abs(ld)), decimals=3),
@@ -122,8 +136,33 @@ def _bode(c: Controls, lin: SampledLoop) -> dict[str, Any]:
         "kc_stability_limit": _num(kc * p_loop.gain_limit),
         "phase_margin_continuous_deg": _num(mc.phase_margin_deg),
         "gain_crossover_continuous_rad_s": _num(mc.gain_crossover_rad_s),
+        "peak_sensitivity": _num(m.peak_sensitivity),
     }
+    out["relative_sensitivity"] = _relative_sensitivity(c, w)
     return out
+
+
+@functools.lru_cache(maxsize=128)
+def _rel_tfs(km: float, tm_s: float, to_s: float, kc: float) -> Any:
+    from ev3drive.analysis.openloop import relative_sensitivity_tfs
+
+    return relative_sensitivity_tfs(km, tm_s, to_s, kc)
+
+
+def _relative_sensitivity(c: Controls, w: np.ndarray) -> dict[str, Any]:
+    """``|(p/T) dT/dp|`` for ``p`` = Km, Tm of the open-loop series and of the closed loop, at
+    the model point, from :func:`ev3drive.analysis.openloop.relative_sensitivity_tfs` (the
+    handout's formulas, derived symbolically; ``cl = S0 ol``). Continuous time, in dB."""
+    rs = _rel_tfs(c.km, c.tm_s, c.to_s, c.kc)
+    s = 1j * w
+
+    def db(tf: Any, scale: float) -> list[float | None]:
+        with np.errstate(divide="ignore"):
+            return _arr(20 * np.log10(np.abs(scale * np.asarray(tf(s)).ravel())), decimals=3)
+
+    return {"ol_km_db": db(rs.ol_km, c.km), "ol_tm_db": db(rs.ol_tm, c.tm_s),
+            "cl_km_db": db(rs.cl_km, c.km), "cl_tm_db": db(rs.cl_tm, c.tm_s),
+            "latex": {k: rs.latex[k] for k in ("cl_Km", "cl_Tm", "ratio")}}
 
 
 def _root_locus(c: Controls, lin: SampledLoop) -> dict[str, Any]:
@@ -154,12 +193,20 @@ def _root_locus(c: Controls, lin: SampledLoop) -> dict[str, Any]:
     def branch(z: np.ndarray) -> dict[str, list[float | None]]:
         return {"re": _arr(z.real, decimals=3), "im": _arr(z.imag, decimals=3)}
 
+    zb = [(-p + disc) / 2, (-p - disc) / 2]  # the same roots in the z-plane
+    b_z, a_z = lin.plant_z
+
     return {
         "gains": _arr(k, decimals=5), "kc": c.kc, "kc_stability_limit": _num(kc_lim),
         "continuous": [branch(z) for z in cont], "sampled": [branch(z) for z in samp],
         "poles_continuous": [[_num(z.real), _num(z.imag)] for z in pc],
         "poles_sampled": [[_num(z.real), _num(z.imag)] for z in pd],
         "poles_sampled_z": [[_num(z.real), _num(z.imag)] for z in p_loop.poles],
+        "sampled_z": [{"re": _arr(z.real, decimals=5), "im": _arr(z.imag, decimals=5)}
+                      for z in zb],
+        # open-loop poles of Kc G: s = 0 and -1/Tm; of the ZOH plant: roots of its denominator
+        "open_loop_poles": [[0.0, 0.0], [_num(-1.0 / tm), 0.0]],
+        "open_loop_poles_z": [[_num(z.real), _num(z.imag)] for z in np.roots(a_z)],
         "view": {"xmin": xmin, "xmax": xmax, "ymin": -ymax, "ymax": ymax},
     }
 
@@ -172,6 +219,24 @@ def _response(res: SimResult, lin: SampledLoop) -> tuple[dict[str, Any], np.ndar
     view = {"t": _arr(res.time_s, st), "ref": _arr(r, st), "linear": _arr(y, st),
             "robot_left": _arr(ang[:, 0], st), "robot_right": _arr(ang[:, 1], st)}
     return view, u
+
+
+def _step_info(t: list[float | None], y: list[float | None], final: float,
+               start_s: float) -> dict[str, Any]:
+    """Overshoot, rise, settling time and steady-state error of one step trace, by
+    :func:`control.step_info` (2 % settling, 10-90 % rise) on the trace after the step."""
+    import control
+
+    tt = np.array([np.nan if v is None else v for v in t], dtype=float)
+    yy = np.array([np.nan if v is None else v for v in y], dtype=float)
+    keep = tt >= start_s
+    tt, yy = tt[keep] - start_s, yy[keep]
+    if tt.size < 3 or not np.all(np.isfinite(yy)) or np.max(np.abs(yy)) > 1e3 * final:
+        return {"diverged": True}
+    info = control.step_info(yy, T=tt, yfinal=final)
+    return {"diverged": False, "overshoot_pct": _num(info["Overshoot"], 4),
+            "rise_s": _num(info["RiseTime"], 4), "settling_s": _num(info["SettlingTime"], 4),
+            "peak_deg": _num(info["Peak"], 5), "final_error_deg": _num(final - float(yy[-1]), 4)}
 
 
 def _result(check: SpecCheck) -> dict[str, Any]:
@@ -249,6 +314,9 @@ def update_views(c: Controls) -> dict[str, Any]:
     st = _stride(tri.time_s.size)
     ctrl = tri.controller_pct
     specs = c.specs()
+    step_view["info"] = {
+        k: _step_info(step_view["t"], step_view[k], c.step_deg, STEP_START_S)
+        for k in ("linear", "robot_left", "robot_right")}
     out = {
         "mode": c.mode,
         "bode": _bode(c, lin),
@@ -266,9 +334,24 @@ def update_views(c: Controls) -> dict[str, Any]:
                       "stability": _num(stability_limit_kc(c.km, c.tm_s, ts))},
         "interval": cached_interval(c),
         "interval_key": _key_text(c),
+        "limits": {"ramp_error_deg": specs.ramp_error_limit_deg, "u_pct": specs.u_limit_pct},
+        "headroom": _headroom(c),
     }
     out["server_ms"] = round((time.perf_counter() - t0) * 1e3, 2)
     return out
+
+
+@functools.lru_cache(maxsize=256)
+def _headroom_cached(kc: float, ranges: Any, specs: FeedbackSpecs) -> dict[str, Any]:
+    return spec_headroom(kc, ranges, specs).to_dict()
+
+
+def _headroom(c: Controls) -> dict[str, Any] | None:
+    """Each spec's headroom at the current Kc over the model box
+    (:func:`ev3drive.design.proportional.spec_headroom`; closed loop only)."""
+    if c.mode != "closed-loop":
+        return None
+    return _headroom_cached(c.kc, c.ranges(), c.specs())
 
 
 # --- the feasible Kc interval (slow: cached) ----------------------------------------------------
