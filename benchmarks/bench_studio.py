@@ -19,9 +19,9 @@ Run: ``.venv/bin/python benchmarks/bench_studio.py`` (or ``make bench``).
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
-import math
 import statistics
 import sys
 import tempfile
