@@ -233,7 +233,12 @@ def _step_info(t: list[float | None], y: list[float | None], final: float,
     tt, yy = tt[keep] - start_s, yy[keep]
     if tt.size < 3 or not np.all(np.isfinite(yy)) or np.max(np.abs(yy)) > 1e3 * final:
         return {"diverged": True}
-    info = control.step_info(yy, T=tt, yfinal=final)
+    try:
+        info = control.step_info(yy, T=tt, yfinal=final)
+    except IndexError:  # python-control: the trace never reaches 90 % of the step
+        return {"diverged": False, "overshoot_pct": None, "rise_s": None, "settling_s": None,
+                "peak_deg": _num(float(np.max(yy)), 5),
+                "final_error_deg": _num(final - float(yy[-1]), 4)}
     return {"diverged": False, "overshoot_pct": _num(info["Overshoot"], 4),
             "rise_s": _num(info["RiseTime"], 4), "settling_s": _num(info["SettlingTime"], 4),
             "peak_deg": _num(info["Peak"], 5), "final_error_deg": _num(final - float(yy[-1]), 4)}

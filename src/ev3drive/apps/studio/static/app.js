@@ -1,153 +1,258 @@
-// ev3drive design studio: vanilla JavaScript, no libraries, talks only to its own server.
+// ev3drive design studio: plain JavaScript plus the vendored uPlot; talks only to its own server.
+// Every number drawn comes from the server's answer (the library's sampled loop and spec judge);
+// this file only arranges them.
 "use strict";
 
 (() => {
   const $ = (id) => document.getElementById(id);
   const state = {
-    schema: null,         // controls table from /api/schema
-    data: null,           // last good views
-    interval: null,       // last feasible-interval view
-    intervalWanted: null, // key of the interval request in flight
-    inflight: false,
-    dirty: false,
-    pendingT0: null,      // performance.now() of the oldest change not yet shown
-    lastExport: null,
+    schema: null, data: null, interval: null, intervalWanted: null,
+    inflight: false, dirty: false, pendingT0: null, lastExport: null,
+    seq: 0, client: Math.random().toString(36).slice(2, 12),
+    designs: [],
   };
   // What tests and the benchmark read: counts and timings of the updates shown.
   const studio = window.studio = {
-    updates: 0, errors: 0, intervals: 0, busy: true, lastMs: NaN, lastServerMs: NaN, lastRenderMs: NaN,
-    history: [], error: null,
+    updates: 0, errors: 0, intervals: 0, busy: true, lastMs: NaN, history: [], error: null,
+    offline: false, plots: {},
   };
 
-  // ---------------------------------------------------------------- formatting helpers
   const fmt = (v, d = 4) => (v === null || v === undefined || !isFinite(v)) ? "-" :
     String(parseFloat(Number(v).toPrecision(d)));
   const esc = (s) => String(s).replace(/[&<>"]/g,
     (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[c]));
+  const css = (name) => getComputedStyle(document.documentElement).getPropertyValue(name).trim();
+  const NUL = (a) => a.map((v) => (v === null ? null : v));
 
-  // ---------------------------------------------------------------- the SVG plot helper
-  function niceStep(span, n) {
-    const raw = span / Math.max(n, 1);
-    const p = Math.pow(10, Math.floor(Math.log10(raw)));
-    const m = raw / p;
-    return (m < 1.5 ? 1 : m < 3 ? 2 : m < 7 ? 5 : 10) * p;
-  }
-  function ticks(lo, hi, n) {
-    const st = niceStep(hi - lo, n);
-    const out = [];
-    for (let v = Math.ceil(lo / st) * st; v <= hi + st * 1e-9; v += st) {
-      out.push(Math.abs(v) < st * 1e-9 ? 0 : v);
+  // ---------------------------------------------------------------- plots (uPlot)
+  // A plot keeps its uPlot instance; an update only replaces the data (fast) and keeps the
+  // user's zoom. Drag: box zoom; wheel: zoom at the pointer; shift+drag: pan; double-click:
+  // reset. The legend shows the values under the cursor (hover readout).
+  class Plot {
+    constructor(id, cfg) {
+      this.id = id; this.cfg = cfg; this.el = $(id); this.u = null; this.zoomed = false;
+      this.sig = ""; this.data = null; this.marks = [];
+      studio.plots[id] = this;
+      const bar = document.createElement("div");
+      bar.className = "plotbar";
+      bar.innerHTML = `<button type="button" data-act="png" title="Download the plot as PNG">PNG</button>` +
+        `<button type="button" data-act="csv" title="Download the plotted data as CSV">CSV</button>` +
+        `<button type="button" data-act="reset" title="Reset zoom (or double-click the plot)">reset</button>`;
+      this.el.before(bar);
+      bar.addEventListener("click", (ev) => {
+        const act = ev.target.dataset && ev.target.dataset.act;
+        if (act === "png") this.png();
+        else if (act === "csv") this.csv();
+        else if (act === "reset") this.reset();
+      });
     }
-    return out;
-  }
-  function extent(series, key, pad) {
-    let lo = Infinity, hi = -Infinity;
-    for (const s of series) {
-      for (const v of s[key]) {
-        if (v !== null && isFinite(v)) { if (v < lo) lo = v; if (v > hi) hi = v; }
+    size() {
+      // the height is the plot's own (CSS class); uPlot's legend goes below it
+      const w = Math.max(this.el.clientWidth, 200);
+      const h = this.el.classList.contains("short") ? 170 : this.el.classList.contains("tall") ? 280 : 220;
+      return { width: w, height: h };
+    }
+    // series: [{label, stroke, dash, width, scale, fill}], data: [x, y1, ...] (mode 1) or
+    // [null, [x, y], ...] (xy)
+    draw(series, data, opts = {}) {
+      const sig = JSON.stringify([series.map((s) => [s.label, s.scale || "y"]), opts.sig || ""]);
+      this.data = data; this.series = series; this.opts = opts;
+      if (this.u && sig === this.sig) {
+        this.u.setData(data, !this.zoomed);
+        if (!this.zoomed && opts.ranges) this.applyRanges(opts.ranges);
+        this.u.redraw(false, true);
+        return;
       }
+      if (this.u) this.u.destroy();
+      this.sig = sig;
+      this.zoomed = false;
+      const xy = !!this.cfg.xy;
+      const scales = { x: { time: false, distr: this.cfg.logx ? 3 : 1 }, y: {} };
+      if (xy) { scales.x.auto = false; scales.y.auto = false; }
+      const axes = [{ label: this.cfg.xlabel || "", size: 36, labelSize: 16, gap: 2 },
+        { label: this.cfg.ylabel || "", size: 56, labelSize: 16 }];
+      for (const s of series) {
+        if (s.scale && s.scale !== "y" && !scales[s.scale]) {
+          scales[s.scale] = {};
+          axes.push({ scale: s.scale, side: 1, label: s.axisLabel || s.scale, size: 56,
+            labelSize: 16, grid: { show: false }, stroke: s.stroke });
+        }
+      }
+      const useries = [xy ? {} : { label: this.cfg.xlabel || "x", value: (u, v) => fmt(v, 5) }];
+      for (const s of series) {
+        useries.push({
+          label: s.label, stroke: s.stroke, width: s.width || 1.5, dash: s.dash, scale: s.scale || "y",
+          fill: s.fill, spanGaps: false, points: { show: !!s.points, size: 5, fill: s.stroke },
+          paths: s.points ? () => null : undefined,
+          value: (u, v) => (v === null || v === undefined ? "-" : fmt(v, 5)),
+          ...(xy ? { facets: [{ scale: "x", auto: false }, { scale: "y", auto: false }] } : {}),
+        });
+      }
+      const self = this;
+      const o = {
+        ...this.size(), mode: xy ? 2 : 1, scales, axes, series: useries,
+        legend: { live: true },
+        cursor: { drag: { x: true, y: xy, uni: 30, setScale: true }, dataIdx: xy ? undefined : undefined },
+        hooks: {
+          draw: [(u) => { for (const f of self.marks) f(u, u.ctx); if (self.opts.onDraw) self.opts.onDraw(u, u.ctx); }],
+          setSelect: [(u) => { if (u.select.width > 3) self.zoomed = true; }],
+          ready: [(u) => self.interact(u)],
+        },
+      };
+      if (xy) o.cursor.points = { show: false };
+      this.u = new uPlot(o, data, this.el);
+      if (opts.ranges) this.applyRanges(opts.ranges);
+      this.u.over.addEventListener("dblclick", () => this.reset());
     }
-    if (!isFinite(lo)) { lo = 0; hi = 1; }
-    if (hi - lo < 1e-12) { lo -= 1; hi += 1; }
-    const p = (hi - lo) * pad;
+    applyRanges(r) {
+      this.u.batch(() => {
+        for (const k in r) if (r[k]) this.u.setScale(k, { min: r[k][0], max: r[k][1] });
+      });
+    }
+    reset() {
+      this.zoomed = false;
+      if (!this.u) return;
+      this.u.setData(this.data, true);
+      if (this.opts && this.opts.ranges) this.applyRanges(this.opts.ranges);
+    }
+    interact(u) {
+      const over = u.over;
+      over.addEventListener("wheel", (ev) => {
+        ev.preventDefault();
+        const f = ev.deltaY < 0 ? 0.8 : 1.25;
+        const rect = over.getBoundingClientRect();
+        const zoomKey = (key, frac) => {
+          const sc = u.scales[key];
+          if (sc.min === null || sc.max === null) return;
+          const log = sc.distr === 3;
+          const lo = log ? Math.log10(sc.min) : sc.min, hi = log ? Math.log10(sc.max) : sc.max;
+          const at = lo + frac * (hi - lo);
+          const nlo = at - (at - lo) * f, nhi = at + (hi - at) * f;
+          u.setScale(key, log ? { min: 10 ** nlo, max: 10 ** nhi } : { min: nlo, max: nhi });
+        };
+        u.batch(() => {
+          zoomKey("x", (ev.clientX - rect.left) / rect.width);
+          if (this.cfg.xy) zoomKey("y", 1 - (ev.clientY - rect.top) / rect.height);
+        });
+        this.zoomed = true;
+      }, { passive: false });
+      over.addEventListener("mousedown", (ev) => {
+        if (!ev.shiftKey) return;
+        ev.preventDefault(); ev.stopPropagation();
+        const x0 = ev.clientX, y0 = ev.clientY;
+        const sx = { ...u.scales.x }, sy = { ...u.scales.y };
+        const move = (e) => {
+          const w = over.clientWidth, h = over.clientHeight;
+          const log = sx.distr === 3;
+          const lo = log ? Math.log10(sx.min) : sx.min, hi = log ? Math.log10(sx.max) : sx.max;
+          const d = -(e.clientX - x0) / w * (hi - lo);
+          u.batch(() => {
+            u.setScale("x", log ? { min: 10 ** (lo + d), max: 10 ** (hi + d) } : { min: lo + d, max: hi + d });
+            if (this.cfg.xy) {
+              const dy = (e.clientY - y0) / h * (sy.max - sy.min);
+              u.setScale("y", { min: sy.min + dy, max: sy.max + dy });
+            }
+          });
+          this.zoomed = true;
+        };
+        const up = () => { window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up); };
+        window.addEventListener("mousemove", move);
+        window.addEventListener("mouseup", up);
+      }, true);
+    }
+    resize() { if (this.u) this.u.setSize(this.size()); }
+    png() {
+      if (!this.u) return;
+      // uPlot draws axes, grid and traces on one canvas; add a white background and the title
+      const src = this.u.ctx.canvas, c = document.createElement("canvas");
+      c.width = src.width; c.height = src.height + 24 * devicePixelRatio;
+      const g = c.getContext("2d");
+      g.fillStyle = "#fff"; g.fillRect(0, 0, c.width, c.height);
+      g.fillStyle = "#1d232b"; g.font = `${12 * devicePixelRatio}px sans-serif`;
+      const title = this.el.closest(".panel").querySelector("h3").textContent;
+      g.fillText(title, 6 * devicePixelRatio, 16 * devicePixelRatio);
+      g.fillText(this.series.map((s) => s.label).filter(Boolean).join("  |  "), 6 * devicePixelRatio, c.height - 4 * devicePixelRatio);
+      g.drawImage(src, 0, 20 * devicePixelRatio);
+      c.toBlob((b) => downloadBlob(`${this.id}.png`, b));
+    }
+    csvText() {
+      const names = this.series.map((s) => s.label || "series");
+      const rows = [];
+      if (this.cfg.xy) {
+        rows.push(names.flatMap((n) => [`${n} x`, `${n} y`]).join(","));
+        const n = Math.max(...this.data.slice(1).map((d) => d[0].length));
+        for (let i = 0; i < n; i++) {
+          rows.push(this.data.slice(1).flatMap((d) => [d[0][i], d[1][i]]).map((v) => (v === null || v === undefined ? "" : v)).join(","));
+        }
+      } else {
+        rows.push([this.cfg.xlabel || "x", ...names].join(","));
+        for (let i = 0; i < this.data[0].length; i++) {
+          rows.push(this.data.map((d) => (d[i] === null || d[i] === undefined ? "" : d[i])).join(","));
+        }
+      }
+      return rows.join("\n") + "\n";
+    }
+    csv() { download(`${this.id}.csv`, this.csvText(), "text/csv"); }
+  }
+
+  // canvas helpers for markers drawn in plot coordinates
+  function mark(u, ctx, x, y, shape, color, size = 5) {
+    if (x === null || y === null || !isFinite(x) || !isFinite(y)) return;
+    const px = u.valToPos(x, "x", true), py = u.valToPos(y, "y", true);
+    const r = size * devicePixelRatio;
+    ctx.save();
+    ctx.strokeStyle = color; ctx.fillStyle = color; ctx.lineWidth = 2 * devicePixelRatio;
+    ctx.beginPath();
+    if (shape === "x") { ctx.moveTo(px - r, py - r); ctx.lineTo(px + r, py + r); ctx.moveTo(px - r, py + r); ctx.lineTo(px + r, py - r); ctx.stroke(); }
+    else if (shape === "square") { ctx.fillRect(px - r, py - r, 2 * r, 2 * r); }
+    else if (shape === "plus") { ctx.moveTo(px - r, py); ctx.lineTo(px + r, py); ctx.moveTo(px, py - r); ctx.lineTo(px, py + r); ctx.stroke(); }
+    else { ctx.arc(px, py, r, 0, 2 * Math.PI); ctx.stroke(); }
+    ctx.restore();
+  }
+  function band(u, ctx, scale, lo, hi, color) { // a horizontal band across the plot
+    const top = u.valToPos(hi, scale, true), bot = u.valToPos(lo, scale, true);
+    const { left, width, top: t0, height } = u.bbox;
+    const a = Math.max(t0, Math.min(top, bot)), b = Math.min(t0 + height, Math.max(top, bot));
+    if (b <= a) return;
+    ctx.save(); ctx.fillStyle = color; ctx.fillRect(left, a, width, b - a); ctx.restore();
+  }
+  function vline(u, ctx, x, color) {
+    if (x === null || !isFinite(x)) return;
+    const px = u.valToPos(x, "x", true);
+    ctx.save(); ctx.strokeStyle = color; ctx.setLineDash([4, 3]); ctx.lineWidth = devicePixelRatio;
+    ctx.beginPath(); ctx.moveTo(px, u.bbox.top); ctx.lineTo(px, u.bbox.top + u.bbox.height); ctx.stroke(); ctx.restore();
+  }
+  function finite(arrs) {
+    let lo = Infinity, hi = -Infinity;
+    for (const a of arrs) for (const v of a) if (v !== null && isFinite(v)) { if (v < lo) lo = v; if (v > hi) hi = v; }
+    if (!isFinite(lo)) return [0, 1];
+    if (hi - lo < 1e-9) { lo -= 1; hi += 1; }
+    const p = 0.06 * (hi - lo);
     return [lo - p, hi + p];
   }
-  function tickLabel(v) {
-    const a = Math.abs(v);
-    if (a !== 0 && (a >= 1e5 || a < 1e-3)) return v.toExponential(0);
-    return String(parseFloat(v.toPrecision(6)));
+  function equalRanges(el, xr, yr) { // same units per pixel on both axes (paths, poles)
+    const w = Math.max(el.clientWidth - 70, 50), h = Math.max((el.classList.contains("tall") ? 280 : 220) - 60, 50);
+    const s = Math.max((xr[1] - xr[0]) / w, (yr[1] - yr[0]) / h);
+    const cx = (xr[0] + xr[1]) / 2, cy = (yr[0] + yr[1]) / 2;
+    return { x: [cx - s * w / 2, cx + s * w / 2], y: [cy - s * h / 2, cy + s * h / 2] };
   }
 
-  // opts: series [{x, y, cls, label}], xlim, ylim, logx, hlines [{y, cls}], vlines [{x, cls}],
-  // markers [{x, y, cls, shape}], equal, xlabel, ylabel, legend (default true)
-  function plot(svg, opts) {
-    const W = svg.clientWidth || 440, H = svg.clientHeight || 200;
-    const L = 50, R = 8, T = opts.legend === false ? 8 : 18, B = 26;
-    const pw = Math.max(W - L - R, 10), ph = Math.max(H - T - B, 10);
-    const series = opts.series.filter((s) => s && s.x && s.y);
-    const tx = opts.logx ? (v) => Math.log10(v) : (v) => v;
-    let [x0, x1] = opts.xlim || extent(series.map((s) => ({ x: s.x.map(tx) })), "x", 0);
-    if (opts.xlim && opts.logx) { x0 = tx(opts.xlim[0]); x1 = tx(opts.xlim[1]); }
-    let [y0, y1] = opts.ylim || extent(series, "y", 0.06);
-    if (opts.equal) { // same scale on both axes (the robot's path)
-      const sx = (x1 - x0) / pw, sy = (y1 - y0) / ph, s = Math.max(sx, sy);
-      const cx = (x0 + x1) / 2, cy = (y0 + y1) / 2;
-      x0 = cx - s * pw / 2; x1 = cx + s * pw / 2; y0 = cy - s * ph / 2; y1 = cy + s * ph / 2;
-    }
-    const X = (v) => L + (tx(v) - x0) / (x1 - x0) * pw;
-    const Y = (v) => T + (y1 - v) / (y1 - y0) * ph;
-    const id = svg.id + "-clip";
-    const parts = [`<defs><clipPath id="${id}"><rect x="${L}" y="${T}" width="${pw}" height="${ph}"/></clipPath></defs>`];
-    // grid and ticks
-    const yt = ticks(y0, y1, Math.max(2, Math.floor(ph / 32)));
-    for (const v of yt) {
-      const y = Y(v).toFixed(1);
-      parts.push(`<line class="grid" x1="${L}" x2="${L + pw}" y1="${y}" y2="${y}"/>`);
-      parts.push(`<text x="${L - 4}" y="${+y + 3}" text-anchor="end">${tickLabel(v)}</text>`);
-    }
-    let xt;
-    if (opts.logx) {
-      xt = [];
-      for (let e = Math.ceil(x0); e <= Math.floor(x1); e++) xt.push(Math.pow(10, e));
-    } else {
-      xt = ticks(x0, x1, Math.max(2, Math.floor(pw / 60)));
-    }
-    for (const v of xt) {
-      const x = X(v).toFixed(1);
-      parts.push(`<line class="grid" x1="${x}" x2="${x}" y1="${T}" y2="${T + ph}"/>`);
-      parts.push(`<text x="${x}" y="${T + ph + 12}" text-anchor="middle">${tickLabel(v)}</text>`);
-    }
-    if (y0 < 0 && y1 > 0 && !opts.noZero) {
-      const y = Y(0).toFixed(1);
-      parts.push(`<line class="zero" x1="${L}" x2="${L + pw}" y1="${y}" y2="${y}"/>`);
-    }
-    parts.push(`<rect class="axis" x="${L}" y="${T}" width="${pw}" height="${ph}"/>`);
-    if (opts.xlabel) parts.push(`<text x="${L + pw}" y="${H - 2}" text-anchor="end">${esc(opts.xlabel)}</text>`);
-    if (opts.ylabel) parts.push(`<text transform="translate(10 ${T + ph / 2}) rotate(-90)" text-anchor="middle">${esc(opts.ylabel)}</text>`);
-    // data
-    const body = [];
-    for (const h of opts.hlines || []) {
-      if (h.y === null || !isFinite(h.y)) continue;
-      const y = Y(h.y).toFixed(1);
-      body.push(`<line class="series ${h.cls}" x1="${L}" x2="${L + pw}" y1="${y}" y2="${y}"/>`);
-    }
-    for (const v of opts.vlines || []) {
-      if (v.x === null || !isFinite(v.x) || (opts.logx && v.x <= 0)) continue;
-      const x = X(v.x).toFixed(1);
-      body.push(`<line class="series ${v.cls}" x1="${x}" x2="${x}" y1="${T}" y2="${T + ph}"/>`);
-    }
-    for (const s of series) {
-      let d = "", pen = false;
-      const n = Math.min(s.x.length, s.y.length);
-      for (let i = 0; i < n; i++) {
-        const xv = s.x[i], yv = s.y[i];
-        if (xv === null || yv === null || !isFinite(xv) || !isFinite(yv) || (opts.logx && xv <= 0)) {
-          pen = false; continue;
-        }
-        d += (pen ? "L" : "M") + X(xv).toFixed(1) + " " + Y(yv).toFixed(1);
-        pen = true;
-      }
-      if (d) body.push(`<path class="series ${s.cls}" d="${d}"/>`);
-    }
-    for (const m of opts.markers || []) {
-      if (m.x === null || m.y === null || !isFinite(m.x) || !isFinite(m.y)) continue;
-      const x = X(m.x), y = Y(m.y), r = 4;
-      if (m.shape === "o") body.push(`<circle class="${m.cls}" cx="${x.toFixed(1)}" cy="${y.toFixed(1)}" r="${r}"/>`);
-      else body.push(`<path class="${m.cls}" d="M${x - r} ${y - r}L${x + r} ${y + r}M${x - r} ${y + r}L${x + r} ${y - r}"/>`);
-    }
-    parts.push(`<g clip-path="url(#${id})">${body.join("")}</g>`);
-    if (opts.legend !== false) {
-      let lx = L + 4;
-      const items = [...series, ...(opts.legendExtra || [])].filter((s) => s.label);
-      parts.push('<g class="legend">');
-      for (const s of items) {
-        parts.push(`<line class="series ${s.cls}" x1="${lx}" x2="${lx + 16}" y1="9" y2="9"/>`);
-        parts.push(`<text x="${lx + 19}" y="12">${esc(s.label)}</text>`);
-        lx += 26 + 5.6 * s.label.length;
-      }
-      parts.push("</g>");
-    }
-    svg.innerHTML = parts.join("");
+  let P = null; // the plots, made once the page is laid out
+  function makePlots() {
+    P = {
+      step: new Plot("plot-step", { xlabel: "t s", ylabel: "angle deg" }),
+      tri: new Plot("plot-tri", { xlabel: "t s", ylabel: "angle deg" }),
+      cmd: new Plot("plot-cmd", { xlabel: "t s", ylabel: "u %" }),
+      mag: new Plot("plot-bode-mag", { xlabel: "w rad/s", ylabel: "dB", logx: true }),
+      phase: new Plot("plot-bode-phase", { xlabel: "w rad/s", ylabel: "phase deg", logx: true }),
+      rel: new Plot("plot-rel", { xlabel: "w rad/s", ylabel: "dB", logx: true }),
+      locus: new Plot("plot-locus", { xlabel: "Re s 1/s", ylabel: "Im s rad/s", xy: true }),
+      zplane: new Plot("plot-zplane", { xlabel: "Re z", ylabel: "Im z", xy: true }),
+      nyquist: new Plot("plot-nyquist", { xlabel: "Re L", ylabel: "Im L", xy: true }),
+      xy: new Plot("plot-xy", { xlabel: "x cm", ylabel: "y cm", xy: true }),
+      ident: new Plot("plot-ident", { xlabel: "t s", ylabel: "angle deg" }),
+      compare: new Plot("plot-compare", { xlabel: "t s", ylabel: "angle deg" }),
+    };
   }
 
   // ---------------------------------------------------------------- controls
@@ -182,7 +287,8 @@
         `<label for="num-${spec.name}" title="${esc(spec.help)}"><b>${esc(spec.label)}</b> ` +
         `<span class="unit">${esc(spec.unit)}</span></label>` +
         `<input type="range" id="rng-${spec.name}" min="0" max="1000" step="1" aria-label="${esc(spec.label)} slider">` +
-        `<input type="text" class="num" id="num-${spec.name}" inputmode="decimal" spellcheck="false" aria-label="${esc(spec.label)}">`;
+        `<input type="text" class="num" id="num-${spec.name}" inputmode="decimal" spellcheck="false" aria-label="${esc(spec.label)}">` +
+        `<div class="msg" id="msg-${spec.name}" role="alert" hidden></div>`;
       groups.get(spec.group).appendChild(row);
       const rng = row.querySelector("input[type=range]");
       const num = row.querySelector("input.num");
@@ -197,15 +303,11 @@
       });
       if (spec.name === "kc") {
         const bar = document.createElement("div");
-        bar.className = "kcbar";
-        bar.id = "kcbar";
-        bar.title = "green: feasible Kc over the model box; red: the model point saturates; black: unstable";
+        bar.className = "kcbar"; bar.id = "kcbar";
+        bar.title = "green: feasible Kc over the model box; white: recommended; blue triangle: current Kc; red: the model point saturates; black: unstable";
         const info = document.createElement("div");
-        info.className = "kcinfo";
-        info.id = "kcinfo";
-        row.appendChild(document.createElement("span"));
+        info.className = "kcinfo"; info.id = "kcinfo";
         row.appendChild(bar);
-        row.appendChild(document.createElement("span"));
         row.appendChild(info);
       }
     }
@@ -230,8 +332,7 @@
     const closed = $("mode").value === "closed-loop";
     for (const sec of document.querySelectorAll(".group[data-group]")) {
       const g = sec.dataset.group;
-      sec.classList.toggle("dim", (closed && g === "Open-loop controller") ||
-        (!closed && g === "Feedback"));
+      sec.classList.toggle("dim", (closed && g === "Open-loop controller") || (!closed && g === "Feedback"));
     }
   }
 
@@ -243,24 +344,39 @@
   }
 
   // ---------------------------------------------------------------- talking to the server
-  async function api(path, body) {
-    const res = await fetch(path, {
-      method: "POST", headers: { "Content-Type": "application/json" },
-      body: JSON.stringify(body),
-    });
+  async function api(path, body, seq) {
+    const headers = { "Content-Type": "application/json" };
+    if (seq !== undefined) { headers["X-Studio-Client"] = state.client; headers["X-Studio-Seq"] = String(seq); }
+    let res;
+    try {
+      res = await fetch(path, { method: "POST", headers, body: JSON.stringify(body) });
+    } catch (e) {
+      setOffline(true);
+      const err = new Error("server not reachable");
+      err.offline = true;
+      throw err;
+    }
+    setOffline(false);
     let data;
     try { data = await res.json(); } catch (e) { data = { error: `${res.status} ${res.statusText}` }; }
     if (!res.ok) {
       const err = new Error(data.error || `request failed (${res.status})`);
-      err.field = data.field;
+      err.field = data.field; err.status = res.status;
       throw err;
     }
     return data;
   }
 
+  function setOffline(off) {
+    if (studio.offline === off) return;
+    studio.offline = off;
+    $("offline").hidden = !off;
+    document.body.classList.toggle("offline", off);
+    if (off) $("status").textContent = "server not reachable";
+  }
+
   function schedule(t0) {
     const now = performance.now();
-    // Event timeStamps share performance.now()'s clock; guard against odd values.
     const t = (typeof t0 === "number" && t0 > 0 && t0 <= now) ? t0 : now;
     if (state.pendingT0 === null) state.pendingT0 = t;
     studio.busy = true;
@@ -274,12 +390,14 @@
     const t0 = state.pendingT0;
     state.pendingT0 = null;
     const controls = readControls();
+    const seq = ++state.seq;
     try {
       const tReq = performance.now();
-      const data = await api("/api/update", controls);
+      const data = await api("/api/update", controls, seq);
       const tResp = performance.now();
       clearError();
       state.data = data;
+      state.controls = controls;
       if (data.interval) {
         const fresh = !state.interval || state.interval.key !== data.interval.key;
         state.interval = data.interval;
@@ -287,30 +405,23 @@
       }
       renderAll(data);
       const tRendered = performance.now();
-      // The views count as updated once painted: two animation frames later.
       requestAnimationFrame(() => requestAnimationFrame(() => {
         const tPaint = performance.now();
         studio.updates += 1;
         studio.lastMs = tPaint - t0;
-        studio.lastServerMs = data.server_ms;
-        studio.lastRoundTripMs = tResp - tReq;
-        studio.lastRenderMs = tRendered - tResp;
-        studio.history.push({ total: studio.lastMs, server: data.server_ms,
-          roundTrip: tResp - tReq, render: tRendered - tResp });
-        if (studio.history.length > 200) studio.history.shift();
+        studio.history.push({ total: studio.lastMs, server: data.server_ms, roundTrip: tResp - tReq,
+          render: tRendered - tResp, t0, tPaint });
+        if (studio.history.length > 400) studio.history.shift();
         document.body.dataset.updates = String(studio.updates);
-        $("status").textContent = `updated in ${studio.lastMs.toFixed(0)} ms ` +
-          `(server ${data.server_ms.toFixed(0)} ms, drawing ${studio.lastRenderMs.toFixed(0)} ms)`;
+        $("status").textContent = `updated in ${studio.lastMs.toFixed(0)} ms (server ${data.server_ms.toFixed(0)} ms)`;
       }));
       if (!data.interval && state.intervalWanted !== data.interval_key) fetchInterval(controls, data.interval_key);
     } catch (e) {
-      showError(e.message, e.field);
+      if (e.status !== 409) showError(e);
     } finally {
       state.inflight = false;
       if (state.dirty) sendUpdate();
-      else requestAnimationFrame(() => requestAnimationFrame(() => {
-        studio.busy = state.inflight || state.dirty;
-      }));
+      else requestAnimationFrame(() => requestAnimationFrame(() => { studio.busy = state.inflight || state.dirty; }));
     }
   }
 
@@ -332,158 +443,231 @@
     }
   }
 
-  function showError(message, field) {
+  // A refusal is shown next to the field it names (or at the top of the controls).
+  function showError(e) {
     studio.errors += 1;
-    studio.error = message;
+    studio.error = e.message;
     document.body.dataset.errors = String(studio.errors);
-    const box = $("error");
-    box.textContent = "Not applied: " + message;
-    box.hidden = false;
+    clearFieldMessages();
+    if (e.offline) return; // the offline banner says it
     $("views").classList.add("stale");
+    const msg = e.field && $("msg-" + e.field);
+    if (msg) {
+      msg.textContent = "Not applied: " + e.message;
+      msg.hidden = false;
+      $("num-" + e.field).classList.add("invalid");
+      msg.scrollIntoView({ block: "nearest" });
+    } else {
+      const box = $("general-msg");
+      box.textContent = "Not applied: " + e.message;
+      box.hidden = false;
+    }
+    $("status").textContent = "input refused: see the message by the control";
+  }
+  function clearFieldMessages() {
+    for (const el of document.querySelectorAll(".msg")) { el.hidden = true; el.textContent = ""; }
     for (const el of document.querySelectorAll("input.num.invalid")) el.classList.remove("invalid");
-    if (field && $("num-" + field)) $("num-" + field).classList.add("invalid");
-    $("status").textContent = "input refused (see the message)";
+    $("general-msg").hidden = true;
   }
   function clearError() {
     studio.error = null;
-    $("error").hidden = true;
     $("views").classList.remove("stale");
-    for (const el of document.querySelectorAll("input.num.invalid")) el.classList.remove("invalid");
+    clearFieldMessages();
   }
 
   // ---------------------------------------------------------------- rendering
   function renderAll(d) {
     renderSpecs(d);
-    renderBode(d);
-    renderLocus(d);
-    renderResponses(d);
+    renderResponse(P.step, d.step, d, true);
+    renderResponse(P.tri, d.triangle, d, false);
     renderCommand(d);
+    renderBode(d);
+    renderRel(d);
+    renderLocus(d);
+    renderZ(d);
+    renderNyquist(d);
     renderXY(d);
     renderIdent(d);
     renderInterval();
   }
 
+  function cellMargin(r) {
+    if (r.unit === "|z|") return `max |z| ${fmt(r.value, 4)} (stable below 1)`;
+    if (r.unit === "reversals") return r.value === null ? "does not settle" : `${fmt(r.value, 3)} reversals (at most ${fmt(r.value + r.margin, 3)})`;
+    if (r.margin === null) return "";
+    return `margin ${r.margin > 0 ? "+" : ""}${fmt(r.margin, 3)} ${r.unit}`;
+  }
   function renderSpecs(d) {
     const rows = d.specs.map((s) => {
-      const cell = (r, model) => {
-        let m = "";
-        if (r.unit === "x") m = `<span class="margin">gain margin x${fmt(r.margin, 3)}</span>`;
-        else if (r.margin !== null) m = `<span class="margin">margin ${r.margin > 0 ? "+" : ""}${fmt(r.margin, 3)} ${r.unit}</span>`;
-        return `<td class="verdict ${r.ok ? "pass" : "fail"}" data-spec="${s.key}" data-model="${model}">` +
-          `<b>${r.ok ? "PASS" : "FAIL"}</b>${m}<small>${esc(r.text)}</small></td>`;
-      };
+      const cell = (r, model) => `<td class="verdict ${r.ok ? "pass" : "fail"}" data-spec="${s.key}" data-model="${model}">` +
+        `<b>${r.ok ? "PASS" : "FAIL"}</b><span class="margin">${esc(cellMargin(r))}</span><small>${esc(r.text)}</small></td>`;
       return `<tr><th>${esc(s.name)}</th>${cell(s.linear, "linear")}${cell(s.robot, "robot")}</tr>`;
     });
     document.querySelector("#specs tbody").innerHTML = rows.join("");
   }
 
-  function renderBode(d) {
-    const b = d.bode, open = d.mode === "open-loop";
-    $("bode-title").textContent = open ? "Bode of L = Kc G, and of the open-loop series T_OL = G C_OL"
-      : "Bode of L = Kc G";
-    const m = b.margins;
-    const mag = [
-      { x: b.w, y: b.lc_mag_db, cls: "s-lin", label: "L(s)" },
-      { x: b.w, y: b.ld_mag_db, cls: "s-samp", label: "L(z), ZOH at Ts" },
+  // The linear model and the robot on separate y-axes once G(s)'s range is far from the
+  // robot's (a diverging loop): the robot keeps its own scale and stays readable.
+  function renderResponse(plot, v, d, isStep) {
+    const robot = finite([v.ref, v.robot_left, v.robot_right]);
+    const lin = finite([v.linear]);
+    const span = robot[1] - robot[0];
+    const apart = !(lin[0] >= robot[0] - span && lin[1] <= robot[1] + span);
+    const linScale = apart ? "lin" : "y";
+    const c = (n) => css(n);
+    const series = [
+      { label: "reference", stroke: c("--c-ref"), dash: [5, 4] },
+      { label: apart ? "G(s) (right axis)" : "G(s)", stroke: c("--c-lin"), scale: linScale, axisLabel: "G(s) deg (own axis)" },
+      { label: "robot left", stroke: c("--c-left") },
+      { label: "robot right", stroke: c("--c-right") },
     ];
-    const ph = [
-      { x: b.w, y: b.lc_phase_deg, cls: "s-lin", label: "L(s)" },
-      { x: b.w, y: b.ld_phase_deg, cls: "s-samp", label: "L(z)" },
-    ];
-    if (open && b.tol_mag_db) {
-      mag.push({ x: b.w, y: b.tol_mag_db, cls: "s-tol", label: "T_OL" });
-      ph.push({ x: b.w, y: b.tol_phase_deg, cls: "s-tol", label: "T_OL" });
+    const lim = d.limits.ramp_error_deg;
+    plot.marks = isStep ? [] : [(u, ctx) => { // the ramp-error limit around the reference
+      const xs = u.data[0], ref = u.data[1];
+      ctx.save(); ctx.fillStyle = "rgba(23,128,61,0.10)"; ctx.beginPath();
+      for (let i = 0; i < xs.length; i++) ctx.lineTo(u.valToPos(xs[i], "x", true), u.valToPos(ref[i] + lim, "y", true));
+      for (let i = xs.length - 1; i >= 0; i--) ctx.lineTo(u.valToPos(xs[i], "x", true), u.valToPos(ref[i] - lim, "y", true));
+      ctx.closePath(); ctx.fill(); ctx.restore();
+    }];
+    plot.draw(series, [v.t, NUL(v.ref), NUL(v.linear), NUL(v.robot_left), NUL(v.robot_right)],
+      { sig: apart ? "apart" : "shared", ranges: apart ? { y: robot } : null });
+    plot.el.dataset.linearAxis = apart ? "own" : "shared";
+    if (isStep) {
+      const inf = v.info;
+      const one = (k, name) => inf[k].diverged ? `${name}: diverges` :
+        `${name}: overshoot ${fmt(inf[k].overshoot_pct, 3)} %, rise ${fmt(inf[k].rise_s, 3)} s, settling (2 %) ${fmt(inf[k].settling_s, 3)} s, ` +
+        `steady-state error ${fmt(inf[k].final_error_deg, 3)} deg`;
+      $("step-readout").textContent = [one("linear", "G(s)"), one("robot_left", "robot left"), one("robot_right", "robot right")].join(" | ");
+      $("step-caption").textContent = `(${fmt(+$("num-step_deg").value)} deg step at 0.1 s${apart ? "; G(s) diverges: its own axis at right" : ""})`;
     }
-    const vl = [{ x: m.gain_crossover_rad_s, cls: "s-mark" }, { x: m.phase_crossover_rad_s, cls: "s-mark" }];
-    plot($("plot-bode-mag"), { series: mag, logx: true, ylabel: "|L| dB", hlines: [{ y: 0, cls: "s-ref" }], vlines: vl });
-    const yl = extent(ph, "y", 0.05);
-    plot($("plot-bode-phase"), { series: ph, logx: true, ylabel: "phase deg", xlabel: "rad/s",
-      ylim: [Math.max(yl[0], -400), Math.min(yl[1], 20)], hlines: [{ y: -180, cls: "s-ref" }], vlines: vl, legend: false });
-    $("margins").textContent =
-      `sampled loop: gain margin ${fmt(m.gain_margin_db, 3)} dB (x${fmt(m.gain_margin, 3)}) at ` +
-      `${fmt(m.phase_crossover_rad_s, 3)} rad/s, i.e. stable for Kc < ${fmt(m.kc_stability_limit)}; ` +
-      `phase margin ${fmt(m.phase_margin_deg, 3)} deg at ${fmt(m.gain_crossover_rad_s, 3)} rad/s ` +
-      `(continuous L(s): ${fmt(m.phase_margin_continuous_deg, 3)} deg, infinite gain margin). ` +
-      `Nyquist ${fmt(b.nyquist_rad_s, 3)} rad/s.`;
-  }
-
-  function renderLocus(d) {
-    const r = d.root_locus, v = r.view;
-    const series = [];
-    r.continuous.forEach((br, i) => series.push({ x: br.re, y: br.im, cls: "s-lin", label: i ? "" : "continuous" }));
-    r.sampled.forEach((br, i) => series.push({ x: br.re, y: br.im, cls: "s-samp", label: i ? "" : "sampled, s = ln(z)/Ts" }));
-    const iv = state.interval;
-    if (iv && iv.feasible && iv.key === d.interval_key) {
-      // the part of the sampled locus where Kc is in the feasible interval
-      for (const br of r.sampled) {
-        const re = br.re.map((x, i) => (r.gains[i] >= iv.kc_min && r.gains[i] <= iv.kc_max) ? x : null);
-        series.push({ x: re, y: br.im, cls: "s-feas", label: "" });
-      }
-    }
-    const markers = [
-      ...r.poles_continuous.map((p) => ({ x: p[0], y: p[1], cls: "m-lin" })),
-      ...r.poles_sampled.map((p) => ({ x: p[0], y: p[1], cls: "m-samp" })),
-      // open-loop poles of G: the integrator and -1/Tm
-      { x: 0, y: 0, cls: "m-open", shape: "o" },
-      { x: -1 / d.ident.tm_s, y: 0, cls: "m-open", shape: "o" },
-    ];
-    plot($("plot-locus"), { series, markers, xlim: [v.xmin, v.xmax], ylim: [v.ymin, v.ymax],
-      xlabel: "Re s (1/s)", ylabel: "Im s (rad/s)", vlines: [{ x: 0, cls: "s-ref" }],
-      legendExtra: iv && iv.feasible ? [{ cls: "s-feas", label: "feasible Kc" }] : [] });
-    const pz = r.poles_sampled_z.map((p) => `${fmt(p[0], 4)}${p[1] >= 0 ? "+" : "-"}${fmt(Math.abs(p[1]), 3)}j`);
-    $("locus-caption").textContent = `x: closed-loop poles at Kc = ${fmt(r.kc)} (z = ${pz.join(", ")}); ` +
-      `the sampled loop crosses into Re s > 0 at Kc = ${fmt(r.kc_stability_limit)}.`;
-  }
-
-  function renderResponses(d) {
-    const pair = (v, linId, robId, ylabel) => {
-      const all = [{ y: v.ref }, { y: v.linear }, { y: v.robot_left }, { y: v.robot_right }];
-      const ylim = extent(all, "y", 0.06);
-      plot($(linId), { series: [{ x: v.t, y: v.ref, cls: "s-ref", label: "reference" },
-        { x: v.t, y: v.linear, cls: "s-lin", label: "G(s)" }], ylim, ylabel, xlabel: "s" });
-      plot($(robId), { series: [{ x: v.t, y: v.ref, cls: "s-ref", label: "reference" },
-        { x: v.t, y: v.robot_left, cls: "s-left", label: "left" },
-        { x: v.t, y: v.robot_right, cls: "s-right", label: "right" }], ylim, ylabel, xlabel: "s" });
-    };
-    pair(d.step, "plot-step-lin", "plot-step-robot", "angle deg");
-    pair(d.triangle, "plot-tri-lin", "plot-tri-robot", "angle deg");
-    $("step-caption").textContent = `(${fmt(+$("num-step_deg").value)} deg step at 0.1 s)`;
   }
 
   function renderCommand(d) {
-    const c = d.command;
-    plot($("plot-command"), {
-      series: [{ x: c.t, y: c.linear, cls: "s-lin", label: "G(s) loop" },
-        { x: c.t, y: c.robot_left, cls: "s-left", label: "robot left" },
-        { x: c.t, y: c.robot_right, cls: "s-right", label: "robot right" }],
-      hlines: [{ y: c.limit_pct, cls: "s-lim" }, { y: -c.limit_pct, cls: "s-lim" }],
-      legendExtra: [{ cls: "s-lim", label: "+/-100 %" }], ylabel: "u %", xlabel: "s",
-    });
+    const c = d.command, lim = c.limit_pct;
+    P.cmd.marks = [(u, ctx) => {
+      band(u, ctx, "y", lim, 1e12, "rgba(198,40,40,0.10)");
+      band(u, ctx, "y", -1e12, -lim, "rgba(198,40,40,0.10)");
+    }];
+    const r = finite([c.linear, c.robot_left, c.robot_right, [lim, -lim]]);
+    const rr = finite([c.robot_left, c.robot_right, [lim * 1.2, -lim * 1.2]]);
+    const apart = r[1] - r[0] > 4 * (rr[1] - rr[0]);
+    P.cmd.draw([{ label: apart ? "G(s) loop (right axis)" : "G(s) loop", stroke: css("--c-lin"), scale: apart ? "lin" : "y", axisLabel: "G(s) u % (own axis)" },
+      { label: "robot left", stroke: css("--c-left") }, { label: "robot right", stroke: css("--c-right") }],
+    [c.t, NUL(c.linear), NUL(c.robot_left), NUL(c.robot_right)], { sig: apart ? "apart" : "shared", ranges: apart ? { y: rr } : null });
+  }
+
+  function renderBode(d) {
+    const b = d.bode, open = d.mode === "open-loop", m = b.margins;
+    $("bode-title").textContent = open ? "Bode: L = Kc G (feedback view), S, T, and the open-loop series T_OL = G C_OL" : "Bode: L = Kc G, S = 1/(1+L), T = L/(1+L)";
+    const c = (n) => css(n);
+    const mag = [
+      { label: "|L(z)|", stroke: c("--c-samp") }, { label: "|L(s)|", stroke: c("--c-lin"), dash: [4, 3] },
+      { label: "|S(z)|", stroke: c("--c-s") }, { label: "|T(z)|", stroke: c("--c-t") },
+    ];
+    const data = [b.w, NUL(b.ld_mag_db), NUL(b.lc_mag_db), NUL(b.s_mag_db), NUL(b.t_mag_db)];
+    if (open && b.tol_mag_db) { mag.push({ label: "|T_OL|", stroke: c("--c-tol") }); data.push(NUL(b.tol_mag_db)); }
+    P.mag.marks = [(u, ctx) => { vline(u, ctx, m.gain_crossover_rad_s, "#c62828"); vline(u, ctx, m.phase_crossover_rad_s, "#555"); }];
+    P.mag.draw(mag, data, { sig: open ? "open" : "closed" });
+    const ph = [{ label: "arg L(z)", stroke: c("--c-samp") }, { label: "arg L(s)", stroke: c("--c-lin"), dash: [4, 3] }];
+    const pdata = [b.w, NUL(b.ld_phase_deg), NUL(b.lc_phase_deg)];
+    if (open && b.tol_phase_deg) { ph.push({ label: "arg T_OL", stroke: c("--c-tol") }); pdata.push(NUL(b.tol_phase_deg)); }
+    P.phase.marks = [(u, ctx) => {
+      band(u, ctx, "y", -180.5, -179.5, "rgba(0,0,0,0.5)");
+      vline(u, ctx, m.gain_crossover_rad_s, "#c62828"); vline(u, ctx, m.phase_crossover_rad_s, "#555");
+      if (m.phase_margin_deg !== null && m.gain_crossover_rad_s !== null) {
+        const x = u.valToPos(m.gain_crossover_rad_s, "x", true);
+        const y0 = u.valToPos(-180, "y", true), y1 = u.valToPos(-180 + m.phase_margin_deg, "y", true);
+        ctx.save(); ctx.strokeStyle = "#c62828"; ctx.lineWidth = 3 * devicePixelRatio; ctx.beginPath(); ctx.moveTo(x, y0); ctx.lineTo(x, y1); ctx.stroke(); ctx.restore();
+      }
+    }];
+    const pr = finite([b.ld_phase_deg, b.lc_phase_deg, [-190, 0]]);
+    P.phase.draw(ph, pdata, { sig: open ? "open" : "closed", ranges: { y: [Math.max(pr[0], -400), Math.min(pr[1], 20)] } });
+    $("margins").textContent =
+      `Sampled loop: gain margin ${fmt(m.gain_margin_db, 3)} dB (x${fmt(m.gain_margin, 3)}) at ${fmt(m.phase_crossover_rad_s, 3)} rad/s ` +
+      `(stable for Kc < ${fmt(m.kc_stability_limit)}); phase margin ${fmt(m.phase_margin_deg, 3)} deg at ${fmt(m.gain_crossover_rad_s, 3)} rad/s ` +
+      `(red bar); peak |S| ${fmt(m.peak_sensitivity, 3)}. Continuous L(s): phase margin ${fmt(m.phase_margin_continuous_deg, 3)} deg, infinite gain margin. ` +
+      `Nyquist frequency ${fmt(b.nyquist_rad_s, 3)} rad/s.`;
+  }
+
+  function renderRel(d) {
+    const r = d.bode.relative_sensitivity, c = (n) => css(n);
+    P.rel.draw([
+      { label: "closed loop, Km", stroke: c("--c-lin") }, { label: "closed loop, Tm", stroke: c("--c-samp") },
+      { label: "open loop, Km", stroke: c("--c-lin"), dash: [5, 4] }, { label: "open loop, Tm", stroke: c("--c-samp"), dash: [5, 4] },
+    ], [d.bode.w, NUL(r.cl_km_db), NUL(r.cl_tm_db), NUL(r.ol_km_db), NUL(r.ol_tm_db)]);
+    $("rel-caption").textContent = "Closed loop = S0 x open loop (handout 3.2): feedback divides the model's relative error by |1 + L| " +
+      "below the crossover. Evaluated at the model point Km, Tm with Kc (and To for the open loop).";
+  }
+
+  function renderLocus(d) {
+    const r = d.root_locus, v = r.view, c = (n) => css(n);
+    const iv = state.interval && state.interval.key === d.interval_key ? state.interval : null;
+    const series = [
+      { label: "continuous", stroke: c("--c-lin") }, { label: "continuous, branch 2", stroke: c("--c-lin") },
+      { label: "sampled, s = ln(z)/Ts", stroke: c("--c-samp") }, { label: "sampled, branch 2", stroke: c("--c-samp") },
+      { label: iv && iv.feasible ? "feasible Kc" : (iv ? "feasible Kc: none" : "feasible Kc: computing..."), stroke: iv && iv.feasible ? c("--c-feas") : "rgba(0,0,0,0)", width: 6 },
+      { label: "feasible, branch 2", stroke: iv && iv.feasible ? c("--c-feas") : "rgba(0,0,0,0)", width: 6 },
+    ];
+    const data = [null, [r.continuous[0].re, r.continuous[0].im], [r.continuous[1].re, r.continuous[1].im],
+      [r.sampled[0].re, r.sampled[0].im], [r.sampled[1].re, r.sampled[1].im]];
+    for (const br of r.sampled) {
+      const inI = (i) => iv && iv.feasible && r.gains[i] >= iv.kc_min && r.gains[i] <= iv.kc_max;
+      data.push([br.re.map((x, i) => (inI(i) ? x : null)), br.im.map((y, i) => (inI(i) ? y : null))]);
+    }
+    P.locus.marks = [(u, ctx) => {
+      vline(u, ctx, 0, "#999");
+      for (const p of r.open_loop_poles) mark(u, ctx, p[0], p[1], "x", "#1d232b", 6);
+      for (const p of r.poles_continuous) mark(u, ctx, p[0], p[1], "square", c("--c-lin"), 4);
+      for (const p of r.poles_sampled) mark(u, ctx, p[0], p[1], "square", c("--c-samp"), 4);
+    }];
+    const rg = equalRanges(P.locus.el, [v.xmin, v.xmax], [v.ymin, v.ymax]);
+    P.locus.draw(series, data, { sig: String(!!iv) + (iv && iv.feasible), ranges: rg });
+    P.locus.el.dataset.feasibleLegend = series[4].label;
+    const pz = r.poles_sampled_z.map((p) => `${fmt(p[0], 4)}${p[1] >= 0 ? "+" : "-"}${fmt(Math.abs(p[1]), 3)}j`);
+    $("locus-caption").textContent = `Closed-loop poles at Kc = ${fmt(r.kc)}: z = ${pz.join(", ")}; ` +
+      `the sampled loop crosses into Re s > 0 at Kc = ${fmt(r.kc_stability_limit)}.`;
+  }
+
+  function renderZ(d) {
+    const r = d.root_locus, c = (n) => css(n);
+    const th = Array.from({ length: 181 }, (_, i) => (2 * Math.PI * i) / 180);
+    const series = [{ label: "unit circle", stroke: "#888", dash: [4, 3], width: 1 },
+      { label: "sampled locus", stroke: c("--c-samp") }, { label: "branch 2", stroke: c("--c-samp") }];
+    const data = [null, [th.map(Math.cos), th.map(Math.sin)], [r.sampled_z[0].re, r.sampled_z[0].im], [r.sampled_z[1].re, r.sampled_z[1].im]];
+    P.zplane.marks = [(u, ctx) => {
+      for (const p of r.open_loop_poles_z) mark(u, ctx, p[0], p[1], "x", "#1d232b", 6);
+      for (const p of r.poles_sampled_z) mark(u, ctx, p[0], p[1], "square", c("--c-samp"), 4);
+    }];
+    const pts = [...r.poles_sampled_z.map((p) => p[0]), -1.1, 1.1];
+    const ptsy = [...r.poles_sampled_z.map((p) => p[1]), -1.1, 1.1];
+    P.zplane.draw(series, data, { ranges: equalRanges(P.zplane.el, finite([pts]), finite([ptsy])) });
+  }
+
+  function renderNyquist(d) {
+    const b = d.bode, c = (n) => css(n);
+    const neg = (a) => a.map((v) => (v === null ? null : -v));
+    P.nyquist.marks = [(u, ctx) => mark(u, ctx, -1, 0, "plus", "#c62828", 7)];
+    // the view: around -1 and the part of the curve that matters (the start is near -inf)
+    const xr = [-3, 1], yr = [-2.5, 2.5];
+    P.nyquist.draw([{ label: "L(e^jwTs), w > 0", stroke: c("--c-samp") }, { label: "w < 0", stroke: c("--c-samp"), dash: [4, 3] }],
+      [null, [b.ld_re, b.ld_im], [b.ld_re, neg(b.ld_im)]], { ranges: equalRanges(P.nyquist.el, xr, yr) });
   }
 
   function renderXY(d) {
     const xy = d.xy, n = xy.x_cm.length;
-    plot($("plot-xy"), {
-      series: [{ x: xy.x_cm, y: xy.y_cm, cls: "s-lin", label: "path" }],
-      markers: [{ x: xy.x_cm[0], y: xy.y_cm[0], cls: "m-open", shape: "o" },
-        { x: xy.x_cm[n - 1], y: xy.y_cm[n - 1], cls: "m-lin" }],
-      equal: true, xlabel: "x cm", ylabel: "y cm",
-    });
+    P.xy.marks = [(u, ctx) => { mark(u, ctx, xy.x_cm[0], xy.y_cm[0], "o", "#333"); mark(u, ctx, xy.x_cm[n - 1], xy.y_cm[n - 1], "x", css("--c-lin")); }];
+    P.xy.draw([{ label: "path", stroke: css("--c-lin") }], [null, [xy.x_cm, xy.y_cm]],
+      { ranges: equalRanges(P.xy.el, finite([xy.x_cm]), finite([xy.y_cm])) });
     $("xy-caption").textContent = `(start o, end x; final heading ${fmt(xy.final_heading_deg, 3)} deg)`;
   }
 
   function renderIdent(d) {
-    const g = d.ident;
-    plot($("plot-ident"), {
-      series: [{ x: g.t, y: g.measured_left, cls: "s-left", label: "measured left" },
-        { x: g.t, y: g.measured_right, cls: "s-right", label: "measured right" },
-        { x: g.t, y: g.model_left, cls: "s-mleft", label: "model left" },
-        { x: g.t, y: g.model_right, cls: "s-mright", label: "model right" }],
-      ylabel: "angle deg", xlabel: "s",
-    });
-    $("fit").textContent = `fit of G(s) with Km = ${fmt(g.km)}, Tm = ${fmt(g.tm_s)} s at Vm = ` +
-      `${fmt(g.vm_pct)} %: left ${fmt(g.fit_pct.left, 4)} %, right ${fmt(g.fit_pct.right, 4)} % ` +
-      "(100 (1 - |y - y_model| / |y - mean y|))" +
+    const g = d.ident, c = (n) => css(n);
+    P.ident.draw([{ label: "measured left", stroke: c("--c-left") }, { label: "measured right", stroke: c("--c-right") },
+      { label: "model left", stroke: c("--c-left"), dash: [5, 3] }, { label: "model right", stroke: c("--c-right"), dash: [5, 3] }],
+    [g.t, NUL(g.measured_left), NUL(g.measured_right), NUL(g.model_left), NUL(g.model_right)]);
+    $("fit").textContent = `fit of G(s) with Km = ${fmt(g.km)}, Tm = ${fmt(g.tm_s)} s at Vm = ${fmt(g.vm_pct)} %: ` +
+      `left ${fmt(g.fit_pct.left, 4)} %, right ${fmt(g.fit_pct.right, 4)} % (100 (1 - |y - y_model| / |y - mean y|))` +
       (g.disturbance ? ". SW5 is up: the pushes disturb the test (the handout identifies with SW5 down)." : "");
   }
 
@@ -493,16 +677,15 @@
     const spec = state.schema.controls.find((s) => s.name === "kc");
     const bar = $("kcbar");
     const pct = (v) => (sliderPos(spec, v) / 10).toFixed(2) + "%";
-    const parts = [];
     const iv = state.interval && state.interval.key === d.interval_key ? state.interval : null;
     bar.innerHTML = "";
     const add = (cls, left, width, title) => {
       const el = document.createElement("div");
-      el.className = cls;
-      el.style.left = left;
+      el.className = cls; el.style.left = left;
       if (width) el.style.width = width;
       el.title = title;
       bar.appendChild(el);
+      return el;
     };
     if (iv && iv.feasible) {
       const a = sliderPos(spec, iv.kc_min) / 10, b = sliderPos(spec, iv.kc_max) / 10;
@@ -512,38 +695,87 @@
     const lim = d.kc_limits;
     if (lim.saturation) add("tick sat", pct(lim.saturation), null, `model point saturates above ${fmt(lim.saturation)}`);
     if (lim.stability) add("tick stab", pct(lim.stability), null, `model point unstable above ${fmt(lim.stability)}`);
-    if (iv) {
-      parts.push(iv.feasible
-        ? `Feasible Kc over the box Km ${fmt(iv.box.km_min)}-${fmt(iv.box.km_max)}, Tm ${fmt(iv.box.tm_min_s)}-${fmt(iv.box.tm_max_s)} s: ` +
-          `${fmt(iv.kc_min)} < Kc < ${fmt(iv.kc_max)} (lower: ${iv.lower.spec}; upper: ${iv.upper.spec} at ${iv.upper.where}); ` +
-          `recommended ${fmt(iv.recommended_kc)}.`
-        : `No feasible Kc over the box: ${iv.conflict}`);
-    } else {
-      parts.push("Feasible Kc over the box: computing...");
-    }
-    $("interval-text").textContent = parts.join(" ");
-    $("kcinfo").textContent = (iv && iv.feasible ? `feasible ${fmt(iv.kc_min)}-${fmt(iv.kc_max)}; ` : "") +
+    const kc = d.root_locus.kc;
+    const inside = iv && iv.feasible && kc >= iv.kc_min && kc <= iv.kc_max;
+    const cur = add("tick cur" + (iv ? (inside ? " in" : " out") : ""), pct(kc), null, `current Kc = ${fmt(kc)}`);
+    cur.id = "kc-current";
+    $("interval-text").textContent = iv ? (iv.feasible
+      ? `Feasible Kc over the box Km ${fmt(iv.box.km_min)}-${fmt(iv.box.km_max)}, Tm ${fmt(iv.box.tm_min_s)}-${fmt(iv.box.tm_max_s)} s: ` +
+        `${fmt(iv.kc_min)} < Kc < ${fmt(iv.kc_max)} (lower: ${iv.lower.spec}; upper: ${iv.upper.spec} at ${iv.upper.where}); recommended ${fmt(iv.recommended_kc)}.`
+      : `No feasible Kc over the box: ${iv.conflict}`) : "Feasible Kc over the box: computing...";
+    $("kcinfo").textContent = (iv && iv.feasible ? `box: ${fmt(iv.kc_min)}-${fmt(iv.kc_max)}; ` : "") +
       `model point: saturates > ${fmt(lim.saturation)}, unstable > ${fmt(lim.stability)}`;
+    // one line: why this Kc can pass on the robot and fail at a corner of the box
+    const h = d.headroom, why = $("kc-why");
+    if (!h) { why.textContent = "Open loop: the feasible interval and headroom are for the Kc feedback."; why.className = "why"; return; }
+    const spot = h.smallest_spec === "ramp error" ? h.ramp_where : h.smallest_spec === "no saturation" ? h.saturation_where : h.stability_where;
+    const allPass = d.specs.every((s) => s.linear.ok && s.robot.ok);
+    if (h.smallest < 0) {
+      why.className = "why warn";
+      why.textContent = `Kc = ${fmt(kc)} ${allPass ? "passes on the built-in robot (one model point) but" : ""} fails "${h.smallest_spec}" at ${spot} of the model box ` +
+        `(headroom ${fmt(100 * h.smallest, 3)} %): the table judges one robot, the interval must hold for every Km, Tm in the box.`;
+    } else {
+      why.className = "why ok";
+      why.textContent = `Kc = ${fmt(kc)} holds over the whole model box: smallest headroom ${fmt(100 * h.smallest, 3)} % ("${h.smallest_spec}" at ${spot}).`;
+    }
+  }
+
+  // ---------------------------------------------------------------- designs
+  function storeDesign() {
+    const d = state.data;
+    if (!d) return;
+    const n = state.designs.length + 1;
+    state.designs.push({ name: `#${n} ${d.mode} Kc ${fmt(d.root_locus.kc)}`, controls: { ...state.controls }, specs: d.specs,
+      step: { t: d.step.t, y: d.step.robot_left, lin: d.step.linear }, info: d.step.info, headroom: d.headroom });
+    renderDesigns();
+  }
+  function renderDesigns() {
+    const panel = $("panel-designs");
+    panel.hidden = state.designs.length === 0;
+    if (panel.hidden) return;
+    const ds = state.designs;
+    const head = `<tr><th></th>${ds.map((x, i) => `<th>${esc(x.name)} <button type="button" data-load="${i}">load</button></th>`).join("")}</tr>`;
+    const keys = ["km", "tm_s", "kc", "ts_s", "thdot_ref_deg_s", "battery_v"];
+    const rows = keys.map((k) => `<tr><th>${esc(k)}</th>${ds.map((x) => `<td>${esc(x.controls[k])}</td>`).join("")}</tr>`);
+    const specRows = ds[0].specs.map((s, j) => `<tr><th>${esc(s.name)}</th>${ds.map((x) => {
+      const r = x.specs[j];
+      return `<td><b class="${r.linear.ok ? "pass" : "fail"}">${r.linear.ok ? "PASS" : "FAIL"}</b> / <b class="${r.robot.ok ? "pass" : "fail"}">${r.robot.ok ? "PASS" : "FAIL"}</b></td>`;
+    }).join("")}</tr>`);
+    const os = `<tr><th>overshoot robot L</th>${ds.map((x) => `<td>${x.info.robot_left.diverged ? "-" : fmt(x.info.robot_left.overshoot_pct, 3) + " %"}</td>`).join("")}</tr>`;
+    const hr = `<tr><th>box headroom</th>${ds.map((x) => `<td>${x.headroom ? fmt(100 * x.headroom.smallest, 3) + " % (" + esc(x.headroom.smallest_spec) + ")" : "-"}</td>`).join("")}</tr>`;
+    $("designs-table").innerHTML = `<table class="cmp">${head}${rows.join("")}${specRows.join("")}${os}${hr}</table><small>spec cells: linear / robot</small>`;
+    const palette = ["#1f6fd1", "#e0731a", "#22945a", "#8d3fc2", "#c62828", "#0f8a8a"];
+    // every stored step is on the same Ts grid only if Ts matches: resample onto the first's t
+    const t = ds[0].step.t;
+    const series = ds.map((x, i) => ({ label: x.name, stroke: palette[i % palette.length] }));
+    const data = [t, ...ds.map((x) => t.map((tv) => { // nearest sample of each design's own grid
+      const k = Math.min(x.step.t.length - 1, Math.max(0, Math.round((tv - x.step.t[0]) / (x.step.t[1] - x.step.t[0]))));
+      return x.step.y[k];
+    }))];
+    P.compare.draw(series, data);
   }
 
   // ---------------------------------------------------------------- buttons
-  function download(name, text, type) {
-    const url = URL.createObjectURL(new Blob([text], { type }));
+  function downloadBlob(name, blob) {
+    const url = URL.createObjectURL(blob);
     const a = document.createElement("a");
-    a.href = url;
-    a.download = name;
-    document.body.appendChild(a);
-    a.click();
-    a.remove();
+    a.href = url; a.download = name;
+    document.body.appendChild(a); a.click(); a.remove();
     setTimeout(() => URL.revokeObjectURL(url), 1000);
   }
+  function download(name, text, type) { downloadBlob(name, new Blob([text], { type })); }
 
   async function withButton(btn, work) {
     btn.disabled = true;
-    try { await work(); } catch (e) { showError(e.message, e.field); } finally { btn.disabled = false; }
+    try { await work(); } catch (e) { showError(e); } finally { btn.disabled = false; }
   }
 
   function wireButtons() {
+    $("store").addEventListener("click", storeDesign);
+    $("designs-table").addEventListener("click", (ev) => {
+      const i = ev.target.dataset && ev.target.dataset.load;
+      if (i !== undefined) { setValues(state.designs[+i].controls); schedule(performance.now()); }
+    });
     $("save").addEventListener("click", () => withButton($("save"), async () => {
       const r = await api("/api/save", readControls());
       download(r.filename, r.toml, "application/toml");
@@ -562,12 +794,34 @@
         notes.textContent = r.notes.length ? `Loaded ${file.name}; ` + r.notes.join("; ") : "";
         $("status").textContent = `loaded ${file.name}`;
         schedule(performance.now());
-      } catch (e) { showError(e.message, e.field); }
+      } catch (e) { showError(e); }
     });
+    $("programs").addEventListener("click", () => withButton($("programs"), async () => {
+      const target = $("export-target").value;
+      const r = await api("/api/programs", { controls: readControls(), target });
+      state.lastExport = r;
+      $("export-title").textContent = `Programs for ${target} (what \`ev3drive export --target ${target}\` writes)`;
+      const host = $("export-files");
+      host.innerHTML = "";
+      for (const name of Object.keys(r.files).sort()) {
+        const b = document.createElement("button");
+        b.type = "button"; b.textContent = name; b.dataset.file = name;
+        b.addEventListener("click", () => download(name, r.files[name], "text/plain"));
+        host.appendChild(b);
+      }
+      $("export-text").textContent = r.files["export.json"];
+      $("panel-export").hidden = false;
+    }));
     $("export").addEventListener("click", () => withButton($("export"), async () => {
       const r = await api("/api/export", readControls());
-      state.lastExport = r;
       const ol = r.open_loop, fb = r.feedback;
+      $("export-title").textContent = "Discrete controllers (powers of z^-1, den[0] = 1)";
+      const host = $("export-files");
+      host.innerHTML = "";
+      const b = document.createElement("button");
+      b.type = "button"; b.textContent = "ev3drive-controllers.json"; b.dataset.file = b.textContent;
+      b.addEventListener("click", () => download(b.textContent, JSON.stringify(r, null, 2), "application/json"));
+      host.appendChild(b);
       $("export-text").textContent = [
         `Open-loop controller C_OL(z) (Tustin at Ts = ${r.ts_s} s; Km0 = ${ol.km0}, Tm0 = ${ol.tm0_s}, To = ${ol.to_s}), on the reference:`,
         `  num = [${ol.num_z.join(", ")}]`, `  den = [${ol.den_z.join(", ")}]`, `  ${ol.difference_equation}`,
@@ -577,9 +831,6 @@
       ].join("\n");
       $("panel-export").hidden = false;
     }));
-    $("export-download").addEventListener("click", () => {
-      if (state.lastExport) download("ev3drive-controllers.json", JSON.stringify(state.lastExport, null, 2), "application/json");
-    });
     $("autofit").addEventListener("click", () => withButton($("autofit"), async () => {
       const r = await api("/api/identify", readControls());
       setValues({ km: r.km, tm_s: r.tm_s });
@@ -596,21 +847,30 @@
     let resizeTimer = null;
     window.addEventListener("resize", () => {
       clearTimeout(resizeTimer);
-      resizeTimer = setTimeout(() => { if (state.data) renderAll(state.data); }, 100);
+      resizeTimer = setTimeout(() => { for (const k in P) P[k].resize(); if (state.data) renderAll(state.data); }, 100);
     });
   }
 
   // ---------------------------------------------------------------- start
   async function start() {
+    const gm = document.createElement("div");
+    gm.id = "general-msg"; gm.className = "msg general"; gm.setAttribute("role", "alert"); gm.hidden = true;
+    $("sidebar").prepend(gm);
     try {
       const res = await fetch("/api/schema");
       state.schema = await res.json();
     } catch (e) {
-      showError("cannot reach the studio server: " + e.message);
+      setOffline(true);
       return;
     }
     buildControls(state.schema);
+    makePlots();
     wireButtons();
+    // a stopped server shows at once, not only at the next change
+    setInterval(async () => {
+      if (!studio.offline) return;
+      try { await fetch("/api/schema", { cache: "no-store" }); setOffline(false); } catch (e) { /* still down */ }
+    }, 3000);
     schedule(performance.now());
   }
   document.addEventListener("DOMContentLoaded", start);
