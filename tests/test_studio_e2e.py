@@ -6,6 +6,7 @@ aborted and recorded, and the last test asserts there were none.
 
 from __future__ import annotations
 
+import json
 import re
 import time
 from pathlib import Path
@@ -48,21 +49,26 @@ class Requests:
             route.abort()
 
 
-@pytest.fixture(scope="module")
-def studio(tmp_path_factory):
+VIEWPORTS = [(1440, 900), (1024, 768)]
+
+
+@pytest.fixture(scope="module", params=VIEWPORTS, ids=lambda v: f"{v[0]}x{v[1]}")
+def studio(request, tmp_path_factory):
+    width, height = request.param
     srv, _ = start_background("127.0.0.1", 0)
     reqs = Requests()
     with pw.sync_playwright() as p:
         ctx = p.chromium.launch_persistent_context(
             str(tmp_path_factory.mktemp("chromium-profile")), executable_path=str(CHROMIUM),
             headless=True, args=ARGS, accept_downloads=True,
-            viewport={"width": 1500, "height": 1400})
+            viewport={"width": width, "height": height})
         ctx.route("**/*", reqs.route)
         page = ctx.new_page()
         errors: list[str] = []
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.goto(srv.url)
         wait(page, "window.studio && window.studio.updates >= 1 && !window.studio.busy")
+        page.studio_url = srv.url  # type: ignore[attr-defined]
         yield page, reqs, errors
         ctx.close()
     srv.shutdown()
@@ -96,17 +102,52 @@ def test_page_draws_every_view_from_its_own_server(studio):
     assert page.locator("#specs td.verdict").count() == 6
     for spec in ("stability", "ramp", "saturation"):
         assert verdict(page, spec, "linear") == "PASS" and verdict(page, spec, "robot") == "PASS"
-    for svg in ("bode-mag", "bode-phase", "locus", "step-lin", "step-robot", "tri-lin",
-                "tri-robot", "command", "xy", "ident"):
-        assert page.locator(f"#plot-{svg} path.series").count() >= 1, svg
+    for plot in PLOTS:
+        assert page.locator(f"#plot-{plot} .uplot canvas").count() == 1, plot
+        assert page.evaluate(f"window.studio.plots['plot-{plot}'].u.series.length") >= 2, plot
     assert "gain margin" in page.inner_text("#margins")
     assert re.search(r"left \d+(\.\d+)? %", page.inner_text("#fit"))
     wait(page, "window.studio.intervals >= 1")
     assert "Feasible Kc over the box" in page.inner_text("#interval-text")
     assert page.locator("#kcbar .band").count() == 1
     assert reqs.blocked == []
-    assert {urlparse(u).path for u in reqs.seen} >= {"/", "/static/app.js", "/static/style.css",
-                                                      "/api/schema", "/api/update"}
+    assert {urlparse(u).path for u in reqs.seen} >= {
+        "/", "/static/app.js", "/static/style.css", "/static/vendor/uPlot.iife.min.js",
+        "/static/vendor/uPlot.min.css", "/api/schema", "/api/update"}
+
+
+PLOTS = ("step", "tri", "cmd", "bode-mag", "bode-phase", "rel", "locus", "zplane", "nyquist",
+         "xy", "ident")
+
+
+def _box(page: Any, sel: str) -> dict[str, float]:
+    return page.eval_on_selector(sel, "e => { const r = e.getBoundingClientRect(); "
+                                      "return {x: r.left, y: r.top, w: r.width, h: r.height}; }")
+
+
+def test_layout_every_view_present_and_clear_of_the_sticky_controls(studio, tmp_path):
+    page, _, _ = studio
+    width, height = page.viewport_size["width"], page.viewport_size["height"]
+    page.evaluate("window.scrollTo(0, 0)")
+    page.screenshot(path=str(tmp_path / f"studio-{width}.png"))
+    side = _box(page, "#sidebar")
+    assert side["x"] >= 0 and side["x"] + side["w"] <= 320
+    for plot in PLOTS:
+        b = _box(page, f"#plot-{plot}")
+        assert b["w"] >= 300 and b["h"] >= 150, (plot, b)
+        assert b["x"] >= side["x"] + side["w"], (plot, b)  # nothing under the controls
+        assert b["x"] + b["w"] <= width, (plot, b)  # nor off the right edge
+    # the step response is on the first screen, beside the Kc slider
+    step, kc = _box(page, "#plot-step"), _box(page, "#rng-kc")
+    assert step["y"] + 0.5 * step["h"] < height and 0 < kc["y"] < height
+    # scrolled to the bottom, the controls are still on screen (sticky)
+    page.evaluate("window.scrollTo(0, document.body.scrollHeight)")
+    page.wait_for_timeout(50)
+    kc = _box(page, "#rng-kc")
+    assert 0 < kc["y"] < height
+    page.evaluate("window.scrollTo(0, 0)")
+    # number boxes show the whole value
+    assert page.eval_on_selector("#num-sq_wave_freq_hz", "e => e.scrollWidth <= e.clientWidth")
 
 
 def test_moving_kc_past_the_saturation_bound_fails_the_spec_and_back_passes(studio):
@@ -148,8 +189,12 @@ def test_bad_input_shows_a_message_and_the_page_recovers(studio):
         e = page.evaluate("window.studio.errors")
         _type(page, "#num-kc", text)
         wait(page, f"window.studio.errors > {e}")
-        msg = page.inner_text("#error")
-        assert page.is_visible("#error") and needle in msg, msg
+        msg = page.inner_text("#msg-kc")
+        assert page.is_visible("#msg-kc") and needle in msg, msg
+        # the message is next to the field, on screen
+        box, field = _box(page, "#msg-kc"), _box(page, "#num-kc")
+        assert 0 <= box["y"] - field["y"] < 60 and box["y"] + box["h"] <= page.viewport_size[
+            "height"]
         assert "Traceback" not in msg and "File " not in msg
         assert "invalid" in page.get_attribute("#num-kc", "class")
     # a combination: open loop needs Ts < To
@@ -158,14 +203,156 @@ def test_bad_input_shows_a_message_and_the_page_recovers(studio):
     page.select_option("#mode", "open-loop")
     _type(page, "#num-ts_s", "0.03")
     wait(page, f"window.studio.errors > {e}")
-    assert "must be smaller than To" in page.inner_text("#error")
+    assert "must be smaller than To" in page.inner_text("#msg-ts_s")
     n = page.evaluate("window.studio.updates")
     _type(page, "#num-ts_s", "0.005")
     page.select_option("#mode", "closed-loop")
     settle(page, n)
-    assert not page.is_visible("#error")
+    assert page.locator(".msg:visible").count() == 0
     assert page.locator("input.num.invalid").count() == 0
     assert verdict(page, "saturation", "linear") == "PASS"
+
+
+def test_diverging_kc_keeps_the_robot_trace_readable(studio):
+    page, _, _ = studio
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "100")
+    settle(page, n)
+    assert verdict(page, "stability", "linear") == "FAIL"
+    assert page.get_attribute("#plot-step", "data-linear-axis") == "own"
+    for plot in ("step", "tri"):
+        # the robot's traces fill most of the left axis, G(s) has its own scale at the right
+        share = page.evaluate(f"""(() => {{
+            const u = window.studio.plots['plot-{plot}'].u, y = u.scales.y;
+            const vals = [...u.data[3], ...u.data[4]].filter(v => v !== null);
+            return (Math.max(...vals) - Math.min(...vals)) / (y.max - y.min); }})()""")
+        assert share > 0.6, (plot, share)
+        assert page.evaluate(f"window.studio.plots['plot-{plot}'].u.series[2].scale") == "lin"
+    assert "diverges" in page.inner_text("#step-readout")
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    assert page.get_attribute("#plot-step", "data-linear-axis") == "shared"
+
+
+def test_current_kc_is_marked_on_the_feasible_bar_with_the_reason(studio):
+    page, _, _ = studio
+    wait(page, "window.studio.intervals >= 1")
+    cls = page.get_attribute("#kc-current", "class")
+    assert cls == "tick cur out"  # Kc = 4 is above the box's 3.914
+    why = page.inner_text("#kc-why")
+    assert why.startswith("Kc = 4 passes on the built-in robot (one model point) but fails "
+                          '"no saturation" at corner (Km_min, Tm_max) of the model box'), why
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "3.4")
+    settle(page, n)
+    assert page.get_attribute("#kc-current", "class") == "tick cur in"
+    assert page.inner_text("#kc-why").startswith("Kc = 3.4 holds over the whole model box")
+    assert page.evaluate("document.getElementById('plot-locus').dataset.feasibleLegend") == \
+        "feasible Kc"
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+
+
+def test_plot_csv_and_png_exports(studio, tmp_path):
+    page, _, _ = studio
+    with page.expect_download() as dl:
+        page.click("[data-plot=step] .plotbar button[data-act=csv]")
+    path = tmp_path / dl.value.suggested_filename
+    dl.value.save_as(path)
+    rows = path.read_text().splitlines()
+    assert rows[0] == "t s,reference,G(s),robot left,robot right"
+    assert len(rows) == 1 + len(page.evaluate("window.studio.plots['plot-step'].data[0]"))
+    assert [float(v) for v in rows[1].split(",")][0] == 0.0
+    with page.expect_download() as dl:
+        page.click("[data-plot=bode] .plotbar button[data-act=png] >> nth=1")
+    png = tmp_path / "bode.png"
+    dl.value.save_as(png)
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_exported_programs_parse(studio, tmp_path):
+    page, _, _ = studio
+    page.select_option("#export-target", "pybricks")
+    page.click("#programs")
+    wait(page, "document.querySelectorAll('#export-files button').length === 3")
+    for name in ("control_loop.py", "export.json", "ident_test.py"):
+        with page.expect_download() as dl:
+            page.click(f'#export-files button[data-file="{name}"]')
+        path = tmp_path / name
+        dl.value.save_as(path)
+        if name.endswith(".py"):
+            compile(path.read_text(), name, "exec")
+        else:
+            assert json.loads(path.read_text())["target"] == "pybricks"
+
+
+def test_stored_designs_are_compared_side_by_side(studio):
+    page, _, _ = studio
+    page.click("#store")
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "3.4")
+    settle(page, n)
+    page.click("#store")
+    assert page.locator("#designs-table th button[data-load]").count() == 2
+    head = page.inner_text("#designs-table tr:first-child")
+    assert "#1 closed-loop Kc 4" in head and "#2 closed-loop Kc 3.4" in head
+    assert page.evaluate("window.studio.plots['plot-compare'].u.series.length") == 3
+    n = page.evaluate("window.studio.updates")
+    page.click('#designs-table button[data-load="0"]')
+    settle(page, n)
+    assert page.input_value("#num-kc") == "4"
+
+
+def test_a_foreign_origin_page_gets_403(studio):
+    page, _, _ = studio
+    url = page.studio_url
+    other = page.context.new_page()
+    statuses: list[int] = []
+    sent: list[str | None] = []
+
+    def relay(route: Any) -> None:  # what the browser sent, and what the studio answered
+        sent.append(route.request.headers.get("origin"))
+        resp = route.fetch()
+        statuses.append(resp.status)
+        route.fulfill(response=resp)
+
+    other.route(url + "api/**", relay)
+    evil = "http://127.0.0.1:9/evil.html"  # another origin on this machine (never contacted)
+    html = ("<html><body><script>fetch('" + url + "api/identify', {method: 'POST', mode: "
+            "'no-cors', headers: {'Content-Type': 'text/plain'}, body: '{}'})"
+            ".then(() => document.title = 'sent', () => document.title = 'failed');"
+            "</script></body></html>")
+    other.route(evil, lambda route: route.fulfill(status=200, body=html,
+                                                  content_type="text/html"))
+    other.goto(evil)
+    wait(other, "document.title === 'sent' || document.title === 'failed'")
+    wait(other, "true")
+    end = time.monotonic() + 10
+    while not statuses and time.monotonic() < end:
+        other.wait_for_timeout(50)
+    other.close()
+    assert sent == ["http://127.0.0.1:9"] and statuses == [403]
+
+
+def test_a_stopped_server_shows_not_reachable(studio):
+    srv, _ = start_background("127.0.0.1", 0, warm=False)
+    page = studio[0].context.new_page()
+    try:  # a second studio, stopped under the page
+        page.goto(srv.url)
+        wait(page, "window.studio && window.studio.updates >= 1")
+        assert not page.is_visible("#offline")
+        srv.shutdown()
+        srv.server_close()
+        _type(page, "#num-kc", "3")
+        wait(page, "window.studio.offline")
+        assert page.is_visible("#offline")
+        assert page.inner_text("#offline").startswith("Server not reachable")
+        assert page.inner_text("#status") == "server not reachable"
+        assert page.locator(".msg:visible").count() == 0  # no "input refused" beside it
+    finally:
+        page.close()
 
 
 def test_auto_fit_sets_km_and_tm_from_the_robot(studio):
@@ -216,7 +403,8 @@ def test_save_downloads_a_file_the_cli_reads_and_load_reads_it_back(studio, tmp_
 def test_export_shows_the_discrete_controller(studio):
     page, _, _ = studio
     page.click("#export")
-    wait(page, "!document.getElementById('panel-export').hidden")
+    wait(page, "!document.getElementById('panel-export').hidden && document.getElementById("
+               "'export-title').textContent.startsWith('Discrete controllers')")
     text = page.inner_text("#export-text")
     num = re.search(r"num = \[([^\]]+)\]", text).group(1)
     den = re.search(r"den = \[([^\]]+)\]", text).group(1)
