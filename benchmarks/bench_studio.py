@@ -1,4 +1,6 @@
-"""Design-studio benchmark: a control change to updated views, measured in the browser.
+"""Design-studio benchmark: a control change to updated views, measured in the browser, and a
+load test of the server (:func:`load_test`: a burst of 20 connections, then 20 keep-alive
+clients for 20 s against ``ev3drive studio`` in its own process; resets and p99 latency).
 
 The studio server runs in this process on an ephemeral port of 127.0.0.1; headless Chromium
 (Debian's ``/usr/bin/chromium``, driven by Playwright) loads the page. Each change is a real key
@@ -256,6 +258,7 @@ def main() -> dict[str, Any]:
         shutil.rmtree(profile, ignore_errors=True)
 
     tot = [s["total"] for s in samples]
+    p90 = sorted(tot)[int(0.9 * (len(tot) - 1))]
     med = statistics.median(tot)
     res = {
         "case": case,
@@ -284,6 +287,7 @@ def main() -> dict[str, Any]:
         print(f"{'  ' + k:46s} {v:8.1f} ms")
     print(f"{'first page load to first views':46s} {first_ms:8.1f} ms")
     print(f"{'feasible-Kc interval after ThDotRef (info)':46s} {interval_ms:8.1f} ms")
+    res["load"] = load_test()
     return res
 
 
