@@ -258,7 +258,6 @@ def main() -> dict[str, Any]:
         shutil.rmtree(profile, ignore_errors=True)
 
     tot = [s["total"] for s in samples]
-    p90 = sorted(tot)[int(0.9 * (len(tot) - 1))]
     med = statistics.median(tot)
     res = {
         "case": case,

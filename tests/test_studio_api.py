@@ -105,7 +105,9 @@ def test_garbage_request_line_gets_no_html_and_no_banner(srv):
     host, port = srv.server_address[:2]
     with socket.create_connection((host, port), timeout=10) as s:
         s.sendall(b"\x16\x03\x01 garbage\r\n\r\n")
-        reply = s.recv(65536)
+        reply = b""
+        while chunk := s.recv(65536):  # the server closes the connection after its answer
+            reply += chunk
     assert reply.startswith(b"HTTP/1.1 400")
     head, _, body = reply.partition(b"\r\n\r\n")
     assert b"server:" not in head.lower() and b"application/json" in head
