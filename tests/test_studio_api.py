@@ -252,8 +252,9 @@ def test_open_loop_ramp_error_by_final_value_theorem_matches_a_long_simulation()
     ({"mode": "open-loop", "ts_s": 0.03}, "Ts = 0.03: must be smaller than To = 0.02", "ts_s"),
     ({"km_min": 8, "km_max": 7}, "Km min = 8.0: must be <= Km max", "km_min"),
     ({"battery_v": 50}, "Battery = 50", "battery_v"),
-    ({"kc": "9^999"}, "Kc = '9^999': is too large to be a number", "kc"),
-    ({"kc": "2^2^2^2^2^2"}, "Kc = '2^2^2^2^2^2': is too large to be a number", "kc"),
+    ({"kc": "9^999"}, "Kc = '9^999': is not a number", "kc"),
+    # MATLAB's ^ is left-associative: ((((2^2)^2)^2)^2)^2 = 2^32, out of the control's range
+    ({"kc": "2^2^2^2^2^2"}, "Kc = '2^2^2^2^2^2': must be in [0.01, 1000] %/deg", "kc"),
 ])
 def test_bad_controls_are_named_and_the_server_keeps_serving(srv, body, needle, field):
     for path in ("/api/update", "/api/save", "/api/export", "/api/interval", "/api/identify"):
@@ -303,8 +304,11 @@ def test_an_empty_body_is_refused(srv):
     with socket.create_connection((host, port), timeout=10) as s:
         s.sendall(b"POST /api/update HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: "
                   b"application/json\r\nConnection: close\r\n\r\n")
-        reply = s.recv(65536).decode()
-    assert reply.startswith("HTTP/1.1 400") and "the request body is empty" in reply
+        reply = b""
+        while chunk := s.recv(65536):  # headers and body may arrive in separate segments
+            reply += chunk
+    text = reply.decode()
+    assert text.startswith("HTTP/1.1 400") and "the request body is empty" in text
 
 
 def test_an_older_request_of_the_same_page_is_superseded(srv, monkeypatch):
@@ -473,13 +477,13 @@ def test_load_reports_what_it_cannot_show_and_refuses_bad_files(srv):
                          ({"name": "a.toml"}, "send {"),
                          ({"text": "[lab]\nKc = 3\n", "name": 5}, "must be a file name"),
                          ({"text": "Kc = 9^999;\n", "name": "p.m"},
-                          "file = 'p.m': a value is too large to be a number"),
+                          "p.m:1 = 'Kc = 9^999': Kc cannot be evaluated: 9^999 overflows"),
                          ({"text": "[robot]\nbattery = 1\n", "name": "a.toml"},
-                          "file 'a.toml': not a parameter file (AttributeError"),
+                          "robot.battery = 1: must be a table of settings"),
                          ({"text": "[[lab]]\n", "name": "a.toml"},
-                          "file 'a.toml': not a parameter file (AttributeError"),
+                          "lab = [{}]: must be a table of settings"),
                          ({"text": '{"lab": 5}', "name": "a.json"},
-                          "file 'a.json': not a parameter file (AttributeError")):
+                          "lab = 5: must be a table of settings")):
         status, r = post(srv, "/api/load", body)
         assert status == 400 and needle in r["error"], r
 
