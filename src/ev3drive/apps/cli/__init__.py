@@ -1,23 +1,22 @@
-"""Command-line interface: ``ev3drive COMMAND --help`` explains every option with units."""
+"""Command-line interface: ``ev3drive COMMAND --help`` explains every option with units.
+
+The commands are loaded when they run (:data:`ev3drive.apps.cli.app.COMMANDS`), so
+``ev3drive --help`` and ``ev3drive --version`` start without the numeric stack.
+"""
 
 from __future__ import annotations
 
-# each command module registers its commands on the app when imported
-from ev3drive.apps.cli import (  # noqa: F401
-    design_cmd,
-    export_cmd,
-    grade_cmd,
-    ident_cmd,
-    map_cmd,
-    report_cmd,
-    sim_cmd,
-    studio_cmd,
-    verify_cmd,
-    workshop_cmd,
-)
-from ev3drive.apps.cli.app import app
+from ev3drive.apps.cli.app import COMMANDS, app
 
-__all__ = ["app", "main"]
+__all__ = ["app", "main", "load_all"]
+
+
+def load_all() -> None:
+    """Import every command module (registers every command on :data:`app`)."""
+    import importlib
+
+    for module in sorted({m for m, _ in COMMANDS.values()}):
+        importlib.import_module(f"ev3drive.apps.cli.{module}")
 
 
 def main() -> None:

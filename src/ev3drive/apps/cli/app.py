@@ -23,6 +23,7 @@ The conventions, kept here once for every command:
 from __future__ import annotations
 
 import contextlib
+import importlib
 import importlib.metadata
 import os
 import re
@@ -33,12 +34,13 @@ import traceback
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
 
+import click
 import typer
+import typer.main
 from rich.console import Console
 from rich.markup import escape
 from typer.core import TyperGroup
 
-from ev3drive.encoding import dumps
 from ev3drive.errors import Ev3DriveError
 
 try:  # typer >= 0.26 vendors click; before, its errors are click's own
@@ -196,12 +198,77 @@ def run_guarded(body: Callable[[], Any]) -> int:
     return code
 
 
+#: Every command: the module that defines it (imported only when the command runs or shows its
+#: own help, so ``ev3drive --help`` loads no numpy, scipy or matplotlib) and the one line the
+#: group's help lists (``tests/test_cli_startup.py`` checks it is the command's own first line).
+COMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("sim_cmd", "Run the detailed robot (the lab's Simulink model) and write CSV, "
+                 "sidecar JSON and figures."),
+    "identify": ("ident_cmd", "Identify G(s) = Km/(s(Tm s+1)) of both drive motors: by hand, "
+                 "automatically, or across operating conditions."),
+    "design": ("design_cmd", "Certify proportional feedback Kc over a (Km, Tm) box (handout "
+               "3.2) and report it."),
+    "analyze": ("design_cmd", "Print the symbolic derivations (formulas, LaTeX) and write their "
+                "figures."),
+    "verify": ("verify_cmd", "Run a controller on the detailed nonlinear robot and check the "
+               "three specs (or certify it over a robot population)."),
+    "map": ("map_cmd", "Pass rate of Kc feedback over Kc x Ts x delay on the same random "
+            "robots, as a heat map."),
+    "grade": ("grade_cmd", "Certify every design of a folder on the same hidden-seed robot "
+              "population (CSV and HTML table)."),
+    "export": ("export_cmd", "Write a self-contained program set for the brick (Pybricks, "
+               "ev3dev2 Python or C)."),
+    "workshop": ("workshop_cmd", "Run the whole lab on the built-in robot: identification to "
+                 "report, everything under OUT."),
+    "report": ("report_cmd", "Rebuild the report (HTML and PDF) from a workshop's results.json "
+               "without rerunning the lab."),
+    "studio": ("studio_cmd", "Serve the interactive design studio on 127.0.0.1."),
+}
+
+
+class _Listed(click.Command):
+    """A command as the group's help lists it: its name and one line, nothing imported."""
+
+
 class Ev3DriveGroup(TyperGroup):
     """The ``ev3drive`` command group: typer's, with :func:`run_guarded` around every run.
 
     typer's own ``main`` turns ``KeyboardInterrupt`` into a silent exit 130 and prints usage
     errors in a box that rich wraps at the terminal width; here every failure becomes one line.
+    Commands are loaded lazily (:data:`COMMANDS`): the group's help lists them from the table,
+    and running one (or asking for its help) imports its module and builds it then.
     """
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        """The commands in :data:`COMMANDS` order, then any registered elsewhere."""
+        return list(COMMANDS) + [n for n in self.commands if n not in COMMANDS]
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        """The built command if loaded, else a listing stand-in (see :meth:`resolve_command`)."""
+        if cmd_name in self.commands:
+            return self.commands[cmd_name]
+        if cmd_name in COMMANDS:
+            line = COMMANDS[cmd_name][1]
+            return _Listed(cmd_name, help=line, short_help=line)
+        return None
+
+    def resolve_command(self, ctx: click.Context, args: list[str]
+                        ) -> tuple[str | None, click.Command | None, list[str]]:
+        """Resolve as click does, then load the real command behind a stand-in."""
+        name, cmd, rest = super().resolve_command(ctx, args)
+        if isinstance(cmd, _Listed) and name is not None:
+            cmd = self.load(name)
+        return name, cmd, rest
+
+    def load(self, name: str) -> click.Command:
+        """Import the module of command ``name`` and build its click command."""
+        importlib.import_module(f"ev3drive.apps.cli.{COMMANDS[name][0]}")
+        for info in app.registered_commands:
+            cmd_name = info.name or (info.callback.__name__ if info.callback else None)
+            if cmd_name and cmd_name not in self.commands:
+                self.commands[cmd_name] = typer.main.get_command_from_info(
+                    info, pretty_exceptions_short=False, rich_markup_mode="rich")
+        return self.commands[name]
 
     def main(self, args: Sequence[str] | None = None, prog_name: str | None = None,
              complete_var: str | None = None, standalone_mode: bool = True,
@@ -268,6 +335,8 @@ def handle_errors(func: F) -> F:
 def print_json(data: Any) -> None:
     """Print ``data`` as canonical JSON on stdout (for scripts; see
     :func:`ev3drive.encoding.dumps`)."""
+    from ev3drive.encoding import dumps  # numpy: only when a command prints JSON
+
     sys.stdout.write(dumps(data))
 
 

@@ -1,0 +1,65 @@
+"""Start-up (issue 16): the group's help and --version load no numeric stack; every command is
+in the lazy table and loads.
+
+Timing is measured in ``benchmarks/bench_cli.py``, not here; these tests check the mechanism.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from ev3drive.apps.cli.app import COMMANDS, Ev3DriveGroup, app
+
+CLI = Path(__file__).resolve().parents[1] / "src" / "ev3drive" / "apps" / "cli"
+HEAVY = ("numpy", "scipy", "matplotlib", "control", "sympy", "numba", "pydantic")
+
+_PROBE = """
+import sys
+sys.argv = ["ev3drive", *{args!r}]
+from ev3drive.apps.cli import main
+try:
+    main()
+except SystemExit:
+    pass
+print("LOADED", sorted(m for m in {heavy!r} if m in sys.modules))
+"""
+
+
+@pytest.mark.parametrize("args", [["--help"], ["--version"]])
+def test_group_help_and_version_import_no_numeric_stack(args: list[str]) -> None:
+    res = subprocess.run([sys.executable, "-c", _PROBE.format(args=args, heavy=HEAVY)],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "LOADED []" in res.stdout, res.stdout[-400:]
+    if args == ["--help"]:
+        for name in COMMANDS:
+            assert name in res.stdout
+
+
+def test_every_command_module_is_in_the_table_and_loads() -> None:
+    declared = {}
+    for f in sorted(CLI.glob("*_cmd.py")):
+        for name in re.findall(r'@app\.command\("([\w-]+)"\)', f.read_text()):
+            declared[name] = f.stem
+    assert declared == {name: mod for name, (mod, _) in COMMANDS.items()}
+    import typer.main
+
+    group = typer.main.get_command(app)
+    assert isinstance(group, Ev3DriveGroup)
+    for name in COMMANDS:
+        cmd = group.load(name)
+        assert cmd.name == name and cmd.params  # a real command with its options
+
+
+def test_a_command_runs_through_the_lazy_group(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    res = CliRunner().invoke(app, ["design", "--no-figures", "--json", "--out",
+                                   str(tmp_path / "d")])
+    assert res.exit_code == 0, res.output
+    assert '"recommended_kc"' in res.stdout
