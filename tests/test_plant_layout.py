@@ -27,7 +27,11 @@ def test_motor_block_offsets_and_sizes() -> None:
     assert plant.P_SIZE == len(plant.PARAM_NAMES)
     assert len(set(plant.PARAM_NAMES)) == plant.P_SIZE
     assert plant.N_COEFFS == MAX_COEFFS == 8
-    assert plant.CTRL_SIZE == 3 + 2 * MAX_COEFFS
+    # input, n_num, n_den, num[8], den[8], aw_beta, n_ff, ff[8]
+    assert plant.CTRL_SIZE == 5 + 3 * MAX_COEFFS
+    assert plant.PARAM_NAMES[plant.CTRL_R + plant.C_FF + 7] == "controller_right.ff7"
+    assert plant.PARAM_NAMES[plant.CTRL_L + plant.C_AW] == "controller_left.aw_beta"
+    assert plant.PARAM_NAMES[plant.CTRL_L + plant.C_NFF] == "controller_left.n_ff"
     assert plant.CTRL_R - plant.CTRL_L == plant.CTRL_SIZE
     assert plant.PARAM_NAMES[plant.CTRL_L + plant.C_NUM] == "controller_left.num0"
     assert plant.PARAM_NAMES[plant.CTRL_R + plant.C_DEN + 7] == "controller_right.den7"

@@ -43,11 +43,18 @@ class DiscreteController:
     input : {"test", "reference", "error"}
         What the controller reads: the test voltage (%), the angle reference (deg) or the angle
         error ``reference - measured`` (deg).
+    ff_num : tuple of float
+        Feedforward numerator on the reference (powers of ``z^-1``, same ``den``); only with
+        ``input="error"``. Empty (the default): no feedforward.
+    aw_beta : float
+        Back-calculation weight in ``[0, 1]`` (see the module docstring); 0: none.
     """
 
     num: tuple[float, ...]
     den: tuple[float, ...]
     input: ControllerInput
+    ff_num: tuple[float, ...] = ()
+    aw_beta: float = 0.0
 
     def __post_init__(self) -> None:
         num = tuple(check_finite("num", v) for v in self.num)
@@ -61,6 +68,17 @@ class DiscreteController:
                 raise ParameterError(name, c, f"needs 1 to {MAX_COEFFS} coefficients")
         if den[0] == 0:
             raise ParameterError("den", den, "den[0] (the z^0 coefficient) must be non-zero")
+        ff = tuple(check_finite("ff_num", v) for v in self.ff_num)
+        object.__setattr__(self, "ff_num", ff)
+        if ff and self.input != "error":
+            raise ParameterError("ff_num", ff, "a feedforward numerator needs input='error' "
+                                 "(it adds the reference path to a feedback law)")
+        if len(ff) > MAX_COEFFS:
+            raise ParameterError("ff_num", ff, f"needs at most {MAX_COEFFS} coefficients")
+        beta = check_finite("aw_beta", self.aw_beta)
+        if not 0.0 <= beta <= 1.0:
+            raise ParameterError("aw_beta", beta, "must be in [0, 1] (0: no anti-windup)")
+        object.__setattr__(self, "aw_beta", float(beta))
         if len(den) > 1:
             # An unstable controller makes the command grow without bound whatever the robot does.
             poles = np.roots(den)

@@ -27,6 +27,7 @@ on the circle) and bounded reference-to-angle response for the open-loop series 
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -246,7 +247,8 @@ class SampledLoop:
     def with_gain(self, k: float) -> SampledLoop:
         """The same loop with the controller scaled by ``k`` (``k C(z)``)."""
         c = self.controller
-        return SampledLoop(DiscreteController(tuple(k * v for v in c.num), c.den, c.input),
+        # only the feedback numerator: the poles (and so the gain margin) do not see ff_num
+        return SampledLoop(dataclasses.replace(c, num=tuple(k * v for v in c.num)),
                            self.km, self.tm_s, self.ts_s, self.delay_samples)
 
     @property
@@ -258,7 +260,7 @@ class SampledLoop:
     def kc(self) -> float | None:
         """The gain, if the controller is a constant gain (``num = (Kc,), den = (1,)``)."""
         c = self.controller
-        if len(c.num) == 1 and len(c.den) == 1:
+        if len(c.num) == 1 and len(c.den) == 1 and not c.ff_num:
             return c.num[0] / c.den[0]
         return None
 
@@ -275,6 +277,18 @@ class SampledLoop:
         """``C = N/D``, powers of ``z^-1``."""
         c = self.controller
         return np.asarray(c.num, dtype=float), np.asarray(c.den, dtype=float)
+
+    @cached_property
+    def reference_numerator(self) -> np.ndarray:
+        """``N + N_ff``: what multiplies the reference (``N`` alone without feedforward).
+
+        With a feedforward numerator ``D u = N_ff r + N (r - y)``, so the reference enters
+        through ``N + N_ff`` and the measurement through ``N``: the poles are those of the
+        feedback law, the zeros of ``u/r`` and ``y/r`` move.
+        """
+        n, _ = self.controller_z
+        ff = np.asarray(self.controller.ff_num, dtype=float)
+        return _freeze(_add(n, ff) if ff.size else n)
 
     @cached_property
     def characteristic(self) -> np.ndarray:
@@ -294,7 +308,8 @@ class SampledLoop:
         b, a = self.plant_z
         n, d = self.controller_z
         if self.feedback:
-            return _freeze(_shift(_mul(n, a), self.delay_samples)), self.characteristic
+            nr = self.reference_numerator
+            return _freeze(_shift(_mul(nr, a), self.delay_samples)), self.characteristic
         return _freeze(_shift(n, self.delay_samples)), _freeze(d)
 
     @cached_property
@@ -302,7 +317,7 @@ class SampledLoop:
         """Reference to angle ``(num, den)``, powers of ``z^-1`` (open loop: unit roots
         cancelled)."""
         b, _ = self.plant_z
-        n, _ = self.controller_z
+        n = self.reference_numerator
         num = _shift(_mul(n, b), self.delay_samples)
         if self.feedback:
             return _freeze(num), self.characteristic
@@ -380,6 +395,7 @@ class SampledLoop:
         r = np.asarray(ref_deg, dtype=float)
         b, a = self.plant_z
         n, d = self.controller_z
+        ff = np.asarray(self.controller.ff_num, dtype=float)
         dl = self.delay_samples
         nk = r.size
         y = np.zeros(nk)
@@ -396,6 +412,7 @@ class SampledLoop:
                     if math.isfinite(y[k]) else y[k]
                 e[k] = (r[k] - meas) if self.feedback else r[k]
                 acc = sum(n[i] * e[k - i] for i in range(min(n.size, k + 1)))
+                acc += sum(ff[i] * r[k - i] for i in range(min(ff.size, k + 1)))
                 acc -= sum(d[i] * u[k - i] for i in range(1, min(d.size, k + 1)))
                 u[k] = acc / d[0]
                 if k + dl < nk:

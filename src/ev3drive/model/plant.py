@@ -75,10 +75,14 @@ SIGNAL_FIELDS = ("code", "amplitude", "freq_hz", "start_s", "hold_s")
 #: Coefficient slots per controller polynomial (numerator and denominator, 8 each).
 N_COEFFS = 8
 CONTROLLER_FIELDS = ("input", "n_num", "n_den", *(f"num{i}" for i in range(N_COEFFS)),
-                     *(f"den{i}" for i in range(N_COEFFS)))
-#: Entries after the controllers, in order.
+                     *(f"den{i}" for i in range(N_COEFFS)),
+                     # anti-windup weight and the feedforward numerator on the reference
+                     # (DiscreteController.aw_beta, .ff_num); zeros leave the law unchanged
+                     "aw_beta", "n_ff", *(f"ff{i}" for i in range(N_COEFFS)))
+#: Entries after the controllers, in order. ``sync.kp``/``sync.ki``: the wheel synchronisation
+#: layer (cross-coupling of the error difference, :mod:`ev3drive.design.sync`); 0 is off.
 TAIL_FIELDS = ("error_window_start_s", "robot.firmware.integer_command",
-               "settle_window_start_s")
+               "settle_window_start_s", "sync.kp", "sync.ki")
 
 
 def _param_names() -> tuple[str, ...]:
@@ -152,9 +156,14 @@ CTRL_L = _OFFSET["controller_left.input"]
 CTRL_R = _OFFSET["controller_right.input"]
 C_NUM = CONTROLLER_FIELDS.index("num0")  # offsets within a controller block
 C_DEN = CONTROLLER_FIELDS.index("den0")
+C_AW = CONTROLLER_FIELDS.index("aw_beta")
+C_NFF = CONTROLLER_FIELDS.index("n_ff")
+C_FF = CONTROLLER_FIELDS.index("ff0")
 ERR_WINDOW = _OFFSET["error_window_start_s"]  # error statistics start here (s)
 F_INT = _OFFSET["robot.firmware.integer_command"]  # 1: the command is rounded to an integer %
 SETTLE_WINDOW = _OFFSET["settle_window_start_s"]  # settling statistics from here (s); inf: off
+SYNC_KP = _OFFSET["sync.kp"]  # %/deg on (e_L - e_R), added to the left, taken from the right
+SYNC_KI = _OFFSET["sync.ki"]  # %/(deg s) on the running sum of (e_L - e_R) Ts
 
 #: Every offset constant above and the parameter it points at (tested against PARAM_NAMES).
 OFFSETS: dict[str, str] = {
@@ -173,6 +182,7 @@ OFFSETS: dict[str, str] = {
     "CTRL_BASE": "controller_left.input", "CTRL_L": "controller_left.input",
     "CTRL_R": "controller_right.input", "ERR_WINDOW": "error_window_start_s",
     "F_INT": "robot.firmware.integer_command", "SETTLE_WINDOW": "settle_window_start_s",
+    "SYNC_KP": "sync.kp", "SYNC_KI": "sync.ki",
 }
 
 

@@ -47,7 +47,10 @@ from ev3drive.model.params import (
 from ev3drive.model.plant import (
     BD_IZ,
     BD_ROLL,
+    C_AW,
     C_DEN,
+    C_FF,
+    C_NFF,
     C_NUM,
     CTRL_L,
     CTRL_R,
@@ -231,6 +234,10 @@ class SimConfig:
         The summary's settling statistics (``settle_error_min/max_*_deg``,
         ``settle_reversals_*``) cover the samples with ``t >=`` this; ``inf`` (the default)
         disables them. Written as null in the sidecar when infinite.
+    sync_kp, sync_ki : float
+        The wheel synchronisation layer (:mod:`ev3drive.design.sync`): ``v = kp e_d + ki
+        sum(e_d Ts)`` on ``e_d = e_L - e_R`` (deg) is added to the left command and taken from
+        the right, %/deg and %/(deg s); 0 and 0 (the default) is off. Feedback modes only.
     """
 
     mode: Mode = "identify"
@@ -246,10 +253,18 @@ class SimConfig:
     controller_right: DiscreteController | None = None
     error_window_start_s: float = 1.0
     settle_window_start_s: float = math.inf
+    sync_kp: float = 0.0
+    sync_ki: float = 0.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ParameterError("mode", self.mode, f"must be one of {list(MODES)}")
+        for name in ("sync_kp", "sync_ki"):
+            check_positive(name, getattr(self, name), allow_zero=True)
+        if (self.sync_kp or self.sync_ki) and any(c.input != "error"
+                                                  for c in self.controllers()):
+            raise ParameterError("sync_kp", self.sync_kp, "the synchronisation layer acts on "
+                                 "the wheels' errors: both controllers need input='error'")
         check_positive("duration_s", self.duration_s)
         check_positive("error_window_start_s", self.error_window_start_s, allow_zero=True)
         sw = self.settle_window_start_s
@@ -410,6 +425,9 @@ class SimConfig:
                 "delay_samples": self.delay_samples,
                 "error_window_start_s": self.error_window_start_s,
                 "settle_window_start_s": _json_time(self.settle_window_start_s),
+                # written only when on, so a sidecar without the layer reads as before
+                **({"sync_kp": self.sync_kp, "sync_ki": self.sync_ki}
+                   if self.sync_kp or self.sync_ki else {}),
             },
             "lab": to_dict(self.lab),
             "robot": to_dict(self.robot),
@@ -418,7 +436,8 @@ class SimConfig:
                 "reference_right": _signal_to_dict(refs[1]),
                 "test_left": _signal_to_dict(tests[0]), "test_right": _signal_to_dict(tests[1]),
             },
-            "controllers": {"left": to_dict(ctrls[0]), "right": to_dict(ctrls[1])},
+            "controllers": {"left": _controller_to_dict(ctrls[0]),
+                            "right": _controller_to_dict(ctrls[1])},
         }
 
     @classmethod
@@ -461,7 +480,8 @@ class SimConfig:
             if side in ctrls:
                 c = ctrls[side]
                 kw[f"controller_{side}"] = DiscreteController(
-                    tuple(c["num"]), tuple(c["den"]), c.get("input", "reference"))
+                    tuple(c["num"]), tuple(c["den"]), c.get("input", "reference"),
+                    tuple(c.get("ff_num", ())), c.get("aw_beta", 0.0))
         unknown = set(sigs) - {"reference_left", "reference_right", "test_left", "test_right"}
         unknown |= {f"controllers.{k}" for k in set(ctrls) - {"left", "right"}}
         if unknown:
@@ -551,6 +571,16 @@ def _merge_robot(data: dict[str, Any]) -> RobotParams:
     return from_dict(RobotParams, base)
 
 
+def _controller_to_dict(c: DiscreteController) -> dict[str, Any]:
+    """A controller for the sidecar; feedforward and anti-windup only when present."""
+    d: dict[str, Any] = {"num": list(c.num), "den": list(c.den), "input": c.input}
+    if c.ff_num:
+        d["ff_num"] = list(c.ff_num)
+    if c.aw_beta:
+        d["aw_beta"] = c.aw_beta
+    return d
+
+
 def _pushes_array(config: SimConfig) -> np.ndarray:
     pushes = config.robot.disturbance.pushes
     if not pushes:
@@ -582,6 +612,8 @@ def pack_params(config: SimConfig) -> np.ndarray:
     p[idx["substeps"]] = config.n_substeps
     p[idx["error_window_start_s"]] = config.error_window_start_s
     p[idx["settle_window_start_s"]] = config.settle_window_start_s
+    p[idx["sync.kp"]] = config.sync_kp
+    p[idx["sync.ki"]] = config.sync_ki
     refs, tests = config.references(), config.test_signals()
     for base, sig in zip((SIG_REF_L, SIG_REF_R, SIG_TEST_L, SIG_TEST_R), (*refs, *tests),
                          strict=True):
@@ -593,6 +625,9 @@ def pack_params(config: SimConfig) -> np.ndarray:
         p[base + 2] = len(c.den)
         p[base + C_NUM:base + C_NUM + len(c.num)] = c.num
         p[base + C_DEN:base + C_DEN + len(c.den)] = c.den
+        p[base + C_AW] = c.aw_beta
+        p[base + C_NFF] = len(c.ff_num)
+        p[base + C_FF:base + C_FF + len(c.ff_num)] = c.ff_num
     return p
 
 

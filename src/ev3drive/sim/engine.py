@@ -3,7 +3,11 @@
 One run, per sample ``k`` at ``t_k = k Ts``:
 
 1. read the encoders (integer degrees when quantising), evaluate the reference and test signals;
-2. update each wheel's discrete controller on its input (test, reference or error);
+2. update each wheel's discrete controller on its input (test, reference or error), plus its
+   feedforward numerator on the reference if it has one; add the synchronisation layer's
+   ``v = kp e_d + ki Ts sum(e_d)`` on the error difference ``e_d = e_L - e_R`` to the left
+   command and take it from the right (off when both gains are 0); the controller's output
+   history holds ``u + aw_beta (clamp(u) - u)`` (back-calculation anti-windup, plain when 0);
 3. round the command to an integer percent and saturate it to the firmware limit; with one sample
    of computation delay the command computed at ``t_k`` is applied from ``t_{k+1}``;
 4. hold the firmware duty ``offset + slope |u|`` over ``[t_k, t_{k+1})`` (zero-order hold) and
@@ -32,7 +36,10 @@ from ev3drive.model.plant import (
     B_VOC,
     BD_B,
     BD_RW,
+    C_AW,
     C_DEN,
+    C_FF,
+    C_NFF,
     C_NUM,
     CTRL_L,
     CTRL_R,
@@ -58,6 +65,8 @@ from ev3drive.model.plant import (
     SIG_TEST_L,
     SIG_TEST_R,
     SUBSTEPS,
+    SYNC_KI,
+    SYNC_KP,
     derive_coeffs,
     disturbance_torque,
     rk4_step,
@@ -169,6 +178,14 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
     q = derive_coeffs(p)
     hist_in = np.zeros((2, 8))
     hist_out = np.zeros((2, 8))
+    hist_ref = np.zeros((2, 8))
+    meas_w = np.zeros(2)
+    ref_w = np.zeros(2)
+    test_w = np.zeros(2)
+    sync_kp = p[SYNC_KP]
+    sync_ki = p[SYNC_KI]
+    sync_on = sync_kp != 0.0 or sync_ki != 0.0
+    sync_sum = 0.0
     held = np.zeros(2)
     applied = np.zeros(2)
     duty = np.zeros(2)
@@ -208,13 +225,23 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
     diverged = False
     for k in range(n_steps + 1):
         t = k * ts
+        # both wheels are read before either command: the synchronisation layer needs both
         for w in range(2):
             theta = s[1 + 3 * w] * _RAD2DEG
-            meas = math.floor(theta / res + 0.5) * res if quant else theta
+            meas_w[w] = math.floor(theta / res + 0.5) * res if quant else theta
             sr = SIG_REF_L if w == 0 else SIG_REF_R
             st = SIG_TEST_L if w == 0 else SIG_TEST_R
-            ref = signal_value(int(p[sr]), p[sr + 1], p[sr + 2], p[sr + 3], t, p[sr + 4])
-            test = signal_value(int(p[st]), p[st + 1], p[st + 2], p[st + 3], t, p[st + 4])
+            ref_w[w] = signal_value(int(p[sr]), p[sr + 1], p[sr + 2], p[sr + 3], t, p[sr + 4])
+            test_w[w] = signal_value(int(p[st]), p[st + 1], p[st + 2], p[st + 3], t, p[st + 4])
+        v_sync = 0.0
+        if sync_on:
+            e_d = (ref_w[0] - meas_w[0]) - (ref_w[1] - meas_w[1])
+            sync_sum += e_d * ts
+            v_sync = sync_kp * e_d + sync_ki * sync_sum
+        for w in range(2):
+            meas = meas_w[w]
+            ref = ref_w[w]
+            test = test_w[w]
             cb = CTRL_L if w == 0 else CTRL_R
             code = int(p[cb])
             if code == 0:
@@ -225,17 +252,24 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
                 inp = ref - meas
             nb = int(p[cb + 1])
             na = int(p[cb + 2])
-            for i in range(max(nb, na) - 1, 0, -1):  # only the history the controller uses
+            nf = int(p[cb + C_NFF])
+            for i in range(max(nb, na, nf) - 1, 0, -1):  # only the history the controller uses
                 hist_in[w, i] = hist_in[w, i - 1]
                 hist_out[w, i] = hist_out[w, i - 1]
+                hist_ref[w, i] = hist_ref[w, i - 1]
             hist_in[w, 0] = inp
+            hist_ref[w, 0] = ref
             acc = 0.0
             for i in range(nb):
                 acc += p[cb + C_NUM + i] * hist_in[w, i]
+            for i in range(nf):
+                acc += p[cb + C_FF + i] * hist_ref[w, i]
             for i in range(1, na):
                 acc -= p[cb + C_DEN + i] * hist_out[w, i]
-            u = acc / p[cb + C_DEN]
-            hist_out[w, 0] = u
+            u_c = acc / p[cb + C_DEN]
+            u = u_c + (v_sync if w == 0 else -v_sync)
+            # back-calculation: the recursion remembers what the clamp let through (beta = 1)
+            hist_out[w, 0] = u_c + p[cb + C_AW] * (min(max(u, -lim), lim) - u)
             cmd = min(max(_round_half_away(u) if integer else u, -lim), lim)
             if delay:
                 applied[w] = held[w]

@@ -1,0 +1,232 @@
+"""Controller families (ev3drive.design.families): discretisations against python-control's c2d,
+the two-degree-of-freedom loop against python-control's feedback, the anti-windup hook of the
+simulator against a reference back-calculation PI on a saturating step."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import control
+import numpy as np
+import pytest
+
+from ev3drive.design.families import (
+    FAMILIES,
+    LeadLagDesign,
+    PIDDesign,
+    PIDesign,
+    ProportionalDesign,
+    TwoDOFDesign,
+    discretise,
+    family_from_box,
+)
+from ev3drive.errors import Ev3DriveError, ParameterError
+from ev3drive.model.controllers import DiscreteController
+from ev3drive.model.loop import SampledLoop
+from ev3drive.model.params import LAB_MODEL_BOX, FeedbackSpecs
+from ev3drive.model.signals import step
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.run import simulate
+
+TS = 0.005
+DESIGNS = [
+    LeadLagDesign(TS, k=3.6, zero_rad_s=9.5, pole_rad_s=20.3),
+    LeadLagDesign(TS, k=6.7, zero_rad_s=1.4, pole_rad_s=0.7),
+    PIDesign(TS, kp=2.7, ti_s=0.41),
+    PIDDesign(TS, kp=2.7, ti_s=0.41, td_s=0.024, n_filter=8.0),
+    LeadLagDesign(0.010, k=3.6, zero_rad_s=9.5, pole_rad_s=20.3),
+    PIDDesign(0.010, kp=2.0, ti_s=0.6, td_s=0.03, n_filter=5.0),
+]
+
+
+def _zinv(sysd: control.TransferFunction) -> tuple[np.ndarray, np.ndarray]:
+    n = np.asarray(sysd.num[0][0], dtype=float)
+    d = np.asarray(sysd.den[0][0], dtype=float)
+    n = np.concatenate([np.zeros(d.size - n.size), n])
+    return n / d[0], d / d[0]
+
+
+@pytest.mark.parametrize("design", DESIGNS, ids=lambda d: f"{d.family}-{d.ts_s}")
+@pytest.mark.parametrize("method", ["tustin", "zoh"])
+def test_discretisation_equals_c2d(design: object, method: str) -> None:
+    d = dataclasses.replace(design, method=method)
+    got_n, got_d = d.coefficients()
+    want_n, want_d = _zinv(control.c2d(d.tf(), d.ts_s, method=method))
+    np.testing.assert_allclose(got_n, want_n, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(got_d, want_d, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("design", DESIGNS[:4], ids=lambda d: d.family)
+def test_prewarped_tustin_equals_c2d(design: object) -> None:
+    w = 14.0
+    d = dataclasses.replace(design, prewarp_rad_s=w)
+    got_n, got_d = d.coefficients()
+    want_n, want_d = _zinv(control.c2d(d.tf(), TS, method="tustin", prewarp_frequency=w))
+    np.testing.assert_allclose(got_n, want_n, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(got_d, want_d, rtol=0, atol=1e-10)
+    # prewarping: the discrete response equals the continuous one at w (exactly, to rounding)
+    z = np.exp(1j * w * TS)
+    cz = np.polyval(got_n[::-1], 1 / z) / np.polyval(got_d[::-1], 1 / z)
+    cs = np.polyval(d.continuous()[0], 1j * w) / np.polyval(d.continuous()[1], 1j * w)
+    assert abs(cz - cs) < 1e-10 * abs(cs)
+
+
+@pytest.mark.parametrize("design", DESIGNS[:2] + DESIGNS[4:5], ids=lambda d: d.family)
+def test_matched_lead_lag_equals_c2d(design: object) -> None:
+    d = dataclasses.replace(design, method="matched")
+    got_n, got_d = d.coefficients()
+    want_n, want_d = _zinv(control.c2d(d.tf(), d.ts_s, method="matched"))
+    np.testing.assert_allclose(got_n, want_n, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(got_d, want_d, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("design", [DESIGNS[2], DESIGNS[3], DESIGNS[5]], ids=lambda d: d.family)
+def test_matched_with_integrator_is_c2d_of_the_rest_times_ts_over_z_minus_1(design: object
+                                                                           ) -> None:
+    # python-control cannot match the DC gain of 1/s; the integrator-free part is matched by
+    # c2d and the integrator is Ts / (z - 1)
+    d = dataclasses.replace(design, method="matched")
+    ns, ds = d.continuous()
+    rest = control.tf(ns, np.trim_zeros(ds, "b"))
+    want = control.c2d(rest, d.ts_s, method="matched") * control.tf([d.ts_s], [1.0, -1.0],
+                                                                      d.ts_s)
+    want_n, want_d = _zinv(want)
+    got_n, got_d = d.coefficients()
+    np.testing.assert_allclose(got_n, want_n, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(got_d, want_d, rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("method", ["tustin", "zoh", "matched"])
+def test_proportional_is_its_gain_under_every_method(method: str) -> None:
+    c = ProportionalDesign(TS, method, kc=3.25).controller()
+    assert (c.num, c.den, c.input) == ((3.25,), (1.0,), "error")
+
+
+def test_pi_difference_equation_and_coefficients() -> None:
+    pi = PIDesign(0.005, kp=2.0, ti_s=0.5)
+    n, d = pi.coefficients()
+    # Tustin: Kp (1 + Ts/(2 Ti)) e[k] - Kp (1 - Ts/(2 Ti)) e[k-1] + u[k-1]
+    np.testing.assert_allclose(n, [2.0 * 1.005, -2.0 * 0.995], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(d, [1.0, -1.0], rtol=0, atol=1e-15)
+    assert pi.difference_equation() == "u[k] = 2.01 e[k] - 1.99 e[k-1] + 1 u[k-1]"
+    assert pi.controller().aw_beta == 1.0
+
+
+def test_two_dof_loop_equals_separate_feedforward_and_feedback_filters() -> None:
+    km, tm = 7.3, 0.11
+    d = TwoDOFDesign(TS, feedback=PIDesign(TS, kp=1.5, ti_s=0.8), km0=6.95, tm0_s=0.095,
+                     to_s=0.04)
+    loop = SampledLoop(d.controller(), km, tm, TS, 1)
+    # oracle: the plant from python-control's c2d, feedforward and feedback as two separate
+    # filters (not the shared denominator the controller uses), stepped sample by sample
+    gd = control.c2d(control.tf([km], [tm, 1.0, 0.0]), TS, method="zoh")
+    b, a = (np.asarray(x[0][0], dtype=float) for x in (gd.num, gd.den))
+    b = np.concatenate([np.zeros(a.size - b.size), b]) / a[0]
+    a = a / a[0]
+    nf, df = d.feedforward_coefficients()
+    nb, db = d.feedback.coefficients()
+    r = np.linspace(0.0, 50.0, 400)
+    uff = np.zeros(r.size)
+    ufb = np.zeros(r.size)
+    e = np.zeros(r.size)
+    y = np.zeros(r.size)
+    v = np.zeros(r.size)  # applied command, one sample late
+    for k in range(r.size):
+        y[k] = sum(b[i] * v[k - i] for i in range(1, min(b.size, k + 1))) - sum(
+            a[i] * y[k - i] for i in range(1, min(a.size, k + 1)))
+        e[k] = r[k] - y[k]
+        uff[k] = sum(nf[i] * r[k - i] for i in range(min(nf.size, k + 1))) - sum(
+            df[i] * uff[k - i] for i in range(1, min(df.size, k + 1)))
+        ufb[k] = sum(nb[i] * e[k - i] for i in range(min(nb.size, k + 1))) - sum(
+            db[i] * ufb[k - i] for i in range(1, min(db.size, k + 1)))
+        if k + 1 < r.size:
+            v[k + 1] = uff[k] + ufb[k]
+    u_got, y_got = loop.respond(r)
+    # rtol 1e-8: the closed loop's one recursion has a root pair near z = 1 (two integrators),
+    # so the two evaluation orders round differently at a few 1e-9 relative over 400 samples
+    np.testing.assert_allclose(y_got, y, rtol=1e-8, atol=1e-9)
+    # the command is a difference of feedforward terms of a few hundred % (7.8 r[k] - 15.1
+    # r[k-1] + ...) that cancel to a few %: 1e-6 absolute is that cancellation's rounding
+    np.testing.assert_allclose(u_got[1:], v[1:], rtol=0, atol=1e-6)
+    # the poles are those of the feedback law's loop plus C_OL's (stable) poles
+    lp = SampledLoop(d.feedback.controller(), km, tm, TS, 1)
+    assert math.isclose(loop.gain_limit, lp.gain_limit, rel_tol=1e-9)
+    # the steady ramp error: speed |1 - Km/Km0| / (Kc Km) with P feedback
+    p2 = TwoDOFDesign(TS, feedback=ProportionalDesign(TS, kc=1.2), km0=6.95, tm0_s=0.095,
+                      to_s=0.04)
+    e = SampledLoop(p2.controller(), km, tm, TS, 0).ramp_error_deg(210.0)
+    assert math.isclose(e, 210.0 * abs(1 - km / 6.95) / (1.2 * km), rel_tol=1e-7)
+
+
+def test_every_family_designs_from_the_default_box() -> None:
+    specs = FeedbackSpecs()
+    got = {n: family_from_box(n, LAB_MODEL_BOX, specs) for n in FAMILIES}
+    assert {n: type(d).__name__ for n, d in got.items()} == {
+        "p": "ProportionalDesign", "lead": "LeadLagDesign", "lag": "LeadLagDesign",
+        "pi": "PIDesign", "pid": "PIDDesign", "2dof": "TwoDOFDesign"}
+    assert got["lead"].kind == "lead" and got["lag"].kind == "lag"
+    assert math.isclose(got["p"].kc, 3.3620507861052062, rel_tol=1e-9)
+    # lead: DC gain Kc_min / 0.85 (15 % ramp headroom at Km_min)
+    assert math.isclose(got["lead"].k, 20.0 / 6.5 / 0.85, rel_tol=1e-12)
+    # lag: DC gain twice the P recommendation, high-frequency gain equal to it
+    lag = got["lag"]
+    assert math.isclose(lag.k * lag.pole_rad_s / lag.zero_rad_s, got["p"].kc, rel_tol=1e-12)
+    with pytest.raises(ParameterError, match="must be one of"):
+        family_from_box("pd", LAB_MODEL_BOX, specs)
+
+
+def test_bad_parameters_are_refused() -> None:
+    with pytest.raises(Ev3DriveError, match="kp"):
+        PIDesign(TS, kp=-1.0, ti_s=0.5)
+    with pytest.raises(Ev3DriveError, match="aw_beta"):
+        PIDesign(TS, kp=1.0, ti_s=0.5, aw_beta=2.0)
+    with pytest.raises(Ev3DriveError, match="method"):
+        PIDesign(TS, "euler", kp=1.0, ti_s=0.5)
+    with pytest.raises(Ev3DriveError, match="Nyquist"):
+        discretise([1.0, 1.0], [0.1, 1.0], TS, "tustin", prewarp_rad_s=700.0)
+    with pytest.raises(Ev3DriveError, match="proper"):
+        discretise([1.0, 1.0, 1.0], [1.0, 1.0], TS)
+    with pytest.raises(Ev3DriveError, match="needs input='error'"):
+        DiscreteController((1.0,), (1.0,), "reference", ff_num=(1.0,))
+    with pytest.raises(Ev3DriveError, match=r"in \[0, 1\]"):
+        DiscreteController((1.0,), (1.0, -1.0), "error", aw_beta=-0.1)
+
+
+# --- anti-windup on the simulator ---------------------------------------------------------
+
+
+def _reference_pi(e: np.ndarray, kp: float, ti: float, ts: float, lim: float, tt: float | None
+                  ) -> np.ndarray:
+    """Textbook positional PI with a Tustin integral and back-calculation (tracking time tt).
+
+    ``u[k] = kp e[k] + I[k]``, ``I[k] = I[k-1] + kp ts/(2 ti) (e[k] + e[k-1]) + (ts/tt)
+    (sat(u[k-1]) - u[k-1])``, ``sat`` the clamp to +/-lim; ``tt`` None: no anti-windup.
+    """
+    u = np.zeros(e.size)
+    c = kp * ts / (2.0 * ti)
+    integ = e_prev = u_prev = sat_prev = 0.0
+    for k in range(e.size):
+        integ += c * (e[k] + e_prev) + (0.0 if tt is None else (ts / tt) * (sat_prev - u_prev))
+        u[k] = kp * e[k] + integ
+        e_prev, u_prev, sat_prev = e[k], u[k], min(max(u[k], -lim), lim)
+    return u
+
+
+@pytest.mark.parametrize("beta", [1.0, 0.25, 0.0])
+def test_anti_windup_matches_a_reference_back_calculation_on_a_saturating_step(beta: float
+                                                                              ) -> None:
+    kp, ti = 2.0, 0.3
+    pi = PIDesign(TS, kp=kp, ti_s=ti, aw_beta=beta)
+    cfg = SimConfig("closed-loop", duration_s=3.0, reference=step(200.0),
+                    controller_left=pi.controller(), controller_right=pi.controller())
+    res = simulate(cfg)
+    e = res.channel("ref_left_deg") - res.channel("angle_left_deg")
+    u = res.channel("controller_left_pct")
+    lim = cfg.robot.firmware.command_limit_pct
+    want = _reference_pi(e, kp, ti, TS, lim, None if beta == 0 else TS / beta)
+    np.testing.assert_allclose(u, want, rtol=0, atol=1e-9)
+    # the step saturates: 200 deg x 2 %/deg = 400 % at the start
+    assert float(np.max(np.abs(u))) > 100.0
+    applied = res.channel("command_left_pct")
+    assert float(np.max(np.abs(applied))) == 100.0
