@@ -241,6 +241,10 @@ class FamilyDesign(Summary):
         """A copy with some parameters changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
+    def at_ts(self, ts_s: float) -> FamilyDesign:
+        """The same continuous controller discretised at another sampling period."""
+        return dataclasses.replace(self, ts_s=ts_s)
+
     def tf(self) -> Any:
         """``C(s)`` as a python-control transfer function (imported here)."""
         import control
@@ -583,6 +587,9 @@ class TwoDOFDesign(FamilyDesign):
         own = {k: v for k, v in changes.items() if not k.startswith("fb.")}
         fb = self.feedback.with_params(**fb_changes) if fb_changes else self.feedback
         return dataclasses.replace(self, feedback=fb, **own)
+
+    def at_ts(self, ts_s: float) -> TwoDOFDesign:
+        return dataclasses.replace(self, ts_s=ts_s, feedback=self.feedback.at_ts(ts_s))
 
     def continuous(self) -> tuple[np.ndarray, np.ndarray]:
         """The feedback's ``C_fb(s)`` (the loop's); :meth:`feedforward_continuous` the other."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 # each command module registers its commands on the app when imported
 from ev3drive.apps.cli import (  # noqa: F401
+    compare_cmd,
     design_cmd,
     export_cmd,
     ident_cmd,

@@ -57,6 +57,39 @@ _FREQ = typer.Option(_LAB.sq_wave_freq_hz, "--freq", "--SqWaveFreq", parser=numb
                      help="Triangle reference frequency SqWaveFreq, Hz (fractions such as 1/6 "
                           "accepted).")
 _JSON = typer.Option(False, "--json", help="Print the results as JSON on stdout.")
+
+
+class Family(StrEnum):
+    """Controller families ``design --controller`` knows (ev3drive.design.families)."""
+
+    p = "p"
+    lead = "lead"
+    lag = "lag"
+    pi = "pi"
+    pid = "pid"
+    two_dof = "2dof"
+
+
+class Metric(StrEnum):
+    """What ``--optimise`` minimises (tracking, push) or maximises (margin) over the box."""
+
+    tracking_rms = "tracking_rms"
+    push = "push"
+    margin = "margin"
+
+
+_CONTROLLER = typer.Option(Family.p, "--controller", help="Controller family: p (the "
+                           "handout's Kc, with its feasible interval), lead, lag, pi (with "
+                           "anti-windup), pid (filtered derivative) or 2dof (C_OL feedforward "
+                           "+ P feedback).")
+_OPTIMISE = typer.Option(None, "--optimise", help="Search the family's parameters for the "
+                         "best worst case over the box of tracking_rms, push or margin, "
+                         "subject to the three specs with --min-headroom.")
+_MIN_HEADROOM = typer.Option(0.05, "--min-headroom", parser=number, help="With --optimise: "
+                             "the smallest normalised headroom every spec must keep over the "
+                             "box (fraction, 0.05 = 5 %).")
+_EVALS = typer.Option(120, "--evals", parser=whole(1, 10000), help="With --optimise: "
+                      "certificates the search may compute.")
 _FIGS = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures.")
 _OUT_DESIGN = typer.Option("out/design", "--out", help="Folder for design.json and the "
                            "figures (written atomically; checked before the run).")
@@ -201,15 +234,25 @@ def design_command(
     out: str = _OUT_DESIGN,
     as_json: bool = _JSON,
     figures: bool = _FIGS,
+    controller: Family = _CONTROLLER,
+    optimise: Metric | None = _OPTIMISE,
+    min_headroom: float = _MIN_HEADROOM,
+    evals: int = _EVALS,
 ) -> None:
-    """Certify proportional feedback Kc over a (Km, Tm) box (handout 3.2) and report it."""
+    """Certify a controller over a (Km, Tm) box: Kc (handout 3.2) or a family beyond P."""
     from ev3drive.analysis.derivations import design_bundle
     from ev3drive.model.params import FeedbackSpecs
 
     out_path = check_out_dir("--out", out)
     _check_common(kc, to, ts, delay)
+    if not 0.0 <= min_headroom < 1.0:
+        raise ParameterError("--min-headroom", min_headroom, "must be a fraction in [0, 1)")
     box = _ranges(ranges, km_range, tm_range, km0, tm0)
     specs = FeedbackSpecs(speed_deg_s=speed, sq_wave_freq_hz=freq, ts_s=ts, delay_samples=delay)
+    if controller is not Family.p or optimise is not None:
+        _design_family(controller.value, None if optimise is None else optimise.value, box,
+                       specs, out_path, as_json, min_headroom, evals)
+        return
     bundle = design_bundle(box, specs, kc=kc, to_s=to)
     res = bundle.result
     data = res.to_dict() | {"command": "design", "versions": versions()}
@@ -227,6 +270,66 @@ def design_command(
     else:
         _report_design(res)
         _say(f"wrote {out_path / 'design.json'} and {len(written)} figures")
+
+
+def _cert_line(c: Any) -> str:
+    s = c.summary()
+    return (f"Ts {1e3 * c.specs.ts_s:g} ms, delay {c.specs.delay_samples}: "
+            + ("[green]passes[/]" if c.passed else "[red]fails[/]")
+            + f" the box; smallest headroom {100 * c.min_headroom:.2f} % ({c.binding}, "
+            f"{escape(c.worst.where)}); worst PM {_fmt(s['phase_margin_deg'], '.1f')} deg; "
+            f"ramp headroom {100 * s['headroom_ramp']:.1f} %, saturation "
+            f"{100 * s['headroom_saturation']:.1f} %, stability "
+            f"{100 * s['headroom_stability']:.1f} %; tracking peak/RMS "
+            f"{_fmt(s['tracking_peak_deg'], '.3g')}/{_fmt(s['tracking_rms_deg'], '.3g')} deg, "
+            f"push peak {_fmt(s['push_peak_deg'], '.3g')} deg settling "
+            f"{_fmt(s['push_settle_s'], '.3g')} s, straight-run path error "
+            f"{_fmt(s['path_error_mm'], '.3g')} mm")
+
+
+def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any,
+                   out_path: Path, as_json: bool, min_headroom: float, evals: int) -> None:
+    """``design --controller FAMILY [--optimise METRIC]``: rule or optimum, certified."""
+    from ev3drive.design.certify import certify
+    from ev3drive.design.families import family_from_box
+    from ev3drive.design.optimise import optimise
+
+    delayed = dataclasses.replace(specs, delay_samples=specs.delay_samples + 1)
+    if metric is None:
+        design = family_from_box(family, box, specs)
+        certs = (certify(design, box, specs),)
+        extra = (certify(design, box, delayed),)
+        data: dict[str, Any] = {"design": design.to_dict(), "optimise": None}
+    else:
+        opt = optimise(family, box, (specs,), metric=metric, min_headroom=min_headroom,
+                       max_evals=evals)
+        design, certs, extra = opt.design, opt.certificates, opt.delayed
+        data = {"design": design.to_dict(), "optimise": opt.to_dict()}
+    data |= {"command": "design", "controller": family,
+             "certificate": certs[0].to_dict(), "one_more_delay": extra[0].summary(),
+             "scope": "worst case over the (Km, Tm) box on the linear sampled-data model",
+             "versions": versions()}
+    with staged_output(out_path) as stage:
+        write_json(stage / "design.json", data)
+    if as_json:
+        print_json(data)
+        return
+    r = box
+    _say(f"[bold]Box[/] Km in \\[{r.km_min:g}, {r.km_max:g}] deg/(s %), Tm in "
+         f"\\[{r.tm_min_s:g}, {r.tm_max_s:g}] s; nominal Km0={r.km0:g}, Tm0={r.tm0_s:g} s")
+    label = getattr(design, "kind", design.family)
+    how = "designed by the family's rule"
+    if metric is not None:
+        o = data["optimise"]
+        found = "feasible" if o["feasible"] else "no feasible point found"
+        how = (f"optimised for the worst {metric} ({found} with {100 * min_headroom:g} % "
+               f"headroom, {o['evaluations']} certificates; worst {metric} {o['value']:.4g})")
+    _say(f"[bold]{escape(label)}[/]: {escape(design.describe())}; {escape(how)}")
+    _say(escape(f"C(z) {design.difference_equation()}"))
+    _say(_cert_line(certs[0]))
+    _say("one more sample of delay: " + _cert_line(extra[0]))
+    _say(f"[dim]{escape(SCOPE_NOTE)}[/]")
+    _say(f"wrote {out_path / 'design.json'}")
 
 
 class Which(StrEnum):
