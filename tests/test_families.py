@@ -230,3 +230,44 @@ def test_anti_windup_matches_a_reference_back_calculation_on_a_saturating_step(b
     assert float(np.max(np.abs(u))) > 100.0
     applied = res.channel("command_left_pct")
     assert float(np.max(np.abs(applied))) == 100.0
+
+
+# --- the synchronisation layer on the simulator --------------------------------------------
+
+
+def test_sync_layer_adds_kp_ed_plus_ki_sum_to_the_left_and_takes_it_from_the_right() -> None:
+    from scipy.signal import lfilter
+
+    c = ProportionalDesign(TS, kc=3.0).controller()
+    cfg = SimConfig("closed-loop", duration_s=4.0, disturbance=True, controller_left=c,
+                    controller_right=c, sync_kp=1.5, sync_ki=0.8)
+    res = simulate(cfg)
+    e_l = res.channel("ref_left_deg") - res.channel("angle_left_deg")
+    e_r = res.channel("ref_right_deg") - res.channel("angle_right_deg")
+    e_d = e_l - e_r
+    v = 1.5 * e_d + 0.8 * np.cumsum(e_d) * TS
+    np.testing.assert_allclose(res.channel("controller_left_pct"),
+                               lfilter(c.num, c.den, e_l) + v, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(res.channel("controller_right_pct"),
+                               lfilter(c.num, c.den, e_r) - v, rtol=0, atol=1e-9)
+    assert float(np.max(np.abs(v))) > 1.0  # the pushes make the wheels differ
+    # off by default: the sidecar has no sync entries and the law is the plain one
+    assert "sync_kp" not in SimConfig().to_dict()["sim"]
+    assert SimConfig.from_dict(cfg.to_dict()).sync_ki == 0.8
+
+
+def test_sync_needs_feedback_on_both_wheels() -> None:
+    with pytest.raises(ParameterError, match="input='error'"):
+        SimConfig("open-loop", sync_kp=1.0)
+
+
+def test_sync_design_halves_the_path_error_of_the_linear_straight_run() -> None:
+    from ev3drive.design.sync import design_sync, difference_controller
+
+    c = ProportionalDesign(TS, kc=3.362).controller()
+    s = design_sync(c, LAB_MODEL_BOX, FeedbackSpecs())
+    # the cap binds: kp = Kc, the difference loop's controller is Kc + 2 kp = 3 Kc
+    assert s.kp == 3.362
+    assert difference_controller(c, s.kp, 0.0, TS).num == (3 * 3.362,)
+    assert s.stability_headroom > 0.3
+    assert s.path_error_mm[1] < 0.5 * s.path_error_mm[0]

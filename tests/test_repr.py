@@ -44,6 +44,16 @@ from ev3drive import (
     verify_robustness,
 )
 from ev3drive.analysis.derivations import closed_loop_derivation, design_bundle
+from ev3drive.design.certify import certify
+from ev3drive.design.families import (
+    LeadLagDesign,
+    PIDDesign,
+    PIDesign,
+    ProportionalDesign,
+    TwoDOFDesign,
+)
+from ev3drive.design.optimise import optimise
+from ev3drive.design.sync import design_sync
 from ev3drive.display import PlotMixin, Summary, freq, html_table
 from ev3drive.errors import Ev3DriveError, ParameterError
 from ev3drive.model.params import LabParams, RobotParams
@@ -66,7 +76,18 @@ def objs() -> dict[str, Any]:
     family = ol_step_family(6.95, 0.095, 0.02, 0.005, km_values=[6.5, 7.5],
                             tm_values=[0.08, 0.12])
     bundle = design_bundle(LAB_MODEL_BOX, FeedbackSpecs(), kc=4.0, to_s=0.02)
+    pid = PIDDesign(0.005, kp=2.69, ti_s=0.41, td_s=0.024)
+    cert = certify(pid, LAB_MODEL_BOX, n=2, refine=False)
     return {
+        "ProportionalDesign": ProportionalDesign(0.005, kc=3.36),
+        "LeadLagDesign": LeadLagDesign(0.005, k=3.6, zero_rad_s=9.5, pole_rad_s=20.3),
+        "PIDesign": PIDesign(0.005, kp=2.7, ti_s=0.41),
+        "PIDDesign": pid,
+        "TwoDOFDesign": TwoDOFDesign(0.005),
+        "Certificate": cert,
+        "PointCertificate": cert.worst,
+        "Optimum": optimise("p", LAB_MODEL_BOX, metric="margin", max_evals=2),
+        "SyncDesign": design_sync(proportional(kc), LAB_MODEL_BOX, FeedbackSpecs()),
         "SimResult": run_cl,
         "SimResult(identify)": run_id,
         "BatchResult": simulate_batch(SimConfig(mode="closed-loop"),

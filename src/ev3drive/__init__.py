@@ -133,6 +133,19 @@ _EXPORTS: dict[str, str] = {
     "SCOPE_NOTE": "specs.judge",
     "motor_tf": "model.motor",
     "motor_tf_zoh": "model.motor",
+    "discretise": "design.families",
+    "family_from_box": "design.families",
+    "ProportionalDesign": "design.families",
+    "LeadLagDesign": "design.families",
+    "PIDesign": "design.families",
+    "PIDDesign": "design.families",
+    "TwoDOFDesign": "design.families",
+    "certify": "design.certify",
+    "Certificate": "design.certify",
+    "optimise": "design.optimise",
+    "Optimum": "design.optimise",
+    "SyncDesign": "design.sync",
+    "design_sync": "design.sync",
 }
 
 __all__ = ["__version__", *_EXPORTS]

@@ -193,8 +193,11 @@ def _fmt_poly(c: tuple[float, ...], sym: str) -> str:
 
 
 @dataclass(frozen=True, repr=False)
-class FamilyDesign(Summary):
+class FamilyDesign:
     """What every controller family shares (see the module docstring).
+
+    Not a :class:`~ev3drive.display.Summary` itself (it is never instantiated); each family
+    adds it, so its one-line repr and notebook table come from the items defined here.
 
     Attributes
     ----------
@@ -308,7 +311,7 @@ class FamilyDesign(Summary):
 
 
 @dataclass(frozen=True, repr=False)
-class ProportionalDesign(FamilyDesign):
+class ProportionalDesign(FamilyDesign, Summary):
     """``C = Kc`` (the handout's law, as a family for the comparison)."""
 
     family: ClassVar[str] = "p"
@@ -335,7 +338,7 @@ class ProportionalDesign(FamilyDesign):
 
 
 @dataclass(frozen=True, repr=False)
-class LeadLagDesign(FamilyDesign):
+class LeadLagDesign(FamilyDesign, Summary):
     """``C(s) = K (s/wz + 1) / (s/wp + 1)``: lead for ``wp > wz``, lag for ``wp < wz``.
 
     Attributes
@@ -425,7 +428,7 @@ class LeadLagDesign(FamilyDesign):
 
 
 @dataclass(frozen=True, repr=False)
-class PIDesign(FamilyDesign):
+class PIDesign(FamilyDesign, Summary):
     """``C(s) = Kp (1 + 1/(Ti s))`` with back-calculation anti-windup.
 
     Attributes
@@ -477,7 +480,7 @@ class PIDesign(FamilyDesign):
 
 
 @dataclass(frozen=True, repr=False)
-class PIDDesign(FamilyDesign):
+class PIDDesign(FamilyDesign, Summary):
     """``C(s) = Kp (1 + 1/(Ti s) + Td s / (Td/N s + 1))`` (filtered derivative).
 
     ``aw_beta`` applies the same output-history back-calculation as the PI; with the
@@ -524,7 +527,7 @@ class PIDDesign(FamilyDesign):
 
 
 @dataclass(frozen=True, repr=False)
-class TwoDOFDesign(FamilyDesign):
+class TwoDOFDesign(FamilyDesign, Summary):
     """The lab's open-loop inverse as reference feedforward plus feedback on the error.
 
     ``u = C_OL(z) r + C_fb(z) (r - y)`` with ``C_OL(s) = s (Tm0 s + 1) / (Km0 (To s + 1)^2)``
