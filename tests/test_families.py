@@ -271,3 +271,18 @@ def test_sync_design_halves_the_path_error_of_the_linear_straight_run() -> None:
     assert difference_controller(c, s.kp, 0.0, TS).num == (3 * 3.362,)
     assert s.stability_headroom > 0.3
     assert s.path_error_mm[1] < 0.5 * s.path_error_mm[0]
+
+
+@pytest.mark.parametrize("design", [PIDesign(TS, kp=2.0, ti_s=0.5), TwoDOFDesign(TS)],
+                         ids=["pi-anti-windup", "2dof"])
+def test_export_refuses_what_its_programs_cannot_run(design: object) -> None:
+    from ev3drive.export.spec import ExportSpec
+    from ev3drive.model.params import LabParams
+    from ev3drive.model.signals import triangle_wave, zero
+
+    lab = LabParams()
+    with pytest.raises(ParameterError, match="do not yet carry"):
+        ExportSpec(design.controller(), lab, triangle_wave(210.0, 1 / 6), zero())
+    # without anti-windup the PI is a plain num/den law and exports
+    plain = dataclasses.replace(PIDesign(TS, kp=2.0, ti_s=0.5), aw_beta=0.0).controller()
+    assert ExportSpec(plain, lab, triangle_wave(210.0, 1 / 6), zero()).controller == plain

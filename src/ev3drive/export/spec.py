@@ -89,6 +89,13 @@ class ExportSpec:
                                  "must be 'reference' or 'error' for a control loop")
         if self.delay_samples not in (0, 1):
             raise ParameterError("--delay", self.delay_samples, "must be 0 or 1")
+        c = self.controller
+        if c.ff_num or c.aw_beta:
+            # the generated programs step one num/den recursion; writing a 2DOF or an
+            # anti-windup law without its extra path would run a different controller
+            raise ParameterError("controller", "feedforward" if c.ff_num else "aw_beta",
+                                 "the export targets do not yet carry a reference "
+                                 "feedforward or anti-windup (2dof, pi, pid families)")
         ts = self.lab.ts_s
         for name, d in (("--duration", self.duration_s),
                         ("ident_duration_s", self.ident_duration_s)):
