@@ -157,6 +157,8 @@ class _Sim(_Section):
     delay_samples: Annotated[int, Strict()] = None  # type: ignore[assignment]
     error_window_start_s: _Float = None  # type: ignore[assignment]
     settle_window_start_s: _Time | None = None
+    sync_kp: _Float = None  # type: ignore[assignment]
+    sync_ki: _Float = None  # type: ignore[assignment]
 
 
 _Signal = _from_dataclass(Signal, {"kind": Literal[tuple(SIGNAL_CODES)],  # type: ignore[misc]
@@ -177,6 +179,9 @@ class _Controller(_Section):
     num: _Coeffs
     den: _Coeffs
     input: Literal[tuple(INPUT_CODES)] = None  # type: ignore[valid-type,assignment]
+    # 2DOF feedforward on the reference and the anti-windup weight (design.families)
+    ff_num: Annotated[list[_Float], Field(max_length=MAX_COEFFS)] = None  # type: ignore[assignment]
+    aw_beta: _Float = None  # type: ignore[assignment]
 
 
 class _Controllers(_Section):

@@ -210,6 +210,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
                "3.2) and report it."),
     "analyze": ("design_cmd", "Print the symbolic derivations (formulas, LaTeX) and write their "
                 "figures."),
+    "compare-designs": ("compare_cmd", "Put designs side by side: the box certificate, the "
+                        "detailed robot's verdicts and the responses."),
     "verify": ("verify_cmd", "Run a controller on the detailed nonlinear robot and check the "
                "three specs (or certify it over a robot population)."),
     "map": ("map_cmd", "Pass rate of Kc feedback over Kc x Ts x delay on the same random "
