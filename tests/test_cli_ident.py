@@ -116,7 +116,7 @@ def test_bad_options_exit_2_and_write_nothing(tmp_path: Path, args: list[str],
 
 @pytest.mark.parametrize("corrupt,match", [
     ("nan", "NaN"), ("repeat", "repeated time stamp"), ("back", "backwards"),
-    ("still", "never moves"), ("short", "too few periods"), ("const", "command is constant"),
+    ("still", "never moves"), ("zero", "command is zero throughout"),
 ])
 def test_bad_logs_exit_2_and_write_nothing(tmp_path: Path, corrupt: str, match: str) -> None:
     lines = _log(tmp_path).read_text().splitlines()
@@ -128,11 +128,9 @@ def test_bad_logs_exit_2_and_write_nothing(tmp_path: Path, corrupt: str, match: 
     elif corrupt == "still":
         for row in body:
             row[3] = row[4] = "0"
-    elif corrupt == "short":
-        body = body[:400]
-    elif corrupt == "const":
+    elif corrupt == "zero":
         for row in body:
-            row[1] = row[2] = "40"
+            row[1] = row[2] = "0"
     p = tmp_path / "bad.csv"
     p.write_text("\n".join([head] + [", ".join(r) for r in body]) + "\n")
     out = tmp_path / "never"

@@ -49,18 +49,27 @@ def test_bad_time_stamps_are_refused(kind: str, match: str) -> None:
         IdentData(t, d.command_pct, d.angle_deg)
 
 
-def test_too_few_periods_is_refused() -> None:
+def test_a_single_reversal_and_a_constant_step_are_accepted() -> None:
+    # real tests: one reversal at 3 s, and a step from rest (the command held from sample 0);
+    # whether they support each estimate is ev3drive.ident.real's judgement, not a refusal
     d = _test()
-    k = 1300  # 6.5 s: only one reversal (at 3 s) and one level change
-    with pytest.raises(ParameterError, match="too few periods"):
-        IdentData(d.time_s[:k // 2 + 200], d.command_pct[:k // 2 + 200],
-                  d.angle_deg[:k // 2 + 200])
+    short = IdentData(d.time_s[:850], d.command_pct[:850], d.angle_deg[:850])
+    assert short.n_samples == 850
+    t = d.time_s[:400]
+    step = IdentData(t, np.full(t.size, 30.0), simulate_model(t, np.full(t.size, 30.0), 7, 0.1))
+    assert float(step.command_pct[0, 0]) == 30.0
 
 
-def test_constant_command_is_refused() -> None:
+def test_zero_command_is_refused() -> None:
     d = _test()
-    with pytest.raises(ParameterError, match="command is constant"):
-        IdentData(d.time_s, np.full(d.n_samples, 30.0), d.angle_deg)
+    with pytest.raises(ParameterError, match="command is zero throughout"):
+        IdentData(d.time_s, np.zeros(d.n_samples), d.angle_deg)
+
+
+def test_a_constant_command_that_never_moves_the_wheel_is_named() -> None:
+    d = _test()
+    with pytest.raises(ParameterError, match="never moves.*command is constant at 30 %"):
+        IdentData(d.time_s, np.full(d.n_samples, 30.0), np.zeros_like(d.angle_deg))
 
 
 def test_angle_that_never_moves_is_refused() -> None:

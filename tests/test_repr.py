@@ -66,6 +66,9 @@ def objs() -> dict[str, Any]:
     family = ol_step_family(6.95, 0.095, 0.02, 0.005, km_values=[6.5, 7.5],
                             tm_values=[0.08, 0.12])
     bundle = design_bundle(LAB_MODEL_BOX, FeedbackSpecs(), kc=4.0, to_s=0.02)
+    from ev3drive.ident.real import analyse_log
+
+    real = analyse_log(data, fit_delay=False)
     return {
         "SimResult": run_cl,
         "SimResult(identify)": run_id,
@@ -104,6 +107,10 @@ def objs() -> dict[str, Any]:
         "RelativeSensitivityTFs": relative_sensitivity_tfs(6.95, 0.095, 0.02, kc),
         "Derivation": closed_loop_derivation(LAB_MODEL_BOX, 0.02, 0.005, 4.0),
         "DesignBundle": bundle,
+        "LogAnalysis": real,
+        "WheelAnalysis": real.wheels[0],
+        "DirectionFit": real.wheels[0].directions[0],
+        "SegmentFit": real.wheels[0].segments[0],
     }
 
 

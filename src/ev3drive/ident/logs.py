@@ -11,7 +11,9 @@ data that cannot be identified, naming the problem. :func:`read_log` reads
 
 Columns are recognised by name: time (``time``, ``t``, ``timestamp``, ``elapsed``), command
 (``command``, ``cmd``, ``u``, ``duty``, ``dc``, ``power``, ``pwm``, ``input``) and angle
-(``angle``, ``theta``, ``encoder``, ``enc``, ``position``, ``pos``, ``rotation``), each optionally
+(``angle``, ``theta``, ``encoder``, ``enc``, ``position``, ``pos``, ``rotation``), optionally the
+motor's own speed reading (``speed``, ``velocity``, ``vel``, ``omega``, ``rate``: deg/s, used only
+to check the encoder, e.g. ev3dev's ``speed`` attribute), each optionally
 tagged with a wheel (``left``/``l``/``b`` for port B, ``right``/``r``/``c`` for port C) and a
 unit (``time_ms``, ``time (s)``, ``angle [deg]``, ``angle_rad``). One command column drives every
 angle column. Columns tagged ``model``, ``ref``/``reference``, ``controller``, ``setpoint``,
@@ -19,6 +21,14 @@ angle column. Columns tagged ``model``, ``ref``/``reference``, ``controller``, `
 simulation CSVs (``model_angle_left_deg``, ``ref_left_deg``, ...) read back. Time in
 milliseconds is detected from the unit tag or, without one, from a median step of 0.5 or more
 (no motor test is sampled slower than twice a second).
+
+Real tests come in many shapes: square waves, single steps (the command constant from the first
+sample: a step from rest, since the model takes the command before the log as 0), step sequences
+with pauses, sines, chirps, PRBS. Any command that is not zero throughout is accepted here; whether
+the data support each estimate is judged by :mod:`ev3drive.ident.real`, which says so with numbers.
+A log without a command column (ev3dev scripts that write ``position time`` for one duty level
+per file) is read with ``command=`` the level. Lines wrapped whole in quotes (a CSV writer fed a
+pre-joined string) are unwrapped.
 """
 
 from __future__ import annotations
@@ -42,7 +52,6 @@ LOG_LAYOUTS = ("pybricks", "csv")
 #: Plausible gains of an EV3 motor in deg/(s %); outside them the units must be wrong.
 _KM_PLAUSIBLE = (0.3, 100.0)
 _MIN_TRAVEL_DEG = 5.0
-_MIN_LEVEL_CHANGES = 3
 _UNIFORM_RTOL = 1e-3
 
 
@@ -58,9 +67,10 @@ class IdentData:
 
     Construction validates the data and raises :class:`~ev3drive.errors.ParameterError` naming
     the problem: NaN or infinite values, time stamps that are not strictly increasing (repeated or
-    going back), fewer than 3 level changes of the command (1.5 periods of a square wave), a
-    constant command, an angle that never moves (< 5 deg), or a gain outside 0.3-100 deg/(s %)
-    or negative, meaning wrong units (radians, a fraction, ms read as s) or reversed polarity.
+    going back), a command that is zero throughout, an angle that never moves (< 5 deg), or a gain
+    outside 0.3-100 deg/(s %) or negative, meaning wrong units (radians, a fraction, ms read as s)
+    or reversed polarity. A command constant from the first sample is a step from rest and is
+    accepted; how much each test supports is judged by :func:`ev3drive.ident.real.analyse_log`.
 
     Parameters
     ----------
@@ -74,6 +84,8 @@ class IdentData:
         Names of the M wheels; default ``("left", "right")`` for two, ``("motor",)`` for one.
     source : str
         Where the data came from (recorded in results).
+    speed_deg_s : array_like, shape (K, M), optional
+        The motor's own speed reading (ev3dev ``speed``), deg/s; only used to check the encoder.
 
     Attributes
     ----------
@@ -88,6 +100,7 @@ class IdentData:
     angle_deg: np.ndarray
     wheels: tuple[str, ...] = ()
     source: str = ""
+    speed_deg_s: np.ndarray | None = None
     ts_s: float = field(init=False)
     uniform: bool = field(init=False)
 
@@ -119,6 +132,12 @@ class IdentData:
         object.__setattr__(self, "command_pct", _frozen(u))
         object.__setattr__(self, "angle_deg", _frozen(y))
         object.__setattr__(self, "wheels", wheels)
+        if self.speed_deg_s is not None:
+            v = _as_float("speed_deg_s", self.speed_deg_s)
+            v = v[:, None] if v.ndim == 1 else v
+            if v.shape != y.shape:
+                raise ParameterError("speed_deg_s", v.shape, f"must match angle_deg {y.shape}")
+            object.__setattr__(self, "speed_deg_s", _frozen(v))
         object.__setattr__(self, "ts_s", ts)
         object.__setattr__(self, "uniform", uniform)
 
@@ -176,20 +195,16 @@ def _check_time(t: np.ndarray, at: Any = _at_index) -> tuple[float, bool]:
 
 def _check_channel(t: np.ndarray, u: np.ndarray, y: np.ndarray, wheel: str) -> None:
     span = float(u.max() - u.min())
-    if span == 0.0:
-        raise ParameterError(f"command_pct[{wheel}]", float(u[0]),
-                             "command is constant: nothing to identify from")
-    n = int(np.count_nonzero(np.abs(np.diff(u)) >= 0.25 * span))
-    if n < _MIN_LEVEL_CHANGES:
-        raise ParameterError(
-            f"command_pct[{wheel}]", f"{n} level changes",
-            f"too few periods of the test signal (need >= {_MIN_LEVEL_CHANGES} level changes, "
-            "i.e. 1.5 periods of a square wave)")
+    if span == 0.0 and u[0] == 0.0:
+        raise ParameterError(f"command_pct[{wheel}]", 0.0,
+                             "command is zero throughout: nothing to identify from")
     travel = float(y.max() - y.min())
     if travel < _MIN_TRAVEL_DEG:
+        # a constant command is named: a step too short or too weak to move the wheel
+        how = f" while the command is constant at {u[0]:g} %" if span == 0.0 else ""
         raise ParameterError(f"angle_deg[{wheel}]", f"range {travel:g}",
-                             f"angle never moves (< {_MIN_TRAVEL_DEG:g} deg): is it the encoder "
-                             "angle in degrees?")
+                             f"angle never moves (< {_MIN_TRAVEL_DEG:g} deg){how}: is it the "
+                             "encoder angle in degrees?")
     km = rough_gain(t, u, y)
     if km < 0:
         raise ParameterError(f"angle_deg[{wheel}]", f"gain {km:.3g} deg/(s %)",
@@ -217,7 +232,10 @@ _ROLES = {
     "time": {"time", "t", "timestamp", "elapsed", "clock", "stopwatch"},
     "command": {"command", "cmd", "u", "duty", "dc", "power", "pwm", "input", "vm"},
     "angle": {"angle", "theta", "encoder", "enc", "position", "pos", "rotation", "th"},
+    "speed": {"speed", "velocity", "vel", "omega", "rate"},
 }
+#: A token that makes a speed-named column the command (ev3dev's ``speed_sp`` set point).
+_COMMAND_TAGS = {"sp"}
 _WHEELS = {"left": "left", "l": "left", "b": "left", "right": "right", "r": "right",
            "c": "right"}
 #: A column with one of these tokens is not the measured angle or the applied command, whatever
@@ -239,7 +257,9 @@ def _classify(name: str) -> tuple[str | None, str | None, str | None]:
     """Return (role, wheel, unit) of a header name."""
     toks = _tokens(name)
     role = next((r for tok in toks for r, vocab in _ROLES.items() if tok in vocab), None)
-    if role in ("angle", "command") and any(tok in _NOT_MEASURED for tok in toks):
+    if role == "speed" and any(tok in _COMMAND_TAGS for tok in toks):
+        role = "command"
+    if role in ("angle", "command", "speed") and any(tok in _NOT_MEASURED for tok in toks):
         role = None
     if role is None and toks and toks[0] in {"s", "ms"}:
         role = "time"
@@ -258,6 +278,14 @@ def _is_number(s: str) -> bool:
     return True
 
 
+def _unquote(line: str) -> str:
+    """``"10, 0.02, 0, 1520"`` -> ``10, 0.02, 0, 1520``: a line quoted whole as one cell."""
+    st = line.strip()
+    if len(st) >= 2 and st[0] == st[-1] == '"' and '"' not in st[1:-1]:
+        return st[1:-1]
+    return line
+
+
 def _split_rows(text: str) -> tuple[list[list[str]], list[int]]:
     """The cells of each data line and the line's number in the file (blank and ``#`` comment
     lines are skipped, so the two differ)."""
@@ -266,7 +294,7 @@ def _split_rows(text: str) -> tuple[list[list[str]], list[int]]:
     if not numbered:
         raise ParameterError("log", "empty", "no data lines")
     numbers = [no for no, _ in numbered]
-    lines = [ln for _, ln in numbered]
+    lines = [_unquote(ln) for _, ln in numbered]
     sample = "\n".join(lines[:20])
     if "," in sample:
         delim = ","
@@ -282,7 +310,7 @@ def _split_rows(text: str) -> tuple[list[list[str]], list[int]]:
 
 
 def read_log(path: str | Path, *, columns: list[str] | None = None, time_unit: str = "auto",
-             source: str | None = None) -> IdentData:
+             source: str | None = None, command: float | None = None) -> IdentData:
     """Read a motor-test log (Pybricks DataLog or header-named CSV) into :class:`IdentData`.
 
     Parameters
@@ -297,6 +325,9 @@ def read_log(path: str | Path, *, columns: list[str] | None = None, time_unit: s
         >= 0.5 means milliseconds.
     source : str, optional
         Description recorded in results (default: the path).
+    command : float, optional
+        The command, %, of a log without a command column (one duty level per file, held from
+        the first sample: a step from rest). Refused when the log has a command column.
 
     Returns
     -------
@@ -342,16 +373,25 @@ def read_log(path: str | Path, *, columns: list[str] | None = None, time_unit: s
         raise ParameterError("log", f"{p.name}:{body_lines[k]}", f"NaN or infinite value in "
                              f"{body[k]!r}")
     return _assemble(arr, header, time_unit, source or str(p),
-                     at=lambda k: f"{p.name}:{body_lines[k]}")
+                     at=lambda k: f"{p.name}:{body_lines[k]}", command=command)
 
 
 def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str,
-              at: Any = _at_index) -> IdentData:
+              at: Any = _at_index, command: float | None = None) -> IdentData:
     found: dict[str, list[tuple[str | None, str | None, int]]] = {r: [] for r in _ROLES}
     for j, name in enumerate(header):
         role, wheel, unit = _classify(name)
         if role is not None:
             found[role].append((wheel, unit, j))
+    if command is not None:
+        if found["command"]:
+            raise ParameterError("command", command, "the log has a command column "
+                                 f"({header[found['command'][0][2]]!r}); give one or the other")
+        if not math.isfinite(command) or abs(command) > 100:
+            raise ParameterError("command", command, "must be a percentage in [-100, 100]")
+        arr = np.column_stack([arr, np.full(arr.shape[0], float(command))])
+        header = [*header, "command"]
+        found["command"].append((None, None, arr.shape[1] - 1))
     for role in ("time", "command", "angle"):
         if not found[role]:
             raise ParameterError("log", header, f"no {role} column (named e.g. "
@@ -387,8 +427,19 @@ def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str,
             raise ParameterError("log", header, "command columns must match the angle columns "
                                  "wheel by wheel (e.g. command_left/angle_left), or be one")
         cmd = np.column_stack([arr[:, by_wheel[w]] for w in names])
+    speed = None
+    if found["speed"]:
+        by_w = {w: j for w, _, j in found["speed"]}
+        if len(found["speed"]) == len(angles) == 1:
+            speed = arr[:, [found["speed"][0][2]]]
+        elif set(by_w) == set(names) and len(by_w) == len(found["speed"]):
+            speed = np.column_stack([arr[:, by_w[w]] for w in names])
+        # otherwise the speed columns cannot be matched to the wheels: the check goes without
+        if speed is not None:
+            rad = [u == "rad" for _, u, _ in found["speed"]]
+            speed = speed * (180.0 / math.pi if all(rad) else 1.0)
     _check_time(t, at)  # here, so a bad time stamp is named by its line in the file
-    return IdentData(t, cmd, ang, tuple(names), source)
+    return IdentData(t, cmd, ang, tuple(names), source, speed)
 
 
 def _wheel_names(cols: list[tuple[str | None, str | None, int]], role: str,

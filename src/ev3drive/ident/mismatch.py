@@ -152,15 +152,17 @@ def _segments(u: np.ndarray) -> list[tuple[int, int]]:
 def steady_speeds(data: IdentData, wheel: int, tm_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Return (command level %, steady speed deg/s) of every constant-command segment.
 
-    The speed is the angle's slope over the second half of a segment that lasts at least
-    ``8 Tm`` (so the transient has died out); shorter segments are skipped.
+    The speed is the angle's slope over the second half of a segment, or from ``3 Tm`` after
+    its start if that is later (so the transient has died out to 5 %); segments shorter than
+    ``5 Tm`` are skipped. (Real 1 s steps hold 5 Tm of a dead-zone-inflated Tm of 0.13 s, not
+    the 8 Tm an earlier rule asked for.)
     """
     t, u, y = data.time_s, data.command_pct[:, wheel], data.angle_deg[:, wheel]
     lv, sp = [], []
     for a, b in _segments(u):
-        if u[a] == 0 or t[b - 1] - t[a] < 8 * tm_s:
+        if u[a] == 0 or t[b - 1] - t[a] < 5 * tm_s:
             continue
-        m = (a + b) // 2
+        m = max((a + b) // 2, int(np.searchsorted(t, t[a] + 3 * tm_s)))
         if b - m < 5:
             continue
         slope = np.polyfit(t[m:b] - t[m], y[m:b], 1)[0]
@@ -206,6 +208,11 @@ def _reversal_item(data: IdentData, result: IdentResult) -> tuple[MismatchItem, 
         shares.append(100 * float(r[mask] @ r[mask]) / energy if energy > 0 else math.nan)
         fracs.append(100 * float(mask.mean()))
     rev_t = t[np.array(sorted(rev_all), dtype=int)] if rev_all else np.array([])
+    if not rev_all:  # a single step or a one-direction test: nothing to measure, no NaN text
+        return (MismatchItem("reversals (friction, backlash)", None, "% of squared residual",
+                             "no command reversal in this test: the reversal effects (Coulomb "
+                             "friction flipping sign, the gears' free play) are not measured.",
+                             {"window_s": win, "n_reversals": 0}), rev_t, win)
     share = float(np.nanmean(shares))
     frac = float(np.mean(fracs))
     expl = (f"{len(rev_t)} reversals; the {win:.2f} s after each ({frac:.0f} % of the time) "
@@ -378,24 +385,50 @@ def _physics_dead_zone(robot: Any, wheel: str) -> float:
 
 def _dead_zone_item(levels: np.ndarray, speeds: np.ndarray, wheels: tuple[str, ...],
                     robot: Any | None, offset_pct: float | None) -> MismatchItem | None:
-    fits = [dead_zone_fit(levels, speeds[:, i]) for i in range(speeds.shape[1])]
-    if any(f is None for f in fits):
+    """The dead zone per direction, from steady speeds at two or more |command| levels.
+
+    Levels are signed (a log) or positive (the simulator's batch); each direction is fitted on
+    its own |command|, and Km at a level is the measured steady speed over |command| there, so
+    the text quotes what the data say next to what the straight-line fit gives.
+    """
+    per_dir: dict[str, dict[str, Any]] = {}
+    parts = []
+    for sign, name in ((1.0, "positive"), (-1.0, "negative")):
+        sel = np.sign(levels) == sign
+        a = np.abs(levels[sel])
+        if np.unique(np.round(a, 6)).size < 2:
+            continue
+        fits = [dead_zone_fit(a, speeds[sel, i]) for i in range(speeds.shape[1])]
+        if any(f is None for f in fits):
+            continue
+        u0 = [f[1] for f in fits]  # type: ignore[index]
+        k = [f[0] for f in fits]  # type: ignore[index]
+        u0m, km_ = float(np.mean(u0)), float(np.mean(k))
+        lo, hi = float(a.min()), float(a.max())
+        measured = np.abs(speeds[sel]).mean(axis=1) / a  # Km = speed / |u|, mean of the wheels
+        m_lo, m_hi = float(measured[a == lo].mean()), float(measured[a == hi].mean())
+        f_lo, f_hi = km_ * (1 - u0m / lo), km_ * (1 - u0m / hi)
+        per_dir[name] = {"u0_pct": dict(zip(wheels, u0, strict=True)),
+                         "k_deg_s_per_pct": dict(zip(wheels, k, strict=True)),
+                         "abs_levels_pct": a.tolist(), "km_measured": measured.tolist(),
+                         "km_at_lowest": m_lo, "km_at_highest": m_hi}
+        parts.append(
+            f"{name} commands: u0 = {u0m:+.1f} % (per wheel "
+            f"{', '.join(f'{w} {v:+.1f}' for w, v in zip(wheels, u0, strict=True))}); Km = "
+            f"speed/|u| is {m_lo:.2f} at {lo:g} % and {m_hi:.2f} at {hi:g} % (the fit k (1 - "
+            f"u0/|u|) gives {f_lo:.2f} and {f_hi:.2f})")
+    if not per_dir:
         return None
-    u0 = [f[1] for f in fits]  # type: ignore[index]
-    k = [f[0] for f in fits]  # type: ignore[index]
-    u0m = float(np.mean(u0))
-    lo, hi = float(levels.min()), float(levels.max())
-    km_lo = float(np.mean(k)) * (1 - u0m / lo)
-    km_hi = float(np.mean(k)) * (1 - u0m / hi)
-    expl = (f"steady speed grows like k (u - u0) with u0 = {u0m:+.1f} % (per wheel "
-            f"{', '.join(f'{w} {v:+.1f}' for w, v in zip(wheels, u0, strict=True))}): friction "
-            "eats the first few percent of command, partly cancelled by the firmware's duty "
-            f"offset{'' if offset_pct is None else f' (+{offset_pct:g} %)'}. Hence Km = k (1 - "
-            f"u0/Vm) rises with Vm: {km_lo:.2f} at {lo:g} % to {km_hi:.2f} at {hi:g} %, while "
-            "the model's Km is one number.")
-    ev: dict[str, Any] = {"u0_pct": dict(zip(wheels, u0, strict=True)),
-                          "k_deg_s_per_pct": dict(zip(wheels, k, strict=True)),
-                          "levels_pct": levels.tolist()}
+    u0_w = {w: float(np.mean([d["u0_pct"][w] for d in per_dir.values()])) for w in wheels}
+    k_w = {w: float(np.mean([d["k_deg_s_per_pct"][w] for d in per_dir.values()]))
+           for w in wheels}
+    u0m = float(np.mean(list(u0_w.values())))
+    expl = ("steady speed grows like k (|u| - u0) in each direction; " + "; ".join(parts)
+            + ". Friction eats the first few percent of command, partly cancelled by the "
+            f"firmware's duty offset{'' if offset_pct is None else f' (+{offset_pct:g} %)'}, so "
+            "Km changes with |u| while the model's Km is one number.")
+    ev: dict[str, Any] = {"u0_pct": u0_w, "k_deg_s_per_pct": k_w,
+                          "levels_pct": levels.tolist(), "per_direction": per_dir}
     if robot is not None:
         ev["u0_from_robot_physics_pct"] = {w: _physics_dead_zone(robot, w) for w in wheels}
         expl += (" The robot's friction, resistance and constants predict u0 = "
@@ -442,7 +475,8 @@ def explain_mismatch(result: IdentResult, *, config: Any | None = None,
         if levels.size else None
     items.append(dz or MismatchItem(
         "dead zone (friction vs firmware offset)", None, "% command",
-        "not measurable from one command level: run tests at two or more Vm (the sweep does)."))
+        "not measurable: fewer than two steady command levels in each direction; run "
+        "tests at two or more Vm (the sweep does)."))
     limit = robot.firmware.command_limit_pct if robot is not None else 100.0
     items.append(_saturation_item(data, limit))
     items.append(_drift_item(data, result))

@@ -3,7 +3,11 @@
 Files written to ``--out`` (all or nothing, through :func:`ev3drive.io.output.staged_output`):
 
 * by hand (``--km`` and ``--tm``): ``identify.json``, ``compare.png``;
-* fit (default): ``identify.json``, ``residuals.csv``, ``fit.png``, ``mismatch.png``;
+* fit (default): ``identify.json``, ``residuals.csv``, ``fit.png``, ``mismatch.png``; with
+  ``--log`` the JSON also holds ``real`` (the per-direction analysis of
+  :func:`ev3drive.ident.real.analyse_log`: Km and dead zone per direction, breakaway, Tm, dead
+  time, per-segment fits) and ``flags`` (what the data cannot support); ``--strict`` exits 1
+  when there is a flag (after writing the files);
 * ``--sweep``: ``sweep.json`` (ranges, provenance and the table), ``ranges.json`` (what the design
   step reads), ``sweep.png``.
 """
@@ -119,6 +123,14 @@ def identify_command(
                                        help="Column names of a log without a header line, "
                                             "comma list (e.g. time_ms,command,angle_left,"
                                             "angle_right)."),
+    command: float | None = typer.Option(None, "--command", parser=number,
+                                         help="Command of a log without a command column, % "
+                                              "(one duty level per file, held from the first "
+                                              "sample)."),
+    strict: bool = typer.Option(False, "--strict",
+                                help="With --log: exit 1 when the data do not support an "
+                                     "estimate (a flag: parameter at a bound, interval "
+                                     "including zero, stuck or saturated sensor, ...)."),
     duration: float | None = typer.Option(None, "--duration", parser=number,
                                           help="Simulated test length, s (default: the "
                                                "handout's 10 s, or 2 periods if 10 s holds fewer "
@@ -146,6 +158,9 @@ def identify_command(
         raise ParameterError("--km/--tm", (km, tm), "by hand needs both --km and --tm")
     if delay not in ("auto", "fit", "none"):
         raise ParameterError("--delay", delay, "must be 'auto', 'fit' or 'none'")
+    if log is None and (strict or command is not None):
+        raise ParameterError("--strict" if strict else "--command", True,
+                             "applies to a log: give --log")
     if sweep and (log is not None or km is not None):
         raise ParameterError("--sweep", True, "runs the simulator; not with --log or --km/--tm")
     f_hz = freq
@@ -162,7 +177,7 @@ def identify_command(
 
     if log is not None:
         cols = [c.strip() for c in columns.split(",")] if columns else None
-        data = read_log(log, columns=cols)
+        data = read_log(log, columns=cols, command=command)
         cfg = None
     else:
         from ev3drive.sim.run import simulate
@@ -206,14 +221,24 @@ def identify_command(
     res = identify(data, fit_delay=fit_delay)
     mis = explain_mismatch(res, config=cfg)
     doc.update(mode="fit", fit_delay=fit_delay, **res.to_dict(), mismatch=mis.to_dict())
+    real = None
+    if log is not None:
+        from ev3drive.ident.real import analyse_log, linear_fit_flags
+
+        real = analyse_log(data, fit_delay=fit_delay)
+        flags = [f.to_dict() for f in (*linear_fit_flags(res), *real.flags)]
+        doc.update(real=real.to_dict(), flags=flags, supported=not flags)
     with staged_output(out_path) as stage:
         save_figure(plot_fit(res), stage / "fit.png")
         save_figure(plot_mismatch(mis), stage / "mismatch.png")
         _write_residuals(stage / "residuals.csv", res)
         doc["files"] = ["identify.json", "residuals.csv", "fit.png", "mismatch.png"]
         write_json(stage / "identify.json", doc)
+    failed = strict and bool(doc.get("flags"))
     if json_out:
         print_json(doc)
+        if failed:
+            raise typer.Exit(code=1)
         return
     rows = []
     for w in res.wheels:
@@ -229,7 +254,16 @@ def identify_command(
                               "delay (ms)", "fit (%)"], rows))
     out_console.print("[bold]What the model misses[/]")
     out_console.print(mis.text(), soft_wrap=True, markup=False)
+    if real is not None:
+        out_console.print("[bold]Per direction (dead zone, then Km/(s(Tm s+1)) with a dead "
+                          "time)[/]")
+        lines = real.text().splitlines()
+        lines += [f"- FLAG {f['wheel']} {f['subject']}: {f['message']}"
+                  for f in doc["flags"][:len(doc["flags"]) - len(real.flags)]]
+        out_console.print("\n".join(lines), soft_wrap=True, markup=False, highlight=False)
     _files_line(out_path, doc["files"])
+    if failed:
+        raise typer.Exit(code=1)
 
 
 def _files_line(out: Path, files: list[str]) -> None:

@@ -1,0 +1,740 @@
+"""Real EV3 logs: per-direction Km, Tm, dead zone and dead time, and what the data cannot support.
+
+:func:`analyse_log` takes any informative test (square waves, single steps, step sequences with
+braked or coasting pauses, sines, chirps, PRBS) and fits, per wheel, a Hammerstein model: a
+static dead zone per direction followed by the handout's linear block,
+
+.. math::
+
+    u_e = \\begin{cases} K_m^+ (u - u_0^+) & u > u_0^+ \\\\ K_m^- (u + u_0^-) & u < -u_0^- \\\\
+    0 & \\text{otherwise} \\end{cases}, \\qquad
+    \\theta(s) = \\frac{e^{-s T_d}}{s (T_m s + 1)} u_e(s),
+
+so ``Km+``/``Km-`` are the gains per direction in deg/(s %), ``u0+``/``u0-`` the running dead
+zone per direction in % (|command|; negative when the firmware's duty offset outweighs
+friction), ``Tm`` the time constant and ``Td`` the dead time. For fixed ``Tm``, ``Td`` and dead
+zones the angle is linear in the gains and the encoder offsets, so a grid with those profiled out
+starts a bounded least-squares refinement; intervals are 95 % Student t with Newey-West standard
+errors (as :mod:`ev3drive.ident.fit`).
+
+A dead zone is fitted only in a direction with command levels that differ (a single level cannot
+separate ``Km`` from ``u0``: ``Km (u - u0)`` is one number). Each constant-command segment of at
+least :data:`MIN_SEGMENT_S` is also fitted on its own (``Km``, ``Tm``, with the dead time of the
+whole fit), and the **breakaway** command (what starts the wheel from rest) is bracketed by the
+data: the smallest |command| that started it from rest, and the largest |command| held without a
+start.
+
+Whatever the data cannot support is a :class:`Flag`, with its numbers: a parameter at a fitter
+bound, an interval that includes zero or changes sign (or cannot be computed), a stuck encoder
+while the speed column moves (that segment is left out of the fit, with a fresh encoder offset
+after it), a saturated sensor, too few reversals for the reversal effects, a direction whose
+command never leaves the dead zone. ``ev3drive identify --log --strict`` exits 1 on any flag.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import optimize, stats
+
+from ev3drive.display import Item, Summary, num
+from ev3drive.encoding import finite_or_none
+from ev3drive.ident.fit import IdentResult, _newey_west_cov
+from ev3drive.ident.logs import IdentData
+from ev3drive.ident.response import _frozen, _unit_response, fit_percent
+
+__all__ = ["Flag", "SegmentFit", "DirectionFit", "WheelAnalysis", "LogAnalysis", "analyse_log",
+           "linear_fit_flags", "MIN_SEGMENT_S", "TM_BOUNDS_S", "U0_BOUNDS_PCT", "STUCK_SPEED_DEG_S"]
+
+#: Shortest constant-command stretch fitted on its own, s.
+MIN_SEGMENT_S = 0.2
+#: Bounds of Tm in the fits, s (a value on a bound is flagged).
+TM_BOUNDS_S = (1e-3, 5.0)
+#: Bounds of the running dead zone, % (negative: the firmware offset outweighs friction).
+U0_BOUNDS_PCT = (-20.0, 60.0)
+#: A segment whose encoder moves less than 1 deg while the speed column reads more than this
+#: (deg/s, median magnitude) has a stuck encoder.
+STUCK_SPEED_DEG_S = 20.0
+_MOVE_DEG = 2.0  # encoder counts (deg) that count as motion, above 1-count jitter
+_MOVE_WINDOW_S = 0.1
+_MIN_REVERSALS = 2
+_BOUND_RTOL = 1e-3
+
+
+@dataclass(frozen=True)
+class Flag:
+    """An estimate the data do not support, with the numbers that say so.
+
+    Attributes
+    ----------
+    wheel : str
+        The wheel (or ``"log"``).
+    subject : str
+        What is flagged: a parameter (``Tm``, ``Km+``, ``u0-``, ``delay``), ``segment 3``,
+        ``encoder``, ``speed sensor``, ``reversals``, ``direction -``.
+    reason : str
+        One of ``at_bound``, ``interval_includes_zero``, ``interval_changes_sign``,
+        ``no_interval``, ``stuck_encoder``, ``saturated_sensor``, ``too_few_reversals``,
+        ``never_leaves_dead_zone``.
+    message : str
+        The sentence with the numbers.
+    """
+
+    wheel: str
+    subject: str
+    reason: str
+    message: str
+
+    def to_dict(self) -> dict[str, str]:
+        """JSON-ready form."""
+        return {"wheel": self.wheel, "subject": self.subject, "reason": self.reason,
+                "message": self.message}
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class SegmentFit(Summary):
+    """One constant-command stretch fitted on its own (``excluded``: left out of every fit)."""
+
+    index: int
+    start_s: float
+    stop_s: float
+    command_pct: float
+    n_samples: int
+    km: float
+    km_ci95: tuple[float, float]
+    tm_s: float
+    tm_ci95_s: tuple[float, float]
+    fit_pct: float
+    excluded: bool = False
+
+    def _summary_items(self) -> list[Item]:
+        return [Item("segment", str(self.index), False),
+                Item("command", f"{self.command_pct:g} %"),
+                Item("Km", f"{num(self.km, 4)}"), Item("Tm", f"{num(self.tm_s)} s")]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (undefined values become ``None``)."""
+        f = finite_or_none
+        return {"index": self.index, "start_s": self.start_s, "stop_s": self.stop_s,
+                "command_pct": self.command_pct, "n_samples": self.n_samples,
+                "km": f(self.km), "km_ci95": [f(v) for v in self.km_ci95],
+                "tm_s": f(self.tm_s), "tm_ci95_s": [f(v) for v in self.tm_ci95_s],
+                "fit_pct": f(self.fit_pct), "excluded": self.excluded}
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class DirectionFit(Summary):
+    """Gain and dead zone of one direction (``+``: positive commands).
+
+    ``u0_pct`` is ``nan`` (and ``u0_fitted`` False) where a single command level cannot separate
+    it from Km; ``breakaway_pct`` is the smallest |command| that started the wheel from rest
+    (``nan`` without a start) and ``held_still_pct`` the largest |command| held at least 0.2 s
+    without one: the breakaway command lies between them.
+    """
+
+    direction: str
+    n_samples: int
+    levels_pct: tuple[float, float]
+    km: float
+    km_ci95: tuple[float, float]
+    u0_pct: float
+    u0_ci95: tuple[float, float]
+    u0_fitted: bool
+    breakaway_pct: float
+    breakaway_starts: int
+    held_still_pct: float
+
+    def _summary_items(self) -> list[Item]:
+        return [Item("direction", self.direction, False), Item("Km", num(self.km, 4)),
+                Item("u0", f"{num(self.u0_pct)} %"),
+                Item("breakaway", f"{num(self.breakaway_pct)} %")]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (undefined values become ``None``)."""
+        f = finite_or_none
+        return {"direction": self.direction, "n_samples": self.n_samples,
+                "abs_command_range_pct": list(self.levels_pct),
+                "km": f(self.km), "km_ci95": [f(v) for v in self.km_ci95],
+                "u0_pct": f(self.u0_pct), "u0_ci95": [f(v) for v in self.u0_ci95],
+                "u0_fitted": self.u0_fitted, "breakaway_pct": f(self.breakaway_pct),
+                "breakaway_starts": self.breakaway_starts,
+                "held_still_pct": f(self.held_still_pct)}
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class WheelAnalysis(Summary):
+    """The Hammerstein fit of one wheel, its segments, and its flags."""
+
+    wheel: str
+    directions: tuple[DirectionFit, ...]
+    tm_s: float
+    tm_ci95_s: tuple[float, float]
+    delay_s: float
+    delay_ci95_s: tuple[float, float]
+    fit_pct: float
+    rms_deg: float
+    n_reversals: int
+    segments: tuple[SegmentFit, ...]
+    flags: tuple[Flag, ...]
+    model_angle_deg: np.ndarray = field(repr=False)
+    used: np.ndarray = field(repr=False)
+
+    def direction(self, sign: str) -> DirectionFit:
+        """Return the fit of direction ``"+"`` or ``"-"``."""
+        for d in self.directions:
+            if d.direction == sign:
+                return d
+        raise KeyError(sign)
+
+    def _summary_items(self) -> list[Item]:
+        items = [Item("wheel", self.wheel, False)]
+        items += [Item(f"Km{d.direction}", num(d.km, 4)) for d in self.directions]
+        items += [Item("Tm", f"{num(self.tm_s)} s"), Item("fit", f"{self.fit_pct:.1f} %"),
+                  Item("flags", str(len(self.flags)))]
+        return items
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (no arrays)."""
+        f = finite_or_none
+        return {"directions": {d.direction: d.to_dict() for d in self.directions},
+                "tm_s": f(self.tm_s), "tm_ci95_s": [f(v) for v in self.tm_ci95_s],
+                "delay_s": f(self.delay_s), "delay_ci95_s": [f(v) for v in self.delay_ci95_s],
+                "fit_pct": f(self.fit_pct), "rms_residual_deg": f(self.rms_deg),
+                "n_reversals": self.n_reversals,
+                "samples_used": int(np.count_nonzero(self.used)),
+                "segments": [s.to_dict() for s in self.segments],
+                "flags": [fl.to_dict() for fl in self.flags]}
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class LogAnalysis(Summary):
+    """:func:`analyse_log`'s result: one :class:`WheelAnalysis` per wheel and every flag."""
+
+    data: IdentData = field(repr=False)
+    wheels: tuple[WheelAnalysis, ...]
+    log_flags: tuple[Flag, ...] = ()
+
+    @property
+    def flags(self) -> tuple[Flag, ...]:
+        """Every flag of the log and of its wheels."""
+        return self.log_flags + tuple(fl for w in self.wheels for fl in w.flags)
+
+    @property
+    def supported(self) -> bool:
+        """Whether every estimate is supported by the data (no flag)."""
+        return not self.flags
+
+    def wheel(self, name: str) -> WheelAnalysis:
+        """Return the analysis of the wheel called ``name``."""
+        for w in self.wheels:
+            if w.wheel == name:
+                return w
+        raise KeyError(name)
+
+    def _summary_items(self) -> list[Item]:
+        items: list[Item] = []
+        for w in self.wheels:
+            dirs = ", ".join(f"Km{d.direction} {num(d.km, 3)}" for d in w.directions)
+            items.append(Item(w.wheel, f"{dirs}, Tm {num(w.tm_s)} s, fit {w.fit_pct:.1f} %"))
+        items.append(Item("flags", str(len(self.flags))))
+        return items
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form: per wheel, the flags, and ``supported``."""
+        return {"model": "Hammerstein: dead zone per direction, then Km/(s(Tm s+1)) with a "
+                         "dead time",
+                "wheels": {w.wheel: w.to_dict() for w in self.wheels},
+                "flags": [fl.to_dict() for fl in self.flags],
+                "supported": self.supported}
+
+    def text(self) -> str:
+        """The account as lines: per wheel and direction the estimates, then every flag."""
+        lines = []
+        for w in self.wheels:
+            for d in w.directions:
+                u0 = (f"running dead zone u0 {d.u0_pct:+.1f} % {_ci(d.u0_ci95, 1)}"
+                      if d.u0_fitted else "running dead zone not separable from Km (one "
+                      f"command level, {d.levels_pct[1]:g} %)")
+                brk = (f"breakaway <= {d.breakaway_pct:g} % (smallest of {d.breakaway_starts} "
+                       "starts from rest)" if d.breakaway_starts else "no start from rest")
+                if math.isfinite(d.held_still_pct):
+                    brk += f", held still at {d.held_still_pct:g} %"
+                lines.append(f"- {w.wheel} {d.direction}: Km {d.km:.3f} {_ci(d.km_ci95, 3)} "
+                             f"deg/(s %) over |u| {d.levels_pct[0]:g}-{d.levels_pct[1]:g} %; "
+                             f"{u0}; {brk}")
+            d_ms = _ci(tuple(1000 * v for v in w.delay_ci95_s), 1)
+            lines.append(f"- {w.wheel}: Tm {w.tm_s:.4f} s {_ci(w.tm_ci95_s, 4)}, dead time "
+                         f"{1000 * w.delay_s:.1f} ms {d_ms}"
+                         f", fit {w.fit_pct:.1f} %, {len(w.segments)} segments, "
+                         f"{w.n_reversals} reversals")
+        for fl in self.flags:
+            lines.append(f"- FLAG {fl.wheel} {fl.subject}: {fl.message}")
+        if not self.flags:
+            lines.append("- every estimate is supported by the data (no flag)")
+        return "\n".join(lines)
+
+
+def _ci(ci: tuple[float, ...], digits: int) -> str:
+    lo, hi = ci[0], ci[1]
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        return "(no interval)"
+    return f"({lo:.{digits}f}, {hi:.{digits}f})"
+
+
+# --------------------------------------------------------------------------------------------
+# Pieces of the data
+# --------------------------------------------------------------------------------------------
+
+
+def _segments(t: np.ndarray, u: np.ndarray) -> list[tuple[int, int]]:
+    """Index ranges [a, b) of constant command lasting at least MIN_SEGMENT_S (nonzero)."""
+    edges = np.flatnonzero(np.diff(u) != 0) + 1
+    bounds = np.concatenate([[0], edges, [u.size]])
+    out = []
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        a, b = int(a), int(b)
+        if u[a] != 0 and b - a >= 10 and t[b - 1] - t[a] >= MIN_SEGMENT_S:
+            out.append((a, b))
+    return out
+
+
+def _reversals(u: np.ndarray) -> int:
+    """Changes of the sign of the nonzero command (a pause at 0 in between still counts)."""
+    s = np.sign(u[u != 0])
+    return int(np.count_nonzero(s[1:] != s[:-1]))
+
+
+def _moving(t: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Per sample: the sign of the encoder's change over the last 0.1 s (0: at rest)."""
+    j = np.searchsorted(t, t - _MOVE_WINDOW_S).clip(min=0)
+    dy = y - y[j]
+    return np.where(np.abs(dy) >= _MOVE_DEG, np.sign(dy), 0.0)
+
+
+def _breakaway(t: np.ndarray, u: np.ndarray, y: np.ndarray, sign: float, used: np.ndarray
+               ) -> tuple[float, int, float]:
+    """(smallest |u| in direction ``sign`` that started the wheel from rest, number of such
+    starts, largest |u| of that sign held >= 0.2 s at rest).
+
+    A start is the first sample whose encoder has moved by 2 deg over the last 0.1 s after at
+    least 0.1 s at rest (or one within the first 0.1 s of the log); the command that started it
+    is the |u| of that sign at that sample. Samples left out (a stuck encoder) are neither at
+    rest nor moving.
+    """
+    mv = np.where(used, _moving(t, y), np.nan)
+    rest = mv == 0
+    starts = []
+    for k in range(t.size):
+        if mv[k] != sign or sign * u[k] <= 0:
+            continue
+        a = k
+        while a > 0 and rest[a - 1]:
+            a -= 1
+        if a == 0 or t[k - 1] - t[a] >= _MOVE_WINDOW_S:  # at rest since the start, or long
+            starts.append(abs(float(u[k])))
+    held = -math.inf
+    same = (np.sign(u) == sign) & rest
+    k = 0
+    while k < t.size:
+        if same[k]:
+            b = k
+            while b + 1 < t.size and same[b + 1] and u[b + 1] == u[k]:
+                b += 1
+            if t[b] - t[k] >= MIN_SEGMENT_S:
+                held = max(held, abs(float(u[k])))
+            k = b + 1
+        else:
+            k += 1
+    brk = float(min(starts)) if starts else math.nan
+    return brk, len(starts), held if math.isfinite(held) else math.nan
+
+
+def _stuck_and_saturated(data: IdentData, i: int, segs: list[tuple[int, int]]
+                         ) -> tuple[list[Flag], np.ndarray, list[int]]:
+    """Flags for a stuck encoder (with the speed column) and saturated sensors; the mask of
+    samples to use and the indices of the segments left out."""
+    t, u, y = data.time_s, data.command_pct[:, i], data.angle_deg[:, i]
+    w = data.wheels[i]
+    used = np.ones(t.size, bool)
+    flags: list[Flag] = []
+    out: list[int] = []
+    v = None if data.speed_deg_s is None else np.asarray(data.speed_deg_s[:, i])
+    if v is not None:
+        for n, (a, b) in enumerate(segs):
+            travel = float(y[a:b].max() - y[a:b].min())
+            vmed = float(np.mean(np.abs(v[a:b])))
+            if travel < 1.0 and vmed > STUCK_SPEED_DEG_S:
+                used[a:b] = False
+                out.append(n)
+                flags.append(Flag(w, f"segment {n}", "stuck_encoder",
+                                  f"encoder stuck at {y[a]:g} deg for {t[b - 1] - t[a]:.2f} s "
+                                  f"at {u[a]:g} % while the speed column reads {vmed:.0f} deg/s "
+                                  "(mean): segment left out of the fit"))
+        vmax = float(np.max(np.abs(v)))
+        at_max = int(np.count_nonzero(np.abs(v) == vmax))
+        if vmax > 0 and at_max >= max(5, 0.05 * t.size):
+            flags.append(Flag(w, "speed sensor", "saturated_sensor",
+                              f"the speed column sits at its extreme {vmax:g} deg/s in "
+                              f"{at_max} of {t.size} samples: saturated, not a measurement"))
+    lim = 2 ** 31 - 1 if abs(float(np.max(np.abs(y)))) > 32767 else 32767
+    pinned = int(np.count_nonzero(np.abs(y) >= lim))
+    if pinned:
+        flags.append(Flag(w, "encoder", "saturated_sensor",
+                          f"the angle sits at the counter limit {lim} in {pinned} samples"))
+    return flags, used, out
+
+
+# --------------------------------------------------------------------------------------------
+# The Hammerstein fit
+# --------------------------------------------------------------------------------------------
+
+
+class _Hammerstein:
+    """Residual over p = [Km per direction, Tm, (delay), (u0 per fitted direction)] with the
+    encoder offsets (one per block between left-out segments) profiled out."""
+
+    def __init__(self, data: IdentData, i: int, used: np.ndarray, dirs: list[float],
+                 fit_u0: list[bool], fit_delay: bool) -> None:
+        self.t = np.asarray(data.time_s)
+        self.u = np.asarray(data.command_pct[:, i])
+        self.y = np.asarray(data.angle_deg[:, i])
+        self.ts, self.uniform = data.ts_s, data.uniform
+        self.used = used
+        self.dirs = dirs
+        self.fit_u0 = fit_u0
+        self.fit_delay = fit_delay
+        # a fresh offset after every left-out stretch: the encoder lost count there
+        block = np.cumsum(np.concatenate([[0], (~used[:-1] & used[1:]).astype(int)]))
+        nb = int(block.max()) + 1
+        self.offsets = np.zeros((self.t.size, nb))
+        self.offsets[np.arange(self.t.size), block] = 1.0
+
+    def split(self, p: np.ndarray) -> tuple[np.ndarray, float, float, list[float]]:
+        nd = len(self.dirs)
+        km = p[:nd]
+        tm = float(p[nd])
+        k = nd + 1
+        d = float(p[k]) if self.fit_delay else 0.0
+        k += self.fit_delay
+        u0 = []
+        for f in self.fit_u0:
+            u0.append(float(p[k]) if f else 0.0)
+            k += f
+        return km, tm, d, u0
+
+    def inputs(self, u0: list[float]) -> list[np.ndarray]:
+        out = []
+        for s, z in zip(self.dirs, u0, strict=True):
+            a = s * self.u  # |u| in this direction
+            out.append(np.where(a > z, s * (a - z), 0.0) * (a > 0))
+        return out
+
+    def basis(self, tm: float, d: float, u0: list[float]) -> np.ndarray:
+        cols = [_unit_response(self.t, ue, tm, d, self.ts, self.uniform)
+                for ue in self.inputs(u0)]
+        return np.column_stack(cols)
+
+    def model(self, p: np.ndarray) -> np.ndarray:
+        km, tm, d, u0 = self.split(p)
+        s = self.basis(tm, d, u0) @ km
+        off, *_ = np.linalg.lstsq(self.offsets[self.used], (self.y - s)[self.used], rcond=None)
+        return s + self.offsets @ off
+
+    def residual(self, p: np.ndarray) -> np.ndarray:
+        return (self.model(p) - self.y)[self.used]
+
+    def profile(self, tm: float, d: float, u0: list[float]) -> tuple[float, np.ndarray]:
+        a = np.column_stack([self.basis(tm, d, u0), self.offsets])[self.used]
+        coef, *_ = np.linalg.lstsq(a, self.y[self.used], rcond=None)
+        r = a @ coef - self.y[self.used]
+        return float(r @ r), coef[:len(self.dirs)]
+
+
+def _tq(n: int, npar: int) -> float:
+    return float(stats.t.ppf(0.975, max(n - npar, 1)))
+
+
+def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
+               ) -> WheelAnalysis:
+    t, u, y = data.time_s, data.command_pct[:, i], data.angle_deg[:, i]
+    w = data.wheels[i]
+    segs = _segments(t, u)
+    flags, used, left_out = _stuck_and_saturated(data, i, segs)
+    dirs: list[float] = []
+    fit_u0: list[bool] = []
+    levels: list[tuple[float, float]] = []
+    never: list[tuple[float, float, float]] = []
+    for s in (1.0, -1.0):
+        sel = (np.sign(u) == s) & used
+        if np.count_nonzero(sel) < 10:
+            continue
+        a = np.abs(u[sel])
+        # the net travel along this direction over each stretch it is commanded (encoder
+        # jitter cancels; a coast-down from the other direction runs against it, counts 0)
+        travel = _net_travel(y, sel, s)
+        if travel < 5.0:
+            never.append((s, float(a.max()), travel))
+            continue
+        dirs.append(s)
+        levels.append((float(a.min()), float(a.max())))
+        # a dead zone is separable from Km only with levels that differ (by 2 % or more)
+        fit_u0.append(float(a.max() - a.min()) >= 2.0)
+    for s, amax, travel in never:
+        flags.append(Flag(w, f"direction {'+' if s > 0 else '-'}", "never_leaves_dead_zone",
+                          f"the command never leaves the dead zone in this direction (|u| <= "
+                          f"{amax:g} %, travel along it {travel:g} deg < 5 deg): no Km"))
+    prob = _Hammerstein(data, i, used, dirs, fit_u0, fit_delay)
+    ts = data.ts_s
+    tms = np.geomspace(max(2 * TM_BOUNDS_S[0], 0.5 * ts), 1.0, 10)
+    delays = [0.0, 2.0 * ts, 6.0 * ts] if fit_delay else [0.0]
+    delays = [min(d, 0.5 * max_delay_s) for d in delays]
+    u0_grid = [0.0, 3.0, 8.0]
+    best: tuple[float, float, float, list[float], np.ndarray] = (
+        math.inf, 0.1, 0.0, [0.0] * len(dirs), np.ones(len(dirs)))
+    for tm in tms:
+        for d in delays:
+            for combo in _u0_combos(fit_u0, u0_grid):
+                cost, km = prob.profile(float(tm), d, combo)
+                if cost < best[0] and np.all(km > 0):
+                    best = (cost, float(tm), d, combo, km)
+    _, tm0, d0, u00, km0 = best
+    p0 = list(np.maximum(km0, 1e-3)) + [tm0] + ([max(d0, 1e-6)] if fit_delay else []) + [
+        z for z, f in zip(u00, fit_u0, strict=True) if f]
+    nd = len(dirs)
+    lo = [0.0] * nd + [TM_BOUNDS_S[0]] + ([0.0] if fit_delay else []) + [
+        U0_BOUNDS_PCT[0]] * sum(fit_u0)
+    hi = [200.0] * nd + [TM_BOUNDS_S[1]] + ([max_delay_s] if fit_delay else []) + [
+        U0_BOUNDS_PCT[1]] * sum(fit_u0)
+    p0 = np.clip(np.array(p0, float), np.array(lo) + 1e-9, np.array(hi) - 1e-9)
+    sol = optimize.least_squares(prob.residual, p0, bounds=(lo, hi), method="trf",
+                                 x_scale="jac", diff_step=1e-4, max_nfev=300)
+    p = sol.x
+    r = prob.residual(p)
+    n = r.size
+    # the covariance with the offsets' columns too, which the profile hides
+    jac = np.column_stack([sol.jac, prob.offsets[used]])
+    tq = _tq(n, jac.shape[1])
+    se = np.full(p.size, math.nan)
+    try:
+        cov = _newey_west_cov(jac, r, n - jac.shape[1])
+        se = np.sqrt(np.clip(np.diag(cov)[:p.size], 0, None))
+    except np.linalg.LinAlgError:  # pragma: no cover - pinv converges for finite input
+        pass
+    at_bound = [abs(p[k] - lo[k]) <= _BOUND_RTOL * max(abs(lo[k]), 1e-3) or
+                abs(p[k] - hi[k]) <= _BOUND_RTOL * max(abs(hi[k]), 1e-3)
+                for k in range(p.size)]
+
+    def ci(k: int) -> tuple[float, float]:
+        if at_bound[k] or not math.isfinite(se[k]) or se[k] == 0:
+            return (math.nan, math.nan)
+        return (float(p[k] - tq * se[k]), float(p[k] + tq * se[k]))
+
+    names = [f"Km{'+' if s > 0 else '-'}" for s in dirs] + ["Tm"] + (
+        ["delay"] if fit_delay else []) + [
+        f"u0{'+' if s > 0 else '-'}" for s, f in zip(dirs, fit_u0, strict=True) if f]
+    units = ["deg/(s %)"] * nd + ["s"] + (["s"] if fit_delay else []) + ["%"] * sum(fit_u0)
+    for k, name in enumerate(names):
+        flags += _param_flags(w, name, float(p[k]), ci(k), at_bound[k], lo[k], hi[k],
+                              units[k])
+    km, tm, d, u0 = prob.split(p)
+    yhat = prob.model(p)
+    fitp = fit_percent(y[used], yhat[used])
+    directions = []
+    k_u0 = nd + 1 + fit_delay
+    for j, s in enumerate(dirs):
+        brk, nst, held = _breakaway(t, u, y, s, used)
+        if fit_u0[j]:
+            u0ci, k_u0 = ci(k_u0), k_u0 + 1
+        else:
+            u0ci = (math.nan, math.nan)
+        directions.append(DirectionFit("+" if s > 0 else "-", int(np.count_nonzero(
+            (np.sign(u) == s) & used)), levels[j], float(km[j]), ci(j),
+            float(u0[j]) if fit_u0[j] else math.nan, u0ci, fit_u0[j], brk, nst, held))
+    nrev = _reversals(u)
+    if len(dirs) == 2 and nrev < _MIN_REVERSALS:
+        flags.append(Flag(w, "reversals", "too_few_reversals",
+                          f"{nrev} reversal of the command (need >= {_MIN_REVERSALS}): the "
+                          "reversal effects (backlash, friction changing sign) are not "
+                          "estimated from this test"))
+    seg_fits = tuple(_fit_segment(data, i, n_, a, b, d, n_ in left_out)
+                     for n_, (a, b) in enumerate(segs))
+    for sf in seg_fits:
+        if sf.excluded or np.sign(sf.command_pct) not in dirs:
+            continue  # a direction that never moves is flagged once, above
+        flags += _segment_flags(w, sf)
+    tm_ci = ci(nd)
+    d_ci = ci(nd + 1) if fit_delay else (0.0, 0.0)
+    if fit_delay and at_bound[nd + 1] and p[nd + 1] <= lo[nd + 1] + 1e-9:
+        d_ci = (0.0, math.nan)  # no dead time detected: a lower bound, not a flag
+    return WheelAnalysis(w, tuple(directions), tm, tm_ci, d, d_ci, fitp,
+                         float(np.sqrt(np.mean(r ** 2))), nrev, seg_fits, tuple(flags),
+                         _frozen(yhat), _frozen_bool(used))
+
+
+def _net_travel(y: np.ndarray, sel: np.ndarray, sign: float) -> float:
+    """Sum over the runs of ``sel`` of ``max(0, sign * (y_end - y_start))``, deg."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], sel.astype(int), [0]])))
+    return float(sum(max(0.0, sign * (y[b - 1] - y[a])) for a, b in zip(edges[::2], edges[1::2],
+                                                                       strict=True)))
+
+
+def _frozen_bool(a: np.ndarray) -> np.ndarray:
+    out = np.array(a, dtype=bool, copy=True)
+    out.flags.writeable = False
+    return out
+
+
+def _u0_combos(fit_u0: list[bool], grid: list[float]) -> list[list[float]]:
+    combos: list[list[float]] = [[]]
+    for f in fit_u0:
+        combos = [c + [z] for c in combos for z in (grid if f else [0.0])]
+    return combos
+
+
+def _param_flags(w: str, name: str, v: float, ci: tuple[float, float], at_bound: bool,
+                 lo: float, hi: float, unit: str) -> list[Flag]:
+    if name == "delay" and at_bound and v <= lo + 1e-9:
+        return []  # no dead time detected: the estimate is 0, which is a value, not a failure
+    if at_bound:
+        b = lo if abs(v - lo) <= abs(v - hi) else hi
+        return [Flag(w, name, "at_bound", f"{name} = {v:.4g} {unit} sits at the fitter's bound "
+                     f"{b:g} {unit}: not estimated, no interval")]
+    if not (math.isfinite(ci[0]) and math.isfinite(ci[1])):
+        return [Flag(w, name, "no_interval", f"{name} = {v:.4g} {unit} has no interval (the "
+                     "data do not constrain it)")]
+    if name.startswith("u0") and ci[0] < 0 < ci[1]:
+        return [Flag(w, name, "interval_changes_sign", f"{name} = {v:+.2f} {unit} with 95 % "
+                     f"interval ({ci[0]:+.2f}, {ci[1]:+.2f}): changes sign, so the data cannot "
+                     "tell friction from the firmware offset")]
+    if not name.startswith("u0") and ci[0] <= 0:
+        return [Flag(w, name, "interval_includes_zero", f"{name} = {v:.4g} {unit} with 95 % "
+                     f"interval ({ci[0]:.4g}, {ci[1]:.4g}): includes zero")]
+    return []
+
+
+def _fit_segment(data: IdentData, i: int, n: int, a: int, b: int, delay: float,
+                 excluded: bool) -> SegmentFit:
+    """Km, Tm of one constant-command stretch: a step from the state at its start (angle and
+    speed fitted, the whole fit's dead time held)."""
+    t = np.asarray(data.time_s[a:b]) - float(data.time_s[a])
+    y = np.asarray(data.angle_deg[a:b, i])
+    uc = float(data.command_pct[a, i])
+    nan2 = (math.nan, math.nan)
+    if excluded:
+        return SegmentFit(n, float(data.time_s[a]), float(data.time_s[b - 1]), uc, b - a,
+                          math.nan, nan2, math.nan, nan2, math.nan, True)
+    tau = np.clip(t - delay, 0.0, None)
+
+    def basis(tm: float) -> np.ndarray:
+        e = -np.expm1(-tau / tm)
+        # theta0, initial speed w0 (decays with Tm), final speed v
+        return np.column_stack([np.ones_like(t), tm * (-np.expm1(-t / tm)), tau - tm * e])
+
+    def cost(log_tm: float) -> float:
+        a_ = basis(math.exp(log_tm))
+        c, *_ = np.linalg.lstsq(a_, y, rcond=None)
+        r = a_ @ c - y
+        return float(r @ r)
+
+    lo, hi = math.log(TM_BOUNDS_S[0]), math.log(min(TM_BOUNDS_S[1], max(t[-1], 2e-3)))
+    grid = np.linspace(lo, hi, 25)
+    g0 = float(grid[int(np.argmin([cost(g) for g in grid]))])
+    sol = optimize.minimize_scalar(cost, bounds=(max(lo, g0 - 0.3), min(hi, g0 + 0.3)),
+                                   method="bounded", options={"xatol": 1e-6})
+    tm = math.exp(float(sol.x))
+    a_ = basis(tm)
+    coef, *_ = np.linalg.lstsq(a_, y, rcond=None)
+    r = a_ @ coef - y
+    km = float(coef[2] / uc)
+    h = 1e-4 * tm
+    dtm = (basis(tm + h) - basis(tm - h)) / (2 * h) @ coef
+    jac = np.column_stack([a_, dtm])
+    nn = r.size
+    tq = _tq(nn, 4)
+    at_b = tm <= TM_BOUNDS_S[0] * (1 + _BOUND_RTOL) or tm >= math.exp(hi) * (1 - _BOUND_RTOL)
+    try:
+        cov = _newey_west_cov(jac, r, nn - 4)
+        se = np.sqrt(np.clip(np.diag(cov), 0, None))
+    except np.linalg.LinAlgError:  # pragma: no cover
+        se = np.full(4, math.nan)
+    kse = float(se[2] / abs(uc))
+    km_ci = (km - tq * kse, km + tq * kse) if kse > 0 else nan2
+    tm_ci = nan2 if at_b or not se[3] > 0 else (tm - tq * float(se[3]), tm + tq * float(se[3]))
+    den = float(np.linalg.norm(y - y.mean()))
+    fitp = 100.0 * (1 - float(np.linalg.norm(r)) / den) if den > 0 else math.nan
+    return SegmentFit(n, float(data.time_s[a]), float(data.time_s[b - 1]), uc, b - a, km,
+                      km_ci, tm, tm_ci, fitp, False)
+
+
+def _segment_flags(w: str, sf: SegmentFit) -> list[Flag]:
+    subj = f"segment {sf.index}"
+    at = f"at {sf.command_pct:g} % ({sf.start_s:.2f}-{sf.stop_s:.2f} s)"
+    ci = sf.tm_ci95_s
+    if not (math.isfinite(ci[0]) and math.isfinite(ci[1])):
+        return [Flag(w, subj, "at_bound" if sf.tm_s <= TM_BOUNDS_S[0] * (1 + _BOUND_RTOL)
+                     else "no_interval",
+                     f"Tm = {sf.tm_s:.4g} s {at} has no interval (at the fitter's bound "
+                     f"{TM_BOUNDS_S[0]:g} s or unconstrained)")]
+    if ci[0] <= 0:
+        return [Flag(w, subj, "interval_includes_zero", f"Tm = {sf.tm_s:.4g} s {at} with 95 % "
+                     f"interval ({ci[0]:.4g}, {ci[1]:.4g}): includes zero")]
+    if not (sf.km_ci95[0] > 0):
+        return [Flag(w, subj, "interval_includes_zero", f"Km = {sf.km:.4g} {at} with 95 % "
+                     f"interval ({sf.km_ci95[0]:.4g}, {sf.km_ci95[1]:.4g}): includes zero")]
+    return []
+
+
+def analyse_log(data: IdentData, *, fit_delay: bool = True, max_delay_s: float = 0.2
+                ) -> LogAnalysis:
+    """Fit every wheel of a real test and flag what the data cannot support.
+
+    Parameters
+    ----------
+    data : IdentData
+        The test (any command that is not zero throughout; a constant one is a step from rest).
+    fit_delay : bool
+        Estimate a dead time in ``[0, max_delay_s]`` (otherwise 0).
+    max_delay_s : float
+        Upper bound of the dead time, s.
+
+    Returns
+    -------
+    LogAnalysis
+        Per wheel and direction Km, the running dead zone and the breakaway command; Tm and the
+        dead time; per segment Km and Tm; every :class:`Flag`.
+    """
+    wheels = tuple(_fit_wheel(data, i, fit_delay, max_delay_s)
+                   for i in range(len(data.wheels)))
+    return LogAnalysis(data, wheels)
+
+
+
+def linear_fit_flags(result: IdentResult) -> list[Flag]:
+    """Flags for the linear fit of :func:`ev3drive.ident.fit.identify` (one Km, Tm per wheel):
+    Tm or Km at a fitter bound or without an interval, an interval that includes zero.
+
+    Parameters
+    ----------
+    result : IdentResult
+        The fit.
+
+    Returns
+    -------
+    list of Flag
+        Subjects ``linear Km`` / ``linear Tm``.
+    """
+    out = []
+    for w in result.wheels:
+        for name, v, ci, unit in (("linear Km", w.km, w.km_ci95, "deg/(s %)"),
+                                  ("linear Tm", w.tm_s, w.tm_ci95_s, "s")):
+            if not (math.isfinite(ci[0]) and math.isfinite(ci[1])):
+                out.append(Flag(w.wheel, name, "no_interval", f"{name} = {v:.4g} {unit} has no "
+                                "interval (at a fitter bound or unconstrained)"))
+            elif ci[0] <= 0:
+                out.append(Flag(w.wheel, name, "interval_includes_zero",
+                                f"{name} = {v:.4g} {unit} with 95 % interval ({ci[0]:.4g}, "
+                                f"{ci[1]:.4g}): includes zero"))
+    return out
