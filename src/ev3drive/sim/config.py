@@ -62,6 +62,7 @@ from ev3drive.model.plant import (
     SIG_TEST_R,
 )
 from ev3drive.model.signals import Signal, square_wave, triangle_wave, zero
+from ev3drive.sim.timing import Timing
 
 __all__ = [
     "Mode",
@@ -237,6 +238,11 @@ class SimConfig:
         The summary's settling statistics (``settle_error_min/max_*_deg``,
         ``settle_reversals_*``) cover the samples with ``t >=`` this; ``inf`` (the default)
         disables them. Written as null in the sidecar when infinite.
+    timing : Timing, optional
+        When the controller runs (:mod:`ev3drive.sim.timing`): ``None`` or fixed is ``k Ts``
+        (the results of every run before timing models existed, bit for bit); jitter with gaps,
+        or a real log's sample times. Not part of the parameter file: it is an option of the
+        run (``verify --timing``), recorded in :meth:`to_dict` when not fixed.
     """
 
     mode: Mode = "identify"
@@ -252,6 +258,7 @@ class SimConfig:
     controller_right: DiscreteController | None = None
     error_window_start_s: float = 1.0
     settle_window_start_s: float = math.inf
+    timing: Timing | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -319,8 +326,21 @@ class SimConfig:
 
     @property
     def n_steps(self) -> int:
-        """Number of sample periods in the run."""
-        return round(self.duration_s / self.lab.ts_s)
+        """Number of sample periods in the run (intervals of the schedule when not fixed)."""
+        if self.timing is None or self.timing.is_fixed:
+            return round(self.duration_s / self.lab.ts_s)
+        return int(self.sample_times().size - 1)
+
+    def sample_times(self) -> np.ndarray:
+        """The controller's sample instants, s: ``k Ts`` unless :attr:`timing` says otherwise."""
+        return (self.timing or Timing()).sample_times(self.lab.ts_s, self.duration_s)
+
+    def schedule(self) -> np.ndarray:
+        """What the engine takes: empty for fixed timing (``t_k = k Ts`` computed in the loop,
+        as always), else :meth:`sample_times`."""
+        if self.timing is None or self.timing.is_fixed:
+            return np.empty(0)
+        return self.sample_times()
 
     def references(self) -> tuple[Signal, Signal]:
         """The (left, right) angle references, defaults resolved."""
@@ -420,6 +440,9 @@ class SimConfig:
                 "delay_samples": self.delay_samples,
                 "error_window_start_s": self.error_window_start_s,
                 "settle_window_start_s": _json_time(self.settle_window_start_s),
+                # only when not fixed, so that today's sidecars stay as they were
+                **({} if self.timing is None or self.timing.is_fixed
+                   else {"timing": self.timing.to_dict()}),
             },
             "lab": to_dict(self.lab),
             "robot": to_dict(self.robot),

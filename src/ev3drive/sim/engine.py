@@ -15,6 +15,12 @@ One run, per sample ``k`` at ``t_k = k Ts``:
 5. advance the simplified model G(s) = Km / (s (Tm s + 1)) by its exact ZOH discretisation
    driven by the same applied command (the lab's green blocks).
 
+The sample instants are ``t_k = k Ts`` (fixed timing) or a schedule (:mod:`ev3drive.sim.timing`:
+jitter with gaps, or a real log's time stamps): only the instants change; each interval is then
+integrated with as many RK4 sub-steps as keep the step at or below ``Ts / substeps``, and the
+simplified model is advanced by its exact ZOH over the actual interval. With fixed timing the
+arithmetic is exactly today's (the schedule is empty and never read).
+
 Everything is compiled with ``@njit(cache=True)`` so a batch of runs executes in parallel
 without Python in the loop, and a second process loads the machine code from the disk cache.
 """
@@ -68,7 +74,8 @@ from ev3drive.model.signals import signal_value
 #: The one ZOH formula of model/motor.py, compiled for the loop.
 _zoh_terms = njit(cache=True)(zoh_terms)
 
-__all__ = ["CHANNELS", "DIVERGED_STATES", "PLAUSIBLE_FACTOR", "SUMMARY", "run_one", "run_batch"]
+__all__ = ["CHANNELS", "DIVERGED_STATES", "PLAUSIBLE_FACTOR", "SUMMARY", "run_one",
+           "run_scheduled", "run_batch"]
 
 #: Trace channels, in column order.
 CHANNELS = (
@@ -149,6 +156,13 @@ def _round_half_away(x: float) -> float:
 @njit(cache=True, error_model="numpy")
 def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
             store: bool, summary: np.ndarray) -> None:
+    """Simulate one run at fixed timing (``t_k = k Ts``); see :func:`run_scheduled`."""
+    run_scheduled(p, pushes, n_steps, traces, store, summary, np.empty(0))
+
+
+@njit(cache=True, error_model="numpy")
+def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
+                  store: bool, summary: np.ndarray, sched: np.ndarray) -> None:
     """Simulate one run of ``n_steps`` sample periods; fill ``traces`` and ``summary``.
 
     Parameters
@@ -165,8 +179,11 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
         Whether to write traces.
     summary : ndarray, shape (len(SUMMARY),)
         Output summary.
+    sched : ndarray, shape (0,) or (n_steps + 1,)
+        The sample instants, s; empty for fixed timing ``t_k = k Ts``.
     """
     ts = p[L_TS]
+    fixed = sched.size == 0
     m = int(p[SUBSTEPS])
     h = ts / m
     s = INITIAL_STATE
@@ -212,7 +229,7 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
     last_dir = np.zeros(2)  # sign of the last non-zero encoder increment in the window
     diverged = False
     for k in range(n_steps + 1):
-        t = k * ts
+        t = k * ts if fixed else sched[k]
         for w in range(2):
             theta = s[1 + 3 * w] * _RAD2DEG
             meas = math.floor(theta / res + 0.5) * res if quant else theta
@@ -296,19 +313,29 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
             traces[k, 15] = v_bus
         if k == n_steps:
             break
-        for j in range(m):
+        # this interval: Ts, or the schedule's (sub-steps no longer than Ts / substeps, so a
+        # 200 ms gap does not make RK4 unstable; the model's ZOH over the actual interval)
+        hk, mk, hs = ts, m, h
+        ezk, e1k, gk = ez, e1, g
+        if not fixed:
+            hk = sched[k + 1] - sched[k]
+            mk = max(m, int(math.ceil(hk / h - 1e-9)))
+            hs = hk / mk
+            ezk = math.exp(-hk / tm)
+            e1k, gk = _zoh_terms(hk, tm)
+        for j in range(mk):
             # the load torque is held over each sub-step, read at its midpoint so that a push
             # starting on a sample instant is not missed by floating-point rounding of k * Ts
-            tq_l, tq_r = disturbance_torque(t + (j + 0.5) * h, q, pushes)
-            s = rk4_step(h, s, duty[0], duty[1], tq_l, tq_r, q)
+            tq_l, tq_r = disturbance_torque(t + (j + 0.5) * hs, q, pushes)
+            s = rk4_step(hs, s, duty[0], duty[1], tq_l, tq_r, q)
         for w in range(2):
             u_m = applied[w]
-            model_th[w] += tm * e1 * model_w[w] + km * g * u_m
-            model_w[w] = ez * model_w[w] + km * e1 * u_m
+            model_th[w] += tm * e1k * model_w[w] + km * gk * u_m
+            model_w[w] = ezk * model_w[w] + km * e1k * u_m
         code, wh, val = _implausible(s, i_lim, w_lim)
         if code >= 0:
             diverged = True
-            summary[20] = t + ts
+            summary[20] = t + hk
             summary[21] = wh
             summary[22] = code
             summary[23] = val if math.isfinite(val) else np.nan
@@ -334,13 +361,15 @@ def run_one(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
 
 @njit(cache=True, error_model="numpy", parallel=True)
 def run_batch(params: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
-              store: bool, summaries: np.ndarray) -> None:
+              store: bool, summaries: np.ndarray, instants: np.ndarray) -> None:
     """Run every row of ``params`` in parallel (numba ``prange`` over runs).
 
     ``traces`` has shape ``(N, n_steps + 1, len(CHANNELS))`` when ``store`` and ``(N, 1, ...)``
-    otherwise; ``summaries`` has shape ``(N, len(SUMMARY))``.
+    otherwise; ``summaries`` has shape ``(N, len(SUMMARY))``; ``instants`` is the runs' common
+    schedule of sample instants (empty: fixed timing). (Not named ``sched``: numba's parfor
+    lowering then declares the name twice.)
     """
     n = params.shape[0]
     for i in prange(n):
-        run_one(params[i], pushes, n_steps, traces[i], store, summaries[i])
+        run_scheduled(params[i], pushes, n_steps, traces[i], store, summaries[i], instants)
 

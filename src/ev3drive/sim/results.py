@@ -81,7 +81,7 @@ class SimResult(Summary, PlotMixin):
     def from_traces(cls, config: SimConfig, traces: np.ndarray, summary: np.ndarray
                     ) -> SimResult:
         """Wrap engine output."""
-        t = np.arange(traces.shape[0]) * config.lab.ts_s
+        t = config.sample_times()  # k Ts, or the schedule of a timing model
         return cls(config, t, traces, dict(zip(SUMMARY, map(float, summary), strict=True)))
 
     def _summary(self, name: str) -> float:

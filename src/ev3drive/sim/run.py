@@ -24,7 +24,7 @@ from ev3drive.sim.engine import (
     PLAUSIBLE_FACTOR,
     SUMMARY,
     run_batch,
-    run_one,
+    run_scheduled,
 )
 from ev3drive.sim.results import BatchResult, SimResult
 
@@ -56,7 +56,8 @@ def simulate(config: SimConfig | None = None) -> SimResult:
     p = pack_params(config)
     traces = np.empty((config.n_steps + 1, N_CH))
     summary = np.empty(N_SUM)
-    run_one(p, _pushes_array(config), config.n_steps, traces, True, summary)
+    run_scheduled(p, _pushes_array(config), config.n_steps, traces, True, summary,
+                  config.schedule())
     if summary[SUMMARY.index("diverged")] != 0.0:
         raise divergence_error(config, summary)
     return SimResult.from_traces(config, traces, summary)
@@ -159,7 +160,7 @@ def simulate_batch(config: SimConfig, variations: dict[str, Any] | None = None, 
     k = config.n_steps + 1
     tr = np.empty((n, k if traces else 1, N_CH))
     summ = np.empty((n, N_SUM))
-    run_batch(P, _pushes_array(config), config.n_steps, tr, traces, summ)
+    run_batch(P, _pushes_array(config), config.n_steps, tr, traces, summ, config.schedule())
     return BatchResult(config=config, variations=variations, params=P,
-                       time_s=np.arange(k) * config.lab.ts_s,
+                       time_s=config.sample_times(),
                        traces=tr if traces else None, summary=summ)

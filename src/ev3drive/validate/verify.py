@@ -41,6 +41,7 @@ from ev3drive.sim.config import SimConfig
 from ev3drive.sim.engine import SUMMARY
 from ev3drive.sim.results import SimResult
 from ev3drive.sim.run import simulate_batch
+from ev3drive.sim.timing import Timing
 from ev3drive.specs.judge import (
     HOLD_S,
     RAMP_DURATION_S,
@@ -176,12 +177,13 @@ def make_controller(kind: ControllerKind, lab: LabParams, *, kc: float | None = 
 
 
 def _configs(kind: ControllerKind, controller: DiscreteController, robot: RobotParams,
-             lab: LabParams, delay_samples: int, disturbance: bool) -> tuple[SimConfig, SimConfig]:
+             lab: LabParams, delay_samples: int, disturbance: bool,
+             timing: Timing | None = None) -> tuple[SimConfig, SimConfig]:
     mode = "open-loop" if kind == "open-loop" else "closed-loop"
     period = 1.0 / lab.sq_wave_freq_hz
     common = dict(mode=mode, robot=robot, lab=lab, delay_samples=delay_samples,
                   disturbance=disturbance, controller_left=controller,
-                  controller_right=controller)
+                  controller_right=controller, timing=timing)
     n_tri = round(TRIANGLE_PERIODS * period / lab.ts_s)
     n_hold = round(HOLD_S / lab.ts_s)
     t_hold = n_tri * lab.ts_s
@@ -204,7 +206,8 @@ def _judge(tri: dict[str, float], rmp: dict[str, float], lab: LabParams,
 
 def verify(kind: ControllerKind, *, robot: RobotParams | None = None,
            lab: LabParams | None = None, controller: DiscreteController | None = None,
-           delay_samples: int = 0, disturbance: bool = False) -> Verification:
+           delay_samples: int = 0, disturbance: bool = False,
+           timing: Timing | None = None) -> Verification:
     """Check a controller on the nominal detailed robot.
 
     Parameters
@@ -220,6 +223,8 @@ def verify(kind: ControllerKind, *, robot: RobotParams | None = None,
         Computation delay, 0 or 1.
     disturbance : bool
         Run the checks with the wheel pushes on (SW5).
+    timing : Timing, optional
+        When the controller runs (:mod:`ev3drive.sim.timing`); default fixed Ts.
 
     Returns
     -------
@@ -228,7 +233,8 @@ def verify(kind: ControllerKind, *, robot: RobotParams | None = None,
     robot = robot or RobotParams()
     lab = lab or LabParams()
     controller = controller or make_controller(kind, lab)
-    tri_cfg, ramp_cfg = _configs(kind, controller, robot, lab, delay_samples, disturbance)
+    tri_cfg, ramp_cfg = _configs(kind, controller, robot, lab, delay_samples, disturbance,
+                                 timing)
     # a batch of one marks a diverged run instead of raising: divergence is a failed verdict
     tri, rmp = simulate_batch(tri_cfg).run(0), simulate_batch(ramp_cfg).run(0)
     checks = _judge(tri.summary, rmp.summary, lab, robot)
@@ -371,8 +377,11 @@ class RobustnessResult(Summary, PlotMixin):
 def verify_robustness(kind: ControllerKind, *, n_robots: int = 100, seed: int = 0,
                       robot: RobotParams | None = None, lab: LabParams | None = None,
                       controller: DiscreteController | None = None, delay_samples: int = 0,
-                      disturbance: bool = False, spread: float = 0.05) -> RobustnessResult:
+                      disturbance: bool = False, spread: float = 0.05,
+                      timing: Timing | None = None) -> RobustnessResult:
     """Check a controller over :func:`sample_robots` in two compiled batches (no traces kept).
+
+    ``timing`` (:mod:`ev3drive.sim.timing`) is the controller's schedule of every robot's runs.
 
     Returns
     -------
@@ -382,7 +391,8 @@ def verify_robustness(kind: ControllerKind, *, n_robots: int = 100, seed: int = 
     lab = lab or LabParams()
     controller = controller or make_controller(kind, lab)
     variants = sample_robots(n_robots, seed, robot, spread=spread)
-    tri_cfg, ramp_cfg = _configs(kind, controller, robot, lab, delay_samples, disturbance)
+    tri_cfg, ramp_cfg = _configs(kind, controller, robot, lab, delay_samples, disturbance,
+                                 timing)
     keys = sorted({k for v in variants for k in v.values})
     defaults = _defaults(robot)
     variations = {k: np.array([v.values.get(k, defaults[k]) for v in variants]) for k in keys}

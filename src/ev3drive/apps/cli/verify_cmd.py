@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.table import Table
@@ -60,6 +60,10 @@ def verify_cmd(
                       f"spread), 0 to {MAX_ROBOTS}.")] = 0,
     seed: Annotated[int, Opt("--seed", parser=whole(0), help="Seed of the random robots "
                     "(>= 0).")] = 0,
+    timing: Annotated[str, Opt("--timing", help="When the controller runs: 'fixed' (every Ts), "
+                      "'jitter:MEAN,SD,GAP_PROB,GAP_MS' (loop intervals in ms, normal, with gaps "
+                      "of GAP_MS at probability GAP_PROB; seeded by --seed) or 'replay:LOG' (the "
+                      "sample times of a real log).")] = "fixed",
     params: Annotated[Path | None, Opt("--params", help="Parameter file (TOML, sidecar JSON "
                       "or Robot_model_param.m).")] = None,
     out: Annotated[str | None, Opt("--out", help="Write verify.json and the runs' CSV here "
@@ -82,15 +86,18 @@ def verify_cmd(
     ctrl = make_controller(controller.value, lab, kc=kc,
                            num=number_list("--num", num, "coefficient"),
                            den=number_list("--den", den, "coefficient"))
+    sched = _timing(timing, seed)
     res = verify(controller.value, robot=config.robot, lab=lab, controller=ctrl,
-                 delay_samples=delay, disturbance=disturbance)
-    doc = {"kind": "ev3drive.verify", "versions": versions(), **res.to_dict()}
+                 delay_samples=delay, disturbance=disturbance, timing=sched)
+    doc = {"kind": "ev3drive.verify", "versions": versions(), **res.to_dict(),
+           "timing": _timing_summary(sched, res.triangle.time_s)}
     rob = None
     if robots > 0:
         with status(f"checking {robots + 7} robots"):
             rob = verify_robustness(controller.value, n_robots=robots, seed=seed,
                                     robot=config.robot, lab=lab, controller=ctrl,
-                                    delay_samples=delay, disturbance=disturbance)
+                                    delay_samples=delay, disturbance=disturbance,
+                                    timing=sched)
         doc["robustness"] = rob.to_dict()
     passed = res.passed and (rob is None or rob.passed)
     doc["passed"] = passed
@@ -110,6 +117,7 @@ def verify_cmd(
                       f"{c.limit:.4g} {c.unit}", f"{c.margin:+.2f}",
                       "[green]PASS[/]" if c.passed else "[red]FAIL[/]", escape(c.detail))
         out_console.print(t)
+        out_console.print(f"timing: {escape(doc['timing']['text'])}", soft_wrap=True)
         out_console.print("[bold]Scope:[/] the detailed robot(s) simulated here, not a worst "
                           f"case over a model box. [dim]{escape(SCOPE_NOTE)}[/]", soft_wrap=True)
         if rob is not None:
@@ -120,3 +128,27 @@ def verify_cmd(
                                   soft_wrap=True)
     if not passed:
         raise typer.Exit(code=1)
+
+
+def _timing(text: str, seed: int) -> Any:
+    """``--timing`` as a :class:`~ev3drive.sim.timing.Timing` (a replay reads the log's time
+    stamps with the identification reader, so any log ``identify --log`` reads will do)."""
+    from ev3drive.sim.timing import parse_timing
+
+    def read_times(path: str) -> Any:
+        from ev3drive.ident.logs import read_log
+
+        return read_log(path).time_s
+
+    return parse_timing(text, seed=seed, read_times=read_times)
+
+
+def _timing_summary(sched: Any, t: Any) -> dict[str, Any]:
+    """The schedule the triangle run used: its description and interval statistics."""
+    import numpy as np
+
+    dt = np.diff(np.asarray(t)) * 1e3
+    text = (f"{sched.describe()}: {dt.size} intervals, median {np.median(dt):.2f} ms, "
+            f"max {dt.max():.1f} ms")
+    return {**sched.to_dict(), "text": text, "n_intervals": int(dt.size),
+            "median_interval_ms": float(np.median(dt)), "max_interval_ms": float(dt.max())}

@@ -1,0 +1,205 @@
+"""When the controller runs: fixed Ts, seeded jitter with gaps, or a real log's sample times.
+
+The simulator's controller runs at sample instants ``t_0 = 0 < t_1 < ...`` and holds its command
+in between (:mod:`ev3drive.sim.engine`). On the brick those instants are not ``k Ts``: a Python
+loop on an EV3 takes 4-8 ms a pass and now and then stalls for 100-200 ms (garbage collection,
+the file system, the display). A :class:`Timing` says which instants a run uses:
+
+* ``fixed`` (the default): ``t_k = k Ts``, bit for bit today's runs;
+* ``jitter``: intervals drawn from a normal distribution (mean, standard deviation, truncated
+  below at :data:`MIN_INTERVAL_S`), each replaced with probability ``gap_prob`` by a gap of
+  ``gap_ms``; a seed makes the schedule reproducible (numpy PCG64);
+* ``replay``: the intervals between the time stamps of a real log, repeated from its start if
+  the run is longer than the log.
+
+The run keeps its duration: the schedule holds every instant ``<= duration_s``. The controller's
+difference equation is not re-derived for the actual interval (the brick's program does not do
+that either); the plant and the simplified model integrate over the actual intervals.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ev3drive.errors import ParameterError, check_positive
+
+__all__ = ["Timing", "parse_timing", "TIMING_KINDS", "MIN_INTERVAL_S", "MAX_SAMPLES"]
+
+TIMING_KINDS = ("fixed", "jitter", "replay")
+#: Shortest controller interval a jittered schedule draws, s (a loop pass cannot take 0 s).
+MIN_INTERVAL_S = 0.5e-3
+#: Most sample instants a schedule may hold (a run of 10 minutes at 1 ms).
+MAX_SAMPLES = 600_000
+
+
+@dataclass(frozen=True)
+class Timing:
+    """The schedule of the controller's sample instants.
+
+    Parameters
+    ----------
+    kind : {"fixed", "jitter", "replay"}
+        See the module docstring.
+    mean_ms, sd_ms : float
+        ``jitter``: mean and standard deviation of a loop interval, ms.
+    gap_prob : float
+        ``jitter``: probability that an interval is a gap, in [0, 1).
+    gap_ms : float
+        ``jitter``: length of a gap, ms.
+    seed : int
+        ``jitter``: seed of the generator.
+    intervals_s : tuple of float
+        ``replay``: the intervals of the log, s (all > 0).
+    source : str
+        ``replay``: where the intervals came from (recorded in results).
+    """
+
+    kind: str = "fixed"
+    mean_ms: float = 0.0
+    sd_ms: float = 0.0
+    gap_prob: float = 0.0
+    gap_ms: float = 0.0
+    seed: int = 0
+    intervals_s: tuple[float, ...] = ()
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in TIMING_KINDS:
+            raise ParameterError("timing", self.kind, f"must be one of {list(TIMING_KINDS)}")
+        if self.kind == "jitter":
+            check_positive("timing mean_ms", self.mean_ms)
+            check_positive("timing sd_ms", self.sd_ms, allow_zero=True)
+            check_positive("timing gap_ms", self.gap_ms, allow_zero=True)
+            if not 0.0 <= self.gap_prob < 1.0:
+                raise ParameterError("timing gap_prob", self.gap_prob, "must be in [0, 1)")
+            if self.mean_ms * 1e-3 < MIN_INTERVAL_S:
+                raise ParameterError("timing mean_ms", self.mean_ms,
+                                     f"must be >= {MIN_INTERVAL_S * 1e3:g} ms")
+            if self.seed < 0:
+                raise ParameterError("timing seed", self.seed, "must be >= 0")
+        if self.kind == "replay":
+            iv = np.asarray(self.intervals_s, dtype=float)
+            if iv.size == 0:
+                raise ParameterError("timing intervals_s", "[]", "a replay needs intervals")
+            if not (np.all(np.isfinite(iv)) and np.all(iv > 0)):
+                raise ParameterError("timing intervals_s", self.source or "<array>",
+                                     "must be finite and > 0 (strictly increasing time stamps)")
+
+    @classmethod
+    def replay(cls, time_s: Any, source: str = "") -> Timing:
+        """The intervals between the time stamps ``time_s`` (s, strictly increasing)."""
+        t = np.asarray(time_s, dtype=float)
+        if t.ndim != 1 or t.size < 2:
+            raise ParameterError("timing", source or "<times>", "a replay needs >= 2 time stamps")
+        return cls("replay", intervals_s=tuple(float(v) for v in np.diff(t)), source=source)
+
+    @property
+    def is_fixed(self) -> bool:
+        """Whether the instants are ``k Ts`` (today's simulator)."""
+        return self.kind == "fixed"
+
+    def sample_times(self, ts_s: float, duration_s: float) -> np.ndarray:
+        """Return the instants ``t_0 = 0 < t_1 < ... <= duration_s``, s.
+
+        Parameters
+        ----------
+        ts_s : float
+            The nominal sample period (the instants of ``fixed``).
+        duration_s : float
+            Length of the run, s.
+        """
+        if self.is_fixed:
+            return np.arange(round(duration_s / ts_s) + 1) * ts_s
+        iv = self._intervals(duration_s)
+        t = np.concatenate([[0.0], np.cumsum(iv)])
+        return t[t <= duration_s + 1e-12]
+
+    def _intervals(self, duration_s: float) -> np.ndarray:
+        if self.kind == "replay":
+            base = np.asarray(self.intervals_s, dtype=float)
+            reps = math.ceil(duration_s / float(base.sum())) + 1
+            iv = np.tile(base, reps)
+        else:
+            n = math.ceil(duration_s / max(self.mean_ms * 1e-3 * (1 - self.gap_prob),
+                                           MIN_INTERVAL_S)) * 2 + 16
+            rng = np.random.Generator(np.random.PCG64(self.seed))
+            iv = np.maximum(rng.normal(self.mean_ms, self.sd_ms, n) * 1e-3, MIN_INTERVAL_S)
+            gap = rng.random(n) < self.gap_prob
+            iv = np.where(gap, max(self.gap_ms * 1e-3, MIN_INTERVAL_S), iv)
+        need = int(np.searchsorted(np.cumsum(iv), duration_s, side="right")) + 1
+        if need > MAX_SAMPLES:
+            raise ParameterError("timing", self.describe(),
+                                 f"needs {need} samples over {duration_s:g} s (> {MAX_SAMPLES})")
+        return iv[:need]
+
+    def describe(self) -> str:
+        """One line naming the schedule (as the ``--timing`` option is written)."""
+        if self.kind == "jitter":
+            return (f"jitter:{self.mean_ms:g},{self.sd_ms:g},{self.gap_prob:g},{self.gap_ms:g}"
+                    f" (seed {self.seed})")
+        if self.kind == "replay":
+            return f"replay:{self.source or 'log'} ({len(self.intervals_s)} intervals)"
+        return "fixed"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (a replay's intervals summarised, not listed)."""
+        d: dict[str, Any] = {"kind": self.kind}
+        if self.kind == "jitter":
+            d.update(mean_ms=self.mean_ms, sd_ms=self.sd_ms, gap_prob=self.gap_prob,
+                     gap_ms=self.gap_ms, seed=self.seed)
+        elif self.kind == "replay":
+            iv = np.asarray(self.intervals_s)
+            d.update(source=self.source, n_intervals=int(iv.size),
+                     median_interval_ms=float(np.median(iv) * 1e3),
+                     max_interval_ms=float(iv.max() * 1e3))
+        return d
+
+
+def parse_timing(text: str, *, seed: int = 0, read_times: Any = None) -> Timing:
+    """Parse ``fixed``, ``jitter:MEAN,SD,GAP_PROB,GAP_MS`` (ms, ms, probability, ms) or
+    ``replay:LOG``.
+
+    Parameters
+    ----------
+    text : str
+        The option's value.
+    seed : int
+        Seed of a jittered schedule.
+    read_times : callable, optional
+        ``read_times(path) -> time stamps in s`` for ``replay`` (the caller's log reader; the
+        simulator stage does not read logs).
+
+    Raises
+    ------
+    ParameterError
+        Naming ``--timing`` and what is wrong.
+    """
+    s = text.strip()
+    if s == "fixed":
+        return Timing()
+    kind, sep, rest = s.partition(":")
+    if kind == "jitter" and sep:
+        parts = rest.split(",")
+        if len(parts) != 4:
+            raise ParameterError("--timing", text, "jitter needs MEAN,SD,GAP_PROB,GAP_MS "
+                                 "(e.g. jitter:6,1,0.01,150)")
+        try:
+            vals = [float(v) for v in parts]
+        except ValueError:
+            raise ParameterError("--timing", text, "jitter values must be numbers") from None
+        if not all(math.isfinite(v) for v in vals):
+            raise ParameterError("--timing", text, "jitter values must be finite")
+        try:
+            return Timing("jitter", *vals, seed=seed)
+        except ParameterError as exc:
+            raise ParameterError("--timing", text, exc.reason) from None
+    if kind == "replay" and sep and rest:
+        if read_times is None:
+            raise ParameterError("--timing", text, "replay needs a log reader")
+        return Timing.replay(read_times(rest), source=rest)
+    raise ParameterError("--timing", text,
+                         "must be 'fixed', 'jitter:MEAN,SD,GAP_PROB,GAP_MS' or 'replay:LOG'")

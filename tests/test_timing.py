@@ -1,0 +1,135 @@
+"""Real loop timing: the controller's sample instants as fixed Ts, seeded jitter with gaps, or
+a real log's time stamps replayed (sim/timing.py, the engine's schedule, ``verify --timing``).
+
+Fixed timing must leave every run bit for bit as before; the other schedules are checked against
+exact references: a replay of uniform time stamps against fixed timing, and the simplified
+model's channel against the exact ZOH response over the same non-uniform instants.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from ev3drive.apps.cli.app import app
+from ev3drive.errors import ParameterError
+from ev3drive.ident.response import simulate_model
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.engine import CHANNELS
+from ev3drive.sim.run import simulate, simulate_batch
+from ev3drive.sim.timing import MIN_INTERVAL_S, Timing, parse_timing
+
+LOG = Path(__file__).parent / "data" / "real_logs" / "ev3dev_sine_1pi.txt"
+runner = CliRunner()
+JITTER = "jitter:6,1,0.01,150"
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    return bool(np.array_equal(a, b, equal_nan=True))
+
+
+def test_fixed_timing_is_bit_identical_to_no_timing() -> None:
+    base = SimConfig.lab_run("closed-loop", disturbance=True)
+    fixed = base.replace(timing=Timing())
+    assert fixed.schedule().size == 0 and fixed.n_steps == base.n_steps == 2000
+    a, b = simulate(base), simulate(fixed)
+    assert _same(a.traces, b.traces)
+    assert _same(np.array(list(a.summary.values())), np.array(list(b.summary.values())))
+    assert _same(a.time_s, np.arange(2001) * 0.005)
+    ba = simulate_batch(base, {"Kc": np.array([2.0, 4.0])})
+    bb = simulate_batch(fixed, {"Kc": np.array([2.0, 4.0])})
+    assert _same(ba.traces, bb.traces) and _same(ba.summary, bb.summary)
+    assert "timing" not in fixed.to_dict()["sim"]  # sidecars of fixed runs as they were
+
+
+def test_jitter_schedule_is_seeded_with_its_distribution_and_gaps() -> None:
+    tj = parse_timing(JITTER, seed=0)
+    t = tj.sample_times(0.005, 10.0)
+    dt = np.diff(t)
+    assert t.size == 1360 and t[0] == 0.0 and t[-1] <= 10.0
+    assert round(float(np.median(dt)) * 1e3, 3) == 5.978  # mean 6 ms, sd 1 ms
+    assert int(np.count_nonzero(np.isclose(dt, 0.150))) == 13  # 1 % gaps of 150 ms
+    assert dt.min() >= MIN_INTERVAL_S
+    assert _same(t, parse_timing(JITTER, seed=0).sample_times(0.005, 10.0))
+    assert not _same(t[:50], parse_timing(JITTER, seed=1).sample_times(0.005, 10.0)[:50])
+
+
+def test_replay_cycles_the_log_intervals() -> None:
+    tr = Timing.replay([0.0, 0.004, 0.010, 0.015], source="x")
+    assert tr.intervals_s == pytest.approx((0.004, 0.006, 0.005))
+    np.testing.assert_allclose(tr.sample_times(0.005, 0.04),
+                               [0, 0.004, 0.010, 0.015, 0.019, 0.025, 0.030, 0.034, 0.040])
+
+
+def test_uniform_replay_matches_fixed_timing() -> None:
+    # the schedule path with every interval = Ts: only the rounding of k Ts differs
+    base = SimConfig.lab_run("closed-loop")
+    r0 = simulate(base)
+    r1 = simulate(base.replace(timing=Timing.replay(np.arange(2001) * 0.005)))
+    assert r1.time_s.size == 2001
+    assert float(np.nanmax(np.abs(r1.traces - r0.traces))) < 1e-9
+
+
+def test_jittered_run_holds_the_command_through_gaps_exactly() -> None:
+    cfg = SimConfig.lab_run("closed-loop").replace(timing=parse_timing(JITTER, seed=0))
+    r = simulate(cfg)
+    assert r.time_s.size == 1360 and float(np.diff(r.time_s).max()) == pytest.approx(0.150)
+    # the green model block over the same instants, exact ZOH of the applied command
+    u = r.traces[:, CHANNELS.index("command_left_pct")]
+    exact = simulate_model(r.time_s, u, cfg.lab.km, cfg.lab.tm_s)
+    assert float(np.max(np.abs(exact - r.traces[:, CHANNELS.index("model_angle_left_deg")]))
+                 ) < 1e-9
+    # 150 ms gaps (30 Ts) cost the loop: 21.69 deg peak error against 20.40 at fixed Ts
+    assert round(r.summary["max_abs_error_left_deg"], 2) == 21.69
+    assert round(simulate(SimConfig.lab_run("closed-loop")).summary[
+        "max_abs_error_left_deg"], 2) == 20.40
+    assert cfg.to_dict()["sim"]["timing"]["gap_ms"] == 150.0
+
+
+@pytest.mark.parametrize("text,match", [
+    ("jitter:6,1,0.01", "jitter needs MEAN,SD,GAP_PROB,GAP_MS"),
+    ("jitter:6,1,2,150", "must be in [0, 1)"),
+    ("jitter:0.1,1,0,0", "must be >= 0.5 ms"),
+    ("jitter:6,x,0,0", "jitter values must be numbers"),
+    ("jitter:6,nan,0,0", "jitter values must be finite"),
+    ("steady", "must be 'fixed', 'jitter:MEAN,SD,GAP_PROB,GAP_MS' or 'replay:LOG'"),
+])
+def test_bad_timing_text_names_the_option(text: str, match: str) -> None:
+    with pytest.raises(ParameterError, match=r"^--timing = ") as exc:
+        parse_timing(text)
+    assert match in str(exc.value)
+
+
+def test_verify_timing_jitter_and_replay(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["verify", "--timing", JITTER, "--json"])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["passed"] is True and doc["timing"]["kind"] == "jitter"
+    assert doc["timing"]["max_interval_ms"] == pytest.approx(150.0)
+    r = runner.invoke(app, ["verify", "--timing", f"replay:{LOG}", "--json"])
+    assert r.exit_code == 0, r.output
+    tim = json.loads(r.stdout)["timing"]
+    assert tim["n_intervals"] == 2727 and round(tim["max_interval_ms"], 1) == 27.5
+    r = runner.invoke(app, ["verify"])
+    assert r.exit_code == 0 and "timing: fixed: 3000 intervals, median 5.00 ms" in r.stdout
+
+
+def test_verify_fails_under_long_frequent_gaps(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["verify", "--timing", "jitter:6,1,0.05,200", "--seed", "1",
+                            "--json"])
+    assert r.exit_code == 1, r.output
+    doc = json.loads(r.stdout)
+    assert doc["passed"] is False
+    assert [c["passed"] for c in doc["checks"] if c["spec"] == "stable"] == [False, False]
+
+
+def test_verify_bad_timing_exits_2_and_writes_nothing(tmp_path: Path) -> None:
+    out = tmp_path / "never"
+    r = runner.invoke(app, ["verify", "--timing", "jitter:6,1,2,200", "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    assert "error: --timing = 'jitter:6,1,2,200': must be in [0, 1)" in r.stderr
+    assert not out.exists()
