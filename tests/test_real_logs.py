@@ -106,10 +106,12 @@ def test_dead_zone_text_uses_the_command_magnitude_per_direction() -> None:
     t, u, y, _ = _motor([-10, -30, -50, 10, 30, 50])
     rep = explain_mismatch(identify(IdentData(t, u, y)))
     text = rep.item("dead zone (friction vs firmware offset)").explanation
-    assert "negative commands: u0 = +4.0 %" in text
     # measured steady speed / |u|; the truth 7 (1 - 4/|u|) is 4.20 and 6.44
-    assert "Km = speed/|u| is 4.20 at 10 % and 6.44 at 50 %" in text
-    assert "positive commands: u0 = +6.0 %" in text and "-50 %" not in text
+    assert ("negative commands u0 = +4.0 % (motor +4.0), Km = speed/|u| rises with |u|: 4.20 "
+            "at 10 % to 6.44 at 50 %") in text
+    assert "positive commands u0 = +6.0 % (motor +6.0), Km = speed/|u| rises with |u|: 3.22 " \
+        "at 10 % to 7.02 at 50 %" in text
+    assert "-50 %" not in text and "-10 %" not in text
 
 
 def test_stuck_encoder_with_moving_speed_column_is_left_out() -> None:

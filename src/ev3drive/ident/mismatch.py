@@ -412,21 +412,31 @@ def _dead_zone_item(levels: np.ndarray, speeds: np.ndarray, wheels: tuple[str, .
                          "k_deg_s_per_pct": dict(zip(wheels, k, strict=True)),
                          "abs_levels_pct": a.tolist(), "km_measured": measured.tolist(),
                          "km_at_lowest": m_lo, "km_at_highest": m_hi}
-        parts.append(
-            f"{name} commands: u0 = {u0m:+.1f} % (per wheel "
-            f"{', '.join(f'{w} {v:+.1f}' for w, v in zip(wheels, u0, strict=True))}); Km = "
-            f"speed/|u| is {m_lo:.2f} at {lo:g} % and {m_hi:.2f} at {hi:g} % (the fit k (1 - "
-            f"u0/|u|) gives {f_lo:.2f} and {f_hi:.2f})")
+        trend = "rises" if m_hi >= m_lo else "falls"
+        per_dir[name]["km_fit_at_lowest"], per_dir[name]["km_fit_at_highest"] = f_lo, f_hi
+        parts.append((name, u0m, ", ".join(f"{w} {v:+.1f}" for w, v in zip(wheels, u0,
+                                                                            strict=True)),
+                      f"{trend} with |u|: {m_lo:.2f} at {lo:g} % to {m_hi:.2f} at {hi:g} %"))
     if not per_dir:
         return None
     u0_w = {w: float(np.mean([d["u0_pct"][w] for d in per_dir.values()])) for w in wheels}
     k_w = {w: float(np.mean([d["k_deg_s_per_pct"][w] for d in per_dir.values()]))
            for w in wheels}
     u0m = float(np.mean(list(u0_w.values())))
-    expl = ("steady speed grows like k (|u| - u0) in each direction; " + "; ".join(parts)
-            + ". Friction eats the first few percent of command, partly cancelled by the "
-            f"firmware's duty offset{'' if offset_pct is None else f' (+{offset_pct:g} %)'}, so "
-            "Km changes with |u| while the model's Km is one number.")
+    offset = "" if offset_pct is None else f" (+{offset_pct:g} %)"
+    if len(parts) == 1:  # one direction (the simulator's batch, or a one-sided log)
+        name, u0d, per_w, trend = parts[0]
+        side = "" if name == "positive" else " (negative commands)"
+        expl = (f"steady speed grows like k (|u| - u0) with u0 = {u0d:+.1f} %{side} (per wheel "
+                f"{per_w}): friction eats the first few percent of command, partly cancelled by "
+                f"the firmware's duty offset{offset}. Hence Km = speed/|u| {trend}, while the "
+                "model's Km is one number.")
+    else:
+        expl = ("steady speed grows like k (|u| - u0) in each direction: " + "; ".join(
+            f"{name} commands u0 = {u0d:+.1f} % ({per_w}), Km = speed/|u| {trend}"
+            for name, u0d, per_w, trend in parts)
+            + f". Friction eats the first few percent of command, partly cancelled by the "
+            f"firmware's duty offset{offset}, while the model's Km is one number.")
     ev: dict[str, Any] = {"u0_pct": u0_w, "k_deg_s_per_pct": k_w,
                           "levels_pct": levels.tolist(), "per_direction": per_dir}
     if robot is not None:
