@@ -154,8 +154,8 @@ def steady_speeds(data: IdentData, wheel: int, tm_s: float) -> tuple[np.ndarray,
 
     The speed is the angle's slope over the second half of a segment, or from ``3 Tm`` after
     its start if that is later (so the transient has died out to 5 %); segments shorter than
-    ``5 Tm`` are skipped. (Real 1 s steps hold 5 Tm of a dead-zone-inflated Tm of 0.13 s, not
-    the 8 Tm an earlier rule asked for.)
+    ``5 Tm`` are skipped. (The 1 s steps of ``tests/test_real_logs.py`` give a linear fit whose Tm,
+    inflated by the dead zone, is 0.13 s: 8 Tm, the earlier rule, skipped every one of them.)
     """
     t, u, y = data.time_s, data.command_pct[:, wheel], data.angle_deg[:, wheel]
     lv, sp = [], []

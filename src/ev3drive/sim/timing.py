@@ -1,9 +1,11 @@
 """When the controller runs: fixed Ts, seeded jitter with gaps, or a real log's sample times.
 
 The simulator's controller runs at sample instants ``t_0 = 0 < t_1 < ...`` and holds its command
-in between (:mod:`ev3drive.sim.engine`). On the brick those instants are not ``k Ts``: a Python
-loop on an EV3 takes 4-8 ms a pass and now and then stalls for 100-200 ms (garbage collection,
-the file system, the display). A :class:`Timing` says which instants a run uses:
+in between (:mod:`ev3drive.sim.engine`). On the brick those instants are not ``k Ts``: issue 13
+reports Python loops on the brick at 4-8 ms a pass with stalls of 100-200 ms, and the ev3dev sine
+log of ``tests/data/real_logs`` has a median interval of 5.44 ms and a longest of 27.5 ms
+(``ev3drive verify --timing replay:tests/data/real_logs/ev3dev_sine_1pi.txt``). A
+:class:`Timing` says which instants a run uses:
 
 * ``fixed`` (the default): ``t_k = k Ts``, bit for bit today's runs;
 * ``jitter``: intervals drawn from a normal distribution (mean, standard deviation, truncated
