@@ -78,6 +78,9 @@ def objs() -> dict[str, Any]:
     bundle = design_bundle(LAB_MODEL_BOX, FeedbackSpecs(), kc=4.0, to_s=0.02)
     pid = PIDDesign(0.005, kp=2.69, ti_s=0.41, td_s=0.024)
     cert = certify(pid, LAB_MODEL_BOX, n=2, refine=False)
+    from ev3drive.ident.real import analyse_log
+
+    real = analyse_log(data, fit_delay=False)
     return {
         "ProportionalDesign": ProportionalDesign(0.005, kc=3.36),
         "LeadLagDesign": LeadLagDesign(0.005, k=3.6, zero_rad_s=9.5, pole_rad_s=20.3),
@@ -125,6 +128,10 @@ def objs() -> dict[str, Any]:
         "RelativeSensitivityTFs": relative_sensitivity_tfs(6.95, 0.095, 0.02, kc),
         "Derivation": closed_loop_derivation(LAB_MODEL_BOX, 0.02, 0.005, 4.0),
         "DesignBundle": bundle,
+        "LogAnalysis": real,
+        "WheelAnalysis": real.wheels[0],
+        "DirectionFit": real.wheels[0].directions[0],
+        "SegmentFit": real.wheels[0].segments[0],
     }
 
 
