@@ -10,10 +10,12 @@ A module may import from its own stage and from any stage to its left. Imports i
 count too: a lazy import against the flow is still a dependency against the flow.
 
 Imports by name (``importlib.import_module``, ``__import__``) of ev3drive modules are refused
-too, all but one: ``ev3drive.display`` (base) looks up ``ev3drive.plots.dispatch`` when a result's
+too, all but two: ``ev3drive.display`` (base) looks up ``ev3drive.plots.dispatch`` when a result's
 ``.plot()`` is called, so that results can draw themselves without their stages importing the
 plotting layer (``ev3drive.display`` explains the choice). That edge is a call-time lookup,
-not an import-time dependency, so it is not part of the circle check.
+not an import-time dependency, so it is not part of the circle check. And the CLI's lazy
+command group (``ev3drive.apps.cli.app``, issue 16) imports its own command modules by name,
+``f"ev3drive.apps.cli.{module}"``: a prefix inside its own stage, checked as such.
 """
 
 from __future__ import annotations
@@ -34,6 +36,9 @@ BASE_MODULES = {"errors", "encoding", "_jitcache", "display"}
 ENTRY_MODULES = {"ev3drive", "ev3drive.__main__"}  # the lazy public API and python -m
 #: The only import by name the package may make: (importing module, imported module).
 ALLOWED_STRING_IMPORTS = {("ev3drive.display", "ev3drive.plots.dispatch")}
+#: Imports by an f-string name with a literal package prefix: (importing module, prefix).
+ALLOWED_PREFIX_IMPORTS = {("ev3drive.apps.cli.app", "ev3drive.apps.cli."),
+                          ("ev3drive.apps.cli", "ev3drive.apps.cli.")}
 
 
 def _module_name(path: Path) -> str:
@@ -108,6 +113,9 @@ def _string_imports(path: Path) -> list[tuple[int, str | None]]:
             out.append((node.lineno, arg.value))
         elif isinstance(arg, ast.Name) and arg.id in consts:
             out.append((node.lineno, consts[arg.id]))
+        elif isinstance(arg, ast.JoinedStr) and arg.values and \
+                isinstance(arg.values[0], ast.Constant) and arg.values[0].value.endswith("."):
+            out.append((node.lineno, "prefix:" + arg.values[0].value))
         else:
             out.append((node.lineno, None))
     return out
@@ -121,6 +129,11 @@ def _string_violations(path: Path, me: str | None = None) -> list[str]:
     for line, target in _string_imports(path):
         if target is None:
             bad.append(f"{me}:{line} imports a module by a name that cannot be checked")
+        elif target.startswith("prefix:"):
+            prefix = target.removeprefix("prefix:")
+            if (me, prefix) not in ALLOWED_PREFIX_IMPORTS or \
+                    _stage(prefix.rstrip(".")) != _stage(me):
+                bad.append(f"{me}:{line} imports {prefix}* by name outside its own stage")
         elif target.startswith("ev3drive") and (me, target) not in ALLOWED_STRING_IMPORTS:
             bad.append(f"{me}:{line} imports {target} by name: import it (down the stages)")
     return bad
@@ -161,7 +174,10 @@ def test_the_one_import_by_name_is_the_plot_lookup() -> None:
     # exactly one string import in the package, and it is the allowed one
     found = {(_module_name(f), t) for f in FILES for _, t in _string_imports(f)
              if _stage(_module_name(f)) != "root"}
-    assert found == ALLOWED_STRING_IMPORTS
+    prefixes = {(m, t.removeprefix("prefix:")) for m, t in found
+                if t is not None and t.startswith("prefix:")}
+    assert prefixes == ALLOWED_PREFIX_IMPORTS
+    assert found - {(m, "prefix:" + t) for m, t in prefixes} == ALLOWED_STRING_IMPORTS
 
 
 def test_no_import_circle() -> None:
