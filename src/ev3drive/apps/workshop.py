@@ -253,8 +253,8 @@ def _figures(out: Path, objs: dict[str, Any], formats: tuple[str, ...]
                                                         out / "design", formats)))
     for key in ("open-loop", "closed-loop"):
         der = objs["ol_derivation" if key == "open-loop" else "cl_derivation"]
-        # the closed loop's Bode family is the design's (design/bode_family): drawn once
-        kw = {k: v for k, v in der.figures.items() if k != "bode"}
+        # the closed loop's Bode family and root locus are the design's (design/): drawn once
+        kw = {k: v for k, v in der.figures.items() if k not in ("bode", "root")}
         jobs.append((f"analysis_{key}", lambda key=key, kw=kw: write_analysis_figures(
             key, out / "analysis" / key, formats=formats, **kw)))
     val = out / "validation"

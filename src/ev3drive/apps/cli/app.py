@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import contextlib
 import importlib
-import importlib.metadata
 import os
 import re
 import signal
@@ -300,6 +299,8 @@ app = typer.Typer(
 
 
 def _version() -> str:
+    import importlib.metadata  # 30-60 ms: only for --version
+
     try:
         return importlib.metadata.version("ev3drive")
     except importlib.metadata.PackageNotFoundError:  # a source tree on PYTHONPATH, not installed

@@ -240,7 +240,6 @@ def design_command(
     evals: int = _EVALS,
 ) -> None:
     """Certify a controller over a (Km, Tm) box: Kc (handout 3.2) or a family beyond P."""
-    from ev3drive.analysis.derivations import design_bundle
     from ev3drive.model.params import FeedbackSpecs
 
     out_path = check_out_dir("--out", out)
@@ -253,8 +252,15 @@ def design_command(
         _design_family(controller.value, None if optimise is None else optimise.value, box,
                        specs, out_path, as_json, min_headroom, evals)
         return
-    bundle = design_bundle(box, specs, kc=kc, to_s=to)
-    res = bundle.result
+    if figures:  # the Bode family and the root locus need python-control and sympy
+        from ev3drive.analysis.derivations import design_bundle
+
+        bundle = design_bundle(box, specs, kc=kc, to_s=to)
+        res = bundle.result
+    else:
+        from ev3drive.design.proportional import design_feedback
+
+        res = design_feedback(box, specs, kc=kc, to_s=to)
     data = res.to_dict() | {"command": "design", "versions": versions()}
     with staged_output(out_path) as stage:
         written = []
