@@ -9,6 +9,10 @@ import matplotlib
 
 matplotlib.use("Agg")  # headless and deterministic: figures are files, never windows
 matplotlib.rcParams["svg.hashsalt"] = "ev3drive"  # stable SVG ids across runs
+# A fixed legend corner: "best" scans every data point for overlap and took about 40 % of a
+# scope figure's time; a translucent frame keeps covered data visible.
+matplotlib.rcParams["legend.loc"] = "upper right"
+matplotlib.rcParams["legend.framealpha"] = 0.7
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 

@@ -57,7 +57,7 @@ def plot_angles(result: SimResult) -> Figure:
             ax.plot(t, result.ref_deg[:, w], color="0.6", lw=1.0, label="reference")
         ax.set_ylabel(f"{name} angle (deg)")
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best", fontsize=8)
+        ax.legend(fontsize=8)
     axes[-1].set_xlabel("time (s)")
     axes[0].set_title(f"Motor angles: {run_title(result)}")
     return fig
@@ -79,7 +79,7 @@ def plot_commands(result: SimResult) -> Figure:
     ax.set_ylabel("motor command (% of supply)")
     ax.set_title(f"Motor voltages: {run_title(result)}")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(fontsize=8)
     return fig
 
 
@@ -100,7 +100,7 @@ def plot_xy(results: SimResult | Sequence[SimResult], labels: Sequence[str] | No
     ax.set_ylabel("y (cm)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize=8)
+    ax.legend(fontsize=8)
     ax.set_title("Robot path (XY)")
     if not np.all(np.isfinite(runs[0].x_m)):
         ax.text(0.5, 0.5, "run diverged", transform=ax.transAxes, ha="center", color="red")

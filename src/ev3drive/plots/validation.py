@@ -39,7 +39,7 @@ def plot_verification(v: Verification) -> Figure:
     axes[2].set_xlabel("time (s)")
     for ax in axes:
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=7)
     return fig
 
 
@@ -74,7 +74,7 @@ def plot_model_comparison(cmp: ModelComparison) -> Figure:
     axes[2].set_xlabel("share of the RMS difference removed by taking the effect out (%)")
     for ax in axes[:2]:
         ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=7)
     return fig
 
 
