@@ -23,7 +23,7 @@ def test_motor_block_offsets_and_sizes() -> None:
                              ("M_C", "gear_damping_n_m_s_rad")):
             assert base + getattr(plant, const) == plant.PARAM_NAMES.index(
                 f"robot.{side}.{field}")
-    assert plant.RIGHT - plant.LEFT == plant.NM == 11
+    assert plant.RIGHT - plant.LEFT == plant.NM == 14
     assert plant.P_SIZE == len(plant.PARAM_NAMES)
     assert len(set(plant.PARAM_NAMES)) == plant.P_SIZE
     assert plant.N_COEFFS == MAX_COEFFS == 8

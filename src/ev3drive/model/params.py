@@ -72,10 +72,17 @@ class MotorParams:
     backlash_deg: float = 3.0  # total free play between encoder and wheel hub
     gear_stiffness_n_m_rad: float = 20.0  # plastic gears, hub and tyre, in contact
     gear_damping_n_m_s_rad: float = 0.05  # damping of that compliance (about 0.3 of critical)
+    # issue 17 (model/presets.py gives the sources); the defaults switch each effect off:
+    static_friction_n_m: float = 0.0  # breakaway torque, >= coulomb; 0: no stick-slip
+    stribeck_speed_rad_s: float = 0.5  # speed over which friction falls from static to Coulomb
+    reverse_gain: float = 1.0  # drive in reverse relative to forward (1: symmetric)
 
     def __post_init__(self) -> None:
-        _validate_positive(self, "motor.")
+        _validate_positive(self, "motor.", allow_zero=("static_friction_n_m",))
         check_range("motor.gear_efficiency", self.gear_efficiency, 1e-3, 1.0)
+        if 0.0 < self.static_friction_n_m < self.coulomb_n_m:
+            raise ParameterError("motor.static_friction_n_m", self.static_friction_n_m,
+                                 f"must be 0 (off) or at least coulomb_n_m = {self.coulomb_n_m}")
 
 
 @dataclass(frozen=True)
@@ -83,14 +90,18 @@ class BatteryParams:
     """The EV3 battery: an open-circuit voltage behind an internal resistance (sag under load).
 
     Source: 6 AA cells or the Li-ion pack give about 7.0-8.3 V under load with about 0.25 ohm.
-    ``open_circuit_v`` is the battery-level knob: Km rises with it.
+    ``open_circuit_v`` is the battery-level knob: Km rises with it; ``discharge_v_per_a_s``
+    lowers it by the charge drawn during a run (0: off).
     """
 
     open_circuit_v: float = 7.4
     internal_resistance_ohm: float = 0.25
+    # open-circuit voltage lost per ampere-second drawn (0: a battery that never discharges)
+    discharge_v_per_a_s: float = 0.0
 
     def __post_init__(self) -> None:
-        _validate_positive(self, "battery.", allow_zero=("internal_resistance_ohm",))
+        _validate_positive(self, "battery.", allow_zero=("internal_resistance_ohm",
+                                                         "discharge_v_per_a_s"))
 
 
 @dataclass(frozen=True)
@@ -539,6 +550,8 @@ PLAUSIBLE_RANGES: dict[str, PlausibleRange] = {
                                         mixups=((1e-3, "millivolts rather than volts"),)),
     "robot.battery.internal_resistance_ohm": _pr(0.0, 5.0, "ohm", "the battery's internal "
                                                  "resistance", minimum_open=False),
+    "robot.battery.discharge_v_per_a_s": _pr(0.0, 0.05, "V/(A s)", "the battery's discharge "
+                                             "rate", minimum_open=False),
     "robot.body.mass_kg": _pr(0.2, 5.0, "kg", "the robot's mass",
                               mixups=((1e-3, "grams rather than kilograms"),)),
     "robot.body.wheel_radius_m": _pr(0.005, 0.15, "m", "the wheel radius", mixups=_MM),
@@ -556,6 +569,10 @@ PLAUSIBLE_RANGES: dict[str, PlausibleRange] = {
     "robot.motor.coulomb_n_m": _pr(1e-4, 0.5, "N m", "the Coulomb friction"),
     "robot.motor.friction_smoothing_rad_s": _pr(1e-4, 10.0, "rad/s", "the friction smoothing"),
     "robot.motor.backlash_deg": _pr(0.01, 30.0, "deg", "the backlash"),
+    "robot.motor.static_friction_n_m": _pr(0.0, 0.5, "N m", "the static friction",
+                                           minimum_open=False),
+    "robot.motor.stribeck_speed_rad_s": _pr(1e-3, 50.0, "rad/s", "the Stribeck speed"),
+    "robot.motor.reverse_gain": _pr(0.5, 1.5, "", "the reverse-drive gain"),
     # stiffness and damping: SimConfig's RK4 guard judges them with the step they need
     "robot.motor.gear_stiffness_n_m_rad": _pr(*_ANY, "N m/rad", "the gear stiffness"),
     "robot.motor.gear_damping_n_m_s_rad": _pr(*_ANY, "N m s/rad", "the gear damping"),

@@ -40,7 +40,8 @@ from numba import njit
 from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
 
 __all__ = ["INITIAL_STATE", "N_STATE", "PARAM_NAMES", "P_SIZE", "Q_SIZE", "derive_coeffs",
-           "disturbance_torque", "robot_rhs", "rk4_step"]
+           "disturbance_torque", "drive_torque_j", "robot_rhs", "robot_rhs_st", "rk4_step",
+           "rk4_step_st", "stick_slip_step"]
 
 N_STATE = 14
 #: The robot at rest at the origin, heading along x (cos psi = 1), gears centred in their play.
@@ -59,9 +60,11 @@ MOTOR_FIELDS = (
     "resistance_ohm", "inductance_h", "ke_v_s_rad", "gear_efficiency", "inertia_kg_m2",
     "viscous_n_m_s_rad", "coulomb_n_m", "friction_smoothing_rad_s", "backlash_deg",
     "gear_stiffness_n_m_rad", "gear_damping_n_m_s_rad",
+    # issue 17: stick-slip (0: off, the smoothed Coulomb friction above), direction asymmetry
+    "static_friction_n_m", "stribeck_speed_rad_s", "reverse_gain",
 )
 ROBOT_GROUP_FIELDS = {
-    "battery": ("open_circuit_v", "internal_resistance_ohm"),
+    "battery": ("open_circuit_v", "internal_resistance_ohm", "discharge_v_per_a_s"),
     "firmware": ("pwm_offset_pct", "pwm_slope", "command_limit_pct"),
     "body": ("mass_kg", "wheel_radius_m", "half_track_m", "yaw_inertia_kg_m2",
              "wheel_inertia_kg_m2", "rolling_load_n_m"),
@@ -119,11 +122,15 @@ M_WS = MOTOR_FIELDS.index("friction_smoothing_rad_s")
 M_BL = MOTOR_FIELDS.index("backlash_deg")
 M_K = MOTOR_FIELDS.index("gear_stiffness_n_m_rad")
 M_C = MOTOR_FIELDS.index("gear_damping_n_m_s_rad")
+M_TS = MOTOR_FIELDS.index("static_friction_n_m")
+M_VST = MOTOR_FIELDS.index("stribeck_speed_rad_s")
+M_REV = MOTOR_FIELDS.index("reverse_gain")
 NM = len(MOTOR_FIELDS)
 LEFT = _OFFSET["robot.left.resistance_ohm"]
 RIGHT = _OFFSET["robot.right.resistance_ohm"]
 B_VOC = _OFFSET["robot.battery.open_circuit_v"]
 B_RB = _OFFSET["robot.battery.internal_resistance_ohm"]
+B_DIS = _OFFSET["robot.battery.discharge_v_per_a_s"]
 F_OFF = _OFFSET["robot.firmware.pwm_offset_pct"]
 F_SLOPE = _OFFSET["robot.firmware.pwm_slope"]
 F_LIM = _OFFSET["robot.firmware.command_limit_pct"]
@@ -169,6 +176,7 @@ SYNC_KI = _OFFSET["sync.ki"]  # %/(deg s) on the running sum of (e_L - e_R) Ts
 OFFSETS: dict[str, str] = {
     "LEFT": "robot.left.resistance_ohm", "RIGHT": "robot.right.resistance_ohm",
     "B_VOC": "robot.battery.open_circuit_v", "B_RB": "robot.battery.internal_resistance_ohm",
+    "B_DIS": "robot.battery.discharge_v_per_a_s",
     "F_OFF": "robot.firmware.pwm_offset_pct", "F_SLOPE": "robot.firmware.pwm_slope",
     "F_LIM": "robot.firmware.command_limit_pct", "BD_M": "robot.body.mass_kg",
     "BD_RW": "robot.body.wheel_radius_m", "BD_B": "robot.body.half_track_m",
@@ -188,19 +196,19 @@ OFFSETS: dict[str, str] = {
 
 # --- derived coefficients, computed once per run so the hot right-hand side only multiplies ---
 (Q_INV_L, Q_R, Q_KE, Q_KT_J, Q_BV_J, Q_TC_J, Q_INV_J, Q_WS2, Q_HALF, Q_K, Q_C, Q_BL_EPS,
- Q_BL_LO, Q_BL_INV2EPS) = range(14)
-QM = 14  # offset of the right motor's block
-Q_VOC = 28
-Q_RB = 29
-Q_ROLL = 30
-Q_WWS2 = 31
-Q_MD = 32
-Q_MO = 33
-Q_PSI = 34
-Q_V = 35
-Q_DIST = 36
-Q_DSCALE = 37
-Q_SIZE = 38
+ Q_BL_LO, Q_BL_INV2EPS, Q_ST_J, Q_EX_J, Q_INV_VST2) = range(17)
+QM = 17  # offset of the right motor's block
+Q_VOC = 2 * QM
+Q_RB = Q_VOC + 1
+Q_ROLL = Q_VOC + 2
+Q_WWS2 = Q_VOC + 3
+Q_MD = Q_VOC + 4
+Q_MO = Q_VOC + 5
+Q_PSI = Q_VOC + 6
+Q_V = Q_VOC + 7
+Q_DIST = Q_VOC + 8
+Q_DSCALE = Q_VOC + 9
+Q_SIZE = Q_VOC + 10
 
 
 @njit(cache=True, error_model="numpy")
@@ -228,6 +236,10 @@ def derive_coeffs(p: np.ndarray) -> tuple:
         q[qb + Q_BL_EPS] = eps
         q[qb + Q_BL_LO] = q[qb + Q_HALF] - eps
         q[qb + Q_BL_INV2EPS] = 0.5 / eps
+        # stick-slip: static torque and its excess over Coulomb, per unit inertia (0: off)
+        q[qb + Q_ST_J] = p[base + M_TS] * inv_j
+        q[qb + Q_EX_J] = max(p[base + M_TS] - p[base + M_TC], 0.0) * inv_j
+        q[qb + Q_INV_VST2] = 1.0 / p[base + M_VST] ** 2
     r = p[BD_RW]
     b = p[BD_B]
     trans = p[BD_M] * r * r / 4.0
@@ -248,7 +260,7 @@ def derive_coeffs(p: np.ndarray) -> tuple:
     return (q[0], q[1], q[2], q[3], q[4], q[5], q[6], q[7], q[8], q[9], q[10], q[11], q[12],
             q[13], q[14], q[15], q[16], q[17], q[18], q[19], q[20], q[21], q[22], q[23], q[24],
             q[25], q[26], q[27], q[28], q[29], q[30], q[31], q[32], q[33], q[34], q[35], q[36],
-            q[37])
+            q[37], q[38], q[39], q[40], q[41], q[42], q[43])
 
 
 @njit(cache=True, error_model="numpy")
@@ -354,3 +366,177 @@ def rk4_step(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r
     s = axpy(s, h / 3.0, k2)
     s = axpy(s, h / 3.0, k3)
     return axpy(s, h / 6.0, k4)
+
+
+# --- stick-slip (issue 17): a hybrid motor that the fixed-step integrator handles exactly ---
+# A motor with static friction Ts > 0 is either stuck (speed held at 0 while the torque that
+# drives it, Kt i - tau_g, stays within +/-Ts) or slipping, against the Stribeck friction
+#     Tf(w) = (Tc + (Ts - Tc) exp(-(w/ws)^2)) sign(w) + b w
+# (sign(0) taken from the drive torque, so a released motor starts the way it is pushed). The
+# switch between the two is an event inside a sub-step: :func:`stick_slip_step` finds it by
+# regula falsi on the sub-step's own RK4 solution and restarts the step from it, so RK4 never
+# integrates across the discontinuity. Smoothing the curve instead would let a "stuck" motor
+# creep at about ws T/Ts: degrees per second, not the 0.01 deg the issue asks for.
+
+#: At most this many stick/release events inside one sub-step; more is a chattering load and
+#: the rest of the sub-step is integrated without looking for events.
+MAX_EVENTS = 8
+_EVENT_ITER = 6  # regula-falsi refinements of an event's instant within a sub-step
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def drive_torque_j(q: tuple, qb: int, i: float, tg: float) -> float:
+    """Torque on a motor other than its friction, per unit inertia (rad/s^2), at zero speed."""
+    return q[qb + Q_KT_J] * i - q[qb + Q_INV_J] * tg
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def _motor_st(q: tuple, qb: int, v_app: float, i: float, wm: float, tg: float, stuck: float
+              ) -> tuple[float, float]:
+    di = (v_app - q[qb + Q_R] * i - q[qb + Q_KE] * wm) * q[qb + Q_INV_L]
+    if q[qb + Q_ST_J] == 0.0:  # this motor has no stiction: the smoothed Coulomb law
+        dw = (q[qb + Q_KT_J] * i - q[qb + Q_BV_J] * wm
+              - q[qb + Q_TC_J] * wm / math.sqrt(wm * wm + q[qb + Q_WS2])
+              - q[qb + Q_INV_J] * tg)
+        return di, dw
+    if stuck != 0.0:
+        return di, 0.0
+    drive = drive_torque_j(q, qb, i, tg)
+    sgn = 1.0 if wm > 0.0 else (-1.0 if wm < 0.0 else (1.0 if drive >= 0.0 else -1.0))
+    fric = (q[qb + Q_TC_J] + q[qb + Q_EX_J] * math.exp(-wm * wm * q[qb + Q_INV_VST2])) * sgn
+    return di, drive - q[qb + Q_BV_J] * wm - fric
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def robot_rhs_st(s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: float, q: tuple,
+                 stuck_l: float, stuck_r: float) -> tuple:
+    """:func:`robot_rhs` with the stick-slip motors; ``stuck_l/r`` are 1.0 while stuck.
+
+    A copy of :func:`robot_rhs` rather than a shared body, so that the robot without stiction
+    keeps its compiled arithmetic bit for bit.
+    """
+    v_bus = q[Q_VOC] - q[Q_RB] * (duty_l * s[0] + duty_r * s[3])
+    tg_l = _gear_torque(q, 0, s[1], s[6], s[2], s[8])
+    tg_r = _gear_torque(q, QM, s[4], s[7], s[5], s[9])
+    di_l, dw_l = _motor_st(q, 0, duty_l * v_bus, s[0], s[2], tg_l, stuck_l)
+    di_r, dw_r = _motor_st(q, QM, duty_r * v_bus, s[3], s[5], tg_r, stuck_r)
+    ww2 = q[Q_WWS2]
+    f_l = tg_l - q[Q_ROLL] * s[8] / math.sqrt(s[8] * s[8] + ww2) + tq_l
+    f_r = tg_r - q[Q_ROLL] * s[9] / math.sqrt(s[9] * s[9] + ww2) + tq_r
+    yaw_rate = q[Q_PSI] * (s[9] - s[8])
+    v = q[Q_V] * (s[8] + s[9])
+    return (di_l, s[2], dw_l, di_r, s[5], dw_r, s[8], s[9],
+            q[Q_MD] * f_l + q[Q_MO] * f_r, q[Q_MO] * f_l + q[Q_MD] * f_r,
+            v * s[12], v * s[13], -s[13] * yaw_rate, s[12] * yaw_rate)
+
+
+@njit(cache=True, error_model="numpy", fastmath=_FAST)
+def rk4_step_st(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: float,
+                q: tuple, stuck_l: float, stuck_r: float) -> tuple:
+    """:func:`rk4_step` of :func:`robot_rhs_st` with the stuck flags held over the step."""
+    k1 = robot_rhs_st(s, duty_l, duty_r, tq_l, tq_r, q, stuck_l, stuck_r)
+    k2 = robot_rhs_st(axpy(s, 0.5 * h, k1), duty_l, duty_r, tq_l, tq_r, q, stuck_l, stuck_r)
+    k3 = robot_rhs_st(axpy(s, 0.5 * h, k2), duty_l, duty_r, tq_l, tq_r, q, stuck_l, stuck_r)
+    k4 = robot_rhs_st(axpy(s, h, k3), duty_l, duty_r, tq_l, tq_r, q, stuck_l, stuck_r)
+    s = axpy(s, h / 6.0, k1)
+    s = axpy(s, h / 3.0, k2)
+    s = axpy(s, h / 3.0, k3)
+    return axpy(s, h / 6.0, k4)
+
+
+@njit(cache=True, error_model="numpy")
+def _event_fn(q: tuple, s: tuple, w: int, stuck: float) -> float:
+    """The function whose sign change is motor ``w``'s next event (see stick_slip_step)."""
+    qb = 0 if w == 0 else QM
+    if stuck != 0.0:  # release when |drive| exceeds the static torque
+        tg = _gear_torque(q, qb, s[1 + 3 * w], s[6 + w], 0.0, s[8 + w])
+        return abs(drive_torque_j(q, qb, s[3 * w], tg)) - q[qb + Q_ST_J]
+    return s[2 + 3 * w]  # slipping: the motor's speed reaching zero
+
+
+@njit(cache=True, error_model="numpy")
+def _replace_speed(s: tuple, w: int) -> tuple:
+    if w == 0:
+        return (s[0], s[1], 0.0, s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11],
+                s[12], s[13])
+    return (s[0], s[1], s[2], s[3], s[4], 0.0, s[6], s[7], s[8], s[9], s[10], s[11], s[12],
+            s[13])
+
+
+@njit(cache=True, error_model="numpy")
+def stick_slip_step(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: float,
+                    tq_r: float, q: tuple, stuck_l: float, stuck_r: float
+                    ) -> tuple[tuple, float, float]:
+    """One RK4 sub-step of length ``h`` of the robot with stick-slip motors, events included.
+
+    Integrates with :func:`rk4_step_st`; if a motor's event function changes sign over the
+    step (a slipping motor's speed reaches zero, or a stuck motor's drive torque exceeds its
+    static torque), the instant is found by regula falsi on the RK4 solution, the state is
+    advanced to it, the switch is applied (a motor reaching zero speed sticks when its drive is
+    within the static torque and otherwise slips on, reversing), and the rest of the step is
+    integrated from there.
+
+    Returns
+    -------
+    (state, stuck_l, stuck_r)
+    """
+    rem = h
+    stuck = (stuck_l, stuck_r)
+    for _ in range(MAX_EVENTS):
+        s1 = rk4_step_st(rem, s, duty_l, duty_r, tq_l, tq_r, q, stuck[0], stuck[1])
+        first = 2.0
+        which = -1
+        for w in range(2):
+            qb = 0 if w == 0 else QM
+            if q[qb + Q_ST_J] == 0.0:
+                continue
+            g0 = _event_fn(q, s, w, stuck[w])
+            g1 = _event_fn(q, s1, w, stuck[w])
+            if stuck[w] != 0.0:
+                hit = g1 > 0.0
+            else:
+                hit = g0 != 0.0 and g0 * g1 <= 0.0
+            if not hit:
+                continue
+            # regula falsi on [0, 1] of the step fraction, bracket (a, ga) .. (b, gb); a stuck
+            # motor already past its static torque at the step's start is released at once
+            a, ga, b, gb = 0.0, g0, 1.0, g1
+            f = 0.0 if (ga == gb or (stuck[w] != 0.0 and ga >= 0.0)) else ga / (ga - gb)
+            for _it in range(_EVENT_ITER):
+                if not 0.0 < f < 1.0:
+                    break
+                gf = _event_fn(q, rk4_step_st(f * rem, s, duty_l, duty_r, tq_l, tq_r, q,
+                                              stuck[0], stuck[1]), w, stuck[w])
+                if gf == 0.0:
+                    break
+                if (gf > 0.0) == (ga > 0.0):
+                    a, ga = f, gf
+                else:
+                    b, gb = f, gf
+                f_new = a + (b - a) * ga / (ga - gb)
+                if abs(f_new - f) < 1e-9:
+                    f = f_new
+                    break
+                f = f_new
+            f = min(max(f, 0.0), 1.0)
+            if f < first:
+                first = f
+                which = w
+        if which < 0:
+            return s1, stuck[0], stuck[1]
+        if first > 0.0:
+            s = rk4_step_st(first * rem, s, duty_l, duty_r, tq_l, tq_r, q, stuck[0], stuck[1])
+        rem -= first * rem
+        w = which
+        qb = 0 if w == 0 else QM
+        if stuck[w] != 0.0:
+            new = 0.0  # released: slips from zero speed the way the drive pushes
+        else:
+            s = _replace_speed(s, w)
+            tg = _gear_torque(q, qb, s[1 + 3 * w], s[6 + w], 0.0, s[8 + w])
+            new = 1.0 if abs(drive_torque_j(q, qb, s[3 * w], tg)) <= q[qb + Q_ST_J] else 0.0
+        stuck = (new, stuck[1]) if w == 0 else (stuck[0], new)
+        if rem <= 1e-12 * h:
+            return s, stuck[0], stuck[1]
+    s = rk4_step_st(rem, s, duty_l, duty_r, tq_l, tq_r, q, stuck[0], stuck[1])
+    return s, stuck[0], stuck[1]

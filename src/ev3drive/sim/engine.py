@@ -39,6 +39,7 @@ from numba import njit, prange
 from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
 from ev3drive.model.motor import zoh_terms
 from ev3drive.model.plant import (
+    B_DIS,
     B_RB,
     B_VOC,
     BD_B,
@@ -63,6 +64,8 @@ from ev3drive.model.plant import (
     LEFT,
     M_KE,
     M_R,
+    M_REV,
+    M_TS,
     RIGHT,
     S_QUANT,
     S_RES,
@@ -77,6 +80,7 @@ from ev3drive.model.plant import (
     derive_coeffs,
     disturbance_torque,
     rk4_step,
+    stick_slip_step,
 )
 from ev3drive.model.signals import signal_value
 
@@ -197,6 +201,15 @@ def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.nd
     h = ts / m
     s = INITIAL_STATE
     q = derive_coeffs(p)
+    # issue 17's effects, each off in the lab robot (which then runs exactly the old loop)
+    stick_on = p[LEFT + M_TS] > 0.0 or p[RIGHT + M_TS] > 0.0
+    st_l = 1.0  # stick-slip motors start at rest, stuck
+    st_r = 1.0
+    rev_l = p[LEFT + M_REV]
+    rev_r = p[RIGHT + M_REV]
+    discharge = p[B_DIS] > 0.0
+    pv = p.copy() if discharge else p  # the run's parameters with the battery as it is now
+    drawn = 0.0  # charge drawn from the battery so far (A s)
     hist_in = np.zeros((2, 8))
     hist_out = np.zeros((2, 8))
     hist_ref = np.zeros((2, 8))
@@ -300,6 +313,10 @@ def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.nd
                 applied[w] = cmd
             a = applied[w]
             duty[w] = 0.0 if a == 0.0 else math.copysign(p[F_OFF] + p[F_SLOPE] * abs(a), a) / 100.0
+            if duty[w] < 0.0:  # direction asymmetry: the reverse drive's relative strength
+                rev = rev_l if w == 0 else rev_r
+                if rev != 1.0:
+                    duty[w] *= rev
             # summary
             au = abs(u)
             if au > summary[w]:
@@ -336,7 +353,7 @@ def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.nd
             n_err += 1
         if t >= swin - 1e-12:
             n_settle += 1
-        v_bus = p[B_VOC] - p[B_RB] * (duty[0] * s[0] + duty[1] * s[3])
+        v_bus = pv[B_VOC] - p[B_RB] * (duty[0] * s[0] + duty[1] * s[3])
         if store:
             r = p[BD_RW]
             traces[k, 10] = s[10]
@@ -361,7 +378,17 @@ def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.nd
             # the load torque is held over each sub-step, read at its midpoint so that a push
             # starting on a sample instant is not missed by floating-point rounding of k * Ts
             tq_l, tq_r = disturbance_torque(t + (j + 0.5) * hs, q, pushes)
-            s = rk4_step(hs, s, duty[0], duty[1], tq_l, tq_r, q)
+            if stick_on:
+                s, st_l, st_r = stick_slip_step(hs, s, duty[0], duty[1], tq_l, tq_r, q, st_l,
+                                                st_r)
+            else:
+                s = rk4_step(hs, s, duty[0], duty[1], tq_l, tq_r, q)
+        if discharge:
+            # battery current d_L i_L + d_R i_R at the interval's end, times its length: the
+            # open-circuit voltage falls with the charge drawn (braking returns none)
+            drawn += max(duty[0] * s[0] + duty[1] * s[3], 0.0) * hk
+            pv[B_VOC] = max(p[B_VOC] - p[B_DIS] * drawn, 0.0)
+            q = derive_coeffs(pv)
         for w in range(2):
             u_m = applied[w]
             model_th[w] += tm * e1k * model_w[w] + km * gk * u_m

@@ -1,0 +1,145 @@
+"""Issue 17: the physics real EV3 motors show, and the presets that switch it on.
+
+The stick-slip motor is checked against an event-driven reference: scipy's ``solve_ivp``
+(DOP853, rtol 1e-10) integrates ``plant.robot_rhs_st`` between samples and stops at every stick
+and release event (a slipping motor's speed reaching zero; a stuck motor's drive torque
+reaching its static torque), applies the same switching rule and restarts. The fixed-step
+engine must agree within 0.01 deg (the issue's figure).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from ev3drive.errors import ParameterError
+from ev3drive.model import plant
+from ev3drive.model.params import MotorParams, RobotParams, SensorParams
+from ev3drive.model.signals import triangle_wave
+from ev3drive.sim.config import SimConfig, pack_params
+from ev3drive.sim.run import simulate
+
+
+def _stiction_robot(static_n_m: float = 0.03) -> RobotParams:
+    # unquantised and not rounded: the loop is then a function of the state alone, so the two
+    # integrations may be compared to their tolerance
+    base = RobotParams()
+    return dataclasses.replace(
+        base,
+        left=dataclasses.replace(base.left, static_friction_n_m=static_n_m),
+        right=dataclasses.replace(base.right, static_friction_n_m=static_n_m + 0.004),
+        sensors=SensorParams(quantise=False),
+        firmware=dataclasses.replace(base.firmware, integer_command=False))
+
+
+def _duty(u: float) -> float:
+    cmd = max(-100.0, min(100.0, u))
+    return 0.0 if cmd == 0 else math.copysign(5.0 + 0.95 * abs(cmd), cmd) / 100.0
+
+
+def _drive(q: tuple, w: int, y: np.ndarray) -> float:
+    qb = 0 if w == 0 else plant.QM
+    tg = plant._gear_torque(q, qb, y[1 + 3 * w], y[6 + w], 0.0, y[8 + w])
+    return plant.drive_torque_j(q, qb, y[3 * w], tg)
+
+
+def _event_reference(config: SimConfig) -> tuple[np.ndarray, int]:
+    """Motor angles (deg) at every sample by event-driven solve_ivp, and the events seen."""
+    q = plant.derive_coeffs(pack_params(config))
+    ts = config.lab.ts_s
+    st_j = (q[plant.Q_ST_J], q[plant.QM + plant.Q_ST_J])
+    y = np.array(plant.INITIAL_STATE)
+    stuck = [1.0, 1.0]
+    angles = np.empty((config.n_steps + 1, 2))
+    ref_sig, test_sig = config.references()[0], config.test_signals()[0]
+    n_events = 0
+    for k in range(config.n_steps + 1):
+        t = k * ts
+        th = np.degrees([y[1], y[4]])
+        angles[k] = th
+        if config.mode == "identify":
+            u = (float(test_sig(t)),) * 2
+        else:
+            r = float(ref_sig(t))
+            u = tuple(config.lab.kc * (r - th[w]) for w in range(2))
+        if k == config.n_steps:
+            break
+        dl, dr = _duty(u[0]), _duty(u[1])
+        t0, t1 = t, t + ts
+        while t0 < t1 - 1e-15:
+            events = []
+            for w in range(2):
+                if stuck[w]:
+                    def ev(_t, yy, w=w):
+                        return abs(_drive(q, w, yy)) - st_j[w]
+                    ev.direction = 1.0
+                else:
+                    sgn = np.sign(y[2 + 3 * w]) or np.sign(_drive(q, w, y))
+
+                    def ev(_t, yy, w=w):
+                        return yy[2 + 3 * w]
+                    ev.direction = -sgn  # back towards zero, not the start at zero
+                ev.terminal = True
+                events.append(ev)
+
+            def f(_t, yy, dl=dl, dr=dr):
+                return np.array(plant.robot_rhs_st(tuple(yy), dl, dr, 0.0, 0.0, q, stuck[0],
+                                                   stuck[1]))
+
+            sol = solve_ivp(f, (t0, t1), y, method="DOP853", rtol=1e-10, atol=1e-12,
+                            events=events)
+            y = sol.y[:, -1].copy()
+            t0 = sol.t[-1]
+            if sol.status == 1:  # an event: switch as the engine does
+                w = next(i for i in range(2) if sol.t_events[i].size)
+                n_events += 1
+                if stuck[w]:
+                    stuck[w] = 0.0
+                else:
+                    y[2 + 3 * w] = 0.0
+                    stuck[w] = 1.0 if abs(_drive(q, w, y)) <= st_j[w] else 0.0
+    return angles, n_events
+
+
+def test_stick_slip_breakaway_matches_an_event_driven_reference_within_0p01_deg():
+    # a triangle command 0 -> 40 % -> 0 twice: each motor breaks away on the way up and sticks
+    # again at the bottom, where the command is below its static torque
+    config = SimConfig(robot=_stiction_robot(), mode="identify", duration_s=8.0,
+                       test_signal=triangle_wave(20.0, 0.25))
+    ours = simulate(config).angle_deg
+    ref, n_events = _event_reference(config)
+    assert n_events >= 4  # the case does exercise breakaway and sticking on both motors
+    err = np.max(np.abs(ours - ref))
+    assert err < 0.01, err
+    assert np.max(np.abs(ref)) > 1000.0  # and the motors did turn
+
+
+def test_stick_slip_in_closed_loop_matches_the_reference_within_0p01_deg():
+    # P control on the triangle reference: the error reverses the command at every turn of
+    # the reference, so the motors stick and break away under feedback
+    config = SimConfig(robot=_stiction_robot(), mode="closed-loop", duration_s=6.0)
+    ours = simulate(config).angle_deg
+    ref, n_events = _event_reference(config)
+    assert n_events >= 4
+    err = np.max(np.abs(ours - ref))
+    assert err < 0.01, err
+
+
+def test_a_command_below_breakaway_leaves_the_motor_still_and_one_above_moves_it():
+    from ev3drive.model.signals import step
+    robot = _stiction_robot(0.04)
+    held = simulate(SimConfig(robot=robot, mode="identify", duration_s=1.0,
+                              test_signal=step(4.0)))
+    assert np.max(np.abs(held.angle_deg)) == 0.0  # stuck: not a creep of degrees per second
+    moved = simulate(SimConfig(robot=robot, mode="identify", duration_s=1.0,
+                               test_signal=step(12.0)))
+    assert np.min(moved.angle_deg[-1]) > 100.0
+
+
+def test_static_friction_below_coulomb_is_refused():
+    with pytest.raises(ParameterError, match="static_friction_n_m"):
+        MotorParams(coulomb_n_m=0.02, static_friction_n_m=0.01)
