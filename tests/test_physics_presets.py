@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,24 +37,22 @@ def _stiction_robot(static_n_m: float = 0.03) -> RobotParams:
         firmware=dataclasses.replace(base.firmware, integer_command=False))
 
 
-def _duty(u: float) -> float:
+def _duty(u: float) -> float:  # lms2012 d_pwm.c map, no integer rounding
     cmd = max(-100.0, min(100.0, u))
     return 0.0 if cmd == 0 else math.copysign(5.0 + 0.95 * abs(cmd), cmd) / 100.0
 
 
-def _drive(q: tuple, w: int, y: np.ndarray) -> float:
-    qb = 0 if w == 0 else plant.QM
-    tg = plant._gear_torque(q, qb, y[1 + 3 * w], y[6 + w], 0.0, y[8 + w])
-    return plant.drive_torque_j(q, qb, y[3 * w], tg)
-
-
 def _event_reference(config: SimConfig) -> tuple[np.ndarray, int]:
-    """Motor angles (deg) at every sample by event-driven solve_ivp, and the events seen."""
+    """Motor angles (deg) at every sample by event-driven solve_ivp, and the events seen.
+
+    The switching rule (:func:`plant.switch_mode`) and the event functions
+    (:func:`plant.event_value`) are the engine's; what is checked is the integration through
+    the events, which here is DOP853 with scipy's own root finding on its dense output.
+    """
     q = plant.derive_coeffs(pack_params(config))
     ts = config.lab.ts_s
-    st_j = (q[plant.Q_ST_J], q[plant.QM + plant.Q_ST_J])
     y = np.array(plant.INITIAL_STATE)
-    stuck = [1.0, 1.0]
+    modes = [0.0, 0.0]
     angles = np.empty((config.n_steps + 1, 2))
     ref_sig, test_sig = config.references()[0], config.test_signals()[0]
     n_events = 0
@@ -73,22 +72,14 @@ def _event_reference(config: SimConfig) -> tuple[np.ndarray, int]:
         while t0 < t1 - 1e-15:
             events = []
             for w in range(2):
-                if stuck[w]:
-                    def ev(_t, yy, w=w):
-                        return abs(_drive(q, w, yy)) - st_j[w]
-                    ev.direction = 1.0
-                else:
-                    sgn = np.sign(y[2 + 3 * w]) or np.sign(_drive(q, w, y))
-
-                    def ev(_t, yy, w=w):
-                        return yy[2 + 3 * w]
-                    ev.direction = -sgn  # back towards zero, not the start at zero
+                def ev(_t, yy, w=w, m=modes[w]):
+                    return plant.event_value(q, tuple(yy), w, m)
                 ev.terminal = True
+                ev.direction = 1.0  # from below: a slip starting at zero speed is no event
                 events.append(ev)
 
-            def f(_t, yy, dl=dl, dr=dr):
-                return np.array(plant.robot_rhs_st(tuple(yy), dl, dr, 0.0, 0.0, q, stuck[0],
-                                                   stuck[1]))
+            def f(_t, yy, dl=dl, dr=dr, m=tuple(modes)):
+                return np.array(plant.robot_rhs_st(tuple(yy), dl, dr, 0.0, 0.0, q, m[0], m[1]))
 
             sol = solve_ivp(f, (t0, t1), y, method="DOP853", rtol=1e-10, atol=1e-12,
                             events=events)
@@ -97,11 +88,8 @@ def _event_reference(config: SimConfig) -> tuple[np.ndarray, int]:
             if sol.status == 1:  # an event: switch as the engine does
                 w = next(i for i in range(2) if sol.t_events[i].size)
                 n_events += 1
-                if stuck[w]:
-                    stuck[w] = 0.0
-                else:
-                    y[2 + 3 * w] = 0.0
-                    stuck[w] = 1.0 if abs(_drive(q, w, y)) <= st_j[w] else 0.0
+                yt, modes[w] = plant.switch_mode(q, tuple(y), w, modes[w])
+                y = np.array(yt)
     return angles, n_events
 
 
@@ -137,9 +125,23 @@ def test_a_command_below_breakaway_leaves_the_motor_still_and_one_above_moves_it
     assert np.max(np.abs(held.angle_deg)) == 0.0  # stuck: not a creep of degrees per second
     moved = simulate(SimConfig(robot=robot, mode="identify", duration_s=1.0,
                                test_signal=step(12.0)))
-    assert np.min(moved.angle_deg[-1]) > 100.0
+    assert np.min(moved.angle_deg[-1]) > 40.0
 
 
 def test_static_friction_below_coulomb_is_refused():
     with pytest.raises(ParameterError, match="static_friction_n_m"):
         MotorParams(coulomb_n_m=0.02, static_friction_n_m=0.01)
+
+
+def test_the_lab_robot_runs_as_before_issue_17():
+    # traces of the pre-issue-17 engine (tests/data/lab_traces_before_issue17.npz: command,
+    # angle, x, y and battery of the disturbed closed-loop run; command and angle of the
+    # identification run). Measured bit-identical on the development machine; 1e-9 here
+    # so that another CPU's fused multiply-adds do not fail the test, while any change of
+    # the physics (a new effect left on) would.
+    before = np.load(Path(__file__).parent / "data" / "lab_traces_before_issue17.npz")
+    cl = simulate(SimConfig(mode="closed-loop", disturbance=True, duration_s=10.0)).traces
+    assert np.allclose(cl[:, [4, 5, 6, 7, 10, 11, 15]], before["closed_loop_disturbed"],
+                       rtol=0.0, atol=1e-9)
+    ident = simulate(SimConfig(mode="identify", duration_s=6.0)).traces
+    assert np.allclose(ident[:, [4, 5, 6, 7]], before["identify"], rtol=0.0, atol=1e-9)

@@ -40,8 +40,8 @@ from numba import njit
 from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
 
 __all__ = ["INITIAL_STATE", "N_STATE", "PARAM_NAMES", "P_SIZE", "Q_SIZE", "derive_coeffs",
-           "disturbance_torque", "drive_torque_j", "robot_rhs", "robot_rhs_st", "rk4_step",
-           "rk4_step_st", "stick_slip_step"]
+           "disturbance_torque", "drive_torque_j", "event_value", "motor_drive_j", "robot_rhs",
+           "robot_rhs_st", "rk4_step", "rk4_step_st", "stick_slip_step", "switch_mode"]
 
 N_STATE = 14
 #: The robot at rest at the origin, heading along x (cos psi = 1), gears centred in their play.
@@ -369,19 +369,20 @@ def rk4_step(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r
 
 
 # --- stick-slip (issue 17): a hybrid motor that the fixed-step integrator handles exactly ---
-# A motor with static friction Ts > 0 is either stuck (speed held at 0 while the torque that
-# drives it, Kt i - tau_g, stays within +/-Ts) or slipping, against the Stribeck friction
-#     Tf(w) = (Tc + (Ts - Tc) exp(-(w/ws)^2)) sign(w) + b w
-# (sign(0) taken from the drive torque, so a released motor starts the way it is pushed). The
-# switch between the two is an event inside a sub-step: :func:`stick_slip_step` finds it by
-# regula falsi on the sub-step's own RK4 solution and restarts the step from it, so RK4 never
-# integrates across the discontinuity. Smoothing the curve instead would let a "stuck" motor
-# creep at about ws T/Ts: degrees per second, not the 0.01 deg the issue asks for.
+# A motor with static friction Ts > 0 is in one of three modes: stuck (0: speed held at 0 while
+# the torque that drives it, Kt i - tau_g, stays within +/-Ts) or slipping forward (+1) or
+# backward (-1), against the Stribeck friction
+#     Tf(w) = (Tc + (Ts - Tc) exp(-(w/ws)^2)) mode + b w.
+# The friction's sign is the mode's, not sign(w), so the right-hand side is smooth within a
+# mode and an integrator never steps across its jump. The switch between modes is an event
+# inside a sub-step: :func:`stick_slip_step` finds it by regula falsi on the sub-step's own RK4
+# solution and restarts the step from it. Smoothing the friction curve instead would let a
+# "stuck" motor creep at about ws T/Ts: degrees per second, not the 0.01 deg the issue asks for.
 
-#: At most this many stick/release events inside one sub-step; more is a chattering load and
-#: the rest of the sub-step is integrated without looking for events.
+#: At most this many mode switches inside one sub-step; more is a chattering load and the rest
+#: of the sub-step is integrated without looking for events.
 MAX_EVENTS = 8
-_EVENT_ITER = 6  # regula-falsi refinements of an event's instant within a sub-step
+_EVENT_ITER = 8  # regula-falsi refinements of an event's instant within a sub-step
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -391,7 +392,7 @@ def drive_torque_j(q: tuple, qb: int, i: float, tg: float) -> float:
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _motor_st(q: tuple, qb: int, v_app: float, i: float, wm: float, tg: float, stuck: float
+def _motor_st(q: tuple, qb: int, v_app: float, i: float, wm: float, tg: float, mode: float
               ) -> tuple[float, float]:
     di = (v_app - q[qb + Q_R] * i - q[qb + Q_KE] * wm) * q[qb + Q_INV_L]
     if q[qb + Q_ST_J] == 0.0:  # this motor has no stiction: the smoothed Coulomb law
@@ -399,18 +400,16 @@ def _motor_st(q: tuple, qb: int, v_app: float, i: float, wm: float, tg: float, s
               - q[qb + Q_TC_J] * wm / math.sqrt(wm * wm + q[qb + Q_WS2])
               - q[qb + Q_INV_J] * tg)
         return di, dw
-    if stuck != 0.0:
+    if mode == 0.0:
         return di, 0.0
-    drive = drive_torque_j(q, qb, i, tg)
-    sgn = 1.0 if wm > 0.0 else (-1.0 if wm < 0.0 else (1.0 if drive >= 0.0 else -1.0))
-    fric = (q[qb + Q_TC_J] + q[qb + Q_EX_J] * math.exp(-wm * wm * q[qb + Q_INV_VST2])) * sgn
-    return di, drive - q[qb + Q_BV_J] * wm - fric
+    fric = (q[qb + Q_TC_J] + q[qb + Q_EX_J] * math.exp(-wm * wm * q[qb + Q_INV_VST2])) * mode
+    return di, drive_torque_j(q, qb, i, tg) - q[qb + Q_BV_J] * wm - fric
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def robot_rhs_st(s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: float, q: tuple,
-                 stuck_l: float, stuck_r: float) -> tuple:
-    """:func:`robot_rhs` with the stick-slip motors; ``stuck_l/r`` are 1.0 while stuck.
+                 mode_l: float, mode_r: float) -> tuple:
+    """:func:`robot_rhs` with stick-slip motors in modes ``mode_l/r`` (0 stuck, +/-1 slipping).
 
     A copy of :func:`robot_rhs` rather than a shared body, so that the robot without stiction
     keeps its compiled arithmetic bit for bit.
@@ -418,8 +417,8 @@ def robot_rhs_st(s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: floa
     v_bus = q[Q_VOC] - q[Q_RB] * (duty_l * s[0] + duty_r * s[3])
     tg_l = _gear_torque(q, 0, s[1], s[6], s[2], s[8])
     tg_r = _gear_torque(q, QM, s[4], s[7], s[5], s[9])
-    di_l, dw_l = _motor_st(q, 0, duty_l * v_bus, s[0], s[2], tg_l, stuck_l)
-    di_r, dw_r = _motor_st(q, QM, duty_r * v_bus, s[3], s[5], tg_r, stuck_r)
+    di_l, dw_l = _motor_st(q, 0, duty_l * v_bus, s[0], s[2], tg_l, mode_l)
+    di_r, dw_r = _motor_st(q, QM, duty_r * v_bus, s[3], s[5], tg_r, mode_r)
     ww2 = q[Q_WWS2]
     f_l = tg_l - q[Q_ROLL] * s[8] / math.sqrt(s[8] * s[8] + ww2) + tq_l
     f_r = tg_r - q[Q_ROLL] * s[9] / math.sqrt(s[9] * s[9] + ww2) + tq_r
@@ -432,12 +431,12 @@ def robot_rhs_st(s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: floa
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def rk4_step_st(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: float,
-                q: tuple, stuck_l: float, stuck_r: float) -> tuple:
-    """:func:`rk4_step` of :func:`robot_rhs_st` with the stuck flags held over the step."""
-    k1 = robot_rhs_st(s, duty_l, duty_r, tq_l, tq_r, q, stuck_l, stuck_r)
-    k2 = robot_rhs_st(axpy(s, 0.5 * h, k1), duty_l, duty_r, tq_l, tq_r, q, stuck_l, stuck_r)
-    k3 = robot_rhs_st(axpy(s, 0.5 * h, k2), duty_l, duty_r, tq_l, tq_r, q, stuck_l, stuck_r)
-    k4 = robot_rhs_st(axpy(s, h, k3), duty_l, duty_r, tq_l, tq_r, q, stuck_l, stuck_r)
+                q: tuple, mode_l: float, mode_r: float) -> tuple:
+    """:func:`rk4_step` of :func:`robot_rhs_st` with the modes held over the step."""
+    k1 = robot_rhs_st(s, duty_l, duty_r, tq_l, tq_r, q, mode_l, mode_r)
+    k2 = robot_rhs_st(axpy(s, 0.5 * h, k1), duty_l, duty_r, tq_l, tq_r, q, mode_l, mode_r)
+    k3 = robot_rhs_st(axpy(s, 0.5 * h, k2), duty_l, duty_r, tq_l, tq_r, q, mode_l, mode_r)
+    k4 = robot_rhs_st(axpy(s, h, k3), duty_l, duty_r, tq_l, tq_r, q, mode_l, mode_r)
     s = axpy(s, h / 6.0, k1)
     s = axpy(s, h / 3.0, k2)
     s = axpy(s, h / 3.0, k3)
@@ -445,98 +444,106 @@ def rk4_step_st(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: float, t
 
 
 @njit(cache=True, error_model="numpy")
-def _event_fn(q: tuple, s: tuple, w: int, stuck: float) -> float:
-    """The function whose sign change is motor ``w``'s next event (see stick_slip_step)."""
+def motor_drive_j(q: tuple, s: tuple, w: int) -> float:
+    """:func:`drive_torque_j` of motor ``w`` (0 left, 1 right) in state ``s``."""
     qb = 0 if w == 0 else QM
-    if stuck != 0.0:  # release when |drive| exceeds the static torque
-        tg = _gear_torque(q, qb, s[1 + 3 * w], s[6 + w], 0.0, s[8 + w])
-        return abs(drive_torque_j(q, qb, s[3 * w], tg)) - q[qb + Q_ST_J]
-    return s[2 + 3 * w]  # slipping: the motor's speed reaching zero
+    tg = _gear_torque(q, qb, s[1 + 3 * w], s[6 + w], s[2 + 3 * w], s[8 + w])
+    return drive_torque_j(q, qb, s[3 * w], tg)
 
 
 @njit(cache=True, error_model="numpy")
-def _replace_speed(s: tuple, w: int) -> tuple:
-    if w == 0:
-        return (s[0], s[1], 0.0, s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11],
-                s[12], s[13])
-    return (s[0], s[1], s[2], s[3], s[4], 0.0, s[6], s[7], s[8], s[9], s[10], s[11], s[12],
-            s[13])
+def event_value(q: tuple, s: tuple, w: int, mode: float) -> float:
+    """Motor ``w``'s event function in ``mode``: its next switch is where this reaches 0 from
+    below (stuck: |drive| - Ts; slipping: minus the speed along the slip direction)."""
+    if mode == 0.0:
+        qb = 0 if w == 0 else QM
+        return abs(motor_drive_j(q, s, w)) - q[qb + Q_ST_J]
+    return -s[2 + 3 * w] * mode
+
+
+@njit(cache=True, error_model="numpy")
+def switch_mode(q: tuple, s: tuple, w: int, mode: float) -> tuple[tuple, float]:
+    """The state and mode of motor ``w`` after its event (the rule both integrators use)."""
+    if mode == 0.0:  # released: slips from zero speed the way the drive pushes
+        return s, (1.0 if motor_drive_j(q, s, w) > 0.0 else -1.0)
+    if w == 0:  # the speed reached zero: exactly zero, then stuck or slipping the other way
+        s = (s[0], s[1], 0.0, s[3], s[4], s[5], s[6], s[7], s[8], s[9], s[10], s[11], s[12],
+             s[13])
+    else:
+        s = (s[0], s[1], s[2], s[3], s[4], 0.0, s[6], s[7], s[8], s[9], s[10], s[11], s[12],
+             s[13])
+    qb = 0 if w == 0 else QM
+    drive = motor_drive_j(q, s, w)
+    if abs(drive) <= q[qb + Q_ST_J]:
+        return s, 0.0
+    return s, (1.0 if drive > 0.0 else -1.0)
 
 
 @njit(cache=True, error_model="numpy")
 def stick_slip_step(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: float,
-                    tq_r: float, q: tuple, stuck_l: float, stuck_r: float
+                    tq_r: float, q: tuple, mode_l: float, mode_r: float
                     ) -> tuple[tuple, float, float]:
     """One RK4 sub-step of length ``h`` of the robot with stick-slip motors, events included.
 
-    Integrates with :func:`rk4_step_st`; if a motor's event function changes sign over the
-    step (a slipping motor's speed reaches zero, or a stuck motor's drive torque exceeds its
-    static torque), the instant is found by regula falsi on the RK4 solution, the state is
-    advanced to it, the switch is applied (a motor reaching zero speed sticks when its drive is
-    within the static torque and otherwise slips on, reversing), and the rest of the step is
+    Integrates with :func:`rk4_step_st`; where a motor's :func:`event_value` reaches zero
+    within the step, the instant is found by regula falsi on the RK4 solution, the state is
+    advanced to it, :func:`switch_mode` applies the switch, and the rest of the step is
     integrated from there.
 
     Returns
     -------
-    (state, stuck_l, stuck_r)
+    (state, mode_l, mode_r)
     """
     rem = h
-    stuck = (stuck_l, stuck_r)
+    modes = (mode_l, mode_r)
     for _ in range(MAX_EVENTS):
-        s1 = rk4_step_st(rem, s, duty_l, duty_r, tq_l, tq_r, q, stuck[0], stuck[1])
+        s1 = rk4_step_st(rem, s, duty_l, duty_r, tq_l, tq_r, q, modes[0], modes[1])
         first = 2.0
         which = -1
         for w in range(2):
             qb = 0 if w == 0 else QM
             if q[qb + Q_ST_J] == 0.0:
                 continue
-            g0 = _event_fn(q, s, w, stuck[w])
-            g1 = _event_fn(q, s1, w, stuck[w])
-            if stuck[w] != 0.0:
-                hit = g1 > 0.0
-            else:
-                hit = g0 != 0.0 and g0 * g1 <= 0.0
-            if not hit:
+            g1 = event_value(q, s1, w, modes[w])
+            if g1 < 0.0:
                 continue
-            # regula falsi on [0, 1] of the step fraction, bracket (a, ga) .. (b, gb); a stuck
-            # motor already past its static torque at the step's start is released at once
-            a, ga, b, gb = 0.0, g0, 1.0, g1
-            f = 0.0 if (ga == gb or (stuck[w] != 0.0 and ga >= 0.0)) else ga / (ga - gb)
-            for _it in range(_EVENT_ITER):
-                if not 0.0 < f < 1.0:
-                    break
-                gf = _event_fn(q, rk4_step_st(f * rem, s, duty_l, duty_r, tq_l, tq_r, q,
-                                              stuck[0], stuck[1]), w, stuck[w])
-                if gf == 0.0:
-                    break
-                if (gf > 0.0) == (ga > 0.0):
-                    a, ga = f, gf
-                else:
-                    b, gb = f, gf
-                f_new = a + (b - a) * ga / (ga - gb)
-                if abs(f_new - f) < 1e-9:
-                    f = f_new
-                    break
-                f = f_new
-            f = min(max(f, 0.0), 1.0)
+            g0 = event_value(q, s, w, modes[w])
+            if g0 >= 0.0:
+                if g0 == 0.0 and modes[w] != 0.0:
+                    continue  # slipping from zero speed (just released): not an event
+                f = 0.0  # already due at the step's start (a release right after a stick)
+            else:  # regula falsi (Illinois) on the step fraction, bracket (a, ga) .. (b, gb)
+                a, ga, b, gb = 0.0, g0, 1.0, g1
+                f = ga / (ga - gb)
+                side = 0
+                for _it in range(_EVENT_ITER):
+                    gf = event_value(q, rk4_step_st(f * rem, s, duty_l, duty_r, tq_l, tq_r,
+                                                    q, modes[0], modes[1]), w, modes[w])
+                    if gf < 0.0:
+                        a, ga = f, gf
+                        if side == -1:
+                            gb *= 0.5
+                        side = -1
+                    else:
+                        b, gb = f, gf
+                        if side == 1:
+                            ga *= 0.5
+                        side = 1
+                    f = a + (b - a) * ga / (ga - gb)
+                    if b - a < 1e-10:
+                        break
+                f = b  # the first fraction known to have reached the event
             if f < first:
                 first = f
                 which = w
         if which < 0:
-            return s1, stuck[0], stuck[1]
+            return s1, modes[0], modes[1]
         if first > 0.0:
-            s = rk4_step_st(first * rem, s, duty_l, duty_r, tq_l, tq_r, q, stuck[0], stuck[1])
+            s = rk4_step_st(first * rem, s, duty_l, duty_r, tq_l, tq_r, q, modes[0], modes[1])
         rem -= first * rem
-        w = which
-        qb = 0 if w == 0 else QM
-        if stuck[w] != 0.0:
-            new = 0.0  # released: slips from zero speed the way the drive pushes
-        else:
-            s = _replace_speed(s, w)
-            tg = _gear_torque(q, qb, s[1 + 3 * w], s[6 + w], 0.0, s[8 + w])
-            new = 1.0 if abs(drive_torque_j(q, qb, s[3 * w], tg)) <= q[qb + Q_ST_J] else 0.0
-        stuck = (new, stuck[1]) if w == 0 else (stuck[0], new)
+        s, new = switch_mode(q, s, which, modes[which])
+        modes = (new, modes[1]) if which == 0 else (modes[0], new)
         if rem <= 1e-12 * h:
-            return s, stuck[0], stuck[1]
-    s = rk4_step_st(rem, s, duty_l, duty_r, tq_l, tq_r, q, stuck[0], stuck[1])
-    return s, stuck[0], stuck[1]
+            return s, modes[0], modes[1]
+    s = rk4_step_st(rem, s, duty_l, duty_r, tq_l, tq_r, q, modes[0], modes[1])
+    return s, modes[0], modes[1]

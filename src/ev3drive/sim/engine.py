@@ -203,8 +203,7 @@ def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.nd
     q = derive_coeffs(p)
     # issue 17's effects, each off in the lab robot (which then runs exactly the old loop)
     stick_on = p[LEFT + M_TS] > 0.0 or p[RIGHT + M_TS] > 0.0
-    st_l = 1.0  # stick-slip motors start at rest, stuck
-    st_r = 1.0
+    modes = np.zeros(2)  # stick-slip motors start at rest: stuck (mode 0; +/-1 slipping)
     rev_l = p[LEFT + M_REV]
     rev_r = p[RIGHT + M_REV]
     discharge = p[B_DIS] > 0.0
@@ -379,8 +378,8 @@ def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.nd
             # starting on a sample instant is not missed by floating-point rounding of k * Ts
             tq_l, tq_r = disturbance_torque(t + (j + 0.5) * hs, q, pushes)
             if stick_on:
-                s, st_l, st_r = stick_slip_step(hs, s, duty[0], duty[1], tq_l, tq_r, q, st_l,
-                                                st_r)
+                s, modes[0], modes[1] = stick_slip_step(hs, s, duty[0], duty[1], tq_l, tq_r,
+                                                        q, modes[0], modes[1])
             else:
                 s = rk4_step(hs, s, duty[0], duty[1], tq_l, tq_r, q)
         if discharge:
