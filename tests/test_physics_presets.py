@@ -145,3 +145,114 @@ def test_the_lab_robot_runs_as_before_issue_17():
                        rtol=0.0, atol=1e-9)
     ident = simulate(SimConfig(mode="identify", duration_s=6.0)).traces
     assert np.allclose(ident[:, [4, 5, 6, 7]], before["identify"], rtol=0.0, atol=1e-9)
+
+
+# --- presets ------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def bench_table() -> list:
+    from ev3drive.ident.bench import bench_figures
+    from ev3drive.model.presets import preset
+    robot = preset("bench")
+    return [bench_figures(robot, wheel=w) for w in (0, 1)]
+
+
+def test_bench_preset_holds_the_public_bench_table(bench_table):
+    # issue 17's table of free Large Motors: time constant 0.05-0.08 s, breakaway 6-7 %,
+    # gain at 10 % over 100 % 0.69-0.73, forward/reverse asymmetry 2-6.5 %
+    for fig in bench_table:
+        assert 0.05 <= fig.time_constant_s <= 0.08, fig
+        assert 6.0 <= fig.breakaway_pct <= 7.0, fig
+        assert 0.69 <= fig.gain_ratio_10_100 <= 0.73, fig
+        assert 0.02 <= fig.asymmetry <= 0.065, fig
+
+
+def test_lab_preset_is_the_built_in_robot_with_every_new_effect_off():
+    from ev3drive.ident.bench import bench_figures
+    from ev3drive.model.presets import preset
+    lab = preset("lab")
+    assert lab == RobotParams()
+    for m in (lab.left, lab.right):
+        assert (m.static_friction_n_m, m.reverse_gain) == (0.0, 1.0)
+    assert lab.battery.discharge_v_per_a_s == 0.0
+    fig = bench_figures(lab)
+    assert fig.asymmetry == 0.0  # symmetric to the last bit
+    assert fig.breakaway_pct == 1.0  # no stiction: the firmware's 5 % duty offset starts it
+    assert 0.10 <= fig.time_constant_s <= 0.11  # issue 17: "0.10-0.11 s at every command"
+
+
+def test_unknown_preset_is_refused_naming_the_known_ones():
+    from ev3drive.model.presets import PRESETS, preset
+    with pytest.raises(ParameterError, match=r"robot.preset.*known: lab, bench"):
+        preset("field")
+    from ev3drive.apps.cli.options import PresetOpt
+    assert [p.value for p in PresetOpt] == list(PRESETS)
+
+
+def test_robot_preset_key_selects_the_robot_and_the_other_entries_modify_it():
+    from ev3drive.model.presets import preset
+    cfg = SimConfig.from_dict({"robot": {"preset": "bench", "battery": {"open_circuit_v": 8.0}}})
+    assert cfg.robot.left == preset("bench").left
+    assert cfg.robot.battery.open_circuit_v == 8.0
+    # the sidecar spells the robot out, so it reproduces the run without the preset
+    again = SimConfig.from_dict(cfg.to_dict())
+    assert again.robot == cfg.robot
+
+
+def test_cli_bad_preset_exits_2_names_the_option_and_writes_nothing(tmp_path):
+    from typer.testing import CliRunner
+
+    from ev3drive.apps.cli.app import app
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["simulate", "--preset", "field", "--out", str(out)])
+    assert res.exit_code == 2
+    assert "--preset" in res.output and "'field' is not one of 'lab', 'bench'" in res.output
+    assert not out.exists()
+
+
+def test_cli_preset_bench_runs_the_bench_robot(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from ev3drive.apps.cli.app import app
+    res = CliRunner().invoke(app, ["simulate", "--preset", "bench", "--no-figures", "--json",
+                                   "--duration", "1", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 0, res.output
+    robot = json.loads(res.stdout)["config"]["robot"]
+    assert robot["left"]["static_friction_n_m"] == 0.04
+    assert robot["right"]["reverse_gain"] == 0.975
+
+
+def test_reverse_gain_slows_the_reverse_drive_only():
+    base = RobotParams()
+    robot = dataclasses.replace(base, left=dataclasses.replace(base.left, reverse_gain=0.9))
+    from ev3drive.model.signals import step
+
+    def run(r: RobotParams, u: float) -> np.ndarray:
+        return simulate(SimConfig(robot=r, mode="identify", duration_s=1.0,
+                                  test_signal=step(u))).traces
+
+    # forward: the very same run as the symmetric robot's
+    assert np.array_equal(run(robot, 50.0), run(base, 50.0), equal_nan=True)
+    rev, rev_base = run(robot, -50.0), run(base, -50.0)
+    assert rev[-1, 4] == rev_base[-1, 4] == -50.0  # the same command ...
+    assert rev[-1, 13] == pytest.approx(0.9 * rev_base[-1, 13], rel=0.02)  # ... 0.9 the volts
+    assert -rev[-1, 6] < 0.92 * -rev_base[-1, 6]  # and the left wheel turns less
+
+
+def test_battery_discharge_lowers_the_voltage_by_the_charge_drawn():
+    base = RobotParams()
+    k = 0.01  # V per A s: exaggerated so that a 3 s run shows it
+    robot = dataclasses.replace(base, battery=dataclasses.replace(base.battery,
+                                                                  discharge_v_per_a_s=k))
+    from ev3drive.model.signals import step
+    res = simulate(SimConfig(robot=robot, mode="identify", duration_s=3.0,
+                             test_signal=step(80.0)))
+    still = simulate(SimConfig(mode="identify", duration_s=3.0, test_signal=step(80.0)))
+    col = list(res.traces.shape)  # battery_v is the last channel
+    assert col[1] == 16
+    drop = still.traces[-1, 15] - res.traces[-1, 15]
+    # the charge: battery current (d_L i_L + d_R i_R, about 0.2 A here) times 3 s
+    assert 0.003 < drop < 0.02, drop
+    assert res.angle_deg[-1, 0] < still.angle_deg[-1, 0]

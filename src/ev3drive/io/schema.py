@@ -59,6 +59,7 @@ from ev3drive.model.params import (
     Push,
     SensorParams,
 )
+from ev3drive.model.presets import PRESETS
 from ev3drive.model.signals import SIGNAL_CODES, Signal
 
 __all__ = [
@@ -138,6 +139,8 @@ class _Disturbance(_Section):
 
 
 class _Robot(_Section):
+    # a named robot (model/presets.py) that the other entries of this section then modify
+    preset: Literal[tuple(PRESETS)] = None  # type: ignore[valid-type,assignment]
     left: _Motor = None  # type: ignore[valid-type,assignment]
     right: _Motor = None  # type: ignore[valid-type,assignment]
     battery: _from_dataclass(BatteryParams) = None  # type: ignore[valid-type,assignment]

@@ -64,6 +64,7 @@ from ev3drive.model.plant import (
     SIG_TEST_L,
     SIG_TEST_R,
 )
+from ev3drive.model.presets import preset
 from ev3drive.model.signals import Signal, square_wave, triangle_wave, zero
 from ev3drive.sim.timing import Timing
 
@@ -615,7 +616,9 @@ def _signal_from_dict(data: Any, where: str) -> Signal:
 
 
 def _merge_robot(data: dict[str, Any]) -> RobotParams:
-    base = to_dict(RobotParams())
+    # ``preset`` names the robot the other entries modify (model/presets.py); default lab
+    data = dict(data)
+    base = to_dict(preset(data.pop("preset", "lab")))
     for k, v in data.items():
         if isinstance(v, dict) and isinstance(base.get(k), dict):
             base[k] = {**base[k], **v}

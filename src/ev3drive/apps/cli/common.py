@@ -55,6 +55,7 @@ OPTION_NAMES: dict[str, str] = {
     "sim.delay_samples": "--delay",
     "robot.battery.open_circuit_v": "--battery-v",
     "robot.body.mass_kg": "--mass-kg",
+    "robot.preset": "--preset",
 }
 
 
@@ -71,7 +72,7 @@ def build_config(params: Path | None, *, mode: str | None = None,
                  lab: dict[str, float | None] | None = None,
                  sim: dict[str, Any] | None = None,
                  battery_v: float | None = None, mass_kg: float | None = None,
-                 allow_implausible: bool = False,
+                 allow_implausible: bool = False, preset: str | None = None,
                  ) -> tuple[SimConfig, tuple[str, ...]]:
     """Build a :class:`SimConfig` from a parameter file and command-line overrides.
 
@@ -88,6 +89,9 @@ def build_config(params: Path | None, *, mode: str | None = None,
     allow_implausible : bool
         Accept values outside their plausible physical ranges (``--allow-implausible``); the
         hard limits still hold.
+    preset : str, optional
+        ``--preset``: the named robot (:mod:`ev3drive.model.presets`) that the file's robot
+        entries and the options modify; it replaces the file's ``robot.preset``.
 
     Returns
     -------
@@ -130,6 +134,9 @@ def build_config(params: Path | None, *, mode: str | None = None,
         over["sim"]["mode"] = mode
     if battery_v is not None:
         over["robot"] = {"battery": {"open_circuit_v": battery_v}}
+    if preset is not None:
+        over.setdefault("robot", {})["preset"] = preset
+        given["robot.preset"] = OPTION_NAMES["robot.preset"]
     for section in ("lab", "sim"):
         for k in over[section]:
             given.setdefault(f"{section}.{k}", OPTION_NAMES.get(f"{section}.{k}", k))

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from enum import StrEnum
 from typing import Any
 
 import typer
@@ -171,3 +172,19 @@ def allow_implausible_opt() -> Any:
     """``--allow-implausible``: accept physical values outside the plausible ranges."""
     return typer.Option("--allow-implausible", help="Accept physical values outside their "
                         "plausible ranges (for research).")
+
+
+class PresetOpt(StrEnum):
+    """The named robots of :data:`ev3drive.model.presets.PRESETS` (kept equal by a test;
+    spelled out here so that ``--help`` imports no model code)."""
+
+    lab = "lab"
+    bench = "bench"
+
+
+def preset_opt() -> Any:
+    """``--preset``: the named robot the parameter file and the other options modify."""
+    return typer.Option("--preset", help="Named robot: lab (the lab's protected model, "
+                        "today's default) or bench (public bench logs of free EV3 Large "
+                        "Motors: stiction, asymmetry, faster time constant); the file's "
+                        "robot entries and --battery-v/--mass-kg modify it.")

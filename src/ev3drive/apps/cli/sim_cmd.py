@@ -11,10 +11,12 @@ import typer
 from ev3drive.apps.cli.app import app, escape, handle_errors, note, out_console, print_json
 from ev3drive.apps.cli.common import build_config
 from ev3drive.apps.cli.options import (
+    PresetOpt,
     allow_implausible_opt,
     battery_opt,
     mass_opt,
     number,
+    preset_opt,
     thdot_ref_opt,
     whole,
 )
@@ -80,6 +82,7 @@ def simulate_cmd(
                      "in samples, 0 or 1. (default 0)")] = None,
     battery_v: Annotated[float | None, battery_opt("(default 7.4)")] = None,
     mass_kg: Annotated[float | None, mass_opt("(default 0.9)")] = None,
+    preset: Annotated[PresetOpt | None, preset_opt()] = None,
     sw1: Annotated[Switch | None, Opt("--sw1", help="Handout switch SW1 (up/down).")] = None,
     sw2: Annotated[Switch | None, Opt("--sw2", help="Handout switch SW2.")] = None,
     sw3: Annotated[Switch | None, Opt("--sw3", help="Handout switch SW3.")] = None,
@@ -116,7 +119,8 @@ def simulate_cmd(
              "km0": km0, "tm0_s": tm0, "to_s": to, "thdot_ref_deg_s": thdot, "ts_s": ts},
         sim={"disturbance": disturbance, "duration_s": duration, "substeps": substeps,
              "delay_samples": delay},
-        battery_v=battery_v, mass_kg=mass_kg, allow_implausible=allow_implausible)
+        battery_v=battery_v, mass_kg=mass_kg, allow_implausible=allow_implausible,
+        preset=preset.value if preset else None)
     for n in notes:
         note(n)
     result = simulate(config)
