@@ -1,0 +1,258 @@
+"""Issue 17: the physics real EV3 motors show, and the presets that switch it on.
+
+The stick-slip motor is checked against an event-driven reference: scipy's ``solve_ivp``
+(DOP853, rtol 1e-10) integrates ``plant.robot_rhs_st`` between samples and stops at every stick
+and release event (a slipping motor's speed reaching zero; a stuck motor's drive torque
+reaching its static torque), applies the same switching rule and restarts. The fixed-step
+engine must agree within 0.01 deg (the issue's figure).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from ev3drive.errors import ParameterError
+from ev3drive.model import plant
+from ev3drive.model.params import MotorParams, RobotParams, SensorParams
+from ev3drive.model.signals import triangle_wave
+from ev3drive.sim.config import SimConfig, pack_params
+from ev3drive.sim.run import simulate
+
+
+def _stiction_robot(static_n_m: float = 0.03) -> RobotParams:
+    # unquantised and not rounded: the loop is then a function of the state alone, so the two
+    # integrations may be compared to their tolerance
+    base = RobotParams()
+    return dataclasses.replace(
+        base,
+        left=dataclasses.replace(base.left, static_friction_n_m=static_n_m),
+        right=dataclasses.replace(base.right, static_friction_n_m=static_n_m + 0.004),
+        sensors=SensorParams(quantise=False),
+        firmware=dataclasses.replace(base.firmware, integer_command=False))
+
+
+def _duty(u: float) -> float:  # lms2012 d_pwm.c map, no integer rounding
+    cmd = max(-100.0, min(100.0, u))
+    return 0.0 if cmd == 0 else math.copysign(5.0 + 0.95 * abs(cmd), cmd) / 100.0
+
+
+def _event_reference(config: SimConfig) -> tuple[np.ndarray, int]:
+    """Motor angles (deg) at every sample by event-driven solve_ivp, and the events seen.
+
+    The switching rule (:func:`plant.switch_mode`) and the event functions
+    (:func:`plant.event_value`) are the engine's; what is checked is the integration through
+    the events, which here is DOP853 with scipy's own root finding on its dense output.
+    """
+    q = plant.derive_coeffs(pack_params(config))
+    ts = config.lab.ts_s
+    y = np.array(plant.INITIAL_STATE)
+    modes = [0.0, 0.0]
+    angles = np.empty((config.n_steps + 1, 2))
+    ref_sig, test_sig = config.references()[0], config.test_signals()[0]
+    n_events = 0
+    for k in range(config.n_steps + 1):
+        t = k * ts
+        th = np.degrees([y[1], y[4]])
+        angles[k] = th
+        if config.mode == "identify":
+            u = (float(test_sig(t)),) * 2
+        else:
+            r = float(ref_sig(t))
+            u = tuple(config.lab.kc * (r - th[w]) for w in range(2))
+        if k == config.n_steps:
+            break
+        dl, dr = _duty(u[0]), _duty(u[1])
+        t0, t1 = t, t + ts
+        while t0 < t1 - 1e-15:
+            events = []
+            for w in range(2):
+                def ev(_t, yy, w=w, m=modes[w]):
+                    return plant.event_value(q, tuple(yy), w, m)
+                ev.terminal = True
+                ev.direction = 1.0  # from below: a slip starting at zero speed is no event
+                events.append(ev)
+
+            def f(_t, yy, dl=dl, dr=dr, m=tuple(modes)):
+                return np.array(plant.robot_rhs_st(tuple(yy), dl, dr, 0.0, 0.0, q, m[0], m[1]))
+
+            sol = solve_ivp(f, (t0, t1), y, method="DOP853", rtol=1e-10, atol=1e-12,
+                            events=events)
+            y = sol.y[:, -1].copy()
+            t0 = sol.t[-1]
+            if sol.status == 1:  # an event: switch as the engine does
+                w = next(i for i in range(2) if sol.t_events[i].size)
+                n_events += 1
+                yt, modes[w] = plant.switch_mode(q, tuple(y), w, modes[w])
+                y = np.array(yt)
+    return angles, n_events
+
+
+def test_stick_slip_breakaway_matches_an_event_driven_reference_within_0p01_deg():
+    # a triangle command 0 -> 40 % -> 0 twice: each motor breaks away on the way up and sticks
+    # again at the bottom, where the command is below its static torque
+    config = SimConfig(robot=_stiction_robot(), mode="identify", duration_s=8.0,
+                       test_signal=triangle_wave(20.0, 0.25))
+    ours = simulate(config).angle_deg
+    ref, n_events = _event_reference(config)
+    assert n_events >= 4  # the case does exercise breakaway and sticking on both motors
+    err = np.max(np.abs(ours - ref))
+    assert err < 0.01, err
+    assert np.max(np.abs(ref)) > 1000.0  # and the motors did turn
+
+
+def test_stick_slip_in_closed_loop_matches_the_reference_within_0p01_deg():
+    # P control on the triangle reference: the error reverses the command at every turn of
+    # the reference, so the motors stick and break away under feedback
+    config = SimConfig(robot=_stiction_robot(), mode="closed-loop", duration_s=6.0)
+    ours = simulate(config).angle_deg
+    ref, n_events = _event_reference(config)
+    assert n_events >= 4
+    err = np.max(np.abs(ours - ref))
+    assert err < 0.01, err
+
+
+def test_a_command_below_breakaway_leaves_the_motor_still_and_one_above_moves_it():
+    from ev3drive.model.signals import step
+    robot = _stiction_robot(0.04)
+    held = simulate(SimConfig(robot=robot, mode="identify", duration_s=1.0,
+                              test_signal=step(4.0)))
+    assert np.max(np.abs(held.angle_deg)) == 0.0  # stuck: not a creep of degrees per second
+    moved = simulate(SimConfig(robot=robot, mode="identify", duration_s=1.0,
+                               test_signal=step(12.0)))
+    assert np.min(moved.angle_deg[-1]) > 40.0
+
+
+def test_static_friction_below_coulomb_is_refused():
+    with pytest.raises(ParameterError, match="static_friction_n_m"):
+        MotorParams(coulomb_n_m=0.02, static_friction_n_m=0.01)
+
+
+def test_the_lab_robot_runs_as_before_issue_17():
+    # traces of the pre-issue-17 engine (tests/data/lab_traces_before_issue17.npz: command,
+    # angle, x, y and battery of the disturbed closed-loop run; command and angle of the
+    # identification run). Measured bit-identical on the development machine; 1e-9 here
+    # so that another CPU's fused multiply-adds do not fail the test, while any change of
+    # the physics (a new effect left on) would.
+    before = np.load(Path(__file__).parent / "data" / "lab_traces_before_issue17.npz")
+    cl = simulate(SimConfig(mode="closed-loop", disturbance=True, duration_s=10.0)).traces
+    assert np.allclose(cl[:, [4, 5, 6, 7, 10, 11, 15]], before["closed_loop_disturbed"],
+                       rtol=0.0, atol=1e-9)
+    ident = simulate(SimConfig(mode="identify", duration_s=6.0)).traces
+    assert np.allclose(ident[:, [4, 5, 6, 7]], before["identify"], rtol=0.0, atol=1e-9)
+
+
+# --- presets ------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def bench_table() -> list:
+    from ev3drive.ident.bench import bench_figures
+    from ev3drive.model.presets import preset
+    robot = preset("bench")
+    return [bench_figures(robot, wheel=w) for w in (0, 1)]
+
+
+def test_bench_preset_holds_the_public_bench_table(bench_table):
+    # issue 17's table of free Large Motors: time constant 0.05-0.08 s, breakaway 6-7 %,
+    # gain at 10 % over 100 % 0.69-0.73, forward/reverse asymmetry 2-6.5 %
+    for fig in bench_table:
+        assert 0.05 <= fig.time_constant_s <= 0.08, fig
+        assert 6.0 <= fig.breakaway_pct <= 7.0, fig
+        assert 0.69 <= fig.gain_ratio_10_100 <= 0.73, fig
+        assert 0.02 <= fig.asymmetry <= 0.065, fig
+
+
+def test_lab_preset_is_the_built_in_robot_with_every_new_effect_off():
+    from ev3drive.ident.bench import bench_figures
+    from ev3drive.model.presets import preset
+    lab = preset("lab")
+    assert lab == RobotParams()
+    for m in (lab.left, lab.right):
+        assert (m.static_friction_n_m, m.reverse_gain) == (0.0, 1.0)
+    assert lab.battery.discharge_v_per_a_s == 0.0
+    fig = bench_figures(lab)
+    assert fig.asymmetry == 0.0  # symmetric to the last bit
+    assert fig.breakaway_pct == 1.0  # no stiction: the firmware's 5 % duty offset starts it
+    assert 0.10 <= fig.time_constant_s <= 0.11  # issue 17: "0.10-0.11 s at every command"
+
+
+def test_unknown_preset_is_refused_naming_the_known_ones():
+    from ev3drive.model.presets import PRESETS, preset
+    with pytest.raises(ParameterError, match=r"robot.preset.*known: lab, bench"):
+        preset("field")
+    from ev3drive.apps.cli.options import PresetOpt
+    assert [p.value for p in PresetOpt] == list(PRESETS)
+
+
+def test_robot_preset_key_selects_the_robot_and_the_other_entries_modify_it():
+    from ev3drive.model.presets import preset
+    cfg = SimConfig.from_dict({"robot": {"preset": "bench", "battery": {"open_circuit_v": 8.0}}})
+    assert cfg.robot.left == preset("bench").left
+    assert cfg.robot.battery.open_circuit_v == 8.0
+    # the sidecar spells the robot out, so it reproduces the run without the preset
+    again = SimConfig.from_dict(cfg.to_dict())
+    assert again.robot == cfg.robot
+
+
+def test_cli_bad_preset_exits_2_names_the_option_and_writes_nothing(tmp_path):
+    from typer.testing import CliRunner
+
+    from ev3drive.apps.cli.app import app
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["simulate", "--preset", "field", "--out", str(out)])
+    assert res.exit_code == 2
+    assert "--preset" in res.output and "'field' is not one of 'lab', 'bench'" in res.output
+    assert not out.exists()
+
+
+def test_cli_preset_bench_runs_the_bench_robot(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from ev3drive.apps.cli.app import app
+    res = CliRunner().invoke(app, ["simulate", "--preset", "bench", "--no-figures", "--json",
+                                   "--duration", "1", "--out", str(tmp_path / "o")])
+    assert res.exit_code == 0, res.output
+    robot = json.loads(res.stdout)["config"]["robot"]
+    assert robot["left"]["static_friction_n_m"] == 0.04
+    assert robot["right"]["reverse_gain"] == 0.975
+
+
+def test_reverse_gain_slows_the_reverse_drive_only():
+    base = RobotParams()
+    robot = dataclasses.replace(base, left=dataclasses.replace(base.left, reverse_gain=0.9))
+    from ev3drive.model.signals import step
+
+    def run(r: RobotParams, u: float) -> np.ndarray:
+        return simulate(SimConfig(robot=r, mode="identify", duration_s=1.0,
+                                  test_signal=step(u))).traces
+
+    # forward: the very same run as the symmetric robot's
+    assert np.array_equal(run(robot, 50.0), run(base, 50.0), equal_nan=True)
+    rev, rev_base = run(robot, -50.0), run(base, -50.0)
+    assert rev[-1, 4] == rev_base[-1, 4] == -50.0  # the same command ...
+    assert rev[-1, 13] == pytest.approx(0.9 * rev_base[-1, 13], rel=0.02)  # ... 0.9 the volts
+    assert -rev[-1, 6] < 0.92 * -rev_base[-1, 6]  # and the left wheel turns less
+
+
+def test_battery_discharge_lowers_the_voltage_by_the_charge_drawn():
+    base = RobotParams()
+    k = 0.01  # V per A s: exaggerated so that a 3 s run shows it
+    robot = dataclasses.replace(base, battery=dataclasses.replace(base.battery,
+                                                                  discharge_v_per_a_s=k))
+    from ev3drive.model.signals import step
+    res = simulate(SimConfig(robot=robot, mode="identify", duration_s=3.0,
+                             test_signal=step(80.0)))
+    still = simulate(SimConfig(mode="identify", duration_s=3.0, test_signal=step(80.0)))
+    col = list(res.traces.shape)  # battery_v is the last channel
+    assert col[1] == 16
+    drop = still.traces[-1, 15] - res.traces[-1, 15]
+    # the charge: battery current (d_L i_L + d_R i_R, about 0.2 A here) times 3 s
+    assert 0.003 < drop < 0.02, drop
+    assert res.angle_deg[-1, 0] < still.angle_deg[-1, 0]
