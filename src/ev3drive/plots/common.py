@@ -24,9 +24,17 @@ _META_SVG = {"Date": None, "Creator": None}
 
 
 def new_figure(nrows: int = 1, ncols: int = 1, *, width_in: float = 8.0, height_in: float = 5.0,
-               **kw: object) -> tuple[Figure, object]:
-    """Return a figure and its axes, not registered with pyplot's global state."""
-    fig = Figure(figsize=(width_in, height_in), layout="constrained")
+               margins: dict[str, float] | None = None, **kw: object) -> tuple[Figure, object]:
+    """Return a figure and its axes, not registered with pyplot's global state.
+
+    ``margins`` (``subplots_adjust`` fractions) fixes the layout instead of matplotlib's
+    constrained layout, which measures every label on every draw (about 30 % of a simple
+    scope figure's time): for the simple time plots whose labels are known to fit.
+    """
+    fig = Figure(figsize=(width_in, height_in),
+                 layout=None if margins is not None else "constrained")
+    if margins is not None:
+        fig.subplots_adjust(**margins)
     axes = fig.subplots(nrows, ncols, **kw)
     return fig, axes
 

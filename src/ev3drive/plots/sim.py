@@ -46,7 +46,9 @@ def plot_angles(result: SimResult) -> Figure:
     -------
     Figure
     """
-    fig, axes = new_figure(2, 1, sharex=True, height_in=6.0)
+    fig, axes = new_figure(2, 1, sharex=True, height_in=6.0,
+                           margins={"left": 0.1, "right": 0.97, "bottom": 0.08, "top": 0.94,
+                                    "hspace": 0.08})
     t = result.time_s
     lab = result.config.lab
     for ax, (w, name) in zip(axes, enumerate(_WHEELS), strict=True):
@@ -65,7 +67,8 @@ def plot_angles(result: SimResult) -> Figure:
 
 def plot_commands(result: SimResult) -> Figure:
     """The 'motor voltages' scope: controller output and applied command (%), with the limits."""
-    fig, ax = new_figure(height_in=4.0)
+    fig, ax = new_figure(height_in=4.0, margins={"left": 0.1, "right": 0.97, "bottom": 0.12,
+                                                 "top": 0.92})
     t = result.time_s
     lim = result.config.robot.firmware.command_limit_pct
     for w, name in enumerate(_WHEELS):
