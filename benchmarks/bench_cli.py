@@ -36,7 +36,7 @@ def _rows(tmp: Path) -> list[tuple[str, list[str], float]]:
     ]
 
 
-def _time(cmd: list[str], out_dir: Path | None) -> float:
+def _time(cmd: list[str]) -> float:
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, capture_output=True,
                    env={**os.environ, "MPLBACKEND": "Agg"})
@@ -63,8 +63,8 @@ def main() -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp_s:
         tmp = Path(tmp_s)
         for name, cmd, goal in _rows(tmp):
-            _time(cmd, None)  # warm-up: page cache, compiled simulator
-            times = [_time(cmd, None) for _ in range(N_RUNS)]
+            _time(cmd)  # warm-up: page cache, compiled simulator
+            times = [_time(cmd) for _ in range(N_RUNS)]
             med = statistics.median(times)
             cases.append({"case": name, "median_s": med, "goal_s": goal or None,
                           "status": "info" if not goal else ("PASS" if med <= goal else "FAIL")})

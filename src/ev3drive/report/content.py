@@ -377,21 +377,25 @@ def _section_design(s: Sources, r: dict[str, Any], out: Path) -> Section:
     return Section("Control design", tuple(blocks))
 
 
+def _infeasible_ts_rows(s: Sources) -> list[int]:
+    """Rows of the Ts study where no Kc is feasible (``Kc_max`` over the box <= ``Kc_min``)."""
+    kc_min = float(s.get("design", "interval", "kc_min"))
+    return [i for i, row in enumerate(s.get("design", "ts_study"))
+            if row["kc_max_box"] is None or row["kc_max_box"] <= kc_min]
+
+
 def _ts_blocks(s: Sources) -> list[Any]:
     ts = s.get("design", "ts_study")
-    kc_min = float(s.get("design", "interval", "kc_min"))
+    bad = _infeasible_ts_rows(s)
     rows = []
     for i, row in enumerate(ts):
-        top = row["kc_max_box"]
-        ok = top is not None and top > kc_min
+        ok = i not in bad
         rows.append((s.num("design", "ts_study", i, "ts_s", unit="ms", scale=1e3),
                      str(row["delay_samples"]),
                      s.num("design", "ts_study", i, "margins", "phase_margin_deg", unit="deg"),
                      s.num("design", "ts_study", i, "margins", "gain_margin_db", unit="dB"),
                      s.num("design", "ts_study", i, "kc_max_box"),
                      "yes" if ok else "*no*"))
-    bad = [i for i, row in enumerate(ts)
-           if row["kc_max_box"] is None or row["kc_max_box"] <= kc_min]
     if bad:
         cases = "; ".join(
             f"{s.num('design', 'ts_study', i, 'ts_s', unit='ms', scale=1e3)} with "
@@ -559,8 +563,7 @@ def _section_conclusions(s: Sources, r: dict[str, Any]) -> Section:
     feasible = bool(s.get(*iv, "feasible"))
     ts = s.get("design", "ts_study")
     kc_min = float(s.get(*iv, "kc_min"))
-    bad = [i for i, row in enumerate(ts)
-           if row["kc_max_box"] is None or row["kc_max_box"] <= kc_min]
+    bad = _infeasible_ts_rows(s)
     if r["passed"]:
         verdict = ("every specification passed on the detailed robot, nominal, pushed and "
                    f"over {s.num('validation', 'closed-loop', 'robustness', 'robots')}"

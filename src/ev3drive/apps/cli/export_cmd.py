@@ -12,6 +12,12 @@ import typer
 from ev3drive.apps.cli.app import app, handle_errors, note, out_console, print_json
 from ev3drive.apps.cli.common import build_config
 from ev3drive.apps.cli.options import (
+    DenOpt,
+    KcOpt,
+    Km0Opt,
+    NumOpt,
+    Tm0Opt,
+    ToOpt,
     allow_implausible_opt,
     number,
     number_list,
@@ -60,18 +66,12 @@ def export_cmd(
                       "(ev3dev2 Python) or c (C over ev3dev's sysfs tacho-motor interface).")],
     controller: Annotated[Kind, Opt("--controller", help="closed-loop (on the angle error) or "
                           "open-loop (C_OL on the reference).")] = Kind.closed_loop,
-    kc: Annotated[float | None, Opt("--kc", "--Kc", parser=number, help="Proportional gain "
-                  "Kc, %/deg (closed-loop). (default the lab's 4)")] = None,
-    num: Annotated[str | None, Opt("--num", help="Discrete controller numerator in powers of "
-                   "z^-1, e.g. '27.7 -54.0 26.3' (with --den).")] = None,
-    den: Annotated[str | None, Opt("--den", help="Discrete controller denominator in powers of "
-                   "z^-1, den[0] != 0 (with --num).")] = None,
-    km0: Annotated[float | None, Opt("--km0", "--Km0", parser=number,
-                   help="Km0 of C_OL, deg/(s %).")] = None,
-    tm0: Annotated[float | None, Opt("--tm0", "--Tm0", parser=number, help="Tm0 of C_OL, s.")
-                   ] = None,
-    to: Annotated[float | None, Opt("--to", "--To", parser=number, help="To of C_OL, s.")
-                  ] = None,
+    kc: KcOpt = None,
+    num: NumOpt = None,
+    den: DenOpt = None,
+    km0: Km0Opt = None,
+    tm0: Tm0Opt = None,
+    to: ToOpt = None,
     ts: Annotated[float | None, Opt("--ts", "--Ts", parser=number, help="Sample period Ts, s. "
                   "(default 0.005)")] = None,
     vm: Annotated[float | None, Opt("--vm", "--Vm", parser=number, help="Identification test "

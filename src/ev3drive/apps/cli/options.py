@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from enum import StrEnum
-from typing import Any
+from typing import Annotated, Any
 
 import typer
 
@@ -188,3 +188,24 @@ def preset_opt() -> Any:
                         "today's default) or bench (public bench logs of free EV3 Large "
                         "Motors: stiction, asymmetry, faster time constant); the file's "
                         "robot entries and --battery-v/--mass-kg modify it.")
+
+
+# --- the controller a command runs (verify, export): declared once, the same in both -----------
+
+#: ``--kc`` of a command that runs a controller.
+KcOpt = Annotated[float | None, typer.Option(
+    "--kc", "--Kc", parser=number, help="Proportional gain Kc, %/deg (closed-loop). (default: "
+    "the lab's 4)")]
+#: ``--num``/``--den``: any discrete controller in powers of z^-1.
+NumOpt = Annotated[str | None, typer.Option(
+    "--num", help="Discrete controller numerator in powers of z^-1, e.g. '27.7 -54.0 26.3' "
+    "(with --den).")]
+DenOpt = Annotated[str | None, typer.Option(
+    "--den", help="Discrete controller denominator in powers of z^-1, den[0] != 0 (with --num).")]
+#: C_OL's nominal plant and roll-off.
+Km0Opt = Annotated[float | None, typer.Option(
+    "--km0", "--Km0", parser=number, help="Km0 of C_OL, deg/(s %).")]
+Tm0Opt = Annotated[float | None, typer.Option(
+    "--tm0", "--Tm0", parser=number, help="Tm0 of C_OL, s.")]
+ToOpt = Annotated[float | None, typer.Option(
+    "--to", "--To", parser=number, help="To of C_OL, s.")]

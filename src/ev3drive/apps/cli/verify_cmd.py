@@ -22,6 +22,12 @@ from ev3drive.apps.cli.app import (
 from ev3drive.apps.cli.common import build_config
 from ev3drive.apps.cli.options import (
     MAX_ROBOTS,
+    DenOpt,
+    KcOpt,
+    Km0Opt,
+    NumOpt,
+    Tm0Opt,
+    ToOpt,
     allow_implausible_opt,
     number,
     number_list,
@@ -55,18 +61,12 @@ Opt = typer.Option
 def verify_cmd(
     controller: Annotated[Kind, Opt("--controller", help="open-loop (on the reference) or "
                           "closed-loop (on the angle error).")] = Kind.closed_loop,
-    kc: Annotated[float | None, Opt("--kc", "--Kc", parser=number, help="Proportional gain "
-                  "Kc, %/deg (closed-loop). (default: the lab's 4)")] = None,
-    num: Annotated[str | None, Opt("--num", help="Discrete controller numerator in powers of "
-                   "z^-1, e.g. '27.7 -54.0 26.3' (with --den).")] = None,
-    den: Annotated[str | None, Opt("--den", help="Discrete controller denominator in powers of "
-                   "z^-1, den[0] != 0.")] = None,
-    km0: Annotated[float | None, Opt("--km0", "--Km0", parser=number,
-                   help="Km0 of C_OL, deg/(s %).")] = None,
-    tm0: Annotated[float | None, Opt("--tm0", "--Tm0", parser=number, help="Tm0 of C_OL, s.")
-                   ] = None,
-    to: Annotated[float | None, Opt("--to", "--To", parser=number, help="To of C_OL, s.")
-                  ] = None,
+    kc: KcOpt = None,
+    num: NumOpt = None,
+    den: DenOpt = None,
+    km0: Km0Opt = None,
+    tm0: Tm0Opt = None,
+    to: ToOpt = None,
     ts: Annotated[float | None, Opt("--ts", "--Ts", parser=number, help="Sample period Ts, s.")
                   ] = None,
     delay: Annotated[int, Opt("--delay", parser=whole(0, 1), help="Computation delay, samples "
