@@ -12,6 +12,8 @@ TEST_STAMP := $(VENV)/.installed-test
 OUT ?= out
 # The compiled simulator caches its machine code here, so a second process does not recompile.
 export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba_cache
+# ... and the report its formula images and sizes here (keyed by content), so a rerun draws none.
+export EV3DRIVE_CACHE_DIR ?= $(CURDIR)/.ev3drive_cache
 export MPLBACKEND := Agg
 
 .PHONY: demo test bench lint clean venv
@@ -45,4 +47,4 @@ lint: $(TEST_STAMP)
 	$(BIN)/ruff check src tests benchmarks notebooks
 
 clean:
-	rm -rf $(VENV) $(OUT) .numba_cache build src/*.egg-info .pytest_cache
+	rm -rf $(VENV) $(OUT) .numba_cache .ev3drive_cache build src/*.egg-info .pytest_cache

@@ -254,6 +254,37 @@ def test_formulas_render_offline(tmp_path: Path) -> None:
     assert png.read()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_formula_sizes_are_cached_on_disk_exactly(tmp_path: Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """A rerun reads each formula's size from the cache instead of parsing it again; the read
+    value is the measured one to the last bit (so cached and fresh reports are identical), and
+    an unreadable entry is measured again, not trusted."""
+    import ev3drive.report.math as rmath
+
+    monkeypatch.setenv("EV3DRIVE_CACHE_DIR", str(tmp_path))
+    assert rmath.default_cache_dir() == tmp_path / "math"
+    tex, size = r"\frac{K_m}{s(T_m s + 1)} + \zeta_{42}", 10.5
+    rmath._measure.cache_clear()
+    fresh = rmath._measure(tex, size)
+    entries = list((tmp_path / "math").glob("*.json"))
+    assert len(entries) == 1
+    rmath._measure.cache_clear()
+    calls: list[str] = []
+    real_parser = rmath.MathTextParser
+
+    class Counting(real_parser):  # type: ignore[misc, valid-type]
+        def parse(self, *a: object, **k: object) -> object:
+            calls.append("parse")
+            return super().parse(*a, **k)
+
+    monkeypatch.setattr(rmath, "MathTextParser", Counting)
+    assert rmath._measure(tex, size) == fresh and calls == []  # read back, not parsed
+    entries[0].write_text("[1.0, oops")
+    rmath._measure.cache_clear()
+    assert rmath._measure(tex, size) == fresh and calls == ["parse"]
+    rmath._measure.cache_clear()
+
+
 def test_sanitize_latex() -> None:
     assert (sanitize_latex(r"\operatorname{sat}(x) \le \tfrac{1}{2}")
             == r"\mathrm{sat}(x) \leq \frac{1}{2}")

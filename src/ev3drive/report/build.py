@@ -9,7 +9,6 @@ can edit the prose layer (:mod:`ev3drive.report.content`) and see the report aga
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 from typing import Any
 
@@ -113,12 +112,9 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
             raise Ev3DriveError(f"report figure {key!r} missing: {out / rel}")
     doc = build_report(results, out, meta)
     rdir = out / "report"
-    cache = rdir / ".math"  # formula images, kept beside the report (and removed after)
-    try:
-        html = render_html(doc, rdir / "report.html", cache_dir=cache)
-        pages = render_pdf(doc, rdir / "report.pdf", cache_dir=cache)
-    finally:
-        shutil.rmtree(cache, ignore_errors=True)
+    # formula images in the user's cache (keyed by content), so a rerun draws none of them
+    html = render_html(doc, rdir / "report.html")
+    pages = render_pdf(doc, rdir / "report.pdf")
     figures = [f.path for f in doc.figures()]
     problems = check_report(html, rdir / "report.pdf", figures)
     if problems:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import json
 import os
 import re
 import tempfile
@@ -195,14 +196,41 @@ def _prop(fontsize: float) -> FontProperties:
     return FontProperties(family="STIXGeneral", size=fontsize, math_fontfamily=MATH_FONTSET)
 
 
+def _key_digest(*parts: str) -> str:
+    return hashlib.sha256("\0".join((*parts, MATH_FONTSET, matplotlib.__version__))
+                          .encode()).hexdigest()[:24]
+
+
 @functools.lru_cache(maxsize=4096)
 def _measure(latex: str, fontsize: float) -> tuple[float, float, float]:
+    # Parsing is most of a formula's cost (pyparsing), and a report measures the same
+    # formulas on every run: the sizes are kept on disk beside the images, keyed like them.
+    path = default_cache_dir() / f"{_key_digest(latex, f'{fontsize:.4f}', 'size')}.json"
+    try:
+        w, h, d = json.loads(path.read_text())
+        return float(w), float(h), float(d)
+    except (OSError, ValueError, TypeError):
+        pass  # not cached yet, or unreadable: measure again
     try:
         parsed = MathTextParser("path").parse(f"${latex}$", dpi=72, prop=_prop(fontsize))
     except ValueError as exc:
         msg = " ".join(str(exc).split())
         raise MathError(f"mathtext cannot parse {latex!r}: {msg}") from None
-    return float(parsed.width), float(parsed.height), float(parsed.depth)
+    size = float(parsed.width), float(parsed.height), float(parsed.depth)
+    _write_atomic(path, json.dumps(size).encode())
+    return size
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a private temporary file; a cache that cannot be
+    written is not an error (the value is recomputed next time)."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}-{threading.get_ident()}.tmp")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp.write_bytes(data)
+        os.replace(tmp, path)
+    except OSError:
+        tmp.unlink(missing_ok=True)
 
 
 def measure_math(latex: str, fontsize: float = 11.0) -> tuple[float, float, float]:
@@ -249,7 +277,22 @@ class MathImage:
 
 
 def default_cache_dir() -> Path:
-    """Return the formula cache folder used when none is given (under the temp folder)."""
+    """Return the formula cache folder used when none is given.
+
+    ``$EV3DRIVE_CACHE_DIR/math`` when that variable is set (the Makefile points it into the
+    checkout), else ``$XDG_CACHE_HOME/ev3drive/math`` (``~/.cache/ev3drive/math``), else a
+    per-user folder under the temporary directory when there is no home. Entries are keyed
+    by formula, size, font set and matplotlib version, so a stale entry is never used.
+    """
+    env = os.environ.get("EV3DRIVE_CACHE_DIR")
+    if env:
+        return Path(env) / "math"
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    if xdg:
+        return Path(xdg) / "ev3drive" / "math"
+    home = Path.home() if "HOME" in os.environ or os.name == "nt" else None
+    if home is not None:
+        return home / ".cache" / "ev3drive" / "math"
     uid = getattr(os, "getuid", lambda: "")()
     return Path(tempfile.gettempdir()) / f"ev3drive-math-cache{'-' if uid != '' else ''}{uid}"
 
@@ -295,9 +338,7 @@ def render_math(
     if "\\\\" in tex and split_display_lines(tex) != [tex]:
         raise MathError(f"line break '\\\\' in a one-line formula {latex!r}")
     w, h, d = measure_math(tex, fontsize)
-    key = "\0".join((tex, f"{fontsize:.4f}", fmt, str(dpi if fmt == "png" else 0),
-                     MATH_FONTSET, matplotlib.__version__))
-    digest = hashlib.sha256(key.encode()).hexdigest()[:24]
+    digest = _key_digest(tex, f"{fontsize:.4f}", fmt, str(dpi if fmt == "png" else 0))
     folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     path = folder / f"{digest}.{fmt}"
     if not path.is_file():

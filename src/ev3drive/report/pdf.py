@@ -397,7 +397,17 @@ class _Builder:
                                      str(canvas.getPageNumber()))
             canvas.restoreState()
 
-        tpl.build(self.story(layout), onFirstPage=footer, onLaterPages=footer)
+        # Binary (zlib only) streams: reportlab's default ASCII85 armour is pure Python without
+        # its optional accelerator, about half a second for the report's images, and makes the
+        # file a quarter larger; every PDF reader takes binary streams.
+        from reportlab import rl_config
+
+        saved = rl_config.useA85
+        rl_config.useA85 = 0
+        try:
+            tpl.build(self.story(layout), onFirstPage=footer, onLaterPages=footer)
+        finally:
+            rl_config.useA85 = saved
         return buf.getvalue()
 
 
