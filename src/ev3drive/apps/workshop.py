@@ -116,6 +116,13 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
                            "seed": seed, "n_robots": n_robots, "versions": versions(),
                            "robot": dataclasses.asdict(robot), "lab": dataclasses.asdict(lab)}
 
+    with _Figures(out, objs, formats) as figures:
+        return _run(out, robot, lab, seed, n_robots, objs, res, say, figures)
+
+
+def _run(out: Path, robot: RobotParams, lab: LabParams, seed: int, n_robots: int,
+         objs: dict[str, Any], res: dict[str, Any], say: Progress,
+         figures: _Figures) -> WorkshopOutcome:
     say("scenarios")
     base = SimConfig(robot=robot, lab=lab)
     res["scenarios"], objs["scenarios"] = _scenarios(base, out)
@@ -138,6 +145,7 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     res["sweep"] = {"overview": overview.ranges_document()["ranges"],
                     "overview_table": overview.table(), "design": chosen.ranges_document(),
                     "design_vm_pct": list(DESIGN_VM_PCT), "design_freq_hz": list(DESIGN_FREQ_HZ)}
+    figures.submit("identification")  # drawn on the other core while the design computes
 
     say("design")
     specs = FeedbackSpecs.from_lab(lab)
@@ -153,6 +161,7 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     cl_der = closed_loop_derivation(ranges, lab.to_s, lab.ts_s, kc_used, interval=interval)
     objs.update(ol_derivation=ol_der, cl_derivation=cl_der)
     res["analysis"] = {"open-loop": ol_der.data, "closed-loop": cl_der.data}
+    figures.submit("design")
 
     say("validation")
     lab_d = dataclasses.replace(lab, km0=ranges.km0, tm0_s=ranges.tm0_s, kc=kc_used)
@@ -202,7 +211,7 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     }
 
     say("figures")
-    res["figures"], res["report_figures"] = _figures(out, objs, formats)
+    res["figures"], res["report_figures"] = figures.finish()
     res["data"] = sorted(str(p.relative_to(out)) for p in out.rglob("*.csv"))
     res["passed"] = WorkshopOutcome(res, objs).passed
     res = jsonable(res)  # plain JSON data: what results.json holds and the report reads
@@ -214,69 +223,113 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     return WorkshopOutcome(res, objs)
 
 
-def _figures(out: Path, objs: dict[str, Any], formats: tuple[str, ...]
-             ) -> tuple[dict[str, list[str]], dict[str, str]]:
-    """Draw every figure (the lab's and the report's) in parallel processes.
+class _Figures:
+    """The lab's and the report's figures, started stage by stage in parallel processes.
 
-    Returns the lab's figures by group and the report's by key, as paths relative to ``out``.
+    Each stage's figures are submitted as soon as the objects they draw exist (they draw on
+    the second core while the next stage computes; see
+    :class:`ev3drive.plots.parallel.FigurePipeline`), the validation figures at the end.
     """
-    from ev3drive.plots.common import save_figure
-    from ev3drive.plots.design import write_analysis_figures, write_design_figures
-    from ev3drive.plots.ident import plot_fit, plot_mismatch, plot_sweep
-    from ev3drive.plots.paper import paper_figure_jobs
-    from ev3drive.plots.parallel import render_jobs
-    from ev3drive.plots.sim import plot_angles, plot_commands, plot_xy
-    from ev3drive.plots.validation import (
-        plot_model_comparison,
-        plot_paths,
-        plot_robustness,
-        plot_verification,
-    )
 
-    jobs: list[tuple[str, Callable[[], list[Path]]]] = []
+    def __init__(self, out: Path, objs: dict[str, Any], formats: tuple[str, ...]) -> None:
+        from ev3drive.plots.parallel import FigurePipeline
 
-    def add(group: str, make: Callable[[], Any], path: Path) -> None:
-        jobs.append((group, lambda: save_figure(make(), path, formats)))
+        self.out, self.objs, self.formats = out, objs, formats
+        self.pipe = FigurePipeline()
+        self.groups: list[str] = []
 
-    sim_dir = out / "simulate"
-    for r in objs["scenarios"]:
-        for suffix, plot in (("angles", plot_angles), ("voltages", plot_commands),
-                             ("xy", plot_xy)):
-            add("simulate", lambda r=r, plot=plot: plot(r), sim_dir / f"{r.stem}_{suffix}")
-    ident_dir = out / "identify"
-    add("fit", lambda: plot_fit(objs["ident"]), ident_dir / "fit")
-    add("mismatch", lambda: plot_mismatch(objs["mismatch"]), ident_dir / "mismatch")
-    add("sweep", lambda: plot_sweep(objs["overview"]), ident_dir / "sweep")
-    add("sweep_design", lambda: plot_sweep(objs["sweep"]), ident_dir / "sweep_design")
-    b = objs["design"]
-    jobs.append(("design", lambda: write_design_figures(b.result, b.root, b.family,
-                                                        out / "design", formats)))
-    for key in ("open-loop", "closed-loop"):
-        der = objs["ol_derivation" if key == "open-loop" else "cl_derivation"]
-        # the closed loop's Bode family and root locus are the design's (design/): drawn once
-        kw = {k: v for k, v in der.figures.items() if k not in ("bode", "root")}
-        jobs.append((f"analysis_{key}", lambda key=key, kw=kw: write_analysis_figures(
-            key, out / "analysis" / key, formats=formats, **kw)))
-    val = out / "validation"
-    for kind in ("open-loop", "closed-loop"):
-        add(f"verify_{kind}", lambda kind=kind: plot_verification(objs[f"verify_{kind}"]),
-            val / f"verify_{kind}")
-        add(f"compare_{kind}", lambda kind=kind: plot_model_comparison(
-            objs[f"compare_{kind}"]), val / f"compare_{kind}")
-        add(f"robustness_{kind}", lambda kind=kind: plot_robustness(
-            objs[f"robustness_{kind}"], kind), val / f"robustness_{kind}")
-    add("paths", lambda: plot_paths(objs["paths"]), val / "paths")
-    paper = paper_figure_jobs(out / "report" / "figures", objs)
-    for key, run in paper.items():
-        jobs.append((f"report:{key}", run))
+    def __enter__(self) -> _Figures:
+        return self
 
-    written = render_jobs([j for _, j in jobs])
-    figs: dict[str, list[str]] = {}
-    report: dict[str, str] = {}
-    for (group, _), paths in zip(jobs, written, strict=True):
-        rel = [str(p.relative_to(out)) for p in paths]
-        if group.startswith("report:"):
-            report[group.removeprefix("report:")] = rel[0]
+    def __exit__(self, *exc: object) -> None:
+        self.pipe.close()  # a failed stage: stop the drawing before the folder is removed
+
+    def _jobs(self, stage: str) -> list[tuple[str, Callable[[], list[Path]]]]:
+        from ev3drive.plots.common import save_figure
+        from ev3drive.plots.design import design_figure_jobs, write_analysis_figures
+        from ev3drive.plots.ident import plot_fit, plot_mismatch, plot_sweep
+        from ev3drive.plots.paper import PAPER_FIGURE_NEEDS, paper_figure_jobs
+        from ev3drive.plots.sim import plot_angles, plot_commands, plot_xy
+        from ev3drive.plots.validation import (
+            plot_model_comparison,
+            plot_paths,
+            plot_robustness,
+            plot_verification,
+        )
+
+        out, objs, formats = self.out, self.objs, self.formats
+        jobs: list[tuple[str, Callable[[], list[Path]]]] = []
+
+        def add(group: str, make: Callable[[], Any], path: Path) -> None:
+            jobs.append((group, lambda: save_figure(make(), path, formats)))
+
+        if stage == "identification":
+            for r in objs["scenarios"]:
+                for suffix, plot in (("angles", plot_angles), ("voltages", plot_commands),
+                                     ("xy", plot_xy)):
+                    add("simulate", lambda r=r, plot=plot: plot(r),
+                        out / "simulate" / f"{r.stem}_{suffix}")
+            ident_dir = out / "identify"
+            add("fit", lambda: plot_fit(objs["ident"]), ident_dir / "fit")
+            add("mismatch", lambda: plot_mismatch(objs["mismatch"]), ident_dir / "mismatch")
+            add("sweep", lambda: plot_sweep(objs["overview"]), ident_dir / "sweep")
+            add("sweep_design", lambda: plot_sweep(objs["sweep"]), ident_dir / "sweep_design")
+        elif stage == "design":
+            b = objs["design"]
+            jobs += [("design", j) for j in design_figure_jobs(b.result, b.root, b.family,
+                                                               out / "design", formats)]
+            for key in ("open-loop", "closed-loop"):
+                der = objs["ol_derivation" if key == "open-loop" else "cl_derivation"]
+                # the closed loop's Bode family and root locus are the design's: drawn once
+                kw = {k: v for k, v in der.figures.items() if k not in ("bode", "root")}
+                jobs.append((f"analysis_{key}", lambda key=key, kw=kw: write_analysis_figures(
+                    key, out / "analysis" / key, formats=formats, **kw)))
         else:
-            figs.setdefault(group, []).extend(rel)
-    return figs, report
+            val = out / "validation"
+            for kind in ("open-loop", "closed-loop"):
+                add(f"verify_{kind}", lambda kind=kind: plot_verification(
+                    objs[f"verify_{kind}"]), val / f"verify_{kind}")
+                add(f"compare_{kind}", lambda kind=kind: plot_model_comparison(
+                    objs[f"compare_{kind}"]), val / f"compare_{kind}")
+                add(f"robustness_{kind}", lambda kind=kind: plot_robustness(
+                    objs[f"robustness_{kind}"], kind), val / f"robustness_{kind}")
+            add("paths", lambda: plot_paths(objs["paths"]), val / "paths")
+        # the report's figures whose objects all exist now and were not started before
+        started = {g.removeprefix("report:") for g in self.groups if g.startswith("report:")}
+        ready = [k for k, needs in PAPER_FIGURE_NEEDS.items()
+                 if k not in started and all(n in objs for n in needs)]
+        paper = paper_figure_jobs(out / "report" / "figures", objs, ready)
+        jobs += [(f"report:{key}", run) for key, run in paper.items()]
+        return jobs
+
+    def submit(self, stage: str) -> None:
+        """Start the figures of ``stage`` ("identification" or "design") now."""
+        jobs = self._jobs(stage)
+        self.groups += [g for g, _ in jobs]
+        self.pipe.submit([j for _, j in jobs])
+
+    def finish(self) -> tuple[dict[str, list[str]], dict[str, str]]:
+        """Draw the remaining figures, wait for all of them and return them.
+
+        Returns the lab's figures by group and the report's by key, as paths relative to
+        ``out``.
+        """
+        jobs = self._jobs("validation")
+        self.groups += [g for g, _ in jobs]
+        written = self.pipe.finish([j for _, j in jobs])
+        figs: dict[str, list[str]] = {}
+        report: dict[str, str] = {}
+        for group, paths in zip(self.groups, written, strict=True):
+            rel = [str(p.relative_to(self.out)) for p in paths]
+            if group.startswith("report:"):
+                report[group.removeprefix("report:")] = rel[0]
+            else:
+                figs.setdefault(group, []).extend(rel)
+        order = _paper_order()
+        return figs, dict(sorted(report.items(), key=lambda kv: order[kv[0]]))
+
+
+def _paper_order() -> dict[str, int]:
+    from ev3drive.plots.paper import PAPER_FIGURE_NEEDS
+
+    return {k: i for i, k in enumerate(PAPER_FIGURE_NEEDS)}

@@ -8,7 +8,7 @@ Each function takes result data from :mod:`ev3drive.design`, :mod:`ev3drive.anal
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import control
@@ -29,6 +29,7 @@ __all__ = [
     "fig_ts_study",
     "fig_feasible_interval",
     "fig_triangle_responses",
+    "design_figure_jobs",
     "write_design_figures",
     "write_analysis_figures",
 ]
@@ -239,21 +240,32 @@ def fig_triangle_responses(interval: FeasibleInterval, kcs: Sequence[float]) -> 
     return fig
 
 
+def design_figure_jobs(
+    result: FeedbackDesign, root: RootLocus, family: Sequence[FeedbackAnalysis], out_dir: Path,
+    formats: Sequence[str] = ("png",),
+) -> list[Callable[[], list[Path]]]:
+    """The ``design`` command's figures as one job each (see :func:`write_design_figures`)."""
+    out = Path(out_dir)
+    iv = result.interval
+    kcs = [result.kc] + ([iv.recommended_kc] if iv.recommended_kc is not None else [])
+    makers: list[tuple[str, Callable[[], Figure]]] = [
+        ("feasible_kc", lambda: fig_feasible_interval(iv, result.kc)),
+        ("triangle_response", lambda: fig_triangle_responses(iv, kcs)),
+        ("bode_family", lambda: fig_bode_family(family)),
+        ("root_locus", lambda: fig_root_locus(root)),
+        ("ts_study", lambda: fig_ts_study(result.ts_rows, result.kc)),
+    ]
+    return [lambda name=name, make=make: save_figure(make(), out / name, formats)
+            for name, make in makers]
+
+
 def write_design_figures(
     result: FeedbackDesign, root: RootLocus, family: Sequence[FeedbackAnalysis], out_dir: Path,
     formats: Sequence[str] = ("png",),
 ) -> list[Path]:
     """Write the ``design`` command's figures into ``out_dir``; return the paths."""
-    out = Path(out_dir)
-    iv = result.interval
-    kcs = [result.kc] + ([iv.recommended_kc] if iv.recommended_kc is not None else [])
-    paths: list[Path] = []
-    paths += save_figure(fig_feasible_interval(iv, result.kc), out / "feasible_kc", formats)
-    paths += save_figure(fig_triangle_responses(iv, kcs), out / "triangle_response", formats)
-    paths += save_figure(fig_bode_family(family), out / "bode_family", formats)
-    paths += save_figure(fig_root_locus(root), out / "root_locus", formats)
-    paths += save_figure(fig_ts_study(result.ts_rows, result.kc), out / "ts_study", formats)
-    return paths
+    return [p for job in design_figure_jobs(result, root, family, out_dir, formats)
+            for p in job()]
 
 
 def write_analysis_figures(

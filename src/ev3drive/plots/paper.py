@@ -44,6 +44,7 @@ __all__ = [
     "paper_robustness",
     "write_paper_figures",
     "paper_figure_jobs",
+    "PAPER_FIGURE_NEEDS",
 ]
 
 #: A4 (21 cm) less two 2 cm margins: the report's text width.
@@ -388,33 +389,57 @@ def paper_robustness(rob: Any) -> Figure:
     return fig
 
 
-def paper_figure_jobs(out_dir: Path, objs: dict[str, Any]
+#: The report's figures, in the order the report names them, and the workshop objects each
+#: one draws (so a caller can start a figure as soon as its data exist).
+PAPER_FIGURE_NEEDS: dict[str, tuple[str, ...]] = {
+    "fit": ("ident",),
+    "sweep": ("sweep",),
+    "ol_steps": ("ol_derivation",),
+    "sensitivity": ("cl_derivation",),
+    "root_locus": ("design",),
+    "headroom": ("design",),
+    "bode": ("design",),
+    "cl_linear": ("design",),
+    "verify": ("verify_closed-loop", "verify_closed-loop_disturbance"),
+    "compare_ol": ("compare_open-loop",),
+    "paths": ("paths",),
+}
+
+
+def paper_figure_jobs(out_dir: Path, objs: dict[str, Any], keys: Sequence[str] | None = None
                       ) -> dict[str, Callable[[], list[Path]]]:
-    """One job per report figure (for :func:`ev3drive.plots.parallel.render_jobs`).
+    """One job per report figure (for :class:`ev3drive.plots.parallel.FigurePipeline`).
 
     Each job draws its figure from the workshop's objects and saves it as ``out_dir/KEY.png``
-    at :data:`_DPI`, recording its print width and smallest font.
+    at :data:`_DPI`, recording its print width and smallest font. ``keys`` (default: all of
+    :data:`PAPER_FIGURE_NEEDS`, in that order) picks the figures; a job reads ``objs`` only
+    when it runs, so only the objects :data:`PAPER_FIGURE_NEEDS` names must exist by then.
     """
     out = Path(out_dir)
-    b = objs["design"]
-    iv = b.result.interval
-    kc = iv.recommended_kc if iv.recommended_kc is not None else b.result.kc
-    cl = objs["cl_derivation"].figures
-    ol = objs["ol_derivation"].figures
+
+    def kc_of(b: Any) -> float:
+        iv = b.result.interval
+        return iv.recommended_kc if iv.recommended_kc is not None else b.result.kc
+
     makers: dict[str, Callable[[], Figure]] = {
         "fit": lambda: paper_fit(objs["ident"]),
         "sweep": lambda: paper_sweep(objs["sweep"]),
-        "ol_steps": lambda: paper_ol_steps(ol["family"]),
-        "sensitivity": lambda: paper_sensitivity(cl["sens"]),
-        "root_locus": lambda: paper_root_locus(b.root),
-        "headroom": lambda: paper_headroom(iv),
-        "bode": lambda: paper_bode(b.family, kc),
-        "cl_linear": lambda: paper_cl_linear(iv, kc),
+        "ol_steps": lambda: paper_ol_steps(objs["ol_derivation"].figures["family"]),
+        "sensitivity": lambda: paper_sensitivity(objs["cl_derivation"].figures["sens"]),
+        "root_locus": lambda: paper_root_locus(objs["design"].root),
+        "headroom": lambda: paper_headroom(objs["design"].result.interval),
+        "bode": lambda: paper_bode(objs["design"].family, kc_of(objs["design"])),
+        "cl_linear": lambda: paper_cl_linear(objs["design"].result.interval,
+                                             kc_of(objs["design"])),
         "verify": lambda: paper_verify(objs["verify_closed-loop"],
                                        objs["verify_closed-loop_disturbance"]),
         "compare_ol": lambda: paper_model_comparison(objs["compare_open-loop"]),
         "paths": lambda: paper_paths(objs["paths"]),
     }
+    chosen = list(PAPER_FIGURE_NEEDS) if keys is None else list(keys)
+    unknown = [k for k in chosen if k not in makers]
+    if unknown:
+        raise KeyError(f"no report figure {unknown[0]!r}; known: {', '.join(makers)}")
 
     def job(key: str, make: Callable[[], Figure]) -> Callable[[], list[Path]]:
         def run() -> list[Path]:
@@ -423,7 +448,7 @@ def paper_figure_jobs(out_dir: Path, objs: dict[str, Any]
                                print_width_in=fig.get_figwidth())
         return run
 
-    return {key: job(key, make) for key, make in makers.items()}
+    return {key: job(key, makers[key]) for key in chosen}
 
 
 def write_paper_figures(out_dir: Path, objs: dict[str, Any]) -> dict[str, Path]:
