@@ -415,3 +415,28 @@ def test_interval_property(box: ModelRanges, specs: FeedbackSpecs, frac: float,
     for km, tm in pts:
         assert check_point(kc, km, tm, specs).ok, (kc, km, tm)
     assert iv.kc_min < iv.recommended_kc < iv.kc_max
+
+
+@pytest.mark.parametrize(("ts_s", "delay", "km", "tm_s"), [
+    (0.005, 0, 6.5, 0.12), (0.005, 1, 7.5, 0.08), (0.01, 1, 6.5, 0.12), (0.008, 2, 12.0, 0.12),
+    (0.01, 0, 12.0, 0.03), (0.02, 2, 3.0, 0.3), (0.005, 2, 7.5, 0.03),
+])
+def test_compiled_scan_gives_the_filter_scan_bit_for_bit(monkeypatch: pytest.MonkeyPatch,
+                                                         ts_s: float, delay: int, km: float,
+                                                         tm_s: float) -> None:
+    """The compiled bracket (model/_scan.py) only finds where to refine: the limit is the one
+    the filter-only scan finds, to the last bit, including the cases where the peak is not
+    monotone in Kc near the stability limit (several crossings: (0.008, 2, 12, 0.12),
+    (0.005, 2, 7.5, 0.03)) and the last one where no gain below the limit saturates."""
+    import ev3drive.design.proportional as prop
+
+    specs = FeedbackSpecs(ts_s=ts_s, delay_samples=delay)
+    answers: list[float | None] = []
+    real = prop._bracket_saturation
+    monkeypatch.setattr(prop, "_bracket_saturation",
+                        lambda *a, **k: answers.append(real(*a, **k)) or answers[-1])
+    fast = saturation_limit_kc(km, tm_s, specs)
+    assert answers and answers[0] is not None  # the compiled bracket was used, not the fallback
+    monkeypatch.setattr(prop, "_bracket_saturation", lambda *a, **k: None)
+    slow = saturation_limit_kc(km, tm_s, specs)
+    assert fast == slow

@@ -688,6 +688,9 @@ def saturation_limit_kc(
     kmax = kc_stability or stability_limit_kc(km, tm_s, specs.ts_s, specs.delay_samples)
     lim = specs.u_limit_pct
     grid = np.geomspace(kmax * 1e-5, kmax * (1.0 - 1e-9), 60)
+    fast = _bracket_saturation(grid, km, tm_s, specs)
+    if fast is not None:
+        return fast
     prev = grid[0]
     if peak_command_pct(prev, km, tm_s, specs) >= lim:
         return float(prev)
@@ -697,6 +700,37 @@ def saturation_limit_kc(
                                 xtol=1e-12, rtol=1e-13, maxiter=200))
         prev = k
     return math.inf
+
+
+def _bracket_saturation(grid: np.ndarray, km: float, tm_s: float, specs: FeedbackSpecs
+                        ) -> float | None:
+    """The scan of :func:`saturation_limit_kc` run by the compiled kernel, refined here.
+
+    The kernel finds the first grid gain reaching the limit; the bracket is confirmed with the
+    filter :func:`peak_command_pct` uses (so rounding in the kernel cannot move the answer)
+    and refined by ``brentq``. ``None`` when the filter disagrees at the bracket: the caller
+    then scans with the filter itself.
+    """
+    from ev3drive.model._scan import first_saturating
+
+    lim = specs.u_limit_pct
+    b, a = SampledLoop.proportional(1.0, km, tm_s, specs.ts_s, specs.delay_samples).plant_z
+    j = int(first_saturating(np.ascontiguousarray(b, dtype=float),
+                             np.ascontiguousarray(a, dtype=float), int(specs.delay_samples),
+                             grid, reference_samples(specs), float(lim)))
+
+    def over(k: float) -> bool:
+        return peak_command_pct(k, km, tm_s, specs) >= lim
+
+    if j < 0:
+        return math.inf if not over(float(grid[-1])) else None
+    if j == 0:
+        return float(grid[0]) if over(float(grid[0])) else None
+    lo, hi = float(grid[j - 1]), float(grid[j])
+    if over(lo) or not over(hi):
+        return None
+    return float(brentq(lambda x: peak_command_pct(x, km, tm_s, specs) - lim, lo, hi,
+                        xtol=1e-12, rtol=1e-13, maxiter=200))
 
 
 @dataclass(frozen=True, repr=False)
