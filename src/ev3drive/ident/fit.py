@@ -249,7 +249,8 @@ class IdentResult(Summary, PlotMixin):
         d = self.data
         return {
             "data": {"source": d.source, "n_samples": d.n_samples, "ts_s": d.ts_s,
-                     "duration_s": d.duration_s, "uniform_sampling": d.uniform},
+                     "duration_s": d.duration_s, "uniform_sampling": d.uniform,
+                     "restarts": list(d.restarts), "notes": list(d.notes)},
             "wheels": {w.wheel: w.to_dict() for w in self.wheels},
             "shared": None if self.shared is None else self.shared.to_dict(),
         }
@@ -304,6 +305,26 @@ class _Problem:
         self.names = ["km", "tm_s"] + (["delay_s"] if fit_delay else []) + ["offset_deg"] + (
             ["speed0_deg_s"] if fit_speed0 else [])
         self.tt = self.t - self.t[0]
+        # a log whose time restarted (per-step files): each later segment has its own encoder
+        # offset and initial speed, appended to p, since its start state is unknown
+        self.n_seg = len(data.restarts)
+        bounds = [*data.restarts, self.t.size]
+        self.seg_mask = np.zeros((self.t.size, self.n_seg), dtype=bool)
+        self.seg_tau = np.zeros((self.t.size, self.n_seg))
+        for j, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
+            self.seg_mask[a:b, j] = True
+            self.seg_tau[a:b, j] = self.t[a:b] - self.t[a]
+        self.names += [f"offset{j + 2}_deg" for j in range(self.n_seg)] + [
+            f"speed{j + 2}_deg_s" for j in range(self.n_seg)]
+
+    def seg_free(self, tm: float) -> np.ndarray:
+        """Free-response columns of the later segments (K, n_seg)."""
+        return np.where(self.seg_mask, tm * -np.expm1(-self.seg_tau / tm), 0.0)
+
+    def seg_coefs(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        base = 3 + self.fit_delay + self.fit_speed0
+        n = self.n_seg
+        return p[base:base + n], p[base + n:base + 2 * n]
 
     def unpack(self, p: np.ndarray) -> tuple[float, float, float, float, float]:
         k = 2
@@ -325,6 +346,9 @@ class _Problem:
         y = km * self.unit(tm, d) + th0
         if self.fit_speed0:
             y = y + w0 * self.free(tm)
+        if self.n_seg:
+            offs, speeds = self.seg_coefs(p)
+            y = y + self.seg_mask @ offs + self.seg_free(tm) @ speeds
         return y
 
     def residual(self, p: np.ndarray) -> np.ndarray:
@@ -337,6 +361,9 @@ class _Problem:
         dm = (self.unit(tm + htm, d) - self.unit(tm - htm, d)) / (2 * htm) * km
         if self.fit_speed0:
             dm = dm + w0 * (self.free(tm + htm) - self.free(tm - htm)) / (2 * htm)
+        if self.n_seg:
+            speeds = self.seg_coefs(p)[1]
+            dm = dm + (self.seg_free(tm + htm) - self.seg_free(tm - htm)) / (2 * htm) @ speeds
         cols.append(dm)
         if self.fit_delay:
             hd = 1e-3 * self.ts
@@ -344,7 +371,10 @@ class _Problem:
         cols.append(np.ones_like(self.y))
         if self.fit_speed0:
             cols.append(self.free(tm))
-        return np.column_stack(cols)
+        out = np.column_stack(cols)
+        if self.n_seg:
+            out = np.column_stack([out, self.seg_mask.astype(float), self.seg_free(tm)])
+        return out
 
     def profile(self, tm: float, d: float) -> tuple[float, np.ndarray]:
         """Best linear parameters [Km, theta0, (speed0)] for fixed Tm, delay; return (cost, p)."""
@@ -352,6 +382,8 @@ class _Problem:
         if self.fit_speed0:
             cols.append(self.free(tm))
         a = np.column_stack(cols)
+        if self.n_seg:
+            a = np.column_stack([a, self.seg_mask.astype(float), self.seg_free(tm)])
         coef, *_ = np.linalg.lstsq(a, self.y, rcond=None)
         r = a @ coef - self.y
         return float(r @ r), coef
@@ -410,7 +442,7 @@ def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
     tms = np.geomspace(max(0.5 * ts, 1e-3), 3.0, 14)
     delays = [0.25 * ts, 2.0 * ts, 6.0 * ts] if fit_delay else [0.0]
     delays = [min(d, 0.5 * max_delay_s) for d in delays]
-    best = (math.inf, 0.1, 0.0, np.zeros(3))
+    best = (math.inf, 0.1, 0.0, np.zeros(2 + fit_speed0 + 2 * prob.n_seg))
     for tm in tms:
         for d in delays:
             cost, coef = prob.profile(float(tm), d)
@@ -418,12 +450,11 @@ def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
                 best = (cost, float(tm), d, coef)
     _, tm0, d0, coef = best
     km0 = float(coef[0]) if coef[0] > 0 else max(rough_gain(prob.t, prob.u, prob.y), 1e-3)
-    p0 = [km0, tm0] + ([d0] if fit_delay else []) + [float(coef[1])] + (
-        [float(coef[2])] if fit_speed0 else [])
-    lo = [1e-6, 1e-4] + ([0.0] if fit_delay else []) + [-np.inf] + (
-        [-np.inf] if fit_speed0 else [])
-    hi = [np.inf, 30.0] + ([max_delay_s] if fit_delay else []) + [np.inf] + (
-        [np.inf] if fit_speed0 else [])
+    n_lin = 2 + fit_speed0
+    p0 = [km0, tm0] + ([d0] if fit_delay else []) + [float(c) for c in coef[1:]]
+    lo = [1e-6, 1e-4] + ([0.0] if fit_delay else []) + [-np.inf] * (n_lin - 1 + 2 * prob.n_seg)
+    hi = [np.inf, 30.0] + ([max_delay_s] if fit_delay else []) + [np.inf] * (
+        n_lin - 1 + 2 * prob.n_seg)
     if fit_delay:
         p0[2] = min(max(p0[2], 1e-9), max_delay_s * (1 - 1e-9))
     sol = optimize.least_squares(prob.residual, np.array(p0), jac=prob.jac, bounds=(lo, hi),
@@ -517,9 +548,12 @@ def fit_shared(data: IdentData, fits: Sequence[WheelFit], *,
     delays = [f.delay_s for f in fits]
 
     def project(pr: _Problem, tm: float, v: np.ndarray) -> np.ndarray:
-        if not fit_speed0:
+        if not fit_speed0 and not pr.n_seg:
             return v - v.mean()
-        a = np.column_stack([np.ones_like(v), pr.free(tm)])
+        cols = [np.ones_like(v)] + ([pr.free(tm)] if fit_speed0 else [])
+        if pr.n_seg:  # the later segments' own offsets and initial speeds
+            cols += [pr.seg_mask.astype(float), pr.seg_free(tm)]
+        a = np.column_stack(cols)
         coef, *_ = np.linalg.lstsq(a, v, rcond=None)
         return v - a @ coef
 

@@ -29,6 +29,16 @@ the data support each estimate is judged by :mod:`ev3drive.ident.real`, which sa
 A log without a command column (ev3dev scripts that write ``position time`` for one duty level
 per file) is read with ``command=`` the level. Lines wrapped whole in quotes (a CSV writer fed a
 pre-joined string) are unwrapped.
+
+**Time that restarts at every level.** Per-step files concatenated into one (each step logged
+with its own clock, e.g. ``position time`` from 0 for each duty level) have a time that drops
+back to about 0 where the command changes. :func:`read_log` reads such a log as segments stitched
+end to end with a :data:`RESTART_GAP_S` gap between them and says so in
+:attr:`IdentData.notes`; :attr:`IdentData.restarts` holds the first sample of every segment after
+the first, and the fitters give each segment its own encoder offset and initial speed (the gap's
+length is then irrelevant to them: what the motor did between two files is unknown). A drop that
+is not back to about 0 (within 5 median steps of the log's first time stamp), or one where the
+command does not change, is time going backwards within a level, still an error naming the line.
 """
 
 from __future__ import annotations
@@ -44,7 +54,7 @@ import numpy as np
 
 from ev3drive.errors import ParameterError
 
-__all__ = ["IdentData", "read_log", "write_log", "rough_gain", "LOG_LAYOUTS"]
+__all__ = ["IdentData", "read_log", "write_log", "rough_gain", "LOG_LAYOUTS", "RESTART_GAP_S"]
 
 #: Layouts :func:`write_log` writes (and :func:`read_log` reads back).
 LOG_LAYOUTS = ("pybricks", "csv")
@@ -53,6 +63,13 @@ LOG_LAYOUTS = ("pybricks", "csv")
 _KM_PLAUSIBLE = (0.3, 100.0)
 _MIN_TRAVEL_DEG = 5.0
 _UNIFORM_RTOL = 1e-3
+#: Gap, s, put between the segments of a log whose time restarts at every level: longer than
+#: any dead time fitted (0.2 s) and than the 0.1 s motion window of the breakaway search, so no
+#: estimate reaches across it, and visible as a break in the plots.
+RESTART_GAP_S = 1.0
+#: A time that drops back to within this many median steps of the log's first time stamp, where
+#: the command changes, is a restart.
+_RESTART_NEAR_STEPS = 5.0
 
 
 def _frozen(a: Any) -> np.ndarray:
@@ -86,6 +103,12 @@ class IdentData:
         Where the data came from (recorded in results).
     speed_deg_s : array_like, shape (K, M), optional
         The motor's own speed reading (ev3dev ``speed``), deg/s; only used to check the encoder.
+    restarts : sequence of int
+        First sample of every segment after the first of a log whose time restarted (stitched
+        by :func:`read_log`); each segment gets its own encoder offset and initial speed in the
+        fits, and no increment across a restart is used as data.
+    notes : sequence of str
+        What the reader did that the user should know (e.g. the stitching).
 
     Attributes
     ----------
@@ -101,6 +124,8 @@ class IdentData:
     wheels: tuple[str, ...] = ()
     source: str = ""
     speed_deg_s: np.ndarray | None = None
+    restarts: tuple[int, ...] = ()
+    notes: tuple[str, ...] = ()
     ts_s: float = field(init=False)
     uniform: bool = field(init=False)
 
@@ -125,9 +150,16 @@ class IdentData:
         wheels = tuple(self.wheels) or default
         if len(wheels) != m:
             raise ParameterError("wheels", wheels, f"must name the {m} angle columns")
-        ts, uniform = _check_time(t)
+        restarts = tuple(int(k) for k in self.restarts)
+        if any(not 1 <= k < t.size for k in restarts) or any(
+                b <= a for a, b in zip(restarts, restarts[1:], strict=False)):
+            raise ParameterError("restarts", restarts,
+                                 f"must be increasing sample indices in [1, {t.size - 1}]")
+        object.__setattr__(self, "restarts", restarts)
+        object.__setattr__(self, "notes", tuple(str(n) for n in self.notes))
+        ts, uniform = _check_time(t, restarts=restarts)
         for i, w in enumerate(wheels):
-            _check_channel(t, u[:, i], y[:, i], w)
+            _check_channel(t, u[:, i], y[:, i], w, restarts)
         object.__setattr__(self, "time_s", _frozen(t))
         object.__setattr__(self, "command_pct", _frozen(u))
         object.__setattr__(self, "angle_deg", _frozen(y))
@@ -145,6 +177,22 @@ class IdentData:
     def from_sim(cls, res: Any, *, source: str = "simulator") -> IdentData:
         """Build from a simulator result (``time_s``, ``command_pct``, ``angle_deg`` (K, 2))."""
         return cls(res.time_s, res.command_pct, res.angle_deg, ("left", "right"), source)
+
+    @property
+    def segment_start(self) -> np.ndarray:
+        """Per sample, the index of the first sample of its segment (all 0 without restarts)."""
+        starts = np.zeros(self.n_samples, dtype=int)
+        for k in self.restarts:
+            starts[k:] = k
+        return starts
+
+    @property
+    def continuous(self) -> np.ndarray:
+        """Per interval ``[t_k, t_{k+1})``, shape (K-1,): False where ``k+1`` is a restart (the
+        stitched gap, across which the data say nothing)."""
+        ok = np.ones(max(self.n_samples - 1, 0), dtype=bool)
+        ok[[k - 1 for k in self.restarts]] = False
+        return ok
 
     @property
     def n_samples(self) -> int:
@@ -175,12 +223,17 @@ def _at_index(k: int) -> str:
     return f"row {k}"  # of the arrays, counted from 0
 
 
-def _check_time(t: np.ndarray, at: Any = _at_index) -> tuple[float, bool]:
+def _check_time(t: np.ndarray, at: Any = _at_index, restarts: tuple[int, ...] = ()
+                ) -> tuple[float, bool]:
     """Median step and uniformity of ``t``; ``at(k)`` names sample ``k`` in messages (its index
-    in an array, its line in a file)."""
+    in an array, its line in a file). The stitched gaps before ``restarts`` are neither steps of
+    the loop nor a break of uniformity."""
     if t.size < 20:
         raise ParameterError("time_s", f"{t.size} samples", "too few samples (need >= 20)")
     dt = np.diff(t)
+    if restarts:
+        dt = dt.copy()
+        dt[[k - 1 for k in restarts]] = np.nan  # compares False: a restart is not a step
     if (dt == 0).any():
         k = int(np.flatnonzero(dt == 0)[0]) + 1
         raise ParameterError("time_s", f"{at(k)}: {float(t[k])!r}", "repeated time stamp")
@@ -188,12 +241,14 @@ def _check_time(t: np.ndarray, at: Any = _at_index) -> tuple[float, bool]:
         k = int(np.flatnonzero(dt < 0)[0]) + 1
         raise ParameterError("time_s", f"{at(k)}: {float(t[k])!r} after {float(t[k - 1])!r}",
                              "time stamps go backwards (not monotonic)")
+    dt = dt[np.isfinite(dt)]
     ts = float(np.median(dt))
     uniform = bool(np.max(np.abs(dt - ts)) <= _UNIFORM_RTOL * ts)
     return float(f"{ts:.12g}"), uniform
 
 
-def _check_channel(t: np.ndarray, u: np.ndarray, y: np.ndarray, wheel: str) -> None:
+def _check_channel(t: np.ndarray, u: np.ndarray, y: np.ndarray, wheel: str,
+                   restarts: tuple[int, ...] = ()) -> None:
     span = float(u.max() - u.min())
     if span == 0.0 and u[0] == 0.0:
         raise ParameterError(f"command_pct[{wheel}]", 0.0,
@@ -205,7 +260,7 @@ def _check_channel(t: np.ndarray, u: np.ndarray, y: np.ndarray, wheel: str) -> N
         raise ParameterError(f"angle_deg[{wheel}]", f"range {travel:g}",
                              f"angle never moves (< {_MIN_TRAVEL_DEG:g} deg){how}: is it the "
                              "encoder angle in degrees?")
-    km = rough_gain(t, u, y)
+    km = rough_gain(t, u, y, restarts)
     if km < 0:
         raise ParameterError(f"angle_deg[{wheel}]", f"gain {km:.3g} deg/(s %)",
                              "angle falls for a positive command: encoder polarity reversed?")
@@ -216,10 +271,14 @@ def _check_channel(t: np.ndarray, u: np.ndarray, y: np.ndarray, wheel: str) -> N
             "deg/(s %); check angle in degrees, command in percent, time in s or ms")
 
 
-def rough_gain(t: np.ndarray, u: np.ndarray, y: np.ndarray) -> float:
-    """Return a rough Km in deg/(s %): the angle's speed regressed on the command (no dynamics)."""
-    v = np.diff(y) / np.diff(t)
-    uu = u[:-1]
+def rough_gain(t: np.ndarray, u: np.ndarray, y: np.ndarray, restarts: tuple[int, ...] = ()
+               ) -> float:
+    """Return a rough Km in deg/(s %): the angle's speed regressed on the command (no dynamics);
+    the increments across ``restarts`` (an encoder reset between two files) are left out."""
+    keep = np.ones(t.size - 1, dtype=bool)
+    keep[[k - 1 for k in restarts]] = False
+    v = (np.diff(y) / np.diff(t))[keep]
+    uu = u[:-1][keep]
     den = float(uu @ uu)
     return float(v @ uu) / den if den > 0 else 0.0
 
@@ -438,8 +497,45 @@ def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str,
         if speed is not None:
             rad = [u == "rad" for _, u, _ in found["speed"]]
             speed = speed * (180.0 / math.pi if all(rad) else 1.0)
-    _check_time(t, at)  # here, so a bad time stamp is named by its line in the file
-    return IdentData(t, cmd, ang, tuple(names), source, speed)
+    restarts, notes = _restarts(t, cmd, at)
+    # here, on the file's own time stamps, so a bad one is named by its line and its value
+    _check_time(t, at, restarts)
+    t = _stitch(t, restarts)
+    return IdentData(t, cmd, ang, tuple(names), source, speed, restarts, notes)
+
+
+def _restarts(t: np.ndarray, cmd: np.ndarray, at: Any) -> tuple[tuple[int, ...], tuple[str, ...]]:
+    """The samples where the time restarts at about 0 and the command changes, and the note.
+
+    Any other drop of the time is left for :func:`_check_time` to refuse with its line.
+    """
+    dt = np.diff(t)
+    back = np.flatnonzero(dt < 0) + 1
+    if back.size == 0:
+        return (), ()
+    fwd = dt[dt > 0]
+    step = float(np.median(fwd)) if fwd.size else 0.0
+    near0 = abs(float(t[0])) + _RESTART_NEAR_STEPS * step
+    changed = np.any(cmd[1:] != cmd[:-1], axis=1)
+    restarts = [int(k) for k in back if t[k] <= near0 and changed[k - 1]]
+    if not restarts:
+        return (), ()
+    shown = [f"{at(k)}, {float(t[k]):.6g} s after {float(t[k - 1]):.6g} s"
+             for k in restarts[:3]]
+    more = f"; and {len(restarts) - 3} more" if len(restarts) > 3 else ""
+    note = (f"time restarts at about 0 where the command changes ({'; '.join(shown)}{more}): "
+            f"read as {len(restarts) + 1} segments stitched end to end with a "
+            f"{RESTART_GAP_S:g} s gap, each with its own encoder offset and initial speed in "
+            "the fits")
+    return tuple(restarts), (note,)
+
+
+def _stitch(t: np.ndarray, restarts: tuple[int, ...]) -> np.ndarray:
+    """Shift each segment to start :data:`RESTART_GAP_S` after the previous one's last sample."""
+    out = t.copy()
+    for k in restarts:
+        out[k:] += out[k - 1] + RESTART_GAP_S - out[k]  # later restarts shift it again
+    return out
 
 
 def _wheel_names(cols: list[tuple[str | None, str | None, int]], role: str,

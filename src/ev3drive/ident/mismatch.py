@@ -142,9 +142,10 @@ class MismatchReport(Summary, PlotMixin):
 # --------------------------------------------------------------------------------------------
 
 
-def _segments(u: np.ndarray) -> list[tuple[int, int]]:
-    """Index ranges [start, stop) over which the command is constant."""
-    edges = np.flatnonzero(np.diff(u) != 0) + 1
+def _segments(u: np.ndarray, restarts: tuple[int, ...] = ()) -> list[tuple[int, int]]:
+    """Index ranges [start, stop) over which the command is constant (a restart of the log's
+    time ends one too)."""
+    edges = np.union1d(np.flatnonzero(np.diff(u) != 0) + 1, np.asarray(restarts, dtype=int))
     bounds = np.concatenate([[0], edges, [u.size]])
     return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
 
@@ -159,7 +160,7 @@ def steady_speeds(data: IdentData, wheel: int, tm_s: float) -> tuple[np.ndarray,
     """
     t, u, y = data.time_s, data.command_pct[:, wheel], data.angle_deg[:, wheel]
     lv, sp = [], []
-    for a, b in _segments(u):
+    for a, b in _segments(u, data.restarts):
         if u[a] == 0 or t[b - 1] - t[a] < 5 * tm_s:
             continue
         m = max((a + b) // 2, int(np.searchsorted(t, t[a] + 3 * tm_s)))
@@ -271,10 +272,13 @@ def _drift_item(data: IdentData, result: IdentResult) -> MismatchItem:
     for i, w in enumerate(result.wheels):
         u, y = data.command_pct[:, i], data.angle_deg[:, i]
         s = simulate_model(t, u, 1.0, w.tm_s, delay_s=w.delay_s)
-        # Km on each half by least squares on the increments (offset-free), Tm held
+        # Km on each half by least squares on the increments (offset-free), Tm held; none
+        # across a restart of the log's time (the encoder was reset in the stitched gap)
+        ok = data.continuous
         ks = []
         for sel in (t <= half, t > half):
-            ds, dy = np.diff(s[sel]), np.diff(y[sel])
+            keep = ok & sel[1:] & sel[:-1]
+            ds, dy = np.diff(s)[keep], np.diff(y)[keep]
             ks.append(float(ds @ dy / (ds @ ds)) if ds @ ds > 0 else math.nan)
         drifts.append(100 * (ks[1] - ks[0]) / ks[0])
     d = float(np.nanmean(drifts))

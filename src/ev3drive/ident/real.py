@@ -289,9 +289,11 @@ def _ci(ci: tuple[float, ...], digits: int) -> str:
 # --------------------------------------------------------------------------------------------
 
 
-def _segments(t: np.ndarray, u: np.ndarray) -> list[tuple[int, int]]:
-    """Index ranges [a, b) of constant command lasting at least MIN_SEGMENT_S (nonzero)."""
-    edges = np.flatnonzero(np.diff(u) != 0) + 1
+def _segments(t: np.ndarray, u: np.ndarray, restarts: tuple[int, ...] = ()
+              ) -> list[tuple[int, int]]:
+    """Index ranges [a, b) of constant command lasting at least MIN_SEGMENT_S (nonzero); a
+    restart of the log's time ends one too."""
+    edges = np.union1d(np.flatnonzero(np.diff(u) != 0) + 1, np.asarray(restarts, dtype=int))
     bounds = np.concatenate([[0], edges, [u.size]])
     out = []
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
@@ -307,33 +309,35 @@ def _reversals(u: np.ndarray) -> int:
     return int(np.count_nonzero(s[1:] != s[:-1]))
 
 
-def _moving(t: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Per sample: the sign of the encoder's change over the last 0.1 s (0: at rest)."""
-    j = np.searchsorted(t, t - _MOVE_WINDOW_S).clip(min=0)
+def _moving(t: np.ndarray, y: np.ndarray, seg0: np.ndarray) -> np.ndarray:
+    """Per sample: the sign of the encoder's change over the last 0.1 s (0: at rest), never
+    looking back past the start ``seg0`` of the sample's segment (a restart of the log)."""
+    j = np.maximum(np.searchsorted(t, t - _MOVE_WINDOW_S), seg0)
     dy = y - y[j]
     return np.where(np.abs(dy) >= _MOVE_DEG, np.sign(dy), 0.0)
 
 
-def _breakaway(t: np.ndarray, u: np.ndarray, y: np.ndarray, sign: float, used: np.ndarray
-               ) -> tuple[float, int, float]:
+def _breakaway(t: np.ndarray, u: np.ndarray, y: np.ndarray, sign: float, used: np.ndarray,
+               seg0: np.ndarray) -> tuple[float, int, float]:
     """(smallest |u| in direction ``sign`` that started the wheel from rest, number of such
     starts, largest |u| of that sign held >= 0.2 s at rest).
 
     A start is the first sample whose encoder has moved by 2 deg over the last 0.1 s after at
-    least 0.1 s at rest (or one within the first 0.1 s of the log); the command that started it
-    is the |u| of that sign at that sample. Samples left out (a stuck encoder) are neither at
-    rest nor moving.
+    least 0.1 s at rest (or one within the first 0.1 s of the log, or of a segment after a
+    restart of its time: per-step files start from rest); the command that started it is the |u|
+    of that sign at that sample. Samples left out (a stuck encoder) are neither at rest nor
+    moving.
     """
-    mv = np.where(used, _moving(t, y), np.nan)
+    mv = np.where(used, _moving(t, y, seg0), np.nan)
     rest = mv == 0
     starts = []
     for k in range(t.size):
         if mv[k] != sign or sign * u[k] <= 0:
             continue
         a = k
-        while a > 0 and rest[a - 1]:
+        while a > seg0[k] and rest[a - 1]:
             a -= 1
-        if a == 0 or t[k - 1] - t[a] >= _MOVE_WINDOW_S:  # at rest since the start, or long
+        if a == seg0[k] or t[k - 1] - t[a] >= _MOVE_WINDOW_S:  # at rest since the start, or long
             starts.append(abs(float(u[k])))
     held = -math.inf
     same = (np.sign(u) == sign) & rest
@@ -341,7 +345,7 @@ def _breakaway(t: np.ndarray, u: np.ndarray, y: np.ndarray, sign: float, used: n
     while k < t.size:
         if same[k]:
             b = k
-            while b + 1 < t.size and same[b + 1] and u[b + 1] == u[k]:
+            while b + 1 < t.size and same[b + 1] and u[b + 1] == u[k] and seg0[b + 1] == seg0[k]:
                 b += 1
             if t[b] - t[k] >= MIN_SEGMENT_S:
                 held = max(held, abs(float(u[k])))
@@ -406,11 +410,17 @@ class _Hammerstein:
         self.dirs = dirs
         self.fit_u0 = fit_u0
         self.fit_delay = fit_delay
-        # a fresh offset after every left-out stretch: the encoder lost count there
-        block = np.cumsum(np.concatenate([[0], (~used[:-1] & used[1:]).astype(int)]))
+        # a fresh offset after every left-out stretch (the encoder lost count there) and at
+        # every restart of the log's time (per-step files: the encoder was reset in between)
+        new = (~used[:-1] & used[1:]).astype(int)
+        new[[k - 1 for k in data.restarts]] = 1
+        block = np.cumsum(np.concatenate([[0], new]))
         nb = int(block.max()) + 1
         self.offsets = np.zeros((self.t.size, nb))
         self.offsets[np.arange(self.t.size), block] = 1.0
+        # and an initial speed of its own for each segment after a restart (state unknown)
+        seg0 = data.segment_start
+        self.seg_tau = [(seg0 == k, self.t - self.t[k]) for k in data.restarts]
 
     def split(self, p: np.ndarray) -> tuple[np.ndarray, float, float, list[float]]:
         nd = len(self.dirs)
@@ -437,17 +447,27 @@ class _Hammerstein:
                 for ue in self.inputs(u0)]
         return np.column_stack(cols)
 
+    def nuisance(self, tm: float) -> np.ndarray:
+        """The profiled-out columns: encoder offsets, then the restarted segments' free
+        responses (initial speed times Tm (1 - exp(-t/Tm)))."""
+        if not self.seg_tau:
+            return self.offsets
+        free = [np.where(m, tm * -np.expm1(-np.where(m, tau, 0.0) / tm), 0.0)
+                for m, tau in self.seg_tau]
+        return np.column_stack([self.offsets, *free])
+
     def model(self, p: np.ndarray) -> np.ndarray:
         km, tm, d, u0 = self.split(p)
         s = self.basis(tm, d, u0) @ km
-        off, *_ = np.linalg.lstsq(self.offsets[self.used], (self.y - s)[self.used], rcond=None)
-        return s + self.offsets @ off
+        nui = self.nuisance(tm)
+        off, *_ = np.linalg.lstsq(nui[self.used], (self.y - s)[self.used], rcond=None)
+        return s + nui @ off
 
     def residual(self, p: np.ndarray) -> np.ndarray:
         return (self.model(p) - self.y)[self.used]
 
     def profile(self, tm: float, d: float, u0: list[float]) -> tuple[float, np.ndarray]:
-        a = np.column_stack([self.basis(tm, d, u0), self.offsets])[self.used]
+        a = np.column_stack([self.basis(tm, d, u0), self.nuisance(tm)])[self.used]
         coef, *_ = np.linalg.lstsq(a, self.y[self.used], rcond=None)
         r = a @ coef - self.y[self.used]
         return float(r @ r), coef[:len(self.dirs)]
@@ -461,7 +481,8 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
                ) -> WheelAnalysis:
     t, u, y = data.time_s, data.command_pct[:, i], data.angle_deg[:, i]
     w = data.wheels[i]
-    segs = _segments(t, u)
+    segs = _segments(t, u, data.restarts)
+    seg0 = data.segment_start
     flags, used, left_out = _stuck_and_saturated(data, i, segs)
     dirs: list[float] = []
     fit_u0: list[bool] = []
@@ -474,7 +495,7 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
         a = np.abs(u[sel])
         # the net travel along this direction over each stretch it is commanded (encoder
         # jitter cancels; a coast-down from the other direction runs against it, counts 0)
-        travel = _net_travel(y, sel, s)
+        travel = _net_travel(y, sel, s, data.restarts)
         if travel < 5.0:
             never.append((s, float(a.max()), travel))
             continue
@@ -515,7 +536,7 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
     r = prob.residual(p)
     n = r.size
     # the covariance with the offsets' columns too, which the profile hides
-    jac = np.column_stack([sol.jac, prob.offsets[used]])
+    jac = np.column_stack([sol.jac, prob.nuisance(float(p[len(dirs)]))[used]])
     tq = _tq(n, jac.shape[1])
     se = np.full(p.size, math.nan)
     try:
@@ -545,7 +566,7 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
     directions = []
     k_u0 = nd + 1 + fit_delay
     for j, s in enumerate(dirs):
-        brk, nst, held = _breakaway(t, u, y, s, used)
+        brk, nst, held = _breakaway(t, u, y, s, used, seg0)
         if fit_u0[j]:
             u0ci, k_u0 = ci(k_u0), k_u0 + 1
         else:
@@ -574,9 +595,15 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
                          _frozen(yhat), _frozen_bool(used))
 
 
-def _net_travel(y: np.ndarray, sel: np.ndarray, sign: float) -> float:
-    """Sum over the runs of ``sel`` of ``max(0, sign * (y_end - y_start))``, deg."""
+def _net_travel(y: np.ndarray, sel: np.ndarray, sign: float, restarts: tuple[int, ...] = ()
+                ) -> float:
+    """Sum over the runs of ``sel`` of ``max(0, sign * (y_end - y_start))``, deg; a restart
+    (the encoder reset between two files) ends a run."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], sel.astype(int), [0]])))
+    if restarts:
+        # split each run at the restarts inside it: end one run before, start one at it
+        cut = [k for k in restarts if sel[k] and sel[k - 1]]
+        edges = np.sort(np.concatenate([edges, np.asarray(cut + cut, dtype=int)]))
     return float(sum(max(0.0, sign * (y[b - 1] - y[a])) for a, b in zip(edges[::2], edges[1::2],
                                                                        strict=True)))
 

@@ -23,7 +23,15 @@ import numpy as np
 import typer
 from rich.table import Table
 
-from ev3drive.apps.cli.app import app, escape, handle_errors, out_console, print_json, progress
+from ev3drive.apps.cli.app import (
+    app,
+    escape,
+    handle_errors,
+    note,
+    out_console,
+    print_json,
+    progress,
+)
 from ev3drive.apps.cli.common import build_config
 from ev3drive.apps.cli.options import (
     allow_implausible_opt,
@@ -178,6 +186,8 @@ def identify_command(
     if log is not None:
         cols = [c.strip() for c in columns.split(",")] if columns else None
         data = read_log(log, columns=cols, command=command)
+        for n in data.notes:  # e.g. a time that restarts at every level, stitched
+            note(n)
         cfg = None
     else:
         from ev3drive.sim.run import simulate
@@ -280,7 +290,8 @@ def _default_duration(f_hz: float, ts_s: float) -> float:
 
 def _data_summary(data: Any) -> dict[str, Any]:
     return {"source": data.source, "n_samples": data.n_samples, "ts_s": data.ts_s,
-            "duration_s": data.duration_s, "uniform_sampling": data.uniform}
+            "duration_s": data.duration_s, "uniform_sampling": data.uniform,
+            "restarts": list(data.restarts), "notes": list(data.notes)}
 
 
 def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | None,

@@ -271,13 +271,20 @@ def _certificate(*, controller: Kind, kc: float | None, num: str | None, den: st
 
 def _timing(text: str, seed: int) -> Any:
     """``--timing`` as a :class:`~ev3drive.sim.timing.Timing` (a replay reads the log's time
-    stamps with the identification reader, so any log ``identify --log`` reads will do)."""
+    stamps with the identification reader, so any log ``identify --log`` reads will do; in a
+    log whose time restarts at every level, the interval between two segments is unknown and
+    replayed as the log's median interval, not as the reader's stitching gap)."""
     from ev3drive.sim.timing import parse_timing
 
     def read_times(path: str) -> Any:
+        import numpy as np
+
         from ev3drive.ident.logs import read_log
 
-        return read_log(path).time_s
+        d = read_log(path)
+        dt = np.diff(d.time_s)
+        dt[~d.continuous] = d.ts_s
+        return np.concatenate([[0.0], np.cumsum(dt)]) + float(d.time_s[0])
 
     return parse_timing(text, seed=seed, read_times=read_times)
 
