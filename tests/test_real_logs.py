@@ -9,6 +9,7 @@ and each flag can be provoked on purpose.
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -78,13 +79,18 @@ def test_sine_log_fits_per_direction_and_flags_what_one_frequency_cannot_tell() 
     w = a.wheels[0]
     assert [round(d.km, 3) for d in w.directions] == [8.548, 8.196]
     assert w.n_reversals == 10 and round(w.fit_pct, 1) == 99.1
-    assert _reasons(a) == [("Tm", "interval_includes_zero"), ("delay", "interval_includes_zero"),
-                           ("u0+", "interval_changes_sign"), ("u0-", "interval_changes_sign")]
+    assert _reasons(a) == [("Tm", "interval_includes_zero"), ("delay", "interval_includes_zero")]
     assert "FLAG motor Tm: Tm = 0.001016 s with 95 % interval (-0.09882, 0.1009)" in a.text()
-    # without the dead time, Tm is supported
+    # both dead zones are consistent with none while both Km are supported: notes, not flags
+    assert [(n.subject, n.reason) for n in a.notes] == [("u0+", "interval_changes_sign"),
+                                                        ("u0-", "interval_changes_sign")]
+    # without the dead time, Tm is supported and nothing is flagged
     b = analyse_log(read_log(DATA / "ev3dev_sine_1pi.txt"), fit_delay=False)
     assert round(b.wheels[0].tm_s, 3) == 0.060 and b.wheels[0].tm_ci95_s[0] > 0.059
-    assert _reasons(b) == [("u0+", "interval_changes_sign"), ("u0-", "interval_changes_sign")]
+    assert _reasons(b) == [] and b.supported
+    assert ("NOTE motor u0+: u0+ = +0.88 % with 95 % interval (-0.12, +1.88): changes sign, so "
+            "the data cannot tell friction from the firmware offset (consistent with no dead "
+            "zone)") in b.text()
 
 
 # --- known motors -----------------------------------------------------------------------------
@@ -153,11 +159,15 @@ def test_tm_at_the_fitter_bound_is_flagged() -> None:
     assert "sits at the fitter's bound 0.001 s" in a.flags[0].message
 
 
-def test_too_few_reversals_for_the_reversal_effects() -> None:
+def test_too_few_reversals_is_a_note_not_a_flag() -> None:
+    # the model has no reversal term, so a one-reversal sweep fits as well as any: a note
     t, u, y, _ = _motor([10, 30, 50, -10, -30, -50])  # one reversal
     a = analyse_log(IdentData(t, u, y))
-    assert _reasons(a) == [("reversals", "too_few_reversals")]
-    assert a.flags[0].message.startswith("1 reversal of the command (need >= 2)")
+    assert _reasons(a) == [] and a.supported
+    assert [(n.subject, n.reason) for n in a.notes] == [("reversals", "too_few_reversals")]
+    assert a.notes[0].message.startswith("1 reversal of the command (need >= 2)")
+    w = a.wheels[0]
+    assert (round(w.direction("+").km, 2), round(w.direction("-").km, 2)) == (8.0, 7.0)
 
 
 # --- the command line -------------------------------------------------------------------------
@@ -171,8 +181,9 @@ def test_cli_strict_exits_1_on_a_flag_and_writes_the_flags(tmp_path: Path) -> No
     doc = json.loads(r.stdout)
     assert doc["supported"] is False
     assert [f["reason"] for f in doc["flags"]] == [
-        "interval_includes_zero", "interval_includes_zero", "interval_changes_sign",
-        "interval_changes_sign"]
+        "interval_includes_zero", "interval_includes_zero"]
+    assert [(n["subject"], n["reason"]) for n in doc["notes"]] == [
+        ("u0+", "interval_changes_sign"), ("u0-", "interval_changes_sign")]
     assert json.loads((out / "identify.json").read_text())["flags"] == doc["flags"]
     assert list(doc["real"]["wheels"]["motor"]["directions"]) == ["+", "-"]
 
@@ -198,3 +209,68 @@ def test_cli_bad_log_options_exit_2_and_write_nothing(tmp_path: Path, args: list
     assert r.exit_code == 2, r.output
     assert match in r.stderr
     assert not out.exists()
+
+
+def test_a_dead_zone_through_zero_stays_a_flag_when_its_km_is_not_supported() -> None:
+    from ev3drive.ident.real import Flag, _dead_zone_notes
+
+    f = Flag("motor", "u0-", "interval_changes_sign", "u0- = +0.50 % ...")
+    assert _dead_zone_notes([f], (7.9, 8.1), False) == ([], [f])
+    assert _dead_zone_notes([f], (-0.4, 3.0), False) == ([f], [])  # Km includes zero
+    assert _dead_zone_notes([f], (7.9, 8.1), True) == ([f], [])  # Km at a bound
+    bound = Flag("motor", "u0-", "at_bound", "u0- = 60 % sits at the fitter's bound")
+    assert _dead_zone_notes([bound], (7.9, 8.1), False) == ([bound], [])
+
+
+@pytest.mark.parametrize("args", [
+    ["--log", str(DATA / "ev3dev_step_m50.txt")],
+    ["--log", str(DATA / "ev3dev_step_p40_ms.txt"), "--command", "40"],
+    # one frequency cannot split Tm from a dead time, so without one; the dead zones, consistent
+    # with none, are notes
+    ["--log", str(DATA / "ev3dev_sine_1pi.txt"), "--delay", "none"],
+])
+def test_cli_strict_passes_the_good_real_logs(tmp_path: Path, args: list[str]) -> None:
+    r = runner.invoke(app, ["identify", *args, "--strict", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    assert "every estimate is supported by the data (no flag)" in r.stdout
+    assert "FLAG" not in r.stdout
+
+
+def _write_cols(path: Path, cols: dict[str, np.ndarray]) -> Path:
+    rows = [",".join(cols)] + [",".join(repr(float(c[k])) for c in cols.values())
+                               for k in range(len(next(iter(cols.values()))))]
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+def _stuck_log(path: Path) -> Path:
+    t, u, y, clean = _motor([-10, -30, 50, 10, 30, -50])
+    a, b = int(4.5 / 0.005), int(5.5 / 0.005)
+    y = y.copy()
+    y[b:] += y[a] - y[b]
+    y[a:b] = y[a]
+    return _write_cols(path, {"time_s": t, "command": u, "angle": y,
+                              "speed": np.gradient(clean, t)})
+
+
+def _fast_log(path: Path) -> Path:
+    t, u, y, _ = _motor([30, -30, 30, -30], tm=0.0002, u0p=0.0, u0m=0.0, delay=0.0)
+    return _write_cols(path, {"time_s": t, "command": u, "angle": y})
+
+
+@pytest.mark.parametrize(("make", "message"), [
+    (lambda p: DATA / "ev3dev_sine_1pi.txt",
+     "- FLAG motor Tm: Tm = 0.001016 s with 95 % interval (-0.09882, 0.1009): includes zero"),
+    (_stuck_log, "- FLAG motor segment 3: encoder stuck at 128 deg for 1.00 s at 10 % while "
+                     "the speed column reads 29 deg/s (mean): segment left out of the fit"),
+    (_fast_log, "- FLAG motor Tm: Tm = 0.001 s sits at the fitter's bound 0.001 s: not "
+                    "estimated, no interval"),
+])
+def test_cli_strict_fails_the_bad_logs_with_exit_1_and_the_message(
+        tmp_path: Path, make: Callable[[Path], Path], message: str) -> None:
+    log = make(tmp_path / "log.csv")
+    r = runner.invoke(app, ["identify", "--log", str(log), "--strict",
+                            "--out", str(tmp_path / "o")])
+    assert r.exit_code == 1, r.output
+    assert message in r.stdout
+    assert (tmp_path / "o" / "identify.json").exists()  # the account is written, then exit 1

@@ -232,3 +232,12 @@ def test_verify_replays_a_restarting_log_without_the_stitching_gap(tmp_path: Pat
     assert r.exit_code == 0, r.output
     tim = json.loads(r.stdout)["timing"]
     assert round(tim["max_interval_ms"], 1) == 15.2 and tim["max_interval_ms"] < 1000
+
+
+def test_cli_strict_passes_the_stitched_real_steps(tmp_path: Path) -> None:
+    # one reversal (-50 % then +40 %): a note, not a failure
+    r = runner.invoke(app, ["identify", "--log", str(_real_steps(tmp_path / "steps.txt")),
+                            "--strict", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    assert "- NOTE motor reversals: 1 reversal of the command (need >= 2)" in r.stdout
+    assert "every estimate is supported by the data (no flag)" in r.stdout

@@ -25,10 +25,21 @@ data: the smallest |command| that started it from rest, and the largest |command
 start.
 
 Whatever the data cannot support is a :class:`Flag`, with its numbers: a parameter at a fitter
-bound, an interval that includes zero or changes sign (or cannot be computed), a stuck encoder
-while the speed column moves (that segment is left out of the fit, with a fresh encoder offset
-after it), a saturated sensor, too few reversals for the reversal effects, a direction whose
-command never leaves the dead zone. ``ev3drive identify --log --strict`` exits 1 on any flag.
+bound, an interval that includes zero (or cannot be computed), a stuck encoder while the speed
+column moves (that segment is left out of the fit, with a fresh encoder offset after it), a
+saturated sensor, a direction whose command never leaves the dead zone, and a dead-zone interval
+through zero where that direction's Km is not supported either. ``ev3drive identify --log
+--strict`` exits 1 on any flag.
+
+Two findings are **notes** (same form, in ``notes``, never failing ``--strict``), because no
+estimate is wrong for them:
+
+* too few reversals (fewer than 2, e.g. a -100..100 sweep that reverses once): the model has no
+  reversal term (backlash, friction changing sign), so no estimate depends on the count; it only
+  says what the test cannot show;
+* a running dead zone whose interval changes sign while its direction's Km is supported (its
+  interval excludes zero): the dead zone is then consistent with none, i.e. friction and the
+  firmware's duty offset cancel to within the interval, and Km holds either way.
 """
 
 from __future__ import annotations
@@ -66,7 +77,10 @@ _BOUND_RTOL = 1e-3
 
 @dataclass(frozen=True)
 class Flag:
-    """An estimate the data do not support, with the numbers that say so.
+    """An estimate the data do not support, with the numbers that say so (a flag), or, with the
+    same fields, what the test cannot show while no estimate is wrong for it (a note: the
+    reasons ``too_few_reversals``, and ``interval_changes_sign`` of a dead zone whose direction's
+    Km is supported).
 
     Attributes
     ----------
@@ -181,6 +195,7 @@ class WheelAnalysis(Summary):
     flags: tuple[Flag, ...]
     model_angle_deg: np.ndarray = field(repr=False)
     used: np.ndarray = field(repr=False)
+    notes: tuple[Flag, ...] = ()
 
     def direction(self, sign: str) -> DirectionFit:
         """Return the fit of direction ``"+"`` or ``"-"``."""
@@ -206,7 +221,8 @@ class WheelAnalysis(Summary):
                 "n_reversals": self.n_reversals,
                 "samples_used": int(np.count_nonzero(self.used)),
                 "segments": [s.to_dict() for s in self.segments],
-                "flags": [fl.to_dict() for fl in self.flags]}
+                "flags": [fl.to_dict() for fl in self.flags],
+                "notes": [fl.to_dict() for fl in self.notes]}
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -223,8 +239,13 @@ class LogAnalysis(Summary):
         return self.log_flags + tuple(fl for w in self.wheels for fl in w.flags)
 
     @property
+    def notes(self) -> tuple[Flag, ...]:
+        """Every note of the wheels: what the test cannot show, with no estimate wrong for it."""
+        return tuple(n for w in self.wheels for n in w.notes)
+
+    @property
     def supported(self) -> bool:
-        """Whether every estimate is supported by the data (no flag)."""
+        """Whether every estimate is supported by the data (no flag; notes do not count)."""
         return not self.flags
 
     def wheel(self, name: str) -> WheelAnalysis:
@@ -248,6 +269,7 @@ class LogAnalysis(Summary):
                          "dead time",
                 "wheels": {w.wheel: w.to_dict() for w in self.wheels},
                 "flags": [fl.to_dict() for fl in self.flags],
+                "notes": [fl.to_dict() for fl in self.notes],
                 "supported": self.supported}
 
     def text(self) -> str:
@@ -270,6 +292,8 @@ class LogAnalysis(Summary):
                          f"{1000 * w.delay_s:.1f} ms {d_ms}"
                          f", fit {w.fit_pct:.1f} %, {len(w.segments)} segments, "
                          f"{w.n_reversals} reversals")
+        for fl in self.notes:
+            lines.append(f"- NOTE {fl.wheel} {fl.subject}: {fl.message}")
         for fl in self.flags:
             lines.append(f"- FLAG {fl.wheel} {fl.subject}: {fl.message}")
         if not self.flags:
@@ -557,9 +581,14 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
         ["delay"] if fit_delay else []) + [
         f"u0{'+' if s > 0 else '-'}" for s, f in zip(dirs, fit_u0, strict=True) if f]
     units = ["deg/(s %)"] * nd + ["s"] + (["s"] if fit_delay else []) + ["%"] * sum(fit_u0)
+    notes: list[Flag] = []
     for k, name in enumerate(names):
-        flags += _param_flags(w, name, float(p[k]), ci(k), at_bound[k], lo[k], hi[k],
-                              units[k])
+        found = _param_flags(w, name, float(p[k]), ci(k), at_bound[k], lo[k], hi[k], units[k])
+        if name.startswith("u0"):
+            j = dirs.index(1.0 if name.endswith("+") else -1.0)  # the dead zone's direction
+            found, noted = _dead_zone_notes(found, ci(j), at_bound[j])
+            notes += noted
+        flags += found
     km, tm, d, u0 = prob.split(p)
     yhat = prob.model(p)
     fitp = fit_percent(y[used], yhat[used])
@@ -576,10 +605,11 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
             float(u0[j]) if fit_u0[j] else math.nan, u0ci, fit_u0[j], brk, nst, held))
     nrev = _reversals(u)
     if len(dirs) == 2 and nrev < _MIN_REVERSALS:
-        flags.append(Flag(w, "reversals", "too_few_reversals",
+        notes.append(Flag(w, "reversals", "too_few_reversals",
                           f"{nrev} reversal of the command (need >= {_MIN_REVERSALS}): the "
                           "reversal effects (backlash, friction changing sign) are not "
-                          "estimated from this test"))
+                          "estimated from this test (the model has none; no estimate "
+                          "depends on them)"))
     seg_fits = tuple(_fit_segment(data, i, n_, a, b, d, n_ in left_out)
                      for n_, (a, b) in enumerate(segs))
     for sf in seg_fits:
@@ -592,7 +622,7 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
         d_ci = (0.0, math.nan)  # no dead time detected: a lower bound, not a flag
     return WheelAnalysis(w, tuple(directions), tm, tm_ci, d, d_ci, fitp,
                          float(np.sqrt(np.mean(r ** 2))), nrev, seg_fits, tuple(flags),
-                         _frozen(yhat), _frozen_bool(used))
+                         _frozen(yhat), _frozen_bool(used), tuple(notes))
 
 
 def _net_travel(y: np.ndarray, sel: np.ndarray, sign: float, restarts: tuple[int, ...] = ()
@@ -621,6 +651,16 @@ def _u0_combos(fit_u0: list[bool], grid: list[float]) -> list[list[float]]:
     return combos
 
 
+def _dead_zone_notes(found: list[Flag], km_ci: tuple[float, float], km_at_bound: bool
+                     ) -> tuple[list[Flag], list[Flag]]:
+    """Split a dead zone's findings into (flags, notes): an interval that changes sign is a note
+    when the direction's Km is supported (not at a bound, interval clear of zero), since the
+    gain then holds whatever the dead zone; otherwise it stays a flag."""
+    km_ok = not km_at_bound and math.isfinite(km_ci[0]) and km_ci[0] > 0
+    notes = [f for f in found if f.reason == "interval_changes_sign" and km_ok]
+    return [f for f in found if f not in notes], notes
+
+
 def _param_flags(w: str, name: str, v: float, ci: tuple[float, float], at_bound: bool,
                  lo: float, hi: float, unit: str) -> list[Flag]:
     if name == "delay" and at_bound and v <= lo + 1e-9:
@@ -635,7 +675,7 @@ def _param_flags(w: str, name: str, v: float, ci: tuple[float, float], at_bound:
     if name.startswith("u0") and ci[0] < 0 < ci[1]:
         return [Flag(w, name, "interval_changes_sign", f"{name} = {v:+.2f} {unit} with 95 % "
                      f"interval ({ci[0]:+.2f}, {ci[1]:+.2f}): changes sign, so the data cannot "
-                     "tell friction from the firmware offset")]
+                     "tell friction from the firmware offset (consistent with no dead zone)")]
     if not name.startswith("u0") and ci[0] <= 0:
         return [Flag(w, name, "interval_includes_zero", f"{name} = {v:.4g} {unit} with 95 % "
                      f"interval ({ci[0]:.4g}, {ci[1]:.4g}): includes zero")]

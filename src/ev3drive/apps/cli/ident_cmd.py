@@ -6,8 +6,10 @@ Files written to ``--out`` (all or nothing, through :func:`ev3drive.io.output.st
 * fit (default): ``identify.json``, ``residuals.csv``, ``fit.png``, ``mismatch.png``; with
   ``--log`` the JSON also holds ``real`` (the per-direction analysis of
   :func:`ev3drive.ident.real.analyse_log`: Km and dead zone per direction, breakaway, Tm, dead
-  time, per-segment fits) and ``flags`` (what the data cannot support); ``--strict`` exits 1
-  when there is a flag (after writing the files);
+  time, per-segment fits), ``flags`` (what the data cannot support) and ``notes`` (what the
+  test cannot show with no estimate wrong for it: too few reversals, a dead zone consistent
+  with none); ``--strict`` exits 1 when there is a flag, never for a note (after writing the
+  files);
 * ``--sweep``: ``sweep.json`` (ranges, provenance and the table), ``ranges.json`` (what the design
   step reads), ``sweep.png``.
 """
@@ -138,7 +140,9 @@ def identify_command(
     strict: bool = typer.Option(False, "--strict",
                                 help="With --log: exit 1 when the data do not support an "
                                      "estimate (a flag: parameter at a bound, interval "
-                                     "including zero, stuck or saturated sensor, ...)."),
+                                     "including zero, stuck or saturated sensor, ...); notes "
+                                     "(too few reversals, a dead zone consistent with none) "
+                                     "do not fail."),
     duration: float | None = typer.Option(None, "--duration", parser=number,
                                           help="Simulated test length, s (default: the "
                                                "handout's 10 s, or 2 periods if 10 s holds fewer "
@@ -237,7 +241,9 @@ def identify_command(
 
         real = analyse_log(data, fit_delay=fit_delay)
         flags = [f.to_dict() for f in (*linear_fit_flags(res), *real.flags)]
-        doc.update(real=real.to_dict(), flags=flags, supported=not flags)
+        # notes say what the test cannot show; only flags mean an estimate is not supported
+        doc.update(real=real.to_dict(), flags=flags,
+                   notes=[f.to_dict() for f in real.notes], supported=not flags)
     with staged_output(out_path) as stage:
         save_figure(plot_fit(res), stage / "fit.png")
         save_figure(plot_mismatch(mis), stage / "mismatch.png")
