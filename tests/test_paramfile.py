@@ -254,8 +254,8 @@ def test_the_schema_sim_section_is_simconfigs_settings():
 
     from ev3drive.io.schema import _Sim
 
-    # objects have their own sections; the timing model is an option of a run (verify
-    # --timing), not a parameter-file setting
+    # objects have their own sections; the timing model is sim.timing, a table of its own
+    # (tests/test_timing.py reads a jittered run's sidecar back)
     objects = {"robot", "lab", "reference", "test_signal", "controller_left",
-               "controller_right", "timing"}
+               "controller_right"}
     assert set(_Sim.model_fields) == {f.name for f in dataclasses.fields(SimConfig)} - objects

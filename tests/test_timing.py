@@ -133,3 +133,61 @@ def test_verify_bad_timing_exits_2_and_writes_nothing(tmp_path: Path) -> None:
     assert r.exit_code == 2, r.output
     assert "error: --timing = 'jitter:6,1,2,200': must be in [0, 1)" in r.stderr
     assert not out.exists()
+
+
+# --- timing in the parameter file -------------------------------------------------------------
+
+
+def test_a_jittered_runs_sidecar_reruns_the_same_bytes(tmp_path: Path) -> None:
+    cfg = SimConfig.lab_run("closed-loop").replace(timing=parse_timing(JITTER, seed=3))
+    run = simulate(cfg)
+    csv_path, side = run.write_csv(tmp_path / "run" / "jit.csv")
+    meta = json.loads(side.read_text())
+    assert meta["sim"]["timing"] == {"kind": "jitter", "mean_ms": 6.0, "sd_ms": 1.0,
+                                     "gap_prob": 0.01, "gap_ms": 150.0, "seed": 3}
+    back = SimConfig.from_dict(meta)
+    assert back.timing == cfg.timing and back.to_dict() == cfg.to_dict()
+    # and through the command line: --params SIDECAR re-runs the schedule, byte for byte
+    out = tmp_path / "again"
+    r = runner.invoke(app, ["simulate", "--params", str(side), "--no-figures", "--out",
+                            str(out)])
+    assert r.exit_code == 0, r.output
+    (again,) = out.glob("*.csv")
+    assert again.read_bytes() == csv_path.read_bytes()
+    assert np.diff(run.time_s).max() == pytest.approx(0.150)  # a gap: not the fixed schedule
+
+
+def test_a_replays_sidecar_lists_its_intervals_and_reruns() -> None:
+    cfg = SimConfig.lab_run("closed-loop").replace(
+        timing=Timing.replay([0.0, 0.004, 0.010, 0.015], source="x.csv"))
+    table = cfg.to_dict()["sim"]["timing"]
+    assert table["kind"] == "replay" and table["source"] == "x.csv"
+    assert table["intervals_s"] == pytest.approx([0.004, 0.006, 0.005], abs=1e-15)
+    back = SimConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
+    assert back.timing == cfg.timing
+    assert np.array_equal(back.sample_times(), cfg.sample_times())
+
+
+def test_timing_in_a_toml_file_and_its_errors(tmp_path: Path) -> None:
+    p = tmp_path / "p.toml"
+    p.write_text('[sim]\nmode = "closed-loop"\n[sim.timing]\nkind = "jitter"\nmean_ms = 6\n'
+                 "sd_ms = 1\ngap_prob = 0.01\ngap_ms = 150\n")
+    from ev3drive.apps.cli.common import build_config
+
+    cfg, _ = build_config(p)
+    assert cfg.timing == Timing("jitter", 6.0, 1.0, 0.01, 150.0)
+    p.write_text('[sim.timing]\nkind = "jitter"\nmean_ms = 6\nsd_ms = 1\ngap_prob = 1.5\n'
+                 "gap_ms = 150\n")
+    out = tmp_path / "never"
+    r = runner.invoke(app, ["simulate", "--params", str(p), "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    assert "sim.timing.gap_prob = 1.5: must be in [0, 1)" in r.stderr
+    assert not out.exists()
+    p.write_text('[sim.timing]\nkind = "fixed"\nseed = 3\n')
+    r = runner.invoke(app, ["simulate", "--params", str(p), "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    assert ("sim.timing.seed = 3: is not a setting of fixed timing (it takes nothing else)"
+            in r.stderr)
+    p.write_text('[sim.timing]\nkind = "steady"\n')
+    r = runner.invoke(app, ["simulate", "--params", str(p), "--out", str(out)])
+    assert r.exit_code == 2 and "sim.timing.kind" in r.stderr and not out.exists()

@@ -150,6 +150,20 @@ class _Robot(_Section):
     disturbance: _Disturbance = None  # type: ignore[assignment]
 
 
+class _Timing(_Section):
+    """``sim.timing`` (:meth:`ev3drive.sim.timing.Timing.to_params`): which fields a kind takes
+    and their values are :class:`~ev3drive.sim.timing.Timing`'s to check."""
+
+    kind: Literal["fixed", "jitter", "replay"]
+    mean_ms: _Float = None  # type: ignore[assignment]
+    sd_ms: _Float = None  # type: ignore[assignment]
+    gap_prob: _Float = None  # type: ignore[assignment]
+    gap_ms: _Float = None  # type: ignore[assignment]
+    seed: Annotated[int, Strict()] = None  # type: ignore[assignment]
+    source: Annotated[str, Strict()] = None  # type: ignore[assignment]
+    intervals_s: Annotated[list[_Float], Field(min_length=1)] = None  # type: ignore[assignment]
+
+
 class _Sim(_Section):
     # SimConfig's scalar settings (tests/test_schema_sources.py keeps the two in step); the
     # mode's value is SimConfig's to check, which names the modes
@@ -162,6 +176,8 @@ class _Sim(_Section):
     settle_window_start_s: _Time | None = None
     sync_kp: _Float = None  # type: ignore[assignment]
     sync_ki: _Float = None  # type: ignore[assignment]
+    # when the controller runs (a jittered or replayed run's sidecar); absent is fixed Ts
+    timing: _Timing = None  # type: ignore[assignment]
 
 
 _Signal = _from_dataclass(Signal, {"kind": Literal[tuple(SIGNAL_CODES)],  # type: ignore[misc]

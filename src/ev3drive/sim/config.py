@@ -461,7 +461,7 @@ class SimConfig:
                    if self.sync_kp or self.sync_ki else {}),
                 # only when not fixed, so that today's sidecars stay as they were
                 **({} if self.timing is None or self.timing.is_fixed
-                   else {"timing": self.timing.to_dict()}),
+                   else {"timing": self.timing.to_params()}),
             },
             "lab": to_dict(self.lab),
             "robot": to_dict(self.robot),
@@ -517,6 +517,8 @@ class SimConfig:
     @classmethod
     def _from_clean(cls, data: dict[str, Any]) -> SimConfig:
         kw: dict[str, Any] = dict(data.get("sim", {}))
+        if "timing" in kw:
+            kw["timing"] = Timing.from_params(kw["timing"])
         if "settle_window_start_s" in kw:
             kw["settle_window_start_s"] = _time_from_json("sim.settle_window_start_s",
                                                           kw["settle_window_start_s"])

@@ -14,6 +14,10 @@ log of ``tests/data/real_logs`` has a median interval of 5.44 ms and a longest o
 * ``replay``: the intervals between the time stamps of a real log, repeated from its start if
   the run is longer than the log.
 
+In a parameter file or a run's sidecar the schedule is the ``sim.timing`` table
+(:meth:`Timing.to_params`, read back by :meth:`Timing.from_params` through the schema): a
+jittered run's sidecar re-runs the same schedule, and a replay's lists its intervals.
+
 The run keeps its duration: the schedule holds every instant ``<= duration_s``. The controller's
 difference equation is not re-derived for the actual interval (the brick's program does not do
 that either); the plant and the simplified model integrate over the actual intervals.
@@ -147,8 +151,48 @@ class Timing:
             return f"replay:{self.source or 'log'} ({len(self.intervals_s)} intervals)"
         return "fixed"
 
+    def to_params(self) -> dict[str, Any]:
+        """The ``sim.timing`` table of a parameter file or sidecar: every field that defines the
+        schedule (a replay's intervals listed, so that the file re-runs the same instants)."""
+        d: dict[str, Any] = {"kind": self.kind}
+        if self.kind == "jitter":
+            d.update(mean_ms=self.mean_ms, sd_ms=self.sd_ms, gap_prob=self.gap_prob,
+                     gap_ms=self.gap_ms, seed=self.seed)
+        elif self.kind == "replay":
+            d.update(source=self.source, intervals_s=list(self.intervals_s))
+        return d
+
+    @classmethod
+    def from_params(cls, table: dict[str, Any], where: str = "sim.timing") -> Timing:
+        """Build from a :meth:`to_params` table (already type-checked by the schema).
+
+        Raises
+        ------
+        ParameterError
+            Named ``where.FIELD`` (e.g. ``sim.timing.gap_prob``): a field another kind does not
+            use, or a value :class:`Timing` refuses.
+        """
+        kind = table.get("kind", "fixed")
+        uses = {"fixed": set(), "jitter": {"mean_ms", "sd_ms", "gap_prob", "gap_ms", "seed"},
+                "replay": {"source", "intervals_s"}}.get(kind, set())
+        extra = sorted(set(table) - uses - {"kind"})
+        if kind in TIMING_KINDS and extra:
+            raise ParameterError(f"{where}.{extra[0]}", table[extra[0]],
+                                 f"is not a setting of {kind} timing (it takes "
+                                 f"{', '.join(sorted(uses)) or 'nothing else'})")
+        kw = dict(table)
+        if "intervals_s" in kw:
+            kw["intervals_s"] = tuple(float(v) for v in kw["intervals_s"])
+        try:
+            return cls(**kw)
+        except ParameterError as exc:
+            # Timing names its fields "timing mean_ms"; the file knows them as sim.timing.*
+            field = str(exc.name).removeprefix("timing").strip() or "kind"
+            raise ParameterError(f"{where}.{field}", exc.value, exc.reason) from None
+
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form (a replay's intervals summarised, not listed)."""
+        """JSON-ready summary for results (a replay's intervals summarised, not listed; the
+        parameter form is :meth:`to_params`)."""
         d: dict[str, Any] = {"kind": self.kind}
         if self.kind == "jitter":
             d.update(mean_ms=self.mean_ms, sd_ms=self.sd_ms, gap_prob=self.gap_prob,
