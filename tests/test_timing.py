@@ -191,3 +191,48 @@ def test_timing_in_a_toml_file_and_its_errors(tmp_path: Path) -> None:
     p.write_text('[sim.timing]\nkind = "steady"\n')
     r = runner.invoke(app, ["simulate", "--params", str(p), "--out", str(out)])
     assert r.exit_code == 2 and "sim.timing.kind" in r.stderr and not out.exists()
+
+
+# --- the synchronisation layer's integral under a timing model -------------------------------
+
+
+def _sync_run(timing: Timing | None, ki: float = 3.0) -> object:
+    from ev3drive.design.families import ProportionalDesign
+
+    c = ProportionalDesign(0.005, kc=3.0).controller()
+    return simulate(SimConfig("closed-loop", duration_s=10.0, disturbance=True,
+                              controller_left=c, controller_right=c, sync_kp=1.5, sync_ki=ki,
+                              timing=timing))
+
+
+def test_sync_integral_sums_the_actual_intervals_under_jitter() -> None:
+    r = _sync_run(parse_timing(JITTER, seed=0))
+    e_l = r.channel("ref_left_deg") - r.channel("angle_left_deg")
+    e_r = r.channel("ref_right_deg") - r.channel("angle_right_deg")
+    e_d = e_l - e_r
+    dt = np.diff(r.time_s, prepend=r.time_s[0] - 0.005)  # Ts at the first sample
+    assert float(dt.max()) == pytest.approx(0.150)  # the schedule has gaps
+    actual = 1.5 * e_d + 3.0 * np.cumsum(e_d * dt)
+    np.testing.assert_allclose(r.channel("controller_left_pct"), 3.0 * e_l + actual,
+                               rtol=0, atol=1e-9)
+    np.testing.assert_allclose(r.channel("controller_right_pct"), 3.0 * e_r - actual,
+                               rtol=0, atol=1e-9)
+    nominal = 1.5 * e_d + 3.0 * np.cumsum(e_d) * 0.005
+    assert float(np.max(np.abs(actual - nominal))) > 1.0  # the old law is told apart
+
+
+#: RMS heading, deg, over 10 s of the lab's closed-loop run with pushes, Kc 3, sync kp 1.5,
+#: ki 3, under jitter:8,2,0,0 with seeds 0-9, when the integral summed e_d Ts (nominal; measured
+#: at commit b6ba679, before it summed the actual intervals). At fixed Ts the run gives 0.3638.
+NOMINAL_RMS_HEADING_DEG = [0.3715, 0.3945, 0.3779, 0.3823, 0.386, 0.3845, 0.3865, 0.3697,
+                           0.3822, 0.3861]
+
+
+def test_heading_error_under_jitter_is_no_worse_than_with_the_nominal_integral() -> None:
+    rms = [float(np.sqrt(np.mean(_sync_run(parse_timing("jitter:8,2,0,0", seed=s)).heading_deg
+                                 ** 2))) for s in range(10)]
+    assert all(a <= n for a, n in zip(rms, NOMINAL_RMS_HEADING_DEG, strict=True))
+    assert [round(v, 4) for v in rms] == [0.3671, 0.3843, 0.3756, 0.3767, 0.3761, 0.379, 0.3768,
+                                          0.3635, 0.3694, 0.3723]
+    fixed = _sync_run(None).heading_deg
+    assert round(float(np.sqrt(np.mean(fixed ** 2))), 4) == 0.3638

@@ -5,7 +5,12 @@ apart leave the two angles unequal for a while, and the robot turns. The synchro
 adds ``v = kp e_d + ki Ts sum(e_d)`` with ``e_d = e_L - e_R`` to the left command and takes it
 from the right (:mod:`ev3drive.sim.engine`, ``SimConfig.sync_kp`` / ``sync_ki``), so the
 difference mode sees the controller ``C + 2 C_s`` while the common mode (the forward motion)
-is untouched when the motors are equal.
+is untouched when the motors are equal. Under a timing model (:mod:`ev3drive.sim.timing`) the
+engine's running integral sums ``e_d`` times the actual interval since the last sample, as a
+program on the brick that reads its clock does, rather than the nominal Ts (the design below
+stays at the nominal Ts). With pushes and 8 +/- 2 ms loop intervals the RMS heading error over
+10 s is 0.3635-0.3843 deg against 0.3697-0.3945 deg with the nominal Ts, and 0.3638 at fixed Ts
+(``tests/test_timing.py``, seeds 0-9).
 
 :func:`design_sync` places ``kp`` by the rule: the difference loop ``C + 2 kp`` keeps the
 stability headroom over the box of at least ``stability_headroom``, and ``kp`` is the largest

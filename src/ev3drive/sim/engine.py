@@ -270,7 +270,10 @@ def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.nd
         v_sync = 0.0
         if sync_on:
             e_d = (ref_w[0] - meas_w[0]) - (ref_w[1] - meas_w[1])
-            sync_sum += e_d * ts
+            # the integral over the time since the last pass, as a program on the brick measures
+            # it: Ts when fixed (bit for bit as before) and at the first sample, else the
+            # schedule's actual interval (a 150 ms gap counts 150 ms, not 5)
+            sync_sum += e_d * (ts if fixed or k == 0 else sched[k] - sched[k - 1])
             v_sync = sync_kp * e_d + sync_ki * sync_sum
         for w in range(2):
             meas = meas_w[w]

@@ -20,7 +20,8 @@ jittered run's sidecar re-runs the same schedule, and a replay's lists its inter
 
 The run keeps its duration: the schedule holds every instant ``<= duration_s``. The controller's
 difference equation is not re-derived for the actual interval (the brick's program does not do
-that either); the plant and the simplified model integrate over the actual intervals.
+that either); the plant and the simplified model integrate over the actual intervals, and so does
+the synchronisation layer's integral (:mod:`ev3drive.design.sync`).
 """
 
 from __future__ import annotations
