@@ -241,3 +241,15 @@ def test_cli_strict_passes_the_stitched_real_steps(tmp_path: Path) -> None:
     assert r.exit_code == 0, r.output
     assert "- NOTE motor reversals: 1 reversal of the command (need >= 2)" in r.stdout
     assert "every estimate is supported by the data (no flag)" in r.stdout
+
+
+@pytest.mark.parametrize("layout", ["csv", "pybricks"])
+def test_write_log_keeps_the_restarts(tmp_path: Path, sim_runs: list[IdentData],
+                                      layout: str) -> None:
+    from ev3drive.ident.logs import write_log
+
+    d = read_log(_write_restarting(tmp_path / "s.csv", sim_runs))
+    back = read_log(write_log(tmp_path / f"back.{layout}", d, layout=layout))
+    assert back.restarts == d.restarts == (301, 602)
+    assert np.array_equal(back.angle_deg, d.angle_deg)
+    assert np.allclose(back.time_s, d.time_s, rtol=0, atol=1e-9)

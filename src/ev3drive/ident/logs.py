@@ -566,12 +566,18 @@ def write_log(path: str | Path, data: IdentData, *, layout: str = "pybricks") ->
     Returns
     -------
     Path
+
+    Notes
+    -----
+    A test with :attr:`IdentData.restarts` is written as it was read: each segment's time from
+    0 again, so that :func:`read_log` finds the same restarts (where the command changes).
     """
     if layout not in LOG_LAYOUTS:
         raise ParameterError("layout", layout, f"must be one of {LOG_LAYOUTS}")
     p = Path(path)
     names = [f"command_{w}" for w in data.wheels] + [f"angle_{w}" for w in data.wheels]
-    t = data.time_s - data.time_s[0]
+    seg0 = data.segment_start
+    t = data.time_s - data.time_s[seg0]  # each segment from 0 (no restarts: the first sample)
     cols = np.column_stack([data.command_pct, data.angle_deg])
     lines = []
     if layout == "pybricks":
