@@ -133,3 +133,106 @@ def test_verify_bad_timing_exits_2_and_writes_nothing(tmp_path: Path) -> None:
     assert r.exit_code == 2, r.output
     assert "error: --timing = 'jitter:6,1,2,200': must be in [0, 1)" in r.stderr
     assert not out.exists()
+
+
+# --- timing in the parameter file -------------------------------------------------------------
+
+
+def test_a_jittered_runs_sidecar_reruns_the_same_bytes(tmp_path: Path) -> None:
+    cfg = SimConfig.lab_run("closed-loop").replace(timing=parse_timing(JITTER, seed=3))
+    run = simulate(cfg)
+    csv_path, side = run.write_csv(tmp_path / "run" / "jit.csv")
+    meta = json.loads(side.read_text())
+    assert meta["sim"]["timing"] == {"kind": "jitter", "mean_ms": 6.0, "sd_ms": 1.0,
+                                     "gap_prob": 0.01, "gap_ms": 150.0, "seed": 3}
+    back = SimConfig.from_dict(meta)
+    assert back.timing == cfg.timing and back.to_dict() == cfg.to_dict()
+    # and through the command line: --params SIDECAR re-runs the schedule, byte for byte
+    out = tmp_path / "again"
+    r = runner.invoke(app, ["simulate", "--params", str(side), "--no-figures", "--out",
+                            str(out)])
+    assert r.exit_code == 0, r.output
+    (again,) = out.glob("*.csv")
+    assert again.read_bytes() == csv_path.read_bytes()
+    assert np.diff(run.time_s).max() == pytest.approx(0.150)  # a gap: not the fixed schedule
+
+
+def test_a_replays_sidecar_lists_its_intervals_and_reruns() -> None:
+    cfg = SimConfig.lab_run("closed-loop").replace(
+        timing=Timing.replay([0.0, 0.004, 0.010, 0.015], source="x.csv"))
+    table = cfg.to_dict()["sim"]["timing"]
+    assert table["kind"] == "replay" and table["source"] == "x.csv"
+    assert table["intervals_s"] == pytest.approx([0.004, 0.006, 0.005], abs=1e-15)
+    back = SimConfig.from_dict(json.loads(json.dumps(cfg.to_dict())))
+    assert back.timing == cfg.timing
+    assert np.array_equal(back.sample_times(), cfg.sample_times())
+
+
+def test_timing_in_a_toml_file_and_its_errors(tmp_path: Path) -> None:
+    p = tmp_path / "p.toml"
+    p.write_text('[sim]\nmode = "closed-loop"\n[sim.timing]\nkind = "jitter"\nmean_ms = 6\n'
+                 "sd_ms = 1\ngap_prob = 0.01\ngap_ms = 150\n")
+    from ev3drive.apps.cli.common import build_config
+
+    cfg, _ = build_config(p)
+    assert cfg.timing == Timing("jitter", 6.0, 1.0, 0.01, 150.0)
+    p.write_text('[sim.timing]\nkind = "jitter"\nmean_ms = 6\nsd_ms = 1\ngap_prob = 1.5\n'
+                 "gap_ms = 150\n")
+    out = tmp_path / "never"
+    r = runner.invoke(app, ["simulate", "--params", str(p), "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    assert "sim.timing.gap_prob = 1.5: must be in [0, 1)" in r.stderr
+    assert not out.exists()
+    p.write_text('[sim.timing]\nkind = "fixed"\nseed = 3\n')
+    r = runner.invoke(app, ["simulate", "--params", str(p), "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    assert ("sim.timing.seed = 3: is not a setting of fixed timing (it takes nothing else)"
+            in r.stderr)
+    p.write_text('[sim.timing]\nkind = "steady"\n')
+    r = runner.invoke(app, ["simulate", "--params", str(p), "--out", str(out)])
+    assert r.exit_code == 2 and "sim.timing.kind" in r.stderr and not out.exists()
+
+
+# --- the synchronisation layer's integral under a timing model -------------------------------
+
+
+def _sync_run(timing: Timing | None, ki: float = 3.0) -> object:
+    from ev3drive.design.families import ProportionalDesign
+
+    c = ProportionalDesign(0.005, kc=3.0).controller()
+    return simulate(SimConfig("closed-loop", duration_s=10.0, disturbance=True,
+                              controller_left=c, controller_right=c, sync_kp=1.5, sync_ki=ki,
+                              timing=timing))
+
+
+def test_sync_integral_sums_the_actual_intervals_under_jitter() -> None:
+    r = _sync_run(parse_timing(JITTER, seed=0))
+    e_l = r.channel("ref_left_deg") - r.channel("angle_left_deg")
+    e_r = r.channel("ref_right_deg") - r.channel("angle_right_deg")
+    e_d = e_l - e_r
+    dt = np.diff(r.time_s, prepend=r.time_s[0] - 0.005)  # Ts at the first sample
+    assert float(dt.max()) == pytest.approx(0.150)  # the schedule has gaps
+    actual = 1.5 * e_d + 3.0 * np.cumsum(e_d * dt)
+    np.testing.assert_allclose(r.channel("controller_left_pct"), 3.0 * e_l + actual,
+                               rtol=0, atol=1e-9)
+    np.testing.assert_allclose(r.channel("controller_right_pct"), 3.0 * e_r - actual,
+                               rtol=0, atol=1e-9)
+    nominal = 1.5 * e_d + 3.0 * np.cumsum(e_d) * 0.005
+    assert float(np.max(np.abs(actual - nominal))) > 1.0  # the old law is told apart
+
+
+#: RMS heading, deg, over 10 s of the lab's closed-loop run with pushes, Kc 3, sync kp 1.5,
+#: ki 3, under jitter:8,2,0,0 with seeds 0-9, when the integral summed e_d Ts (nominal; measured
+#: at commit b6ba679, before it summed the actual intervals). At fixed Ts the run gives 0.3638.
+NOMINAL_RMS_HEADING_DEG = [0.3715, 0.3945, 0.3779, 0.3823, 0.386, 0.3845, 0.3865, 0.3697,
+                           0.3822, 0.3861]
+
+
+def test_heading_error_under_jitter_is_no_worse_than_with_the_nominal_integral() -> None:
+    rms = [float(np.sqrt(np.mean(_sync_run(parse_timing("jitter:8,2,0,0", seed=s)).heading_deg
+                                 ** 2))) for s in range(10)]
+    assert all(a <= n for a, n in zip(rms, NOMINAL_RMS_HEADING_DEG, strict=True))
+    assert [round(v, 4) for v in rms] == [0.3671, 0.3843, 0.3756, 0.3767, 0.3761, 0.379, 0.3768,
+                                          0.3635, 0.3694, 0.3723]
+    fixed = _sync_run(None).heading_deg
+    assert round(float(np.sqrt(np.mean(fixed ** 2))), 4) == 0.3638

@@ -25,10 +25,21 @@ data: the smallest |command| that started it from rest, and the largest |command
 start.
 
 Whatever the data cannot support is a :class:`Flag`, with its numbers: a parameter at a fitter
-bound, an interval that includes zero or changes sign (or cannot be computed), a stuck encoder
-while the speed column moves (that segment is left out of the fit, with a fresh encoder offset
-after it), a saturated sensor, too few reversals for the reversal effects, a direction whose
-command never leaves the dead zone. ``ev3drive identify --log --strict`` exits 1 on any flag.
+bound, an interval that includes zero (or cannot be computed), a stuck encoder while the speed
+column moves (that segment is left out of the fit, with a fresh encoder offset after it), a
+saturated sensor, a direction whose command never leaves the dead zone, and a dead-zone interval
+through zero where that direction's Km is not supported either. ``ev3drive identify --log
+--strict`` exits 1 on any flag.
+
+Two findings are **notes** (same form, in ``notes``, never failing ``--strict``), because no
+estimate is wrong for them:
+
+* too few reversals (fewer than 2, e.g. a -100..100 sweep that reverses once): the model has no
+  reversal term (backlash, friction changing sign), so no estimate depends on the count; it only
+  says what the test cannot show;
+* a running dead zone whose interval changes sign while its direction's Km is supported (its
+  interval excludes zero): the dead zone is then consistent with none, i.e. friction and the
+  firmware's duty offset cancel to within the interval, and Km holds either way.
 """
 
 from __future__ import annotations
@@ -66,7 +77,10 @@ _BOUND_RTOL = 1e-3
 
 @dataclass(frozen=True)
 class Flag:
-    """An estimate the data do not support, with the numbers that say so.
+    """An estimate the data do not support, with the numbers that say so (a flag), or, with the
+    same fields, what the test cannot show while no estimate is wrong for it (a note: the
+    reasons ``too_few_reversals``, and ``interval_changes_sign`` of a dead zone whose direction's
+    Km is supported).
 
     Attributes
     ----------
@@ -181,6 +195,7 @@ class WheelAnalysis(Summary):
     flags: tuple[Flag, ...]
     model_angle_deg: np.ndarray = field(repr=False)
     used: np.ndarray = field(repr=False)
+    notes: tuple[Flag, ...] = ()
 
     def direction(self, sign: str) -> DirectionFit:
         """Return the fit of direction ``"+"`` or ``"-"``."""
@@ -206,7 +221,8 @@ class WheelAnalysis(Summary):
                 "n_reversals": self.n_reversals,
                 "samples_used": int(np.count_nonzero(self.used)),
                 "segments": [s.to_dict() for s in self.segments],
-                "flags": [fl.to_dict() for fl in self.flags]}
+                "flags": [fl.to_dict() for fl in self.flags],
+                "notes": [fl.to_dict() for fl in self.notes]}
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -223,8 +239,13 @@ class LogAnalysis(Summary):
         return self.log_flags + tuple(fl for w in self.wheels for fl in w.flags)
 
     @property
+    def notes(self) -> tuple[Flag, ...]:
+        """Every note of the wheels: what the test cannot show, with no estimate wrong for it."""
+        return tuple(n for w in self.wheels for n in w.notes)
+
+    @property
     def supported(self) -> bool:
-        """Whether every estimate is supported by the data (no flag)."""
+        """Whether every estimate is supported by the data (no flag; notes do not count)."""
         return not self.flags
 
     def wheel(self, name: str) -> WheelAnalysis:
@@ -248,6 +269,7 @@ class LogAnalysis(Summary):
                          "dead time",
                 "wheels": {w.wheel: w.to_dict() for w in self.wheels},
                 "flags": [fl.to_dict() for fl in self.flags],
+                "notes": [fl.to_dict() for fl in self.notes],
                 "supported": self.supported}
 
     def text(self) -> str:
@@ -270,6 +292,8 @@ class LogAnalysis(Summary):
                          f"{1000 * w.delay_s:.1f} ms {d_ms}"
                          f", fit {w.fit_pct:.1f} %, {len(w.segments)} segments, "
                          f"{w.n_reversals} reversals")
+        for fl in self.notes:
+            lines.append(f"- NOTE {fl.wheel} {fl.subject}: {fl.message}")
         for fl in self.flags:
             lines.append(f"- FLAG {fl.wheel} {fl.subject}: {fl.message}")
         if not self.flags:
@@ -289,9 +313,11 @@ def _ci(ci: tuple[float, ...], digits: int) -> str:
 # --------------------------------------------------------------------------------------------
 
 
-def _segments(t: np.ndarray, u: np.ndarray) -> list[tuple[int, int]]:
-    """Index ranges [a, b) of constant command lasting at least MIN_SEGMENT_S (nonzero)."""
-    edges = np.flatnonzero(np.diff(u) != 0) + 1
+def _segments(t: np.ndarray, u: np.ndarray, restarts: tuple[int, ...] = ()
+              ) -> list[tuple[int, int]]:
+    """Index ranges [a, b) of constant command lasting at least MIN_SEGMENT_S (nonzero); a
+    restart of the log's time ends one too."""
+    edges = np.union1d(np.flatnonzero(np.diff(u) != 0) + 1, np.asarray(restarts, dtype=int))
     bounds = np.concatenate([[0], edges, [u.size]])
     out = []
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
@@ -307,33 +333,35 @@ def _reversals(u: np.ndarray) -> int:
     return int(np.count_nonzero(s[1:] != s[:-1]))
 
 
-def _moving(t: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Per sample: the sign of the encoder's change over the last 0.1 s (0: at rest)."""
-    j = np.searchsorted(t, t - _MOVE_WINDOW_S).clip(min=0)
+def _moving(t: np.ndarray, y: np.ndarray, seg0: np.ndarray) -> np.ndarray:
+    """Per sample: the sign of the encoder's change over the last 0.1 s (0: at rest), never
+    looking back past the start ``seg0`` of the sample's segment (a restart of the log)."""
+    j = np.maximum(np.searchsorted(t, t - _MOVE_WINDOW_S), seg0)
     dy = y - y[j]
     return np.where(np.abs(dy) >= _MOVE_DEG, np.sign(dy), 0.0)
 
 
-def _breakaway(t: np.ndarray, u: np.ndarray, y: np.ndarray, sign: float, used: np.ndarray
-               ) -> tuple[float, int, float]:
+def _breakaway(t: np.ndarray, u: np.ndarray, y: np.ndarray, sign: float, used: np.ndarray,
+               seg0: np.ndarray) -> tuple[float, int, float]:
     """(smallest |u| in direction ``sign`` that started the wheel from rest, number of such
     starts, largest |u| of that sign held >= 0.2 s at rest).
 
     A start is the first sample whose encoder has moved by 2 deg over the last 0.1 s after at
-    least 0.1 s at rest (or one within the first 0.1 s of the log); the command that started it
-    is the |u| of that sign at that sample. Samples left out (a stuck encoder) are neither at
-    rest nor moving.
+    least 0.1 s at rest (or one within the first 0.1 s of the log, or of a segment after a
+    restart of its time: per-step files start from rest); the command that started it is the |u|
+    of that sign at that sample. Samples left out (a stuck encoder) are neither at rest nor
+    moving.
     """
-    mv = np.where(used, _moving(t, y), np.nan)
+    mv = np.where(used, _moving(t, y, seg0), np.nan)
     rest = mv == 0
     starts = []
     for k in range(t.size):
         if mv[k] != sign or sign * u[k] <= 0:
             continue
         a = k
-        while a > 0 and rest[a - 1]:
+        while a > seg0[k] and rest[a - 1]:
             a -= 1
-        if a == 0 or t[k - 1] - t[a] >= _MOVE_WINDOW_S:  # at rest since the start, or long
+        if a == seg0[k] or t[k - 1] - t[a] >= _MOVE_WINDOW_S:  # at rest since the start, or long
             starts.append(abs(float(u[k])))
     held = -math.inf
     same = (np.sign(u) == sign) & rest
@@ -341,7 +369,7 @@ def _breakaway(t: np.ndarray, u: np.ndarray, y: np.ndarray, sign: float, used: n
     while k < t.size:
         if same[k]:
             b = k
-            while b + 1 < t.size and same[b + 1] and u[b + 1] == u[k]:
+            while b + 1 < t.size and same[b + 1] and u[b + 1] == u[k] and seg0[b + 1] == seg0[k]:
                 b += 1
             if t[b] - t[k] >= MIN_SEGMENT_S:
                 held = max(held, abs(float(u[k])))
@@ -406,11 +434,17 @@ class _Hammerstein:
         self.dirs = dirs
         self.fit_u0 = fit_u0
         self.fit_delay = fit_delay
-        # a fresh offset after every left-out stretch: the encoder lost count there
-        block = np.cumsum(np.concatenate([[0], (~used[:-1] & used[1:]).astype(int)]))
+        # a fresh offset after every left-out stretch (the encoder lost count there) and at
+        # every restart of the log's time (per-step files: the encoder was reset in between)
+        new = (~used[:-1] & used[1:]).astype(int)
+        new[[k - 1 for k in data.restarts]] = 1
+        block = np.cumsum(np.concatenate([[0], new]))
         nb = int(block.max()) + 1
         self.offsets = np.zeros((self.t.size, nb))
         self.offsets[np.arange(self.t.size), block] = 1.0
+        # and an initial speed of its own for each segment after a restart (state unknown)
+        seg0 = data.segment_start
+        self.seg_tau = [(seg0 == k, self.t - self.t[k]) for k in data.restarts]
 
     def split(self, p: np.ndarray) -> tuple[np.ndarray, float, float, list[float]]:
         nd = len(self.dirs)
@@ -437,17 +471,27 @@ class _Hammerstein:
                 for ue in self.inputs(u0)]
         return np.column_stack(cols)
 
+    def nuisance(self, tm: float) -> np.ndarray:
+        """The profiled-out columns: encoder offsets, then the restarted segments' free
+        responses (initial speed times Tm (1 - exp(-t/Tm)))."""
+        if not self.seg_tau:
+            return self.offsets
+        free = [np.where(m, tm * -np.expm1(-np.where(m, tau, 0.0) / tm), 0.0)
+                for m, tau in self.seg_tau]
+        return np.column_stack([self.offsets, *free])
+
     def model(self, p: np.ndarray) -> np.ndarray:
         km, tm, d, u0 = self.split(p)
         s = self.basis(tm, d, u0) @ km
-        off, *_ = np.linalg.lstsq(self.offsets[self.used], (self.y - s)[self.used], rcond=None)
-        return s + self.offsets @ off
+        nui = self.nuisance(tm)
+        off, *_ = np.linalg.lstsq(nui[self.used], (self.y - s)[self.used], rcond=None)
+        return s + nui @ off
 
     def residual(self, p: np.ndarray) -> np.ndarray:
         return (self.model(p) - self.y)[self.used]
 
     def profile(self, tm: float, d: float, u0: list[float]) -> tuple[float, np.ndarray]:
-        a = np.column_stack([self.basis(tm, d, u0), self.offsets])[self.used]
+        a = np.column_stack([self.basis(tm, d, u0), self.nuisance(tm)])[self.used]
         coef, *_ = np.linalg.lstsq(a, self.y[self.used], rcond=None)
         r = a @ coef - self.y[self.used]
         return float(r @ r), coef[:len(self.dirs)]
@@ -461,7 +505,8 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
                ) -> WheelAnalysis:
     t, u, y = data.time_s, data.command_pct[:, i], data.angle_deg[:, i]
     w = data.wheels[i]
-    segs = _segments(t, u)
+    segs = _segments(t, u, data.restarts)
+    seg0 = data.segment_start
     flags, used, left_out = _stuck_and_saturated(data, i, segs)
     dirs: list[float] = []
     fit_u0: list[bool] = []
@@ -474,7 +519,7 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
         a = np.abs(u[sel])
         # the net travel along this direction over each stretch it is commanded (encoder
         # jitter cancels; a coast-down from the other direction runs against it, counts 0)
-        travel = _net_travel(y, sel, s)
+        travel = _net_travel(y, sel, s, data.restarts)
         if travel < 5.0:
             never.append((s, float(a.max()), travel))
             continue
@@ -515,7 +560,7 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
     r = prob.residual(p)
     n = r.size
     # the covariance with the offsets' columns too, which the profile hides
-    jac = np.column_stack([sol.jac, prob.offsets[used]])
+    jac = np.column_stack([sol.jac, prob.nuisance(float(p[len(dirs)]))[used]])
     tq = _tq(n, jac.shape[1])
     se = np.full(p.size, math.nan)
     try:
@@ -536,16 +581,21 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
         ["delay"] if fit_delay else []) + [
         f"u0{'+' if s > 0 else '-'}" for s, f in zip(dirs, fit_u0, strict=True) if f]
     units = ["deg/(s %)"] * nd + ["s"] + (["s"] if fit_delay else []) + ["%"] * sum(fit_u0)
+    notes: list[Flag] = []
     for k, name in enumerate(names):
-        flags += _param_flags(w, name, float(p[k]), ci(k), at_bound[k], lo[k], hi[k],
-                              units[k])
+        found = _param_flags(w, name, float(p[k]), ci(k), at_bound[k], lo[k], hi[k], units[k])
+        if name.startswith("u0"):
+            j = dirs.index(1.0 if name.endswith("+") else -1.0)  # the dead zone's direction
+            found, noted = _dead_zone_notes(found, ci(j), at_bound[j])
+            notes += noted
+        flags += found
     km, tm, d, u0 = prob.split(p)
     yhat = prob.model(p)
     fitp = fit_percent(y[used], yhat[used])
     directions = []
     k_u0 = nd + 1 + fit_delay
     for j, s in enumerate(dirs):
-        brk, nst, held = _breakaway(t, u, y, s, used)
+        brk, nst, held = _breakaway(t, u, y, s, used, seg0)
         if fit_u0[j]:
             u0ci, k_u0 = ci(k_u0), k_u0 + 1
         else:
@@ -555,10 +605,11 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
             float(u0[j]) if fit_u0[j] else math.nan, u0ci, fit_u0[j], brk, nst, held))
     nrev = _reversals(u)
     if len(dirs) == 2 and nrev < _MIN_REVERSALS:
-        flags.append(Flag(w, "reversals", "too_few_reversals",
+        notes.append(Flag(w, "reversals", "too_few_reversals",
                           f"{nrev} reversal of the command (need >= {_MIN_REVERSALS}): the "
                           "reversal effects (backlash, friction changing sign) are not "
-                          "estimated from this test"))
+                          "estimated from this test (the model has none; no estimate "
+                          "depends on them)"))
     seg_fits = tuple(_fit_segment(data, i, n_, a, b, d, n_ in left_out)
                      for n_, (a, b) in enumerate(segs))
     for sf in seg_fits:
@@ -571,12 +622,18 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
         d_ci = (0.0, math.nan)  # no dead time detected: a lower bound, not a flag
     return WheelAnalysis(w, tuple(directions), tm, tm_ci, d, d_ci, fitp,
                          float(np.sqrt(np.mean(r ** 2))), nrev, seg_fits, tuple(flags),
-                         _frozen(yhat), _frozen_bool(used))
+                         _frozen(yhat), _frozen_bool(used), tuple(notes))
 
 
-def _net_travel(y: np.ndarray, sel: np.ndarray, sign: float) -> float:
-    """Sum over the runs of ``sel`` of ``max(0, sign * (y_end - y_start))``, deg."""
+def _net_travel(y: np.ndarray, sel: np.ndarray, sign: float, restarts: tuple[int, ...] = ()
+                ) -> float:
+    """Sum over the runs of ``sel`` of ``max(0, sign * (y_end - y_start))``, deg; a restart
+    (the encoder reset between two files) ends a run."""
     edges = np.flatnonzero(np.diff(np.concatenate([[0], sel.astype(int), [0]])))
+    if restarts:
+        # split each run at the restarts inside it: end one run before, start one at it
+        cut = [k for k in restarts if sel[k] and sel[k - 1]]
+        edges = np.sort(np.concatenate([edges, np.asarray(cut + cut, dtype=int)]))
     return float(sum(max(0.0, sign * (y[b - 1] - y[a])) for a, b in zip(edges[::2], edges[1::2],
                                                                        strict=True)))
 
@@ -594,6 +651,16 @@ def _u0_combos(fit_u0: list[bool], grid: list[float]) -> list[list[float]]:
     return combos
 
 
+def _dead_zone_notes(found: list[Flag], km_ci: tuple[float, float], km_at_bound: bool
+                     ) -> tuple[list[Flag], list[Flag]]:
+    """Split a dead zone's findings into (flags, notes): an interval that changes sign is a note
+    when the direction's Km is supported (not at a bound, interval clear of zero), since the
+    gain then holds whatever the dead zone; otherwise it stays a flag."""
+    km_ok = not km_at_bound and math.isfinite(km_ci[0]) and km_ci[0] > 0
+    notes = [f for f in found if f.reason == "interval_changes_sign" and km_ok]
+    return [f for f in found if f not in notes], notes
+
+
 def _param_flags(w: str, name: str, v: float, ci: tuple[float, float], at_bound: bool,
                  lo: float, hi: float, unit: str) -> list[Flag]:
     if name == "delay" and at_bound and v <= lo + 1e-9:
@@ -608,7 +675,7 @@ def _param_flags(w: str, name: str, v: float, ci: tuple[float, float], at_bound:
     if name.startswith("u0") and ci[0] < 0 < ci[1]:
         return [Flag(w, name, "interval_changes_sign", f"{name} = {v:+.2f} {unit} with 95 % "
                      f"interval ({ci[0]:+.2f}, {ci[1]:+.2f}): changes sign, so the data cannot "
-                     "tell friction from the firmware offset")]
+                     "tell friction from the firmware offset (consistent with no dead zone)")]
     if not name.startswith("u0") and ci[0] <= 0:
         return [Flag(w, name, "interval_includes_zero", f"{name} = {v:.4g} {unit} with 95 % "
                      f"interval ({ci[0]:.4g}, {ci[1]:.4g}): includes zero")]
