@@ -33,11 +33,18 @@ def _env(hash_seed: str) -> dict[str, str]:
     return {**os.environ, "PYTHONHASHSEED": hash_seed, "MPLBACKEND": "Agg"}
 
 
-def _run_workshop(out: Path, hash_seed: str) -> None:
+def _start_workshop(out: Path, hash_seed: str, cache: Path | None = None
+                    ) -> subprocess.Popen[str]:
     cmd = [sys.executable, "-m", "ev3drive", "workshop", "--out", str(out), "--no-svg",
            "--seed", "7"]
-    res = subprocess.run(cmd, capture_output=True, text=True, env=_env(hash_seed), timeout=900)
-    assert res.returncode == 0, res.stdout + res.stderr
+    env = _env(hash_seed) | ({"EV3DRIVE_CACHE_DIR": str(cache)} if cache else {})
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env)
+
+
+def _finish(proc: subprocess.Popen[str]) -> None:
+    output, _ = proc.communicate(timeout=900)
+    assert proc.returncode == 0, output
 
 
 @pytest.fixture(scope="module")
@@ -49,9 +56,19 @@ def workshop(tmp_path_factory) -> Path:
     warm = subprocess.run([sys.executable, "-c", _WARM], capture_output=True, text=True,
                           env=_env("0"), timeout=900)
     assert warm.returncode == 0, warm.stderr
-    out = tmp_path_factory.mktemp("ws") / "out"
-    _run_workshop(out, "0")
+    base = tmp_path_factory.mktemp("ws")
+    out, again = base / "out", base / "again"
+    # The second process of the reproducibility test runs at the same time (the two share the
+    # machine's cores, which the workshop's figure processes leave partly idle), under another
+    # hash seed and with an empty formula cache, so it draws every formula itself.
+    procs = [_start_workshop(out, "0"), _start_workshop(again, "5", base / "fresh-cache")]
+    for proc in procs:
+        _finish(proc)
+    _AGAIN[out] = again
     return out
+
+
+_AGAIN: dict[Path, Path] = {}
 
 
 def _results(out: Path) -> dict:
@@ -121,10 +138,11 @@ def test_report_fits_the_page_limit_and_is_offline(workshop):
     assert f"{kc:.3g}" in text
 
 
-def test_same_seed_gives_identical_results(workshop, tmp_path):
-    # another process, another hash seed: the same results.json, HTML and PDF bytes
-    again = tmp_path / "again"
-    _run_workshop(again, "5")
+def test_same_seed_gives_identical_results(workshop):
+    # another process, another hash seed, formulas drawn afresh: the same results.json, HTML
+    # and PDF bytes
+    again = _AGAIN[workshop]
+    assert any((again.parent / "fresh-cache" / "math").glob("*.png"))  # it drew its formulas
     for name in ("results.json", "identify/ranges.json", "report/report.html",
                  "report/report.pdf"):
         assert (again / name).read_bytes() == (workshop / name).read_bytes(), name
