@@ -15,7 +15,8 @@ import hashlib
 import os
 from pathlib import Path
 
-_COMPILED = ("model/signals.py", "model/plant.py", "model/motor.py", "sim/engine.py")
+_COMPILED = ("model/signals.py", "model/plant.py", "model/body.py", "model/motor.py",
+             "sim/engine.py")
 
 
 def cache_dir() -> Path:

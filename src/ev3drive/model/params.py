@@ -44,10 +44,11 @@ __all__ = [
 ]
 
 
-def _validate_positive(obj: Any, prefix: str, allow_zero: tuple[str, ...] = ()) -> None:
+def _validate_positive(obj: Any, prefix: str, allow_zero: tuple[str, ...] = (),
+                       signed: tuple[str, ...] = ()) -> None:
     for f in fields(obj):
         v = getattr(obj, f.name)
-        if isinstance(v, bool) or not isinstance(v, int | float):
+        if f.name in signed or isinstance(v, bool) or not isinstance(v, int | float):
             continue
         check_positive(f"{prefix}{f.name}", v, allow_zero=f.name in allow_zero)
 
@@ -140,9 +141,33 @@ class BodyParams:
     yaw_inertia_kg_m2: float = 4e-3
     wheel_inertia_kg_m2: float = 2e-5  # wheel and tyre, each
     rolling_load_n_m: float = 0.02  # rolling and skid resistance at each wheel (Coulomb-like)
+    # issue 17 (model/body.py has the equations); the defaults switch each effect off:
+    com_offset_m: float = 0.0  # centre of mass from the axle's midpoint (lab's earlier: 0.1)
+    com_angle_rad: float = 0.0  # its direction from the heading, to the left (earlier: 0.1)
+    caster_distance_m: float = 0.15  # caster ahead of the axle (< 0: behind); assumed
+    caster_friction_n: float = 0.0  # Coulomb force at the caster (0: a frictionless caster)
+    tyre_friction_coeff: float = 0.0  # mu of the tyres: traction <= mu N (0: they never slip)
 
     def __post_init__(self) -> None:
-        _validate_positive(self, "body.", allow_zero=("rolling_load_n_m",))
+        _validate_positive(self, "body.", allow_zero=(
+            "rolling_load_n_m", "com_offset_m", "caster_friction_n", "tyre_friction_coeff"),
+            signed=("com_angle_rad", "caster_distance_m"))
+        check_finite("body.com_angle_rad", self.com_angle_rad)
+        check_finite("body.caster_distance_m", self.caster_distance_m)
+        if self.caster_distance_m == 0.0:
+            raise ParameterError("body.caster_distance_m", 0.0, "must not be 0 (the caster "
+                                 "would sit on the axle)")
+        # the robot stands on its wheels and caster only if the centre of mass lies between
+        # them: the caster's static load m g dx / lc and both wheels' loads must be >= 0
+        dx = self.com_offset_m * math.cos(self.com_angle_rad)
+        dy = self.com_offset_m * math.sin(self.com_angle_rad)
+        share = dx / self.caster_distance_m
+        if self.com_offset_m > 0.0 and not (0.0 <= share < 1.0
+                                            and abs(dy) / self.half_track_m <= 1.0 - share):
+            raise ParameterError(
+                "body.com_offset_m", self.com_offset_m,
+                f"puts the centre of mass outside the wheels and the caster (at "
+                f"{self.caster_distance_m} m, angle {self.com_angle_rad} rad): the robot tips")
 
 
 @dataclass(frozen=True)
@@ -559,6 +584,16 @@ PLAUSIBLE_RANGES: dict[str, PlausibleRange] = {
     "robot.body.yaw_inertia_kg_m2": _pr(1e-5, 1.0, "kg m^2", "the yaw inertia"),
     "robot.body.wheel_inertia_kg_m2": _pr(1e-8, 1e-2, "kg m^2", "a wheel's inertia"),
     "robot.body.rolling_load_n_m": _pr(0.0, 1.0, "N m", "the rolling load", minimum_open=False),
+    "robot.body.com_offset_m": _pr(0.0, 0.3, "m", "the centre of mass's offset from the axle",
+                                   minimum_open=False, mixups=_MM),
+    "robot.body.com_angle_rad": _pr(-math.pi, math.pi, "rad", "the centre of mass's direction",
+                                    minimum=-math.inf),
+    "robot.body.caster_distance_m": _pr(-0.5, 0.5, "m", "the caster's distance from the axle",
+                                        minimum=-math.inf),
+    "robot.body.caster_friction_n": _pr(0.0, 10.0, "N", "the caster's friction force",
+                                        minimum_open=False),
+    "robot.body.tyre_friction_coeff": _pr(0.0, 2.0, "", "the tyres' friction coefficient",
+                                          minimum_open=False),
     "robot.motor.resistance_ohm": _pr(0.5, 50.0, "ohm", "the armature resistance"),
     "robot.motor.inductance_h": _pr(1e-5, 0.1, "H", "the armature inductance"),
     "robot.motor.ke_v_s_rad": _pr(0.05, 5.0, "V s/rad", "the back-EMF constant",

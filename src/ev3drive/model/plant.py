@@ -67,7 +67,10 @@ ROBOT_GROUP_FIELDS = {
     "battery": ("open_circuit_v", "internal_resistance_ohm", "discharge_v_per_a_s"),
     "firmware": ("pwm_offset_pct", "pwm_slope", "command_limit_pct"),
     "body": ("mass_kg", "wheel_radius_m", "half_track_m", "yaw_inertia_kg_m2",
-             "wheel_inertia_kg_m2", "rolling_load_n_m"),
+             "wheel_inertia_kg_m2", "rolling_load_n_m",
+             # issue 17: centre-of-mass offset, caster friction, tyre slip (model/body.py)
+             "com_offset_m", "com_angle_rad", "caster_distance_m", "caster_friction_n",
+             "tyre_friction_coeff"),
     "sensors": ("encoder_resolution_deg", "quantise"),
 }
 RUN_FIELDS = ("lab.ts_s", "lab.km", "lab.tm_s", "disturbance", "disturbance_scale",

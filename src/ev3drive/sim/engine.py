@@ -37,6 +37,7 @@ import numpy as np
 from numba import njit, prange
 
 from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
+from ev3drive.model.body import BODY_INITIAL, body_on, body_step, derive_body
 from ev3drive.model.motor import zoh_terms
 from ev3drive.model.plant import (
     B_DIS,
@@ -204,6 +205,12 @@ def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.nd
     # issue 17's effects, each off in the lab robot (which then runs exactly the old loop)
     stick_on = p[LEFT + M_TS] > 0.0 or p[RIGHT + M_TS] > 0.0
     modes = np.zeros(2)  # stick-slip motors start at rest: stuck (mode 0; +/-1 slipping)
+    # the body of model/body.py (CoM offset, caster, tyre slip): its own ground state (v, w,
+    # psi) and the modes of motors and tyres (at rest: stuck, gripping)
+    body = body_on(p)
+    c = derive_body(p)
+    sb = BODY_INITIAL
+    bmodes = (0.0, 0.0, 0.0, 0.0)
     rev_l = p[LEFT + M_REV]
     rev_r = p[RIGHT + M_REV]
     discharge = p[B_DIS] > 0.0
@@ -357,7 +364,10 @@ def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.nd
             r = p[BD_RW]
             traces[k, 10] = s[10]
             traces[k, 11] = s[11]
-            traces[k, 12] = r * (s[7] - s[6]) / (2.0 * p[BD_B]) * _RAD2DEG
+            if body:  # the heading is the ground's (a slipping tyre's wheel angle is not)
+                traces[k, 12] = sb[2] * _RAD2DEG
+            else:
+                traces[k, 12] = r * (s[7] - s[6]) / (2.0 * p[BD_B]) * _RAD2DEG
             traces[k, 13] = duty[0] * v_bus
             traces[k, 14] = duty[1] * v_bus
             traces[k, 15] = v_bus
@@ -377,7 +387,10 @@ def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.nd
             # the load torque is held over each sub-step, read at its midpoint so that a push
             # starting on a sample instant is not missed by floating-point rounding of k * Ts
             tq_l, tq_r = disturbance_torque(t + (j + 0.5) * hs, q, pushes)
-            if stick_on:
+            if body:
+                s, sb, bmodes = body_step(hs, s, sb, duty[0], duty[1], tq_l, tq_r, q, c,
+                                          bmodes)
+            elif stick_on:
                 s, modes[0], modes[1] = stick_slip_step(hs, s, duty[0], duty[1], tq_l, tq_r,
                                                         q, modes[0], modes[1])
             else:
@@ -415,7 +428,10 @@ def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.nd
     r = p[BD_RW]
     summary[8] = s[10]
     summary[9] = s[11]
-    summary[10] = r * (s[7] - s[6]) / (2.0 * p[BD_B]) * _RAD2DEG
+    if body:
+        summary[10] = sb[2] * _RAD2DEG
+    else:
+        summary[10] = r * (s[7] - s[6]) / (2.0 * p[BD_B]) * _RAD2DEG
     summary[11] = 1.0 if diverged else 0.0
 
 
