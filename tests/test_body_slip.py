@@ -28,7 +28,7 @@ from ev3drive.errors import ParameterError
 from ev3drive.model import body as bodymod
 from ev3drive.model import plant
 from ev3drive.model.params import BodyParams, RobotParams, SensorParams
-from ev3drive.model.signals import step
+from ev3drive.model.signals import square_wave, step
 from ev3drive.sim.config import SimConfig, pack_params
 from ev3drive.sim.run import simulate
 
@@ -177,3 +177,51 @@ def test_a_centre_of_mass_outside_the_support_is_refused():
         BodyParams(com_offset_m=0.2, caster_distance_m=0.15)
     with pytest.raises(ParameterError, match="body.caster_distance_m"):
         BodyParams(caster_distance_m=0.0)
+
+
+# --- tyre slip ----------------------------------------------------------------------------
+
+def test_below_the_friction_limit_the_run_is_the_gripping_one():
+    # a limit never reached (mu = 100): the modes stay 'gripping', the arithmetic is the
+    # no-slip body's bit for bit; and with no other body effect it is the plant's to rounding
+    cfg = SimConfig(mode="closed-loop", duration_s=10.0, disturbance=True)
+    grip = simulate(cfg.replace(robot=_robot(**EARLIER, caster_friction_n=0.4)))
+    limit = simulate(cfg.replace(robot=_robot(**EARLIER, caster_friction_n=0.4,
+                                              tyre_friction_coeff=100.0)))
+    assert np.array_equal(grip.traces, limit.traces)
+    lab = simulate(cfg.replace(robot=_robot()))
+    lab_limit = simulate(cfg.replace(robot=_robot(tyre_friction_coeff=100.0)))
+    assert np.max(np.abs(lab_limit.traces - lab.traces)) < 1e-9
+
+
+def test_above_the_limit_the_wheel_runs_ahead_and_the_ground_accelerates_at_mu_g():
+    # +/-100 % square wave on two identical motors, mu = 0.05: the traction needed exceeds
+    # mu N = mu m g / 2 per wheel, both tyres slip, and the body, pulled by mu m g in all,
+    # accelerates at exactly mu g until the ground catches up with the rims
+    mu = 0.05
+    res = simulate(SimConfig(robot=_robot(symmetric=True, tyre_friction_coeff=mu),
+                             mode="identify", duration_s=4.0,
+                             test_signal=square_wave(100.0, 0.25)))
+    t, x = res.time_s, res.traces[:, 10]
+    ahead = np.radians(res.angle_deg[:, 0]) * 0.028 - x  # rim distance minus ground (m)
+    acc = np.diff(x, 2) / 0.005**2  # ground acceleration at t[1:-1]
+    tm = t[1:-1]
+    fwd = (tm > 0.05) & (tm < 0.7)
+    assert np.max(np.abs(acc[fwd] - mu * 9.81)) < 1e-8
+    assert ahead[int(np.searchsorted(t, 0.9))] > 0.11  # 0.1116 m: wheel far ahead of ground
+    gripped = (t > 1.0) & (t < 1.95)  # gripping again: rim and ground move together
+    assert np.ptp(ahead[gripped]) < 1e-6
+    # reversing at 2 s: the tyres slip backwards, the ground decelerates at mu g
+    back = (tm > 2.05) & (tm < 3.4)
+    assert np.max(np.abs(acc[back] + mu * 9.81)) < 1e-8
+    assert ahead[int(np.searchsorted(t, 3.5))] < -0.4
+    # energy: a tyre only dissipates, its traction (the ground's acceleration) has the sign
+    # of its slip (the rim's speed over the ground's)
+    slip_rate = np.diff(ahead)[1:]
+    both = fwd | back
+    assert np.all(np.sign(acc[both]) == np.sign(slip_rate[both]))
+
+
+def test_a_tyre_friction_coefficient_is_checked():
+    with pytest.raises(ParameterError, match="body.tyre_friction_coeff"):
+        BodyParams(tyre_friction_coeff=-0.1)
