@@ -256,3 +256,85 @@ def test_battery_discharge_lowers_the_voltage_by_the_charge_drawn():
     # the charge: battery current (d_L i_L + d_R i_R, about 0.2 A here) times 3 s
     assert 0.003 < drop < 0.02, drop
     assert res.angle_deg[-1, 0] < still.angle_deg[-1, 0]
+
+
+# --- the motor-to-motor speed spread (bench population) -------------------------------------
+
+def test_a_speed_factor_scales_the_free_speed_and_keeps_the_rest_of_the_bench_table():
+    from ev3drive.ident.bench import bench_figures
+    from ev3drive.model.presets import preset, scale_motor_speed
+    bench = preset("bench")
+    nominal = bench_figures(bench)
+    for f in (0.7, 1.3):  # the ends of SPEED_SPREAD_100
+        fig = bench_figures(dataclasses.replace(bench, left=scale_motor_speed(bench.left, f)))
+        assert fig.speed_100_deg_s == pytest.approx(f * nominal.speed_100_deg_s, rel=1e-6)
+        assert fig.breakaway_pct == nominal.breakaway_pct
+        assert fig.gain_ratio_10_100 == pytest.approx(nominal.gain_ratio_10_100, rel=1e-6)
+        # the wheel's own inertia is not scaled: the time constant moves by under 1 %
+        assert fig.time_constant_s == pytest.approx(nominal.time_constant_s, rel=0.01)
+    with pytest.raises(ParameterError, match="speed factor"):
+        scale_motor_speed(bench.left, 0.0)
+
+
+def test_the_bench_population_draws_speed_factors_and_the_lab_one_is_unchanged():
+    from ev3drive.ident.bench import free_motor_robot
+    from ev3drive.model.presets import preset
+    from ev3drive.model.signals import step
+    from ev3drive.sim.run import simulate_batch
+    from ev3drive.validate.population import (
+        PopulationParameter,
+        RobotPopulation,
+        default_population,
+        preset_population,
+    )
+    assert preset_population("lab").to_dict() == default_population().to_dict()
+    bench_pop = preset_population("bench")
+    extra = [p for p in bench_pop.parameters if p.name.endswith("speed_factor")]
+    assert [(p.name, p.law, p.low, p.high) for p in extra] == [
+        ("robot.left.speed_factor", "uniform", 0.7, 1.3),
+        ("robot.right.speed_factor", "uniform", 0.7, 1.3)]
+    # speed factors alone, on the free bench motors: each drawn robot's steady speed at 100 %
+    # is its factor times the preset's
+    only = RobotPopulation(tuple(extra))
+    free = free_motor_robot(preset("bench"))
+    n, seed = 6, np.random.SeedSequence(11)
+    draws = only.sample(n, seed, free)
+    factors = np.random.Generator(np.random.PCG64(seed)).uniform(0.7, 1.3, size=(2, n))
+    assert np.allclose(draws["robot.left.ke_v_s_rad"], free.left.ke_v_s_rad / factors[0],
+                       rtol=1e-15)
+    cfg = SimConfig(robot=free, mode="identify", duration_s=1.5, test_signal=step(100.0),
+                    substeps=8)
+    nominal = simulate_batch(cfg, {}).angle_deg[0]
+    batch = simulate_batch(cfg, draws).angle_deg
+    t = np.arange(batch.shape[1]) * cfg.lab.ts_s
+    tail = t >= 1.0
+
+    def speed(th: np.ndarray) -> np.ndarray:
+        return np.array([np.polyfit(t[tail], th[tail, w], 1)[0] for w in (0, 1)])
+
+    for i in range(n):
+        assert np.allclose(speed(batch[i]) / speed(nominal), factors[:, i], rtol=1e-6)
+    assert np.ptp(factors) > 0.2  # the draws do spread
+    with pytest.raises(ParameterError, match="robot.preset"):
+        preset_population("field")
+    assert PopulationParameter("robot.left.speed_factor", "uniform", 0.7, 1.3).nominal(free) == 1.0
+
+
+def test_verify_robustness_draws_the_bench_robots_from_the_bench_population():
+    from ev3drive.model.presets import preset
+    from ev3drive.validate.population import preset_population
+    from ev3drive.validate.verify import sample_robots, verify_robustness
+    bench = preset("bench")
+    pop = preset_population("bench")
+    variants = sample_robots(3, 5, bench, population=pop)
+    assert len(variants) == 7 + 3
+    drawn = pop.sample(3, np.random.SeedSequence(5), bench)
+    assert variants[-1].values == {k: float(v[2]) for k, v in drawn.items()}
+    # the lab's random robots are drawn as before: battery, mass and four fields per motor
+    lab_keys = {"battery_v", "mass_kg", *(f"robot.{w}.{f}" for w in ("left", "right") for f in
+                                          ("resistance_ohm", "ke_v_s_rad", "inertia_kg_m2",
+                                           "coulomb_n_m"))}
+    assert set(sample_robots(2, 5)[-1].values) == lab_keys
+    assert "robot.left.stribeck_speed_rad_s" in variants[-1].values
+    res = verify_robustness("closed-loop", n_robots=3, seed=5, robot=bench, population=pop)
+    assert len(res.variants) == 10

@@ -21,16 +21,39 @@
     * ``reverse_gain`` 0.96 / 0.975 (lab 1): the asymmetry.
 
     Battery, firmware, body and the other motor constants are the lab's.
+
+    **Motor-to-motor spread.** Between the public datasets the free speed at 100 % differs by
+    about +/-30 % (issue 17's table). :data:`SPEED_SPREAD_100` states it as a distribution,
+    each motor's speed factor ``f`` uniform in [0.7, 1.3], independent between motors, and
+    :func:`scale_motor_speed` realises a factor: the motor's speed at every command times
+    ``f`` and nothing else of its free behaviour (time constant, dead zone, breakaway), by
+    ``Ke / f``, ``J / f^2``, ``b / f^2``, ``Tc / f``, ``Ts / f`` and the Stribeck speed times
+    ``f`` (substitute ``w = f w'`` in ``J dw/dt = eta Ke i - b w - T(w)`` and
+    ``L di/dt = V - R i - Ke w``). The datasets come from different motors *and* different
+    supplies, so part of the +/-30 % is the battery's; all of it is given to the motors here,
+    the wider reading. :func:`ev3drive.validate.population.preset_population` draws
+    ``verify``'s random robots from it for ``bench``; the ``lab`` population keeps its +/-5 %.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from ev3drive.errors import ParameterError
-from ev3drive.model.params import RobotParams
+from ev3drive.model.params import MotorParams, RobotParams
 
-__all__ = ["PRESETS", "PROVENANCE", "preset"]
+__all__ = ["PRESETS", "PROVENANCE", "SPEED_FACTOR_EXPONENTS", "SPEED_SPREAD_100", "preset",
+           "scale_motor_speed"]
+
+#: Each motor's free speed at 100 % relative to the preset's, for ``bench``: uniform in this
+#: range, independent between motors (issue 17: "about +/-30 % across datasets").
+SPEED_SPREAD_100: tuple[float, float] = (0.7, 1.3)
+#: How a speed factor ``f`` enters a motor: field -> exponent of ``f`` (see the docstring).
+SPEED_FACTOR_EXPONENTS: dict[str, int] = {
+    "ke_v_s_rad": -1, "inertia_kg_m2": -2, "viscous_n_m_s_rad": -2, "coulomb_n_m": -1,
+    "static_friction_n_m": -1, "stribeck_speed_rad_s": 1,
+}
 
 
 def _bench() -> RobotParams:
@@ -53,9 +76,25 @@ PROVENANCE: dict[str, str] = {
            "effects off",
     "bench": "public bench logs of free EV3 Large Motors (issue 17): time constant "
              "0.05-0.08 s, breakaway 6-7 %, gain at 10 % over 100 % 0.69-0.73, asymmetry "
-             "2-6.5 %; inertia, Coulomb and static friction and reverse gain set to them "
+             "2-6.5 %; inertia, Coulomb and static friction and reverse gain set to them; "
+             "motor speed at 100 % spread +/-30 % (SPEED_SPREAD_100) in its population "
              "(model/presets.py)",
 }
+
+
+def scale_motor_speed(motor: MotorParams, factor: float) -> MotorParams:
+    """Return ``motor`` running ``factor`` times as fast at every command, free behaviour
+    otherwise unchanged (:data:`SPEED_FACTOR_EXPONENTS`).
+
+    Raises
+    ------
+    ParameterError
+        For a factor that is not a positive finite number.
+    """
+    if not (isinstance(factor, int | float) and math.isfinite(factor) and factor > 0):
+        raise ParameterError("speed factor", factor, "must be a finite number > 0")
+    return dataclasses.replace(motor, **{f: getattr(motor, f) * factor ** e
+                                         for f, e in SPEED_FACTOR_EXPONENTS.items()})
 
 
 def preset(name: str) -> RobotParams:

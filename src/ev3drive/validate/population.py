@@ -22,6 +22,13 @@ parameter                           law       range                  source
 ``robot.{left,right}.coulomb_n_m``     scale  x (1 -/+ 4 spread)     friction varies more (+/-20 %)
 ==================================  ========  =====================  ==============================
 
+:func:`preset_population` adds, for the ``bench`` preset, each motor's **speed factor**
+(``robot.{left,right}.speed_factor``, uniform in :data:`~ev3drive.model.presets.SPEED_SPREAD_100`,
+0.7 to 1.3: the public datasets' +/-30 % spread of the free speed at 100 %). A speed factor is
+not an engine parameter: :meth:`RobotPopulation.sample` applies it to the motor's fields as
+:func:`~ev3drive.model.presets.scale_motor_speed` does (after that motor's other draws), so the
+drawn motor runs ``f`` times as fast with its time constant, dead zone and breakaway kept.
+
 Laws: ``uniform`` draws the value in ``[low, high]``; ``scale`` multiplies the robot's own value
 by a factor drawn uniformly in ``[low, high]`` (so a population file stays valid for another
 robot). A population can be read from TOML or JSON (:func:`load_population`)::
@@ -51,10 +58,11 @@ import numpy as np
 
 from ev3drive.errors import Ev3DriveError, ParameterError
 from ev3drive.model.params import RobotParams
+from ev3drive.model.presets import SPEED_FACTOR_EXPONENTS, SPEED_SPREAD_100
 from ev3drive.validate.verify import _MOTOR_SPREAD, ROBOT_BATTERY_V, ROBOT_MASS_KG, WHEELS
 
 __all__ = ["LAWS", "PopulationParameter", "RobotPopulation", "default_population",
-           "load_population"]
+           "load_population", "preset_population"]
 
 #: The laws a parameter may follow (see the module docstring).
 LAWS = ("uniform", "scale")
@@ -63,7 +71,8 @@ _TOP_NAMES = ("battery_v", "mass_kg")
 
 
 def _known_names() -> set[str]:
-    return {*_TOP_NAMES, *(f"robot.{w}.{f}" for w in WHEELS for f in _MOTOR_SPREAD)}
+    return {*_TOP_NAMES, *(f"robot.{w}.{f}" for w in WHEELS
+                           for f in (*_MOTOR_SPREAD, "speed_factor"))}
 
 
 @dataclass(frozen=True)
@@ -113,6 +122,8 @@ class PopulationParameter:
         if self.name == "mass_kg":
             return robot.body.mass_kg
         _, wheel, f = self.name.split(".")
+        if f == "speed_factor":
+            return 1.0  # the preset's own motor
         return float(getattr(getattr(robot, wheel), f))
 
     def to_dict(self) -> dict[str, Any]:
@@ -169,6 +180,15 @@ class RobotPopulation:
         for p in self.parameters:
             draw = rng.uniform(p.low, p.high, size=n)
             out[p.name] = draw * p.nominal(robot) if p.law == "scale" else draw
+        for wheel in WHEELS:  # speed factors act on the motor as drawn (module docstring)
+            factor = out.pop(f"robot.{wheel}.speed_factor", None)
+            if factor is None:
+                continue
+            motor = getattr(robot, wheel)
+            for f, e in SPEED_FACTOR_EXPONENTS.items():
+                key = f"robot.{wheel}.{f}"
+                base = out.get(key, np.full(n, float(getattr(motor, f))))
+                out[key] = base * factor ** e
         return out
 
     def to_dict(self) -> dict[str, Any]:
@@ -235,6 +255,34 @@ def default_population(spread: float = 0.05) -> RobotPopulation:
                 f"robot.{w}.{f}", "scale", 1 - s, 1 + s,
                 f"motor-to-motor spread +/-{100 * s:g} % of the built-in EV3 large motor"))
     return RobotPopulation(tuple(params), f"sample_robots' random robots (spread {spread:g})")
+
+
+def preset_population(name: str) -> RobotPopulation:
+    """The population of preset ``name``'s random robots (``lab``: :func:`default_population`).
+
+    ``bench`` adds each motor's speed factor, uniform in
+    :data:`~ev3drive.model.presets.SPEED_SPREAD_100`, to the default population (module
+    docstring).
+
+    Raises
+    ------
+    ParameterError
+        For an unknown preset.
+    """
+    from ev3drive.model.presets import preset
+
+    preset(name)  # an unknown name is refused with the known ones
+    pop = default_population()
+    if name != "bench":
+        return pop
+    lo, hi = SPEED_SPREAD_100
+    extra = tuple(PopulationParameter(
+        f"robot.{w}.speed_factor", "uniform", lo, hi,
+        "free speed at 100 % spread +/-30 % across the public bench datasets (issue 17; "
+        "model/presets.py SPEED_SPREAD_100)") for w in WHEELS)
+    return RobotPopulation(pop.parameters + extra,
+                           "bench motors: sample_robots' spread and the datasets' +/-30 % "
+                           "speed spread")
 
 
 def load_population(path: str | Path) -> RobotPopulation:

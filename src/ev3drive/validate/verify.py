@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -54,6 +54,9 @@ from ev3drive.specs.judge import (
     judge_robot,
     worst_by_spec,
 )
+
+if TYPE_CHECKING:  # population.py imports this module's robot ranges
+    from ev3drive.validate.population import RobotPopulation
 
 __all__ = [
     "ControllerKind",
@@ -267,13 +270,16 @@ ROBOT_MASS_KG: tuple[float, float] = (0.7, 1.3)
 
 
 def sample_robots(n: int, seed: int, robot: RobotParams | None = None, *,
-                  spread: float = 0.05) -> list[RobotVariant]:
+                  spread: float = 0.05, population: RobotPopulation | None = None
+                  ) -> list[RobotVariant]:
     """Structured variations plus ``n`` random robots drawn with ``seed``.
 
     Structured: battery at 7.0 and 8.2 V, mass 0.7 and 1.3 kg, identical motors, doubled
     left/right spread. Random: battery uniform in [7.0, 8.2] V, mass in [0.7, 1.3] kg, each motor's
     resistance, back-EMF constant and inertia within +/-``spread`` and Coulomb friction within
     +/-``4 spread`` of the built-in values (numpy PCG64 generator, so a seed reproduces them).
+    With a ``population`` (:mod:`ev3drive.validate.population`, e.g. the ``bench`` preset's),
+    the random robots are drawn from it instead (seeded by ``SeedSequence(seed)``).
     """
     if n < 0:
         raise ParameterError("robots", n, "must be >= 0")
@@ -298,6 +304,13 @@ def sample_robots(n: int, seed: int, robot: RobotParams | None = None, *,
         RobotVariant("identical motors", same),
         RobotVariant("doubled motor spread", doubled),
     ]
+    if population is not None:
+        if n:
+            draws = population.sample(n, np.random.SeedSequence(seed), robot)
+            for i in range(n):
+                variants.append(RobotVariant(f"random #{i} (seed {seed})",
+                                             {k: float(v[i]) for k, v in draws.items()}))
+        return variants
     rng = np.random.Generator(np.random.PCG64(seed))
     for i in range(n):
         v: dict[str, float] = {"battery_v": float(rng.uniform(b_lo, b_hi)),
@@ -378,8 +391,11 @@ def verify_robustness(kind: ControllerKind, *, n_robots: int = 100, seed: int = 
                       robot: RobotParams | None = None, lab: LabParams | None = None,
                       controller: DiscreteController | None = None, delay_samples: int = 0,
                       disturbance: bool = False, spread: float = 0.05,
-                      timing: Timing | None = None) -> RobustnessResult:
+                      timing: Timing | None = None,
+                      population: RobotPopulation | None = None) -> RobustnessResult:
     """Check a controller over :func:`sample_robots` in two compiled batches (no traces kept).
+
+    ``population``: draw the random robots from it (:func:`sample_robots`).
 
     ``timing`` (:mod:`ev3drive.sim.timing`) is the controller's schedule of every robot's runs.
 
@@ -390,11 +406,15 @@ def verify_robustness(kind: ControllerKind, *, n_robots: int = 100, seed: int = 
     robot = robot or RobotParams()
     lab = lab or LabParams()
     controller = controller or make_controller(kind, lab)
-    variants = sample_robots(n_robots, seed, robot, spread=spread)
+    variants = sample_robots(n_robots, seed, robot, spread=spread, population=population)
     tri_cfg, ramp_cfg = _configs(kind, controller, robot, lab, delay_samples, disturbance,
                                  timing)
     keys = sorted({k for v in variants for k in v.values})
     defaults = _defaults(robot)
+    for k in keys:  # a population may vary any motor field (a speed factor's)
+        if k not in defaults:
+            _, side, f = k.split(".")
+            defaults[k] = float(getattr(getattr(robot, side), f))
     variations = {k: np.array([v.values.get(k, defaults[k]) for v in variants]) for k in keys}
     tri = simulate_batch(tri_cfg, variations, traces=False)
     rmp = simulate_batch(ramp_cfg, variations, traces=False)
