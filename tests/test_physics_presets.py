@@ -338,3 +338,65 @@ def test_verify_robustness_draws_the_bench_robots_from_the_bench_population():
     assert "robot.left.stribeck_speed_rad_s" in variants[-1].values
     res = verify_robustness("closed-loop", n_robots=3, seed=5, robot=bench, population=pop)
     assert len(res.variants) == 10
+
+
+# --- the mismatch accounts switch each issue-17 effect off in turn ----------------------------
+
+_NEW_EFFECTS = ["stick-slip", "direction asymmetry", "battery discharge",
+                "centre-of-mass offset", "caster friction", "tyre slip"]
+
+
+def _every_effect_robot() -> RobotParams:
+    from ev3drive.model.presets import preset
+    b = preset("bench")  # stick-slip and asymmetry on
+    return dataclasses.replace(
+        b, battery=dataclasses.replace(b.battery, discharge_v_per_a_s=0.005),
+        body=dataclasses.replace(b.body, com_offset_m=0.1, com_angle_rad=0.1,
+                                 caster_friction_n=0.4, tyre_friction_coeff=0.8))
+
+
+def test_the_lab_robot_has_no_issue_17_effect_to_ablate():
+    from ev3drive.model.presets import effects_on
+    assert effects_on(RobotParams()) == []
+
+
+def test_the_identification_ablation_removes_each_new_effect_in_turn():
+    from ev3drive.ident.fit import identify
+    from ev3drive.ident.logs import IdentData
+    from ev3drive.ident.mismatch import ABLATIONS, _ablation_batch, explain_mismatch
+    from ev3drive.model.params import LabParams
+    cfg = SimConfig(robot=_every_effect_robot(), mode="identify", lab=LabParams(vm_pct=30),
+                    duration_s=10.0)
+    variants = dict(_ablation_batch(cfg))
+    assert list(variants) == ["as built", *ABLATIONS, *_NEW_EFFECTS, "all removed"]
+    assert variants["tyre slip"] == {"robot.body.tyre_friction_coeff": 0.0}
+    assert variants["stick-slip"] == {"robot.left.static_friction_n_m": 0.0,
+                                      "robot.right.static_friction_n_m": 0.0}
+    for name in _NEW_EFFECTS:  # all removed removes them too
+        assert variants[name].items() <= variants["all removed"].items()
+    # 'no friction' takes the static friction with the Coulomb friction
+    assert variants["no friction"]["robot.left.static_friction_n_m"] == 0.0
+    rep = explain_mismatch(identify(IdentData.from_sim(simulate(cfg)), fit_delay=False),
+                           config=cfg)
+    ab = {a.name: a for a in rep.ablations}
+
+    def rms(a):
+        return float(np.sqrt(np.mean(a.residual_deg ** 2)))
+
+    # the bench motors' reverse weakness makes the +/-30 % square wave drift: most of the
+    # residual (13.1 deg RMS as built, 0.52 without it)
+    assert rms(ab["as built"]) > 10.0
+    assert rms(ab["direction asymmetry"]) < 1.0
+    assert rms(ab["all removed"]) == pytest.approx(1 / np.sqrt(12), abs=0.05)
+
+
+def test_the_model_comparison_lists_each_new_effect_with_its_share():
+    from ev3drive.validate.detailed_vs_linear import compare_with_model
+    cmp = compare_with_model(SimConfig.lab_run("closed-loop", Kc=4.0).replace(
+        robot=_every_effect_robot()), 6.95, 0.095)
+    shares = {e.name: e.share_pct for e in cmp.effects}
+    assert set(_NEW_EFFECTS) <= set(shares)
+    assert all(0.0 <= s <= 100.0 for s in shares.values())
+    assert shares["caster friction"] > 5.0  # 14 % measured: it drags the triangle's ramps
+    lab = compare_with_model(SimConfig.lab_run("closed-loop", Kc=4.0), 6.95, 0.095)
+    assert not set(_NEW_EFFECTS) & {e.name for e in lab.effects}

@@ -13,7 +13,9 @@ From any test (a log or a simulation) :func:`explain_mismatch` measures
 
 With the simulator configuration it also runs an **ablation**: the same test on the detailed
 robot with each effect removed in turn (backlash, friction, firmware offset, battery sag, motor
-spread, then all of them), refits, and reports what each effect costs in fit figure and Km; the
+spread, and each issue-17 effect the robot has on: stick-slip, direction asymmetry, battery
+discharge, centre-of-mass offset, caster friction, tyre slip; then all of them), refits,
+and reports what each effect costs in fit figure and Km; the
 residual differences are the part of the residual each effect causes.
 """
 
@@ -291,6 +293,7 @@ def _drift_item(data: IdentData, result: IdentResult) -> MismatchItem:
 
 
 def _ablation_batch(config: Any) -> list[tuple[str, dict[str, float]]]:
+    from ev3drive.model.presets import effects_on
     from ev3drive.sim.config import pack_params  # noqa: F401  (the simulator must be importable)
 
     robot = config.robot
@@ -299,9 +302,14 @@ def _ablation_batch(config: Any) -> list[tuple[str, dict[str, float]]]:
     for name, changes in ABLATIONS.items():
         resolved = {k: float(getattr(left, k.rsplit(".", 1)[1])) if v == "left" else float(v)
                     for k, v in changes.items()}
+        if name == "no friction" and (left.static_friction_n_m > 0
+                                      or robot.right.static_friction_n_m > 0):
+            resolved.update({f"robot.{w}.static_friction_n_m": 0.0 for w in ("left", "right")})
         variants.append((name, resolved))
     # all removed: copy the left motor first, then remove friction etc. from both
     everything = dict(variants[-1][1]) if variants[-1][0] == "identical motors" else {}
+    # issue 17's effects that are on (none in the lab robot), each removed in turn
+    variants += [(name, changes) for name, changes, _ in effects_on(robot)]
     for name, resolved in variants[1:]:
         if name != "identical motors":
             everything.update(resolved)

@@ -43,8 +43,8 @@ import math
 from ev3drive.errors import ParameterError
 from ev3drive.model.params import MotorParams, RobotParams
 
-__all__ = ["PRESETS", "PROVENANCE", "SPEED_FACTOR_EXPONENTS", "SPEED_SPREAD_100", "preset",
-           "scale_motor_speed"]
+__all__ = ["PRESETS", "PROVENANCE", "SPEED_FACTOR_EXPONENTS", "SPEED_SPREAD_100",
+           "effects_on", "preset", "scale_motor_speed"]
 
 #: Each motor's free speed at 100 % relative to the preset's, for ``bench``: uniform in this
 #: range, independent between motors (issue 17: "about +/-30 % across datasets").
@@ -95,6 +95,43 @@ def scale_motor_speed(motor: MotorParams, factor: float) -> MotorParams:
         raise ParameterError("speed factor", factor, "must be a finite number > 0")
     return dataclasses.replace(motor, **{f: getattr(motor, f) * factor ** e
                                          for f, e in SPEED_FACTOR_EXPONENTS.items()})
+
+
+def effects_on(robot: RobotParams) -> list[tuple[str, dict[str, float], str]]:
+    """The issue-17 effects ``robot`` has switched on, each with the change that removes it.
+
+    For the ablations of the mismatch accounts (:mod:`ev3drive.ident.mismatch`,
+    :mod:`ev3drive.validate.detailed_vs_linear`): a list of ``(name, {batch parameter: value},
+    why)``; an effect that is off is not listed (its removal would change nothing), so the
+    ``lab`` robot's list is empty.
+    """
+    out: list[tuple[str, dict[str, float], str]] = []
+    motors = {"left": robot.left, "right": robot.right}
+    if any(m.static_friction_n_m > 0 for m in motors.values()):
+        out.append(("stick-slip", {f"robot.{w}.static_friction_n_m": 0.0 for w in motors},
+                    "static friction above Coulomb holds a motor still until the command "
+                    "breaks it away, and catches it again at every reversal"))
+    if any(m.reverse_gain != 1.0 for m in motors.values()):
+        out.append(("direction asymmetry", {f"robot.{w}.reverse_gain": 1.0 for w in motors},
+                    "the motor drives weaker in reverse, so the two half-waves differ"))
+    if robot.battery.discharge_v_per_a_s > 0:
+        out.append(("battery discharge", {"robot.battery.discharge_v_per_a_s": 0.0},
+                    "the battery loses voltage with the charge drawn, so Km falls during "
+                    "the run"))
+    body = robot.body
+    if body.com_offset_m > 0:
+        out.append(("centre-of-mass offset", {"robot.body.com_offset_m": 0.0},
+                    "a centre of mass off the axle couples the wheels through the body's "
+                    "inertia: one wheel carries more of it, and turning swings the mass"))
+    if body.caster_friction_n > 0:
+        out.append(("caster friction", {"robot.body.caster_friction_n": 0.0},
+                    "the caster drags against the motion, and more against turning (its "
+                    "lever arm)"))
+    if body.tyre_friction_coeff > 0:
+        out.append(("tyre slip", {"robot.body.tyre_friction_coeff": 0.0},
+                    "a tyre needing more traction than mu N slips: the wheel turns without "
+                    "the robot"))
+    return out
 
 
 def preset(name: str) -> RobotParams:

@@ -23,6 +23,7 @@ from ev3drive.model.controllers import DiscreteController
 from ev3drive.model.loop import SampledLoop
 from ev3drive.model.params import LabParams, RobotParams
 from ev3drive.model.plant import PARAM_NAMES
+from ev3drive.model.presets import effects_on
 from ev3drive.model.signals import triangle_wave
 from ev3drive.sim.config import SimConfig, pack_params
 from ev3drive.sim.results import SimResult
@@ -138,7 +139,11 @@ def _ablations(robot: RobotParams) -> list[tuple[str, dict[str, float], str]]:
           ("resistance_ohm", "ke_v_s_rad", "inertia_kg_m2", "coulomb_n_m")},
          "the two motors differ by a few %, one model cannot fit both"),
     ]
-    return out
+    if robot.left.static_friction_n_m > 0 or robot.right.static_friction_n_m > 0:
+        # without friction means without its static part too (Ts >= Tc otherwise)
+        out[0][1].update({"robot.left.static_friction_n_m": 0.0,
+                          "robot.right.static_friction_n_m": 0.0})
+    return out + effects_on(robot)  # issue 17's effects that are on, each off in turn
 
 
 def compare_with_model(config: SimConfig, km0: float, tm0_s: float) -> ModelComparison:
