@@ -185,8 +185,8 @@ def test_unknown_preset_is_refused_naming_the_known_ones():
     from ev3drive.model.presets import PRESETS, preset
     with pytest.raises(ParameterError, match=r"robot.preset.*known: lab, bench"):
         preset("field")
-    from ev3drive.apps.cli.options import PresetOpt
-    assert [p.value for p in PresetOpt] == list(PRESETS)
+    from ev3drive.apps.cli.options import PresetName
+    assert [p.value for p in PresetName] == list(PRESETS)
 
 
 def test_robot_preset_key_selects_the_robot_and_the_other_entries_modify_it():
@@ -400,3 +400,73 @@ def test_the_model_comparison_lists_each_new_effect_with_its_share():
     assert shares["caster friction"] > 5.0  # 14 % measured: it drags the triangle's ramps
     lab = compare_with_model(SimConfig.lab_run("closed-loop", Kc=4.0), 6.95, 0.095)
     assert not set(_NEW_EFFECTS) & {e.name for e in lab.effects}
+
+
+# --- --preset on every command that builds a robot ----------------------------------------
+
+_ROBOT_COMMANDS = {  # command -> arguments that make it valid apart from --preset
+    "simulate": [], "verify": [], "identify": [], "map": [], "workshop": [],
+    "compare-designs": [], "grade": ["designs"],
+}
+
+
+def _preset_option(cmd: str):
+    import typer
+
+    from ev3drive.apps.cli.app import app
+    group = typer.main.get_command(app)
+    command = group.load(cmd)  # the lazy group builds the real command
+    return next(p for p in command.params if "--preset" in p.opts)
+
+
+def test_every_robot_building_command_takes_the_one_preset_option():
+    from ev3drive.model.presets import PRESETS
+    opts = {cmd: _preset_option(cmd) for cmd in _ROBOT_COMMANDS}
+    helps = {o.help for o in opts.values()}
+    assert len(helps) == 1  # one declaration (options.PresetOpt), the same text everywhere
+    from ev3drive.apps.cli.options import PresetName
+    for o in opts.values():
+        assert o.type_descriptor.annotation is PresetName  # lab, bench: PRESETS' names
+        assert o.default is None
+    assert [p.value for p in PresetName] == list(PRESETS)
+
+
+@pytest.mark.parametrize("cmd", list(_ROBOT_COMMANDS))
+def test_a_bad_preset_exits_2_naming_the_option_on_every_command(cmd, tmp_path):
+    from typer.testing import CliRunner
+
+    from ev3drive.apps.cli.app import app
+    out = tmp_path / "out"
+    extra = [str(tmp_path)] if _ROBOT_COMMANDS[cmd] else []
+    res = CliRunner().invoke(app, [cmd, *extra, "--preset", "field", "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    assert "--preset" in res.output and "'field' is not one of 'lab', 'bench'" in res.output
+    assert not out.exists()
+
+
+def test_verify_preset_bench_checks_the_bench_robot_on_its_population(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from ev3drive.apps.cli.app import app
+    runner = CliRunner()
+    lab = json.loads(runner.invoke(app, ["verify", "--json"]).stdout)
+    res = runner.invoke(app, ["verify", "--preset", "bench", "--robots", "3", "--json"])
+    doc = json.loads(res.stdout)
+
+    def ramp(d):
+        return [c["measured"] for c in d["checks"] if c["spec"] == "ramp_error"]
+
+    # Kc = 4 lags the ramp by 210 / (Kc Km): the bench motors' Km is lower (their Coulomb
+    # friction is higher), so the lag is longer (8.44 / 8.32 deg against the lab's 7.59 / 7.27)
+    assert ramp(doc) == pytest.approx([8.444, 8.324], abs=0.01)
+    assert ramp(lab) == pytest.approx([7.591, 7.273], abs=0.01)
+    rob = doc["robustness"]
+    assert rob["robots"] == 10
+    worst = rob["worst"]["ramp_error"]
+    # a random robot of the bench population: its motors carry the speed factor's fields
+    assert worst["robot"].startswith("random")
+    assert "robot.left.stribeck_speed_rad_s" in worst["values"]
+    # one of the bench population's slow motors misses the ramp spec: exit 1, not 0
+    assert not worst["check"]["passed"] and res.exit_code == 1

@@ -23,7 +23,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import Literal, Protocol
 
 import numpy as np
 
@@ -55,8 +55,16 @@ from ev3drive.specs.judge import (
     worst_by_spec,
 )
 
-if TYPE_CHECKING:  # population.py imports this module's robot ranges
-    from ev3drive.validate.population import RobotPopulation
+
+class RobotPopulation(Protocol):
+    """What :func:`sample_robots` needs of a
+    :class:`ev3drive.validate.population.RobotPopulation` (that module imports this one's
+    robot ranges, so it is not imported here)."""
+
+    def sample(self, n: int, seed: np.random.SeedSequence,
+               robot: RobotParams | None = None) -> dict[str, np.ndarray]:
+        """Draw ``n`` robots as batch variations."""
+        ...
 
 __all__ = [
     "ControllerKind",

@@ -31,7 +31,7 @@ from ev3drive.apps.cli.design_cmd import (  # the box options are the same as de
     _ranges,
     _say,
 )
-from ev3drive.apps.cli.options import number, whole
+from ev3drive.apps.cli.options import PresetOpt, number, preset_name, whole
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
 
@@ -53,20 +53,30 @@ _JSON = typer.Option(False, "--json", help="Print the results as JSON on stdout.
 SLOW_TS_S = 0.010
 
 
-def _verify(design: Any, specs: Any, robots: int) -> dict[str, Any]:
+def _verify(design: Any, specs: Any, robots: int, preset: str | None = None
+            ) -> dict[str, Any]:
     from ev3drive.model.params import LabParams
+    from ev3drive.model.presets import preset as named_robot
+    from ev3drive.validate.population import preset_population
     from ev3drive.validate.verify import verify, verify_robustness
+
+    robot = named_robot(preset or "lab")
+    # the lab's sampled robots are sample_robots' own; another preset's come from its
+    # population (bench: the motor speed spread)
+    pop = preset_population(preset) if preset not in (None, "lab") else None
 
     lab = dataclasses.replace(LabParams(), ts_s=specs.ts_s,
                               sq_wave_freq_hz=specs.sq_wave_freq_hz,
                               thdot_ref_deg_s=specs.speed_deg_s)
     c = design.at_ts(specs.ts_s).controller()
-    v = verify("closed-loop", lab=lab, controller=c, delay_samples=specs.delay_samples)
+    v = verify("closed-loop", robot=robot, lab=lab, controller=c,
+               delay_samples=specs.delay_samples)
     out: dict[str, Any] = {"nominal_passed": v.passed,
                            "nominal": [ch.to_dict() for ch in v.checks]}
     if robots:
-        r = verify_robustness("closed-loop", n_robots=robots, seed=0, lab=lab, controller=c,
-                              delay_samples=specs.delay_samples)
+        r = verify_robustness("closed-loop", n_robots=robots, seed=0, robot=robot, lab=lab,
+                              controller=c, delay_samples=specs.delay_samples,
+                              population=pop)
         out |= {"robots": len(r.variants), "robots_failed": r.n_failed}
     return out
 
@@ -83,6 +93,7 @@ def compare_command(
     families: str = _FAMILIES,
     metric: Metric = _METRIC,
     robots: int = _ROBOTS,
+    preset: PresetOpt = None,
     min_headroom: float = _MIN_HEADROOM,
     evals: int = _EVALS,
     out: str = _OUT,
@@ -116,8 +127,8 @@ def compare_command(
             row = {"family": getattr(opt.design, "kind", name), "optimum": opt.to_dict(),
                    "designs": [opt.design.at_ts(sp.ts_s) for sp in conds]}
         # the nominal robot always (two runs); the sampled ones only with --robots
-        row["detailed"] = [_verify(d, sp, robots) for d, sp in zip(row.pop("designs"), conds,
-                                                                      strict=True)]
+        row["detailed"] = [_verify(d, sp, robots, preset_name(preset))
+                           for d, sp in zip(row.pop("designs"), conds, strict=True)]
         rows.append(row)
     data = {"command": "compare-designs", "metric": metric.value,
             "min_headroom": min_headroom,

@@ -27,7 +27,7 @@ from rich.table import Table
 
 from ev3drive.apps.cli.app import app, escape, handle_errors, note, out_console, print_json
 from ev3drive.apps.cli.common import build_config
-from ev3drive.apps.cli.options import number, whole
+from ev3drive.apps.cli.options import PresetOpt, number, preset_name, whole
 from ev3drive.apps.cli.verify_cmd import BoundKind
 from ev3drive.errors import Ev3DriveError, ParameterError
 from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
@@ -55,8 +55,10 @@ def _coefficients(path: Path, data: dict[str, Any]) -> list[tuple[str, str, dict
     return []
 
 
-def load_designs(path: Path, base_params: Path | None) -> list[tuple[str, Any]]:
-    """The designs of one file: ``(name, Design)`` pairs.
+def load_designs(path: Path, base_params: Path | None, preset: str | None = None
+                 ) -> list[tuple[str, Any]]:
+    """The designs of one file: ``(name, Design)`` pairs (``preset``: the named robot the
+    files' robot entries modify, ``--preset``).
 
     Raises
     ------
@@ -74,7 +76,7 @@ def load_designs(path: Path, base_params: Path | None) -> list[tuple[str, Any]]:
             raise Ev3DriveError(f"not readable JSON ({exc})") from None
         entries = _coefficients(path, data) if isinstance(data, dict) else []
         if entries:
-            config, _ = build_config(base_params)
+            config, _ = build_config(base_params, preset=preset)
             out = []
             for name, kind, e in entries:
                 lab = config.lab if e.get("ts_s") is None else replace(
@@ -87,7 +89,7 @@ def load_designs(path: Path, base_params: Path | None) -> list[tuple[str, Any]]:
                 ctrl = discrete_tf(num, den, on="reference" if kind == "open-loop" else "error")
                 out.append((name, Design(kind, ctrl, lab, config.robot)))
             return out
-    config, _ = build_config(path)
+    config, _ = build_config(path, preset=preset)
     if config.mode not in ("closed-loop", "open-loop"):
         raise Ev3DriveError(f"sim.mode = {config.mode!r} is not a controller design")
     ctrl = config.controller_left or make_controller(config.mode, config.lab)
@@ -129,6 +131,7 @@ def grade_cmd(
                           "(TOML/JSON).")] = None,
     params: Annotated[Path | None, Opt("--params", help="Parameter file the coefficient "
                       "files run with (robot and lab).")] = None,
+    preset: PresetOpt = None,
     out: Annotated[str, Opt("--out", help="Write grade.csv, grade.html and grade.json here "
                    "(checked before the runs).")] = "out/grade",
     json_out: Annotated[bool, Opt("--json", help="Print the table as JSON on stdout.")
@@ -137,13 +140,14 @@ def grade_cmd(
     """Certify every design of FOLDER on the same hidden-seed robot population and write a
     table (CSV and HTML) of verdicts, margins and certificates."""
     from ev3drive.validate.certificate import CertificatePlan, certify
-    from ev3drive.validate.population import default_population, load_population
+    from ev3drive.validate.population import load_population, preset_population
     from ev3drive.validate.verify import verify
 
     if not folder.is_dir():
         raise ParameterError("DIR", str(folder), "is not a folder")
     plan = CertificatePlan.make(bound.value, epsilon, delta)
-    pop = load_population(population) if population is not None else default_population()
+    pop = (load_population(population) if population is not None
+           else preset_population(preset_name(preset) or "lab"))
     out_path = check_out_dir("--out", out)
     files = sorted(p for p in folder.iterdir() if p.is_file())
     graded = [p for p in files if p.suffix.lower() in SUFFIXES]
@@ -156,7 +160,7 @@ def grade_cmd(
     for i, p in enumerate(graded, 1):
         note(f"[{i}/{len(graded)}] {p.name}")
         try:
-            designs = load_designs(p, params)
+            designs = load_designs(p, params, preset_name(preset))
         except Ev3DriveError as exc:
             rows.append({"file": p.name, "design": "", "controller": "", "nominal": "",
                          "certificate": "unreadable", "statement": str(exc)})

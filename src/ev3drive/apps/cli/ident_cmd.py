@@ -26,11 +26,13 @@ from rich.table import Table
 from ev3drive.apps.cli.app import app, escape, handle_errors, out_console, print_json, progress
 from ev3drive.apps.cli.common import build_config
 from ev3drive.apps.cli.options import (
+    PresetOpt,
     allow_implausible_opt,
     battery_opt,
     mass_opt,
     number,
     number_list,
+    preset_name,
 )
 from ev3drive.errors import ParameterError
 from ev3drive.io.output import check_out_dir
@@ -141,6 +143,7 @@ def identify_command(
     battery: Annotated[float | None, battery_opt("Of the simulated robot (default 7.4).")
                        ] = None,
     mass: Annotated[float | None, mass_opt("Of the simulated robot (default 0.9).")] = None,
+    preset: PresetOpt = None,
     out: str = typer.Option("out/identify", "--out",
                             help="Folder for the figures and the results file (checked before "
                                  "the run)."),
@@ -165,7 +168,7 @@ def identify_command(
         raise ParameterError("--sweep", True, "runs the simulator; not with --log or --km/--tm")
     f_hz = freq
     cfg, _ = build_config(None, mode="identify", battery_v=battery, mass_kg=mass,
-                          allow_implausible=allow_implausible)
+                          allow_implausible=allow_implausible, preset=preset_name(preset))
 
     if sweep:
         _run_sweep(cfg.robot, sweep_vm, sweep_freq, sweep_battery, sweep_mass, delay, out_path,
@@ -186,11 +189,11 @@ def identify_command(
         # validated first without the duration, which is derived from a frequency that must
         # be known good (> 0) to divide by
         cfg, _ = build_config(None, mode="identify", lab=lab, battery_v=battery, mass_kg=mass,
-                              allow_implausible=allow_implausible)
+                              allow_implausible=allow_implausible, preset=preset_name(preset))
         dur = duration if duration is not None else _default_duration(f_hz, cfg.lab.ts_s)
         cfg, _ = build_config(None, mode="identify", lab=lab, sim={"duration_s": round(dur, 9)},
                               battery_v=battery, mass_kg=mass,
-                              allow_implausible=allow_implausible)
+                              allow_implausible=allow_implausible, preset=preset_name(preset))
         data = IdentData.from_sim(simulate(cfg),
                                   source=f"simulator: Vm={vm:g} %, SqWaveFreq={f_hz:.4g} Hz")
     doc: dict[str, Any] = {"kind": "ev3drive.identify", "schema_version": _SCHEMA,

@@ -12,7 +12,14 @@ from rich.table import Table
 
 from ev3drive.apps.cli.app import app, handle_errors, note, out_console, print_json, progress
 from ev3drive.apps.cli.common import build_config
-from ev3drive.apps.cli.options import allow_implausible_opt, number, number_list, whole
+from ev3drive.apps.cli.options import (
+    PresetOpt,
+    allow_implausible_opt,
+    number,
+    number_list,
+    preset_name,
+    whole,
+)
 from ev3drive.errors import ParameterError
 from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
 from ev3drive.validate.certificate import DEFAULT_CHUNK, MAX_MAP_CELLS
@@ -85,6 +92,7 @@ def map_cmd(
                           "(TOML/JSON).")] = None,
     params: Annotated[Path | None, Opt("--params", help="Parameter file (TOML, sidecar JSON "
                       "or Robot_model_param.m).")] = None,
+    preset: PresetOpt = None,
     out: Annotated[str | None, Opt("--out", help="Write map.json, map.csv and map.png here "
                    "(checked before the runs).")] = None,
     allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
@@ -94,7 +102,7 @@ def map_cmd(
     the same random robots in every cell; a heat map with the region where every robot passes
     outlined."""
     from ev3drive.validate.certificate import open_client, pass_rate_map
-    from ev3drive.validate.population import default_population, load_population
+    from ev3drive.validate.population import load_population, preset_population
 
     if workers is not None and scheduler is not None:
         raise ParameterError("--workers", workers, "give --workers or --scheduler, not both")
@@ -105,14 +113,16 @@ def map_cmd(
     if any(d not in (0.0, 1.0) for d in delays) or len(set(delays)) != len(delays):
         raise ParameterError("--delay", delay, "each delay is 0 or 1, once")
     out_path = check_out_dir("--out", out) if out is not None else None
-    config, _ = build_config(params, allow_implausible=allow_implausible)
+    config, _ = build_config(params, allow_implausible=allow_implausible,
+                             preset=preset_name(preset))
     tss = parse_grid("--ts", ts) if ts is not None else [config.lab.ts_s]
     if min(tss) <= 0:
         raise ParameterError("--ts", ts, "sample periods must be > 0")
     cells = len(kcs) * len(tss) * len(delays)
     if cells > MAX_MAP_CELLS:
         raise ParameterError("--kc", kc, f"the grid has {cells} cells, above {MAX_MAP_CELLS}")
-    pop = load_population(population) if population is not None else default_population()
+    pop = (load_population(population) if population is not None
+           else preset_population(preset_name(preset) or "lab"))
     note(f"map: {cells} cells x {robots} robots")
     with open_client(workers, scheduler) as (client, threads), \
             progress(f"{cells} cells", 1) as update:

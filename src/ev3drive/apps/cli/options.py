@@ -22,7 +22,8 @@ from ev3drive.apps.cli.common import parse_number
 from ev3drive.errors import Ev3DriveError, ParameterError
 
 __all__ = ["number", "number_list", "whole", "battery_opt", "mass_opt", "thdot_ref_opt",
-           "allow_implausible_opt", "MAX_NUMBER_CHARS", "MAX_ROBOTS"]
+           "allow_implausible_opt", "preset_name", "MAX_NUMBER_CHARS", "MAX_ROBOTS",
+           "PresetName", "PresetOpt"]
 
 #: Longer option values are refused unread: no number needs them, and they are how a fuzzer
 #: reaches the evaluator's recursion limit.
@@ -174,7 +175,7 @@ def allow_implausible_opt() -> Any:
                         "plausible ranges (for research).")
 
 
-class PresetOpt(StrEnum):
+class PresetName(StrEnum):
     """The named robots of :data:`ev3drive.model.presets.PRESETS` (kept equal by a test;
     spelled out here so that ``--help`` imports no model code)."""
 
@@ -182,12 +183,19 @@ class PresetOpt(StrEnum):
     bench = "bench"
 
 
-def preset_opt() -> Any:
-    """``--preset``: the named robot the parameter file and the other options modify."""
-    return typer.Option("--preset", help="Named robot: lab (the lab's protected model, "
-                        "today's default) or bench (public bench logs of free EV3 Large "
-                        "Motors: stiction, asymmetry, faster time constant); the file's "
-                        "robot entries and --battery-v/--mass-kg modify it.")
+#: ``--preset`` of every command that builds a robot (simulate, verify, identify, map,
+#: workshop, compare-designs, grade): the named robot the parameter file and the other
+#: options modify; for ``bench`` also the population its random robots are drawn from.
+PresetOpt = Annotated[PresetName | None, typer.Option(
+    "--preset", help="Named robot: lab (the lab's protected model, today's default) or bench "
+    "(public bench logs of free EV3 Large Motors: stiction, asymmetry, faster time constant, "
+    "and +/-30 % motor speed spread in its random robots); the file's robot entries and "
+    "--battery-v/--mass-kg modify it.")]
+
+
+def preset_name(preset: PresetName | None) -> str | None:
+    """The name ``--preset`` gave, or None when it was not given."""
+    return preset.value if preset is not None else None
 
 
 # --- the controller a command runs (verify, export): declared once, the same in both -----------

@@ -16,7 +16,7 @@ from ev3drive.apps.cli.options import (
     battery_opt,
     mass_opt,
     number,
-    preset_opt,
+    preset_name,
     thdot_ref_opt,
     whole,
 )
@@ -82,7 +82,7 @@ def simulate_cmd(
                      "in samples, 0 or 1. (default 0)")] = None,
     battery_v: Annotated[float | None, battery_opt("(default 7.4)")] = None,
     mass_kg: Annotated[float | None, mass_opt("(default 0.9)")] = None,
-    preset: Annotated[PresetOpt | None, preset_opt()] = None,
+    preset: PresetOpt = None,
     sw1: Annotated[Switch | None, Opt("--sw1", help="Handout switch SW1 (up/down).")] = None,
     sw2: Annotated[Switch | None, Opt("--sw2", help="Handout switch SW2.")] = None,
     sw3: Annotated[Switch | None, Opt("--sw3", help="Handout switch SW3.")] = None,
@@ -120,7 +120,7 @@ def simulate_cmd(
         sim={"disturbance": disturbance, "duration_s": duration, "substeps": substeps,
              "delay_samples": delay},
         battery_v=battery_v, mass_kg=mass_kg, allow_implausible=allow_implausible,
-        preset=preset.value if preset else None)
+        preset=preset_name(preset))
     for n in notes:
         note(n)
     result = simulate(config)

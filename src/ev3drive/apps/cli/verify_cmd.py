@@ -26,11 +26,13 @@ from ev3drive.apps.cli.options import (
     KcOpt,
     Km0Opt,
     NumOpt,
+    PresetOpt,
     Tm0Opt,
     ToOpt,
     allow_implausible_opt,
     number,
     number_list,
+    preset_name,
     whole,
 )
 from ev3drive.errors import ParameterError
@@ -84,6 +86,7 @@ def verify_cmd(
                       "sample times of a real log).")] = "fixed",
     params: Annotated[Path | None, Opt("--params", help="Parameter file (TOML, sidecar JSON "
                       "or Robot_model_param.m).")] = None,
+    preset: PresetOpt = None,
     out: Annotated[str | None, Opt("--out", help="Write verify.json and the runs' CSV here "
                    "(checked before the runs).")] = None,
     allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
@@ -111,7 +114,7 @@ def verify_cmd(
                           help=f"Robots per chunk. (default: {DEFAULT_CHUNK})")] = None,
     population: Annotated[Path | None, Opt("--population", help="Robot population file "
                           "(TOML/JSON; default: sample_robots' battery, mass and motor "
-                          "spread).")] = None,
+                          "spread, with --preset bench the bench population).")] = None,
 ) -> None:
     """Run a controller on the detailed nonlinear robot and check: stable (bounded error),
     ramp error < 5 % of ThDotRef x 1 s, no saturation on the 210 deg/s, 1/6 Hz triangle.
@@ -140,10 +143,11 @@ def verify_cmd(
             delta=1e-6 if delta is None else delta,
             bound=(bound or BoundKind.worst_case).value, dry_run=dry_run, workers=workers,
             scheduler=scheduler, store=store, chunk_size=chunk_size or DEFAULT_CHUNK,
-            population=population)
+            population=population, preset=preset_name(preset))
         return
     config, notes = build_config(params, lab={"km0": km0, "tm0_s": tm0, "to_s": to,
-                                              "ts_s": ts}, allow_implausible=allow_implausible)
+                                              "ts_s": ts}, allow_implausible=allow_implausible,
+                                 preset=preset_name(preset))
     for n in notes:  # what the parameter file's reader skipped, as `simulate` prints it
         note(n)
     lab = config.lab
@@ -157,11 +161,18 @@ def verify_cmd(
            "timing": _timing_summary(sched, res.triangle.time_s)}
     rob = None
     if robots > 0:
+        # the bench preset's random robots come from its population (motor speed spread
+        # +/-30 %); the lab's are sample_robots' own, as before presets
+        pop = None
+        if preset is not None and preset.value != "lab":
+            from ev3drive.validate.population import preset_population
+
+            pop = preset_population(preset.value)
         with status(f"checking {robots + 7} robots"):
             rob = verify_robustness(controller.value, n_robots=robots, seed=seed,
                                     robot=config.robot, lab=lab, controller=ctrl,
                                     delay_samples=delay, disturbance=disturbance,
-                                    timing=sched)
+                                    timing=sched, population=pop)
         doc["robustness"] = rob.to_dict()
     passed = res.passed and (rob is None or rob.passed)
     doc["passed"] = passed
@@ -199,18 +210,20 @@ def _certificate(*, controller: Kind, kc: float | None, num: str | None, den: st
                  params: Path | None, out_path: Path | None, allow_implausible: bool,
                  json_out: bool, epsilon: float, delta: float, bound: str, dry_run: bool,
                  workers: int | None, scheduler: str | None, store: str | None,
-                 chunk_size: int, population: Path | None) -> None:
+                 chunk_size: int, population: Path | None, preset: str | None) -> None:
     """``verify --epsilon``: plan, (dry run or) run and state a probabilistic certificate."""
     from ev3drive.validate.certificate import CertificatePlan, Design, certify, open_client
-    from ev3drive.validate.population import default_population, load_population
+    from ev3drive.validate.population import load_population, preset_population
     from ev3drive.validate.verify import make_controller, verify
 
     if workers is not None and scheduler is not None:
         raise ParameterError("--workers", workers, "give --workers or --scheduler, not both")
     plan = CertificatePlan.make(bound, epsilon, delta)
-    pop = load_population(population) if population is not None else default_population()
+    pop = (load_population(population) if population is not None
+           else preset_population(preset or "lab"))
     store_path = check_out_dir("--store", store) if store is not None else None
-    config, _ = build_config(params, lab=lab_over, allow_implausible=allow_implausible)
+    config, _ = build_config(params, lab=lab_over, allow_implausible=allow_implausible,
+                             preset=preset)
     lab = config.lab
     ctrl = make_controller(controller.value, lab, kc=kc,
                            num=number_list("--num", num, "coefficient"),

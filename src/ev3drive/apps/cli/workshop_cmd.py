@@ -17,7 +17,13 @@ from ev3drive.apps.cli.app import (
     progress,
 )
 from ev3drive.apps.cli.common import build_config
-from ev3drive.apps.cli.options import MAX_ROBOTS, allow_implausible_opt, whole
+from ev3drive.apps.cli.options import (
+    MAX_ROBOTS,
+    PresetOpt,
+    allow_implausible_opt,
+    preset_name,
+    whole,
+)
 from ev3drive.io.output import check_out_dir, staged_output
 
 
@@ -28,6 +34,7 @@ def workshop_cmd(
                    ] = "out",
     params: Annotated[Path | None, typer.Option("--params", help="Parameter file (TOML, "
                       "sidecar JSON or Robot_model_param.m) for the robot and the lab.")] = None,
+    preset: PresetOpt = None,
     seed: Annotated[int, typer.Option("--seed", parser=whole(0), help="Seed of the random "
                     "robots of the robustness study (>= 0).")] = 0,
     robots: Annotated[int, typer.Option("--robots", parser=whole(0, MAX_ROBOTS), help="Number "
@@ -52,7 +59,8 @@ def workshop_cmd(
     from ev3drive.report.build import check_report_meta
 
     out_path = check_out_dir("--out", out)
-    config, notes = build_config(params, allow_implausible=allow_implausible)
+    config, notes = build_config(params, allow_implausible=allow_implausible,
+                                 preset=preset_name(preset))
     for n in notes:
         note(n)
     meta: dict[str, str] = {}
