@@ -12,6 +12,7 @@ import pkgutil
 import subprocess
 import sys
 from html.parser import HTMLParser
+from pathlib import Path
 from types import SimpleNamespace
 from typing import Any
 
@@ -78,6 +79,8 @@ def objs() -> dict[str, Any]:
     bundle = design_bundle(LAB_MODEL_BOX, FeedbackSpecs(), kc=4.0, to_s=0.02)
     pid = PIDDesign(0.005, kp=2.69, ti_s=0.41, td_s=0.024)
     cert = certify(pid, LAB_MODEL_BOX, n=2, refine=False)
+    from ev3drive.ident.calibrate import calibrate_log
+    from ev3drive.ident.logs import read_log
     from ev3drive.ident.real import analyse_log
 
     real = analyse_log(data, fit_delay=False)
@@ -132,6 +135,8 @@ def objs() -> dict[str, Any]:
         "WheelAnalysis": real.wheels[0],
         "DirectionFit": real.wheels[0].directions[0],
         "SegmentFit": real.wheels[0].segments[0],
+        "Calibration": calibrate_log(read_log(Path(__file__).parent / "data" / "real_logs"
+                                              / "ev3dev_step_m50.txt"), RobotParams()),
     }
 
 

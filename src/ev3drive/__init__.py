@@ -71,6 +71,8 @@ _EXPORTS: dict[str, str] = {
     "SweepResult": "ident.sweep",
     "SweepPoint": "ident.sweep",
     "explain_mismatch": "ident.mismatch",
+    "calibrate_log": "ident.calibrate",
+    "Calibration": "ident.calibrate",
     "MismatchReport": "ident.mismatch",
     "OpenLoopDesign": "design.openloop",
     "FeasibleInterval": "design.proportional",

@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 
 _COMPILED = ("model/signals.py", "model/plant.py", "model/body.py", "model/motor.py",
-             "sim/engine.py")
+             "sim/engine.py", "sim/replay.py")
 
 
 def cache_dir() -> Path:

@@ -217,6 +217,9 @@ COMMANDS: dict[str, tuple[str, str]] = {
             "robots, as a heat map."),
     "grade": ("grade_cmd", "Certify every design of a folder on the same hidden-seed robot "
               "population (CSV and HTML table)."),
+    "calibrate": ("calibrate_cmd", "Fit the detailed robot's motor parameters to a real log, "
+                  "driving the simulator with the log's own commands and time stamps, and "
+                  "write them as a parameter file."),
     "export": ("export_cmd", "Write a self-contained program set for the brick (Pybricks, "
                "ev3dev2 Python or C)."),
     "workshop": ("workshop_cmd", "Run the whole lab on the built-in robot: identification to "

@@ -1,0 +1,95 @@
+"""The detailed robot driven by a recorded command sequence (for grey-box calibration).
+
+The engine (:mod:`ev3drive.sim.engine`) runs a controller or a parametric test signal; a real
+log's command is an arbitrary sequence held between its own time stamps. :func:`replay_commands`
+integrates the plant of :mod:`ev3drive.model.plant` (with stick-slip motors where they have
+static friction) through those intervals: at each time stamp it records the motor angles, then
+applies the log's command through the firmware's duty map (integer rounding, limit, offset and
+slope, reverse gain) and integrates to the next time stamp in RK4 sub-steps no longer than
+``h_max``. The body of :mod:`ev3drive.model.body` is not integrated: a calibration lifts the
+robot (:func:`ev3drive.ident.bench.free_motor_robot`), whose body has none of its effects on.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
+from ev3drive.model.plant import (
+    F_INT,
+    F_LIM,
+    F_OFF,
+    F_SLOPE,
+    INITIAL_STATE,
+    LEFT,
+    M_REV,
+    M_TS,
+    RIGHT,
+    derive_coeffs,
+    rk4_step,
+    stick_slip_step,
+)
+
+__all__ = ["replay_commands"]
+
+_RAD2DEG = 180.0 / math.pi
+
+
+@njit(cache=True, error_model="numpy")
+def _duty(p: np.ndarray, u: float, rev: float) -> float:
+    lim = p[F_LIM]
+    if p[F_INT] != 0.0:
+        u = math.copysign(math.floor(abs(u) + 0.5), u)
+    a = min(max(u, -lim), lim)
+    if a == 0.0:
+        return 0.0
+    d = math.copysign(p[F_OFF] + p[F_SLOPE] * abs(a), a) / 100.0
+    return d * rev if d < 0.0 else d
+
+
+@njit(cache=True, error_model="numpy")
+def replay_commands(p: np.ndarray, time_s: np.ndarray, command_pct: np.ndarray,
+                    h_max: float) -> np.ndarray:
+    """Motor angles (deg, columns left and right) at ``time_s`` under the recorded commands.
+
+    Parameters
+    ----------
+    p : ndarray
+        Flat parameter vector (:func:`ev3drive.sim.config.pack_params`).
+    time_s : ndarray, shape (K,)
+        Strictly increasing time stamps, s; the robot is at rest at ``time_s[0]``.
+    command_pct : ndarray, shape (K, 2)
+        Each motor's command, %, held from ``time_s[k]`` to ``time_s[k + 1]``.
+    h_max : float
+        Longest RK4 sub-step, s.
+
+    Returns
+    -------
+    ndarray, shape (K, 2)
+    """
+    q = derive_coeffs(p)
+    stick_on = p[LEFT + M_TS] > 0.0 or p[RIGHT + M_TS] > 0.0
+    mode_l = 0.0
+    mode_r = 0.0
+    s = INITIAL_STATE
+    n = time_s.size
+    out = np.empty((n, 2))
+    for k in range(n):
+        out[k, 0] = s[1] * _RAD2DEG
+        out[k, 1] = s[4] * _RAD2DEG
+        if k == n - 1:
+            break
+        dl = _duty(p, command_pct[k, 0], p[LEFT + M_REV])
+        dr = _duty(p, command_pct[k, 1], p[RIGHT + M_REV])
+        dt = time_s[k + 1] - time_s[k]
+        m = max(1, int(math.ceil(dt / h_max - 1e-9)))
+        hs = dt / m
+        for _ in range(m):
+            if stick_on:
+                s, mode_l, mode_r = stick_slip_step(hs, s, dl, dr, 0.0, 0.0, q, mode_l, mode_r)
+            else:
+                s = rk4_step(hs, s, dl, dr, 0.0, 0.0, q)
+    return out
