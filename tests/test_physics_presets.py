@@ -185,8 +185,8 @@ def test_unknown_preset_is_refused_naming_the_known_ones():
     from ev3drive.model.presets import PRESETS, preset
     with pytest.raises(ParameterError, match=r"robot.preset.*known: lab, bench"):
         preset("field")
-    from ev3drive.apps.cli.options import PresetOpt
-    assert [p.value for p in PresetOpt] == list(PRESETS)
+    from ev3drive.apps.cli.options import PresetName
+    assert [p.value for p in PresetName] == list(PRESETS)
 
 
 def test_robot_preset_key_selects_the_robot_and_the_other_entries_modify_it():
@@ -256,3 +256,217 @@ def test_battery_discharge_lowers_the_voltage_by_the_charge_drawn():
     # the charge: battery current (d_L i_L + d_R i_R, about 0.2 A here) times 3 s
     assert 0.003 < drop < 0.02, drop
     assert res.angle_deg[-1, 0] < still.angle_deg[-1, 0]
+
+
+# --- the motor-to-motor speed spread (bench population) -------------------------------------
+
+def test_a_speed_factor_scales_the_free_speed_and_keeps_the_rest_of_the_bench_table():
+    from ev3drive.ident.bench import bench_figures
+    from ev3drive.model.presets import preset, scale_motor_speed
+    bench = preset("bench")
+    nominal = bench_figures(bench)
+    for f in (0.7, 1.3):  # the ends of SPEED_SPREAD_100
+        fig = bench_figures(dataclasses.replace(bench, left=scale_motor_speed(bench.left, f)))
+        assert fig.speed_100_deg_s == pytest.approx(f * nominal.speed_100_deg_s, rel=1e-6)
+        assert fig.breakaway_pct == nominal.breakaway_pct
+        assert fig.gain_ratio_10_100 == pytest.approx(nominal.gain_ratio_10_100, rel=1e-6)
+        # the wheel's own inertia is not scaled: the time constant moves by under 1 %
+        assert fig.time_constant_s == pytest.approx(nominal.time_constant_s, rel=0.01)
+    with pytest.raises(ParameterError, match="speed factor"):
+        scale_motor_speed(bench.left, 0.0)
+
+
+def test_the_bench_population_draws_speed_factors_and_the_lab_one_is_unchanged():
+    from ev3drive.ident.bench import free_motor_robot
+    from ev3drive.model.presets import preset
+    from ev3drive.model.signals import step
+    from ev3drive.sim.run import simulate_batch
+    from ev3drive.validate.population import (
+        PopulationParameter,
+        RobotPopulation,
+        default_population,
+        preset_population,
+    )
+    assert preset_population("lab").to_dict() == default_population().to_dict()
+    bench_pop = preset_population("bench")
+    extra = [p for p in bench_pop.parameters if p.name.endswith("speed_factor")]
+    assert [(p.name, p.law, p.low, p.high) for p in extra] == [
+        ("robot.left.speed_factor", "uniform", 0.7, 1.3),
+        ("robot.right.speed_factor", "uniform", 0.7, 1.3)]
+    # speed factors alone, on the free bench motors: each drawn robot's steady speed at 100 %
+    # is its factor times the preset's
+    only = RobotPopulation(tuple(extra))
+    free = free_motor_robot(preset("bench"))
+    n, seed = 6, np.random.SeedSequence(11)
+    draws = only.sample(n, seed, free)
+    factors = np.random.Generator(np.random.PCG64(seed)).uniform(0.7, 1.3, size=(2, n))
+    assert np.allclose(draws["robot.left.ke_v_s_rad"], free.left.ke_v_s_rad / factors[0],
+                       rtol=1e-15)
+    cfg = SimConfig(robot=free, mode="identify", duration_s=1.5, test_signal=step(100.0),
+                    substeps=8)
+    nominal = simulate_batch(cfg, {}).angle_deg[0]
+    batch = simulate_batch(cfg, draws).angle_deg
+    t = np.arange(batch.shape[1]) * cfg.lab.ts_s
+    tail = t >= 1.0
+
+    def speed(th: np.ndarray) -> np.ndarray:
+        return np.array([np.polyfit(t[tail], th[tail, w], 1)[0] for w in (0, 1)])
+
+    for i in range(n):
+        assert np.allclose(speed(batch[i]) / speed(nominal), factors[:, i], rtol=1e-6)
+    assert np.ptp(factors) > 0.2  # the draws do spread
+    with pytest.raises(ParameterError, match="robot.preset"):
+        preset_population("field")
+    assert PopulationParameter("robot.left.speed_factor", "uniform", 0.7, 1.3).nominal(free) == 1.0
+
+
+def test_verify_robustness_draws_the_bench_robots_from_the_bench_population():
+    from ev3drive.model.presets import preset
+    from ev3drive.validate.population import preset_population
+    from ev3drive.validate.verify import sample_robots, verify_robustness
+    bench = preset("bench")
+    pop = preset_population("bench")
+    variants = sample_robots(3, 5, bench, population=pop)
+    assert len(variants) == 7 + 3
+    drawn = pop.sample(3, np.random.SeedSequence(5), bench)
+    assert variants[-1].values == {k: float(v[2]) for k, v in drawn.items()}
+    # the lab's random robots are drawn as before: battery, mass and four fields per motor
+    lab_keys = {"battery_v", "mass_kg", *(f"robot.{w}.{f}" for w in ("left", "right") for f in
+                                          ("resistance_ohm", "ke_v_s_rad", "inertia_kg_m2",
+                                           "coulomb_n_m"))}
+    assert set(sample_robots(2, 5)[-1].values) == lab_keys
+    assert "robot.left.stribeck_speed_rad_s" in variants[-1].values
+    res = verify_robustness("closed-loop", n_robots=3, seed=5, robot=bench, population=pop)
+    assert len(res.variants) == 10
+
+
+# --- the mismatch accounts switch each issue-17 effect off in turn ----------------------------
+
+_NEW_EFFECTS = ["stick-slip", "direction asymmetry", "battery discharge",
+                "centre-of-mass offset", "caster friction", "tyre slip"]
+
+
+def _every_effect_robot() -> RobotParams:
+    from ev3drive.model.presets import preset
+    b = preset("bench")  # stick-slip and asymmetry on
+    return dataclasses.replace(
+        b, battery=dataclasses.replace(b.battery, discharge_v_per_a_s=0.005),
+        body=dataclasses.replace(b.body, com_offset_m=0.1, com_angle_rad=0.1,
+                                 caster_friction_n=0.4, tyre_friction_coeff=0.8))
+
+
+def test_the_lab_robot_has_no_issue_17_effect_to_ablate():
+    from ev3drive.model.presets import effects_on
+    assert effects_on(RobotParams()) == []
+
+
+def test_the_identification_ablation_removes_each_new_effect_in_turn():
+    from ev3drive.ident.fit import identify
+    from ev3drive.ident.logs import IdentData
+    from ev3drive.ident.mismatch import ABLATIONS, _ablation_batch, explain_mismatch
+    from ev3drive.model.params import LabParams
+    cfg = SimConfig(robot=_every_effect_robot(), mode="identify", lab=LabParams(vm_pct=30),
+                    duration_s=10.0)
+    variants = dict(_ablation_batch(cfg))
+    assert list(variants) == ["as built", *ABLATIONS, *_NEW_EFFECTS, "all removed"]
+    assert variants["tyre slip"] == {"robot.body.tyre_friction_coeff": 0.0}
+    assert variants["stick-slip"] == {"robot.left.static_friction_n_m": 0.0,
+                                      "robot.right.static_friction_n_m": 0.0}
+    for name in _NEW_EFFECTS:  # all removed removes them too
+        assert variants[name].items() <= variants["all removed"].items()
+    # 'no friction' takes the static friction with the Coulomb friction
+    assert variants["no friction"]["robot.left.static_friction_n_m"] == 0.0
+    rep = explain_mismatch(identify(IdentData.from_sim(simulate(cfg)), fit_delay=False),
+                           config=cfg)
+    ab = {a.name: a for a in rep.ablations}
+
+    def rms(a):
+        return float(np.sqrt(np.mean(a.residual_deg ** 2)))
+
+    # the bench motors' reverse weakness makes the +/-30 % square wave drift: most of the
+    # residual (13.1 deg RMS as built, 0.52 without it)
+    assert rms(ab["as built"]) > 10.0
+    assert rms(ab["direction asymmetry"]) < 1.0
+    assert rms(ab["all removed"]) == pytest.approx(1 / np.sqrt(12), abs=0.05)
+
+
+def test_the_model_comparison_lists_each_new_effect_with_its_share():
+    from ev3drive.validate.detailed_vs_linear import compare_with_model
+    cmp = compare_with_model(SimConfig.lab_run("closed-loop", Kc=4.0).replace(
+        robot=_every_effect_robot()), 6.95, 0.095)
+    shares = {e.name: e.share_pct for e in cmp.effects}
+    assert set(_NEW_EFFECTS) <= set(shares)
+    assert all(0.0 <= s <= 100.0 for s in shares.values())
+    assert shares["caster friction"] > 5.0  # 14 % measured: it drags the triangle's ramps
+    lab = compare_with_model(SimConfig.lab_run("closed-loop", Kc=4.0), 6.95, 0.095)
+    assert not set(_NEW_EFFECTS) & {e.name for e in lab.effects}
+
+
+# --- --preset on every command that builds a robot ----------------------------------------
+
+_ROBOT_COMMANDS = {  # command -> arguments that make it valid apart from --preset
+    "simulate": [], "verify": [], "identify": [], "map": [], "workshop": [],
+    "compare-designs": [], "grade": ["designs"],
+}
+
+
+def _preset_option(cmd: str):
+    import typer
+
+    from ev3drive.apps.cli.app import app
+    group = typer.main.get_command(app)
+    command = group.load(cmd)  # the lazy group builds the real command
+    return next(p for p in command.params if "--preset" in p.opts)
+
+
+def test_every_robot_building_command_takes_the_one_preset_option():
+    from ev3drive.model.presets import PRESETS
+    opts = {cmd: _preset_option(cmd) for cmd in _ROBOT_COMMANDS}
+    helps = {o.help for o in opts.values()}
+    assert len(helps) == 1  # one declaration (options.PresetOpt), the same text everywhere
+    from ev3drive.apps.cli.options import PresetName
+    for o in opts.values():
+        assert o.type_descriptor.annotation is PresetName  # lab, bench: PRESETS' names
+        assert o.default is None
+    assert [p.value for p in PresetName] == list(PRESETS)
+
+
+@pytest.mark.parametrize("cmd", list(_ROBOT_COMMANDS))
+def test_a_bad_preset_exits_2_naming_the_option_on_every_command(cmd, tmp_path):
+    from typer.testing import CliRunner
+
+    from ev3drive.apps.cli.app import app
+    out = tmp_path / "out"
+    extra = [str(tmp_path)] if _ROBOT_COMMANDS[cmd] else []
+    res = CliRunner().invoke(app, [cmd, *extra, "--preset", "field", "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    assert "--preset" in res.output and "'field' is not one of 'lab', 'bench'" in res.output
+    assert not out.exists()
+
+
+def test_verify_preset_bench_checks_the_bench_robot_on_its_population(tmp_path):
+    import json
+
+    from typer.testing import CliRunner
+
+    from ev3drive.apps.cli.app import app
+    runner = CliRunner()
+    lab = json.loads(runner.invoke(app, ["verify", "--json"]).stdout)
+    res = runner.invoke(app, ["verify", "--preset", "bench", "--robots", "3", "--json"])
+    doc = json.loads(res.stdout)
+
+    def ramp(d):
+        return [c["measured"] for c in d["checks"] if c["spec"] == "ramp_error"]
+
+    # Kc = 4 lags the ramp by 210 / (Kc Km): the bench motors' Km is lower (their Coulomb
+    # friction is higher), so the lag is longer (8.44 / 8.32 deg against the lab's 7.59 / 7.27)
+    assert ramp(doc) == pytest.approx([8.444, 8.324], abs=0.01)
+    assert ramp(lab) == pytest.approx([7.591, 7.273], abs=0.01)
+    rob = doc["robustness"]
+    assert rob["robots"] == 10
+    worst = rob["worst"]["ramp_error"]
+    # a random robot of the bench population: its motors carry the speed factor's fields
+    assert worst["robot"].startswith("random")
+    assert "robot.left.stribeck_speed_rad_s" in worst["values"]
+    # one of the bench population's slow motors misses the ramp spec: exit 1, not 0
+    assert not worst["check"]["passed"] and res.exit_code == 1
