@@ -73,6 +73,8 @@ _EXPORTS: dict[str, str] = {
     "explain_mismatch": "ident.mismatch",
     "calibrate_log": "ident.calibrate",
     "Calibration": "ident.calibrate",
+    "fidelity": "ident.fidelity",
+    "Fidelity": "ident.fidelity",
     "MismatchReport": "ident.mismatch",
     "OpenLoopDesign": "design.openloop",
     "FeasibleInterval": "design.proportional",

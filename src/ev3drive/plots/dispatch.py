@@ -26,6 +26,7 @@ from ev3drive.analysis.openloop import OpenLoopStepFamily, RelativeSensitivityTF
 from ev3drive.analysis.root_locus import RootLocus
 from ev3drive.design.proportional import FeasibleInterval, FeedbackDesign
 from ev3drive.errors import Ev3DriveError, ParameterError
+from ev3drive.ident.fidelity import Fidelity
 from ev3drive.ident.fit import CompareResult, IdentResult
 from ev3drive.ident.mismatch import MismatchReport
 from ev3drive.ident.sweep import SweepResult
@@ -39,7 +40,13 @@ from ev3drive.plots.design import (
     fig_triangle_responses,
     fig_ts_study,
 )
-from ev3drive.plots.ident import plot_compare, plot_fit, plot_mismatch, plot_sweep
+from ev3drive.plots.ident import (
+    plot_compare,
+    plot_fidelity,
+    plot_fit,
+    plot_mismatch,
+    plot_sweep,
+)
 from ev3drive.plots.sim import plot_angles, plot_commands, plot_xy
 from ev3drive.plots.validation import (
     plot_model_comparison,
@@ -108,6 +115,7 @@ def _interval_gains(iv: FeasibleInterval) -> list[float]:
 _register(SimResult, angles=plot_angles, commands=plot_commands, xy=plot_xy)
 _register(IdentResult, fit=plot_fit)
 _register(CompareResult, compare=plot_compare)
+_register(Fidelity, fidelity=plot_fidelity)
 _register(SweepResult, sweep=plot_sweep)
 _register(MismatchReport, mismatch=plot_mismatch)
 _register(FeasibleInterval, interval=fig_feasible_interval,

@@ -220,6 +220,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "calibrate": ("calibrate_cmd", "Fit the detailed robot's motor parameters to a real log, "
                   "driving the simulator with the log's own commands and time stamps, and "
                   "write them as a parameter file."),
+    "fidelity": ("fidelity_cmd", "Replay a real log's commands on the simulator and report "
+                 "the fit figure of angle and speed, per segment, and what the model misses."),
     "export": ("export_cmd", "Write a self-contained program set for the brick (Pybricks, "
                "ev3dev2 Python or C)."),
     "workshop": ("workshop_cmd", "Run the whole lab on the built-in robot: identification to "

@@ -1,0 +1,102 @@
+"""``ev3drive fidelity --log FILE``: how closely the detailed robot reproduces a real log.
+
+Replays the log's commands between its own time stamps on the lifted robot of ``--preset`` (or
+of a ``--params`` file, such as ``calibrate``'s ``calibrated.toml``) and reports MATLAB
+``compare``'s fit figure of the angle and of the speed, per segment, with what the residual
+says the model misses; :mod:`ev3drive.ident.fidelity` has the method.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from ev3drive.apps.cli.app import app, escape, handle_errors, note, out_console, print_json
+from ev3drive.apps.cli.options import PresetOpt, number, preset_name
+from ev3drive.errors import ParameterError
+from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
+
+Opt = typer.Option
+
+
+@app.command("fidelity")
+@handle_errors
+def fidelity_cmd(
+    log: Annotated[Path, Opt("--log", help="A real EV3 log (as identify --log reads it): "
+                   "time, command in %, encoder angle in deg.")],
+    columns: Annotated[str | None, Opt("--columns", help="Column names of a log without a "
+                       "header line, comma list (e.g. time_ms,command,angle).")] = None,
+    command: Annotated[float | None, Opt("--command", parser=number, help="Command of a log "
+                       "without a command column, % (held from the first sample).")] = None,
+    preset: PresetOpt = None,
+    params: Annotated[Path | None, Opt("--params", help="Parameter file of the robot to judge "
+                      "(TOML, JSON or .m; e.g. calibrate's calibrated.toml).")] = None,
+    wheel: Annotated[int, Opt("--wheel", help="Angle column of the log to compare (0 = the "
+                     "first).")] = 0,
+    min_fit: Annotated[float | None, Opt("--min-fit", parser=number, help="Exit 1 when the "
+                       "angle's fit figure is below this, % (a check for scripts).")] = None,
+    out: Annotated[str | None, Opt("--out", help="Folder for fidelity.json and fidelity.png "
+                   "(checked before the run; nothing written without it).")] = None,
+    json_out: Annotated[bool, Opt("--json", help="Print fidelity.json on stdout (no table).")
+                        ] = False,
+) -> None:
+    """Replay a real log's commands on the simulator and compare: the fit figure (MATLAB
+    compare) of the angle and the speed (deg/s, from a +/-25 ms difference of both angles), per
+    segment (steady speed ratio, start transient vs rest), and what the model misses where.
+
+    Exits 1 with --min-fit when the angle's fit figure is below it, 2 on bad input."""
+    from ev3drive.apps.cli.common import build_config
+    from ev3drive.ident.fidelity import fidelity
+    from ev3drive.ident.logs import read_log
+
+    out_path = check_out_dir("--out", out) if out is not None else None
+    if wheel < 0:
+        raise ParameterError("--wheel", wheel, "must be >= 0")
+    if min_fit is not None and not (math.isfinite(min_fit) and min_fit <= 100):
+        raise ParameterError("--min-fit", min_fit, "must be a number <= 100 (%)")
+    cfg, notes = build_config(params, preset=preset_name(preset))
+    for n in notes:
+        note(n)
+    cols = [c.strip() for c in columns.split(",")] if columns else None
+    data = read_log(log, columns=cols, command=command)
+    if wheel >= data.angle_deg.shape[1]:
+        raise ParameterError("--wheel", wheel,
+                             f"the log has {data.angle_deg.shape[1]} angle column(s)")
+    fid = fidelity(data, cfg.robot, wheel=wheel)
+    robot_from = f"--params {params}" if params else f"preset {preset_name(preset) or 'lab'}"
+    doc = {"kind": "ev3drive.fidelity", "versions": versions(), "robot": robot_from,
+           **fid.to_dict()}
+    if out_path is not None:
+        from ev3drive.plots.common import save_figure
+        from ev3drive.plots.ident import plot_fidelity
+
+        with staged_output(out_path) as stage:
+            doc["files"] = ["fidelity.json", "fidelity.png"]
+            save_figure(plot_fidelity(fid), stage / "fidelity", ("png",))
+            write_json(stage / "fidelity.json", doc)
+    if json_out:
+        print_json(doc)
+    else:
+        t = Table(title=f"{escape(str(log))} ({data.wheels[wheel]}) against the {robot_from}")
+        for c in ("segment", "s", "command %", "speed meas.", "speed sim.", "ratio",
+                  "start RMS", "rest RMS"):
+            t.add_column(c)
+        for sg in fid.segments:
+            t.add_row(sg.kind, f"{sg.start_s:.2f}-{sg.end_s:.2f}", f"{sg.command_pct:+g}",
+                      f"{sg.speed_measured_deg_s:.1f}", f"{sg.speed_simulated_deg_s:.1f}",
+                      f"{sg.speed_ratio:.3f}", f"{sg.transient_rms_deg_s:.1f}",
+                      f"{sg.steady_rms_deg_s:.1f}")
+        out_console.print(t)
+        out_console.print(f"fit figure: angle {fid.angle_fit_pct:.2f} %, speed "
+                          f"{fid.speed_fit_pct:.2f} %; RMS {fid.angle_rms_deg:.2f} deg, "
+                          f"{fid.speed_rms_deg_s:.1f} deg/s; drift {fid.final_drift_deg:+.1f} deg",
+                          soft_wrap=True)
+        for m in fid.misses:
+            out_console.print(escape(f"misses: {m}"), soft_wrap=True)
+    if min_fit is not None and fid.angle_fit_pct < min_fit:
+        note(f"angle fit {fid.angle_fit_pct:.2f} % is below --min-fit {min_fit:g} %")
+        raise typer.Exit(1)

@@ -1,0 +1,277 @@
+"""How closely the detailed robot reproduces a real log: MATLAB ``compare``'s fit, per segment.
+
+:func:`fidelity` drives the lifted robot (:func:`ev3drive.ident.calibrate.simulate_log`: the
+log's own commands between its own time stamps) and compares the simulated motor with the
+measured one, as MATLAB's ``compare`` does, for the angle and for the speed, over the whole log
+and over each constant-command segment. The speed of both is the same central difference of
+the angle over +/- :data:`SPEED_HALF_WINDOW_S` (the encoder counts whole degrees, so a one-sample
+difference would be 200 deg/s of quantisation noise at 5 ms), never a log's own speed column,
+so the two are filtered alike.
+
+The residual's structure says what the model misses where:
+
+* **steady speed** per segment (the angle's slope over the segment's second half): a ratio
+  away from 1 that follows the command level is a gain or dead-zone error; one that differs
+  by direction is a direction asymmetry;
+* **start transient**: the RMS speed error over the first :data:`TRANSIENT_S` of each segment
+  against the rest: a model whose steady state is right but whose starts are wrong has the
+  wrong time constant, breakaway or backlash;
+* **drift**: the angle error accumulated over the log (a speed error integrates).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ev3drive.display import Item, PlotMixin, Summary, num
+from ev3drive.errors import Ev3DriveError, ParameterError
+from ev3drive.ident.calibrate import simulate_log
+from ev3drive.ident.logs import IdentData
+from ev3drive.ident.response import fit_percent
+from ev3drive.model.params import RobotParams
+
+__all__ = ["SPEED_HALF_WINDOW_S", "TRANSIENT_S", "SegmentFidelity", "Fidelity", "fidelity"]
+
+#: Half-width of the central difference that turns both angles into speeds, s.
+SPEED_HALF_WINDOW_S = 0.025
+#: The start of a segment judged as its transient, s.
+TRANSIENT_S = 0.3
+#: A segment shorter than this is not judged on its own (s): too short for a steady speed.
+MIN_SEGMENT_S = 0.5
+#: A steady-speed ratio this far from 1 (relative) is reported as a miss.
+SPEED_MISS = 0.05
+
+
+@dataclass(frozen=True)
+class SegmentFidelity:
+    """The comparison over one constant-command segment.
+
+    Attributes
+    ----------
+    kind : {"level", "half-cycle"}
+        A constant command, or (a log without one: a sine, a chirp) the stretch between two
+        sign changes of the command.
+    start_s, end_s : float
+        The segment, s from the log's start.
+    command_pct : float
+        The level, or the half-cycle's peak command.
+    speed_measured_deg_s, speed_simulated_deg_s : float
+        Steady speeds (the angle's slope over the segment's second half), or a half-cycle's
+        peak speeds.
+    speed_ratio : float
+        Simulated over measured steady speed (``nan`` when the motor stands still).
+    transient_rms_deg_s, steady_rms_deg_s : float
+        RMS speed error over the first :data:`TRANSIENT_S` s and over the rest.
+    angle_rms_deg : float
+        RMS error of the angle travelled within the segment (both from the segment's start).
+    """
+
+    kind: str
+    start_s: float
+    end_s: float
+    command_pct: float
+    speed_measured_deg_s: float
+    speed_simulated_deg_s: float
+    speed_ratio: float
+    transient_rms_deg_s: float
+    steady_rms_deg_s: float
+    angle_rms_deg: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready (``nan`` as None)."""
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in self.__dict__.items()}
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class Fidelity(Summary, PlotMixin):
+    """The detailed robot against one wheel of a real log.
+
+    Attributes
+    ----------
+    source, wheel : str
+    angle_fit_pct, speed_fit_pct : float
+        MATLAB ``compare``'s fit figure over the whole log, %.
+    angle_rms_deg, speed_rms_deg_s : float
+    final_drift_deg : float
+        Simulated minus measured angle at the end of the log.
+    segments : tuple of SegmentFidelity
+    misses : tuple of str
+        What the residual's structure says the model misses, where (module docstring); empty
+        when nothing stands out.
+    time_s, measured_deg, simulated_deg : ndarray
+        The compared angles (from the log's first sample), for plotting.
+    """
+
+    source: str
+    wheel: str
+    angle_fit_pct: float
+    speed_fit_pct: float
+    angle_rms_deg: float
+    speed_rms_deg_s: float
+    final_drift_deg: float
+    segments: tuple[SegmentFidelity, ...]
+    misses: tuple[str, ...]
+    time_s: np.ndarray
+    measured_deg: np.ndarray
+    simulated_deg: np.ndarray
+
+    def _summary_items(self) -> list[Item]:
+        return [Item("angle fit", f"{num(self.angle_fit_pct)} %"),
+                Item("speed fit", f"{num(self.speed_fit_pct)} %"),
+                Item("segments", str(len(self.segments)))]
+
+    def _detail_items(self) -> list[Item]:
+        return [Item("miss", m) for m in self.misses]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready report (no arrays)."""
+        return {"source": self.source, "wheel": self.wheel,
+                "angle_fit_pct": self.angle_fit_pct, "speed_fit_pct": self.speed_fit_pct,
+                "angle_rms_deg": self.angle_rms_deg, "speed_rms_deg_s": self.speed_rms_deg_s,
+                "final_drift_deg": self.final_drift_deg,
+                "speed_half_window_s": SPEED_HALF_WINDOW_S, "transient_s": TRANSIENT_S,
+                "segments": [s.to_dict() for s in self.segments],
+                "misses": list(self.misses)}
+
+
+def _speed(t: np.ndarray, y: np.ndarray, half: int) -> np.ndarray:
+    """Central difference over +/- ``half`` samples (one-sided within ``half`` of the ends)."""
+    n = y.size
+    lo = np.clip(np.arange(n) - half, 0, n - 1)
+    hi = np.clip(np.arange(n) + half, 0, n - 1)
+    return (y[hi] - y[lo]) / (t[hi] - t[lo])
+
+
+def _segments(t: np.ndarray, u: np.ndarray) -> tuple[str, list[tuple[int, int]]]:
+    """Constant-command levels lasting :data:`MIN_SEGMENT_S`; a log without any (a sine, a
+    chirp) is cut where its command changes sign instead (half-cycles)."""
+    def runs(edges: np.ndarray) -> list[tuple[int, int]]:
+        bounds = np.concatenate([[0], edges, [u.size]]).astype(int)
+        return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)
+                if b - a >= 2 and t[b - 1] - t[a] >= MIN_SEGMENT_S]
+
+    levels = runs(np.flatnonzero(np.diff(u) != 0) + 1)
+    if levels:
+        return "level", levels
+    sign = np.sign(u)
+    return "half-cycle", runs(np.flatnonzero(np.diff(sign) != 0) + 1)
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x)))) if x.size else math.nan
+
+
+def _slope(t: np.ndarray, y: np.ndarray) -> float:
+    return float(np.polyfit(t - t[0], y, 1)[0]) if t.size >= 2 else math.nan
+
+
+def fidelity(data: IdentData, robot: RobotParams, *, wheel: int = 0) -> Fidelity:
+    """Compare the lifted ``robot`` with wheel ``wheel`` of a real log.
+
+    Parameters
+    ----------
+    data : IdentData
+        The log (:func:`ev3drive.ident.logs.read_log`).
+    robot : RobotParams
+        The robot to judge (a preset's, or one read from a parameter file such as
+        ``calibrate``'s ``calibrated.toml``); its left motor drives the replay.
+    wheel : int
+        Column of ``data``.
+
+    Returns
+    -------
+    Fidelity
+
+    Raises
+    ------
+    ParameterError
+        A wheel the log does not have.
+    Ev3DriveError
+        A log whose time restarts (the replay needs one clock: split the file), or whose
+        angle never moves.
+    """
+    if not 0 <= wheel < data.angle_deg.shape[1]:
+        raise ParameterError("wheel", wheel, f"the log has {data.angle_deg.shape[1]} column(s)")
+    if data.restarts:
+        raise Ev3DriveError(f"{data.source or 'log'}: its time restarts at {len(data.restarts)}"
+                            " place(s); the replay needs one clock: compare each part as its "
+                            "own file")
+    t = np.asarray(data.time_s - data.time_s[0], dtype=float)
+    y = np.asarray(data.angle_deg[:, wheel] - data.angle_deg[0, wheel], dtype=float)
+    u = np.asarray(data.command_pct[:, wheel], dtype=float)
+    sim = np.asarray(simulate_log(robot, data, wheel), dtype=float)
+    sim = sim - sim[0]
+    if not np.all(np.isfinite(sim)):
+        raise Ev3DriveError(f"{data.source or 'log'}: the simulated motor diverged on this "
+                            "command sequence (non-finite angle)")
+    half = max(1, round(SPEED_HALF_WINDOW_S / data.ts_s))
+    v_meas, v_sim = _speed(t, y, half), _speed(t, sim, half)
+    angle_fit = fit_percent(y, sim)
+    try:
+        speed_fit = fit_percent(v_meas, v_sim)
+    except Ev3DriveError:
+        speed_fit = math.nan  # a log whose speed is constant (cannot happen with a moving motor)
+    segs: list[SegmentFidelity] = []
+    kind, cuts = _segments(t, u)
+    for a, b in cuts:
+        ts, ys, ss = t[a:b], y[a:b], sim[a:b]
+        if kind == "level":
+            mid = a + (b - a) // 2
+            vm, vs = _slope(t[mid:b], y[mid:b]), _slope(t[mid:b], sim[mid:b])
+            level = float(u[a])
+        else:  # the half-cycle's peak speed and peak command, with their sign
+            im, js = int(np.argmax(np.abs(v_meas[a:b]))), int(np.argmax(np.abs(v_sim[a:b])))
+            vm, vs = float(v_meas[a + im]), float(v_sim[a + js])
+            level = float(u[a + int(np.argmax(np.abs(u[a:b])))])
+        ratio = vs / vm if abs(vm) > 1.0 else math.nan  # under 1 deg/s: standing still
+        tr = ts - ts[0] < TRANSIENT_S
+        err_v = v_sim[a:b] - v_meas[a:b]
+        segs.append(SegmentFidelity(
+            kind, float(ts[0]), float(ts[-1]), level, vm, vs, ratio, _rms(err_v[tr]),
+            _rms(err_v[~tr]), _rms((ss - ss[0]) - (ys - ys[0]))))
+    return Fidelity(data.source, data.wheels[wheel], angle_fit, speed_fit, _rms(sim - y),
+                    _rms(v_sim - v_meas), float(sim[-1] - y[-1]), tuple(segs),
+                    _misses(segs, float(sim[-1] - y[-1])), t, y, sim)
+
+
+def _misses(segs: list[SegmentFidelity], drift: float) -> tuple[str, ...]:
+    out: list[str] = []
+    moving = [s for s in segs if math.isfinite(s.speed_ratio)]
+    off = [s for s in moving if abs(s.speed_ratio - 1.0) > SPEED_MISS]
+    if off:
+        worst = max(off, key=lambda s: abs(s.speed_ratio - 1.0))
+        ratios = sorted(s.speed_ratio for s in off)
+        levels = (", ".join(f"{s.command_pct:+g} %: x{s.speed_ratio:.3f}" for s in off)
+                  if len(off) <= 4 else f"x{ratios[0]:.3f} to x{ratios[-1]:.3f}")
+        what = "steady speed" if moving[0].kind == "level" else "peak speed"
+        out.append(f"{what} off by more than {100 * SPEED_MISS:g} % in {len(off)} of "
+                   f"{len(moving)} moving segments (simulated / measured: {levels}); worst at "
+                   f"{worst.command_pct:+g} % ({worst.start_s:.2f}-{worst.end_s:.2f} s)")
+        fwd = [s.speed_ratio for s in moving if s.command_pct > 0]
+        rev = [s.speed_ratio for s in moving if s.command_pct < 0]
+        if fwd and rev and abs(np.mean(fwd) - np.mean(rev)) > SPEED_MISS:
+            out.append(f"the error differs by direction (mean ratio forward "
+                       f"{np.mean(fwd):.3f}, reverse {np.mean(rev):.3f}): a direction "
+                       "asymmetry the model does not have")
+        if len(off) >= 3:
+            lv = np.array([abs(s.command_pct) for s in moving])
+            r = np.array([s.speed_ratio for s in moving])
+            if np.ptp(lv) > 0 and abs(np.corrcoef(lv, r)[0, 1]) > 0.8:
+                out.append("the speed error follows the command level (correlation "
+                           f"{np.corrcoef(lv, r)[0, 1]:+.2f}): a gain or dead-zone error")
+    starts = [s for s in segs if math.isfinite(s.transient_rms_deg_s)
+              and math.isfinite(s.steady_rms_deg_s) and s.steady_rms_deg_s > 0]
+    slow = [s for s in starts if s.transient_rms_deg_s > 3.0 * s.steady_rms_deg_s]
+    if starts and starts[0].kind == "level" and len(slow) * 2 > len(starts):
+        out.append(f"the speed error sits in the starts: over the first {TRANSIENT_S:g} s of "
+                   f"{len(slow)} of {len(starts)} segments it is more than 3 times the rest "
+                   "(time constant, breakaway or backlash)")
+    if abs(drift) >= 10.0:
+        out.append(f"the angle drifts {drift:+.0f} deg by the end of the log (a speed error "
+                   "integrates)")
+    return tuple(out)

@@ -1,0 +1,110 @@
+"""``ev3drive fidelity``: the detailed robot against a real log (ident/fidelity.py, issue 17).
+
+A log the simulator made itself must be reproduced exactly, and a robot with a known gain
+error must show that error as the steady-speed ratio of every segment; on the public ev3dev
+logs kept as fixtures the ``bench`` preset must reach the issue's 85 % fit figure and the
+calibrated robot 95 %; the CLI keeps its exit codes (1 below --min-fit, 2 for bad input, with
+nothing written).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from ev3drive.apps.cli.app import app
+from ev3drive.ident.calibrate import simulate_log
+from ev3drive.ident.fidelity import fidelity
+from ev3drive.ident.logs import IdentData, read_log
+from ev3drive.model.presets import preset
+
+LOGS = Path(__file__).parent / "data" / "real_logs"
+runner = CliRunner()
+
+
+def _staircase() -> IdentData:
+    # three levels and a reversal, 5 ms sampling: the shape of an ev3dev bench test
+    t = np.arange(0, 6.0, 0.005)
+    u = np.select([t < 1.5, t < 3.0, t < 4.5], [30.0, 60.0, -40.0], 80.0)
+    # the replay reads only the time stamps and commands: the angle is a placeholder
+    return IdentData(t, u, 100.0 * t, source="staircase")
+
+
+def test_a_log_the_robot_made_is_reproduced_and_a_gain_error_is_named():
+    bench = preset("bench")
+    shape = _staircase()
+    made = IdentData(shape.time_s, shape.command_pct, simulate_log(bench, shape),
+                     source="made by bench")
+    same = fidelity(made, bench)
+    assert same.angle_fit_pct == pytest.approx(100.0, abs=1e-9)
+    assert [s.kind for s in same.segments] == ["level"] * 4
+    assert [s.command_pct for s in same.segments] == [30.0, 60.0, -40.0, 80.0]
+    assert all(s.speed_ratio == pytest.approx(1.0, abs=1e-9) for s in same.segments)
+    assert same.misses == ()
+    # a motor with 10 % more back-EMF runs slower at every level in the steady state: about
+    # 1/1.1 (0.909), a little less slowed where friction takes a larger share of the torque
+    motor = dataclasses.replace(bench.left, ke_v_s_rad=1.1 * bench.left.ke_v_s_rad)
+    weak = fidelity(made, dataclasses.replace(bench, left=motor, right=motor))
+    ratios = [s.speed_ratio for s in weak.segments]
+    assert all(0.90 < r < 0.94 for r in ratios), ratios
+    assert weak.angle_fit_pct < 95.0
+    assert weak.misses[0].startswith("steady speed off by more than 5 % in 4 of 4 moving")
+
+
+@pytest.mark.parametrize(("name", "command", "lab_fit", "bench_fit"), [
+    ("ev3dev_step_m50.txt", None, 91.76, 86.98),
+    ("ev3dev_step_p40_ms.txt", 40.0, 92.79, 98.46),
+    ("ev3dev_sine_1pi.txt", None, 63.04, 86.63),
+])
+def test_public_logs_bench_preset_reaches_85_percent(name, command, lab_fit, bench_fit):
+    # the fit figures of benchmarks/bench_calibrate.py's table (the same replay), to 0.01 %
+    data = read_log(LOGS / name, command=command)
+    lab, bench = fidelity(data, preset("lab")), fidelity(data, preset("bench"))
+    assert lab.angle_fit_pct == pytest.approx(lab_fit, abs=0.01)
+    assert bench.angle_fit_pct == pytest.approx(bench_fit, abs=0.01)
+    assert bench.angle_fit_pct >= 85.0  # issue 17: "the bench preset's at least 85 %"
+
+
+def test_sine_log_is_judged_per_half_cycle():
+    fid = fidelity(read_log(LOGS / "ev3dev_sine_1pi.txt"), preset("bench"))
+    assert [s.kind for s in fid.segments] == ["half-cycle"] * 10
+    assert [s.command_pct for s in fid.segments] == [99.0, -99.0] * 5
+    assert fid.speed_fit_pct == pytest.approx(91.96, abs=0.01)
+    assert fid.misses[0].startswith("peak speed off by more than 5 % in 10 of 10")
+
+
+def test_calibrated_robot_reaches_95_percent_through_the_cli(tmp_path):
+    cal = runner.invoke(app, ["calibrate", "--log", str(LOGS / "ev3dev_step_m50.txt"),
+                              "--out", str(tmp_path / "cal")])
+    assert cal.exit_code == 0, cal.output
+    res = runner.invoke(app, ["fidelity", "--log", str(LOGS / "ev3dev_step_m50.txt"),
+                              "--params", str(tmp_path / "cal" / "calibrated.toml"),
+                              "--min-fit", "95", "--json", "--out", str(tmp_path / "fid")])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["angle_fit_pct"] == pytest.approx(99.91, abs=0.01)
+    assert sorted(p.name for p in (tmp_path / "fid").iterdir()) == ["fidelity.json",
+                                                                    "fidelity.png"]
+
+
+def test_cli_exit_codes_and_nothing_written(tmp_path):
+    log = str(LOGS / "ev3dev_step_p40_ms.txt")
+    below = runner.invoke(app, ["fidelity", "--log", log, "--command", "40", "--min-fit", "95"])
+    assert below.exit_code == 1
+    assert "angle fit 92.79 % is below --min-fit 95 %" in below.output
+    for args, message in (
+        (["--wheel", "3"], "--wheel = 3: the log has 1 angle column(s)"),
+        (["--min-fit", "101"], "--min-fit = 101.0: must be a number <= 100 (%)"),
+        (["--wheel", "-1"], "--wheel = -1: must be >= 0"),
+    ):
+        out = tmp_path / "never"
+        res = runner.invoke(app, ["fidelity", "--log", log, "--command", "40", *args,
+                                  "--out", str(out)])
+        assert res.exit_code == 2, res.output
+        assert message in res.output
+        assert not out.exists()
