@@ -470,3 +470,35 @@ def test_verify_preset_bench_checks_the_bench_robot_on_its_population(tmp_path):
     assert "robot.left.stribeck_speed_rad_s" in worst["values"]
     # one of the bench population's slow motors misses the ramp spec: exit 1, not 0
     assert not worst["check"]["passed"] and res.exit_code == 1
+
+
+def test_workshop_preset_bench_draws_its_robustness_robots_from_the_bench_population(
+        monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    """``workshop --preset bench`` hands the bench population (with the motor speed spread) to
+    the robustness study; the lab keeps sample_robots' own robots (None)."""
+    from typer.testing import CliRunner
+
+    import ev3drive.apps.workshop as ws
+    from ev3drive.apps.cli.app import app
+    from ev3drive.validate.population import preset_population, robustness_population
+
+    assert robustness_population(None) is None and robustness_population("lab") is None
+    assert robustness_population("bench") == preset_population("bench")
+    assert any(p.name.endswith("speed_factor") for p in preset_population("bench").parameters)
+    seen: dict[str, object] = {}
+
+    class Stop(Exception):
+        pass
+
+    def fake(stage: Path, **kw: object) -> None:
+        seen.update(kw)
+        raise Stop
+
+    monkeypatch.setattr(ws, "run_workshop", fake)
+    for name, expected in (("bench", preset_population("bench")), ("lab", None)):
+        seen.clear()
+        res = CliRunner().invoke(app, ["workshop", "--preset", name,
+                                       "--out", str(tmp_path / name)])
+        assert res.exit_code == 3 and "unexpected Stop" in res.output  # the fake's stop
+        assert seen["population"] == expected
+        assert not (tmp_path / name).exists()

@@ -36,6 +36,7 @@ from ev3drive.report.build import check_report_meta, write_report
 from ev3drive.sim.config import SimConfig
 from ev3drive.sim.run import simulate
 from ev3drive.validate.detailed_vs_linear import compare_with_model, path_study
+from ev3drive.validate.population import RobotPopulation
 from ev3drive.validate.verify import make_controller, verify, verify_robustness
 
 __all__ = ["DESIGN_VM_PCT", "DESIGN_FREQ_HZ", "STAGES", "WorkshopOutcome", "run_workshop"]
@@ -80,7 +81,8 @@ def _scenarios(base: SimConfig, out: Path) -> tuple[dict[str, Any], list[Any]]:
 def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams | None = None,
                  seed: int = 0, n_robots: int = 200, formats: tuple[str, ...] = ("png",),
                  meta: dict[str, str] | None = None,
-                 progress: Progress | None = None) -> WorkshopOutcome:
+                 progress: Progress | None = None,
+                 population: RobotPopulation | None = None) -> WorkshopOutcome:
     """Run the lab on ``robot`` and write every result under ``out``.
 
     Parameters
@@ -100,6 +102,9 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
         ``date``; without them the report is titled "ev3drive reference solution".
     progress : callable, optional
         Called with the name of each stage as it starts.
+    population : RobotPopulation, optional
+        Where the robustness study's random robots come from (default: ``sample_robots``' own;
+        ``--preset bench`` passes its population, with the motor speed spread).
 
     Returns
     -------
@@ -117,12 +122,12 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
                            "robot": dataclasses.asdict(robot), "lab": dataclasses.asdict(lab)}
 
     with _Figures(out, objs, formats) as figures:
-        return _run(out, robot, lab, seed, n_robots, objs, res, say, figures)
+        return _run(out, robot, lab, seed, n_robots, objs, res, say, figures, population)
 
 
 def _run(out: Path, robot: RobotParams, lab: LabParams, seed: int, n_robots: int,
          objs: dict[str, Any], res: dict[str, Any], say: Progress,
-         figures: _Figures) -> WorkshopOutcome:
+         figures: _Figures, population: RobotPopulation | None) -> WorkshopOutcome:
     say("scenarios")
     base = SimConfig(robot=robot, lab=lab)
     res["scenarios"], objs["scenarios"] = _scenarios(base, out)
@@ -191,7 +196,7 @@ def _run(out: Path, robot: RobotParams, lab: LabParams, seed: int, n_robots: int
     say("robustness")
     for kind in ("open-loop", "closed-loop"):
         rob = verify_robustness(kind, n_robots=n_robots, seed=seed, robot=robot, lab=lab_d,
-                                controller=make_controller(kind, lab_d))
+                                controller=make_controller(kind, lab_d), population=population)
         objs[f"robustness_{kind}"] = rob
         val[kind]["robustness"] = rob.to_dict()
     res["validation"] = val

@@ -62,7 +62,7 @@ from ev3drive.model.presets import SPEED_FACTOR_EXPONENTS, SPEED_SPREAD_100
 from ev3drive.validate.verify import _MOTOR_SPREAD, ROBOT_BATTERY_V, ROBOT_MASS_KG, WHEELS
 
 __all__ = ["LAWS", "PopulationParameter", "RobotPopulation", "default_population",
-           "load_population", "preset_population"]
+           "load_population", "preset_population", "robustness_population"]
 
 #: The laws a parameter may follow (see the module docstring).
 LAWS = ("uniform", "scale")
@@ -255,6 +255,12 @@ def default_population(spread: float = 0.05) -> RobotPopulation:
                 f"robot.{w}.{f}", "scale", 1 - s, 1 + s,
                 f"motor-to-motor spread +/-{100 * s:g} % of the built-in EV3 large motor"))
     return RobotPopulation(tuple(params), f"sample_robots' random robots (spread {spread:g})")
+
+
+def robustness_population(name: str | None) -> RobotPopulation | None:
+    """The population a robustness study of preset ``name`` draws from, or ``None`` for the
+    lab robot (and no preset), whose random robots stay :func:`sample_robots`' own."""
+    return None if name in (None, "lab") else preset_population(str(name))
 
 
 def preset_population(name: str) -> RobotPopulation:

@@ -57,13 +57,13 @@ def _verify(design: Any, specs: Any, robots: int, preset: str | None = None
             ) -> dict[str, Any]:
     from ev3drive.model.params import LabParams
     from ev3drive.model.presets import preset as named_robot
-    from ev3drive.validate.population import preset_population
+    from ev3drive.validate.population import robustness_population
     from ev3drive.validate.verify import verify, verify_robustness
 
     robot = named_robot(preset or "lab")
     # the lab's sampled robots are sample_robots' own; another preset's come from its
     # population (bench: the motor speed spread)
-    pop = preset_population(preset) if preset not in (None, "lab") else None
+    pop = robustness_population(preset)
 
     lab = dataclasses.replace(LabParams(), ts_s=specs.ts_s,
                               sq_wave_freq_hz=specs.sq_wave_freq_hz,

@@ -163,11 +163,9 @@ def verify_cmd(
     if robots > 0:
         # the bench preset's random robots come from its population (motor speed spread
         # +/-30 %); the lab's are sample_robots' own, as before presets
-        pop = None
-        if preset is not None and preset.value != "lab":
-            from ev3drive.validate.population import preset_population
+        from ev3drive.validate.population import robustness_population
 
-            pop = preset_population(preset.value)
+        pop = robustness_population(preset_name(preset))
         with status(f"checking {robots + 7} robots"):
             rob = verify_robustness(controller.value, n_robots=robots, seed=seed,
                                     robot=config.robot, lab=lab, controller=ctrl,

@@ -73,8 +73,11 @@ def workshop_cmd(
     formats = ("png", "svg") if svg else ("png",)
     n_stages = len(STAGES)
     with staged_output(out_path) as stage, progress("workshop", n_stages) as update:
+        from ev3drive.validate.population import robustness_population
+
         outcome = run_workshop(
             stage, robot=config.robot, lab=config.lab, seed=seed, n_robots=robots,
+            population=robustness_population(preset_name(preset)),
             formats=formats, meta=meta,
             progress=lambda name: update(STAGES.index(name), name,
                                          step=STAGES.index(name) + 1))
