@@ -283,6 +283,30 @@ def test_ts_table_and_conclusions_state_the_infeasible_loops(workshop):
         assert f"{ms} with {row['delay_samples']} sample" in text
 
 
+def test_feedback_is_checked_under_on_brick_timing_and_the_report_says_so(workshop):
+    # issue 13: the Ts study includes the timing model (jitter 6 +/- 1 ms, 1 % 150 ms gaps)
+    from pypdf import PdfReader
+
+    from ev3drive.apps.workshop import ON_BRICK_TIMING
+
+    r = _results(workshop)
+    ob = r["validation"]["closed-loop"]["on_brick_timing"]
+    assert ob["timing"] == {"kind": "jitter", "seed": 7, **ON_BRICK_TIMING}
+    # with seed 7 a 150 ms gap falls on a moving reference: the error grows by about
+    # 210 deg/s x 0.15 s = 31.5 deg and Kc = 3.57 asks for more than 100 % (the nominal loop
+    # peaks at about 80 %); the ramp error is unchanged in kind
+    peak = max(c["measured"] for c in ob["checks"] if c["spec"] == "no_saturation")
+    nominal = max(c["measured"] for c in r["validation"]["closed-loop"]["nominal"]["checks"]
+                  if c["spec"] == "no_saturation")
+    assert ob["passed"] is False and nominal < 100.0 < 3.57 * 210 * 0.15 < peak
+    assert {c["spec"] for c in ob["checks"] if c["status"] != "pass"} == {"no_saturation"}
+    text = " ".join(p.extract_text() for p in PdfReader(workshop / r["report"]["pdf"]).pages)
+    text = " ".join(text.split())
+    assert ("1 % of them 150 ms gaps, as Python loops on the brick run) the recommended gain "
+            f"fails 3 no saturation (peak controller output {peak:.3g} %): while the reference "
+            "moves, a gap lets the error grow") in text
+
+
 def test_report_from_results_rebuilds_the_same_pdf_and_takes_a_title_block(workshop, tmp_path):
     import shutil
 

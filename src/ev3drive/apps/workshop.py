@@ -39,8 +39,12 @@ from ev3drive.validate.detailed_vs_linear import compare_with_model, path_study
 from ev3drive.validate.population import RobotPopulation
 from ev3drive.validate.verify import make_controller, verify, verify_robustness
 
-__all__ = ["DESIGN_VM_PCT", "DESIGN_FREQ_HZ", "STAGES", "WorkshopOutcome", "run_workshop"]
+__all__ = ["DESIGN_VM_PCT", "DESIGN_FREQ_HZ", "ON_BRICK_TIMING", "STAGES", "WorkshopOutcome",
+           "run_workshop"]
 
+#: On-brick loop timing the feedback design is checked under (issue 13): Python loops on the
+#: brick run at 4-8 ms with gaps of 100-200 ms; intervals 6 +/- 1 ms, 1 % of them 150 ms gaps.
+ON_BRICK_TIMING = {"mean_ms": 6.0, "sd_ms": 1.0, "gap_prob": 0.01, "gap_ms": 150.0}
 DESIGN_VM_PCT: tuple[float, ...] = (20.0, 30.0, 40.0, 50.0, 60.0)
 DESIGN_FREQ_HZ: tuple[float, ...] = (1 / 12, 1 / 6, 1 / 3)
 STAGES = ("scenarios", "identification", "sweep", "design", "analysis", "validation",
@@ -188,6 +192,15 @@ def _run(out: Path, robot: RobotParams, lab: LabParams, seed: int, n_robots: int
         objs[f"compare_{kind}"] = cmp
         val[kind] = {"nominal": nominal.to_dict(), "disturbance": pushed.to_dict(),
                      "model_comparison": {**cmp.to_dict(), "text": cmp.text()}}
+    # the feedback design on the detailed robot under on-brick loop timing (the Ts study's
+    # companion: jitter and gaps instead of a slower fixed period)
+    from ev3drive.sim.timing import Timing
+
+    timing = Timing("jitter", seed=seed, **ON_BRICK_TIMING)
+    on_brick = verify("closed-loop", robot=robot, lab=lab_d,
+                      controller=make_controller("closed-loop", lab_d), timing=timing)
+    val["closed-loop"]["on_brick_timing"] = {"timing": timing.to_dict(),
+                                             **on_brick.to_dict()}
     paths = path_study(make_controller("open-loop", lab_d), make_controller("closed-loop", lab_d),
                        robot=robot, lab=lab_d)
     objs["paths"] = paths

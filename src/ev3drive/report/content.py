@@ -26,6 +26,7 @@ from ev3drive.report.document import (
     escape_markup,
     fmt,
 )
+from ev3drive.specs.judge import SPEC_TITLES
 
 __all__ = ["build_report", "Sources", "REPORT_META_KEYS", "HANDOUT_ITEMS", "handout_map"]
 
@@ -384,6 +385,45 @@ def _infeasible_ts_rows(s: Sources) -> list[int]:
             if row["kc_max_box"] is None or row["kc_max_box"] <= kc_min]
 
 
+def _on_brick_sentence(s: Sources) -> str:
+    """The feedback design on the detailed robot under on-brick loop timing (jitter, gaps)."""
+    base = ("validation", "closed-loop", "on_brick_timing")
+    if "on_brick_timing" not in s.get("validation", "closed-loop"):
+        return ""  # results written before the check existed
+    checks = s.get(*base, "checks")
+
+    def worst(spec: str) -> int:
+        rows = [i for i, c in enumerate(checks) if c["spec"] == spec]
+        return max(rows, key=lambda i: (checks[i]["measured"] is None,
+                                        checks[i]["measured"] or 0.0))
+
+    tm = (*base, "timing")
+    when = (f" Under on-brick timing on the detailed robot (loop intervals of "
+            f"{s.num(*tm, 'mean_ms', unit='ms', digits=2)} $\\pm$ "
+            f"{s.num(*tm, 'sd_ms', unit='ms', digits=1)}, "
+            f"{s.num(*tm, 'gap_prob', unit='%', scale=100, digits=1)} of them "
+            f"{s.num(*tm, 'gap_ms', unit='ms')} gaps, as Python loops on the brick run)")
+    failed = [c for c in checks if c["status"] != "pass"]
+    if not failed:
+        r, u = worst("ramp_error"), worst("no_saturation")
+        return (when + f" the recommended gain passes every specification: ramp error "
+                f"{s.num(*base, 'checks', r, 'measured', unit='deg')} (limit "
+                f"{s.num(*base, 'checks', r, 'limit', unit='deg')}), peak controller output "
+                f"{s.num(*base, 'checks', u, 'measured', unit='%')}.")
+    parts = []
+    for spec in ("stable", "ramp_error", "no_saturation"):
+        if any(c["spec"] == spec and c["status"] != "pass" for c in checks):
+            i = worst(spec)
+            unit = {"stable": "reversals", "ramp_error": "deg", "no_saturation": "%"}[spec]
+            what = {"stable": "", "ramp_error": "ramp error ",
+                    "no_saturation": "peak controller output "}[spec]
+            parts.append(f"{SPEC_TITLES[spec]} ({what}"
+                         f"{s.num(*base, 'checks', i, 'measured', unit=unit)})")
+    return (when + " the recommended gain fails " + ", ".join(parts) + ": while the reference "
+            "moves, a gap lets the error grow unchecked, so the program on the brick must keep "
+            "its loop free of such gaps, or the gain be lowered.")
+
+
 def _ts_blocks(s: Sources) -> list[Any]:
     ts = s.get("design", "ts_study")
     bad = _infeasible_ts_rows(s)
@@ -410,7 +450,7 @@ def _ts_blocks(s: Sources) -> list[Any]:
         Paragraph(
             f"EV3 programs often miss the {s.num('lab', 'ts_s', unit='ms', scale=1e3, digits=1)}"
             " period; Table @{tab:ts} repeats the design for "
-            "slower loops and one sample of delay. " + verdict),
+            "slower loops and one sample of delay. " + verdict + _on_brick_sentence(s)),
         Table(("$T_s$", "delay", "phase margin", "gain margin", "$K_{c,max}$ over box",
                "feasible"), tuple(rows),
               f"Sampling period study at $K_c$ = {s.num('design', 'ts_study_kc')} "
