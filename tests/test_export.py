@@ -18,6 +18,7 @@ import pytest
 from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app
+from ev3drive.design.families import PIDesign, ProportionalDesign, TwoDOFDesign
 from ev3drive.export import build_spec, programs, write_programs
 from ev3drive.export.c_target import CFLAGS
 from ev3drive.export.sil import find_c_compiler, run_c_core, run_python_program
@@ -43,6 +44,13 @@ CASES = {
     "numden-error": dict(controller="closed-loop", num=NUM_ERR, den=DEN_ERR),
     "P4-delay": dict(controller="closed-loop", kc=4.0, delay_samples=1),
     "C_OL-ramp": dict(controller="open-loop", reference="ramp", ramp_slope_deg_s=150.0),
+    # the families with the extra paths: 2DOF's feedforward on the reference (the optimised
+    # design of the comparison) and a PI whose integrator winds up against the saturation
+    "2DOF": dict(family=TwoDOFDesign(0.005, feedback=ProportionalDesign(0.005, kc=1.484),
+                                     to_s=0.0277)),
+    "PI-aw-saturating": dict(family=PIDesign(0.005, kp=12.0, ti_s=0.3, aw_beta=1.0)),
+    "PI-aw-half-delay": dict(family=PIDesign(0.005, kp=12.0, ti_s=0.3, aw_beta=0.5),
+                             delay_samples=1),
 }
 
 
@@ -70,10 +78,90 @@ def _read_csv(path: Path) -> dict[str, np.ndarray]:
     return {h: data[:, j] for j, h in enumerate(header)}
 
 
-def test_saturating_case_saturates() -> None:
-    res = _sim(build_spec(controller="closed-loop", kc=12.0))
+@pytest.mark.parametrize("name", ["P12-saturating", "PI-aw-saturating", "PI-aw-half-delay"])
+def test_saturating_case_saturates(name: str) -> None:
+    res = _sim(build_spec(**CASES[name]))
     assert np.abs(res.controller_pct).max() > 100.0
     assert np.abs(res.command_pct).max() == 100.0
+
+
+# --- the families' feedforward and anti-windup: test vectors from the simulator ------------
+
+FAMILY_CASES = {"2DOF": CASES["2DOF"], "PI-aw-saturating": CASES["PI-aw-saturating"],
+                "PI-aw-half-delay": CASES["PI-aw-half-delay"]}
+
+
+def _program_core(path: Path, **override: object) -> dict:
+    """Execute the controller core of a generated program (its hardware-free part)."""
+    text = path.read_text()
+    start = text.index("# ---- controller core")
+    end = text.index("# ---- end of the controller core")
+    ns: dict = {"math": math}
+    exec(text[start:end], ns)  # noqa: S102 - our own generated code
+    ns.update(override)
+    return ns
+
+
+@pytest.fixture(scope="module", params=sorted(FAMILY_CASES))
+def family_vectors(request, tmp_path_factory):
+    from ev3drive.export.vectors import controller_vectors
+
+    spec = build_spec(**FAMILY_CASES[request.param])
+    vec = controller_vectors(spec)
+    d = tmp_path_factory.mktemp(request.param)
+    write_programs(spec, "pybricks", d / "pybricks")
+    write_programs(spec, "ev3dev", d / "ev3dev")
+    return request.param, spec, vec, d
+
+
+def _step_through(ns: dict, vec) -> tuple[np.ndarray, np.ndarray]:
+    ctrl = ns["Controller"]()
+    out = [ctrl.update(r, a) for r, a in zip(vec.ref_deg, vec.angle_deg, strict=True)]
+    return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+
+
+@pytest.mark.parametrize("target", ["pybricks", "ev3dev"])
+def test_program_step_function_matches_the_simulators_controller_on_test_vectors(
+        family_vectors, target: str) -> None:
+    name, spec, vec, d = family_vectors
+    # the sequence saturates both ways: +-150 deg steps against a +-100 % command
+    assert vec.limit_pct == spec.command_limit_pct == 100.0
+    assert vec.saturated_samples >= 10, name
+    assert vec.command_pct.max() == 100.0 and vec.command_pct.min() == -100.0
+    u, cmd = _step_through(_program_core(d / target / "control_loop.py"), vec)
+    np.testing.assert_allclose(u, vec.u_pct, rtol=0, atol=1e-9)
+    assert np.array_equal(cmd, vec.command_pct)
+
+
+def test_without_the_extra_path_the_program_would_run_another_law(family_vectors) -> None:
+    # the check above can fail: drop the feedforward (2DOF) or the back-calculation (PI) from
+    # the generated core and the outputs leave the simulator's by whole percents
+    name, spec, vec, d = family_vectors
+    drop = {"NF": 0} if name == "2DOF" else {"AW_BETA": 0.0}
+    u, _ = _step_through(_program_core(d / "ev3dev" / "control_loop.py", **drop), vec)
+    assert float(np.max(np.abs(u - vec.u_pct))) > 10.0, name
+
+
+def test_family_export_carries_feedforward_and_anti_windup_in_every_target() -> None:
+    spec2 = build_spec(**CASES["2DOF"])
+    c2 = spec2.controller
+    assert len(c2.ff_num) == 3 and c2.aw_beta == 0.0
+    spec_pi = build_spec(**CASES["PI-aw-saturating"])
+    assert spec_pi.controller.aw_beta == 1.0 and spec_pi.controller.ff_num == ()
+    for target in ("pybricks", "ev3dev", "c"):
+        files = programs(spec2, target)
+        core = files["controller.c"] if target == "c" else files["control_loop.py"]
+        for v in c2.ff_num:
+            assert (c_float(v) if target == "c" else py_float(v)) in core, (target, v)
+        assert "acc += ff[i] * rin[i]" in core
+        manifest = json.loads(files["export.json"])
+        assert manifest["controller"]["ff_num"] == list(c2.ff_num)
+        assert manifest["design"]["family"] == "2dof"
+        assert manifest["design"]["name"].startswith("two degrees of freedom")
+        pi_core = programs(spec_pi, target)["controller.c" if target == "c"
+                                             else "control_loop.py"]
+        assert ("EV3_AW_BETA = 0x1.0000000000000p+0;" if target == "c"
+                else "AW_BETA = 1.0  # 1.0") in pi_core, target
 
 
 @pytest.mark.parametrize("target", ["pybricks", "ev3dev"])
@@ -248,6 +336,64 @@ def test_cli_bad_input_exit_2_nothing_written(tmp_path: Path, args: list[str], o
     assert option in msg and value in msg, msg
     assert not out.exists()
     assert not list(tmp_path.iterdir())  # no staging folder left either
+
+
+@pytest.fixture(scope="module")
+def pi_design_json(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("design") / "pi"
+    r = runner.invoke(app, ["design", "--controller", "pi", "--out", str(d)])
+    assert r.exit_code == 0, r.output
+    return d / "design.json"
+
+
+@pytest.mark.parametrize("target", ["pybricks", "ev3dev", "c"])
+def test_cli_exports_a_family_design_json_exactly(pi_design_json: Path, tmp_path: Path,
+                                                  target: str) -> None:
+    doc = json.loads(pi_design_json.read_text())["design"]
+    out = tmp_path / "o"
+    r = runner.invoke(app, ["export", "--target", target, "--design", str(pi_design_json),
+                            "--out", str(out), "--json"])
+    assert r.exit_code == 0, r.output
+    m = json.loads(r.stdout)
+    # the coefficients the design certified, bit for bit, and the design's Ts
+    assert m["controller"]["num"] == doc["num_z"] and m["controller"]["den"] == doc["den_z"]
+    assert m["controller"]["aw_beta"] == doc["aw_beta"] == 1.0
+    assert m["ts_s"] == doc["ts_s"] == 0.005
+    assert m["design"]["name"] == ("PI on the angle error, back-calculation anti-windup "
+                                   "(aw_beta = 1)")
+
+
+@pytest.mark.parametrize("extra,option,value", [
+    (["--kc", "3"], "--kc", "3"),
+    (["--Ts", "0.01"], "--Ts", "0.01"),
+    (["--controller", "open-loop"], "--controller", "open-loop"),
+])
+def test_cli_design_conflicts_exit_2_nothing_written(pi_design_json: Path, tmp_path: Path,
+                                                     extra: list[str], option: str,
+                                                     value: str) -> None:
+    out = tmp_path / "o"
+    r = runner.invoke(app, ["export", "--target", "c", "--design", str(pi_design_json),
+                            *extra, "--out", str(out)])
+    assert r.exit_code == 2, r.output
+    msg = " ".join(r.output.split())
+    assert option in msg and value in msg, msg
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+def test_cli_design_that_is_not_a_family_design_exit_2(tmp_path: Path) -> None:
+    bad = tmp_path / "p.json"
+    bad.write_text(json.dumps({"command": "design", "interval": {}}))
+    nojson = tmp_path / "x.json"
+    nojson.write_text("{not json")
+    for path, why in ((bad, "is not a family design"), (nojson, "is not JSON"),
+                      (tmp_path / "missing.json", "cannot read")):
+        out = tmp_path / "o"
+        r = runner.invoke(app, ["export", "--target", "ev3dev", "--design", str(path),
+                                "--out", str(out)])
+        assert r.exit_code == 2, r.output
+        msg = " ".join(r.output.split())
+        assert "--design" in msg and path.name in msg and why in msg, msg
+        assert not out.exists()
 
 
 # --- identify --log on ev3drive's own CSVs ------------------------------------------------

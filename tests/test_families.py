@@ -275,14 +275,10 @@ def test_sync_design_halves_the_path_error_of_the_linear_straight_run() -> None:
 
 @pytest.mark.parametrize("design", [PIDesign(TS, kp=2.0, ti_s=0.5), TwoDOFDesign(TS)],
                          ids=["pi-anti-windup", "2dof"])
-def test_export_refuses_what_its_programs_cannot_run(design: object) -> None:
-    from ev3drive.export.spec import ExportSpec
-    from ev3drive.model.params import LabParams
-    from ev3drive.model.signals import triangle_wave, zero
+def test_export_carries_the_feedforward_and_the_anti_windup(design: object) -> None:
+    from ev3drive.export.spec import build_spec
 
-    lab = LabParams()
-    with pytest.raises(ParameterError, match="do not yet carry"):
-        ExportSpec(design.controller(), lab, triangle_wave(210.0, 1 / 6), zero())
-    # without anti-windup the PI is a plain num/den law and exports
-    plain = dataclasses.replace(PIDesign(TS, kp=2.0, ti_s=0.5), aw_beta=0.0).controller()
-    assert ExportSpec(plain, lab, triangle_wave(210.0, 1 / 6), zero()).controller == plain
+    # tests/test_export.py runs the generated programs against the simulator
+    spec = build_spec(family=design)
+    assert spec.controller == design.controller()
+    assert spec.design["family"] == design.family

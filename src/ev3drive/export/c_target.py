@@ -31,7 +31,8 @@ $comment
 
 #define EV3_NB $nb /* numerator coefficients */
 #define EV3_NA $na /* denominator coefficients */
-#define EV3_NH $nh /* history length max(NB, NA) */
+#define EV3_NF $nf /* reference feedforward coefficients (0: none) */
+#define EV3_NH $nh /* history length max(NB, NA, NF) */
 #define EV3_INPUT_ERROR $input_error /* 1: x = ref - angle; 0: x = ref */
 #define EV3_DELAY $delay /* 1: the command computed at t_k is applied at t_{k+1} */
 #ifndef EV3_N_STEPS
@@ -46,17 +47,21 @@ $comment
 extern const double EV3_TS; /* s */
 extern const double EV3_NUM[EV3_NB];
 extern const double EV3_DEN[EV3_NA];
+extern const double EV3_FF[]; /* EV3_NF entries used (one placeholder when EV3_NF is 0) */
+extern const double EV3_AW_BETA; /* back-calculation anti-windup weight, 0: none */
 extern const double EV3_LIM;
 
-/* One wheel's controller state: input and output histories, newest first. */
+/* One wheel's controller state: input, output and reference histories, newest first. */
 typedef struct {
     double in[EV3_NH];
     double out[EV3_NH];
+    double ref[EV3_NH];
 } ev3_ctrl;
 
 void ev3_ctrl_init(ev3_ctrl *c);
-/* Advance one sample on input x; return the unrounded output u. */
-double ev3_ctrl_step(ev3_ctrl *c, double x);
+/* Advance one sample on input x and reference r (for the feedforward); return the unrounded
+ * output u. */
+double ev3_ctrl_step(ev3_ctrl *c, double x, double r);
 /* Form the input from ref and the measured angle (deg), step; store u, return the command. */
 double ev3_ctrl_update(ev3_ctrl *c, double ref, double angle, double *u);
 double ev3_round_half_away(double x);
@@ -78,6 +83,8 @@ $comment
 const double EV3_TS = $ts; /* $ts_dec */
 const double EV3_NUM[EV3_NB] = {$num}; /* $num_dec */
 const double EV3_DEN[EV3_NA] = {$den}; /* $den_dec */
+const double EV3_FF[] = {$ff}; /* $ff_dec */
+const double EV3_AW_BETA = $aw_beta; /* $aw_beta_dec */
 const double EV3_LIM = $lim;
 
 static const int REF_RAMP = $ref_ramp; /* 1: ramp REF_AMP * t; 0: triangle */
@@ -94,25 +101,31 @@ void ev3_ctrl_init(ev3_ctrl *c)
     for (i = 0; i < EV3_NH; i++) {
         c->in[i] = 0.0;
         c->out[i] = 0.0;
+        c->ref[i] = 0.0;
     }
 }
 
-double ev3_ctrl_step(ev3_ctrl *c, double x)
+double ev3_ctrl_step(ev3_ctrl *c, double x, double r)
 {
     int i;
     double acc, u;
     for (i = EV3_NH - 1; i > 0; i--) {
         c->in[i] = c->in[i - 1];
         c->out[i] = c->out[i - 1];
+        c->ref[i] = c->ref[i - 1];
     }
     c->in[0] = x;
+    c->ref[0] = r;
     acc = 0.0;
     for (i = 0; i < EV3_NB; i++)
         acc += EV3_NUM[i] * c->in[i];
+    for (i = 0; i < EV3_NF; i++)
+        acc += EV3_FF[i] * c->ref[i];
     for (i = 1; i < EV3_NA; i++)
         acc -= EV3_DEN[i] * c->out[i];
     u = acc / EV3_DEN[0];
-    c->out[0] = u;
+    /* back-calculation anti-windup: the recursion keeps what the saturation let through */
+    c->out[0] = u + EV3_AW_BETA * (ev3_saturate(u) - u);
     return u;
 }
 
@@ -130,7 +143,7 @@ double ev3_saturate(double x)
 double ev3_ctrl_update(ev3_ctrl *c, double ref, double angle, double *u)
 {
     double x = EV3_INPUT_ERROR ? ref - angle : ref;
-    *u = ev3_ctrl_step(c, x);
+    *u = ev3_ctrl_step(c, x, ref);
     return ev3_saturate(ev3_round_half_away(*u));
 }
 
@@ -466,7 +479,8 @@ def c_programs(spec: ExportSpec) -> dict[str, str]:
     ref, test = spec.reference, spec.test_signal
     comment = _comment(spec, "C controller core")
     consts = dict(
-        nb=len(c.num), na=len(c.den), nh=max(len(c.num), len(c.den)),
+        nb=len(c.num), na=len(c.den), nf=len(c.ff_num),
+        nh=max(len(c.num), len(c.den), len(c.ff_num)),
         input_error=1 if c.input == "error" else 0, delay=spec.delay_samples,
         n_steps=spec.n_steps, ident_n_steps=spec.ident_n_steps,
         left=spec.left_port, right=spec.right_port,
@@ -475,6 +489,10 @@ def c_programs(spec: ExportSpec) -> dict[str, str]:
         ts=c_float(spec.lab.ts_s), ts_dec=repr(spec.lab.ts_s),
         num=", ".join(c_float(v) for v in c.num), num_dec=" ".join(repr(v) for v in c.num),
         den=", ".join(c_float(v) for v in c.den), den_dec=" ".join(repr(v) for v in c.den),
+        # C has no empty arrays: a placeholder 0.0 when there is no feedforward (NF = 0)
+        ff=", ".join(c_float(v) for v in c.ff_num) or "0.0",
+        ff_dec=" ".join(repr(v) for v in c.ff_num) or "no feedforward",
+        aw_beta=c_float(c.aw_beta), aw_beta_dec=repr(c.aw_beta),
         lim=c_float(spec.command_limit_pct), ref_ramp=1 if ref.kind == "ramp" else 0,
         ref_amp=c_float(ref.amplitude), ref_amp_dec=repr(ref.amplitude),
         ref_freq=c_float(ref.freq_hz), ref_freq_dec=repr(ref.freq_hz),

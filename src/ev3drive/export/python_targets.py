@@ -45,8 +45,13 @@ def header_comment(spec: ExportSpec, program: str, prefix: str) -> str:
            "x = angle reference, deg") + ")",
         "num (powers of z^-1): " + ", ".join(repr(v) for v in c.num),
         "den (powers of z^-1): " + ", ".join(repr(v) for v in c.den),
+        "ff (reference feedforward numerator, powers of z^-1): "
+        + (", ".join(repr(v) for v in c.ff_num) if c.ff_num else "none"),
+        f"anti-windup back-calculation weight AW_BETA = {c.aw_beta!r}"
+        + (" (none)" if not c.aw_beta else ""),
         "(written as exact binary values: hex " + " ".join(v.hex() for v in c.num) + " / "
-        + " ".join(v.hex() for v in c.den) + ")",
+        + " ".join(v.hex() for v in c.den)
+        + (" / " + " ".join(v.hex() for v in c.ff_num) if c.ff_num else "") + ")",
         f"Ts = {spec.lab.ts_s!r} s; reference: {spec.reference.kind} amplitude "
         f"{spec.reference.amplitude!r} freq {spec.reference.freq_hz!r} Hz; test: square "
         f"{spec.test_signal.amplitude!r} % at {spec.test_signal.freq_hz!r} Hz",
@@ -57,11 +62,15 @@ def header_comment(spec: ExportSpec, program: str, prefix: str) -> str:
         "ev3drive.sim.engine.run_one, so the commands equal the simulator's bit for bit):",
         "  t = k * Ts; ref = reference(t)",
         "  x = ref - angle (error input) or x = ref (reference input)",
-        "  shift the histories: for i = NH-1 .. 1: in[i] = in[i-1]; out[i] = out[i-1]",
-        "  in[0] = x",
+        "  shift the histories: for i = NH-1 .. 1: in[i] = in[i-1]; out[i] = out[i-1];",
+        "    rin[i] = rin[i-1]",
+        "  in[0] = x; rin[0] = ref",
         "  acc = 0.0; for i = 0 .. NB-1: acc += num[i] * in[i]",
+        "  for i = 0 .. NF-1: acc += ff[i] * rin[i]   (the reference feedforward)",
         "  for i = 1 .. NA-1: acc -= den[i] * out[i]",
-        "  u = acc / den[0]; out[0] = u",
+        "  u = acc / den[0]",
+        "  out[0] = u + AW_BETA * (min(max(u, -LIM), LIM) - u)",
+        "  (back-calculation: the recursion remembers what the saturation let through)",
         "  command = min(max(copysign(floor(|u| + 0.5), u), -LIM), LIM)",
         "  (round half away from zero to the int8 percent, then saturate)",
     ]
@@ -78,9 +87,12 @@ def _f(m, e):
 TS = $ts  # s, = $ts_dec
 NUM = ($num,)  # $num_dec
 DEN = ($den,)  # $den_dec
+FF = ($ff)  # $ff_dec
 NB = $nb
 NA = $na
+NF = $nf
 NH = $nh
+AW_BETA = $aw_beta  # $aw_beta_dec
 INPUT = "$input"
 LIM = $lim
 REF_KIND = "$ref_kind"
@@ -131,24 +143,34 @@ class Controller:
     def __init__(self):
         self.hin = [0.0] * NH
         self.hout = [0.0] * NH
+        self.href = [0.0] * NH
 
-    def step(self, x):
-        """Advance one sample on input x; return the unrounded output u."""
+    def step(self, x, ref=0.0):
+        """Advance one sample on input x (and the reference, for the feedforward); return the
+        unrounded output u."""
         hin = self.hin
         hout = self.hout
+        href = self.href
         i = NH - 1
         while i > 0:
             hin[i] = hin[i - 1]
             hout[i] = hout[i - 1]
+            href[i] = href[i - 1]
             i -= 1
         hin[0] = x
+        href[0] = ref
         acc = 0.0
         for i in range(NB):
             acc += NUM[i] * hin[i]
+        for i in range(NF):
+            acc += FF[i] * href[i]
         for i in range(1, NA):
             acc -= DEN[i] * hout[i]
         u = acc / DEN[0]
-        hout[0] = u
+        # back-calculation anti-windup (AW_BETA = 0: none): the recursion keeps the part of u
+        # the saturation let through, so an integrator does not wind up while the motor is
+        # at its limit
+        hout[0] = u + AW_BETA * (saturate(u) - u)
         return u
 
     def update(self, ref, angle):
@@ -157,7 +179,7 @@ class Controller:
             x = ref - float(angle)
         else:
             x = ref
-        u = self.step(x)
+        u = self.step(x, ref)
         return u, saturate(round_half_away(u))
 # ---- end of the controller core ------------------------------------------------------
 ''')
@@ -171,7 +193,11 @@ def core_source(spec: ExportSpec) -> str:
         ts=py_float(spec.lab.ts_s), ts_dec=repr(spec.lab.ts_s),
         num=", ".join(py_float(v) for v in c.num), num_dec=" ".join(repr(v) for v in c.num),
         den=", ".join(py_float(v) for v in c.den), den_dec=" ".join(repr(v) for v in c.den),
-        nb=len(c.num), na=len(c.den), nh=max(len(c.num), len(c.den)), input=c.input,
+        ff="".join(py_float(v) + ", " for v in c.ff_num).rstrip(" "),
+        ff_dec=" ".join(repr(v) for v in c.ff_num) or "no feedforward",
+        nb=len(c.num), na=len(c.den), nf=len(c.ff_num),
+        nh=max(len(c.num), len(c.den), len(c.ff_num)), input=c.input,
+        aw_beta=py_float(c.aw_beta), aw_beta_dec=repr(c.aw_beta),
         lim=py_float(spec.command_limit_pct), ref_kind=ref.kind,
         ref_amp=py_float(ref.amplitude), ref_amp_dec=repr(ref.amplitude),
         ref_freq=py_float(ref.freq_hz), ref_freq_dec=repr(ref.freq_hz),

@@ -14,6 +14,7 @@ double) and C writes C99 hexadecimal literals; the decimal value is kept in a co
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -27,7 +28,8 @@ from ev3drive.model.controllers import (
 from ev3drive.model.params import LabParams
 from ev3drive.model.signals import Signal, ramp, square_wave, triangle_wave
 
-__all__ = ["TARGETS", "PORTS", "ExportSpec", "build_spec", "py_float", "c_float"]
+__all__ = ["TARGETS", "PORTS", "ExportSpec", "build_spec", "family_controller", "py_float",
+           "c_float"]
 
 Target = Literal["pybricks", "ev3dev", "c"]
 TARGETS: tuple[str, ...] = ("pybricks", "ev3dev", "c")
@@ -89,13 +91,6 @@ class ExportSpec:
                                  "must be 'reference' or 'error' for a control loop")
         if self.delay_samples not in (0, 1):
             raise ParameterError("--delay", self.delay_samples, "must be 0 or 1")
-        c = self.controller
-        if c.ff_num or c.aw_beta:
-            # the generated programs step one num/den recursion; writing a 2DOF or an
-            # anti-windup law without its extra path would run a different controller
-            raise ParameterError("controller", "feedforward" if c.ff_num else "aw_beta",
-                                 "the export targets do not yet carry a reference "
-                                 "feedforward or anti-windup (2dof, pi, pid families)")
         ts = self.lab.ts_s
         for name, d in (("--duration", self.duration_s),
                         ("ident_duration_s", self.ident_duration_s)):
@@ -121,7 +116,9 @@ class ExportSpec:
             "design": dict(self.design),
             "controller": {"num": list(c.num), "den": list(c.den), "input": c.input,
                            "num_hex": [v.hex() for v in c.num],
-                           "den_hex": [v.hex() for v in c.den]},
+                           "den_hex": [v.hex() for v in c.den],
+                           "ff_num": list(c.ff_num), "ff_num_hex": [v.hex() for v in c.ff_num],
+                           "aw_beta": c.aw_beta},
             "ts_s": self.lab.ts_s,
             "reference": {"kind": self.reference.kind, "amplitude": self.reference.amplitude,
                           "freq_hz": self.reference.freq_hz,
@@ -146,10 +143,90 @@ def _coeffs(option: str, values: list[float] | None) -> tuple[float, ...] | None
     return tuple(float(v) for v in values)
 
 
+#: What the programs' headers call each family of :mod:`ev3drive.design.families`.
+_FAMILY_NAMES = {
+    "p": "proportional feedback P = Kc on the angle error",
+    "lead": "lead compensator on the angle error",
+    "lag": "lag compensator on the angle error",
+    "pi": "PI on the angle error",
+    "pid": "PID with a filtered derivative on the angle error",
+    "2dof": "two degrees of freedom: the open-loop inverse C_OL as reference feedforward "
+            "plus feedback on the angle error",
+}
+
+
+def _float_tuple(doc: Mapping[str, Any], key: str, where: str) -> tuple[float, ...]:
+    v = doc.get(key, [])
+    if not isinstance(v, (list, tuple)) or not all(
+            isinstance(x, (int, float)) and not isinstance(x, bool) for x in v):
+        raise ParameterError(where, key, "must be a list of numbers")
+    return tuple(float(x) for x in v)
+
+
+def family_controller(design: Any, where: str = "--design"
+                      ) -> tuple[DiscreteController, dict[str, Any], float]:
+    """The discrete controller, provenance and Ts of a family design.
+
+    Parameters
+    ----------
+    design : FamilyDesign or mapping
+        A :class:`~ev3drive.design.families.FamilyDesign`, its ``to_dict()``, or a
+        ``design.json`` written by ``ev3drive design --controller FAMILY`` (its ``design``
+        entry is read).
+    where : str
+        The option or file named in errors.
+
+    Returns
+    -------
+    controller, provenance, ts_s
+        The coefficients exactly as the design computed them (``num_z``, ``den_z``,
+        ``ff_num_z``, ``aw_beta``), the header's design record and the design's Ts.
+
+    Raises
+    ------
+    ParameterError
+        If ``design`` is not a family design or its coefficients are invalid.
+    """
+    doc = design.to_dict() if hasattr(design, "to_dict") else design
+    if isinstance(doc, Mapping) and isinstance(doc.get("design"), Mapping):
+        doc = doc["design"]  # a whole design.json
+    if not isinstance(doc, Mapping) or "family" not in doc or "num_z" not in doc:
+        raise ParameterError(where, type(doc).__name__ if not isinstance(doc, Mapping)
+                             else "design.json", "is not a family design: write one with "
+                             "`ev3drive design --controller FAMILY`")
+    family = str(doc["family"])
+    num, den = _float_tuple(doc, "num_z", where), _float_tuple(doc, "den_z", where)
+    ff = _float_tuple(doc, "ff_num_z", where)
+    beta = doc.get("aw_beta", 0.0) or 0.0
+    ts = doc.get("ts_s")
+    if not isinstance(ts, (int, float)) or not math.isfinite(ts) or ts <= 0:
+        raise ParameterError(where, "ts_s", f"must be a positive number, got {ts!r}")
+    if not isinstance(beta, (int, float)):
+        raise ParameterError(where, "aw_beta", f"must be a number, got {beta!r}")
+    try:
+        ctrl = DiscreteController(num, den, "error", ff_num=ff, aw_beta=float(beta))
+    except ParameterError as exc:
+        raise ParameterError(where, family, str(exc)) from None
+    name = _FAMILY_NAMES.get(family, f"{family} controller on the angle error")
+    if beta:
+        name += f", back-calculation anti-windup (aw_beta = {float(beta):g})"
+    method = str(doc.get("method", ""))
+    if doc.get("prewarp_rad_s"):
+        method += f" prewarped at {doc['prewarp_rad_s']!r} rad/s"
+    if ff:
+        method += "; feedforward C_OL by Tustin (the lab's script)"
+    params = doc.get("parameters", {})
+    prov = {"name": name, "method": method + " (ev3drive.design.families)",
+            "family": family, **(dict(params) if isinstance(params, Mapping) else {}),
+            "difference_equation": str(doc.get("difference_equation", "")), "Ts": float(ts)}
+    return ctrl, prov, float(ts)
+
+
 def build_spec(*, controller: str = "closed-loop", kc: float | None = None,
                num: list[float] | None = None, den: list[float] | None = None,
                lab: LabParams | None = None, reference: str = "triangle",
-               ramp_slope_deg_s: float | None = None, **kw: Any) -> ExportSpec:
+               ramp_slope_deg_s: float | None = None, family: Any = None,
+               **kw: Any) -> ExportSpec:
     """Build the :class:`ExportSpec` of one of ev3drive's controllers.
 
     Parameters
@@ -167,6 +244,10 @@ def build_spec(*, controller: str = "closed-loop", kc: float | None = None,
         The control loop's reference: the lab's triangle (ThDotRef, SqWaveFreq) or a ramp.
     ramp_slope_deg_s : float, optional
         Slope of the ramp (default ThDotRef).
+    family : FamilyDesign or mapping, optional
+        A controller-family design (see :func:`family_controller`): lead, lag, PI or PID with
+        its anti-windup, 2DOF with its feedforward. Excludes ``kc``/``num``/``den`` and
+        ``controller="open-loop"``; ``lab.ts_s`` must equal the design's Ts.
     **kw
         Further :class:`ExportSpec` fields (ports, durations, delay_samples).
 
@@ -186,7 +267,19 @@ def build_spec(*, controller: str = "closed-loop", kc: float | None = None,
     if dens is not None and nums is None:
         raise ParameterError("--den", " ".join(map(repr, dens)), "needs --num as well")
     on = "reference" if controller == "open-loop" else "error"
-    if nums is not None and dens is not None:
+    if family is not None:
+        for opt, v in (("--kc", kc), ("--num", nums), ("--den", dens)):
+            if v is not None:
+                raise ParameterError(opt, v, "give either --design or the controller's "
+                                     "coefficients, not both")
+        if controller != "closed-loop":
+            raise ParameterError("--controller", controller, "a family design is feedback "
+                                 "on the angle error: use closed-loop with --design")
+        ctrl, design, ts = family_controller(family)
+        if not math.isclose(ts, lab.ts_s, rel_tol=1e-12):
+            raise ParameterError("--Ts", lab.ts_s, f"the design was discretised at Ts = {ts!r}"
+                                 " s: export it at that period or design again")
+    elif nums is not None and dens is not None:
         if kc is not None:
             raise ParameterError("--kc", kc, "give either --kc or --num/--den, not both")
         ctrl = discrete_tf(nums, dens, on=on)  # type: ignore[arg-type]

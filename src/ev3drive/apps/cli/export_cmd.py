@@ -59,6 +59,22 @@ def _positive(option: str, value: float | None) -> float | None:
 Opt = typer.Option
 
 
+def _read_design(path: Path) -> dict:
+    """The JSON of ``--design`` (checked for being a family design by ``build_spec``)."""
+    import json
+
+    try:
+        doc = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise ParameterError("--design", str(path), f"cannot read: {exc.strerror}") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ParameterError("--design", str(path), f"is not JSON: {exc}") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("design"), dict):
+        raise ParameterError("--design", str(path), "is not a family design: write one with "
+                             "`ev3drive design --controller FAMILY`")
+    return doc
+
+
 @app.command("export")
 @handle_errors
 def export_cmd(
@@ -91,6 +107,10 @@ def export_cmd(
                           ] = "C",
     params: Annotated[Path | None, Opt("--params", help="Parameter file (TOML, sidecar JSON "
                       "or Robot_model_param.m).")] = None,
+    design: Annotated[Path | None, Opt("--design", help="design.json of `ev3drive design "
+                      "--controller FAMILY` (lead, lag, pi, pid, 2dof): exports its "
+                      "coefficients exactly, with the 2DOF feedforward and the anti-windup; "
+                      "Ts defaults to the design's.")] = None,
     out: Annotated[str | None, Opt("--out", help="Folder to write the programs into (checked "
                    "before anything is built). (default out/export-TARGET)")] = None,
     allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
@@ -120,6 +140,13 @@ def export_cmd(
         raise ParameterError("--den", den, "needs --num as well")
     num_v = number_list("--num", num, "coefficient")
     den_v = number_list("--den", den, "coefficient")
+    family = None
+    if design is not None:
+        family = _read_design(design)
+        d_ts = family["design"].get("ts_s")
+        # the coefficients hold only at the period they were computed for
+        if ts_v is None and isinstance(d_ts, (int, float)) and not isinstance(d_ts, bool):
+            ts_v = float(d_ts)
     left_port, right_port = left_port.upper(), right_port.upper()
     config, notes = build_config(params, lab={
         "km0": km0, "tm0_s": tm0, "to_s": to, "ts_s": ts_v, "vm_pct": vm,
@@ -128,7 +155,7 @@ def export_cmd(
     for n in notes:
         note(n)
     spec = build_spec(controller=controller.value, kc=kc, num=num_v, den=den_v,
-                      lab=config.lab, reference=reference.value,
+                      lab=config.lab, reference=reference.value, family=family,
                       left_port=left_port, right_port=right_port, duration_s=duration,
                       ident_duration_s=duration, delay_samples=delay)
     paths = write_programs(spec, target.value, out_dir)
