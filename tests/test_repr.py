@@ -53,6 +53,7 @@ from ev3drive.design.families import (
     TwoDOFDesign,
 )
 from ev3drive.design.optimise import optimise
+from ev3drive.design.region import feasible_region
 from ev3drive.design.sync import design_sync
 from ev3drive.display import PlotMixin, Summary, freq, html_table
 from ev3drive.errors import Ev3DriveError, ParameterError
@@ -91,6 +92,9 @@ def objs() -> dict[str, Any]:
         "PointCertificate": cert.worst,
         "Optimum": optimise("p", LAB_MODEL_BOX, metric="margin", max_evals=2),
         "SyncDesign": design_sync(proportional(kc), LAB_MODEL_BOX, FeedbackSpecs()),
+        "FeasibleRegion": feasible_region(
+            LeadLagDesign(0.005, k=3.6, zero_rad_s=9.5, pole_rad_s=20.3), LAB_MODEL_BOX,
+            FeedbackSpecs(), x_values=[9.5, 30.0], y_values=[2.9, 3.8]),
         "SimResult": run_cl,
         "SimResult(identify)": run_id,
         "BatchResult": simulate_batch(SimConfig(mode="closed-loop"),

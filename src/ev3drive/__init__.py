@@ -144,6 +144,8 @@ _EXPORTS: dict[str, str] = {
     "Certificate": "design.certify",
     "optimise": "design.optimise",
     "Optimum": "design.optimise",
+    "feasible_region": "design.region",
+    "FeasibleRegion": "design.region",
     "SyncDesign": "design.sync",
     "design_sync": "design.sync",
 }

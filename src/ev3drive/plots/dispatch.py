@@ -25,6 +25,7 @@ from matplotlib.figure import Figure
 from ev3drive.analysis.openloop import OpenLoopStepFamily, RelativeSensitivityTFs
 from ev3drive.analysis.root_locus import RootLocus
 from ev3drive.design.proportional import FeasibleInterval, FeedbackDesign
+from ev3drive.design.region import FeasibleRegion
 from ev3drive.errors import Ev3DriveError, ParameterError
 from ev3drive.ident.fit import CompareResult, IdentResult
 from ev3drive.ident.mismatch import MismatchReport
@@ -40,6 +41,7 @@ from ev3drive.plots.design import (
     fig_ts_study,
 )
 from ev3drive.plots.ident import plot_compare, plot_fit, plot_mismatch, plot_sweep
+from ev3drive.plots.region import fig_feasible_region
 from ev3drive.plots.sim import plot_angles, plot_commands, plot_xy
 from ev3drive.plots.validation import (
     plot_model_comparison,
@@ -127,6 +129,7 @@ _register(Verification, runs=plot_verification)
 _register(RobustnessResult, robustness=lambda r: plot_robustness(r, "specs over the robots"))
 _register(ModelComparison, comparison=plot_model_comparison)
 _register(PathStudy, paths=plot_paths)
+_register(FeasibleRegion, region=fig_feasible_region)
 
 
 def _png(fig: Figure) -> bytes:

@@ -91,6 +91,12 @@ _MIN_HEADROOM = typer.Option(0.05, "--min-headroom", parser=number, help="With -
 _EVALS = typer.Option(120, "--evals", parser=whole(1, 10000), help="With --optimise: "
                       "certificates the search may compute.")
 _FIGS = typer.Option(True, "--figures/--no-figures", help="Write the PNG figures.")
+_REGION = typer.Option(False, "--region", help="With a two-parameter family (lead, lag, pi, "
+                       "pid, 2dof): certify the box over a grid of its two parameters and "
+                       "write the feasible-region map (region.png, the binding spec on each "
+                       "edge) and its data (region.json).")
+_GRID = typer.Option(None, "--grid", parser=whole(2, 60), help="With --region: grid points "
+                     "per parameter, 2 to 60. (default 12)")
 _OUT_DESIGN = typer.Option("out/design", "--out", help="Folder for design.json and the "
                            "figures (written atomically; checked before the run).")
 _OUT_ANALYSIS = typer.Option("out/analysis", "--out", help="Folder for the JSON and the "
@@ -238,6 +244,8 @@ def design_command(
     optimise: Metric | None = _OPTIMISE,
     min_headroom: float = _MIN_HEADROOM,
     evals: int = _EVALS,
+    region: bool = _REGION,
+    grid: int | None = _GRID,
 ) -> None:
     """Certify a controller over a (Km, Tm) box: Kc (handout 3.2) or a family beyond P."""
     from ev3drive.model.params import FeedbackSpecs
@@ -247,10 +255,18 @@ def design_command(
     if not 0.0 <= min_headroom < 1.0:
         raise ParameterError("--min-headroom", min_headroom, "must be a fraction in [0, 1)")
     box = _ranges(ranges, km_range, tm_range, km0, tm0)
+    if grid is not None and not region:
+        raise ParameterError("--grid", grid, "needs --region")
+    if region and controller is Family.p:
+        raise ParameterError("--controller", controller.value, "has one free parameter: its "
+                             "feasible region is the Kc interval `ev3drive design` prints; "
+                             "--region maps lead, lag, pi, pid and 2dof")
     specs = FeedbackSpecs(speed_deg_s=speed, sq_wave_freq_hz=freq, ts_s=ts, delay_samples=delay)
     if controller is not Family.p or optimise is not None:
         _design_family(controller.value, None if optimise is None else optimise.value, box,
-                       specs, out_path, as_json, min_headroom, evals)
+                       specs, out_path, as_json, min_headroom, evals,
+                       region_grid=(12 if grid is None else grid) if region else None,
+                       figures=figures)
         return
     if figures:  # the Bode family and the root locus need python-control and sympy
         from ev3drive.analysis.derivations import design_bundle
@@ -294,8 +310,10 @@ def _cert_line(c: Any) -> str:
 
 
 def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any,
-                   out_path: Path, as_json: bool, min_headroom: float, evals: int) -> None:
-    """``design --controller FAMILY [--optimise METRIC]``: rule or optimum, certified."""
+                   out_path: Path, as_json: bool, min_headroom: float, evals: int, *,
+                   region_grid: int | None = None, figures: bool = True) -> None:
+    """``design --controller FAMILY [--optimise METRIC] [--region]``: rule or optimum,
+    certified; with ``--region`` the feasible-region map around it."""
     from ev3drive.design.certify import certify
     from ev3drive.design.families import family_from_box
     from ev3drive.design.optimise import optimise
@@ -315,8 +333,26 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
              "certificate": certs[0].to_dict(), "one_more_delay": extra[0].summary(),
              "scope": "worst case over the (Km, Tm) box on the linear sampled-data model",
              "versions": versions()}
+    reg = None
+    if region_grid is not None:
+        from ev3drive.design.region import feasible_region
+
+        reg = feasible_region(design, box, specs, grid=region_grid)
+        data["region"] = {"file": "region.json", "figure": "region.png" if figures else None,
+                          "feasible_points": int(reg.feasible.sum()),
+                          "points": int(reg.feasible.size),
+                          "edges": {s: len(e) for s, e in reg.edges().items()},
+                          "best": reg.to_dict()["best"]}
+    data["figures"] = ["region.png"] if reg is not None and figures else []
     with staged_output(out_path) as stage:
         write_json(stage / "design.json", data)
+        if reg is not None:
+            write_json(stage / "region.json", reg.to_dict() | {"versions": versions()})
+            if figures:
+                from ev3drive.plots.common import save_figure
+                from ev3drive.plots.region import fig_feasible_region
+
+                save_figure(fig_feasible_region(reg), stage / "region.png")
     if as_json:
         print_json(data)
         return
@@ -334,8 +370,28 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
     _say(escape(f"C(z) {design.difference_equation()}"))
     _say(_cert_line(certs[0]))
     _say("one more sample of delay: " + _cert_line(extra[0]))
+    if reg is not None:
+        _say(_region_lines(reg))
     _say(f"[dim]{escape(SCOPE_NOTE)}[/]")
-    _say(f"wrote {out_path / 'design.json'}")
+    extra_files = (" and region.json" + (", region.png" if figures else "")
+                   if reg is not None else "")
+    _say(escape(f"wrote {out_path / 'design.json'}{extra_files}"))
+
+
+def _region_lines(reg: Any) -> str:
+    """The region's summary: size, best point, which spec closes each stretch of its edge."""
+    bx, by, bh = reg.best()
+    ok = reg.feasible
+    edges = {s: len(e) for s, e in reg.edges().items() if e}
+    where = ", ".join(f"{s} on {n} grid edges" for s, n in edges.items()) or (
+        "no edge inside the grid")
+    return escape(
+        f"Feasible region over {reg.x_name} x {reg.y_name} ({reg.x.size} x {reg.y.size} grid, "
+        f"{reg.x_name} {reg.x[0]:.4g}..{reg.x[-1]:.4g}, {reg.y_name} {reg.y[0]:.4g}.."
+        f"{reg.y[-1]:.4g}): every spec holds over the box at {int(ok.sum())} of {ok.size} "
+        f"points; the region ends at {where}; best grid point {reg.x_name} {bx:.4g}, "
+        f"{reg.y_name} {by:.4g} with {100 * bh:.1f} % headroom (the design: "
+        f"{reg.x_name} {reg.base_xy[0]:.4g}, {reg.y_name} {reg.base_xy[1]:.4g})")
 
 
 class Which(StrEnum):
