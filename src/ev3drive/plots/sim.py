@@ -11,7 +11,7 @@ from matplotlib.figure import Figure
 from ev3drive.plots.common import new_figure, save_figure
 from ev3drive.sim.results import SimResult
 
-__all__ = ["plot_angles", "plot_commands", "plot_xy", "run_title", "write_run"]
+__all__ = ["plot_angles", "plot_commands", "plot_xy", "plot_sync_xy", "run_title", "write_run"]
 
 _WHEELS = ("left", "right")
 _COLORS = {"left": "tab:blue", "right": "tab:orange"}
@@ -107,6 +107,36 @@ def plot_xy(results: SimResult | Sequence[SimResult], labels: Sequence[str] | No
     ax.set_title("Robot path (XY)")
     if not np.all(np.isfinite(runs[0].x_m)):
         ax.text(0.5, 0.5, "run diverged", transform=ax.transAxes, ha="center", color="red")
+    return fig
+
+
+def plot_sync_xy(without: SimResult, with_sync: SimResult, kp: float, ki: float = 0.0
+                 ) -> Figure:
+    """The path before and after the synchronisation layer: the same run without it and with
+    ``kp``/``ki``. Top: the XY path (equal axes); bottom: the lateral deviation y against
+    time in mm, where the difference shows (millimetres on a path of tens of centimetres)."""
+    fig, (ax, ay) = new_figure(2, 1, width_in=7.0, height_in=6.4,
+                               gridspec_kw={"height_ratios": [1.2, 1.0]})
+    gains = f"kp {kp:.4g} %/deg" + (f", ki {ki:.4g} %/(deg s)" if ki else "")
+    for r, lab, colour in ((without, "without sync", "tab:red"),
+                           (with_sync, f"with sync, {gains}", "tab:green")):
+        pe = 1e3 * float(np.max(np.abs(r.y_m)))
+        label = f"{lab}: max |y| {pe:.2f} mm, ends at {r.heading_deg[-1]:+.2f} deg"
+        ax.plot(r.x_m * 100, r.y_m * 100, color=colour, label=label)
+        ax.plot(r.x_m[-1] * 100, r.y_m[-1] * 100, "o", color=colour)
+        ay.plot(r.time_s, 1e3 * r.y_m, color=colour, lw=1.2)
+    ax.plot([0], [0], "k+", ms=10)
+    ax.set_xlabel("x (cm)")
+    ax.set_ylabel("y (cm)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8, loc="upper left", framealpha=0.85)
+    push = ", SW5 pushes on" if without.config.disturbance else ""
+    ax.set_title(f"Robot path with and without wheel synchronisation{push}", fontsize=10)
+    ay.axhline(0.0, color="black", lw=0.8)
+    ay.set_xlabel("t (s)")
+    ay.set_ylabel("lateral deviation y (mm)")
+    ay.grid(True, alpha=0.3)
     return fig
 
 

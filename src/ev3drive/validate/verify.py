@@ -178,12 +178,14 @@ def make_controller(kind: ControllerKind, lab: LabParams, *, kc: float | None = 
 
 def _configs(kind: ControllerKind, controller: DiscreteController, robot: RobotParams,
              lab: LabParams, delay_samples: int, disturbance: bool,
-             timing: Timing | None = None) -> tuple[SimConfig, SimConfig]:
+             timing: Timing | None = None, sync: tuple[float, float] = (0.0, 0.0)
+             ) -> tuple[SimConfig, SimConfig]:
     mode = "open-loop" if kind == "open-loop" else "closed-loop"
     period = 1.0 / lab.sq_wave_freq_hz
     common = dict(mode=mode, robot=robot, lab=lab, delay_samples=delay_samples,
                   disturbance=disturbance, controller_left=controller,
-                  controller_right=controller, timing=timing)
+                  controller_right=controller, timing=timing, sync_kp=float(sync[0]),
+                  sync_ki=float(sync[1]))
     n_tri = round(TRIANGLE_PERIODS * period / lab.ts_s)
     n_hold = round(HOLD_S / lab.ts_s)
     t_hold = n_tri * lab.ts_s
@@ -207,7 +209,8 @@ def _judge(tri: dict[str, float], rmp: dict[str, float], lab: LabParams,
 def verify(kind: ControllerKind, *, robot: RobotParams | None = None,
            lab: LabParams | None = None, controller: DiscreteController | None = None,
            delay_samples: int = 0, disturbance: bool = False,
-           timing: Timing | None = None) -> Verification:
+           timing: Timing | None = None, sync: tuple[float, float] = (0.0, 0.0)
+           ) -> Verification:
     """Check a controller on the nominal detailed robot.
 
     Parameters
@@ -225,6 +228,9 @@ def verify(kind: ControllerKind, *, robot: RobotParams | None = None,
         Run the checks with the wheel pushes on (SW5).
     timing : Timing, optional
         When the controller runs (:mod:`ev3drive.sim.timing`); default fixed Ts.
+    sync : (float, float)
+        The wheel synchronisation layer's ``(kp, ki)`` (:mod:`ev3drive.design.sync`); (0, 0):
+        off. Closed loop only.
 
     Returns
     -------
@@ -234,7 +240,7 @@ def verify(kind: ControllerKind, *, robot: RobotParams | None = None,
     lab = lab or LabParams()
     controller = controller or make_controller(kind, lab)
     tri_cfg, ramp_cfg = _configs(kind, controller, robot, lab, delay_samples, disturbance,
-                                 timing)
+                                 timing, sync)
     # a batch of one marks a diverged run instead of raising: divergence is a failed verdict
     tri, rmp = simulate_batch(tri_cfg).run(0), simulate_batch(ramp_cfg).run(0)
     checks = _judge(tri.summary, rmp.summary, lab, robot)
@@ -378,10 +384,12 @@ def verify_robustness(kind: ControllerKind, *, n_robots: int = 100, seed: int = 
                       robot: RobotParams | None = None, lab: LabParams | None = None,
                       controller: DiscreteController | None = None, delay_samples: int = 0,
                       disturbance: bool = False, spread: float = 0.05,
-                      timing: Timing | None = None) -> RobustnessResult:
+                      timing: Timing | None = None, sync: tuple[float, float] = (0.0, 0.0)
+                      ) -> RobustnessResult:
     """Check a controller over :func:`sample_robots` in two compiled batches (no traces kept).
 
-    ``timing`` (:mod:`ev3drive.sim.timing`) is the controller's schedule of every robot's runs.
+    ``timing`` (:mod:`ev3drive.sim.timing`) is the controller's schedule of every robot's runs;
+    ``sync`` the synchronisation layer's ``(kp, ki)`` on every robot (as in :func:`verify`).
 
     Returns
     -------
@@ -392,7 +400,7 @@ def verify_robustness(kind: ControllerKind, *, n_robots: int = 100, seed: int = 
     controller = controller or make_controller(kind, lab)
     variants = sample_robots(n_robots, seed, robot, spread=spread)
     tri_cfg, ramp_cfg = _configs(kind, controller, robot, lab, delay_samples, disturbance,
-                                 timing)
+                                 timing, sync)
     keys = sorted({k for v in variants for k in v.values})
     defaults = _defaults(robot)
     variations = {k: np.array([v.values.get(k, defaults[k]) for v in variants]) for k in keys}

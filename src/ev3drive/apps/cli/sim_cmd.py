@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -91,6 +91,11 @@ def simulate_cmd(
                    "the same as --disturbance, so the two must agree).")] = None,
     params: Annotated[Path | None, Opt("--params", help="Parameter file: TOML, a run's "
                       ".params.json sidecar, or the lab's Robot_model_param.m.")] = None,
+    sync: Annotated[str | None, Opt("--sync", help="Wheel synchronisation layer, closed-loop "
+                    "only: GAIN (kp on the wheels' error difference, %/deg, >= 0) or auto "
+                    "(the design rule for this controller over the handout's box). Also runs "
+                    "without it and writes MODE_sync_xy.png, the path with and without.")
+                    ] = None,
     out: Annotated[str, Opt("--out", help="Output folder (checked before the run).")] = "out",
     figures: Annotated[bool, Opt("--figures/--no-figures", help="Write the scope and XY "
                        "figures (PNG).")] = True,
@@ -123,21 +128,39 @@ def simulate_cmd(
         preset=preset.value if preset else None)
     for n in notes:
         note(n)
-    result = simulate(config)
+    comp = rule = None
+    if sync is not None:
+        from ev3drive.validate.straight import sync_comparison, sync_gain
+
+        kp, rule = sync_gain(sync, config)
+        comp = sync_comparison(config, kp)
+        result = comp.with_sync
+        config = result.config
+    else:
+        result = simulate(config)
     formats = ("png", "svg") if svg else ("png",)
     with staged_output(out_path) as stage:
         if figures:  # matplotlib is imported only when figures are asked for
             from ev3drive.plots.sim import write_run
 
             written = write_run(result, stage, formats=formats)
+            if comp is not None:
+                from ev3drive.plots.common import save_figure
+                from ev3drive.plots.sim import plot_sync_xy
+
+                written += save_figure(plot_sync_xy(comp.without, comp.with_sync, comp.kp),
+                                       stage / f"{result.stem}_sync_xy", formats)
         else:
             written = list(result.write_csv(stage / f"{result.stem}.csv"))
     files = [str(out_path / p.name) for p in written]
     applied = [float(abs(result.command_pct[:, i]).max()) for i in (0, 1)]
+    sync_doc = None if comp is None else comp.to_dict() | {
+        "rule": None if rule is None else rule.to_dict()}
     if json_out:
         print_json({"summary": result.summary_json(),
                     "peak_applied_command_pct": {"left": applied[0], "right": applied[1]},
-                    "files": files, "config": config.to_dict()})
+                    "files": files, "config": config.to_dict(),
+                    **({"sync": sync_doc} if sync_doc is not None else {})})
         return
     s = result.summary
     say = out_console.print
@@ -153,5 +176,23 @@ def simulate_cmd(
         f"{applied[1]:.0f} %", soft_wrap=True)
     say(f"  robot at x = {s['final_x_m'] * 100:.1f} cm, y = {s['final_y_m'] * 100:.1f} cm, "
         f"heading {s['final_heading_deg']:+.1f} deg", soft_wrap=True)
+    if comp is not None:
+        for line in sync_lines(comp, rule):
+            say("  " + escape(line), soft_wrap=True, highlight=False)
     for f in files:
         say(f"  wrote {escape(f)}", soft_wrap=True, highlight=False)
+
+
+def sync_lines(comp: Any, rule: Any) -> list[str]:
+    """What ``--sync`` did: the gain (and the rule's prediction), the path error before and
+    after on the detailed robot."""
+    how = "" if rule is None else (
+        f" (auto: difference-loop stability headroom {100 * rule.stability_headroom:.1f} % over "
+        f"the handout's box; linear straight run with motors {100 * rule.mismatch:g} % apart: "
+        f"path error {rule.path_error_mm[0]:.3g} -> {rule.path_error_mm[1]:.3g} mm)")
+    pe, hd = comp.path_error_mm, comp.final_heading_deg
+    ad = comp.max_angle_difference_deg
+    return [f"sync kp {comp.kp:.4g} %/deg{how}",
+            f"path error (max |y|) without sync {pe[0]:.3g} mm -> with {pe[1]:.3g} mm; "
+            f"final heading {hd[0]:+.3g} -> {hd[1]:+.3g} deg; largest wheel angle difference "
+            f"{ad[0]:.0f} -> {ad[1]:.0f} deg"]

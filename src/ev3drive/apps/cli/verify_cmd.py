@@ -112,6 +112,11 @@ def verify_cmd(
     population: Annotated[Path | None, Opt("--population", help="Robot population file "
                           "(TOML/JSON; default: sample_robots' battery, mass and motor "
                           "spread).")] = None,
+    sync: Annotated[str | None, Opt("--sync", help="Wheel synchronisation layer, closed-loop "
+                    "only: GAIN (kp on the wheels' error difference, %/deg, >= 0) or auto "
+                    "(the design rule for this controller over the handout's box). The "
+                    "checks run with it; the triangle run without it is shown beside (and "
+                    "with --out drawn in verify_sync_xy.png).")] = None,
 ) -> None:
     """Run a controller on the detailed nonlinear robot and check: stable (bounded error),
     ramp error < 5 % of ThDotRef x 1 s, no saturation on the 210 deg/s, 1/6 Hz triangle.
@@ -131,6 +136,9 @@ def verify_cmd(
     elif robots:
         raise ParameterError("--robots", robots, "conflicts with --epsilon: the certificate "
                              "draws the number of robots its bound needs")
+    if sync is not None and epsilon is not None:
+        raise ParameterError("--sync", sync, "not with --epsilon: the certificate's robots "
+                             "run without the synchronisation layer")
     out_path = check_out_dir("--out", out) if out is not None else None
     if epsilon is not None:
         _certificate(controller=controller, kc=kc, num=num, den=den, lab_over={
@@ -150,18 +158,38 @@ def verify_cmd(
     ctrl = make_controller(controller.value, lab, kc=kc,
                            num=number_list("--num", num, "coefficient"),
                            den=number_list("--den", den, "coefficient"))
+    gains, rule = (0.0, 0.0), None
+    if sync is not None:
+        from ev3drive.sim.config import SimConfig
+        from ev3drive.validate.straight import sync_gain
+
+        mode = "closed-loop" if controller is Kind.closed_loop else "open-loop"
+        kp, rule = sync_gain(sync, SimConfig(mode=mode, robot=config.robot, lab=lab,
+                                             controller_left=ctrl, controller_right=ctrl,
+                                             delay_samples=delay))
+        gains = (kp, 0.0)
     sched = _timing(timing, seed)
     res = verify(controller.value, robot=config.robot, lab=lab, controller=ctrl,
-                 delay_samples=delay, disturbance=disturbance, timing=sched)
+                 delay_samples=delay, disturbance=disturbance, timing=sched, sync=gains)
     doc = {"kind": "ev3drive.verify", "versions": versions(), **res.to_dict(),
            "timing": _timing_summary(sched, res.triangle.time_s)}
+    plain = None
+    if sync is not None:
+        from ev3drive.validate.straight import SyncComparison
+
+        # the same checks without the layer: its triangle run is the "before" path
+        plain = verify(controller.value, robot=config.robot, lab=lab, controller=ctrl,
+                       delay_samples=delay, disturbance=disturbance, timing=sched)
+        comp = SyncComparison(plain.triangle, res.triangle, gains[0], gains[1])
+        doc["sync"] = comp.to_dict() | {"rule": None if rule is None else rule.to_dict(),
+                                        "passed_without": plain.passed}
     rob = None
     if robots > 0:
         with status(f"checking {robots + 7} robots"):
             rob = verify_robustness(controller.value, n_robots=robots, seed=seed,
                                     robot=config.robot, lab=lab, controller=ctrl,
                                     delay_samples=delay, disturbance=disturbance,
-                                    timing=sched)
+                                    timing=sched, sync=gains)
         doc["robustness"] = rob.to_dict()
     passed = res.passed and (rob is None or rob.passed)
     doc["passed"] = passed
@@ -170,6 +198,12 @@ def verify_cmd(
             res.triangle.write_csv(stage / "verify_triangle.csv")
             res.ramp.write_csv(stage / "verify_ramp.csv")
             write_json(stage / "verify.json", doc)
+            if plain is not None:
+                from ev3drive.plots.common import save_figure
+                from ev3drive.plots.sim import plot_sync_xy
+
+                save_figure(plot_sync_xy(plain.triangle, res.triangle, gains[0]),
+                            stage / "verify_sync_xy")
     if json_out:
         print_json(doc)
     else:
@@ -182,6 +216,14 @@ def verify_cmd(
                       "[green]PASS[/]" if c.passed else "[red]FAIL[/]", escape(c.detail))
         out_console.print(t)
         out_console.print(f"timing: {escape(doc['timing']['text'])}", soft_wrap=True)
+        if plain is not None:
+            from ev3drive.apps.cli.sim_cmd import sync_lines
+
+            gain_line, path_line = sync_lines(comp, rule)
+            for line in (gain_line, path_line + " (on the triangle run)"):
+                out_console.print(escape(line), soft_wrap=True, highlight=False)
+            out_console.print("without sync the checks "
+                              + ("pass" if plain.passed else "[red]fail[/]"), soft_wrap=True)
         out_console.print("[bold]Scope:[/] the detailed robot(s) simulated here, not a worst "
                           f"case over a model box. [dim]{escape(SCOPE_NOTE)}[/]", soft_wrap=True)
         if rob is not None:
