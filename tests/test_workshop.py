@@ -336,3 +336,88 @@ def test_title_block_from_a_params_toml(tmp_path):
     good.write_text('[report]\nauthor = "A. Student"\ngroup = "G1"\ndate = "2026-12-16"\n')
     meta = check_report_meta(dict(load_param_file(good).data)["report"], "g.toml [report]")
     assert meta == {"author": "A. Student", "group": "G1", "date": "2026-12-16"}
+
+
+# --- report --compare: the controller families in the report (issue 14) --------------------------
+
+
+@pytest.fixture(scope="module")
+def small_compare(tmp_path_factory) -> Path:
+    """A small ``compare-designs --json`` output: three families, 3 + 7 robots, short search."""
+    res = runner.invoke(app, ["compare-designs", "--families", "p,pi,2dof", "--robots", "3",
+                              "--evals", "4", "--json", "--out",
+                              str(tmp_path_factory.mktemp("cmp") / "c")])
+    assert res.exit_code == 0, res.output
+    path = tmp_path_factory.mktemp("cmpfile") / "compare.json"
+    path.write_text(res.stdout)
+    return path
+
+
+def test_report_compare_adds_the_families_within_six_pages(workshop, small_compare, tmp_path):
+    import shutil
+
+    from pypdf import PdfReader
+
+    from ev3drive.report.content import build_report
+    from ev3drive.report.document import fmt, parse_inline
+
+    copy = tmp_path / "copy"
+    shutil.copytree(workshop, copy)
+    res = runner.invoke(app, ["report", "--from", str(copy / "results.json"), "--compare",
+                              str(small_compare), "--json"])
+    assert res.exit_code == 0, res.output
+    written = json.loads(res.stdout)
+    pdf = copy / "report" / "report.pdf"
+    assert written["pdf_pages"] == len(PdfReader(pdf).pages) <= 6
+    text = " ".join(p.extract_text() for p in PdfReader(pdf).pages)
+    assert "Beyond proportional control." in text
+    assert "Families optimised for the worst tracking RMS, at 5.0 ms / at 10 ms with 1 " \
+        "sample of delay." in " ".join(text.split())
+    # every number of the subsection comes from compare.json through Sources
+    cmp = json.loads(small_compare.read_text())
+    results = {**_results(workshop), "comparison": cmp}
+    doc = build_report(results, workshop)
+    keys = dict(doc.sources)
+    blocks = doc.sections[-1].blocks[-2:]
+    texts = [blocks[0].text, blocks[1].caption, *blocks[1].header,
+             *(c for row in blocks[1].rows for c in row)]
+    comp = [t for k, t in doc.sources if k.startswith("comparison/")]
+    unsourced = [tok for t in texts for sp in parse_inline(t) if sp.kind == "text"
+                 for tok in _NUMBER.findall(sp.text.replace("\u00a0", " "))
+                 if tok not in _DEFINITIONS and not any(tok in s for s in comp)]
+    assert unsourced == []
+    rows = {r[0]: r for r in blocks[1].rows}
+    assert list(rows) == ["p", "pi", "2dof"]
+    c2 = cmp["designs"][2]["optimum"]["certificates"]
+    assert keys["comparison/designs/2/optimum/certificates/0/min_headroom"] == \
+        fmt(100 * c2[0]["min_headroom"], "%")
+    assert rows["2dof"][4] == " / ".join(str(d["robots_failed"])
+                                         for d in cmp["designs"][2]["detailed"])
+    n_rob = cmp["designs"][0]["detailed"][0]["robots"]
+    assert blocks[1].header[4] == f"robots failing (of {n_rob})" == "robots failing (of 10)"
+    # without --compare the report is the workshop's again, byte for byte
+    res = runner.invoke(app, ["report", "--from", str(copy / "results.json")])
+    assert res.exit_code == 0, res.output
+    assert pdf.read_bytes() == (workshop / "report" / "report.pdf").read_bytes()
+
+
+@pytest.mark.parametrize(("content", "message"), [
+    ('{"command": "design"}', "not an `ev3drive compare-designs --json` file (its \"command\" "
+                              "is 'design', expected 'compare-designs')"),
+    ("{nope", "not JSON"),
+    ('{"command": "compare-designs", "designs": []}', "has no 'timings'"),
+])
+def test_report_compare_bad_file_exit_2_nothing_written(workshop, tmp_path, content, message):
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(workshop, copy)
+    (copy / "report" / "report.pdf").unlink()
+    bad = tmp_path / "c.json"
+    bad.write_text(content)
+    res = runner.invoke(app, ["report", "--from", str(copy / "results.json"), "--compare",
+                              str(bad)])
+    assert res.exit_code == 2, res.output
+    msg = " ".join(res.output.split())
+    assert "--compare" in msg and bad.name in msg and message in msg, msg
+    assert not (copy / "report" / "report.pdf").exists()

@@ -15,7 +15,8 @@ from typing import Any
 from ev3drive.errors import Ev3DriveError
 from ev3drive.report.content import REPORT_META_KEYS
 
-__all__ = ["write_report", "load_results", "check_report_meta", "REPORT_META_KEYS"]
+__all__ = ["write_report", "load_results", "load_compare", "check_report_meta",
+           "REPORT_META_KEYS"]
 
 
 def check_report_meta(meta: dict[str, Any], source: str = "--author/--group/--date"
@@ -74,6 +75,47 @@ def load_results(path: str | Path) -> dict[str, Any]:
         raise Ev3DriveError(f"--from {p}: written by an older ev3drive without the report "
                             "figures; rerun `ev3drive workshop`")
     return data
+
+
+def _compare_problem(doc: Any) -> str | None:
+    """What is missing from a compare-designs document (None: it has what the report reads)."""
+    if not isinstance(doc, dict) or doc.get("command") != "compare-designs":
+        got = doc.get("command") if isinstance(doc, dict) else type(doc).__name__
+        return (f"not an `ev3drive compare-designs --json` file (its \"command\" is {got!r}, "
+                "expected 'compare-designs')")
+    for key in ("designs", "timings", "ranges", "headline", "metric", "min_headroom"):
+        if key not in doc:
+            return f"has no {key!r}"
+    if len(doc["timings"]) != 2 or not doc["designs"]:
+        return "needs two timings and at least one design"
+    for i, d in enumerate(doc["designs"]):
+        try:
+            certs = d["optimum"]["certificates"]
+            if len(certs) != 2 or len(d["detailed"]) != 2 or "family" not in d:
+                return f"design {i} needs a family, two certificates and two detailed runs"
+            for c in certs:
+                for k in ("min_headroom", "tracking_rms_deg"):
+                    c[k]  # noqa: B018 - presence check
+        except (KeyError, TypeError) as exc:
+            return f"design {i} has no {exc}"
+    return None
+
+
+def load_compare(path: str | Path) -> dict[str, Any]:
+    """Read the output of ``ev3drive compare-designs --json`` (or its ``compare.json``) for
+    ``ev3drive report --compare``, refusing anything else with a message naming it."""
+    p = Path(path)
+    if not p.is_file():
+        raise Ev3DriveError(f"--compare {p}: no such file (give the output of "
+                            "`ev3drive compare-designs --json`)")
+    try:
+        doc = json.loads(p.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise Ev3DriveError(f"--compare {p}: not JSON ({exc})") from None
+    problem = _compare_problem(doc)
+    if problem is not None:
+        raise Ev3DriveError(f"--compare {p}: {problem}")
+    return doc
 
 
 def write_report(results: dict[str, Any], out_dir: str | Path,

@@ -111,6 +111,13 @@ class Sources:
         self.used.append(("/".join(map(str, path)), text))
         return text
 
+    def count(self, *path: str | int) -> str:
+        """A whole number at ``path`` (robots, samples), recorded under ``path``."""
+        v = self.get(*path)
+        text = "n/a" if v is None else str(int(v))
+        self.used.append(("/".join(map(str, path)), text))
+        return text
+
     def pct(self, *path: str | int, digits: int = 3) -> str:
         """A fraction at ``path`` as a percentage."""
         return self.num(*path, unit="%", digits=digits, scale=100.0)
@@ -418,6 +425,107 @@ def _ts_blocks(s: Sources) -> list[Any]:
     ]
 
 
+# --- III: beyond proportional control (ev3drive report --compare compare.json) -------------------
+
+#: Parameter names of the comparison's table (the others are fixed by the family's rule).
+_PARAM_TEXT = {"kc": "$K_c$", "fb.kc": "$K_c$", "k": "$K$", "zero_rad_s": "$\\omega_z$",
+               "pole_rad_s": "$\\omega_p$", "kp": "$K_p$", "ti_s": "$T_i$", "td_s": "$T_d$",
+               "to_s": "$T_o$"}
+
+
+def _params_cell(s: Sources, i: int) -> str:
+    """A design's free parameters; for P the recommended gain at each timing."""
+    base = ("comparison", "designs", i, "optimum")
+    per = s.get(*base).get("designs_per_timing")
+    if per:
+        return "$K_c$ " + " / ".join(
+            s.num(*base, "designs_per_timing", k, "parameters", "kc")
+            for k in range(len(per)))
+    params = s.get(*base, "design", "parameters")
+    return ", ".join(f"{_PARAM_TEXT[k]} {s.num(*base, 'design', 'parameters', k)}"
+                     for k in params if k in _PARAM_TEXT)
+
+
+def _robots_cell(s: Sources, i: int) -> str:
+    """Robots failing at each timing (or the nominal robot's verdict without robots)."""
+    det = s.get("comparison", "designs", i, "detailed")
+    cells = []
+    for k, d in enumerate(det):
+        if "robots" in d:
+            cells.append(s.count("comparison", "designs", i, "detailed", k, "robots_failed"))
+        else:
+            cells.append("pass" if d["nominal_passed"] else "*fail*")
+    return " / ".join(cells)
+
+
+def _winners(designs: list[dict[str, Any]]) -> str:
+    """Which families beat the best Kc (compare-designs' headline rule, without its numbers:
+    the table holds them): every box certificate passed, more headroom and less tracking RMS
+    than P at the first timing, feasible at the second."""
+    p = next((d for d in designs if d["family"] == "p"), None)
+    if p is None:
+        return "no P design to measure the others against"
+    pc = p["optimum"]["certificates"][0]
+    wins = []
+    for d in designs:
+        cs = d["optimum"]["certificates"]
+        if d is not p and all(c["passed"] for c in cs) and (
+                cs[0]["min_headroom"] > pc["min_headroom"]
+                and cs[0]["tracking_rms_deg"] < pc["tracking_rms_deg"]
+                and cs[1]["min_headroom"] > 0):
+            wins.append(escape_markup(d["family"]))
+    if not wins:
+        return ("no family beats the best $K_c$ on both headroom and tracking while feasible "
+                "at both timings")
+    fails = [escape_markup(d["family"]) for d in designs if d["family"] in wins and not all(
+        x["nominal_passed"] and x.get("robots_failed", 0) == 0 for x in d["detailed"])]
+    text = (" and ".join(wins) + (" beats" if len(wins) == 1 else " beat")
+            + " the best $K_c$ on headroom and tracking")
+    if fails == wins:
+        text += (", but fail" + ("s" if len(wins) == 1 else "") + " on the detailed robot")
+    elif fails:
+        text += (", but " + " and ".join(fails) + " fail" + ("s" if len(fails) == 1 else "")
+                 + " on the detailed robot")
+    return text
+
+
+def _compare_blocks(s: Sources) -> list[Any]:
+    """The "Beyond proportional control" subsection (section V), from
+    ``results["comparison"]`` (``ev3drive compare-designs --json`` given to ``ev3drive report
+    --compare``): one paragraph and one table, short enough for the 6-page limit."""
+    c = ("comparison",)
+    tm = s.get(*c, "timings")
+    t0 = s.num(*c, "timings", 0, "ts_s", unit="ms", scale=1e3, digits=2)
+    t1 = s.num(*c, "timings", 1, "ts_s", unit="ms", scale=1e3, digits=2)
+    d1 = _plural(int(tm[1]["delay_samples"]), "sample")
+    designs = s.get(*c, "designs")
+    rows = []
+    for i, d in enumerate(designs):
+        cert = (*c, "designs", i, "optimum", "certificates")
+        rows.append((escape_markup(d["family"]), _params_cell(s, i),
+                     f"{s.pct(*cert, 0, 'min_headroom')} / {s.pct(*cert, 1, 'min_headroom')}",
+                     f"{s.num(*cert, 0, 'tracking_rms_deg')} / "
+                     f"{s.num(*cert, 1, 'tracking_rms_deg')}",
+                     _robots_cell(s, i)))
+    with_robots = [d for d in designs if all("robots" in x for x in d["detailed"])]
+    robots = (f"robots failing (of {s.count(*c, 'designs', 0, 'detailed', 0, 'robots')})"
+              if len(with_robots) == len(designs) else "nominal robot")
+    rg = (*c, "ranges")
+    metric = {"tracking_rms": "tracking RMS", "push": "push recovery",
+              "margin": "smallest headroom"}.get(str(s.get(*c, "metric")), "metric")
+    return [
+        Paragraph(
+            "*Beyond proportional control.* On $K_m \\in$ "
+            f"{s.rng((*rg, 'km_min'), (*rg, 'km_max'))}, $T_m \\in$ "
+            f"{s.rng((*rg, 'tm_min_s'), (*rg, 'tm_max_s'), 's')} with "
+            f"{s.pct(*c, 'min_headroom', digits=2)} headroom (Table @{{tab:families}}), "
+            + _winners(designs) + "."),
+        Table(("design", "parameters", "headroom", "tracking RMS (deg)", robots),
+              tuple(rows), f"Families optimised for the worst {metric}, at {t0} / at {t1} "
+              f"with {d1} of delay.", "tab:families"),
+    ]
+
+
 # --- IV ------------------------------------------------------------------------------------------
 
 def _check_row(s: Sources, who: str, path: tuple[str, ...]) -> tuple[str, ...]:
@@ -578,13 +686,13 @@ def _section_conclusions(s: Sources, r: dict[str, Any]) -> Section:
         items.append(
             f"With $K_c$ = {s.num(*iv, 'recommended_kc')} %/deg {verdict}; the open-loop "
             f"inverse {_verdict(r['validation']['open-loop']['nominal'])}, as the final value "
-            "theorem predicts for any gain error.")
+            "theorem predicts.")
         items.append(
             "The design is tight: the feasible interval is only "
             + s.value("design/interval/kc_max / kc_min",
                       float(s.get(*iv, 'kc_max')) / kc_min)
             + " times wide, bounded by the ramp error at the weakest motor and by saturation "
-            f"at the {s.text(*iv, 'upper', 'where')}, and leaves "
+            f"at the {s.text(*iv, 'upper', 'where')}, with "
             f"{s.pct('design', 'headroom', 0, 'smallest')} headroom on both.")
     else:
         items.append("No proportional gain meets the specifications on the identified box: "
@@ -598,16 +706,20 @@ def _section_conclusions(s: Sources, r: dict[str, Any]) -> Section:
             + ". The loop must run at "
             + s.num("lab", "ts_s", unit="ms", scale=1e3, digits=1)
             + " without a computation delay, or the specs be relaxed.")
-    items.append(
-        "Improvements: feed the reference forward through the open-loop inverse and let "
-        "feedback correct the rest (the ramp error no longer needs a high gain), add integral "
-        "action against the pushes and the dead zone, shape the reference at the reversals to "
-        "cut the peak command, and re-identify on the real brick.")
+    if "comparison" not in r:  # with it, the comparison below measures the improvements
+        items.append(
+            "Improvements: feed the reference forward through the open-loop inverse and let "
+            "feedback correct the rest (the ramp error no longer needs a high gain), add "
+            "integral action against the pushes and the dead zone, shape the reference at the "
+            "reversals to cut the peak command, and re-identify on the real brick.")
     items.append(
         "Learned: a model fitted at one operating point is a range, not a number; designing "
         "for the worst corner of that range, and checking it on a richer model, is what makes "
         "a simple gain trustworthy.")
-    return Section("Conclusions", (BulletList(tuple(items)),))
+    blocks: list[Any] = [BulletList(tuple(items))]
+    if "comparison" in r:  # ev3drive report --compare compare.json
+        blocks += _compare_blocks(s)
+    return Section("Conclusions", tuple(blocks))
 
 
 def build_report(results: dict[str, Any], out_dir: Path,

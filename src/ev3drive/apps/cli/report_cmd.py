@@ -25,12 +25,20 @@ def report_cmd(
     handout: Annotated[bool, typer.Option("--handout-map", help="Print, as a Markdown table, "
                        "where the report answers each item of the handout (no files "
                        "written).")] = False,
+    compare: Annotated[Path | None, typer.Option("--compare", help="The output of "
+                       "`ev3drive compare-designs --json` (or its compare.json): adds the "
+                       "'Beyond proportional control' comparison to section III.")] = None,
 ) -> None:
     """Rebuild report/report.html and report/report.pdf from an existing results file and its
     figures, in seconds (no simulation is rerun): edit the prose layer, run this, read again."""
     from ev3drive.report.build import check_report_meta, load_results, write_report
 
     res = load_results(from_)
+    if compare is not None:
+        from ev3drive.report.build import load_compare
+
+        # the comparison joins the results the report reads (not the results file itself)
+        res = {**res, "comparison": load_compare(compare)}
     if handout:
         from ev3drive.report.content import build_report, handout_map
 
