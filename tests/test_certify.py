@@ -163,3 +163,23 @@ def test_certify_refuses_an_open_loop_controller_and_a_ts_mismatch() -> None:
         certify(open_loop_inverse(6.95, 0.095, 0.02, 0.005), LAB_MODEL_BOX, SPECS)
     with pytest.raises(Ev3DriveError, match="Ts differs"):
         certify(ProportionalDesign(0.01, kc=3.0), LAB_MODEL_BOX, SPECS)
+
+
+@pytest.mark.parametrize("design", [PIDDesign(0.005, kp=2.69, ti_s=0.41, td_s=0.024),
+                                    TwoDOFDesign(0.005, feedback=ProportionalDesign(
+                                        0.005, kc=30.0), to_s=0.0277)],
+                         ids=["pid", "2dof-unstable"])
+def test_certify_only_some_metrics_keeps_the_verdicts(design: object) -> None:
+    # the optimiser's search asks for the tracking metrics only; the verdicts, the headroom
+    # and the metrics it asked for are the full certificate's
+    full = certify(design, LAB_MODEL_BOX, n=3, refine=False)
+    part = certify(design, LAB_MODEL_BOX, n=3, refine=False, only={"tracking"})
+    assert [p.headroom for p in part.points] == [p.headroom for p in full.points]
+    assert part.min_headroom == full.min_headroom and part.binding == full.binding
+    assert part.worst_metric("tracking_rms_deg") == full.worst_metric("tracking_rms_deg")
+    assert all(set(p.metrics) == {"tracking_peak_deg", "tracking_rms_deg"}
+               for p in part.points)
+    assert math.isnan(part.worst_metric("phase_margin_deg")[0])
+    assert not math.isnan(full.worst_metric("phase_margin_deg")[0])
+    with pytest.raises(Ev3DriveError, match="only"):
+        certify(design, LAB_MODEL_BOX, n=2, refine=False, only={"speed"})

@@ -33,7 +33,7 @@ The extra metrics, at every point (all on the linear loop, exact at the samples)
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -54,6 +54,7 @@ from ev3drive.specs.judge import SpecCheck, judge_linear
 __all__ = [
     "HEADROOM_SPECS",
     "METRICS",
+    "METRIC_GROUPS",
     "STRAIGHT_RUN_S",
     "SETTLE_BAND_DEG",
     "PointCertificate",
@@ -264,11 +265,29 @@ class PointCertificate(Summary):
                 "metrics": {k: _fin(v) for k, v in self.metrics.items()}}
 
 
+#: The groups of metrics :func:`certify_point` can be limited to (``only``).
+METRIC_GROUPS: dict[str, tuple[str, ...]] = {
+    "tracking": ("tracking_peak_deg", "tracking_rms_deg"),
+    "push": ("push_peak_deg", "push_settle_s"),
+    "path": ("path_error_mm", "final_heading_deg"),
+    "margins": ("phase_margin_deg", "gain_margin_db"),
+}
+
+
 def certify_point(controller: DiscreteController, km: float, tm_s: float,
                   specs: FeedbackSpecs, *, where: str = "", robot: RobotParams | None = None,
                   mismatch: float = 0.05, sync: tuple[float, float] = (0.0, 0.0),
-                  metrics: bool = True) -> PointCertificate:
-    """Judge ``controller`` at one plant and measure the metrics (see the module docstring)."""
+                  metrics: bool = True, only: Collection[str] | None = None
+                  ) -> PointCertificate:
+    """Judge ``controller`` at one plant and measure the metrics (see the module docstring).
+
+    ``only`` limits the metrics to some of :data:`METRIC_GROUPS` (``{"tracking"}``: the
+    optimiser's search needs no margins, push or path); ``None`` measures them all.
+    """
+    groups = set(METRIC_GROUPS) if only is None else set(only)
+    unknown = groups - set(METRIC_GROUPS)
+    if unknown:
+        raise ParameterError("only", sorted(unknown), f"must be among {list(METRIC_GROUPS)}")
     robot = robot or RobotParams()
     loop = SampledLoop(controller, float(km), float(tm_s), specs.ts_s, specs.delay_samples)
     checks = judge_linear(loop, specs)
@@ -282,23 +301,29 @@ def certify_point(controller: DiscreteController, km: float, tm_s: float,
     met: dict[str, float] = {}
     if metrics:
         if st.passed:
-            t, r = triangle_reference(specs.ts_s, specs.speed_deg_s, specs.sq_wave_freq_hz,
-                                      specs.periods)
-            _, y = loop.respond(r)
-            err = r - y
-            met["tracking_peak_deg"] = float(np.max(np.abs(err)))
-            met["tracking_rms_deg"] = float(np.sqrt(np.mean(err**2)))
-            tau, dur = _largest_push(robot)
-            _, peak, settle = push_response(loop, tau / torque_per_pct(robot), dur)
-            met["push_peak_deg"], met["push_settle_s"] = peak, settle
-            met["path_error_mm"], met["final_heading_deg"] = _straight_run(
-                controller, km, tm_s, specs, mismatch, robot, sync)
-            m = loop.margins()
-            met["phase_margin_deg"], met["gain_margin_db"] = (m.phase_margin_deg,
-                                                              m.gain_margin_db)
+            if "tracking" in groups:
+                t, r = triangle_reference(specs.ts_s, specs.speed_deg_s,
+                                          specs.sq_wave_freq_hz, specs.periods)
+                _, y = loop.respond(r)
+                err = r - y
+                met["tracking_peak_deg"] = float(np.max(np.abs(err)))
+                met["tracking_rms_deg"] = float(np.sqrt(np.mean(err**2)))
+            if "push" in groups:
+                tau, dur = _largest_push(robot)
+                _, peak, settle = push_response(loop, tau / torque_per_pct(robot), dur)
+                met["push_peak_deg"], met["push_settle_s"] = peak, settle
+            if "path" in groups:
+                met["path_error_mm"], met["final_heading_deg"] = _straight_run(
+                    controller, km, tm_s, specs, mismatch, robot, sync)
+            if "margins" in groups:
+                m = loop.margins()
+                met["phase_margin_deg"], met["gain_margin_db"] = (m.phase_margin_deg,
+                                                                  m.gain_margin_db)
         else:
-            met = {k: math.inf for k in (*METRICS, "final_heading_deg")} | {
+            bad = {k: math.inf for k in (*METRICS, "final_heading_deg")} | {
                 "phase_margin_deg": -math.inf, "gain_margin_db": -math.inf}
+            met = {k: v for k, v in bad.items()
+                   if any(k in METRIC_GROUPS[g] for g in groups)}
     return PointCertificate(where or f"point (Km={km:.4g}, Tm={tm_s:.4g} s)", float(km),
                             float(tm_s), checks, head, met)
 
@@ -424,7 +449,8 @@ def _smallest_at(controller: DiscreteController, km: float, tm: float,
 def certify(controller: DiscreteController | FamilyDesign, ranges: ModelRanges,
             specs: FeedbackSpecs | None = None, *, n: int = 5, refine: bool = True,
             robot: RobotParams | None = None, mismatch: float = 0.05,
-            sync: tuple[float, float] = (0.0, 0.0), metrics: bool = True) -> Certificate:
+            sync: tuple[float, float] = (0.0, 0.0), metrics: bool = True,
+            only: Collection[str] | None = None) -> Certificate:
     """Certify a discrete controller (or a family design) over the box.
 
     Parameters
@@ -448,6 +474,8 @@ def certify(controller: DiscreteController | FamilyDesign, ranges: ModelRanges,
         Synchronisation gains ``(kp, ki)`` for the straight run (0, 0: none).
     metrics : bool
         Measure the extra metrics (False: specs and headroom only, faster).
+    only : collection of str, optional
+        With ``metrics``: only these groups of :data:`METRIC_GROUPS` (``None``: all).
 
     Returns
     -------
@@ -468,7 +496,7 @@ def certify(controller: DiscreteController | FamilyDesign, ranges: ModelRanges,
     check_positive("mismatch", mismatch, allow_zero=True)
     robot = robot or RobotParams()
     pts = [certify_point(ctrl, km, tm, specs, where=name, robot=robot, mismatch=mismatch,
-                         sync=sync, metrics=metrics)
+                         sync=sync, metrics=metrics, only=only)
            for name, km, tm in box_points(ranges, n)]
     if refine and (ranges.km_max > ranges.km_min or ranges.tm_max_s > ranges.tm_min_s):
         start = min(pts, key=lambda p: p.smallest[1])
@@ -492,6 +520,6 @@ def certify(controller: DiscreteController | FamilyDesign, ranges: ModelRanges,
             pts.append(certify_point(ctrl, float(km), float(tm), specs,
                                      where=f"refined (Km={km:.4g}, Tm={tm:.4g} s)",
                                      robot=robot, mismatch=mismatch, sync=sync,
-                                     metrics=metrics))
+                                     metrics=metrics, only=only))
     return Certificate(ctrl, design, ranges, specs, tuple(pts), float(mismatch),
                        (float(sync[0]), float(sync[1])))

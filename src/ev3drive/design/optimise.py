@@ -40,6 +40,11 @@ OPTIMISE_METRICS: dict[str, tuple[str, str]] = {
     "push": ("push_peak_deg", "min"),
     "margin": ("min_headroom", "max"),
 }
+#: The certificate metrics each search needs (certify's ``only``): the search's certificates
+#: skip the others (the margins alone took a quarter of compare-designs), the optimum's are full.
+_SEARCH_GROUPS: dict[str, tuple[str, ...]] = {
+    "tracking_rms": ("tracking",), "push": ("push",), "margin": (),
+}
 
 
 def metric_value(cert: Certificate, metric: str) -> float:
@@ -157,8 +162,10 @@ def optimise(family: str | FamilyDesign, ranges: ModelRanges,
         except Exception:  # noqa: BLE001 - an invalid parameter set is just a bad point
             return None
 
-    def score(d: FamilyDesign, n: int, refine: bool) -> tuple[float, float, list[Certificate]]:
-        certs = [certify(d.at_ts(sp.ts_s), ranges, sp, n=n, refine=refine) for sp in conditions]
+    def score(d: FamilyDesign, n: int, refine: bool, only: Any = None
+              ) -> tuple[float, float, list[Certificate]]:
+        certs = [certify(d.at_ts(sp.ts_s), ranges, sp, n=n, refine=refine, only=only)
+                 for sp in conditions]
         worst_h = min(c.min_headroom for c in certs)
         vals = [metric_value(c, metric) for c in certs]
         v = min(vals) if sense == "max" else max(vals)
@@ -171,7 +178,7 @@ def optimise(family: str | FamilyDesign, ranges: ModelRanges,
             return 1e9
         try:
             count += 1
-            v, h, _ = score(d, 3, False)
+            v, h, _ = score(d, 3, False, _SEARCH_GROUPS[metric])
         except Exception:  # noqa: BLE001 - e.g. an order the simulator cannot hold
             return 1e9
         if not math.isfinite(h):
