@@ -163,3 +163,14 @@ def test_certify_refuses_an_open_loop_controller_and_a_ts_mismatch() -> None:
         certify(open_loop_inverse(6.95, 0.095, 0.02, 0.005), LAB_MODEL_BOX, SPECS)
     with pytest.raises(Ev3DriveError, match="Ts differs"):
         certify(ProportionalDesign(0.01, kc=3.0), LAB_MODEL_BOX, SPECS)
+
+
+def test_unstable_certificate_prints_unstable_not_minus_inf() -> None:
+    cert = certify(ProportionalDesign(0.005, kc=100.0), LAB_MODEL_BOX, SPECS, refine=False,
+                   metrics=False)
+    assert cert.unstable is True
+    assert (cert.min_headroom, cert.binding) == (-math.inf, "stability")
+    assert cert.headroom_text("saturation") == "unstable at corner (Km_min, Tm_min)"
+    assert "smallest headroom unstable (stability) at corner (Km_min, Tm_min)" in repr(cert)
+    assert "inf %" not in repr(cert)
+    assert cert.summary()["unstable"] is True

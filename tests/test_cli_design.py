@@ -163,3 +163,17 @@ def test_help_states_units(cmd: str) -> None:
         assert unit in text, unit
     for alias in ("--Kc", "--Ts", "--To", "--Km0", "--Tm0"):
         assert alias in text
+
+
+def test_design_unstable_kc_prints_unstable_not_margins(tmp_path: Path) -> None:
+    r = _run(["design", "--kc", "100", "--no-figures", "--out", str(tmp_path / "d")])
+    assert r.exit_code == 0, r.output
+    flat = " ".join(r.output.split())
+    assert ("Kc = 100: fails the specs over the box: unstable at corner (Km_max, Tm_min) "
+            "(max |z| 1.0256)") in flat
+    assert "inf %" not in flat and "inf deg" not in flat
+    # the nominal plant's sampled loop at Kc = 100: GM and PM cells say unstable (the narrow
+    # test terminal may cut the GM column to "unstab...")
+    row = next(line for line in r.output.splitlines() if "100" in line and "sampled" in line)
+    assert row.count("unstab") == 2
+    assert "-4.72" not in r.output and "-5.09" not in r.output

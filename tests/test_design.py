@@ -26,6 +26,7 @@ from ev3drive.design.proportional import (
     check_point,
     design_feedback,
     feasible_kc_interval,
+    quantised_headroom,
     recommend_kc,
     saturation_limit_kc,
     spec_headroom,
@@ -415,3 +416,42 @@ def test_interval_property(box: ModelRanges, specs: FeedbackSpecs, frac: float,
     for km, tm in pts:
         assert check_point(kc, km, tm, specs).ok, (kc, km, tm)
     assert iv.kc_min < iv.recommended_kc < iv.kc_max
+
+
+def test_unstable_gain_has_no_saturation_or_ramp_headroom_number() -> None:
+    # Kc = 100 is past the stability limit 53.706 at (Km_max, Tm_max): the peak command of the
+    # diverging loop after two periods (about 4.5e26 %) must not be reported as a headroom
+    h = spec_headroom(100.0, LAB_BOX, SPECS)
+    assert h.unstable is True
+    assert h.stability == pytest.approx(1.0 - 100.0 / 53.70628283960129, rel=1e-9)
+    assert h.stability_where == "corner (Km_max, Tm_max)"
+    assert h.saturation == -math.inf
+    assert h.ramp == -math.inf  # Kc = 100 is past every Km_min point's limit too
+    assert h.smallest == ("stability", h.stability)
+    d = h.to_dict()
+    assert (d["unstable"], d["saturation"], d["ramp"], d["smallest_spec"]) == (
+        True, None, None, "stability")
+    assert round(d["smallest"], 6) == -0.86198
+
+
+def test_gain_unstable_only_at_the_fast_corner_keeps_the_ramp_headroom() -> None:
+    # 60 %/deg: unstable at Km_max (limit 53.706), stable on the edge Km_min (limit 61.969)
+    h = spec_headroom(60.0, LAB_BOX, SPECS)
+    assert h.unstable is True
+    assert h.ramp == pytest.approx(1.0 - (20.0 / 6.5) / 60.0, rel=1e-12)
+    assert h.saturation == -math.inf
+    assert h.smallest[0] == "stability"
+
+
+def test_stable_gain_headroom_is_unchanged() -> None:
+    h = spec_headroom(4.0, LAB_BOX, SPECS)
+    assert h.unstable is False
+    assert h.smallest[0] == "no saturation"
+    assert round(h.smallest[1], 6) == -0.012462
+    assert h.to_dict()["unstable"] is False
+
+
+def test_quantised_headroom_of_an_unstable_gain_is_not_a_number() -> None:
+    q = quantised_headroom(100.0, LAB_BOX, SPECS)
+    assert q.unstable is True
+    assert (q.ramp, q.saturation) == (-math.inf, -math.inf)

@@ -229,6 +229,15 @@ def test_diverging_kc_keeps_the_robot_trace_readable(studio):
         assert share > 0.6, (plot, share)
         assert page.evaluate(f"window.studio.plots['plot-{plot}'].u.series[2].scale") == "lin"
     assert "diverges" in page.inner_text("#step-readout")
+    # no headroom or margin number for the diverging loop (it was "-4.5e28 %")
+    why = page.inner_text("#kc-why")
+    assert why.startswith("Kc = 100 is unstable at corner (Km_max, Tm_max) of the model box "
+                          "(Kc 86.2 % past that point's stability limit)"), why
+    assert "e+" not in why and "headroom -" not in why
+    margins = page.inner_text("#margins")
+    assert margins.startswith("Sampled loop: unstable (Kc = 100 is past the stability limit "
+                              "Kc = 57.62): no gain or phase margin"), margins
+    assert "gain margin -" not in margins
     n = page.evaluate("window.studio.updates")
     _type(page, "#num-kc", "4")
     settle(page, n)

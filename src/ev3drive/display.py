@@ -48,7 +48,7 @@ if TYPE_CHECKING:  # only for the annotation: this module never imports matplotl
     from matplotlib.figure import Figure
 
 __all__ = ["Item", "Summary", "PlotMixin", "PLOT_DISPATCH_MODULE", "num", "pair", "freq", "span",
-           "ms", "html_table"]
+           "ms", "html_table", "headroom_text"]
 
 #: The module :meth:`PlotMixin.plot` imports by name (the one string import the layers allow).
 PLOT_DISPATCH_MODULE = "ev3drive.plots.dispatch"
@@ -65,6 +65,26 @@ def num(v: Any, digits: int = 3) -> str:
     if math.isinf(v):
         return "inf" if v > 0 else "-inf"
     return f"{v:.{digits}g}"
+
+
+def headroom_text(value: float | None, unstable: bool, digits: int = 3) -> str:
+    """A normalised headroom as a percentage, or ``unstable`` where the loop diverges.
+
+    The saturation and ramp headroom of a diverging loop depend only on how long it was
+    simulated (a peak command of 1e27 % after two periods), so no number is printed for it.
+
+    Parameters
+    ----------
+    value : float or None
+        The headroom as a fraction (``None``: not a number).
+    unstable : bool
+        Whether the loop it was measured on is unstable.
+    digits : int
+        Significant digits.
+    """
+    if unstable:
+        return "unstable"
+    return "n/a" if value is None else f"{num(100 * float(value), digits)} %"
 
 
 def pair(values: Sequence[Any], digits: int = 3, sep: str = "/") -> str:

@@ -43,7 +43,7 @@ from scipy.signal import lfilter
 
 from ev3drive.design.families import FamilyDesign
 from ev3drive.design.proportional import box_points
-from ev3drive.display import Item, Summary, ms, num
+from ev3drive.display import Item, Summary, headroom_text, ms, num
 from ev3drive.encoding import finite_or_none as _fin
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model.controllers import DiscreteController
@@ -246,15 +246,22 @@ class PointCertificate(Summary):
         return all(c.passed for c in self.checks)
 
     @property
+    def unstable(self) -> bool:
+        """Whether the loop is unstable here (every headroom is then ``-inf``)."""
+        return not self.checks[0].passed
+
+    @property
     def smallest(self) -> tuple[str, float]:
-        """``(spec, headroom)`` of the spec closest to failing here."""
+        """``(spec, headroom)`` of the spec closest to failing here (stability if unstable)."""
+        if self.unstable:
+            return "stability", self.headroom["stability"]
         return min(self.headroom.items(), key=lambda kv: kv[1])
 
     def _summary_items(self) -> list[Item]:
         s, h = self.smallest
         return [Item("at", f"Km {self.km:.4g}, Tm {self.tm_s:.4g} s"),
                 Item("verdict", "pass" if self.passed else "fail", False),
-                Item("smallest headroom", f"{num(100 * h)} % ({s})")]
+                Item("smallest headroom", f"{headroom_text(h, self.unstable)} ({s})")]
 
     def to_dict(self) -> dict[str, Any]:
         """Return a JSON-ready dict."""
@@ -353,6 +360,16 @@ class Certificate(Summary):
         p = min(self.points, key=lambda p: p.headroom[spec])
         return p.headroom[spec], p.where
 
+    @property
+    def unstable(self) -> bool:
+        """Whether the loop is unstable at some point of the box."""
+        return any(p.unstable for p in self.points)
+
+    def headroom_text(self, spec: str) -> str:
+        """One spec's smallest headroom as printed: ``x % at where`` or ``unstable at where``."""
+        p = min(self.points, key=lambda p: p.headroom[spec])
+        return f"{headroom_text(p.headroom[spec], p.unstable)} at {p.where}"
+
     def worst_metric(self, name: str) -> tuple[float, str]:
         """``(largest value, where)`` of a metric over the box (``phase_margin_deg`` and
         ``gain_margin_db``: the smallest)."""
@@ -371,22 +388,22 @@ class Certificate(Summary):
         pm, _ = self.worst_metric("phase_margin_deg")
         return [Item("controller", label, False),
                 Item("verdict", "passes the box" if self.passed else "fails the box", False),
-                Item("smallest headroom", f"{num(100 * self.min_headroom)} % ({self.binding}) "
-                                          f"at {self.worst.where}"),
+                Item("smallest headroom", f"{headroom_text(self.min_headroom, self.worst.unstable)}"
+                                          f" ({self.binding}) at {self.worst.where}"),
                 Item("worst PM", f"{num(pm)} deg"),
                 Item("worst tracking RMS", f"{num(tr)} deg"),
                 Item("at", f"Ts {ms(self.specs.ts_s)}, delay {self.specs.delay_samples}")]
 
     def _detail_items(self) -> list[Item]:
-        out = [Item(f"{s} headroom", f"{num(100 * self.headroom(s)[0])} % at {self.headroom(s)[1]}")
-               for s in HEADROOM_SPECS]
+        out = [Item(f"{s} headroom", self.headroom_text(s)) for s in HEADROOM_SPECS]
         out += [Item(m, f"{num(self.worst_metric(m)[0])} {u} at {self.worst_metric(m)[1]}")
                 for m, u in METRICS.items()]
         return out + [Item("points", str(len(self.points)))]
 
     def summary(self) -> dict[str, Any]:
         """The worst-case numbers only (the comparison's row)."""
-        out: dict[str, Any] = {"passed": self.passed, "min_headroom": _fin(self.min_headroom),
+        out: dict[str, Any] = {"passed": self.passed, "unstable": self.unstable,
+                               "min_headroom": _fin(self.min_headroom),
                                "binding": self.binding, "worst_where": self.worst.where}
         for s in HEADROOM_SPECS:
             v, w = self.headroom(s)

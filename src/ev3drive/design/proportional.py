@@ -312,6 +312,11 @@ class Headroom:
     (ramp error and peak command), or that the gain can grow by 10 % of the stability limit
     before a pole reaches the unit circle. Negative: the spec fails somewhere in the box.
 
+    Where the loop is unstable at some point of the box (``stability <= 0``) the ramp error and
+    the peak command there are unbounded: their headroom is ``-inf`` (``None`` in
+    :meth:`to_dict`), never the finite size of a diverging simulation, and :attr:`smallest`
+    names stability.
+
     Attributes
     ----------
     condition : str
@@ -334,8 +339,17 @@ class Headroom:
     stability_where: str
 
     @property
+    def unstable(self) -> bool:
+        """Whether the loop is unstable at some point of the box (a pole on or outside the
+        unit circle)."""
+        return self.stability <= 0.0
+
+    @property
     def smallest(self) -> tuple[str, float]:
-        """``(spec, headroom)`` of the spec closest to failing."""
+        """``(spec, headroom)`` of the spec closest to failing; ``stability`` if unstable
+        (the other two are ``-inf`` there and say nothing about how far the gain is off)."""
+        if self.unstable:
+            return "stability", self.stability
         return min((("ramp error", self.ramp), ("no saturation", self.saturation),
                     ("stability", self.stability)), key=lambda t: t[1])
 
@@ -346,7 +360,7 @@ class Headroom:
                 "saturation": _fin(self.saturation), "stability": _fin(self.stability),
                 "ramp_where": self.ramp_where, "saturation_where": self.saturation_where,
                 "stability_where": self.stability_where, "smallest_spec": spec,
-                "smallest": _fin(val)}
+                "smallest": _fin(val), "unstable": self.unstable}
 
 
 def spec_headroom(kc: float, ranges: ModelRanges, specs: FeedbackSpecs, *, n: int = 5,
@@ -355,20 +369,27 @@ def spec_headroom(kc: float, ranges: ModelRanges, specs: FeedbackSpecs, *, n: in
 
     Ramp: ``1 - (speed / (Kc Km_min)) / limit = 1 - Kc_min / Kc``; saturation:
     ``1 - max |u| / 100 %`` at the worst grid point; stability: ``1 - Kc / Kc_stab`` at the grid
-    point with the smallest sampled-data stability limit.
+    point with the smallest sampled-data stability limit. At a point where ``Kc`` is at or past
+    the stability limit the peak command (and, on the edge ``Km_min``, the ramp error) is
+    unbounded: headroom ``-inf`` there, as :func:`ev3drive.design.certify.certify_point` has it.
     """
     check_positive("kc", kc)
     pts = box_points(ranges, n)
     lim_e = specs.ramp_error_limit_deg
-    ramp = 1.0 - specs.speed_deg_s / (kc * ranges.km_min) / lim_e
-    peaks = {name: peak_command_pct(kc, km, tm, specs) for name, km, tm in pts}
     stab = {name: stability_limit_kc(km, tm, specs.ts_s, specs.delay_samples)
             for name, km, tm in pts}
+    # a diverging loop's peak over the two periods is finite but meaningless (1e27 %): inf
+    peaks = {name: peak_command_pct(kc, km, tm, specs) if kc < stab[name] else math.inf
+             for name, km, tm in pts}
+    ramp_where = f"edge Km_min = {ranges.km_min:.4g}"
+    ramp = 1.0 - specs.speed_deg_s / (kc * ranges.km_min) / lim_e
+    slow_unstable = [name for name, km, _ in pts if km == ranges.km_min and kc >= stab[name]]
+    if slow_unstable:
+        ramp, ramp_where = -math.inf, slow_unstable[0]
     sat_where = max(peaks, key=peaks.__getitem__)
     stab_where = min(stab, key=stab.__getitem__)
     return Headroom(condition, float(kc), ramp, 1.0 - peaks[sat_where] / specs.u_limit_pct,
-                    1.0 - kc / stab[stab_where], f"edge Km_min = {ranges.km_min:.4g}",
-                    sat_where, stab_where)
+                    1.0 - kc / stab[stab_where], ramp_where, sat_where, stab_where)
 
 
 def quantised_headroom(kc: float, ranges: ModelRanges, specs: FeedbackSpecs, *,
@@ -392,6 +413,11 @@ def quantised_headroom(kc: float, ranges: ModelRanges, specs: FeedbackSpecs, *,
     peaks: dict[str, float] = {}
     for name, km, tm in box_points(ranges, 2):
         loop = SampledLoop.proportional(kc, km, tm, specs.ts_s, specs.delay_samples)
+        if not loop.stable:  # unbounded, whatever a finite run of it measures
+            peaks[name] = math.inf
+            if km == ranges.km_min:
+                errs[name] = math.inf
+            continue
         u, _ = loop.respond_quantised(tri, resolution_deg)
         peaks[name] = float(np.max(np.abs(u))) if np.all(np.isfinite(u)) else math.inf
         if km == ranges.km_min:

@@ -156,7 +156,8 @@ def _best_kc(box: Any, conds: Any) -> dict[str, Any]:
 def _cell(c: dict[str, Any]) -> tuple[str, ...]:
     h = c["min_headroom"]
     return (("pass" if c["passed"] else "FAIL"),
-            f"{100 * h:.1f} {c['binding'][:4]}" if h is not None else "-inf",
+            "unstable" if c.get("unstable") else
+            (f"{100 * h:.1f} {c['binding'][:4]}" if h is not None else "-inf"),
             _fmt(c["phase_margin_deg"], ".1f"), _fmt(c["tracking_rms_deg"], ".3g"),
             _fmt(c["push_peak_deg"], ".3g"))
 

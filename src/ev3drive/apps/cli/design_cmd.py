@@ -21,6 +21,7 @@ from rich.table import Table
 from ev3drive.apps.cli.app import app, escape, handle_errors, out_console, print_json
 from ev3drive.apps.cli.options import number, thdot_ref_opt, whole
 from ev3drive.design.proportional import delay_assumption
+from ev3drive.display import headroom_text
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
 from ev3drive.model.params import LAB_MODEL_BOX, LabParams, ModelRanges
@@ -174,12 +175,18 @@ def _report_design(res: Any) -> None:
     else:
         _say(f"[red]infeasible:[/] {escape(str(iv.conflict))}")
     c = res.kc_check
-    # |u| of the linear loop is the controller output: no clamp in the model that certifies
-    _say(f"Kc = {res.kc:g}: {'meets' if c.ok else '[red]fails[/]'} the specs over the box; worst "
-         f"ramp error {c.worst_ramp.ramp_error_deg:.3g} deg (limit "
-         f"{iv.specs.ramp_error_limit_deg:g}) at {escape(c.worst_ramp.where)}, worst peak "
-         f"controller output |u| {c.worst_saturation.peak_u_pct:.1f} % at "
-         f"{escape(c.worst_saturation.where)}")
+    ws = c.worst_stability
+    if ws.max_pole_radius >= 1.0:  # ramp error and peak |u| of a diverging loop: no numbers
+        _say(f"Kc = {res.kc:g}: [red]fails[/] the specs over the box: unstable at "
+             f"{escape(ws.where)} (max |z| {ws.max_pole_radius:.4f}); ramp error and peak "
+             "controller output unstable (unbounded)")
+    else:
+        # |u| of the linear loop is the controller output: no clamp in the model that certifies
+        _say(f"Kc = {res.kc:g}: {'meets' if c.ok else '[red]fails[/]'} the specs over the box; "
+             f"worst ramp error {c.worst_ramp.ramp_error_deg:.3g} deg (limit "
+             f"{iv.specs.ramp_error_limit_deg:g}) at {escape(c.worst_ramp.where)}, worst peak "
+             f"controller output |u| {c.worst_saturation.peak_u_pct:.1f} % at "
+             f"{escape(c.worst_saturation.where)}")
     mt = Table(title="Margins (nominal plant, and the corner with the least phase margin)")
     for col in ("Kc", "loop", "GM (dB)", "PM (deg)", "w_gc (rad/s)", "w_pc (rad/s)",
                 "BW (rad/s)", "max|S|"):
@@ -190,8 +197,12 @@ def _report_design(res: Any) -> None:
                      f"Tm={res.worst_corner.tm_s:g}), the worst corner"))
     for a, where in rows:
         for name, mg in (("continuous", a.margins), ("sampled", a.margins_d)):
-            mt.add_row(f"{a.kc:.4g}", name + where, _fmt(mg.gain_margin_db, ".2f"),
-                       _fmt(mg.phase_margin_deg, ".2f"), _fmt(mg.gain_crossover_rad_s, ".3g"),
+            # a margin of an unstable loop reads as a distance to instability: say unstable
+            bad = not (a.stable if name == "continuous" else a.stable_d)
+            mt.add_row(f"{a.kc:.4g}", name + where,
+                       "unstable" if bad else _fmt(mg.gain_margin_db, ".2f"),
+                       "unstable" if bad else _fmt(mg.phase_margin_deg, ".2f"),
+                       _fmt(mg.gain_crossover_rad_s, ".3g"),
                        _fmt(mg.phase_crossover_rad_s, ".3g"), _fmt(mg.bandwidth_rad_s, ".3g"),
                        _fmt(mg.peak_sensitivity, ".3g"))
     out_console.print(mt)
@@ -282,11 +293,12 @@ def _cert_line(c: Any) -> str:
     s = c.summary()
     return (f"Ts {1e3 * c.specs.ts_s:g} ms, delay {c.specs.delay_samples}: "
             + ("[green]passes[/]" if c.passed else "[red]fails[/]")
-            + f" the box; smallest headroom {100 * c.min_headroom:.2f} % ({c.binding}, "
+            + f" the box; smallest headroom "
+            f"{headroom_text(c.min_headroom, c.worst.unstable, 3)} ({c.binding}, "
             f"{escape(c.worst.where)}); worst PM {_fmt(s['phase_margin_deg'], '.1f')} deg; "
-            f"ramp headroom {100 * s['headroom_ramp']:.1f} %, saturation "
-            f"{100 * s['headroom_saturation']:.1f} %, stability "
-            f"{100 * s['headroom_stability']:.1f} %; tracking peak/RMS "
+            + "; ".join(f"{k} headroom {escape(c.headroom_text(k))}"
+                        for k in ("ramp", "saturation", "stability"))
+            + "; tracking peak/RMS "
             f"{_fmt(s['tracking_peak_deg'], '.3g')}/{_fmt(s['tracking_rms_deg'], '.3g')} deg, "
             f"push peak {_fmt(s['push_peak_deg'], '.3g')} deg settling "
             f"{_fmt(s['push_settle_s'], '.3g')} s, straight-run path error "

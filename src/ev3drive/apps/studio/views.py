@@ -137,6 +137,8 @@ def _bode(c: Controls, lin: SampledLoop) -> dict[str, Any]:
         "phase_margin_continuous_deg": _num(mc.phase_margin_deg),
         "gain_crossover_continuous_rad_s": _num(mc.gain_crossover_rad_s),
         "peak_sensitivity": _num(m.peak_sensitivity),
+        # the page prints "unstable" instead of these margins (they are then past instability)
+        "unstable": not p_loop.stable,
     }
     out["relative_sensitivity"] = _relative_sensitivity(c, w)
     return out

@@ -574,7 +574,7 @@
     P.phase.marks = [(u, ctx) => {
       band(u, ctx, "y", -180.5, -179.5, "rgba(0,0,0,0.5)");
       vline(u, ctx, m.gain_crossover_rad_s, "#c62828"); vline(u, ctx, m.phase_crossover_rad_s, "#555");
-      if (m.phase_margin_deg !== null && m.gain_crossover_rad_s !== null) {
+      if (!m.unstable && m.phase_margin_deg !== null && m.gain_crossover_rad_s !== null) {
         const x = u.valToPos(m.gain_crossover_rad_s, "x", true);
         const y0 = u.valToPos(-180, "y", true), y1 = u.valToPos(-180 + m.phase_margin_deg, "y", true);
         ctx.save(); ctx.strokeStyle = "#c62828"; ctx.lineWidth = 3 * devicePixelRatio; ctx.beginPath(); ctx.moveTo(x, y0); ctx.lineTo(x, y1); ctx.stroke(); ctx.restore();
@@ -582,7 +582,12 @@
     }];
     const pr = finite([b.ld_phase_deg, b.lc_phase_deg, [-190, 0]]);
     P.phase.draw(ph, pdata, { sig: open ? "open" : "closed", ranges: { y: [Math.max(pr[0], -400), Math.min(pr[1], 20)] } });
-    $("margins").textContent =
+    // an unstable loop's "margins" are negative distances past instability: say unstable
+    const sampledText = m.unstable
+      ? `Sampled loop: unstable (Kc = ${fmt(d.root_locus.kc)} is past the stability limit Kc = ${fmt(m.kc_stability_limit)}): no gain or phase margin; peak |S| not defined. `
+      : null;
+    $("margins").textContent = sampledText ? sampledText +
+      `Continuous L(s): phase margin ${fmt(m.phase_margin_continuous_deg, 3)} deg, infinite gain margin. Nyquist frequency ${fmt(b.nyquist_rad_s, 3)} rad/s.` :
       `Sampled loop: gain margin ${fmt(m.gain_margin_db, 3)} dB (x${fmt(m.gain_margin, 3)}) at ${fmt(m.phase_crossover_rad_s, 3)} rad/s ` +
       `(stable for Kc < ${fmt(m.kc_stability_limit)}); phase margin ${fmt(m.phase_margin_deg, 3)} deg at ${fmt(m.gain_crossover_rad_s, 3)} rad/s ` +
       `(red bar); peak |S| ${fmt(m.peak_sensitivity, 3)}. Continuous L(s): phase margin ${fmt(m.phase_margin_continuous_deg, 3)} deg, infinite gain margin. ` +
@@ -710,7 +715,11 @@
     if (!h) { why.textContent = "Open loop: the feasible interval and headroom are for the Kc feedback."; why.className = "why"; return; }
     const spot = h.smallest_spec === "ramp error" ? h.ramp_where : h.smallest_spec === "no saturation" ? h.saturation_where : h.stability_where;
     const allPass = d.specs.every((s) => s.linear.ok && s.robot.ok);
-    if (h.smallest < 0) {
+    if (h.unstable) { // the library gives no headroom number for a diverging loop
+      why.className = "why warn";
+      why.textContent = `Kc = ${fmt(kc)} is unstable at ${h.stability_where} of the model box ` +
+        `(Kc ${fmt(100 * -h.stability, 3)} % past that point's stability limit): no saturation or ramp headroom exists for a diverging loop.`;
+    } else if (h.smallest < 0) {
       why.className = "why warn";
       why.textContent = `Kc = ${fmt(kc)} ${allPass ? "passes on the built-in robot (one model point) but" : ""} fails "${h.smallest_spec}" at ${spot} of the model box ` +
         `(headroom ${fmt(100 * h.smallest, 3)} %): the table judges one robot, the interval must hold for every Km, Tm in the box.`;
@@ -742,7 +751,7 @@
       return `<td><b class="${r.linear.ok ? "pass" : "fail"}">${r.linear.ok ? "PASS" : "FAIL"}</b> / <b class="${r.robot.ok ? "pass" : "fail"}">${r.robot.ok ? "PASS" : "FAIL"}</b></td>`;
     }).join("")}</tr>`);
     const os = `<tr><th>overshoot robot L</th>${ds.map((x) => `<td>${x.info.robot_left.diverged ? "-" : fmt(x.info.robot_left.overshoot_pct, 3) + " %"}</td>`).join("")}</tr>`;
-    const hr = `<tr><th>box headroom</th>${ds.map((x) => `<td>${x.headroom ? fmt(100 * x.headroom.smallest, 3) + " % (" + esc(x.headroom.smallest_spec) + ")" : "-"}</td>`).join("")}</tr>`;
+    const hr = `<tr><th>box headroom</th>${ds.map((x) => `<td>${!x.headroom ? "-" : x.headroom.unstable ? "unstable" : fmt(100 * x.headroom.smallest, 3) + " % (" + esc(x.headroom.smallest_spec) + ")"}</td>`).join("")}</tr>`;
     $("designs-table").innerHTML = `<table class="cmp">${head}${rows.join("")}${specRows.join("")}${os}${hr}</table><small>spec cells: linear / robot</small>`;
     const palette = ["#1f6fd1", "#e0731a", "#22945a", "#8d3fc2", "#c62828", "#0f8a8a"];
     // every stored step is on the same Ts grid only if Ts matches: resample onto the first's t
