@@ -281,6 +281,61 @@ def test_plot_csv_and_png_exports(studio, tmp_path):
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+SVG_NS = "{http://www.w3.org/2000/svg}"
+PLOT_IDS = ["plot-step", "plot-tri", "plot-cmd", "plot-bode-mag", "plot-bode-phase", "plot-rel",
+            "plot-locus", "plot-zplane", "plot-nyquist", "plot-xy", "plot-ident"]
+
+
+def _svg_of(page: Any, tmp_path: Path, plot_id: str, click: bool) -> Any:
+    import xml.etree.ElementTree as ET
+
+    path = tmp_path / f"{plot_id}.svg"
+    if click:  # the button, as a student downloads it
+        bar = page.locator(f"#{plot_id}").locator(
+            "xpath=preceding-sibling::div[@class='plotbar'][1]")
+        with page.expect_download() as dl:
+            bar.locator("button[data-act=svg]").click()
+        assert dl.value.suggested_filename == f"{plot_id}.svg"
+        dl.value.save_as(path)
+    else:  # the text that button downloads (Chromium refuses an 11th download from one tab)
+        path.write_text(page.evaluate(f"window.studio.plots['{plot_id}'].svgText()"))
+    root = ET.parse(path).getroot()  # raises on anything that is not well-formed XML
+    assert root.tag == f"{SVG_NS}svg"
+    return root
+
+
+def test_every_plot_exports_svg_with_its_curves(studio, tmp_path):
+    page, _, _ = studio
+    # a fresh tab: the module's page has used up part of Chromium's per-tab download allowance
+    tab = page.context.new_page()
+    tab.goto(page.studio_url)
+    wait(tab, "window.studio && window.studio.updates >= 1 && !window.studio.busy")
+    for plot_id in PLOT_IDS:
+        root = _svg_of(tab, tmp_path, plot_id, click=plot_id in ("plot-step", "plot-locus"))
+        paths = {p.get("data-series"): p for p in root.iter(f"{SVG_NS}path")
+                 if p.get("data-series") is not None}
+        shown = tab.evaluate(f"""window.studio.plots['{plot_id}'].series
+            .filter(s => s.stroke && !/rgba\\(0, ?0, ?0, ?0\\)/.test(s.stroke))
+            .map(s => s.label)""")
+        assert sorted(paths) == sorted(shown), plot_id
+        # a curve is drawn: a non-empty path with as many vertices as it has points
+        assert all(p.get("d").count("M") + p.get("d").count("L") == int(p.get("data-points"))
+                   for p in paths.values()), plot_id
+        assert max(int(p.get("data-points")) for p in paths.values()) > 50, plot_id
+        assert any(t.text and t.text.strip() for t in root.iter(f"{SVG_NS}text")), plot_id
+        if plot_id == "plot-step":
+            n = len(tab.evaluate("window.studio.plots['plot-step'].data[0]"))
+            assert int(paths["robot left"].get("data-points")) == n
+        if plot_id == "plot-locus":
+            # the marks too: x for the two open-loop poles (two strokes each), a square per
+            # closed-loop pole (two continuous, two sampled)
+            marks = next(g for g in root.iter(f"{SVG_NS}g") if g.get("class") == "marks")
+            assert len(marks.findall(f"{SVG_NS}rect")) == 4
+            assert sum(1 for p in marks.findall(f"{SVG_NS}path")
+                       if p.get("d").count("M") == 2) == 2
+    tab.close()
+
+
 def test_exported_programs_parse(studio, tmp_path):
     page, _, _ = studio
     page.select_option("#export-target", "pybricks")

@@ -36,12 +36,14 @@
       const bar = document.createElement("div");
       bar.className = "plotbar";
       bar.innerHTML = `<button type="button" data-act="png" title="Download the plot as PNG">PNG</button>` +
+        `<button type="button" data-act="svg" title="Download the plot as SVG (vector: curves, axes, marks)">SVG</button>` +
         `<button type="button" data-act="csv" title="Download the plotted data as CSV">CSV</button>` +
         `<button type="button" data-act="reset" title="Reset zoom (or double-click the plot)">reset</button>`;
       this.el.before(bar);
       bar.addEventListener("click", (ev) => {
         const act = ev.target.dataset && ev.target.dataset.act;
         if (act === "png") this.png();
+        else if (act === "svg") this.svg();
         else if (act === "csv") this.csv();
         else if (act === "reset") this.reset();
       });
@@ -175,6 +177,71 @@
       g.drawImage(src, 0, 20 * devicePixelRatio);
       c.toBlob((b) => downloadBlob(`${this.id}.png`, b));
     }
+    // The same picture as vector graphics: the axes from uPlot's own ticks, each series one
+    // <path> (split at gaps) in the current zoom, and the canvas marks (poles, bands, margin
+    // bars) replayed through SvgCtx. Coordinates are canvas pixels, as uPlot draws them.
+    svgText() {
+      const u = this.u, dpr = devicePixelRatio, cw = u.ctx.canvas.width, ch = u.ctx.canvas.height;
+      const top = 20 * dpr, H = ch + top + 24 * dpr, b = u.bbox, f = (v) => +v.toFixed(2);
+      const fs = 11 * dpr;
+      const out = [`<svg xmlns="http://www.w3.org/2000/svg" width="${f(cw / dpr)}" height="${f(H / dpr)}" viewBox="0 0 ${cw} ${H}" font-family="sans-serif">`,
+        `<rect width="${cw}" height="${H}" fill="#fff"/>`,
+        `<text x="${6 * dpr}" y="${16 * dpr}" font-size="${12 * dpr}" fill="#1d232b">${esc(this.el.closest(".panel").querySelector("h3").textContent)}</text>`,
+        `<g transform="translate(0 ${top})">`,
+        `<defs><clipPath id="${this.id}-clip"><rect x="${f(b.left)}" y="${f(b.top)}" width="${f(b.width)}" height="${f(b.height)}"/></clipPath></defs>`,
+        `<g class="axes" stroke="#888" fill="#333" font-size="${fs}">`,
+        `<rect x="${f(b.left)}" y="${f(b.top)}" width="${f(b.width)}" height="${f(b.height)}" fill="none"/>`];
+      u.axes.forEach((ax, i) => {
+        if (!ax._splits || ax.show === false) return;
+        const key = ax.scale || (i === 0 ? "x" : "y"), horiz = i === 0 || ax.side === 2 || ax.side === 0;
+        ax._splits.forEach((v, j) => {
+          const p = u.valToPos(v, key, true), lab = ax._values ? ax._values[j] : fmt(v, 4);
+          if (!isFinite(p)) return;
+          if (horiz) {
+            out.push(`<line x1="${f(p)}" y1="${f(b.top)}" x2="${f(p)}" y2="${f(b.top + b.height)}" stroke="#e3e3e3"/>`,
+              `<text x="${f(p)}" y="${f(b.top + b.height + fs + 3 * dpr)}" text-anchor="middle" stroke="none">${esc(lab)}</text>`);
+          } else {
+            const right = ax.side === 1, x = right ? b.left + b.width + 4 * dpr : b.left - 4 * dpr;
+            if (!right) out.push(`<line x1="${f(b.left)}" y1="${f(p)}" x2="${f(b.left + b.width)}" y2="${f(p)}" stroke="#e3e3e3"/>`);
+            out.push(`<text x="${f(x)}" y="${f(p + fs / 3)}" text-anchor="${right ? "start" : "end"}" stroke="none">${esc(lab)}</text>`);
+          }
+        });
+      });
+      out.push(`<text x="${f(b.left + b.width / 2)}" y="${f(ch - 2 * dpr)}" text-anchor="middle" stroke="none">${esc(this.cfg.xlabel || "")}</text>`,
+        `<text transform="translate(${f(12 * dpr)} ${f(b.top + b.height / 2)}) rotate(-90)" text-anchor="middle" stroke="none">${esc(this.cfg.ylabel || "")}</text>`, "</g>");
+      const rec = new SvgCtx();
+      for (const m of this.marks) m(u, rec);
+      out.push(`<g class="marks" clip-path="url(#${this.id}-clip)">${rec.out.join("")}</g>`, `<g class="series" clip-path="url(#${this.id}-clip)" fill="none">`);
+      const xy = !!this.cfg.xy;
+      this.series.forEach((s, k) => {
+        if (!s.stroke || /rgba\(0, ?0, ?0, ?0\)/.test(s.stroke)) return; // a hidden legend entry
+        const xs = xy ? this.data[k + 1][0] : this.data[0], ys = xy ? this.data[k + 1][1] : this.data[k + 1];
+        const key = s.scale || "y";
+        let d = "", pen = false, pts = 0;
+        for (let i = 0; i < xs.length; i++) {
+          const x = xs[i], y = ys[i];
+          if (x === null || y === null || x === undefined || y === undefined || !isFinite(x) || !isFinite(y)) { pen = false; continue; }
+          const px = u.valToPos(x, "x", true), py = u.valToPos(y, key, true);
+          if (!isFinite(px) || !isFinite(py)) { pen = false; continue; }
+          d += `${pen ? "L" : "M"}${f(px)} ${f(py)}`; pen = true; pts++;
+        }
+        const dash = s.dash ? ` stroke-dasharray="${s.dash.map((v) => v * dpr).join(" ")}"` : "";
+        out.push(`<path data-series="${esc(s.label)}" data-points="${pts}" ${svgPaint("stroke", s.stroke)} stroke-width="${(s.width || 1.5) * dpr}"${dash} d="${d}"/>`);
+      });
+      out.push("</g></g>");
+      let lx = 6 * dpr;
+      const ly = H - 8 * dpr;
+      out.push(`<g class="legend" font-size="${fs}">`);
+      for (const s of this.series) {
+        if (!s.label || !s.stroke || /rgba\(0, ?0, ?0, ?0\)/.test(s.stroke)) continue;
+        out.push(`<line x1="${f(lx)}" y1="${f(ly - fs / 3)}" x2="${f(lx + 14 * dpr)}" y2="${f(ly - fs / 3)}" stroke="${esc(s.stroke)}" stroke-width="${2 * dpr}"/>`,
+          `<text x="${f(lx + 18 * dpr)}" y="${f(ly)}" fill="#1d232b">${esc(s.label)}</text>`);
+        lx += (24 + 6.5 * s.label.length) * dpr;
+      }
+      out.push("</g></svg>");
+      return out.join("\n") + "\n";
+    }
+    svg() { if (this.u) download(`${this.id}.svg`, this.svgText(), "image/svg+xml"); }
     csvText() {
       const names = this.series.map((s) => s.label || "series");
       const rows = [];
@@ -193,6 +260,37 @@
       return rows.join("\n") + "\n";
     }
     csv() { download(`${this.id}.csv`, this.csvText(), "text/csv"); }
+  }
+
+  // "rgba(r,g,b,a)" as an SVG paint plus its opacity attribute (SVG 1.1 readers lack rgba())
+  function svgPaint(attr, c) {
+    const m = /^rgba\(([^,]+),([^,]+),([^,]+),([^)]+)\)$/.exec(String(c).replace(/\s/g, ""));
+    return m ? `${attr}="rgb(${m[1]},${m[2]},${m[3]})" ${attr}-opacity="${m[4]}"` : `${attr}="${esc(c)}"`;
+  }
+  // The part of the canvas 2D API the marks use, recorded as SVG elements (for Plot.svgText).
+  class SvgCtx {
+    constructor() {
+      this.out = []; this.stack = []; this.d = "";
+      this.fillStyle = "#000"; this.strokeStyle = "#000"; this.lineWidth = 1; this.dash = [];
+    }
+    save() { this.stack.push([this.fillStyle, this.strokeStyle, this.lineWidth, this.dash]); }
+    restore() { if (this.stack.length) [this.fillStyle, this.strokeStyle, this.lineWidth, this.dash] = this.stack.pop(); }
+    setLineDash(a) { this.dash = a; }
+    beginPath() { this.d = ""; }
+    moveTo(x, y) { this.d += `M${+x.toFixed(2)} ${+y.toFixed(2)}`; }
+    lineTo(x, y) { this.d += `${this.d ? "L" : "M"}${+x.toFixed(2)} ${+y.toFixed(2)}`; }
+    closePath() { this.d += "Z"; }
+    arc(x, y, r) { // only full circles are drawn by the marks
+      this.d += `M${+(x + r).toFixed(2)} ${+y.toFixed(2)}A${r} ${r} 0 1 0 ${+(x - r).toFixed(2)} ${+y.toFixed(2)}A${r} ${r} 0 1 0 ${+(x + r).toFixed(2)} ${+y.toFixed(2)}`;
+    }
+    stroke() {
+      const dash = this.dash.length ? ` stroke-dasharray="${this.dash.join(" ")}"` : "";
+      this.out.push(`<path d="${this.d}" fill="none" ${svgPaint("stroke", this.strokeStyle)} stroke-width="${this.lineWidth}"${dash}/>`);
+    }
+    fill() { this.out.push(`<path d="${this.d}" ${svgPaint("fill", this.fillStyle)} stroke="none"/>`); }
+    fillRect(x, y, w, h) {
+      this.out.push(`<rect x="${+x.toFixed(2)}" y="${+y.toFixed(2)}" width="${+w.toFixed(2)}" height="${+h.toFixed(2)}" ${svgPaint("fill", this.fillStyle)}/>`);
+    }
   }
 
   // canvas helpers for markers drawn in plot coordinates
