@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from ev3drive.analysis.openloop import ol_step_family, relative_sensitivity_tfs
-from ev3drive.analysis.root_locus import root_locus
+from ev3drive.analysis.root_locus import kc_for_pole, root_locus
 from ev3drive.design.proportional import design_feedback, feasible_kc_interval, peak_vs_kc, ts_study
 from ev3drive.errors import ParameterError
-from ev3drive.model.loop import analyze_feedback, stability_limit_kc
+from ev3drive.model.loop import SampledLoop, analyze_feedback, stability_limit_kc
 from ev3drive.model.params import FeedbackSpecs, ModelRanges
 
 LAB_BOX = ModelRanges(6.95, 0.095, 6.5, 7.5, 0.08, 0.12)
@@ -190,3 +190,26 @@ def test_design_feedback_summary() -> None:
         design_feedback(LAB_BOX, kc=0.0)
     with pytest.raises(ParameterError):
         analyze_feedback(-1.0, 7.0, 0.1)
+
+
+@pytest.mark.parametrize("kc", [0.5, 3.362, 20.0, 100.0])
+def test_kc_for_pole_recovers_the_gain_of_its_own_pole(kc: float) -> None:
+
+    km, tm, ts = 6.95, 0.095, 0.005
+    p = SampledLoop.proportional(kc, km, tm, ts).poles
+    z = complex(p[np.argmax(p.imag)])  # the upper pole of the complex pair
+    assert kc_for_pole(km, tm, ts, z, plane="z") == pytest.approx(kc, rel=1e-6)
+    assert kc_for_pole(km, tm, ts, np.log(z) / ts, plane="s") == pytest.approx(kc, rel=1e-6)
+
+
+def test_kc_for_pole_off_the_locus_and_at_the_range_ends() -> None:
+    km, tm, ts = 6.95, 0.095, 0.005
+    # a point beside the locus gets the gain of the nearest pole, inside the searched range
+    k = kc_for_pole(km, tm, ts, complex(-5, 60), plane="s")
+    assert round(k, 3) == 48.921
+    assert kc_for_pole(km, tm, ts, complex(5, 0), plane="s") == 0.01  # right of s = 0
+    assert kc_for_pole(km, tm, ts, complex(0, 0.9), plane="z", kc_hi=50.0) == 50.0
+    with pytest.raises(ParameterError, match="plane"):
+        kc_for_pole(km, tm, ts, 0.5, plane="w")
+    with pytest.raises(ParameterError, match="point"):
+        kc_for_pole(km, tm, ts, complex(math.nan, 0))

@@ -538,3 +538,33 @@ def test_programs_are_the_files_the_export_command_writes(srv, target, tmp_path:
     status, err = post(srv, "/api/programs", {"controls": {}, "target": "arduino"})
     assert status == 400
     assert err["error"] == "target = 'arduino': must be one of ['pybricks', 'ev3dev', 'c']"
+
+
+def test_locus_kc_maps_a_dragged_pole_to_the_library_gain(srv):
+    from ev3drive.analysis.root_locus import kc_for_pole
+    from ev3drive.apps.studio.controls import Controls
+
+    c = Controls()  # the page's defaults: Km, Tm, Ts of the locus
+    _, v = post(srv, "/api/update", {"kc": 10})
+    re_s, im_s = max(v["root_locus"]["poles_sampled"], key=lambda p: p[1])
+    _, r = post(srv, "/api/locus_kc", {"controls": {"kc": 4}, "point": [re_s, im_s],
+                                       "plane": "s"})
+    assert r["kc"] == kc_for_pole(c.km, c.tm_s, c.ts_s, complex(re_s, im_s), plane="s")
+    assert round(r["kc"], 3) == 10.0  # the pole's coordinates are sent to 6 digits
+    re_z, im_z = max(v["root_locus"]["poles_sampled_z"], key=lambda p: p[1])
+    _, r = post(srv, "/api/locus_kc", {"controls": {}, "point": [re_z, im_z], "plane": "z"})
+    assert round(r["kc"], 3) == 10.0
+
+
+@pytest.mark.parametrize(("body", "needle"), [
+    ({"point": [1, "x"]}, "point = \"[1, 'x']\": must be [re, im], two numbers"),
+    ({"point": [1]}, "must be [re, im], two numbers"),
+    ({"point": [0, 1], "plane": "w"}, "plane = 'w': must be \"s\" or \"z\""),
+    ({"point": [0, 1], "extra": 1}, 'send {"controls": {...}, "point": [re, im]'),
+    ({"point": [0, 1], "controls": {"kc": -1}}, "Kc = -1: must be in [0.01, 1000]"),
+])
+def test_locus_kc_bad_input_is_400(srv, body, needle):
+    status, _, data = request(srv, "POST", "/api/locus_kc", body)
+    assert status == 400
+    err = json.loads(data)
+    assert err["status"] == 400 and needle in err["error"], err

@@ -336,6 +336,49 @@ def test_every_plot_exports_svg_with_its_curves(studio, tmp_path):
     tab.close()
 
 
+def _page_xy(page: Any, plot_id: str, x: float, y: float) -> tuple[float, float]:
+    return tuple(page.evaluate(f"""(() => {{ const u = window.studio.plots['{plot_id}'].u,
+        r = u.over.getBoundingClientRect();
+        return [r.left + u.valToPos({x}, 'x'), r.top + u.valToPos({y}, 'y')]; }})()"""))
+
+
+def test_dragging_a_closed_loop_pole_sets_kc(studio):
+    import cmath
+
+    from ev3drive.apps.studio.controls import Controls
+    from ev3drive.model.loop import SampledLoop
+
+    page, _, _ = studio
+    assert page.input_value("#num-kc") == "4"  # the other tests leave the default
+    page.locator("#plot-locus").scroll_into_view_if_needed()
+    c = Controls()
+    # grab the upper sampled pole at Kc = 4 where the page drew it
+    sq = max(page.evaluate("window.studio.plots['plot-locus'].poles.points().slice(0, 2)"),
+             key=lambda p: p[1])
+    x0, y0 = _page_xy(page, "plot-locus", *sq)
+    # ... and drop it where the library puts that pole for Kc = 10
+    z = max(SampledLoop.proportional(10.0, c.km, c.tm_s, c.ts_s).poles, key=lambda p: p.imag)
+    s = cmath.log(z) / c.ts_s
+    x1, y1 = _page_xy(page, "plot-locus", s.real, s.imag)
+    n = page.evaluate("window.studio.updates")
+    drags = page.evaluate("window.studio.poleDrags || 0")
+    page.mouse.move(x0, y0)
+    page.mouse.down()
+    page.mouse.move(x1, y1, steps=8)
+    page.mouse.up()
+    wait(page, f"window.studio.poleDrags > {drags}")
+    settle(page, n)
+    wait(page, "!window.studio.busy")
+    kc = float(page.input_value("#num-kc"))
+    assert abs(kc - 10.0) < 0.3, kc  # one pixel of the drop is about 0.05 %/deg here
+    assert kc == float(f"{page.evaluate('window.studio.lastPoleKc'):.6g}")
+    assert page.evaluate("window.studio.plots['plot-locus'].zoomed") is False  # not a box zoom
+    assert page.inner_text("#locus-caption").startswith(f"Closed-loop poles at Kc = {kc:.4g}:")
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+
+
 def test_exported_programs_parse(studio, tmp_path):
     page, _, _ = studio
     page.select_option("#export-target", "pybricks")

@@ -13,11 +13,11 @@ import numpy as np
 
 from ev3drive.design.proportional import FeasibleInterval
 from ev3drive.display import Item, PlotMixin, Summary, ms, num
-from ev3drive.errors import check_positive
-from ev3drive.model.loop import stability_limit_kc
+from ev3drive.errors import ParameterError, check_positive
+from ev3drive.model.loop import SampledLoop, stability_limit_kc
 from ev3drive.model.motor import motor_tf, motor_tf_zoh
 
-__all__ = ["RootLocus", "root_locus"]
+__all__ = ["RootLocus", "root_locus", "kc_for_pole"]
 
 
 @dataclass(frozen=True, repr=False)
@@ -103,3 +103,75 @@ def root_locus(
     )
 
 
+
+
+def _locus_poles(gains: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Closed-loop poles (z) of ``A + K B`` for each gain (rows), ``A``, ``B`` in powers of
+    ``z^-1`` padded to one length (the same coefficients in powers of ``z``)."""
+    return np.array([np.roots(a + k * b) for k in gains])
+
+
+def kc_for_pole(km: float, tm_s: float, ts_s: float, point: complex, *, plane: str = "s",
+                delay_samples: int = 0, kc_lo: float = 0.01, kc_hi: float = 1000.0) -> float:
+    """The gain whose sampled-data closed-loop pole is nearest to ``point`` (dragging a pole).
+
+    The poles of ``Kc z^-d Gd(z)`` in feedback are the roots of ``A(z) + Kc z^-d B(z)`` with
+    ``Gd = B/A`` the ZOH plant (:attr:`ev3drive.model.loop.SampledLoop.plant_z`). The distance
+    from ``point`` to the nearest pole is minimised over ``kc_lo <= Kc <= kc_hi``: on a
+    600-gain geometric grid, then by a bounded scalar search in ``log Kc`` between the grid
+    neighbours of the best gain.
+
+    Parameters
+    ----------
+    km, tm_s, ts_s : float
+        The plant and the sampling period.
+    point : complex
+        Where the pole is dragged to.
+    plane : {"s", "z"}
+        ``"z"``: ``point`` is in the z-plane; ``"s"``: in the s-plane of the studio's root
+        locus, where a sampled pole ``z`` is drawn at ``ln(z) / Ts``.
+    delay_samples : int
+        Computation delay of the loop.
+    kc_lo, kc_hi : float
+        The gains searched (the studio's Kc control range).
+
+    Returns
+    -------
+    float
+        The gain, ``kc_lo <= Kc <= kc_hi``.
+
+    Raises
+    ------
+    ParameterError
+        ``plane`` is neither, ``point`` is not finite, or the range is empty.
+    """
+    from scipy.optimize import minimize_scalar
+
+    for name, v in (("km", km), ("tm_s", tm_s), ("ts_s", ts_s), ("kc_lo", kc_lo)):
+        check_positive(name, v)
+    if plane not in ("s", "z"):
+        raise ParameterError("plane", plane, 'must be "s" or "z"')
+    point = complex(point)
+    if not (math.isfinite(point.real) and math.isfinite(point.imag)):
+        raise ParameterError("point", str(point), "must be a finite complex number")
+    if not kc_hi > kc_lo:
+        raise ParameterError("kc_hi", kc_hi, f"must be > kc_lo = {kc_lo}")
+    b, a = SampledLoop.proportional(1.0, km, tm_s, ts_s, delay_samples).plant_z
+    b = np.concatenate([np.zeros(delay_samples), b])
+    n = max(a.size, b.size)
+    a, b = np.pad(a, (0, n - a.size)), np.pad(b, (0, n - b.size))
+
+    def dist(poles: np.ndarray) -> np.ndarray:
+        if plane == "s":
+            with np.errstate(divide="ignore"):  # a pole at z = 0 is at -inf in the s-plane
+                poles = np.log(poles.astype(complex)) / ts_s
+        d = np.abs(poles - point)
+        return np.min(np.where(np.isfinite(d), d, np.inf), axis=-1)
+
+    grid = np.geomspace(kc_lo, kc_hi, 600)
+    i = int(np.argmin(dist(_locus_poles(grid, a, b))))
+    lo, hi = math.log(grid[max(i - 1, 0)]), math.log(grid[min(i + 1, grid.size - 1)])
+    res = minimize_scalar(lambda lk: float(dist(_locus_poles(np.array([math.exp(lk)]), a, b))[0]),
+                          bounds=(lo, hi), method="bounded", options={"xatol": 1e-10})
+    best = math.exp(res.x) if res.fun <= dist(_locus_poles(grid[i:i + 1], a, b))[0] else grid[i]
+    return float(min(max(best, kc_lo), kc_hi))

@@ -12,6 +12,10 @@ Routes
     Controls -> the feasible-Kc interval over the model box (heavy; cached).
 ``POST /api/identify``
     Controls -> least-squares fit of Km, Tm on the detailed robot's square-wave test (heavy).
+``POST /api/locus_kc``
+    ``{"controls": ..., "point": [re, im], "plane": "s"|"z"}`` -> ``{"kc": ...}``: the Kc whose
+    closed-loop pole is nearest to the point (dragging a pole on the root locus or z-plane;
+    :func:`ev3drive.analysis.root_locus.kc_for_pole`).
 ``POST /api/save``
     Controls -> ``{"toml": ..., "filename": ...}``, a file ``ev3drive simulate --params`` reads.
 ``POST /api/load``
@@ -269,6 +273,25 @@ def _api_load(body: Any) -> dict[str, Any]:
     return {"controls": c.to_dict(), "notes": notes}
 
 
+_KC_SPEC = next(sp for sp in CONTROL_SPECS if sp.name == "kc")
+
+
+def _api_locus_kc(body: Any) -> dict[str, Any]:
+    from ev3drive.analysis.root_locus import kc_for_pole
+
+    if not isinstance(body, dict) or set(body) - {"controls", "point", "plane"}:
+        raise ParameterError("locus_kc", type(body).__name__,
+                             'send {"controls": {...}, "point": [re, im], "plane": "s" | "z"}')
+    pt = body.get("point")
+    if (not isinstance(pt, list) or len(pt) != 2
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pt)):
+        raise ParameterError("point", str(pt)[:40], "must be [re, im], two numbers")
+    c = parse_controls(body.get("controls", {}))
+    kc = kc_for_pole(c.km, c.tm_s, c.ts_s, complex(pt[0], pt[1]), plane=body.get("plane", "s"),
+                     kc_lo=_KC_SPEC.lo, kc_hi=_KC_SPEC.hi)
+    return {"kc": kc}
+
+
 def _api_programs(body: Any) -> dict[str, Any]:
     if not isinstance(body, dict) or set(body) - {"controls", "target"}:
         raise ParameterError("programs", type(body).__name__,
@@ -282,6 +305,7 @@ _POST: dict[str, tuple[Callable[[Any], dict[str, Any]], bool]] = {
     "/api/update": (lambda b: update_views(_controls_of(b)), False),
     "/api/interval": (lambda b: interval_view(_controls_of(b)), True),
     "/api/identify": (lambda b: identify_view(_controls_of(b)), True),
+    "/api/locus_kc": (_api_locus_kc, False),
     "/api/save": (_api_save, False),
     "/api/load": (_api_load, False),
     "/api/export": (lambda b: export_controllers(_controls_of(b)), False),

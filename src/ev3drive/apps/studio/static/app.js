@@ -119,6 +119,28 @@
     }
     interact(u) {
       const over = u.over;
+      // Dragging a closed-loop pole (this.poles: {points(), drag(x, y, timeStamp)}) instead of
+      // zooming: a press within 10 px of one of the poles drawn.
+      const nearPole = (ev) => {
+        if (!this.poles) return false;
+        const rect = over.getBoundingClientRect(), x = ev.clientX - rect.left, y = ev.clientY - rect.top;
+        return this.poles.points().some((p) => Math.hypot(u.valToPos(p[0], "x") - x, u.valToPos(p[1], "y") - y) <= 10);
+      };
+      over.addEventListener("mousemove", (ev) => { if (this.poles && !ev.buttons) over.style.cursor = nearPole(ev) ? "grab" : ""; });
+      over.addEventListener("mousedown", (ev) => {
+        if (ev.shiftKey || ev.button !== 0 || !nearPole(ev)) return;
+        // uPlot's own box-zoom listener sits on the same element: stop it too
+        ev.preventDefault(); ev.stopImmediatePropagation();
+        over.style.cursor = "grabbing";
+        const move = (e) => {
+          // this.u, not u: an update during the drag may rebuild the plot (new legend)
+          const cur = this.u, rect = cur.over.getBoundingClientRect();
+          this.poles.drag(cur.posToVal(e.clientX - rect.left, "x"), cur.posToVal(e.clientY - rect.top, "y"), e.timeStamp);
+        };
+        const up = () => { this.u.over.style.cursor = ""; window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up); };
+        window.addEventListener("mousemove", move);
+        window.addEventListener("mouseup", up);
+      }, true);
       over.addEventListener("wheel", (ev) => {
         ev.preventDefault();
         const f = ev.deltaY < 0 ? 0.8 : 1.25;
@@ -335,6 +357,33 @@
     return { x: [cx - s * w / 2, cx + s * w / 2], y: [cy - s * h / 2, cy + s * h / 2] };
   }
 
+  // A dragged pole -> Kc: the server finds the gain whose sampled closed-loop pole is nearest
+  // (kc_for_pole); the page only maps the pointer to plot coordinates. One request at a time,
+  // the newest pointer position kept, so the drag converges on where the pointer stops.
+  const poleDrag = { inflight: false, next: null };
+  function dragPole(plane, x, y, t) {
+    poleDrag.next = { plane, x, y, t };
+    if (!poleDrag.inflight) sendPoleDrag();
+  }
+  async function sendPoleDrag() {
+    const job = poleDrag.next;
+    poleDrag.next = null;
+    if (!job || !isFinite(job.x) || !isFinite(job.y)) return;
+    poleDrag.inflight = true;
+    try {
+      const r = await api("/api/locus_kc", { controls: readControls(), point: [job.x, job.y], plane: job.plane });
+      setValues({ kc: r.kc });
+      studio.poleDrags = (studio.poleDrags || 0) + 1;
+      studio.lastPoleKc = r.kc;
+      schedule(job.t);
+    } catch (e) {
+      showError(e);
+    } finally {
+      poleDrag.inflight = false;
+      if (poleDrag.next) sendPoleDrag();
+    }
+  }
+
   let P = null; // the plots, made once the page is laid out
   function makePlots() {
     P = {
@@ -350,6 +399,15 @@
       xy: new Plot("plot-xy", { xlabel: "x cm", ylabel: "y cm", xy: true }),
       ident: new Plot("plot-ident", { xlabel: "t s", ylabel: "angle deg" }),
       compare: new Plot("plot-compare", { xlabel: "t s", ylabel: "angle deg" }),
+    };
+    const closed = () => state.data && state.data.mode === "closed-loop";
+    P.locus.poles = { // the squares drawn: continuous and sampled poles in the s-plane
+      points: () => (closed() ? [...state.data.root_locus.poles_sampled, ...state.data.root_locus.poles_continuous] : []),
+      drag: (x, y, t) => dragPole("s", x, y, t),
+    };
+    P.zplane.poles = {
+      points: () => (closed() ? state.data.root_locus.poles_sampled_z : []),
+      drag: (x, y, t) => dragPole("z", x, y, t),
     };
   }
 
