@@ -101,6 +101,7 @@ _EXPORTS: dict[str, str] = {
     "design_feedback": "design.proportional",
     "ts_study": "design.proportional",
     "root_locus": "analysis.root_locus",
+    "kc_for_pole": "analysis.root_locus",
     "OpenLoopStepFamily": "analysis.openloop",
     "StepCase": "analysis.openloop",
     "RelativeSensitivityTFs": "analysis.openloop",
