@@ -150,6 +150,42 @@ def test_layout_every_view_present_and_clear_of_the_sticky_controls(studio, tmp_
     assert page.eval_on_selector("#num-sq_wave_freq_hz", "e => e.scrollWidth <= e.clientWidth")
 
 
+#: Page height bounds per viewport width (measured 2857 px at 1024 and 2307 px at 1440, with the
+#: views in two columns; at 1024 px the page was 3892 px tall in one column).
+MAX_PAGE_PX = {1024: 3000, 1440: 2500}
+
+
+def test_step_and_triangle_stay_in_view_beside_the_kc_control(studio):
+    page, _, _ = studio
+    width, height = page.viewport_size["width"], page.viewport_size["height"]
+    page.evaluate("window.scrollTo(0, 0)")
+    assert page.evaluate("document.documentElement.scrollHeight") <= MAX_PAGE_PX[width]
+    header = _box(page, "header")["h"]
+    side = _box(page, "#sidebar")
+
+    def watchable() -> None:
+        for sel in ("#plot-step", "#plot-tri"):
+            b = _box(page, sel)  # the whole plot area on screen, below the sticky header
+            assert header <= b["y"] and b["y"] + b["h"] <= height, (sel, b)
+            assert side["x"] + side["w"] <= b["x"] and b["x"] + b["w"] <= width, (sel, b)
+        for sel in ("#rng-kc", "#num-kc"):
+            b = _box(page, sel)
+            assert header <= b["y"] and b["y"] + b["h"] <= height, (sel, b)
+
+    watchable()
+    # moving Kc with the keyboard neither scrolls the page nor hides the responses
+    page.focus("#rng-kc")
+    n = page.evaluate("window.studio.updates")
+    for _ in range(3):
+        page.keyboard.press("ArrowRight")
+    settle(page, n)
+    assert page.evaluate("window.scrollY") == 0
+    watchable()
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+
+
 def test_moving_kc_past_the_saturation_bound_fails_the_spec_and_back_passes(studio):
     page, _, _ = studio
     bound = saturation_limit_kc(7.0, 0.1, FeedbackSpecs())  # the model point's bound, 4.9
