@@ -8,8 +8,11 @@ press on a slider (ArrowRight/ArrowLeft, a trusted ``input`` event), cycling thr
 battery, mass, Km0 (open loop) and SqWaveFreq. The page itself measures ``performance.now()``
 from the input event's time stamp to two animation frames after the new views were drawn (so
 paint is included): server time (four detailed-robot runs, the linear model, JSON) plus transfer,
-parsing and drawing of every view. The median over :data:`N_CHANGES` changes, after
-:data:`N_WARM` warm-up changes, is compared with the issue's 150 ms.
+parsing and drawing of every view. The p90 over :data:`N_CHANGES` changes, after
+:data:`N_WARM` warm-up changes, is compared with the issue's targets: 100 ms for Kc, Km and Tm
+(:data:`FAST_CONTROLS`), 200 ms for the others (Ts and battery change every robot run's grid or
+model). The machine's load average is printed before and after: on a shared machine the
+numbers move with it.
 
 A change of ThDotRef, SqWaveFreq, Ts or the model box also recomputes the feasible-Kc interval
 over the box (about 0.1-0.2 s, cached per box and specs); the page asks for it separately, so the
@@ -39,13 +42,15 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run",
                  "--disable-quic"]
-TARGET_MS = 150.0
-N_WARM = 5
-N_CHANGES = 21
+TARGET_MS = 100.0  # p90, Kc/Km/Tm
+SLOW_TARGET_MS = 200.0  # p90, every other control
+FAST_CONTROLS = ("kc", "km", "tm_s")
+N_WARM = 8
+N_CHANGES = 64
 #: (slider, mode) cycled through; SqWaveFreq also changes the run length and the interval key.
-CONTROLS = (("kc", "closed-loop"), ("km", "closed-loop"), ("tm_s", "closed-loop"),
-            ("battery_v", "closed-loop"), ("mass_kg", "closed-loop"), ("km0", "open-loop"),
-            ("sq_wave_freq_hz", "closed-loop"))
+CONTROLS = (("kc", "closed-loop"), ("km", "closed-loop"), ("kc", "closed-loop"),
+            ("tm_s", "closed-loop"), ("ts_s", "closed-loop"), ("battery_v", "closed-loop"),
+            ("mass_kg", "closed-loop"), ("km0", "open-loop"), ("sq_wave_freq_hz", "closed-loop"))
 
 
 def _poll(page: Any, expr: str, timeout_s: float = 20.0) -> Any:
@@ -217,6 +222,7 @@ def main() -> dict[str, Any]:
 
     from ev3drive.apps.studio.server import start_background
 
+    load_before = os.getloadavg()
     srv, _ = start_background("127.0.0.1", 0)
     profile = tempfile.mkdtemp(prefix="ev3drive-bench-chromium-")
     samples: list[dict[str, float]] = []
@@ -259,10 +265,18 @@ def main() -> dict[str, Any]:
 
     tot = [s["total"] for s in samples]
     med = statistics.median(tot)
+
+    def p90(v: list[float]) -> float:
+        return sorted(v)[int(0.9 * (len(v) - 1))]
+
+    fast = [v for k, vs in per_control.items() if k in FAST_CONTROLS for v in vs]
+    slow = [v for k, vs in per_control.items() if k not in FAST_CONTROLS for v in vs]
+    ok = p90(fast) <= TARGET_MS and p90(slow) <= SLOW_TARGET_MS
     res = {
         "case": case,
         "median_ms": med,
-        "p90_ms": sorted(tot)[int(0.9 * (len(tot) - 1))],
+        "p90_fast_ms": p90(fast), "p90_slow_ms": p90(slow),
+        "p90_ms": p90(tot),
         "max_ms": max(tot),
         "server_median_ms": statistics.median(s["server"] for s in samples),
         "round_trip_median_ms": statistics.median(s["roundTrip"] for s in samples),
@@ -271,12 +285,19 @@ def main() -> dict[str, Any]:
         "per_control_median_ms": {k: statistics.median(v) for k, v in per_control.items()},
         "first_load_ms": first_ms,
         "interval_ms": interval_ms,
-        "target_ms": TARGET_MS,
-        "status": "PASS" if med < TARGET_MS else "FAIL",
+        "target_ms": TARGET_MS, "slow_target_ms": SLOW_TARGET_MS,
+        "load_average_before": load_before, "load_average_after": os.getloadavg(),
+        "status": "PASS" if ok else "FAIL",
     }
-    print(f"{'control change -> views painted (median)':46s} {med:8.1f} ms   "
-          f"[{res['status']} vs {TARGET_MS:g} ms]")
-    print(f"{'  p90 / max':46s} {res['p90_ms']:8.1f} / {res['max_ms']:.1f} ms")
+    print(f"{'load average before / after (1, 5, 15 min)':46s} "
+          f"{' '.join(f'{v:.2f}' for v in load_before)} / "
+          f"{' '.join(f'{v:.2f}' for v in res['load_average_after'])}")
+    print(f"{'control change -> views painted: p90 Kc/Km/Tm':46s} {p90(fast):8.1f} ms   "
+          f"[{'PASS' if p90(fast) <= TARGET_MS else 'FAIL'} vs {TARGET_MS:g} ms]")
+    print(f"{'  p90 of the other controls':46s} {p90(slow):8.1f} ms   "
+          f"[{'PASS' if p90(slow) <= SLOW_TARGET_MS else 'FAIL'} vs {SLOW_TARGET_MS:g} ms]")
+    print(f"{'  median / p90 / max, all':46s} {med:8.1f} / {res['p90_ms']:.1f} / "
+          f"{res['max_ms']:.1f} ms")
     print(f"{'  server: views (4 robot runs + linear model)':46s} "
           f"{res['server_median_ms']:8.1f} ms")
     print(f"{'  request round trip (incl. JSON both ends)':46s} "

@@ -10,7 +10,12 @@ import control
 import numpy as np
 import pytest
 
-from ev3drive.analysis.openloop import ol_step_family, relative_sensitivity_tfs
+from ev3drive.analysis.openloop import (
+    ol_step_family,
+    relative_sensitivity_latex,
+    relative_sensitivity_response,
+    relative_sensitivity_tfs,
+)
 from ev3drive.analysis.root_locus import kc_for_pole, root_locus
 from ev3drive.design.proportional import design_feedback, feasible_kc_interval, peak_vs_kc, ts_study
 from ev3drive.errors import ParameterError
@@ -213,3 +218,18 @@ def test_kc_for_pole_off_the_locus_and_at_the_range_ends() -> None:
         kc_for_pole(km, tm, ts, 0.5, plane="w")
     with pytest.raises(ParameterError, match="point"):
         kc_for_pole(km, tm, ts, complex(math.nan, 0))
+
+
+def test_relative_sensitivity_response_is_the_tfs_on_the_imaginary_axis() -> None:
+    w = np.geomspace(0.1, 600.0, 50)
+    rs = relative_sensitivity_response(7.0, 0.1, 0.02, 4.1, w)
+    tfs = relative_sensitivity_tfs(7.0, 0.1, 0.02, 4.1)
+    for key in ("ol_km", "ol_tm", "cl_km", "cl_tm", "sensitivity"):
+        ref = np.asarray(getattr(tfs, key)(1j * w)).ravel()
+        assert rs[key].shape == (50,)
+        np.testing.assert_allclose(rs[key], ref, rtol=1e-12, err_msg=key)
+    # the handout's identity cl = S0 ol holds on the numbers too
+    np.testing.assert_allclose(rs["cl_km"], rs["sensitivity"] * rs["ol_km"], rtol=1e-12)
+    assert tfs.latex == relative_sensitivity_latex()
+    with pytest.raises(ParameterError, match="kc"):
+        relative_sensitivity_response(7.0, 0.1, 0.02, 0.0, w)

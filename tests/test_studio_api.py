@@ -78,6 +78,9 @@ def test_page_and_static_files_are_served_locally(srv):
     for name, ctype in (("app.js", "text/javascript"), ("style.css", "text/css")):
         status, hdr, body = request(srv, "GET", f"/static/{name}")
         assert status == 200 and hdr["content-type"].startswith(ctype)
+        # the one http:// allowed is the SVG namespace name written into exported SVG files
+        # (an identifier, never fetched)
+        body = body.replace(b'xmlns="http://www.w3.org/2000/svg"', b"", 1)
         assert b"http://" not in body and b"https://" not in body and b"@import" not in body
     status, _, body = request(srv, "GET", "/api/schema")
     schema = json.loads(body)
@@ -568,3 +571,29 @@ def test_locus_kc_bad_input_is_400(srv, body, needle):
     assert status == 400
     err = json.loads(data)
     assert err["status"] == 400 and needle in err["error"], err
+
+
+def test_update_resends_the_identification_view_only_when_it_changed(srv):
+    from ev3drive.apps.studio import views
+
+    _, a = post(srv, "/api/update", {"controls": {"kc": 4}, "have": {}})
+    key = a["ident"]["key"]
+    assert len(key) == 16 and a["ident"]["fit_pct"]["left"] is not None
+    _, b = post(srv, "/api/update", {"controls": {"kc": 9}, "have": {"ident": key}})
+    assert b["ident"] == {"key": key, "same": True}
+    # the cache is sound: the open-loop test computed afresh at another Kc is the same view
+    views._ident_view.cache_clear()
+    _, c = post(srv, "/api/update", {"kc": 9})
+    assert c["ident"] == a["ident"]
+    # a change the test does see (Vm) gives a new key and the whole view
+    _, d = post(srv, "/api/update", {"controls": {"kc": 9, "vm_pct": 40}, "have": {"ident": key}})
+    assert d["ident"]["key"] != key and d["ident"]["vm_pct"] == 40
+
+
+@pytest.mark.parametrize("have", [[], {"ident": 3}, {"bode": "x"}, {"ident": "k" * 65}])
+def test_update_bad_have_is_400(srv, have):
+    status, _, data = request(srv, "POST", "/api/update", {"controls": {}, "have": have})
+    assert status == 400
+    err = json.loads(data)
+    assert err["status"] == 400 and 'have = ' in err["error"] and 'must be {"ident": KEY}' in \
+        err["error"], err

@@ -406,8 +406,19 @@ def test_dragging_a_closed_loop_pole_sets_kc(studio):
     settle(page, n)
     wait(page, "!window.studio.busy")
     kc = float(page.input_value("#num-kc"))
-    assert abs(kc - 10.0) < 0.3, kc  # one pixel of the drop is about 0.05 %/deg here
     assert kc == float(f"{page.evaluate('window.studio.lastPoleKc'):.6g}")
+    # the drop lands on a whole pixel: Kc is the library's gain for a point within a pixel of
+    # the Kc = 10 pole (kc_for_pole at the pixel's corners bounds it)
+    from ev3drive.analysis.root_locus import kc_for_pole
+
+    corners = page.evaluate(f"""(() => {{ const u = window.studio.plots['plot-locus'].u,
+        r = u.over.getBoundingClientRect(), out = [];
+        for (const dx of [-1, 1]) for (const dy of [-1, 1])
+          out.push([u.posToVal({x1} - r.left + dx, 'x'), u.posToVal({y1} - r.top + dy, 'y')]);
+        return out; }})()""")
+    ks = [kc_for_pole(c.km, c.tm_s, c.ts_s, complex(*p), plane="s") for p in corners]
+    assert min(ks) * 0.999 <= kc <= max(ks) * 1.001, (kc, ks)
+    assert min(ks) < 10.0 < max(ks)
     assert page.evaluate("window.studio.plots['plot-locus'].zoomed") is False  # not a box zoom
     assert page.inner_text("#locus-caption").startswith(f"Closed-loop poles at Kc = {kc:.4g}:")
     n = page.evaluate("window.studio.updates")

@@ -4,12 +4,16 @@
   controller fixed: the sympy closed form, python-control's continuous simulation, and the
   sampled-data realisation (Tustin controller on the ZOH plant), with the final value ``Km/Km0``.
 * :func:`relative_sensitivity_tfs`: the symbolic relative-error transfer functions of ``T_OL`` and
-  ``T_CL`` turned into python-control systems for given numbers.
+  ``T_CL`` turned into python-control systems for given numbers;
+  :func:`relative_sensitivity_response`: the same expressions evaluated on ``s = j w`` without
+  building the systems (sympy's ``cancel`` for every new gain takes about 100 ms; the compiled
+  expressions take well under a millisecond), for a display that follows a moving gain.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import control
@@ -35,6 +39,8 @@ __all__ = [
     "RelativeSensitivityTFs",
     "ol_step_family",
     "relative_sensitivity_tfs",
+    "relative_sensitivity_response",
+    "relative_sensitivity_latex",
 ]
 
 
@@ -184,9 +190,61 @@ def relative_sensitivity_tfs(
     def tf(e: sp.Expr) -> control.TransferFunction:
         return expr_to_tf(e, {k: v for k, v in vals.items() if SYMBOLS[k] in e.free_symbols})
 
-    latex = {f"ol_{p}": ol[p].latex for p in ol} | {f"cl_{p}": cl[p].latex for p in cl}
-    latex["ratio"] = cmp.latex
+    latex = relative_sensitivity_latex()
     return RelativeSensitivityTFs(
         tf(ol["Km"].nominal), tf(ol["Tm"].nominal), tf(cl["Km"].nominal), tf(cl["Tm"].nominal),
         tf(cmp.nominal_sensitivity), latex,
     )
+
+
+@functools.cache
+def relative_sensitivity_latex() -> dict[str, str]:
+    """The formulas of the relative sensitivities (``ol_Km``, ``ol_Tm``, ``cl_Km``, ``cl_Tm``,
+    ``ratio``), as LaTeX; they hold for any numbers."""
+    ol, cl, cmp = ol_relative_sensitivities(), cl_relative_sensitivities(), compare_sensitivities()
+    latex = {f"ol_{p}": ol[p].latex for p in ol} | {f"cl_{p}": cl[p].latex for p in cl}
+    latex["ratio"] = cmp.latex
+    return latex
+
+
+_RESPONSE_KEYS = ("ol_km", "ol_tm", "cl_km", "cl_tm", "sensitivity")
+
+
+@functools.cache
+def _relative_sensitivity_lambdas() -> dict[str, Callable[..., np.ndarray]]:
+    ol, cl, cmp = ol_relative_sensitivities(), cl_relative_sensitivities(), compare_sensitivities()
+    exprs = (ol["Km"].nominal, ol["Tm"].nominal, cl["Km"].nominal, cl["Tm"].nominal,
+             cmp.nominal_sensitivity)
+    args = tuple(SYMBOLS[k] for k in ("s", "Km0", "Tm0", "To", "Kc"))
+    return {k: sp.lambdify(args, e, "numpy") for k, e in zip(_RESPONSE_KEYS, exprs, strict=True)}
+
+
+def relative_sensitivity_response(km0: float, tm0_s: float, to_s: float, kc: float,
+                                  w_rad_s: np.ndarray) -> dict[str, np.ndarray]:
+    """The relative sensitivities of :func:`relative_sensitivity_tfs` on ``s = j w``.
+
+    The same symbolic expressions, compiled once with :func:`sympy.lambdify` and evaluated
+    numerically, so a new ``Kc`` costs no symbolic work.
+
+    Parameters
+    ----------
+    km0, tm0_s, to_s, kc : float
+        The nominal point, the open-loop roll-off and the feedback gain.
+    w_rad_s : ndarray
+        Frequencies, rad/s.
+
+    Returns
+    -------
+    dict of str to ndarray
+        Complex responses ``ol_km``, ``ol_tm``, ``cl_km``, ``cl_tm`` (``(1/T) dT/dp``, multiply
+        by ``p`` for ``(p/T) dT/dp``) and ``sensitivity`` (the nominal ``S0``).
+    """
+    for name, v in (("km0", km0), ("tm0_s", tm0_s), ("to_s", to_s), ("kc", kc)):
+        check_positive(name, v)
+    s = 1j * np.asarray(w_rad_s, dtype=float)
+    out = {}
+    for k, f in _relative_sensitivity_lambdas().items():
+        with np.errstate(divide="ignore", invalid="ignore"):
+            out[k] = np.broadcast_to(np.asarray(f(s, km0, tm0_s, to_s, kc), dtype=complex),
+                                     s.shape).copy()
+    return out

@@ -7,7 +7,9 @@ Routes
 ``GET /api/schema``
     The controls' table (labels, units, ranges, defaults).
 ``POST /api/update``
-    Controls -> every view (:func:`ev3drive.apps.studio.views.update_views`).
+    Controls (or ``{"controls": ..., "have": {"ident": KEY}}``) -> every view
+    (:func:`ev3drive.apps.studio.views.update_views`; a view the page already holds is
+    answered ``{"key": KEY, "same": true}``).
 ``POST /api/interval``
     Controls -> the feasible-Kc interval over the model box (heavy; cached).
 ``POST /api/identify``
@@ -147,9 +149,14 @@ def _error(status: int, message: str, field: str | None = None,
 
 
 def _ok(data: Any) -> Response:
-    # encoding.jsonable turns numpy scalars and inf/nan into JSON's numbers and nulls
-    body = json.dumps(jsonable(data), allow_nan=False, separators=(",", ":")).encode()
-    return Response(body, media_type="application/json", headers=_HEADERS)
+    # The views are plain lists and floats already: encoding them directly saves jsonable's
+    # walk over every number (24 of 36 ms for a 180 kB answer). Anything json refuses (a NumPy
+    # integer, a nan or inf) goes through encoding.jsonable, which makes numbers and nulls.
+    try:
+        text = json.dumps(data, allow_nan=False, separators=(",", ":"))
+    except (TypeError, ValueError):
+        text = json.dumps(jsonable(data), allow_nan=False, separators=(",", ":"))
+    return Response(text.encode(), media_type="application/json", headers=_HEADERS)
 
 
 # --- request checks ---------------------------------------------------------------------------
@@ -258,6 +265,18 @@ def _controls_of(body: Any) -> Controls:
     return parse_controls(body)
 
 
+def _api_update(body: Any) -> dict[str, Any]:
+    # {"controls": ..., "have": {"ident": KEY}} from the page, or the bare controls
+    if isinstance(body, dict) and "have" in body and set(body) == {"controls", "have"}:
+        have = body["have"]
+        if not isinstance(have, dict) or any(
+                not isinstance(k, str) or not isinstance(v, str) or len(v) > 64
+                for k, v in have.items()) or set(have) - {"ident"}:
+            raise ParameterError("have", str(have)[:40], 'must be {"ident": KEY}')
+        return update_views(parse_controls(body["controls"]), have)
+    return update_views(_controls_of(body))
+
+
 def _api_save(body: Any) -> dict[str, Any]:
     c = _controls_of(body)
     return {"toml": save_toml(c), "filename": f"ev3drive-{c.mode}-Kc{c.kc:g}.toml"}
@@ -302,7 +321,7 @@ def _api_programs(body: Any) -> dict[str, Any]:
 
 #: path -> (job, heavy)
 _POST: dict[str, tuple[Callable[[Any], dict[str, Any]], bool]] = {
-    "/api/update": (lambda b: update_views(_controls_of(b)), False),
+    "/api/update": (_api_update, False),
     "/api/interval": (lambda b: interval_view(_controls_of(b)), True),
     "/api/identify": (lambda b: identify_view(_controls_of(b)), True),
     "/api/locus_kc": (_api_locus_kc, False),

@@ -14,7 +14,9 @@ for it. The auto-fit of the identification view is :mod:`ev3drive.apps.studio.au
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import hashlib
 import math
 import threading
 import time
@@ -144,27 +146,26 @@ def _bode(c: Controls, lin: SampledLoop) -> dict[str, Any]:
     return out
 
 
-@functools.lru_cache(maxsize=128)
-def _rel_tfs(km: float, tm_s: float, to_s: float, kc: float) -> Any:
-    from ev3drive.analysis.openloop import relative_sensitivity_tfs
-
-    return relative_sensitivity_tfs(km, tm_s, to_s, kc)
-
-
 def _relative_sensitivity(c: Controls, w: np.ndarray) -> dict[str, Any]:
     """``|(p/T) dT/dp|`` for ``p`` = Km, Tm of the open-loop series and of the closed loop, at
-    the model point, from :func:`ev3drive.analysis.openloop.relative_sensitivity_tfs` (the
-    handout's formulas, derived symbolically; ``cl = S0 ol``). Continuous time, in dB."""
-    rs = _rel_tfs(c.km, c.tm_s, c.to_s, c.kc)
-    s = 1j * w
+    the model point, from :func:`ev3drive.analysis.openloop.relative_sensitivity_response` (the
+    handout's formulas, derived symbolically and compiled once; ``cl = S0 ol``). Continuous
+    time, in dB."""
+    from ev3drive.analysis.openloop import (
+        relative_sensitivity_latex,
+        relative_sensitivity_response,
+    )
 
-    def db(tf: Any, scale: float) -> list[float | None]:
+    rs = relative_sensitivity_response(c.km, c.tm_s, c.to_s, c.kc, w)
+    latex = relative_sensitivity_latex()
+
+    def db(resp: np.ndarray, scale: float) -> list[float | None]:
         with np.errstate(divide="ignore"):
-            return _arr(20 * np.log10(np.abs(scale * np.asarray(tf(s)).ravel())), decimals=3)
+            return _arr(20 * np.log10(np.abs(scale * resp)), decimals=3)
 
-    return {"ol_km_db": db(rs.ol_km, c.km), "ol_tm_db": db(rs.ol_tm, c.tm_s),
-            "cl_km_db": db(rs.cl_km, c.km), "cl_tm_db": db(rs.cl_tm, c.tm_s),
-            "latex": {k: rs.latex[k] for k in ("cl_Km", "cl_Tm", "ratio")}}
+    return {"ol_km_db": db(rs["ol_km"], c.km), "ol_tm_db": db(rs["ol_tm"], c.tm_s),
+            "cl_km_db": db(rs["cl_km"], c.km), "cl_tm_db": db(rs["cl_tm"], c.tm_s),
+            "latex": {k: latex[k] for k in ("cl_Km", "cl_Tm", "ratio")}}
 
 
 def _root_locus(c: Controls, lin: SampledLoop) -> dict[str, Any]:
@@ -295,16 +296,37 @@ def ident_run(c: Controls) -> SimResult:
     return simulate(c.sim_config(mode="identify", duration_s=run_length_s(c, LAB_RUN_S)))
 
 
-def update_views(c: Controls) -> dict[str, Any]:
+def _ident_inputs(c: Controls) -> Controls:
+    # the square-wave test is open loop at Vm: the feedback gain and the mode play no part
+    # (tests/test_studio_api.py checks that the view is the same for two gains)
+    return dataclasses.replace(c, kc=Controls.kc, mode="closed-loop")
+
+
+@functools.lru_cache(maxsize=32)
+def _ident_view(key: Controls) -> dict[str, Any]:
+    view = _ident(key, ident_run(key))
+    view["key"] = hashlib.sha256(repr(key).encode()).hexdigest()[:16]
+    return view
+
+
+def update_views(c: Controls, have: dict[str, str] | None = None) -> dict[str, Any]:
     """Compute every view of the page for the controls ``c``.
+
+    Parameters
+    ----------
+    c : Controls
+    have : dict, optional
+        ``{"ident": key}``: the page already holds the identification view of that key; if it
+        is still current it is answered as ``{"key": key, "same": True}`` instead of resent
+        (a Kc, Ts... change leaves the open-loop test alone: a fifth of the answer's bytes).
 
     Returns
     -------
     dict
         ``bode``, ``root_locus``, ``step``, ``triangle``, ``command``, ``xy``, ``specs``,
-        ``ident``, ``kc_limits`` (the linear point model's saturation and stability bounds),
-        ``interval`` (the feasible-Kc interval if already computed for this box and specs,
-        else ``None``: fetch it with :func:`interval_view`) and ``server_ms``.
+        ``ident`` (with its ``key``), ``kc_limits`` (the linear point model's saturation and
+        stability bounds), ``interval`` (the feasible-Kc interval if already computed for this
+        box and specs, else ``None``: fetch it with :func:`interval_view`) and ``server_ms``.
     """
     t0 = time.perf_counter()
     lin = linear_loop(c)
@@ -315,7 +337,6 @@ def update_views(c: Controls) -> dict[str, Any]:
     tri = ver.triangle
     stp = simulate(c.sim_config(duration_s=round(STEP_RUN_S / ts) * ts,
                                 reference=step(c.step_deg, STEP_START_S)))
-    ide = ident_run(c)
     tri_view, u_lin = _response(tri, lin)
     step_view, _ = _response(stp, lin)
     st = _stride(tri.time_s.size)
@@ -336,7 +357,7 @@ def update_views(c: Controls) -> dict[str, Any]:
         "xy": {"x_cm": _arr(100 * tri.x_m, st, 2), "y_cm": _arr(100 * tri.y_m, st, 2),
                "final_heading_deg": _num(tri.summary["final_heading_deg"], 4)},
         "specs": _specs(c, lin, list(ver.checks)),
-        "ident": _ident(c, ide),
+        "ident": _ident_or_same(c, have),
         "kc_limits": {"saturation": _num(_saturation_limit(c.km, c.tm_s, specs)),
                       "stability": _num(stability_limit_kc(c.km, c.tm_s, ts))},
         "interval": cached_interval(c),
@@ -346,6 +367,13 @@ def update_views(c: Controls) -> dict[str, Any]:
     }
     out["server_ms"] = round((time.perf_counter() - t0) * 1e3, 2)
     return out
+
+
+def _ident_or_same(c: Controls, have: dict[str, str] | None) -> dict[str, Any]:
+    view = _ident_view(_ident_inputs(c))
+    if have and have.get("ident") == view["key"]:
+        return {"key": view["key"], "same": True}
+    return view
 
 
 @functools.lru_cache(maxsize=256)

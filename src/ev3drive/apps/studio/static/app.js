@@ -540,6 +540,16 @@
     sendUpdate();
   }
 
+  // Runs cb once the frame showing the current DOM has been painted: a message posted from
+  // an animation-frame callback is delivered after that frame's rendering steps.
+  function afterPaint(cb) {
+    requestAnimationFrame(() => {
+      const ch = new MessageChannel();
+      ch.port1.onmessage = () => cb();
+      ch.port2.postMessage(0);
+    });
+  }
+
   async function sendUpdate() {
     state.inflight = true;
     state.dirty = false;
@@ -549,8 +559,13 @@
     const seq = ++state.seq;
     try {
       const tReq = performance.now();
-      const data = await api("/api/update", controls, seq);
+      const have = state.data && state.data.ident.key ? { ident: state.data.ident.key } : {};
+      const data = await api("/api/update", { controls, have }, seq);
       const tResp = performance.now();
+      // the identification test did not change (a Kc change): keep the view and its plot
+      const identSame = !!data.ident.same;
+      if (identSame) data.ident = state.data.ident;
+      state.identSame = identSame;
       clearError();
       state.data = data;
       state.controls = controls;
@@ -561,7 +576,7 @@
       }
       renderAll(data);
       const tRendered = performance.now();
-      requestAnimationFrame(() => requestAnimationFrame(() => {
+      afterPaint(() => {
         const tPaint = performance.now();
         studio.updates += 1;
         studio.lastMs = tPaint - t0;
@@ -570,7 +585,7 @@
         if (studio.history.length > 400) studio.history.shift();
         document.body.dataset.updates = String(studio.updates);
         $("status").textContent = `updated in ${studio.lastMs.toFixed(0)} ms (server ${data.server_ms.toFixed(0)} ms)`;
-      }));
+      });
       if (!data.interval && state.intervalWanted !== data.interval_key) fetchInterval(controls, data.interval_key);
     } catch (e) {
       if (e.status !== 409) showError(e);
@@ -643,7 +658,7 @@
     renderZ(d);
     renderNyquist(d);
     renderXY(d);
-    renderIdent(d);
+    if (!state.identSame) renderIdent(d);
     renderInterval();
   }
 
