@@ -5,7 +5,9 @@ clients for 20 s against ``ev3drive studio`` in its own process; resets and p99 
 The studio server runs in this process on an ephemeral port of 127.0.0.1; headless Chromium
 (Debian's ``/usr/bin/chromium``, driven by Playwright) loads the page. Each change is a real key
 press on a slider (ArrowRight/ArrowLeft, a trusted ``input`` event), cycling through Kc, Km, Tm,
-battery, mass, Km0 (open loop) and SqWaveFreq. The page itself measures ``performance.now()``
+battery, mass, Km0 (open loop) and SqWaveFreq, or a typed value: Ts (0.004/0.005) and a Kc
+never used before (``kc_new``: the slider's steps revisit values the server has cached, a drag
+does not). The page itself measures ``performance.now()``
 from the input event's time stamp to two animation frames after the new views were drawn (so
 paint is included): server time (four detailed-robot runs, the linear model, JSON) plus transfer,
 parsing and drawing of every view. The p90 over :data:`N_CHANGES` changes, after
@@ -44,11 +46,11 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networki
                  "--disable-quic"]
 TARGET_MS = 100.0  # p90, Kc/Km/Tm
 SLOW_TARGET_MS = 200.0  # p90, every other control
-FAST_CONTROLS = ("kc", "km", "tm_s")
+FAST_CONTROLS = ("kc", "kc_new", "km", "tm_s")
 N_WARM = 8
 N_CHANGES = 64
 #: (slider, mode) cycled through; SqWaveFreq also changes the run length and the interval key.
-CONTROLS = (("kc", "closed-loop"), ("km", "closed-loop"), ("kc", "closed-loop"),
+CONTROLS = (("kc", "closed-loop"), ("km", "closed-loop"), ("kc_new", "closed-loop"),
             ("tm_s", "closed-loop"), ("ts_s", "closed-loop"), ("battery_v", "closed-loop"),
             ("mass_kg", "closed-loop"), ("km0", "open-loop"), ("sq_wave_freq_hz", "closed-loop"))
 
@@ -66,10 +68,25 @@ def _poll(page: Any, expr: str, timeout_s: float = 20.0) -> Any:
         time.sleep(0.005)
 
 
+#: Ts is typed, not stepped: a slider step gives Ts like 5.014 ms, which the detailed robot's
+#: 6 s verification run refuses (not a whole number of samples).
+TYPED = {"ts_s": ("0.004", "0.005")}
+
+
+_fresh = iter(range(10**6))
+
+
 def _press(page: Any, slider: str, key: str) -> dict[str, float]:
     n = page.evaluate("window.studio.updates")
-    page.focus(f"#rng-{slider}")
-    page.keyboard.press(key)
+    if slider == "kc_new":  # a Kc never shown before, as along a drag (no cache helps)
+        page.fill("#num-kc", f"{3.0 + 0.0173 * next(_fresh):.4f}")
+        page.press("#num-kc", "Enter")
+    elif slider in TYPED:
+        page.fill(f"#num-{slider}", TYPED[slider][key != "ArrowRight"])
+        page.press(f"#num-{slider}", "Enter")
+    else:
+        page.focus(f"#rng-{slider}")
+        page.keyboard.press(key)
     _poll(page, f"window.studio.updates > {n}")
     h = page.evaluate("window.studio.history[window.studio.history.length - 1]")
     return {k: float(v) for k, v in h.items()}
