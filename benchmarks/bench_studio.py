@@ -5,16 +5,16 @@ clients for 20 s against ``ev3drive studio`` in its own process; resets and p99 
 The studio server runs in this process on an ephemeral port of 127.0.0.1; headless Chromium
 (Debian's ``/usr/bin/chromium``, driven by Playwright) loads the page. Each change is a real key
 press on a slider (ArrowRight/ArrowLeft, a trusted ``input`` event), cycling through Kc, Km, Tm,
-battery, mass, Km0 (open loop) and SqWaveFreq, or a typed value: Ts (0.004/0.005) and a Kc
-never used before (``kc_new``: the slider's steps revisit values the server has cached, a drag
-does not). The page itself measures ``performance.now()``
-from the input event's time stamp to two animation frames after the new views were drawn (so
-paint is included): server time (four detailed-robot runs, the linear model, JSON) plus transfer,
-parsing and drawing of every view. The p90 over :data:`N_CHANGES` changes, after
-:data:`N_WARM` warm-up changes, is compared with the issue's targets: 100 ms for Kc, Km and Tm
-(:data:`FAST_CONTROLS`), 200 ms for the others (Ts and battery change every robot run's grid or
-model). The machine's load average is printed before and after: on a shared machine the
-numbers move with it.
+battery, mass, Km0 (open loop), SqWaveFreq and Ts (its slider steps through the periods that
+divide the 6 s ramp test), or a typed Kc never used before (``kc_new``: the slider's steps
+revisit values the server has cached, a drag does not). The page itself measures
+``performance.now()`` from the input event's time stamp until the frame showing the new views
+has been painted (an animation frame, then a posted message): server time (four detailed-robot
+runs, the linear model, JSON) plus transfer, parsing and drawing of every view. The p90 over
+:data:`N_CHANGES` changes, after :data:`N_WARM` warm-up changes, is compared with the issue's
+targets: 100 ms for Kc, Km and Tm (:data:`FAST_CONTROLS`), 200 ms for the others (Ts and
+battery change every robot run's grid or model). The machine's load average is printed before
+and after: on a shared machine the numbers move with it.
 
 A change of ThDotRef, SqWaveFreq, Ts or the model box also recomputes the feasible-Kc interval
 over the box (about 0.1-0.2 s, cached per box and specs); the page asks for it separately, so the
@@ -68,11 +68,6 @@ def _poll(page: Any, expr: str, timeout_s: float = 20.0) -> Any:
         time.sleep(0.005)
 
 
-#: Ts is typed, not stepped: a slider step gives Ts like 5.014 ms, which the detailed robot's
-#: 6 s verification run refuses (not a whole number of samples).
-TYPED = {"ts_s": ("0.004", "0.005")}
-
-
 _fresh = iter(range(10**6))
 
 
@@ -81,9 +76,6 @@ def _press(page: Any, slider: str, key: str) -> dict[str, float]:
     if slider == "kc_new":  # a Kc never shown before, as along a drag (no cache helps)
         page.fill("#num-kc", f"{3.0 + 0.0173 * next(_fresh):.4f}")
         page.press("#num-kc", "Enter")
-    elif slider in TYPED:
-        page.fill(f"#num-{slider}", TYPED[slider][key != "ArrowRight"])
-        page.press(f"#num-{slider}", "Enter")
     else:
         page.focus(f"#rng-{slider}")
         page.keyboard.press(key)

@@ -597,3 +597,17 @@ def test_update_bad_have_is_400(srv, have):
     err = json.loads(data)
     assert err["status"] == 400 and 'have = ' in err["error"] and 'must be {"ident": KEY}' in \
         err["error"], err
+
+
+def test_ts_slider_steps_only_through_periods_the_robot_runs_accept(srv):
+    schema = json.loads(request(srv, "GET", "/api/schema")[2])
+    ts = next(c for c in schema["controls"] if c["name"] == "ts_s")
+    snap = ts["snap"]
+    assert snap[0] == 0.001 and snap[-1] == 0.05 and len(snap) == 29
+    assert 0.005 in snap and 0.0051 not in snap and 0.0096 in snap
+    for v in (0.0048, 0.0096, 0.0375):  # each one answers, the 6 s ramp a whole of samples
+        status, _, data = request(srv, "POST", "/api/update", {"ts_s": v})
+        assert status == 200, (v, data[:200])
+    status, _, data = request(srv, "POST", "/api/update", {"ts_s": 0.0051})
+    assert status == 400 and b"must be a whole number (>= 1) of Ts = 0.0051 s" in data
+    assert not any("snap" in c for c in schema["controls"] if c["name"] != "ts_s")

@@ -186,6 +186,18 @@ def test_step_and_triangle_stay_in_view_beside_the_kc_control(studio):
     settle(page, n)
 
 
+def test_ts_slider_steps_to_periods_the_robot_accepts(studio):
+    page, _, _ = studio
+    page.focus("#rng-ts_s")
+    for key, want in (("ArrowRight", "0.006"), ("ArrowLeft", "0.005")):
+        n = page.evaluate("window.studio.updates")
+        page.keyboard.press(key)
+        settle(page, n)
+        assert page.input_value("#num-ts_s") == want
+        assert page.locator(".msg:visible").count() == 0  # no refusal next to Ts
+        assert page.evaluate("window.studio.error") is None
+
+
 def test_moving_kc_past_the_saturation_bound_fails_the_spec_and_back_passes(studio):
     page, _, _ = studio
     bound = saturation_limit_kc(7.0, 0.1, FeedbackSpecs())  # the model point's bound, 4.9

@@ -292,10 +292,32 @@ def _check_combination(c: Controls) -> None:
         raise ParameterError("Tm min", c.tm_min_s, f"must be <= Tm max = {c.tm_max_s:g}")
 
 
+def ts_slider_values() -> list[float]:
+    """The sampling periods the Ts slider steps through: whole tenths of a millisecond in the
+    slider's range that divide the detailed robot's fixed 6 s ramp test
+    (:data:`ev3drive.specs.judge.RAMP_DURATION_S`), which refuses any other Ts (a run is a
+    whole number of samples). The text box still takes any Ts and explains a refusal."""
+    from ev3drive.specs.judge import RAMP_DURATION_S
+
+    spec = _SPECS["ts_s"]
+    out = []
+    for tenth in range(round(spec.slider_lo * 1e4), round(spec.slider_hi * 1e4) + 1):
+        n = RAMP_DURATION_S * 1e4 / tenth
+        if abs(n - round(n)) <= 1e-9 * n:
+            out.append(tenth / 1e4)
+    return out
+
+
 def controls_schema() -> dict[str, Any]:
-    """Return the controls' table and defaults for the page (it builds its sidebar from it)."""
-    return {"controls": [dataclasses.asdict(s) for s in CONTROL_SPECS], "modes": list(MODES),
-            "defaults": Controls().to_dict()}
+    """Return the controls' table and defaults for the page (it builds its sidebar from it).
+
+    A control with ``snap`` (Ts: :func:`ts_slider_values`) has a slider that steps through
+    those values only."""
+    controls = [dataclasses.asdict(s) for s in CONTROL_SPECS]
+    for c in controls:
+        if c["name"] == "ts_s":
+            c["snap"] = ts_slider_values()
+    return {"controls": controls, "modes": list(MODES), "defaults": Controls().to_dict()}
 
 
 # --- the design as a parameter file ----------------------------------------------------------

@@ -412,12 +412,17 @@
   }
 
   // ---------------------------------------------------------------- controls
+  // A control with `snap` (Ts) steps through the server's list: its slider is the list index.
+  const nearestIndex = (list, v) => list.reduce((best, x, i) =>
+    (Math.abs(Math.log(x / v)) < Math.abs(Math.log(list[best] / v)) ? i : best), 0);
   const sliderPos = (spec, v) => {
+    if (spec.snap) return nearestIndex(spec.snap, v);
     const f = spec.log ? Math.log(v / spec.slider_lo) / Math.log(spec.slider_hi / spec.slider_lo)
       : (v - spec.slider_lo) / (spec.slider_hi - spec.slider_lo);
     return Math.round(1000 * Math.min(1, Math.max(0, f)));
   };
   const sliderValue = (spec, pos) => {
+    if (spec.snap) return spec.snap[Math.min(spec.snap.length - 1, Math.max(0, pos))];
     const f = pos / 1000;
     const v = spec.log ? spec.slider_lo * Math.pow(spec.slider_hi / spec.slider_lo, f)
       : spec.slider_lo + f * (spec.slider_hi - spec.slider_lo);
@@ -448,6 +453,7 @@
       groups.get(spec.group).appendChild(row);
       const rng = row.querySelector("input[type=range]");
       const num = row.querySelector("input.num");
+      if (spec.snap) rng.max = String(spec.snap.length - 1);
       rng.addEventListener("input", (ev) => {
         num.value = String(sliderValue(spec, +rng.value));
         schedule(ev.timeStamp || performance.now());
