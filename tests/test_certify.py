@@ -183,3 +183,14 @@ def test_certify_only_some_metrics_keeps_the_verdicts(design: object) -> None:
     assert not math.isnan(full.worst_metric("phase_margin_deg")[0])
     with pytest.raises(Ev3DriveError, match="only"):
         certify(design, LAB_MODEL_BOX, n=2, refine=False, only={"speed"})
+
+
+def test_unstable_certificate_prints_unstable_not_minus_inf() -> None:
+    cert = certify(ProportionalDesign(0.005, kc=100.0), LAB_MODEL_BOX, SPECS, refine=False,
+                   metrics=False)
+    assert cert.unstable is True
+    assert (cert.min_headroom, cert.binding) == (-math.inf, "stability")
+    assert cert.headroom_text("saturation") == "unstable at corner (Km_min, Tm_min)"
+    assert "smallest headroom unstable (stability) at corner (Km_min, Tm_min)" in repr(cert)
+    assert "inf %" not in repr(cert)
+    assert cert.summary()["unstable"] is True

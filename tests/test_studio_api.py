@@ -78,6 +78,9 @@ def test_page_and_static_files_are_served_locally(srv):
     for name, ctype in (("app.js", "text/javascript"), ("style.css", "text/css")):
         status, hdr, body = request(srv, "GET", f"/static/{name}")
         assert status == 200 and hdr["content-type"].startswith(ctype)
+        # the one http:// allowed is the SVG namespace name written into exported SVG files
+        # (an identifier, never fetched)
+        body = body.replace(b'xmlns="http://www.w3.org/2000/svg"', b"", 1)
         assert b"http://" not in body and b"https://" not in body and b"@import" not in body
     status, _, body = request(srv, "GET", "/api/schema")
     schema = json.loads(body)
@@ -538,3 +541,73 @@ def test_programs_are_the_files_the_export_command_writes(srv, target, tmp_path:
     status, err = post(srv, "/api/programs", {"controls": {}, "target": "arduino"})
     assert status == 400
     assert err["error"] == "target = 'arduino': must be one of ['pybricks', 'ev3dev', 'c']"
+
+
+def test_locus_kc_maps_a_dragged_pole_to_the_library_gain(srv):
+    from ev3drive.analysis.root_locus import kc_for_pole
+    from ev3drive.apps.studio.controls import Controls
+
+    c = Controls()  # the page's defaults: Km, Tm, Ts of the locus
+    _, v = post(srv, "/api/update", {"kc": 10})
+    re_s, im_s = max(v["root_locus"]["poles_sampled"], key=lambda p: p[1])
+    _, r = post(srv, "/api/locus_kc", {"controls": {"kc": 4}, "point": [re_s, im_s],
+                                       "plane": "s"})
+    assert r["kc"] == kc_for_pole(c.km, c.tm_s, c.ts_s, complex(re_s, im_s), plane="s")
+    assert round(r["kc"], 3) == 10.0  # the pole's coordinates are sent to 6 digits
+    re_z, im_z = max(v["root_locus"]["poles_sampled_z"], key=lambda p: p[1])
+    _, r = post(srv, "/api/locus_kc", {"controls": {}, "point": [re_z, im_z], "plane": "z"})
+    assert round(r["kc"], 3) == 10.0
+
+
+@pytest.mark.parametrize(("body", "needle"), [
+    ({"point": [1, "x"]}, "point = \"[1, 'x']\": must be [re, im], two numbers"),
+    ({"point": [1]}, "must be [re, im], two numbers"),
+    ({"point": [0, 1], "plane": "w"}, "plane = 'w': must be \"s\" or \"z\""),
+    ({"point": [0, 1], "extra": 1}, 'send {"controls": {...}, "point": [re, im]'),
+    ({"point": [0, 1], "controls": {"kc": -1}}, "Kc = -1: must be in [0.01, 1000]"),
+])
+def test_locus_kc_bad_input_is_400(srv, body, needle):
+    status, _, data = request(srv, "POST", "/api/locus_kc", body)
+    assert status == 400
+    err = json.loads(data)
+    assert err["status"] == 400 and needle in err["error"], err
+
+
+def test_update_resends_the_identification_view_only_when_it_changed(srv):
+    from ev3drive.apps.studio import views
+
+    _, a = post(srv, "/api/update", {"controls": {"kc": 4}, "have": {}})
+    key = a["ident"]["key"]
+    assert len(key) == 16 and a["ident"]["fit_pct"]["left"] is not None
+    _, b = post(srv, "/api/update", {"controls": {"kc": 9}, "have": {"ident": key}})
+    assert b["ident"] == {"key": key, "same": True}
+    # the cache is sound: the open-loop test computed afresh at another Kc is the same view
+    views._ident_view.cache_clear()
+    _, c = post(srv, "/api/update", {"kc": 9})
+    assert c["ident"] == a["ident"]
+    # a change the test does see (Vm) gives a new key and the whole view
+    _, d = post(srv, "/api/update", {"controls": {"kc": 9, "vm_pct": 40}, "have": {"ident": key}})
+    assert d["ident"]["key"] != key and d["ident"]["vm_pct"] == 40
+
+
+@pytest.mark.parametrize("have", [[], {"ident": 3}, {"bode": "x"}, {"ident": "k" * 65}])
+def test_update_bad_have_is_400(srv, have):
+    status, _, data = request(srv, "POST", "/api/update", {"controls": {}, "have": have})
+    assert status == 400
+    err = json.loads(data)
+    assert err["status"] == 400 and 'have = ' in err["error"] and 'must be {"ident": KEY}' in \
+        err["error"], err
+
+
+def test_ts_slider_steps_only_through_periods_the_robot_runs_accept(srv):
+    schema = json.loads(request(srv, "GET", "/api/schema")[2])
+    ts = next(c for c in schema["controls"] if c["name"] == "ts_s")
+    snap = ts["snap"]
+    assert snap[0] == 0.001 and snap[-1] == 0.05 and len(snap) == 29
+    assert 0.005 in snap and 0.0051 not in snap and 0.0096 in snap
+    for v in (0.0048, 0.0096, 0.0375):  # each one answers, the 6 s ramp a whole of samples
+        status, _, data = request(srv, "POST", "/api/update", {"ts_s": v})
+        assert status == 200, (v, data[:200])
+    status, _, data = request(srv, "POST", "/api/update", {"ts_s": 0.0051})
+    assert status == 400 and b"must be a whole number (>= 1) of Ts = 0.0051 s" in data
+    assert not any("snap" in c for c in schema["controls"] if c["name"] != "ts_s")

@@ -150,6 +150,54 @@ def test_layout_every_view_present_and_clear_of_the_sticky_controls(studio, tmp_
     assert page.eval_on_selector("#num-sq_wave_freq_hz", "e => e.scrollWidth <= e.clientWidth")
 
 
+#: Page height bounds per viewport width (measured 2857 px at 1024 and 2307 px at 1440, with the
+#: views in two columns; at 1024 px the page was 3892 px tall in one column).
+MAX_PAGE_PX = {1024: 3000, 1440: 2500}
+
+
+def test_step_and_triangle_stay_in_view_beside_the_kc_control(studio):
+    page, _, _ = studio
+    width, height = page.viewport_size["width"], page.viewport_size["height"]
+    page.evaluate("window.scrollTo(0, 0)")
+    assert page.evaluate("document.documentElement.scrollHeight") <= MAX_PAGE_PX[width]
+    header = _box(page, "header")["h"]
+    side = _box(page, "#sidebar")
+
+    def watchable() -> None:
+        for sel in ("#plot-step", "#plot-tri"):
+            b = _box(page, sel)  # the whole plot area on screen, below the sticky header
+            assert header <= b["y"] and b["y"] + b["h"] <= height, (sel, b)
+            assert side["x"] + side["w"] <= b["x"] and b["x"] + b["w"] <= width, (sel, b)
+        for sel in ("#rng-kc", "#num-kc"):
+            b = _box(page, sel)
+            assert header <= b["y"] and b["y"] + b["h"] <= height, (sel, b)
+
+    watchable()
+    # moving Kc with the keyboard neither scrolls the page nor hides the responses
+    page.focus("#rng-kc")
+    n = page.evaluate("window.studio.updates")
+    for _ in range(3):
+        page.keyboard.press("ArrowRight")
+    settle(page, n)
+    assert page.evaluate("window.scrollY") == 0
+    watchable()
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+
+
+def test_ts_slider_steps_to_periods_the_robot_accepts(studio):
+    page, _, _ = studio
+    page.focus("#rng-ts_s")
+    for key, want in (("ArrowRight", "0.006"), ("ArrowLeft", "0.005")):
+        n = page.evaluate("window.studio.updates")
+        page.keyboard.press(key)
+        settle(page, n)
+        assert page.input_value("#num-ts_s") == want
+        assert page.locator(".msg:visible").count() == 0  # no refusal next to Ts
+        assert page.evaluate("window.studio.error") is None
+
+
 def test_moving_kc_past_the_saturation_bound_fails_the_spec_and_back_passes(studio):
     page, _, _ = studio
     bound = saturation_limit_kc(7.0, 0.1, FeedbackSpecs())  # the model point's bound, 4.9
@@ -229,6 +277,15 @@ def test_diverging_kc_keeps_the_robot_trace_readable(studio):
         assert share > 0.6, (plot, share)
         assert page.evaluate(f"window.studio.plots['plot-{plot}'].u.series[2].scale") == "lin"
     assert "diverges" in page.inner_text("#step-readout")
+    # no headroom or margin number for the diverging loop (it was "-4.5e28 %")
+    why = page.inner_text("#kc-why")
+    assert why.startswith("Kc = 100 is unstable at corner (Km_max, Tm_max) of the model box "
+                          "(Kc 86.2 % past that point's stability limit)"), why
+    assert "e+" not in why and "headroom -" not in why
+    margins = page.inner_text("#margins")
+    assert margins.startswith("Sampled loop: unstable (Kc = 100 is past the stability limit "
+                              "Kc = 57.62): no gain or phase margin"), margins
+    assert "gain margin -" not in margins
     n = page.evaluate("window.studio.updates")
     _type(page, "#num-kc", "4")
     settle(page, n)
@@ -270,6 +327,115 @@ def test_plot_csv_and_png_exports(studio, tmp_path):
     png = tmp_path / "bode.png"
     dl.value.save_as(png)
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+SVG_NS = "{http://www.w3.org/2000/svg}"
+PLOT_IDS = ["plot-step", "plot-tri", "plot-cmd", "plot-bode-mag", "plot-bode-phase", "plot-rel",
+            "plot-locus", "plot-zplane", "plot-nyquist", "plot-xy", "plot-ident"]
+
+
+def _svg_of(page: Any, tmp_path: Path, plot_id: str, click: bool) -> Any:
+    import xml.etree.ElementTree as ET
+
+    path = tmp_path / f"{plot_id}.svg"
+    if click:  # the button, as a student downloads it
+        bar = page.locator(f"#{plot_id}").locator(
+            "xpath=preceding-sibling::div[@class='plotbar'][1]")
+        with page.expect_download() as dl:
+            bar.locator("button[data-act=svg]").click()
+        assert dl.value.suggested_filename == f"{plot_id}.svg"
+        dl.value.save_as(path)
+    else:  # the text that button downloads (Chromium refuses an 11th download from one tab)
+        path.write_text(page.evaluate(f"window.studio.plots['{plot_id}'].svgText()"))
+    root = ET.parse(path).getroot()  # raises on anything that is not well-formed XML
+    assert root.tag == f"{SVG_NS}svg"
+    return root
+
+
+def test_every_plot_exports_svg_with_its_curves(studio, tmp_path):
+    page, _, _ = studio
+    # a fresh tab: the module's page has used up part of Chromium's per-tab download allowance
+    tab = page.context.new_page()
+    tab.goto(page.studio_url)
+    wait(tab, "window.studio && window.studio.updates >= 1 && !window.studio.busy")
+    for plot_id in PLOT_IDS:
+        root = _svg_of(tab, tmp_path, plot_id, click=plot_id in ("plot-step", "plot-locus"))
+        paths = {p.get("data-series"): p for p in root.iter(f"{SVG_NS}path")
+                 if p.get("data-series") is not None}
+        shown = tab.evaluate(f"""window.studio.plots['{plot_id}'].series
+            .filter(s => s.stroke && !/rgba\\(0, ?0, ?0, ?0\\)/.test(s.stroke))
+            .map(s => s.label)""")
+        assert sorted(paths) == sorted(shown), plot_id
+        # a curve is drawn: a non-empty path with as many vertices as it has points
+        assert all(p.get("d").count("M") + p.get("d").count("L") == int(p.get("data-points"))
+                   for p in paths.values()), plot_id
+        assert max(int(p.get("data-points")) for p in paths.values()) > 50, plot_id
+        assert any(t.text and t.text.strip() for t in root.iter(f"{SVG_NS}text")), plot_id
+        if plot_id == "plot-step":
+            n = len(tab.evaluate("window.studio.plots['plot-step'].data[0]"))
+            assert int(paths["robot left"].get("data-points")) == n
+        if plot_id == "plot-locus":
+            # the marks too: x for the two open-loop poles (two strokes each), a square per
+            # closed-loop pole (two continuous, two sampled)
+            marks = next(g for g in root.iter(f"{SVG_NS}g") if g.get("class") == "marks")
+            assert len(marks.findall(f"{SVG_NS}rect")) == 4
+            assert sum(1 for p in marks.findall(f"{SVG_NS}path")
+                       if p.get("d").count("M") == 2) == 2
+    tab.close()
+
+
+def _page_xy(page: Any, plot_id: str, x: float, y: float) -> tuple[float, float]:
+    return tuple(page.evaluate(f"""(() => {{ const u = window.studio.plots['{plot_id}'].u,
+        r = u.over.getBoundingClientRect();
+        return [r.left + u.valToPos({x}, 'x'), r.top + u.valToPos({y}, 'y')]; }})()"""))
+
+
+def test_dragging_a_closed_loop_pole_sets_kc(studio):
+    import cmath
+
+    from ev3drive.apps.studio.controls import Controls
+    from ev3drive.model.loop import SampledLoop
+
+    page, _, _ = studio
+    assert page.input_value("#num-kc") == "4"  # the other tests leave the default
+    page.locator("#plot-locus").scroll_into_view_if_needed()
+    c = Controls()
+    # grab the upper sampled pole at Kc = 4 where the page drew it
+    sq = max(page.evaluate("window.studio.plots['plot-locus'].poles.points().slice(0, 2)"),
+             key=lambda p: p[1])
+    x0, y0 = _page_xy(page, "plot-locus", *sq)
+    # ... and drop it where the library puts that pole for Kc = 10
+    z = max(SampledLoop.proportional(10.0, c.km, c.tm_s, c.ts_s).poles, key=lambda p: p.imag)
+    s = cmath.log(z) / c.ts_s
+    x1, y1 = _page_xy(page, "plot-locus", s.real, s.imag)
+    n = page.evaluate("window.studio.updates")
+    drags = page.evaluate("window.studio.poleDrags || 0")
+    page.mouse.move(x0, y0)
+    page.mouse.down()
+    page.mouse.move(x1, y1, steps=8)
+    page.mouse.up()
+    wait(page, f"window.studio.poleDrags > {drags}")
+    settle(page, n)
+    wait(page, "!window.studio.busy")
+    kc = float(page.input_value("#num-kc"))
+    assert kc == float(f"{page.evaluate('window.studio.lastPoleKc'):.6g}")
+    # the drop lands on a whole pixel: Kc is the library's gain for a point within a pixel of
+    # the Kc = 10 pole (kc_for_pole at the pixel's corners bounds it)
+    from ev3drive.analysis.root_locus import kc_for_pole
+
+    corners = page.evaluate(f"""(() => {{ const u = window.studio.plots['plot-locus'].u,
+        r = u.over.getBoundingClientRect(), out = [];
+        for (const dx of [-1, 1]) for (const dy of [-1, 1])
+          out.push([u.posToVal({x1} - r.left + dx, 'x'), u.posToVal({y1} - r.top + dy, 'y')]);
+        return out; }})()""")
+    ks = [kc_for_pole(c.km, c.tm_s, c.ts_s, complex(*p), plane="s") for p in corners]
+    assert min(ks) * 0.999 <= kc <= max(ks) * 1.001, (kc, ks)
+    assert min(ks) < 10.0 < max(ks)
+    assert page.evaluate("window.studio.plots['plot-locus'].zoomed") is False  # not a box zoom
+    assert page.inner_text("#locus-caption").startswith(f"Closed-loop poles at Kc = {kc:.4g}:")
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
 
 
 def test_exported_programs_parse(studio, tmp_path):

@@ -36,12 +36,14 @@
       const bar = document.createElement("div");
       bar.className = "plotbar";
       bar.innerHTML = `<button type="button" data-act="png" title="Download the plot as PNG">PNG</button>` +
+        `<button type="button" data-act="svg" title="Download the plot as SVG (vector: curves, axes, marks)">SVG</button>` +
         `<button type="button" data-act="csv" title="Download the plotted data as CSV">CSV</button>` +
         `<button type="button" data-act="reset" title="Reset zoom (or double-click the plot)">reset</button>`;
       this.el.before(bar);
       bar.addEventListener("click", (ev) => {
         const act = ev.target.dataset && ev.target.dataset.act;
         if (act === "png") this.png();
+        else if (act === "svg") this.svg();
         else if (act === "csv") this.csv();
         else if (act === "reset") this.reset();
       });
@@ -117,6 +119,28 @@
     }
     interact(u) {
       const over = u.over;
+      // Dragging a closed-loop pole (this.poles: {points(), drag(x, y, timeStamp)}) instead of
+      // zooming: a press within 10 px of one of the poles drawn.
+      const nearPole = (ev) => {
+        if (!this.poles) return false;
+        const rect = over.getBoundingClientRect(), x = ev.clientX - rect.left, y = ev.clientY - rect.top;
+        return this.poles.points().some((p) => Math.hypot(u.valToPos(p[0], "x") - x, u.valToPos(p[1], "y") - y) <= 10);
+      };
+      over.addEventListener("mousemove", (ev) => { if (this.poles && !ev.buttons) over.style.cursor = nearPole(ev) ? "grab" : ""; });
+      over.addEventListener("mousedown", (ev) => {
+        if (ev.shiftKey || ev.button !== 0 || !nearPole(ev)) return;
+        // uPlot's own box-zoom listener sits on the same element: stop it too
+        ev.preventDefault(); ev.stopImmediatePropagation();
+        over.style.cursor = "grabbing";
+        const move = (e) => {
+          // this.u, not u: an update during the drag may rebuild the plot (new legend)
+          const cur = this.u, rect = cur.over.getBoundingClientRect();
+          this.poles.drag(cur.posToVal(e.clientX - rect.left, "x"), cur.posToVal(e.clientY - rect.top, "y"), e.timeStamp);
+        };
+        const up = () => { this.u.over.style.cursor = ""; window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up); };
+        window.addEventListener("mousemove", move);
+        window.addEventListener("mouseup", up);
+      }, true);
       over.addEventListener("wheel", (ev) => {
         ev.preventDefault();
         const f = ev.deltaY < 0 ? 0.8 : 1.25;
@@ -175,6 +199,71 @@
       g.drawImage(src, 0, 20 * devicePixelRatio);
       c.toBlob((b) => downloadBlob(`${this.id}.png`, b));
     }
+    // The same picture as vector graphics: the axes from uPlot's own ticks, each series one
+    // <path> (split at gaps) in the current zoom, and the canvas marks (poles, bands, margin
+    // bars) replayed through SvgCtx. Coordinates are canvas pixels, as uPlot draws them.
+    svgText() {
+      const u = this.u, dpr = devicePixelRatio, cw = u.ctx.canvas.width, ch = u.ctx.canvas.height;
+      const top = 20 * dpr, H = ch + top + 24 * dpr, b = u.bbox, f = (v) => +v.toFixed(2);
+      const fs = 11 * dpr;
+      const out = [`<svg xmlns="http://www.w3.org/2000/svg" width="${f(cw / dpr)}" height="${f(H / dpr)}" viewBox="0 0 ${cw} ${H}" font-family="sans-serif">`,
+        `<rect width="${cw}" height="${H}" fill="#fff"/>`,
+        `<text x="${6 * dpr}" y="${16 * dpr}" font-size="${12 * dpr}" fill="#1d232b">${esc(this.el.closest(".panel").querySelector("h3").textContent)}</text>`,
+        `<g transform="translate(0 ${top})">`,
+        `<defs><clipPath id="${this.id}-clip"><rect x="${f(b.left)}" y="${f(b.top)}" width="${f(b.width)}" height="${f(b.height)}"/></clipPath></defs>`,
+        `<g class="axes" stroke="#888" fill="#333" font-size="${fs}">`,
+        `<rect x="${f(b.left)}" y="${f(b.top)}" width="${f(b.width)}" height="${f(b.height)}" fill="none"/>`];
+      u.axes.forEach((ax, i) => {
+        if (!ax._splits || ax.show === false) return;
+        const key = ax.scale || (i === 0 ? "x" : "y"), horiz = i === 0 || ax.side === 2 || ax.side === 0;
+        ax._splits.forEach((v, j) => {
+          const p = u.valToPos(v, key, true), lab = ax._values ? ax._values[j] : fmt(v, 4);
+          if (!isFinite(p)) return;
+          if (horiz) {
+            out.push(`<line x1="${f(p)}" y1="${f(b.top)}" x2="${f(p)}" y2="${f(b.top + b.height)}" stroke="#e3e3e3"/>`,
+              `<text x="${f(p)}" y="${f(b.top + b.height + fs + 3 * dpr)}" text-anchor="middle" stroke="none">${esc(lab)}</text>`);
+          } else {
+            const right = ax.side === 1, x = right ? b.left + b.width + 4 * dpr : b.left - 4 * dpr;
+            if (!right) out.push(`<line x1="${f(b.left)}" y1="${f(p)}" x2="${f(b.left + b.width)}" y2="${f(p)}" stroke="#e3e3e3"/>`);
+            out.push(`<text x="${f(x)}" y="${f(p + fs / 3)}" text-anchor="${right ? "start" : "end"}" stroke="none">${esc(lab)}</text>`);
+          }
+        });
+      });
+      out.push(`<text x="${f(b.left + b.width / 2)}" y="${f(ch - 2 * dpr)}" text-anchor="middle" stroke="none">${esc(this.cfg.xlabel || "")}</text>`,
+        `<text transform="translate(${f(12 * dpr)} ${f(b.top + b.height / 2)}) rotate(-90)" text-anchor="middle" stroke="none">${esc(this.cfg.ylabel || "")}</text>`, "</g>");
+      const rec = new SvgCtx();
+      for (const m of this.marks) m(u, rec);
+      out.push(`<g class="marks" clip-path="url(#${this.id}-clip)">${rec.out.join("")}</g>`, `<g class="series" clip-path="url(#${this.id}-clip)" fill="none">`);
+      const xy = !!this.cfg.xy;
+      this.series.forEach((s, k) => {
+        if (!s.stroke || /rgba\(0, ?0, ?0, ?0\)/.test(s.stroke)) return; // a hidden legend entry
+        const xs = xy ? this.data[k + 1][0] : this.data[0], ys = xy ? this.data[k + 1][1] : this.data[k + 1];
+        const key = s.scale || "y";
+        let d = "", pen = false, pts = 0;
+        for (let i = 0; i < xs.length; i++) {
+          const x = xs[i], y = ys[i];
+          if (x === null || y === null || x === undefined || y === undefined || !isFinite(x) || !isFinite(y)) { pen = false; continue; }
+          const px = u.valToPos(x, "x", true), py = u.valToPos(y, key, true);
+          if (!isFinite(px) || !isFinite(py)) { pen = false; continue; }
+          d += `${pen ? "L" : "M"}${f(px)} ${f(py)}`; pen = true; pts++;
+        }
+        const dash = s.dash ? ` stroke-dasharray="${s.dash.map((v) => v * dpr).join(" ")}"` : "";
+        out.push(`<path data-series="${esc(s.label)}" data-points="${pts}" ${svgPaint("stroke", s.stroke)} stroke-width="${(s.width || 1.5) * dpr}"${dash} d="${d}"/>`);
+      });
+      out.push("</g></g>");
+      let lx = 6 * dpr;
+      const ly = H - 8 * dpr;
+      out.push(`<g class="legend" font-size="${fs}">`);
+      for (const s of this.series) {
+        if (!s.label || !s.stroke || /rgba\(0, ?0, ?0, ?0\)/.test(s.stroke)) continue;
+        out.push(`<line x1="${f(lx)}" y1="${f(ly - fs / 3)}" x2="${f(lx + 14 * dpr)}" y2="${f(ly - fs / 3)}" stroke="${esc(s.stroke)}" stroke-width="${2 * dpr}"/>`,
+          `<text x="${f(lx + 18 * dpr)}" y="${f(ly)}" fill="#1d232b">${esc(s.label)}</text>`);
+        lx += (24 + 6.5 * s.label.length) * dpr;
+      }
+      out.push("</g></svg>");
+      return out.join("\n") + "\n";
+    }
+    svg() { if (this.u) download(`${this.id}.svg`, this.svgText(), "image/svg+xml"); }
     csvText() {
       const names = this.series.map((s) => s.label || "series");
       const rows = [];
@@ -193,6 +282,37 @@
       return rows.join("\n") + "\n";
     }
     csv() { download(`${this.id}.csv`, this.csvText(), "text/csv"); }
+  }
+
+  // "rgba(r,g,b,a)" as an SVG paint plus its opacity attribute (SVG 1.1 readers lack rgba())
+  function svgPaint(attr, c) {
+    const m = /^rgba\(([^,]+),([^,]+),([^,]+),([^)]+)\)$/.exec(String(c).replace(/\s/g, ""));
+    return m ? `${attr}="rgb(${m[1]},${m[2]},${m[3]})" ${attr}-opacity="${m[4]}"` : `${attr}="${esc(c)}"`;
+  }
+  // The part of the canvas 2D API the marks use, recorded as SVG elements (for Plot.svgText).
+  class SvgCtx {
+    constructor() {
+      this.out = []; this.stack = []; this.d = "";
+      this.fillStyle = "#000"; this.strokeStyle = "#000"; this.lineWidth = 1; this.dash = [];
+    }
+    save() { this.stack.push([this.fillStyle, this.strokeStyle, this.lineWidth, this.dash]); }
+    restore() { if (this.stack.length) [this.fillStyle, this.strokeStyle, this.lineWidth, this.dash] = this.stack.pop(); }
+    setLineDash(a) { this.dash = a; }
+    beginPath() { this.d = ""; }
+    moveTo(x, y) { this.d += `M${+x.toFixed(2)} ${+y.toFixed(2)}`; }
+    lineTo(x, y) { this.d += `${this.d ? "L" : "M"}${+x.toFixed(2)} ${+y.toFixed(2)}`; }
+    closePath() { this.d += "Z"; }
+    arc(x, y, r) { // only full circles are drawn by the marks
+      this.d += `M${+(x + r).toFixed(2)} ${+y.toFixed(2)}A${r} ${r} 0 1 0 ${+(x - r).toFixed(2)} ${+y.toFixed(2)}A${r} ${r} 0 1 0 ${+(x + r).toFixed(2)} ${+y.toFixed(2)}`;
+    }
+    stroke() {
+      const dash = this.dash.length ? ` stroke-dasharray="${this.dash.join(" ")}"` : "";
+      this.out.push(`<path d="${this.d}" fill="none" ${svgPaint("stroke", this.strokeStyle)} stroke-width="${this.lineWidth}"${dash}/>`);
+    }
+    fill() { this.out.push(`<path d="${this.d}" ${svgPaint("fill", this.fillStyle)} stroke="none"/>`); }
+    fillRect(x, y, w, h) {
+      this.out.push(`<rect x="${+x.toFixed(2)}" y="${+y.toFixed(2)}" width="${+w.toFixed(2)}" height="${+h.toFixed(2)}" ${svgPaint("fill", this.fillStyle)}/>`);
+    }
   }
 
   // canvas helpers for markers drawn in plot coordinates
@@ -237,6 +357,33 @@
     return { x: [cx - s * w / 2, cx + s * w / 2], y: [cy - s * h / 2, cy + s * h / 2] };
   }
 
+  // A dragged pole -> Kc: the server finds the gain whose sampled closed-loop pole is nearest
+  // (kc_for_pole); the page only maps the pointer to plot coordinates. One request at a time,
+  // the newest pointer position kept, so the drag converges on where the pointer stops.
+  const poleDrag = { inflight: false, next: null };
+  function dragPole(plane, x, y, t) {
+    poleDrag.next = { plane, x, y, t };
+    if (!poleDrag.inflight) sendPoleDrag();
+  }
+  async function sendPoleDrag() {
+    const job = poleDrag.next;
+    poleDrag.next = null;
+    if (!job || !isFinite(job.x) || !isFinite(job.y)) return;
+    poleDrag.inflight = true;
+    try {
+      const r = await api("/api/locus_kc", { controls: readControls(), point: [job.x, job.y], plane: job.plane });
+      setValues({ kc: r.kc });
+      studio.poleDrags = (studio.poleDrags || 0) + 1;
+      studio.lastPoleKc = r.kc;
+      schedule(job.t);
+    } catch (e) {
+      showError(e);
+    } finally {
+      poleDrag.inflight = false;
+      if (poleDrag.next) sendPoleDrag();
+    }
+  }
+
   let P = null; // the plots, made once the page is laid out
   function makePlots() {
     P = {
@@ -253,15 +400,29 @@
       ident: new Plot("plot-ident", { xlabel: "t s", ylabel: "angle deg" }),
       compare: new Plot("plot-compare", { xlabel: "t s", ylabel: "angle deg" }),
     };
+    const closed = () => state.data && state.data.mode === "closed-loop";
+    P.locus.poles = { // the squares drawn: continuous and sampled poles in the s-plane
+      points: () => (closed() ? [...state.data.root_locus.poles_sampled, ...state.data.root_locus.poles_continuous] : []),
+      drag: (x, y, t) => dragPole("s", x, y, t),
+    };
+    P.zplane.poles = {
+      points: () => (closed() ? state.data.root_locus.poles_sampled_z : []),
+      drag: (x, y, t) => dragPole("z", x, y, t),
+    };
   }
 
   // ---------------------------------------------------------------- controls
+  // A control with `snap` (Ts) steps through the server's list: its slider is the list index.
+  const nearestIndex = (list, v) => list.reduce((best, x, i) =>
+    (Math.abs(Math.log(x / v)) < Math.abs(Math.log(list[best] / v)) ? i : best), 0);
   const sliderPos = (spec, v) => {
+    if (spec.snap) return nearestIndex(spec.snap, v);
     const f = spec.log ? Math.log(v / spec.slider_lo) / Math.log(spec.slider_hi / spec.slider_lo)
       : (v - spec.slider_lo) / (spec.slider_hi - spec.slider_lo);
     return Math.round(1000 * Math.min(1, Math.max(0, f)));
   };
   const sliderValue = (spec, pos) => {
+    if (spec.snap) return spec.snap[Math.min(spec.snap.length - 1, Math.max(0, pos))];
     const f = pos / 1000;
     const v = spec.log ? spec.slider_lo * Math.pow(spec.slider_hi / spec.slider_lo, f)
       : spec.slider_lo + f * (spec.slider_hi - spec.slider_lo);
@@ -292,6 +453,7 @@
       groups.get(spec.group).appendChild(row);
       const rng = row.querySelector("input[type=range]");
       const num = row.querySelector("input.num");
+      if (spec.snap) rng.max = String(spec.snap.length - 1);
       rng.addEventListener("input", (ev) => {
         num.value = String(sliderValue(spec, +rng.value));
         schedule(ev.timeStamp || performance.now());
@@ -384,6 +546,16 @@
     sendUpdate();
   }
 
+  // Runs cb once the frame showing the current DOM has been painted: a message posted from
+  // an animation-frame callback is delivered after that frame's rendering steps.
+  function afterPaint(cb) {
+    requestAnimationFrame(() => {
+      const ch = new MessageChannel();
+      ch.port1.onmessage = () => cb();
+      ch.port2.postMessage(0);
+    });
+  }
+
   async function sendUpdate() {
     state.inflight = true;
     state.dirty = false;
@@ -393,8 +565,13 @@
     const seq = ++state.seq;
     try {
       const tReq = performance.now();
-      const data = await api("/api/update", controls, seq);
+      const have = state.data && state.data.ident.key ? { ident: state.data.ident.key } : {};
+      const data = await api("/api/update", { controls, have }, seq);
       const tResp = performance.now();
+      // the identification test did not change (a Kc change): keep the view and its plot
+      const identSame = !!data.ident.same;
+      if (identSame) data.ident = state.data.ident;
+      state.identSame = identSame;
       clearError();
       state.data = data;
       state.controls = controls;
@@ -405,7 +582,7 @@
       }
       renderAll(data);
       const tRendered = performance.now();
-      requestAnimationFrame(() => requestAnimationFrame(() => {
+      afterPaint(() => {
         const tPaint = performance.now();
         studio.updates += 1;
         studio.lastMs = tPaint - t0;
@@ -414,7 +591,7 @@
         if (studio.history.length > 400) studio.history.shift();
         document.body.dataset.updates = String(studio.updates);
         $("status").textContent = `updated in ${studio.lastMs.toFixed(0)} ms (server ${data.server_ms.toFixed(0)} ms)`;
-      }));
+      });
       if (!data.interval && state.intervalWanted !== data.interval_key) fetchInterval(controls, data.interval_key);
     } catch (e) {
       if (e.status !== 409) showError(e);
@@ -487,7 +664,7 @@
     renderZ(d);
     renderNyquist(d);
     renderXY(d);
-    renderIdent(d);
+    if (!state.identSame) renderIdent(d);
     renderInterval();
   }
 
@@ -574,7 +751,7 @@
     P.phase.marks = [(u, ctx) => {
       band(u, ctx, "y", -180.5, -179.5, "rgba(0,0,0,0.5)");
       vline(u, ctx, m.gain_crossover_rad_s, "#c62828"); vline(u, ctx, m.phase_crossover_rad_s, "#555");
-      if (m.phase_margin_deg !== null && m.gain_crossover_rad_s !== null) {
+      if (!m.unstable && m.phase_margin_deg !== null && m.gain_crossover_rad_s !== null) {
         const x = u.valToPos(m.gain_crossover_rad_s, "x", true);
         const y0 = u.valToPos(-180, "y", true), y1 = u.valToPos(-180 + m.phase_margin_deg, "y", true);
         ctx.save(); ctx.strokeStyle = "#c62828"; ctx.lineWidth = 3 * devicePixelRatio; ctx.beginPath(); ctx.moveTo(x, y0); ctx.lineTo(x, y1); ctx.stroke(); ctx.restore();
@@ -582,7 +759,12 @@
     }];
     const pr = finite([b.ld_phase_deg, b.lc_phase_deg, [-190, 0]]);
     P.phase.draw(ph, pdata, { sig: open ? "open" : "closed", ranges: { y: [Math.max(pr[0], -400), Math.min(pr[1], 20)] } });
-    $("margins").textContent =
+    // an unstable loop's "margins" are negative distances past instability: say unstable
+    const sampledText = m.unstable
+      ? `Sampled loop: unstable (Kc = ${fmt(d.root_locus.kc)} is past the stability limit Kc = ${fmt(m.kc_stability_limit)}): no gain or phase margin; peak |S| not defined. `
+      : null;
+    $("margins").textContent = sampledText ? sampledText +
+      `Continuous L(s): phase margin ${fmt(m.phase_margin_continuous_deg, 3)} deg, infinite gain margin. Nyquist frequency ${fmt(b.nyquist_rad_s, 3)} rad/s.` :
       `Sampled loop: gain margin ${fmt(m.gain_margin_db, 3)} dB (x${fmt(m.gain_margin, 3)}) at ${fmt(m.phase_crossover_rad_s, 3)} rad/s ` +
       `(stable for Kc < ${fmt(m.kc_stability_limit)}); phase margin ${fmt(m.phase_margin_deg, 3)} deg at ${fmt(m.gain_crossover_rad_s, 3)} rad/s ` +
       `(red bar); peak |S| ${fmt(m.peak_sensitivity, 3)}. Continuous L(s): phase margin ${fmt(m.phase_margin_continuous_deg, 3)} deg, infinite gain margin. ` +
@@ -710,7 +892,11 @@
     if (!h) { why.textContent = "Open loop: the feasible interval and headroom are for the Kc feedback."; why.className = "why"; return; }
     const spot = h.smallest_spec === "ramp error" ? h.ramp_where : h.smallest_spec === "no saturation" ? h.saturation_where : h.stability_where;
     const allPass = d.specs.every((s) => s.linear.ok && s.robot.ok);
-    if (h.smallest < 0) {
+    if (h.unstable) { // the library gives no headroom number for a diverging loop
+      why.className = "why warn";
+      why.textContent = `Kc = ${fmt(kc)} is unstable at ${h.stability_where} of the model box ` +
+        `(Kc ${fmt(100 * -h.stability, 3)} % past that point's stability limit): no saturation or ramp headroom exists for a diverging loop.`;
+    } else if (h.smallest < 0) {
       why.className = "why warn";
       why.textContent = `Kc = ${fmt(kc)} ${allPass ? "passes on the built-in robot (one model point) but" : ""} fails "${h.smallest_spec}" at ${spot} of the model box ` +
         `(headroom ${fmt(100 * h.smallest, 3)} %): the table judges one robot, the interval must hold for every Km, Tm in the box.`;
@@ -742,7 +928,7 @@
       return `<td><b class="${r.linear.ok ? "pass" : "fail"}">${r.linear.ok ? "PASS" : "FAIL"}</b> / <b class="${r.robot.ok ? "pass" : "fail"}">${r.robot.ok ? "PASS" : "FAIL"}</b></td>`;
     }).join("")}</tr>`);
     const os = `<tr><th>overshoot robot L</th>${ds.map((x) => `<td>${x.info.robot_left.diverged ? "-" : fmt(x.info.robot_left.overshoot_pct, 3) + " %"}</td>`).join("")}</tr>`;
-    const hr = `<tr><th>box headroom</th>${ds.map((x) => `<td>${x.headroom ? fmt(100 * x.headroom.smallest, 3) + " % (" + esc(x.headroom.smallest_spec) + ")" : "-"}</td>`).join("")}</tr>`;
+    const hr = `<tr><th>box headroom</th>${ds.map((x) => `<td>${!x.headroom ? "-" : x.headroom.unstable ? "unstable" : fmt(100 * x.headroom.smallest, 3) + " % (" + esc(x.headroom.smallest_spec) + ")"}</td>`).join("")}</tr>`;
     $("designs-table").innerHTML = `<table class="cmp">${head}${rows.join("")}${specRows.join("")}${os}${hr}</table><small>spec cells: linear / robot</small>`;
     const palette = ["#1f6fd1", "#e0731a", "#22945a", "#8d3fc2", "#c62828", "#0f8a8a"];
     // every stored step is on the same Ts grid only if Ts matches: resample onto the first's t
