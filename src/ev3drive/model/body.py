@@ -311,7 +311,7 @@ def body_step(h: float, s: tuple, sb: tuple, duty_l: float, duty_r: float, tq_l:
     for _ in range(2 * MAX_EVENTS):
         s1, sb1 = _rk4(rem, s, sb, duty_l, duty_r, tq_l, tq_r, q, c, modes)
         first = 2.0
-        which = -1
+        which = np.int64(-1)  # not the literal -1: numba would compile the callees for it too
         for k in range(4):
             if k < 2:
                 if q[(0 if k == 0 else QM) + Q_ST_J] == 0.0:

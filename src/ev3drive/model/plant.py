@@ -502,7 +502,7 @@ def stick_slip_step(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: floa
     for _ in range(MAX_EVENTS):
         s1 = rk4_step_st(rem, s, duty_l, duty_r, tq_l, tq_r, q, modes[0], modes[1])
         first = 2.0
-        which = -1
+        which = np.int64(-1)  # not the literal -1: numba would compile the callees for it too
         for w in range(2):
             qb = 0 if w == 0 else QM
             if q[qb + Q_ST_J] == 0.0:

@@ -1,0 +1,78 @@
+"""The compiled loop's variants (sim/engine.py: PLAIN, STICK, BODY) and how a run picks one.
+
+Each variant leaves out the code of effects its runs cannot have, so that a first run compiles
+only what it uses; a run without those effects must come out the same in every variant.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from ev3drive.model.params import RobotParams
+from ev3drive.model.presets import preset
+from ev3drive.sim import engine
+from ev3drive.sim.config import SimConfig, _pushes_array, pack_params
+from ev3drive.sim.engine import BODY, LOOPS, N_CH, N_SUM, PLAIN, STICK, kernel_kind
+from ev3drive.sim.run import simulate_batch
+
+#: Channels that are whole numbers by construction (integer-percent commands, integer-degree
+#: encoders): a variant that ran other physics would move them by at least one count.
+_WHOLE = [4, 5, 6, 7]
+
+
+def _body_robot() -> RobotParams:
+    r = RobotParams()
+    return dataclasses.replace(r, body=dataclasses.replace(r.body, caster_friction_n=0.3,
+                                                           caster_distance_m=0.1))
+
+
+def _run(loop, cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
+    traces = np.empty((cfg.n_steps + 1, N_CH))
+    summary = np.empty(N_SUM)
+    loop(pack_params(cfg), _pushes_array(cfg), cfg.n_steps, traces, True, summary,
+         cfg.schedule())
+    return traces, summary
+
+
+def test_each_robot_runs_in_the_smallest_variant_that_has_its_effects():
+    lab = pack_params(SimConfig())
+    bench = pack_params(SimConfig(robot=preset("bench")))
+    body = pack_params(SimConfig(robot=_body_robot()))
+    assert kernel_kind(lab) == PLAIN
+    assert kernel_kind(bench) == STICK
+    assert kernel_kind(body) == BODY
+    # a batch runs in the variant its most demanding row needs
+    assert kernel_kind(np.vstack([lab, lab])) == PLAIN
+    assert kernel_kind(np.vstack([lab, bench])) == STICK
+    assert kernel_kind(np.vstack([bench, body, lab])) == BODY
+    # static friction on one motor only is enough
+    one = lab.copy()
+    one[engine.RIGHT + engine.M_TS] = 0.04
+    assert kernel_kind(one) == STICK
+
+
+@pytest.mark.parametrize("mode", ["closed-loop", "identify"])
+def test_the_lab_robot_runs_the_same_in_every_variant(mode):
+    cfg = SimConfig(mode=mode, disturbance=True, duration_s=4.0)
+    plain_tr, plain_sum = _run(LOOPS[PLAIN], cfg)
+    for kind in (STICK, BODY):
+        tr, sm = _run(LOOPS[kind], cfg)
+        assert np.array_equal(tr[:, _WHOLE], plain_tr[:, _WHOLE])
+        # numba's freshly compiled code and the same code loaded from its cache can differ in
+        # the last bits (tests/test_workshop.py), so the continuous channels get 1e-9
+        assert np.allclose(tr, plain_tr, rtol=0.0, atol=1e-9)
+        assert np.allclose(sm, plain_sum, rtol=0.0, atol=1e-9, equal_nan=True)
+
+
+def test_a_batch_with_one_stick_slip_row_runs_the_lab_rows_as_the_lab_batch():
+    cfg = SimConfig(mode="closed-loop", duration_s=3.0)
+    lab = simulate_batch(cfg, {"robot.left.static_friction_n_m": [0.0, 0.0]})
+    mixed = simulate_batch(cfg, {"robot.left.static_friction_n_m": [0.0, 0.04]})
+    assert np.array_equal(lab.traces[1, :, _WHOLE], mixed.traces[0, :, _WHOLE])
+    assert np.allclose(lab.traces[1], mixed.traces[0], rtol=0.0, atol=1e-9)
+    # and the stick-slip row did run with static friction: its left motor starts later
+    first_move = [int(np.argmax(b.traces[-1, :, 6] != 0.0)) for b in (lab, mixed)]
+    assert first_move[1] > first_move[0]
