@@ -6,12 +6,19 @@ baseline measured in the same run (a command cannot start faster than the stack 
 each command the ten slowest imports (``-X importtime``, cumulative) are printed, so a
 regression names its cause.
 
+A second table times each command's **first run on a fresh machine**: the same subprocess with
+``NUMBA_CACHE_DIR`` pointed at an empty folder, so every compiled kernel it needs is compiled
+there and then. It reports the child's CPU time (user + sys, from ``getrusage``) rather than
+wall time, because the machine is shared and wall time moves with the other jobs on it; the
+goal is 10 s per command (issue 16). Set ``EV3DRIVE_BENCH_FIRST_RUN=0`` to skip it.
+
 Run: ``.venv/bin/python benchmarks/bench_cli.py`` (or ``make bench``).
 """
 
 from __future__ import annotations
 
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -34,6 +41,56 @@ def _rows(tmp: Path) -> list[tuple[str, list[str], float]]:
         ("ev3drive design --no-figures --json",
          [*EV, "design", "--no-figures", "--json", "--out", str(tmp / "design")], 1.0),
     ]
+
+
+#: Goal for a command's first run on a fresh machine, CPU s (issue 16).
+FIRST_RUN_GOAL_S = 10.0
+
+
+def _first_run_rows(tmp: Path) -> list[tuple[str, list[str]]]:
+    return [
+        ("simulate --mode closed-loop --out DIR",
+         [*EV, "simulate", "--mode", "closed-loop", "--out", str(tmp / "sim")]),
+        ("simulate --preset bench --mode closed-loop --out DIR",
+         [*EV, "simulate", "--preset", "bench", "--mode", "closed-loop", "--out",
+          str(tmp / "bench")]),
+        ("verify --robots 100", [*EV, "verify", "--robots", "100"]),
+        ("design --no-figures --json",
+         [*EV, "design", "--no-figures", "--json", "--out", str(tmp / "design")]),
+    ]
+
+
+def _first_run_cpu(cmd: list[str], cache: Path) -> tuple[float, float, int]:
+    """CPU (user + sys) and wall time of ``cmd`` with an empty numba cache; its exit code."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, capture_output=True, check=False,
+                         env={**os.environ, "MPLBACKEND": "Agg", "NUMBA_CACHE_DIR": str(cache)})
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return cpu, wall, res.returncode
+
+
+def first_runs() -> list[dict[str, Any]]:
+    """Each command of :func:`_first_run_rows` once, each with its own empty numba cache."""
+    cases = []
+    with tempfile.TemporaryDirectory() as tmp_s:
+        tmp = Path(tmp_s)
+        for i, (name, cmd) in enumerate(_first_run_rows(tmp)):
+            load = os.getloadavg()[0]
+            cpu, wall, rc = _first_run_cpu(cmd, tmp / f"numba-cache-{i}")
+            ok = rc == 0 and cpu <= FIRST_RUN_GOAL_S
+            cases.append({"case": f"first run: ev3drive {name}", "cpu_s": cpu, "wall_s": wall,
+                          "exit_code": rc, "load_average_1min": load,
+                          "goal_cpu_s": FIRST_RUN_GOAL_S, "status": "PASS" if ok else "FAIL"})
+    print(f"\n{'first run, empty numba cache':66s} {'CPU':>7s} {'wall':>7s} {'goal':>6s} "
+          f"{'load':>5s}  result")
+    for c in cases:
+        print(f"{c['case']:66s} {c['cpu_s']:6.1f}s {c['wall_s']:6.1f}s "
+              f"{c['goal_cpu_s']:5.0f}s {c['load_average_1min']:5.2f}  {c['status']}"
+              + ("" if c["exit_code"] == 0 else f" (exit {c['exit_code']})"))
+    return cases
 
 
 def _time(cmd: list[str]) -> float:
@@ -79,7 +136,10 @@ def main() -> dict[str, Any]:
         print(f"\n{c['case']}: slowest imports (cumulative s)")
         for t, mod in c["top_imports"]:
             print(f"  {t:6.3f}  {mod}")
-    return {"cases": cases}
+    out: dict[str, Any] = {"cases": cases}
+    if os.environ.get("EV3DRIVE_BENCH_FIRST_RUN", "1") != "0":
+        out["first_run"] = first_runs()
+    return out
 
 
 if __name__ == "__main__":

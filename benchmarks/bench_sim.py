@@ -22,10 +22,12 @@ python-control
 scipy solve_ivp
     The same loop with ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-6, atol 1e-9) per sample.
 plain Python
-    The engine's own sample loop (``engine.run_one``) and RK4 sub-steps, run as plain Python.
+    The engine's own sample loop (``engine.LOOPS[engine.PLAIN]``, the variant the lab robot
+    runs) and RK4 sub-steps, run as plain Python.
 batch
     ``simulate_batch(cfg, {"Kc": linspace(2, 6, 10000)}, traces=False)``, best of
-    :data:`BATCH_REPEATS` after a small warm-up batch.
+    :data:`BATCH_REPEATS` after a small warm-up batch; its CPU time (all threads, user + sys)
+    is reported beside the wall time, since the machine is shared.
 second process
     ``ev3drive simulate --mode closed-loop --out DIR`` run twice as a subprocess; the second is
     timed (the first may compile and fill the numba cache).
@@ -231,11 +233,12 @@ def scipy_run(cfg: SimConfig, n_steps: int) -> tuple[np.ndarray, np.ndarray, int
 
 
 def plain_python_run(cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
-    """``engine.run_one`` with all its callees as plain Python: traces and summary."""
-    run = pure_python(engine.run_one)
+    """The lab robot's loop (``engine.LOOPS[PLAIN]``) with all its callees as plain Python."""
+    p = pack_params(cfg)
+    run = pure_python(engine.LOOPS[engine.kernel_kind(p)])
     traces = np.empty((cfg.n_steps + 1, N_CH))
     summary = np.empty(N_SUM)
-    run(pack_params(cfg), _pushes_array(cfg), cfg.n_steps, traces, True, summary)
+    run(p, _pushes_array(cfg), cfg.n_steps, traces, True, summary, np.empty(0))
     return traces, summary
 
 
@@ -414,9 +417,10 @@ def main() -> dict[str, Any]:
     # the compiled loop alone (no config, packing or result wrapping), for the breakdown
     p, pushes = pack_params(cfg), _pushes_array(cfg)
     tr, sm = np.empty((cfg.n_steps + 1, N_CH)), np.empty(N_SUM)
+    loop, fixed = engine.LOOPS[engine.kernel_kind(p)], np.empty(0)
     with Contention() as c_kernel:
         kernel = statistics.median(
-            _timed(lambda: engine.run_one(p, pushes, cfg.n_steps, tr, True, sm))[0]
+            _timed(lambda: loop(p, pushes, cfg.n_steps, tr, True, sm, fixed))[0]
             for _ in range(WARM_REPEATS))
 
     # (2)-(4) the peers, on the same equations
@@ -462,7 +466,7 @@ def main() -> dict[str, Any]:
                        "PASS" if t_ev3 <= T_WARM_S else "FAIL", repeats=len(warm),
                        min_s=min(warm), max_s=max(warm), first_call_in_process_s=first_s,
                        others_cpus=statistics.mean(warm_load) if warm_load else None))
-    cases.append(_case("  of which engine.run_one", kernel, f"{kernel / t_ev3:.2f}x", "-",
+    cases.append(_case("  of which the compiled loop", kernel, f"{kernel / t_ev3:.2f}x", "-",
                        "info", others_cpus=c_kernel.others))
     for peer in peers:
         ratio = peer["time_s"] / t_ev3
@@ -479,10 +483,12 @@ def main() -> dict[str, Any]:
     warm_batch_s, _ = _timed(lambda: simulate_batch(cfg, {"Kc": np.linspace(2, 6, 4)},
                                                     traces=False))
     kc = np.linspace(2, 6, BATCH_N)
-    runs, loads = [], []
+    runs, loads, cpus = [], [], []
     for _ in range(BATCH_REPEATS):
         with Contention() as c:
+            cpu0 = time.process_time()
             dt, batch = _timed(lambda: simulate_batch(cfg, {"Kc": kc}, traces=False))
+            cpus.append(time.process_time() - cpu0)  # every thread of this process
         runs.append(dt)
         loads.append(c.others)
     best = int(np.argmin(runs))
@@ -492,7 +498,8 @@ def main() -> dict[str, Any]:
     cases.append(_case(f"batch of {BATCH_N:,} runs", t_batch,
                        f"{per_run * 1e3:.3g} ms/run, {t_ev3 / per_run:.2f}x parallel gain",
                        "<= 5 s", "PASS" if t_batch <= T_BATCH_S else "FAIL",
-                       repeats_s=runs, others_cpus=loads[best], numba_threads=threads,
+                       repeats_s=runs, cpu_s=cpus[best], cpu_ms_per_run=1e3 * cpus[best] / BATCH_N,
+                       others_cpus=loads[best], numba_threads=threads,
                        threading_layer=numba.threading_layer(), cpu_count=os.cpu_count(),
                        warm_up_batch_s=warm_batch_s,
                        diverged_runs=int(batch.summary[:, SUMMARY.index("diverged")].sum())))
@@ -532,7 +539,9 @@ def main() -> dict[str, Any]:
     print(f"  ev3drive warm: median of {len(warm)} runs in {len(warm) // WARM_BLOCK} blocks "
           f"spread over the benchmark, min {_fmt_time(min(warm))}, max {_fmt_time(max(warm))}")
     print(f"  batch: {threads} numba threads ({numba.threading_layer()}), best of "
-          f"{BATCH_REPEATS}: {', '.join(_fmt_time(r) for r in runs)}")
+          f"{BATCH_REPEATS}: {', '.join(_fmt_time(r) for r in runs)}; CPU time of the best "
+          f"{_fmt_time(cpus[best])} ({1e3 * cpus[best] / BATCH_N:.3g} ms per run); load average "
+          f"at the start {load_start[0]:.2f}, at the end {os.getloadavg()[0]:.2f}")
     print(f"  second process: {second.get('command')}")
     if second.get("error"):
         print(f"    error: {second['error']}")

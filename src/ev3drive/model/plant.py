@@ -449,9 +449,12 @@ def rk4_step_st(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: float, t
 @njit(cache=True, error_model="numpy")
 def motor_drive_j(q: tuple, s: tuple, w: int) -> float:
     """:func:`drive_torque_j` of motor ``w`` (0 left, 1 right) in state ``s``."""
-    qb = 0 if w == 0 else QM
-    tg = _gear_torque(q, qb, s[1 + 3 * w], s[6 + w], s[2 + 3 * w], s[8 + w])
-    return drive_torque_j(q, qb, s[3 * w], tg)
+    # each motor's block offset as a constant, as the right-hand sides pass it: numba then
+    # reuses their specialisations of the two helpers instead of compiling a third for a
+    # run-time offset (same arithmetic)
+    if w == 0:
+        return drive_torque_j(q, 0, s[0], _gear_torque(q, 0, s[1], s[6], s[2], s[8]))
+    return drive_torque_j(q, QM, s[3], _gear_torque(q, QM, s[4], s[7], s[5], s[9]))
 
 
 @njit(cache=True, error_model="numpy")
