@@ -27,6 +27,8 @@ arithmetic is exactly today's (the schedule is empty and never read).
 
 Everything is compiled with ``@njit(cache=True)`` so a batch of runs executes in parallel
 without Python in the loop, and a second process loads the machine code from the disk cache.
+The loop comes in three variants (:data:`PLAIN`, :data:`STICK`, :data:`BODY`, picked by
+:func:`kernel_kind`), so that a first run compiles only the physics its robot has.
 """
 
 from __future__ import annotations
