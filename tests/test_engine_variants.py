@@ -76,3 +76,25 @@ def test_a_batch_with_one_stick_slip_row_runs_the_lab_rows_as_the_lab_batch():
     # and the stick-slip row did run with static friction: its left motor starts later
     first_move = [int(np.argmax(b.traces[-1, :, 6] != 0.0)) for b in (lab, mixed)]
     assert first_move[1] > first_move[0]
+
+
+def test_first_run_on_a_cold_cache_gives_the_bytes_of_every_later_run(tmp_path):
+    """numba's freshly compiled code and its cached copy differ in the last bits; the engine
+    compiles a cold kernel in a child process and runs it from the cache, so the first run of
+    a fresh machine writes the same CSV as the second (two processes, an empty cache folder)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "MPLBACKEND": "Agg"}
+    env.pop("EV3DRIVE_COMPILING", None)
+    csvs = []
+    for i in range(2):
+        out = tmp_path / f"run{i}"
+        res = subprocess.run([sys.executable, "-m", "ev3drive", "simulate", "--mode",
+                              "closed-loop", "--disturbance", "--out", str(out)],
+                             capture_output=True, text=True, env=env, timeout=900)
+        assert res.returncode == 0, res.stderr
+        csvs.append((out / "closed-loop-disturbance.csv").read_bytes())
+    assert csvs[0] == csvs[1]
+    assert list((tmp_path / "cache").glob("ev3drive-*/warm-loop-0"))  # compiled by a child

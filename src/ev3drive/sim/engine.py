@@ -34,6 +34,10 @@ The loop comes in three variants (:data:`PLAIN`, :data:`STICK`, :data:`BODY`, pi
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
+import threading
 
 import numpy as np
 from numba import njit, prange
@@ -240,7 +244,50 @@ def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.nd
     sched : ndarray, shape (0,) or (n_steps + 1,)
         The sample instants, s; empty for fixed timing ``t_k = k Ts``.
     """
-    LOOPS[kernel_kind(p)](p, pushes, n_steps, traces, store, summary, sched)
+    kind = kernel_kind(p)
+    _from_cache("loop", kind)
+    LOOPS[kind](p, pushes, n_steps, traces, store, summary, sched)
+
+
+# --- compiled in a child process, run from the cache ------------------------------------------
+# numba's freshly compiled machine code and the same code loaded from its cache differ in the
+# last bits (fastmath contraction decided differently), so the first run on a cold cache would
+# differ from every later run. The first call of a kernel whose cache is cold compiles it in a
+# child process (which writes the cache) and then loads it here: every process runs cached code.
+_WARM_ENV = "EV3DRIVE_COMPILING"
+_WARM_LOCK = threading.Lock()
+_WARMED: set[tuple[str, int]] = set()
+
+
+def _warm_marker(which: str, kind: int) -> str:
+    return os.path.join(str(_jitcache.cache_dir()), f"warm-{which}-{kind}")
+
+
+def _from_cache(which: str, kind: int) -> None:
+    """Make sure kernel ``which`` ("loop" or "batch") of variant ``kind`` is in numba's cache
+    before this process first calls it (compiled by a child process if it is not)."""
+    key = (which, kind)
+    if key in _WARMED or os.environ.get(_WARM_ENV):
+        return
+    with _WARM_LOCK:
+        if key in _WARMED:
+            return
+        _WARMED.add(key)
+        disp = (LOOPS if which == "loop" else BATCHES)[kind]
+        if disp.signatures or os.path.exists(_warm_marker(which, kind)):
+            return  # already here, or compiled into the cache by an earlier process
+        code = f"from ev3drive.sim.run import warm_kernel; warm_kernel({which!r}, {kind})"
+        try:
+            done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                  env={**os.environ, _WARM_ENV: "1"}, timeout=900)
+        except (OSError, subprocess.SubprocessError):
+            return  # compile here instead (the first run's last bits may then differ)
+        if done.returncode == 0:
+            try:
+                with open(_warm_marker(which, kind), "w", encoding="utf-8") as fh:
+                    fh.write("compiled by a child process\n")
+            except OSError:
+                pass
 
 
 def _make_loop(kind: int):  # noqa: ANN202  (returns a numba dispatcher)
@@ -550,4 +597,6 @@ def run_batch(params: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.n
     arithmetic in any variant). (Not named ``sched``: numba's parfor lowering then declares the
     name twice.)
     """
-    BATCHES[kernel_kind(params)](params, pushes, n_steps, traces, store, summaries, instants)
+    kind = kernel_kind(params)
+    _from_cache("batch", kind)
+    BATCHES[kind](params, pushes, n_steps, traces, store, summaries, instants)

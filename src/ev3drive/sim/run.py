@@ -164,3 +164,26 @@ def simulate_batch(config: SimConfig, variations: dict[str, Any] | None = None, 
     return BatchResult(config=config, variations=variations, params=P,
                        time_s=config.sample_times(),
                        traces=tr if traces else None, summary=summ)
+
+
+def warm_kernel(which: str, kind: int) -> None:
+    """Compile the engine's ``which`` kernel ("loop" or "batch") of variant ``kind`` into
+    numba's cache with a short run (what :mod:`ev3drive.sim.engine` runs in a child process on
+    a cold cache, so every process then runs cached machine code)."""
+    import dataclasses
+
+    from ev3drive.model.params import RobotParams
+    from ev3drive.model.presets import preset
+    from ev3drive.sim.engine import BODY, STICK
+
+    robot = RobotParams()
+    if kind == STICK:
+        robot = preset("bench")  # static friction above Coulomb
+    elif kind == BODY:
+        robot = dataclasses.replace(robot, body=dataclasses.replace(robot.body,
+                                                                    com_offset_m=0.01))
+    cfg = SimConfig(robot=robot, duration_s=0.05)
+    if which == "loop":
+        simulate(cfg)
+    else:
+        simulate_batch(cfg, {"battery_v": [7.4, 7.5]}, traces=False)
