@@ -611,3 +611,77 @@ def test_ts_slider_steps_only_through_periods_the_robot_runs_accept(srv):
     status, _, data = request(srv, "POST", "/api/update", {"ts_s": 0.0051})
     assert status == 400 and b"must be a whole number (>= 1) of Ts = 0.0051 s" in data
     assert not any("snap" in c for c in schema["controls"] if c["name"] != "ts_s")
+
+
+# --- the on-brick timing check (issue 13 item 5) ---------------------------------------------
+
+JITTER = {"kind": "jitter", "mean_ms": 6, "sd_ms": 1, "gap_prob": 0.01, "gap_ms": 150,
+          "seed": 0, "delay": 0}
+
+
+def test_timing_check_is_verify_under_the_schedule_beside_fixed_ts(srv):
+    from ev3drive.sim.timing import Timing
+    from ev3drive.specs.judge import worst_by_spec
+    from ev3drive.validate.verify import verify
+
+    status, fixed = post(srv, "/api/timing", {"controls": {}, "timing": {"kind": "fixed"}})
+    assert status == 200
+    status, jit = post(srv, "/api/timing", {"controls": {}, "timing": JITTER})
+    assert status == 200
+    # fixed Ts: both columns are the same run, the update's robot column
+    assert fixed["fixed"]["specs"] == fixed["timed"]["specs"]
+    _, views = post(srv, "/api/update", {})
+    assert [r["robot"] for r in fixed["fixed"]["specs"]] == [r["robot"] for r in views["specs"]]
+    # jitter: the library's verify under the same schedule (what `verify --timing` runs)
+    c = Controls()
+    cfg = c.sim_config()
+    ver = verify(c.mode, robot=cfg.robot, lab=cfg.lab, controller=cfg.controllers()[0],
+                 timing=Timing("jitter", 6.0, 1.0, 0.01, 150.0, seed=0))
+    worst = worst_by_spec(list(ver.checks))
+    got = {r["key"]: r["robot"]["value"] for r in jit["timed"]["specs"]}
+    assert got["ramp"] == pytest.approx(worst["ramp_error"].measured, rel=1e-5)
+    assert got["saturation"] == pytest.approx(worst["no_saturation"].measured, rel=1e-5)
+    # and the jittered numbers differ from the fixed-Ts ones
+    fixed_vals = {r["key"]: r["robot"]["value"] for r in jit["fixed"]["specs"]}
+    assert got["ramp"] != fixed_vals["ramp"] and got["saturation"] != fixed_vals["saturation"]
+    sch = jit["schedule"]
+    assert sch["describe"] == "jitter:6,1,0.01,150 (seed 0)"
+    # the same statistics `ev3drive verify --timing jitter:6,1,0.01,150 --seed 0` prints
+    assert (sch["n_intervals"], sch["median_interval_ms"], sch["max_interval_ms"]) == (
+        2053, 5.98, 150.0)
+    assert len(jit["timed"]["triangle"]["t"]) == len(jit["timed"]["triangle"]["robot_left"])
+    assert jit["timed"]["triangle"]["t"][1] != jit["fixed"]["triangle"]["t"][1]
+
+
+def test_timing_check_with_one_sample_of_delay_is_verify_with_delay(srv):
+    from ev3drive.validate.verify import verify
+
+    _, r = post(srv, "/api/timing", {"controls": {}, "timing": {"kind": "fixed", "delay": 1}})
+    c = Controls()
+    cfg = c.sim_config()
+    ver = verify(c.mode, robot=cfg.robot, lab=cfg.lab, controller=cfg.controllers()[0],
+                 delay_samples=1)
+    assert r["delay"] == 1 and r["fixed"]["passed"] is ver.passed
+
+
+@pytest.mark.parametrize(("timing", "field", "needle"), [
+    ({**JITTER, "gap_prob": 1.5}, "timing_gap_prob", "timing.gap_prob = 1.5: must be in [0, 1)"),
+    ({**JITTER, "mean_ms": "abc"}, "timing_mean_ms", "timing.mean_ms = 'abc': is not a number"),
+    ({**JITTER, "mean_ms": 0.1}, "timing_mean_ms", "timing.mean_ms = 0.1: must be >= 0.5 ms"),
+    ({**JITTER, "sd_ms": -1}, "timing_sd_ms", "timing.sd_ms = -1.0"),
+    ({**JITTER, "seed": 1.5}, "timing_seed", "timing.seed = 1.5: must be a whole number >= 0"),
+    ({**JITTER, "delay": 2}, "timing_delay", "timing.delay = 2: must be 0 or 1 sample"),
+    ({"kind": "replay"}, "timing_kind", "timing.kind = 'replay': must be one of"),
+    ({"kind": "fixed", "mean_ms": 6}, "timing_mean_ms", "is not a setting of fixed timing"),
+    ({k: v for k, v in JITTER.items() if k != "gap_ms"}, "timing_gap_ms", "is missing"),
+])
+def test_timing_check_bad_values_are_400_naming_the_field(srv, timing, field, needle):
+    status, err = post(srv, "/api/timing", {"controls": {}, "timing": timing})
+    assert status == 400 and err["status"] == 400
+    assert needle in err["error"] and err["field"] == field
+    assert post(srv, "/api/timing", {"controls": {}, "timing": JITTER})[0] == 200
+
+
+def test_timing_check_without_a_timing_is_400(srv):
+    status, err = post(srv, "/api/timing", {"controls": {}})
+    assert status == 400 and "timing" in err["error"]

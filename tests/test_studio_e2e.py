@@ -150,9 +150,10 @@ def test_layout_every_view_present_and_clear_of_the_sticky_controls(studio, tmp_
     assert page.eval_on_selector("#num-sq_wave_freq_hz", "e => e.scrollWidth <= e.clientWidth")
 
 
-#: Page height bounds per viewport width (measured 2857 px at 1024 and 2307 px at 1440, with the
-#: views in two columns; at 1024 px the page was 3892 px tall in one column).
-MAX_PAGE_PX = {1024: 3000, 1440: 2500}
+#: Page height bounds per viewport width (measured 3288 px at 1024 and 2715 px at 1440, with the
+#: views in two columns and the timing panel; at 1024 px the page was 3892 px tall in one
+#: column before that panel, which adds about 430 px).
+MAX_PAGE_PX = {1024: 3450, 1440: 2900}
 
 
 def test_step_and_triangle_stay_in_view_beside_the_kc_control(studio):
@@ -577,6 +578,53 @@ def test_export_shows_the_discrete_controller(studio):
     ol = open_loop_inverse(6.95, 0.095, 0.02, 0.005)
     assert [float(v) for v in num.split(",")] == pytest.approx(ol.num, rel=1e-12)
     assert [float(v) for v in den.split(",")] == pytest.approx(ol.den, rel=1e-12)
+
+
+def _timing_done(page: Any, n_before: int) -> None:
+    wait(page, f"(window.studio.timingChecks || 0) > {n_before} && !window.studio.timingBusy")
+
+
+def test_timing_control_reruns_the_robot_checks_under_jitter(studio):
+    page, _, _ = studio
+    wait(page, "(window.studio.timingChecks || 0) >= 1 && !window.studio.timingBusy")
+    assert page.is_hidden("#num-timing_mean_ms")  # fixed Ts: only the delay applies
+    n = page.evaluate("window.studio.timingChecks")
+    page.select_option("#timing-kind", "jitter")
+    _timing_done(page, n)
+    text = page.inner_text("#timing-verdict")
+    # the schedule `ev3drive verify --timing jitter:6,1,0.01,150 --seed 0` prints
+    assert ("Under jitter:6,1,0.01,150 (seed 0): 2053 intervals, median 5.98 ms, max 150 ms "
+            "(delay 0): PASS; at fixed Ts with the same delay: PASS.") == text
+    r = page.evaluate("window.studio.timing")
+    ramp = page.inner_text('#timing-table tr[data-spec="ramp"]')
+    assert f"{r['timed']['specs'][1]['robot']['value']:.4g} deg" in ramp
+    assert f"{r['fixed']['specs'][1]['robot']['value']:.4g} deg" in ramp
+    assert page.evaluate("window.studio.plots['plot-timing'].u.series.length") == 6
+    # the timed traces are drawn on their own (irregular) instants
+    assert page.evaluate("window.studio.plots['plot-timing'].data[4][0][1]") == pytest.approx(
+        r["timed"]["triangle"]["t"][1])
+    # one sample of delay on the brick's loop: saturation fails under both timings
+    n = page.evaluate("window.studio.timingChecks")
+    _type(page, "#num-timing_delay", "1")
+    _timing_done(page, n)
+    assert page.get_attribute("#timing-verdict", "data-verdict") == "FAIL"
+    assert "FAIL" in page.inner_text('#timing-table tr[data-spec="saturation"]')
+    # a refused value is explained next to its box; the views keep the last good check
+    _type(page, "#num-timing_gap_prob", "1.5")
+    wait(page, "window.studio.timingError !== null && window.studio.timingError !== undefined"
+               " && !window.studio.timingBusy")
+    assert page.is_visible("#msg-timing_gap_prob")
+    assert "timing.gap_prob = 1.5: must be in [0, 1)" in page.inner_text("#msg-timing_gap_prob")
+    assert "invalid" in page.get_attribute("#num-timing_gap_prob", "class")
+    assert page.locator("#msg-kc:visible").count() == 0  # the design's controls are untouched
+    n = page.evaluate("window.studio.timingChecks")
+    _type(page, "#num-timing_gap_prob", "0.01")
+    _type(page, "#num-timing_delay", "0")
+    page.select_option("#timing-kind", "fixed")
+    wait(page, f"window.studio.timingChecks > {n} && !window.studio.timingBusy && "
+               "window.studio.timing.schedule.kind === 'fixed'")
+    assert page.locator(".msg:visible").count() == 0
+    assert page.inner_text("#timing-verdict").startswith("Under fixed Ts = 5 ms (delay 0): PASS")
 
 
 def test_nothing_was_requested_outside_127_0_0_1(studio):

@@ -37,6 +37,7 @@ from ev3drive.model.params import (
     to_dict,
 )
 from ev3drive.sim.config import SimConfig
+from ev3drive.sim.timing import Timing
 
 __all__ = [
     "ControlSpec",
@@ -50,6 +51,8 @@ __all__ = [
     "load_design",
     "export_controllers",
     "export_programs",
+    "TIMING_FIELDS",
+    "parse_timing_controls",
 ]
 
 #: The studio runs the two control scenarios; identification has its own view.
@@ -522,3 +525,84 @@ def export_programs(c: Controls, target: str) -> dict[str, Any]:
         spec = build_spec(controller="open-loop", lab=c.lab(), duration_s=duration,
                           ident_duration_s=duration)
     return {"target": target, "files": programs(spec, target)}
+
+
+# --- the on-brick timing check ---------------------------------------------------------------
+
+#: The timing control's fields (``verify --timing jitter:MEAN,SD,GAP_PROB,GAP_MS --seed S
+#: --delay D``): name -> (label shown, unit). ``replay`` needs a log file and is not offered.
+TIMING_FIELDS: dict[str, tuple[str, str]] = {
+    "mean_ms": ("mean", "ms"), "sd_ms": ("SD", "ms"), "gap_prob": ("gap prob", ""),
+    "gap_ms": ("gap", "ms"), "seed": ("seed", ""), "delay": ("delay", "samples"),
+}
+_TIMING_KINDS = ("fixed", "jitter")
+
+
+def _timing_number(name: str, value: Any) -> float:
+    where = f"timing.{name}"
+    if isinstance(value, bool) or not isinstance(value, int | float | str):
+        raise ParameterError(where, value, "must be a number")
+    if isinstance(value, str):
+        if len(value) > _MAX_TEXT:
+            raise ParameterError(where, value[:20] + "...", "is not a number")
+        try:
+            value = float(value.strip())
+        except ValueError:
+            raise ParameterError(where, value, "is not a number") from None
+    v = float(value)
+    if not math.isfinite(v):
+        raise ParameterError(where, value, "must be finite")
+    return v
+
+
+def parse_timing_controls(data: Any) -> tuple[Timing, int]:
+    """Validate the timing control: the controller's schedule and its computation delay.
+
+    Parameters
+    ----------
+    data : dict
+        ``kind`` (``"fixed"`` or ``"jitter"``), ``delay`` (0 or 1 sample) and, for ``jitter``,
+        ``mean_ms``, ``sd_ms``, ``gap_prob``, ``gap_ms`` and ``seed`` (numbers or numeric
+        strings), as ``ev3drive verify --timing jitter:MEAN,SD,GAP_PROB,GAP_MS --seed SEED
+        --delay DELAY`` takes them.
+
+    Returns
+    -------
+    timing : Timing
+    delay : int
+
+    Raises
+    ------
+    ParameterError
+        Named ``timing.FIELD`` (``timing.gap_prob``...): an unknown or missing field, a value
+        that is not a number, or one :class:`~ev3drive.sim.timing.Timing` refuses.
+    """
+    if not isinstance(data, dict):
+        raise ParameterError("timing", type(data).__name__, "must be a JSON object")
+    kind = data.get("kind", "fixed")
+    if kind not in _TIMING_KINDS:
+        raise ParameterError("timing.kind", kind, f"must be one of {list(_TIMING_KINDS)}")
+    uses = {"delay"} | ({"mean_ms", "sd_ms", "gap_prob", "gap_ms", "seed"}
+                        if kind == "jitter" else set())
+    for key in data:
+        if key != "kind" and key not in uses:
+            raise ParameterError(f"timing.{str(key)[:40]}", data[key],
+                                 f"is not a setting of {kind} timing (it takes "
+                                 f"{', '.join(sorted(uses))})")
+    delay = _timing_number("delay", data.get("delay", 0))
+    if delay not in (0.0, 1.0):
+        raise ParameterError("timing.delay", data.get("delay"), "must be 0 or 1 sample")
+    if kind == "fixed":
+        return Timing(), int(delay)
+    table: dict[str, Any] = {"kind": "jitter"}
+    for key in ("mean_ms", "sd_ms", "gap_prob", "gap_ms", "seed"):
+        if key not in data:
+            raise ParameterError(f"timing.{key}", None, "is missing (jitter needs mean_ms, "
+                                 "sd_ms, gap_prob, gap_ms and seed)")
+        table[key] = _timing_number(key, data[key])
+    seed = table["seed"]
+    if seed != int(seed) or seed < 0 or seed >= 2**63:
+        raise ParameterError("timing.seed", data["seed"], "must be a whole number >= 0")
+    table["seed"] = int(seed)
+    # Timing's own checks (mean >= 0.5 ms, gap_prob in [0, 1)...), named timing.FIELD
+    return Timing.from_params(table, where="timing"), int(delay)

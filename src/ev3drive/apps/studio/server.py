@@ -18,6 +18,11 @@ Routes
     ``{"controls": ..., "point": [re, im], "plane": "s"|"z"}`` -> ``{"kc": ...}``: the Kc whose
     closed-loop pole is nearest to the point (dragging a pole on the root locus or z-plane;
     :func:`ev3drive.analysis.root_locus.kc_for_pole`).
+``POST /api/timing``
+    ``{"controls": ..., "timing": {"kind": "fixed"|"jitter", "mean_ms", "sd_ms", "gap_prob",
+    "gap_ms", "seed", "delay"}}`` -> the detailed robot's verification under that timing beside
+    the fixed-Ts one (:func:`ev3drive.apps.studio.views.timing_view`, as ``ev3drive verify
+    --timing``); a refused field is named ``timing.FIELD``.
 ``POST /api/save``
     Controls -> ``{"toml": ..., "filename": ...}``, a file ``ev3drive simulate --params`` reads.
 ``POST /api/load``
@@ -76,15 +81,17 @@ from uvicorn.protocols.http.h11_impl import H11Protocol
 from ev3drive.apps.studio.autofit import identify_view
 from ev3drive.apps.studio.controls import (
     CONTROL_SPECS,
+    TIMING_FIELDS,
     Controls,
     controls_schema,
     export_controllers,
     export_programs,
     load_design,
     parse_controls,
+    parse_timing_controls,
     save_toml,
 )
-from ev3drive.apps.studio.views import interval_view, update_views, warm_up
+from ev3drive.apps.studio.views import interval_view, timing_view, update_views, warm_up
 from ev3drive.encoding import jsonable
 from ev3drive.errors import Ev3DriveError, ParameterError
 
@@ -127,7 +134,9 @@ _LOOPBACK = {"127.0.0.1", "localhost", "::1", "[::1]"}
 #: Error names (the lab's labels, or field names from the library) -> the control to highlight.
 _LABEL_TO_FIELD = {
     **{s.label: s.name for s in CONTROL_SPECS}, **{s.name: s.name for s in CONTROL_SPECS},
-    "mode": "mode", "disturbance (SW5)": "disturbance"}
+    "mode": "mode", "disturbance (SW5)": "disturbance",
+    # the timing control's fields: timing.gap_prob -> the page's box timing_gap_prob
+    **{f"timing.{k}": f"timing_{k}" for k in (*TIMING_FIELDS, "kind")}}
 
 
 class _Refused(Exception):
@@ -311,6 +320,14 @@ def _api_locus_kc(body: Any) -> dict[str, Any]:
     return {"kc": kc}
 
 
+def _api_timing(body: Any) -> dict[str, Any]:
+    if not isinstance(body, dict) or set(body) - {"controls", "timing"} or "timing" not in body:
+        raise ParameterError("timing", type(body).__name__,
+                             'send {"controls": {...}, "timing": {"kind": ..., ...}}')
+    timing, delay = parse_timing_controls(body["timing"])
+    return timing_view(parse_controls(body.get("controls", {})), timing, delay)
+
+
 def _api_programs(body: Any) -> dict[str, Any]:
     if not isinstance(body, dict) or set(body) - {"controls", "target"}:
         raise ParameterError("programs", type(body).__name__,
@@ -329,6 +346,8 @@ _POST: dict[str, tuple[Callable[[Any], dict[str, Any]], bool]] = {
     "/api/load": (_api_load, False),
     "/api/export": (lambda b: export_controllers(_controls_of(b)), False),
     "/api/programs": (_api_programs, True),
+    # two runs of the verification (a few tens of ms): light, like an update
+    "/api/timing": (_api_timing, False),
 }
 
 

@@ -38,11 +38,12 @@ from ev3drive.model.params import FeedbackSpecs
 from ev3drive.model.signals import step
 from ev3drive.sim.results import SimResult
 from ev3drive.sim.run import simulate
+from ev3drive.sim.timing import Timing
 from ev3drive.specs.judge import SPEC_TITLES, SpecCheck, judge_linear, worst_by_spec
 from ev3drive.validate.verify import verify
 
 __all__ = ["update_views", "interval_view", "cached_interval", "ident_run", "warm_up",
-           "linear_loop"]
+           "linear_loop", "timing_view"]
 
 STEP_START_S = 0.1  # the step comes a little after 0 so the plot shows the edge
 # The default disturbance (SW5) pushes the wheels at 2, 5 and 8 s for 0.5 s: the runs end so that
@@ -387,6 +388,58 @@ def _headroom(c: Controls) -> dict[str, Any] | None:
     if c.mode != "closed-loop":
         return None
     return _headroom_cached(c.kc, c.ranges(), c.specs())
+
+
+# --- the on-brick timing check ------------------------------------------------------------------
+
+
+def _robot_rows(checks: list[SpecCheck]) -> list[dict[str, Any]]:
+    worst = worst_by_spec(checks)
+    return [{"key": key, "name": SPEC_TITLES[spec], "robot": _result(worst[spec])}
+            for key, spec in _ROWS]
+
+
+def _trace(res: SimResult) -> dict[str, Any]:
+    st = _stride(res.time_s.size)
+    return {"t": _arr(res.time_s, st), "ref": _arr(res.ref_deg[:, 0], st),
+            "robot_left": _arr(res.angle_deg[:, 0], st),
+            "robot_right": _arr(res.angle_deg[:, 1], st)}
+
+
+def _schedule(timing: Timing, t: np.ndarray) -> dict[str, Any]:
+    # the intervals the triangle run used, as `ev3drive verify --timing` prints them
+    dt = np.diff(np.asarray(t)) * 1e3
+    return {**timing.to_dict(), "describe": timing.describe(), "n_intervals": int(dt.size),
+            "median_interval_ms": _num(float(np.median(dt)), 4),
+            "max_interval_ms": _num(float(dt.max()), 4)}
+
+
+def timing_view(c: Controls, timing: Timing, delay: int) -> dict[str, Any]:
+    """The detailed robot's verification under a timing model beside the fixed-Ts one.
+
+    Both are :func:`ev3drive.validate.verify.verify` (the triangle-then-hold and ramp tests,
+    the same as ``ev3drive verify --timing ... --delay ...``) with the design's controller and
+    the computation delay ``delay``; the first at fixed ``Ts``, the second with the controller
+    at the instants of ``timing`` (:mod:`ev3drive.sim.timing`).
+
+    Returns
+    -------
+    dict
+        ``fixed`` and ``timed``, each with ``passed``, ``specs`` (the worse wheel's verdict per
+        spec) and ``triangle`` (its traces; under jitter the time axis is the controller's
+        instants), and ``schedule`` (the timing and its interval statistics).
+    """
+    cfg = c.sim_config()
+    ctrl = cfg.controllers()[0]
+    out: dict[str, Any] = {"delay": delay, "ts_s": c.ts_s, "kc": c.kc, "mode": c.mode}
+    for name, sched in (("fixed", None), ("timed", timing)):
+        ver = verify(c.mode, robot=cfg.robot, lab=cfg.lab, disturbance=cfg.disturbance,
+                     controller=ctrl, delay_samples=delay, timing=sched)
+        out[name] = {"passed": ver.passed, "specs": _robot_rows(list(ver.checks)),
+                     "triangle": _trace(ver.triangle)}
+        if sched is not None:
+            out["schedule"] = _schedule(sched, ver.triangle.time_s)
+    return out
 
 
 # --- the feasible Kc interval (slow: cached) ----------------------------------------------------

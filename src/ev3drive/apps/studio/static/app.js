@@ -399,6 +399,8 @@
       xy: new Plot("plot-xy", { xlabel: "x cm", ylabel: "y cm", xy: true }),
       ident: new Plot("plot-ident", { xlabel: "t s", ylabel: "angle deg" }),
       compare: new Plot("plot-compare", { xlabel: "t s", ylabel: "angle deg" }),
+      // xy: under jitter the timed run's samples are not on the fixed run's time grid
+      timing: new Plot("plot-timing", { xlabel: "t s", ylabel: "angle deg", xy: true }),
     };
     const closed = () => state.data && state.data.mode === "closed-loop";
     P.locus.poles = { // the squares drawn: continuous and sampled poles in the s-plane
@@ -473,9 +475,94 @@
         row.appendChild(info);
       }
     }
+    buildTiming();
     setValues(schema.defaults);
     $("mode").addEventListener("change", (ev) => { dimGroups(); schedule(ev.timeStamp); });
     $("disturbance").addEventListener("change", (ev) => schedule(ev.timeStamp));
+  }
+
+  // ---------------------------------------------------------------- on-brick timing
+  // The fields of `verify --timing jitter:MEAN,SD,GAP_PROB,GAP_MS --seed S --delay D`; the
+  // defaults are issue 13's brick loop (6 ms, gaps of 150 ms). The server validates them.
+  const TIMING = [
+    { name: "mean_ms", label: "mean", unit: "ms", value: "6", jitter: true },
+    { name: "sd_ms", label: "SD", unit: "ms", value: "1", jitter: true },
+    { name: "gap_prob", label: "gap prob", unit: "", value: "0.01", jitter: true },
+    { name: "gap_ms", label: "gap", unit: "ms", value: "150", jitter: true },
+    { name: "seed", label: "seed", unit: "", value: "0", jitter: true },
+    { name: "delay", label: "delay", unit: "samples", value: "0", jitter: false },
+  ];
+  function buildTiming() {
+    const host = $("timing-fields");
+    for (const f of TIMING) {
+      const row = document.createElement("div");
+      row.className = "ctl ctl-timing";
+      row.dataset.jitter = f.jitter ? "1" : "";
+      row.innerHTML = `<label for="num-timing_${f.name}"><b>${esc(f.label)}</b> <span class="unit">${esc(f.unit)}</span></label>` +
+        `<input type="text" class="num" id="num-timing_${f.name}" inputmode="decimal" spellcheck="false" aria-label="timing ${esc(f.label)}" value="${esc(f.value)}">` +
+        `<div class="msg" id="msg-timing_${f.name}" role="alert" hidden></div>`;
+      host.appendChild(row);
+      row.querySelector("input").addEventListener("change", () => requestTiming());
+    }
+    $("timing-kind").addEventListener("change", () => { showTimingFields(); requestTiming(); });
+    showTimingFields();
+  }
+  function showTimingFields() {
+    const jitter = $("timing-kind").value === "jitter";
+    for (const row of document.querySelectorAll(".ctl-timing")) row.hidden = !!row.dataset.jitter && !jitter;
+  }
+  function readTiming() {
+    const kind = $("timing-kind").value, out = { kind };
+    for (const f of TIMING) if (kind === "jitter" || !f.jitter) out[f.name] = $("num-timing_" + f.name).value;
+    return out;
+  }
+  // One timing check at a time; a change while one runs asks for one more with the newest values.
+  const timingJob = { inflight: false, again: false };
+  async function requestTiming() {
+    if (timingJob.inflight) { timingJob.again = true; return; }
+    timingJob.inflight = true; timingJob.again = false;
+    studio.timingBusy = true;
+    try {
+      const r = await api("/api/timing", { controls: readControls(), timing: readTiming() });
+      clearTimingMessages();
+      studio.timing = r; studio.timingChecks = (studio.timingChecks || 0) + 1;
+      renderTiming(r);
+    } catch (e) {
+      if (e.offline) return;
+      clearTimingMessages();
+      const field = e.field && e.field.startsWith("timing_") ? e.field : null;
+      const box = field && $("msg-" + field);
+      studio.timingError = e.message;
+      $("timing-verdict").className = "why warn";
+      $("timing-verdict").textContent = "Timing check not run: " + e.message;
+      if (box) { box.textContent = "Not applied: " + e.message; box.hidden = false; $("num-" + field).classList.add("invalid"); }
+    } finally {
+      timingJob.inflight = false;
+      if (timingJob.again) requestTiming();
+      else studio.timingBusy = false;
+    }
+  }
+  function clearTimingMessages() {
+    studio.timingError = null;
+    for (const f of TIMING) { $("msg-timing_" + f.name).hidden = true; $("num-timing_" + f.name).classList.remove("invalid"); }
+  }
+  function renderTiming(r) {
+    const sch = r.schedule, verdictOf = (x) => (x.passed ? "PASS" : "FAIL");
+    const what = sch.kind === "fixed" ? `fixed Ts = ${fmt(r.ts_s * 1e3, 4)} ms` :
+      `${sch.describe}: ${sch.n_intervals} intervals, median ${fmt(sch.median_interval_ms, 4)} ms, max ${fmt(sch.max_interval_ms, 4)} ms`;
+    const v = $("timing-verdict");
+    v.className = "why " + (r.timed.passed ? "ok" : "warn");
+    v.dataset.verdict = verdictOf(r.timed);
+    v.textContent = `Under ${what} (delay ${r.delay}): ${verdictOf(r.timed)}; at fixed Ts with the same delay: ${verdictOf(r.fixed)}.`;
+    const cell = (x) => `<td class="${x.robot.ok ? "pass" : "fail"}"><b class="${x.robot.ok ? "pass" : "fail"}">${x.robot.ok ? "PASS" : "FAIL"}</b> ${esc(fmt(x.robot.value, 4))} ${esc(x.robot.unit)} (margin ${esc(fmt(x.robot.margin, 3))})</td>`;
+    $("timing-table").innerHTML = `<tr><th>spec (worse wheel)</th><th>fixed Ts</th><th>under the timing</th></tr>` +
+      r.fixed.specs.map((f, i) => `<tr data-spec="${esc(f.key)}"><th>${esc(f.name)}</th>${cell(f)}${cell(r.timed.specs[i])}</tr>`).join("");
+    const a = r.fixed.triangle, b = r.timed.triangle, c = (n) => css(n);
+    const series = [{ label: "reference", stroke: c("--c-ref"), dash: [5, 4] },
+      { label: "fixed Ts left", stroke: c("--c-left"), dash: [4, 3] }, { label: "fixed Ts right", stroke: c("--c-right"), dash: [4, 3] },
+      { label: "timed left", stroke: c("--c-left") }, { label: "timed right", stroke: c("--c-right") }];
+    const data = [null, [a.t, NUL(a.ref)], [a.t, NUL(a.robot_left)], [a.t, NUL(a.robot_right)], [b.t, NUL(b.robot_left)], [b.t, NUL(b.robot_right)]];
+    P.timing.draw(series, data, { ranges: { x: finite([a.t, b.t]), y: finite([a.ref, a.robot_left, b.robot_left, a.robot_right, b.robot_right]) } });
   }
 
   function setValues(values) {
@@ -581,6 +668,7 @@
         if (fresh) studio.intervals += 1;
       }
       renderAll(data);
+      requestTiming(); // the same design under the timing model (its own request)
       const tRendered = performance.now();
       afterPaint(() => {
         const tPaint = performance.now();
