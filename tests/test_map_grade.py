@@ -153,6 +153,44 @@ def test_map_writes_the_grid_and_outlines_the_feasible_cells(tmp_path: Path) -> 
     doc = json.loads((out / "map.json").read_text())
     assert doc["feasible"] == [[[False, True, False]] * 2] * 2
     assert "3.6 to 3.6 (1 of 3)" in res.stdout
+    # the studio (and the report) read map.json back: the same grid, counts and worst values
+    from ev3drive.encoding import dumps
+    from ev3drive.validate.certificate import PassRateMap
+
+    back = PassRateMap.from_dict(doc, "map.json")
+    # (a diverged robot's ramp error is NaN, null in the file: compared as JSON)
+    assert None in doc["worst"]["ramp_error"][1][1]
+    assert json.loads(dumps(back.to_dict())) == {k: v for k, v in doc.items() if k != "versions"}
+
+
+@pytest.mark.parametrize(("change", "needle"), [
+    ({"kind": "ev3drive.verify"}, "map.json kind = 'ev3drive.verify': is not 'ev3drive.map'"),
+    ({"kc": [3.0, -1.0]}, "map.json kc = '[3.0, -1.0]': must be a non-empty list of positive"),
+    ({"delays": [0, 2]}, "map.json delays = '[0, 2]': must list 0 and/or 1 once"),
+    ({"failed": [[[0]]]}, "map.json failed = '[[[0]]]': must be an array [delay][ts][kc] "
+                             "of shape (1, 1, 2)"),
+    ({"failed": [[[0, 9]]]}, "map.json failed = '[[[0, 9]]]': must hold whole counts in [0, 4]"),
+    ({"worst": {}}, "map.json worst = '{}': must hold ['stable', 'ramp_error', 'no_saturation']"),
+    ({"robots": 0}, "map.json robots = 0: must be a whole number >= 1"),
+    ({"seed": None}, "map.json seed = None: must be a whole number >= 0"),
+])
+def test_a_bad_map_document_is_refused_naming_the_field(change, needle) -> None:
+    from ev3drive.errors import Ev3DriveError
+    from ev3drive.validate.certificate import PassRateMap
+
+    doc = {"kind": "ev3drive.map", "kc": [3.0, 4.0], "ts_s": [0.005], "delays": [0],
+           "robots": 4, "seed": 0, "failed": [[[1, 0]]],
+           "worst": {s: [[[0.5, 0.4]]] for s in ("stable", "ramp_error", "no_saturation")},
+           "limits": {"stable": 4.0, "ramp_error": 10.5, "no_saturation": 100.0},
+           "population": {"description": "", "parameters": [
+               {"name": "battery_v", "law": "uniform", "low": 7.0, "high": 8.0}]}}
+    assert PassRateMap.from_dict(doc, "map.json").failed.tolist() == [[[1, 0]]]
+    with pytest.raises(Ev3DriveError) as err:
+        PassRateMap.from_dict({**doc, **change}, "map.json")
+    assert needle in str(err.value)
+    doc.pop("limits")
+    with pytest.raises(Ev3DriveError, match="map.json limits = None: is missing"):
+        PassRateMap.from_dict(doc, "map.json")
 
 
 def test_feasible_outline_follows_the_cells() -> None:

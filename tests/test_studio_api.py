@@ -685,3 +685,94 @@ def test_timing_check_bad_values_are_400_naming_the_field(srv, timing, field, ne
 def test_timing_check_without_a_timing_is_400(srv):
     status, err = post(srv, "/api/timing", {"controls": {}})
     assert status == 400 and "timing" in err["error"]
+
+
+# --- a precomputed map (issue 15 item 3) -------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def small_map():
+    """A map the way `ev3drive map` makes it, small: 3 gains x 2 periods x 2 delays, 4 robots."""
+    from ev3drive.encoding import dumps
+    from ev3drive.validate.certificate import pass_rate_map
+
+    m = pass_rate_map([3.0, 4.0, 5.0], [0.005, 0.01], [0, 1], robots=4, seed=0)
+    return m, dumps({**m.to_dict(), "versions": {"ev3drive": "test"}})
+
+
+def test_a_loaded_map_is_the_library_map_on_its_cells(srv, small_map):
+    from matplotlib import colormaps
+    from matplotlib.colors import to_hex
+
+    from ev3drive.plots.certmap import feasible_outline
+
+    m, text = small_map
+    status, v = post(srv, "/api/map", {"text": text, "name": "map.json"})
+    assert status == 200
+    assert (v["kc"], v["ts_ms"], v["delays"], v["robots"]) == ([3.0, 4.0, 5.0], [5.0, 10.0],
+                                                                [0, 1], 4)
+    # the cells of map.png: midpoints between centres, half a step beyond the ends
+    assert v["kc_edges"] == [2.5, 3.5, 4.5, 5.5] and v["ts_edges_ms"] == [2.5, 7.5, 12.5]
+    for d, panel in enumerate(v["panels"]):
+        assert panel["pass_rate"] == m.pass_rate[d].tolist()
+        assert panel["n_feasible"] == int(m.feasible[d].sum()) and panel["cells"] == 6
+        assert panel["color"][0][0] == to_hex(colormaps["viridis"](float(m.pass_rate[d, 0, 0])))
+        assert len(panel["outline"]) == len(feasible_outline(m.feasible[d]))
+    # at this seed: Kc 3 fails 2 of 4 robots (ramp) everywhere, Kc 4 passes all at 5 ms
+    assert m.failed[:, :, 0].tolist() == [[2, 2], [2, 2]] and m.failed[0, 0, 1] == 0
+    key = v["key"]
+    status, cell = post(srv, "/api/map_cell", {"key": key, "controls": {}, "delay": 0})
+    assert status == 200
+    assert cell["cell"] == {"kc": 4.0, "ts_s": 0.005, "pass_rate": 1.0, "failed": 0,
+                            "robots": 4, "feasible": True}
+    _, cell = post(srv, "/api/map_cell", {"key": key, "controls": {"kc": 3.2, "ts_s": 0.01},
+                                          "delay": 1})
+    assert cell["cell"] == {"kc": 3.0, "ts_s": 0.01, "pass_rate": 0.5, "failed": 2,
+                            "robots": 4, "feasible": False}
+    _, cell = post(srv, "/api/map_cell", {"key": key, "controls": {"kc": 10}, "delay": 0})
+    assert cell["cell"] is None
+    assert cell["reason"] == ("Kc = 10, Ts = 5 ms is outside the map's grid (Kc 3 to 5, "
+                              "Ts 5 to 10 ms)")
+
+
+def test_a_map_of_one_delay_has_no_cell_for_the_other(srv, small_map):
+    m, text = small_map
+    doc = json.loads(text)
+    doc.update(delays=[0], failed=doc["failed"][:1], pass_rate=doc["pass_rate"][:1],
+               feasible=doc["feasible"][:1], worst={k: w[:1] for k, w in doc["worst"].items()})
+    _, v = post(srv, "/api/map", {"text": json.dumps(doc), "name": "d0.json"})
+    assert len(v["panels"]) == 1
+    _, cell = post(srv, "/api/map_cell", {"key": v["key"], "controls": {}, "delay": 1})
+    assert cell["cell"] is None
+    assert cell["reason"] == "the map has no panel for delay 1 (it has [0])"
+
+
+@pytest.mark.parametrize(("make", "needle"), [
+    (lambda d: json.dumps({**d, "kind": "ev3drive.verify"}),
+     "map 'x.json' kind = 'ev3drive.verify': is not 'ev3drive.map': not a map written by "
+     "`ev3drive map --out DIR`"),
+    (lambda d: json.dumps(d)[:-5], "map 'x.json' = 'text': is not JSON:"),
+    (lambda d: "[1, 2]", "map 'x.json' = 'list': must be a JSON object (map.json)"),
+    (lambda d: json.dumps({**d, "failed": [[[0]]]}), "map 'x.json' failed = '[[[0]]]': must be "
+                                                     "an array [delay][ts][kc] of shape (2, 2, 3)"),
+    (lambda d: json.dumps({**d, "kc": [5.0, 4.0, 3.0]}),
+     "map 'x.json' kc = '[5.0, 4.0, 3.0]': must increase"),
+    (lambda d: json.dumps({k: v for k, v in d.items() if k != "population"}),
+     "map 'x.json' population = None: is missing"),
+])
+def test_a_bad_map_file_is_400_with_a_clear_message(srv, small_map, make, needle):
+    doc = json.loads(small_map[1])
+    status, err = post(srv, "/api/map", {"text": make(doc), "name": "x.json"})
+    assert status == 400 and err["status"] == 400
+    assert needle in err["error"], err["error"]
+
+
+@pytest.mark.parametrize(("body", "needle"), [
+    ({"key": "0123456789abcdef", "controls": {}, "delay": 0},
+     "map key = '0123456789abcdef': no such map loaded: load map.json again"),
+    ({"key": "k", "controls": {}, "delay": 2}, "timing.delay = 2: must be 0 or 1 sample"),
+    ({"text": "{}"}, "map_cell = 'dict'"),
+])
+def test_map_cell_bad_requests_are_400(srv, body, needle):
+    status, err = post(srv, "/api/map_cell", body)
+    assert status == 400 and needle in err["error"], err

@@ -627,6 +627,55 @@ def test_timing_control_reruns_the_robot_checks_under_jitter(studio):
     assert page.inner_text("#timing-verdict").startswith("Under fixed Ts = 5 ms (delay 0): PASS")
 
 
+def test_a_precomputed_map_is_drawn_with_the_current_design_marked(studio, tmp_path):
+    from ev3drive.encoding import dumps
+    from ev3drive.validate.certificate import pass_rate_map
+
+    page, _, errors = studio
+    m = pass_rate_map([3.0, 4.0, 5.0], [0.005, 0.01], [0, 1], robots=4, seed=0)
+    (tmp_path / "map.json").write_text(dumps(m.to_dict()), encoding="utf-8")
+    assert page.is_hidden("#panel-map")
+    page.set_input_files("#map-file", str(tmp_path / "map.json"))
+    wait(page, "(window.studio.maps || 0) >= 1 && (window.studio.mapCells || 0) >= 1")
+    assert page.is_visible("#panel-map")
+    for i, delay in enumerate(m.delays):
+        assert page.locator(f"#plot-map-{i} .uplot canvas").count() == 1
+        assert page.inner_text(f'.mapcell[data-plot="map{i}"] .maptitle') == (
+            f"delay {delay}: every robot passes in {int(m.feasible[i].sum())} of 6 cells")
+    # the default design (Kc 4, Ts 5 ms, delay 0) sits in a cell where all 4 robots pass
+    assert page.inner_text("#map-marker") == (
+        "Current design Kc = 4, Ts = 5 ms, delay 0 (the timing control's): in the cell Kc = 4, "
+        "Ts = 5 ms: pass rate 1 (0 of 4 robots fail), inside the region where every robot "
+        "passes.")
+    assert page.evaluate("window.studio.plots['plot-map-0'].data[1][0][0]") == 4
+    assert page.evaluate("window.studio.plots['plot-map-1'].data[1][0].length") == 0
+    # the marker follows Kc (and moves to the delay-1 panel with the timing control's delay)
+    n = page.evaluate("window.studio.mapCells")
+    _type(page, "#num-kc", "3.2")
+    wait(page, f"window.studio.mapCells > {n} && window.studio.mapCell.kc === 3.2")
+    assert "in the cell Kc = 3, Ts = 5 ms: pass rate 0.5 (2 of 4 robots fail), outside" in \
+        page.inner_text("#map-marker")
+    n = page.evaluate("window.studio.mapCells")
+    _type(page, "#num-timing_delay", "1")
+    wait(page, f"window.studio.mapCells > {n} && window.studio.mapCell.delay === 1")
+    assert page.evaluate("window.studio.plots['plot-map-1'].data[1][0][0]") == 3.2
+    assert page.evaluate("window.studio.plots['plot-map-0'].data[1][0].length") == 0
+    # a file of another kind is refused with a clear message; the loaded map stays
+    (tmp_path / "verify.json").write_text(json.dumps({"kind": "ev3drive.verify"}),
+                                          encoding="utf-8")
+    page.set_input_files("#map-file", str(tmp_path / "verify.json"))
+    wait(page, "window.studio.mapError")
+    assert page.inner_text("#msg-map") == (
+        "Map not loaded: map 'verify.json' kind = 'ev3drive.verify': is not 'ev3drive.map': "
+        "not a map written by `ev3drive map --out DIR`")
+    assert page.is_visible("#panel-map") and page.inner_text("#map-name") == "map.json"
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-timing_delay", "0")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    assert errors == []
+
+
 def test_nothing_was_requested_outside_127_0_0_1(studio):
     page, reqs, errors = studio
     assert errors == []

@@ -8,11 +8,12 @@ from matplotlib.figure import Figure
 from ev3drive.plots.common import new_figure
 from ev3drive.validate.certificate import PassRateMap
 
-__all__ = ["plot_pass_rate_map", "feasible_outline"]
+__all__ = ["plot_pass_rate_map", "feasible_outline", "cell_edges"]
 
 
-def _edges(v: np.ndarray) -> np.ndarray:
-    """Cell edges around centres ``v`` (midpoints; half a step beyond the ends)."""
+def cell_edges(v: np.ndarray) -> np.ndarray:
+    """Cell edges around centres ``v`` (midpoints; half a step beyond the ends; a single
+    centre gets +/-10 %, or +/-0.5 at 0). The studio draws the map on the same cells."""
     if v.size == 1:
         return np.array([v[0] - 0.5, v[0] + 0.5]) if v[0] == 0 else v[0] * np.array([0.9, 1.1])
     mid = 0.5 * (v[1:] + v[:-1])
@@ -46,7 +47,7 @@ def plot_pass_rate_map(m: PassRateMap) -> Figure:
     black outline."""
     n = len(m.delays)
     fig, axes = new_figure(n, 1, height_in=max(2.6, 2.4 * n), squeeze=False)
-    xe, ye = _edges(m.kc), _edges(m.ts_s * 1e3)
+    xe, ye = cell_edges(m.kc), cell_edges(m.ts_s * 1e3)
     mesh = None
     for d, delay in enumerate(m.delays):
         ax = axes[d, 0]

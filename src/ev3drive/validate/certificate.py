@@ -692,6 +692,96 @@ class PassRateMap:
                 "axes": "[delay][ts][kc]"}
 
 
+    @classmethod
+    def from_dict(cls, data: Any, name: str = "map") -> PassRateMap:
+        """Read a map back from :meth:`to_dict` (the ``map.json`` of ``ev3drive map --out``).
+
+        The grid, counts and worst values are checked against each other; the derived
+        ``pass_rate`` and ``feasible`` are recomputed from ``failed``, not trusted.
+
+        Parameters
+        ----------
+        data : dict
+            The parsed JSON.
+        name : str
+            What to call the map in messages (its file name).
+
+        Raises
+        ------
+        ParameterError
+            Naming ``name`` and the field: not an ``ev3drive.map`` document, a missing field,
+            an axis that is not a list of positive numbers, an array of the wrong shape, a
+            count outside ``[0, robots]``, or a bad population.
+        """
+        if not isinstance(data, dict):
+            raise ParameterError(name, type(data).__name__, "must be a JSON object (map.json)")
+        kind = data.get("kind")
+        if kind != "ev3drive.map":
+            raise ParameterError(f"{name} kind", kind, "is not 'ev3drive.map': not a map "
+                                 "written by `ev3drive map --out DIR`")
+        for key in ("kc", "ts_s", "delays", "robots", "seed", "failed", "worst", "limits",
+                    "population"):
+            if key not in data:
+                raise ParameterError(f"{name} {key}", None, "is missing")
+
+        def axis(key: str) -> np.ndarray:
+            v = data[key]
+            if (not isinstance(v, list) or not v or len(v) > MAX_MAP_CELLS
+                    or not all(isinstance(x, int | float) and not isinstance(x, bool)
+                               and math.isfinite(x) and x > 0 for x in v)):
+                raise ParameterError(f"{name} {key}", str(v)[:60],
+                                     "must be a non-empty list of positive numbers")
+            return np.asarray(v, dtype=float)
+
+        kcs, tss = axis("kc"), axis("ts_s")
+        delays = data["delays"]
+        if (not isinstance(delays, list) or not delays or len(set(map(repr, delays))) != len(delays)
+                or not all(d in (0, 1) and not isinstance(d, bool) for d in delays)):
+            raise ParameterError(f"{name} delays", str(delays)[:60], "must list 0 and/or 1 once")
+        robots, seed = data["robots"], data["seed"]
+        for key, v in (("robots", robots), ("seed", seed)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < (1 if key == "robots" else 0):
+                raise ParameterError(f"{name} {key}", v, "must be a whole number"
+                                     + (" >= 1" if key == "robots" else " >= 0"))
+        shape = (len(delays), tss.size, kcs.size)
+        if math.prod(shape) > MAX_MAP_CELLS:
+            raise ParameterError(name, math.prod(shape), f"has over {MAX_MAP_CELLS} cells")
+
+        def grid(key: str, v: Any) -> np.ndarray:
+            try:
+                a = np.asarray(v, dtype=float)
+            except (TypeError, ValueError):
+                a = None
+            if a is None or a.shape != shape:
+                raise ParameterError(f"{name} {key}", str(v)[:60],
+                                     f"must be an array [delay][ts][kc] of shape {shape}")
+            return a
+
+        failed = grid("failed", data["failed"])
+        if not (np.all(failed == np.round(failed)) and np.all((failed >= 0) & (failed <= robots))):
+            raise ParameterError(f"{name} failed", str(data["failed"])[:60],
+                                 f"must hold whole counts in [0, {robots}]")
+        worst_in, limits_in = data["worst"], data["limits"]
+        if not isinstance(worst_in, dict) or set(worst_in) != set(SPECS):
+            raise ParameterError(f"{name} worst", str(worst_in)[:60], f"must hold {list(SPECS)}")
+        if (not isinstance(limits_in, dict) or set(limits_in) != set(SPECS)
+                or not all(isinstance(v, int | float) and not isinstance(v, bool)
+                           for v in limits_in.values())):
+            raise ParameterError(f"{name} limits", str(limits_in)[:60],
+                                 f"must give a number for each of {list(SPECS)}")
+        worst = {s: grid(f"worst.{s}", worst_in[s]) for s in SPECS}
+        pop = data["population"]
+        if not isinstance(pop, dict) or not isinstance(pop.get("parameters"), list):
+            raise ParameterError(f"{name} population", str(pop)[:60],
+                                 "must be the population's description (its 'parameters')")
+        population = RobotPopulation.from_dict(
+            {"description": str(pop.get("description", "")), "parameter": pop["parameters"]},
+            f"{name} population")
+        return cls(kcs, tss, tuple(int(d) for d in delays), robots, seed,
+                   failed.astype(np.int64), worst, {s: float(limits_in[s]) for s in SPECS},
+                   population)
+
+
 def pass_rate_map(kc: Sequence[float], ts_s: Sequence[float], delays: Sequence[int], *,
                   robots: int, seed: int = 0, lab: LabParams | None = None,
                   robot: RobotParams | None = None, population: RobotPopulation | None = None,

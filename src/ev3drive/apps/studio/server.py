@@ -23,6 +23,12 @@ Routes
     "gap_ms", "seed", "delay"}}`` -> the detailed robot's verification under that timing beside
     the fixed-Ts one (:func:`ev3drive.apps.studio.views.timing_view`, as ``ev3drive verify
     --timing``); a refused field is named ``timing.FIELD``.
+``POST /api/map``
+    ``{"text": MAP_JSON, "name": ...}`` -> the pass-rate map of ``ev3drive map --out`` drawn per
+    delay (:func:`ev3drive.apps.studio.mapview.load_map`), with its ``key``.
+``POST /api/map_cell``
+    ``{"key": KEY, "controls": ..., "delay": 0|1}`` -> the map's cell holding the current
+    design (:func:`ev3drive.apps.studio.mapview.map_cell`).
 ``POST /api/save``
     Controls -> ``{"toml": ..., "filename": ...}``, a file ``ev3drive simulate --params`` reads.
 ``POST /api/load``
@@ -91,6 +97,7 @@ from ev3drive.apps.studio.controls import (
     parse_timing_controls,
     save_toml,
 )
+from ev3drive.apps.studio.mapview import load_map, map_cell
 from ev3drive.apps.studio.views import interval_view, timing_view, update_views, warm_up
 from ev3drive.encoding import jsonable
 from ev3drive.errors import Ev3DriveError, ParameterError
@@ -328,6 +335,28 @@ def _api_timing(body: Any) -> dict[str, Any]:
     return timing_view(parse_controls(body.get("controls", {})), timing, delay)
 
 
+def _api_map(body: Any) -> dict[str, Any]:
+    if not isinstance(body, dict) or set(body) - {"text", "name"} or not isinstance(
+            body.get("text"), str):
+        raise ParameterError("map", type(body).__name__,
+                             'send {"text": MAP_JSON_TEXT, "name": FILE_NAME}')
+    name = body.get("name", "map.json")
+    if not isinstance(name, str) or len(name) > 255:
+        raise ParameterError("name", str(name)[:40], "must be a file name")
+    return load_map(body["text"], name)
+
+
+def _api_map_cell(body: Any) -> dict[str, Any]:
+    if not isinstance(body, dict) or set(body) - {"key", "controls", "delay"}:
+        raise ParameterError("map_cell", type(body).__name__,
+                             'send {"key": KEY, "controls": {...}, "delay": 0 | 1}')
+    delay = body.get("delay", 0)
+    if delay not in (0, 1) or isinstance(delay, bool):
+        raise ParameterError("timing.delay", delay, "must be 0 or 1 sample")
+    c = parse_controls(body.get("controls", {}))
+    return map_cell(body.get("key"), c.kc, c.ts_s, int(delay))
+
+
 def _api_programs(body: Any) -> dict[str, Any]:
     if not isinstance(body, dict) or set(body) - {"controls", "target"}:
         raise ParameterError("programs", type(body).__name__,
@@ -348,6 +377,8 @@ _POST: dict[str, tuple[Callable[[Any], dict[str, Any]], bool]] = {
     "/api/programs": (_api_programs, True),
     # two runs of the verification (a few tens of ms): light, like an update
     "/api/timing": (_api_timing, False),
+    "/api/map": (_api_map, False),
+    "/api/map_cell": (_api_map_cell, False),
 }
 
 

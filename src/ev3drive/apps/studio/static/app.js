@@ -401,6 +401,8 @@
       compare: new Plot("plot-compare", { xlabel: "t s", ylabel: "angle deg" }),
       // xy: under jitter the timed run's samples are not on the fixed run's time grid
       timing: new Plot("plot-timing", { xlabel: "t s", ylabel: "angle deg", xy: true }),
+      map0: new Plot("plot-map-0", { xlabel: "Kc %/deg", ylabel: "Ts ms", xy: true }),
+      map1: new Plot("plot-map-1", { xlabel: "Kc %/deg", ylabel: "Ts ms", xy: true }),
     };
     const closed = () => state.data && state.data.mode === "closed-loop";
     P.locus.poles = { // the squares drawn: continuous and sampled poles in the s-plane
@@ -502,7 +504,7 @@
         `<input type="text" class="num" id="num-timing_${f.name}" inputmode="decimal" spellcheck="false" aria-label="timing ${esc(f.label)}" value="${esc(f.value)}">` +
         `<div class="msg" id="msg-timing_${f.name}" role="alert" hidden></div>`;
       host.appendChild(row);
-      row.querySelector("input").addEventListener("change", () => requestTiming());
+      row.querySelector("input").addEventListener("change", () => { requestTiming(); if (f.name === "delay") requestMapCell(); });
     }
     $("timing-kind").addEventListener("change", () => { showTimingFields(); requestTiming(); });
     showTimingFields();
@@ -563,6 +565,86 @@
       { label: "timed left", stroke: c("--c-left") }, { label: "timed right", stroke: c("--c-right") }];
     const data = [null, [a.t, NUL(a.ref)], [a.t, NUL(a.robot_left)], [a.t, NUL(a.robot_right)], [b.t, NUL(b.robot_left)], [b.t, NUL(b.robot_right)]];
     P.timing.draw(series, data, { ranges: { x: finite([a.t, b.t]), y: finite([a.ref, a.robot_left, b.robot_left, a.robot_right, b.robot_right]) } });
+  }
+
+  // ---------------------------------------------------------------- precomputed map
+  // The server validates map.json and sends the cells (edges, colours of map.png, outline);
+  // the page draws them and asks the server which cell holds the current (Kc, Ts, delay).
+  async function loadMap(text, name) {
+    const msg = $("msg-map");
+    try {
+      const r = await api("/api/map", { text, name });
+      msg.hidden = true; msg.textContent = "";
+      state.map = r; studio.map = r; studio.mapError = null;
+      studio.maps = (studio.maps || 0) + 1;
+      $("map-name").textContent = name;
+      $("panel-map").hidden = false;
+      renderMap();
+      requestMapCell();
+    } catch (e) {
+      if (e.offline) return;
+      studio.mapError = e.message;
+      msg.textContent = "Map not loaded: " + e.message;
+      msg.hidden = false;
+    }
+  }
+  function renderMap() {
+    const m = state.map, cur = studio.mapCell;
+    if (!m) return;
+    $("map-caption").textContent = `(${m.name}: ${m.robots} robots per cell, seed ${m.seed}; every robot passes inside the black outline; ${m.colormap})`;
+    [P.map0, P.map1].forEach((plot, i) => {
+      const cell = plot.el.parentElement, panel = m.panels[i];
+      cell.hidden = !panel;
+      if (!panel) return;
+      plot.marks = [(u, ctx) => {
+        for (let t = 0; t < m.ts_ms.length; t++) {
+          for (let k = 0; k < m.kc.length; k++) {
+            const x0 = u.valToPos(m.kc_edges[k], "x", true), x1 = u.valToPos(m.kc_edges[k + 1], "x", true);
+            const y0 = u.valToPos(m.ts_edges_ms[t], "y", true), y1 = u.valToPos(m.ts_edges_ms[t + 1], "y", true);
+            ctx.fillStyle = panel.color[t][k];
+            ctx.fillRect(Math.min(x0, x1), Math.min(y0, y1), Math.abs(x1 - x0) + 0.5, Math.abs(y1 - y0) + 0.5);
+          }
+        }
+        ctx.save(); ctx.strokeStyle = "#000"; ctx.lineWidth = 2 * devicePixelRatio; ctx.beginPath();
+        for (const [xa, ya, xb, yb] of panel.outline) {
+          ctx.moveTo(u.valToPos(xa, "x", true), u.valToPos(ya, "y", true));
+          ctx.lineTo(u.valToPos(xb, "x", true), u.valToPos(yb, "y", true));
+        }
+        ctx.stroke(); ctx.restore();
+      }];
+      const here = cur && cur.key === m.key && cur.delay === panel.delay;
+      const title = `delay ${panel.delay}: every robot passes in ${panel.n_feasible} of ${panel.cells} cells`;
+      plot.el.dataset.title = title;
+      plot.draw([{ label: here ? "current design (Kc, Ts)" : "current design: other delay", stroke: "#e0731a", points: true }],
+        [null, here ? [[cur.kc], [cur.ts_s * 1e3]] : [[], []]],
+        { ranges: { x: [m.kc_edges[0], m.kc_edges[m.kc_edges.length - 1]], y: [m.ts_edges_ms[0], m.ts_edges_ms[m.ts_edges_ms.length - 1]] },
+          sig: title, onDraw: (u, ctx) => { // over the cells: a white ring and an orange cross
+            if (here) { mark(u, ctx, cur.kc, cur.ts_s * 1e3, "o", "#fff", 8); mark(u, ctx, cur.kc, cur.ts_s * 1e3, "x", "#e0731a", 5); } } });
+      let h = cell.querySelector(".maptitle");
+      if (!h) { h = document.createElement("div"); h.className = "maptitle caption"; cell.prepend(h); }
+      h.textContent = title;
+    });
+  }
+  const mapJob = { inflight: false, again: false };
+  async function requestMapCell() {
+    if (!state.map) return;
+    if (mapJob.inflight) { mapJob.again = true; return; }
+    mapJob.inflight = true; mapJob.again = false;
+    try {
+      const delay = Number($("num-timing_delay").value);
+      const r = await api("/api/map_cell", { key: state.map.key, controls: readControls(), delay: delay === 1 ? 1 : 0 });
+      studio.mapCell = r; studio.mapCells = (studio.mapCells || 0) + 1;
+      const c = r.cell;
+      $("map-marker").textContent = `Current design Kc = ${fmt(r.kc)}, Ts = ${fmt(r.ts_s * 1e3)} ms, delay ${r.delay} (the timing control's): ` +
+        (c ? `in the cell Kc = ${fmt(c.kc)}, Ts = ${fmt(c.ts_s * 1e3)} ms: pass rate ${fmt(c.pass_rate)} (${c.failed} of ${c.robots} robots fail), ` +
+          (c.feasible ? "inside the region where every robot passes." : "outside the region where every robot passes.") : r.reason + ".");
+      renderMap();
+    } catch (e) {
+      if (!e.offline) $("map-marker").textContent = "Current design not placed: " + e.message;
+    } finally {
+      mapJob.inflight = false;
+      if (mapJob.again) requestMapCell();
+    }
   }
 
   function setValues(values) {
@@ -669,6 +751,7 @@
       }
       renderAll(data);
       requestTiming(); // the same design under the timing model (its own request)
+      requestMapCell(); // and its place on a loaded map
       const tRendered = performance.now();
       afterPaint(() => {
         const tPaint = performance.now();
@@ -1069,6 +1152,13 @@
         $("status").textContent = `loaded ${file.name}`;
         schedule(performance.now());
       } catch (e) { showError(e); }
+    });
+    $("map-file").addEventListener("change", async (ev) => {
+      const file = ev.target.files[0];
+      if (!file) return;
+      const text = await file.text();
+      ev.target.value = "";
+      await loadMap(text, file.name);
     });
     $("programs").addEventListener("click", () => withButton($("programs"), async () => {
       const target = $("export-target").value;
