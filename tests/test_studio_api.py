@@ -776,3 +776,58 @@ def test_a_bad_map_file_is_400_with_a_clear_message(srv, small_map, make, needle
 def test_map_cell_bad_requests_are_400(srv, body, needle):
     status, err = post(srv, "/api/map_cell", body)
     assert status == 400 and needle in err["error"], err
+
+
+# --- controller families (issue 14 item 6) ---------------------------------------------------
+
+
+def test_a_family_is_its_rule_over_the_box_certified_by_the_library(srv):
+    from ev3drive.design.certify import certify
+    from ev3drive.design.families import family_from_box
+    from ev3drive.model.signals import step
+
+    c = Controls()
+    status, v = post(srv, "/api/family", {"controls": {}, "family": {"name": "lead"}})
+    assert status == 200
+    d = family_from_box("lead", c.ranges(), c.specs())
+    assert v["parameters"] == d.parameters()
+    assert v["design"]["num_z"] == list(d.controller().num)
+    summ = certify(d, c.ranges(), c.specs()).summary()
+    rows = {r["key"]: r for r in v["certificate"]["rows"]}
+    assert v["certificate"]["passed"] is False and v["certificate"]["binding"] == "saturation"
+    assert rows["headroom_saturation"]["value"] == pytest.approx(
+        100 * summ["headroom_saturation"], rel=1e-4)
+    assert rows["headroom_saturation"]["ok"] is False and rows["headroom_ramp"]["ok"] is True
+    assert rows["tracking_rms_deg"]["value"] == pytest.approx(summ["tracking_rms_deg"], rel=1e-4)
+    assert rows["tracking_rms_deg"]["where"] == summ["tracking_rms_deg_where"]
+    # the step of the linear loop at the model point
+    t = np.arange(round(4.5 / c.ts_s) + 1) * c.ts_s
+    _, y = SampledLoop(d.controller(), c.km, c.tm_s, c.ts_s).respond(step(c.step_deg, 0.1)(t))
+    assert v["step"]["linear"] == pytest.approx(np.round(y, 4).tolist(), abs=1e-9)
+
+
+def test_family_parameters_given_override_the_rule(srv):
+    status, v = post(srv, "/api/family", {"controls": {"ts_s": 0.01}, "family": {
+        "name": "pi", "method": "zoh", "params": {"kp": "2.5", "ti_s": 0.5}}})
+    assert status == 200
+    assert (v["parameters"]["kp"], v["parameters"]["ti_s"]) == (2.5, 0.5)
+    assert v["design"]["method"] == "zoh" and v["design"]["ts_s"] == 0.01
+    _, two = post(srv, "/api/family", {"controls": {}, "family": {"name": "2dof"}})
+    assert two["certificate"]["passed"] is True and two["parameters"]["fb.kc"] == 0.5
+
+
+@pytest.mark.parametrize(("family", "field", "needle"), [
+    ({"name": "pd"}, "family_name", "family.name = 'pd': must be one of ['p', 'lead', 'lag', "
+                                    "'pi', 'pid', '2dof']"),
+    ({"name": "lead", "method": "euler"}, "family_method", "family.method = 'euler': must be"),
+    ({"name": "lead", "params": {"k": "abc"}}, "family_k", "family.k = 'abc': is not a number"),
+    ({"name": "lead", "params": {"zero_rad_s": -1}}, "family_zero_rad_s",
+     "family.zero_rad_s = -1.0: must be > 0"),
+    ({"name": "2dof", "params": {"fb.kc": 0}}, "family_fb_kc", "family.fb.kc = 0.0: must be > 0"),
+    ({"name": "pid", "params": {"kc": 1}}, "family_kc", "family.kc = 1: is not a parameter of "
+                                                        "pid (it takes kp, ti_s, td_s, n_filter, "
+                                                        "aw_beta)"),
+])
+def test_family_bad_values_are_400_naming_the_field(srv, family, field, needle):
+    status, err = post(srv, "/api/family", {"controls": {}, "family": family})
+    assert status == 400 and err["field"] == field and needle in err["error"], err

@@ -150,10 +150,10 @@ def test_layout_every_view_present_and_clear_of_the_sticky_controls(studio, tmp_
     assert page.eval_on_selector("#num-sq_wave_freq_hz", "e => e.scrollWidth <= e.clientWidth")
 
 
-#: Page height bounds per viewport width (measured 3288 px at 1024 and 2715 px at 1440, with the
-#: views in two columns and the timing panel; at 1024 px the page was 3892 px tall in one
-#: column before that panel, which adds about 430 px).
-MAX_PAGE_PX = {1024: 3450, 1440: 2900}
+#: Page height bounds per viewport width (measured 3381 px at 1024 and 2790 px at 1440, with the
+#: views in two columns, the timing panel and the (closed) families panel; at 1024 px the page
+#: was 3892 px tall in one column before those panels, which add about 520 px).
+MAX_PAGE_PX = {1024: 3550, 1440: 2950}
 
 
 def test_step_and_triangle_stay_in_view_beside_the_kc_control(studio):
@@ -673,6 +673,45 @@ def test_a_precomputed_map_is_drawn_with_the_current_design_marked(studio, tmp_p
     _type(page, "#num-timing_delay", "0")
     _type(page, "#num-kc", "4")
     settle(page, n)
+    assert errors == []
+
+
+def test_a_controller_family_is_certified_with_its_parameters_as_controls(studio):
+    page, _, errors = studio
+    assert page.is_hidden("#family-plots")  # nothing computed until a family is chosen
+    page.select_option("#family-name", "lead")
+    wait(page, "(window.studio.familyViews || 0) >= 1 && !window.studio.familyBusy")
+    # the rule over the default box: lead placed for the phase margin, it just saturates
+    assert [page.input_value(f"#num-family_{n}") for n in ("k", "zero_rad_s", "pole_rad_s")] \
+        == ["3.61991", "9.55635", "20.3185"]
+    assert page.inner_text("#family-verdict") == (
+        "lead fails a spec in the box Km 6.5-7.5, Tm 0.08-0.12 s (25 points): smallest headroom "
+        '-0.633 % ("saturation" at corner (Km_min, Tm_max)).')
+    assert "-0.6335 %" in page.inner_text('#family-table tr[data-row="headroom_saturation"]')
+    for plot in ("family-step", "family-tri"):
+        assert page.evaluate(f"window.studio.plots['plot-{plot}'].u.series.length") == 4
+    # a parameter box reruns the certificate with that value
+    n = page.evaluate("window.studio.familyViews")
+    _type(page, "#num-family_k", "3.2")
+    wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
+    assert page.evaluate("window.studio.family.parameters.k") == 3.2
+    assert page.input_value("#num-family_pole_rad_s") == "20.3185"
+    # a refused value is explained by the boxes; the rule button restores the design rule
+    _type(page, "#num-family_zero_rad_s", "-1")
+    wait(page, "window.studio.familyError && !window.studio.familyBusy")
+    assert page.inner_text("#msg-family") == "Not applied: family.zero_rad_s = -1.0: must be > 0"
+    assert "invalid" in page.get_attribute("#num-family_zero_rad_s", "class")
+    n = page.evaluate("window.studio.familyViews")
+    page.click("#family-rule")
+    wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
+    assert page.input_value("#num-family_zero_rad_s") == "9.55635"
+    assert page.is_hidden("#msg-family")
+    # 2DOF: the lab's C_OL as feedforward plus a low P gain holds over the box
+    n = page.evaluate("window.studio.familyViews")
+    page.select_option("#family-name", "2dof")
+    wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
+    assert page.get_attribute("#family-verdict", "data-verdict") == "PASS"
+    assert page.input_value("#num-family_fb_kc") == "0.5"
     assert errors == []
 
 

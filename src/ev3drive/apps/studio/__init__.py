@@ -2,7 +2,9 @@
 
 Every control change re-simulates the detailed robot (a millisecond a run) and the linear model,
 and the page redraws Bode, root locus, responses, command, XY path, the three specs on both models,
-the feasible Kc interval and the identification test. The server is Starlette on uvicorn
+the feasible Kc interval and the identification test; on request it rechecks the design under
+on-brick timing, certifies a controller family over the box and draws a precomputed pass-rate
+map (:mod:`ev3drive.apps.studio.mapview`). The server is Starlette on uvicorn
 (:mod:`ev3drive.apps.studio.server`); the page is HTML, CSS and JavaScript with the vendored uPlot
 plotting library, all served by the package itself, so it needs no internet.
 """

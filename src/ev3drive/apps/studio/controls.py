@@ -53,6 +53,7 @@ __all__ = [
     "export_programs",
     "TIMING_FIELDS",
     "parse_timing_controls",
+    "parse_family",
 ]
 
 #: The studio runs the two control scenarios; identification has its own view.
@@ -606,3 +607,75 @@ def parse_timing_controls(data: Any) -> tuple[Timing, int]:
     table["seed"] = int(seed)
     # Timing's own checks (mean >= 0.5 ms, gap_prob in [0, 1)...), named timing.FIELD
     return Timing.from_params(table, where="timing"), int(delay)
+
+
+# --- controller families (issue 14 item 6) -----------------------------------------------------
+
+
+def parse_family(data: Any, c: Controls) -> Any:
+    """Validate the family control: a controller of :data:`ev3drive.design.families.FAMILIES`.
+
+    Parameters
+    ----------
+    data : dict
+        ``name`` (``p``, ``lead``, ``lag``, ``pi``, ``pid``, ``2dof``), ``method`` (``tustin``,
+        ``zoh``, ``matched``; default ``tustin``) and ``params`` (``{name: number}``, numbers or
+        numeric strings). Parameters not given take the family's design rule over the
+        studio's model box at its Ts (:func:`ev3drive.design.families.family_from_box`).
+    c : Controls
+        The design's controls (the box, the specs and Ts).
+
+    Returns
+    -------
+    FamilyDesign
+
+    Raises
+    ------
+    ParameterError
+        Named ``family.NAME`` (``family.zero_rad_s``...): an unknown family, method or
+        parameter, a value that is not a number, or one the family refuses.
+    """
+    from ev3drive.design.families import FAMILIES, METHODS, family_from_box
+
+    if not isinstance(data, dict) or set(data) - {"name", "method", "params"}:
+        raise ParameterError("family", str(data)[:40],
+                             'send {"name": FAMILY, "method": METHOD, "params": {...}}')
+    name, method = data.get("name"), data.get("method", "tustin")
+    if name not in FAMILIES:
+        raise ParameterError("family.name", name, f"must be one of {list(FAMILIES)}")
+    if method not in METHODS:
+        raise ParameterError("family.method", method, f"must be one of {list(METHODS)}")
+    params = data.get("params", {})
+    if not isinstance(params, dict):
+        raise ParameterError("family.params", str(params)[:40], "must be {name: number}")
+    base = family_from_box(name, c.ranges(), c.specs(), method=method)
+    known = base.parameters()
+    values: dict[str, float] = {}
+    for key, value in params.items():
+        if key not in known:
+            raise ParameterError(f"family.{str(key)[:40]}", value, f"is not a parameter of "
+                                 f"{name} (it takes {', '.join(known)})")
+        values[key] = _family_number(key, value)
+    try:
+        return base.with_params(**values) if values else base
+    except ParameterError as exc:
+        # the family names its field (kc, zero_rad_s); in 2DOF the feedback's are fb.NAME
+        field = exc.name if exc.name in known else f"fb.{exc.name}"
+        raise ParameterError(f"family.{field if field in known else exc.name}", exc.value,
+                             exc.reason) from None
+
+
+def _family_number(name: str, value: Any) -> float:
+    where = f"family.{name}"
+    if isinstance(value, bool) or not isinstance(value, int | float | str):
+        raise ParameterError(where, value, "must be a number")
+    if isinstance(value, str):
+        try:
+            v = float(value.strip()[:_MAX_TEXT])
+        except ValueError:
+            raise ParameterError(where, value[:40], "is not a number") from None
+    else:
+        v = float(value)
+    if not math.isfinite(v):
+        raise ParameterError(where, value, "must be finite")
+    return v

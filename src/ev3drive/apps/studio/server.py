@@ -29,6 +29,11 @@ Routes
 ``POST /api/map_cell``
     ``{"key": KEY, "controls": ..., "delay": 0|1}`` -> the map's cell holding the current
     design (:func:`ev3drive.apps.studio.mapview.map_cell`).
+``POST /api/family``
+    ``{"controls": ..., "family": {"name": "lead", "method": "tustin", "params": {...}}}`` ->
+    the family's design (its rule over the box for parameters not given), its certificate
+    over the box and the linear loop's step and triangle responses
+    (:func:`ev3drive.apps.studio.views.family_view`; heavy: the certificate takes 0.2-0.3 s).
 ``POST /api/save``
     Controls -> ``{"toml": ..., "filename": ...}``, a file ``ev3drive simulate --params`` reads.
 ``POST /api/load``
@@ -50,8 +55,8 @@ What the server refuses, always as a JSON body ``{"error": MESSAGE, "status": CO
   while streaming); JSON that does not parse, nests deeper than :data:`MAX_JSON_DEPTH` or holds
   a value the controls refuse (``"9^999"``): 400;
 * an unknown path: 404; a method a path does not take (``TRACE``, ``PUT``...): 405;
-* a heavy job (identify, interval, programs) while :data:`HEAVY_SLOTS` are busy for more than
-  :data:`HEAVY_QUEUE_S`, or one that runs past :data:`HEAVY_TIMEOUT_S`: 503.
+* a heavy job (identify, interval, programs, family) while :data:`HEAVY_SLOTS` are busy for
+  more than :data:`HEAVY_QUEUE_S`, or one that runs past :data:`HEAVY_TIMEOUT_S`: 503.
 
 A request that carries ``X-Studio-Client`` and ``X-Studio-Seq`` headers is *superseded* when a
 newer one (larger sequence number) of the same client arrived before it started computing: it
@@ -94,11 +99,18 @@ from ev3drive.apps.studio.controls import (
     export_programs,
     load_design,
     parse_controls,
+    parse_family,
     parse_timing_controls,
     save_toml,
 )
 from ev3drive.apps.studio.mapview import load_map, map_cell
-from ev3drive.apps.studio.views import interval_view, timing_view, update_views, warm_up
+from ev3drive.apps.studio.views import (
+    family_view,
+    interval_view,
+    timing_view,
+    update_views,
+    warm_up,
+)
 from ev3drive.encoding import jsonable
 from ev3drive.errors import Ev3DriveError, ParameterError
 
@@ -144,6 +156,13 @@ _LABEL_TO_FIELD = {
     "mode": "mode", "disturbance (SW5)": "disturbance",
     # the timing control's fields: timing.gap_prob -> the page's box timing_gap_prob
     **{f"timing.{k}": f"timing_{k}" for k in (*TIMING_FIELDS, "kind")}}
+
+
+def _field_of(name: str) -> str | None:
+    """The page's box of an error's name (``family.fb.kc`` -> ``family_fb_kc``), if any."""
+    if name.startswith("family."):
+        return "family_" + name[len("family."):].replace(".", "_")
+    return _LABEL_TO_FIELD.get(name)
 
 
 class _Refused(Exception):
@@ -335,6 +354,14 @@ def _api_timing(body: Any) -> dict[str, Any]:
     return timing_view(parse_controls(body.get("controls", {})), timing, delay)
 
 
+def _api_family(body: Any) -> dict[str, Any]:
+    if not isinstance(body, dict) or set(body) - {"controls", "family"} or "family" not in body:
+        raise ParameterError("family", type(body).__name__,
+                             'send {"controls": {...}, "family": {"name": ..., "params": {...}}}')
+    c = parse_controls(body.get("controls", {}))
+    return family_view(c, parse_family(body["family"], c))
+
+
 def _api_map(body: Any) -> dict[str, Any]:
     if not isinstance(body, dict) or set(body) - {"text", "name"} or not isinstance(
             body.get("text"), str):
@@ -378,6 +405,7 @@ _POST: dict[str, tuple[Callable[[Any], dict[str, Any]], bool]] = {
     # two runs of the verification (a few tens of ms): light, like an update
     "/api/timing": (_api_timing, False),
     "/api/map": (_api_map, False),
+    "/api/family": (_api_family, True),
     "/api/map_cell": (_api_map_cell, False),
 }
 
@@ -479,7 +507,7 @@ def _answered(endpoint: _Endpoint) -> _Endpoint:
             extra = {"Retry-After": "2"} if exc.status == 503 else None
             return _error(exc.status, exc.message, exc.field, extra)
         except ParameterError as exc:
-            return _error(400, str(exc), _LABEL_TO_FIELD.get(exc.name))
+            return _error(400, str(exc), _field_of(str(exc.name)))
         except Ev3DriveError as exc:
             return _error(400, str(exc))
         except Exception as exc:  # a bug: answer briefly, log the details, keep serving

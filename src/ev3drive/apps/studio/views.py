@@ -43,7 +43,7 @@ from ev3drive.specs.judge import SPEC_TITLES, SpecCheck, judge_linear, worst_by_
 from ev3drive.validate.verify import verify
 
 __all__ = ["update_views", "interval_view", "cached_interval", "ident_run", "warm_up",
-           "linear_loop", "timing_view"]
+           "linear_loop", "timing_view", "family_view"]
 
 STEP_START_S = 0.1  # the step comes a little after 0 so the plot shows the edge
 # The default disturbance (SW5) pushes the wheels at 2, 5 and 8 s for 0.5 s: the runs end so that
@@ -439,6 +439,79 @@ def timing_view(c: Controls, timing: Timing, delay: int) -> dict[str, Any]:
                      "triangle": _trace(ver.triangle)}
         if sched is not None:
             out["schedule"] = _schedule(sched, ver.triangle.time_s)
+    return out
+
+
+# --- controller families (issue 14 item 6) ------------------------------------------------------
+
+#: The certificate's rows the page shows, in order: (summary key, label, unit).
+FAMILY_ROWS = (
+    ("headroom_stability", "stability headroom", "%"),
+    ("headroom_ramp", "ramp-error headroom", "%"),
+    ("headroom_saturation", "saturation headroom", "%"),
+    ("tracking_peak_deg", "triangle tracking error, peak", "deg"),
+    ("tracking_rms_deg", "triangle tracking error, RMS", "deg"),
+    ("push_peak_deg", "SW5 push, peak deviation", "deg"),
+    ("push_settle_s", "SW5 push, settling time", "s"),
+    ("path_error_mm", "straight run (Km 5 % apart), path error", "mm"),
+    ("phase_margin_deg", "phase margin (smallest)", "deg"),
+    ("gain_margin_db", "gain margin (smallest)", "dB"),
+)
+
+
+def family_view(c: Controls, design: Any) -> dict[str, Any]:
+    """A controller family's design, its certificate over the box and its linear responses.
+
+    The certificate is :func:`ev3drive.design.certify.certify` over the studio's model box
+    with its specs (5 x 5 grid, refined, every metric), the responses those of the linear
+    sampled loop :class:`~ev3drive.model.loop.SampledLoop` at the model point (Km, Tm): the
+    step of the step view and the specs' triangle (:func:`~ev3drive.model.loop.
+    triangle_reference`), each with the P loop at the studio's Kc for comparison.
+
+    Returns
+    -------
+    dict
+        ``design`` (:meth:`FamilyDesign.to_dict`: parameters, coefficients, difference
+        equation), ``certificate`` (``passed``, ``binding``, ``worst_where`` and ``rows``:
+        value and where per :data:`FAMILY_ROWS`, headrooms in %), ``step`` and ``triangle``
+        (``t``, ``ref``, ``linear``, ``command``, ``p_linear``) and ``step_info``.
+    """
+    from ev3drive.design.certify import certify
+    from ev3drive.model.loop import triangle_reference
+
+    cert = certify(design, c.ranges(), c.specs())
+    summ = cert.summary()
+    rows = []
+    for key, label, unit in FAMILY_ROWS:
+        v = summ.get(key)
+        pct = unit == "%" and v is not None
+        rows.append({"key": key, "label": label, "unit": unit,
+                     "value": _num(100 * v if pct else v, 4), "where": summ.get(f"{key}_where"),
+                     # a spec holds over the box where its smallest headroom is >= 0
+                     "ok": bool(v >= 0) if pct else None})
+    loop = SampledLoop(design.controller(), c.km, c.tm_s, c.ts_s)
+    p_loop = SampledLoop.proportional(c.kc, c.km, c.tm_s, c.ts_s)
+    ts = c.ts_s
+    t_step = np.arange(round(STEP_RUN_S / ts) + 1) * ts
+    r_step = step(c.step_deg, STEP_START_S)(t_step)
+    t_tri, r_tri = triangle_reference(ts, c.thdot_ref_deg_s, c.sq_wave_freq_hz)
+    out: dict[str, Any] = {
+        "family": design.family, "parameters": design.parameters(), "design": design.to_dict(),
+        "certificate": {"passed": cert.passed, "unstable": cert.unstable,
+                        "binding": summ["binding"], "worst_where": summ["worst_where"],
+                        "min_headroom_pct": _num(100 * summ["min_headroom"], 4),
+                        "box": {"km_min": c.km_min, "km_max": c.km_max,
+                                "tm_min_s": c.tm_min_s, "tm_max_s": c.tm_max_s},
+                        "points": len(cert.points), "rows": rows},
+        "p_kc": c.kc}
+    for name, t, r in (("step", t_step, r_step), ("triangle", t_tri, r_tri)):
+        u, y = loop.respond(r)
+        _, y_p = p_loop.respond(r)
+        st = _stride(t.size)
+        out[name] = {"t": _arr(t, st), "ref": _arr(r, st), "linear": _arr(y, st),
+                     "command": _arr(u, st), "p_linear": _arr(y_p, st)}
+    out["step_info"] = _step_info(out["step"]["t"], out["step"]["linear"], c.step_deg,
+                                  STEP_START_S)
     return out
 
 

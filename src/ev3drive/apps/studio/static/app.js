@@ -401,6 +401,8 @@
       compare: new Plot("plot-compare", { xlabel: "t s", ylabel: "angle deg" }),
       // xy: under jitter the timed run's samples are not on the fixed run's time grid
       timing: new Plot("plot-timing", { xlabel: "t s", ylabel: "angle deg", xy: true }),
+      fstep: new Plot("plot-family-step", { xlabel: "t s", ylabel: "angle deg" }),
+      ftri: new Plot("plot-family-tri", { xlabel: "t s", ylabel: "angle deg" }),
       map0: new Plot("plot-map-0", { xlabel: "Kc %/deg", ylabel: "Ts ms", xy: true }),
       map1: new Plot("plot-map-1", { xlabel: "Kc %/deg", ylabel: "Ts ms", xy: true }),
     };
@@ -565,6 +567,82 @@
       { label: "timed left", stroke: c("--c-left") }, { label: "timed right", stroke: c("--c-right") }];
     const data = [null, [a.t, NUL(a.ref)], [a.t, NUL(a.robot_left)], [a.t, NUL(a.robot_right)], [b.t, NUL(b.robot_left)], [b.t, NUL(b.robot_right)]];
     P.timing.draw(series, data, { ranges: { x: finite([a.t, b.t]), y: finite([a.ref, a.robot_left, b.robot_left, a.robot_right, b.robot_right]) } });
+  }
+
+  // ---------------------------------------------------------------- controller families
+  // The family's parameters come from the server (its rule over the box); the boxes send their
+  // raw text back and the server validates it. One request at a time, the newest kept.
+  const familyJob = { inflight: false, again: false, reset: false };
+  function familyParams() {
+    const out = {};
+    for (const el of document.querySelectorAll("#family-params input.num")) out[el.dataset.param] = el.value;
+    return out;
+  }
+  async function requestFamily(reset = false) {
+    const name = $("family-name").value;
+    if (!name) return;
+    familyJob.reset = familyJob.reset || reset;
+    if (familyJob.inflight) { familyJob.again = true; return; }
+    familyJob.inflight = true; familyJob.again = false;
+    const fresh = familyJob.reset; familyJob.reset = false;
+    studio.familyBusy = true;
+    const family = { name, method: $("family-method").value };
+    if (!fresh) family.params = familyParams();
+    try {
+      const r = await api("/api/family", { controls: readControls(), family });
+      studio.family = r; studio.familyViews = (studio.familyViews || 0) + 1; studio.familyError = null;
+      $("msg-family").hidden = true;
+      renderFamily(r, fresh);
+    } catch (e) {
+      if (e.offline) return;
+      studio.familyError = e.message;
+      for (const el of document.querySelectorAll("#family-params input.num")) el.classList.remove("invalid");
+      const box = e.field && $("num-" + e.field);
+      if (box && box.closest("#family-params")) box.classList.add("invalid");
+      $("msg-family").textContent = "Not applied: " + e.message;
+      $("msg-family").hidden = false;
+    } finally {
+      familyJob.inflight = false;
+      if (familyJob.again) requestFamily();
+      else studio.familyBusy = false;
+    }
+  }
+  function renderFamily(r, rebuild) {
+    const host = $("family-params");
+    const have = Object.keys(familyParams());
+    const names = Object.keys(r.parameters);
+    if (rebuild || have.join() !== names.join()) {
+      host.innerHTML = "";
+      for (const n of names) {
+        const id = "family_" + n.replace(/\./g, "_");
+        const wrap = document.createElement("label");
+        wrap.className = "fparam";
+        wrap.innerHTML = `<b>${esc(n)}</b><input type="text" class="num" id="num-${id}" data-param="${esc(n)}" inputmode="decimal" spellcheck="false" aria-label="${esc(n)}">`;
+        host.appendChild(wrap);
+        const inp = wrap.querySelector("input");
+        inp.value = String(parseFloat(Number(r.parameters[n]).toPrecision(6)));
+        inp.addEventListener("change", () => requestFamily());
+      }
+    }
+    for (const el of host.querySelectorAll("input.num")) el.classList.remove("invalid");
+    const cert = r.certificate, v = $("family-verdict"), b = cert.box;
+    v.hidden = false;
+    v.className = "why " + (cert.passed ? "ok" : "warn");
+    v.dataset.verdict = cert.passed ? "PASS" : "FAIL";
+    v.textContent = `${r.family} ${cert.passed ? "meets all three specs over" : "fails a spec in"} the box Km ${fmt(b.km_min)}-${fmt(b.km_max)}, Tm ${fmt(b.tm_min_s)}-${fmt(b.tm_max_s)} s ` +
+      `(${cert.points} points): smallest headroom ${cert.unstable ? "unstable" : fmt(cert.min_headroom_pct, 3) + " %"} ("${cert.binding}" at ${cert.worst_where}).`;
+    $("family-table").innerHTML = `<tr><th>over the box</th><th>worst value</th><th>where</th></tr>` + cert.rows.map((x) =>
+      `<tr data-row="${esc(x.key)}"><th>${esc(x.label)}</th><td class="${x.ok === null ? "" : x.ok ? "pass" : "fail"}">${esc(fmt(x.value, 4))} ${esc(x.unit)}</td><td>${esc(x.where || "")}</td></tr>`).join("");
+    $("family-eq").textContent = `C(z) at Ts = ${fmt(r.design.ts_s * 1e3, 4)} ms (${r.design.method}): ${r.design.difference_equation}`;
+    $("family-plots").hidden = false;
+    const c = (n) => css(n);
+    const inf = r.step_info;
+    for (const [plot, v2, title] of [[P.fstep, r.step, "step"], [P.ftri, r.triangle, "triangle"]]) {
+      plot.draw([{ label: "reference", stroke: c("--c-ref"), dash: [5, 4] }, { label: `${r.family} loop`, stroke: c("--c-samp") },
+        { label: `P at Kc = ${fmt(r.p_kc)}`, stroke: c("--c-lin"), dash: [4, 3] }],
+      [v2.t, NUL(v2.ref), NUL(v2.linear), NUL(v2.p_linear)], { sig: title });
+    }
+    studio.familyStep = inf.diverged ? "diverges" : `overshoot ${fmt(inf.overshoot_pct, 3)} %`;
   }
 
   // ---------------------------------------------------------------- precomputed map
@@ -752,6 +830,7 @@
       renderAll(data);
       requestTiming(); // the same design under the timing model (its own request)
       requestMapCell(); // and its place on a loaded map
+      requestFamily(); // and the chosen family on the new box, Ts or Kc
       const tRendered = performance.now();
       afterPaint(() => {
         const tPaint = performance.now();
@@ -1153,6 +1232,9 @@
         schedule(performance.now());
       } catch (e) { showError(e); }
     });
+    $("family-name").addEventListener("change", () => requestFamily(true));
+    $("family-method").addEventListener("change", () => requestFamily());
+    $("family-rule").addEventListener("click", () => requestFamily(true));
     $("map-file").addEventListener("change", async (ev) => {
       const file = ev.target.files[0];
       if (!file) return;
