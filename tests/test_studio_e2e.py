@@ -586,9 +586,13 @@ def _timing_done(page: Any, n_before: int) -> None:
 
 def test_timing_control_reruns_the_robot_checks_under_jitter(studio):
     page, _, _ = studio
-    wait(page, "(window.studio.timingChecks || 0) >= 1 && !window.studio.timingBusy")
+    # fixed Ts without delay is the table's robot column: no second verification is run
+    assert page.evaluate("window.studio.timingChecks") is None
+    assert page.inner_text("#timing-verdict").startswith(
+        "Fixed Ts without delay is the detailed robot's column above.")
+    assert page.is_hidden("#plot-timing")
     assert page.is_hidden("#num-timing_mean_ms")  # fixed Ts: only the delay applies
-    n = page.evaluate("window.studio.timingChecks")
+    n = 0
     page.select_option("#timing-kind", "jitter")
     _timing_done(page, n)
     text = page.inner_text("#timing-verdict")
@@ -617,14 +621,19 @@ def test_timing_control_reruns_the_robot_checks_under_jitter(studio):
     assert "timing.gap_prob = 1.5: must be in [0, 1)" in page.inner_text("#msg-timing_gap_prob")
     assert "invalid" in page.get_attribute("#num-timing_gap_prob", "class")
     assert page.locator("#msg-kc:visible").count() == 0  # the design's controls are untouched
+    # fixed Ts with one sample of delay is checked (the delay is what the table lacks): it
+    # passes; the saturation failure above needs the jitter and the delay together
     n = page.evaluate("window.studio.timingChecks")
     _type(page, "#num-timing_gap_prob", "0.01")
-    _type(page, "#num-timing_delay", "0")
     page.select_option("#timing-kind", "fixed")
     wait(page, f"window.studio.timingChecks > {n} && !window.studio.timingBusy && "
                "window.studio.timing.schedule.kind === 'fixed'")
     assert page.locator(".msg:visible").count() == 0
-    assert page.inner_text("#timing-verdict").startswith("Under fixed Ts = 5 ms (delay 0): PASS")
+    assert page.inner_text("#timing-verdict") == (
+        "Under fixed Ts = 5 ms (delay 1): PASS; at fixed Ts with the same delay: PASS.")
+    _type(page, "#num-timing_delay", "0")
+    wait(page, "window.studio.timing === null && !window.studio.timingBusy")
+    assert page.is_hidden("#plot-timing")
 
 
 def test_a_precomputed_map_is_drawn_with_the_current_design_marked(studio, tmp_path):

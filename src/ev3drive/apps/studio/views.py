@@ -432,13 +432,16 @@ def timing_view(c: Controls, timing: Timing, delay: int) -> dict[str, Any]:
     cfg = c.sim_config()
     ctrl = cfg.controllers()[0]
     out: dict[str, Any] = {"delay": delay, "ts_s": c.ts_s, "kc": c.kc, "mode": c.mode}
-    for name, sched in (("fixed", None), ("timed", timing)):
+    # under fixed timing the two columns are one run: computed once (a verification is two
+    # thirds of an update's server time)
+    runs = (("fixed", None),) if timing.is_fixed else (("fixed", None), ("timed", timing))
+    for name, sched in runs:
         ver = verify(c.mode, robot=cfg.robot, lab=cfg.lab, disturbance=cfg.disturbance,
                      controller=ctrl, delay_samples=delay, timing=sched)
         out[name] = {"passed": ver.passed, "specs": _robot_rows(list(ver.checks)),
                      "triangle": _trace(ver.triangle)}
-        if sched is not None:
-            out["schedule"] = _schedule(sched, ver.triangle.time_s)
+        out["schedule"] = _schedule(sched or timing, ver.triangle.time_s)
+    out.setdefault("timed", out["fixed"])
     return out
 
 

@@ -523,6 +523,18 @@
   // One timing check at a time; a change while one runs asks for one more with the newest values.
   const timingJob = { inflight: false, again: false };
   async function requestTiming() {
+    // fixed Ts without delay is what the table above already judges: no second verification
+    // on every change (it costs more server time than the update itself)
+    if ($("timing-kind").value === "fixed" && $("num-timing_delay").value.trim() === "0" && !timingJob.inflight) {
+      clearTimingMessages();
+      studio.timing = null;
+      const v = $("timing-verdict");
+      v.className = "why"; v.dataset.verdict = "";
+      v.textContent = "Fixed Ts without delay is the detailed robot's column above. Choose jitter (the brick's loop times) or a delay of 1 sample to check the design under them.";
+      $("timing-table").innerHTML = "";
+      $("timing-plot-wrap").hidden = true;
+      return;
+    }
     if (timingJob.inflight) { timingJob.again = true; return; }
     timingJob.inflight = true; timingJob.again = false;
     studio.timingBusy = true;
@@ -530,6 +542,7 @@
       const r = await api("/api/timing", { controls: readControls(), timing: readTiming() });
       clearTimingMessages();
       studio.timing = r; studio.timingChecks = (studio.timingChecks || 0) + 1;
+      $("timing-plot-wrap").hidden = false;
       renderTiming(r);
     } catch (e) {
       if (e.offline) return;
