@@ -611,3 +611,223 @@ def test_ts_slider_steps_only_through_periods_the_robot_runs_accept(srv):
     status, _, data = request(srv, "POST", "/api/update", {"ts_s": 0.0051})
     assert status == 400 and b"must be a whole number (>= 1) of Ts = 0.0051 s" in data
     assert not any("snap" in c for c in schema["controls"] if c["name"] != "ts_s")
+
+
+# --- the on-brick timing check (issue 13 item 5) ---------------------------------------------
+
+JITTER = {"kind": "jitter", "mean_ms": 6, "sd_ms": 1, "gap_prob": 0.01, "gap_ms": 150,
+          "seed": 0, "delay": 0}
+
+
+def test_timing_check_is_verify_under_the_schedule_beside_fixed_ts(srv):
+    from ev3drive.sim.timing import Timing
+    from ev3drive.specs.judge import worst_by_spec
+    from ev3drive.validate.verify import verify
+
+    status, fixed = post(srv, "/api/timing", {"controls": {}, "timing": {"kind": "fixed"}})
+    assert status == 200
+    status, jit = post(srv, "/api/timing", {"controls": {}, "timing": JITTER})
+    assert status == 200
+    # fixed Ts: both columns are the same run, the update's robot column
+    assert fixed["fixed"]["specs"] == fixed["timed"]["specs"]
+    _, views = post(srv, "/api/update", {})
+    assert [r["robot"] for r in fixed["fixed"]["specs"]] == [r["robot"] for r in views["specs"]]
+    # jitter: the library's verify under the same schedule (what `verify --timing` runs)
+    c = Controls()
+    cfg = c.sim_config()
+    ver = verify(c.mode, robot=cfg.robot, lab=cfg.lab, controller=cfg.controllers()[0],
+                 timing=Timing("jitter", 6.0, 1.0, 0.01, 150.0, seed=0))
+    worst = worst_by_spec(list(ver.checks))
+    got = {r["key"]: r["robot"]["value"] for r in jit["timed"]["specs"]}
+    assert got["ramp"] == pytest.approx(worst["ramp_error"].measured, rel=1e-5)
+    assert got["saturation"] == pytest.approx(worst["no_saturation"].measured, rel=1e-5)
+    # and the jittered numbers differ from the fixed-Ts ones
+    fixed_vals = {r["key"]: r["robot"]["value"] for r in jit["fixed"]["specs"]}
+    assert got["ramp"] != fixed_vals["ramp"] and got["saturation"] != fixed_vals["saturation"]
+    sch = jit["schedule"]
+    assert sch["describe"] == "jitter:6,1,0.01,150 (seed 0)"
+    # the same statistics `ev3drive verify --timing jitter:6,1,0.01,150 --seed 0` prints
+    assert (sch["n_intervals"], sch["median_interval_ms"], sch["max_interval_ms"]) == (
+        2053, 5.98, 150.0)
+    assert len(jit["timed"]["triangle"]["t"]) == len(jit["timed"]["triangle"]["robot_left"])
+    assert jit["timed"]["triangle"]["t"][1] != jit["fixed"]["triangle"]["t"][1]
+
+
+def test_timing_check_with_one_sample_of_delay_is_verify_with_delay(srv):
+    from ev3drive.validate.verify import verify
+
+    _, r = post(srv, "/api/timing", {"controls": {}, "timing": {"kind": "fixed", "delay": 1}})
+    c = Controls()
+    cfg = c.sim_config()
+    ver = verify(c.mode, robot=cfg.robot, lab=cfg.lab, controller=cfg.controllers()[0],
+                 delay_samples=1)
+    assert r["delay"] == 1 and r["fixed"]["passed"] is ver.passed
+
+
+@pytest.mark.parametrize(("timing", "field", "needle"), [
+    ({**JITTER, "gap_prob": 1.5}, "timing_gap_prob", "timing.gap_prob = 1.5: must be in [0, 1)"),
+    ({**JITTER, "mean_ms": "abc"}, "timing_mean_ms", "timing.mean_ms = 'abc': is not a number"),
+    ({**JITTER, "mean_ms": 0.1}, "timing_mean_ms", "timing.mean_ms = 0.1: must be >= 0.5 ms"),
+    ({**JITTER, "sd_ms": -1}, "timing_sd_ms", "timing.sd_ms = -1.0"),
+    ({**JITTER, "seed": 1.5}, "timing_seed", "timing.seed = 1.5: must be a whole number >= 0"),
+    ({**JITTER, "delay": 2}, "timing_delay", "timing.delay = 2: must be 0 or 1 sample"),
+    ({"kind": "replay"}, "timing_kind", "timing.kind = 'replay': must be one of"),
+    ({"kind": "fixed", "mean_ms": 6}, "timing_mean_ms", "is not a setting of fixed timing"),
+    ({k: v for k, v in JITTER.items() if k != "gap_ms"}, "timing_gap_ms", "is missing"),
+])
+def test_timing_check_bad_values_are_400_naming_the_field(srv, timing, field, needle):
+    status, err = post(srv, "/api/timing", {"controls": {}, "timing": timing})
+    assert status == 400 and err["status"] == 400
+    assert needle in err["error"] and err["field"] == field
+    assert post(srv, "/api/timing", {"controls": {}, "timing": JITTER})[0] == 200
+
+
+def test_timing_check_without_a_timing_is_400(srv):
+    status, err = post(srv, "/api/timing", {"controls": {}})
+    assert status == 400 and "timing" in err["error"]
+
+
+# --- a precomputed map (issue 15 item 3) -------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def small_map():
+    """A map the way `ev3drive map` makes it, small: 3 gains x 2 periods x 2 delays, 4 robots."""
+    from ev3drive.encoding import dumps
+    from ev3drive.validate.certificate import pass_rate_map
+
+    m = pass_rate_map([3.0, 4.0, 5.0], [0.005, 0.01], [0, 1], robots=4, seed=0)
+    return m, dumps({**m.to_dict(), "versions": {"ev3drive": "test"}})
+
+
+def test_a_loaded_map_is_the_library_map_on_its_cells(srv, small_map):
+    from matplotlib import colormaps
+    from matplotlib.colors import to_hex
+
+    from ev3drive.plots.certmap import feasible_outline
+
+    m, text = small_map
+    status, v = post(srv, "/api/map", {"text": text, "name": "map.json"})
+    assert status == 200
+    assert (v["kc"], v["ts_ms"], v["delays"], v["robots"]) == ([3.0, 4.0, 5.0], [5.0, 10.0],
+                                                                [0, 1], 4)
+    # the cells of map.png: midpoints between centres, half a step beyond the ends
+    assert v["kc_edges"] == [2.5, 3.5, 4.5, 5.5] and v["ts_edges_ms"] == [2.5, 7.5, 12.5]
+    for d, panel in enumerate(v["panels"]):
+        assert panel["pass_rate"] == m.pass_rate[d].tolist()
+        assert panel["n_feasible"] == int(m.feasible[d].sum()) and panel["cells"] == 6
+        assert panel["color"][0][0] == to_hex(colormaps["viridis"](float(m.pass_rate[d, 0, 0])))
+        assert len(panel["outline"]) == len(feasible_outline(m.feasible[d]))
+    # at this seed: Kc 3 fails 2 of 4 robots (ramp) everywhere, Kc 4 passes all at 5 ms
+    assert m.failed[:, :, 0].tolist() == [[2, 2], [2, 2]] and m.failed[0, 0, 1] == 0
+    key = v["key"]
+    status, cell = post(srv, "/api/map_cell", {"key": key, "controls": {}, "delay": 0})
+    assert status == 200
+    assert cell["cell"] == {"kc": 4.0, "ts_s": 0.005, "pass_rate": 1.0, "failed": 0,
+                            "robots": 4, "feasible": True}
+    _, cell = post(srv, "/api/map_cell", {"key": key, "controls": {"kc": 3.2, "ts_s": 0.01},
+                                          "delay": 1})
+    assert cell["cell"] == {"kc": 3.0, "ts_s": 0.01, "pass_rate": 0.5, "failed": 2,
+                            "robots": 4, "feasible": False}
+    _, cell = post(srv, "/api/map_cell", {"key": key, "controls": {"kc": 10}, "delay": 0})
+    assert cell["cell"] is None
+    assert cell["reason"] == ("Kc = 10, Ts = 5 ms is outside the map's grid (Kc 3 to 5, "
+                              "Ts 5 to 10 ms)")
+
+
+def test_a_map_of_one_delay_has_no_cell_for_the_other(srv, small_map):
+    m, text = small_map
+    doc = json.loads(text)
+    doc.update(delays=[0], failed=doc["failed"][:1], pass_rate=doc["pass_rate"][:1],
+               feasible=doc["feasible"][:1], worst={k: w[:1] for k, w in doc["worst"].items()})
+    _, v = post(srv, "/api/map", {"text": json.dumps(doc), "name": "d0.json"})
+    assert len(v["panels"]) == 1
+    _, cell = post(srv, "/api/map_cell", {"key": v["key"], "controls": {}, "delay": 1})
+    assert cell["cell"] is None
+    assert cell["reason"] == "the map has no panel for delay 1 (it has [0])"
+
+
+@pytest.mark.parametrize(("make", "needle"), [
+    (lambda d: json.dumps({**d, "kind": "ev3drive.verify"}),
+     "map 'x.json' kind = 'ev3drive.verify': is not 'ev3drive.map': not a map written by "
+     "`ev3drive map --out DIR`"),
+    (lambda d: json.dumps(d)[:-5], "map 'x.json' = 'text': is not JSON:"),
+    (lambda d: "[1, 2]", "map 'x.json' = 'list': must be a JSON object (map.json)"),
+    (lambda d: json.dumps({**d, "failed": [[[0]]]}), "map 'x.json' failed = '[[[0]]]': must be "
+                                                     "an array [delay][ts][kc] of shape (2, 2, 3)"),
+    (lambda d: json.dumps({**d, "kc": [5.0, 4.0, 3.0]}),
+     "map 'x.json' kc = '[5.0, 4.0, 3.0]': must increase"),
+    (lambda d: json.dumps({k: v for k, v in d.items() if k != "population"}),
+     "map 'x.json' population = None: is missing"),
+])
+def test_a_bad_map_file_is_400_with_a_clear_message(srv, small_map, make, needle):
+    doc = json.loads(small_map[1])
+    status, err = post(srv, "/api/map", {"text": make(doc), "name": "x.json"})
+    assert status == 400 and err["status"] == 400
+    assert needle in err["error"], err["error"]
+
+
+@pytest.mark.parametrize(("body", "needle"), [
+    ({"key": "0123456789abcdef", "controls": {}, "delay": 0},
+     "map key = '0123456789abcdef': no such map loaded: load map.json again"),
+    ({"key": "k", "controls": {}, "delay": 2}, "timing.delay = 2: must be 0 or 1 sample"),
+    ({"text": "{}"}, "map_cell = 'dict'"),
+])
+def test_map_cell_bad_requests_are_400(srv, body, needle):
+    status, err = post(srv, "/api/map_cell", body)
+    assert status == 400 and needle in err["error"], err
+
+
+# --- controller families (issue 14 item 6) ---------------------------------------------------
+
+
+def test_a_family_is_its_rule_over_the_box_certified_by_the_library(srv):
+    from ev3drive.design.certify import certify
+    from ev3drive.design.families import family_from_box
+    from ev3drive.model.signals import step
+
+    c = Controls()
+    status, v = post(srv, "/api/family", {"controls": {}, "family": {"name": "lead"}})
+    assert status == 200
+    d = family_from_box("lead", c.ranges(), c.specs())
+    assert v["parameters"] == d.parameters()
+    assert v["design"]["num_z"] == list(d.controller().num)
+    summ = certify(d, c.ranges(), c.specs()).summary()
+    rows = {r["key"]: r for r in v["certificate"]["rows"]}
+    assert v["certificate"]["passed"] is False and v["certificate"]["binding"] == "saturation"
+    assert rows["headroom_saturation"]["value"] == pytest.approx(
+        100 * summ["headroom_saturation"], rel=1e-4)
+    assert rows["headroom_saturation"]["ok"] is False and rows["headroom_ramp"]["ok"] is True
+    assert rows["tracking_rms_deg"]["value"] == pytest.approx(summ["tracking_rms_deg"], rel=1e-4)
+    assert rows["tracking_rms_deg"]["where"] == summ["tracking_rms_deg_where"]
+    # the step of the linear loop at the model point
+    t = np.arange(round(4.5 / c.ts_s) + 1) * c.ts_s
+    _, y = SampledLoop(d.controller(), c.km, c.tm_s, c.ts_s).respond(step(c.step_deg, 0.1)(t))
+    assert v["step"]["linear"] == pytest.approx(np.round(y, 4).tolist(), abs=1e-9)
+
+
+def test_family_parameters_given_override_the_rule(srv):
+    status, v = post(srv, "/api/family", {"controls": {"ts_s": 0.01}, "family": {
+        "name": "pi", "method": "zoh", "params": {"kp": "2.5", "ti_s": 0.5}}})
+    assert status == 200
+    assert (v["parameters"]["kp"], v["parameters"]["ti_s"]) == (2.5, 0.5)
+    assert v["design"]["method"] == "zoh" and v["design"]["ts_s"] == 0.01
+    _, two = post(srv, "/api/family", {"controls": {}, "family": {"name": "2dof"}})
+    assert two["certificate"]["passed"] is True and two["parameters"]["fb.kc"] == 0.5
+
+
+@pytest.mark.parametrize(("family", "field", "needle"), [
+    ({"name": "pd"}, "family_name", "family.name = 'pd': must be one of ['p', 'lead', 'lag', "
+                                    "'pi', 'pid', '2dof']"),
+    ({"name": "lead", "method": "euler"}, "family_method", "family.method = 'euler': must be"),
+    ({"name": "lead", "params": {"k": "abc"}}, "family_k", "family.k = 'abc': is not a number"),
+    ({"name": "lead", "params": {"zero_rad_s": -1}}, "family_zero_rad_s",
+     "family.zero_rad_s = -1.0: must be > 0"),
+    ({"name": "2dof", "params": {"fb.kc": 0}}, "family_fb_kc", "family.fb.kc = 0.0: must be > 0"),
+    ({"name": "pid", "params": {"kc": 1}}, "family_kc", "family.kc = 1: is not a parameter of "
+                                                        "pid (it takes kp, ti_s, td_s, n_filter, "
+                                                        "aw_beta)"),
+])
+def test_family_bad_values_are_400_naming_the_field(srv, family, field, needle):
+    status, err = post(srv, "/api/family", {"controls": {}, "family": family})
+    assert status == 400 and err["field"] == field and needle in err["error"], err

@@ -150,9 +150,10 @@ def test_layout_every_view_present_and_clear_of_the_sticky_controls(studio, tmp_
     assert page.eval_on_selector("#num-sq_wave_freq_hz", "e => e.scrollWidth <= e.clientWidth")
 
 
-#: Page height bounds per viewport width (measured 2857 px at 1024 and 2307 px at 1440, with the
-#: views in two columns; at 1024 px the page was 3892 px tall in one column).
-MAX_PAGE_PX = {1024: 3000, 1440: 2500}
+#: Page height bounds per viewport width (measured 3381 px at 1024 and 2790 px at 1440, with the
+#: views in two columns, the timing panel and the (closed) families panel; at 1024 px the page
+#: was 3892 px tall in one column before those panels, which add about 520 px).
+MAX_PAGE_PX = {1024: 3550, 1440: 2950}
 
 
 def test_step_and_triangle_stay_in_view_beside_the_kc_control(studio):
@@ -577,6 +578,150 @@ def test_export_shows_the_discrete_controller(studio):
     ol = open_loop_inverse(6.95, 0.095, 0.02, 0.005)
     assert [float(v) for v in num.split(",")] == pytest.approx(ol.num, rel=1e-12)
     assert [float(v) for v in den.split(",")] == pytest.approx(ol.den, rel=1e-12)
+
+
+def _timing_done(page: Any, n_before: int) -> None:
+    wait(page, f"(window.studio.timingChecks || 0) > {n_before} && !window.studio.timingBusy")
+
+
+def test_timing_control_reruns_the_robot_checks_under_jitter(studio):
+    page, _, _ = studio
+    # fixed Ts without delay is the table's robot column: no second verification is run
+    assert page.evaluate("window.studio.timingChecks") is None
+    assert page.inner_text("#timing-verdict").startswith(
+        "Fixed Ts without delay is the detailed robot's column above.")
+    assert page.is_hidden("#plot-timing")
+    assert page.is_hidden("#num-timing_mean_ms")  # fixed Ts: only the delay applies
+    n = 0
+    page.select_option("#timing-kind", "jitter")
+    _timing_done(page, n)
+    text = page.inner_text("#timing-verdict")
+    # the schedule `ev3drive verify --timing jitter:6,1,0.01,150 --seed 0` prints
+    assert ("Under jitter:6,1,0.01,150 (seed 0): 2053 intervals, median 5.98 ms, max 150 ms "
+            "(delay 0): PASS; at fixed Ts with the same delay: PASS.") == text
+    r = page.evaluate("window.studio.timing")
+    ramp = page.inner_text('#timing-table tr[data-spec="ramp"]')
+    assert f"{r['timed']['specs'][1]['robot']['value']:.4g} deg" in ramp
+    assert f"{r['fixed']['specs'][1]['robot']['value']:.4g} deg" in ramp
+    assert page.evaluate("window.studio.plots['plot-timing'].u.series.length") == 6
+    # the timed traces are drawn on their own (irregular) instants
+    assert page.evaluate("window.studio.plots['plot-timing'].data[4][0][1]") == pytest.approx(
+        r["timed"]["triangle"]["t"][1])
+    # one sample of delay on the brick's loop: saturation fails under both timings
+    n = page.evaluate("window.studio.timingChecks")
+    _type(page, "#num-timing_delay", "1")
+    _timing_done(page, n)
+    assert page.get_attribute("#timing-verdict", "data-verdict") == "FAIL"
+    assert "FAIL" in page.inner_text('#timing-table tr[data-spec="saturation"]')
+    # a refused value is explained next to its box; the views keep the last good check
+    _type(page, "#num-timing_gap_prob", "1.5")
+    wait(page, "window.studio.timingError !== null && window.studio.timingError !== undefined"
+               " && !window.studio.timingBusy")
+    assert page.is_visible("#msg-timing_gap_prob")
+    assert "timing.gap_prob = 1.5: must be in [0, 1)" in page.inner_text("#msg-timing_gap_prob")
+    assert "invalid" in page.get_attribute("#num-timing_gap_prob", "class")
+    assert page.locator("#msg-kc:visible").count() == 0  # the design's controls are untouched
+    # fixed Ts with one sample of delay is checked (the delay is what the table lacks): it
+    # passes; the saturation failure above needs the jitter and the delay together
+    n = page.evaluate("window.studio.timingChecks")
+    _type(page, "#num-timing_gap_prob", "0.01")
+    page.select_option("#timing-kind", "fixed")
+    wait(page, f"window.studio.timingChecks > {n} && !window.studio.timingBusy && "
+               "window.studio.timing.schedule.kind === 'fixed'")
+    assert page.locator(".msg:visible").count() == 0
+    assert page.inner_text("#timing-verdict") == (
+        "Under fixed Ts = 5 ms (delay 1): PASS; at fixed Ts with the same delay: PASS.")
+    _type(page, "#num-timing_delay", "0")
+    wait(page, "window.studio.timing === null && !window.studio.timingBusy")
+    assert page.is_hidden("#plot-timing")
+
+
+def test_a_precomputed_map_is_drawn_with_the_current_design_marked(studio, tmp_path):
+    from ev3drive.encoding import dumps
+    from ev3drive.validate.certificate import pass_rate_map
+
+    page, _, errors = studio
+    m = pass_rate_map([3.0, 4.0, 5.0], [0.005, 0.01], [0, 1], robots=4, seed=0)
+    (tmp_path / "map.json").write_text(dumps(m.to_dict()), encoding="utf-8")
+    assert page.is_hidden("#panel-map")
+    page.set_input_files("#map-file", str(tmp_path / "map.json"))
+    wait(page, "(window.studio.maps || 0) >= 1 && (window.studio.mapCells || 0) >= 1")
+    assert page.is_visible("#panel-map")
+    for i, delay in enumerate(m.delays):
+        assert page.locator(f"#plot-map-{i} .uplot canvas").count() == 1
+        assert page.inner_text(f'.mapcell[data-plot="map{i}"] .maptitle') == (
+            f"delay {delay}: every robot passes in {int(m.feasible[i].sum())} of 6 cells")
+    # the default design (Kc 4, Ts 5 ms, delay 0) sits in a cell where all 4 robots pass
+    assert page.inner_text("#map-marker") == (
+        "Current design Kc = 4, Ts = 5 ms, delay 0 (the timing control's): in the cell Kc = 4, "
+        "Ts = 5 ms: pass rate 1 (0 of 4 robots fail), inside the region where every robot "
+        "passes.")
+    assert page.evaluate("window.studio.plots['plot-map-0'].data[1][0][0]") == 4
+    assert page.evaluate("window.studio.plots['plot-map-1'].data[1][0].length") == 0
+    # the marker follows Kc (and moves to the delay-1 panel with the timing control's delay)
+    n = page.evaluate("window.studio.mapCells")
+    _type(page, "#num-kc", "3.2")
+    wait(page, f"window.studio.mapCells > {n} && window.studio.mapCell.kc === 3.2")
+    assert "in the cell Kc = 3, Ts = 5 ms: pass rate 0.5 (2 of 4 robots fail), outside" in \
+        page.inner_text("#map-marker")
+    n = page.evaluate("window.studio.mapCells")
+    _type(page, "#num-timing_delay", "1")
+    wait(page, f"window.studio.mapCells > {n} && window.studio.mapCell.delay === 1")
+    assert page.evaluate("window.studio.plots['plot-map-1'].data[1][0][0]") == 3.2
+    assert page.evaluate("window.studio.plots['plot-map-0'].data[1][0].length") == 0
+    # a file of another kind is refused with a clear message; the loaded map stays
+    (tmp_path / "verify.json").write_text(json.dumps({"kind": "ev3drive.verify"}),
+                                          encoding="utf-8")
+    page.set_input_files("#map-file", str(tmp_path / "verify.json"))
+    wait(page, "window.studio.mapError")
+    assert page.inner_text("#msg-map") == (
+        "Map not loaded: map 'verify.json' kind = 'ev3drive.verify': is not 'ev3drive.map': "
+        "not a map written by `ev3drive map --out DIR`")
+    assert page.is_visible("#panel-map") and page.inner_text("#map-name") == "map.json"
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-timing_delay", "0")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    assert errors == []
+
+
+def test_a_controller_family_is_certified_with_its_parameters_as_controls(studio):
+    page, _, errors = studio
+    assert page.is_hidden("#family-plots")  # nothing computed until a family is chosen
+    page.select_option("#family-name", "lead")
+    wait(page, "(window.studio.familyViews || 0) >= 1 && !window.studio.familyBusy")
+    # the rule over the default box: lead placed for the phase margin, it just saturates
+    assert [page.input_value(f"#num-family_{n}") for n in ("k", "zero_rad_s", "pole_rad_s")] \
+        == ["3.61991", "9.55635", "20.3185"]
+    assert page.inner_text("#family-verdict") == (
+        "lead fails a spec in the box Km 6.5-7.5, Tm 0.08-0.12 s (25 points): smallest headroom "
+        '-0.633 % ("saturation" at corner (Km_min, Tm_max)).')
+    assert "-0.6335 %" in page.inner_text('#family-table tr[data-row="headroom_saturation"]')
+    for plot in ("family-step", "family-tri"):
+        assert page.evaluate(f"window.studio.plots['plot-{plot}'].u.series.length") == 4
+    # a parameter box reruns the certificate with that value
+    n = page.evaluate("window.studio.familyViews")
+    _type(page, "#num-family_k", "3.2")
+    wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
+    assert page.evaluate("window.studio.family.parameters.k") == 3.2
+    assert page.input_value("#num-family_pole_rad_s") == "20.3185"
+    # a refused value is explained by the boxes; the rule button restores the design rule
+    _type(page, "#num-family_zero_rad_s", "-1")
+    wait(page, "window.studio.familyError && !window.studio.familyBusy")
+    assert page.inner_text("#msg-family") == "Not applied: family.zero_rad_s = -1.0: must be > 0"
+    assert "invalid" in page.get_attribute("#num-family_zero_rad_s", "class")
+    n = page.evaluate("window.studio.familyViews")
+    page.click("#family-rule")
+    wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
+    assert page.input_value("#num-family_zero_rad_s") == "9.55635"
+    assert page.is_hidden("#msg-family")
+    # 2DOF: the lab's C_OL as feedforward plus a low P gain holds over the box
+    n = page.evaluate("window.studio.familyViews")
+    page.select_option("#family-name", "2dof")
+    wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
+    assert page.get_attribute("#family-verdict", "data-verdict") == "PASS"
+    assert page.input_value("#num-family_fb_kc") == "0.5"
+    assert errors == []
 
 
 def test_nothing_was_requested_outside_127_0_0_1(studio):

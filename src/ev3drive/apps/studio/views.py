@@ -38,11 +38,12 @@ from ev3drive.model.params import FeedbackSpecs
 from ev3drive.model.signals import step
 from ev3drive.sim.results import SimResult
 from ev3drive.sim.run import simulate
+from ev3drive.sim.timing import Timing
 from ev3drive.specs.judge import SPEC_TITLES, SpecCheck, judge_linear, worst_by_spec
 from ev3drive.validate.verify import verify
 
 __all__ = ["update_views", "interval_view", "cached_interval", "ident_run", "warm_up",
-           "linear_loop"]
+           "linear_loop", "timing_view", "family_view"]
 
 STEP_START_S = 0.1  # the step comes a little after 0 so the plot shows the edge
 # The default disturbance (SW5) pushes the wheels at 2, 5 and 8 s for 0.5 s: the runs end so that
@@ -387,6 +388,134 @@ def _headroom(c: Controls) -> dict[str, Any] | None:
     if c.mode != "closed-loop":
         return None
     return _headroom_cached(c.kc, c.ranges(), c.specs())
+
+
+# --- the on-brick timing check ------------------------------------------------------------------
+
+
+def _robot_rows(checks: list[SpecCheck]) -> list[dict[str, Any]]:
+    worst = worst_by_spec(checks)
+    return [{"key": key, "name": SPEC_TITLES[spec], "robot": _result(worst[spec])}
+            for key, spec in _ROWS]
+
+
+def _trace(res: SimResult) -> dict[str, Any]:
+    st = _stride(res.time_s.size)
+    return {"t": _arr(res.time_s, st), "ref": _arr(res.ref_deg[:, 0], st),
+            "robot_left": _arr(res.angle_deg[:, 0], st),
+            "robot_right": _arr(res.angle_deg[:, 1], st)}
+
+
+def _schedule(timing: Timing, t: np.ndarray) -> dict[str, Any]:
+    # the intervals the triangle run used, as `ev3drive verify --timing` prints them
+    dt = np.diff(np.asarray(t)) * 1e3
+    return {**timing.to_dict(), "describe": timing.describe(), "n_intervals": int(dt.size),
+            "median_interval_ms": _num(float(np.median(dt)), 4),
+            "max_interval_ms": _num(float(dt.max()), 4)}
+
+
+def timing_view(c: Controls, timing: Timing, delay: int) -> dict[str, Any]:
+    """The detailed robot's verification under a timing model beside the fixed-Ts one.
+
+    Both are :func:`ev3drive.validate.verify.verify` (the triangle-then-hold and ramp tests,
+    the same as ``ev3drive verify --timing ... --delay ...``) with the design's controller and
+    the computation delay ``delay``; the first at fixed ``Ts``, the second with the controller
+    at the instants of ``timing`` (:mod:`ev3drive.sim.timing`).
+
+    Returns
+    -------
+    dict
+        ``fixed`` and ``timed``, each with ``passed``, ``specs`` (the worse wheel's verdict per
+        spec) and ``triangle`` (its traces; under jitter the time axis is the controller's
+        instants), and ``schedule`` (the timing and its interval statistics).
+    """
+    cfg = c.sim_config()
+    ctrl = cfg.controllers()[0]
+    out: dict[str, Any] = {"delay": delay, "ts_s": c.ts_s, "kc": c.kc, "mode": c.mode}
+    # under fixed timing the two columns are one run: computed once (a verification is two
+    # thirds of an update's server time)
+    runs = (("fixed", None),) if timing.is_fixed else (("fixed", None), ("timed", timing))
+    for name, sched in runs:
+        ver = verify(c.mode, robot=cfg.robot, lab=cfg.lab, disturbance=cfg.disturbance,
+                     controller=ctrl, delay_samples=delay, timing=sched)
+        out[name] = {"passed": ver.passed, "specs": _robot_rows(list(ver.checks)),
+                     "triangle": _trace(ver.triangle)}
+        out["schedule"] = _schedule(sched or timing, ver.triangle.time_s)
+    out.setdefault("timed", out["fixed"])
+    return out
+
+
+# --- controller families (issue 14 item 6) ------------------------------------------------------
+
+#: The certificate's rows the page shows, in order: (summary key, label, unit).
+FAMILY_ROWS = (
+    ("headroom_stability", "stability headroom", "%"),
+    ("headroom_ramp", "ramp-error headroom", "%"),
+    ("headroom_saturation", "saturation headroom", "%"),
+    ("tracking_peak_deg", "triangle tracking error, peak", "deg"),
+    ("tracking_rms_deg", "triangle tracking error, RMS", "deg"),
+    ("push_peak_deg", "SW5 push, peak deviation", "deg"),
+    ("push_settle_s", "SW5 push, settling time", "s"),
+    ("path_error_mm", "straight run (Km 5 % apart), path error", "mm"),
+    ("phase_margin_deg", "phase margin (smallest)", "deg"),
+    ("gain_margin_db", "gain margin (smallest)", "dB"),
+)
+
+
+def family_view(c: Controls, design: Any) -> dict[str, Any]:
+    """A controller family's design, its certificate over the box and its linear responses.
+
+    The certificate is :func:`ev3drive.design.certify.certify` over the studio's model box
+    with its specs (5 x 5 grid, refined, every metric), the responses those of the linear
+    sampled loop :class:`~ev3drive.model.loop.SampledLoop` at the model point (Km, Tm): the
+    step of the step view and the specs' triangle (:func:`~ev3drive.model.loop.
+    triangle_reference`), each with the P loop at the studio's Kc for comparison.
+
+    Returns
+    -------
+    dict
+        ``design`` (:meth:`FamilyDesign.to_dict`: parameters, coefficients, difference
+        equation), ``certificate`` (``passed``, ``binding``, ``worst_where`` and ``rows``:
+        value and where per :data:`FAMILY_ROWS`, headrooms in %), ``step`` and ``triangle``
+        (``t``, ``ref``, ``linear``, ``command``, ``p_linear``) and ``step_info``.
+    """
+    from ev3drive.design.certify import certify
+    from ev3drive.model.loop import triangle_reference
+
+    cert = certify(design, c.ranges(), c.specs())
+    summ = cert.summary()
+    rows = []
+    for key, label, unit in FAMILY_ROWS:
+        v = summ.get(key)
+        pct = unit == "%" and v is not None
+        rows.append({"key": key, "label": label, "unit": unit,
+                     "value": _num(100 * v if pct else v, 4), "where": summ.get(f"{key}_where"),
+                     # a spec holds over the box where its smallest headroom is >= 0
+                     "ok": bool(v >= 0) if pct else None})
+    loop = SampledLoop(design.controller(), c.km, c.tm_s, c.ts_s)
+    p_loop = SampledLoop.proportional(c.kc, c.km, c.tm_s, c.ts_s)
+    ts = c.ts_s
+    t_step = np.arange(round(STEP_RUN_S / ts) + 1) * ts
+    r_step = step(c.step_deg, STEP_START_S)(t_step)
+    t_tri, r_tri = triangle_reference(ts, c.thdot_ref_deg_s, c.sq_wave_freq_hz)
+    out: dict[str, Any] = {
+        "family": design.family, "parameters": design.parameters(), "design": design.to_dict(),
+        "certificate": {"passed": cert.passed, "unstable": cert.unstable,
+                        "binding": summ["binding"], "worst_where": summ["worst_where"],
+                        "min_headroom_pct": _num(100 * summ["min_headroom"], 4),
+                        "box": {"km_min": c.km_min, "km_max": c.km_max,
+                                "tm_min_s": c.tm_min_s, "tm_max_s": c.tm_max_s},
+                        "points": len(cert.points), "rows": rows},
+        "p_kc": c.kc}
+    for name, t, r in (("step", t_step, r_step), ("triangle", t_tri, r_tri)):
+        u, y = loop.respond(r)
+        _, y_p = p_loop.respond(r)
+        st = _stride(t.size)
+        out[name] = {"t": _arr(t, st), "ref": _arr(r, st), "linear": _arr(y, st),
+                     "command": _arr(u, st), "p_linear": _arr(y_p, st)}
+    out["step_info"] = _step_info(out["step"]["t"], out["step"]["linear"], c.step_deg,
+                                  STEP_START_S)
+    return out
 
 
 # --- the feasible Kc interval (slow: cached) ----------------------------------------------------

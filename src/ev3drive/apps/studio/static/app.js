@@ -399,6 +399,12 @@
       xy: new Plot("plot-xy", { xlabel: "x cm", ylabel: "y cm", xy: true }),
       ident: new Plot("plot-ident", { xlabel: "t s", ylabel: "angle deg" }),
       compare: new Plot("plot-compare", { xlabel: "t s", ylabel: "angle deg" }),
+      // xy: under jitter the timed run's samples are not on the fixed run's time grid
+      timing: new Plot("plot-timing", { xlabel: "t s", ylabel: "angle deg", xy: true }),
+      fstep: new Plot("plot-family-step", { xlabel: "t s", ylabel: "angle deg" }),
+      ftri: new Plot("plot-family-tri", { xlabel: "t s", ylabel: "angle deg" }),
+      map0: new Plot("plot-map-0", { xlabel: "Kc %/deg", ylabel: "Ts ms", xy: true }),
+      map1: new Plot("plot-map-1", { xlabel: "Kc %/deg", ylabel: "Ts ms", xy: true }),
     };
     const closed = () => state.data && state.data.mode === "closed-loop";
     P.locus.poles = { // the squares drawn: continuous and sampled poles in the s-plane
@@ -473,9 +479,263 @@
         row.appendChild(info);
       }
     }
+    buildTiming();
     setValues(schema.defaults);
     $("mode").addEventListener("change", (ev) => { dimGroups(); schedule(ev.timeStamp); });
     $("disturbance").addEventListener("change", (ev) => schedule(ev.timeStamp));
+  }
+
+  // ---------------------------------------------------------------- on-brick timing
+  // The fields of `verify --timing jitter:MEAN,SD,GAP_PROB,GAP_MS --seed S --delay D`; the
+  // defaults are issue 13's brick loop (6 ms, gaps of 150 ms). The server validates them.
+  const TIMING = [
+    { name: "mean_ms", label: "mean", unit: "ms", value: "6", jitter: true },
+    { name: "sd_ms", label: "SD", unit: "ms", value: "1", jitter: true },
+    { name: "gap_prob", label: "gap prob", unit: "", value: "0.01", jitter: true },
+    { name: "gap_ms", label: "gap", unit: "ms", value: "150", jitter: true },
+    { name: "seed", label: "seed", unit: "", value: "0", jitter: true },
+    { name: "delay", label: "delay", unit: "samples", value: "0", jitter: false },
+  ];
+  function buildTiming() {
+    const host = $("timing-fields");
+    for (const f of TIMING) {
+      const row = document.createElement("div");
+      row.className = "ctl ctl-timing";
+      row.dataset.jitter = f.jitter ? "1" : "";
+      row.innerHTML = `<label for="num-timing_${f.name}"><b>${esc(f.label)}</b> <span class="unit">${esc(f.unit)}</span></label>` +
+        `<input type="text" class="num" id="num-timing_${f.name}" inputmode="decimal" spellcheck="false" aria-label="timing ${esc(f.label)}" value="${esc(f.value)}">` +
+        `<div class="msg" id="msg-timing_${f.name}" role="alert" hidden></div>`;
+      host.appendChild(row);
+      row.querySelector("input").addEventListener("change", () => { requestTiming(); if (f.name === "delay") requestMapCell(); });
+    }
+    $("timing-kind").addEventListener("change", () => { showTimingFields(); requestTiming(); });
+    showTimingFields();
+  }
+  function showTimingFields() {
+    const jitter = $("timing-kind").value === "jitter";
+    for (const row of document.querySelectorAll(".ctl-timing")) row.hidden = !!row.dataset.jitter && !jitter;
+  }
+  function readTiming() {
+    const kind = $("timing-kind").value, out = { kind };
+    for (const f of TIMING) if (kind === "jitter" || !f.jitter) out[f.name] = $("num-timing_" + f.name).value;
+    return out;
+  }
+  // One timing check at a time; a change while one runs asks for one more with the newest values.
+  const timingJob = { inflight: false, again: false };
+  async function requestTiming() {
+    // fixed Ts without delay is what the table above already judges: no second verification
+    // on every change (it costs more server time than the update itself)
+    if ($("timing-kind").value === "fixed" && $("num-timing_delay").value.trim() === "0" && !timingJob.inflight) {
+      clearTimingMessages();
+      studio.timing = null;
+      const v = $("timing-verdict");
+      v.className = "why"; v.dataset.verdict = "";
+      v.textContent = "Fixed Ts without delay is the detailed robot's column above. Choose jitter (the brick's loop times) or a delay of 1 sample to check the design under them.";
+      $("timing-table").innerHTML = "";
+      $("timing-plot-wrap").hidden = true;
+      return;
+    }
+    if (timingJob.inflight) { timingJob.again = true; return; }
+    timingJob.inflight = true; timingJob.again = false;
+    studio.timingBusy = true;
+    try {
+      const r = await api("/api/timing", { controls: readControls(), timing: readTiming() });
+      clearTimingMessages();
+      studio.timing = r; studio.timingChecks = (studio.timingChecks || 0) + 1;
+      $("timing-plot-wrap").hidden = false;
+      renderTiming(r);
+    } catch (e) {
+      if (e.offline) return;
+      clearTimingMessages();
+      const field = e.field && e.field.startsWith("timing_") ? e.field : null;
+      const box = field && $("msg-" + field);
+      studio.timingError = e.message;
+      $("timing-verdict").className = "why warn";
+      $("timing-verdict").textContent = "Timing check not run: " + e.message;
+      if (box) { box.textContent = "Not applied: " + e.message; box.hidden = false; $("num-" + field).classList.add("invalid"); }
+    } finally {
+      timingJob.inflight = false;
+      if (timingJob.again) requestTiming();
+      else studio.timingBusy = false;
+    }
+  }
+  function clearTimingMessages() {
+    studio.timingError = null;
+    for (const f of TIMING) { $("msg-timing_" + f.name).hidden = true; $("num-timing_" + f.name).classList.remove("invalid"); }
+  }
+  function renderTiming(r) {
+    const sch = r.schedule, verdictOf = (x) => (x.passed ? "PASS" : "FAIL");
+    const what = sch.kind === "fixed" ? `fixed Ts = ${fmt(r.ts_s * 1e3, 4)} ms` :
+      `${sch.describe}: ${sch.n_intervals} intervals, median ${fmt(sch.median_interval_ms, 4)} ms, max ${fmt(sch.max_interval_ms, 4)} ms`;
+    const v = $("timing-verdict");
+    v.className = "why " + (r.timed.passed ? "ok" : "warn");
+    v.dataset.verdict = verdictOf(r.timed);
+    v.textContent = `Under ${what} (delay ${r.delay}): ${verdictOf(r.timed)}; at fixed Ts with the same delay: ${verdictOf(r.fixed)}.`;
+    const cell = (x) => `<td class="${x.robot.ok ? "pass" : "fail"}"><b class="${x.robot.ok ? "pass" : "fail"}">${x.robot.ok ? "PASS" : "FAIL"}</b> ${esc(fmt(x.robot.value, 4))} ${esc(x.robot.unit)} (margin ${esc(fmt(x.robot.margin, 3))})</td>`;
+    $("timing-table").innerHTML = `<tr><th>spec (worse wheel)</th><th>fixed Ts</th><th>under the timing</th></tr>` +
+      r.fixed.specs.map((f, i) => `<tr data-spec="${esc(f.key)}"><th>${esc(f.name)}</th>${cell(f)}${cell(r.timed.specs[i])}</tr>`).join("");
+    const a = r.fixed.triangle, b = r.timed.triangle, c = (n) => css(n);
+    const series = [{ label: "reference", stroke: c("--c-ref"), dash: [5, 4] },
+      { label: "fixed Ts left", stroke: c("--c-left"), dash: [4, 3] }, { label: "fixed Ts right", stroke: c("--c-right"), dash: [4, 3] },
+      { label: "timed left", stroke: c("--c-left") }, { label: "timed right", stroke: c("--c-right") }];
+    const data = [null, [a.t, NUL(a.ref)], [a.t, NUL(a.robot_left)], [a.t, NUL(a.robot_right)], [b.t, NUL(b.robot_left)], [b.t, NUL(b.robot_right)]];
+    P.timing.draw(series, data, { ranges: { x: finite([a.t, b.t]), y: finite([a.ref, a.robot_left, b.robot_left, a.robot_right, b.robot_right]) } });
+  }
+
+  // ---------------------------------------------------------------- controller families
+  // The family's parameters come from the server (its rule over the box); the boxes send their
+  // raw text back and the server validates it. One request at a time, the newest kept.
+  const familyJob = { inflight: false, again: false, reset: false };
+  function familyParams() {
+    const out = {};
+    for (const el of document.querySelectorAll("#family-params input.num")) out[el.dataset.param] = el.value;
+    return out;
+  }
+  async function requestFamily(reset = false) {
+    const name = $("family-name").value;
+    if (!name) return;
+    familyJob.reset = familyJob.reset || reset;
+    if (familyJob.inflight) { familyJob.again = true; return; }
+    familyJob.inflight = true; familyJob.again = false;
+    const fresh = familyJob.reset; familyJob.reset = false;
+    studio.familyBusy = true;
+    const family = { name, method: $("family-method").value };
+    if (!fresh) family.params = familyParams();
+    try {
+      const r = await api("/api/family", { controls: readControls(), family });
+      studio.family = r; studio.familyViews = (studio.familyViews || 0) + 1; studio.familyError = null;
+      $("msg-family").hidden = true;
+      renderFamily(r, fresh);
+    } catch (e) {
+      if (e.offline) return;
+      studio.familyError = e.message;
+      for (const el of document.querySelectorAll("#family-params input.num")) el.classList.remove("invalid");
+      const box = e.field && $("num-" + e.field);
+      if (box && box.closest("#family-params")) box.classList.add("invalid");
+      $("msg-family").textContent = "Not applied: " + e.message;
+      $("msg-family").hidden = false;
+    } finally {
+      familyJob.inflight = false;
+      if (familyJob.again) requestFamily();
+      else studio.familyBusy = false;
+    }
+  }
+  function renderFamily(r, rebuild) {
+    const host = $("family-params");
+    const have = Object.keys(familyParams());
+    const names = Object.keys(r.parameters);
+    if (rebuild || have.join() !== names.join()) {
+      host.innerHTML = "";
+      for (const n of names) {
+        const id = "family_" + n.replace(/\./g, "_");
+        const wrap = document.createElement("label");
+        wrap.className = "fparam";
+        wrap.innerHTML = `<b>${esc(n)}</b><input type="text" class="num" id="num-${id}" data-param="${esc(n)}" inputmode="decimal" spellcheck="false" aria-label="${esc(n)}">`;
+        host.appendChild(wrap);
+        const inp = wrap.querySelector("input");
+        inp.value = String(parseFloat(Number(r.parameters[n]).toPrecision(6)));
+        inp.addEventListener("change", () => requestFamily());
+      }
+    }
+    for (const el of host.querySelectorAll("input.num")) el.classList.remove("invalid");
+    const cert = r.certificate, v = $("family-verdict"), b = cert.box;
+    v.hidden = false;
+    v.className = "why " + (cert.passed ? "ok" : "warn");
+    v.dataset.verdict = cert.passed ? "PASS" : "FAIL";
+    v.textContent = `${r.family} ${cert.passed ? "meets all three specs over" : "fails a spec in"} the box Km ${fmt(b.km_min)}-${fmt(b.km_max)}, Tm ${fmt(b.tm_min_s)}-${fmt(b.tm_max_s)} s ` +
+      `(${cert.points} points): smallest headroom ${cert.unstable ? "unstable" : fmt(cert.min_headroom_pct, 3) + " %"} ("${cert.binding}" at ${cert.worst_where}).`;
+    $("family-table").innerHTML = `<tr><th>over the box</th><th>worst value</th><th>where</th></tr>` + cert.rows.map((x) =>
+      `<tr data-row="${esc(x.key)}"><th>${esc(x.label)}</th><td class="${x.ok === null ? "" : x.ok ? "pass" : "fail"}">${esc(fmt(x.value, 4))} ${esc(x.unit)}</td><td>${esc(x.where || "")}</td></tr>`).join("");
+    $("family-eq").textContent = `C(z) at Ts = ${fmt(r.design.ts_s * 1e3, 4)} ms (${r.design.method}): ${r.design.difference_equation}`;
+    $("family-plots").hidden = false;
+    const c = (n) => css(n);
+    const inf = r.step_info;
+    for (const [plot, v2, title] of [[P.fstep, r.step, "step"], [P.ftri, r.triangle, "triangle"]]) {
+      plot.draw([{ label: "reference", stroke: c("--c-ref"), dash: [5, 4] }, { label: `${r.family} loop`, stroke: c("--c-samp") },
+        { label: `P at Kc = ${fmt(r.p_kc)}`, stroke: c("--c-lin"), dash: [4, 3] }],
+      [v2.t, NUL(v2.ref), NUL(v2.linear), NUL(v2.p_linear)], { sig: title });
+    }
+    studio.familyStep = inf.diverged ? "diverges" : `overshoot ${fmt(inf.overshoot_pct, 3)} %`;
+  }
+
+  // ---------------------------------------------------------------- precomputed map
+  // The server validates map.json and sends the cells (edges, colours of map.png, outline);
+  // the page draws them and asks the server which cell holds the current (Kc, Ts, delay).
+  async function loadMap(text, name) {
+    const msg = $("msg-map");
+    try {
+      const r = await api("/api/map", { text, name });
+      msg.hidden = true; msg.textContent = "";
+      state.map = r; studio.map = r; studio.mapError = null;
+      studio.maps = (studio.maps || 0) + 1;
+      $("map-name").textContent = name;
+      $("panel-map").hidden = false;
+      renderMap();
+      requestMapCell();
+    } catch (e) {
+      if (e.offline) return;
+      studio.mapError = e.message;
+      msg.textContent = "Map not loaded: " + e.message;
+      msg.hidden = false;
+    }
+  }
+  function renderMap() {
+    const m = state.map, cur = studio.mapCell;
+    if (!m) return;
+    $("map-caption").textContent = `(${m.name}: ${m.robots} robots per cell, seed ${m.seed}; every robot passes inside the black outline; ${m.colormap})`;
+    [P.map0, P.map1].forEach((plot, i) => {
+      const cell = plot.el.parentElement, panel = m.panels[i];
+      cell.hidden = !panel;
+      if (!panel) return;
+      plot.marks = [(u, ctx) => {
+        for (let t = 0; t < m.ts_ms.length; t++) {
+          for (let k = 0; k < m.kc.length; k++) {
+            const x0 = u.valToPos(m.kc_edges[k], "x", true), x1 = u.valToPos(m.kc_edges[k + 1], "x", true);
+            const y0 = u.valToPos(m.ts_edges_ms[t], "y", true), y1 = u.valToPos(m.ts_edges_ms[t + 1], "y", true);
+            ctx.fillStyle = panel.color[t][k];
+            ctx.fillRect(Math.min(x0, x1), Math.min(y0, y1), Math.abs(x1 - x0) + 0.5, Math.abs(y1 - y0) + 0.5);
+          }
+        }
+        ctx.save(); ctx.strokeStyle = "#000"; ctx.lineWidth = 2 * devicePixelRatio; ctx.beginPath();
+        for (const [xa, ya, xb, yb] of panel.outline) {
+          ctx.moveTo(u.valToPos(xa, "x", true), u.valToPos(ya, "y", true));
+          ctx.lineTo(u.valToPos(xb, "x", true), u.valToPos(yb, "y", true));
+        }
+        ctx.stroke(); ctx.restore();
+      }];
+      const here = cur && cur.key === m.key && cur.delay === panel.delay;
+      const title = `delay ${panel.delay}: every robot passes in ${panel.n_feasible} of ${panel.cells} cells`;
+      plot.el.dataset.title = title;
+      plot.draw([{ label: here ? "current design (Kc, Ts)" : "current design: other delay", stroke: "#e0731a", points: true }],
+        [null, here ? [[cur.kc], [cur.ts_s * 1e3]] : [[], []]],
+        { ranges: { x: [m.kc_edges[0], m.kc_edges[m.kc_edges.length - 1]], y: [m.ts_edges_ms[0], m.ts_edges_ms[m.ts_edges_ms.length - 1]] },
+          sig: title, onDraw: (u, ctx) => { // over the cells: a white ring and an orange cross
+            if (here) { mark(u, ctx, cur.kc, cur.ts_s * 1e3, "o", "#fff", 8); mark(u, ctx, cur.kc, cur.ts_s * 1e3, "x", "#e0731a", 5); } } });
+      let h = cell.querySelector(".maptitle");
+      if (!h) { h = document.createElement("div"); h.className = "maptitle caption"; cell.prepend(h); }
+      h.textContent = title;
+    });
+  }
+  const mapJob = { inflight: false, again: false };
+  async function requestMapCell() {
+    if (!state.map) return;
+    if (mapJob.inflight) { mapJob.again = true; return; }
+    mapJob.inflight = true; mapJob.again = false;
+    try {
+      const delay = Number($("num-timing_delay").value);
+      const r = await api("/api/map_cell", { key: state.map.key, controls: readControls(), delay: delay === 1 ? 1 : 0 });
+      studio.mapCell = r; studio.mapCells = (studio.mapCells || 0) + 1;
+      const c = r.cell;
+      $("map-marker").textContent = `Current design Kc = ${fmt(r.kc)}, Ts = ${fmt(r.ts_s * 1e3)} ms, delay ${r.delay} (the timing control's): ` +
+        (c ? `in the cell Kc = ${fmt(c.kc)}, Ts = ${fmt(c.ts_s * 1e3)} ms: pass rate ${fmt(c.pass_rate)} (${c.failed} of ${c.robots} robots fail), ` +
+          (c.feasible ? "inside the region where every robot passes." : "outside the region where every robot passes.") : r.reason + ".");
+      renderMap();
+    } catch (e) {
+      if (!e.offline) $("map-marker").textContent = "Current design not placed: " + e.message;
+    } finally {
+      mapJob.inflight = false;
+      if (mapJob.again) requestMapCell();
+    }
   }
 
   function setValues(values) {
@@ -581,6 +841,9 @@
         if (fresh) studio.intervals += 1;
       }
       renderAll(data);
+      requestTiming(); // the same design under the timing model (its own request)
+      requestMapCell(); // and its place on a loaded map
+      requestFamily(); // and the chosen family on the new box, Ts or Kc
       const tRendered = performance.now();
       afterPaint(() => {
         const tPaint = performance.now();
@@ -981,6 +1244,16 @@
         $("status").textContent = `loaded ${file.name}`;
         schedule(performance.now());
       } catch (e) { showError(e); }
+    });
+    $("family-name").addEventListener("change", () => requestFamily(true));
+    $("family-method").addEventListener("change", () => requestFamily());
+    $("family-rule").addEventListener("click", () => requestFamily(true));
+    $("map-file").addEventListener("change", async (ev) => {
+      const file = ev.target.files[0];
+      if (!file) return;
+      const text = await file.text();
+      ev.target.value = "";
+      await loadMap(text, file.name);
     });
     $("programs").addEventListener("click", () => withButton($("programs"), async () => {
       const target = $("export-target").value;
