@@ -46,6 +46,9 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networki
                  "--disable-quic"]
 TARGET_MS = 100.0  # p90, Kc/Km/Tm
 SLOW_TARGET_MS = 200.0  # p90, every other control
+DRAG_TARGET_MS = 150.0  # p90 trail of the views behind a 60 Hz drag of Kc
+DRAG_HZ = 60.0
+DRAG_STEPS = 120  # 2 s: right for the first half, back for the second
 FAST_CONTROLS = ("kc", "kc_new", "km", "tm_s")
 N_WARM = 8
 N_CHANGES = 64
@@ -69,6 +72,35 @@ def _poll(page: Any, expr: str, timeout_s: float = 20.0) -> Any:
 
 
 _fresh = iter(range(10**6))
+
+
+def _drag(page: Any) -> list[dict[str, float]]:
+    """Kc moved at 60 Hz for 2 s (a trusted key press per step, as a drag of the slider sends
+    an input event per frame) and the updates painted meanwhile.
+
+    The page coalesces the inputs that arrive while a request is in flight. For each painted
+    update it records ``trail``, the time since the newest input it shows (how far the views
+    trail the pointer: the issue's measure), and ``total``, the time since the earliest input it
+    had not shown yet (an input's wait for its effect, an upper bound of the trail)."""
+    page.focus("#rng-kc")
+    start = page.evaluate("performance.now()")
+    t_start = time.perf_counter()
+    for k in range(DRAG_STEPS):
+        page.keyboard.press("ArrowRight" if k < DRAG_STEPS // 2 else "ArrowLeft")
+        wait = t_start + (k + 1) / DRAG_HZ - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
+    # the last input's update, then a quiet moment
+    n = page.evaluate("window.studio.updates")
+    deadline = time.perf_counter() + 10.0
+    while time.perf_counter() < deadline:
+        time.sleep(0.3)
+        m = page.evaluate("window.studio.updates")
+        if m == n:
+            break
+        n = m
+    hist = page.evaluate(f"window.studio.history.filter(h => h.t0 >= {start})")
+    return [{k: float(v) for k, v in h.items()} for h in hist]
 
 
 def _press(page: Any, slider: str, key: str) -> dict[str, float]:
@@ -259,6 +291,7 @@ def main() -> dict[str, Any]:
                 if i >= N_WARM:
                     samples.append(s)
                     per_control.setdefault(slider, []).append(s["total"])
+            drag = _drag(page)
             # the interval after a box-changing control: time until it is drawn
             n = page.evaluate("window.studio.intervals")
             page.fill("#num-thdot_ref_deg_s", "205")
@@ -280,7 +313,10 @@ def main() -> dict[str, Any]:
 
     fast = [v for k, vs in per_control.items() if k in FAST_CONTROLS for v in vs]
     slow = [v for k, vs in per_control.items() if k not in FAST_CONTROLS for v in vs]
-    ok = p90(fast) <= TARGET_MS and p90(slow) <= SLOW_TARGET_MS
+    trail = [h["trail"] for h in drag]
+    waits = [h["total"] for h in drag]
+    drag_p90 = p90(trail) if trail else math.inf
+    ok = p90(fast) <= TARGET_MS and p90(slow) <= SLOW_TARGET_MS and drag_p90 <= DRAG_TARGET_MS
     res = {
         "case": case,
         "median_ms": med,
@@ -293,6 +329,10 @@ def main() -> dict[str, Any]:
         "n_changes": len(tot),
         "per_control_median_ms": {k: statistics.median(v) for k, v in per_control.items()},
         "first_load_ms": first_ms,
+        "drag_updates": len(trail), "drag_trail_p90_ms": drag_p90,
+        "drag_trail_max_ms": max(trail) if trail else math.inf,
+        "drag_input_to_paint_p90_ms": p90(waits) if waits else math.inf,
+        "drag_target_ms": DRAG_TARGET_MS,
         "interval_ms": interval_ms,
         "target_ms": TARGET_MS, "slow_target_ms": SLOW_TARGET_MS,
         "load_average_before": load_before, "load_average_after": os.getloadavg(),
@@ -314,6 +354,11 @@ def main() -> dict[str, Any]:
     print(f"{'  drawing every view':46s} {res['render_median_ms']:8.1f} ms")
     for k, v in res["per_control_median_ms"].items():
         print(f"{'  ' + k:46s} {v:8.1f} ms")
+    print(f"{'60 Hz drag of Kc, 2 s: views trail, p90 / max':46s} {drag_p90:8.1f} / "
+          f"{res['drag_trail_max_ms']:.1f} ms ({len(trail)} updates painted)   "
+          f"[{'PASS' if drag_p90 <= DRAG_TARGET_MS else 'FAIL'} vs {DRAG_TARGET_MS:g} ms]")
+    print(f"{'  earliest input not yet shown -> painted, p90':46s} "
+          f"{res['drag_input_to_paint_p90_ms']:8.1f} ms (info)")
     print(f"{'first page load to first views':46s} {first_ms:8.1f} ms")
     print(f"{'feasible-Kc interval after ThDotRef (info)':46s} {interval_ms:8.1f} ms")
     res["load"] = load_test()

@@ -7,7 +7,7 @@
   const $ = (id) => document.getElementById(id);
   const state = {
     schema: null, data: null, interval: null, intervalWanted: null,
-    inflight: false, dirty: false, pendingT0: null, lastExport: null,
+    inflight: false, dirty: false, pendingT0: null, lastInputT: null, lastExport: null,
     seq: 0, client: Math.random().toString(36).slice(2, 12),
     designs: [],
   };
@@ -801,6 +801,7 @@
     const now = performance.now();
     const t = (typeof t0 === "number" && t0 > 0 && t0 <= now) ? t0 : now;
     if (state.pendingT0 === null) state.pendingT0 = t;
+    state.lastInputT = t; // the newest input: what the next request will show
     studio.busy = true;
     if (state.inflight) { state.dirty = true; return; }
     sendUpdate();
@@ -820,6 +821,7 @@
     state.inflight = true;
     state.dirty = false;
     const t0 = state.pendingT0;
+    const tShown = state.lastInputT ?? t0; // the newest input this request's controls hold
     state.pendingT0 = null;
     const controls = readControls();
     const seq = ++state.seq;
@@ -850,7 +852,7 @@
         studio.updates += 1;
         studio.lastMs = tPaint - t0;
         studio.history.push({ total: studio.lastMs, server: data.server_ms, roundTrip: tResp - tReq,
-          render: tRendered - tResp, t0, tPaint });
+          render: tRendered - tResp, t0, tPaint, trail: tPaint - tShown });
         if (studio.history.length > 400) studio.history.shift();
         document.body.dataset.updates = String(studio.updates);
         $("status").textContent = `updated in ${studio.lastMs.toFixed(0)} ms (server ${data.server_ms.toFixed(0)} ms)`;
