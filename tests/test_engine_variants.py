@@ -57,6 +57,8 @@ def test_each_robot_runs_in_the_smallest_variant_that_has_its_effects():
 @pytest.mark.parametrize("mode", ["closed-loop", "identify"])
 def test_the_lab_robot_runs_the_same_in_every_variant(mode):
     cfg = SimConfig(mode=mode, disturbance=True, duration_s=4.0)
+    for kind in (PLAIN, STICK, BODY):  # compiled by a child, as every run's kernel is
+        engine._from_cache("loop", kind)
     plain_tr, plain_sum = _run(LOOPS[PLAIN], cfg)
     for kind in (STICK, BODY):
         tr, sm = _run(LOOPS[kind], cfg)
