@@ -8,14 +8,19 @@ held and why); :mod:`ev3drive.ident.calibrate` has the method.
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Annotated
 
 import typer
 from rich.table import Table
 
 from ev3drive.apps.cli.app import app, escape, handle_errors, note, out_console, print_json
-from ev3drive.apps.cli.options import PresetOpt, number, preset_name
+from ev3drive.apps.cli.options import (
+    LogColumnsOpt,
+    LogCommandOpt,
+    LogFileOpt,
+    PresetOpt,
+    preset_name,
+)
 from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
 
 Opt = typer.Option
@@ -24,12 +29,9 @@ Opt = typer.Option
 @app.command("calibrate")
 @handle_errors
 def calibrate_cmd(
-    log: Annotated[Path, Opt("--log", help="A real EV3 log (as identify --log reads it): "
-                   "time, command in %, encoder angle in deg.")],
-    columns: Annotated[str | None, Opt("--columns", help="Column names of a log without a "
-                       "header line, comma list (e.g. time_ms,command,angle).")] = None,
-    command: Annotated[float | None, Opt("--command", parser=number, help="Command of a log "
-                       "without a command column, % (held from the first sample).")] = None,
+    log: LogFileOpt,
+    columns: LogColumnsOpt = None,
+    command: LogCommandOpt = None,
     preset: PresetOpt = None,
     out: Annotated[str, Opt("--out", help="Folder for calibrated.toml and calibration.json "
                    "(checked before the fit).")] = "out/calibrate",

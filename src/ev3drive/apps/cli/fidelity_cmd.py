@@ -16,7 +16,14 @@ import typer
 from rich.table import Table
 
 from ev3drive.apps.cli.app import app, escape, handle_errors, note, out_console, print_json
-from ev3drive.apps.cli.options import PresetOpt, number, preset_name
+from ev3drive.apps.cli.options import (
+    LogColumnsOpt,
+    LogCommandOpt,
+    LogFileOpt,
+    PresetOpt,
+    number,
+    preset_name,
+)
 from ev3drive.errors import ParameterError
 from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
 
@@ -26,12 +33,9 @@ Opt = typer.Option
 @app.command("fidelity")
 @handle_errors
 def fidelity_cmd(
-    log: Annotated[Path, Opt("--log", help="A real EV3 log (as identify --log reads it): "
-                   "time, command in %, encoder angle in deg.")],
-    columns: Annotated[str | None, Opt("--columns", help="Column names of a log without a "
-                       "header line, comma list (e.g. time_ms,command,angle).")] = None,
-    command: Annotated[float | None, Opt("--command", parser=number, help="Command of a log "
-                       "without a command column, % (held from the first sample).")] = None,
+    log: LogFileOpt,
+    columns: LogColumnsOpt = None,
+    command: LogCommandOpt = None,
     preset: PresetOpt = None,
     params: Annotated[Path | None, Opt("--params", help="Parameter file of the robot to judge "
                       "(TOML, JSON or .m; e.g. calibrate's calibrated.toml).")] = None,

@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from enum import StrEnum
+from pathlib import Path
 from typing import Annotated, Any
 
 import typer
@@ -217,3 +218,17 @@ Tm0Opt = Annotated[float | None, typer.Option(
     "--tm0", "--Tm0", parser=number, help="Tm0 of C_OL, s.")]
 ToOpt = Annotated[float | None, typer.Option(
     "--to", "--To", parser=number, help="To of C_OL, s.")]
+
+
+#: The real log that ``calibrate`` and ``fidelity`` read (``identify --log`` takes the same file).
+LogFileOpt = Annotated[Path, typer.Option(
+    "--log", help="A real EV3 log (as identify --log reads it): time, command in %, encoder "
+    "angle in deg.")]
+#: Column names of a log without a header line.
+LogColumnsOpt = Annotated[str | None, typer.Option(
+    "--columns", help="Column names of a log without a header line, comma list (e.g. "
+    "time_ms,command,angle).")]
+#: The command of a log without a command column.
+LogCommandOpt = Annotated[float | None, typer.Option(
+    "--command", parser=number, help="Command of a log without a command column, % (held from "
+    "the first sample).")]
