@@ -13,7 +13,11 @@ from __future__ import annotations
 
 import hashlib
 import os
+import subprocess
+import sys
+import threading
 from pathlib import Path
+from typing import Any
 
 _COMPILED = ("model/signals.py", "model/plant.py", "model/body.py", "model/motor.py",
              "sim/engine.py", "sim/replay.py")
@@ -36,6 +40,54 @@ def configure() -> None:
 
     path = cache_dir()
     config.CACHE_DIR = str(path)
+
+
+# --- compiled in a child process, run from the cache ------------------------------------------
+# numba's freshly compiled machine code and the same code loaded from its cache differ in the
+# last bits (fastmath contraction decided differently), so the first run on a cold cache would
+# differ from every later run. The first call of a function whose cache is cold compiles it in a
+# child process (which writes the cache) and then loads it here: every process runs cached code.
+_WARM_ENV = "EV3DRIVE_COMPILING"
+_WARM_LOCK = threading.Lock()
+_WARMED: set[str] = set()
+
+
+def ensure_cached(dispatcher: Any, name: str, code: str) -> None:
+    """Make sure numba's cache holds ``dispatcher`` before this process first calls it.
+
+    Parameters
+    ----------
+    dispatcher : numba dispatcher
+        The compiled function (``@njit(cache=True)``).
+    name : str
+        Its name for the marker file ``warm-NAME`` in :func:`cache_dir`, written once a child
+        process has compiled it into the cache.
+    code : str
+        Python code the child runs to compile it (a short run with the real argument types).
+
+    Nothing happens when the function is already compiled or loaded here, when the marker
+    exists, or inside such a child. If the child cannot run, the caller compiles in-process
+    (the first run's last bits may then differ from later ones).
+    """
+    if name in _WARMED or os.environ.get(_WARM_ENV):
+        return
+    with _WARM_LOCK:
+        if name in _WARMED:
+            return
+        _WARMED.add(name)
+        marker = cache_dir() / f"warm-{name}"
+        if dispatcher.signatures or marker.exists():
+            return
+        try:
+            done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                                  env={**os.environ, _WARM_ENV: "1"}, timeout=900)
+        except (OSError, subprocess.SubprocessError):
+            return
+        if done.returncode == 0:
+            try:
+                marker.write_text("compiled by a child process\n", encoding="utf-8")
+            except OSError:
+                pass
 
 
 configure()

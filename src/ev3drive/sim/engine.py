@@ -34,15 +34,11 @@ The loop comes in three variants (:data:`PLAIN`, :data:`STICK`, :data:`BODY`, pi
 from __future__ import annotations
 
 import math
-import os
-import subprocess
-import sys
-import threading
 
 import numpy as np
 from numba import njit, prange
 
-from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
+from ev3drive import _jitcache  # the cache keyed by the compiled sources, and ensure_cached
 from ev3drive.model.body import (
     BD_COM,
     BD_FC,
@@ -249,45 +245,13 @@ def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.nd
     LOOPS[kind](p, pushes, n_steps, traces, store, summary, sched)
 
 
-# --- compiled in a child process, run from the cache ------------------------------------------
-# numba's freshly compiled machine code and the same code loaded from its cache differ in the
-# last bits (fastmath contraction decided differently), so the first run on a cold cache would
-# differ from every later run. The first call of a kernel whose cache is cold compiles it in a
-# child process (which writes the cache) and then loads it here: every process runs cached code.
-_WARM_ENV = "EV3DRIVE_COMPILING"
-_WARM_LOCK = threading.Lock()
-_WARMED: set[tuple[str, int]] = set()
-
-
-def _warm_marker(which: str, kind: int) -> str:
-    return os.path.join(str(_jitcache.cache_dir()), f"warm-{which}-{kind}")
-
-
 def _from_cache(which: str, kind: int) -> None:
     """Make sure kernel ``which`` ("loop" or "batch") of variant ``kind`` is in numba's cache
-    before this process first calls it (compiled by a child process if it is not)."""
-    key = (which, kind)
-    if key in _WARMED or os.environ.get(_WARM_ENV):
-        return
-    with _WARM_LOCK:
-        if key in _WARMED:
-            return
-        _WARMED.add(key)
-        disp = (LOOPS if which == "loop" else BATCHES)[kind]
-        if disp.signatures or os.path.exists(_warm_marker(which, kind)):
-            return  # already here, or compiled into the cache by an earlier process
-        code = f"from ev3drive.sim.run import warm_kernel; warm_kernel({which!r}, {kind})"
-        try:
-            done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                                  env={**os.environ, _WARM_ENV: "1"}, timeout=900)
-        except (OSError, subprocess.SubprocessError):
-            return  # compile here instead (the first run's last bits may then differ)
-        if done.returncode == 0:
-            try:
-                with open(_warm_marker(which, kind), "w", encoding="utf-8") as fh:
-                    fh.write("compiled by a child process\n")
-            except OSError:
-                pass
+    before this process first calls it (:func:`ev3drive._jitcache.ensure_cached`: compiled by
+    a child process if it is not, so the first run gives the bytes of every later run)."""
+    disp = (LOOPS if which == "loop" else BATCHES)[kind]
+    _jitcache.ensure_cached(disp, f"{which}-{kind}", "from ev3drive.sim.run import "
+                            f"warm_kernel; warm_kernel({which!r}, {kind})")
 
 
 def _make_loop(kind: int):  # noqa: ANN202  (returns a numba dispatcher)

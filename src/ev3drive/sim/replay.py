@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
+from ev3drive import _jitcache  # the cache keyed by the compiled sources
 from ev3drive.model.plant import (
     F_INT,
     F_LIM,
@@ -33,7 +33,7 @@ from ev3drive.model.plant import (
     stick_slip_step,
 )
 
-__all__ = ["replay_commands"]
+__all__ = ["replay_commands", "warm_replay"]
 
 _RAD2DEG = 180.0 / math.pi
 
@@ -50,9 +50,32 @@ def _duty(p: np.ndarray, u: float, rev: float) -> float:
     return d * rev if d < 0.0 else d
 
 
-@njit(cache=True, error_model="numpy")
 def replay_commands(p: np.ndarray, time_s: np.ndarray, command_pct: np.ndarray,
                     h_max: float) -> np.ndarray:
+    """Motor angles (deg, columns left and right) at ``time_s`` under the recorded commands.
+
+    See :func:`_replay` (compiled; in numba's cache before its first call here, so a first run
+    gives the bytes of every later one: :func:`ev3drive._jitcache.ensure_cached`).
+    """
+    _jitcache.ensure_cached(_replay, "replay", "from ev3drive.sim.replay import warm_replay; "
+                            "warm_replay()")
+    return _replay(p, np.ascontiguousarray(time_s, dtype=float),
+                   np.ascontiguousarray(command_pct, dtype=float), float(h_max))
+
+
+def warm_replay() -> None:
+    """Compile :func:`_replay` into numba's cache with a short replay (the child process of
+    :func:`replay_commands` on a cold cache)."""
+    from ev3drive.sim.config import SimConfig, pack_params
+
+    p = pack_params(SimConfig())
+    t = np.linspace(0.0, 0.05, 11)
+    _replay(p, t, np.full((t.size, 2), 30.0), 0.625e-3)
+
+
+@njit(cache=True, error_model="numpy")
+def _replay(p: np.ndarray, time_s: np.ndarray, command_pct: np.ndarray,
+            h_max: float) -> np.ndarray:
     """Motor angles (deg, columns left and right) at ``time_s`` under the recorded commands.
 
     Parameters
