@@ -115,7 +115,7 @@ class FigurePipeline:
         Raises
         ------
         Exception
-            The first error a job raised (in submission order).
+            An error a job raised: the final jobs' first, then the batches' in submission order.
         """
         ids = self._register(jobs)
         done: dict[int, list[Path]] = dict(self._serial)
