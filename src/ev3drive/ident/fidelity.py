@@ -105,6 +105,8 @@ class Fidelity(Summary, PlotMixin):
         when nothing stands out.
     time_s, measured_deg, simulated_deg : ndarray
         The compared angles (from the log's first sample), for plotting.
+    measured_speed_deg_s, simulated_speed_deg_s : ndarray
+        The compared speeds (the +/- :data:`SPEED_HALF_WINDOW_S` difference of each angle).
     """
 
     source: str
@@ -119,6 +121,8 @@ class Fidelity(Summary, PlotMixin):
     time_s: np.ndarray
     measured_deg: np.ndarray
     simulated_deg: np.ndarray
+    measured_speed_deg_s: np.ndarray
+    simulated_speed_deg_s: np.ndarray
 
     def _summary_items(self) -> list[Item]:
         return [Item("angle fit", f"{num(self.angle_fit_pct)} %"),
@@ -236,7 +240,7 @@ def fidelity(data: IdentData, robot: RobotParams, *, wheel: int = 0) -> Fidelity
             _rms(err_v[~tr]), _rms((ss - ss[0]) - (ys - ys[0]))))
     return Fidelity(data.source, data.wheels[wheel], angle_fit, speed_fit, _rms(sim - y),
                     _rms(v_sim - v_meas), float(sim[-1] - y[-1]), tuple(segs),
-                    _misses(segs, float(sim[-1] - y[-1])), t, y, sim)
+                    _misses(segs, float(sim[-1] - y[-1])), t, y, sim, v_meas, v_sim)
 
 
 def _misses(segs: list[SegmentFidelity], drift: float) -> tuple[str, ...]:

@@ -43,6 +43,7 @@ from numba import njit
 
 from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
 from ev3drive.model.plant import (
+    _EVENT_ITER,
     _FAST,
     BD_B,
     BD_IZ,
@@ -330,7 +331,7 @@ def body_step(h: float, s: tuple, sb: tuple, duty_l: float, duty_r: float, tq_l:
                 a, ga, bb, gb = 0.0, g0, 1.0, g1
                 f = ga / (ga - gb)
                 side = 0
-                for _it in range(8):
+                for _it in range(_EVENT_ITER):  # the motors' event refinement count
                     sf, sbf = _rk4(f * rem, s, sb, duty_l, duty_r, tq_l, tq_r, q, c, modes)
                     gf = _event(sf, sbf, tq_l, tq_r, q, c, modes, k)
                     if gf < 0.0:

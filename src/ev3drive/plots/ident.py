@@ -59,19 +59,18 @@ def plot_fidelity(fid: Any) -> Figure:
     fid : Fidelity
         From :func:`ev3drive.ident.fidelity.fidelity`.
     """
-    from ev3drive.ident.fidelity import SPEED_HALF_WINDOW_S, _speed
+    from ev3drive.ident.fidelity import SPEED_HALF_WINDOW_S
 
     t = np.asarray(fid.time_s)
     meas, sim = np.asarray(fid.measured_deg), np.asarray(fid.simulated_deg)
-    half = max(1, round(SPEED_HALF_WINDOW_S / float(np.median(np.diff(t)))))
     fig, axes = new_figure(2, 1, height_in=6.0, sharex=True)
     axes[0].plot(t, meas, color="k", lw=1.2, label=f"{fid.wheel} measured")
     axes[0].plot(t, sim, color="C1", lw=1.0, ls="--",
                  label=f"simulated (fit {fid.angle_fit_pct:.1f} %)")
     axes[0].set_ylabel("angle (deg)")
     axes[0].legend(fontsize=8)
-    axes[1].plot(t, _speed(t, meas, half), color="k", lw=1.0, label="measured")
-    axes[1].plot(t, _speed(t, sim, half), color="C1", lw=1.0, ls="--",
+    axes[1].plot(t, fid.measured_speed_deg_s, color="k", lw=1.0, label="measured")
+    axes[1].plot(t, fid.simulated_speed_deg_s, color="C1", lw=1.0, ls="--",
                  label=f"simulated (fit {fid.speed_fit_pct:.1f} %)")
     for sg in fid.segments:
         axes[1].axvspan(sg.start_s, sg.end_s, color="0.9", lw=0, zorder=0)
