@@ -39,9 +39,10 @@ from numba import njit
 
 from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
 
-__all__ = ["INITIAL_STATE", "N_STATE", "PARAM_NAMES", "P_SIZE", "Q_SIZE", "derive_coeffs",
-           "disturbance_torque", "drive_torque_j", "event_value", "motor_drive_j", "robot_rhs",
-           "robot_rhs_st", "rk4_step", "rk4_step_st", "stick_slip_step", "switch_mode"]
+__all__ = ["INITIAL_STATE", "N_STATE", "PARAM_NAMES", "P_SIZE", "Q_SIZE", "TINY_RATE",
+           "derive_coeffs", "disturbance_torque", "drive_torque_j", "event_value", "flush_tiny",
+           "motor_drive_j", "robot_rhs", "robot_rhs_st", "rk4_step", "rk4_step_st",
+           "stick_slip_step", "switch_mode"]
 
 N_STATE = 14
 #: The robot at rest at the origin, heading along x (cos psi = 1), gears centred in their play.
@@ -355,6 +356,26 @@ def axpy(s: tuple, a: float, k: tuple) -> tuple:
             s[4] + a * k[4], s[5] + a * k[5], s[6] + a * k[6], s[7] + a * k[7],
             s[8] + a * k[8], s[9] + a * k[9], s[10] + a * k[10], s[11] + a * k[11],
             s[12] + a * k[12], s[13] + a * k[13])
+
+
+#: Below this magnitude a current or speed is set to exactly 0 once per sample (A, rad/s). A
+#: motor left unpowered decays towards rest exponentially; without this its current and speed
+#: sink into subnormal floating-point numbers, on which each operation costs a hundred times
+#: as much (a 3 s hold at rest cost 6.5 times a driven second), and some never leave them.
+#: The bound keeps their squares (the friction smoothing's w^2) normal too; the states it
+#: changes are some 1e140 times smaller than one encoder count's effect, so no recorded
+#: channel moves.
+TINY_RATE = 1e-150
+
+
+@njit(cache=True, error_model="numpy")
+def flush_tiny(s: tuple) -> tuple:
+    """Return ``s`` with currents and speeds below :data:`TINY_RATE` in magnitude set to 0."""
+    t = TINY_RATE
+    return (s[0] if abs(s[0]) >= t else 0.0, s[1], s[2] if abs(s[2]) >= t else 0.0,
+            s[3] if abs(s[3]) >= t else 0.0, s[4], s[5] if abs(s[5]) >= t else 0.0,
+            s[6], s[7], s[8] if abs(s[8]) >= t else 0.0, s[9] if abs(s[9]) >= t else 0.0,
+            s[10], s[11], s[12], s[13])
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)

@@ -88,8 +88,10 @@ from ev3drive.model.plant import (
     SUBSTEPS,
     SYNC_KI,
     SYNC_KP,
+    TINY_RATE,
     derive_coeffs,
     disturbance_torque,
+    flush_tiny,
     rk4_step,
     stick_slip_step,
 )
@@ -474,6 +476,10 @@ def _make_loop(kind: int):  # noqa: ANN202  (returns a numba dispatcher)
                                                             q, modes[0], modes[1])
                 else:
                     s = rk4_step(hs, s, duty[0], duty[1], tq_l, tq_r, q)
+            s = flush_tiny(s)  # an unpowered motor's decay must not end in subnormals (slow)
+            if kind == BODY and body:
+                sb = (sb[0] if abs(sb[0]) >= TINY_RATE else 0.0,
+                      sb[1] if abs(sb[1]) >= TINY_RATE else 0.0, sb[2])
             if discharge:
                 # battery current d_L i_L + d_R i_R at the interval's end, times its length: the
                 # open-circuit voltage falls with the charge drawn (braking returns none)
