@@ -36,9 +36,11 @@ venv: $(TEST_STAMP)
 demo: $(DEMO_STAMP)
 	$(BIN)/ev3drive workshop --out $(OUT)
 
+# The suite on every core (pytest-xdist); --dist loadfile keeps a file's tests on one worker,
+# so a module's fixture (the workshop's two runs) is computed once.
 test: $(TEST_STAMP)
 	$(BIN)/ruff check src tests benchmarks notebooks
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 bench: $(TEST_STAMP)
 	$(BIN)/python benchmarks/run.py

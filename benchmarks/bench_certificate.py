@@ -37,6 +37,8 @@ from ev3drive.validate.verify import _configs, _judge, make_controller
 
 N_INPROC = int(os.environ.get("EV3DRIVE_BENCH_CERT_N", "8000"))
 N_LARGE = int(os.environ.get("EV3DRIVE_BENCH_CERT_LARGE", "100000"))
+#: Interleaved repetitions of the baseline and the in-process chunks (the ratio's median).
+REPEATS = 3
 LAB = LabParams(kc=3.6)
 DESIGN = Design("closed-loop", make_controller("closed-loop", LAB), LAB)
 POP = default_population()
@@ -67,16 +69,20 @@ def main() -> dict[str, Any]:
     """Run the cases, print a table and return the results."""
     _chunked(200, 100)  # compile / load the numba cache outside the timings
     out: dict[str, Any] = {"robots": N_INPROC, "large_robots": N_LARGE}
-    base = _baseline(N_INPROC)
-    inproc = _chunked(N_INPROC, DEFAULT_CHUNK)
-    ratio = base / inproc
+    # interleaved, median of REPEATS: the machine is shared, and a single pair can be off by 10 %
+    pairs = [(_baseline(N_INPROC), _chunked(N_INPROC, DEFAULT_CHUNK)) for _ in range(REPEATS)]
+    base = float(np.median([b for b, _ in pairs]))
+    inproc = float(np.median([c for _, c in pairs]))
+    ratio = float(np.median([b / c for b, c in pairs]))
     out["baseline_robots_per_s"] = N_INPROC / base
     out["inprocess_robots_per_s"] = N_INPROC / inproc
+    out["repeats"] = REPEATS
     out["inprocess_vs_baseline"] = {"ratio": ratio, "target": 0.9,
                                     "status": "ok" if ratio >= 0.9 else "FAIL"}
     print(f"baseline (simulate_batch x2 + judge): {N_INPROC / base:8.0f} robots/s")
     print(f"in-process chunks of {DEFAULT_CHUNK}:     {N_INPROC / inproc:8.0f} robots/s "
-          f"({100 * ratio:.0f} % of baseline, target 90 %)")
+          f"({100 * ratio:.0f} % of baseline, median of {REPEATS} interleaved pairs; "
+          "target 90 %)")
     study = {}
     for chunk in (250, 1000, 4000):
         dt = _chunked(N_INPROC, chunk)
