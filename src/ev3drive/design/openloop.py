@@ -2,20 +2,22 @@
 
 ``C_OL(s) = s (Tm0 s + 1) / (Km0 (To s + 1)^2)`` and its Tustin discretisation at ``Ts``, with the
 coefficients MATLAB's ``c2d(COL, Ts, 'tustin')`` and ``tfdata(..., 'v')`` give (powers of
-``z^-1``, ``den[0] = 1``).
+``z^-1``, ``den[0] = 1``). The coefficients come from the closed form of the substitution
+``s = (2/Ts)(z - 1)/(z + 1)`` (:func:`tustin_coefficients`; equal to python-control's ``c2d`` to
+rounding, tested), so a design that only needs the numbers does not import python-control; the
+transfer-function objects are built when first asked for.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
-
-import numpy as np
 
 from ev3drive.display import Item, Summary, ms
 from ev3drive.errors import ParameterError, check_positive
 
-__all__ = ["OpenLoopDesign", "ol_controller", "design_open_loop"]
+__all__ = ["OpenLoopDesign", "design_open_loop", "ol_controller", "tustin_coefficients"]
 
 
 def _check_to_ts(to_s: float, ts_s: float) -> None:
@@ -48,6 +50,29 @@ def ol_controller(km0: float, tm0_s: float, to_s: float) -> Any:
     return control.tf([tm0_s, 1.0, 0.0], [km0 * to_s**2, km0 * 2.0 * to_s, km0])
 
 
+def tustin_coefficients(km0: float, tm0_s: float, to_s: float, ts_s: float
+                        ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """``c2d(C_OL, Ts, 'tustin')`` in closed form: ``(num_z, den_z)`` in powers of ``z^-1``.
+
+    With ``k = 2/Ts``, ``s = k (z - 1)/(z + 1)`` turns ``(Tm0 s^2 + s) / (Km0 (To s + 1)^2)``,
+    after multiplying both by ``(z + 1)^2``, into
+    ``num = Tm0 k^2 (z - 1)^2 + k (z^2 - 1)`` and ``den = Km0 (a z + b)^2`` with
+    ``a = To k + 1``, ``b = 1 - To k``; both are divided by ``den[0] = Km0 a^2`` (MATLAB's
+    ``tfdata`` normalisation).
+    """
+    _check_to_ts(to_s, ts_s)
+    check_positive("km0", km0)
+    check_positive("tm0_s", tm0_s)
+    k = 2.0 / ts_s
+    tk2 = tm0_s * k * k
+    a = to_s * k + 1.0
+    b = 1.0 - to_s * k
+    d0 = km0 * a * a
+    num = ((tk2 + k) / d0, -2.0 * tk2 / d0, (tk2 - k) / d0)
+    den = (1.0, km0 * 2.0 * a * b / d0, km0 * b * b / d0)
+    return num, den
+
+
 def _coeffs(c: tuple[float, ...]) -> str:
     return "[" + ", ".join(f"{v:.4g}" for v in c) + "]"
 
@@ -60,23 +85,33 @@ class OpenLoopDesign(Summary):
     ----------
     km0, tm0_s, to_s, ts_s : float
         Nominal gain deg/(s %), nominal time constant s, roll-off time constant s, sampling s.
-    controller : control.TransferFunction
-        ``C_OL(s)``.
-    discrete : control.TransferFunction
-        ``C_OL(z)`` by Tustin at ``ts_s``.
     num_z, den_z : tuple of float
         ``COLnum``, ``COLden``: coefficients in powers of ``z^-1``, ``den_z[0] = 1`` (MATLAB's
         ``tfdata(COLdisc, 'v')``), ready for a discrete-transfer-function block.
+    controller : control.TransferFunction
+        ``C_OL(s)`` (a property: python-control is imported when it is first read).
+    discrete : control.TransferFunction
+        ``C_OL(z)`` with the coefficients ``num_z``, ``den_z`` at ``ts_s`` (likewise).
     """
 
     km0: float
     tm0_s: float
     to_s: float
     ts_s: float
-    controller: Any
-    discrete: Any
     num_z: tuple[float, ...]
     den_z: tuple[float, ...]
+
+    @functools.cached_property
+    def controller(self) -> Any:
+        """``C_OL(s)`` as a python-control transfer function."""
+        return ol_controller(self.km0, self.tm0_s, self.to_s)
+
+    @functools.cached_property
+    def discrete(self) -> Any:
+        """``C_OL(z)`` as a python-control transfer function with sampling time ``ts_s``."""
+        import control
+
+        return control.tf(list(self.num_z), list(self.den_z), self.ts_s)
 
     def _summary_items(self) -> list[Item]:
         return [Item("from", f"Km0 {self.km0:g}, Tm0 {self.tm0_s:g} s, To {self.to_s:g} s"),
@@ -119,18 +154,5 @@ def design_open_loop(km0: float, tm0_s: float, to_s: float, ts_s: float) -> Open
     ParameterError
         For a non-positive argument or ``ts_s >= to_s``.
     """
-    import control
-
-    _check_to_ts(to_s, ts_s)
-    c = ol_controller(km0, tm0_s, to_s)
-    cd = control.c2d(c, ts_s, method="tustin")
-    num = np.asarray(cd.num[0][0], dtype=float)
-    den = np.asarray(cd.den[0][0], dtype=float)
-    # Polynomials in z of equal degree (C_OL is biproper), so dividing by z^n gives z^-1 powers;
-    # normalise den[0] = 1 as tfdata does.
-    num = np.concatenate([np.zeros(len(den) - len(num)), num]) / den[0]
-    den = den / den[0]
-    return OpenLoopDesign(
-        float(km0), float(tm0_s), float(to_s), float(ts_s), c, cd,
-        tuple(float(v) for v in num), tuple(float(v) for v in den),
-    )
+    num, den = tustin_coefficients(km0, tm0_s, to_s, ts_s)
+    return OpenLoopDesign(float(km0), float(tm0_s), float(to_s), float(ts_s), num, den)
