@@ -29,6 +29,8 @@ from typing import Any
 
 N_RUNS = 5
 EV = [sys.executable, "-m", "ev3drive.apps.cli"]
+REAL_LOG = Path(__file__).resolve().parent.parent / "tests" / "data" / "real_logs" / \
+    "ev3dev_step_p40_ms.txt"
 
 
 def _rows(tmp: Path) -> list[tuple[str, list[str], float]]:
@@ -40,6 +42,10 @@ def _rows(tmp: Path) -> list[tuple[str, list[str], float]]:
          [*EV, "simulate", "--mode", "closed-loop", "--out", str(tmp / "sim")], 1.0),
         ("ev3drive design --no-figures --json",
          [*EV, "design", "--no-figures", "--json", "--out", str(tmp / "design")], 1.0),
+        # a real ev3dev log of the repository (tests/data/real_logs, its SOURCE.md)
+        ("ev3drive identify --log FILE --json",
+         [*EV, "identify", "--log", str(REAL_LOG), "--command", "40", "--json", "--out",
+          str(tmp / "ident")], 1.0),
     ]
 
 

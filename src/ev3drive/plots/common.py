@@ -13,7 +13,8 @@ matplotlib.rcParams["svg.hashsalt"] = "ev3drive"  # stable SVG ids across runs
 # scope figure's time; a translucent frame keeps covered data visible.
 matplotlib.rcParams["legend.loc"] = "upper right"
 matplotlib.rcParams["legend.framealpha"] = 0.7
-import matplotlib.pyplot as plt  # noqa: E402
+# Figures are built as matplotlib.figure.Figure and saved by their own canvas: pyplot (its
+# figure manager and backend machinery, about 0.1 s to import) is never needed.
 from matplotlib.figure import Figure  # noqa: E402
 
 __all__ = ["new_figure", "save_figure", "min_font_pt", "PRINT_WIDTH_KEY", "MIN_FONT_KEY"]
@@ -81,5 +82,4 @@ def save_figure(fig: Figure, path: str | Path, formats: Iterable[str] = ("png",)
         kw = {"pil_kwargs": {"compress_level": 1}} if fmt == "png" else {}
         fig.savefig(p, dpi=dpi, metadata=meta, **kw)
         written.append(p)
-    plt.close(fig)
     return written
