@@ -360,8 +360,9 @@ def axpy(s: tuple, a: float, k: tuple) -> tuple:
 
 #: Below this magnitude a current or speed is set to exactly 0 once per sample (A, rad/s). A
 #: motor left unpowered decays towards rest exponentially; without this its current and speed
-#: sink into subnormal floating-point numbers, on which each operation costs a hundred times
-#: as much (a 3 s hold at rest cost 6.5 times a driven second), and some never leave them.
+#: sink into subnormal floating-point numbers, on which each operation costs many times as
+#: much (the 3 s hold at rest of a certificate's run cost more than its 12 s of triangle), and
+#: some never leave them.
 #: The bound keeps their squares (the friction smoothing's w^2) normal too; the states it
 #: changes are some 1e140 times smaller than one encoder count's effect, so no recorded
 #: channel moves.
