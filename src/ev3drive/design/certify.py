@@ -39,13 +39,13 @@ from typing import Any
 
 import numpy as np
 from scipy.optimize import minimize
-from scipy.signal import lfilter
 
 from ev3drive.design.families import FamilyDesign
 from ev3drive.design.proportional import box_points
 from ev3drive.display import Item, Summary, headroom_text, ms, num
 from ev3drive.encoding import finite_or_none as _fin
 from ev3drive.errors import ParameterError, check_positive
+from ev3drive.model._filter import lfilter
 from ev3drive.model.controllers import DiscreteController
 from ev3drive.model.loop import SampledLoop, triangle_reference
 from ev3drive.model.params import FeedbackSpecs, ModelRanges, RobotParams

@@ -19,10 +19,10 @@ from typing import Any
 
 import numpy as np
 from numba import njit
-from scipy import signal
 
 from ev3drive.errors import Ev3DriveError
 from ev3drive.ident.logs import _UNIFORM_RTOL  # the same test of uniform sampling as the logs'
+from ev3drive.model._filter import lfilter
 from ev3drive.model.motor import zoh_coefficients, zoh_terms
 
 __all__ = ["simulate_model", "fit_percent"]
@@ -72,7 +72,7 @@ def _unit_response(t: np.ndarray, u: np.ndarray, tm: float, delay: float, ts: fl
     """Response to ``u`` of G with Km = 1 and zero initial state."""
     if uniform:
         b, a = zoh_coefficients(1.0, tm, ts, delay)
-        return signal.lfilter(b, a, u)
+        return lfilter(b, a, u)
     out = np.empty(t.size)
     _events_kernel(t, u, 1.0, tm, delay, 0.0, 0.0, out)
     return out

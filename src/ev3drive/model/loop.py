@@ -35,12 +35,11 @@ from functools import cached_property
 from typing import Any
 
 import numpy as np
-from scipy.optimize import brentq, minimize_scalar
-from scipy.signal import lfilter
 
 from ev3drive.display import Item, PlotMixin, Summary, ms, num
 from ev3drive.encoding import finite_or_none as _fin
 from ev3drive.errors import ParameterError, check_positive
+from ev3drive.model._filter import lfilter
 from ev3drive.model.controllers import DiscreteController, proportional
 from ev3drive.model.motor import zoh_coefficients
 from ev3drive.model.params import FeedbackSpecs
@@ -59,6 +58,23 @@ __all__ = [
     "max_pole_radius",
     "stability_limit_kc",
 ]
+
+
+def _brentq(*args: Any, **kw: Any) -> float:
+    """``scipy.optimize.brentq``, imported on first use: a command that only simulates or
+    judges (``verify``, ``simulate``) imports this module but never solves for a root, and
+    scipy.optimize costs 0.3-0.5 s to import."""
+    from scipy.optimize import brentq as solve
+
+    return solve(*args, **kw)
+
+
+def _minimize_scalar(*args: Any, **kw: Any) -> Any:
+    """``scipy.optimize.minimize_scalar``, imported on first use (see :func:`_brentq`)."""
+    from scipy.optimize import minimize_scalar as solve
+
+    return solve(*args, **kw)
+
 
 #: A pole this close to the unit circle counts as on it (marginal, not stable).
 STABILITY_TOL = 1e-9
@@ -110,7 +126,7 @@ def _peak_of(f: Any, w: np.ndarray) -> float:
     lo, hi = w[max(i - 1, 0)], w[min(i + 1, w.size - 1)]
     if hi <= lo:
         return float(vals[i])
-    res = minimize_scalar(lambda x: -float(f(np.array([x]))[0]), bounds=(lo, hi),
+    res = _minimize_scalar(lambda x: -float(f(np.array([x]))[0]), bounds=(lo, hi),
                           method="bounded", options={"xatol": 1e-10 * hi})
     return max(float(vals[i]), -float(res.fun))
 
@@ -518,7 +534,7 @@ class SampledLoop:
         cross = np.flatnonzero((mag[:-1] >= 1.0) & (mag[1:] < 1.0))
         if cross.size:
             i = int(cross[0])
-            w_gc = float(brentq(lambda x: abs(complex(self.loop_at(x))) - 1.0, w[i], w[i + 1],
+            w_gc = float(_brentq(lambda x: abs(complex(self.loop_at(x))) - 1.0, w[i], w[i + 1],
                                 xtol=1e-12, rtol=1e-13))
             ph = math.degrees(np.angle(complex(self.loop_at(w_gc))))
             pm = 180.0 + ph if ph <= 0 else ph - 180.0
@@ -564,7 +580,7 @@ class SampledLoop:
         i = int(below[0])
         if i == 0:
             return float(w[0])
-        return float(brentq(lambda x: abs(complex(t_of(x)[0])) - target, w[i - 1], w[i],
+        return float(_brentq(lambda x: abs(complex(t_of(x)[0])) - target, w[i - 1], w[i],
                             xtol=1e-12))
 
     # --- python-control objects, for plots and cross-checks ----------------------------------
@@ -615,7 +631,7 @@ def _gain_limit_cached(controller: DiscreteController, km: float, tm_s: float, t
         lo, hi = hi, hi * 2.0
         if hi > 1e15:  # pragma: no cover - a sampled loop around an integrator always has one
             return math.inf
-    return float(brentq(lambda k: radius(k) - 1.0, lo, hi, xtol=1e-14, rtol=1e-14,
+    return float(_brentq(lambda k: radius(k) - 1.0, lo, hi, xtol=1e-14, rtol=1e-14,
                         maxiter=300))
 
 
