@@ -15,7 +15,7 @@ from ev3drive.model.controllers import discrete_tf
 from ev3drive.model.params import LabParams, RobotParams
 from ev3drive.model.signals import ramp, zero
 from ev3drive.sim.config import SimConfig, mode_from_switches
-from ev3drive.sim.engine import CHANNELS
+from ev3drive.sim.engine import CHANNELS, SERIAL_MAX_RUNS, SUMMARY
 from ev3drive.sim.results import CSV_COLUMNS, SimResult
 from ev3drive.sim.run import simulate, simulate_batch
 
@@ -108,24 +108,42 @@ def test_runs_are_deterministic(runs):
 
 
 def test_batch_equals_single_runs():
+    # a batch of at most SERIAL_MAX_RUNS runs goes through the single-run loop: bit for bit
     cfg = SimConfig(mode="closed-loop", duration_s=4.0, disturbance=True)
     kc = np.array([2.5, 4.0, 6.0])
     mass = np.array([0.7, 0.9, 1.4])
     batch = simulate_batch(cfg, {"Kc": kc, "mass_kg": mass})
-    # Every encoder reading, command and controller output is the single run's exactly; the
-    # continuous channels (position, heading, voltages) to 1e-12: the batch kernel's copy of
-    # the loop is compiled in another context, and which products become fused multiply-adds
-    # can then differ in the last bit (seen as 2e-14 m in y on a cold-cache CI run).
+    for i in range(3):
+        one = simulate(cfg.replace(lab=dataclasses.replace(cfg.lab, kc=kc[i]),
+                                   robot=cfg.robot.with_mass(mass[i])))
+        np.testing.assert_array_equal(batch.traces[i], one.traces)
+    small = simulate_batch(cfg, {"Kc": kc, "mass_kg": mass}, traces=False)
+    np.testing.assert_array_equal(small.summary, batch.summary)
+    assert small.traces is None
+
+
+def test_parallel_batch_equals_single_runs():
+    # above SERIAL_MAX_RUNS the parallel kernel runs: every encoder reading, command and
+    # controller output is the single run's exactly; the continuous channels (position,
+    # heading, voltages) to 1e-12: the batch kernel's copy of the loop is compiled in another
+    # context, and which products become fused multiply-adds can then differ in the last bit
+    # (seen as 2e-14 m in y on a cold-cache CI run)
+    n = SERIAL_MAX_RUNS + 3
+    cfg = SimConfig(mode="closed-loop", duration_s=1.5, disturbance=True)
+    kc = np.linspace(2.5, 6.0, n)
+    mass = np.linspace(0.7, 1.4, n)
+    batch = simulate_batch(cfg, {"Kc": kc, "mass_kg": mass})
+    small = simulate_batch(cfg, {"Kc": kc, "mass_kg": mass}, traces=False)
+    np.testing.assert_array_equal(small.summary, batch.summary)
     exact = [i for i, c in enumerate(CHANNELS) if not c.startswith(("x_m", "y_m", "heading",
                                                                     "voltage", "battery"))]
-    for i in range(3):
+    for i in (0, n // 2, n - 1):
         one = simulate(cfg.replace(lab=dataclasses.replace(cfg.lab, kc=kc[i]),
                                    robot=cfg.robot.with_mass(mass[i])))
         np.testing.assert_array_equal(batch.traces[i][:, exact], one.traces[:, exact])
         np.testing.assert_allclose(batch.traces[i], one.traces, rtol=1e-12, atol=1e-12)
-    small = simulate_batch(cfg, {"Kc": kc, "mass_kg": mass}, traces=False)
-    np.testing.assert_array_equal(small.summary, batch.summary)
-    assert small.traces is None
+        np.testing.assert_allclose(batch.summary[i], [one.summary[k] for k in SUMMARY],
+                                   rtol=1e-12, atol=1e-12)
 
 
 def test_batch_varies_open_loop_controller_and_test_voltage():

@@ -101,8 +101,8 @@ from ev3drive.model.signals import signal_value
 _zoh_terms = njit(cache=True)(zoh_terms)
 
 __all__ = ["BATCHES", "BODY", "CHANNELS", "DIVERGED_STATES", "LOOPS", "PLAIN",
-           "PLAUSIBLE_FACTOR", "STICK", "SUMMARY", "kernel_kind", "run_batch", "run_one",
-           "run_scheduled"]
+           "PLAUSIBLE_FACTOR", "SERIAL_MAX_RUNS", "STICK", "SUMMARY", "kernel_kind", "run_batch",
+           "run_one", "run_scheduled"]
 
 #: Trace channels, in column order.
 CHANNELS = (
@@ -556,9 +556,17 @@ _LOOP_PLAIN, _LOOP_STICK, _LOOP_BODY = LOOPS
 BATCHES = (_make_batch(PLAIN), _make_batch(STICK), _make_batch(BODY))
 
 
+#: A batch of at most this many runs goes through the single-run loop, row after row, instead
+#: of the parallel kernel: the parallel kernel's first compile costs several seconds of CPU on
+#: a fresh machine (as much as the loop's own), more than the second core saves on a few
+#: hundred runs, and such a batch then equals its single runs bit for bit.
+SERIAL_MAX_RUNS = 256
+
+
 def run_batch(params: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
               store: bool, summaries: np.ndarray, instants: np.ndarray) -> None:
-    """Run every row of ``params`` in parallel (numba ``prange`` over runs).
+    """Run every row of ``params``: in parallel (numba ``prange`` over runs) when there are more
+    than :data:`SERIAL_MAX_RUNS`, else one after another in the single-run loop.
 
     ``traces`` has shape ``(N, n_steps + 1, len(CHANNELS))`` when ``store`` and ``(N, 1, ...)``
     otherwise; ``summaries`` has shape ``(N, len(SUMMARY))``; ``instants`` is the runs' common
@@ -568,5 +576,11 @@ def run_batch(params: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.n
     name twice.)
     """
     kind = kernel_kind(params)
+    if params.shape[0] <= SERIAL_MAX_RUNS:
+        _from_cache("loop", kind)
+        loop = LOOPS[kind]
+        for i in range(params.shape[0]):
+            loop(params[i], pushes, n_steps, traces[i], store, summaries[i], instants)
+        return
     _from_cache("batch", kind)
     BATCHES[kind](params, pushes, n_steps, traces, store, summaries, instants)

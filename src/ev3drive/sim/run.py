@@ -174,7 +174,7 @@ def warm_kernel(which: str, kind: int) -> None:
 
     from ev3drive.model.params import RobotParams
     from ev3drive.model.presets import preset
-    from ev3drive.sim.engine import BODY, STICK
+    from ev3drive.sim.engine import BODY, SERIAL_MAX_RUNS, STICK
 
     robot = RobotParams()
     if kind == STICK:
@@ -186,4 +186,6 @@ def warm_kernel(which: str, kind: int) -> None:
     if which == "loop":
         simulate(cfg)
     else:
-        simulate_batch(cfg, {"battery_v": [7.4, 7.5]}, traces=False)
+        # one run more than the engine sends through the single-run loop (SERIAL_MAX_RUNS)
+        simulate_batch(cfg, {"battery_v": np.linspace(7.4, 7.5, SERIAL_MAX_RUNS + 1)},
+                       traces=False)
