@@ -31,7 +31,7 @@ import numpy as np
 from ev3drive.model.params import LabParams
 from ev3drive.sim.engine import SUMMARY
 from ev3drive.sim.run import simulate_batch
-from ev3drive.validate.certificate import DEFAULT_CHUNK, Design, chunk_seed, run_chunks
+from ev3drive.validate.certificate import DEFAULT_CHUNK, Design, run_chunks
 from ev3drive.validate.population import default_population
 from ev3drive.validate.verify import _configs, _judge, make_controller
 
@@ -45,7 +45,7 @@ POP = default_population()
 
 
 def _baseline(n: int) -> float:
-    variations = POP.sample(n, chunk_seed(0, 0), DESIGN.robot)
+    variations = POP.draw(0, 0, n, DESIGN.robot)  # the robots run_chunks(seed 0) runs
     tri_cfg, ramp_cfg = _configs(DESIGN.kind, DESIGN.controller, DESIGN.robot, DESIGN.lab, 0,
                                  False)
     t0 = time.perf_counter()

@@ -1,8 +1,10 @@
 """Probabilistic certificates: the sample-size formulas, the Clopper-Pearson interval, the robot
-population, chunk seeds, resuming from the Parquet store, and 1 vs 2 Dask workers."""
+population, robots independent of the chunk size, resuming from the Parquet store, and 1 vs 2
+Dask workers."""
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -17,7 +19,6 @@ from ev3drive.validate.certificate import (
     Design,
     certificate_from_table,
     certify,
-    chunk_seed,
     clopper_pearson,
     estimate_n,
     manifest,
@@ -25,6 +26,8 @@ from ev3drive.validate.certificate import (
     worst_case_n,
 )
 from ev3drive.validate.population import (
+    STREAM,
+    PopulationParameter,
     RobotPopulation,
     default_population,
     load_population,
@@ -89,19 +92,12 @@ def test_plan_statements_in_words():
         CertificatePlan.make("best-case", 0.1, 0.1)
 
 
-def test_chunk_seed_is_the_spawned_child_of_the_run_seed():
-    child = np.random.SeedSequence(7).spawn(4)[3]
-    assert chunk_seed(7, 3).generate_state(4).tolist() == child.generate_state(4).tolist()
-    assert chunk_seed(7, 3).generate_state(4).tolist() != chunk_seed(7, 2).generate_state(
-        4).tolist()
-
-
 def test_default_population_matches_sample_robots_ranges_and_is_reproducible():
     pop = default_population()
     names = [p.name for p in pop.parameters]
     assert names[:2] == ["battery_v", "mass_kg"] and len(names) == 10
-    a = pop.sample(500, chunk_seed(1, 0))
-    b = pop.sample(500, chunk_seed(1, 0))
+    a = pop.draw(1, 0, 500)
+    b = pop.draw(1, 0, 500)
     assert all(np.array_equal(a[k], b[k]) for k in a)
     assert ROBOT_BATTERY_V[0] <= a["battery_v"].min() and a["battery_v"].max() <= \
         ROBOT_BATTERY_V[1]
@@ -120,14 +116,24 @@ def test_population_file_round_trip_and_refusals(tmp_path: Path):
                                        "parameter": [p.to_dict() for p in pop.parameters]})
     assert again == pop and pop.parameters[0].source == "measured"
     bad = tmp_path / "bad.json"
-    for text, match in [('{"parameter": [{"name": "battery_v", "law": "normal", "low": 7, '
-                         '"high": 8}]}', "law"),
-                        ('{"parameter": [{"name": "wheels", "law": "uniform", "low": 7, '
-                         '"high": 8}]}', "unknown"),
-                        ('{"parameter": [{"name": "battery_v", "law": "uniform", "low": 9, '
-                         '"high": 8}]}', "low must not exceed high"),
-                        ('{"parameter": []}', "non-empty"),
-                        ("{nope", "malformed")]:
+    where = f"population file {str(bad)!r}"
+    for text, message in [
+            ('{"parameter": [{"name": "battery_v", "law": "gauss", "low": 7, "high": 8}]}',
+             f"{where} battery_v.law = 'gauss': one of ['uniform', 'scale', 'normal', "
+             "'scale_normal']"),
+            ('{"parameter": [{"name": "battery_v", "law": "uniform", "low": 9, "high": 8}]}',
+             f"{where} battery_v = (9, 8): low must not exceed high"),
+            ('{"parameter": [{"name": "battery_v", "law": "uniform", "low": 7, "high": 8, '
+             '"spread": 1}]}', f"{where} parameter #0 = {{'name': 'battery_v', 'law': "
+             "'uniform', 'low': 7, 'high': 8, 'spread': 1}: unknown keys ['spread']"),
+            ('{"parameter": []}', f"{where} = []: needs a non-empty list 'parameter'")]:
+        bad.write_text(text)
+        with pytest.raises(Ev3DriveError) as err:
+            load_population(bad)
+        assert str(err.value) == message
+    for text, match in [('{"parameter": [{"name": "wheels", "law": "uniform", "low": 7, '
+                         '"high": 8}]}', f"{where} parameter = 'wheels': unknown"),
+                        ("{nope", f"{where}: malformed")]:
         bad.write_text(text)
         with pytest.raises(Ev3DriveError, match=match):
             load_population(bad)
@@ -181,6 +187,53 @@ def test_a_store_of_another_run_is_refused(tmp_path: Path):
     certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK, store=tmp_path)
     with pytest.raises(ParameterError, match=r"--store.*another run.*'seed'"):
         certify(DESIGN, epsilon=EPS, delta=DELTA, seed=4, chunk_size=CHUNK, store=tmp_path)
+    # another chunk size: the same robots, but the stored chunks are by index
+    with pytest.raises(ParameterError) as err:
+        certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=7, store=tmp_path)
+    assert str(err.value) == (f"--store = {str(tmp_path)!r}: holds chunks of another run "
+                              "(differs in ['chunk_size']); use an empty folder; its chunks "
+                              "are stored by index: resume with --chunk-size 8 (the "
+                              "certificate is the same for any chunk size)")
+    # a store of the per-chunk seeds (no 'draws' in its manifest) holds other robots
+    mf = tmp_path / "manifest.json"
+    doc = json.loads(mf.read_text())
+    assert doc.pop("draws") == STREAM
+    mf.write_text(json.dumps(doc))
+    with pytest.raises(ParameterError) as err:
+        certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK, store=tmp_path)
+    assert str(err.value) == (f"--store = {str(tmp_path)!r}: holds chunks of another run "
+                              "(differs in ['draws']); use an empty folder")
+
+
+def test_the_rows_do_not_depend_on_the_chunk_size():
+    pop = default_population()
+    tables = {c: run_chunks(DESIGN, pop, 40, 3, chunk_size=c) for c in (1, 7, 100, 40)}
+    one = tables[40]
+    assert one["robot"].tolist() == list(range(40))
+    drawn = pop.draw(3, 0, 40, DESIGN.robot)
+    assert all(np.array_equal(one[f"param:{k}"], v) for k, v in drawn.items())
+    for c, table in tables.items():
+        assert table.keys() == one.keys(), c
+        for k, v in one.items():
+            np.testing.assert_array_equal(table[k], v, err_msg=f"chunk size {c}, {k}")
+
+
+def test_the_certificate_does_not_depend_on_the_chunk_size():
+    certs = [certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=c).to_dict()
+             for c in (1, 7, 100, 2000)]
+    assert certs[0]["robots"] == 21
+    assert all(c == certs[0] for c in certs[1:])
+
+
+def test_a_certificate_over_a_normal_population_states_it():
+    pop = RobotPopulation((PopulationParameter("battery_v", "normal", 7.0, 8.2,
+                                               "measured", mean=7.7, sd=0.3),))
+    cert = certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK, population=pop)
+    assert (cert.n_robots, cert.n_failed) == (21, 0)
+    assert cert.to_dict()["population"]["parameters"] == [
+        {"name": "battery_v", "law": "normal", "low": 7.0, "high": 8.2, "source": "measured",
+         "mean": 7.7, "sd": 0.3}]
+    assert 7.0 <= cert.worst["ramp_error"]["values"]["battery_v"] <= 8.2
 
 
 def test_certificate_from_table_counts_failures():
@@ -217,6 +270,7 @@ def test_one_and_two_workers_give_the_in_process_certificate(clusters):
     assert len(two.scheduler_info()["workers"]) == 2
     plain = _plain()
     for client in (one, two):
-        cert = certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK,
-                       client=client)
-        assert cert.to_dict() == plain
+        for chunk in (CHUNK, 7):  # and with another chunk size: the same robots
+            cert = certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=chunk,
+                           client=client)
+            assert cert.to_dict() == plain

@@ -696,7 +696,9 @@ def small_map():
     from ev3drive.encoding import dumps
     from ev3drive.validate.certificate import pass_rate_map
 
-    m = pass_rate_map([3.0, 4.0, 5.0], [0.005, 0.01], [0, 1], robots=4, seed=0)
+    # seed 9: robots whose Kc 3 column fails half of them in every cell (a grey cell, not only
+    # the ends of the colour map); the robots are Philox draws of (seed, robot index)
+    m = pass_rate_map([3.0, 4.0, 5.0], [0.005, 0.01], [0, 1], robots=4, seed=9)
     return m, dumps({**m.to_dict(), "versions": {"ev3drive": "test"}})
 
 

@@ -641,7 +641,8 @@ def test_a_precomputed_map_is_drawn_with_the_current_design_marked(studio, tmp_p
     from ev3drive.validate.certificate import pass_rate_map
 
     page, _, errors = studio
-    m = pass_rate_map([3.0, 4.0, 5.0], [0.005, 0.01], [0, 1], robots=4, seed=0)
+    # seed 9: the Kc 3 cells fail 2 of the 4 robots (see tests/test_studio_api.py small_map)
+    m = pass_rate_map([3.0, 4.0, 5.0], [0.005, 0.01], [0, 1], robots=4, seed=9)
     (tmp_path / "map.json").write_text(dumps(m.to_dict()), encoding="utf-8")
     assert page.is_hidden("#panel-map")
     page.set_input_files("#map-file", str(tmp_path / "map.json"))

@@ -13,15 +13,18 @@ Uncertain Systems*) says how much that is worth. For robots drawn independently 
   72,544 robots); the Clopper-Pearson interval (:func:`clopper_pearson`) of the observed rate is
   stated with it.
 
-Execution. The N robots are split into chunks of ``chunk_size``; chunk ``i`` draws its robots
-from ``SeedSequence(seed, spawn_key=(i,))`` (:func:`chunk_seed`) and runs the two compiled batches
-of :func:`~ev3drive.validate.verify.verify_robustness` (triangle and ramp, no traces). Chunks run
+Execution. The N robots are split into chunks of ``chunk_size``; robot ``i`` is drawn by
+:meth:`~ev3drive.validate.population.RobotPopulation.draw` from a counter-based stream (numpy's
+``Philox`` keyed by ``SeedSequence(seed)``, robot ``i`` at its own counter), so it depends on
+(seed, i) only, and each chunk runs the two compiled batches of
+:func:`~ev3drive.validate.verify.verify_robustness` (triangle and ramp, no traces). Chunks run
 in this process, on a ``dask.distributed`` cluster the caller opens (:func:`open_client`: a
 ``LocalCluster`` of N worker processes, or an existing scheduler), and each chunk's per-robot
 verdicts are written to Parquet in a store folder (:class:`ChunkStore`) as they arrive. A run that
 stops resumes by skipping the stored chunks, and the certificate is always computed from the
-stored chunks, so the answer depends on (design, population, seed, N, chunk size) only, never on
-the worker count or on interruptions.
+stored chunks, so the answer depends on (design, population, seed, N) only, never on the chunk
+size, the worker count or interruptions. (A store is resumed with the chunk size it was written
+with, since its chunks are stored by index; another chunk size is refused, not mixed.)
 """
 
 from __future__ import annotations
@@ -45,11 +48,11 @@ from ev3drive.model.params import LabParams, RobotParams
 from ev3drive.sim.engine import SUMMARY
 from ev3drive.sim.run import simulate_batch
 from ev3drive.specs.judge import worst_by_spec
-from ev3drive.validate.population import RobotPopulation, default_population
+from ev3drive.validate.population import STREAM, RobotPopulation, default_population
 from ev3drive.validate.verify import ControllerKind, _configs, _judge
 
 __all__ = ["BOUNDS", "Bound", "SPECS", "worst_case_n", "estimate_n", "required_robots",
-           "clopper_pearson", "CertificatePlan", "Design", "chunk_seed", "run_chunk",
+           "clopper_pearson", "CertificatePlan", "Design", "run_chunk",
            "ChunkStore", "run_chunks", "open_client", "Certificate", "certificate_from_table",
            "certify", "DEFAULT_CHUNK", "MAX_CERT_ROBOTS", "MAX_MAP_CELLS", "PassRateMap",
            "pass_rate_map", "manifest"]
@@ -222,14 +225,6 @@ class Design:
                                                ).hexdigest()}
 
 
-def chunk_seed(seed: int, index: int) -> np.random.SeedSequence:
-    """The seed of chunk ``index``: the ``index``-th child of ``SeedSequence(seed)``.
-
-    It depends on (seed, index) only, so which worker runs the chunk, and when, changes nothing.
-    """
-    return np.random.SeedSequence(seed, spawn_key=(index,))
-
-
 # numba's default threading layer must not be entered by two threads at once; a Dask worker
 # with several threads, or LocalCluster(processes=False), would otherwise crash the process.
 _BATCH_LOCK = threading.Lock()
@@ -243,8 +238,11 @@ def run_chunk(design: Design, population: RobotPopulation, seed: int, index: int
     ----------
     design : Design
     population : RobotPopulation
-    seed, index : int
-        The run's seed and the chunk's index (:func:`chunk_seed`).
+    seed : int
+        The run's seed: the chunk's robots are robots ``start`` to ``start + size - 1`` of
+        :meth:`~ev3drive.validate.population.RobotPopulation.draw` ``(seed, ...)``.
+    index : int
+        The chunk's index (its place in the store; it does not change the robots).
     start, size : int
         The chunk's first robot number and its number of robots.
     threads : int, optional
@@ -261,7 +259,7 @@ def run_chunk(design: Design, population: RobotPopulation, seed: int, index: int
         import numba
 
         numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
-    variations = population.sample(size, chunk_seed(seed, index), design.robot)
+    variations = population.draw(seed, start, size, design.robot)
     tri_cfg, ramp_cfg = _configs(design.kind, design.controller, design.robot, design.lab,
                                  design.delay_samples, design.disturbance)
     with _BATCH_LOCK:
@@ -322,8 +320,12 @@ class ChunkStore:
             if old != json.loads(dumps(self.manifest)):
                 diff = sorted(k for k in set(old) | set(self.manifest)
                               if old.get(k) != json.loads(dumps(self.manifest)).get(k))
+                # the robots do not depend on the chunk size, but the stored chunks are by index
+                hint = (f"; its chunks are stored by index: resume with --chunk-size "
+                        f"{old['chunk_size']} (the certificate is the same for any chunk size)"
+                        if diff == ["chunk_size"] else "")
                 raise ParameterError("--store", str(self.path), "holds chunks of another run "
-                                     f"(differs in {diff}); use an empty folder")
+                                     f"(differs in {diff}); use an empty folder{hint}")
 
     def _chunk_path(self, index: int) -> Path:
         return self.path / f"chunk-{index:06d}.parquet"
@@ -575,10 +577,14 @@ def certificate_from_table(plan: CertificatePlan, population: RobotPopulation, s
 
 def manifest(design: Design, population: RobotPopulation, plan: CertificatePlan, seed: int,
              chunk_size: int) -> dict[str, Any]:
-    """What a store's chunks belong to (a resumed run must match it exactly)."""
+    """What a store's chunks belong to (a resumed run must match it exactly).
+
+    ``draws`` names the robots' stream (:data:`~ev3drive.validate.population.STREAM`), so a store
+    written with the per-chunk seeds of earlier versions is refused rather than mixed.
+    """
     return {"kind": "ev3drive.certificate.store", "design": design.to_dict(),
             "population": population.to_dict(), "n_robots": plan.n_robots, "seed": seed,
-            "chunk_size": chunk_size}
+            "chunk_size": chunk_size, "draws": STREAM}
 
 
 def certify(design: Design, *, epsilon: float, delta: float, bound: str = "worst-case",
@@ -598,8 +604,10 @@ def certify(design: Design, *, epsilon: float, delta: float, bound: str = "worst
     population : RobotPopulation, optional
         Default :func:`~ev3drive.validate.population.default_population`.
     seed : int
-        Seed of the robots (chunk ``i`` uses :func:`chunk_seed` ``(seed, i)``).
+        Seed of the robots (robot ``i`` is
+        :meth:`~ev3drive.validate.population.RobotPopulation.draw` ``(seed, i, 1)``).
     chunk_size : int
+        Robots per chunk (the certificate does not depend on it).
     store : str or Path, optional
         Parquet folder: resume from it, write to it.
     client : distributed.Client, optional
