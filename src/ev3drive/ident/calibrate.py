@@ -43,12 +43,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize
 
 from ev3drive.display import Item, Summary, num
 from ev3drive.errors import ParameterError
 from ev3drive.ident.bench import free_motor_robot
-from ev3drive.ident.fit import _newey_west_cov
+from ev3drive.ident.fit import _newey_west_cov, t_quantile_975
 from ev3drive.ident.logs import IdentData
 from ev3drive.ident.response import fit_percent
 from ev3drive.model.params import RobotParams
@@ -286,7 +286,7 @@ def calibrate_log(data: IdentData, robot: RobotParams, *, wheel: int = 0,
     n_obs, n_par = r.size, len(names)
     cov = _newey_west_cov(sol.jac, r, n_obs - n_par)
     sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    tq = float(stats.t.ppf(0.975, max(n_obs - n_par, 1)))
+    tq = t_quantile_975(n_obs - n_par)
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = np.clip(cov / np.outer(sd, sd), -1.0, 1.0)
     est = decode(sol.x)

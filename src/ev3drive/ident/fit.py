@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize, special
 
 from ev3drive.display import Item, PlotMixin, Summary, ms, num
 from ev3drive.encoding import finite_or_none
@@ -46,6 +46,13 @@ __all__ = [
     "identify",
     "SHARED_CRITERION",
 ]
+
+
+def t_quantile_975(dof: int) -> float:
+    """Student's t quantile at 0.975 for ``max(dof, 1)`` degrees of freedom (a 95 % two-sided
+    interval): ``scipy.stats.t.ppf(0.975, dof)``, which is ``scipy.special.stdtrit`` (the same
+    value; scipy.stats itself costs 0.3-0.7 s to import, more than the whole fit)."""
+    return float(special.stdtrit(max(int(dof), 1), 0.975))
 
 #: The criterion of the shared pair, recorded in every result.
 SHARED_CRITERION = "minimax: maximise the worse of the wheels' fit figures (NRMSE %)"
@@ -475,7 +482,7 @@ def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
         se[free] = se_free
         if se_free[0] > 0 and se_free[1] > 0:
             corr = float(cov[0, 1] / (se_free[0] * se_free[1]))
-    tq = float(stats.t.ppf(0.975, max(n - npar, 1)))  # 95 % two-sided
+    tq = t_quantile_975(n - npar)  # 95 % two-sided
     km, tm, d, th0, w0 = prob.unpack(p)
 
     def ci(v: float, s: float, lower: float = -np.inf) -> tuple[float, float]:

@@ -49,11 +49,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize
 
 from ev3drive.display import Item, Summary, num
 from ev3drive.encoding import finite_or_none
-from ev3drive.ident.fit import IdentResult, _newey_west_cov
+from ev3drive.ident.fit import IdentResult, _newey_west_cov, t_quantile_975
 from ev3drive.ident.logs import IdentData
 from ev3drive.ident.response import _frozen, _unit_response, fit_percent
 
@@ -498,7 +498,7 @@ class _Hammerstein:
 
 
 def _tq(n: int, npar: int) -> float:
-    return float(stats.t.ppf(0.975, max(n - npar, 1)))
+    return t_quantile_975(n - npar)
 
 
 def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
