@@ -229,3 +229,64 @@ def test_grade_writes_one_row_per_design_and_keeps_going_past_a_bad_file(
     page = (out / "grade.html").read_text()
     assert page.count('<tr class="ok">') == 2 and page.count('<tr class="bad">') == 2
     assert json.loads((out / "grade.json").read_text())["seed"] == 11
+
+
+def _small_map_doc(failed: list, ts_s: list[float], delays: list[int]) -> dict:
+    """A map document with the given failed counts (4 robots, Kc 3, 3.5, 4, 4.5)."""
+    shape_worst = [[[0.5] * 4 for _ in ts_s] for _ in delays]
+    return {"kind": "ev3drive.map", "kc": [3.0, 3.5, 4.0, 4.5], "ts_s": ts_s,
+            "delays": delays, "robots": 4, "seed": 3, "failed": failed,
+            "worst": {s: shape_worst for s in ("stable", "ramp_error", "no_saturation")},
+            "limits": {"stable": 4.0, "ramp_error": 10.5, "no_saturation": 100.0},
+            "population": {"description": "class robots", "parameters": [
+                {"name": "battery_v", "law": "uniform", "low": 7.0, "high": 8.0},
+                {"name": "mass_kg", "law": "uniform", "low": 0.7, "high": 1.3}]}}
+
+
+def test_map_summary_gives_the_grid_the_all_pass_share_and_the_design_row() -> None:
+    # what `ev3drive report --map` states, computed beside the map (issue 15)
+    from ev3drive.validate.certificate import PassRateMap
+
+    failed = [[[4, 0, 1, 0], [4, 0, 0, 2]],   # delay 0: Ts 5 ms, Ts 10 ms
+              [[4, 0, 4, 4], [4, 4, 4, 4]]]   # delay 1
+    m = PassRateMap.from_dict(_small_map_doc(failed, [0.005, 0.01], [0, 1]), "m.json")
+    # the lab's 5 ms as `--ts 0.005:0.01:2` (numpy.linspace) writes it, a last bit off
+    ts = 0.005 * (1 + 1e-15)
+    assert m.summary(3.6, ts) == {
+        "n_kc": 4, "n_ts": 2, "cells": 16, "kc_min": 3.0, "kc_max": 4.5,
+        "ts_min_s": 0.005, "ts_max_s": 0.01, "delays": [0, 1], "robots": 4, "seed": 3,
+        "population": "class robots", "population_parameters": 2,
+        "all_pass_cells": 5, "all_pass_fraction": 5 / 16,
+        "design_kc": 3.6, "design_ts_s": ts, "design_ts_row": 0, "design_on_grid": True,
+        # at 5 ms without delay Kc 3.5 and 4.5 pass, 4.0 does not: the span and the count
+        "design_all_pass": {"cells": 2, "kc_min": 3.5, "kc_max": 4.5}}
+    # at 10 ms; a gain off the grid's span is not marked, the row is still read
+    off = m.summary(5.0, 0.01)
+    assert (off["design_ts_row"], off["design_on_grid"], off["design_all_pass"]) == \
+        (1, False, {"cells": 2, "kc_min": 3.5, "kc_max": 4.0})
+    # a period that is not on the grid has no row; no gain (none feasible) no mark
+    assert [m.summary(3.6, 0.008)[k] for k in ("design_ts_row", "design_on_grid",
+                                               "design_all_pass")] == [None, False, None]
+    assert m.summary(None, 0.005)["design_on_grid"] is False
+    # a row where no cell passes every robot: none, not an empty range
+    none = PassRateMap.from_dict(_small_map_doc([[[1, 1, 1, 1]]], [0.005], [0]), "m.json")
+    assert none.summary(3.6, 0.005)["design_all_pass"] == \
+        {"cells": 0, "kc_min": None, "kc_max": None}
+    assert none.summary(3.6, 0.005)["all_pass_fraction"] == 0.0
+    # a map of delay 1 only has no row without delay at the design's period
+    late = PassRateMap.from_dict(_small_map_doc([[[0, 0, 0, 0]]], [0.005], [1]), "m.json")
+    s = late.summary(3.6, 0.005)
+    assert (s["design_all_pass"], s["design_on_grid"], s["all_pass_cells"]) == (None, True, 4)
+
+
+def test_a_map_whose_axis_does_not_increase_is_refused() -> None:
+    from ev3drive.errors import Ev3DriveError
+    from ev3drive.validate.certificate import PassRateMap
+
+    doc = _small_map_doc([[[0, 0, 0, 0], [0, 0, 0, 0]]], [0.01, 0.005], [0])
+    m = PassRateMap.from_dict(doc, "m.json")  # from_dict takes it: the shapes agree
+    with pytest.raises(Ev3DriveError) as err:
+        m.require_increasing_axes("m.json")
+    assert str(err.value) == ("m.json ts_s = '[0.01, 0.005]': must increase (as `ev3drive "
+                              "map --kc lo:hi:n` writes it)")
+    PassRateMap.from_dict({**doc, "ts_s": [0.005, 0.01]}).require_increasing_axes()

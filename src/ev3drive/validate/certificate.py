@@ -691,6 +691,82 @@ class PassRateMap:
                 "limits": self.limits, "population": self.population.to_dict(),
                 "axes": "[delay][ts][kc]"}
 
+    def require_increasing_axes(self, name: str = "map") -> None:
+        """Refuse a map whose gains or periods do not increase: its cells are drawn between
+        neighbours (:func:`ev3drive.plots.certmap.cell_edges`), so such a map has no picture.
+
+        Raises
+        ------
+        ParameterError
+            Naming ``name`` and the axis.
+        """
+        for axis, v in (("kc", self.kc), ("ts_s", self.ts_s)):
+            if v.size > 1 and not np.all(np.diff(v) > 0):
+                raise ParameterError(f"{name} {axis}", str(v.tolist())[:60],
+                                     "must increase (as `ev3drive map --kc lo:hi:n` writes it)")
+
+    def design_ts_row(self, ts_s: float | None) -> int | None:
+        """The index of ``ts_s`` among the grid's periods, or ``None`` if it is not one.
+
+        The periods are compared to a relative 1e-9, so a period written by ``lo:hi:n``
+        (``numpy.linspace``, which may land a last bit off) still matches the lab's value.
+        """
+        if ts_s is None:
+            return None
+        hits = np.flatnonzero(np.isclose(self.ts_s, float(ts_s), rtol=1e-9, atol=0.0))
+        return int(hits[0]) if hits.size else None
+
+    def design_on_grid(self, kc: float | None, ts_s: float | None) -> bool:
+        """Whether the design ``(kc, ts_s)`` lies on the grid: ``ts_s`` one of its periods and
+        ``kc`` within the span of its gains (the figure marks it there)."""
+        if kc is None or self.design_ts_row(ts_s) is None:
+            return False
+        return bool(self.kc.min() * (1 - 1e-9) <= kc <= self.kc.max() * (1 + 1e-9))
+
+    def summary(self, kc: float | None = None, ts_s: float | None = None) -> dict[str, Any]:
+        """The map in a few numbers, and where a design lies on it (what the report states).
+
+        Parameters
+        ----------
+        kc : float, optional
+            The design's gain, %/deg (``None``: no gain to place, e.g. none was feasible).
+        ts_s : float, optional
+            The design's sample period, s.
+
+        Returns
+        -------
+        dict
+            JSON-ready: ``n_kc``, ``n_ts``, ``cells`` (over every delay), ``kc_min``,
+            ``kc_max``, ``ts_min_s``, ``ts_max_s``, ``delays``, ``robots``, ``seed``,
+            ``population`` (its description) and ``population_parameters`` (how many
+            parameters vary); ``all_pass_cells`` (cells where every robot passes) and
+            ``all_pass_fraction`` (of ``cells``); ``design_kc``, ``design_ts_s``,
+            ``design_ts_row`` (:meth:`design_ts_row`), ``design_on_grid``
+            (:meth:`design_on_grid`) and ``design_all_pass``: at the design's period without
+            delay, ``{"cells", "kc_min", "kc_max"}`` of the cells where every robot passes
+            (``kc_min``/``kc_max`` ``None`` when there is none), or ``None`` when the map has
+            no such row (another period, or no delay 0).
+        """
+        n_ok = int(self.feasible.sum())
+        row = self.design_ts_row(ts_s)
+        at_design: dict[str, Any] | None = None
+        if row is not None and 0 in self.delays:
+            ok = self.kc[self.feasible[self.delays.index(0), row]]
+            at_design = {"cells": int(ok.size),
+                         "kc_min": float(ok.min()) if ok.size else None,
+                         "kc_max": float(ok.max()) if ok.size else None}
+        return {"n_kc": int(self.kc.size), "n_ts": int(self.ts_s.size),
+                "cells": int(self.failed.size), "kc_min": float(self.kc.min()),
+                "kc_max": float(self.kc.max()), "ts_min_s": float(self.ts_s.min()),
+                "ts_max_s": float(self.ts_s.max()), "delays": list(self.delays),
+                "robots": self.robots, "seed": self.seed,
+                "population": self.population.description,
+                "population_parameters": len(self.population.parameters),
+                "all_pass_cells": n_ok, "all_pass_fraction": n_ok / self.failed.size,
+                "design_kc": None if kc is None else float(kc),
+                "design_ts_s": None if ts_s is None else float(ts_s),
+                "design_ts_row": row, "design_on_grid": self.design_on_grid(kc, ts_s),
+                "design_all_pass": at_design}
 
     @classmethod
     def from_dict(cls, data: Any, name: str = "map") -> PassRateMap:

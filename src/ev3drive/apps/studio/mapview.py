@@ -73,11 +73,7 @@ def load_map(text: str, name: str = "map.json") -> dict[str, Any]:
     except (json.JSONDecodeError, RecursionError) as exc:
         raise ParameterError(f"map {name!r}", "text", f"is not JSON: {str(exc)[:120]}") from None
     m = PassRateMap.from_dict(data, f"map {name!r}")
-    for axis, v in (("kc", m.kc), ("ts_s", m.ts_s)):
-        if v.size > 1 and not np.all(np.diff(v) > 0):
-            # the cells are drawn between neighbours: an unsorted axis has no picture
-            raise ParameterError(f"map {name!r} {axis}", str(v.tolist())[:60],
-                                 "must increase (as `ev3drive map --kc lo:hi:n` writes it)")
+    m.require_increasing_axes(f"map {name!r}")
     key = hashlib.sha256(text.encode("utf-8", "surrogatepass")).hexdigest()[:16]
     with _LOCK:
         _MAPS[key] = m
