@@ -15,8 +15,11 @@ from typing import Any
 from ev3drive.errors import Ev3DriveError
 from ev3drive.report.content import REPORT_META_KEYS
 
-__all__ = ["write_report", "load_results", "load_compare", "check_report_meta",
-           "REPORT_META_KEYS"]
+__all__ = ["write_report", "load_results", "load_compare", "load_map", "check_report_meta",
+           "REPORT_META_KEYS", "MAP_FIGURE"]
+
+#: Where ``ev3drive report --map`` draws the map's figure (relative to the results' folder).
+MAP_FIGURE = "report/figures/map.png"
 
 
 def check_report_meta(meta: dict[str, Any], source: str = "--author/--group/--date"
@@ -118,6 +121,55 @@ def load_compare(path: str | Path) -> dict[str, Any]:
     return doc
 
 
+def load_map(path: str | Path, results: dict[str, Any]) -> dict[str, Any]:
+    """Read the ``map.json`` of ``ev3drive map --out DIR`` for ``ev3drive report --map``,
+    refusing anything else with a message naming it.
+
+    Parameters
+    ----------
+    path : str or Path
+        The map file.
+    results : dict
+        The workshop's results: the design placed on the map is their recommended gain
+        (``None`` when no gain was feasible) at the lab's sample period.
+
+    Returns
+    -------
+    dict
+        What the report reads (``results["pass_rate_map"]``): ``file`` (the map's name),
+        ``figure`` (:data:`MAP_FIGURE`), ``summary``
+        (:meth:`~ev3drive.validate.certificate.PassRateMap.summary` at the design) and ``map``
+        (the validated map, :meth:`~ev3drive.validate.certificate.PassRateMap.to_dict`).
+
+    Raises
+    ------
+    Ev3DriveError
+        Naming ``--map`` and the file: missing, unreadable, not JSON, or a document
+        :meth:`~ev3drive.validate.certificate.PassRateMap.from_dict` refuses (another kind,
+        a missing field, arrays of the wrong shape...) or whose axes do not increase.
+    """
+    from ev3drive.validate.certificate import PassRateMap
+
+    p = Path(path)
+    if not p.is_file():
+        raise Ev3DriveError(f"--map {p}: no such file (give the map.json of `ev3drive map "
+                            "--out DIR`)")
+    try:
+        data = json.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise Ev3DriveError(f"--map {p}: cannot be read ({exc.strerror or exc})") from None
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise Ev3DriveError(f"--map {p}: not JSON ({exc})") from None
+    try:
+        m = PassRateMap.from_dict(data, "map")
+        m.require_increasing_axes("map")
+    except Ev3DriveError as exc:
+        raise Ev3DriveError(f"--map {p}: {exc}") from None
+    kc = results["design"]["interval"]["recommended_kc"]
+    return {"file": p.name, "figure": MAP_FIGURE,
+            "summary": m.summary(kc, results["lab"]["ts_s"]), "map": m.to_dict()}
+
+
 def write_report(results: dict[str, Any], out_dir: str | Path,
                  meta: dict[str, str] | None = None) -> dict[str, Any]:
     """Render ``out_dir/report/report.html`` and ``report.pdf`` and check them.
@@ -125,7 +177,9 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
     Parameters
     ----------
     results : dict
-        The workshop's results document (figure paths relative to ``out_dir``).
+        The workshop's results document (figure paths relative to ``out_dir``); with a
+        ``pass_rate_map`` entry (:func:`load_map`) the map's figure is drawn first, as
+        ``out_dir/`` :data:`MAP_FIGURE`.
     out_dir : str or Path
         The workshop's output folder.
     meta : dict, optional
@@ -139,9 +193,12 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
 
     Raises
     ------
+    PageLimitError
+        If the report is longer than 6 pages (:func:`ev3drive.report.pdf.render_pdf`); then
+        neither file is written, nor the map's figure.
     Ev3DriveError
-        If a figure is missing, the report is longer than 6 pages or any text or figure would
-        print below 7 pt (:func:`ev3drive.report.checks.check_report`).
+        If a figure is missing or any text or figure would print below 7 pt
+        (:func:`ev3drive.report.checks.check_report`).
     """
     from ev3drive.report.checks import check_report
     from ev3drive.report.content import build_report
@@ -152,11 +209,27 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
     for key, rel in results["report_figures"].items():
         if not (out / rel).is_file():
             raise Ev3DriveError(f"report figure {key!r} missing: {out / rel}")
+    pm = results.get("pass_rate_map")
+    drawn: Path | None = None
+    if pm is not None:  # ev3drive report --map: the figure is drawn from the map itself
+        from ev3drive.plots.paper import write_pass_rate_map
+        from ev3drive.validate.certificate import PassRateMap
+
+        m = PassRateMap.from_dict(pm["map"], "map")
+        drawn = write_pass_rate_map(out / pm["figure"], m, pm["summary"]["design_kc"],
+                                    pm["summary"]["design_ts_s"])
     doc = build_report(results, out, meta)
     rdir = out / "report"
-    # formula images in the user's cache (keyed by content), so a rerun draws none of them
-    html = render_html(doc, rdir / "report.html")
-    pages = render_pdf(doc, rdir / "report.pdf")
+    try:
+        # The PDF first: it refuses a report over the page limit before writing anything, so
+        # a refused rebuild (report --compare/--map) leaves the previous HTML and PDF as they
+        # were. Formula images go to the user's cache (keyed by content): a rerun draws none.
+        pages = render_pdf(doc, rdir / "report.pdf")
+        html = render_html(doc, rdir / "report.html")
+    except Ev3DriveError:
+        if drawn is not None:
+            drawn.unlink(missing_ok=True)  # the map's figure belongs to the refused report
+        raise
     figures = [f.path for f in doc.figures()]
     problems = check_report(html, rdir / "report.pdf", figures)
     if problems:

@@ -53,7 +53,8 @@ from ev3drive.report.document import (
 from ev3drive.report.document import Paragraph as DocParagraph
 from ev3drive.report.math import MathImage, layout_equation, measure_math, render_math
 
-__all__ = ["render_pdf", "pdf_page_count", "BODY_FONT_PT", "LEADING_PT", "PAGE_SIZE", "MARGIN_PT"]
+__all__ = ["render_pdf", "pdf_page_count", "PageLimitError", "BODY_FONT_PT", "LEADING_PT",
+           "PAGE_SIZE", "MARGIN_PT"]
 
 #: Body font size and leading: the handout's "11 pt, 1.5 spacing"; never changed to fit.
 BODY_FONT_PT = 11.0
@@ -80,6 +81,11 @@ ATTEMPTS: tuple[tuple[float, bool], ...] = (
 MIN_FIGURE_FRAC = 0.33
 
 _FONT = "Ev3Serif"
+
+
+class PageLimitError(Ev3DriveError):
+    """The report needs more pages than the limit in every layout :func:`render_pdf` tries
+    (so ``ev3drive report`` can name the options that added to it)."""
 
 
 @functools.cache
@@ -463,9 +469,11 @@ def render_pdf(doc: Document, path: str | Path, max_pages: int = 6, *,
 
     Raises
     ------
-    Ev3DriveError
+    PageLimitError
         If the report needs more than ``max_pages`` pages in every layout (the message names the
-        smallest page count reached), or a figure or formula cannot be used.
+        smallest page count reached).
+    Ev3DriveError
+        If a figure or formula cannot be used.
     """
     if max_pages < 1:
         raise Ev3DriveError(f"max_pages = {max_pages!r}: must be >= 1")
@@ -487,7 +495,7 @@ def render_pdf(doc: Document, path: str | Path, max_pages: int = 6, *,
     if best[0] > max_pages:
         how = (f"even with the figures shrunk to {100 * ATTEMPTS[-1][0]:.0f} % and set two per "
                "row" if doc.figures() else "and it has no figure to shrink")
-        raise Ev3DriveError(
+        raise PageLimitError(
             f"the report needs {best[0]} pages, more than the limit of {max_pages} pages "
             f"(at {BODY_FONT_PT:g} pt, {LEADING_PT / BODY_FONT_PT:g} line spacing), {how}; "
             "shorten the text"
@@ -498,7 +506,7 @@ def render_pdf(doc: Document, path: str | Path, max_pages: int = 6, *,
         tmp.write_bytes(data)
         pages = pdf_page_count(tmp)  # read back from the file itself
         if pages > max_pages:
-            raise Ev3DriveError(f"the written PDF has {pages} pages, more than {max_pages}")
+            raise PageLimitError(f"the written PDF has {pages} pages, more than {max_pages}")
         os.replace(tmp, out)
     finally:
         tmp.unlink(missing_ok=True)
