@@ -463,3 +463,148 @@ def test_report_compare_bad_file_exit_2_nothing_written(workshop, tmp_path, cont
     msg = " ".join(res.output.split())
     assert "--compare" in msg and bad.name in msg and message in msg, msg
     assert not (copy / "report" / "report.pdf").exists()
+
+
+# --- report --map: a precomputed pass-rate map in section IV (issue 15) ---------------------------
+
+
+@pytest.fixture(scope="module")
+def small_map(tmp_path_factory) -> Path:
+    """A real ``map.json`` from the library: Kc 3, 3.5, 4 x Ts 5, 10 ms x delay 0, 20 robots."""
+    from ev3drive.encoding import dumps
+    from ev3drive.validate.certificate import pass_rate_map
+
+    m = pass_rate_map([3.0, 3.5, 4.0], [0.005, 0.01], [0], robots=20, seed=0)
+    path = tmp_path_factory.mktemp("mapfile") / "map.json"
+    path.write_text(dumps(m.to_dict()))
+    return path
+
+
+def _copy_workshop(workshop: Path, tmp_path: Path) -> Path:
+    import shutil
+
+    copy = tmp_path / "copy"
+    shutil.copytree(workshop, copy)
+    return copy
+
+
+def test_report_map_adds_the_figure_and_paragraph_within_six_pages(workshop, small_map,
+                                                                     tmp_path):
+    from pypdf import PdfReader
+
+    from ev3drive.report.checks import MIN_PRINT_PT, pdf_print_sizes
+    from ev3drive.report.content import build_report
+    from ev3drive.report.document import parse_inline
+    from ev3drive.validate.certificate import PassRateMap
+
+    copy = _copy_workshop(workshop, tmp_path)
+    res = runner.invoke(app, ["report", "--from", str(copy / "results.json"), "--map",
+                              str(small_map), "--json"])
+    assert res.exit_code == 0, res.output
+    written = json.loads(res.stdout)
+    pdf = copy / "report" / "report.pdf"
+    assert written["pdf_pages"] == len(PdfReader(pdf).pages) <= 6
+    assert written["figures"][-1] == "report/figures/map.png"
+    text = " ".join(" ".join(p.extract_text() for p in PdfReader(pdf).pages).split())
+    assert "Pass-rate map. Of the map's 6 cells" in text
+    assert ("Figure 12: Pass rate per cell, one panel per delay; outlined: every robot passes; "
+            "star: the design.") in text
+    # the numbers are the library's summary of the map at the design (3.57 %/deg, 5 ms) ...
+    r = _results(workshop)
+    m = PassRateMap.from_dict(json.loads(small_map.read_text()))
+    summary = m.summary(r["design"]["interval"]["recommended_kc"], r["lab"]["ts_s"])
+    assert {k: summary[k] for k in ("cells", "all_pass_cells", "robots", "design_on_grid",
+                                    "design_all_pass")} == {
+        "cells": 6, "all_pass_cells": 4, "robots": 20, "design_on_grid": True,
+        "design_all_pass": {"cells": 2, "kc_min": 3.5, "kc_max": 4.0}}
+    # ... printed through Sources: the paragraph, word for word
+    from ev3drive.report.build import load_map
+
+    doc = build_report({**r, "pass_rate_map": load_map(small_map, r)}, copy)
+    para, fig = doc.sections[3].blocks[-2:]
+    nb = "\u00a0"
+    assert para.text == (
+        "*Pass-rate map.* Of the map's 6 cells (3 $K_c$ from 3.00 to 4.00" + nb + "%/deg by 2 "
+        "$T_s$ from 5.00 to 10.0" + nb + "ms, no delay; 20 robots per cell, sample_robots' "
+        "random robots (spread 0.05)) all robots pass in 4 (66.7" + nb + "%, Figure "
+        "@{fig:map}); at the design's $T_s$ = 5.00" + nb + "ms without delay, for $K_c$ from "
+        "3.50 to 4.00" + nb + "%/deg (2 of 3).")
+    keys = dict(doc.sources)
+    assert keys["pass_rate_map/summary/all_pass_fraction"] == "66.7" + nb + "%"
+    assert keys["pass_rate_map/summary/design_all_pass/kc_min"] == "3.50"
+    mine = [t for k, t in doc.sources if k.startswith("pass_rate_map/")]
+    unsourced = [tok for t in (para.text, fig.caption) for sp in parse_inline(t)
+                 if sp.kind == "text" for tok in _NUMBER.findall(sp.text.replace(nb, " "))
+                 if tok not in _DEFINITIONS and not any(tok in s for s in mine)]
+    assert unsourced == []
+    # the two conclusions that give way to the map; the rest of the report is unchanged
+    assert "Learned:" not in text and "A slow or late loop" not in text
+    assert "Improvements:" in text
+    # printed at its size: every figure found in the PDF, none below 7 pt
+    figs = [copy / p for p in written["figures"]]
+    placed = [s for s in pdf_print_sizes(pdf, figs) if s.kind == "figure"]
+    assert len(placed) == 12 and "map.png" in {s.what for s in placed}
+    assert min(s.size_pt for s in placed) >= MIN_PRINT_PT
+    # rebuilt, the same bytes (the map's figure too)
+    first, png = pdf.read_bytes(), (copy / "report" / "figures" / "map.png").read_bytes()
+    pdf.unlink()
+    again = runner.invoke(app, ["report", "--from", str(copy / "results.json"), "--map",
+                                str(small_map)])
+    assert again.exit_code == 0, again.output
+    assert pdf.read_bytes() == first
+    assert (copy / "report" / "figures" / "map.png").read_bytes() == png
+
+
+def _bad_maps(good: dict) -> list[tuple[str, str | bytes, str]]:
+    return [
+        ("missing", "", "no such file (give the map.json of `ev3drive map --out DIR`)"),
+        ("broken", "{nope", "not JSON (Expecting property name enclosed in double quotes: "
+                            "line 1 column 2 (char 1))"),
+        ("binary", b"\xff\xfe", "not JSON ('utf-8' codec can't decode byte 0xff in position 0: "
+                                "invalid start byte)"),
+        ("kind", json.dumps({**good, "kind": "ev3drive.verify"}),
+         "map kind = 'ev3drive.verify': is not 'ev3drive.map': not a map written by "
+         "`ev3drive map --out DIR`"),
+        ("shape", json.dumps({**good, "failed": [[[0, 0, 0]]]}),
+         "map failed = '[[[0, 0, 0]]]': must be an array [delay][ts][kc] of shape (1, 2, 3)"),
+        ("order", json.dumps({**good, "kc": [4.0, 3.5, 3.0]}),
+         "map kc = '[4.0, 3.5, 3.0]': must increase (as `ev3drive map --kc lo:hi:n` writes it)"),
+    ]
+
+
+@pytest.mark.parametrize("case", ["missing", "broken", "binary", "kind", "shape", "order"])
+def test_report_map_bad_file_exit_2_naming_it_nothing_written(workshop, small_map, tmp_path,
+                                                              case):
+    copy = _copy_workshop(workshop, tmp_path)
+    for name in ("report.pdf", "report.html"):
+        (copy / "report" / name).unlink()
+    _, content, reason = next(c for c in _bad_maps(json.loads(small_map.read_text()))
+                              if c[0] == case)
+    bad = tmp_path / f"{case}.json"
+    if case != "missing":
+        bad.write_bytes(content if isinstance(content, bytes) else content.encode())
+    res = runner.invoke(app, ["report", "--from", str(copy / "results.json"), "--map",
+                              str(bad)])
+    assert res.exit_code == 2, res.output
+    assert res.stderr == f"error: --map {bad}: {reason}\n"
+    assert res.stdout == ""
+    assert sorted(p.name for p in (copy / "report").iterdir()) == ["figures"]
+    assert not (copy / "report" / "figures" / "map.png").exists()
+
+
+def test_report_map_and_compare_together_are_refused_over_six_pages(workshop, small_map,
+                                                                    small_compare, tmp_path):
+    # each fits on its own; together they would need a 7th page: exit 2 (as --compare alone
+    # over the limit), naming both options, and the previous report is left as it was
+    copy = _copy_workshop(workshop, tmp_path)
+    before = {n: (copy / "report" / n).read_bytes() for n in ("report.pdf", "report.html")}
+    res = runner.invoke(app, ["report", "--from", str(copy / "results.json"), "--compare",
+                              str(small_compare), "--map", str(small_map)])
+    assert res.exit_code == 2, res.output
+    assert res.stderr == (
+        "error: --compare and --map: the report needs 7 pages, more than the limit of 6 "
+        "pages (at 11 pt, 1.5 line spacing), even with the figures shrunk to 70 % and set "
+        "two per row; shorten the text. The parts these options add do not fit together: "
+        "give one of them (nothing was written).\n")
+    assert {n: (copy / "report" / n).read_bytes() for n in before} == before
+    assert not (copy / "report" / "figures" / "map.png").exists()

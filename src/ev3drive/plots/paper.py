@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -25,6 +25,9 @@ from ev3drive.design.proportional import FeasibleInterval, box_points, headroom_
 from ev3drive.model.loop import FeedbackAnalysis, SampledLoop, triangle_reference
 from ev3drive.plots.common import save_figure
 from ev3drive.specs.judge import RAMP_DURATION_S, RAMP_WINDOW_S
+
+if TYPE_CHECKING:  # the workshop's figure processes import this module: keep it light
+    from ev3drive.validate.certificate import PassRateMap
 
 __all__ = [
     "FULL_WIDTH_IN",
@@ -42,6 +45,8 @@ __all__ = [
     "paper_model_comparison",
     "paper_paths",
     "paper_robustness",
+    "paper_pass_rate_map",
+    "write_pass_rate_map",
     "write_paper_figures",
     "paper_figure_jobs",
     "PAPER_FIGURE_NEEDS",
@@ -387,6 +392,84 @@ def paper_robustness(rob: Any) -> Figure:
         a.set_ylabel("robots")
         _legend(a, loc="upper left")
     return fig
+
+
+def paper_pass_rate_map(m: PassRateMap, kc: float | None = None, ts_s: float | None = None
+                        ) -> Figure:
+    """A precomputed pass-rate map (``ev3drive report --map``): the pass rate per (Kc, Ts)
+    cell, one panel per delay side by side, the cells where every robot passes outlined and
+    the design ``(kc, ts_s)`` marked when it lies on the grid
+    (:meth:`~ev3drive.validate.certificate.PassRateMap.design_on_grid`).
+
+    Drawn on the cells of ``ev3drive map``'s own figure (:mod:`ev3drive.plots.certmap`), at
+    half the text width per panel and only 0.85 in high (0.95 in with the panels' titles):
+    the 6 pages have little room, and a few rows of cells read well at that size.
+
+    Parameters
+    ----------
+    m : PassRateMap
+        The map, its axes increasing (``PassRateMap.require_increasing_axes``).
+    kc, ts_s : float, optional
+        The design's gain (%/deg) and sample period (s), starred in every panel when on the
+        grid.
+
+    Returns
+    -------
+    Figure
+    """
+    from ev3drive.plots.certmap import cell_edges, feasible_outline
+
+    n = len(m.delays)
+    width = FULL_WIDTH_IN if n > 1 else HALF_WIDTH_IN
+    fig, ax = _fig(1, n, width, 0.95 if n > 1 else 0.85, sharey=True)
+    xe, ye = cell_edges(m.kc), cell_edges(m.ts_s * 1e3)
+    mark = m.design_on_grid(kc, ts_s)
+    mesh = None
+    for d, delay in enumerate(m.delays):
+        a = ax[0, d]
+        a.grid(False)  # the cells are the grid
+        mesh = a.pcolormesh(xe, ye, m.pass_rate[d], cmap="viridis", vmin=0.0, vmax=1.0,
+                            shading="flat")
+        for (x0, y0), (x1, y1) in feasible_outline(m.feasible[d]):
+            a.plot([xe[x0], xe[x1]], [ye[y0], ye[y1]], color="black", lw=1.4,
+                   solid_capstyle="round")
+        if mark:
+            assert kc is not None and ts_s is not None
+            a.plot([kc], [ts_s * 1e3], marker="*", ms=9, mfc="white", mec="black", mew=0.8,
+                   ls="none")
+        if n > 1:  # one panel: the paragraph says which delay, and the height is dear
+            a.set_title(f"delay {delay} sample{'' if delay == 1 else 's'}",
+                        fontsize=_LABEL_PT, pad=2)
+        a.set_xlabel("Kc (%/deg)")
+        if m.ts_s.size <= 4:  # one tick per period while the rows are tall enough
+            a.set_yticks(m.ts_s * 1e3, [f"{v:g}" for v in m.ts_s * 1e3])
+    ax[0, 0].set_ylabel("Ts (ms)")
+    assert mesh is not None
+    cb = fig.colorbar(mesh, ax=ax[0, :].tolist(), pad=0.015, fraction=0.04)
+    cb.set_label("pass rate", size=_LABEL_PT)
+    cb.ax.tick_params(labelsize=MIN_FONT_PT, length=2.5, pad=1.5)
+    return fig
+
+
+def write_pass_rate_map(path: Path, m: PassRateMap, kc: float | None = None,
+                        ts_s: float | None = None) -> Path:
+    """Draw :func:`paper_pass_rate_map` and save it as the PNG ``path`` at the report's
+    resolution, recording its print width and smallest font like every report figure.
+
+    Parameters
+    ----------
+    path : Path
+        The PNG to write (its folder is created).
+    m, kc, ts_s
+        As in :func:`paper_pass_rate_map`.
+
+    Returns
+    -------
+    Path
+        The written PNG.
+    """
+    fig = paper_pass_rate_map(m, kc, ts_s)
+    return save_figure(fig, path, ("png",), dpi=_DPI, print_width_in=fig.get_figwidth())[0]
 
 
 #: The report's figures, in the order the report names them, and the workshop objects each

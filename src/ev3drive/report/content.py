@@ -700,7 +700,54 @@ def _section_testing(s: Sources, r: dict[str, Any], out: Path) -> Section:
                "difference.", "fig:cmp"),
         _paper(out, r, "paths", "Robot paths (XY) of open loop and feedback, without and "
                "with the pushes.", "fig:paths"),
+        *(_map_blocks(s, out) if "pass_rate_map" in r else ()),
     ))
+
+
+def _axis_text(s: Sources, n_key: str, lo: str, hi: str, symbol: str, unit: str,
+               scale: float = 1.0) -> str:
+    """``"81 $K_c$ from 2.00 to 6.00 %/deg"``, or ``"$K_c$ = 3.00 %/deg"`` for one value."""
+    m = ("pass_rate_map", "summary")
+    if int(s.get(*m, n_key)) == 1:
+        return f"{symbol} = {s.num(*m, lo, unit=unit, scale=scale)}"
+    return (f"{s.count(*m, n_key)} {symbol} from {s.num(*m, lo, scale=scale)} to "
+            f"{s.num(*m, hi, unit=unit, scale=scale)}")
+
+
+def _map_blocks(s: Sources, out: Path) -> list[Any]:
+    """The precomputed pass-rate map (``ev3drive report --map map.json``) in section IV: one
+    short paragraph and the figure (room is tight within the 6 pages). Every number is the
+    map's, summarised by :meth:`ev3drive.validate.certificate.PassRateMap.summary`
+    (``results["pass_rate_map"]``)."""
+    m = ("pass_rate_map", "summary")
+    sm = s.get(*m)
+    delays = {(0,): "no delay", (1,): "one sample of delay",
+              (0, 1): "delays 0 and 1"}[tuple(sorted(sm["delays"]))]  # a file may say [1, 0]
+    # the population by its own description; an undescribed one by how many parameters vary
+    pop = (s.text(*m, "population") if sm["population"]
+           else f"{s.count(*m, 'population_parameters')} parameters varied")
+    ts = s.num(*m, "design_ts_s", unit="ms", scale=1e3)
+    at = sm["design_all_pass"]
+    if at is None:
+        where = f"; the map has no cell at the design's $T_s$ = {ts} without delay"
+    elif at["cells"] == 0:
+        where = f", and in none at the design's $T_s$ = {ts} without delay"
+    else:
+        where = (f"; at the design's $T_s$ = {ts} without delay, for $K_c$ from "
+                 f"{s.num(*m, 'design_all_pass', 'kc_min')} to "
+                 f"{s.num(*m, 'design_all_pass', 'kc_max', unit='%/deg')} ("
+                 f"{s.count(*m, 'design_all_pass', 'cells')} of {s.count(*m, 'n_kc')})")
+    text = (
+        f"*Pass-rate map.* Of the map's {s.count(*m, 'cells')} cells ("
+        + _axis_text(s, "n_kc", "kc_min", "kc_max", "$K_c$", "%/deg") + " by "
+        + _axis_text(s, "n_ts", "ts_min_s", "ts_max_s", "$T_s$", "ms", 1e3)
+        + f", {delays}; {s.count(*m, 'robots')} robots per cell, {pop}) all robots pass in "
+        f"{s.count(*m, 'all_pass_cells')} ("
+        f"{s.pct(*m, 'all_pass_fraction')}, Figure @{{fig:map}})" + where + ".")
+    caption = ("Pass rate per cell, one panel per delay; outlined: every robot passes"
+               + ("; star: the design." if sm["design_on_grid"] else "."))
+    return [Paragraph(text),
+            Figure(out / s.get("pass_rate_map", "figure"), caption, 1.0, "fig:map")]
 
 
 # --- V -------------------------------------------------------------------------------------------
@@ -737,7 +784,11 @@ def _section_conclusions(s: Sources, r: dict[str, Any]) -> Section:
     else:
         items.append("No proportional gain meets the specifications on the identified box: "
                      + s.text(*iv, "conflict") + ".")
-    if bad:
+    # A pass-rate map (report --map) needs the room of two bullets within the 6 pages: this
+    # one, which repeats section III's verdict on Table 3 and which the map measures on the
+    # detailed robots, and the generic "Learned" one below give way to it.
+    with_map = "pass_rate_map" in r
+    if bad and not with_map:
         items.append(
             "A slow or late loop has no feasible gain at all: "
             + "; ".join(f"{s.num('design', 'ts_study', i, 'ts_s', unit='ms', scale=1e3)}"
@@ -752,10 +803,11 @@ def _section_conclusions(s: Sources, r: dict[str, Any]) -> Section:
             "feedback correct the rest (the ramp error no longer needs a high gain), add "
             "integral action against the pushes and the dead zone, shape the reference at the "
             "reversals to cut the peak command, and re-identify on the real brick.")
-    items.append(
-        "Learned: a model fitted at one operating point is a range, not a number; designing "
-        "for the worst corner of that range, and checking it on a richer model, is what makes "
-        "a simple gain trustworthy.")
+    if not with_map:
+        items.append(
+            "Learned: a model fitted at one operating point is a range, not a number; "
+            "designing for the worst corner of that range, and checking it on a richer model, "
+            "is what makes a simple gain trustworthy.")
     blocks: list[Any] = [BulletList(tuple(items))]
     if "comparison" in r:  # ev3drive report --compare compare.json
         blocks += _compare_blocks(s)

@@ -28,10 +28,14 @@ def report_cmd(
     compare: Annotated[Path | None, typer.Option("--compare", help="The output of "
                        "`ev3drive compare-designs --json` (or its compare.json): adds the "
                        "'Beyond proportional control' comparison to section III.")] = None,
+    map_: Annotated[Path | None, typer.Option("--map", help="The map.json of `ev3drive map "
+                    "--out DIR`: adds the pass-rate map (figure and paragraph) to section "
+                    "IV.")] = None,
 ) -> None:
     """Rebuild report/report.html and report/report.pdf from an existing results file and its
     figures, in seconds (no simulation is rerun): edit the prose layer, run this, read again."""
     from ev3drive.report.build import check_report_meta, load_results, write_report
+    from ev3drive.report.pdf import PageLimitError
 
     res = load_results(from_)
     if compare is not None:
@@ -39,6 +43,10 @@ def report_cmd(
 
         # the comparison joins the results the report reads (not the results file itself)
         res = {**res, "comparison": load_compare(compare)}
+    if map_ is not None:
+        from ev3drive.report.build import load_map
+
+        res = {**res, "pass_rate_map": load_map(map_, res)}
     if handout:
         from ev3drive.report.content import build_report, handout_map
 
@@ -49,7 +57,17 @@ def report_cmd(
         return
     meta = dict(res.get("report_meta") or {})
     meta.update(check_report_meta({"author": author, "group": group, "date": date}))
-    written = write_report(res, from_.parent, meta)
+    try:
+        written = write_report(res, from_.parent, meta)
+    except PageLimitError as exc:
+        added = [opt for opt, given in (("--compare", compare), ("--map", map_)) if given]
+        if not added:
+            raise
+        # name the options whose parts the 6 pages could not take
+        what = ("The parts these options add do not fit together: give one of them"
+                if len(added) > 1 else "The part this option adds does not fit")
+        raise PageLimitError(f"{' and '.join(added)}: {exc}. {what} (nothing was "
+                             "written).") from None
     if json_out:
         print_json(written)
         return
