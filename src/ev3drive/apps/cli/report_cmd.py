@@ -27,7 +27,7 @@ def report_cmd(
                        "written).")] = False,
     compare: Annotated[Path | None, typer.Option("--compare", help="The output of "
                        "`ev3drive compare-designs --json` (or its compare.json): adds the "
-                       "'Beyond proportional control' comparison to section III.")] = None,
+                       "'Beyond proportional control' comparison to section V.")] = None,
     map_: Annotated[Path | None, typer.Option("--map", help="The map.json of `ev3drive map "
                     "--out DIR`: adds the pass-rate map (figure and paragraph) to section "
                     "IV.")] = None,
