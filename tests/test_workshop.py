@@ -525,8 +525,8 @@ def test_report_map_adds_the_figure_and_paragraph_within_six_pages(workshop, sma
     nb = "\u00a0"
     assert para.text == (
         "*Pass-rate map.* Of the map's 6 cells (3 $K_c$ from 3.00 to 4.00" + nb + "%/deg by 2 "
-        "$T_s$ from 5.00 to 10.0" + nb + "ms, no delay; 20 robots per cell, sample_robots' "
-        "random robots (spread 0.05)) all robots pass in 4 (66.7" + nb + "%, Figure "
+        "$T_s$ from 5.00 to 10.0" + nb + "ms, no delay; 20 robots per cell, 10 parameters varied) "
+        "all robots pass in 4 (66.7" + nb + "%, Figure "
         "@{fig:map}); at the design's $T_s$ = 5.00" + nb + "ms without delay, for $K_c$ from "
         "3.50 to 4.00" + nb + "%/deg (2 of 3).")
     keys = dict(doc.sources)

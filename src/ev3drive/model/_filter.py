@@ -5,8 +5,9 @@ at import), more than every other import a ``design`` or ``verify`` command make
 library needs only ``lfilter`` from it. This is scipy's own algorithm (``lfilter.c.src``:
 coefficients divided by ``a[0]`` once, both padded to one length, the transposed direct form
 II with each delay updated as ``(z[i+1] + b[i] x) - a[i] y``; a FIR filter by
-``np.convolve``, as scipy's Python wrapper does), compiled without fast-math licences, so every output equals scipy's exactly (``tests/test_filter.py`` compares them on
-random filters and signals, unstable ones included).
+``np.convolve``, as scipy's Python wrapper does), compiled without fast-math licences, so
+every output equals scipy's exactly (``tests/test_filter.py`` compares them on random filters
+and signals, unstable ones included).
 """
 
 from __future__ import annotations

@@ -723,9 +723,9 @@ def _map_blocks(s: Sources, out: Path) -> list[Any]:
     sm = s.get(*m)
     delays = {(0,): "no delay", (1,): "one sample of delay",
               (0, 1): "delays 0 and 1"}[tuple(sorted(sm["delays"]))]  # a file may say [1, 0]
-    # the population by its own description; an undescribed one by how many parameters vary
-    pop = (s.text(*m, "population") if sm["population"]
-           else f"{s.count(*m, 'population_parameters')} parameters varied")
+    # the population by how many parameters vary (its description may hold identifiers and
+    # brackets of its own; the population itself is in map.json)
+    pop = f"{s.count(*m, 'population_parameters')} parameters varied"
     ts = s.num(*m, "design_ts_s", unit="ms", scale=1e3)
     at = sm["design_all_pass"]
     if at is None:
