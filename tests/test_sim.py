@@ -135,6 +135,11 @@ def test_parallel_batch_equals_single_runs():
     batch = simulate_batch(cfg, {"Kc": kc, "mass_kg": mass})
     small = simulate_batch(cfg, {"Kc": kc, "mass_kg": mass}, traces=False)
     np.testing.assert_array_equal(small.summary, batch.summary)
+    # a few rows in the parallel kernel on request give the same numbers as the same rows of
+    # the large batch (each row is computed alone)
+    asked = simulate_batch(cfg, {"Kc": kc[:3], "mass_kg": mass[:3]}, traces=False,
+                           parallel=True)
+    np.testing.assert_array_equal(asked.summary, batch.summary[:3])
     exact = [i for i, c in enumerate(CHANNELS) if not c.startswith(("x_m", "y_m", "heading",
                                                                     "voltage", "battery"))]
     for i in (0, n // 2, n - 1):

@@ -564,9 +564,11 @@ SERIAL_MAX_RUNS = 256
 
 
 def run_batch(params: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
-              store: bool, summaries: np.ndarray, instants: np.ndarray) -> None:
-    """Run every row of ``params``: in parallel (numba ``prange`` over runs) when there are more
-    than :data:`SERIAL_MAX_RUNS`, else one after another in the single-run loop.
+              store: bool, summaries: np.ndarray, instants: np.ndarray,
+              parallel: bool | None = None) -> None:
+    """Run every row of ``params``: in parallel (numba ``prange`` over runs) when ``parallel``,
+    else one after another in the single-run loop; by default in parallel when there are more
+    than :data:`SERIAL_MAX_RUNS` rows.
 
     ``traces`` has shape ``(N, n_steps + 1, len(CHANNELS))`` when ``store`` and ``(N, 1, ...)``
     otherwise; ``summaries`` has shape ``(N, len(SUMMARY))``; ``instants`` is the runs' common
@@ -576,7 +578,9 @@ def run_batch(params: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.n
     name twice.)
     """
     kind = kernel_kind(params)
-    if params.shape[0] <= SERIAL_MAX_RUNS:
+    if parallel is None:
+        parallel = params.shape[0] > SERIAL_MAX_RUNS
+    if not parallel:
         _from_cache("loop", kind)
         loop = LOOPS[kind]
         for i in range(params.shape[0]):

@@ -119,8 +119,8 @@ def _likely_cause(config: SimConfig, t: float) -> str:
 
 
 def simulate_batch(config: SimConfig, variations: dict[str, Any] | None = None, *,
-                   traces: bool = True) -> BatchResult:
-    """Run N variations of ``config`` in one compiled call, in parallel over both cores.
+                   traces: bool = True, parallel: bool | None = None) -> BatchResult:
+    """Run N variations of ``config`` in one compiled call, in parallel over the cores.
 
     Parameters
     ----------
@@ -136,6 +136,12 @@ def simulate_batch(config: SimConfig, variations: dict[str, Any] | None = None, 
     traces : bool
         Keep full traces (N x samples x channels, 8 bytes each); without them only the per-run
         summary is kept, for large robustness studies.
+    parallel : bool, optional
+        Run on numba's threads (the parallel kernel) or row after row in the single-run loop.
+        Default: in parallel above :data:`ev3drive.sim.engine.SERIAL_MAX_RUNS` runs (below it,
+        the parallel kernel's first compile costs more than the second core saves, and the
+        rows equal their single runs bit for bit). A caller that runs many batches (the
+        certificate engine's chunks) asks for ``True``.
 
     Returns
     -------
@@ -160,7 +166,8 @@ def simulate_batch(config: SimConfig, variations: dict[str, Any] | None = None, 
     k = config.n_steps + 1
     tr = np.empty((n, k if traces else 1, N_CH))
     summ = np.empty((n, N_SUM))
-    run_batch(P, _pushes_array(config), config.n_steps, tr, traces, summ, config.schedule())
+    run_batch(P, _pushes_array(config), config.n_steps, tr, traces, summ, config.schedule(),
+              parallel)
     return BatchResult(config=config, variations=variations, params=P,
                        time_s=config.sample_times(),
                        traces=tr if traces else None, summary=summ)
@@ -174,7 +181,7 @@ def warm_kernel(which: str, kind: int) -> None:
 
     from ev3drive.model.params import RobotParams
     from ev3drive.model.presets import preset
-    from ev3drive.sim.engine import BODY, SERIAL_MAX_RUNS, STICK
+    from ev3drive.sim.engine import BODY, STICK
 
     robot = RobotParams()
     if kind == STICK:
@@ -186,6 +193,4 @@ def warm_kernel(which: str, kind: int) -> None:
     if which == "loop":
         simulate(cfg)
     else:
-        # one run more than the engine sends through the single-run loop (SERIAL_MAX_RUNS)
-        simulate_batch(cfg, {"battery_v": np.linspace(7.4, 7.5, SERIAL_MAX_RUNS + 1)},
-                       traces=False)
+        simulate_batch(cfg, {"battery_v": [7.4, 7.5]}, traces=False, parallel=True)

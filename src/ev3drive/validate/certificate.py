@@ -263,8 +263,10 @@ def run_chunk(design: Design, population: RobotPopulation, seed: int, index: int
     tri_cfg, ramp_cfg = _configs(design.kind, design.controller, design.robot, design.lab,
                                  design.delay_samples, design.disturbance)
     with _BATCH_LOCK:
-        tri = simulate_batch(tri_cfg, variations, traces=False)
-        rmp = simulate_batch(ramp_cfg, variations, traces=False)
+        # in parallel whatever the chunk size: a certificate is many chunks, so the parallel
+        # kernel's one compile is paid back (engine.SERIAL_MAX_RUNS)
+        tri = simulate_batch(tri_cfg, variations, traces=False, parallel=True)
+        rmp = simulate_batch(ramp_cfg, variations, traces=False, parallel=True)
     cols: dict[str, list[Any]] = {k: [] for k in ("passed", *(
         f"{s}_{c}" for s in SPECS for c in ("measured", "limit", "passed", "relative_margin")))}
     for i in range(size):
