@@ -116,6 +116,42 @@ def test_certificate_run_stores_chunks_and_a_rerun_resumes(tmp_path: Path) -> No
     assert len(list(store.iterdir())) == 4
 
 
+def test_a_certificate_killed_halfway_resumes_to_the_uninterrupted_one(tmp_path: Path) -> None:
+    # a real kill: the process gets SIGKILL as soon as its first chunk is stored (E 0.01,
+    # D 0.01: 459 robots in 92 chunks of 5), the rerun does the rest, and the certificate is
+    # the one of a run that was never interrupted
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    args = ["verify", "--kc", "3.6", "--epsilon", "0.01", "--delta", "0.01", "--chunk-size",
+            "5", "--json"]
+    store = tmp_path / "st"
+    cmd = [sys.executable, "-m", "ev3drive", *args, "--store", str(store)]
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    deadline = time.monotonic() + 120
+    while not list(store.glob("chunk-*.parquet")) and time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.002)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate()
+    assert proc.returncode == -signal.SIGKILL
+    stored = len(list(store.glob("chunk-*.parquet")))
+    assert 1 <= stored < 92, stored  # killed halfway, not after the last chunk
+    again = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
+    assert again.returncode == 0, again.stderr
+    assert f"[{stored + 1}/92]" in again.stderr and "[1/92]" not in again.stderr
+    whole = runner.invoke(app, [*args, "--store", str(tmp_path / "whole")])
+    assert whole.exit_code == 0, whole.output
+    assert json.loads(again.stdout)["certificate"] == json.loads(whole.stdout)["certificate"]
+    # a chunk being written when the kill came left at most its temporary file, which the
+    # rerun wrote again and renamed: nothing half-written stays
+    assert sorted(p.suffix for p in store.iterdir()) == [".json"] + [".parquet"] * 92
+
+
 def test_certificate_failure_exits_1_with_the_statement() -> None:
     res = runner.invoke(app, [*CERT[:1], "--kc", "8", *CERT[3:]])
     assert res.exit_code == 1, res.output
