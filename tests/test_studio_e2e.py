@@ -416,6 +416,9 @@ def test_dragging_a_closed_loop_pole_sets_kc(studio):
     page.mouse.move(x1, y1, steps=8)
     page.mouse.up()
     wait(page, f"window.studio.poleDrags > {drags}")
+    # the answer for the drop point, not one for a point the pointer passed on its way (on a
+    # loaded machine the first answer can arrive while the newest position still waits)
+    wait(page, "!window.studio.poleDragBusy")
     settle(page, n)
     wait(page, "!window.studio.busy")
     kc = float(page.input_value("#num-kc"))

@@ -363,12 +363,13 @@
   const poleDrag = { inflight: false, next: null };
   function dragPole(plane, x, y, t) {
     poleDrag.next = { plane, x, y, t };
+    studio.poleDragBusy = true; // until the newest position's answer is applied
     if (!poleDrag.inflight) sendPoleDrag();
   }
   async function sendPoleDrag() {
     const job = poleDrag.next;
     poleDrag.next = null;
-    if (!job || !isFinite(job.x) || !isFinite(job.y)) return;
+    if (!job || !isFinite(job.x) || !isFinite(job.y)) { studio.poleDragBusy = false; return; }
     poleDrag.inflight = true;
     try {
       const r = await api("/api/locus_kc", { controls: readControls(), point: [job.x, job.y], plane: job.plane });
@@ -381,6 +382,7 @@
     } finally {
       poleDrag.inflight = false;
       if (poleDrag.next) sendPoleDrag();
+      else studio.poleDragBusy = false;
     }
   }
 
