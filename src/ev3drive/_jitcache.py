@@ -11,11 +11,13 @@ The base folder is ``$NUMBA_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/ev3drive`
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import subprocess
 import sys
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -78,16 +80,45 @@ def ensure_cached(dispatcher: Any, name: str, code: str) -> None:
         marker = cache_dir() / f"warm-{name}"
         if dispatcher.signatures or marker.exists():
             return
-        try:
-            done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                                  env={**os.environ, _WARM_ENV: "1"}, timeout=900)
-        except (OSError, subprocess.SubprocessError):
-            return
-        if done.returncode == 0:
+        # One compile per kernel across processes: a second process that finds the cache cold
+        # while the first one's child compiles waits for it and then loads the cache (pytest's
+        # workers, two commands started together) instead of compiling the same code again.
+        with _file_lock(cache_dir() / f".warm-{name}.lock"):
+            if marker.exists():
+                return
             try:
-                marker.write_text("compiled by a child process\n", encoding="utf-8")
-            except OSError:
-                pass
+                done = subprocess.run([sys.executable, "-c", code], capture_output=True,
+                                      text=True, env={**os.environ, _WARM_ENV: "1"},
+                                      timeout=900)
+            except (OSError, subprocess.SubprocessError):
+                return
+            if done.returncode == 0:
+                try:
+                    marker.write_text("compiled by a child process\n", encoding="utf-8")
+                except OSError:
+                    pass
+
+
+@contextlib.contextmanager
+def _file_lock(path: Path) -> Iterator[None]:
+    """An exclusive ``flock`` on ``path`` for the block (none where the platform or the folder
+    does not allow it: then two processes may both compile, which is only slower)."""
+    try:
+        import fcntl
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fh = open(path, "a")  # noqa: SIM115  (held for the block, closed in finally)
+    except (ImportError, OSError):
+        yield
+        return
+    try:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+        except OSError:
+            pass
+        yield
+    finally:
+        fh.close()  # closing releases the lock
 
 
 configure()
