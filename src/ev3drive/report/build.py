@@ -104,17 +104,24 @@ def _compare_problem(doc: Any) -> str | None:
     return None
 
 
+def _read_option_json(option: str, p: Path, what: str) -> Any:
+    """The JSON document of file ``p`` given to ``option``; a missing, unreadable or non-JSON
+    file is refused naming the option, the file and ``what`` to give instead."""
+    if not p.is_file():
+        raise Ev3DriveError(f"{option} {p}: no such file (give {what})")
+    try:
+        return json.loads(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise Ev3DriveError(f"{option} {p}: cannot be read ({exc.strerror or exc})") from None
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise Ev3DriveError(f"{option} {p}: not JSON ({exc})") from None
+
+
 def load_compare(path: str | Path) -> dict[str, Any]:
     """Read the output of ``ev3drive compare-designs --json`` (or its ``compare.json``) for
     ``ev3drive report --compare``, refusing anything else with a message naming it."""
     p = Path(path)
-    if not p.is_file():
-        raise Ev3DriveError(f"--compare {p}: no such file (give the output of "
-                            "`ev3drive compare-designs --json`)")
-    try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise Ev3DriveError(f"--compare {p}: not JSON ({exc})") from None
+    doc = _read_option_json("--compare", p, "the output of `ev3drive compare-designs --json`")
     problem = _compare_problem(doc)
     if problem is not None:
         raise Ev3DriveError(f"--compare {p}: {problem}")
@@ -151,15 +158,7 @@ def load_map(path: str | Path, results: dict[str, Any]) -> dict[str, Any]:
     from ev3drive.validate.certificate import PassRateMap
 
     p = Path(path)
-    if not p.is_file():
-        raise Ev3DriveError(f"--map {p}: no such file (give the map.json of `ev3drive map "
-                            "--out DIR`)")
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise Ev3DriveError(f"--map {p}: cannot be read ({exc.strerror or exc})") from None
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise Ev3DriveError(f"--map {p}: not JSON ({exc})") from None
+    data = _read_option_json("--map", p, "the map.json of `ev3drive map --out DIR`")
     try:
         m = PassRateMap.from_dict(data, "map")
         m.require_increasing_axes("map")
