@@ -29,6 +29,7 @@ from ev3drive.model.plant import (
     M_TS,
     RIGHT,
     derive_coeffs,
+    flush_tiny,
     rk4_step,
     stick_slip_step,
 )
@@ -115,4 +116,5 @@ def _replay(p: np.ndarray, time_s: np.ndarray, command_pct: np.ndarray,
                 s, mode_l, mode_r = stick_slip_step(hs, s, dl, dr, 0.0, 0.0, q, mode_l, mode_r)
             else:
                 s = rk4_step(hs, s, dl, dr, 0.0, 0.0, q)
+        s = flush_tiny(s)  # a log's rest must not decay into subnormals (plant.TINY_RATE)
     return out
