@@ -46,6 +46,9 @@ def _rows(tmp: Path) -> list[tuple[str, list[str], float]]:
         ("ev3drive identify --log FILE --json",
          [*EV, "identify", "--log", str(REAL_LOG), "--command", "40", "--json", "--out",
           str(tmp / "ident")], 1.0),
+        ("ev3drive identify --log FILE --json --no-figures",
+         [*EV, "identify", "--log", str(REAL_LOG), "--command", "40", "--json",
+          "--no-figures", "--out", str(tmp / "ident-bare")], 1.0),
     ]
 
 

@@ -156,3 +156,15 @@ def test_outputs_are_deterministic(tmp_path: Path) -> None:
         assert r.exit_code == 0, r.output
     for f in ("identify.json", "compare.png"):
         assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
+
+
+@pytest.mark.parametrize(("args", "files"), [
+    (["--km", "7", "--tm", "0.1"], ["identify.json"]),
+    (["--sweep", "--sweep-vm", "20,40", "--sweep-freq", "1/6"], ["ranges.json", "sweep.json"]),
+])
+def test_no_figures_writes_the_numbers_only(tmp_path: Path, args: list[str],
+                                            files: list[str]) -> None:
+    r = run(*args, "--no-figures", "--json", "--out", str(tmp_path / "o"))
+    assert r.exit_code == 0, r.output
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == files
+    assert sorted(json.loads(r.stdout)["files"]) == files

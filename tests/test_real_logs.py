@@ -274,3 +274,33 @@ def test_cli_strict_fails_the_bad_logs_with_exit_1_and_the_message(
     assert r.exit_code == 1, r.output
     assert message in r.stdout
     assert (tmp_path / "o" / "identify.json").exists()  # the account is written, then exit 1
+
+
+def test_cli_no_figures_writes_the_same_numbers_without_plotting(tmp_path: Path) -> None:
+    # --no-figures (as design and simulate have it): the same identify.json but for its file
+    # list, residuals.csv byte for byte, no PNG, and matplotlib never imported
+    import os
+    import subprocess
+    import sys
+
+    log = str(DATA / "ev3dev_step_p40_ms.txt")
+    args = ["identify", "--log", log, "--command", "40", "--json"]
+    full = runner.invoke(app, [*args, "--out", str(tmp_path / "full")])
+    assert full.exit_code == 0, full.output
+    code = ("import sys\nfrom ev3drive.apps.cli import main\n"
+            f"sys.argv = ['ev3drive', *{args!r}, '--no-figures', '--out', "
+            f"{str(tmp_path / 'bare')!r}]\n"
+            "try:\n    main()\nexcept SystemExit as e:\n    assert e.code in (0, None), e.code\n"
+            "print('matplotlib' in sys.modules, file=sys.stderr)\n")
+    bare = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env={**os.environ, "MPLBACKEND": "Agg"}, timeout=300)
+    assert bare.returncode == 0, bare.stderr
+    assert bare.stderr.strip().splitlines()[-1] == "False"
+    a, b = json.loads(full.stdout), json.loads(bare.stdout)
+    assert a.pop("files") == ["identify.json", "residuals.csv", "fit.png", "mismatch.png"]
+    assert b.pop("files") == ["identify.json", "residuals.csv"]
+    assert a == b
+    assert sorted(p.name for p in (tmp_path / "bare").iterdir()) == ["identify.json",
+                                                                      "residuals.csv"]
+    assert ((tmp_path / "bare" / "residuals.csv").read_bytes()
+            == (tmp_path / "full" / "residuals.csv").read_bytes())

@@ -162,11 +162,15 @@ def identify_command(
     allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
     json_out: bool = typer.Option(False, "--json",
                                   help="Print the results as JSON on stdout (no table)."),
+    figures: bool = typer.Option(True, "--figures/--no-figures",
+                                 help="Write the PNG figures (fit.png and mismatch.png; "
+                                      "compare.png by hand; sweep.png with --sweep); without "
+                                      "them only the numbers, and no plotting library is "
+                                      "loaded."),
 ) -> None:
     """Identify G(s) = Km/(s(Tm s+1)) of both drive motors: by hand, automatically, or across
     operating conditions (Vm in %, frequency in Hz, battery in V, mass in kg)."""
     from ev3drive.io.output import staged_output, versions, write_json
-    from ev3drive.plots.common import save_figure
 
     out_path = check_out_dir("--out", out)
     if (km is None) != (tm is None):
@@ -184,7 +188,7 @@ def identify_command(
 
     if sweep:
         _run_sweep(cfg.robot, sweep_vm, sweep_freq, sweep_battery, sweep_mass, delay, out_path,
-                   json_out)
+                   json_out, figures)
         return
 
     from ev3drive.ident.fit import compare_by_hand, identify
@@ -213,13 +217,16 @@ def identify_command(
     doc: dict[str, Any] = {"kind": "ev3drive.identify", "schema_version": _SCHEMA,
                            "source": _source(log, cfg), "versions": versions()}
     if km is not None and tm is not None:
-        from ev3drive.plots.ident import plot_compare
-
         cmp = compare_by_hand(data, km, tm)
         doc.update(mode="by_hand", data=_data_summary(data), **cmp.to_dict())
         with staged_output(out_path) as stage:
-            save_figure(plot_compare(cmp), stage / "compare.png")
-            doc["files"] = ["identify.json", "compare.png"]
+            doc["files"] = ["identify.json"]
+            if figures:
+                from ev3drive.plots.common import save_figure
+                from ev3drive.plots.ident import plot_compare
+
+                save_figure(plot_compare(cmp), stage / "compare.png")
+                doc["files"].append("compare.png")
             write_json(stage / "identify.json", doc)
         if json_out:
             print_json(doc)
@@ -232,7 +239,6 @@ def identify_command(
         return
 
     from ev3drive.ident.mismatch import explain_mismatch
-    from ev3drive.plots.ident import plot_fit, plot_mismatch
 
     fit_delay = delay == "fit" or (delay == "auto" and log is not None)
     res = identify(data, fit_delay=fit_delay)
@@ -248,10 +254,15 @@ def identify_command(
         doc.update(real=real.to_dict(), flags=flags,
                    notes=[f.to_dict() for f in real.notes], supported=not flags)
     with staged_output(out_path) as stage:
-        save_figure(plot_fit(res), stage / "fit.png")
-        save_figure(plot_mismatch(mis), stage / "mismatch.png")
+        doc["files"] = ["identify.json", "residuals.csv"]
+        if figures:
+            from ev3drive.plots.common import save_figure
+            from ev3drive.plots.ident import plot_fit, plot_mismatch
+
+            save_figure(plot_fit(res), stage / "fit.png")
+            save_figure(plot_mismatch(mis), stage / "mismatch.png")
+            doc["files"] += ["fit.png", "mismatch.png"]
         _write_residuals(stage / "residuals.csv", res)
-        doc["files"] = ["identify.json", "residuals.csv", "fit.png", "mismatch.png"]
         write_json(stage / "identify.json", doc)
     failed = strict and bool(doc.get("flags"))
     if json_out:
@@ -304,11 +315,10 @@ def _data_summary(data: Any) -> dict[str, Any]:
 
 
 def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | None,
-               sweep_mass: str | None, delay: str, out: Path, json_out: bool) -> None:
+               sweep_mass: str | None, delay: str, out: Path, json_out: bool,
+               figures: bool = True) -> None:
     from ev3drive.ident.sweep import run_sweep as run
     from ev3drive.io.output import staged_output, write_json
-    from ev3drive.plots.common import save_figure
-    from ev3drive.plots.ident import plot_sweep
 
     vms = parse_list("--sweep-vm", sweep_vm)
     freqs = parse_list("--sweep-freq", sweep_freq)
@@ -318,9 +328,14 @@ def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | 
         sw = run(vm_pct=vms, freq_hz=freqs, battery_v=bats, mass_kg=masses, robot=robot,
                  fit_delay=delay == "fit",
                  progress=lambda done, total, msg: update(done, msg, total=total))
-    doc = {**sw.to_dict(), "mode": "sweep", "files": ["sweep.json", "ranges.json", "sweep.png"]}
+    doc = {**sw.to_dict(), "mode": "sweep",
+           "files": ["sweep.json", "ranges.json", *(["sweep.png"] if figures else [])]}
     with staged_output(out) as stage:
-        save_figure(plot_sweep(sw), stage / "sweep.png")
+        if figures:
+            from ev3drive.plots.common import save_figure
+            from ev3drive.plots.ident import plot_sweep
+
+            save_figure(plot_sweep(sw), stage / "sweep.png")
         sw.write_ranges(stage / "ranges.json")
         write_json(stage / "sweep.json", doc)
     if json_out:
