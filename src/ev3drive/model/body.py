@@ -57,6 +57,7 @@ from ev3drive.model.plant import (
     Q_VOC,
     Q_WWS2,
     QM,
+    TINY_RATE,
     _gear_torque,
     _motor_st,
     axpy,
@@ -66,7 +67,7 @@ from ev3drive.model.plant import (
 from ev3drive.model.plant import _OFFSET as _P
 
 __all__ = ["BODY_INITIAL", "CASTER_SMOOTHING_M_S", "GRAVITY_M_S2", "body_on", "body_rhs",
-           "body_step", "derive_body", "slip_speed", "traction"]
+           "body_step", "derive_body", "flush_tiny_ground", "slip_speed", "traction"]
 
 #: Standard gravity, for the static wheel loads.
 GRAVITY_M_S2 = 9.81
@@ -292,6 +293,14 @@ def _switch(s: tuple, sb: tuple, tq_l: float, tq_r: float, q: tuple, c: tuple, m
     if w == 0:
         return s, (modes[0], modes[1], new, modes[3])
     return s, (modes[0], modes[1], modes[2], new)
+
+
+@njit(cache=True, error_model="numpy")
+def flush_tiny_ground(sb: tuple) -> tuple:
+    """Return ``sb`` with the ground speeds below :data:`~ev3drive.model.plant.TINY_RATE` set
+    to 0 (the body's share of :func:`~ev3drive.model.plant.flush_tiny`)."""
+    t = TINY_RATE
+    return (sb[0] if abs(sb[0]) >= t else 0.0, sb[1] if abs(sb[1]) >= t else 0.0, sb[2])
 
 
 @njit(cache=True, error_model="numpy")

@@ -361,8 +361,8 @@ def axpy(s: tuple, a: float, k: tuple) -> tuple:
 #: Below this magnitude a current or speed is set to exactly 0 once per sample (A, rad/s). A
 #: motor left unpowered decays towards rest exponentially; without this its current and speed
 #: sink into subnormal floating-point numbers, on which each operation costs many times as
-#: much (the 3 s hold at rest of a certificate's run cost more than its 12 s of triangle), and
-#: some never leave them.
+#: much, and some never leave them (the certificate benchmark, whose runs end in a hold at
+#: rest, went from 755 to 1360 robots/s).
 #: The bound keeps their squares (the friction smoothing's w^2) normal too; the states it
 #: changes are some 1e140 times smaller than one encoder count's effect, so no recorded
 #: channel moves.

@@ -47,6 +47,7 @@ from ev3drive.model.body import (
     body_on,
     body_step,
     derive_body,
+    flush_tiny_ground,
 )
 from ev3drive.model.motor import zoh_terms
 from ev3drive.model.plant import (
@@ -88,7 +89,6 @@ from ev3drive.model.plant import (
     SUBSTEPS,
     SYNC_KI,
     SYNC_KP,
-    TINY_RATE,
     derive_coeffs,
     disturbance_torque,
     flush_tiny,
@@ -478,8 +478,7 @@ def _make_loop(kind: int):  # noqa: ANN202  (returns a numba dispatcher)
                     s = rk4_step(hs, s, duty[0], duty[1], tq_l, tq_r, q)
             s = flush_tiny(s)  # an unpowered motor's decay must not end in subnormals (slow)
             if kind == BODY and body:
-                sb = (sb[0] if abs(sb[0]) >= TINY_RATE else 0.0,
-                      sb[1] if abs(sb[1]) >= TINY_RATE else 0.0, sb[2])
+                sb = flush_tiny_ground(sb)
             if discharge:
                 # battery current d_L i_L + d_R i_R at the interval's end, times its length: the
                 # open-circuit voltage falls with the charge drawn (braking returns none)
