@@ -176,3 +176,62 @@ def test_quantised_response_uses_whole_degrees_and_percents() -> None:
     u, y = loop.respond_quantised(np.full(200, 10.0))
     assert np.allclose(u * 2, np.round(u * 2))
     assert u[0] == 5.0 and np.all(np.isfinite(y))
+
+
+# --- the stability limit from the unit-circle crossings (no search over the gain) ---------
+
+
+def _jury_p_limit(km: float, tm: float, ts: float) -> float:
+    """Jury's test on the second-order P loop ``z^2 + (k b1 - 1 - p) z + (p + k b0)``."""
+    p = math.exp(-ts / tm)
+    b1, b0 = km * (ts - tm * (1 - p)), km * (tm * (1 - p) - p * ts)
+    lim = (1 - p) / b0  # |a0| < 1
+    if b1 > b0:
+        lim = min(lim, 2 * (1 + p) / (b1 - b0))  # P(-1) > 0
+    return lim
+
+
+def test_unit_circle_gains_of_hand_solved_polynomials() -> None:
+    from ev3drive.model.loop import unit_circle_gains
+
+    # 1 + (k - 0.5) z^-1: the root 0.5 - k reaches -1 at k = 1.5 (and +1 at k = -0.5 < 0)
+    np.testing.assert_allclose(unit_circle_gains(np.array([1.0, -0.5]), np.array([0.0, 1.0])),
+                               [1.5], rtol=1e-15)
+    # (1 - 0.25 z^-2) + k z^-2: roots +-sqrt(0.25 - k) j, on the circle at k = 1.25
+    np.testing.assert_allclose(
+        unit_circle_gains(np.array([1.0, 0.0, -0.25]), np.array([0.0, 0.0, 1.0])), [1.25],
+        rtol=1e-14)
+    assert unit_circle_gains(np.array([1.0]), np.array([0.0])).size == 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(km=st.floats(1.0, 30.0), tm=st.floats(0.01, 0.5), ts=st.sampled_from([0.002, 0.005,
+       0.008, 0.01, 0.02]), d=st.integers(0, 6))
+def test_stability_limit_is_the_first_crossing(km: float, tm: float, ts: float, d: int) -> None:
+    """Any plant and delay: stable just below the limit, unstable just above (1e-7), and for
+    no delay Jury's closed form to 1e-12."""
+    from ev3drive.model.loop import stability_limit_kc
+
+    k = stability_limit_kc(km, tm, ts, d)
+    below = SampledLoop.proportional(k * (1 - 1e-7), km, tm, ts, d).max_pole_radius
+    above = SampledLoop.proportional(k * (1 + 1e-7), km, tm, ts, d).max_pole_radius
+    assert below < 1.0 < above
+    if d == 0:
+        assert k == pytest.approx(_jury_p_limit(km, tm, ts), rel=1e-12)
+
+
+@settings(max_examples=100, deadline=None)
+@given(kc=st.floats(0.01, 60.0), km=st.floats(1.0, 30.0), tm=st.floats(0.01, 0.5),
+       ts=st.sampled_from([0.005, 0.008, 0.01]), d=st.integers(0, 3),
+       speed=st.floats(20.0, 500.0))
+def test_peak_command_function_equals_the_loop_bit_for_bit(kc: float, km: float, tm: float,
+                                                           ts: float, d: int,
+                                                           speed: float) -> None:
+    """The design's fast path (no loop object) gives the loop's own number, unstable loops
+    (inf) included."""
+    from ev3drive.model.loop import peak_command_pct, reference_samples
+    from ev3drive.model.params import FeedbackSpecs
+
+    sp = FeedbackSpecs(speed_deg_s=speed, ts_s=ts, delay_samples=d)
+    want = SampledLoop.proportional(kc, km, tm, ts, d).peak_command_pct(reference_samples(sp))
+    assert peak_command_pct(kc, km, tm, sp) == want

@@ -12,12 +12,12 @@ the sampling instants::
     open loop:  u = z^-d C r,        y = Gd u   ->  y/r = z^-d N B / (D A)
 
 Everything the design, the analysis, the studio, the report and the comparisons need from the
-linear loop is a method here: poles and the stability limit (pole-based, exact), responses to
-any sampled reference (``lfilter``), the steady ramp error (final-value theorem, exact), the peak
-command, the frequency responses of L, S and T (sampled, and continuous for a constant gain),
-margins, crossover and bandwidth. Closed forms in numpy; python-control is the test oracle
-(``tests/test_loop.py``) and is imported only to build the transfer-function objects the plots
-draw.
+linear loop is a method here: poles and the stability limit (the unit-circle crossings, exact),
+responses to any sampled reference (``lfilter``), the steady ramp error (final-value theorem,
+exact), the peak command, the frequency responses of L, S and T (sampled, and continuous for a
+constant gain), margins, crossover and bandwidth. Closed forms in numpy; python-control is the
+test oracle (``tests/test_loop.py``) and is imported only to build the transfer-function objects
+the plots draw.
 
 Stability means internal stability for a feedback loop (every root of ``char`` inside the unit
 circle, no cancellation: C_OL's zero at ``z = 1`` used as feedback leaves the integrator's pole
@@ -57,6 +57,7 @@ __all__ = [
     "closed_loop_poles",
     "max_pole_radius",
     "stability_limit_kc",
+    "unit_circle_gains",
 ]
 
 
@@ -98,6 +99,12 @@ def _add(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _shift(p: np.ndarray, d: int) -> np.ndarray:
     return np.concatenate([np.zeros(d), p]) if d else p
+
+
+def _feedback_char(n: np.ndarray, d: np.ndarray, b: np.ndarray, a: np.ndarray, delay: int
+                   ) -> np.ndarray:
+    """``D A + z^-d N B``: the feedback loop's characteristic polynomial (powers of z^-1)."""
+    return _add(_mul(d, a), _shift(_mul(n, b), delay))
 
 
 def _cancel_unit_roots(num: np.ndarray, den: np.ndarray, tol: float = 1e-9
@@ -315,7 +322,7 @@ class SampledLoop:
         b, a = self.plant_z
         n, d = self.controller_z
         if self.feedback:
-            return _freeze(_add(_mul(d, a), _shift(_mul(n, b), self.delay_samples)))
+            return _freeze(_feedback_char(n, d, b, a, self.delay_samples))
         return _freeze(_mul(d, a))
 
     @cached_property
@@ -368,7 +375,10 @@ class SampledLoop:
         Equal to the gain margin of the sampled loop; ``Kc * gain_limit`` is the stability
         limit of a proportional loop. ``inf`` for the open-loop series (no feedback), 0 if the
         loop is not stable for any small gain (a controller that cancels the integrator).
-        Found by ``brentq`` on ``max|pole|(k) - 1`` after a doubling bracket.
+        The smallest gain at which a root of ``D A + k z^-d N B`` reaches the unit circle
+        (:func:`unit_circle_gains`), confirmed by the poles just below and above it; ``brentq``
+        on ``max|pole|(k) - 1`` after a doubling bracket if that check fails (a root that
+        touches the circle and turns back).
         """
         if not self.feedback:
             return math.inf
@@ -447,8 +457,9 @@ class SampledLoop:
 
     def peak_command_pct(self, ref_deg: np.ndarray) -> float:
         """``max |u|`` (%) on ``ref_deg``; ``inf`` if the response is not finite."""
-        u, _ = self.respond(ref_deg)
-        with np.errstate(invalid="ignore"):
+        # the command alone: the angle's filter (half of :meth:`respond`) is not needed here
+        with np.errstate(over="ignore", invalid="ignore"):
+            u = lfilter(*self.r_to_u, np.asarray(ref_deg, dtype=float))
             peak = float(np.max(np.abs(u)))
         return peak if math.isfinite(peak) else math.inf
 
@@ -614,19 +625,111 @@ def _zoh_cached(km: float, tm_s: float, ts_s: float) -> tuple[np.ndarray, np.nda
     return _freeze(b), _freeze(a)
 
 
+@functools.lru_cache(maxsize=32)
+def _chebyshev_u_matrix(n: int) -> np.ndarray:
+    """Row ``m`` holds the power-basis coefficients (descending, ``n`` of them) of ``U_m(x)``,
+    the Chebyshev polynomials of the second kind (``sin((m + 1) t) = sin(t) U_m(cos t)``)."""
+    rows = np.zeros((n, n))  # ascending while built
+    for m in range(n):
+        if m == 0:
+            rows[0, 0] = 1.0
+        else:  # U_m = 2 x U_(m-1) - U_(m-2)
+            rows[m, 1:] = 2.0 * rows[m - 1, :-1]
+            if m > 1:
+                rows[m] -= rows[m - 2]
+    return _freeze(rows[:, ::-1])
+
+
+def unit_circle_gains(a_poly: np.ndarray, b_poly: np.ndarray) -> np.ndarray:
+    """Every gain ``k > 0`` at which ``A + k B`` has a root on the unit circle, ascending.
+
+    ``A`` and ``B`` are polynomials in ``z^-1`` (ascending powers). On ``|z| = 1``,
+    ``A + k B = 0`` needs ``A(z) conj(B(z))`` real, i.e. ``sum_m (c_m - c_-m) sin(m t) = 0``
+    with ``c_m`` the coefficients of ``A(z) B(1/z)`` and ``z^-1 = e^(jt)``: ``t = 0``, ``t = pi``
+    or a root in ``[-1, 1]`` of the Chebyshev-U series in ``x = cos t``
+    (:func:`_chebyshev_u_matrix`), found as polynomial roots and polished by secant steps on
+    ``A`` and ``B``. Then ``k = -A/B`` there. Exact up to the roots' rounding, with no search
+    over ``k``.
+    """
+    a = np.trim_zeros(np.asarray(a_poly, dtype=float), "b")
+    b = np.trim_zeros(np.asarray(b_poly, dtype=float), "b")
+    if a.size == 0 or b.size == 0:
+        return np.empty(0)
+    top = max(a.size, b.size) - 1
+    # c_m for m = -top..top: A(z) B(1/z) = sum a_i b_j z^-(i - j)
+    c = np.zeros(2 * top + 1)
+    full = np.convolve(a, b[::-1])  # index i - j + (b.size - 1)
+    c[top - (b.size - 1): top - (b.size - 1) + full.size] = full
+    e = c[top + 1:] - c[top - 1::-1][:top]
+    f = np.trim_zeros(e @ _chebyshev_u_matrix(e.size), "f")
+    ts = [0.0, math.pi]
+    if f.size > 1:
+        for r in np.roots(f):
+            if abs(r.imag) <= 1e-7 and -1.0 - 1e-9 <= r.real <= 1.0 + 1e-9:
+                ts.append(_polish_phase(a, b, math.acos(min(max(r.real, -1.0), 1.0))))
+    zi = np.exp(1j * np.array(ts))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        k = -np.polyval(a[::-1], zi) / np.polyval(b[::-1], zi)
+    ok = np.isfinite(k) & (k.real > 0.0) & (np.abs(k.imag) <= 1e-6 * np.abs(k))
+    return np.unique(k.real[ok])
+
+
+def _polish_phase(a: np.ndarray, b: np.ndarray, t: float) -> float:
+    """Refine a root ``t`` of ``Im(A conj(B))`` at ``z^-1 = e^(jt)`` by secant steps on the
+    polynomials themselves (the power-basis series in ``cos t`` loses digits at high order)."""
+    ar, br = a[::-1].tolist(), b[::-1].tolist()  # Horner on Python complex: small, fast
+
+    def horner(p: list[float], zi: complex) -> complex:
+        out = 0j
+        for c in p:
+            out = out * zi + c
+        return out
+
+    def g(x: float) -> float:
+        zi = complex(math.cos(x), math.sin(x))
+        av, bv = horner(ar, zi), horner(br, zi)
+        m = abs(av) * abs(bv)
+        return (av * bv.conjugate()).imag / m if m > 0.0 else 0.0
+
+    x0, x1 = t, t + 1e-7 * max(abs(t), 1e-3)
+    g0, g1 = g(x0), g(x1)
+    for _ in range(6):
+        if g1 == g0:
+            break
+        x0, x1, g0 = x1, x1 - g1 * (x1 - x0) / (g1 - g0), g1
+        g1 = g(x1)
+        if g1 == 0.0 or abs(x1 - x0) <= 1e-15 * max(abs(x1), 1.0):
+            break
+    # keep the polished root only if it is a better one (a secant step can wander off)
+    return x1 if math.isfinite(x1) and abs(g(x1)) <= abs(g(t)) else t
+
+
 @functools.lru_cache(maxsize=4096)
 def _gain_limit_cached(controller: DiscreteController, km: float, tm_s: float, ts_s: float,
                        delay: int) -> float:
     base = SampledLoop(controller, km, tm_s, ts_s, delay)
+    b, a = base.plant_z
+    n, d = base.controller_z
+    a_poly = _mul(d, a)  # char(k) = D A + k z^-d N B
+    b_poly = _shift(_mul(n, b), delay)
 
     def radius(k: float) -> float:
-        return base.with_gain(k).max_pole_radius
+        den = np.trim_zeros(_add(a_poly, k * b_poly), "b")
+        return float(np.max(np.abs(np.roots(den)))) if den.size > 1 else 0.0
 
     # a small gain moves the integrator's pole to about 1 - k Kv Ts: find one that is stable
     lo = next((k for k in (1e-6, 1e-4, 1e-2) if radius(k) < 1.0 - STABILITY_TOL), None)
     if lo is None:
         return 0.0  # no small gain stabilises it (e.g. the controller cancels the integrator)
-    hi = 1.0
+    # the first unit-circle crossing above the stable small gain, if the poles really leave
+    # the circle there (not a root touching it and turning back)
+    for k in unit_circle_gains(a_poly, b_poly):
+        if k <= lo:
+            continue
+        if radius(k * (1.0 - 1e-8)) < 1.0 < radius(k * (1.0 + 1e-8)):
+            return float(k)
+        break
+    hi = 1.0  # the search of the radius itself: a tangency or a root polished badly
     while radius(hi) < 1.0:
         lo, hi = hi, hi * 2.0
         if hi > 1e15:  # pragma: no cover - a sampled loop around an integrator always has one
@@ -858,9 +961,34 @@ def _reference(specs: FeedbackSpecs) -> np.ndarray:
 
 
 def peak_command_pct(kc: float, km: float, tm_s: float, specs: FeedbackSpecs) -> float:
-    """Return ``max |u|`` (%) of the sampled-data P loop on the triangle reference (spec 3)."""
-    loop = SampledLoop.proportional(kc, km, tm_s, specs.ts_s, specs.delay_samples)
-    return loop.peak_command_pct(_reference(specs))
+    """Return ``max |u|`` (%) of the sampled-data P loop on the triangle reference (spec 3).
+
+    What ``SampledLoop.proportional(...).peak_command_pct`` returns, bit for bit (the same
+    polynomials, :func:`_feedback_char`, and filter), without building the loop object: the
+    design calls this some 3000 times per box (``tests/test_loop.py`` checks the equality).
+    """
+    check_positive("kc", kc)
+    b, a = _p_plant(float(km), float(tm_s), float(specs.ts_s))
+    d = specs.delay_samples
+    n = np.array([kc], dtype=float)
+    num = _shift(_mul(n, a), d)
+    den = _feedback_char(n, _ONE, b, a, d)
+    with np.errstate(over="ignore", invalid="ignore"):
+        peak = float(np.max(np.abs(lfilter(num, den, _reference(specs)))))
+    return peak if math.isfinite(peak) else math.inf
+
+
+_ONE = _freeze([1.0])
+
+
+@functools.lru_cache(maxsize=4096)
+def _p_plant(km: float, tm_s: float, ts_s: float) -> tuple[np.ndarray, np.ndarray]:
+    # SampledLoop.plant_z, checked as SampledLoop checks it
+    check_positive("km", km)
+    check_positive("tm_s", tm_s)
+    check_positive("ts_s", ts_s)
+    b, a = _zoh_cached(km, tm_s, ts_s)
+    return _freeze(np.trim_zeros(b, "b")), a
 
 
 def reference_samples(specs: FeedbackSpecs) -> np.ndarray:

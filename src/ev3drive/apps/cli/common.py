@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ev3drive.errors import ParameterError
-from ev3drive.io.paramfile import load_param_file, safe_eval
-from ev3drive.io.schema import Origins, validate_sections
-from ev3drive.sim.config import SimConfig, mode_from_switches
+from ev3drive.io.matlab import safe_eval
+
+if TYPE_CHECKING:
+    from ev3drive.sim.config import SimConfig
 
 __all__ = ["OPTION_NAMES", "parse_number", "build_config", "merge"]
 
@@ -104,6 +105,12 @@ def build_config(params: Path | None, *, mode: str | None = None,
     ParameterError
         Any refused value, named as the user wrote it.
     """
+    # the schema (pydantic) and the simulator's config load here, not with the module: the
+    # options parser imports this module, and `design` or `--help` need neither
+    from ev3drive.io.paramfile import load_param_file
+    from ev3drive.io.schema import Origins, validate_sections
+    from ev3drive.sim.config import SimConfig, mode_from_switches
+
     data: dict[str, Any] = {}
     notes: tuple[str, ...] = ()
     origins = Origins()
