@@ -63,3 +63,34 @@ def test_a_command_runs_through_the_lazy_group(tmp_path: Path) -> None:
                                    str(tmp_path / "d")])
     assert res.exit_code == 0, res.output
     assert '"recommended_kc"' in res.stdout
+
+
+def test_a_simulation_loads_numbas_blas_check_without_scipy_linalg(tmp_path: Path) -> None:
+    """A command that loads a compiled kernel imports scipy.linalg.cython_blas alone (numba's
+    BLAS check), not the package scipy.linalg (0.2 s); numba's BLAS calls and a later
+    ``from scipy.linalg import cython_blas`` still work in that process."""
+    probe = _PROBE.format(args=["simulate", "--mode", "closed-loop", "--duration", "1",
+                                "--no-figures", "--out", str(tmp_path / "s")],
+                          heavy=("scipy.linalg", "scipy.linalg.cython_blas", "numba")) + """
+import numba, numpy as np
+dot = numba.njit(lambda a, b: np.dot(a, b))
+print("DOT", dot(np.eye(3), np.ones(3)).tolist())
+from scipy.linalg import cython_blas
+import scipy.linalg
+print("SAME", cython_blas is sys.modules["scipy.linalg.cython_blas"],
+      scipy.linalg.solve(np.eye(2), np.ones(2)).tolist())
+"""
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert "LOADED ['numba', 'scipy.linalg.cython_blas']" in res.stdout, res.stdout[-400:]
+    assert "DOT [1.0, 1.0, 1.0]" in res.stdout
+    assert "SAME True [1.0, 1.0]" in res.stdout
+
+
+def test_light_blas_import_leaves_a_process_with_scipy_linalg_alone() -> None:
+    import scipy.linalg  # noqa: F401
+
+    from ev3drive._jitcache import light_blas_import
+
+    assert light_blas_import() is False

@@ -44,6 +44,59 @@ def configure() -> None:
     config.CACHE_DIR = str(path)
 
 
+# --- numba's BLAS check without the whole of scipy.linalg ------------------------------------
+# Loading any cached kernel makes numba import numba.np.arraymath, which checks that a BLAS is
+# there by importing scipy.linalg.cython_blas; Python imports the package scipy.linalg first,
+# about 0.2 s of start-up for a command that never solves a matrix. The CLI loads that one
+# extension module by itself instead (what the package import would load anyway, under its
+# own name, so numba and scipy find it in sys.modules and later imports share it).
+
+
+def light_blas_import() -> bool:
+    """Load ``scipy.linalg.cython_blas`` without importing ``scipy.linalg`` itself.
+
+    Called by the command line when it loads a command (a library user's process is left
+    alone).
+    Does nothing if ``scipy.linalg`` is already imported or the module cannot be found.
+
+    Returns
+    -------
+    bool
+        Whether the module was loaded here.
+    """
+    import importlib.machinery
+    import importlib.util
+
+    name = "scipy.linalg.cython_blas"
+    if "scipy.linalg" in sys.modules or name in sys.modules:
+        return False
+    try:
+        scipy_spec = importlib.util.find_spec("scipy")
+        if scipy_spec is None or scipy_spec.origin is None:
+            return False
+        folder = Path(scipy_spec.origin).parent / "linalg"
+        suffixes = tuple(importlib.machinery.EXTENSION_SUFFIXES)
+        path = next((f for f in sorted(folder.glob("cython_blas*")) if f.name.endswith(suffixes)),
+                    None)
+        if path is None:
+            return False
+        import scipy  # noqa: F401  (the parent of the name, light; its own __init__ runs)
+
+        spec = importlib.util.spec_from_file_location(name, path)
+        if spec is None or spec.loader is None:
+            return False
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        try:
+            spec.loader.exec_module(module)
+        except BaseException:
+            sys.modules.pop(name, None)
+            raise
+    except (ImportError, OSError):
+        return False
+    return True
+
+
 # --- compiled in a child process, run from the cache ------------------------------------------
 # numba's freshly compiled machine code and the same code loaded from its cache differ in the
 # last bits (fastmath contraction decided differently), so the first run on a cold cache would
