@@ -287,7 +287,7 @@ def test_cli_no_figures_writes_the_same_numbers_without_plotting(tmp_path: Path)
     args = ["identify", "--log", log, "--command", "40", "--json"]
     full = runner.invoke(app, [*args, "--out", str(tmp_path / "full")])
     assert full.exit_code == 0, full.output
-    code = ("import sys\nfrom ev3drive.apps.cli import main\n"
+    code = ("import sys\nfrom ev3drive.apps.cli import app as main  # no final os._exit\n"
             f"sys.argv = ['ev3drive', *{args!r}, '--no-figures', '--out', "
             f"{str(tmp_path / 'bare')!r}]\n"
             "try:\n    main()\nexcept SystemExit as e:\n    assert e.code in (0, None), e.code\n"
