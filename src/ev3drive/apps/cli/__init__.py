@@ -23,7 +23,7 @@ def main() -> None:
     """Entry point of the ``ev3drive`` console command.
 
     The process ends by :func:`fast_exit` once the command is done: the interpreter's own
-    teardown of the numeric stack (numba's compiled modules, matplotlib, scipy) took 0.3-0.5 s
+    teardown of the numeric stack (numba's compiled modules, matplotlib, scipy) took 0.2-0.4 s
     after every command had written its last byte.
     """
     try:
