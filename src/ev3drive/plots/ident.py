@@ -89,7 +89,12 @@ def plot_fit(result: Any) -> Figure:
         From :func:`ev3drive.ident.identify`.
     """
     data = result.data
-    fig, axes = new_figure(2, 1, height_in=6.0, sharex=True)
+    # fixed margins instead of the constrained layout (half of this figure's time); 1 inch
+    # on the left fits the tick labels of a log's raw angles, -126912 deg
+    # (tests/test_figure_layout.py)
+    fig, axes = new_figure(2, 1, height_in=6.0, sharex=True,
+                           margins={"left": 0.125, "right": 0.97, "bottom": 0.08, "top": 0.94,
+                                    "hspace": 0.08})
     t = np.asarray(data.time_s) - data.time_s[0]
     for i, w in enumerate(result.wheels):
         c = _color(w.wheel, i)
@@ -168,7 +173,12 @@ def plot_mismatch(rep: Any) -> Figure:
         From :func:`ev3drive.mismatch.explain_mismatch`.
     """
     n = 1 + (rep.levels_pct is not None) + bool(rep.ablations)
-    fig, axes = new_figure(n, 1, height_in=2.8 * n + 0.5)
+    h = 2.8 * n + 0.5
+    # fixed margins (in inches: 0.6 below for the x label, 0.35 above for the title) instead
+    # of the constrained layout, which was half of this figure's time
+    fig, axes = new_figure(n, 1, height_in=h,
+                           margins={"left": 0.1, "right": 0.97, "bottom": 0.6 / h,
+                                    "top": 1.0 - 0.35 / h, "hspace": 0.5})
     axes = np.atleast_1d(axes)
     t = rep.time_s - rep.time_s[0]
     ax = axes[0]

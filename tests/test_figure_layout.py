@@ -1,0 +1,72 @@
+"""Figures with fixed margins (no constrained layout, issue 16) keep every label inside.
+
+``new_figure(margins=...)`` skips matplotlib's constrained layout, which measured every label
+on every draw (half of the identification figures' time). These figures are drawn here for
+adverse data (a log's raw angles of six digits, negative; two wheels with the shared pair's
+long title)
+and every visible text must lie within the figure after a draw.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+DATA = Path(__file__).parent / "data" / "real_logs"
+
+
+def _texts_inside(fig) -> list[str]:  # noqa: ANN001  (a matplotlib Figure)
+    """What of each axes (its drawn tick labels, labels, title, legend) lies outside ``fig``."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    w, h = fig.bbox.width, fig.bbox.height
+    out = []
+    for i, ax in enumerate(fig.axes):
+        bb = ax.get_tightbbox(renderer)  # only what is drawn: ticks inside the view limits
+        if bb.x0 < -0.5 or bb.y0 < -0.5 or bb.x1 > w + 0.5 or bb.y1 > h + 0.5:
+            out.append(f"axes {i} ({ax.get_title()!r}) spans {bb} in a {w:g} x {h:g} figure")
+    return out
+
+
+def _log(tmp_path: Path, scale: float, offset: float) -> Path:
+    src = (DATA / "ev3dev_step_p40_ms.txt").read_text().splitlines()
+    rows = [src[0]] + [f"{float(p) * scale + offset:.1f} {t}" for p, t in
+                       (line.split() for line in src[1:])]
+    path = tmp_path / f"scaled_{scale:g}.txt"
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+@pytest.mark.parametrize(("scale", "offset"), [(1.0, 0.0), (-12.0, -123456.0)])
+def test_identification_figures_keep_their_labels_inside(tmp_path: Path, scale: float,
+                                                         offset: float) -> None:
+    from ev3drive.ident.fit import identify
+    from ev3drive.ident.logs import read_log
+    from ev3drive.ident.mismatch import explain_mismatch
+    from ev3drive.plots.ident import plot_fit, plot_mismatch
+
+    data = read_log(_log(tmp_path, scale, offset), command=40.0 if scale > 0 else -40.0)
+    assert np.min(data.angle_deg) < (-1e5 if offset else 1.0)  # the raw angles are plotted
+    res = identify(data, fit_delay=True)
+    for fig in (plot_fit(res), plot_mismatch(explain_mismatch(res))):
+        assert _texts_inside(fig) == []
+
+
+def test_simulated_two_wheel_figures_keep_their_labels_inside() -> None:
+    from ev3drive.ident.fit import identify
+    from ev3drive.ident.logs import IdentData
+    from ev3drive.ident.mismatch import explain_mismatch
+    from ev3drive.plots.ident import plot_fit, plot_mismatch
+    from ev3drive.sim.config import SimConfig
+    from ev3drive.sim.run import simulate
+
+    cfg = SimConfig(mode="identify", duration_s=10.0)
+    res = identify(IdentData.from_sim(simulate(cfg), source="simulator"))
+    assert res.shared is not None  # the long title with the shared pair
+    for fig in (plot_fit(res), plot_mismatch(explain_mismatch(res, config=cfg))):
+        assert _texts_inside(fig) == []
