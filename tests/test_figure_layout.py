@@ -21,6 +21,7 @@ def _texts_inside(fig) -> list[str]:  # noqa: ANN001  (a matplotlib Figure)
     """What of each axes (its drawn tick labels, labels, title, legend) lies outside ``fig``."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
+    fig.set_dpi(120)  # as save_figure writes it: the layout's text sizes are in pixels
     canvas = FigureCanvasAgg(fig)
     canvas.draw()
     renderer = canvas.get_renderer()
@@ -70,3 +71,21 @@ def test_simulated_two_wheel_figures_keep_their_labels_inside() -> None:
     assert res.shared is not None  # the long title with the shared pair
     for fig in (plot_fit(res), plot_mismatch(explain_mismatch(res, config=cfg))):
         assert _texts_inside(fig) == []
+
+
+def test_scope_and_path_figures_keep_their_labels_inside() -> None:
+    """The simulator's three figures, for the lab's run and a long fast one that drives far
+    (metres of path, five-digit angles) and one with the heading wandering under pushes."""
+    from ev3drive.plots.sim import plot_angles, plot_commands, plot_xy
+    from ev3drive.sim.config import SimConfig
+    from ev3drive.sim.run import simulate
+
+    runs = [simulate(SimConfig(mode="closed-loop", duration_s=10.0)),
+            simulate(SimConfig(mode="open-loop", duration_s=60.0, disturbance=True)),
+            simulate(SimConfig.from_dict({"sim": {"mode": "identify", "duration_s": 50.0},
+                                          "lab": {"Vm": 90.0, "SqWaveFreq": 0.01}}))]
+    assert np.max(np.abs(runs[2].angle_deg)) > 3e4  # five-digit angles, metres of path
+    for r in runs:
+        for fig in (plot_angles(r), plot_commands(r), plot_xy(r)):
+            assert _texts_inside(fig) == []
+    assert _texts_inside(plot_xy(runs, labels=["lab", "open loop, pushes", "far"])) == []

@@ -61,7 +61,7 @@ def plot_angles(result: SimResult) -> Figure:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=8)
     axes[-1].set_xlabel("time (s)")
-    axes[0].set_title(f"Motor angles: {run_title(result)}")
+    axes[0].set_title(f"Motor angles: {run_title(result)}", fontsize=10)
     return fig
 
 
@@ -80,7 +80,9 @@ def plot_commands(result: SimResult) -> Figure:
         ax.axhline(y, color="tab:red", ls=":", lw=1.0)
     ax.set_xlabel("time (s)")
     ax.set_ylabel("motor command (% of supply)")
-    ax.set_title(f"Motor voltages: {run_title(result)}")
+    # 10 pt: the open-loop title with the pushes is wider than the figure at 12
+    # (tests/test_figure_layout.py)
+    ax.set_title(f"Motor voltages: {run_title(result)}", fontsize=10)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
     return fig
