@@ -47,9 +47,10 @@ def configure() -> None:
 # --- numba's BLAS check without the whole of scipy.linalg ------------------------------------
 # Loading any cached kernel makes numba import numba.np.arraymath, which checks that a BLAS is
 # there by importing scipy.linalg.cython_blas; Python imports the package scipy.linalg first,
-# about 0.2 s of start-up for a command that never solves a matrix. The CLI loads that one
-# extension module by itself instead (what the package import would load anyway, under its
-# own name, so numba and scipy find it in sys.modules and later imports share it).
+# a tenth of a second or more of start-up (``bench_cli.py``'s import lists) for a command that
+# never solves a matrix. The CLI loads that one extension module by itself instead (what the
+# package import would load anyway, under its own name, so numba and scipy find it in
+# sys.modules and later imports share it).
 
 
 def light_blas_import() -> bool:

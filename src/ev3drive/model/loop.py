@@ -965,7 +965,7 @@ def peak_command_pct(kc: float, km: float, tm_s: float, specs: FeedbackSpecs) ->
 
     What ``SampledLoop.proportional(...).peak_command_pct`` returns, bit for bit (the same
     polynomials, :func:`_feedback_char`, and filter), without building the loop object: the
-    design calls this some 3000 times per box (``tests/test_loop.py`` checks the equality).
+    design calls this thousands of times (``tests/test_loop.py`` checks the equality).
     """
     check_positive("kc", kc)
     b, a = _p_plant(float(km), float(tm_s), float(specs.ts_s))

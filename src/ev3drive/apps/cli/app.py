@@ -270,7 +270,7 @@ class Ev3DriveGroup(TyperGroup):
         """Import the module of command ``name`` and build its click command."""
         from ev3drive._jitcache import light_blas_import
 
-        light_blas_import()  # numba's BLAS check without importing scipy.linalg (0.2 s)
+        light_blas_import()  # numba's BLAS check without importing the package scipy.linalg
         importlib.import_module(f"ev3drive.apps.cli.{COMMANDS[name][0]}")
         for info in app.registered_commands:
             cmd_name = info.name or (info.callback.__name__ if info.callback else None)
