@@ -89,7 +89,7 @@ SCIPY_ATOL = 1e-9
 # targets of the issue
 T_WARM_S = 1e-3
 T_RATIO_CONTROL = 2000.0
-T_BATCH_S = 5.0
+T_BATCH_S = 3.0  # issue 16 (5 s in the issue that introduced the batch)
 T_SECOND_PROCESS_S = 3.0
 
 
@@ -497,7 +497,7 @@ def main() -> dict[str, Any]:
     per_run = t_batch / BATCH_N
     cases.append(_case(f"batch of {BATCH_N:,} runs", t_batch,
                        f"{per_run * 1e3:.3g} ms/run, {t_ev3 / per_run:.2f}x parallel gain",
-                       "<= 5 s", "PASS" if t_batch <= T_BATCH_S else "FAIL",
+                       f"<= {T_BATCH_S:g} s", "PASS" if t_batch <= T_BATCH_S else "FAIL",
                        repeats_s=runs, cpu_s=cpus[best], cpu_ms_per_run=1e3 * cpus[best] / BATCH_N,
                        others_cpus=loads[best], numba_threads=threads,
                        threading_layer=numba.threading_layer(), cpu_count=os.cpu_count(),
