@@ -67,7 +67,7 @@ def test_a_command_runs_through_the_lazy_group(tmp_path: Path) -> None:
 
 def test_a_simulation_loads_numbas_blas_check_without_scipy_linalg(tmp_path: Path) -> None:
     """A command that loads a compiled kernel imports scipy.linalg.cython_blas alone (numba's
-    BLAS check), not the package scipy.linalg (0.2 s); numba's BLAS calls and a later
+    BLAS check), not the package scipy.linalg; numba's BLAS calls and a later
     ``from scipy.linalg import cython_blas`` still work in that process."""
     probe = _PROBE.format(args=["simulate", "--mode", "closed-loop", "--duration", "1",
                                 "--no-figures", "--out", str(tmp_path / "s")],

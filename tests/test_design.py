@@ -235,6 +235,20 @@ def test_stability_limit_against_jury_and_gain_margin(km: float, tm: float, ts: 
     assert k == pytest.approx(gm, rel=1e-5)
 
 
+@settings(max_examples=60, deadline=None)
+@given(km=st.floats(1.0, 30.0), tm=st.floats(0.01, 0.5), ts=st.sampled_from([0.002, 0.005,
+       0.008, 0.01, 0.02]), d=st.integers(0, 6))
+def test_stability_limit_is_the_first_crossing(km: float, tm: float, ts: float, d: int) -> None:
+    """Any plant and delay: stable just below the limit, unstable just above (1e-7), and for
+    no delay Jury's closed form to 1e-12."""
+    k = stability_limit_kc(km, tm, ts, d)
+    below = max_pole_radius(k * (1 - 1e-7), km, tm, ts, d)
+    above = max_pole_radius(k * (1 + 1e-7), km, tm, ts, d)
+    assert below < 1.0 < above
+    if d == 0:
+        assert k == pytest.approx(_jury_limit(km, tm, ts), rel=1e-12)
+
+
 def test_stability_limit_with_delay_against_gain_margin() -> None:
     gd = motor_tf_zoh(7.0, 0.1, 0.005) * control.tf([1], [1, 0], 0.005)
     with pytest.warns(UserWarning):

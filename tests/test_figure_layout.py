@@ -3,8 +3,8 @@
 ``new_figure(margins=...)`` skips matplotlib's constrained layout, which measured every label
 on every draw (half of the identification figures' time). These figures are drawn here for
 adverse data (a log's raw angles of six digits, negative; two wheels with the shared pair's
-long title)
-and every visible text must lie within the figure after a draw.
+long title), and what each axes draws (tick labels, labels, title, legend) must lie within the
+figure.
 """
 
 from __future__ import annotations

@@ -181,16 +181,6 @@ def test_quantised_response_uses_whole_degrees_and_percents() -> None:
 # --- the stability limit from the unit-circle crossings (no search over the gain) ---------
 
 
-def _jury_p_limit(km: float, tm: float, ts: float) -> float:
-    """Jury's test on the second-order P loop ``z^2 + (k b1 - 1 - p) z + (p + k b0)``."""
-    p = math.exp(-ts / tm)
-    b1, b0 = km * (ts - tm * (1 - p)), km * (tm * (1 - p) - p * ts)
-    lim = (1 - p) / b0  # |a0| < 1
-    if b1 > b0:
-        lim = min(lim, 2 * (1 + p) / (b1 - b0))  # P(-1) > 0
-    return lim
-
-
 def test_unit_circle_gains_of_hand_solved_polynomials() -> None:
     from ev3drive.model.loop import unit_circle_gains
 
@@ -202,22 +192,6 @@ def test_unit_circle_gains_of_hand_solved_polynomials() -> None:
         unit_circle_gains(np.array([1.0, 0.0, -0.25]), np.array([0.0, 0.0, 1.0])), [1.25],
         rtol=1e-14)
     assert unit_circle_gains(np.array([1.0]), np.array([0.0])).size == 0
-
-
-@settings(max_examples=60, deadline=None)
-@given(km=st.floats(1.0, 30.0), tm=st.floats(0.01, 0.5), ts=st.sampled_from([0.002, 0.005,
-       0.008, 0.01, 0.02]), d=st.integers(0, 6))
-def test_stability_limit_is_the_first_crossing(km: float, tm: float, ts: float, d: int) -> None:
-    """Any plant and delay: stable just below the limit, unstable just above (1e-7), and for
-    no delay Jury's closed form to 1e-12."""
-    from ev3drive.model.loop import stability_limit_kc
-
-    k = stability_limit_kc(km, tm, ts, d)
-    below = SampledLoop.proportional(k * (1 - 1e-7), km, tm, ts, d).max_pole_radius
-    above = SampledLoop.proportional(k * (1 + 1e-7), km, tm, ts, d).max_pole_radius
-    assert below < 1.0 < above
-    if d == 0:
-        assert k == pytest.approx(_jury_p_limit(km, tm, ts), rel=1e-12)
 
 
 @settings(max_examples=100, deadline=None)

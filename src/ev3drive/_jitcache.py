@@ -57,8 +57,7 @@ def light_blas_import() -> bool:
     """Load ``scipy.linalg.cython_blas`` without importing ``scipy.linalg`` itself.
 
     Called by the command line when it loads a command (a library user's process is left
-    alone).
-    Does nothing if ``scipy.linalg`` is already imported or the module cannot be found.
+    alone). Does nothing if ``scipy.linalg`` is already imported or the module cannot be found.
 
     Returns
     -------

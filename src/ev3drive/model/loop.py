@@ -669,7 +669,7 @@ def unit_circle_gains(a_poly: np.ndarray, b_poly: np.ndarray) -> np.ndarray:
                 ts.append(_polish_phase(a, b, math.acos(min(max(r.real, -1.0), 1.0))))
     zi = np.exp(1j * np.array(ts))
     with np.errstate(divide="ignore", invalid="ignore"):
-        k = -np.polyval(a[::-1], zi) / np.polyval(b[::-1], zi)
+        k = -_polyval_zi(a, zi) / _polyval_zi(b, zi)
     ok = np.isfinite(k) & (k.real > 0.0) & (np.abs(k.imag) <= 1e-6 * np.abs(k))
     return np.unique(k.real[ok])
 
