@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 N_RUNS = 5
-EV = [sys.executable, "-m", "ev3drive.apps.cli"]
+EV = [sys.executable, "-m", "ev3drive"]  # what the console command `ev3drive` runs
 REAL_LOG = Path(__file__).resolve().parent.parent / "tests" / "data" / "real_logs" / \
     "ev3dev_step_p40_ms.txt"
 

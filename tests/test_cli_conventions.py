@@ -178,7 +178,7 @@ def test_keyboard_interrupt_exits_130_and_removes_the_staging(
     def interrupted(*_a: object, **_k: object) -> None:
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("ev3drive.plots.sim.write_run", interrupted)
+    monkeypatch.setattr("ev3drive.plots.sim.write_scopes", interrupted)
     res = runner.invoke(app, ["simulate", "--duration", "0.5", "--out", str(tmp_path / "o")])
     assert res.exit_code == 130
     assert res.stderr == "error: interrupted; unfinished output was discarded\n"

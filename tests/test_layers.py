@@ -15,7 +15,9 @@ too, all but two: ``ev3drive.display`` (base) looks up ``ev3drive.plots.dispatch
 plotting layer (``ev3drive.display`` explains the choice). That edge is a call-time lookup,
 not an import-time dependency, so it is not part of the circle check. And the CLI's lazy
 command group (``ev3drive.apps.cli.app``, issue 16) imports its own command modules by name,
-``f"ev3drive.apps.cli.{module}"``: a prefix inside its own stage, checked as such.
+``f"ev3drive.apps.cli.{module}"``: a prefix inside its own stage, checked as such; the
+console's figure processes (``ev3drive.apps.figure_worker``, issue 16) import the plotting
+modules they draw with, ``f"ev3drive.plots.{name}"``: a prefix down the flow.
 """
 
 from __future__ import annotations
@@ -38,7 +40,8 @@ ENTRY_MODULES = {"ev3drive", "ev3drive.__main__"}  # the lazy public API and pyt
 ALLOWED_STRING_IMPORTS = {("ev3drive.display", "ev3drive.plots.dispatch")}
 #: Imports by an f-string name with a literal package prefix: (importing module, prefix).
 ALLOWED_PREFIX_IMPORTS = {("ev3drive.apps.cli.app", "ev3drive.apps.cli."),
-                          ("ev3drive.apps.cli", "ev3drive.apps.cli.")}
+                          ("ev3drive.apps.cli", "ev3drive.apps.cli."),
+                          ("ev3drive.apps.figure_worker", "ev3drive.plots.")}
 
 
 def _module_name(path: Path) -> str:
@@ -131,9 +134,10 @@ def _string_violations(path: Path, me: str | None = None) -> list[str]:
             bad.append(f"{me}:{line} imports a module by a name that cannot be checked")
         elif target.startswith("prefix:"):
             prefix = target.removeprefix("prefix:")
-            if (me, prefix) not in ALLOWED_PREFIX_IMPORTS or \
-                    _stage(prefix.rstrip(".")) != _stage(me):
-                bad.append(f"{me}:{line} imports {prefix}* by name outside its own stage")
+            theirs, mine = _stage(prefix.rstrip(".")), _stage(me)
+            if (me, prefix) not in ALLOWED_PREFIX_IMPORTS or theirs == "root" or (
+                    theirs != mine and STAGES[theirs] >= STAGES[mine]):
+                bad.append(f"{me}:{line} imports {prefix}* by name against the flow")
         elif target.startswith("ev3drive") and (me, target) not in ALLOWED_STRING_IMPORTS:
             bad.append(f"{me}:{line} imports {target} by name: import it (down the stages)")
     return bad
@@ -235,3 +239,18 @@ def test_the_checker_sees_an_import_by_name(tmp_path: Path) -> None:
     ]
     # the allowance names the importer: the same lookup from display itself passes
     assert len(_string_violations(f, "ev3drive.display")) == 2
+
+
+def test_the_checker_sees_a_prefix_import_against_the_flow(tmp_path: Path) -> None:
+    # the figure processes' lookup is allowed for its module only, and only down the flow
+    f = tmp_path / "fake.py"
+    f.write_text("import importlib\ndef g(name):\n"
+                 "    importlib.import_module(f'ev3drive.plots.{name}')\n")
+    assert _string_violations(f, "ev3drive.apps.figure_worker") == []
+    assert _string_violations(f, "ev3drive.apps.other") == [
+        "ev3drive.apps.other:3 imports ev3drive.plots.* by name against the flow"]
+    up = tmp_path / "up.py"
+    up.write_text("import importlib\ndef g(name):\n"
+                  "    importlib.import_module(f'ev3drive.apps.{name}')\n")
+    assert _string_violations(up, "ev3drive.apps.figure_worker") == [
+        "ev3drive.apps.figure_worker:3 imports ev3drive.apps.* by name against the flow"]

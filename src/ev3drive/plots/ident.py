@@ -7,14 +7,23 @@ Every function takes result objects of :mod:`ev3drive.ident`, :mod:`ev3drive.swe
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from ev3drive.plots.common import new_figure
+# The result types are imported at run time, not only for the annotations: a figure process
+# of the console (apps/figure_worker.py) imports this module while the command computes, so
+# the results it is then sent unpickle without importing their modules (scipy among them).
+from ev3drive.ident.fidelity import Fidelity
+from ev3drive.ident.fit import CompareResult, IdentResult
+from ev3drive.ident.mismatch import MismatchReport
+from ev3drive.ident.sweep import SweepResult
+from ev3drive.plots.common import new_figure, save_figure
 
-__all__ = ["plot_compare", "plot_fidelity", "plot_fit", "plot_sweep", "plot_mismatch"]
+__all__ = ["plot_compare", "plot_fidelity", "plot_fit", "plot_sweep", "plot_mismatch",
+           "write_figure"]
 
 _COLORS = {"left": "tab:blue", "right": "tab:red"}
 
@@ -23,7 +32,7 @@ def _color(wheel: str, i: int) -> str:
     return _COLORS.get(wheel, f"C{i}")
 
 
-def plot_compare(cmp: Any) -> Figure:
+def plot_compare(cmp: CompareResult) -> Figure:
     """Measured and modelled angles of every wheel for a by-hand (Km, Tm), and the residuals.
 
     Parameters
@@ -51,7 +60,7 @@ def plot_compare(cmp: Any) -> Figure:
     return fig
 
 
-def plot_fidelity(fid: Any) -> Figure:
+def plot_fidelity(fid: Fidelity) -> Figure:
     """Measured and simulated angle, and their speeds, of one wheel of a real log.
 
     Parameters
@@ -80,7 +89,7 @@ def plot_fidelity(fid: Any) -> Figure:
     return fig
 
 
-def plot_fit(result: Any) -> Figure:
+def plot_fit(result: IdentResult) -> Figure:
     """Measured angles with each wheel's own fit and the shared pair, and the residuals.
 
     Parameters
@@ -119,7 +128,7 @@ def plot_fit(result: Any) -> Figure:
     return fig
 
 
-def plot_sweep(sw: Any) -> Figure:
+def plot_sweep(sw: SweepResult) -> Figure:
     """Km and Tm of each wheel against Vm (one line per frequency) and against frequency.
 
     The shaded bands are the ranges written to ``ranges.json``; the dashed lines the nominal.
@@ -164,7 +173,7 @@ def plot_sweep(sw: Any) -> Figure:
     return fig
 
 
-def plot_mismatch(rep: Any) -> Figure:
+def plot_mismatch(rep: MismatchReport) -> Figure:
     """The residual with reversal windows, the dead zone, and the ablation residuals.
 
     Parameters
@@ -227,3 +236,17 @@ def plot_mismatch(rep: Any) -> Figure:
         ax.set_ylabel("deg")
         ax.legend(fontsize=7, ncols=3)
     return fig
+
+
+def write_figure(kind: str, obj: Any, path: str | Path) -> list[Path]:
+    """Draw figure ``kind`` ("compare", "fidelity", "fit", "sweep" or "mismatch": the
+    ``plot_<kind>`` of this module) of ``obj`` and save it as the PNG ``path``.
+
+    Returns
+    -------
+    list of Path
+        The written file.
+    """
+    plots = {"compare": plot_compare, "fidelity": plot_fidelity, "fit": plot_fit,
+             "sweep": plot_sweep, "mismatch": plot_mismatch}
+    return save_figure(plots[kind](obj), path)

@@ -11,7 +11,8 @@ from matplotlib.figure import Figure
 from ev3drive.plots.common import new_figure, save_figure
 from ev3drive.sim.results import SimResult
 
-__all__ = ["plot_angles", "plot_commands", "plot_xy", "plot_sync_xy", "run_title", "write_run"]
+__all__ = ["plot_angles", "plot_commands", "plot_xy", "plot_sync_xy", "run_title", "write_run",
+           "write_scopes"]
 
 _WHEELS = ("left", "right")
 _COLORS = {"left": "tab:blue", "right": "tab:orange"}
@@ -145,10 +146,23 @@ def plot_sync_xy(without: SimResult, with_sync: SimResult, kp: float, ki: float 
 def write_run(result: SimResult, out_dir: Path, *, figures: bool = True,
               formats: Sequence[str] = ("png",)) -> list[Path]:
     """Write a run's CSV, sidecar and scope figures into ``out_dir``; return the paths."""
-    stem = result.stem
-    paths = list(result.write_csv(Path(out_dir) / f"{stem}.csv"))
+    paths = list(result.write_csv(Path(out_dir) / f"{result.stem}.csv"))
     if figures:
-        paths += save_figure(plot_angles(result), Path(out_dir) / f"{stem}_angles", formats)
-        paths += save_figure(plot_commands(result), Path(out_dir) / f"{stem}_voltages", formats)
-        paths += save_figure(plot_xy(result), Path(out_dir) / f"{stem}_xy", formats)
+        paths += write_scopes(result, out_dir, formats)
+    return paths
+
+
+def write_scopes(result: SimResult, out_dir: Path, formats: Sequence[str] = ("png",), *,
+                 part: int = 0, parts: int = 1) -> list[Path]:
+    """Write a run's scope figures (angles, voltages, XY path); return the paths.
+
+    With ``parts`` > 1 only the ``part``-th of ``parts`` consecutive shares is drawn (the first
+    share the smallest), so that processes drawing the shares side by side return the paths in
+    the order of one call.
+    """
+    stem = result.stem
+    scopes = ((plot_angles, "angles"), (plot_commands, "voltages"), (plot_xy, "xy"))
+    paths: list[Path] = []
+    for plot, name in scopes[part * len(scopes) // parts:(part + 1) * len(scopes) // parts]:
+        paths += save_figure(plot(result), Path(out_dir) / f"{stem}_{name}", formats)
     return paths

@@ -6,6 +6,9 @@ The commands are loaded when they run (:data:`ev3drive.apps.cli.app.COMMANDS`), 
 
 from __future__ import annotations
 
+import sys
+
+from ev3drive.apps import figure_worker
 from ev3drive.apps.cli.app import COMMANDS, app
 
 __all__ = ["app", "main", "load_all", "fast_exit"]
@@ -26,6 +29,7 @@ def main() -> None:
     teardown of the numeric stack (numba's compiled modules, matplotlib, scipy) took 0.2-0.4 s
     after every command had written its last byte.
     """
+    figure_worker.start_for(sys.argv[1:])  # before the command line's own imports
     try:
         app()
     except SystemExit as exc:

@@ -16,6 +16,7 @@ Files written to ``--out`` (all or nothing, through :func:`ev3drive.io.output.st
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
 from pathlib import Path
@@ -44,6 +45,7 @@ from ev3drive.apps.cli.options import (
     number_list,
     preset_name,
 )
+from ev3drive.apps.figure_worker import draw
 from ev3drive.errors import ParameterError
 from ev3drive.io.output import check_out_dir
 
@@ -221,12 +223,11 @@ def identify_command(
         doc.update(mode="by_hand", data=_data_summary(data), **cmp.to_dict())
         with staged_output(out_path) as stage:
             doc["files"] = ["identify.json"]
-            if figures:
-                from ev3drive.plots.common import save_figure
-                from ev3drive.plots.ident import plot_compare
-
-                save_figure(plot_compare(cmp), stage / "compare.png")
-                doc["files"].append("compare.png")
+            with draw("ident:write_figure", "compare", cmp, stage / "compare.png",
+                      run=figures) as fig:
+                if figures:
+                    fig.result()
+                    doc["files"].append("compare.png")
             write_json(stage / "identify.json", doc)
         if json_out:
             print_json(doc)
@@ -242,27 +243,30 @@ def identify_command(
 
     fit_delay = delay == "fit" or (delay == "auto" and log is not None)
     res = identify(data, fit_delay=fit_delay)
-    mis = explain_mismatch(res, config=cfg)
-    doc.update(mode="fit", fit_delay=fit_delay, **res.to_dict(), mismatch=mis.to_dict())
-    real = None
-    if log is not None:
-        from ev3drive.ident.real import analyse_log, linear_fit_flags
+    # each figure is drawn as soon as its result exists (from the console, by the figure
+    # processes, apps/figure_worker.py, while the rest is computed here)
+    with staged_output(out_path) as stage, contextlib.ExitStack() as drawing:
+        fit_fig = drawing.enter_context(draw("ident:write_figure", "fit", res,
+                                             stage / "fit.png", run=figures))
+        mis = explain_mismatch(res, config=cfg)
+        mis_fig = drawing.enter_context(draw("ident:write_figure", "mismatch", mis,
+                                             stage / "mismatch.png", run=figures))
+        doc.update(mode="fit", fit_delay=fit_delay, **res.to_dict(), mismatch=mis.to_dict())
+        real = None
+        if log is not None:
+            from ev3drive.ident.real import analyse_log, linear_fit_flags
 
-        real = analyse_log(data, fit_delay=fit_delay)
-        flags = [f.to_dict() for f in (*linear_fit_flags(res), *real.flags)]
-        # notes say what the test cannot show; only flags mean an estimate is not supported
-        doc.update(real=real.to_dict(), flags=flags,
-                   notes=[f.to_dict() for f in real.notes], supported=not flags)
-    with staged_output(out_path) as stage:
+            real = analyse_log(data, fit_delay=fit_delay)
+            flags = [f.to_dict() for f in (*linear_fit_flags(res), *real.flags)]
+            # notes say what the test cannot show; only flags mean an estimate is not supported
+            doc.update(real=real.to_dict(), flags=flags,
+                       notes=[f.to_dict() for f in real.notes], supported=not flags)
         doc["files"] = ["identify.json", "residuals.csv"]
-        if figures:
-            from ev3drive.plots.common import save_figure
-            from ev3drive.plots.ident import plot_fit, plot_mismatch
-
-            save_figure(plot_fit(res), stage / "fit.png")
-            save_figure(plot_mismatch(mis), stage / "mismatch.png")
-            doc["files"] += ["fit.png", "mismatch.png"]
         _write_residuals(stage / "residuals.csv", res)
+        if figures:
+            fit_fig.result()
+            mis_fig.result()
+            doc["files"] += ["fit.png", "mismatch.png"]
         write_json(stage / "identify.json", doc)
     failed = strict and bool(doc.get("flags"))
     if json_out:
@@ -330,14 +334,11 @@ def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | 
                  progress=lambda done, total, msg: update(done, msg, total=total))
     doc = {**sw.to_dict(), "mode": "sweep",
            "files": ["sweep.json", "ranges.json", *(["sweep.png"] if figures else [])]}
-    with staged_output(out) as stage:
-        if figures:
-            from ev3drive.plots.common import save_figure
-            from ev3drive.plots.ident import plot_sweep
-
-            save_figure(plot_sweep(sw), stage / "sweep.png")
+    with staged_output(out) as stage, draw("ident:write_figure", "sweep", sw,
+                                           stage / "sweep.png", run=figures) as fig:
         sw.write_ranges(stage / "ranges.json")
         write_json(stage / "sweep.json", doc)
+        fig.result()
     if json_out:
         print_json(doc)
         return

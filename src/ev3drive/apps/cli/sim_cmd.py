@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -20,6 +21,7 @@ from ev3drive.apps.cli.options import (
     thdot_ref_opt,
     whole,
 )
+from ev3drive.apps.figure_worker import draw, processes
 from ev3drive.errors import ParameterError
 from ev3drive.io.output import check_out_dir, staged_output
 from ev3drive.sim.run import simulate
@@ -140,18 +142,22 @@ def simulate_cmd(
         result = simulate(config)
     formats = ("png", "svg") if svg else ("png",)
     with staged_output(out_path) as stage:
-        if figures:  # matplotlib is imported only when figures are asked for
-            from ev3drive.plots.sim import write_run
-
-            written = write_run(result, stage, formats=formats)
-            if comp is not None:
-                from ev3drive.plots.common import save_figure
-                from ev3drive.plots.sim import plot_sync_xy
-
-                written += save_figure(plot_sync_xy(comp.without, comp.with_sync, comp.kp),
-                                       stage / f"{result.stem}_sync_xy", formats)
-        else:
+        # matplotlib is imported only when figures are asked for; from the console they are
+        # drawn by the figure processes (apps/figure_worker.py) while the CSV is written here
+        n = processes()
+        with contextlib.ExitStack() as drawing:
+            shares = [drawing.enter_context(
+                draw("sim:write_scopes", result, stage, formats, run=figures,
+                     part=k, parts=n)) for k in range(n)]
             written = list(result.write_csv(stage / f"{result.stem}.csv"))
+            for share in shares:
+                written += share.result() or []
+        if figures and comp is not None:
+            from ev3drive.plots.common import save_figure
+            from ev3drive.plots.sim import plot_sync_xy
+
+            written += save_figure(plot_sync_xy(comp.without, comp.with_sync, comp.kp),
+                                   stage / f"{result.stem}_sync_xy", formats)
     files = [str(out_path / p.name) for p in written]
     applied = [float(abs(result.command_pct[:, i]).max()) for i in (0, 1)]
     sync_doc = None if comp is None else comp.to_dict() | {

@@ -1,0 +1,342 @@
+"""Figure processes forked before the numeric imports, so matplotlib loads beside them.
+
+A console command that draws figures spends about 0.3 s importing matplotlib and warming its
+text rendering, and as long again importing numba and computing what it will draw: one after
+the other in one process, with a second core idle. :func:`start` forks a figure process while
+the command line is still light (no numpy, numba or matplotlib loaded); it imports the
+plotting modules of the command at once, draws a small figure to warm the text machinery, and
+forks a second process from itself (which then inherits all of that) so that two figures can
+draw at once. :func:`draw` sends a drawing function of the plotting layer, named
+``"module:function"`` within :mod:`ev3drive.plots` (so the command never imports matplotlib
+itself), and the computed objects (pickled through a pipe) to the least busy process, and
+returns a handle whose :meth:`Drawing.result` is the function's return value, or its
+exception raised again here.
+
+Without figure processes (:func:`start` not called, no ``fork``, ``EV3DRIVE_FIGURE_WORKER=0``)
+:func:`draw` runs the function in this process at once: the files are the same either way (the
+same function on the same data; the figures' files are deterministic,
+:mod:`ev3drive.plots.common`). The console entry starts them for the commands of
+:data:`FIGURE_MODULES`; library calls and ``app()`` in process do not.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import pickle
+import struct
+import sys
+from collections.abc import Callable, Iterable
+from typing import Any
+
+__all__ = ["Drawing", "draw", "processes", "start", "start_for", "stop", "FIGURE_MODULES",
+           "WORKER_ENV"]
+
+#: Set to 0 to draw every figure in the command's own process.
+WORKER_ENV = "EV3DRIVE_FIGURE_WORKER"
+#: Commands that draw figures, and the modules of :mod:`ev3drive.plots` their figure processes
+#: import first.
+FIGURE_MODULES = {"simulate": ("sim",), "identify": ("ident",)}
+#: Options after which a command draws nothing (its figure processes would be wasted).
+_NO_DRAWING = frozenset({"--no-figures", "--help", "-h", "--version"})
+#: Figure processes: two, so that two figures draw at once on the machine's two cores.
+PROCESSES = 2
+_HEADER = struct.Struct("<Q")
+
+
+class _Worker:
+    """The parent's end of one figure process: its pipes and its replies, in order."""
+
+    def __init__(self, to_child: int, from_child: int) -> None:
+        self.to_child = to_child
+        self.from_child = from_child
+        self.sent = 0
+        self.received = 0
+        self.replies: dict[int, tuple[str, object]] = {}
+
+    def reply(self, seq: int) -> tuple[str, object]:
+        while self.received <= seq:  # the replies come in the order the jobs were sent
+            self.replies[self.received] = _recv(self.from_child)  # type: ignore[assignment]
+            self.received += 1
+        return self.replies.pop(seq)
+
+
+_WORKERS: list[_Worker] = []
+_GROUP: list[int] = []  # the process group of the figure processes (the first one's pid)
+
+
+def _write(fd: int, data: bytes) -> None:
+    view = memoryview(_HEADER.pack(len(data)) + data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def _send(fd: int, obj: object) -> None:
+    _write(fd, pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _recv(fd: int) -> object:
+    def exactly(n: int) -> bytes:
+        parts = []
+        while n:
+            chunk = os.read(fd, min(n, 1 << 20))
+            if not chunk:
+                raise EOFError
+            parts.append(chunk)
+            n -= len(chunk)
+        return b"".join(parts)
+
+    (n,) = _HEADER.unpack(exactly(_HEADER.size))
+    return pickle.loads(exactly(n))
+
+
+def _widen(fd: int) -> None:
+    """Give the job pipe room for a run's pickled results (Linux: up to 1 MiB by default), so
+    sending them does not wait for a figure process still importing."""
+    try:
+        import fcntl
+
+        fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, 1 << 20)
+    except (ImportError, AttributeError, OSError):
+        pass
+
+
+def _warm() -> None:
+    """Draw a small figure: loads the font and text machinery a first figure pays for, while
+    the parent is still computing."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from ev3drive.plots.common import new_figure
+
+    fig, ax = new_figure(width_in=2.0, height_in=1.5, margins={"left": 0.2, "bottom": 0.2})
+    ax.plot([0.0, 1.0], [0.0, 1.0], label="x")
+    ax.set_title("warm-up")
+    ax.legend()
+    FigureCanvasAgg(fig).draw()
+
+
+def _plots_module(name: str) -> object:
+    return importlib.import_module(f"ev3drive.plots.{name}")
+
+
+def _resolve(target: str) -> Callable[..., Any]:
+    module, _, name = target.partition(":")
+    return getattr(_plots_module(module), name)
+
+
+def _serve(to_parent: int, from_parent: int) -> None:
+    """A figure process's life: answer jobs until the parent closes its pipe."""
+    while True:
+        try:
+            target, args, kw = _recv(from_parent)
+        except EOFError:
+            return
+        try:
+            reply: tuple[str, object] = ("ok", _resolve(target)(*args, **kw))
+        except Exception as exc:  # noqa: BLE001 - sent to the parent, raised there
+            reply = ("err", exc)
+        try:
+            _send(to_parent, reply)
+        except (pickle.PicklingError, TypeError, AttributeError) as exc:  # does not pickle
+            _send(to_parent, ("err", RuntimeError(f"{reply[1]!r} ({exc})")))
+
+
+def _child(modules: list[str], ends: list[tuple[int, int]]) -> None:
+    """The first figure process: import, warm up, fork the others, serve the first pipe."""
+    os.setpgid(0, 0)  # one group: the parent ends them all at once (stop)
+    for name in modules:
+        _plots_module(name)
+    _warm()
+    for k in range(1, len(ends)):
+        if os.fork() == 0:  # shares everything imported above
+            for j, (r, w) in enumerate(ends):
+                if j != k:
+                    os.close(r)
+                    os.close(w)
+            _serve(ends[k][1], ends[k][0])
+            return
+    for r, w in ends[1:]:
+        os.close(r)
+        os.close(w)
+    _serve(ends[0][1], ends[0][0])
+
+
+def start(modules: Iterable[str] = ("common",), processes: int = PROCESSES
+          ) -> bool:
+    """Fork the figure processes and have them import ``modules`` (of :mod:`ev3drive.plots`);
+    True if they run.
+
+    Call it while the process is single-threaded and before the numeric imports (the children
+    inherit what is loaded, and a fork with live threads is unsafe): the console entry does,
+    for a command that draws figures. A second call while they run does nothing.
+    """
+    if _WORKERS:
+        return True
+    if os.environ.get(WORKER_ENV, "1").strip() == "0" or not hasattr(os, "fork"):
+        return False
+    import threading
+
+    if threading.active_count() != 1:
+        return False
+    modules = list(modules)
+    parent_ends, child_ends = [], []
+    for _ in range(max(1, processes)):
+        c_read, p_write = os.pipe()
+        p_read, c_write = os.pipe()
+        _widen(p_write)
+        parent_ends.append((p_read, p_write))
+        child_ends.append((c_read, c_write))
+    for stream in (sys.stdout, sys.stderr):  # nothing buffered is written twice
+        if stream is not None:
+            stream.flush()
+    pid = os.fork()
+    if pid == 0:  # a figure process: never returns into the command line
+        code = 0
+        try:
+            for r, w in parent_ends:
+                os.close(r)
+                os.close(w)
+            _child(modules, child_ends)
+        except BaseException:  # noqa: BLE001 - a broken pipe or an interrupt: the parent reports
+            code = 1
+        finally:
+            os._exit(code)
+    try:
+        os.setpgid(pid, pid)  # also here: no race with the child's own call
+    except OSError:
+        pass
+    for r, w in child_ends:
+        os.close(r)
+        os.close(w)
+    _GROUP.append(pid)
+    _WORKERS.extend(_Worker(w, r) for r, w in parent_ends)
+    import atexit
+
+    atexit.register(stop)  # idle figure processes must not outlive the command (they hold stdout)
+    return True
+
+
+def start_for(argv: list[str]) -> bool:
+    """:func:`start` the figure processes if command line ``argv`` (without the program) runs
+    a command of :data:`FIGURE_MODULES` that draws; True if they run.
+
+    Read from the words alone, before any parsing: the command is the first word that is not
+    an option (the group's own options take no value). A wrong guess costs only time: unused
+    processes are ended at exit, and without them the figures are drawn in process.
+    """
+    words = [w for w in argv if not w.startswith("-")]
+    if not words or words[0] not in FIGURE_MODULES or _NO_DRAWING.intersection(argv):
+        return False
+    return start(FIGURE_MODULES[words[0]])
+
+
+def processes() -> int:
+    """How many figure processes draw at once: 1 (this process) without them."""
+    return max(1, len(_WORKERS))
+
+
+def stop() -> None:
+    """End the figure processes (killed: whatever they were drawing is abandoned), reap them.
+
+    Registered with ``atexit`` by :func:`start`; a command that fails with a drawing pending
+    calls it (:meth:`Drawing.__exit__`) before its staging folder is removed, so no figure is
+    written into a folder already cleaned up. Without figure processes, nothing.
+    """
+    if not _GROUP:
+        return
+    import signal
+
+    pgid = _GROUP.pop()
+    for w in _WORKERS:
+        for fd in (w.to_child, w.from_child):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+    _WORKERS.clear()
+    try:
+        os.killpg(pgid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+    try:
+        os.waitpid(pgid, 0)  # the first process; the others are its children, reaped by init
+    except ChildProcessError:
+        pass
+
+
+class Drawing:
+    """A pending (or finished) drawing; :meth:`result` waits for it.
+
+    As a context manager it ends the figure processes if the block fails with the drawing
+    pending, so the files they were writing stop before the caller cleans up.
+    """
+
+    def __init__(self, worker: _Worker | None = None, seq: int = 0, value: object = None,
+                 error: BaseException | None = None) -> None:
+        self._worker = worker
+        self._seq = seq
+        self._value = value
+        self._error = error
+
+    def __enter__(self) -> Drawing:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, *_: object) -> None:
+        if exc_type is not None and self._worker is not None:
+            self._worker = None
+            stop()
+
+    def result(self) -> Any:
+        """The drawing function's return value; its exception raised again if it failed.
+
+        Raises
+        ------
+        RuntimeError
+            The figure process ended without answering (killed, or out of memory).
+        """
+        if self._worker is not None:
+            w, self._worker = self._worker, None
+            try:
+                status, payload = w.reply(self._seq)
+            except (EOFError, OSError) as exc:
+                stop()
+                raise RuntimeError("the figure process ended without drawing its figures"
+                                   ) from exc
+            if status == "ok":
+                self._value = payload
+            else:
+                self._error = payload  # type: ignore[assignment]
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
+def draw(target: str, *args: Any, run: bool = True, **kw: Any) -> Drawing:
+    """Run the function ``target`` (``"module:function"`` of :mod:`ev3drive.plots`, e.g.
+    ``"sim:write_scopes"``) on ``args`` and ``kw`` in the least busy figure process, or
+    without them here and now.
+
+    The arguments and the function's return value must pickle (the results of the library's
+    computations do). With ``run`` false nothing is drawn and the result is None (a command
+    asked for no figures).
+    """
+    if not run:
+        return Drawing()
+    if _WORKERS:
+        w = min(_WORKERS, key=lambda x: x.sent - x.received)
+        try:
+            data = pickle.dumps((target, args, kw), protocol=pickle.HIGHEST_PROTOCOL)
+        except (pickle.PicklingError, TypeError, AttributeError):
+            pass  # the job does not pickle: draw it here
+        else:
+            try:
+                _write(w.to_child, data)
+            except OSError:
+                stop()  # the figure processes are gone: draw it here
+            else:
+                w.sent += 1
+                return Drawing(w, w.sent - 1)
+    try:
+        return Drawing(value=_resolve(target)(*args, **kw))
+    except Exception as exc:  # noqa: BLE001 - raised by result(), as from a figure process
+        return Drawing(error=exc)
