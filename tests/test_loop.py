@@ -178,6 +178,58 @@ def test_quantised_response_uses_whole_degrees_and_percents() -> None:
     assert u[0] == 5.0 and np.all(np.isfinite(y))
 
 
+
+def _quantised_in_python(loop: SampledLoop, ref: np.ndarray, res: float, integer: bool
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """The quantised loop as it was written in Python before it was compiled (the reference
+    of the compiled kernel, ev3drive.model._quantised)."""
+    r = np.asarray(ref, dtype=float)
+    b, a = loop.plant_z
+    n, d = loop.controller_z
+    ff = np.asarray(loop.controller.ff_num, dtype=float)
+    dl = loop.delay_samples
+    nk = r.size
+    y, u, e, v = (np.zeros(nk) for _ in range(4))
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(nk):
+            acc = sum(b[i] * v[k - i] for i in range(1, min(b.size, k + 1)))
+            acc -= sum(a[i] * y[k - i] for i in range(1, min(a.size, k + 1)))
+            y[k] = acc / a[0]
+            meas = math.floor(y[k] / res + 0.5) * res if math.isfinite(y[k]) else y[k]
+            e[k] = (r[k] - meas) if loop.feedback else r[k]
+            acc = sum(n[i] * e[k - i] for i in range(min(n.size, k + 1)))
+            acc += sum(ff[i] * r[k - i] for i in range(min(ff.size, k + 1)))
+            acc -= sum(d[i] * u[k - i] for i in range(1, min(d.size, k + 1)))
+            u[k] = acc / d[0]
+            if k + dl < nk:
+                c = u[k]
+                if integer and math.isfinite(c):
+                    c = math.copysign(math.floor(abs(c) + 0.5), c)
+                v[k + dl] = c
+    return u, y
+
+
+@settings(max_examples=60, deadline=None)
+@given(kc=st.floats(0.05, 60.0), km=st.floats(0.5, 20.0), tm=st.floats(0.01, 0.5),
+       delay=st.integers(0, 4), res=st.sampled_from([1.0, 0.5, 1e-9]),
+       integer=st.booleans(), kind=st.sampled_from(["p", "lag", "series"]))
+def test_compiled_quantised_loop_is_the_python_loop_bit_for_bit(
+        kc: float, km: float, tm: float, delay: int, res: float, integer: bool,
+        kind: str) -> None:
+    # unstable loops included (large Kc, long delay): their overflow to inf/nan must match too
+    if kind == "p":
+        loop = SampledLoop.proportional(kc, km, tm, 0.005, delay)
+    else:  # a first-order controller on the error, or in series on the reference
+        ctrl = discrete_tf([kc, -0.6 * kc], [1.0, -0.9], "error" if kind == "lag" else
+                           "reference")
+        loop = SampledLoop(ctrl, km, tm, 0.005, delay)
+    ref = triangle_reference(0.005, 210.0, 1 / 6, 2)[1]
+    got = loop.respond_quantised(ref, res, integer)
+    want = _quantised_in_python(loop, ref, res, integer)
+    for g, w in zip(got, want, strict=True):
+        assert g.tobytes() == w.tobytes()
+
+
 # --- the stability limit from the unit-circle crossings (no search over the gain) ---------
 
 

@@ -40,6 +40,7 @@ from ev3drive.display import Item, PlotMixin, Summary, ms, num
 from ev3drive.encoding import finite_or_none as _fin
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model._filter import lfilter
+from ev3drive.model._quantised import quantised_loop
 from ev3drive.model.controllers import DiscreteController, proportional
 from ev3drive.model.motor import zoh_coefficients
 from ev3drive.model.params import FeedbackSpecs
@@ -414,39 +415,20 @@ class SampledLoop:
         percent (the firmware's int8 duty), as in :mod:`ev3drive.sim.engine`; ``u_pct`` is the
         controller output before that rounding, at the sample it is computed (:meth:`respond`
         gives the applied command, ``delay_samples`` later). Not linear any more, so it is a
-        sample-by-sample difference-equation loop rather than ``lfilter``; ``nan``/``inf`` if it
-        diverges.
+        sample-by-sample difference-equation loop rather than ``lfilter`` (compiled,
+        :mod:`ev3drive.model._quantised`); ``nan``/``inf`` if it diverges.
         """
         check_positive("resolution_deg", resolution_deg)
-        r = np.asarray(ref_deg, dtype=float)
         b, a = self.plant_z
         n, d = self.controller_z
-        ff = np.asarray(self.controller.ff_num, dtype=float)
-        dl = self.delay_samples
-        nk = r.size
-        y = np.zeros(nk)
-        u = np.zeros(nk)
-        e = np.zeros(nk)
-        v = np.zeros(nk)  # applied (rounded, delayed) command
         with np.errstate(over="ignore", invalid="ignore"):
-            for k in range(nk):
-                # plant: A y = B v (B[0] = 0, so y[k] needs v up to k-1 only)
-                acc = sum(b[i] * v[k - i] for i in range(1, min(b.size, k + 1)))
-                acc -= sum(a[i] * y[k - i] for i in range(1, min(a.size, k + 1)))
-                y[k] = acc / a[0]
-                meas = math.floor(y[k] / resolution_deg + 0.5) * resolution_deg \
-                    if math.isfinite(y[k]) else y[k]
-                e[k] = (r[k] - meas) if self.feedback else r[k]
-                acc = sum(n[i] * e[k - i] for i in range(min(n.size, k + 1)))
-                acc += sum(ff[i] * r[k - i] for i in range(min(ff.size, k + 1)))
-                acc -= sum(d[i] * u[k - i] for i in range(1, min(d.size, k + 1)))
-                u[k] = acc / d[0]
-                if k + dl < nk:
-                    c = u[k]
-                    if integer_command and math.isfinite(c):
-                        c = math.copysign(math.floor(abs(c) + 0.5), c)
-                    v[k + dl] = c
-        return u, y
+            return quantised_loop(np.asarray(b, dtype=float), np.asarray(a, dtype=float),
+                                  np.asarray(n, dtype=float), np.asarray(d, dtype=float),
+                                  np.asarray(self.controller.ff_num, dtype=float),
+                                  int(self.delay_samples),
+                                  np.ascontiguousarray(ref_deg, dtype=float),
+                                  float(resolution_deg), bool(self.feedback),
+                                  bool(integer_command))
 
     def triangle_response(self, speed_deg_s: float, freq_hz: float, periods: int = 2
                           ) -> CommandResponse:
