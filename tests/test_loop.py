@@ -86,6 +86,47 @@ def test_sampled_bandwidth_and_peak_sensitivity_from_a_fine_search() -> None:
     assert m.peak_sensitivity == pytest.approx(np.max(np.abs(fr["S"])), rel=1e-4)
 
 
+@settings(max_examples=40, deadline=None)
+@given(kc=st.floats(0.3, 25.0), km=st.floats(1.0, 15.0), tm=st.floats(0.02, 0.4),
+       delay=st.integers(0, 3))
+def test_peak_sensitivity_is_the_top_of_a_fine_search(kc: float, km: float, tm: float,
+                                                      delay: int) -> None:
+    # the peak from the slope's closed form (loop._peak_on_circle) is the maximum of |S| on
+    # the unit circle: not below a two-level search of it, and above it only by what that
+    # search's spacing misses (second order at the top)
+    loop = SampledLoop.proportional(kc, km, tm, 0.005, delay)
+
+    def s_abs(w: np.ndarray) -> np.ndarray:
+        return np.abs(loop.frequency_response(w)["S"])
+
+    w = np.linspace(1e-3, math.pi / 0.005 * (1 - 1e-9), 200_000)
+    i = int(np.argmax(s_abs(w)))  # then 200,000 points between the neighbours of the top
+    near = np.linspace(w[max(i - 1, 0)], w[min(i + 1, w.size - 1)], 200_000)
+    fine = float(np.max(s_abs(near)))
+    peak = loop.margins().peak_sensitivity
+    assert fine <= peak * (1 + 1e-12)
+    assert peak == pytest.approx(fine, rel=1e-10)
+
+
+@pytest.mark.parametrize(("kc", "km", "tm"), [(4.0, 7.0, 0.1), (0.2, 3.0, 0.05),
+                                               (40.0, 12.0, 0.3), (1e-3, 7.0, 0.1)])
+def test_continuous_peak_sensitivity_closed_form(kc: float, km: float, tm: float) -> None:
+    # max |S(jw)| of Kc Km / (s (Tm s + 1)): the closed form against python-control's stability
+    # margin (1 / min |1 + L|) and a fine search
+    m = SampledLoop.proportional(kc, km, tm, 0.005).continuous_margins()
+    _, _, sm, _, _, _ = control.stability_margins(kc * control.tf([km], [tm, 1, 0]))
+    assert m.peak_sensitivity == pytest.approx(1 / sm, rel=1e-9)
+    def s_abs(w: np.ndarray) -> np.ndarray:
+        s = 1j * w
+        return np.abs(s * (tm * s + 1) / (tm * s * s + s + kc * km))
+
+    w = np.geomspace(1e-4, 1e5, 200_000)
+    i = int(np.argmax(s_abs(w)))
+    fine = float(np.max(s_abs(np.linspace(w[i - 1], w[i + 1], 200_000))))
+    assert fine <= m.peak_sensitivity * (1 + 1e-12)
+    assert m.peak_sensitivity == pytest.approx(fine, rel=1e-10)
+
+
 @pytest.mark.parametrize("d", [0, 1])
 def test_triangle_response_matches_forced_response(d: int) -> None:
     loop = SampledLoop.proportional(4.0, 7.0, 0.1, 0.005, d)

@@ -32,12 +32,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import brentq
 
 from ev3drive.design.openloop import OpenLoopDesign, design_open_loop
 from ev3drive.display import Item, PlotMixin, Summary, ms, num
 from ev3drive.encoding import finite_or_none as _fin
 from ev3drive.errors import ParameterError, check_positive
+from ev3drive.model._roots import brentq
 from ev3drive.model.loop import (
     FeedbackAnalysis,
     Margins,

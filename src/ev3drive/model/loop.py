@@ -41,6 +41,7 @@ from ev3drive.encoding import finite_or_none as _fin
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model._filter import lfilter
 from ev3drive.model._quantised import quantised_loop
+from ev3drive.model._roots import brentq
 from ev3drive.model.controllers import DiscreteController, proportional
 from ev3drive.model.motor import zoh_coefficients
 from ev3drive.model.params import FeedbackSpecs
@@ -60,22 +61,6 @@ __all__ = [
     "stability_limit_kc",
     "unit_circle_gains",
 ]
-
-
-def _brentq(*args: Any, **kw: Any) -> float:
-    """``scipy.optimize.brentq``, imported on first use: a command that only simulates or
-    judges (``verify``, ``simulate``) imports this module but never solves for a root, and
-    scipy.optimize costs 0.3-0.5 s to import."""
-    from scipy.optimize import brentq as solve
-
-    return solve(*args, **kw)
-
-
-def _minimize_scalar(*args: Any, **kw: Any) -> Any:
-    """``scipy.optimize.minimize_scalar``, imported on first use (see :func:`_brentq`)."""
-    from scipy.optimize import minimize_scalar as solve
-
-    return solve(*args, **kw)
 
 
 #: A pole this close to the unit circle counts as on it (marginal, not stable).
@@ -127,16 +112,38 @@ def _freeze(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def _peak_of(f: Any, w: np.ndarray) -> float:
-    """``max f`` over ``w``: the grid's best point refined by a bounded 1-D search."""
-    vals = f(w)
+def _peak_on_circle(p: np.ndarray, q: np.ndarray, w: np.ndarray, ts_s: float) -> float:
+    """``max |P/Q|(e^{j w Ts})`` over the grid ``w`` (rad/s; ``P``, ``Q`` in powers of z^-1):
+    the grid's best point, refined to where the slope of ``log |P/Q|`` in ``w`` changes sign
+    between its neighbours.
+
+    With ``x = z^-1 = e^{-j w Ts}``, ``d log|F| / dw = Ts Im(x F'(x) / F(x))`` and
+    ``x F'/F = (sum i p_i x^i) / P - (sum i q_i x^i) / Q``: a closed form, whose root
+    :func:`~ev3drive.model._roots.brentq` finds. The grid's value stands where the slope does
+    not change sign in the bracket (the peak at an end of the grid) or is not finite.
+    """
+    zi = np.exp(-1j * w * ts_s)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vals = np.abs(_polyval_zi(p, zi) / _polyval_zi(q, zi))
     i = int(np.argmax(vals))
-    lo, hi = w[max(i - 1, 0)], w[min(i + 1, w.size - 1)]
-    if hi <= lo:
+    if not math.isfinite(float(vals[i])):  # a pole on the grid
         return float(vals[i])
-    res = _minimize_scalar(lambda x: -float(f(np.array([x]))[0]), bounds=(lo, hi),
-                          method="bounded", options={"xatol": 1e-10 * hi})
-    return max(float(vals[i]), -float(res.fun))
+    lo, hi = w[max(i - 1, 0)], w[min(i + 1, w.size - 1)]
+    ip, iq = np.arange(p.size) * p, np.arange(q.size) * q
+
+    def slope(x: float) -> float:
+        z = np.exp(-1j * np.array([x]) * ts_s)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            g = _polyval_zi(ip, z) / _polyval_zi(p, z) - _polyval_zi(iq, z) / _polyval_zi(q, z)
+        return float(g[0].imag)
+
+    s_lo, s_hi = slope(lo), slope(hi)
+    if not (hi > lo and math.isfinite(s_lo) and math.isfinite(s_hi) and s_lo > 0.0 > s_hi):
+        return float(vals[i])
+    x = brentq(slope, lo, hi, xtol=1e-12 * hi, rtol=1e-13)
+    z = np.exp(-1j * np.array([x]) * ts_s)
+    peak = float(np.abs(_polyval_zi(p, z) / _polyval_zi(q, z))[0])
+    return max(float(vals[i]), peak)
 
 
 def _polyval_zi(p: np.ndarray, zi: np.ndarray) -> np.ndarray:
@@ -527,11 +534,15 @@ class SampledLoop:
         cross = np.flatnonzero((mag[:-1] >= 1.0) & (mag[1:] < 1.0))
         if cross.size:
             i = int(cross[0])
-            w_gc = float(_brentq(lambda x: abs(complex(self.loop_at(x))) - 1.0, w[i], w[i + 1],
+            w_gc = float(brentq(lambda x: abs(complex(self.loop_at(x))) - 1.0, w[i], w[i + 1],
                                 xtol=1e-12, rtol=1e-13))
             ph = math.degrees(np.angle(complex(self.loop_at(w_gc))))
             pm = 180.0 + ph if ph <= 0 else ph - 180.0
-        peak_s = _peak_of(lambda x: np.abs(self.frequency_response(x)["S"]), w)
+        b, a = self.plant_z
+        n, d = self.controller_z
+        # |S| = |D A / (D A + z^-d N B)|: the peak from the slope's closed form
+        peak_s = _peak_on_circle(_mul(d, a), _feedback_char(n, d, b, a, self.delay_samples),
+                                 w, self.ts_s)
         bw = (self._bandwidth(w, lambda x: self.frequency_response(np.atleast_1d(x))["T"])
               if self.stable else math.nan)  # the bandwidth of an unstable loop means nothing
         return Margins(gm, 20 * math.log10(gm) if math.isfinite(gm) and gm > 0 else
@@ -554,11 +565,13 @@ class SampledLoop:
         bq = 1.0 - 2.0 * tm * kv
         x = (-bq + math.sqrt(bq * bq - 4.0 * tm * tm * kv * kv * (1.0 - 1.0 / g))) / (
             2.0 * tm * tm)
-        def sens(x: np.ndarray) -> np.ndarray:
-            s = 1j * x
-            return np.abs(s * (tm * s + 1.0) / (tm * s * s + s + kv))
-
-        peak_s = _peak_of(sens, np.geomspace(1e-3 * wgc, 1e3 * wgc, 4000))
+        # max |S(jw)|, S = s (Tm s + 1) / (Tm s^2 + s + Kv): |S|^2 = R(x) in x = w^2 with
+        # R = (Tm^2 x^2 + x) / (Tm^2 x^2 + (1 - 2 Tm Kv) x + Kv^2); R' = 0 where
+        # 2 Tm^3 x^2 - 2 Tm^2 Kv x - Kv = 0 (the cubic terms cancel); R rises from 0 to that
+        # one positive root and falls to 1 after it
+        xs = (tm * tm * kv + math.sqrt(tm ** 4 * kv * kv + 2.0 * tm ** 3 * kv)) / (2.0 * tm ** 3)
+        peak_s = math.sqrt((tm * tm * xs * xs + xs)
+                           / (tm * tm * xs * xs + (1.0 - 2.0 * tm * kv) * xs + kv * kv))
         return Margins(math.inf, math.inf, pm, math.nan, wgc, math.sqrt(x), peak_s, None)
 
     @staticmethod
@@ -573,7 +586,7 @@ class SampledLoop:
         i = int(below[0])
         if i == 0:
             return float(w[0])
-        return float(_brentq(lambda x: abs(complex(t_of(x)[0])) - target, w[i - 1], w[i],
+        return float(brentq(lambda x: abs(complex(t_of(x)[0])) - target, w[i - 1], w[i],
                             xtol=1e-12))
 
     # --- python-control objects, for plots and cross-checks ----------------------------------
@@ -716,7 +729,7 @@ def _gain_limit_cached(controller: DiscreteController, km: float, tm_s: float, t
         lo, hi = hi, hi * 2.0
         if hi > 1e15:  # pragma: no cover - a sampled loop around an integrator always has one
             return math.inf
-    return float(_brentq(lambda k: radius(k) - 1.0, lo, hi, xtol=1e-14, rtol=1e-14,
+    return float(brentq(lambda k: radius(k) - 1.0, lo, hi, xtol=1e-14, rtol=1e-14,
                         maxiter=300))
 
 
