@@ -8,19 +8,23 @@ Every function takes result objects of :mod:`ev3drive.ident`, :mod:`ev3drive.swe
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.figure import Figure
 
-# The result types are imported at run time, not only for the annotations: a figure process
-# of the console (apps/figure_worker.py) imports this module while the command computes, so
-# the results it is then sent unpickle without importing their modules (scipy among them).
-from ev3drive.ident.fidelity import Fidelity
+# The fit's result types are imported at run time, not only for the annotations: a figure
+# process of `ev3drive identify` (apps/figure_worker.py) imports this module while the
+# command computes, so the results it is then sent unpickle without importing their modules
+# (scipy among them). The sweep's and the fidelity's would bring the simulator's calibration
+# too, for commands that draw few figures late: for the annotations only.
 from ev3drive.ident.fit import CompareResult, IdentResult
 from ev3drive.ident.mismatch import MismatchReport
-from ev3drive.ident.sweep import SweepResult
 from ev3drive.plots.common import new_figure, save_figure
+
+if TYPE_CHECKING:
+    from ev3drive.ident.fidelity import Fidelity
+    from ev3drive.ident.sweep import SweepResult
 
 __all__ = ["plot_compare", "plot_fidelity", "plot_fit", "plot_sweep", "plot_mismatch",
            "write_figure"]
