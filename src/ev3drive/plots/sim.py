@@ -12,7 +12,7 @@ from ev3drive.plots.common import new_figure, save_figure
 from ev3drive.sim.results import SimResult
 
 __all__ = ["plot_angles", "plot_commands", "plot_xy", "plot_sync_xy", "run_title", "write_run",
-           "write_scopes"]
+           "write_scopes", "write_sync_xy"]
 
 _WHEELS = ("left", "right")
 _COLORS = {"left": "tab:blue", "right": "tab:orange"}
@@ -166,3 +166,9 @@ def write_scopes(result: SimResult, out_dir: Path, formats: Sequence[str] = ("pn
     for plot, name in scopes[part * len(scopes) // parts:(part + 1) * len(scopes) // parts]:
         paths += save_figure(plot(result), Path(out_dir) / f"{stem}_{name}", formats)
     return paths
+
+
+def write_sync_xy(without: SimResult, with_sync: SimResult, kp: float, path: Path,
+                  formats: Sequence[str] = ("png",)) -> list[Path]:
+    """Write :func:`plot_sync_xy` of the two runs as ``path``; return the paths."""
+    return save_figure(plot_sync_xy(without, with_sync, kp), path, formats)

@@ -149,15 +149,13 @@ def simulate_cmd(
             shares = [drawing.enter_context(
                 draw("sim:write_scopes", result, stage, formats, run=figures,
                      part=k, parts=n)) for k in range(n)]
+            if comp is not None:
+                shares.append(drawing.enter_context(
+                    draw("sim:write_sync_xy", comp.without, comp.with_sync, comp.kp,
+                         stage / f"{result.stem}_sync_xy", formats, run=figures)))
             written = list(result.write_csv(stage / f"{result.stem}.csv"))
             for share in shares:
                 written += share.result() or []
-        if figures and comp is not None:
-            from ev3drive.plots.common import save_figure
-            from ev3drive.plots.sim import plot_sync_xy
-
-            written += save_figure(plot_sync_xy(comp.without, comp.with_sync, comp.kp),
-                                   stage / f"{result.stem}_sync_xy", formats)
     files = [str(out_path / p.name) for p in written]
     applied = [float(abs(result.command_pct[:, i]).max()) for i in (0, 1)]
     sync_doc = None if comp is None else comp.to_dict() | {
