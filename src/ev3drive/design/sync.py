@@ -27,12 +27,12 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.optimize import brentq
 
 from ev3drive.design.certify import certify
 from ev3drive.design.proportional import box_points
 from ev3drive.display import Item, Summary, num
 from ev3drive.errors import check_positive
+from ev3drive.model._roots import brentq
 from ev3drive.model.controllers import DiscreteController
 from ev3drive.model.loop import SampledLoop
 from ev3drive.model.params import FeedbackSpecs, ModelRanges
