@@ -2,8 +2,8 @@
 
 A command run from the console forks them before its numeric imports and has them draw its
 figures; the files must be the bytes the command writes without them, a failure in them must
-be the command's failure (exit 3, one line, nothing left in ``--out``), and bad input must not
-wait for them. Each case runs the console entry in a subprocess: a pytest worker has threads,
+be the command's failure (exit 3, one line, nothing left in ``--out``), and bad input is refused
+as without them. Each case runs the console entry in a subprocess: a pytest worker has threads,
 and the figure processes are started only by a single-threaded console process. Timing is
 measured in ``benchmarks/bench_cli.py``, not here.
 """
@@ -92,14 +92,11 @@ def test_a_failure_in_a_figure_process_is_the_commands_failure(
     assert list(tmp_path.iterdir()) == []  # neither the folder nor its staging folder
 
 
-def test_bad_input_does_not_wait_for_the_figure_processes(tmp_path: Path) -> None:
+def test_bad_input_is_refused_as_without_figure_processes(tmp_path: Path) -> None:
     res = _run(["simulate", "--duration", "-1", "--out", str(tmp_path / "o")])
-    plain = _run(["simulate", "--duration", "-1", "--out", str(tmp_path / "o")],
-                 worker=False)
-    assert res.returncode == plain.returncode == 2
-    assert res.stderr.splitlines()[:-1] == plain.stderr.splitlines()[:-1]
-    assert res.stderr.splitlines()[0].startswith("error: --duration")
-    assert list(tmp_path.iterdir()) == []
+    assert res.returncode == 2
+    assert res.stderr.splitlines() == ["error: --duration = -1.0: must be > 0 s", "MPL False"]
+    assert res.stdout == "" and list(tmp_path.iterdir()) == []
 
 
 def test_the_command_is_read_from_the_words_before_parsing(

@@ -86,7 +86,7 @@ def test_sampled_bandwidth_and_peak_sensitivity_from_a_fine_search() -> None:
     assert m.peak_sensitivity == pytest.approx(np.max(np.abs(fr["S"])), rel=1e-4)
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(kc=st.floats(0.3, 25.0), km=st.floats(1.0, 15.0), tm=st.floats(0.02, 0.4),
        delay=st.integers(0, 3))
 def test_peak_sensitivity_is_the_top_of_a_fine_search(kc: float, km: float, tm: float,

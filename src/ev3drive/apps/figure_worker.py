@@ -1,8 +1,9 @@
 """Figure processes forked before the numeric imports, so matplotlib loads beside them.
 
-A console command that draws figures spends about 0.3 s importing matplotlib and warming its
-text rendering, and as long again importing numba and computing what it will draw: one after
-the other in one process, with a second core idle. :func:`start` forks a figure process while
+A console command that draws figures spends 0.2-0.3 s importing matplotlib (the import lists
+of ``benchmarks/bench_cli.py``) and more warming its text rendering, and as long again
+importing numba and computing what it will draw: one after the other in one process, with a
+second core idle. :func:`start` forks a figure process while
 the command line is still light (no numpy, numba or matplotlib loaded); it imports the
 plotting modules of the command at once, draws a small figure to warm the text machinery, and
 forks a second process from itself (which then inherits all of that) so that two figures can

@@ -2,8 +2,9 @@
 
 The encoders report whole degrees and the firmware applies a whole-percent duty, so the loop is
 not linear and cannot be filtered (:mod:`ev3drive.model._filter`); it runs sample by sample.
-Written in Python it cost about 0.15 s of every ``ev3drive design`` (six runs of 3,000-6,000
-samples for the quantised headroom). This kernel keeps the Python loop's order of operations
+Written in Python it cost about 0.1 s of every ``ev3drive design`` (the quantised headroom's
+six runs of the triangle and the ramp; ``design_feedback`` on the lab box went from 0.35 s to
+0.23 s warm, timed in process). This kernel keeps the Python loop's order of operations
 (each sum from zero in index order, then added to or taken from the accumulator) and is
 compiled without fast-math licences, so every output is the Python loop's to the bit
 (``tests/test_loop.py`` runs both on random loops, unstable ones included).
