@@ -535,7 +535,7 @@ class SampledLoop:
         if cross.size:
             i = int(cross[0])
             w_gc = float(brentq(lambda x: abs(complex(self.loop_at(x))) - 1.0, w[i], w[i + 1],
-                                xtol=1e-12, rtol=1e-13))
+                               xtol=1e-12, rtol=1e-13))
             ph = math.degrees(np.angle(complex(self.loop_at(w_gc))))
             pm = 180.0 + ph if ph <= 0 else ph - 180.0
         b, a = self.plant_z
@@ -587,7 +587,7 @@ class SampledLoop:
         if i == 0:
             return float(w[0])
         return float(brentq(lambda x: abs(complex(t_of(x)[0])) - target, w[i - 1], w[i],
-                            xtol=1e-12))
+                           xtol=1e-12))
 
     # --- python-control objects, for plots and cross-checks ----------------------------------
 
@@ -730,7 +730,7 @@ def _gain_limit_cached(controller: DiscreteController, km: float, tm_s: float, t
         if hi > 1e15:  # pragma: no cover - a sampled loop around an integrator always has one
             return math.inf
     return float(brentq(lambda k: radius(k) - 1.0, lo, hi, xtol=1e-14, rtol=1e-14,
-                        maxiter=300))
+                       maxiter=300))
 
 
 @dataclass(frozen=True, eq=False, repr=False)

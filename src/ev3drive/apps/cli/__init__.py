@@ -23,13 +23,16 @@ def load_all() -> None:
 
 
 def main() -> None:
-    """Entry point of the ``ev3drive`` console command.
+    """Run the command line of ``sys.argv`` (what the ``ev3drive`` console command runs, through
+    :func:`ev3drive.__main__.main`, which starts the figure processes earlier still).
 
-    The process ends by :func:`fast_exit` once the command is done: the interpreter's own
-    teardown of the numeric stack (numba's compiled modules, matplotlib, scipy) took 0.2-0.4 s
-    after every command had written its last byte.
+    A command that draws figures draws them in the figure processes
+    (:func:`ev3drive.apps.figure_worker.start_for`; already started: nothing more). The process
+    ends by :func:`fast_exit` once the command is done: the interpreter's own teardown of the
+    numeric stack (numba's compiled modules, matplotlib, scipy) took 0.2-0.4 s after every
+    command had written its last byte.
     """
-    figure_worker.start_for(sys.argv[1:])  # before the command line's own imports
+    figure_worker.start_for(sys.argv[1:])  # for python -m ev3drive.apps.cli
     try:
         app()
     except SystemExit as exc:
