@@ -78,3 +78,12 @@ print("ROOT", scipy.optimize.brentq(lambda x: x * x - 2.0, 0.0, 2.0).hex(),
     assert "OPT False" in lines
     root = next(line for line in lines if line.startswith("ROOT")).split()
     assert root[1] == root[2]
+
+
+def test_only_scipys_extension_modules_are_loaded_alone() -> None:
+    from ev3drive._jitcache import load_extension_alone
+
+    assert load_extension_alone("scipy.optimize._zeros") is sys.modules["scipy.optimize._zeros"]
+    assert load_extension_alone("scipy.optimize._no_such_module") is None
+    with pytest.raises(ValueError, match="not 'numpy.linalg._umath_linalg'"):
+        load_extension_alone("numpy.linalg._umath_linalg")

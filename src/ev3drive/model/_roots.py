@@ -6,8 +6,9 @@ design`` (its ``__init__`` loads the whole package: linear programming, the mini
 ``scipy.linalg``). :func:`brentq` calls scipy's own compiled Brent, the C function that
 ``scipy.optimize.brentq`` calls (``scipy.optimize._zeros._brentq``), after the same argument
 checks and with the same test for a NaN function value, so the roots are scipy's to the bit
-(``tests/test_roots.py``). The extension module is loaded by itself under its own name; a later
-``import scipy.optimize`` finds it loaded and uses it.
+(``tests/test_roots.py``). The extension module is loaded by itself under its own name
+(:func:`ev3drive._jitcache.load_extension_alone`); a later ``import scipy.optimize`` finds it
+loaded and uses it.
 
 That function is not scipy's public API: the module checks it on a known root when it loads it,
 and uses ``scipy.optimize.brentq`` itself if anything about it differs, or if
@@ -20,9 +21,10 @@ import functools
 import operator
 import sys
 from collections.abc import Callable
-from pathlib import Path
 
 import numpy as np
+
+from ev3drive._jitcache import load_extension_alone
 
 __all__ = ["brentq"]
 
@@ -34,32 +36,8 @@ _NAME = "scipy.optimize._zeros"
 
 
 def _load() -> Callable[..., float] | None:
-    import importlib.machinery
-    import importlib.util
-
-    if _NAME in sys.modules:
-        return getattr(sys.modules[_NAME], "_brentq", None)
-    spec = importlib.util.find_spec("scipy")
-    if spec is None or spec.origin is None:
-        return None
-    folder = Path(spec.origin).parent / "optimize"
-    suffixes = tuple(importlib.machinery.EXTENSION_SUFFIXES)
-    path = next((f for f in sorted(folder.glob("_zeros.*")) if f.name.endswith(suffixes)), None)
-    if path is None:
-        return None
-    import scipy  # noqa: F401  (the parent of the name; light)
-
-    mspec = importlib.util.spec_from_file_location(_NAME, path)
-    if mspec is None or mspec.loader is None:
-        return None
-    module = importlib.util.module_from_spec(mspec)
-    sys.modules[_NAME] = module
-    try:
-        mspec.loader.exec_module(module)
-    except BaseException:
-        sys.modules.pop(_NAME, None)
-        raise
-    return getattr(module, "_brentq", None)
+    module = load_extension_alone(_NAME)
+    return None if module is None else getattr(module, "_brentq", None)
 
 
 @functools.cache
