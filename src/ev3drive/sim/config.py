@@ -25,12 +25,11 @@ import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal, NamedTuple
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple
 
 import numpy as np
 
 from ev3drive.errors import ParameterError, check_positive
-from ev3drive.io.schema import Origins, validate_sections
 from ev3drive.model.controllers import (
     DiscreteController,
     direct_voltage,
@@ -67,6 +66,9 @@ from ev3drive.model.plant import (
 from ev3drive.model.presets import preset
 from ev3drive.model.signals import Signal, square_wave, triangle_wave, zero
 from ev3drive.sim.timing import Timing
+
+if TYPE_CHECKING:
+    from ev3drive.io.schema import Origins
 
 __all__ = [
     "Mode",
@@ -506,6 +508,10 @@ class SimConfig:
             :class:`~ev3drive.io.schema.ImplausibleValueError`, or the parameters' own checks,
             each naming the setting as the user wrote it.
         """
+        # the schema (pydantic) is loaded here, not with the module: a run's results unpickle,
+        # and a figure process draws them, without it (apps/figure_worker.py)
+        from ev3drive.io.schema import Origins, validate_sections
+
         clean = validate_sections(data, origins=origins, allow_implausible=allow_implausible)
         names = origins or Origins({f"lab.{LAB_ALIASES.get(k, k)}": f"lab.{k}"
                                     for k in (data.get("lab") or {})})
