@@ -49,7 +49,8 @@ def _compiled() -> Callable[..., float] | None:
         solve = _load()
         if solve is None:
             return None
-        # the signature scipy.optimize.brentq calls it with (scipy 1.11-1.17)
+        # the call scipy.optimize.brentq makes (scipy 1.17.1 here; older ones are not assumed:
+        # this check decides)
         root = solve(lambda x: x * x - 2.0, 0.0, 2.0, XTOL, RTOL, MAXITER, (), False, True)
     except Exception:  # noqa: BLE001 - anything unexpected: the package's own brentq
         return None
