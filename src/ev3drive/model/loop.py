@@ -75,6 +75,12 @@ def _pad(p: np.ndarray, n: int) -> np.ndarray:
 
 
 def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    # a one-term factor (a gain, D = 1) is a scale: the one product per coefficient that
+    # np.convolve forms, without its call (the design multiplies thousands of these)
+    if a.size == 1:
+        return a[0] * b
+    if b.size == 1:
+        return b[0] * a
     return np.convolve(a, b)
 
 
@@ -965,13 +971,15 @@ def peak_command_pct(kc: float, km: float, tm_s: float, specs: FeedbackSpecs) ->
     check_positive("kc", kc)
     b, a = _p_plant(float(km), float(tm_s), float(specs.ts_s))
     d = specs.delay_samples
-    # _mul([kc], p) is kc * p and _mul([1], a) is a, product for product (one term each), so
-    # these are _shift(_mul(n, a), d) and _feedback_char(n, [1], b, a, d) without np.convolve
-    num = _shift(kc * a, d)
-    den = _add(a, _shift(kc * b, d))
+    n = np.array([kc], dtype=float)
+    num = _shift(_mul(n, a), d)
+    den = _feedback_char(n, _ONE, b, a, d)
     with np.errstate(over="ignore", invalid="ignore"):
         peak = float(np.max(np.abs(lfilter(num, den, _reference(specs)))))
     return peak if math.isfinite(peak) else math.inf
+
+
+_ONE = _freeze([1.0])
 
 
 @functools.lru_cache(maxsize=4096)
