@@ -116,3 +116,41 @@ def test_without_figure_processes_a_drawing_runs_here() -> None:
     assert figure_worker.draw("sim:write_scopes", run=False).result() is None
     with pytest.raises(KeyError):
         figure_worker.draw("ident:write_figure", "nosuch", None, "x.png").result()
+
+
+
+# stop() must not return while a figure process can still write: SIGKILL takes effect when the
+# process next leaves the kernel, and the second process is the first one's child, not the
+# command's, so reaping the first says nothing about it (the failure CI saw in
+# tests/test_interrupt.py: a figure written after the staging folder was removed). Here the kill
+# is made to do nothing, standing for a slow one; the second process's job ends on its own.
+_LATE = """
+import os, sys, time, pathlib
+import ev3drive.plots.common as c
+def quick():
+    return os.getpid()
+def late(folder):
+    time.sleep(0.5)
+    (pathlib.Path(folder) / f"late-{os.getpid()}").write_text("")
+    return os.getpid()
+c.quick, c.late = quick, late
+from ev3drive.apps import figure_worker as fw
+assert fw.start(("common",))
+os.killpg = lambda pgid, sig: None
+fw.draw("common:quick").result()
+first = fw.draw("common:quick")
+second = fw.draw("common:late", sys.argv[1])  # to the other process: the first is busy
+t = time.monotonic()
+fw.stop()
+print(len(list(pathlib.Path(sys.argv[1]).iterdir())), round(time.monotonic() - t, 1))
+"""
+
+
+def test_stop_returns_only_when_no_figure_process_can_write(tmp_path: Path) -> None:
+    res = subprocess.run([sys.executable, "-c", _LATE, str(tmp_path)], capture_output=True,
+                         text=True, timeout=120, cwd=ROOT,
+                         env=dict(os.environ, EV3DRIVE_FIGURE_WORKER="1"))
+    assert res.returncode == 0, res.stderr
+    written, waited_s = res.stdout.split()
+    assert written == "1"  # the second process's file exists when stop() returns
+    assert 0.3 <= float(waited_s) < 10

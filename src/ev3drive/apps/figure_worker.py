@@ -236,33 +236,70 @@ def processes() -> int:
     return max(1, len(_WORKERS))
 
 
+def _close(fd: int) -> None:
+    try:
+        os.close(fd)
+    except OSError:
+        pass
+
+
+def _drain(fd: int, timeout_s: float = 10.0) -> None:
+    """Read the reply pipe ``fd`` until its writer, one figure process, has closed it.
+
+    A killed process closes its files only once it is dying (SIGKILL takes effect when it next
+    leaves the kernel, so a file it is creating is created), and the second figure process is
+    the first one's child, which the command cannot reap: the end of its pipe is the one sign
+    that it can write nothing more. ``timeout_s`` bounds the wait should a process never die.
+    """
+    import select
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while (left := deadline - time.monotonic()) > 0:
+        try:
+            ready, _, _ = select.select([fd], [], [], left)
+            if ready and not os.read(fd, 1 << 16):
+                return
+        except OSError:  # already closed
+            return
+
+
 def stop() -> None:
     """End the figure processes (killed: whatever they were drawing is abandoned), reap them.
 
     Registered with ``atexit`` by :func:`start`; a command that fails with a drawing pending
-    calls it (:meth:`Drawing.__exit__`) before its staging folder is removed, so no figure is
-    written into a folder already cleaned up. Without figure processes, nothing.
+    calls it (:meth:`Drawing.__exit__`) before its staging folder is removed. It returns once
+    every figure process has closed its reply pipe (:func:`_drain`), so no figure is written
+    into a folder already cleaned up. Without figure processes, nothing.
     """
     if not _GROUP:
         return
     import signal
 
     pgid = _GROUP.pop()
-    for w in _WORKERS:
-        for fd in (w.to_child, w.from_child):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
+    workers = list(_WORKERS)
     _WORKERS.clear()
+    # a second Ctrl-C must not cut the wait short (the staging folder is removed after it)
+    held = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, held) if hasattr(
+        signal, "pthread_sigmask") else None
     try:
-        os.killpg(pgid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass
-    try:
-        os.waitpid(pgid, 0)  # the first process; the others are its children, reaped by init
-    except ChildProcessError:
-        pass
+        for w in workers:
+            _close(w.to_child)
+        try:
+            os.killpg(pgid, signal.SIGKILL)
+        except (ProcessLookupError, PermissionError):
+            pass
+        for w in workers:
+            _drain(w.from_child)
+            _close(w.from_child)
+        try:
+            os.waitpid(pgid, 0)  # the first process; the others are its children, reaped by init
+        except ChildProcessError:
+            pass
+    finally:
+        if old is not None:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 class Drawing:
