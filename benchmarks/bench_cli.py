@@ -12,6 +12,9 @@ there and then. It reports the child's CPU time (user + sys, from ``getrusage``)
 wall time, because the machine is shared and wall time moves with the other jobs on it; the
 goal is 10 s per command (issue 16). Set ``EV3DRIVE_BENCH_FIRST_RUN=0`` to skip it.
 
+Between the two, an information table: the garbage collector's own time in ``design`` and two
+commands run with it paused (what the console does, ``ev3drive.apps.startup``) and kept.
+
 Run: ``.venv/bin/python benchmarks/bench_cli.py`` (or ``make bench``).
 """
 
@@ -102,10 +105,10 @@ def first_runs() -> list[dict[str, Any]]:
     return cases
 
 
-def _time(cmd: list[str]) -> float:
+def _time(cmd: list[str], env: dict[str, str] | None = None) -> float:
     t0 = time.perf_counter()
     subprocess.run(cmd, check=True, capture_output=True,
-                   env={**os.environ, "MPLBACKEND": "Agg"})
+                   env={**os.environ, "MPLBACKEND": "Agg", **(env or {})})
     return time.perf_counter() - t0
 
 
@@ -121,6 +124,63 @@ def _top_imports(cmd: list[str], n: int = 10) -> list[tuple[float, str]]:
             except ValueError:
                 continue
     return sorted(rows, reverse=True)[:n]
+
+
+# The collector's own time in one command, in process (ev3drive.apps.startup says why it is
+# paused for the short commands): a gc.callbacks hook sums each pass, by generation.
+_GC_TIMER = """
+import gc, json, sys, time
+spent, t0 = [0.0, 0.0, 0.0], [0.0]
+def hook(phase, info):
+    if phase == "start":
+        t0[0] = time.perf_counter()
+    else:
+        spent[info["generation"]] += time.perf_counter() - t0[0]
+gc.callbacks.append(hook)
+sys.argv = ["ev3drive", *sys.argv[1:]]
+from ev3drive.apps.cli import app
+try:
+    app()
+except SystemExit:
+    pass
+print(json.dumps({"seconds": spent, "passes": [s["collections"] for s in gc.get_stats()]}),
+      file=sys.stderr)
+"""
+
+
+def collector() -> list[dict[str, Any]]:
+    """The garbage collector's share: its time in ``design`` (in process, collector on), and
+    ``design`` and ``simulate`` from the console with it paused (the default) and kept
+    (``EV3DRIVE_PAUSE_GC=0``), interleaved, median of ``N_RUNS`` each."""
+    import json
+
+    cases = []
+    with tempfile.TemporaryDirectory() as tmp_s:
+        tmp = Path(tmp_s)
+        args = ["design", "--no-figures", "--json", "--out", str(tmp / "d")]
+        res = subprocess.run([sys.executable, "-c", _GC_TIMER, *args], capture_output=True,
+                             text=True, check=True, env={**os.environ, "MPLBACKEND": "Agg"})
+        spent = json.loads(res.stderr.splitlines()[-1])
+        print(f"\ngarbage collector in `design --no-figures --json`: "
+              f"{sum(spent['seconds']):.3f} s in {sum(spent['passes'])} passes "
+              f"(young/middle/full: {', '.join(f'{t:.3f}' for t in spent['seconds'])} s; "
+              f"{'/'.join(map(str, spent['passes']))} passes)")
+        cases.append({"case": "collector time in design", "seconds": spent["seconds"],
+                      "passes": spent["passes"], "status": "info"})
+        for name, cmd in (("design --no-figures --json", [*EV, *args]),
+                          ("simulate --mode closed-loop --out DIR",
+                           [*EV, "simulate", "--mode", "closed-loop", "--out",
+                            str(tmp / "s")])):
+            paused, kept = [], []
+            _time(cmd)
+            for _ in range(N_RUNS):
+                paused.append(_time(cmd))
+                kept.append(_time(cmd, {"EV3DRIVE_PAUSE_GC": "0"}))
+            p, k = statistics.median(paused), statistics.median(kept)
+            print(f"  ev3drive {name:40s} collector paused {p:5.2f} s, kept {k:5.2f} s")
+            cases.append({"case": f"collector paused vs kept: {name}", "paused_s": p,
+                          "kept_s": k, "status": "info"})
+    return cases
 
 
 def main() -> dict[str, Any]:
@@ -145,7 +205,7 @@ def main() -> dict[str, Any]:
         print(f"\n{c['case']}: slowest imports (cumulative s)")
         for t, mod in c["top_imports"]:
             print(f"  {t:6.3f}  {mod}")
-    out: dict[str, Any] = {"cases": cases}
+    out: dict[str, Any] = {"cases": cases, "collector": collector()}
     if os.environ.get("EV3DRIVE_BENCH_FIRST_RUN", "1") != "0":
         out["first_run"] = first_runs()
     return out

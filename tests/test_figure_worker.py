@@ -99,18 +99,6 @@ def test_bad_input_is_refused_as_without_figure_processes(tmp_path: Path) -> Non
     assert res.stdout == "" and list(tmp_path.iterdir()) == []
 
 
-def test_the_command_is_read_from_the_words_before_parsing(
-        monkeypatch: pytest.MonkeyPatch) -> None:
-    started: list[tuple[str, ...]] = []
-    monkeypatch.setattr(figure_worker, "start", lambda mods: started.append(tuple(mods)) or True)
-    assert figure_worker.start_for(["--debug", "simulate", "--out", "x"])
-    assert figure_worker.start_for(["identify", "--log", "f.txt"])
-    for argv in (["simulate", "--no-figures"], ["simulate", "--help"], ["design"], [],
-                 ["--version"], ["verify", "simulate"]):
-        assert not figure_worker.start_for(argv), argv
-    assert started == [("sim",), ("ident",)]
-
-
 def test_without_figure_processes_a_drawing_runs_here() -> None:
     assert figure_worker.processes() == 1  # never started in a test process
     assert figure_worker.draw("sim:write_scopes", run=False).result() is None

@@ -8,13 +8,13 @@ import sys
 def main() -> None:
     """Run the command line of ``sys.argv``: :func:`ev3drive.apps.cli.main`.
 
-    A command that draws figures first forks its figure process
-    (:func:`ev3drive.apps.figure_worker.start_for`) here, before the command line imports its
-    own modules (typer, rich): the figure process starts its imports that much earlier.
+    The process is prepared first (:func:`ev3drive.apps.startup.prepare`), before the command
+    line imports its own modules (typer, rich): a command that draws figures forks its figure
+    processes here, which start their imports that much earlier.
     """
-    from ev3drive.apps import figure_worker
+    from ev3drive.apps import startup
 
-    figure_worker.start_for(sys.argv[1:])
+    startup.prepare(sys.argv[1:])
     from ev3drive.apps.cli import main as cli_main
 
     cli_main()

@@ -17,7 +17,8 @@ Without figure processes (:func:`start` not called, no ``fork``, ``EV3DRIVE_FIGU
 :func:`draw` runs the function in this process at once: the files are the same either way (the
 same function on the same data; the figures' files are deterministic,
 :mod:`ev3drive.plots.common`). The console entry starts them for the commands of
-:data:`FIGURE_MODULES`; library calls and ``app()`` in process do not.
+:data:`FIGURE_MODULES` (:func:`ev3drive.apps.startup.prepare`); library calls and ``app()``
+in process do not.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import sys
 from collections.abc import Callable, Iterable
 from typing import Any
 
-__all__ = ["Drawing", "draw", "processes", "start", "start_for", "stop", "FIGURE_MODULES",
+__all__ = ["Drawing", "draw", "processes", "start", "stop", "FIGURE_MODULES", "NO_DRAWING",
            "WORKER_ENV"]
 
 #: Set to 0 to draw every figure in the command's own process.
@@ -39,7 +40,7 @@ WORKER_ENV = "EV3DRIVE_FIGURE_WORKER"
 #: import first.
 FIGURE_MODULES = {"simulate": ("sim",), "identify": ("ident",)}
 #: Options after which a command draws nothing (its figure processes would be wasted).
-_NO_DRAWING = frozenset({"--no-figures", "--help", "-h", "--version"})
+NO_DRAWING = frozenset({"--no-figures", "--help", "-h", "--version"})
 #: Figure processes: two, so that two figures draw at once on the machine's two cores.
 PROCESSES = 2
 _HEADER = struct.Struct("<Q")
@@ -215,20 +216,6 @@ def start(modules: Iterable[str] = ("common",), processes: int = PROCESSES
 
     atexit.register(stop)  # idle figure processes must not outlive the command (they hold stdout)
     return True
-
-
-def start_for(argv: list[str]) -> bool:
-    """:func:`start` the figure processes if command line ``argv`` (without the program) runs
-    a command of :data:`FIGURE_MODULES` that draws; True if they run.
-
-    Read from the words alone, before any parsing: the command is the first word that is not
-    an option (the group's own options take no value). A wrong guess costs only time: unused
-    processes are ended at exit, and without them the figures are drawn in process.
-    """
-    words = [w for w in argv if not w.startswith("-")]
-    if not words or words[0] not in FIGURE_MODULES or _NO_DRAWING.intersection(argv):
-        return False
-    return start(FIGURE_MODULES[words[0]])
 
 
 def processes() -> int:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from ev3drive.apps import figure_worker
+from ev3drive.apps import startup
 from ev3drive.apps.cli.app import COMMANDS, app
 
 __all__ = ["app", "main", "load_all", "fast_exit"]
@@ -24,15 +24,15 @@ def load_all() -> None:
 
 def main() -> None:
     """Run the command line of ``sys.argv`` (what the ``ev3drive`` console command runs, through
-    :func:`ev3drive.__main__.main`, which starts the figure processes earlier still).
+    :func:`ev3drive.__main__.main`, which prepares the process earlier still).
 
-    A command that draws figures draws them in the figure processes
-    (:func:`ev3drive.apps.figure_worker.start_for`; already started: nothing more). The process
+    The process is prepared for the command (:func:`ev3drive.apps.startup.prepare`: the
+    garbage collector, the figure processes; already done: nothing more). The process
     ends by :func:`fast_exit` once the command is done: the interpreter's own teardown of the
     numeric stack (numba's compiled modules, matplotlib, scipy) took 0.2-0.4 s after every
     command had written its last byte.
     """
-    figure_worker.start_for(sys.argv[1:])  # for python -m ev3drive.apps.cli
+    startup.prepare(sys.argv[1:])  # for python -m ev3drive.apps.cli
     try:
         app()
     except SystemExit as exc:
