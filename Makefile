@@ -33,16 +33,25 @@ $(TEST_STAMP): pyproject.toml | $(VENV_STAMP)
 
 venv: $(TEST_STAMP)
 
+# Python compiles every module it imports; where the environment says not to keep the result
+# (PYTHONDONTWRITEBYTECODE, as on this project's machines) each command compiled the package's
+# modules again (design: 29 of them, 0.05 s a start; benchmarks/bench_cli.py). compileall writes
+# the missing or stale ones (pip does so for the installed libraries, not for an editable one).
+BYTECODE = $(BIN)/python -m compileall -q src
+
 demo: $(DEMO_STAMP)
+	$(BYTECODE)
 	$(BIN)/ev3drive workshop --out $(OUT)
 
 # The suite on every core (pytest-xdist); --dist loadfile keeps a file's tests on one worker,
 # so a module's fixture (the workshop's two runs) is computed once.
 test: $(TEST_STAMP)
+	$(BYTECODE)
 	$(BIN)/ruff check src tests benchmarks notebooks
 	$(BIN)/python -m pytest -n auto --dist loadfile
 
 bench: $(TEST_STAMP)
+	$(BYTECODE)
 	$(BIN)/python benchmarks/run.py
 
 lint: $(TEST_STAMP)

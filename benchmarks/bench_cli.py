@@ -13,7 +13,9 @@ wall time, because the machine is shared and wall time moves with the other jobs
 goal is 10 s per command (issue 16). Set ``EV3DRIVE_BENCH_FIRST_RUN=0`` to skip it.
 
 Between the two, an information table: the garbage collector's own time in ``design`` and two
-commands run with it paused (what the console does, ``ev3drive.apps.startup``) and kept.
+commands run with it paused (what the console does, ``ev3drive.apps.startup``) and kept, and
+what compiling the package's modules costs a start where no bytecode is kept (the Makefile's
+``BYTECODE`` writes it).
 
 Run: ``.venv/bin/python benchmarks/bench_cli.py`` (or ``make bench``).
 """
@@ -143,8 +145,14 @@ try:
     app()
 except SystemExit:
     pass
-print(json.dumps({"seconds": spent, "passes": [s["collections"] for s in gc.get_stats()]}),
-      file=sys.stderr)
+mods = [m.__file__ for n, m in list(sys.modules.items())
+        if n.split(".")[0] == "ev3drive" and getattr(m, "__file__", None)]
+t = time.perf_counter()
+for f in mods:  # what a start pays where no bytecode is kept (the Makefile's BYTECODE)
+    with open(f, encoding="utf-8") as fh:
+        compile(fh.read(), f, "exec")
+print(json.dumps({"seconds": spent, "passes": [s["collections"] for s in gc.get_stats()],
+                  "modules": len(mods), "compile_s": time.perf_counter() - t}), file=sys.stderr)
 """
 
 
@@ -165,8 +173,12 @@ def collector() -> list[dict[str, Any]]:
               f"{sum(spent['seconds']):.3f} s in {sum(spent['passes'])} passes "
               f"(young/middle/full: {', '.join(f'{t:.3f}' for t in spent['seconds'])} s; "
               f"{'/'.join(map(str, spent['passes']))} passes)")
+        print(f"compiling the {spent['modules']} modules of the package it imports: "
+              f"{spent['compile_s']:.3f} s (each start, where no bytecode is kept)")
         cases.append({"case": "collector time in design", "seconds": spent["seconds"],
                       "passes": spent["passes"], "status": "info"})
+        cases.append({"case": "compiling design's modules", "modules": spent["modules"],
+                      "seconds": spent["compile_s"], "status": "info"})
         for name, cmd in (("design --no-figures --json", [*EV, *args]),
                           ("simulate --mode closed-loop --out DIR",
                            [*EV, "simulate", "--mode", "closed-loop", "--out",
