@@ -1,4 +1,6 @@
-"""The compiled lfilter (ev3drive.model._filter) against scipy.signal.lfilter: bit for bit.
+"""ev3drive.model._filter.lfilter (scipy's compiled filter, loaded without scipy.signal)
+against scipy.signal.lfilter: bit for bit, and the public function when that module is not
+there.
 
 The library filters every sampled-loop response with it, so the feasible-Kc limits, the
 design's headroom and the identification's model responses are the numbers scipy would give.
@@ -54,3 +56,21 @@ def test_the_loops_own_filters_equal_scipy():
 def test_refuses_what_it_does_not_filter(b, a, x, match):
     with pytest.raises(ValueError, match=match):
         lfilter(b, a, x)
+
+
+def test_without_scipys_module_the_public_lfilter_is_used(monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    import ev3drive._scipy_ext
+    from ev3drive.model import _filter
+
+    b, a = zoh_coefficients(7.0, 0.1, 0.005, 0.0)
+    x = np.linspace(-1.0, 1.0, 500)
+    with monkeypatch.context() as m:
+        m.setattr(ev3drive._scipy_ext, "load_extension_alone", lambda name: None)
+        _filter._iir.cache_clear()
+        try:
+            assert _filter._iir() is signal.lfilter
+            np.testing.assert_array_equal(lfilter(b, a, x), signal.lfilter(b, a, x))
+        finally:
+            _filter._iir.cache_clear()
+    assert _filter._iir() is not signal.lfilter  # scipy's module again, once it is there

@@ -81,7 +81,7 @@ print("ROOT", scipy.optimize.brentq(lambda x: x * x - 2.0, 0.0, 2.0).hex(),
 
 
 def test_only_scipys_extension_modules_are_loaded_alone() -> None:
-    from ev3drive._jitcache import load_extension_alone
+    from ev3drive._scipy_ext import load_extension_alone
 
     assert load_extension_alone("scipy.optimize._zeros") is sys.modules["scipy.optimize._zeros"]
     assert load_extension_alone("scipy.optimize._no_such_module") is None

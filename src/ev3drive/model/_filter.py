@@ -1,41 +1,48 @@
-"""A compiled ``scipy.signal.lfilter`` for 1-D float64 data, bit for bit the same.
+"""``scipy.signal.lfilter`` for 1-D float64 data, without importing ``scipy.signal``.
 
 Importing ``scipy.signal`` costs 0.4-0.8 s (its array-API wrappers parse hundreds of docstrings
 at import), more than every other import a ``design`` or ``verify`` command makes, and the
-library needs only ``lfilter`` from it. This is scipy's own algorithm (``lfilter.c.src``:
-coefficients divided by ``a[0]`` once, both padded to one length, the transposed direct form
-II with each delay updated as ``(z[i+1] + b[i] x) - a[i] y``; a FIR filter by
-``np.convolve``, as scipy's Python wrapper does), compiled without fast-math licences, so
-every output equals scipy's exactly (``tests/test_filter.py`` compares them on random filters
-and signals, unstable ones included).
+library needs only ``lfilter`` from it. :func:`lfilter` calls what ``scipy.signal.lfilter``
+calls for such data: the compiled ``scipy.signal._sigtools._linear_filter`` (loaded by itself,
+:func:`ev3drive._scipy_ext.load_extension_alone`, 0.4 ms), after the same checks, and
+``np.convolve`` for a FIR filter, as scipy's Python wrapper does; so every output is scipy's
+(``tests/test_filter.py`` compares them on random filters and signals, unstable ones
+included). Should that module be missing or answer wrongly on a known filter when loaded (a
+scipy that renamed it), the public ``scipy.signal.lfilter`` is used: slower to import, not
+different. Before, this was a numba kernel of scipy's algorithm; calling scipy's own code
+keeps numba out of a process that needs nothing else of it (``identify --log``).
 """
 
 from __future__ import annotations
 
-import numpy as np
-from numba import njit
+from collections.abc import Callable
+from functools import cache
 
-from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
+import numpy as np
 
 __all__ = ["lfilter"]
 
+_NAME = "scipy.signal._sigtools"
 
-@njit(cache=True, error_model="numpy")
-def _df2t(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:  # pragma: no cover
-    n = b.size
-    y = np.empty(x.size)
-    z = np.zeros(max(n - 1, 1))
-    for k in range(x.size):
-        xn = x[k]
-        if n > 1:
-            yn = z[0] + b[0] * xn
-            for i in range(n - 2):
-                z[i] = z[i + 1] + xn * b[i + 1] - yn * a[i + 1]
-            z[n - 2] = xn * b[n - 1] - yn * a[n - 1]
-        else:
-            yn = xn * b[0]
-        y[k] = yn
-    return y
+
+@cache
+def _iir() -> Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+    """scipy's compiled IIR filter ``f(b, a, x)`` along the last axis."""
+    from ev3drive._scipy_ext import load_extension_alone
+
+    module = load_extension_alone(_NAME)
+    fn = getattr(module, "_linear_filter", None)
+    if fn is not None:
+        try:  # y[k] = x[k] + 0.5 y[k-1] from rest: 1, 0.5, 0.25; and 1/a[0] applied
+            ok = np.array_equal(fn(np.array([2.0]), np.array([2.0, -1.0]),
+                                   np.array([1.0, 0.0, 0.0]), -1), [1.0, 0.5, 0.25])
+        except Exception:  # noqa: BLE001 - any failure: the public function instead
+            ok = False
+        if ok:
+            return lambda b, a, x: fn(b, a, x, -1)
+    from scipy import signal
+
+    return signal.lfilter
 
 
 def lfilter(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -63,12 +70,7 @@ def lfilter(b: np.ndarray, a: np.ndarray, x: np.ndarray) -> np.ndarray:
         raise ValueError("lfilter needs a[0] != 0")
     if a.size == 1:  # a FIR filter: scipy convolves (same order of sums, same bits)
         return np.convolve(b / a[0], x)[:x.size] if x.size else np.empty(0)
-    m = max(b.size, a.size)
-    bb = np.zeros(m)
-    aa = np.zeros(m)
-    bb[:b.size] = b
-    aa[:a.size] = a
-    a0 = aa[0]
-    bb /= a0  # scipy normalises once, in place, before filtering
-    aa /= a0
-    return _df2t(bb, aa, x)
+    if not x.size:
+        return np.empty(0)
+    with np.errstate(all="ignore"):  # an unstable filter overflows silently, as scipy's does
+        return np.asarray(_iir()(b, a, x), dtype=float)

@@ -7,7 +7,7 @@ design`` (its ``__init__`` loads the whole package: linear programming, the mini
 ``scipy.optimize.brentq`` calls (``scipy.optimize._zeros._brentq``), after the same argument
 checks and with the same test for a NaN function value, so the roots are scipy's to the bit
 (``tests/test_roots.py``). The extension module is loaded by itself under its own name
-(:func:`ev3drive._jitcache.load_extension_alone`); a later ``import scipy.optimize`` finds it
+(:func:`ev3drive._scipy_ext.load_extension_alone`); a later ``import scipy.optimize`` finds it
 loaded and uses it.
 
 That function is not scipy's public API: the module checks it on a known root when it loads it,
@@ -24,7 +24,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from ev3drive._jitcache import load_extension_alone
+from ev3drive._scipy_ext import load_extension_alone
 
 __all__ = ["brentq"]
 

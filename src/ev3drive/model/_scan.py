@@ -13,6 +13,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from ev3drive import _jitcache  # noqa: F401  (the cache folder, before anything compiles)
+
 __all__ = ["first_saturating"]
 
 

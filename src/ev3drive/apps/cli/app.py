@@ -268,7 +268,7 @@ class Ev3DriveGroup(TyperGroup):
 
     def load(self, name: str) -> click.Command:
         """Import the module of command ``name`` and build its click command."""
-        from ev3drive._jitcache import light_blas_import
+        from ev3drive._scipy_ext import light_blas_import
 
         light_blas_import()  # numba's BLAS check without importing the package scipy.linalg
         importlib.import_module(f"ev3drive.apps.cli.{COMMANDS[name][0]}")
