@@ -91,7 +91,7 @@ print("SAME", cython_blas is sys.modules["scipy.linalg.cython_blas"],
 def test_light_blas_import_leaves_a_process_with_scipy_linalg_alone() -> None:
     import scipy.linalg  # noqa: F401
 
-    from ev3drive._jitcache import light_blas_import
+    from ev3drive._scipy_ext import light_blas_import
 
     assert light_blas_import() is False
 
@@ -142,3 +142,48 @@ def test_the_normal_shutdown_when_a_thread_is_left_or_when_asked() -> None:
     assert res.returncode == 0 and "THREAD DONE" in res.stdout and "FAST" not in res.stdout
     off = _exit_probe(["--version"], env={"EV3DRIVE_FAST_EXIT": "0"})
     assert off.returncode == 0 and "ATEXIT RAN" in off.stdout and "FAST" not in off.stdout
+
+
+def _uniform_log(path: Path) -> Path:
+    """A log sampled every 10 ms exactly: G = 7/(s(0.1 s+1)) on a 50 % step, in closed form."""
+    import numpy as np
+
+    t = np.arange(0, 301) * 0.01
+    angle = 7.0 * 50.0 * (t - 0.1 * (1.0 - np.exp(-t / 0.1)))
+    lines = ["time_s,command,angle_left,angle_right"]
+    lines += [f"{a:.2f},50,{b:.6f},{b:.6f}" for a, b in zip(t, angle, strict=True)]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_identify_of_a_uniformly_sampled_log_loads_neither_numba_nor_the_schema(
+        tmp_path: Path) -> None:
+    """Such a log is filtered by scipy's compiled filter (model/_filter.py), and no robot
+    option was given to check, so neither numba nor the parameter schema loads (pydantic
+    does: typer's own option parsing imports it); Km and Tm come out as the closed form put
+    in."""
+    import json
+
+    log = _uniform_log(tmp_path / "step.csv")
+    probe = _PROBE.format(args=["identify", "--log", str(log), "--json", "--no-figures",
+                                "--delay", "none", "--out", str(tmp_path / "i")],
+                          heavy=("numba", "ev3drive.io.schema", "scipy.signal"))
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    out = res.stdout
+    assert out.rstrip().endswith("LOADED []"), out[-400:]
+    doc = json.loads(out[: out.rindex("LOADED")])
+    assert sorted(doc["wheels"]) == ["left", "right"]
+    for wheel in doc["wheels"].values():
+        assert wheel["km"] == pytest.approx(7.0, rel=1e-6)
+        assert wheel["tm_s"] == pytest.approx(0.1, rel=1e-6)
+
+
+def test_identify_with_a_log_still_checks_the_robot_options_given(tmp_path: Path) -> None:
+    log = _uniform_log(tmp_path / "step.csv")
+    res = _exit_probe(["identify", "--log", str(log), "--battery-v", "-1", "--no-figures",
+                       "--out", str(tmp_path / "i")])
+    assert res.returncode == 2, res.stderr[-2000:]
+    assert res.stderr.splitlines()[0].startswith("error: --battery-v = -1.0: ")
+    assert not (tmp_path / "i").exists()

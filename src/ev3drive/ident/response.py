@@ -18,12 +18,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from numba import njit
 
 from ev3drive.errors import Ev3DriveError
 from ev3drive.ident.logs import _UNIFORM_RTOL  # the same test of uniform sampling as the logs'
 from ev3drive.model._filter import lfilter
-from ev3drive.model.motor import zoh_coefficients, zoh_terms
+from ev3drive.model.motor import zoh_coefficients
 
 __all__ = ["simulate_model", "fit_percent"]
 
@@ -34,47 +33,16 @@ def _frozen(a: Any) -> np.ndarray:
     return arr
 
 
-_zoh_terms = njit(cache=True)(zoh_terms)  # the one ZOH formula, compiled for the kernel
-
-
-@njit(cache=True)  # the step-by-step kernel for logs with jittery time stamps
-def _events_kernel(t: np.ndarray, u: np.ndarray, km: float, tm: float, delay: float,
-                   theta0: float, w0: float, out: np.ndarray) -> None:  # pragma: no cover
-    k_n = t.size
-    th = theta0
-    w = w0
-    out[0] = th
-    tc = t[0]
-    j = -1
-    while j + 1 < k_n and t[j + 1] + delay <= tc:
-        j += 1
-    for k in range(1, k_n):
-        tend = t[k]
-        while True:
-            nxt = t[j + 1] + delay if j + 1 < k_n else np.inf
-            seg = min(nxt, tend)
-            h = seg - tc
-            if h > 0.0:
-                uj = u[j] if j >= 0 else 0.0
-                e1, g = _zoh_terms(h, tm)  # g = h - tm e1 without cancellation
-                th = th + tm * e1 * w + km * uj * g
-                w = (1.0 - e1) * w + km * e1 * uj
-                tc = seg
-            if nxt <= tend:
-                j += 1
-            else:
-                break
-        out[k] = th
-
-
 def _unit_response(t: np.ndarray, u: np.ndarray, tm: float, delay: float, ts: float,
                    uniform: bool) -> np.ndarray:
     """Response to ``u`` of G with Km = 1 and zero initial state."""
     if uniform:
         b, a = zoh_coefficients(1.0, tm, ts, delay)
         return lfilter(b, a, u)
+    from ev3drive.ident._events import events_kernel  # numba: only for jittery time stamps
+
     out = np.empty(t.size)
-    _events_kernel(t, u, 1.0, tm, delay, 0.0, 0.0, out)
+    events_kernel(t, u, 1.0, tm, delay, 0.0, 0.0, out)
     return out
 
 

@@ -185,8 +185,13 @@ def identify_command(
     if sweep and (log is not None or km is not None):
         raise ParameterError("--sweep", True, "runs the simulator; not with --log or --km/--tm")
     f_hz = freq
-    cfg, _ = build_config(None, mode="identify", battery_v=battery, mass_kg=mass,
-                          allow_implausible=allow_implausible, preset=preset_name(preset))
+    cfg = None
+    # the simulated robot's options, checked before any work; a log never uses them, and with
+    # none given there is nothing to check (so a log's fit loads no simulator, nor numba)
+    if log is None or battery is not None or mass is not None or preset is not None \
+            or allow_implausible:
+        cfg, _ = build_config(None, mode="identify", battery_v=battery, mass_kg=mass,
+                              allow_implausible=allow_implausible, preset=preset_name(preset))
 
     if sweep:
         _run_sweep(cfg.robot, sweep_vm, sweep_freq, sweep_battery, sweep_mass, delay, out_path,
