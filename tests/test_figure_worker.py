@@ -142,3 +142,18 @@ def test_stop_returns_only_when_no_figure_process_can_write(tmp_path: Path) -> N
     written, waited_s = res.stdout.split()
     assert written == "1"  # the second process's file exists when stop() returns
     assert 0.3 <= float(waited_s) < 10
+
+
+def test_a_failing_block_ends_the_figure_processes_before_its_cleanup(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    # what a command's staging block relies on: any failure, an interrupt included, stops the
+    # figure processes before staged_output removes the folder (a job a cut-short draw() sent
+    # has no Drawing to stop it)
+    stopped: list[str] = []
+    monkeypatch.setattr(figure_worker, "stop", lambda: stopped.append("stop"))
+    with figure_worker.stopped_on_error():
+        pass
+    assert stopped == []
+    with pytest.raises(KeyboardInterrupt), figure_worker.stopped_on_error():
+        raise KeyboardInterrupt
+    assert stopped == ["stop"]

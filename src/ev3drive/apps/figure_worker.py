@@ -23,16 +23,17 @@ in process do not.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
 import pickle
 import struct
 import sys
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
-__all__ = ["Drawing", "draw", "processes", "start", "stop", "FIGURE_MODULES", "NO_DRAWING",
-           "WORKER_ENV"]
+__all__ = ["Drawing", "draw", "processes", "start", "stop", "stopped_on_error",
+           "FIGURE_MODULES", "NO_DRAWING", "WORKER_ENV"]
 
 #: Set to 0 to draw every figure in the command's own process.
 WORKER_ENV = "EV3DRIVE_FIGURE_WORKER"
@@ -287,6 +288,21 @@ def stop() -> None:
     finally:
         if old is not None:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+@contextlib.contextmanager
+def stopped_on_error() -> Iterator[None]:
+    """End the figure processes (:func:`stop`) if the block fails, an interrupt included.
+
+    A command enters it first thing inside its staging folder's block, so whatever the figure
+    processes were sent, even by a :func:`draw` that a signal cut short before it returned its
+    :class:`Drawing`, stops before the folder is removed.
+    """
+    try:
+        yield
+    except BaseException:
+        stop()
+        raise
 
 
 class Drawing:

@@ -45,7 +45,7 @@ from ev3drive.apps.cli.options import (
     number_list,
     preset_name,
 )
-from ev3drive.apps.figure_worker import draw
+from ev3drive.apps.figure_worker import draw, stopped_on_error
 from ev3drive.errors import ParameterError
 from ev3drive.io.output import check_out_dir
 
@@ -226,7 +226,7 @@ def identify_command(
     if km is not None and tm is not None:
         cmp = compare_by_hand(data, km, tm)
         doc.update(mode="by_hand", data=_data_summary(data), **cmp.to_dict())
-        with staged_output(out_path) as stage:
+        with staged_output(out_path) as stage, stopped_on_error():
             doc["files"] = ["identify.json"]
             with draw("ident:write_figure", "compare", cmp, stage / "compare.png",
                       run=figures) as fig:
@@ -250,7 +250,7 @@ def identify_command(
     res = identify(data, fit_delay=fit_delay)
     # each figure is drawn as soon as its result exists (from the console, by the figure
     # processes, apps/figure_worker.py, while the rest is computed here)
-    with staged_output(out_path) as stage, contextlib.ExitStack() as drawing:
+    with staged_output(out_path) as stage, stopped_on_error(), contextlib.ExitStack() as drawing:
         fit_fig = drawing.enter_context(draw("ident:write_figure", "fit", res,
                                              stage / "fit.png", run=figures))
         mis = explain_mismatch(res, config=cfg)
@@ -339,8 +339,8 @@ def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | 
                  progress=lambda done, total, msg: update(done, msg, total=total))
     doc = {**sw.to_dict(), "mode": "sweep",
            "files": ["sweep.json", "ranges.json", *(["sweep.png"] if figures else [])]}
-    with staged_output(out) as stage, draw("ident:write_figure", "sweep", sw,
-                                           stage / "sweep.png", run=figures) as fig:
+    with staged_output(out) as stage, stopped_on_error(), \
+            draw("ident:write_figure", "sweep", sw, stage / "sweep.png", run=figures) as fig:
         sw.write_ranges(stage / "ranges.json")
         write_json(stage / "sweep.json", doc)
         fig.result()

@@ -21,7 +21,7 @@ from ev3drive.apps.cli.options import (
     thdot_ref_opt,
     whole,
 )
-from ev3drive.apps.figure_worker import draw, processes
+from ev3drive.apps.figure_worker import draw, processes, stopped_on_error
 from ev3drive.errors import ParameterError
 from ev3drive.io.output import check_out_dir, staged_output
 from ev3drive.sim.run import simulate
@@ -141,7 +141,7 @@ def simulate_cmd(
     else:
         result = simulate(config)
     formats = ("png", "svg") if svg else ("png",)
-    with staged_output(out_path) as stage:
+    with staged_output(out_path) as stage, stopped_on_error():
         # matplotlib is imported only when figures are asked for; from the console they are
         # drawn by the figure processes (apps/figure_worker.py) while the CSV is written here
         n = processes()
