@@ -75,12 +75,18 @@ def test_the_console_entries_pause_the_collector_for_those_commands(
     assert res.stderr.splitlines()[-1] == f"GC {enabled}"
 
 
-def test_in_process_calls_keep_the_collector() -> None:
+def test_in_process_calls_leave_the_collector_as_it_was() -> None:
     import gc
 
     from typer.testing import CliRunner
 
     from ev3drive.apps.cli import app
 
-    assert CliRunner().invoke(app, ["design", "--help"]).exit_code == 0
-    assert gc.isenabled()
+    for state in (True, False):  # whatever the calling process chose
+        was = gc.isenabled()
+        (gc.enable if state else gc.disable)()
+        try:
+            assert CliRunner().invoke(app, ["design", "--help"]).exit_code == 0
+            assert gc.isenabled() is state
+        finally:
+            (gc.enable if was else gc.disable)()
