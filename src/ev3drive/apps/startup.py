@@ -7,15 +7,16 @@
 (``ev3drive`` = :func:`ev3drive.__main__.main`, and ``python -m ev3drive.apps.cli``); library
 calls and ``app()`` in process (the tests) leave the collector as it is.
 
-Why the collector: the collector's own time in ``design --no-figures --json`` is 0.12-0.14 s
-of its 0.8-1.0 s (268 young, 24 middle and 2 full passes, the full ones 0.08-0.09 s, over the
+Why the collector: the collector's own time in ``design --no-figures --json`` is 0.10-0.17 s of
+its 0.8-1.0 s (about 270 young, 24 middle and 2 full passes, the full ones 0.07-0.12 s, over the
 objects numba, typer and the library create at start-up: ``benchmarks/bench_cli.py`` times it
 with a ``gc.callbacks`` hook and runs the commands with and without it). These commands end
-within seconds and build few reference cycles (arrays and frozen dataclasses; figures are
-closed explicitly), so memory stays as it was: peak RSS 330 MB against 323 MB for ``design``
-with figures, 361 MB against 356 MB for ``workshop --robots 0`` (``/usr/bin/time -f %M``).
-Reference counting still frees everything else at once. The server (``studio``) and the
-population commands keep the collector; ``EV3DRIVE_PAUSE_GC=0`` keeps it for every command.
+within seconds and build few reference cycles besides their figures' (arrays and frozen
+dataclasses), which then stay until the process ends; memory stays about as it was: peak RSS 330
+MB against 323 MB for ``design`` with figures, 361 MB against 356 MB for ``workshop --robots 0``
+(``/usr/bin/time -f %M``). Reference counting still frees everything else at once. The server
+(``studio``) and the population commands keep the collector; ``EV3DRIVE_PAUSE_GC=0`` keeps it
+for every command.
 """
 
 from __future__ import annotations
