@@ -14,9 +14,10 @@ with a ``gc.callbacks`` hook and runs the commands with and without it). These c
 within seconds and build few reference cycles besides their figures' (arrays and frozen
 dataclasses), which then stay until the process ends; memory stays about as it was: peak RSS 330
 MB against 323 MB for ``design`` with figures, 361 MB against 356 MB for ``workshop --robots 0``
-(``/usr/bin/time -f %M``). Reference counting still frees everything else at once. The server
-(``studio``) and the population commands keep the collector; ``EV3DRIVE_PAUSE_GC=0`` keeps it
-for every command.
+and 368 MB against 362 MB for ``workshop --robots 1000`` (``/usr/bin/time -f %M``; its
+``results.json`` the same bytes, 11.6 s against 13.1 s). Reference counting still frees
+everything else at once. The server (``studio``) and the population commands keep the collector;
+``EV3DRIVE_PAUSE_GC=0`` keeps it for every command.
 """
 
 from __future__ import annotations
