@@ -35,7 +35,7 @@ venv: $(TEST_STAMP)
 
 # Python compiles every module it imports; where the environment says not to keep the result
 # (PYTHONDONTWRITEBYTECODE, as on this project's machines) each command compiled the package's
-# modules again (design: 29 of them, 0.05 s a start; benchmarks/bench_cli.py). compileall writes
+# modules again (design: 30 of them, 0.05 s a start; benchmarks/bench_cli.py). compileall writes
 # the missing or stale ones (pip does so for the installed libraries, not for an editable one).
 BYTECODE = $(BIN)/python -m compileall -q src
 
