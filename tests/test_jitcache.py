@@ -39,3 +39,41 @@ def test_two_processes_compile_a_cold_kernel_once(tmp_path: Path) -> None:
     assert lines[0] == "compiled"
     markers = list((tmp_path / "cache").glob("ev3drive-*/warm-test-kernel"))
     assert len(markers) == 1
+
+
+# The child of `fork=True`: a fork of the caller when only one thread runs (it has what the
+# caller imported; its output is discarded), a new interpreter when another thread runs or
+# without `fork` (the batch kernel's code, which runs OpenMP threads); failing code leaves no
+# marker, so the caller compiles in-process.
+_FORK_CALLER = """
+import sys, threading, time, types
+import json  # imported by the caller only: a fork child has it, a new interpreter does not
+from ev3drive import _jitcache
+log, mode = sys.argv[1], sys.argv[2]
+fake = types.SimpleNamespace(signatures=[])
+code = (f"import os, sys; print('noise'); open({log!r}, 'a').write("
+        f"str('json' in sys.modules) + ' ' + os.environ['EV3DRIVE_COMPILING'] + chr(10))")
+if mode == "thread":
+    threading.Thread(target=time.sleep, args=(2,)).start()
+if mode == "fails":
+    code = "raise RuntimeError('no compile')"
+_jitcache.ensure_cached(fake, "k-" + mode, code, fork=mode != "nofork")
+print("returned", flush=True)
+"""
+
+
+def test_a_single_threaded_caller_forks_its_compile_child(tmp_path: Path) -> None:
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env.pop("EV3DRIVE_COMPILING", None)
+    seen = {}
+    for mode in ("fork", "thread", "nofork", "fails"):
+        log = tmp_path / f"{mode}.txt"
+        res = subprocess.run([sys.executable, "-c", _FORK_CALLER, str(log), mode], env=env,
+                             capture_output=True, text=True, timeout=120)
+        assert res.returncode == 0, res.stderr
+        assert res.stdout == "returned\n"  # the child's print went nowhere
+        seen[mode] = log.read_text() if log.exists() else None
+        markers = list((tmp_path / "cache").glob(f"ev3drive-*/warm-k-{mode}"))
+        assert len(markers) == (0 if mode == "fails" else 1), mode
+    assert seen == {"fork": "True 1\n", "thread": "False 1\n", "nofork": "False 1\n",
+                    "fails": None}

@@ -54,7 +54,7 @@ _WARM_LOCK = threading.Lock()
 _WARMED: set[str] = set()
 
 
-def ensure_cached(dispatcher: Any, name: str, code: str) -> None:
+def ensure_cached(dispatcher: Any, name: str, code: str, *, fork: bool = False) -> None:
     """Make sure numba's cache holds ``dispatcher`` before this process first calls it.
 
     Parameters
@@ -66,6 +66,10 @@ def ensure_cached(dispatcher: Any, name: str, code: str) -> None:
         process has compiled it into the cache.
     code : str
         Python code the child runs to compile it (a short run with the real argument types).
+    fork : bool
+        The child may be a fork of this process (:func:`_run_child`), which has numba and the
+        library imported already; only for code that runs no parallel kernel (an OpenMP
+        runtime started before a fork does not work in the child).
 
     Nothing happens when the function is already compiled or loaded here, when the marker
     exists, or inside such a child. If the child cannot run, the caller compiles in-process
@@ -86,17 +90,62 @@ def ensure_cached(dispatcher: Any, name: str, code: str) -> None:
         with _file_lock(cache_dir() / f".warm-{name}.lock"):
             if marker.exists():
                 return
-            try:
-                done = subprocess.run([sys.executable, "-c", code], capture_output=True,
-                                      text=True, env={**os.environ, _WARM_ENV: "1"},
-                                      timeout=900)
-            except (OSError, subprocess.SubprocessError):
-                return
-            if done.returncode == 0:
+            if _run_child(code, fork=fork):
                 try:
                     marker.write_text("compiled by a child process\n", encoding="utf-8")
                 except OSError:
                     pass
+
+
+def _run_child(code: str, *, fork: bool) -> bool:
+    """Run ``code`` in a child process with :data:`_WARM_ENV` set; True if it succeeded.
+
+    With ``fork``, and where the platform forks and only this thread runs, the child is a fork
+    of this process: it starts with numba and the library imported, which saves the 0.4-0.5 s
+    of CPU a new interpreter spends importing them (``benchmarks/README.md``, first runs). Its
+    output is discarded and its collector on, as in a new interpreter. Else, or if the fork
+    fails, a new interpreter runs ``code`` (at most 15 minutes).
+    """
+    if fork and hasattr(os, "fork") and threading.active_count() == 1:
+        for stream in (sys.stdout, sys.stderr):  # nothing buffered is written twice
+            if stream is not None:
+                stream.flush()
+        try:
+            pid = os.fork()
+        except OSError:
+            pid = -1
+        if pid == 0:  # the child: never returns
+            status = 1
+            try:
+                import gc
+
+                gc.enable()
+                os.environ[_WARM_ENV] = "1"
+                devnull = os.open(os.devnull, os.O_WRONLY)
+                os.dup2(devnull, 1)
+                os.dup2(devnull, 2)
+                exec(compile(code, "<ev3drive warm-up>", "exec"), {"__name__": "__warm__"})
+                status = 0
+            except BaseException:  # noqa: BLE001, S110 - the parent compiles in-process
+                pass
+            finally:
+                os._exit(status)
+        if pid > 0:
+            try:
+                _, status = os.waitpid(pid, 0)
+            except BaseException:  # an interrupt: the child must not outlive the wait
+                import signal
+
+                os.kill(pid, signal.SIGKILL)
+                os.waitpid(pid, 0)
+                raise
+            return os.waitstatus_to_exitcode(status) == 0
+    try:
+        done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                              env={**os.environ, _WARM_ENV: "1"}, timeout=900)
+    except (OSError, subprocess.SubprocessError):
+        return False
+    return done.returncode == 0
 
 
 @contextlib.contextmanager

@@ -253,7 +253,8 @@ def _from_cache(which: str, kind: int) -> None:
     a child process if it is not, so the first run gives the bytes of every later run)."""
     disp = (LOOPS if which == "loop" else BATCHES)[kind]
     _jitcache.ensure_cached(disp, f"{which}-{kind}", "from ev3drive.sim.run import "
-                            f"warm_kernel; warm_kernel({which!r}, {kind})")
+                            f"warm_kernel; warm_kernel({which!r}, {kind})",
+                            fork=which == "loop")  # the batch kernel runs on OpenMP threads
 
 
 def _make_loop(kind: int):  # noqa: ANN202  (returns a numba dispatcher)

@@ -59,7 +59,7 @@ def replay_commands(p: np.ndarray, time_s: np.ndarray, command_pct: np.ndarray,
     gives the bytes of every later one: :func:`ev3drive._jitcache.ensure_cached`).
     """
     _jitcache.ensure_cached(_replay, "replay", "from ev3drive.sim.replay import warm_replay; "
-                            "warm_replay()")
+                            "warm_replay()", fork=True)
     return _replay(p, np.ascontiguousarray(time_s, dtype=float),
                    np.ascontiguousarray(command_pct, dtype=float), float(h_max))
 
