@@ -56,7 +56,11 @@ def test_the_figure_processes_start_for_a_command_that_draws(
 
 
 def test_the_short_commands_and_only_they_run_without_the_collector() -> None:
+    from ev3drive.apps.cli.app import COMMANDS
+
     assert COLLECTOR_OFF == {"simulate", "identify", "design", "workshop"}
+    assert COLLECTOR_OFF <= set(COMMANDS)  # a misspelt name would pause nothing
+    assert "studio" not in COLLECTOR_OFF  # the server runs for hours
 
 
 @pytest.mark.parametrize(("entry", "args", "env", "enabled"), [

@@ -256,7 +256,7 @@ def stop() -> None:
     """End the figure processes (killed: whatever they were drawing is abandoned), reap them.
 
     Registered with ``atexit`` by :func:`start`; a command that fails with a drawing pending
-    calls it (:meth:`Drawing.__exit__`) before its staging folder is removed. It returns once
+    calls it (:func:`stopped_on_error`) before its staging folder is removed. It returns once
     every figure process has closed its reply pipe (:func:`_drain`), so no figure is written
     into a folder already cleaned up. Without figure processes, nothing.
     """
@@ -308,8 +308,8 @@ def stopped_on_error() -> Iterator[None]:
 class Drawing:
     """A pending (or finished) drawing; :meth:`result` waits for it.
 
-    As a context manager it ends the figure processes if the block fails with the drawing
-    pending, so the files they were writing stop before the caller cleans up.
+    A block that fails with drawings pending ends the figure processes through
+    :func:`stopped_on_error`, which the caller enters around the block.
     """
 
     def __init__(self, worker: _Worker | None = None, seq: int = 0, value: object = None,
@@ -318,14 +318,6 @@ class Drawing:
         self._seq = seq
         self._value = value
         self._error = error
-
-    def __enter__(self) -> Drawing:
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, *_: object) -> None:
-        if exc_type is not None and self._worker is not None:
-            self._worker = None
-            stop()
 
     def result(self) -> Any:
         """The drawing function's return value; its exception raised again if it failed.

@@ -16,7 +16,6 @@ Files written to ``--out`` (all or nothing, through :func:`ev3drive.io.output.st
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import math
 from pathlib import Path
@@ -228,11 +227,11 @@ def identify_command(
         doc.update(mode="by_hand", data=_data_summary(data), **cmp.to_dict())
         with staged_output(out_path) as stage, stopped_on_error():
             doc["files"] = ["identify.json"]
-            with draw("ident:write_figure", "compare", cmp, stage / "compare.png",
-                      run=figures) as fig:
-                if figures:
-                    fig.result()
-                    doc["files"].append("compare.png")
+            fig = draw("ident:write_figure", "compare", cmp, stage / "compare.png",
+                       run=figures)
+            if figures:
+                fig.result()
+                doc["files"].append("compare.png")
             write_json(stage / "identify.json", doc)
         if json_out:
             print_json(doc)
@@ -250,12 +249,11 @@ def identify_command(
     res = identify(data, fit_delay=fit_delay)
     # each figure is drawn as soon as its result exists (from the console, by the figure
     # processes, apps/figure_worker.py, while the rest is computed here)
-    with staged_output(out_path) as stage, stopped_on_error(), contextlib.ExitStack() as drawing:
-        fit_fig = drawing.enter_context(draw("ident:write_figure", "fit", res,
-                                             stage / "fit.png", run=figures))
+    with staged_output(out_path) as stage, stopped_on_error():
+        fit_fig = draw("ident:write_figure", "fit", res, stage / "fit.png", run=figures)
         mis = explain_mismatch(res, config=cfg)
-        mis_fig = drawing.enter_context(draw("ident:write_figure", "mismatch", mis,
-                                             stage / "mismatch.png", run=figures))
+        mis_fig = draw("ident:write_figure", "mismatch", mis, stage / "mismatch.png",
+                       run=figures)
         doc.update(mode="fit", fit_delay=fit_delay, **res.to_dict(), mismatch=mis.to_dict())
         real = None
         if log is not None:
@@ -339,8 +337,8 @@ def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | 
                  progress=lambda done, total, msg: update(done, msg, total=total))
     doc = {**sw.to_dict(), "mode": "sweep",
            "files": ["sweep.json", "ranges.json", *(["sweep.png"] if figures else [])]}
-    with staged_output(out) as stage, stopped_on_error(), \
-            draw("ident:write_figure", "sweep", sw, stage / "sweep.png", run=figures) as fig:
+    with staged_output(out) as stage, stopped_on_error():
+        fig = draw("ident:write_figure", "sweep", sw, stage / "sweep.png", run=figures)
         sw.write_ranges(stage / "ranges.json")
         write_json(stage / "sweep.json", doc)
         fig.result()

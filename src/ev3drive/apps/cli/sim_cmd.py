@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any
@@ -145,17 +144,14 @@ def simulate_cmd(
         # matplotlib is imported only when figures are asked for; from the console they are
         # drawn by the figure processes (apps/figure_worker.py) while the CSV is written here
         n = processes()
-        with contextlib.ExitStack() as drawing:
-            shares = [drawing.enter_context(
-                draw("sim:write_scopes", result, stage, formats, run=figures,
-                     part=k, parts=n)) for k in range(n)]
-            if comp is not None:
-                shares.append(drawing.enter_context(
-                    draw("sim:write_sync_xy", comp.without, comp.with_sync, comp.kp,
-                         stage / f"{result.stem}_sync_xy", formats, run=figures)))
-            written = list(result.write_csv(stage / f"{result.stem}.csv"))
-            for share in shares:
-                written += share.result() or []
+        shares = [draw("sim:write_scopes", result, stage, formats, run=figures, part=k,
+                       parts=n) for k in range(n)]
+        if comp is not None:
+            shares.append(draw("sim:write_sync_xy", comp.without, comp.with_sync, comp.kp,
+                               stage / f"{result.stem}_sync_xy", formats, run=figures))
+        written = list(result.write_csv(stage / f"{result.stem}.csv"))
+        for share in shares:
+            written += share.result() or []
     files = [str(out_path / p.name) for p in written]
     applied = [float(abs(result.command_pct[:, i]).max()) for i in (0, 1)]
     sync_doc = None if comp is None else comp.to_dict() | {
