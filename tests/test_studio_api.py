@@ -523,6 +523,29 @@ def test_studio_command_help_and_bad_ports():
     assert busy.exit_code == 2 and "cannot serve" in busy.output
 
 
+def test_shutdown_returns_once_the_serve_loop_has_ended_with_a_connection_kept_alive():
+    # uvicorn never resets its own ``started``: a shutdown that waited on it always ran to its
+    # 5 s bound, whether or not the server had stopped
+    s, th = start_background("127.0.0.1", 0, warm=False)
+    never = server_mod.make_server("127.0.0.1", 0)
+    try:
+        host, port = s.server_address[:2]
+        conn = http.client.HTTPConnection(host, port, timeout=30)
+        conn.request("GET", "/")
+        assert conn.getresponse().read()  # the connection stays open (keep-alive)
+        assert not s.stopped
+        s.shutdown()
+        assert s.stopped and not th.is_alive()
+        conn.close()
+        never.shutdown()  # a server that never served returns at once and is not "stopped"
+        assert not never.stopped
+    finally:
+        s.server_close()
+        never.server_close()
+    with pytest.raises(ConnectionRefusedError), socket.create_connection((host, port), 5):
+        pass
+
+
 @pytest.mark.parametrize("target", ["pybricks", "ev3dev", "c"])
 def test_programs_are_the_files_the_export_command_writes(srv, target, tmp_path: Path):
     status, r = post(srv, "/api/programs", {"controls": {"kc": 3.5}, "target": target})

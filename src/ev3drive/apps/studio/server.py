@@ -640,6 +640,10 @@ class StudioServer:
             log_config=None, access_log=False, server_header=False, date_header=False,
             timeout_keep_alive=30, timeout_graceful_shutdown=2)
         self._server = uvicorn.Server(config)
+        # set when the serve loop has returned; uvicorn's own ``started`` is never reset, so a
+        # wait on it ran to its bound every time (5 s a shutdown)
+        self._serving = False
+        self._done = threading.Event()
 
     @property
     def url(self) -> str:
@@ -653,16 +657,28 @@ class StudioServer:
         """True once uvicorn accepts connections."""
         return bool(self._server.started)
 
+    @property
+    def stopped(self) -> bool:
+        """True once a serve loop that was started has returned."""
+        return self._done.is_set()
+
     def serve_forever(self) -> None:
         """Serve until :meth:`shutdown` (or Ctrl-C, when called from the main thread)."""
-        self._server.run(sockets=[self._sock])
+        self._serve(lambda: self._server.run(sockets=[self._sock]))
+
+    def _serve(self, run: Callable[[], object]) -> None:
+        self._serving = True
+        try:
+            run()
+        finally:
+            self._done.set()
 
     def shutdown(self) -> None:
-        """Ask the server to stop and wait (a few seconds at most) for it."""
+        """Ask the server to stop and wait until its serve loop has returned (5 s at most:
+        uvicorn gives a request in flight 2 s, then closes it)."""
         self._server.should_exit = True
-        end = time.monotonic() + 5.0
-        while self._server.started and time.monotonic() < end:
-            time.sleep(0.01)
+        if self._serving:
+            self._done.wait(5.0)
 
     def server_close(self) -> None:
         """Close the listening socket."""
@@ -692,7 +708,7 @@ def start_background(host: str = "127.0.0.1", port: int = 0, *, warm: bool = Tru
         warm_up()
 
     def run() -> None:
-        asyncio.run(srv._server.serve(sockets=[srv._sock]))
+        srv._serve(lambda: asyncio.run(srv._server.serve(sockets=[srv._sock])))
 
     th = threading.Thread(target=run, name="ev3drive-studio", daemon=True)
     th.start()
