@@ -100,3 +100,35 @@ def test_first_run_on_a_cold_cache_gives_the_bytes_of_every_later_run(tmp_path):
         csvs.append((out / "closed-loop-disturbance.csv").read_bytes())
     assert csvs[0] == csvs[1]
     assert list((tmp_path / "cache").glob("ev3drive-*/warm-loop-0"))  # compiled by a child
+
+
+def test_each_motor_helper_is_compiled_once_for_both_motors(tmp_path):
+    """The motor helpers of model/plant.py take the motor's block of the coefficients, a tuple
+    of one type for both motors; an offset argument made numba compile each helper once per
+    literal offset (0 and 17), 1.5 s more of a stick-slip robot's first run. Compiled here in
+    a fresh interpreter with an empty cache, so that numba types every callee in process."""
+    import os
+    import subprocess
+    import sys
+
+    code = """
+from ev3drive.model import body, plant
+from ev3drive.model.presets import preset
+from ev3drive.sim.config import SimConfig, pack_params
+p = pack_params(SimConfig.lab_run("closed-loop").replace(robot=preset("bench")))
+q, c, s = plant.derive_coeffs(p), body.derive_body(p), plant.INITIAL_STATE
+plant.robot_rhs(s, 0.3, 0.3, 0.0, 0.0, q)
+plant.robot_rhs_st(s, 0.3, 0.3, 0.0, 0.0, q, 0.0, 1.0)
+plant.event_value(q, s, 1, 0.0)
+plant.switch_mode(q, s, 0, 0.0)
+body.body_rhs(s, body.BODY_INITIAL, 0.3, 0.3, 0.0, 0.0, q, c, (0.0, 1.0, 0.0, 0.0))
+body._traction_now(s, body.BODY_INITIAL, 0.0, 0.0, q, c, 0.0, 0.0)
+for f in (plant._gear_torque, plant._motor, plant._motor_st, plant.drive_torque_j):
+    print(f.__name__, len(f.signatures))
+"""
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         timeout=600)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ["_gear_torque", "1", "_motor", "1", "_motor_st", "1",
+                                  "drive_torque_j", "1"]

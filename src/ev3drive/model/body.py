@@ -197,10 +197,11 @@ def body_rhs(s: tuple, sb: tuple, duty_l: float, duty_r: float, tq_l: float, tq_
     (tuple of 14 float, tuple of 3 float)
     """
     v_bus = q[Q_VOC] - q[Q_RB] * (duty_l * s[0] + duty_r * s[3])
-    tg_l = _gear_torque(q, 0, s[1], s[6], s[2], s[8])
-    tg_r = _gear_torque(q, QM, s[4], s[7], s[5], s[9])
-    di_l, dw_l = _motor_st(q, 0, duty_l * v_bus, s[0], s[2], tg_l, modes[0])
-    di_r, dw_r = _motor_st(q, QM, duty_r * v_bus, s[3], s[5], tg_r, modes[1])
+    ql, qr = q[0:QM], q[QM:Q_VOC]  # each motor's block (plant.robot_rhs)
+    tg_l = _gear_torque(ql, s[1], s[6], s[2], s[8])
+    tg_r = _gear_torque(qr, s[4], s[7], s[5], s[9])
+    di_l, dw_l = _motor_st(ql, duty_l * v_bus, s[0], s[2], tg_l, modes[0])
+    di_r, dw_r = _motor_st(qr, duty_r * v_bus, s[3], s[5], tg_r, modes[1])
     tau_l, tau_r = _wheel_torques(s, q, tg_l, tg_r, tq_l, tq_r)
     v, w = sb[0], sb[1]
     ag0, ag1 = _body_accel_free(c, v, w)
@@ -239,8 +240,8 @@ def _rk4(h: float, s: tuple, sb: tuple, duty_l: float, duty_r: float, tq_l: floa
 @njit(cache=True, error_model="numpy")
 def _traction_now(s: tuple, sb: tuple, tq_l: float, tq_r: float, q: tuple, c: tuple,
                   grip_l: float, grip_r: float) -> tuple[float, float]:
-    tg_l = _gear_torque(q, 0, s[1], s[6], s[2], s[8])
-    tg_r = _gear_torque(q, QM, s[4], s[7], s[5], s[9])
+    tg_l = _gear_torque(q[0:QM], s[1], s[6], s[2], s[8])
+    tg_r = _gear_torque(q[QM:Q_VOC], s[4], s[7], s[5], s[9])
     tau_l, tau_r = _wheel_torques(s, q, tg_l, tg_r, tq_l, tq_r)
     ag0, ag1 = _body_accel_free(c, sb[0], sb[1])
     return traction(c, tau_l, tau_r, ag0, ag1, grip_l, grip_r)

@@ -281,7 +281,7 @@ def disturbance_torque(t: float, q: tuple, pushes: np.ndarray) -> tuple[float, f
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _gear_torque(q: tuple, qb: int, thm: float, thw: float, wm: float, ww: float) -> float:
+def _gear_torque(m: tuple, thm: float, thw: float, wm: float, ww: float) -> float:
     # Backlash: a dead zone of half-width `half` between motor and wheel, then a stiff damped
     # contact. The dead zone's corners are rounded by quadratic blends of half-width `eps`, so
     # the torque and its slope are continuous (C1) and RK4 keeps its accuracy through contacts;
@@ -289,26 +289,25 @@ def _gear_torque(q: tuple, qb: int, thm: float, thw: float, wm: float, ww: float
     # free-play case first and reciprocals precomputed: the cheapest branch order measured.
     d = thm - thw
     ad = abs(d)
-    lo = q[qb + Q_BL_LO]
+    lo = m[Q_BL_LO]
     if ad <= lo:
         return 0.0
     a = ad - lo
-    if a >= 2.0 * q[qb + Q_BL_EPS]:
-        dz = ad - q[qb + Q_HALF]
+    if a >= 2.0 * m[Q_BL_EPS]:
+        dz = ad - m[Q_HALF]
         engaged = 1.0
     else:
-        dz = 0.5 * a * a * q[qb + Q_BL_INV2EPS]
-        engaged = a * q[qb + Q_BL_INV2EPS]
-    return math.copysign(q[qb + Q_K] * dz, d) + q[qb + Q_C] * engaged * (wm - ww)
+        dz = 0.5 * a * a * m[Q_BL_INV2EPS]
+        engaged = a * m[Q_BL_INV2EPS]
+    return math.copysign(m[Q_K] * dz, d) + m[Q_C] * engaged * (wm - ww)
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _motor(q: tuple, qb: int, v_app: float, i: float, wm: float, tg: float
-           ) -> tuple[float, float]:
-    di = (v_app - q[qb + Q_R] * i - q[qb + Q_KE] * wm) * q[qb + Q_INV_L]
-    dw = (q[qb + Q_KT_J] * i - q[qb + Q_BV_J] * wm
-          - q[qb + Q_TC_J] * wm / math.sqrt(wm * wm + q[qb + Q_WS2])
-          - q[qb + Q_INV_J] * tg)
+def _motor(m: tuple, v_app: float, i: float, wm: float, tg: float) -> tuple[float, float]:
+    di = (v_app - m[Q_R] * i - m[Q_KE] * wm) * m[Q_INV_L]
+    dw = (m[Q_KT_J] * i - m[Q_BV_J] * wm
+          - m[Q_TC_J] * wm / math.sqrt(wm * wm + m[Q_WS2])
+          - m[Q_INV_J] * tg)
     return di, dw
 
 
@@ -333,10 +332,11 @@ def robot_rhs(s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: float, 
     tuple of 14 float
     """
     v_bus = q[Q_VOC] - q[Q_RB] * (duty_l * s[0] + duty_r * s[3])
-    tg_l = _gear_torque(q, 0, s[1], s[6], s[2], s[8])
-    tg_r = _gear_torque(q, QM, s[4], s[7], s[5], s[9])
-    di_l, dw_l = _motor(q, 0, duty_l * v_bus, s[0], s[2], tg_l)
-    di_r, dw_r = _motor(q, QM, duty_r * v_bus, s[3], s[5], tg_r)
+    ql, qr = q[0:QM], q[QM:Q_VOC]  # each motor's block (constant slices: one specialisation)
+    tg_l = _gear_torque(ql, s[1], s[6], s[2], s[8])
+    tg_r = _gear_torque(qr, s[4], s[7], s[5], s[9])
+    di_l, dw_l = _motor(ql, duty_l * v_bus, s[0], s[2], tg_l)
+    di_r, dw_r = _motor(qr, duty_r * v_bus, s[3], s[5], tg_r)
     ww2 = q[Q_WWS2]
     f_l = tg_l - q[Q_ROLL] * s[8] / math.sqrt(s[8] * s[8] + ww2) + tq_l
     f_r = tg_r - q[Q_ROLL] * s[9] / math.sqrt(s[9] * s[9] + ww2) + tq_r
@@ -411,24 +411,29 @@ _EVENT_ITER = 8  # regula-falsi refinements of an event's instant within a sub-s
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def drive_torque_j(q: tuple, qb: int, i: float, tg: float) -> float:
-    """Torque on a motor other than its friction, per unit inertia (rad/s^2), at zero speed."""
-    return q[qb + Q_KT_J] * i - q[qb + Q_INV_J] * tg
+def drive_torque_j(m: tuple, i: float, tg: float) -> float:
+    """Torque on a motor other than its friction, per unit inertia (rad/s^2), at zero speed.
+
+    ``m`` is the motor's block of the coefficients (``q[0:QM]`` left, ``q[QM:Q_VOC]`` right):
+    both motors pass a tuple of the same type, so numba compiles each helper once, where an
+    offset argument gave a specialisation per literal offset.
+    """
+    return m[Q_KT_J] * i - m[Q_INV_J] * tg
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
-def _motor_st(q: tuple, qb: int, v_app: float, i: float, wm: float, tg: float, mode: float
+def _motor_st(m: tuple, v_app: float, i: float, wm: float, tg: float, mode: float
               ) -> tuple[float, float]:
-    di = (v_app - q[qb + Q_R] * i - q[qb + Q_KE] * wm) * q[qb + Q_INV_L]
-    if q[qb + Q_ST_J] == 0.0:  # this motor has no stiction: the smoothed Coulomb law
-        dw = (q[qb + Q_KT_J] * i - q[qb + Q_BV_J] * wm
-              - q[qb + Q_TC_J] * wm / math.sqrt(wm * wm + q[qb + Q_WS2])
-              - q[qb + Q_INV_J] * tg)
+    di = (v_app - m[Q_R] * i - m[Q_KE] * wm) * m[Q_INV_L]
+    if m[Q_ST_J] == 0.0:  # this motor has no stiction: the smoothed Coulomb law
+        dw = (m[Q_KT_J] * i - m[Q_BV_J] * wm
+              - m[Q_TC_J] * wm / math.sqrt(wm * wm + m[Q_WS2])
+              - m[Q_INV_J] * tg)
         return di, dw
     if mode == 0.0:
         return di, 0.0
-    fric = (q[qb + Q_TC_J] + q[qb + Q_EX_J] * math.exp(-wm * wm * q[qb + Q_INV_VST2])) * mode
-    return di, drive_torque_j(q, qb, i, tg) - q[qb + Q_BV_J] * wm - fric
+    fric = (m[Q_TC_J] + m[Q_EX_J] * math.exp(-wm * wm * m[Q_INV_VST2])) * mode
+    return di, drive_torque_j(m, i, tg) - m[Q_BV_J] * wm - fric
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -440,10 +445,11 @@ def robot_rhs_st(s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: floa
     keeps its compiled arithmetic bit for bit.
     """
     v_bus = q[Q_VOC] - q[Q_RB] * (duty_l * s[0] + duty_r * s[3])
-    tg_l = _gear_torque(q, 0, s[1], s[6], s[2], s[8])
-    tg_r = _gear_torque(q, QM, s[4], s[7], s[5], s[9])
-    di_l, dw_l = _motor_st(q, 0, duty_l * v_bus, s[0], s[2], tg_l, mode_l)
-    di_r, dw_r = _motor_st(q, QM, duty_r * v_bus, s[3], s[5], tg_r, mode_r)
+    ql, qr = q[0:QM], q[QM:Q_VOC]
+    tg_l = _gear_torque(ql, s[1], s[6], s[2], s[8])
+    tg_r = _gear_torque(qr, s[4], s[7], s[5], s[9])
+    di_l, dw_l = _motor_st(ql, duty_l * v_bus, s[0], s[2], tg_l, mode_l)
+    di_r, dw_r = _motor_st(qr, duty_r * v_bus, s[3], s[5], tg_r, mode_r)
     ww2 = q[Q_WWS2]
     f_l = tg_l - q[Q_ROLL] * s[8] / math.sqrt(s[8] * s[8] + ww2) + tq_l
     f_r = tg_r - q[Q_ROLL] * s[9] / math.sqrt(s[9] * s[9] + ww2) + tq_r
@@ -471,12 +477,11 @@ def rk4_step_st(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: float, t
 @njit(cache=True, error_model="numpy")
 def motor_drive_j(q: tuple, s: tuple, w: int) -> float:
     """:func:`drive_torque_j` of motor ``w`` (0 left, 1 right) in state ``s``."""
-    # each motor's block offset as a constant, as the right-hand sides pass it: numba then
-    # reuses their specialisations of the two helpers instead of compiling a third for a
-    # run-time offset (same arithmetic)
     if w == 0:
-        return drive_torque_j(q, 0, s[0], _gear_torque(q, 0, s[1], s[6], s[2], s[8]))
-    return drive_torque_j(q, QM, s[3], _gear_torque(q, QM, s[4], s[7], s[5], s[9]))
+        ql = q[0:QM]
+        return drive_torque_j(ql, s[0], _gear_torque(ql, s[1], s[6], s[2], s[8]))
+    qr = q[QM:Q_VOC]
+    return drive_torque_j(qr, s[3], _gear_torque(qr, s[4], s[7], s[5], s[9]))
 
 
 @njit(cache=True, error_model="numpy")
