@@ -146,7 +146,7 @@ class PeerController:
         self.res = cfg.robot.sensors.encoder_resolution_deg
         self.quant = cfg.robot.sensors.quantise
         self.ref = cfg.references()[0]
-        self._signal = pure_python(signals.signal_value)
+        self._signal = signals.signal_value  # plain Python (sim/engine.py compiles a copy)
 
     def command(self, theta_rad: float, t: float) -> tuple[float, float]:
         """Return ``(encoder reading in deg, PWM duty in [-1, 1])`` for motor angle (rad)."""

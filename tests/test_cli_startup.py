@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from ev3drive.apps import figure_worker
 from ev3drive.apps.cli.app import COMMANDS, Ev3DriveGroup, app
 
 CLI = Path(__file__).resolve().parents[1] / "src" / "ev3drive" / "apps" / "cli"
@@ -187,3 +188,35 @@ def test_identify_with_a_log_still_checks_the_robot_options_given(tmp_path: Path
     assert res.returncode == 2, res.stderr[-2000:]
     assert res.stderr.splitlines()[0].startswith("error: --battery-v = -1.0: ")
     assert not (tmp_path / "i").exists()
+
+
+@pytest.mark.parametrize("command", sorted(figure_worker.FIGURE_MODULES))
+def test_a_figure_process_draws_without_numba(command: str, tmp_path: Path) -> None:
+    """A figure process imports its command's plotting modules, unpickles what it draws and
+    draws it; none of that needs the compiler (the parameter layout, the signals and the
+    loop's channel names live in numba-free modules), so it starts 0.15-0.2 s sooner beside
+    the command (``benchmarks/bench_cli.py`` lists the imports)."""
+    import pickle
+
+    from ev3drive.sim.config import SimConfig
+    from ev3drive.sim.run import simulate
+
+    result = tmp_path / "result.pickle"
+    result.write_bytes(pickle.dumps(simulate(SimConfig.lab_run("closed-loop"))))
+    probe = f"""
+import importlib, pickle, sys
+from pathlib import Path
+for name in {figure_worker.FIGURE_MODULES[command]!r}:
+    importlib.import_module("ev3drive.plots." + name)
+if {command!r} == "simulate":
+    from ev3drive.plots.sim import write_scopes
+    paths = write_scopes(pickle.loads(Path({str(result)!r}).read_bytes()), Path({str(tmp_path)!r}))
+    print("DREW", len(paths))
+print("LOADED", sorted(m for m in ("numba", "llvmlite") if m in sys.modules))
+"""
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                         timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    assert res.stdout.rstrip().endswith("LOADED []"), res.stdout[-400:]
+    if command == "simulate":
+        assert "DREW 3" in res.stdout

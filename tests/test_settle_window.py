@@ -10,8 +10,8 @@ import pytest
 
 from ev3drive.errors import ParameterError
 from ev3drive.model.controllers import discrete_tf, open_loop_inverse
+from ev3drive.model.layout import PARAM_NAMES
 from ev3drive.model.params import LabParams
-from ev3drive.model.plant import PARAM_NAMES
 from ev3drive.model.signals import triangle_wave
 from ev3drive.sim.config import SimConfig, pack_params
 from ev3drive.sim.engine import SUMMARY

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from ev3drive.errors import ParameterError
+from ev3drive.model.layout import PARAM_NAMES
 from ev3drive.model.params import LabParams
-from ev3drive.model.plant import PARAM_NAMES
 from ev3drive.model.signals import Signal, ramp, square_wave, step, triangle_wave
 from ev3drive.sim.config import SimConfig, pack_params
 from ev3drive.sim.results import SimResult, sidecar_path

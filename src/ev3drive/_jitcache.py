@@ -21,8 +21,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-_COMPILED = ("model/signals.py", "model/plant.py", "model/body.py", "model/motor.py",
-             "sim/engine.py", "sim/replay.py")
+_COMPILED = ("model/layout.py", "model/signals.py", "model/plant.py", "model/body.py",
+             "model/motor.py", "sim/engine.py", "sim/replay.py")
 
 
 def cache_dir() -> Path:

@@ -42,14 +42,11 @@ import numpy as np
 from numba import njit
 
 from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
+from ev3drive.model.layout import _OFFSET as _P
+from ev3drive.model.layout import BD_B, BD_IZ, BD_JW, BD_M, BD_RW
 from ev3drive.model.plant import (
     _EVENT_ITER,
     _FAST,
-    BD_B,
-    BD_IZ,
-    BD_JW,
-    BD_M,
-    BD_RW,
     MAX_EVENTS,
     Q_RB,
     Q_ROLL,
@@ -64,7 +61,6 @@ from ev3drive.model.plant import (
     event_value,
     switch_mode,
 )
-from ev3drive.model.plant import _OFFSET as _P
 
 __all__ = ["BODY_INITIAL", "CASTER_SMOOTHING_M_S", "GRAVITY_M_S2", "body_on", "body_rhs",
            "body_step", "derive_body", "flush_tiny_ground", "slip_speed", "traction"]

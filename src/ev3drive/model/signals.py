@@ -1,8 +1,9 @@
 """Test and reference signals: square-wave voltage, triangle-wave angle, ramp, step.
 
-A :class:`Signal` is data; :func:`signal_value` evaluates it at a time and is compiled, so the
-simulator's hot loop evaluates signals itself instead of reading pre-computed arrays (a batch of
-10,000 runs would otherwise need gigabytes of signal samples).
+A :class:`Signal` is data; :func:`signal_value` evaluates it at a time. The simulator's
+compiled loop evaluates signals itself with it (``sim/engine.py`` compiles it) instead of
+reading pre-computed arrays (a batch of 10,000 runs would otherwise need gigabytes of signal
+samples). This module does not import numba, so a configuration or a result loads without it.
 """
 
 from __future__ import annotations
@@ -12,9 +13,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numba import njit
 
-from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
 from ev3drive.errors import ParameterError, check_finite, check_positive
 
 __all__ = [
@@ -96,10 +95,12 @@ class Signal:
         return out if np.ndim(t_s) else out[0]
 
 
-@njit(cache=True)
 def signal_value(code: int, amp: float, freq: float, start: float, t: float,
                  hold: float = math.inf) -> float:
-    """Value of a signal given by its code and parameters at time ``t`` (compiled).
+    """Value of a signal given by its code and parameters at time ``t``.
+
+    Plain Python here; the simulator's loop calls the compiled copy of ``sim/engine.py``
+    (the same function, compiled by numba without fast-math: the same IEEE operations).
 
     From ``hold`` on the value is the one at ``hold``. ``hold`` comes last, after ``t``, so
     callers that predate it (five arguments) keep working.

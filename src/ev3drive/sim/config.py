@@ -37,15 +37,7 @@ from ev3drive.model.controllers import (
     proportional,
     tustin_open_loop_coeffs,
 )
-from ev3drive.model.params import (
-    LAB_ALIASES,
-    LabParams,
-    MotorParams,
-    RobotParams,
-    from_dict,
-    to_dict,
-)
-from ev3drive.model.plant import (
+from ev3drive.model.layout import (
     BD_IZ,
     BD_ROLL,
     C_AW,
@@ -62,6 +54,14 @@ from ev3drive.model.plant import (
     SIG_SIZE,
     SIG_TEST_L,
     SIG_TEST_R,
+)
+from ev3drive.model.params import (
+    LAB_ALIASES,
+    LabParams,
+    MotorParams,
+    RobotParams,
+    from_dict,
+    to_dict,
 )
 from ev3drive.model.presets import preset
 from ev3drive.model.signals import Signal, square_wave, triangle_wave, zero
@@ -654,7 +654,7 @@ def _pushes_array(config: SimConfig) -> np.ndarray:
 
 
 def pack_params(config: SimConfig) -> np.ndarray:
-    """Return the flat parameter vector the compiled engine reads (see ``plant.PARAM_NAMES``)."""
+    """Return the flat parameter vector the compiled engine reads (see ``layout.PARAM_NAMES``)."""
     p = np.zeros(P_SIZE)
     idx = _INDEX
     robot = config.robot

@@ -49,8 +49,7 @@ from ev3drive.model.body import (
     derive_body,
     flush_tiny_ground,
 )
-from ev3drive.model.motor import zoh_terms
-from ev3drive.model.plant import (
+from ev3drive.model.layout import (
     B_DIS,
     B_RB,
     B_VOC,
@@ -69,7 +68,6 @@ from ev3drive.model.plant import (
     F_LIM,
     F_OFF,
     F_SLOPE,
-    INITIAL_STATE,
     L_KM,
     L_TM,
     L_TS,
@@ -89,6 +87,10 @@ from ev3drive.model.plant import (
     SUBSTEPS,
     SYNC_KI,
     SYNC_KP,
+)
+from ev3drive.model.motor import zoh_terms
+from ev3drive.model.plant import (
+    INITIAL_STATE,
     derive_coeffs,
     disturbance_torque,
     flush_tiny,
@@ -96,44 +98,17 @@ from ev3drive.model.plant import (
     stick_slip_step,
 )
 from ev3drive.model.signals import signal_value
+from ev3drive.sim.channels import CHANNELS, N_CH, N_SUM, SUMMARY
 
 #: The one ZOH formula of model/motor.py, compiled for the loop.
 _zoh_terms = njit(cache=True)(zoh_terms)
+#: The one signal formula of model/signals.py, compiled for the loop.
+_signal_value = njit(cache=True)(signal_value)
 
-__all__ = ["BATCHES", "BODY", "CHANNELS", "DIVERGED_STATES", "LOOPS", "PLAIN",
+__all__ = ["BATCHES", "BODY", "CHANNELS", "DIVERGED_STATES", "LOOPS", "N_CH", "N_SUM", "PLAIN",
            "PLAUSIBLE_FACTOR", "SERIAL_MAX_RUNS", "STICK", "SUMMARY", "kernel_kind", "run_batch",
            "run_one", "run_scheduled"]
 
-#: Trace channels, in column order.
-CHANNELS = (
-    "ref_left_deg", "ref_right_deg",
-    "controller_left_pct", "controller_right_pct",
-    "command_left_pct", "command_right_pct",
-    "angle_left_deg", "angle_right_deg",
-    "model_angle_left_deg", "model_angle_right_deg",
-    "x_m", "y_m", "heading_deg",
-    "voltage_left_v", "voltage_right_v", "battery_v",
-)
-N_CH = len(CHANNELS)
-
-#: Per-run summary entries, computed in the loop so a large batch need not keep traces.
-SUMMARY = (
-    "max_abs_controller_left_pct", "max_abs_controller_right_pct",
-    "first_saturation_left_s", "first_saturation_right_s",
-    "max_abs_error_left_deg", "max_abs_error_right_deg",
-    "rms_error_left_deg", "rms_error_right_deg",
-    "final_x_m", "final_y_m", "final_heading_deg", "diverged",
-    "mean_error_left_deg", "mean_error_right_deg",
-    # settling window (t >= settle_window_start_s): extremes of the angle error ref - measured
-    # and the number of direction reversals of the measured angle (NaN / 0 when disabled)
-    "settle_error_min_left_deg", "settle_error_min_right_deg",
-    "settle_error_max_left_deg", "settle_error_max_right_deg",
-    "settle_reversals_left", "settle_reversals_right",
-    # divergence (NaN when the run did not diverge): the time of the first implausible state,
-    # its wheel (0 left, 1 right, -1 the body), which state (DIVERGED_STATES) and its value
-    "diverged_at_s", "diverged_wheel", "diverged_state", "diverged_value",
-)
-N_SUM = len(SUMMARY)
 _RAD2DEG = 180.0 / math.pi
 _DIVERGED_RAD = 1e6  # a wheel beyond ~160,000 turns in 10 s has left physics behind
 #: A run is marked diverged when a state becomes non-finite or leaves the plausible range: a
@@ -228,7 +203,7 @@ def run_scheduled(p: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.nd
     Parameters
     ----------
     p : ndarray, shape (P_SIZE,)
-        Flat parameter vector (:data:`ev3drive.plant.PARAM_NAMES`).
+        Flat parameter vector (:data:`ev3drive.model.layout.PARAM_NAMES`).
     pushes : ndarray, shape (n, 4)
         Disturbance profile.
     n_steps : int
@@ -350,8 +325,8 @@ def _make_loop(kind: int):  # noqa: ANN202  (returns a numba dispatcher)
                 meas_w[w] = math.floor(theta / res + 0.5) * res if quant else theta
                 sr = SIG_REF_L if w == 0 else SIG_REF_R
                 st = SIG_TEST_L if w == 0 else SIG_TEST_R
-                ref_w[w] = signal_value(int(p[sr]), p[sr + 1], p[sr + 2], p[sr + 3], t, p[sr + 4])
-                test_w[w] = signal_value(int(p[st]), p[st + 1], p[st + 2], p[st + 3], t, p[st + 4])
+                ref_w[w] = _signal_value(int(p[sr]), p[sr + 1], p[sr + 2], p[sr + 3], t, p[sr + 4])
+                test_w[w] = _signal_value(int(p[st]), p[st + 1], p[st + 2], p[st + 3], t, p[st + 4])
             v_sync = 0.0
             if sync_on:
                 e_d = (ref_w[0] - meas_w[0]) - (ref_w[1] - meas_w[1])

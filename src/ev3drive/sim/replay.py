@@ -18,16 +18,9 @@ import numpy as np
 from numba import njit
 
 from ev3drive import _jitcache  # the cache keyed by the compiled sources
+from ev3drive.model.layout import F_INT, F_LIM, F_OFF, F_SLOPE, LEFT, M_REV, M_TS, RIGHT
 from ev3drive.model.plant import (
-    F_INT,
-    F_LIM,
-    F_OFF,
-    F_SLOPE,
     INITIAL_STATE,
-    LEFT,
-    M_REV,
-    M_TS,
-    RIGHT,
     derive_coeffs,
     flush_tiny,
     rk4_step,

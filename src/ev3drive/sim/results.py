@@ -20,8 +20,8 @@ from ev3drive.display import Item, PlotMixin, Summary, freq, ms, num, pair
 from ev3drive.encoding import finite_or_none
 from ev3drive.errors import Ev3DriveError
 from ev3drive.io.output import versions
+from ev3drive.sim.channels import CHANNELS, SUMMARY
 from ev3drive.sim.config import SimConfig
-from ev3drive.sim.engine import CHANNELS, SUMMARY
 
 __all__ = ["SimResult", "BatchResult", "CSV_COLUMNS"]
 

@@ -128,7 +128,7 @@ def simulate_batch(config: SimConfig, variations: dict[str, Any] | None = None, 
         The base configuration; every run shares its Ts, duration, sub-steps and delay.
     variations : dict of str to array_like
         Parameter name -> 1-D array of N values (all the same N). Names are the dotted
-        ``plant.PARAM_NAMES`` (``"robot.left.resistance_ohm"``, ``"robot.battery.open_circuit_v"``,
+        ``layout.PARAM_NAMES`` (``"robot.left.resistance_ohm"``, ``"robot.battery.open_circuit_v"``,
         ``"lab.km"``, ...), the lab's names and fields (``"Vm"``/``"lab.vm_pct"``,
         ``"SqWaveFreq"``, ``"ThDotRef"``, ``"Kc"``, ``"Km0"``, ``"Tm0"``, ``"To"``, ``"Km"``,
         ``"Tm"``), ``"battery_v"`` and ``"mass_kg"`` (which scales yaw inertia and rolling load as

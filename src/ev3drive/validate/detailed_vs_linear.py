@@ -20,9 +20,9 @@ import numpy as np
 
 from ev3drive.display import Item, PlotMixin, Summary, num, pair
 from ev3drive.model.controllers import DiscreteController
+from ev3drive.model.layout import PARAM_NAMES
 from ev3drive.model.loop import SampledLoop
 from ev3drive.model.params import LabParams, RobotParams
-from ev3drive.model.plant import PARAM_NAMES
 from ev3drive.model.presets import effects_on
 from ev3drive.model.signals import triangle_wave
 from ev3drive.sim.config import SimConfig, pack_params
