@@ -191,32 +191,42 @@ def test_identify_with_a_log_still_checks_the_robot_options_given(tmp_path: Path
 
 
 @pytest.mark.parametrize("command", sorted(figure_worker.FIGURE_MODULES))
-def test_a_figure_process_draws_without_numba(command: str, tmp_path: Path) -> None:
+def test_a_figure_process_draws_without_the_numeric_work(command: str, tmp_path: Path) -> None:
     """A figure process imports its command's plotting modules, unpickles what it draws and
-    draws it; none of that needs the compiler (the parameter layout, the signals and the
-    loop's channel names live in numba-free modules), so it starts 0.15-0.2 s sooner beside
-    the command (``benchmarks/bench_cli.py`` lists the imports)."""
+    draws it; none of that needs the compiler or the fit (the parameter layout, the signals
+    and the loop's channel names live in numba-free modules; ident/fit.py imports
+    scipy.optimize and scipy.special where it fits), so it starts sooner beside the command
+    (``benchmarks/bench_cli.py`` lists the imports)."""
     import pickle
 
+    from ev3drive.ident.fit import identify
+    from ev3drive.ident.logs import IdentData
     from ev3drive.sim.config import SimConfig
     from ev3drive.sim.run import simulate
 
-    result = tmp_path / "result.pickle"
-    result.write_bytes(pickle.dumps(simulate(SimConfig.lab_run("closed-loop"))))
+    if command == "simulate":
+        obj, draw = simulate(SimConfig.lab_run("closed-loop")), "sim:write_scopes"
+    else:
+        obj = identify(IdentData.from_sim(simulate(SimConfig.lab_run("identify"))))
+        draw = "ident:write_figure:fit"
+    data = tmp_path / "obj.pickle"
+    data.write_bytes(pickle.dumps(obj))
     probe = f"""
 import importlib, pickle, sys
 from pathlib import Path
 for name in {figure_worker.FIGURE_MODULES[command]!r}:
     importlib.import_module("ev3drive.plots." + name)
-if {command!r} == "simulate":
-    from ev3drive.plots.sim import write_scopes
-    paths = write_scopes(pickle.loads(Path({str(result)!r}).read_bytes()), Path({str(tmp_path)!r}))
-    print("DREW", len(paths))
-print("LOADED", sorted(m for m in ("numba", "llvmlite") if m in sys.modules))
+obj = pickle.loads(Path({str(data)!r}).read_bytes())
+out = Path({str(tmp_path)!r})
+module, name, *kind = {draw!r}.split(":")
+fn = getattr(sys.modules["ev3drive.plots." + module], name)
+paths = fn(*kind, obj, out / "fig.png") if kind else fn(obj, out)
+print("DREW", len(paths))
+print("LOADED", sorted(m for m in ("numba", "llvmlite", "scipy.optimize", "scipy.special")
+                       if m in sys.modules))
 """
     res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
                          timeout=300)
     assert res.returncode == 0, res.stderr[-2000:]
     assert res.stdout.rstrip().endswith("LOADED []"), res.stdout[-400:]
-    if command == "simulate":
-        assert "DREW 3" in res.stdout
+    assert ("DREW 3" if command == "simulate" else "DREW 1") in res.stdout

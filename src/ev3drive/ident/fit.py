@@ -11,6 +11,9 @@ offset) and optionally an initial speed; standard errors come from the Jacobian 
 a Newey-West (Bartlett) correction for autocorrelated residuals, so the intervals stay honest
 when the residual is model error rather than white noise. The shared pair that matches both wheels
 "equally well" is the minimax pair: it maximises the worse of the two fit figures.
+
+scipy's ``optimize`` and ``special`` are imported by the functions that use them: a figure
+process that only unpickles an :class:`IdentResult` to draw it then loads neither (0.2-0.3 s).
 """
 
 from __future__ import annotations
@@ -21,7 +24,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import optimize, special
 
 from ev3drive.display import Item, PlotMixin, Summary, ms, num
 from ev3drive.encoding import finite_or_none
@@ -52,6 +54,8 @@ def t_quantile_975(dof: int) -> float:
     """Student's t quantile at 0.975 for ``max(dof, 1)`` degrees of freedom (a 95 % two-sided
     interval): ``scipy.stats.t.ppf(0.975, dof)``, which is ``scipy.special.stdtrit`` (the same
     value; scipy.stats itself costs 0.3-0.7 s to import, more than the whole fit)."""
+    from scipy import special  # here, not at the top (the module docstring says why)
+
     return float(special.stdtrit(max(int(dof), 1), 0.975))
 
 #: The criterion of the shared pair, recorded in every result.
@@ -464,6 +468,8 @@ def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
         n_lin - 1 + 2 * prob.n_seg)
     if fit_delay:
         p0[2] = min(max(p0[2], 1e-9), max_delay_s * (1 - 1e-9))
+    from scipy import optimize  # here, not at the top (the module docstring says why)
+
     sol = optimize.least_squares(prob.residual, np.array(p0), jac=prob.jac, bounds=(lo, hi),
                                  method="trf", x_scale="jac", xtol=1e-10, ftol=1e-10,
                                  gtol=1e-10, max_nfev=200)
@@ -579,6 +585,8 @@ def fit_shared(data: IdentData, fits: Sequence[WheelFit], *,
 
     tms = [f.tm_s for f in fits]
     lo, hi = math.log(0.5 * min(tms)), math.log(2.0 * max(tms))
+    from scipy import optimize
+
     sol = optimize.minimize_scalar(lambda x: inner(x)[1], bounds=(lo, hi), method="bounded",
                                    options={"xatol": 1e-7})
     cands = [float(sol.x)] + [math.log(t) for t in tms]
