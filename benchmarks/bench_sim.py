@@ -1,7 +1,7 @@
 """Simulator benchmark: ev3drive's compiled engine against the peers a user would otherwise pick.
 
 All peers integrate the *same equations*: the plain-Python originals (``.py_func``) of
-:func:`ev3drive.plant.robot_rhs` and friends, with every numba callee swapped for its own
+:func:`ev3drive.model.plant.robot_rhs` and friends, with every numba callee swapped for its own
 plain-Python original (:func:`pure_python`), so no peer secretly runs compiled code. The run is
 the lab's closed-loop scenario on the default robot: 10 s, Ts = 5 ms (2000 samples), proportional
 feedback Kc = 4 %/deg on the integer-degree encoders, integer-percent command, firmware PWM map,
