@@ -6,7 +6,8 @@ batch is bound by the number of scalar floating-point operations of each RK4 ste
 vectorise the step. This script adds one, ``F4`` (four doubles, LLVM ``<4 x double>``, with
 ``+ - * /``, square root, absolute value, copysign, comparisons and a select), writes the lab
 robot's right-hand side on it (a copy of :func:`ev3drive.model.plant.robot_rhs` for the
-plain variant, with the backlash torque in select form) and times it against the library's
+plain variant, with the backlash torque in select form; ``rk4_step`` and ``axpy`` are
+``model/plant.py``'s own bodies compiled on it) and times it against the library's
 scalar :func:`~ev3drive.model.plant.rk4_step` on the same four robots, compiled here with the
 same floating-point licences (``LANES_FASTMATH``, default the library's own, ``_FAST`` of
 ``model/plant.py``). It prints the largest difference of the four states after 10 s and
@@ -221,7 +222,7 @@ def _motor4(m, v_app, i, wm, tg):  # noqa: ANN001, ANN202
 
 
 @njit(fastmath=FAST)
-def _rhs4(s, duty_l, duty_r, q):  # noqa: ANN001, ANN202
+def _rhs4(s, duty_l, duty_r, tq_l, tq_r, q):  # noqa: ANN001, ANN202
     v_bus = q[P.Q_VOC] - q[P.Q_RB] * (duty_l * s[0] + duty_r * s[3])
     ql, qr = q[0:17], q[17:34]
     tg_l = _gear4(ql, s[1], s[6], s[2], s[8])
@@ -229,8 +230,8 @@ def _rhs4(s, duty_l, duty_r, q):  # noqa: ANN001, ANN202
     di_l, dw_l = _motor4(ql, duty_l * v_bus, s[0], s[2], tg_l)
     di_r, dw_r = _motor4(qr, duty_r * v_bus, s[3], s[5], tg_r)
     ww2 = q[P.Q_WWS2]
-    f_l = tg_l - q[P.Q_ROLL] * s[8] / vsqrt(s[8] * s[8] + ww2)
-    f_r = tg_r - q[P.Q_ROLL] * s[9] / vsqrt(s[9] * s[9] + ww2)
+    f_l = tg_l - q[P.Q_ROLL] * s[8] / vsqrt(s[8] * s[8] + ww2) + tq_l
+    f_r = tg_r - q[P.Q_ROLL] * s[9] / vsqrt(s[9] * s[9] + ww2) + tq_r
     yaw_rate = q[P.Q_PSI] * (s[9] - s[8])
     v = q[P.Q_V] * (s[8] + s[9])
     return (di_l, s[2], dw_l, di_r, s[5], dw_r, s[8], s[9],
@@ -238,25 +239,10 @@ def _rhs4(s, duty_l, duty_r, q):  # noqa: ANN001, ANN202
             v * s[12], v * s[13], -s[13] * yaw_rate, s[12] * yaw_rate)
 
 
-#: model/plant.py's own stage update, compiled on F4 (its body is generic).
-_axpy4 = njit(fastmath=FAST)(P.axpy.py_func)
-
-
-@njit(fastmath=FAST)
-def _rk4_step4(h, s, duty_l, duty_r, q):  # noqa: ANN001, ANN202
-    axpy = _axpy4
-    k1 = _rhs4(s, duty_l, duty_r, q)
-    k2 = _rhs4(axpy(s, 0.5 * h, k1), duty_l, duty_r, q)
-    k3 = _rhs4(axpy(s, 0.5 * h, k2), duty_l, duty_r, q)
-    k4 = _rhs4(axpy(s, h, k3), duty_l, duty_r, q)
-    s = axpy(s, h / 6.0, k1)
-    s = axpy(s, h / 3.0, k2)
-    s = axpy(s, h / 3.0, k3)
-    return axpy(s, h / 6.0, k4)
-
-
-def _with_licences(func: CPUDispatcher, memo: dict[int, CPUDispatcher]) -> CPUDispatcher:
-    """``func`` of model/plant.py compiled afresh with :data:`FAST`, its callees too."""
+def _with_licences(func: CPUDispatcher, memo: dict[int, CPUDispatcher],
+                   swaps: dict[str, CPUDispatcher] | None = None) -> CPUDispatcher:
+    """``func`` of model/plant.py compiled afresh with :data:`FAST` (its own body, not a copy),
+    its callees too, those named in ``swaps`` replaced by the given functions."""
     if id(func) in memo:
         return memo[id(func)]
     orig = func.py_func
@@ -265,12 +251,17 @@ def _with_licences(func: CPUDispatcher, memo: dict[int, CPUDispatcher]) -> CPUDi
                                orig.__closure__)
     memo[id(func)] = disp = njit(fastmath=FAST, error_model="numpy")(new)
     for name, value in list(glb.items()):
-        if isinstance(value, CPUDispatcher):
-            glb[name] = _with_licences(value, memo)
+        if swaps and name in swaps:
+            glb[name] = swaps[name]
+        elif isinstance(value, CPUDispatcher):
+            glb[name] = _with_licences(value, memo, swaps)
     return disp
 
 
+#: The library's scalar step, and its own body on F4 with the right-hand side above
+#: (``axpy`` is generic: the same body compiles on F4).
 _rk4_scalar = _with_licences(P.rk4_step, {})
+_rk4_step4 = _with_licences(P.rk4_step, {}, {"robot_rhs": _rhs4})
 
 
 def _duties(k: int, robot: int) -> tuple[float, float]:
@@ -298,7 +289,7 @@ def run_lanes(q1, n, h):  # noqa: ANN001, ANN201
         a1, b1 = _duties_jit(k, 1)
         a2, b2 = _duties_jit(k, 2)
         a3, b3 = _duties_jit(k, 3)
-        s = _rk4_step4(h, s, pack4(a0, a1, a2, a3), pack4(b0, b1, b2, b3), q)
+        s = _rk4_step4(h, s, pack4(a0, a1, a2, a3), pack4(b0, b1, b2, b3), 0.0, 0.0, q)
     out = np.empty((14, 4))
     for c in range(14):
         for r in range(4):

@@ -26,9 +26,8 @@ and the body couples both wheels (no slip, mass m, yaw inertia Iz, wheel radius 
     v = r (ww_L + ww_R) / 2,  d(cos psi)/dt = -sin psi dpsi/dt,  d(sin psi)/dt = cos psi dpsi/dt
 
 ``sm(w) = w / sqrt(w^2 + ws^2)`` smooths Coulomb friction so a fixed-step integrator stays well
-behaved through zero speed. All parameters come in one flat vector ``p`` whose layout
-(:data:`PARAM_NAMES`) the compiled code reads through the integer offsets of
-:mod:`ev3drive.model.layout`.
+behaved through zero speed. All parameters come in one flat vector ``p`` whose names and integer
+offsets (:mod:`ev3drive.model.layout`, ``PARAM_NAMES``) the compiled code reads it through.
 """
 
 from __future__ import annotations
@@ -64,12 +63,10 @@ from ev3drive.model.layout import (
     M_TS,
     M_VST,
     M_WS,
-    P_SIZE,
-    PARAM_NAMES,
     RIGHT,
 )
 
-__all__ = ["INITIAL_STATE", "N_STATE", "PARAM_NAMES", "P_SIZE", "Q_SIZE", "TINY_RATE",
+__all__ = ["INITIAL_STATE", "N_STATE", "Q_SIZE", "TINY_RATE",
            "derive_coeffs", "disturbance_torque", "drive_torque_j", "event_value", "flush_tiny",
            "motor_drive_j", "robot_rhs", "robot_rhs_st", "rk4_step", "rk4_step_st",
            "stick_slip_step", "switch_mode"]
