@@ -21,8 +21,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-_COMPILED = ("model/layout.py", "model/signals.py", "model/plant.py", "model/body.py",
-             "model/motor.py", "sim/engine.py", "sim/replay.py")
+_COMPILED = ("model/lanes.py", "model/layout.py", "model/signals.py", "model/plant.py",
+             "model/body.py", "model/motor.py", "sim/engine.py", "sim/replay.py")
 
 
 def cache_dir() -> Path:
@@ -95,6 +95,13 @@ def ensure_cached(dispatcher: Any, name: str, code: str, *, fork: bool = False) 
                     marker.write_text("compiled by a child process\n", encoding="utf-8")
                 except OSError:
                     pass
+
+
+def is_cached(dispatcher: Any, name: str) -> bool:
+    """Whether ``dispatcher`` is compiled or loaded in this process, or in the cache (its
+    marker ``warm-NAME``, see :func:`ensure_cached`): calling it then compiles nothing."""
+    return (name in _WARMED or bool(dispatcher.signatures)
+            or (cache_dir() / f"warm-{name}").exists())
 
 
 def _run_child(code: str, *, fork: bool) -> bool:

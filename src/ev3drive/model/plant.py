@@ -38,6 +38,7 @@ import numpy as np
 from numba import njit
 
 from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
+from ev3drive.model.lanes import FASTMATH, copysign, fabs, select, sqrt
 from ev3drive.model.layout import (
     B_RB,
     B_VOC,
@@ -74,9 +75,9 @@ __all__ = ["INITIAL_STATE", "N_STATE", "Q_SIZE", "TINY_RATE",
 N_STATE = 14
 #: The robot at rest at the origin, heading along x (cos psi = 1), gears centred in their play.
 INITIAL_STATE = (0.0,) * 12 + (1.0, 0.0)
-# Floating-point licences for the right-hand side: fused multiply-add, reassociation, reciprocal
-# multiplication. Not 'nnan'/'ninf', so that a diverging run is still seen as non-finite.
-_FAST = {"contract", "reassoc", "arcp", "nsz"}
+# Floating-point licences for the right-hand side (model/lanes.py: fused multiply-add,
+# reassociation, reciprocal multiplication; the same for one robot and for four lanes).
+_FAST = set(FASTMATH)
 #: Width over which the backlash dead zone's corners are rounded (deg at the output shaft).
 BACKLASH_SMOOTHING_DEG = 0.1
 
@@ -168,28 +169,23 @@ def _gear_torque(m: tuple, thm: float, thw: float, wm: float, ww: float) -> floa
     # Backlash: a dead zone of half-width `half` between motor and wheel, then a stiff damped
     # contact. The dead zone's corners are rounded by quadratic blends of half-width `eps`, so
     # the torque and its slope are continuous (C1) and RK4 keeps its accuracy through contacts;
-    # blends rather than sqrt-based smoothing keep the hot loop cheap. Written on |d| with the
-    # free-play case first and reciprocals precomputed: the cheapest branch order measured.
+    # blends rather than sqrt-based smoothing keep the hot loop cheap. Written on |d| with
+    # selects instead of branches, so that it runs on floats and on four lanes (model/lanes.py)
     d = thm - thw
-    ad = abs(d)
+    ad = fabs(d)
     lo = m[Q_BL_LO]
-    if ad <= lo:
-        return 0.0
     a = ad - lo
-    if a >= 2.0 * m[Q_BL_EPS]:
-        dz = ad - m[Q_HALF]
-        engaged = 1.0
-    else:
-        dz = 0.5 * a * a * m[Q_BL_INV2EPS]
-        engaged = a * m[Q_BL_INV2EPS]
-    return math.copysign(m[Q_K] * dz, d) + m[Q_C] * engaged * (wm - ww)
+    contact = a >= 2.0 * m[Q_BL_EPS]
+    dz = select(contact, ad - m[Q_HALF], 0.5 * a * a * m[Q_BL_INV2EPS])
+    engaged = select(contact, 1.0, a * m[Q_BL_INV2EPS])
+    return select(ad <= lo, 0.0, copysign(m[Q_K] * dz, d) + m[Q_C] * engaged * (wm - ww))
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def _motor(m: tuple, v_app: float, i: float, wm: float, tg: float) -> tuple[float, float]:
     di = (v_app - m[Q_R] * i - m[Q_KE] * wm) * m[Q_INV_L]
     dw = (m[Q_KT_J] * i - m[Q_BV_J] * wm
-          - m[Q_TC_J] * wm / math.sqrt(wm * wm + m[Q_WS2])
+          - m[Q_TC_J] * wm / sqrt(wm * wm + m[Q_WS2])
           - m[Q_INV_J] * tg)
     return di, dw
 
@@ -221,8 +217,8 @@ def robot_rhs(s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: float, 
     di_l, dw_l = _motor(ql, duty_l * v_bus, s[0], s[2], tg_l)
     di_r, dw_r = _motor(qr, duty_r * v_bus, s[3], s[5], tg_r)
     ww2 = q[Q_WWS2]
-    f_l = tg_l - q[Q_ROLL] * s[8] / math.sqrt(s[8] * s[8] + ww2) + tq_l
-    f_r = tg_r - q[Q_ROLL] * s[9] / math.sqrt(s[9] * s[9] + ww2) + tq_r
+    f_l = tg_l - q[Q_ROLL] * s[8] / sqrt(s[8] * s[8] + ww2) + tq_l
+    f_r = tg_r - q[Q_ROLL] * s[9] / sqrt(s[9] * s[9] + ww2) + tq_r
     # heading enters only through (cos psi, sin psi), carried as states 12-13 and rotated at
     # the yaw rate: the same ODE as v (cos psi, sin psi) without trigonometry in the hot loop
     yaw_rate = q[Q_PSI] * (s[9] - s[8])
@@ -256,10 +252,10 @@ TINY_RATE = 1e-150
 def flush_tiny(s: tuple) -> tuple:
     """Return ``s`` with currents and speeds below :data:`TINY_RATE` in magnitude set to 0."""
     t = TINY_RATE
-    return (s[0] if abs(s[0]) >= t else 0.0, s[1], s[2] if abs(s[2]) >= t else 0.0,
-            s[3] if abs(s[3]) >= t else 0.0, s[4], s[5] if abs(s[5]) >= t else 0.0,
-            s[6], s[7], s[8] if abs(s[8]) >= t else 0.0, s[9] if abs(s[9]) >= t else 0.0,
-            s[10], s[11], s[12], s[13])
+    return (select(fabs(s[0]) >= t, s[0], 0.0), s[1], select(fabs(s[2]) >= t, s[2], 0.0),
+            select(fabs(s[3]) >= t, s[3], 0.0), s[4], select(fabs(s[5]) >= t, s[5], 0.0),
+            s[6], s[7], select(fabs(s[8]) >= t, s[8], 0.0),
+            select(fabs(s[9]) >= t, s[9], 0.0), s[10], s[11], s[12], s[13])
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
