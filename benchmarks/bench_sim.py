@@ -238,7 +238,9 @@ def plain_python_run(cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
     run = pure_python(engine.LOOPS[engine.kernel_kind(p)])
     traces = np.empty((cfg.n_steps + 1, N_CH))
     summary = np.empty(N_SUM)
-    run(p, _pushes_array(cfg), cfg.n_steps, traces, True, summary, np.empty(0))
+    # the loop's arrays have a leading axis of lanes (one here)
+    run(p[np.newaxis], _pushes_array(cfg), cfg.n_steps, traces[np.newaxis], True,
+        summary[np.newaxis], np.empty(0))
     return traces, summary
 
 
@@ -416,8 +418,9 @@ def main() -> dict[str, Any]:
 
     # the compiled loop alone (no config, packing or result wrapping), for the breakdown
     p, pushes = pack_params(cfg), _pushes_array(cfg)
-    tr, sm = np.empty((cfg.n_steps + 1, N_CH)), np.empty(N_SUM)
+    tr, sm = np.empty((1, cfg.n_steps + 1, N_CH)), np.empty((1, N_SUM))  # one lane
     loop, fixed = engine.LOOPS[engine.kernel_kind(p)], np.empty(0)
+    p = p[np.newaxis]
     with Contention() as c_kernel:
         kernel = statistics.median(
             _timed(lambda: loop(p, pushes, cfg.n_steps, tr, True, sm, fixed))[0]
@@ -479,9 +482,9 @@ def main() -> dict[str, Any]:
         cases.append(_case(name, t, f"{ratio:,.0f}x", target, status, ratio_value=ratio,
                            **peer))
 
-    # (5) the batch; a small batch first so loading the parallel kernel is not timed
+    # (5) the batch; a small batch first so loading the four-lane loop is not timed
     warm_batch_s, _ = _timed(lambda: simulate_batch(cfg, {"Kc": np.linspace(2, 6, 4)},
-                                                    traces=False))
+                                                    traces=False, parallel=True))
     kc = np.linspace(2, 6, BATCH_N)
     runs, loads, cpus = [], [], []
     for _ in range(BATCH_REPEATS):
@@ -499,8 +502,7 @@ def main() -> dict[str, Any]:
                        f"{per_run * 1e3:.3g} ms/run, {t_ev3 / per_run:.2f}x parallel gain",
                        f"<= {T_BATCH_S:g} s", "PASS" if t_batch <= T_BATCH_S else "FAIL",
                        repeats_s=runs, cpu_s=cpus[best], cpu_ms_per_run=1e3 * cpus[best] / BATCH_N,
-                       others_cpus=loads[best], numba_threads=threads,
-                       threading_layer=numba.threading_layer(), cpu_count=os.cpu_count(),
+                       others_cpus=loads[best], threads=threads, cpu_count=os.cpu_count(),
                        warm_up_batch_s=warm_batch_s,
                        diverged_runs=int(batch.summary[:, SUMMARY.index("diverged")].sum())))
 
@@ -521,7 +523,7 @@ def main() -> dict[str, Any]:
                      "machine is busy are slower, by up to 2x when both cores are taken")
 
     print(f"Simulator benchmark: closed-loop, {DURATION_S:g} s, Ts = {cfg.lab.ts_s * 1e3:g} ms, "
-          f"{cfg.n_substeps} RK4 sub-steps per sample, {threads} numba threads")
+          f"{cfg.n_substeps} RK4 sub-steps per sample, {threads} threads")
     print_table(cases)
     print()
     print(f"Agreement with ev3drive (encoder angles, deg; a peer agrees within "
@@ -538,7 +540,7 @@ def main() -> dict[str, Any]:
                   f"{'agrees' if a['agrees'] else 'DISAGREES'}")
     print(f"  ev3drive warm: median of {len(warm)} runs in {len(warm) // WARM_BLOCK} blocks "
           f"spread over the benchmark, min {_fmt_time(min(warm))}, max {_fmt_time(max(warm))}")
-    print(f"  batch: {threads} numba threads ({numba.threading_layer()}), best of "
+    print(f"  batch: {threads} threads, four runs per call of the four-lane loop, best of "
           f"{BATCH_REPEATS}: {', '.join(_fmt_time(r) for r in runs)}; CPU time of the best "
           f"{_fmt_time(cpus[best])} ({1e3 * cpus[best] / BATCH_N:.3g} ms per run); load average "
           f"at the start {load_start[0]:.2f}, at the end {os.getloadavg()[0]:.2f}")

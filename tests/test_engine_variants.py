@@ -32,8 +32,9 @@ def _body_robot() -> RobotParams:
 def _run(loop, cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
     traces = np.empty((cfg.n_steps + 1, N_CH))
     summary = np.empty(N_SUM)
-    loop(pack_params(cfg), _pushes_array(cfg), cfg.n_steps, traces, True, summary,
-         cfg.schedule())
+    # the loop's arrays have a leading axis of lanes (one here)
+    loop(pack_params(cfg)[np.newaxis], _pushes_array(cfg), cfg.n_steps, traces[np.newaxis],
+         True, summary[np.newaxis], cfg.schedule())
     return traces, summary
 
 

@@ -137,11 +137,14 @@ def simulate_batch(config: SimConfig, variations: dict[str, Any] | None = None, 
         Keep full traces (N x samples x channels, 8 bytes each); without them only the per-run
         summary is kept, for large robustness studies.
     parallel : bool, optional
-        Run on numba's threads (the parallel kernel) or row after row in the single-run loop.
-        Default: in parallel above :data:`ev3drive.sim.engine.SERIAL_MAX_RUNS` runs (below it,
-        the parallel kernel's first compile costs more than the second core saves, and the
-        rows equal their single runs bit for bit). A caller that runs many batches (the
-        certificate engine's chunks) asks for ``True``.
+        Run on threads (numba's thread count, :func:`numba.get_num_threads`) or row after row
+        in the single-run loop. Default: on threads above
+        :data:`ev3drive.sim.engine.SERIAL_MAX_RUNS` runs. On threads, the lab robot runs four
+        rows per call of the four-lane loop when the batch has at least
+        :data:`ev3drive.sim.engine.LANES_MIN_RUNS` runs, when that loop is in the cache
+        already, or when ``parallel=True`` was asked for (a caller that runs many batches,
+        the certificate engine's chunks, pays its one compile). Every row equals its single
+        run bit for bit in every case.
 
     Returns
     -------
@@ -174,9 +177,10 @@ def simulate_batch(config: SimConfig, variations: dict[str, Any] | None = None, 
 
 
 def warm_kernel(which: str, kind: int) -> None:
-    """Compile the engine's ``which`` kernel ("loop" or "batch") of variant ``kind`` into
-    numba's cache with a short run (what :mod:`ev3drive.sim.engine` runs in a child process on
-    a cold cache, so every process then runs cached machine code)."""
+    """Compile the engine's loop ``which`` ("loop": one run of variant ``kind``; "lanes": the
+    lab robot's loop on four runs at once) into numba's cache with a short run (what
+    :mod:`ev3drive.sim.engine` runs in a child process on a cold cache, so every process then
+    runs cached machine code)."""
     import dataclasses
 
     from ev3drive.model.params import RobotParams

@@ -225,8 +225,9 @@ class Design:
                                                ).hexdigest()}
 
 
-# numba's default threading layer must not be entered by two threads at once; a Dask worker
-# with several threads, or LocalCluster(processes=False), would otherwise crash the process.
+# One chunk's batches at a time per process: a batch already runs on every thread its process
+# has (a Dask worker with several threads, or LocalCluster(processes=False), would otherwise
+# run several batches on the same cores at once).
 _BATCH_LOCK = threading.Lock()
 
 
@@ -246,7 +247,8 @@ def run_chunk(design: Design, population: RobotPopulation, seed: int, index: int
     start, size : int
         The chunk's first robot number and its number of robots.
     threads : int, optional
-        Cap numba's threads (a LocalCluster worker's share of the cores).
+        Cap the batch's threads (:func:`numba.set_num_threads`: a LocalCluster worker's share
+        of the cores).
 
     Returns
     -------
@@ -263,8 +265,8 @@ def run_chunk(design: Design, population: RobotPopulation, seed: int, index: int
     tri_cfg, ramp_cfg = _configs(design.kind, design.controller, design.robot, design.lab,
                                  design.delay_samples, design.disturbance)
     with _BATCH_LOCK:
-        # in parallel whatever the chunk size: a certificate is many chunks, so the parallel
-        # kernel's one compile is paid back (engine.SERIAL_MAX_RUNS)
+        # in parallel whatever the chunk size: a certificate is many chunks, so the four-lane
+        # loop's one compile is paid back (engine.LANES_MIN_RUNS)
         tri = simulate_batch(tri_cfg, variations, traces=False, parallel=True)
         rmp = simulate_batch(ramp_cfg, variations, traces=False, parallel=True)
     cols: dict[str, list[Any]] = {k: [] for k in ("passed", *(
@@ -479,7 +481,7 @@ def open_client(workers: int | None = None, scheduler: str | None = None
     if workers < 1:
         raise ParameterError("--workers", workers, "must be >= 1")
     cores = os.cpu_count() or 1
-    # one thread per worker process; numba's prange inside gets the worker's share of the cores
+    # one thread per worker process; its batches' threads get the worker's share of the cores
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                       dashboard_address=":0") as cluster, Client(cluster) as client:
         yield client, max(1, cores // workers)
