@@ -69,6 +69,13 @@ def _first_run_rows(tmp: Path) -> list[tuple[str, list[str]]]:
          [*EV, "simulate", "--preset", "bench", "--mode", "closed-loop", "--out",
           str(tmp / "bench")]),
         ("verify --robots 100", [*EV, "verify", "--robots", "100"]),
+        # 1007 runs on threads, on the one-run loop (engine.LANES_MIN_RUNS: no four-lane compile)
+        ("verify --robots 1000", [*EV, "verify", "--robots", "1000"]),
+        # the four-lane loop's first compile (what a first batch of >= LANES_MIN_RUNS pays)
+        ("python -c: simulate_batch of 4 runs, parallel=True (the four-lane loop)",
+         [sys.executable, "-c", "from ev3drive import SimConfig, simulate_batch; "
+          "simulate_batch(SimConfig(mode='closed-loop', duration_s=0.05), "
+          "{'battery_v': [7.4] * 4}, traces=False, parallel=True)"]),
         ("design --no-figures --json",
          [*EV, "design", "--no-figures", "--json", "--out", str(tmp / "design")]),
     ]

@@ -587,9 +587,10 @@ SERIAL_MAX_RUNS = 256
 #: (2.2x less CPU per run, ``benchmarks/README.md``) when it is in numba's cache already, when
 #: the caller asked for ``parallel=True`` (it runs many batches: the certificate's chunks), or
 #: when the batch has at least this many rows; else the one-run loop on each row. On a fresh
-#: machine the four-lane loop's first compile costs about 4 s of CPU, which about this many
-#: runs pay back, and a command of a few thousand runs (``verify --robots 1000``) stays within
-#: its first-run goal (10 s) by not compiling it.
+#: machine the four-lane loop's first compile costs about as much CPU as the one-run loop's
+#: (several seconds, ``benchmarks/bench_cli.py``), which about this many runs pay back, and a
+#: command that has compiled the one-run loop and then runs a few thousand (``verify --robots
+#: 1000``) stays within its first-run goal by not compiling both.
 LANES_MIN_RUNS = 10_000
 
 
