@@ -102,7 +102,8 @@ def first_runs() -> list[dict[str, Any]]:
             load = os.getloadavg()[0]
             cpu, wall, rc = _first_run_cpu(cmd, tmp / f"numba-cache-{i}")
             ok = rc == 0 and cpu <= FIRST_RUN_GOAL_S
-            cases.append({"case": f"first run: ev3drive {name}", "cpu_s": cpu, "wall_s": wall,
+            label = name if name.startswith("python") else f"ev3drive {name}"
+            cases.append({"case": f"first run: {label}", "cpu_s": cpu, "wall_s": wall,
                           "exit_code": rc, "load_average_1min": load,
                           "goal_cpu_s": FIRST_RUN_GOAL_S, "status": "PASS" if ok else "FAIL"})
     print(f"\n{'first run, empty numba cache':66s} {'CPU':>7s} {'wall':>7s} {'goal':>6s} "

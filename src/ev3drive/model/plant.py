@@ -195,9 +195,13 @@ def robot_rhs(s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: float, 
               ) -> tuple:
     """Return the time derivative of state ``s`` (a 14-tuple, see the module docstring).
 
+    Written once for one robot and for four: every argument may instead be the four-double
+    vector type of :mod:`ev3drive.model.lanes` (``F4``, a scalar then stands for every lane),
+    and each lane's result is then, bit for bit, what floats give.
+
     Parameters
     ----------
-    s : tuple of 14 float
+    s : tuple of 14 float (or of 14 F4)
         State.
     duty_l, duty_r : float
         Signed PWM duty cycles in [-1, 1], held over the sample period.
@@ -261,7 +265,8 @@ def flush_tiny(s: tuple) -> tuple:
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
 def rk4_step(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r: float,
              q: tuple) -> tuple:
-    """One classical 4th-order Runge-Kutta step of length ``h`` with inputs held."""
+    """One classical 4th-order Runge-Kutta step of length ``h`` with inputs held (on floats,
+    or on four robots at once in ``F4``, :func:`robot_rhs`)."""
     k1 = robot_rhs(s, duty_l, duty_r, tq_l, tq_r, q)
     k2 = robot_rhs(axpy(s, 0.5 * h, k1), duty_l, duty_r, tq_l, tq_r, q)
     k3 = robot_rhs(axpy(s, 0.5 * h, k2), duty_l, duty_r, tq_l, tq_r, q)
