@@ -57,7 +57,6 @@ ROOT = Path(__file__).resolve().parent.parent
 os.environ.setdefault("NUMBA_CACHE_DIR", str(ROOT / ".numba_cache"))
 
 import control  # noqa: E402
-import numba  # noqa: E402
 import numpy as np  # noqa: E402
 from numba.core.dispatcher import Dispatcher  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
@@ -496,7 +495,7 @@ def main() -> dict[str, Any]:
         loads.append(c.others)
     best = int(np.argmin(runs))
     t_batch = runs[best]
-    threads = numba.get_num_threads()
+    threads = engine.batch_threads()
     per_run = t_batch / BATCH_N
     cases.append(_case(f"batch of {BATCH_N:,} runs", t_batch,
                        f"{per_run * 1e3:.3g} ms/run, {t_ev3 / per_run:.2f}x parallel gain",
@@ -540,7 +539,8 @@ def main() -> dict[str, Any]:
                   f"{'agrees' if a['agrees'] else 'DISAGREES'}")
     print(f"  ev3drive warm: median of {len(warm)} runs in {len(warm) // WARM_BLOCK} blocks "
           f"spread over the benchmark, min {_fmt_time(min(warm))}, max {_fmt_time(max(warm))}")
-    print(f"  batch: {threads} threads, four runs per call of the four-lane loop, best of "
+    print(f"  batch: {threads} threads (engine.batch_threads()), four runs per call of the "
+          f"four-lane loop, best of "
           f"{BATCH_REPEATS}: {', '.join(_fmt_time(r) for r in runs)}; CPU time of the best "
           f"{_fmt_time(cpus[best])} ({1e3 * cpus[best] / BATCH_N:.3g} ms per run); load average "
           f"at the start {load_start[0]:.2f}, at the end {os.getloadavg()[0]:.2f}")

@@ -43,7 +43,7 @@ def test_two_processes_compile_a_cold_kernel_once(tmp_path: Path) -> None:
 
 # The child of `fork=True`: a fork of the caller when only one thread runs (it has what the
 # caller imported; its output is discarded), a new interpreter when another thread runs or
-# without `fork` (the batch kernel's code, which runs OpenMP threads); failing code leaves no
+# without `fork` (for code that starts a threading runtime); failing code leaves no
 # marker, so the caller compiles in-process.
 _FORK_CALLER = """
 import sys, threading, time, types

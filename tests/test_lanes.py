@@ -20,6 +20,7 @@ from ev3drive.model import lanes
 from ev3drive.model.lanes import copysign, fabs, lane_of, pack4, pack_lanes, select, sqrt
 from ev3drive.model.params import DisturbanceParams, Push, RobotParams
 from ev3drive.model.plant import INITIAL_STATE, derive_coeffs, flush_tiny, rk4_step
+from ev3drive.model.presets import preset
 from ev3drive.sim import engine
 from ev3drive.sim.config import SimConfig, pack_params
 from ev3drive.sim.run import simulate, simulate_batch
@@ -193,3 +194,23 @@ def test_a_batch_whose_rows_differ_in_ts_is_refused():
     with pytest.raises(ValueError, match="every row must have the same Ts"):
         engine.run_batch(p, np.zeros((0, 4)), 10, np.empty((2, 1, engine.N_CH)), False,
                          np.empty((2, engine.N_SUM)), np.empty(0), parallel=True)
+
+
+def test_the_batch_does_not_depend_on_its_thread_count():
+    cfg = SimConfig(mode="closed-loop", duration_s=2.0)
+    var = {"Kc": np.linspace(2.0, 6.0, 13)}
+    engine.set_batch_threads(1)
+    try:
+        assert engine.batch_threads() == 1
+        one = simulate_batch(cfg, var, traces=False, parallel=True)
+    finally:
+        engine.set_batch_threads(None)
+    assert engine.batch_threads() >= 1
+    _same(one, simulate_batch(cfg, var, traces=False, parallel=True))
+
+
+def test_the_stick_slip_robot_runs_one_row_per_call_on_the_threads():
+    # not the lab robot: the one-run loop of the STICK variant on the thread pool
+    cfg = SimConfig(mode="closed-loop", robot=preset("bench"), duration_s=2.0)
+    var = {"battery_v": np.linspace(7.0, 8.2, 5)}
+    _same(simulate_batch(cfg, var, parallel=True), simulate_batch(cfg, var, parallel=False))

@@ -37,6 +37,7 @@ divergence its own), which a large batch uses, each run equal to its single run 
 from __future__ import annotations
 
 import math
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
@@ -112,7 +113,8 @@ _signal_value = njit(cache=True)(signal_value)
 
 __all__ = ["BODY", "CHANNELS", "DIVERGED_STATES", "LANES", "LANES_MIN_RUNS", "LOOPS",
            "LOOP_LANES", "N_CH", "N_SUM", "PLAIN", "PLAUSIBLE_FACTOR", "SERIAL_MAX_RUNS", "STICK",
-           "SUMMARY", "kernel_kind", "run_batch", "run_one", "run_scheduled"]
+           "SUMMARY", "batch_threads", "kernel_kind", "run_batch", "run_one", "run_scheduled",
+           "set_batch_threads"]
 
 _RAD2DEG = 180.0 / math.pi
 _DIVERGED_RAD = 1e6  # a wheel beyond ~160,000 turns in 10 s has left physics behind
@@ -594,12 +596,31 @@ SERIAL_MAX_RUNS = 256
 LANES_MIN_RUNS = 10_000
 
 
-def _threads() -> int:
-    """How many threads a parallel batch uses: numba's thread count (``NUMBA_NUM_THREADS``,
-    or what :func:`numba.set_num_threads` set in the calling thread)."""
+_CAP = threading.local()  # set_batch_threads's cap, per calling thread
+
+
+def set_batch_threads(n: int | None) -> None:
+    """Cap the threads of the parallel batches this thread starts (``None``: no cap).
+
+    Parameters
+    ----------
+    n : int or None
+        At most this many threads (at least 1); the default is :func:`batch_threads`'s
+        ``NUMBA_NUM_THREADS`` (the cores). A certificate's Dask worker sets its share.
+    """
+    _CAP.n = None if n is None else max(1, int(n))
+
+
+def batch_threads() -> int:
+    """How many threads a parallel batch started by this thread uses: numba's configured
+    thread count (``NUMBA_NUM_THREADS``, default the cores), capped by
+    :func:`set_batch_threads`. (numba's own threading layer is never started: the batch runs
+    the ``nogil`` loops on a thread pool.)"""
     import numba
 
-    return max(1, numba.get_num_threads())
+    n = numba.config.NUMBA_NUM_THREADS
+    cap = getattr(_CAP, "n", None)
+    return max(1, min(n, cap) if cap is not None else n)
 
 
 def run_batch(params: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.ndarray,
@@ -615,7 +636,7 @@ def run_batch(params: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.n
     (``ValueError`` otherwise). Every row runs in the variant :func:`kernel_kind` picks for the
     whole batch (a row without the effects runs the same arithmetic in any variant).
 
-    In parallel, the rows are shared among :func:`_threads` threads, each calling the compiled
+    In parallel, the rows are shared among :func:`batch_threads` threads, each calling the compiled
     loop (which releases the GIL); the ``PLAIN`` variant runs :data:`LANES` rows per call
     (:data:`LOOP_LANES`, when :data:`LANES_MIN_RUNS` says so), the last group padded with
     copies of the last row. Each row equals its single run (:func:`run_scheduled`) bit for bit
@@ -644,7 +665,7 @@ def run_batch(params: np.ndarray, pushes: np.ndarray, n_steps: int, traces: np.n
                  summaries[a:a + width], instants)
 
     groups = whole // width
-    threads = min(_threads(), groups) if parallel else 1
+    threads = min(batch_threads(), groups) if parallel else 1
     if threads <= 1:
         rows(0, groups)
     else:

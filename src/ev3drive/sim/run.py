@@ -137,7 +137,7 @@ def simulate_batch(config: SimConfig, variations: dict[str, Any] | None = None, 
         Keep full traces (N x samples x channels, 8 bytes each); without them only the per-run
         summary is kept, for large robustness studies.
     parallel : bool, optional
-        Run on threads (numba's thread count, :func:`numba.get_num_threads`) or row after row
+        Run on threads (:func:`ev3drive.sim.engine.batch_threads`: the cores) or row after row
         in the single-run loop. Default: on threads above
         :data:`ev3drive.sim.engine.SERIAL_MAX_RUNS` runs. On threads, the lab robot runs four
         rows per call of the four-lane loop when the batch has at least

@@ -45,7 +45,7 @@ from ev3drive.encoding import dumps, jsonable
 from ev3drive.errors import Ev3DriveError, ParameterError
 from ev3drive.model.controllers import DiscreteController
 from ev3drive.model.params import LabParams, RobotParams
-from ev3drive.sim.engine import SUMMARY
+from ev3drive.sim.engine import SUMMARY, set_batch_threads
 from ev3drive.sim.run import simulate_batch
 from ev3drive.specs.judge import worst_by_spec
 from ev3drive.validate.population import STREAM, RobotPopulation, default_population
@@ -247,8 +247,8 @@ def run_chunk(design: Design, population: RobotPopulation, seed: int, index: int
     start, size : int
         The chunk's first robot number and its number of robots.
     threads : int, optional
-        Cap the batch's threads (:func:`numba.set_num_threads`: a LocalCluster worker's share
-        of the cores).
+        Cap the batches' threads (:func:`ev3drive.sim.engine.set_batch_threads`: a
+        LocalCluster worker's share of the cores).
 
     Returns
     -------
@@ -258,9 +258,7 @@ def run_chunk(design: Design, population: RobotPopulation, seed: int, index: int
         margin) and the drawn parameters.
     """
     if threads is not None:
-        import numba
-
-        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+        set_batch_threads(threads)
     variations = population.draw(seed, start, size, design.robot)
     tri_cfg, ramp_cfg = _configs(design.kind, design.controller, design.robot, design.lab,
                                  design.delay_samples, design.disturbance)
@@ -389,7 +387,7 @@ def run_chunks(design: Design, population: RobotPopulation, n: int, seed: int, *
     client : distributed.Client, optional
         Run the chunks on its cluster (default: one after another in this process).
     threads : int, optional
-        numba threads per chunk (LocalCluster workers get their share of the cores).
+        Batch threads per chunk (LocalCluster workers get their share of the cores).
     on_chunk : callable, optional
         ``on_chunk(done, total)`` after each chunk (progress).
     stop_after : int, optional
@@ -457,7 +455,7 @@ def open_client(workers: int | None = None, scheduler: str | None = None
     ------
     (client, threads)
         ``(None, None)`` when neither is given (run in process); ``threads`` is each local
-        worker's share of numba threads (None on a remote cluster: its workers decide).
+        worker's share of the batch threads (None on a remote cluster: its workers decide).
     """
     if workers is not None and scheduler is not None:
         raise ParameterError("--workers", workers, "give --workers or --scheduler, not both")
