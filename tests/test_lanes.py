@@ -32,7 +32,7 @@ _AWKWARD = [0.0, -0.0, 5e-324, -5e-324, 1e-300, -2.5, 3.0, 1e300, -math.inf, mat
 
 # F4 arithmetic always carries the plant's licences (lanes.FASTMATH); the scalar side gets them
 # from its function, as the plant's functions do
-@njit(error_model="numpy", fastmath=set(lanes.FASTMATH))
+@njit(cache=True, error_model="numpy", fastmath=set(lanes.FASTMATH))
 def _prims4(a, b):  # noqa: ANN001, ANN202
     """The primitives on F4, lane by lane into an array (one column per primitive)."""
     x = pack4(a[0], a[1], a[2], a[3])
@@ -47,7 +47,7 @@ def _prims4(a, b):  # noqa: ANN001, ANN202
     return out
 
 
-@njit(error_model="numpy", fastmath=set(lanes.FASTMATH))
+@njit(cache=True, error_model="numpy", fastmath=set(lanes.FASTMATH))
 def _prims1(a, b):  # noqa: ANN001, ANN202
     """The same on floats, one element at a time."""
     out = np.empty((4, 9))
@@ -83,7 +83,7 @@ def test_the_plain_python_versions_are_the_same_functions():
     assert lanes.LANES == 4 and "nsz" not in lanes.FASTMATH
 
 
-@njit
+@njit(cache=True)
 def _step_both(qs, duties, h):  # noqa: ANN001, ANN202
     """Four robots ``qs`` driven by ``duties`` (steps, 4, 2): on F4 and one by one on floats."""
     q4 = pack_lanes(qs[0], qs[1], qs[2], qs[3])
