@@ -190,6 +190,9 @@ def _select(typingctx, cond, a, b):  # noqa: ANN001, ANN201
 
 @intrinsic
 def _pack4(typingctx, a, b, c, d):  # noqa: ANN001, ANN201
+    if not all(isinstance(t, _SCALAR) for t in (a, b, c, d)):
+        return None
+
     def codegen(context, builder, sig, args):  # noqa: ANN001, ANN202
         vec = ir.Constant(_VT, ir.Undefined)
         for i, (x, ty) in enumerate(zip(args, sig.args, strict=True)):
