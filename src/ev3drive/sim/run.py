@@ -120,7 +120,7 @@ def _likely_cause(config: SimConfig, t: float) -> str:
 
 def simulate_batch(config: SimConfig, variations: dict[str, Any] | None = None, *,
                    traces: bool = True, parallel: bool | None = None) -> BatchResult:
-    """Run N variations of ``config`` in one compiled call, in parallel over the cores.
+    """Run N variations of ``config`` without Python in the loop, in parallel over the cores.
 
     Parameters
     ----------
