@@ -143,13 +143,13 @@ def _same(a, b) -> None:  # noqa: ANN001
 def test_the_parallel_batch_equals_the_single_runs_row_for_row():
     # seven rows (a group of four and three padded), each lane its own robot and controller:
     # gain, battery, backlash, reverse drive, discharge on some rows, the synchronisation
-    # layer's gain (a batch cannot switch it off on some rows: 0 is refused), the lab's pushes
+    # layer on others, and the lab's pushes
     cfg = SimConfig.lab_run("closed-loop", disturbance=True).replace(duration_s=4.0)
     var = {"Kc": np.linspace(1.5, 7.0, 7), "battery_v": [7.0, 7.6, 8.1, 7.2, 8.4, 7.9, 7.5],
            "robot.left.backlash_deg": [1.0, 3.0, 2.0, 0.5, 4.0, 2.5, 1.5],
            "robot.right.reverse_gain": [1.0, 0.9, 1.0, 0.8, 1.0, 0.95, 1.0],
            "robot.battery.discharge_v_per_a_s": [0.0, 0.0, 0.002, 0.0, 0.004, 0.0, 0.001],
-           "sync.kp": [0.05, 0.5, 0.1, 1.0, 0.02, 0.3, 0.2]}
+           "sync.kp": [0.0, 0.5, 0.0, 1.0, 0.0, 0.3, 0.2]}
     par = simulate_batch(cfg, var, parallel=True)
     ser = simulate_batch(cfg, var, parallel=False)
     _same(par, ser)

@@ -164,11 +164,25 @@ def test_batch_varies_open_loop_controller_and_test_voltage():
     ("variations", "match"),
     [({"Ts": [0.005, 0.01]}, "cannot vary"), ({"wheel_size": [1.0]}, "not a batch parameter"),
      ({"Kc": [1.0, 2.0], "Vm": [1.0]}, "same length"), ({"battery_v": [7.0, -1.0]}, "> 0"),
-     ({"robot.left.inductance_h": [np.nan]}, "finite")],
+     ({"robot.left.inductance_h": [np.nan]}, "finite"),
+     # a parameter that may be 0 may not be negative, as RobotParams and SimConfig say
+     ({"robot.battery.discharge_v_per_a_s": [0.0, -0.1]},
+      r"robot.battery.discharge_v_per_a_s = np.float64\(-0.1\): must be >= 0"),
+     ({"robot.body.rolling_load_n_m": [-0.5]}, r"rolling_load_n_m = np.float64\(-0.5\)"),
+     ({"sync.ki": [0.1, -1.0]}, r"sync.ki = np.float64\(-1.0\): must be >= 0")],
 )
 def test_batch_refuses_bad_variations(variations, match):
     with pytest.raises(ParameterError, match=match):
         simulate_batch(SimConfig(mode="closed-loop", duration_s=1.0), variations)
+
+
+def test_batch_sweeps_the_synchronisation_gain_from_off():
+    # 0 is the layer off (SimConfig's default), so a sweep may start there
+    cfg = SimConfig(mode="closed-loop", duration_s=2.0)
+    b = simulate_batch(cfg, {"sync.kp": [0.0, 0.5]})
+    np.testing.assert_array_equal(b.traces[0], simulate(cfg).traces)
+    np.testing.assert_array_equal(b.traces[1], simulate(cfg.replace(sync_kp=0.5)).traces)
+    assert not np.array_equal(b.traces[0], b.traces[1])
 
 
 def test_switch_settings_map_to_modes_and_inconsistent_ones_are_refused():

@@ -720,7 +720,9 @@ _ALLOW_ZERO = {"robot.battery.internal_resistance_ohm", "robot.firmware.pwm_offs
                # issue 17's effects, 0 where they are off (an ablation switches them off)
                "robot.left.static_friction_n_m", "robot.right.static_friction_n_m",
                "robot.battery.discharge_v_per_a_s", "robot.body.com_offset_m",
-               "robot.body.caster_friction_n", "robot.body.tyre_friction_coeff"}
+               "robot.body.caster_friction_n", "robot.body.tyre_friction_coeff",
+               # the synchronisation layer's gains, 0 where it is off (SimConfig's sync_kp/ki)
+               "sync.kp", "sync.ki"}
 
 
 def _lab_defaults_used(config: SimConfig) -> dict[str, bool]:
@@ -739,6 +741,8 @@ def _apply_variation(P: np.ndarray, name: str, values: np.ndarray, config: SimCo
     if key not in _ALLOW_ZERO and not key.startswith(("controller_", "reference_", "test_")) \
             and key != "disturbance" and np.any(values <= 0):
         raise ParameterError(name, values[values <= 0][0], "must be > 0")
+    if key in _ALLOW_ZERO and np.any(values < 0):  # as RobotParams and SimConfig refuse them
+        raise ParameterError(name, values[values < 0][0], "must be >= 0")
     used = _lab_defaults_used(config)
     lab = config.lab
     if key in ("lab.ts_s", "substeps", "delay_samples"):
