@@ -81,7 +81,7 @@ def ensure_cached(dispatcher: Any, name: str, code: str, *, fork: bool = False) 
         if name in _WARMED:
             return
         _WARMED.add(name)
-        marker = cache_dir() / f"warm-{name}"
+        marker = _marker(name)
         if dispatcher.signatures or marker.exists():
             return
         # One compile per kernel across processes: a second process that finds the cache cold
@@ -97,11 +97,16 @@ def ensure_cached(dispatcher: Any, name: str, code: str, *, fork: bool = False) 
                     pass
 
 
+def _marker(name: str) -> Path:
+    """The file that says a child process has compiled kernel ``name`` into the cache."""
+    return cache_dir() / f"warm-{name}"
+
+
 def is_cached(dispatcher: Any, name: str) -> bool:
     """Whether ``dispatcher`` is compiled or loaded in this process, or in the cache (its
-    marker ``warm-NAME``, see :func:`ensure_cached`): calling it then compiles nothing."""
-    return (name in _WARMED or bool(dispatcher.signatures)
-            or (cache_dir() / f"warm-{name}").exists())
+    marker, see :func:`ensure_cached`), or this process already went through
+    :func:`ensure_cached` for it: a call then starts no child compile."""
+    return name in _WARMED or bool(dispatcher.signatures) or _marker(name).exists()
 
 
 def _run_child(code: str, *, fork: bool) -> bool:

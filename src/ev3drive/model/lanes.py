@@ -8,7 +8,7 @@ functions that take a float or an ``F4`` alike: :func:`fabs`, :func:`sqrt`, :fun
 and :func:`select` (``a if cond else b``, lane by lane). The plant's right-hand side is written
 with them once, so the same source compiles for one robot (floats) and for four robots (``F4``)
 and gives the same bits in every lane as the scalar code: each lane runs the same instructions
-with the same floating-point licences (:data:`FASTMATH`). The batch kernel of
+with the same floating-point licences (:data:`FASTMATH`). A batch of
 :mod:`ev3drive.sim.engine` runs the lab robot's loop on four runs at once with it.
 
 :func:`pack4`, :func:`pack_lanes` and :func:`lane_of` move values between four scalars and

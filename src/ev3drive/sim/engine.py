@@ -317,10 +317,7 @@ def _make_loop(kind: int, lanes: int = 1):  # noqa: ANN202  (returns a numba dis
         # exact ZOH discretisation of Km / (s (Tm s + 1)), state (angle deg, speed deg/s)
         km = np.empty(lanes)
         tm = np.empty(lanes)
-        ez = np.empty(lanes)
-        e1 = np.empty(lanes)
-        g = np.empty(lanes)
-        ezk = np.empty(lanes)  # the same over this interval (a schedule's intervals vary)
+        ezk = np.empty(lanes)  # over Ts; a schedule recomputes them per interval
         e1k = np.empty(lanes)
         gk = np.empty(lanes)
         model_th = np.zeros((lanes, 2))
@@ -336,9 +333,8 @@ def _make_loop(kind: int, lanes: int = 1):  # noqa: ANN202  (returns a numba dis
         for ln in range(lanes):
             km[ln] = p[ln, L_KM]
             tm[ln] = p[ln, L_TM]
-            ez[ln] = math.exp(-ts / tm[ln])
-            e1[ln], g[ln] = _zoh_terms(ts, tm[ln])  # 1 - ez and ts - tm (1 - ez), any Tm
-            ezk[ln], e1k[ln], gk[ln] = ez[ln], e1[ln], g[ln]
+            ezk[ln] = math.exp(-ts / tm[ln])
+            e1k[ln], gk[ln] = _zoh_terms(ts, tm[ln])  # 1 - ez and ts - tm (1 - ez), any Tm
             for j in range(N_SUM):
                 summary[ln, j] = 0.0
             summary[ln, 2] = np.nan
@@ -578,15 +574,12 @@ LOOPS = (_make_loop(PLAIN), _make_loop(STICK), _make_loop(BODY))
 LOOP_LANES = _make_loop(PLAIN, LANES)
 
 
-_LOOP_PLAIN, _LOOP_STICK, _LOOP_BODY = LOOPS
-
-
 #: A batch of at most this many runs goes through the single-run loop, row after row, unless
 #: the caller asks for parallel runs: a few hundred runs take less than threads cost to start.
 #: Either way every row equals its single run bit for bit.
 SERIAL_MAX_RUNS = 256
 #: A parallel batch of the lab robot runs :data:`LANES` rows per call of :data:`LOOP_LANES`
-#: (2.2x less CPU per run, ``benchmarks/README.md``) when it is in numba's cache already, when
+#: (about half the CPU per run, ``benchmarks/README.md``) when it is in numba's cache, when
 #: the caller asked for ``parallel=True`` (it runs many batches: the certificate's chunks), or
 #: when the batch has at least this many rows; else the one-run loop on each row. On a fresh
 #: machine the four-lane loop's first compile costs about as much CPU as the one-run loop's
