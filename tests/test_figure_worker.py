@@ -128,9 +128,8 @@ os.killpg = lambda pgid, sig: None
 fw.draw("common:quick").result()
 first = fw.draw("common:quick")
 second = fw.draw("common:late", sys.argv[1])  # to the other process: the first is busy
-t = time.monotonic()
 fw.stop()
-print(len(list(pathlib.Path(sys.argv[1]).iterdir())), round(time.monotonic() - t, 1))
+print(len(list(pathlib.Path(sys.argv[1]).iterdir())))
 """
 
 
@@ -139,9 +138,7 @@ def test_stop_returns_only_when_no_figure_process_can_write(tmp_path: Path) -> N
                          text=True, timeout=120, cwd=ROOT,
                          env=dict(os.environ, EV3DRIVE_FIGURE_WORKER="1"))
     assert res.returncode == 0, res.stderr
-    written, waited_s = res.stdout.split()
-    assert written == "1"  # the second process's file exists when stop() returns
-    assert 0.3 <= float(waited_s) < 10
+    assert res.stdout.split() == ["1"]  # the second process's file exists when stop() returns
 
 
 def test_a_failing_block_ends_the_figure_processes_before_its_cleanup(

@@ -3,8 +3,9 @@ itself back through a circle.
 
 The stages (``shared/architecture.md``)::
 
-    base (errors, JSON encoding, jit cache, notebook display) -> model -> io -> sim -> specs
-         -> ident | design -> analysis | validate -> plots -> report -> export -> apps
+    base (errors, JSON encoding, jit cache, child processes, notebook display)
+         -> model -> io -> sim -> specs -> ident | design -> analysis | validate
+         -> plots -> report -> export -> apps
 
 A module may import from its own stage and from any stage to its left. Imports inside functions
 count too: a lazy import against the flow is still a dependency against the flow.
@@ -34,7 +35,7 @@ STAGES: dict[str, int] = {
     "base": 0, "model": 1, "io": 2, "sim": 3, "specs": 4, "ident": 5, "design": 5,
     "analysis": 6, "validate": 6, "plots": 7, "report": 8, "export": 9, "apps": 10,
 }
-BASE_MODULES = {"errors", "encoding", "_jitcache", "_scipy_ext", "display"}
+BASE_MODULES = {"errors", "encoding", "_jitcache", "_scipy_ext", "_children", "display"}
 ENTRY_MODULES = {"ev3drive", "ev3drive.__main__"}  # the lazy public API and python -m
 #: The only import by name the package may make: (importing module, imported module).
 ALLOWED_STRING_IMPORTS = {("ev3drive.display", "ev3drive.plots.dispatch")}

@@ -32,6 +32,8 @@ import sys
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
+from ev3drive._children import guard
+
 __all__ = ["Drawing", "draw", "processes", "start", "stop", "stopped_on_error",
            "FIGURE_MODULES", "NO_DRAWING", "WORKER_ENV"]
 
@@ -145,23 +147,34 @@ def _serve(to_parent: int, from_parent: int) -> None:
 
 
 def _child(modules: list[str], ends: list[tuple[int, int]]) -> None:
-    """The first figure process: import, warm up, fork the others, serve the first pipe."""
+    """The first figure process: import, warm up, fork the others, serve the first pipe, then
+    wait for the others (each ends with the first, so the first outlives them)."""
     os.setpgid(0, 0)  # one group: the parent ends them all at once (stop)
     for name in modules:
         _plots_module(name)
     _warm()
+    others = []
     for k in range(1, len(ends)):
-        if os.fork() == 0:  # shares everything imported above
+        first_thing = guard()
+        pid = os.fork()
+        if pid == 0:  # shares everything imported above
+            first_thing()  # ends with the first process, which ends with the command
             for j, (r, w) in enumerate(ends):
                 if j != k:
                     os.close(r)
                     os.close(w)
             _serve(ends[k][1], ends[k][0])
             return
+        others.append(pid)
     for r, w in ends[1:]:
         os.close(r)
         os.close(w)
     _serve(ends[0][1], ends[0][0])
+    for pid in others:
+        try:
+            os.waitpid(pid, 0)
+        except ChildProcessError:
+            pass
 
 
 def start(modules: Iterable[str] = ("common",), processes: int = PROCESSES
@@ -192,10 +205,12 @@ def start(modules: Iterable[str] = ("common",), processes: int = PROCESSES
     for stream in (sys.stdout, sys.stderr):  # nothing buffered is written twice
         if stream is not None:
             stream.flush()
+    first_thing = guard()
     pid = os.fork()
     if pid == 0:  # a figure process: never returns into the command line
         code = 0
         try:
+            first_thing()  # ends with the command, even one killed (the second with the first)
             for r, w in parent_ends:
                 os.close(r)
                 os.close(w)
@@ -282,7 +297,7 @@ def stop() -> None:
             _drain(w.from_child)
             _close(w.from_child)
         try:
-            os.waitpid(pgid, 0)  # the first process; the others are its children, reaped by init
+            os.waitpid(pgid, 0)  # the first; the others are its children (reaped by it or init)
         except ChildProcessError:
             pass
     finally:

@@ -11,6 +11,8 @@ caller computes the next stage; :meth:`FigurePipeline.finish` draws the last job
 worker and collects all paths in submission order. Where ``fork`` is not available (Windows,
 macOS' default) or one worker is asked for, every job runs in this process when submitted. The
 files are the same either way: each figure is drawn from the same data with the same settings.
+A worker ends with the process that forked it (:func:`ev3drive._children.guard`): the workers
+of one pipeline inherit each other's pipes, so a killed parent would not otherwise end them.
 """
 
 from __future__ import annotations
@@ -21,6 +23,8 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 from types import TracebackType
+
+from ev3drive._children import guard
 
 __all__ = ["FigurePipeline", "render_jobs", "default_workers"]
 
@@ -100,7 +104,8 @@ class FigurePipeline:
         # would otherwise be the last thing running
         for k in range(min(self.workers, len(ids))):
             batch = ids[k::self.workers]
-            ex = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"))
+            ex = ProcessPoolExecutor(max_workers=1, mp_context=mp.get_context("fork"),
+                                     initializer=guard())
             self._executors.append(ex)
             self._batches.append((batch, ex.submit(_run_batch, batch)))
 
@@ -122,7 +127,8 @@ class FigurePipeline:
         try:
             if self._fork and len(ids) > 1:
                 with ProcessPoolExecutor(max_workers=min(self.workers, len(ids)),
-                                         mp_context=mp.get_context("fork")) as pool:
+                                         mp_context=mp.get_context("fork"),
+                                         initializer=guard()) as pool:
                     # chunks of 1: jobs are small and many, so both workers stay busy to the end
                     for i, paths in zip(ids, pool.map(_run, ids, chunksize=1), strict=True):
                         done[i] = [Path(p) for p in paths]
