@@ -16,7 +16,7 @@ export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba_cache
 export EV3DRIVE_CACHE_DIR ?= $(CURDIR)/.ev3drive_cache
 export MPLBACKEND := Agg
 
-.PHONY: demo test bench lint clean venv
+.PHONY: demo test test-busy bench lint clean venv
 
 $(VENV_STAMP):
 	$(PY) -m venv $(VENV)
@@ -33,29 +33,25 @@ $(TEST_STAMP): pyproject.toml | $(VENV_STAMP)
 
 venv: $(TEST_STAMP)
 
-# Python compiles every module it imports; where the environment says not to keep the result
-# (PYTHONDONTWRITEBYTECODE, as on this project's machines) each command compiled the package's
-# modules again (design: 30 of them, 0.05 s a start; benchmarks/bench_cli.py). compileall writes
-# the missing or stale ones (pip does so for the installed libraries, not for an editable one).
-BYTECODE = $(BIN)/python -m compileall -q src
-
 demo: $(DEMO_STAMP)
-	$(BYTECODE)
 	$(BIN)/ev3drive workshop --out $(OUT)
 
 # The suite on every core (pytest-xdist); --dist loadfile keeps a file's tests on one worker,
 # so a module's fixture (the workshop's two runs) is computed once.
 test: $(TEST_STAMP)
-	$(BYTECODE)
-	$(BIN)/ruff check src tests benchmarks notebooks
+	$(BIN)/ruff check src tests benchmarks notebooks tools
 	$(BIN)/python -m pytest -n auto --dist loadfile
 
+# The suite with two busy processes beside it, as on a loaded CI machine: a test that passes only
+# on an idle machine fails here. Run it before stopping; the busy loops end with the target.
+test-busy: $(TEST_STAMP)
+	@$(BIN)/python tools/busy.py -- $(MAKE) --no-print-directory test
+
 bench: $(TEST_STAMP)
-	$(BYTECODE)
 	$(BIN)/python benchmarks/run.py
 
 lint: $(TEST_STAMP)
-	$(BIN)/ruff check src tests benchmarks notebooks
+	$(BIN)/ruff check src tests benchmarks notebooks tools
 
 clean:
 	rm -rf $(VENV) $(OUT) .numba_cache .ev3drive_cache build src/*.egg-info .pytest_cache

@@ -1,4 +1,5 @@
-"""Benchmark of issue 16: how long a user waits for each command, start to finish.
+"""How long a user waits for each command, start to finish, and what each start-up mechanism
+saves.
 
 Each row runs a command as a subprocess (the compiled simulator's cache warm), once to warm up,
 then ``N_RUNS`` times, and reports the median wall time; ``python -c "import numpy"`` is the
@@ -10,12 +11,12 @@ A second table times each command's **first run on a fresh machine**: the same s
 ``NUMBA_CACHE_DIR`` pointed at an empty folder, so every compiled kernel it needs is compiled
 there and then. It reports the child's CPU time (user + sys, from ``getrusage``) rather than
 wall time, because the machine is shared and wall time moves with the other jobs on it; the
-goal is 10 s per command (issue 16). Set ``EV3DRIVE_BENCH_FIRST_RUN=0`` to skip it.
+goal is 10 s per command. Set ``EV3DRIVE_BENCH_FIRST_RUN=0`` to skip it.
 
-Between the two, an information table: the garbage collector's own time in ``design`` and two
-commands run with it paused (what the console does, ``ev3drive.apps.startup``) and kept, and
-what compiling the package's modules costs a start where no bytecode is kept (the Makefile's
-``BYTECODE`` writes it).
+Between the two, the mechanisms table (:func:`mechanisms`: each start-up mechanism on and off,
+interleaved), and an information table: the garbage collector's own time in ``design``, and
+what compiling the package's modules costs a start where no bytecode is kept (an environment
+with ``PYTHONDONTWRITEBYTECODE``; too little to keep a byte-compiling step in the Makefile).
 
 Run: ``.venv/bin/python benchmarks/bench_cli.py`` (or ``make bench``).
 """
@@ -57,7 +58,7 @@ def _rows(tmp: Path) -> list[tuple[str, list[str], float]]:
     ]
 
 
-#: Goal for a command's first run on a fresh machine, CPU s (issue 16).
+#: Goal for a command's first run on a fresh machine, CPU s.
 FIRST_RUN_GOAL_S = 10.0
 
 
@@ -156,7 +157,7 @@ except SystemExit:
 mods = [m.__file__ for n, m in list(sys.modules.items())
         if n.split(".")[0] == "ev3drive" and getattr(m, "__file__", None)]
 t = time.perf_counter()
-for f in mods:  # what a start pays where no bytecode is kept (the Makefile's BYTECODE)
+for f in mods:  # what a start pays where no bytecode is kept (PYTHONDONTWRITEBYTECODE)
     with open(f, encoding="utf-8") as fh:
         compile(fh.read(), f, "exec")
 print(json.dumps({"seconds": spent, "passes": [s["collections"] for s in gc.get_stats()],
@@ -165,9 +166,9 @@ print(json.dumps({"seconds": spent, "passes": [s["collections"] for s in gc.get_
 
 
 def collector() -> list[dict[str, Any]]:
-    """The garbage collector's share: its time in ``design`` (in process, collector on), and
-    ``design`` and ``simulate`` from the console with it paused (the default) and kept
-    (``EV3DRIVE_PAUSE_GC=0``), interleaved, median of ``N_RUNS`` each."""
+    """The garbage collector's share of ``design`` (in process, collector on), and what compiling
+    its modules costs a start that keeps no bytecode (the paused collector's saving is a row of
+    :func:`mechanisms`)."""
     import json
 
     cases = []
@@ -187,20 +188,73 @@ def collector() -> list[dict[str, Any]]:
                       "passes": spent["passes"], "status": "info"})
         cases.append({"case": "compiling design's modules", "modules": spent["modules"],
                       "seconds": spent["compile_s"], "status": "info"})
-        for name, cmd in (("design --no-figures --json", [*EV, *args]),
-                          ("simulate --mode closed-loop --out DIR",
-                           [*EV, "simulate", "--mode", "closed-loop", "--out",
-                            str(tmp / "s")])):
-            paused, kept = [], []
-            _time(cmd)
-            for _ in range(N_RUNS):
-                paused.append(_time(cmd))
-                kept.append(_time(cmd, {"EV3DRIVE_PAUSE_GC": "0"}))
-            p, k = statistics.median(paused), statistics.median(kept)
-            print(f"  ev3drive {name:40s} collector paused {p:5.2f} s, kept {k:5.2f} s")
-            cases.append({"case": f"collector paused vs kept: {name}", "paused_s": p,
-                          "kept_s": k, "status": "info"})
     return cases
+
+
+# The lazy command table's peer: the group's help with every command module imported first
+# (what an eager command line loads before it can print anything).
+_EAGER_HELP = ("import sys; sys.argv = ['ev3drive', '--help']; "
+               "from ev3drive.apps.cli import app, load_all; load_all(); app()")
+
+
+def _paired(cmd_on: list[str], cmd_off: list[str], env_on: dict[str, str],
+            env_off: dict[str, str]) -> tuple[float, float]:
+    """Medians of ``N_RUNS`` interleaved runs of each (both see the same machine load)."""
+    on, off = [], []
+    _time(cmd_on, env_on)
+    _time(cmd_off, env_off)
+    for _ in range(N_RUNS):
+        on.append(_time(cmd_on, env_on))
+        off.append(_time(cmd_off, env_off))
+    return statistics.median(on), statistics.median(off)
+
+
+def mechanisms() -> list[dict[str, Any]]:
+    """What each start-up and speed mechanism of the command line saves, measured on and off.
+
+    A mechanism stays only while its row shows a saving (``PASS``: at least
+    :data:`MIN_SAVING` of the command's time without it): the lazy command table, the figure
+    processes of ``simulate`` and ``identify`` (:mod:`ev3drive.apps.figure_worker`) and the
+    paused collector (:mod:`ev3drive.apps.startup`). The workshop's figure pool is measured
+    in ``bench_workshop.py``.
+    """
+    cases = []
+    with tempfile.TemporaryDirectory() as tmp_s:
+        tmp = Path(tmp_s)
+        rows = [
+            ("lazy command table: ev3drive --help", [*EV, "--help"],
+             [sys.executable, "-c", _EAGER_HELP], {}, {}),
+            ("figure processes: simulate --mode closed-loop",
+             [*EV, "simulate", "--mode", "closed-loop", "--out", str(tmp / "s1")],
+             [*EV, "simulate", "--mode", "closed-loop", "--out", str(tmp / "s0")],
+             {}, {"EV3DRIVE_FIGURE_WORKER": "0"}),
+            ("figure processes: identify --log FILE",
+             [*EV, "identify", "--log", str(REAL_LOG), "--command", "40", "--out",
+              str(tmp / "i1")],
+             [*EV, "identify", "--log", str(REAL_LOG), "--command", "40", "--out",
+              str(tmp / "i0")], {}, {"EV3DRIVE_FIGURE_WORKER": "0"}),
+            ("paused collector: design --no-figures --json",
+             [*EV, "design", "--no-figures", "--json", "--out", str(tmp / "d1")],
+             [*EV, "design", "--no-figures", "--json", "--out", str(tmp / "d0")],
+             {}, {"EV3DRIVE_PAUSE_GC": "0"}),
+        ]
+        for name, on_cmd, off_cmd, env_on, env_off in rows:
+            with_s, without_s = _paired(on_cmd, off_cmd, env_on, env_off)
+            saving = (without_s - with_s) / without_s
+            cases.append({"case": f"mechanism: {name}", "with_s": with_s,
+                          "without_s": without_s, "saving": saving,
+                          "goal_saving": MIN_SAVING,
+                          "status": "PASS" if saving >= MIN_SAVING else "FAIL"})
+    print(f"\n{'mechanism (median of interleaved runs)':50s} {'with':>7s} {'without':>8s} "
+          f"{'saves':>6s}  result")
+    for c in cases:
+        print(f"{c['case'][11:]:50s} {c['with_s']:6.2f}s {c['without_s']:7.2f}s "
+              f"{c['saving']:6.1%}  {c['status']}")
+    return cases
+
+
+#: The least share of a command's time a mechanism must save to stay.
+MIN_SAVING = 0.05
 
 
 def main() -> dict[str, Any]:
@@ -225,7 +279,8 @@ def main() -> dict[str, Any]:
         print(f"\n{c['case']}: slowest imports (cumulative s)")
         for t, mod in c["top_imports"]:
             print(f"  {t:6.3f}  {mod}")
-    out: dict[str, Any] = {"cases": cases, "collector": collector()}
+    out: dict[str, Any] = {"cases": cases, "mechanisms": mechanisms(),
+                           "collector": collector()}
     if os.environ.get("EV3DRIVE_BENCH_FIRST_RUN", "1") != "0":
         out["first_run"] = first_runs()
     return out

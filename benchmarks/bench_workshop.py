@@ -1,13 +1,13 @@
-"""Benchmark of issues 5 and 10: the whole workshop end to end, and validation across 1000 robots.
+"""The whole workshop end to end, and validation across 1000 robots.
 
 Targets: ``ev3drive workshop`` end to end, warm (the simulator's compiled cache present),
-within 15 s on this 2-core machine (issue 10); the spec checks across 1000 random robots under
+within 15 s on this 2-core machine; the spec checks across 1000 random robots under
 5 s.
 
-Baselines measured in the same run: for the workshop, the figure pipeline as it was before
-issue 10 (every figure drawn one after the other in one process, SVG copies too:
-``EV3DRIVE_JOBS=1 ev3drive workshop --svg``), against today's default (figures spread over
-forked processes, PNG only); each is the median of ``N_WORKSHOP`` runs after a warm-up. For the
+Baselines measured in the same run: for the workshop, every figure drawn one after the other
+in this process (``EV3DRIVE_JOBS=1 ev3drive workshop``), against the default (figures spread
+over forked processes, :class:`ev3drive.plots.parallel.FigurePipeline`): the row that shows
+what the figure pool saves; each is the median of ``N_WORKSHOP`` runs after a warm-up. For the
 robustness study, the same 1000 robots checked one ``verify()`` call at a time (the compiled
 engine, but a Python loop over robots), which is what a user without the batch API would write.
 
@@ -53,7 +53,7 @@ def _robot(values: dict[str, float]) -> Any:
 
 
 def _workshop_times() -> tuple[float, float]:
-    """Median wall time of today's workshop and of the pre-issue-10 figure pipeline."""
+    """Median wall time of the workshop with its figure pool and with serial figures."""
     import os
     import statistics
 
@@ -70,7 +70,7 @@ def _workshop_times() -> tuple[float, float]:
                            capture_output=True)
             new.append(time.perf_counter() - t0)
             t0 = time.perf_counter()
-            subprocess.run([*cmd, "--svg", "--out", str(Path(tmp) / f"old{i}")], check=True,
+            subprocess.run([*cmd, "--out", str(Path(tmp) / f"old{i}")], check=True,
                            capture_output=True, env=env_old)
             old.append(time.perf_counter() - t0)
     return statistics.median(new), statistics.median(old)
@@ -100,7 +100,7 @@ def main() -> dict[str, Any]:
         {"case": "ev3drive workshop end to end (warm cache)", "time_s": t_ws, "ratio": "1x",
          "target": f"<= {TARGET_WORKSHOP_S:.0f} s",
          "status": "PASS" if t_ws <= TARGET_WORKSHOP_S else "FAIL"},
-        {"case": "baseline: serial figures with SVG (before issue 10)", "time_s": t_old,
+        {"case": "baseline: serial figures (EV3DRIVE_JOBS=1)", "time_s": t_old,
          "ratio": f"{t_old / t_ws:.2f}x", "target": "-", "status": "info"},
     ]
     print(f"{'case':58s} {'time':>9s} {'ratio':>8s} {'target':>8s}  result")

@@ -22,7 +22,7 @@ HEAVY = ("numpy", "scipy", "matplotlib", "control", "sympy", "numba", "pydantic"
 _PROBE = """
 import sys
 sys.argv = ["ev3drive", *{args!r}]
-from ev3drive.apps.cli import app  # what main() runs, without its final os._exit
+from ev3drive.apps.cli import app  # what main() runs, in process
 try:
     app()
 except SystemExit:
@@ -98,33 +98,26 @@ def test_light_blas_import_leaves_a_process_with_scipy_linalg_alone() -> None:
 
 
 _EXIT_PROBE = """
-import atexit, os, sys, threading, time
-real_exit = os._exit
-def spy(code):
-    print("FAST", code, flush=True)
-    real_exit(code)
-os._exit = spy
+import atexit, sys
 atexit.register(lambda: print("ATEXIT RAN", flush=True))
-if {thread!r}:
-    threading.Thread(target=lambda: (time.sleep(0.3), print("THREAD DONE", flush=True))).start()
 sys.argv = ["ev3drive", *{args!r}]
 from ev3drive.apps.cli import main
 main()
 """
 
 
-def _exit_probe(args: list[str], *, thread: bool = False, env: dict[str, str] | None = None
+def _exit_probe(args: list[str], *, env: dict[str, str] | None = None
                 ) -> subprocess.CompletedProcess[str]:
     import os
 
-    return subprocess.run([sys.executable, "-c", _EXIT_PROBE.format(args=args, thread=thread)],
+    return subprocess.run([sys.executable, "-c", _EXIT_PROBE.format(args=args)],
                           capture_output=True, text=True, timeout=300,
                           env={**os.environ, **(env or {})})
 
 
-def test_the_command_line_ends_fast_after_its_output_and_atexit_handlers() -> None:
-    """``main`` ends with os._exit once stdout is flushed and the atexit handlers ran: the
-    JSON is whole, the handler's line comes before the exit, the exit code is the command's."""
+def test_the_command_line_ends_with_its_exit_code_after_its_output_and_atexit_handlers() -> None:
+    """``main`` ends through the interpreter's shutdown: the JSON is whole, the atexit handlers
+    run after it, the exit code is the command's."""
     import json
 
     res = _exit_probe(["design", "--no-figures", "--json"])
@@ -132,17 +125,10 @@ def test_the_command_line_ends_fast_after_its_output_and_atexit_handlers() -> No
     out = res.stdout
     doc = json.loads(out[: out.index("ATEXIT RAN")])
     assert doc["interval"]["recommended_kc"] == pytest.approx(3.362, abs=1e-3)
-    assert out.endswith("ATEXIT RAN\nFAST 0\n")
+    assert out.endswith("}\nATEXIT RAN\n")
     bad = _exit_probe(["simulate", "--kc", "-1", "--no-figures"])
-    assert bad.returncode == 2 and bad.stdout.endswith("FAST 2\n")
+    assert bad.returncode == 2 and bad.stdout == "ATEXIT RAN\n"
     assert "--kc/--Kc = -1.0: must be > 0 %/deg" in bad.stderr
-
-
-def test_the_normal_shutdown_when_a_thread_is_left_or_when_asked() -> None:
-    res = _exit_probe(["--version"], thread=True)
-    assert res.returncode == 0 and "THREAD DONE" in res.stdout and "FAST" not in res.stdout
-    off = _exit_probe(["--version"], env={"EV3DRIVE_FAST_EXIT": "0"})
-    assert off.returncode == 0 and "ATEXIT RAN" in off.stdout and "FAST" not in off.stdout
 
 
 def _uniform_log(path: Path) -> Path:
