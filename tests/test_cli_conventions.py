@@ -352,6 +352,7 @@ def test_closed_stdout_exits_141_without_a_trace(tmp_path: Path) -> None:
     assert proc.stdout is not None and proc.stderr is not None
     proc.stdout.close()
     stderr = proc.stderr.read()
+    proc.stderr.close()
     assert proc.wait(timeout=600) == 141
     assert stderr == ""
     assert (tmp_path / "d" / "design.json").exists()  # the results were written before

@@ -144,6 +144,13 @@ def _cli(*args: str) -> subprocess.Popen[str]:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
+def _close_pipes(proc: subprocess.Popen[str]) -> None:
+    """Close the pipes of a finished process (warnings are errors: an open one is a leak)."""
+    for stream in (proc.stdout, proc.stderr):
+        if stream is not None:
+            stream.close()
+
+
 def _wait_for_staging(proc: subprocess.Popen[str], target: Path) -> None:
     deadline = time.monotonic() + 300
     while not _staging(target):
@@ -176,6 +183,7 @@ def test_sigkill_during_simulate_leaves_the_target_and_the_next_run_cleans_up(
     _wait_for_staging(proc, target)
     proc.kill()
     proc.wait(timeout=60)
+    _close_pipes(proc)
     assert proc.returncode == -signal.SIGKILL
     assert _contents(target) == before
     (left,) = _staging(target)  # SIGKILL cannot be handled: the staging folder stays...
@@ -208,6 +216,7 @@ def test_sigterm_during_workshop_leaves_the_target_untouched(tmp_path: Path) -> 
     proc.wait(timeout=300)
     # read the rest through the same buffered file the stage lines came from
     stderr, stdout = proc.stderr.read(), proc.stdout.read()  # type: ignore[union-attr]
+    _close_pipes(proc)
     assert proc.returncode == 143, stderr
     assert stderr.splitlines() == [_INTERRUPTED] and stdout == ""
     assert _contents(target) == before and _staging(target) == []
@@ -219,6 +228,7 @@ def test_sigkill_during_workshop_and_the_next_run_is_clean(tmp_path: Path) -> No
     proc, _ = _workshop_until_third_stage(target)
     proc.kill()
     proc.wait(timeout=60)
+    _close_pipes(proc)
     assert proc.returncode == -signal.SIGKILL
     assert _contents(target) == before
     assert len(_staging(target)) == 1

@@ -10,33 +10,64 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
+
+import pytest
 
 _CALLER = """
 import sys, types
 from ev3drive import _jitcache
 fake = types.SimpleNamespace(signatures=[])  # a dispatcher with nothing compiled yet
-log = sys.argv[1]
-# the "compile": slow enough that the other process asks while it runs
-code = f"import time; time.sleep(1.5); open({log!r}, 'a').write('compiled\\\\n')"
+log, go = sys.argv[1], sys.argv[2]
+# the "compile": says it started, then holds until the test lets it finish
+code = (f"import os, time; open({log!r}, 'a').write('compiling\\\\n')\\n"
+        f"while not os.path.exists({go!r}): time.sleep(0.01)\\n"
+        f"open({log!r}, 'a').write('compiled\\\\n')")
 _jitcache.ensure_cached(fake, "test-kernel", code)
 open(log, "a").write("returned\\n")
 """
 
 
+def _blocked_on_flock(path: Path) -> bool:
+    """Whether a process waits for an flock on ``path`` (a ``->`` line of /proc/locks)."""
+    ino = os.stat(path).st_ino
+    return any(line.split()[1] == "->" and line.split()[6].rsplit(":", 1)[-1] == str(ino)
+               for line in Path("/proc/locks").read_text().splitlines())
+
+
+def _wait_until(cond, what: str, procs: list[subprocess.Popen[str]]) -> None:
+    """Poll ``cond`` (a bound against a hang, not a timing assumption)."""
+    for _ in range(30_000):
+        if cond():
+            return
+        for p in procs:
+            assert p.poll() is None, f"ended before {what}: {p.communicate()}"
+        time.sleep(0.01)
+    raise AssertionError(f"never {what}")
+
+
+@pytest.mark.skipif(not Path("/proc/locks").exists(), reason="reads Linux's /proc/locks")
 def test_two_processes_compile_a_cold_kernel_once(tmp_path: Path) -> None:
-    log = tmp_path / "log.txt"
+    log, go = tmp_path / "log.txt", tmp_path / "go"
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     env.pop("EV3DRIVE_COMPILING", None)
-    procs = [subprocess.Popen([sys.executable, "-c", _CALLER, str(log)], env=env,
-                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+
+    def start() -> subprocess.Popen[str]:
+        return subprocess.Popen([sys.executable, "-c", _CALLER, str(log), str(go)], env=env,
+                                stderr=subprocess.PIPE, text=True)
+
+    procs = [start()]
+    _wait_until(lambda: log.exists() and "compiling" in log.read_text(), "compiling", procs)
+    procs.append(start())  # finds the cache cold while the first one's child compiles
+    lock = next((tmp_path / "cache").glob("ev3drive-*/.warm-test-kernel.lock"))
+    _wait_until(lambda: _blocked_on_flock(lock), "waiting on the lock", procs)
+    go.touch()
     for p in procs:
-        _, err = p.communicate(timeout=120)
+        _, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
-    lines = log.read_text().splitlines()
     # one child compiled; both callers returned after it (the second waited on the lock)
-    assert sorted(lines) == ["compiled", "returned", "returned"], lines
-    assert lines[0] == "compiled"
+    assert log.read_text().splitlines() == ["compiling", "compiled", "returned", "returned"]
     markers = list((tmp_path / "cache").glob("ev3drive-*/warm-test-kernel"))
     assert len(markers) == 1
 
@@ -53,11 +84,13 @@ log, mode = sys.argv[1], sys.argv[2]
 fake = types.SimpleNamespace(signatures=[])
 code = (f"import os, sys; print('noise'); open({log!r}, 'a').write("
         f"str('json' in sys.modules) + ' ' + os.environ['EV3DRIVE_COMPILING'] + chr(10))")
-if mode == "thread":
-    threading.Thread(target=time.sleep, args=(2,)).start()
+held = threading.Event()
+if mode == "thread":  # another thread runs while the caller asks (until the caller is done)
+    threading.Thread(target=held.wait).start()
 if mode == "fails":
     code = "raise RuntimeError('no compile')"
 _jitcache.ensure_cached(fake, "k-" + mode, code, fork=mode != "nofork")
+held.set()
 print("returned", flush=True)
 """
 
