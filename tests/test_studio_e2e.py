@@ -7,6 +7,7 @@ aborted and recorded, and the last test asserts there were none.
 from __future__ import annotations
 
 import json
+import os
 import re
 import time
 from pathlib import Path
@@ -29,6 +30,11 @@ ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
         "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-quic"]
 
 if not CHROMIUM.exists():
+    # on CI the browser is part of the machine (.ci/run installs it): a missing one is a failure,
+    # not a green run without the studio's end-to-end test
+    if os.environ.get("CI", "").strip().lower() in ("1", "true", "yes"):
+        pytest.fail(f"{CHROMIUM} not found on CI (.ci/run installs Debian's chromium)",
+                    pytrace=False)
     pytest.skip(f"{CHROMIUM} not found (apt-get install chromium)", allow_module_level=True)
 
 
