@@ -44,7 +44,7 @@ def test_fit_json_default_robot(tmp_path: Path) -> None:
     assert doc["shared"]["criterion"].startswith("minimax")
     assert doc["data"]["duration_s"] == 10.0  # the handout's 10 s run
     assert doc["source"]["config"]["lab"]["vm_pct"] == 30.0
-    files = {p.name for p in (tmp_path / "o").iterdir()}
+    files = {p.name for p in (tmp_path / "o").iterdir() if p.name != ".ev3drive"}
     assert files == set(doc["files"]) == {"identify.json", "residuals.csv", "fit.png",
                                           "mismatch.png"}
     assert json.loads((tmp_path / "o" / "identify.json").read_text()) == doc
@@ -61,7 +61,8 @@ def test_by_hand_with_lab_names(tmp_path: Path) -> None:
     cfg = SimConfig(lab=LabParams(vm_pct=30, sq_wave_freq_hz=1 / 6))
     c = compare_by_hand(IdentData.from_sim(simulate(cfg)), 7.0, 0.1)
     assert doc["fit_pct"]["left"] == pytest.approx(c.fit_pct[0], rel=1e-12)
-    assert sorted(p.name for p in (tmp_path / "h").iterdir()) == ["compare.png", "identify.json"]
+    assert sorted(p.name for p in (tmp_path / "h").iterdir() if p.name != ".ev3drive") == [
+        "compare.png", "identify.json"]
 
 
 def test_table_output(tmp_path: Path) -> None:
@@ -79,7 +80,8 @@ def test_sweep_writes_ranges_the_design_reads(tmp_path: Path) -> None:
     assert doc["mode"] == "sweep" and len(doc["table"]) == 6
     rg = ModelRanges.from_json((out / "ranges.json").read_text())
     assert rg.km_min < rg.km0 < rg.km_max
-    assert {p.name for p in out.iterdir()} == {"sweep.json", "ranges.json", "sweep.png"}
+    assert {p.name for p in out.iterdir() if p.name != ".ev3drive"} == {
+        "sweep.json", "ranges.json", "sweep.png"}
     rows = [row for row in doc["table"] if row["freq_hz"] == 1 / 6]
     assert rows[0]["km_left"] < rows[1]["km_left"] < rows[2]["km_left"]
 
@@ -166,5 +168,5 @@ def test_no_figures_writes_the_numbers_only(tmp_path: Path, args: list[str],
                                             files: list[str]) -> None:
     r = run(*args, "--no-figures", "--json", "--out", str(tmp_path / "o"))
     assert r.exit_code == 0, r.output
-    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == files
+    assert sorted(p.name for p in (tmp_path / "o").iterdir() if p.name != ".ev3drive") == files
     assert sorted(json.loads(r.stdout)["files"]) == files

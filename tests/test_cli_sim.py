@@ -18,7 +18,7 @@ def test_simulate_writes_csv_sidecar_and_scopes(tmp_path):
     res = runner.invoke(app, ["simulate", "--mode", "closed-loop", "--disturbance", "--Kc", "3",
                               "--duration", "4", "--out", str(out)])
     assert res.exit_code == 0, res.output
-    names = sorted(p.name for p in out.iterdir())
+    names = sorted(p.name for p in out.iterdir() if p.name != ".ev3drive")
     assert names == ["closed-loop-disturbance.csv", "closed-loop-disturbance.params.json",
                      "closed-loop-disturbance_angles.png", "closed-loop-disturbance_voltages.png",
                      "closed-loop-disturbance_xy.png"]
@@ -64,7 +64,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, args):
                         if "--mode" not in args else ["simulate", *args, "--out", str(out)])
     assert res.exit_code == 2, res.output  # bad input, never a traceback (exit 1)
     assert not out.exists()
-    assert not list(tmp_path.glob(".never.staging-*"))
+    assert not list(tmp_path.glob(".ev3drive-staging-*"))
 
 
 def test_matlab_script_as_params(tmp_path):

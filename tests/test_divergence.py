@@ -87,7 +87,7 @@ def test_stiff_gear_file_via_the_cli_exits_2_and_writes_nothing(tmp_path):
     # the CLI names the file and the line the stiffness was written on
     assert _one_line(res.output) == f"error: bad.toml:4: {STIFF_MSG}"
     assert not out.exists()
-    assert not list(tmp_path.glob(".DIR.staging-*"))
+    assert not list(tmp_path.glob(".ev3drive-staging-*"))
 
 
 # --- run-time divergence --------------------------------------------------------------------

@@ -292,7 +292,7 @@ def test_cli_writes_the_programs(tmp_path: Path, target: str, files: set[str]) -
     out = tmp_path / "o"
     r = runner.invoke(app, ["export", "--target", target, "--out", str(out)])
     assert r.exit_code == 0, r.output
-    assert {p.name for p in out.iterdir()} == files
+    assert {p.name for p in out.iterdir() if p.name != ".ev3drive"} == files
     summary, *paths = r.stdout.splitlines()
     assert summary == (f"{target}: proportional feedback P = Kc on the angle error; "
                        f"{len(files)} files in {out}")

@@ -88,8 +88,8 @@ def test_calibrated_robot_reaches_95_percent_through_the_cli(tmp_path):
     assert res.exit_code == 0, res.output
     doc = json.loads(res.stdout)
     assert doc["angle_fit_pct"] == pytest.approx(99.91, abs=0.01)
-    assert sorted(p.name for p in (tmp_path / "fid").iterdir()) == ["fidelity.json",
-                                                                    "fidelity.png"]
+    assert sorted(p.name for p in (tmp_path / "fid").iterdir() if p.name != ".ev3drive") == [
+        "fidelity.json", "fidelity.png"]
 
 
 def test_cli_exit_codes_and_nothing_written(tmp_path):

@@ -43,7 +43,7 @@ def _run(args: list[str], *, worker: bool = True, patch: str = ""
 
 
 def _files(folder: Path) -> dict[str, bytes]:
-    return {p.name: p.read_bytes() for p in sorted(folder.iterdir())}
+    return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.name != ".ev3drive"}
 
 
 @pytest.mark.parametrize("command", [

@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 
 from ev3drive.errors import ParameterError
-from ev3drive.io.output import check_out_dir, staged_output, stale_staging
+from ev3drive.io.output import META_DIR, check_out_dir, staged_output, stale_staging
 
 _OLD = {"keep.txt": "not ours", "closed-loop.csv": "an older run", "results.json": "{}"}
 
@@ -33,11 +33,14 @@ def _populate(target: Path) -> dict[str, bytes]:
 
 
 def _contents(folder: Path) -> dict[str, bytes]:
-    return {p.name: p.read_bytes() for p in folder.iterdir()}
+    """The user-visible files (ev3drive's own folder, manifests and staging, left out)."""
+    return {p.name: p.read_bytes() for p in folder.iterdir() if p.name != META_DIR}
 
 
 def _staging(target: Path) -> list[Path]:
-    return sorted(target.parent.glob(f".{target.name}.staging-*"))
+    """Staging folders: beside a new target, inside an existing one."""
+    return sorted([*target.parent.glob(".ev3drive-staging-*"),
+                   *(target / META_DIR).glob("staging-*")])
 
 
 def _dead_pid() -> int:
@@ -76,27 +79,30 @@ def test_check_out_dir_accepts_new_and_existing_folders(tmp_path: Path) -> None:
 
 def test_stale_staging_of_dead_and_zombie_processes_is_removed(tmp_path: Path) -> None:
     target = tmp_path / "out"
-    dead = tmp_path / f".out.staging-{_dead_pid()}-0a1b"
+    target.mkdir()
+    meta = target / META_DIR
+    meta.mkdir()
     live_proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     zombie_proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     try:
-        live = tmp_path / f".out.staging-{live_proc.pid}-0a1b"
         zombie_proc.kill()  # not waited for: a zombie until reaped, and it will never clean up
         for _ in range(500):
             st = Path(f"/proc/{zombie_proc.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
             if st == "Z":
                 break
             time.sleep(0.01)
-        zombie = tmp_path / f".out.staging-{zombie_proc.pid}-0a1b"
-        other = tmp_path / f".other.staging-{_dead_pid()}-0a1b"  # another target's
-        for d in (dead, live, zombie, other):
+        dead = tmp_path / f".ev3drive-staging-{_dead_pid()}-0a1b"  # beside: a new target's
+        inside = meta / f"staging-{_dead_pid()}-0a1b"  # inside: an existing target's
+        live = meta / f"staging-{live_proc.pid}-0a1b"
+        zombie = meta / f"staging-{zombie_proc.pid}-0a1b"
+        for d in (dead, inside, live, zombie):
             d.mkdir()
             (d / "big.csv").write_text("x" * 1000)
-        assert stale_staging(target) == sorted([dead, zombie])
+        assert stale_staging(target) == sorted([dead, inside, zombie])
         with staged_output(target) as stage:
             (stage / "new.txt").write_text("new")
-        assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
-            [live.name, other.name, "out"])
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+        assert _staging(target) == [live]
         assert _contents(target) == {"new.txt": b"new"}
     finally:
         live_proc.kill()

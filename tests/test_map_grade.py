@@ -173,7 +173,8 @@ def test_map_writes_the_grid_and_outlines_the_feasible_cells(tmp_path: Path) -> 
     res = runner.invoke(app, ["map", "--kc", "2,3.6,8", "--ts", "0.005,0.01", "--delay", "0,1",
                               "--robots", "10", "--chunk-size", "5", "--out", str(out)])
     assert res.exit_code == 0, res.output
-    assert sorted(p.name for p in out.iterdir()) == ["map.csv", "map.json", "map.png"]
+    assert sorted(p.name for p in out.iterdir() if p.name != ".ev3drive") == [
+        "map.csv", "map.json", "map.png"]
     with open(out / "map.csv", encoding="utf-8") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 12

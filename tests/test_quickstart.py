@@ -64,7 +64,7 @@ def test_the_cli_runs_the_example_script(tmp_path) -> None:
         [sys.executable, "-m", "ev3drive.apps.cli", "simulate", "--params", str(EXAMPLE),
          "--out", str(out)], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    assert sorted(p.name for p in out.iterdir()) == [
+    assert sorted(p.name for p in out.iterdir() if p.name != ".ev3drive") == [
         "identify.csv", "identify.params.json", "identify_angles.png", "identify_voltages.png",
         "identify_xy.png"]
 

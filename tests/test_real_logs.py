@@ -300,7 +300,7 @@ def test_cli_no_figures_writes_the_same_numbers_without_plotting(tmp_path: Path)
     assert a.pop("files") == ["identify.json", "residuals.csv", "fit.png", "mismatch.png"]
     assert b.pop("files") == ["identify.json", "residuals.csv"]
     assert a == b
-    assert sorted(p.name for p in (tmp_path / "bare").iterdir()) == ["identify.json",
-                                                                      "residuals.csv"]
+    assert sorted(p.name for p in (tmp_path / "bare").iterdir() if p.name != ".ev3drive") == [
+        "identify.json", "residuals.csv"]
     assert ((tmp_path / "bare" / "residuals.csv").read_bytes()
             == (tmp_path / "full" / "residuals.csv").read_bytes())

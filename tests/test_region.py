@@ -102,8 +102,8 @@ def test_cli_region_writes_map_and_data(tmp_path: Path) -> None:
     r = runner.invoke(app, ["design", "--controller", "2dof", "--region", "--grid", "3",
                             "--out", str(out)])
     assert r.exit_code == 0, r.output
-    assert sorted(p.name for p in out.iterdir()) == ["design.json", "region.json",
-                                                     "region.png"]
+    assert sorted(p.name for p in out.iterdir() if p.name != ".ev3drive") == [
+        "design.json", "region.json", "region.png"]
     reg = json.loads((out / "region.json").read_text())
     assert reg["family"] == "2dof" and reg["x"]["name"] == "to_s" and reg["y"]["name"] == "kc"
     assert len(reg["x"]["values"]) == 3 and len(reg["headroom"]) == 3

@@ -553,7 +553,7 @@ def test_programs_are_the_files_the_export_command_writes(srv, target, tmp_path:
     out = runner.invoke(app, ["export", "--target", target, "--kc", "3.5", "--out",
                               str(tmp_path / "x")])
     assert out.exit_code == 0, out.output
-    written = {p.name: p.read_text() for p in (tmp_path / "x").iterdir()}
+    written = {p.name: p.read_text() for p in (tmp_path / "x").iterdir() if p.name != ".ev3drive"}
     manifest = json.loads(r["files"].pop("export.json"))
     want = json.loads(written.pop("export.json"))
     assert manifest["files"] == want["files"] and manifest["design"] == want["design"]

@@ -98,7 +98,7 @@ def test_verify_sync_runs_the_checks_with_the_layer(tmp_path: Path, rule) -> Non
     s = doc["sync"]
     assert s["kp"] == rule.kp and s["passed_without"] is True and doc["passed"] is True
     assert s["path_error_mm"]["with"] < 0.5 * s["path_error_mm"]["without"]
-    assert sorted(p.name for p in out.iterdir()) == [
+    assert sorted(p.name for p in out.iterdir() if p.name != ".ev3drive") == [
         "verify.json", "verify_ramp.csv", "verify_ramp.params.json", "verify_sync_xy.png",
         "verify_triangle.csv", "verify_triangle.params.json"]
     side = json.loads((out / "verify_triangle.params.json").read_text())

@@ -46,7 +46,7 @@ def write_programs(spec: ExportSpec, target: str, out_dir: str | Path) -> list[P
     """Write ``target``'s programs into ``out_dir`` (all or nothing); return the paths."""
     files = programs(spec, target)
     out = Path(out_dir)
-    with staged_output(out) as stage:
+    with staged_output(out, owner="export") as stage:
         for name, text in files.items():
             (stage / name).write_text(text)
     return [out / name for name in sorted(files)]

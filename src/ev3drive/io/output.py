@@ -1,17 +1,34 @@
 """Writing results without leaving anything half-written behind.
 
 :func:`check_out_dir` refuses an output folder that cannot be written (an existing file, a blank
-name, a path under ``/proc``) before anything is computed. :func:`staged_output` stages every
-file in a hidden folder beside the target, named ``.NAME.staging-PID-XXXX``, and moves the files
-into place only when the whole block succeeded; on an exception (``KeyboardInterrupt`` and the
-CLI's SIGTERM included) the staging folder is removed and the target is left as it was. A process
-killed outright (SIGKILL, power loss) cannot clean up, so every :func:`staged_output` first
-removes the staging folders of the same target whose process is no longer running.
+name, a name too long for the filesystem, a path under ``/proc``) before anything is computed.
+:func:`staged_output` stages every file of a run and publishes them only when the whole block
+succeeded; on an exception (``KeyboardInterrupt`` and the CLI's SIGTERM included) the staging
+folder is removed and the target is left as it was.
+
+Where the staging lives: a new target is staged beside it (``.ev3drive-staging-PID-XXXX`` in
+its parent) and renamed into place in one step; an existing target is staged *inside* it
+(``TARGET/.ev3drive/staging-PID-XXXX``), so publishing never crosses a filesystem boundary (a
+target that is a mount point: a USB stick, a container's bind mount) and the staging name never
+lengthens the target's. The files go in with SIGINT and SIGTERM held, after a check that none of
+them clashes with what is there (a folder where a file goes), which refuses the run and moves
+nothing.
+
+A rerun replaces its own earlier output: each run records the files it wrote in a manifest
+(``TARGET/.ev3drive/written-OWNER.json``, one per command), and the next run of the same owner
+removes those of them it does not write again. Files no manifest lists (the user's own, the
+student's templates and notes) are never touched.
+
+A process killed outright (SIGKILL, power loss) cannot clean up: every :func:`staged_output`
+first removes the staging folders of processes no longer running, and finishes the publishing
+of one that was killed half way through it (its journal lists what was still to move), so the
+target ends as the complete new output, never a mix.
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import re
 import secrets
@@ -25,10 +42,17 @@ from typing import Any
 from ev3drive.encoding import dumps
 from ev3drive.errors import ParameterError
 
-__all__ = ["check_out_dir", "staged_output", "stale_staging", "versions", "write_json"]
+__all__ = ["check_out_dir", "staged_output", "stale_staging", "versions", "write_json",
+           "META_DIR"]
 
-#: ``.NAME.staging-PID-RANDOM``: the pid tells a later run whether the folder's owner is alive.
-_STAGING = re.compile(r"\.(?P<name>.+)\.staging-(?P<pid>\d+)-[0-9a-f]+")
+#: The folder inside a target that holds ev3drive's manifests and an existing target's staging.
+META_DIR = ".ev3drive"
+#: ``.ev3drive-staging-PID-RANDOM`` (beside a new target) or ``staging-PID-RANDOM`` (in
+#: ``TARGET/.ev3drive``): the pid tells a later run whether the folder's owner is alive.
+_STAGING = re.compile(r"(?:\.ev3drive-)?staging-(?P<pid>\d+)-[0-9a-f]+")
+#: In a staging folder: the journal of a publishing under way (written before the first move).
+_JOURNAL = ".publishing.json"
+_OWNER = re.compile(r"[a-z0-9][a-z0-9_-]{0,39}")
 
 
 def _probe_writable(folder: Path) -> str | None:
@@ -72,6 +96,7 @@ def check_out_dir(name: str, path: str | os.PathLike[str]) -> Path:
     if not str(text).strip():
         raise ParameterError(name, text, "is empty: give a folder name, e.g. out")
     out = Path(text)
+    _check_name_lengths(name, text, out)
     if out.exists():
         if not out.is_dir():
             raise ParameterError(name, text, "is an existing file, not a folder")
@@ -91,6 +116,33 @@ def check_out_dir(name: str, path: str | os.PathLike[str]) -> Path:
     return out
 
 
+def _check_name_lengths(name: str, text: str, out: Path) -> None:
+    """Refuse a path whose folder names or whole length the filesystem cannot hold."""
+    anc = out.absolute()
+    while True:
+        try:
+            if anc.exists():
+                break
+        except OSError:  # a name too long to even look up: its parent says what fits
+            pass
+        anc = anc.parent
+    try:
+        name_max = os.pathconf(anc, "PC_NAME_MAX")
+        path_max = os.pathconf(anc, "PC_PATH_MAX")
+    except (OSError, ValueError, AttributeError):
+        name_max, path_max = 255, 4096
+    for part in out.parts:
+        if len(os.fsencode(part)) > name_max:
+            raise ParameterError(name, text, f"has a folder name of {len(os.fsencode(part))} "
+                                 f"bytes; this filesystem allows at most {name_max}")
+    # room for the files a run writes below it (the longest names are about 60 bytes)
+    room = 100
+    total = len(os.fsencode(str(out.absolute())))
+    if total + room > path_max:
+        raise ParameterError(name, text, f"is {total} bytes long; this filesystem allows paths "
+                             f"of at most {path_max}, with room for the files inside")
+
+
 def _pid_alive(pid: int) -> bool:
     if pid <= 0 or pid == os.getpid():  # 0 would probe the whole process group
         return True
@@ -107,6 +159,17 @@ def _pid_alive(pid: int) -> bool:
     return stat.rsplit(")", 1)[-1].split()[:1] != ["Z"]
 
 
+def _stagings(target: Path) -> list[Path]:
+    """The staging folders of ``target``: beside it (a new target) and inside it."""
+    found = []
+    places = [(target.parent, ".ev3drive-staging-*"), (target / META_DIR, "staging-*")]
+    for folder, pattern in places:
+        with contextlib.suppress(OSError):
+            found += [p for p in folder.glob(pattern)
+                      if _STAGING.fullmatch(p.name) and p.is_dir()]
+    return sorted(found)
+
+
 def stale_staging(out_dir: str | os.PathLike[str]) -> list[Path]:
     """Return the staging folders of ``out_dir`` left by processes that are no longer running.
 
@@ -120,25 +183,15 @@ def stale_staging(out_dir: str | os.PathLike[str]) -> list[Path]:
     list of Path
         Sorted; folders of live processes (another run writing the same target) are not listed.
     """
-    out = Path(out_dir).resolve()
-    found = []
-    with contextlib.suppress(OSError):
-        for p in out.parent.glob(f".{glob_escape(out.name)}.staging-*"):
-            m = _STAGING.fullmatch(p.name)
-            if m and m["name"] == out.name and p.is_dir() and not _pid_alive(int(m["pid"])):
-                found.append(p)
-    return sorted(found)
+    target = Path(out_dir).resolve()
+    return [p for p in _stagings(target)
+            if not _pid_alive(int(_STAGING.fullmatch(p.name)["pid"]))]  # type: ignore[index]
 
 
-def glob_escape(text: str) -> str:
-    """Escape glob metacharacters so a folder named ``run[1]`` matches only itself."""
-    return re.sub(r"([*?\[])", r"[\1]", text)
-
-
-def _new_staging(parent: Path, name: str) -> Path:
+def _new_staging(parent: Path, prefix: str) -> Path:
     # not tempfile.mkdtemp: its mode 0700 would become the target's mode by the final rename
     while True:
-        stage = parent / f".{name}.staging-{os.getpid()}-{secrets.token_hex(4)}"
+        stage = parent / f"{prefix}{os.getpid()}-{secrets.token_hex(4)}"
         try:
             stage.mkdir()
         except FileExistsError:
@@ -168,15 +221,114 @@ def _signals_deferred() -> Iterator[None]:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
+def _manifest(target: Path, owner: str) -> Path:
+    return target / META_DIR / f"written-{owner}.json"
+
+
+def _written_before(target: Path, owner: str) -> list[str]:
+    """The files the last run of ``owner`` wrote into ``target`` (none if unknown)."""
+    try:
+        doc = json.loads(_manifest(target, owner).read_text(encoding="utf-8"))
+        files = doc["files"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return []
+    return [f for f in files if isinstance(f, str) and _inside(target, f)]
+
+
+def _inside(target: Path, rel: str) -> bool:
+    """Whether ``rel`` names a file strictly below ``target`` (a manifest is data, not trust)."""
+    parts = Path(rel).parts
+    return bool(parts) and not Path(rel).is_absolute() and ".." not in parts \
+        and parts[0] != META_DIR
+
+
+def _clashes(stage: Path, target: Path, files: list[str]) -> list[str]:
+    """The staged files that cannot take their place in ``target``: a folder (or a file where
+    a folder is needed) stands at their path."""
+    bad = []
+    for rel in files:
+        dst = target / rel
+        if dst.is_dir() and not dst.is_symlink():
+            bad.append(f"{rel} (a folder is there)")
+            continue
+        for anc in list(Path(rel).parents)[:-1]:
+            here = target / anc
+            if here.exists() and not here.is_dir():
+                bad.append(f"{rel} ({anc} is a file there)")
+                break
+    return bad
+
+
+def _publish(stage: Path, target: Path, journal: dict[str, Any]) -> None:
+    """Move the journal's files from ``stage`` into ``target``, remove the obsolete ones, write
+    the manifest, remove the stage. Idempotent: a run killed half way is finished by the next."""
+    for rel in journal["files"]:
+        src = stage / rel
+        if src.exists():
+            dst = target / rel
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            src.replace(dst)
+    for rel in journal["remove"]:
+        if _inside(target, rel):
+            old = target / rel
+            with contextlib.suppress(OSError):
+                if old.is_file() or old.is_symlink():
+                    old.unlink()
+                    _prune(old.parent, target)
+    manifest = _manifest(target, journal["owner"])
+    manifest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = manifest.with_name(manifest.name + f".{os.getpid()}.tmp")
+    tmp.write_text(dumps({"owner": journal["owner"], "files": journal["files"]}),
+                   encoding="utf-8")
+    tmp.replace(manifest)
+    shutil.rmtree(stage, ignore_errors=True)
+
+
+def _prune(folder: Path, target: Path) -> None:
+    """Remove ``folder`` and its parents below ``target`` while they are empty."""
+    while folder != target and target in folder.parents:
+        try:
+            folder.rmdir()
+        except OSError:
+            return
+        folder = folder.parent
+
+
+def _clean_stale(target: Path) -> None:
+    """Remove dead runs' staging folders; finish a publishing a dead run began."""
+    for stale in stale_staging(target):
+        journal_path = stale / _JOURNAL
+        if stale.parent == target / META_DIR and journal_path.exists():
+            try:
+                journal = json.loads(journal_path.read_text(encoding="utf-8"))
+                _publish(stale, target, journal)
+                continue
+            except (OSError, ValueError, KeyError, TypeError):
+                pass
+        shutil.rmtree(stale, ignore_errors=True)
+
+
+def _staged_files(stage: Path) -> list[str]:
+    return sorted(p.relative_to(stage).as_posix() for p in stage.rglob("*")
+                  if (p.is_file() or p.is_symlink()) and p.name != _JOURNAL
+                  and p.relative_to(stage).parts[0] != META_DIR)
+
+
 @contextlib.contextmanager
-def staged_output(out_dir: str | Path) -> Iterator[Path]:
-    """Yield a staging folder; on success move its files into ``out_dir``.
+def staged_output(out_dir: str | Path, *, owner: str = "output", name: str = "--out"
+                  ) -> Iterator[Path]:
+    """Yield a staging folder; on success publish its files into ``out_dir``.
 
     Parameters
     ----------
     out_dir : str or Path
-        The folder the results belong in. It is created if needed; files already there and not
-        rewritten are kept.
+        The folder the results belong in. It is created if needed. Files already there are
+        kept, except those the previous run of the same ``owner`` wrote and this one does not
+        write again.
+    owner : str
+        Who writes (the command: ``"simulate"``); its manifest lists the files it wrote.
+    name : str
+        How the user gave ``out_dir``, for messages (``--out``).
 
     Yields
     ------
@@ -186,25 +338,41 @@ def staged_output(out_dir: str | Path) -> Iterator[Path]:
     Raises
     ------
     ParameterError
-        If ``out_dir`` cannot be written (see :func:`check_out_dir`), before the block runs.
+        If ``out_dir`` cannot be written (see :func:`check_out_dir`), before the block runs;
+        or, after it and before anything moves, if a staged file clashes with what is in
+        ``out_dir`` (a folder where a file goes).
 
     Notes
     -----
-    When ``out_dir`` does not exist yet, the staging folder is renamed to it in one step, so even
-    a SIGKILL leaves either nothing or everything. When it exists, the files are moved in one by
-    one with SIGINT and SIGTERM held. Folders created for the target's parents are removed again
-    when the block fails.
+    A new ``out_dir`` is one rename, so even a SIGKILL leaves either nothing or everything. An
+    existing one takes the files one by one with SIGINT and SIGTERM held, from a staging
+    folder inside it (the same filesystem); a journal written first lets the next run finish a
+    publishing that was killed half way. Folders created for the target's parents are removed
+    again when the block fails.
     """
-    out = check_out_dir("out_dir", out_dir)
+    if not _OWNER.fullmatch(owner):
+        raise ValueError(f"owner {owner!r} is not a short lower-case name")
+    out = check_out_dir(name, out_dir)
     target = out.resolve()
     parent = target.parent
-    for stale in stale_staging(target):
-        shutil.rmtree(stale, ignore_errors=True)
-    created = _missing_parents(parent)
-    parent.mkdir(parents=True, exist_ok=True)
-    stage = _new_staging(parent, target.name)
+    _clean_stale(target)
+    existed = target.is_dir()
+    created = [] if existed else _missing_parents(parent)
+    if existed:
+        (target / META_DIR).mkdir(exist_ok=True)
+        stage = _new_staging(target / META_DIR, "staging-")
+    else:
+        parent.mkdir(parents=True, exist_ok=True)
+        stage = _new_staging(parent, ".ev3drive-staging-")
     try:
         yield stage
+        files = _staged_files(stage)
+        if existed or target.exists():
+            bad = _clashes(stage, target, files)
+            if bad:
+                raise ParameterError(name, str(out_dir), "cannot take this run's files: "
+                                     + "; ".join(bad[:3]) + ("; ..." if len(bad) > 3 else "")
+                                     + ": move them away or choose another folder")
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         for folder in created:  # deepest first; a folder someone else filled meanwhile stays
@@ -212,17 +380,33 @@ def staged_output(out_dir: str | Path) -> Iterator[Path]:
                 folder.rmdir()
         raise
     with _signals_deferred():
-        if not target.exists():
-            with contextlib.suppress(OSError):  # another process created it meanwhile
+        if not existed and not target.exists():
+            meta = stage / META_DIR
+            meta.mkdir(exist_ok=True)
+            (meta / f"written-{owner}.json").write_text(
+                dumps({"owner": owner, "files": files}), encoding="utf-8")
+            try:
                 stage.rename(target)
                 return
-        target.mkdir(parents=True, exist_ok=True)
-        for src in sorted(stage.rglob("*")):
-            if src.is_file():
-                dst = target / src.relative_to(stage)
-                dst.parent.mkdir(parents=True, exist_ok=True)
-                src.replace(dst)
-        shutil.rmtree(stage, ignore_errors=True)
+            except OSError:  # another process created it meanwhile: publish into it
+                shutil.rmtree(meta, ignore_errors=True)
+                inner = _new_staging(_meta_dir(target), "staging-")
+                for rel in files:
+                    (inner / rel).parent.mkdir(parents=True, exist_ok=True)
+                    (stage / rel).replace(inner / rel)
+                shutil.rmtree(stage, ignore_errors=True)
+                stage = inner
+        keep = set(files)
+        journal = {"owner": owner, "files": files,
+                   "remove": sorted(f for f in _written_before(target, owner) if f not in keep)}
+        (stage / _JOURNAL).write_text(dumps(journal), encoding="utf-8")
+        _publish(stage, target, journal)
+
+
+def _meta_dir(target: Path) -> Path:
+    meta = target / META_DIR
+    meta.mkdir(exist_ok=True)
+    return meta
 
 
 def versions() -> dict[str, str]:

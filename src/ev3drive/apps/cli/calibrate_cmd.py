@@ -58,7 +58,7 @@ def calibrate_cmd(
     cal = calibrate_log(data, named_robot(name), preset=name)
     doc = {"kind": "ev3drive.calibrate", "versions": versions(), **cal.to_dict(),
            "files": ["calibrated.toml", "calibration.json"]}
-    with staged_output(out_path) as stage:
+    with staged_output(out_path, owner="calibrate") as stage:
         (stage / "calibrated.toml").write_text(cal.param_file(), encoding="utf-8")
         write_json(stage / "calibration.json", doc)
     if json_out:

@@ -136,7 +136,7 @@ def compare_command(
                        ("km0", "tm0_s", "km_min", "km_max", "tm_min_s", "tm_max_s")},
             "timings": [{"ts_s": c.ts_s, "delay_samples": c.delay_samples} for c in conds],
             "designs": rows, "headline": _headline(rows), "versions": versions()}
-    with staged_output(out_path) as stage:
+    with staged_output(out_path, owner="compare-designs") as stage:
         write_json(stage / "compare.json", data)
     if as_json:
         print_json(data)

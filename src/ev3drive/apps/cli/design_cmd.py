@@ -289,7 +289,7 @@ def design_command(
 
         res = design_feedback(box, specs, kc=kc, to_s=to)
     data = res.to_dict() | {"command": "design", "versions": versions()}
-    with staged_output(out_path) as stage:
+    with staged_output(out_path, owner="design") as stage:
         written = []
         if figures:
             from ev3drive.plots.design import write_design_figures
@@ -356,7 +356,7 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
                           "edges": {s: len(e) for s, e in reg.edges().items()},
                           "best": reg.to_dict()["best"]}
     data["figures"] = ["region.png"] if reg is not None and figures else []
-    with staged_output(out_path) as stage:
+    with staged_output(out_path, owner="design") as stage:
         write_json(stage / "design.json", data)
         if reg is not None:
             write_json(stage / "region.json", reg.to_dict() | {"versions": versions()})
@@ -475,7 +475,7 @@ def analyze_command(
     figs = der.figures
     data: dict[str, Any] = {"command": f"analyze {which.value}", "versions": versions(),
                             **der.data}
-    with staged_output(out_path) as stage:
+    with staged_output(out_path, owner="analyze") as stage:
         written = []
         if figures:
             from ev3drive.plots.design import write_analysis_figures

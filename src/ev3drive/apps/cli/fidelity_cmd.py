@@ -78,7 +78,7 @@ def fidelity_cmd(
         from ev3drive.plots.common import save_figure
         from ev3drive.plots.ident import plot_fidelity
 
-        with staged_output(out_path) as stage:
+        with staged_output(out_path, owner="fidelity") as stage:
             doc["files"] = ["fidelity.json", "fidelity.png"]
             save_figure(plot_fidelity(fid), stage / "fidelity", ("png",))
             write_json(stage / "fidelity.json", doc)

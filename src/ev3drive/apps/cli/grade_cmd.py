@@ -186,7 +186,7 @@ def grade_cmd(
                 else "fails", "statement": c.statement()})
     doc = {"kind": "ev3drive.grade", "versions": versions(), "plan": plan.to_dict(),
            "population": pop.to_dict(), "seed": seed, "rows": rows}
-    with staged_output(out_path) as stage:
+    with staged_output(out_path, owner="grade") as stage:
         write_json(stage / "grade.json", doc)
         with open(stage / "grade.csv", "w", newline="", encoding="utf-8") as f:
             wr = csv.DictWriter(f, fieldnames=list(COLUMNS), restval="")

@@ -225,7 +225,7 @@ def identify_command(
     if km is not None and tm is not None:
         cmp = compare_by_hand(data, km, tm)
         doc.update(mode="by_hand", data=_data_summary(data), **cmp.to_dict())
-        with staged_output(out_path) as stage, stopped_on_error():
+        with staged_output(out_path, owner="identify") as stage, stopped_on_error():
             doc["files"] = ["identify.json"]
             fig = draw("ident:write_figure", "compare", cmp, stage / "compare.png",
                        run=figures)
@@ -249,7 +249,7 @@ def identify_command(
     res = identify(data, fit_delay=fit_delay)
     # each figure is drawn as soon as its result exists (from the console, by the figure
     # processes, apps/figure_worker.py, while the rest is computed here)
-    with staged_output(out_path) as stage, stopped_on_error():
+    with staged_output(out_path, owner="identify") as stage, stopped_on_error():
         fit_fig = draw("ident:write_figure", "fit", res, stage / "fit.png", run=figures)
         mis = explain_mismatch(res, config=cfg)
         mis_fig = draw("ident:write_figure", "mismatch", mis, stage / "mismatch.png",
@@ -337,7 +337,7 @@ def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | 
                  progress=lambda done, total, msg: update(done, msg, total=total))
     doc = {**sw.to_dict(), "mode": "sweep",
            "files": ["sweep.json", "ranges.json", *(["sweep.png"] if figures else [])]}
-    with staged_output(out) as stage, stopped_on_error():
+    with staged_output(out, owner="identify") as stage, stopped_on_error():
         fig = draw("ident:write_figure", "sweep", sw, stage / "sweep.png", run=figures)
         sw.write_ranges(stage / "ranges.json")
         write_json(stage / "sweep.json", doc)

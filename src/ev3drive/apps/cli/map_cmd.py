@@ -136,7 +136,7 @@ def map_cmd(
         from ev3drive.plots.certmap import plot_pass_rate_map
         from ev3drive.plots.common import save_figure
 
-        with staged_output(out_path) as stage:
+        with staged_output(out_path, owner="map") as stage:
             write_json(stage / "map.json", doc)
             rows = m.rows()
             with open(stage / "map.csv", "w", newline="", encoding="utf-8") as f:

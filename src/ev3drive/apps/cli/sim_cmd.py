@@ -140,7 +140,7 @@ def simulate_cmd(
     else:
         result = simulate(config)
     formats = ("png", "svg") if svg else ("png",)
-    with staged_output(out_path) as stage, stopped_on_error():
+    with staged_output(out_path, owner="simulate") as stage, stopped_on_error():
         # matplotlib is imported only when figures are asked for; from the console they are
         # drawn by the figure processes (apps/figure_worker.py) while the CSV is written here
         n = processes()

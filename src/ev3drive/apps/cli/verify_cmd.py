@@ -203,7 +203,7 @@ def verify_cmd(
     passed = res.passed and (rob is None or rob.passed)
     doc["passed"] = passed
     if out_path is not None:
-        with staged_output(out_path) as stage:
+        with staged_output(out_path, owner="verify") as stage:
             res.triangle.write_csv(stage / "verify_triangle.csv")
             res.ramp.write_csv(stage / "verify_ramp.csv")
             write_json(stage / "verify.json", doc)
@@ -302,7 +302,7 @@ def _certificate(*, controller: Kind, kc: float | None, num: str | None, den: st
     doc = {"kind": "ev3drive.verify", "versions": versions(), **res.to_dict(),
            "certificate": cert.to_dict(), "passed": passed}
     if out_path is not None:
-        with staged_output(out_path) as stage:
+        with staged_output(out_path, owner="verify") as stage:
             write_json(stage / "verify.json", doc)
     if json_out:
         print_json(doc)

@@ -72,7 +72,8 @@ def workshop_cmd(
     meta.update(check_report_meta({"author": author, "group": group, "date": date}))
     formats = ("png", "svg") if svg else ("png",)
     n_stages = len(STAGES)
-    with staged_output(out_path) as stage, progress("workshop", n_stages) as update:
+    with staged_output(out_path, owner="workshop") as stage, \
+            progress("workshop", n_stages) as update:
         from ev3drive.validate.population import robustness_population
 
         outcome = run_workshop(
