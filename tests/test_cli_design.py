@@ -24,9 +24,10 @@ def _run(args: list[str]):
 
 def test_design_json_matches_library(tmp_path: Path) -> None:
     out = tmp_path / "d"
-    r = _run(["design", "--json", "--no-figures", "--out", str(out)])
+    r = _run(["design", "--json", "--no-figures", "--kc", "4", "--out", str(out)])
     assert r.exit_code == 0, r.output
     data = json.loads(r.stdout)
+    assert data["kc"] == 4.0 and data["sources"]["controller"]["source"] == "--kc"
     iv = feasible_kc_interval(ModelRanges(6.95, 0.095, 6.5, 7.5, 0.08, 0.12), FeedbackSpecs())
     assert data["interval"]["kc_min"] == pytest.approx(20 / 6.5, rel=1e-15)
     assert data["interval"]["kc_max"] == pytest.approx(iv.kc_max, rel=1e-12)
@@ -42,8 +43,15 @@ def test_design_json_matches_library(tmp_path: Path) -> None:
     assert data["ts_study"][0]["kc_max_box"] == pytest.approx(iv.kc_max, rel=1e-12)
     # Reproducible: a second run writes byte-identical results.
     first = (out / "design.json").read_bytes()
-    assert _run(["design", "--json", "--no-figures", "--out", str(out)]).exit_code == 0
+    assert _run(["design", "--json", "--no-figures", "--kc", "4", "--out", str(out)]
+                ).exit_code == 0
     assert (out / "design.json").read_bytes() == first
+    # without --kc no gain poses as a choice: the one studied is the recommended one
+    r = _run(["design", "--json", "--no-figures", "--out", str(out)])
+    data = json.loads(r.stdout)
+    assert data["kc"] == pytest.approx(iv.recommended_kc, rel=1e-12)
+    assert data["sources"]["lines"][1] == (f"controller: Kc = {iv.recommended_kc:.4g} (the "
+                                           "recommended one: no Kc chosen)")
 
 
 def test_design_writes_figures_and_human_report(tmp_path: Path) -> None:

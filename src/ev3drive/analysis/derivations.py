@@ -131,11 +131,12 @@ class DesignBundle(Summary):
                 Item("root locus at Kc", f"{self.root.kc:.3g}")]
 
 
-def design_bundle(box: ModelRanges, specs: FeedbackSpecs, *, kc: float, to_s: float
-                  ) -> DesignBundle:
+def design_bundle(box: ModelRanges, specs: FeedbackSpecs, *, kc: float, to_s: float,
+                  interval: FeasibleInterval | None = None) -> DesignBundle:
     """Certify Kc over ``box`` and prepare the design figures (Bode family around the chosen
-    gain, root locus with the recommended gain, or ``kc`` when no gain is feasible)."""
-    res = design_feedback(box, specs, kc=kc, to_s=to_s)
+    gain, root locus with the recommended gain, or ``kc`` when no gain is feasible);
+    ``interval`` is the box's feasible interval if already computed."""
+    res = design_feedback(box, specs, kc=kc, to_s=to_s, interval=interval)
     chosen = res.interval.recommended_kc or kc
     kcs = sorted({1.0, 2.0, chosen, kc, 2.0 * max(chosen, kc)})
     fam = [analyze_feedback(k, box.km0, box.tm0_s, specs.ts_s, specs.delay_samples,

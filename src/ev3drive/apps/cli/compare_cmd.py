@@ -19,6 +19,7 @@ import typer
 from rich.table import Table
 
 from ev3drive.apps.cli.app import app, escape, handle_errors, note, out_console, print_json
+from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.design_cmd import (  # the box options are the same as design's
     _KM0,
     _KM_RANGE,
@@ -28,12 +29,13 @@ from ev3drive.apps.cli.design_cmd import (  # the box options are the same as de
     _TS,
     Metric,
     _fmt,
-    _ranges,
+    _out,
+    _resolve,
     _say,
 )
-from ev3drive.apps.cli.options import PresetOpt, number, preset_name, whole
+from ev3drive.apps.cli.options import LabOpt, PresetOpt, number, preset_name, whole
 from ev3drive.errors import ParameterError, check_positive
-from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
+from ev3drive.io.output import staged_output, versions, write_json
 
 _FAMILIES = typer.Option("p,lead,lag,pi,pid,2dof", "--families",
                          help="Comma-separated families to compare (p, lead, lag, pi, pid, "
@@ -46,8 +48,9 @@ _MIN_HEADROOM = typer.Option(0.05, "--min-headroom", parser=number, help="Headro
                              "spec must keep over the box under both timings (fraction).")
 _EVALS = typer.Option(120, "--evals", parser=whole(1, 10000),
                       help="Certificates each family's search may compute.")
-_OUT = typer.Option("out/compare", "--out", help="Folder for compare.json (written "
-                    "atomically; checked before the run).")
+_OUT = typer.Option(None, "--out", help="Folder for compare.json (written "
+                    "atomically; checked before the run). (default: LAB/compare in a lab, "
+                    "else out/compare)")
 _JSON = typer.Option(False, "--json", help="Print the results as JSON on stdout.")
 #: The second timing every design must survive: the EV3's loop at 10 ms, one sample late.
 SLOW_TS_S = 0.010
@@ -89,22 +92,25 @@ def compare_command(
     tm_range: tuple[float, float] | None = _TM_RANGE,
     km0: float | None = _KM0,
     tm0: float | None = _TM0,
-    ts: float = _TS,
+    ts: float | None = _TS,
     families: str = _FAMILIES,
     metric: Metric = _METRIC,
     robots: int = _ROBOTS,
     preset: PresetOpt = None,
     min_headroom: float = _MIN_HEADROOM,
     evals: int = _EVALS,
-    out: str = _OUT,
+    out: str | None = _OUT,
     as_json: bool = _JSON,
+    lab: LabOpt = None,
 ) -> None:
     """Put the controller families side by side: certificates, detailed robots, headline."""
     from ev3drive.design.families import FAMILIES
     from ev3drive.design.optimise import optimise
     from ev3drive.model.params import FeedbackSpecs
 
-    out_path = check_out_dir("--out", out)
+    res = _resolve(lab, ranges, km_range, tm_range, km0, tm0, None, None, ts)
+    out_path = _out(out, res, "compare")
+    ts = res.conditions.value["ts_s"]
     check_positive("--ts", ts)
     names = [f.strip() for f in families.split(",") if f.strip()]
     bad = [f for f in names if f not in FAMILIES]
@@ -112,7 +118,8 @@ def compare_command(
         raise ParameterError("--families", families, f"must name some of {list(FAMILIES)}")
     if not 0.0 <= min_headroom < 1.0:
         raise ParameterError("--min-headroom", min_headroom, "must be a fraction in [0, 1)")
-    box = _ranges(ranges, km_range, tm_range, km0, tm0)
+    box = res.model.value
+    lines = res.lines(controllers="none")
     conds = (FeedbackSpecs(ts_s=ts), FeedbackSpecs(ts_s=SLOW_TS_S, delay_samples=1))
     rows: list[dict[str, Any]] = []
     for name in names:
@@ -135,12 +142,14 @@ def compare_command(
             "ranges": {k: getattr(box, k) for k in
                        ("km0", "tm0_s", "km_min", "km_max", "tm_min_s", "tm_max_s")},
             "timings": [{"ts_s": c.ts_s, "delay_samples": c.delay_samples} for c in conds],
-            "designs": rows, "headline": _headline(rows), "versions": versions()}
+            "designs": rows, "headline": _headline(rows), "versions": versions(),
+            "sources": res.to_dict() | {"lines": lines}}
     with staged_output(out_path) as stage:
         write_json(stage / "compare.json", data)
     if as_json:
         print_json(data)
         return
+    print_sources(lines)
     _table(rows, conds)
     _say(escape(data["headline"]))
     _say(f"wrote {out_path / 'compare.json'}")

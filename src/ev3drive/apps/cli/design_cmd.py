@@ -9,7 +9,6 @@ writes their figures. Both write ``<out>/<name>.json`` with the library versions
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from enum import StrEnum
 from pathlib import Path
@@ -19,7 +18,8 @@ import typer
 from rich.table import Table
 
 from ev3drive.apps.cli.app import app, escape, handle_errors, out_console, print_json
-from ev3drive.apps.cli.options import number, thdot_ref_opt, whole
+from ev3drive.apps.cli.common import print_sources
+from ev3drive.apps.cli.options import LabOpt, number, thdot_ref_opt, whole
 from ev3drive.design.proportional import delay_assumption
 from ev3drive.display import headroom_text
 from ev3drive.errors import ParameterError, check_positive
@@ -44,19 +44,25 @@ _KM0 = typer.Option(None, "--km0", "--Km0", parser=number, help="Nominal Km0, de
                     f"(default from --ranges, else {_LAB.km0}).")
 _TM0 = typer.Option(None, "--tm0", "--Tm0", parser=number, help="Nominal Tm0, s (default from "
                     f"--ranges, else {_LAB.tm0_s}).")
-_TO = typer.Option(_LAB.to_s, "--to", "--To", parser=number,
-                   help="Open-loop roll-off time constant To, s (> 0).")
-_KC = typer.Option(_LAB.kc, "--kc", "--Kc", parser=number,
-                   help="Proportional gain Kc to study, %/deg (> 0).")
-_TS = typer.Option(_LAB.ts_s, "--ts", "--Ts", parser=number,
-                   help="Sampling period Ts, s (> 0, < To).")
+_TO = typer.Option(None, "--to", "--To", parser=number,
+                   help="Open-loop roll-off time constant To, s (> 0); with --controller 2dof "
+                   f"the feedforward's. (default: the lab's choice, else {_LAB.to_s})")
+_KC = typer.Option(None, "--kc", "--Kc", parser=number,
+                   help="Proportional gain Kc to study, %/deg (> 0); with --controller 2dof "
+                   "the feedback's gain. (default: the lab's chosen Kc, else the "
+                   "recommended one)")
+_TS = typer.Option(None, "--ts", "--Ts", parser=number,
+                   help=f"Sampling period Ts, s (> 0, < To). (default {_LAB.ts_s})")
 #: FeedbackSpecs accepts 0..10 samples; the parser says so before anything runs
 _MAX_DELAY = 10
 _DELAY = typer.Option(0, "--delay", parser=whole(0, _MAX_DELAY),
                       help=f"Controller computation delay, whole samples from 0 to {_MAX_DELAY}.")
-_FREQ = typer.Option(_LAB.sq_wave_freq_hz, "--freq", "--SqWaveFreq", parser=number,
+_FREQ = typer.Option(None, "--freq", "--SqWaveFreq", parser=number,
                      help="Triangle reference frequency SqWaveFreq, Hz (fractions such as 1/6 "
-                          "accepted).")
+                          "accepted). (default 1/6)")
+_SAVE = typer.Option(False, "--save", help="Record this design in the lab (lab.toml): the "
+                     "studied Kc (yours, else the recommended one) and C_OL, or the family "
+                     "design. Without --save nothing in the lab changes.")
 _JSON = typer.Option(False, "--json", help="Print the results as JSON on stdout.")
 
 
@@ -98,45 +104,37 @@ _REGION = typer.Option(False, "--region", help="With a two-parameter family (lea
                        "edge) and its data (region.json).")
 _GRID = typer.Option(None, "--grid", parser=whole(2, 60), help="With --region: grid points "
                      "per parameter, 2 to 60. (default 12)")
-_OUT_DESIGN = typer.Option("out/design", "--out", help="Folder for design.json and the "
-                           "figures (written atomically; checked before the run).")
-_OUT_ANALYSIS = typer.Option("out/analysis", "--out", help="Folder for the JSON and the "
-                             "figures (written atomically; checked before the run).")
+_OUT_DESIGN = typer.Option(None, "--out", help="Folder for design.json and the "
+                           "figures (written atomically; checked before the run). (default: "
+                           "LAB/design in a lab, else out/design)")
+_OUT_ANALYSIS = typer.Option(None, "--out", help="Folder for the JSON and the "
+                             "figures (written atomically; checked before the run). (default: "
+                             "LAB/analysis in a lab, else out/analysis)")
 
 
-def _ranges(
-    ranges_file: Path | None, km_range: tuple[float, float] | None,
-    tm_range: tuple[float, float] | None, km0: float | None, tm0: float | None,
-) -> ModelRanges:
-    """Build the (Km, Tm) box from ``--ranges`` or the range options, with clear errors."""
-    if ranges_file is not None:
-        if km_range is not None or tm_range is not None:
-            raise ParameterError("--ranges", str(ranges_file),
-                                 "give either --ranges or --km-range/--tm-range, not both")
-        try:
-            base = ModelRanges.from_json(Path(ranges_file).read_text())
-        except OSError as exc:
-            raise ParameterError("--ranges", str(ranges_file), f"cannot read: {exc}") from None
-        except (json.JSONDecodeError, TypeError, AttributeError) as exc:
-            raise ParameterError("--ranges", str(ranges_file),
-                                 f"not a ranges file: {exc}") from None
-        return dataclasses.replace(
-            base, km0=base.km0 if km0 is None else km0, tm0_s=base.tm0_s if tm0 is None else tm0
-        )
-    kr = km_range or _DEFAULT_KM_RANGE
-    tr = tm_range or _DEFAULT_TM_RANGE
-    for name, (lo, hi) in (("--km-range", kr), ("--tm-range", tr)):
-        if not (lo <= hi):  # also catches NaN
-            raise ParameterError(name, (lo, hi), "empty or inverted: MIN must be <= MAX")
-        check_positive(f"{name} MIN", lo)
-    return ModelRanges(
-        _LAB.km0 if km0 is None else km0, _LAB.tm0_s if tm0 is None else tm0,
-        kr[0], kr[1], tr[0], tr[1],
-    )
+def _resolve(lab: Path | None, ranges_file: Path | None,
+             km_range: tuple[float, float] | None, tm_range: tuple[float, float] | None,
+             km0: float | None, tm0: float | None, to: float | None, kc: float | None,
+             ts: float | None, speed: float | None = None, freq: float | None = None) -> Any:
+    """The one resolution (:func:`ev3drive.lab.resolve`) of the box, the gain, C_OL and the
+    conditions of ``design`` and ``analyze``."""
+    from ev3drive.lab import resolve
+
+    return resolve("closed-loop", kc=kc, km0=km0, tm0_s=tm0, to_s=to, km_range=km_range,
+                   tm_range=tm_range, ranges=ranges_file, lab=lab, use_cwd_lab=True,
+                   default_feedback=False,
+                   conditions={"ts_s": ts, "thdot_ref_deg_s": speed, "sq_wave_freq_hz": freq})
 
 
-def _check_common(kc: float, to: float, ts: float, delay: int) -> None:
-    check_positive("--kc", kc)
+def _out(out: str | None, r: Any, stage: str) -> Path:
+    if out is not None:
+        return check_out_dir("--out", out)
+    return check_out_dir("--out", r.lab.root / stage if r.lab is not None else f"out/{stage}")
+
+
+def _check_common(kc: float | None, to: float, ts: float, delay: int) -> None:
+    if kc is not None:
+        check_positive("--kc", kc)
     check_positive("--to", to)
     check_positive("--ts", ts)
     if ts >= to:
@@ -197,7 +195,9 @@ def _report_design(res: Any) -> None:
     for col in ("Kc", "loop", "GM (dB)", "PM (deg)", "w_gc (rad/s)", "w_pc (rad/s)",
                 "BW (rad/s)", "max|S|"):
         mt.add_column(col)
-    rows = [(a, "") for a in filter(None, (res.nominal, res.recommended))]
+    rows = [(res.nominal, "")]
+    if res.recommended is not None and res.recommended.kc != res.nominal.kc:
+        rows.append((res.recommended, " (recommended)"))
     if res.worst_corner is not None:
         rows.append((res.worst_corner, f" at (Km={res.worst_corner.km:g}, "
                      f"Tm={res.worst_corner.tm_s:g}), the worst corner"))
@@ -212,7 +212,9 @@ def _report_design(res: Any) -> None:
                        _fmt(mg.phase_crossover_rad_s, ".3g"), _fmt(mg.bandwidth_rad_s, ".3g"),
                        _fmt(mg.peak_sensitivity, ".3g"))
     out_console.print(mt)
-    tt = Table(title=f"Sampled-data loop vs Ts (Kc = {res.kc:g}, nominal plant)")
+    tt = Table(title=f"Sampled-data loop vs Ts (Kc = {res.ts_study_kc:.4g}"
+               + (", the recommended" if res.interval.recommended_kc is not None else "")
+               + ", nominal plant)")
     for col in ("Ts (ms)", "delay", "GM (dB)", "PM (deg)", "max stable Kc",
                 "peak controller output |u| (%)", "Kc_max over box"):
         tt.add_column(col)
@@ -241,14 +243,14 @@ def design_command(
     tm_range: tuple[float, float] | None = _TM_RANGE,
     km0: float | None = _KM0,
     tm0: float | None = _TM0,
-    to: float = _TO,
-    kc: float = _KC,
-    ts: float = _TS,
+    to: float | None = _TO,
+    kc: float | None = _KC,
+    ts: float | None = _TS,
     delay: int = _DELAY,
-    speed: Annotated[float, thdot_ref_opt("Ramp/triangle reference speed ThDotRef, deg/s.",
-                                          "--speed")] = _LAB.thdot_ref_deg_s,
-    freq: float = _FREQ,
-    out: str = _OUT_DESIGN,
+    speed: Annotated[float | None, thdot_ref_opt("Ramp/triangle reference speed ThDotRef, "
+                                                 "deg/s. (default 210)", "--speed")] = None,
+    freq: float | None = _FREQ,
+    out: str | None = _OUT_DESIGN,
     as_json: bool = _JSON,
     figures: bool = _FIGS,
     controller: Family = _CONTROLLER,
@@ -257,38 +259,71 @@ def design_command(
     evals: int = _EVALS,
     region: bool = _REGION,
     grid: int | None = _GRID,
+    lab: LabOpt = None,
+    save: bool = _SAVE,
 ) -> None:
     """Certify a controller over a (Km, Tm) box: Kc (handout 3.2) or a family beyond P."""
     from ev3drive.model.params import FeedbackSpecs
 
-    out_path = check_out_dir("--out", out)
-    _check_common(kc, to, ts, delay)
+    r = _resolve(lab, ranges, km_range, tm_range, km0, tm0, to, kc, ts, speed, freq)
+    out_path = _out(out, r, "design")
+    if save and r.lab is None:
+        raise ParameterError("--save", True, "needs a lab: give --lab DIR (start one with "
+                             "`ev3drive lab init DIR`)")
+    cond = r.conditions.value
+    to_v, ts_v = r.open_loop.value.to_s, cond["ts_s"]
+    fb = r.feedback.value
+    kc_v = fb.kc if fb is not None and fb.form == "p" else None
+    _check_common(kc_v, to_v, ts_v, delay)
     if not 0.0 <= min_headroom < 1.0:
         raise ParameterError("--min-headroom", min_headroom, "must be a fraction in [0, 1)")
-    box = _ranges(ranges, km_range, tm_range, km0, tm0)
+    box = r.model.value
     if grid is not None and not region:
         raise ParameterError("--grid", grid, "needs --region")
     if region and controller is Family.p:
         raise ParameterError("--controller", controller.value, "has one free parameter: its "
                              "feasible region is the Kc interval `ev3drive design` prints; "
                              "--region maps lead, lag, pi, pid and 2dof")
-    specs = FeedbackSpecs(speed_deg_s=speed, sq_wave_freq_hz=freq, ts_s=ts, delay_samples=delay)
+    specs = FeedbackSpecs(speed_deg_s=cond["thdot_ref_deg_s"],
+                          sq_wave_freq_hz=cond["sq_wave_freq_hz"], ts_s=ts_v,
+                          delay_samples=delay)
     if controller is not Family.p or optimise is not None:
+        # an option the family does not take is refused, never dropped: the 2DOF family takes
+        # its feedback gain (--kc) and its feedforward's roll-off (--to); the others neither
+        for opt, v in (("--kc", kc), ("--to", to)):
+            if v is not None and (controller is not Family.two_dof or optimise is not None):
+                why = ("--optimise searches the family's parameters itself" if optimise
+                       is not None else f"the {controller.value} family's rule sets its own "
+                       "parameters; --kc and --to are taken by p and 2dof")
+                raise ParameterError(opt, v, f"conflicts with --controller "
+                                     f"{controller.value}: {why}")
         _design_family(controller.value, None if optimise is None else optimise.value, box,
                        specs, out_path, as_json, min_headroom, evals,
                        region_grid=(12 if grid is None else grid) if region else None,
-                       figures=figures)
+                       figures=figures, resolution=r, save=save,
+                       given={"kc": kc, "to_s": to})
         return
+    from ev3drive.design.proportional import feasible_kc_interval
+
+    interval = feasible_kc_interval(box, specs)
+    # the gain studied is the user's (option, file or lab); without one, the recommendation
+    study = kc_v if kc_v is not None else (interval.recommended_kc or _LAB.kc)
     if figures:  # the Bode family and the root locus need python-control and sympy
         from ev3drive.analysis.derivations import design_bundle
 
-        bundle = design_bundle(box, specs, kc=kc, to_s=to)
+        bundle = design_bundle(box, specs, kc=study, to_s=to_v, interval=interval)
         res = bundle.result
     else:
         from ev3drive.design.proportional import design_feedback
 
-        res = design_feedback(box, specs, kc=kc, to_s=to)
-    data = res.to_dict() | {"command": "design", "versions": versions()}
+        res = design_feedback(box, specs, kc=study, to_s=to_v, interval=interval)
+    lines = r.lines(controllers="both")
+    if kc_v is None:
+        lines[1] = (f"controller: Kc = {study:.4g} (" + (
+            "the recommended one: no Kc chosen" if interval.recommended_kc is not None
+            else "the lab script's: no Kc chosen and none is feasible") + ")")
+    data = res.to_dict() | {"command": "design", "versions": versions(),
+                            "sources": r.to_dict() | {"lines": lines}}
     with staged_output(out_path) as stage:
         written = []
         if figures:
@@ -298,11 +333,34 @@ def design_command(
                                                             stage)]
         data["figures"] = written
         write_json(stage / "design.json", data)
+    saved = None
+    if save:
+        saved = _save_p(r, box, study, to_v, "recommended" if kc_v is None else "chosen")
     if as_json:
         print_json(data)
     else:
+        print_sources(lines)
         _report_design(res)
         _say(f"wrote {out_path / 'design.json'} and {len(written)} figures")
+        if saved:
+            _say(escape(saved))
+
+
+def _save_p(r: Any, box: ModelRanges, kc: float, to_s: float, how: str) -> str:
+    """``design --save``: the gain and C_OL into the lab, on the box's digest."""
+    from ev3drive.lab import model_digest, update_lab
+    from ev3drive.lab.state import now_text
+
+    stamp = {"set_by": "design --save", "date": now_text(), "model_digest": model_digest(box)}
+
+    def change(doc: dict[str, Any]) -> None:
+        doc["controller"] = {"kc": float(kc), **stamp}
+        doc["open_loop"] = {"km0": box.km0, "tm0_s": box.tm0_s, "to_s": float(to_s), **stamp}
+        doc.pop("family", None)  # one chosen feedback design
+
+    update_lab(r.lab.root, change)
+    return (f"saved in {r.lab.file}: Kc = {kc:.4g} ({how}), C_OL Km0 = {box.km0:.4g}, "
+            f"Tm0 = {box.tm0_s:.4g} s, To = {to_s:g} s")
 
 
 def _cert_line(c: Any) -> str:
@@ -323,7 +381,9 @@ def _cert_line(c: Any) -> str:
 
 def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any,
                    out_path: Path, as_json: bool, min_headroom: float, evals: int, *,
-                   region_grid: int | None = None, figures: bool = True) -> None:
+                   region_grid: int | None = None, figures: bool = True,
+                   resolution: Any = None, save: bool = False,
+                   given: dict[str, float | None] | None = None) -> None:
     """``design --controller FAMILY [--optimise METRIC] [--region]``: rule or optimum,
     certified; with ``--region`` the feasible-region map around it."""
     from ev3drive.design.certify import certify
@@ -333,6 +393,9 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
     delayed = dataclasses.replace(specs, delay_samples=specs.delay_samples + 1)
     if metric is None:
         design = family_from_box(family, box, specs)
+        chosen = {k: v for k, v in (given or {}).items() if v is not None}
+        if chosen:  # the 2DOF family's gain and roll-off, as the user gave them
+            design = design.with_params(**chosen)
         certs = (certify(design, box, specs),)
         extra = (certify(design, box, delayed),)
         data: dict[str, Any] = {"design": design.to_dict(), "optimise": None}
@@ -345,6 +408,15 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
              "certificate": certs[0].to_dict(), "one_more_delay": extra[0].summary(),
              "scope": "worst case over the (Km, Tm) box on the linear sampled-data model",
              "versions": versions()}
+    how_text = "designed by the family's rule" + (
+        " with " + ", ".join(f"{'Kc' if k == 'kc' else 'To'} = {v:g} as given"
+                             for k, v in (given or {}).items() if v is not None)
+        if any(v is not None for v in (given or {}).values()) else "")
+    lines = [] if resolution is None else resolution.lines(controllers="none")
+    lines.insert(1 if lines else 0, f"controller: {design.family} ({how_text})"
+                 if metric is None else f"controller: {design.family} (optimised here)")
+    if resolution is not None:
+        data["sources"] = resolution.to_dict() | {"lines": lines}
     reg = None
     if region_grid is not None:
         from ev3drive.design.region import feasible_region
@@ -365,14 +437,16 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
                 from ev3drive.plots.region import fig_feasible_region
 
                 save_figure(fig_feasible_region(reg), stage / "region.png")
+    saved = _save_family(resolution, box, design, data) if save else None
     if as_json:
         print_json(data)
         return
+    print_sources(lines)
     r = box
     _say(f"[bold]Box[/] Km in \\[{r.km_min:g}, {r.km_max:g}] deg/(s %), Tm in "
          f"\\[{r.tm_min_s:g}, {r.tm_max_s:g}] s; nominal Km0={r.km0:g}, Tm0={r.tm0_s:g} s")
     label = getattr(design, "kind", design.family)
-    how = "designed by the family's rule"
+    how = how_text
     if metric is not None:
         o = data["optimise"]
         found = "feasible" if o["feasible"] else "no feasible point found"
@@ -388,6 +462,26 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
     extra_files = (" and region.json" + (", region.png" if figures else "")
                    if reg is not None else "")
     _say(escape(f"wrote {out_path / 'design.json'}{extra_files}"))
+    if saved:
+        _say(escape(saved))
+
+
+def _save_family(r: Any, box: ModelRanges, design: Any, data: dict[str, Any]) -> str:
+    """``design --controller FAMILY --save``: the design.json into the lab (family.json) and
+    its record in lab.toml."""
+    from ev3drive.lab import model_digest, update_lab
+    from ev3drive.lab.state import now_text
+
+    write_json(r.lab.root / "family.json", data)  # written whole, then recorded
+
+    def change(doc: dict[str, Any]) -> None:
+        doc["family"] = {"file": "family.json", "name": design.family,
+                         "set_by": "design --save", "date": now_text(),
+                         "model_digest": model_digest(box)}
+        doc.pop("controller", None)  # one chosen feedback design
+
+    update_lab(r.lab.root, change)
+    return f"saved in {r.lab.file}: the {design.family} design ({r.lab.root / 'family.json'})"
 
 
 def _region_lines(reg: Any) -> str:
@@ -433,48 +527,64 @@ def analyze_command(
     tm_range: tuple[float, float] | None = _TM_RANGE,
     km0: float | None = _KM0,
     tm0: float | None = _TM0,
-    to: float = _TO,
-    kc: float = _KC,
-    ts: float = _TS,
-    out: str = _OUT_ANALYSIS,
+    to: float | None = _TO,
+    kc: float | None = _KC,
+    ts: float | None = _TS,
+    out: str | None = _OUT_ANALYSIS,
     as_json: bool = _JSON,
     figures: bool = _FIGS,
+    lab: LabOpt = None,
 ) -> None:
     """Print the symbolic derivations (formulas, LaTeX) and write their figures."""
     from ev3drive.analysis.derivations import closed_loop_derivation, open_loop_derivation
 
-    out_path = check_out_dir("--out", out)
-    _check_common(kc, to, ts, 0)
-    box = _ranges(ranges, km_range, tm_range, km0, tm0)
+    r = _resolve(lab, ranges, km_range, tm_range, km0, tm0, to, kc, ts)
+    out_path = _out(out, r, "analysis")
+    box = r.model.value
+    to, ts = r.open_loop.value.to_s, r.conditions.value["ts_s"]
+    fb = r.feedback.value
+    kc_v = fb.kc if fb is not None and fb.form == "p" else None
+    _check_common(kc_v, to, ts, 0)
+    lines = r.lines(controllers="both")
+    if kc_v is None:
+        from ev3drive.design.proportional import feasible_kc_interval
+        from ev3drive.model.params import FeedbackSpecs
+
+        rec = feasible_kc_interval(box, FeedbackSpecs(ts_s=ts)).recommended_kc
+        kc_v = rec if rec is not None else _LAB.kc
+        lines[1] = (f"controller: Kc = {kc_v:.4g} (" + (
+            "the recommended one: no Kc chosen" if rec is not None
+            else "the lab script's: no Kc chosen and none is feasible") + ")")
+    kc = kc_v
     # the report is printed after the files are in place, so a failed write prints no results
     if which is Which.open_loop:
         der = open_loop_derivation(box, to, ts, kc)
-        lines = _formula_lines("Open-loop control (handout 3.1)", der.formulas)
+        out_lines = _formula_lines("Open-loop control (handout 3.1)", der.formulas)
         tustin = der.data["tustin"]
-        lines.append(escape(f"C_OL Tustin num (z^-1) = {tustin['num_z']}, den = "
+        out_lines.append(escape(f"C_OL Tustin num (z^-1) = {tustin['num_z']}, den = "
                             f"{tustin['den_z']}"))
         for c in der.figures["family"].cases:
-            lines.append(f"  Km={c.km:g} Tm={c.tm_s:g}: y(inf) = Km/Km0 = "
+            out_lines.append(f"  Km={c.km:g} Tm={c.tm_s:g}: y(inf) = Km/Km0 = "
                          f"{c.final_value:.4f}; simulated {c.simulated[-1]:.4f}, sampled "
                          f"{c.sampled[-1]:.4f}, |closed form - sim| <= {c.max_abs_diff:.1e}")
     else:
         der = closed_loop_derivation(box, to, ts, kc)
-        lines = _formula_lines("Proportional feedback (handout 3.2)", der.formulas)
+        out_lines = _formula_lines("Proportional feedback (handout 3.2)", der.formulas)
         nom = der.data["nominal"]
-        lines.append(escape(f"ratio == S0 exactly: {der.data['ratio_equals_sensitivity']}"))
+        out_lines.append(escape(f"ratio == S0 exactly: {der.data['ratio_equals_sensitivity']}"))
         m, md = nom["margins"], nom["margins_sampled"]
-        lines.append(
+        out_lines.append(
             f"Kc={kc:g} on the nominal plant: PM {m['phase_margin_deg']:.2f} deg at "
             f"{m['gain_crossover_rad_s']:.3g} rad/s, GM inf (continuous) / "
             f"{md['gain_margin_db']:.2f} dB (sampled at {ts:g} s), bandwidth "
             f"{m['bandwidth_rad_s']:.3g} rad/s, ramp error {nom['ramp_error_deg']:.3g} deg")
         iv = der.data["interval"]
-        lines.append(f"feasible Kc over the box (Ts={ts:g} s): "
+        out_lines.append(f"feasible Kc over the box (Ts={ts:g} s): "
                      + (f"({iv['kc_min']:.4g}, {iv['kc_max']:.4g})" if iv["feasible"]
                         else escape(str(iv["conflict"]))))
     figs = der.figures
     data: dict[str, Any] = {"command": f"analyze {which.value}", "versions": versions(),
-                            **der.data}
+                            **der.data, "sources": r.to_dict() | {"lines": lines}}
     with staged_output(out_path) as stage:
         written = []
         if figures:
@@ -484,7 +594,8 @@ def analyze_command(
         data["figures"] = written
         write_json(stage / f"analyze_{which.value.replace('-', '_')}.json", data)
     if not as_json:
-        for line in lines:
+        print_sources(lines)
+        for line in out_lines:
             _say(line)
         _say(escape(f"wrote {len(written)} figures and the JSON into {out_path}"))
     if as_json:

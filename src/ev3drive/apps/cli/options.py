@@ -24,7 +24,7 @@ from ev3drive.errors import Ev3DriveError, ParameterError
 
 __all__ = ["number", "number_list", "whole", "battery_opt", "mass_opt", "thdot_ref_opt",
            "allow_implausible_opt", "preset_name", "MAX_NUMBER_CHARS", "MAX_ROBOTS",
-           "PresetName", "PresetOpt"]
+           "PresetName", "PresetOpt", "LabOpt"]
 
 #: Longer option values are refused unread: no number needs them, and they are how a fuzzer
 #: reaches the evaluator's recursion limit.
@@ -204,7 +204,7 @@ def preset_name(preset: PresetName | None) -> str | None:
 #: ``--kc`` of a command that runs a controller.
 KcOpt = Annotated[float | None, typer.Option(
     "--kc", "--Kc", parser=number, help="Proportional gain Kc, %/deg (closed-loop). (default: "
-    "the lab's 4)")]
+    "the lab's chosen Kc, else the lab script's 4)")]
 #: ``--num``/``--den``: any discrete controller in powers of z^-1.
 NumOpt = Annotated[str | None, typer.Option(
     "--num", help="Discrete controller numerator in powers of z^-1, e.g. '27.7 -54.0 26.3' "
@@ -232,3 +232,10 @@ LogColumnsOpt = Annotated[str | None, typer.Option(
 LogCommandOpt = Annotated[float | None, typer.Option(
     "--command", parser=number, help="Command of a log without a command column, % (held from "
     "the first sample).")]
+
+
+#: ``--lab DIR`` of every command: the lab it reads (default: the current folder when it holds
+#: a lab.toml).
+LabOpt = Annotated[Path | None, typer.Option(
+    "--lab", help="The lab folder (its lab.toml: the identified model, the chosen controller, "
+    "the robot). (default: the current folder when it holds a lab.toml)")]

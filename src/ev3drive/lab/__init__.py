@@ -1,0 +1,29 @@
+"""One student's lab: which robot, which identified model and box, which chosen controller,
+the report's title block (:mod:`ev3drive.lab.state`), and the one resolution of "which model,
+which controller, which conditions" every command asks (:func:`resolve`)."""
+
+from ev3drive.lab.resolution import (
+    LEVELS,
+    Controller,
+    Resolution,
+    Sourced,
+    build_config,
+    read_design_file,
+    read_ranges_file,
+    resolve,
+)
+from ev3drive.lab.state import (
+    LAB_FILE,
+    SCHEMA_VERSION,
+    LabState,
+    find_lab,
+    init_lab,
+    load_lab,
+    migrate,
+    model_digest,
+    update_lab,
+)
+
+__all__ = ["LAB_FILE", "LEVELS", "SCHEMA_VERSION", "Controller", "LabState", "Resolution",
+           "Sourced", "build_config", "find_lab", "init_lab", "load_lab", "migrate",
+           "model_digest", "read_design_file", "read_ranges_file", "resolve", "update_lab"]
