@@ -45,8 +45,12 @@ def test_group_help_and_version_import_no_numeric_stack(args: list[str]) -> None
 def test_every_command_module_is_in_the_table_and_loads() -> None:
     declared = {}
     for f in sorted(CLI.glob("*_cmd.py")):
-        for name in re.findall(r'@app\.command\("([\w-]+)"\)', f.read_text()):
+        text = f.read_text()
+        for name in re.findall(r'@app\.command\("([\w-]+)"\)', text):
             declared[name] = f.stem
+        if "app.add_typer(" in text:  # a command with subcommands: its group's name
+            for name in re.findall(r'typer\.Typer\(name="([\w-]+)"', text):
+                declared[name] = f.stem
     assert declared == {name: mod for name, (mod, _) in COMMANDS.items()}
     import typer.main
 
@@ -54,7 +58,8 @@ def test_every_command_module_is_in_the_table_and_loads() -> None:
     assert isinstance(group, Ev3DriveGroup)
     for name in COMMANDS:
         cmd = group.load(name)
-        assert cmd.name == name and cmd.params  # a real command with its options
+        # a real command with its options, or a group with its subcommands
+        assert cmd.name == name and (cmd.params or getattr(cmd, "commands", None))
 
 
 def test_a_command_runs_through_the_lazy_group(tmp_path: Path) -> None:

@@ -38,7 +38,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Generic, Literal, TypeVar
 
 from ev3drive.errors import Ev3DriveError, ParameterError
-from ev3drive.lab.state import LabState, find_lab, load_lab
+from ev3drive.lab.state import LabState, find_lab, load_lab, model_digest
 from ev3drive.model.params import LAB_MODEL_BOX, LabParams, ModelRanges
 
 if TYPE_CHECKING:
@@ -147,9 +147,10 @@ class Controller:
     def describe(self) -> str:
         """One line: ``Kc = 3.8``, ``C_OL Km0 7.41, Tm0 0.095 s, To 0.02 s``, ..."""
         if self.form == "p":
-            return f"Kc = {self.kc:g}"
+            return f"Kc = {self.kc:.4g}"
         if self.form == "col":
-            return f"C_OL Km0 = {self.km0:g}, Tm0 = {self.tm0_s:g} s, To = {self.to_s:g} s"
+            return (f"C_OL Km0 = {self.km0:.4g}, Tm0 = {self.tm0_s:.4g} s, To = "
+                    f"{self.to_s:.4g} s")
         if self.form == "tf":
             return (f"C(z) num = [{', '.join(f'{v:g}' for v in self.num or ())}], den = "
                     f"[{', '.join(f'{v:g}' for v in self.den or ())}] on the "
@@ -307,7 +308,8 @@ class Resolution:
         fb = self.feedback
         return {
             "kind": self.kind,
-            "model": {**dataclasses.asdict(self.model.value), **self.model.to_dict()},
+            "model": {**dataclasses.asdict(self.model.value), **self.model.to_dict(),
+                      "digest": model_digest(self.model.value)},
             "controller": {**(self.controller.value.to_dict()
                               if self.controller.value is not None else {"form": None}),
                            **self.controller.to_dict()},
@@ -777,8 +779,9 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
         levels = [srcs[k][0] for k in vals]
         top = min(levels, key=LEVELS.index)
         texts = list(dict.fromkeys(s for _, s in srcs.values()))
+        short = {"km0": "Km0", "tm0_s": "Tm0", "to_s": "To"}
         src = texts[0] if len(texts) == 1 else "; ".join(
-            f"{ {'km0': 'Km0', 'tm0_s': 'Tm0', 'to_s': 'To'}[k]} {srcs[k][1]}" for k in vals)
+            " and ".join(short[k] for k in vals if srcs[k][1] == t) + f" {t}" for t in texts)
         note = lab_src[1] if any(s[0] == "lab" for s in srcs.values()) else ""
         open_loop = Sourced(Controller("open-loop", "col", **vals), top, src, note)
 

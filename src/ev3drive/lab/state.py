@@ -397,7 +397,7 @@ def init_lab(root: str | os.PathLike[str], *, robot_params: str | os.PathLike[st
         robot = {"source": "file", "params": dest.name, **({"preset": preset} if preset else {})}
     robot["date"] = now_text()
     doc["robot"] = robot
-    if report:
+    if report and any(report.values()):
         doc["report"] = {k: v for k, v in report.items() if v}
     with _locked(folder):
         _check(doc, str(folder / LAB_FILE))

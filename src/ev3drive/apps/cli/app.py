@@ -229,6 +229,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("report_cmd", "Rebuild the report (HTML and PDF) from a workshop's results.json "
                "without rerunning the lab."),
     "studio": ("studio_cmd", "Serve the interactive design studio on 127.0.0.1."),
+    "lab": ("lab_cmd", "Your lab: one folder (lab.toml) that every command reads; start it, "
+            "show it, set a choice."),
 }
 
 
@@ -277,6 +279,13 @@ class Ev3DriveGroup(TyperGroup):
             if cmd_name and cmd_name not in self.commands:
                 self.commands[cmd_name] = typer.main.get_command_from_info(
                     info, pretty_exceptions_short=False, rich_markup_mode="rich")
+        for group in app.registered_groups:  # a command with subcommands (``lab``)
+            name_g = group.name or (group.typer_instance.info.name if group.typer_instance
+                                    else None)
+            if name_g and name_g not in self.commands:
+                self.commands[name_g] = typer.main.get_group_from_info(
+                    group, pretty_exceptions_short=False, suggest_commands=True,
+                    rich_markup_mode="rich")
         return self.commands[name]
 
     def main(self, args: Sequence[str] | None = None, prog_name: str | None = None,

@@ -5,16 +5,17 @@ from __future__ import annotations
 import math
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
 from ev3drive.apps.cli.app import app, handle_errors, note, out_console, print_json
-from ev3drive.apps.cli.common import build_config
+from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import (
     DenOpt,
     KcOpt,
     Km0Opt,
+    LabOpt,
     NumOpt,
     Tm0Opt,
     ToOpt,
@@ -59,29 +60,15 @@ def _positive(option: str, value: float | None) -> float | None:
 Opt = typer.Option
 
 
-def _read_design(path: Path) -> dict:
-    """The JSON of ``--design`` (checked for being a family design by ``build_spec``)."""
-    import json
-
-    try:
-        doc = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise ParameterError("--design", str(path), f"cannot read: {exc.strerror}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ParameterError("--design", str(path), f"is not JSON: {exc}") from None
-    if not isinstance(doc, dict) or not isinstance(doc.get("design"), dict):
-        raise ParameterError("--design", str(path), "is not a family design: write one with "
-                             "`ev3drive design --controller FAMILY`")
-    return doc
-
-
 @app.command("export")
 @handle_errors
 def export_cmd(
     target: Annotated[Target, Opt("--target", help="pybricks (Pybricks MicroPython), ev3dev "
                       "(ev3dev2 Python) or c (C over ev3dev's sysfs tacho-motor interface).")],
-    controller: Annotated[Kind, Opt("--controller", help="closed-loop (on the angle error) or "
-                          "open-loop (C_OL on the reference).")] = Kind.closed_loop,
+    controller: Annotated[Kind | None, Opt("--controller", help="closed-loop (on the angle "
+                          "error) or open-loop (C_OL on the reference). (default: the kind of "
+                          "the --params file's [controllers] section, else closed-loop)")
+                          ] = None,
     kc: KcOpt = None,
     num: NumOpt = None,
     den: DenOpt = None,
@@ -107,10 +94,11 @@ def export_cmd(
                           ] = "C",
     params: Annotated[Path | None, Opt("--params", help="Parameter file (TOML, sidecar JSON "
                       "or Robot_model_param.m).")] = None,
-    design: Annotated[Path | None, Opt("--design", help="design.json of `ev3drive design "
-                      "--controller FAMILY` (lead, lag, pi, pid, 2dof): exports its "
-                      "coefficients exactly, with the 2DOF feedforward and the anti-windup; "
-                      "Ts defaults to the design's.")] = None,
+    design: Annotated[Path | None, Opt("--design", help="design.json of `ev3drive design` "
+                      "(its Kc) or of `ev3drive design --controller FAMILY` (lead, lag, pi, "
+                      "pid, 2dof): exports its coefficients exactly, with the 2DOF "
+                      "feedforward and the anti-windup; Ts defaults to the design's.")] = None,
+    lab: LabOpt = None,
     out: Annotated[str | None, Opt("--out", help="Folder to write the programs into (checked "
                    "before anything is built). (default out/export-TARGET)")] = None,
     allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
@@ -140,32 +128,47 @@ def export_cmd(
         raise ParameterError("--den", den, "needs --num as well")
     num_v = number_list("--num", num, "coefficient")
     den_v = number_list("--den", den, "coefficient")
-    family = None
-    if design is not None:
-        family = _read_design(design)
-        d_ts = family["design"].get("ts_s")
-        # the coefficients hold only at the period they were computed for
-        if ts_v is None and isinstance(d_ts, (int, float)) and not isinstance(d_ts, bool):
-            ts_v = float(d_ts)
+    from ev3drive.lab import resolve
+
     left_port, right_port = left_port.upper(), right_port.upper()
-    config, notes = build_config(params, lab={
-        "km0": km0, "tm0_s": tm0, "to_s": to, "ts_s": ts_v, "vm_pct": vm,
-        "sq_wave_freq_hz": freq_v, "thdot_ref_deg_s": thdot_ref},
-        allow_implausible=allow_implausible)
-    for n in notes:
+    # the one resolution: the controller from an option, --params ([controllers], [lab]),
+    # --design, the lab or the default; a family design's Ts is the default Ts
+    r = resolve(None if controller is None else controller.value, kc=kc, num=num_v,
+                den=den_v, km0=km0, tm0_s=tm0, to_s=to,
+                conditions={"ts_s": ts_v, "vm_pct": vm, "sq_wave_freq_hz": freq_v,
+                            "thdot_ref_deg_s": thdot_ref},
+                params=params, design=design, lab=lab, use_cwd_lab=True, config={},
+                allow_implausible=allow_implausible)
+    for n in r.notes:
         note(n)
-    spec = build_spec(controller=controller.value, kc=kc, num=num_v, den=den_v,
-                      lab=config.lab, reference=reference.value, family=family,
+    c = r.controller.value
+    spec = build_spec(controller=r.kind, kc=c.kc if c.form == "p" else None,
+                      num=list(c.num) if c.form == "tf" and not c.ff_num else None,
+                      den=list(c.den) if c.form == "tf" and not c.ff_num else None,
+                      lab=r.config.lab, reference=reference.value,
+                      family=c.family if c.form == "family" else (
+                          _tf_family(c, r.config.lab.ts_s) if c.form == "tf" and c.ff_num
+                          else None),
                       left_port=left_port, right_port=right_port, duration_s=duration,
                       ident_duration_s=duration, delay_samples=delay)
     paths = write_programs(spec, target.value, out_dir)
     if json_out:
         manifest = json.loads((out_dir / MANIFEST).read_text())
-        print_json({**manifest, "out": str(out_dir), "paths": [str(p) for p in paths]})
+        print_json({**manifest, "out": str(out_dir), "paths": [str(p) for p in paths],
+                    "sources": r.to_dict()})
     else:
+        print_sources(r.lines())
         # the summary names what was built; then the paths, one a line, for scripts
         # (`ev3drive export ... | tail -n +2`)
         out_console.print(f"{target.value}: {spec.design['name']}; {len(paths)} files in "
                           f"{out_dir}", markup=False, highlight=False, soft_wrap=True)
         for p in paths:
             typer.echo(str(p))
+
+
+def _tf_family(c: Any, ts_s: float) -> dict[str, Any]:
+    """A [controllers] section with a feedforward (a 2DOF run's sidecar) as the family record
+    ``build_spec`` exports exactly."""
+    return {"family": "2dof", "num_z": list(c.num), "den_z": list(c.den),
+            "ff_num_z": list(c.ff_num), "aw_beta": c.aw_beta, "ts_s": ts_s,
+            "method": "as given in the parameter file"}

@@ -34,8 +34,9 @@ from ev3drive.apps.cli.app import (
     print_json,
     progress,
 )
-from ev3drive.apps.cli.common import build_config
+from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import (
+    LabOpt,
     PresetOpt,
     allow_implausible_opt,
     battery_opt,
@@ -128,10 +129,11 @@ def identify_command(
     sweep_mass: str | None = typer.Option(None, "--sweep-mass",
                                           help="Sweep robot masses, kg (comma list; default: "
                                                "the robot's 0.9 kg)."),
-    log: Path | None = typer.Option(None, "--log",
-                                    help="Identify from a real EV3 log instead of the simulator: "
-                                         "CSV (Pybricks DataLog or header-named) with time in s "
-                                         "or ms, command in %, encoder angle in deg."),
+    logs: list[Path] | None = typer.Option(None, "--log",
+                                           help="Identify from a real EV3 log instead of the "
+                                                "simulator: CSV (Pybricks DataLog or "
+                                                "header-named) with time in s or ms, command in "
+                                                "%, encoder angle in deg. One log per run."),
     columns: str | None = typer.Option(None, "--columns",
                                        help="Column names of a log without a header line, "
                                             "comma list (e.g. time_ms,command,angle_left,"
@@ -157,9 +159,11 @@ def identify_command(
                        ] = None,
     mass: Annotated[float | None, mass_opt("Of the simulated robot (default 0.9).")] = None,
     preset: PresetOpt = None,
-    out: str = typer.Option("out/identify", "--out",
-                            help="Folder for the figures and the results file (checked before "
-                                 "the run)."),
+    out: str | None = typer.Option(None, "--out",
+                                   help="Folder for the figures and the results file (checked "
+                                        "before the run). (default: LAB/identify in a lab, "
+                                        "else out/identify)"),
+    lab: LabOpt = None,
     allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
     json_out: bool = typer.Option(False, "--json",
                                   help="Print the results as JSON on stdout (no table)."),
@@ -172,8 +176,17 @@ def identify_command(
     """Identify G(s) = Km/(s(Tm s+1)) of both drive motors: by hand, automatically, or across
     operating conditions (Vm in %, frequency in Hz, battery in V, mass in kg)."""
     from ev3drive.io.output import staged_output, versions, write_json
+    from ev3drive.lab import find_lab
 
-    out_path = check_out_dir("--out", out)
+    if logs and len(logs) > 1:
+        # one fit is one test: two logs are two tests, never one of them dropped unsaid
+        raise ParameterError("--log", ", ".join(map(str, logs)), f"given {len(logs)} times: "
+                             "identify fits one log per run; run it once per log (each "
+                             "with its own --out) and compare the fits")
+    log = logs[0] if logs else None
+    state = find_lab(lab)
+    out_path = check_out_dir("--out", out if out is not None else (
+        state.root / "identify" if state is not None else "out/identify"))
     if (km is None) != (tm is None):
         raise ParameterError("--km/--tm", (km, tm), "by hand needs both --km and --tm")
     if delay not in ("auto", "fit", "none"):
@@ -189,12 +202,12 @@ def identify_command(
     # none given there is nothing to check (so a log's fit loads no simulator, nor numba)
     if log is None or battery is not None or mass is not None or preset is not None \
             or allow_implausible:
-        cfg, _ = build_config(None, mode="identify", battery_v=battery, mass_kg=mass,
+        cfg, _ = _robot_config(state, mode="identify", battery_v=battery, mass_kg=mass,
                               allow_implausible=allow_implausible, preset=preset_name(preset))
 
     if sweep:
         _run_sweep(cfg.robot, sweep_vm, sweep_freq, sweep_battery, sweep_mass, delay, out_path,
-                   json_out, figures)
+                   json_out, figures, state)
         return
 
     from ev3drive.ident.fit import compare_by_hand, identify
@@ -212,10 +225,10 @@ def identify_command(
         lab = {"vm_pct": vm, "sq_wave_freq_hz": f_hz, "km": km or 7.0, "tm_s": tm or 0.1}
         # validated first without the duration, which is derived from a frequency that must
         # be known good (> 0) to divide by
-        cfg, _ = build_config(None, mode="identify", lab=lab, battery_v=battery, mass_kg=mass,
+        cfg, _ = _robot_config(state, mode="identify", lab=lab, battery_v=battery, mass_kg=mass,
                               allow_implausible=allow_implausible, preset=preset_name(preset))
         dur = duration if duration is not None else _default_duration(f_hz, cfg.lab.ts_s)
-        cfg, _ = build_config(None, mode="identify", lab=lab, sim={"duration_s": round(dur, 9)},
+        cfg, _ = _robot_config(state, mode="identify", lab=lab, sim={"duration_s": round(dur, 9)},
                               battery_v=battery, mass_kg=mass,
                               allow_implausible=allow_implausible, preset=preset_name(preset))
         data = IdentData.from_sim(simulate(cfg),
@@ -271,12 +284,18 @@ def identify_command(
             mis_fig.result()
             doc["files"] += ["fit.png", "mismatch.png"]
         write_json(stage / "identify.json", doc)
+    if state is not None:
+        recorded = record_model(state, out_path / "identify.json", "identify" + (
+            " --log" if log is not None else ""), str(log) if log is not None else data.source)
+        note(recorded)
     failed = strict and bool(doc.get("flags"))
     if json_out:
         print_json(doc)
         if failed:
             raise typer.Exit(code=1)
         return
+    if cfg is not None:
+        print_sources(_State.robot_line)
     rows = []
     for w in res.wheels:
         rows.append([w.wheel, f"{w.km:.3f}", _ci(w.km_ci95, 3), f"{w.tm_s:.4f}",
@@ -321,9 +340,56 @@ def _data_summary(data: Any) -> dict[str, Any]:
             "restarts": list(data.restarts), "notes": list(data.notes)}
 
 
+def _robot_config(state: Any, **kw: Any) -> tuple[Any, tuple[str, ...]]:
+    """The simulated robot of the test: the lab's (its parameter file), else the built-in
+    one, through the one resolution; the options in ``kw`` win."""
+    from ev3drive.lab import resolve
+
+    allow = kw.pop("allow_implausible", False)
+    r = resolve(lab=state, config=kw, allow_implausible=allow)
+    _State.robot_line = r.lines(model=False, controllers="none", conditions=False,
+                                robot=True)
+    return r.config, r.notes
+
+
+class _State:
+    robot_line: list[str] = []
+
+
+def record_model(state: Any, path: Path, method: str, runs: str) -> str:
+    """Record the box of the identification file ``path`` (ranges.json, identify.json) in the
+    lab, with its provenance; the one writer of the lab's ``[model]``."""
+    import dataclasses as dc
+
+    from ev3drive.lab import model_digest, read_ranges_file, update_lab
+    from ev3drive.lab.state import now_text
+
+    box, _ = read_ranges_file(path)
+    try:
+        rel = str(path.resolve().relative_to(state.root.resolve()))
+    except ValueError:
+        rel = str(path.resolve())
+    digest = model_digest(box)
+    when = now_text()
+
+    def change(doc: dict[str, Any]) -> None:
+        doc["model"] = {**dc.asdict(box), "file": rel, "method": method, "runs": runs,
+                        "digest": digest, "date": when}
+        stages = dict(doc.get("stages") or {})
+        stages["identify"] = {"digest": digest, "date": when}
+        doc["stages"] = stages
+
+    new = update_lab(state.root, change)
+    stale = [t for t in ("controller", "open_loop", "family") if new.stale(t)]
+    return (f"recorded the model in {state.file} (Km0 = {box.km0:.4g}, box Km "
+            f"{box.km_min:.4g}-{box.km_max:.4g}, Tm {box.tm_min_s:.4g}-{box.tm_max_s:.4g} s)"
+            + (f"; the chosen {', '.join(stale)} predate it (stale): design again"
+               if stale else ""))
+
+
 def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | None,
                sweep_mass: str | None, delay: str, out: Path, json_out: bool,
-               figures: bool = True) -> None:
+               figures: bool = True, state: Any = None) -> None:
     from ev3drive.ident.sweep import run_sweep as run
     from ev3drive.io.output import staged_output, write_json
 
@@ -342,9 +408,14 @@ def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | 
         sw.write_ranges(stage / "ranges.json")
         write_json(stage / "sweep.json", doc)
         fig.result()
+    if state is not None:
+        note(record_model(state, out / "ranges.json", "identify --sweep",
+                          f"sweep of {len(sw.points)} runs: Vm {sweep_vm} %, SqWaveFreq "
+                          f"{sweep_freq} Hz"))
     if json_out:
         print_json(doc)
         return
+    print_sources(_State.robot_line)
     rows = []
     for r in sw.table():
         rows.append([f"{r['vm_pct']:g}", f"{r['freq_hz']:.3g}", f"{r['battery_v']:g}",

@@ -9,8 +9,9 @@ from typing import Annotated, Any
 import typer
 
 from ev3drive.apps.cli.app import app, escape, handle_errors, note, out_console, print_json
-from ev3drive.apps.cli.common import build_config
+from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import (
+    LabOpt,
     PresetOpt,
     allow_implausible_opt,
     battery_opt,
@@ -104,6 +105,7 @@ def simulate_cmd(
     allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
     json_out: Annotated[bool, Opt("--json", help="Print the run summary and written files as "
                         "JSON on stdout.")] = False,
+    lab: LabOpt = None,
 ) -> None:
     """Run the detailed EV3 robot once and write CSV, parameters and the lab's scopes.
 
@@ -119,15 +121,22 @@ def simulate_cmd(
                              + ("disturbance" if disturbance else "no-disturbance")
                              + " (SW5 up is the disturbance): give one of them")
     sw = tuple(s.value if s is not None else None for s in (sw1, sw2, sw3, sw4, sw5))
-    config, notes = build_config(
-        params, mode=mode.value if mode else None, switches=sw,
-        lab={"vm_pct": vm, "sq_wave_freq_hz": freq, "km": km, "tm_s": tm, "kc": kc,
-             "km0": km0, "tm0_s": tm0, "to_s": to, "thdot_ref_deg_s": thdot, "ts_s": ts},
-        sim={"disturbance": disturbance, "duration_s": duration, "substeps": substeps,
-             "delay_samples": delay},
-        battery_v=battery_v, mass_kg=mass_kg, allow_implausible=allow_implausible,
-        preset=preset_name(preset))
-    for n in notes:
+    from ev3drive.lab import resolve
+
+    # the one resolution: the run's controller is the one its mode needs (the feedback for
+    # closed-loop, C_OL for open-loop), from an option, the file, the lab or the default
+    res = resolve(kind=None, kc=kc, km0=km0, tm0_s=tm0, to_s=to,
+                  conditions={"vm_pct": vm, "sq_wave_freq_hz": freq, "thdot_ref_deg_s": thdot,
+                              "ts_s": ts},
+                  params=params, lab=lab, use_cwd_lab=True, allow_implausible=allow_implausible,
+                  config={"mode": mode.value if mode else None, "switches": sw,
+                          "lab": {"km": km, "tm_s": tm},
+                          "sim": {"disturbance": disturbance, "duration_s": duration,
+                                  "substeps": substeps, "delay_samples": delay},
+                          "battery_v": battery_v, "mass_kg": mass_kg,
+                          "preset": preset_name(preset)})
+    config = res.config
+    for n in res.notes:
         note(n)
     comp = rule = None
     if sync is not None:
@@ -157,13 +166,21 @@ def simulate_cmd(
     sync_doc = None if comp is None else comp.to_dict() | {
         "rule": None if rule is None else rule.to_dict()}
     if json_out:
-        print_json({"summary": result.summary_json(),
+        print_json({"summary": result.summary_json(), "sources": res.to_dict(),
                     "peak_applied_command_pct": {"left": applied[0], "right": applied[1]},
                     "files": files, "config": config.to_dict(),
                     **({"sync": sync_doc} if sync_doc is not None else {})})
         return
     s = result.summary
     say = out_console.print
+    # the controller line names the one this mode runs
+    shown = {"closed-loop": "kind", "open-loop": "kind"}.get(config.mode, "none")
+    if config.mode == "open-loop" and res.kind == "closed-loop":
+        lines = [ln for ln in res.lines(controllers="both", robot=True)
+                 if not ln.startswith("controller:")]
+    else:
+        lines = res.lines(controllers=shown, robot=True)
+    print_sources(lines)
     say(f"[bold]{config.mode}[/] run of {config.duration_s:g} s ({config.n_steps} samples at "
         f"Ts = {config.lab.ts_s * 1e3:g} ms)" + (", disturbance on" if config.disturbance else ""),
         soft_wrap=True)

@@ -19,12 +19,13 @@ from ev3drive.apps.cli.app import (
     progress,
     status,
 )
-from ev3drive.apps.cli.common import build_config
+from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import (
     MAX_ROBOTS,
     DenOpt,
     KcOpt,
     Km0Opt,
+    LabOpt,
     NumOpt,
     PresetOpt,
     Tm0Opt,
@@ -61,8 +62,9 @@ Opt = typer.Option
 @app.command("verify")
 @handle_errors
 def verify_cmd(
-    controller: Annotated[Kind, Opt("--controller", help="open-loop (on the reference) or "
-                          "closed-loop (on the angle error).")] = Kind.closed_loop,
+    controller: Annotated[Kind | None, Opt("--controller", help="open-loop (on the reference) "
+                          "or closed-loop (on the angle error). (default: the kind of the "
+                          "--params file's [controllers] section, else closed-loop)")] = None,
     kc: KcOpt = None,
     num: NumOpt = None,
     den: DenOpt = None,
@@ -120,13 +122,16 @@ def verify_cmd(
                     "(the design rule for this controller over the handout's box). The "
                     "checks run with it; the triangle run without it is shown beside (and "
                     "with --out drawn in verify_sync_xy.png).")] = None,
+    design: Annotated[Path | None, Opt("--design", help="design.json of `ev3drive design` "
+                      "(its Kc, or a family design with --controller FAMILY).")] = None,
+    lab: LabOpt = None,
 ) -> None:
     """Run a controller on the detailed nonlinear robot and check: stable (bounded error),
     ramp error < 5 % of ThDotRef x 1 s, no saturation on the 210 deg/s, 1/6 Hz triangle.
 
     Prints a pass/fail table per wheel with the measured value and the margin; exits 1 when a
     spec fails (2 on bad input)."""
-    from ev3drive.validate.verify import make_controller, verify, verify_robustness
+    from ev3drive.validate.verify import verify, verify_robustness
 
     cert_opts = {"--delta": delta, "--bound": bound, "--dry-run": dry_run or None,
                  "--workers": workers, "--scheduler": scheduler, "--store": store,
@@ -143,25 +148,23 @@ def verify_cmd(
         raise ParameterError("--sync", sync, "not with --epsilon: the certificate's robots "
                              "run without the synchronisation layer")
     out_path = check_out_dir("--out", out) if out is not None else None
+    r = _resolution(controller, kc, num, den, km0, tm0, to, ts, params, design, lab,
+                    preset_name(preset), allow_implausible)
+    controller = Kind(r.kind)
     if epsilon is not None:
-        _certificate(controller=controller, kc=kc, num=num, den=den, lab_over={
-            "km0": km0, "tm0_s": tm0, "to_s": to, "ts_s": ts}, delay=delay,
-            disturbance=disturbance, seed=seed, params=params, out_path=out_path,
-            allow_implausible=allow_implausible, json_out=json_out, epsilon=epsilon,
+        _certificate(controller=controller, resolution=r, delay=delay,
+            disturbance=disturbance, seed=seed, out_path=out_path,
+            json_out=json_out, epsilon=epsilon,
             delta=1e-6 if delta is None else delta,
             bound=(bound or BoundKind.worst_case).value, dry_run=dry_run, workers=workers,
             scheduler=scheduler, store=store, chunk_size=chunk_size or DEFAULT_CHUNK,
             population=population, preset=preset_name(preset))
         return
-    config, notes = build_config(params, lab={"km0": km0, "tm0_s": tm0, "to_s": to,
-                                              "ts_s": ts}, allow_implausible=allow_implausible,
-                                 preset=preset_name(preset))
-    for n in notes:  # what the parameter file's reader skipped, as `simulate` prints it
+    config = r.config
+    for n in r.notes:  # what the parameter file's reader skipped, as `simulate` prints it
         note(n)
     lab = config.lab
-    ctrl = make_controller(controller.value, lab, kc=kc,
-                           num=number_list("--num", num, "coefficient"),
-                           den=number_list("--den", den, "coefficient"))
+    ctrl = r.discrete()
     gains, rule = (0.0, 0.0), None
     if sync is not None:
         from ev3drive.sim.config import SimConfig
@@ -176,7 +179,7 @@ def verify_cmd(
     res = verify(controller.value, robot=config.robot, lab=lab, controller=ctrl,
                  delay_samples=delay, disturbance=disturbance, timing=sched, sync=gains)
     doc = {"kind": "ev3drive.verify", "versions": versions(), **res.to_dict(),
-           "timing": _timing_summary(sched, res.triangle.time_s)}
+           "timing": _timing_summary(sched, res.triangle.time_s), "sources": r.to_dict()}
     plain = None
     if sync is not None:
         from ev3drive.validate.straight import SyncComparison
@@ -216,6 +219,7 @@ def verify_cmd(
     if json_out:
         print_json(doc)
     else:
+        print_sources(r.lines(robot=True))
         t = Table(title=f"{controller.value} on the detailed robot")
         for c in ("spec", "wheel", "measured", "limit", "margin", "result", "detail"):
             t.add_column(c)
@@ -245,16 +249,31 @@ def verify_cmd(
         raise typer.Exit(code=1)
 
 
-def _certificate(*, controller: Kind, kc: float | None, num: str | None, den: str | None,
-                 lab_over: dict[str, float | None], delay: int, disturbance: bool, seed: int,
-                 params: Path | None, out_path: Path | None, allow_implausible: bool,
+def _resolution(controller: Kind | None, kc: float | None, num: str | None, den: str | None,
+                km0: float | None, tm0: float | None, to: float | None, ts: float | None,
+                params: Path | None, design: Path | None, lab: Path | None,
+                preset: str | None, allow_implausible: bool) -> Any:
+    """The one resolution (:func:`ev3drive.lab.resolve`) of the controller, the robot and the
+    conditions ``verify`` runs."""
+    from ev3drive.lab import resolve
+
+    return resolve(None if controller is None else controller.value, kc=kc,
+                   num=number_list("--num", num, "coefficient"),
+                   den=number_list("--den", den, "coefficient"), km0=km0, tm0_s=tm0,
+                   to_s=to, conditions={"ts_s": ts}, params=params, design=design, lab=lab,
+                   use_cwd_lab=True, config={"preset": preset},
+                   allow_implausible=allow_implausible)
+
+
+def _certificate(*, controller: Kind, resolution: Any, delay: int, disturbance: bool,
+                 seed: int, out_path: Path | None,
                  json_out: bool, epsilon: float, delta: float, bound: str, dry_run: bool,
                  workers: int | None, scheduler: str | None, store: str | None,
                  chunk_size: int, population: Path | None, preset: str | None) -> None:
     """``verify --epsilon``: plan, (dry run or) run and state a probabilistic certificate."""
     from ev3drive.validate.certificate import CertificatePlan, Design, certify, open_client
     from ev3drive.validate.population import load_population, preset_population
-    from ev3drive.validate.verify import make_controller, verify
+    from ev3drive.validate.verify import verify
 
     if workers is not None and scheduler is not None:
         raise ParameterError("--workers", workers, "give --workers or --scheduler, not both")
@@ -262,19 +281,18 @@ def _certificate(*, controller: Kind, kc: float | None, num: str | None, den: st
     pop = (load_population(population) if population is not None
            else preset_population(preset or "lab"))
     store_path = check_out_dir("--store", store) if store is not None else None
-    config, _ = build_config(params, lab=lab_over, allow_implausible=allow_implausible,
-                             preset=preset)
+    config = resolution.config
     lab = config.lab
-    ctrl = make_controller(controller.value, lab, kc=kc,
-                           num=number_list("--num", num, "coefficient"),
-                           den=number_list("--den", den, "coefficient"))
+    ctrl = resolution.discrete()
     if dry_run:
         doc = {"kind": "ev3drive.verify.plan", "plan": plan.to_dict(),
+               "sources": resolution.to_dict(),
                "population": pop.to_dict(), "seed": seed, "chunk_size": chunk_size,
                "chunks": -(-plan.n_robots // chunk_size)}
         if json_out:
             print_json(doc)
         else:
+            print_sources(resolution.lines(robot=True))
             out_console.print(f"robots needed: {plan.n_robots} ({escape(plan.formula())})",
                               soft_wrap=True)
             out_console.print(escape(plan.statement()), soft_wrap=True)
@@ -300,13 +318,15 @@ def _certificate(*, controller: Kind, kc: float | None, num: str | None, den: st
                        on_chunk=lambda done, total: update(done, f"chunk {done}/{total}"))
     passed = res.passed and cert.passed
     doc = {"kind": "ev3drive.verify", "versions": versions(), **res.to_dict(),
-           "certificate": cert.to_dict(), "passed": passed}
+           "certificate": cert.to_dict(), "passed": passed,
+           "sources": resolution.to_dict()}
     if out_path is not None:
         with staged_output(out_path) as stage:
             write_json(stage / "verify.json", doc)
     if json_out:
         print_json(doc)
     else:
+        print_sources(resolution.lines(robot=True))
         out_console.print(f"nominal robot: {'PASS' if res.passed else 'FAIL'}")
         out_console.print(f"{cert.n_robots} random robots ({plan.bound} bound): "
                           f"{cert.n_failed} failed", soft_wrap=True)
