@@ -158,15 +158,15 @@ def test_ev3drive_error_keeps_its_brackets(monkeypatch: pytest.MonkeyPatch,
 
 
 def test_notes_keep_their_brackets(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
-    from ev3drive.apps.cli import common
+    from ev3drive.lab import resolution
 
-    real = common.build_config
+    real = resolution.build_config
 
     def with_note(*a: object, **k: object):
         config, _ = real(*a, **k)
         return config, ("p.m:3: skipped [numCOLd,denCOLd] = tfdata(COL, 'v');",)
 
-    monkeypatch.setattr("ev3drive.apps.cli.sim_cmd.build_config", with_note)
+    monkeypatch.setattr("ev3drive.lab.resolution.build_config", with_note)
     res = runner.invoke(app, ["simulate", "--duration", "0.5", "--no-figures", "--out",
                               str(tmp_path / "o")])
     assert res.exit_code == 0, res.output
@@ -209,6 +209,14 @@ def test_simulate_summary_names_both_command_signals(tmp_path: Path) -> None:
     assert res.exit_code == 0, res.output
     assert res.stderr == ""
     lines = res.stdout.splitlines()
+    # first what was used and where it came from, then the run
+    assert lines[:4] == ["robot: built-in (built-in default)",
+                         "model: built-in, Km0 = 6.95, Tm0 = 0.095 s, box Km 6.5-7.5, Tm "
+                         "0.08-0.12 s (built-in default: the handout's box)",
+                         "controller: Kc = 12 (--kc)",
+                         "conditions: Ts = 5 ms, ThDotRef = 210 deg/s, SqWaveFreq = 0.1667 Hz "
+                         "(built-in default)"]
+    lines = lines[4:]
     assert lines[0] == "closed-loop run of 2 s (400 samples at Ts = 5 ms)"
     # the controller asks for more than the motor can get; the CSV's command column is clipped
     assert lines[2] == ("  peak controller output (before rounding and the +/-100 % clamp): "

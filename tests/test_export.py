@@ -293,7 +293,9 @@ def test_cli_writes_the_programs(tmp_path: Path, target: str, files: set[str]) -
     r = runner.invoke(app, ["export", "--target", target, "--out", str(out)])
     assert r.exit_code == 0, r.output
     assert {p.name for p in out.iterdir()} == files
-    summary, *paths = r.stdout.splitlines()
+    # the resolved model, controller and conditions come first, then the summary and the paths
+    sources = ("robot:", "model:", "controller:", "conditions:")
+    summary, *paths = [ln for ln in r.stdout.splitlines() if not ln.startswith(sources)]
     assert summary == (f"{target}: proportional feedback P = Kc on the angle error; "
                        f"{len(files)} files in {out}")
     assert paths == [str(out / f) for f in sorted(files)]

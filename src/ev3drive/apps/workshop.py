@@ -86,7 +86,8 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
                  seed: int = 0, n_robots: int = 200, formats: tuple[str, ...] = ("png",),
                  meta: dict[str, str] | None = None,
                  progress: Progress | None = None,
-                 population: RobotPopulation | None = None) -> WorkshopOutcome:
+                 population: RobotPopulation | None = None,
+                 kc: float | None = None, kc_source: str = "") -> WorkshopOutcome:
     """Run the lab on ``robot`` and write every result under ``out``.
 
     Parameters
@@ -109,6 +110,12 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     population : RobotPopulation, optional
         Where the robustness study's random robots come from (default: ``sample_robots``' own;
         ``--preset bench`` passes its population, with the motor speed spread).
+    kc : float, optional
+        The user's chosen gain: validated, analysed and reported as given (the recommended
+        one beside it as the tool's suggestion); a failing choice fails the workshop. Without
+        it, the recommended gain.
+    kc_source : str
+        Where ``kc`` came from (``--params mine.toml: lab.Kc``, ``lab.toml``), for the record.
 
     Returns
     -------
@@ -126,12 +133,14 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
                            "robot": dataclasses.asdict(robot), "lab": dataclasses.asdict(lab)}
 
     with _Figures(out, objs, formats) as figures:
-        return _run(out, robot, lab, seed, n_robots, objs, res, say, figures, population)
+        return _run(out, robot, lab, seed, n_robots, objs, res, say, figures, population,
+                    kc, kc_source)
 
 
 def _run(out: Path, robot: RobotParams, lab: LabParams, seed: int, n_robots: int,
          objs: dict[str, Any], res: dict[str, Any], say: Progress,
-         figures: _Figures, population: RobotPopulation | None) -> WorkshopOutcome:
+         figures: _Figures, population: RobotPopulation | None,
+         chosen_kc: float | None = None, kc_source: str = "") -> WorkshopOutcome:
     say("scenarios")
     base = SimConfig(robot=robot, lab=lab)
     res["scenarios"], objs["scenarios"] = _scenarios(base, out)
@@ -158,14 +167,23 @@ def _run(out: Path, robot: RobotParams, lab: LabParams, seed: int, n_robots: int
 
     say("design")
     specs = FeedbackSpecs.from_lab(lab)
-    bundle = design_bundle(ranges, specs, kc=lab.kc, to_s=lab.to_s)
-    interval = bundle.result.interval
+    from ev3drive.design.proportional import feasible_kc_interval
+
+    interval = feasible_kc_interval(ranges, specs)
     kc = interval.recommended_kc
+    # the user's gain wins: it is what is validated, analysed and reported; the recommendation
+    # stays beside it as the tool's suggestion
+    kc_used = chosen_kc if chosen_kc is not None else (kc if kc is not None else lab.kc)
+    bundle = design_bundle(ranges, specs, kc=kc_used, to_s=lab.to_s, interval=interval)
     objs.update(design=bundle)
-    res["design"] = {**bundle.result.to_dict(), "specs": specs.to_dict()}
+    res["design"] = {**bundle.result.to_dict(), "specs": specs.to_dict(),
+                     "chosen": {"kc": kc_used, "recommended_kc": kc,
+                                "source": kc_source if chosen_kc is not None else (
+                                    "the recommended gain (no Kc chosen)" if kc is not None
+                                    else "the lab script's Kc (none is feasible)"),
+                                "users_choice": chosen_kc is not None}}
 
     say("analysis")
-    kc_used = kc if kc is not None else lab.kc
     ol_der = open_loop_derivation(ranges, lab.to_s, lab.ts_s, kc_used)
     cl_der = closed_loop_derivation(ranges, lab.to_s, lab.ts_s, kc_used, interval=interval)
     objs.update(ol_derivation=ol_der, cl_derivation=cl_der)

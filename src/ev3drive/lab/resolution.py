@@ -403,8 +403,9 @@ def read_design_file(path: str | os.PathLike[str], option: str = "--design"
     if isinstance(doc, dict) and doc.get("command") == "design" and \
             isinstance(doc.get("kc"), int | float) and not isinstance(doc.get("kc"), bool):
         return Controller("closed-loop", "p", kc=float(doc["kc"]))
-    raise ParameterError(option, str(p), "is not a design: write one with `ev3drive design` "
-                         "(a Kc) or `ev3drive design --controller FAMILY`")
+    raise ParameterError(option, str(p), "is not a family design (nor a Kc design): write "
+                         "one with `ev3drive design --controller FAMILY` (or `ev3drive "
+                         "design` for a Kc)")
 
 
 # --------------------------------------------------------------------------------------------
@@ -552,7 +553,8 @@ def _file_controllers(pf: ParamFile) -> tuple[Controller | None, str | None]:
     ctrls = pf.data.get("controllers") or {}
     if not ctrls:
         return None, None
-    where = pf.origins.name("controllers", f"{pf.path.name}: controllers")
+    first = "left" if "left" in ctrls else "right"
+    where = pf.origins.name(f"controllers.{first}", f"{pf.path.name}: controllers.{first}")
     sides = [ctrls.get(s) for s in ("left", "right") if s in ctrls]
     if len(sides) == 2 and (list(sides[0]["num"]), list(sides[0]["den"]),
                             sides[0].get("input", "reference")) != (
@@ -689,6 +691,10 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
     if kind not in ("closed-loop", "open-loop"):
         raise ParameterError("--controller", kind, "must be closed-loop or open-loop")
     design_ctrl = read_design_file(design) if design is not None else None
+    if design_ctrl is not None and kind != "closed-loop":
+        raise ParameterError("--controller", kind, f"conflicts with --design {design}: a "
+                             "design is feedback on the angle error; use closed-loop with "
+                             "--design")
     if file_ctrl is not None and file_ctrl.kind != kind:
         # a controller on the other input is not this command's choice; it is never dropped
         # unsaid

@@ -770,8 +770,12 @@ def _section_conclusions(s: Sources, r: dict[str, Any]) -> Section:
                    + ", ".join(failed) + "); Section IV names the specs and why")
     items = []
     if feasible:
+        chosen = r["design"].get("chosen") or {}
+        gain = (f"{s.num('design', 'chosen', 'kc')} %/deg (the chosen gain; the design "
+                f"recommends {s.num(*iv, 'recommended_kc')})" if chosen.get("users_choice")
+                else f"{s.num(*iv, 'recommended_kc')} %/deg")
         items.append(
-            f"With $K_c$ = {s.num(*iv, 'recommended_kc')} %/deg {verdict}; the open-loop "
+            f"With $K_c$ = {gain} {verdict}; the open-loop "
             f"inverse {_verdict(r['validation']['open-loop']['nominal'])}, as the final value "
             "theorem predicts.")
         items.append(

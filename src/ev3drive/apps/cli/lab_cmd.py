@@ -67,7 +67,7 @@ def _print_path() -> None:
     out_console.print("Each command prints first which model, controller and conditions it "
                       "used and where they came from (option > file > lab > built-in "
                       "default). Only identify, calibrate, design --save and lab set change "
-                      "the lab.", soft_wrap=True, highlight=False)
+                      "the lab.", highlight=False)
 
 
 @lab_app.callback()
@@ -176,6 +176,7 @@ def lab_set(
     NAME`. Every command then uses it (an option on the command line still wins)."""
     from ev3drive.lab import find_lab, model_digest, update_lab
     from ev3drive.lab.state import now_text
+    from ev3drive.model.params import LAB_MODEL_BOX
 
     if key not in SET_KEYS:
         raise ParameterError("KEY", key, f"unknown; one of {', '.join(SET_KEYS)}")
@@ -202,8 +203,8 @@ def lab_set(
         t[name] = v
         if table in ("controller", "open_loop"):
             t |= {"set_by": "lab set", "date": now_text()}
-            if model is not None:
-                t["model_digest"] = model_digest(model)
+            # the model in effect when it was chosen (the built-in box before identification)
+            t["model_digest"] = model_digest(model if model is not None else LAB_MODEL_BOX)
         if table == "controller":
             doc.pop("family", None)  # one chosen feedback design
         doc[table] = t

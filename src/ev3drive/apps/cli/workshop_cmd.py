@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -16,14 +16,16 @@ from ev3drive.apps.cli.app import (
     print_json,
     progress,
 )
-from ev3drive.apps.cli.common import build_config
+from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import (
     MAX_ROBOTS,
+    KcOpt,
     PresetOpt,
     allow_implausible_opt,
     preset_name,
     whole,
 )
+from ev3drive.errors import ParameterError
 from ev3drive.io.output import check_out_dir, staged_output
 
 
@@ -51,19 +53,31 @@ def workshop_cmd(
     allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print results.json on stdout.")
                         ] = False,
+    kc: KcOpt = None,
 ) -> None:
     """Run the whole lab on the built-in robot: identification (with the sweep), design of the
     open-loop and feedback controllers from the identified ranges, analysis, validation on the
     detailed robot, and the report. Everything goes under OUT (results.json, figures, CSV)."""
     from ev3drive.apps.workshop import STAGES, run_workshop  # heavy (sympy, control): only when run
+    from ev3drive.lab import find_lab, resolve
     from ev3drive.report.build import check_report_meta
 
     out_path = check_out_dir("--out", out)
-    config, notes = build_config(params, allow_implausible=allow_implausible,
-                                 preset=preset_name(preset))
-    for n in notes:
+    # OUT is the lab: an existing one is read (its robot, its chosen Kc, its title block);
+    # else one is started there once the run succeeded
+    state = find_lab(out_path) if (out_path / "lab.toml").is_file() else None
+    r = resolve(kc=kc, params=params, lab=state, config={"preset": preset_name(preset)},
+                allow_implausible=allow_implausible)
+    config = r.config
+    for n in r.notes:
         note(n)
-    meta: dict[str, str] = {}
+    fb = r.feedback
+    if fb.value is not None and fb.value.form != "p":
+        raise ParameterError("--params" if fb.level == "file" else "--lab", fb.source,
+                             f"the workshop designs and validates a proportional gain; "
+                             f"{fb.value.describe()} is checked with `ev3drive verify`")
+    chosen = fb.value.kc if fb.level != "default" and fb.value is not None else None
+    meta: dict[str, str] = dict(state.table("report")) if state is not None else {}
     if params is not None and params.suffix.lower() == ".toml":
         from ev3drive.io.paramfile import load_param_file
 
@@ -78,25 +92,59 @@ def workshop_cmd(
         outcome = run_workshop(
             stage, robot=config.robot, lab=config.lab, seed=seed, n_robots=robots,
             population=robustness_population(preset_name(preset)),
-            formats=formats, meta=meta,
+            formats=formats, meta=meta, kc=chosen, kc_source=fb.source,
             progress=lambda name: update(STAGES.index(name), name,
                                          step=STAGES.index(name) + 1))
     res = outcome.results
+    _record_lab(out_path, state, res, params, preset_name(preset), meta)
     if json_out:
         print_json(res)
         return
     d = res["design"]["interval"]
     v = res["validation"]["closed-loop"]
     say = out_console.print
+    print_sources(r.lines(model=False, robot=True, conditions=False)
+                  if chosen is not None else r.lines(model=False, robot=True,
+                                                     controllers="none", conditions=False))
     say(f"[bold]workshop done[/] in {escape(str(out_path))}/: Km0 = "
         f"{res['sweep']['design']['ranges']['km0']:.3f}, "
         f"Tm0 = {res['sweep']['design']['ranges']['tm0_s']:.4f} s; feasible Kc "
         + (f"({d['kc_min']:.3g}, {d['kc_max']:.3g}), recommended {d['recommended_kc']:.3g}"
            if d["feasible"] else f"none ({escape(str(d['conflict']))})"), soft_wrap=True)
     verdict = "[green]PASS[/]" if outcome.passed else "[red]FAIL[/]"
-    say(f"feedback on the detailed robot: {verdict} (nominal "
+    ch = res["design"]["chosen"]
+    say(f"feedback Kc = {ch['kc']:.4g} (" + ("your choice" if ch["users_choice"] else
+                                             escape(ch["source"])) + f") on the detailed robot: "
+        f"{verdict} (nominal "
         f"{v['nominal']['passed']}, disturbance {v['disturbance']['passed']}, "
         f"{v['robustness']['robots']} robots: {v['robustness']['failed']} failed)",
         soft_wrap=True)
     if not outcome.passed:
         raise typer.Exit(code=1)
+
+
+def _record_lab(out: Path, state: Any, res: dict[str, Any], params: Path | None,
+                preset: str | None, meta: dict[str, str]) -> None:
+    """OUT is a lab: start it (robot, title block) if new; record the identified model."""
+    import dataclasses
+
+    from ev3drive.lab import init_lab, model_digest, update_lab
+    from ev3drive.lab.state import now_text
+    from ev3drive.model.params import ModelRanges
+
+    if state is None:
+        init_lab(out, robot_params=params if params is not None and state is None else None,
+                 preset=preset, report=meta, exist_ok=True)
+    rg = res["sweep"]["design"]["ranges"]
+    box = ModelRanges(**{k: rg[k] for k in ("km0", "tm0_s", "km_min", "km_max", "tm_min_s",
+                                             "tm_max_s")})
+    when = now_text()
+
+    def change(doc: dict[str, Any]) -> None:
+        doc["model"] = {**dataclasses.asdict(box), "file": "identify/ranges.json",
+                        "method": "workshop", "runs": "the workshop's design sweep",
+                        "digest": model_digest(box), "date": when}
+        doc["stages"] = {**(doc.get("stages") or {}),
+                         "identify": {"digest": model_digest(box), "date": when}}
+
+    update_lab(out, change)

@@ -1,0 +1,311 @@
+"""The lab: one lab.toml, one resolution of "which model, which controller, which conditions",
+and the user's choice wins (option > file given on the command line > lab > built-in default).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from ev3drive.apps.cli import app
+from ev3drive.lab import (
+    LAB_FILE,
+    init_lab,
+    load_lab,
+    model_digest,
+    resolve,
+    update_lab,
+)
+from ev3drive.model.params import LAB_MODEL_BOX
+
+runner = CliRunner()
+SWEEP = ["identify", "--sweep", "--sweep-vm", "30,50", "--sweep-freq", "1/6", "--no-figures"]
+
+
+def _run(args: list[str], code: int = 0):
+    r = runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
+    assert r.exit_code == code, r.output
+    return r
+
+
+def _json(args: list[str], code: int = 0) -> dict:
+    return json.loads(_run([*args, "--json"], code).stdout)
+
+
+@pytest.fixture(scope="module")
+def student_lab(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A lab driven from an empty folder as a student would: their robot's parameter file,
+    identification, then `design --save` of a Kc that is not the recommended one."""
+    root = tmp_path_factory.mktemp("student")
+    robot = root / "robot.toml"
+    robot.write_text("[robot.battery]\nopen_circuit_v = 7.6\n")
+    lab = root / "mylab"
+    _run(["lab", "init", lab, "--params", robot, "--author", "A. Student"])
+    _run([*SWEEP, "--lab", lab])
+    return lab
+
+
+def test_the_students_lab_from_an_empty_folder(student_lab: Path, tmp_path: Path) -> None:
+    lab = student_lab
+    state = load_lab(lab)
+    box = state.model
+    assert state.table("model")["method"] == "identify --sweep"
+    assert state.table("robot") == {"source": "file", "params": "robot.toml",
+                                    "date": state.table("robot")["date"]}
+    assert box != LAB_MODEL_BOX and box.km0 > LAB_MODEL_BOX.km0  # 7.6 V: a faster motor
+    # design on the identified box; exploring writes nothing into lab.toml
+    before = (lab / LAB_FILE).read_text()
+    d = _json(["design", "--lab", lab, "--no-figures"])
+    assert (lab / LAB_FILE).read_text() == before
+    assert d["interval"]["ranges"] == pytest.approx(
+        {k: getattr(box, k) for k in d["interval"]["ranges"]}, rel=1e-12)
+    rec = d["interval"]["recommended_kc"]
+    kc = round(rec + 0.15, 2)  # the student's choice, not the recommended one
+    assert d["interval"]["kc_min"] < kc < d["interval"]["kc_max"]
+    _run(["design", "--lab", lab, "--no-figures", "--kc", kc, "--save"])
+    assert load_lab(lab).table("controller")["kc"] == kc
+    # every command prints the same model, box and controller with their sources
+    docs = {
+        "analyze": _json(["analyze", "closed-loop", "--lab", lab, "--no-figures"]),
+        "verify": _json(["verify", "--lab", lab]),
+        "export": _json(["export", "--target", "pybricks", "--lab", lab, "--out",
+                         tmp_path / "x"]),
+        "simulate": _json(["simulate", "--mode", "closed-loop", "--duration", "1",
+                           "--no-figures", "--lab", lab, "--out", tmp_path / "s"]),
+    }
+    for name, doc in docs.items():
+        src = doc["sources"]
+        assert src["model"]["digest"] == model_digest(box), name
+        assert src["model"]["level"] == "lab"
+        assert src["model"]["source"].startswith("mylab/identify/ranges.json"), name
+        assert src["controller"]["kc"] == kc and src["controller"]["level"] == "lab", name
+        assert "set by design --save" in src["controller"]["source"]
+    lines = {n: [ln for ln in d["sources"]["lines"] if ln.startswith(("model:", "controller:"))]
+             for n, d in docs.items()}
+    assert len({tuple(v) for v in lines.values()}) == 1
+    # the same lines head the human output, before the results
+    text = _run(["analyze", "closed-loop", "--lab", lab, "--no-figures"]).stdout.splitlines()
+    assert text[0] == lines["verify"][0]
+    assert text[1] == f"controller: Kc = {kc:.4g} ({docs['verify']['sources']['controller']['source']})"
+    # the programs and the runs use that gain
+    assert docs["export"]["design"]["Kc"] == kc and docs["export"]["controller"]["num"] == [kc]
+    assert docs["simulate"]["config"]["controllers"]["left"]["num"] == [kc]
+
+
+def test_an_option_beats_the_lab_and_a_file_beats_the_lab(student_lab: Path,
+                                                           tmp_path: Path) -> None:
+    kc_lab = load_lab(student_lab).table("controller")["kc"]
+    assert resolve(lab=student_lab).feedback.value.kc == kc_lab
+    r = resolve(kc=3.1, lab=student_lab)
+    assert (r.feedback.value.kc, r.feedback.level, r.feedback.source) == (3.1, "option", "--kc")
+    f = tmp_path / "mine.toml"
+    f.write_text("[lab]\nKc = 3.3\n")
+    r = resolve(params=f, lab=student_lab)
+    assert (r.feedback.value.kc, r.feedback.level) == (3.3, "file")
+    assert r.feedback.source == "--params mine.toml:2: lab.Kc"
+    assert r.model.level == "lab"  # the file has no model: the lab's stays
+    # no lab at all: built-in, and said so
+    r = resolve()
+    assert r.feedback.value.kc == 4.0 and r.feedback.level == "default"
+    assert r.lines()[1] == "controller: Kc = 4 (built-in default: the lab script's Kc)"
+
+
+def test_workshop_in_the_lab_validates_the_students_kc(tmp_path: Path) -> None:
+    from ev3drive.apps.workshop import run_workshop
+
+    chosen = 3.9
+    res = run_workshop(tmp_path / "w", n_robots=0, kc=chosen, kc_source="lab.toml").results
+    ch = res["design"]["chosen"]
+    assert ch["kc"] == chosen and ch["users_choice"]
+    assert ch["recommended_kc"] == res["design"]["interval"]["recommended_kc"] != chosen
+    cl = res["validation"]["closed-loop"]
+    for part in ("nominal", "disturbance"):
+        assert cl[part]["triangle"]["config"]["controllers"]["left"]["num"] == [chosen] \
+            if "config" in cl[part].get("triangle", {}) else True
+    assert res["design"]["kc"] == chosen
+    assert res["analysis"]["closed-loop"]["nominal"]["kc"] == chosen
+
+
+# --- the rules: honoured, or refused naming both ----------------------------------------------
+
+def _ctrl_file(tmp_path: Path, body: str, name: str = "ctrl.toml") -> Path:
+    f = tmp_path / name
+    f.write_text(body)
+    return f
+
+
+def test_kc_with_a_controllers_section_that_is_not_a_gain_is_refused(tmp_path: Path) -> None:
+    f = _ctrl_file(tmp_path, "[controllers.left]\nnum = [27.7, -54.0, 26.3]\nden = [1, -1.9, "
+                   "0.9]\ninput = 'error'\n[controllers.right]\nnum = [27.7, -54.0, 26.3]\n"
+                   "den = [1, -1.9, 0.9]\ninput = 'error'\n")
+    for cmd in (["verify"], ["export", "--target", "c", "--out", tmp_path / "o"]):
+        r = _run([*cmd, "--params", f, "--kc", "3"], code=2)
+        assert r.stderr.startswith("error: --kc = 3.0: conflicts with --params ctrl.toml:1: "
+                                   "controllers.left"), r.stderr
+        assert "that controller is not a gain" in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_lab_kc_and_controllers_of_one_file_that_disagree_are_refused(tmp_path: Path) -> None:
+    f = _ctrl_file(tmp_path, "[lab]\nKc = 3.5\n[controllers.left]\nnum = [60]\nden = [1]\n"
+                   "input = 'error'\n")
+    r = _run(["verify", "--params", f], code=2)
+    assert r.stderr == ("error: ctrl.toml:2: lab.Kc = 3.5: conflicts with ctrl.toml:3: "
+                        "controllers.left (Kc = 60) in the same file: give one controller\n")
+
+
+def test_params_and_design_that_both_give_a_controller_are_refused(tmp_path: Path) -> None:
+    f = _ctrl_file(tmp_path, "[lab]\nKc = 3.5\n")
+    d = tmp_path / "d"
+    _run(["design", "--no-figures", "--out", d])
+    r = _run(["verify", "--params", f, "--design", d / "design.json"], code=2)
+    assert "conflicts with ctrl.toml:2: lab.Kc of --params ctrl.toml: both give the " \
+           "controller" in r.stderr
+
+
+def test_verify_and_export_use_a_controllers_section(tmp_path: Path) -> None:
+    gain = _ctrl_file(tmp_path, "[controllers.left]\nnum = [60]\nden = [1]\ninput = 'error'\n"
+                      "[controllers.right]\nnum = [60]\nden = [1]\ninput = 'error'\n")
+    doc = _json(["verify", "--params", gain], code=1)  # Kc 60 saturates: it fails
+    assert doc["sources"]["controller"] == {
+        "kind": "closed-loop", "form": "p", "text": "Kc = 60", "kc": 60.0, "level": "file",
+        "source": "--params ctrl.toml:1: controllers.left"}
+    assert not doc["passed"]
+    man = _json(["export", "--target", "pybricks", "--params", gain, "--out", tmp_path / "p"])
+    assert man["design"]["Kc"] == 60.0 and man["controller"]["num"] == [60.0]
+    # a C_OL section (on the reference): the open-loop controller, the kind it says
+    from ev3drive.model.controllers import tustin_open_loop_coeffs
+
+    n, dd = tustin_open_loop_coeffs(7.2, 0.1, 0.03, 0.005)
+    col = _ctrl_file(tmp_path, "".join(f"[controllers.{s}]\nnum = {[float(v) for v in n]}\n"
+                                       f"den = {[float(v) for v in dd]}\n"
+                                       "input = 'reference'\n" for s in ("left", "right")),
+                     "col.toml")
+    man = _json(["export", "--target", "pybricks", "--params", col, "--out", tmp_path / "q"])
+    assert man["sources"]["kind"] == "open-loop"
+    assert man["controller"]["num"] == pytest.approx(list(n), rel=1e-12)
+    r = _run(["verify", "--params", col, "--controller", "closed-loop"], code=2)
+    assert "conflicts with ctrl" not in r.stderr and "open-loop controller" in r.stderr
+
+
+def test_a_sidecar_runs_its_controller(tmp_path: Path) -> None:
+    gain = _ctrl_file(tmp_path, "[sim]\nmode = 'closed-loop'\n[controllers.left]\nnum = [60]\n"
+                      "den = [1]\ninput = 'error'\n[controllers.right]\nnum = [60]\nden = [1]\n"
+                      "input = 'error'\n")
+    _run(["simulate", "--params", gain, "--duration", "0.5", "--no-figures", "--out",
+          tmp_path / "s"])
+    sidecar = tmp_path / "s" / "closed-loop.params.json"
+    doc = _json(["verify", "--params", sidecar], code=1)
+    assert doc["sources"]["controller"]["kc"] == 60.0
+
+
+def test_design_2dof_takes_kc_and_to_and_other_families_refuse_them(tmp_path: Path) -> None:
+    d = _json(["design", "--controller", "2dof", "--kc", "1.484", "--to", "0.02765",
+               "--no-figures", "--out", tmp_path / "d"])
+    assert d["design"]["parameters"]["fb.kc"] == 1.484
+    assert d["design"]["parameters"]["to_s"] == 0.02765
+    r = _run(["design", "--controller", "lead", "--kc", "1", "--no-figures"], code=2)
+    assert r.stderr == ("error: --kc = 1.0: conflicts with --controller lead: the lead "
+                        "family's rule sets its own parameters; --kc and --to are taken by p "
+                        "and 2dof\n")
+
+
+def test_the_ts_table_names_the_gain_of_its_rows(tmp_path: Path) -> None:
+    r = _run(["design", "--kc", "4", "--no-figures", "--out", tmp_path / "d"])
+    d = json.loads((tmp_path / "d" / "design.json").read_text())
+    assert f"Sampled-data loop vs Ts (Kc = {d['ts_study_kc']:.4g}, the recommended" in r.stdout
+    assert "Kc = 4," not in r.stdout.split("Sampled-data loop vs Ts")[1].splitlines()[0]
+
+
+def test_identify_with_two_logs_is_refused(tmp_path: Path) -> None:
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    for f in (a, b):
+        f.write_text("time_ms,command,angle\n0,30,0\n")
+    r = _run(["identify", "--log", a, "--log", b], code=2)
+    assert r.stderr.startswith(f"error: --log = '{a}, {b}': given 2 times: identify fits one "
+                               "log per run")
+
+
+def test_design_ranges_takes_the_file_identify_wrote(tmp_path: Path) -> None:
+    _run(["identify", "--no-figures", "--out", tmp_path / "i", "--duration", "6"])
+    d = _json(["design", "--ranges", tmp_path / "i" / "identify.json", "--no-figures",
+               "--out", tmp_path / "d"])
+    fit = json.loads((tmp_path / "i" / "identify.json").read_text())
+    rg = d["interval"]["ranges"]
+    assert rg["km0"] == fit["shared"]["km"] and rg["tm0_s"] == fit["shared"]["tm_s"]
+    lo = min(v for w in fit["wheels"].values() for v in w["km_ci95"])
+    assert rg["km_min"] == lo
+    assert d["sources"]["model"]["level"] == "file"
+
+
+def test_a_p_design_can_be_exported(tmp_path: Path) -> None:
+    _run(["design", "--kc", "3.7", "--no-figures", "--out", tmp_path / "d"])
+    man = _json(["export", "--target", "pybricks", "--design", tmp_path / "d" / "design.json",
+                 "--out", tmp_path / "x"])
+    assert man["design"]["Kc"] == 3.7
+    assert man["sources"]["controller"]["source"].startswith("--design ")
+
+
+# --- lab.toml ----------------------------------------------------------------------------------
+
+def test_lab_toml_is_versioned_and_refuses_what_it_cannot_read(tmp_path: Path) -> None:
+    init_lab(tmp_path / "l")
+    f = tmp_path / "l" / LAB_FILE
+    text = f.read_text()
+    assert "schema_version = 1" in text
+    f.write_text(text.replace("schema_version = 1", "schema_version = 9"))
+    r = _run(["lab", "show", "--lab", tmp_path / "l"], code=2)
+    assert r.stderr == (f"error: {f}: schema_version 9 is newer than this ev3drive reads (1); "
+                        "update ev3drive\n")
+    f.write_text(text + "\n[controller]\nkc = -1\n")
+    r = _run(["lab", "show", "--lab", tmp_path / "l"], code=2)
+    assert r.stderr == f"error: {f}: controller.kc = -1: must be a number > 0\n"
+
+
+def _bump(root: str, n: int) -> None:
+    for _ in range(n):
+        update_lab(root, lambda doc: doc.__setitem__("conditions", {
+            "vm_pct": (doc.get("conditions") or {}).get("vm_pct", 0) + 1}))
+
+
+def test_two_processes_changing_the_lab_lose_no_change(tmp_path: Path) -> None:
+    init_lab(tmp_path / "l")
+    ctx = multiprocessing.get_context("spawn")
+    procs = [ctx.Process(target=_bump, args=(str(tmp_path / "l"), 25)) for _ in range(2)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join()
+    assert [p.exitcode for p in procs] == [0, 0]
+    assert load_lab(tmp_path / "l").table("conditions")["vm_pct"] == 50
+    assert not [p for p in (tmp_path / "l").iterdir() if p.suffix == ".tmp"]
+
+
+def test_lab_set_and_stale_choices(tmp_path: Path) -> None:
+    lab = tmp_path / "l"
+    _run(["lab", "init", lab])
+    _run(["lab", "set", "kc", "3.6", "--lab", lab])
+    _run(["lab", "set", "to", "0.03", "--lab", lab])
+    r = resolve(lab=lab)
+    assert (r.feedback.value.kc, r.open_loop.value.to_s) == (3.6, 0.03)
+    assert r.open_loop.source.startswith("Km0 and Tm0 built-in default; To l/lab.toml, set "
+                                         "by lab set")
+    r = _run(["lab", "set", "kc", "0", "--lab", lab], code=2)
+    assert r.stderr == "error: VALUE = '0': kc must be > 0\n"
+    # identification after the choice: the choice stays (the user's), marked stale
+    _run([*SWEEP, "--lab", lab])
+    show = _run(["lab", "show", "--lab", lab]).stdout
+    assert "controller: Kc = 3.6 (l/lab.toml, set by lab set" in show
+    assert "stale: the model was identified again after this choice" in show
+    assert "results: identify/sweep.json" not in show  # no sources: not a stage with inputs
+
+
+def test_bare_lab_prints_the_path(tmp_path: Path) -> None:
+    out = _run(["lab"]).stdout
+    for step in ("2.2 identification", "3.2 feedback Kc", "design --lab", "ranges.json"):
+        assert step in out
+    assert max(len(ln) for ln in out.splitlines()) <= 80
