@@ -90,7 +90,8 @@ def test_the_students_lab_from_an_empty_folder(student_lab: Path, tmp_path: Path
     # the same lines head the human output, before the results
     text = _run(["analyze", "closed-loop", "--lab", lab, "--no-figures"]).stdout.splitlines()
     assert text[0] == lines["verify"][0]
-    assert text[1] == f"controller: Kc = {kc:.4g} ({docs['verify']['sources']['controller']['source']})"
+    source = docs["verify"]["sources"]["controller"]["source"]
+    assert text[1] == f"controller: Kc = {kc:.4g} ({source})"
     # the programs and the runs use that gain
     assert docs["export"]["design"]["Kc"] == kc and docs["export"]["controller"]["num"] == [kc]
     assert docs["simulate"]["config"]["controllers"]["left"]["num"] == [kc]
@@ -123,9 +124,8 @@ def test_workshop_in_the_lab_validates_the_students_kc(tmp_path: Path) -> None:
     assert ch["kc"] == chosen and ch["users_choice"]
     assert ch["recommended_kc"] == res["design"]["interval"]["recommended_kc"] != chosen
     cl = res["validation"]["closed-loop"]
-    for part in ("nominal", "disturbance"):
-        assert cl[part]["triangle"]["config"]["controllers"]["left"]["num"] == [chosen] \
-            if "config" in cl[part].get("triangle", {}) else True
+    for part in ("nominal", "disturbance"):  # validated as chosen, never replaced
+        assert cl[part]["controller_left"]["num"] == [chosen]
     assert res["design"]["kc"] == chosen
     assert res["analysis"]["closed-loop"]["nominal"]["kc"] == chosen
 

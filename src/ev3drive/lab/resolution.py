@@ -729,7 +729,7 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
                                  f"conflicts with {file_fb_src} ({file_fb.describe()}): that "
                                  "controller is not a gain; give one of them")
         if kc is not None and not (math.isfinite(kc) and kc > 0):
-            raise ParameterError("--kc", kc, "must be finite and > 0")
+            raise ParameterError(OPTION_NAMES["lab.kc"], kc, "must be > 0 %/deg")
         c = Controller("closed-loop", "p", kc=float(kc)) if kc is not None else Controller(
             "closed-loop", "tf", num=tuple(num or ()), den=tuple(den or ()))
         note = (f"replaces the gain of {file_fb_src}" if file_fb is not None else "")
