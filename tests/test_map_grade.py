@@ -80,6 +80,10 @@ def test_dry_run_prints_n_and_the_statement_and_runs_nothing(tmp_path: Path) -> 
                               "--store", str(tmp_path / "st")])
     assert res.exit_code == 0, res.output
     lines = res.stdout.splitlines()
+    # first what is verified and where it came from, then the plan
+    assert [ln.split(":")[0] for ln in lines[:4]] == ["robot", "model", "controller",
+                                                      "conditions"]
+    lines = lines[4:]
     assert lines[0] == ("robots needed: 13809 (N >= ln(1/D) / ln(1/(1 - E)) = ln(1/1e-06) / "
                         "ln(1/(1 - 0.001)), so N = 13809)")
     assert lines[1].startswith("If all 13809 random robots pass, a robot of the population "
