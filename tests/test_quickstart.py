@@ -1,4 +1,4 @@
-"""The README's "Quick start in Python" runs as written, and prints what the README shows;
+"""The user guide's "Quick start in Python" runs as written, and prints what the guide shows;
 ``examples/Robot_model_param.m`` holds the handout's values and the loaders read it."""
 
 from __future__ import annotations
@@ -16,12 +16,13 @@ import pytest
 from ev3drive.io.paramfile import load_param_file
 
 ROOT = Path(__file__).resolve().parents[1]
+GUIDE = ROOT / "docs" / "guide" / "python.md"
 EXAMPLE = ROOT / "examples" / "Robot_model_param.m"
 
 
 def quickstart_blocks() -> list[tuple[str, str | None]]:
     """The section's ```python blocks, each with the ```text block right after it (or None)."""
-    text = (ROOT / "README.md").read_text()
+    text = GUIDE.read_text()
     start = text.index("\n## Quick start in Python\n")
     end = text.index("\n## ", start + 1)
     fences = re.findall(r"```(\w+)\n(.*?)```", text[start:end], re.S)
@@ -33,7 +34,7 @@ def quickstart_blocks() -> list[tuple[str, str | None]]:
     return out
 
 
-def test_the_readme_quickstart_prints_what_it_shows(tmp_path, monkeypatch) -> None:
+def test_the_guides_quickstart_prints_what_it_shows(tmp_path, monkeypatch) -> None:
     blocks = quickstart_blocks()
     assert len(blocks) == 2 and all(expected for _, expected in blocks)
     shutil.copytree(ROOT / "examples", tmp_path / "examples")
@@ -42,7 +43,7 @@ def test_the_readme_quickstart_prints_what_it_shows(tmp_path, monkeypatch) -> No
     for code, expected in blocks:
         out = io.StringIO()
         with contextlib.redirect_stdout(out):
-            exec(compile(code, "README.md", "exec"), namespace)  # the README's own code
+            exec(compile(code, str(GUIDE), "exec"), namespace)  # the guide's own code
         assert out.getvalue() == expected
     assert (tmp_path / "feasible_kc.png").read_bytes()[:4] == b"\x89PNG"
 

@@ -209,12 +209,12 @@ def test_report_covers_every_handout_item(workshop):
         assert lab in labels, lab
 
 
-def test_readme_maps_the_handout_as_the_report_does(workshop):
+def test_the_guide_maps_the_handout_as_the_report_does(workshop):
     from ev3drive.report.content import handout_map
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    guide = (Path(__file__).resolve().parents[1] / "docs" / "guide" / "report.md").read_text()
     for item, where in handout_map(_doc(workshop)):
-        assert f"| {item} | {where} |" in readme, item
+        assert f"| {item} | {where} |" in guide, item
 
 
 def test_report_prints_nothing_below_seven_points(workshop):
