@@ -107,7 +107,7 @@ def simulate_cmd(
 ) -> None:
     """Run the detailed EV3 robot once and write CSV, parameters and the lab's scopes.
 
-    Writes OUT/MODE[-disturbance].csv (columns documented in the README), its .params.json
+    Writes OUT/MODE[-disturbance].csv (columns described in the user guide), its .params.json
     sidecar (reproduce with --params), and *_angles.png (measured vs modelled), *_voltages.png
     (motor commands) and *_xy.png (robot path). The summary on stdout gives both command
     signals: the controller output (CSV controller_*_pct, before rounding and the +/-100 %
