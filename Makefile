@@ -8,6 +8,7 @@ BIN := $(VENV)/bin
 # later `make test` adds them to the same venv.
 VENV_STAMP := $(VENV)/.created
 DEMO_STAMP := $(VENV)/.installed-demo
+DOCS_STAMP := $(VENV)/.installed-docs
 TEST_STAMP := $(VENV)/.installed-test
 OUT ?= out
 # The compiled simulator caches its machine code here, so a second process does not recompile.
@@ -16,7 +17,7 @@ export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba_cache
 export EV3DRIVE_CACHE_DIR ?= $(CURDIR)/.ev3drive_cache
 export MPLBACKEND := Agg
 
-.PHONY: demo test bench lint clean venv
+.PHONY: demo test bench lint docs docs-figures clean venv
 
 $(VENV_STAMP):
 	$(PY) -m venv $(VENV)
@@ -29,6 +30,10 @@ $(DEMO_STAMP): pyproject.toml | $(VENV_STAMP)
 
 $(TEST_STAMP): pyproject.toml | $(VENV_STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $@
+
+$(DOCS_STAMP): pyproject.toml | $(VENV_STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[docs]"
 	touch $@
 
 venv: $(TEST_STAMP)
@@ -54,8 +59,18 @@ bench: $(TEST_STAMP)
 	$(BYTECODE)
 	$(BIN)/python benchmarks/run.py
 
+# The documentation site, offline, into site/: any warning (a broken link, a missing page, a
+# docstring mkdocstrings cannot read) fails the build. The CLI reference and the API pages are
+# generated from the code (docs/hooks/generate.py).
+docs: $(DOCS_STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/python -m mkdocs build --strict
+
+# Redraw the user guide's figures (docs/figures/) with the commands the guide shows.
+docs-figures: $(DEMO_STAMP)
+	$(BIN)/python docs/make_figures.py
+
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check src tests benchmarks notebooks
 
 clean:
-	rm -rf $(VENV) $(OUT) .numba_cache .ev3drive_cache build src/*.egg-info .pytest_cache
+	rm -rf $(VENV) $(OUT) .numba_cache .ev3drive_cache build src/*.egg-info .pytest_cache site
