@@ -25,8 +25,6 @@ markdown_extensions:
   - toc:
       permalink: true
   - pymdownx.superfences
-  - pymdownx.arithmatex:
-      generic: true
   - pymdownx.details
   - pymdownx.snippets:
       base_path: ["."]

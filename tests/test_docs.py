@@ -2,7 +2,7 @@
 
 * the site builds with ``mkdocs build --strict`` and prints no warning;
 * every internal link and image of the built site resolves, anchors included, and so do the
-  README's;
+  README's; no page loads anything from elsewhere;
 * every ``ev3drive COMMAND --option`` the README and the docs mention exists in the click tree
   (the CLI reference itself is generated from that tree, ``docs/hooks/generate.py``);
 * every shell block of the guide marked ``{.sh .run}`` runs and exits 0;
@@ -73,6 +73,7 @@ class _Refs(html.parser.HTMLParser):
         super().__init__()
         self.ids: set[str] = set()
         self.refs: list[str] = []
+        self.loads: list[str] = []  # what the browser fetches to show the page
 
     def handle_starttag(self, tag: str, attrs: list[tuple[str, str | None]]) -> None:
         for key, value in attrs:
@@ -80,6 +81,8 @@ class _Refs(html.parser.HTMLParser):
                 self.ids.add(value)
             if key in ("href", "src") and value and tag in ("a", "img"):
                 self.refs.append(value)
+            if key in ("href", "src") and value and tag in ("script", "link", "img"):
+                self.loads.append(value)
 
 
 def _parse(path: Path) -> _Refs:
@@ -110,6 +113,10 @@ def test_the_site_builds_and_every_internal_link_resolves(site: Path) -> None:
                 if unquote(parts.fragment) not in ids:
                     broken.append(f"{page.relative_to(site)}: {ref} (no such anchor)")
     assert broken == []
+    # offline: the browser fetches nothing from elsewhere to show a page (formulas are MathML)
+    remote = sorted({f"{page.relative_to(site)}: {ref}" for page, refs in pages.items()
+                     for ref in refs.loads if urlsplit(ref).scheme or urlsplit(ref).netloc})
+    assert remote == []
 
 
 def test_the_generated_pages_hold_every_command_and_public_name(site: Path) -> None:

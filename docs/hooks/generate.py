@@ -125,7 +125,9 @@ def _usage(cmd: Any, full: str) -> str:
 
 def _help(cmd: Any) -> str:
     text = (cmd.help or cmd.short_help or "").replace("\b\n", "\n")
-    return "\n".join(line.rstrip() for line in text.strip().splitlines())
+    text = "\n".join(line.rstrip() for line in text.strip().splitlines())
+    # the help is plain text: '*_angles.png' is a file pattern, not emphasis
+    return text.replace("<", "&lt;").replace("*", "\\*")
 
 
 def cli_reference() -> str:
