@@ -8,6 +8,7 @@ BIN := $(VENV)/bin
 # later `make test` adds them to the same venv.
 VENV_STAMP := $(VENV)/.created
 DEMO_STAMP := $(VENV)/.installed-demo
+DOCS_STAMP := $(VENV)/.installed-docs
 TEST_STAMP := $(VENV)/.installed-test
 OUT ?= out
 # The compiled simulator caches its machine code here, so a second process does not recompile.
@@ -16,7 +17,7 @@ export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba_cache
 export EV3DRIVE_CACHE_DIR ?= $(CURDIR)/.ev3drive_cache
 export MPLBACKEND := Agg
 
-.PHONY: demo test test-busy bench lint clean venv
+.PHONY: demo test test-busy bench lint docs docs-figures clean venv
 
 $(VENV_STAMP):
 	$(PY) -m venv $(VENV)
@@ -31,6 +32,10 @@ $(TEST_STAMP): pyproject.toml | $(VENV_STAMP)
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $@
 
+$(DOCS_STAMP): pyproject.toml | $(VENV_STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[docs]"
+	touch $@
+
 venv: $(TEST_STAMP)
 
 demo: $(DEMO_STAMP)
@@ -39,7 +44,7 @@ demo: $(DEMO_STAMP)
 # The suite on every core (pytest-xdist); --dist loadfile keeps a file's tests on one worker,
 # so a module's fixture (the workshop's two runs) is computed once.
 test: $(TEST_STAMP)
-	$(BIN)/ruff check src tests benchmarks notebooks tools
+	$(BIN)/ruff check src tests benchmarks notebooks tools docs
 	$(BIN)/python -m pytest -n auto --dist loadfile
 
 # The suite with two busy processes beside it, as on a loaded CI machine: a test that passes only
@@ -50,8 +55,18 @@ test-busy: $(TEST_STAMP)
 bench: $(TEST_STAMP)
 	$(BIN)/python benchmarks/run.py
 
+# The documentation site, offline, into site/: any warning (a broken link, a missing page, a
+# docstring mkdocstrings cannot read) fails the build. The CLI reference and the API pages are
+# generated from the code (docs/hooks/generate.py).
+docs: $(DOCS_STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/python -m mkdocs build --strict
+
+# Redraw the user guide's figures (docs/figures/) with the commands the guide shows.
+docs-figures: $(DEMO_STAMP)
+	$(BIN)/python docs/make_figures.py
+
 lint: $(TEST_STAMP)
-	$(BIN)/ruff check src tests benchmarks notebooks tools
+	$(BIN)/ruff check src tests benchmarks notebooks tools docs
 
 clean:
-	rm -rf $(VENV) $(OUT) .numba_cache .ev3drive_cache build src/*.egg-info .pytest_cache
+	rm -rf $(VENV) $(OUT) .numba_cache .ev3drive_cache build src/*.egg-info .pytest_cache site
