@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
+import os
 import subprocess
 import sys
 import tomllib
@@ -371,3 +372,51 @@ def test_a_missing_choice_is_one_line_listing_the_choices() -> None:
     assert res.exit_code == 2
     assert res.stderr == ("error: Missing argument 'which'. Choose from: open-loop, closed-loop "
                           "(see 'ev3drive analyze --help')\n")
+
+
+# -- repeated options, encodings, failing output devices ----------------------------------------
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["simulate", "--kc", "3", "--Kc", "5"], "--kc/--Kc given 2 times (3, 5): give it once"),
+    (["simulate", "--kc=3", "--duration", "1", "--kc", "4"],
+     "--kc/--Kc given 2 times (3, 4): give it once"),
+    (["design", "--json", "--json"], "--json given 2 times (--json, --json): give it once"),
+])
+def test_a_single_valued_option_given_twice_is_refused(tmp_path: Path, args: list[str],
+                                                       message: str) -> None:
+    res = runner.invoke(app, [*args, "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    assert res.stderr == f"error: {message}\n"
+    assert not (tmp_path / "o").exists()
+
+
+def test_an_option_after_the_end_of_options_is_not_counted() -> None:
+    import typer.main
+
+    from ev3drive.apps.cli.app import _repeats
+
+    cmd = typer.main.get_command(app).load("simulate")
+    assert _repeats(cmd, ["--kc", "3", "--", "--kc", "4"]) == []
+    # a value that looks like an option is the value, not a second option
+    assert _repeats(cmd, ["--out", "--kc", "--kc", "3"]) == []
+
+
+def test_an_ascii_stream_gets_ascii_tables(tmp_path: Path) -> None:
+    res = subprocess.run([sys.executable, "-m", "ev3drive", "design", "--no-figures", "--out",
+                          str(tmp_path / "d")], capture_output=True,
+                         env={**os.environ, "PYTHONIOENCODING": "ascii", "MPLBACKEND": "Agg"},
+                         timeout=600)
+    assert res.returncode == 0, res.stderr.decode(errors="replace")
+    text = res.stdout.decode("ascii")  # raises if a byte is not ASCII
+    assert "Feasible Kc interval" in text and "recommended Kc = 3.362" in text
+
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_a_full_output_device_is_one_line_and_exit_74(tmp_path: Path) -> None:
+    with open("/dev/full", "w") as full:
+        res = subprocess.run([sys.executable, "-m", "ev3drive", "design", "--no-figures",
+                              "--out", str(tmp_path / "d")], stdout=full,
+                             stderr=subprocess.PIPE, text=True, timeout=600,
+                             env={**os.environ, "MPLBACKEND": "Agg"})
+    assert res.returncode == 74
+    assert res.stderr == "error: cannot write the output: No space left on device\n"

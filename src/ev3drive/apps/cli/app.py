@@ -15,7 +15,12 @@ The conventions, kept here once for every command:
 * **Exit codes.** 0 done; 1 a spec failed (``verify``, ``workshop``); 2 bad input (an
   :class:`~ev3drive.errors.Ev3DriveError` or an option typer refuses), one line ``error: ...``;
   3 an unexpected exception, one line naming its type and a pointer to ``--debug``; 130 after
-  Ctrl-C (SIGINT) and 143 after SIGTERM, with a line; 141 when stdout was closed (``| head``).
+  Ctrl-C (SIGINT) and 143 after SIGTERM, with a line; 141 when stdout was closed (``| head``);
+  74 when the output could not be written (a full disk or device), with a line.
+* **Repeated options.** A single-valued option given twice (``--kc 3 --Kc 5``) is refused; an
+  option documented as repeatable (``--log``) is read in full.
+* **Encodings.** A stream that cannot encode the tables' characters (``PYTHONIOENCODING=ascii``)
+  gets their ASCII spellings (:func:`plain_text_fallback`).
 * **Markup.** Text that comes from the user or the data is escaped before rich prints it, so a
   note quoting ``[numCOLd,denCOLd]`` keeps its brackets; the ``error:`` line bypasses rich.
 """
@@ -23,6 +28,7 @@ The conventions, kept here once for every command:
 from __future__ import annotations
 
 import contextlib
+import errno
 import importlib
 import os
 import re
@@ -49,7 +55,7 @@ except ImportError:  # pragma: no cover - older typer
 
 __all__ = ["app", "err_console", "out_console", "handle_errors", "print_json", "note",
            "progress", "status", "escape", "Interrupted", "EXIT_BAD_INPUT", "EXIT_UNEXPECTED",
-           "DEBUG_ENV"]
+           "EXIT_OUTPUT_FAILED", "DEBUG_ENV", "plain_text_fallback", "refuse_repeated_options"]
 
 #: Exit code of bad input (an :class:`Ev3DriveError` or a refused option).
 EXIT_BAD_INPUT = 2
@@ -137,6 +143,59 @@ def _error(text: str) -> None:
     err.flush()
 
 
+#: Exit code when the output could not be written (a full disk or device; sysexits' EX_IOERR).
+EXIT_OUTPUT_FAILED = 74
+_DEVICE_ERRNOS = frozenset({errno.ENOSPC, errno.EIO, errno.EFBIG,
+                            getattr(errno, "EDQUOT", errno.ENOSPC)})
+
+
+def _silence_stdout() -> None:
+    """Point stdout at the null device: the interpreter's exit would fail flushing it again."""
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    with contextlib.suppress(Exception):
+        sys.stdout = open(os.devnull, "w")  # noqa: SIM115 - lives until the process ends
+
+
+#: What the tables and notes print that a plain ASCII stream cannot: their ASCII spellings (one
+#: character where a table measured one: rich's ellipsis and rules).
+_ASCII = {"\u2026": ".", "\u00b1": "+/-", "\u00b5": "u", "\u2014": "-", "\u2013": "-",
+          "\u2264": "<=", "\u2265": ">=", "\u00d7": "x", "\u00b0": " deg", "\u2212": "-",
+          "\u2192": "->", "\u2190": "<-", "\u2713": "ok", "\u2717": "x", "\u03c4": "tau",
+          "\u03b8": "theta", "\u0394": "d", "\u2248": "~", "\u221e": "inf",
+          "\u00b2": "^2", "\u00b7": "*", "\u2500": "-", "\u2502": "|", "\u2501": "-",
+          "\u2503": "|", "\u00a0": " "}
+
+
+def _to_ascii(err: UnicodeError) -> tuple[str, int]:
+    if not isinstance(err, UnicodeEncodeError):
+        raise err
+    bad = err.object[err.start:err.end]
+    return "".join(_ASCII.get(ch, "?") for ch in bad), err.end
+
+
+def plain_text_fallback() -> None:
+    """Let stdout and stderr write what their encoding cannot hold in ASCII spellings.
+
+    A stream opened with ``PYTHONIOENCODING=ascii`` (or a C locale) failed on the first
+    ellipsis in a table, after the work was done; now ``\u2026`` prints as ``.``, ``\u00b1``
+    as ``+/-`` and anything else unknown as ``?``.
+    """
+    import codecs
+
+    try:
+        codecs.lookup_error("ev3drive-ascii")
+    except LookupError:
+        codecs.register_error("ev3drive-ascii", _to_ascii)
+    for stream in (sys.stdout, sys.stderr):
+        encoding = getattr(stream, "encoding", None) or "utf-8"
+        try:
+            "\u2026\u00b1\u2500".encode(encoding)
+        except (UnicodeEncodeError, LookupError):
+            with contextlib.suppress(AttributeError, ValueError, OSError):
+                stream.reconfigure(errors="ev3drive-ascii")  # type: ignore[union-attr]
+
+
 def _usage_hint(exc: BaseException) -> str:
     ctx = getattr(exc, "ctx", None)
     if ctx is None or type(exc).__name__ == "BadParameter":
@@ -182,9 +241,20 @@ def run_guarded(body: Callable[[], Any]) -> int:
         code, line = 128 + signal.SIGINT, "interrupted; unfinished output was discarded"
     except BrokenPipeError:
         # the reader went away (`ev3drive design | head`): nothing left to say to it
-        with contextlib.suppress(OSError, ValueError, AttributeError):
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        _silence_stdout()
         return _EXIT_BROKEN_PIPE
+    except OSError as e:
+        if e.errno not in _DEVICE_ERRNOS:
+            exc = e
+            code = EXIT_UNEXPECTED
+            line = (f"unexpected {type(e).__name__}: {' '.join(str(e).split())}"
+                    + ("" if _State.debug else " (run with --debug for the trace)"))
+        else:  # a full disk or a failing device: the output could not be written
+            exc = e
+            code = EXIT_OUTPUT_FAILED
+            where = e.filename if e.filename else "the output"
+            line = f"cannot write {where}: {e.strerror}"
+            _silence_stdout()
     except Exception as e:
         exc = e
         code = EXIT_UNEXPECTED
@@ -234,6 +304,66 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+def _repeats(cmd: click.Command, args: Sequence[str]) -> list[tuple[click.Option, list[str]]]:
+    """The single-valued options of ``cmd`` that ``args`` gives more than once, with values.
+
+    Options declared ``multiple`` (``--log A --log B``) and counters are not single-valued.
+    """
+    by_name: dict[str, click.Option] = {}
+    for param in cmd.params:
+        # by its kind, not its class: typer builds its commands on a click of its own
+        if getattr(param, "param_type_name", None) == "option":
+            for name in (*param.opts, *param.secondary_opts):
+                by_name[name] = param  # type: ignore[assignment]
+    seen: dict[str, tuple[click.Option, list[str]]] = {}
+    i = 0
+    while i < len(args):
+        word = args[i]
+        i += 1
+        if word == "--":
+            break
+        if not word.startswith("-") or word == "-":
+            continue
+        name, eq, value = word.partition("=")
+        param = by_name.get(name)
+        if param is None:
+            continue  # an argument, or an unknown option click will refuse
+        takes_value = not param.is_flag and not param.count
+        if takes_value and not eq:
+            value = args[i] if i < len(args) else ""
+            i += max(1, param.nargs)
+        shown = value if takes_value else name
+        if param.multiple or param.count:
+            continue
+        seen.setdefault(param.name or name, (param, []))[1].append(shown)
+    return [(param, values) for param, values in seen.values() if len(values) > 1]
+
+
+def refuse_repeated_options(cmd: click.Command) -> None:
+    """Make ``cmd`` (and the commands of a group) refuse a single-valued option given twice.
+
+    click keeps the last value silently (``--kc 3 --Kc 5`` ran with 5); a user who typed both
+    meant something the command cannot know. Options declared ``multiple`` (``--log``) are
+    read in full.
+    """
+    if getattr(cmd, "_ev3drive_repeats_checked", False):
+        return
+    original = cmd.parse_args
+
+    def parse_args(ctx: click.Context, args: list[str]) -> list[str]:
+        bad = _repeats(cmd, args)
+        if bad:
+            param, values = bad[0]
+            raise Ev3DriveError(f"{'/'.join(param.opts)} given {len(values)} times "
+                                f"({', '.join(values)}): give it once")
+        return original(ctx, args)
+
+    cmd.parse_args = parse_args  # type: ignore[method-assign]
+    cmd._ev3drive_repeats_checked = True  # type: ignore[attr-defined]
+    for sub in getattr(cmd, "commands", {}).values():
+        refuse_repeated_options(sub)
+
+
 class _Listed(click.Command):
     """A command as the group's help lists it: its name and one line, nothing imported."""
 
@@ -266,6 +396,8 @@ class Ev3DriveGroup(TyperGroup):
         name, cmd, rest = super().resolve_command(ctx, args)
         if isinstance(cmd, _Listed) and name is not None:
             cmd = self.load(name)
+        if cmd is not None:  # built here or by typer with the group (already imported)
+            refuse_repeated_options(cmd)
         return name, cmd, rest
 
     def load(self, name: str) -> click.Command:
@@ -294,10 +426,12 @@ class Ev3DriveGroup(TyperGroup):
         """Run the command line ``args`` (default ``sys.argv[1:]``) and exit with its code."""
         argv = list(sys.argv[1:] if args is None else args)
         _State.debug = _debug_from_env()
+        plain_text_fallback()
 
         def body() -> None:
             with self.make_context(prog_name or "ev3drive", argv, **extra) as ctx:
                 self.invoke(ctx)
+            sys.stdout.flush()  # a full or failing device is this command's error, not exit's
 
         code = run_guarded(body)
         if standalone_mode:
