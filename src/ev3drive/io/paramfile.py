@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from ev3drive.errors import Ev3DriveError, ParameterError
+from ev3drive.io.files import LIMITS_BYTES, read_user_bytes
 from ev3drive.io.matlab import MatlabScript, read_matlab_script, safe_eval
 from ev3drive.io.schema import MAX_NESTING, Origins, check_nesting, validate_sections
 from ev3drive.model.params import LAB_ALIASES
@@ -41,7 +42,7 @@ __all__ = ["ParamFile", "MAX_FILE_BYTES", "load_param_file", "parse_param_text",
            "parse_matlab_script", "safe_eval"]
 
 #: Largest parameter file read (a lab script or a sidecar is a few kB).
-MAX_FILE_BYTES = 1 << 20
+MAX_FILE_BYTES = LIMITS_BYTES["parameter file"]
 
 
 @dataclass(frozen=True)
@@ -93,18 +94,9 @@ def parse_matlab_script(text: str, source: str = "Robot_model_param.m"
 # --------------------------------------------------------------------------------------------
 
 def _read_bytes(p: Path) -> bytes:
-    if not p.is_file():
-        raise ParameterError("--params", str(p), "no such file")
-    try:
-        with p.open("rb") as fh:  # bounded: never read more than the limit (/dev/zero, 10 GB)
-            raw = fh.read(MAX_FILE_BYTES + 1)
-    except OSError as exc:
-        raise ParameterError("--params", str(p), f"cannot be read ({exc.strerror or exc})"
-                             ) from None
-    if len(raw) > MAX_FILE_BYTES:
-        raise ParameterError("--params", str(p), f"is larger than {MAX_FILE_BYTES:,} bytes "
-                             "(1 MiB); a parameter file is a few kB")
-    return raw
+    # the one reader of user files: regular files only (a FIFO or /dev/zero refused at once),
+    # bounded by the parameter file's limit
+    return read_user_bytes(p, option="--params", kind="parameter file")
 
 
 def _decode(raw: bytes, where: str) -> str:

@@ -332,13 +332,17 @@ def _line(name: str, what: str, s: Sourced[Any]) -> str:
 # Files given on the command line
 # --------------------------------------------------------------------------------------------
 
-def _read_json(option: str, path: Path) -> Any:
+def _read_json(option: str, path: Path, kind: str = "design file") -> Any:
+    from ev3drive.io.files import read_user_text
+
+    text = read_user_text(path, option=option, kind=kind)
     try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ParameterError(option, str(path), f"cannot read: {exc.strerror or exc}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
         raise ParameterError(option, str(path), f"is not JSON: {exc}") from None
+    except RecursionError:
+        raise ParameterError(option, str(path), "is nested too deeply to be a design or "
+                             "ranges file") from None
 
 
 def read_ranges_file(path: str | os.PathLike[str], option: str = "--ranges"
@@ -356,7 +360,7 @@ def read_ranges_file(path: str | os.PathLike[str], option: str = "--ranges"
         Naming ``option`` and the file: unreadable, not JSON, or none of the above.
     """
     p = Path(path)
-    doc = _read_json(option, p)
+    doc = _read_json(option, p, kind="ranges file")
     if not isinstance(doc, dict):
         raise ParameterError(option, str(p), "is not a ranges file (a JSON object)")
     names = ("km0", "tm0_s", "km_min", "km_max", "tm_min_s", "tm_max_s")

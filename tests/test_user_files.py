@@ -1,0 +1,83 @@
+"""Every file a user gives is opened by one reader: regular files only, bounded, in their words.
+
+A named pipe would block a reader forever and ``/dev/zero`` would fill the memory; both are
+refused at once, naming the option and the path, as are folders and files over their kind's
+limit (``EV3DRIVE_MAX_FILE_MB`` lifts it).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from ev3drive.apps.cli import app
+from ev3drive.errors import ParameterError
+from ev3drive.io.files import LIMITS_BYTES, MAX_FILE_ENV, read_user_bytes, read_user_text
+
+runner = CliRunner()
+
+
+@pytest.fixture
+def fifo(tmp_path: Path) -> Path:
+    if not hasattr(os, "mkfifo"):
+        pytest.skip("no named pipes on this platform")
+    path = tmp_path / "pipe.toml"
+    os.mkfifo(path)
+    return path
+
+
+def test_a_named_pipe_is_refused_at_once(fifo: Path) -> None:
+    with pytest.raises(ParameterError) as exc:
+        read_user_bytes(fifo, option="--params", kind="parameter file")
+    assert str(exc.value) == (f"--params = {str(fifo)!r}: is a named pipe (FIFO), not a "
+                              "regular file: save the data to a file first")
+
+
+@pytest.mark.skipif(not Path("/dev/zero").exists(), reason="needs /dev/zero")
+def test_a_device_is_refused_without_reading_it() -> None:
+    with pytest.raises(ParameterError, match=r"^--log = '/dev/zero': is a device, not a "
+                                             r"regular file$"):
+        read_user_bytes("/dev/zero", option="--log", kind="log")
+
+
+def test_a_folder_and_a_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(ParameterError, match="is a folder, not a file$"):
+        read_user_bytes(tmp_path, option="--ranges", kind="ranges file")
+    with pytest.raises(ParameterError, match="no such file$"):
+        read_user_bytes(tmp_path / "none.json", option="--ranges", kind="ranges file")
+
+
+def test_the_size_limit_and_the_variable_that_lifts_it(tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    big = tmp_path / "big.json"
+    big.write_bytes(b" " * (LIMITS_BYTES["ranges file"] + 1))
+    with pytest.raises(ParameterError) as exc:
+        read_user_bytes(big, option="--ranges", kind="ranges file")
+    assert str(exc.value) == (f"--ranges = {str(big)!r}: is {LIMITS_BYTES['ranges file'] + 1:,} "
+                              f"bytes; a ranges file is read up to "
+                              f"{LIMITS_BYTES['ranges file']:,} bytes (set {MAX_FILE_ENV} to a "
+                              "larger size in MB to read it)")
+    monkeypatch.setenv(MAX_FILE_ENV, "32")
+    assert len(read_user_bytes(big, option="--ranges", kind="ranges file")) == big.stat().st_size
+
+
+def test_text_that_is_not_utf8_names_the_line(tmp_path: Path) -> None:
+    f = tmp_path / "latin1.json"
+    f.write_bytes(b'{"a": 1,\n"b": "r\xe9"}')
+    with pytest.raises(ParameterError, match=r"is not UTF-8 text \(byte 0xE9 on line 2\)"):
+        read_user_text(f, option="--design", kind="design file")
+
+
+@pytest.mark.parametrize(("command", "option"), [("simulate", "--params"),
+                                               ("design", "--ranges")])
+def test_the_commands_refuse_a_named_pipe_naming_the_option(fifo: Path, tmp_path: Path,
+                                                            command: str, option: str) -> None:
+    res = runner.invoke(app, [command, option, str(fifo), "--no-figures", "--out",
+                              str(tmp_path / "d")])
+    assert res.exit_code == 2
+    assert res.stderr == (f"error: {option} = {str(fifo)!r}: is a named pipe (FIFO), not a "
+                          "regular file: save the data to a file first\n")
+    assert not (tmp_path / "d").exists()
