@@ -72,7 +72,7 @@ def case(request, tmp_path_factory):
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
-    lines = path.read_text().splitlines()
+    lines = [ln for ln in path.read_text().splitlines() if not ln.startswith("#")]
     header = [h.strip() for h in lines[0].split(",")]
     data = np.array([[float(c) for c in ln.split(",")] for ln in lines[1:]])
     return {h: data[:, j] for j, h in enumerate(header)}
@@ -181,7 +181,8 @@ def test_python_control_loop_equals_simulator_bit_for_bit(case, target: str) -> 
         assert np.array_equal(log[f"ref_{side}_deg"], res.ref_deg[:, w])
         assert np.array_equal(log[f"command_{side}_pct"], res.command_pct[:, w])
         assert np.array_equal(log[f"angle_{side}_deg"], res.angle_deg[:, w])
-    assert not log["overrun"].any() and "0 overruns" in run.stdout
+    assert not log["overrun"].any() and "0 skipped after overruns" in run.stdout
+    assert np.array_equal(log["sample"], np.arange(k))
 
 
 @needs_cc

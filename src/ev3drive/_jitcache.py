@@ -22,7 +22,8 @@ from pathlib import Path
 from typing import Any
 
 _COMPILED = ("model/lanes.py", "model/layout.py", "model/signals.py", "model/plant.py",
-             "model/body.py", "model/motor.py", "sim/engine.py", "sim/replay.py")
+             "model/body.py", "model/motor.py", "model/controllers.py", "model/_quantised.py",
+             "sim/engine.py", "sim/replay.py")
 
 
 def cache_dir() -> Path:

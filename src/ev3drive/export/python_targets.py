@@ -17,14 +17,19 @@ from ev3drive.export.spec import PHASE_EPS, ExportSpec, py_float
 __all__ = ["core_source", "pybricks_programs", "ev3dev_programs", "header_comment",
            "CONTROL_COLUMNS", "IDENT_COLUMNS"]
 
-#: Columns of the control-loop log (the simulator's CSV names, plus loop timing).
-CONTROL_COLUMNS = ("time", "period", "ref_left_deg", "ref_right_deg",
+#: Columns of the control-loop log (the simulator's CSV names, plus the sample index on the Ts
+#: grid, loop timing and the battery). ``overrun`` counts the grid samples skipped after a row
+#: whose work ended after the next sample's instant (0: on time).
+CONTROL_COLUMNS = ("sample", "time", "period", "ref_left_deg", "ref_right_deg",
                    "controller_left_pct", "controller_right_pct",
                    "command_left_pct", "command_right_pct",
-                   "angle_left_deg", "angle_right_deg", "overrun")
+                   "angle_left_deg", "angle_right_deg", "overrun", "battery_v")
 #: Columns of the identification log (``identify --log`` reads them by name).
 IDENT_COLUMNS = ("time", "command_left_pct", "command_right_pct",
                  "angle_left_deg", "angle_right_deg")
+#: The line a program writes last into its log: ``# end: completed``, ``# end: aborted ...``,
+#: ``# end: interrupted ...`` or ``# end: error ...`` (a comment to CSV readers).
+END_MARK = "# end: "
 
 
 def header_comment(spec: ExportSpec, program: str, prefix: str) -> str:
@@ -57,6 +62,25 @@ def header_comment(spec: ExportSpec, program: str, prefix: str) -> str:
         f"{spec.test_signal.amplitude!r} % at {spec.test_signal.freq_hz!r} Hz",
         f"Ports: left {spec.left_port}, right {spec.right_port}; delay_samples = "
         f"{spec.delay_samples}; command limit +/-{spec.command_limit_pct:g} %",
+        f"Synchronisation layer: "
+        + (f"kp = {spec.sync_kp!r} %/deg, ki = {spec.sync_ki!r} %/(deg s) on e_L - e_R"
+           if spec.sync_kp or spec.sync_ki else "off"),
+        f"Motors: {spec.motor}; polarity left {spec.left_polarity}, right "
+        f"{spec.right_polarity}; wheel diameter {spec.wheel_diameter_mm:g} mm",
+        f"THE ROBOT MOVES: the reference reaches {spec.max_reference_deg():.0f} deg, so each "
+        f"wheel drives up to {spec.max_travel_m():.2f} m over {spec.duration_s:g} s.",
+        f"Start: {'a press of a brick button, then ' if spec.start_button else ''}"
+        f"a countdown of {spec.start_delay_s:g} s; refused below {spec.min_battery_v:g} V of "
+        "battery" + (" (no check)" if not spec.min_battery_v else ""),
+        f"Abort: |error| > {spec.abort_error_deg:g} deg"
+        + (" (off)" if not spec.abort_error_deg else "")
+        + f" or |command| >= {spec.abort_command:g} %"
+        + (" (off)" if not spec.abort_command else "")
+        + f" for {spec.abort_after_s:g} s on either wheel (a runaway, a stall, a motor",
+        "  counting against its drive); the motors stop on every exit and the log's last",
+        "  line says why the run ended.",
+        "Timing: sample k is due at k * Ts; after a late sample the program skips to the",
+        "  first sample of the grid not yet begun (column overrun counts the skipped ones).",
         "",
         "Arithmetic, in IEEE double precision and in exactly this order (the order of",
         "ev3drive.sim.engine.run_one, so the commands equal the simulator's bit for bit):",
@@ -69,10 +93,12 @@ def header_comment(spec: ExportSpec, program: str, prefix: str) -> str:
         "  for i = 0 .. NF-1: acc += ff[i] * rin[i]   (the reference feedforward)",
         "  for i = 1 .. NA-1: acc -= den[i] * out[i]",
         "  u = acc / den[0]",
-        "  out[0] = u + AW_BETA * (min(max(u, -LIM), LIM) - u)",
+        "  u = u + v (left) or u - v (right), v = the synchronisation layer's output",
+        "  out[0] = u_c + AW_BETA * (min(max(u, -LIM), LIM) - u)   (u_c: u before the layer)",
         "  (back-calculation: the recursion remembers what the saturation let through)",
-        "  command = min(max(copysign(floor(|u| + 0.5), u), -LIM), LIM)",
-        "  (round half away from zero to the int8 percent, then saturate)",
+        "  command = min(max(round_half_away(u), -LIM), LIM)",
+        "  (round half away from zero to the int8 percent, exactly: f = |u| % 1,",
+        "  r = |u| - f, r += 1 if f >= 0.5; then saturate)",
     ]
     return "\n".join(f"{prefix}{ln}".rstrip() for ln in lines)
 
@@ -94,20 +120,24 @@ NF = $nf
 NH = $nh
 AW_BETA = $aw_beta  # $aw_beta_dec
 INPUT = "$input"
-LIM = $lim
-REF_KIND = "$ref_kind"
-REF_AMP = $ref_amp  # $ref_amp_dec
-REF_FREQ = $ref_freq  # Hz, $ref_freq_dec
-REF_START = $ref_start
-TEST_AMP = $test_amp  # %, $test_amp_dec
-TEST_FREQ = $test_freq  # Hz, $test_freq_dec
-PHASE_EPS = $phase_eps  # 1e-9 periods: a sample on a switching instant lands after it
+LIM = $lim  # % ($lim_dec)
+REF = ($ref_code, $ref_amp, $ref_freq, $ref_start, $ref_hold)  # $ref_dec
+TEST = (3, $test_amp, $test_freq, 0.0, float("inf"))  # square, $test_dec
+_PHASE_EPS = $phase_eps  # 1e-9 periods: a sample on a switching instant lands after it
 DELAY = $delay
+SYNC_KP = $sync_kp  # %/deg, $sync_kp_dec
+SYNC_KI = $sync_ki  # %/(deg s), $sync_ki_dec
+ABORT_ERROR = $abort_error  # deg, 0: off
+ABORT_COMMAND = $abort_command  # %, 0: off
+ABORT_AFTER = $abort_after  # s
 
 
-def round_half_away(x):
-    """Round to the nearest integer, halves away from zero (the int8 command)."""
-    return math.copysign(math.floor(abs(x) + 0.5), x)
+# round_half_away and signal_value are ev3drive.model's own functions (the simulator compiles
+# the same text): the program rounds and evaluates its signals as the simulator does
+$round_src
+
+
+$signal_src
 
 
 def saturate(x):
@@ -117,23 +147,12 @@ def saturate(x):
 
 def reference(k):
     """The angle reference at sample k (t = k * TS), deg."""
-    t = k * TS
-    if t < REF_START:
-        return 0.0
-    tau = t - REF_START
-    if REF_KIND == "ramp":
-        return REF_AMP * tau
-    phase = (tau * REF_FREQ) % 1.0
-    if phase < 0.5:
-        return REF_AMP * phase / REF_FREQ
-    return REF_AMP * (1.0 - phase) / REF_FREQ
+    return signal_value(REF[0], REF[1], REF[2], REF[3], k * TS, REF[4])
 
 
 def test_command(k):
     """The identification test's command at sample k: square wave, rounded, saturated."""
-    t = k * TS
-    phase = (t * TEST_FREQ + PHASE_EPS) % 1.0
-    v = TEST_AMP if phase < 0.5 else -TEST_AMP
+    v = signal_value(TEST[0], TEST[1], TEST[2], TEST[3], k * TS, TEST[4])
     return saturate(round_half_away(v))
 
 
@@ -145,9 +164,9 @@ class Controller:
         self.hout = [0.0] * NH
         self.href = [0.0] * NH
 
-    def step(self, x, ref=0.0):
-        """Advance one sample on input x (and the reference, for the feedforward); return the
-        unrounded output u."""
+    def step(self, x, ref=0.0, v=0.0):
+        """Advance one sample on input x (the reference for the feedforward, v the
+        synchronisation layer's share); return the unrounded output u."""
         hin = self.hin
         hout = self.hout
         href = self.href
@@ -166,29 +185,114 @@ class Controller:
             acc += FF[i] * href[i]
         for i in range(1, NA):
             acc -= DEN[i] * hout[i]
-        u = acc / DEN[0]
+        u_c = acc / DEN[0]
+        u = u_c + v
         # back-calculation anti-windup (AW_BETA = 0: none): the recursion keeps the part of u
         # the saturation let through, so an integrator does not wind up while the motor is
         # at its limit
-        hout[0] = u + AW_BETA * (saturate(u) - u)
+        hout[0] = u_c + AW_BETA * (saturate(u) - u)
         return u
 
-    def update(self, ref, angle):
+    def update(self, ref, angle, v=0.0):
         """Return (u, command) for reference ref and measured angle (deg) at one sample."""
         if INPUT == "error":
             x = ref - float(angle)
         else:
             x = ref
-        u = self.step(x, ref)
+        u = self.step(x, ref, v)
         return u, saturate(round_half_away(u))
+
+
+class Sync:
+    """The synchronisation layer: v = kp e_d + ki sum(e_d dt), e_d = e_left - e_right."""
+
+    def __init__(self):
+        self.total = 0.0
+
+    def update(self, ref, angles, k, kprev):
+        """v for this sample (k: its index on the grid, kprev: the previous sample's, -1 at
+        the start); added to the left command and taken from the right."""
+        if SYNC_KP == 0.0 and SYNC_KI == 0.0:
+            return 0.0
+        e_d = (ref - float(angles[0])) - (ref - float(angles[1]))
+        # the time since the last sample: Ts, or the skipped grid samples' time after a late
+        # one (the simulator's schedule interval)
+        dt = TS if kprev < 0 or k - kprev == 1 else k * TS - kprev * TS
+        self.total += e_d * dt
+        return SYNC_KP * e_d + SYNC_KI * self.total
+
+
+class Guard:
+    """Abort when |error| or |command| of a wheel stays beyond its bound for ABORT_AFTER s."""
+
+    def __init__(self):
+        self.since = [[-1.0, -1.0], [-1.0, -1.0]]  # [bound][wheel]: when it went beyond
+
+    def check(self, t, errors, cmds):
+        """None, or the reason to abort at program time t (s)."""
+        for w in (0, 1):
+            beyond = (ABORT_ERROR > 0.0 and abs(errors[w]) > ABORT_ERROR,
+                      ABORT_COMMAND > 0.0 and abs(cmds[w]) >= ABORT_COMMAND)
+            for b in (0, 1):
+                if not beyond[b]:
+                    self.since[b][w] = -1.0
+                    continue
+                if self.since[b][w] < 0.0:
+                    self.since[b][w] = t
+                if t - self.since[b][w] >= ABORT_AFTER:
+                    side = ("left", "right")[w]
+                    if b == 0:
+                        return ("|error| of the %s wheel above %g deg for %g s (now %.0f deg: "
+                                "a runaway, a stall, or a motor counting against its drive)"
+                                % (side, ABORT_ERROR, ABORT_AFTER, errors[w]))
+                    return ("|command| of the %s wheel at or above %g %% for %g s (a stall or "
+                            "a runaway)" % (side, ABORT_COMMAND, ABORT_AFTER))
+        return None
+
+
+class Abort(Exception):
+    """The run stopped itself (the reason is the message)."""
+
+
+def log_row(fh, row):
+    """Write one CSV row and flush it: an interrupted run keeps every row so far."""
+    fh.write(",".join(repr(v) for v in row) + "\\n")
+    fh.flush()
 # ---- end of the controller core ------------------------------------------------------
 ''')
 
 
+def _program_source(func: object) -> str:
+    """The source of one of ev3drive's own functions as the brick runs it: annotations,
+    defaults and docstring removed (MicroPython 1.11-era and Python 3.5 syntax)."""
+    import ast
+    import inspect
+    import textwrap
+
+    tree = ast.parse(textwrap.dedent(inspect.getsource(func)))  # type: ignore[arg-type]
+    fn = tree.body[0]
+    assert isinstance(fn, ast.FunctionDef)
+    fn.decorator_list = []
+    fn.returns = None
+    for a in fn.args.args:
+        a.annotation = None
+    fn.args.defaults = []
+    if fn.body and isinstance(fn.body[0], ast.Expr) and isinstance(
+            getattr(fn.body[0], "value", None), ast.Constant):
+        fn.body = fn.body[1:]
+    return ast.unparse(tree)
+
+
 def core_source(spec: ExportSpec) -> str:
     """The Python controller core with the spec's exact constants."""
+    import math
+
+    from ev3drive.model.controllers import round_half_away
+    from ev3drive.model.signals import signal_value
+
     c = spec.controller
     ref, test = spec.reference, spec.test_signal
+    hold = ref.hold_s
     return CORE.substitute(
         ts=py_float(spec.lab.ts_s), ts_dec=repr(spec.lab.ts_s),
         num=", ".join(py_float(v) for v in c.num), num_dec=" ".join(repr(v) for v in c.num),
@@ -198,13 +302,20 @@ def core_source(spec: ExportSpec) -> str:
         nb=len(c.num), na=len(c.den), nf=len(c.ff_num),
         nh=max(len(c.num), len(c.den), len(c.ff_num)), input=c.input,
         aw_beta=py_float(c.aw_beta), aw_beta_dec=repr(c.aw_beta),
-        lim=py_float(spec.command_limit_pct), ref_kind=ref.kind,
-        ref_amp=py_float(ref.amplitude), ref_amp_dec=repr(ref.amplitude),
-        ref_freq=py_float(ref.freq_hz), ref_freq_dec=repr(ref.freq_hz),
+        lim=py_float(spec.command_limit_pct), lim_dec=repr(spec.command_limit_pct),
+        ref_code=ref.code, ref_amp=py_float(ref.amplitude), ref_freq=py_float(ref.freq_hz),
         ref_start=py_float(ref.start_s),
-        test_amp=py_float(test.amplitude), test_amp_dec=repr(test.amplitude),
-        test_freq=py_float(test.freq_hz), test_freq_dec=repr(test.freq_hz),
+        ref_hold=py_float(hold) if math.isfinite(hold) else 'float("inf")',
+        ref_dec=f"{ref.kind} {ref.amplitude!r} freq {ref.freq_hz!r} Hz start {ref.start_s!r}"
+                f" s hold {hold!r} s",
+        test_amp=py_float(test.amplitude), test_freq=py_float(test.freq_hz),
+        test_dec=f"{test.amplitude!r} % at {test.freq_hz!r} Hz",
         phase_eps=py_float(PHASE_EPS), delay=spec.delay_samples,
+        sync_kp=py_float(spec.sync_kp), sync_kp_dec=repr(spec.sync_kp),
+        sync_ki=py_float(spec.sync_ki), sync_ki_dec=repr(spec.sync_ki),
+        abort_error=py_float(spec.abort_error_deg), abort_command=py_float(spec.abort_command),
+        abort_after=py_float(spec.abort_after_s),
+        round_src=_program_source(round_half_away), signal_src=_program_source(signal_value),
     )
 
 
@@ -218,53 +329,123 @@ def _ts_ms(spec: ExportSpec) -> int:
     return round(ms)
 
 
+_PYB_COMMON = '''
+N_STEPS = $n_steps
+TS_MS = $ts_ms
+COLUMNS = $columns
+DIRECTIONS = ($left_dir, $right_dir)  # polarity left $left_pol, right $right_pol
+START_DELAY_S = $start_delay
+START_BUTTON = $start_button
+MIN_BATTERY_V = $min_battery
+BATTERY_EVERY = $battery_every  # samples between battery readings
+
+
+def open_motors():
+    # Pybricks' Motor drives a large or a medium motor alike ($motor requested)
+    return (Motor(Port.$left, DIRECTIONS[0]), Motor(Port.$right, DIRECTIONS[1]))
+
+
+def battery_v(brick):
+    return brick.battery.voltage() / 1000.0
+
+
+def wait_for_start(brick):
+    volts = battery_v(brick)
+    print("battery %.2f V" % volts)
+    if MIN_BATTERY_V > 0 and volts < MIN_BATTERY_V:
+        raise Abort("battery %.2f V below %g V: charge it (Km falls with the voltage)"
+                    % (volts, MIN_BATTERY_V))
+    if START_BUTTON:
+        print("press a brick button to start")
+        while not brick.buttons.pressed():
+            wait(10)
+        while brick.buttons.pressed():
+            wait(10)
+    left_s = START_DELAY_S
+    while left_s > 0:
+        print("starting in %g s" % left_s)
+        step = 1.0 if left_s >= 1.0 else left_s
+        wait(int(step * 1000))
+        left_s -= step
+    return volts
+
+
+def stop_all(motors):
+    for m in motors:
+        try:
+            m.stop()
+            m.dc(0)
+        except Exception:
+            pass
+
+
+def finish(fh, motors, status):
+    stop_all(motors)
+    if fh is not None:
+        fh.write("$end_mark%s\\n" % status)
+        fh.close()
+    print(status)
+'''
+
 _PYB_IDENT = Template('''\
 #!/usr/bin/env pybricks-micropython
 """
 $header
 
 Identification test: square wave of TEST_AMP % at TEST_FREQ Hz on both motors for
-N_STEPS * TS s. Writes ident.csv (Pybricks DataLog: time in ms, command %, angles deg), which
-`ev3drive identify --log ident.csv` reads.
+N_STEPS * TS s. Writes ident.csv (time in ms, command %, angles deg; a row as it comes),
+which `ev3drive identify --log ident.csv` reads. The motors stop on every exit.
 """
 import math
 
 from pybricks.ev3devices import Motor
-from pybricks.parameters import Port
-from pybricks.tools import DataLog, StopWatch, wait
+from pybricks.hubs import EV3Brick
+from pybricks.parameters import Direction, Port
+from pybricks.tools import StopWatch, wait
 
 $core
-
-N_STEPS = $n_steps
-TS_MS = $ts_ms
-COLUMNS = $columns
-
+$common
 
 def main():
-    left = Motor(Port.$left)
-    right = Motor(Port.$right)
-    left.reset_angle(0)
-    right.reset_angle(0)
-    rows = []
-    watch = StopWatch()
-    for k in range(N_STEPS + 1):
-        deadline = k * TS_MS
-        now = watch.time()
-        if now < deadline:
-            wait(deadline - now)
-        start = watch.time()
-        a_left = left.angle()
-        a_right = right.angle()
-        cmd = test_command(k)
-        left.dc(int(cmd))
-        right.dc(int(cmd))
-        rows.append((start, int(cmd), int(cmd), a_left, a_right))
-    left.stop()
-    right.stop()
-    data = DataLog(*COLUMNS, name="ident", timestamp=False)
-    for row in rows:
-        data.log(*row)
-    print("ident: %d samples written to ident.csv" % len(rows))
+    motors = ()
+    fh = open("ident.csv", "w")
+    fh.write(", ".join(COLUMNS) + "\\n")
+    status = "error"
+    try:
+        brick = EV3Brick()
+        motors = open_motors()
+        left, right = motors
+        wait_for_start(brick)
+        left.reset_angle(0)
+        right.reset_angle(0)
+        watch = StopWatch()
+        n = 0
+        for k in range(N_STEPS + 1):
+            deadline = k * TS_MS
+            now = watch.time()
+            if now < deadline:
+                wait(deadline - now)
+            start = watch.time()
+            a_left = left.angle()
+            a_right = right.angle()
+            cmd = int(test_command(k))
+            left.dc(cmd)
+            right.dc(cmd)
+            fh.write(", ".join(str(v) for v in (start, cmd, cmd, a_left, a_right)) + "\\n")
+            fh.flush()
+            n += 1
+        status = "completed: %d samples written to ident.csv" % n
+    except Abort as exc:
+        status = "aborted: %s" % exc
+    except KeyboardInterrupt:
+        status = "interrupted (KeyboardInterrupt)"
+    except SystemExit:
+        status = "interrupted (SystemExit)"
+    except Exception as exc:
+        status = "error: %r" % (exc,)
+        finish(fh, motors, status)
+        raise
+    finish(fh, motors, status)
 
 
 main()
@@ -275,36 +456,38 @@ _PYB_CONTROL = Template('''\
 """
 $header
 
-Control loop: both wheels follow the reference for N_STEPS * TS s. Writes control.csv
-(Pybricks DataLog): time and period in ms (the actual start of each sample and the time since
-the previous one), reference, controller output u, command, measured angle per wheel, and
-overrun = 1 when the sample's work ended after the next sample's deadline.
+Control loop: both wheels follow the reference for N_STEPS * TS s. Writes control.csv, a row as
+it comes: the sample index k on the Ts grid, time and period in ms (the actual start of the
+sample and the time since the previous one), reference, controller output u, command, measured
+angle per wheel, overrun (grid samples skipped after this one: 0 on time) and the battery
+voltage. The last line says how the run ended. The motors stop on every exit.
 """
 import math
 
 from pybricks.ev3devices import Motor
-from pybricks.parameters import Port
-from pybricks.tools import DataLog, StopWatch, wait
+from pybricks.hubs import EV3Brick
+from pybricks.parameters import Direction, Port
+from pybricks.tools import StopWatch, wait
 
 $core
+$common
 
-N_STEPS = $n_steps
-TS_MS = $ts_ms
-COLUMNS = $columns
-
-
-def main():
-    left = Motor(Port.$left)
-    right = Motor(Port.$right)
+def run(fh, brick, motors):
+    left, right = motors
+    volts = wait_for_start(brick)
     left.reset_angle(0)
     right.reset_angle(0)
     ctrl = (Controller(), Controller())
+    sync = Sync()
+    guard = Guard()
     held = [0.0, 0.0]
-    rows = []
-    overruns = 0
+    rows = 0
+    skipped = 0
     prev = 0
+    k = 0
+    kprev = -1
     watch = StopWatch()
-    for k in range(N_STEPS + 1):
+    while k <= N_STEPS:
         deadline = k * TS_MS
         now = watch.time()
         if now < deadline:
@@ -312,32 +495,172 @@ def main():
         start = watch.time()
         angles = (left.angle(), right.angle())
         ref = reference(k)
+        v = sync.update(ref, angles, k, kprev)
         us = [0.0, 0.0]
         cmds = [0.0, 0.0]
         for w in (0, 1):
-            u, cmd = ctrl[w].update(ref, angles[w])
+            u, cmd = ctrl[w].update(ref, angles[w], v if w == 0 else -v)
             if DELAY:
                 cmd, held[w] = held[w], cmd
             us[w] = u
             cmds[w] = cmd
         left.dc(int(cmds[0]))
         right.dc(int(cmds[1]))
-        late = 1 if watch.time() > deadline + TS_MS else 0
-        overruns += late
-        rows.append((start, start - prev if k else 0, ref, ref, us[0], us[1],
-                     int(cmds[0]), int(cmds[1]), angles[0], angles[1], late))
+        if k % BATTERY_EVERY == 0:
+            volts = battery_v(brick)
+        done = watch.time()
+        nxt = k + 1
+        if done > nxt * TS_MS:  # late: on to the first grid sample not yet begun
+            nxt = (done + TS_MS - 1) // TS_MS
+        skipped += nxt - k - 1
+        log_row(fh, (k, start, start - prev if rows else 0, ref, ref, us[0], us[1],
+                     int(cmds[0]), int(cmds[1]), angles[0], angles[1], nxt - k - 1, volts))
+        rows += 1
+        reason = guard.check(k * TS, (ref - angles[0], ref - angles[1]), cmds)
+        if reason is not None:
+            raise Abort("at sample %d (t = %.3f s): %s" % (k, k * TS, reason))
         prev = start
-    left.stop()
-    right.stop()
-    data = DataLog(*COLUMNS, name="control", timestamp=False)
-    for row in rows:
-        data.log(*row)
-    print("control: %d samples, %d overruns, written to control.csv" % (len(rows), overruns))
+        kprev = k
+        k = nxt
+    return "completed: %d samples, %d skipped after overruns, written to control.csv" % (
+        rows, skipped)
+
+
+def main():
+    motors = ()
+    fh = open("control.csv", "w")
+    fh.write(", ".join(COLUMNS) + "\\n")
+    status = "error"
+    try:
+        brick = EV3Brick()
+        motors = open_motors()
+        status = run(fh, brick, motors)
+    except Abort as exc:
+        status = "aborted: %s" % exc
+    except KeyboardInterrupt:
+        status = "interrupted (KeyboardInterrupt)"
+    except SystemExit:
+        status = "interrupted (SystemExit)"
+    except Exception as exc:
+        status = "error: %r" % (exc,)
+        finish(fh, motors, status)
+        raise
+    finish(fh, motors, status)
 
 
 main()
 ''')
 
+
+_EV3DEV_COMMON = '''
+N_STEPS = $n_steps
+COLUMNS = $columns
+MOTOR = "$motor"  # large, medium or auto (any tacho motor)
+POLARITY = ("$left_pol", "$right_pol")
+START_DELAY_S = $start_delay
+START_BUTTON = $start_button
+MIN_BATTERY_V = $min_battery
+BATTERY_EVERY = $battery_every  # samples between battery readings
+
+
+class Stopped(Exception):
+    """SIGTERM or SIGHUP (a kill, or the SSH session closing)."""
+
+
+def _on_signal(signum, frame):
+    raise Stopped("signal %d" % signum)
+
+
+def open_motor(address, polarity):
+    if MOTOR == "large":
+        m = LargeMotor(address)
+    elif MOTOR == "medium":
+        m = MediumMotor(address)
+    else:
+        m = Motor(address)
+    m.polarity = polarity
+    return m
+
+
+def battery_v(power):
+    if power is None:
+        return float("nan")
+    return power.measured_volts
+
+
+def open_power():
+    try:
+        return PowerSupply()
+    except Exception:
+        if MIN_BATTERY_V > 0:
+            raise Abort("no battery reading (power_supply): export with --min-battery 0 to "
+                        "run without the check")
+        return None
+
+
+def wait_for_start(power):
+    volts = battery_v(power)
+    print("battery %.2f V" % volts)
+    if MIN_BATTERY_V > 0 and not volts >= MIN_BATTERY_V:
+        raise Abort("battery %.2f V below %g V: charge it (Km falls with the voltage)"
+                    % (volts, MIN_BATTERY_V))
+    if START_BUTTON:
+        from ev3dev2.button import Button
+
+        print("press a brick button to start")
+        Button().wait_for_bump(["up", "down", "left", "right", "enter"])
+    left_s = START_DELAY_S
+    while left_s > 0:
+        print("starting in %g s" % left_s)
+        step = 1.0 if left_s >= 1.0 else left_s
+        time.sleep(step)
+        left_s -= step
+    return volts
+
+
+def stop_all(motors):
+    for m in motors:
+        try:
+            m.stop()
+            m.duty_cycle_sp = 0
+        except Exception:
+            pass
+
+
+def finish(fh, motors, status):
+    stop_all(motors)
+    if fh is not None:
+        fh.write("$end_mark%s\\n" % status)
+        fh.close()
+    print(status)
+
+
+def main(run, default_path):
+    path = sys.argv[1] if len(sys.argv) > 1 else default_path
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _on_signal)
+    motors = []
+    fh = open(path, "w")
+    fh.write(",".join(COLUMNS) + "\\n")
+    fh.flush()
+    status = "error"
+    code = 0
+    try:
+        motors.append(open_motor($out_left, POLARITY[0]))
+        motors.append(open_motor($out_right, POLARITY[1]))
+        status = run(fh, open_power(), motors, path)
+    except Abort as exc:
+        status, code = "aborted: %s" % exc, 1
+    except KeyboardInterrupt:
+        status, code = "interrupted (SIGINT, Ctrl-C)", 130
+    except Stopped as exc:
+        status, code = "interrupted (%s)" % exc, 143
+    except BaseException as exc:
+        finish(fh, motors, "error: %r" % (exc,))
+        raise
+    finish(fh, motors, status)
+    sys.exit(code)
+'''
 
 _EV3DEV_IDENT = Template('''\
 #!/usr/bin/env python3
@@ -345,30 +668,29 @@ _EV3DEV_IDENT = Template('''\
 $header
 
 Identification test: square wave of TEST_AMP % at TEST_FREQ Hz on both motors for
-N_STEPS * TS s. Writes ident.csv (time in s, command %, angles deg; or the path given as the
-first argument), which `ev3drive identify --log ident.csv` reads.
+N_STEPS * TS s. Writes ident.csv (time in s, command %, angles deg; a row as it comes; or the
+path given as the first argument), which `ev3drive identify --log ident.csv` reads. The motors
+stop on every exit (end, error, Ctrl-C, SIGTERM, SIGHUP).
 """
 import math
+import signal
 import sys
 import time
 
-from ev3dev2.motor import LargeMotor, $out_left, $out_right
+from ev3dev2.motor import LargeMotor, MediumMotor, Motor, $out_left, $out_right
+from ev3dev2.power import PowerSupply
 
 $core
+$common
 
-N_STEPS = $n_steps
-COLUMNS = $columns
-
-
-def main():
-    path = sys.argv[1] if len(sys.argv) > 1 else "ident.csv"
-    left = LargeMotor($out_left)
-    right = LargeMotor($out_right)
-    for m in (left, right):
+def run(fh, power, motors, path):
+    left, right = motors
+    wait_for_start(power)
+    for m in motors:
         m.position = 0
         m.duty_cycle_sp = 0
         m.run_direct()
-    rows = []
+    n = 0
     t0 = time.monotonic()
     for k in range(N_STEPS + 1):
         deadline = t0 + k * TS
@@ -381,17 +703,12 @@ def main():
         cmd = int(test_command(k))
         left.duty_cycle_sp = cmd
         right.duty_cycle_sp = cmd
-        rows.append((start, cmd, cmd, a_left, a_right))
-    left.stop()
-    right.stop()
-    with open(path, "w") as fh:
-        fh.write(",".join(COLUMNS) + "\\n")
-        for row in rows:
-            fh.write(",".join(repr(v) for v in row) + "\\n")
-    print("ident: %d samples written to %s" % (len(rows), path))
+        log_row(fh, (start, cmd, cmd, a_left, a_right))
+        n += 1
+    return "completed: %d samples written to %s" % (n, path)
 
 
-main()
+main(run, "ident.csv")
 ''')
 
 _EV3DEV_CONTROL = Template('''\
@@ -400,37 +717,41 @@ _EV3DEV_CONTROL = Template('''\
 $header
 
 Control loop: both wheels follow the reference for N_STEPS * TS s. Writes control.csv (or the
-path given as the first argument): time and period in s (the actual start of each sample and the
-time since the previous one), reference, controller output u, command, measured angle per wheel,
-and overrun = 1 when the sample's work ended after the next sample's deadline.
+path given as the first argument), a row as it comes: the sample index k on the Ts grid, time
+and period in s (the actual start of the sample and the time since the previous one),
+reference, controller output u, command, measured angle per wheel, overrun (grid samples
+skipped after this one: 0 on time) and the battery voltage. The last line says how the run
+ended. The motors stop on every exit (end, abort, error, Ctrl-C, SIGTERM, SIGHUP).
 """
 import math
+import signal
 import sys
 import time
 
-from ev3dev2.motor import LargeMotor, $out_left, $out_right
+from ev3dev2.motor import LargeMotor, MediumMotor, Motor, $out_left, $out_right
+from ev3dev2.power import PowerSupply
 
 $core
+$common
 
-N_STEPS = $n_steps
-COLUMNS = $columns
-
-
-def main():
-    path = sys.argv[1] if len(sys.argv) > 1 else "control.csv"
-    left = LargeMotor($out_left)
-    right = LargeMotor($out_right)
-    for m in (left, right):
+def run(fh, power, motors, path):
+    left, right = motors
+    volts = wait_for_start(power)
+    for m in motors:
         m.position = 0
         m.duty_cycle_sp = 0
         m.run_direct()
     ctrl = (Controller(), Controller())
+    sync = Sync()
+    guard = Guard()
     held = [0.0, 0.0]
-    rows = []
-    overruns = 0
+    rows = 0
+    skipped = 0
     prev = 0.0
+    k = 0
+    kprev = -1
     t0 = time.monotonic()
-    for k in range(N_STEPS + 1):
+    while k <= N_STEPS:
         deadline = t0 + k * TS
         now = time.monotonic()
         if now < deadline:
@@ -438,31 +759,40 @@ def main():
         start = time.monotonic() - t0
         angles = (left.position, right.position)
         ref = reference(k)
+        v = sync.update(ref, angles, k, kprev)
         us = [0.0, 0.0]
         cmds = [0.0, 0.0]
         for w in (0, 1):
-            u, cmd = ctrl[w].update(ref, angles[w])
+            u, cmd = ctrl[w].update(ref, angles[w], v if w == 0 else -v)
             if DELAY:
                 cmd, held[w] = held[w], cmd
             us[w] = u
             cmds[w] = cmd
         left.duty_cycle_sp = int(cmds[0])
         right.duty_cycle_sp = int(cmds[1])
-        late = 1 if time.monotonic() > deadline + TS else 0
-        overruns += late
-        rows.append((start, start - prev if k else 0.0, ref, ref, us[0], us[1],
-                     int(cmds[0]), int(cmds[1]), angles[0], angles[1], late))
+        if k % BATTERY_EVERY == 0:
+            volts = battery_v(power)
+        done = time.monotonic() - t0
+        nxt = k + 1
+        if done > nxt * TS:  # late: on to the first grid sample not yet begun
+            nxt = int(done / TS)
+            if nxt * TS < done:
+                nxt += 1
+        skipped += nxt - k - 1
+        log_row(fh, (k, start, start - prev if rows else 0.0, ref, ref, us[0], us[1],
+                     int(cmds[0]), int(cmds[1]), angles[0], angles[1], nxt - k - 1, volts))
+        rows += 1
+        reason = guard.check(k * TS, (ref - angles[0], ref - angles[1]), cmds)
+        if reason is not None:
+            raise Abort("at sample %d (t = %.3f s): %s" % (k, k * TS, reason))
         prev = start
-    left.stop()
-    right.stop()
-    with open(path, "w") as fh:
-        fh.write(",".join(COLUMNS) + "\\n")
-        for row in rows:
-            fh.write(",".join(repr(v) for v in row) + "\\n")
-    print("control: %d samples, %d overruns, written to %s" % (len(rows), overruns, path))
+        kprev = k
+        k = nxt
+    return "completed: %d samples, %d skipped after overruns, written to %s" % (
+        rows, skipped, path)
 
 
-main()
+main(run, "control.csv")
 ''')
 
 
@@ -471,29 +801,43 @@ def _columns(names: tuple[str, ...], time_unit: str) -> str:
     return "(" + ", ".join(f'"{n}"' for n in cols) + ")"
 
 
+def _safety(spec: ExportSpec) -> dict[str, object]:
+    return dict(start_delay=py_float(spec.start_delay_s), start_button=spec.start_button,
+                min_battery=py_float(spec.min_battery_v), motor=spec.motor,
+                battery_every=max(1, round(0.1 / spec.lab.ts_s)),
+                left_pol=spec.left_polarity, right_pol=spec.right_polarity,
+                end_mark=END_MARK)
+
+
 def pybricks_programs(spec: ExportSpec) -> dict[str, str]:
     """``{"ident_test.py": ..., "control_loop.py": ...}`` for Pybricks MicroPython."""
     core, ts_ms = core_source(spec), _ts_ms(spec)
-    common = dict(core=core, ts_ms=ts_ms, left=spec.left_port, right=spec.right_port)
-    return {
-        "ident_test.py": _PYB_IDENT.substitute(
-            header=header_comment(spec, "Pybricks identification test", ""),
-            n_steps=spec.ident_n_steps, columns=_columns(IDENT_COLUMNS, "ms"), **common),
-        "control_loop.py": _PYB_CONTROL.substitute(
-            header=header_comment(spec, "Pybricks control loop", ""),
-            n_steps=spec.n_steps, columns=_columns(CONTROL_COLUMNS, "ms"), **common),
-    }
+    dirs = {"normal": "Direction.CLOCKWISE", "inversed": "Direction.COUNTERCLOCKWISE"}
+    files = {}
+    for name, tmpl, n, what in (
+            ("ident_test.py", _PYB_IDENT, spec.ident_n_steps, "Pybricks identification test"),
+            ("control_loop.py", _PYB_CONTROL, spec.n_steps, "Pybricks control loop")):
+        cols = IDENT_COLUMNS if name == "ident_test.py" else CONTROL_COLUMNS
+        common = Template(_PYB_COMMON).substitute(
+            n_steps=n, ts_ms=ts_ms, columns=_columns(cols, "ms"), left=spec.left_port,
+            right=spec.right_port, left_dir=dirs[spec.left_polarity],
+            right_dir=dirs[spec.right_polarity], **_safety(spec))
+        files[name] = tmpl.substitute(header=header_comment(spec, what, ""), core=core,
+                                      common=common)
+    return files
 
 
 def ev3dev_programs(spec: ExportSpec) -> dict[str, str]:
     """``{"ident_test.py": ..., "control_loop.py": ...}`` for ev3dev2 Python."""
-    common = dict(core=core_source(spec), out_left=f"OUTPUT_{spec.left_port}",
-                  out_right=f"OUTPUT_{spec.right_port}")
-    return {
-        "ident_test.py": _EV3DEV_IDENT.substitute(
-            header=header_comment(spec, "ev3dev2 identification test", ""),
-            n_steps=spec.ident_n_steps, columns=_columns(IDENT_COLUMNS, "s"), **common),
-        "control_loop.py": _EV3DEV_CONTROL.substitute(
-            header=header_comment(spec, "ev3dev2 control loop", ""),
-            n_steps=spec.n_steps, columns=_columns(CONTROL_COLUMNS, "s"), **common),
-    }
+    core = core_source(spec)
+    out = dict(out_left=f"OUTPUT_{spec.left_port}", out_right=f"OUTPUT_{spec.right_port}")
+    files = {}
+    for name, tmpl, n, what in (
+            ("ident_test.py", _EV3DEV_IDENT, spec.ident_n_steps, "ev3dev2 identification test"),
+            ("control_loop.py", _EV3DEV_CONTROL, spec.n_steps, "ev3dev2 control loop")):
+        cols = IDENT_COLUMNS if name == "ident_test.py" else CONTROL_COLUMNS
+        common = Template(_EV3DEV_COMMON).substitute(
+            n_steps=n, columns=_columns(cols, "s"), **out, **_safety(spec))
+        files[name] = tmpl.substitute(header=header_comment(spec, what, ""), core=core,
+                                      common=common, **out)
+    return files

@@ -103,6 +103,11 @@ STUBS: dict[str, str] = {
     "_sil_run.py": _RUNNER,
     "pybricks/__init__.py": '"""SIL stand-in of Pybricks (EV3 MicroPython) for tests."""\n',
     "pybricks/parameters.py": '''
+class Direction:
+    CLOCKWISE = "clockwise"
+    COUNTERCLOCKWISE = "counterclockwise"
+
+
 class Port:
     A = "A"
     B = "B"
@@ -134,6 +139,22 @@ class Motor:
 
     def brake(self):
         S.write_duty(self.port, "stop")
+''',
+    "pybricks/hubs.py": '''
+class _Battery:
+    def voltage(self):
+        return 8000
+
+
+class _Buttons:
+    def pressed(self):
+        return []
+
+
+class EV3Brick:
+    def __init__(self):
+        self.battery = _Battery()
+        self.buttons = _Buttons()
 ''',
     "pybricks/tools.py": '''
 import _sil_state as S
@@ -176,12 +197,13 @@ OUTPUT_C = "outC"
 OUTPUT_D = "outD"
 
 
-class LargeMotor:
+class Motor:
     def __init__(self, address=None):
         self.port = address[-1]
         self.offset = 0
         self._duty = 0
         self.command = None
+        self.polarity = "normal"
 
     @property
     def position(self):
@@ -208,6 +230,18 @@ class LargeMotor:
     def stop(self, **kwargs):
         self.command = "stop"
         S.write_duty(self.port, "stop")
+
+
+class LargeMotor(Motor):
+    pass
+
+
+class MediumMotor(Motor):
+    pass
+''',
+    "ev3dev2/power.py": '''
+class PowerSupply:
+    measured_volts = 8.0
 ''',
 }
 
@@ -289,7 +323,9 @@ def run_python_program(program: str | Path, angles_deg: np.ndarray, workdir: str
     cmds = np.full((k, 2), np.nan)
     for w, port in enumerate(ports):
         for n, value in rec["writes"].get(port, []):
-            if n >= 1 and value != "stop":
+            if value == "stop":
+                break  # what follows the stop (a duty of 0 for good measure) is no sample's
+            if n >= 1:
                 cmds[n - 1, w] = value
     return SilRun(cmds, (reads[0], reads[1]), proc.stdout, wd)
 

@@ -28,12 +28,14 @@ from ev3drive.model.controllers import (
 from ev3drive.model.params import LabParams
 from ev3drive.model.signals import Signal, ramp, square_wave, triangle_wave
 
-__all__ = ["TARGETS", "PORTS", "ExportSpec", "build_spec", "family_controller", "py_float",
+__all__ = ["TARGETS", "PORTS", "POLARITIES", "MOTORS", "ExportSpec", "build_spec", "family_controller", "py_float",
            "c_float"]
 
 Target = Literal["pybricks", "ev3dev", "c"]
 TARGETS: tuple[str, ...] = ("pybricks", "ev3dev", "c")
 PORTS: tuple[str, ...] = ("A", "B", "C", "D")
+POLARITIES: tuple[str, ...] = ("normal", "inversed")
+MOTORS: tuple[str, ...] = ("large", "medium", "auto")
 #: Phase shift of the square wave, as in :mod:`ev3drive.model.signals` (kept in sync by a test).
 PHASE_EPS = 1e-9
 
@@ -65,6 +67,26 @@ class ExportSpec:
         Saturation of the int8 command, % (the firmware's +/-100).
     version : str
         ev3drive version that generated the code.
+    sync_kp, sync_ki : float
+        The synchronisation layer (the simulator's ``sync_kp``/``sync_ki``): ``v = kp e_d + ki
+        sum(e_d dt)`` on ``e_d = e_L - e_R`` added to the left command and taken from the right;
+        0 and 0 is off.
+    left_polarity, right_polarity : {"normal", "inversed"}
+        Each motor's direction (ev3dev's ``polarity``; Pybricks' ``positive_direction``).
+    motor : {"large", "medium", "auto"}
+        The motor type the programs open (``auto``: any tacho motor on the port).
+    wheel_diameter_mm : float
+        For the header's "how far the robot drives" (max |reference| times pi d / 360).
+    start_delay_s : float
+        Countdown before the motors move, s (0: none).
+    start_button : bool
+        Wait for a press of a brick button before the countdown.
+    min_battery_v : float
+        Refuse to start below this battery voltage, V (0: no check).
+    abort_error_deg, abort_command_pct, abort_after_s : float
+        Abort when ``|error|`` stays above ``abort_error_deg`` or ``|command|`` at or above
+        ``abort_command_pct`` (default: the command limit) for ``abort_after_s`` s; 0 disables
+        a bound.
     """
 
     controller: DiscreteController
@@ -79,8 +101,47 @@ class ExportSpec:
     delay_samples: int = 0
     command_limit_pct: float = 100.0
     version: str = ""
+    sync_kp: float = 0.0
+    sync_ki: float = 0.0
+    left_polarity: str = "normal"
+    right_polarity: str = "normal"
+    motor: str = "large"
+    wheel_diameter_mm: float = 56.0
+    start_delay_s: float = 3.0
+    start_button: bool = False
+    min_battery_v: float = 6.5
+    abort_error_deg: float = 90.0
+    abort_command_pct: float | None = None
+    abort_after_s: float = 0.5
 
     def __post_init__(self) -> None:
+        for name, pol in (("--left-polarity", self.left_polarity),
+                          ("--right-polarity", self.right_polarity)):
+            if pol not in POLARITIES:
+                raise ParameterError(name, pol, f"must be one of {list(POLARITIES)}")
+        if self.motor not in MOTORS:
+            raise ParameterError("--motor", self.motor, f"must be one of {list(MOTORS)}")
+        for name, v in (("--sync-kp", self.sync_kp), ("--sync-ki", self.sync_ki),
+                        ("--start-delay", self.start_delay_s),
+                        ("--min-battery", self.min_battery_v),
+                        ("--abort-error", self.abort_error_deg),
+                        ("--abort-after", self.abort_after_s)):
+            if not (math.isfinite(v) and v >= 0):
+                raise ParameterError(name, v, "must be finite and >= 0")
+        if not (math.isfinite(self.wheel_diameter_mm) and self.wheel_diameter_mm > 0):
+            raise ParameterError("--wheel-diameter", self.wheel_diameter_mm,
+                                 "must be finite and > 0")
+        lim = self.command_limit_pct
+        if not (math.isfinite(lim) and 0 < lim <= 100):
+            raise ParameterError("robot.firmware.command_limit_pct", lim, "must be in (0, 100] "
+                                 "for a program (the firmware's duty is -100..100)")
+        if self.abort_command_pct is not None and not (
+                math.isfinite(self.abort_command_pct) and 0 <= self.abort_command_pct <= 100):
+            raise ParameterError("--abort-command", self.abort_command_pct,
+                                 "must be in [0, 100]")
+        if (self.sync_kp or self.sync_ki) and self.controller.input != "error":
+            raise ParameterError("--sync", self.sync_kp, "the synchronisation layer acts on "
+                                 "the wheels' errors: it needs the closed-loop controller")
         for name, port in (("--left-port", self.left_port), ("--right-port", self.right_port)):
             if port not in PORTS:
                 raise ParameterError(name, port, f"must be one of {list(PORTS)}")
@@ -104,6 +165,22 @@ class ExportSpec:
         return round(self.duration_s / self.lab.ts_s)
 
     @property
+    def abort_command(self) -> float:
+        """The command bound of the abort, % (the command limit unless given)."""
+        return self.command_limit_pct if self.abort_command_pct is None \
+            else self.abort_command_pct
+
+    def max_reference_deg(self) -> float:
+        """The largest ``|reference|`` over the control run, deg."""
+        import numpy as np
+
+        return float(np.max(np.abs(self.reference(np.arange(self.n_steps + 1) * self.lab.ts_s))))
+
+    def max_travel_m(self) -> float:
+        """How far a wheel's rim travels at the largest reference, m (``max |ref| pi d / 360``)."""
+        return self.max_reference_deg() * math.pi * self.wheel_diameter_mm * 1e-3 / 360.0
+
+    @property
     def ident_n_steps(self) -> int:
         """Sample periods of the identification test."""
         return round(self.ident_duration_s / self.lab.ts_s)
@@ -122,7 +199,9 @@ class ExportSpec:
             "ts_s": self.lab.ts_s,
             "reference": {"kind": self.reference.kind, "amplitude": self.reference.amplitude,
                           "freq_hz": self.reference.freq_hz,
-                          "start_s": self.reference.start_s},
+                          "start_s": self.reference.start_s,
+                          "hold_s": (self.reference.hold_s
+                                     if math.isfinite(self.reference.hold_s) else None)},
             "test_signal": {"kind": self.test_signal.kind,
                             "amplitude": self.test_signal.amplitude,
                             "freq_hz": self.test_signal.freq_hz},
@@ -131,7 +210,21 @@ class ExportSpec:
             "ident_duration_s": self.ident_duration_s,
             "delay_samples": self.delay_samples,
             "command_limit_pct": self.command_limit_pct,
-            "rounding": "round half away from zero: copysign(floor(|u| + 0.5), u)",
+            "rounding": "round half away from zero, exact: f = |u| % 1; "
+                        "copysign(|u| - f + (f >= 0.5), u)",
+            "sync": {"kp": self.sync_kp, "ki": self.sync_ki},
+            "motors": {"type": self.motor, "left_polarity": self.left_polarity,
+                       "right_polarity": self.right_polarity,
+                       "wheel_diameter_mm": self.wheel_diameter_mm},
+            "max_reference_deg": self.max_reference_deg(),
+            "max_travel_m": self.max_travel_m(),
+            "start": {"delay_s": self.start_delay_s, "button": self.start_button},
+            "safety": {"min_battery_v": self.min_battery_v,
+                       "abort_error_deg": self.abort_error_deg,
+                       "abort_command_pct": self.abort_command,
+                       "abort_after_s": self.abort_after_s},
+            "overrun": "skip: after a late sample the program runs the next sample of the "
+                       "Ts grid not yet begun (sample index k counts the grid)",
         }
 
 
@@ -224,7 +317,7 @@ def family_controller(design: Any, where: str = "--design"
 
 def build_spec(*, controller: str = "closed-loop", kc: float | None = None,
                num: list[float] | None = None, den: list[float] | None = None,
-               lab: LabParams | None = None, reference: str = "triangle",
+               lab: LabParams | None = None, reference: str | Signal = "triangle",
                ramp_slope_deg_s: float | None = None, family: Any = None,
                **kw: Any) -> ExportSpec:
     """Build the :class:`ExportSpec` of one of ev3drive's controllers.
@@ -240,8 +333,9 @@ def build_spec(*, controller: str = "closed-loop", kc: float | None = None,
         A discrete transfer function in powers of z^-1 instead of the lab's controller.
     lab : LabParams, optional
         The lab's parameters (Ts, Vm, SqWaveFreq, ThDotRef, Km0, Tm0, To, Kc).
-    reference : {"triangle", "ramp"}
-        The control loop's reference: the lab's triangle (ThDotRef, SqWaveFreq) or a ramp.
+    reference : {"triangle", "ramp"} or Signal
+        The control loop's reference: the lab's triangle (ThDotRef, SqWaveFreq), a ramp, or
+        any :class:`~ev3drive.model.signals.Signal` (a parameter file's reference).
     ramp_slope_deg_s : float, optional
         Slope of the ramp (default ThDotRef).
     family : FamilyDesign or mapping, optional
@@ -305,7 +399,9 @@ def build_spec(*, controller: str = "closed-loop", kc: float | None = None,
                   "method": "Tustin (bilinear) c2d in closed form, den normalised to den[0] = 1 "
                             "(ev3drive.model.controllers.tustin_open_loop_coeffs)",
                   "Km0": lab.km0, "Tm0": lab.tm0_s, "To": lab.to_s, "Ts": lab.ts_s}
-    if reference == "triangle":
+    if isinstance(reference, Signal):
+        ref = reference
+    elif reference == "triangle":
         ref = triangle_wave(lab.thdot_ref_deg_s, lab.sq_wave_freq_hz)
     elif reference == "ramp":
         ref = ramp(lab.thdot_ref_deg_s if ramp_slope_deg_s is None else ramp_slope_deg_s)

@@ -18,8 +18,11 @@ import numpy as np
 from numba import njit
 
 from ev3drive import _jitcache  # noqa: F401  (cache keyed by the compiled sources)
+from ev3drive.model.controllers import round_half_away
 
 __all__ = ["quantised_loop"]
+
+_round_half_away = njit(cache=True, error_model="numpy")(round_half_away)
 
 
 @njit(cache=True, error_model="numpy")
@@ -63,6 +66,6 @@ def quantised_loop(b: np.ndarray, a: np.ndarray, n: np.ndarray, d: np.ndarray, f
         if k + delay < nk:
             c = u[k]
             if integer_command and math.isfinite(c):
-                c = math.copysign(np.floor(abs(c) + 0.5), c)
+                c = _round_half_away(c)
             v[k + delay] = c
     return u, y

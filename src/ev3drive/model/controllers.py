@@ -8,6 +8,7 @@ the error; the direct test voltage is ``1 / 1`` on the test signal.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -23,6 +24,7 @@ __all__ = [
     "proportional",
     "discrete_tf",
     "open_loop_inverse",
+    "round_half_away",
     "tustin_open_loop_coeffs",
 ]
 
@@ -30,6 +32,23 @@ ControllerInput = Literal["test", "reference", "error"]
 INPUT_CODES: dict[str, int] = {"test": 0, "reference": 1, "error": 2}
 #: Longest numerator or denominator the compiled simulator holds (order 7).
 MAX_COEFFS = 8
+
+
+def round_half_away(x):  # noqa: ANN001, ANN201  (compiled by numba and run on the brick)
+    """Round ``x`` to the nearest integer, halves away from zero: the firmware's int8 command.
+
+    Exact for every double: ``floor(|x| + 0.5)`` is not (``0.49999999999999994 + 0.5`` rounds
+    to 1.0), while ``|x| % 1.0`` and ``|x| - (|x| % 1.0)`` are exact. The simulator compiles this
+    function (numba, no fast-math: the same IEEE operations) and the generated Python programs
+    carry its source (:mod:`ev3drive.export.python_targets`); the C target writes the same
+    operations with ``fmod``. No annotations: the brick's MicroPython runs this text.
+    """
+    a = abs(x)
+    f = a % 1.0
+    r = a - f
+    if f >= 0.5:
+        r += 1.0
+    return math.copysign(r, x)
 
 
 @dataclass(frozen=True)

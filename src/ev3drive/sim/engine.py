@@ -94,6 +94,7 @@ from ev3drive.model.layout import (
     SYNC_KI,
     SYNC_KP,
 )
+from ev3drive.model.controllers import round_half_away
 from ev3drive.model.motor import zoh_terms
 from ev3drive.model.plant import (
     INITIAL_STATE,
@@ -157,9 +158,7 @@ def _implausible(s: tuple, i_lim: np.ndarray, w_lim: np.ndarray) -> tuple[int, i
     return -1, -1, 0.0
 
 
-@njit(cache=True, error_model="numpy")
-def _round_half_away(x: float) -> float:
-    return math.copysign(math.floor(abs(x) + 0.5), x)
+_round_half_away = njit(cache=True, error_model="numpy")(round_half_away)
 
 
 #: The compiled loop comes in three variants, each compiled only when a run needs it (a first

@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit
 
 from ev3drive import _jitcache  # the cache keyed by the compiled sources
+from ev3drive.model.controllers import round_half_away
 from ev3drive.model.layout import F_INT, F_LIM, F_OFF, F_SLOPE, LEFT, M_REV, M_TS, RIGHT
 from ev3drive.model.plant import (
     INITIAL_STATE,
@@ -29,6 +30,8 @@ from ev3drive.model.plant import (
 
 __all__ = ["replay_commands", "warm_replay"]
 
+_round_half_away = njit(cache=True, error_model="numpy")(round_half_away)
+
 _RAD2DEG = 180.0 / math.pi
 
 
@@ -36,7 +39,7 @@ _RAD2DEG = 180.0 / math.pi
 def _duty(p: np.ndarray, u: float, rev: float) -> float:
     lim = p[F_LIM]
     if p[F_INT] != 0.0:
-        u = math.copysign(math.floor(abs(u) + 0.5), u)
+        u = _round_half_away(u)
     a = min(max(u, -lim), lim)
     if a == 0.0:
         return 0.0
