@@ -62,7 +62,7 @@ def header_comment(spec: ExportSpec, program: str, prefix: str) -> str:
         f"{spec.test_signal.amplitude!r} % at {spec.test_signal.freq_hz!r} Hz",
         f"Ports: left {spec.left_port}, right {spec.right_port}; delay_samples = "
         f"{spec.delay_samples}; command limit +/-{spec.command_limit_pct:g} %",
-        f"Synchronisation layer: "
+        "Synchronisation layer: "
         + (f"kp = {spec.sync_kp!r} %/deg, ki = {spec.sync_ki!r} %/(deg s) on e_L - e_R"
            if spec.sync_kp or spec.sync_ki else "off"),
         f"Motors: {spec.motor}; polarity left {spec.left_polarity}, right "

@@ -28,8 +28,8 @@ from ev3drive.model.controllers import (
 from ev3drive.model.params import LabParams
 from ev3drive.model.signals import Signal, ramp, square_wave, triangle_wave
 
-__all__ = ["TARGETS", "PORTS", "POLARITIES", "MOTORS", "ExportSpec", "build_spec", "family_controller", "py_float",
-           "c_float"]
+__all__ = ["TARGETS", "PORTS", "POLARITIES", "MOTORS", "ExportSpec", "build_spec",
+           "family_controller", "py_float", "c_float"]
 
 Target = Literal["pybricks", "ev3dev", "c"]
 TARGETS: tuple[str, ...] = ("pybricks", "ev3dev", "c")

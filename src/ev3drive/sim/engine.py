@@ -54,6 +54,7 @@ from ev3drive.model.body import (
     derive_body,
     flush_tiny_ground,
 )
+from ev3drive.model.controllers import round_half_away
 from ev3drive.model.lanes import LANES, lane_of, pack4, pack_lanes
 from ev3drive.model.layout import (
     B_DIS,
@@ -94,7 +95,6 @@ from ev3drive.model.layout import (
     SYNC_KI,
     SYNC_KP,
 )
-from ev3drive.model.controllers import round_half_away
 from ev3drive.model.motor import zoh_terms
 from ev3drive.model.plant import (
     INITIAL_STATE,
