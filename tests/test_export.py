@@ -43,7 +43,9 @@ CASES = {
     "C_OL": dict(controller="open-loop"),
     "numden-error": dict(controller="closed-loop", num=NUM_ERR, den=DEN_ERR),
     "P4-delay": dict(controller="closed-loop", kc=4.0, delay_samples=1),
-    "C_OL-ramp": dict(controller="open-loop", reference="ramp", ramp_slope_deg_s=150.0),
+    # open loop on a ramp drifts from the reference by more than the abort's 90 deg in 10 s
+    "C_OL-ramp": dict(controller="open-loop", reference="ramp", ramp_slope_deg_s=150.0,
+                      abort_error_deg=0.0),
     # the families with the extra paths: 2DOF's feedforward on the reference (the optimised
     # design of the comparison) and a PI whose integrator winds up against the saturation
     "2DOF": dict(family=TwoDOFDesign(0.005, feedback=ProportionalDesign(0.005, kc=1.484),
@@ -240,18 +242,21 @@ def test_ident_program_log_is_identified_by_the_cli(ident_run, tmp_path: Path) -
     assert doc["data"]["n_samples"] == res.time_s.size
 
 
-def test_overruns_are_counted_and_logged(tmp_path: Path) -> None:
-    spec = build_spec(duration_s=1.0, ident_duration_s=1.0)
+def test_overruns_skip_to_the_next_grid_sample_and_are_logged(tmp_path: Path) -> None:
+    # the replayed angles lag a reference that now runs twice as fast: no abort here
+    spec = build_spec(duration_s=1.0, ident_duration_s=1.0, abort_error_deg=0.0,
+                      abort_command_pct=0.0)
     res = _sim(spec)
     write_programs(spec, "ev3dev", tmp_path / "p")
-    # each angle read costs 3 ms of virtual time: 6 ms of work per 5 ms period
+    # each angle read costs 3 ms of virtual time: 6 ms of work per 5 ms period, so every
+    # sample ends after the next one's instant and the program goes on with the one after
     run = run_python_program(tmp_path / "p" / "control_loop.py", res.angle_deg, tmp_path / "r",
                              read_cost_s=0.003)
     log = _read_csv(run.workdir / "control.csv")
-    k = res.time_s.size
-    assert log["overrun"].sum() == k and f"{k} overruns" in run.stdout
-    assert log["period_s"][1:] == pytest.approx(0.006)
-    assert np.array_equal(run.commands, res.command_pct)  # late, but the same commands
+    assert np.array_equal(log["sample"], np.arange(0, 201, 2))
+    assert (log["overrun"] == 1).all() and "101 samples, 101 skipped" in run.stdout
+    assert log["period_s"][1:] == pytest.approx(0.010)
+    assert np.array_equal(log["ref_left_deg"], spec.reference(log["sample"] * spec.lab.ts_s))
     on_time = run_python_program(tmp_path / "p" / "control_loop.py", res.angle_deg,
                                  tmp_path / "r0")
     log0 = _read_csv(on_time.workdir / "control.csv")

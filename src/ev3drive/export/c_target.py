@@ -10,10 +10,16 @@ from __future__ import annotations
 
 from string import Template
 
-from ev3drive.export.python_targets import CONTROL_COLUMNS, IDENT_COLUMNS, header_comment
+from ev3drive.export.python_targets import IDENT_COLUMNS, header_comment
 from ev3drive.export.spec import PHASE_EPS, ExportSpec, c_float
 
-__all__ = ["c_programs", "CFLAGS"]
+__all__ = ["c_programs", "CFLAGS", "C_CONTROL_COLUMNS"]
+
+#: The C control loop's columns (it logs neither the sample index nor the battery yet).
+C_CONTROL_COLUMNS = ("time", "period", "ref_left_deg", "ref_right_deg",
+                     "controller_left_pct", "controller_right_pct",
+                     "command_left_pct", "command_right_pct",
+                     "angle_left_deg", "angle_right_deg", "overrun")
 
 #: The flags the SIL test compiles with (and the generated Makefile uses).
 CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2")
@@ -507,7 +513,7 @@ def c_programs(spec: ExportSpec) -> dict[str, str]:
         "ev3_sysfs.h": _SYSFS.substitute(version=spec.version),
         "control_loop.c": _CONTROL.substitute(
             comment=_comment(spec, "C control loop (ev3dev sysfs)"),
-            columns=_cols(CONTROL_COLUMNS)),
+            columns=_cols(C_CONTROL_COLUMNS)),
         "ident_test.c": _IDENT.substitute(
             comment=_comment(spec, "C identification test (ev3dev sysfs)"),
             columns=_cols(IDENT_COLUMNS)),

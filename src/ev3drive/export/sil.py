@@ -27,8 +27,8 @@ import numpy as np
 
 from ev3drive.errors import Ev3DriveError
 
-__all__ = ["SilRun", "STUBS", "write_stubs", "run_python_program", "run_c_core", "C_DRIVER",
-           "find_c_compiler"]
+__all__ = ["SilRun", "BrickRun", "STUBS", "write_stubs", "run_python_program", "run_c_core",
+           "C_DRIVER", "find_c_compiler", "fake_sysfs", "run_on_fake_brick"]
 
 _STATE = r'''
 """Shared state of the SIL stand-ins: virtual clock, replayed angles, recorded commands."""
@@ -328,6 +328,269 @@ def run_python_program(program: str | Path, angles_deg: np.ndarray, workdir: str
             if n >= 1:
                 cmds[n - 1, w] = value
     return SilRun(cmds, (reads[0], reads[1]), proc.stdout, wd)
+
+
+_BRICK = r'''
+"""A fake EV3 for the real python-ev3dev2: a sysfs tree, a virtual clock and two motors.
+
+ev3dev2 reads and writes the files under BRICK_ROOT (ev3dev2.Device.DEVICE_ROOT_PATH) as on the
+brick. The clock is virtual: time.monotonic/time.time/time.perf_counter read it and time.sleep
+advances it, and every call is one tick of the brick: the duty and command the program wrote
+are read (then the files are emptied, as the kernel consumes a write; ev3dev2's attribute
+writer is wrapped to tick after each write, its file I/O untouched), the motors advance
+exactly over the elapsed virtual time (first-order speed Km / (Tm s + 1) per duty percent), and
+the encoder positions are written back. Events fire at given virtual times (SIGINT or SIGTERM
+to the process, a garbled position file that makes ev3dev2 raise). Nothing really sleeps.
+"""
+import atexit
+import json
+import math
+import os
+import runpy
+import signal
+import sys
+import time
+
+CFG = json.loads(os.environ["BRICK_CONFIG"])
+ROOT = CFG["root"]
+NOW = [0.0]
+MOTORS = []
+EVENTS = sorted(CFG.get("events", []), key=lambda e: e["t"])
+LOG = []  # (t, port, what, value)
+
+
+def _path(m, attr):
+    return os.path.join(ROOT, "tacho-motor", m["dir"], attr)
+
+
+def _take(m, attr):
+    """What the program wrote into attr since the last tick (None: nothing); empties it."""
+    p = _path(m, attr)
+    with open(p) as fh:
+        text = fh.read().strip()
+    if not text:
+        return None
+    with open(p, "w"):
+        pass
+    return text
+
+
+def _write_position(m):
+    # ev3dev2 reads the whole file; a fixed width with leading blanks lets the brick see a
+    # write of the program's (position = 0) over its own text
+    text = "%20d\n" % m["reported"]
+    with open(_path(m, "position"), "w") as fh:
+        fh.write(text)
+    m["text"] = text
+
+
+def _tick():
+    for m in MOTORS:
+        with open(_path(m, "position")) as fh:
+            text = fh.read()
+        if text != m["text"] and not m.get("garbled"):
+            m["offset"] = m["sign"] * m["theta"] - float(text.split()[0])
+            m["reported"] = int(math.floor(m["sign"] * m["theta"] - m["offset"] + 0.5))
+            _write_position(m)
+        for attr in ("polarity", "command", "duty_cycle_sp"):
+            v = _take(m, attr)
+            if v is None:
+                continue
+            LOG.append((NOW[0], m["port"], attr, v))
+            if attr == "polarity":
+                m["polarity"] = v
+            elif attr == "command":
+                m["command"] = v
+                if v in ("stop", "reset"):
+                    m["duty"] = 0
+            else:
+                m["duty"] = int(v)
+    while EVENTS and EVENTS[0]["t"] <= NOW[0] + 1e-12:
+        ev = EVENTS.pop(0)
+        LOG.append((NOW[0], "", "event", ev["kind"]))
+        if ev["kind"] == "garble":
+            for m in MOTORS:
+                if m["port"] == ev.get("port", m["port"]):
+                    m["garbled"] = True
+                    with open(_path(m, "position"), "w") as fh:
+                        fh.write("not a number\n")
+        else:
+            os.kill(os.getpid(), getattr(signal, ev["kind"]))
+
+
+def _advance(dt):
+    for m in MOTORS:
+        running = m["command"] == "run-direct"
+        sign_pol = -1.0 if m["polarity"] == "inversed" else 1.0
+        target = m["km"] * sign_pol * m["duty"] if running else 0.0
+        e = math.exp(-dt / m["tm"])
+        w0 = m["speed"]
+        m["theta"] += target * dt + (w0 - target) * m["tm"] * (1.0 - e)
+        m["speed"] = target + (w0 - target) * e
+        # an encoder counting against the drive (the issue's mirrored motor) flips the sign
+        m["sign"] = sign_pol * (-1.0 if m["reversed"] else 1.0)
+        m["reported"] = int(math.floor(m["sign"] * m["theta"] - m["offset"] + 0.5))
+        if not m.get("garbled"):
+            _write_position(m)
+    NOW[0] += dt
+
+
+def monotonic():
+    _tick()
+    return NOW[0]
+
+
+def sleep(dt):
+    _tick()
+    if dt > 0:
+        _advance(dt)
+    _tick()
+
+
+def _dump():
+    _tick()
+    out = {"now_s": NOW[0], "log": LOG,
+           "motors": {m["port"]: {"command": m["command"], "duty": m["duty"],
+                                  "theta_deg": m["theta"]} for m in MOTORS}}
+    with open(CFG["record"], "w") as fh:
+        json.dump(out, fh)
+
+
+for spec in CFG["motors"]:
+    m = {"port": spec["port"], "dir": spec["dir"], "km": spec["km"], "tm": spec["tm"],
+         "reversed": spec.get("reversed", False), "theta": 0.0, "speed": 0.0, "offset": 0.0,
+         "duty": 0, "command": "", "polarity": "normal", "sign": 1.0, "reported": 0,
+         "text": ""}
+    MOTORS.append(m)
+    _write_position(m)
+atexit.register(_dump)
+
+import ev3dev2  # noqa: E402  (the real python-ev3dev2)
+
+ev3dev2.Device.DEVICE_ROOT_PATH = ROOT
+_set_attribute = ev3dev2.Device._set_attribute
+
+
+def _consumed(self, attribute, name, value):
+    # the kernel consumes each write at once; a file keeps what was written last, so the
+    # brick reads every write before the next one lands on the same file
+    out = _set_attribute(self, attribute, name, value)
+    _tick()
+    return out
+
+
+ev3dev2.Device._set_attribute = _consumed
+time.monotonic = monotonic
+time.time = monotonic
+time.perf_counter = monotonic
+time.sleep = sleep
+sys.argv = sys.argv[1:]
+runpy.run_path(sys.argv[0], run_name="__main__")
+'''
+
+
+@dataclass(frozen=True)
+class BrickRun:
+    """What a program did on the fake brick (:func:`run_on_fake_brick`).
+
+    Attributes
+    ----------
+    returncode : int
+        The program's exit status.
+    stdout, stderr : str
+        What it printed.
+    motors : dict
+        Per port: the last ``command`` the brick received, the ``duty`` it was driving at the
+        end, the motor's angle ``theta_deg``.
+    events : list
+        ``(virtual time s, port, attribute, value)`` of every write the brick received, and
+        the events that fired.
+    now_s : float
+        Virtual time at the end.
+    workdir : Path
+        Where the program ran (its logs are there); the sysfs tree is ``workdir / "sys"``.
+    """
+
+    returncode: int
+    stdout: str
+    stderr: str
+    motors: dict
+    events: list
+    now_s: float
+    workdir: Path
+
+
+def fake_sysfs(root: str | Path, motors: dict[str, str], *, battery_v: float = 8.0) -> Path:
+    """Lay out an ev3dev sysfs tree under ``root``: ``tacho-motor/motorN`` per port (``motors``
+    maps a port letter to its ``driver_name``) and the EV3 battery at ``battery_v``.
+
+    The attribute files get group read-write bits, as on the brick: python-ev3dev2 opens an
+    attribute read-write only when they allow it.
+    """
+    r = Path(root)
+    for n, (port, driver) in enumerate(sorted(motors.items())):
+        d = r / "tacho-motor" / f"motor{n}"
+        d.mkdir(parents=True, exist_ok=True)
+        for attr, text in (("address", f"ev3-ports:out{port}\n"), ("driver_name", driver + "\n"),
+                           ("position", "0\n"), ("command", ""), ("duty_cycle_sp", ""),
+                           ("polarity", ""), ("count_per_rot", "360\n"),
+                           ("max_speed", ("1560\n" if "-m-" in driver else "1050\n"))):
+            (d / attr).write_text(text)
+            os.chmod(d / attr, 0o664)
+    b = r / "power_supply" / "lego-ev3-battery"
+    b.mkdir(parents=True, exist_ok=True)
+    (b / "voltage_now").write_text(f"{round(battery_v * 1e6)}\n")
+    os.chmod(b / "voltage_now", 0o444)
+    return r
+
+
+def run_on_fake_brick(program: str | Path, workdir: str | Path, *,
+                      motors: dict[str, dict] | None = None, battery_v: float = 8.0,
+                      events: list[dict] | None = None, args: tuple[str, ...] = (),
+                      km: float = 7.0, tm_s: float = 0.1, python: str | None = None,
+                      timeout_s: float = 300.0) -> BrickRun:
+    """Run an ev3dev2 program under the real python-ev3dev2 on a fake brick.
+
+    Parameters
+    ----------
+    program : path
+        An exported ev3dev ``control_loop.py`` or ``ident_test.py``.
+    workdir : path
+        Created if needed; holds the sysfs tree (``sys``) and the program's logs.
+    motors : dict, optional
+        Port letter -> ``{"driver": "lego-ev3-l-motor", "reversed": False, "km": 7.0}``
+        (default: large motors on B and C). ``reversed``: the encoder counts against the drive;
+        ``km``: this motor's gain instead of ``km``.
+    battery_v : float
+        The battery voltage the brick reports.
+    events : list of dict, optional
+        ``{"t": virtual s, "kind": "SIGINT" | "SIGTERM" | "garble", "port": "B"}``.
+    km, tm_s : float
+        The motors' speed gain (deg/s per %) and time constant (s).
+
+    Returns
+    -------
+    BrickRun
+    """
+    wd = Path(workdir)
+    wd.mkdir(parents=True, exist_ok=True)
+    motors = motors or {"B": {}, "C": {}}
+    root = fake_sysfs(wd / "sys", {p: m.get("driver", "lego-ev3-l-motor")
+                                   for p, m in motors.items()}, battery_v=battery_v)
+    (wd / "_brick_run.py").write_text(_BRICK.lstrip("\n"))
+    cfg = {"root": str(root), "record": str(wd / "_brick.json"), "events": events or [],
+           "motors": [{"port": p, "dir": f"motor{n}", "km": m.get("km", km), "tm": tm_s,
+                       "reversed": bool(m.get("reversed", False))}
+                      for n, (p, m) in enumerate(sorted(motors.items()))]}
+    env = {**os.environ, "BRICK_CONFIG": json.dumps(cfg), "FAKE_SYS": "1"}
+    env.pop("PYTHONPATH", None)  # the real ev3dev2, not the SIL stand-ins
+    proc = subprocess.run([python or sys.executable, str(wd / "_brick_run.py"),
+                           str(Path(program).resolve()), *args], cwd=wd, env=env,
+                          capture_output=True, text=True, timeout=timeout_s)
+    rec = json.loads((wd / "_brick.json").read_text()) if (wd / "_brick.json").exists() \
+        else {"motors": {}, "log": [], "now_s": float("nan")}
+    return BrickRun(proc.returncode, proc.stdout, proc.stderr, rec["motors"], rec["log"],
+                    rec["now_s"], wd)
 
 
 C_DRIVER = r'''

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -43,6 +43,21 @@ class Kind(StrEnum):
     closed_loop = "closed-loop"
 
 
+class Polarity(StrEnum):
+    """A motor's direction."""
+
+    normal = "normal"
+    inversed = "inversed"
+
+
+class MotorKind(StrEnum):
+    """The motor type a program opens."""
+
+    large = "large"
+    medium = "medium"
+    auto = "auto"
+
+
 class RefKind(StrEnum):
     """The control loop's reference."""
 
@@ -75,6 +90,47 @@ def _read_design(path: Path) -> dict:
     return doc
 
 
+def design_and_run(config: Any, params: Path | None, kind: str, *, given_controller: bool,
+                   reference: Any) -> dict[str, Any]:
+    """The settings of ``simulate --params`` a program carries, or a refusal naming one it
+    cannot carry (the file's key)."""
+    f = config.robot.firmware
+    if not f.integer_command:
+        raise ParameterError("robot.firmware.integer_command", False, "the brick's duty is an "
+                             "integer percent: a program cannot run without the rounding")
+    if config.timing is not None and not config.timing.is_fixed:
+        raise ParameterError("sim.timing", config.timing.describe(), "a program runs on the "
+                             "brick's own clock: remove the timing from the parameter file")
+    out: dict[str, Any] = {"command_limit_pct": f.command_limit_pct,
+                           "sync_kp": config.sync_kp, "sync_ki": config.sync_ki}
+    if config.reference is not None:
+        left, right = config.references()
+        if left != right:
+            raise ParameterError("signals.reference_right", right.kind, "the programs run one "
+                                 "reference on both wheels: give the same reference_left")
+        if reference is not None:
+            raise ParameterError("--reference", reference.value, f"{params} gives the "
+                                 "reference (signals.reference_left): give one of the two")
+        out["reference"] = left
+    if config.test_signal is not None:
+        raise ParameterError("signals.test_left", config.test_signals()[0].kind, "the "
+                             "identification program runs the lab's square wave (--Vm, "
+                             "--SqWaveFreq): remove the test signal from the parameter file")
+    if config.controller_left is not None or config.controller_right is not None:
+        left, right = config.controllers()
+        if given_controller:
+            raise ParameterError("controllers.left", params, "the parameter file gives the "
+                                 "controller: give it there or on the command line, not both")
+        if left != right:
+            raise ParameterError("controllers.right", params, "the programs run one controller "
+                                 "on both wheels: give the same controllers.left")
+        if (left.input == "error") != (kind == "closed-loop"):
+            raise ParameterError("--controller", kind, f"the parameter file's controller is on "
+                                 f"the {left.input}")
+        out["controller"] = left
+    return out
+
+
 @app.command("export")
 @handle_errors
 def export_cmd(
@@ -96,12 +152,40 @@ def export_cmd(
                     "wave / triangle frequency, Hz (1/6 accepted). (default 1/6)")] = None,
     thdot_ref: Annotated[float | None, thdot_ref_opt("Reference speed (triangle) or ramp slope, "
                          "deg/s. (default 210)")] = None,
-    reference: Annotated[RefKind, Opt("--reference", help="Control loop reference: the lab's "
-                         "triangle or a ramp.")] = RefKind.triangle,
-    duration: Annotated[float, Opt("--duration", parser=number, help="Length of the control "
-                        "run and of the identification test, s.")] = 10.0,
-    delay: Annotated[int, Opt("--delay", parser=whole(0, 1), help="Apply the command one "
-                     "sample later (0 or 1), as the simulator's --delay.")] = 0,
+    reference: Annotated[RefKind | None, Opt("--reference", help="Control loop reference: the "
+                         "lab's triangle or a ramp. (default: the parameter file's reference, "
+                         "else triangle)")] = None,
+    duration: Annotated[float | None, Opt("--duration", parser=number, help="Length of the "
+                        "control run and of the identification test, s. (default: the "
+                        "parameter file's sim.duration_s, else 10)")] = None,
+    delay: Annotated[int | None, Opt("--delay", parser=whole(0, 1), help="Apply the command "
+                     "one sample later (0 or 1), as the simulator's --delay. (default: the "
+                     "parameter file's sim.delay_samples, else 0)")] = None,
+    sync: Annotated[str | None, Opt("--sync", help="Wheel synchronisation layer, as simulate's "
+                    "--sync: GAIN (kp, %/deg) or auto. (default: the parameter file's "
+                    "sim.sync_kp / sim.sync_ki, else off)")] = None,
+    left_polarity: Annotated[Polarity, Opt("--left-polarity", help="Direction of the left "
+                             "motor (inversed: a motor mounted mirrored).")] = Polarity.normal,
+    right_polarity: Annotated[Polarity, Opt("--right-polarity", help="Direction of the right "
+                              "motor.")] = Polarity.normal,
+    motor: Annotated[MotorKind, Opt("--motor", help="Motor type the programs open: large, "
+                     "medium, or auto (any tacho motor).")] = MotorKind.large,
+    wheel_diameter: Annotated[float | None, Opt("--wheel-diameter", parser=number, help="Wheel "
+                              "diameter, mm, for the header's distance. (default: twice "
+                              "robot.body.wheel_radius_m)")] = None,
+    start_delay: Annotated[float, Opt("--start-delay", parser=number, help="Countdown before "
+                           "the motors move, s.")] = 3.0,
+    start_button: Annotated[bool, Opt("--start-button", help="Wait for a press of a brick "
+                            "button before the countdown.")] = False,
+    min_battery: Annotated[float, Opt("--min-battery", parser=number, help="Refuse to start "
+                           "below this battery voltage, V (0: no check).")] = 6.5,
+    abort_error: Annotated[float, Opt("--abort-error", parser=number, help="Abort when a "
+                           "wheel's |error| stays above this, deg (0: off).")] = 90.0,
+    abort_command: Annotated[float | None, Opt("--abort-command", parser=number, help="Abort "
+                             "when a wheel's |command| stays at or above this, % (0: off). "
+                             "(default: the command limit)")] = None,
+    abort_after: Annotated[float, Opt("--abort-after", parser=number, help="How long a bound "
+                           "may be exceeded before the abort, s.")] = 0.5,
     left_port: Annotated[str, Opt("--left-port", help="Output port of the left motor.")] = "B",
     right_port: Annotated[str, Opt("--right-port", help="Output port of the right motor.")
                           ] = "C",
@@ -132,7 +216,8 @@ def export_cmd(
     ts_v = _positive("--Ts", ts)
     freq_v = _positive("--SqWaveFreq", freq)
     for opt, v in (("--kc", kc), ("--Km0", km0), ("--Tm0", tm0), ("--To", to), ("--Vm", vm),
-                   ("--ThDotRef", thdot_ref), ("--duration", duration)):
+                   ("--ThDotRef", thdot_ref), ("--duration", duration),
+                   ("--wheel-diameter", wheel_diameter)):
         _positive(opt, v)
     if num is not None and den is None:
         raise ParameterError("--num", num, "needs --den as well")
@@ -148,16 +233,41 @@ def export_cmd(
         if ts_v is None and isinstance(d_ts, (int, float)) and not isinstance(d_ts, bool):
             ts_v = float(d_ts)
     left_port, right_port = left_port.upper(), right_port.upper()
-    config, notes = build_config(params, lab={
+    config, notes = build_config(params, mode=controller.value, lab={
         "km0": km0, "tm0_s": tm0, "to_s": to, "ts_s": ts_v, "vm_pct": vm,
         "sq_wave_freq_hz": freq_v, "thdot_ref_deg_s": thdot_ref},
+        sim={"duration_s": duration, "delay_samples": delay},
         allow_implausible=allow_implausible)
     for n in notes:
         note(n)
+    carried = design_and_run(config, params, controller.value, given_controller=any(
+        v is not None for v in (kc, num_v, den_v, family)), reference=reference)
+    if sync is not None:
+        from ev3drive.validate.straight import sync_gain
+
+        kp, _ = sync_gain(sync, config.replace(mode="closed-loop"))
+        carried["sync_kp"], carried["sync_ki"] = kp, 0.0
+    file_ctrl = carried.pop("controller", None)
+    ref = carried.pop("reference", None)
     spec = build_spec(controller=controller.value, kc=kc, num=num_v, den=den_v,
-                      lab=config.lab, reference=reference.value, family=family,
-                      left_port=left_port, right_port=right_port, duration_s=duration,
-                      ident_duration_s=duration, delay_samples=delay)
+                      lab=config.lab, reference=ref if ref is not None
+                      else (reference or RefKind.triangle).value, family=family,
+                      left_port=left_port, right_port=right_port,
+                      duration_s=config.duration_s, ident_duration_s=config.duration_s,
+                      delay_samples=config.delay_samples,
+                      left_polarity=left_polarity.value, right_polarity=right_polarity.value,
+                      motor=motor.value, wheel_diameter_mm=wheel_diameter if wheel_diameter
+                      is not None else 2000.0 * config.robot.body.wheel_radius_m,
+                      start_delay_s=start_delay, start_button=start_button,
+                      min_battery_v=min_battery, abort_error_deg=abort_error,
+                      abort_command_pct=abort_command, abort_after_s=abort_after, **carried)
+    if file_ctrl is not None:
+        import dataclasses
+
+        spec = dataclasses.replace(spec, controller=file_ctrl, design={
+            "name": f"the parameter file's controller on the {file_ctrl.input}",
+            "method": f"coefficients as given in {params}",
+            "num": list(file_ctrl.num), "den": list(file_ctrl.den), "Ts": config.lab.ts_s})
     paths = write_programs(spec, target.value, out_dir)
     if json_out:
         manifest = json.loads((out_dir / MANIFEST).read_text())
