@@ -17,7 +17,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ev3drive.errors import ParameterError
-from ev3drive.model.controllers import discrete_tf, open_loop_inverse, proportional
+from ev3drive.model.controllers import discrete_tf, open_loop_inverse, proportional, round_half_away
 from ev3drive.model.loop import SampledLoop, triangle_reference
 
 CASES = [(4.0, 7.0, 0.1, 0.005, 0), (3.5, 6.95, 0.095, 0.005, 0), (10.0, 7.5, 0.08, 0.01, 1),
@@ -245,7 +245,7 @@ def _quantised_in_python(loop: SampledLoop, ref: np.ndarray, res: float, integer
             if k + dl < nk:
                 c = u[k]
                 if integer and math.isfinite(c):
-                    c = math.copysign(math.floor(abs(c) + 0.5), c)
+                    c = round_half_away(c)  # the firmware's rounding, exact for every double
                 v[k + dl] = c
     return u, y
 

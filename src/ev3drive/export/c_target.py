@@ -137,7 +137,12 @@ double ev3_ctrl_step(ev3_ctrl *c, double x, double r)
 
 double ev3_round_half_away(double x)
 {
-    return copysign(floor(fabs(x) + 0.5), x);
+    /* exact for every double (floor(|x| + 0.5) rounds 0.49999999999999994 up): the operations
+     * of ev3drive.model.controllers.round_half_away */
+    double a = fabs(x), f = fmod(a, 1.0), r = a - f;
+    if (f >= 0.5)
+        r += 1.0;
+    return copysign(r, x);
 }
 
 double ev3_saturate(double x)
@@ -481,8 +486,20 @@ def _cols(names: tuple[str, ...]) -> str:
 
 def c_programs(spec: ExportSpec) -> dict[str, str]:
     """The C target's files, name -> text."""
+    import math
+
+    from ev3drive.errors import ParameterError
+
     c = spec.controller
     ref, test = spec.reference, spec.test_signal
+    # what the C programs do not carry yet is refused, never dropped
+    if spec.sync_kp or spec.sync_ki:
+        raise ParameterError("--sync", spec.sync_kp, "the c target has no synchronisation "
+                             "layer yet: export it for pybricks or ev3dev")
+    if ref.kind not in ("triangle", "ramp") or math.isfinite(ref.hold_s):
+        raise ParameterError("signals.reference_left", ref.kind, "the c target runs a "
+                             "triangle or a ramp without a hold: export this reference for "
+                             "pybricks or ev3dev")
     comment = _comment(spec, "C controller core")
     consts = dict(
         nb=len(c.num), na=len(c.den), nf=len(c.ff_num),
