@@ -572,7 +572,7 @@ def run_on_fake_brick(program: str | Path, workdir: str | Path, *,
     -------
     BrickRun
     """
-    wd = Path(workdir)
+    wd = Path(workdir).resolve()  # the program runs there: its own paths must not be relative
     wd.mkdir(parents=True, exist_ok=True)
     motors = motors or {"B": {}, "C": {}}
     root = fake_sysfs(wd / "sys", {p: m.get("driver", "lego-ev3-l-motor")

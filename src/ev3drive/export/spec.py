@@ -333,8 +333,10 @@ def build_spec(*, controller: str = "closed-loop", kc: float | None = None,
         A discrete transfer function in powers of z^-1 instead of the lab's controller.
     lab : LabParams, optional
         The lab's parameters (Ts, Vm, SqWaveFreq, ThDotRef, Km0, Tm0, To, Kc).
-    reference : {"triangle", "ramp"} or Signal
-        The control loop's reference: the lab's triangle (ThDotRef, SqWaveFreq), a ramp, or
+    reference : {"triangle", "triangle-hold", "ramp"} or Signal
+        The control loop's reference: the lab's triangle (ThDotRef, SqWaveFreq), the triangle
+        run of ``verify`` (two periods, then held still: a log of it judges spec 1 as well;
+        :func:`ev3drive.validate.verify.triangle_run`, its length too), a ramp, or
         any :class:`~ev3drive.model.signals.Signal` (a parameter file's reference).
     ramp_slope_deg_s : float, optional
         Slope of the ramp (default ThDotRef).
@@ -405,8 +407,13 @@ def build_spec(*, controller: str = "closed-loop", kc: float | None = None,
         ref = triangle_wave(lab.thdot_ref_deg_s, lab.sq_wave_freq_hz)
     elif reference == "ramp":
         ref = ramp(lab.thdot_ref_deg_s if ramp_slope_deg_s is None else ramp_slope_deg_s)
+    elif reference == "triangle-hold":
+        from ev3drive.validate.verify import triangle_run
+
+        ref, _ = triangle_run(lab)
     else:
-        raise ParameterError("--reference", reference, "must be 'triangle' or 'ramp'")
+        raise ParameterError("--reference", reference, "must be 'triangle', 'triangle-hold' "
+                             "or 'ramp'")
     test = square_wave(lab.vm_pct, lab.sq_wave_freq_hz)
     return ExportSpec(controller=ctrl, lab=lab, reference=ref, test_signal=test, design=design,
                       version=versions()["ev3drive"], **kw)

@@ -36,7 +36,7 @@ from ev3drive.model.controllers import (
     proportional,
 )
 from ev3drive.model.params import FeedbackSpecs, LabParams, RobotParams
-from ev3drive.model.signals import ramp, triangle_wave
+from ev3drive.model.signals import Signal, ramp, triangle_wave
 from ev3drive.sim.config import SimConfig
 from ev3drive.sim.engine import SUMMARY
 from ev3drive.sim.results import SimResult
@@ -76,6 +76,7 @@ __all__ = [
     "verify",
     "verify_robustness",
     "sample_robots",
+    "triangle_run",
 ]
 
 ControllerKind = Literal["open-loop", "closed-loop"]
@@ -187,23 +188,31 @@ def make_controller(kind: ControllerKind, lab: LabParams, *, kc: float | None = 
     return open_loop_inverse(lab.km0, lab.tm0_s, lab.to_s, lab.ts_s)
 
 
+def triangle_run(lab: LabParams) -> tuple[Signal, float]:
+    """The reference and length, s, of the triangle run specs 1 and 3 are judged on.
+
+    The lab's triangle (ThDotRef, SqWaveFreq) for
+    :data:`~ev3drive.specs.judge.TRIANGLE_PERIODS` periods, then held still for
+    :data:`~ev3drive.specs.judge.HOLD_S` s, both rounded to whole samples of ``lab.ts_s``
+    (``export --reference triangle-hold`` runs it on the brick).
+    """
+    n_tri = round(TRIANGLE_PERIODS * (1.0 / lab.sq_wave_freq_hz) / lab.ts_s)
+    n_hold = round(HOLD_S / lab.ts_s)
+    return (triangle_wave(lab.thdot_ref_deg_s, lab.sq_wave_freq_hz, hold_s=n_tri * lab.ts_s),
+            (n_tri + n_hold) * lab.ts_s)
+
+
 def _configs(kind: ControllerKind, controller: DiscreteController, robot: RobotParams,
              lab: LabParams, delay_samples: int, disturbance: bool,
              timing: Timing | None = None, sync: tuple[float, float] = (0.0, 0.0)
              ) -> tuple[SimConfig, SimConfig]:
     mode = "open-loop" if kind == "open-loop" else "closed-loop"
-    period = 1.0 / lab.sq_wave_freq_hz
     common = dict(mode=mode, robot=robot, lab=lab, delay_samples=delay_samples,
                   disturbance=disturbance, controller_left=controller,
                   controller_right=controller, timing=timing, sync_kp=float(sync[0]),
                   sync_ki=float(sync[1]))
-    n_tri = round(TRIANGLE_PERIODS * period / lab.ts_s)
-    n_hold = round(HOLD_S / lab.ts_s)
-    t_hold = n_tri * lab.ts_s
-    end = (n_tri + n_hold) * lab.ts_s
-    tri = SimConfig(**common, duration_s=end,
-                    reference=triangle_wave(lab.thdot_ref_deg_s, lab.sq_wave_freq_hz,
-                                            hold_s=t_hold),
+    reference, end = triangle_run(lab)
+    tri = SimConfig(**common, duration_s=end, reference=reference,
                     error_window_start_s=TRIANGLE_WINDOW_S,
                     settle_window_start_s=end - SETTLE_S)
     rmp = SimConfig(**common, duration_s=RAMP_DURATION_S, reference=ramp(lab.thdot_ref_deg_s),

@@ -62,6 +62,7 @@ class RefKind(StrEnum):
     """The control loop's reference."""
 
     triangle = "triangle"
+    triangle_hold = "triangle-hold"
     ramp = "ramp"
 
 
@@ -131,6 +132,21 @@ def design_and_run(config: Any, params: Path | None, kind: str, *, given_control
     return out
 
 
+def _triangle_hold_length(ts: float | None, freq: float | None, params: Path | None
+                          ) -> float | None:
+    """The length of verify's triangle run at the given Ts and SqWaveFreq (None: a parameter
+    file's sim.duration_s, or the default when the file has none, stays as it is)."""
+    if params is not None:
+        return None
+    from ev3drive.model.params import LabParams
+    from ev3drive.validate.verify import triangle_run
+
+    lab = LabParams()
+    lab = LabParams(ts_s=ts if ts is not None else lab.ts_s,
+                    sq_wave_freq_hz=freq if freq is not None else lab.sq_wave_freq_hz)
+    return triangle_run(lab)[1]
+
+
 @app.command("export")
 @handle_errors
 def export_cmd(
@@ -153,8 +169,10 @@ def export_cmd(
     thdot_ref: Annotated[float | None, thdot_ref_opt("Reference speed (triangle) or ramp slope, "
                          "deg/s. (default 210)")] = None,
     reference: Annotated[RefKind | None, Opt("--reference", help="Control loop reference: the "
-                         "lab's triangle or a ramp. (default: the parameter file's reference, "
-                         "else triangle)")] = None,
+                         "lab's triangle, triangle-hold (verify's run: two periods, then held "
+                         "still; --duration defaults to its length, so `verify --log` judges "
+                         "all three specs) or a ramp. (default: the parameter file's "
+                         "reference, else triangle)")] = None,
     duration: Annotated[float | None, Opt("--duration", parser=number, help="Length of the "
                         "control run and of the identification test, s. (default: the "
                         "parameter file's sim.duration_s, else 10)")] = None,
@@ -233,6 +251,8 @@ def export_cmd(
         if ts_v is None and isinstance(d_ts, (int, float)) and not isinstance(d_ts, bool):
             ts_v = float(d_ts)
     left_port, right_port = left_port.upper(), right_port.upper()
+    if reference is RefKind.triangle_hold and duration is None:
+        duration = _triangle_hold_length(ts_v, freq_v, params)
     config, notes = build_config(params, mode=controller.value, lab={
         "km0": km0, "tm0_s": tm0, "to_s": to, "ts_s": ts_v, "vm_pct": vm,
         "sq_wave_freq_hz": freq_v, "thdot_ref_deg_s": thdot_ref},
@@ -240,6 +260,15 @@ def export_cmd(
         allow_implausible=allow_implausible)
     for n in notes:
         note(n)
+    if reference is RefKind.triangle_hold:
+        from ev3drive.specs.judge import HOLD_S
+        from ev3drive.validate.verify import triangle_run
+
+        need = triangle_run(config.lab)[1]
+        if config.duration_s < need - 1e-9:
+            note(f"the run of {config.duration_s:g} s ends before the hold of triangle-hold has "
+                 f"lasted its {HOLD_S:g} s: `verify --log` cannot judge spec 1 (give --duration "
+                 f"{need:g})")
     carried = design_and_run(config, params, controller.value, given_controller=any(
         v is not None for v in (kc, num_v, den_v, family)), reference=reference)
     if sync is not None:

@@ -120,6 +120,12 @@ def verify_cmd(
                     "(the design rule for this controller over the handout's box). The "
                     "checks run with it; the triangle run without it is shown beside (and "
                     "with --out drawn in verify_sync_xy.png).")] = None,
+    log: Annotated[Path | None, Opt("--log", help="Judge a real run: the control.csv an "
+                   "exported control_loop wrote (the specs its reference allows, loop-time "
+                   "statistics, and the simulation of the same controller beside it).")] = None,
+    export: Annotated[Path | None, Opt("--export", help="With --log: the program's "
+                      "export.json (or its folder). (default: export.json beside the log)")
+                      ] = None,
 ) -> None:
     """Run a controller on the detailed nonlinear robot and check: stable (bounded error),
     ramp error < 5 % of ThDotRef x 1 s, no saturation on the 210 deg/s, 1/6 Hz triangle.
@@ -128,6 +134,23 @@ def verify_cmd(
     spec fails (2 on bad input)."""
     from ev3drive.validate.verify import make_controller, verify, verify_robustness
 
+    if log is not None or export is not None:
+        from ev3drive.apps.cli.verify_log import refuse_with_log, verify_log
+
+        if log is None:
+            raise ParameterError("--export", export, "needs --log (the run to judge)")
+        refuse_with_log({"--kc": kc, "--num": num, "--den": den, "--Km0": km0, "--Tm0": tm0,
+                         "--To": to, "--delay": delay, "--sync": sync,
+                         "--disturbance": disturbance, "--robots": robots, "--timing": timing,
+                         "--epsilon": epsilon})
+        config, notes = build_config(params, lab={"ts_s": ts},
+                                     allow_implausible=allow_implausible,
+                                     preset=preset_name(preset))
+        for n in notes:
+            note(n)
+        verify_log(log, export=export, config=config, json_out=json_out,
+                   out_path=check_out_dir("--out", out) if out is not None else None)
+        return
     cert_opts = {"--delta": delta, "--bound": bound, "--dry-run": dry_run or None,
                  "--workers": workers, "--scheduler": scheduler, "--store": store,
                  "--chunk-size": chunk_size, "--population": population}
