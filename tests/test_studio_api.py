@@ -670,8 +670,9 @@ def test_timing_check_is_verify_under_the_schedule_beside_fixed_ts(srv):
     sch = jit["schedule"]
     assert sch["describe"] == "jitter:6,1,0.01,150 (seed 0)"
     # the same statistics `ev3drive verify --timing jitter:6,1,0.01,150 --seed 0` prints
+    # (passes of 6 ms at Ts = 5 ms: the program runs every other sample)
     assert (sch["n_intervals"], sch["median_interval_ms"], sch["max_interval_ms"]) == (
-        2053, 5.98, 150.0)
+        1375, 10.0, 150.0)
     assert len(jit["timed"]["triangle"]["t"]) == len(jit["timed"]["triangle"]["robot_left"])
     assert jit["timed"]["triangle"]["t"][1] != jit["fixed"]["triangle"]["t"][1]
 

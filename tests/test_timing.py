@@ -21,7 +21,7 @@ from ev3drive.ident.response import simulate_model
 from ev3drive.sim.config import SimConfig
 from ev3drive.sim.engine import CHANNELS
 from ev3drive.sim.run import simulate, simulate_batch
-from ev3drive.sim.timing import MIN_INTERVAL_S, Timing, parse_timing
+from ev3drive.sim.timing import Timing, grid_samples, parse_timing
 
 LOG = Path(__file__).parent / "data" / "real_logs" / "ev3dev_sine_1pi.txt"
 runner = CliRunner()
@@ -47,22 +47,38 @@ def test_fixed_timing_is_bit_identical_to_no_timing() -> None:
 
 
 def test_jitter_schedule_is_seeded_with_its_distribution_and_gaps() -> None:
+    # passes of 6 +/- 1 ms at Ts = 5 ms: most overrun and skip one grid sample (10 ms), the
+    # short ones keep time (5 ms), a 150 ms gap skips 29 (the programs' rule: no catch-up)
     tj = parse_timing(JITTER, seed=0)
     t = tj.sample_times(0.005, 10.0)
-    dt = np.diff(t)
-    assert t.size == 1360 and t[0] == 0.0 and t[-1] <= 10.0
-    assert round(float(np.median(dt)) * 1e3, 3) == 5.978  # mean 6 ms, sd 1 ms
-    assert int(np.count_nonzero(np.isclose(dt, 0.150))) == 13  # 1 % gaps of 150 ms
-    assert dt.min() >= MIN_INTERVAL_S
+    k = np.round(t / 0.005).astype(int)
+    assert _same(t, k * 0.005)  # every instant on the grid, as the program's k * TS
+    steps = np.diff(k)
+    assert t.size == 968 and t[0] == 0.0 and t[-1] <= 10.0
+    assert sorted(set(steps.tolist())) == [1, 2, 30]
+    assert int(np.median(steps)) == 2 and int(np.count_nonzero(steps == 30)) == 8
     assert _same(t, parse_timing(JITTER, seed=0).sample_times(0.005, 10.0))
     assert not _same(t[:50], parse_timing(JITTER, seed=1).sample_times(0.005, 10.0)[:50])
 
 
-def test_replay_cycles_the_log_intervals() -> None:
+def test_replay_cycles_the_log_intervals_as_pass_durations() -> None:
     tr = Timing.replay([0.0, 0.004, 0.010, 0.015], source="x")
     assert tr.intervals_s == pytest.approx((0.004, 0.006, 0.005))
+    # 4 ms: on time; 6 ms: overruns sample 2, skipped; 5 ms: ends on the deadline, on time
     np.testing.assert_allclose(tr.sample_times(0.005, 0.04),
-                               [0, 0.004, 0.010, 0.015, 0.019, 0.025, 0.030, 0.034, 0.040])
+                               [0, 0.005, 0.015, 0.020, 0.025, 0.035, 0.040])
+    assert grid_samples([0.004, 0.006, 0.005, 0.0151, 0.001], 0.005, 9).tolist() == [
+        0, 1, 3, 4, 8, 9]
+
+
+def test_a_programs_own_log_replays_its_own_samples() -> None:
+    # start-to-start intervals of a program's log are whole multiples of Ts (ms-rounded or a
+    # float sum): the replay runs the samples it ran
+    k = np.array([0, 1, 2, 4, 5, 9, 10, 11])
+    for stamps in (k * 0.005, np.round(k * 5.0) / 1000.0,
+                   np.cumsum(np.r_[0, np.diff(k) * 0.005])):
+        got = Timing.replay(stamps).sample_times(0.005, 0.055)
+        assert np.round(got / 0.005).astype(int).tolist() == k.tolist()
 
 
 def test_uniform_replay_matches_fixed_timing() -> None:
@@ -77,14 +93,15 @@ def test_uniform_replay_matches_fixed_timing() -> None:
 def test_jittered_run_holds_the_command_through_gaps_exactly() -> None:
     cfg = SimConfig.lab_run("closed-loop").replace(timing=parse_timing(JITTER, seed=0))
     r = simulate(cfg)
-    assert r.time_s.size == 1360 and float(np.diff(r.time_s).max()) == pytest.approx(0.150)
+    assert r.time_s.size == 968 and float(np.diff(r.time_s).max()) == pytest.approx(0.150)
     # the green model block over the same instants, exact ZOH of the applied command
     u = r.traces[:, CHANNELS.index("command_left_pct")]
     exact = simulate_model(r.time_s, u, cfg.lab.km, cfg.lab.tm_s)
     assert float(np.max(np.abs(exact - r.traces[:, CHANNELS.index("model_angle_left_deg")]))
                  ) < 1e-9
-    # 150 ms gaps (30 Ts) cost the loop: 21.69 deg peak error against 20.40 at fixed Ts
-    assert round(r.summary["max_abs_error_left_deg"], 2) == 21.69
+    # passes of 6 ms (every other sample) and 150 ms gaps (30 Ts) cost the loop: 32.40 deg
+    # peak error against 20.40 at fixed Ts
+    assert round(r.summary["max_abs_error_left_deg"], 2) == 32.40
     assert round(simulate(SimConfig.lab_run("closed-loop")).summary[
         "max_abs_error_left_deg"], 2) == 20.40
     assert cfg.to_dict()["sim"]["timing"]["gap_ms"] == 150.0
@@ -105,15 +122,21 @@ def test_bad_timing_text_names_the_option(text: str, match: str) -> None:
 
 
 def test_verify_timing_jitter_and_replay(tmp_path: Path) -> None:
+    # passes of 6 ms at Ts = 5 ms run every other sample, and a 150 ms gap on a moving
+    # reference asks for more than 100 %: Kc = 4 fails spec 3 under on-brick timing
     r = runner.invoke(app, ["verify", "--timing", JITTER, "--json"])
-    assert r.exit_code == 0, r.output
+    assert r.exit_code == 1, r.output
     doc = json.loads(r.stdout)
-    assert doc["passed"] is True and doc["timing"]["kind"] == "jitter"
+    assert doc["passed"] is False and doc["timing"]["kind"] == "jitter"
+    assert {c["spec"] for c in doc["checks"] if not c["passed"]} == {"no_saturation"}
     assert doc["timing"]["max_interval_ms"] == pytest.approx(150.0)
+    assert doc["timing"]["median_interval_ms"] == pytest.approx(10.0)
     r = runner.invoke(app, ["verify", "--timing", f"replay:{LOG}", "--json"])
     assert r.exit_code == 0, r.output
     tim = json.loads(r.stdout)["timing"]
-    assert tim["n_intervals"] == 2727 and round(tim["max_interval_ms"], 1) == 27.5
+    # the log's 5.44 ms median pass overruns 5 ms: the program runs every other sample; its
+    # longest, 27.5 ms, ends inside the sixth grid interval
+    assert tim["n_intervals"] == 1825 and round(tim["max_interval_ms"], 1) == 30.0
     r = runner.invoke(app, ["verify"])
     assert r.exit_code == 0 and "timing: fixed: 3000 intervals, median 5.00 ms" in r.stdout
 
@@ -124,7 +147,7 @@ def test_verify_fails_under_long_frequent_gaps(tmp_path: Path) -> None:
     assert r.exit_code == 1, r.output
     doc = json.loads(r.stdout)
     assert doc["passed"] is False
-    assert [c["passed"] for c in doc["checks"] if c["spec"] == "stable"] == [False, False]
+    assert [c["passed"] for c in doc["checks"] if c["spec"] == "stable"] == [True, False]
 
 
 def test_verify_bad_timing_exits_2_and_writes_nothing(tmp_path: Path) -> None:
@@ -221,18 +244,16 @@ def test_sync_integral_sums_the_actual_intervals_under_jitter() -> None:
     assert float(np.max(np.abs(actual - nominal))) > 1.0  # the old law is told apart
 
 
-#: RMS heading, deg, over 10 s of the lab's closed-loop run with pushes, Kc 3, sync kp 1.5,
-#: ki 3, under jitter:8,2,0,0 with seeds 0-9, when the integral summed e_d Ts (nominal; measured
-#: at commit b6ba679, before it summed the actual intervals). At fixed Ts the run gives 0.3638.
-NOMINAL_RMS_HEADING_DEG = [0.3715, 0.3945, 0.3779, 0.3823, 0.386, 0.3845, 0.3865, 0.3697,
-                           0.3822, 0.3861]
-
-
-def test_heading_error_under_jitter_is_no_worse_than_with_the_nominal_integral() -> None:
+def test_heading_error_under_jitter_stays_near_fixed_timing() -> None:
+    # passes of 8 +/- 2 ms at Ts = 5 ms: the program runs every second or third sample; the
+    # synchronisation layer's integral over the actual intervals keeps the heading's RMS over
+    # 10 s of the lab's run with pushes (Kc 3, sync kp 1.5, ki 3) within 7 % of fixed Ts's,
+    # seeds 0-9 (the values measured with the skip-after-overrun schedule)
     rms = [float(np.sqrt(np.mean(_sync_run(parse_timing("jitter:8,2,0,0", seed=s)).heading_deg
                                  ** 2))) for s in range(10)]
-    assert all(a <= n for a, n in zip(rms, NOMINAL_RMS_HEADING_DEG, strict=True))
-    assert [round(v, 4) for v in rms] == [0.3671, 0.3843, 0.3756, 0.3767, 0.3761, 0.379, 0.3768,
-                                          0.3635, 0.3694, 0.3723]
     fixed = _sync_run(None).heading_deg
-    assert round(float(np.sqrt(np.mean(fixed ** 2))), 4) == 0.3638
+    base = float(np.sqrt(np.mean(fixed ** 2)))
+    assert round(base, 4) == 0.3638
+    assert all(base < a < 1.07 * base for a in rms)
+    assert [round(v, 4) for v in rms] == [0.3753, 0.3759, 0.3882, 0.3687, 0.3656, 0.3828, 0.3801,
+                                          0.3885, 0.3733, 0.3796]

@@ -43,7 +43,8 @@ __all__ = ["DESIGN_VM_PCT", "DESIGN_FREQ_HZ", "ON_BRICK_TIMING", "STAGES", "Work
            "run_workshop"]
 
 #: On-brick loop timing the feedback design is checked under (issue 13): Python loops on the
-#: brick run at 4-8 ms with gaps of 100-200 ms; intervals 6 +/- 1 ms, 1 % of them 150 ms gaps.
+#: brick run at 4-8 ms with gaps of 100-200 ms; passes of 6 +/- 1 ms, 1 % of them 150 ms gaps
+#: (a pass that overruns Ts skips to the next grid sample, as the exported programs do).
 ON_BRICK_TIMING = {"mean_ms": 6.0, "sd_ms": 1.0, "gap_prob": 0.01, "gap_ms": 150.0}
 DESIGN_VM_PCT: tuple[float, ...] = (20.0, 30.0, 40.0, 50.0, 60.0)
 DESIGN_FREQ_HZ: tuple[float, ...] = (1 / 12, 1 / 6, 1 / 3)

@@ -8,9 +8,9 @@ difference mode sees the controller ``C + 2 C_s`` while the common mode (the for
 is untouched when the motors are equal. Under a timing model (:mod:`ev3drive.sim.timing`) the
 engine's running integral sums ``e_d`` times the actual interval since the last sample, as a
 program on the brick that reads its clock does, rather than the nominal Ts (the design below
-stays at the nominal Ts). With pushes and 8 +/- 2 ms loop intervals the RMS heading error over
-10 s is 0.3635-0.3843 deg against 0.3697-0.3945 deg with the nominal Ts, and 0.3638 at fixed Ts
-(``tests/test_timing.py``, seeds 0-9).
+stays at the nominal Ts). With pushes and loop passes of 8 +/- 2 ms (the program then runs every
+second or third sample) the RMS heading error over 10 s is 0.3656-0.3885 deg, against 0.3638 at
+fixed Ts (``tests/test_timing.py``, seeds 0-9).
 
 :func:`design_sync` places ``kp`` by the rule: the difference loop ``C + 2 kp`` keeps the
 stability headroom over the box of at least ``stability_headroom``, and ``kp`` is the largest

@@ -39,8 +39,12 @@ import os
 with open(os.environ["SIL_REPLAY"]) as _fh:
     REPLAY = json.load(_fh)  # port letter -> list of angles (deg)
 READ_COST_NS = int(round(float(os.environ.get("SIL_READ_COST_S", "0")) * 1e9))
+# per-read costs, s, cycled over every angle read of any port (overrides READ_COST_NS)
+COSTS_NS = [int(round(float(c) * 1e9)) for c in json.loads(os.environ.get("SIL_READ_COSTS_S",
+                                                                          "[]"))]
 NOW_NS = [0]
 READS = {}
+N_READS = [0]
 WRITES = {}  # port -> list of (reads so far, value)
 
 
@@ -60,7 +64,8 @@ def read_angle(port, offset):
         raise RuntimeError("SIL: port %s read %d times, only %d angles to replay"
                            % (port, n + 1, len(seq)))
     READS[port] = n + 1
-    NOW_NS[0] += READ_COST_NS
+    NOW_NS[0] += COSTS_NS[N_READS[0] % len(COSTS_NS)] if COSTS_NS else READ_COST_NS
+    N_READS[0] += 1
     return int(seq[n]) + offset
 
 
@@ -281,7 +286,8 @@ def write_stubs(directory: str | Path) -> Path:
 
 def run_python_program(program: str | Path, angles_deg: np.ndarray, workdir: str | Path, *,
                        ports: tuple[str, str] = ("B", "C"), read_cost_s: float = 0.0,
-                       python: str | None = None, timeout_s: float = 120.0) -> SilRun:
+                       read_costs_s: tuple[float, ...] = (), python: str | None = None,
+                       timeout_s: float = 120.0) -> SilRun:
     """Run a generated Python program with replayed encoder angles.
 
     Parameters
@@ -296,6 +302,10 @@ def run_python_program(program: str | Path, angles_deg: np.ndarray, workdir: str
         Ports of the left and right motor.
     read_cost_s : float
         Virtual time each angle read takes (to exercise overrun detection).
+    read_costs_s : tuple of float
+        Virtual time of each angle read in turn (of either port, cycled), instead of
+        ``read_cost_s``: a pass of the control loop reads left then right, so pass ``i`` takes
+        ``read_costs_s[2 i] + read_costs_s[2 i + 1]`` (cycled).
     python : str, optional
         Interpreter (default: this one).
 
@@ -311,7 +321,8 @@ def run_python_program(program: str | Path, angles_deg: np.ndarray, workdir: str
     replay = {ports[0]: [int(v) for v in a[:, 0]], ports[1]: [int(v) for v in a[:, 1]]}
     (wd / "_replay.json").write_text(json.dumps(replay))
     env = {**os.environ, "PYTHONPATH": str(stubs), "SIL_REPLAY": str(wd / "_replay.json"),
-           "SIL_RECORD": str(wd / "_record.json"), "SIL_READ_COST_S": repr(read_cost_s)}
+           "SIL_RECORD": str(wd / "_record.json"), "SIL_READ_COST_S": repr(read_cost_s),
+           "SIL_READ_COSTS_S": json.dumps([float(c) for c in read_costs_s])}
     proc = subprocess.run([python or sys.executable, str(stubs / "_sil_run.py"),
                            str(Path(program).resolve())], cwd=wd, env=env, capture_output=True,
                           text=True, timeout=timeout_s)

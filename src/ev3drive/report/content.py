@@ -405,7 +405,7 @@ def _on_brick_sentence(s: Sources) -> str:
                                         checks[i]["measured"] or 0.0))
 
     tm = (*base, "timing")
-    when = (f" Under on-brick timing on the detailed robot (loop intervals of "
+    when = (f" Under on-brick timing on the detailed robot (loop passes of "
             f"{s.num(*tm, 'mean_ms', unit='ms', digits=2)} $\\pm$ "
             f"{s.num(*tm, 'sd_ms', unit='ms', digits=1)}, "
             f"{s.num(*tm, 'gap_prob', unit='%', scale=100, digits=1)} of them "

@@ -1,18 +1,27 @@
 """When the controller runs: fixed Ts, seeded jitter with gaps, or a real log's sample times.
 
 The simulator's controller runs at sample instants ``t_0 = 0 < t_1 < ...`` and holds its command
-in between (:mod:`ev3drive.sim.engine`). On the brick those instants are not ``k Ts``: issue 13
-reports Python loops on the brick at 4-8 ms a pass with stalls of 100-200 ms, and the ev3dev sine
-log of ``tests/data/real_logs`` has a median interval of 5.44 ms and a longest of 27.5 ms
-(``ev3drive verify --timing replay:tests/data/real_logs/ev3dev_sine_1pi.txt``). A
-:class:`Timing` says which instants a run uses:
+in between (:mod:`ev3drive.sim.engine`). On the brick a loop pass does not always fit in Ts:
+issue 13 reports Python loops on the brick at 4-8 ms a pass with stalls of 100-200 ms, and the
+ev3dev sine log of ``tests/data/real_logs`` has a median interval of 5.44 ms and a longest of
+27.5 ms (``ev3drive verify --timing replay:tests/data/real_logs/ev3dev_sine_1pi.txt``). A
+:class:`Timing` says how long each pass of the loop takes:
 
-* ``fixed`` (the default): ``t_k = k Ts``, bit for bit today's runs;
-* ``jitter``: intervals drawn from a normal distribution (mean, standard deviation, truncated
-  below at :data:`MIN_INTERVAL_S`), each replaced with probability ``gap_prob`` by a gap of
-  ``gap_ms``; a seed makes the schedule reproducible (numpy PCG64);
+* ``fixed`` (the default): every pass fits in Ts, ``t_k = k Ts``, bit for bit today's runs;
+* ``jitter``: pass durations drawn from a normal distribution (mean, standard deviation,
+  truncated below at :data:`MIN_INTERVAL_S`), each replaced with probability ``gap_prob`` by a
+  gap of ``gap_ms``; a seed makes the schedule reproducible (numpy PCG64);
 * ``replay``: the intervals between the time stamps of a real log, repeated from its start if
-  the run is longer than the log.
+  the run is longer than the log (a free-running loop's intervals are its pass durations; an
+  exported program's are whole multiples of Ts, which replay its own samples).
+
+The instants are what the exported programs (:mod:`ev3drive.export.python_targets`) do with
+those durations: sample ``k`` starts at its grid instant ``k Ts`` (the program waits for it),
+evaluates the reference at ``k Ts`` and applies its command; when the pass ends after the next
+grid instant the program does not catch up: it skips to the first grid sample not yet begun,
+``ceil(end / Ts)`` (a pass ending within :data:`DEADLINE_TOL_S` of a grid instant counts as
+on time: the rounding of a log's clock). So every instant is ``k Ts`` for the ``k`` the program
+runs, and a late pass costs the samples it skips (:func:`grid_samples`).
 
 In a parameter file or a run's sidecar the schedule is the ``sim.timing`` table
 (:meth:`Timing.to_params`, read back by :meth:`Timing.from_params` through the schema): a
@@ -34,13 +43,55 @@ import numpy as np
 
 from ev3drive.errors import ParameterError, check_positive
 
-__all__ = ["Timing", "parse_timing", "TIMING_KINDS", "MIN_INTERVAL_S", "MAX_SAMPLES"]
+__all__ = ["Timing", "parse_timing", "grid_samples", "TIMING_KINDS", "MIN_INTERVAL_S",
+           "MAX_SAMPLES", "DEADLINE_TOL_S"]
 
 TIMING_KINDS = ("fixed", "jitter", "replay")
 #: Shortest controller interval a jittered schedule draws, s (a loop pass cannot take 0 s).
 MIN_INTERVAL_S = 0.5e-3
 #: Most sample instants a schedule may hold (a run of 10 minutes at 1 ms).
 MAX_SAMPLES = 600_000
+#: A pass that ends within this long after a grid instant is on time, s (a log's time stamps
+#: are rounded: whole ms on Pybricks, a float sum on ev3dev2).
+DEADLINE_TOL_S = 1e-6
+
+
+def grid_samples(durations_s: Any, ts_s: float, n_max: int) -> np.ndarray:
+    """The grid samples an exported program runs when its passes take ``durations_s``.
+
+    Sample ``k`` starts at ``k Ts``; its pass ends at ``k Ts + d``; the next sample is ``k + 1``
+    when that is before ``(k + 1) Ts`` (within :data:`DEADLINE_TOL_S`), else the first grid
+    sample not yet begun, ``ceil(end / Ts)`` (no catch-up), the rule of the programs' loop.
+
+    Parameters
+    ----------
+    durations_s : array_like
+        Duration of each pass in turn, s (> 0); at least as many as samples run.
+    ts_s : float
+        The grid period, s.
+    n_max : int
+        The last grid sample of the run.
+
+    Returns
+    -------
+    ndarray of int
+        The samples run, from 0, up to ``n_max``.
+    """
+    d = np.asarray(durations_s, dtype=float)
+    out = np.empty(min(d.size, n_max) + 1, dtype=np.int64)
+    k, i = 0, 0
+    out[0] = 0
+    tol = DEADLINE_TOL_S / ts_s
+    while k < n_max:
+        if i >= d.size:
+            raise ParameterError("timing", f"{d.size} durations", "too few for the run")
+        end = k + d[i] / ts_s  # in samples: where the pass ends on the grid
+        nxt = k + 1 if end <= k + 1 + tol else math.ceil(end - tol)
+        if nxt > n_max:
+            break
+        i += 1
+        out[i] = k = nxt
+    return out[:i + 1]
 
 
 @dataclass(frozen=True)
@@ -52,7 +103,7 @@ class Timing:
     kind : {"fixed", "jitter", "replay"}
         See the module docstring.
     mean_ms, sd_ms : float
-        ``jitter``: mean and standard deviation of a loop interval, ms.
+        ``jitter``: mean and standard deviation of a loop pass's duration, ms.
     gap_prob : float
         ``jitter``: probability that an interval is a gap, in [0, 1).
     gap_ms : float
@@ -60,7 +111,7 @@ class Timing:
     seed : int
         ``jitter``: seed of the generator.
     intervals_s : tuple of float
-        ``replay``: the intervals of the log, s (all > 0).
+        ``replay``: the intervals of the log, s (all > 0): the passes' durations.
     source : str
         ``replay``: where the intervals came from (recorded in results).
     """
@@ -110,38 +161,39 @@ class Timing:
         return self.kind == "fixed"
 
     def sample_times(self, ts_s: float, duration_s: float) -> np.ndarray:
-        """Return the instants ``t_0 = 0 < t_1 < ... <= duration_s``, s.
+        """Return the instants ``t_0 = 0 < t_1 < ... <= duration_s``, s: ``k Ts`` for the grid
+        samples the exported program runs (:func:`grid_samples`; all of them when fixed).
 
         Parameters
         ----------
         ts_s : float
-            The nominal sample period (the instants of ``fixed``).
+            The grid's period, s.
         duration_s : float
             Length of the run, s.
         """
+        n = round(duration_s / ts_s)
         if self.is_fixed:
-            return np.arange(round(duration_s / ts_s) + 1) * ts_s
-        iv = self._intervals(duration_s)
-        t = np.concatenate([[0.0], np.cumsum(iv)])
-        return t[t <= duration_s + 1e-12]
+            return np.arange(n + 1) * ts_s
+        if n + 1 > MAX_SAMPLES:
+            raise ParameterError("timing", self.describe(),
+                                 f"needs {n + 1} samples over {duration_s:g} s (> {MAX_SAMPLES})")
+        return grid_samples(self.durations(n + 1, duration_s), ts_s, n) * ts_s
 
-    def _intervals(self, duration_s: float) -> np.ndarray:
+    def durations(self, n: int, duration_s: float = 0.0) -> np.ndarray:
+        """The first ``n`` (or more) pass durations of the schedule, s (``jitter``, ``replay``).
+
+        ``duration_s`` keeps a jittered schedule's draws those of a run of that length.
+        """
         if self.kind == "replay":
             base = np.asarray(self.intervals_s, dtype=float)
-            reps = math.ceil(duration_s / float(base.sum())) + 1
-            iv = np.tile(base, reps)
-        else:
-            n = math.ceil(duration_s / max(self.mean_ms * 1e-3 * (1 - self.gap_prob),
-                                           MIN_INTERVAL_S)) * 2 + 16
-            rng = np.random.Generator(np.random.PCG64(self.seed))
-            iv = np.maximum(rng.normal(self.mean_ms, self.sd_ms, n) * 1e-3, MIN_INTERVAL_S)
-            gap = rng.random(n) < self.gap_prob
-            iv = np.where(gap, max(self.gap_ms * 1e-3, MIN_INTERVAL_S), iv)
-        need = int(np.searchsorted(np.cumsum(iv), duration_s, side="right")) + 1
-        if need > MAX_SAMPLES:
-            raise ParameterError("timing", self.describe(),
-                                 f"needs {need} samples over {duration_s:g} s (> {MAX_SAMPLES})")
-        return iv[:need]
+            return np.tile(base, -(-n // base.size))
+        m = math.ceil(duration_s / max(self.mean_ms * 1e-3 * (1 - self.gap_prob),
+                                       MIN_INTERVAL_S)) * 2 + 16
+        m = max(m, n)
+        rng = np.random.Generator(np.random.PCG64(self.seed))
+        iv = np.maximum(rng.normal(self.mean_ms, self.sd_ms, m) * 1e-3, MIN_INTERVAL_S)
+        gap = rng.random(m) < self.gap_prob
+        return np.where(gap, max(self.gap_ms * 1e-3, MIN_INTERVAL_S), iv)
 
     def describe(self) -> str:
         """One line naming the schedule (as the ``--timing`` option is written)."""

@@ -81,9 +81,11 @@ def verify_cmd(
     seed: Annotated[int, Opt("--seed", parser=whole(0), help="Seed of the random robots "
                     "(>= 0).")] = 0,
     timing: Annotated[str, Opt("--timing", help="When the controller runs: 'fixed' (every Ts), "
-                      "'jitter:MEAN,SD,GAP_PROB,GAP_MS' (loop intervals in ms, normal, with gaps "
-                      "of GAP_MS at probability GAP_PROB; seeded by --seed) or 'replay:LOG' (the "
-                      "sample times of a real log).")] = "fixed",
+                      "'jitter:MEAN,SD,GAP_PROB,GAP_MS' (loop pass durations in ms, normal, "
+                      "with gaps of GAP_MS at probability GAP_PROB; seeded by --seed) or "
+                      "'replay:LOG' (the intervals of a real log); a pass that overruns skips "
+                      "to the next sample of the Ts grid, as the exported programs do.")
+                  ] = "fixed",
     params: Annotated[Path | None, Opt("--params", help="Parameter file (TOML, sidecar JSON "
                       "or Robot_model_param.m).")] = None,
     preset: PresetOpt = None,
