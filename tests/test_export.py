@@ -289,8 +289,8 @@ def test_headers_name_the_provenance() -> None:
 # --- CLI ---------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("target,files", [
-    ("pybricks", {"ident_test.py", "control_loop.py", "export.json"}),
-    ("ev3dev", {"ident_test.py", "control_loop.py", "export.json"}),
+    ("pybricks", {"ident_test.py", "control_loop.py", "loop_probe.py", "export.json"}),
+    ("ev3dev", {"ident_test.py", "control_loop.py", "loop_probe.py", "export.json"}),
     ("c", {"controller.h", "controller.c", "ev3_sysfs.h", "control_loop.c", "ident_test.c",
            "Makefile", "export.json"}),
 ])

@@ -55,3 +55,38 @@ def test_the_timing_model_runs_the_programs_samples_and_commands_on_overruns(
     # and a replay of the program's own log runs its samples again (then cycles the log)
     again = Timing.replay(log.time_s).sample_times(spec.lab.ts_s, spec.duration_s)
     assert np.array_equal(again[:k_sim.size], sim.time_s)
+
+
+def test_the_loop_probe_logs_what_verify_timing_replay_reads(tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from ev3drive.apps.cli.app import app
+
+    spec = build_spec(duration_s=2.0, ident_duration_s=2.0)
+    write_programs(spec, "ev3dev", tmp_path / "p")
+    probe = (tmp_path / "p" / "loop_probe.py").read_text()
+    assert "LOOP-TIME PROBE" in probe and 'main(run, "probe.csv")' in probe
+    # the wheels hold still: the probe's encoders read 0 throughout
+    run = run_python_program(tmp_path / "p" / "loop_probe.py", np.zeros((401, 2)),
+                             tmp_path / "r", read_costs_s=READS_S)
+    log = read_control_log(run.workdir / "probe.csv")
+    assert (log.ref_deg == 0).all() and (log.command_pct == 0).all()
+    assert log.end.startswith("completed:")
+    # the probe's samples are the passes' own: replayed by the timing model, again
+    want = Timing("replay", intervals_s=PASSES_S).sample_times(spec.lab.ts_s, spec.duration_s)
+    assert np.array_equal(log.sample * spec.lab.ts_s, want)
+    res = CliRunner().invoke(app, ["verify", "--timing", f"replay:{run.workdir / 'probe.csv'}",
+                                   "--json"])
+    assert res.exit_code in (0, 1), res.output
+    import json
+
+    tim = json.loads(res.stdout)["timing"]
+    assert tim["kind"] == "replay" and tim["source"].endswith("probe.csv")
+    assert round(tim["max_interval_ms"], 6) == 25.0  # the 21.6 ms pass: five grid intervals
+    # and verify --log gives the probe's loop-time statistics
+    res = CliRunner().invoke(app, ["verify", "--log", str(run.workdir / "probe.csv"), "--json"])
+    assert res.exit_code == 0, res.output
+    doc = json.loads(res.stdout)
+    assert doc["checks"] == [] and len(doc["not_judged"]) == 3
+    assert doc["timing"]["max_ms"] == pytest.approx(25.0, abs=1e-6)
+    assert doc["timing"]["skipped"] == int(log.overrun[:-1].sum() + log.overrun[-1])

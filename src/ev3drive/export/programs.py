@@ -18,9 +18,13 @@ MANIFEST = "export.json"
 
 _RUN = {
     "pybricks": ["copy the folder to the brick (Pybricks VS Code extension) and run "
-                 "ident_test.py, then control_loop.py", "logs: ident.csv, control.csv"],
+                 "ident_test.py, then control_loop.py", "logs: ident.csv, control.csv",
+                 "loop_probe.py (the wheels held still) logs probe.csv: `ev3drive verify "
+                 "--timing replay:probe.csv`"],
     "ev3dev": ["scp *.py robot@ev3dev.local: ; ssh robot@ev3dev.local python3 ident_test.py ; "
-               "python3 control_loop.py", "logs: ident.csv, control.csv"],
+               "python3 control_loop.py", "logs: ident.csv, control.csv",
+               "python3 loop_probe.py (the wheels held still) logs probe.csv: `ev3drive verify "
+               "--timing replay:probe.csv`"],
     "c": ["make (on the brick, or with an arm-linux-gnueabi cross compiler); ./ident_test ; "
           "./control_loop", "logs: ident.csv, control.csv"],
 }

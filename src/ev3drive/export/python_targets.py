@@ -15,7 +15,7 @@ from string import Template
 from ev3drive.export.spec import PHASE_EPS, ExportSpec, py_float
 
 __all__ = ["core_source", "pybricks_programs", "ev3dev_programs", "header_comment",
-           "CONTROL_COLUMNS", "IDENT_COLUMNS"]
+           "CONTROL_COLUMNS", "IDENT_COLUMNS", "PROBE_LOG"]
 
 #: Columns of the control-loop log (the simulator's CSV names, plus the sample index on the Ts
 #: grid, loop timing and the battery). ``overrun`` counts the grid samples skipped after a row
@@ -456,7 +456,9 @@ _PYB_CONTROL = Template('''\
 """
 $header
 
-Control loop: both wheels follow the reference for N_STEPS * TS s. Writes control.csv, a row as
+$purpose
+
+Control loop: both wheels follow the reference for N_STEPS * TS s. Writes $log_name, a row as
 it comes: the sample index k on the Ts grid, time and period in ms (the actual start of the
 sample and the time since the previous one), reference, controller output u, command, measured
 angle per wheel, overrun (grid samples skipped after this one: 0 on time) and the battery
@@ -522,13 +524,13 @@ def run(fh, brick, motors):
         prev = start
         kprev = k
         k = nxt
-    return "completed: %d samples, %d skipped after overruns, written to control.csv" % (
+    return "completed: %d samples, %d skipped after overruns, written to $log_name" % (
         rows, skipped)
 
 
 def main():
     motors = ()
-    fh = open("control.csv", "w")
+    fh = open("$log_name", "w")
     fh.write(", ".join(COLUMNS) + "\\n")
     status = "error"
     try:
@@ -716,7 +718,9 @@ _EV3DEV_CONTROL = Template('''\
 """
 $header
 
-Control loop: both wheels follow the reference for N_STEPS * TS s. Writes control.csv (or the
+$purpose
+
+Control loop: both wheels follow the reference for N_STEPS * TS s. Writes $log_name (or the
 path given as the first argument), a row as it comes: the sample index k on the Ts grid, time
 and period in s (the actual start of the sample and the time since the previous one),
 reference, controller output u, command, measured angle per wheel, overrun (grid samples
@@ -792,7 +796,7 @@ def run(fh, power, motors, path):
         rows, skipped, path)
 
 
-main(run, "control.csv")
+main(run, "$log_name")
 ''')
 
 
@@ -809,35 +813,61 @@ def _safety(spec: ExportSpec) -> dict[str, object]:
                 end_mark=END_MARK)
 
 
+#: The loop-time probe's log and what its docstring says it is for.
+PROBE_LOG = "probe.csv"
+_PROBE_PURPOSE = (
+    "LOOP-TIME PROBE: the control loop with a reference of 0, so the wheels hold still (lift\n"
+    "the robot to be sure), to measure how long this brick takes per pass at this Ts. Its\n"
+    "log reads back with `ev3drive verify --timing replay:" + PROBE_LOG + "` (and `verify\n"
+    "--log` gives its loop-time statistics).")
+_CONTROL_PURPOSE = "The lab's control loop."
+
+
+def _loop_files(spec: ExportSpec) -> list[tuple[str, ExportSpec, str, str]]:
+    """(file, spec, log, purpose) of the control loop and of its loop-time probe."""
+    import dataclasses
+
+    from ev3drive.model.signals import zero
+
+    probe = dataclasses.replace(spec, reference=zero())
+    return [("control_loop.py", spec, "control.csv", _CONTROL_PURPOSE),
+            ("loop_probe.py", probe, PROBE_LOG, _PROBE_PURPOSE)]
+
+
 def pybricks_programs(spec: ExportSpec) -> dict[str, str]:
-    """``{"ident_test.py": ..., "control_loop.py": ...}`` for Pybricks MicroPython."""
-    core, ts_ms = core_source(spec), _ts_ms(spec)
+    """``{"ident_test.py", "control_loop.py", "loop_probe.py"}`` for Pybricks MicroPython."""
+    ts_ms = _ts_ms(spec)
     dirs = {"normal": "Direction.CLOCKWISE", "inversed": "Direction.COUNTERCLOCKWISE"}
     files = {}
-    for name, tmpl, n, what in (
-            ("ident_test.py", _PYB_IDENT, spec.ident_n_steps, "Pybricks identification test"),
-            ("control_loop.py", _PYB_CONTROL, spec.n_steps, "Pybricks control loop")):
+    runs = [("ident_test.py", spec, "ident.csv", "", _PYB_IDENT, spec.ident_n_steps,
+             "Pybricks identification test")]
+    runs += [(name, s, log, why, _PYB_CONTROL, s.n_steps,
+              "Pybricks control loop" + (" (loop-time probe)" if log == PROBE_LOG else ""))
+             for name, s, log, why in _loop_files(spec)]
+    for name, s, log, why, tmpl, n, what in runs:
         cols = IDENT_COLUMNS if name == "ident_test.py" else CONTROL_COLUMNS
         common = Template(_PYB_COMMON).substitute(
-            n_steps=n, ts_ms=ts_ms, columns=_columns(cols, "ms"), left=spec.left_port,
-            right=spec.right_port, left_dir=dirs[spec.left_polarity],
-            right_dir=dirs[spec.right_polarity], **_safety(spec))
-        files[name] = tmpl.substitute(header=header_comment(spec, what, ""), core=core,
-                                      common=common)
+            n_steps=n, ts_ms=ts_ms, columns=_columns(cols, "ms"), left=s.left_port,
+            right=s.right_port, left_dir=dirs[s.left_polarity],
+            right_dir=dirs[s.right_polarity], **_safety(s))
+        files[name] = tmpl.substitute(header=header_comment(s, what, ""), core=core_source(s),
+                                      common=common, log_name=log, purpose=why)
     return files
 
 
 def ev3dev_programs(spec: ExportSpec) -> dict[str, str]:
-    """``{"ident_test.py": ..., "control_loop.py": ...}`` for ev3dev2 Python."""
-    core = core_source(spec)
+    """``{"ident_test.py", "control_loop.py", "loop_probe.py"}`` for ev3dev2 Python."""
     out = dict(out_left=f"OUTPUT_{spec.left_port}", out_right=f"OUTPUT_{spec.right_port}")
     files = {}
-    for name, tmpl, n, what in (
-            ("ident_test.py", _EV3DEV_IDENT, spec.ident_n_steps, "ev3dev2 identification test"),
-            ("control_loop.py", _EV3DEV_CONTROL, spec.n_steps, "ev3dev2 control loop")):
+    runs = [("ident_test.py", spec, "ident.csv", "", _EV3DEV_IDENT, spec.ident_n_steps,
+             "ev3dev2 identification test")]
+    runs += [(name, s, log, why, _EV3DEV_CONTROL, s.n_steps,
+              "ev3dev2 control loop" + (" (loop-time probe)" if log == PROBE_LOG else ""))
+             for name, s, log, why in _loop_files(spec)]
+    for name, s, log, why, tmpl, n, what in runs:
         cols = IDENT_COLUMNS if name == "ident_test.py" else CONTROL_COLUMNS
         common = Template(_EV3DEV_COMMON).substitute(
-            n_steps=n, columns=_columns(cols, "s"), **out, **_safety(spec))
-        files[name] = tmpl.substitute(header=header_comment(spec, what, ""), core=core,
-                                      common=common, **out)
+            n_steps=n, columns=_columns(cols, "s"), **out, **_safety(s))
+        files[name] = tmpl.substitute(header=header_comment(s, what, ""), core=core_source(s),
+                                      common=common, log_name=log, purpose=why, **out)
     return files

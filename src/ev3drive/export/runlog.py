@@ -60,7 +60,7 @@ from ev3drive.specs.judge import (
 from ev3drive.validate.verify import triangle_run
 
 __all__ = ["ControlLog", "LoopTiming", "Manifest", "RunJudgement", "TRIANGLE_RAMP_WINDOW",
-           "judge_log", "loop_timing", "read_control_log", "read_manifest"]
+           "is_program_log", "judge_log", "loop_timing", "read_control_log", "read_manifest"]
 
 WHEELS = ("left", "right")
 #: Spec 2 on the triangle: the error is averaged over this last fraction of every complete
@@ -124,6 +124,18 @@ class ControlLog:
     def at(self, k: int) -> str:
         """``file:line`` of row ``k``."""
         return f"{Path(self.source).name}:{int(self.lines[k])}"
+
+
+def is_program_log(path: str | Path) -> bool:
+    """Whether ``path`` starts with the header of an exported control loop's (or loop
+    probe's) log (its ``sample`` and ``overrun`` columns)."""
+    try:
+        with open(path, encoding="utf-8-sig") as fh:
+            head = fh.readline()
+    except (OSError, UnicodeDecodeError):
+        return False
+    cols = {c.strip() for c in head.split(",")}
+    return {"sample", "overrun"} <= cols
 
 
 def read_control_log(path: str | Path) -> ControlLog:
@@ -617,7 +629,8 @@ def judge_log(log: ControlLog, *, lab: LabParams | None = None, manifest: Manife
     ------
     ParameterError
         If the log does not fit the manifest (its reference column differs from the program's
-        reference at ``k Ts``, or its time stamps from Ts), or it can judge none of the specs.
+        reference at ``k Ts``, or its time stamps from Ts), or it can judge none of the specs
+        (a loop probe's log, reference 0 throughout, gives its loop timing and no verdict).
     """
     lab = lab or LabParams()
     robot = robot or RobotParams()
@@ -626,6 +639,11 @@ def judge_log(log: ControlLog, *, lab: LabParams | None = None, manifest: Manife
     specs = FeedbackSpecs.from_lab(lab)
     timing = loop_timing(log, ts)
     t = log.sample * ts
+    if not np.any(log.ref_deg):  # the loop-time probe (loop_probe.py): timing only
+        return RunJudgement(log.source, "0 (a loop-time probe: the wheels held still)", (),
+                            {s: "a loop-time probe judges no spec" for s in SPEC_TITLES}, (),
+                            "nothing simulated (a loop-time probe)", timing, log.end,
+                            log.outcome)
     if manifest is not None:
         reference = manifest.reference
         _check_reference(log, reference, t, f"the reference of {Path(manifest.source).name} "

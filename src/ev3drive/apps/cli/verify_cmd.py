@@ -357,8 +357,11 @@ def _timing(text: str, seed: int) -> Any:
     def read_times(path: str) -> Any:
         import numpy as np
 
+        from ev3drive.export.runlog import is_program_log, read_control_log
         from ev3drive.ident.logs import read_log
 
+        if is_program_log(path):  # an exported control loop's or loop probe's log
+            return read_control_log(path).time_s
         d = read_log(path)
         dt = np.diff(d.time_s)
         dt[~d.continuous] = d.ts_s
