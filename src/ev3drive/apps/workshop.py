@@ -35,6 +35,7 @@ from ev3drive.model.signals import triangle_wave
 from ev3drive.report.build import check_report_meta, write_report
 from ev3drive.sim.config import SimConfig
 from ev3drive.sim.run import simulate
+from ev3drive.sim.timing import ON_BRICK_TIMING  # the on-brick check's timing, one home
 from ev3drive.validate.detailed_vs_linear import compare_with_model, path_study
 from ev3drive.validate.population import RobotPopulation
 from ev3drive.validate.verify import make_controller, verify, verify_robustness
@@ -42,10 +43,6 @@ from ev3drive.validate.verify import make_controller, verify, verify_robustness
 __all__ = ["DESIGN_VM_PCT", "DESIGN_FREQ_HZ", "ON_BRICK_TIMING", "STAGES", "WorkshopOutcome",
            "run_workshop"]
 
-#: On-brick loop timing the feedback design is checked under (issue 13): Python loops on the
-#: brick run at 4-8 ms with gaps of 100-200 ms; passes of 6 +/- 1 ms, 1 % of them 150 ms gaps
-#: (a pass that overruns Ts skips to the next grid sample, as the exported programs do).
-ON_BRICK_TIMING = {"mean_ms": 6.0, "sd_ms": 1.0, "gap_prob": 0.01, "gap_ms": 150.0}
 DESIGN_VM_PCT: tuple[float, ...] = (20.0, 30.0, 40.0, 50.0, 60.0)
 DESIGN_FREQ_HZ: tuple[float, ...] = (1 / 12, 1 / 6, 1 / 3)
 STAGES = ("scenarios", "identification", "sweep", "design", "analysis", "validation",

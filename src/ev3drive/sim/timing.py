@@ -44,13 +44,18 @@ import numpy as np
 from ev3drive.errors import ParameterError, check_positive
 
 __all__ = ["Timing", "parse_timing", "grid_samples", "TIMING_KINDS", "MIN_INTERVAL_S",
-           "MAX_SAMPLES", "DEADLINE_TOL_S"]
+           "MAX_SAMPLES", "DEADLINE_TOL_S", "ON_BRICK_TIMING"]
 
 TIMING_KINDS = ("fixed", "jitter", "replay")
 #: Shortest controller interval a jittered schedule draws, s (a loop pass cannot take 0 s).
 MIN_INTERVAL_S = 0.5e-3
 #: Most sample instants a schedule may hold (a run of 10 minutes at 1 ms).
 MAX_SAMPLES = 600_000
+#: On-brick loop timing a design is checked under (the workshop's check, export's warning):
+#: Python loops on the brick run at 4-8 ms with gaps of 100-200 ms; passes of 6 +/- 1 ms, 1 % of
+#: them 150 ms gaps (a pass that overruns Ts skips to the next grid sample, as the exported
+#: programs do).
+ON_BRICK_TIMING = {"mean_ms": 6.0, "sd_ms": 1.0, "gap_prob": 0.01, "gap_ms": 150.0}
 #: A pass that ends within this long after a grid instant is on time, s (a log's time stamps
 #: are rounded: whole ms on Pybricks, a float sum on ev3dev2).
 DEADLINE_TOL_S = 1e-6

@@ -218,6 +218,9 @@ def export_cmd(
     allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
     json_out: Annotated[bool, Opt("--json", help="Print the manifest (provenance, files) as "
                         "JSON on stdout.")] = False,
+    timing_check: Annotated[bool, Opt("--timing-check/--no-timing-check", help="Check the "
+                            "controller under on-brick loop timing (verify's jitter with "
+                            "gaps) and note a Ts or gain that passes when it fails.")] = True,
 ) -> None:
     """Write a self-contained program set for the brick: ident_test (square wave, logs a CSV
     that `identify --log` reads) and control_loop (the controller at Ts with the simulator's
@@ -297,6 +300,12 @@ def export_cmd(
             "name": f"the parameter file's controller on the {file_ctrl.input}",
             "method": f"coefficients as given in {params}",
             "num": list(file_ctrl.num), "den": list(file_ctrl.den), "Ts": config.lab.ts_s})
+    if timing_check and spec.controller.input in ("error", "reference"):
+        from ev3drive.export.timing_check import on_brick_check
+
+        chk = on_brick_check(spec, config.robot)
+        if not chk.passed:
+            note(chk.text())
     paths = write_programs(spec, target.value, out_dir)
     if json_out:
         manifest = json.loads((out_dir / MANIFEST).read_text())
