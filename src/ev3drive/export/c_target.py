@@ -10,10 +10,16 @@ from __future__ import annotations
 
 from string import Template
 
-from ev3drive.export.python_targets import CONTROL_COLUMNS, IDENT_COLUMNS, header_comment
+from ev3drive.export.python_targets import IDENT_COLUMNS, header_comment
 from ev3drive.export.spec import PHASE_EPS, ExportSpec, c_float
 
-__all__ = ["c_programs", "CFLAGS"]
+__all__ = ["c_programs", "CFLAGS", "C_CONTROL_COLUMNS"]
+
+#: The C control loop's columns (it logs neither the sample index nor the battery yet).
+C_CONTROL_COLUMNS = ("time", "period", "ref_left_deg", "ref_right_deg",
+                     "controller_left_pct", "controller_right_pct",
+                     "command_left_pct", "command_right_pct",
+                     "angle_left_deg", "angle_right_deg", "overrun")
 
 #: The flags the SIL test compiles with (and the generated Makefile uses).
 CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2")
@@ -131,7 +137,12 @@ double ev3_ctrl_step(ev3_ctrl *c, double x, double r)
 
 double ev3_round_half_away(double x)
 {
-    return copysign(floor(fabs(x) + 0.5), x);
+    /* exact for every double (floor(|x| + 0.5) rounds 0.49999999999999994 up): the operations
+     * of ev3drive.model.controllers.round_half_away */
+    double a = fabs(x), f = fmod(a, 1.0), r = a - f;
+    if (f >= 0.5)
+        r += 1.0;
+    return copysign(r, x);
 }
 
 double ev3_saturate(double x)
@@ -475,8 +486,20 @@ def _cols(names: tuple[str, ...]) -> str:
 
 def c_programs(spec: ExportSpec) -> dict[str, str]:
     """The C target's files, name -> text."""
+    import math
+
+    from ev3drive.errors import ParameterError
+
     c = spec.controller
     ref, test = spec.reference, spec.test_signal
+    # what the C programs do not carry yet is refused, never dropped
+    if spec.sync_kp or spec.sync_ki:
+        raise ParameterError("--sync", spec.sync_kp, "the c target has no synchronisation "
+                             "layer yet: export it for pybricks or ev3dev")
+    if ref.kind not in ("triangle", "ramp") or math.isfinite(ref.hold_s):
+        raise ParameterError("signals.reference_left", ref.kind, "the c target runs a "
+                             "triangle or a ramp without a hold: export this reference for "
+                             "pybricks or ev3dev")
     comment = _comment(spec, "C controller core")
     consts = dict(
         nb=len(c.num), na=len(c.den), nf=len(c.ff_num),
@@ -507,7 +530,7 @@ def c_programs(spec: ExportSpec) -> dict[str, str]:
         "ev3_sysfs.h": _SYSFS.substitute(version=spec.version),
         "control_loop.c": _CONTROL.substitute(
             comment=_comment(spec, "C control loop (ev3dev sysfs)"),
-            columns=_cols(CONTROL_COLUMNS)),
+            columns=_cols(C_CONTROL_COLUMNS)),
         "ident_test.c": _IDENT.substitute(
             comment=_comment(spec, "C identification test (ev3dev sysfs)"),
             columns=_cols(IDENT_COLUMNS)),

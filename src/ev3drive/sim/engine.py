@@ -54,6 +54,7 @@ from ev3drive.model.body import (
     derive_body,
     flush_tiny_ground,
 )
+from ev3drive.model.controllers import round_half_away
 from ev3drive.model.lanes import LANES, lane_of, pack4, pack_lanes
 from ev3drive.model.layout import (
     B_DIS,
@@ -157,9 +158,7 @@ def _implausible(s: tuple, i_lim: np.ndarray, w_lim: np.ndarray) -> tuple[int, i
     return -1, -1, 0.0
 
 
-@njit(cache=True, error_model="numpy")
-def _round_half_away(x: float) -> float:
-    return math.copysign(math.floor(abs(x) + 0.5), x)
+_round_half_away = njit(cache=True, error_model="numpy")(round_half_away)
 
 
 #: The compiled loop comes in three variants, each compiled only when a run needs it (a first

@@ -44,10 +44,26 @@ class Kind(StrEnum):
     closed_loop = "closed-loop"
 
 
+class Polarity(StrEnum):
+    """A motor's direction."""
+
+    normal = "normal"
+    inversed = "inversed"
+
+
+class MotorKind(StrEnum):
+    """The motor type a program opens."""
+
+    large = "large"
+    medium = "medium"
+    auto = "auto"
+
+
 class RefKind(StrEnum):
     """The control loop's reference."""
 
     triangle = "triangle"
+    triangle_hold = "triangle-hold"
     ramp = "ramp"
 
 
@@ -58,6 +74,50 @@ def _positive(option: str, value: float | None) -> float | None:
 
 
 Opt = typer.Option
+
+
+def design_and_run(config: Any, params: Path | None, *, reference: Any) -> dict[str, Any]:
+    """The run settings of ``simulate --params`` a program carries (command limit, the
+    synchronisation layer, the reference), or a refusal naming one it cannot carry (the
+    file's key). The controller is the resolution's (:func:`ev3drive.lab.resolve`)."""
+    f = config.robot.firmware
+    if not f.integer_command:
+        raise ParameterError("robot.firmware.integer_command", False, "the brick's duty is an "
+                             "integer percent: a program cannot run without the rounding")
+    if config.timing is not None and not config.timing.is_fixed:
+        raise ParameterError("sim.timing", config.timing.describe(), "a program runs on the "
+                             "brick's own clock: remove the timing from the parameter file")
+    out: dict[str, Any] = {"command_limit_pct": f.command_limit_pct,
+                           "sync_kp": config.sync_kp, "sync_ki": config.sync_ki}
+    if config.reference is not None:
+        left, right = config.references()
+        if left != right:
+            raise ParameterError("signals.reference_right", right.kind, "the programs run one "
+                                 "reference on both wheels: give the same reference_left")
+        if reference is not None:
+            raise ParameterError("--reference", reference.value, f"{params} gives the "
+                                 "reference (signals.reference_left): give one of the two")
+        out["reference"] = left
+    if config.test_signal is not None:
+        raise ParameterError("signals.test_left", config.test_signals()[0].kind, "the "
+                             "identification program runs the lab's square wave (--Vm, "
+                             "--SqWaveFreq): remove the test signal from the parameter file")
+    return out
+
+
+def _triangle_hold_length(ts: float | None, freq: float | None, params: Path | None
+                          ) -> float | None:
+    """The length of verify's triangle run at the given Ts and SqWaveFreq (None: a parameter
+    file's sim.duration_s, or the default when the file has none, stays as it is)."""
+    if params is not None:
+        return None
+    from ev3drive.model.params import LabParams
+    from ev3drive.validate.verify import triangle_run
+
+    lab = LabParams()
+    lab = LabParams(ts_s=ts if ts is not None else lab.ts_s,
+                    sq_wave_freq_hz=freq if freq is not None else lab.sq_wave_freq_hz)
+    return triangle_run(lab)[1]
 
 
 @app.command("export")
@@ -83,12 +143,42 @@ def export_cmd(
                     "wave / triangle frequency, Hz (1/6 accepted). (default 1/6)")] = None,
     thdot_ref: Annotated[float | None, thdot_ref_opt("Reference speed (triangle) or ramp slope, "
                          "deg/s. (default 210)")] = None,
-    reference: Annotated[RefKind, Opt("--reference", help="Control loop reference: the lab's "
-                         "triangle or a ramp.")] = RefKind.triangle,
-    duration: Annotated[float, Opt("--duration", parser=number, help="Length of the control "
-                        "run and of the identification test, s.")] = 10.0,
-    delay: Annotated[int, Opt("--delay", parser=whole(0, 1), help="Apply the command one "
-                     "sample later (0 or 1), as the simulator's --delay.")] = 0,
+    reference: Annotated[RefKind | None, Opt("--reference", help="Control loop reference: the "
+                         "lab's triangle, triangle-hold (verify's run: two periods, then held "
+                         "still; --duration defaults to its length, so `verify --log` judges "
+                         "all three specs) or a ramp. (default: the parameter file's "
+                         "reference, else triangle)")] = None,
+    duration: Annotated[float | None, Opt("--duration", parser=number, help="Length of the "
+                        "control run and of the identification test, s. (default: the "
+                        "parameter file's sim.duration_s, else 10)")] = None,
+    delay: Annotated[int | None, Opt("--delay", parser=whole(0, 1), help="Apply the command "
+                     "one sample later (0 or 1), as the simulator's --delay. (default: the "
+                     "parameter file's sim.delay_samples, else 0)")] = None,
+    sync: Annotated[str | None, Opt("--sync", help="Wheel synchronisation layer, as simulate's "
+                    "--sync: GAIN (kp, %/deg) or auto. (default: the parameter file's "
+                    "sim.sync_kp / sim.sync_ki, else off)")] = None,
+    left_polarity: Annotated[Polarity, Opt("--left-polarity", help="Direction of the left "
+                             "motor (inversed: a motor mounted mirrored).")] = Polarity.normal,
+    right_polarity: Annotated[Polarity, Opt("--right-polarity", help="Direction of the right "
+                              "motor.")] = Polarity.normal,
+    motor: Annotated[MotorKind, Opt("--motor", help="Motor type the programs open: large, "
+                     "medium, or auto (any tacho motor).")] = MotorKind.large,
+    wheel_diameter: Annotated[float | None, Opt("--wheel-diameter", parser=number, help="Wheel "
+                              "diameter, mm, for the header's distance. (default: twice "
+                              "robot.body.wheel_radius_m)")] = None,
+    start_delay: Annotated[float, Opt("--start-delay", parser=number, help="Countdown before "
+                           "the motors move, s.")] = 3.0,
+    start_button: Annotated[bool, Opt("--start-button", help="Wait for a press of a brick "
+                            "button before the countdown.")] = False,
+    min_battery: Annotated[float, Opt("--min-battery", parser=number, help="Refuse to start "
+                           "below this battery voltage, V (0: no check).")] = 6.5,
+    abort_error: Annotated[float, Opt("--abort-error", parser=number, help="Abort when a "
+                           "wheel's |error| stays above this, deg (0: off).")] = 90.0,
+    abort_command: Annotated[float | None, Opt("--abort-command", parser=number, help="Abort "
+                             "when a wheel's |command| stays at or above this, % (0: off). "
+                             "(default: the command limit)")] = None,
+    abort_after: Annotated[float, Opt("--abort-after", parser=number, help="How long a bound "
+                           "may be exceeded before the abort, s.")] = 0.5,
     left_port: Annotated[str, Opt("--left-port", help="Output port of the left motor.")] = "B",
     right_port: Annotated[str, Opt("--right-port", help="Output port of the right motor.")
                           ] = "C",
@@ -104,6 +194,9 @@ def export_cmd(
     allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
     json_out: Annotated[bool, Opt("--json", help="Print the manifest (provenance, files) as "
                         "JSON on stdout.")] = False,
+    timing_check: Annotated[bool, Opt("--timing-check/--no-timing-check", help="Check the "
+                            "controller under on-brick loop timing (verify's jitter with "
+                            "gaps) and note a Ts or gain that passes when it fails.")] = True,
 ) -> None:
     """Write a self-contained program set for the brick: ident_test (square wave, logs a CSV
     that `identify --log` reads) and control_loop (the controller at Ts with the simulator's
@@ -120,7 +213,8 @@ def export_cmd(
     ts_v = _positive("--Ts", ts)
     freq_v = _positive("--SqWaveFreq", freq)
     for opt, v in (("--kc", kc), ("--Km0", km0), ("--Tm0", tm0), ("--To", to), ("--Vm", vm),
-                   ("--ThDotRef", thdot_ref), ("--duration", duration)):
+                   ("--ThDotRef", thdot_ref), ("--duration", duration),
+                   ("--wheel-diameter", wheel_diameter)):
         _positive(opt, v)
     if num is not None and den is None:
         raise ParameterError("--num", num, "needs --den as well")
@@ -131,26 +225,60 @@ def export_cmd(
     from ev3drive.lab import resolve
 
     left_port, right_port = left_port.upper(), right_port.upper()
+    if reference is RefKind.triangle_hold and duration is None:
+        duration = _triangle_hold_length(ts_v, freq_v, params)
     # the one resolution: the controller from an option, --params ([controllers], [lab]),
     # --design, the lab or the default; a family design's Ts is the default Ts
     r = resolve(None if controller is None else controller.value, kc=kc, num=num_v,
                 den=den_v, km0=km0, tm0_s=tm0, to_s=to,
                 conditions={"ts_s": ts_v, "vm_pct": vm, "sq_wave_freq_hz": freq_v,
                             "thdot_ref_deg_s": thdot_ref},
-                params=params, design=design, lab=lab, use_cwd_lab=True, config={},
+                params=params, design=design, lab=lab, use_cwd_lab=True,
+                config={"sim": {"duration_s": duration, "delay_samples": delay}},
                 allow_implausible=allow_implausible)
     for n in r.notes:
         note(n)
+    config = r.config
+    if reference is RefKind.triangle_hold:
+        from ev3drive.specs.judge import HOLD_S
+        from ev3drive.validate.verify import triangle_run
+
+        need = triangle_run(config.lab)[1]
+        if config.duration_s < need - 1e-9:
+            note(f"the run of {config.duration_s:g} s ends before the hold of triangle-hold has "
+                 f"lasted its {HOLD_S:g} s: `verify --log` cannot judge spec 1 (give --duration "
+                 f"{need:g})")
+    carried = design_and_run(config, params, reference=reference)
+    if sync is not None:
+        from ev3drive.validate.straight import sync_gain
+
+        kp, _ = sync_gain(sync, config.replace(mode="closed-loop"))
+        carried["sync_kp"], carried["sync_ki"] = kp, 0.0
+    ref = carried.pop("reference", None)
     c = r.controller.value
     spec = build_spec(controller=r.kind, kc=c.kc if c.form == "p" else None,
                       num=list(c.num) if c.form == "tf" and not c.ff_num else None,
                       den=list(c.den) if c.form == "tf" and not c.ff_num else None,
-                      lab=r.config.lab, reference=reference.value,
+                      lab=config.lab, reference=ref if ref is not None
+                      else (reference or RefKind.triangle).value,
                       family=c.family if c.form == "family" else (
-                          _tf_family(c, r.config.lab.ts_s) if c.form == "tf" and c.ff_num
+                          _tf_family(c, config.lab.ts_s) if c.form == "tf" and c.ff_num
                           else None),
-                      left_port=left_port, right_port=right_port, duration_s=duration,
-                      ident_duration_s=duration, delay_samples=delay)
+                      left_port=left_port, right_port=right_port,
+                      duration_s=config.duration_s, ident_duration_s=config.duration_s,
+                      delay_samples=config.delay_samples,
+                      left_polarity=left_polarity.value, right_polarity=right_polarity.value,
+                      motor=motor.value, wheel_diameter_mm=wheel_diameter if wheel_diameter
+                      is not None else 2000.0 * config.robot.body.wheel_radius_m,
+                      start_delay_s=start_delay, start_button=start_button,
+                      min_battery_v=min_battery, abort_error_deg=abort_error,
+                      abort_command_pct=abort_command, abort_after_s=abort_after, **carried)
+    if timing_check and spec.controller.input in ("error", "reference"):
+        from ev3drive.export.timing_check import on_brick_check
+
+        chk = on_brick_check(spec, config.robot)
+        if not chk.passed:
+            note(chk.text())
     paths = write_programs(spec, target.value, out_dir)
     if json_out:
         manifest = json.loads((out_dir / MANIFEST).read_text())

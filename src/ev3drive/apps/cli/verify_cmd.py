@@ -19,7 +19,7 @@ from ev3drive.apps.cli.app import (
     progress,
     status,
 )
-from ev3drive.apps.cli.common import print_sources
+from ev3drive.apps.cli.common import build_config, print_sources
 from ev3drive.apps.cli.options import (
     MAX_ROBOTS,
     DenOpt,
@@ -83,9 +83,11 @@ def verify_cmd(
     seed: Annotated[int, Opt("--seed", parser=whole(0), help="Seed of the random robots "
                     "(>= 0).")] = 0,
     timing: Annotated[str, Opt("--timing", help="When the controller runs: 'fixed' (every Ts), "
-                      "'jitter:MEAN,SD,GAP_PROB,GAP_MS' (loop intervals in ms, normal, with gaps "
-                      "of GAP_MS at probability GAP_PROB; seeded by --seed) or 'replay:LOG' (the "
-                      "sample times of a real log).")] = "fixed",
+                      "'jitter:MEAN,SD,GAP_PROB,GAP_MS' (loop pass durations in ms, normal, "
+                      "with gaps of GAP_MS at probability GAP_PROB; seeded by --seed) or "
+                      "'replay:LOG' (the intervals of a real log); a pass that overruns skips "
+                      "to the next sample of the Ts grid, as the exported programs do.")
+                  ] = "fixed",
     params: Annotated[Path | None, Opt("--params", help="Parameter file (TOML, sidecar JSON "
                       "or Robot_model_param.m).")] = None,
     preset: PresetOpt = None,
@@ -125,6 +127,12 @@ def verify_cmd(
     design: Annotated[Path | None, Opt("--design", help="design.json of `ev3drive design` "
                       "(its Kc, or a family design with --controller FAMILY).")] = None,
     lab: LabOpt = None,
+    log: Annotated[Path | None, Opt("--log", help="Judge a real run: the control.csv an "
+                   "exported control_loop wrote (the specs its reference allows, loop-time "
+                   "statistics, and the simulation of the same controller beside it).")] = None,
+    export: Annotated[Path | None, Opt("--export", help="With --log: the program's "
+                      "export.json (or its folder). (default: export.json beside the log)")
+                      ] = None,
 ) -> None:
     """Run a controller on the detailed nonlinear robot and check: stable (bounded error),
     ramp error < 5 % of ThDotRef x 1 s, no saturation on the 210 deg/s, 1/6 Hz triangle.
@@ -133,6 +141,23 @@ def verify_cmd(
     spec fails (2 on bad input)."""
     from ev3drive.validate.verify import verify, verify_robustness
 
+    if log is not None or export is not None:
+        from ev3drive.apps.cli.verify_log import refuse_with_log, verify_log
+
+        if log is None:
+            raise ParameterError("--export", export, "needs --log (the run to judge)")
+        refuse_with_log({"--kc": kc, "--num": num, "--den": den, "--Km0": km0, "--Tm0": tm0,
+                         "--To": to, "--delay": delay, "--sync": sync,
+                         "--disturbance": disturbance, "--robots": robots, "--timing": timing,
+                         "--epsilon": epsilon, "--design": design, "--lab": lab})
+        config, notes = build_config(params, lab={"ts_s": ts},
+                                     allow_implausible=allow_implausible,
+                                     preset=preset_name(preset))
+        for n in notes:
+            note(n)
+        verify_log(log, export=export, config=config, json_out=json_out,
+                   out_path=check_out_dir("--out", out) if out is not None else None)
+        return
     cert_opts = {"--delta": delta, "--bound": bound, "--dry-run": dry_run or None,
                  "--workers": workers, "--scheduler": scheduler, "--store": store,
                  "--chunk-size": chunk_size, "--population": population}
@@ -352,8 +377,11 @@ def _timing(text: str, seed: int) -> Any:
     def read_times(path: str) -> Any:
         import numpy as np
 
+        from ev3drive.export.runlog import is_program_log, read_control_log
         from ev3drive.ident.logs import read_log
 
+        if is_program_log(path):  # an exported control loop's or loop probe's log
+            return read_control_log(path).time_s
         d = read_log(path)
         dt = np.diff(d.time_s)
         dt[~d.continuous] = d.ts_s
