@@ -394,7 +394,7 @@ def test_cli_design_that_is_not_a_family_design_exit_2(tmp_path: Path) -> None:
     nojson = tmp_path / "x.json"
     nojson.write_text("{not json")
     for path, why in ((bad, "is not a family design"), (nojson, "is not JSON"),
-                      (tmp_path / "missing.json", "cannot read")):
+                      (tmp_path / "missing.json", "no such file")):
         out = tmp_path / "o"
         r = runner.invoke(app, ["export", "--target", "ev3dev", "--design", str(path),
                                 "--out", str(out)])
