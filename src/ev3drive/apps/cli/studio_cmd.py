@@ -8,7 +8,8 @@ from typing import Annotated
 import typer
 
 from ev3drive.apps.cli.app import Interrupted, app, err_console, escape, handle_errors, out_console
-from ev3drive.apps.cli.options import whole
+from ev3drive.apps.cli.common import print_sources
+from ev3drive.apps.cli.options import LabOpt, whole
 from ev3drive.errors import Ev3DriveError
 
 __all__ = ["studio_cmd"]
@@ -27,6 +28,7 @@ def studio_cmd(
                              "only on a network you trust.")] = "127.0.0.1",
     open_browser: Annotated[bool, Opt("--open/--no-open", help="Open the page in the default "
                                       "web browser.")] = False,
+    lab: LabOpt = None,
 ) -> None:
     """Serve the design studio: move Km, Tm, Km0, Tm0, To, Kc (%/deg), Ts (s), ThDotRef (deg/s),
     SqWaveFreq (Hz), battery (V) and mass (kg) and see every view update live.
@@ -36,13 +38,21 @@ def studio_cmd(
     three specs (pass/fail and margin) on both models, the feasible Kc interval over a model
     box, and the identification test with an auto-fit. Designs save as TOML files that
     `ev3drive simulate --params FILE` reads. Everything is served locally: no internet needed.
-    Stop with Ctrl-C.
+    In a lab (--lab, or the current folder's) the page starts from the lab's identified model,
+    box, chosen Kc and C_OL, and Save also records the design in lab.toml. Stop with Ctrl-C.
     """
     from ev3drive.apps.studio.server import make_server
     from ev3drive.apps.studio.views import warm_up
+    from ev3drive.lab import find_lab
 
+    state = find_lab(lab)
+    in_lab = None
+    if state is not None:
+        from ev3drive.apps.studio.labstate import studio_lab
+
+        in_lab = studio_lab(state)
     try:
-        server = make_server(host, port)
+        server = make_server(host, port, in_lab)
     except OSError as exc:
         raise Ev3DriveError(f"cannot serve on {host}:{port}: {exc.strerror or exc} "
                             "(is the port in use? try --port 0)") from None
@@ -50,6 +60,13 @@ def studio_cmd(
         err_console.print(f"[bold yellow]warning:[/] bound to {escape(host)}: anyone who can "
                           "reach this address can use the studio", soft_wrap=True)
     url = server.url
+    # which model and controllers the page starts from, before the address
+    if in_lab is not None:
+        print_sources(in_lab.lines())
+    else:
+        from ev3drive.lab import resolve
+
+        print_sources(resolve().lines(controllers="both"))
     err_console.print("loading the simulator...")
     warm_up()
     # the address is the command's result: stdout, flushed at once for a script waiting on it

@@ -35,7 +35,9 @@ Routes
     over the box and the linear loop's step and triangle responses
     (:func:`ev3drive.apps.studio.views.family_view`; heavy: the certificate takes 0.2-0.3 s).
 ``POST /api/save``
-    Controls -> ``{"toml": ..., "filename": ...}``, a file ``ev3drive simulate --params`` reads.
+    Controls -> ``{"toml": ..., "filename": ...}``, a file ``ev3drive simulate --params`` reads;
+    in a lab also ``"lab": {"file": ..., "saved": ...}``, the design recorded in ``lab.toml``
+    (:mod:`ev3drive.apps.studio.labstate`; ``/api/schema`` then carries ``lab`` too).
 ``POST /api/load``
     ``{"text": ..., "name": ...}`` -> ``{"controls": ..., "notes": [...]}``.
 ``POST /api/export``
@@ -103,6 +105,7 @@ from ev3drive.apps.studio.controls import (
     parse_timing_controls,
     save_toml,
 )
+from ev3drive.apps.studio.labstate import StudioLab, lab_save, lab_schema
 from ev3drive.apps.studio.mapview import load_map, map_cell
 from ev3drive.apps.studio.views import (
     family_view,
@@ -527,9 +530,13 @@ async def _not_allowed(request: Request, exc: Exception) -> Response:
     return _error(405, f"method {request.method[:20]} not allowed on {request.url.path[:80]}")
 
 
-def create_app(loopback_only: bool = True) -> ASGIApp:
-    """Return the studio's ASGI application (wrapped in the Host/Origin guard)."""
+def create_app(loopback_only: bool = True, lab: StudioLab | None = None) -> ASGIApp:
+    """Return the studio's ASGI application (wrapped in the Host/Origin guard); with ``lab``
+    its controls start from the lab and Save records the design in it
+    (:mod:`ev3drive.apps.studio.labstate`)."""
     jobs = _Jobs()
+    posts = _POST if lab is None else {
+        **_POST, "/api/save": (lab_save(_api_save, _controls_of, lab), False)}
 
     @_answered
     async def page(request: Request) -> Response:
@@ -545,12 +552,12 @@ def create_app(loopback_only: bool = True) -> ASGIApp:
     async def schema(request: Request) -> Response:
         if request.method not in ("GET", "HEAD"):
             raise _Refused(405, f"method {request.method[:20]} not allowed on /api/schema")
-        return _ok(controls_schema())
+        return _ok(controls_schema() if lab is None else lab_schema(controls_schema(), lab))
 
     @_answered
     async def api(request: Request) -> Response:
         path = request.url.path
-        entry = _POST.get(path)
+        entry = posts.get(path)
         if entry is None:
             raise _Refused(404, f"no such API: {path[:80]}")
         if request.method != "POST":
@@ -609,6 +616,8 @@ class StudioServer:
         Address to bind; ``127.0.0.1`` keeps the studio on this machine.
     port : int
         TCP port; 0 picks a free one (see :attr:`url`).
+    lab : StudioLab, optional
+        The lab the studio serves (:func:`ev3drive.apps.studio.labstate.studio_lab`).
 
     Raises
     ------
@@ -618,7 +627,8 @@ class StudioServer:
         When the address cannot be bound (port in use).
     """
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 8050) -> None:
+    def __init__(self, host: str = "127.0.0.1", port: int = 8050,
+                 lab: StudioLab | None = None) -> None:
         if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
             raise ParameterError("--port", port, "must be an integer in [0, 65535]")
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
@@ -636,7 +646,7 @@ class StudioServer:
         self.loopback_only = host in _LOOPBACK
         self.server_address = sock.getsockname()
         config = uvicorn.Config(
-            create_app(self.loopback_only), http=_JSONh11, ws="none", lifespan="off",
+            create_app(self.loopback_only, lab), http=_JSONh11, ws="none", lifespan="off",
             log_config=None, access_log=False, server_header=False, date_header=False,
             timeout_keep_alive=30, timeout_graceful_shutdown=2)
         self._server = uvicorn.Server(config)
@@ -685,13 +695,14 @@ class StudioServer:
         self._sock.close()
 
 
-def make_server(host: str = "127.0.0.1", port: int = 8050) -> StudioServer:
-    """Create (bind) the studio server; call ``serve_forever()`` on it."""
-    return StudioServer(host, port)
+def make_server(host: str = "127.0.0.1", port: int = 8050, lab: StudioLab | None = None
+                ) -> StudioServer:
+    """Create (bind) the studio server, in ``lab`` when given; call ``serve_forever()``."""
+    return StudioServer(host, port, lab)
 
 
-def start_background(host: str = "127.0.0.1", port: int = 0, *, warm: bool = True
-                     ) -> tuple[StudioServer, threading.Thread]:
+def start_background(host: str = "127.0.0.1", port: int = 0, *, warm: bool = True,
+                     lab: StudioLab | None = None) -> tuple[StudioServer, threading.Thread]:
     """Start the studio in a daemon thread (tests and benchmarks); stop it with ``shutdown()``.
 
     With ``warm`` the default views are computed first (:func:`~.views.warm_up`), so the first
@@ -703,7 +714,7 @@ def start_background(host: str = "127.0.0.1", port: int = 0, *, warm: bool = Tru
         ``server.url`` is the page's address.
     thread : threading.Thread
     """
-    srv = make_server(host, port)
+    srv = make_server(host, port, lab)
     if warm:
         warm_up()
 
