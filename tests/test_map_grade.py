@@ -201,7 +201,8 @@ def test_map_writes_the_grid_and_outlines_the_feasible_cells(tmp_path: Path) -> 
     back = PassRateMap.from_dict(doc, "map.json")
     # (a diverged robot's ramp error is NaN, null in the file: compared as JSON)
     assert None in doc["worst"]["ramp_error"][1][1]
-    assert json.loads(dumps(back.to_dict())) == {k: v for k, v in doc.items() if k != "versions"}
+    assert json.loads(dumps(back.to_dict())) == {k: v for k, v in doc.items()
+                                                 if k not in ("versions", "sources")}
 
 
 @pytest.mark.parametrize(("change", "needle"), [

@@ -16,14 +16,17 @@ from ev3drive.lab.state import (
     LAB_FILE,
     SCHEMA_VERSION,
     LabState,
+    file_digest,
     find_lab,
     init_lab,
     load_lab,
     migrate,
     model_digest,
+    record_choice,
     update_lab,
 )
 
 __all__ = ["LAB_FILE", "LEVELS", "SCHEMA_VERSION", "Controller", "LabState", "Resolution",
-           "Sourced", "build_config", "find_lab", "init_lab", "load_lab", "migrate",
-           "model_digest", "read_design_file", "read_ranges_file", "resolve", "update_lab"]
+           "Sourced", "build_config", "file_digest", "find_lab", "init_lab", "load_lab",
+           "migrate", "model_digest", "read_design_file", "read_ranges_file", "record_choice",
+           "resolve", "update_lab"]

@@ -575,6 +575,94 @@ def _file_controllers(pf: ParamFile) -> tuple[Controller | None, str | None]:
                       aw_beta=float(c.get("aw_beta") or 0.0)), where
 
 
+def _lab_robot(state: LabState | None, pf: ParamFile | None, allow_implausible: bool
+               ) -> tuple[dict[str, Any], Sourced[str]]:
+    """The robot below the options: the file's, else the lab's (its parameter file, with the
+    calibrated motor of ``calibrate`` on top), else the built-in one; and the sections the
+    run's configuration starts from."""
+    from ev3drive.io.paramfile import load_param_file
+
+    if pf is not None and pf.data.get("robot"):
+        return {}, Sourced(f"from {pf.path.name}", "file", f"--params {pf.path.name}")
+    robot_t = state.table("robot") if state is not None else {}
+    cal = state.table("calibration") if state is not None else {}
+    base: dict[str, Any] = {}
+    if robot_t.get("source") == "file" and state is not None:
+        rp = load_param_file(state.path(robot_t["params"]), allow_implausible=allow_implausible)
+        base = {"robot": dict(rp.data.get("robot") or {})}
+        robot = Sourced(f"from {robot_t['params']}", "lab", state.shown(robot_t["params"]))
+    else:
+        preset = robot_t.get("preset")
+        if preset:
+            base = {"robot": {"preset": preset}}
+        robot = Sourced("built-in" + (f" ({preset})" if preset else ""),
+                        "lab" if preset else "default",
+                        state.shown("lab.toml") if preset and state else _BUILT_IN)
+    if cal and state is not None:
+        cp = load_param_file(state.path(cal["file"]), allow_implausible=allow_implausible)
+        # the calibrated motor and firmware over the student's robot (its battery, mass)
+        base = merge(base, {"robot": dict(cp.data.get("robot") or {})})
+        logs = ", ".join(Path(str(g)).name for g in cal.get("logs") or ()) or "a log"
+        over = ("" if robot.level == "default"
+                else f" over {robot.value.removeprefix('from ')}")
+        src, note = _lab_source(state, "calibration")
+        robot = Sourced(f"calibrated on {logs}{over}", "lab",
+                        f"{state.shown(cal['file'])}; {src}", note)
+    return base, robot
+
+
+#: The options that modify the robot below them, with the text of their value.
+_ROBOT_OPTIONS: tuple[tuple[str, str, str], ...] = (
+    ("preset", "--preset", "preset {}"), ("battery_v", "--battery-v", "battery {:g} V"),
+    ("mass_kg", "--mass-kg", "mass {:g} kg"))
+
+
+def _robot_options(robot: Sourced[str], config: Mapping[str, Any]) -> Sourced[str]:
+    """The robot with the options that modify it (``--preset``, ``--battery-v``,
+    ``--mass-kg``) named in its line."""
+    given = [(opt, text.format(config[k])) for k, opt, text in _ROBOT_OPTIONS
+             if config.get(k) is not None]
+    if not given:
+        return robot
+    what = ", ".join(t for _, t in given)
+    opts = ", ".join(o for o, _ in given)
+    return Sourced(f"{robot.value}; {what}", "option", f"{opts}; below: {robot.source}",
+                   robot.note)
+
+
+def _a(kind: str) -> str:
+    """``a closed-loop``, ``an open-loop``."""
+    return ("an " if kind[:1] in "aeiou" else "a ") + kind
+
+
+def _check_run_mode(ctrl: Controller, where: str, pf: ParamFile, config: Mapping[str, Any]
+                    ) -> None:
+    """A run whose mode needs the other kind of controller than the file's ``[controllers]``
+    section gives is refused naming both: the section would be dropped and the lab's (or the
+    built-in) controller run in its place."""
+    from ev3drive.sim.config import mode_from_switches
+
+    if "mode" not in config and "switches" not in config:
+        return  # the command runs the controller, not the file's scenario (verify, export)
+    sw = tuple(config.get("switches") or ())
+    if config.get("mode") is not None:
+        mode, src = str(config["mode"]), "--mode"
+    elif len(sw) >= 4 and all(v is not None for v in sw[:4]):
+        try:
+            mode, src = mode_from_switches(*sw[:4])[0], "--sw1..--sw4"
+        except Ev3DriveError:
+            return  # refused with its own message when the run is built
+    elif (pf.data.get("sim") or {}).get("mode") is not None:
+        mode, src = str(pf.data["sim"]["mode"]), pf.origins.name("sim.mode", "sim.mode")
+    else:
+        return
+    if mode in ("closed-loop", "open-loop") and mode != ctrl.kind:
+        raise ParameterError(src, mode, f"conflicts with --params {where}, {_a(ctrl.kind)} "
+                             "controller (on the " + ("error" if ctrl.kind == "closed-loop"
+                                                      else "reference")
+                             + f"): run --mode {ctrl.kind}, or give {_a(mode)} controller")
+
+
 def _explicit(pf: ParamFile | None, key: str) -> Any:
     """The file's ``[lab]`` value of field ``key`` (None when the file does not write it)."""
     if pf is None:
@@ -674,7 +762,9 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
         m = state.table("model")
         where = state.shown(m["file"]) if m.get("file") else state.shown("lab.toml")
         extra = ", ".join(str(m[k]) for k in ("runs", "date") if m.get(k))
-        model = Sourced(state.model, "lab", where + (f", {extra}" if extra else ""))
+        model = Sourced(state.model, "lab", where + (f", {extra}" if extra else ""),
+                        "stale: identified on the robot before calibrate; identify again"
+                        if state.model_on_other_robot() else "")
     else:
         model = Sourced(LAB_MODEL_BOX, "default", _BUILT_IN + ": the handout's box")
     nominal = {k: v for k, v in (("km0", km0), ("tm0_s", tm0_s)) if v is not None}
@@ -686,6 +776,8 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
     # ---- the feedback controller ------------------------------------------------------------
     file_ctrl, file_where = _file_controllers(pf) if pf is not None else (None, None)
     file_kc = None if (sidecar and file_ctrl is not None) else _explicit(pf, "kc")
+    if file_ctrl is not None and config is not None:
+        _check_run_mode(file_ctrl, file_where or "", pf, config)  # type: ignore[arg-type]
     if kind is None:
         kind = file_ctrl.kind if file_ctrl is not None else "closed-loop"
     if kind not in ("closed-loop", "open-loop"):
@@ -699,7 +791,7 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
         # a controller on the other input is not this command's choice; it is never dropped
         # unsaid
         raise ParameterError("--controller", kind, f"conflicts with {file_where} of "
-                             f"{pname}, a {file_ctrl.kind} controller (on the "
+                             f"{pname}, {_a(file_ctrl.kind)} controller (on the "
                              + ("error" if file_ctrl.kind == "closed-loop" else "reference")
                              + ")")
     if file_ctrl is not None and file_kc is not None and kind == "closed-loop" and (
@@ -828,21 +920,8 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
     conds = Sourced(cond, ctop, "; ".join(parts))
 
     # ---- the robot ---------------------------------------------------------------------------
-    base: dict[str, Any] = {}
-    robot_t = state.table("robot") if state is not None else {}
-    if pf is not None and pf.data.get("robot"):
-        robot = Sourced(f"from {pname}", "file", f"--params {pname}")
-    elif robot_t.get("source") == "file" and state is not None:
-        rp = load_param_file(state.path(robot_t["params"]), allow_implausible=allow_implausible)
-        base = {"robot": dict(rp.data.get("robot") or {})}
-        robot = Sourced(f"from {robot_t['params']}", "lab", state.shown(robot_t["params"]))
-    else:
-        preset = robot_t.get("preset")
-        if preset:
-            base = {"robot": {"preset": preset}}
-        robot = Sourced("built-in" + (f" ({preset})" if preset else ""),
-                        "lab" if preset else "default",
-                        state.shown("lab.toml") if preset and state else _BUILT_IN)
+    base, robot = _lab_robot(state, pf, allow_implausible)
+    robot = _robot_options(robot, config or {})
 
     res = Resolution(kind, model, feedback, open_loop, conds, robot, state)
     if config is None:

@@ -28,6 +28,11 @@ A lab folder holds::
     The chosen C_OL: ``km0``, ``tm0_s``, ``to_s`` (with the same provenance keys).
 ``[family]``
     A chosen family design: ``file`` (a design.json, relative to the lab), ``name``.
+``[calibration]``
+    The robot ``calibrate`` fitted to real logs, used on top of ``[robot]``: ``file`` (its
+    calibrated.toml, relative to the lab), ``preset``, ``logs`` and ``log_digests`` (sha256 of
+    each log's bytes: which data it was fitted to), ``fit_pct``, ``digest`` (sha256 of the
+    calibrated file), ``set_by``, ``date``.
 ``[conditions]``
     Run conditions that replace the lab script's defaults: ``ts_s``, ``thdot_ref_deg_s``,
     ``sq_wave_freq_hz``, ``vm_pct``.
@@ -63,7 +68,8 @@ from ev3drive.errors import Ev3DriveError, ParameterError
 from ev3drive.model.params import ModelRanges
 
 __all__ = ["LAB_FILE", "SCHEMA_VERSION", "LabState", "find_lab", "init_lab", "load_lab",
-           "migrate", "model_digest", "update_lab", "write_lab", "LAB_TABLES", "now_text"]
+           "migrate", "model_digest", "file_digest", "record_choice", "update_lab",
+           "write_lab", "LAB_TABLES", "now_text"]
 
 #: The lab's one file.
 LAB_FILE = "lab.toml"
@@ -78,6 +84,8 @@ LAB_TABLES: dict[str, tuple[str, ...]] = {
     "controller": ("kc", "set_by", "date", "model_digest"),
     "open_loop": ("km0", "tm0_s", "to_s", "set_by", "date", "model_digest"),
     "family": ("file", "name", "set_by", "date", "model_digest"),
+    "calibration": ("file", "preset", "logs", "log_digests", "fit_pct", "digest", "set_by",
+                    "date"),
     "conditions": ("ts_s", "thdot_ref_deg_s", "sq_wave_freq_hz", "vm_pct"),
     "report": ("author", "group", "date"),
     "stages": (),  # stage name -> {date, digest, after}: free-form per stage
@@ -92,6 +100,15 @@ _HEADER = ("# ev3drive lab: one student's lab. `ev3drive lab show` prints it; ch
 def now_text() -> str:
     """The local time, to the second, as the lab records it (ISO 8601)."""
     return _dt.datetime.now().replace(microsecond=0).isoformat()
+
+
+def file_digest(path: str | os.PathLike[str]) -> str:
+    """sha256 (first 16 hex digits) of a file's bytes: which log a result was computed from."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return "sha256:" + h.hexdigest()[:16]
 
 
 def model_digest(ranges: ModelRanges) -> str:
@@ -151,6 +168,20 @@ class LabState:
         t, m = self.table(table), self.table("model")
         return bool(t) and "model_digest" in t and "digest" in m and \
             t["model_digest"] != m["digest"]
+
+    def robot_digest(self) -> str:
+        """The digest of the robot the lab simulates beyond its ``[robot]`` table: the
+        calibration's, or "" without one."""
+        return str(self.table("calibration").get("digest", ""))
+
+    def model_on_other_robot(self) -> bool:
+        """True when the model was identified on the simulated robot and the robot has been
+        calibrated (again) since: identification should run again on the calibrated one."""
+        m = self.table("model")
+        if "km0" not in m or "--log" in str(m.get("method", "")):
+            return False  # nothing identified, or identified from a real log: no robot in it
+        used = (self.table("stages").get("identify") or {}).get("robot", "")
+        return used != self.robot_digest()
 
     def stage_stale(self, stage: str) -> bool:
         """True when stage ``stage``'s results were computed before its upstream stage was
@@ -352,6 +383,47 @@ def update_lab(root: str | os.PathLike[str], change: Callable[[dict[str, Any]], 
         _check(doc, str(folder / LAB_FILE))
         write_lab(folder, doc)
     return LabState(folder, doc)
+
+
+#: The chosen designs; a feedback design is one of ``controller`` (a gain) or ``family``.
+CHOICES = ("controller", "open_loop", "family")
+
+
+def record_choice(root: str | os.PathLike[str], choices: Mapping[str, Mapping[str, Any]], *,
+                  set_by: str, model: ModelRanges) -> LabState:
+    """Record designs the user chose (``design --save``, ``lab set``, the studio's Save), in
+    one locked write: each table's values with who set it, when, and the digest of the model
+    it was chosen on (so that a later identification marks it stale).
+
+    Parameters
+    ----------
+    root : path
+        The lab folder.
+    choices : mapping
+        Table (``controller``, ``open_loop``, ``family``) to its keys (``kc``; ``km0``,
+        ``tm0_s``, ``to_s``; ``file``, ``name``); keys not given keep their recorded value.
+    set_by : str
+        The command, as ``lab show`` prints it.
+    model : ModelRanges
+        The model in effect when they were chosen.
+
+    Returns
+    -------
+    LabState
+        The lab as written.
+    """
+    unknown = set(choices) - set(CHOICES)
+    if unknown:
+        raise ValueError(f"not a choice: {', '.join(sorted(unknown))}")
+    stamp = {"set_by": set_by, "date": now_text(), "model_digest": model_digest(model)}
+
+    def change(doc: dict[str, Any]) -> None:
+        for table, values in choices.items():
+            doc[table] = {**dict(doc.get(table) or {}), **values, **stamp}
+            if table in ("controller", "family"):  # one chosen feedback design
+                doc.pop("family" if table == "controller" else "controller", None)
+
+    return update_lab(root, change)
 
 
 def init_lab(root: str | os.PathLike[str], *, robot_params: str | os.PathLike[str] | None = None,

@@ -348,17 +348,12 @@ def design_command(
 
 def _save_p(r: Any, box: ModelRanges, kc: float, to_s: float, how: str) -> str:
     """``design --save``: the gain and C_OL into the lab, on the box's digest."""
-    from ev3drive.lab import model_digest, update_lab
-    from ev3drive.lab.state import now_text
+    from ev3drive.lab.state import record_choice
 
-    stamp = {"set_by": "design --save", "date": now_text(), "model_digest": model_digest(box)}
-
-    def change(doc: dict[str, Any]) -> None:
-        doc["controller"] = {"kc": float(kc), **stamp}
-        doc["open_loop"] = {"km0": box.km0, "tm0_s": box.tm0_s, "to_s": float(to_s), **stamp}
-        doc.pop("family", None)  # one chosen feedback design
-
-    update_lab(r.lab.root, change)
+    record_choice(r.lab.root, {"controller": {"kc": float(kc)},
+                               "open_loop": {"km0": box.km0, "tm0_s": box.tm0_s,
+                                             "to_s": float(to_s)}},
+                  set_by="design --save", model=box)
     return (f"saved in {r.lab.file}: Kc = {kc:.4g} ({how}), C_OL Km0 = {box.km0:.4g}, "
             f"Tm0 = {box.tm0_s:.4g} s, To = {to_s:g} s")
 
@@ -379,6 +374,16 @@ def _cert_line(c: Any) -> str:
             f"{_fmt(s['path_error_mm'], '.3g')} mm")
 
 
+def _lab_robot(resolution: Any) -> Any:
+    """The lab's robot (its parameter file, its calibration) for a family's certificate (the
+    push and the straight run), or None for the built-in one."""
+    if resolution is None or resolution.robot.level == "default":
+        return None
+    from ev3drive.lab import resolve
+
+    return resolve(lab=resolution.lab, config={}).config.robot
+
+
 def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any,
                    out_path: Path, as_json: bool, min_headroom: float, evals: int, *,
                    region_grid: int | None = None, figures: bool = True,
@@ -391,13 +396,14 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
     from ev3drive.design.optimise import optimise
 
     delayed = dataclasses.replace(specs, delay_samples=specs.delay_samples + 1)
+    robot = _lab_robot(resolution) if metric is None else None
     if metric is None:
         design = family_from_box(family, box, specs)
         chosen = {k: v for k, v in (given or {}).items() if v is not None}
         if chosen:  # the 2DOF family's gain and roll-off, as the user gave them
             design = design.with_params(**chosen)
-        certs = (certify(design, box, specs),)
-        extra = (certify(design, box, delayed),)
+        certs = (certify(design, box, specs, robot=robot),)
+        extra = (certify(design, box, delayed, robot=robot),)
         data: dict[str, Any] = {"design": design.to_dict(), "optimise": None}
     else:
         opt = optimise(family, box, (specs,), metric=metric, min_headroom=min_headroom,
@@ -412,8 +418,10 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
         " with " + ", ".join(f"{'Kc' if k == 'kc' else 'To'} = {v:g} as given"
                              for k, v in (given or {}).items() if v is not None)
         if any(v is not None for v in (given or {}).values()) else "")
-    lines = [] if resolution is None else resolution.lines(controllers="none")
-    lines.insert(1 if lines else 0, f"controller: {design.family} ({how_text})"
+    lines = [] if resolution is None else resolution.lines(controllers="none",
+                                                           robot=robot is not None)
+    lines.insert(2 if robot is not None else 1 if lines else 0,
+                 f"controller: {design.family} ({how_text})"
                  if metric is None else f"controller: {design.family} (optimised here)")
     if resolution is not None:
         data["sources"] = resolution.to_dict() | {"lines": lines}
@@ -469,18 +477,11 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
 def _save_family(r: Any, box: ModelRanges, design: Any, data: dict[str, Any]) -> str:
     """``design --controller FAMILY --save``: the design.json into the lab (family.json) and
     its record in lab.toml."""
-    from ev3drive.lab import model_digest, update_lab
-    from ev3drive.lab.state import now_text
+    from ev3drive.lab.state import record_choice
 
     write_json(r.lab.root / "family.json", data)  # written whole, then recorded
-
-    def change(doc: dict[str, Any]) -> None:
-        doc["family"] = {"file": "family.json", "name": design.family,
-                         "set_by": "design --save", "date": now_text(),
-                         "model_digest": model_digest(box)}
-        doc.pop("controller", None)  # one chosen feedback design
-
-    update_lab(r.lab.root, change)
+    record_choice(r.lab.root, {"family": {"file": "family.json", "name": design.family}},
+                  set_by="design --save", model=box)
     return f"saved in {r.lab.file}: the {design.family} design ({r.lab.root / 'family.json'})"
 
 

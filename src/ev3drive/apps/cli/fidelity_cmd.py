@@ -16,7 +16,9 @@ import typer
 from rich.table import Table
 
 from ev3drive.apps.cli.app import app, escape, handle_errors, note, out_console, print_json
+from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import (
+    LabOpt,
     LogColumnsOpt,
     LogCommandOpt,
     LogFileOpt,
@@ -47,23 +49,29 @@ def fidelity_cmd(
                    "(checked before the run; nothing written without it).")] = None,
     json_out: Annotated[bool, Opt("--json", help="Print fidelity.json on stdout (no table).")
                         ] = False,
+    lab: LabOpt = None,
 ) -> None:
     """Replay a real log's commands on the simulator and compare: the fit figure (MATLAB
     compare) of the angle and the speed (deg/s, from a +/-25 ms difference of both angles), per
     segment (steady speed ratio, start transient vs rest), and what the model misses where.
 
-    Exits 1 with --min-fit when the angle's fit figure is below it, 2 on bad input."""
-    from ev3drive.apps.cli.common import build_config
+    Exits 1 with --min-fit when the angle's fit figure is below it, 2 on bad input. In a lab
+    (--lab, or the current folder's) it judges the lab's robot, the calibrated one when
+    calibrate recorded it; --params and --preset win."""
     from ev3drive.ident.fidelity import fidelity
     from ev3drive.ident.logs import read_log
+    from ev3drive.lab import resolve
 
     out_path = check_out_dir("--out", out) if out is not None else None
     if wheel < 0:
         raise ParameterError("--wheel", wheel, "must be >= 0")
     if min_fit is not None and not (math.isfinite(min_fit) and min_fit <= 100):
         raise ParameterError("--min-fit", min_fit, "must be a number <= 100 (%)")
-    cfg, notes = build_config(params, preset=preset_name(preset))
-    for n in notes:
+    # the one resolution of the robot: --preset > --params > the lab's > built-in
+    r = resolve(params=params, lab=lab, use_cwd_lab=True,
+                config={"preset": preset_name(preset)})
+    cfg = r.config
+    for n in r.notes:
         note(n)
     cols = [c.strip() for c in columns.split(",")] if columns else None
     data = read_log(log, columns=cols, command=command)
@@ -71,8 +79,10 @@ def fidelity_cmd(
         raise ParameterError("--wheel", wheel,
                              f"the log has {data.angle_deg.shape[1]} angle column(s)")
     fid = fidelity(data, cfg.robot, wheel=wheel)
-    robot_from = f"--params {params}" if params else f"preset {preset_name(preset) or 'lab'}"
+    robot_from = f"robot {r.robot.value}" if (params or r.robot.level == "lab") else \
+        f"preset {preset_name(preset) or 'lab'}"
     doc = {"kind": "ev3drive.fidelity", "versions": versions(), "robot": robot_from,
+           "sources": {"robot": {"robot": r.robot.value, **r.robot.to_dict()}},
            **fid.to_dict()}
     if out_path is not None:
         from ev3drive.plots.common import save_figure
@@ -85,6 +95,7 @@ def fidelity_cmd(
     if json_out:
         print_json(doc)
     else:
+        print_sources(r.lines(model=False, controllers="none", conditions=False, robot=True))
         t = Table(title=f"{escape(str(log))} ({data.wheels[wheel]}) against the {robot_from}")
         for c in ("segment", "s", "command %", "speed meas.", "speed sim.", "ratio",
                   "start RMS", "rest RMS"):

@@ -376,7 +376,10 @@ def record_model(state: Any, path: Path, method: str, runs: str) -> str:
         doc["model"] = {**dc.asdict(box), "file": rel, "method": method, "runs": runs,
                         "digest": digest, "date": when}
         stages = dict(doc.get("stages") or {})
-        stages["identify"] = {"digest": digest, "date": when}
+        # the robot a simulated identification ran on (its calibration), to tell when the
+        # robot changed after it
+        stages["identify"] = {"digest": digest, "date": when,
+                              "robot": str((doc.get("calibration") or {}).get("digest", ""))}
         doc["stages"] = stages
 
     new = update_lab(state.root, change)

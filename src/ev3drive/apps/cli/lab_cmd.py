@@ -174,8 +174,7 @@ def lab_set(
 ) -> None:
     """Record a choice in the lab: `lab set kc 3.8`, `lab set to 0.03`, `lab set author
     NAME`. Every command then uses it (an option on the command line still wins)."""
-    from ev3drive.lab import find_lab, model_digest, update_lab
-    from ev3drive.lab.state import now_text
+    from ev3drive.lab import find_lab, update_lab
     from ev3drive.model.params import LAB_MODEL_BOX
 
     if key not in SET_KEYS:
@@ -196,19 +195,16 @@ def lab_set(
         from ev3drive.report.build import check_report_meta
 
         check_report_meta({"date": value})
-    model = state.model
+    if table in ("controller", "open_loop"):
+        from ev3drive.lab.state import record_choice
 
-    def change(doc: dict[str, Any]) -> None:
-        t = dict(doc.get(table) or {})
-        t[name] = v
-        if table in ("controller", "open_loop"):
-            t |= {"set_by": "lab set", "date": now_text()}
-            # the model in effect when it was chosen (the built-in box before identification)
-            t["model_digest"] = model_digest(model if model is not None else LAB_MODEL_BOX)
-        if table == "controller":
-            doc.pop("family", None)  # one chosen feedback design
-        doc[table] = t
+        # the model in effect when it was chosen (the built-in box before identification)
+        record_choice(state.root, {table: {name: v}}, set_by="lab set",
+                      model=state.model if state.model is not None else LAB_MODEL_BOX)
+    else:
+        def change(doc: dict[str, Any]) -> None:
+            doc[table] = {**dict(doc.get(table) or {}), name: v}
 
-    update_lab(state.root, change)
+        update_lab(state.root, change)
     out_console.print(f"{escape(str(state.file))}: {key} = {escape(str(v))}", soft_wrap=True,
                       highlight=False)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import re
 from pathlib import Path
 from typing import Annotated
 
@@ -11,8 +12,9 @@ import typer
 from rich.table import Table
 
 from ev3drive.apps.cli.app import app, handle_errors, note, out_console, print_json, progress
-from ev3drive.apps.cli.common import build_config
+from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import (
+    LabOpt,
     PresetOpt,
     allow_implausible_opt,
     number,
@@ -97,10 +99,13 @@ def map_cmd(
                    "(checked before the runs).")] = None,
     allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
     json_out: Annotated[bool, Opt("--json", help="Print the map as JSON on stdout.")] = False,
+    lab: LabOpt = None,
 ) -> None:
     """Pass rate of Kc feedback (and the worst value of each spec) over Kc x Ts x delay, on
     the same random robots in every cell; a heat map with the region where every robot passes
-    outlined."""
+    outlined. In a lab (--lab, or the current folder's) the robot and the conditions are the
+    lab's; --kc is the grid, not the lab's chosen gain."""
+    from ev3drive.lab import resolve
     from ev3drive.validate.certificate import open_client, pass_rate_map
     from ev3drive.validate.population import load_population, preset_population
 
@@ -113,9 +118,15 @@ def map_cmd(
     if any(d not in (0.0, 1.0) for d in delays) or len(set(delays)) != len(delays):
         raise ParameterError("--delay", delay, "each delay is 0 or 1, once")
     out_path = check_out_dir("--out", out) if out is not None else None
-    config, _ = build_config(params, allow_implausible=allow_implausible,
-                             preset=preset_name(preset))
-    tss = parse_grid("--ts", ts) if ts is not None else [config.lab.ts_s]
+    tss_given = parse_grid("--ts", ts) if ts is not None else None
+    # the one resolution of the robot and the conditions (ThDotRef, SqWaveFreq, Ts when no
+    # --ts grid); the grid's Kc replace any chosen gain, so no controller line
+    res = resolve(params=params, lab=lab, use_cwd_lab=True, allow_implausible=allow_implausible,
+                  conditions={"ts_s": tss_given[0] if tss_given and len(tss_given) == 1
+                              else None},
+                  config={"preset": preset_name(preset)})
+    config = res.config
+    tss = tss_given if tss_given is not None else [config.lab.ts_s]
     if min(tss) <= 0:
         raise ParameterError("--ts", ts, "sample periods must be > 0")
     cells = len(kcs) * len(tss) * len(delays)
@@ -131,7 +142,7 @@ def map_cmd(
                           disturbance=disturbance, chunk_size=chunk_size, client=client,
                           threads=threads, on_chunk=lambda done, total: update(
                               done, f"chunk {done}/{total}", total=total))
-    doc = {**m.to_dict(), "versions": versions()}
+    doc = {**m.to_dict(), "versions": versions(), "sources": res.to_dict()}
     if out_path is not None:
         from ev3drive.plots.certmap import plot_pass_rate_map
         from ev3drive.plots.common import save_figure
@@ -147,6 +158,12 @@ def map_cmd(
     if json_out:
         print_json(doc)
         return
+    lines = res.lines(model=False, controllers="none", robot=True)
+    if tss_given is not None and len(tss_given) > 1:
+        grid = f"Ts = the --ts grid of {len(tss_given)}"
+        lines = [re.sub(r"Ts = [^,]+", grid, ln, count=1) if ln.startswith("conditions:")
+                 else ln for ln in lines]
+    print_sources(lines)
     t = Table(title=f"pass rate of Kc over {robots} robots per cell (seed {seed})")
     for c in ("delay", "Ts (s)", "Kc where every robot passes", "best pass rate"):
         t.add_column(c)
