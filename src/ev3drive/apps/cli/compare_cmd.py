@@ -56,14 +56,14 @@ _JSON = typer.Option(False, "--json", help="Print the results as JSON on stdout.
 SLOW_TS_S = 0.010
 
 
-def _verify(design: Any, specs: Any, robots: int, preset: str | None = None
-            ) -> dict[str, Any]:
+def _verify(design: Any, specs: Any, robots: int, preset: str | None = None,
+            robot: Any = None) -> dict[str, Any]:
     from ev3drive.model.params import LabParams
     from ev3drive.model.presets import preset as named_robot
     from ev3drive.validate.population import robustness_population
     from ev3drive.validate.verify import verify, verify_robustness
 
-    robot = named_robot(preset or "lab")
+    robot = robot if robot is not None else named_robot(preset or "lab")
     # the lab's sampled robots are sample_robots' own; another preset's come from its
     # population (bench: the motor speed spread)
     pop = robustness_population(preset)
@@ -108,7 +108,9 @@ def compare_command(
     from ev3drive.design.optimise import optimise
     from ev3drive.model.params import FeedbackSpecs
 
-    res = _resolve(lab, ranges, km_range, tm_range, km0, tm0, None, None, ts)
+    # the box, the conditions and the robot (the lab's, calibrated when calibrate ran)
+    res = _resolve(lab, ranges, km_range, tm_range, km0, tm0, None, None, ts,
+                   config={"preset": preset_name(preset)})
     out_path = _out(out, res, "compare")
     ts = res.conditions.value["ts_s"]
     check_positive("--ts", ts)
@@ -119,8 +121,12 @@ def compare_command(
     if not 0.0 <= min_headroom < 1.0:
         raise ParameterError("--min-headroom", min_headroom, "must be a fraction in [0, 1)")
     box = res.model.value
-    lines = res.lines(controllers="none")
-    conds = (FeedbackSpecs(ts_s=ts), FeedbackSpecs(ts_s=SLOW_TS_S, delay_samples=1))
+    lines = res.lines(controllers="none", robot=True)
+    robot = res.config.robot
+    cond = res.conditions.value
+    conds = tuple(FeedbackSpecs(speed_deg_s=cond["thdot_ref_deg_s"],
+                                sq_wave_freq_hz=cond["sq_wave_freq_hz"], ts_s=t,
+                                delay_samples=d) for t, d in ((ts, 0), (SLOW_TS_S, 1)))
     rows: list[dict[str, Any]] = []
     for name in names:
         if name == "p":
@@ -134,7 +140,7 @@ def compare_command(
             row = {"family": getattr(opt.design, "kind", name), "optimum": opt.to_dict(),
                    "designs": [opt.design.at_ts(sp.ts_s) for sp in conds]}
         # the nominal robot always (two runs); the sampled ones only with --robots
-        row["detailed"] = [_verify(d, sp, robots, preset_name(preset))
+        row["detailed"] = [_verify(d, sp, robots, preset_name(preset), robot)
                            for d, sp in zip(row.pop("designs"), conds, strict=True)]
         rows.append(row)
     data = {"command": "compare-designs", "metric": metric.value,

@@ -115,14 +115,16 @@ _OUT_ANALYSIS = typer.Option(None, "--out", help="Folder for the JSON and the "
 def _resolve(lab: Path | None, ranges_file: Path | None,
              km_range: tuple[float, float] | None, tm_range: tuple[float, float] | None,
              km0: float | None, tm0: float | None, to: float | None, kc: float | None,
-             ts: float | None, speed: float | None = None, freq: float | None = None) -> Any:
+             ts: float | None, speed: float | None = None, freq: float | None = None,
+             config: dict[str, Any] | None = None) -> Any:
     """The one resolution (:func:`ev3drive.lab.resolve`) of the box, the gain, C_OL and the
-    conditions of ``design`` and ``analyze``."""
+    conditions of ``design``, ``analyze`` and ``compare-designs`` (with ``config``, the robot
+    too)."""
     from ev3drive.lab import resolve
 
     return resolve("closed-loop", kc=kc, km0=km0, tm0_s=tm0, to_s=to, km_range=km_range,
                    tm_range=tm_range, ranges=ranges_file, lab=lab, use_cwd_lab=True,
-                   default_feedback=False,
+                   default_feedback=False, config=config,
                    conditions={"ts_s": ts, "thdot_ref_deg_s": speed, "sq_wave_freq_hz": freq})
 
 
