@@ -106,11 +106,13 @@ def _source(log: Path | None, cfg: Any) -> dict[str, Any]:
 @app.command("identify")
 @handle_errors
 def identify_command(
-    vm: float = typer.Option(30.0, "--vm", "--Vm", parser=number,
-                             help="Test voltage magnitude Vm, % of supply (0 < Vm <= 100)."),
-    freq: float = typer.Option("1/6", "--freq", "--SqWaveFreq", parser=number,
-                               help="Square-wave frequency SqWaveFreq, Hz (a number or a "
-                                    "fraction such as 1/6)."),
+    vm: float | None = typer.Option(None, "--vm", "--Vm", parser=number,
+                                    help="Test voltage magnitude Vm, % of supply (0 < Vm <= "
+                                         "100). (default: the lab's, else 30)"),
+    freq: float | None = typer.Option(None, "--freq", "--SqWaveFreq", parser=number,
+                                      help="Square-wave frequency SqWaveFreq, Hz (a number or "
+                                           "a fraction such as 1/6). (default: the lab's, "
+                                           "else 1/6)"),
     km: float | None = typer.Option(None, "--km", "--Km", parser=number,
                                     help="By hand: model gain Km, deg/(s %) (with --tm)."),
     tm: float | None = typer.Option(None, "--tm", "--Tm", parser=number,
@@ -196,6 +198,12 @@ def identify_command(
                              "applies to a log: give --log")
     if sweep and (log is not None or km is not None):
         raise ParameterError("--sweep", True, "runs the simulator; not with --log or --km/--tm")
+    for opt, v in (("--vm", vm), ("--freq", freq)):
+        if v is not None and (log is not None or sweep):
+            # the test signal of the simulated test: a log has its own, a sweep its lists
+            raise ParameterError(opt, v, "sets the simulated test's signal; not with "
+                                 + ("--log (the log holds its own command)" if log is not None
+                                    else f"--sweep (use --sweep-{opt[2:]})"))
     f_hz = freq
     cfg = None
     # the simulated robot's options, checked before any work; a log never uses them, and with
@@ -222,15 +230,19 @@ def identify_command(
     else:
         from ev3drive.sim.run import simulate
 
-        lab = {"vm_pct": vm, "sq_wave_freq_hz": f_hz, "km": km or 7.0, "tm_s": tm or 0.1}
+        lab = {"km": km or 7.0, "tm_s": tm or 0.1}
+        signal = {"vm_pct": vm, "sq_wave_freq_hz": f_hz}  # option > the lab's > built-in
         # validated first without the duration, which is derived from a frequency that must
         # be known good (> 0) to divide by
         cfg, _ = _robot_config(state, mode="identify", lab=lab, battery_v=battery, mass_kg=mass,
-                              allow_implausible=allow_implausible, preset=preset_name(preset))
+                              allow_implausible=allow_implausible, preset=preset_name(preset),
+                              conditions=signal)
+        vm, f_hz = cfg.lab.vm_pct, cfg.lab.sq_wave_freq_hz
         dur = duration if duration is not None else _default_duration(f_hz, cfg.lab.ts_s)
         cfg, _ = _robot_config(state, mode="identify", lab=lab, sim={"duration_s": round(dur, 9)},
                               battery_v=battery, mass_kg=mass,
-                              allow_implausible=allow_implausible, preset=preset_name(preset))
+                              allow_implausible=allow_implausible, preset=preset_name(preset),
+                              conditions=signal)
         data = IdentData.from_sim(simulate(cfg),
                                   source=f"simulator: Vm={vm:g} %, SqWaveFreq={f_hz:.4g} Hz")
     doc: dict[str, Any] = {"kind": "ev3drive.identify", "schema_version": _SCHEMA,
@@ -346,8 +358,9 @@ def _robot_config(state: Any, **kw: Any) -> tuple[Any, tuple[str, ...]]:
     from ev3drive.lab import resolve
 
     allow = kw.pop("allow_implausible", False)
-    r = resolve(lab=state, config=kw, allow_implausible=allow)
-    _State.robot_line = r.lines(model=False, controllers="none", conditions=False,
+    cond = kw.pop("conditions", None)
+    r = resolve(lab=state, config=kw, allow_implausible=allow, conditions=cond)
+    _State.robot_line = r.lines(model=False, controllers="none", conditions=cond is not None,
                                 robot=True)
     return r.config, r.notes
 
