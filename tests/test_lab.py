@@ -4,6 +4,7 @@ and the user's choice wins (option > file given on the command line > lab > buil
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import multiprocessing
 from pathlib import Path
@@ -17,10 +18,11 @@ from ev3drive.lab import (
     init_lab,
     load_lab,
     model_digest,
+    record_choice,
     resolve,
     update_lab,
 )
-from ev3drive.model.params import LAB_MODEL_BOX
+from ev3drive.model.params import LAB_MODEL_BOX, ModelRanges
 
 runner = CliRunner()
 SWEEP = ["identify", "--sweep", "--sweep-vm", "30,50", "--sweep-freq", "1/6", "--no-figures"]
@@ -309,3 +311,187 @@ def test_bare_lab_prints_the_path(tmp_path: Path) -> None:
     for step in ("2.2 identification", "3.2 feedback Kc", "design --lab", "ranges.json"):
         assert step in out
     assert max(len(ln) for ln in out.splitlines()) <= 80
+
+
+# --- calibrate records its robot; the commands in the lab simulate it -------------------------
+
+STEP = Path(__file__).parent / "data" / "real_logs" / "ev3dev_step_m50.txt"
+BOX = ModelRanges(7.4, 0.09, 6.1, 7.9, 0.08, 0.10)
+
+
+def _walk_lab(root: Path) -> Path:
+    """A lab with a robot file (7.6 V), an identified model (from a log), a chosen Kc 3.8 and
+    C_OL To 0.03 s, and conditions ThDotRef 200 deg/s, SqWaveFreq 0.2 Hz, Vm 40 %: every
+    value differs from the built-in one, so each source shows."""
+    robot = root / "robot.toml"
+    robot.write_text("[robot.battery]\nopen_circuit_v = 7.6\n")
+    lab = root / "lab"
+    init_lab(lab, robot_params=robot)
+
+    def change(doc: dict) -> None:
+        doc["model"] = {**dataclasses.asdict(BOX), "method": "identify --log", "runs": "x.csv",
+                        "digest": model_digest(BOX), "file": "identify/identify.json"}
+        doc["conditions"] = {"thdot_ref_deg_s": 200.0, "sq_wave_freq_hz": 0.2, "vm_pct": 40.0}
+
+    update_lab(lab, change)
+    record_choice(lab, {"controller": {"kc": 3.8},
+                        "open_loop": {"km0": 7.4, "tm0_s": 0.09, "to_s": 0.03}},
+                  set_by="lab set", model=BOX)
+    return lab
+
+
+@pytest.fixture(scope="module")
+def walk_lab(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _walk_lab(tmp_path_factory.mktemp("walk"))
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    """The walk lab, then `calibrate --preset bench` in it (one fit for every test here)."""
+    lab = _walk_lab(tmp_path_factory.mktemp("cal"))
+    doc = _json(["calibrate", "--log", STEP, "--lab", lab, "--preset", "bench"])
+    return lab, doc
+
+
+def test_calibrate_records_its_robot_with_the_logs_digest(calibrated: tuple[Path, dict]
+                                                          ) -> None:
+    import hashlib
+
+    lab, doc = calibrated
+    cal = load_lab(lab).table("calibration")
+    assert cal["file"] == "calibrate/calibrated.toml" and cal["preset"] == "bench"
+    assert cal["logs"] == [str(STEP.resolve())]
+    assert cal["log_digests"] == ["sha256:" + hashlib.sha256(STEP.read_bytes()).hexdigest()[:16]]
+    assert cal["fit_pct"] == doc["fit_after_pct"]
+    # the fit started from the lab's robot with --preset over it, and said so
+    assert doc["sources"]["robot"]["level"] == "option"
+    assert doc["sources"]["robot"]["source"] == "--preset; below: lab/robot.toml"
+    assert (lab / "calibrate" / "calibrated.toml").is_file()
+
+
+def test_simulate_verify_and_design_in_the_lab_use_the_calibrated_robot(
+        calibrated: tuple[Path, dict], tmp_path: Path) -> None:
+    lab, doc = calibrated
+    ke = next(p["value"] for p in doc["parameters"] if p["name"] == "ke_v_s_rad")
+    sim = _json(["simulate", "--mode", "closed-loop", "--duration", "0.05", "--no-figures",
+                 "--lab", lab, "--out", tmp_path / "s"])
+    robot = sim["config"]["robot"]
+    assert robot["left"]["ke_v_s_rad"] == robot["right"]["ke_v_s_rad"] == ke
+    assert robot["battery"]["open_circuit_v"] == 7.6  # the student's robot under it
+    src = sim["sources"]["robot"]
+    assert src["robot"] == "calibrated on ev3dev_step_m50.txt over robot.toml"
+    assert src["level"] == "lab" and src["source"].startswith(
+        "lab/calibrate/calibrated.toml; lab/lab.toml, set by calibrate, ")
+    ver = _json(["verify", "--lab", lab, "--epsilon", "0.1", "--dry-run"])
+    assert ver["sources"]["robot"] == src
+    text = _run(["verify", "--lab", lab, "--epsilon", "0.1", "--dry-run"]).stdout
+    assert text.splitlines()[0].startswith("robot: calibrated on ev3dev_step_m50.txt over "
+                                           "robot.toml (lab/calibrate/calibrated.toml; ")
+    # design works on the model: a model identified on the simulator before the calibration
+    # is marked stale in every command's model line; one from a log is not
+    d = _json(["design", "--no-figures", "--lab", lab, "--out", tmp_path / "d"])
+    assert "note" not in d["sources"]["model"]
+    update_lab(lab, lambda doc: doc["model"].__setitem__("method", "identify --sweep"))
+    try:
+        d = _json(["design", "--no-figures", "--lab", lab, "--out", tmp_path / "d"])
+        assert d["sources"]["model"]["note"] == ("stale: identified on the robot before "
+                                                 "calibrate; identify again")
+        # a family design's certificate pushes the lab's robot
+        fam = _json(["design", "--controller", "lead", "--no-figures", "--lab", lab, "--out",
+                     tmp_path / "f"])
+        assert fam["sources"]["lines"][0] == text.splitlines()[0]
+        assert fam["sources"]["lines"][2].startswith("controller: lead (")
+    finally:
+        update_lab(lab, lambda doc: doc["model"].__setitem__("method", "identify --log"))
+
+
+def test_fidelity_judges_the_labs_robot_and_params_wins(calibrated: tuple[Path, dict],
+                                                         tmp_path: Path) -> None:
+    lab, _ = calibrated
+    f = _json(["fidelity", "--log", STEP, "--lab", lab])
+    assert f["robot"] == "robot calibrated on ev3dev_step_m50.txt over robot.toml"
+    assert f["angle_fit_pct"] > 99.5  # the calibrated robot reproduces its own log
+    other = tmp_path / "other.toml"
+    other.write_text("[robot.battery]\nopen_circuit_v = 7.0\n")
+    g = _json(["fidelity", "--log", STEP, "--lab", lab, "--params", other, "--preset",
+               "bench"])
+    assert g["sources"]["robot"] == {"robot": "from other.toml; preset bench",
+                                     "level": "option",
+                                     "source": "--preset; below: --params other.toml"}
+    assert g["angle_fit_pct"] < f["angle_fit_pct"]
+
+
+def test_simulate_refuses_a_controllers_section_of_the_other_kind(tmp_path: Path) -> None:
+    col = _ctrl_file(tmp_path, "[controllers.left]\nnum = [1.0, -0.9]\nden = [1.0, -0.5]\n"
+                     "input = 'reference'\n[controllers.right]\nnum = [1.0, -0.9]\n"
+                     "den = [1.0, -0.5]\ninput = 'reference'\n", "col.toml")
+    gain = _ctrl_file(tmp_path, "[controllers.left]\nnum = [60]\nden = [1]\ninput = 'error'\n"
+                      "[controllers.right]\nnum = [60]\nden = [1]\ninput = 'error'\n")
+    base = ["simulate", "--duration", "0.05", "--no-figures", "--out", tmp_path / "s"]
+    r = _run([*base, "--mode", "closed-loop", "--params", col], code=2)
+    assert r.stderr == ("error: --mode = 'closed-loop': conflicts with --params col.toml:1: "
+                        "controllers.left, an open-loop controller (on the reference): run "
+                        "--mode open-loop, or give a closed-loop controller\n")
+    r = _run([*base, "--sw1", "down", "--sw2", "up", "--sw3", "up", "--sw4", "down",
+              "--params", gain], code=2)
+    assert r.stderr == ("error: --sw1..--sw4 = 'open-loop': conflicts with --params "
+                        "ctrl.toml:1: controllers.left, a closed-loop controller (on the "
+                        "error): run --mode closed-loop, or give an open-loop controller\n")
+    side = _ctrl_file(tmp_path, "[sim]\nmode = 'open-loop'\n[controllers.left]\nnum = [60]\n"
+                      "den = [1]\ninput = 'error'\n", "side.toml")
+    r = _run([*base, "--params", side], code=2)
+    assert r.stderr.startswith("error: side.toml:2: sim.mode = 'open-loop': conflicts with "
+                               "--params side.toml:3: controllers.left, a closed-loop")
+    assert not (tmp_path / "s").exists()
+    # the kind that matches runs the file's controller
+    doc = _json([*base, "--mode", "open-loop", "--params", col])
+    assert doc["sources"]["controller"]["source"] == "--params col.toml:1: controllers.left"
+    assert doc["config"]["controllers"]["left"]["num"] == [1.0, -0.9]
+
+
+def test_the_studio_in_a_lab_starts_from_it_and_save_records_the_design(
+        walk_lab: Path, tmp_path: Path) -> None:
+    import shutil
+    import urllib.request
+
+    from ev3drive.apps.studio.labstate import studio_lab
+    from ev3drive.apps.studio.server import start_background
+
+    lab = tmp_path / "lab"
+    shutil.copytree(walk_lab, lab)
+    sl = studio_lab(load_lab(lab))
+    srv, _ = start_background("127.0.0.1", 0, warm=False, lab=sl)
+    base = srv.url.rstrip("/")
+
+    def post(path: str, body: dict) -> dict:
+        req = urllib.request.Request(base + path, data=json.dumps(body).encode(), headers={
+            "Content-Type": "application/json", "Origin": base})
+        with urllib.request.urlopen(req, timeout=60) as resp:
+            return json.loads(resp.read())
+
+    try:
+        with urllib.request.urlopen(base + "/api/schema", timeout=60) as resp:
+            schema = json.loads(resp.read())
+        d = schema["defaults"]
+        assert (d["km"], d["tm_s"], d["km_min"], d["km_max"], d["tm_min_s"], d["tm_max_s"]) \
+            == (BOX.km0, BOX.tm0_s, BOX.km_min, BOX.km_max, BOX.tm_min_s, BOX.tm_max_s)
+        assert (d["kc"], d["to_s"], d["thdot_ref_deg_s"], d["battery_v"]) == (3.8, 0.03, 200,
+                                                                                7.6)
+        lines = schema["lab"]["lines"]
+        assert lines[0] == f"lab: {lab}"
+        assert lines[2].startswith("model: identified, Km0 = 7.4, Tm0 = 0.09 s, box Km 6.1-7.9")
+        assert schema["lab"]["sources"]["model"]["digest"] == model_digest(BOX)
+        before = load_lab(lab).table("open_loop")
+        saved = post("/api/save", {**d, "kc": 3.6})
+        assert saved["lab"] == {"file": str(lab / LAB_FILE), "saved": "Kc = 3.6"}
+        assert "[lab]" in saved["toml"]  # the file to download, as without a lab
+        state = load_lab(lab)
+        assert state.table("controller")["kc"] == 3.6
+        assert state.table("controller")["set_by"] == "studio save"
+        assert state.table("open_loop") == before  # only the mode's design
+        post("/api/save", {**d, "mode": "open-loop", "to_s": 0.04})
+        assert load_lab(lab).table("open_loop")["to_s"] == 0.04
+        assert resolve(lab=lab).feedback.value.kc == 3.6
+    finally:
+        srv.shutdown()
+        srv.server_close()
