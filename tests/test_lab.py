@@ -495,3 +495,313 @@ def test_the_studio_in_a_lab_starts_from_it_and_save_records_the_design(
     finally:
         srv.shutdown()
         srv.server_close()
+
+
+# --- the walk: every option of every command against the resolution rules --------------------
+
+#: The options that give a value the resolution resolves (a model, a controller, a condition,
+#: the robot, or a file or lab they come from). Each one a command takes is walked below.
+RESOLVED = {"--kc", "--num", "--den", "--km0", "--tm0", "--to", "--ts", "--thdot-ref", "--freq",
+            "--vm", "--km", "--tm", "--km-range", "--tm-range", "--ranges", "--params",
+            "--design", "--lab", "--controller", "--preset", "--battery-v", "--mass-kg",
+            "--mode", "--sw1", "--sw2", "--sw3", "--sw4"}
+#: The other options, and why they are not a source of the resolution.
+NOT_RESOLVED = {
+    **dict.fromkeys(("--out", "--json", "--figures", "--svg", "--store"), "where and how "
+                    "results are written"),
+    **dict.fromkeys(("--duration", "--substeps", "--delay", "--disturbance", "--sw5", "--sync",
+                     "--timing", "--reference", "--left-port", "--right-port", "--target"),
+                    "how this run or program runs, not which model or controller"),
+    **dict.fromkeys(("--robots", "--seed", "--epsilon", "--delta", "--bound", "--dry-run",
+                     "--workers", "--scheduler", "--chunk-size", "--population", "--families",
+                     "--metric", "--optimise", "--min-headroom", "--evals", "--region",
+                     "--grid", "--min-fit", "--wheel"), "what the command studies or checks"),
+    **dict.fromkeys(("--sweep", "--sweep-vm", "--sweep-freq", "--sweep-battery",
+                     "--sweep-mass", "--log", "--columns", "--command", "--strict"),
+                    "the identification's data"),
+    **dict.fromkeys(("--author", "--group", "--date", "--from", "--handout-map", "--compare",
+                     "--map"), "the report"),
+    **dict.fromkeys(("--port", "--host", "--open"), "the studio's server"),
+    "--save": "writes the lab (test_the_students_lab_from_an_empty_folder)",
+    "--allow-implausible": "widens what is accepted, not where a value comes from",
+}
+#: (command, option) walked by a test of its own, or not this walk's business, and why.
+ELSEWHERE = {
+    ("calibrate", "--lab"): "test_calibrate_records_its_robot_with_the_logs_digest",
+    ("calibrate", "--preset"): "test_calibrate_records_its_robot_with_the_logs_digest",
+    **dict.fromkeys((("fidelity", o) for o in ("--lab", "--params", "--preset")),
+                    "test_fidelity_judges_the_labs_robot_and_params_wins"),
+    ("studio", "--lab"): "test_the_studio_in_a_lab_starts_from_it_and_save_records_the_design",
+    ("lab set", "--lab"): "test_lab_set_and_stale_choices",
+    ("lab init", "--params"): "test_the_students_lab_from_an_empty_folder",
+    ("lab init", "--preset"): "test_lab_init_with_a_preset",
+    ("workshop", "--kc"): "test_workshop_in_the_lab_validates_the_students_kc",
+    ("workshop", "--params"): "the whole lab in one run: tests/test_workshop.py",
+    ("workshop", "--preset"): "the whole lab in one run: tests/test_workshop.py",
+    ("grade", "--params"): "grades a submitted folder on its own robot: tests/test_map_grade.py",
+    ("grade", "--preset"): "grades a submitted folder on its own robot: tests/test_map_grade.py",
+}
+
+SIM = ["simulate", "--duration", "0.05", "--no-figures", "--out", "{out}/s", "--lab", "{lab}"]
+VER = ["verify", "--epsilon", "0.1", "--dry-run", "--lab", "{lab}"]
+EXP = ["export", "--target", "pybricks", "--out", "{out}/x", "--lab", "{lab}"]
+DES = ["design", "--no-figures", "--out", "{out}/d", "--lab", "{lab}"]
+ANA = ["analyze", "closed-loop", "--no-figures", "--out", "{out}/a", "--lab", "{lab}"]
+CMP = ["compare-designs", "--families", "p", "--robots", "0", "--out", "{out}/c", "--lab",
+       "{lab}"]
+MAP = ["map", "--robots", "1", "--lab", "{lab}"]
+IDF = ["identify", "--km", "7", "--tm", "0.1", "--duration", "1", "--no-figures", "--out",
+       "{out}/i", "--lab", "{lab}"]
+CL, OL = ["--mode", "closed-loop"], ["--mode", "open-loop"]
+C_OL = ["--km0", "7", "--tm0", "0.1", "--to", "0.04"]
+CONDS = ["--ts", "0.01", "--thdot-ref", "150", "--freq", "0.25"]
+BOXES = ["--km-range", "6", "8", "--tm-range", "0.07", "0.11"]
+ROBOT = ["--preset", "bench", "--battery-v", "7", "--mass-kg", "1.1"]
+
+
+def _lab_values(cmd: str, *, robot: bool = True, model: bool = True) -> dict:
+    """What a command in the walk lab reports with no option given."""
+    out = {"sources.conditions.thdot_ref_deg_s": 200.0, "sources.conditions.level": "lab"}
+    if robot:
+        out |= {"sources.robot.level": "lab", "sources.robot.source": "lab/robot.toml"}
+    if model:
+        out |= {"sources.model.level": "lab", "sources.model.digest": model_digest(BOX)}
+    return out
+
+
+#: (command, the options it walks, arguments, exit code, what must hold): a dict of JSON paths
+#: to values for a run, or the text the refusal on stderr holds (naming both sources).
+CASES: list[tuple[str, tuple[str, ...], list[str], int, dict | str]] = [
+    # simulate: a short run
+    ("simulate", ("--lab", "--mode"), [*SIM, *CL], 0, {
+        **_lab_values("simulate", model=False), "sources.controller.kc": 3.8,
+        "sources.controller.level": "lab", "config.robot.battery.open_circuit_v": 7.6,
+        "config.lab.vm_pct": 40.0, "config.controllers.left.num": [3.8]}),
+    ("simulate", ("--kc",), [*SIM, *CL, "--kc", "3.1"], 0, {
+        "sources.controller.kc": 3.1, "sources.controller.level": "option",
+        "config.controllers.left.num": [3.1]}),
+    ("simulate", ("--km0", "--tm0", "--to"), [*SIM, *OL, *C_OL], 0, {
+        "sources.controller.km0": 7.0, "sources.controller.tm0_s": 0.1,
+        "sources.controller.to_s": 0.04, "sources.controller.level": "option",
+        "config.lab.km0": 7.0, "config.lab.to_s": 0.04}),
+    ("simulate", ("--ts", "--thdot-ref", "--freq", "--vm"), [*SIM, *CONDS, "--vm", "35"], 0, {
+        "sources.conditions.ts_s": 0.01, "sources.conditions.thdot_ref_deg_s": 150.0,
+        "sources.conditions.sq_wave_freq_hz": 0.25, "sources.conditions.vm_pct": 35.0,
+        "sources.conditions.level": "option", "config.lab.ts_s": 0.01,
+        "config.lab.vm_pct": 35.0}),
+    ("simulate", ("--km", "--tm"), [*SIM, "--km", "7.1", "--tm", "0.11"], 0, {
+        "config.lab.km": 7.1, "config.lab.tm_s": 0.11}),
+    ("simulate", ("--params",), [*SIM, *CL, "--params", "{files}/k.toml"], 0, {
+        "sources.controller.kc": 3.3, "sources.controller.level": "file",
+        "config.controllers.left.num": [3.3]}),
+    ("simulate", ("--preset", "--battery-v", "--mass-kg"), [*SIM, *ROBOT], 0, {
+        "sources.robot.level": "option",
+        "sources.robot.robot": "from robot.toml; preset bench, battery 7 V, mass 1.1 kg",
+        "config.robot.battery.open_circuit_v": 7.0, "config.robot.body.mass_kg": 1.1}),
+    ("simulate", ("--sw1", "--sw2", "--sw3", "--sw4"), [
+        *SIM, "--sw1", "up", "--sw2", "down", "--sw3", "up", "--sw4", "down", "--params",
+        "{files}/col.toml"], 2, "--sw1..--sw4 = 'closed-loop': conflicts with --params col.toml:1:"
+        " controllers.left, an open-loop controller"),
+    # verify: the certificate's dry run (the resolution, nothing simulated)
+    ("verify", ("--lab",), VER, 0, {**_lab_values("verify", model=False),
+                                    "sources.controller.kc": 3.8,
+                                    "sources.controller.level": "lab"}),
+    ("verify", ("--kc",), [*VER, "--kc", "3.1"], 0, {"sources.controller.kc": 3.1,
+                                                     "sources.controller.level": "option"}),
+    ("verify", ("--num", "--den"), [*VER, "--num", "3.2 -3", "--den", "1 -0.9"], 0, {
+        "sources.controller.num": [3.2, -3.0], "sources.controller.level": "option"}),
+    ("verify", ("--controller", "--km0", "--tm0", "--to"), [
+        *VER, "--controller", "open-loop", *C_OL], 0, {
+        "sources.kind": "open-loop", "sources.controller.km0": 7.0,
+        "sources.controller.to_s": 0.04, "sources.controller.level": "option"}),
+    ("verify", ("--ts",), [*VER, "--ts", "0.01"], 0, {"sources.conditions.ts_s": 0.01,
+                                                      "sources.conditions.level": "option"}),
+    ("verify", ("--params",), [*VER, "--params", "{files}/k.toml"], 0, {
+        "sources.controller.kc": 3.3, "sources.controller.level": "file"}),
+    ("verify", ("--design",), [*VER, "--design", "{files}/design.json"], 0, {
+        "sources.controller.kc": 3.7, "sources.controller.level": "file"}),
+    ("verify", ("--preset",), [*VER, "--preset", "bench"], 0, {
+        "sources.robot.level": "option", "sources.robot.source": "--preset; below: "
+        "lab/robot.toml"}),
+    ("verify", ("--kc", "--num"), [*VER, "--kc", "3", "--num", "3", "--den", "1"], 2,
+     "--kc = 3.0: give either --kc or --num/--den, not both"),
+    ("verify", ("--params", "--design"), [*VER, "--params", "{files}/k.toml", "--design",
+                                          "{files}/design.json"], 2,
+     "--design = '{files}/design.json': conflicts with k.toml:3: lab.Kc of --params "
+     "k.toml: both give the controller"),
+    # export: writes the program (cheap)
+    ("export", ("--lab",), EXP, 0, {**_lab_values("export", model=False, robot=False),
+                                    "sources.controller.kc": 3.8, "design.Kc": 3.8}),
+    ("export", ("--kc",), [*EXP, "--kc", "3.1"], 0, {"design.Kc": 3.1,
+                                                     "sources.controller.level": "option"}),
+    ("export", ("--num", "--den"), [*EXP, "--num", "3.2 -3", "--den", "1 -0.9"], 0, {
+        "sources.controller.num": [3.2, -3.0], "controller.num": [3.2, -3.0]}),
+    ("export", ("--controller", "--km0", "--tm0", "--to"), [
+        *EXP, "--controller", "open-loop", *C_OL], 0, {
+        "sources.controller.to_s": 0.04, "sources.controller.level": "option"}),
+    ("export", ("--ts", "--vm", "--freq", "--thdot-ref"), [*EXP, *CONDS, "--vm", "35"], 0, {
+        "sources.conditions.ts_s": 0.01, "sources.conditions.vm_pct": 35.0,
+        "sources.conditions.sq_wave_freq_hz": 0.25,
+        "sources.conditions.thdot_ref_deg_s": 150.0, "sources.conditions.level": "option"}),
+    ("export", ("--params",), [*EXP, "--params", "{files}/k.toml"], 0, {
+        "design.Kc": 3.3, "sources.controller.level": "file"}),
+    ("export", ("--design",), [*EXP, "--design", "{files}/design.json"], 0, {
+        "design.Kc": 3.7, "sources.controller.level": "file"}),
+    ("export", ("--kc", "--controller"), [*EXP, "--controller", "open-loop", "--kc", "3"], 2,
+     "--kc = 3.0: Kc is for closed-loop; open-loop uses C_OL"),
+    # design and analyze: the box, the gain, C_OL, the conditions
+    ("design", ("--lab",), DES, 0, {**_lab_values("design", robot=False),
+                                    "sources.controller.kc": 3.8,
+                                    "sources.open_loop.to_s": 0.03}),
+    ("design", ("--kc",), [*DES, "--kc", "3.5"], 0, {"sources.controller.kc": 3.5,
+                                                     "sources.controller.level": "option"}),
+    ("design", ("--km0", "--tm0"), [*DES, "--km0", "7.2", "--tm0", "0.1"], 0, {
+        "sources.model.km0": 7.2, "sources.model.tm0_s": 0.1, "sources.model.km_min": 6.1}),
+    ("design", ("--to",), [*DES, "--to", "0.04"], 0, {"sources.open_loop.to_s": 0.04,
+                                                      "sources.open_loop.level": "option"}),
+    ("design", ("--ts", "--thdot-ref", "--freq"), [*DES, *CONDS], 0, {
+        "sources.conditions.ts_s": 0.01, "sources.conditions.thdot_ref_deg_s": 150.0,
+        "sources.conditions.sq_wave_freq_hz": 0.25, "sources.conditions.level": "option"}),
+    ("design", ("--km-range", "--tm-range"), [*DES, *BOXES], 0, {
+        "sources.model.km_min": 6.0, "sources.model.tm_max_s": 0.11,
+        "sources.model.level": "option"}),
+    ("design", ("--ranges",), [*DES, "--ranges", "{files}/ranges.json"], 0, {
+        "sources.model.km_min": 6.3, "sources.model.level": "file"}),
+    ("design", ("--ranges", "--km-range"), [*DES, "--ranges", "{files}/ranges.json",
+                                            "--km-range", "6", "8"], 2,
+     "give either --ranges or --km-range/--tm-range, not both"),
+    ("design", ("--controller",), [*DES, "--controller", "lead", "--kc", "1"], 2,
+     "--kc = 1.0: conflicts with --controller lead"),
+    ("analyze", ("--lab",), ANA, 0, {**_lab_values("analyze", robot=False),
+                                     "sources.controller.kc": 3.8}),
+    ("analyze", ("--kc",), [*ANA, "--kc", "3.5"], 0, {"sources.controller.kc": 3.5,
+                                                      "sources.controller.level": "option"}),
+    ("analyze", ("--km0", "--tm0", "--to"), [*ANA, *C_OL], 0, {
+        "sources.model.km0": 7.0, "sources.open_loop.to_s": 0.04}),
+    ("analyze", ("--ts",), [*ANA, "--ts", "0.01"], 0, {"sources.conditions.ts_s": 0.01}),
+    ("analyze", ("--km-range", "--tm-range"), [*ANA, *BOXES], 0, {
+        "sources.model.km_min": 6.0, "sources.model.level": "option"}),
+    ("analyze", ("--ranges",), [*ANA, "--ranges", "{files}/ranges.json"], 0, {
+        "sources.model.km_min": 6.3, "sources.model.level": "file"}),
+    # compare-designs: P only, no sampled robots
+    ("compare-designs", ("--lab",), CMP, 0, {**_lab_values("compare-designs"),
+                                             "ranges.km_min": 6.1}),
+    ("compare-designs", ("--km-range", "--tm-range", "--km0", "--tm0", "--ts", "--preset"), [
+        *CMP, *BOXES, "--km0", "7.2", "--tm0", "0.1", "--ts", "0.01", "--preset", "bench"], 0, {
+        "sources.model.level": "option", "ranges.km_min": 6.0, "ranges.km0": 7.2,
+        "sources.conditions.ts_s": 0.01, "timings.0.ts_s": 0.01,
+        "sources.robot.level": "option"}),
+    ("compare-designs", ("--ranges",), [*CMP, "--ranges", "{files}/ranges.json", "--km-range",
+                                        "6", "8"], 2,
+     "give either --ranges or --km-range/--tm-range, not both"),
+    # map: one robot a cell; --kc is the grid, not a chosen gain
+    ("map", ("--lab", "--kc"), [*MAP, "--kc", "3.8"], 0, {
+        **_lab_values("map", model=False), "kc": [3.8]}),
+    ("map", ("--ts", "--params", "--preset"), [*MAP, "--kc", "3,4", "--ts", "0.01",
+                                               "--params", "{files}/r.toml", "--preset",
+                                               "bench"], 0, {
+        "kc": [3.0, 4.0], "ts_s": [0.01], "sources.conditions.ts_s": 0.01,
+        "sources.robot.robot": "from r.toml; preset bench", "sources.robot.level": "option"}),
+    # identify: the simulated test by hand (the robot and the test signal)
+    ("identify", ("--lab", "--km", "--tm"), IDF, 0, {
+        "mode": "by_hand", "source.config.lab.vm_pct": 40.0,
+        "source.config.lab.sq_wave_freq_hz": 0.2, "source.config.lab.km": 7.0,
+        "source.config.robot.battery.open_circuit_v": 7.6}),
+    ("identify", ("--vm", "--freq"), [*IDF, "--vm", "35", "--freq", "0.25"], 0, {
+        "source.config.lab.vm_pct": 35.0, "source.config.lab.sq_wave_freq_hz": 0.25}),
+    ("identify", ("--preset", "--battery-v", "--mass-kg"), [*IDF, *ROBOT], 0, {
+        "source.config.robot.battery.open_circuit_v": 7.0,
+        "source.config.robot.body.mass_kg": 1.1,
+        "source.config.robot.left.static_friction_n_m": 0.04}),
+    ("identify", ("--vm",), ["identify", "--log", str(STEP), "--vm", "35", "--lab", "{lab}"],
+     2, "--vm = 35.0: sets the simulated test's signal; not with --log"),
+    ("lab show", ("--lab",), ["lab", "show", "--lab", "{lab}"], 0, {
+        **_lab_values("lab show"), "sources.controller.kc": 3.8}),
+]
+
+
+def _commands() -> dict[str, set[str]]:
+    """Every command (``lab init`` for a subcommand) and the first name of each option."""
+    import typer.main
+
+    from ev3drive.apps.cli.app import COMMANDS
+
+    group = typer.main.get_command(app)
+    out: dict[str, set[str]] = {}
+
+    def walk(cmd, name: str) -> None:
+        if getattr(cmd, "commands", None):
+            for sub, c in cmd.commands.items():
+                walk(c, f"{name} {sub}")
+            return
+        out[name] = {p.opts[0] for p in cmd.params
+                     if p.param_type_name == "option" and p.opts[0] != "--help"}
+
+    for name in COMMANDS:
+        walk(group.load(name), name)
+    return out
+
+
+def test_every_option_of_every_command_is_walked() -> None:
+    commands = _commands()
+    walked = {(c, o) for c, opts, *_ in CASES for o in opts}
+    for cmd, opts in commands.items():
+        for opt in opts:
+            if opt not in RESOLVED:
+                assert opt in NOT_RESOLVED, f"{cmd} {opt}: a source of the resolution?"
+            elif cmd != "report":  # report reads the lab's results: tests/test_report.py
+                assert (cmd, opt) in walked or (cmd, opt) in ELSEWHERE, f"{cmd} {opt}"
+    for cmd, opt in walked | set(ELSEWHERE):
+        assert opt in commands[cmd], f"{cmd} has no {opt}"
+    # every command the lab concerns takes --lab
+    for cmd in ("identify", "simulate", "design", "analyze", "verify", "export",
+                "compare-designs", "map", "calibrate", "fidelity", "studio", "lab show"):
+        assert "--lab" in commands[cmd], cmd
+
+
+def _at(doc, path: str):
+    for part in path.split("."):
+        doc = doc[int(part)] if isinstance(doc, list) else doc[part]
+    return doc
+
+
+@pytest.fixture(scope="module")
+def walk_files(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("files")
+    (d / "k.toml").write_text("# a gain\n[lab]\nKc = 3.3\n")
+    (d / "r.toml").write_text("[robot.battery]\nopen_circuit_v = 7.0\n")
+    (d / "col.toml").write_text("".join(
+        f"[controllers.{s}]\nnum = [1.0, -0.9]\nden = [1.0, -0.5]\ninput = 'reference'\n"
+        for s in ("left", "right")))
+    (d / "design.json").write_text(json.dumps({"command": "design", "kc": 3.7}))
+    (d / "ranges.json").write_text(json.dumps({
+        "km0": 7.0, "tm0_s": 0.1, "km_min": 6.3, "km_max": 7.7, "tm_min_s": 0.08,
+        "tm_max_s": 0.12}))
+    return d
+
+
+@pytest.mark.parametrize(("cmd", "opts", "args", "code", "want"), CASES,
+                         ids=[f"{c[0]}:{','.join(c[1])}:{c[3]}" for c in CASES])
+def test_an_option_is_honoured_or_refused_naming_both(
+        walk_lab: Path, walk_files: Path, tmp_path: Path, cmd: str, opts: tuple[str, ...],
+        args: list[str], code: int, want: dict | str) -> None:
+    full = [a.replace("{lab}", str(walk_lab)).replace("{out}", str(tmp_path))
+            .replace("{files}", str(walk_files)) for a in args]
+    before = (walk_lab / LAB_FILE).read_text()
+    if code == 2:
+        r = _run(full, code=2)
+        text = want.replace("{files}", str(walk_files))
+        assert r.stderr.startswith("error: ") and text in r.stderr, r.stderr
+    else:
+        doc = _json(full, code)
+        got = {k: _at(doc, k) for k in want}
+        assert got == pytest.approx(want, rel=1e-12) if all(
+            isinstance(v, float) for v in want.values()) else got == want
+    assert (walk_lab / LAB_FILE).read_text() == before  # exploring never writes the lab
+
+
+def test_lab_init_with_a_preset(tmp_path: Path) -> None:
+    _run(["lab", "init", tmp_path / "l", "--preset", "bench"])
+    r = resolve(lab=tmp_path / "l", config={})
+    assert (r.robot.value, r.robot.level) == ("built-in (bench)", "lab")
+    assert r.config.robot.left.static_friction_n_m == 0.04  # the bench preset's

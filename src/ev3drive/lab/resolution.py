@@ -635,27 +635,35 @@ def _a(kind: str) -> str:
     return ("an " if kind[:1] in "aeiou" else "a ") + kind
 
 
-def _check_run_mode(ctrl: Controller, where: str, pf: ParamFile, config: Mapping[str, Any]
-                    ) -> None:
+def _run_mode(pf: ParamFile | None, config: Mapping[str, Any] | None
+              ) -> tuple[str, str] | None:
+    """The scenario a run's configuration will have and who set it (``--mode``, the switches,
+    the file's ``sim.mode``), or None: not a run (``verify``, ``export`` run the controller,
+    not the file's scenario), or nothing set it."""
+    from ev3drive.sim.config import mode_from_switches
+
+    if config is None or ("mode" not in config and "switches" not in config):
+        return None
+    sw = tuple(config.get("switches") or ())
+    if config.get("mode") is not None:
+        return str(config["mode"]), "--mode"
+    if len(sw) >= 4 and all(v is not None for v in sw[:4]):
+        try:
+            return mode_from_switches(*sw[:4])[0], "--sw1..--sw4"
+        except Ev3DriveError:
+            return None  # refused with its own message when the run is built
+    if pf is not None and (pf.data.get("sim") or {}).get("mode") is not None:
+        return str(pf.data["sim"]["mode"]), pf.origins.name("sim.mode", "sim.mode")
+    return None
+
+
+def _check_run_mode(ctrl: Controller, where: str, run: tuple[str, str] | None) -> None:
     """A run whose mode needs the other kind of controller than the file's ``[controllers]``
     section gives is refused naming both: the section would be dropped and the lab's (or the
     built-in) controller run in its place."""
-    from ev3drive.sim.config import mode_from_switches
-
-    if "mode" not in config and "switches" not in config:
-        return  # the command runs the controller, not the file's scenario (verify, export)
-    sw = tuple(config.get("switches") or ())
-    if config.get("mode") is not None:
-        mode, src = str(config["mode"]), "--mode"
-    elif len(sw) >= 4 and all(v is not None for v in sw[:4]):
-        try:
-            mode, src = mode_from_switches(*sw[:4])[0], "--sw1..--sw4"
-        except Ev3DriveError:
-            return  # refused with its own message when the run is built
-    elif (pf.data.get("sim") or {}).get("mode") is not None:
-        mode, src = str(pf.data["sim"]["mode"]), pf.origins.name("sim.mode", "sim.mode")
-    else:
+    if run is None:
         return
+    mode, src = run
     if mode in ("closed-loop", "open-loop") and mode != ctrl.kind:
         raise ParameterError(src, mode, f"conflicts with --params {where}, {_a(ctrl.kind)} "
                              "controller (on the " + ("error" if ctrl.kind == "closed-loop"
@@ -776,8 +784,11 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
     # ---- the feedback controller ------------------------------------------------------------
     file_ctrl, file_where = _file_controllers(pf) if pf is not None else (None, None)
     file_kc = None if (sidecar and file_ctrl is not None) else _explicit(pf, "kc")
-    if file_ctrl is not None and config is not None:
-        _check_run_mode(file_ctrl, file_where or "", pf, config)  # type: ignore[arg-type]
+    run = _run_mode(pf, config)
+    if file_ctrl is not None:
+        _check_run_mode(file_ctrl, file_where or "", run)
+    if kind is None and run is not None and run[0] in ("closed-loop", "open-loop"):
+        kind = run[0]  # a run's controller is the one its scenario runs
     if kind is None:
         kind = file_ctrl.kind if file_ctrl is not None else "closed-loop"
     if kind not in ("closed-loop", "open-loop"):
