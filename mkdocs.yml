@@ -51,6 +51,7 @@ nav:
   - Install: install.md
   - User guide:
       - The lab, end to end: guide/index.md
+      - Your lab: guide/lab.md
       - Identification: guide/identification.md
       - Open-loop control: guide/open-loop.md
       - Feedback control: guide/feedback.md
