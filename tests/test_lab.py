@@ -522,6 +522,12 @@ NOT_RESOLVED = {
     **dict.fromkeys(("--author", "--group", "--date", "--from", "--handout-map", "--compare",
                      "--map"), "the report"),
     **dict.fromkeys(("--port", "--host", "--open"), "the studio's server"),
+    **dict.fromkeys(("--left-polarity", "--right-polarity", "--motor", "--wheel-diameter",
+                     "--start-delay", "--start-button", "--min-battery", "--abort-error",
+                     "--abort-command", "--abort-after", "--timing-check"),
+                    "how the program runs on the brick, not which model or controller"),
+    "--export": "with --log: the program's own export.json carries its controller "
+                "(tests/test_verify_log.py refuses the resolution's options beside it)",
     "--save": "writes the lab (test_the_students_lab_from_an_empty_folder)",
     "--allow-implausible": "widens what is accepted, not where a value comes from",
 }
