@@ -87,7 +87,8 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
                  meta: dict[str, str] | None = None,
                  progress: Progress | None = None,
                  population: RobotPopulation | None = None,
-                 kc: float | None = None, kc_source: str = "") -> WorkshopOutcome:
+                 kc: float | None = None, kc_source: str = "",
+                 templates: Path | None = None) -> WorkshopOutcome:
     """Run the lab on ``robot`` and write every result under ``out``.
 
     Parameters
@@ -116,6 +117,9 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
         it, the recommended gain.
     kc_source : str
         Where ``kc`` came from (``--params mine.toml: lab.Kc``, ``lab.toml``), for the record.
+    templates : Path, optional
+        The lab's report templates (``LAB/report/templates``): the report is written from the
+        student's text where it exists (:func:`ev3drive.report.build.write_report`).
 
     Returns
     -------
@@ -134,13 +138,14 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
 
     with _Figures(out, objs, formats) as figures:
         return _run(out, robot, lab, seed, n_robots, objs, res, say, figures, population,
-                    kc, kc_source)
+                    kc, kc_source, templates)
 
 
 def _run(out: Path, robot: RobotParams, lab: LabParams, seed: int, n_robots: int,
          objs: dict[str, Any], res: dict[str, Any], say: Progress,
          figures: _Figures, population: RobotPopulation | None,
-         chosen_kc: float | None = None, kc_source: str = "") -> WorkshopOutcome:
+         chosen_kc: float | None = None, kc_source: str = "",
+         templates: Path | None = None) -> WorkshopOutcome:
     say("scenarios")
     base = SimConfig(robot=robot, lab=lab)
     res["scenarios"], objs["scenarios"] = _scenarios(base, out)
@@ -253,7 +258,7 @@ def _run(out: Path, robot: RobotParams, lab: LabParams, seed: int, n_robots: int
     res = jsonable(res)  # plain JSON data: what results.json holds and the report reads
 
     say("report")
-    res["report"] = write_report(res, out)
+    res["report"] = write_report(res, out, templates=templates)
     write_json(out / "results.json", res)
     write_json(out / "identify" / "ranges.json", res["sweep"]["design"])
     return WorkshopOutcome(res, objs)

@@ -3,7 +3,8 @@
 
 Rebuilding from a results file needs only that file and the figures it names (the paths in
 ``results["figures"]`` are relative to the file's folder): no simulation is rerun, so a student
-can edit the prose layer (:mod:`ev3drive.report.content`) and see the report again in seconds.
+can edit the section templates (:mod:`ev3drive.report.templates`) and see the report again in
+seconds.
 """
 
 from __future__ import annotations
@@ -16,8 +17,10 @@ from ev3drive.errors import Ev3DriveError
 from ev3drive.report.content import REPORT_META_KEYS
 
 __all__ = ["write_report", "load_results", "load_compare", "load_map", "check_report_meta",
-           "REPORT_META_KEYS", "MAP_FIGURE"]
+           "section_lengths", "REPORT_META_KEYS", "MAP_FIGURE", "PAGE_LIMIT"]
 
+#: The handout's page limit.
+PAGE_LIMIT = 6
 #: Where ``ev3drive report --map`` draws the map's figure (relative to the results' folder).
 MAP_FIGURE = "report/figures/map.png"
 
@@ -169,8 +172,27 @@ def load_map(path: str | Path, results: dict[str, Any]) -> dict[str, Any]:
             "summary": m.summary(kc, results["lab"]["ts_s"]), "map": m.to_dict()}
 
 
+def section_lengths(doc: Any) -> list[tuple[str, int, int]]:
+    """``(section, words, figures)`` of every section, longest first: what a warning about
+    the page limit names."""
+    from ev3drive.report.document import BulletList, Figure, Paragraph, Table, roman
+
+    rows = []
+    for i, sec in enumerate(doc.sections, start=1):
+        words = 0
+        for b in sec.blocks:
+            texts = ([b.text] if isinstance(b, Paragraph) else list(b.items)
+                     if isinstance(b, BulletList) else [b.caption]
+                     if isinstance(b, Figure | Table) else [])
+            words += sum(len(t.split()) for t in texts)
+        figs = sum(isinstance(b, Figure) for b in sec.blocks)
+        rows.append((f"{roman(i)} {sec.title}", words, figs))
+    return sorted(rows, key=lambda r: -r[1])
+
+
 def write_report(results: dict[str, Any], out_dir: str | Path,
-                 meta: dict[str, str] | None = None) -> dict[str, Any]:
+                 meta: dict[str, str] | None = None, *,
+                 templates: str | Path | None = None) -> dict[str, Any]:
     """Render ``out_dir/report/report.html`` and ``report.pdf`` and check them.
 
     Parameters
@@ -184,17 +206,25 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
     meta : dict, optional
         ``author``, ``group``, ``date`` for the title block (see
         :func:`ev3drive.report.content.build_report`).
+    templates : str or Path, optional
+        The lab's template folder (``LAB/report/templates``); without it (or for a section
+        whose file is not there) the reference text.
 
     Returns
     -------
     dict
-        ``html``, ``pdf`` (relative paths), ``pdf_pages`` and ``figures``.
+        ``html``, ``pdf`` (relative paths), ``pdf_pages``, ``figures``, ``edited`` (the
+        sections whose template differs from the reference) and ``warnings``.
 
     Raises
     ------
     PageLimitError
-        If the report is longer than 6 pages (:func:`ev3drive.report.pdf.render_pdf`); then
-        neither file is written, nor the map's figure.
+        If the reference text is longer than 6 pages (:func:`ev3drive.report.pdf.render_pdf`);
+        then neither file is written, nor the map's figure. A report that the student's
+        edited templates make longer is written, with a warning naming its page count and the
+        longest sections.
+    TemplateError
+        A template that cannot be rendered (naming its file and line); nothing is written.
     Ev3DriveError
         If a figure is missing or any text or figure would print below 7 pt
         (:func:`ev3drive.report.checks.check_report`).
@@ -217,21 +247,37 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
         m = PassRateMap.from_dict(pm["map"], "map")
         drawn = write_pass_rate_map(out / pm["figure"], m, pm["summary"]["design_kc"],
                                     pm["summary"]["design_ts_s"])
-    doc = build_report(results, out, meta)
+    from ev3drive.report.templates import load_templates
+
+    doc = build_report(results, out, meta, templates=None if templates is None
+                       else Path(templates))
+    edited = [t.key for t in load_templates(templates) if t.edited]
     rdir = out / "report"
     try:
         # The PDF first: it refuses a report over the page limit before writing anything, so
         # a refused rebuild (report --compare/--map) leaves the previous HTML and PDF as they
         # were. Formula images go to the user's cache (keyed by content): a rerun draws none.
-        pages = render_pdf(doc, rdir / "report.pdf")
+        pages = render_pdf(doc, rdir / "report.pdf", over_limit=bool(edited))
         html = render_html(doc, rdir / "report.html")
     except Ev3DriveError:
         if drawn is not None:
             drawn.unlink(missing_ok=True)  # the map's figure belongs to the refused report
         raise
     figures = [f.path for f in doc.figures()]
-    problems = check_report(html, rdir / "report.pdf", figures)
+    warnings = []
+    if pages > PAGE_LIMIT:
+        longest = "; ".join(f"{name} ({words} words, {_figs(n)})"
+                            for name, words, n in section_lengths(doc)[:2])
+        warnings.append(f"the report has {pages} pages, more than the handout's limit of "
+                        f"{PAGE_LIMIT}: the longest sections are {longest}")
+    problems = check_report(html, rdir / "report.pdf", figures,
+                            max_pages=max(pages, PAGE_LIMIT))
     if problems:
         raise Ev3DriveError("the report failed its checks: " + "; ".join(problems))
     return {"html": "report/report.html", "pdf": "report/report.pdf", "pdf_pages": pages,
-            "figures": [str(Path(p).relative_to(out)) for p in figures]}
+            "figures": [str(Path(p).relative_to(out)) for p in figures],
+            "edited": edited, "warnings": warnings}
+
+
+def _figs(n: int) -> str:
+    return f"{n} figure" + ("" if n == 1 else "s")

@@ -16,11 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from ev3drive.report.document import (
-    BulletList,
     Document,
     Equation,
     Figure,
-    Paragraph,
     Section,
     Table,
     escape_markup,
@@ -160,229 +158,360 @@ def _plural(n: int, word: str) -> str:
     return f"{n} {word}" + ("" if n == 1 else "s")
 
 
-# --- I -------------------------------------------------------------------------------------------
 
-def _section_intro(s: Sources) -> Section:
-    return Section("Introduction", (
-        Paragraph(
-            "The aim is to command the angle of each drive wheel of a LEGO EV3 robot so that it "
-            "tracks a reference under load. A simple model $G(s) = K_m / (s (T_m s + 1))$ "
-            "(motor angle in deg per % of command) is identified from voltage tests, an "
-            "open-loop model inverse and a proportional feedback are designed on it, and both "
-            "are validated on a detailed nonlinear robot against the handout's three "
-            "specifications: (1) stability; (2) a steady error on a ramp reference below "
-            f"{s.pct('design', 'specs', 'ramp_error_frac', digits=1)} of the speed times 1 s; "
-            "(3) no "
-            "voltage saturation (command within ±"
-            f"{s.num('design', 'specs', 'u_limit_pct', unit='%')}) on a triangle reference of "
-            f"{s.num('lab', 'thdot_ref_deg_s', unit='deg/s')} at "
-            f"{s.num('lab', 'sq_wave_freq_hz', unit='Hz')}; the controller runs every "
-            f"$T_s$ = {s.num('lab', 'ts_s', unit='ms', scale=1e3)}."),
-        Paragraph(
-            "The lab's MATLAB and Simulink roles are played by the open-source toolkit "
-            "*ev3drive*: its compiled simulator of the two motors (friction, gear backlash, "
-            "inductance, battery sag, whole-percent (int8) commands, whole-degree encoders, a "
-            "differential-drive body with the SW5 pushes) stands in for the protected Simulink "
-            "model; scipy fits the model, python-control and sympy do the design and analysis, "
-            "and this report was written from the run's results file, so no number was typed "
-            "by hand."),
-    ))
+# --- the tool's blocks and phrases the templates place -------------------------------------------
+
+#: The report's figures: results key, label and the default caption (a template's
+#: ``{% call figure(KEY) %}caption{% endcall %}`` replaces it).
+FIGURES: dict[str, tuple[str, str]] = {
+    "fit": ("fig:fit", "Test at the lab's voltage: measured angles and the fitted $G(s)$ (top), "
+            "residuals (bottom)."),
+    "sweep": ("fig:sweep", "$K_m$, $T_m$ against test voltage; grey: the design ranges, "
+              "dashed: nominal."),
+    "ol_steps": ("fig:olstep", "Open-loop step responses over the box: closed form (lines), "
+                 "sampled-data simulation (dots)."),
+    "sensitivity": ("fig:sens", "Relative sensitivity to $K_m$ and $T_m$: open loop (solid) "
+                    "against feedback (dashed)."),
+    "root_locus": ("fig:rl", "Root locus of $K_c G$ at the nominal plant: feasible gains "
+                   "thick, chosen poles as squares."),
+    "headroom": ("fig:headroom", "Worst headroom of each spec over the box against $K_c$; "
+                 "shaded: all specs met."),
+    "bode": ("fig:bode", "Bode of $L = K_c G$ (sampled) and of $S = 1/(1+L)$ for a family of "
+             "gains; the phase does not depend on $K_c$."),
+    "cl_linear": ("fig:cllin", "Linear sampled-data loop at the box corners on the triangle: "
+                  "command and tracking error, with the limits."),
+    "verify": ("fig:verify", "Feedback on the detailed robot, without (solid) and with "
+               "(dotted) the pushes: controller output on the triangle, error on the ramp "
+               "(grey: the window spec 2 is judged on)."),
+    "compare_ol": ("fig:cmp", "Open loop on the robot against $G(s)$: angles and difference."),
+    "paths": ("fig:paths", "Robot paths (XY) of open loop and feedback, without and with the "
+              "pushes."),
+    "map": ("fig:map", ""),  # ev3drive report --map: the caption is the map's
+}
+
+#: The plain-language effect of each simulator effect on the wheel's angle (section IV).
+_EFFECT_WORDS = {
+    "backlash": "at each reversal the motor crosses the gear play{play} before the wheel moves, "
+                "so the wheel lags the model by up to that play",
+    "quantisation": "the encoder reads whole degrees and the brick sends whole percents, so the "
+                    "wheel wanders about a degree around the model's angle",
+    "dead zone (friction and PWM offset)": "friction holds the wheel until the command passes "
+                                           "a few percent, so small corrections do nothing",
+    "battery sag": "the battery sags under load, so a percent of command gives fewer volts",
+    "left/right spread": "the two motors differ by a few percent; one model cannot fit both",
+}
 
 
-# --- II ------------------------------------------------------------------------------------------
+def _tables(s: Sources) -> dict[str, Any]:
+    """Builders of the report's tables by name (``{{ table("ident") }}``): each returns
+    ``(header, rows, default caption, label)``."""
 
-def _section_modelling(s: Sources, r: dict[str, Any], out: Path) -> Section:
-    w = ("identification", "wheels")
-    rows = [(name, s.num(*w, name, "km"), s.rng((*w, name, "km_ci95", 0),
-                                                (*w, name, "km_ci95", 1)),
-             s.num(*w, name, "tm_s"), s.rng((*w, name, "tm_ci95_s", 0),
-                                             (*w, name, "tm_ci95_s", 1)),
-             s.num(*w, name, "fit_pct", unit="%", digits=4)) for name in WHEELS]
-    rows.append(("shared", s.num("identification", "shared", "km"), "",
-                 s.num("identification", "shared", "tm_s"), "",
-                 s.num("identification", "shared", "worst_fit_pct", unit="%", digits=4)))
-    dv = s.get("sweep", "design_vm_pct")
-    ov, rg = ("sweep", "overview"), ("sweep", "design", "ranges")
+    def ident() -> tuple[Any, ...]:
+        w = ("identification", "wheels")
+        rows = [(name, s.num(*w, name, "km"), s.rng((*w, name, "km_ci95", 0),
+                                                    (*w, name, "km_ci95", 1)),
+                 s.num(*w, name, "tm_s"), s.rng((*w, name, "tm_ci95_s", 0),
+                                                 (*w, name, "tm_ci95_s", 1)),
+                 s.num(*w, name, "fit_pct", unit="%", digits=4)) for name in WHEELS]
+        rows.append(("shared", s.num("identification", "shared", "km"), "",
+                     s.num("identification", "shared", "tm_s"), "",
+                     s.num("identification", "shared", "worst_fit_pct", unit="%", digits=4)))
+        return (("wheel", "$K_m$ (deg/(s %))", "95 % CI", "$T_m$ (s)", "95 % CI", "fit"),
+                rows, "Identification at the lab's test voltage.", "tab:ident")
+
+    def head() -> tuple[Any, ...]:
+        hd = ("design", "headroom")
+        rows = [(_CONDITION_TEXT.get(h["condition"], escape_markup(h["condition"])),
+                 s.pct(*hd, i, "ramp"), s.pct(*hd, i, "saturation"),
+                 s.pct(*hd, i, "stability")) for i, h in enumerate(s.get(*hd))]
+        return (("condition", "ramp error", "saturation", "stability"), rows,
+                "Worst-case headroom over the box at $K_c$ = "
+                f"{s.num('design', 'interval', 'recommended_kc')}.", "tab:head")
+
+    def ts() -> tuple[Any, ...]:
+        bad = _infeasible_ts_rows(s)
+        rows = []
+        for i, row in enumerate(s.get("design", "ts_study")):
+            rows.append((s.num("design", "ts_study", i, "ts_s", unit="ms", scale=1e3),
+                         str(row["delay_samples"]),
+                         s.num("design", "ts_study", i, "margins", "phase_margin_deg",
+                               unit="deg"),
+                         s.num("design", "ts_study", i, "margins", "gain_margin_db", unit="dB"),
+                         s.num("design", "ts_study", i, "kc_max_box"),
+                         "*no*" if i in bad else "yes"))
+        return (("$T_s$", "delay", "phase margin", "gain margin", "$K_{c,max}$ over box",
+                 "feasible"), rows, "Sampling period study at $K_c$ = "
+                f"{s.num('design', 'ts_study_kc')} (margins at the nominal plant).", "tab:ts")
+
+    def verify() -> tuple[Any, ...]:
+        v = ("validation",)
+        rows = [_check_row(s, "open loop", (*v, "open-loop", "nominal")),
+                _check_row(s, "open loop, pushed", (*v, "open-loop", "disturbance")),
+                _check_row(s, "feedback", (*v, "closed-loop", "nominal")),
+                _check_row(s, "feedback, pushed", (*v, "closed-loop", "disturbance"))]
+        lim = ("validation", "closed-loop", "nominal", "checks")
+        li = {c["spec"]: i for i, c in reversed(list(enumerate(s.get(*lim))))}
+        header = ("controller",
+                  f"1: reversals (limit {s.num(*lim, li['stable'], 'limit', digits=1)})",
+                  f"2: ramp error (limit {s.num(*lim, li['ramp_error'], 'limit', unit='deg')})",
+                  f"3: peak output (limit "
+                  f"{s.num(*lim, li['no_saturation'], 'limit', unit='%')})")
+        return (header, rows, "Specifications on the detailed robot (worst wheel).",
+                "tab:verify")
+
+    def families() -> tuple[Any, ...]:
+        _text, tab = _compare_parts(s)
+        return (tab.header, tab.rows, tab.caption, tab.label)
+
+    return {"ident": ident, "head": head, "ts": ts, "verify": verify, "families": families}
+
+
+def _equations(r: dict[str, Any]) -> dict[str, tuple[str, str]]:
+    """The report's displayed equations by name: ``(latex, label)`` (sympy's, from the
+    results)."""
+    olf = r["analysis"]["open-loop"]["formulas"]
+    clf = r["analysis"]["closed-loop"]["formulas"]
+    return {
+        "plant": (r"G(s) = \frac{\Theta(s)}{U(s)} = \frac{K_m}{s\,(T_m s + 1)}", "plant"),
+        "step": (olf["y(t), t >= 0"]["latex"], "eq:step"),
+        "olkm": (olf["(1/T_OL) dT_OL/dKm at nominal"]["latex"], "eq:olkm"),
+        "oltm": (olf["(1/T_OL) dT_OL/dTm at nominal"]["latex"], "eq:oltm"),
+        "clkm": (clf["(1/T_CL) dT_CL/dKm at nominal"]["latex"], "eq:clkm"),
+        "cltm": (clf["(1/T_CL) dT_CL/dTm at nominal"]["latex"], "eq:cltm"),
+    }
+
+
+def _ts_verdict(s: Sources) -> str:
+    ts = s.get("design", "ts_study")
+    bad = _infeasible_ts_rows(s)
+    if not bad:
+        return "Every period and delay studied keeps a feasible interval."
+    cases = "; ".join(
+        f"{s.num('design', 'ts_study', i, 'ts_s', unit='ms', scale=1e3)} with "
+        f"{_plural(ts[i]['delay_samples'], 'sample')} of delay ($K_{{c,max}}$ "
+        f"{s.num('design', 'ts_study', i, 'kc_max_box')})" for i in bad)
+    return (f"No $K_c$ meets the specifications at {cases}, below $K_{{c,min}}$ = "
+            f"{s.num('design', 'interval', 'kc_min')}: a slower or late loop saturates earlier.")
+
+
+def _slow_loops(s: Sources) -> str:
+    """The conclusions' "slow or late loop" sentence ("" when every loop studied is
+    feasible)."""
+    ts = s.get("design", "ts_study")
+    bad = _infeasible_ts_rows(s)
+    if not bad:
+        return ""
+    return ("A slow or late loop has no feasible gain at all: "
+            + "; ".join(f"{s.num('design', 'ts_study', i, 'ts_s', unit='ms', scale=1e3)}"
+                        f" with {_plural(ts[i]['delay_samples'], 'sample')} of delay"
+                        for i in bad)
+            + ". The loop must run at "
+            + s.num("lab", "ts_s", unit="ms", scale=1e3, digits=1)
+            + " without a computation delay, or the specs be relaxed.")
+
+
+def _model_difference(s: Sources, kind: str) -> str:
+    """What makes the detailed robot's angle differ from G(s), in a student's terms: what
+    taking each effect out of the simulator does to the difference, and why."""
+    base = ("validation", kind, "model_comparison")
+    effects = s.get(*base, "effects")
+    rms = float(s.get(*base, "rms_diff_deg", "left"))
+    parts = []
+    for i, e in enumerate(effects):
+        if e["share_pct"] <= 0.5:
+            continue
+        words = _EFFECT_WORDS.get(e["name"], escape_markup(e["explanation"]))
+        if "{play}" in words:
+            words = words.replace("{play}", " of " + s.num("robot", "left", "backlash_deg",
+                                                           unit="deg", digits=2))
+        parts.append(
+            f"without the {escape_markup(e['name'])} it falls to "
+            f"{s.num(*base, 'effects', i, 'rms_without_deg', unit='deg')} ("
+            f"{s.num(*base, 'effects', i, 'share_pct', unit='%', digits=2)}): {words}")
+    named = [e for e in effects if e["share_pct"] > 0.5]
+    rest = 100.0 - sum(e["share_pct"] for e in named)
+    text = ("Taking one effect at a time out of the simulator shows where the difference "
+            "comes from: " + ("; ".join(parts) if parts else "no single effect removes more "
+                              "than 1 % of it") + ". The other "
+            + s.value(f"validation/{kind}/100 - sum of shares", rest, "%", 2)
+            + " is what one pair ($K_{m0}$, $T_{m0}$) cannot describe: gain and time constant "
+            "change with speed and load, and the effects interact.")
+    worse = [i for i, e in enumerate(effects) if e["rms_without_deg"] > rms * 1.05]
+    if worse:
+        text += (" Removing the " + " and the ".join(escape_markup(effects[i]["name"])
+                                                     for i in worse)
+                 + " makes it larger, because $K_{m0}$ was fitted with it present.")
+    return text
+
+
+def _mismatch_items(s: Sources, r: dict[str, Any]) -> list[str]:
+    """Section II's list of what the simple model misses (from the identification's text)."""
     mism = [escape_markup(line.lstrip("- ").strip())
             for line in r["identification"]["text"].splitlines()
             if line.strip().startswith("-")]
     s.used.append(("identification/text", r["identification"]["text"]))
-    keep = [_sentences(m, 2) for m in mism
+    return [_sentences(m, 2) for m in mism
             if m.startswith(("reversals", "dead zone", "left/right"))]
-    return Section("System modelling", (
-        Paragraph(
-            "Neglecting the armature inductance, Newton's and Kirchhoff's laws for a DC motor "
-            "driving an inertia with viscous friction give the handout's model"),
-        Equation(r"G(s) = \frac{\Theta(s)}{U(s)} = \frac{K_m}{s\,(T_m s + 1)}", "plant"),
-        Paragraph(
-            "which also assumes no Coulomb friction, dead zone or backlash, no saturation, a "
-            "constant supply and no wheel slip. Instead of trial and error, a ±"
-            f"{s.num('lab', 'vm_pct', unit='%', digits=2)} square wave at "
-            f"{s.num('lab', 'sq_wave_freq_hz', unit='Hz')} drove both motors for "
-            f"{s.num('protocol', 'ident_test_duration_s', unit='s', digits=2)} and "
-            "$K_m$, $T_m$ were fitted per wheel by nonlinear least squares on the exact "
-            "zero-order-hold discretisation of $G$ at $T_s$. Table @{tab:ident} gives 95 % "
-            "confidence intervals (from autocorrelation-corrected standard errors) and the fit "
-            "figure, MATLAB's normalised RMS error measure: 100 % means the model reproduces "
-            "the measured angle exactly, 0 % no better than its mean. The shared pair "
-            "maximises the worse wheel's fit, as the handout asks for one model matching both "
-            "motors equally well (Figure @{fig:fit})."),
-        Table(("wheel", "$K_m$ (deg/(s %))", "95 % CI", "$T_m$ (s)", "95 % CI", "fit"),
-              rows, "Identification at the lab's test voltage.", "tab:ident"),
-        Paragraph(
-            f"Repeating the test at Vm {s.num('sweep', 'design_vm_pct', 0, digits=2)} to "
-            f"{s.num('sweep', 'design_vm_pct', len(dv) - 1, unit='%', digits=2)} and square-wave "
-            f"frequencies {s.num('sweep', 'design_freq_hz', 0, digits=2)} to "
-            f"{s.num('sweep', 'design_freq_hz', -1, digits=2, unit='Hz')}, the conditions the "
-            "wheel controller meets, gives the ranges $K_m \\in$ "
-            f"{s.rng((*rg, 'km_min'), (*rg, 'km_max'))} and $T_m \\in$ "
-            f"{s.rng((*rg, 'tm_min_s'), (*rg, 'tm_max_s'), 's')} (Figure @{{fig:sweep}}) and "
-            f"the nominal $K_{{m0}}$ = {s.num(*rg, 'km0')}, $T_{{m0}}$ = "
-            f"{s.num(*rg, 'tm0_s', unit='s')} (medians over the tests). $K_m$ rises with Vm "
-            "because friction takes the first few percent of every command. Wider conditions "
-            f"(Vm down to {s.num('protocol', 'overview_vm_pct', 0, unit='%', digits=2)}, up to "
-            f"{s.num('protocol', 'overview_freq_hz', -1, unit='Hz', digits=2)}) spread $K_m$ "
-            "over "
-            f"{s.rng((*ov, 'km_min'), (*ov, 'km_max'))}: there friction dominates and no "
-            "single gain could be certified, so they were left out of the design box."),
-        _paper(out, r, "fit", "Test at the lab's voltage: measured angles and the fitted "
-               "$G(s)$ (top), residuals (bottom).", "fig:fit"),
-        _paper(out, r, "sweep", "$K_m$, $T_m$ against test voltage; grey: the design ranges, "
-               "dashed: nominal.", "fig:sweep"),
-        Paragraph("What the simple model misses, from the residuals and by removing each "
-                  "effect from the simulator in turn:"),
-        BulletList(tuple(keep)),
-    ))
 
 
-# --- III -----------------------------------------------------------------------------------------
+def _functions(s: Sources, r: dict[str, Any], out: Path, blocks: list[Any],
+               name: str) -> dict[str, Any]:
+    """What a template may call, besides the results: the blocks and the tool's phrases."""
+    from ev3drive.report.templates import _NOTE, Num, Raw, TemplateError
 
-def _interval_text(s: Sources) -> str:
-    iv = ("design", "interval")
-    if not s.get(*iv, "feasible"):
-        return ("No gain meets every specification over the box: " + s.text(*iv, "conflict")
-                + ". A smaller box (more consistent tests), a faster loop or a controller "
-                "with integral action or feedforward would be needed.")
-    return (
-        "All three specifications hold over the whole box for $K_c \\in$ "
-        f"{s.rng((*iv, 'kc_min'), (*iv, 'kc_max'), '%/deg')}: the lower bound "
-        "$20/K_{m,min}$ comes from the ramp error at the weakest motor, the upper bound from "
-        f"saturation at the {s.text(*iv, 'upper_saturation', 'where')}; sampled-data "
-        f"stability alone would allow {s.num(*iv, 'upper_stability', 'kc')} (Figures "
-        "@{fig:rl}, @{fig:headroom}).")
+    tables = _tables(s)
+    eqs = _equations(r)
+    raw = {k: v for k, v in r.items()}
+
+    def place(block: Any) -> Raw:
+        blocks.append(block)
+        # on lines of their own, whatever the whitespace control around the call
+        return Raw(f"\n\x00{len(blocks) - 1}\x00\n")
+
+    def _caption(caller: Any, default: str) -> str:
+        return " ".join(caller().split()) if caller is not None else default
+
+    def figure(key: str, caller: Any = None) -> Raw:
+        if key not in FIGURES:
+            raise TemplateError(f"figure({key!r}): no such figure (the report's figures: "
+                                f"{', '.join(FIGURES)})")
+        label, default = FIGURES[key]
+        if key == "map":
+            if "pass_rate_map" not in raw:
+                raise TemplateError("figure('map'): only with `ev3drive report --map`")
+            path, default = out / raw["pass_rate_map"]["figure"], _map_parts(s)[1]
+        else:
+            path = out / raw["report_figures"][key]
+        return place(Figure(path, _caption(caller, default), 1.0, label))
+
+    def table(key: str, caller: Any = None) -> Raw:
+        if key not in tables:
+            raise TemplateError(f"table({key!r}): no such table (the report's tables: "
+                                f"{', '.join(tables)})")
+        header, rows, default, label = tables[key]()
+        return place(Table(header, tuple(rows), _caption(caller, default), label))
+
+    def equation(key: str) -> Raw:
+        if key not in eqs:
+            raise TemplateError(f"equation({key!r}): no such equation (the report's "
+                                f"equations: {', '.join(eqs)})")
+        latex, label = eqs[key]
+        return place(Equation(latex, label))
+
+    def note(caller: Any) -> Raw:
+        # each paragraph and each item of the note is marked as ev3drive's (parse_rendered)
+        lines, out_lines, fresh = caller().splitlines(), [], True
+        for line in lines:
+            st = line.strip()
+            if st and (fresh or st.startswith(("- ", "* "))):
+                out_lines.append(_NOTE + st)
+            else:
+                out_lines.append(line)
+            fresh = not st
+        return Raw("\n".join(out_lines) + "\n")
+
+    def numbers(node: Any, digits: int = 3) -> Raw:
+        return Raw(", ".join(str(v._with(digits=int(digits))) for v in node))
+
+    def rng(lo: Num, hi: Num, unit: str = "", digits: int = 3) -> Raw:
+        body = f"[{lo._with(digits=int(digits))}, {hi._with(digits=int(digits))}]"
+        return Raw(f"{body}\u00a0{unit}" if unit else body)
+
+    def verdict(node: Any) -> Raw:
+        return Raw(_verdict(node._d))
+
+    def weakest_step() -> Any:
+        from ev3drive.report.templates import wrap
+
+        fam = r["analysis"]["open-loop"]["step_family"]
+        iw = min(range(len(fam)), key=lambda i: fam[i]["final_value_fvt"])
+        return wrap(fam[iw], f"analysis/open-loop/step_family/{iw}",
+                    lambda p, t: s.used.append((p, t)), _undefined)
+
+    return {
+        "figure": figure, "table": table, "equation": equation, "note": note,
+        "numbers": numbers, "rng": rng, "verdict": verdict, "weakest_step": weakest_step,
+        "plural": lambda n, word: Raw(_plural(int(n), str(word))),
+        "push_text": lambda key, who: Raw(_push_text(s, str(key), str(who))),
+        "on_brick_sentence": lambda: Raw(_on_brick_sentence(s)),
+        "ts_verdict": lambda: Raw(_ts_verdict(s)),
+        "slow_loops": lambda: Raw(_slow_loops(s)),
+        "model_difference": lambda kind="closed-loop": Raw(_model_difference(s, str(kind))),
+        "mismatch_items": lambda: [Raw(m) for m in _mismatch_items(s, r)],
+        "map_paragraph": lambda: Raw(_map_parts(s)[0]),
+        "compare_paragraph": lambda: Raw(_compare_parts(s)[0]),
+        "failed_checks": lambda: Raw(", ".join(
+            k for k in ("nominal", "disturbance", "robustness")
+            if not r["validation"]["closed-loop"][k]["passed"])),
+        "condition_text": lambda c: Raw(_CONDITION_TEXT.get(str(c), escape_markup(str(c)))),
+    }
 
 
-def _section_design(s: Sources, r: dict[str, Any], out: Path) -> Section:
-    an = r["analysis"]
-    olf = an["open-loop"]["formulas"]
-    clf = an["closed-loop"]["formulas"]
-    fam = an["open-loop"]["step_family"]
-    iw = min(range(len(fam)), key=lambda i: fam[i]["final_value_fvt"])
-    feasible = bool(s.get("design", "interval", "feasible"))
-    blocks: list[Any] = [
-        Paragraph(
-            "*Open loop.* The controller inverts the nominal model, "
-            "$C_{OL}(s) = s(T_{m0} s + 1)/(K_{m0}(T_o s + 1)^2)$ with the roll-off $T_o$ = "
-            f"{s.num('lab', 'to_s', unit='s')}, so that $G C_{{OL}} = 1/(T_o s + 1)^2$ when "
-            "the plant is nominal. Tustin at $T_s$ gives the difference equation with "
-            "numerator ["
-            + ", ".join(s.num("design", "open_loop_controller", "num_z", i, digits=5)
-                        for i in range(len(s.get("design", "open_loop_controller", "num_z"))))
-            + "] and denominator ["
-            + ", ".join(s.num("design", "open_loop_controller", "den_z", i, digits=5)
-                        for i in range(len(s.get("design", "open_loop_controller", "den_z"))))
-            + "] in powers of $z^{-1}$. With a perturbed plant ($K_m$, $T_m$ instead of "
-            "$K_{m0}$, $T_{m0}$) the unit-step response is, in closed form (sympy),"),
-        Equation(olf["y(t), t >= 0"]["latex"], "eq:step"),
-        Paragraph(
-            "and the final value theorem gives $y(\\infty) = K_m/K_{m0}$: at the weakest motor "
-            f"of the box ($K_m$ = {s.num('analysis', 'open-loop', 'step_family', iw, 'km')}) "
-            "the output settles at "
-            f"{s.num('analysis', 'open-loop', 'step_family', iw, 'final_value_fvt')} of the "
-            "step, and the sampled-data simulation agrees to four digits ("
-            f"{s.num('analysis', 'open-loop', 'step_family', iw, 'final_value_sampled', digits=4)}"
-            ", Figure @{fig:olstep}). The relative-error transfer functions at the nominal point "
-            "are"),
-        Equation(olf["(1/T_OL) dT_OL/dKm at nominal"]["latex"], "eq:olkm"),
-        Equation(olf["(1/T_OL) dT_OL/dTm at nominal"]["latex"], "eq:oltm"),
-        Paragraph(
-            "so a relative gain error reaches the output one to one at every frequency and "
-            "nothing corrects it: open-loop control cannot be robust. *Feedback.* With "
-            "$C_{CL} = K_c$ the loop $L = K_c G$ has one integrator, so a ramp of speed "
-            "$\\dot\\theta_{ref}$ leaves the steady error $\\dot\\theta_{ref}/(K_c K_m)$ (final "
-            "value theorem; unchanged by sampling and delay) and spec 2 needs "
-            "$K_c K_m > 20$ s$^{-1}$; spec 3 is checked by simulating the sampled-data loop on "
-            "the triangle, and spec 1 by its poles. The closed-loop relative sensitivities are "
-            "the open-loop ones times $S = 1/(1 + L)$, small at low frequency:"),
-        Equation(clf["(1/T_CL) dT_CL/dKm at nominal"]["latex"], "eq:clkm"),
-        Equation(clf["(1/T_CL) dT_CL/dTm at nominal"]["latex"], "eq:cltm"),
-        _paper(out, r, "ol_steps", "Open-loop step responses over the box: closed form "
-               "(lines), sampled-data simulation (dots).", "fig:olstep"),
-        _paper(out, r, "sensitivity", "Relative sensitivity to $K_m$ and $T_m$: open loop "
-               "(solid) against feedback (dashed).", "fig:sens"),
-        Paragraph(_interval_text(s)),
-    ]
-    if feasible:
-        iv = ("design", "interval")
-        hd = ("design", "headroom")
-        rows = []
-        for i, h in enumerate(s.get(*hd)):
-            rows.append((_CONDITION_TEXT.get(h["condition"], escape_markup(h["condition"])),
-                         s.pct(*hd, i, "ramp"), s.pct(*hd, i, "saturation"),
-                         s.pct(*hd, i, "stability")))
-        delayed = s.get(*hd, 1)
-        blocks += [
-            Paragraph(
-                "*Choice of $K_c$.* For each spec the headroom is how far the worst point of "
-                "the box is from its limit, as a fraction of the limit: $1 - K_{c,min}/K_c$ "
-                "for the ramp error (also the relative drop of $K_m$ below the box that the "
-                "gain tolerates), $1 - \\max|u|/100\\,\\%$ for saturation and "
-                "$1 - K_c/K_{c,stab}$ for stability. The recommended gain maximises the "
-                f"smallest headroom: $K_c$ = {s.num(*iv, 'recommended_kc')} %/deg leaves "
-                f"{s.pct(*hd, 0, 'smallest')} on both the ramp error and saturation (Table "
-                "@{tab:head}); the geometric mean of the bounds would leave more on the ramp "
-                "error but less on saturation, because the peak command grows about linearly "
-                "with $K_c$ while the ramp error falls like $1/K_c$. One sample of "
-                f"computation delay cuts the saturation headroom to "
-                f"{s.pct(*hd, 1, 'saturation')}"
-                + (" and so breaks the design" if delayed["saturation"] < 0 else "")
-                + "; the encoder's whole degrees and the whole-percent command change little."),
-            Table(("condition", "ramp error", "saturation", "stability"), rows,
-                  f"Worst-case headroom over the box at $K_c$ = "
-                  f"{s.num(*iv, 'recommended_kc')}.", "tab:head"),
-        ]
-    blocks += [
-        _paper(out, r, "root_locus", "Root locus of $K_c G$ at the nominal plant: feasible "
-               "gains thick, chosen poles as squares.", "fig:rl"),
-        _paper(out, r, "headroom", "Worst headroom of each spec over the box against $K_c$; "
-               "shaded: all specs met.", "fig:headroom"),
-    ]
-    rec = ("design", "recommended")
-    if feasible:
-        blocks.append(Paragraph(
-            "On the nominal plant the chosen gain gives a phase margin of "
-            f"{s.num(*rec, 'margins', 'phase_margin_deg', unit='deg')} at "
-            f"{s.num(*rec, 'margins', 'gain_crossover_rad_s', unit='rad/s')} (with sampling: "
-            f"{s.num(*rec, 'margins_sampled', 'phase_margin_deg', unit='deg')}), a gain "
-            f"margin of {s.num(*rec, 'margins_sampled', 'gain_margin_db', unit='dB')} (from "
-            "sampling alone: the continuous loop never reaches -180 deg), a closed-loop "
-            f"bandwidth of {s.num(*rec, 'margins', 'bandwidth_rad_s', unit='rad/s')} and a "
-            f"damping ratio of {s.num(*rec, 'damping')} (Figure @{{fig:bode}}: a larger $K_c$ "
-            "raises $|L|$, not its phase, and so moves the crossover to where the phase is "
-            "lower and the peak of $|S|$ higher). Simulating the linear loop on the triangle "
-            "at the four corners of the box (Figure @{fig:cllin}) shows the command within "
-            f"±{s.num('design', 'specs', 'u_limit_pct', unit='%')} and the steady error on "
-            "each ramp of the triangle within the limit of spec 2 ("
-            f"{s.num('design', 'specs', 'ramp_error_limit_deg', unit='deg')}); the brief "
-            "excursions at the reversals are not ramps and do not count."))
-    blocks += [
-        _paper(out, r, "bode", "Bode of $L = K_c G$ (sampled) and of $S = 1/(1+L)$ for a "
-               "family of gains; the phase does not depend on $K_c$.", "fig:bode"),
-        _paper(out, r, "cl_linear", "Linear sampled-data loop at the box corners on the "
-               "triangle: command and tracking error, with the limits.", "fig:cllin"),
-    ]
-    blocks += _ts_blocks(s)
-    return Section("Control design", tuple(blocks))
+def _undefined(hint: str) -> Any:
+    from jinja2 import StrictUndefined
+
+    return StrictUndefined(hint=hint)
+
+
+def build_report(results: dict[str, Any], out_dir: Path,
+                 meta: dict[str, str] | None = None, *,
+                 templates: Path | None = None) -> Document:
+    """Build the report from ``results`` (the workshop's results document), the figures under
+    ``out_dir`` and the section templates (:mod:`ev3drive.report.templates`).
+
+    Parameters
+    ----------
+    results : dict
+        The workshop's results (``results.json``).
+    out_dir : Path
+        The folder the figure paths in ``results["figures"]`` are relative to.
+    meta : dict, optional
+        ``author``, ``group``, ``date`` for the title block (default: ``results["report_meta"]``).
+    templates : Path, optional
+        The lab's template folder (:data:`~ev3drive.report.templates.TEMPLATE_DIR`); a section
+        whose file is not there is the reference text. Without it, the reference text.
+
+    The report is the *reference* report (titled "ev3drive reference solution", the tool's
+    notes read as its text) when it has no author or group and no template differs from the
+    reference; otherwise it is the student's (the notes are marked as ev3drive's).
+
+    Raises
+    ------
+    TemplateError
+        A template that cannot be rendered, naming its file and line.
+    """
+    from ev3drive.report.templates import load_templates, parse_rendered, render_template, wrap
+
+    out = Path(out_dir)
+    meta = dict(meta if meta is not None else results.get("report_meta") or {})
+    texts = load_templates(templates)
+    reference = not (meta.get("author") or meta.get("group")) and \
+        not any(t.edited for t in texts)
+    s = Sources(results)
+
+    def rec(path: str, text: str) -> None:
+        s.used.append((path, text))
+
+    context = {k.replace("-", "_"): wrap(v, k, rec, _undefined) for k, v in results.items()}
+    context["reference"] = reference
+    sections = []
+    for t in texts:
+        blocks: list[Any] = []
+        rendered = render_template(t, context, _functions(s, results, out, blocks, t.name))
+        title, body = parse_rendered(rendered, blocks, t.name, reference=reference)
+        sections.append(Section(title, tuple(body)))
+    version = results["versions"]["ev3drive"]
+    parts = ["Workshop 3 report"]
+    if meta.get("group"):
+        parts.append("Group " + escape_markup(meta["group"]))
+    if meta.get("date"):
+        parts.append(escape_markup(meta["date"]))
+    if reference:
+        parts = ["ev3drive reference solution"] + parts[1:]
+    subtitle = " · ".join(parts) + f" (generated by ev3drive {escape_markup(version)})"
+    authors = tuple(a.strip() for a in meta.get("author", "").split(";") if a.strip())
+    return Document("EV3 drive-wheel modelling and control", tuple(sections), subtitle=subtitle,
+                    authors=authors, sources=tuple(s.used))
 
 
 def _infeasible_ts_rows(s: Sources) -> list[int]:
@@ -390,6 +519,8 @@ def _infeasible_ts_rows(s: Sources) -> list[int]:
     kc_min = float(s.get("design", "interval", "kc_min"))
     return [i for i, row in enumerate(s.get("design", "ts_study"))
             if row["kc_max_box"] is None or row["kc_max_box"] <= kc_min]
+
+
 
 
 def _on_brick_sentence(s: Sources) -> str:
@@ -431,38 +562,6 @@ def _on_brick_sentence(s: Sources) -> str:
             "its loop free of such gaps, or the gain be lowered.")
 
 
-def _ts_blocks(s: Sources) -> list[Any]:
-    ts = s.get("design", "ts_study")
-    bad = _infeasible_ts_rows(s)
-    rows = []
-    for i, row in enumerate(ts):
-        ok = i not in bad
-        rows.append((s.num("design", "ts_study", i, "ts_s", unit="ms", scale=1e3),
-                     str(row["delay_samples"]),
-                     s.num("design", "ts_study", i, "margins", "phase_margin_deg", unit="deg"),
-                     s.num("design", "ts_study", i, "margins", "gain_margin_db", unit="dB"),
-                     s.num("design", "ts_study", i, "kc_max_box"),
-                     "yes" if ok else "*no*"))
-    if bad:
-        cases = "; ".join(
-            f"{s.num('design', 'ts_study', i, 'ts_s', unit='ms', scale=1e3)} with "
-            f"{_plural(ts[i]['delay_samples'], 'sample')} of delay ($K_{{c,max}}$ "
-            f"{s.num('design', 'ts_study', i, 'kc_max_box')})" for i in bad)
-        verdict = (f"No $K_c$ meets the specifications at {cases}, below $K_{{c,min}}$ = "
-                   f"{s.num('design', 'interval', 'kc_min')}: a slower or late loop "
-                   "saturates earlier.")
-    else:
-        verdict = "Every period and delay studied keeps a feasible interval."
-    return [
-        Paragraph(
-            f"EV3 programs often miss the {s.num('lab', 'ts_s', unit='ms', scale=1e3, digits=1)}"
-            " period; Table @{tab:ts} repeats the design for "
-            "slower loops and one sample of delay. " + verdict + _on_brick_sentence(s)),
-        Table(("$T_s$", "delay", "phase margin", "gain margin", "$K_{c,max}$ over box",
-               "feasible"), tuple(rows),
-              f"Sampling period study at $K_c$ = {s.num('design', 'ts_study_kc')} "
-              "(margins at the nominal plant).", "tab:ts"),
-    ]
 
 
 # --- III: beyond proportional control (ev3drive report --compare compare.json) -------------------
@@ -529,44 +628,7 @@ def _winners(designs: list[dict[str, Any]]) -> str:
     return text
 
 
-def _compare_blocks(s: Sources) -> list[Any]:
-    """The "Beyond proportional control" subsection (section V), from
-    ``results["comparison"]`` (``ev3drive compare-designs --json`` given to ``ev3drive report
-    --compare``): one paragraph and one table, short enough for the 6-page limit."""
-    c = ("comparison",)
-    tm = s.get(*c, "timings")
-    t0 = s.num(*c, "timings", 0, "ts_s", unit="ms", scale=1e3, digits=2)
-    t1 = s.num(*c, "timings", 1, "ts_s", unit="ms", scale=1e3, digits=2)
-    d1 = _plural(int(tm[1]["delay_samples"]), "sample")
-    designs = s.get(*c, "designs")
-    rows = []
-    for i, d in enumerate(designs):
-        cert = (*c, "designs", i, "optimum", "certificates")
-        rows.append((escape_markup(d["family"]), _params_cell(s, i),
-                     f"{s.pct(*cert, 0, 'min_headroom')} / {s.pct(*cert, 1, 'min_headroom')}",
-                     f"{s.num(*cert, 0, 'tracking_rms_deg')} / "
-                     f"{s.num(*cert, 1, 'tracking_rms_deg')}",
-                     _robots_cell(s, i)))
-    with_robots = [d for d in designs if all("robots" in x for x in d["detailed"])]
-    robots = (f"robots failing (of {s.count(*c, 'designs', 0, 'detailed', 0, 'robots')})"
-              if len(with_robots) == len(designs) else "nominal robot")
-    rg = (*c, "ranges")
-    metric = {"tracking_rms": "tracking RMS", "push": "push recovery",
-              "margin": "smallest headroom"}.get(str(s.get(*c, "metric")), "metric")
-    return [
-        Paragraph(
-            "*Beyond proportional control.* On $K_m \\in$ "
-            f"{s.rng((*rg, 'km_min'), (*rg, 'km_max'))}, $T_m \\in$ "
-            f"{s.rng((*rg, 'tm_min_s'), (*rg, 'tm_max_s'), 's')} with "
-            f"{s.pct(*c, 'min_headroom', digits=2)} headroom (Table @{{tab:families}}), "
-            + _winners(designs) + "."),
-        Table(("design", "parameters", "headroom", "tracking RMS (deg)", robots),
-              tuple(rows), f"Families optimised for the worst {metric}, at {t0} / at {t1} "
-              f"with {d1} of delay.", "tab:families"),
-    ]
 
-
-# --- IV ------------------------------------------------------------------------------------------
 
 def _check_row(s: Sources, who: str, path: tuple[str, ...]) -> tuple[str, ...]:
     """One controller's row: for each spec the worst wheel's value and the verdict."""
@@ -593,27 +655,6 @@ def _verdict(v: dict[str, Any]) -> str:
             + ("s" if len(failed) > 1 else ""))
 
 
-def _effects_text(s: Sources, kind: str) -> str:
-    base = ("validation", kind, "model_comparison")
-    effects = s.get(*base, "effects")
-    rms = float(s.get(*base, "rms_diff_deg", "left"))
-    named = [i for i, e in enumerate(effects) if e["share_pct"] > 0.5]
-    worse = [i for i, e in enumerate(effects) if e["rms_without_deg"] > rms * 1.05]
-    parts = [f"{escape_markup(effects[i]['name'])} "
-             f"{s.num(*base, 'effects', i, 'share_pct', unit='%', digits=2)}" for i in named]
-    rest = 100.0 - sum(effects[i]["share_pct"] for i in named)
-    text = ("Taking each effect out of the simulator in turn removes part of the "
-            "difference: " + (", ".join(parts) if parts else "no single effect more than 1 %")
-            + "; the other "
-            + s.value(f"validation/{kind}/100 - sum of shares", rest, "%", 2)
-            + " is what one pair ($K_{m0}$, $T_{m0}$) cannot describe: gain and time constant "
-            "change with the operating point (back-EMF, gear efficiency, inductance), and the "
-            "effects interact, so their shares do not add up.")
-    if worse:
-        text += (" Removing the " + " and the ".join(escape_markup(effects[i]["name"])
-                                                     for i in worse)
-                 + " makes the difference larger, because $K_{m0}$ was fitted with it present.")
-    return text
 
 
 def _push_text(s: Sources, key: str, who: str) -> str:
@@ -627,81 +668,6 @@ def _push_text(s: Sources, key: str, who: str) -> str:
             f"{s.num(*m, 'push_offset_right_deg', unit='deg', digits=2)} behind for good")
 
 
-def _section_testing(s: Sources, r: dict[str, Any], out: Path) -> Section:
-    val = r["validation"]
-    rows = [_check_row(s, "open loop", ("validation", "open-loop", "nominal")),
-            _check_row(s, "feedback", ("validation", "closed-loop", "nominal")),
-            _check_row(s, "feedback, pushed", ("validation", "closed-loop", "disturbance"))]
-    lim = ("validation", "closed-loop", "nominal", "checks")
-    ck = s.get(*lim)
-    li = {c["spec"]: i for i, c in reversed(list(enumerate(ck)))}
-    header = ("controller",
-              f"1: reversals (limit {s.num(*lim, li['stable'], 'limit', digits=1)})",
-              f"2: ramp error (limit {s.num(*lim, li['ramp_error'], 'limit', unit='deg')})",
-              f"3: peak output (limit {s.num(*lim, li['no_saturation'], 'limit', unit='%')})")
-    ol, cl = val["open-loop"], val["closed-loop"]
-    rob = ("validation", "closed-loop", "robustness")
-    pm = ("validation", "paths", "metrics")
-    mc = ("validation", "{}", "model_comparison", "rms_diff_deg", "left")
-    rms_ol = s.num(*(p.format("open-loop") for p in mc), unit="deg")
-    rms_cl = s.num(*(p.format("closed-loop") for p in mc), unit="deg")
-    turn_ol = s.num(*pm, "open-loop", "max_abs_heading_deg", unit="deg", digits=2)
-    travel = s.num(*pm, "open-loop", "wheel_travel_diff_pct", unit="%", digits=2)
-    turn_olp = s.num(*pm, "open-loop-disturbance", "max_abs_heading_deg", unit="deg", digits=2)
-    turn_cl = s.num(*pm, "closed-loop", "max_abs_heading_deg", unit="deg", digits=1)
-    pr = ("protocol",)
-    battery = s.rng((*pr, "robot_battery_v", 0), (*pr, "robot_battery_v", 1), "V", digits=2)
-    mass = s.rng((*pr, "robot_mass_kg", 0), (*pr, "robot_mass_kg", 1), "kg", digits=2)
-    return Section("Implementation and testing", (
-        Paragraph(
-            "Both controllers ran on the detailed robot with the switches of the handout "
-            "(Table @{tab:verify}, worst wheel). The robot measures spec 1 as settling after "
-            "the triangle (over the last "
-            f"{s.num('protocol', 'settle_s', unit='s', digits=1)} of a "
-            f"{s.num('protocol', 'hold_s', unit='s', digits=1)} hold: at most "
-            f"{s.num('protocol', 'settle_reversals', digits=1)} reversals and "
-            f"{s.num('protocol', 'settle_band_deg', unit='deg', digits=1)} peak to peak), "
-            "spec 2 as the mean error from "
-            f"{s.num('protocol', 'ramp_window_s', unit='s', digits=1)} to "
-            f"{s.num('protocol', 'ramp_duration_s', unit='s', digits=1)} of a ramp from rest, "
-            "spec 3 as the peak controller output before the brick clips it. "
-            f"The open-loop inverse {_verdict(ol['nominal'])}"
-            + (": the robot's gain is not $K_{m0}$ and nothing corrects it, so the angle "
-               "drifts away along every ramp (Figure @{fig:cmp})"
-               if not ol["nominal"]["passed"] else "")
-            + f". Feedback {_verdict(cl['nominal'])}, and with the pushes (SW5) it "
-            f"{_verdict(cl['disturbance'])} (Figure @{{fig:verify}})."),
-        Table(header, tuple(rows), "Specifications on the detailed robot (worst wheel).",
-              "tab:verify"),
-        _paper(out, r, "verify", "Feedback on the detailed robot, without (solid) and with "
-               "(dotted) the pushes: controller output on the triangle, error on the ramp "
-               "(grey: the window spec 2 is judged on).", "fig:verify"),
-        Paragraph(
-            f"Against $G(s)$ under the same controller, the open-loop robot is off by {rms_ol}"
-            f" RMS (left wheel), the feedback robot by only {rms_cl}: feedback makes the "
-            "detailed robot behave like the model it was designed on "
-            "(Figure @{fig:cmp}). " + _effects_text(s, "closed-loop")),
-        Paragraph(
-            f"The open-loop robot does not drive straight: it turns by up to {turn_ol} because "
-            f"the right wheel travels {travel} more than the left (the same command drives "
-            "two motors of different $K_m$); "
-            + _push_text(s, "open-loop-disturbance", "it")
-            + f" and turns by up to {turn_olp}. Feedback turns it by at most {turn_cl}, since "
-            "each wheel follows the same angle reference, and "
-            + _push_text(s, "closed-loop-disturbance", "it") + " (Figure @{fig:paths}). Over "
-            f"{s.num(*rob, 'robots')} robots (battery {battery}, mass {mass}, "
-            f"motor spread; seed {s.num('seed')}) feedback failed on "
-            f"{s.num(*rob, 'failed')}; the worst ramp error was "
-            f"{s.num(*rob, 'worst', 'ramp_error', 'check', 'measured', unit='deg')} and the "
-            "worst peak command "
-            f"{s.num(*rob, 'worst', 'no_saturation', 'check', 'measured', unit='%')} "
-            "."),
-        _paper(out, r, "compare_ol", "Open loop on the robot against $G(s)$: angles and "
-               "difference.", "fig:cmp"),
-        _paper(out, r, "paths", "Robot paths (XY) of open loop and feedback, without and "
-               "with the pushes.", "fig:paths"),
-        *(_map_blocks(s, out) if "pass_rate_map" in r else ()),
-    ))
 
 
 def _axis_text(s: Sources, n_key: str, lo: str, hi: str, symbol: str, unit: str,
@@ -714,7 +680,9 @@ def _axis_text(s: Sources, n_key: str, lo: str, hi: str, symbol: str, unit: str,
             f"{s.num(*m, hi, unit=unit, scale=scale)}")
 
 
-def _map_blocks(s: Sources, out: Path) -> list[Any]:
+
+
+def _map_parts(s: Sources) -> tuple[str, str]:
     """The precomputed pass-rate map (``ev3drive report --map map.json``) in section IV: one
     short paragraph and the figure (room is tight within the 6 pages). Every number is the
     map's, summarised by :meth:`ev3drive.validate.certificate.PassRateMap.summary`
@@ -746,108 +714,42 @@ def _map_blocks(s: Sources, out: Path) -> list[Any]:
         f"{s.pct(*m, 'all_pass_fraction')}, Figure @{{fig:map}})" + where + ".")
     caption = ("Pass rate per cell, one panel per delay; outlined: every robot passes"
                + ("; star: the design." if sm["design_on_grid"] else "."))
-    return [Paragraph(text),
-            Figure(out / s.get("pass_rate_map", "figure"), caption, 1.0, "fig:map")]
+    return text, caption
 
 
-# --- V -------------------------------------------------------------------------------------------
-
-def _section_conclusions(s: Sources, r: dict[str, Any]) -> Section:
-    iv = ("design", "interval")
-    cl = r["validation"]["closed-loop"]
-    feasible = bool(s.get(*iv, "feasible"))
-    ts = s.get("design", "ts_study")
-    kc_min = float(s.get(*iv, "kc_min"))
-    bad = _infeasible_ts_rows(s)
-    if r["passed"]:
-        verdict = ("every specification passed on the detailed robot, nominal, pushed and "
-                   f"over {s.num('validation', 'closed-loop', 'robustness', 'robots')}"
-                   " robots")
-    else:
-        failed = [k for k in ("nominal", "disturbance", "robustness")
-                  if not cl[k]["passed"]]
-        verdict = ("the feedback design failed on the detailed robot ("
-                   + ", ".join(failed) + "); Section IV names the specs and why")
-    items = []
-    if feasible:
-        chosen = r["design"].get("chosen") or {}
-        gain = (f"{s.num('design', 'chosen', 'kc')} %/deg (the chosen gain; the design "
-                f"recommends {s.num(*iv, 'recommended_kc')})" if chosen.get("users_choice")
-                else f"{s.num(*iv, 'recommended_kc')} %/deg")
-        items.append(
-            f"With $K_c$ = {gain} {verdict}; the open-loop "
-            f"inverse {_verdict(r['validation']['open-loop']['nominal'])}, as the final value "
-            "theorem predicts.")
-        items.append(
-            "The design is tight: the feasible interval is only "
-            + s.value("design/interval/kc_max / kc_min",
-                      float(s.get(*iv, 'kc_max')) / kc_min)
-            + " times wide, bounded by the ramp error at the weakest motor and by saturation "
-            f"at the {s.text(*iv, 'upper', 'where')}, with "
-            f"{s.pct('design', 'headroom', 0, 'smallest')} headroom on both.")
-    else:
-        items.append("No proportional gain meets the specifications on the identified box: "
-                     + s.text(*iv, "conflict") + ".")
-    # A pass-rate map (report --map) needs the room of two bullets within the 6 pages: this
-    # one, which repeats section III's verdict on Table 3 and which the map measures on the
-    # detailed robots, and the generic "Learned" one below give way to it.
-    with_map = "pass_rate_map" in r
-    if bad and not with_map:
-        items.append(
-            "A slow or late loop has no feasible gain at all: "
-            + "; ".join(f"{s.num('design', 'ts_study', i, 'ts_s', unit='ms', scale=1e3)}"
-                        f" with {_plural(ts[i]['delay_samples'], 'sample')} of delay"
-                        for i in bad)
-            + ". The loop must run at "
-            + s.num("lab", "ts_s", unit="ms", scale=1e3, digits=1)
-            + " without a computation delay, or the specs be relaxed.")
-    if "comparison" not in r:  # with it, the comparison below measures the improvements
-        items.append(
-            "Improvements: feed the reference forward through the open-loop inverse and let "
-            "feedback correct the rest (the ramp error no longer needs a high gain), add "
-            "integral action against the pushes and the dead zone, shape the reference at the "
-            "reversals to cut the peak command, and re-identify on the real brick.")
-    if not with_map:
-        items.append(
-            "Learned: a model fitted at one operating point is a range, not a number; "
-            "designing for the worst corner of that range, and checking it on a richer model, "
-            "is what makes a simple gain trustworthy.")
-    blocks: list[Any] = [BulletList(tuple(items))]
-    if "comparison" in r:  # ev3drive report --compare compare.json
-        blocks += _compare_blocks(s)
-    return Section("Conclusions", tuple(blocks))
 
 
-def build_report(results: dict[str, Any], out_dir: Path,
-                 meta: dict[str, str] | None = None) -> Document:
-    """Build the report from ``results`` (the workshop's results document) and the figures
-    under ``out_dir``.
+def _compare_parts(s: Sources) -> tuple[str, Table]:
+    """The "Beyond proportional control" subsection (section V), from
+    ``results["comparison"]`` (``ev3drive compare-designs --json`` given to ``ev3drive report
+    --compare``): one paragraph and one table, short enough for the 6-page limit."""
+    c = ("comparison",)
+    tm = s.get(*c, "timings")
+    t0 = s.num(*c, "timings", 0, "ts_s", unit="ms", scale=1e3, digits=2)
+    t1 = s.num(*c, "timings", 1, "ts_s", unit="ms", scale=1e3, digits=2)
+    d1 = _plural(int(tm[1]["delay_samples"]), "sample")
+    designs = s.get(*c, "designs")
+    rows = []
+    for i, d in enumerate(designs):
+        cert = (*c, "designs", i, "optimum", "certificates")
+        rows.append((escape_markup(d["family"]), _params_cell(s, i),
+                     f"{s.pct(*cert, 0, 'min_headroom')} / {s.pct(*cert, 1, 'min_headroom')}",
+                     f"{s.num(*cert, 0, 'tracking_rms_deg')} / "
+                     f"{s.num(*cert, 1, 'tracking_rms_deg')}",
+                     _robots_cell(s, i)))
+    with_robots = [d for d in designs if all("robots" in x for x in d["detailed"])]
+    robots = (f"robots failing (of {s.count(*c, 'designs', 0, 'detailed', 0, 'robots')})"
+              if len(with_robots) == len(designs) else "nominal robot")
+    rg = (*c, "ranges")
+    metric = {"tracking_rms": "tracking RMS", "push": "push recovery",
+              "margin": "smallest headroom"}.get(str(s.get(*c, "metric")), "metric")
+    text = ("*Beyond proportional control.* On $K_m \\in$ "
+            f"{s.rng((*rg, 'km_min'), (*rg, 'km_max'))}, $T_m \\in$ "
+            f"{s.rng((*rg, 'tm_min_s'), (*rg, 'tm_max_s'), 's')} with "
+            f"{s.pct(*c, 'min_headroom', digits=2)} headroom (Table @{{tab:families}}), "
+            + _winners(designs) + ".")
+    return text, Table(("design", "parameters", "headroom", "tracking RMS (deg)", robots),
+                       tuple(rows), f"Families optimised for the worst {metric}, at {t0} / "
+                       f"at {t1} with {d1} of delay.", "tab:families")
 
-    Parameters
-    ----------
-    results : dict
-        The workshop's results (``results.json``).
-    out_dir : Path
-        The folder the figure paths in ``results["figures"]`` are relative to.
-    meta : dict, optional
-        ``author``, ``group``, ``date`` for the title block (default: ``results["report_meta"]``;
-        without them the report is titled as ev3drive's reference solution).
-    """
-    out = Path(out_dir)
-    meta = dict(meta if meta is not None else results.get("report_meta") or {})
-    s = Sources(results)
-    sections = (_section_intro(s), _section_modelling(s, results, out),
-                _section_design(s, results, out), _section_testing(s, results, out),
-                _section_conclusions(s, results))
-    version = results["versions"]["ev3drive"]
-    parts = ["Workshop 3 report"]
-    if meta.get("group"):
-        parts.append("Group " + escape_markup(meta["group"]))
-    if meta.get("date"):
-        parts.append(escape_markup(meta["date"]))
-    if not (meta.get("author") or meta.get("group")):
-        parts = ["ev3drive reference solution"] + parts[1:]
-    subtitle = " · ".join(parts) + f" (generated by ev3drive {escape_markup(version)})"
-    authors = tuple(a.strip() for a in meta.get("author", "").split(";") if a.strip())
-    return Document("EV3 drive-wheel modelling and control", sections, subtitle=subtitle,
-                    authors=authors, sources=tuple(s.used))
+

@@ -443,7 +443,7 @@ def pdf_page_count(path_or_bytes: str | Path | bytes) -> int:
 
 
 def render_pdf(doc: Document, path: str | Path, max_pages: int = 6, *,
-               cache_dir: str | Path | None = None) -> int:
+               cache_dir: str | Path | None = None, over_limit: bool = False) -> int:
     """Write ``doc`` as an A4 PDF of at most ``max_pages`` pages and return its page count.
 
     The body stays at 11 pt on a 1.5 line spacing; if the first rendering is too long, the
@@ -461,6 +461,9 @@ def render_pdf(doc: Document, path: str | Path, max_pages: int = 6, *,
         The page limit (the handout's is 6).
     cache_dir : str or Path, optional
         Formula cache folder (see :func:`ev3drive.report.math.render_math`).
+    over_limit : bool
+        Write the shortest layout even when it is longer than ``max_pages`` (the student's
+        text is theirs: the caller warns instead of refusing).
 
     Returns
     -------
@@ -492,6 +495,9 @@ def render_pdf(doc: Document, path: str | Path, max_pages: int = 6, *,
         if not doc.figures():
             break  # nothing can shrink
     assert best is not None
+    if best[0] > max_pages and over_limit:
+        data = builder.build(best[1])
+        max_pages = best[0]
     if best[0] > max_pages:
         how = (f"even with the figures shrunk to {100 * ATTEMPTS[-1][0]:.0f} % and set two per "
                "row" if doc.figures() else "and it has no figure to shrink")

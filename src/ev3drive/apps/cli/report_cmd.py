@@ -1,4 +1,5 @@
-"""``ev3drive report --from results.json``: rebuild the report without rerunning the lab."""
+"""``ev3drive report``: rebuild the report from the lab's results and its section templates,
+without rerunning the lab."""
 
 from __future__ import annotations
 
@@ -7,19 +8,52 @@ from typing import Annotated
 
 import typer
 
-from ev3drive.apps.cli.app import app, handle_errors, out_console, print_json
+from ev3drive.apps.cli.app import app, handle_errors, note, out_console, print_json
+from ev3drive.apps.cli.options import LabOpt
+from ev3drive.errors import ParameterError
+
+
+def _results_file(from_: Path | None, lab: Path | None) -> tuple[Path, object]:
+    """The results file and the lab (or None) a build reads."""
+    from ev3drive.lab import find_lab
+
+    if lab is not None:
+        state = find_lab(lab)
+        results = state.root / "results.json"
+        if from_ is not None and from_.resolve() != results.resolve():
+            raise ParameterError("--from", str(from_), f"is not the results of --lab {lab} "
+                                 f"({results}): give one of them")
+        if from_ is None and not results.is_file():
+            raise ParameterError("--lab", str(lab), "holds no results.json yet: run "
+                                 f"`ev3drive workshop --out {lab}` first")
+        return results, state
+    if from_ is not None:
+        folder = from_.parent
+        state = find_lab(folder) if (folder / "lab.toml").is_file() else None
+        return from_, state
+    state = find_lab(None)
+    if state is None:
+        raise ParameterError("--lab", str(Path.cwd()), "holds no lab.toml: give --lab DIR "
+                             "(a folder `ev3drive workshop --out DIR` wrote) or --from "
+                             "results.json")
+    return state.root / "results.json", state
 
 
 @app.command("report")
 @handle_errors
 def report_cmd(
-    from_: Annotated[Path, typer.Option("--from", help="The workshop's results.json; the "
-                     "report is written beside it, in report/.")],
+    from_: Annotated[Path | None, typer.Option("--from", help="The workshop's results.json; "
+                     "the report is written beside it, in report/ (default: the lab's).")
+                     ] = None,
+    lab: LabOpt = None,
     author: Annotated[str | None, typer.Option("--author", help="Title block: author "
-                      "name(s), several separated by ';' (default: the workshop's).")] = None,
+                      "name(s), several separated by ';' (default: the lab's).")] = None,
     group: Annotated[str | None, typer.Option("--group", help="Title block: group.")] = None,
     date: Annotated[str | None, typer.Option("--date", help="Title block: date, YYYY-MM-DD."
                                              )] = None,
+    reset: Annotated[list[str] | None, typer.Option("--reset", help="Restore the reference "
+                     "text of a section's template (I-V, 1-5, a name such as conclusions, or "
+                     "all; repeat for several), then build.")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print what was written as JSON.")
                         ] = False,
     handout: Annotated[bool, typer.Option("--handout-map", help="Print, as a Markdown table, "
@@ -32,12 +66,26 @@ def report_cmd(
                     "--out DIR`: adds the pass-rate map (figure and paragraph) to section "
                     "IV.")] = None,
 ) -> None:
-    """Rebuild report/report.html and report/report.pdf from an existing results file and its
-    figures, in seconds (no simulation is rerun): edit the prose layer, run this, read again."""
+    """Rebuild report/report.html and report/report.pdf from the lab's results, its figures
+    and its section templates (report/templates/*.md.j2, written on the first build), in
+    seconds (no simulation is rerun): edit a template, run this, read again. Your edits are
+    never overwritten; --reset SECTION restores the reference text."""
     from ev3drive.report.build import check_report_meta, load_results, write_report
     from ev3drive.report.pdf import PageLimitError
+    from ev3drive.report.templates import (
+        TEMPLATE_DIR,
+        ensure_templates,
+        reset_templates,
+        section_key,
+    )
 
-    res = load_results(from_)
+    results_path, state = _results_file(from_, lab)
+    for name in reset or ():
+        if name.strip().lower() != "all":
+            section_key(name)  # refuse a bad name before anything is read or written
+    meta_given = check_report_meta({"author": author, "group": group, "date": date})
+    res = load_results(results_path)
+    folder = results_path.parent
     if compare is not None:
         from ev3drive.report.build import load_compare
 
@@ -47,18 +95,27 @@ def report_cmd(
         from ev3drive.report.build import load_map
 
         res = {**res, "pass_rate_map": load_map(map_, res)}
+    templates = folder / TEMPLATE_DIR
     if handout:
         from ev3drive.report.content import build_report, handout_map
 
-        rows = handout_map(build_report(res, from_.parent))
+        rows = handout_map(build_report(res, folder, templates=templates))
         lines = ["| handout item | where in the report |", "|---|---|"]
         lines += [f"| {item} | {where} |" for item, where in rows]
         typer.echo("\n".join(lines))
         return
+    lines = _source_lines(state, res, results_path, templates)
     meta = dict(res.get("report_meta") or {})
-    meta.update(check_report_meta({"author": author, "group": group, "date": date}))
+    if state is not None:
+        meta.update(check_report_meta(state.table("report"), f"{state.file} [report]"))
+    meta.update(meta_given)
+    restored = reset_templates(folder, list(reset)) if reset else []
+    for p in restored:
+        note(f"restored the reference text: {p}")
+    for p in ensure_templates(folder):
+        note(f"wrote the template {p} (yours to edit)")
     try:
-        written = write_report(res, from_.parent, meta)
+        written = write_report(res, folder, meta, templates=templates)
     except PageLimitError as exc:
         added = [opt for opt, given in (("--compare", compare), ("--map", map_)) if given]
         if not added:
@@ -68,9 +125,39 @@ def report_cmd(
                 if len(added) > 1 else "The part this option adds does not fit")
         raise PageLimitError(f"{' and '.join(added)}: {exc}. {what} (nothing was "
                              "written).") from None
+    for w in written["warnings"]:
+        note(f"warning: {w}")
     if json_out:
-        print_json(written)
+        print_json({**written, "sources": {"results": str(results_path),
+                                           "templates": str(templates),
+                                           "lab": None if state is None else str(state.root),
+                                           "lines": lines}})
         return
-    out_console.print(f"report written: {from_.parent / written['pdf']} "
-                      f"({written['pdf_pages']} pages) and {from_.parent / written['html']}",
+    from ev3drive.apps.cli.common import print_sources
+
+    print_sources(lines)
+    out_console.print(f"report written: {folder / written['pdf']} "
+                      f"({written['pdf_pages']} pages) and {folder / written['html']}",
                       markup=False, highlight=False)
+
+
+def _source_lines(state: object, res: dict, results: Path, templates: Path) -> list[str]:
+    """Where the build's inputs come from: the lab's resolution (robot, model), the gain the
+    results validated, the results file and the templates (which sections are the
+    student's)."""
+    from ev3drive.report.templates import load_templates
+
+    lines = []
+    if state is not None:
+        from ev3drive.lab import resolve
+
+        lines += resolve(lab=state).lines(controllers="none", conditions=False, robot=True)
+    ch = res["design"].get("chosen") or {}
+    if "kc" in ch:
+        lines.append(f"controller: Kc = {ch['kc']:.4g} ({ch.get('source', 'the results')}), "
+                     "as the results validated it")
+    lines.append(f"results: {results}")
+    edited = [t.key for t in load_templates(templates) if t.edited]
+    lines.append(f"templates: {templates} (" + (f"edited: {', '.join(edited)}" if edited
+                                                else "the reference text") + ")")
+    return lines

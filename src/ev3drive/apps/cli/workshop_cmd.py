@@ -61,6 +61,7 @@ def workshop_cmd(
     from ev3drive.apps.workshop import STAGES, run_workshop  # heavy (sympy, control): only when run
     from ev3drive.lab import find_lab, resolve
     from ev3drive.report.build import check_report_meta
+    from ev3drive.report.templates import TEMPLATE_DIR, ensure_templates
 
     out_path = check_out_dir("--out", out)
     # OUT is the lab: an existing one is read (its robot, its chosen Kc, its title block);
@@ -94,10 +95,16 @@ def workshop_cmd(
             stage, robot=config.robot, lab=config.lab, seed=seed, n_robots=robots,
             population=robustness_population(preset_name(preset)),
             formats=formats, meta=meta, kc=chosen, kc_source=fb.source,
+            templates=out_path / TEMPLATE_DIR,
             progress=lambda name: update(STAGES.index(name), name,
                                          step=STAGES.index(name) + 1))
     res = outcome.results
     _record_lab(out_path, state, res, params, preset_name(preset), meta)
+    # the report's templates are the student's: written once, outside the staged output (no
+    # manifest lists them, so no rerun removes or replaces them)
+    ensure_templates(out_path)
+    for w in res["report"].get("warnings", ()):
+        note(f"warning: {w}")
     if json_out:
         print_json(res)
         return
@@ -120,8 +127,22 @@ def workshop_cmd(
         f"{v['nominal']['passed']}, disturbance {v['disturbance']['passed']}, "
         f"{v['robustness']['robots']} robots: {v['robustness']['failed']} failed)",
         soft_wrap=True)
+    for line in _where_lines(out_path, res):
+        say(line, markup=False, highlight=False, soft_wrap=True)
     if not outcome.passed:
         raise typer.Exit(code=1)
+
+
+def _where_lines(out: Path, res: dict[str, Any]) -> list[str]:
+    """Where the run's files are and what to do next: the workshop's last lines."""
+    rep = res["report"]
+    return [
+        f"report:  {out / rep['pdf']} ({rep['pdf_pages']} pages) and {out / rep['html']}",
+        f"figures: {out / 'report' / 'figures'}/ (the report's), and each stage's folder",
+        f"results: {out / 'results.json'} (every number the report prints)",
+        f"your text: {out / 'report' / 'templates'}/ (edit, then `ev3drive report --lab {out}`)",
+        "studio:  ev3drive studio --open (the design studio, in your browser)",
+    ]
 
 
 def _record_lab(out: Path, state: Any, res: dict[str, Any], params: Path | None,
