@@ -453,3 +453,199 @@ def test_renders_are_identical_across_processes(tmp_path: Path) -> None:
         assert p.returncode == 0, err
     for name in ("report.html", "report.pdf"):
         assert (tmp_path / "0" / name).read_bytes() == (tmp_path / "5" / name).read_bytes(), name
+
+
+# -- the student's templates, on a lab the workshop wrote ----------------------------------------
+
+import json  # noqa: E402
+import os  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+
+from typer.testing import CliRunner  # noqa: E402
+
+from ev3drive.apps.cli.app import app  # noqa: E402
+from ev3drive.report.templates import (  # noqa: E402
+    SECTIONS,
+    TEMPLATE_DIR,
+    reference_text,
+)
+
+runner = CliRunner()
+_NB = "\u00a0"
+
+
+def _workshop(out: Path) -> None:
+    """One workshop run into ``out`` (the lab), in a subprocess as a student runs it."""
+    proc = subprocess.run([sys.executable, "-m", "ev3drive", "workshop", "--out", str(out),
+                           "--robots", "0", "--no-svg"], capture_output=True, text=True,
+                          env={**os.environ, "MPLBACKEND": "Agg"}, timeout=900)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+def _pdf_text(pdf: Path) -> str:
+    text = " ".join(p.extract_text() for p in PdfReader(pdf).pages)
+    return " ".join(text.replace(_NB, " ").split())
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("lab") / "lab"
+    _workshop(out)
+    return out
+
+
+def _copy(lab: Path, dest: Path) -> Path:
+    import shutil
+
+    shutil.copytree(lab, dest, ignore=shutil.ignore_patterns(".lab.lock"))
+    return dest
+
+
+def test_the_workshop_writes_the_templates_once_and_its_last_lines_say_where(lab: Path) -> None:
+    folder = lab / TEMPLATE_DIR
+    assert sorted(p.name for p in folder.iterdir()) == sorted(f for _, f, _ in SECTIONS)
+    for key, file, _ in SECTIONS:
+        assert (folder / file).read_text() == reference_text(key)
+    # no manifest of the workshop lists them: a rerun can neither remove nor replace them
+    manifests = " ".join(p.read_text() for p in (lab / ".ev3drive").glob("written-*.json"))
+    assert "templates" not in manifests and "report/report.pdf" in manifests
+
+
+def test_edited_conclusions_survive_rebuilds_and_reruns(lab: Path, tmp_path: Path) -> None:
+    mine = _copy(lab, tmp_path / "mine")
+    res = runner.invoke(app, ["report", "--lab", str(mine)])
+    assert res.exit_code == 0, res.output
+    r = json.loads((mine / "results.json").read_text())
+    kc = r["design"]["interval"]["recommended_kc"]
+    conclusions = mine / TEMPLATE_DIR / "5-conclusions.md.j2"
+    text = conclusions.read_text().replace(
+        "# Conclusions\n",
+        "# Conclusions\n\nOur group would choose the gain {{ design.interval.recommended_kc "
+        "| kc }} again, because it keeps the most headroom.\n")
+    conclusions.write_text(text)
+    sentence = (f"Our group would choose the gain {kc:.3g} %/deg again, because it keeps the "
+                "most headroom.")
+    res = runner.invoke(app, ["report", "--lab", str(mine), "--json"])
+    assert res.exit_code == 0, res.output
+    written = json.loads(res.stdout)
+    assert written["edited"] == ["conclusions"] and written["warnings"] == []
+    assert "templates" in written["sources"]["lines"][-1]
+    pdf_text = _pdf_text(mine / "report" / "report.pdf")
+    assert sentence in pdf_text
+    # a student's report: no "reference solution", the tool's observations marked as notes
+    assert "reference solution" not in pdf_text and "ev3drive's note:" in pdf_text
+    # the lab is run again: the template is kept as the student wrote it, the workshop's own
+    # report is written from it, and so is the rebuild
+    _workshop(mine)
+    assert conclusions.read_text() == text
+    assert sentence in _pdf_text(mine / "report" / "report.pdf")
+    res = runner.invoke(app, ["report", "--lab", str(mine)])
+    assert res.exit_code == 0, res.output
+    assert sentence in _pdf_text(mine / "report" / "report.pdf")
+    # --reset V restores the reference text; the report is the reference one again
+    res = runner.invoke(app, ["report", "--lab", str(mine), "--reset", "V"])
+    assert res.exit_code == 0, res.output
+    assert conclusions.read_text() == reference_text("conclusions")
+    pdf_text = _pdf_text(mine / "report" / "report.pdf")
+    assert sentence not in pdf_text and "reference solution" in pdf_text
+    assert "ev3drive's note" not in pdf_text
+
+
+def test_a_missing_placeholder_is_refused_naming_file_and_line(lab: Path, tmp_path: Path
+                                                               ) -> None:
+    mine = _copy(lab, tmp_path / "mine")
+    before = (mine / "report" / "report.pdf").read_bytes()
+    t = mine / TEMPLATE_DIR / "5-conclusions.md.j2"
+    lines = t.read_text().splitlines()
+    n = lines.index("# Conclusions") + 1
+    lines.insert(n, "Our gain was {{ design.interval.kc_best | kc }}.")
+    t.write_text("\n".join(lines) + "\n")
+    res = runner.invoke(app, ["report", "--lab", str(mine)])
+    assert res.exit_code == 2
+    assert res.output.strip().splitlines()[-1] == (
+        f"error: {t}:{n + 1}: the results have no design/interval/kc_best")
+    assert (mine / "report" / "report.pdf").read_bytes() == before  # nothing written
+    # a name that is no result at all, and bad syntax, also name the line
+    t.write_text("# Conclusions\n\nfine\n{{ no_such_table.kc }}\n")
+    res = runner.invoke(app, ["report", "--lab", str(mine)])
+    assert res.exit_code == 2 and f"{t}:4: 'no_such_table' is undefined" in res.output
+    t.write_text("# Conclusions\n\n{% if design.interval.feasible %}\nno end\n")
+    res = runner.invoke(app, ["report", "--lab", str(mine)])
+    assert res.exit_code == 2 and f"{t}:" in res.output and "endif" in res.output
+
+
+@pytest.mark.parametrize("body", [
+    "{{ design.__class__ }}", "{{ design._d }}", "{{ lab.ts_s._rec }}",
+    "{% include '/etc/passwd' %}", "{% import 'os' as os %}", "{{ range(10) | list }}",
+    "{{ ''.__class__.__mro__ }}", "{{ cycler }}",
+])
+def test_templates_are_sandboxed(lab: Path, tmp_path: Path, body: str) -> None:
+    mine = _copy(lab, tmp_path / "mine")
+    t = mine / TEMPLATE_DIR / "1-introduction.md.j2"
+    t.write_text(f"# Introduction\n\n{body}\n")
+    res = runner.invoke(app, ["report", "--lab", str(mine)])
+    assert res.exit_code == 2, res.output
+    assert f"error: {t}:3:" in res.output
+
+
+def test_numbers_in_templates_carry_units_and_sources(lab: Path) -> None:
+    from ev3drive.report.content import build_report
+
+    r = json.loads((lab / "results.json").read_text())
+    doc = build_report(r, lab, templates=lab / TEMPLATE_DIR)
+    keys = dict(doc.sources)
+    assert keys["lab/ts_s"] == f"{1e3 * r['lab']['ts_s']:.3g}{_NB}ms"
+    kc = r["design"]["interval"]["recommended_kc"]
+    assert keys["design/interval/recommended_kc"] == f"{kc:.3g}"
+    assert keys["validation/closed-loop/robustness/robots"] == str(
+        r["validation"]["closed-loop"]["robustness"]["robots"])  # a count, not "7.00"
+    ratio = [t for k, t in doc.sources if k == "design/interval/kc_max / design/interval/kc_min"]
+    iv = r["design"]["interval"]
+    assert ratio == [fmt(iv["kc_max"] / iv["kc_min"])]
+
+
+def test_table_4_has_the_open_loop_with_the_pushes(lab: Path) -> None:
+    from ev3drive.report.content import build_report
+
+    r = json.loads((lab / "results.json").read_text())
+    doc = build_report(r, lab, templates=lab / TEMPLATE_DIR)
+    tab = next(b for s in doc.sections for b in s.blocks
+               if isinstance(b, Table) and b.label == "tab:verify")
+    assert [row[0] for row in tab.rows] == ["open loop", "open loop, pushed", "feedback",
+                                           "feedback, pushed"]
+    pushed = r["validation"]["open-loop"]["disturbance"]["checks"]
+    ramp = max((c for c in pushed if c["spec"] == "ramp_error"),
+               key=lambda c: c["measured"] / c["limit"])
+    assert tab.rows[1][2].startswith(fmt(ramp["measured"], "deg"))
+
+
+def test_section_iv_says_what_backlash_and_quantisation_do(lab: Path) -> None:
+    from ev3drive.report.content import build_report
+
+    r = json.loads((lab / "results.json").read_text())
+    doc = build_report(r, lab, templates=lab / TEMPLATE_DIR)
+    text = " ".join(b.text for b in doc.sections[3].blocks if isinstance(b, Paragraph))
+    mc = r["validation"]["closed-loop"]["model_comparison"]
+    eff = {e["name"]: e for e in mc["effects"]}
+    play = r["robot"]["left"]["backlash_deg"]
+    assert f"gear play of {fmt(play, 'deg', 2)}" in text
+    assert f"falls to {fmt(eff['backlash']['rms_without_deg'], 'deg')}" in text
+    assert "whole degrees" in text and "wanders about a degree" in text
+    assert "other 80" not in text or "cannot describe" in text
+
+
+def test_a_report_the_student_makes_too_long_is_written_with_a_warning(lab: Path,
+                                                                      tmp_path: Path) -> None:
+    mine = _copy(lab, tmp_path / "mine")
+    t = mine / TEMPLATE_DIR / "5-conclusions.md.j2"
+    t.write_text(t.read_text() + "\n" + "\n\n".join([_FILLER * 4] * 14) + "\n")
+    res = runner.invoke(app, ["report", "--lab", str(mine), "--json"])
+    assert res.exit_code == 0, res.output
+    written = json.loads(res.stdout)
+    pages = written["pdf_pages"]
+    assert pages > 6 and len(PdfReader(mine / "report" / "report.pdf").pages) == pages
+    (warning,) = written["warnings"]
+    assert warning.startswith(f"the report has {pages} pages, more than the handout's limit "
+                              "of 6: the longest sections are V Conclusions (")
+    assert f"warning: {warning}" in " ".join(res.stderr.split()) or "warning:" in res.stderr

@@ -330,9 +330,11 @@ def _model_difference(s: Sources, kind: str) -> str:
             f"{s.num(*base, 'effects', i, 'share_pct', unit='%', digits=2)}): {words}")
     named = [e for e in effects if e["share_pct"] > 0.5]
     rest = 100.0 - sum(e["share_pct"] for e in named)
-    text = ("Taking one effect at a time out of the simulator shows where the difference "
-            "comes from: " + ("; ".join(parts) if parts else "no single effect removes more "
-                              "than 1 % of it") + ". The other "
+    if parts:
+        parts[0] = parts[0][0].upper() + parts[0][1:].replace(" it falls", " the difference "
+                                                              "falls", 1)
+    text = (("; ".join(parts) if parts else "No single effect of the simulator accounts for "
+             "more than 1 % of the difference") + ". The other "
             + s.value(f"validation/{kind}/100 - sum of shares", rest, "%", 2)
             + " is what one pair ($K_{m0}$, $T_{m0}$) cannot describe: gain and time constant "
             "change with speed and load, and the effects interact.")
@@ -340,7 +342,7 @@ def _model_difference(s: Sources, kind: str) -> str:
     if worse:
         text += (" Removing the " + " and the ".join(escape_markup(effects[i]["name"])
                                                      for i in worse)
-                 + " makes it larger, because $K_{m0}$ was fitted with it present.")
+                 + " makes it larger: $K_{m0}$ was fitted with it present.")
     return text
 
 
@@ -350,7 +352,7 @@ def _mismatch_items(s: Sources, r: dict[str, Any]) -> list[str]:
             for line in r["identification"]["text"].splitlines()
             if line.strip().startswith("-")]
     s.used.append(("identification/text", r["identification"]["text"]))
-    return [_sentences(m, 2) for m in mism
+    return [_sentences(m, 1) for m in mism
             if m.startswith(("reversals", "dead zone", "left/right"))]
 
 
@@ -540,7 +542,7 @@ def _on_brick_sentence(s: Sources) -> str:
             f"{s.num(*tm, 'mean_ms', unit='ms', digits=2)} $\\pm$ "
             f"{s.num(*tm, 'sd_ms', unit='ms', digits=1)}, "
             f"{s.num(*tm, 'gap_prob', unit='%', scale=100, digits=1)} of them "
-            f"{s.num(*tm, 'gap_ms', unit='ms')} gaps, as Python loops on the brick run)")
+            f"{s.num(*tm, 'gap_ms', unit='ms')} gaps)")
     failed = [c for c in checks if c["status"] != "pass"]
     if not failed:
         r, u = worst("ramp_error"), worst("no_saturation")

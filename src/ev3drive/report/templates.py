@@ -420,8 +420,12 @@ def _environment() -> Any:
 
 
 def _num(x: Any) -> Num:
+    from jinja2 import Undefined
+
     if isinstance(x, Num):
         return x
+    if isinstance(x, Undefined):
+        x._fail_with_undefined_error()  # raises, with the name the template asked for
     raise TypeError(f"a unit filter needs a number of the results, got "
                     f"{'a table' if isinstance(x, Node) else type(x).__name__}")
 
