@@ -215,7 +215,7 @@ def plot_mismatch(rep: MismatchReport) -> Figure:
             if np.unique(lv).size >= 2:
                 kk, c = np.polyfit(lv, sp, 1)
                 ax.plot(x, kk * x + c, color=_color(w, i), lw=0.8,
-                        label=f"{w}: {kk:.2f} (u {-c / kk:+.1f} %)")
+                        label=f"{w}: slope {kk:.2f}, dead zone u0 = {-c / kk:+.1f} %")
         ax.plot(x, x * np.mean(np.asarray(rep.speeds_deg_s)[-1] / lv[-1]), color="0.5",
                 ls=":", lw=0.8, label="proportional (no dead zone)")
         ax.set_title("Dead zone: steady speed against command", fontsize=10)

@@ -111,7 +111,9 @@ def paper_fit(result: Any) -> Figure:
         c = _WHEEL.get(w.wheel, f"C{i}")
         ax[0, 0].plot(t, data.angle_deg[:, i], color=c, lw=1.4, label=f"{w.wheel}, measured")
         ax[0, 0].plot(t, w.model_angle_deg, color="k", lw=0.7, ls="--")
-        ax[1, 0].plot(t, w.residual_deg, color=c, lw=0.7)
+        # the second wheel dashed and on top, so neither residual hides the other
+        ax[1, 0].plot(t, w.residual_deg, color=c, lw=0.8, ls="-" if i == 0 else (0, (3, 1.5)),
+                      alpha=1.0 if i == 0 else 0.9, label=w.wheel)
     ax[0, 0].plot([], [], color="k", lw=0.7, ls="--", label="fitted G(s)")
     ax[0, 0].set_ylabel("angle (deg)")
     ax[1, 0].set_ylabel("residual (deg)")
@@ -201,9 +203,10 @@ def paper_root_locus(rl: Any) -> Figure:
     MATLAB's markers: x for the open-loop poles, a filled square for the closed-loop poles at
     the chosen gain.
     """
-    fig, ax = _fig(1, 1, HALF_WIDTH_IN, 2.4)
+    fig, ax = _fig(1, 1, HALF_WIDTH_IN, 2.6)
     a = ax[0, 0]
     a.plot(rl.loci.real, rl.loci.imag, "-", color="0.45", lw=0.8)
+    seg = np.zeros(len(rl.gains), dtype=bool)
     if rl.kc_min is not None and rl.kc_max is not None:
         seg = (rl.gains >= rl.kc_min) & (rl.gains <= rl.kc_max)
         for b in range(rl.loci.shape[1]):
@@ -213,14 +216,20 @@ def paper_root_locus(rl: Any) -> Figure:
     a.plot([-1 / rl.tm_s, 0], [0, 0], "x", color="k", ms=6, mew=1.2, label="open-loop poles")
     a.plot(rl.poles.real, rl.poles.imag, "s", color="C3", ms=4,
            label=f"closed loop, Kc {rl.kc:.2f}")
-    lim = 1.5 * float(np.max(np.abs(rl.poles)))
-    a.set_xlim(-lim, 0.25 * lim)
-    a.set_ylim(-lim, lim)
-    a.set_aspect("equal", adjustable="box")
+    # axes fitted to what the figure is about: the open-loop poles, the chosen poles and the
+    # feasible segment (the locus beyond them runs off the axes), and the legend above the
+    # axes, so it can cover none of them
+    pts = np.concatenate([[0.0, -1.0 / rl.tm_s], np.ravel(rl.poles),
+                          np.ravel(rl.loci[seg])]).astype(complex)
+    x0, x1 = float(np.min(pts.real)), float(np.max(pts.real))
+    ymax = max(float(np.max(np.abs(pts.imag))), 0.25 * (x1 - x0))
+    pad = 0.12 * max(x1 - x0, 2 * ymax)
+    a.set_xlim(x0 - pad, x1 + pad)
+    a.set_ylim(-ymax - pad, ymax + pad)
     a.axvline(0, color="k", lw=0.5)
-    a.set_xlabel("real (1/s)")
-    a.set_ylabel("imaginary (rad/s)")
-    _legend(a, loc="upper left")
+    a.set_xlabel("real part (1/s)")
+    a.set_ylabel("imaginary part (rad/s)")
+    _fig_legend(fig, a, ncols=2)
     return fig
 
 
@@ -348,9 +357,10 @@ def paper_model_comparison(cmp: Any) -> Figure:
     ax[0, 0].plot(t, cmp.linear_angle_deg, color="k", lw=1.6, alpha=0.5, label="on G(s)")
     for w, name in enumerate(("left", "right")):
         ax[0, 0].plot(t, r.angle_deg[:, w], color=_WHEEL[name], lw=0.8, label=name)
-        ax[1, 0].plot(t, r.angle_deg[:, w] - cmp.linear_angle_deg, color=_WHEEL[name], lw=0.8)
+        ax[1, 0].plot(t, r.angle_deg[:, w] - cmp.linear_angle_deg, color=_WHEEL[name], lw=0.8,
+                      ls="-" if w == 0 else (0, (3, 1.5)))
     ax[0, 0].set_ylabel("wheel angle (deg)")
-    ax[1, 0].set_ylabel("minus G(s)")
+    ax[1, 0].set_ylabel("difference (deg)")
     ax[1, 0].set_xlabel("time (s)")
     _legend(ax[0, 0], loc="upper left")
     return fig
