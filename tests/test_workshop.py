@@ -302,7 +302,7 @@ def test_feedback_is_checked_under_on_brick_timing_and_the_report_says_so(worksh
     assert {c["spec"] for c in ob["checks"] if c["status"] != "pass"} == {"no_saturation"}
     text = " ".join(p.extract_text() for p in PdfReader(workshop / r["report"]["pdf"]).pages)
     text = " ".join(text.split())
-    assert ("1 % of them 150 ms gaps, as Python loops on the brick run) the recommended gain "
+    assert ("1 % of them 150 ms gaps) the recommended gain "
             f"fails 3 no saturation (peak controller output {peak:.3g} %): while the reference "
             "moves, a gap lets the error grow") in text
 
