@@ -520,7 +520,7 @@ NOT_RESOLVED = {
                      "--sweep-mass", "--log", "--columns", "--command", "--strict"),
                     "the identification's data"),
     **dict.fromkeys(("--author", "--group", "--date", "--from", "--handout-map", "--compare",
-                     "--map"), "the report"),
+                     "--map", "--reset"), "the report"),
     **dict.fromkeys(("--port", "--host", "--open"), "the studio's server"),
     **dict.fromkeys(("--left-polarity", "--right-polarity", "--motor", "--wheel-diameter",
                      "--start-delay", "--start-button", "--min-battery", "--abort-error",

@@ -297,7 +297,7 @@ def test_feedback_is_checked_under_on_brick_timing_and_the_report_says_so(worksh
     assert ob["passed"] is all(c["status"] == "pass" for c in ob["checks"])
     text = " ".join(p.extract_text() for p in PdfReader(workshop / r["report"]["pdf"]).pages)
     text = " ".join(text.split())
-    head = "1 % of them 150 ms gaps, as Python loops on the brick run) the recommended gain "
+    head = "1 % of them 150 ms gaps) the recommended gain "
     if ob["passed"]:
         assert head + "passes every specification: ramp error" in text
     else:
@@ -585,7 +585,8 @@ def test_report_map_bad_file_exit_2_naming_it_nothing_written(workshop, small_ma
     assert res.exit_code == 2, res.output
     assert res.stderr == f"error: --map {bad}: {reason}\n"
     assert res.stdout == ""
-    assert sorted(p.name for p in (copy / "report").iterdir()) == ["figures"]
+    # the workshop's own figures and the student's templates, nothing of the refused run
+    assert sorted(p.name for p in (copy / "report").iterdir()) == ["figures", "templates"]
     assert not (copy / "report" / "figures" / "map.png").exists()
 
 
