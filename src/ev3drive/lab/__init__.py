@@ -5,9 +5,12 @@ which controller, which conditions" every command asks (:func:`resolve`)."""
 from ev3drive.lab.resolution import (
     LEVELS,
     Controller,
+    ControllerFile,
+    NotAControllerFile,
     Resolution,
     Sourced,
     build_config,
+    read_controller_file,
     read_design_file,
     read_ranges_file,
     resolve,
@@ -24,6 +27,7 @@ from ev3drive.lab.state import (
     update_lab,
 )
 
-__all__ = ["LAB_FILE", "LEVELS", "SCHEMA_VERSION", "Controller", "LabState", "Resolution",
-           "Sourced", "build_config", "find_lab", "init_lab", "load_lab", "migrate",
-           "model_digest", "read_design_file", "read_ranges_file", "resolve", "update_lab"]
+__all__ = ["LAB_FILE", "LEVELS", "SCHEMA_VERSION", "Controller", "ControllerFile", "LabState",
+           "NotAControllerFile", "Resolution", "Sourced", "build_config", "find_lab",
+           "init_lab", "load_lab", "migrate", "model_digest", "read_controller_file",
+           "read_design_file", "read_ranges_file", "resolve", "update_lab"]

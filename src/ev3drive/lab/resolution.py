@@ -46,8 +46,9 @@ if TYPE_CHECKING:
     from ev3drive.model.controllers import DiscreteController
     from ev3drive.sim.config import SimConfig
 
-__all__ = ["Controller", "Resolution", "Sourced", "OPTION_NAMES", "build_config", "merge",
-           "read_ranges_file", "read_design_file", "resolve", "LEVELS"]
+__all__ = ["Controller", "ControllerFile", "NotAControllerFile", "Resolution", "Sourced",
+           "OPTION_NAMES", "build_config", "merge", "read_controller_file", "read_ranges_file",
+           "read_design_file", "resolve", "LEVELS"]
 
 T = TypeVar("T")
 Level = Literal["option", "file", "lab", "default"]
@@ -333,12 +334,27 @@ def _line(name: str, what: str, s: Sourced[Any]) -> str:
 # --------------------------------------------------------------------------------------------
 
 def _read_json(option: str, path: Path) -> Any:
+    from ev3drive.io.paramfile import MAX_FILE_BYTES
+    from ev3drive.io.schema import check_nesting
+
     try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
+        if Path(path).stat().st_size > MAX_FILE_BYTES:
+            raise ParameterError(option, str(path), f"is larger than {MAX_FILE_BYTES} bytes; "
+                                 "a design file is a few kB")
+        doc = json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise ParameterError(option, str(path), f"cannot read: {exc.strerror or exc}") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ParameterError(option, str(path), f"is not JSON: {exc}") from None
+    except RecursionError:
+        raise ParameterError(option, str(path), "is nested too deeply to be a design file"
+                             ) from None
+    try:
+        check_nesting(doc, str(path))
+    except Ev3DriveError:
+        raise ParameterError(option, str(path), "is nested too deeply to be a design file"
+                             ) from None
+    return doc
 
 
 def read_ranges_file(path: str | os.PathLike[str], option: str = "--ranges"
@@ -406,6 +422,166 @@ def read_design_file(path: str | os.PathLike[str], option: str = "--design"
     raise ParameterError(option, str(p), "is not a family design (nor a Kc design): write "
                          "one with `ev3drive design --controller FAMILY` (or `ev3drive "
                          "design` for a Kc)")
+
+
+class NotAControllerFile(ParameterError):
+    """A readable JSON document that carries no controller :func:`read_controller_file` knows
+    (it may still be a parameter file: a run's sidecar)."""
+
+
+@dataclass(frozen=True)
+class ControllerFile:
+    """The controller a JSON file ev3drive (or a student) wrote carries, and what it states
+    about the conditions it was designed for.
+
+    Attributes
+    ----------
+    controller : Controller
+    what : str
+        The kind of file, as the user knows it (``family design.json``, ``export.json``, ...).
+    ts_s : float, optional
+        The sample period the file says the controller was designed at.
+    delay_samples : int, optional
+        The computation delay the file states.
+    notes : tuple of str
+        What else the file holds that is not the controller read.
+    """
+
+    controller: Controller
+    what: str
+    ts_s: float | None = None
+    delay_samples: int | None = None
+    notes: tuple[str, ...] = ()
+
+
+def _finite(where: str, v: Any, *, positive: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or (
+            positive and v <= 0):
+        raise ParameterError(where, v, "must be a finite number" + (" > 0" if positive else ""))
+    return float(v)
+
+
+def _coeffs(where: str, v: Any) -> tuple[float, ...]:
+    if not isinstance(v, list) or not v:
+        raise ParameterError(where, v, "must be a non-empty list of numbers")
+    return tuple(_finite(f"{where}[{i}]", x) for i, x in enumerate(v))
+
+
+def _coefficient_controller(where: str, entry: Any, *, num_key: str = "num_z",
+                            den_key: str = "den_z", default_input: str | None = None
+                            ) -> tuple[Controller, str]:
+    """A controller from ``{num_z, den_z, input[, ff_num_z, aw_beta]}`` (``where`` names the
+    entry in messages: ``--design x.json: feedback``); and a note when ``input`` was not
+    given."""
+    if not isinstance(entry, dict):
+        raise ParameterError(where, entry, "must be an object with num and den")
+    top = where.endswith(":")  # the file's own keys: "x.json: num_z", not "x.json:.num_z"
+
+    def at(k: str) -> str:
+        return f"{where} {k}" if top else f"{where}.{k}"
+
+    for k in (num_key, den_key):
+        if k not in entry:
+            raise ParameterError(at(k), None, "is missing")
+    num = _coeffs(at(num_key), entry[num_key])
+    den = _coeffs(at(den_key), entry[den_key])
+    if den[0] == 0:
+        raise ParameterError(at(den_key) + "[0]", 0, "must not be 0 (the coefficient of "
+                             "z^0)")
+    note = ""
+    inp = entry.get("input")
+    if inp is None:
+        if default_input is None:
+            raise ParameterError(at("input"), None, "is missing: say \"error\" "
+                                 "(feedback) or \"reference\" (open loop)")
+        inp, note = default_input, (f"{at('input')} not given: read as feedback on the angle "
+                                    "error" if default_input == "error" else "")
+    if inp not in ("error", "reference"):
+        raise ParameterError(at("input"), inp, "must be \"error\" (feedback on the "
+                             "angle error) or \"reference\" (open loop)")
+    ff_key = "ff_num_z" if "ff_num_z" in entry else "ff_num"
+    ff = _coeffs(at(ff_key), entry[ff_key]) if entry.get(ff_key) else ()
+    aw = _finite(at("aw_beta"), entry["aw_beta"]) if entry.get("aw_beta") else 0.0
+    kind = "closed-loop" if inp == "error" else "open-loop"
+    if kind == "closed-loop" and len(num) == 1 and len(den) == 1 and not ff:
+        return Controller(kind, "p", kc=num[0] / den[0]), note
+    return Controller(kind, "tf", num=num, den=den, ff_num=ff, aw_beta=aw), note
+
+
+def read_controller_file(path: str | os.PathLike[str], option: str = "--design", *,
+                         prefer: str = "closed-loop") -> ControllerFile:
+    """The controller of any JSON file that carries one.
+
+    Accepted: a ``design.json`` of ``ev3drive design`` (a family design or a Kc), a
+    coefficients file ``{"num_z": [...], "den_z": [...], "input": "error" | "reference",
+    "ts_s": ...}``, the studio's controller export (``feedback`` and ``open_loop``; the one of
+    kind ``prefer`` is read), the ``export.json`` manifest of ``ev3drive export`` (its
+    controller, Ts and delay) and a workshop's ``results.json`` (its chosen Kc).
+
+    Raises
+    ------
+    NotAControllerFile
+        A JSON document that is none of these (it may be a run's sidecar).
+    ParameterError
+        Unreadable, not JSON, too large or too deeply nested, or a controller entry with a
+        missing or bad value (named as written in the file).
+    """
+    p = Path(path)
+    name = f"{option} {p.name}" if option else p.name
+    doc = _read_json(option, p)
+    if not isinstance(doc, dict):
+        raise NotAControllerFile(option, str(p), f"is a JSON {type(doc).__name__}, not a "
+                                 "design (a JSON object)")
+    notes: list[str] = []
+
+    def ts_of(d: dict[str, Any], key: str = "ts_s") -> float | None:
+        v = d.get(key)
+        return None if v is None else _finite(f"{name}: {key}", v, positive=True)
+
+    if isinstance(doc.get("design"), dict) and "family" in doc["design"]:
+        c = read_design_file(p, option)
+        fam = doc["design"]
+        return ControllerFile(c, "family design.json", ts_of(fam),
+                              fam.get("delay_samples") if isinstance(
+                                  fam.get("delay_samples"), int) else None)
+    if doc.get("command") == "design" and "kc" in doc:
+        kc = _finite(f"{name}: kc", doc["kc"], positive=True)
+        return ControllerFile(Controller("closed-loop", "p", kc=kc), "Kc design.json")
+    if doc.get("kind") == "ev3drive.workshop":
+        chosen = (doc.get("design") or {}).get("chosen") if isinstance(
+            doc.get("design"), dict) else None
+        if not isinstance(chosen, dict) or "kc" not in chosen:
+            raise ParameterError(f"{name}: design.chosen.kc", None, "is missing: not a "
+                                 "workshop results file ev3drive wrote")
+        kc = _finite(f"{name}: design.chosen.kc", chosen["kc"], positive=True)
+        lab = doc.get("lab") if isinstance(doc.get("lab"), dict) else {}
+        return ControllerFile(Controller("closed-loop", "p", kc=kc), "workshop results.json",
+                              ts_of(lab) if "ts_s" in lab else None)
+    if doc.get("kind") == "ev3drive.export":
+        c, _ = _coefficient_controller(f"{name}: controller", doc.get("controller"),
+                                       num_key="num", den_key="den")
+        d = doc.get("delay_samples")
+        if d is not None and (isinstance(d, bool) or not isinstance(d, int) or d < 0):
+            raise ParameterError(f"{name}: delay_samples", d, "must be 0 or 1")
+        return ControllerFile(c, "export.json", ts_of(doc), d)
+    if "num_z" in doc or "den_z" in doc:
+        c, note = _coefficient_controller(f"{name}:", doc, default_input="error")
+        return ControllerFile(c, "coefficients", ts_of(doc), None,
+                              (note,) if note else ())
+    if isinstance(doc.get("feedback"), dict) or isinstance(doc.get("open_loop"), dict):
+        key = "feedback" if prefer == "closed-loop" else "open_loop"
+        other = "open_loop" if key == "feedback" else "feedback"
+        if not isinstance(doc.get(key), dict):
+            key, other = other, key
+        c, _ = _coefficient_controller(f"{name}: {key}", doc[key],
+                                       default_input="error" if key == "feedback"
+                                       else "reference")
+        if isinstance(doc.get(other), dict):
+            notes.append(f"{name} also holds {other} (not the controller read)")
+        return ControllerFile(c, "studio controller export", ts_of(doc), None, tuple(notes))
+    raise NotAControllerFile(option, str(p), "carries no controller: give a design.json, a "
+                             "coefficients file (num_z, den_z, input), the studio's export, "
+                             "an export.json or a workshop's results.json")
 
 
 # --------------------------------------------------------------------------------------------
@@ -591,6 +767,7 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
             params: str | os.PathLike[str] | ParamFile | None = None,
             ranges: str | os.PathLike[str] | None = None,
             design: str | os.PathLike[str] | None = None,
+            controller_file: str | os.PathLike[str] | ControllerFile | None = None,
             lab: str | os.PathLike[str] | LabState | None = None,
             use_cwd_lab: bool = False, default_feedback: bool = True,
             config: Mapping[str, Any] | None = None,
@@ -613,6 +790,11 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
     params, ranges, design : path, optional
         Files given on the command line: a parameter file, a ranges/sweep/identify file, a
         design.json.
+    controller_file : path or ControllerFile, optional
+        Any JSON file that carries a controller (:func:`read_controller_file`: a design.json,
+        coefficients, the studio's export, an export.json, a workshop's results.json), at the
+        file level like ``design`` but of either kind; its Ts is the run's unless ``ts_s`` is
+        given as an option (coefficients hold only at the period of the design).
     lab : path or LabState, optional
         The lab (``--lab``); with ``use_cwd_lab`` the current folder's when it holds one.
     default_feedback : bool
@@ -690,7 +872,26 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
         kind = file_ctrl.kind if file_ctrl is not None else "closed-loop"
     if kind not in ("closed-loop", "open-loop"):
         raise ParameterError("--controller", kind, "must be closed-loop or open-loop")
+    cf: ControllerFile | None = None
+    cf_src = ""
+    if controller_file is not None:
+        if design is not None or pf is not None:
+            other = "--design" if design is not None else "--params"
+            raise ParameterError("controller file", str(controller_file), f"conflicts with "
+                                 f"{other}: both give the controller")
+        cf = controller_file if isinstance(controller_file, ControllerFile) else \
+            read_controller_file(controller_file, prefer=kind or "closed-loop")
+        cf_src = (f"{Path(controller_file).name} ({cf.what})"
+                  if not isinstance(controller_file, ControllerFile) else cf.what)
+        if kind is None:
+            kind = cf.controller.kind
+        if cf.controller.kind != kind:
+            raise ParameterError("--controller", kind, f"conflicts with {cf_src}, a "
+                                 f"{cf.controller.kind} controller")
     design_ctrl = read_design_file(design) if design is not None else None
+    design_src = f"--design {design}"
+    if cf is not None and cf.controller.kind == "closed-loop":
+        design_ctrl, design_src = cf.controller, cf_src
     if design_ctrl is not None and kind != "closed-loop":
         raise ParameterError("--controller", kind, f"conflicts with --design {design}: a "
                              "design is feedback on the angle error; use closed-loop with "
@@ -715,7 +916,7 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
     file_fb: Controller | None = None
     file_fb_src = ""
     if design_ctrl is not None:
-        file_fb, file_fb_src = design_ctrl, f"--design {design}"
+        file_fb, file_fb_src = design_ctrl, design_src
     elif file_ctrl is not None and kind == "closed-loop":
         file_fb, file_fb_src = file_ctrl, f"--params {file_where}"
     elif file_kc is not None:
@@ -761,6 +962,8 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
                                        den=tuple(den or ())), "option", "--num/--den")
     elif kind == "open-loop" and file_ctrl is not None:
         open_loop = Sourced(file_ctrl, "file", f"--params {file_where}")
+    elif kind == "open-loop" and cf is not None:
+        open_loop = Sourced(cf.controller, "file", cf_src)
     else:
         vals: dict[str, float] = {}
         srcs: dict[str, tuple[str, str]] = {}
@@ -815,12 +1018,16 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
         ts_d = (fb_v.family or {}).get("ts_s")
         if isinstance(ts_d, int | float) and not isinstance(ts_d, bool):
             cond["ts_s"] = float(ts_d)  # its coefficients hold only at the period of the design
+    if cf is not None and cf.ts_s is not None and "ts_s" not in given and (
+            cf.controller.form == "tf" or cf.controller.form == "family"):
+        cond["ts_s"] = cf.ts_s
+        levels_used.add("file")
     ctop = min(levels_used, key=LEVELS.index)
     parts = []
     if "option" in levels_used:
         parts.append(", ".join(_COND_SHORT[k] for k in CONDITIONS if k in given) + " as given")
     if "file" in levels_used:
-        parts.append(f"--params {pname}")
+        parts.append(f"--params {pname}" if pf is not None else f"Ts of {cf_src}")
     if "lab" in levels_used:
         parts.append(f"{state.shown('lab.toml')} [conditions]")  # type: ignore[union-attr]
     if "default" in levels_used:
