@@ -1,4 +1,5 @@
-"""The certificate on the command line: ``verify --epsilon``, ``ev3drive map``, ``ev3drive grade``.
+"""The certificate on the command line: ``verify --epsilon``, ``ev3drive map``, ``ev3drive grade``
+(its bad options; the class itself is ``tests/test_grade.py``).
 
 Bad input exits 2 with one ``error:`` line naming the option and writes nothing; results go to
 stdout; resuming from ``--store`` runs no chunk twice.
@@ -50,10 +51,13 @@ BAD: list[tuple[list[str], str, str]] = [
     (["map", "--kc", "1:9:101", "--ts", "1:2:101"], "--kc", "10201 cells"),
     (["map", "--out", "afile"], "--out", "afile"),
     (["map", "--workers", "1", "--scheduler", "tcp://h:1"], "--workers", "1"),
-    (["grade", "nodir"], "DIR", "nodir"),
-    (["grade", "empty"], "DIR", "no design files"),
-    (["grade", "empty", "--epsilon", "2"], "--epsilon", "2"),
-    (["grade", "empty", "--out", "afile"], "--out", "afile"),
+    (["grade", "nodir", "--seed", "1"], "DIR", "nodir"),
+    (["grade", "empty"], "--seed", "not given"),
+    (["grade", "empty", "--seed", "1"], "DIR", "holds no submissions"),
+    (["grade", "empty", "--seed", "1", "--epsilon", "2"], "--epsilon", "2"),
+    (["grade", "empty", "--seed", "1", "--out", "afile"], "--out", "afile"),
+    (["grade", "empty", "--seed", "1", "--workers", "1", "--scheduler", "tcp://h:1"],
+     "--workers", "1"),
 ]
 
 
@@ -240,36 +244,6 @@ def test_feasible_outline_follows_the_cells() -> None:
     assert len(segs) == 8  # the L's perimeter in unit edges
     assert ((1, 1), (2, 1)) in segs and ((1, 1), (1, 2)) in segs  # the inner corner
     assert feasible_outline(np.zeros((2, 2), bool)) == []
-
-
-def test_grade_writes_one_row_per_design_and_keeps_going_past_a_bad_file(
-        tmp_path: Path) -> None:
-    cls = tmp_path / "class"
-    cls.mkdir()
-    (cls / "alice.toml").write_text('[sim]\nmode = "closed-loop"\n[lab]\nKc = 3.6\n')
-    (cls / "bob.toml").write_text('[sim]\nmode = "closed-loop"\n[lab]\nKc = 8\n')
-    (cls / "carol.json").write_text('{"num_z": [3.8], "den_z": [1], "input": "error"}')
-    (cls / "dave.json").write_text("garbage")
-    (cls / "notes.txt").write_text("not a design")
-    out = tmp_path / "g"
-    res = runner.invoke(app, ["grade", str(cls), "--epsilon", "0.2", "--delta", "0.01",
-                              "--seed", "11", "--out", str(out)])
-    assert res.exit_code == 0, res.output
-    assert "skipped notes.txt" in res.stderr
-    with open(out / "grade.csv", encoding="utf-8") as f:
-        rows = {r["file"]: r for r in csv.DictReader(f)}
-    assert sorted(rows) == ["alice.toml", "bob.toml", "carol.json", "dave.json"]
-    assert (rows["alice.toml"]["nominal"], rows["alice.toml"]["failed"],
-            rows["alice.toml"]["certificate"]) == ("PASS", "0", "holds")
-    assert (rows["bob.toml"]["nominal"], rows["bob.toml"]["failed"],
-            rows["bob.toml"]["certificate"]) == ("FAIL", "21", "fails")
-    assert float(rows["bob.toml"]["output_margin_pct"]) < 0
-    assert rows["carol.json"]["certificate"] == "holds"
-    assert rows["dave.json"]["certificate"] == "unreadable"
-    assert rows["dave.json"]["statement"].startswith("not readable JSON")
-    page = (out / "grade.html").read_text()
-    assert page.count('<tr class="ok">') == 2 and page.count('<tr class="bad">') == 2
-    assert json.loads((out / "grade.json").read_text())["seed"] == 11
 
 
 def _small_map_doc(failed: list, ts_s: list[float], delays: list[int]) -> dict:

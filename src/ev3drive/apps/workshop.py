@@ -29,6 +29,7 @@ from ev3drive.ident.fit import identify
 from ev3drive.ident.logs import IdentData
 from ev3drive.ident.mismatch import explain_mismatch
 from ev3drive.ident.sweep import run_sweep
+from ev3drive.io.digest import stamp_digest
 from ev3drive.io.output import versions, write_json
 from ev3drive.model.params import FeedbackSpecs, LabParams, RobotParams
 from ev3drive.model.signals import triangle_wave
@@ -254,6 +255,8 @@ def _run(out: Path, robot: RobotParams, lab: LabParams, seed: int, n_robots: int
 
     say("report")
     res["report"] = write_report(res, out)
+    # the digest of every number, so an edited results file is refused by `report --from`
+    res = stamp_digest(res)
     write_json(out / "results.json", res)
     write_json(out / "identify" / "ranges.json", res["sweep"]["design"])
     return WorkshopOutcome(res, objs)

@@ -231,7 +231,7 @@ def load_conditions(path: str | Path | None = None, *, seed: int | None = None,
             if opt is not None and opt != v:
                 raise ParameterError(opt_name, opt, f"conflicts with {spelled} = {v!r} in "
                                      f"--conditions {fname}: give it once")
-            sources[key] = f"{fname}: {spelled}"
+            sources[key] = f"--conditions {fname}: {spelled}"
             return v
         if opt is not None:
             sources[key] = opt_name
@@ -275,7 +275,7 @@ def load_conditions(path: str | Path | None = None, *, seed: int | None = None,
                              f"--conditions {fname}: give it once")
     if "population" in given:
         v, _ = given["population"]
-        sources["population"] = f"{fname}: population"
+        sources["population"] = f"--conditions {fname}: population"
         if isinstance(v, str):
             pop = load_population((p.parent if p else Path()) / v)
         else:
@@ -506,18 +506,22 @@ def _run_deviations(sim: Mapping[str, Any], robot: Mapping[str, Any], cond: Grad
     return out
 
 
-def _designed_ts(c: Controller, ts: float | None, cond: GradeConditions, where: str
-                 ) -> list[str]:
+def _designed_ts(c: Controller, ts: float | None, cond: GradeConditions, where: str, *,
+                 any_form: bool = False) -> list[str]:
     """A discrete controller's own Ts differing from the instructor's (its coefficients are
-    graded as submitted)."""
+    graded as submitted); ``any_form``: a gain's stated Ts too (a controller file's)."""
     if c.form == "family":
         v = (c.family or {}).get("ts_s")
         ts = float(v) if isinstance(v, int | float) and not isinstance(v, bool) else ts
-    if c.form not in ("tf", "family") or ts is None or math.isclose(ts, cond.lab.ts_s,
-                                                                     rel_tol=1e-9):
+    if ts is None or math.isclose(ts, cond.lab.ts_s, rel_tol=1e-9):
         return []
-    return [f"{where}controller designed at Ts {1e3 * ts:g} ms (its coefficients graded as "
-            f"submitted at {1e3 * cond.lab.ts_s:g} ms)"]
+    if c.form in ("tf", "family"):
+        return [f"{where}controller designed at Ts {1e3 * ts:g} ms (its coefficients graded "
+                f"as submitted at {1e3 * cond.lab.ts_s:g} ms)"]
+    if any_form:
+        return [f"{where}controller designed at Ts {1e3 * ts:g} ms (graded at "
+                f"{1e3 * cond.lab.ts_s:g} ms)"]
+    return []
 
 
 def _controller_of(r: Resolution, what: str) -> Controller:
@@ -568,7 +572,7 @@ def read_submission(sub: Submission, cond: GradeConditions) -> ReadDesign:
         else:
             r = resolve(controller_file=p, conditions=cond.conditions)
             c = _controller_of(r, name)
-            dev = _designed_ts(c, cf.ts_s, cond, "")
+            dev = _designed_ts(c, cf.ts_s, cond, "", any_form=True)
             if cf.delay_samples is not None and cf.delay_samples != cond.delay_samples:
                 dev.append(f"delay {cf.delay_samples} sample(s) (graded at "
                            f"{cond.delay_samples})")

@@ -868,10 +868,6 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
     # ---- the feedback controller ------------------------------------------------------------
     file_ctrl, file_where = _file_controllers(pf) if pf is not None else (None, None)
     file_kc = None if (sidecar and file_ctrl is not None) else _explicit(pf, "kc")
-    if kind is None:
-        kind = file_ctrl.kind if file_ctrl is not None else "closed-loop"
-    if kind not in ("closed-loop", "open-loop"):
-        raise ParameterError("--controller", kind, "must be closed-loop or open-loop")
     cf: ControllerFile | None = None
     cf_src = ""
     if controller_file is not None:
@@ -885,9 +881,13 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
                   if not isinstance(controller_file, ControllerFile) else cf.what)
         if kind is None:
             kind = cf.controller.kind
-        if cf.controller.kind != kind:
-            raise ParameterError("--controller", kind, f"conflicts with {cf_src}, a "
-                                 f"{cf.controller.kind} controller")
+        elif cf.controller.kind != kind:
+            raise ParameterError("--controller", kind, f"conflicts with {cf_src}: its "
+                                 f"controller is {cf.controller.kind}")
+    if kind is None:
+        kind = file_ctrl.kind if file_ctrl is not None else "closed-loop"
+    if kind not in ("closed-loop", "open-loop"):
+        raise ParameterError("--controller", kind, "must be closed-loop or open-loop")
     design_ctrl = read_design_file(design) if design is not None else None
     design_src = f"--design {design}"
     if cf is not None and cf.controller.kind == "closed-loop":

@@ -215,8 +215,11 @@ COMMANDS: dict[str, tuple[str, str]] = {
                "three specs (or certify it over a robot population)."),
     "map": ("map_cmd", "Pass rate of Kc feedback over Kc x Ts x delay on the same random "
             "robots, as a heat map."),
-    "grade": ("grade_cmd", "Certify every design of a folder on the same hidden-seed robot "
-              "population (CSV and HTML table)."),
+    "grade": ("grade_cmd", "Grade every submission of FOLDER under the instructor's "
+              "conditions: the controller graded, each spec's verdict and margin over the same "
+              "hidden-seed robots, the box certificate, feedback, marks and copies flagged."),
+    "check": ("check_cmd", "Check a results file's digest and rerun what it claims, naming "
+              "every number that does not reproduce."),
     "calibrate": ("calibrate_cmd", "Fit the detailed robot's motor parameters to a real log, "
                   "driving the simulator with the log's own commands and time stamps, and "
                   "write them as a parameter file."),

@@ -122,8 +122,6 @@ def grade_cmd(
                              ".toml/.json/.m or lab folders)")
     for line in skipped:
         note(line)
-    for line in cond.lines():
-        note(line)
 
     def run(design: Any, client: Any, threads: int | None) -> Any:
         return certify(design, epsilon=cond.plan.epsilon, delta=cond.plan.delta,
@@ -150,22 +148,29 @@ def grade_cmd(
         for line in cond.lines():
             out_console.print(escape(line), soft_wrap=True, highlight=False)
         t = Table(title=f"{len(grade.rows)} submissions, {cond.plan.n_robots} robots each")
-        for col in ("group", "file", "controller", "result", "failing / reason", "box",
-                    "copy"):
+        for col in ("group", "file", "controller", "result", "failing", "box", "copy"):
             t.add_column(col, overflow="fold")
         for r in grade.rows:
             ctrl = r.design.controller.describe() if r.design is not None else ""
-            why = r.reason if r.status == "unreadable" else r.failing_text
             box = "" if r.box is None else ("holds" if r.box["passed"] else "fails")
             t.add_row(escape(r.submission.group), escape(r.submission.file), escape(ctrl),
                       {"pass": "[green]pass[/]", "fail": "[red]fail[/]"}.get(
-                          r.status, "[yellow]unreadable[/]"), escape(why), box,
+                          r.status, "[yellow]unreadable[/]"),
+                      escape(r.failing_text or ("see below" if r.reason else "")), box,
                       "yes" if r.copies else "")
         out_console.print(t)
+        for r in grade.rows:
+            if r.status == "unreadable":
+                out_console.print(escape(f"unreadable: {r.submission.file}: {r.reason}"),
+                                  soft_wrap=True, highlight=False)
         devs = [(r.submission.file, d) for r in grade.rows if r.design is not None
                 for d in r.design.deviations]
         for f, d in devs:
             out_console.print(escape(f"deviation, not applied: {f}: {d}"), soft_wrap=True,
+                              highlight=False)
+        clusters = grade.summary["cluster_files"]
+        for c in clusters:
+            out_console.print(escape(f"same controller: {', '.join(c)}"), soft_wrap=True,
                               highlight=False)
         out_console.print(escape(grade.counts_line()), soft_wrap=True, highlight=False)
         out_console.print(f"wrote {escape(str(out_path / 'grade.csv'))}, marks.csv, "

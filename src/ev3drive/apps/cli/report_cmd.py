@@ -34,10 +34,12 @@ def report_cmd(
 ) -> None:
     """Rebuild report/report.html and report/report.pdf from an existing results file and its
     figures, in seconds (no simulation is rerun): edit the prose layer, run this, read again."""
+    from ev3drive.io.digest import verify_results_digest
     from ev3drive.report.build import check_report_meta, load_results, write_report
     from ev3drive.report.pdf import PageLimitError
 
     res = load_results(from_)
+    verify_results_digest(res, f"--from {from_}")
     if compare is not None:
         from ev3drive.report.build import load_compare
 
