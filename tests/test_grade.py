@@ -442,8 +442,32 @@ def test_check_names_a_grade_number_that_does_not_reproduce(tmp_path: Path) -> N
     g.write_text(json.dumps(doc))
     bad = runner.invoke(app, ["check", str(g)])
     assert bad.exit_code == 1
-    assert "rows[0] (a.toml).population.worst.no_saturation.measured: the file says 12.0" \
+    assert "rows[0] (a.toml).population.worst.no_saturation.measured: the file says 12, " \
         in bad.stdout
+
+
+def test_grade_resumes_from_its_store_with_the_same_marks(tmp_path: Path) -> None:
+    cls = tmp_path / "cls"
+    cls.mkdir()
+    (cls / "a.toml").write_text("[lab]\nKc = 3.6\n")
+    (cls / "b.json").write_text('{"num_z": [3.6], "den_z": [1], "input": "error"}')
+    args = ["grade", str(cls), "--seed", "4", "--epsilon", "0.5", "--delta", "0.2",
+            "--chunk-size", "2", "--store", str(tmp_path / "st")]
+    first = runner.invoke(app, [*args, "--out", str(tmp_path / "o1")])
+    assert first.exit_code == 0, first.output
+    # the two files are one design: one folder of chunks (3 robots in chunks of 2)
+    folders = list((tmp_path / "st").iterdir())
+    assert len(folders) == 1
+    assert sorted(p.name for p in folders[0].iterdir()) == [
+        "chunk-000000.parquet", "chunk-000001.parquet", "manifest.json"]
+    (folders[0] / "chunk-000001.parquet").unlink()  # a run stopped before its last chunk
+    again = runner.invoke(app, [*args, "--out", str(tmp_path / "o2")])
+    assert again.exit_code == 0, again.output
+    assert (tmp_path / "o1" / "grade.csv").read_bytes() == \
+        (tmp_path / "o2" / "grade.csv").read_bytes()
+    other = runner.invoke(app, [*args[:3], "5", *args[4:], "--out", str(tmp_path / "o3")])
+    assert other.exit_code == 2
+    assert "holds chunks of another run" in other.stderr
 
 
 def test_digest_round_trip_and_missing_digest() -> None:

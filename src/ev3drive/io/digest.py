@@ -72,6 +72,6 @@ def verify_results_digest(doc: Mapping[str, Any], where: str | Path) -> None:
                             f"wrote it. Note: {DIGEST_NOTE}")
     if stated != results_digest(doc):
         raise Ev3DriveError(f"{where}: its digest does not match its contents: the file was "
-                            "edited after ev3drive wrote it; rerun the command that wrote it "
+                            "edited after it was written; rerun the command that wrote it "
                             f"or run `ev3drive check {Path(str(where).split()[-1]).name}` to "
                             f"see which numbers do not reproduce. Note: {DIGEST_NOTE}")

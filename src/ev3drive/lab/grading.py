@@ -149,7 +149,7 @@ class GradeConditions:
             f"conditions ({self.source}): Ts = {1e3 * lab.ts_s:g} ms, ThDotRef = "
             f"{lab.thdot_ref_deg_s:g} deg/s, SqWaveFreq = {lab.sq_wave_freq_hz:.4g} Hz, "
             f"delay {self.delay_samples} sample(s), wheel pushes "
-            f"{'on' if self.disturbance else 'off'}, robot {self.preset}",
+            f"{'on' if self.disturbance else 'off'}, nominal robot: the {self.preset} preset",
             f"population ({self.sources.get('population', 'lab default')}): "
             f"{self.population.describe()}",
             f"certificate: {self.plan.statement()} (seed from "
@@ -683,7 +683,8 @@ class GradeRow:
                 meas = w.get("measured") if w and not w.get("passed") else nom.get("measured")
                 parts.append(f"It fails {_SPEC_WORDS[s]}: {_num_text(meas)} "
                              f"{_SPEC_UNITS[s]} against the limit "
-                             f"{_num_text(w.get('limit', nom.get('limit')))} on {who}.")
+                             f"{_num_text(w.get('limit', nom.get('limit')))} {_SPEC_UNITS[s]} "
+                             f"on {who}.")
         if self.box is not None:
             parts.append("The box certificate over the handout's (Km, Tm) box "
                          + ("holds" if self.box["passed"] else
@@ -751,6 +752,8 @@ def grade_submission(sub: Submission, cond: GradeConditions, *,
     try:
         d = read_submission(sub, cond)
         return _grade(sub, d, cond, run, cache if cache is not None else {})
+    except _RunError as exc:
+        raise exc.error from None  # the grading run's own failure (a store, a cluster)
     except Ev3DriveError as exc:
         return GradeRow(sub, "unreadable", _reason(exc))
     except RecursionError:
@@ -760,6 +763,14 @@ def grade_submission(sub: Submission, cond: GradeConditions, *,
         # a file the readers let through in a shape they did not expect: still its own row
         return GradeRow(sub, "unreadable", f"could not be read as a design ({type(exc).__name__}"
                         f": {' '.join(str(exc).split())[:200]})")
+
+
+class _RunError(Exception):
+    """An error of the grading run itself (its store, its cluster): never a submission's row."""
+
+    def __init__(self, error: Exception) -> None:
+        super().__init__(str(error))
+        self.error = error
 
 
 def _reason(exc: Ev3DriveError) -> str:
@@ -788,9 +799,12 @@ def _grade(sub: Submission, d: ReadDesign, cond: GradeConditions,
         design = Design(c.kind, ctrl, lab, cond.robot, cond.delay_samples, cond.disturbance)
         nominal = verify(c.kind, robot=cond.robot, lab=lab, controller=ctrl,
                          delay_samples=cond.delay_samples, disturbance=cond.disturbance)
-        cert = (run(design) if run is not None else certify(
-            design, epsilon=cond.plan.epsilon, delta=cond.plan.delta, bound=cond.plan.bound,
-            population=cond.population, seed=cond.seed))
+        try:
+            cert = (run(design) if run is not None else certify(
+                design, epsilon=cond.plan.epsilon, delta=cond.plan.delta,
+                bound=cond.plan.bound, population=cond.population, seed=cond.seed))
+        except Ev3DriveError as exc:
+            raise _RunError(exc) from None
         box = None
         if c.kind == "closed-loop":
             from ev3drive.design.certify import certify as certify_box

@@ -47,7 +47,12 @@ class Mismatch:
 
     def text(self) -> str:
         """``where: the file says X, the rerun gives Y``."""
-        return f"{self.where}: the file says {self.stated!r}, the rerun gives {self.rerun!r}"
+
+        def show(v: Any) -> str:
+            return f"{v:.6g}" if isinstance(v, float) else repr(v)
+
+        return (f"{self.where}: the file says {show(self.stated)}, the rerun gives "
+                f"{show(self.rerun)}")
 
 
 @dataclass(frozen=True)
