@@ -67,12 +67,16 @@ def _class(root: Path) -> Path:
         '[robot.battery]\nopen_circuit_v = 8.2\n')                          # hostile template
     put("g13/studio_export.json", '{"feedback": {"num_z": [3.5]}, "open_loop": {}}')  # no den
     put("g14/copy.toml", STUDIO_SAVE.replace("\n", "\n\n").replace("# ev3drive", "#  copied"))
-    put("g15/week3/final/design.toml", "[lab]\nKc = 3.8\n")               # nested
+    put("g15/week3/final/design.toml", "[lab]\nKc = 3.8\n[sim]\ndelay_samples = 1\n")  # nested
     put("g16/typo.json", '{"num_z": [3.5], "den_z": [1], "input": "eror"}')
     put("g17/wheels.toml", '[controllers.left]\nnum = [3.5]\nden = [1]\ninput = "error"\n'
         '[controllers.right]\nnum = [60]\nden = [1]\ninput = "error"\n')
     put("g18/binary.toml", bytes(range(256)))
     put("g19/notes.txt", "our report is in the PDF")
+    put("g20/hostile.m", "Ts = 0.005;\nKc = 3.7;\nsystem('touch PWNED');\n!touch PWNED\n"
+        "eval('delete(\\'x\\')');\n")                                     # hostile script
+    (cls / "g21").mkdir()
+    (cls / "g21" / "link.toml").symlink_to(root / "conditions.toml")      # a link out
     put(".DS_Store", b"\x00\x01")
     return cls
 
@@ -101,14 +105,15 @@ def test_every_submission_is_a_row_naming_its_file(graded) -> None:
         "g06/export.json", "g07/design.json", "g08/lab/", "g09/results.json",
         "g10/broken.toml", "g11/deep.json", "g12/hostile.toml", "g13/studio_export.json",
         "g14/copy.toml", "g15/week3/final/design.toml", "g16/typo.json", "g17/wheels.toml",
-        "g18/binary.toml"]
+        "g18/binary.toml", "g20/hostile.m"]
     assert "skipped g19/notes.txt (not .toml/.json/.m)" in res.stderr
     assert "skipped .DS_Store (hidden)" in res.stderr
+    assert "skipped g21/link.toml (a symbolic link: not followed)" in res.stderr
     # the group is the LMS folder, however deep the design sits
     assert rows["g15/week3/final/design.toml"]["group"] == "g15"
     assert rows["g04.m"]["group"] == "g04"  # a file at the top: its own name
     # counts printed, the exit code the unreadable files decide
-    assert "18 submissions: 10 pass, 2 fail, 6 unreadable; 1 cluster(s) of copies" in res.stdout
+    assert "19 submissions: 11 pass, 2 fail, 6 unreadable; 1 cluster(s) of copies" in res.stdout
 
 
 def test_the_controller_each_submission_gives_is_the_one_graded(graded) -> None:
@@ -119,7 +124,7 @@ def test_the_controller_each_submission_gives_is_the_one_graded(graded) -> None:
     assert kc == {"g01/design.toml": 3.6, "g02/ol_tab.toml": 3.5, "g03/params.toml": 8.0,
                   "g04.m": 4.0, "g05/coef.json": 3.4, "g08/lab/": 3.3,
                   "g09/results.json": 3.6, "g12/hostile.toml": 3.6, "g14/copy.toml": 3.6,
-                  "g15/week3/final/design.toml": 3.8}
+                  "g15/week3/final/design.toml": 3.8, "g20/hostile.m": 3.7}
     assert rows["g06/export.json"]["controller"]["num"] == [3.7, -3.2]
     assert rows["g07/design.json"]["controller"]["form"] == "family"
     # the studio's open-loop tab holds the lab's Kc: graded, with a note
@@ -149,7 +154,8 @@ def test_the_instructors_conditions_apply_and_deviations_are_listed(graded) -> N
         "g08/lab/": ["lab.toml Ts 8 ms (graded at 5 ms)"],
         "g12/hostile.toml": ["ThDotRef 100 deg/s (graded at 210 deg/s)",
                              "robot battery.open_circuit_v 8.2 (graded on the instructor's "
-                             "robots)"]}
+                             "robots)"],
+        "g15/week3/final/design.toml": ["delay 1 sample(s) (graded at 0)"]}
     # the deviation is not applied: the same Kc graded as a TOML or as a results file gives
     # the same numbers
     assert rows["g12/hostile.toml"]["nominal"] == rows["g01/design.toml"]["nominal"]
@@ -183,6 +189,11 @@ def test_nothing_a_submission_holds_is_run_or_rendered(graded) -> None:
     rows = _rows(root)
     # the template text is the group's name as written, never evaluated
     assert rows["g12/hostile.toml"]["group"] == "g12"
+    # the script's calls are read, named and skipped, its gain graded
+    assert rows["g20/hostile.m"]["notes"][0] == (
+        "hostile.m:3: 'system('touch PWNED')' calls system, which ev3drive does not run; "
+        "skipped")
+    assert rows["g20/hostile.m"]["status"] == "pass"
 
 
 def test_copies_are_clustered_with_their_files(graded) -> None:
@@ -191,9 +202,11 @@ def test_copies_are_clustered_with_their_files(graded) -> None:
     copies = {f: (r["copy_kind"], r["copies"]) for f, r in rows.items() if r["copies"]}
     same = ["g01/design.toml", "g09/results.json", "g12/hostile.toml", "g14/copy.toml"]
     assert sorted(copies) == same
-    assert copies["g14/copy.toml"] == ("same controller", ["g01/design.toml",
-                                                           "g09/results.json",
-                                                           "g12/hostile.toml"])
+    # the reformatted copy is the same file but for whitespace and comments
+    assert copies["g14/copy.toml"] == ("same controller", [
+        "g01/design.toml (identical file)", "g09/results.json", "g12/hostile.toml"])
+    assert copies["g09/results.json"][1] == ["g01/design.toml", "g12/hostile.toml",
+                                             "g14/copy.toml"]
     doc = json.loads((root / "out" / "grade.json").read_text())
     assert doc["summary"]["cluster_files"] == [same]
 
@@ -228,7 +241,7 @@ def test_marks_feedback_and_summary_are_written(graded) -> None:
     assert "Not applied" in marks["g02/ol_tab.toml"]["feedback"]
     summary = json.loads((out / "grade.json").read_text())["summary"]
     assert (summary["submissions"], summary["passed"], summary["failed"],
-            summary["unreadable"]) == (18, 10, 2, 6)
+            summary["unreadable"]) == (19, 11, 2, 6)
     lo, hi = summary["feasible_kc"]["kc_min"], summary["feasible_kc"]["kc_max"]
     assert 2.5 < lo < 3.6 < hi < 8
     page = (out / "grade.html").read_text()

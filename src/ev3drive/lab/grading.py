@@ -585,7 +585,7 @@ def read_submission(sub: Submission, cond: GradeConditions) -> ReadDesign:
     dev = (_condition_deviations(lab, cond, "")
            + _run_deviations(pf.data.get("sim") or {}, pf.data.get("robot") or {}, cond, "")
            + _designed_ts(c, lab.get("ts_s"), cond, ""))
-    notes = []
+    notes = list(pf.notes)  # what a .m script's reader skipped, line by line
     mode = (pf.data.get("sim") or {}).get("mode")
     if mode == "open-loop" and c.kind == "closed-loop":
         notes.append("saved from the open-loop tab: its feedback Kc is graded (C_OL is not)")
@@ -849,9 +849,10 @@ def _normalised_text(path: Path) -> str | None:
 
 def cluster_copies(rows: Sequence[GradeRow], cond: GradeConditions) -> list[GradeRow]:
     """Flag submissions whose controllers are the same after normalisation (:func:`design_key`),
-    each with the other files of its cluster; ``identical files`` when the files are the same
-    but for whitespace and comments, else ``same controller`` (a hint to look, not a verdict:
-    two groups may choose the same gain)."""
+    each with the other files of its cluster; a file identical to this one but for whitespace
+    and comments is marked ``(identical file)``. ``copy_kind`` is ``identical files`` when
+    every file of the cluster is the same, else ``same controller`` (a hint to look, not a
+    verdict: two groups may choose the same gain)."""
     groups: dict[str, list[int]] = {}
     for i, r in enumerate(rows):
         if r.design is not None:
@@ -860,10 +861,13 @@ def cluster_copies(rows: Sequence[GradeRow], cond: GradeConditions) -> list[Grad
     for members in groups.values():
         if len(members) < 2:
             continue
-        texts = {_normalised_text(rows[i].submission.path) for i in members}
-        kind = "identical files" if len(texts) == 1 and None not in texts else "same controller"
+        texts = {i: _normalised_text(rows[i].submission.path) for i in members}
+        kind = ("identical files" if len(set(texts.values())) == 1 and None not in
+                texts.values() else "same controller")
         for i in members:
-            others = tuple(rows[j].submission.file for j in members if j != i)
+            others = tuple(rows[j].submission.file + (
+                " (identical file)" if texts[i] is not None and texts[j] == texts[i] else "")
+                for j in members if j != i)
             out[i] = dataclasses.replace(rows[i], copies=others, copy_kind=kind)
     return out
 
@@ -941,7 +945,9 @@ def class_summary(rows: Sequence[GradeRow], cond: GradeConditions) -> dict[str, 
             rel = min(w["relative_margin"] for w in worst.values())
             margins.append({"file": r.submission.file,
                             "relative_margin": rel if math.isfinite(rel) else -1.0})
-    clusters = {tuple(sorted((r.submission.file, *r.copies))) for r in rows if r.copies}
+    clusters = {tuple(sorted((r.submission.file, *(c.removesuffix(" (identical file)")
+                                                    for c in r.copies))))
+                for r in rows if r.copies}
     return {"submissions": len(rows), "passed": sum(r.status == "pass" for r in rows),
             "failed": sum(r.status == "fail" for r in rows),
             "unreadable": sum(r.status == "unreadable" for r in rows),
@@ -976,7 +982,7 @@ def grade_class(subs: Sequence[Submission], cond: GradeConditions, *,
 # --------------------------------------------------------------------------------------------
 
 #: Columns of grade.csv (every number finite; an empty cell where there is none).
-CSV_COLUMNS = ("group", "file", "status", "controller", "failing", "deviations",
+CSV_COLUMNS = ("group", "file", "status", "controller", "conditions", "failing", "deviations",
                *(f"{s}_{c}" for s in _SPECS for c in ("verdict", "measured", "limit",
                                                       "margin")),
                "nominal", "robots", "robots_failed", "certificate", "worst_robot",
@@ -994,14 +1000,15 @@ def _cell(v: Any) -> Any:
     return v
 
 
-def csv_row(r: GradeRow) -> dict[str, Any]:
-    """One row of grade.csv."""
+def csv_row(r: GradeRow, conditions_text: str = "") -> dict[str, Any]:
+    """One row of grade.csv (``conditions_text``: the conditions it was graded under)."""
     out: dict[str, Any] = {"group": r.submission.group, "file": r.submission.file,
                            "status": r.status, "reason": r.reason if r.status == "unreadable"
                            else ""}
     if r.design is None:
         return out
     out["controller"] = r.design.controller.describe()
+    out["conditions"] = conditions_text
     out["failing"] = "; ".join(_SPEC_WORDS[s] for s in r.failing)
     out["deviations"] = "; ".join(r.design.deviations)
     worst = r.population["worst"]
@@ -1053,7 +1060,12 @@ def write_tables(grade: ClassGrade, folder: Path) -> list[str]:
     with open(folder / "grade.csv", "w", newline="", encoding="utf-8") as f:
         wr = csv.DictWriter(f, fieldnames=list(CSV_COLUMNS), restval="")
         wr.writeheader()
-        wr.writerows(csv_row(r) for r in grade.rows)
+        c = grade.conditions
+        text = (f"Ts {1e3 * c.lab.ts_s:g} ms, ThDotRef {c.lab.thdot_ref_deg_s:g} deg/s, "
+                f"SqWaveFreq {c.lab.sq_wave_freq_hz:.4g} Hz, delay {c.delay_samples}, pushes "
+                f"{'on' if c.disturbance else 'off'}, {c.plan.n_robots} robots, seed "
+                f"{c.seed}")
+        wr.writerows(csv_row(r, text) for r in grade.rows)
     with open(folder / "marks.csv", "w", newline="", encoding="utf-8") as f:
         wr = csv.DictWriter(f, fieldnames=list(MARKS_COLUMNS), restval="")
         wr.writeheader()
