@@ -36,6 +36,7 @@ def plot_grade_summary(summary: Mapping[str, Any]) -> Figure:
     for i, k in enumerate(sorted(kcs, key=lambda k: k["kc"])):
         ax_kc.plot(k["kc"], i % 5, "o", color=_COLOURS.get(k["status"], "0.4"))
     ax_kc.set_yticks([])
+    ax_kc.set_ylim(-0.5, 7.0)  # the dots in rows 0-4, the legend above them
     ax_kc.set_xlabel("Kc submitted, %/deg")
     ax_kc.set_title(f"{len(kcs)} gains (green: every robot passes)", fontsize=9)
     ax_kc.legend(fontsize=7)
@@ -44,6 +45,8 @@ def plot_grade_summary(summary: Mapping[str, Any]) -> Figure:
         ax_m.hist(100 * np.clip(margins, -1.0, 1.0), bins=min(20, max(5, margins.size)),
                   color="0.55")
     ax_m.axvline(0.0, color="tab:red", ls=":", label="a robot fails below 0")
+    ax_m.set_ylim(0, max(1, int(np.histogram(100 * np.clip(margins, -1, 1), bins=min(
+        20, max(5, margins.size)))[0].max()) if margins.size else 1) * 1.3)
     ax_m.set_xlabel("smallest margin over the robots, % of the limit")
     ax_m.set_ylabel("designs")
     ax_m.set_title(f"{margins.size} designs graded", fontsize=9)
