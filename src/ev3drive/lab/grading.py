@@ -759,7 +759,7 @@ def grade_submission(sub: Submission, cond: GradeConditions, *,
     except RecursionError:
         return GradeRow(sub, "unreadable", "nested too deeply to be a design file")
     except (KeyError, TypeError, ValueError, IndexError, AttributeError, OverflowError,
-            ZeroDivisionError, ArithmeticError) as exc:
+            ArithmeticError, OSError) as exc:
         # a file the readers let through in a shape they did not expect: still its own row
         return GradeRow(sub, "unreadable", f"could not be read as a design ({type(exc).__name__}"
                         f": {' '.join(str(exc).split())[:200]})")
@@ -775,7 +775,7 @@ class _RunError(Exception):
 
 def _reason(exc: Ev3DriveError) -> str:
     """The message in the row (which names the file already)."""
-    if isinstance(exc, ParameterError) and exc.name in ("", "--params", "--lab", "file"):
+    if isinstance(exc, ParameterError) and exc.name in ("", "--params", "--lab", "--design"):
         text = exc.reason
     else:
         text = str(exc)
