@@ -13,6 +13,8 @@ import shutil
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app
@@ -493,3 +495,40 @@ def test_digest_round_trip_and_missing_digest() -> None:
                                                       "x": [1.0, 2.5]})
     with pytest.raises(Ev3DriveError, match="carries no digest"):
         verify_results_digest({"kind": "k"}, "f")
+
+
+# --- properties ------------------------------------------------------------------------------
+
+_values = st.floats(-1e6, 1e6, allow_nan=False) | st.integers(-1000, 1000) | st.text(max_size=5)
+
+
+@given(st.dictionaries(st.text(min_size=1, max_size=6), _values, min_size=1, max_size=8),
+       st.data())
+def test_any_edit_of_a_stamped_document_is_caught(doc: dict, data: st.DataObject) -> None:
+    from ev3drive.errors import Ev3DriveError
+    from ev3drive.io.digest import stamp_digest, verify_results_digest
+
+    doc.pop("digest", None)
+    stamped = json.loads(dumps(stamp_digest(doc)))
+    verify_results_digest(stamped, "f")
+    key = data.draw(st.sampled_from(sorted(doc)))
+    new = data.draw(_values.filter(lambda v: json.loads(dumps(v)) != stamped[key]))
+    with pytest.raises(Ev3DriveError, match="does not match"):
+        verify_results_digest({**stamped, key: new}, "f")
+
+
+@given(st.lists(st.floats(-10, 10, allow_nan=False).filter(lambda v: abs(v) > 1e-3),
+                min_size=1, max_size=3),
+       st.lists(st.floats(-0.9, 0.9, allow_nan=False), max_size=2),
+       st.floats(0.1, 10))
+def test_the_same_law_scaled_is_the_same_design(num: list, den_tail: list,
+                                                scale: float) -> None:
+    from ev3drive.lab import Controller
+    from ev3drive.lab.grading import design_key
+
+    a = Controller("closed-loop", "tf", num=tuple(num), den=(1.0, *den_tail))
+    b = Controller("closed-loop", "tf", num=tuple(scale * v for v in num),
+                   den=tuple(scale * v for v in (1.0, *den_tail)))
+    assert design_key(a, 0.005) == design_key(b, 0.005)
+    c = Controller("closed-loop", "tf", num=tuple(2 * v for v in num), den=(1.0, *den_tail))
+    assert design_key(a, 0.005) != design_key(c, 0.005)
