@@ -43,7 +43,9 @@ CASES = {
     "C_OL": dict(controller="open-loop"),
     "numden-error": dict(controller="closed-loop", num=NUM_ERR, den=DEN_ERR),
     "P4-delay": dict(controller="closed-loop", kc=4.0, delay_samples=1),
-    "C_OL-ramp": dict(controller="open-loop", reference="ramp", ramp_slope_deg_s=150.0),
+    # open loop on a ramp drifts from the reference by more than the abort's 90 deg in 10 s
+    "C_OL-ramp": dict(controller="open-loop", reference="ramp", ramp_slope_deg_s=150.0,
+                      abort_error_deg=0.0),
     # the families with the extra paths: 2DOF's feedforward on the reference (the optimised
     # design of the comparison) and a PI whose integrator winds up against the saturation
     "2DOF": dict(family=TwoDOFDesign(0.005, feedback=ProportionalDesign(0.005, kc=1.484),
@@ -72,7 +74,7 @@ def case(request, tmp_path_factory):
 
 
 def _read_csv(path: Path) -> dict[str, np.ndarray]:
-    lines = path.read_text().splitlines()
+    lines = [ln for ln in path.read_text().splitlines() if not ln.startswith("#")]
     header = [h.strip() for h in lines[0].split(",")]
     data = np.array([[float(c) for c in ln.split(",")] for ln in lines[1:]])
     return {h: data[:, j] for j, h in enumerate(header)}
@@ -181,7 +183,8 @@ def test_python_control_loop_equals_simulator_bit_for_bit(case, target: str) -> 
         assert np.array_equal(log[f"ref_{side}_deg"], res.ref_deg[:, w])
         assert np.array_equal(log[f"command_{side}_pct"], res.command_pct[:, w])
         assert np.array_equal(log[f"angle_{side}_deg"], res.angle_deg[:, w])
-    assert not log["overrun"].any() and "0 overruns" in run.stdout
+    assert not log["overrun"].any() and "0 skipped after overruns" in run.stdout
+    assert np.array_equal(log["sample"], np.arange(k))
 
 
 @needs_cc
@@ -239,18 +242,21 @@ def test_ident_program_log_is_identified_by_the_cli(ident_run, tmp_path: Path) -
     assert doc["data"]["n_samples"] == res.time_s.size
 
 
-def test_overruns_are_counted_and_logged(tmp_path: Path) -> None:
-    spec = build_spec(duration_s=1.0, ident_duration_s=1.0)
+def test_overruns_skip_to_the_next_grid_sample_and_are_logged(tmp_path: Path) -> None:
+    # the replayed angles lag a reference that now runs twice as fast: no abort here
+    spec = build_spec(duration_s=1.0, ident_duration_s=1.0, abort_error_deg=0.0,
+                      abort_command_pct=0.0)
     res = _sim(spec)
     write_programs(spec, "ev3dev", tmp_path / "p")
-    # each angle read costs 3 ms of virtual time: 6 ms of work per 5 ms period
+    # each angle read costs 3 ms of virtual time: 6 ms of work per 5 ms period, so every
+    # sample ends after the next one's instant and the program goes on with the one after
     run = run_python_program(tmp_path / "p" / "control_loop.py", res.angle_deg, tmp_path / "r",
                              read_cost_s=0.003)
     log = _read_csv(run.workdir / "control.csv")
-    k = res.time_s.size
-    assert log["overrun"].sum() == k and f"{k} overruns" in run.stdout
-    assert log["period_s"][1:] == pytest.approx(0.006)
-    assert np.array_equal(run.commands, res.command_pct)  # late, but the same commands
+    assert np.array_equal(log["sample"], np.arange(0, 201, 2))
+    assert (log["overrun"] == 1).all() and "101 samples, 101 skipped" in run.stdout
+    assert log["period_s"][1:] == pytest.approx(0.010)
+    assert np.array_equal(log["ref_left_deg"], spec.reference(log["sample"] * spec.lab.ts_s))
     on_time = run_python_program(tmp_path / "p" / "control_loop.py", res.angle_deg,
                                  tmp_path / "r0")
     log0 = _read_csv(on_time.workdir / "control.csv")
@@ -283,8 +289,8 @@ def test_headers_name_the_provenance() -> None:
 # --- CLI ---------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("target,files", [
-    ("pybricks", {"ident_test.py", "control_loop.py", "export.json"}),
-    ("ev3dev", {"ident_test.py", "control_loop.py", "export.json"}),
+    ("pybricks", {"ident_test.py", "control_loop.py", "loop_probe.py", "export.json"}),
+    ("ev3dev", {"ident_test.py", "control_loop.py", "loop_probe.py", "export.json"}),
     ("c", {"controller.h", "controller.c", "ev3_sysfs.h", "control_loop.c", "ident_test.c",
            "Makefile", "export.json"}),
 ])
@@ -388,7 +394,7 @@ def test_cli_design_that_is_not_a_family_design_exit_2(tmp_path: Path) -> None:
     nojson = tmp_path / "x.json"
     nojson.write_text("{not json")
     for path, why in ((bad, "is not a family design"), (nojson, "is not JSON"),
-                      (tmp_path / "missing.json", "cannot read")):
+                      (tmp_path / "missing.json", "no such file")):
         out = tmp_path / "o"
         r = runner.invoke(app, ["export", "--target", "ev3dev", "--design", str(path),
                                 "--out", str(out)])

@@ -174,7 +174,7 @@ def test_unreadable_files_say_why_in_the_users_words(graded) -> None:
     assert why == {
         "g10/broken.toml": "malformed TOML: Expected ']' at the end of a table declaration "
                            "(at line 1, column 5)",
-        "g11/deep.json": "is nested too deeply to be a design file",
+        "g11/deep.json": "is nested too deeply to be a design or ranges file",
         "g13/studio_export.json": "studio_export.json: feedback.den_z = None: is missing",
         "g16/typo.json": "typo.json: input = 'eror': must be \"error\" (feedback on the angle "
                          "error) or \"reference\" (open loop)",

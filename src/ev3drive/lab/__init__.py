@@ -19,15 +19,18 @@ from ev3drive.lab.state import (
     LAB_FILE,
     SCHEMA_VERSION,
     LabState,
+    file_digest,
     find_lab,
     init_lab,
     load_lab,
     migrate,
     model_digest,
+    record_choice,
     update_lab,
 )
 
 __all__ = ["LAB_FILE", "LEVELS", "SCHEMA_VERSION", "Controller", "ControllerFile", "LabState",
-           "NotAControllerFile", "Resolution", "Sourced", "build_config", "find_lab",
-           "init_lab", "load_lab", "migrate", "model_digest", "read_controller_file",
-           "read_design_file", "read_ranges_file", "resolve", "update_lab"]
+           "NotAControllerFile", "Resolution", "Sourced", "build_config", "file_digest",
+           "find_lab", "init_lab", "load_lab", "migrate", "model_digest",
+           "read_controller_file", "read_design_file", "read_ranges_file", "record_choice",
+           "resolve", "update_lab"]

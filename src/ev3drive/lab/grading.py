@@ -166,10 +166,9 @@ class GradeConditions:
 
 
 def _read_conditions_file(path: Path) -> dict[str, Any]:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError("--conditions", str(path), f"cannot read it ({exc})") from None
+    from ev3drive.io.files import read_user_text
+
+    text = read_user_text(path, option="--conditions", kind="parameter file")
     try:
         data = json.loads(text) if path.suffix.lower() == ".json" else tomllib.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError, RecursionError) as exc:
@@ -331,10 +330,9 @@ class Submission:
 def _read_roster(path: Path) -> dict[str, str]:
     """``{folder or file: group}`` from a CSV with a ``group`` column and a ``folder`` or
     ``file`` column (an LMS's group export)."""
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError("--roster", str(path), f"cannot read it ({exc})") from None
+    from ev3drive.io.files import read_user_text
+
+    text = read_user_text(path, option="--roster", kind="parameter file")
     rows = list(csv.DictReader(text.splitlines()))
     cols = set(rows[0]) if rows else set()
     key = "folder" if "folder" in cols else "file" if "file" in cols else None
@@ -353,12 +351,14 @@ def _read_roster(path: Path) -> dict[str, str]:
 
 def _report_group(path: Path) -> str | None:
     """The ``[report] group`` of a TOML design (read as TOML only: nothing is rendered)."""
+    from ev3drive.io.files import read_user_text
+
     if path.suffix.lower() != ".toml":
         return None
     try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError):
-        return None
+        doc = tomllib.loads(read_user_text(path, option="", kind="parameter file"))
+    except (Ev3DriveError, tomllib.TOMLDecodeError, RecursionError):
+        return None  # the file's own row says why it cannot be read
     g = (doc.get("report") or {}).get("group") if isinstance(doc.get("report"), dict) else None
     return g.strip() if isinstance(g, str) and g.strip() else None
 
@@ -757,7 +757,7 @@ def grade_submission(sub: Submission, cond: GradeConditions, *,
     except Ev3DriveError as exc:
         return GradeRow(sub, "unreadable", _reason(exc))
     except RecursionError:
-        return GradeRow(sub, "unreadable", "nested too deeply to be a design file")
+        return GradeRow(sub, "unreadable", "is nested too deeply to be a design file")
     except (KeyError, TypeError, ValueError, IndexError, AttributeError, OverflowError,
             ArithmeticError, OSError) as exc:
         # a file the readers let through in a shape they did not expect: still its own row
@@ -837,11 +837,13 @@ def _grade(sub: Submission, d: ReadDesign, cond: GradeConditions,
 
 def _normalised_text(path: Path) -> str | None:
     """The file without comments and whitespace (None for a folder or an unreadable file)."""
+    from ev3drive.io.files import read_user_text
+
     if not path.is_file():
         return None
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError):
+        text = read_user_text(path, option="", kind="design file")
+    except Ev3DriveError:
         return None
     text = re.sub(r"(?m)(#|%).*$", "", text)
     return re.sub(r"\s+", "", text)

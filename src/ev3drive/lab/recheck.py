@@ -98,13 +98,13 @@ class ResultsCheck:
 
 def load_results_file(path: str | Path) -> dict[str, Any]:
     """Read a results file (any kind), naming it in every refusal."""
+    from ev3drive.io.files import read_user_text
+
     p = Path(path)
+    text = read_user_text(p, option="FILE", kind="results file")
     try:
-        doc = json.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ParameterError("FILE", str(p), f"cannot read it ({exc.strerror or exc})"
-                             ) from None
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        doc = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as exc:
         raise ParameterError("FILE", str(p), f"is not a JSON results file ({exc})") from None
     if not isinstance(doc, dict) or doc.get("kind") not in ("ev3drive.workshop",
                                                              "ev3drive.grade"):

@@ -333,27 +333,23 @@ def _line(name: str, what: str, s: Sourced[Any]) -> str:
 # Files given on the command line
 # --------------------------------------------------------------------------------------------
 
-def _read_json(option: str, path: Path) -> Any:
-    from ev3drive.io.paramfile import MAX_FILE_BYTES
+def _read_json(option: str, path: Path, kind: str = "design file") -> Any:
+    from ev3drive.io.files import read_user_text
     from ev3drive.io.schema import check_nesting
 
+    text = read_user_text(path, option=option, kind=kind)
+    deep = ParameterError(option, str(path), "is nested too deeply to be a design or ranges "
+                          "file")
     try:
-        if Path(path).stat().st_size > MAX_FILE_BYTES:
-            raise ParameterError(option, str(path), f"is larger than {MAX_FILE_BYTES} bytes; "
-                                 "a design file is a few kB")
-        doc = json.loads(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ParameterError(option, str(path), f"cannot read: {exc.strerror or exc}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
         raise ParameterError(option, str(path), f"is not JSON: {exc}") from None
     except RecursionError:
-        raise ParameterError(option, str(path), "is nested too deeply to be a design file"
-                             ) from None
+        raise deep from None
     try:
-        check_nesting(doc, str(path))
+        check_nesting(doc, str(path))  # iterative: a document too deep to use is refused too
     except Ev3DriveError:
-        raise ParameterError(option, str(path), "is nested too deeply to be a design file"
-                             ) from None
+        raise deep from None
     return doc
 
 
@@ -372,7 +368,7 @@ def read_ranges_file(path: str | os.PathLike[str], option: str = "--ranges"
         Naming ``option`` and the file: unreadable, not JSON, or none of the above.
     """
     p = Path(path)
-    doc = _read_json(option, p)
+    doc = _read_json(option, p, kind="ranges file")
     if not isinstance(doc, dict):
         raise ParameterError(option, str(p), "is not a ranges file (a JSON object)")
     names = ("km0", "tm0_s", "km_min", "km_max", "tm_min_s", "tm_max_s")
@@ -751,6 +747,102 @@ def _file_controllers(pf: ParamFile) -> tuple[Controller | None, str | None]:
                       aw_beta=float(c.get("aw_beta") or 0.0)), where
 
 
+def _lab_robot(state: LabState | None, pf: ParamFile | None, allow_implausible: bool
+               ) -> tuple[dict[str, Any], Sourced[str]]:
+    """The robot below the options: the file's, else the lab's (its parameter file, with the
+    calibrated motor of ``calibrate`` on top), else the built-in one; and the sections the
+    run's configuration starts from."""
+    from ev3drive.io.paramfile import load_param_file
+
+    if pf is not None and pf.data.get("robot"):
+        return {}, Sourced(f"from {pf.path.name}", "file", f"--params {pf.path.name}")
+    robot_t = state.table("robot") if state is not None else {}
+    cal = state.table("calibration") if state is not None else {}
+    base: dict[str, Any] = {}
+    if robot_t.get("source") == "file" and state is not None:
+        rp = load_param_file(state.path(robot_t["params"]), allow_implausible=allow_implausible)
+        base = {"robot": dict(rp.data.get("robot") or {})}
+        robot = Sourced(f"from {robot_t['params']}", "lab", state.shown(robot_t["params"]))
+    else:
+        preset = robot_t.get("preset")
+        if preset:
+            base = {"robot": {"preset": preset}}
+        robot = Sourced("built-in" + (f" ({preset})" if preset else ""),
+                        "lab" if preset else "default",
+                        state.shown("lab.toml") if preset and state else _BUILT_IN)
+    if cal and state is not None:
+        cp = load_param_file(state.path(cal["file"]), allow_implausible=allow_implausible)
+        # the calibrated motor and firmware over the student's robot (its battery, mass)
+        base = merge(base, {"robot": dict(cp.data.get("robot") or {})})
+        logs = ", ".join(Path(str(g)).name for g in cal.get("logs") or ()) or "a log"
+        over = ("" if robot.level == "default"
+                else f" over {robot.value.removeprefix('from ')}")
+        src, note = _lab_source(state, "calibration")
+        robot = Sourced(f"calibrated on {logs}{over}", "lab",
+                        f"{state.shown(cal['file'])}; {src}", note)
+    return base, robot
+
+
+#: The options that modify the robot below them, with the text of their value.
+_ROBOT_OPTIONS: tuple[tuple[str, str, str], ...] = (
+    ("preset", "--preset", "preset {}"), ("battery_v", "--battery-v", "battery {:g} V"),
+    ("mass_kg", "--mass-kg", "mass {:g} kg"))
+
+
+def _robot_options(robot: Sourced[str], config: Mapping[str, Any]) -> Sourced[str]:
+    """The robot with the options that modify it (``--preset``, ``--battery-v``,
+    ``--mass-kg``) named in its line."""
+    given = [(opt, text.format(config[k])) for k, opt, text in _ROBOT_OPTIONS
+             if config.get(k) is not None]
+    if not given:
+        return robot
+    what = ", ".join(t for _, t in given)
+    opts = ", ".join(o for o, _ in given)
+    return Sourced(f"{robot.value}; {what}", "option", f"{opts}; below: {robot.source}",
+                   robot.note)
+
+
+def _a(kind: str) -> str:
+    """``a closed-loop``, ``an open-loop``."""
+    return ("an " if kind[:1] in "aeiou" else "a ") + kind
+
+
+def _run_mode(pf: ParamFile | None, config: Mapping[str, Any] | None
+              ) -> tuple[str, str] | None:
+    """The scenario a run's configuration will have and who set it (``--mode``, the switches,
+    the file's ``sim.mode``), or None: not a run (``verify``, ``export`` run the controller,
+    not the file's scenario), or nothing set it."""
+    from ev3drive.sim.config import mode_from_switches
+
+    if config is None or ("mode" not in config and "switches" not in config):
+        return None
+    sw = tuple(config.get("switches") or ())
+    if config.get("mode") is not None:
+        return str(config["mode"]), "--mode"
+    if len(sw) >= 4 and all(v is not None for v in sw[:4]):
+        try:
+            return mode_from_switches(*sw[:4])[0], "--sw1..--sw4"
+        except Ev3DriveError:
+            return None  # refused with its own message when the run is built
+    if pf is not None and (pf.data.get("sim") or {}).get("mode") is not None:
+        return str(pf.data["sim"]["mode"]), pf.origins.name("sim.mode", "sim.mode")
+    return None
+
+
+def _check_run_mode(ctrl: Controller, where: str, run: tuple[str, str] | None) -> None:
+    """A run whose mode needs the other kind of controller than the file's ``[controllers]``
+    section gives is refused naming both: the section would be dropped and the lab's (or the
+    built-in) controller run in its place."""
+    if run is None:
+        return
+    mode, src = run
+    if mode in ("closed-loop", "open-loop") and mode != ctrl.kind:
+        raise ParameterError(src, mode, f"conflicts with --params {where}, {_a(ctrl.kind)} "
+                             "controller (on the " + ("error" if ctrl.kind == "closed-loop"
+                                                      else "reference")
+                             + f"): run --mode {ctrl.kind}, or give {_a(mode)} controller")
+
+
 def _explicit(pf: ParamFile | None, key: str) -> Any:
     """The file's ``[lab]`` value of field ``key`` (None when the file does not write it)."""
     if pf is None:
@@ -856,7 +948,9 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
         m = state.table("model")
         where = state.shown(m["file"]) if m.get("file") else state.shown("lab.toml")
         extra = ", ".join(str(m[k]) for k in ("runs", "date") if m.get(k))
-        model = Sourced(state.model, "lab", where + (f", {extra}" if extra else ""))
+        model = Sourced(state.model, "lab", where + (f", {extra}" if extra else ""),
+                        "stale: identified on the robot before calibrate; identify again"
+                        if state.model_on_other_robot() else "")
     else:
         model = Sourced(LAB_MODEL_BOX, "default", _BUILT_IN + ": the handout's box")
     nominal = {k: v for k, v in (("km0", km0), ("tm0_s", tm0_s)) if v is not None}
@@ -868,6 +962,11 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
     # ---- the feedback controller ------------------------------------------------------------
     file_ctrl, file_where = _file_controllers(pf) if pf is not None else (None, None)
     file_kc = None if (sidecar and file_ctrl is not None) else _explicit(pf, "kc")
+    run = _run_mode(pf, config)
+    if file_ctrl is not None:
+        _check_run_mode(file_ctrl, file_where or "", run)
+    if kind is None and run is not None and run[0] in ("closed-loop", "open-loop"):
+        kind = run[0]  # a run's controller is the one its scenario runs
     cf: ControllerFile | None = None
     cf_src = ""
     if controller_file is not None:
@@ -900,7 +999,7 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
         # a controller on the other input is not this command's choice; it is never dropped
         # unsaid
         raise ParameterError("--controller", kind, f"conflicts with {file_where} of "
-                             f"{pname}, a {file_ctrl.kind} controller (on the "
+                             f"{pname}, {_a(file_ctrl.kind)} controller (on the "
                              + ("error" if file_ctrl.kind == "closed-loop" else "reference")
                              + ")")
     if file_ctrl is not None and file_kc is not None and kind == "closed-loop" and (
@@ -1035,21 +1134,8 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
     conds = Sourced(cond, ctop, "; ".join(parts))
 
     # ---- the robot ---------------------------------------------------------------------------
-    base: dict[str, Any] = {}
-    robot_t = state.table("robot") if state is not None else {}
-    if pf is not None and pf.data.get("robot"):
-        robot = Sourced(f"from {pname}", "file", f"--params {pname}")
-    elif robot_t.get("source") == "file" and state is not None:
-        rp = load_param_file(state.path(robot_t["params"]), allow_implausible=allow_implausible)
-        base = {"robot": dict(rp.data.get("robot") or {})}
-        robot = Sourced(f"from {robot_t['params']}", "lab", state.shown(robot_t["params"]))
-    else:
-        preset = robot_t.get("preset")
-        if preset:
-            base = {"robot": {"preset": preset}}
-        robot = Sourced("built-in" + (f" ({preset})" if preset else ""),
-                        "lab" if preset else "default",
-                        state.shown("lab.toml") if preset and state else _BUILT_IN)
+    base, robot = _lab_robot(state, pf, allow_implausible)
+    robot = _robot_options(robot, config or {})
 
     res = Resolution(kind, model, feedback, open_loop, conds, robot, state)
     if config is None:
