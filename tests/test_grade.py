@@ -519,7 +519,8 @@ def test_any_edit_of_a_stamped_document_is_caught(doc: dict, data: st.DataObject
 
 @given(st.lists(st.floats(-10, 10, allow_nan=False).filter(lambda v: abs(v) > 1e-3),
                 min_size=1, max_size=3),
-       st.lists(st.floats(-0.9, 0.9, allow_nan=False), max_size=2),
+       # |a1| + |a2| < 1: every pole inside the unit circle (the controller is refused otherwise)
+       st.lists(st.floats(-0.45, 0.45, allow_nan=False), max_size=2),
        st.floats(0.1, 10))
 def test_the_same_law_scaled_is_the_same_design(num: list, den_tail: list,
                                                 scale: float) -> None:
