@@ -522,6 +522,8 @@ NOT_RESOLVED = {
     **dict.fromkeys(("--author", "--group", "--date", "--from", "--handout-map", "--compare",
                      "--map"), "the report"),
     **dict.fromkeys(("--port", "--host", "--open"), "the studio's server"),
+    **dict.fromkeys(("--conditions", "--roster"), "the instructor's grading: every "
+                    "submission is resolved under them (tests/test_grade.py)"),
     "--save": "writes the lab (test_the_students_lab_from_an_empty_folder)",
     "--allow-implausible": "widens what is accepted, not where a value comes from",
 }
@@ -538,8 +540,8 @@ ELSEWHERE = {
     ("workshop", "--kc"): "test_workshop_in_the_lab_validates_the_students_kc",
     ("workshop", "--params"): "the whole lab in one run: tests/test_workshop.py",
     ("workshop", "--preset"): "the whole lab in one run: tests/test_workshop.py",
-    ("grade", "--params"): "grades a submitted folder on its own robot: tests/test_map_grade.py",
-    ("grade", "--preset"): "grades a submitted folder on its own robot: tests/test_map_grade.py",
+    ("grade", "--preset"): "the instructor's nominal robot of every submission: "
+                           "tests/test_grade.py",
 }
 
 SIM = ["simulate", "--duration", "0.05", "--no-figures", "--out", "{out}/s", "--lab", "{lab}"]
