@@ -528,6 +528,8 @@ NOT_RESOLVED = {
                     "how the program runs on the brick, not which model or controller"),
     "--export": "with --log: the program's own export.json carries its controller "
                 "(tests/test_verify_log.py refuses the resolution's options beside it)",
+    **dict.fromkeys(("--conditions", "--roster"), "the instructor's grading: every "
+                    "submission is resolved under them (tests/test_grade.py)"),
     "--save": "writes the lab (test_the_students_lab_from_an_empty_folder)",
     "--allow-implausible": "widens what is accepted, not where a value comes from",
 }
@@ -544,8 +546,8 @@ ELSEWHERE = {
     ("workshop", "--kc"): "test_workshop_in_the_lab_validates_the_students_kc",
     ("workshop", "--params"): "the whole lab in one run: tests/test_workshop.py",
     ("workshop", "--preset"): "the whole lab in one run: tests/test_workshop.py",
-    ("grade", "--params"): "grades a submitted folder on its own robot: tests/test_map_grade.py",
-    ("grade", "--preset"): "grades a submitted folder on its own robot: tests/test_map_grade.py",
+    ("grade", "--preset"): "the instructor's nominal robot of every submission: "
+                           "tests/test_grade.py",
 }
 
 SIM = ["simulate", "--duration", "0.05", "--no-figures", "--out", "{out}/s", "--lab", "{lab}"]

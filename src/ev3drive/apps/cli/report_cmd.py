@@ -70,6 +70,7 @@ def report_cmd(
     and its section templates (report/templates/*.md.j2, written on the first build), in
     seconds (no simulation is rerun): edit a template, run this, read again. Your edits are
     never overwritten; --reset SECTION restores the reference text."""
+    from ev3drive.io.digest import verify_results_digest
     from ev3drive.report.build import check_report_meta, load_results, write_report
     from ev3drive.report.pdf import PageLimitError
     from ev3drive.report.templates import (
@@ -85,6 +86,7 @@ def report_cmd(
             section_key(name)  # refuse a bad name before anything is read or written
     meta_given = check_report_meta({"author": author, "group": group, "date": date})
     res = load_results(results_path)
+    verify_results_digest(res, f"{'--from' if from_ is not None else '--lab'} {results_path}")
     folder = results_path.parent
     if compare is not None:
         from ev3drive.report.build import load_compare
