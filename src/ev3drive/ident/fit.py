@@ -302,10 +302,52 @@ def compare_by_hand(data: IdentData, km: float, tm_s: float, *,
                          _frozen(model), _frozen(y - model), fits)
 
 
+def part_response(data: IdentData, u: np.ndarray, tm: float, delay: float) -> np.ndarray:
+    """Response to ``u`` of G with Km = 1, each part of ``data`` (:attr:`IdentData.parts`, one
+    experiment each) from zero state with the command before its first sample 0: no state is
+    carried from one test into the next."""
+    t = np.asarray(data.time_s)
+    if len(data.parts) == 1:
+        return _unit_response(t, u, tm, delay, data.ts_s, data.uniform)
+    out = np.empty(t.size)
+    for a, b in data.parts:
+        out[a:b] = _unit_response(t[a:b], u[a:b], tm, delay, data.ts_s, data.uniform)
+    return out
+
+
+def part_nuisance(data: IdentData, wheel: int, tm: float, *, speed0: bool = False,
+                  rows: np.ndarray | None = None) -> tuple[np.ndarray, list[str]]:
+    """The columns each part's own start state adds, and their names: an encoder offset per
+    part (per block of ``rows`` within it, a fresh one after a stretch left out) and, for a
+    part that starts in motion (:attr:`IdentData.moving_start`; the first part also when
+    ``speed0``), its initial speed's free response ``Tm (1 - exp(-t/Tm))``."""
+    t = np.asarray(data.time_s)
+    used = np.ones(t.size, bool) if rows is None else rows
+    cols: list[np.ndarray] = []
+    names: list[str] = []
+    for j, (a, b) in enumerate(data.parts):
+        new = np.concatenate([[True], ~used[a:b - 1] & used[a + 1:b]])
+        block = np.cumsum(new) - 1
+        for blk in range(int(block.max()) + 1):
+            c = np.zeros(t.size)
+            c[a:b][block == blk] = 1.0
+            cols.append(c)
+            names.append(f"offset{j + 1}_deg" if blk == 0 else f"offset{j + 1}.{blk}_deg")
+        if data.moving_start[j, wheel] or (j == 0 and speed0):
+            c = np.zeros(t.size)
+            c[a:b] = tm * -np.expm1(-(t[a:b] - t[a]) / tm)
+            cols.append(c)
+            names.append(f"speed{j + 1}_deg_s")
+    return np.column_stack(cols), names
+
+
 class _Problem:
-    """One wheel's residual function over p = [Km, Tm, delay?, theta0, speed0?]."""
+    """One wheel's residual function over p = [Km, Tm, delay?, then each part's own start
+    state: its encoder offset and, for a part that starts in motion, its initial speed]."""
 
     def __init__(self, data: IdentData, i: int, fit_delay: bool, fit_speed0: bool) -> None:
+        self.data = data
+        self.i = i
         self.t = np.asarray(data.time_s)
         self.u = np.asarray(data.command_pct[:, i])
         self.y = np.asarray(data.angle_deg[:, i])
@@ -313,88 +355,49 @@ class _Problem:
         self.uniform = data.uniform
         self.fit_delay = fit_delay
         self.fit_speed0 = fit_speed0
-        self.names = ["km", "tm_s"] + (["delay_s"] if fit_delay else []) + ["offset_deg"] + (
-            ["speed0_deg_s"] if fit_speed0 else [])
-        self.tt = self.t - self.t[0]
-        # a log whose time restarted (per-step files): each later segment has its own encoder
-        # offset and initial speed, appended to p, since its start state is unknown
-        self.n_seg = len(data.restarts)
-        bounds = [*data.restarts, self.t.size]
-        self.seg_mask = np.zeros((self.t.size, self.n_seg), dtype=bool)
-        self.seg_tau = np.zeros((self.t.size, self.n_seg))
-        for j, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
-            self.seg_mask[a:b, j] = True
-            self.seg_tau[a:b, j] = self.t[a:b] - self.t[a]
-        self.names += [f"offset{j + 2}_deg" for j in range(self.n_seg)] + [
-            f"speed{j + 2}_deg_s" for j in range(self.n_seg)]
+        _, nui = part_nuisance(data, i, 0.1, speed0=fit_speed0)
+        self.nui_names = nui
+        self.names = ["km", "tm_s"] + (["delay_s"] if fit_delay else []) + nui
+        self.n_nui = len(nui)
+        self.n_seg = len(data.parts) - 1
 
-    def seg_free(self, tm: float) -> np.ndarray:
-        """Free-response columns of the later segments (K, n_seg)."""
-        return np.where(self.seg_mask, tm * -np.expm1(-self.seg_tau / tm), 0.0)
-
-    def seg_coefs(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        base = 3 + self.fit_delay + self.fit_speed0
-        n = self.n_seg
-        return p[base:base + n], p[base + n:base + 2 * n]
+    def nuisance(self, tm: float) -> np.ndarray:
+        return part_nuisance(self.data, self.i, tm, speed0=self.fit_speed0)[0]
 
     def unpack(self, p: np.ndarray) -> tuple[float, float, float, float, float]:
-        k = 2
         km, tm = float(p[0]), float(p[1])
-        d = float(p[k]) if self.fit_delay else 0.0
-        k += self.fit_delay
-        th0 = float(p[k])
-        w0 = float(p[k + 1]) if self.fit_speed0 else 0.0
+        d = float(p[2]) if self.fit_delay else 0.0
+        base = 2 + self.fit_delay
+        th0 = float(p[base])
+        w0 = float(p[base + 1]) if "speed1_deg_s" in self.nui_names else 0.0
         return km, tm, d, th0, w0
 
     def unit(self, tm: float, d: float) -> np.ndarray:
-        return _unit_response(self.t, self.u, tm, d, self.ts, self.uniform)
-
-    def free(self, tm: float) -> np.ndarray:
-        return tm * -np.expm1(-self.tt / tm)
+        return part_response(self.data, self.u, tm, d)
 
     def model(self, p: np.ndarray) -> np.ndarray:
-        km, tm, d, th0, w0 = self.unpack(p)
-        y = km * self.unit(tm, d) + th0
-        if self.fit_speed0:
-            y = y + w0 * self.free(tm)
-        if self.n_seg:
-            offs, speeds = self.seg_coefs(p)
-            y = y + self.seg_mask @ offs + self.seg_free(tm) @ speeds
-        return y
+        km, tm, d = float(p[0]), float(p[1]), float(p[2]) if self.fit_delay else 0.0
+        return km * self.unit(tm, d) + self.nuisance(tm) @ p[2 + self.fit_delay:]
 
     def residual(self, p: np.ndarray) -> np.ndarray:
         return self.model(p) - self.y
 
     def jac(self, p: np.ndarray) -> np.ndarray:
-        km, tm, d, th0, w0 = self.unpack(p)
+        km, tm, d = float(p[0]), float(p[1]), float(p[2]) if self.fit_delay else 0.0
+        c = p[2 + self.fit_delay:]
         cols = [self.unit(tm, d)]
         htm = 1e-5 * tm
         dm = (self.unit(tm + htm, d) - self.unit(tm - htm, d)) / (2 * htm) * km
-        if self.fit_speed0:
-            dm = dm + w0 * (self.free(tm + htm) - self.free(tm - htm)) / (2 * htm)
-        if self.n_seg:
-            speeds = self.seg_coefs(p)[1]
-            dm = dm + (self.seg_free(tm + htm) - self.seg_free(tm - htm)) / (2 * htm) @ speeds
+        dm = dm + (self.nuisance(tm + htm) - self.nuisance(tm - htm)) / (2 * htm) @ c
         cols.append(dm)
         if self.fit_delay:
             hd = 1e-3 * self.ts
             cols.append(km * (self.unit(tm, d + hd) - self.unit(tm, d - hd)) / (2 * hd))
-        cols.append(np.ones_like(self.y))
-        if self.fit_speed0:
-            cols.append(self.free(tm))
-        out = np.column_stack(cols)
-        if self.n_seg:
-            out = np.column_stack([out, self.seg_mask.astype(float), self.seg_free(tm)])
-        return out
+        return np.column_stack([*cols, self.nuisance(tm)])
 
     def profile(self, tm: float, d: float) -> tuple[float, np.ndarray]:
-        """Best linear parameters [Km, theta0, (speed0)] for fixed Tm, delay; return (cost, p)."""
-        cols = [self.unit(tm, d), np.ones_like(self.y)]
-        if self.fit_speed0:
-            cols.append(self.free(tm))
-        a = np.column_stack(cols)
-        if self.n_seg:
-            a = np.column_stack([a, self.seg_mask.astype(float), self.seg_free(tm)])
+        """Best linear parameters [Km, start states] for fixed Tm, delay; return (cost, p)."""
+        a = np.column_stack([self.unit(tm, d), self.nuisance(tm)])
         coef, *_ = np.linalg.lstsq(a, self.y, rcond=None)
         r = a @ coef - self.y
         return float(r @ r), coef
@@ -453,7 +456,7 @@ def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
     tms = np.geomspace(max(0.5 * ts, 1e-3), 3.0, 14)
     delays = [0.25 * ts, 2.0 * ts, 6.0 * ts] if fit_delay else [0.0]
     delays = [min(d, 0.5 * max_delay_s) for d in delays]
-    best = (math.inf, 0.1, 0.0, np.zeros(2 + fit_speed0 + 2 * prob.n_seg))
+    best = (math.inf, 0.1, 0.0, np.zeros(1 + prob.n_nui))
     for tm in tms:
         for d in delays:
             cost, coef = prob.profile(float(tm), d)
@@ -461,11 +464,9 @@ def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
                 best = (cost, float(tm), d, coef)
     _, tm0, d0, coef = best
     km0 = float(coef[0]) if coef[0] > 0 else max(rough_gain(prob.t, prob.u, prob.y), 1e-3)
-    n_lin = 2 + fit_speed0
     p0 = [km0, tm0] + ([d0] if fit_delay else []) + [float(c) for c in coef[1:]]
-    lo = [1e-6, 1e-4] + ([0.0] if fit_delay else []) + [-np.inf] * (n_lin - 1 + 2 * prob.n_seg)
-    hi = [np.inf, 30.0] + ([max_delay_s] if fit_delay else []) + [np.inf] * (
-        n_lin - 1 + 2 * prob.n_seg)
+    lo = [1e-6, 1e-4] + ([0.0] if fit_delay else []) + [-np.inf] * prob.n_nui
+    hi = [np.inf, 30.0] + ([max_delay_s] if fit_delay else []) + [np.inf] * prob.n_nui
     if fit_delay:
         p0[2] = min(max(p0[2], 1e-9), max_delay_s * (1 - 1e-9))
     from scipy import optimize  # here, not at the top (the module docstring says why)
@@ -561,12 +562,9 @@ def fit_shared(data: IdentData, fits: Sequence[WheelFit], *,
     delays = [f.delay_s for f in fits]
 
     def project(pr: _Problem, tm: float, v: np.ndarray) -> np.ndarray:
-        if not fit_speed0 and not pr.n_seg:
+        if pr.n_nui == 1:
             return v - v.mean()
-        cols = [np.ones_like(v)] + ([pr.free(tm)] if fit_speed0 else [])
-        if pr.n_seg:  # the later segments' own offsets and initial speeds
-            cols += [pr.seg_mask.astype(float), pr.seg_free(tm)]
-        a = np.column_stack(cols)
+        a = pr.nuisance(tm)  # each part's own offset and, moving at its start, speed
         coef, *_ = np.linalg.lstsq(a, v, rcond=None)
         return v - a @ coef
 

@@ -54,7 +54,8 @@ import numpy as np
 
 from ev3drive.errors import ParameterError
 
-__all__ = ["IdentData", "read_log", "write_log", "rough_gain", "LOG_LAYOUTS", "RESTART_GAP_S"]
+__all__ = ["IdentData", "read_log", "write_log", "rough_gain", "LOG_LAYOUTS", "RESTART_GAP_S",
+           "REST_S"]
 
 #: Layouts :func:`write_log` writes (and :func:`read_log` reads back).
 LOG_LAYOUTS = ("pybricks", "csv")
@@ -67,6 +68,10 @@ _UNIFORM_RTOL = 1e-3
 #: any dead time fitted (0.2 s) and than the 0.1 s motion window of the breakaway search, so no
 #: estimate reaches across it, and visible as a break in the plots.
 RESTART_GAP_S = 1.0
+#: A stretch of at least this long with every encoder still (within 1 count) before the
+#: command changes is a rest between two tests, s.
+REST_S = 0.2
+_MOVE_DEG = 2.0  # encoder counts that count as motion, above 1-count jitter
 #: A time that drops back to within this many median steps of the log's first time stamp, where
 #: the command changes, is a restart.
 _RESTART_NEAR_STEPS = 5.0
@@ -128,6 +133,8 @@ class IdentData:
     notes: tuple[str, ...] = ()
     ts_s: float = field(init=False)
     uniform: bool = field(init=False)
+    parts: tuple[tuple[int, int], ...] = field(init=False)
+    moving_start: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         t = _as_float("time_s", self.time_s)
@@ -172,6 +179,19 @@ class IdentData:
             object.__setattr__(self, "speed_deg_s", _frozen(v))
         object.__setattr__(self, "ts_s", ts)
         object.__setattr__(self, "uniform", uniform)
+        parts, rests = _find_parts(t, u, y, restarts)
+        moving = np.array([[_moving_at_start(t, y[:, i], a, b) and a not in rests
+                            for i in range(m)] for a, b in parts], dtype=bool)
+        moving.flags.writeable = False
+        object.__setattr__(self, "parts", parts)
+        object.__setattr__(self, "moving_start", moving)
+        if rests and not any(n.startswith("the motor rests") for n in self.notes):
+            ts_ = ", ".join(f"{float(t[k]):.3g} s" for k in rests[:4]) + (
+                f" and {len(rests) - 4} more" if len(rests) > 4 else "")
+            object.__setattr__(self, "notes", (*self.notes, (
+                f"the motor rests (every encoder still for >= {REST_S:g} s) before the command "
+                f"changes at {ts_}: each is the start of its own experiment, at rest, with its "
+                "own encoder offset in the fits")))
 
     @classmethod
     def from_sim(cls, res: Any, *, source: str = "simulator") -> IdentData:
@@ -195,6 +215,14 @@ class IdentData:
         return ok
 
     @property
+    def part_index(self) -> np.ndarray:
+        """Per sample, the index of its part in :attr:`parts`."""
+        out = np.zeros(self.n_samples, dtype=int)
+        for j, (a, _) in enumerate(self.parts[1:], 1):
+            out[a:] = j
+        return out
+
+    @property
     def n_samples(self) -> int:
         """Number of samples K."""
         return int(self.time_s.size)
@@ -203,6 +231,57 @@ class IdentData:
     def duration_s(self) -> float:
         """Time from the first to the last sample, s."""
         return float(self.time_s[-1] - self.time_s[0])
+
+
+def _find_parts(t: np.ndarray, u: np.ndarray, y: np.ndarray, restarts: tuple[int, ...]
+                ) -> tuple[tuple[tuple[int, int], ...], tuple[int, ...]]:
+    """The experiments of a log, as index ranges ``[a, b)``, and the starts that follow a rest.
+
+    A part ends at a restart of the time and where the command changes after every encoder
+    has been still (within 1 count) for :data:`REST_S` following motion in the part: the motor
+    rests between two tests, so the next one starts from rest whatever a model carried over.
+    """
+    bounds = set(restarts)
+    rests: list[int] = []
+    seg0 = np.zeros(t.size, dtype=int)
+    for k in restarts:
+        seg0[k:] = k
+    changes = np.flatnonzero(np.any(u[1:] != u[:-1], axis=1)) + 1
+    start = 0
+    for k in (int(k) for k in changes):
+        if k in bounds:
+            start = k
+            continue
+        start = max(start, int(seg0[k]))
+        j = int(np.searchsorted(t, t[k] - REST_S, side="right")) - 1
+        if j < start or t[k] - t[j] < REST_S:
+            continue
+        still = np.ptp(y[j:k + 1], axis=0) <= 1.0
+        moved = np.ptp(y[start:j + 1], axis=0) > _MOVE_DEG if j > start else np.zeros(1, bool)
+        if still.all() and moved.any():
+            bounds.add(k)
+            rests.append(k)
+            start = k
+    edges = [0, *sorted(bounds), t.size]
+    return tuple((a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)), tuple(rests)
+
+
+def _moving_at_start(t: np.ndarray, y: np.ndarray, a: int, b: int) -> bool:
+    """Whether the encoder is moving at sample ``a`` of the part ``[a, b)``: over its first
+    two intervals it moves by ``_MOVE_DEG`` or more and at 30 % or more of the part's top speed
+    (a start from rest creeps: at 1/8 of its speed after one eighth of a time constant)."""
+    if b - a < 4:
+        return False
+    w = a + 2
+    dy = abs(float(y[w] - y[a]))
+    if dy < _MOVE_DEG or t[w] <= t[a]:
+        return False
+    lag = np.searchsorted(t[a:b], t[a:b] - 0.1)
+    idx = np.arange(b - a)
+    span = t[a:b][idx] - t[a:b][lag]
+    ok = span > 0
+    vmax = float(np.max(np.abs(y[a:b][idx[ok]] - y[a:b][lag[ok]]) / span[ok])) if ok.any() else 0.0
+    return dy / float(t[w] - t[a]) >= 0.3 * vmax
 
 
 def _as_float(name: str, a: Any) -> np.ndarray:
@@ -497,17 +576,23 @@ def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str,
         if speed is not None:
             rad = [u == "rad" for _, u, _ in found["speed"]]
             speed = speed * (180.0 / math.pi if all(rad) else 1.0)
+    t, rep_notes = _spread_repeats(t, at)
     restarts, notes = _restarts(t, cmd, at)
     # here, on the file's own time stamps, so a bad one is named by its line and its value
     _check_time(t, at, restarts)
     t = _stitch(t, restarts)
-    return IdentData(t, cmd, ang, tuple(names), source, speed, restarts, notes)
+    return IdentData(t, cmd, ang, tuple(names), source, speed, restarts, rep_notes + notes)
 
 
 def _restarts(t: np.ndarray, cmd: np.ndarray, at: Any) -> tuple[tuple[int, ...], tuple[str, ...]]:
-    """The samples where the time restarts at about 0 and the command changes, and the note.
+    """The samples where the time restarts (a per-step file joined after the previous one) and
+    the notes.
 
-    Any other drop of the time is left for :func:`_check_time` to refuse with its line.
+    A restart is a drop of the time where the command changes, back to within half of the
+    previous part's duration from the log's first time stamp; a first sample later than
+    :data:`_RESTART_NEAR_STEPS` median steps after the clock's start is read too, with a note
+    naming its line (the part's start state is measured, not assumed). Any other drop of the
+    time is left for :func:`_check_time` to refuse with its line.
     """
     dt = np.diff(t)
     back = np.flatnonzero(dt < 0) + 1
@@ -517,17 +602,64 @@ def _restarts(t: np.ndarray, cmd: np.ndarray, at: Any) -> tuple[tuple[int, ...],
     step = float(np.median(fwd)) if fwd.size else 0.0
     near0 = abs(float(t[0])) + _RESTART_NEAR_STEPS * step
     changed = np.any(cmd[1:] != cmd[:-1], axis=1)
-    restarts = [int(k) for k in back if t[k] <= near0 and changed[k - 1]]
+    restarts: list[int] = []
+    late: list[int] = []
+    start = 0
+    for k in (int(k) for k in back):
+        if not changed[k - 1]:
+            continue
+        if t[k] <= near0:
+            restarts.append(k)
+        elif t[k] - t[0] <= 0.5 * (t[k - 1] - t[start]):
+            restarts.append(k)
+            late.append(k)
+        else:
+            continue
+        start = k
     if not restarts:
         return (), ()
     shown = [f"{at(k)}, {float(t[k]):.6g} s after {float(t[k - 1]):.6g} s"
              for k in restarts[:3]]
     more = f"; and {len(restarts) - 3} more" if len(restarts) > 3 else ""
-    note = (f"time restarts at about 0 where the command changes ({'; '.join(shown)}{more}): "
-            f"read as {len(restarts) + 1} segments stitched end to end with a "
-            f"{RESTART_GAP_S:g} s gap, each with its own encoder offset and initial speed in "
-            "the fits")
-    return tuple(restarts), (note,)
+    notes = [f"time restarts where the command changes ({'; '.join(shown)}{more}): read as "
+             f"{len(restarts) + 1} parts stitched end to end with a {RESTART_GAP_S:g} s gap, "
+             "each its own experiment from its own measured state (at rest when it starts at "
+             "rest) with its own encoder offset in the fits"]
+    for k in late:
+        notes.append(f"{at(k)}: the first sample after the restart is late, "
+                     f"{float(t[k] - t[0]):.4g} s after the clock's start "
+                     f"({(t[k] - t[0]) / step:.0f} sample periods; the others start within "
+                     f"{_RESTART_NEAR_STEPS:g}): read as a restart, its part's start state "
+                     "measured from its own samples")
+    return tuple(restarts), tuple(notes)
+
+
+def _spread_repeats(t: np.ndarray, at: Any) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Repeated whole-millisecond stamps (Pybricks ``DataLog`` catching up after an overrun
+    writes two rows within one millisecond) spread evenly over that millisecond in row order,
+    with a note; other repeated stamps are left for :func:`_check_time` to refuse."""
+    ms = t * 1e3  # t in s
+    whole = bool(np.all(np.abs(ms - np.round(ms)) < 1e-6))
+    rep = np.flatnonzero(np.diff(t) == 0) + 1
+    if rep.size == 0 or not whole:
+        return t, ()
+    out = t.copy()
+    one_ms = 1e-3
+    k = 0
+    while k < rep.size:
+        a = int(rep[k]) - 1  # the first row of the run of equal stamps
+        b = a + 1
+        while b < t.size and t[b] == t[a]:
+            b += 1
+        n = b - a
+        out[a:b] = t[a] + one_ms * np.arange(n) / n
+        k = int(np.searchsorted(rep, b))
+    shown = ", ".join(at(int(k)) for k in rep[:3]) + (
+        f" and {rep.size - 3} more" if rep.size > 3 else "")
+    note = (f"{rep.size} repeated time stamps in whole milliseconds ({shown}; a logger catching "
+            "up after an overrun writes two rows in one millisecond): read in the order of the "
+            "rows, each run of equal stamps spread evenly over its millisecond")
+    return out, (note,)
 
 
 def _stitch(t: np.ndarray, restarts: tuple[int, ...]) -> np.ndarray:

@@ -53,7 +53,13 @@ from scipy import optimize
 
 from ev3drive.display import Item, Summary, num
 from ev3drive.encoding import finite_or_none
-from ev3drive.ident.fit import IdentResult, _newey_west_cov, t_quantile_975
+from ev3drive.ident.fit import (
+    IdentResult,
+    _newey_west_cov,
+    part_nuisance,
+    part_response,
+    t_quantile_975,
+)
 from ev3drive.ident.logs import IdentData
 from ev3drive.ident.response import _frozen, _unit_response, fit_percent
 
@@ -73,6 +79,8 @@ _MOVE_DEG = 2.0  # encoder counts (deg) that count as motion, above 1-count jitt
 _MOVE_WINDOW_S = 0.1
 _MIN_REVERSALS = 2
 _BOUND_RTOL = 1e-3
+#: Estimates whose correlation exceeds this in magnitude are not separated by the test.
+CORRELATED = 0.95
 
 
 @dataclass(frozen=True)
@@ -420,6 +428,18 @@ def _stuck_and_saturated(data: IdentData, i: int, segs: list[tuple[int, int]]
 # --------------------------------------------------------------------------------------------
 
 
+def _lstsq(a: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Least squares by the column-scaled normal equations (a few well-scaled columns: far
+    cheaper than an SVD on a busy machine), the SVD where they are singular."""
+    nrm = np.linalg.norm(a, axis=0)
+    nrm[nrm == 0] = 1.0
+    b = a / nrm
+    try:
+        return np.linalg.solve(b.T @ b, b.T @ y) / nrm
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(a, y, rcond=None)[0]
+
+
 class _Hammerstein:
     """Residual over p = [Km per direction, Tm, (delay), (u0 per fitted direction)] with the
     encoder offsets (one per block between left-out segments) profiled out."""
@@ -434,17 +454,7 @@ class _Hammerstein:
         self.dirs = dirs
         self.fit_u0 = fit_u0
         self.fit_delay = fit_delay
-        # a fresh offset after every left-out stretch (the encoder lost count there) and at
-        # every restart of the log's time (per-step files: the encoder was reset in between)
-        new = (~used[:-1] & used[1:]).astype(int)
-        new[[k - 1 for k in data.restarts]] = 1
-        block = np.cumsum(np.concatenate([[0], new]))
-        nb = int(block.max()) + 1
-        self.offsets = np.zeros((self.t.size, nb))
-        self.offsets[np.arange(self.t.size), block] = 1.0
-        # and an initial speed of its own for each segment after a restart (state unknown)
-        seg0 = data.segment_start
-        self.seg_tau = [(seg0 == k, self.t - self.t[k]) for k in data.restarts]
+        self.data, self.i = data, i
 
     def split(self, p: np.ndarray) -> tuple[np.ndarray, float, float, list[float]]:
         nd = len(self.dirs)
@@ -467,24 +477,19 @@ class _Hammerstein:
         return out
 
     def basis(self, tm: float, d: float, u0: list[float]) -> np.ndarray:
-        cols = [_unit_response(self.t, ue, tm, d, self.ts, self.uniform)
-                for ue in self.inputs(u0)]
+        cols = [part_response(self.data, ue, tm, d) for ue in self.inputs(u0)]
         return np.column_stack(cols)
 
     def nuisance(self, tm: float) -> np.ndarray:
-        """The profiled-out columns: encoder offsets, then the restarted segments' free
-        responses (initial speed times Tm (1 - exp(-t/Tm)))."""
-        if not self.seg_tau:
-            return self.offsets
-        free = [np.where(m, tm * -np.expm1(-np.where(m, tau, 0.0) / tm), 0.0)
-                for m, tau in self.seg_tau]
-        return np.column_stack([self.offsets, *free])
+        """The profiled-out columns: each part's own start state (an encoder offset, a fresh
+        one after a stretch left out, and an initial speed where it starts in motion)."""
+        return part_nuisance(self.data, self.i, tm, rows=self.used)[0]
 
     def model(self, p: np.ndarray) -> np.ndarray:
         km, tm, d, u0 = self.split(p)
         s = self.basis(tm, d, u0) @ km
         nui = self.nuisance(tm)
-        off, *_ = np.linalg.lstsq(nui[self.used], (self.y - s)[self.used], rcond=None)
+        off = _lstsq(nui[self.used], (self.y - s)[self.used])
         return s + nui @ off
 
     def residual(self, p: np.ndarray) -> np.ndarray:
@@ -492,7 +497,7 @@ class _Hammerstein:
 
     def profile(self, tm: float, d: float, u0: list[float]) -> tuple[float, np.ndarray]:
         a = np.column_stack([self.basis(tm, d, u0), self.nuisance(tm)])[self.used]
-        coef, *_ = np.linalg.lstsq(a, self.y[self.used], rcond=None)
+        coef = _lstsq(a, self.y[self.used])
         r = a @ coef - self.y[self.used]
         return float(r @ r), coef[:len(self.dirs)]
 
@@ -562,33 +567,71 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
     # the covariance with the offsets' columns too, which the profile hides
     jac = np.column_stack([sol.jac, prob.nuisance(float(p[len(dirs)]))[used]])
     tq = _tq(n, jac.shape[1])
+    dof = max(n - jac.shape[1], 1)
     se = np.full(p.size, math.nan)
+    se_ols = np.full(p.size, math.nan)
+    corr = np.full((p.size, p.size), math.nan)
     try:
-        cov = _newey_west_cov(jac, r, n - jac.shape[1])
-        se = np.sqrt(np.clip(np.diag(cov)[:p.size], 0, None))
+        cov = _newey_west_cov(jac, r, dof)[:p.size, :p.size]
+        se = np.sqrt(np.clip(np.diag(cov), 0, None))
+        ols = np.diag(np.linalg.pinv(jac.T @ jac))[:p.size] * float(r @ r) / dof
+        se_ols = np.sqrt(np.clip(ols, 0, None))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            corr = cov / np.outer(se, se)
     except np.linalg.LinAlgError:  # pragma: no cover - pinv converges for finite input
         pass
-    at_bound = [abs(p[k] - lo[k]) <= _BOUND_RTOL * max(abs(lo[k]), 1e-3) or
-                abs(p[k] - hi[k]) <= _BOUND_RTOL * max(abs(hi[k]), 1e-3)
+    # at a bound: within 0.1 % of the parameter's range from it
+    at_bound = [min(abs(p[k] - lo[k]), abs(p[k] - hi[k])) <= _BOUND_RTOL * (hi[k] - lo[k])
                 for k in range(p.size)]
-
-    def ci(k: int) -> tuple[float, float]:
-        if at_bound[k] or not math.isfinite(se[k]) or se[k] == 0:
-            return (math.nan, math.nan)
-        return (float(p[k] - tq * se[k]), float(p[k] + tq * se[k]))
-
     names = [f"Km{'+' if s > 0 else '-'}" for s in dirs] + ["Tm"] + (
         ["delay"] if fit_delay else []) + [
         f"u0{'+' if s > 0 else '-'}" for s, f in zip(dirs, fit_u0, strict=True) if f]
     units = ["deg/(s %)"] * nd + ["s"] + (["s"] if fit_delay else []) + ["%"] * sum(fit_u0)
+    pairs = _inseparable(names, corr, data, i, segs)
+    cis: dict[int, tuple[float, float]] = {}
+    # profile intervals where a Wald interval cannot mean what it says: a pair the test cannot
+    # separate, a dead time (bounded at 0), a parameter at a bound
+    profiled = sorted(({names.index(a) for a, _, _ in pairs}
+                       | {names.index(b) for _, b, _ in pairs}
+                       | ({nd + 1} if fit_delay else set())) - {
+        k for k in range(p.size) if at_bound[k] and not (fit_delay and k == nd + 1)})
+    cost0 = float(r @ r)
+    for k in profiled:
+        # the Newey-West inflation of the variance scales the threshold, so that the profile
+        # interval of a linear problem is the Wald one
+        ok = math.isfinite(se[k]) and se_ols[k] > 0
+        kappa = max((se[k] / se_ols[k]) ** 2, 1.0) if ok else 1.0
+        step = se[k] if ok and se[k] > 0 else 0.02 * (hi[k] - lo[k])
+        cis[k] = _profile_ci(prob, p, k, lo, hi, cost0, tq ** 2 * cost0 / dof * kappa, step)
+
+    def ci(k: int) -> tuple[float, float]:
+        if k in cis:
+            return cis[k]
+        if at_bound[k] or not math.isfinite(se[k]) or se[k] == 0:
+            return (math.nan, math.nan)
+        return (float(p[k] - tq * se[k]), float(p[k] + tq * se[k]))
+
     notes: list[Flag] = []
     for k, name in enumerate(names):
+        if name == "delay":
+            found, noted = _delay_findings(w, "delay", float(p[k]), ci(k), lo[k], hi[k])
+            flags += found
+            notes += noted
+            continue
         found = _param_flags(w, name, float(p[k]), ci(k), at_bound[k], lo[k], hi[k], units[k])
         if name.startswith("u0"):
             j = dirs.index(1.0 if name.endswith("+") else -1.0)  # the dead zone's direction
             found, noted = _dead_zone_notes(found, ci(j), at_bound[j])
             notes += noted
         flags += found
+    for a_, b_, why in pairs:
+        ka, kb = names.index(a_), names.index(b_)
+        flags.append(Flag(w, f"{a_} with {b_}", "not_separable",
+                          f"{a_} and {b_} are not separable by this test ({why}; correlation "
+                          f"of the estimates {corr[ka, kb]:+.2f}): {a_} = "
+                          f"{_fmt(p[ka], units[ka])} {_ci_u(ci(ka), units[ka])}, {b_} = "
+                          f"{_fmt(p[kb], units[kb])} {_ci_u(ci(kb), units[kb])} (profile "
+                          "intervals); the data trade one for the other"))
     km, tm, d, u0 = prob.split(p)
     yhat = prob.model(p)
     fitp = fit_percent(y[used], yhat[used])
@@ -618,8 +661,6 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
         flags += _segment_flags(w, sf)
     tm_ci = ci(nd)
     d_ci = ci(nd + 1) if fit_delay else (0.0, 0.0)
-    if fit_delay and at_bound[nd + 1] and p[nd + 1] <= lo[nd + 1] + 1e-9:
-        d_ci = (0.0, math.nan)  # no dead time detected: a lower bound, not a flag
     return WheelAnalysis(w, tuple(directions), tm, tm_ci, d, d_ci, fitp,
                          float(np.sqrt(np.mean(r ** 2))), nrev, seg_fits, tuple(flags),
                          _frozen(yhat), _frozen_bool(used), tuple(notes))
@@ -661,10 +702,133 @@ def _dead_zone_notes(found: list[Flag], km_ci: tuple[float, float], km_at_bound:
     return [f for f in found if f not in notes], notes
 
 
+def _fmt(v: float, unit: str) -> str:
+    return f"{1000 * v:.1f} ms" if unit == "s" and abs(v) < 0.5 and v != 0 else f"{v:.4g} {unit}"
+
+
+def _ci_u(ci: tuple[float, float], unit: str) -> str:
+    if not (math.isfinite(ci[0]) and math.isfinite(ci[1])):
+        return "(no interval)"
+    if unit == "s":
+        return f"({1000 * ci[0]:.1f}, {1000 * ci[1]:.1f}) ms"
+    return f"({ci[0]:.4g}, {ci[1]:.4g})"
+
+
+def one_frequency_hz(t: np.ndarray, u: np.ndarray) -> float | None:
+    """The frequency of a command that is one sinusoid (90 % or more of its power, about its
+    mean, within one frequency bin of the strongest), else None: at one frequency the phase lag
+    is one number, which Tm and a dead time share."""
+    uc = np.asarray(u, float) - float(np.mean(u))
+    pw = np.abs(np.fft.rfft(uc)) ** 2
+    if pw.size < 4 or pw[1:].sum() <= 0:
+        return None
+    k = int(np.argmax(pw[1:])) + 1
+    share = float(pw[max(k - 1, 1):k + 2].sum() / pw[1:].sum())
+    return k / float(t[-1] - t[0]) if share >= 0.9 else None
+
+
+def _inseparable(names: list[str], corr: np.ndarray, data: IdentData, i: int,
+                 segs: list[tuple[int, int]]) -> list[tuple[str, str, str]]:
+    """The pairs of estimates this test cannot separate, with the reason: by the kind of test
+    (so every log of that kind is judged alike), then any pair whose estimates correlate by
+    more than :data:`CORRELATED`."""
+    u, t = data.command_pct[:, i], data.time_s
+    out: list[tuple[str, str, str]] = []
+    for name in names:
+        if not name.startswith("u0"):
+            continue
+        sign = 1.0 if name.endswith("+") else -1.0
+        lv = {round(abs(float(u[a])), 6) for a, _ in segs if np.sign(u[a]) == sign}
+        if len(lv) < 2:
+            held = "no command level" if not lv else f"one command level ({min(lv):g} %)"
+            out.append((f"Km{name[2]}", name, f"{held} held >= {MIN_SEGMENT_S:g} s in this "
+                        "direction: the dead zone and the gain are one steady speed per level"))
+    f = one_frequency_hz(t, u)
+    if "delay" in names and f is not None:
+        out.append(("Tm", "delay", f"one frequency, {f:.3g} Hz: its phase lag is one number"))
+    seen = {(a, b) for a, b, _ in out}
+    for a in range(len(names)):
+        for b in range(a + 1, len(names)):
+            c = corr[a, b]
+            if math.isfinite(c) and abs(c) > CORRELATED and (names[a], names[b]) not in seen:
+                out.append((names[a], names[b], "the estimates correlate"))
+    return out
+
+
+def _profile_ci(prob: _Hammerstein, p: np.ndarray, k: int, lo: list[float], hi: list[float],
+                cost0: float, thresh: float, step: float) -> tuple[float, float]:
+    """95 % profile interval of parameter ``k``: the values for which the squared residual,
+    the other parameters re-fitted, rises by at most ``thresh``; an end at a fitter bound is
+    the bound (the data do not close the interval there)."""
+    free = [j for j in range(p.size) if j != k]
+    lo_f = np.array([lo[j] for j in free])
+    hi_f = np.array([hi[j] for j in free])
+
+    def prof(v: float, start: np.ndarray) -> tuple[float, np.ndarray]:
+        x = start.copy()
+        x[k] = v
+
+        def res(z: np.ndarray) -> np.ndarray:
+            x[free] = z
+            return prob.residual(x)
+
+        z0 = np.clip(start[free], lo_f + 1e-9, hi_f - 1e-9)
+        sol = optimize.least_squares(res, z0, bounds=(lo_f, hi_f), x_scale="jac",
+                                     diff_step=1e-4, max_nfev=12)
+        x[free] = sol.x
+        return 2.0 * float(sol.cost), x.copy()
+
+    ends = []
+    for sgn, bound in ((-1.0, lo[k]), (1.0, hi[k])):
+        prev_v, prev_c, start = float(p[k]), cost0, p.copy()
+        h = 1.5 * step
+        end = math.nan
+        for _ in range(10):
+            v = prev_v + sgn * h
+            if (v - bound) * sgn >= 0:
+                v = bound
+            c, x = prof(v, start)
+            if c - cost0 > thresh:
+                a_, b_ = prev_v, v  # crossed between: two bisections, then interpolate
+                ca, cb = prev_c, c
+                for _ in range(2):
+                    m_ = 0.5 * (a_ + b_)
+                    cm, xm = prof(m_, start)
+                    if cm - cost0 > thresh:
+                        b_, cb = m_, cm
+                    else:
+                        a_, ca, start = m_, cm, xm
+                frac = (thresh - (ca - cost0)) / max(cb - ca, 1e-300)
+                end = a_ + min(max(frac, 0.0), 1.0) * (b_ - a_)
+                break
+            if v == bound:
+                end = bound
+                break
+            prev_v, prev_c, start = v, max(c, cost0), x
+            h *= 2.0
+        ends.append(float(end))
+    return ends[0], ends[1]
+
+
+def _delay_findings(w: str, name: str, v: float, ci: tuple[float, float], lo: float,
+                    hi: float) -> tuple[list[Flag], list[Flag]]:
+    """One rule for a dead time: an interval down to 0 is no measurable dead time, at most its
+    upper end (a note); at the upper bound of the fit, a flag."""
+    top = ci[1]
+    if math.isfinite(top) and top >= hi - _BOUND_RTOL * (hi - lo) or v >= hi - _BOUND_RTOL * (
+            hi - lo):
+        return [Flag(w, name, "at_bound", f"{name} = {1000 * v:.1f} ms reaches the fitter's "
+                     f"bound {1000 * hi:g} ms: not estimated")], []
+    if not math.isfinite(ci[0]) or ci[0] <= lo + _BOUND_RTOL * (hi - lo):
+        most = f"at most {1000 * top:.1f} ms" if math.isfinite(top) else "no upper limit"
+        return [], [Flag(w, name, "no_measurable_dead_time",
+                         f"no measurable dead time: {name} = {1000 * v:.1f} ms, its 95 % "
+                         f"profile interval reaches 0 ({most})")]
+    return [], []
+
+
 def _param_flags(w: str, name: str, v: float, ci: tuple[float, float], at_bound: bool,
                  lo: float, hi: float, unit: str) -> list[Flag]:
-    if name == "delay" and at_bound and v <= lo + 1e-9:
-        return []  # no dead time detected: the estimate is 0, which is a value, not a failure
     if at_bound:
         b = lo if abs(v - lo) <= abs(v - hi) else hi
         return [Flag(w, name, "at_bound", f"{name} = {v:.4g} {unit} sits at the fitter's bound "
@@ -672,6 +836,12 @@ def _param_flags(w: str, name: str, v: float, ci: tuple[float, float], at_bound:
     if not (math.isfinite(ci[0]) and math.isfinite(ci[1])):
         return [Flag(w, name, "no_interval", f"{name} = {v:.4g} {unit} has no interval (the "
                      "data do not constrain it)")]
+    if name.startswith("u0") and ci[1] < 0:
+        return [Flag(w, name, "negative_estimate", f"{name} = {v:+.2f} {unit} with 95 % "
+                     f"interval ({ci[0]:+.2f}, {ci[1]:+.2f}): a negative dead zone, a motor "
+                     "that runs faster than its command allows; impossible where the driver "
+                     "passes the duty through (ev3dev), and lms2012's +5 % duty offset "
+                     "explains no more than -5.3 %: not supported")]
     if name.startswith("u0") and ci[0] < 0 < ci[1]:
         return [Flag(w, name, "interval_changes_sign", f"{name} = {v:+.2f} {unit} with 95 % "
                      f"interval ({ci[0]:+.2f}, {ci[1]:+.2f}): changes sign, so the data cannot "
