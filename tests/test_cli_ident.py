@@ -114,9 +114,23 @@ def test_bad_options_exit_2_and_write_nothing(tmp_path: Path, args: list[str],
     assert not out.exists() or not any(out.iterdir())
 
 
+def test_a_repeated_whole_millisecond_stamp_is_read_with_a_note(tmp_path: Path) -> None:
+    # a Pybricks DataLog catching up after an overrun writes two rows in one millisecond
+    lines = _log(tmp_path).read_text().splitlines()
+    head, body = lines[0], [ln.split(", ") for ln in lines[1:]]
+    body[60][0] = body[59][0]
+    p = tmp_path / "catchup.csv"
+    p.write_text("\n".join([head] + [", ".join(r) for r in body]) + "\n")
+    r = run("--log", str(p), "--out", str(tmp_path / "o"), "--json", "--no-figures")
+    assert r.exit_code == 0, r.output
+    assert ("1 repeated time stamps in whole milliseconds (catchup.csv:62; a logger catching up "
+            "after an overrun writes two rows in one millisecond): read in the order of the "
+            "rows") in r.stderr
+
+
 @pytest.mark.parametrize("corrupt,match", [
-    ("nan", "NaN"), ("repeat", "repeated time stamp"), ("back", "backwards"),
-    ("still", "never moves"), ("zero", "command is zero throughout"),
+    ("nan", "NaN"), ("back", "backwards"),
+    ("still", "the motor does not turn"), ("zero", "command is zero throughout"),
 ])
 def test_bad_logs_exit_2_and_write_nothing(tmp_path: Path, corrupt: str, match: str) -> None:
     lines = _log(tmp_path).read_text().splitlines()

@@ -68,13 +68,13 @@ def test_zero_command_is_refused() -> None:
 
 def test_a_constant_command_that_never_moves_the_wheel_is_named() -> None:
     d = _test()
-    with pytest.raises(ParameterError, match="never moves.*command is constant at 30 %"):
+    with pytest.raises(ParameterError, match="the motor does not turn.*command is constant at 30 %"):
         IdentData(d.time_s, np.full(d.n_samples, 30.0), np.zeros_like(d.angle_deg))
 
 
 def test_angle_that_never_moves_is_refused() -> None:
     d = _test()
-    with pytest.raises(ParameterError, match=r"angle_deg\[left\].*never moves"):
+    with pytest.raises(ParameterError, match=r"angle_deg\[left\].*the motor does not turn"):
         IdentData(d.time_s, d.command_pct, np.zeros_like(d.angle_deg))
 
 

@@ -73,24 +73,23 @@ def test_step_without_a_command_column_in_ms() -> None:
 
 
 def test_sine_log_fits_per_direction_and_flags_what_one_frequency_cannot_tell() -> None:
-    # refused before as "0 level changes". One frequency cannot split phase lag between Tm and
-    # a dead time: both intervals include zero, and say so
+    # one frequency cannot split the phase lag between Tm and a dead time, and a sine holds no
+    # command level, so the dead zones cannot be told from the gains: each pair is flagged as
+    # not separable by this test, with its profile intervals, whatever the intervals look like
     a = analyse_log(read_log(DATA / "ev3dev_sine_1pi.txt"))
     w = a.wheels[0]
     assert [round(d.km, 3) for d in w.directions] == [8.548, 8.196]
     assert w.n_reversals == 10 and round(w.fit_pct, 1) == 99.1
-    assert _reasons(a) == [("Tm", "interval_includes_zero"), ("delay", "interval_includes_zero")]
-    assert "FLAG motor Tm: Tm = 0.001016 s with 95 % interval (-0.09882, 0.1009)" in a.text()
-    # both dead zones are consistent with none while both Km are supported: notes, not flags
+    assert _reasons(a) == [("Tm", "at_bound"), ("Km+ with u0+", "not_separable"),
+                           ("Km- with u0-", "not_separable"), ("Tm with delay", "not_separable")]
+    assert "Tm and delay are not separable by this test (one frequency, 0.5 Hz" in a.text()
+    # both dead zones are consistent with none while both Km are supported: notes
     assert [(n.subject, n.reason) for n in a.notes] == [("u0+", "interval_changes_sign"),
                                                         ("u0-", "interval_changes_sign")]
-    # without the dead time, Tm is supported and nothing is flagged
+    # without the dead time Tm is pinned; the dead zones stay not separable from the gains
     b = analyse_log(read_log(DATA / "ev3dev_sine_1pi.txt"), fit_delay=False)
     assert round(b.wheels[0].tm_s, 3) == 0.060 and b.wheels[0].tm_ci95_s[0] > 0.059
-    assert _reasons(b) == [] and b.supported
-    assert ("NOTE motor u0+: u0+ = +0.88 % with 95 % interval (-0.12, +1.88): changes sign, so "
-            "the data cannot tell friction from the firmware offset (consistent with no dead "
-            "zone)") in b.text()
+    assert _reasons(b) == [("Km+ with u0+", "not_separable"), ("Km- with u0-", "not_separable")]
 
 
 # --- known motors -----------------------------------------------------------------------------
@@ -167,7 +166,8 @@ def test_too_few_reversals_is_a_note_not_a_flag() -> None:
     assert [(n.subject, n.reason) for n in a.notes] == [("reversals", "too_few_reversals")]
     assert a.notes[0].message.startswith("1 reversal of the command (need >= 2)")
     w = a.wheels[0]
-    assert (round(w.direction("+").km, 2), round(w.direction("-").km, 2)) == (8.0, 7.0)
+    assert w.direction("+").km == pytest.approx(8.0, rel=1e-3)
+    assert w.direction("-").km == pytest.approx(7.0, rel=1e-3)
 
 
 # --- the command line -------------------------------------------------------------------------
@@ -181,7 +181,7 @@ def test_cli_strict_exits_1_on_a_flag_and_writes_the_flags(tmp_path: Path) -> No
     doc = json.loads(r.stdout)
     assert doc["supported"] is False
     assert [f["reason"] for f in doc["flags"]] == [
-        "interval_includes_zero", "interval_includes_zero"]
+        "at_bound", "not_separable", "not_separable", "not_separable"]
     assert [(n["subject"], n["reason"]) for n in doc["notes"]] == [
         ("u0+", "interval_changes_sign"), ("u0-", "interval_changes_sign")]
     assert json.loads((out / "identify.json").read_text())["flags"] == doc["flags"]
@@ -225,9 +225,6 @@ def test_a_dead_zone_through_zero_stays_a_flag_when_its_km_is_not_supported() ->
 @pytest.mark.parametrize("args", [
     ["--log", str(DATA / "ev3dev_step_m50.txt")],
     ["--log", str(DATA / "ev3dev_step_p40_ms.txt"), "--command", "40"],
-    # one frequency cannot split Tm from a dead time, so without one; the dead zones, consistent
-    # with none, are notes
-    ["--log", str(DATA / "ev3dev_sine_1pi.txt"), "--delay", "none"],
 ])
 def test_cli_strict_passes_the_good_real_logs(tmp_path: Path, args: list[str]) -> None:
     r = runner.invoke(app, ["identify", *args, "--strict", "--out", str(tmp_path / "o")])
@@ -260,7 +257,8 @@ def _fast_log(path: Path) -> Path:
 
 @pytest.mark.parametrize(("make", "message"), [
     (lambda p: DATA / "ev3dev_sine_1pi.txt",
-     "- FLAG motor Tm: Tm = 0.001016 s with 95 % interval (-0.09882, 0.1009): includes zero"),
+     "- FLAG motor Tm with delay: Tm and delay are not separable by this test (one frequency, "
+     "0.5 Hz: its phase lag is one number"),
     (_stuck_log, "- FLAG motor segment 3: encoder stuck at 128 deg for 1.00 s at 10 % while "
                      "the speed column reads 29 deg/s (mean): segment left out of the fit"),
     (_fast_log, "- FLAG motor Tm: Tm = 0.001 s sits at the fitter's bound 0.001 s: not "

@@ -97,9 +97,11 @@ def test_simulated_per_step_files_are_stitched_with_a_gap_and_a_note(
     d = read_log(_write_restarting(tmp_path / "steps.csv", sim_runs))
     assert d.restarts == (301, 602) and d.n_samples == 903
     assert d.notes == (
-        "time restarts at about 0 where the command changes (steps.csv:303, 0 s after 1.5 s; "
-        "steps.csv:604, 0 s after 1.5 s): read as 3 segments stitched end to end with a 1 s "
-        "gap, each with its own encoder offset and initial speed in the fits",)
+        "time restarts where the command changes (steps.csv:303, 0 s after 1.5 s; "
+        "steps.csv:604, 0 s after 1.5 s): read as 3 parts stitched end to end with a 1 s gap, "
+        "each its own experiment from its own measured state (at rest when it starts at rest) "
+        "with its own encoder offset in the fits",)
+    assert d.parts == ((0, 301), (301, 602), (602, 903)) and not d.moving_start.any()
     # each segment keeps its own steps; the gap is RESTART_GAP_S and no sample step
     assert np.array_equal(d.time_s[:301], sim_runs[0].time_s)
     assert d.time_s[301] - d.time_s[300] == pytest.approx(RESTART_GAP_S, abs=1e-12)
@@ -123,25 +125,38 @@ def test_each_segment_of_a_stitched_log_fits_as_its_own_run(
         assert np.allclose(got, want, rtol=1e-9, atol=0)
     # together the three levels separate the dead zone from Km, which no run alone can
     w = whole.wheel("left")
-    assert [round(x.km, 3) for x in w.directions] == [8.330, 7.435]
-    assert [round(x.u0_pct, 1) for x in w.directions] == [5.5, 1.5]
+    assert [round(x.km, 3) for x in w.directions] == [8.268, 7.645]
+    assert [round(x.u0_pct, 1) for x in w.directions] == [5.3, 1.4]
     assert all(not x.u0_fitted for a in alone for x in a.wheels[0].directions)
     assert w.direction("+").breakaway_starts == 3  # every file starts from rest
-    assert round(w.tm_s, 4) == 0.0996 and round(w.fit_pct, 1) == 99.4
+    assert round(w.tm_s, 4) == 0.1057 and round(w.fit_pct, 1) == 99.2
     assert whole.flags == ()
+    # each part starts from rest on its own: no state crosses the stitched gap, so its length
+    # changes nothing
+    import ev3drive.ident.logs as logs
+
+    gap = logs.RESTART_GAP_S
+    try:
+        logs.RESTART_GAP_S = 7.0
+        w7 = analyse_log(read_log(_write_restarting(tmp_path / "s7.csv", sim_runs)),
+                         fit_delay=False).wheel("left")
+    finally:
+        logs.RESTART_GAP_S = gap
+    assert [x.km for x in w7.directions] == pytest.approx([x.km for x in w.directions],
+                                                          rel=1e-6)
+    assert w7.tm_s == pytest.approx(w.tm_s, rel=1e-6)
 
 
 def test_stitched_real_step_files_give_the_single_files_gains(tmp_path: Path) -> None:
     d = read_log(_real_steps(tmp_path / "steps.txt"))
     assert d.restarts == (967,)
-    assert d.notes[0].startswith("time restarts at about 0 where the command changes "
-                                 "(steps.txt:969, 0.0133789 s after 5.00115 s): read as 2 "
-                                 "segments")
+    assert d.notes[0].startswith("time restarts where the command changes (steps.txt:969, "
+                                 "0.0133789 s after 5.00115 s): read as 2 parts")
     w = analyse_log(d).wheels[0]
     # alone (tests/test_real_logs.py): Km- 8.019 at -50 %, Km+ 7.731 at +40 %
-    assert round(w.direction("-").km, 3) == 8.019 and round(w.direction("+").km, 3) == 7.726
+    assert round(w.direction("-").km, 3) == 8.019 and round(w.direction("+").km, 3) == 7.730
     assert w.direction("+").breakaway_starts == 1  # the second file starts from rest too
-    assert round(w.tm_s, 4) == 0.0620 and round(w.fit_pct, 1) == 99.9
+    assert round(w.tm_s, 4) == 0.0626 and round(w.fit_pct, 1) == 99.9
     lin = identify(d).wheels[0]
     assert round(lin.km, 3) == 8.020 and round(lin.fit_pct, 1) == 99.8
 
@@ -152,8 +167,8 @@ def test_a_real_log_with_its_clock_reset_while_running(tmp_path: Path) -> None:
     assert d.restarts == tuple(cuts) and len(d.restarts) == 4
     w = analyse_log(d, fit_delay=False).wheels[0]
     # each later segment starts in motion: its own initial speed absorbs that
-    assert [round(x.km, 3) for x in w.directions] == [9.007, 8.042]
-    assert round(w.tm_s, 4) == 0.0646 and round(w.fit_pct, 1) == 99.4
+    assert [round(x.km, 3) for x in w.directions] == [9.022, 8.044]
+    assert round(w.tm_s, 4) == 0.0647 and round(w.fit_pct, 1) == 99.4
 
 
 # --- what stays an error ----------------------------------------------------------------------
@@ -201,13 +216,28 @@ def test_a_drop_to_zero_without_a_command_change_is_not_a_restart(tmp_path: Path
                               "(not monotonic)")
 
 
-def test_a_drop_that_is_not_back_to_zero_is_not_a_restart(tmp_path: Path) -> None:
+def test_a_restart_with_a_late_first_sample_is_read_with_its_own_note(tmp_path: Path) -> None:
     lines = _lines()
     lines[31:] = [f"{0.10 + 0.01 * k:.2f},-30,{-2 * k}" for k in range(30)]
     (tmp_path / "log.csv").write_text("\n".join(lines) + "\n")
+    d = read_log(tmp_path / "log.csv")
+    assert d.restarts == (30,)
+    assert d.notes[1] == ("log.csv:32: the first sample after the restart is late, 0.1 s after "
+                          "the clock's start (10 sample periods; the others start within 5): "
+                          "read as a restart, its part's start state measured from its own "
+                          "samples")
+    # the angle runs at 2 deg a sample from each part's first sample: both parts start in
+    # motion, so each gets its own initial speed
+    assert d.moving_start.tolist() == [[True], [True]]
+
+
+def test_a_drop_past_half_the_part_is_time_going_back(tmp_path: Path) -> None:
+    lines = _lines()
+    lines[31:] = [f"{0.20 + 0.01 * k:.2f},-30,{-2 * k}" for k in range(30)]
+    (tmp_path / "log.csv").write_text("\n".join(lines) + "\n")
     with pytest.raises(ParameterError) as exc:
         read_log(tmp_path / "log.csv")
-    assert str(exc.value) == ("time_s = 'log.csv:32: 0.1 after 0.29': time stamps go backwards "
+    assert str(exc.value) == ("time_s = 'log.csv:32: 0.2 after 0.29': time stamps go backwards "
                               "(not monotonic)")
 
 
@@ -218,10 +248,10 @@ def test_cli_identify_prints_the_stitching_note(tmp_path: Path) -> None:
     r = runner.invoke(app, ["identify", "--log", str(_real_steps(tmp_path / "steps.txt")),
                             "--json", "--out", str(tmp_path / "o")])
     assert r.exit_code == 0, r.output
-    assert "time restarts at about 0 where the command changes (steps.txt:969" in r.stderr
+    assert "time restarts where the command changes (steps.txt:969" in r.stderr
     doc = json.loads(r.stdout)
     assert doc["data"]["restarts"] == [967]
-    assert doc["data"]["notes"][0].startswith("time restarts at about 0")
+    assert doc["data"]["notes"][0].startswith("time restarts where the command changes")
 
 
 def test_verify_replays_a_restarting_log_without_the_stitching_gap(tmp_path: Path) -> None:

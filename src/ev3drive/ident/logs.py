@@ -63,6 +63,8 @@ LOG_LAYOUTS = ("pybricks", "csv")
 #: Plausible gains of an EV3 motor in deg/(s %); outside them the units must be wrong.
 _KM_PLAUSIBLE = (0.3, 100.0)
 _MIN_TRAVEL_DEG = 5.0
+#: Commands up to this |u|, %, may not turn an EV3 motor from rest (its dead zone).
+_DEAD_ZONE_PCT = 10.0
 _UNIFORM_RTOL = 1e-3
 #: Gap, s, put between the segments of a log whose time restarts at every level: longer than
 #: any dead time fitted (0.2 s) and than the 0.1 s motion window of the breakaway search, so no
@@ -327,27 +329,65 @@ def _check_time(t: np.ndarray, at: Any = _at_index, restarts: tuple[int, ...] = 
 
 
 def _check_channel(t: np.ndarray, u: np.ndarray, y: np.ndarray, wheel: str,
-                   restarts: tuple[int, ...] = ()) -> None:
+                   restarts: tuple[int, ...] = (), at: Any = _at_index,
+                   column: str | None = None) -> None:
+    """Refuse a channel that cannot be identified, naming the real cause (``at(k)`` names
+    sample ``k``, ``column`` the angle's column in the file)."""
+    name = column or f"angle_deg[{wheel}]"
     span = float(u.max() - u.min())
     if span == 0.0 and u[0] == 0.0:
         raise ParameterError(f"command_pct[{wheel}]", 0.0,
                              "command is zero throughout: nothing to identify from")
     travel = float(y.max() - y.min())
+    umax = float(np.max(np.abs(u)))
     if travel < _MIN_TRAVEL_DEG:
-        # a constant command is named: a step too short or too weak to move the wheel
-        how = f" while the command is constant at {u[0]:g} %" if span == 0.0 else ""
-        raise ParameterError(f"angle_deg[{wheel}]", f"range {travel:g}",
-                             f"angle never moves (< {_MIN_TRAVEL_DEG:g} deg){how}: is it the "
-                             "encoder angle in degrees?")
+        if umax <= _DEAD_ZONE_PCT:
+            raise ParameterError(name, f"range {travel:g}", (
+                f"the command never leaves the dead zone: |u| <= {umax:g} % and the angle moves "
+                f"{travel:g} deg (< {_MIN_TRAVEL_DEG:g} deg); an EV3 motor needs about "
+                f"{_DEAD_ZONE_PCT:g} % to turn: test at higher commands"))
+        k = int(np.argmax(np.abs(u) >= 0.5 * umax))
+        how = (f"is constant at {u[0]:g} %" if span == 0.0 else
+               f"reaches {umax:g} % (from {at(k)})")
+        raise ParameterError(name, f"range {travel:g}", (
+            f"the motor does not turn: the angle stays within {travel:g} deg while the command "
+            f"{how}: a blocked motor, or not this motor's encoder"))
     km = rough_gain(t, u, y, restarts)
     if km < 0:
-        raise ParameterError(f"angle_deg[{wheel}]", f"gain {km:.3g} deg/(s %)",
+        raise ParameterError(name, f"gain {km:.3g} deg/(s %)",
                              "angle falls for a positive command: encoder polarity reversed?")
     if not _KM_PLAUSIBLE[0] <= km <= _KM_PLAUSIBLE[1]:
+        stall = _stall(t, u, y)
+        if stall is not None:
+            a, b = stall
+            raise ParameterError(name, f"gain {km:.3g} deg/(s %)", (
+                f"the motor stalls: the angle holds at {y[a]:g} deg from {at(a)} to {at(b)} "
+                f"({t[b] - t[a]:.2f} s) while the command is {u[a]:g} %: a blocked motor, "
+                "nothing to identify there"))
         raise ParameterError(
-            f"angle_deg[{wheel}]", f"gain {km:.3g} deg/(s %)",
+            name, f"gain {km:.3g} deg/(s %)",
             f"implausible units: an EV3 motor gives {_KM_PLAUSIBLE[0]:g}-{_KM_PLAUSIBLE[1]:g} "
             "deg/(s %); check angle in degrees, command in percent, time in s or ms")
+
+
+def _stall(t: np.ndarray, u: np.ndarray, y: np.ndarray) -> tuple[int, int] | None:
+    """The longest stretch (first and last sample) with |command| above the dead zone and the
+    angle within 2 counts, if it covers a third of the log or more: a blocked motor."""
+    best: tuple[int, int] | None = None
+    a = 0
+    while a < t.size:
+        if abs(u[a]) <= _DEAD_ZONE_PCT:
+            a += 1
+            continue
+        b = a
+        while b + 1 < t.size and abs(u[b + 1]) > _DEAD_ZONE_PCT and abs(y[b + 1] - y[a]) <= 2.0:
+            b += 1
+        if best is None or t[b] - t[a] > t[best[1]] - t[best[0]]:
+            best = (a, b)
+        a = b + 1
+    if best is not None and t[best[1]] - t[best[0]] >= (t[-1] - t[0]) / 3:
+        return best
+    return None
 
 
 def rough_gain(t: np.ndarray, u: np.ndarray, y: np.ndarray, restarts: tuple[int, ...] = ()
@@ -532,8 +572,10 @@ def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str,
         found["command"].append((None, None, arr.shape[1] - 1))
     for role in ("time", "command", "angle"):
         if not found[role]:
+            hint = ("; a log of one duty level per file has none: give its level with "
+                    "--command (read_log(..., command=...))" if role == "command" else "")
             raise ParameterError("log", header, f"no {role} column (named e.g. "
-                                 f"{sorted(_ROLES[role])[:4]})")
+                                 f"{sorted(_ROLES[role])[:4]}){hint}")
     if len(found["time"]) > 1:
         raise ParameterError("log", header, "more than one time column")
     _, tunit, tj = found["time"][0]
@@ -576,11 +618,13 @@ def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str,
         if speed is not None:
             rad = [u == "rad" for _, u, _ in found["speed"]]
             speed = speed * (180.0 / math.pi if all(rad) else 1.0)
-    t, rep_notes = _spread_repeats(t, at)
+    t, rep_notes = _spread_repeats(t, at) if tunit == "ms" else (t, ())
     restarts, notes = _restarts(t, cmd, at)
     # here, on the file's own time stamps, so a bad one is named by its line and its value
     _check_time(t, at, restarts)
     t = _stitch(t, restarts)
+    for i, (_, _, j) in enumerate(angles):  # the channels too, naming lines and columns
+        _check_channel(t, cmd[:, i], ang[:, i], names[i], restarts, at, header[j])
     return IdentData(t, cmd, ang, tuple(names), source, speed, restarts, rep_notes + notes)
 
 
@@ -635,9 +679,10 @@ def _restarts(t: np.ndarray, cmd: np.ndarray, at: Any) -> tuple[tuple[int, ...],
 
 
 def _spread_repeats(t: np.ndarray, at: Any) -> tuple[np.ndarray, tuple[str, ...]]:
-    """Repeated whole-millisecond stamps (Pybricks ``DataLog`` catching up after an overrun
-    writes two rows within one millisecond) spread evenly over that millisecond in row order,
-    with a note; other repeated stamps are left for :func:`_check_time` to refuse."""
+    """Repeated whole-millisecond stamps of a time column in ms (Pybricks ``DataLog`` with a
+    ``StopWatch``, catching up after an overrun, writes two rows within one millisecond) spread
+    evenly over that millisecond in row order, with a note; other repeated stamps are left for
+    :func:`_check_time` to refuse."""
     ms = t * 1e3  # t in s
     whole = bool(np.all(np.abs(ms - np.round(ms)) < 1e-6))
     rep = np.flatnonzero(np.diff(t) == 0) + 1

@@ -61,7 +61,7 @@ from ev3drive.ident.fit import (
     t_quantile_975,
 )
 from ev3drive.ident.logs import IdentData
-from ev3drive.ident.response import _frozen, _unit_response, fit_percent
+from ev3drive.ident.response import _frozen, fit_percent
 
 __all__ = ["Flag", "SegmentFit", "DirectionFit", "WheelAnalysis", "LogAnalysis", "analyse_log",
            "linear_fit_flags", "MIN_SEGMENT_S", "TM_BOUNDS_S", "U0_BOUNDS_PCT", "STUCK_SPEED_DEG_S"]
@@ -79,8 +79,9 @@ _MOVE_DEG = 2.0  # encoder counts (deg) that count as motion, above 1-count jitt
 _MOVE_WINDOW_S = 0.1
 _MIN_REVERSALS = 2
 _BOUND_RTOL = 1e-3
-#: Estimates whose correlation exceeds this in magnitude are not separated by the test.
-CORRELATED = 0.95
+#: Estimates whose correlation exceeds this in magnitude are not separated by the test (a
+#: good step test correlates Tm with the dead time by -0.97 and still pins both to 1 %).
+CORRELATED = 0.99
 
 
 @dataclass(frozen=True)
@@ -410,8 +411,14 @@ def _stuck_and_saturated(data: IdentData, i: int, segs: list[tuple[int, int]]
                                   f"at {u[a]:g} % while the speed column reads {vmed:.0f} deg/s "
                                   "(mean): segment left out of the fit"))
         vmax = float(np.max(np.abs(v)))
-        at_max = int(np.count_nonzero(np.abs(v) == vmax))
-        if vmax > 0 and at_max >= max(5, 0.05 * t.size):
+        top = np.abs(v) == vmax
+        # held at a limit: the encoder's own speed runs past the reading there; a steady speed
+        # that repeats in integer readings matches the encoder's and is no saturation
+        enc = np.abs(np.gradient(y, t))
+        past = top & used & (enc > 1.1 * vmax + 10.0)
+        at_max = int(np.count_nonzero(top))
+        if vmax > 0 and at_max >= max(5, 0.05 * t.size) and \
+                np.count_nonzero(past) >= 0.5 * np.count_nonzero(top & used):
             flags.append(Flag(w, "speed sensor", "saturated_sensor",
                               f"the speed column sits at its extreme {vmax:g} deg/s in "
                               f"{at_max} of {t.size} samples: saturated, not a measurement"))
