@@ -68,7 +68,8 @@ def test_zero_command_is_refused() -> None:
 
 def test_a_constant_command_that_never_moves_the_wheel_is_named() -> None:
     d = _test()
-    with pytest.raises(ParameterError, match="the motor does not turn.*command is constant at 30 %"):
+    with pytest.raises(ParameterError,
+                       match="the motor does not turn.*command is constant at 30 %"):
         IdentData(d.time_s, np.full(d.n_samples, 30.0), np.zeros_like(d.angle_deg))
 
 

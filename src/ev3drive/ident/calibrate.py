@@ -177,11 +177,23 @@ def simulate_log(robot: RobotParams, data: IdentData, wheel: int = 0) -> np.ndar
     Encoders unquantised (the fit compares with the integer encoder directly).
     """
     free = free_motor_robot(robot)
-    # substeps 8: the RK4 guard judges the gear contact at the replay's H_MAX_S = Ts / 8
-    p = pack_params(SimConfig(robot=free, substeps=8))
-    t = np.ascontiguousarray(data.time_s - data.time_s[0])
-    u = np.ascontiguousarray(np.column_stack([data.command_pct[:, wheel]] * 2))
-    return replay_commands(p, t, u, H_MAX_S)[:, 0]
+    # the RK4 sub-step: H_MAX_S, or shorter where the candidate motor's gear contact (or its
+    # L/R) is stiffer: a limit the fit runs into is the fit's to meet, never the user's
+    from ev3drive.sim.config import gear_modes
+
+    ts = SimConfig().lab.ts_s
+    tau_e = min(m.inductance_h / m.resistance_ohm for m in (free.left, free.right))
+    h = min([H_MAX_S, 2.0 * tau_e] + [m.h_limit_s for m in gear_modes(free)])
+    substeps = max(8, math.ceil(ts / h * (1 + 1e-9)))
+    p = pack_params(SimConfig(robot=free, substeps=substeps))
+    out = np.empty(data.n_samples)
+    u_all = data.command_pct[:, wheel]
+    # each part of the log is its own experiment from rest (a restart, a rest between tests)
+    for a, b in data.parts:
+        t = np.ascontiguousarray(data.time_s[a:b] - data.time_s[a])
+        u = np.ascontiguousarray(np.column_stack([u_all[a:b]] * 2))
+        out[a:b] = replay_commands(p, t, u, ts / substeps)[:, 0]
+    return out
 
 
 def _with(robot: RobotParams, values: dict[str, float]) -> RobotParams:
@@ -224,7 +236,9 @@ def calibrate_log(data: IdentData, robot: RobotParams, *, wheel: int = 0,
     """
     if not 0 <= wheel < data.angle_deg.shape[1]:
         raise ParameterError("wheel", wheel, f"the log has {data.angle_deg.shape[1]} column(s)")
-    y = data.angle_deg[:, wheel] - data.angle_deg[0, wheel]
+    # each part's angle from its own first sample (its own encoder offset)
+    y0 = np.asarray(data.angle_deg[:, wheel])[[a for a, _ in data.parts]]
+    y = data.angle_deg[:, wheel] - np.repeat(y0, [b - a for a, b in data.parts])
     u = data.command_pct[:, wheel]
     both = bool(np.any(u > 0) and np.any(u < 0))
     # one command level per direction cannot separate the friction from the driver's offset
