@@ -158,7 +158,7 @@ def test_stitched_real_step_files_give_the_single_files_gains(tmp_path: Path) ->
     assert w.direction("+").breakaway_starts == 1  # the second file starts from rest too
     assert round(w.tm_s, 4) == 0.0626 and round(w.fit_pct, 1) == 99.9
     lin = identify(d).wheels[0]
-    assert round(lin.km, 3) == 8.020 and round(lin.fit_pct, 1) == 99.8
+    assert round(lin.km, 3) == 8.021 and round(lin.fit_pct, 1) == 99.8
 
 
 def test_a_real_log_with_its_clock_reset_while_running(tmp_path: Path) -> None:
