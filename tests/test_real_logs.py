@@ -130,7 +130,8 @@ def test_stuck_encoder_with_moving_speed_column_is_left_out() -> None:
     assert _reasons(res) == [("segment 3", "stuck_encoder")]
     assert res.flags[0].message == (
         "encoder stuck at 128 deg for 1.00 s at 10 % while the speed column reads 29 deg/s "
-        "(mean): segment left out of the fit")
+        "(mean): its 200 samples are left out of every fit, the dead zone, the mismatch "
+        "account and the figures")
     assert w.segments[3].excluded and int(np.count_nonzero(~w.used)) == b - a
     assert round(w.direction("+").km, 2) == 8.0  # the stuck stretch did not bias the gain
 
@@ -260,7 +261,8 @@ def _fast_log(path: Path) -> Path:
      "- FLAG motor Tm with delay: Tm and delay are not separable by this test (one frequency, "
      "0.5 Hz: its phase lag is one number"),
     (_stuck_log, "- FLAG motor segment 3: encoder stuck at 128 deg for 1.00 s at 10 % while "
-                     "the speed column reads 29 deg/s (mean): segment left out of the fit"),
+                     "the speed column reads 29 deg/s (mean): its 200 samples are left out of "
+                     "every fit, the dead zone, the mismatch account and the figures"),
     (_fast_log, "- FLAG motor Tm: Tm = 0.001 s sits at the fitter's bound 0.001 s: not "
                     "estimated, no interval"),
 ])

@@ -55,7 +55,8 @@ from ev3drive.model.params import RobotParams
 from ev3drive.sim.config import SimConfig, pack_params
 from ev3drive.sim.replay import replay_commands
 
-__all__ = ["CORRELATED", "CalibratedParameter", "Calibration", "calibrate_log", "simulate_log"]
+__all__ = ["CORRELATED", "CalibratedParameter", "Calibration", "calibrate_log", "replay_residual",
+           "simulate_log"]
 
 #: Estimates whose correlation exceeds this in magnitude are reported as not separated.
 CORRELATED = 0.95
@@ -196,6 +197,29 @@ def simulate_log(robot: RobotParams, data: IdentData, wheel: int = 0) -> np.ndar
     return out
 
 
+def replay_residual(sim: np.ndarray, data: IdentData, wheel: int = 0) -> np.ndarray:
+    """Replayed minus measured angle, shape (K,), ``nan`` where a stretch is left out
+    (:attr:`IdentData.kept`).
+
+    ``sim`` is :func:`simulate_log`'s angle (each part from 0 at its first sample); each part's
+    measured angle counts from its own first sample, and after a stretch left out (a stuck
+    encoder missed counts) from a fresh offset, the mean that aligns the block with ``sim``.
+    """
+    y = np.asarray(data.angle_deg[:, wheel], dtype=float)
+    kept = np.asarray(data.kept[:, wheel])
+    out = np.full(y.size, math.nan)
+    for a, b in data.parts:
+        new = np.concatenate([[True], ~kept[a:b - 1] & kept[a + 1:b]])
+        block = np.cumsum(new) - 1
+        for blk in range(int(block.max()) + 1):
+            idx = a + np.flatnonzero((block == blk) & kept[a:b])
+            if idx.size == 0:
+                continue
+            off = y[a] if blk == 0 and kept[a] else float(np.mean(y[idx] - sim[idx]))
+            out[idx] = sim[idx] - (y[idx] - off)
+    return out
+
+
 def _with(robot: RobotParams, values: dict[str, float]) -> RobotParams:
     motor = {k: v for k, v in values.items() if k != "pwm_offset_pct"}
     left = dataclasses.replace(robot.left, **motor)
@@ -236,9 +260,9 @@ def calibrate_log(data: IdentData, robot: RobotParams, *, wheel: int = 0,
     """
     if not 0 <= wheel < data.angle_deg.shape[1]:
         raise ParameterError("wheel", wheel, f"the log has {data.angle_deg.shape[1]} column(s)")
-    # each part's angle from its own first sample (its own encoder offset)
-    y0 = np.asarray(data.angle_deg[:, wheel])[[a for a, _ in data.parts]]
-    y = data.angle_deg[:, wheel] - np.repeat(y0, [b - a for a, b in data.parts])
+    # each part's angle from its own first sample (its own encoder offset); a stretch left
+    # out (a stuck encoder) is no data here either
+    kept = np.asarray(data.kept[:, wheel])
     u = data.command_pct[:, wheel]
     both = bool(np.any(u > 0) and np.any(u < 0))
     # one command level per direction cannot separate the friction from the driver's offset
@@ -288,12 +312,16 @@ def calibrate_log(data: IdentData, robot: RobotParams, *, wheel: int = 0,
         return vals
 
     def residual(x: np.ndarray) -> np.ndarray:
-        return simulate_log(_with(robot, decode(x)), data, wheel) - y
+        return replay_residual(simulate_log(_with(robot, decode(x)), data, wheel), data,
+                               wheel)[kept]
 
     lo = np.array([spec[n][2][0] for n in names])
     hi = np.array([spec[n][2][1] for n in names])
     x0 = np.clip(encode(start_robot), lo + 1e-9, hi - 1e-9)
-    before = simulate_log(robot, data, wheel) - y
+    sim_full = simulate_log(robot, data, wheel)
+    sim0 = sim_full[kept]
+    before = replay_residual(sim_full, data, wheel)[kept]
+    y_before = sim0 - before  # the measured angle, aligned as the replay has it
     sol = optimize.least_squares(residual, x0, bounds=(lo, hi), x_scale="jac",
                                  diff_step=1e-4, max_nfev=400)
     r = sol.fun
@@ -304,6 +332,7 @@ def calibrate_log(data: IdentData, robot: RobotParams, *, wheel: int = 0,
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = np.clip(cov / np.outer(sd, sd), -1.0, 1.0)
     est = decode(sol.x)
+    y_after = simulate_log(_with(robot, est), data, wheel)[kept] - r
     params = []
     for i, n in enumerate(names):
         how = spec[n][1]
@@ -322,7 +351,8 @@ def calibrate_log(data: IdentData, robot: RobotParams, *, wheel: int = 0,
                   if np.isfinite(corr[i, j]) and abs(corr[i, j]) > CORRELATED)
     return Calibration(
         robot=_with(robot, est), parameters=tuple(params),
-        fit_before_pct=fit_percent(y, before + y), fit_after_pct=fit_percent(y, r + y),
+        fit_before_pct=fit_percent(y_before, sim0), fit_after_pct=fit_percent(y_after,
+                                                                              r + y_after),
         rms_before_deg=float(np.sqrt(np.mean(before ** 2))),
         rms_after_deg=float(np.sqrt(np.mean(r ** 2))), correlated=pairs, held=held,
         source=data.source, preset=preset)

@@ -106,7 +106,7 @@ class CompareResult(Summary, PlotMixin):
         return {"km": self.km, "tm_s": self.tm_s, "delay_s": self.delay_s,
                 "fit_pct": dict(zip(self.wheels, self.fit_pct, strict=True)),
                 "worst_fit_pct": min(self.fit_pct),
-                "rms_residual_deg": {w: float(np.sqrt(np.mean(self.residual_deg[:, i] ** 2)))
+                "rms_residual_deg": {w: float(np.sqrt(np.nanmean(self.residual_deg[:, i] ** 2)))
                                      for i, w in enumerate(self.wheels)}}
 
 
@@ -261,7 +261,9 @@ class IdentResult(Summary, PlotMixin):
         return {
             "data": {"source": d.source, "n_samples": d.n_samples, "ts_s": d.ts_s,
                      "duration_s": d.duration_s, "uniform_sampling": d.uniform,
-                     "restarts": list(d.restarts), "notes": list(d.notes)},
+                     "restarts": list(d.restarts), "notes": list(d.notes),
+                     "left_out": [lo.to_dict() for lo in d.left_out],
+                     "samples_left_out": int(np.count_nonzero(~d.kept))},
             "wheels": {w.wheel: w.to_dict() for w in self.wheels},
             "shared": None if self.shared is None else self.shared.to_dict(),
         }
@@ -297,9 +299,10 @@ def compare_by_hand(data: IdentData, km: float, tm_s: float, *,
     for i in range(y.shape[1]):
         model[:, i] = simulate_model(data.time_s, data.command_pct[:, i], km, tm_s,
                                      delay_s=delay_s, theta0_deg=float(y[0, i]))
-    fits = tuple(fit_percent(y[:, i], model[:, i]) for i in range(y.shape[1]))
+    kept = data.kept
+    fits = tuple(fit_percent(y[kept[:, i], i], model[kept[:, i], i]) for i in range(y.shape[1]))
     return CompareResult(km, tm_s, delay_s, data.wheels, _frozen(data.time_s - data.time_s[0]),
-                         _frozen(model), _frozen(y - model), fits)
+                         _frozen(model), _frozen(np.where(kept, y - model, np.nan)), fits)
 
 
 def part_response(data: IdentData, u: np.ndarray, tm: float, delay: float) -> np.ndarray:
@@ -318,11 +321,12 @@ def part_response(data: IdentData, u: np.ndarray, tm: float, delay: float) -> np
 def part_nuisance(data: IdentData, wheel: int, tm: float, *, speed0: bool = False,
                   rows: np.ndarray | None = None) -> tuple[np.ndarray, list[str]]:
     """The columns each part's own start state adds, and their names: an encoder offset per
-    part (per block of ``rows`` within it, a fresh one after a stretch left out) and, for a
-    part that starts in motion (:attr:`IdentData.moving_start`; the first part also when
-    ``speed0``), its initial speed's free response ``Tm (1 - exp(-t/Tm))``."""
+    part (per block of ``rows``, by default :attr:`IdentData.kept`, within it: a fresh one
+    after a stretch left out) and, for a part that starts in motion
+    (:attr:`IdentData.moving_start`; the first part also when ``speed0``), its initial speed's
+    free response ``Tm (1 - exp(-t/Tm))``."""
     t = np.asarray(data.time_s)
-    used = np.ones(t.size, bool) if rows is None else rows
+    used = np.asarray(data.kept[:, wheel]) if rows is None else rows
     cols: list[np.ndarray] = []
     names: list[str] = []
     for j, (a, b) in enumerate(data.parts):
@@ -355,6 +359,8 @@ class _Problem:
         self.uniform = data.uniform
         self.fit_delay = fit_delay
         self.fit_speed0 = fit_speed0
+        # the samples every output uses (a stretch left out, e.g. a stuck encoder, is not data)
+        self.rows = np.asarray(data.kept[:, i])
         _, nui = part_nuisance(data, i, 0.1, speed0=fit_speed0)
         self.nui_names = nui
         self.names = ["km", "tm_s"] + (["delay_s"] if fit_delay else []) + nui
@@ -380,9 +386,12 @@ class _Problem:
         return km * self.unit(tm, d) + self.nuisance(tm) @ p[2 + self.fit_delay:]
 
     def residual(self, p: np.ndarray) -> np.ndarray:
-        return self.model(p) - self.y
+        return (self.model(p) - self.y)[self.rows]
 
     def jac(self, p: np.ndarray) -> np.ndarray:
+        return self._jac(p)[self.rows]
+
+    def _jac(self, p: np.ndarray) -> np.ndarray:
         km, tm, d = float(p[0]), float(p[1]), float(p[2]) if self.fit_delay else 0.0
         c = p[2 + self.fit_delay:]
         cols = [self.unit(tm, d)]
@@ -397,9 +406,9 @@ class _Problem:
 
     def profile(self, tm: float, d: float) -> tuple[float, np.ndarray]:
         """Best linear parameters [Km, start states] for fixed Tm, delay; return (cost, p)."""
-        a = np.column_stack([self.unit(tm, d), self.nuisance(tm)])
-        coef, *_ = np.linalg.lstsq(a, self.y, rcond=None)
-        r = a @ coef - self.y
+        a = np.column_stack([self.unit(tm, d), self.nuisance(tm)])[self.rows]
+        coef, *_ = np.linalg.lstsq(a, self.y[self.rows], rcond=None)
+        r = a @ coef - self.y[self.rows]
         return float(r @ r), coef
 
 
@@ -498,15 +507,17 @@ def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
         return (max(v - tq * s, lower), v + tq * s)
 
     yhat = prob.model(p)
+    rows = prob.rows
     dse = float(se[2]) if fit_delay else math.nan
     return WheelFit(
         wheel=data.wheels[i], km=km, tm_s=tm, delay_s=d, offset_deg=th0, speed0_deg_s=w0,
         km_se=float(se[0]), tm_se_s=float(se[1]), delay_se_s=dse,
         km_ci95=ci(km, float(se[0])), tm_ci95_s=ci(tm, float(se[1])),
         delay_ci95_s=ci(d, dse, 0.0) if fit_delay else (0.0, 0.0), corr_km_tm=corr,
-        fit_pct=fit_percent(prob.y, yhat), rms_deg=float(np.sqrt(np.mean(r ** 2))),
+        fit_pct=fit_percent(prob.y[rows], yhat[rows]), rms_deg=float(np.sqrt(np.mean(r ** 2))),
         n_samples=n, nfev=int(sol.nfev), model_angle_deg=_frozen(yhat),
-        residual_deg=_frozen(prob.y - yhat))
+        # nan where a stretch is left out: no output reads a residual there
+        residual_deg=_frozen(np.where(rows, prob.y - yhat, np.nan)))
 
 
 def minimax_km(q: list[tuple[float, float, float]]) -> tuple[float, float]:
@@ -562,13 +573,15 @@ def fit_shared(data: IdentData, fits: Sequence[WheelFit], *,
     delays = [f.delay_s for f in fits]
 
     def project(pr: _Problem, tm: float, v: np.ndarray) -> np.ndarray:
+        """``v`` on the kept samples less its best fit by the wheel's start states."""
+        v = v[pr.rows]
         if pr.n_nui == 1:
             return v - v.mean()
-        a = pr.nuisance(tm)  # each part's own offset and, moving at its start, speed
+        a = pr.nuisance(tm)[pr.rows]  # each part's own offset and, moving at its start, speed
         coef, *_ = np.linalg.lstsq(a, v, rcond=None)
         return v - a @ coef
 
-    ybar = [pr.y - pr.y.mean() for pr in probs]
+    ybar = [pr.y[pr.rows] - pr.y[pr.rows].mean() for pr in probs]
     norms2 = [float(v @ v) for v in ybar]
 
     def inner(log_tm: float) -> tuple[float, float]:
@@ -593,8 +606,10 @@ def fit_shared(data: IdentData, fits: Sequence[WheelFit], *,
     model = np.empty_like(np.asarray(data.angle_deg))
     for j, pr in enumerate(probs):
         base = km * pr.unit(tm, delays[j])
-        model[:, j] = pr.y - project(pr, tm, pr.y - base)
-    fitp = tuple(fit_percent(pr.y, model[:, j]) for j, pr in enumerate(probs))
+        nui = pr.nuisance(tm)
+        coef, *_ = np.linalg.lstsq(nui[pr.rows], (pr.y - base)[pr.rows], rcond=None)
+        model[:, j] = base + nui @ coef
+    fitp = tuple(fit_percent(pr.y[pr.rows], model[pr.rows, j]) for j, pr in enumerate(probs))
     return SharedFit(km, tm, data.wheels, fitp, SHARED_CRITERION, _frozen(model))
 
 

@@ -54,8 +54,8 @@ import numpy as np
 
 from ev3drive.errors import ParameterError
 
-__all__ = ["IdentData", "read_log", "write_log", "rough_gain", "LOG_LAYOUTS", "RESTART_GAP_S",
-           "REST_S"]
+__all__ = ["IdentData", "LeftOut", "read_log", "write_log", "rough_gain", "command_segments",
+           "LOG_LAYOUTS", "RESTART_GAP_S", "REST_S", "MIN_SEGMENT_S", "STUCK_SPEED_DEG_S"]
 
 #: Layouts :func:`write_log` writes (and :func:`read_log` reads back).
 LOG_LAYOUTS = ("pybricks", "csv")
@@ -74,6 +74,11 @@ RESTART_GAP_S = 1.0
 #: command changes is a rest between two tests, s.
 REST_S = 0.2
 _MOVE_DEG = 2.0  # encoder counts that count as motion, above 1-count jitter
+#: Shortest constant-command stretch judged (and fitted) on its own, s.
+MIN_SEGMENT_S = 0.2
+#: A constant-command stretch whose encoder moves less than 1 deg while the speed column reads
+#: more than this (deg/s, mean magnitude) has a stuck encoder: it is left out of every output.
+STUCK_SPEED_DEG_S = 20.0
 #: A time that drops back to within this many median steps of the log's first time stamp, where
 #: the command changes, is a restart.
 _RESTART_NEAR_STEPS = 5.0
@@ -83,6 +88,43 @@ def _frozen(a: Any) -> np.ndarray:
     arr = np.array(a, dtype=float, copy=True)
     arr.flags.writeable = False
     return arr
+
+
+@dataclass(frozen=True)
+class LeftOut:
+    """A stretch of one wheel's samples that every fit, account and figure leaves out.
+
+    Attributes
+    ----------
+    wheel : str
+        The wheel.
+    start, stop : int
+        The samples ``[start, stop)``.
+    start_s, stop_s : float
+        Their first and last time stamps, s.
+    reason : str
+        ``stuck_encoder``: the encoder held still while the speed column read motion.
+    message : str
+        The finding, with its numbers.
+    """
+
+    wheel: str
+    start: int
+    stop: int
+    start_s: float
+    stop_s: float
+    reason: str
+    message: str
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples left out."""
+        return self.stop - self.start
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return {"wheel": self.wheel, "start_s": self.start_s, "stop_s": self.stop_s,
+                "n_samples": self.n_samples, "reason": self.reason, "message": self.message}
 
 
 @dataclass(frozen=True, eq=False)
@@ -123,6 +165,12 @@ class IdentData:
         Median sample period, s.
     uniform : bool
         Whether every step is within 0.1 % of ``ts_s`` (then the ZOH transfer function is used).
+    left_out : tuple of LeftOut
+        Stretches every output leaves out (a stuck encoder while the speed column moves): the
+        fits, the dead zone, the mismatch account and the figures use :attr:`kept` alike; a
+        note says how many samples were dropped and why.
+    kept : ndarray of bool, shape (K, M)
+        Per sample and wheel: False in a stretch :attr:`left_out`.
     """
 
     time_s: np.ndarray
@@ -137,6 +185,8 @@ class IdentData:
     uniform: bool = field(init=False)
     parts: tuple[tuple[int, int], ...] = field(init=False)
     moving_start: np.ndarray = field(init=False, repr=False)
+    left_out: tuple[LeftOut, ...] = field(init=False)
+    kept: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         t = _as_float("time_s", self.time_s)
@@ -181,7 +231,14 @@ class IdentData:
             object.__setattr__(self, "speed_deg_s", _frozen(v))
         object.__setattr__(self, "ts_s", ts)
         object.__setattr__(self, "uniform", uniform)
-        parts, rests = _find_parts(t, u, y, restarts)
+        left = _find_left_out(t, u, y, self.speed_deg_s, wheels, restarts)
+        object.__setattr__(self, "left_out", left)
+        kept = np.ones(y.shape, bool)
+        for lo in left:
+            kept[lo.start:lo.stop, wheels.index(lo.wheel)] = False
+        kept.flags.writeable = False
+        object.__setattr__(self, "kept", kept)
+        parts, rests = _find_parts(t, u, y, restarts, kept)
         moving = np.array([[_moving_at_start(t, y[:, i], a, b) and a not in rests
                             for i in range(m)] for a, b in parts], dtype=bool)
         moving.flags.writeable = False
@@ -194,6 +251,11 @@ class IdentData:
                 f"the motor rests (every encoder still for >= {REST_S:g} s) before the command "
                 f"changes at {ts_}: each is the start of its own experiment, at rest, with its "
                 "own encoder offset in the fits")))
+        for lo in left:
+            object.__setattr__(self, "notes", (*self.notes, (
+                f"{lo.wheel}: {lo.n_samples} of {t.size} samples ({lo.start_s:.2f}-"
+                f"{lo.stop_s:.2f} s) left out of every fit, the dead zone, the mismatch account "
+                f"and the figures: {lo.message}")))
 
     @classmethod
     def from_sim(cls, res: Any, *, source: str = "simulator") -> IdentData:
@@ -235,7 +297,42 @@ class IdentData:
         return float(self.time_s[-1] - self.time_s[0])
 
 
-def _find_parts(t: np.ndarray, u: np.ndarray, y: np.ndarray, restarts: tuple[int, ...]
+def command_segments(t: np.ndarray, u: np.ndarray, restarts: tuple[int, ...] = ()
+                     ) -> list[tuple[int, int]]:
+    """Index ranges [a, b) of one nonzero command held at least :data:`MIN_SEGMENT_S` (and 10
+    samples); a restart of the log's time ends one too."""
+    edges = np.union1d(np.flatnonzero(np.diff(u) != 0) + 1, np.asarray(restarts, dtype=int))
+    bounds = np.concatenate([[0], edges, [u.size]])
+    out = []
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        a, b = int(a), int(b)
+        if u[a] != 0 and b - a >= 10 and t[b - 1] - t[a] >= MIN_SEGMENT_S:
+            out.append((a, b))
+    return out
+
+
+def _find_left_out(t: np.ndarray, u: np.ndarray, y: np.ndarray, v: np.ndarray | None,
+                   wheels: tuple[str, ...], restarts: tuple[int, ...]) -> tuple[LeftOut, ...]:
+    """The constant-command stretches whose encoder is stuck (moves < 1 deg) while the speed
+    column reads more than :data:`STUCK_SPEED_DEG_S` (mean magnitude)."""
+    if v is None:
+        return ()
+    vv = np.asarray(v, dtype=float).reshape(y.shape)
+    out = []
+    for i, w in enumerate(wheels):
+        for a, b in command_segments(t, u[:, i], restarts):
+            travel = float(np.ptp(y[a:b, i]))
+            vmean = float(np.mean(np.abs(vv[a:b, i])))
+            if travel < 1.0 and vmean > STUCK_SPEED_DEG_S:
+                out.append(LeftOut(w, a, b, float(t[a]), float(t[b - 1]), "stuck_encoder",
+                                   f"encoder stuck at {y[a, i]:g} deg for {t[b - 1] - t[a]:.2f} "
+                                   f"s at {u[a, i]:g} % while the speed column reads "
+                                   f"{vmean:.0f} deg/s (mean)"))
+    return tuple(out)
+
+
+def _find_parts(t: np.ndarray, u: np.ndarray, y: np.ndarray, restarts: tuple[int, ...],
+                kept: np.ndarray | None = None
                 ) -> tuple[tuple[tuple[int, int], ...], tuple[int, ...]]:
     """The experiments of a log, as index ranges ``[a, b)``, and the starts that follow a rest.
 
@@ -258,7 +355,9 @@ def _find_parts(t: np.ndarray, u: np.ndarray, y: np.ndarray, restarts: tuple[int
         j = int(np.searchsorted(t, t[k] - REST_S, side="right")) - 1
         if j < start or t[k] - t[j] < REST_S:
             continue
-        still = np.ptp(y[j:k + 1], axis=0) <= 1.0
+        # a stuck encoder is still, but says nothing of the motor: never a rest
+        still = (np.ptp(y[j:k + 1], axis=0) <= 1.0) & (True if kept is None else
+                                                         kept[j:k + 1].all(axis=0))
         moved = np.ptp(y[start:j + 1], axis=0) > _MOVE_DEG if j > start else np.zeros(1, bool)
         if still.all() and moved.any():
             bounds.add(k)

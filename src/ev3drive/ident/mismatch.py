@@ -107,6 +107,7 @@ class MismatchReport(Summary, PlotMixin):
     ablations: tuple[Ablation, ...] = ()
     levels_pct: np.ndarray | None = field(default=None, repr=False)
     speeds_deg_s: np.ndarray | None = field(default=None, repr=False)
+    left_out_s: tuple[tuple[float, float], ...] = ()
 
     def item(self, effect: str) -> MismatchItem:
         """Return the item named ``effect``."""
@@ -157,14 +158,16 @@ def steady_speeds(data: IdentData, wheel: int, tm_s: float) -> tuple[np.ndarray,
 
     The speed is the angle's slope over the second half of a segment, or from ``3 Tm`` after
     its start if that is later (so the transient has died out to 5 %); segments shorter than
-    ``5 Tm`` are skipped. (The 1 s steps of ``tests/test_real_logs.py`` give a linear fit whose Tm,
+    ``5 Tm``, and those with samples :attr:`~ev3drive.ident.logs.IdentData.left_out`, are
+    skipped. (The 1 s steps of ``tests/test_real_logs.py`` give a linear fit whose Tm,
     inflated by the dead zone, is 0.13 s: 8 Tm, the earlier rule, skipped every one of them.)
     """
     t, u, y = data.time_s, data.command_pct[:, wheel], data.angle_deg[:, wheel]
+    kept = data.kept[:, wheel]
     lv, sp = [], []
     for a, b in _segments(u, data.restarts):
-        if u[a] == 0 or t[b - 1] - t[a] < 5 * tm_s:
-            continue
+        if u[a] == 0 or t[b - 1] - t[a] < 5 * tm_s or not kept[a:b].all():
+            continue  # at rest, too short, or left out (a stuck encoder says nothing)
         m = max((a + b) // 2, int(np.searchsorted(t, t[a] + 3 * tm_s)))
         if b - m < 5:
             continue
@@ -204,9 +207,10 @@ def _reversal_item(data: IdentData, result: IdentResult) -> tuple[MismatchItem, 
         for k in rev:
             kend = int(np.searchsorted(t, t[k] + win))
             mask[k:kend] = True
-            if kend < t.size:
+            if kend < t.size and np.isfinite(r[kend] - r[k - 1]):
                 st.append(np.sign(u[k]) * (r[kend] - r[k - 1]))
         steps.append(float(np.mean(st)) if st else math.nan)
+        r = np.where(np.isfinite(r), r, 0.0)  # a stretch left out holds no residual
         energy = float(r @ r)
         shares.append(100 * float(r[mask] @ r[mask]) / energy if energy > 0 else math.nan)
         fracs.append(100 * float(mask.mean()))
@@ -276,7 +280,7 @@ def _drift_item(data: IdentData, result: IdentResult) -> MismatchItem:
         s = simulate_model(t, u, 1.0, w.tm_s, delay_s=w.delay_s)
         # Km on each half by least squares on the increments (offset-free), Tm held; none
         # across a restart of the log's time (the encoder was reset in the stitched gap)
-        ok = data.continuous
+        ok = data.continuous & data.kept[1:, i] & data.kept[:-1, i]  # nor a left-out stretch
         ks = []
         for sel in (t <= half, t > half):
             keep = ok & sel[1:] & sel[:-1]
@@ -481,6 +485,15 @@ def explain_mismatch(result: IdentResult, *, config: Any | None = None,
     """
     data = result.data
     items: list[MismatchItem] = []
+    if data.left_out:
+        n = int(np.count_nonzero(~data.kept))
+        where = "; ".join(f"{lo.wheel} {lo.start_s:.2f}-{lo.stop_s:.2f} s, {lo.n_samples} "
+                          f"samples: {lo.message}" for lo in data.left_out)
+        items.append(MismatchItem(
+            "samples left out", float(n), "samples",
+            f"{n} of {data.n_samples * len(data.wheels)} samples are left out of the fit, this "
+            f"account and the figures (shaded there): {where}.",
+            {"left_out": [lo.to_dict() for lo in data.left_out]}))
     rev_item, rev_t, win = _reversal_item(data, result)
     items.append(rev_item)
     robot = config.robot if config is not None else None
@@ -512,4 +525,5 @@ def explain_mismatch(result: IdentResult, *, config: Any | None = None,
     resid = np.column_stack([w.residual_deg for w in result.wheels])
     return MismatchReport(tuple(items), data.wheels, np.asarray(data.time_s), resid, rev_t, win,
                           abl, levels if levels.size else None,
-                          speeds if levels.size else None)
+                          speeds if levels.size else None,
+                          tuple((lo.start_s, lo.stop_s) for lo in data.left_out))

@@ -60,21 +60,16 @@ from ev3drive.ident.fit import (
     part_response,
     t_quantile_975,
 )
-from ev3drive.ident.logs import IdentData
+from ev3drive.ident.logs import MIN_SEGMENT_S, STUCK_SPEED_DEG_S, IdentData, command_segments
 from ev3drive.ident.response import _frozen, fit_percent
 
 __all__ = ["Flag", "SegmentFit", "DirectionFit", "WheelAnalysis", "LogAnalysis", "analyse_log",
            "linear_fit_flags", "MIN_SEGMENT_S", "TM_BOUNDS_S", "U0_BOUNDS_PCT", "STUCK_SPEED_DEG_S"]
 
-#: Shortest constant-command stretch fitted on its own, s.
-MIN_SEGMENT_S = 0.2
 #: Bounds of Tm in the fits, s (a value on a bound is flagged).
 TM_BOUNDS_S = (1e-3, 5.0)
 #: Bounds of the running dead zone, % (negative: the firmware offset outweighs friction).
 U0_BOUNDS_PCT = (-20.0, 60.0)
-#: A segment whose encoder moves less than 1 deg while the speed column reads more than this
-#: (deg/s, median magnitude) has a stuck encoder.
-STUCK_SPEED_DEG_S = 20.0
 _MOVE_DEG = 2.0  # encoder counts (deg) that count as motion, above 1-count jitter
 _MOVE_WINDOW_S = 0.1
 _MIN_REVERSALS = 2
@@ -322,20 +317,6 @@ def _ci(ci: tuple[float, ...], digits: int) -> str:
 # --------------------------------------------------------------------------------------------
 
 
-def _segments(t: np.ndarray, u: np.ndarray, restarts: tuple[int, ...] = ()
-              ) -> list[tuple[int, int]]:
-    """Index ranges [a, b) of constant command lasting at least MIN_SEGMENT_S (nonzero); a
-    restart of the log's time ends one too."""
-    edges = np.union1d(np.flatnonzero(np.diff(u) != 0) + 1, np.asarray(restarts, dtype=int))
-    bounds = np.concatenate([[0], edges, [u.size]])
-    out = []
-    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-        a, b = int(a), int(b)
-        if u[a] != 0 and b - a >= 10 and t[b - 1] - t[a] >= MIN_SEGMENT_S:
-            out.append((a, b))
-    return out
-
-
 def _reversals(u: np.ndarray) -> int:
     """Changes of the sign of the nonzero command (a pause at 0 in between still counts)."""
     s = np.sign(u[u != 0])
@@ -393,23 +374,21 @@ def _stuck_and_saturated(data: IdentData, i: int, segs: list[tuple[int, int]]
                          ) -> tuple[list[Flag], np.ndarray, list[int]]:
     """Flags for a stuck encoder (with the speed column) and saturated sensors; the mask of
     samples to use and the indices of the segments left out."""
-    t, u, y = data.time_s, data.command_pct[:, i], data.angle_deg[:, i]
+    t, y = data.time_s, data.angle_deg[:, i]
     w = data.wheels[i]
-    used = np.ones(t.size, bool)
     flags: list[Flag] = []
     out: list[int] = []
     v = None if data.speed_deg_s is None else np.asarray(data.speed_deg_s[:, i])
+    used = np.array(data.kept[:, i], copy=True)
+    for lo in data.left_out:
+        if lo.wheel != w:
+            continue
+        n = segs.index((lo.start, lo.stop))  # the reader cuts the same command segments
+        out.append(n)
+        flags.append(Flag(w, f"segment {n}", lo.reason,
+                          f"{lo.message}: its {lo.n_samples} samples are left out of every "
+                          "fit, the dead zone, the mismatch account and the figures"))
     if v is not None:
-        for n, (a, b) in enumerate(segs):
-            travel = float(y[a:b].max() - y[a:b].min())
-            vmed = float(np.mean(np.abs(v[a:b])))
-            if travel < 1.0 and vmed > STUCK_SPEED_DEG_S:
-                used[a:b] = False
-                out.append(n)
-                flags.append(Flag(w, f"segment {n}", "stuck_encoder",
-                                  f"encoder stuck at {y[a]:g} deg for {t[b - 1] - t[a]:.2f} s "
-                                  f"at {u[a]:g} % while the speed column reads {vmed:.0f} deg/s "
-                                  "(mean): segment left out of the fit"))
         vmax = float(np.max(np.abs(v)))
         top = np.abs(v) == vmax
         # held at a limit: the encoder's own speed runs past the reading there; a steady speed
@@ -517,7 +496,7 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
                ) -> WheelAnalysis:
     t, u, y = data.time_s, data.command_pct[:, i], data.angle_deg[:, i]
     w = data.wheels[i]
-    segs = _segments(t, u, data.restarts)
+    segs = command_segments(t, u, data.restarts)
     seg0 = data.segment_start
     flags, used, left_out = _stuck_and_saturated(data, i, segs)
     dirs: list[float] = []

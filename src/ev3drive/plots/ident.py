@@ -93,6 +93,13 @@ def plot_fidelity(fid: Fidelity) -> Figure:
     return fig
 
 
+def _shade_left_out(axes: Any, spans: list[tuple[float, float]]) -> None:
+    """Shade the stretches left out of the fit (a stuck encoder), labelled once."""
+    for ax in axes:
+        for j, (a, b) in enumerate(spans):
+            ax.axvspan(a, b, color="#f4d6d6", zorder=0, label="left out" if j == 0 else None)
+
+
 def plot_fit(result: IdentResult) -> Figure:
     """Measured angles with each wheel's own fit and the shared pair, and the residuals.
 
@@ -109,14 +116,20 @@ def plot_fit(result: IdentResult) -> Figure:
                            margins={"left": 0.125, "right": 0.97, "bottom": 0.08, "top": 0.94,
                                     "hspace": 0.08})
     t = np.asarray(data.time_s) - data.time_s[0]
+    _shade_left_out(axes, [(lo.start_s - data.time_s[0], lo.stop_s - data.time_s[0])
+                           for lo in data.left_out])
     for i, w in enumerate(result.wheels):
         c = _color(w.wheel, i)
-        axes[0].plot(t, data.angle_deg[:, i], color=c, lw=1.4, label=f"{w.wheel} measured")
+        kept = data.kept[:, i]
+        # a stretch left out of the fit is left out of the figure too (a gap, shaded)
+        axes[0].plot(t, np.where(kept, data.angle_deg[:, i], np.nan), color=c, lw=1.4,
+                     label=f"{w.wheel} measured")
         axes[0].plot(t, w.model_angle_deg, color="k", lw=0.8, ls="--",
                      label=f"{w.wheel}: Km {w.km:.3g}, Tm {w.tm_s:.3g} s (fit {w.fit_pct:.1f} %)")
         axes[1].plot(t, w.residual_deg, color=c, lw=0.8, label=f"{w.wheel}, own fit")
         if result.shared is not None:
-            axes[1].plot(t, data.angle_deg[:, i] - result.shared.model_angle_deg[:, i],
+            axes[1].plot(t, np.where(kept, data.angle_deg[:, i], np.nan)
+                         - result.shared.model_angle_deg[:, i],
                          color=c, lw=0.6, alpha=0.5, ls=":", label=f"{w.wheel}, shared pair")
     title = "Least-squares fit of G(s) = Km/(s(Tm s+1))"
     if result.shared is not None:
@@ -195,6 +208,7 @@ def plot_mismatch(rep: MismatchReport) -> Figure:
     axes = np.atleast_1d(axes)
     t = rep.time_s - rep.time_s[0]
     ax = axes[0]
+    _shade_left_out([ax], [(a - rep.time_s[0], b - rep.time_s[0]) for a, b in rep.left_out_s])
     for tr in rep.reversal_times_s:
         ax.axvspan(tr - rep.time_s[0], tr - rep.time_s[0] + rep.window_s, color="0.88")
     for i, w in enumerate(rep.wheels):

@@ -1,0 +1,143 @@
+"""The synthetic logs (tests/data/real_logs/make_synthetic.py): the kinds no public log shows.
+
+Each has a known truth, simulated by the generator without ev3drive and rounded to whole
+degrees. The independent checks here are linear least squares written in the test (the
+closed-form step response of each part from rest) and the generator's own truth.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from ev3drive.apps.cli.app import app
+from ev3drive.ident.fit import identify
+from ev3drive.ident.logs import read_log
+from ev3drive.ident.mismatch import explain_mismatch
+from ev3drive.ident.real import analyse_log
+from ev3drive.ident.response import fit_percent
+
+DATA = Path(__file__).parent / "data" / "real_logs"
+runner = CliRunner()
+
+
+def _generator():
+    spec = importlib.util.spec_from_file_location("make_synthetic", DATA / "make_synthetic.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+GEN = _generator()
+
+
+def test_the_generator_writes_the_committed_files_byte_for_byte(tmp_path: Path) -> None:
+    shutil.copy(DATA / "make_synthetic.py", tmp_path / "make_synthetic.py")
+    spec = importlib.util.spec_from_file_location("gen_copy", tmp_path / "make_synthetic.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main()
+    for name in GEN.TRUTH:
+        assert (tmp_path / name).read_bytes() == (DATA / name).read_bytes(), name
+
+
+# --- a stuck stretch: left out of every output ---------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def stuck():
+    d = read_log(DATA / "synthetic_stuck.csv")
+    return d, identify(d)
+
+
+def test_a_stuck_stretch_is_left_out_of_the_headline_fit(stuck) -> None:
+    d, res = stuck
+    (lo,) = d.left_out
+    assert (lo.start, lo.stop, lo.n_samples, lo.reason) == (900, 1100, 200, "stuck_encoder")
+    w = res.wheels[0]
+    assert w.n_samples == 1600
+    r = np.asarray(w.residual_deg)
+    assert np.isnan(r[900:1100]).all() and np.isfinite(np.delete(r, range(900, 1100))).all()
+    kept = d.kept[:, 0]
+    y = d.angle_deg[:, 0]
+    assert w.fit_pct == pytest.approx(fit_percent(y[kept], np.asarray(w.model_angle_deg)[kept]))
+    # independent: at the fit's Tm and delay, Km is linear least squares over the kept samples
+    # of each part's step response from rest (the parts start at the rests, 3 s, 6 s and 7.5 s)
+    # with an encoder offset per part and a fresh one after the stuck stretch
+    assert d.parts == ((0, 600), (600, 1200), (1200, 1500), (1500, 1800))
+    t, u = d.time_s, d.command_pct[:, 0]
+
+    def ramp(tt: np.ndarray) -> np.ndarray:  # the angle of a unit step of G at tt >= 0
+        tt = np.clip(tt, 0.0, None)
+        return tt - w.tm_s * -np.expm1(-tt / w.tm_s)
+
+    unit = np.empty(t.size)
+    for a, b in d.parts:  # from rest: the sum of the command's steps, each delayed
+        tt, uu = t[a:b] - t[a], u[a:b]
+        du = np.diff(np.concatenate([[0.0], uu]))
+        unit[a:b] = sum(du[k] * ramp(tt - tt[k] - w.delay_s) for k in np.flatnonzero(du))
+    blocks = [(0, 600), (600, 900), (1100, 1200), (1200, 1500), (1500, 1800)]
+    cols = [unit] + [np.where((np.arange(t.size) >= a) & (np.arange(t.size) < b), 1.0, 0.0)
+                     for a, b in blocks]
+    coef, *_ = np.linalg.lstsq(np.column_stack(cols)[kept], y[kept], rcond=None)
+    assert w.km == pytest.approx(coef[0], rel=1e-6)
+
+
+def test_a_stuck_stretch_is_left_out_of_the_dead_zone_and_the_account(stuck) -> None:
+    d, res = stuck
+    rep = explain_mismatch(res)
+    dz = rep.item("dead zone (friction vs firmware offset)")
+    # the truth: +6 % and +4 %; with the stuck +10 % step's zero speed it was +9.4 %
+    assert round(dz.evidence["u0_pct"]["motor"], 1) == 5.0
+    per = dz.evidence["per_direction"]
+    assert sorted(per["positive"]["abs_levels_pct"]) == [30.0, 50.0]  # no 10 % level
+    assert round(per["positive"]["u0_pct"]["motor"], 1) == 6.0
+    left = rep.item("samples left out")
+    assert left.value == 200.0
+    assert left.explanation.startswith("200 of 1800 samples are left out of the fit, this "
+                                       "account and the figures (shaded there): motor "
+                                       "4.50-5.50 s, 200 samples: encoder stuck at 128 deg")
+    assert np.isnan(rep.residual_deg[900:1100]).all()
+    assert rep.left_out_s == ((4.5, 5.495),)
+    # the per-direction fit leaves out the same samples
+    w = analyse_log(d).wheels[0]
+    assert np.array_equal(w.used, d.kept[:, 0])
+
+
+def test_a_stuck_stretch_is_left_out_of_the_figures(stuck) -> None:
+    from ev3drive.plots.ident import plot_fit
+
+    d, res = stuck
+    fig = plot_fit(res)
+    measured = fig.axes[0].lines[0].get_ydata()
+    assert np.isnan(measured[900:1100]).all() and np.isfinite(measured[:900]).all()
+    assert np.isnan(fig.axes[1].lines[0].get_ydata()[900:1100]).all()
+
+
+def test_cli_says_how_many_samples_were_dropped_and_why(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["identify", "--log", str(DATA / "synthetic_stuck.csv"), "--json",
+                            "--no-figures", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    doc = json.loads(r.stdout)
+    assert doc["data"]["samples_left_out"] == 200
+    assert doc["data"]["left_out"] == [{
+        "wheel": "motor", "start_s": 4.5, "stop_s": 5.495, "n_samples": 200,
+        "reason": "stuck_encoder", "message": "encoder stuck at 128 deg for 1.00 s at 10 % "
+        "while the speed column reads 29 deg/s (mean)"}]
+    assert doc["wheels"]["motor"]["n_samples"] == 1600
+    assert doc["real"]["wheels"]["motor"]["samples_used"] == 1600
+    assert ("motor: 200 of 1800 samples (4.50-5.50 s) left out of every fit, the dead zone, "
+            "the mismatch account and the figures: encoder stuck at 128 deg for 1.00 s at "
+            "10 % while the speed column reads 29 deg/s (mean)") in doc["data"]["notes"]
+    text = runner.invoke(app, ["identify", "--log", str(DATA / "synthetic_stuck.csv"),
+                               "--no-figures", "--out", str(tmp_path / "p")])
+    assert text.exit_code == 0, text.output
+    assert "- samples left out: 200 of 1800 samples are left out of the fit" in text.stdout
