@@ -141,3 +141,92 @@ def test_cli_says_how_many_samples_were_dropped_and_why(tmp_path: Path) -> None:
                                "--no-figures", "--out", str(tmp_path / "p")])
     assert text.exit_code == 0, text.output
     assert "- samples left out: 200 of 1800 samples are left out of the fit" in text.stdout
+
+
+# --- what the model misses, honestly ---------------------------------------------------------
+
+
+def _account(name: str):
+    d = read_log(DATA / name)
+    res = identify(d)
+    return d, res, explain_mismatch(res)
+
+
+def test_a_residual_within_the_encoder_step_is_the_quantisation_and_nothing_else() -> None:
+    # a motor with no friction and no dead time: the linear model is the truth, the residual
+    # is the whole-degree rounding (uniform: 1/sqrt(12) = 0.29 deg RMS)
+    _, _, rep = _account("synthetic_truth_linear.csv")
+    q = rep.item("encoder quantisation")
+    assert q.evidence["within_quantisation"] is True
+    assert 0.25 <= q.value <= 1 / np.sqrt(12) + 0.01 and q.evidence["p95_abs_residual_deg"] < 0.5
+    assert "it is the quantisation" in q.explanation
+    text = rep.text()
+    assert "Coulomb friction shows" not in text and "Coulomb friction flips sign" not in text
+    dz = rep.item("dead zone (friction vs firmware offset)")
+    assert "No dead zone shows for positive commands (3 levels) and negative commands (3 " \
+        "levels): u0's interval includes 0, so no friction is named" in dz.explanation
+    for side in ("positive", "negative"):
+        lo, hi = dz.evidence["per_direction"][side]["u0_ci95_pct"]["motor"]
+        assert lo < 0.0 < hi and hi - lo < 0.5
+
+
+def test_friction_is_named_with_its_numbers_only_where_the_data_show_it() -> None:
+    _, _, rep = _account("synthetic_truth_friction_delay.csv")
+    assert rep.item("encoder quantisation").evidence["within_quantisation"] is False
+    dz = rep.item("dead zone (friction vs firmware offset)")
+    assert "Coulomb friction shows as a dead zone for positive commands (3 levels) and " \
+        "negative commands (3 levels): it eats the first 4.0-6.0 % of command" in dz.explanation
+    truth = GEN.TRUTH["synthetic_truth_friction_delay.csv"]
+    for side, u0 in (("positive", truth["u0_pos"]), ("negative", truth["u0_neg"])):
+        lo, hi = dz.evidence["per_direction"][side]["u0_ci95_pct"]["motor"]
+        assert lo <= u0 <= hi
+    # one reversal, across a rest: no reversal lag measured, no gear play named
+    rev = rep.item("reversals (friction, backlash)")
+    assert rev.explanation.startswith("1 reversal;")
+    assert "gear play and friction changing sign are not named" in rev.explanation
+
+
+def test_a_reversal_lag_is_named_with_its_number_and_what_the_test_cannot_tell() -> None:
+    rep = explain_mismatch(identify(read_log(DATA / "ev3dev_sine_1pi.txt")))
+    rev = rep.item("reversals (friction, backlash)")
+    lag = rev.evidence["step_after_reversal_deg"]["motor"]
+    assert lag > 1.0  # beyond one encoder count
+    assert (f"a lag of {abs(lag):.1f} encoder counts: the gears' free play or Coulomb friction "
+            "changing sign, which this test cannot tell apart (no start that keeps the "
+            "direction to compare") in rev.explanation
+
+
+def test_each_dead_time_is_labelled_with_its_model(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["identify", "--log", str(DATA / "synthetic_truth_linear.csv"),
+                            "--no-figures", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    assert "G(s) delay" in r.stdout
+    assert "dead time (dead-zone model) 0.0 ms (0.0, 0.4)" in r.stdout
+    assert ("NOTE motor delay: no measurable dead time in the dead-zone model: delay = 0.0 ms, "
+            "its 95 % profile interval reaches 0 (at most 0.4 ms)") in r.stdout
+    doc = json.loads((tmp_path / "o" / "identify.json").read_text())
+    assert doc["model"].startswith("G(s) = Km/(s(Tm s+1)) with an input delay")
+    assert doc["real"]["model"].startswith("Hammerstein: dead zone per direction")
+
+
+# --- the headline G(s) against the per-direction fit ----------------------------------------
+
+
+def test_headline_and_dead_zone_model_disagreeing_is_flagged_with_numbers() -> None:
+    from ev3drive.ident.real import headline_flags
+
+    d = read_log(DATA / "synthetic_truth_friction_delay.csv")
+    res, a = identify(d), analyse_log(d)
+    lin, dz = res.wheels[0], a.wheels[0]
+    # the dead zone makes the linear model's Tm and delay wrong, their intervals wide
+    assert not (lin.tm_ci95_s[0] <= dz.tm_ci95_s[1] and dz.tm_ci95_s[0] <= lin.tm_ci95_s[1])
+    flags = [f for f in headline_flags(res, a) if f.reason == "models_disagree"]
+    assert [f.subject for f in flags] == ["G(s) vs dead-zone model"] * 2
+    assert flags[0].message.startswith(
+        f"the G(s) table's Tm = {1000 * lin.tm_s:.1f} ms ({1000 * lin.tm_ci95_s[0]:.1f}, "
+        f"{1000 * lin.tm_ci95_s[1]:.1f}) and the dead-zone model's Tm = {1000 * dz.tm_s:.1f} ms")
+    assert "dead time" in flags[1].message
+    # where both models hold, nothing is flagged
+    for name, kw in (("synthetic_truth_linear.csv", {}), ("ev3dev_step_m50.txt", {})):
+        d = read_log(DATA / name, **kw)
+        assert headline_flags(identify(d), analyse_log(d)) == []

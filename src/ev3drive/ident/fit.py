@@ -259,6 +259,7 @@ class IdentResult(Summary, PlotMixin):
         """Return a JSON-ready summary of the fits and the data they came from."""
         d = self.data
         return {
+            "model": "G(s) = Km/(s(Tm s+1)) with an input delay (delay_s), no dead zone",
             "data": {"source": d.source, "n_samples": d.n_samples, "ts_s": d.ts_s,
                      "duration_s": d.duration_s, "uniform_sampling": d.uniform,
                      "restarts": list(d.restarts), "notes": list(d.notes),

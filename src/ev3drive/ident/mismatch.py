@@ -2,11 +2,17 @@
 
 From any test (a log or a simulation) :func:`explain_mismatch` measures
 
+* **encoder quantisation**: a residual whose samples lie within one encoder count
+  (:data:`ENCODER_STEP_DEG`) at 95 % is the whole-degree rounding (0.29 deg RMS alone), and
+  nothing else is blamed for it;
 * **reversals** (backlash, friction changing sign): the residual's share and its sign-aligned
-  step in the windows that follow each command reversal;
-* **dead zone** (Coulomb friction against the firmware's +5 % duty offset): steady speeds at two
-  or more command levels fit ``speed = k (u - u0)``; ``u0`` > 0 means friction wins, and it is
-  why Km rises with Vm (``Km(Vm) = k (1 - u0/Vm)``);
+  step (the reversal lag) in the windows that follow each command reversal within one
+  experiment; gear play and friction are named only for a lag beyond one encoder count;
+* **dead zone** (Coulomb friction against a firmware duty offset): steady speeds at two
+  or more command levels fit ``speed = k (u - u0)`` with a 95 % interval of ``u0`` (from the
+  regression and, as its floor, each speed's own 1-degree quantisation); friction is named
+  only where the interval lies above 0; ``u0`` > 0 is why Km rises with Vm
+  (``Km(Vm) = k (1 - u0/Vm)``);
 * **saturation**: the share of samples at the command limit (the linear model has none);
 * **battery sag / drift**: Km fitted on each half of the test with Tm held;
 * **left/right spread**: the wheels' Km and Tm and the fit the shared pair gives up.
@@ -29,14 +35,17 @@ import numpy as np
 
 from ev3drive.display import Item, PlotMixin, Summary, num
 from ev3drive.encoding import jsonable
-from ev3drive.ident.fit import IdentResult, identify
+from ev3drive.ident.fit import IdentResult, identify, t_quantile_975
 from ev3drive.ident.logs import IdentData
 from ev3drive.ident.response import simulate_model
 
 __all__ = ["MismatchItem", "Ablation", "MismatchReport", "explain_mismatch", "ABLATIONS",
-           "steady_speeds", "dead_zone_fit"]
+           "steady_speeds", "dead_zone_fit", "ENCODER_STEP_DEG"]
 
 _TINY = 1e-9
+#: One count of the EV3 encoder, deg: its rounding alone leaves 1/sqrt(12) = 0.29 deg RMS.
+ENCODER_STEP_DEG = 1.0
+_ROUNDING_RMS_DEG = ENCODER_STEP_DEG / math.sqrt(12.0)
 #: Effects the ablation removes: name -> {batch parameter: value, or "left" to copy the left
 #: motor's value} (backlash and Coulomb friction must stay > 0 in the engine).
 ABLATIONS: dict[str, dict[str, Any]] = {
@@ -162,19 +171,29 @@ def steady_speeds(data: IdentData, wheel: int, tm_s: float) -> tuple[np.ndarray,
     skipped. (The 1 s steps of ``tests/test_real_logs.py`` give a linear fit whose Tm,
     inflated by the dead zone, is 0.13 s: 8 Tm, the earlier rule, skipped every one of them.)
     """
+    lv, sp, _ = _steady(data, wheel, tm_s)
+    return lv, sp
+
+
+def _steady(data: IdentData, wheel: int, tm_s: float
+            ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`steady_speeds` and each speed's standard error from the encoder's rounding
+    alone (a slope through samples with 0.29 deg RMS error), deg/s."""
     t, u, y = data.time_s, data.command_pct[:, wheel], data.angle_deg[:, wheel]
     kept = data.kept[:, wheel]
-    lv, sp = [], []
+    lv, sp, se = [], [], []
     for a, b in _segments(u, data.restarts):
         if u[a] == 0 or t[b - 1] - t[a] < 5 * tm_s or not kept[a:b].all():
             continue  # at rest, too short, or left out (a stuck encoder says nothing)
         m = max((a + b) // 2, int(np.searchsorted(t, t[a] + 3 * tm_s)))
         if b - m < 5:
             continue
-        slope = np.polyfit(t[m:b] - t[m], y[m:b], 1)[0]
+        tt = t[m:b] - t[m]
+        slope = np.polyfit(tt, y[m:b], 1)[0]
         lv.append(float(u[a]))
         sp.append(float(slope))
-    return np.array(lv), np.array(sp)
+        se.append(_ROUNDING_RMS_DEG / float(np.sqrt(np.sum((tt - tt.mean()) ** 2))))
+    return np.array(lv), np.array(sp), np.array(se)
 
 
 def dead_zone_fit(levels: np.ndarray, speeds: np.ndarray) -> tuple[float, float] | None:
@@ -186,9 +205,56 @@ def dead_zone_fit(levels: np.ndarray, speeds: np.ndarray) -> tuple[float, float]
     return float(k), float(-c / k)
 
 
+def _dead_zone_interval(a: np.ndarray, s: np.ndarray, se: np.ndarray | None
+                        ) -> tuple[float, float]:
+    """95 % interval of ``u0`` in ``|speed| = k (|u| - u0)``: the regression's covariance, its
+    residual variance floored by the speeds' own quantisation variance ``se**2`` (with two
+    levels the regression has no residual, and the rounding is all that is known)."""
+    n = a.size
+    x = np.column_stack([a, np.ones(n)])
+    coef, *_ = np.linalg.lstsq(x, s, rcond=None)
+    k, c = float(coef[0]), float(coef[1])
+    rss = float(np.sum((x @ coef - s) ** 2))
+    floor = float(np.mean(se ** 2)) if se is not None and se.size else 0.0
+    var = max(rss / (n - 2) if n > 2 else 0.0, floor)
+    if var == 0.0 or k <= 0:
+        return (math.nan, math.nan)
+    cov = var * np.linalg.inv(x.T @ x)
+    u0 = -c / k
+    # delta method for u0 = -c / k
+    g = np.array([c / k ** 2, -1.0 / k])
+    sd = float(np.sqrt(max(g @ cov @ g, 0.0)))
+    q = t_quantile_975(n - 2) if n > 2 and rss / (n - 2) >= floor else 1.96
+    return (u0 - q * sd, u0 + q * sd)
+
+
 def _reversals(u: np.ndarray) -> np.ndarray:
+    """Samples where the command turns to the direction opposite its last nonzero one (a
+    pause at 0 in between still counts; a start after a pause in the same direction not)."""
     su = np.sign(u)
-    return np.flatnonzero((su[1:] * su[:-1] < 0) | ((su[1:] != su[:-1]) & (su[1:] != 0))) + 1
+    nz = np.flatnonzero(su != 0)
+    if nz.size < 2:
+        return np.array([], dtype=int)
+    flips = nz[1:][su[nz[1:]] != su[nz[:-1]]]
+    return flips.astype(int)
+
+
+def _same_direction_changes(t: np.ndarray, u: np.ndarray, win: float) -> list[int]:
+    """Samples where a command held for ``win`` or longer changes to another one of the same
+    direction as the last nonzero command (a start after a pause, a level change), itself held
+    for ``win``: each a start that crosses no gear play."""
+    edges = np.flatnonzero(np.diff(u) != 0) + 1
+    bounds = np.concatenate([[0], edges, [u.size]]).astype(int)
+    out = []
+    last = 0.0
+    for j in range(1, bounds.size - 1):
+        a, k, b = int(bounds[j - 1]), int(bounds[j]), int(bounds[j + 1])
+        if u[a] != 0:
+            last = float(np.sign(u[a]))
+        held = t[k - 1] - t[a] >= win and t[b - 1] - t[k] >= win
+        if held and u[k] != 0 and np.sign(u[k]) == last and u[k] != u[a]:
+            out.append(k)
+    return out
 
 
 def _reversal_item(data: IdentData, result: IdentResult) -> tuple[MismatchItem, np.ndarray,
@@ -196,20 +262,36 @@ def _reversal_item(data: IdentData, result: IdentResult) -> tuple[MismatchItem, 
     t = data.time_s
     tm = float(np.median([w.tm_s for w in result.wheels]))
     win = max(3.0 * tm, 5 * data.ts_s)
-    steps, shares, fracs = [], [], []
+    steps, same_steps, shares, fracs = [], [], [], []
     rev_all = set()
+    part = data.part_index
     for i, w in enumerate(result.wheels):
         u, r = data.command_pct[:, i], np.asarray(w.residual_deg)
         rev = _reversals(u)
         rev_all.update(rev.tolist())
         mask = np.zeros(t.size, bool)
+
+        def lag(k: int, u: np.ndarray = u, r: np.ndarray = r) -> float | None:
+            # the residual's step over the window, along the new direction, within one
+            # experiment: across a restart or a rest it is the next part's own offset
+            kend = int(np.searchsorted(t, t[k] + win))
+            if kend < t.size and part[k - 1] == part[kend] and np.isfinite(r[kend] - r[k - 1]):
+                return float(np.sign(u[k]) * (r[kend] - r[k - 1]))
+            return None
+
         st = []
         for k in rev:
             kend = int(np.searchsorted(t, t[k] + win))
             mask[k:kend] = True
-            if kend < t.size and np.isfinite(r[kend] - r[k - 1]):
-                st.append(np.sign(u[k]) * (r[kend] - r[k - 1]))
+            v = lag(int(k))
+            if v is not None:
+                st.append(v)
         steps.append(float(np.mean(st)) if st else math.nan)
+        # the same step after a start or a level change that keeps the direction: a dead
+        # zone lags every start, gear play only a reversal
+        same = [lag(k) for k in _same_direction_changes(t, u, win)]
+        same_v = [v for v in same if v is not None]
+        same_steps.append(float(np.mean(same_v)) if same_v else math.nan)
         r = np.where(np.isfinite(r), r, 0.0)  # a stretch left out holds no residual
         energy = float(r @ r)
         shares.append(100 * float(r[mask] @ r[mask]) / energy if energy > 0 else math.nan)
@@ -222,18 +304,69 @@ def _reversal_item(data: IdentData, result: IdentResult) -> tuple[MismatchItem, 
                              {"window_s": win, "n_reversals": 0}), rev_t, win)
     share = float(np.nanmean(shares))
     frac = float(np.mean(fracs))
-    expl = (f"{len(rev_t)} reversals; the {win:.2f} s after each ({frac:.0f} % of the time) "
-            f"hold {share:.0f} % of the squared residual. The measured angle then ends "
-            f"{np.nanmean(steps):+.1f} deg (along the new direction) from the model: Coulomb "
-            "friction flips sign and the gears' free play is crossed there, neither of which a "
-            "linear model has (the ablation, with the simulator, tells them apart).")
+    q = ENCODER_STEP_DEG
+    lag_rev = float(np.nanmean(steps)) if np.isfinite(steps).any() else math.nan
+    lag_same = float(np.nanmean(same_steps)) if np.isfinite(same_steps).any() else math.nan
+    n = len(rev_t)
+    head = (f"{n} reversal{'s' if n != 1 else ''}; the {win:.2f} s after each ({frac:.0f} % "
+            f"of the time) hold {share:.0f} % of the squared residual.")
+    ends = (f" The measured angle then ends {lag_rev:+.1f} deg (along the new direction) from "
+            "the model")
+    if not math.isfinite(lag_rev):
+        expl = (head + " No reversal within one experiment (each follows a restart or a "
+                "rest), so no reversal lag is measured: gear play and friction changing sign "
+                "are not named.")
+    elif abs(lag_rev) <= q:
+        expl = (head + ends + f", within one encoder count ({q:g} deg): no reversal lag shows, "
+                "so neither gear play nor friction changing sign is named.")
+    elif not math.isfinite(lag_same):
+        expl = (head + ends + f", a lag of {abs(lag_rev):.1f} encoder counts: the gears' free "
+                "play or Coulomb friction changing sign, which this test cannot tell apart (no "
+                "start that keeps the direction to compare; a linear model has neither).")
+    elif lag_rev - lag_same > q:
+        expl = (head + ends + f", {lag_rev - lag_same:.1f} deg more than after the starts "
+                f"that keep the direction ({lag_same:+.1f} deg): a reversal lag, the gears' "
+                "free play (or friction changing sign) crossed at each reversal, which a linear "
+                "model has not.")
+    else:
+        expl = (head + ends + f", as after the starts that keep the direction "
+                f"({lag_same:+.1f} deg): not a reversal effect, so no gear play is named; every "
+                "start lags the linear model alike (the dead zone item says whether friction "
+                "shows).")
     ev = {"window_s": win, "n_reversals": len(rev_t),
           "residual_share_pct": dict(zip(data.wheels, shares, strict=True)),
           "time_share_pct": frac,
-          "step_after_reversal_deg": dict(zip(data.wheels, steps, strict=True))}
+          "step_after_reversal_deg": dict(zip(data.wheels, steps, strict=True)),
+          "step_after_same_direction_start_deg": dict(zip(data.wheels, same_steps,
+                                                          strict=True))}
     item = MismatchItem("reversals (friction, backlash)", share, "% of squared residual", expl,
                         ev)
     return item, rev_t, win
+
+
+def _quantisation_item(result: IdentResult) -> tuple[MismatchItem, bool]:
+    """Whether the residual is the encoder's whole-degree rounding: 95 % of its samples within
+    one count; the item and that verdict."""
+    r = np.concatenate([np.asarray(w.residual_deg) for w in result.wheels])
+    r = r[np.isfinite(r)]
+    rms = float(np.sqrt(np.mean(r ** 2)))
+    p95 = float(np.percentile(np.abs(r), 95))
+    within = p95 <= ENCODER_STEP_DEG
+    if within:
+        expl = (f"the residual, {rms:.2f} deg RMS with 95 % of the samples within "
+                f"{p95:.2f} deg, is within the encoder's {ENCODER_STEP_DEG:g}-degree step "
+                f"(its rounding alone gives {_ROUNDING_RMS_DEG:.2f} deg RMS): it is the "
+                "quantisation; the model misses nothing this test can show beyond it.")
+    else:
+        expl = (f"the residual, {rms:.2f} deg RMS with 95 % of the samples within {p95:.2f} "
+                f"deg, exceeds the encoder's {ENCODER_STEP_DEG:g}-degree step (rounding alone "
+                f"gives {_ROUNDING_RMS_DEG:.2f} deg RMS): the model misses more than the "
+                "quantisation (the other items say what).")
+    return MismatchItem("encoder quantisation", rms, "deg RMS residual", expl,
+                        {"rms_residual_deg": rms, "p95_abs_residual_deg": p95,
+                         "encoder_step_deg": ENCODER_STEP_DEG,
+                         "rounding_rms_deg": _ROUNDING_RMS_DEG,
+                         "within_quantisation": within}), within
 
 
 def _spread_item(result: IdentResult) -> MismatchItem | None:
@@ -400,12 +533,15 @@ def _physics_dead_zone(robot: Any, wheel: str) -> float:
 
 
 def _dead_zone_item(levels: np.ndarray, speeds: np.ndarray, wheels: tuple[str, ...],
-                    robot: Any | None, offset_pct: float | None) -> MismatchItem | None:
+                    robot: Any | None, offset_pct: float | None,
+                    speed_se: np.ndarray | None = None) -> MismatchItem | None:
     """The dead zone per direction, from steady speeds at two or more |command| levels.
 
     Levels are signed (a log) or positive (the simulator's batch); each direction is fitted on
     its own |command|, and Km at a level is the measured steady speed over |command| there, so
-    the text quotes what the data say next to what the straight-line fit gives.
+    the text quotes what the data say next to what the straight-line fit gives. ``speed_se``
+    (as ``speeds``) is each speed's standard error from the encoder's rounding, the floor of
+    ``u0``'s interval; Coulomb friction is named only in a direction whose interval lies above 0.
     """
     per_dir: dict[str, dict[str, Any]] = {}
     parts = []
@@ -419,40 +555,70 @@ def _dead_zone_item(levels: np.ndarray, speeds: np.ndarray, wheels: tuple[str, .
             continue
         u0 = [f[1] for f in fits]  # type: ignore[index]
         k = [f[0] for f in fits]  # type: ignore[index]
+        cis = [_dead_zone_interval(a, np.abs(speeds[sel, i]),
+                                   None if speed_se is None else speed_se[sel, i])
+               for i in range(speeds.shape[1])]
         u0m, km_ = float(np.mean(u0)), float(np.mean(k))
         lo, hi = float(a.min()), float(a.max())
         measured = np.abs(speeds[sel]).mean(axis=1) / a  # Km = speed / |u|, mean of the wheels
         m_lo, m_hi = float(measured[a == lo].mean()), float(measured[a == hi].mean())
         f_lo, f_hi = km_ * (1 - u0m / lo), km_ * (1 - u0m / hi)
+        n_lv = int(np.unique(np.round(a, 6)).size)
+        ci_lo = min(c[0] for c in cis)
+        ci_hi = max(c[1] for c in cis)
+        verdict = ("friction" if ci_lo > 0 else "offset" if ci_hi < 0 else
+                   "none" if math.isfinite(ci_lo) else "unknown")
         per_dir[name] = {"u0_pct": dict(zip(wheels, u0, strict=True)),
+                         "u0_ci95_pct": dict(zip(wheels, [list(c) for c in cis], strict=True)),
                          "k_deg_s_per_pct": dict(zip(wheels, k, strict=True)),
-                         "abs_levels_pct": a.tolist(), "km_measured": measured.tolist(),
-                         "km_at_lowest": m_lo, "km_at_highest": m_hi}
+                         "abs_levels_pct": a.tolist(), "n_levels": n_lv,
+                         "km_measured": measured.tolist(),
+                         "km_at_lowest": m_lo, "km_at_highest": m_hi, "shows": verdict}
         trend = "rises" if m_hi >= m_lo else "falls"
         per_dir[name]["km_fit_at_lowest"], per_dir[name]["km_fit_at_highest"] = f_lo, f_hi
+        ci_txt = (f" (u0's 95 % interval {ci_lo:+.1f} to {ci_hi:+.1f} % from {n_lv} levels)"
+                  if math.isfinite(ci_lo) else f" ({n_lv} levels, no interval)")
         parts.append((name, u0m, ", ".join(f"{w} {v:+.1f}" for w, v in zip(wheels, u0,
                                                                             strict=True)),
-                      f"{trend} with |u|: {m_lo:.2f} at {lo:g} % to {m_hi:.2f} at {hi:g} %"))
+                      f"{trend} with |u|: {m_lo:.2f} at {lo:g} % to {m_hi:.2f} at {hi:g} %"
+                      + ci_txt, verdict, n_lv))
     if not per_dir:
         return None
     u0_w = {w: float(np.mean([d["u0_pct"][w] for d in per_dir.values()])) for w in wheels}
     k_w = {w: float(np.mean([d["k_deg_s_per_pct"][w] for d in per_dir.values()]))
            for w in wheels}
     u0m = float(np.mean(list(u0_w.values())))
-    offset = "" if offset_pct is None else f" (+{offset_pct:g} %)"
+    offset = ("" if offset_pct is None else
+              f", partly cancelled by the firmware's duty offset (+{offset_pct:g} %)")
     if len(parts) == 1:  # one direction (the simulator's batch, or a one-sided log)
-        name, u0d, per_w, trend = parts[0]
+        name, u0d, per_w, trend, _, _ = parts[0]
         side = "" if name == "positive" else " (negative commands)"
         expl = (f"steady speed grows like k (|u| - u0) with u0 = {u0d:+.1f} %{side} (per wheel "
-                f"{per_w}): friction eats the first few percent of command, partly cancelled by "
-                f"the firmware's duty offset{offset}. Hence Km = speed/|u| {trend}, while the "
-                "model's Km is one number.")
+                f"{per_w}); Km = speed/|u| {trend}.")
     else:
         expl = ("steady speed grows like k (|u| - u0) in each direction: " + "; ".join(
             f"{name} commands u0 = {u0d:+.1f} % ({per_w}), Km = speed/|u| {trend}"
-            for name, u0d, per_w, trend in parts)
-            + f". Friction eats the first few percent of command, partly cancelled by the "
-            f"firmware's duty offset{offset}, while the model's Km is one number.")
+            for name, u0d, per_w, trend, _, _ in parts) + ".")
+    by = {v: [(p[0], p[5]) for p in parts if p[4] == v] for v in ("friction", "offset", "none")}
+
+    def which(group: list[tuple[str, int]]) -> str:
+        return " and ".join(f"{n} commands ({lv} levels)" for n, lv in group)
+
+    if by["friction"]:
+        u0f = [p[1] for p in parts if p[4] == "friction"]
+        expl += (f" Coulomb friction shows as a dead zone for {which(by['friction'])}: it eats "
+                 f"the first {min(u0f):.1f}-{max(u0f):.1f} % of command{offset}, while the "
+                 "model's Km is one number." if len(u0f) > 1 and round(min(u0f), 1) != round(
+                     max(u0f), 1) else
+                 f" Coulomb friction shows as a dead zone for {which(by['friction'])}: it eats "
+                 f"the first {u0f[0]:.1f} % of command{offset}, while the model's Km is one "
+                 "number.")
+    if by["none"]:
+        expl += (f" No dead zone shows for {which(by['none'])}: u0's interval includes 0, so "
+                 "no friction is named there and one Km holds across the levels.")
+    if by["offset"]:
+        expl += (f" A negative dead zone for {which(by['offset'])}: the motor runs faster than "
+                 "proportional at low command (a firmware duty offset outweighing friction).")
     ev: dict[str, Any] = {"u0_pct": u0_w, "k_deg_s_per_pct": k_w,
                           "levels_pct": levels.tolist(), "per_direction": per_dir}
     if robot is not None:
@@ -494,20 +660,24 @@ def explain_mismatch(result: IdentResult, *, config: Any | None = None,
             f"{n} of {data.n_samples * len(data.wheels)} samples are left out of the fit, this "
             f"account and the figures (shaded there): {where}.",
             {"left_out": [lo.to_dict() for lo in data.left_out]}))
+    quant, _ = _quantisation_item(result)
+    items.append(quant)
     rev_item, rev_t, win = _reversal_item(data, result)
     items.append(rev_item)
     robot = config.robot if config is not None else None
+    speed_se = None
     if config is not None:
         levels, speeds = _dead_zone_sim(config, dead_zone_levels_pct)
     else:
         tm = float(np.median([w.tm_s for w in result.wheels]))
-        per = [steady_speeds(data, i, tm) for i in range(len(data.wheels))]
+        per = [_steady(data, i, tm) for i in range(len(data.wheels))]
         common = min(p[0].size for p in per)
         levels = per[0][0][:common]
         speeds = np.column_stack([p[1][:common] for p in per]) if common else np.empty((0, 1))
+        speed_se = np.column_stack([p[2][:common] for p in per]) if common else None
     dz = _dead_zone_item(levels, speeds, data.wheels, robot,
-                         robot.firmware.pwm_offset_pct if robot is not None else None) \
-        if levels.size else None
+                         robot.firmware.pwm_offset_pct if robot is not None else None,
+                         speed_se) if levels.size else None
     items.append(dz or MismatchItem(
         "dead zone (friction vs firmware offset)", None, "% command",
         "not measurable: fewer than two steady command levels in each direction; run "

@@ -64,7 +64,8 @@ from ev3drive.ident.logs import MIN_SEGMENT_S, STUCK_SPEED_DEG_S, IdentData, com
 from ev3drive.ident.response import _frozen, fit_percent
 
 __all__ = ["Flag", "SegmentFit", "DirectionFit", "WheelAnalysis", "LogAnalysis", "analyse_log",
-           "linear_fit_flags", "MIN_SEGMENT_S", "TM_BOUNDS_S", "U0_BOUNDS_PCT", "STUCK_SPEED_DEG_S"]
+           "linear_fit_flags", "headline_flags",
+           "MIN_SEGMENT_S", "TM_BOUNDS_S", "U0_BOUNDS_PCT", "STUCK_SPEED_DEG_S"]
 
 #: Bounds of Tm in the fits, s (a value on a bound is flagged).
 TM_BOUNDS_S = (1e-3, 5.0)
@@ -292,7 +293,9 @@ class LogAnalysis(Summary):
                              f"deg/(s %) over |u| {d.levels_pct[0]:g}-{d.levels_pct[1]:g} %; "
                              f"{u0}; {brk}")
             d_ms = _ci(tuple(1000 * v for v in w.delay_ci95_s), 1)
+            # the dead time of this model, labelled apart from the G(s) table's delay
             lines.append(f"- {w.wheel}: Tm {w.tm_s:.4f} s {_ci(w.tm_ci95_s, 4)}, dead time "
+                         "(dead-zone model) "
                          f"{1000 * w.delay_s:.1f} ms {d_ms}"
                          f", fit {w.fit_pct:.1f} %, {len(w.segments)} segments, "
                          f"{w.n_reversals} reversals")
@@ -808,7 +811,8 @@ def _delay_findings(w: str, name: str, v: float, ci: tuple[float, float], lo: fl
     if not math.isfinite(ci[0]) or ci[0] <= lo + _BOUND_RTOL * (hi - lo):
         most = f"at most {1000 * top:.1f} ms" if math.isfinite(top) else "no upper limit"
         return [], [Flag(w, name, "no_measurable_dead_time",
-                         f"no measurable dead time: {name} = {1000 * v:.1f} ms, its 95 % "
+                         f"no measurable dead time in the dead-zone model: {name} = "
+                         f"{1000 * v:.1f} ms, its 95 % "
                          f"profile interval reaches 0 ({most})")]
     return [], []
 
@@ -960,4 +964,71 @@ def linear_fit_flags(result: IdentResult) -> list[Flag]:
                 out.append(Flag(w.wheel, name, "interval_includes_zero",
                                 f"{name} = {v:.4g} {unit} with 95 % interval ({ci[0]:.4g}, "
                                 f"{ci[1]:.4g}): includes zero"))
+    return out
+
+
+def _overlap(a: tuple[float, float], b: tuple[float, float]) -> bool:
+    return a[0] <= b[1] and b[0] <= a[1]
+
+
+def _span(v: float, ci: tuple[float, float]) -> tuple[float, float]:
+    """The interval, or the point where there is none."""
+    return ci if math.isfinite(ci[0]) and math.isfinite(ci[1]) else (v, v)
+
+
+def headline_flags(result: IdentResult, analysis: LogAnalysis) -> list[Flag]:
+    """:func:`linear_fit_flags`, then where the headline G(s) (no dead zone, one Km) and the
+    per-direction dead-zone model of the same log disagree beyond their 95 % intervals: Tm, the
+    dead time, and Km against the gains the dead-zone model gives over the log's command levels
+    (``Km (1 - u0/|u|)`` per direction, at its lowest and highest |u|, with Km's interval).
+
+    Parameters
+    ----------
+    result : IdentResult
+        The headline fit.
+    analysis : LogAnalysis
+        :func:`analyse_log` of the same data.
+
+    Returns
+    -------
+    list of Flag
+        Subjects ``linear Km`` / ``linear Tm`` (their own flags), ``G(s) vs dead-zone model``
+        (reason ``models_disagree``).
+    """
+    out = linear_fit_flags(result)
+    subj = "G(s) vs dead-zone model"
+    for lw in result.wheels:
+        try:
+            rw = analysis.wheel(lw.wheel)
+        except KeyError:
+            continue
+        for name, v1, c1, v2, c2 in (
+                ("Tm", lw.tm_s, lw.tm_ci95_s, rw.tm_s, rw.tm_ci95_s),
+                ("dead time", lw.delay_s, lw.delay_ci95_s, rw.delay_s, rw.delay_ci95_s)):
+            a, b = _span(v1, c1), _span(v2, c2)
+            # only two intervals can disagree beyond each other (an estimate without one, at
+            # a bound, has its own flag or note)
+            if a[0] < a[1] and b[0] < b[1] and not _overlap(a, b):
+                out.append(Flag(lw.wheel, subj, "models_disagree", (
+                    f"the G(s) table's {name} = {1000 * v1:.1f} ms ({1000 * a[0]:.1f}, "
+                    f"{1000 * a[1]:.1f}) and the dead-zone model's {name} = {1000 * v2:.1f} ms "
+                    f"({1000 * b[0]:.1f}, {1000 * b[1]:.1f}) disagree beyond their 95 % "
+                    "intervals (the linear model has no dead zone: what a dead zone does to "
+                    "the response it puts into its Tm, delay and Km)")))
+        gains = []
+        for d in rw.directions:
+            u0 = d.u0_pct if d.u0_fitted else 0.0
+            k_lo, k_hi = _span(d.km, d.km_ci95)
+            for lv in d.levels_pct:
+                if lv > 0:
+                    gains += [k_lo * (1 - u0 / lv), k_hi * (1 - u0 / lv)]
+        if gains:
+            g = (min(gains), max(gains))
+            a = _span(lw.km, lw.km_ci95)
+            if not _overlap(a, g):
+                out.append(Flag(lw.wheel, subj, "models_disagree", (
+                    f"the G(s) table's Km = {lw.km:.3f} ({a[0]:.3f}, {a[1]:.3f}) deg/(s %) lies "
+                    f"outside the gains the dead-zone model gives over this log's command "
+                    f"levels, {g[0]:.3f} to {g[1]:.3f} deg/(s %) (Km (1 - u0/|u|) per "
+                    "direction, with Km's 95 % interval): the two models disagree")))
     return out

@@ -257,10 +257,10 @@ def identify_command(
         doc.update(mode="fit", fit_delay=fit_delay, **res.to_dict(), mismatch=mis.to_dict())
         real = None
         if log is not None:
-            from ev3drive.ident.real import analyse_log, linear_fit_flags
+            from ev3drive.ident.real import analyse_log, headline_flags
 
             real = analyse_log(data, fit_delay=fit_delay)
-            flags = [f.to_dict() for f in (*linear_fit_flags(res), *real.flags)]
+            flags = [f.to_dict() for f in (*headline_flags(res, real), *real.flags)]
             # notes say what the test cannot show; only flags mean an estimate is not supported
             doc.update(real=real.to_dict(), flags=flags,
                        notes=[f.to_dict() for f in real.notes], supported=not flags)
@@ -288,15 +288,18 @@ def identify_command(
                      f"{sh.worst_fit_pct:.2f} (worst)"])
     out_console.print(_table(f"Fit of G(s) = Km/(s(Tm s+1)): {escape(data.source)}",
                              ["wheel", "Km (deg/(s %))", "95 % CI", "Tm (s)", "95 % CI",
-                              "delay (ms)", "fit (%)"], rows))
+                              "G(s) delay (ms)", "fit (%)"], rows))
     out_console.print("[bold]What the model misses[/]")
     out_console.print(mis.text(), soft_wrap=True, markup=False)
     if real is not None:
         out_console.print("[bold]Per direction (dead zone, then Km/(s(Tm s+1)) with a dead "
                           "time)[/]")
         lines = real.text().splitlines()
-        lines += [f"- FLAG {f['wheel']} {f['subject']}: {f['message']}"
-                  for f in doc["flags"][:len(doc["flags"]) - len(real.flags)]]
+        extra = [f"- FLAG {f['wheel']} {f['subject']}: {f['message']}"
+                 for f in doc["flags"][:len(doc["flags"]) - len(real.flags)]]
+        if extra:  # the headline's flags: then not every estimate is supported
+            lines = [ln for ln in lines if not ln.startswith("- every estimate is supported")]
+        lines += extra
         out_console.print("\n".join(lines), soft_wrap=True, markup=False, highlight=False)
     _files_line(out_path, doc["files"])
     if failed:
