@@ -128,3 +128,22 @@ def test_first_replay_on_a_cold_cache_gives_the_bytes_of_every_later_one(tmp_pat
         docs.append(json.loads(res.stdout))
     assert docs[0] == docs[1]
     assert list((tmp_path / "cache").glob("ev3drive-*/warm-replay"))
+
+
+def test_a_log_whose_time_restarts_is_compared_part_by_part():
+    # the joined per-step files: each part is replayed from rest as its own file would be
+    joined = read_log(LOGS / "ev3dev_steps_joined.txt")
+    assert len(joined.restarts) == 5
+    bench = preset("bench")
+    whole = fidelity(joined, bench)
+    assert [s.command_pct for s in whole.segments] == [10.0, 20.0, 30.0, -10.0, -20.0, -30.0]
+    for (a, b), seg in zip(joined.parts, whole.segments, strict=True):
+        alone = IdentData(joined.time_s[a:b], joined.command_pct[a:b],
+                          joined.angle_deg[a:b], source="one file")
+        (one,) = fidelity(alone, bench).segments
+        assert seg.speed_measured_deg_s == pytest.approx(one.speed_measured_deg_s, rel=1e-9)
+        assert seg.speed_simulated_deg_s == pytest.approx(one.speed_simulated_deg_s, rel=1e-9)
+        assert seg.angle_rms_deg == pytest.approx(one.angle_rms_deg, rel=1e-9)
+    # the angles compared: each part from its own first sample, the replay from rest
+    for a, _ in joined.parts:
+        assert whole.measured_deg[a] == 0.0 and whole.simulated_deg[a] == 0.0

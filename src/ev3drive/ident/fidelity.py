@@ -17,6 +17,11 @@ The residual's structure says what the model misses where:
   against the rest: a model whose steady state is right but whose starts are wrong has the
   wrong time constant, breakaway or backlash;
 * **drift**: the angle error accumulated over the log (a speed error integrates).
+
+A log of several parts (its time restarts, or the motor rests between tests:
+:attr:`~ev3drive.ident.logs.IdentData.parts`) is compared part by part, each replayed from rest
+and measured from its own first sample, as :func:`ev3drive.ident.calibrate.calibrate_log` fits
+it; a stretch :attr:`~ev3drive.ident.logs.IdentData.left_out` is left out of every figure.
 """
 
 from __future__ import annotations
@@ -29,7 +34,7 @@ import numpy as np
 
 from ev3drive.display import Item, PlotMixin, Summary, num
 from ev3drive.errors import Ev3DriveError, ParameterError
-from ev3drive.ident.calibrate import simulate_log
+from ev3drive.ident.calibrate import replay_residual, simulate_log
 from ev3drive.ident.logs import IdentData
 from ev3drive.ident.response import fit_percent
 from ev3drive.model.params import RobotParams
@@ -98,7 +103,8 @@ class Fidelity(Summary, PlotMixin):
         MATLAB ``compare``'s fit figure over the whole log, %.
     angle_rms_deg, speed_rms_deg_s : float
     final_drift_deg : float
-        Simulated minus measured angle at the end of the log.
+        Simulated minus measured angle at the end of the log (of several parts: at the end of
+        the part where it is largest).
     segments : tuple of SegmentFidelity
     misses : tuple of str
         What the residual's structure says the model misses, where (module docstring); empty
@@ -196,33 +202,45 @@ def fidelity(data: IdentData, robot: RobotParams, *, wheel: int = 0) -> Fidelity
     ParameterError
         A wheel the log does not have.
     Ev3DriveError
-        A log whose time restarts (the replay needs one clock: split the file), or whose
-        angle never moves.
+        A command sequence on which the simulated motor diverges.
     """
     if not 0 <= wheel < data.angle_deg.shape[1]:
         raise ParameterError("wheel", wheel, f"the log has {data.angle_deg.shape[1]} column(s)")
-    if data.restarts:
-        raise Ev3DriveError(f"{data.source or 'log'}: its time restarts at {len(data.restarts)}"
-                            " place(s); the replay needs one clock: compare each part as its "
-                            "own file")
     t = np.asarray(data.time_s - data.time_s[0], dtype=float)
-    y = np.asarray(data.angle_deg[:, wheel] - data.angle_deg[0, wheel], dtype=float)
     u = np.asarray(data.command_pct[:, wheel], dtype=float)
     sim = np.asarray(simulate_log(robot, data, wheel), dtype=float)
-    sim = sim - sim[0]
     if not np.all(np.isfinite(sim)):
         raise Ev3DriveError(f"{data.source or 'log'}: the simulated motor diverged on this "
                             "command sequence (non-finite angle)")
+    # each part of the log (a restart of its time, a rest between tests) is its own
+    # experiment: replayed from rest, its measured angle from its own first sample (and from
+    # a fresh offset after a stretch left out, where the angle is nan)
+    y = sim - replay_residual(sim, data, wheel)
+    kept = np.isfinite(y)
     half = max(1, round(SPEED_HALF_WINDOW_S / data.ts_s))
-    v_meas, v_sim = _speed(t, y, half), _speed(t, sim, half)
-    angle_fit = fit_percent(y, sim)
+    v_meas, v_sim = np.full(t.size, math.nan), np.empty(t.size)
+    for a, b in data.parts:  # no difference across a part's edge
+        v_meas[a:b] = _speed(t[a:b], y[a:b], half)
+        v_sim[a:b] = _speed(t[a:b], sim[a:b], half)
+    ok = kept & np.isfinite(v_meas)
+    angle_fit = fit_percent(y[kept], sim[kept])
     try:
-        speed_fit = fit_percent(v_meas, v_sim)
+        speed_fit = fit_percent(v_meas[ok], v_sim[ok])
     except Ev3DriveError:
         speed_fit = math.nan  # a log whose speed is constant (cannot happen with a moving motor)
+    # the drift at the end of each part; the largest is reported
+    ends = [k for k in (b - 1 for _, b in data.parts) if kept[k]]
+    drift = max((float(sim[k] - y[k]) for k in ends), key=abs) if ends else math.nan
     segs: list[SegmentFidelity] = []
-    kind, cuts = _segments(t, u)
-    for a, b in cuts:
+    cuts_all: list[tuple[int, int]] = []
+    kinds = []
+    for a0, b0 in data.parts:
+        kind, cuts = _segments(t[a0:b0], u[a0:b0])
+        kinds.append(kind)
+        # a segment with samples left out is not judged (its angle says nothing)
+        cuts_all += [(a0 + a, a0 + b) for a, b in cuts if kept[a0 + a:a0 + b].all()]
+    kind = "level" if "level" in kinds else "half-cycle"
+    for a, b in cuts_all:
         ts, ys, ss = t[a:b], y[a:b], sim[a:b]
         if kind == "level":
             mid = a + (b - a) // 2
@@ -238,9 +256,9 @@ def fidelity(data: IdentData, robot: RobotParams, *, wheel: int = 0) -> Fidelity
         segs.append(SegmentFidelity(
             kind, float(ts[0]), float(ts[-1]), level, vm, vs, ratio, _rms(err_v[tr]),
             _rms(err_v[~tr]), _rms((ss - ss[0]) - (ys - ys[0]))))
-    return Fidelity(data.source, data.wheels[wheel], angle_fit, speed_fit, _rms(sim - y),
-                    _rms(v_sim - v_meas), float(sim[-1] - y[-1]), tuple(segs),
-                    _misses(segs, float(sim[-1] - y[-1])), t, y, sim, v_meas, v_sim)
+    return Fidelity(data.source, data.wheels[wheel], angle_fit, speed_fit,
+                    _rms((sim - y)[kept]), _rms((v_sim - v_meas)[ok]), drift, tuple(segs),
+                    _misses(segs, drift), t, y, sim, v_meas, v_sim)
 
 
 def _misses(segs: list[SegmentFidelity], drift: float) -> tuple[str, ...]:
