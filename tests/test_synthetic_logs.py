@@ -201,9 +201,9 @@ def test_each_dead_time_is_labelled_with_its_model(tmp_path: Path) -> None:
                             "--no-figures", "--out", str(tmp_path / "o")])
     assert r.exit_code == 0, r.output
     assert "G(s) delay" in r.stdout
-    assert "dead time (dead-zone model) 0.0 ms (0.0, 0.4)" in r.stdout
+    assert "dead time (dead-zone model) 0.0 ms (0.0, 0.6)" in r.stdout
     assert ("NOTE motor delay: no measurable dead time in the dead-zone model: delay = 0.0 ms, "
-            "its 95 % profile interval reaches 0 (at most 0.4 ms)") in r.stdout
+            "its 95 % profile interval reaches 0 (at most 0.6 ms)") in r.stdout
     doc = json.loads((tmp_path / "o" / "identify.json").read_text())
     assert doc["model"].startswith("G(s) = Km/(s(Tm s+1)) with an input delay")
     assert doc["real"]["model"].startswith("Hammerstein: dead zone per direction")
@@ -218,15 +218,67 @@ def test_headline_and_dead_zone_model_disagreeing_is_flagged_with_numbers() -> N
     d = read_log(DATA / "synthetic_truth_friction_delay.csv")
     res, a = identify(d), analyse_log(d)
     lin, dz = res.wheels[0], a.wheels[0]
-    # the dead zone makes the linear model's Tm and delay wrong, their intervals wide
-    assert not (lin.tm_ci95_s[0] <= dz.tm_ci95_s[1] and dz.tm_ci95_s[0] <= lin.tm_ci95_s[1])
+    # the dead zone makes the linear model's delay wrong: 56 ms against the truth's 15
+    assert not (lin.delay_ci95_s[0] <= dz.delay_ci95_s[1]
+                and dz.delay_ci95_s[0] <= lin.delay_ci95_s[1])
     flags = [f for f in headline_flags(res, a) if f.reason == "models_disagree"]
-    assert [f.subject for f in flags] == ["G(s) vs dead-zone model"] * 2
+    assert [f.subject for f in flags] == ["G(s) vs dead-zone model"]
     assert flags[0].message.startswith(
-        f"the G(s) table's Tm = {1000 * lin.tm_s:.1f} ms ({1000 * lin.tm_ci95_s[0]:.1f}, "
-        f"{1000 * lin.tm_ci95_s[1]:.1f}) and the dead-zone model's Tm = {1000 * dz.tm_s:.1f} ms")
-    assert "dead time" in flags[1].message
+        f"the G(s) table's dead time = {1000 * lin.delay_s:.1f} ms "
+        f"({1000 * lin.delay_ci95_s[0]:.1f}, {1000 * lin.delay_ci95_s[1]:.1f}) and the "
+        f"dead-zone model's dead time = {1000 * dz.delay_s:.1f} ms")
     # where both models hold, nothing is flagged
     for name, kw in (("synthetic_truth_linear.csv", {}), ("ev3dev_step_m50.txt", {})):
         d = read_log(DATA / name, **kw)
         assert headline_flags(identify(d), analyse_log(d)) == []
+
+
+# --- known truth, recovered within the intervals ---------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["synthetic_truth_friction_delay.csv",
+                                  "synthetic_truth_linear.csv"])
+def test_known_truth_is_recovered_within_the_intervals(name: str) -> None:
+    # the 1-degree rounding alone made the intervals too tight (Tm 70.6 ms (70.2, 71.0) for
+    # the truth's 70); its own share is now in them
+    truth = GEN.TRUTH[name]
+    a = analyse_log(read_log(DATA / name))
+    w = a.wheels[0]
+    assert w.tm_ci95_s[0] <= truth["tm_s"] <= w.tm_ci95_s[1]
+    assert w.delay_ci95_s[0] <= truth["delay_s"] <= w.delay_ci95_s[1]
+    for d in w.directions:
+        side = "pos" if d.direction == "+" else "neg"
+        assert d.km_ci95[0] <= truth[f"km_{side}"] <= d.km_ci95[1]
+        assert d.u0_ci95[0] <= truth[f"u0_{side}"] <= d.u0_ci95[1]
+        assert d.km_ci95[1] - d.km_ci95[0] < 0.02  # honest, not loose
+    assert a.flags == ()
+
+
+def test_the_linear_truth_is_the_headline_fit_within_its_intervals() -> None:
+    w = identify(read_log(DATA / "synthetic_truth_linear.csv")).wheels[0]
+    assert w.km_ci95[0] <= 8.0 <= w.km_ci95[1] and w.tm_ci95_s[0] <= 0.07 <= w.tm_ci95_s[1]
+
+
+def test_a_log_without_dead_time_passes_strict(tmp_path: Path) -> None:
+    r = runner.invoke(app, ["identify", "--log", str(DATA / "synthetic_truth_linear.csv"),
+                            "--strict", "--no-figures", "--out", str(tmp_path / "o")])
+    assert r.exit_code == 0, r.output
+    assert "FLAG" not in r.stdout
+    assert "every estimate is supported by the data (no flag)" in r.stdout
+
+
+@pytest.mark.parametrize(("name", "message"), [
+    ("synthetic_dead_zone_only.csv",
+     "error: angle = 'range 1': the command never leaves the dead zone: |u| <= 6 % and the "
+     "angle moves 1 deg (< 5 deg); an EV3 motor needs about 10 % to turn: test at higher "
+     "commands"),
+    ("synthetic_blocked.csv",
+     "error: angle = 'gain 0.129 deg/(s %)': the motor stalls: the angle holds at 18 deg from "
+     "synthetic_blocked.csv:126 to synthetic_blocked.csv:801 (3.38 s) while the command is "
+     "40 %: a blocked motor, nothing to identify there"),
+])
+def test_refusals_name_the_real_cause(tmp_path: Path, name: str, message: str) -> None:
+    r = runner.invoke(app, ["identify", "--log", str(DATA / name), "--no-figures",
+                            "--out", str(tmp_path / "o")])
+    assert r.exit_code == 2, r.output
+    assert message in " ".join(r.output.split())

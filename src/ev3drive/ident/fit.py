@@ -435,6 +435,20 @@ def _newey_west_cov(jac: np.ndarray, r: np.ndarray, dof: int) -> np.ndarray:
     return cov
 
 
+def _quantisation_cov(jac: np.ndarray, yhat: np.ndarray, npar: int, step: float = 1.0,
+                      n_phase: int = 32) -> np.ndarray:
+    """Covariance of the first ``npar`` estimates that the encoder's rounding to ``step``
+    causes: the linearised shift ``pinv(J) e`` of the rounding error ``e`` of the fitted angle
+    ``yhat`` at each of ``n_phase`` sub-count phases of the encoder (evenly spread: the phase
+    of a real encoder is unknown), as the mean of its outer products."""
+    a = np.linalg.pinv(jac)[:npar]
+    c = (np.arange(n_phase) + 0.5) / n_phase - 0.5
+    z = yhat[None, :] / step + c[:, None]
+    e = step * (np.round(z) - z)  # (n_phase, K)
+    dp = e @ a.T  # (n_phase, npar)
+    return dp.T @ dp / n_phase
+
+
 def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
               fit_speed0: bool = False, max_delay_s: float = 0.2) -> WheelFit:
     """Fit Km, Tm (and delay, initial angle, optionally initial speed) of one wheel.
@@ -495,6 +509,9 @@ def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
     corr = np.nan
     if free[:2].all():
         cov = _newey_west_cov(jac[:, free], r, n - int(free.sum()))
+        yk = prob.y[prob.rows]
+        if np.all(yk == np.round(yk)):  # whole-degree counts: their rounding's own share
+            cov = cov + _quantisation_cov(jac[:, free], r + yk, int(free.sum()))
         se_free = np.sqrt(np.clip(np.diag(cov), 0, None))
         se[free] = se_free
         if se_free[0] > 0 and se_free[1] > 0:

@@ -56,6 +56,7 @@ from ev3drive.encoding import finite_or_none
 from ev3drive.ident.fit import (
     IdentResult,
     _newey_west_cov,
+    _quantisation_cov,
     part_nuisance,
     part_response,
     t_quantile_975,
@@ -562,11 +563,19 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
     corr = np.full((p.size, p.size), math.nan)
     try:
         cov = _newey_west_cov(jac, r, dof)[:p.size, :p.size]
-        se = np.sqrt(np.clip(np.diag(cov), 0, None))
+        var = np.diag(cov)
+        if np.all(y[used] == np.round(y[used])):
+            # whole-degree counts: the rounding is no white noise but a pattern fixed by
+            # the angle itself, which the residual's autocovariance under-counts; its own
+            # share of each variance is added (the spread of the estimates over the
+            # encoder's unknown sub-count phase); the correlations stay the data's
+            var = var + np.diag(_quantisation_cov(jac, r + y[used], p.size))
+        se = np.sqrt(np.clip(var, 0, None))
+        se_nw = np.sqrt(np.clip(np.diag(cov), 0, None))
         ols = np.diag(np.linalg.pinv(jac.T @ jac))[:p.size] * float(r @ r) / dof
         se_ols = np.sqrt(np.clip(ols, 0, None))
         with np.errstate(invalid="ignore", divide="ignore"):
-            corr = cov / np.outer(se, se)
+            corr = cov / np.outer(se_nw, se_nw)
     except np.linalg.LinAlgError:  # pragma: no cover - pinv converges for finite input
         pass
     # at a bound: within 0.1 % of the parameter's range from it
