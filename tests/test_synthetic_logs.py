@@ -163,8 +163,8 @@ def test_a_residual_within_the_encoder_step_is_the_quantisation_and_nothing_else
     text = rep.text()
     assert "Coulomb friction shows" not in text and "Coulomb friction flips sign" not in text
     dz = rep.item("dead zone (friction vs firmware offset)")
-    assert "No dead zone shows for positive commands (3 levels) and negative commands (3 " \
-        "levels): u0's interval includes 0, so no friction is named" in dz.explanation
+    assert "No dead zone shows (positive commands (3 levels) and negative commands (3 " \
+        "levels)): u0's interval includes 0, so no friction is named" in dz.explanation
     for side in ("positive", "negative"):
         lo, hi = dz.evidence["per_direction"][side]["u0_ci95_pct"]["motor"]
         assert lo < 0.0 < hi and hi - lo < 0.5
@@ -174,8 +174,8 @@ def test_friction_is_named_with_its_numbers_only_where_the_data_show_it() -> Non
     _, _, rep = _account("synthetic_truth_friction_delay.csv")
     assert rep.item("encoder quantisation").evidence["within_quantisation"] is False
     dz = rep.item("dead zone (friction vs firmware offset)")
-    assert "Coulomb friction shows as a dead zone for positive commands (3 levels) and " \
-        "negative commands (3 levels): it eats the first 4.0-6.0 % of command" in dz.explanation
+    assert "Coulomb friction shows as a dead zone (positive commands (3 levels) and " \
+        "negative commands (3 levels)): it eats the first 4.0-6.0 % of command" in dz.explanation
     truth = GEN.TRUTH["synthetic_truth_friction_delay.csv"]
     for side, u0 in (("positive", truth["u0_pos"]), ("negative", truth["u0_neg"])):
         lo, hi = dz.evidence["per_direction"][side]["u0_ci95_pct"]["motor"]
@@ -191,9 +191,9 @@ def test_a_reversal_lag_is_named_with_its_number_and_what_the_test_cannot_tell()
     rev = rep.item("reversals (friction, backlash)")
     lag = rev.evidence["step_after_reversal_deg"]["motor"]
     assert lag > 1.0  # beyond one encoder count
-    assert (f"a lag of {abs(lag):.1f} encoder counts: the gears' free play or Coulomb friction "
-            "changing sign, which this test cannot tell apart (no start that keeps the "
-            "direction to compare") in rev.explanation
+    assert (f"a lag of {abs(lag):.1f} encoder counts: gear play or friction changing sign, "
+            "which this test cannot tell apart (no start that keeps the direction to "
+            "compare)") in rev.explanation
 
 
 def test_each_dead_time_is_labelled_with_its_model(tmp_path: Path) -> None:

@@ -320,9 +320,9 @@ def _reversal_item(data: IdentData, result: IdentResult) -> tuple[MismatchItem, 
         expl = (head + ends + f", within one encoder count ({q:g} deg): no reversal lag shows, "
                 "so neither gear play nor friction changing sign is named.")
     elif not math.isfinite(lag_same):
-        expl = (head + ends + f", a lag of {abs(lag_rev):.1f} encoder counts: the gears' free "
-                "play or Coulomb friction changing sign, which this test cannot tell apart (no "
-                "start that keeps the direction to compare; a linear model has neither).")
+        expl = (head + ends + f", a lag of {abs(lag_rev):.1f} encoder counts: gear play or "
+                "friction changing sign, which this test cannot tell apart (no start that keeps "
+                "the direction to compare).")
     elif lag_rev - lag_same > q:
         expl = (head + ends + f", {lag_rev - lag_same:.1f} deg more than after the starts "
                 f"that keep the direction ({lag_same:+.1f} deg): a reversal lag, the gears' "
@@ -576,8 +576,8 @@ def _dead_zone_item(levels: np.ndarray, speeds: np.ndarray, wheels: tuple[str, .
                          "km_at_lowest": m_lo, "km_at_highest": m_hi, "shows": verdict}
         trend = "rises" if m_hi >= m_lo else "falls"
         per_dir[name]["km_fit_at_lowest"], per_dir[name]["km_fit_at_highest"] = f_lo, f_hi
-        ci_txt = (f" (u0's 95 % interval {ci_lo:+.1f} to {ci_hi:+.1f} % from {n_lv} levels)"
-                  if math.isfinite(ci_lo) else f" ({n_lv} levels, no interval)")
+        ci_txt = (f" (u0 95 %: {ci_lo:+.1f} to {ci_hi:+.1f})" if math.isfinite(ci_lo) else
+                  " (u0: no interval)")
         parts.append((name, u0m, ", ".join(f"{w} {v:+.1f}" for w, v in zip(wheels, u0,
                                                                             strict=True)),
                       f"{trend} with |u|: {m_lo:.2f} at {lo:g} % to {m_hi:.2f} at {hi:g} %"
@@ -602,22 +602,21 @@ def _dead_zone_item(levels: np.ndarray, speeds: np.ndarray, wheels: tuple[str, .
     by = {v: [(p[0], p[5]) for p in parts if p[4] == v] for v in ("friction", "offset", "none")}
 
     def which(group: list[tuple[str, int]]) -> str:
+        if len(parts) == 1:  # the one direction is named above
+            return f"{group[0][1]} levels"
         return " and ".join(f"{n} commands ({lv} levels)" for n, lv in group)
 
     if by["friction"]:
         u0f = [p[1] for p in parts if p[4] == "friction"]
-        expl += (f" Coulomb friction shows as a dead zone for {which(by['friction'])}: it eats "
-                 f"the first {min(u0f):.1f}-{max(u0f):.1f} % of command{offset}, while the "
-                 "model's Km is one number." if len(u0f) > 1 and round(min(u0f), 1) != round(
-                     max(u0f), 1) else
-                 f" Coulomb friction shows as a dead zone for {which(by['friction'])}: it eats "
-                 f"the first {u0f[0]:.1f} % of command{offset}, while the model's Km is one "
-                 "number.")
+        eats = (f"{min(u0f):.1f}-{max(u0f):.1f}" if round(min(u0f), 1) != round(max(u0f), 1)
+                else f"{u0f[0]:.1f}")
+        expl += (f" Coulomb friction shows as a dead zone ({which(by['friction'])}): it eats "
+                 f"the first {eats} % of command{offset}; the model's Km is one number.")
     if by["none"]:
-        expl += (f" No dead zone shows for {which(by['none'])}: u0's interval includes 0, so "
-                 "no friction is named there and one Km holds across the levels.")
+        expl += (f" No dead zone shows ({which(by['none'])}): u0's interval includes 0, so "
+                 "no friction is named and one Km holds across the levels.")
     if by["offset"]:
-        expl += (f" A negative dead zone for {which(by['offset'])}: the motor runs faster than "
+        expl += (f" A negative dead zone ({which(by['offset'])}): the motor runs faster than "
                  "proportional at low command (a firmware duty offset outweighing friction).")
     ev: dict[str, Any] = {"u0_pct": u0_w, "k_deg_s_per_pct": k_w,
                           "levels_pct": levels.tolist(), "per_direction": per_dir}
@@ -660,8 +659,9 @@ def explain_mismatch(result: IdentResult, *, config: Any | None = None,
             f"{n} of {data.n_samples * len(data.wheels)} samples are left out of the fit, this "
             f"account and the figures (shaded there): {where}.",
             {"left_out": [lo.to_dict() for lo in data.left_out]}))
-    quant, _ = _quantisation_item(result)
-    items.append(quant)
+    quant, within = _quantisation_item(result)
+    if within or config is None:  # with the simulator, the ablation measures it otherwise
+        items.append(quant)
     rev_item, rev_t, win = _reversal_item(data, result)
     items.append(rev_item)
     robot = config.robot if config is not None else None

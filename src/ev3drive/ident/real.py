@@ -98,7 +98,9 @@ class Flag:
     reason : str
         One of ``at_bound``, ``interval_includes_zero``, ``interval_changes_sign``,
         ``no_interval``, ``stuck_encoder``, ``saturated_sensor``, ``too_few_reversals``,
-        ``never_leaves_dead_zone``.
+        ``never_leaves_dead_zone``, ``not_separable``, ``negative_estimate``,
+        ``no_measurable_dead_time`` (a note), ``models_disagree`` (the headline G(s) against
+        this model, :func:`headline_flags`).
     message : str
         The sentence with the numbers.
     """
