@@ -106,7 +106,7 @@ class CompareResult(Summary, PlotMixin):
         return {"km": self.km, "tm_s": self.tm_s, "delay_s": self.delay_s,
                 "fit_pct": dict(zip(self.wheels, self.fit_pct, strict=True)),
                 "worst_fit_pct": min(self.fit_pct),
-                "rms_residual_deg": {w: float(np.sqrt(np.mean(self.residual_deg[:, i] ** 2)))
+                "rms_residual_deg": {w: float(np.sqrt(np.nanmean(self.residual_deg[:, i] ** 2)))
                                      for i, w in enumerate(self.wheels)}}
 
 
@@ -259,9 +259,12 @@ class IdentResult(Summary, PlotMixin):
         """Return a JSON-ready summary of the fits and the data they came from."""
         d = self.data
         return {
+            "model": "G(s) = Km/(s(Tm s+1)) with an input delay (delay_s), no dead zone",
             "data": {"source": d.source, "n_samples": d.n_samples, "ts_s": d.ts_s,
                      "duration_s": d.duration_s, "uniform_sampling": d.uniform,
-                     "restarts": list(d.restarts), "notes": list(d.notes)},
+                     "restarts": list(d.restarts), "notes": list(d.notes),
+                     "left_out": [lo.to_dict() for lo in d.left_out],
+                     "samples_left_out": int(np.count_nonzero(~d.kept))},
             "wheels": {w.wheel: w.to_dict() for w in self.wheels},
             "shared": None if self.shared is None else self.shared.to_dict(),
         }
@@ -297,15 +300,59 @@ def compare_by_hand(data: IdentData, km: float, tm_s: float, *,
     for i in range(y.shape[1]):
         model[:, i] = simulate_model(data.time_s, data.command_pct[:, i], km, tm_s,
                                      delay_s=delay_s, theta0_deg=float(y[0, i]))
-    fits = tuple(fit_percent(y[:, i], model[:, i]) for i in range(y.shape[1]))
+    kept = data.kept
+    fits = tuple(fit_percent(y[kept[:, i], i], model[kept[:, i], i]) for i in range(y.shape[1]))
     return CompareResult(km, tm_s, delay_s, data.wheels, _frozen(data.time_s - data.time_s[0]),
-                         _frozen(model), _frozen(y - model), fits)
+                         _frozen(model), _frozen(np.where(kept, y - model, np.nan)), fits)
+
+
+def part_response(data: IdentData, u: np.ndarray, tm: float, delay: float) -> np.ndarray:
+    """Response to ``u`` of G with Km = 1, each part of ``data`` (:attr:`IdentData.parts`, one
+    experiment each) from zero state with the command before its first sample 0: no state is
+    carried from one test into the next."""
+    t = np.asarray(data.time_s)
+    if len(data.parts) == 1:
+        return _unit_response(t, u, tm, delay, data.ts_s, data.uniform)
+    out = np.empty(t.size)
+    for a, b in data.parts:
+        out[a:b] = _unit_response(t[a:b], u[a:b], tm, delay, data.ts_s, data.uniform)
+    return out
+
+
+def part_nuisance(data: IdentData, wheel: int, tm: float, *, speed0: bool = False,
+                  rows: np.ndarray | None = None) -> tuple[np.ndarray, list[str]]:
+    """The columns each part's own start state adds, and their names: an encoder offset per
+    part (per block of ``rows``, by default :attr:`IdentData.kept`, within it: a fresh one
+    after a stretch left out) and, for a part that starts in motion
+    (:attr:`IdentData.moving_start`; the first part also when ``speed0``), its initial speed's
+    free response ``Tm (1 - exp(-t/Tm))``."""
+    t = np.asarray(data.time_s)
+    used = np.asarray(data.kept[:, wheel]) if rows is None else rows
+    cols: list[np.ndarray] = []
+    names: list[str] = []
+    for j, (a, b) in enumerate(data.parts):
+        new = np.concatenate([[True], ~used[a:b - 1] & used[a + 1:b]])
+        block = np.cumsum(new) - 1
+        for blk in range(int(block.max()) + 1):
+            c = np.zeros(t.size)
+            c[a:b][block == blk] = 1.0
+            cols.append(c)
+            names.append(f"offset{j + 1}_deg" if blk == 0 else f"offset{j + 1}.{blk}_deg")
+        if data.moving_start[j, wheel] or (j == 0 and speed0):
+            c = np.zeros(t.size)
+            c[a:b] = tm * -np.expm1(-(t[a:b] - t[a]) / tm)
+            cols.append(c)
+            names.append(f"speed{j + 1}_deg_s")
+    return np.column_stack(cols), names
 
 
 class _Problem:
-    """One wheel's residual function over p = [Km, Tm, delay?, theta0, speed0?]."""
+    """One wheel's residual function over p = [Km, Tm, delay?, then each part's own start
+    state: its encoder offset and, for a part that starts in motion, its initial speed]."""
 
     def __init__(self, data: IdentData, i: int, fit_delay: bool, fit_speed0: bool) -> None:
+        self.data = data
+        self.i = i
         self.t = np.asarray(data.time_s)
         self.u = np.asarray(data.command_pct[:, i])
         self.y = np.asarray(data.angle_deg[:, i])
@@ -313,90 +360,56 @@ class _Problem:
         self.uniform = data.uniform
         self.fit_delay = fit_delay
         self.fit_speed0 = fit_speed0
-        self.names = ["km", "tm_s"] + (["delay_s"] if fit_delay else []) + ["offset_deg"] + (
-            ["speed0_deg_s"] if fit_speed0 else [])
-        self.tt = self.t - self.t[0]
-        # a log whose time restarted (per-step files): each later segment has its own encoder
-        # offset and initial speed, appended to p, since its start state is unknown
-        self.n_seg = len(data.restarts)
-        bounds = [*data.restarts, self.t.size]
-        self.seg_mask = np.zeros((self.t.size, self.n_seg), dtype=bool)
-        self.seg_tau = np.zeros((self.t.size, self.n_seg))
-        for j, (a, b) in enumerate(zip(bounds[:-1], bounds[1:], strict=True)):
-            self.seg_mask[a:b, j] = True
-            self.seg_tau[a:b, j] = self.t[a:b] - self.t[a]
-        self.names += [f"offset{j + 2}_deg" for j in range(self.n_seg)] + [
-            f"speed{j + 2}_deg_s" for j in range(self.n_seg)]
+        # the samples every output uses (a stretch left out, e.g. a stuck encoder, is not data)
+        self.rows = np.asarray(data.kept[:, i])
+        _, nui = part_nuisance(data, i, 0.1, speed0=fit_speed0)
+        self.nui_names = nui
+        self.names = ["km", "tm_s"] + (["delay_s"] if fit_delay else []) + nui
+        self.n_nui = len(nui)
+        self.n_seg = len(data.parts) - 1
 
-    def seg_free(self, tm: float) -> np.ndarray:
-        """Free-response columns of the later segments (K, n_seg)."""
-        return np.where(self.seg_mask, tm * -np.expm1(-self.seg_tau / tm), 0.0)
-
-    def seg_coefs(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        base = 3 + self.fit_delay + self.fit_speed0
-        n = self.n_seg
-        return p[base:base + n], p[base + n:base + 2 * n]
+    def nuisance(self, tm: float) -> np.ndarray:
+        return part_nuisance(self.data, self.i, tm, speed0=self.fit_speed0)[0]
 
     def unpack(self, p: np.ndarray) -> tuple[float, float, float, float, float]:
-        k = 2
         km, tm = float(p[0]), float(p[1])
-        d = float(p[k]) if self.fit_delay else 0.0
-        k += self.fit_delay
-        th0 = float(p[k])
-        w0 = float(p[k + 1]) if self.fit_speed0 else 0.0
+        d = float(p[2]) if self.fit_delay else 0.0
+        base = 2 + self.fit_delay
+        th0 = float(p[base])
+        w0 = float(p[base + 1]) if "speed1_deg_s" in self.nui_names else 0.0
         return km, tm, d, th0, w0
 
     def unit(self, tm: float, d: float) -> np.ndarray:
-        return _unit_response(self.t, self.u, tm, d, self.ts, self.uniform)
-
-    def free(self, tm: float) -> np.ndarray:
-        return tm * -np.expm1(-self.tt / tm)
+        return part_response(self.data, self.u, tm, d)
 
     def model(self, p: np.ndarray) -> np.ndarray:
-        km, tm, d, th0, w0 = self.unpack(p)
-        y = km * self.unit(tm, d) + th0
-        if self.fit_speed0:
-            y = y + w0 * self.free(tm)
-        if self.n_seg:
-            offs, speeds = self.seg_coefs(p)
-            y = y + self.seg_mask @ offs + self.seg_free(tm) @ speeds
-        return y
+        km, tm, d = float(p[0]), float(p[1]), float(p[2]) if self.fit_delay else 0.0
+        return km * self.unit(tm, d) + self.nuisance(tm) @ p[2 + self.fit_delay:]
 
     def residual(self, p: np.ndarray) -> np.ndarray:
-        return self.model(p) - self.y
+        return (self.model(p) - self.y)[self.rows]
 
     def jac(self, p: np.ndarray) -> np.ndarray:
-        km, tm, d, th0, w0 = self.unpack(p)
+        return self._jac(p)[self.rows]
+
+    def _jac(self, p: np.ndarray) -> np.ndarray:
+        km, tm, d = float(p[0]), float(p[1]), float(p[2]) if self.fit_delay else 0.0
+        c = p[2 + self.fit_delay:]
         cols = [self.unit(tm, d)]
         htm = 1e-5 * tm
         dm = (self.unit(tm + htm, d) - self.unit(tm - htm, d)) / (2 * htm) * km
-        if self.fit_speed0:
-            dm = dm + w0 * (self.free(tm + htm) - self.free(tm - htm)) / (2 * htm)
-        if self.n_seg:
-            speeds = self.seg_coefs(p)[1]
-            dm = dm + (self.seg_free(tm + htm) - self.seg_free(tm - htm)) / (2 * htm) @ speeds
+        dm = dm + (self.nuisance(tm + htm) - self.nuisance(tm - htm)) / (2 * htm) @ c
         cols.append(dm)
         if self.fit_delay:
             hd = 1e-3 * self.ts
             cols.append(km * (self.unit(tm, d + hd) - self.unit(tm, d - hd)) / (2 * hd))
-        cols.append(np.ones_like(self.y))
-        if self.fit_speed0:
-            cols.append(self.free(tm))
-        out = np.column_stack(cols)
-        if self.n_seg:
-            out = np.column_stack([out, self.seg_mask.astype(float), self.seg_free(tm)])
-        return out
+        return np.column_stack([*cols, self.nuisance(tm)])
 
     def profile(self, tm: float, d: float) -> tuple[float, np.ndarray]:
-        """Best linear parameters [Km, theta0, (speed0)] for fixed Tm, delay; return (cost, p)."""
-        cols = [self.unit(tm, d), np.ones_like(self.y)]
-        if self.fit_speed0:
-            cols.append(self.free(tm))
-        a = np.column_stack(cols)
-        if self.n_seg:
-            a = np.column_stack([a, self.seg_mask.astype(float), self.seg_free(tm)])
-        coef, *_ = np.linalg.lstsq(a, self.y, rcond=None)
-        r = a @ coef - self.y
+        """Best linear parameters [Km, start states] for fixed Tm, delay; return (cost, p)."""
+        a = np.column_stack([self.unit(tm, d), self.nuisance(tm)])[self.rows]
+        coef, *_ = np.linalg.lstsq(a, self.y[self.rows], rcond=None)
+        r = a @ coef - self.y[self.rows]
         return float(r @ r), coef
 
 
@@ -420,6 +433,20 @@ def _newey_west_cov(jac: np.ndarray, r: np.ndarray, dof: int) -> np.ndarray:
         s += (1.0 - ell / (lag + 1.0)) * (gam + gam.T)
     cov = jtj_inv @ s @ jtj_inv * (n / max(dof, 1))
     return cov
+
+
+def _quantisation_cov(jac: np.ndarray, yhat: np.ndarray, npar: int, step: float = 1.0,
+                      n_phase: int = 32) -> np.ndarray:
+    """Covariance of the first ``npar`` estimates that the encoder's rounding to ``step``
+    causes: the linearised shift ``pinv(J) e`` of the rounding error ``e`` of the fitted angle
+    ``yhat`` at each of ``n_phase`` sub-count phases of the encoder (evenly spread: the phase
+    of a real encoder is unknown), as the mean of its outer products."""
+    a = np.linalg.pinv(jac)[:npar]
+    c = (np.arange(n_phase) + 0.5) / n_phase - 0.5
+    z = yhat[None, :] / step + c[:, None]
+    e = step * (np.round(z) - z)  # (n_phase, K)
+    dp = e @ a.T  # (n_phase, npar)
+    return dp.T @ dp / n_phase
 
 
 def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
@@ -453,7 +480,7 @@ def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
     tms = np.geomspace(max(0.5 * ts, 1e-3), 3.0, 14)
     delays = [0.25 * ts, 2.0 * ts, 6.0 * ts] if fit_delay else [0.0]
     delays = [min(d, 0.5 * max_delay_s) for d in delays]
-    best = (math.inf, 0.1, 0.0, np.zeros(2 + fit_speed0 + 2 * prob.n_seg))
+    best = (math.inf, 0.1, 0.0, np.zeros(1 + prob.n_nui))
     for tm in tms:
         for d in delays:
             cost, coef = prob.profile(float(tm), d)
@@ -461,11 +488,9 @@ def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
                 best = (cost, float(tm), d, coef)
     _, tm0, d0, coef = best
     km0 = float(coef[0]) if coef[0] > 0 else max(rough_gain(prob.t, prob.u, prob.y), 1e-3)
-    n_lin = 2 + fit_speed0
     p0 = [km0, tm0] + ([d0] if fit_delay else []) + [float(c) for c in coef[1:]]
-    lo = [1e-6, 1e-4] + ([0.0] if fit_delay else []) + [-np.inf] * (n_lin - 1 + 2 * prob.n_seg)
-    hi = [np.inf, 30.0] + ([max_delay_s] if fit_delay else []) + [np.inf] * (
-        n_lin - 1 + 2 * prob.n_seg)
+    lo = [1e-6, 1e-4] + ([0.0] if fit_delay else []) + [-np.inf] * prob.n_nui
+    hi = [np.inf, 30.0] + ([max_delay_s] if fit_delay else []) + [np.inf] * prob.n_nui
     if fit_delay:
         p0[2] = min(max(p0[2], 1e-9), max_delay_s * (1 - 1e-9))
     from scipy import optimize  # here, not at the top (the module docstring says why)
@@ -484,6 +509,9 @@ def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
     corr = np.nan
     if free[:2].all():
         cov = _newey_west_cov(jac[:, free], r, n - int(free.sum()))
+        yk = prob.y[prob.rows]
+        if np.all(yk == np.round(yk)):  # whole-degree counts: their rounding's own share
+            cov = cov + _quantisation_cov(jac[:, free], r + yk, int(free.sum()))
         se_free = np.sqrt(np.clip(np.diag(cov), 0, None))
         se[free] = se_free
         if se_free[0] > 0 and se_free[1] > 0:
@@ -497,15 +525,17 @@ def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
         return (max(v - tq * s, lower), v + tq * s)
 
     yhat = prob.model(p)
+    rows = prob.rows
     dse = float(se[2]) if fit_delay else math.nan
     return WheelFit(
         wheel=data.wheels[i], km=km, tm_s=tm, delay_s=d, offset_deg=th0, speed0_deg_s=w0,
         km_se=float(se[0]), tm_se_s=float(se[1]), delay_se_s=dse,
         km_ci95=ci(km, float(se[0])), tm_ci95_s=ci(tm, float(se[1])),
         delay_ci95_s=ci(d, dse, 0.0) if fit_delay else (0.0, 0.0), corr_km_tm=corr,
-        fit_pct=fit_percent(prob.y, yhat), rms_deg=float(np.sqrt(np.mean(r ** 2))),
+        fit_pct=fit_percent(prob.y[rows], yhat[rows]), rms_deg=float(np.sqrt(np.mean(r ** 2))),
         n_samples=n, nfev=int(sol.nfev), model_angle_deg=_frozen(yhat),
-        residual_deg=_frozen(prob.y - yhat))
+        # nan where a stretch is left out: no output reads a residual there
+        residual_deg=_frozen(np.where(rows, prob.y - yhat, np.nan)))
 
 
 def minimax_km(q: list[tuple[float, float, float]]) -> tuple[float, float]:
@@ -561,16 +591,15 @@ def fit_shared(data: IdentData, fits: Sequence[WheelFit], *,
     delays = [f.delay_s for f in fits]
 
     def project(pr: _Problem, tm: float, v: np.ndarray) -> np.ndarray:
-        if not fit_speed0 and not pr.n_seg:
+        """``v`` on the kept samples less its best fit by the wheel's start states."""
+        v = v[pr.rows]
+        if pr.n_nui == 1:
             return v - v.mean()
-        cols = [np.ones_like(v)] + ([pr.free(tm)] if fit_speed0 else [])
-        if pr.n_seg:  # the later segments' own offsets and initial speeds
-            cols += [pr.seg_mask.astype(float), pr.seg_free(tm)]
-        a = np.column_stack(cols)
+        a = pr.nuisance(tm)[pr.rows]  # each part's own offset and, moving at its start, speed
         coef, *_ = np.linalg.lstsq(a, v, rcond=None)
         return v - a @ coef
 
-    ybar = [pr.y - pr.y.mean() for pr in probs]
+    ybar = [pr.y[pr.rows] - pr.y[pr.rows].mean() for pr in probs]
     norms2 = [float(v @ v) for v in ybar]
 
     def inner(log_tm: float) -> tuple[float, float]:
@@ -595,8 +624,10 @@ def fit_shared(data: IdentData, fits: Sequence[WheelFit], *,
     model = np.empty_like(np.asarray(data.angle_deg))
     for j, pr in enumerate(probs):
         base = km * pr.unit(tm, delays[j])
-        model[:, j] = pr.y - project(pr, tm, pr.y - base)
-    fitp = tuple(fit_percent(pr.y, model[:, j]) for j, pr in enumerate(probs))
+        nui = pr.nuisance(tm)
+        coef, *_ = np.linalg.lstsq(nui[pr.rows], (pr.y - base)[pr.rows], rcond=None)
+        model[:, j] = base + nui @ coef
+    fitp = tuple(fit_percent(pr.y[pr.rows], model[pr.rows, j]) for j, pr in enumerate(probs))
     return SharedFit(km, tm, data.wheels, fitp, SHARED_CRITERION, _frozen(model))
 
 

@@ -54,7 +54,8 @@ import numpy as np
 
 from ev3drive.errors import ParameterError
 
-__all__ = ["IdentData", "read_log", "write_log", "rough_gain", "LOG_LAYOUTS", "RESTART_GAP_S"]
+__all__ = ["IdentData", "LeftOut", "read_log", "write_log", "rough_gain", "command_segments",
+           "LOG_LAYOUTS", "RESTART_GAP_S", "REST_S", "MIN_SEGMENT_S", "STUCK_SPEED_DEG_S"]
 
 #: Layouts :func:`write_log` writes (and :func:`read_log` reads back).
 LOG_LAYOUTS = ("pybricks", "csv")
@@ -62,11 +63,22 @@ LOG_LAYOUTS = ("pybricks", "csv")
 #: Plausible gains of an EV3 motor in deg/(s %); outside them the units must be wrong.
 _KM_PLAUSIBLE = (0.3, 100.0)
 _MIN_TRAVEL_DEG = 5.0
+#: Commands up to this |u|, %, may not turn an EV3 motor from rest (its dead zone).
+_DEAD_ZONE_PCT = 10.0
 _UNIFORM_RTOL = 1e-3
 #: Gap, s, put between the segments of a log whose time restarts at every level: longer than
 #: any dead time fitted (0.2 s) and than the 0.1 s motion window of the breakaway search, so no
 #: estimate reaches across it, and visible as a break in the plots.
 RESTART_GAP_S = 1.0
+#: A stretch of at least this long with every encoder still (within 1 count) before the
+#: command changes is a rest between two tests, s.
+REST_S = 0.2
+_MOVE_DEG = 2.0  # encoder counts that count as motion, above 1-count jitter
+#: Shortest constant-command stretch judged (and fitted) on its own, s.
+MIN_SEGMENT_S = 0.2
+#: A constant-command stretch whose encoder moves less than 1 deg while the speed column reads
+#: more than this (deg/s, mean magnitude) has a stuck encoder: it is left out of every output.
+STUCK_SPEED_DEG_S = 20.0
 #: A time that drops back to within this many median steps of the log's first time stamp, where
 #: the command changes, is a restart.
 _RESTART_NEAR_STEPS = 5.0
@@ -76,6 +88,43 @@ def _frozen(a: Any) -> np.ndarray:
     arr = np.array(a, dtype=float, copy=True)
     arr.flags.writeable = False
     return arr
+
+
+@dataclass(frozen=True)
+class LeftOut:
+    """A stretch of one wheel's samples that every fit, account and figure leaves out.
+
+    Attributes
+    ----------
+    wheel : str
+        The wheel.
+    start, stop : int
+        The samples ``[start, stop)``.
+    start_s, stop_s : float
+        Their first and last time stamps, s.
+    reason : str
+        ``stuck_encoder``: the encoder held still while the speed column read motion.
+    message : str
+        The finding, with its numbers.
+    """
+
+    wheel: str
+    start: int
+    stop: int
+    start_s: float
+    stop_s: float
+    reason: str
+    message: str
+
+    @property
+    def n_samples(self) -> int:
+        """Number of samples left out."""
+        return self.stop - self.start
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return {"wheel": self.wheel, "start_s": self.start_s, "stop_s": self.stop_s,
+                "n_samples": self.n_samples, "reason": self.reason, "message": self.message}
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,6 +165,12 @@ class IdentData:
         Median sample period, s.
     uniform : bool
         Whether every step is within 0.1 % of ``ts_s`` (then the ZOH transfer function is used).
+    left_out : tuple of LeftOut
+        Stretches every output leaves out (a stuck encoder while the speed column moves): the
+        fits, the dead zone, the mismatch account and the figures use :attr:`kept` alike; a
+        note says how many samples were dropped and why.
+    kept : ndarray of bool, shape (K, M)
+        Per sample and wheel: False in a stretch :attr:`left_out`.
     """
 
     time_s: np.ndarray
@@ -128,6 +183,10 @@ class IdentData:
     notes: tuple[str, ...] = ()
     ts_s: float = field(init=False)
     uniform: bool = field(init=False)
+    parts: tuple[tuple[int, int], ...] = field(init=False)
+    moving_start: np.ndarray = field(init=False, repr=False)
+    left_out: tuple[LeftOut, ...] = field(init=False)
+    kept: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         t = _as_float("time_s", self.time_s)
@@ -172,6 +231,31 @@ class IdentData:
             object.__setattr__(self, "speed_deg_s", _frozen(v))
         object.__setattr__(self, "ts_s", ts)
         object.__setattr__(self, "uniform", uniform)
+        left = _find_left_out(t, u, y, self.speed_deg_s, wheels, restarts)
+        object.__setattr__(self, "left_out", left)
+        kept = np.ones(y.shape, bool)
+        for lo in left:
+            kept[lo.start:lo.stop, wheels.index(lo.wheel)] = False
+        kept.flags.writeable = False
+        object.__setattr__(self, "kept", kept)
+        parts, rests = _find_parts(t, u, y, restarts, kept)
+        moving = np.array([[_moving_at_start(t, y[:, i], a, b) and a not in rests
+                            for i in range(m)] for a, b in parts], dtype=bool)
+        moving.flags.writeable = False
+        object.__setattr__(self, "parts", parts)
+        object.__setattr__(self, "moving_start", moving)
+        if rests and not any(n.startswith("the motor rests") for n in self.notes):
+            ts_ = ", ".join(f"{float(t[k]):.3g} s" for k in rests[:4]) + (
+                f" and {len(rests) - 4} more" if len(rests) > 4 else "")
+            object.__setattr__(self, "notes", (*self.notes, (
+                f"the motor rests (every encoder still for >= {REST_S:g} s) before the command "
+                f"changes at {ts_}: each is the start of its own experiment, at rest, with its "
+                "own encoder offset in the fits")))
+        for lo in left:
+            object.__setattr__(self, "notes", (*self.notes, (
+                f"{lo.wheel}: {lo.n_samples} of {t.size} samples ({lo.start_s:.2f}-"
+                f"{lo.stop_s:.2f} s) left out of every fit, the dead zone, the mismatch account "
+                f"and the figures: {lo.message}")))
 
     @classmethod
     def from_sim(cls, res: Any, *, source: str = "simulator") -> IdentData:
@@ -195,6 +279,14 @@ class IdentData:
         return ok
 
     @property
+    def part_index(self) -> np.ndarray:
+        """Per sample, the index of its part in :attr:`parts`."""
+        out = np.zeros(self.n_samples, dtype=int)
+        for j, (a, _) in enumerate(self.parts[1:], 1):
+            out[a:] = j
+        return out
+
+    @property
     def n_samples(self) -> int:
         """Number of samples K."""
         return int(self.time_s.size)
@@ -203,6 +295,94 @@ class IdentData:
     def duration_s(self) -> float:
         """Time from the first to the last sample, s."""
         return float(self.time_s[-1] - self.time_s[0])
+
+
+def command_segments(t: np.ndarray, u: np.ndarray, restarts: tuple[int, ...] = ()
+                     ) -> list[tuple[int, int]]:
+    """Index ranges [a, b) of one nonzero command held at least :data:`MIN_SEGMENT_S` (and 10
+    samples); a restart of the log's time ends one too."""
+    edges = np.union1d(np.flatnonzero(np.diff(u) != 0) + 1, np.asarray(restarts, dtype=int))
+    bounds = np.concatenate([[0], edges, [u.size]])
+    out = []
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        a, b = int(a), int(b)
+        if u[a] != 0 and b - a >= 10 and t[b - 1] - t[a] >= MIN_SEGMENT_S:
+            out.append((a, b))
+    return out
+
+
+def _find_left_out(t: np.ndarray, u: np.ndarray, y: np.ndarray, v: np.ndarray | None,
+                   wheels: tuple[str, ...], restarts: tuple[int, ...]) -> tuple[LeftOut, ...]:
+    """The constant-command stretches whose encoder is stuck (moves < 1 deg) while the speed
+    column reads more than :data:`STUCK_SPEED_DEG_S` (mean magnitude)."""
+    if v is None:
+        return ()
+    vv = np.asarray(v, dtype=float).reshape(y.shape)
+    out = []
+    for i, w in enumerate(wheels):
+        for a, b in command_segments(t, u[:, i], restarts):
+            travel = float(np.ptp(y[a:b, i]))
+            vmean = float(np.mean(np.abs(vv[a:b, i])))
+            if travel < 1.0 and vmean > STUCK_SPEED_DEG_S:
+                out.append(LeftOut(w, a, b, float(t[a]), float(t[b - 1]), "stuck_encoder",
+                                   f"encoder stuck at {y[a, i]:g} deg for {t[b - 1] - t[a]:.2f} "
+                                   f"s at {u[a, i]:g} % while the speed column reads "
+                                   f"{vmean:.0f} deg/s (mean)"))
+    return tuple(out)
+
+
+def _find_parts(t: np.ndarray, u: np.ndarray, y: np.ndarray, restarts: tuple[int, ...],
+                kept: np.ndarray | None = None
+                ) -> tuple[tuple[tuple[int, int], ...], tuple[int, ...]]:
+    """The experiments of a log, as index ranges ``[a, b)``, and the starts that follow a rest.
+
+    A part ends at a restart of the time and where the command changes after every encoder
+    has been still (within 1 count) for :data:`REST_S` following motion in the part: the motor
+    rests between two tests, so the next one starts from rest whatever a model carried over.
+    """
+    bounds = set(restarts)
+    rests: list[int] = []
+    seg0 = np.zeros(t.size, dtype=int)
+    for k in restarts:
+        seg0[k:] = k
+    changes = np.flatnonzero(np.any(u[1:] != u[:-1], axis=1)) + 1
+    start = 0
+    for k in (int(k) for k in changes):
+        if k in bounds:
+            start = k
+            continue
+        start = max(start, int(seg0[k]))
+        j = int(np.searchsorted(t, t[k] - REST_S, side="right")) - 1
+        if j < start or t[k] - t[j] < REST_S:
+            continue
+        # a stuck encoder is still, but says nothing of the motor: never a rest
+        still = (np.ptp(y[j:k + 1], axis=0) <= 1.0) & (True if kept is None else
+                                                         kept[j:k + 1].all(axis=0))
+        moved = np.ptp(y[start:j + 1], axis=0) > _MOVE_DEG if j > start else np.zeros(1, bool)
+        if still.all() and moved.any():
+            bounds.add(k)
+            rests.append(k)
+            start = k
+    edges = [0, *sorted(bounds), t.size]
+    return tuple((a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)), tuple(rests)
+
+
+def _moving_at_start(t: np.ndarray, y: np.ndarray, a: int, b: int) -> bool:
+    """Whether the encoder is moving at sample ``a`` of the part ``[a, b)``: over its first
+    two intervals it moves by ``_MOVE_DEG`` or more and at 30 % or more of the part's top speed
+    (a start from rest creeps: at 1/8 of its speed after one eighth of a time constant)."""
+    if b - a < 4:
+        return False
+    w = a + 2
+    dy = abs(float(y[w] - y[a]))
+    if dy < _MOVE_DEG or t[w] <= t[a]:
+        return False
+    lag = np.searchsorted(t[a:b], t[a:b] - 0.1)
+    idx = np.arange(b - a)
+    span = t[a:b][idx] - t[a:b][lag]
+    ok = span > 0
+    vmax = float(np.max(np.abs(y[a:b][idx[ok]] - y[a:b][lag[ok]]) / span[ok])) if ok.any() else 0.0
+    return dy / float(t[w] - t[a]) >= 0.3 * vmax
 
 
 def _as_float(name: str, a: Any) -> np.ndarray:
@@ -248,27 +428,65 @@ def _check_time(t: np.ndarray, at: Any = _at_index, restarts: tuple[int, ...] = 
 
 
 def _check_channel(t: np.ndarray, u: np.ndarray, y: np.ndarray, wheel: str,
-                   restarts: tuple[int, ...] = ()) -> None:
+                   restarts: tuple[int, ...] = (), at: Any = _at_index,
+                   column: str | None = None) -> None:
+    """Refuse a channel that cannot be identified, naming the real cause (``at(k)`` names
+    sample ``k``, ``column`` the angle's column in the file)."""
+    name = column or f"angle_deg[{wheel}]"
     span = float(u.max() - u.min())
     if span == 0.0 and u[0] == 0.0:
         raise ParameterError(f"command_pct[{wheel}]", 0.0,
                              "command is zero throughout: nothing to identify from")
     travel = float(y.max() - y.min())
+    umax = float(np.max(np.abs(u)))
     if travel < _MIN_TRAVEL_DEG:
-        # a constant command is named: a step too short or too weak to move the wheel
-        how = f" while the command is constant at {u[0]:g} %" if span == 0.0 else ""
-        raise ParameterError(f"angle_deg[{wheel}]", f"range {travel:g}",
-                             f"angle never moves (< {_MIN_TRAVEL_DEG:g} deg){how}: is it the "
-                             "encoder angle in degrees?")
+        if umax <= _DEAD_ZONE_PCT:
+            raise ParameterError(name, f"range {travel:g}", (
+                f"the command never leaves the dead zone: |u| <= {umax:g} % and the angle moves "
+                f"{travel:g} deg (< {_MIN_TRAVEL_DEG:g} deg); an EV3 motor needs about "
+                f"{_DEAD_ZONE_PCT:g} % to turn: test at higher commands"))
+        k = int(np.argmax(np.abs(u) >= 0.5 * umax))
+        how = (f"is constant at {u[0]:g} %" if span == 0.0 else
+               f"reaches {umax:g} % (from {at(k)})")
+        raise ParameterError(name, f"range {travel:g}", (
+            f"the motor does not turn: the angle stays within {travel:g} deg while the command "
+            f"{how}: a blocked motor, or not this motor's encoder"))
     km = rough_gain(t, u, y, restarts)
     if km < 0:
-        raise ParameterError(f"angle_deg[{wheel}]", f"gain {km:.3g} deg/(s %)",
+        raise ParameterError(name, f"gain {km:.3g} deg/(s %)",
                              "angle falls for a positive command: encoder polarity reversed?")
     if not _KM_PLAUSIBLE[0] <= km <= _KM_PLAUSIBLE[1]:
+        stall = _stall(t, u, y)
+        if stall is not None:
+            a, b = stall
+            raise ParameterError(name, f"gain {km:.3g} deg/(s %)", (
+                f"the motor stalls: the angle holds at {y[a]:g} deg from {at(a)} to {at(b)} "
+                f"({t[b] - t[a]:.2f} s) while the command is {u[a]:g} %: a blocked motor, "
+                "nothing to identify there"))
         raise ParameterError(
-            f"angle_deg[{wheel}]", f"gain {km:.3g} deg/(s %)",
+            name, f"gain {km:.3g} deg/(s %)",
             f"implausible units: an EV3 motor gives {_KM_PLAUSIBLE[0]:g}-{_KM_PLAUSIBLE[1]:g} "
             "deg/(s %); check angle in degrees, command in percent, time in s or ms")
+
+
+def _stall(t: np.ndarray, u: np.ndarray, y: np.ndarray) -> tuple[int, int] | None:
+    """The longest stretch (first and last sample) with |command| above the dead zone and the
+    angle within 2 counts, if it covers a third of the log or more: a blocked motor."""
+    best: tuple[int, int] | None = None
+    a = 0
+    while a < t.size:
+        if abs(u[a]) <= _DEAD_ZONE_PCT:
+            a += 1
+            continue
+        b = a
+        while b + 1 < t.size and abs(u[b + 1]) > _DEAD_ZONE_PCT and abs(y[b + 1] - y[a]) <= 2.0:
+            b += 1
+        if best is None or t[b] - t[a] > t[best[1]] - t[best[0]]:
+            best = (a, b)
+        a = b + 1
+    if best is not None and t[best[1]] - t[best[0]] >= (t[-1] - t[0]) / 3:
+        return best
+    return None
 
 
 def rough_gain(t: np.ndarray, u: np.ndarray, y: np.ndarray, restarts: tuple[int, ...] = ()
@@ -453,8 +671,10 @@ def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str,
         found["command"].append((None, None, arr.shape[1] - 1))
     for role in ("time", "command", "angle"):
         if not found[role]:
+            hint = ("; a log of one duty level per file has none: give its level with "
+                    "--command (read_log(..., command=...))" if role == "command" else "")
             raise ParameterError("log", header, f"no {role} column (named e.g. "
-                                 f"{sorted(_ROLES[role])[:4]})")
+                                 f"{sorted(_ROLES[role])[:4]}){hint}")
     if len(found["time"]) > 1:
         raise ParameterError("log", header, "more than one time column")
     _, tunit, tj = found["time"][0]
@@ -497,17 +717,25 @@ def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str,
         if speed is not None:
             rad = [u == "rad" for _, u, _ in found["speed"]]
             speed = speed * (180.0 / math.pi if all(rad) else 1.0)
+    t, rep_notes = _spread_repeats(t, at) if tunit == "ms" else (t, ())
     restarts, notes = _restarts(t, cmd, at)
     # here, on the file's own time stamps, so a bad one is named by its line and its value
     _check_time(t, at, restarts)
     t = _stitch(t, restarts)
-    return IdentData(t, cmd, ang, tuple(names), source, speed, restarts, notes)
+    for i, (_, _, j) in enumerate(angles):  # the channels too, naming lines and columns
+        _check_channel(t, cmd[:, i], ang[:, i], names[i], restarts, at, header[j])
+    return IdentData(t, cmd, ang, tuple(names), source, speed, restarts, rep_notes + notes)
 
 
 def _restarts(t: np.ndarray, cmd: np.ndarray, at: Any) -> tuple[tuple[int, ...], tuple[str, ...]]:
-    """The samples where the time restarts at about 0 and the command changes, and the note.
+    """The samples where the time restarts (a per-step file joined after the previous one) and
+    the notes.
 
-    Any other drop of the time is left for :func:`_check_time` to refuse with its line.
+    A restart is a drop of the time where the command changes, back to within half of the
+    previous part's duration from the log's first time stamp; a first sample later than
+    :data:`_RESTART_NEAR_STEPS` median steps after the clock's start is read too, with a note
+    naming its line (the part's start state is measured, not assumed). Any other drop of the
+    time is left for :func:`_check_time` to refuse with its line.
     """
     dt = np.diff(t)
     back = np.flatnonzero(dt < 0) + 1
@@ -517,17 +745,65 @@ def _restarts(t: np.ndarray, cmd: np.ndarray, at: Any) -> tuple[tuple[int, ...],
     step = float(np.median(fwd)) if fwd.size else 0.0
     near0 = abs(float(t[0])) + _RESTART_NEAR_STEPS * step
     changed = np.any(cmd[1:] != cmd[:-1], axis=1)
-    restarts = [int(k) for k in back if t[k] <= near0 and changed[k - 1]]
+    restarts: list[int] = []
+    late: list[int] = []
+    start = 0
+    for k in (int(k) for k in back):
+        if not changed[k - 1]:
+            continue
+        if t[k] <= near0:
+            restarts.append(k)
+        elif t[k] - t[0] <= 0.5 * (t[k - 1] - t[start]):
+            restarts.append(k)
+            late.append(k)
+        else:
+            continue
+        start = k
     if not restarts:
         return (), ()
     shown = [f"{at(k)}, {float(t[k]):.6g} s after {float(t[k - 1]):.6g} s"
              for k in restarts[:3]]
     more = f"; and {len(restarts) - 3} more" if len(restarts) > 3 else ""
-    note = (f"time restarts at about 0 where the command changes ({'; '.join(shown)}{more}): "
-            f"read as {len(restarts) + 1} segments stitched end to end with a "
-            f"{RESTART_GAP_S:g} s gap, each with its own encoder offset and initial speed in "
-            "the fits")
-    return tuple(restarts), (note,)
+    notes = [f"time restarts where the command changes ({'; '.join(shown)}{more}): read as "
+             f"{len(restarts) + 1} parts stitched end to end with a {RESTART_GAP_S:g} s gap, "
+             "each its own experiment from its own measured state (at rest when it starts at "
+             "rest) with its own encoder offset in the fits"]
+    for k in late:
+        notes.append(f"{at(k)}: the first sample after the restart is late, "
+                     f"{float(t[k] - t[0]):.4g} s after the clock's start "
+                     f"({(t[k] - t[0]) / step:.0f} sample periods; the others start within "
+                     f"{_RESTART_NEAR_STEPS:g}): read as a restart, its part's start state "
+                     "measured from its own samples")
+    return tuple(restarts), tuple(notes)
+
+
+def _spread_repeats(t: np.ndarray, at: Any) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Repeated whole-millisecond stamps of a time column in ms (Pybricks ``DataLog`` with a
+    ``StopWatch``, catching up after an overrun, writes two rows within one millisecond) spread
+    evenly over that millisecond in row order, with a note; other repeated stamps are left for
+    :func:`_check_time` to refuse."""
+    ms = t * 1e3  # t in s
+    whole = bool(np.all(np.abs(ms - np.round(ms)) < 1e-6))
+    rep = np.flatnonzero(np.diff(t) == 0) + 1
+    if rep.size == 0 or not whole:
+        return t, ()
+    out = t.copy()
+    one_ms = 1e-3
+    k = 0
+    while k < rep.size:
+        a = int(rep[k]) - 1  # the first row of the run of equal stamps
+        b = a + 1
+        while b < t.size and t[b] == t[a]:
+            b += 1
+        n = b - a
+        out[a:b] = t[a] + one_ms * np.arange(n) / n
+        k = int(np.searchsorted(rep, b))
+    shown = ", ".join(at(int(k)) for k in rep[:3]) + (
+        f" and {rep.size - 3} more" if rep.size > 3 else "")
+    note = (f"{rep.size} repeated time stamps in whole milliseconds ({shown}; a logger catching "
+            "up after an overrun writes two rows in one millisecond): read in the order of the "
+            "rows, each run of equal stamps spread evenly over its millisecond")
+    return out, (note,)
 
 
 def _stitch(t: np.ndarray, restarts: tuple[int, ...]) -> np.ndarray:
