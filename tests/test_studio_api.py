@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import http.client
 import json
 import math
@@ -12,6 +13,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app  # noqa: F401  (studio_cmd registers `studio`)
@@ -856,3 +859,255 @@ def test_family_parameters_given_override_the_rule(srv):
 def test_family_bad_values_are_400_naming_the_field(srv, family, field, needle):
     status, err = post(srv, "/api/family", {"controls": {}, "family": family})
     assert status == 400 and err["field"] == field and needle in err["error"], err
+
+
+# --- no input gives a 500 -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("family", [
+    {"name": "p", "params": {"kc": 60}}, {"name": "pi", "params": {"kp": 50}},
+    {"name": "pi", "params": {"ti_s": 0.01}}, {"name": "lead", "params": {"k": 60}},
+    {"name": "2dof", "params": {"fb.kc": 100}},
+])
+def test_a_family_unstable_over_the_box_is_a_verdict_not_an_error(srv, family):
+    from ev3drive.apps.studio.controls import parse_family
+    from ev3drive.design.certify import certify
+
+    status, v = post(srv, "/api/family", {"controls": {}, "family": family})
+    assert status == 200, v
+    cert = v["certificate"]
+    c = Controls()
+    lib = certify(parse_family(family, c), c.ranges(), c.specs())
+    assert lib.unstable and not lib.passed  # the library's verdict, which the page shows
+    assert cert["unstable"] is True and cert["passed"] is False
+    assert cert["min_headroom_pct"] is None and cert["min_headroom_text"] == "unstable"
+    rows = {r["key"]: r for r in cert["rows"]}
+    assert rows["headroom_stability"]["ok"] is False
+    assert rows["headroom_stability"]["text"] == lib.headroom_text("stability")
+    assert rows["headroom_stability"]["text"].startswith("unstable at ")
+
+
+def test_the_lag_family_is_called_lag(srv):
+    status, v = post(srv, "/api/family", {"controls": {}, "family": {"name": "lag"}})
+    assert status == 200 and v["family"] == "lag" and v["design"]["family"] == "lag"
+    assert v["parameters"]["pole_rad_s"] < v["parameters"]["zero_rad_s"]
+
+
+BIG = 10 ** 400
+JITTER_BIG = {**JITTER, "mean_ms": BIG}
+
+
+@pytest.mark.parametrize(("path", "body", "field", "needle"), [
+    ("/api/update", {"kc": BIG}, "kc", "is too large to be a number"),
+    ("/api/update", {"ts_s": -BIG}, "ts_s", "is too large to be a number"),
+    ("/api/update", {"kc": "1e400"}, "kc", "Kc = '1e400': is not a number"),
+    ("/api/locus_kc", {"point": [BIG, 0]}, None, "must be [re, im], two numbers"),
+    ("/api/locus_kc", {"point": [0, 1e300]}, None, "must be [re, im], two numbers"),
+    ("/api/timing", {"timing": JITTER_BIG}, "timing_mean_ms", "is too large to be a number"),
+    ("/api/timing", {"timing": {**JITTER, "sd_ms": 1e300}}, "timing_sd_ms", "too large"),
+    ("/api/timing", {"timing": {**JITTER, "mean_ms": 1e5}}, "timing_mean_ms",
+     "timing.mean_ms = 100000.0: must be <= 1000 ms"),
+    ("/api/family", {"family": {"name": "lead", "params": {"k": BIG}}}, "family_k",
+     "is too large to be a number"),
+    ("/api/load", {"text": "[" * 5000 + "]" * 5000, "name": "a.json"}, None,
+     "a.json:1 = '5000 levels': nested more than 16 levels deep"),
+    ("/api/load", {"text": "a = " + "[" * 5000 + "]" * 5000, "name": "a.toml"}, None,
+     "a.toml:1 = '5000 levels': nested more than 16 levels deep"),
+    ("/api/load", {"text": "x = " + "{a = " * 3000 + "}" * 3000, "name": "d.toml"}, None,
+     "nested more than 16 levels deep"),
+])
+def test_huge_deep_and_unbounded_values_are_400_naming_the_field(srv, path, body, field, needle):
+    status, err = post(srv, path, body)
+    assert status == 400 and err["status"] == 400 and needle in err["error"], err
+    assert err.get("field") == field
+    assert post(srv, "/api/update", {})[0] == 200
+
+
+@pytest.mark.parametrize("seq", ["\u00b2", "\u00b9\u00b2", "1\u00bd", "-1", "1.0", "1 2"])
+def test_a_sequence_number_that_is_not_ascii_digits_is_400(srv, seq):
+    status, _, data = request(srv, "POST", "/api/update", {},
+                              headers={"X-Studio-Client": "p", "X-Studio-Seq": seq})
+    assert status == 400 and "X-Studio-Seq a whole number" in json.loads(data)["error"]
+
+
+@pytest.mark.parametrize("host", ["[::1]evil.com", "[::1]:80evil", "127.0.0.1:80:80",
+                                  "127.0.0.1 evil", "127.0.0.1@evil.com", "[::1", "",
+                                  "127.0.0.1.evil.com", "localhost:http"])
+def test_a_host_that_is_not_loopback_when_parsed_is_refused(srv, host):
+    status, _, body = request(srv, "GET", "/", headers={"Host": host})
+    assert status == 403 and "refused" in json.loads(body)["error"]
+
+
+@pytest.mark.parametrize("host", ["127.0.0.1", "127.0.0.1:8050", "localhost:1", "[::1]:8050",
+                                  "LOCALHOST"])
+def test_loopback_hosts_are_served(srv, host):
+    assert request(srv, "GET", "/api/schema", headers={"Host": host})[0] == 200
+
+
+# Values a page (or anyone on the machine) could send: huge and tiny numbers, non-finite ones,
+# text of every script, the lab's expressions, wrong types and nested structures.
+_LEAF = st.one_of(
+    st.floats(min_value=1e-3, max_value=200.0), st.integers(min_value=0, max_value=200),
+    st.integers(min_value=-(10 ** 400), max_value=10 ** 400),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=12),
+    st.sampled_from(["1/6", "9^999", "1e400", "-0", " 4 ", "\u0663", "\u00b2", "2^2^2^2^2",
+                     "0x10", "1_0", "nan", "inf", "__import__('os')", "4" * 300]),
+    st.booleans(), st.none())
+_VALUE = st.recursive(_LEAF, lambda kids: st.lists(kids, max_size=3)
+                      | st.dictionaries(st.text(max_size=4), kids, max_size=3), max_leaves=6)
+_NAMES = [f.name for f in dataclasses.fields(Controls)]
+_CONTROLS = st.dictionaries(st.sampled_from([*_NAMES, "bogus"]), _VALUE, min_size=1,
+                            max_size=3) | st.fixed_dictionaries({}, optional={
+    # designs the controls accept, unstable ones among them (Kc 60), so the fuzz reaches the
+    # computations too
+    "kc": st.floats(min_value=0.2, max_value=80.0) | st.sampled_from(["60", "1/3"]),
+    "sq_wave_freq_hz": st.sampled_from(["1/6", "1/4", 0.2]),
+    "ts_s": st.sampled_from([0.005, "0.01", "1/200"]),
+    "mode": st.sampled_from(["closed-loop", "open-loop"])})
+_TIMING = st.dictionaries(st.sampled_from(["kind", *JITTER, "replay"]), _VALUE, max_size=4) | \
+    st.builds(lambda k, v: {**JITTER, k: v}, st.sampled_from(list(JITTER)), _VALUE)
+_FAMILY_PARAMS = {"p": ["kc"], "lead": ["k", "zero_rad_s", "pole_rad_s"],
+                  "lag": ["k", "zero_rad_s", "pole_rad_s"], "pi": ["kp", "ti_s", "aw_beta"],
+                  "pid": ["kp", "ti_s", "td_s", "n_filter", "aw_beta"],
+                  "2dof": ["fb.kc", "km0", "tm0_s", "to_s"]}
+_FAMILY = st.fixed_dictionaries(
+    {"name": st.sampled_from(list(_FAMILY_PARAMS)) | _LEAF},
+    optional={"method": st.sampled_from(["tustin", "zoh", "matched"]) | _LEAF,
+              "params": _VALUE}) | st.sampled_from(list(_FAMILY_PARAMS)).flatmap(
+    # a family with its own parameters at values over a wide range: unstable designs included
+    lambda name: st.fixed_dictionaries({"name": st.just(name), "params": st.dictionaries(
+        st.sampled_from(_FAMILY_PARAMS[name]), st.floats(min_value=1e-3, max_value=200.0)
+        | _LEAF, max_size=2)}))
+_TEXT = st.one_of(st.text(max_size=40), st.sampled_from([
+    "[lab]\nKc = 1e400\n", "[lab]\nKc = 99999999999999999999999999999999999999\n",
+    "[lab]\nSqWaveFreq = 0\n", "[sim]\nmode = 1\n", "Kc = 1/0;\n", "Ts = 9^9^9;\n",
+    '{"lab": {"Kc": 1e999}}', "[lab]\nKc = nan\n", "[lab]\nTs = inf\n"]))
+_ENDPOINTS: dict[str, Any] = {
+    "/api/update": _CONTROLS | st.fixed_dictionaries({"controls": _CONTROLS, "have": _VALUE}),
+    "/api/save": _CONTROLS,
+    "/api/export": _CONTROLS,
+    "/api/locus_kc": st.fixed_dictionaries({"point": _VALUE | st.lists(_LEAF, min_size=2,
+                                                                       max_size=2)},
+                                           optional={"controls": _CONTROLS,
+                                                     "plane": st.sampled_from(["s", "z"]) | _LEAF}),
+    "/api/timing": st.fixed_dictionaries({"timing": _TIMING}, optional={"controls": _CONTROLS}),
+    "/api/family": st.fixed_dictionaries({"family": _FAMILY}, optional={"controls": _CONTROLS}),
+    "/api/load": st.fixed_dictionaries({"text": _TEXT}, optional={"name": st.sampled_from(
+        ["a.toml", "a.json", "p.m", "x", ""]) | _LEAF}),
+    "/api/map": st.fixed_dictionaries({"text": _TEXT}, optional={"name": _LEAF}),
+    "/api/map_cell": st.fixed_dictionaries({"key": _LEAF, "delay": _LEAF},
+                                           optional={"controls": _CONTROLS}),
+    "/api/programs": st.fixed_dictionaries({"target": st.sampled_from(["pybricks", "c"]) | _LEAF},
+                                           optional={"controls": _CONTROLS}),
+    "/api/interval": _CONTROLS,
+    "/api/identify": _CONTROLS,
+}
+_HEAVY_FUZZ = {"/api/identify": 6, "/api/interval": 12, "/api/programs": 12, "/api/family": 40}
+
+
+def _answered_without_a_bug(srv, path: str, body: Any) -> int:
+    status, hdr, data = request(srv, "POST", path, raw=json.dumps(body).encode())
+    assert status < 500, (path, body, data[:300])
+    assert hdr["content-type"] == "application/json"
+    if status >= 400:
+        err = json.loads(data)
+        assert err["status"] == status and err["error"] and b"Traceback" not in data
+    return status
+
+
+@pytest.mark.parametrize("path", sorted(_ENDPOINTS))
+def test_fuzzing_every_endpoint_finds_no_5xx_and_the_server_keeps_answering(srv, path):
+    @settings(max_examples=_HEAVY_FUZZ.get(path, 60), deadline=None, derandomize=True,
+              suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    @given(body=_ENDPOINTS[path] | _VALUE)
+    def fuzz(body: Any) -> None:
+        seen.append(_answered_without_a_bug(srv, path, body))
+
+    seen: list[int] = []
+    fuzz()
+    assert post(srv, "/api/update", {"kc": 4})[0] == 200
+    # the fuzz reached the computations, not only the refusals (a map needs a map file; the
+    # identification's few examples may all be refused)
+    assert 200 in seen or path in ("/api/identify", "/api/map", "/api/map_cell"), seen
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(client=st.text(st.characters(min_codepoint=0x20, max_codepoint=0xFF), max_size=70),
+       seq=st.text(st.characters(min_codepoint=0x20, max_codepoint=0xFF), max_size=18),
+       host=st.text(st.characters(min_codepoint=0x21, max_codepoint=0xFF), max_size=30))
+def test_fuzzing_the_headers_finds_no_5xx(srv, client, seq, host):
+    for headers in ({"X-Studio-Client": client, "X-Studio-Seq": seq}, {"Host": host},
+                    {"Origin": host}):
+        status, _, data = request(srv, "POST", "/api/save", {}, headers=headers)
+        assert status in (200, 400, 403), (headers, data)
+
+
+# --- slow and idle connections ----------------------------------------------------------------
+
+
+def _until_closed(sock: socket.socket) -> bytes:
+    """Everything the server sends until it closes the connection (the socket's timeout bounds
+    the wait; nothing here sleeps)."""
+    got = b""
+    while chunk := sock.recv(65536):
+        got += chunk
+    return got
+
+
+def test_slow_silent_and_idle_connections_are_closed_and_others_still_served():
+    srv, _ = start_background("127.0.0.1", 0, warm=False, read_timeout_s=1.0,
+                              idle_timeout_s=1.0)
+    host, port = srv.server_address[:2]
+    partial = [b"POST /api/update HTTP/1.1\r\nHost: 127.0.0.1\r\n",  # the head, cut
+               b"POST /api/update HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: "
+               b"application/json\r\nContent-Length: 100\r\n\r\n{\"kc\""]  # the body, cut
+    socks = []
+    try:
+        for i in range(12):  # a bounded number of slow clients, all held at once
+            s = socket.create_connection((host, port), timeout=60)
+            if i % 3 < 2:
+                s.sendall(partial[i % 3])
+            socks.append(s)  # every third sends nothing at all
+        # a well-behaved client is answered while they hang
+        assert request(srv, "GET", "/api/schema")[0] == 200
+        for i, s in enumerate(socks):
+            reply = _until_closed(s)  # returns once the server closed it
+            if i % 3 == 2:
+                assert reply == b""  # a silent connection is just closed
+            else:
+                head, _, body = reply.partition(b"\r\n\r\n")
+                assert head.startswith(b"HTTP/1.1 408"), reply[:200]
+                assert json.loads(body) == {"error": "request not received within 1 s; "
+                                                     "connection closed", "status": 408}
+        # an idle keep-alive connection is closed after its answer
+        with socket.create_connection((host, port), timeout=60) as s:
+            s.sendall(b"GET /api/schema HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+            reply = _until_closed(s)
+            assert reply.startswith(b"HTTP/1.1 200") and b'"controls"' in reply
+        assert request(srv, "GET", "/api/schema")[0] == 200
+    finally:
+        for s in socks:
+            s.close()
+        srv.shutdown()
+        srv.server_close()
+
+
+@settings(max_examples=20, deadline=None, derandomize=True)
+@given(design=st.sampled_from(list(_FAMILY_PARAMS)).flatmap(lambda name: st.fixed_dictionaries({
+    "name": st.just(name), "method": st.sampled_from(["tustin", "zoh", "matched"]),
+    "params": st.dictionaries(st.sampled_from(_FAMILY_PARAMS[name]),
+                              st.floats(min_value=1e-3, max_value=200.0), max_size=3)})),
+       kc=st.floats(min_value=0.5, max_value=80.0))
+def test_any_family_design_is_a_result_or_a_refusal_of_its_own_field(srv, design, kc):
+    """Whatever the family's parameters, stable or not: a certificate (200), or a 400 naming
+    the parameter the family refuses (a zero above its pole...)."""
+    status, v = post(srv, "/api/family", {"controls": {"kc": kc}, "family": design})
+    if status == 400:
+        assert v["field"].startswith("family_"), v
+        return
+    assert status == 200, v
+    cert = v["certificate"]
+    assert not (cert["passed"] and cert["unstable"])
+    assert (cert["min_headroom_pct"] is None) == cert["unstable"]
+    assert all(r["ok"] is False for r in cert["rows"] if r["unit"] == "%" and r["value"] is None)

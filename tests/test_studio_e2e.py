@@ -7,9 +7,11 @@ aborted and recorded, and the last test asserts there were none.
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import time
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
@@ -701,12 +703,13 @@ def test_a_controller_family_is_certified_with_its_parameters_as_controls(studio
     page.select_option("#family-name", "lead")
     wait(page, "(window.studio.familyViews || 0) >= 1 && !window.studio.familyBusy")
     # the rule over the default box: lead placed for the phase margin, it just saturates
+    # (at the exact SqWaveFreq 1/6: at the 0.166667 the box shows, it would be -0.6335 %)
     assert [page.input_value(f"#num-family_{n}") for n in ("k", "zero_rad_s", "pole_rad_s")] \
         == ["3.61991", "9.55635", "20.3185"]
     assert page.inner_text("#family-verdict") == (
         "lead fails a spec in the box Km 6.5-7.5, Tm 0.08-0.12 s (25 points): smallest headroom "
-        '-0.633 % ("saturation" at corner (Km_min, Tm_max)).')
-    assert "-0.6335 %" in page.inner_text('#family-table tr[data-row="headroom_saturation"]')
+        '-0.634 % ("saturation" at corner (Km_min, Tm_max)).')
+    assert "-0.6339 %" in page.inner_text('#family-table tr[data-row="headroom_saturation"]')
     for plot in ("family-step", "family-tri"):
         assert page.evaluate(f"window.studio.plots['plot-{plot}'].u.series.length") == 4
     # a parameter box reruns the certificate with that value
@@ -739,3 +742,125 @@ def test_nothing_was_requested_outside_127_0_0_1(studio):
     assert errors == []
     assert reqs.seen and reqs.blocked == []
     assert all(urlparse(u).hostname == "127.0.0.1" for u in reqs.seen)
+
+
+# --- exact values, verdicts equal to verify's, refusals that clear the views -------------------
+
+# (box -> text typed); SqWaveFreq's default is the lab's 1/6, shown as 0.166667
+EXACT_SETTINGS = [
+    {"kc": "4.5"},
+    {"kc": "3.2", "sq_wave_freq_hz": "1/6"},
+    {"kc": "6", "sq_wave_freq_hz": "1/4", "ts_s": "0.01"},
+    {"kc": "1/3"},
+]
+
+
+def _verify_json(tmp_path: Path, typed: dict[str, str]) -> dict[str, Any]:
+    """`ev3drive verify --json` of the same design, SqWaveFreq and Ts through a parameter file
+    written as the lab's script would (the CLI's .m reader evaluates 1/6 itself)."""
+    from typer.testing import CliRunner
+
+    from ev3drive.apps.cli.app import app
+
+    lines = [f"SqWaveFreq = {typed.get('sq_wave_freq_hz', '1/6')};",
+             f"Ts = {typed.get('ts_s', '0.005')};", f"Kc = {typed['kc']};"]
+    script = tmp_path / "Robot_model_param.m"
+    script.write_text("\n".join(lines) + "\n")
+    out = CliRunner().invoke(app, ["verify", "--params", str(script), "--json"])
+    assert out.exit_code in (0, 1), out.output
+    return json.loads(out.stdout)
+
+
+@pytest.mark.parametrize("typed", EXACT_SETTINGS, ids=lambda t: ",".join(f"{k}={v}"
+                                                                         for k, v in t.items()))
+def test_the_page_computes_what_was_typed_and_its_verdicts_are_verifys(studio, tmp_path, typed):
+    page, _, errors = studio
+    for name, text in typed.items():
+        n = page.evaluate("window.studio.updates")
+        _type(page, f"#num-{name}", text)
+        settle(page, n)
+    # the page computed at what was typed (1/6, not the 0.166667 the default shows): its
+    # verdicts and margins are verify's
+    ver = _verify_json(tmp_path, typed)
+    rows = {r["key"]: r["robot"] for r in page.evaluate("window.studio.data.specs")}
+    for key, spec in (("stability", "stable"), ("ramp", "ramp_error"),
+                      ("saturation", "no_saturation")):
+        checks = [c for c in ver["checks"] if c["spec"] == spec]
+        worst = min(checks, key=lambda c: (c["passed"], -math.inf if c["margin"] is None
+                                           else c["margin"] / c["limit"]))
+        assert rows[key]["ok"] == worst["passed"], (key, rows[key], worst)
+        assert rows[key]["status"] == worst["status"] and rows[key]["text"] == worst["detail"]
+        if worst["margin"] is None:  # not meaningful (a loop that does not settle)
+            assert rows[key]["margin"] is None
+            continue
+        # the page's numbers are the library's rounded to 6 significant digits (at 0.166667
+        # instead of 1/6 the saturation margin at Kc 4.5 was 9.53 % against 9.325 %)
+        assert rows[key]["margin"] == pytest.approx(worst["margin"], rel=5.1e-6, abs=1e-9), key
+    # Save writes the exact values: 1/6 is 0.16666666666666666 in the file, not 0.166667
+    with page.expect_download() as dl:
+        page.click("#save")
+    path = tmp_path / "saved.toml"
+    dl.value.save_as(path)
+    cfg = SimConfig.from_dict(load_param_file(path).data)
+    sq = {"1/6": 1 / 6, "1/4": 0.25}[typed.get("sq_wave_freq_hz", "1/6")]
+    assert cfg.lab.sq_wave_freq_hz == sq and cfg.lab.kc == float(Fraction(typed["kc"]))
+    # back to the defaults for the next test
+    for name in typed:
+        default = {"kc": "4", "sq_wave_freq_hz": "1/6", "ts_s": "0.005"}[name]
+        if page.input_value(f"#num-{name}") != default:  # an unchanged box sends no change
+            n = page.evaluate("window.studio.updates")
+            _type(page, f"#num-{name}", default)
+            settle(page, n)
+    assert errors == []
+
+
+def test_a_refused_input_clears_the_verdicts_and_plots_it_no_longer_vouches_for(studio):
+    page, _, errors = studio
+    e = page.evaluate("window.studio.errors")
+    _type(page, "#num-kc", "abc")
+    wait(page, f"window.studio.errors > {e} && !window.studio.busy")
+    assert page.locator("#specs td.verdict").count() == 0
+    assert "No verdicts" in page.inner_text("#specs tbody")
+    for plot in PLOTS:
+        assert page.evaluate(f"window.studio.plots['plot-{plot}'].u") is None, plot
+        assert page.locator(f"#plot-{plot} canvas").count() == 0, plot
+    assert page.inner_text("#kc-why") == "" and page.inner_text("#margins") == ""
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    assert page.locator("#specs td.verdict").count() == 6
+    assert all(page.evaluate(f"window.studio.plots['plot-{p}'].u !== null") for p in PLOTS)
+    assert errors == []
+
+
+def test_an_unstable_family_design_is_a_verdict_and_lag_is_called_lag(studio):
+    page, _, errors = studio
+    page.select_option("#family-name", "p")
+    wait(page, "window.studio.family && window.studio.family.family === 'p' "
+               "&& !window.studio.familyBusy")
+    n = page.evaluate("window.studio.familyViews")
+    _type(page, "#num-family_kc", "60")
+    wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
+    assert page.get_attribute("#family-verdict", "data-verdict") == "FAIL"
+    assert "smallest headroom unstable" in page.inner_text("#family-verdict")
+    assert page.inner_text('#family-table tr[data-row="headroom_stability"] td.fail') \
+        == "unstable"
+    assert page.is_hidden("#msg-family")
+    # a refused parameter clears the certificate of the previous one
+    _type(page, "#num-family_kc", "-1")
+    wait(page, "window.studio.familyError && !window.studio.familyBusy")
+    assert page.is_hidden("#family-verdict") and page.is_hidden("#family-plots")
+    assert page.locator("#family-table tr").count() == 0
+    n = page.evaluate("window.studio.familyViews")
+    page.select_option("#family-name", "lag")
+    wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
+    assert page.inner_text("#family-verdict").startswith("lag ")
+    assert page.evaluate("window.studio.plots['plot-family-step'].series[1].label") == "lag loop"
+    # the parameters sent back are the exact ones the rule gave, not the 6 digits shown
+    rule = page.evaluate("window.studio.family.parameters")
+    n = page.evaluate("window.studio.familyViews")
+    page.select_option("#family-method", "zoh")
+    wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
+    assert page.evaluate("window.studio.family.parameters") == rule
+    page.select_option("#family-method", "tustin")
+    assert errors == []

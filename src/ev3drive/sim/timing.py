@@ -41,6 +41,10 @@ TIMING_KINDS = ("fixed", "jitter", "replay")
 MIN_INTERVAL_S = 0.5e-3
 #: Most sample instants a schedule may hold (a run of 10 minutes at 1 ms).
 MAX_SAMPLES = 600_000
+#: Longest mean interval, SD and gap a jitter schedule may have, ms: a controller that runs
+#: less than once a second is not a sampled loop, and a run of the lab (10 s) still has
+#: samples to judge (a mean of 1e5 ms left one instant and no run).
+MAX_INTERVAL_MS = 1000.0
 
 
 @dataclass(frozen=True)
@@ -83,6 +87,10 @@ class Timing:
             check_positive("timing gap_ms", self.gap_ms, allow_zero=True)
             if not 0.0 <= self.gap_prob < 1.0:
                 raise ParameterError("timing gap_prob", self.gap_prob, "must be in [0, 1)")
+            for name in ("mean_ms", "sd_ms", "gap_ms"):
+                if getattr(self, name) > MAX_INTERVAL_MS:
+                    raise ParameterError(f"timing {name}", getattr(self, name),
+                                         f"must be <= {MAX_INTERVAL_MS:g} ms")
             if self.mean_ms * 1e-3 < MIN_INTERVAL_S:
                 raise ParameterError("timing mean_ms", self.mean_ms,
                                      f"must be >= {MIN_INTERVAL_S * 1e3:g} ms")

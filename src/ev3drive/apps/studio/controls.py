@@ -19,12 +19,12 @@ import dataclasses
 import json
 import math
 import re
-import tomllib
 from dataclasses import dataclass, fields
+from pathlib import PurePath
 from typing import Any
 
 from ev3drive.errors import Ev3DriveError, ParameterError
-from ev3drive.io.paramfile import parse_matlab_script, safe_eval
+from ev3drive.io.paramfile import parse_param_text, safe_eval
 from ev3drive.model.controllers import open_loop_inverse
 from ev3drive.model.params import (
     LAB_ALIASES,
@@ -54,6 +54,8 @@ __all__ = [
     "TIMING_FIELDS",
     "parse_timing_controls",
     "parse_family",
+    "finite_number",
+    "MAX_MAGNITUDE",
 ]
 
 #: The studio runs the two control scenarios; identification has its own view.
@@ -214,30 +216,66 @@ def run_length_s(c: Controls, at_least_s: float) -> float:
     return round(want / c.ts_s) * c.ts_s
 
 
-def _number(spec: ControlSpec, value: Any) -> float:
-    label = spec.label
-    if isinstance(value, bool) or value is None or isinstance(value, list | dict):
-        raise ParameterError(label, value, "must be a number")
+#: Largest magnitude any number of a request may have: far beyond every control's range, far
+#: below float's overflow, so a 400-digit integer is refused as a number, not a crash.
+MAX_MAGNITUDE = 1e15
+
+
+def finite_number(where: str, value: Any, *, expressions: bool = False) -> float:
+    """One number of a request as a finite float, or a refusal naming ``where``.
+
+    Parameters
+    ----------
+    where : str
+        The name the message gives (the control's label, ``timing.sd_ms``...).
+    value : Any
+        A JSON number, or a string holding one (with ``expressions``, also the lab's
+        fractions such as ``1/6`` and simple arithmetic, :func:`ev3drive.io.paramfile.safe_eval`).
+    expressions : bool
+
+    Raises
+    ------
+    ParameterError
+        For a boolean, null, array or object, text that is not a number, a non-finite value
+        or one of magnitude above :data:`MAX_MAGNITUDE` (a 400-digit integer included).
+    """
+    if isinstance(value, bool) or value is None or not isinstance(value, int | float | str):
+        raise ParameterError(where, _shown(value), "must be a number")
     if isinstance(value, str):
         text = value.strip()
         if not text:
-            raise ParameterError(label, value, "is empty: type a number")
+            raise ParameterError(where, value, "is empty: type a number")
         if len(text) > _MAX_TEXT:
-            raise ParameterError(label, text[:20] + "...", "is not a number")
+            raise ParameterError(where, text[:20] + "...", "is not a number")
         try:
-            v = safe_eval(text)  # the lab's fractions (1/6) and simple arithmetic (2*Ts is not)
+            # the lab's fractions (1/6) and simple arithmetic, or a plain number
+            v = safe_eval(text) if expressions else float(text)
         except ValueError:
-            raise ParameterError(label, value, "is not a number") from None
+            raise ParameterError(where, value, "is not a number") from None
         except (ArithmeticError, RecursionError):  # "9^999": the evaluator's float overflows
-            raise ParameterError(label, value, "is too large to be a number") from None
-    elif isinstance(value, int | float):
-        v = float(value)
+            raise ParameterError(where, value, "is too large to be a number") from None
+    elif isinstance(value, int) and abs(value) > MAX_MAGNITUDE:
+        raise ParameterError(where, _shown(value), "is too large to be a number")
     else:
-        raise ParameterError(label, value, "must be a number")
+        v = float(value)
     if not math.isfinite(v):
-        raise ParameterError(label, value, "must be finite")
+        raise ParameterError(where, value, "must be finite")
+    if abs(v) > MAX_MAGNITUDE:
+        raise ParameterError(where, _shown(value), "is too large to be a number")
+    return v
+
+
+def _shown(value: Any) -> Any:
+    """A value as a message quotes it: a huge integer or a long text cut to its start."""
+    text = str(value)
+    return value if len(text) <= 40 else text[:20] + "..."
+
+
+def _number(spec: ControlSpec, value: Any) -> float:
+    v = finite_number(spec.label, value, expressions=True)
     if not spec.lo <= v <= spec.hi:
-        raise ParameterError(label, value, f"must be in [{spec.lo:g}, {spec.hi:g}] {spec.unit}")
+        raise ParameterError(spec.label, value,
+                             f"must be in [{spec.lo:g}, {spec.hi:g}] {spec.unit}")
     return v
 
 
@@ -400,25 +438,14 @@ def load_design(text: str, name: str = "design.toml") -> tuple[Controls, list[st
     """
     if not isinstance(text, str):
         raise ParameterError("file", type(text).__name__, "must be the file's text")
-    lower = name.lower()
-    if lower.endswith(".m"):
-        try:
-            values, _ = parse_matlab_script(text, name)
-        except (ArithmeticError, RecursionError):  # "Kc = 9^999;" overflows the evaluator
-            raise ParameterError("file", name, "a value is too large to be a number") from None
-        data: dict[str, Any] = {"lab": values}
-    elif lower.endswith(".json"):
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ParameterError("file", name, f"malformed JSON: {exc}") from None
-        if not isinstance(data, dict):
-            raise ParameterError("file", name, "JSON must hold an object of sections")
-    else:
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ParameterError("file", name, f"malformed TOML: {exc}") from None
+    # the CLI's one reader of parameter text (depth checked before parsing, every value
+    # typed by the schema); a name without a known suffix is read as TOML, what Save writes
+    suffix = PurePath(name).suffix.lower()
+    parse_name = name if suffix in (".toml", ".json", ".m") else f"{name}.toml"
+    try:
+        data, _, origins = parse_param_text(text, parse_name, allow_implausible=True)
+    except (ArithmeticError, RecursionError):  # "Kc = 9^999;" overflows the evaluator
+        raise ParameterError("file", name, "a value is too large to be a number") from None
     try:
         return _design_of(data, text)
     except (TypeError, KeyError, AttributeError, IndexError, ArithmeticError,
@@ -540,20 +567,7 @@ _TIMING_KINDS = ("fixed", "jitter")
 
 
 def _timing_number(name: str, value: Any) -> float:
-    where = f"timing.{name}"
-    if isinstance(value, bool) or not isinstance(value, int | float | str):
-        raise ParameterError(where, value, "must be a number")
-    if isinstance(value, str):
-        if len(value) > _MAX_TEXT:
-            raise ParameterError(where, value[:20] + "...", "is not a number")
-        try:
-            value = float(value.strip())
-        except ValueError:
-            raise ParameterError(where, value, "is not a number") from None
-    v = float(value)
-    if not math.isfinite(v):
-        raise ParameterError(where, value, "must be finite")
-    return v
+    return finite_number(f"timing.{name}", value)
 
 
 def parse_timing_controls(data: Any) -> tuple[Timing, int]:
@@ -666,16 +680,4 @@ def parse_family(data: Any, c: Controls) -> Any:
 
 
 def _family_number(name: str, value: Any) -> float:
-    where = f"family.{name}"
-    if isinstance(value, bool) or not isinstance(value, int | float | str):
-        raise ParameterError(where, value, "must be a number")
-    if isinstance(value, str):
-        try:
-            v = float(value.strip()[:_MAX_TEXT])
-        except ValueError:
-            raise ParameterError(where, value[:40], "is not a number") from None
-    else:
-        v = float(value)
-    if not math.isfinite(v):
-        raise ParameterError(where, value, "must be finite")
-    return v
+    return finite_number(f"family.{name}", value)

@@ -55,14 +55,18 @@ What the server refuses, always as a JSON body ``{"error": MESSAGE, "status": CO
   while streaming); JSON that does not parse, nests deeper than :data:`MAX_JSON_DEPTH` or holds
   a value the controls refuse (``"9^999"``): 400;
 * an unknown path: 404; a method a path does not take (``TRACE``, ``PUT``...): 405;
+* a request not received within :data:`READ_TIMEOUT_S` of its first byte: 408 and closed (a
+  connection that sends nothing is closed after that time too, and an idle one between
+  requests after :data:`IDLE_TIMEOUT_S`);
 * a heavy job (identify, interval, programs, family) while :data:`HEAVY_SLOTS` are busy for
   more than :data:`HEAVY_QUEUE_S`, or one that runs past :data:`HEAVY_TIMEOUT_S`: 503.
 
 A request that carries ``X-Studio-Client`` and ``X-Studio-Seq`` headers is *superseded* when a
 newer one (larger sequence number) of the same client arrived before it started computing: it
 is answered 409 at once instead of computed, so a drag always converges on its last value.
-The server sends no ``Server`` banner. A bug is answered 500 with a one-line message and
-logged; the server keeps serving.
+The server sends no ``Server`` banner. A design that is unstable or infeasible is a result
+(its verdicts say so), never an error. A bug would be answered 500 with a one-line message and
+logged, and the server keeps serving; the tests fuzz every endpoint so that none is.
 """
 
 from __future__ import annotations
@@ -71,6 +75,7 @@ import asyncio
 import functools
 import json
 import logging
+import re
 import socket
 import threading
 import time
@@ -83,7 +88,7 @@ import anyio
 import h11
 import uvicorn
 from starlette.applications import Starlette
-from starlette.requests import Request
+from starlette.requests import ClientDisconnect, Request
 from starlette.responses import JSONResponse, Response
 from starlette.routing import Route
 from starlette.types import ASGIApp, Receive, Scope, Send
@@ -97,6 +102,7 @@ from ev3drive.apps.studio.controls import (
     controls_schema,
     export_controllers,
     export_programs,
+    finite_number,
     load_design,
     parse_controls,
     parse_family,
@@ -115,7 +121,8 @@ from ev3drive.encoding import jsonable
 from ev3drive.errors import Ev3DriveError, ParameterError
 
 __all__ = ["StudioServer", "make_server", "start_background", "MAX_BODY_BYTES",
-           "MAX_JSON_DEPTH", "HEAVY_SLOTS", "HEAVY_QUEUE_S", "HEAVY_TIMEOUT_S", "create_app"]
+           "MAX_JSON_DEPTH", "HEAVY_SLOTS", "HEAVY_QUEUE_S", "HEAVY_TIMEOUT_S",
+           "READ_TIMEOUT_S", "IDLE_TIMEOUT_S", "create_app"]
 
 log = logging.getLogger("ev3drive.studio")
 
@@ -132,6 +139,11 @@ HEAVY_QUEUE_S = 15.0
 #: issue measured is 5.4 s; the library call cannot be interrupted, so its thread finishes and
 #: only then frees the slot).
 HEAVY_TIMEOUT_S = 30.0
+#: A request's head and body must arrive within this time of its first byte, s (the page's
+#: largest request is a parameter file of a few kB, over loopback).
+READ_TIMEOUT_S = 10.0
+#: An idle connection is closed after this long between requests, s (uvicorn's keep-alive).
+IDLE_TIMEOUT_S = 5.0
 #: Threads computing views at once (light jobs): more only adds GIL contention on 2 cores.
 LIGHT_THREADS = 4
 
@@ -197,10 +209,15 @@ def _ok(data: Any) -> Response:
 # --- request checks ---------------------------------------------------------------------------
 
 
-def _host_name(host: str) -> str:
-    if host.startswith("["):
-        return host.split("]")[0] + "]"
-    return host.rsplit(":", 1)[0]
+#: ``Host`` = host [":" port] (RFC 9110 7.2): an IP literal in brackets, or a name / IPv4
+#: address; anything after the brackets but a port (``[::1]evil.com``) is not a Host.
+_HOST = re.compile(r"(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+)(?::[0-9]{1,5})?")
+
+
+def _host_name(host: str) -> str | None:
+    """The host part of a ``Host`` header, lower-cased, or None when it is not one."""
+    m = _HOST.fullmatch(host)
+    return m.group(1).lower() if m else None
 
 
 class _Guard:
@@ -252,11 +269,14 @@ async def _read_json(request: Request) -> Any:
                                 "bytes)")
     chunks: list[bytes] = []
     size = 0
-    async for chunk in request.stream():  # a chunked body has no length: count as it comes
-        size += len(chunk)
-        if size > MAX_BODY_BYTES:
-            raise _Refused(413, f"request body over {MAX_BODY_BYTES} bytes refused")
-        chunks.append(chunk)
+    try:
+        async for chunk in request.stream():  # a chunked body has no length: count it
+            size += len(chunk)
+            if size > MAX_BODY_BYTES:
+                raise _Refused(413, f"request body over {MAX_BODY_BYTES} bytes refused")
+            chunks.append(chunk)
+    except ClientDisconnect:  # the client left (or was timed out) mid-body: nobody to answer
+        raise _Refused(400, "the client disconnected before sending the whole body") from None
     raw = b"".join(chunks)
     if not raw.strip():
         raise _Refused(400, "the request body is empty: send a JSON object")
@@ -337,11 +357,15 @@ def _api_locus_kc(body: Any) -> dict[str, Any]:
         raise ParameterError("locus_kc", type(body).__name__,
                              'send {"controls": {...}, "point": [re, im], "plane": "s" | "z"}')
     pt = body.get("point")
-    if (not isinstance(pt, list) or len(pt) != 2
-            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in pt)):
+    if not isinstance(pt, list) or len(pt) != 2:
         raise ParameterError("point", str(pt)[:40], "must be [re, im], two numbers")
+    try:
+        re_, im_ = (finite_number("point", v) for v in pt)
+    except ParameterError:
+        raise ParameterError("point", str(pt)[:40], "must be [re, im], two numbers") from None
+    plane = body.get("plane", "s")
     c = parse_controls(body.get("controls", {}))
-    kc = kc_for_pole(c.km, c.tm_s, c.ts_s, complex(pt[0], pt[1]), plane=body.get("plane", "s"),
+    kc = kc_for_pole(c.km, c.tm_s, c.ts_s, complex(re_, im_), plane=plane,
                      kc_lo=_KC_SPEC.lo, kc_hi=_KC_SPEC.hi)
     return {"kc": kc}
 
@@ -436,7 +460,8 @@ def _sequence(request: Request) -> tuple[str, int] | None:
     seq = request.headers.get("x-studio-seq")
     if client is None or seq is None:
         return None
-    if len(client) > 64 or not seq.isdigit() or len(seq) > 15:
+    # isdigit() alone takes Unicode digits ("\u00b2") that int() refuses: ASCII only
+    if len(client) > 64 or not (seq.isascii() and seq.isdigit()) or len(seq) > 15:
         raise _Refused(400, "X-Studio-Client must be at most 64 characters and X-Studio-Seq a "
                             "whole number")
     return client, int(seq)
@@ -585,13 +610,71 @@ def create_app(loopback_only: bool = True) -> ASGIApp:
 # --- the server -------------------------------------------------------------------------------
 
 
+def _json_400(msg: str) -> bytes:
+    return json.dumps({"error": f"not a valid HTTP/1.1 request ({msg.rstrip('.')})",
+                       "status": 400}).encode()
+
+
 class _JSONh11(H11Protocol):
-    """uvicorn's h11 protocol, answering a request it cannot parse (a garbage request line, a
-    ``Content-Length: abc``) with a JSON body like every other error, instead of plain text."""
+    """uvicorn's h11 protocol with a read timeout, and JSON bodies on its own refusals.
+
+    * A request (its head and body) must arrive within :attr:`read_timeout_s` of its first
+      byte, and a new connection must send one within that time of opening: a client that
+      sends a byte a minute, or opens a socket and stays silent, no longer holds a connection
+      (and its buffers) forever. Between requests uvicorn's keep-alive timeout applies.
+      A request cut off mid-way is answered 408 and closed; a connection that sent nothing is
+      closed silently (a browser's pre-opened socket).
+    * A request it cannot parse (a garbage request line, ``Content-Length: abc``) is answered
+      with a JSON body like every other error, instead of plain text.
+    """
+
+    #: set per server (:class:`StudioServer` makes a subclass with its own value)
+    read_timeout_s: float = 10.0
+
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        self._read_timer: asyncio.TimerHandle | None = None
+        self._started = False  # bytes of the current request have arrived
+        self._arm_read()
+
+    def _arm_read(self) -> None:
+        if self._read_timer is None:
+            self._read_timer = self.loop.call_later(self.read_timeout_s, self._read_timed_out)
+
+    def _disarm_read(self) -> None:
+        if self._read_timer is not None:
+            self._read_timer.cancel()
+            self._read_timer = None
+
+    def data_received(self, data: bytes) -> None:  # noqa: D102 - asyncio's hook
+        self._arm_read()  # from the request's first byte (no-op while a timer runs)
+        self._started = True
+        super().data_received(data)
+        if self.conn.their_state not in (h11.IDLE, h11.SEND_BODY):
+            # the request is complete (DONE), or the connection is ending: no more reading
+            self._disarm_read()
+            self._started = False
+
+    def connection_lost(self, exc: Exception | None) -> None:  # noqa: D102 - asyncio's hook
+        self._disarm_read()
+        super().connection_lost(exc)
+
+    def _read_timed_out(self) -> None:
+        self._read_timer = None
+        if self.transport.is_closing():
+            return
+        if self._started and (self.cycle is None or self.cycle.response_complete
+                              or not self.cycle.response_started):
+            body = json.dumps({"error": f"request not received within {self.read_timeout_s:g}"
+                                        " s; connection closed", "status": 408}).encode()
+            # written past h11: the request never completed, so h11 cannot frame a response
+            self.transport.write(b"HTTP/1.1 408 Request Timeout\r\ncontent-type: "
+                                 b"application/json\r\nconnection: close\r\ncontent-length: "
+                                 + str(len(body)).encode() + b"\r\n\r\n" + body)
+        self.transport.close()
 
     def send_400_response(self, msg: str) -> None:  # noqa: D102 - uvicorn's hook
-        body = json.dumps({"error": f"not a valid HTTP/1.1 request ({msg.rstrip('.')})",
-                           "status": 400}).encode()
+        body = _json_400(msg)
         headers = [(b"content-type", b"application/json"), (b"connection", b"close"),
                    (b"content-length", str(len(body)).encode())]
         for event in (h11.Response(status_code=400, headers=headers, reason=b"Bad Request"),
@@ -609,6 +692,11 @@ class StudioServer:
         Address to bind; ``127.0.0.1`` keeps the studio on this machine.
     port : int
         TCP port; 0 picks a free one (see :attr:`url`).
+    read_timeout_s : float
+        A request (head and body) must arrive within this time of its first byte, and a new
+        connection must start one within it: a slow or silent client is then closed.
+    idle_timeout_s : float
+        How long a connection may stay idle between requests (uvicorn's keep-alive timeout).
 
     Raises
     ------
@@ -618,7 +706,9 @@ class StudioServer:
         When the address cannot be bound (port in use).
     """
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 8050) -> None:
+    def __init__(self, host: str = "127.0.0.1", port: int = 8050, *,
+                 read_timeout_s: float = READ_TIMEOUT_S,
+                 idle_timeout_s: float = IDLE_TIMEOUT_S) -> None:
         if not isinstance(port, int) or isinstance(port, bool) or not 0 <= port <= 65535:
             raise ParameterError("--port", port, "must be an integer in [0, 65535]")
         family = socket.AF_INET6 if ":" in host else socket.AF_INET
@@ -635,10 +725,11 @@ class StudioServer:
         self._sock = sock
         self.loopback_only = host in _LOOPBACK
         self.server_address = sock.getsockname()
+        protocol = type("_StudioH11", (_JSONh11,), {"read_timeout_s": float(read_timeout_s)})
         config = uvicorn.Config(
-            create_app(self.loopback_only), http=_JSONh11, ws="none", lifespan="off",
+            create_app(self.loopback_only), http=protocol, ws="none", lifespan="off",
             log_config=None, access_log=False, server_header=False, date_header=False,
-            timeout_keep_alive=30, timeout_graceful_shutdown=2)
+            timeout_keep_alive=idle_timeout_s, timeout_graceful_shutdown=2)
         self._server = uvicorn.Server(config)
         # set when the serve loop has returned; uvicorn's own ``started`` is never reset, so a
         # wait on it ran to its bound every time (5 s a shutdown)
@@ -685,13 +776,15 @@ class StudioServer:
         self._sock.close()
 
 
-def make_server(host: str = "127.0.0.1", port: int = 8050) -> StudioServer:
-    """Create (bind) the studio server; call ``serve_forever()`` on it."""
-    return StudioServer(host, port)
+def make_server(host: str = "127.0.0.1", port: int = 8050, **timeouts: float) -> StudioServer:
+    """Create (bind) the studio server; call ``serve_forever()`` on it.
+
+    ``timeouts``: ``read_timeout_s`` and ``idle_timeout_s`` of :class:`StudioServer`."""
+    return StudioServer(host, port, **timeouts)
 
 
-def start_background(host: str = "127.0.0.1", port: int = 0, *, warm: bool = True
-                     ) -> tuple[StudioServer, threading.Thread]:
+def start_background(host: str = "127.0.0.1", port: int = 0, *, warm: bool = True,
+                     **timeouts: float) -> tuple[StudioServer, threading.Thread]:
     """Start the studio in a daemon thread (tests and benchmarks); stop it with ``shutdown()``.
 
     With ``warm`` the default views are computed first (:func:`~.views.warm_up`), so the first
@@ -703,7 +796,7 @@ def start_background(host: str = "127.0.0.1", port: int = 0, *, warm: bool = Tru
         ``server.url`` is the page's address.
     thread : threading.Thread
     """
-    srv = make_server(host, port)
+    srv = make_server(host, port, **timeouts)
     if warm:
         warm_up()
 

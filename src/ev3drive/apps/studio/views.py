@@ -31,6 +31,7 @@ from ev3drive.design.proportional import (
     saturation_limit_kc,
     spec_headroom,
 )
+from ev3drive.display import headroom_text
 from ev3drive.errors import Ev3DriveError
 from ev3drive.model.controllers import open_loop_inverse
 from ev3drive.model.loop import SampledLoop, stability_limit_kc
@@ -487,11 +488,20 @@ def family_view(c: Controls, design: Any) -> dict[str, Any]:
     rows = []
     for key, label, unit in FAMILY_ROWS:
         v = summ.get(key)
-        pct = unit == "%" and v is not None
+        pct = unit == "%"
+        if pct:
+            # the library's own wording: "x % at where", or "unstable at where" where the
+            # loop diverges (no headroom number exists there)
+            text = cert.headroom_text(key[len("headroom_"):])
+        else:
+            text = "none (the loop diverges)" if v is None else ""
         rows.append({"key": key, "label": label, "unit": unit,
-                     "value": _num(100 * v if pct else v, 4), "where": summ.get(f"{key}_where"),
-                     # a spec holds over the box where its smallest headroom is >= 0
-                     "ok": bool(v >= 0) if pct else None})
+                     "value": _num(100 * v if pct and v is not None else v, 4),
+                     "where": summ.get(f"{key}_where"), "text": text,
+                     # a spec holds over the box where its smallest headroom is >= 0; an
+                     # unstable point has no headroom and fails every spec
+                     "ok": (v is not None and v >= 0) if pct else None})
+    min_h = summ["min_headroom"]
     loop = SampledLoop(design.controller(), c.km, c.tm_s, c.ts_s)
     p_loop = SampledLoop.proportional(c.kc, c.km, c.tm_s, c.ts_s)
     ts = c.ts_s
@@ -499,10 +509,14 @@ def family_view(c: Controls, design: Any) -> dict[str, Any]:
     r_step = step(c.step_deg, STEP_START_S)(t_step)
     t_tri, r_tri = triangle_reference(ts, c.thdot_ref_deg_s, c.sq_wave_freq_hz)
     out: dict[str, Any] = {
-        "family": design.family, "parameters": design.parameters(), "design": design.to_dict(),
+        # to_dict names a lead-lag design by its kind ("lag" when the pole is below the zero)
+        "family": design.to_dict()["family"], "parameters": design.parameters(),
+        "design": design.to_dict(),
         "certificate": {"passed": cert.passed, "unstable": cert.unstable,
                         "binding": summ["binding"], "worst_where": summ["worst_where"],
-                        "min_headroom_pct": _num(100 * summ["min_headroom"], 4),
+                        "min_headroom_pct": None if min_h is None else _num(100 * min_h, 4),
+                        "min_headroom_text": headroom_text(cert.min_headroom,
+                                                           cert.worst.unstable),
                         "box": {"km_min": c.km_min, "km_max": c.km_max,
                                 "tm_min_s": c.tm_min_s, "tm_max_s": c.tm_max_s},
                         "points": len(cert.points), "rows": rows},

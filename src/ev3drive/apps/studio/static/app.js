@@ -10,6 +10,10 @@
     inflight: false, dirty: false, pendingT0: null, lastInputT: null, lastExport: null,
     seq: 0, client: Math.random().toString(36).slice(2, 12),
     designs: [],
+    // name -> {shown, value}: the text a box shows and the exact value it stands for. A box
+    // whose text is still what the page wrote sends that exact value (1/6, not the 0.166667
+    // it displays); a box the student edited sends the text typed, as typed.
+    exact: {},
   };
   // What tests and the benchmark read: counts and timings of the updates shown.
   const studio = window.studio = {
@@ -23,6 +27,13 @@
     (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[c]));
   const css = (name) => getComputedStyle(document.documentElement).getPropertyValue(name).trim();
   const NUL = (a) => a.map((v) => (v === null ? null : v));
+  // the text a box shows for a value: a number to 6 digits (display only), text as it is
+  const shown = (v) => (typeof v === "number" ? String(parseFloat(v.toPrecision(6))) : String(v));
+  // a box's text as a number, for placing its slider only ("1/6" included); never sent
+  const numeric = (t) => {
+    const m = /^\s*([-+]?[0-9.]+(?:e[-+]?\d+)?)\s*\/\s*([0-9.]+(?:e[-+]?\d+)?)\s*$/i.exec(String(t));
+    return m ? Number(m[1]) / Number(m[2]) : Number(t);
+  };
 
   // ---------------------------------------------------------------- plots (uPlot)
   // A plot keeps its uPlot instance; an update only replaces the data (fast) and keeps the
@@ -134,10 +145,12 @@
         over.style.cursor = "grabbing";
         const move = (e) => {
           // this.u, not u: an update during the drag may rebuild the plot (new legend)
-          const cur = this.u, rect = cur.over.getBoundingClientRect();
+          const cur = this.u;
+          if (!cur) return; // the views were cleared (a refused input) during the drag
+          const rect = cur.over.getBoundingClientRect();
           this.poles.drag(cur.posToVal(e.clientX - rect.left, "x"), cur.posToVal(e.clientY - rect.top, "y"), e.timeStamp);
         };
-        const up = () => { this.u.over.style.cursor = ""; window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up); };
+        const up = () => { if (this.u) this.u.over.style.cursor = ""; window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up); };
         window.addEventListener("mousemove", move);
         window.addEventListener("mouseup", up);
       }, true);
@@ -185,6 +198,11 @@
       }, true);
     }
     resize() { if (this.u) this.u.setSize(this.size()); }
+    // no curves the page can vouch for: the plot is emptied until the next answer draws it
+    clear() {
+      if (this.u) this.u.destroy();
+      this.u = null; this.sig = ""; this.data = null; this.marks = [];
+    }
     png() {
       if (!this.u) return;
       // uPlot draws axes, grid and traces on one canvas; add a white background and the title
@@ -463,12 +481,12 @@
       const num = row.querySelector("input.num");
       if (spec.snap) rng.max = String(spec.snap.length - 1);
       rng.addEventListener("input", (ev) => {
-        num.value = String(sliderValue(spec, +rng.value));
+        setBox(spec.name, sliderValue(spec, +rng.value)); // the slider's value is what it shows
         schedule(ev.timeStamp || performance.now());
       });
       num.addEventListener("change", (ev) => {
-        const v = Number(num.value);
-        if (num.value.trim() !== "" && isFinite(v)) rng.value = sliderPos(spec, v);
+        const v = numeric(num.value);
+        if (num.value.trim() !== "" && isFinite(v) && v > 0) rng.value = sliderPos(spec, v);
         schedule(ev.timeStamp || performance.now());
       });
       if (spec.name === "kc") {
@@ -554,6 +572,9 @@
       studio.timingError = e.message;
       $("timing-verdict").className = "why warn";
       $("timing-verdict").textContent = "Timing check not run: " + e.message;
+      $("timing-verdict").dataset.verdict = "";
+      studio.timing = null;
+      $("timing-table").innerHTML = ""; $("timing-plot-wrap").hidden = true; P.timing.clear();
       if (box) { box.textContent = "Not applied: " + e.message; box.hidden = false; $("num-" + field).classList.add("invalid"); }
     } finally {
       timingJob.inflight = false;
@@ -590,7 +611,10 @@
   const familyJob = { inflight: false, again: false, reset: false };
   function familyParams() {
     const out = {};
-    for (const el of document.querySelectorAll("#family-params input.num")) out[el.dataset.param] = el.value;
+    for (const el of document.querySelectorAll("#family-params input.num")) {
+      // unchanged since the server sent it: its exact value, not the 6 digits shown
+      out[el.dataset.param] = el.value === el.dataset.shown ? Number(el.dataset.exact) : el.value;
+    }
     return out;
   }
   async function requestFamily(reset = false) {
@@ -616,11 +640,19 @@
       if (box && box.closest("#family-params")) box.classList.add("invalid");
       $("msg-family").textContent = "Not applied: " + e.message;
       $("msg-family").hidden = false;
+      clearFamily(); // the certificate shown was of other parameters
     } finally {
       familyJob.inflight = false;
       if (familyJob.again) requestFamily();
       else studio.familyBusy = false;
     }
+  }
+  function clearFamily() {
+    studio.family = null;
+    $("family-verdict").hidden = true; $("family-verdict").dataset.verdict = "";
+    $("family-table").innerHTML = ""; $("family-eq").textContent = "";
+    $("family-plots").hidden = true;
+    P.fstep.clear(); P.ftri.clear();
   }
   function renderFamily(r, rebuild) {
     const host = $("family-params");
@@ -635,7 +667,9 @@
         wrap.innerHTML = `<b>${esc(n)}</b><input type="text" class="num" id="num-${id}" data-param="${esc(n)}" inputmode="decimal" spellcheck="false" aria-label="${esc(n)}">`;
         host.appendChild(wrap);
         const inp = wrap.querySelector("input");
-        inp.value = String(parseFloat(Number(r.parameters[n]).toPrecision(6)));
+        inp.value = shown(Number(r.parameters[n]));
+        inp.dataset.shown = inp.value;
+        inp.dataset.exact = String(r.parameters[n]); // JS's shortest exact repr of the double
         inp.addEventListener("change", () => requestFamily());
       }
     }
@@ -645,9 +679,9 @@
     v.className = "why " + (cert.passed ? "ok" : "warn");
     v.dataset.verdict = cert.passed ? "PASS" : "FAIL";
     v.textContent = `${r.family} ${cert.passed ? "meets all three specs over" : "fails a spec in"} the box Km ${fmt(b.km_min)}-${fmt(b.km_max)}, Tm ${fmt(b.tm_min_s)}-${fmt(b.tm_max_s)} s ` +
-      `(${cert.points} points): smallest headroom ${cert.unstable ? "unstable" : fmt(cert.min_headroom_pct, 3) + " %"} ("${cert.binding}" at ${cert.worst_where}).`;
+      `(${cert.points} points): smallest headroom ${cert.min_headroom_pct === null ? cert.min_headroom_text : fmt(cert.min_headroom_pct, 3) + " %"} ("${cert.binding}" at ${cert.worst_where}).`;
     $("family-table").innerHTML = `<tr><th>over the box</th><th>worst value</th><th>where</th></tr>` + cert.rows.map((x) =>
-      `<tr data-row="${esc(x.key)}"><th>${esc(x.label)}</th><td class="${x.ok === null ? "" : x.ok ? "pass" : "fail"}">${esc(fmt(x.value, 4))} ${esc(x.unit)}</td><td>${esc(x.where || "")}</td></tr>`).join("");
+      `<tr data-row="${esc(x.key)}"><th>${esc(x.label)}</th><td class="${x.ok === null ? "" : x.ok ? "pass" : "fail"}">${x.value === null ? esc(x.text.replace(/ at .*$/, "")) : esc(fmt(x.value, 4)) + " " + esc(x.unit)}</td><td>${esc(x.where || "")}</td></tr>`).join("");
     $("family-eq").textContent = `C(z) at Ts = ${fmt(r.design.ts_s * 1e3, 4)} ms (${r.design.method}): ${r.design.difference_equation}`;
     $("family-plots").hidden = false;
     const c = (n) => css(n);
@@ -740,12 +774,23 @@
     }
   }
 
+  function setBox(name, v) {
+    const t = shown(v);
+    $("num-" + name).value = t;
+    state.exact[name] = { shown: t, value: v };
+  }
+  // what a box stands for: the exact value the page wrote there, or the text typed over it
+  function boxValue(name) {
+    const text = $("num-" + name).value, e = state.exact[name];
+    return e && e.shown === text ? e.value : text;
+  }
   function setValues(values) {
     for (const spec of state.schema.controls) {
       if (!(spec.name in values)) continue;
       const v = values[spec.name];
-      $("num-" + spec.name).value = String(typeof v === "number" ? parseFloat(v.toPrecision(6)) : v);
-      if (isFinite(Number(v))) $("rng-" + spec.name).value = sliderPos(spec, Number(v));
+      setBox(spec.name, v);
+      const x = numeric(v);
+      if (isFinite(x) && x > 0) $("rng-" + spec.name).value = sliderPos(spec, x);
     }
     if ("mode" in values) $("mode").value = values.mode;
     if ("disturbance" in values) $("disturbance").checked = !!values.disturbance;
@@ -763,7 +808,7 @@
   // The raw text of every box goes to the server, which validates it (and names what is wrong).
   function readControls() {
     const out = { mode: $("mode").value, disturbance: $("disturbance").checked };
-    for (const spec of state.schema.controls) out[spec.name] = $("num-" + spec.name).value;
+    for (const spec of state.schema.controls) out[spec.name] = boxValue(spec.name);
     return out;
   }
 
@@ -837,7 +882,7 @@
       if (identSame) data.ident = state.data.ident;
       state.identSame = identSame;
       clearError();
-      state.data = data;
+      state.data = data; studio.data = data;
       state.controls = controls;
       if (data.interval) {
         const fresh = !state.interval || state.interval.key !== data.interval.key;
@@ -861,7 +906,7 @@
       });
       if (!data.interval && state.intervalWanted !== data.interval_key) fetchInterval(controls, data.interval_key);
     } catch (e) {
-      if (e.status !== 409) showError(e);
+      if (e.status !== 409) { showError(e); if (!e.offline) clearViews(); }
     } finally {
       state.inflight = false;
       if (state.dirty) sendUpdate();
@@ -907,6 +952,20 @@
       box.hidden = false;
     }
     $("status").textContent = "input refused: see the message by the control";
+  }
+  // The views were of other controls: verdicts, readouts and plots go until an input is accepted.
+  const MAIN_PLOTS = ["step", "tri", "cmd", "mag", "phase", "rel", "locus", "zplane", "nyquist", "xy", "ident"];
+  function clearViews() {
+    state.data = null; studio.data = null; state.identSame = false;
+    document.querySelector("#specs tbody").innerHTML =
+      `<tr class="cleared"><td colspan="3">No verdicts: the last input was refused (see the message by the control). The views return once it is corrected.</td></tr>`;
+    for (const id of ["kc-why", "margins", "step-readout", "step-caption", "fit", "locus-caption", "rel-caption", "xy-caption", "kcinfo"]) {
+      const el = $(id);
+      if (el) { el.textContent = ""; if (id === "kc-why") el.className = "why"; }
+    }
+    $("kcbar").innerHTML = "";
+    for (const k of MAIN_PLOTS) P[k].clear();
+    studio.cleared = (studio.cleared || 0) + 1;
   }
   function clearFieldMessages() {
     for (const el of document.querySelectorAll(".msg")) { el.hidden = true; el.textContent = ""; }
