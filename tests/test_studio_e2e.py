@@ -349,7 +349,7 @@ def _svg_of(page: Any, tmp_path: Path, plot_id: str, click: bool) -> Any:
     path = tmp_path / f"{plot_id}.svg"
     if click:  # the button, as a student downloads it
         bar = page.locator(f"#{plot_id}").locator(
-            "xpath=preceding-sibling::div[@class='plotbar'][1]")
+            "xpath=preceding-sibling::div[contains(concat(' ', @class, ' '), ' plotbar ')][1]")
         with page.expect_download() as dl:
             bar.locator("button[data-act=svg]").click()
         assert dl.value.suggested_filename == f"{plot_id}.svg"
@@ -413,10 +413,17 @@ def test_dragging_a_closed_loop_pole_sets_kc(studio):
     sq = max(page.evaluate("window.studio.plots['plot-locus'].poles.points().slice(0, 2)"),
              key=lambda p: p[1])
     x0, y0 = _page_xy(page, "plot-locus", *sq)
-    # ... and drop it where the library puts that pole for Kc = 10
-    z = max(SampledLoop.proportional(10.0, c.km, c.tm_s, c.ts_s).poles, key=lambda p: p.imag)
+    # ... and drop it where the library puts that pole for Kc = 6 (in the view fitted at Kc 4)
+    z = max(SampledLoop.proportional(6.0, c.km, c.tm_s, c.ts_s).poles, key=lambda p: p.imag)
     s = cmath.log(z) / c.ts_s
     x1, y1 = _page_xy(page, "plot-locus", s.real, s.imag)
+    # the pixel's corners in the view the drag sees (the axes stay put while a pole is
+    # dragged; the fitted view follows the poles after the drop)
+    corners = page.evaluate(f"""(() => {{ const u = window.studio.plots['plot-locus'].u,
+        r = u.over.getBoundingClientRect(), out = [];
+        for (const dx of [-1, 1]) for (const dy of [-1, 1])
+          out.push([u.posToVal({x1} - r.left + dx, 'x'), u.posToVal({y1} - r.top + dy, 'y')]);
+        return out; }})()""")
     n = page.evaluate("window.studio.updates")
     drags = page.evaluate("window.studio.poleDrags || 0")
     page.mouse.move(x0, y0)
@@ -432,17 +439,12 @@ def test_dragging_a_closed_loop_pole_sets_kc(studio):
     kc = float(page.input_value("#num-kc"))
     assert kc == float(f"{page.evaluate('window.studio.lastPoleKc'):.6g}")
     # the drop lands on a whole pixel: Kc is the library's gain for a point within a pixel of
-    # the Kc = 10 pole (kc_for_pole at the pixel's corners bounds it)
+    # the Kc = 6 pole (kc_for_pole at the pixel's corners bounds it)
     from ev3drive.analysis.root_locus import kc_for_pole
 
-    corners = page.evaluate(f"""(() => {{ const u = window.studio.plots['plot-locus'].u,
-        r = u.over.getBoundingClientRect(), out = [];
-        for (const dx of [-1, 1]) for (const dy of [-1, 1])
-          out.push([u.posToVal({x1} - r.left + dx, 'x'), u.posToVal({y1} - r.top + dy, 'y')]);
-        return out; }})()""")
     ks = [kc_for_pole(c.km, c.tm_s, c.ts_s, complex(*p), plane="s") for p in corners]
     assert min(ks) * 0.999 <= kc <= max(ks) * 1.001, (kc, ks)
-    assert min(ks) < 10.0 < max(ks)
+    assert min(ks) < 6.0 < max(ks)
     assert page.evaluate("window.studio.plots['plot-locus'].zoomed") is False  # not a box zoom
     assert page.inner_text("#locus-caption").startswith(f"Closed-loop poles at Kc = {kc:.4g}:")
     n = page.evaluate("window.studio.updates")
@@ -863,4 +865,72 @@ def test_an_unstable_family_design_is_a_verdict_and_lag_is_called_lag(studio):
     wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
     assert page.evaluate("window.studio.family.parameters") == rule
     page.select_option("#family-method", "tustin")
+    assert errors == []
+
+
+# --- layout that fits ---------------------------------------------------------------------------
+
+#: Measures the page as laid out: its scroll width, text cut by the box that clips it, boxes
+#: wider than their panel, selects too narrow for their option, and any two elements of a panel
+#: (titles, readouts, button bars, legends, plot areas, tables) drawn over each other (text
+#: blocks by their text, a button bar by its buttons).
+LAYOUT_PROBE = (Path(__file__).parent / "studio_layout_probe.js").read_text(encoding="utf-8")
+#: Every plot drawn at its box's width (the page redraws 100 ms after a resize).
+PLOTS_SIZED = ("Object.values(window.studio.plots).every((p) => !p.u || "
+               "Math.abs(p.u.width - Math.max(p.el.clientWidth, 200)) < 2)")
+
+
+def test_layout_fits_at_1440_1024_and_800_px(studio, tmp_path):
+    from ev3drive.encoding import dumps
+    from ev3drive.validate.certificate import pass_rate_map
+
+    page, _, errors = studio
+    if page.viewport_size["width"] != 1440:
+        pytest.skip("the 1440 px page is measured at all three widths")
+    # every panel open: a family, a map, the timing check
+    page.select_option("#family-name", "lead")
+    wait(page, "window.studio.family && !window.studio.familyBusy")
+    m = pass_rate_map([3.0, 4.0, 5.0], [0.005, 0.01], [0, 1], robots=4, seed=9)
+    (tmp_path / "map.json").write_text(dumps(m.to_dict()), encoding="utf-8")
+    n = page.evaluate("window.studio.maps || 0")
+    page.set_input_files("#map-file", str(tmp_path / "map.json"))
+    wait(page, f"(window.studio.maps || 0) > {n} && !!window.studio.mapCell")
+    page.select_option("#timing-kind", "jitter")
+    wait(page, "window.studio.timing && !window.studio.timingBusy")
+    try:
+        for width in (1440, 1024, 800):
+            page.set_viewport_size({"width": width, "height": 900})
+            wait(page, f"window.innerWidth === {width} && {PLOTS_SIZED}")
+            r = page.evaluate(LAYOUT_PROBE)
+            assert r["scrollWidth"] <= r["innerWidth"] == width, (width, r["wide"])
+            assert r["cut"] == [], (width, r["cut"])
+            assert r["wide"] == [], (width, r["wide"])
+            assert r["selects"] == [], (width, r["selects"])
+            assert r["overlaps"] == [], (width, r["overlaps"])
+            # the sticky controls start under the header, however many lines it takes
+            head, side = _box(page, "header"), _box(page, "#sidebar")
+            assert side["y"] >= head["y"] + head["h"] - 1, width
+            page.screenshot(path=str(tmp_path / f"layout-{width}.png"), full_page=True)
+        # the map: one colour scale, the same Ts and Kc ticks on both panels
+        assert page.is_visible("#map-colorbar")
+        grad = page.eval_on_selector("#map-colorbar-grad", "e => e.style.background")
+        assert grad.startswith("linear-gradient") and grad.count("rgb(") == 11
+        ticks = [page.evaluate(f"window.studio.plots['plot-map-{i}'].u.axes[1]._splits")
+                 for i in (0, 1)]
+        assert ticks[0] == ticks[1] == pytest.approx([5.0, 10.0])
+        # the locus: its axes fitted to the poles (0 and -1/Tm apart) and the feasible segment
+        wait(page, "window.studio.intervals >= 1")
+        loc = page.evaluate("""() => {
+            const p = window.studio.plots['plot-locus'], u = p.u, sx = u.scales.x, sy = u.scales.y;
+            const fe = [5, 6].flatMap((k) => p.data[k][0].map((x, i) => [x, p.data[k][1][i]]))
+                .filter(([x, y]) => x !== null && y !== null);
+            return {apart: u.valToPos(0, "x") - u.valToPos(-10, "x"), n: fe.length,
+                    inside: fe.every(([x, y]) => x >= sx.min && x <= sx.max && y >= sy.min
+                                     && y <= sy.max)};
+        }""")
+        # (the pole markers are 12 px wide; at +/-150 1/s the two were 20 px apart)
+        assert loc["apart"] > 30 and loc["n"] > 0 and loc["inside"], loc
+    finally:
+        page.set_viewport_size({"width": 1440, "height": 900})
+        page.select_option("#timing-kind", "fixed")
     assert errors == []

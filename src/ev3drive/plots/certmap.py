@@ -8,7 +8,28 @@ from matplotlib.figure import Figure
 from ev3drive.plots.common import new_figure
 from ev3drive.validate.certificate import PassRateMap
 
-__all__ = ["plot_pass_rate_map", "feasible_outline", "cell_edges"]
+__all__ = ["plot_pass_rate_map", "feasible_outline", "cell_edges", "PASS_RATE_CMAP",
+           "pass_rate_colors", "pass_rate_scale"]
+
+#: The colour map of pass rates 0 to 1 (map.png and the studio's map).
+PASS_RATE_CMAP = "viridis"
+
+
+def pass_rate_colors(rate: np.ndarray) -> list[list[str]]:
+    """The ``#rrggbb`` colour of each pass rate of a 2-D array, as map.png paints it."""
+    from matplotlib import colormaps
+    from matplotlib.colors import to_hex
+
+    cmap = colormaps[PASS_RATE_CMAP]
+    return [[to_hex(cmap(float(v))) for v in row] for row in np.atleast_2d(rate)]
+
+
+def pass_rate_scale(n: int = 11) -> list[tuple[float, str]]:
+    """The colour scale of the pass rate: ``n`` stops ``(rate, #rrggbb)`` from 0 to 1 (the
+    colour bar of map.png, for a page to draw)."""
+    rates = np.linspace(0.0, 1.0, n)
+    return [(float(r), c) for r, c in zip(rates, pass_rate_colors(rates[None, :])[0],
+                                          strict=True)]
 
 
 def cell_edges(v: np.ndarray) -> np.ndarray:
@@ -51,7 +72,7 @@ def plot_pass_rate_map(m: PassRateMap) -> Figure:
     mesh = None
     for d, delay in enumerate(m.delays):
         ax = axes[d, 0]
-        mesh = ax.pcolormesh(xe, ye, m.pass_rate[d], cmap="viridis", vmin=0.0, vmax=1.0,
+        mesh = ax.pcolormesh(xe, ye, m.pass_rate[d], cmap=PASS_RATE_CMAP, vmin=0.0, vmax=1.0,
                              shading="flat")
         for (x0, y0), (x1, y1) in feasible_outline(m.feasible[d]):
             ax.plot([xe[x0], xe[x1]], [ye[y0], ye[y1]], color="black", lw=1.6,

@@ -2,8 +2,9 @@
 
 A map is read and validated by :meth:`ev3drive.validate.certificate.PassRateMap.from_dict` and
 drawn on the cells of :func:`ev3drive.plots.certmap.cell_edges`, with the outline of
-:func:`~ev3drive.plots.certmap.feasible_outline` and the colours of ``map.png`` (matplotlib's
-viridis over pass rates 0 to 1), so the page and the PNG show the same picture. A loaded map
+:func:`~ev3drive.plots.certmap.feasible_outline` and the colours of ``map.png`` and colour scale
+(:func:`~ev3drive.plots.certmap.pass_rate_colors`, viridis over pass rates 0 to 1), so the page
+and the PNG show the same picture. A loaded map
 is kept in a small cache under its content's hash, so moving Kc or Ts asks only for the
 current design's cell (:func:`map_cell`), not for the file again.
 """
@@ -29,16 +30,13 @@ _MAPS: OrderedDict[str, PassRateMap] = OrderedDict()
 _LOCK = threading.Lock()
 
 
-def _colors(rate: np.ndarray) -> list[list[str]]:
-    from matplotlib import colormaps
-    from matplotlib.colors import to_hex
-
-    cmap = colormaps["viridis"]
-    return [[to_hex(cmap(float(v))) for v in row] for row in rate]
-
-
 def _view(m: PassRateMap, key: str, name: str) -> dict[str, Any]:
-    from ev3drive.plots.certmap import cell_edges, feasible_outline
+    from ev3drive.plots.certmap import (
+        cell_edges,
+        feasible_outline,
+        pass_rate_colors,
+        pass_rate_scale,
+    )
 
     xe, ye = cell_edges(m.kc), cell_edges(m.ts_s * 1e3)
     panels = []
@@ -47,13 +45,15 @@ def _view(m: PassRateMap, key: str, name: str) -> dict[str, Any]:
                    for (x0, y0), (x1, y1) in feasible_outline(m.feasible[d])]
         panels.append({
             "delay": delay, "pass_rate": m.pass_rate[d].tolist(),
-            "feasible": m.feasible[d].tolist(), "color": _colors(m.pass_rate[d]),
+            "feasible": m.feasible[d].tolist(), "color": pass_rate_colors(m.pass_rate[d]),
             "outline": outline, "n_feasible": int(m.feasible[d].sum()),
             "cells": int(m.feasible[d].size)})
     return {"key": key, "name": name, "kc": m.kc.tolist(), "ts_ms": (m.ts_s * 1e3).tolist(),
             "kc_edges": xe.tolist(), "ts_edges_ms": ye.tolist(), "robots": m.robots,
             "seed": m.seed, "delays": list(m.delays), "panels": panels,
-            "population": m.population.describe(), "colormap": "viridis, pass rate 0 to 1"}
+            "population": m.population.describe(), "colormap": "viridis, pass rate 0 to 1",
+            # the colour bar both panels share (rate, colour), as map.png's
+            "scale": [[r, c] for r, c in pass_rate_scale()]}
 
 
 def load_map(text: str, name: str = "map.json") -> dict[str, Any]:

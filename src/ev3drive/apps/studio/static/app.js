@@ -50,6 +50,9 @@
         `<button type="button" data-act="svg" title="Download the plot as SVG (vector: curves, axes, marks)">SVG</button>` +
         `<button type="button" data-act="csv" title="Download the plotted data as CSV">CSV</button>` +
         `<button type="button" data-act="reset" title="Reset zoom (or double-click the plot)">reset</button>`;
+      // beside the panel's title when the plot comes right under it (the title leaves room),
+      // else on a line of its own: never over a legend, a readout or a table
+      if (this.el.previousElementSibling && this.el.previousElementSibling.tagName === "H3") bar.classList.add("by-title");
       this.el.before(bar);
       bar.addEventListener("click", (ev) => {
         const act = ev.target.dataset && ev.target.dataset.act;
@@ -70,9 +73,13 @@
     draw(series, data, opts = {}) {
       const sig = JSON.stringify([series.map((s) => [s.label, s.scale || "y"]), opts.sig || ""]);
       this.data = data; this.series = series; this.opts = opts;
+      // while a pole is dragged the axes stay where they were: the view must not move under
+      // the pointer (the fitted view follows the poles once the drag ends)
+      const held = this.holdRanges && this.u ? { x: [this.u.scales.x.min, this.u.scales.x.max], y: [this.u.scales.y.min, this.u.scales.y.max] } : null;
       if (this.u && sig === this.sig) {
-        this.u.setData(data, !this.zoomed);
-        if (!this.zoomed && opts.ranges) this.applyRanges(opts.ranges);
+        this.u.setData(data, !this.zoomed && !held);
+        if (held) this.applyRanges(held);
+        else if (!this.zoomed && opts.ranges) this.applyRanges(opts.ranges);
         this.u.redraw(false, true);
         return;
       }
@@ -84,6 +91,9 @@
       if (xy) { scales.x.auto = false; scales.y.auto = false; }
       const axes = [{ label: this.cfg.xlabel || "", size: 36, labelSize: 16, gap: 2 },
         { label: this.cfg.ylabel || "", size: 56, labelSize: 16 }];
+      // fixed ticks (a map's cell centres: the same Ts and Kc scale on both of its panels)
+      if (this.cfg.xsplits) axes[0].splits = () => this.cfg.xsplits;
+      if (this.cfg.ysplits) axes[1].splits = () => this.cfg.ysplits;
       for (const s of series) {
         if (s.scale && s.scale !== "y" && !scales[s.scale]) {
           scales[s.scale] = {};
@@ -114,7 +124,7 @@
       };
       if (xy) o.cursor.points = { show: false };
       this.u = new uPlot(o, data, this.el);
-      if (opts.ranges) this.applyRanges(opts.ranges);
+      if (held || opts.ranges) this.applyRanges(held || opts.ranges);
       this.u.over.addEventListener("dblclick", () => this.reset());
     }
     applyRanges(r) {
@@ -143,6 +153,7 @@
         // uPlot's own box-zoom listener sits on the same element: stop it too
         ev.preventDefault(); ev.stopImmediatePropagation();
         over.style.cursor = "grabbing";
+        this.holdRanges = true;
         const move = (e) => {
           // this.u, not u: an update during the drag may rebuild the plot (new legend)
           const cur = this.u;
@@ -150,7 +161,11 @@
           const rect = cur.over.getBoundingClientRect();
           this.poles.drag(cur.posToVal(e.clientX - rect.left, "x"), cur.posToVal(e.clientY - rect.top, "y"), e.timeStamp);
         };
-        const up = () => { if (this.u) this.u.over.style.cursor = ""; window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up); };
+        const up = () => {
+          this.holdRanges = false;
+          if (this.u) { this.u.over.style.cursor = ""; if (!this.zoomed && this.opts && this.opts.ranges) this.applyRanges(this.opts.ranges); }
+          window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up);
+        };
         window.addEventListener("mousemove", move);
         window.addEventListener("mouseup", up);
       }, true);
@@ -719,10 +734,14 @@
     const m = state.map, cur = studio.mapCell;
     if (!m) return;
     $("map-caption").textContent = `(${m.name}: ${m.robots} robots per cell, seed ${m.seed}; every robot passes inside the black outline; ${m.colormap})`;
+    // one colour bar for both panels: the server's stops of map.png's scale
+    $("map-colorbar-grad").style.background = `linear-gradient(to right, ${m.scale.map(([r, c]) => `${c} ${(100 * r).toFixed(1)}%`).join(", ")})`;
+    $("map-colorbar").hidden = false;
     [P.map0, P.map1].forEach((plot, i) => {
       const cell = plot.el.parentElement, panel = m.panels[i];
       cell.hidden = !panel;
       if (!panel) return;
+      plot.cfg.xsplits = m.kc; plot.cfg.ysplits = m.ts_ms; // the cells' centres, on both panels
       plot.marks = [(u, ctx) => {
         for (let t = 0; t < m.ts_ms.length; t++) {
           for (let k = 0; k < m.kc.length; k++) {
@@ -1107,8 +1126,22 @@
       "below the crossover. Evaluated at the model point Km, Tm with Kc (and To for the open loop).";
   }
 
+  // The locus view fitted to what a student reads on it: the open-loop poles, the current
+  // closed-loop poles and the feasible segment (not the far ends of the branches, which
+  // squeezed the poles at 0 and -1/Tm into one point), with a margin around them.
+  function locusView(r, feasible) {
+    const xs = [0], ys = [0];
+    const add = (p) => { if (p && p[0] !== null && p[1] !== null && isFinite(p[0]) && isFinite(p[1])) { xs.push(p[0]); ys.push(p[1]); } };
+    for (const p of [...r.open_loop_poles, ...r.poles_continuous, ...r.poles_sampled]) add(p);
+    for (const [re, im] of feasible) re.forEach((x, i) => add([x, im[i]]));
+    // and room to drag: the branches up to 1.6 times the current gain
+    for (const br of [...r.continuous, ...r.sampled]) br.re.forEach((x, i) => { if (r.gains[i] <= 1.6 * r.kc) add([x, br.im[i]]); });
+    const lo = Math.min(...xs), hi = Math.max(...xs), top = Math.max(...ys.map(Math.abs));
+    const span = Math.max(hi - lo, 2 * top, 1e-9), pad = 0.15 * span;
+    return [[lo - pad, hi + pad], [-top - pad, top + pad]];
+  }
   function renderLocus(d) {
-    const r = d.root_locus, v = r.view, c = (n) => css(n);
+    const r = d.root_locus, c = (n) => css(n);
     const iv = state.interval && state.interval.key === d.interval_key ? state.interval : null;
     const series = [
       { label: "continuous", stroke: c("--c-lin") }, { label: "continuous, branch 2", stroke: c("--c-lin") },
@@ -1128,7 +1161,7 @@
       for (const p of r.poles_continuous) mark(u, ctx, p[0], p[1], "square", c("--c-lin"), 4);
       for (const p of r.poles_sampled) mark(u, ctx, p[0], p[1], "square", c("--c-samp"), 4);
     }];
-    const rg = equalRanges(P.locus.el, [v.xmin, v.xmax], [v.ymin, v.ymax]);
+    const rg = equalRanges(P.locus.el, ...locusView(r, data.slice(5)));
     P.locus.draw(series, data, { sig: String(!!iv) + (iv && iv.feasible), ranges: rg });
     P.locus.el.dataset.feasibleLegend = series[4].label;
     const pz = r.poles_sampled_z.map((p) => `${fmt(p[0], 4)}${p[1] >= 0 ? "+" : "-"}${fmt(Math.abs(p[1]), 3)}j`);
@@ -1374,7 +1407,15 @@
   }
 
   // ---------------------------------------------------------------- start
+  // The sticky sidebar and banner sit under the header, whose height grows when it wraps.
+  function trackHeader() {
+    const h = document.querySelector("header");
+    const set = () => document.documentElement.style.setProperty("--header-h", `${Math.ceil(h.getBoundingClientRect().height)}px`);
+    set();
+    new ResizeObserver(set).observe(h);
+  }
   async function start() {
+    trackHeader();
     const gm = document.createElement("div");
     gm.id = "general-msg"; gm.className = "msg general"; gm.setAttribute("role", "alert"); gm.hidden = true;
     $("sidebar").prepend(gm);
