@@ -233,3 +233,14 @@ def test_relative_sensitivity_response_is_the_tfs_on_the_imaginary_axis() -> Non
     assert tfs.latex == relative_sensitivity_latex()
     with pytest.raises(ParameterError, match="kc"):
         relative_sensitivity_response(7.0, 0.1, 0.02, 0.0, w)
+
+
+def test_kc_for_pole_near_a_gain_searches_only_a_factor_around_it() -> None:
+    km, tm, ts = 7.0, 0.1, 0.005
+    point = complex(-4.6, 46.0)  # 30 1/s above the upper pole at Kc 4, on its branch
+    assert kc_for_pole(km, tm, ts, point, plane="s") > 20
+    k = kc_for_pole(km, tm, ts, point, plane="s", near_kc=4.0, max_ratio=2.0)
+    assert k == pytest.approx(8.0, rel=1e-9)  # the window's edge, towards the point
+    assert kc_for_pole(km, tm, ts, point, plane="s", near_kc=0.011) >= 0.01  # clipped range
+    with pytest.raises(ParameterError, match="max_ratio"):
+        kc_for_pole(km, tm, ts, point, near_kc=4.0, max_ratio=1.0)

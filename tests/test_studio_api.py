@@ -1111,3 +1111,42 @@ def test_any_family_design_is_a_result_or_a_refusal_of_its_own_field(srv, design
     assert not (cert["passed"] and cert["unstable"])
     assert (cert["min_headroom_pct"] is None) == cert["unstable"]
     assert all(r["ok"] is False for r in cert["rows"] if r["unit"] == "%" and r["value"] is None)
+
+
+def test_a_drag_follows_the_locus_from_the_gain_shown(srv):
+    """The nearest pole over the whole Kc range can be far along the locus from where the drag
+    started; from ``near_kc`` the gain moves at most a factor 1.5 per answer, and ``at_edge``
+    says to ask again from there."""
+    from ev3drive.analysis.root_locus import kc_for_pole
+
+    c = Controls()
+    _, v = post(srv, "/api/update", {"kc": 4})
+    re_s, im_s = max(v["root_locus"]["poles_sampled"], key=lambda p: p[1])
+    above = [re_s, im_s + 30.0]  # 30 1/s up the branch (60 px in the old +/-150 view)
+    assert kc_for_pole(c.km, c.tm_s, c.ts_s, complex(*above), plane="s") > 20
+    _, r = post(srv, "/api/locus_kc", {"controls": {"kc": 4}, "point": above, "near_kc": 4})
+    assert r == {"kc": pytest.approx(6.0, rel=1e-9), "at_edge": True}
+    # on the z-plane's real axis near 1 (the branch before it breaks away): the whole range
+    # answers a gain near the floor, the drag one step down
+    assert kc_for_pole(c.km, c.tm_s, c.ts_s, 0.99 + 0j, plane="z") < 0.3
+    _, r = post(srv, "/api/locus_kc", {"point": [0.99, 0], "plane": "z", "near_kc": 4})
+    assert r == {"kc": pytest.approx(4 / 1.5, rel=1e-9), "at_edge": True}
+    # a point on the branch within the window: its own gain, not at the edge
+    z = max(SampledLoop.proportional(5.0, c.km, c.tm_s, c.ts_s).poles, key=lambda p: p.imag)
+    s = np.log(z) / c.ts_s
+    _, r = post(srv, "/api/locus_kc", {"point": [s.real, s.imag], "near_kc": 4})
+    assert r["kc"] == pytest.approx(5.0, rel=1e-5) and r["at_edge"] is False
+    # one further along: the answer stops at the edge, and asking again from there reaches it
+    z = max(SampledLoop.proportional(12.0, c.km, c.tm_s, c.ts_s).poles, key=lambda p: p.imag)
+    s, near, steps = np.log(z) / c.ts_s, 4.0, 0
+    while True:
+        _, r = post(srv, "/api/locus_kc", {"point": [s.real, s.imag], "near_kc": near})
+        steps += 1
+        if not r["at_edge"]:
+            break
+        assert r["kc"] == pytest.approx(near * 1.5, rel=1e-6)
+        near = r["kc"]
+    # 4 -> 6 -> 9, and from 9 the window holds 12
+    assert r["kc"] == pytest.approx(12.0, rel=1e-5) and steps == 3
+    status, err = post(srv, "/api/locus_kc", {"point": [0, 1], "near_kc": 0})
+    assert status == 400 and "near_kc = 0.0: must be in [0.01, 1000]" in err["error"]

@@ -385,9 +385,9 @@ def test_every_plot_exports_svg_with_its_curves(studio, tmp_path):
             assert int(paths["robot left"].get("data-points")) == n
         if plot_id == "plot-locus":
             # the marks too: x for the two open-loop poles (two strokes each), a square per
-            # closed-loop pole (two continuous, two sampled)
+            # closed-loop pole (two continuous, two sampled) and the region Re s > 0 shaded
             marks = next(g for g in root.iter(f"{SVG_NS}g") if g.get("class") == "marks")
-            assert len(marks.findall(f"{SVG_NS}rect")) == 4
+            assert len(marks.findall(f"{SVG_NS}rect")) == 5
             assert sum(1 for p in marks.findall(f"{SVG_NS}path")
                        if p.get("d").count("M") == 2) == 2
     tab.close()
@@ -933,4 +933,101 @@ def test_layout_fits_at_1440_1024_and_800_px(studio, tmp_path):
     finally:
         page.set_viewport_size({"width": 1440, "height": 900})
         page.select_option("#timing-kind", "fixed")
+    assert errors == []
+
+
+def _drag(page: Any, plot_id: str, start: tuple[float, float], dx: float, dy: float) -> float:
+    """Drag from the plot point ``start`` by ``(dx, dy)`` pixels; return the Kc the page ends
+    on once every answer of the drag is applied."""
+    x0, y0 = _page_xy(page, plot_id, *start)
+    n = page.evaluate("window.studio.updates")
+    drags = page.evaluate("window.studio.poleDrags || 0")
+    page.mouse.move(x0, y0)
+    page.mouse.down()
+    page.mouse.move(x0 + dx, y0 + dy, steps=6)
+    page.mouse.up()
+    wait(page, f"window.studio.poleDrags > {drags} && !window.studio.poleDragBusy")
+    settle(page, n)
+    wait(page, "!window.studio.busy")
+    return float(page.input_value("#num-kc"))
+
+
+def test_a_small_drag_of_a_pole_is_a_small_change_of_kc(studio):
+    page, _, errors = studio
+    assert page.input_value("#num-kc") == "4"
+    page.locator("#plot-locus").scroll_into_view_if_needed()
+    top = max(page.evaluate("window.studio.plots['plot-locus'].poles.points().slice(0, 2)"),
+              key=lambda p: p[1])
+    kc = _drag(page, "plot-locus", top, 0, -8)  # 8 px up the branch
+    assert 4.0 < kc < 6.0, kc
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    # 28 px on the z-plane, down across the real axis: along the grabbed branch (the pointer
+    # mirrored), not to the conjugate branch or the 0.01 floor
+    page.locator("#plot-zplane").scroll_into_view_if_needed()
+    ztop = max(page.evaluate("window.studio.plots['plot-zplane'].poles.points()"),
+               key=lambda p: p[1])
+    kc = _drag(page, "plot-zplane", ztop, 0, 28)
+    assert kc > 0.3, kc  # was the 0.01 floor (the nearest pole over the whole range)
+    # the pointer's mirror image is where the grabbed (upper) pole went
+    zz = max(page.evaluate("window.studio.data.root_locus.poles_sampled_z"), key=lambda p: p[1])
+    assert zz[1] > 0
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    assert errors == []
+
+
+def test_undo_and_redo_step_through_the_design_changes(studio):
+    page, _, errors = studio
+    assert page.input_value("#num-kc") == "4"
+    for text in ("5", "1/6"):
+        n = page.evaluate("window.studio.updates")
+        _type(page, "#num-kc", text)
+        settle(page, n)
+
+    def step(button: str, want_box: str, want_kc: float) -> None:
+        n = page.evaluate("window.studio.updates")
+        if button.startswith("Control"):
+            page.locator("body").click(position={"x": 5, "y": 5})  # not in a text box
+            page.keyboard.press(button)
+        else:
+            page.click(button)
+        settle(page, n)
+        assert page.input_value("#num-kc") == want_box
+        assert page.evaluate("window.studio.data.root_locus.kc") == pytest.approx(want_kc,
+                                                                                  rel=1e-15)
+
+    step("#undo", "5", 5.0)
+    step("#undo", "4", 4.0)
+    step("#redo", "5", 5.0)
+    step("#redo", "1/6", 1 / 6)  # the text typed, and its exact value
+    assert page.is_disabled("#redo")
+    step("Control+z", "5", 5.0)
+    step("Control+Shift+z", "1/6", 1 / 6)
+    # a new change after an undo drops the changes undone
+    step("#undo", "5", 5.0)
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    assert page.is_disabled("#redo") and not page.is_disabled("#undo")
+    assert errors == []
+
+
+def test_requirements_are_drawn_and_red_where_violated(studio):
+    page, _, errors = studio
+    sel = {p: f"#plot-{p}" for p in ("zplane", "locus", "cmd")}
+    assert all(page.get_attribute(s, "data-requirement") == "met" for s in sel.values())
+    assert page.evaluate("window.studio.plots['plot-zplane'].series[0].stroke") == "#888"
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "60")  # past the stability and the saturation limit
+    settle(page, n)
+    assert all(page.get_attribute(s, "data-requirement") == "violated" for s in sel.values())
+    assert page.evaluate("window.studio.plots['plot-zplane'].series[0].label") == \
+        "unit circle (a pole outside: unstable)"
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    assert all(page.get_attribute(s, "data-requirement") == "met" for s in sel.values())
     assert errors == []

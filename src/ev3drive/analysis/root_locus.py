@@ -112,7 +112,8 @@ def _locus_poles(gains: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def kc_for_pole(km: float, tm_s: float, ts_s: float, point: complex, *, plane: str = "s",
-                delay_samples: int = 0, kc_lo: float = 0.01, kc_hi: float = 1000.0) -> float:
+                delay_samples: int = 0, kc_lo: float = 0.01, kc_hi: float = 1000.0,
+                near_kc: float | None = None, max_ratio: float = 2.0) -> float:
     """The gain whose sampled-data closed-loop pole is nearest to ``point`` (dragging a pole).
 
     The poles of ``Kc z^-d Gd(z)`` in feedback are the roots of ``A(z) + Kc z^-d B(z)`` with
@@ -134,6 +135,13 @@ def kc_for_pole(km: float, tm_s: float, ts_s: float, point: complex, *, plane: s
         Computation delay of the loop.
     kc_lo, kc_hi : float
         The gains searched (the studio's Kc control range).
+    near_kc : float, optional
+        Follow the locus from this gain (a drag in progress): only gains within a factor
+        ``max_ratio`` of it are searched, so a small move of the pointer is a small move
+        along the branch, never a jump to a far part of the locus that happens to pass closer
+        (the whole range, searched from a pointer beside a branch, sent Kc from 4 to 54).
+    max_ratio : float
+        With ``near_kc``: the largest factor one call moves the gain (> 1).
 
     Returns
     -------
@@ -156,6 +164,12 @@ def kc_for_pole(km: float, tm_s: float, ts_s: float, point: complex, *, plane: s
         raise ParameterError("point", str(point), "must be a finite complex number")
     if not kc_hi > kc_lo:
         raise ParameterError("kc_hi", kc_hi, f"must be > kc_lo = {kc_lo}")
+    if near_kc is not None:
+        check_positive("near_kc", near_kc)
+        if not (math.isfinite(max_ratio) and max_ratio > 1.0):
+            raise ParameterError("max_ratio", max_ratio, "must be a finite number > 1")
+        near = min(max(float(near_kc), kc_lo), kc_hi)
+        kc_lo, kc_hi = max(kc_lo, near / max_ratio), min(kc_hi, near * max_ratio)
     b, a = SampledLoop.proportional(1.0, km, tm_s, ts_s, delay_samples).plant_z
     b = np.concatenate([np.zeros(delay_samples), b])
     n = max(a.size, b.size)
@@ -168,7 +182,7 @@ def kc_for_pole(km: float, tm_s: float, ts_s: float, point: complex, *, plane: s
         d = np.abs(poles - point)
         return np.min(np.where(np.isfinite(d), d, np.inf), axis=-1)
 
-    grid = np.geomspace(kc_lo, kc_hi, 600)
+    grid = np.geomspace(kc_lo, kc_hi, 600 if near_kc is None else 120)
     i = int(np.argmin(dist(_locus_poles(grid, a, b))))
     lo, hi = math.log(grid[max(i - 1, 0)]), math.log(grid[min(i + 1, grid.size - 1)])
     res = minimize_scalar(lambda lk: float(dist(_locus_poles(np.array([math.exp(lk)]), a, b))[0]),

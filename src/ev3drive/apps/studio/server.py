@@ -15,9 +15,11 @@ Routes
 ``POST /api/identify``
     Controls -> least-squares fit of Km, Tm on the detailed robot's square-wave test (heavy).
 ``POST /api/locus_kc``
-    ``{"controls": ..., "point": [re, im], "plane": "s"|"z"}`` -> ``{"kc": ...}``: the Kc whose
-    closed-loop pole is nearest to the point (dragging a pole on the root locus or z-plane;
-    :func:`ev3drive.analysis.root_locus.kc_for_pole`).
+    ``{"controls": ..., "point": [re, im], "plane": "s"|"z", "near_kc": KC}`` -> ``{"kc": ...}``:
+    the Kc whose closed-loop pole is nearest to the point (dragging a pole on the root locus or
+    z-plane; :func:`ev3drive.analysis.root_locus.kc_for_pole`). With ``near_kc`` (a drag in
+    progress) only gains within a factor 1.5 of it are searched, so the pole follows its branch,
+    and ``at_edge`` says the answer stopped at that window's edge (ask again from there).
 ``POST /api/timing``
     ``{"controls": ..., "timing": {"kind": "fixed"|"jitter", "mean_ms", "sd_ms", "gap_prob",
     "gap_ms", "seed", "delay"}}`` -> the detailed robot's verification under that timing beside
@@ -348,14 +350,17 @@ def _api_load(body: Any) -> dict[str, Any]:
 
 
 _KC_SPEC = next(sp for sp in CONTROL_SPECS if sp.name == "kc")
+#: The largest factor one answer of a drag moves Kc (the pole follows its branch).
+_DRAG_RATIO = 1.5
 
 
 def _api_locus_kc(body: Any) -> dict[str, Any]:
     from ev3drive.analysis.root_locus import kc_for_pole
 
-    if not isinstance(body, dict) or set(body) - {"controls", "point", "plane"}:
+    if not isinstance(body, dict) or set(body) - {"controls", "point", "plane", "near_kc"}:
         raise ParameterError("locus_kc", type(body).__name__,
-                             'send {"controls": {...}, "point": [re, im], "plane": "s" | "z"}')
+                             'send {"controls": {...}, "point": [re, im], "plane": "s" | "z", '
+                             '"near_kc": KC}')
     pt = body.get("point")
     if not isinstance(pt, list) or len(pt) != 2:
         raise ParameterError("point", str(pt)[:40], "must be [re, im], two numbers")
@@ -364,9 +369,22 @@ def _api_locus_kc(body: Any) -> dict[str, Any]:
     except ParameterError:
         raise ParameterError("point", str(pt)[:40], "must be [re, im], two numbers") from None
     plane = body.get("plane", "s")
+    near = body.get("near_kc")
+    if near is not None:
+        near = finite_number("near_kc", near)
+        if not _KC_SPEC.lo <= near <= _KC_SPEC.hi:
+            raise ParameterError("near_kc", near, f"must be in [{_KC_SPEC.lo:g}, "
+                                 f"{_KC_SPEC.hi:g}] (a gain of the Kc control)")
     c = parse_controls(body.get("controls", {}))
     kc = kc_for_pole(c.km, c.tm_s, c.ts_s, complex(re_, im_), plane=plane,
-                     kc_lo=_KC_SPEC.lo, kc_hi=_KC_SPEC.hi)
+                     kc_lo=_KC_SPEC.lo, kc_hi=_KC_SPEC.hi, near_kc=near, max_ratio=_DRAG_RATIO)
+    if near is not None:
+        # the gain stopped at the edge of this step's window: the pointer is further along
+        # the branch, and the page asks again from here
+        up, down = near * _DRAG_RATIO, near / _DRAG_RATIO
+        edge = ((up < _KC_SPEC.hi and kc >= up * (1 - 1e-9))
+                or (down > _KC_SPEC.lo and kc <= down * (1 + 1e-9)))
+        return {"kc": kc, "at_edge": bool(edge)}
     return {"kc": kc}
 
 

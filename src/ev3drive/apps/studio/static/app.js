@@ -142,27 +142,39 @@
       const over = u.over;
       // Dragging a closed-loop pole (this.poles: {points(), drag(x, y, timeStamp)}) instead of
       // zooming: a press within 10 px of one of the poles drawn.
+      // the pole under the pointer (within 10 px), or null
       const nearPole = (ev) => {
-        if (!this.poles) return false;
+        if (!this.poles) return null;
         const rect = over.getBoundingClientRect(), x = ev.clientX - rect.left, y = ev.clientY - rect.top;
-        return this.poles.points().some((p) => Math.hypot(u.valToPos(p[0], "x") - x, u.valToPos(p[1], "y") - y) <= 10);
+        return this.poles.points().find((p) => Math.hypot(u.valToPos(p[0], "x") - x, u.valToPos(p[1], "y") - y) <= 10) || null;
       };
       over.addEventListener("mousemove", (ev) => { if (this.poles && !ev.buttons) over.style.cursor = nearPole(ev) ? "grab" : ""; });
       over.addEventListener("mousedown", (ev) => {
-        if (ev.shiftKey || ev.button !== 0 || !nearPole(ev)) return;
+        const grabbed = ev.shiftKey || ev.button !== 0 ? null : nearPole(ev);
+        if (!grabbed) return;
+        // the locus is symmetric about the real axis: the grabbed pole stays on its own half
+        // (a pointer crossing the axis is mirrored), so the drag follows that branch instead of
+        // jumping to the conjugate one
+        const side = grabbed[1] > 0 ? 1 : grabbed[1] < 0 ? -1 : 0;
         // uPlot's own box-zoom listener sits on the same element: stop it too
         ev.preventDefault(); ev.stopImmediatePropagation();
         over.style.cursor = "grabbing";
         this.holdRanges = true;
+        poleDrag.kc = undefined;
+        hist.gesture = "kc"; // one undo step for the whole drag
         const move = (e) => {
           // this.u, not u: an update during the drag may rebuild the plot (new legend)
           const cur = this.u;
           if (!cur) return; // the views were cleared (a refused input) during the drag
           const rect = cur.over.getBoundingClientRect();
-          this.poles.drag(cur.posToVal(e.clientX - rect.left, "x"), cur.posToVal(e.clientY - rect.top, "y"), e.timeStamp);
+          const y = cur.posToVal(e.clientY - rect.top, "y");
+          this.poles.drag(cur.posToVal(e.clientX - rect.left, "x"), side ? side * Math.abs(y) : y, e.timeStamp);
         };
         const up = () => {
           this.holdRanges = false;
+          // the drag's last answers may still come: they stay in the drag's undo step
+          const done = () => { if (poleDrag.inflight || poleDrag.next || state.inflight || state.dirty) requestAnimationFrame(done); else if (hist.gesture === "kc") hist.gesture = null; };
+          done();
           if (this.u) { this.u.over.style.cursor = ""; if (!this.zoomed && this.opts && this.opts.ranges) this.applyRanges(this.opts.ranges); }
           window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up);
         };
@@ -369,6 +381,14 @@
     if (b <= a) return;
     ctx.save(); ctx.fillStyle = color; ctx.fillRect(left, a, width, b - a); ctx.restore();
   }
+  function hline(u, ctx, y, color, dash) { // a requirement's bound across the plot
+    if (y === null || !isFinite(y)) return;
+    const py = u.valToPos(y, "y", true);
+    ctx.save(); ctx.strokeStyle = color; ctx.setLineDash(dash || []); ctx.lineWidth = 1.5 * devicePixelRatio;
+    ctx.beginPath(); ctx.moveTo(u.bbox.left, py); ctx.lineTo(u.bbox.left + u.bbox.width, py); ctx.stroke(); ctx.restore();
+  }
+  // a spec's row of the last answer: does the linear model or the robot fail it?
+  const fails = (d, key) => { const r = d.specs.find((x) => x.key === key); return !!r && (!r.linear.ok || !r.robot.ok); };
   function vline(u, ctx, x, color) {
     if (x === null || !isFinite(x)) return;
     const px = u.valToPos(x, "x", true);
@@ -405,11 +425,19 @@
     if (!job || !isFinite(job.x) || !isFinite(job.y)) { studio.poleDragBusy = false; return; }
     poleDrag.inflight = true;
     try {
-      const r = await api("/api/locus_kc", { controls: readControls(), point: [job.x, job.y], plane: job.plane });
+      // from the gain shown (the last answer during a drag): the pole moves along its branch,
+      // at most a factor 1.5 per answer, so a small drag is a small change of Kc
+      const near = poleDrag.kc ?? (state.data ? state.data.root_locus.kc : undefined);
+      const body = { controls: readControls(), point: [job.x, job.y], plane: job.plane };
+      if (near !== undefined) body.near_kc = near;
+      const r = await api("/api/locus_kc", body);
+      poleDrag.kc = r.kc;
       setValues({ kc: r.kc });
       studio.poleDrags = (studio.poleDrags || 0) + 1;
       studio.lastPoleKc = r.kc;
       schedule(job.t);
+      // stopped at the window's edge with the pointer still ahead: follow on from there
+      if (r.at_edge && !poleDrag.next) poleDrag.next = job;
     } catch (e) {
       showError(e);
     } finally {
@@ -495,7 +523,9 @@
       const rng = row.querySelector("input[type=range]");
       const num = row.querySelector("input.num");
       if (spec.snap) rng.max = String(spec.snap.length - 1);
+      rng.addEventListener("change", () => { if (hist.gesture === spec.name) hist.gesture = null; });
       rng.addEventListener("input", (ev) => {
+        hist.gesture = spec.name; // one undo step for the whole slide
         setBox(spec.name, sliderValue(spec, +rng.value)); // the slider's value is what it shows
         schedule(ev.timeStamp || performance.now());
       });
@@ -831,6 +861,43 @@
     return out;
   }
 
+  // ---------------------------------------------------------------- undo and redo
+  // Every design the views were computed for (the controls as sent), in order. A continuous
+  // gesture (a slider moved, a pole dragged) is one entry: its updates replace each other.
+  const hist = { list: [], at: -1, restoring: false, gesture: null, gestureAt: -1 };
+  studio.undo = { at: -1, n: 0 };
+  function recordDesign(controls) {
+    if (hist.restoring) { hist.restoring = false; return; } // the undo/redo's own update
+    const cur = hist.list[hist.at];
+    if (cur && JSON.stringify(cur) === JSON.stringify(controls)) return;
+    const changed = cur ? Object.keys(controls).filter((k) => JSON.stringify(cur[k]) !== JSON.stringify(controls[k])) : [];
+    const prev = hist.list[hist.at - 1];
+    const sameGesture = hist.gesture && hist.gestureAt === hist.at && hist.at > 0 && changed.length === 1 && changed[0] === hist.gesture &&
+      Object.keys(controls).every((k) => k === hist.gesture || JSON.stringify(prev[k]) === JSON.stringify(controls[k]));
+    if (sameGesture) hist.list[hist.at] = { ...controls };
+    else {
+      hist.list.splice(hist.at + 1);
+      hist.list.push({ ...controls });
+      hist.at = hist.list.length - 1;
+      if (hist.list.length > 200) { hist.list.shift(); hist.at -= 1; }
+      hist.gestureAt = hist.gesture ? hist.at : -1;
+    }
+    showUndo();
+  }
+  function showUndo() {
+    studio.undo = { at: hist.at, n: hist.list.length };
+    $("undo").disabled = hist.at <= 0;
+    $("redo").disabled = hist.at >= hist.list.length - 1;
+  }
+  function undoRedo(step) {
+    const to = hist.at + step;
+    if (to < 0 || to >= hist.list.length) return;
+    hist.at = to; hist.restoring = true; hist.gesture = null;
+    setValues(hist.list[to]);
+    showUndo();
+    schedule(performance.now());
+  }
+
   // ---------------------------------------------------------------- talking to the server
   async function api(path, body, seq) {
     const headers = { "Content-Type": "application/json" };
@@ -903,6 +970,7 @@
       clearError();
       state.data = data; studio.data = data;
       state.controls = controls;
+      recordDesign(controls);
       if (data.interval) {
         const fresh = !state.interval || state.interval.key !== data.interval.key;
         state.interval = data.interval;
@@ -1046,7 +1114,8 @@
     const lim = d.limits.ramp_error_deg;
     plot.marks = isStep ? [] : [(u, ctx) => { // the ramp-error limit around the reference
       const xs = u.data[0], ref = u.data[1];
-      ctx.save(); ctx.fillStyle = "rgba(23,128,61,0.10)"; ctx.beginPath();
+      // the ramp-error requirement: green while met, red where the table says it fails
+      ctx.save(); ctx.fillStyle = fails(d, "ramp") ? "rgba(198,40,40,0.16)" : "rgba(23,128,61,0.10)"; ctx.beginPath();
       for (let i = 0; i < xs.length; i++) ctx.lineTo(u.valToPos(xs[i], "x", true), u.valToPos(ref[i] + lim, "y", true));
       for (let i = xs.length - 1; i >= 0; i--) ctx.lineTo(u.valToPos(xs[i], "x", true), u.valToPos(ref[i] - lim, "y", true));
       ctx.closePath(); ctx.fill(); ctx.restore();
@@ -1066,7 +1135,11 @@
 
   function renderCommand(d) {
     const c = d.command, lim = c.limit_pct;
+    const sat = fails(d, "saturation");
+    P.cmd.el.dataset.requirement = sat ? "violated" : "met";
     P.cmd.marks = [(u, ctx) => {
+      // the saturation limit: a grey dashed bound while met, solid red once the command passes it
+      for (const y of [lim, -lim]) hline(u, ctx, y, sat ? "#c62828" : "#8a929c", sat ? [] : [5, 4]);
       band(u, ctx, "y", lim, 1e12, "rgba(198,40,40,0.10)");
       band(u, ctx, "y", -1e12, -lim, "rgba(198,40,40,0.10)");
     }];
@@ -1155,8 +1228,13 @@
       const inI = (i) => iv && iv.feasible && r.gains[i] >= iv.kc_min && r.gains[i] <= iv.kc_max;
       data.push([br.re.map((x, i) => (inI(i) ? x : null)), br.im.map((y, i) => (inI(i) ? y : null))]);
     }
+    const unstable = fails(d, "stability");
+    P.locus.el.dataset.requirement = unstable ? "violated" : "met";
     P.locus.marks = [(u, ctx) => {
-      vline(u, ctx, 0, "#999");
+      // the stability boundary: Re s > 0 shaded, the imaginary axis red once a pole is past it
+      const x0 = u.valToPos(0, "x", true), right = u.bbox.left + u.bbox.width;
+      if (x0 < right) { ctx.save(); ctx.fillStyle = unstable ? "rgba(198,40,40,0.14)" : "rgba(198,40,40,0.05)"; ctx.fillRect(Math.max(x0, u.bbox.left), u.bbox.top, right - Math.max(x0, u.bbox.left), u.bbox.height); ctx.restore(); }
+      vline(u, ctx, 0, unstable ? "#c62828" : "#999");
       for (const p of r.open_loop_poles) mark(u, ctx, p[0], p[1], "x", "#1d232b", 6);
       for (const p of r.poles_continuous) mark(u, ctx, p[0], p[1], "square", c("--c-lin"), 4);
       for (const p of r.poles_sampled) mark(u, ctx, p[0], p[1], "square", c("--c-samp"), 4);
@@ -1172,7 +1250,10 @@
   function renderZ(d) {
     const r = d.root_locus, c = (n) => css(n);
     const th = Array.from({ length: 181 }, (_, i) => (2 * Math.PI * i) / 180);
-    const series = [{ label: "unit circle", stroke: "#888", dash: [4, 3], width: 1 },
+    const unstable = fails(d, "stability");
+    P.zplane.el.dataset.requirement = unstable ? "violated" : "met";
+    // the stability boundary: red once a closed-loop pole is outside it
+    const series = [{ label: unstable ? "unit circle (a pole outside: unstable)" : "unit circle", stroke: unstable ? "#c62828" : "#888", dash: unstable ? undefined : [4, 3], width: unstable ? 2 : 1 },
       { label: "sampled locus", stroke: c("--c-samp") }, { label: "branch 2", stroke: c("--c-samp") }];
     const data = [null, [th.map(Math.cos), th.map(Math.sin)], [r.sampled_z[0].re, r.sampled_z[0].im], [r.sampled_z[1].re, r.sampled_z[1].im]];
     P.zplane.marks = [(u, ctx) => {
@@ -1316,6 +1397,16 @@
   }
 
   function wireButtons() {
+    $("undo").addEventListener("click", () => undoRedo(-1));
+    $("redo").addEventListener("click", () => undoRedo(1));
+    document.addEventListener("keydown", (ev) => {
+      if (!(ev.ctrlKey || ev.metaKey)) return;
+      const t = ev.target;
+      if (t && (t.tagName === "INPUT" && t.type === "text" || t.tagName === "TEXTAREA")) return; // the box's own undo
+      const k = ev.key.toLowerCase();
+      if (k === "z" && !ev.shiftKey) { ev.preventDefault(); undoRedo(-1); }
+      else if ((k === "z" && ev.shiftKey) || k === "y") { ev.preventDefault(); undoRedo(1); }
+    });
     $("store").addEventListener("click", storeDesign);
     $("designs-table").addEventListener("click", (ev) => {
       const i = ev.target.dataset && ev.target.dataset.load;
