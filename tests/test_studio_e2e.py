@@ -1031,3 +1031,16 @@ def test_requirements_are_drawn_and_red_where_violated(studio):
     settle(page, n)
     assert all(page.get_attribute(s, "data-requirement") == "met" for s in sel.values())
     assert errors == []
+
+
+def test_step_characteristics_are_marked_where_they_occur(studio):
+    page, _, errors = studio
+    info = page.evaluate("window.studio.data.step.info.linear")
+    assert not info["diverged"] and info["overshoot_pct"] > 0
+    # the SVG replays the marks: the 2 % band, a settling line and a peak ring per trace marked
+    svg = page.evaluate("window.studio.plots['plot-step'].svgText()")
+    assert svg.count('stroke-dasharray="4 3"') >= 2  # the settling times (linear, robot left)
+    assert "deg step at 0.1 s; o peak, dashed settling time" in page.inner_text("#step-caption")
+    cmd = page.evaluate("window.studio.plots['plot-cmd'].svgText()")
+    assert "A4 4 0 1 0" in cmd  # the ring (radius 4 px) at the peak command
+    assert errors == []

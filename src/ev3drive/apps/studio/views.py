@@ -344,6 +344,7 @@ def update_views(c: Controls, have: dict[str, str] | None = None) -> dict[str, A
     st = _stride(tri.time_s.size)
     ctrl = tri.controller_pct
     specs = c.specs()
+    step_view["start_s"], step_view["final_deg"] = STEP_START_S, c.step_deg
     step_view["info"] = {
         k: _step_info(step_view["t"], step_view[k], c.step_deg, STEP_START_S)
         for k in ("linear", "robot_left", "robot_right")}

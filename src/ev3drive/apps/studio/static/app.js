@@ -1112,7 +1112,19 @@
       { label: "robot right", stroke: c("--c-right") },
     ];
     const lim = d.limits.ramp_error_deg;
-    plot.marks = isStep ? [] : [(u, ctx) => { // the ramp-error limit around the reference
+    plot.marks = isStep ? [(u, ctx) => { // the step's characteristics, from the server's step_info
+      const fin = v.final_deg, st = v.start_s;
+      band(u, ctx, "y", 0.98 * fin, 1.02 * fin, "rgba(31,111,209,0.08)"); // the 2 % settling band
+      for (const [k, color] of [["linear", css("--c-lin")], ["robot_left", css("--c-left")]]) {
+        const inf = v.info[k];
+        if (!inf || inf.diverged) continue;
+        if (inf.settling_s !== null) vline(u, ctx, st + inf.settling_s, color);
+        const ys = v[k];
+        let at = -1;
+        for (let i = 0; i < ys.length; i++) if (ys[i] !== null && (at < 0 || ys[i] > ys[at])) at = i;
+        if (at >= 0) mark(u, ctx, v.t[at], ys[at], "o", color, 4); // the peak (overshoot)
+      }
+    }] : [(u, ctx) => { // the ramp-error limit around the reference
       const xs = u.data[0], ref = u.data[1];
       // the ramp-error requirement: green while met, red where the table says it fails
       ctx.save(); ctx.fillStyle = fails(d, "ramp") ? "rgba(198,40,40,0.16)" : "rgba(23,128,61,0.10)"; ctx.beginPath();
@@ -1129,7 +1141,7 @@
         `${name}: overshoot ${fmt(inf[k].overshoot_pct, 3)} %, rise ${fmt(inf[k].rise_s, 3)} s, settling (2 %) ${fmt(inf[k].settling_s, 3)} s, ` +
         `steady-state error ${fmt(inf[k].final_error_deg, 3)} deg`;
       $("step-readout").textContent = [one("linear", "G(s)"), one("robot_left", "robot left"), one("robot_right", "robot right")].join(" | ");
-      $("step-caption").textContent = `(${fmt(+$("num-step_deg").value)} deg step at 0.1 s${apart ? "; G(s) diverges: its own axis at right" : ""})`;
+      $("step-caption").textContent = `(${fmt(v.final_deg)} deg step at ${fmt(v.start_s)} s; o peak, dashed settling time, shaded the 2 % band${apart ? "; G(s) diverges: its own axis at right" : ""})`;
     }
   }
 
@@ -1140,6 +1152,10 @@
     P.cmd.marks = [(u, ctx) => {
       // the saturation limit: a grey dashed bound while met, solid red once the command passes it
       for (const y of [lim, -lim]) hline(u, ctx, y, sat ? "#c62828" : "#8a929c", sat ? [] : [5, 4]);
+      // the peak command of the robot (the saturation spec's value), marked where it occurs
+      let at = -1, k = "robot_left";
+      for (const key of ["robot_left", "robot_right"]) c[key].forEach((y, i) => { if (y !== null && (at < 0 || Math.abs(y) > Math.abs(c[k][at]))) { at = i; k = key; } });
+      if (at >= 0) mark(u, ctx, c.t[at], c[k][at], "o", sat ? "#c62828" : "#1d232b", 4);
       band(u, ctx, "y", lim, 1e12, "rgba(198,40,40,0.10)");
       band(u, ctx, "y", -1e12, -lim, "rgba(198,40,40,0.10)");
     }];
