@@ -1044,3 +1044,34 @@ def test_step_characteristics_are_marked_where_they_occur(studio):
     cmd = page.evaluate("window.studio.plots['plot-cmd'].svgText()")
     assert "A4 4 0 1 0" in cmd  # the ring (radius 4 px) at the peak command
     assert errors == []
+
+
+def test_dragging_the_bode_magnitude_scales_kc(studio):
+    page, _, errors = studio
+    assert page.input_value("#num-kc") == "4"
+    page.locator("#plot-bode-mag").scroll_into_view_if_needed()
+    # a point of |L(z)| a third of the way along, and what 5 px up is in dB in this view (the
+    # curve follows the pointer: about 9 dB here)
+    x0, y0, db = page.evaluate("""(() => { const p = window.studio.plots['plot-bode-mag'],
+        u = p.u, r = u.over.getBoundingClientRect(), i = Math.floor(p.data[0].length / 3);
+        const py = u.valToPos(p.data[1][i], 'y');
+        return [r.left + u.valToPos(p.data[0][i], 'x'), r.top + py,
+                u.posToVal(py - 5, 'y') - u.posToVal(py, 'y')]; })()""")
+    n = page.evaluate("window.studio.updates")
+    page.mouse.move(x0, y0)
+    page.mouse.down()
+    page.mouse.move(x0, y0 - 5, steps=5)
+    page.mouse.up()
+    settle(page, n)
+    wait(page, "!window.studio.busy")
+    want = 4.0 * 10 ** (db / 20)  # |Kc G| in dB moves rigidly with Kc
+    assert page.evaluate("window.studio.gainDrags") >= 1
+    assert float(page.input_value("#num-kc")) == pytest.approx(want, rel=1e-5)
+    assert page.evaluate("window.studio.data.root_locus.kc") == pytest.approx(want, rel=1e-9)
+    assert page.evaluate("window.studio.plots['plot-bode-mag'].zoomed") is False  # not a zoom
+    # the whole drag is one undo step
+    n = page.evaluate("window.studio.updates")
+    page.click("#undo")
+    settle(page, n)
+    assert page.input_value("#num-kc") == "4"
+    assert errors == []

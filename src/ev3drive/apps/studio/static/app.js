@@ -148,7 +148,43 @@
         const rect = over.getBoundingClientRect(), x = ev.clientX - rect.left, y = ev.clientY - rect.top;
         return this.poles.points().find((p) => Math.hypot(u.valToPos(p[0], "x") - x, u.valToPos(p[1], "y") - y) <= 10) || null;
       };
-      over.addEventListener("mousemove", (ev) => { if (this.poles && !ev.buttons) over.style.cursor = nearPole(ev) ? "grab" : ""; });
+      // the gain curve under the pointer (this.gain: {series, drag(dB)}; within 8 px), or false
+      const nearGain = (ev) => {
+        if (!this.gain || !this.data) return false;
+        const rect = over.getBoundingClientRect(), x = ev.clientX - rect.left, y = ev.clientY - rect.top;
+        const i = u.posToIdx(x), v = this.data[this.gain.series][i];
+        return v !== null && v !== undefined && Math.abs(u.valToPos(v, "y") - y) <= 8;
+      };
+      over.addEventListener("mousemove", (ev) => {
+        if (ev.buttons) return;
+        if (this.poles) over.style.cursor = nearPole(ev) ? "grab" : "";
+        else if (this.gain) over.style.cursor = nearGain(ev) ? "ns-resize" : "";
+      });
+      // Dragging the magnitude curve up or down by D dB multiplies the gain by 10^(D/20)
+      // (|Kc G| in dB moves rigidly with Kc), as in Control System Designer's Bode editor.
+      over.addEventListener("mousedown", (ev) => {
+        if (ev.shiftKey || ev.button !== 0 || !nearGain(ev)) return;
+        ev.preventDefault(); ev.stopImmediatePropagation();
+        this.holdRanges = true; hist.gesture = "kc";
+        // the pointer's travel on the screen from the press, in the axis held at the press: a
+        // view above that grows while the answers come (a longer readout) does not move it
+        const top = over.getBoundingClientRect().top, y0 = u.posToVal(ev.clientY - top, "y");
+        const start = this.gain.start();
+        const move = (e) => {
+          const cur = this.u;
+          if (!cur) return;
+          this.gain.drag(start, cur.posToVal(e.clientY - top, "y") - y0, e.timeStamp);
+        };
+        const up = () => {
+          this.holdRanges = false;
+          const done = () => { if (state.inflight || state.dirty) requestAnimationFrame(done); else if (hist.gesture === "kc") hist.gesture = null; };
+          done();
+          if (this.u && !this.zoomed && this.opts && this.opts.ranges) this.applyRanges(this.opts.ranges);
+          window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up);
+        };
+        window.addEventListener("mousemove", move);
+        window.addEventListener("mouseup", up);
+      }, true);
       over.addEventListener("mousedown", (ev) => {
         const grabbed = ev.shiftKey || ev.button !== 0 ? null : nearPole(ev);
         if (!grabbed) return;
@@ -473,6 +509,18 @@
     P.locus.poles = { // the squares drawn: continuous and sampled poles in the s-plane
       points: () => (closed() ? [...state.data.root_locus.poles_sampled, ...state.data.root_locus.poles_continuous] : []),
       drag: (x, y, t) => dragPole("s", x, y, t),
+    };
+    const kcSpec = () => state.schema.controls.find((x) => x.name === "kc");
+    P.mag.gain = { // |L(z)|, the first series: dragging it scales Kc (closed loop)
+      series: 1,
+      start: () => (closed() ? state.data.root_locus.kc : null),
+      drag: (kc0, dB, t) => {
+        if (kc0 === null || !isFinite(dB)) return;
+        const sp = kcSpec(), kc = Math.min(sp.hi, Math.max(sp.lo, kc0 * Math.pow(10, dB / 20)));
+        setValues({ kc });
+        studio.gainDrags = (studio.gainDrags || 0) + 1;
+        schedule(t);
+      },
     };
     P.zplane.poles = {
       points: () => (closed() ? state.data.root_locus.poles_sampled_z : []),
@@ -816,7 +864,10 @@
           (c.feasible ? "inside the region where every robot passes." : "outside the region where every robot passes.") : r.reason + ".");
       renderMap();
     } catch (e) {
-      if (!e.offline) $("map-marker").textContent = "Current design not placed: " + e.message;
+      if (!e.offline) {
+        $("map-marker").textContent = "Current design not placed: " + e.message;
+        studio.mapCell = null; renderMap(); // the marker was of another design
+      }
     } finally {
       mapJob.inflight = false;
       if (mapJob.again) requestMapCell();
