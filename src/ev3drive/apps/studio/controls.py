@@ -443,7 +443,7 @@ def load_design(text: str, name: str = "design.toml") -> tuple[Controls, list[st
     suffix = PurePath(name).suffix.lower()
     parse_name = name if suffix in (".toml", ".json", ".m") else f"{name}.toml"
     try:
-        data, _, origins = parse_param_text(text, parse_name, allow_implausible=True)
+        data, _, _ = parse_param_text(text, parse_name, allow_implausible=True)
     except (ArithmeticError, RecursionError):  # "Kc = 9^999;" overflows the evaluator
         raise ParameterError("file", name, "a value is too large to be a number") from None
     try:
