@@ -7,9 +7,11 @@ aborted and recorded, and the last test asserts there were none.
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import time
+from fractions import Fraction
 from pathlib import Path
 from typing import Any
 from urllib.parse import urlparse
@@ -347,7 +349,7 @@ def _svg_of(page: Any, tmp_path: Path, plot_id: str, click: bool) -> Any:
     path = tmp_path / f"{plot_id}.svg"
     if click:  # the button, as a student downloads it
         bar = page.locator(f"#{plot_id}").locator(
-            "xpath=preceding-sibling::div[@class='plotbar'][1]")
+            "xpath=preceding-sibling::div[contains(concat(' ', @class, ' '), ' plotbar ')][1]")
         with page.expect_download() as dl:
             bar.locator("button[data-act=svg]").click()
         assert dl.value.suggested_filename == f"{plot_id}.svg"
@@ -383,9 +385,9 @@ def test_every_plot_exports_svg_with_its_curves(studio, tmp_path):
             assert int(paths["robot left"].get("data-points")) == n
         if plot_id == "plot-locus":
             # the marks too: x for the two open-loop poles (two strokes each), a square per
-            # closed-loop pole (two continuous, two sampled)
+            # closed-loop pole (two continuous, two sampled) and the region Re s > 0 shaded
             marks = next(g for g in root.iter(f"{SVG_NS}g") if g.get("class") == "marks")
-            assert len(marks.findall(f"{SVG_NS}rect")) == 4
+            assert len(marks.findall(f"{SVG_NS}rect")) == 5
             assert sum(1 for p in marks.findall(f"{SVG_NS}path")
                        if p.get("d").count("M") == 2) == 2
     tab.close()
@@ -411,10 +413,17 @@ def test_dragging_a_closed_loop_pole_sets_kc(studio):
     sq = max(page.evaluate("window.studio.plots['plot-locus'].poles.points().slice(0, 2)"),
              key=lambda p: p[1])
     x0, y0 = _page_xy(page, "plot-locus", *sq)
-    # ... and drop it where the library puts that pole for Kc = 10
-    z = max(SampledLoop.proportional(10.0, c.km, c.tm_s, c.ts_s).poles, key=lambda p: p.imag)
+    # ... and drop it where the library puts that pole for Kc = 6 (in the view fitted at Kc 4)
+    z = max(SampledLoop.proportional(6.0, c.km, c.tm_s, c.ts_s).poles, key=lambda p: p.imag)
     s = cmath.log(z) / c.ts_s
     x1, y1 = _page_xy(page, "plot-locus", s.real, s.imag)
+    # the pixel's corners in the view the drag sees (the axes stay put while a pole is
+    # dragged; the fitted view follows the poles after the drop)
+    corners = page.evaluate(f"""(() => {{ const u = window.studio.plots['plot-locus'].u,
+        r = u.over.getBoundingClientRect(), out = [];
+        for (const dx of [-1, 1]) for (const dy of [-1, 1])
+          out.push([u.posToVal({x1} - r.left + dx, 'x'), u.posToVal({y1} - r.top + dy, 'y')]);
+        return out; }})()""")
     n = page.evaluate("window.studio.updates")
     drags = page.evaluate("window.studio.poleDrags || 0")
     page.mouse.move(x0, y0)
@@ -430,17 +439,12 @@ def test_dragging_a_closed_loop_pole_sets_kc(studio):
     kc = float(page.input_value("#num-kc"))
     assert kc == float(f"{page.evaluate('window.studio.lastPoleKc'):.6g}")
     # the drop lands on a whole pixel: Kc is the library's gain for a point within a pixel of
-    # the Kc = 10 pole (kc_for_pole at the pixel's corners bounds it)
+    # the Kc = 6 pole (kc_for_pole at the pixel's corners bounds it)
     from ev3drive.analysis.root_locus import kc_for_pole
 
-    corners = page.evaluate(f"""(() => {{ const u = window.studio.plots['plot-locus'].u,
-        r = u.over.getBoundingClientRect(), out = [];
-        for (const dx of [-1, 1]) for (const dy of [-1, 1])
-          out.push([u.posToVal({x1} - r.left + dx, 'x'), u.posToVal({y1} - r.top + dy, 'y')]);
-        return out; }})()""")
     ks = [kc_for_pole(c.km, c.tm_s, c.ts_s, complex(*p), plane="s") for p in corners]
     assert min(ks) * 0.999 <= kc <= max(ks) * 1.001, (kc, ks)
-    assert min(ks) < 10.0 < max(ks)
+    assert min(ks) < 6.0 < max(ks)
     assert page.evaluate("window.studio.plots['plot-locus'].zoomed") is False  # not a box zoom
     assert page.inner_text("#locus-caption").startswith(f"Closed-loop poles at Kc = {kc:.4g}:")
     n = page.evaluate("window.studio.updates")
@@ -701,12 +705,13 @@ def test_a_controller_family_is_certified_with_its_parameters_as_controls(studio
     page.select_option("#family-name", "lead")
     wait(page, "(window.studio.familyViews || 0) >= 1 && !window.studio.familyBusy")
     # the rule over the default box: lead placed for the phase margin, it just saturates
+    # (at the exact SqWaveFreq 1/6: at the 0.166667 the box shows, it would be -0.6335 %)
     assert [page.input_value(f"#num-family_{n}") for n in ("k", "zero_rad_s", "pole_rad_s")] \
         == ["3.61991", "9.55635", "20.3185"]
     assert page.inner_text("#family-verdict") == (
         "lead fails a spec in the box Km 6.5-7.5, Tm 0.08-0.12 s (25 points): smallest headroom "
-        '-0.633 % ("saturation" at corner (Km_min, Tm_max)).')
-    assert "-0.6335 %" in page.inner_text('#family-table tr[data-row="headroom_saturation"]')
+        '-0.634 % ("saturation" at corner (Km_min, Tm_max)).')
+    assert "-0.6339 %" in page.inner_text('#family-table tr[data-row="headroom_saturation"]')
     for plot in ("family-step", "family-tri"):
         assert page.evaluate(f"window.studio.plots['plot-{plot}'].u.series.length") == 4
     # a parameter box reruns the certificate with that value
@@ -739,3 +744,334 @@ def test_nothing_was_requested_outside_127_0_0_1(studio):
     assert errors == []
     assert reqs.seen and reqs.blocked == []
     assert all(urlparse(u).hostname == "127.0.0.1" for u in reqs.seen)
+
+
+# --- exact values, verdicts equal to verify's, refusals that clear the views -------------------
+
+# (box -> text typed); SqWaveFreq's default is the lab's 1/6, shown as 0.166667
+EXACT_SETTINGS = [
+    {"kc": "4.5"},
+    {"kc": "3.2", "sq_wave_freq_hz": "1/6"},
+    {"kc": "6", "sq_wave_freq_hz": "1/4", "ts_s": "0.01"},
+    {"kc": "1/3"},
+]
+
+
+def _verify_json(tmp_path: Path, typed: dict[str, str]) -> dict[str, Any]:
+    """`ev3drive verify --json` of the same design, SqWaveFreq and Ts through a parameter file
+    written as the lab's script would (the CLI's .m reader evaluates 1/6 itself)."""
+    from typer.testing import CliRunner
+
+    from ev3drive.apps.cli.app import app
+
+    lines = [f"SqWaveFreq = {typed.get('sq_wave_freq_hz', '1/6')};",
+             f"Ts = {typed.get('ts_s', '0.005')};", f"Kc = {typed['kc']};"]
+    script = tmp_path / "Robot_model_param.m"
+    script.write_text("\n".join(lines) + "\n")
+    out = CliRunner().invoke(app, ["verify", "--params", str(script), "--json"])
+    assert out.exit_code in (0, 1), out.output
+    return json.loads(out.stdout)
+
+
+@pytest.mark.parametrize("typed", EXACT_SETTINGS, ids=lambda t: ",".join(f"{k}={v}"
+                                                                         for k, v in t.items()))
+def test_the_page_computes_what_was_typed_and_its_verdicts_are_verifys(studio, tmp_path, typed):
+    page, _, errors = studio
+    for name, text in typed.items():
+        n = page.evaluate("window.studio.updates")
+        _type(page, f"#num-{name}", text)
+        settle(page, n)
+    # the page computed at what was typed (1/6, not the 0.166667 the default shows): its
+    # verdicts and margins are verify's
+    ver = _verify_json(tmp_path, typed)
+    rows = {r["key"]: r["robot"] for r in page.evaluate("window.studio.data.specs")}
+    for key, spec in (("stability", "stable"), ("ramp", "ramp_error"),
+                      ("saturation", "no_saturation")):
+        checks = [c for c in ver["checks"] if c["spec"] == spec]
+        worst = min(checks, key=lambda c: (c["passed"], -math.inf if c["margin"] is None
+                                           else c["margin"] / c["limit"]))
+        assert rows[key]["ok"] == worst["passed"], (key, rows[key], worst)
+        assert rows[key]["status"] == worst["status"] and rows[key]["text"] == worst["detail"]
+        if worst["margin"] is None:  # not meaningful (a loop that does not settle)
+            assert rows[key]["margin"] is None
+            continue
+        # the page's numbers are the library's rounded to 6 significant digits (at 0.166667
+        # instead of 1/6 the saturation margin at Kc 4.5 was 9.53 % against 9.325 %)
+        assert rows[key]["margin"] == pytest.approx(worst["margin"], rel=5.1e-6, abs=1e-9), key
+    # Save writes the exact values: 1/6 is 0.16666666666666666 in the file, not 0.166667
+    with page.expect_download() as dl:
+        page.click("#save")
+    path = tmp_path / "saved.toml"
+    dl.value.save_as(path)
+    cfg = SimConfig.from_dict(load_param_file(path).data)
+    sq = {"1/6": 1 / 6, "1/4": 0.25}[typed.get("sq_wave_freq_hz", "1/6")]
+    assert cfg.lab.sq_wave_freq_hz == sq and cfg.lab.kc == float(Fraction(typed["kc"]))
+    # back to the defaults for the next test
+    for name in typed:
+        default = {"kc": "4", "sq_wave_freq_hz": "1/6", "ts_s": "0.005"}[name]
+        if page.input_value(f"#num-{name}") != default:  # an unchanged box sends no change
+            n = page.evaluate("window.studio.updates")
+            _type(page, f"#num-{name}", default)
+            settle(page, n)
+    assert errors == []
+
+
+def test_a_refused_input_clears_the_verdicts_and_plots_it_no_longer_vouches_for(studio):
+    page, _, errors = studio
+    e = page.evaluate("window.studio.errors")
+    _type(page, "#num-kc", "abc")
+    wait(page, f"window.studio.errors > {e} && !window.studio.busy")
+    assert page.locator("#specs td.verdict").count() == 0
+    assert "No verdicts" in page.inner_text("#specs tbody")
+    for plot in PLOTS:
+        assert page.evaluate(f"window.studio.plots['plot-{plot}'].u") is None, plot
+        assert page.locator(f"#plot-{plot} canvas").count() == 0, plot
+    assert page.inner_text("#kc-why") == "" and page.inner_text("#margins") == ""
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    assert page.locator("#specs td.verdict").count() == 6
+    assert all(page.evaluate(f"window.studio.plots['plot-{p}'].u !== null") for p in PLOTS)
+    assert errors == []
+
+
+def test_an_unstable_family_design_is_a_verdict_and_lag_is_called_lag(studio):
+    page, _, errors = studio
+    page.select_option("#family-name", "p")
+    wait(page, "window.studio.family && window.studio.family.family === 'p' "
+               "&& !window.studio.familyBusy")
+    n = page.evaluate("window.studio.familyViews")
+    _type(page, "#num-family_kc", "60")
+    wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
+    assert page.get_attribute("#family-verdict", "data-verdict") == "FAIL"
+    assert "smallest headroom unstable" in page.inner_text("#family-verdict")
+    assert page.inner_text('#family-table tr[data-row="headroom_stability"] td.fail') \
+        == "unstable"
+    assert page.is_hidden("#msg-family")
+    # a refused parameter clears the certificate of the previous one
+    _type(page, "#num-family_kc", "-1")
+    wait(page, "window.studio.familyError && !window.studio.familyBusy")
+    assert page.is_hidden("#family-verdict") and page.is_hidden("#family-plots")
+    assert page.locator("#family-table tr").count() == 0
+    n = page.evaluate("window.studio.familyViews")
+    page.select_option("#family-name", "lag")
+    wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
+    assert page.inner_text("#family-verdict").startswith("lag ")
+    assert page.evaluate("window.studio.plots['plot-family-step'].series[1].label") == "lag loop"
+    # the parameters sent back are the exact ones the rule gave, not the 6 digits shown
+    rule = page.evaluate("window.studio.family.parameters")
+    n = page.evaluate("window.studio.familyViews")
+    page.select_option("#family-method", "zoh")
+    wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
+    assert page.evaluate("window.studio.family.parameters") == rule
+    page.select_option("#family-method", "tustin")
+    assert errors == []
+
+
+# --- layout that fits ---------------------------------------------------------------------------
+
+#: Measures the page as laid out: its scroll width, text cut by the box that clips it, boxes
+#: wider than their panel, selects too narrow for their option, and any two elements of a panel
+#: (titles, readouts, button bars, legends, plot areas, tables) drawn over each other (text
+#: blocks by their text, a button bar by its buttons).
+LAYOUT_PROBE = (Path(__file__).parent / "studio_layout_probe.js").read_text(encoding="utf-8")
+#: Every plot drawn at its box's width (the page redraws 100 ms after a resize).
+PLOTS_SIZED = ("Object.values(window.studio.plots).every((p) => !p.u || "
+               "Math.abs(p.u.width - Math.max(p.el.clientWidth, 200)) < 2)")
+
+
+def test_layout_fits_at_1440_1024_and_800_px(studio, tmp_path):
+    from ev3drive.encoding import dumps
+    from ev3drive.validate.certificate import pass_rate_map
+
+    page, _, errors = studio
+    if page.viewport_size["width"] != 1440:
+        pytest.skip("the 1440 px page is measured at all three widths")
+    # every panel open: a family, a map, the timing check
+    page.select_option("#family-name", "lead")
+    wait(page, "window.studio.family && !window.studio.familyBusy")
+    m = pass_rate_map([3.0, 4.0, 5.0], [0.005, 0.01], [0, 1], robots=4, seed=9)
+    (tmp_path / "map.json").write_text(dumps(m.to_dict()), encoding="utf-8")
+    n = page.evaluate("window.studio.maps || 0")
+    page.set_input_files("#map-file", str(tmp_path / "map.json"))
+    wait(page, f"(window.studio.maps || 0) > {n} && !!window.studio.mapCell")
+    page.select_option("#timing-kind", "jitter")
+    wait(page, "window.studio.timing && !window.studio.timingBusy")
+    try:
+        for width in (1440, 1024, 800):
+            page.set_viewport_size({"width": width, "height": 900})
+            wait(page, f"window.innerWidth === {width} && {PLOTS_SIZED}")
+            r = page.evaluate(LAYOUT_PROBE)
+            assert r["scrollWidth"] <= r["innerWidth"] == width, (width, r["wide"])
+            assert r["cut"] == [], (width, r["cut"])
+            assert r["wide"] == [], (width, r["wide"])
+            assert r["selects"] == [], (width, r["selects"])
+            assert r["overlaps"] == [], (width, r["overlaps"])
+            # the sticky controls start under the header, however many lines it takes
+            head, side = _box(page, "header"), _box(page, "#sidebar")
+            assert side["y"] >= head["y"] + head["h"] - 1, width
+            page.screenshot(path=str(tmp_path / f"layout-{width}.png"), full_page=True)
+        # the map: one colour scale, the same Ts and Kc ticks on both panels
+        assert page.is_visible("#map-colorbar")
+        grad = page.eval_on_selector("#map-colorbar-grad", "e => e.style.background")
+        assert grad.startswith("linear-gradient") and grad.count("rgb(") == 11
+        ticks = [page.evaluate(f"window.studio.plots['plot-map-{i}'].u.axes[1]._splits")
+                 for i in (0, 1)]
+        assert ticks[0] == ticks[1] == pytest.approx([5.0, 10.0])
+        # the locus: its axes fitted to the poles (0 and -1/Tm apart) and the feasible segment
+        wait(page, "window.studio.intervals >= 1")
+        loc = page.evaluate("""() => {
+            const p = window.studio.plots['plot-locus'], u = p.u, sx = u.scales.x, sy = u.scales.y;
+            const fe = [5, 6].flatMap((k) => p.data[k][0].map((x, i) => [x, p.data[k][1][i]]))
+                .filter(([x, y]) => x !== null && y !== null);
+            return {apart: u.valToPos(0, "x") - u.valToPos(-10, "x"), n: fe.length,
+                    inside: fe.every(([x, y]) => x >= sx.min && x <= sx.max && y >= sy.min
+                                     && y <= sy.max)};
+        }""")
+        # (the pole markers are 12 px wide; at +/-150 1/s the two were 20 px apart)
+        assert loc["apart"] > 30 and loc["n"] > 0 and loc["inside"], loc
+    finally:
+        page.set_viewport_size({"width": 1440, "height": 900})
+        page.select_option("#timing-kind", "fixed")
+    assert errors == []
+
+
+def _drag(page: Any, plot_id: str, start: tuple[float, float], dx: float, dy: float) -> float:
+    """Drag from the plot point ``start`` by ``(dx, dy)`` pixels; return the Kc the page ends
+    on once every answer of the drag is applied."""
+    x0, y0 = _page_xy(page, plot_id, *start)
+    n = page.evaluate("window.studio.updates")
+    drags = page.evaluate("window.studio.poleDrags || 0")
+    page.mouse.move(x0, y0)
+    page.mouse.down()
+    page.mouse.move(x0 + dx, y0 + dy, steps=6)
+    page.mouse.up()
+    wait(page, f"window.studio.poleDrags > {drags} && !window.studio.poleDragBusy")
+    settle(page, n)
+    wait(page, "!window.studio.busy")
+    return float(page.input_value("#num-kc"))
+
+
+def test_a_small_drag_of_a_pole_is_a_small_change_of_kc(studio):
+    page, _, errors = studio
+    assert page.input_value("#num-kc") == "4"
+    page.locator("#plot-locus").scroll_into_view_if_needed()
+    top = max(page.evaluate("window.studio.plots['plot-locus'].poles.points().slice(0, 2)"),
+              key=lambda p: p[1])
+    kc = _drag(page, "plot-locus", top, 0, -8)  # 8 px up the branch
+    assert 4.0 < kc < 6.0, kc
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    # 28 px on the z-plane, down across the real axis: along the grabbed branch (the pointer
+    # mirrored), not to the conjugate branch or the 0.01 floor
+    page.locator("#plot-zplane").scroll_into_view_if_needed()
+    ztop = max(page.evaluate("window.studio.plots['plot-zplane'].poles.points()"),
+               key=lambda p: p[1])
+    kc = _drag(page, "plot-zplane", ztop, 0, 28)
+    assert kc > 0.3, kc  # was the 0.01 floor (the nearest pole over the whole range)
+    # the pointer's mirror image is where the grabbed (upper) pole went
+    zz = max(page.evaluate("window.studio.data.root_locus.poles_sampled_z"), key=lambda p: p[1])
+    assert zz[1] > 0
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    assert errors == []
+
+
+def test_undo_and_redo_step_through_the_design_changes(studio):
+    page, _, errors = studio
+    assert page.input_value("#num-kc") == "4"
+    for text in ("5", "1/6"):
+        n = page.evaluate("window.studio.updates")
+        _type(page, "#num-kc", text)
+        settle(page, n)
+
+    def step(button: str, want_box: str, want_kc: float) -> None:
+        n = page.evaluate("window.studio.updates")
+        if button.startswith("Control"):
+            page.locator("body").click(position={"x": 5, "y": 5})  # not in a text box
+            page.keyboard.press(button)
+        else:
+            page.click(button)
+        settle(page, n)
+        assert page.input_value("#num-kc") == want_box
+        assert page.evaluate("window.studio.data.root_locus.kc") == pytest.approx(want_kc,
+                                                                                  rel=1e-15)
+
+    step("#undo", "5", 5.0)
+    step("#undo", "4", 4.0)
+    step("#redo", "5", 5.0)
+    step("#redo", "1/6", 1 / 6)  # the text typed, and its exact value
+    assert page.is_disabled("#redo")
+    step("Control+z", "5", 5.0)
+    step("Control+Shift+z", "1/6", 1 / 6)
+    # a new change after an undo drops the changes undone
+    step("#undo", "5", 5.0)
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    assert page.is_disabled("#redo") and not page.is_disabled("#undo")
+    assert errors == []
+
+
+def test_requirements_are_drawn_and_red_where_violated(studio):
+    page, _, errors = studio
+    sel = {p: f"#plot-{p}" for p in ("zplane", "locus", "cmd")}
+    assert all(page.get_attribute(s, "data-requirement") == "met" for s in sel.values())
+    assert page.evaluate("window.studio.plots['plot-zplane'].series[0].stroke") == "#888"
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "60")  # past the stability and the saturation limit
+    settle(page, n)
+    assert all(page.get_attribute(s, "data-requirement") == "violated" for s in sel.values())
+    assert page.evaluate("window.studio.plots['plot-zplane'].series[0].label") == \
+        "unit circle (a pole outside: unstable)"
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    assert all(page.get_attribute(s, "data-requirement") == "met" for s in sel.values())
+    assert errors == []
+
+
+def test_step_characteristics_are_marked_where_they_occur(studio):
+    page, _, errors = studio
+    info = page.evaluate("window.studio.data.step.info.linear")
+    assert not info["diverged"] and info["overshoot_pct"] > 0
+    # the SVG replays the marks: the 2 % band, a settling line and a peak ring per trace marked
+    svg = page.evaluate("window.studio.plots['plot-step'].svgText()")
+    assert svg.count('stroke-dasharray="4 3"') >= 2  # the settling times (linear, robot left)
+    assert "deg step at 0.1 s; o peak, dashed settling time" in page.inner_text("#step-caption")
+    cmd = page.evaluate("window.studio.plots['plot-cmd'].svgText()")
+    assert "A4 4 0 1 0" in cmd  # the ring (radius 4 px) at the peak command
+    assert errors == []
+
+
+def test_dragging_the_bode_magnitude_scales_kc(studio):
+    page, _, errors = studio
+    assert page.input_value("#num-kc") == "4"
+    page.locator("#plot-bode-mag").scroll_into_view_if_needed()
+    # a point of |L(z)| a third of the way along, and what 5 px up is in dB in this view (the
+    # curve follows the pointer: about 9 dB here)
+    x0, y0, db = page.evaluate("""(() => { const p = window.studio.plots['plot-bode-mag'],
+        u = p.u, r = u.over.getBoundingClientRect(), i = Math.floor(p.data[0].length / 3);
+        const py = u.valToPos(p.data[1][i], 'y');
+        return [r.left + u.valToPos(p.data[0][i], 'x'), r.top + py,
+                u.posToVal(py - 5, 'y') - u.posToVal(py, 'y')]; })()""")
+    n = page.evaluate("window.studio.updates")
+    page.mouse.move(x0, y0)
+    page.mouse.down()
+    page.mouse.move(x0, y0 - 5, steps=5)
+    page.mouse.up()
+    settle(page, n)
+    wait(page, "!window.studio.busy")
+    want = 4.0 * 10 ** (db / 20)  # |Kc G| in dB moves rigidly with Kc
+    assert page.evaluate("window.studio.gainDrags") >= 1
+    assert float(page.input_value("#num-kc")) == pytest.approx(want, rel=1e-5)
+    assert page.evaluate("window.studio.data.root_locus.kc") == pytest.approx(want, rel=1e-9)
+    assert page.evaluate("window.studio.plots['plot-bode-mag'].zoomed") is False  # not a zoom
+    # the whole drag is one undo step
+    n = page.evaluate("window.studio.updates")
+    page.click("#undo")
+    settle(page, n)
+    assert page.input_value("#num-kc") == "4"
+    assert errors == []

@@ -10,6 +10,10 @@
     inflight: false, dirty: false, pendingT0: null, lastInputT: null, lastExport: null,
     seq: 0, client: Math.random().toString(36).slice(2, 12),
     designs: [],
+    // name -> {shown, value}: the text a box shows and the exact value it stands for. A box
+    // whose text is still what the page wrote sends that exact value (1/6, not the 0.166667
+    // it displays); a box the student edited sends the text typed, as typed.
+    exact: {},
   };
   // What tests and the benchmark read: counts and timings of the updates shown.
   const studio = window.studio = {
@@ -23,6 +27,13 @@
     (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[c]));
   const css = (name) => getComputedStyle(document.documentElement).getPropertyValue(name).trim();
   const NUL = (a) => a.map((v) => (v === null ? null : v));
+  // the text a box shows for a value: a number to 6 digits (display only), text as it is
+  const shown = (v) => (typeof v === "number" ? String(parseFloat(v.toPrecision(6))) : String(v));
+  // a box's text as a number, for placing its slider only ("1/6" included); never sent
+  const numeric = (t) => {
+    const m = /^\s*([-+]?[0-9.]+(?:e[-+]?\d+)?)\s*\/\s*([0-9.]+(?:e[-+]?\d+)?)\s*$/i.exec(String(t));
+    return m ? Number(m[1]) / Number(m[2]) : Number(t);
+  };
 
   // ---------------------------------------------------------------- plots (uPlot)
   // A plot keeps its uPlot instance; an update only replaces the data (fast) and keeps the
@@ -39,6 +50,9 @@
         `<button type="button" data-act="svg" title="Download the plot as SVG (vector: curves, axes, marks)">SVG</button>` +
         `<button type="button" data-act="csv" title="Download the plotted data as CSV">CSV</button>` +
         `<button type="button" data-act="reset" title="Reset zoom (or double-click the plot)">reset</button>`;
+      // beside the panel's title when the plot comes right under it (the title leaves room),
+      // else on a line of its own: never over a legend, a readout or a table
+      if (this.el.previousElementSibling && this.el.previousElementSibling.tagName === "H3") bar.classList.add("by-title");
       this.el.before(bar);
       bar.addEventListener("click", (ev) => {
         const act = ev.target.dataset && ev.target.dataset.act;
@@ -59,9 +73,13 @@
     draw(series, data, opts = {}) {
       const sig = JSON.stringify([series.map((s) => [s.label, s.scale || "y"]), opts.sig || ""]);
       this.data = data; this.series = series; this.opts = opts;
+      // while a pole is dragged the axes stay where they were: the view must not move under
+      // the pointer (the fitted view follows the poles once the drag ends)
+      const held = this.holdRanges && this.u ? { x: [this.u.scales.x.min, this.u.scales.x.max], y: [this.u.scales.y.min, this.u.scales.y.max] } : null;
       if (this.u && sig === this.sig) {
-        this.u.setData(data, !this.zoomed);
-        if (!this.zoomed && opts.ranges) this.applyRanges(opts.ranges);
+        this.u.setData(data, !this.zoomed && !held);
+        if (held) this.applyRanges(held);
+        else if (!this.zoomed && opts.ranges) this.applyRanges(opts.ranges);
         this.u.redraw(false, true);
         return;
       }
@@ -73,6 +91,9 @@
       if (xy) { scales.x.auto = false; scales.y.auto = false; }
       const axes = [{ label: this.cfg.xlabel || "", size: 36, labelSize: 16, gap: 2 },
         { label: this.cfg.ylabel || "", size: 56, labelSize: 16 }];
+      // fixed ticks (a map's cell centres: the same Ts and Kc scale on both of its panels)
+      if (this.cfg.xsplits) axes[0].splits = () => this.cfg.xsplits;
+      if (this.cfg.ysplits) axes[1].splits = () => this.cfg.ysplits;
       for (const s of series) {
         if (s.scale && s.scale !== "y" && !scales[s.scale]) {
           scales[s.scale] = {};
@@ -103,7 +124,7 @@
       };
       if (xy) o.cursor.points = { show: false };
       this.u = new uPlot(o, data, this.el);
-      if (opts.ranges) this.applyRanges(opts.ranges);
+      if (held || opts.ranges) this.applyRanges(held || opts.ranges);
       this.u.over.addEventListener("dblclick", () => this.reset());
     }
     applyRanges(r) {
@@ -121,23 +142,78 @@
       const over = u.over;
       // Dragging a closed-loop pole (this.poles: {points(), drag(x, y, timeStamp)}) instead of
       // zooming: a press within 10 px of one of the poles drawn.
+      // the pole under the pointer (within 10 px), or null
       const nearPole = (ev) => {
-        if (!this.poles) return false;
+        if (!this.poles) return null;
         const rect = over.getBoundingClientRect(), x = ev.clientX - rect.left, y = ev.clientY - rect.top;
-        return this.poles.points().some((p) => Math.hypot(u.valToPos(p[0], "x") - x, u.valToPos(p[1], "y") - y) <= 10);
+        return this.poles.points().find((p) => Math.hypot(u.valToPos(p[0], "x") - x, u.valToPos(p[1], "y") - y) <= 10) || null;
       };
-      over.addEventListener("mousemove", (ev) => { if (this.poles && !ev.buttons) over.style.cursor = nearPole(ev) ? "grab" : ""; });
+      // the gain curve under the pointer (this.gain: {series, drag(dB)}; within 8 px), or false
+      const nearGain = (ev) => {
+        if (!this.gain || !this.data) return false;
+        const rect = over.getBoundingClientRect(), x = ev.clientX - rect.left, y = ev.clientY - rect.top;
+        const i = u.posToIdx(x), v = this.data[this.gain.series][i];
+        return v !== null && v !== undefined && Math.abs(u.valToPos(v, "y") - y) <= 8;
+      };
+      over.addEventListener("mousemove", (ev) => {
+        if (ev.buttons) return;
+        if (this.poles) over.style.cursor = nearPole(ev) ? "grab" : "";
+        else if (this.gain) over.style.cursor = nearGain(ev) ? "ns-resize" : "";
+      });
+      // Dragging the magnitude curve up or down by D dB multiplies the gain by 10^(D/20)
+      // (|Kc G| in dB moves rigidly with Kc), as in Control System Designer's Bode editor.
       over.addEventListener("mousedown", (ev) => {
-        if (ev.shiftKey || ev.button !== 0 || !nearPole(ev)) return;
+        if (ev.shiftKey || ev.button !== 0 || !nearGain(ev)) return;
+        ev.preventDefault(); ev.stopImmediatePropagation();
+        this.holdRanges = true; hist.gesture = "kc";
+        // the pointer's travel on the screen from the press, in the axis held at the press: a
+        // view above that grows while the answers come (a longer readout) does not move it
+        const top = over.getBoundingClientRect().top, y0 = u.posToVal(ev.clientY - top, "y");
+        const start = this.gain.start();
+        const move = (e) => {
+          const cur = this.u;
+          if (!cur) return;
+          this.gain.drag(start, cur.posToVal(e.clientY - top, "y") - y0, e.timeStamp);
+        };
+        const up = () => {
+          this.holdRanges = false;
+          const done = () => { if (state.inflight || state.dirty) requestAnimationFrame(done); else if (hist.gesture === "kc") hist.gesture = null; };
+          done();
+          if (this.u && !this.zoomed && this.opts && this.opts.ranges) this.applyRanges(this.opts.ranges);
+          window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up);
+        };
+        window.addEventListener("mousemove", move);
+        window.addEventListener("mouseup", up);
+      }, true);
+      over.addEventListener("mousedown", (ev) => {
+        const grabbed = ev.shiftKey || ev.button !== 0 ? null : nearPole(ev);
+        if (!grabbed) return;
+        // the locus is symmetric about the real axis: the grabbed pole stays on its own half
+        // (a pointer crossing the axis is mirrored), so the drag follows that branch instead of
+        // jumping to the conjugate one
+        const side = grabbed[1] > 0 ? 1 : grabbed[1] < 0 ? -1 : 0;
         // uPlot's own box-zoom listener sits on the same element: stop it too
         ev.preventDefault(); ev.stopImmediatePropagation();
         over.style.cursor = "grabbing";
+        this.holdRanges = true;
+        poleDrag.kc = undefined;
+        hist.gesture = "kc"; // one undo step for the whole drag
         const move = (e) => {
           // this.u, not u: an update during the drag may rebuild the plot (new legend)
-          const cur = this.u, rect = cur.over.getBoundingClientRect();
-          this.poles.drag(cur.posToVal(e.clientX - rect.left, "x"), cur.posToVal(e.clientY - rect.top, "y"), e.timeStamp);
+          const cur = this.u;
+          if (!cur) return; // the views were cleared (a refused input) during the drag
+          const rect = cur.over.getBoundingClientRect();
+          const y = cur.posToVal(e.clientY - rect.top, "y");
+          this.poles.drag(cur.posToVal(e.clientX - rect.left, "x"), side ? side * Math.abs(y) : y, e.timeStamp);
         };
-        const up = () => { this.u.over.style.cursor = ""; window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up); };
+        const up = () => {
+          this.holdRanges = false;
+          // the drag's last answers may still come: they stay in the drag's undo step
+          const done = () => { if (poleDrag.inflight || poleDrag.next || state.inflight || state.dirty) requestAnimationFrame(done); else if (hist.gesture === "kc") hist.gesture = null; };
+          done();
+          if (this.u) { this.u.over.style.cursor = ""; if (!this.zoomed && this.opts && this.opts.ranges) this.applyRanges(this.opts.ranges); }
+          window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up);
+        };
         window.addEventListener("mousemove", move);
         window.addEventListener("mouseup", up);
       }, true);
@@ -185,6 +261,11 @@
       }, true);
     }
     resize() { if (this.u) this.u.setSize(this.size()); }
+    // no curves the page can vouch for: the plot is emptied until the next answer draws it
+    clear() {
+      if (this.u) this.u.destroy();
+      this.u = null; this.sig = ""; this.data = null; this.marks = [];
+    }
     png() {
       if (!this.u) return;
       // uPlot draws axes, grid and traces on one canvas; add a white background and the title
@@ -336,6 +417,14 @@
     if (b <= a) return;
     ctx.save(); ctx.fillStyle = color; ctx.fillRect(left, a, width, b - a); ctx.restore();
   }
+  function hline(u, ctx, y, color, dash) { // a requirement's bound across the plot
+    if (y === null || !isFinite(y)) return;
+    const py = u.valToPos(y, "y", true);
+    ctx.save(); ctx.strokeStyle = color; ctx.setLineDash(dash || []); ctx.lineWidth = 1.5 * devicePixelRatio;
+    ctx.beginPath(); ctx.moveTo(u.bbox.left, py); ctx.lineTo(u.bbox.left + u.bbox.width, py); ctx.stroke(); ctx.restore();
+  }
+  // a spec's row of the last answer: does the linear model or the robot fail it?
+  const fails = (d, key) => { const r = d.specs.find((x) => x.key === key); return !!r && (!r.linear.ok || !r.robot.ok); };
   function vline(u, ctx, x, color) {
     if (x === null || !isFinite(x)) return;
     const px = u.valToPos(x, "x", true);
@@ -372,11 +461,19 @@
     if (!job || !isFinite(job.x) || !isFinite(job.y)) { studio.poleDragBusy = false; return; }
     poleDrag.inflight = true;
     try {
-      const r = await api("/api/locus_kc", { controls: readControls(), point: [job.x, job.y], plane: job.plane });
+      // from the gain shown (the last answer during a drag): the pole moves along its branch,
+      // at most a factor 1.5 per answer, so a small drag is a small change of Kc
+      const near = poleDrag.kc ?? (state.data ? state.data.root_locus.kc : undefined);
+      const body = { controls: readControls(), point: [job.x, job.y], plane: job.plane };
+      if (near !== undefined) body.near_kc = near;
+      const r = await api("/api/locus_kc", body);
+      poleDrag.kc = r.kc;
       setValues({ kc: r.kc });
       studio.poleDrags = (studio.poleDrags || 0) + 1;
       studio.lastPoleKc = r.kc;
       schedule(job.t);
+      // stopped at the window's edge with the pointer still ahead: follow on from there
+      if (r.at_edge && !poleDrag.next) poleDrag.next = job;
     } catch (e) {
       showError(e);
     } finally {
@@ -412,6 +509,18 @@
     P.locus.poles = { // the squares drawn: continuous and sampled poles in the s-plane
       points: () => (closed() ? [...state.data.root_locus.poles_sampled, ...state.data.root_locus.poles_continuous] : []),
       drag: (x, y, t) => dragPole("s", x, y, t),
+    };
+    const kcSpec = () => state.schema.controls.find((x) => x.name === "kc");
+    P.mag.gain = { // |L(z)|, the first series: dragging it scales Kc (closed loop)
+      series: 1,
+      start: () => (closed() ? state.data.root_locus.kc : null),
+      drag: (kc0, dB, t) => {
+        if (kc0 === null || !isFinite(dB)) return;
+        const sp = kcSpec(), kc = Math.min(sp.hi, Math.max(sp.lo, kc0 * Math.pow(10, dB / 20)));
+        setValues({ kc });
+        studio.gainDrags = (studio.gainDrags || 0) + 1;
+        schedule(t);
+      },
     };
     P.zplane.poles = {
       points: () => (closed() ? state.data.root_locus.poles_sampled_z : []),
@@ -462,13 +571,15 @@
       const rng = row.querySelector("input[type=range]");
       const num = row.querySelector("input.num");
       if (spec.snap) rng.max = String(spec.snap.length - 1);
+      rng.addEventListener("change", () => { if (hist.gesture === spec.name) hist.gesture = null; });
       rng.addEventListener("input", (ev) => {
-        num.value = String(sliderValue(spec, +rng.value));
+        hist.gesture = spec.name; // one undo step for the whole slide
+        setBox(spec.name, sliderValue(spec, +rng.value)); // the slider's value is what it shows
         schedule(ev.timeStamp || performance.now());
       });
       num.addEventListener("change", (ev) => {
-        const v = Number(num.value);
-        if (num.value.trim() !== "" && isFinite(v)) rng.value = sliderPos(spec, v);
+        const v = numeric(num.value);
+        if (num.value.trim() !== "" && isFinite(v) && v > 0) rng.value = sliderPos(spec, v);
         schedule(ev.timeStamp || performance.now());
       });
       if (spec.name === "kc") {
@@ -554,6 +665,9 @@
       studio.timingError = e.message;
       $("timing-verdict").className = "why warn";
       $("timing-verdict").textContent = "Timing check not run: " + e.message;
+      $("timing-verdict").dataset.verdict = "";
+      studio.timing = null;
+      $("timing-table").innerHTML = ""; $("timing-plot-wrap").hidden = true; P.timing.clear();
       if (box) { box.textContent = "Not applied: " + e.message; box.hidden = false; $("num-" + field).classList.add("invalid"); }
     } finally {
       timingJob.inflight = false;
@@ -590,7 +704,10 @@
   const familyJob = { inflight: false, again: false, reset: false };
   function familyParams() {
     const out = {};
-    for (const el of document.querySelectorAll("#family-params input.num")) out[el.dataset.param] = el.value;
+    for (const el of document.querySelectorAll("#family-params input.num")) {
+      // unchanged since the server sent it: its exact value, not the 6 digits shown
+      out[el.dataset.param] = el.value === el.dataset.shown ? Number(el.dataset.exact) : el.value;
+    }
     return out;
   }
   async function requestFamily(reset = false) {
@@ -616,11 +733,19 @@
       if (box && box.closest("#family-params")) box.classList.add("invalid");
       $("msg-family").textContent = "Not applied: " + e.message;
       $("msg-family").hidden = false;
+      clearFamily(); // the certificate shown was of other parameters
     } finally {
       familyJob.inflight = false;
       if (familyJob.again) requestFamily();
       else studio.familyBusy = false;
     }
+  }
+  function clearFamily() {
+    studio.family = null;
+    $("family-verdict").hidden = true; $("family-verdict").dataset.verdict = "";
+    $("family-table").innerHTML = ""; $("family-eq").textContent = "";
+    $("family-plots").hidden = true;
+    P.fstep.clear(); P.ftri.clear();
   }
   function renderFamily(r, rebuild) {
     const host = $("family-params");
@@ -635,7 +760,9 @@
         wrap.innerHTML = `<b>${esc(n)}</b><input type="text" class="num" id="num-${id}" data-param="${esc(n)}" inputmode="decimal" spellcheck="false" aria-label="${esc(n)}">`;
         host.appendChild(wrap);
         const inp = wrap.querySelector("input");
-        inp.value = String(parseFloat(Number(r.parameters[n]).toPrecision(6)));
+        inp.value = shown(Number(r.parameters[n]));
+        inp.dataset.shown = inp.value;
+        inp.dataset.exact = String(r.parameters[n]); // JS's shortest exact repr of the double
         inp.addEventListener("change", () => requestFamily());
       }
     }
@@ -645,9 +772,9 @@
     v.className = "why " + (cert.passed ? "ok" : "warn");
     v.dataset.verdict = cert.passed ? "PASS" : "FAIL";
     v.textContent = `${r.family} ${cert.passed ? "meets all three specs over" : "fails a spec in"} the box Km ${fmt(b.km_min)}-${fmt(b.km_max)}, Tm ${fmt(b.tm_min_s)}-${fmt(b.tm_max_s)} s ` +
-      `(${cert.points} points): smallest headroom ${cert.unstable ? "unstable" : fmt(cert.min_headroom_pct, 3) + " %"} ("${cert.binding}" at ${cert.worst_where}).`;
+      `(${cert.points} points): smallest headroom ${cert.min_headroom_pct === null ? cert.min_headroom_text : fmt(cert.min_headroom_pct, 3) + " %"} ("${cert.binding}" at ${cert.worst_where}).`;
     $("family-table").innerHTML = `<tr><th>over the box</th><th>worst value</th><th>where</th></tr>` + cert.rows.map((x) =>
-      `<tr data-row="${esc(x.key)}"><th>${esc(x.label)}</th><td class="${x.ok === null ? "" : x.ok ? "pass" : "fail"}">${esc(fmt(x.value, 4))} ${esc(x.unit)}</td><td>${esc(x.where || "")}</td></tr>`).join("");
+      `<tr data-row="${esc(x.key)}"><th>${esc(x.label)}</th><td class="${x.ok === null ? "" : x.ok ? "pass" : "fail"}">${x.value === null ? esc(x.text.replace(/ at .*$/, "")) : esc(fmt(x.value, 4)) + " " + esc(x.unit)}</td><td>${esc(x.where || "")}</td></tr>`).join("");
     $("family-eq").textContent = `C(z) at Ts = ${fmt(r.design.ts_s * 1e3, 4)} ms (${r.design.method}): ${r.design.difference_equation}`;
     $("family-plots").hidden = false;
     const c = (n) => css(n);
@@ -685,10 +812,14 @@
     const m = state.map, cur = studio.mapCell;
     if (!m) return;
     $("map-caption").textContent = `(${m.name}: ${m.robots} robots per cell, seed ${m.seed}; every robot passes inside the black outline; ${m.colormap})`;
+    // one colour bar for both panels: the server's stops of map.png's scale
+    $("map-colorbar-grad").style.background = `linear-gradient(to right, ${m.scale.map(([r, c]) => `${c} ${(100 * r).toFixed(1)}%`).join(", ")})`;
+    $("map-colorbar").hidden = false;
     [P.map0, P.map1].forEach((plot, i) => {
       const cell = plot.el.parentElement, panel = m.panels[i];
       cell.hidden = !panel;
       if (!panel) return;
+      plot.cfg.xsplits = m.kc; plot.cfg.ysplits = m.ts_ms; // the cells' centres, on both panels
       plot.marks = [(u, ctx) => {
         for (let t = 0; t < m.ts_ms.length; t++) {
           for (let k = 0; k < m.kc.length; k++) {
@@ -733,19 +864,33 @@
           (c.feasible ? "inside the region where every robot passes." : "outside the region where every robot passes.") : r.reason + ".");
       renderMap();
     } catch (e) {
-      if (!e.offline) $("map-marker").textContent = "Current design not placed: " + e.message;
+      if (!e.offline) {
+        $("map-marker").textContent = "Current design not placed: " + e.message;
+        studio.mapCell = null; renderMap(); // the marker was of another design
+      }
     } finally {
       mapJob.inflight = false;
       if (mapJob.again) requestMapCell();
     }
   }
 
+  function setBox(name, v) {
+    const t = shown(v);
+    $("num-" + name).value = t;
+    state.exact[name] = { shown: t, value: v };
+  }
+  // what a box stands for: the exact value the page wrote there, or the text typed over it
+  function boxValue(name) {
+    const text = $("num-" + name).value, e = state.exact[name];
+    return e && e.shown === text ? e.value : text;
+  }
   function setValues(values) {
     for (const spec of state.schema.controls) {
       if (!(spec.name in values)) continue;
       const v = values[spec.name];
-      $("num-" + spec.name).value = String(typeof v === "number" ? parseFloat(v.toPrecision(6)) : v);
-      if (isFinite(Number(v))) $("rng-" + spec.name).value = sliderPos(spec, Number(v));
+      setBox(spec.name, v);
+      const x = numeric(v);
+      if (isFinite(x) && x > 0) $("rng-" + spec.name).value = sliderPos(spec, x);
     }
     if ("mode" in values) $("mode").value = values.mode;
     if ("disturbance" in values) $("disturbance").checked = !!values.disturbance;
@@ -763,8 +908,45 @@
   // The raw text of every box goes to the server, which validates it (and names what is wrong).
   function readControls() {
     const out = { mode: $("mode").value, disturbance: $("disturbance").checked };
-    for (const spec of state.schema.controls) out[spec.name] = $("num-" + spec.name).value;
+    for (const spec of state.schema.controls) out[spec.name] = boxValue(spec.name);
     return out;
+  }
+
+  // ---------------------------------------------------------------- undo and redo
+  // Every design the views were computed for (the controls as sent), in order. A continuous
+  // gesture (a slider moved, a pole dragged) is one entry: its updates replace each other.
+  const hist = { list: [], at: -1, restoring: false, gesture: null, gestureAt: -1 };
+  studio.undo = { at: -1, n: 0 };
+  function recordDesign(controls) {
+    if (hist.restoring) { hist.restoring = false; return; } // the undo/redo's own update
+    const cur = hist.list[hist.at];
+    if (cur && JSON.stringify(cur) === JSON.stringify(controls)) return;
+    const changed = cur ? Object.keys(controls).filter((k) => JSON.stringify(cur[k]) !== JSON.stringify(controls[k])) : [];
+    const prev = hist.list[hist.at - 1];
+    const sameGesture = hist.gesture && hist.gestureAt === hist.at && hist.at > 0 && changed.length === 1 && changed[0] === hist.gesture &&
+      Object.keys(controls).every((k) => k === hist.gesture || JSON.stringify(prev[k]) === JSON.stringify(controls[k]));
+    if (sameGesture) hist.list[hist.at] = { ...controls };
+    else {
+      hist.list.splice(hist.at + 1);
+      hist.list.push({ ...controls });
+      hist.at = hist.list.length - 1;
+      if (hist.list.length > 200) { hist.list.shift(); hist.at -= 1; }
+      hist.gestureAt = hist.gesture ? hist.at : -1;
+    }
+    showUndo();
+  }
+  function showUndo() {
+    studio.undo = { at: hist.at, n: hist.list.length };
+    $("undo").disabled = hist.at <= 0;
+    $("redo").disabled = hist.at >= hist.list.length - 1;
+  }
+  function undoRedo(step) {
+    const to = hist.at + step;
+    if (to < 0 || to >= hist.list.length) return;
+    hist.at = to; hist.restoring = true; hist.gesture = null;
+    setValues(hist.list[to]);
+    showUndo();
+    schedule(performance.now());
   }
 
   // ---------------------------------------------------------------- talking to the server
@@ -837,8 +1019,9 @@
       if (identSame) data.ident = state.data.ident;
       state.identSame = identSame;
       clearError();
-      state.data = data;
+      state.data = data; studio.data = data;
       state.controls = controls;
+      recordDesign(controls);
       if (data.interval) {
         const fresh = !state.interval || state.interval.key !== data.interval.key;
         state.interval = data.interval;
@@ -861,7 +1044,7 @@
       });
       if (!data.interval && state.intervalWanted !== data.interval_key) fetchInterval(controls, data.interval_key);
     } catch (e) {
-      if (e.status !== 409) showError(e);
+      if (e.status !== 409) { showError(e); if (!e.offline) clearViews(); }
     } finally {
       state.inflight = false;
       if (state.dirty) sendUpdate();
@@ -907,6 +1090,20 @@
       box.hidden = false;
     }
     $("status").textContent = "input refused: see the message by the control";
+  }
+  // The views were of other controls: verdicts, readouts and plots go until an input is accepted.
+  const MAIN_PLOTS = ["step", "tri", "cmd", "mag", "phase", "rel", "locus", "zplane", "nyquist", "xy", "ident"];
+  function clearViews() {
+    state.data = null; studio.data = null; state.identSame = false;
+    document.querySelector("#specs tbody").innerHTML =
+      `<tr class="cleared"><td colspan="3">No verdicts: the last input was refused (see the message by the control). The views return once it is corrected.</td></tr>`;
+    for (const id of ["kc-why", "margins", "step-readout", "step-caption", "fit", "locus-caption", "rel-caption", "xy-caption", "kcinfo"]) {
+      const el = $(id);
+      if (el) { el.textContent = ""; if (id === "kc-why") el.className = "why"; }
+    }
+    $("kcbar").innerHTML = "";
+    for (const k of MAIN_PLOTS) P[k].clear();
+    studio.cleared = (studio.cleared || 0) + 1;
   }
   function clearFieldMessages() {
     for (const el of document.querySelectorAll(".msg")) { el.hidden = true; el.textContent = ""; }
@@ -966,9 +1163,22 @@
       { label: "robot right", stroke: c("--c-right") },
     ];
     const lim = d.limits.ramp_error_deg;
-    plot.marks = isStep ? [] : [(u, ctx) => { // the ramp-error limit around the reference
+    plot.marks = isStep ? [(u, ctx) => { // the step's characteristics, from the server's step_info
+      const fin = v.final_deg, st = v.start_s;
+      band(u, ctx, "y", 0.98 * fin, 1.02 * fin, "rgba(31,111,209,0.08)"); // the 2 % settling band
+      for (const [k, color] of [["linear", css("--c-lin")], ["robot_left", css("--c-left")]]) {
+        const inf = v.info[k];
+        if (!inf || inf.diverged) continue;
+        if (inf.settling_s !== null) vline(u, ctx, st + inf.settling_s, color);
+        const ys = v[k];
+        let at = -1;
+        for (let i = 0; i < ys.length; i++) if (ys[i] !== null && (at < 0 || ys[i] > ys[at])) at = i;
+        if (at >= 0) mark(u, ctx, v.t[at], ys[at], "o", color, 4); // the peak (overshoot)
+      }
+    }] : [(u, ctx) => { // the ramp-error limit around the reference
       const xs = u.data[0], ref = u.data[1];
-      ctx.save(); ctx.fillStyle = "rgba(23,128,61,0.10)"; ctx.beginPath();
+      // the ramp-error requirement: green while met, red where the table says it fails
+      ctx.save(); ctx.fillStyle = fails(d, "ramp") ? "rgba(198,40,40,0.16)" : "rgba(23,128,61,0.10)"; ctx.beginPath();
       for (let i = 0; i < xs.length; i++) ctx.lineTo(u.valToPos(xs[i], "x", true), u.valToPos(ref[i] + lim, "y", true));
       for (let i = xs.length - 1; i >= 0; i--) ctx.lineTo(u.valToPos(xs[i], "x", true), u.valToPos(ref[i] - lim, "y", true));
       ctx.closePath(); ctx.fill(); ctx.restore();
@@ -982,13 +1192,21 @@
         `${name}: overshoot ${fmt(inf[k].overshoot_pct, 3)} %, rise ${fmt(inf[k].rise_s, 3)} s, settling (2 %) ${fmt(inf[k].settling_s, 3)} s, ` +
         `steady-state error ${fmt(inf[k].final_error_deg, 3)} deg`;
       $("step-readout").textContent = [one("linear", "G(s)"), one("robot_left", "robot left"), one("robot_right", "robot right")].join(" | ");
-      $("step-caption").textContent = `(${fmt(+$("num-step_deg").value)} deg step at 0.1 s${apart ? "; G(s) diverges: its own axis at right" : ""})`;
+      $("step-caption").textContent = `(${fmt(v.final_deg)} deg step at ${fmt(v.start_s)} s; o peak, dashed settling time, shaded the 2 % band${apart ? "; G(s) diverges: its own axis at right" : ""})`;
     }
   }
 
   function renderCommand(d) {
     const c = d.command, lim = c.limit_pct;
+    const sat = fails(d, "saturation");
+    P.cmd.el.dataset.requirement = sat ? "violated" : "met";
     P.cmd.marks = [(u, ctx) => {
+      // the saturation limit: a grey dashed bound while met, solid red once the command passes it
+      for (const y of [lim, -lim]) hline(u, ctx, y, sat ? "#c62828" : "#8a929c", sat ? [] : [5, 4]);
+      // the peak command of the robot (the saturation spec's value), marked where it occurs
+      let at = -1, k = "robot_left";
+      for (const key of ["robot_left", "robot_right"]) c[key].forEach((y, i) => { if (y !== null && (at < 0 || Math.abs(y) > Math.abs(c[k][at]))) { at = i; k = key; } });
+      if (at >= 0) mark(u, ctx, c.t[at], c[k][at], "o", sat ? "#c62828" : "#1d232b", 4);
       band(u, ctx, "y", lim, 1e12, "rgba(198,40,40,0.10)");
       band(u, ctx, "y", -1e12, -lim, "rgba(198,40,40,0.10)");
     }];
@@ -1048,8 +1266,22 @@
       "below the crossover. Evaluated at the model point Km, Tm with Kc (and To for the open loop).";
   }
 
+  // The locus view fitted to what a student reads on it: the open-loop poles, the current
+  // closed-loop poles and the feasible segment (not the far ends of the branches, which
+  // squeezed the poles at 0 and -1/Tm into one point), with a margin around them.
+  function locusView(r, feasible) {
+    const xs = [0], ys = [0];
+    const add = (p) => { if (p && p[0] !== null && p[1] !== null && isFinite(p[0]) && isFinite(p[1])) { xs.push(p[0]); ys.push(p[1]); } };
+    for (const p of [...r.open_loop_poles, ...r.poles_continuous, ...r.poles_sampled]) add(p);
+    for (const [re, im] of feasible) re.forEach((x, i) => add([x, im[i]]));
+    // and room to drag: the branches up to 1.6 times the current gain
+    for (const br of [...r.continuous, ...r.sampled]) br.re.forEach((x, i) => { if (r.gains[i] <= 1.6 * r.kc) add([x, br.im[i]]); });
+    const lo = Math.min(...xs), hi = Math.max(...xs), top = Math.max(...ys.map(Math.abs));
+    const span = Math.max(hi - lo, 2 * top, 1e-9), pad = 0.15 * span;
+    return [[lo - pad, hi + pad], [-top - pad, top + pad]];
+  }
   function renderLocus(d) {
-    const r = d.root_locus, v = r.view, c = (n) => css(n);
+    const r = d.root_locus, c = (n) => css(n);
     const iv = state.interval && state.interval.key === d.interval_key ? state.interval : null;
     const series = [
       { label: "continuous", stroke: c("--c-lin") }, { label: "continuous, branch 2", stroke: c("--c-lin") },
@@ -1063,13 +1295,18 @@
       const inI = (i) => iv && iv.feasible && r.gains[i] >= iv.kc_min && r.gains[i] <= iv.kc_max;
       data.push([br.re.map((x, i) => (inI(i) ? x : null)), br.im.map((y, i) => (inI(i) ? y : null))]);
     }
+    const unstable = fails(d, "stability");
+    P.locus.el.dataset.requirement = unstable ? "violated" : "met";
     P.locus.marks = [(u, ctx) => {
-      vline(u, ctx, 0, "#999");
+      // the stability boundary: Re s > 0 shaded, the imaginary axis red once a pole is past it
+      const x0 = u.valToPos(0, "x", true), right = u.bbox.left + u.bbox.width;
+      if (x0 < right) { ctx.save(); ctx.fillStyle = unstable ? "rgba(198,40,40,0.14)" : "rgba(198,40,40,0.05)"; ctx.fillRect(Math.max(x0, u.bbox.left), u.bbox.top, right - Math.max(x0, u.bbox.left), u.bbox.height); ctx.restore(); }
+      vline(u, ctx, 0, unstable ? "#c62828" : "#999");
       for (const p of r.open_loop_poles) mark(u, ctx, p[0], p[1], "x", "#1d232b", 6);
       for (const p of r.poles_continuous) mark(u, ctx, p[0], p[1], "square", c("--c-lin"), 4);
       for (const p of r.poles_sampled) mark(u, ctx, p[0], p[1], "square", c("--c-samp"), 4);
     }];
-    const rg = equalRanges(P.locus.el, [v.xmin, v.xmax], [v.ymin, v.ymax]);
+    const rg = equalRanges(P.locus.el, ...locusView(r, data.slice(5)));
     P.locus.draw(series, data, { sig: String(!!iv) + (iv && iv.feasible), ranges: rg });
     P.locus.el.dataset.feasibleLegend = series[4].label;
     const pz = r.poles_sampled_z.map((p) => `${fmt(p[0], 4)}${p[1] >= 0 ? "+" : "-"}${fmt(Math.abs(p[1]), 3)}j`);
@@ -1080,7 +1317,10 @@
   function renderZ(d) {
     const r = d.root_locus, c = (n) => css(n);
     const th = Array.from({ length: 181 }, (_, i) => (2 * Math.PI * i) / 180);
-    const series = [{ label: "unit circle", stroke: "#888", dash: [4, 3], width: 1 },
+    const unstable = fails(d, "stability");
+    P.zplane.el.dataset.requirement = unstable ? "violated" : "met";
+    // the stability boundary: red once a closed-loop pole is outside it
+    const series = [{ label: unstable ? "unit circle (a pole outside: unstable)" : "unit circle", stroke: unstable ? "#c62828" : "#888", dash: unstable ? undefined : [4, 3], width: unstable ? 2 : 1 },
       { label: "sampled locus", stroke: c("--c-samp") }, { label: "branch 2", stroke: c("--c-samp") }];
     const data = [null, [th.map(Math.cos), th.map(Math.sin)], [r.sampled_z[0].re, r.sampled_z[0].im], [r.sampled_z[1].re, r.sampled_z[1].im]];
     P.zplane.marks = [(u, ctx) => {
@@ -1224,6 +1464,16 @@
   }
 
   function wireButtons() {
+    $("undo").addEventListener("click", () => undoRedo(-1));
+    $("redo").addEventListener("click", () => undoRedo(1));
+    document.addEventListener("keydown", (ev) => {
+      if (!(ev.ctrlKey || ev.metaKey)) return;
+      const t = ev.target;
+      if (t && (t.tagName === "INPUT" && t.type === "text" || t.tagName === "TEXTAREA")) return; // the box's own undo
+      const k = ev.key.toLowerCase();
+      if (k === "z" && !ev.shiftKey) { ev.preventDefault(); undoRedo(-1); }
+      else if ((k === "z" && ev.shiftKey) || k === "y") { ev.preventDefault(); undoRedo(1); }
+    });
     $("store").addEventListener("click", storeDesign);
     $("designs-table").addEventListener("click", (ev) => {
       const i = ev.target.dataset && ev.target.dataset.load;
@@ -1315,7 +1565,15 @@
   }
 
   // ---------------------------------------------------------------- start
+  // The sticky sidebar and banner sit under the header, whose height grows when it wraps.
+  function trackHeader() {
+    const h = document.querySelector("header");
+    const set = () => document.documentElement.style.setProperty("--header-h", `${Math.ceil(h.getBoundingClientRect().height)}px`);
+    set();
+    new ResizeObserver(set).observe(h);
+  }
   async function start() {
+    trackHeader();
     const gm = document.createElement("div");
     gm.id = "general-msg"; gm.className = "msg general"; gm.setAttribute("role", "alert"); gm.hidden = true;
     $("sidebar").prepend(gm);
