@@ -101,13 +101,18 @@ def test_the_students_lab_from_an_empty_folder(student_lab: Path, tmp_path: Path
 
 def test_an_option_beats_the_lab_and_a_file_beats_the_lab(student_lab: Path,
                                                            tmp_path: Path) -> None:
-    kc_lab = load_lab(student_lab).table("controller")["kc"]
-    assert resolve(lab=student_lab).feedback.value.kc == kc_lab
-    r = resolve(kc=3.1, lab=student_lab)
+    import shutil
+
+    # a copy with a chosen Kc of its own: no reliance on what another test saved
+    lab = shutil.copytree(student_lab, tmp_path / "lab")
+    _run(["lab", "set", "kc", "3.7", "--lab", lab])
+    assert load_lab(lab).table("controller")["kc"] == 3.7
+    assert resolve(lab=lab).feedback.value.kc == 3.7
+    r = resolve(kc=3.1, lab=lab)
     assert (r.feedback.value.kc, r.feedback.level, r.feedback.source) == (3.1, "option", "--kc")
     f = tmp_path / "mine.toml"
     f.write_text("[lab]\nKc = 3.3\n")
-    r = resolve(params=f, lab=student_lab)
+    r = resolve(params=f, lab=lab)
     assert (r.feedback.value.kc, r.feedback.level) == (3.3, "file")
     assert r.feedback.source == "--params mine.toml:2: lab.Kc"
     assert r.model.level == "lab"  # the file has no model: the lab's stays
