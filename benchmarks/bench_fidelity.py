@@ -1,11 +1,11 @@
-"""Fidelity of each preset on the public real logs (tests/data/real_logs), issue 17.
+"""Fidelity of each preset on the public real logs (tests/data/real_logs).
 
     PYTHONPATH=src python benchmarks/bench_fidelity.py
 
 Prints, per log and preset, MATLAB ``compare``'s fit figure of the simulated angle and speed
 (:func:`ev3drive.ident.fidelity.fidelity`: the log's commands replayed between its own time
 stamps), the steady (or peak) speed ratio range over the segments, and the replay's time. The
-targets of issue 17: ``bench`` at least 85 % on every log (the calibrated robot's 95 % is in
+targets: ``bench`` at least 85 % on every log (the calibrated robot's 95 % is in
 ``bench_calibrate.py``). Returns the table for ``run.py``.
 """
 

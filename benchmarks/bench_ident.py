@@ -1,6 +1,6 @@
 """Benchmark of identification: one two-motor fit of a 10 s log, and a 40-point sweep.
 
-Targets (issue 3): the fit under 100 ms, the sweep (simulate and fit) under 5 s.
+Targets: the fit under 100 ms, the sweep (simulate and fit) under 5 s.
 
 The peer, measured in the same run, is what one would write with SciPy alone:
 ``scipy.optimize.curve_fit`` of Km, Tm and the initial angle per motor, each evaluation

@@ -1,4 +1,4 @@
-"""Where the 10,000-run batch's time goes (issue 16's last row): the RK4 sub-step.
+"""Where the 10,000-run batch's time goes: the RK4 sub-step.
 
 Three measurements, printed as one table:
 

@@ -88,7 +88,7 @@ SCIPY_ATOL = 1e-9
 # targets of the issue
 T_WARM_S = 1e-3
 T_RATIO_CONTROL = 2000.0
-T_BATCH_S = 3.0  # issue 16 (5 s in the issue that introduced the batch)
+T_BATCH_S = 3.0
 T_SECOND_PROCESS_S = 3.0
 
 

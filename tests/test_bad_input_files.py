@@ -1,6 +1,6 @@
 """A corpus of bad input files: each is refused with its exact message (the file, the line where
 known, the key as written, the value), and via ``simulate --params BAD --out DIR`` with exit
-code 2, that message, and no DIR (issue 11's first three bullets, the file cases)."""
+code 2, that message, and no DIR (the file cases)."""
 
 from __future__ import annotations
 

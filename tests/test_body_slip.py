@@ -1,4 +1,4 @@
-"""Issue 17's body: centre-of-mass offset, caster friction and tyre slip (model/body.py).
+"""The body: centre-of-mass offset, caster friction and tyre slip (model/body.py).
 
 The derivation the right-hand side is held against, in the body's own coordinates (forward
 speed v of the axle's midpoint, yaw rate w), with the wheels gripping: the kinetic energy
@@ -32,7 +32,7 @@ from ev3drive.model.signals import square_wave, step
 from ev3drive.sim.config import SimConfig, pack_params
 from ev3drive.sim.run import simulate
 
-#: The lab's earlier body model: centre of mass 0.1 m from the axle at 0.1 rad (issue 17).
+#: The lab's earlier body model: centre of mass 0.1 m from the axle at 0.1 rad.
 EARLIER = {"com_offset_m": 0.1, "com_angle_rad": 0.1}
 
 

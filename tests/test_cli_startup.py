@@ -1,4 +1,4 @@
-"""Start-up (issue 16): the group's help and --version load no numeric stack; every command is
+"""Start-up: the group's help and --version load no numeric stack; every command is
 in the lazy table and loads.
 
 Timing is measured in ``benchmarks/bench_cli.py``, not here; these tests check the mechanism.

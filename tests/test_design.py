@@ -282,7 +282,7 @@ def test_default_lab_interval_and_binding_corners() -> None:
     assert iv.upper_stability.where == "corner (Km_max, Tm_max)"
     assert iv.upper_stability.kc == pytest.approx(_jury_limit(7.5, 0.12, 0.005), rel=1e-9)
     assert 3.85 < iv.kc_max < 3.95
-    # Max-min headroom (issue 10): ramp and saturation headrooms equal, 8.48 % each; the
+    # Max-min headroom: ramp and saturation headrooms equal, 8.48 % each; the
     # geometric mean 3.470 would leave 11.3 % on the ramp error but only 6.75 % on saturation.
     assert 3.36 < iv.recommended_kc < 3.37
     h = iv.headroom

@@ -1,4 +1,4 @@
-"""``ev3drive fidelity``: the detailed robot against a real log (ident/fidelity.py, issue 17).
+"""``ev3drive fidelity``: the detailed robot against a real log (ident/fidelity.py).
 
 A log the simulator made itself must be reproduced exactly, and a robot with a known gain
 error must show that error as the steady-speed ratio of every segment; on the public ev3dev
@@ -67,7 +67,7 @@ def test_public_logs_bench_preset_reaches_85_percent(name, command, lab_fit, ben
     lab, bench = fidelity(data, preset("lab")), fidelity(data, preset("bench"))
     assert lab.angle_fit_pct == pytest.approx(lab_fit, abs=0.01)
     assert bench.angle_fit_pct == pytest.approx(bench_fit, abs=0.01)
-    assert bench.angle_fit_pct >= 85.0  # issue 17: "the bench preset's at least 85 %"
+    assert bench.angle_fit_pct >= 85.0  # the bench preset's goal: at least 85 %
 
 
 def test_sine_log_is_judged_per_half_cycle():

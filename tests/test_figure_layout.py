@@ -1,4 +1,4 @@
-"""Figures with fixed margins (no constrained layout, issue 16) keep every label inside.
+"""Figures with fixed margins (no constrained layout) keep every label inside.
 
 ``new_figure(margins=...)`` skips matplotlib's constrained layout, which measured every label
 on every draw (half of the identification figures' time). These figures are drawn here for

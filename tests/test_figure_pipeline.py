@@ -1,7 +1,7 @@
 """The staged figure pipeline (plots/parallel.py): what a forked batch sees, order, errors.
 
 The workshop starts each stage's figures in processes forked when the stage's data exist
-(issue 10: the workshop within 15 s). These tests pin the contract the workshop relies on:
+(the workshop within 15 s). These tests pin the contract the workshop relies on:
 a batch draws the state at its submit call, results come back in submission order whatever
 the process count, a job's error surfaces in ``finish`` with its type and message, and no
 worker outlives the pipeline.

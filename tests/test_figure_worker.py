@@ -1,4 +1,4 @@
-"""The console's figure processes (issue 16, ``ev3drive.apps.figure_worker``).
+"""The console's figure processes (``ev3drive.apps.figure_worker``).
 
 A command run from the console forks them before its numeric imports and has them draw its
 figures; the files must be the bytes the command writes without them, a failure in them must

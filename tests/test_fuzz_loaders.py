@@ -1,6 +1,6 @@
 """A bounded fuzz of every parameter loader: whatever the bytes, only Ev3DriveError escapes.
 
-Issue 11: 2000 random byte files per format let ``UnicodeDecodeError`` escape in 1756 of them,
+2000 random byte files per format let ``UnicodeDecodeError`` escape in 1756 of them,
 and deep, huge or overflowing files raised RecursionError, OverflowError or MemoryError. Each
 format is fuzzed with random bytes and with a soup of its own tokens (which reaches the
 parsers, the schema and the .m evaluator rather than stopping at the encoding check), the

@@ -15,9 +15,9 @@ too, all but two: ``ev3drive.display`` (base) looks up ``ev3drive.plots.dispatch
 ``.plot()`` is called, so that results can draw themselves without their stages importing the
 plotting layer (``ev3drive.display`` explains the choice). That edge is a call-time lookup,
 not an import-time dependency, so it is not part of the circle check. And the CLI's lazy
-command group (``ev3drive.apps.cli.app``, issue 16) imports its own command modules by name,
+command group (``ev3drive.apps.cli.app``) imports its own command modules by name,
 ``f"ev3drive.apps.cli.{module}"``: a prefix inside its own stage, checked as such; the
-console's figure processes (``ev3drive.apps.figure_worker``, issue 16) import the plotting
+console's figure processes (``ev3drive.apps.figure_worker``) import the plotting
 modules they draw with, ``f"ev3drive.plots.{name}"``: a prefix down the flow.
 """
 

@@ -260,7 +260,7 @@ def _small_map_doc(failed: list, ts_s: list[float], delays: list[int]) -> dict:
 
 
 def test_map_summary_gives_the_grid_the_all_pass_share_and_the_design_row() -> None:
-    # what `ev3drive report --map` states, computed beside the map (issue 15)
+    # what `ev3drive report --map` states, computed beside the map
     from ev3drive.validate.certificate import PassRateMap
 
     failed = [[[4, 0, 1, 0], [4, 0, 0, 2]],   # delay 0: Ts 5 ms, Ts 10 ms

@@ -92,7 +92,7 @@ def test_bad_parameter_files_are_refused(tmp_path, name, text, match):
         SimConfig.from_dict(load_param_file(f).data)
 
 
-# --- what a lab script holds (issue 13 item 2) ----------------------------------------------
+# --- what a lab script holds  ----------------------------------------------
 
 SCRIPTS = Path(__file__).parent / "data" / "lab_scripts"
 

@@ -1,4 +1,4 @@
-"""Issue 17: the physics real EV3 motors show, and the presets that switch it on.
+"""the physics real EV3 motors show, and the presets that switch it on.
 
 The stick-slip motor is checked against an event-driven reference: scipy's ``solve_ivp``
 (DOP853, rtol 1e-10) integrates ``plant.robot_rhs_st`` between samples and stops at every stick
@@ -158,7 +158,7 @@ def bench_table() -> list:
 
 
 def test_bench_preset_holds_the_public_bench_table(bench_table):
-    # issue 17's table of free Large Motors: time constant 0.05-0.08 s, breakaway 6-7 %,
+    # the table of free Large Motors' bench logs: time constant 0.05-0.08 s, breakaway 6-7 %,
     # gain at 10 % over 100 % 0.69-0.73, forward/reverse asymmetry 2-6.5 %
     for fig in bench_table:
         assert 0.05 <= fig.time_constant_s <= 0.08, fig
@@ -178,7 +178,7 @@ def test_lab_preset_is_the_built_in_robot_with_every_new_effect_off():
     fig = bench_figures(lab)
     assert fig.asymmetry == 0.0  # symmetric to the last bit
     assert fig.breakaway_pct == 1.0  # no stiction: the firmware's 5 % duty offset starts it
-    assert 0.10 <= fig.time_constant_s <= 0.11  # issue 17: "0.10-0.11 s at every command"
+    assert 0.10 <= fig.time_constant_s <= 0.11  # the bench logs: 0.10-0.11 s at every command
 
 
 def test_unknown_preset_is_refused_naming_the_known_ones():

@@ -1,4 +1,4 @@
-"""The report engine (issue 5): document model, offline formulas, HTML and PDF renderers, checks."""
+"""The report engine: document model, offline formulas, HTML and PDF renderers, checks."""
 
 from __future__ import annotations
 

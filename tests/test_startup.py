@@ -1,4 +1,4 @@
-"""The console entry's preparation of the process (``ev3drive.apps.startup``, issue 16).
+"""The console entry's preparation of the process (``ev3drive.apps.startup``).
 
 The cyclic garbage collector is paused, from the console only, for the short commands of
 ``COLLECTOR_OFF``; the command is read from the words before any parsing. Its effect on time

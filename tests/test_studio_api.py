@@ -639,7 +639,7 @@ def test_ts_slider_steps_only_through_periods_the_robot_runs_accept(srv):
     assert not any("snap" in c for c in schema["controls"] if c["name"] != "ts_s")
 
 
-# --- the on-brick timing check (issue 13 item 5) ---------------------------------------------
+# --- the on-brick timing check  ---------------------------------------------
 
 JITTER = {"kind": "jitter", "mean_ms": 6, "sd_ms": 1, "gap_prob": 0.01, "gap_ms": 150,
           "seed": 0, "delay": 0}
@@ -714,7 +714,7 @@ def test_timing_check_without_a_timing_is_400(srv):
     assert status == 400 and "timing" in err["error"]
 
 
-# --- a precomputed map (issue 15 item 3) -------------------------------------------------------
+# --- a precomputed map  -------------------------------------------------------
 
 
 @pytest.fixture(scope="module")
@@ -807,7 +807,7 @@ def test_map_cell_bad_requests_are_400(srv, body, needle):
     assert status == 400 and needle in err["error"], err
 
 
-# --- controller families (issue 14 item 6) ---------------------------------------------------
+# --- controller families  ---------------------------------------------------
 
 
 def test_a_family_is_its_rule_over_the_box_certified_by_the_library(srv):

@@ -157,7 +157,7 @@ def test_bad_parameter_file_leaves_nothing(tmp_path):
     assert not out.exists()
 
 
-# --- issue 10: the report an instructor would mark full ------------------------------------------
+# --- the report an instructor would mark full ------------------------------------------
 
 _NUMBER = re.compile(r"(?<![\w.])-?\d+(?:\.\d+)?(?![\w.])")
 #: Numbers the prose may state as definitions rather than results: spec and section numbers
@@ -377,7 +377,7 @@ def test_title_block_from_a_params_toml(tmp_path):
     assert meta == {"author": "A. Student", "group": "G1", "date": "2026-12-16"}
 
 
-# --- report --compare: the controller families in the report (issue 14) --------------------------
+# --- report --compare: the controller families in the report --------------------------
 
 
 @pytest.fixture(scope="module")
@@ -462,7 +462,7 @@ def test_report_compare_bad_file_exit_2_nothing_written(workshop, tmp_path, cont
     assert not (copy / "report" / "report.pdf").exists()
 
 
-# --- report --map: a precomputed pass-rate map in section IV (issue 15) ---------------------------
+# --- report --map: a precomputed pass-rate map in section IV ---------------------------
 
 
 @pytest.fixture(scope="module")

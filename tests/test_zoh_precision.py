@@ -1,4 +1,4 @@
-"""The ZOH of G(s) = Km/(s(Tm s+1)) stays exact for a huge Tm (issue 11: ``--tm 1e308`` gave a
+"""The ZOH of G(s) = Km/(s(Tm s+1)) stays exact for a huge Tm (``--tm 1e308`` gave a
 green-block angle that followed a pure integrator, because ``Ts - Tm (1 - exp(-Ts/Tm))``
 cancelled)."""
 

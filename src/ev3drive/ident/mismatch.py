@@ -449,7 +449,7 @@ def _ablation_batch(config: Any) -> list[tuple[str, dict[str, float]]]:
         variants.append((name, resolved))
     # all removed: copy the left motor first, then remove friction etc. from both
     everything = dict(variants[-1][1]) if variants[-1][0] == "identical motors" else {}
-    # issue 17's effects that are on (none in the lab robot), each removed in turn
+    # the real-motor effects that are on (none in the lab robot), each removed in turn
     variants += [(name, changes) for name, changes, _ in effects_on(robot)]
     for name, resolved in variants[1:]:
         if name != "identical motors":

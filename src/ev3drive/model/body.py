@@ -1,4 +1,4 @@
-"""The robot's body with a centre-of-mass offset, caster friction and tyre slip (issue 17).
+"""The robot's body with a centre-of-mass offset, caster friction and tyre slip.
 
 The built-in body (:mod:`ev3drive.model.plant`) has its centre of mass on the axle and wheels
 that never slip, so two wheel angles are its only coordinates. Here the ground motion is its own

@@ -26,7 +26,7 @@ MOTOR_FIELDS = (
     "resistance_ohm", "inductance_h", "ke_v_s_rad", "gear_efficiency", "inertia_kg_m2",
     "viscous_n_m_s_rad", "coulomb_n_m", "friction_smoothing_rad_s", "backlash_deg",
     "gear_stiffness_n_m_rad", "gear_damping_n_m_s_rad",
-    # issue 17: stick-slip (0: off, the smoothed Coulomb friction above), direction asymmetry
+    # stick-slip (0: off, the smoothed Coulomb friction above), direction asymmetry
     "static_friction_n_m", "stribeck_speed_rad_s", "reverse_gain",
 )
 ROBOT_GROUP_FIELDS = {
@@ -34,7 +34,7 @@ ROBOT_GROUP_FIELDS = {
     "firmware": ("pwm_offset_pct", "pwm_slope", "command_limit_pct"),
     "body": ("mass_kg", "wheel_radius_m", "half_track_m", "yaw_inertia_kg_m2",
              "wheel_inertia_kg_m2", "rolling_load_n_m",
-             # issue 17: centre-of-mass offset, caster friction, tyre slip (model/body.py)
+             # centre-of-mass offset, caster friction, tyre slip (model/body.py)
              "com_offset_m", "com_angle_rad", "caster_distance_m", "caster_friction_n",
              "tyre_friction_coeff"),
     "sensors": ("encoder_resolution_deg", "quantise"),

@@ -73,7 +73,7 @@ class MotorParams:
     backlash_deg: float = 3.0  # total free play between encoder and wheel hub
     gear_stiffness_n_m_rad: float = 20.0  # plastic gears, hub and tyre, in contact
     gear_damping_n_m_s_rad: float = 0.05  # damping of that compliance (about 0.3 of critical)
-    # issue 17 (model/presets.py gives the sources); the defaults switch each effect off:
+    # the physics of real motors (model/presets.py gives the sources); each off by default:
     static_friction_n_m: float = 0.0  # breakaway torque, >= coulomb; 0: no stick-slip
     stribeck_speed_rad_s: float = 0.5  # speed over which friction falls from static to Coulomb
     reverse_gain: float = 1.0  # drive in reverse relative to forward (1: symmetric)
@@ -141,7 +141,7 @@ class BodyParams:
     yaw_inertia_kg_m2: float = 4e-3
     wheel_inertia_kg_m2: float = 2e-5  # wheel and tyre, each
     rolling_load_n_m: float = 0.02  # rolling and skid resistance at each wheel (Coulomb-like)
-    # issue 17 (model/body.py has the equations); the defaults switch each effect off:
+    # the body of a real robot (model/body.py has the equations); each off by default:
     com_offset_m: float = 0.0  # centre of mass from the axle's midpoint (lab's earlier: 0.1)
     com_angle_rad: float = 0.0  # its direction from the heading, to the left (earlier: 0.1)
     caster_distance_m: float = 0.15  # caster ahead of the axle (< 0: behind); assumed

@@ -277,7 +277,7 @@ def rk4_step(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r
     return axpy(s, h / 6.0, k4)
 
 
-# --- stick-slip (issue 17): a hybrid motor that the fixed-step integrator handles exactly ---
+# --- stick-slip: a hybrid motor that the fixed-step integrator handles exactly ---
 # A motor with static friction Ts > 0 is in one of three modes: stuck (0: speed held at 0 while
 # the torque that drives it, Kt i - tau_g, stays within +/-Ts) or slipping forward (+1) or
 # backward (-1), against the Stribeck friction

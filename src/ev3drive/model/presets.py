@@ -6,7 +6,7 @@
     published Large Motor figures. Every issue-17 effect is off, so its runs are those of the
     engine before them (``tests/test_physics_presets.py`` holds the traces).
 ``bench``
-    The motors of the public bench logs of free EV3 Large Motors (issue 17's table: ev3dev
+    The motors of the public bench logs of free EV3 Large Motors (the bench logs' table: ev3dev
     step tests at every percent, step sequences, sine commands; Pybricks' motor model):
     mechanical time constant 0.05-0.08 s, breakaway command 6-7 %, speed per percent at 10 %
     0.69-0.73 of that at 100 %, forward/reverse asymmetry 2-6.5 %. The changes from ``lab``
@@ -16,14 +16,14 @@
     * ``inertia_kg_m2`` 1.6e-3 / 1.55e-3 (lab 2.5e-3 / 2.4e-3): the time constant,
       ``J / (b + eta Ke^2 / R)``;
     * ``coulomb_n_m`` 0.030 / 0.031 (lab 0.018 / 0.016): the running dead zone of about 3 %
-      (half the breakaway, issue 17), and with it the low-command gain ratio;
+      (half the breakaway), and with it the low-command gain ratio;
     * ``static_friction_n_m`` 0.040 / 0.040 (lab 0: off): the breakaway command;
     * ``reverse_gain`` 0.96 / 0.975 (lab 1): the asymmetry.
 
     Battery, firmware, body and the other motor constants are the lab's.
 
     **Motor-to-motor spread.** Between the public datasets the free speed at 100 % differs by
-    about +/-30 % (issue 17's table). :data:`SPEED_SPREAD_100` states it as a distribution,
+    about +/-30 % (the bench logs). :data:`SPEED_SPREAD_100` states it as a distribution,
     each motor's speed factor ``f`` uniform in [0.7, 1.3], independent between motors, and
     :func:`scale_motor_speed` realises a factor: the motor's speed at every command times
     ``f`` and nothing else of its free behaviour (time constant, dead zone, breakaway), by
@@ -47,7 +47,7 @@ __all__ = ["PRESETS", "PROVENANCE", "SPEED_FACTOR_EXPONENTS", "SPEED_SPREAD_100"
            "effects_on", "preset", "scale_motor_speed"]
 
 #: Each motor's free speed at 100 % relative to the preset's, for ``bench``: uniform in this
-#: range, independent between motors (issue 17: "about +/-30 % across datasets").
+#: range, independent between motors (about +/-30 % across the datasets).
 SPEED_SPREAD_100: tuple[float, float] = (0.7, 1.3)
 #: How a speed factor ``f`` enters a motor: field -> exponent of ``f`` (see the docstring).
 SPEED_FACTOR_EXPONENTS: dict[str, int] = {
@@ -74,7 +74,7 @@ PROVENANCE: dict[str, str] = {
     "lab": "the built-in robot: the lab's protected model (Km0 6.95, Tm0 0.095 s) and the "
            "published EV3 Large Motor figures (shared/reference.md section 2); issue-17 "
            "effects off",
-    "bench": "public bench logs of free EV3 Large Motors (issue 17): time constant "
+    "bench": "public bench logs of free EV3 Large Motors: time constant "
              "0.05-0.08 s, breakaway 6-7 %, gain at 10 % over 100 % 0.69-0.73, asymmetry "
              "2-6.5 %; inertia, Coulomb and static friction and reverse gain set to them; "
              "motor speed at 100 % spread +/-30 % (SPEED_SPREAD_100) in its population "

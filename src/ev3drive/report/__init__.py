@@ -1,4 +1,4 @@
-"""The lab report (issue 5): a small document model and two offline renderers.
+"""The lab report: a small document model and two offline renderers.
 
 Build a :class:`Document` of :class:`Section` s from the results (numbers formatted with
 :func:`fmt`, never typed in), then::

@@ -1,4 +1,4 @@
-"""The report's acceptance checks (issue 5), read back from the written files.
+"""The report's acceptance checks, read back from the written files.
 
 * the PDF has at most ``max_pages`` pages (counted with pypdf from the file);
 * every figure the report names exists (and, for PNG/JPEG/SVG, is embedded in the HTML page);
@@ -23,7 +23,7 @@ from ev3drive.report.html import network_references
 
 __all__ = ["check_report", "pdf_print_sizes", "PrintSize", "MIN_PRINT_PT"]
 
-#: The smallest font size on paper the report allows, pt (issue 10: "no text below 7 pt").
+#: The smallest font size on paper the report allows, pt ("no text below 7 pt").
 MIN_PRINT_PT = 7.0
 
 

@@ -717,7 +717,7 @@ _ALLOW_ZERO = {"robot.battery.internal_resistance_ohm", "robot.firmware.pwm_offs
                "robot.body.rolling_load_n_m", "disturbance_scale", "error_window_start_s",
                "settle_window_start_s",
                "robot.sensors.quantise", "robot.firmware.integer_command",
-               # issue 17's effects, 0 where they are off (an ablation switches them off)
+               # the real-motor effects, 0 where they are off (an ablation switches them off)
                "robot.left.static_friction_n_m", "robot.right.static_friction_n_m",
                "robot.battery.discharge_v_per_a_s", "robot.body.com_offset_m",
                "robot.body.caster_friction_n", "robot.body.tyre_friction_coeff",

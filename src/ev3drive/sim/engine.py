@@ -281,7 +281,7 @@ def _make_loop(kind: int, lanes: int = 1):  # noqa: ANN202  (returns a numba dis
             s = pack_lanes(INITIAL_STATE, INITIAL_STATE, INITIAL_STATE, INITIAL_STATE)
             q = pack_lanes(derive_coeffs(p[0]), derive_coeffs(p[1]), derive_coeffs(p[2]),
                            derive_coeffs(p[3]))
-        # issue 17's effects, each off in the lab robot; the PLAIN variant has neither (its
+        # the real-motor effects, each off in the lab robot; the PLAIN variant has neither (its
         # caller checked, kernel_kind), so it carries no code for them; the variants with them
         # run one lane
         stick_on = False

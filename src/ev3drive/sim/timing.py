@@ -2,9 +2,9 @@
 
 The simulator's controller runs at sample instants ``t_0 = 0 < t_1 < ...`` and holds its command
 in between (:mod:`ev3drive.sim.engine`). On the brick a loop pass does not always fit in Ts:
-issue 13 reports Python loops on the brick at 4-8 ms a pass with stalls of 100-200 ms, and the
-ev3dev sine log of ``tests/data/real_logs`` has a median interval of 5.44 ms and a longest of
-27.5 ms (``ev3drive verify --timing replay:tests/data/real_logs/ev3dev_sine_1pi.txt``). A
+public ev3dev logs show Python loops on the brick at 4-8 ms a pass with stalls of 100-200 ms,
+and the ev3dev sine log of ``tests/data/real_logs`` has a median interval of 5.44 ms and a
+longest of 27.5 ms (``ev3drive verify --timing replay:tests/data/real_logs/ev3dev_sine_1pi.txt``). A
 :class:`Timing` says how long each pass of the loop takes:
 
 * ``fixed`` (the default): every pass fits in Ts, ``t_k = k Ts``, bit for bit today's runs;

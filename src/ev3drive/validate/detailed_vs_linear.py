@@ -143,7 +143,7 @@ def _ablations(robot: RobotParams) -> list[tuple[str, dict[str, float], str]]:
         # without friction means without its static part too (Ts >= Tc otherwise)
         out[0][1].update({"robot.left.static_friction_n_m": 0.0,
                           "robot.right.static_friction_n_m": 0.0})
-    return out + effects_on(robot)  # issue 17's effects that are on, each off in turn
+    return out + effects_on(robot)  # the real-motor effects that are on, each off in turn
 
 
 def compare_with_model(config: SimConfig, km0: float, tm0_s: float) -> ModelComparison:

@@ -507,7 +507,7 @@ def preset_population(name: str) -> RobotPopulation:
     lo, hi = SPEED_SPREAD_100
     extra = tuple(PopulationParameter(
         f"robot.{w}.speed_factor", "uniform", lo, hi,
-        "free speed at 100 % spread +/-30 % across the public bench datasets (issue 17; "
+        "free speed at 100 % spread +/-30 % across the public bench datasets ("
         "model/presets.py SPEED_SPREAD_100)") for w in WHEELS)
     return RobotPopulation(pop.parameters + extra,
                            "bench motors: sample_robots' spread and the datasets' +/-30 % "

@@ -623,7 +623,7 @@ def parse_timing_controls(data: Any) -> tuple[Timing, int]:
     return Timing.from_params(table, where="timing"), int(delay)
 
 
-# --- controller families (issue 14 item 6) -----------------------------------------------------
+# --- controller families  -----------------------------------------------------
 
 
 def parse_family(data: Any, c: Controls) -> Any:

@@ -447,7 +447,7 @@ def timing_view(c: Controls, timing: Timing, delay: int) -> dict[str, Any]:
     return out
 
 
-# --- controller families (issue 14 item 6) ------------------------------------------------------
+# --- controller families  ------------------------------------------------------
 
 #: The certificate's rows the page shows, in order: (summary key, label, unit).
 FAMILY_ROWS = (

@@ -600,7 +600,7 @@
 
   // ---------------------------------------------------------------- on-brick timing
   // The fields of `verify --timing jitter:MEAN,SD,GAP_PROB,GAP_MS --seed S --delay D`; the
-  // defaults are issue 13's brick loop (6 ms, gaps of 150 ms). The server validates them.
+  // defaults are the brick's measured loop (6 ms, gaps of 150 ms). The server validates them.
   const TIMING = [
     { name: "mean_ms", label: "mean", unit: "ms", value: "6", jitter: true },
     { name: "sd_ms", label: "SD", unit: "ms", value: "1", jitter: true },
