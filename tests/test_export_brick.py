@@ -10,8 +10,10 @@ the machine's timing. The Pybricks programs are compiled by ``mpy-cross`` as the
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -228,13 +230,17 @@ def test_a_setting_a_program_cannot_carry_is_refused_by_name(tmp_path: Path, tex
     assert not out.exists()
 
 
-MPY = shutil.which("mpy-cross")
+# the test extra installs mpy-cross into the venv, whose bin/ need not be on PATH (make test
+# runs .venv/bin/python directly): look beside the interpreter too
+MPY = shutil.which("mpy-cross") or shutil.which("mpy-cross", path=str(Path(sys.executable).parent))
+_ON_CI = os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
 
 
-@pytest.mark.skipif(MPY is None, reason="mpy-cross not installed (the test extra)")
+@pytest.mark.skipif(MPY is None and not _ON_CI, reason="mpy-cross not installed (the test extra)")
 @pytest.mark.parametrize("case", [{}, {"delay_samples": 1, "sync_kp": 0.3, "sync_ki": 1.0,
                                        "right_polarity": "inversed", "start_button": True}])
 def test_pybricks_programs_compile_with_mpy_cross(tmp_path: Path, case: dict) -> None:
+    assert MPY is not None, "mpy-cross is part of the test extra: CI must have it"
     for name, text in programs(build_spec(**case), "pybricks").items():
         if not name.endswith(".py"):
             continue
