@@ -818,3 +818,20 @@ def test_lab_init_with_a_preset(tmp_path: Path) -> None:
     r = resolve(lab=tmp_path / "l", config={})
     assert (r.robot.value, r.robot.level) == ("built-in (bench)", "lab")
     assert r.config.robot.left.static_friction_n_m == 0.04  # the bench preset's
+
+
+def test_identify_of_a_real_log_records_its_digest_and_flags_in_the_lab(tmp_path: Path) -> None:
+    """A fit of a real log goes into the lab with the log's SHA-256 and the fit's flags, so the
+    design built on it can say what it stands on."""
+    import hashlib
+
+    log = Path(__file__).parent / "data" / "real_logs" / "ev3dev_step_p40_ms.txt"
+    lab = tmp_path / "lab"
+    _run(["lab", "init", lab])
+    doc = _json(["identify", "--log", log, "--command", "40", "--no-figures", "--lab", lab])
+    model = load_lab(lab).table("model")
+    assert model["method"] == "identify --log" and model["runs"] == str(log)
+    assert model["log_sha256"] == hashlib.sha256(log.read_bytes()).hexdigest()
+    assert model["flags"] == [f"{f['wheel']} {f['subject']}: {f['reason']}"
+                              for f in doc["flags"]]
+    assert model["supported"] is (not doc["flags"])

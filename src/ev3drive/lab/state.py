@@ -80,7 +80,7 @@ _LOCK_FILE = ".lab.lock"
 LAB_TABLES: dict[str, tuple[str, ...]] = {
     "robot": ("source", "preset", "params", "set_by", "date"),
     "model": ("km0", "tm0_s", "km_min", "km_max", "tm_min_s", "tm_max_s", "file", "method",
-              "runs", "digest", "date"),
+              "runs", "digest", "date", "log_sha256", "flags", "supported"),
     "controller": ("kc", "set_by", "date", "model_digest"),
     "open_loop": ("km0", "tm0_s", "to_s", "set_by", "date", "model_digest"),
     "family": ("file", "name", "set_by", "date", "model_digest"),
