@@ -232,7 +232,9 @@ def test_simulate_summary_names_both_command_signals(tmp_path: Path) -> None:
     (["design", "--no-figures"], "Feasible Kc interval"),
     (["analyze", "open-loop", "--no-figures"], "Open-loop control (handout 3.1)"),
     (["verify"], "closed-loop on the detailed robot"),
-    (["export", "--target", "pybricks"], "pybricks: proportional feedback P = Kc"),
+    # (the on-brick timing note is a note: off here, tested in test_export_timing_check)
+    (["export", "--target", "pybricks", "--no-timing-check"],
+     "pybricks: proportional feedback P = Kc"),
 ])
 def test_results_go_to_stdout_and_nothing_to_stderr(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, args: list[str], needle: str) -> None:

@@ -63,7 +63,7 @@ from ev3drive.plots import dispatch
 
 
 @pytest.fixture(scope="module")
-def objs() -> dict[str, Any]:
+def objs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """One instance of every result class with a summary, built the way a notebook would."""
     run_id = simulate(SimConfig.lab_run("identify"))
     run_cl = simulate(SimConfig.lab_run("closed-loop", disturbance=True))
@@ -86,7 +86,19 @@ def objs() -> dict[str, Any]:
     from ev3drive.ident.real import analyse_log
 
     real = analyse_log(data, fit_delay=False)
+    # a program's log: the exported ev3dev2 loop on the fake brick, a ramp long enough to judge
+    from ev3drive.export import build_spec, write_programs
+    from ev3drive.export.runlog import judge_log, loop_timing, read_control_log
+    from ev3drive.export.sil import run_on_fake_brick
+
+    brick = tmp_path_factory.mktemp("brick")
+    write_programs(build_spec(reference="ramp", duration_s=6.5, ident_duration_s=2.0), "ev3dev",
+                   brick / "exp")
+    assert run_on_fake_brick(brick / "exp" / "control_loop.py", brick / "run").returncode == 0
+    run_log = read_control_log(brick / "run" / "control.csv")
     return {
+        "LoopTiming": loop_timing(run_log, 0.005),
+        "RunJudgement": judge_log(run_log),
         "ProportionalDesign": ProportionalDesign(0.005, kc=3.36),
         "LeadLagDesign": LeadLagDesign(0.005, k=3.6, zero_rad_s=9.5, pole_rad_s=20.3),
         "PIDesign": PIDesign(0.005, kp=2.7, ti_s=0.41),

@@ -255,13 +255,14 @@ def test_cli_identify_prints_the_stitching_note(tmp_path: Path) -> None:
 
 
 def test_verify_replays_a_restarting_log_without_the_stitching_gap(tmp_path: Path) -> None:
-    # the two files' own intervals are replayed; between them the loop's interval is unknown
-    # and taken as the median, never the reader's 1 s gap
+    # the two files' own intervals are replayed as loop passes; between them the loop's pass is
+    # unknown and taken as the median, never the reader's 1 s gap. The longest pass, 15.2 ms,
+    # skips to the next grid sample at Ts = 5 ms: 20 ms between the samples it runs
     r = runner.invoke(app, ["verify", "--timing", f"replay:{_real_steps(tmp_path / 's.txt')}",
                             "--json"])
     assert r.exit_code == 0, r.output
     tim = json.loads(r.stdout)["timing"]
-    assert round(tim["max_interval_ms"], 1) == 15.2 and tim["max_interval_ms"] < 1000
+    assert tim["max_interval_ms"] == pytest.approx(20.0, abs=1e-9)
 
 
 def test_cli_strict_passes_the_stitched_real_steps(tmp_path: Path) -> None:

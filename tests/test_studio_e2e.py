@@ -456,8 +456,8 @@ def test_exported_programs_parse(studio, tmp_path):
     page, _, _ = studio
     page.select_option("#export-target", "pybricks")
     page.click("#programs")
-    wait(page, "document.querySelectorAll('#export-files button').length === 3")
-    for name in ("control_loop.py", "export.json", "ident_test.py"):
+    wait(page, "document.querySelectorAll('#export-files button').length === 4")
+    for name in ("control_loop.py", "export.json", "ident_test.py", "loop_probe.py"):
         with page.expect_download() as dl:
             page.click(f'#export-files button[data-file="{name}"]')
         path = tmp_path / name
@@ -609,9 +609,11 @@ def test_timing_control_reruns_the_robot_checks_under_jitter(studio):
     page.select_option("#timing-kind", "jitter")
     _timing_done(page, n)
     text = page.inner_text("#timing-verdict")
-    # the schedule `ev3drive verify --timing jitter:6,1,0.01,150 --seed 0` prints
-    assert ("Under jitter:6,1,0.01,150 (seed 0): 2053 intervals, median 5.98 ms, max 150 ms "
-            "(delay 0): PASS; at fixed Ts with the same delay: PASS.") == text
+    # the schedule `ev3drive verify --timing jitter:6,1,0.01,150 --seed 0` prints: passes of
+    # about 6 ms at Ts = 5 ms run every other grid sample (median 10 ms), and the 150 ms gaps
+    # then saturate the command (spec 3), as on the brick
+    assert ("Under jitter:6,1,0.01,150 (seed 0): 1375 intervals, median 10 ms, max 150 ms "
+            "(delay 0): FAIL; at fixed Ts with the same delay: PASS.") == text
     r = page.evaluate("window.studio.timing")
     ramp = page.inner_text('#timing-table tr[data-spec="ramp"]')
     assert f"{r['timed']['specs'][1]['robot']['value']:.4g} deg" in ramp

@@ -583,14 +583,16 @@ class RunJudgement(Summary):
                     None)
 
     def _summary_items(self) -> list[Item]:
-        return [Item("log", self.source, False),
+        return [Item("log", Path(self.source).name, False),  # the path is in the details
                 Item("verdict", "PASS" if self.passed else "FAIL", False),
                 Item("judged", ", ".join(SPEC_TITLES[s] for s in dict.fromkeys(
                     c.spec for c in self.checks)) or "none"),
-                Item("timing", self.timing.text())]
+                Item("timing", f"median {self.timing.median_ms:.2f} ms, "
+                               f"{self.timing.skipped} skipped")]
 
     def _detail_items(self) -> list[Item]:
-        return [Item(f"{SPEC_TITLES[c.spec]}, {c.wheel}", f"{c.status}: {c.detail}")
+        return [Item("log", self.source), Item("timing", self.timing.text())] + [
+                Item(f"{SPEC_TITLES[c.spec]}, {c.wheel}", f"{c.status}: {c.detail}")
                 for c in self.checks] + [Item(f"{SPEC_TITLES[s]}", f"not judged: {why}")
                                          for s, why in self.not_judged.items()]
 
