@@ -467,13 +467,18 @@
       const body = { controls: readControls(), point: [job.x, job.y], plane: job.plane };
       if (near !== undefined) body.near_kc = near;
       const r = await api("/api/locus_kc", body);
+      const moved = r.kc !== near;
       poleDrag.kc = r.kc;
       setValues({ kc: r.kc });
       studio.poleDrags = (studio.poleDrags || 0) + 1;
       studio.lastPoleKc = r.kc;
       schedule(job.t);
-      // stopped at the window's edge with the pointer still ahead: follow on from there
-      if (r.at_edge && !poleDrag.next) poleDrag.next = job;
+      // stopped at the window's edge with the pointer still ahead: follow on from there, while
+      // the gain still moves and for a bounded number of steps (a pointer beyond the branch's
+      // reach must not keep the drag busy forever)
+      const follow = job.follow || 0;
+      if (r.at_edge && !poleDrag.next && moved && follow < 24)
+        poleDrag.next = { ...job, follow: follow + 1 };
     } catch (e) {
       showError(e);
     } finally {
