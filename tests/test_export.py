@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -478,3 +480,64 @@ def test_c_programs_run_against_a_fake_sysfs(tmp_path: Path) -> None:
         read_log(tmp_path / "ident_test.csv")
     head = (tmp_path / "ident_test.csv").read_text().splitlines()[0]
     assert head == "time_s,command_left_pct,command_right_pct,angle_left_deg,angle_right_deg"
+
+
+def _compile_c(tmp_path: Path, spec, n_steps: int) -> tuple[Path, Path]:
+    d = tmp_path / "c"
+    write_programs(spec, "c", d)
+    root = tmp_path / "sys"
+    _fake_sysfs(root)
+    flags = [*CFLAGS, f'-DEV3_SYSFS_ROOT="{root}"', f"-DEV3_N_STEPS={n_steps}"]
+    r = subprocess.run([CC, *flags, "-o", str(d / "control_loop"), str(d / "control_loop.c"),
+                        str(d / "controller.c"), "-lm"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return d / "control_loop", root
+
+
+@needs_cc
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_the_c_loop_stops_its_motors_on_a_signal_and_keeps_its_log(tmp_path: Path,
+                                                                   sig: int) -> None:
+    """Rows are written as they come, so the log of an interrupted run holds every sample run;
+    the signal ends the loop at the next sample, the motors stop, the exit is 128 + signal."""
+    prog, root = _compile_c(tmp_path, build_spec(abort_error_deg=0, abort_command_pct=0),
+                            n_steps=200_000)  # 1000 s: only the signal ends it
+    log = tmp_path / "control.csv"
+    proc = subprocess.Popen([str(prog), str(log)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    for _ in range(30_000):  # until a few samples are logged (a bound, not a timing)
+        if log.exists() and log.read_text().count("\n") >= 4:
+            break
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.01)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + sig, err
+    assert (root / "motor0" / "command").read_text() == "stop"
+    assert (root / "motor1" / "duty_cycle_sp").read_text().startswith("0")
+    lines = log.read_text().splitlines()
+    rows = [ln for ln in lines[1:] if not ln.startswith("#")]
+    assert lines[-1] == f"# end: interrupted (signal {int(sig)}) after {len(rows)} samples"
+    assert len(rows) >= 3 and all(len(r.split(",")) == 11 for r in rows)
+
+
+@needs_cc
+def test_the_c_loop_aborts_a_stalled_motor(tmp_path: Path) -> None:
+    """The fake motors never turn: the error grows with the reference (210 deg/s), Kc = 4
+    drives the command to its 100 % limit once the error passes 25 deg, and 0.5 s (100
+    samples) later the loop aborts and stops the motors, saying why."""
+    prog, root = _compile_c(tmp_path, build_spec(), n_steps=400)
+    log = tmp_path / "control.csv"
+    run = subprocess.run([str(prog), str(log)], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 1
+    assert "aborted: left |command| stayed at the bound" in run.stderr
+    assert (root / "motor0" / "command").read_text() == "stop"
+    assert (root / "motor1" / "duty_cycle_sp").read_text().startswith("0")
+    lines = log.read_text().splitlines()
+    rows = [ln for ln in lines[1:] if not ln.startswith("#")]
+    # the first sample whose command reaches the limit, then 99 more at it
+    ref = build_spec().reference(np.arange(401) * 0.005)
+    first = int(np.argmax(np.minimum(np.floor(4.0 * np.abs(ref) + 0.5), 100.0) >= 100.0))
+    assert len(rows) == first + 100
+    assert lines[-1] == (f"# end: aborted: left |command| stayed at the bound after "
+                         f"{len(rows)} samples")

@@ -49,6 +49,11 @@ $comment
 #endif
 #define EV3_LEFT_PORT '$left'
 #define EV3_RIGHT_PORT '$right'
+/* the abort guard: |error| above EV3_ABORT_ERROR deg, or |command| at or above
+ * EV3_ABORT_COMMAND %, for EV3_ABORT_STEPS samples in a row (0: that bound off) */
+#define EV3_ABORT_ERROR $abort_error
+#define EV3_ABORT_COMMAND $abort_command
+#define EV3_ABORT_STEPS $abort_steps
 
 extern const double EV3_TS; /* s */
 extern const double EV3_NUM[EV3_NB];
@@ -190,6 +195,7 @@ _SYSFS = Template('''\
 
 #include <dirent.h>
 #include <fcntl.h>
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -199,6 +205,26 @@ _SYSFS = Template('''\
 #ifndef EV3_SYSFS_ROOT
 #define EV3_SYSFS_ROOT "/sys/class/tacho-motor"
 #endif
+
+/* The signal that asked the program to stop (SIGINT: Ctrl-C, SIGTERM: a kill, SIGHUP: the SSH
+ * session dropped), 0 while none did: the loop ends at the next sample and stops the motors. */
+static volatile sig_atomic_t ev3_signal = 0;
+
+static void ev3_on_signal(int sig)
+{
+    ev3_signal = sig;
+}
+
+static void ev3_catch_signals(void)
+{
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = ev3_on_signal; /* no SA_RESTART: a sleep returns at once */
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+    sigaction(SIGHUP, &sa, NULL);
+}
 
 typedef struct {
     char dir[512];
@@ -293,6 +319,8 @@ static void ev3_sleep_until(double t0, double offset_s)
         ts.tv_nsec -= 1000000000L;
     }
     while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) != 0) {
+        if (ev3_signal)
+            return;
     }
 }
 
@@ -324,21 +352,24 @@ static void ev3_stop_both(ev3_motor *left, ev3_motor *right)
 _CONTROL = Template('''\
 $comment
 #define _POSIX_C_SOURCE 200809L
+#include <math.h>
+
 #include "controller.h"
 #include "ev3_sysfs.h"
 
-/* Control loop: both wheels follow the reference. Writes control.csv (or argv[1]): time and
- * period in s (actual start of each sample, time since the previous one), reference, u,
- * command and angle per wheel, and overrun = 1 when the sample's work ended after the next
- * sample's deadline. */
+/* Control loop: both wheels follow the reference. Writes control.csv (or argv[1]) as it runs,
+ * a row a sample: time and period in s (actual start of each sample, time since the previous
+ * one), reference, u, command and angle per wheel, and overrun = 1 when the sample's work ended
+ * after the next sample's deadline. The motors stop however the run ends (its last sample, an
+ * abort, SIGINT, SIGTERM or SIGHUP), and the log's last line says how it ended. */
 
-typedef struct {
-    double t, period, ref, u[2], cmd[2];
-    long angle[2];
-    int late;
-} row_t;
-
-static row_t rows[EV3_N_STEPS + 1];
+static int ev3_abort_count(double value, double bound, int *count)
+{
+    if (bound > 0.0 && value >= bound)
+        return ++*count >= EV3_ABORT_STEPS;
+    *count = 0;
+    return 0;
+}
 
 int main(int argc, char **argv)
 {
@@ -346,58 +377,88 @@ int main(int argc, char **argv)
     ev3_motor m[2];
     ev3_ctrl c[2];
     double held[2] = {0.0, 0.0}, t0, prev = 0.0;
-    long k, a0[2], overruns = 0;
-    int w;
+    long k, a0[2], overruns = 0, samples = 0;
+    int w, late, over_err[2] = {0, 0}, over_cmd[2] = {0, 0};
+    const char *abort_why = NULL;
     FILE *f;
-    if (ev3_open_both(&m[0], &m[1]) != 0)
-        return 1;
-    for (w = 0; w < 2; w++) {
-        ev3_ctrl_init(&c[w]);
-        a0[w] = ev3_motor_position(&m[w]);
-    }
-    t0 = ev3_now();
-    for (k = 0; k <= EV3_N_STEPS; k++) {
-        double deadline = (double)k * EV3_TS, start, ref;
-        row_t *r = &rows[k];
-        if (ev3_now() - t0 < deadline)
-            ev3_sleep_until(t0, deadline);
-        start = ev3_now() - t0;
-        for (w = 0; w < 2; w++)
-            r->angle[w] = ev3_motor_position(&m[w]) - a0[w];
-        ref = ev3_reference(k);
-        for (w = 0; w < 2; w++) {
-            double cmd = ev3_ctrl_update(&c[w], ref, (double)r->angle[w], &r->u[w]);
-            if (EV3_DELAY) {
-                double next = cmd;
-                cmd = held[w];
-                held[w] = next;
-            }
-            r->cmd[w] = cmd;
-            ev3_motor_duty(&m[w], (int)cmd);
-        }
-        r->late = (ev3_now() - t0 > deadline + EV3_TS) ? 1 : 0;
-        overruns += r->late;
-        r->t = start;
-        r->period = k ? start - prev : 0.0;
-        r->ref = ref;
-        prev = start;
-    }
-    ev3_stop_both(&m[0], &m[1]);
+    ev3_catch_signals();
     f = fopen(path, "w");
     if (f == NULL) {
         perror(path);
         return 1;
     }
     fprintf(f, "$columns\\n");
-    for (k = 0; k <= EV3_N_STEPS; k++) {
-        row_t *r = &rows[k];
-        fprintf(f, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%ld,%ld,%d\\n", r->t, r->period,
-                r->ref, r->ref, r->u[0], r->u[1], (int)r->cmd[0], (int)r->cmd[1], r->angle[0],
-                r->angle[1], r->late);
+    fflush(f);
+    if (ev3_open_both(&m[0], &m[1]) != 0) {
+        fprintf(f, "# end: error: no motors\\n");
+        fclose(f);
+        return 1;
+    }
+    for (w = 0; w < 2; w++) {
+        ev3_ctrl_init(&c[w]);
+        a0[w] = ev3_motor_position(&m[w]);
+    }
+    t0 = ev3_now();
+    for (k = 0; k <= EV3_N_STEPS && !ev3_signal && abort_why == NULL; k++) {
+        double deadline = (double)k * EV3_TS, start, ref, u[2], cmds[2];
+        long angle[2];
+        if (ev3_now() - t0 < deadline)
+            ev3_sleep_until(t0, deadline);
+        if (ev3_signal)
+            break;
+        start = ev3_now() - t0;
+        for (w = 0; w < 2; w++)
+            angle[w] = ev3_motor_position(&m[w]) - a0[w];
+        ref = ev3_reference(k);
+        for (w = 0; w < 2; w++) {
+            double cmd = ev3_ctrl_update(&c[w], ref, (double)angle[w], &u[w]);
+            if (EV3_DELAY) {
+                double next = cmd;
+                cmd = held[w];
+                held[w] = next;
+            }
+            cmds[w] = cmd;
+            ev3_motor_duty(&m[w], (int)cmd);
+            /* the first bound to trip is the reason given */
+            if (EV3_INPUT_ERROR && ev3_abort_count(fabs(ref - (double)angle[w]),
+                                                   EV3_ABORT_ERROR, &over_err[w])
+                && abort_why == NULL)
+                abort_why = w ? "right |error| stayed above the bound" :
+                                "left |error| stayed above the bound";
+            if (ev3_abort_count(fabs(cmd), EV3_ABORT_COMMAND, &over_cmd[w])
+                && abort_why == NULL)
+                abort_why = w ? "right |command| stayed at the bound" :
+                                "left |command| stayed at the bound";
+        }
+        late = (ev3_now() - t0 > deadline + EV3_TS) ? 1 : 0;
+        overruns += late;
+        fprintf(f, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%ld,%ld,%d\\n", start,
+                k ? start - prev : 0.0, ref, ref, u[0], u[1], (int)cmds[0], (int)cmds[1],
+                angle[0], angle[1], late);
+        fflush(f); /* an interrupted run keeps its log */
+        prev = start;
+        samples++;
+    }
+    ev3_stop_both(&m[0], &m[1]);
+    if (ev3_signal) {
+        fprintf(f, "# end: interrupted (signal %d) after %ld samples\\n", (int)ev3_signal,
+                samples);
+    } else if (abort_why != NULL) {
+        fprintf(f, "# end: aborted: %s after %ld samples\\n", abort_why, samples);
+    } else {
+        fprintf(f, "# end: completed %ld samples, %ld overruns\\n", samples, overruns);
     }
     fclose(f);
-    printf("control: %ld samples, %ld overruns, written to %s\\n", (long)EV3_N_STEPS + 1,
-           overruns, path);
+    if (ev3_signal) {
+        fprintf(stderr, "control: interrupted (signal %d); motors stopped, log in %s\\n",
+                (int)ev3_signal, path);
+        return 128 + (int)ev3_signal;
+    }
+    if (abort_why != NULL) {
+        fprintf(stderr, "control: aborted: %s; motors stopped, log in %s\\n", abort_why, path);
+        return 1;
+    }
+    printf("control: %ld samples, %ld overruns, written to %s\\n", samples, overruns, path);
     return 0;
 }
 ''')
@@ -427,16 +488,20 @@ int main(int argc, char **argv)
     long k, a0[2];
     int w;
     FILE *f;
+    long n;
+    ev3_catch_signals();
     if (ev3_open_both(&m[0], &m[1]) != 0)
         return 1;
     for (w = 0; w < 2; w++)
         a0[w] = ev3_motor_position(&m[w]);
     t0 = ev3_now();
-    for (k = 0; k <= EV3_IDENT_N_STEPS; k++) {
+    for (k = 0; k <= EV3_IDENT_N_STEPS && !ev3_signal; k++) {
         double deadline = (double)k * EV3_TS;
         row_t *r = &rows[k];
         if (ev3_now() - t0 < deadline)
             ev3_sleep_until(t0, deadline);
+        if (ev3_signal)
+            break;
         r->t = ev3_now() - t0;
         for (w = 0; w < 2; w++)
             r->angle[w] = ev3_motor_position(&m[w]) - a0[w];
@@ -450,12 +515,18 @@ int main(int argc, char **argv)
         perror(path);
         return 1;
     }
+    n = k; /* the samples run (fewer when a signal stopped the test) */
     fprintf(f, "$columns\\n");
-    for (k = 0; k <= EV3_IDENT_N_STEPS; k++)
+    for (k = 0; k < n; k++)
         fprintf(f, "%.17g,%d,%d,%ld,%ld\\n", rows[k].t, rows[k].cmd, rows[k].cmd,
                 rows[k].angle[0], rows[k].angle[1]);
     fclose(f);
-    printf("ident: %ld samples written to %s\\n", (long)EV3_IDENT_N_STEPS + 1, path);
+    if (ev3_signal) {
+        fprintf(stderr, "ident: interrupted (signal %d); motors stopped, %ld samples in %s\\n",
+                (int)ev3_signal, n, path);
+        return 128 + (int)ev3_signal;
+    }
+    printf("ident: %ld samples written to %s\\n", n, path);
     return 0;
 }
 ''')
@@ -507,6 +578,10 @@ def c_programs(spec: ExportSpec) -> dict[str, str]:
         input_error=1 if c.input == "error" else 0, delay=spec.delay_samples,
         n_steps=spec.n_steps, ident_n_steps=spec.ident_n_steps,
         left=spec.left_port, right=spec.right_port,
+        abort_error=c_float(spec.abort_error_deg),
+        abort_command=c_float(spec.command_limit_pct if spec.abort_command_pct is None
+                              else spec.abort_command_pct),
+        abort_steps=max(1, math.ceil(spec.abort_after_s / spec.lab.ts_s - 1e-9)),
     )
     core = dict(
         ts=c_float(spec.lab.ts_s), ts_dec=repr(spec.lab.ts_s),
