@@ -451,6 +451,7 @@ def _fake_sysfs(root: Path) -> None:
         (d / "position").write_text("0\n")
         (d / "command").write_text("")
         (d / "duty_cycle_sp").write_text("0")
+        (d / "polarity").write_text("normal")
 
 
 @needs_cc
@@ -461,7 +462,8 @@ def test_c_programs_run_against_a_fake_sysfs(tmp_path: Path) -> None:
     write_programs(build_spec(), "c", d)
     root = tmp_path / "sys"
     _fake_sysfs(root)
-    flags = [*CFLAGS, f'-DEV3_SYSFS_ROOT="{root}"', "-DEV3_N_STEPS=20", "-DEV3_IDENT_N_STEPS=20"]
+    flags = [*CFLAGS, f'-DEV3_SYSFS_ROOT="{root}"', "-DEV3_N_STEPS=20", "-DEV3_IDENT_N_STEPS=20",
+             "-DEV3_START_DELAY_S=0.0"]
     for prog in ("control_loop", "ident_test"):
         r = subprocess.run([CC, *flags, "-o", str(d / prog), str(d / f"{prog}.c"),
                             str(d / "controller.c"), "-lm"], capture_output=True, text=True)
@@ -482,12 +484,13 @@ def test_c_programs_run_against_a_fake_sysfs(tmp_path: Path) -> None:
     assert head == "time_s,command_left_pct,command_right_pct,angle_left_deg,angle_right_deg"
 
 
-def _compile_c(tmp_path: Path, spec, n_steps: int) -> tuple[Path, Path]:
+def _compile_c(tmp_path: Path, spec, n_steps: int, *extra: str) -> tuple[Path, Path]:
     d = tmp_path / "c"
     write_programs(spec, "c", d)
     root = tmp_path / "sys"
     _fake_sysfs(root)
-    flags = [*CFLAGS, f'-DEV3_SYSFS_ROOT="{root}"', f"-DEV3_N_STEPS={n_steps}"]
+    flags = [*CFLAGS, f'-DEV3_SYSFS_ROOT="{root}"', f"-DEV3_N_STEPS={n_steps}",
+             "-DEV3_START_DELAY_S=0.0", *extra]
     r = subprocess.run([CC, *flags, "-o", str(d / "control_loop"), str(d / "control_loop.c"),
                         str(d / "controller.c"), "-lm"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
@@ -541,3 +544,35 @@ def test_the_c_loop_aborts_a_stalled_motor(tmp_path: Path) -> None:
     assert len(rows) == first + 100
     assert lines[-1] == (f"# end: aborted: left |command| stayed at the bound after "
                          f"{len(rows)} samples")
+
+
+@needs_cc
+def test_the_c_loop_sets_each_motors_polarity(tmp_path: Path) -> None:
+    prog, root = _compile_c(tmp_path, build_spec(left_polarity="inversed"), n_steps=5)
+    run = subprocess.run([str(prog), str(tmp_path / "c.csv")], capture_output=True, text=True,
+                         timeout=60)
+    assert run.returncode == 0, run.stderr
+    assert (root / "motor0" / "polarity").read_text() == "inversed"
+    assert (root / "motor1" / "polarity").read_text() == "normal"
+
+
+@needs_cc
+def test_the_c_loop_refuses_a_low_battery_before_anything_moves(tmp_path: Path) -> None:
+    battery = tmp_path / "voltage_now"
+    battery.write_text("6000000\n")  # ev3dev's microvolts: 6.0 V, below the 6.5 V default
+    prog, root = _compile_c(tmp_path, build_spec(), 5, f'-DEV3_BATTERY_FILE="{battery}"')
+    log = tmp_path / "c.csv"
+    run = subprocess.run([str(prog), str(log)], capture_output=True, text=True, timeout=60)
+    assert run.returncode == 1
+    assert run.stderr == ("control: the battery reads 6.00 V, below 6.50 V: charge it (not "
+                          "starting)\n")
+    assert (root / "motor0" / "command").read_text() == ""  # never opened: never moved
+    assert log.read_text().splitlines()[-1] == "# end: refused before the start"
+
+
+def test_the_c_target_refuses_the_button_start_by_name() -> None:
+    from ev3drive.errors import ParameterError
+
+    with pytest.raises(ParameterError, match=r"^--start-button = True: the c target reads no "
+                                             r"brick button yet"):
+        programs(build_spec(start_button=True), "c")

@@ -54,6 +54,12 @@ $comment
 #define EV3_ABORT_ERROR $abort_error
 #define EV3_ABORT_COMMAND $abort_command
 #define EV3_ABORT_STEPS $abort_steps
+#define EV3_LEFT_INVERSED $left_inversed /* 1: the motor is mounted mirrored */
+#define EV3_RIGHT_INVERSED $right_inversed
+#ifndef EV3_START_DELAY_S
+#define EV3_START_DELAY_S $start_delay /* countdown before the motors move, s */
+#endif
+#define EV3_MIN_BATTERY_V $min_battery /* refuse to start below this, V (0: no check) */
 
 extern const double EV3_TS; /* s */
 extern const double EV3_NUM[EV3_NB];
@@ -206,6 +212,10 @@ _SYSFS = Template('''\
 #define EV3_SYSFS_ROOT "/sys/class/tacho-motor"
 #endif
 
+#ifndef EV3_BATTERY_FILE
+#define EV3_BATTERY_FILE "/sys/class/power_supply/lego-ev3-battery/voltage_now"
+#endif
+
 /* The signal that asked the program to stop (SIGINT: Ctrl-C, SIGTERM: a kill, SIGHUP: the SSH
  * session dropped), 0 while none did: the loop ends at the next sample and stops the motors. */
 static volatile sig_atomic_t ev3_signal = 0;
@@ -324,6 +334,38 @@ static void ev3_sleep_until(double t0, double offset_s)
     }
 }
 
+/* The battery's voltage, V (ev3dev reports microvolts), or -1 when it cannot be read. */
+static double ev3_battery_v(void)
+{
+    FILE *f = fopen(EV3_BATTERY_FILE, "r");
+    long uv = 0;
+    int ok;
+    if (f == NULL)
+        return -1.0;
+    ok = fscanf(f, "%ld", &uv) == 1;
+    fclose(f);
+    return ok ? (double)uv * 1e-6 : -1.0;
+}
+
+/* Before the motors move: the battery check, then the countdown (a signal ends it). */
+static int ev3_start(const char *what)
+{
+    double v = ev3_battery_v();
+    if (v < 0.0) {
+        fprintf(stderr, "%s: note: the battery voltage cannot be read (%s)\\n", what,
+                EV3_BATTERY_FILE);
+    } else if (EV3_MIN_BATTERY_V > 0.0 && v < EV3_MIN_BATTERY_V) {
+        fprintf(stderr, "%s: the battery reads %.2f V, below %.2f V: charge it (not "
+                "starting)\\n", what, v, EV3_MIN_BATTERY_V);
+        return -1;
+    }
+    if (EV3_START_DELAY_S > 0.0) {
+        fprintf(stderr, "%s: starting in %g s (Ctrl-C to cancel)\\n", what, EV3_START_DELAY_S);
+        ev3_sleep_until(ev3_now(), EV3_START_DELAY_S);
+    }
+    return ev3_signal ? -1 : 0;
+}
+
 static int ev3_open_both(ev3_motor *left, ev3_motor *right)
 {
     if (ev3_motor_open(left, EV3_LEFT_PORT) != 0 || ev3_motor_open(right, EV3_RIGHT_PORT) != 0) {
@@ -333,6 +375,8 @@ static int ev3_open_both(ev3_motor *left, ev3_motor *right)
     }
     ev3_motor_duty(left, 0);
     ev3_motor_duty(right, 0);
+    ev3_write_attr(left->dir, "polarity", EV3_LEFT_INVERSED ? "inversed" : "normal");
+    ev3_write_attr(right->dir, "polarity", EV3_RIGHT_INVERSED ? "inversed" : "normal");
     ev3_write_attr(left->dir, "command", "run-direct");
     ev3_write_attr(right->dir, "command", "run-direct");
     return 0;
@@ -389,6 +433,11 @@ int main(int argc, char **argv)
     }
     fprintf(f, "$columns\\n");
     fflush(f);
+    if (ev3_start("control") != 0) {
+        fprintf(f, "# end: %s before the start\\n", ev3_signal ? "interrupted" : "refused");
+        fclose(f);
+        return ev3_signal ? 128 + (int)ev3_signal : 1;
+    }
     if (ev3_open_both(&m[0], &m[1]) != 0) {
         fprintf(f, "# end: error: no motors\\n");
         fclose(f);
@@ -490,6 +539,8 @@ int main(int argc, char **argv)
     FILE *f;
     long n;
     ev3_catch_signals();
+    if (ev3_start("ident") != 0)
+        return ev3_signal ? 128 + (int)ev3_signal : 1;
     if (ev3_open_both(&m[0], &m[1]) != 0)
         return 1;
     for (w = 0; w < 2; w++)
@@ -567,6 +618,9 @@ def c_programs(spec: ExportSpec) -> dict[str, str]:
     if spec.sync_kp or spec.sync_ki:
         raise ParameterError("--sync", spec.sync_kp, "the c target has no synchronisation "
                              "layer yet: export it for pybricks or ev3dev")
+    if spec.start_button:
+        raise ParameterError("--start-button", True, "the c target reads no brick button yet: "
+                             "use --start-delay, or export for pybricks or ev3dev")
     if ref.kind not in ("triangle", "ramp") or math.isfinite(ref.hold_s):
         raise ParameterError("signals.reference_left", ref.kind, "the c target runs a "
                              "triangle or a ramp without a hold: export this reference for "
@@ -582,6 +636,9 @@ def c_programs(spec: ExportSpec) -> dict[str, str]:
         abort_command=c_float(spec.command_limit_pct if spec.abort_command_pct is None
                               else spec.abort_command_pct),
         abort_steps=max(1, math.ceil(spec.abort_after_s / spec.lab.ts_s - 1e-9)),
+        left_inversed=int(spec.left_polarity == "inversed"),
+        right_inversed=int(spec.right_polarity == "inversed"),
+        start_delay=c_float(spec.start_delay_s), min_battery=c_float(spec.min_battery_v),
     )
     core = dict(
         ts=c_float(spec.lab.ts_s), ts_dec=repr(spec.lab.ts_s),
