@@ -938,9 +938,16 @@ def test_layout_fits_at_1440_1024_and_800_px(studio, tmp_path):
     assert errors == []
 
 
+def _frames(page: Any) -> None:
+    """Let the page finish a layout it started (a scroll or resize redraws the plots)."""
+    page.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+
+
 def _drag(page: Any, plot_id: str, start: tuple[float, float], dx: float, dy: float) -> float:
     """Drag from the plot point ``start`` by ``(dx, dy)`` pixels; return the Kc the page ends
     on once every answer of the drag is applied."""
+    wait(page, "!window.studio.busy && !window.studio.poleDragBusy")
+    _frames(page)
     x0, y0 = _page_xy(page, plot_id, *start)
     n = page.evaluate("window.studio.updates")
     drags = page.evaluate("window.studio.poleDrags || 0")
@@ -954,30 +961,38 @@ def _drag(page: Any, plot_id: str, start: tuple[float, float], dx: float, dy: fl
     return float(page.input_value("#num-kc"))
 
 
+def _reset_kc(page: Any) -> None:
+    if page.input_value("#num-kc") != "4":
+        n = page.evaluate("window.studio.updates")
+        _type(page, "#num-kc", "4")
+        settle(page, n)
+
+
 def test_a_small_drag_of_a_pole_is_a_small_change_of_kc(studio):
     page, _, errors = studio
     assert page.input_value("#num-kc") == "4"
-    page.locator("#plot-locus").scroll_into_view_if_needed()
-    top = max(page.evaluate("window.studio.plots['plot-locus'].poles.points().slice(0, 2)"),
-              key=lambda p: p[1])
-    kc = _drag(page, "plot-locus", top, 0, -8)  # 8 px up the branch
-    assert 4.0 < kc < 6.0, kc
-    n = page.evaluate("window.studio.updates")
-    _type(page, "#num-kc", "4")
-    settle(page, n)
-    # 28 px on the z-plane, down across the real axis: along the grabbed branch (the pointer
-    # mirrored), not to the conjugate branch or the 0.01 floor
-    page.locator("#plot-zplane").scroll_into_view_if_needed()
-    ztop = max(page.evaluate("window.studio.plots['plot-zplane'].poles.points()"),
-               key=lambda p: p[1])
-    kc = _drag(page, "plot-zplane", ztop, 0, 28)
-    assert kc > 0.3, kc  # was the 0.01 floor (the nearest pole over the whole range)
-    # the pointer's mirror image is where the grabbed (upper) pole went
-    zz = max(page.evaluate("window.studio.data.root_locus.poles_sampled_z"), key=lambda p: p[1])
-    assert zz[1] > 0
-    n = page.evaluate("window.studio.updates")
-    _type(page, "#num-kc", "4")
-    settle(page, n)
+    try:
+        page.locator("#plot-locus").scroll_into_view_if_needed()
+        _frames(page)
+        top = max(page.evaluate("window.studio.plots['plot-locus'].poles.points().slice(0, 2)"),
+                  key=lambda p: p[1])
+        kc = _drag(page, "plot-locus", top, 0, -8)  # 8 px up the branch
+        assert 4.0 < kc < 6.0, kc
+        _reset_kc(page)
+        # 28 px on the z-plane, down across the real axis: along the grabbed branch (the
+        # pointer mirrored), not to the conjugate branch or the 0.01 floor
+        page.locator("#plot-zplane").scroll_into_view_if_needed()
+        _frames(page)
+        ztop = max(page.evaluate("window.studio.plots['plot-zplane'].poles.points()"),
+                   key=lambda p: p[1])
+        kc = _drag(page, "plot-zplane", ztop, 0, 28)
+        assert kc > 0.3, kc  # was the 0.01 floor (the nearest pole over the whole range)
+        # the pointer's mirror image is where the grabbed (upper) pole went
+        zz = max(page.evaluate("window.studio.data.root_locus.poles_sampled_z"),
+                 key=lambda p: p[1])
+        assert zz[1] > 0
+    finally:  # the next test starts from Kc = 4 whatever happened here
+        _reset_kc(page)
     assert errors == []
 
 
