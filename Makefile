@@ -38,12 +38,20 @@ $(DOCS_STAMP): pyproject.toml | $(VENV_STAMP)
 
 venv: $(TEST_STAMP)
 
+# Python compiles every module it imports; where the environment says not to keep the result
+# (PYTHONDONTWRITEBYTECODE, as on this project's machines) each command compiles the package's
+# modules again: the "compiling" row of benchmarks/bench_cli.py measures what that costs a
+# start. compileall writes the missing or stale ones (pip does not for an editable install).
+BYTECODE = $(BIN)/python -m compileall -q src
+
 demo: $(DEMO_STAMP)
+	$(BYTECODE)
 	$(BIN)/ev3drive workshop --out $(OUT)
 
 # The suite on every core (pytest-xdist); --dist loadfile keeps a file's tests on one worker,
 # so a module's fixture (the workshop's two runs) is computed once.
 test: $(TEST_STAMP)
+	$(BYTECODE)
 	$(BIN)/ruff check src tests benchmarks notebooks tools docs
 	$(BIN)/python -m pytest -n auto --dist loadfile
 

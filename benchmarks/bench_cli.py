@@ -213,10 +213,11 @@ def mechanisms() -> list[dict[str, Any]]:
     """What each start-up and speed mechanism of the command line saves, measured on and off.
 
     A mechanism stays only while its row shows a saving (``PASS``: at least
-    :data:`MIN_SAVING` of the command's time without it): the lazy command table, the figure
-    processes of ``simulate`` and ``identify`` (:mod:`ev3drive.apps.figure_worker`) and the
-    paused collector (:mod:`ev3drive.apps.startup`). The workshop's figure pool is measured
-    in ``bench_workshop.py``.
+    :data:`MIN_SAVING` of the command's time without it): the lazy command table and the figure
+    processes of ``simulate`` and ``identify`` (:mod:`ev3drive.apps.figure_worker`). The
+    workshop's figure pool is measured in ``bench_workshop.py``; what the Makefile's
+    byte-compilation saves is the "compiling" row of :func:`collector`. (A paused collector
+    measured here saved nothing and was removed.)
     """
     cases = []
     with tempfile.TemporaryDirectory() as tmp_s:
@@ -233,10 +234,6 @@ def mechanisms() -> list[dict[str, Any]]:
               str(tmp / "i1")],
              [*EV, "identify", "--log", str(REAL_LOG), "--command", "40", "--out",
               str(tmp / "i0")], {}, {"EV3DRIVE_FIGURE_WORKER": "0"}),
-            ("paused collector: design --no-figures --json",
-             [*EV, "design", "--no-figures", "--json", "--out", str(tmp / "d1")],
-             [*EV, "design", "--no-figures", "--json", "--out", str(tmp / "d0")],
-             {}, {"EV3DRIVE_PAUSE_GC": "0"}),
         ]
         for name, on_cmd, off_cmd, env_on, env_off in rows:
             with_s, without_s = _paired(on_cmd, off_cmd, env_on, env_off)

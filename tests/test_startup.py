@@ -1,20 +1,15 @@
-"""The console entry's preparation of the process (``ev3drive.apps.startup``).
-
-The cyclic garbage collector is paused, from the console only, for the short commands of
-``COLLECTOR_OFF``; the command is read from the words before any parsing. Its effect on time
-is measured by an interleaved A/B (the module's docstring), not here.
-"""
+"""The console entry's preparation of the process (``ev3drive.apps.startup``): the command
+is read from the words before any parsing, and the collector is left as it is."""
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from ev3drive.apps.startup import COLLECTOR_OFF, PAUSE_GC_ENV, command_word, prepare
+from ev3drive.apps.startup import command_word, prepare
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -55,28 +50,16 @@ def test_the_figure_processes_start_for_a_command_that_draws(
     assert started == [("sim",), ("ident",)]
 
 
-def test_the_short_commands_and_only_they_run_without_the_collector() -> None:
-    from ev3drive.apps.cli.app import COMMANDS
-
-    assert COLLECTOR_OFF == {"simulate", "identify", "design", "workshop"}
-    assert COLLECTOR_OFF <= set(COMMANDS)  # a misspelt name would pause nothing
-    assert "studio" not in COLLECTOR_OFF  # the server runs for hours
-
-
-@pytest.mark.parametrize(("entry", "args", "env", "enabled"), [
-    ("ev3drive.__main__", ["design", "--help"], "", False),
-    ("ev3drive.apps.cli", ["--debug", "identify", "--help"], "", False),
-    ("ev3drive.__main__", ["design", "--help"], "0", True),
-    ("ev3drive.__main__", ["studio", "--help"], "", True),
-    ("ev3drive.__main__", ["--version"], "", True),
+@pytest.mark.parametrize(("entry", "args"), [
+    ("ev3drive.__main__", ["design", "--help"]),
+    ("ev3drive.apps.cli", ["--debug", "identify", "--help"]),
+    ("ev3drive.__main__", ["--version"]),
 ])
-def test_the_console_entries_pause_the_collector_for_those_commands(
-        entry: str, args: list[str], env: str, enabled: bool) -> None:
+def test_the_console_entries_leave_the_collector_on(entry: str, args: list[str]) -> None:
     res = subprocess.run([sys.executable, "-c", _DRIVER.format(args=args, entry=entry)],
-                         capture_output=True, text=True, timeout=120, cwd=ROOT,
-                         env={**os.environ, PAUSE_GC_ENV: env})
+                         capture_output=True, text=True, timeout=120, cwd=ROOT)
     assert res.returncode == 0, res.stderr
-    assert res.stderr.splitlines()[-1] == f"GC {enabled}"
+    assert res.stderr.splitlines()[-1] == "GC True"
 
 
 def test_in_process_calls_leave_the_collector_as_it_was() -> None:
