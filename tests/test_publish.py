@@ -142,7 +142,7 @@ def mount_point(tmp_path: Path):
     point.mkdir()
     res = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64m", "tmpfs", str(point)],
                          capture_output=True, text=True)
-    if res.returncode != 0:
+    if res.returncode:  # mount refused: no tmpfs in this sandbox
         pytest.skip(f"cannot mount a tmpfs here: {res.stderr.strip()}")
     try:
         yield point
