@@ -1,0 +1,40 @@
+"""The one rename mechanism: an old name warns, names its replacement and returns the new object."""
+
+from __future__ import annotations
+
+import sys
+import types
+
+import pytest
+
+from ev3drive import _deprecated
+
+
+def test_an_old_attribute_warns_and_returns_the_new_object() -> None:
+    getattr_ = _deprecated.aliases("ev3drive.old_place", {"old_name": "errors:check_positive"})
+    with pytest.warns(DeprecationWarning, match=r"ev3drive\.old_place\.old_name is deprecated "
+                      r"and will be removed in ev3drive 0\.3\.0; use "
+                      r"ev3drive\.errors\.check_positive"):
+        obj = getattr_("old_name")
+    from ev3drive.errors import check_positive
+    assert obj is check_positive
+
+
+def test_an_unknown_attribute_is_an_attribute_error() -> None:
+    getattr_ = _deprecated.aliases("ev3drive.old_place", {"old_name": "errors:check_positive"})
+    with pytest.raises(AttributeError, match="has no attribute 'other'"):
+        getattr_("other")
+
+
+def test_a_moved_module_is_the_new_module() -> None:
+    name = "ev3drive._test_moved_module"
+    stub = types.ModuleType(name)
+    sys.modules[name] = stub
+    try:
+        with pytest.warns(DeprecationWarning, match=r"module ev3drive\._test_moved_module is "
+                          r"deprecated .* use module ev3drive\.errors"):
+            _deprecated.moved_module(name, "ev3drive.errors")
+        import ev3drive.errors
+        assert sys.modules[name] is ev3drive.errors
+    finally:
+        sys.modules.pop(name, None)
