@@ -18,7 +18,8 @@ from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app
 from ev3drive.ident.calibrate import calibrate_log, simulate_log
-from ev3drive.ident.logs import IdentData, read_log
+from ev3drive.ident.data import IdentData
+from ev3drive.ident.logs import read_log
 from ev3drive.model.presets import preset
 from ev3drive.sim.config import SimConfig
 

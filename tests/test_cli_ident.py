@@ -10,8 +10,9 @@ import pytest
 from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app
+from ev3drive.ident.data import IdentData
 from ev3drive.ident.fit import compare_by_hand
-from ev3drive.ident.logs import IdentData, write_log
+from ev3drive.ident.logs import write_log
 from ev3drive.ident.response import simulate_model
 from ev3drive.model.params import LabParams, ModelRanges
 from ev3drive.sim.config import SimConfig

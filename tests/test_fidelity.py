@@ -19,8 +19,9 @@ from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app
 from ev3drive.ident.calibrate import simulate_log
+from ev3drive.ident.data import IdentData
 from ev3drive.ident.fidelity import fidelity
-from ev3drive.ident.logs import IdentData, read_log
+from ev3drive.ident.logs import read_log
 from ev3drive.model.presets import preset
 
 LOGS = Path(__file__).parent / "data" / "real_logs"

@@ -19,6 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ev3drive.errors import ParameterError
+from ev3drive.ident.data import IdentData
 from ev3drive.ident.fit import (
     SHARED_CRITERION,
     compare_by_hand,
@@ -27,7 +28,6 @@ from ev3drive.ident.fit import (
     identify,
     minimax_km,
 )
-from ev3drive.ident.logs import IdentData
 from ev3drive.ident.response import fit_percent, simulate_model
 from ev3drive.model.motor import zoh_coefficients
 

@@ -13,8 +13,9 @@ import numpy as np
 import pytest
 
 from ev3drive.errors import ParameterError
+from ev3drive.ident.data import IdentData
 from ev3drive.ident.fit import identify
-from ev3drive.ident.logs import IdentData, read_log, write_log
+from ev3drive.ident.logs import read_log, write_log
 from ev3drive.ident.response import simulate_model
 
 

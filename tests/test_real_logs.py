@@ -18,8 +18,9 @@ from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app
 from ev3drive.errors import ParameterError
+from ev3drive.ident.data import IdentData
 from ev3drive.ident.fit import identify
-from ev3drive.ident.logs import IdentData, read_log
+from ev3drive.ident.logs import read_log
 from ev3drive.ident.mismatch import explain_mismatch
 from ev3drive.ident.real import TM_BOUNDS_S, analyse_log
 from ev3drive.ident.response import simulate_model

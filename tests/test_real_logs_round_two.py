@@ -14,8 +14,9 @@ import pytest
 from scipy import optimize
 
 from ev3drive.errors import ParameterError
+from ev3drive.ident.data import IdentData
 from ev3drive.ident.fit import identify
-from ev3drive.ident.logs import IdentData, read_log
+from ev3drive.ident.logs import read_log
 from ev3drive.ident.real import analyse_log
 
 DATA = Path(__file__).parent / "data" / "real_logs"

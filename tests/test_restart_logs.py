@@ -17,8 +17,9 @@ from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app
 from ev3drive.errors import ParameterError
+from ev3drive.ident.data import IdentData
 from ev3drive.ident.fit import identify
-from ev3drive.ident.logs import RESTART_GAP_S, IdentData, read_log
+from ev3drive.ident.logs import RESTART_GAP_S, read_log
 from ev3drive.ident.real import analyse_log
 
 DATA = Path(__file__).parent / "data" / "real_logs"

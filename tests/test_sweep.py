@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from ev3drive.errors import ParameterError
+from ev3drive.ident.data import IdentData
 from ev3drive.ident.fit import identify
-from ev3drive.ident.logs import IdentData
 from ev3drive.ident.mismatch import dead_zone_fit, explain_mismatch, steady_speeds
 from ev3drive.ident.sweep import DEFAULT_FREQ_HZ, DEFAULT_VM_PCT, run_sweep
 from ev3drive.model.params import LabParams, ModelRanges

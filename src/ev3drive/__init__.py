@@ -53,7 +53,7 @@ _EXPORTS: dict[str, str] = {
     "mode_from_switches": "sim.config",
     "SimResult": "sim.results",
     "BatchResult": "sim.results",
-    "IdentData": "ident.logs",
+    "IdentData": "ident.data",
     "read_log": "ident.logs",
     "write_log": "ident.logs",
     "identify": "ident.fit",

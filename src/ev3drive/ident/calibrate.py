@@ -48,8 +48,8 @@ from scipy import optimize
 from ev3drive.display import Item, Summary, num
 from ev3drive.errors import ParameterError
 from ev3drive.ident.bench import free_motor_robot
+from ev3drive.ident.data import IdentData
 from ev3drive.ident.fit import _newey_west_cov, t_quantile_975
-from ev3drive.ident.logs import IdentData
 from ev3drive.ident.response import fit_percent
 from ev3drive.model.params import RobotParams
 from ev3drive.sim.config import SimConfig, pack_params

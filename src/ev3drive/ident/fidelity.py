@@ -19,9 +19,9 @@ The residual's structure says what the model misses where:
 * **drift**: the angle error accumulated over the log (a speed error integrates).
 
 A log of several parts (its time restarts, or the motor rests between tests:
-:attr:`~ev3drive.ident.logs.IdentData.parts`) is compared part by part, each replayed from rest
+:attr:`~ev3drive.ident.data.IdentData.parts`) is compared part by part, each replayed from rest
 and measured from its own first sample, as :func:`ev3drive.ident.calibrate.calibrate_log` fits
-it; a stretch :attr:`~ev3drive.ident.logs.IdentData.left_out` is left out of every figure.
+it; a stretch :attr:`~ev3drive.ident.data.IdentData.left_out` is left out of every figure.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ import numpy as np
 from ev3drive.display import Item, PlotMixin, Summary, num
 from ev3drive.errors import Ev3DriveError, ParameterError
 from ev3drive.ident.calibrate import replay_residual, simulate_log
-from ev3drive.ident.logs import IdentData
+from ev3drive.ident.data import IdentData
 from ev3drive.ident.response import fit_percent
 from ev3drive.model.params import RobotParams
 

@@ -28,7 +28,7 @@ import numpy as np
 from ev3drive.display import Item, PlotMixin, Summary, ms, num
 from ev3drive.encoding import finite_or_none
 from ev3drive.errors import ParameterError, check_positive
-from ev3drive.ident.logs import IdentData, rough_gain
+from ev3drive.ident.data import IdentData, rough_gain
 from ev3drive.ident.response import _frozen, _unit_response, fit_percent, simulate_model
 from ev3drive.model.motor import zoh_coefficients
 

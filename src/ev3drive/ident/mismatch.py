@@ -35,8 +35,8 @@ import numpy as np
 
 from ev3drive.display import Item, PlotMixin, Summary, num
 from ev3drive.encoding import jsonable
+from ev3drive.ident.data import IdentData
 from ev3drive.ident.fit import IdentResult, identify, t_quantile_975
-from ev3drive.ident.logs import IdentData
 from ev3drive.ident.response import simulate_model
 
 __all__ = ["MismatchItem", "Ablation", "MismatchReport", "explain_mismatch", "ABLATIONS",
@@ -167,7 +167,7 @@ def steady_speeds(data: IdentData, wheel: int, tm_s: float) -> tuple[np.ndarray,
 
     The speed is the angle's slope over the second half of a segment, or from ``3 Tm`` after
     its start if that is later (so the transient has died out to 5 %); segments shorter than
-    ``5 Tm``, and those with samples :attr:`~ev3drive.ident.logs.IdentData.left_out`, are
+    ``5 Tm``, and those with samples :attr:`~ev3drive.ident.data.IdentData.left_out`, are
     skipped. (The 1 s steps of ``tests/test_real_logs.py`` give a linear fit whose Tm,
     inflated by the dead zone, is 0.13 s: 8 Tm, the earlier rule, skipped every one of them.)
     """

@@ -53,6 +53,7 @@ from scipy import optimize
 
 from ev3drive.display import Item, Summary, num
 from ev3drive.encoding import finite_or_none
+from ev3drive.ident.data import MIN_SEGMENT_S, STUCK_SPEED_DEG_S, IdentData, command_segments
 from ev3drive.ident.fit import (
     IdentResult,
     _newey_west_cov,
@@ -61,7 +62,6 @@ from ev3drive.ident.fit import (
     part_response,
     t_quantile_975,
 )
-from ev3drive.ident.logs import MIN_SEGMENT_S, STUCK_SPEED_DEG_S, IdentData, command_segments
 from ev3drive.ident.response import _frozen, fit_percent
 
 __all__ = ["Flag", "SegmentFit", "DirectionFit", "WheelAnalysis", "LogAnalysis", "analyse_log",

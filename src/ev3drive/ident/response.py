@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ev3drive.errors import Ev3DriveError
-from ev3drive.ident.logs import _UNIFORM_RTOL  # the same test of uniform sampling as the logs'
+from ev3drive.ident.data import _UNIFORM_RTOL  # the same test of uniform sampling as the logs'
 from ev3drive.model._filter import lfilter
 from ev3drive.model.motor import zoh_coefficients
 

@@ -30,8 +30,8 @@ import numpy as np
 from ev3drive.display import Item, PlotMixin, Summary, freq, num, span
 from ev3drive.encoding import finite_or_none
 from ev3drive.errors import ParameterError, check_positive, check_range
+from ev3drive.ident.data import IdentData
 from ev3drive.ident.fit import IdentResult, identify
-from ev3drive.ident.logs import IdentData
 from ev3drive.io.output import versions, write_json
 from ev3drive.model.params import LabParams, ModelRanges, RobotParams, default_robot, to_dict
 
