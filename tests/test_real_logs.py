@@ -214,7 +214,8 @@ def test_cli_bad_log_options_exit_2_and_write_nothing(tmp_path: Path, args: list
 
 
 def test_a_dead_zone_through_zero_stays_a_flag_when_its_km_is_not_supported() -> None:
-    from ev3drive.ident.real import Flag, _dead_zone_notes
+    from ev3drive.ident.real import Flag
+    from ev3drive.ident.real.flags import _dead_zone_notes
 
     f = Flag("motor", "u0-", "interval_changes_sign", "u0- = +0.50 % ...")
     assert _dead_zone_notes([f], (7.9, 8.1), False) == ([], [f])
