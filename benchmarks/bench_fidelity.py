@@ -3,7 +3,7 @@
     PYTHONPATH=src python benchmarks/bench_fidelity.py
 
 Prints, per log and preset, MATLAB ``compare``'s fit figure of the simulated angle and speed
-(:func:`ev3drive.ident.fidelity.fidelity`: the log's commands replayed between its own time
+(:func:`ev3drive.ident.fidelity.replay_fidelity`: the log's commands replayed between its own time
 stamps), the steady (or peak) speed ratio range over the segments, and the replay's time. The
 targets: ``bench`` at least 85 % on every log (the calibrated robot's 95 % is in
 ``bench_calibrate.py``). Returns the table for ``run.py``.
@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ev3drive.ident.fidelity import fidelity
+from ev3drive.ident.fidelity import replay_fidelity
 from ev3drive.ident.logs import read_log
 from ev3drive.model.presets import PRESETS, preset
 
@@ -35,7 +35,7 @@ def main() -> dict[str, Any]:
         data = read_log(LOGS / name, command=command)
         for pre in PRESETS:
             t0 = time.perf_counter()
-            fid = fidelity(data, preset(pre))
+            fid = replay_fidelity(data, preset(pre))
             dt = time.perf_counter() - t0
             ratios = [s.speed_ratio for s in fid.segments if math.isfinite(s.speed_ratio)]
             rng = f"{min(ratios):.3f}-{max(ratios):.3f}" if ratios else "-"

@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 from ev3drive.apps.cli.app import app
 from ev3drive.ident.calibrate import simulate_log
 from ev3drive.ident.data import IdentData
-from ev3drive.ident.fidelity import fidelity
+from ev3drive.ident.fidelity import replay_fidelity
 from ev3drive.ident.logs import read_log
 from ev3drive.model.presets import preset
 
@@ -41,7 +41,7 @@ def test_a_log_the_robot_made_is_reproduced_and_a_gain_error_is_named():
     shape = _staircase()
     made = IdentData(shape.time_s, shape.command_pct, simulate_log(bench, shape),
                      source="made by bench")
-    same = fidelity(made, bench)
+    same = replay_fidelity(made, bench)
     assert same.angle_fit_pct == pytest.approx(100.0, abs=1e-9)
     assert [s.kind for s in same.segments] == ["level"] * 4
     assert [s.command_pct for s in same.segments] == [30.0, 60.0, -40.0, 80.0]
@@ -50,7 +50,7 @@ def test_a_log_the_robot_made_is_reproduced_and_a_gain_error_is_named():
     # a motor with 10 % more back-EMF runs slower at every level in the steady state: about
     # 1/1.1 (0.909), a little less slowed where friction takes a larger share of the torque
     motor = dataclasses.replace(bench.left, ke_v_s_rad=1.1 * bench.left.ke_v_s_rad)
-    weak = fidelity(made, dataclasses.replace(bench, left=motor, right=motor))
+    weak = replay_fidelity(made, dataclasses.replace(bench, left=motor, right=motor))
     ratios = [s.speed_ratio for s in weak.segments]
     assert all(0.90 < r < 0.94 for r in ratios), ratios
     assert weak.angle_fit_pct < 95.0
@@ -65,14 +65,14 @@ def test_a_log_the_robot_made_is_reproduced_and_a_gain_error_is_named():
 def test_public_logs_bench_preset_reaches_85_percent(name, command, lab_fit, bench_fit):
     # the fit figures of benchmarks/bench_calibrate.py's table (the same replay), to 0.01 %
     data = read_log(LOGS / name, command=command)
-    lab, bench = fidelity(data, preset("lab")), fidelity(data, preset("bench"))
+    lab, bench = replay_fidelity(data, preset("lab")), replay_fidelity(data, preset("bench"))
     assert lab.angle_fit_pct == pytest.approx(lab_fit, abs=0.01)
     assert bench.angle_fit_pct == pytest.approx(bench_fit, abs=0.01)
     assert bench.angle_fit_pct >= 85.0  # the bench preset's goal: at least 85 %
 
 
 def test_sine_log_is_judged_per_half_cycle():
-    fid = fidelity(read_log(LOGS / "ev3dev_sine_1pi.txt"), preset("bench"))
+    fid = replay_fidelity(read_log(LOGS / "ev3dev_sine_1pi.txt"), preset("bench"))
     assert [s.kind for s in fid.segments] == ["half-cycle"] * 10
     assert [s.command_pct for s in fid.segments] == [99.0, -99.0] * 5
     assert fid.speed_fit_pct == pytest.approx(91.96, abs=0.01)
@@ -136,15 +136,27 @@ def test_a_log_whose_time_restarts_is_compared_part_by_part():
     joined = read_log(LOGS / "ev3dev_steps_joined.txt")
     assert len(joined.restarts) == 5
     bench = preset("bench")
-    whole = fidelity(joined, bench)
+    whole = replay_fidelity(joined, bench)
     assert [s.command_pct for s in whole.segments] == [10.0, 20.0, 30.0, -10.0, -20.0, -30.0]
     for (a, b), seg in zip(joined.parts, whole.segments, strict=True):
         alone = IdentData(joined.time_s[a:b], joined.command_pct[a:b],
                           joined.angle_deg[a:b], source="one file")
-        (one,) = fidelity(alone, bench).segments
+        (one,) = replay_fidelity(alone, bench).segments
         assert seg.speed_measured_deg_s == pytest.approx(one.speed_measured_deg_s, rel=1e-9)
         assert seg.speed_simulated_deg_s == pytest.approx(one.speed_simulated_deg_s, rel=1e-9)
         assert seg.angle_rms_deg == pytest.approx(one.angle_rms_deg, rel=1e-9)
     # the angles compared: each part from its own first sample, the replay from rest
     for a, _ in joined.parts:
         assert whole.measured_deg[a] == 0.0 and whole.simulated_deg[a] == 0.0
+
+
+def test_the_old_name_fidelity_warns_and_is_replay_fidelity() -> None:
+    import ev3drive
+    import ev3drive.ident.fidelity as module
+
+    for owner in (module, ev3drive):
+        with pytest.warns(DeprecationWarning, match=r"fidelity is deprecated and will be removed "
+                          r"in ev3drive 0\.3\.0; use ev3drive\.ident\.fidelity\.replay_fidelity"):
+            old = owner.fidelity
+        assert old is replay_fidelity
+    assert "fidelity" not in ev3drive.__all__ and "replay_fidelity" in ev3drive.__all__

@@ -81,7 +81,7 @@ def objs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     pid = PIDDesign(0.005, kp=2.69, ti_s=0.41, td_s=0.024)
     cert = certify(pid, LAB_MODEL_BOX, n=2, refine=False)
     from ev3drive.ident.calibrate import calibrate_log
-    from ev3drive.ident.fidelity import fidelity
+    from ev3drive.ident.fidelity import replay_fidelity
     from ev3drive.ident.logs import read_log
     from ev3drive.ident.real import analyse_log
 
@@ -154,7 +154,7 @@ def objs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         "SegmentFit": real.wheels[0].segments[0],
         "Calibration": calibrate_log(read_log(Path(__file__).parent / "data" / "real_logs"
                                               / "ev3dev_step_m50.txt"), RobotParams()),
-        "Fidelity": fidelity(read_log(Path(__file__).parent / "data" / "real_logs"
+        "Fidelity": replay_fidelity(read_log(Path(__file__).parent / "data" / "real_logs"
                                       / "ev3dev_step_m50.txt"), RobotParams()),
     }
 

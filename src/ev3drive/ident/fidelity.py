@@ -1,6 +1,6 @@
 """How closely the detailed robot reproduces a real log: MATLAB ``compare``'s fit, per segment.
 
-:func:`fidelity` drives the lifted robot (:func:`ev3drive.ident.calibrate.simulate_log`: the
+:func:`replay_fidelity` drives the lifted robot (:func:`ev3drive.ident.calibrate.simulate_log`: the
 log's own commands between its own time stamps) and compares the simulated motor with the
 measured one, as MATLAB's ``compare`` does, for the angle and for the speed, over the whole log
 and over each constant-command segment. The speed of both is the same central difference of
@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from ev3drive._deprecated import aliases
 from ev3drive.display import Item, PlotMixin, Summary, num
 from ev3drive.errors import Ev3DriveError, ParameterError
 from ev3drive.ident.calibrate import replay_residual, simulate_log
@@ -39,7 +40,10 @@ from ev3drive.ident.data import IdentData
 from ev3drive.ident.response import fit_percent
 from ev3drive.model.params import RobotParams
 
-__all__ = ["SPEED_HALF_WINDOW_S", "TRANSIENT_S", "SegmentFidelity", "Fidelity", "fidelity"]
+__all__ = ["SPEED_HALF_WINDOW_S", "TRANSIENT_S", "SegmentFidelity", "Fidelity", "replay_fidelity"]
+
+# the function was called like its module (fidelity.fidelity): its old name warns for one release
+__getattr__ = aliases(__name__, {"fidelity": "ident.fidelity:replay_fidelity"})
 
 #: Half-width of the central difference that turns both angles into speeds, s.
 SPEED_HALF_WINDOW_S = 0.025
@@ -180,7 +184,7 @@ def _slope(t: np.ndarray, y: np.ndarray) -> float:
     return float(np.polyfit(t - t[0], y, 1)[0]) if t.size >= 2 else math.nan
 
 
-def fidelity(data: IdentData, robot: RobotParams, *, wheel: int = 0) -> Fidelity:
+def replay_fidelity(data: IdentData, robot: RobotParams, *, wheel: int = 0) -> Fidelity:
     """Compare the lifted ``robot`` with wheel ``wheel`` of a real log.
 
     Parameters

@@ -70,7 +70,7 @@ def plot_fidelity(fid: Fidelity) -> Figure:
     Parameters
     ----------
     fid : Fidelity
-        From :func:`ev3drive.ident.fidelity.fidelity`.
+        From :func:`ev3drive.ident.fidelity.replay_fidelity`.
     """
     from ev3drive.ident.fidelity import SPEED_HALF_WINDOW_S
 

@@ -58,7 +58,7 @@ def fidelity_cmd(
     Exits 1 with --min-fit when the angle's fit figure is below it, 2 on bad input. In a lab
     (--lab, or the current folder's) it judges the lab's robot, the calibrated one when
     calibrate recorded it; --params and --preset win."""
-    from ev3drive.ident.fidelity import fidelity
+    from ev3drive.ident.fidelity import replay_fidelity
     from ev3drive.ident.logs import read_log
     from ev3drive.lab import resolve
 
@@ -78,7 +78,7 @@ def fidelity_cmd(
     if wheel >= data.angle_deg.shape[1]:
         raise ParameterError("--wheel", wheel,
                              f"the log has {data.angle_deg.shape[1]} angle column(s)")
-    fid = fidelity(data, cfg.robot, wheel=wheel)
+    fid = replay_fidelity(data, cfg.robot, wheel=wheel)
     robot_from = f"robot {r.robot.value}" if (params or r.robot.level == "lab") else \
         f"preset {preset_name(preset) or 'lab'}"
     doc = {"kind": "ev3drive.fidelity", "versions": versions(), "robot": robot_from,
