@@ -17,6 +17,8 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from ev3drive._deprecated import aliases
+
 __version__ = "0.1.0"
 
 # public name -> module that defines it ("module:attribute" where the names differ: a function
@@ -53,7 +55,7 @@ _EXPORTS: dict[str, str] = {
     "mode_from_switches": "sim.config",
     "SimResult": "sim.results",
     "BatchResult": "sim.results",
-    "IdentData": "ident.logs",
+    "IdentData": "ident.data",
     "read_log": "ident.logs",
     "write_log": "ident.logs",
     "identify": "ident.fit",
@@ -73,7 +75,7 @@ _EXPORTS: dict[str, str] = {
     "explain_mismatch": "ident.mismatch",
     "calibrate_log": "ident.calibrate",
     "Calibration": "ident.calibrate",
-    "fidelity": "ident.fidelity",
+    "replay_fidelity": "ident.fidelity",
     "Fidelity": "ident.fidelity",
     "MismatchReport": "ident.mismatch",
     "OpenLoopDesign": "design.openloop",
@@ -158,10 +160,14 @@ _EXPORTS: dict[str, str] = {
 __all__ = ["__version__", *_EXPORTS]
 
 
+# old public names, served with a DeprecationWarning for one release (not in __all__)
+_renamed = aliases(__name__, {"fidelity": "ident.fidelity:replay_fidelity"})
+
+
 def __getattr__(name: str) -> Any:
     target = _EXPORTS.get(name)
     if target is None:
-        raise AttributeError(f"module 'ev3drive' has no attribute {name!r}")
+        return _renamed(name)
     module, _, attr = target.partition(":")
     value = getattr(importlib.import_module(f".{module}", __name__), attr or name)
     globals()[name] = value  # cache: later lookups skip __getattr__
