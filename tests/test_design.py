@@ -101,16 +101,14 @@ def test_tustin_matches_sympy_substitution(params: tuple[float, ...]) -> None:
     assert abs(sum(d.num_z)) < 1e-9 * max(abs(v) for v in d.num_z)
 
 
-def test_tustin_agrees_with_simulator_controllers() -> None:
-    # The simulator's controller module (another issue) has its own vectorised formula and
-    # takes the coefficients as a discrete-transfer-function controller.
-    controllers = pytest.importorskip("ev3drive.model.controllers")
-    d = design_open_loop(6.95, 0.095, 0.02, 0.005)
-    num, den = controllers.tustin_open_loop_coeffs(6.95, 0.095, 0.02, 0.005)
-    np.testing.assert_allclose(d.num_z, num, rtol=1e-10)
-    np.testing.assert_allclose(d.den_z, den, rtol=1e-10)
-    ctl = controllers.discrete_tf(d.num_z, d.den_z)
-    assert ctl.dc_gain() == pytest.approx(0.0, abs=1e-9)  # C_OL(0) = 0: a differentiator
+def test_old_tustin_coefficients_name_warns_and_serves_the_one_closed_form() -> None:
+    import ev3drive.design.openloop as openloop
+    from ev3drive.model.controllers import tustin_open_loop_coeffs
+
+    with pytest.warns(DeprecationWarning, match=r"design\.openloop\.tustin_coefficients is "
+                      r"deprecated .* use ev3drive\.model\.controllers\.tustin_open_loop_coeffs"):
+        old = openloop.tustin_coefficients
+    assert old is tustin_open_loop_coeffs
 
 
 def test_ol_controller_is_the_lab_col() -> None:

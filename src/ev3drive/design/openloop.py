@@ -3,7 +3,8 @@
 ``C_OL(s) = s (Tm0 s + 1) / (Km0 (To s + 1)^2)`` and its Tustin discretisation at ``Ts``, with the
 coefficients MATLAB's ``c2d(COL, Ts, 'tustin')`` and ``tfdata(..., 'v')`` give (powers of
 ``z^-1``, ``den[0] = 1``). The coefficients come from the closed form of the substitution
-``s = (2/Ts)(z - 1)/(z + 1)`` (:func:`tustin_coefficients`; equal to python-control's ``c2d`` to
+``s = (2/Ts)(z - 1)/(z + 1)`` that the simulator's controller uses too
+(:func:`ev3drive.model.controllers.tustin_open_loop_coeffs`; equal to python-control's ``c2d`` to
 rounding, tested), so a design that only needs the numbers does not import python-control; the
 transfer-function objects are built when first asked for.
 """
@@ -14,10 +15,16 @@ import functools
 from dataclasses import dataclass
 from typing import Any
 
+from ev3drive._deprecated import aliases
 from ev3drive.display import Item, Summary, ms
 from ev3drive.errors import ParameterError, check_positive
+from ev3drive.model.controllers import tustin_open_loop_coeffs
 
-__all__ = ["OpenLoopDesign", "design_open_loop", "ol_controller", "tustin_coefficients"]
+__all__ = ["OpenLoopDesign", "design_open_loop", "ol_controller"]
+
+__getattr__ = aliases(__name__, {
+    "tustin_coefficients": "model.controllers:tustin_open_loop_coeffs",
+})
 
 
 def _check_to_ts(to_s: float, ts_s: float) -> None:
@@ -48,29 +55,6 @@ def ol_controller(km0: float, tm0_s: float, to_s: float) -> Any:
     check_positive("to_s", to_s)
     # Same polynomial layout as the lab script: tf([Tm0 1 0], Km0*[To*To 2*To 1]).
     return control.tf([tm0_s, 1.0, 0.0], [km0 * to_s**2, km0 * 2.0 * to_s, km0])
-
-
-def tustin_coefficients(km0: float, tm0_s: float, to_s: float, ts_s: float
-                        ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
-    """``c2d(C_OL, Ts, 'tustin')`` in closed form: ``(num_z, den_z)`` in powers of ``z^-1``.
-
-    With ``k = 2/Ts``, ``s = k (z - 1)/(z + 1)`` turns ``(Tm0 s^2 + s) / (Km0 (To s + 1)^2)``,
-    after multiplying both by ``(z + 1)^2``, into
-    ``num = Tm0 k^2 (z - 1)^2 + k (z^2 - 1)`` and ``den = Km0 (a z + b)^2`` with
-    ``a = To k + 1``, ``b = 1 - To k``; both are divided by ``den[0] = Km0 a^2`` (MATLAB's
-    ``tfdata`` normalisation).
-    """
-    _check_to_ts(to_s, ts_s)
-    check_positive("km0", km0)
-    check_positive("tm0_s", tm0_s)
-    k = 2.0 / ts_s
-    tk2 = tm0_s * k * k
-    a = to_s * k + 1.0
-    b = 1.0 - to_s * k
-    d0 = km0 * a * a
-    num = ((tk2 + k) / d0, -2.0 * tk2 / d0, (tk2 - k) / d0)
-    den = (1.0, km0 * 2.0 * a * b / d0, km0 * b * b / d0)
-    return num, den
 
 
 def _coeffs(c: tuple[float, ...]) -> str:
@@ -154,5 +138,10 @@ def design_open_loop(km0: float, tm0_s: float, to_s: float, ts_s: float) -> Open
     ParameterError
         For a non-positive argument or ``ts_s >= to_s``.
     """
-    num, den = tustin_coefficients(km0, tm0_s, to_s, ts_s)
-    return OpenLoopDesign(float(km0), float(tm0_s), float(to_s), float(ts_s), num, den)
+    # the user's raw numbers: checked here, in the order the messages have always named them
+    _check_to_ts(to_s, ts_s)
+    check_positive("km0", km0)
+    check_positive("tm0_s", tm0_s)
+    num, den = tustin_open_loop_coeffs(km0, tm0_s, to_s, ts_s)
+    return OpenLoopDesign(float(km0), float(tm0_s), float(to_s), float(ts_s),
+                          tuple(num.tolist()), tuple(den.tolist()))
