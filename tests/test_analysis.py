@@ -19,8 +19,10 @@ from ev3drive.analysis.openloop import (
 from ev3drive.analysis.root_locus import kc_for_pole, root_locus
 from ev3drive.design.proportional import design_feedback, feasible_kc_interval, peak_vs_kc, ts_study
 from ev3drive.errors import ParameterError
-from ev3drive.model.loop import SampledLoop, analyze_feedback, stability_limit_kc
+from ev3drive.model.feedback import analyze_feedback
 from ev3drive.model.params import FeedbackSpecs, ModelRanges
+from ev3drive.model.proportional_loop import stability_limit_kc
+from ev3drive.model.sampled_loop import SampledLoop
 
 LAB_BOX = ModelRanges(6.95, 0.095, 6.5, 7.5, 0.08, 0.12)
 CASES = [(4.0, 7.0, 0.1), (4.0, 6.95, 0.095), (3.47, 6.5, 0.12), (10.0, 7.5, 0.08)]

@@ -24,8 +24,9 @@ from ev3drive.design.families import PIDDesign, ProportionalDesign, TwoDOFDesign
 from ev3drive.design.proportional import spec_headroom
 from ev3drive.errors import Ev3DriveError
 from ev3drive.model.controllers import DiscreteController, open_loop_inverse
-from ev3drive.model.loop import SampledLoop, reference_samples
 from ev3drive.model.params import LAB_MODEL_BOX, FeedbackSpecs, ModelRanges
+from ev3drive.model.reference import reference_samples
+from ev3drive.model.sampled_loop import SampledLoop
 
 SPECS = FeedbackSpecs()
 IDENT = ModelRanges(7.41, 0.101, 6.10, 7.90, 0.0756, 0.108)

@@ -32,16 +32,16 @@ from ev3drive.design.proportional import (
     spec_headroom,
 )
 from ev3drive.errors import ParameterError
-from ev3drive.model.loop import (
+from ev3drive.model.motor import motor_tf_zoh
+from ev3drive.model.params import FeedbackSpecs, LabParams, ModelRanges
+from ev3drive.model.proportional_loop import (
     command_response,
     max_pole_radius,
     peak_command_pct,
     ramp_error_deg,
     stability_limit_kc,
-    triangle_reference,
 )
-from ev3drive.model.motor import motor_tf_zoh
-from ev3drive.model.params import FeedbackSpecs, LabParams, ModelRanges
+from ev3drive.model.reference import triangle_reference
 
 LAB_BOX = ModelRanges(6.95, 0.095, 6.5, 7.5, 0.08, 0.12)
 SPECS = FeedbackSpecs()

@@ -23,8 +23,8 @@ from ev3drive.design.families import (
 )
 from ev3drive.errors import Ev3DriveError, ParameterError
 from ev3drive.model.controllers import DiscreteController
-from ev3drive.model.loop import SampledLoop
 from ev3drive.model.params import LAB_MODEL_BOX, FeedbackSpecs
+from ev3drive.model.sampled_loop import SampledLoop
 from ev3drive.model.signals import step
 from ev3drive.sim.config import SimConfig
 from ev3drive.sim.run import simulate

@@ -15,8 +15,9 @@ from hypothesis import strategies as st
 from scipy import signal
 
 from ev3drive.model._filter import lfilter
-from ev3drive.model.loop import SampledLoop, triangle_reference
 from ev3drive.model.motor import zoh_coefficients
+from ev3drive.model.reference import triangle_reference
+from ev3drive.model.sampled_loop import SampledLoop
 
 coef = st.floats(-4.0, 4.0, allow_nan=False, allow_infinity=False)
 

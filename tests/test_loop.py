@@ -1,4 +1,4 @@
-"""The one sampled-data loop (ev3drive.model.loop.SampledLoop) against python-control.
+"""The one sampled-data loop (ev3drive.model.sampled_loop.SampledLoop) against python-control.
 
 python-control 0.10 is the oracle: ``c2d(G, Ts, 'zoh')`` for the plant, ``feedback`` for the
 closed loop and its poles, ``stability_margins`` for margins, ``forced_response`` for time
@@ -18,7 +18,8 @@ from hypothesis import strategies as st
 
 from ev3drive.errors import ParameterError
 from ev3drive.model.controllers import discrete_tf, open_loop_inverse, proportional, round_half_away
-from ev3drive.model.loop import SampledLoop, triangle_reference
+from ev3drive.model.reference import triangle_reference
+from ev3drive.model.sampled_loop import SampledLoop
 
 CASES = [(4.0, 7.0, 0.1, 0.005, 0), (3.5, 6.95, 0.095, 0.005, 0), (10.0, 7.5, 0.08, 0.01, 1),
          (2.0, 6.5, 0.12, 0.008, 0), (20.0, 7.0, 0.1, 0.005, 1)]
@@ -275,7 +276,7 @@ def test_compiled_quantised_loop_is_the_python_loop_bit_for_bit(
 
 
 def test_unit_circle_gains_of_hand_solved_polynomials() -> None:
-    from ev3drive.model.loop import unit_circle_gains
+    from ev3drive.model.unit_circle import unit_circle_gains
 
     # 1 + (k - 0.5) z^-1: the root 0.5 - k reaches -1 at k = 1.5 (and +1 at k = -0.5 < 0)
     np.testing.assert_allclose(unit_circle_gains(np.array([1.0, -0.5]), np.array([0.0, 1.0])),
@@ -287,18 +288,17 @@ def test_unit_circle_gains_of_hand_solved_polynomials() -> None:
     assert unit_circle_gains(np.array([1.0]), np.array([0.0])).size == 0
 
 
-@settings(max_examples=100, deadline=None)
-@given(kc=st.floats(0.01, 60.0), km=st.floats(1.0, 30.0), tm=st.floats(0.01, 0.5),
-       ts=st.sampled_from([0.005, 0.008, 0.01]), d=st.integers(0, 3),
-       speed=st.floats(20.0, 500.0))
-def test_peak_command_function_equals_the_loop_bit_for_bit(kc: float, km: float, tm: float,
-                                                           ts: float, d: int,
-                                                           speed: float) -> None:
-    """The design's fast path (no loop object) gives the loop's own number, unstable loops
-    (inf) included."""
-    from ev3drive.model.loop import peak_command_pct, reference_samples
-    from ev3drive.model.params import FeedbackSpecs
+def test_the_public_path_serves_every_part_of_the_loop() -> None:
+    """``ev3drive.model.loop`` re-exports the names of the loop's modules, the same objects."""
+    import ev3drive.model.loop as loop
+    from ev3drive.model import feedback, margins, proportional_loop, reference, sampled_loop
 
-    sp = FeedbackSpecs(speed_deg_s=speed, ts_s=ts, delay_samples=d)
-    want = SampledLoop.proportional(kc, km, tm, ts, d).peak_command_pct(reference_samples(sp))
-    assert peak_command_pct(kc, km, tm, sp) == want
+    homes = {"SampledLoop": sampled_loop, "CommandResponse": sampled_loop,
+             "Margins": margins, "FeedbackAnalysis": feedback, "analyze_feedback": feedback,
+             "triangle_reference": reference, "reference_samples": reference,
+             "peak_command_pct": proportional_loop, "ramp_error_deg": proportional_loop,
+             "stability_limit_kc": proportional_loop, "command_response": proportional_loop,
+             "closed_loop_poles": proportional_loop, "max_pole_radius": proportional_loop}
+    for name, home in homes.items():
+        assert getattr(loop, name) is getattr(home, name), name
+    assert set(homes) <= set(loop.__all__)

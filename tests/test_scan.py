@@ -15,7 +15,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ev3drive.model._scan import LANES, first_saturating
-from ev3drive.model.loop import SampledLoop, triangle_reference
+from ev3drive.model.reference import triangle_reference
+from ev3drive.model.sampled_loop import SampledLoop
 
 
 def _sequential(b: np.ndarray, a: np.ndarray, delay: int, kcs: np.ndarray, ref: np.ndarray,

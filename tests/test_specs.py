@@ -19,8 +19,8 @@ from ev3drive.apps.studio.controls import parse_controls
 from ev3drive.apps.studio.views import update_views
 from ev3drive.design.proportional import check_point
 from ev3drive.model.controllers import discrete_tf, open_loop_inverse, proportional
-from ev3drive.model.loop import SampledLoop
 from ev3drive.model.params import FeedbackSpecs, LabParams
+from ev3drive.model.sampled_loop import SampledLoop
 from ev3drive.specs.judge import SETTLE_REVERSALS, judge_linear, worst_by_spec
 from ev3drive.validate.verify import verify
 

@@ -26,14 +26,14 @@ from ev3drive.design.openloop import design_open_loop
 from ev3drive.design.proportional import feasible_kc_interval, saturation_limit_kc
 from ev3drive.io.paramfile import load_param_file
 from ev3drive.model.controllers import open_loop_inverse
-from ev3drive.model.loop import (
-    SampledLoop,
-    analyze_feedback,
+from ev3drive.model.feedback import analyze_feedback
+from ev3drive.model.params import FeedbackSpecs, ModelRanges
+from ev3drive.model.proportional_loop import (
     closed_loop_poles,
     peak_command_pct,
     stability_limit_kc,
 )
-from ev3drive.model.params import FeedbackSpecs, ModelRanges
+from ev3drive.model.sampled_loop import SampledLoop
 from ev3drive.sim.config import SimConfig
 
 runner = CliRunner()

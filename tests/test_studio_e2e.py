@@ -403,7 +403,7 @@ def test_dragging_a_closed_loop_pole_sets_kc(studio):
     import cmath
 
     from ev3drive.apps.studio.controls import Controls
-    from ev3drive.model.loop import SampledLoop
+    from ev3drive.model.sampled_loop import SampledLoop
 
     page, _, _ = studio
     assert page.input_value("#num-kc") == "4"  # the other tests leave the default

@@ -12,8 +12,8 @@ from typer.testing import CliRunner
 from ev3drive.apps.cli.app import app
 from ev3drive.errors import ParameterError
 from ev3drive.model.controllers import open_loop_inverse, proportional
-from ev3drive.model.loop import command_response
 from ev3drive.model.params import FeedbackSpecs, LabParams, RobotParams
+from ev3drive.model.proportional_loop import command_response
 from ev3drive.model.signals import triangle_wave
 from ev3drive.sim.config import SimConfig
 from ev3drive.validate.detailed_vs_linear import compare_with_model, linear_response, path_study

@@ -30,7 +30,7 @@ def first_saturating(b: np.ndarray, a: np.ndarray, delay: int, kcs: np.ndarray,
 
     The loop is ``A y = B v``, ``u[k] = Kc (r[k] - y[k])``, ``v[k] = u[k - delay]`` from rest
     (``b[0] = 0``); only commands applied within the run count, as in
-    :meth:`ev3drive.model.loop.SampledLoop.respond`. A non-finite command counts as reaching
+    :meth:`ev3drive.model.sampled_loop.SampledLoop.respond`. A non-finite command counts as reaching
     the limit. The gains run :data:`LANES` at a time, each with the arithmetic it has alone
     (same order of operations), so the index is that of a scan one gain after another.
     """
