@@ -58,7 +58,10 @@ from ev3drive.model.plant import (
     _gear_torque,
     _motor_st,
     axpy,
+    event_bracket,
+    event_settled,
     event_value,
+    refine_event,
     switch_mode,
 )
 
@@ -306,9 +309,9 @@ def body_step(h: float, s: tuple, sb: tuple, duty_l: float, duty_r: float, tq_l:
     """One RK4 sub-step of the robot with this module's body, mode switches included.
 
     The switches are the stick-slip motors' (where a motor has static friction) and the
-    tyres' (where ``tyre_friction_coeff`` > 0); each event's instant is found by regula falsi
-    (Illinois) on the sub-step's own RK4 solution, the step is restarted from it, as in
-    :func:`ev3drive.model.plant.stick_slip_step`.
+    tyres' (where ``tyre_friction_coeff`` > 0); each event's instant is found by the motors'
+    regula falsi (:func:`ev3drive.model.plant.refine_event`) on the sub-step's own RK4
+    solution, the step is restarted from it, as in :func:`ev3drive.model.plant.stick_slip_step`.
 
     Returns
     -------
@@ -333,27 +336,14 @@ def body_step(h: float, s: tuple, sb: tuple, duty_l: float, duty_r: float, tq_l:
                 if g0 == 0.0 and modes[k] != 0.0:
                     continue  # slipping from zero (just released): not an event
                 f = 0.0
-            else:
-                a, ga, bb, gb = 0.0, g0, 1.0, g1
-                f = ga / (ga - gb)
-                side = 0
-                for _it in range(_EVENT_ITER):  # the motors' event refinement count
-                    sf, sbf = _rk4(f * rem, s, sb, duty_l, duty_r, tq_l, tq_r, q, c, modes)
-                    gf = _event(sf, sbf, tq_l, tq_r, q, c, modes, k)
-                    if gf < 0.0:
-                        a, ga = f, gf
-                        if side == -1:
-                            gb *= 0.5
-                        side = -1
-                    else:
-                        bb, gb = f, gf
-                        if side == 1:
-                            ga *= 0.5
-                        side = 1
-                    f = a + (bb - a) * ga / (ga - gb)
-                    if bb - a < 1e-10:
+            else:  # the motors' refinement (plant.refine_event) on this step's solution
+                ev = event_bracket(g0, g1)
+                for _it in range(_EVENT_ITER):
+                    sf, sbf = _rk4(ev[0] * rem, s, sb, duty_l, duty_r, tq_l, tq_r, q, c, modes)
+                    ev = refine_event(ev, _event(sf, sbf, tq_l, tq_r, q, c, modes, k))
+                    if event_settled(ev):
                         break
-                f = bb
+                f = ev[3]
             if f < first:
                 first = f
                 which = k

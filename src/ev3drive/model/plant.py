@@ -70,7 +70,7 @@ from ev3drive.model.layout import (
 __all__ = ["INITIAL_STATE", "N_STATE", "Q_SIZE", "TINY_RATE",
            "derive_coeffs", "disturbance_torque", "drive_torque_j", "event_value", "flush_tiny",
            "motor_drive_j", "robot_rhs", "robot_rhs_st", "rk4_step", "rk4_step_st",
-           "stick_slip_step", "switch_mode"]
+           "stick_slip_step", "switch_mode", "event_bracket", "refine_event", "event_settled"]
 
 N_STATE = 14
 #: The robot at rest at the origin, heading along x (cos psi = 1), gears centred in their play.
@@ -292,6 +292,48 @@ def rk4_step(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: float, tq_r
 #: of the sub-step is integrated without looking for events.
 MAX_EVENTS = 8
 _EVENT_ITER = 8  # regula-falsi refinements of an event's instant within a sub-step
+_EVENT_TOL = 1e-10  # the bracket on the step fraction at which the refinement stops
+
+
+# --- locating an event inside a sub-step: the one refinement, for the motors and the body ---
+# An event function g (< 0 before the event) is negative at the sub-step's start and >= 0 at its
+# end; the instant is a fraction f of the step, found by regula falsi (Illinois) on the step's
+# own RK4 solution. The state of the search is the tuple (f, a, g(a), b, g(b), side): the next
+# fraction to try, the bracket, and which end moved last. Each integrator evaluates its own g at
+# f; these functions hold the rule (numba cannot cache a caller that passes g as a function).
+
+
+@njit(cache=True, error_model="numpy")
+def event_bracket(g0: float, g1: float) -> tuple:
+    """The refinement's start: the secant guess on the whole step ``(0, g0) .. (1, g1)``."""
+    return (g0 / (g0 - g1), 0.0, g0, 1.0, g1, 0)
+
+
+@njit(cache=True, error_model="numpy")
+def refine_event(ev: tuple, gf: float) -> tuple:
+    """The bracket after the event function's value ``gf`` at the fraction ``ev[0]``.
+
+    The end on ``gf``'s side moves to ``ev[0]``; when the same end moves twice in a row, the
+    other end's value is halved (Illinois), so the bracket shrinks from both sides.
+    """
+    f, a, ga, b, gb, side = ev
+    if gf < 0.0:
+        a, ga = f, gf
+        if side == -1:
+            gb *= 0.5
+        side = -1
+    else:
+        b, gb = f, gf
+        if side == 1:
+            ga *= 0.5
+        side = 1
+    return (a + (b - a) * ga / (ga - gb), a, ga, b, gb, side)
+
+
+@njit(cache=True, error_model="numpy")
+def event_settled(ev: tuple) -> bool:
+    """True once the bracket is narrower than :data:`_EVENT_TOL` of the step."""
+    return ev[3] - ev[1] < _EVENT_TOL
 
 
 @njit(cache=True, error_model="numpy", fastmath=_FAST)
@@ -429,27 +471,15 @@ def stick_slip_step(h: float, s: tuple, duty_l: float, duty_r: float, tq_l: floa
                 if g0 == 0.0 and modes[w] != 0.0:
                     continue  # slipping from zero speed (just released): not an event
                 f = 0.0  # already due at the step's start (a release right after a stick)
-            else:  # regula falsi (Illinois) on the step fraction, bracket (a, ga) .. (b, gb)
-                a, ga, b, gb = 0.0, g0, 1.0, g1
-                f = ga / (ga - gb)
-                side = 0
+            else:  # the event's instant, refined on this step's own RK4 solution
+                ev = event_bracket(g0, g1)
                 for _it in range(_EVENT_ITER):
-                    gf = event_value(q, rk4_step_st(f * rem, s, duty_l, duty_r, tq_l, tq_r,
-                                                    q, modes[0], modes[1]), w, modes[w])
-                    if gf < 0.0:
-                        a, ga = f, gf
-                        if side == -1:
-                            gb *= 0.5
-                        side = -1
-                    else:
-                        b, gb = f, gf
-                        if side == 1:
-                            ga *= 0.5
-                        side = 1
-                    f = a + (b - a) * ga / (ga - gb)
-                    if b - a < 1e-10:
+                    ev = refine_event(ev, event_value(
+                        q, rk4_step_st(ev[0] * rem, s, duty_l, duty_r, tq_l, tq_r, q,
+                                       modes[0], modes[1]), w, modes[w]))
+                    if event_settled(ev):
                         break
-                f = b  # the first fraction known to have reached the event
+                f = ev[3]  # the first fraction known to have reached the event
             if f < first:
                 first = f
                 which = w
