@@ -48,11 +48,16 @@ def ol_controller(km0: float, tm0_s: float, to_s: float) -> Any:
     to_s : float
         Roll-off time constant of the controlled system, s.
     """
-    import control
-
     check_positive("km0", km0)
     check_positive("tm0_s", tm0_s)
     check_positive("to_s", to_s)
+    return _col(km0, tm0_s, to_s)
+
+
+def _col(km0: float, tm0_s: float, to_s: float) -> Any:
+    # values checked by the caller (ol_controller, or design_open_loop for OpenLoopDesign)
+    import control
+
     # Same polynomial layout as the lab script: tf([Tm0 1 0], Km0*[To*To 2*To 1]).
     return control.tf([tm0_s, 1.0, 0.0], [km0 * to_s**2, km0 * 2.0 * to_s, km0])
 
@@ -88,7 +93,7 @@ class OpenLoopDesign(Summary):
     @functools.cached_property
     def controller(self) -> Any:
         """``C_OL(s)`` as a python-control transfer function."""
-        return ol_controller(self.km0, self.tm0_s, self.to_s)
+        return _col(self.km0, self.tm0_s, self.to_s)
 
     @functools.cached_property
     def discrete(self) -> Any:
