@@ -19,7 +19,7 @@ import dataclasses
 
 import numpy as np
 
-from ev3drive.design.certify import certify
+from ev3drive.design.certify import certify_box
 from ev3drive.design.families import ProportionalDesign, TwoDOFDesign
 from ev3drive.model.controllers import proportional
 from ev3drive.model.params import LAB_MODEL_BOX, FeedbackSpecs, LabParams, RobotParams
@@ -79,7 +79,7 @@ def main() -> None:
         d = two_dof(kc, to_s)
         cells = []
         for sp in CONDS:
-            cert = certify(d.at_ts(sp.ts_s), LAB_MODEL_BOX, sp)
+            cert = certify_box(d.at_ts(sp.ts_s), LAB_MODEL_BOX, sp)
             lab_t = dataclasses.replace(lab, ts_s=sp.ts_s)
             rob = verify_robustness("closed-loop", n_robots=200, seed=0, lab=lab_t,
                                     controller=d.at_ts(sp.ts_s).controller(),

@@ -6,7 +6,7 @@ baseline
     Today's path: the two compiled batches of ``verify_robustness`` (triangle and ramp,
     ``simulate_batch(..., traces=False)``) and the judge, on all ``N_INPROC`` robots at once.
 in-process
-    :func:`ev3drive.validate.certificate.run_chunks` on the same robots in chunks of
+    :func:`ev3drive.validate.runner.run_chunks` on the same robots in chunks of
     :data:`DEFAULT_CHUNK`. Target: at least 90 % of the baseline's robots/s.
 chunk-size study
     ``run_chunks`` in process with chunks of 250, 1000 and 4000 robots.
@@ -31,8 +31,8 @@ import numpy as np
 from ev3drive.model.params import LabParams
 from ev3drive.sim.engine import SUMMARY
 from ev3drive.sim.run import simulate_batch
-from ev3drive.validate.certificate import DEFAULT_CHUNK, Design, run_chunks
 from ev3drive.validate.population import default_population
+from ev3drive.validate.runner import DEFAULT_CHUNK, Design, run_chunks
 from ev3drive.validate.verify import _configs, _judge, make_controller
 
 N_INPROC = int(os.environ.get("EV3DRIVE_BENCH_CERT_N", "8000"))

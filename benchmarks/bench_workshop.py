@@ -24,7 +24,12 @@ from pathlib import Path
 from typing import Any
 
 from ev3drive.model.params import LabParams
-from ev3drive.validate.verify import make_controller, sample_robots, verify, verify_robustness
+from ev3drive.validate.verify import (
+    make_controller,
+    sample_robots,
+    verify_controller,
+    verify_robustness,
+)
 
 TARGET_WORKSHOP_S = 15.0
 N_WORKSHOP = 3
@@ -87,7 +92,7 @@ def main() -> dict[str, Any]:
     n_peer = 100  # the loop is slow enough that 100 of the robots tell its rate
     t0 = time.perf_counter()
     for v in variants[:n_peer]:
-        verify("closed-loop", robot=_robot(v.values), lab=LAB, controller=ctrl)
+        verify_controller("closed-loop", robot=_robot(v.values), lab=LAB, controller=ctrl)
     t_peer = (time.perf_counter() - t0) * len(variants) / n_peer
 
     t_ws, t_old = _workshop_times()

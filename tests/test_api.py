@@ -11,9 +11,9 @@ import ev3drive
 def test_every_public_name_resolves():
     missing = [n for n in ev3drive.__all__ if getattr(ev3drive, n, None) is None]
     assert not missing
-    from ev3drive.validate.verify import verify
+    from ev3drive.validate.verify import verify_controller
 
-    assert ev3drive.verify_controller is verify
+    assert ev3drive.verify_controller is verify_controller
 
 
 def test_import_does_not_pull_the_heavy_libraries():

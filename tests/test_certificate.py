@@ -13,18 +13,8 @@ import pytest
 
 from ev3drive.errors import Ev3DriveError, ParameterError
 from ev3drive.model.params import LabParams
-from ev3drive.validate.certificate import (
-    CertificatePlan,
-    ChunkStore,
-    Design,
-    certificate_from_table,
-    certify,
-    clopper_pearson,
-    estimate_n,
-    manifest,
-    run_chunks,
-    worst_case_n,
-)
+from ev3drive.validate.bounds import CertificatePlan, clopper_pearson, estimate_n, worst_case_n
+from ev3drive.validate.certificate import certificate_from_table, certify_population, manifest
 from ev3drive.validate.population import (
     STREAM,
     PopulationParameter,
@@ -32,6 +22,8 @@ from ev3drive.validate.population import (
     default_population,
     load_population,
 )
+from ev3drive.validate.runner import Design, run_chunks
+from ev3drive.validate.store import ChunkStore
 from ev3drive.validate.verify import ROBOT_BATTERY_V, make_controller
 
 LAB = LabParams(kc=3.6)
@@ -140,11 +132,11 @@ def test_population_file_round_trip_and_refusals(tmp_path: Path):
 
 
 def _plain() -> dict:
-    return certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK).to_dict()
+    return certify_population(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK).to_dict()
 
 
 def test_certificate_of_the_recommended_gain_holds_with_its_statement():
-    cert = certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK)
+    cert = certify_population(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK)
     assert (cert.n_robots, cert.n_failed, cert.holds) == (21, 0, True)
     assert cert.statement() == ("All 21 random robots passed: a robot of the population fails "
                                 "with probability at most 0.2 (20 %), with confidence 1 - 0.01.")
@@ -156,7 +148,7 @@ def test_certificate_of_the_recommended_gain_holds_with_its_statement():
 def test_a_failing_gain_gives_no_certificate_and_names_the_interval():
     lab = LabParams(kc=8.0)  # saturates on the nominal robot (test_verify)
     d = Design("closed-loop", make_controller("closed-loop", lab), lab)
-    cert = certify(d, epsilon=EPS, delta=DELTA, chunk_size=CHUNK)
+    cert = certify_population(d, epsilon=EPS, delta=DELTA, chunk_size=CHUNK)
     assert (cert.n_failed, cert.holds, cert.passed) == (21, False, False)
     assert cert.statement().startswith("No certificate: 21 of 21 random robots failed")
     assert not cert.worst["no_saturation"]["passed"]
@@ -172,24 +164,25 @@ def test_resume_after_an_interruption_gives_the_same_certificate(tmp_path: Path)
     assert store.done() == {0}
     assert not list((tmp_path / "st").glob("*.tmp"))
     calls = []
-    resumed = certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK,
-                      store=tmp_path / "st", on_chunk=lambda d, t: calls.append((d, t)))
+    resumed = certify_population(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK,
+                                 store=tmp_path / "st", on_chunk=lambda d, t: calls.append((d, t)))
     assert calls == [(2, 3), (3, 3)]  # only the two missing chunks ran
     assert resumed.to_dict() == _plain()
     # a third run reads everything from the store and runs nothing
     calls.clear()
-    again = certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK,
-                    store=tmp_path / "st", on_chunk=lambda d, t: calls.append((d, t)))
+    again = certify_population(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK,
+                               store=tmp_path / "st", on_chunk=lambda d, t: calls.append((d, t)))
     assert calls == [] and again.to_dict() == resumed.to_dict()
 
 
 def test_a_store_of_another_run_is_refused(tmp_path: Path):
-    certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK, store=tmp_path)
+    certify_population(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK, store=tmp_path)
     with pytest.raises(ParameterError, match=r"--store.*another run.*'seed'"):
-        certify(DESIGN, epsilon=EPS, delta=DELTA, seed=4, chunk_size=CHUNK, store=tmp_path)
+        certify_population(DESIGN, epsilon=EPS, delta=DELTA, seed=4, chunk_size=CHUNK,
+                           store=tmp_path)
     # another chunk size: the same robots, but the stored chunks are by index
     with pytest.raises(ParameterError) as err:
-        certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=7, store=tmp_path)
+        certify_population(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=7, store=tmp_path)
     assert str(err.value) == (f"--store = {str(tmp_path)!r}: holds chunks of another run "
                               "(differs in ['chunk_size']); use an empty folder; its chunks "
                               "are stored by index: resume with --chunk-size 8 (the "
@@ -200,7 +193,8 @@ def test_a_store_of_another_run_is_refused(tmp_path: Path):
     assert doc.pop("draws") == STREAM
     mf.write_text(json.dumps(doc))
     with pytest.raises(ParameterError) as err:
-        certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK, store=tmp_path)
+        certify_population(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK,
+                           store=tmp_path)
     assert str(err.value) == (f"--store = {str(tmp_path)!r}: holds chunks of another run "
                               "(differs in ['draws']); use an empty folder")
 
@@ -219,7 +213,7 @@ def test_the_rows_do_not_depend_on_the_chunk_size():
 
 
 def test_the_certificate_does_not_depend_on_the_chunk_size():
-    certs = [certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=c).to_dict()
+    certs = [certify_population(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=c).to_dict()
              for c in (1, 7, 100, 2000)]
     assert certs[0]["robots"] == 21
     assert all(c == certs[0] for c in certs[1:])
@@ -228,7 +222,8 @@ def test_the_certificate_does_not_depend_on_the_chunk_size():
 def test_a_certificate_over_a_normal_population_states_it():
     pop = RobotPopulation((PopulationParameter("battery_v", "normal", 7.0, 8.2,
                                                "measured", mean=7.7, sd=0.3),))
-    cert = certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK, population=pop)
+    cert = certify_population(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=CHUNK,
+                              population=pop)
     assert (cert.n_robots, cert.n_failed) == (21, 0)
     assert cert.to_dict()["population"]["parameters"] == [
         {"name": "battery_v", "law": "normal", "low": 7.0, "high": 8.2, "source": "measured",
@@ -271,6 +266,6 @@ def test_one_and_two_workers_give_the_in_process_certificate(clusters):
     plain = _plain()
     for client in (one, two):
         for chunk in (CHUNK, 7):  # and with another chunk size: the same robots
-            cert = certify(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=chunk,
-                           client=client)
+            cert = certify_population(DESIGN, epsilon=EPS, delta=DELTA, seed=3, chunk_size=chunk,
+                                      client=client)
             assert cert.to_dict() == plain

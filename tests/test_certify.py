@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from ev3drive.design.certify import (
-    certify,
+    certify_box,
     path_from_angles,
     push_response,
     torque_per_pct,
@@ -66,8 +66,8 @@ def _grid(ranges: ModelRanges, m: int = 11) -> tuple[np.ndarray, np.ndarray]:
 
 def test_p_certificate_equals_the_proportional_headroom() -> None:
     kc = 3.3620507861052062
-    cert = certify(ProportionalDesign(0.005, kc=kc), LAB_MODEL_BOX, SPECS, refine=False,
-                   metrics=False)
+    cert = certify_box(ProportionalDesign(0.005, kc=kc), LAB_MODEL_BOX, SPECS, refine=False,
+                       metrics=False)
     h = spec_headroom(kc, LAB_MODEL_BOX, SPECS)
     assert math.isclose(cert.headroom("ramp")[0], h.ramp, rel_tol=1e-12)
     assert math.isclose(cert.headroom("saturation")[0], h.saturation, rel_tol=1e-12)
@@ -87,7 +87,7 @@ def test_p_certificate_equals_the_proportional_headroom() -> None:
 ], ids=["pid-5ms", "pid-10ms-delay-ident", "2dof"])
 def test_certificate_against_brute_force_on_a_fine_grid(design: object, ranges: ModelRanges,
                                                         specs: FeedbackSpecs) -> None:
-    cert = certify(design, ranges, specs)
+    cert = certify_box(design, ranges, specs)
     kms, tms = _grid(ranges)
     peak, _ = _brute(design.controller(), kms, tms, specs, reference_samples(specs))
     brute_sat = float(np.min(1.0 - peak / specs.u_limit_pct))
@@ -110,7 +110,7 @@ def test_stability_verdicts_match_brute_force_divergence() -> None:
     # a PID too hot for 10 ms with a delay: unstable at the fast corners (Tm_min), not all over
     specs = FeedbackSpecs(ts_s=0.010, delay_samples=1)
     hot = PIDDesign(0.010, kp=20.0, ti_s=0.2, td_s=0.05, n_filter=10.0)
-    cert = certify(hot, LAB_MODEL_BOX, specs, metrics=False, refine=False)
+    cert = certify_box(hot, LAB_MODEL_BOX, specs, metrics=False, refine=False)
     kms = np.array([p.km for p in cert.points])
     tms = np.array([p.tm_s for p in cert.points])
     with np.errstate(over="ignore", invalid="ignore"):
@@ -160,9 +160,9 @@ def test_two_wheels_without_sync_are_the_single_loops_and_the_path_is_the_body()
 
 def test_certify_refuses_an_open_loop_controller_and_a_ts_mismatch() -> None:
     with pytest.raises(Ev3DriveError, match="input='error'"):
-        certify(open_loop_inverse(6.95, 0.095, 0.02, 0.005), LAB_MODEL_BOX, SPECS)
+        certify_box(open_loop_inverse(6.95, 0.095, 0.02, 0.005), LAB_MODEL_BOX, SPECS)
     with pytest.raises(Ev3DriveError, match="Ts differs"):
-        certify(ProportionalDesign(0.01, kc=3.0), LAB_MODEL_BOX, SPECS)
+        certify_box(ProportionalDesign(0.01, kc=3.0), LAB_MODEL_BOX, SPECS)
 
 
 @pytest.mark.parametrize("design", [PIDDesign(0.005, kp=2.69, ti_s=0.41, td_s=0.024),
@@ -172,8 +172,8 @@ def test_certify_refuses_an_open_loop_controller_and_a_ts_mismatch() -> None:
 def test_certify_only_some_metrics_keeps_the_verdicts(design: object) -> None:
     # the optimiser's search asks for the tracking metrics only; the verdicts, the headroom
     # and the metrics it asked for are the full certificate's
-    full = certify(design, LAB_MODEL_BOX, n=3, refine=False)
-    part = certify(design, LAB_MODEL_BOX, n=3, refine=False, only={"tracking"})
+    full = certify_box(design, LAB_MODEL_BOX, n=3, refine=False)
+    part = certify_box(design, LAB_MODEL_BOX, n=3, refine=False, only={"tracking"})
     assert [p.headroom for p in part.points] == [p.headroom for p in full.points]
     assert part.min_headroom == full.min_headroom and part.binding == full.binding
     assert part.worst_metric("tracking_rms_deg") == full.worst_metric("tracking_rms_deg")
@@ -182,12 +182,12 @@ def test_certify_only_some_metrics_keeps_the_verdicts(design: object) -> None:
     assert math.isnan(part.worst_metric("phase_margin_deg")[0])
     assert not math.isnan(full.worst_metric("phase_margin_deg")[0])
     with pytest.raises(Ev3DriveError, match="only"):
-        certify(design, LAB_MODEL_BOX, n=2, refine=False, only={"speed"})
+        certify_box(design, LAB_MODEL_BOX, n=2, refine=False, only={"speed"})
 
 
 def test_unstable_certificate_prints_unstable_not_minus_inf() -> None:
-    cert = certify(ProportionalDesign(0.005, kc=100.0), LAB_MODEL_BOX, SPECS, refine=False,
-                   metrics=False)
+    cert = certify_box(ProportionalDesign(0.005, kc=100.0), LAB_MODEL_BOX, SPECS, refine=False,
+                       metrics=False)
     assert cert.unstable is True
     assert (cert.min_headroom, cert.binding) == (-math.inf, "stability")
     assert cert.headroom_text("saturation") == "unstable at corner (Km_min, Tm_min)"

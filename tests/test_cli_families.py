@@ -10,7 +10,7 @@ from typer.testing import CliRunner
 
 import ev3drive.apps.cli  # noqa: F401  (registers every command)
 from ev3drive.apps.cli.app import app
-from ev3drive.design.certify import certify
+from ev3drive.design.certify import certify_box
 from ev3drive.design.families import family_from_box
 from ev3drive.model.params import LAB_MODEL_BOX, FeedbackSpecs
 
@@ -26,7 +26,7 @@ def test_design_controller_pid_reports_the_rule_and_its_certificate(tmp_path: Pa
     r = _run(["design", "--controller", "pid", "--json", "--out", str(out)])
     assert r.exit_code == 0, r.output
     data = json.loads(r.stdout)
-    want = certify(family_from_box("pid", LAB_MODEL_BOX, FeedbackSpecs()), LAB_MODEL_BOX)
+    want = certify_box(family_from_box("pid", LAB_MODEL_BOX, FeedbackSpecs()), LAB_MODEL_BOX)
     assert data["controller"] == "pid"
     assert data["design"]["family"] == "pid"
     assert data["certificate"]["worst"]["min_headroom"] == pytest.approx(want.min_headroom,
@@ -48,7 +48,7 @@ def test_design_optimise_lead_states_optimum_binding_and_delay(tmp_path: Path) -
     opt = data["optimise"]
     assert opt["metric"] == "margin" and opt["evaluations"] <= 9
     # the optimum is no worse than the rule it started from (margin is maximised)
-    start = certify(family_from_box("lead", LAB_MODEL_BOX, FeedbackSpecs()), LAB_MODEL_BOX)
+    start = certify_box(family_from_box("lead", LAB_MODEL_BOX, FeedbackSpecs()), LAB_MODEL_BOX)
     assert opt["value"] >= start.min_headroom - 1e-12
 
 

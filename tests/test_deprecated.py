@@ -38,3 +38,25 @@ def test_a_moved_module_is_the_new_module() -> None:
         assert sys.modules[name] is ev3drive.errors
     finally:
         sys.modules.pop(name, None)
+
+
+@pytest.mark.parametrize(("module", "old", "new_module", "new"), [
+    ("ev3drive.design.certify", "certify", "ev3drive.design.certify", "certify_box"),
+    ("ev3drive.validate.certificate", "certify", "ev3drive.validate.certificate",
+     "certify_population"),
+    ("ev3drive.validate.verify", "verify", "ev3drive.validate.verify", "verify_controller"),
+    ("ev3drive.validate.certificate", "PassRateMap", "ev3drive.validate.passmap", "PassRateMap"),
+    ("ev3drive.validate.certificate", "open_client", "ev3drive.validate.runner", "open_client"),
+    ("ev3drive.validate.certificate", "worst_case_n", "ev3drive.validate.bounds",
+     "worst_case_n"),
+    ("ev3drive", "certify", "ev3drive.design.certify", "certify_box"),
+])
+def test_the_renamed_certify_and_verify_names_warn(module: str, old: str, new_module: str,
+                                                  new: str) -> None:
+    import importlib
+
+    mod = importlib.import_module(module)
+    with pytest.warns(DeprecationWarning, match=rf"{module}\.{old} is deprecated .* use "
+                      rf"{new_module}\.{new}$"):
+        obj = getattr(mod, old)
+    assert obj is getattr(importlib.import_module(new_module), new)

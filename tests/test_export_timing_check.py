@@ -16,7 +16,7 @@ from ev3drive.export import build_spec
 from ev3drive.export.timing_check import on_brick_check
 from ev3drive.model.params import LabParams
 from ev3drive.sim.timing import ON_BRICK_TIMING, Timing
-from ev3drive.validate.verify import make_controller, verify
+from ev3drive.validate.verify import make_controller, verify_controller
 
 runner = CliRunner()
 ON_BRICK = Timing("jitter", seed=0, **ON_BRICK_TIMING)
@@ -24,13 +24,14 @@ ON_BRICK = Timing("jitter", seed=0, **ON_BRICK_TIMING)
 
 def test_the_lab_gain_fails_on_brick_timing_and_a_longer_ts_passes() -> None:
     chk = on_brick_check(build_spec(kc=4.0))
-    v = verify("closed-loop", controller=make_controller("closed-loop", LabParams(), kc=4.0),
-               timing=ON_BRICK)
+    v = verify_controller("closed-loop",
+                          controller=make_controller("closed-loop", LabParams(), kc=4.0),
+                          timing=ON_BRICK)
     assert chk.passed is v.passed is False
     assert chk.failed == ("3 no saturation, left", "3 no saturation, right")
     assert chk.ts_s == 0.010  # 6 ms passes fit in 10 ms: only the gaps remain
-    assert verify("closed-loop", lab=dataclasses.replace(LabParams(), ts_s=0.010),
-                  timing=ON_BRICK).passed
+    assert verify_controller("closed-loop", lab=dataclasses.replace(LabParams(), ts_s=0.010),
+                             timing=ON_BRICK).passed
     assert "--Ts 0.01 passes at the same gain" in chk.text()
 
 

@@ -398,14 +398,14 @@ def _workshop_results(tmp_path: Path) -> Path:
     """A results document with the workshop's claims (its nominal validation), stamped."""
     from ev3drive.io.digest import stamp_digest
     from ev3drive.model.params import LAB_MODEL_BOX, LabParams, RobotParams
-    from ev3drive.validate.verify import make_controller, verify
+    from ev3drive.validate.verify import make_controller, verify_controller
 
     lab = LabParams()
     lab_d = dataclasses.replace(lab, km0=LAB_MODEL_BOX.km0, tm0_s=LAB_MODEL_BOX.tm0_s,
                                 kc=3.6)
     val = {}
     for kind in ("open-loop", "closed-loop"):
-        v = verify(kind, lab=lab_d, controller=make_controller(kind, lab_d))
+        v = verify_controller(kind, lab=lab_d, controller=make_controller(kind, lab_d))
         val[kind] = {"nominal": v.to_dict(), "disturbance": {"passed": True},
                      "robustness": {"passed": True}}
     doc = jsonable({"kind": "ev3drive.workshop", "robot": dataclasses.asdict(RobotParams()),

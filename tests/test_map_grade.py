@@ -200,7 +200,7 @@ def test_map_writes_the_grid_and_outlines_the_feasible_cells(tmp_path: Path) -> 
     assert "3.6 to 3.6 (1 of 3)" in res.stdout
     # the studio (and the report) read map.json back: the same grid, counts and worst values
     from ev3drive.encoding import dumps
-    from ev3drive.validate.certificate import PassRateMap
+    from ev3drive.validate.passmap import PassRateMap
 
     back = PassRateMap.from_dict(doc, "map.json")
     # (a diverged robot's ramp error is NaN, null in the file: compared as JSON)
@@ -222,7 +222,7 @@ def test_map_writes_the_grid_and_outlines_the_feasible_cells(tmp_path: Path) -> 
 ])
 def test_a_bad_map_document_is_refused_naming_the_field(change, needle) -> None:
     from ev3drive.errors import Ev3DriveError
-    from ev3drive.validate.certificate import PassRateMap
+    from ev3drive.validate.passmap import PassRateMap
 
     doc = {"kind": "ev3drive.map", "kc": [3.0, 4.0], "ts_s": [0.005], "delays": [0],
            "robots": 4, "seed": 0, "failed": [[[1, 0]]],
@@ -261,7 +261,7 @@ def _small_map_doc(failed: list, ts_s: list[float], delays: list[int]) -> dict:
 
 def test_map_summary_gives_the_grid_the_all_pass_share_and_the_design_row() -> None:
     # what `ev3drive report --map` states, computed beside the map
-    from ev3drive.validate.certificate import PassRateMap
+    from ev3drive.validate.passmap import PassRateMap
 
     failed = [[[4, 0, 1, 0], [4, 0, 0, 2]],   # delay 0: Ts 5 ms, Ts 10 ms
               [[4, 0, 4, 4], [4, 4, 4, 4]]]   # delay 1
@@ -297,7 +297,7 @@ def test_map_summary_gives_the_grid_the_all_pass_share_and_the_design_row() -> N
 
 def test_a_map_whose_axis_does_not_increase_is_refused() -> None:
     from ev3drive.errors import Ev3DriveError
-    from ev3drive.validate.certificate import PassRateMap
+    from ev3drive.validate.passmap import PassRateMap
 
     doc = _small_map_doc([[[0, 0, 0, 0], [0, 0, 0, 0]]], [0.01, 0.005], [0])
     m = PassRateMap.from_dict(doc, "m.json")  # from_dict takes it: the shapes agree

@@ -10,7 +10,7 @@ import pytest
 from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app
-from ev3drive.design.certify import certify
+from ev3drive.design.certify import certify_box
 from ev3drive.design.families import LeadLagDesign, family_from_box
 from ev3drive.design.region import design_at, feasible_region
 from ev3drive.errors import ParameterError
@@ -52,7 +52,7 @@ def test_region_agrees_with_certify_inside_and_outside(lead_region, i: int, j: i
     # certify() with its defaults (5 x 5 grid and the interior search) at the same design
     base, r = lead_region
     d = design_at(base, "zero_rad_s", LEAD_X[j], "k", LEAD_Y[i])
-    cert = certify(d, LAB_MODEL_BOX, SPECS)
+    cert = certify_box(d, LAB_MODEL_BOX, SPECS)
     assert cert.binding == r.binding[i, j]
     assert cert.passed == bool(r.feasible[i, j])
     assert cert.min_headroom == pytest.approx(r.headroom[i, j], abs=1e-9)

@@ -45,7 +45,7 @@ from ev3drive import (
     verify_robustness,
 )
 from ev3drive.analysis.derivations import closed_loop_derivation, design_bundle
-from ev3drive.design.certify import certify
+from ev3drive.design.certify import certify_box
 from ev3drive.design.families import (
     LeadLagDesign,
     PIDDesign,
@@ -79,7 +79,7 @@ def objs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
                             tm_values=[0.08, 0.12])
     bundle = design_bundle(LAB_MODEL_BOX, FeedbackSpecs(), kc=4.0, to_s=0.02)
     pid = PIDDesign(0.005, kp=2.69, ti_s=0.41, td_s=0.024)
-    cert = certify(pid, LAB_MODEL_BOX, n=2, refine=False)
+    cert = certify_box(pid, LAB_MODEL_BOX, n=2, refine=False)
     from ev3drive.ident.calibrate import calibrate_log
     from ev3drive.ident.fidelity import fidelity
     from ev3drive.ident.logs import read_log

@@ -22,14 +22,14 @@ from ev3drive.model.controllers import discrete_tf, open_loop_inverse, proportio
 from ev3drive.model.loop import SampledLoop
 from ev3drive.model.params import FeedbackSpecs, LabParams
 from ev3drive.specs.judge import SETTLE_REVERSALS, judge_linear, worst_by_spec
-from ev3drive.validate.verify import verify
+from ev3drive.validate.verify import verify_controller
 
 runner = CliRunner()
 
 
 @pytest.mark.parametrize("kc", [60.0, 200.0])
 def test_high_gains_fail_stability_on_the_robot_with_the_oscillation_named(kc: float) -> None:
-    v = verify("closed-loop", lab=LabParams(kc=kc))
+    v = verify_controller("closed-loop", lab=LabParams(kc=kc))
     st = [c for c in v.checks if c.spec == "stable"]
     assert st and all(c.status == "fail" for c in st)
     assert all("sustained oscillation" in c.detail and "Hz" in c.detail for c in st)
@@ -42,13 +42,13 @@ def test_high_gains_fail_stability_on_the_robot_with_the_oscillation_named(kc: f
 @pytest.mark.parametrize("kc", [2.0, 10.0, 20.0, 40.0])
 def test_gains_up_to_40_come_to_rest(kc: float) -> None:
     # the judge's docstring and the README: Kc 2-40 leave the encoder still during the hold
-    v = verify("closed-loop", lab=LabParams(kc=kc))
+    v = verify_controller("closed-loop", lab=LabParams(kc=kc))
     assert all(c.passed and c.measured == 0 for c in v.checks if c.spec == "stable")
 
 
 @pytest.mark.parametrize("kc", [60.0, 200.0])
 def test_high_gains_chatter_at_11_to_13_5_hz(kc: float) -> None:
-    v = verify("closed-loop", lab=LabParams(kc=kc))
+    v = verify_controller("closed-loop", lab=LabParams(kc=kc))
     freqs = [float(c.detail.split("at about ")[1].split(" Hz")[0])
              for c in v.checks if c.spec == "stable"]
     assert freqs and all(11.0 <= f <= 13.5 for f in freqs), freqs
@@ -56,7 +56,7 @@ def test_high_gains_chatter_at_11_to_13_5_hz(kc: float) -> None:
 
 @pytest.mark.parametrize("kc", [3.5, 4.0])
 def test_lab_gains_pass_every_spec_on_the_robot(kc: float) -> None:
-    v = verify("closed-loop", lab=LabParams(kc=kc))
+    v = verify_controller("closed-loop", lab=LabParams(kc=kc))
     assert v.passed, [c.detail for c in v.failures()]
     assert all(c.measured == 0 for c in v.checks if c.spec == "stable")
 
@@ -64,7 +64,7 @@ def test_lab_gains_pass_every_spec_on_the_robot(kc: float) -> None:
 def test_open_loop_inverse_as_feedback_fails() -> None:
     c = open_loop_inverse(6.95, 0.095, 0.02, 0.005)
     fb = discrete_tf(c.num, c.den, on="error")
-    v = verify("closed-loop", controller=fb)
+    v = verify_controller("closed-loop", controller=fb)
     assert not v.passed
     assert all(c.status == "fail" for c in v.checks if c.spec == "stable")
     # the linear judge agrees: the integrator's pole stays on the unit circle
@@ -95,7 +95,7 @@ def test_cli_studio_and_design_give_one_answer(kc: float) -> None:
     as the design's point check."""
     views = update_views(parse_controls({"kc": kc, "km": 7.0, "tm_s": 0.1}))
     rows = {r["key"]: r for r in views["specs"]}
-    ver = verify("closed-loop", lab=LabParams(kc=kc, km=7.0, tm_s=0.1))
+    ver = verify_controller("closed-loop", lab=LabParams(kc=kc, km=7.0, tm_s=0.1))
     worst = worst_by_spec(list(ver.checks))  # the studio shows the worse wheel
     for key, spec in (("stability", "stable"), ("ramp", "ramp_error"),
                       ("saturation", "no_saturation")):

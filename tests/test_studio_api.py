@@ -648,7 +648,7 @@ JITTER = {"kind": "jitter", "mean_ms": 6, "sd_ms": 1, "gap_prob": 0.01, "gap_ms"
 def test_timing_check_is_verify_under_the_schedule_beside_fixed_ts(srv):
     from ev3drive.sim.timing import Timing
     from ev3drive.specs.judge import worst_by_spec
-    from ev3drive.validate.verify import verify
+    from ev3drive.validate.verify import verify_controller
 
     status, fixed = post(srv, "/api/timing", {"controls": {}, "timing": {"kind": "fixed"}})
     assert status == 200
@@ -661,8 +661,8 @@ def test_timing_check_is_verify_under_the_schedule_beside_fixed_ts(srv):
     # jitter: the library's verify under the same schedule (what `verify --timing` runs)
     c = Controls()
     cfg = c.sim_config()
-    ver = verify(c.mode, robot=cfg.robot, lab=cfg.lab, controller=cfg.controllers()[0],
-                 timing=Timing("jitter", 6.0, 1.0, 0.01, 150.0, seed=0))
+    ver = verify_controller(c.mode, robot=cfg.robot, lab=cfg.lab, controller=cfg.controllers()[0],
+                            timing=Timing("jitter", 6.0, 1.0, 0.01, 150.0, seed=0))
     worst = worst_by_spec(list(ver.checks))
     got = {r["key"]: r["robot"]["value"] for r in jit["timed"]["specs"]}
     assert got["ramp"] == pytest.approx(worst["ramp_error"].measured, rel=1e-5)
@@ -681,13 +681,13 @@ def test_timing_check_is_verify_under_the_schedule_beside_fixed_ts(srv):
 
 
 def test_timing_check_with_one_sample_of_delay_is_verify_with_delay(srv):
-    from ev3drive.validate.verify import verify
+    from ev3drive.validate.verify import verify_controller
 
     _, r = post(srv, "/api/timing", {"controls": {}, "timing": {"kind": "fixed", "delay": 1}})
     c = Controls()
     cfg = c.sim_config()
-    ver = verify(c.mode, robot=cfg.robot, lab=cfg.lab, controller=cfg.controllers()[0],
-                 delay_samples=1)
+    ver = verify_controller(c.mode, robot=cfg.robot, lab=cfg.lab, controller=cfg.controllers()[0],
+                            delay_samples=1)
     assert r["delay"] == 1 and r["fixed"]["passed"] is ver.passed
 
 
@@ -721,7 +721,7 @@ def test_timing_check_without_a_timing_is_400(srv):
 def small_map():
     """A map the way `ev3drive map` makes it, small: 3 gains x 2 periods x 2 delays, 4 robots."""
     from ev3drive.encoding import dumps
-    from ev3drive.validate.certificate import pass_rate_map
+    from ev3drive.validate.passmap import pass_rate_map
 
     # seed 9: robots whose Kc 3 column fails half of them in every cell (a grey cell, not only
     # the ends of the colour map); the robots are Philox draws of (seed, robot index)
@@ -811,7 +811,7 @@ def test_map_cell_bad_requests_are_400(srv, body, needle):
 
 
 def test_a_family_is_its_rule_over_the_box_certified_by_the_library(srv):
-    from ev3drive.design.certify import certify
+    from ev3drive.design.certify import certify_box
     from ev3drive.design.families import family_from_box
     from ev3drive.model.signals import step
 
@@ -821,7 +821,7 @@ def test_a_family_is_its_rule_over_the_box_certified_by_the_library(srv):
     d = family_from_box("lead", c.ranges(), c.specs())
     assert v["parameters"] == d.parameters()
     assert v["design"]["num_z"] == list(d.controller().num)
-    summ = certify(d, c.ranges(), c.specs()).summary()
+    summ = certify_box(d, c.ranges(), c.specs()).summary()
     rows = {r["key"]: r for r in v["certificate"]["rows"]}
     assert v["certificate"]["passed"] is False and v["certificate"]["binding"] == "saturation"
     assert rows["headroom_saturation"]["value"] == pytest.approx(
@@ -872,13 +872,13 @@ def test_family_bad_values_are_400_naming_the_field(srv, family, field, needle):
 ])
 def test_a_family_unstable_over_the_box_is_a_verdict_not_an_error(srv, family):
     from ev3drive.apps.studio.controls import parse_family
-    from ev3drive.design.certify import certify
+    from ev3drive.design.certify import certify_box
 
     status, v = post(srv, "/api/family", {"controls": {}, "family": family})
     assert status == 200, v
     cert = v["certificate"]
     c = Controls()
-    lib = certify(parse_family(family, c), c.ranges(), c.specs())
+    lib = certify_box(parse_family(family, c), c.ranges(), c.specs())
     assert lib.unstable and not lib.passed  # the library's verdict, which the page shows
     assert cert["unstable"] is True and cert["passed"] is False
     assert cert["min_headroom_pct"] is None and cert["min_headroom_text"] == "unstable"

@@ -653,7 +653,7 @@ def test_timing_control_reruns_the_robot_checks_under_jitter(studio):
 
 def test_a_precomputed_map_is_drawn_with_the_current_design_marked(studio, tmp_path):
     from ev3drive.encoding import dumps
-    from ev3drive.validate.certificate import pass_rate_map
+    from ev3drive.validate.passmap import pass_rate_map
 
     page, _, errors = studio
     # seed 9: the Kc 3 cells fail 2 of the 4 robots (see tests/test_studio_api.py small_map)
@@ -884,7 +884,7 @@ PLOTS_SIZED = ("Object.values(window.studio.plots).every((p) => !p.u || "
 
 def test_layout_fits_at_1440_1024_and_800_px(studio, tmp_path):
     from ev3drive.encoding import dumps
-    from ev3drive.validate.certificate import pass_rate_map
+    from ev3drive.validate.passmap import pass_rate_map
 
     page, _, errors = studio
     if page.viewport_size["width"] != 1440:

@@ -17,14 +17,19 @@ from ev3drive.model.params import FeedbackSpecs, LabParams, RobotParams
 from ev3drive.model.signals import triangle_wave
 from ev3drive.sim.config import SimConfig
 from ev3drive.validate.detailed_vs_linear import compare_with_model, linear_response, path_study
-from ev3drive.validate.verify import make_controller, sample_robots, verify, verify_robustness
+from ev3drive.validate.verify import (
+    make_controller,
+    sample_robots,
+    verify_controller,
+    verify_robustness,
+)
 
 runner = CliRunner()
 LAB = LabParams(kc=3.6)
 
 
 def test_recommended_feedback_passes_every_spec_with_numbers():
-    v = verify("closed-loop", lab=LAB)
+    v = verify_controller("closed-loop", lab=LAB)
     assert v.passed
     by = {(c.spec, c.wheel): c for c in v.checks}
     # ramp error on the detailed robot near speed / (Kc Km) = 210 / (3.6 * 7) = 8.3 deg
@@ -37,14 +42,14 @@ def test_recommended_feedback_passes_every_spec_with_numbers():
 
 def test_open_loop_fails_the_ramp_spec_on_the_detailed_robot():
     # C_OL inverts one nominal model; the real motors differ, so the ramp error grows
-    v = verify("open-loop", lab=LAB)
+    v = verify_controller("open-loop", lab=LAB)
     ramp = [c for c in v.checks if c.spec == "ramp_error"]
     assert not any(c.passed for c in ramp)
     assert all(c.measured > 10.5 for c in ramp)
 
 
 def test_too_high_gain_reports_the_saturation_time_and_wheel():
-    v = verify("closed-loop", lab=LAB, controller=proportional(12.0))
+    v = verify_controller("closed-loop", lab=LAB, controller=proportional(12.0))
     fails = v.failures()
     assert fails and {c.spec for c in fails} == {"no_saturation"}
     assert "first saturation at" in fails[0].detail and fails[0].wheel in fails[0].detail
@@ -69,7 +74,7 @@ def test_robustness_batch_agrees_with_single_verification():
     variants = sample_robots(2, seed=0)
     rob = verify_robustness("closed-loop", lab=LAB, n_robots=2, seed=0)
     low = RobotParams().with_battery(7.0)
-    single = verify("closed-loop", lab=LAB, robot=low)
+    single = verify_controller("closed-loop", lab=LAB, robot=low)
     i = [v.label for v in variants].index("battery 7.0 V")
     for c_batch, c_one in zip(rob.checks[i], single.checks, strict=True):
         assert c_batch.measured == pytest.approx(c_one.measured, rel=1e-12)
@@ -147,7 +152,7 @@ def test_cli_verify_bad_input_exits_2(args):
 
 
 def test_summary_mean_error_is_the_signed_steady_ramp_error():
-    v = verify("closed-loop", lab=LAB)
+    v = verify_controller("closed-loop", lab=LAB)
     r = v.ramp
     win = r.time_s >= 3.0
     mean = np.mean(r.ref_deg[win, 0] - r.angle_deg[win, 0])

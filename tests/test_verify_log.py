@@ -21,7 +21,7 @@ from ev3drive.apps.cli.app import app
 from ev3drive.export import build_spec, write_programs
 from ev3drive.export.runlog import judge_log, read_control_log, read_manifest
 from ev3drive.export.sil import run_on_fake_brick
-from ev3drive.validate.verify import triangle_run, verify
+from ev3drive.validate.verify import triangle_run, verify_controller
 
 pytest.importorskip("ev3dev2")
 runner = CliRunner()
@@ -74,7 +74,7 @@ def test_a_brick_log_is_judged_on_all_three_specs_beside_the_simulation(hold_run
 def test_the_simulated_column_is_verify_of_the_same_controller(hold_run: Path) -> None:
     log = read_control_log(hold_run / "control.csv")
     j = judge_log(log, manifest=read_manifest(hold_run))
-    v = verify("closed-loop")  # Kc = 4 on the built-in robot: the same triangle run
+    v = verify_controller("closed-loop")  # Kc = 4 on the built-in robot: the same triangle run
     engine = {(c.spec, c.wheel): c for c in v.checks}
     for c in j.sim_checks:
         if c.spec in ("stable", "no_saturation"):  # same run, judged from the engine summary

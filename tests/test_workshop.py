@@ -469,7 +469,7 @@ def test_report_compare_bad_file_exit_2_nothing_written(workshop, tmp_path, cont
 def small_map(tmp_path_factory) -> Path:
     """A real ``map.json`` from the library: Kc 3, 3.5, 4 x Ts 5, 10 ms x delay 0, 20 robots."""
     from ev3drive.encoding import dumps
-    from ev3drive.validate.certificate import pass_rate_map
+    from ev3drive.validate.passmap import pass_rate_map
 
     m = pass_rate_map([3.0, 3.5, 4.0], [0.005, 0.01], [0], robots=20, seed=0)
     path = tmp_path_factory.mktemp("mapfile") / "map.json"
@@ -492,7 +492,7 @@ def test_report_map_adds_the_figure_and_paragraph_within_six_pages(workshop, sma
     from ev3drive.report.checks import MIN_PRINT_PT, pdf_print_sizes
     from ev3drive.report.content import build_report
     from ev3drive.report.document import parse_inline
-    from ev3drive.validate.certificate import PassRateMap
+    from ev3drive.validate.passmap import PassRateMap
 
     copy = _copy_workshop(workshop, tmp_path)
     res = runner.invoke(app, ["report", "--from", str(copy / "results.json"), "--map",

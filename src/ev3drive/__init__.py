@@ -122,7 +122,7 @@ _EXPORTS: dict[str, str] = {
     "Verification": "validate.verify",
     "RobustnessResult": "validate.verify",
     "make_controller": "validate.verify",
-    "verify_controller": "validate.verify:verify",
+    "verify_controller": "validate.verify",
     "verify_robustness": "validate.verify",
     "sample_robots": "validate.verify",
     "ModelComparison": "validate.detailed_vs_linear",
@@ -145,7 +145,7 @@ _EXPORTS: dict[str, str] = {
     "PIDesign": "design.families",
     "PIDDesign": "design.families",
     "TwoDOFDesign": "design.families",
-    "certify": "design.certify",
+    "certify_box": "design.certify",
     "Certificate": "design.certify",
     "optimise": "design.optimise",
     "Optimum": "design.optimise",
@@ -157,11 +157,18 @@ _EXPORTS: dict[str, str] = {
 
 __all__ = ["__version__", *_EXPORTS]
 
+# old public name -> its new place, served with a DeprecationWarning for one release
+_RENAMED: dict[str, str] = {
+    "certify": "design.certify:certify_box",
+}
+
 
 def __getattr__(name: str) -> Any:
     target = _EXPORTS.get(name)
     if target is None:
-        raise AttributeError(f"module 'ev3drive' has no attribute {name!r}")
+        from ev3drive._deprecated import aliases
+
+        return aliases(__name__, _RENAMED)(name)
     module, _, attr = target.partition(":")
     value = getattr(importlib.import_module(f".{module}", __name__), attr or name)
     globals()[name] = value  # cache: later lookups skip __getattr__

@@ -39,7 +39,7 @@ from ev3drive.sim.run import simulate
 from ev3drive.sim.timing import ON_BRICK_TIMING  # the on-brick check's timing, one home
 from ev3drive.validate.detailed_vs_linear import compare_with_model, path_study
 from ev3drive.validate.population import RobotPopulation
-from ev3drive.validate.verify import make_controller, verify, verify_robustness
+from ev3drive.validate.verify import make_controller, verify_controller, verify_robustness
 
 __all__ = ["DESIGN_VM_PCT", "DESIGN_FREQ_HZ", "ON_BRICK_TIMING", "STAGES", "WorkshopOutcome",
            "run_workshop"]
@@ -201,8 +201,8 @@ def _run(out: Path, robot: RobotParams, lab: LabParams, seed: int, n_robots: int
     val: dict[str, Any] = {}
     for kind in ("open-loop", "closed-loop"):
         ctrl = make_controller(kind, lab_d)
-        nominal = verify(kind, robot=robot, lab=lab_d, controller=ctrl)
-        pushed = verify(kind, robot=robot, lab=lab_d, controller=ctrl, disturbance=True)
+        nominal = verify_controller(kind, robot=robot, lab=lab_d, controller=ctrl)
+        pushed = verify_controller(kind, robot=robot, lab=lab_d, controller=ctrl, disturbance=True)
         cfg = SimConfig(mode=kind, robot=robot, lab=lab_d, duration_s=n * lab.ts_s,
                         reference=ref, controller_left=ctrl, controller_right=ctrl)
         cmp = compare_with_model(cfg, ranges.km0, ranges.tm0_s)
@@ -219,8 +219,8 @@ def _run(out: Path, robot: RobotParams, lab: LabParams, seed: int, n_robots: int
     from ev3drive.sim.timing import Timing
 
     timing = Timing("jitter", seed=seed, **ON_BRICK_TIMING)
-    on_brick = verify("closed-loop", robot=robot, lab=lab_d,
-                      controller=make_controller("closed-loop", lab_d), timing=timing)
+    on_brick = verify_controller("closed-loop", robot=robot, lab=lab_d,
+                                 controller=make_controller("closed-loop", lab_d), timing=timing)
     val["closed-loop"]["on_brick_timing"] = {"timing": timing.to_dict(),
                                              **on_brick.to_dict()}
     paths = path_study(make_controller("open-loop", lab_d), make_controller("closed-loop", lab_d),

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
+from ev3drive._deprecated import aliases
 from ev3drive.design.families import FamilyDesign
 from ev3drive.design.proportional import box_points
 from ev3drive.display import Item, Summary, headroom_text, ms, num
@@ -59,7 +60,7 @@ __all__ = [
     "SETTLE_BAND_DEG",
     "PointCertificate",
     "Certificate",
-    "certify",
+    "certify_box",
     "certify_point",
     "torque_per_pct",
     "push_response",
@@ -463,11 +464,11 @@ def _smallest_at(controller: DiscreteController, km: float, tm: float,
     return v if math.isfinite(v) else -1e6
 
 
-def certify(controller: DiscreteController | FamilyDesign, ranges: ModelRanges,
-            specs: FeedbackSpecs | None = None, *, n: int = 5, refine: bool = True,
-            robot: RobotParams | None = None, mismatch: float = 0.05,
-            sync: tuple[float, float] = (0.0, 0.0), metrics: bool = True,
-            only: Collection[str] | None = None) -> Certificate:
+def certify_box(controller: DiscreteController | FamilyDesign, ranges: ModelRanges,
+                specs: FeedbackSpecs | None = None, *, n: int = 5, refine: bool = True,
+                robot: RobotParams | None = None, mismatch: float = 0.05,
+                sync: tuple[float, float] = (0.0, 0.0), metrics: bool = True,
+                only: Collection[str] | None = None) -> Certificate:
     """Certify a discrete controller (or a family design) over the box.
 
     Parameters
@@ -540,3 +541,7 @@ def certify(controller: DiscreteController | FamilyDesign, ranges: ModelRanges,
                                      metrics=metrics, only=only))
     return Certificate(ctrl, design, ranges, specs, tuple(pts), float(mismatch),
                        (float(sync[0]), float(sync[1])))
+
+
+# the old name said neither over what nor against what (validate has a certificate too)
+__getattr__ = aliases(__name__, {"certify": "design.certify:certify_box"})

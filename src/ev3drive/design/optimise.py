@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
-from ev3drive.design.certify import Certificate, certify
+from ev3drive.design.certify import Certificate, certify_box
 from ev3drive.design.families import FamilyDesign, family_from_box
 from ev3drive.display import Item, Summary, num
 from ev3drive.errors import ParameterError
@@ -164,7 +164,7 @@ def optimise(family: str | FamilyDesign, ranges: ModelRanges,
 
     def score(d: FamilyDesign, n: int, refine: bool, only: Any = None
               ) -> tuple[float, float, list[Certificate]]:
-        certs = [certify(d.at_ts(sp.ts_s), ranges, sp, n=n, refine=refine, only=only)
+        certs = [certify_box(d.at_ts(sp.ts_s), ranges, sp, n=n, refine=refine, only=only)
                  for sp in conditions]
         worst_h = min(c.min_headroom for c in certs)
         vals = [metric_value(c, metric) for c in certs]
@@ -193,8 +193,8 @@ def optimise(family: str | FamilyDesign, ranges: ModelRanges,
     best = build(res.x) if res.fun <= objective(x0) else start
     best = best if best is not None else start
     v, h, certs = score(best, 5, True)
-    delayed = [certify(best.at_ts(sp.ts_s), ranges,
-                       dataclasses.replace(sp, delay_samples=sp.delay_samples + 1))
+    delayed = [certify_box(best.at_ts(sp.ts_s), ranges,
+                           dataclasses.replace(sp, delay_samples=sp.delay_samples + 1))
                for sp in conditions]
     return Optimum(metric, best, start, tuple(certs), tuple(delayed), float(v),
                    bool(h >= min_headroom and all(c.passed for c in certs)), count,

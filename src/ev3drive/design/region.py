@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from ev3drive.design.certify import HEADROOM_SPECS, certify
+from ev3drive.design.certify import HEADROOM_SPECS, certify_box
 from ev3drive.design.families import FamilyDesign, LeadLagDesign, TwoDOFDesign
 from ev3drive.display import Item, PlotMixin, Summary, num
 from ev3drive.encoding import finite_or_none as _fin
@@ -221,7 +221,7 @@ def feasible_region(base: FamilyDesign, ranges: ModelRanges, specs: FeedbackSpec
         Each axis runs log-spaced from ``value / span`` to ``value * span`` (> 1); one for
         both axes or ``(x, y)``; default :data:`REGION_SPANS` of the family.
     refine : bool
-        Include certify()'s interior search at every point (about ten times slower).
+        Include certify_box()'s interior search at every point (about ten times slower).
     x_values, y_values : array_like, optional
         Explicit grid values instead of ``grid`` and ``span``.
 
@@ -270,8 +270,8 @@ def feasible_region(base: FamilyDesign, ranges: ModelRanges, specs: FeedbackSpec
     per = {s: np.empty((y.size, x.size)) for s in HEADROOM_SPECS}
     for i, yv in enumerate(y):
         for j, xv in enumerate(x):
-            cert = certify(design_at(base, xn, xv, yn, yv), ranges, specs, refine=refine,
-                           metrics=False)
+            cert = certify_box(design_at(base, xn, xv, yn, yv), ranges, specs, refine=refine,
+                               metrics=False)
             head[i, j] = cert.min_headroom
             binding[i, j] = cert.binding
             for s in HEADROOM_SPECS:

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from ev3drive.design.certify import certify
+from ev3drive.design.certify import certify_box
 from ev3drive.design.proportional import box_points
 from ev3drive.display import Item, Summary, num
 from ev3drive.errors import check_positive
@@ -116,9 +116,9 @@ def certify_sync(controller: DiscreteController, kp: float, ki: float, ranges: M
     check_positive("kp", kp, allow_zero=True)
     check_positive("ki", ki, allow_zero=True)
     h = _diff_headroom(controller, kp, ki, ranges, specs)
-    without = certify(controller, ranges, specs, n=2, refine=False, mismatch=mismatch)
-    with_ = certify(controller, ranges, specs, n=2, refine=False, mismatch=mismatch,
-                    sync=(kp, ki))
+    without = certify_box(controller, ranges, specs, n=2, refine=False, mismatch=mismatch)
+    with_ = certify_box(controller, ranges, specs, n=2, refine=False, mismatch=mismatch,
+                        sync=(kp, ki))
     return SyncDesign(float(kp), float(ki), h, (without.worst_metric("path_error_mm")[0],
                                                  with_.worst_metric("path_error_mm")[0]),
                       float(mismatch))

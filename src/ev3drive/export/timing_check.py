@@ -71,7 +71,7 @@ def _passes(spec: ExportSpec, robot: RobotParams, timing: Timing, *, ts: float |
             kc: float | None = None) -> tuple[bool, tuple[str, ...]]:
     from ev3drive.errors import ParameterError
     from ev3drive.specs.judge import SPEC_TITLES
-    from ev3drive.validate.verify import verify
+    from ev3drive.validate.verify import verify_controller
 
     ctrl = spec.controller
     name = spec.design.get("name", "")
@@ -86,8 +86,9 @@ def _passes(spec: ExportSpec, robot: RobotParams, timing: Timing, *, ts: float |
     kind = "closed-loop" if ctrl.input == "error" else "open-loop"
     robot = dataclasses.replace(robot, firmware=dataclasses.replace(
         robot.firmware, command_limit_pct=spec.command_limit_pct))
-    v = verify(kind, robot=robot, lab=lab, controller=ctrl, delay_samples=spec.delay_samples,
-               timing=timing, sync=(spec.sync_kp, spec.sync_ki))
+    v = verify_controller(kind, robot=robot, lab=lab, controller=ctrl,
+                          delay_samples=spec.delay_samples, timing=timing,
+                          sync=(spec.sync_kp, spec.sync_ki))
     return v.passed, tuple(f"{SPEC_TITLES[c.spec]}, {c.wheel}" for c in v.failures())
 
 

@@ -216,7 +216,7 @@ def load_conditions(path: str | Path | None = None, *, seed: int | None = None,
         No seed, an unknown or bad setting (named as written in the file), an option that
         contradicts the file.
     """
-    from ev3drive.validate.certificate import CertificatePlan
+    from ev3drive.validate.bounds import CertificatePlan
     from ev3drive.validate.population import RobotPopulation, load_population, preset_population
 
     p = Path(path) if path is not None else None
@@ -745,7 +745,7 @@ def grade_submission(sub: Submission, cond: GradeConditions, *,
     cond : GradeConditions
     run : callable, optional
         ``run(design) -> Certificate``: how the population certificate runs (a cluster, a
-        store); default :func:`~ev3drive.validate.certificate.certify` in this process.
+        store); default :func:`~ev3drive.validate.certificate.certify_population` in this process.
     cache : dict, optional
         Results by normalised design, so copies are simulated once.
     """
@@ -784,8 +784,9 @@ def _reason(exc: Ev3DriveError) -> str:
 
 def _grade(sub: Submission, d: ReadDesign, cond: GradeConditions,
            run: Callable[[Any], Any] | None, cache: dict[str, Any]) -> GradeRow:
-    from ev3drive.validate.certificate import Design, certify
-    from ev3drive.validate.verify import verify
+    from ev3drive.validate.certificate import certify_population
+    from ev3drive.validate.runner import Design
+    from ev3drive.validate.verify import verify_controller
 
     lab = cond.lab
     c = d.controller
@@ -797,17 +798,17 @@ def _grade(sub: Submission, d: ReadDesign, cond: GradeConditions,
     key = design_key(c, lab.ts_s)
     if key not in cache:
         design = Design(c.kind, ctrl, lab, cond.robot, cond.delay_samples, cond.disturbance)
-        nominal = verify(c.kind, robot=cond.robot, lab=lab, controller=ctrl,
-                         delay_samples=cond.delay_samples, disturbance=cond.disturbance)
+        nominal = verify_controller(c.kind, robot=cond.robot, lab=lab, controller=ctrl,
+                                    delay_samples=cond.delay_samples, disturbance=cond.disturbance)
         try:
-            cert = (run(design) if run is not None else certify(
+            cert = (run(design) if run is not None else certify_population(
                 design, epsilon=cond.plan.epsilon, delta=cond.plan.delta,
                 bound=cond.plan.bound, population=cond.population, seed=cond.seed))
         except Ev3DriveError as exc:
             raise _RunError(exc) from None
         box = None
         if c.kind == "closed-loop":
-            from ev3drive.design.certify import certify as certify_box
+            from ev3drive.design.certify import certify_box
 
             try:
                 box = certify_box(ctrl, LAB_MODEL_BOX, cond.specs, metrics=False,

@@ -158,7 +158,7 @@ def _compare_verification(cmp: _Cmp, where: str, stated: Mapping[str, Any], reru
 
 def _check_workshop(doc: Mapping[str, Any], cmp: _Cmp) -> None:
     from ev3drive.model.params import LabParams, RobotParams, from_dict
-    from ev3drive.validate.verify import make_controller, verify
+    from ev3drive.validate.verify import make_controller, verify_controller
 
     robot = from_dict(RobotParams, dict(_get(doc, "robot")))
     lab = from_dict(LabParams, dict(_get(doc, "lab")))
@@ -167,7 +167,7 @@ def _check_workshop(doc: Mapping[str, Any], cmp: _Cmp) -> None:
     lab_d = dataclasses.replace(lab, km0=float(box["km0"]), tm0_s=float(box["tm0_s"]),
                                 kc=float(kc))
     for kind in ("open-loop", "closed-loop"):
-        v = verify(kind, robot=robot, lab=lab_d, controller=make_controller(kind, lab_d))
+        v = verify_controller(kind, robot=robot, lab=lab_d, controller=make_controller(kind, lab_d))
         _compare_verification(cmp, f"validation.{kind}.nominal", _get(
             doc, f"validation.{kind}.nominal"), v)
     v = doc.get("validation", {}).get("closed-loop", {})
@@ -180,9 +180,11 @@ def _check_grade(doc: Mapping[str, Any], cmp: _Cmp) -> None:
     from ev3drive.lab.grading import RUBRIC, GradeConditions
     from ev3drive.lab.resolution import Controller, build_config
     from ev3drive.model.params import LabParams, from_dict
-    from ev3drive.validate.certificate import CertificatePlan, Design, certify
+    from ev3drive.validate.bounds import CertificatePlan
+    from ev3drive.validate.certificate import certify_population
     from ev3drive.validate.population import RobotPopulation
-    from ev3drive.validate.verify import verify
+    from ev3drive.validate.runner import Design
+    from ev3drive.validate.verify import verify_controller
 
     c = _get(doc, "conditions")
     # the population as its file would hold it (to_dict writes "parameters" and a note)
@@ -212,17 +214,18 @@ def _check_grade(doc: Mapping[str, Any], cmp: _Cmp) -> None:
             lab_r = dataclasses.replace(lab, kc=float(ctrl.kc))  # type: ignore[arg-type]
         d = ctrl.discrete(lab_r.ts_s)
         where = f"rows[{i}] ({row.get('file')})"
-        nominal = verify(ctrl.kind, robot=cond.robot, lab=lab_r, controller=d,
-                         delay_samples=cond.delay_samples, disturbance=cond.disturbance)
+        nominal = verify_controller(ctrl.kind, robot=cond.robot, lab=lab_r, controller=d,
+                                    delay_samples=cond.delay_samples, disturbance=cond.disturbance)
         from ev3drive.specs.judge import worst_by_spec
 
         for s, chk in worst_by_spec(nominal.checks).items():
             stated = (row.get("nominal") or {}).get(s) or {}
             cmp.same(f"{where}.nominal.{s}.measured", stated.get("measured"), chk.measured)
             cmp.same(f"{where}.nominal.{s}.verdict", stated.get("verdict"), chk.status)
-        cert = certify(Design(ctrl.kind, d, lab_r, cond.robot, cond.delay_samples,
-                              cond.disturbance), epsilon=plan.epsilon, delta=plan.delta,
-                       bound=plan.bound, population=pop, seed=cond.seed)
+        cert = certify_population(Design(ctrl.kind, d, lab_r, cond.robot, cond.delay_samples,
+                                         cond.disturbance), epsilon=plan.epsilon,
+                                  delta=plan.delta, bound=plan.bound, population=pop,
+                                  seed=cond.seed)
         p = row.get("population") or {}
         cmp.same(f"{where}.population.robots", p.get("robots"), cert.n_robots)
         cmp.same(f"{where}.population.failed", p.get("failed"), cert.n_failed)

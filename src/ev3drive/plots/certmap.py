@@ -6,7 +6,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ev3drive.plots.common import new_figure
-from ev3drive.validate.certificate import PassRateMap
+from ev3drive.validate.passmap import PassRateMap
 
 __all__ = ["plot_pass_rate_map", "feasible_outline", "cell_edges", "PASS_RATE_CMAP",
            "pass_rate_colors", "pass_rate_scale"]

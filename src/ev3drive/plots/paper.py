@@ -27,7 +27,7 @@ from ev3drive.plots.common import save_figure
 from ev3drive.specs.judge import RAMP_DURATION_S, RAMP_WINDOW_S
 
 if TYPE_CHECKING:  # the workshop's figure processes import this module: keep it light
-    from ev3drive.validate.certificate import PassRateMap
+    from ev3drive.validate.passmap import PassRateMap
 
 __all__ = [
     "FULL_WIDTH_IN",
@@ -409,7 +409,7 @@ def paper_pass_rate_map(m: PassRateMap, kc: float | None = None, ts_s: float | N
     """A precomputed pass-rate map (``ev3drive report --map``): the pass rate per (Kc, Ts)
     cell, one panel per delay side by side, the cells where every robot passes outlined and
     the design ``(kc, ts_s)`` marked when it lies on the grid
-    (:meth:`~ev3drive.validate.certificate.PassRateMap.design_on_grid`).
+    (:meth:`~ev3drive.validate.passmap.PassRateMap.design_on_grid`).
 
     Drawn on the cells of ``ev3drive map``'s own figure (:mod:`ev3drive.plots.certmap`), at
     half the text width per panel and only 0.85 in high (0.95 in with the panels' titles):

@@ -148,17 +148,17 @@ def load_map(path: str | Path, results: dict[str, Any]) -> dict[str, Any]:
     dict
         What the report reads (``results["pass_rate_map"]``): ``file`` (the map's name),
         ``figure`` (:data:`MAP_FIGURE`), ``summary``
-        (:meth:`~ev3drive.validate.certificate.PassRateMap.summary` at the design) and ``map``
-        (the validated map, :meth:`~ev3drive.validate.certificate.PassRateMap.to_dict`).
+        (:meth:`~ev3drive.validate.passmap.PassRateMap.summary` at the design) and ``map``
+        (the validated map, :meth:`~ev3drive.validate.passmap.PassRateMap.to_dict`).
 
     Raises
     ------
     Ev3DriveError
         Naming ``--map`` and the file: missing, unreadable, not JSON, or a document
-        :meth:`~ev3drive.validate.certificate.PassRateMap.from_dict` refuses (another kind,
+        :meth:`~ev3drive.validate.passmap.PassRateMap.from_dict` refuses (another kind,
         a missing field, arrays of the wrong shape...) or whose axes do not increase.
     """
-    from ev3drive.validate.certificate import PassRateMap
+    from ev3drive.validate.passmap import PassRateMap
 
     p = Path(path)
     data = _read_option_json("--map", p, "the map.json of `ev3drive map --out DIR`")
@@ -242,7 +242,7 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
     drawn: Path | None = None
     if pm is not None:  # ev3drive report --map: the figure is drawn from the map itself
         from ev3drive.plots.paper import write_pass_rate_map
-        from ev3drive.validate.certificate import PassRateMap
+        from ev3drive.validate.passmap import PassRateMap
 
         m = PassRateMap.from_dict(pm["map"], "map")
         drawn = write_pass_rate_map(out / pm["figure"], m, pm["summary"]["design_kc"],

@@ -687,7 +687,7 @@ def _axis_text(s: Sources, n_key: str, lo: str, hi: str, symbol: str, unit: str,
 def _map_parts(s: Sources) -> tuple[str, str]:
     """The precomputed pass-rate map (``ev3drive report --map map.json``) in section IV: one
     short paragraph and the figure (room is tight within the 6 pages). Every number is the
-    map's, summarised by :meth:`ev3drive.validate.certificate.PassRateMap.summary`
+    map's, summarised by :meth:`ev3drive.validate.passmap.PassRateMap.summary`
     (``results["pass_rate_map"]``)."""
     m = ("pass_rate_map", "summary")
     sm = s.get(*m)

@@ -27,6 +27,7 @@ from typing import Literal, Protocol
 
 import numpy as np
 
+from ev3drive._deprecated import aliases
 from ev3drive.display import Item, PlotMixin, Summary, num, pair
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model.controllers import (
@@ -73,7 +74,7 @@ __all__ = [
     "RobotVariant",
     "RobustnessResult",
     "make_controller",
-    "verify",
+    "verify_controller",
     "verify_robustness",
     "sample_robots",
     "triangle_run",
@@ -226,11 +227,11 @@ def _judge(tri: dict[str, float], rmp: dict[str, float], lab: LabParams,
                        u_limit_pct=robot.firmware.command_limit_pct)
 
 
-def verify(kind: ControllerKind, *, robot: RobotParams | None = None,
-           lab: LabParams | None = None, controller: DiscreteController | None = None,
-           delay_samples: int = 0, disturbance: bool = False,
-           timing: Timing | None = None, sync: tuple[float, float] = (0.0, 0.0)
-           ) -> Verification:
+def verify_controller(kind: ControllerKind, *, robot: RobotParams | None = None,
+                      lab: LabParams | None = None,
+                      controller: DiscreteController | None = None, delay_samples: int = 0,
+                      disturbance: bool = False, timing: Timing | None = None,
+                      sync: tuple[float, float] = (0.0, 0.0)) -> Verification:
     """Check a controller on the nominal detailed robot.
 
     Parameters
@@ -422,7 +423,8 @@ def verify_robustness(kind: ControllerKind, *, n_robots: int = 100, seed: int = 
     ``population``: draw the random robots from it (:func:`sample_robots`).
 
     ``timing`` (:mod:`ev3drive.sim.timing`) is the controller's schedule of every robot's runs;
-    ``sync`` the synchronisation layer's ``(kp, ki)`` on every robot (as in :func:`verify`).
+    ``sync`` the synchronisation layer's ``(kp, ki)`` on every robot (as in
+    :func:`verify_controller`).
 
     Returns
     -------
@@ -457,3 +459,7 @@ def _defaults(robot: RobotParams) -> dict[str, float]:
         for f in _MOTOR_SPREAD:
             d[f"robot.{s}.{f}"] = getattr(getattr(robot, s), f)
     return d
+
+
+# the function was called like its module (verify.verify)
+__getattr__ = aliases(__name__, {"verify": "validate.verify:verify_controller"})

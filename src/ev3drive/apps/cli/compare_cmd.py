@@ -61,7 +61,7 @@ def _verify(design: Any, specs: Any, robots: int, preset: str | None = None,
     from ev3drive.model.params import LabParams
     from ev3drive.model.presets import preset as named_robot
     from ev3drive.validate.population import robustness_population
-    from ev3drive.validate.verify import verify, verify_robustness
+    from ev3drive.validate.verify import verify_controller, verify_robustness
 
     robot = robot if robot is not None else named_robot(preset or "lab")
     # the lab's sampled robots are sample_robots' own; another preset's come from its
@@ -72,8 +72,8 @@ def _verify(design: Any, specs: Any, robots: int, preset: str | None = None,
                               sq_wave_freq_hz=specs.sq_wave_freq_hz,
                               thdot_ref_deg_s=specs.speed_deg_s)
     c = design.at_ts(specs.ts_s).controller()
-    v = verify("closed-loop", robot=robot, lab=lab, controller=c,
-               delay_samples=specs.delay_samples)
+    v = verify_controller("closed-loop", robot=robot, lab=lab, controller=c,
+                          delay_samples=specs.delay_samples)
     out: dict[str, Any] = {"nominal_passed": v.passed,
                            "nominal": [ch.to_dict() for ch in v.checks]}
     if robots:
@@ -163,12 +163,12 @@ def compare_command(
 
 def _best_kc(box: Any, conds: Any) -> dict[str, Any]:
     """The P row: :meth:`ProportionalDesign.from_box` (the recommendation) at each timing."""
-    from ev3drive.design.certify import certify
+    from ev3drive.design.certify import certify_box
     from ev3drive.design.families import ProportionalDesign
 
     designs = [ProportionalDesign.from_box(box, sp) for sp in conds]
-    certs = [certify(d, box, sp) for d, sp in zip(designs, conds, strict=True)]
-    later = [certify(d, box, dataclasses.replace(sp, delay_samples=sp.delay_samples + 1))
+    certs = [certify_box(d, box, sp) for d, sp in zip(designs, conds, strict=True)]
+    later = [certify_box(d, box, dataclasses.replace(sp, delay_samples=sp.delay_samples + 1))
              for d, sp in zip(designs, conds, strict=True)]
     opt = {"metric": None, "design": designs[0].to_dict(),
            "designs_per_timing": [d.to_dict() for d in designs],

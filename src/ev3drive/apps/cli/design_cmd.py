@@ -393,7 +393,7 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
                    given: dict[str, float | None] | None = None) -> None:
     """``design --controller FAMILY [--optimise METRIC] [--region]``: rule or optimum,
     certified; with ``--region`` the feasible-region map around it."""
-    from ev3drive.design.certify import certify
+    from ev3drive.design.certify import certify_box
     from ev3drive.design.families import family_from_box
     from ev3drive.design.optimise import optimise
 
@@ -404,8 +404,8 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
         chosen = {k: v for k, v in (given or {}).items() if v is not None}
         if chosen:  # the 2DOF family's gain and roll-off, as the user gave them
             design = design.with_params(**chosen)
-        certs = (certify(design, box, specs, robot=robot),)
-        extra = (certify(design, box, delayed, robot=robot),)
+        certs = (certify_box(design, box, specs, robot=robot),)
+        extra = (certify_box(design, box, delayed, robot=robot),)
         data: dict[str, Any] = {"design": design.to_dict(), "optimise": None}
     else:
         opt = optimise(family, box, (specs,), metric=metric, min_headroom=min_headroom,

@@ -18,7 +18,7 @@ from ev3drive.apps.cli.options import PresetOpt, number, preset_name, whole
 from ev3drive.apps.cli.verify_cmd import BoundKind
 from ev3drive.errors import ParameterError
 from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
-from ev3drive.validate.certificate import DEFAULT_CHUNK
+from ev3drive.validate.runner import DEFAULT_CHUNK
 
 Opt = typer.Option
 
@@ -105,7 +105,8 @@ def grade_cmd(
     from ev3drive.lab.grading import find_submissions, grade_class, store_key, write_tables
     from ev3drive.plots.common import save_figure
     from ev3drive.plots.grading import plot_grade_summary
-    from ev3drive.validate.certificate import certify, open_client
+    from ev3drive.validate.certificate import certify_population
+    from ev3drive.validate.runner import open_client
 
     if workers is not None and scheduler is not None:
         raise ParameterError("--workers", workers, "give --workers or --scheduler, not both")
@@ -124,10 +125,12 @@ def grade_cmd(
         note(line)
 
     def run(design: Any, client: Any, threads: int | None) -> Any:
-        return certify(design, epsilon=cond.plan.epsilon, delta=cond.plan.delta,
-                       bound=cond.plan.bound, population=cond.population, seed=cond.seed,
-                       chunk_size=chunk_size, client=client, threads=threads,
-                       store=None if store_path is None else store_path / store_key(design))
+        return certify_population(design, epsilon=cond.plan.epsilon, delta=cond.plan.delta,
+                                  bound=cond.plan.bound, population=cond.population,
+                                  seed=cond.seed, chunk_size=chunk_size, client=client,
+                                  threads=threads,
+                                  store=None if store_path is None
+                                  else store_path / store_key(design))
 
     with open_client(workers, scheduler) as (client, threads):
         grade = grade_class(subs, cond, skipped=skipped,

@@ -24,7 +24,8 @@ from ev3drive.apps.cli.options import (
 )
 from ev3drive.errors import ParameterError
 from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
-from ev3drive.validate.certificate import DEFAULT_CHUNK, MAX_MAP_CELLS
+from ev3drive.validate.passmap import MAX_MAP_CELLS
+from ev3drive.validate.runner import DEFAULT_CHUNK, open_client
 
 Opt = typer.Option
 
@@ -106,7 +107,7 @@ def map_cmd(
     outlined. In a lab (--lab, or the current folder's) the robot and the conditions are the
     lab's; --kc is the grid, not the lab's chosen gain."""
     from ev3drive.lab import resolve
-    from ev3drive.validate.certificate import open_client, pass_rate_map
+    from ev3drive.validate.passmap import pass_rate_map
     from ev3drive.validate.population import load_population, preset_population
 
     if workers is not None and scheduler is not None:

@@ -39,7 +39,7 @@ from ev3drive.apps.cli.options import (
 from ev3drive.errors import ParameterError
 from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
 from ev3drive.specs.judge import SCOPE_NOTE
-from ev3drive.validate.certificate import DEFAULT_CHUNK, MAX_CERT_ROBOTS
+from ev3drive.validate.runner import DEFAULT_CHUNK, MAX_CERT_ROBOTS
 
 
 class BoundKind(StrEnum):
@@ -139,7 +139,7 @@ def verify_cmd(
 
     Prints a pass/fail table per wheel with the measured value and the margin; exits 1 when a
     spec fails (2 on bad input)."""
-    from ev3drive.validate.verify import verify, verify_robustness
+    from ev3drive.validate.verify import verify_controller, verify_robustness
 
     if log is not None or export is not None:
         from ev3drive.apps.cli.verify_log import refuse_with_log, verify_log
@@ -201,8 +201,8 @@ def verify_cmd(
                                              delay_samples=delay))
         gains = (kp, 0.0)
     sched = _timing(timing, seed)
-    res = verify(controller.value, robot=config.robot, lab=lab, controller=ctrl,
-                 delay_samples=delay, disturbance=disturbance, timing=sched, sync=gains)
+    res = verify_controller(controller.value, robot=config.robot, lab=lab, controller=ctrl,
+                            delay_samples=delay, disturbance=disturbance, timing=sched, sync=gains)
     doc = {"kind": "ev3drive.verify", "versions": versions(), **res.to_dict(),
            "timing": _timing_summary(sched, res.triangle.time_s), "sources": r.to_dict()}
     plain = None
@@ -210,8 +210,8 @@ def verify_cmd(
         from ev3drive.validate.straight import SyncComparison
 
         # the same checks without the layer: its triangle run is the "before" path
-        plain = verify(controller.value, robot=config.robot, lab=lab, controller=ctrl,
-                       delay_samples=delay, disturbance=disturbance, timing=sched)
+        plain = verify_controller(controller.value, robot=config.robot, lab=lab, controller=ctrl,
+                                  delay_samples=delay, disturbance=disturbance, timing=sched)
         comp = SyncComparison(plain.triangle, res.triangle, gains[0], gains[1])
         doc["sync"] = comp.to_dict() | {"rule": None if rule is None else rule.to_dict(),
                                         "passed_without": plain.passed}
@@ -296,9 +296,11 @@ def _certificate(*, controller: Kind, resolution: Any, delay: int, disturbance: 
                  workers: int | None, scheduler: str | None, store: str | None,
                  chunk_size: int, population: Path | None, preset: str | None) -> None:
     """``verify --epsilon``: plan, (dry run or) run and state a probabilistic certificate."""
-    from ev3drive.validate.certificate import CertificatePlan, Design, certify, open_client
+    from ev3drive.validate.bounds import CertificatePlan
+    from ev3drive.validate.certificate import certify_population
     from ev3drive.validate.population import load_population, preset_population
-    from ev3drive.validate.verify import verify
+    from ev3drive.validate.runner import Design, open_client
+    from ev3drive.validate.verify import verify_controller
 
     if workers is not None and scheduler is not None:
         raise ParameterError("--workers", workers, "give --workers or --scheduler, not both")
@@ -329,18 +331,19 @@ def _certificate(*, controller: Kind, resolution: Any, delay: int, disturbance: 
         raise ParameterError("--epsilon", epsilon, f"the {bound} bound needs {plan.n_robots} "
                              f"robots, above the maximum {MAX_CERT_ROBOTS}; loosen --epsilon "
                              "or --delta")
-    res = verify(controller.value, robot=config.robot, lab=lab, controller=ctrl,
-                 delay_samples=delay, disturbance=disturbance)
+    res = verify_controller(controller.value, robot=config.robot, lab=lab, controller=ctrl,
+                            delay_samples=delay, disturbance=disturbance)
     design = Design(controller.value, ctrl, lab, config.robot, delay, disturbance)
     where = (f"a local Dask cluster of {workers} workers" if workers else
              f"the Dask cluster at {scheduler}" if scheduler else "this process")
     note(f"certificate: {plan.n_robots} robots in chunks of {chunk_size} on {where}")
     with open_client(workers, scheduler) as (client, threads), \
             progress(f"{plan.n_robots} robots", -(-plan.n_robots // chunk_size)) as update:
-        cert = certify(design, epsilon=epsilon, delta=delta, bound=bound, population=pop,
-                       seed=seed, chunk_size=chunk_size, store=store_path, client=client,
-                       threads=threads,
-                       on_chunk=lambda done, total: update(done, f"chunk {done}/{total}"))
+        cert = certify_population(design, epsilon=epsilon, delta=delta, bound=bound,
+                                  population=pop, seed=seed, chunk_size=chunk_size,
+                                  store=store_path, client=client, threads=threads,
+                                  on_chunk=lambda done, total: update(
+                                      done, f"chunk {done}/{total}"))
     passed = res.passed and cert.passed
     doc = {"kind": "ev3drive.verify", "versions": versions(), **res.to_dict(),
            "certificate": cert.to_dict(), "passed": passed,

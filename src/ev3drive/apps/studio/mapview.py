@@ -1,6 +1,6 @@
 """The studio's view of a precomputed pass-rate map (``map.json`` of ``ev3drive map --out``).
 
-A map is read and validated by :meth:`ev3drive.validate.certificate.PassRateMap.from_dict` and
+A map is read and validated by :meth:`ev3drive.validate.passmap.PassRateMap.from_dict` and
 drawn on the cells of :func:`ev3drive.plots.certmap.cell_edges`, with the outline of
 :func:`~ev3drive.plots.certmap.feasible_outline` and the colours of ``map.png`` and colour scale
 (:func:`~ev3drive.plots.certmap.pass_rate_colors`, viridis over pass rates 0 to 1), so the page
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ev3drive.errors import ParameterError
-from ev3drive.validate.certificate import PassRateMap
+from ev3drive.validate.passmap import PassRateMap
 
 __all__ = ["load_map", "map_cell", "MAX_MAPS"]
 
@@ -63,7 +63,7 @@ def load_map(text: str, name: str = "map.json") -> dict[str, Any]:
     ------
     ParameterError
         Naming the file: text that is not JSON, or a document
-        :meth:`~ev3drive.validate.certificate.PassRateMap.from_dict` refuses (another kind of
+        :meth:`~ev3drive.validate.passmap.PassRateMap.from_dict` refuses (another kind of
         file, a missing field, arrays of the wrong shape...).
     """
     if not isinstance(text, str):

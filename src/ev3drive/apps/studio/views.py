@@ -41,7 +41,7 @@ from ev3drive.sim.results import SimResult
 from ev3drive.sim.run import simulate
 from ev3drive.sim.timing import Timing
 from ev3drive.specs.judge import SPEC_TITLES, SpecCheck, judge_linear, worst_by_spec
-from ev3drive.validate.verify import verify
+from ev3drive.validate.verify import verify_controller
 
 __all__ = ["update_views", "interval_view", "cached_interval", "ident_run", "warm_up",
            "linear_loop", "timing_view", "family_view"]
@@ -334,8 +334,8 @@ def update_views(c: Controls, have: dict[str, str] | None = None) -> dict[str, A
     lin = linear_loop(c)
     ts = c.ts_s
     cfg = c.sim_config()
-    ver = verify(c.mode, robot=cfg.robot, lab=cfg.lab, disturbance=cfg.disturbance,
-                 controller=cfg.controllers()[0])
+    ver = verify_controller(c.mode, robot=cfg.robot, lab=cfg.lab, disturbance=cfg.disturbance,
+                            controller=cfg.controllers()[0])
     tri = ver.triangle
     stp = simulate(c.sim_config(duration_s=round(STEP_RUN_S / ts) * ts,
                                 reference=step(c.step_deg, STEP_START_S)))
@@ -438,8 +438,8 @@ def timing_view(c: Controls, timing: Timing, delay: int) -> dict[str, Any]:
     # thirds of an update's server time)
     runs = (("fixed", None),) if timing.is_fixed else (("fixed", None), ("timed", timing))
     for name, sched in runs:
-        ver = verify(c.mode, robot=cfg.robot, lab=cfg.lab, disturbance=cfg.disturbance,
-                     controller=ctrl, delay_samples=delay, timing=sched)
+        ver = verify_controller(c.mode, robot=cfg.robot, lab=cfg.lab, disturbance=cfg.disturbance,
+                                controller=ctrl, delay_samples=delay, timing=sched)
         out[name] = {"passed": ver.passed, "specs": _robot_rows(list(ver.checks)),
                      "triangle": _trace(ver.triangle)}
         out["schedule"] = _schedule(sched or timing, ver.triangle.time_s)
@@ -481,10 +481,10 @@ def family_view(c: Controls, design: Any) -> dict[str, Any]:
         value and where per :data:`FAMILY_ROWS`, headrooms in %), ``step`` and ``triangle``
         (``t``, ``ref``, ``linear``, ``command``, ``p_linear``) and ``step_info``.
     """
-    from ev3drive.design.certify import certify
+    from ev3drive.design.certify import certify_box
     from ev3drive.model.loop import triangle_reference
 
-    cert = certify(design, c.ranges(), c.specs())
+    cert = certify_box(design, c.ranges(), c.specs())
     summ = cert.summary()
     rows = []
     for key, label, unit in FAMILY_ROWS:
