@@ -1,20 +1,20 @@
 """One student's lab: which robot, which identified model and box, which chosen controller,
 the report's title block (:mod:`ev3drive.lab.state`), and the one resolution of "which model,
-which controller, which conditions" every command asks (:func:`resolve`)."""
+which controller, which conditions" every command asks (:func:`resolve`), from the user's
+files (:mod:`~ev3drive.lab.files`: ranges, designs, controllers; :mod:`~ev3drive.lab.runconfig`:
+the simulator's configuration) and :class:`~ev3drive.lab.controller.Controller`, a controller as
+the user gave it."""
 
-from ev3drive.lab.resolution import (
-    LEVELS,
-    Controller,
+from ev3drive.lab.controller import Controller
+from ev3drive.lab.files import (
     ControllerFile,
     NotAControllerFile,
-    Resolution,
-    Sourced,
-    build_config,
     read_controller_file,
     read_design_file,
     read_ranges_file,
-    resolve,
 )
+from ev3drive.lab.resolution import LEVELS, Resolution, Sourced, resolve
+from ev3drive.lab.runconfig import build_config
 from ev3drive.lab.state import (
     LAB_FILE,
     SCHEMA_VERSION,

@@ -177,8 +177,9 @@ def _check_workshop(doc: Mapping[str, Any], cmp: _Cmp) -> None:
 
 
 def _check_grade(doc: Mapping[str, Any], cmp: _Cmp) -> None:
+    from ev3drive.lab.controller import Controller
     from ev3drive.lab.grading import RUBRIC, GradeConditions
-    from ev3drive.lab.resolution import Controller, build_config
+    from ev3drive.lab.runconfig import build_config
     from ev3drive.model.params import LabParams, from_dict
     from ev3drive.validate.bounds import CertificatePlan
     from ev3drive.validate.certificate import certify_population

@@ -29,15 +29,23 @@ refused with an :class:`~ev3drive.errors.Ev3DriveError` naming both.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Generic, Literal, TypeVar
 
 from ev3drive.errors import Ev3DriveError, ParameterError
+from ev3drive.lab.controller import Controller
+from ev3drive.lab.files import (
+    ControllerFile,
+    NotAControllerFile,
+    read_controller_file,
+    read_design_file,
+    read_ranges_file,
+)
+from ev3drive.lab.runconfig import OPTION_NAMES, build_config, merge
 from ev3drive.lab.state import LabState, find_lab, load_lab, model_digest
 from ev3drive.model.params import LAB_MODEL_BOX, LabParams, ModelRanges
 
@@ -50,39 +58,17 @@ __all__ = ["Controller", "ControllerFile", "NotAControllerFile", "Resolution", "
            "OPTION_NAMES", "build_config", "merge", "read_controller_file", "read_ranges_file",
            "read_design_file", "resolve", "LEVELS"]
 
+
 T = TypeVar("T")
 Level = Literal["option", "file", "lab", "default"]
 #: The levels, highest first.
 LEVELS: tuple[str, ...] = ("option", "file", "lab", "default")
 _BUILT_IN = "built-in default"
-
-#: The command-line option of each setting, with all its spellings, for messages that name
-#: what the user typed (``--tm/--Tm = -0.1: must be > 0 s``, not ``tm_s = -0.1``). The one
-#: place to update when an option is renamed.
-OPTION_NAMES: dict[str, str] = {
-    "lab.vm_pct": "--vm/--Vm",
-    "lab.sq_wave_freq_hz": "--freq/--SqWaveFreq",
-    "lab.km": "--km/--Km",
-    "lab.tm_s": "--tm/--Tm",
-    "lab.kc": "--kc/--Kc",
-    "lab.km0": "--km0/--Km0",
-    "lab.tm0_s": "--tm0/--Tm0",
-    "lab.to_s": "--to/--To",
-    "lab.thdot_ref_deg_s": "--thdot/--ThDotRef",
-    "lab.ts_s": "--ts/--Ts",
-    "sim.mode": "--mode",
-    "sim.disturbance": "--disturbance/--no-disturbance",
-    "sim.duration_s": "--duration",
-    "sim.substeps": "--substeps",
-    "sim.delay_samples": "--delay",
-    "robot.battery.open_circuit_v": "--battery-v",
-    "robot.body.mass_kg": "--mass-kg",
-    "robot.preset": "--preset",
-}
 #: The run conditions (fields of :class:`LabParams`) resolved level by level.
 CONDITIONS: tuple[str, ...] = ("ts_s", "thdot_ref_deg_s", "sq_wave_freq_hz", "vm_pct")
-_COND_SHORT = {"ts_s": "Ts", "thdot_ref_deg_s": "ThDotRef", "sq_wave_freq_hz": "SqWaveFreq",
-               "vm_pct": "Vm"}
+#: The lab's spelling of each condition (the Simulink model's names).
+CONDITION_NAMES: dict[str, str] = {"ts_s": "Ts", "thdot_ref_deg_s": "ThDotRef",
+                                   "sq_wave_freq_hz": "SqWaveFreq", "vm_pct": "Vm"}
 
 
 @dataclass(frozen=True)
@@ -111,98 +97,6 @@ class Sourced(Generic[T]):
         """The level, the source and the note (the value is the caller's to encode)."""
         return {"level": self.level, "source": self.source,
                 **({"note": self.note} if self.note else {})}
-
-
-@dataclass(frozen=True)
-class Controller:
-    """A chosen controller, as the user gave it.
-
-    Attributes
-    ----------
-    kind : {"closed-loop", "open-loop"}
-        On the angle error (feedback) or on the reference (C_OL).
-    form : {"p", "tf", "col", "family"}
-        A gain Kc, a discrete transfer function, the lab's C_OL, or a family design.
-    kc : float, optional
-        The gain of ``p``.
-    km0, tm0_s, to_s : float, optional
-        C_OL's nominal plant and roll-off.
-    num, den : tuple of float, optional
-        The transfer function of ``tf``, powers of z^-1.
-    family : mapping, optional
-        The ``design`` entry of a family design.json.
-    """
-
-    kind: str
-    form: str
-    kc: float | None = None
-    km0: float | None = None
-    tm0_s: float | None = None
-    to_s: float | None = None
-    num: tuple[float, ...] | None = None
-    den: tuple[float, ...] | None = None
-    ff_num: tuple[float, ...] = ()
-    aw_beta: float = 0.0
-    family: Mapping[str, Any] | None = field(default=None, compare=False)
-
-    def describe(self) -> str:
-        """One line: ``Kc = 3.8``, ``C_OL Km0 7.41, Tm0 0.095 s, To 0.02 s``, ..."""
-        if self.form == "p":
-            return f"Kc = {self.kc:.4g}"
-        if self.form == "col":
-            return (f"C_OL Km0 = {self.km0:.4g}, Tm0 = {self.tm0_s:.4g} s, To = "
-                    f"{self.to_s:.4g} s")
-        if self.form == "tf":
-            return (f"C(z) num = [{', '.join(f'{v:g}' for v in self.num or ())}], den = "
-                    f"[{', '.join(f'{v:g}' for v in self.den or ())}] on the "
-                    + ("error" if self.kind == "closed-loop" else "reference"))
-        fam = self.family or {}
-        params = ", ".join(f"{k} {v:.4g}" for k, v in (fam.get("parameters") or {}).items()
-                           if isinstance(v, int | float))
-        return f"{fam.get('family', 'family')} design" + (f" ({params})" if params else "")
-
-    def discrete(self, ts_s: float) -> DiscreteController:
-        """The discrete controller at sample period ``ts_s``."""
-        from ev3drive.model.controllers import (
-            DiscreteController,
-            discrete_tf,
-            open_loop_inverse,
-            proportional,
-        )
-
-        if self.form == "p":
-            return proportional(float(self.kc))  # type: ignore[arg-type]
-        if self.form == "col":
-            return open_loop_inverse(float(self.km0), float(self.tm0_s),  # type: ignore[arg-type]
-                                     float(self.to_s), ts_s)  # type: ignore[arg-type]
-        if self.form == "tf" and not self.ff_num:
-            return discrete_tf(list(self.num or ()), list(self.den or ()),
-                               on="error" if self.kind == "closed-loop" else "reference")
-        if self.form == "tf":
-            return DiscreteController(tuple(self.num or ()), tuple(self.den or ()), "error",
-                                      ff_num=self.ff_num, aw_beta=self.aw_beta)
-        fam = self.family or {}
-        try:
-            return DiscreteController(tuple(fam["num_z"]), tuple(fam["den_z"]), "error",
-                                      ff_num=tuple(fam.get("ff_num_z") or ()),
-                                      aw_beta=float(fam.get("aw_beta") or 0.0))
-        except (KeyError, TypeError) as exc:
-            raise ParameterError("--design", fam.get("family"), f"is not a family design "
-                                 f"({exc})") from None
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: the form and its numbers."""
-        d: dict[str, Any] = {"kind": self.kind, "form": self.form, "text": self.describe()}
-        for k in ("kc", "km0", "tm0_s", "to_s"):
-            if getattr(self, k) is not None:
-                d[k] = getattr(self, k)
-        if self.num is not None:
-            d |= {"num": list(self.num), "den": list(self.den or ())}
-        if self.ff_num:
-            d |= {"ff_num": list(self.ff_num), "aw_beta": self.aw_beta}
-        if self.family is not None:
-            d["family"] = dict(self.family)
-        return d
 
 
 @dataclass(frozen=True)
@@ -327,383 +221,6 @@ class Resolution:
 def _line(name: str, what: str, s: Sourced[Any]) -> str:
     tail = f"; {s.note}" if s.note else ""
     return f"{name}: {what} ({s.source}{tail})"
-
-
-# --------------------------------------------------------------------------------------------
-# Files given on the command line
-# --------------------------------------------------------------------------------------------
-
-def _read_json(option: str, path: Path, kind: str = "design file") -> Any:
-    from ev3drive.io.files import read_user_text
-    from ev3drive.io.schema import check_nesting
-
-    text = read_user_text(path, option=option, kind=kind)
-    deep = ParameterError(option, str(path), "is nested too deeply to be a design or ranges "
-                          "file")
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise ParameterError(option, str(path), f"is not JSON: {exc}") from None
-    except RecursionError:
-        raise deep from None
-    try:
-        check_nesting(doc, str(path))  # iterative: a document too deep to use is refused too
-    except Ev3DriveError:
-        raise deep from None
-    return doc
-
-
-def read_ranges_file(path: str | os.PathLike[str], option: str = "--ranges"
-                     ) -> tuple[ModelRanges, str]:
-    """The box of a file ``identify`` wrote, with a one-line provenance.
-
-    Accepted: ``ranges.json`` and ``sweep.json`` (``identify --sweep``: the ranges over the
-    conditions swept), ``identify.json`` of a fit (``identify``, ``identify --log``: the box
-    spanned by the wheels' estimates and 95 % confidence intervals, nominal the shared fit),
-    and a bare ``{km0, tm0_s, km_min, ...}`` object.
-
-    Raises
-    ------
-    ParameterError
-        Naming ``option`` and the file: unreadable, not JSON, or none of the above.
-    """
-    p = Path(path)
-    doc = _read_json(option, p, kind="ranges file")
-    if not isinstance(doc, dict):
-        raise ParameterError(option, str(p), "is not a ranges file (a JSON object)")
-    names = ("km0", "tm0_s", "km_min", "km_max", "tm_min_s", "tm_max_s")
-    inner = doc.get("ranges") if isinstance(doc.get("ranges"), dict) else doc
-    try:
-        if all(k in inner for k in names):
-            box = ModelRanges(*(float(inner[k]) for k in names))
-            prov = doc.get("provenance")
-            n = prov.get("n_points") if isinstance(prov, dict) else None
-            return box, f"{p}" + (f", sweep of {n} runs" if n else "")
-        if isinstance(doc.get("wheels"), dict) and doc.get("mode") == "fit":
-            wheels = list(doc["wheels"].values())
-            kms = [w["km"] for w in wheels] + [v for w in wheels for v in w["km_ci95"]
-                                               if v is not None]
-            tms = [w["tm_s"] for w in wheels] + [v for w in wheels for v in w["tm_ci95_s"]
-                                                 if v is not None]
-            sh = doc.get("shared") or {}
-            km0 = float(sh.get("km", sum(w["km"] for w in wheels) / len(wheels)))
-            tm0 = float(sh.get("tm_s", sum(w["tm_s"] for w in wheels) / len(wheels)))
-            box = ModelRanges(km0, tm0, float(min(kms)), float(max(kms)), float(min(tms)),
-                              float(max(tms)))
-            src = (doc.get("data") or {}).get("source") or (doc.get("source") or {}).get("path")
-            return box, f"{p}, one fit ({src}): the wheels' 95 % intervals"
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ParameterError(option, str(p), f"is not a ranges file: {exc}") from None
-    raise ParameterError(option, str(p), "is not a ranges file: give ranges.json or "
-                         "sweep.json of `identify --sweep`, or identify.json of `identify`")
-
-
-def read_design_file(path: str | os.PathLike[str], option: str = "--design"
-                     ) -> Controller:
-    """The controller of a design.json ``ev3drive design`` wrote: a family design
-    (``--controller FAMILY``), or the proportional design (its studied ``kc``).
-
-    Raises
-    ------
-    ParameterError
-        Naming ``option``: unreadable, not JSON, or not a design.
-    """
-    p = Path(path)
-    doc = _read_json(option, p)
-    if isinstance(doc, dict) and isinstance(doc.get("design"), dict):
-        return Controller("closed-loop", "family", family=doc["design"])
-    if isinstance(doc, dict) and doc.get("command") == "design" and \
-            isinstance(doc.get("kc"), int | float) and not isinstance(doc.get("kc"), bool):
-        return Controller("closed-loop", "p", kc=float(doc["kc"]))
-    raise ParameterError(option, str(p), "is not a family design (nor a Kc design): write "
-                         "one with `ev3drive design --controller FAMILY` (or `ev3drive "
-                         "design` for a Kc)")
-
-
-class NotAControllerFile(ParameterError):
-    """A readable JSON document that carries no controller :func:`read_controller_file` knows
-    (it may still be a parameter file: a run's sidecar)."""
-
-
-@dataclass(frozen=True)
-class ControllerFile:
-    """The controller a JSON file ev3drive (or a student) wrote carries, and what it states
-    about the conditions it was designed for.
-
-    Attributes
-    ----------
-    controller : Controller
-    what : str
-        The kind of file, as the user knows it (``family design.json``, ``export.json``, ...).
-    ts_s : float, optional
-        The sample period the file says the controller was designed at.
-    delay_samples : int, optional
-        The computation delay the file states.
-    notes : tuple of str
-        What else the file holds that is not the controller read.
-    """
-
-    controller: Controller
-    what: str
-    ts_s: float | None = None
-    delay_samples: int | None = None
-    notes: tuple[str, ...] = ()
-
-
-def _finite(where: str, v: Any, *, positive: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or (
-            positive and v <= 0):
-        raise ParameterError(where, v, "must be a finite number" + (" > 0" if positive else ""))
-    return float(v)
-
-
-def _coeffs(where: str, v: Any) -> tuple[float, ...]:
-    if not isinstance(v, list) or not v:
-        raise ParameterError(where, v, "must be a non-empty list of numbers")
-    return tuple(_finite(f"{where}[{i}]", x) for i, x in enumerate(v))
-
-
-def _coefficient_controller(where: str, entry: Any, *, num_key: str = "num_z",
-                            den_key: str = "den_z", default_input: str | None = None
-                            ) -> tuple[Controller, str]:
-    """A controller from ``{num_z, den_z, input[, ff_num_z, aw_beta]}`` (``where`` names the
-    entry in messages: ``--design x.json: feedback``); and a note when ``input`` was not
-    given."""
-    if not isinstance(entry, dict):
-        raise ParameterError(where, entry, "must be an object with num and den")
-    top = where.endswith(":")  # the file's own keys: "x.json: num_z", not "x.json:.num_z"
-
-    def at(k: str) -> str:
-        return f"{where} {k}" if top else f"{where}.{k}"
-
-    for k in (num_key, den_key):
-        if k not in entry:
-            raise ParameterError(at(k), None, "is missing")
-    num = _coeffs(at(num_key), entry[num_key])
-    den = _coeffs(at(den_key), entry[den_key])
-    if den[0] == 0:
-        raise ParameterError(at(den_key) + "[0]", 0, "must not be 0 (the coefficient of "
-                             "z^0)")
-    note = ""
-    inp = entry.get("input")
-    if inp is None:
-        if default_input is None:
-            raise ParameterError(at("input"), None, "is missing: say \"error\" "
-                                 "(feedback) or \"reference\" (open loop)")
-        inp, note = default_input, (f"{at('input')} not given: read as feedback on the angle "
-                                    "error" if default_input == "error" else "")
-    if inp not in ("error", "reference"):
-        raise ParameterError(at("input"), inp, "must be \"error\" (feedback on the "
-                             "angle error) or \"reference\" (open loop)")
-    ff_key = "ff_num_z" if "ff_num_z" in entry else "ff_num"
-    ff = _coeffs(at(ff_key), entry[ff_key]) if entry.get(ff_key) else ()
-    aw = _finite(at("aw_beta"), entry["aw_beta"]) if entry.get("aw_beta") else 0.0
-    kind = "closed-loop" if inp == "error" else "open-loop"
-    if kind == "closed-loop" and len(num) == 1 and len(den) == 1 and not ff:
-        return Controller(kind, "p", kc=num[0] / den[0]), note
-    return Controller(kind, "tf", num=num, den=den, ff_num=ff, aw_beta=aw), note
-
-
-def read_controller_file(path: str | os.PathLike[str], option: str = "--design", *,
-                         prefer: str = "closed-loop") -> ControllerFile:
-    """The controller of any JSON file that carries one.
-
-    Accepted: a ``design.json`` of ``ev3drive design`` (a family design or a Kc), a
-    coefficients file ``{"num_z": [...], "den_z": [...], "input": "error" | "reference",
-    "ts_s": ...}``, the studio's controller export (``feedback`` and ``open_loop``; the one of
-    kind ``prefer`` is read), the ``export.json`` manifest of ``ev3drive export`` (its
-    controller, Ts and delay) and a workshop's ``results.json`` (its chosen Kc).
-
-    Raises
-    ------
-    NotAControllerFile
-        A JSON document that is none of these (it may be a run's sidecar).
-    ParameterError
-        Unreadable, not JSON, too large or too deeply nested, or a controller entry with a
-        missing or bad value (named as written in the file).
-    """
-    p = Path(path)
-    name = f"{option} {p.name}" if option else p.name
-    doc = _read_json(option, p)
-    if not isinstance(doc, dict):
-        raise NotAControllerFile(option, str(p), f"is a JSON {type(doc).__name__}, not a "
-                                 "design (a JSON object)")
-    notes: list[str] = []
-
-    def ts_of(d: dict[str, Any], key: str = "ts_s") -> float | None:
-        v = d.get(key)
-        return None if v is None else _finite(f"{name}: {key}", v, positive=True)
-
-    if isinstance(doc.get("design"), dict) and "family" in doc["design"]:
-        c = read_design_file(p, option)
-        fam = doc["design"]
-        return ControllerFile(c, "family design.json", ts_of(fam),
-                              fam.get("delay_samples") if isinstance(
-                                  fam.get("delay_samples"), int) else None)
-    if doc.get("command") == "design" and "kc" in doc:
-        kc = _finite(f"{name}: kc", doc["kc"], positive=True)
-        return ControllerFile(Controller("closed-loop", "p", kc=kc), "Kc design.json")
-    if doc.get("kind") == "ev3drive.workshop":
-        chosen = (doc.get("design") or {}).get("chosen") if isinstance(
-            doc.get("design"), dict) else None
-        if not isinstance(chosen, dict) or "kc" not in chosen:
-            raise ParameterError(f"{name}: design.chosen.kc", None, "is missing: not a "
-                                 "workshop results file ev3drive wrote")
-        kc = _finite(f"{name}: design.chosen.kc", chosen["kc"], positive=True)
-        lab = doc.get("lab") if isinstance(doc.get("lab"), dict) else {}
-        return ControllerFile(Controller("closed-loop", "p", kc=kc), "workshop results.json",
-                              ts_of(lab) if "ts_s" in lab else None)
-    if doc.get("kind") == "ev3drive.export":
-        c, _ = _coefficient_controller(f"{name}: controller", doc.get("controller"),
-                                       num_key="num", den_key="den")
-        d = doc.get("delay_samples")
-        if d is not None and (isinstance(d, bool) or not isinstance(d, int) or d < 0):
-            raise ParameterError(f"{name}: delay_samples", d, "must be 0 or 1")
-        return ControllerFile(c, "export.json", ts_of(doc), d)
-    if "num_z" in doc or "den_z" in doc:
-        c, note = _coefficient_controller(f"{name}:", doc, default_input="error")
-        return ControllerFile(c, "coefficients", ts_of(doc), None,
-                              (note,) if note else ())
-    if isinstance(doc.get("feedback"), dict) or isinstance(doc.get("open_loop"), dict):
-        key = "feedback" if prefer == "closed-loop" else "open_loop"
-        other = "open_loop" if key == "feedback" else "feedback"
-        if not isinstance(doc.get(key), dict):
-            key, other = other, key
-        c, _ = _coefficient_controller(f"{name}: {key}", doc[key],
-                                       default_input="error" if key == "feedback"
-                                       else "reference")
-        if isinstance(doc.get(other), dict):
-            notes.append(f"{name} also holds {other} (not the controller read)")
-        return ControllerFile(c, "studio controller export", ts_of(doc), None, tuple(notes))
-    raise NotAControllerFile(option, str(p), "carries no controller: give a design.json, a "
-                             "coefficients file (num_z, den_z, input), the studio's export, "
-                             "an export.json or a workshop's results.json")
-
-
-# --------------------------------------------------------------------------------------------
-# The simulator's configuration from a parameter file and options
-# --------------------------------------------------------------------------------------------
-
-def merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
-    """Deep-merge ``extra`` into a copy of ``base`` (``extra`` wins)."""
-    out = dict(base)
-    for k, v in extra.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = merge(out[k], v)
-        else:
-            out[k] = v
-    return out
-
-
-def _check_sw5(sim: dict[str, Any] | None, dist: bool) -> None:
-    # SW5 and --[no-]disturbance say the same thing: two answers are a mistake, not a choice
-    given = (sim or {}).get("disturbance")
-    if given is not None and bool(given) != dist:
-        raise ParameterError("--sw5", "up" if dist else "down",
-                             f"conflicts with {'--disturbance' if given else '--no-disturbance'}")
-
-
-def build_config(params: Path | ParamFile | None, *, mode: str | None = None,
-                 switches: tuple[str | None, ...] = (None,) * 5,
-                 lab: dict[str, float | None] | None = None,
-                 sim: dict[str, Any] | None = None,
-                 battery_v: float | None = None, mass_kg: float | None = None,
-                 allow_implausible: bool = False, preset: str | None = None,
-                 base: Mapping[str, Any] | None = None,
-                 ) -> tuple[SimConfig, tuple[str, ...]]:
-    """Build a :class:`SimConfig` from a parameter file and command-line overrides.
-
-    Options given on the command line win over the file; ``None`` means "not given". Both go
-    through the one schema (:mod:`ev3drive.io.schema`): a bad value is refused naming the file,
-    line and key as written, or the option (:data:`OPTION_NAMES`).
-
-    Parameters
-    ----------
-    params : Path or ParamFile, optional
-        A ``.toml``, ``.json`` or ``.m`` parameter file (or one already read).
-    mode, switches, lab, sim, battery_v, mass_kg
-        The overrides: ``lab`` and ``sim`` keyed by field names (``tm_s``, ``duration_s``).
-    allow_implausible : bool
-        Accept values outside their plausible physical ranges (``--allow-implausible``); the
-        hard limits still hold.
-    preset : str, optional
-        ``--preset``: the named robot (:mod:`ev3drive.model.presets`) that the file's robot
-        entries and the options modify; it replaces the file's ``robot.preset``.
-    base : mapping, optional
-        Sections below the file (the lab's: its robot's parameter file, its conditions).
-
-    Returns
-    -------
-    config : SimConfig
-    notes : tuple of str
-        Notes from reading the parameter file (skipped MATLAB lines).
-
-    Raises
-    ------
-    ParameterError
-        Any refused value, named as the user wrote it.
-    """
-    # the schema (pydantic) and the simulator's config load here, not with the module: the
-    # options parser imports this module, and `design` or `--help` need neither
-    from ev3drive.io.paramfile import ParamFile, load_param_file
-    from ev3drive.io.schema import Origins, validate_sections
-    from ev3drive.sim.config import SimConfig, mode_from_switches
-
-    data: dict[str, Any] = dict(base or {})
-    notes: tuple[str, ...] = ()
-    origins = Origins()
-    if params is not None:
-        pf = params if isinstance(params, ParamFile) else load_param_file(
-            params, allow_implausible=allow_implausible)
-        data, notes, origins = merge(data, dict(pf.data)), pf.notes, pf.origins
-    given: dict[str, str] = {}
-    sw = tuple(switches)
-    if any(s is not None for s in sw[:4]):
-        missing = [f"--sw{i}" for i, s in enumerate(sw[:4], 1) if s is None]
-        if missing:
-            raise ParameterError("switches", " ".join(missing), "give all of SW1..SW4 or none")
-        sw_mode, dist = mode_from_switches(*sw[:4], sw[4] or "down")
-        if mode is not None and mode != sw_mode:
-            raise ParameterError("--mode", mode, f"conflicts with the switches ({sw_mode})")
-        mode = sw_mode
-        _check_sw5(sim, dist)
-        sim = {**(sim or {}), "disturbance": dist}
-        given.update({"sim.mode": "--sw1..--sw4", "sim.disturbance": "--sw5"})
-    elif sw[4] is not None:
-        dist = mode_from_switches("down", "up", "down", "up", sw[4])[1]
-        _check_sw5(sim, dist)
-        sim = {**(sim or {}), "disturbance": dist}
-        given["sim.disturbance"] = "--sw5"
-    over: dict[str, Any] = {"lab": {k: v for k, v in (lab or {}).items() if v is not None},
-                            "sim": {k: v for k, v in (sim or {}).items() if v is not None}}
-    if mode is not None:
-        over["sim"]["mode"] = mode
-    if battery_v is not None:
-        over["robot"] = {"battery": {"open_circuit_v": battery_v}}
-    if preset is not None:
-        over.setdefault("robot", {})["preset"] = preset
-        given["robot.preset"] = OPTION_NAMES["robot.preset"]
-    for section in ("lab", "sim"):
-        for k in over[section]:
-            given.setdefault(f"{section}.{k}", OPTION_NAMES.get(f"{section}.{k}", k))
-    if battery_v is not None:
-        given["robot.battery.open_circuit_v"] = OPTION_NAMES["robot.battery.open_circuit_v"]
-    if mass_kg is not None:
-        # with_mass scales the yaw inertia and rolling load too, so the mass is applied after
-        # the config is built; it is checked here like every other value
-        given["robot.body.mass_kg"] = OPTION_NAMES["robot.body.mass_kg"]
-        validate_sections({"robot": {"body": {"mass_kg": mass_kg}}},
-                          origins=Origins({"robot.body.mass_kg": given["robot.body.mass_kg"]}),
-                          allow_implausible=allow_implausible)
-    origins = origins.merged(Origins(given))
-    config = SimConfig.from_dict(merge(data, over), allow_implausible=allow_implausible,
-                                 origins=origins)
-    if mass_kg is not None:
-        try:
-            config = config.replace(robot=config.robot.with_mass(mass_kg))
-        except ParameterError as exc:
-            raise origins.rename(exc) from None
-    return config, notes
 
 
 # --------------------------------------------------------------------------------------------
@@ -1124,7 +641,7 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
     ctop = min(levels_used, key=LEVELS.index)
     parts = []
     if "option" in levels_used:
-        parts.append(", ".join(_COND_SHORT[k] for k in CONDITIONS if k in given) + " as given")
+        parts.append(", ".join(CONDITION_NAMES[k] for k in CONDITIONS if k in given) + " as given")
     if "file" in levels_used:
         parts.append(f"--params {pname}" if pf is not None else f"Ts of {cf_src}")
     if "lab" in levels_used:
