@@ -124,7 +124,7 @@ _EXPORTS: dict[str, str] = {
     "Verification": "validate.verify",
     "RobustnessResult": "validate.verify",
     "make_controller": "validate.verify",
-    "verify_controller": "validate.verify:verify",
+    "verify_controller": "validate.verify",
     "verify_robustness": "validate.verify",
     "sample_robots": "validate.verify",
     "ModelComparison": "validate.detailed_vs_linear",
@@ -147,7 +147,7 @@ _EXPORTS: dict[str, str] = {
     "PIDesign": "design.families",
     "PIDDesign": "design.families",
     "TwoDOFDesign": "design.families",
-    "certify": "design.certify",
+    "certify_box": "design.certify",
     "Certificate": "design.certify",
     "optimise": "design.optimise",
     "Optimum": "design.optimise",
@@ -159,9 +159,11 @@ _EXPORTS: dict[str, str] = {
 
 __all__ = ["__version__", *_EXPORTS]
 
-
 # old public names, served with a DeprecationWarning for one release (not in __all__)
-_renamed = aliases(__name__, {"fidelity": "ident.fidelity:replay_fidelity"})
+_renamed = aliases(__name__, {
+    "certify": "design.certify:certify_box",
+    "fidelity": "ident.fidelity:replay_fidelity",
+})
 
 
 def __getattr__(name: str) -> Any:
