@@ -21,7 +21,7 @@ from ev3drive.design.certify import (
     two_wheel_response,
 )
 from ev3drive.design.families import PIDDesign, ProportionalDesign, TwoDOFDesign
-from ev3drive.design.proportional import spec_headroom
+from ev3drive.design.recommendation import spec_headroom
 from ev3drive.errors import Ev3DriveError
 from ev3drive.model.controllers import DiscreteController, open_loop_inverse
 from ev3drive.model.loop import SampledLoop, reference_samples

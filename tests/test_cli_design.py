@@ -11,8 +11,8 @@ from typer.testing import CliRunner
 
 import ev3drive.apps.cli  # noqa: F401  (registers every command)
 from ev3drive.apps.cli.app import app
+from ev3drive.design.kc_interval import feasible_kc_interval
 from ev3drive.design.openloop import design_open_loop
-from ev3drive.design.proportional import feasible_kc_interval
 from ev3drive.model.params import FeedbackSpecs, ModelRanges
 
 runner = CliRunner()

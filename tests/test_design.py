@@ -17,18 +17,15 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ev3drive.design.kc_check import box_points, check_kc, check_point
+from ev3drive.design.kc_interval import feasible_kc_interval, saturation_limit_kc
 from ev3drive.design.openloop import design_open_loop, ol_controller
-from ev3drive.design.proportional import (
+from ev3drive.design.proportional import design_feedback
+from ev3drive.design.recommendation import (
     HEADROOM_CONDITIONS,
     RECOMMENDATION_RULE,
-    box_points,
-    check_kc,
-    check_point,
-    design_feedback,
-    feasible_kc_interval,
     quantised_headroom,
     recommend_kc,
-    saturation_limit_kc,
     spec_headroom,
 )
 from ev3drive.errors import ParameterError
@@ -443,7 +440,7 @@ def test_compiled_scan_gives_the_filter_scan_bit_for_bit(monkeypatch: pytest.Mon
     the filter-only scan finds, to the last bit, including the cases where the peak is not
     monotone in Kc near the stability limit (several crossings: (0.008, 2, 12, 0.12),
     (0.005, 2, 7.5, 0.03)) and the last one where no gain below the limit saturates."""
-    import ev3drive.design.proportional as prop
+    import ev3drive.design.kc_interval as prop
 
     specs = FeedbackSpecs(ts_s=ts_s, delay_samples=delay)
     answers: list[float | None] = []

@@ -35,11 +35,15 @@ STAGES: dict[str, int] = {
     "base": 0, "model": 1, "io": 2, "sim": 3, "specs": 4, "ident": 5, "design": 5,
     "analysis": 6, "validate": 6, "lab": 7, "plots": 8, "report": 9, "export": 10, "apps": 11,
 }
-BASE_MODULES = {"errors", "encoding", "_jitcache", "_scipy_ext", "_children", "display"}
+BASE_MODULES = {"errors", "encoding", "_jitcache", "_scipy_ext", "_children", "display",
+                "_deprecated"}
 ENTRY_MODULES = {"ev3drive", "ev3drive.__main__"}  # the lazy public API and python -m
 #: The only import by name the package may make: (importing module, imported module).
 ALLOWED_STRING_IMPORTS = {("ev3drive.display", "ev3drive.plots.dispatch")}
 #: Imports by an f-string name with a literal package prefix: (importing module, prefix).
+#: Modules that resolve names given to them, like the lazy public API: the renamed names'
+#: shims (``ev3drive._deprecated``) import the new home a caller's old name points to.
+NAME_RESOLVERS = {"ev3drive._deprecated"}
 ALLOWED_PREFIX_IMPORTS = {("ev3drive.apps.cli.app", "ev3drive.apps.cli."),
                           ("ev3drive.apps.cli", "ev3drive.apps.cli."),
                           ("ev3drive.apps.figure_worker", "ev3drive.plots.")}
@@ -127,7 +131,7 @@ def _string_imports(path: Path) -> list[tuple[int, str | None]]:
 
 def _string_violations(path: Path, me: str | None = None) -> list[str]:
     me = me or _module_name(path)
-    if _stage(me) == "root":  # the lazy public API resolves its names by design
+    if _stage(me) == "root" or me in NAME_RESOLVERS:
         return []
     bad = []
     for line, target in _string_imports(path):
@@ -178,7 +182,7 @@ def test_imports_follow_the_flow(path: Path) -> None:
 def test_the_one_import_by_name_is_the_plot_lookup() -> None:
     # exactly one string import in the package, and it is the allowed one
     found = {(_module_name(f), t) for f in FILES for _, t in _string_imports(f)
-             if _stage(_module_name(f)) != "root"}
+             if _stage(_module_name(f)) != "root" and _module_name(f) not in NAME_RESOLVERS}
     prefixes = {(m, t.removeprefix("prefix:")) for m, t in found
                 if t is not None and t.startswith("prefix:")}
     assert prefixes == ALLOWED_PREFIX_IMPORTS

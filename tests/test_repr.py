@@ -46,6 +46,7 @@ from ev3drive import (
 )
 from ev3drive.analysis.derivations import closed_loop_derivation, design_bundle
 from ev3drive.design.certify import certify
+from ev3drive.design.comparison import compare_families, comparison_timings
 from ev3drive.design.families import (
     LeadLagDesign,
     PIDDesign,
@@ -53,7 +54,7 @@ from ev3drive.design.families import (
     ProportionalDesign,
     TwoDOFDesign,
 )
-from ev3drive.design.optimise import optimise
+from ev3drive.design.optimise import optimise_family
 from ev3drive.design.region import feasible_region
 from ev3drive.design.sync import design_sync
 from ev3drive.display import PlotMixin, Summary, freq, html_table
@@ -106,7 +107,9 @@ def objs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         "TwoDOFDesign": TwoDOFDesign(0.005),
         "Certificate": cert,
         "PointCertificate": cert.worst,
-        "Optimum": optimise("p", LAB_MODEL_BOX, metric="margin", max_evals=2),
+        "Optimum": optimise_family("p", LAB_MODEL_BOX, metric="margin", max_evals=2),
+        "Comparison": compare_families(LAB_MODEL_BOX, comparison_timings(FeedbackSpecs()),
+                                       ["p"]),
         "SyncDesign": design_sync(proportional(kc), LAB_MODEL_BOX, FeedbackSpecs()),
         "FeasibleRegion": feasible_region(
             LeadLagDesign(0.005, k=3.6, zero_rad_s=9.5, pole_rad_s=20.3), LAB_MODEL_BOX,

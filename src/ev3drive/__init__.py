@@ -17,6 +17,8 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from ev3drive._deprecated import aliases
+
 __version__ = "0.1.0"
 
 # public name -> module that defines it ("module:attribute" where the names differ: a function
@@ -147,7 +149,7 @@ _EXPORTS: dict[str, str] = {
     "TwoDOFDesign": "design.families",
     "certify": "design.certify",
     "Certificate": "design.certify",
-    "optimise": "design.optimise",
+    "optimise_family": "design.optimise",
     "Optimum": "design.optimise",
     "feasible_region": "design.region",
     "FeasibleRegion": "design.region",
@@ -157,11 +159,14 @@ _EXPORTS: dict[str, str] = {
 
 __all__ = ["__version__", *_EXPORTS]
 
+#: old public names, served with a DeprecationWarning for one release
+_renamed = aliases(__name__, {"optimise": "design.optimise:optimise_family"})
+
 
 def __getattr__(name: str) -> Any:
     target = _EXPORTS.get(name)
     if target is None:
-        raise AttributeError(f"module 'ev3drive' has no attribute {name!r}")
+        return _renamed(name)
     module, _, attr = target.partition(":")
     value = getattr(importlib.import_module(f".{module}", __name__), attr or name)
     globals()[name] = value  # cache: later lookups skip __getattr__

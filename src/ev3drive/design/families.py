@@ -328,9 +328,9 @@ class ProportionalDesign(FamilyDesign, Summary):
     @classmethod
     def from_box(cls, ranges: ModelRanges, specs: FeedbackSpecs, **kw: Any
                  ) -> ProportionalDesign:
-        """The max-min recommendation of :func:`~ev3drive.design.proportional.recommend_kc`
+        """The max-min recommendation of :func:`~ev3drive.design.recommendation.recommend_kc`
         (the smallest feasible-looking gain, Kc_min x 1.05, if the interval is empty)."""
-        from ev3drive.design.proportional import feasible_kc_interval
+        from ev3drive.design.kc_interval import feasible_kc_interval
 
         iv = feasible_kc_interval(ranges, specs)
         kc = iv.recommended_kc if iv.recommended_kc is not None else 1.05 * iv.kc_min

@@ -1,7 +1,7 @@
 """Optimise a controller family's parameters within the certificate.
 
-:func:`optimise` searches the family's free parameters (``FamilyDesign.free``, in log scale so
-every parameter stays positive) for the best *worst-case* value of a metric over the box,
+:func:`optimise_family` searches the family's free parameters (``FamilyDesign.free``, in log
+scale so every parameter stays positive) for the best *worst-case* value of a metric over the box,
 subject to the three specs holding everywhere with at least ``min_headroom`` of normalised
 headroom (:mod:`ev3drive.design.certify`), under every timing condition given (for example
 Ts = 5 ms without delay and Ts = 10 ms with one sample of delay: the same continuous
@@ -26,13 +26,14 @@ from typing import Any
 import numpy as np
 from scipy.optimize import minimize
 
+from ev3drive._deprecated import aliases
 from ev3drive.design.certify import Certificate, certify
 from ev3drive.design.families import FamilyDesign, family_from_box
 from ev3drive.display import Item, Summary, num
 from ev3drive.errors import ParameterError
 from ev3drive.model.params import FeedbackSpecs, ModelRanges
 
-__all__ = ["OPTIMISE_METRICS", "Optimum", "optimise", "metric_value"]
+__all__ = ["OPTIMISE_METRICS", "Optimum", "optimise_family", "metric_value"]
 
 #: ``--optimise`` names -> (certificate metric, sense).
 OPTIMISE_METRICS: dict[str, tuple[str, str]] = {
@@ -117,10 +118,10 @@ class Optimum(Summary):
                                    for c in self.delayed]}
 
 
-def optimise(family: str | FamilyDesign, ranges: ModelRanges,
-             conditions: Sequence[FeedbackSpecs] = (FeedbackSpecs(),), *,
-             metric: str = "tracking_rms", min_headroom: float = 0.05, max_evals: int = 120,
-             ) -> Optimum:
+def optimise_family(family: str | FamilyDesign, ranges: ModelRanges,
+                    conditions: Sequence[FeedbackSpecs] = (FeedbackSpecs(),), *,
+                    metric: str = "tracking_rms", min_headroom: float = 0.05,
+                    max_evals: int = 120) -> Optimum:
     """Search ``family``'s free parameters for the best worst case of ``metric``.
 
     Parameters
@@ -204,3 +205,7 @@ def optimise(family: str | FamilyDesign, ranges: ModelRanges,
 def _own(d: FamilyDesign, name: str) -> float:
     # a 2DOF's "kc" is its feedback's gain
     return float(getattr(d, name))
+
+
+# the module's old function name, for one release
+__getattr__ = aliases(__name__, {"optimise": "design.optimise:optimise_family"})

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from ev3drive.design.certify import certify
-from ev3drive.design.proportional import box_points
+from ev3drive.design.kc_check import box_points
 from ev3drive.display import Item, Summary, num
 from ev3drive.errors import check_positive
 from ev3drive.model._roots import brentq

@@ -395,7 +395,7 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
     certified; with ``--region`` the feasible-region map around it."""
     from ev3drive.design.certify import certify
     from ev3drive.design.families import family_from_box
-    from ev3drive.design.optimise import optimise
+    from ev3drive.design.optimise import optimise_family
 
     delayed = dataclasses.replace(specs, delay_samples=specs.delay_samples + 1)
     robot = _lab_robot(resolution) if metric is None else None
@@ -408,8 +408,8 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
         extra = (certify(design, box, delayed, robot=robot),)
         data: dict[str, Any] = {"design": design.to_dict(), "optimise": None}
     else:
-        opt = optimise(family, box, (specs,), metric=metric, min_headroom=min_headroom,
-                       max_evals=evals)
+        opt = optimise_family(family, box, (specs,), metric=metric,
+                              min_headroom=min_headroom, max_evals=evals)
         design, certs, extra = opt.design, opt.certificates, opt.delayed
         data = {"design": design.to_dict(), "optimise": opt.to_dict()}
     data |= {"command": "design", "controller": family,
