@@ -38,7 +38,6 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, Literal
 
 import numpy as np
-from scipy.signal import cont2discrete
 
 from ev3drive.display import Item, Summary, ms, num
 from ev3drive.errors import ParameterError, check_finite, check_positive
@@ -143,12 +142,14 @@ def discretise(num_s: Any, den_s: Any, ts_s: float, method: str = "tustin",
     num, den : ndarray
         Powers of ``z^-1``, ``den[0] = 1``, equal lengths.
     """
+    _check_discretisation(ts_s, method, prewarp_rad_s)
+    return _discretise(num_s, den_s, ts_s, method, prewarp_rad_s)
+
+
+def _check_discretisation(ts_s: float, method: str, prewarp_rad_s: float | None) -> None:
+    """The sampling period, method and prewarping of a discretisation, checked once: by
+    :func:`discretise` (the user's numbers) and where a design is built."""
     check_positive("ts_s", ts_s)
-    ns, ds = _trim(num_s), _trim(den_s)
-    if not np.any(ds):
-        raise ParameterError("den_s", list(ds), "must not be zero")
-    if ns.size > ds.size:
-        raise ParameterError("num_s", list(ns), "C(s) must be proper (deg num <= deg den)")
     if method not in METHODS:
         raise ParameterError("method", method, f"must be one of {list(METHODS)}")
     if prewarp_rad_s is not None:
@@ -158,12 +159,26 @@ def discretise(num_s: Any, den_s: Any, ts_s: float, method: str = "tustin",
         if prewarp_rad_s * ts_s >= math.pi:
             raise ParameterError("prewarp_rad_s", prewarp_rad_s,
                                  f"must be below Nyquist {math.pi / ts_s:.4g} rad/s")
+
+
+def _discretise(num_s: Any, den_s: Any, ts_s: float, method: str,
+                prewarp_rad_s: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`discretise` with ``ts_s``, ``method`` and ``prewarp_rad_s`` already checked."""
+    ns, ds = _trim(num_s), _trim(den_s)
+    # C(s) itself: a design's is computed from its (checked) parameters, the user's is raw
+    if not np.any(ds):
+        raise ParameterError("den_s", list(ds), "must not be zero")
+    if ns.size > ds.size:
+        raise ParameterError("num_s", list(ns), "C(s) must be proper (deg num <= deg den)")
     if ds.size == 1:  # a constant gain has no dynamics to map (scipy would return (z-1)/(z-1))
         return np.array([ns[-1] / ds[0]]), np.array([1.0])
     if method == "tustin":
         num, den = _tustin(np.concatenate([np.zeros(ds.size - ns.size), ns]), ds, ts_s,
                            prewarp_rad_s)
     elif method == "zoh":
+        # imported here: scipy.signal takes seconds to import, and the CLI reads FAMILIES
+        from scipy.signal import cont2discrete
+
         nz, dz, _ = cont2discrete((ns, ds), ts_s, method="zoh")
         num, den = _z_to_zinv(np.atleast_2d(nz)[0], dz)
     else:
@@ -218,9 +233,8 @@ class FamilyDesign:
     prewarp_rad_s: float | None = None
 
     def __post_init__(self) -> None:
-        check_positive("ts_s", self.ts_s)
-        if self.method not in METHODS:
-            raise ParameterError("method", self.method, f"must be one of {list(METHODS)}")
+        # checked here, where a design is built; coefficients() trusts them
+        _check_discretisation(self.ts_s, self.method, self.prewarp_rad_s)
         for name in self.param_names():
             check_finite(name, getattr(self, name))
 
@@ -256,7 +270,7 @@ class FamilyDesign:
 
     def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
         """``(num, den)`` of ``C(z)`` in powers of ``z^-1``, ``den[0] = 1``."""
-        return discretise(*self.continuous(), self.ts_s, self.method, self.prewarp_rad_s)
+        return _discretise(*self.continuous(), self.ts_s, self.method, self.prewarp_rad_s)
 
     def aw(self) -> float:
         """Anti-windup weight the controller carries (0 unless the family has one)."""

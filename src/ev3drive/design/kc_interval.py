@@ -20,8 +20,8 @@ from ev3drive.design.kc_check import _at, box_points
 from ev3drive.design.recommendation import (
     RECOMMENDATION_RULE,
     Headroom,
-    recommend_kc,
-    spec_headroom,
+    _headroom,
+    _max_min_kc,
 )
 from ev3drive.display import Item, PlotMixin, Summary, ms, num
 from ev3drive.encoding import finite_or_none as _fin
@@ -158,7 +158,7 @@ class FeasibleInterval(Summary, PlotMixin):
         """The recommendation's headroom on each spec over the box (``None`` if infeasible)."""
         if self.recommended_kc is None:
             return None
-        return spec_headroom(self.recommended_kc, self.ranges, self.specs)
+        return _headroom(self.recommended_kc, self.ranges, self.specs)
 
     def contains(self, kc: float) -> bool:
         """Whether ``kc`` lies strictly inside the interval (all specs met everywhere)."""
@@ -274,7 +274,7 @@ def feasible_kc_interval(
 
     stab = {name: stability_limit_kc(km, tm, specs.ts_s, specs.delay_samples)
             for name, (km, tm) in pts.items()}
-    sat = {name: saturation_limit_kc(km, tm, specs, kc_stability=stab[name])
+    sat = {name: _saturation_limit(km, tm, specs, stab[name])
            for name, (km, tm) in pts.items()}
     up_stab = _upper_bound("stability", stab, pts)
     up_sat = _upper_bound("no saturation", sat, pts)
@@ -288,7 +288,7 @@ def feasible_kc_interval(
             if math.isfinite(up_sat.kc) and peak_command_pct(up_sat.kc, km, tm, specs) > (
                 specs.u_limit_pct * (1 + 1e-9)
             ):
-                s_val = saturation_limit_kc(km, tm, specs)
+                s_val = _saturation_limit(km, tm, specs)
                 pts[name] = (km, tm)
                 up_sat = _upper_bound("no saturation", {**up_sat.per_point, name: s_val}, pts)
             kc_in = up_stab.kc * (1 - 1e-9)
@@ -303,7 +303,7 @@ def feasible_kc_interval(
     conflict = ""
     rec = None
     if feasible:
-        rec = (recommend_kc(kc_lo, upper.kc, ranges, specs) if math.isfinite(upper.kc)
+        rec = (_max_min_kc(kc_lo, upper.kc, ranges, specs) if math.isfinite(upper.kc)
                else None)
     else:
         conflict = (
@@ -324,8 +324,14 @@ def saturation_limit_kc(
     first crossing is bracketed on a logarithmic scan up to the stability limit and refined by
     ``brentq``. Returns ``inf`` if the peak stays below the limit up to instability.
     """
-    check_positive("km", km)
+    check_positive("km", km)  # the user's plant: the box's points are valid already
     check_positive("tm_s", tm_s)
+    return _saturation_limit(km, tm_s, specs, kc_stability)
+
+
+def _saturation_limit(km: float, tm_s: float, specs: FeedbackSpecs,
+                      kc_stability: float | None = None) -> float:
+    """:func:`saturation_limit_kc` at a point of a (validated) box."""
     kmax = kc_stability or stability_limit_kc(km, tm_s, specs.ts_s, specs.delay_samples)
     lim = specs.u_limit_pct
     grid = np.geomspace(kmax * 1e-5, kmax * (1.0 - 1e-9), 60)

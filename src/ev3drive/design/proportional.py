@@ -54,6 +54,7 @@ from ev3drive.design.recommendation import (
     HEADROOM_CONDITIONS,
     RECOMMENDATION_RULE,
     Headroom,
+    _headroom,
     headroom_curve,
     quantised_headroom,
     recommend_kc,
@@ -61,7 +62,6 @@ from ev3drive.design.recommendation import (
 )
 from ev3drive.design.sampling_periods import TsStudyRow, ts_study
 from ev3drive.display import Item, PlotMixin, Summary, ms, num
-from ev3drive.errors import check_positive
 from ev3drive.model.loop import FeedbackAnalysis, analyze_feedback
 from ev3drive.model.params import FeedbackSpecs, ModelRanges
 from ev3drive.specs.judge import SCOPE_NOTE
@@ -260,7 +260,7 @@ def design_feedback(
         The box's interval if already computed (for the same ``ranges`` and ``specs``).
     """
     specs = specs or FeedbackSpecs()
-    check_positive("kc", kc)
+    kc_check = check_kc(kc, ranges, specs)  # checks the user's kc, the one check of it
     ol = design_open_loop(ranges.km0, ranges.tm0_s, to_s, specs.ts_s)
     if interval is None or interval.ranges != ranges or interval.specs != specs:
         interval = feasible_kc_interval(ranges, specs)
@@ -280,10 +280,10 @@ def design_feedback(
     if interval.recommended_kc is not None and interval.headroom is not None:
         delayed = dataclasses.replace(specs, delay_samples=specs.delay_samples + 1)
         head = (interval.headroom,
-                spec_headroom(chosen, ranges, delayed, condition=HEADROOM_CONDITIONS[1]),
+                _headroom(chosen, ranges, delayed, condition=HEADROOM_CONDITIONS[1]),
                 quantised_headroom(chosen, ranges, specs))
-    return FeedbackDesign(interval, float(kc), check_kc(kc, ranges, specs), nominal, rec, rec_chk,
-                          rows, ol, worst, head)
+    return FeedbackDesign(interval, float(kc), kc_check, nominal, rec, rec_chk, rows, ol, worst,
+                          head)
 
 
 def worst_corner_analysis(kc: float, ranges: ModelRanges, specs: FeedbackSpecs

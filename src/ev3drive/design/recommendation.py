@@ -112,7 +112,13 @@ def spec_headroom(kc: float, ranges: ModelRanges, specs: FeedbackSpecs, *, n: in
     the stability limit the peak command (and, on the edge ``Km_min``, the ramp error) is
     unbounded: headroom ``-inf`` there, as :func:`ev3drive.design.certify.certify_point` has it.
     """
-    check_positive("kc", kc)
+    check_positive("kc", kc)  # the user's gain: the one check on the way in
+    return _headroom(kc, ranges, specs, n=n, condition=condition)
+
+
+def _headroom(kc: float, ranges: ModelRanges, specs: FeedbackSpecs, *, n: int = 5,
+              condition: str = "as designed") -> Headroom:
+    """:func:`spec_headroom` for a gain the caller already holds valid (inside an interval)."""
     pts = box_points(ranges, n)
     lim_e = specs.ramp_error_limit_deg
     stab = {name: stability_limit_kc(km, tm, specs.ts_s, specs.delay_samples)
@@ -201,16 +207,21 @@ def recommend_kc(kc_min: float, kc_max: float, ranges: ModelRanges | None = None
     affine in ``Kc`` (``speed/Km`` plus ``Kc Tm speed`` at the reversals): equal gain ratios
     leave unequal headrooms.
     """
+    # the user's numbers: checked here once (feasible_kc_interval calls _max_min_kc directly)
     check_positive("kc_min", kc_min)
     check_positive("kc_max", kc_max)
     if kc_min >= kc_max:
         raise ParameterError("kc_min", kc_min, f"must be < kc_max = {kc_max} (empty interval)")
     if ranges is None or not math.isfinite(kc_max):
         return math.sqrt(kc_min * kc_max)
-    specs = specs or FeedbackSpecs()
+    return _max_min_kc(kc_min, kc_max, ranges, specs or FeedbackSpecs())
 
+
+def _max_min_kc(kc_min: float, kc_max: float, ranges: ModelRanges, specs: FeedbackSpecs
+                ) -> float:
+    """:func:`recommend_kc` inside a non-empty finite interval ``0 < kc_min < kc_max``."""
     def gap(k: float) -> float:
-        h = spec_headroom(k, ranges, specs)
+        h = _headroom(k, ranges, specs)
         return h.ramp - min(h.saturation, h.stability)
 
     lo, hi = kc_min * (1 + 1e-9), kc_max * (1 - 1e-9)

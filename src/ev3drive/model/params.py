@@ -375,6 +375,10 @@ LAB_MODEL_BOX = ModelRanges(km0=LabParams().km0, tm0_s=LabParams().tm0_s, km_min
                             km_max=7.5, tm_min_s=0.08, tm_max_s=0.12)
 
 
+#: The most samples of computation delay :class:`FeedbackSpecs` accepts.
+MAX_DELAY_SAMPLES = 10
+
+
 @dataclass(frozen=True)
 class FeedbackSpecs:
     """The handout's three specs and the sampled-data loop they are checked on.
@@ -409,8 +413,10 @@ class FeedbackSpecs:
     def __post_init__(self) -> None:
         for name in ("speed_deg_s", "sq_wave_freq_hz", "ramp_error_frac", "u_limit_pct", "ts_s"):
             check_positive(name, getattr(self, name))
-        if not isinstance(self.delay_samples, int) or not 0 <= self.delay_samples <= 10:
-            raise ParameterError("delay_samples", self.delay_samples, "must be an int in [0, 10]")
+        if (not isinstance(self.delay_samples, int)
+                or not 0 <= self.delay_samples <= MAX_DELAY_SAMPLES):
+            raise ParameterError("delay_samples", self.delay_samples,
+                                 f"must be an int in [0, {MAX_DELAY_SAMPLES}]")
         if not isinstance(self.periods, int) or self.periods < 1:
             raise ParameterError("periods", self.periods, "must be an int >= 1")
         if self.ts_s * 4 > 1.0 / self.sq_wave_freq_hz:

@@ -20,11 +20,12 @@ from rich.table import Table
 from ev3drive.apps.cli.app import app, escape, handle_errors, out_console, print_json
 from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import LabOpt, number, thdot_ref_opt, whole
+from ev3drive.design.families import FAMILIES
 from ev3drive.design.proportional import delay_assumption
 from ev3drive.display import headroom_text
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
-from ev3drive.model.params import LAB_MODEL_BOX, LabParams, ModelRanges
+from ev3drive.model.params import LAB_MODEL_BOX, MAX_DELAY_SAMPLES, LabParams, ModelRanges
 from ev3drive.specs.judge import SCOPE_NOTE
 
 _LAB = LabParams()
@@ -53,10 +54,10 @@ _KC = typer.Option(None, "--kc", "--Kc", parser=number,
                    "recommended one)")
 _TS = typer.Option(None, "--ts", "--Ts", parser=number,
                    help=f"Sampling period Ts, s (> 0, < To). (default {_LAB.ts_s})")
-#: FeedbackSpecs accepts 0..10 samples; the parser says so before anything runs
-_MAX_DELAY = 10
-_DELAY = typer.Option(0, "--delay", parser=whole(0, _MAX_DELAY),
-                      help=f"Controller computation delay, whole samples from 0 to {_MAX_DELAY}.")
+# FeedbackSpecs' range of delays: the parser says so before anything runs
+_DELAY = typer.Option(0, "--delay", parser=whole(0, MAX_DELAY_SAMPLES),
+                      help="Controller computation delay, whole samples from 0 to "
+                           f"{MAX_DELAY_SAMPLES}.")
 _FREQ = typer.Option(None, "--freq", "--SqWaveFreq", parser=number,
                      help="Triangle reference frequency SqWaveFreq, Hz (fractions such as 1/6 "
                           "accepted). (default 1/6)")
@@ -66,15 +67,9 @@ _SAVE = typer.Option(False, "--save", help="Record this design in the lab (lab.t
 _JSON = typer.Option(False, "--json", help="Print the results as JSON on stdout.")
 
 
-class Family(StrEnum):
-    """Controller families ``design --controller`` knows (ev3drive.design.families)."""
-
-    p = "p"
-    lead = "lead"
-    lag = "lag"
-    pi = "pi"
-    pid = "pid"
-    two_dof = "2dof"
+#: Controller families ``design --controller`` knows: design.families' own list (a member's
+#: name is its value, but ``two_dof`` for ``2dof``)
+Family = StrEnum("Family", {("two_dof" if f == "2dof" else f): f for f in FAMILIES})
 
 
 class Metric(StrEnum):
