@@ -117,7 +117,7 @@ class FeasibleInterval(Summary, PlotMixin):
     feasible : bool
         Whether ``lower.kc < upper.kc``.
     recommended_kc : float or None
-        See :data:`RECOMMENDATION_RULE`; ``None`` if infeasible.
+        See :data:`~ev3drive.design.recommendation.RECOMMENDATION_RULE`; ``None`` if infeasible.
     conflict : str
         Which specs conflict, empty if feasible.
     points_checked : int

@@ -127,7 +127,7 @@ class FeedbackDesign(Summary, PlotMixin):
         with the smallest sampled phase margin.
     headroom : tuple of Headroom
         The recommended gain's headroom on each spec over the box under each of
-        :data:`HEADROOM_CONDITIONS` (empty if no gain is feasible).
+        :data:`~ev3drive.design.recommendation.HEADROOM_CONDITIONS` (empty if no gain is feasible).
     """
 
     interval: FeasibleInterval

@@ -39,7 +39,8 @@ RECOMMENDATION_RULE = (
     "Km_min"
 )
 
-#: The conditions under which :func:`design_feedback` reports the recommendation's headroom.
+#: The conditions under which :func:`~ev3drive.design.proportional.design_feedback` reports
+#: the recommendation's headroom.
 HEADROOM_CONDITIONS = ("as designed", "one sample of delay", "1-deg encoder, int8 command")
 
 
