@@ -132,7 +132,7 @@ def _string_imports(path: Path) -> list[tuple[int, str | None]]:
 
 def _string_violations(path: Path, me: str | None = None) -> list[str]:
     me = me or _module_name(path)
-    if _stage(me) == "root":  # the lazy public API resolves its names by design
+    if _stage(me) == "root":
         return []
     bad = []
     for line, target in _string_imports(path):

@@ -149,7 +149,7 @@ _EXPORTS: dict[str, str] = {
     "TwoDOFDesign": "design.families",
     "certify_box": "design.certify",
     "Certificate": "design.certify",
-    "optimise": "design.optimise",
+    "optimise_family": "design.optimise",
     "Optimum": "design.optimise",
     "feasible_region": "design.region",
     "FeasibleRegion": "design.region",
@@ -163,6 +163,7 @@ __all__ = ["__version__", *_EXPORTS]
 _renamed = aliases(__name__, {
     "certify": "design.certify:certify_box",
     "fidelity": "ident.fidelity:replay_fidelity",
+    "optimise": "design.optimise:optimise_family",
 })
 
 

@@ -20,11 +20,12 @@ from rich.table import Table
 from ev3drive.apps.cli.app import app, escape, handle_errors, out_console, print_json
 from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import LabOpt, number, thdot_ref_opt, whole
+from ev3drive.design.families import FAMILIES
 from ev3drive.design.proportional import delay_assumption
 from ev3drive.display import headroom_text
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
-from ev3drive.model.params import LAB_MODEL_BOX, LabParams, ModelRanges
+from ev3drive.model.params import LAB_MODEL_BOX, MAX_DELAY_SAMPLES, LabParams, ModelRanges
 from ev3drive.specs.judge import SCOPE_NOTE
 
 _LAB = LabParams()
@@ -53,10 +54,10 @@ _KC = typer.Option(None, "--kc", "--Kc", parser=number,
                    "recommended one)")
 _TS = typer.Option(None, "--ts", "--Ts", parser=number,
                    help=f"Sampling period Ts, s (> 0, < To). (default {_LAB.ts_s})")
-#: FeedbackSpecs accepts 0..10 samples; the parser says so before anything runs
-_MAX_DELAY = 10
-_DELAY = typer.Option(0, "--delay", parser=whole(0, _MAX_DELAY),
-                      help=f"Controller computation delay, whole samples from 0 to {_MAX_DELAY}.")
+# FeedbackSpecs' range of delays: the parser says so before anything runs
+_DELAY = typer.Option(0, "--delay", parser=whole(0, MAX_DELAY_SAMPLES),
+                      help="Controller computation delay, whole samples from 0 to "
+                           f"{MAX_DELAY_SAMPLES}.")
 _FREQ = typer.Option(None, "--freq", "--SqWaveFreq", parser=number,
                      help="Triangle reference frequency SqWaveFreq, Hz (fractions such as 1/6 "
                           "accepted). (default 1/6)")
@@ -66,15 +67,9 @@ _SAVE = typer.Option(False, "--save", help="Record this design in the lab (lab.t
 _JSON = typer.Option(False, "--json", help="Print the results as JSON on stdout.")
 
 
-class Family(StrEnum):
-    """Controller families ``design --controller`` knows (ev3drive.design.families)."""
-
-    p = "p"
-    lead = "lead"
-    lag = "lag"
-    pi = "pi"
-    pid = "pid"
-    two_dof = "2dof"
+#: Controller families ``design --controller`` knows: design.families' own list (a member's
+#: name is its value, but ``two_dof`` for ``2dof``)
+Family = StrEnum("Family", {("two_dof" if f == "2dof" else f): f for f in FAMILIES})
 
 
 class Metric(StrEnum):
@@ -395,7 +390,7 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
     certified; with ``--region`` the feasible-region map around it."""
     from ev3drive.design.certify import certify_box
     from ev3drive.design.families import family_from_box
-    from ev3drive.design.optimise import optimise
+    from ev3drive.design.optimise import optimise_family
 
     delayed = dataclasses.replace(specs, delay_samples=specs.delay_samples + 1)
     robot = _lab_robot(resolution) if metric is None else None
@@ -408,8 +403,8 @@ def _design_family(family: str, metric: str | None, box: ModelRanges, specs: Any
         extra = (certify_box(design, box, delayed, robot=robot),)
         data: dict[str, Any] = {"design": design.to_dict(), "optimise": None}
     else:
-        opt = optimise(family, box, (specs,), metric=metric, min_headroom=min_headroom,
-                       max_evals=evals)
+        opt = optimise_family(family, box, (specs,), metric=metric,
+                              min_headroom=min_headroom, max_evals=evals)
         design, certs, extra = opt.design, opt.certificates, opt.delayed
         data = {"design": design.to_dict(), "optimise": opt.to_dict()}
     data |= {"command": "design", "controller": family,
