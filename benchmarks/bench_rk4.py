@@ -33,7 +33,8 @@ import numpy as np  # noqa: E402
 from numba import njit  # noqa: E402
 
 from ev3drive.model.plant import INITIAL_STATE, derive_coeffs, rk4_step  # noqa: E402
-from ev3drive.sim.config import SimConfig, pack_params  # noqa: E402
+from ev3drive.sim.config import SimConfig  # noqa: E402
+from ev3drive.sim.packing import pack_params  # noqa: E402
 from ev3drive.sim.run import simulate, simulate_batch  # noqa: E402
 
 __all__ = ["main"]

@@ -63,8 +63,9 @@ from scipy.integrate import solve_ivp  # noqa: E402
 
 from ev3drive.model import plant, signals  # noqa: E402
 from ev3drive.sim import engine  # noqa: E402
-from ev3drive.sim.config import SimConfig, _pushes_array, pack_params  # noqa: E402
+from ev3drive.sim.config import SimConfig  # noqa: E402
 from ev3drive.sim.engine import N_CH, N_SUM, SUMMARY  # noqa: E402
+from ev3drive.sim.packing import pack_params, pushes_array  # noqa: E402
 from ev3drive.sim.run import simulate, simulate_batch  # noqa: E402
 
 __all__ = ["main", "pure_python", "PeerController"]
@@ -238,7 +239,7 @@ def plain_python_run(cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
     traces = np.empty((cfg.n_steps + 1, N_CH))
     summary = np.empty(N_SUM)
     # the loop's arrays have a leading axis of lanes (one here)
-    run(p[np.newaxis], _pushes_array(cfg), cfg.n_steps, traces[np.newaxis], True,
+    run(p[np.newaxis], pushes_array(cfg), cfg.n_steps, traces[np.newaxis], True,
         summary[np.newaxis], np.empty(0))
     return traces, summary
 
@@ -416,7 +417,7 @@ def main() -> dict[str, Any]:
     ref_angles = ref.angle_deg
 
     # the compiled loop alone (no config, packing or result wrapping), for the breakdown
-    p, pushes = pack_params(cfg), _pushes_array(cfg)
+    p, pushes = pack_params(cfg), pushes_array(cfg)
     tr, sm = np.empty((1, cfg.n_steps + 1, N_CH)), np.empty((1, N_SUM))  # one lane
     loop, fixed = engine.LOOPS[engine.kernel_kind(p)], np.empty(0)
     p = p[np.newaxis]

@@ -29,7 +29,8 @@ from ev3drive.model import body as bodymod
 from ev3drive.model import plant
 from ev3drive.model.params import BodyParams, RobotParams, SensorParams
 from ev3drive.model.signals import square_wave, step
-from ev3drive.sim.config import SimConfig, pack_params
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.packing import pack_params
 from ev3drive.sim.run import simulate
 
 #: The lab's earlier body model: centre of mass 0.1 m from the axle at 0.1 rad.

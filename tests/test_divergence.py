@@ -12,9 +12,10 @@ from typer.testing import CliRunner
 from ev3drive.apps.cli.app import app
 from ev3drive.errors import DivergenceError, Ev3DriveError, ParameterError
 from ev3drive.model.params import DisturbanceParams, Push, RobotParams
-from ev3drive.sim.config import RK4_SAFETY, SimConfig, gear_modes, rk4_step_limit
+from ev3drive.sim.config import SimConfig
 from ev3drive.sim.engine import PLAUSIBLE_FACTOR
 from ev3drive.sim.run import simulate, simulate_batch
+from ev3drive.sim.stability import RK4_SAFETY, gear_modes, rk4_step_limit
 
 runner = CliRunner()
 STIFF_MSG = (

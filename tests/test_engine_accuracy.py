@@ -17,7 +17,8 @@ from scipy.integrate import solve_ivp
 
 from ev3drive.model.params import RobotParams, SensorParams
 from ev3drive.model.plant import INITIAL_STATE, derive_coeffs, disturbance_torque, robot_rhs
-from ev3drive.sim.config import SimConfig, _pushes_array, pack_params
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.packing import pack_params, pushes_array
 from ev3drive.sim.run import simulate
 
 
@@ -31,7 +32,7 @@ def _duty(u: float, integer: bool) -> float:
 def _reference_run(config: SimConfig) -> np.ndarray:
     """Motor angles (deg) at every sample, by solve_ivp between samples."""
     q = derive_coeffs(pack_params(config))
-    pushes = _pushes_array(config)
+    pushes = pushes_array(config)
     ts = config.lab.ts_s
     h = ts / config.n_substeps
     x = np.array(INITIAL_STATE)

@@ -14,8 +14,9 @@ import pytest
 from ev3drive.model.params import RobotParams
 from ev3drive.model.presets import preset
 from ev3drive.sim import engine
-from ev3drive.sim.config import SimConfig, _pushes_array, pack_params
+from ev3drive.sim.config import SimConfig
 from ev3drive.sim.engine import BODY, LOOPS, N_CH, N_SUM, PLAIN, STICK, kernel_kind
+from ev3drive.sim.packing import pack_params, pushes_array
 from ev3drive.sim.run import simulate_batch
 
 #: Channels that are whole numbers by construction (integer-percent commands, integer-degree
@@ -33,7 +34,7 @@ def _run(loop, cfg: SimConfig) -> tuple[np.ndarray, np.ndarray]:
     traces = np.empty((cfg.n_steps + 1, N_CH))
     summary = np.empty(N_SUM)
     # the loop's arrays have a leading axis of lanes (one here)
-    loop(pack_params(cfg)[np.newaxis], _pushes_array(cfg), cfg.n_steps, traces[np.newaxis],
+    loop(pack_params(cfg)[np.newaxis], pushes_array(cfg), cfg.n_steps, traces[np.newaxis],
          True, summary[np.newaxis], cfg.schedule())
     return traces, summary
 
@@ -115,7 +116,8 @@ def test_each_motor_helper_is_compiled_once_for_both_motors(tmp_path):
     code = """
 from ev3drive.model import body, plant
 from ev3drive.model.presets import preset
-from ev3drive.sim.config import SimConfig, pack_params
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.packing import pack_params
 p = pack_params(SimConfig.lab_run("closed-loop").replace(robot=preset("bench")))
 q, c, s = plant.derive_coeffs(p), body.derive_body(p), plant.INITIAL_STATE
 plant.robot_rhs(s, 0.3, 0.3, 0.0, 0.0, q)

@@ -22,7 +22,8 @@ from ev3drive.model.params import DisturbanceParams, Push, RobotParams
 from ev3drive.model.plant import INITIAL_STATE, derive_coeffs, flush_tiny, rk4_step
 from ev3drive.model.presets import preset
 from ev3drive.sim import engine
-from ev3drive.sim.config import SimConfig, pack_params
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.packing import pack_params
 from ev3drive.sim.run import simulate, simulate_batch
 from ev3drive.sim.timing import parse_timing
 

@@ -21,7 +21,8 @@ from ev3drive.errors import ParameterError
 from ev3drive.model import plant
 from ev3drive.model.params import MotorParams, RobotParams, SensorParams
 from ev3drive.model.signals import triangle_wave
-from ev3drive.sim.config import SimConfig, pack_params
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.packing import pack_params
 from ev3drive.sim.run import simulate
 
 

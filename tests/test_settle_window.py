@@ -13,8 +13,9 @@ from ev3drive.model.controllers import discrete_tf, open_loop_inverse
 from ev3drive.model.layout import PARAM_NAMES
 from ev3drive.model.params import LabParams
 from ev3drive.model.signals import triangle_wave
-from ev3drive.sim.config import SimConfig, pack_params
+from ev3drive.sim.config import SimConfig
 from ev3drive.sim.engine import SUMMARY
+from ev3drive.sim.packing import pack_params
 from ev3drive.sim.results import SimResult
 from ev3drive.sim.run import simulate, simulate_batch
 

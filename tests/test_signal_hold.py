@@ -12,7 +12,8 @@ from ev3drive.errors import ParameterError
 from ev3drive.model.layout import PARAM_NAMES
 from ev3drive.model.params import LabParams
 from ev3drive.model.signals import Signal, ramp, square_wave, step, triangle_wave
-from ev3drive.sim.config import SimConfig, pack_params
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.packing import pack_params
 from ev3drive.sim.results import SimResult, sidecar_path
 from ev3drive.sim.run import simulate
 

@@ -243,3 +243,15 @@ def test_no_command_no_motion():
                            disturbance=False))
     assert np.all(r.angle_deg == 0) and np.all(r.command_pct == 0)
     assert np.max(np.abs(r.x_m)) == 0.0
+
+
+def test_the_names_that_moved_out_of_sim_config_warn_and_are_the_new_objects() -> None:
+    import ev3drive.sim.config as old
+    from ev3drive.sim import packing, stability, variations
+
+    for name, home in (("pack_params", packing), ("BATCH_ALIASES", variations),
+                       ("GearMode", stability), ("RK4_SAFETY", stability),
+                       ("gear_modes", stability), ("rk4_step_limit", stability)):
+        with pytest.warns(DeprecationWarning, match=rf"ev3drive\.sim\.config\.{name} is "
+                          rf"deprecated .* use {home.__name__}\.{name}"):
+            assert getattr(old, name) is getattr(home, name)

@@ -52,7 +52,8 @@ from ev3drive.ident.fit import _newey_west_cov, t_quantile_975
 from ev3drive.ident.logs import IdentData
 from ev3drive.ident.response import fit_percent
 from ev3drive.model.params import RobotParams
-from ev3drive.sim.config import SimConfig, pack_params
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.packing import pack_params
 from ev3drive.sim.replay import replay_commands
 
 __all__ = ["CORRELATED", "CalibratedParameter", "Calibration", "calibrate_log", "replay_residual",
@@ -180,7 +181,7 @@ def simulate_log(robot: RobotParams, data: IdentData, wheel: int = 0) -> np.ndar
     free = free_motor_robot(robot)
     # the RK4 sub-step: H_MAX_S, or shorter where the candidate motor's gear contact (or its
     # L/R) is stiffer: a limit the fit runs into is the fit's to meet, never the user's
-    from ev3drive.sim.config import gear_modes
+    from ev3drive.sim.stability import gear_modes
 
     ts = SimConfig().lab.ts_s
     tau_e = min(m.inductance_h / m.resistance_ohm for m in (free.left, free.right))

@@ -435,7 +435,7 @@ def _drift_item(data: IdentData, result: IdentResult) -> MismatchItem:
 
 def _ablation_batch(config: Any) -> list[tuple[str, dict[str, float]]]:
     from ev3drive.model.presets import effects_on
-    from ev3drive.sim.config import pack_params  # noqa: F401  (the simulator must be importable)
+    from ev3drive.sim.packing import pack_params  # noqa: F401  (the simulator must be importable)
 
     robot = config.robot
     left = robot.left

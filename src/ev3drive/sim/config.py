@@ -1,9 +1,11 @@
-"""What one run of the detailed robot is: :class:`SimConfig`, the switch map, the packed vector.
+"""What one run of the detailed robot is: :class:`SimConfig` and the handout's switch map.
 
 :class:`SimConfig` says what to run (robot, lab parameters, mode, disturbance, duration, integrator
-sub-steps, computation delay, and optionally explicit signals and controllers);
-:func:`pack_params` turns it into the flat vector the compiled engine reads, and
-:func:`_apply_variation` fills a batch's rows. Running it is :mod:`ev3drive.sim.run`.
+sub-steps, computation delay, and optionally explicit signals and controllers), checked when it is
+built; :meth:`SimConfig.to_dict` and :meth:`SimConfig.from_dict` are its nested sections (the
+sidecar's and the parameter file's schema). The engine's flat vector is :mod:`ev3drive.sim.packing`,
+a batch's varied rows :mod:`ev3drive.sim.variations`, the longest stable RK4 step
+:mod:`ev3drive.sim.stability`. Running it is :mod:`ev3drive.sim.run`.
 
 Modes (the handout's switch settings):
 
@@ -21,69 +23,43 @@ SW5 = up adds the disturbance (``disturbance=True``).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal, NamedTuple
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from ev3drive._deprecated import aliases
+from ev3drive.encoding import finite_or_none
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model.controllers import (
     DiscreteController,
     direct_voltage,
     open_loop_inverse,
     proportional,
-    tustin_open_loop_coeffs,
 )
-from ev3drive.model.layout import (
-    BD_IZ,
-    BD_ROLL,
-    C_AW,
-    C_DEN,
-    C_FF,
-    C_NFF,
-    C_NUM,
-    CTRL_L,
-    CTRL_R,
-    P_SIZE,
-    PARAM_NAMES,
-    SIG_REF_L,
-    SIG_REF_R,
-    SIG_SIZE,
-    SIG_TEST_L,
-    SIG_TEST_R,
-)
-from ev3drive.model.params import (
-    LAB_ALIASES,
-    LabParams,
-    MotorParams,
-    RobotParams,
-    from_dict,
-    to_dict,
-)
+from ev3drive.model.params import LAB_ALIASES, LabParams, RobotParams, from_dict, to_dict
 from ev3drive.model.presets import preset
 from ev3drive.model.signals import Signal, square_wave, triangle_wave, zero
+from ev3drive.sim import stability as _stability
 from ev3drive.sim.timing import Timing
 
 if TYPE_CHECKING:
     from ev3drive.io.schema import Origins
 
-__all__ = [
-    "Mode",
-    "MODES",
-    "MAX_SAMPLES",
-    "SimConfig",
-    "mode_from_switches",
-    "pack_params",
-    "BATCH_ALIASES",
-    "GearMode",
-    "RK4_SAFETY",
-    "gear_modes",
-    "rk4_step_limit",
-    "lab_with",
-]
+__all__ = ["Mode", "MODES", "MAX_SAMPLES", "SimConfig", "mode_from_switches", "lab_with"]
+
+#: Names that lived here before the engine's packing, the batch variations and the RK4 step limit
+#: had modules of their own.
+__getattr__ = aliases(__name__, {
+    "pack_params": "sim.packing:pack_params",
+    "BATCH_ALIASES": "sim.variations:BATCH_ALIASES",
+    "GearMode": "sim.stability:GearMode",
+    "RK4_SAFETY": "sim.stability:RK4_SAFETY",
+    "gear_modes": "sim.stability:gear_modes",
+    "rk4_step_limit": "sim.stability:rk4_step_limit",
+})
 
 Mode = Literal["identify", "open-loop", "closed-loop"]
 #: Most samples one run may hold: its traces take 16 channels x 8 bytes a sample (128 MB here),
@@ -92,88 +68,6 @@ MAX_SAMPLES = 1_000_000
 #: Default RK4 step: 4 sub-steps at the lab's Ts = 5 ms.
 DEFAULT_STEP_S = 1.25e-3
 MODES: tuple[str, ...] = ("identify", "open-loop", "closed-loop")
-
-#: Fraction of RK4's exact linear stability limit a step may use. The gear contact is linear
-#: beyond the play, so past the limit the run truly diverges; the 20 % margin covers what the
-#: linearisation leaves out (the rounded corners of the dead zone, the friction and back-EMF
-#: coupling, the other wheel's gear engaging at the same time).
-RK4_SAFETY = 0.8
-
-
-def _rk4_gain(z: np.ndarray) -> np.ndarray:
-    return np.abs(1.0 + z * (1.0 + z * (0.5 + z * (1.0 / 6.0 + z / 24.0))))
-
-
-@functools.lru_cache(maxsize=512)
-def rk4_step_limit(lam: complex) -> float:
-    """Largest step ``h`` (s) for which classical RK4 is stable on ``dx/dt = lam x``.
-
-    Exact for the linear test equation: the first ``|lam h|`` along the ray of ``lam`` where
-    the amplification ``|1 + z + z^2/2 + z^3/6 + z^4/24|`` exceeds 1 (2.785 on the negative
-    real axis, 2 sqrt 2 = 2.83 on the imaginary axis). ``inf`` for ``lam = 0``.
-    """
-    mag = abs(lam)
-    if mag == 0.0:
-        return math.inf
-    u = lam / mag
-    r = np.linspace(0.0, 4.0, 401)[1:]
-    bad = np.nonzero(_rk4_gain(r * u) > 1.0 + 1e-12)[0]
-    if bad.size == 0:  # only in the right half plane, never for a passive contact
-        return 0.0
-    lo, hi = (r[bad[0] - 1] if bad[0] > 0 else 0.0), r[bad[0]]
-    for _ in range(40):
-        mid = 0.5 * (lo + hi)
-        if _rk4_gain(np.array(mid * u)) > 1.0 + 1e-12:
-            hi = mid
-        else:
-            lo = mid
-    return lo / mag
-
-
-class GearMode(NamedTuple):
-    """The stiff mode of one motor's gear contact (backlash engaged), linearised."""
-
-    side: str  #: "left" or "right"
-    j_motor_kg_m2: float  #: the motor's inertia at the output shaft
-    j_wheel_kg_m2: float  #: wheel-side inertia: the smallest eigenvalue of the wheel mass matrix
-    freq_hz: float  #: undamped natural frequency sqrt(k / J_red) / 2 pi
-    zeta: float  #: damping ratio c / (2 sqrt(k J_red))
-    eigenvalue: complex  #: the fastest root of J_red s^2 + c s + k
-    h_limit_s: float  #: RK4_SAFETY times RK4's exact stability limit for that root
-    blame: str  #: the parameter that makes the mode fast (stiffness, or damping if overdamped)
-
-
-def gear_modes(robot: RobotParams) -> tuple[GearMode, GearMode]:
-    """The (left, right) gear-contact modes and the largest RK4 step each allows.
-
-    When the play is taken up, the contact (stiffness k, damping c) couples the motor inertia
-    J_m to the wheel side. The wheel side's smallest inertia is the smallest eigenvalue
-    ``a - |c_M|`` of the wheel mass matrix ``[[a, c_M], [c_M, a]]`` (the in- or anti-phase motion
-    of both wheels); with the reduced inertia ``J_red = J_m J_w / (J_m + J_w)`` the contact obeys
-    ``J_red x'' + c x' + k x = 0``.
-    """
-    b = robot.body
-    r = b.wheel_radius_m
-    trans = b.mass_kg * r * r / 4.0
-    rot = b.yaw_inertia_kg_m2 * r * r / (4.0 * b.half_track_m ** 2)
-    j_w = trans + rot + b.wheel_inertia_kg_m2 - abs(trans - rot)
-    return tuple(_gear_mode(side, getattr(robot, side), j_w)  # type: ignore[return-value]
-                 for side in ("left", "right"))
-
-
-@functools.lru_cache(maxsize=256)  # SimConfig checks it on every construction
-def _gear_mode(side: str, m: MotorParams, j_w: float) -> GearMode:
-    j_m = m.inertia_kg_m2
-    j_red = j_m * j_w / (j_m + j_w)
-    k, c = m.gear_stiffness_n_m_rad, m.gear_damping_n_m_s_rad
-    disc = complex(c * c - 4.0 * k * j_red) ** 0.5
-    roots = ((-c + disc) / (2.0 * j_red), (-c - disc) / (2.0 * j_red))
-    lam = max(roots, key=abs)
-    zeta = c / (2.0 * math.sqrt(k * j_red)) if k > 0 else math.inf
-    blame = "gear_damping_n_m_s_rad" if zeta > 1.0 else "gear_stiffness_n_m_rad"
-    return GearMode(side, j_m, j_w, math.sqrt(k / j_red) / (2.0 * math.pi), zeta, lam,
-                    float(RK4_SAFETY * rk4_step_limit(lam)), f"robot.{side}.{blame}")
-
 
 _SWITCH_MODES = {
     ("down", "up", "down", "up"): "identify",
@@ -298,7 +192,8 @@ class SimConfig:
                 "substeps", self.substeps, f"gives an RK4 step of {h * 1e3:.3g} ms, above the "
                 f"stability limit 2 L/R = {2e3 * tau_e:.3g} ms; use at least "
                 f"{math.ceil(self.lab.ts_s / (2.0 * tau_e))}")
-        for mode in gear_modes(self.robot):
+        safety = _stability.RK4_SAFETY
+        for mode in _stability.gear_modes(self.robot):
             if h > mode.h_limit_s:
                 motor = getattr(self.robot, mode.side)
                 name = mode.blame
@@ -312,8 +207,8 @@ class SimConfig:
                     f"the wheel-side inertia {mode.j_wheel_kg_m2:.3g} kg m^2 the gear contact "
                     f"has its natural frequency at {mode.freq_hz:.3g} Hz (damping ratio "
                     f"{mode.zeta:.2g}); the RK4 step {h * 1e3:.3g} ms exceeds the stability limit "
-                    f"{mode.h_limit_s * 1e3:.3g} ms ({RK4_SAFETY:g} of RK4's bound "
-                    f"|lambda h| <= {abs(mode.eigenvalue) * mode.h_limit_s / RK4_SAFETY:.3g}); "
+                    f"{mode.h_limit_s * 1e3:.3g} ms ({safety:g} of RK4's bound "
+                    f"|lambda h| <= {abs(mode.eigenvalue) * mode.h_limit_s / safety:.3g}); "
                     f"use substeps >= {need} or a {fix}")
         if self.delay_samples not in (0, 1):
             raise ParameterError("delay_samples", self.delay_samples, "must be 0 or 1")
@@ -450,31 +345,7 @@ class SimConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Return the full configuration as a JSON-ready nested dict (see :meth:`from_dict`)."""
-        refs, tests, ctrls = self.references(), self.test_signals(), self.controllers()
-        return {
-            "sim": {
-                "mode": self.mode, "disturbance": self.disturbance,
-                "duration_s": self.duration_s, "substeps": self.n_substeps,
-                "delay_samples": self.delay_samples,
-                "error_window_start_s": self.error_window_start_s,
-                "settle_window_start_s": _json_time(self.settle_window_start_s),
-                # written only when on, so a sidecar without the layer reads as before
-                **({"sync_kp": self.sync_kp, "sync_ki": self.sync_ki}
-                   if self.sync_kp or self.sync_ki else {}),
-                # only when not fixed, so that today's sidecars stay as they were
-                **({} if self.timing is None or self.timing.is_fixed
-                   else {"timing": self.timing.to_params()}),
-            },
-            "lab": to_dict(self.lab),
-            "robot": to_dict(self.robot),
-            "signals": {
-                "reference_left": _signal_to_dict(refs[0]),
-                "reference_right": _signal_to_dict(refs[1]),
-                "test_left": _signal_to_dict(tests[0]), "test_right": _signal_to_dict(tests[1]),
-            },
-            "controllers": {"left": _controller_to_dict(ctrls[0]),
-                            "right": _controller_to_dict(ctrls[1])},
-        }
+        return _to_sections(self)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, allow_implausible: bool = False,
@@ -516,39 +387,9 @@ class SimConfig:
         names = origins or Origins({f"lab.{LAB_ALIASES.get(k, k)}": f"lab.{k}"
                                     for k in (data.get("lab") or {})})
         try:
-            return cls._from_clean(clean)
+            return _from_sections(cls, clean)
         except ParameterError as exc:
             raise names.rename(exc) from None
-
-    @classmethod
-    def _from_clean(cls, data: dict[str, Any]) -> SimConfig:
-        kw: dict[str, Any] = dict(data.get("sim", {}))
-        if "timing" in kw:
-            kw["timing"] = Timing.from_params(kw["timing"])
-        if "settle_window_start_s" in kw:
-            kw["settle_window_start_s"] = _time_from_json("sim.settle_window_start_s",
-                                                          kw["settle_window_start_s"])
-        kw["lab"] = LabParams.from_mapping(data.get("lab", {}))
-        kw["robot"] = _merge_robot(data.get("robot", {}))
-        sigs = data.get("signals", {})
-        for key, pair in (("reference", ("reference_left", "reference_right")),
-                          ("test_signal", ("test_left", "test_right"))):
-            if any(p in sigs for p in pair):
-                if not all(p in sigs for p in pair):
-                    raise ParameterError("signals", sorted(sigs), f"give both {pair}")
-                kw[key] = tuple(_signal_from_dict(sigs[p], f"signals.{p}") for p in pair)
-        ctrls = data.get("controllers", {})
-        for side in ("left", "right"):
-            if side in ctrls:
-                c = ctrls[side]
-                kw[f"controller_{side}"] = DiscreteController(
-                    tuple(c["num"]), tuple(c["den"]), c.get("input", "reference"),
-                    tuple(c.get("ff_num", ())), c.get("aw_beta", 0.0))
-        unknown = set(sigs) - {"reference_left", "reference_right", "test_left", "test_right"}
-        unknown |= {f"controllers.{k}" for k in set(ctrls) - {"left", "right"}}
-        if unknown:
-            raise ParameterError("signals/controllers", sorted(unknown), "unknown entries")
-        return cls(**kw)
 
 
 _LAB_FIELDS = tuple(f.name for f in dataclasses.fields(LabParams))
@@ -592,13 +433,67 @@ def _pair(x: Signal | tuple[Signal, Signal]) -> tuple[Signal, Signal]:
     return a, b
 
 
-def _json_time(t: float) -> float | None:
-    """A time for strict JSON: ``inf`` ("never") as None."""
-    return None if math.isinf(t) else t
+_SIGNAL_KEYS = ("reference_left", "reference_right", "test_left", "test_right")
+
+
+def _to_sections(config: SimConfig) -> dict[str, Any]:
+    # the sections of from_dict, every default resolved; a time that means never is null
+    refs, tests, ctrls = config.references(), config.test_signals(), config.controllers()
+    return {
+        "sim": {
+            "mode": config.mode, "disturbance": config.disturbance,
+            "duration_s": config.duration_s, "substeps": config.n_substeps,
+            "delay_samples": config.delay_samples,
+            "error_window_start_s": config.error_window_start_s,
+            "settle_window_start_s": finite_or_none(config.settle_window_start_s),
+            # written only when on, so a sidecar without the layer reads as before
+            **({"sync_kp": config.sync_kp, "sync_ki": config.sync_ki}
+               if config.sync_kp or config.sync_ki else {}),
+            # only when not fixed, so that today's sidecars stay as they were
+            **({} if config.timing is None or config.timing.is_fixed
+               else {"timing": config.timing.to_params()}),
+        },
+        "lab": to_dict(config.lab),
+        "robot": to_dict(config.robot),
+        "signals": dict(zip(_SIGNAL_KEYS, map(_signal_to_dict, (*refs, *tests)), strict=True)),
+        "controllers": {"left": _controller_to_dict(ctrls[0]),
+                        "right": _controller_to_dict(ctrls[1])},
+    }
+
+
+def _from_sections(cls: type[SimConfig], data: dict[str, Any]) -> SimConfig:
+    # sections validate_sections checked: what their types do not say is checked here
+    kw: dict[str, Any] = dict(data.get("sim", {}))
+    if "timing" in kw:
+        kw["timing"] = Timing.from_params(kw["timing"])
+    if "settle_window_start_s" in kw:
+        kw["settle_window_start_s"] = _time_from_json("sim.settle_window_start_s",
+                                                      kw["settle_window_start_s"])
+    kw["lab"] = LabParams.from_mapping(data.get("lab", {}))
+    kw["robot"] = _merge_robot(data.get("robot", {}))
+    sigs = data.get("signals", {})
+    for key, pair in (("reference", ("reference_left", "reference_right")),
+                      ("test_signal", ("test_left", "test_right"))):
+        if any(p in sigs for p in pair):
+            if not all(p in sigs for p in pair):
+                raise ParameterError("signals", sorted(sigs), f"give both {pair}")
+            kw[key] = tuple(_signal_from_dict(sigs[p], f"signals.{p}") for p in pair)
+    ctrls = data.get("controllers", {})
+    for side in ("left", "right"):
+        if side in ctrls:
+            c = ctrls[side]
+            kw[f"controller_{side}"] = DiscreteController(
+                tuple(c["num"]), tuple(c["den"]), c.get("input", "reference"),
+                tuple(c.get("ff_num", ())), c.get("aw_beta", 0.0))
+    unknown = set(sigs) - set(_SIGNAL_KEYS)
+    unknown |= {f"controllers.{k}" for k in set(ctrls) - {"left", "right"}}
+    if unknown:
+        raise ParameterError("signals/controllers", sorted(unknown), "unknown entries")
+    return cls(**kw)
 
 
 def _time_from_json(name: str, v: Any) -> float:
-    """Inverse of :func:`_json_time`: None (or a missing entry) is ``inf``; TOML's ``inf`` too."""
+    """A time read back: None (or a missing entry) is ``inf``, "never"; TOML's ``inf`` too."""
     if v is None:
         return math.inf
     if isinstance(v, str | bool):
@@ -611,7 +506,7 @@ def _time_from_json(name: str, v: Any) -> float:
 
 def _signal_to_dict(sig: Signal) -> dict[str, Any]:
     d = to_dict(sig)
-    d["hold_s"] = _json_time(sig.hold_s)
+    d["hold_s"] = finite_or_none(sig.hold_s)
     return d
 
 
@@ -643,157 +538,3 @@ def _controller_to_dict(c: DiscreteController) -> dict[str, Any]:
     if c.aw_beta:
         d["aw_beta"] = c.aw_beta
     return d
-
-
-def _pushes_array(config: SimConfig) -> np.ndarray:
-    pushes = config.robot.disturbance.pushes
-    if not pushes:
-        return np.zeros((0, 4))
-    return np.array([[p.start_s, p.duration_s, p.left_n_m, p.right_n_m] for p in pushes],
-                    dtype=float)
-
-
-def pack_params(config: SimConfig) -> np.ndarray:
-    """Return the flat parameter vector the compiled engine reads (see ``layout.PARAM_NAMES``)."""
-    p = np.zeros(P_SIZE)
-    idx = _INDEX
-    robot = config.robot
-    for side in ("left", "right"):
-        motor = getattr(robot, side)
-        for f in _MOTOR_FIELDS:
-            p[idx[f"robot.{side}.{f}"]] = getattr(motor, f)
-    for group, names in _GROUP_FIELDS.items():
-        obj = getattr(robot, group)
-        for f in names:
-            p[idx[f"robot.{group}.{f}"]] = float(getattr(obj, f))
-    lab = config.lab
-    p[idx["lab.ts_s"]] = lab.ts_s
-    p[idx["lab.km"]] = lab.km
-    p[idx["lab.tm_s"]] = lab.tm_s
-    p[idx["disturbance"]] = 1.0 if config.disturbance else 0.0
-    p[idx["disturbance_scale"]] = 1.0
-    p[idx["delay_samples"]] = config.delay_samples
-    p[idx["substeps"]] = config.n_substeps
-    p[idx["error_window_start_s"]] = config.error_window_start_s
-    p[idx["settle_window_start_s"]] = config.settle_window_start_s
-    p[idx["sync.kp"]] = config.sync_kp
-    p[idx["sync.ki"]] = config.sync_ki
-    refs, tests = config.references(), config.test_signals()
-    for base, sig in zip((SIG_REF_L, SIG_REF_R, SIG_TEST_L, SIG_TEST_R), (*refs, *tests),
-                         strict=True):
-        p[base:base + SIG_SIZE] = (sig.code, sig.amplitude, sig.freq_hz, sig.start_s,
-                                   sig.hold_s)
-    for base, c in zip((CTRL_L, CTRL_R), config.controllers(), strict=True):
-        p[base] = c.input_code
-        p[base + 1] = len(c.num)
-        p[base + 2] = len(c.den)
-        p[base + C_NUM:base + C_NUM + len(c.num)] = c.num
-        p[base + C_DEN:base + C_DEN + len(c.den)] = c.den
-        p[base + C_AW] = c.aw_beta
-        p[base + C_NFF] = len(c.ff_num)
-        p[base + C_FF:base + C_FF + len(c.ff_num)] = c.ff_num
-    return p
-
-
-_INDEX = {name: i for i, name in enumerate(PARAM_NAMES)}
-_MOTOR_FIELDS = tuple(f.name for f in dataclasses.fields(MotorParams))
-_GROUP_FIELDS = {
-    g: tuple(n.split(".")[2] for n in PARAM_NAMES if n.startswith(f"robot.{g}."))
-    for g in ("battery", "firmware", "body", "sensors")
-}
-
-
-
-
-# --- batch --------------------------------------------------------------------------------
-
-#: Short names accepted by :func:`simulate_batch` besides the dotted ``PARAM_NAMES``.
-BATCH_ALIASES: dict[str, str] = {
-    **{k: f"lab.{v}" for k, v in LAB_ALIASES.items()},
-    "battery_v": "robot.battery.open_circuit_v",
-    "mass_kg": "mass_kg",
-}
-_ALLOW_ZERO = {"robot.battery.internal_resistance_ohm", "robot.firmware.pwm_offset_pct",
-               "robot.body.rolling_load_n_m", "disturbance_scale", "error_window_start_s",
-               "settle_window_start_s",
-               "robot.sensors.quantise", "robot.firmware.integer_command",
-               # the real-motor effects, 0 where they are off (an ablation switches them off)
-               "robot.left.static_friction_n_m", "robot.right.static_friction_n_m",
-               "robot.battery.discharge_v_per_a_s", "robot.body.com_offset_m",
-               "robot.body.caster_friction_n", "robot.body.tyre_friction_coeff",
-               # the synchronisation layer's gains, 0 where it is off (SimConfig's sync_kp/ki)
-               "sync.kp", "sync.ki"}
-
-
-def _lab_defaults_used(config: SimConfig) -> dict[str, bool]:
-    return {
-        "test": config.test_signal is None,
-        "ref": config.reference is None and config.mode != "identify",
-        "ol": config.mode == "open-loop" and config.controller_left is None,
-        "cl": config.mode == "closed-loop" and config.controller_left is None,
-    }
-
-
-def _apply_variation(P: np.ndarray, name: str, values: np.ndarray, config: SimConfig) -> None:
-    key = BATCH_ALIASES.get(name, name)
-    if not np.all(np.isfinite(values)):
-        raise ParameterError(name, values[~np.isfinite(values)][0], "must be finite")
-    if key not in _ALLOW_ZERO and not key.startswith(("controller_", "reference_", "test_")) \
-            and key != "disturbance" and np.any(values <= 0):
-        raise ParameterError(name, values[values <= 0][0], "must be > 0")
-    if key in _ALLOW_ZERO and np.any(values < 0):  # as RobotParams and SimConfig refuse them
-        raise ParameterError(name, values[values < 0][0], "must be >= 0")
-    used = _lab_defaults_used(config)
-    lab = config.lab
-    if key in ("lab.ts_s", "substeps", "delay_samples"):
-        raise ParameterError(name, values[0], "cannot vary within a batch (it changes the "
-                             "time grid or the loop structure); run one batch per value")
-    if key == "mass_kg":
-        s = values / config.robot.body.mass_kg
-        P[:, _INDEX["robot.body.mass_kg"]] = values
-        P[:, BD_IZ] = config.robot.body.yaw_inertia_kg_m2 * s
-        P[:, BD_ROLL] = config.robot.body.rolling_load_n_m * s
-        return
-    if key in _INDEX:
-        P[:, _INDEX[key]] = values
-        return
-    if key == "lab.vm_pct" and used["test"]:
-        if np.any(values > 100):
-            raise ParameterError(name, values[values > 100][0], "must be <= 100 %")
-        P[:, SIG_TEST_L + 1] = values
-        P[:, SIG_TEST_R + 1] = values
-        return
-    if key == "lab.sq_wave_freq_hz" and (used["test"] or used["ref"]):
-        if np.any(lab.ts_s >= 0.5 / values):
-            raise ParameterError(name, values.max(), f"half its period must exceed Ts={lab.ts_s}")
-        for base, on in ((SIG_TEST_L, used["test"]), (SIG_TEST_R, used["test"]),
-                         (SIG_REF_L, used["ref"]), (SIG_REF_R, used["ref"])):
-            if on:
-                P[:, base + 2] = values
-        return
-    if key == "lab.thdot_ref_deg_s" and used["ref"]:
-        P[:, SIG_REF_L + 1] = values
-        P[:, SIG_REF_R + 1] = values
-        return
-    if key == "lab.kc" and used["cl"]:
-        P[:, CTRL_L + C_NUM] = values
-        P[:, CTRL_R + C_NUM] = values
-        return
-    if key in ("lab.km0", "lab.tm0_s", "lab.to_s") and used["ol"]:
-        cols = {"lab.km0": lab.km0, "lab.tm0_s": lab.tm0_s, "lab.to_s": lab.to_s}
-        cols[key] = values
-        if np.any(np.asarray(cols["lab.to_s"]) <= lab.ts_s):
-            raise ParameterError(name, values.min(), f"To must exceed Ts = {lab.ts_s}")
-        num, den = tustin_open_loop_coeffs(cols["lab.km0"], cols["lab.tm0_s"], cols["lab.to_s"],
-                                           lab.ts_s)
-        for base in (CTRL_L, CTRL_R):
-            P[:, base + C_NUM:base + C_NUM + 3] = num
-            P[:, base + C_DEN:base + C_DEN + 3] = den
-        return
-    known = sorted(set(BATCH_ALIASES) | set(PARAM_NAMES))
-    raise ParameterError(
-        name, values[0], "is not a batch parameter of this configuration (for lab.* values the "
-        f"mode must use that value's default signal/controller); known names: {known[:12]}...")
-
-
-

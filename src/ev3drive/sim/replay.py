@@ -63,7 +63,8 @@ def replay_commands(p: np.ndarray, time_s: np.ndarray, command_pct: np.ndarray,
 def warm_replay() -> None:
     """Compile :func:`_replay` into numba's cache with a short replay (the child process of
     :func:`replay_commands` on a cold cache)."""
-    from ev3drive.sim.config import SimConfig, pack_params
+    from ev3drive.sim.config import SimConfig
+    from ev3drive.sim.packing import pack_params
 
     p = pack_params(SimConfig())
     t = np.linspace(0.0, 0.05, 11)
@@ -78,7 +79,7 @@ def _replay(p: np.ndarray, time_s: np.ndarray, command_pct: np.ndarray,
     Parameters
     ----------
     p : ndarray
-        Flat parameter vector (:func:`ev3drive.sim.config.pack_params`).
+        Flat parameter vector (:func:`ev3drive.sim.packing.pack_params`).
     time_s : ndarray, shape (K,)
         Strictly increasing time stamps, s; the robot is at rest at ``time_s[0]``.
     command_pct : ndarray, shape (K, 2)

@@ -9,13 +9,7 @@ from typing import Any
 import numpy as np
 
 from ev3drive.errors import DivergenceError, ParameterError
-from ev3drive.sim.config import (
-    SimConfig,
-    _apply_variation,
-    _pushes_array,
-    gear_modes,
-    pack_params,
-)
+from ev3drive.sim.config import SimConfig
 from ev3drive.sim.engine import (
     _DIVERGED_RAD,
     DIVERGED_STATES,
@@ -26,7 +20,10 @@ from ev3drive.sim.engine import (
     run_batch,
     run_scheduled,
 )
+from ev3drive.sim.packing import pack_params, pushes_array
 from ev3drive.sim.results import BatchResult, SimResult
+from ev3drive.sim.stability import gear_modes
+from ev3drive.sim.variations import apply_variation
 
 __all__ = ["divergence_error", "simulate", "simulate_batch"]
 
@@ -56,7 +53,7 @@ def simulate(config: SimConfig | None = None) -> SimResult:
     p = pack_params(config)
     traces = np.empty((config.n_steps + 1, N_CH))
     summary = np.empty(N_SUM)
-    run_scheduled(p, _pushes_array(config), config.n_steps, traces, True, summary,
+    run_scheduled(p, pushes_array(config), config.n_steps, traces, True, summary,
                   config.schedule())
     if summary[SUMMARY.index("diverged")] != 0.0:
         raise divergence_error(config, summary)
@@ -165,11 +162,11 @@ def simulate_batch(config: SimConfig, variations: dict[str, Any] | None = None, 
     for name, values in variations.items():
         if values.ndim != 1:
             raise ParameterError(name, values.shape, "must be a 1-D array")
-        _apply_variation(P, name, values, config)
+        apply_variation(P, name, values, config)
     k = config.n_steps + 1
     tr = np.empty((n, k if traces else 1, N_CH))
     summ = np.empty((n, N_SUM))
-    run_batch(P, _pushes_array(config), config.n_steps, tr, traces, summ, config.schedule(),
+    run_batch(P, pushes_array(config), config.n_steps, tr, traces, summ, config.schedule(),
               parallel)
     return BatchResult(config=config, variations=variations, params=P,
                        time_s=config.sample_times(),

@@ -25,7 +25,8 @@ from ev3drive.model.loop import SampledLoop
 from ev3drive.model.params import LabParams, RobotParams
 from ev3drive.model.presets import effects_on
 from ev3drive.model.signals import triangle_wave
-from ev3drive.sim.config import SimConfig, pack_params
+from ev3drive.sim.config import SimConfig
+from ev3drive.sim.packing import pack_params
 from ev3drive.sim.results import SimResult
 from ev3drive.sim.run import simulate, simulate_batch
 
