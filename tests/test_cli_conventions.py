@@ -9,22 +9,20 @@
 
 from __future__ import annotations
 
-import importlib.metadata
 import json
 import os
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
 
 import pytest
 from typer.testing import CliRunner
 
+import ev3drive
 from ev3drive.apps.cli.app import app
 from ev3drive.errors import Ev3DriveError, ParameterError
 from ev3drive.model.params import FeedbackSpecs
 
-ROOT = Path(__file__).resolve().parents[1]
 runner = CliRunner()
 
 # (command line, the option's name as the message gives it, the value as the user typed it)
@@ -196,9 +194,7 @@ def test_spec_failure_still_exits_1(tmp_path: Path) -> None:
 def test_version() -> None:
     res = runner.invoke(app, ["--version"])
     assert res.exit_code == 0
-    declared = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
-    assert res.stdout == f"ev3drive {importlib.metadata.version('ev3drive')}\n"
-    assert importlib.metadata.version("ev3drive") == declared
+    assert res.stdout == f"ev3drive {ev3drive.__version__}\n"
 
 
 # -- streams: results on stdout, progress and notes on stderr -----------------------------------

@@ -17,6 +17,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+#: The one source of the version: pyproject.toml reads it (``dynamic``, setuptools ``attr``).
 __version__ = "0.1.0"
 
 # public name -> module that defines it ("module:attribute" where the names differ: a function

@@ -453,12 +453,9 @@ app = typer.Typer(
 
 
 def _version() -> str:
-    import importlib.metadata  # 30-60 ms: only for --version
+    from ev3drive import __version__  # the one source (pyproject reads it); no metadata lookup
 
-    try:
-        return importlib.metadata.version("ev3drive")
-    except importlib.metadata.PackageNotFoundError:  # a source tree on PYTHONPATH, not installed
-        return "unknown (not installed)"
+    return __version__
 
 
 def _print_version(value: bool) -> None:
