@@ -3,9 +3,9 @@
 The logs are written by the exported ev3dev2 program itself, run under the real python-ev3dev2
 on the fake brick of :func:`ev3drive.export.sil.run_on_fake_brick` (a virtual clock; its motor
 is the lab's model Km = 7 deg/(s %), Tm = 0.1 s). Reference values: with P = Kc = 4 on that motor
-the steady lag on a 210 deg/s ramp is 210 / (Kc Km) = 7.5 deg (type-1 loop); the simulated
-columns equal ``verify``'s own verdicts for the same controller (the engine's in-loop summary),
-an independent cross-check of the log's measurement.
+the steady lag on a 210 deg/s ramp is 210 / (Kc Km) = 7.5 deg (type-1 loop). The simulated
+column takes specs 1 and 3 from the engine's own summary; its ramp error over the triangle's ramps
+(measured as the log's) is cross-checked against ``verify``'s 6 s ramp run.
 """
 
 from __future__ import annotations
@@ -71,17 +71,16 @@ def test_a_brick_log_is_judged_on_all_three_specs_beside_the_simulation(hold_run
     assert set(sim) == set(by)
 
 
-def test_the_simulated_column_is_verify_of_the_same_controller(hold_run: Path) -> None:
+def test_the_simulated_ramp_error_over_the_triangle_is_the_ramp_runs_lag(hold_run: Path
+                                                                         ) -> None:
     log = read_control_log(hold_run / "control.csv")
     j = judge_log(log, manifest=read_manifest(hold_run))
-    v = verify("closed-loop")  # Kc = 4 on the built-in robot: the same triangle run
-    engine = {(c.spec, c.wheel): c for c in v.checks}
-    for c in j.sim_checks:
-        if c.spec in ("stable", "no_saturation"):  # same run, judged from the engine summary
-            assert c.measured == engine[(c.spec, c.wheel)].measured
-            assert c.status == engine[(c.spec, c.wheel)].status
-        else:  # the triangle's ramps against the 6 s ramp run: the same steady lag
-            assert c.measured == pytest.approx(engine[(c.spec, c.wheel)].measured, abs=0.4)
+    v = verify("closed-loop")  # Kc = 4 on the built-in robot: its 6 s ramp run
+    ramp_run = {c.wheel: c.measured for c in v.checks if c.spec == "ramp_error"}
+    sim = {c.wheel: c.measured for c in j.sim_checks if c.spec == "ramp_error"}
+    assert set(sim) == {"left", "right"}
+    for w, lag in sim.items():  # the triangle's ramps against the ramp run: the same steady lag
+        assert lag == pytest.approx(ramp_run[w], abs=0.4)
 
 
 def test_the_table_fits_80_columns_and_names_what_it_judged(hold_run: Path) -> None:

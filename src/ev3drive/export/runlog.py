@@ -423,16 +423,28 @@ class _Measured:
     not_judged: dict[str, str]  # ... or why it cannot be
 
 
+def _holds_to_the_end(reference: Signal, t_end: float, ts: float) -> bool:
+    """Whether spec 1 can be judged: a hold of at least HOLD_S at the end of the run."""
+    hold = reference.hold_s
+    return math.isfinite(hold) and t_end - max(hold, reference.start_s) >= HOLD_S - ts / 2
+
+
 def _measure(k: np.ndarray, ts: float, ref: np.ndarray, u: np.ndarray, angle: np.ndarray,
              reference: Signal, specs: FeedbackSpecs, lim: float, n_planned: int,
-             diverged: float = 0.0) -> _Measured:
-    """The summary entries :func:`judge_robot` reads, from traces on the grid samples ``k``."""
+             engine: Mapping[str, float] | None = None) -> _Measured:
+    """The summary entries :func:`judge_robot` reads, from traces on the grid samples ``k``.
+
+    A simulated run gives its ``engine`` summary: the peak controller output, the first
+    saturation and the settling window's statistics are then the engine's own (the run set its
+    settling window at the last SETTLE_S s); a log, which has no engine, is measured here the
+    same way. The ramp error over the triangle's ramps is measured here for both.
+    """
     t = k * ts
     t_end = float(t[-1])
     e = ref - angle
     tri = {s: math.nan for s in SUMMARY}
     rmp = dict(tri)
-    tri["diverged"] = rmp["diverged"] = diverged
+    tri["diverged"] = rmp["diverged"] = 0.0 if engine is None else float(engine["diverged"])
     judged: dict[str, str] = {}
     no: dict[str, str] = {}
     kind = _reference_kind(reference, specs)
@@ -441,13 +453,17 @@ def _measure(k: np.ndarray, ts: float, ref: np.ndarray, u: np.ndarray, angle: np
     short = (f" (the run stops at {t_end:g} s of {n_planned * ts:g} s)"
              if k[-1] < n_planned else "")
     # spec 1: the last SETTLE_S s of a hold of at least HOLD_S at the end
-    if math.isfinite(hold) and t_end - max(hold, reference.start_s) >= HOLD_S - ts / 2:
+    if _holds_to_the_end(reference, t_end, ts):
         win = t >= t_end - SETTLE_S - _EDGE
         for w, side in enumerate(WHEELS):
+            keys = (f"settle_error_min_{side}_deg", f"settle_error_max_{side}_deg",
+                    f"settle_reversals_{side}")
+            if engine is not None:
+                tri.update({key: float(engine[key]) for key in keys})
+                continue
             ew = e[win, w]
-            tri[f"settle_error_min_{side}_deg"] = float(ew.min())
-            tri[f"settle_error_max_{side}_deg"] = float(ew.max())
-            tri[f"settle_reversals_{side}"] = _reversals(angle[win, w])
+            tri[keys[0]], tri[keys[1]] = float(ew.min()), float(ew.max())
+            tri[keys[2]] = _reversals(angle[win, w])
         judged["stable"] = (f"over the last {SETTLE_S:g} s of a {t_end - hold:g} s hold")
     else:
         no["stable"] = ("the reference does not hold still for "
@@ -459,10 +475,14 @@ def _measure(k: np.ndarray, ts: float, ref: np.ndarray, u: np.ndarray, angle: np
     tri_end = min(t_end, hold)
     if kind == "triangle" and tri_end * f >= 1.0 - 1e-9:
         for w, side in enumerate(WHEELS):
+            peak, first = f"max_abs_controller_{side}_pct", f"first_saturation_{side}_s"
+            if engine is not None:
+                tri[peak], tri[first] = float(engine[peak]), float(engine[first])
+                continue
             au = np.abs(u[:, w])
-            tri[f"max_abs_controller_{side}_pct"] = float(au.max())
+            tri[peak] = float(au.max())
             over = np.flatnonzero(au > lim)
-            tri[f"first_saturation_{side}_s"] = float(t[over[0]]) if over.size else math.nan
+            tri[first] = float(t[over[0]]) if over.size else math.nan
         judged["no_saturation"] = (f"peak |controller output| (before the clamp) over "
                                    f"{tri_end * f:.2f} periods of the triangle")
     else:
@@ -706,16 +726,22 @@ def _simulate_beside(manifest: Manifest, lab: LabParams, robot: RobotParams,
     c = manifest.controller
     robot = dataclasses.replace(robot, firmware=dataclasses.replace(
         robot.firmware, command_limit_pct=manifest.command_limit_pct))
+    n_steps = round(manifest.duration_s / lab.ts_s)
+    t_end = n_steps * lab.ts_s
+    # the engine's settling statistics over the window the log's are taken on
+    settle = (max(0.0, t_end - SETTLE_S) if _holds_to_the_end(manifest.reference, t_end, lab.ts_s)
+              else math.inf)
     cfg = SimConfig(mode="closed-loop" if c.input == "error" else "open-loop", robot=robot,
                     lab=lab, duration_s=manifest.duration_s, delay_samples=manifest.delay_samples,
                     reference=manifest.reference, controller_left=c, controller_right=c,
-                    sync_kp=manifest.sync_kp, sync_ki=manifest.sync_ki)
+                    sync_kp=manifest.sync_kp, sync_ki=manifest.sync_ki,
+                    settle_window_start_s=settle)
     run = simulate_batch(cfg).run(0)  # a batch of one marks a diverged run instead of raising
     n = run.time_s.size
     k = np.arange(n)
     m = _measure(k, lab.ts_s, run.ref_deg, run.controller_pct, run.angle_deg,
                  manifest.reference, specs, manifest.command_limit_pct, n - 1,
-                 diverged=float(run.summary["diverged"]))
+                 engine=run.summary)
     checks = _checks(m, specs, manifest.command_limit_pct, caveat="stable" not in m.judged)
     keep = tuple(s for s in checks if s.spec in m_log.judged)
     return keep, (f"the detailed robot, same controller, reference and Ts "
