@@ -329,6 +329,19 @@ def _ts_ms(spec: ExportSpec) -> int:
     return round(ms)
 
 
+#: How every program ends, on either target and however it stops (completed, aborted, an error,
+#: an interrupt): the motors stop, the log gets its end line, and the status is printed. Each
+#: target's ``main`` composes it with that target's exit handling.
+_FINISH = '''
+
+def finish(fh, motors, status):
+    stop_all(motors)
+    if fh is not None:
+        fh.write("$end_mark%s\\n" % status)
+        fh.close()
+    print(status)
+'''
+
 _PYB_COMMON = '''
 N_STEPS = $n_steps
 TS_MS = $ts_ms
@@ -377,14 +390,28 @@ def stop_all(motors):
             m.dc(0)
         except Exception:
             pass
+''' + _FINISH + '''
 
-
-def finish(fh, motors, status):
-    stop_all(motors)
-    if fh is not None:
-        fh.write("$end_mark%s\\n" % status)
-        fh.close()
-    print(status)
+def main(run, path):
+    motors = ()
+    fh = open(path, "w")
+    fh.write(", ".join(COLUMNS) + "\\n")
+    status = "error"
+    try:
+        brick = EV3Brick()
+        motors = open_motors()
+        status = run(fh, brick, motors)
+    except Abort as exc:
+        status = "aborted: %s" % exc
+    except KeyboardInterrupt:
+        status = "interrupted (KeyboardInterrupt)"
+    except SystemExit:
+        status = "interrupted (SystemExit)"
+    except Exception as exc:
+        status = "error: %r" % (exc,)
+        finish(fh, motors, status)
+        raise
+    finish(fh, motors, status)
 '''
 
 _PYB_IDENT = Template('''\
@@ -406,49 +433,31 @@ from pybricks.tools import StopWatch, wait
 $core
 $common
 
-def main():
-    motors = ()
-    fh = open("ident.csv", "w")
-    fh.write(", ".join(COLUMNS) + "\\n")
-    status = "error"
-    try:
-        brick = EV3Brick()
-        motors = open_motors()
-        left, right = motors
-        wait_for_start(brick)
-        left.reset_angle(0)
-        right.reset_angle(0)
-        watch = StopWatch()
-        n = 0
-        for k in range(N_STEPS + 1):
-            deadline = k * TS_MS
-            now = watch.time()
-            if now < deadline:
-                wait(deadline - now)
-            start = watch.time()
-            a_left = left.angle()
-            a_right = right.angle()
-            cmd = int(test_command(k))
-            left.dc(cmd)
-            right.dc(cmd)
-            fh.write(", ".join(str(v) for v in (start, cmd, cmd, a_left, a_right)) + "\\n")
-            fh.flush()
-            n += 1
-        status = "completed: %d samples written to ident.csv" % n
-    except Abort as exc:
-        status = "aborted: %s" % exc
-    except KeyboardInterrupt:
-        status = "interrupted (KeyboardInterrupt)"
-    except SystemExit:
-        status = "interrupted (SystemExit)"
-    except Exception as exc:
-        status = "error: %r" % (exc,)
-        finish(fh, motors, status)
-        raise
-    finish(fh, motors, status)
+def run(fh, brick, motors):
+    left, right = motors
+    wait_for_start(brick)
+    left.reset_angle(0)
+    right.reset_angle(0)
+    watch = StopWatch()
+    n = 0
+    for k in range(N_STEPS + 1):
+        deadline = k * TS_MS
+        now = watch.time()
+        if now < deadline:
+            wait(deadline - now)
+        start = watch.time()
+        a_left = left.angle()
+        a_right = right.angle()
+        cmd = int(test_command(k))
+        left.dc(cmd)
+        right.dc(cmd)
+        fh.write(", ".join(str(v) for v in (start, cmd, cmd, a_left, a_right)) + "\\n")
+        fh.flush()
+        n += 1
+    return "completed: %d samples written to ident.csv" % n
 
 
-main()
+main(run, "ident.csv")
 ''')
 
 _PYB_CONTROL = Template('''\
@@ -528,29 +537,7 @@ def run(fh, brick, motors):
         rows, skipped)
 
 
-def main():
-    motors = ()
-    fh = open("$log_name", "w")
-    fh.write(", ".join(COLUMNS) + "\\n")
-    status = "error"
-    try:
-        brick = EV3Brick()
-        motors = open_motors()
-        status = run(fh, brick, motors)
-    except Abort as exc:
-        status = "aborted: %s" % exc
-    except KeyboardInterrupt:
-        status = "interrupted (KeyboardInterrupt)"
-    except SystemExit:
-        status = "interrupted (SystemExit)"
-    except Exception as exc:
-        status = "error: %r" % (exc,)
-        finish(fh, motors, status)
-        raise
-    finish(fh, motors, status)
-
-
-main()
+main(run, "$log_name")
 ''')
 
 
@@ -627,15 +614,7 @@ def stop_all(motors):
             m.duty_cycle_sp = 0
         except Exception:
             pass
-
-
-def finish(fh, motors, status):
-    stop_all(motors)
-    if fh is not None:
-        fh.write("$end_mark%s\\n" % status)
-        fh.close()
-    print(status)
-
+''' + _FINISH + '''
 
 def main(run, default_path):
     path = sys.argv[1] if len(sys.argv) > 1 else default_path
