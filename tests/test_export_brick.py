@@ -22,7 +22,7 @@ from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app
 from ev3drive.export import build_spec, programs, write_programs
-from ev3drive.export.python_targets import END_MARK
+from ev3drive.export.program_core import END_MARK
 from ev3drive.export.sil import run_on_fake_brick, run_python_program
 from ev3drive.sim.run import simulate
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from string import Template
 
-from ev3drive.export.python_targets import IDENT_COLUMNS, header_comment
+from ev3drive.export.program_core import IDENT_COLUMNS, header_comment
 from ev3drive.export.spec import PHASE_EPS, ExportSpec, c_float
 
 __all__ = ["c_programs", "CFLAGS", "C_CONTROL_COLUMNS"]

@@ -1,7 +1,7 @@
 """A real run judged: an exported control loop's ``control.csv`` against the three specs.
 
 :func:`read_control_log` reads the log the Python programs write (columns
-:data:`~ev3drive.export.python_targets.CONTROL_COLUMNS`, time in s or ms, the last line
+:data:`~ev3drive.export.program_core.CONTROL_COLUMNS`, time in s or ms, the last line
 ``# end: ...``); :func:`read_manifest` reads the ``export.json`` written beside the programs
 (controller, Ts, reference, delay, limit, synchronisation layer). :func:`judge_log` measures the
 log the way :mod:`ev3drive.specs.judge` measures a simulated run and gives the verdicts of
@@ -43,7 +43,7 @@ import numpy as np
 from ev3drive.display import Item, Summary
 from ev3drive.encoding import finite_or_none
 from ev3drive.errors import ParameterError
-from ev3drive.export.python_targets import CONTROL_COLUMNS, END_MARK
+from ev3drive.export.program_core import CONTROL_COLUMNS, END_MARK
 from ev3drive.model.controllers import DiscreteController
 from ev3drive.model.params import FeedbackSpecs, LabParams, RobotParams
 from ev3drive.model.signals import Signal, ramp, triangle_wave
