@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import os
 import subprocess
@@ -18,7 +19,6 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-import ev3drive
 from ev3drive.apps.cli.app import app
 from ev3drive.errors import Ev3DriveError, ParameterError
 from ev3drive.model.params import FeedbackSpecs
@@ -194,7 +194,8 @@ def test_spec_failure_still_exits_1(tmp_path: Path) -> None:
 def test_version() -> None:
     res = runner.invoke(app, ["--version"])
     assert res.exit_code == 0
-    assert res.stdout == f"ev3drive {ev3drive.__version__}\n"
+    # the installed package's version, which its build read from ev3drive.__version__
+    assert res.stdout == f"ev3drive {importlib.metadata.version('ev3drive')}\n"
 
 
 # -- streams: results on stdout, progress and notes on stderr -----------------------------------

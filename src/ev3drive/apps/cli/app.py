@@ -453,9 +453,12 @@ app = typer.Typer(
 
 
 def _version() -> str:
-    from ev3drive import __version__  # the one source (pyproject reads it); no metadata lookup
+    import importlib.metadata  # 30-60 ms: only for --version
 
-    return __version__
+    try:
+        return importlib.metadata.version("ev3drive")
+    except importlib.metadata.PackageNotFoundError:  # a source tree on PYTHONPATH, not installed
+        return "unknown (not installed)"
 
 
 def _print_version(value: bool) -> None:
