@@ -19,6 +19,7 @@ from typing import Any
 
 from ev3drive._deprecated import aliases
 
+#: The one source of the version: pyproject.toml reads it (``dynamic``, setuptools ``attr``).
 __version__ = "0.1.0"
 
 # public name -> module that defines it ("module:attribute" where the names differ: a function
