@@ -10,13 +10,13 @@ import control
 import numpy as np
 import pytest
 
+from ev3drive.analysis.locus import kc_for_pole, root_locus
 from ev3drive.analysis.openloop import (
     ol_step_family,
     relative_sensitivity_latex,
     relative_sensitivity_response,
     relative_sensitivity_tfs,
 )
-from ev3drive.analysis.root_locus import kc_for_pole, root_locus
 from ev3drive.design.proportional import design_feedback, feasible_kc_interval, peak_vs_kc, ts_study
 from ev3drive.errors import ParameterError
 from ev3drive.model.loop import SampledLoop, analyze_feedback, stability_limit_kc

@@ -663,7 +663,7 @@ def _drawn(fig: MplFigure):
 
 @pytest.mark.parametrize("kc", [None, 2.0])
 def test_root_locus_legend_covers_no_pole_nor_the_feasible_segment(kc: float | None) -> None:
-    from ev3drive.analysis.root_locus import root_locus
+    from ev3drive.analysis.locus import root_locus
     from ev3drive.design.proportional import feasible_kc_interval
     from ev3drive.model.params import FeedbackSpecs, LabParams, ModelRanges
     from ev3drive.plots.paper import paper_root_locus

@@ -570,7 +570,7 @@ def test_programs_are_the_files_the_export_command_writes(srv, target, tmp_path:
 
 
 def test_locus_kc_maps_a_dragged_pole_to_the_library_gain(srv):
-    from ev3drive.analysis.root_locus import kc_for_pole
+    from ev3drive.analysis.locus import kc_for_pole
     from ev3drive.apps.studio.controls import Controls
 
     c = Controls()  # the page's defaults: Km, Tm, Ts of the locus
@@ -1118,7 +1118,7 @@ def test_a_drag_follows_the_locus_from_the_gain_shown(srv):
     """The nearest pole over the whole Kc range can be far along the locus from where the drag
     started; from ``near_kc`` the gain moves at most a factor 1.5 per answer, and ``at_edge``
     says to ask again from there."""
-    from ev3drive.analysis.root_locus import kc_for_pole
+    from ev3drive.analysis.locus import kc_for_pole
 
     c = Controls()
     _, v = post(srv, "/api/update", {"kc": 4})

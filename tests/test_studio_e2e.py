@@ -440,7 +440,7 @@ def test_dragging_a_closed_loop_pole_sets_kc(studio):
     assert kc == float(f"{page.evaluate('window.studio.lastPoleKc'):.6g}")
     # the drop lands on a whole pixel: Kc is the library's gain for a point within a pixel of
     # the Kc = 6 pole (kc_for_pole at the pixel's corners bounds it)
-    from ev3drive.analysis.root_locus import kc_for_pole
+    from ev3drive.analysis.locus import kc_for_pole
 
     ks = [kc_for_pole(c.km, c.tm_s, c.ts_s, complex(*p), plane="s") for p in corners]
     assert min(ks) * 0.999 <= kc <= max(ks) * 1.001, (kc, ks)

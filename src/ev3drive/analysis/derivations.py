@@ -12,8 +12,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ev3drive.analysis import symbolic as sy
+from ev3drive.analysis.locus import root_locus
 from ev3drive.analysis.openloop import ol_step_family, relative_sensitivity_tfs
-from ev3drive.analysis.root_locus import root_locus
 from ev3drive.design.openloop import design_open_loop
 from ev3drive.design.proportional import (
     FeasibleInterval,

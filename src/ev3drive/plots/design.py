@@ -15,8 +15,8 @@ import control
 import numpy as np
 from matplotlib.figure import Figure
 
+from ev3drive.analysis.locus import RootLocus
 from ev3drive.analysis.openloop import OpenLoopStepFamily, RelativeSensitivityTFs
-from ev3drive.analysis.root_locus import RootLocus
 from ev3drive.design.proportional import FeasibleInterval, FeedbackDesign, TsStudyRow, peak_vs_kc
 from ev3drive.model.loop import FeedbackAnalysis, command_response
 from ev3drive.plots.common import new_figure, save_figure

@@ -22,8 +22,8 @@ from typing import Any
 
 from matplotlib.figure import Figure
 
+from ev3drive.analysis.locus import RootLocus
 from ev3drive.analysis.openloop import OpenLoopStepFamily, RelativeSensitivityTFs
-from ev3drive.analysis.root_locus import RootLocus
 from ev3drive.design.proportional import FeasibleInterval, FeedbackDesign
 from ev3drive.design.region import FeasibleRegion
 from ev3drive.errors import Ev3DriveError, ParameterError

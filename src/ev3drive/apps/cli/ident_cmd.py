@@ -21,7 +21,6 @@ import math
 from pathlib import Path
 from typing import Annotated, Any
 
-import numpy as np
 import typer
 from rich.table import Table
 
@@ -464,7 +463,8 @@ def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | 
                       f"Km in [{rg.km_min:.3f}, {rg.km_max:.3f}], "
                       f"Tm in [{rg.tm_min_s:.4f}, {rg.tm_max_s:.4f}] s")
     if len(set(vms)) > 1:
-        km_vm = np.corrcoef(sw.column("vm_pct"),
-                            np.mean([sw.column(f"km_{w}") for w in sw.wheels], axis=0))[0, 1]
+        from ev3drive.analysis.sweep import km_correlation
+
+        km_vm = km_correlation(sw, "vm_pct")
         out_console.print(f"Km against Vm: correlation {km_vm:+.2f}")
     _files_line(out, doc["files"])

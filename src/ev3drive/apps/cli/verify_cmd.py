@@ -375,27 +375,24 @@ def _timing(text: str, seed: int) -> Any:
     from ev3drive.sim.timing import parse_timing
 
     def read_times(path: str) -> Any:
-        import numpy as np
-
+        from ev3drive.analysis.schedule import log_instants
         from ev3drive.export.runlog import is_program_log, read_control_log
         from ev3drive.ident.logs import read_log
 
         if is_program_log(path):  # an exported control loop's or loop probe's log
             return read_control_log(path).time_s
         d = read_log(path)
-        dt = np.diff(d.time_s)
-        dt[~d.continuous] = d.ts_s
-        return np.concatenate([[0.0], np.cumsum(dt)]) + float(d.time_s[0])
+        return log_instants(d.time_s, d.continuous, d.ts_s)
 
     return parse_timing(text, seed=seed, read_times=read_times)
 
 
 def _timing_summary(sched: Any, t: Any) -> dict[str, Any]:
     """The schedule the triangle run used: its description and interval statistics."""
-    import numpy as np
+    from ev3drive.analysis.schedule import interval_stats
 
-    dt = np.diff(np.asarray(t)) * 1e3
-    text = (f"{sched.describe()}: {dt.size} intervals, median {np.median(dt):.2f} ms, "
-            f"max {dt.max():.1f} ms")
-    return {**sched.to_dict(), "text": text, "n_intervals": int(dt.size),
-            "median_interval_ms": float(np.median(dt)), "max_interval_ms": float(dt.max())}
+    st = interval_stats(t)
+    text = (f"{sched.describe()}: {st.n_intervals} intervals, median "
+            f"{st.median_interval_ms:.2f} ms, max {st.max_interval_ms:.1f} ms")
+    return {**sched.to_dict(), "text": text, "n_intervals": st.n_intervals,
+            "median_interval_ms": st.median_interval_ms, "max_interval_ms": st.max_interval_ms}

@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 
 from ev3drive.apps.studio.controls import Controls
-from ev3drive.apps.studio.views import _num, ident_run
+from ev3drive.apps.studio.payload import num as _num
+from ev3drive.apps.studio.views import ident_run
 from ev3drive.errors import Ev3DriveError
 from ev3drive.ident.fit import minimax_km
 from ev3drive.sim.results import SimResult

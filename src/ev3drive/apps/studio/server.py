@@ -17,7 +17,7 @@ Routes
 ``POST /api/locus_kc``
     ``{"controls": ..., "point": [re, im], "plane": "s"|"z", "near_kc": KC}`` -> ``{"kc": ...}``:
     the Kc whose closed-loop pole is nearest to the point (dragging a pole on the root locus or
-    z-plane; :func:`ev3drive.analysis.root_locus.kc_for_pole`). With ``near_kc`` (a drag in
+    z-plane; :func:`ev3drive.analysis.locus.kc_for_pole`). With ``near_kc`` (a drag in
     progress) only gains within a factor 1.5 of it are searched, so the pole follows its branch,
     and ``at_edge`` says the answer stopped at that window's edge (ask again from there).
 ``POST /api/timing``
@@ -358,7 +358,7 @@ _DRAG_RATIO = 1.5
 
 
 def _api_locus_kc(body: Any) -> dict[str, Any]:
-    from ev3drive.analysis.root_locus import kc_for_pole
+    from ev3drive.analysis.locus import kc_for_pole
 
     if not isinstance(body, dict) or set(body) - {"controls", "point", "plane", "near_kc"}:
         raise ParameterError("locus_kc", type(body).__name__,

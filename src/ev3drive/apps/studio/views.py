@@ -6,10 +6,14 @@ a step response and the identification test, each a few milliseconds, and evalua
 sampled-data loop :class:`ev3drive.model.loop.SampledLoop` (G discretised by ZOH at ``Ts``, exact
 at the samples). Margins, poles, responses and every spec verdict come from the library (the
 loop and :mod:`ev3drive.specs.judge`, the one judge ``design``, ``verify`` and the report use);
-the studio only shapes them for the page. Bode and root-locus arrays are evaluated with numpy in
-closed form. The slow feasible-interval certification over the model box is cached per
-``(box, specs)`` and served by :func:`interval_view` separately, so moving a control never waits
-for it. The auto-fit of the identification view is :mod:`ev3drive.apps.studio.autofit`.
+the studio only shapes them for the page (:mod:`ev3drive.apps.studio.payload`). The Bode,
+Nyquist and sensitivity curves come from
+:func:`ev3drive.analysis.frequency.loop_frequency_curves`, the root locus from
+:func:`ev3drive.analysis.locus.locus_branches` and the step characteristics from
+:func:`ev3drive.analysis.step.step_characteristics`. The slow feasible-interval certification
+over the model box is cached per ``(box, specs)`` and served by :func:`interval_view`
+separately, so moving a control never waits for it. The auto-fit of the identification view is
+:mod:`ev3drive.apps.studio.autofit`.
 """
 
 from __future__ import annotations
@@ -23,9 +27,15 @@ import time
 from collections import OrderedDict
 from typing import Any
 
-import numpy as np
-
+from ev3drive.analysis.frequency import loop_frequency_curves, relative_sensitivity_db
+from ev3drive.analysis.locus import locus_branches
+from ev3drive.analysis.schedule import interval_stats
+from ev3drive.analysis.step import step_characteristics, step_reference
 from ev3drive.apps.studio.controls import LAB_RUN_S, Controls, run_length_s
+from ev3drive.apps.studio.payload import arr as _arr
+from ev3drive.apps.studio.payload import num as _num
+from ev3drive.apps.studio.payload import points
+from ev3drive.apps.studio.payload import stride as _stride
 from ev3drive.design.proportional import (
     feasible_kc_interval,
     saturation_limit_kc,
@@ -50,36 +60,8 @@ STEP_START_S = 0.1  # the step comes a little after 0 so the plot shows the edge
 # The default disturbance (SW5) pushes the wheels at 2, 5 and 8 s for 0.5 s: the runs end so that
 # their "steady state" window, the last WINDOW_S, falls between pushes.
 STEP_RUN_S = 4.5
-MAX_POINTS = 1200  # per trace sent to the page (a plot is narrower than that in pixels)
 _N_BODE = 300
 _N_LOCUS = 240
-
-
-# --- small helpers ---------------------------------------------------------------------------
-
-
-def _num(v: float | None, digits: int = 6) -> float | None:
-    """A JSON-safe number: ``None`` for inf/nan, rounded to ``digits`` significant digits."""
-    if v is None or not math.isfinite(v):
-        return None
-    return float(f"{v:.{digits}g}")
-
-
-_SHOWN_MAX = 1e9  # beyond this a trace has diverged; the page gets a gap, not 1e300
-
-
-def _arr(a: np.ndarray, stride: int = 1, decimals: int = 4) -> list[float | None]:
-    """A trace for the page: every ``stride``-th sample, rounded, diverged values as ``None``."""
-    x = np.asarray(a, dtype=float)[::stride]
-    bad = ~(np.abs(x) <= _SHOWN_MAX)  # also catches nan and inf
-    if not bad.any():
-        return np.round(x, decimals).tolist()
-    out = np.round(np.where(bad, 0.0, x), decimals).tolist()
-    return [None if b else v for v, b in zip(out, bad.tolist(), strict=True)]
-
-
-def _stride(n: int) -> int:
-    return max(1, math.ceil(n / MAX_POINTS))
 
 
 @functools.lru_cache(maxsize=256)
@@ -100,123 +82,80 @@ def linear_loop(c: Controls) -> SampledLoop:
 
 
 def _bode(c: Controls, lin: SampledLoop) -> dict[str, Any]:
-    km, tm, ts, kc = c.km, c.tm_s, c.ts_s, c.kc
-    p_loop = SampledLoop.proportional(kc, km, tm, ts)  # the feedback view, in both modes
-    m, mc = p_loop.margins(), p_loop.continuous_margins()
-    w_nyq = math.pi / ts
-    w = np.geomspace(min(0.1, 0.1 * mc.gain_crossover_rad_s, 0.1 / tm), 0.999 * w_nyq, _N_BODE)
-    resp = p_loop.frequency_response(w)
-    lc, ld = resp["Lc"], resp["L"]
-    ph_d = np.degrees(np.unwrap(np.angle(ld)))
-    if ph_d[0] > 0:
-        ph_d -= 360.0
-    s_d, t_d = resp["S"], resp["T"]
-    with np.errstate(divide="ignore"):
-        db = lambda x: 20 * np.log10(np.abs(x))  # noqa: E731 - a one-line unit conversion
+    # the feedback view, in both modes; the open-loop series' L beside it in open loop
+    f = loop_frequency_curves(c.kc, c.km, c.tm_s, c.ts_s, _N_BODE,
+                              series=lin if c.mode == "open-loop" else None)
+    m, mc = f.margins, f.continuous_margins
     out: dict[str, Any] = {
-        "w": _arr(w, decimals=5), "nyquist_rad_s": _num(w_nyq),
+        "w": _arr(f.w_rad_s, decimals=5), "nyquist_rad_s": _num(f.nyquist_rad_s),
         # the closed loop's sensitivity S = 1/(1+L) and complementary T = L/(1+L), sampled and
         # continuous, from the same SampledLoop.frequency_response
-        "s_mag_db": _arr(db(s_d), decimals=3), "t_mag_db": _arr(db(t_d), decimals=3),
-        "sc_mag_db": _arr(db(resp["Sc"]), decimals=3),
-        "tc_mag_db": _arr(db(resp["Tc"]), decimals=3),
+        "s_mag_db": _arr(f.s_mag_db, decimals=3), "t_mag_db": _arr(f.t_mag_db, decimals=3),
+        "sc_mag_db": _arr(f.sc_mag_db, decimals=3),
+        "tc_mag_db": _arr(f.tc_mag_db, decimals=3),
         # Nyquist: L(e^{jwTs}) from 0+ to the Nyquist frequency (the mirror half is the conjugate)
-        "ld_re": _arr(ld.real, decimals=4), "ld_im": _arr(ld.imag, decimals=4),
-        "lc_mag_db": _arr(20 * np.log10(np.abs(lc)), decimals=3),
-        "lc_phase_deg": _arr(np.degrees(np.unwrap(np.angle(lc))), decimals=3),
-        "ld_mag_db": _arr(20 * np.log10(np.abs(ld)), decimals=3),
-        "ld_phase_deg": _arr(ph_d, decimals=3),
+        "ld_re": _arr(f.ld.real, decimals=4), "ld_im": _arr(f.ld.imag, decimals=4),
+        "lc_mag_db": _arr(f.lc_mag_db, decimals=3),
+        "lc_phase_deg": _arr(f.lc_phase_deg, decimals=3),
+        "ld_mag_db": _arr(f.ld_mag_db, decimals=3),
+        "ld_phase_deg": _arr(f.ld_phase_deg, decimals=3),
     }
-    if c.mode == "open-loop":
-        tol = lin.loop_at(w)
-        out["tol_mag_db"] = _arr(20 * np.log10(np.abs(tol)), decimals=3)
-        out["tol_phase_deg"] = _arr(np.degrees(np.unwrap(np.angle(tol))), decimals=3)
+    if f.tol_mag_db is not None and f.tol_phase_deg is not None:
+        out["tol_mag_db"] = _arr(f.tol_mag_db, decimals=3)
+        out["tol_phase_deg"] = _arr(f.tol_phase_deg, decimals=3)
     # margins of the sampled loop (the continuous one has an infinite gain margin)
     out["margins"] = {
         "gain_margin": _num(m.gain_margin), "gain_margin_db": _num(m.gain_margin_db),
         "phase_crossover_rad_s": _num(m.phase_crossover_rad_s),
         "phase_margin_deg": _num(m.phase_margin_deg),
         "gain_crossover_rad_s": _num(m.gain_crossover_rad_s),
-        "kc_stability_limit": _num(kc * p_loop.gain_limit),
+        "kc_stability_limit": _num(f.kc_stability_limit),
         "phase_margin_continuous_deg": _num(mc.phase_margin_deg),
         "gain_crossover_continuous_rad_s": _num(mc.gain_crossover_rad_s),
         "peak_sensitivity": _num(m.peak_sensitivity),
         # the page prints "unstable" instead of these margins (they are then past instability)
-        "unstable": not p_loop.stable,
+        "unstable": not f.stable,
     }
-    out["relative_sensitivity"] = _relative_sensitivity(c, w)
+    out["relative_sensitivity"] = _relative_sensitivity(c, f.w_rad_s)
     return out
 
 
-def _relative_sensitivity(c: Controls, w: np.ndarray) -> dict[str, Any]:
+def _relative_sensitivity(c: Controls, w: Any) -> dict[str, Any]:
     """``|(p/T) dT/dp|`` for ``p`` = Km, Tm of the open-loop series and of the closed loop, at
-    the model point, from :func:`ev3drive.analysis.openloop.relative_sensitivity_response` (the
-    handout's formulas, derived symbolically and compiled once; ``cl = S0 ol``). Continuous
-    time, in dB."""
-    from ev3drive.analysis.openloop import (
-        relative_sensitivity_latex,
-        relative_sensitivity_response,
-    )
+    the model point (:func:`ev3drive.analysis.frequency.relative_sensitivity_db`: the handout's
+    formulas, derived symbolically and compiled once; ``cl = S0 ol``). Continuous time, in dB."""
+    from ev3drive.analysis.openloop import relative_sensitivity_latex
 
-    rs = relative_sensitivity_response(c.km, c.tm_s, c.to_s, c.kc, w)
+    rs = relative_sensitivity_db(c.km, c.tm_s, c.to_s, c.kc, w)
     latex = relative_sensitivity_latex()
-
-    def db(resp: np.ndarray, scale: float) -> list[float | None]:
-        with np.errstate(divide="ignore"):
-            return _arr(20 * np.log10(np.abs(scale * resp)), decimals=3)
-
-    return {"ol_km_db": db(rs["ol_km"], c.km), "ol_tm_db": db(rs["ol_tm"], c.tm_s),
-            "cl_km_db": db(rs["cl_km"], c.km), "cl_tm_db": db(rs["cl_tm"], c.tm_s),
-            "latex": {k: latex[k] for k in ("cl_Km", "cl_Tm", "ratio")}}
+    return {f"{k}_db": _arr(rs[k], decimals=3) for k in ("ol_km", "ol_tm", "cl_km", "cl_tm")} | {
+        "latex": {k: latex[k] for k in ("cl_Km", "cl_Tm", "ratio")}}
 
 
-def _root_locus(c: Controls, lin: SampledLoop) -> dict[str, Any]:
-    km, tm, ts = c.km, c.tm_s, c.ts_s
-    p_loop = SampledLoop.proportional(c.kc, km, tm, ts)
-    kc_lim = c.kc * p_loop.gain_limit
-    top = max(1.5 * kc_lim, 1.2 * c.kc)
-    k = np.geomspace(top * 1e-3, top, _N_LOCUS)
-    # continuous: Tm s^2 + s + K Km = 0
-    root = np.sqrt(1.0 - 4.0 * tm * k * km + 0j)
-    cont = [(-1.0 + root) / (2 * tm), (-1.0 - root) / (2 * tm)]
-    # sampled: z^2 + (a1 + K b1) z + (a2 + K b2) = 0, shown in the s-plane as s = ln(z) / Ts
-    b, a = lin.plant_z
-    p = a[1] + k * b[1]
-    q = a[2] + k * b[2]
-    disc = np.sqrt(p * p - 4 * q + 0j)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        samp = [np.log((-p + disc) / 2) / ts, np.log((-p - disc) / 2) / ts]
-    pc = np.roots([tm, 1.0, c.kc * km])
-    with np.errstate(divide="ignore"):
-        pd = np.log(p_loop.poles) / ts
-    pts = np.concatenate([*cont, *samp, pc, pd])
-    vis = pts[np.isfinite(pts) & (np.abs(pts.imag) < 0.9 * math.pi / ts)]
-    xmin = min(-1.2 / tm, float(vis.real.min()) * 1.1)
-    xmax = max(0.25 / tm, float(vis.real.max()) * 1.1)
-    ymax = max(float(np.abs(vis.imag).max()) * 1.1, 0.5 / tm)
+def _root_locus(c: Controls) -> dict[str, Any]:
+    rl = locus_branches(c.kc, c.km, c.tm_s, c.ts_s, _N_LOCUS)
+    xmin, xmax, ymax = rl.extent
 
-    def branch(z: np.ndarray) -> dict[str, list[float | None]]:
-        return {"re": _arr(z.real, decimals=3), "im": _arr(z.imag, decimals=3)}
-
-    zb = [(-p + disc) / 2, (-p - disc) / 2]  # the same roots in the z-plane
-    b_z, a_z = lin.plant_z
+    def branch(z: Any, decimals: int = 3) -> dict[str, list[float | None]]:
+        return {"re": _arr(z.real, decimals=decimals), "im": _arr(z.imag, decimals=decimals)}
 
     return {
-        "gains": _arr(k, decimals=5), "kc": c.kc, "kc_stability_limit": _num(kc_lim),
-        "continuous": [branch(z) for z in cont], "sampled": [branch(z) for z in samp],
-        "poles_continuous": [[_num(z.real), _num(z.imag)] for z in pc],
-        "poles_sampled": [[_num(z.real), _num(z.imag)] for z in pd],
-        "poles_sampled_z": [[_num(z.real), _num(z.imag)] for z in p_loop.poles],
-        "sampled_z": [{"re": _arr(z.real, decimals=5), "im": _arr(z.imag, decimals=5)}
-                      for z in zb],
+        "gains": _arr(rl.gains, decimals=5), "kc": c.kc,
+        "kc_stability_limit": _num(rl.kc_stability_limit),
+        "continuous": [branch(z) for z in rl.continuous],
+        "sampled": [branch(z) for z in rl.sampled_s],
+        "poles_continuous": points(rl.poles_continuous),
+        "poles_sampled": points(rl.poles_sampled_s),
+        "poles_sampled_z": points(rl.poles_sampled_z),
+        "sampled_z": [branch(z, 5) for z in rl.sampled_z],
         # open-loop poles of Kc G: s = 0 and -1/Tm; of the ZOH plant: roots of its denominator
-        "open_loop_poles": [[0.0, 0.0], [_num(-1.0 / tm), 0.0]],
-        "open_loop_poles_z": [[_num(z.real), _num(z.imag)] for z in np.roots(a_z)],
+        "open_loop_poles": [[0.0, 0.0], [_num(-1.0 / c.tm_s), 0.0]],
+        "open_loop_poles_z": points(rl.open_loop_poles_z),
         "view": {"xmin": xmin, "xmax": xmax, "ymin": -ymax, "ymax": ymax},
     }
 
 
-def _response(res: SimResult, lin: SampledLoop) -> tuple[dict[str, Any], np.ndarray]:
+def _response(res: SimResult, lin: SampledLoop) -> tuple[dict[str, Any], Any]:
     r = res.ref_deg[:, 0]
     u, y = lin.respond(r)
     st = _stride(r.size)
@@ -228,25 +167,15 @@ def _response(res: SimResult, lin: SampledLoop) -> tuple[dict[str, Any], np.ndar
 
 def _step_info(t: list[float | None], y: list[float | None], final: float,
                start_s: float) -> dict[str, Any]:
-    """Overshoot, rise, settling time and steady-state error of one step trace, by
-    :func:`control.step_info` (2 % settling, 10-90 % rise) on the trace after the step."""
-    import control
-
-    tt = np.array([np.nan if v is None else v for v in t], dtype=float)
-    yy = np.array([np.nan if v is None else v for v in y], dtype=float)
-    keep = tt >= start_s
-    tt, yy = tt[keep] - start_s, yy[keep]
-    if tt.size < 3 or not np.all(np.isfinite(yy)) or np.max(np.abs(yy)) > 1e3 * final:
+    """Overshoot, rise, settling time and steady-state error of one step trace as the page
+    shows it (:func:`ev3drive.analysis.step.step_characteristics` of the trace after the step:
+    2 % settling, 10-90 % rise)."""
+    sc = step_characteristics(t, y, final, start_s)
+    if sc.diverged:
         return {"diverged": True}
-    try:
-        info = control.step_info(yy, T=tt, yfinal=final)
-    except IndexError:  # python-control: the trace never reaches 90 % of the step
-        return {"diverged": False, "overshoot_pct": None, "rise_s": None, "settling_s": None,
-                "peak_deg": _num(float(np.max(yy)), 5),
-                "final_error_deg": _num(final - float(yy[-1]), 4)}
-    return {"diverged": False, "overshoot_pct": _num(info["Overshoot"], 4),
-            "rise_s": _num(info["RiseTime"], 4), "settling_s": _num(info["SettlingTime"], 4),
-            "peak_deg": _num(info["Peak"], 5), "final_error_deg": _num(final - float(yy[-1]), 4)}
+    return {"diverged": False, "overshoot_pct": _num(sc.overshoot_pct, 4),
+            "rise_s": _num(sc.rise_s, 4), "settling_s": _num(sc.settling_s, 4),
+            "peak_deg": _num(sc.peak, 5), "final_error_deg": _num(sc.final_error, 4)}
 
 
 def _result(check: SpecCheck) -> dict[str, Any]:
@@ -351,7 +280,7 @@ def update_views(c: Controls, have: dict[str, str] | None = None) -> dict[str, A
     out = {
         "mode": c.mode,
         "bode": _bode(c, lin),
-        "root_locus": _root_locus(c, lin),
+        "root_locus": _root_locus(c),
         "step": step_view,
         "triangle": tri_view,
         "command": {"t": tri_view["t"], "linear": _arr(u_lin, st),
@@ -408,12 +337,12 @@ def _trace(res: SimResult) -> dict[str, Any]:
             "robot_right": _arr(res.angle_deg[:, 1], st)}
 
 
-def _schedule(timing: Timing, t: np.ndarray) -> dict[str, Any]:
+def _schedule(timing: Timing, t: Any) -> dict[str, Any]:
     # the intervals the triangle run used, as `ev3drive verify --timing` prints them
-    dt = np.diff(np.asarray(t)) * 1e3
-    return {**timing.to_dict(), "describe": timing.describe(), "n_intervals": int(dt.size),
-            "median_interval_ms": _num(float(np.median(dt)), 4),
-            "max_interval_ms": _num(float(dt.max()), 4)}
+    st = interval_stats(t)
+    return {**timing.to_dict(), "describe": timing.describe(), "n_intervals": st.n_intervals,
+            "median_interval_ms": _num(st.median_interval_ms, 4),
+            "max_interval_ms": _num(st.max_interval_ms, 4)}
 
 
 def timing_view(c: Controls, timing: Timing, delay: int) -> dict[str, Any]:
@@ -506,8 +435,7 @@ def family_view(c: Controls, design: Any) -> dict[str, Any]:
     loop = SampledLoop(design.controller(), c.km, c.tm_s, c.ts_s)
     p_loop = SampledLoop.proportional(c.kc, c.km, c.tm_s, c.ts_s)
     ts = c.ts_s
-    t_step = np.arange(round(STEP_RUN_S / ts) + 1) * ts
-    r_step = step(c.step_deg, STEP_START_S)(t_step)
+    t_step, r_step = step_reference(c.step_deg, STEP_START_S, ts, STEP_RUN_S)
     t_tri, r_tri = triangle_reference(ts, c.thdot_ref_deg_s, c.sq_wave_freq_hz)
     out: dict[str, Any] = {
         # to_dict names a lead-lag design by its kind ("lag" when the pole is below the zero)
