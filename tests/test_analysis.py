@@ -244,3 +244,101 @@ def test_kc_for_pole_near_a_gain_searches_only_a_factor_around_it() -> None:
     assert kc_for_pole(km, tm, ts, point, plane="s", near_kc=0.011) >= 0.01  # clipped range
     with pytest.raises(ParameterError, match="max_ratio"):
         kc_for_pole(km, tm, ts, point, near_kc=4.0, max_ratio=1.0)
+
+
+# --- the closed-form locus, step characteristics, frequency curves, schedule intervals --------
+
+
+@pytest.mark.parametrize(("kc", "km", "tm", "ts"), [(4.0, 6.95, 0.095, 0.005),
+                                                     (20.0, 7.5, 0.08, 0.02)])
+def test_locus_branches_are_the_roots_of_each_gains_characteristic(kc, km, tm, ts) -> None:
+    from ev3drive.analysis.locus import locus_branches
+
+    rl = locus_branches(kc, km, tm, ts, n=60)
+    loop = SampledLoop.proportional(kc, km, tm, ts)
+    b, a = loop.plant_z
+    for j in (0, 17, 59):  # each gain's pair, cross-checked against numpy's companion roots
+        k = rl.gains[j]
+        want_c = np.sort_complex(np.roots([tm, 1.0, k * km]))
+        np.testing.assert_allclose(np.sort_complex(rl.continuous[:, j]), want_c, rtol=1e-9,
+                                   atol=1e-9)
+        want_z = np.sort_complex(np.roots([1.0, a[1] + k * b[1], a[2] + k * b[2]]))
+        np.testing.assert_allclose(np.sort_complex(rl.sampled_z[:, j]), want_z, atol=1e-12)
+        np.testing.assert_allclose(np.exp(rl.sampled_s[:, j] * ts), rl.sampled_z[:, j],
+                                   atol=1e-12)
+    # the gain range passes the stability limit (the sampled branches leave the unit circle)
+    lim = stability_limit_kc(km, tm, ts)
+    assert rl.kc_stability_limit == pytest.approx(lim, rel=1e-9)
+    inside = np.abs(rl.sampled_z).max(axis=0) < 1
+    assert inside[rl.gains < 0.99 * lim].all() and not inside[rl.gains > 1.01 * lim].any()
+    np.testing.assert_allclose(np.sort_complex(rl.poles_sampled_z),
+                               np.sort_complex(loop.poles), atol=1e-12)
+    xmin, xmax, ymax = rl.extent
+    assert xmin <= -1.2 / tm and xmax >= 0.25 / tm and ymax >= 0.5 / tm
+
+
+def test_step_characteristics_of_a_first_and_a_second_order_response() -> None:
+    from ev3drive.analysis.step import step_characteristics
+
+    # first order, tau = 0.1 s: 10-90 % rise tau ln 9, 2 % settling tau ln 50, no overshoot
+    t = np.linspace(0.0, 3.0, 30001)
+    y = 20.0 * (1 - np.exp(-t / 0.1))
+    sc = step_characteristics(np.r_[-0.5, t + 0.5], np.r_[0.0, y], 20.0, start_s=0.5)
+    assert not sc.diverged and sc.overshoot_pct == pytest.approx(0.0, abs=1e-9)
+    assert sc.rise_s == pytest.approx(0.1 * math.log(9), abs=2e-4)
+    assert sc.settling_s == pytest.approx(0.1 * math.log(50), abs=2e-4)
+    assert sc.final_error == pytest.approx(20.0 * math.exp(-30), abs=1e-9)
+    # second order, zeta = 0.3: overshoot 100 exp(-pi zeta / sqrt(1 - zeta^2)) %
+    z, wn = 0.3, 10.0
+    wd = wn * math.sqrt(1 - z * z)
+    y2 = 1 - np.exp(-z * wn * t) * (np.cos(wd * t) + z / math.sqrt(1 - z * z) * np.sin(wd * t))
+    sc2 = step_characteristics(t, y2, 1.0)
+    assert sc2.overshoot_pct == pytest.approx(100 * math.exp(-math.pi * z / math.sqrt(1 - z * z)),
+                                              rel=1e-4)
+    assert sc2.peak == pytest.approx(1 + sc2.overshoot_pct / 100, rel=1e-9)
+    # a gap (None) or a blow-up is a diverged trace; a trace short of 90 % has no rise time
+    assert step_characteristics([0.0, 0.1, 0.2, 0.3], [0.0, None, 1.0, 1.0], 1.0).diverged
+    assert step_characteristics(t, 1e4 * t, 1.0).diverged
+    slow = step_characteristics(t, 0.5 * (1 - np.exp(-t)), 1.0)
+    assert not slow.diverged and slow.rise_s is None and slow.peak == pytest.approx(
+        0.5 * (1 - math.exp(-3.0)), rel=1e-12)
+
+
+def test_loop_frequency_curves_are_the_loops_response_in_db() -> None:
+    from ev3drive.analysis.frequency import loop_frequency_curves
+
+    kc, km, tm, ts = 4.0, 6.95, 0.095, 0.005
+    f = loop_frequency_curves(kc, km, tm, ts, n=50)
+    assert f.w_rad_s.size == 50 and f.w_rad_s[-1] == pytest.approx(0.999 * math.pi / ts)
+    lc = kc * km / (1j * f.w_rad_s * (tm * 1j * f.w_rad_s + 1))  # Kc G(jw) by hand
+    np.testing.assert_allclose(f.lc_mag_db, 20 * np.log10(np.abs(lc)), rtol=1e-12)
+    np.testing.assert_allclose(f.tc_mag_db, 20 * np.log10(np.abs(lc / (1 + lc))), atol=1e-9)
+    # the sampled phase starts below 0 and lags the continuous one (the ZOH's half sample)
+    assert -180 < f.ld_phase_deg[0] < 0 and f.ld_phase_deg[-1] < f.lc_phase_deg[-1]
+    assert f.tol_mag_db is None and f.stable
+    assert f.kc_stability_limit == pytest.approx(stability_limit_kc(km, tm, ts), rel=1e-9)
+
+
+def test_interval_stats_and_log_instants() -> None:
+    from ev3drive.analysis.schedule import interval_stats, log_instants
+
+    st = interval_stats(np.array([0.0, 0.005, 0.010, 0.016, 0.036]))
+    assert st.n_intervals == 4
+    assert st.median_interval_ms == pytest.approx(5.5) and st.max_interval_ms == pytest.approx(20)
+    # across a restart (interval 2) the clock's jump is replaced by the assumed period
+    t = log_instants(np.array([1.0, 1.005, 0.0, 0.005]), np.array([True, False, True]), 0.005)
+    np.testing.assert_allclose(t, [1.0, 1.005, 1.010, 1.015])
+
+
+def test_the_root_locus_modules_old_path_warns_and_serves_the_new_one() -> None:
+    import importlib
+    import sys
+
+    import ev3drive.analysis.locus as new
+
+    sys.modules.pop("ev3drive.analysis.root_locus", None)
+    with pytest.warns(DeprecationWarning, match=r"module ev3drive\.analysis\.root_locus is "
+                      r"deprecated .* use module ev3drive\.analysis\.locus"):
+        old = importlib.import_module("ev3drive.analysis.root_locus")
+    assert old is new and old.root_locus is new.root_locus
+    sys.modules.pop("ev3drive.analysis.root_locus", None)

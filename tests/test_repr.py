@@ -11,6 +11,7 @@ import importlib
 import pkgutil
 import subprocess
 import sys
+import warnings
 from html.parser import HTMLParser
 from pathlib import Path
 from types import SimpleNamespace
@@ -169,7 +170,9 @@ def _all_subclasses(cls: type) -> set[type]:
 def _import_everything() -> None:
     for mod in pkgutil.walk_packages(ev3drive.__path__, "ev3drive."):
         if not mod.name.endswith("__main__"):  # python -m entry points run the CLI
-            importlib.import_module(mod.name)
+            with warnings.catch_warnings():  # a moved module's old name warns on import
+                warnings.simplefilter("ignore", DeprecationWarning)
+                importlib.import_module(mod.name)
 
 
 # --- reprs -----------------------------------------------------------------------------------

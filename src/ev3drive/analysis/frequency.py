@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ev3drive.display import Item, Summary, num
 from ev3drive.model.loop import Margins, SampledLoop
 
 __all__ = ["LoopFrequencyCurves", "loop_frequency_curves", "relative_sensitivity_db"]
@@ -24,8 +23,8 @@ def _db(x: np.ndarray) -> np.ndarray:
         return 20 * np.log10(np.abs(x))
 
 
-@dataclass(frozen=True, repr=False)
-class LoopFrequencyCurves(Summary):
+@dataclass(frozen=True)
+class LoopFrequencyCurves:
     """The P loop's frequency curves (and the open-loop series' when given).
 
     Attributes
@@ -68,12 +67,6 @@ class LoopFrequencyCurves(Summary):
     continuous_margins: Margins
     kc_stability_limit: float
     stable: bool
-
-    def _summary_items(self) -> list[Item]:
-        return [Item("frequencies", f"{self.w_rad_s.size} up to "
-                                    f"{num(self.w_rad_s[-1])} rad/s"),
-                Item("phase margin", f"{num(self.margins.phase_margin_deg)} deg"),
-                Item("stable up to", f"Kc {num(self.kc_stability_limit)}")]
 
 
 def loop_frequency_curves(kc: float, km: float, tm_s: float, ts_s: float, n: int = 300,

@@ -105,8 +105,8 @@ def root_locus(
     )
 
 
-@dataclass(frozen=True, repr=False)
-class LocusBranches(Summary):
+@dataclass(frozen=True)
+class LocusBranches:
     """The proportional loop's closed-loop poles along the gain, as two ordered branches.
 
     Attributes
@@ -150,11 +150,6 @@ class LocusBranches(Summary):
     poles_sampled_s: np.ndarray
     open_loop_poles_z: np.ndarray
     extent: tuple[float, float, float]
-
-    def _summary_items(self) -> list[Item]:
-        return [Item("on", f"Km {self.km:.4g}, Tm {self.tm_s:.4g} s"),
-                Item("at Ts", ms(self.ts_s)), Item("Kc", f"{self.kc:.4g}"),
-                Item("stable up to", f"Kc {num(self.kc_stability_limit)}")]
 
 
 def locus_branches(kc: float, km: float, tm_s: float, ts_s: float, n: int = 240

@@ -11,13 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ev3drive.display import Item, Summary, num
-
 __all__ = ["IntervalStats", "interval_stats", "log_instants"]
 
 
-@dataclass(frozen=True, repr=False)
-class IntervalStats(Summary):
+@dataclass(frozen=True)
+class IntervalStats:
     """The intervals between a run's controller instants.
 
     Attributes
@@ -29,11 +27,6 @@ class IntervalStats(Summary):
     n_intervals: int
     median_interval_ms: float
     max_interval_ms: float
-
-    def _summary_items(self) -> list[Item]:
-        return [Item("intervals", str(self.n_intervals)),
-                Item("median", f"{num(self.median_interval_ms)} ms"),
-                Item("max", f"{num(self.max_interval_ms)} ms")]
 
 
 def interval_stats(time_s: np.ndarray) -> IntervalStats:

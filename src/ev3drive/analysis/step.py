@@ -12,16 +12,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ev3drive.display import Item, Summary, num
-
 __all__ = ["StepCharacteristics", "step_characteristics", "step_reference"]
 
 #: A trace beyond this multiple of the step's final value has diverged.
 DIVERGED_MULTIPLE = 1e3
 
 
-@dataclass(frozen=True, repr=False)
-class StepCharacteristics(Summary):
+@dataclass(frozen=True)
+class StepCharacteristics:
     """What one step response did.
 
     Attributes
@@ -44,14 +42,6 @@ class StepCharacteristics(Summary):
     settling_s: float | None = None
     peak: float | None = None
     final_error: float | None = None
-
-    def _summary_items(self) -> list[Item]:
-        if self.diverged:
-            return [Item("response", "diverged")]
-        return [Item("overshoot", f"{num(self.overshoot_pct)} %"),
-                Item("rise", f"{num(self.rise_s)} s"),
-                Item("settling (2 %)", f"{num(self.settling_s)} s"),
-                Item("final error", num(self.final_error))]
 
 
 def step_characteristics(t: Sequence[float | None] | np.ndarray,
