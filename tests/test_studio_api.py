@@ -24,6 +24,7 @@ from ev3drive.apps.studio.server import start_background
 from ev3drive.apps.studio.views import linear_loop
 from ev3drive.design.openloop import design_open_loop
 from ev3drive.design.proportional import feasible_kc_interval, saturation_limit_kc
+from ev3drive.errors import ParameterError
 from ev3drive.io.paramfile import load_param_file
 from ev3drive.model.controllers import open_loop_inverse
 from ev3drive.model.loop import (
@@ -240,6 +241,32 @@ def test_open_loop_ramp_error_by_final_value_theorem_matches_a_long_simulation()
 
 
 # --- bad input ----------------------------------------------------------------------------------
+
+
+def test_control_ranges_are_their_settings_plausible_ranges():
+    # the page judges a value as a parameter file is judged (model/params.PLAUSIBLE_RANGES),
+    # narrower only where NARROWER says why, and every slider lies inside its range
+    from ev3drive.apps.studio.controls import CONTROL_SPECS, NARROWER, OWNERS
+    from ev3drive.model.params import PLAUSIBLE_RANGES
+
+    assert set(OWNERS) == {sp.name for sp in CONTROL_SPECS} - {"step_deg"}
+    for sp in CONTROL_SPECS:
+        assert sp.lo <= sp.slider_lo < sp.slider_hi <= sp.hi, sp.name
+        if sp.name not in OWNERS:
+            continue
+        owner = PLAUSIBLE_RANGES[OWNERS[sp.name]]
+        want = NARROWER[sp.name][:2] if sp.name in NARROWER else (owner.lo, owner.hi)
+        assert (sp.lo, sp.hi) == want, sp.name
+        assert owner.lo <= sp.lo <= sp.hi <= owner.hi
+    assert {k: v[:2] for k, v in NARROWER.items()} == {"sq_wave_freq_hz": (0.05, 10.0)}
+    # Km in rad/(s %) (6.95 deg = 0.121 rad) is refused by the page as by the schema
+    with pytest.raises(ParameterError, match=r"Km = 0\.121: must be in \[1, 100\]"):
+        parse_controls({"km": 0.121})
+    with pytest.raises(ParameterError, match=r"Km min = 0\.5: must be in \[1, 100\]"):
+        parse_controls({"km_min": 0.5})
+    # a Ts the command line accepts (up to 0.1 s) the page accepts too
+    assert parse_controls({"ts_s": 0.08, "sq_wave_freq_hz": 0.25}).ts_s == 0.08
+
 
 
 @pytest.mark.parametrize(("body", "needle", "field"), [

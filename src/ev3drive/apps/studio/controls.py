@@ -29,6 +29,7 @@ from ev3drive.model.controllers import open_loop_inverse
 from ev3drive.model.params import (
     LAB_ALIASES,
     LAB_MODEL_BOX,
+    PLAUSIBLE_RANGES,
     FeedbackSpecs,
     LabParams,
     ModelRanges,
@@ -42,6 +43,8 @@ from ev3drive.sim.timing import Timing
 __all__ = [
     "ControlSpec",
     "CONTROL_SPECS",
+    "OWNERS",
+    "NARROWER",
     "MODES",
     "Controls",
     "parse_controls",
@@ -78,7 +81,9 @@ class ControlSpec:
     unit : str
         Unit shown next to the label.
     lo, hi : float
-        Accepted range, inclusive.
+        Accepted range, inclusive: the setting's plausible range
+        (:data:`~ev3drive.model.params.PLAUSIBLE_RANGES`), narrowed only as :data:`NARROWER`
+        says.
     default : float
     slider_lo, slider_hi : float
         Range of the slider (the text box accepts the whole ``[lo, hi]``).
@@ -103,51 +108,91 @@ class ControlSpec:
     help: str
 
 
-def _c(name: str, label: str, unit: str, lo: float, hi: float, default: float,
-       slider: tuple[float, float], log: bool, group: str, help: str) -> ControlSpec:
-    return ControlSpec(name, label, unit, lo, hi, default, slider[0], slider[1], log, group, help)
+#: The setting of a parameter file each control sets: its accepted range is that setting's
+#: plausible range, the one ``ev3drive simulate --params`` and the schema judge a file by, so the
+#: page accepts what the command line accepts. ``step_deg`` is the page's own (no file has it).
+OWNERS: dict[str, str] = {
+    "km": "lab.km", "tm_s": "lab.tm_s", "km0": "lab.km0", "tm0_s": "lab.tm0_s",
+    "to_s": "lab.to_s", "kc": "lab.kc", "ts_s": "lab.ts_s",
+    "thdot_ref_deg_s": "lab.thdot_ref_deg_s", "sq_wave_freq_hz": "lab.sq_wave_freq_hz",
+    "battery_v": "robot.battery.open_circuit_v", "mass_kg": "robot.body.mass_kg",
+    "vm_pct": "lab.vm_pct",
+    # the model box bounds Km and Tm
+    "km_min": "lab.km", "km_max": "lab.km", "tm_min_s": "lab.tm_s", "tm_max_s": "lab.tm_s",
+}
+#: The one place the page accepts less than the owner: control -> (lo, hi, why). Each bound
+#: lies inside the owner's range (checked where the table is built).
+NARROWER: dict[str, tuple[float, float, str]] = {
+    "sq_wave_freq_hz": (0.05, PLAUSIBLE_RANGES["lab.sq_wave_freq_hz"].hi,
+                        "every update simulates two reference periods: 0.05 Hz is a 40 s run, "
+                        "the longest an answer to a moved control affords"),
+}
+#: The step reference's height: a setting of the page only.
+_STEP_RANGE = (0.1, 3600.0)
+
+
+def _range(name: str) -> tuple[float, float]:
+    if name not in OWNERS:
+        return _STEP_RANGE
+    owner = PLAUSIBLE_RANGES[OWNERS[name]]
+    lo, hi = owner.lo, owner.hi
+    if name in NARROWER:
+        n_lo, n_hi, _ = NARROWER[name]
+        if not lo <= n_lo <= n_hi <= hi:
+            raise AssertionError(f"{name}: [{n_lo}, {n_hi}] is not inside {OWNERS[name]}'s "
+                                 f"[{lo}, {hi}]")
+        lo, hi = n_lo, n_hi
+    return lo, hi
+
+
+def _c(name: str, label: str, unit: str, default: float, slider: tuple[float, float],
+       log: bool, group: str, help: str) -> ControlSpec:
+    lo, hi = _range(name)
+    # a slider spans the useful part of the range; the text box takes all of it
+    return ControlSpec(name, label, unit, lo, hi, default, max(lo, slider[0]),
+                       min(hi, slider[1]), log, group, help)
 
 
 _LAB = LabParams()
 _BODY = default_robot().body
-#: Numeric controls in page order. Ranges keep the simulator inside its validated domain
-#: (e.g. Ts >= 1 ms keeps the RK4 sub-steps cheap, Ts <= 50 ms keeps the loop meaningful).
+#: Numeric controls in page order, their ranges from :data:`OWNERS` (the sliders' spans are the
+#: page's choice: where a slider is useful).
 CONTROL_SPECS: tuple[ControlSpec, ...] = (
-    _c("km", "Km", "deg/(s %)", 0.1, 100.0, _LAB.km, (1.0, 20.0), True, "Model G(s)",
+    _c("km", "Km", "deg/(s %)", _LAB.km, (1.0, 20.0), True, "Model G(s)",
        "Gain of G(s) = Km/(s(Tm s+1)), the green model block"),
-    _c("tm_s", "Tm", "s", 1e-3, 10.0, _LAB.tm_s, (0.01, 1.0), True, "Model G(s)",
+    _c("tm_s", "Tm", "s", _LAB.tm_s, (0.01, 1.0), True, "Model G(s)",
        "Time constant of G(s)"),
-    _c("km0", "Km0", "deg/(s %)", 0.1, 100.0, _LAB.km0, (1.0, 20.0), True,
+    _c("km0", "Km0", "deg/(s %)", _LAB.km0, (1.0, 20.0), True,
        "Open-loop controller", "Nominal Km of C_OL(s) = s(Tm0 s+1)/(Km0 (To s+1)^2)"),
-    _c("tm0_s", "Tm0", "s", 1e-3, 10.0, _LAB.tm0_s, (0.01, 1.0), True, "Open-loop controller",
+    _c("tm0_s", "Tm0", "s", _LAB.tm0_s, (0.01, 1.0), True, "Open-loop controller",
        "Nominal Tm of C_OL"),
-    _c("to_s", "To", "s", 1e-3, 10.0, _LAB.to_s, (0.002, 0.5), True, "Open-loop controller",
+    _c("to_s", "To", "s", _LAB.to_s, (0.002, 0.5), True, "Open-loop controller",
        "Roll-off time constant of C_OL (must exceed Ts)"),
-    _c("kc", "Kc", "%/deg", 0.01, 1000.0, _LAB.kc, (0.2, 100.0), True, "Feedback",
+    _c("kc", "Kc", "%/deg", _LAB.kc, (0.2, 100.0), True, "Feedback",
        "Proportional gain of C_CL = Kc"),
-    _c("ts_s", "Ts", "s", 1e-3, 0.05, _LAB.ts_s, (1e-3, 0.05), True, "Sampling and reference",
+    _c("ts_s", "Ts", "s", _LAB.ts_s, (1e-3, 0.05), True, "Sampling and reference",
        "Sampling period of the sensors and the controller"),
-    _c("thdot_ref_deg_s", "ThDotRef", "deg/s", 1.0, 5000.0, _LAB.thdot_ref_deg_s,
+    _c("thdot_ref_deg_s", "ThDotRef", "deg/s", _LAB.thdot_ref_deg_s,
        (10.0, 1000.0), True, "Sampling and reference",
        "Speed of the triangle (and ramp) angle reference"),
-    _c("sq_wave_freq_hz", "SqWaveFreq", "Hz", 0.05, 5.0, _LAB.sq_wave_freq_hz, (0.05, 2.0), True,
+    _c("sq_wave_freq_hz", "SqWaveFreq", "Hz", _LAB.sq_wave_freq_hz, (0.05, 2.0), True,
        "Sampling and reference", "Frequency of the triangle reference and of the square-wave "
        "test (fractions such as 1/6 accepted)"),
-    _c("step_deg", "Step", "deg", 0.1, 3600.0, 20.0, (1.0, 360.0), True,
+    _c("step_deg", "Step", "deg", 20.0, (1.0, 360.0), True,
        "Sampling and reference", "Height of the step reference of the step-response view"),
-    _c("battery_v", "Battery", "V", 5.0, 10.0, default_robot().battery.open_circuit_v,
+    _c("battery_v", "Battery", "V", default_robot().battery.open_circuit_v,
        (6.0, 9.0), False, "Detailed robot", "Battery open-circuit voltage (battery level)"),
-    _c("mass_kg", "Mass", "kg", 0.2, 5.0, _BODY.mass_kg, (0.3, 3.0), False, "Detailed robot",
+    _c("mass_kg", "Mass", "kg", _BODY.mass_kg, (0.3, 3.0), False, "Detailed robot",
        "Robot mass; yaw inertia and rolling load scale with it"),
-    _c("vm_pct", "Vm", "%", 1.0, 100.0, _LAB.vm_pct, (5.0, 100.0), False, "Identification",
+    _c("vm_pct", "Vm", "%", _LAB.vm_pct, (5.0, 100.0), False, "Identification",
        "Magnitude of the square-wave test voltage"),
-    _c("km_min", "Km min", "deg/(s %)", 0.1, 100.0, LAB_MODEL_BOX.km_min, (1.0, 20.0), True,
+    _c("km_min", "Km min", "deg/(s %)", LAB_MODEL_BOX.km_min, (1.0, 20.0), True,
        "Model box (feasible Kc)", "Smallest Km the design must cover"),
-    _c("km_max", "Km max", "deg/(s %)", 0.1, 100.0, LAB_MODEL_BOX.km_max, (1.0, 20.0), True,
+    _c("km_max", "Km max", "deg/(s %)", LAB_MODEL_BOX.km_max, (1.0, 20.0), True,
        "Model box (feasible Kc)", "Largest Km the design must cover"),
-    _c("tm_min_s", "Tm min", "s", 1e-3, 10.0, LAB_MODEL_BOX.tm_min_s, (0.01, 1.0), True,
+    _c("tm_min_s", "Tm min", "s", LAB_MODEL_BOX.tm_min_s, (0.01, 1.0), True,
        "Model box (feasible Kc)", "Smallest Tm the design must cover"),
-    _c("tm_max_s", "Tm max", "s", 1e-3, 10.0, LAB_MODEL_BOX.tm_max_s, (0.01, 1.0), True,
+    _c("tm_max_s", "Tm max", "s", LAB_MODEL_BOX.tm_max_s, (0.01, 1.0), True,
        "Model box (feasible Kc)", "Largest Tm the design must cover"),
 )
 _SPECS = {s.name: s for s in CONTROL_SPECS}
