@@ -1,14 +1,22 @@
 """The package's data flow: every import goes down the stages, never up, and no module imports
 itself back through a circle.
 
-The stages (``shared/architecture.md``)::
+The stages (``shared/architecture.md``, and the package's own docstring, which must agree)::
 
-    base (errors, JSON encoding, jit cache, child processes, notebook display)
+    base (errors, JSON encoding, jit cache, child processes, notebook display, deprecations)
          -> model -> io -> sim -> specs -> ident | design -> analysis | validate -> lab
          -> plots -> report -> export -> apps
 
 A module may import from its own stage and from any stage to its left. Imports inside functions
-count too: a lazy import against the flow is still a dependency against the flow.
+count too: a lazy import against the flow is still a dependency against the flow. A renamed
+name's deprecated alias (``moved_module(__name__, "new")``, ``aliases(__name__, {...})`` of
+``ev3drive._deprecated``) is an import of its target, checked the same way.
+
+Two libraries have their own stages: matplotlib and reportlab are imported only in ``plots/``
+and ``report/`` (an import under ``if TYPE_CHECKING:`` loads nothing and is not counted), and
+the numerical libraries (numpy, scipy, python-control, sympy, numba) not in ``apps/``, which
+turns arguments into library calls and results into text: the apps modules of
+:data:`NUMERIC_IN_APPS` are the exceptions, each with its reason.
 
 Imports by name (``importlib.import_module``, ``__import__``) of ev3drive modules are refused
 too, all but two: ``ev3drive.display`` (base) looks up ``ev3drive.plots.dispatch`` when a result's
@@ -35,7 +43,8 @@ STAGES: dict[str, int] = {
     "base": 0, "model": 1, "io": 2, "sim": 3, "specs": 4, "ident": 5, "design": 5,
     "analysis": 6, "validate": 6, "lab": 7, "plots": 8, "report": 9, "export": 10, "apps": 11,
 }
-BASE_MODULES = {"errors", "encoding", "_jitcache", "_scipy_ext", "_children", "display"}
+BASE_MODULES = {"errors", "encoding", "_jitcache", "_scipy_ext", "_children", "display",
+                "_deprecated"}
 ENTRY_MODULES = {"ev3drive", "ev3drive.__main__"}  # the lazy public API and python -m
 #: The only import by name the package may make: (importing module, imported module).
 ALLOWED_STRING_IMPORTS = {("ev3drive.display", "ev3drive.plots.dispatch")}
@@ -43,6 +52,22 @@ ALLOWED_STRING_IMPORTS = {("ev3drive.display", "ev3drive.plots.dispatch")}
 ALLOWED_PREFIX_IMPORTS = {("ev3drive.apps.cli.app", "ev3drive.apps.cli."),
                           ("ev3drive.apps.cli", "ev3drive.apps.cli."),
                           ("ev3drive.apps.figure_worker", "ev3drive.plots.")}
+#: The one module that imports names it is given: the deprecation mechanism resolves an old
+#: name to its new home, and each alias's target is checked where it is declared.
+NAME_RESOLVERS = {"ev3drive._deprecated"}
+#: Libraries that draw: imported only by these stages.
+DRAWING_LIBRARIES = {"matplotlib", "reportlab"}
+DRAWING_STAGES = {"plots", "report"}
+#: Libraries that compute: not imported by apps/ (it parses, calls the library and prints) ...
+NUMERIC_LIBRARIES = {"numpy", "scipy", "control", "sympy", "numba"}
+#: ... but for these modules, each with its reason.
+NUMERIC_IN_APPS: dict[str, str] = {
+    "ev3drive.apps.studio.payload": "shapes the library's arrays into the page's JSON lists "
+                                    "(decimated, rounded, diverged samples as gaps); computes "
+                                    "nothing",
+    "ev3drive.apps.cli.map_cmd": "parses --kc/--ts lo:hi:n into its values with "
+                                 "numpy.linspace, the numbers the map's cells are named by",
+}
 
 
 def _module_name(path: Path) -> str:
@@ -87,7 +112,66 @@ def _imports(path: Path, me: str | None = None) -> list[tuple[int, str]]:
                     known = (SRC.parent / Path(*sub.split("."))).with_suffix(".py").exists() or \
                         (SRC.parent / Path(*sub.split(".")) / "__init__.py").exists()
                     out.append((node.lineno, sub if known else mod))
+        elif isinstance(node, ast.Call):
+            out += [(node.lineno, t) for t in _alias_targets(node)]
     return out
+
+
+def _alias_targets(call: ast.Call) -> list[str]:
+    """The modules a deprecated alias points to: ``moved_module(__name__, "new")`` and the
+    values ``"module:attribute"`` of ``aliases(__name__, {...})`` (``ev3drive.`` may be left
+    out of them, as :func:`ev3drive._deprecated.aliases` allows)."""
+    f = call.func
+    name = f.attr if isinstance(f, ast.Attribute) else f.id if isinstance(f, ast.Name) else None
+    if name not in ("moved_module", "aliases") or len(call.args) < 2:
+        return []
+    arg = call.args[1]
+    if name == "moved_module":
+        values = [arg]
+    elif isinstance(arg, ast.Dict):
+        values = list(arg.values)
+    else:
+        return ["ev3drive.<unchecked alias>"]
+    out = []
+    for v in values:
+        if not (isinstance(v, ast.Constant) and isinstance(v.value, str)):
+            out.append("ev3drive.<unchecked alias>")
+            continue
+        mod = v.value.partition(":")[0]
+        out.append(mod if mod.startswith("ev3drive") else f"ev3drive.{mod}")
+    return out
+
+
+def _third_party(path: Path) -> list[tuple[int, str]]:
+    """Top-level names of the non-ev3drive packages a module imports, anywhere in it, except
+    under ``if TYPE_CHECKING:`` (for annotations only: nothing is loaded)."""
+    tree = ast.parse(path.read_text())
+    skip: set[int] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            skip |= {id(n) for b in node.body for n in ast.walk(b)}
+    out = []
+    for node in ast.walk(tree):
+        if id(node) in skip:
+            continue
+        if isinstance(node, ast.Import):
+            out += [(node.lineno, a.name.split(".")[0]) for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and not node.level and node.module:
+            out.append((node.lineno, node.module.split(".")[0]))
+    return [(line, name) for line, name in out if name != "ev3drive"]
+
+
+def _library_violations(path: Path, me: str | None = None) -> list[str]:
+    me = me or _module_name(path)
+    stage = _stage(me)
+    bad = []
+    for line, name in sorted(set(_third_party(path))):
+        if name in DRAWING_LIBRARIES and stage not in DRAWING_STAGES:
+            bad.append(f"{me}:{line} imports {name}: only plots/ and report/ draw")
+        if name in NUMERIC_LIBRARIES and stage == "apps" and me not in NUMERIC_IN_APPS:
+            bad.append(f"{me}:{line} imports {name}: apps/ computes nothing; move the "
+                       "numerical work down (analysis/, validate/, lab/)")
+    return bad
 
 
 def _string_imports(path: Path) -> list[tuple[int, str | None]]:
@@ -130,6 +214,8 @@ def _string_violations(path: Path, me: str | None = None) -> list[str]:
     if _stage(me) == "root":  # the lazy public API resolves its names by design
         return []
     bad = []
+    if me in NAME_RESOLVERS:  # resolves the aliases it is given; those are checked where given
+        return []
     for line, target in _string_imports(path):
         if target is None:
             bad.append(f"{me}:{line} imports a module by a name that cannot be checked")
@@ -159,6 +245,9 @@ def _violations(path: Path, me: str | None = None) -> list[str]:
         return []
     bad = []
     for line, target in sorted(_imports(path, me)):
+        if target == "ev3drive.<unchecked alias>":
+            bad.append(f"{me}:{line} declares an alias whose target is not a string literal")
+            continue
         theirs = _stage(target)
         if theirs is None:
             continue
@@ -173,12 +262,48 @@ def _violations(path: Path, me: str | None = None) -> list[str]:
 def test_imports_follow_the_flow(path: Path) -> None:
     assert _violations(path) == []
     assert _string_violations(path) == []
+    assert _library_violations(path) == []
+
+
+def test_every_numeric_exception_in_apps_is_real() -> None:
+    # an allowance nobody needs any more is removed, not kept "just in case"
+    for mod, reason in NUMERIC_IN_APPS.items():
+        path = SRC.parent / Path(*mod.split(".")).with_suffix(".py")
+        assert path.exists() and reason, mod
+        assert {n for _, n in _third_party(path)} & NUMERIC_LIBRARIES, mod
+
+
+def _flow(text: str) -> list[set[str]]:
+    """The stages of a ``a -> b | c -> ...`` sketch, in order (siblings as one set)."""
+    lines = [ln.strip() for ln in text.splitlines()]
+    start = next(i for i, ln in enumerate(lines) if ln.startswith(("model ->", "base")))
+    chain = []
+    for ln in lines[start:]:
+        if not ln:
+            break
+        chain.append(ln)
+    sketch = " ".join(chain).replace("base (", "(").split(")")[-1]
+    return [{s.strip() for s in step.split("|")} for step in sketch.split("->") if step.strip()]
+
+
+def _stage_order() -> list[set[str]]:
+    ranks = sorted(set(STAGES.values()))
+    return [{s for s, r in STAGES.items() if r == k} for k in ranks if k > 0]
+
+
+def test_the_documented_flow_is_the_checked_one() -> None:
+    # the package's docstring and this file's show the order STAGES enforces, lab included
+    import ev3drive
+
+    assert _flow(ev3drive.__doc__ or "") == _stage_order()
+    assert _flow(__doc__ or "") == _stage_order()
+    assert {"lab"} in _stage_order()
 
 
 def test_the_one_import_by_name_is_the_plot_lookup() -> None:
     # exactly one string import in the package, and it is the allowed one
     found = {(_module_name(f), t) for f in FILES for _, t in _string_imports(f)
-             if _stage(_module_name(f)) != "root"}
+             if _stage(_module_name(f)) != "root" and _module_name(f) not in NAME_RESOLVERS}
     prefixes = {(m, t.removeprefix("prefix:")) for m, t in found
                 if t is not None and t.startswith("prefix:")}
     assert prefixes == ALLOWED_PREFIX_IMPORTS
@@ -255,3 +380,60 @@ def test_the_checker_sees_a_prefix_import_against_the_flow(tmp_path: Path) -> No
                   "    importlib.import_module(f'ev3drive.apps.{name}')\n")
     assert _string_violations(up, "ev3drive.apps.figure_worker") == [
         "ev3drive.apps.figure_worker:3 imports ev3drive.apps.* by name against the flow"]
+
+
+# --- the rules fail on planted violations ---------------------------------------------------
+
+
+def test_the_checker_sees_a_drawing_library_outside_plots_and_report(tmp_path: Path) -> None:
+    f = tmp_path / "fake.py"
+    f.write_text("from typing import TYPE_CHECKING\n"
+                 "if TYPE_CHECKING:\n    from matplotlib.figure import Figure\n"
+                 "def g():\n    import matplotlib.pyplot as plt\n"
+                 "    from reportlab.lib import colors\n")
+    assert _library_violations(f, "ev3drive.validate.fake") == [
+        "ev3drive.validate.fake:5 imports matplotlib: only plots/ and report/ draw",
+        "ev3drive.validate.fake:6 imports reportlab: only plots/ and report/ draw"]
+    assert _library_violations(f, "ev3drive.apps.studio.fake") != []
+    assert _library_violations(f, "ev3drive.plots.fake") == []
+    assert _library_violations(f, "ev3drive.report.fake") == []
+
+
+def test_the_checker_sees_numerical_work_in_apps(tmp_path: Path) -> None:
+    f = tmp_path / "fake.py"
+    f.write_text("import math\nimport numpy as np\n"
+                 "def g():\n    from scipy.optimize import brentq\n    import control\n")
+    bad = _library_violations(f, "ev3drive.apps.studio.fake")
+    assert [b.split(": ")[0] for b in bad] == [
+        "ev3drive.apps.studio.fake:2 imports numpy", "ev3drive.apps.studio.fake:4 imports scipy",
+        "ev3drive.apps.studio.fake:5 imports control"]
+    assert "move the numerical work down" in bad[0]
+    assert _library_violations(f, "ev3drive.analysis.fake") == []  # below apps it is their job
+    assert _library_violations(f, "ev3drive.apps.studio.payload") == []  # the allowance
+
+
+def test_the_checker_sees_an_alias_against_the_flow(tmp_path: Path) -> None:
+    # a deprecated alias is an import of its target: an old name in model/ may not serve a
+    # name that moved up to sim/, and a target the checker cannot read is refused
+    f = tmp_path / "fake.py"
+    f.write_text("from ev3drive._deprecated import aliases, moved_module\n"
+                 "moved_module(__name__, 'ev3drive.sim.run')\n"
+                 "__getattr__ = aliases(__name__, {'old': 'design.proportional:check_kc',\n"
+                 "                                 'fine': 'model.loop:SampledLoop'})\n"
+                 "aliases(__name__, TABLE)\n")
+    assert _violations(f, "ev3drive.model.fake") == [
+        "ev3drive.model.fake:2 imports ev3drive.sim.run: stage model may not depend on sim",
+        "ev3drive.model.fake:3 imports ev3drive.design.proportional: stage model may not "
+        "depend on design",
+        "ev3drive.model.fake:5 declares an alias whose target is not a string literal"]
+    assert len(_violations(f, "ev3drive.apps.fake")) == 1  # from apps only the unreadable one
+
+
+def test_the_checker_sees_a_stage_missing_from_the_documented_flow() -> None:
+    with_lab = ("    model -> io -> sim -> specs -> ident | design -> analysis | validate -> lab\n"
+                "          -> plots -> report -> export -> apps\n")
+    assert _flow(with_lab) == _stage_order()
+    without = with_lab.replace(" -> lab", "")
+    assert _flow(without) != _stage_order()
+    swapped = with_lab.replace("plots -> report", "report -> plots")
+    assert _flow(swapped) != _stage_order()

@@ -2,8 +2,8 @@
 
 The package's folders are the stages of the lab, and data flows one way through them::
 
-    model -> io -> sim -> specs -> ident | design -> analysis | validate -> plots -> report
-          -> export -> apps
+    model -> io -> sim -> specs -> ident | design -> analysis | validate -> lab -> plots
+          -> report -> export -> apps
 
 (``tests/test_layers.py`` keeps every import going down that list.)
 

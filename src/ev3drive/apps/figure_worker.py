@@ -107,17 +107,11 @@ def _widen(fd: int) -> None:
 
 
 def _warm() -> None:
-    """Draw a small figure: loads the font and text machinery a first figure pays for, while
-    the parent is still computing."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    """Draw a small figure (:func:`ev3drive.plots.common.warm_up`): loads the font and text
+    machinery a first figure pays for, while the parent is still computing."""
+    from ev3drive.plots.common import warm_up
 
-    from ev3drive.plots.common import new_figure
-
-    fig, ax = new_figure(width_in=2.0, height_in=1.5, margins={"left": 0.2, "bottom": 0.2})
-    ax.plot([0.0, 1.0], [0.0, 1.0], label="x")
-    ax.set_title("warm-up")
-    ax.legend()
-    FigureCanvasAgg(fig).draw()
+    warm_up()
 
 
 def _plots_module(name: str) -> object:

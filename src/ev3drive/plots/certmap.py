@@ -8,7 +8,8 @@ from matplotlib.figure import Figure
 from ev3drive.plots.common import new_figure
 from ev3drive.validate.certificate import PassRateMap
 
-__all__ = ["plot_pass_rate_map", "feasible_outline", "cell_edges", "PASS_RATE_CMAP",
+__all__ = ["plot_pass_rate_map", "feasible_outline", "cell_edges", "cell_index",
+           "PASS_RATE_CMAP",
            "pass_rate_colors", "pass_rate_scale"]
 
 #: The colour map of pass rates 0 to 1 (map.png and the studio's map).
@@ -39,6 +40,14 @@ def cell_edges(v: np.ndarray) -> np.ndarray:
         return np.array([v[0] - 0.5, v[0] + 0.5]) if v[0] == 0 else v[0] * np.array([0.9, 1.1])
     mid = 0.5 * (v[1:] + v[:-1])
     return np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]])
+
+
+def cell_index(edges: np.ndarray, v: float) -> int | None:
+    """The cell between ``edges`` (:func:`cell_edges`) that holds ``v``, or None outside them
+    (a value on an inner edge is in the cell above it, the last edge in the last cell)."""
+    if not edges[0] <= v <= edges[-1]:
+        return None
+    return int(min(np.searchsorted(edges, v, side="right") - 1, edges.size - 2))
 
 
 def feasible_outline(mask: np.ndarray) -> list[tuple[tuple[int, int], tuple[int, int]]]:

@@ -17,7 +17,8 @@ matplotlib.rcParams["legend.framealpha"] = 0.7
 # figure manager and backend machinery, about 0.1 s to import) is never needed.
 from matplotlib.figure import Figure  # noqa: E402
 
-__all__ = ["new_figure", "save_figure", "min_font_pt", "PRINT_WIDTH_KEY", "MIN_FONT_KEY"]
+__all__ = ["new_figure", "save_figure", "min_font_pt", "warm_up", "PRINT_WIDTH_KEY",
+           "MIN_FONT_KEY"]
 
 # Fixed metadata so two runs write byte-identical SVG/PNG files.
 _META_PNG = {"Software": None}
@@ -83,3 +84,15 @@ def save_figure(fig: Figure, path: str | Path, formats: Iterable[str] = ("png",)
         fig.savefig(p, dpi=dpi, metadata=meta, **kw)
         written.append(p)
     return written
+
+
+def warm_up() -> None:
+    """Draw a small figure and throw it away: loads the font and text machinery a process's
+    first figure pays for (the console's figure processes do it while the command computes)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig, ax = new_figure(width_in=2.0, height_in=1.5, margins={"left": 0.2, "bottom": 0.2})
+    ax.plot([0.0, 1.0], [0.0, 1.0], label="x")
+    ax.set_title("warm-up")
+    ax.legend()
+    FigureCanvasAgg(fig).draw()

@@ -1,56 +1,23 @@
 """Auto-fit of the identification view: Km and Tm from the detailed robot's square-wave test.
 
 :func:`identify_view` runs the test, fits it with :func:`ev3drive.ident.identify` (per-wheel
-least squares with confidence intervals) and then finds the pair the page sets: the one whose
-green model block, started from rest as on the lab's scope, matches the worse wheel best -- so
-the fit figures the view shows after an auto-fit are the best the scope can show.
+least squares with confidence intervals) and then finds the pair the page sets
+(:func:`ev3drive.analysis.scope_fit.best_scope_pair`): the one whose green model block, started
+from rest as on the lab's scope, matches the worse wheel best -- so the fit figures the view
+shows after an auto-fit are the best the scope can show.
 """
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
-import numpy as np
-
+from ev3drive.analysis.scope_fit import best_scope_pair
 from ev3drive.apps.studio.controls import Controls
 from ev3drive.apps.studio.payload import num as _num
 from ev3drive.apps.studio.views import ident_run
 from ev3drive.errors import Ev3DriveError
-from ev3drive.ident.fit import minimax_km
-from ev3drive.sim.results import SimResult
 
 __all__ = ["identify_view"]
-
-
-def _scope_fit(res: SimResult, tm_guess_s: float) -> tuple[float, float]:
-    """The (Km, Tm) whose green block matches the worse wheel best, as the scope shows it.
-
-    The green block starts from rest at 0 with no delay, like the lab's model block, so its fit
-    figure ``100 (1 - ||y - Km s(Tm)|| / ||y - mean y||)`` is what the identification view
-    shows. For fixed Tm each wheel's squared error is a parabola in Km (the response is linear in
-    Km), so the minimax over Km is exact; Tm comes from a bounded search on log Tm.
-    """
-    from scipy.optimize import minimize_scalar
-
-    from ev3drive.ident.response import simulate_model
-
-    t, u, y = res.time_s, res.command_pct, res.angle_deg
-    norms = [float(np.sum((y[:, i] - y[:, i].mean()) ** 2)) for i in range(2)]
-
-    def inner(log_tm: float) -> tuple[float, float]:
-        quads = []
-        for i in range(2):
-            unit = simulate_model(t, u[:, i], 1.0, math.exp(log_tm))
-            quads.append((float(unit @ unit) / norms[i], float(unit @ y[:, i]) / norms[i],
-                          float(y[:, i] @ y[:, i]) / norms[i]))
-        return minimax_km(quads)
-
-    g = math.log(tm_guess_s)
-    sol = minimize_scalar(lambda x: inner(x)[1], bounds=(g - math.log(5), g + math.log(5)),
-                          method="bounded", options={"xatol": 1e-6})
-    km, _ = inner(float(sol.x))
-    return km, math.exp(float(sol.x))
 
 
 def identify_view(c: Controls) -> dict[str, Any]:
@@ -59,8 +26,9 @@ def identify_view(c: Controls) -> dict[str, Any]:
     Two fits: :func:`ev3drive.ident.identify` (per-wheel least squares with an initial-angle
     offset and a delay, 95 % intervals, and its shared minimax pair), and the pair the page sets,
     ``km``/``tm_s``: the one whose green block, started from rest as on the lab's scope, matches
-    the worse wheel best (:func:`_scope_fit`, started from ``identify``'s shared pair). The two
-    differ by the backlash: ``identify`` absorbs it in the offset, the scope cannot.
+    the worse wheel best (:func:`ev3drive.analysis.scope_fit.best_scope_pair`, started from
+    ``identify``'s shared pair). The two differ by the backlash: ``identify`` absorbs it in the
+    offset, the scope cannot.
     """
     from ev3drive.ident.fit import identify
     from ev3drive.ident.logs import IdentData
@@ -72,7 +40,7 @@ def identify_view(c: Controls) -> dict[str, Any]:
     shared = fit.shared
     if shared is None:  # pragma: no cover - the robot always has two wheels
         raise Ev3DriveError("identification needs both wheels")
-    km, tm = _scope_fit(res, shared.tm_s)
+    km, tm = best_scope_pair(res, shared.tm_s)
     y = res.angle_deg
     scope = {w: _num(fit_percent(y[:, i], simulate_model(res.time_s, res.command_pct[:, i],
                                                          km, tm)), 4)

@@ -1,7 +1,8 @@
 """The studio's view of a precomputed pass-rate map (``map.json`` of ``ev3drive map --out``).
 
 A map is read and validated by :meth:`ev3drive.validate.certificate.PassRateMap.from_dict` and
-drawn on the cells of :func:`ev3drive.plots.certmap.cell_edges`, with the outline of
+drawn on the cells of :func:`ev3drive.plots.certmap.cell_edges` (the design's cell found by
+:func:`~ev3drive.plots.certmap.cell_index`), with the outline of
 :func:`~ev3drive.plots.certmap.feasible_outline` and the colours of ``map.png`` and colour scale
 (:func:`~ev3drive.plots.certmap.pass_rate_colors`, viridis over pass rates 0 to 1), so the page
 and the PNG show the same picture. A loaded map
@@ -16,8 +17,6 @@ import json
 import threading
 from collections import OrderedDict
 from typing import Any
-
-import numpy as np
 
 from ev3drive.errors import ParameterError
 from ev3drive.validate.certificate import PassRateMap
@@ -83,12 +82,6 @@ def load_map(text: str, name: str = "map.json") -> dict[str, Any]:
     return _view(m, key, name)
 
 
-def _index(edges: np.ndarray, v: float) -> int | None:
-    if not edges[0] <= v <= edges[-1]:
-        return None
-    return int(min(np.searchsorted(edges, v, side="right") - 1, edges.size - 2))
-
-
 def map_cell(key: str, kc: float, ts_s: float, delay: int) -> dict[str, Any]:
     """The cell of a loaded map that holds the design ``(kc, ts_s, delay)``.
 
@@ -104,7 +97,7 @@ def map_cell(key: str, kc: float, ts_s: float, delay: int) -> dict[str, Any]:
     ParameterError
         For a key no map was loaded under (or one the cache has forgotten: load it again).
     """
-    from ev3drive.plots.certmap import cell_edges
+    from ev3drive.plots.certmap import cell_edges, cell_index
 
     with _LOCK:
         m = _MAPS.get(key) if isinstance(key, str) else None
@@ -114,8 +107,8 @@ def map_cell(key: str, kc: float, ts_s: float, delay: int) -> dict[str, Any]:
     if delay not in m.delays:
         out["reason"] = f"the map has no panel for delay {delay} (it has {list(m.delays)})"
         return out
-    k = _index(cell_edges(m.kc), kc)
-    t = _index(cell_edges(m.ts_s * 1e3), ts_s * 1e3)
+    k = cell_index(cell_edges(m.kc), kc)
+    t = cell_index(cell_edges(m.ts_s * 1e3), ts_s * 1e3)
     if k is None or t is None:
         out["reason"] = (f"Kc = {kc:g}, Ts = {ts_s * 1e3:g} ms is outside the map's grid "
                          f"(Kc {m.kc[0]:g} to {m.kc[-1]:g}, Ts {m.ts_s[0] * 1e3:g} to "
