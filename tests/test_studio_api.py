@@ -18,6 +18,8 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app  # noqa: F401  (studio_cmd registers `studio`)
+from ev3drive.apps.studio import api as api_mod
+from ev3drive.apps.studio import jobs as jobs_mod
 from ev3drive.apps.studio import server as server_mod
 from ev3drive.apps.studio.controls import Controls, parse_controls
 from ev3drive.apps.studio.server import start_background
@@ -130,7 +132,7 @@ def test_foreign_host_header_is_refused(srv):
 
 def test_foreign_origin_is_refused_before_anything_is_computed(srv, monkeypatch):
     calls: list[Any] = []
-    monkeypatch.setattr(server_mod, "identify_view", lambda c: calls.append(c) or {})
+    monkeypatch.setattr(api_mod, "identify_view", lambda c: calls.append(c) or {})
     host, port = srv.server_address[:2]
     for origin in ("http://evil.example", f"http://localhost:{port}", "null",
                    f"http://127.0.0.1:{port + 1}"):
@@ -150,7 +152,7 @@ def test_foreign_origin_is_refused_before_anything_is_computed(srv, monkeypatch)
                                    "multipart/form-data; boundary=x", ""])
 def test_post_must_be_application_json(srv, ctype, monkeypatch):
     calls: list[Any] = []
-    monkeypatch.setattr(server_mod, "update_views", lambda c: calls.append(c) or {})
+    monkeypatch.setattr(api_mod, "update_views", lambda c: calls.append(c) or {})
     status, _, body = request(srv, "POST", "/api/update", raw=b"{}",
                               headers={"Content-Type": ctype})
     assert status == 415
@@ -346,7 +348,7 @@ def test_an_empty_body_is_refused(srv):
 
 def test_an_older_request_of_the_same_page_is_superseded(srv, monkeypatch):
     calls: list[float] = []
-    monkeypatch.setattr(server_mod, "update_views", lambda c: calls.append(c.kc) or {"kc": c.kc})
+    monkeypatch.setattr(api_mod, "update_views", lambda c: calls.append(c.kc) or {"kc": c.kc})
     hdr = {"X-Studio-Client": "page-1"}
     status, h, body = request(srv, "POST", "/api/update", {"kc": 5},
                               headers={**hdr, "X-Studio-Seq": "7"})
@@ -376,9 +378,9 @@ def test_heavy_jobs_are_capped_and_time_limited(srv, monkeypatch):
         release.wait(20)
         return {"done": True}
 
-    monkeypatch.setattr(server_mod, "identify_view", slow)
-    monkeypatch.setattr(server_mod, "HEAVY_QUEUE_S", 0.3)
-    monkeypatch.setattr(server_mod, "HEAVY_TIMEOUT_S", 0.5)
+    monkeypatch.setattr(api_mod, "identify_view", slow)
+    monkeypatch.setattr(jobs_mod, "HEAVY_QUEUE_S", 0.3)
+    monkeypatch.setattr(jobs_mod, "HEAVY_TIMEOUT_S", 0.5)
     with ThreadPoolExecutor(1) as ex:
         first = ex.submit(request, srv, "POST", "/api/identify", {})
         assert started.wait(10)
@@ -398,7 +400,7 @@ def test_an_internal_error_is_a_short_message_not_a_traceback(srv, monkeypatch):
     def boom(_c):
         raise RuntimeError("secret detail")
 
-    monkeypatch.setattr(server_mod, "update_views", boom)
+    monkeypatch.setattr(api_mod, "update_views", boom)
     status, _, data = request(srv, "POST", "/api/update", {})
     assert status == 500
     assert json.loads(data)["error"] == "internal error (RuntimeError); the server keeps running"

@@ -1,5 +1,11 @@
 """The studio's local web server: Starlette on uvicorn, the page plus a small JSON API.
 
+This module holds the routes (:func:`create_app`) and the HTTP server (:class:`StudioServer`);
+the API's jobs are :mod:`ev3drive.apps.studio.api`, how they run (thread pools, the heavy
+slots, superseded requests) :mod:`~ev3drive.apps.studio.jobs`, what a request must be (Host,
+Origin, JSON limits) :mod:`~ev3drive.apps.studio.guard` and the answers and refusals
+:mod:`~ev3drive.apps.studio.answers`.
+
 Routes
 ------
 ``GET /``, ``GET /static/{app.js,style.css,vendor/uPlot...}``
@@ -79,50 +85,35 @@ import asyncio
 import functools
 import json
 import logging
-import re
 import socket
 import threading
 import time
-from collections import OrderedDict
 from collections.abc import Awaitable, Callable
 from importlib import resources
-from typing import Any
 
-import anyio
 import h11
 import uvicorn
 from starlette.applications import Starlette
-from starlette.requests import ClientDisconnect, Request
-from starlette.responses import JSONResponse, Response
+from starlette.requests import Request
+from starlette.responses import Response
 from starlette.routing import Route
-from starlette.types import ASGIApp, Receive, Scope, Send
+from starlette.types import ASGIApp
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
-from ev3drive.apps.studio.autofit import identify_view
-from ev3drive.apps.studio.controls import (
-    CONTROL_SPECS,
-    TIMING_FIELDS,
-    Controls,
-    controls_schema,
-    export_controllers,
-    export_programs,
-    finite_number,
-    load_design,
-    parse_controls,
-    parse_family,
-    parse_timing_controls,
-    save_toml,
+from ev3drive.apps.studio.answers import HEADERS, Refused, error, field_of, ok
+from ev3drive.apps.studio.api import POST_JOBS, api_save, controls_of
+from ev3drive.apps.studio.controls import controls_schema
+from ev3drive.apps.studio.guard import (
+    LOOPBACK,
+    MAX_BODY_BYTES,
+    MAX_JSON_DEPTH,
+    Guard,
+    read_json,
+    sequence,
 )
+from ev3drive.apps.studio.jobs import HEAVY_QUEUE_S, HEAVY_SLOTS, HEAVY_TIMEOUT_S, Jobs
 from ev3drive.apps.studio.labstate import StudioLab, lab_save, lab_schema
-from ev3drive.apps.studio.mapview import load_map, map_cell
-from ev3drive.apps.studio.views import (
-    family_view,
-    interval_view,
-    timing_view,
-    update_views,
-    warm_up,
-)
-from ev3drive.encoding import jsonable
+from ev3drive.apps.studio.views import warm_up
 from ev3drive.errors import Ev3DriveError, ParameterError
 
 __all__ = ["StudioServer", "make_server", "start_background", "MAX_BODY_BYTES",
@@ -131,27 +122,11 @@ __all__ = ["StudioServer", "make_server", "start_background", "MAX_BODY_BYTES",
 
 log = logging.getLogger("ev3drive.studio")
 
-#: Largest request body accepted (a parameter file is a few kB).
-MAX_BODY_BYTES = 1_000_000
-#: Deepest JSON nesting accepted: a design is two levels deep; 200k levels crash a parser.
-MAX_JSON_DEPTH = 16
-#: Heavy jobs (identification 1-5 s, an uncached wide-box interval 2-3 s) that run at once:
-#: the machine the lab uses has 2 cores, and the views of every other client need one.
-HEAVY_SLOTS = 1
-#: How long a heavy job waits for a slot before it is answered 503, s.
-HEAVY_QUEUE_S = 15.0
-#: How long a heavy job may run before its request is answered 503, s (the worst case the
-#: issue measured is 5.4 s; the library call cannot be interrupted, so its thread finishes and
-#: only then frees the slot).
-HEAVY_TIMEOUT_S = 30.0
 #: A request's head and body must arrive within this time of its first byte, s (the page's
 #: largest request is a parameter file of a few kB, over loopback).
 READ_TIMEOUT_S = 10.0
 #: An idle connection is closed after this long between requests, s (uvicorn's keep-alive).
 IDLE_TIMEOUT_S = 5.0
-#: Threads computing views at once (light jobs): more only adds GIL contention on 2 cores.
-LIGHT_THREADS = 4
-
 _STATIC = {
     "index.html": "text/html; charset=utf-8",
     "app.js": "text/javascript; charset=utf-8",
@@ -160,376 +135,6 @@ _STATIC = {
     "vendor/uPlot.min.css": "text/css; charset=utf-8",
     "vendor/LICENSE": "text/plain; charset=utf-8",
 }
-# The page may talk to this server only: no CDN, no fonts, no beacons, even by mistake.
-_CSP = ("default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; "
-        "connect-src 'self'; font-src 'self'; object-src 'none'; base-uri 'none'; "
-        "form-action 'none'; frame-ancestors 'none'")
-_HEADERS = {"Cache-Control": "no-store", "X-Content-Type-Options": "nosniff",
-            "Content-Security-Policy": _CSP, "Referrer-Policy": "no-referrer"}
-_LOOPBACK = {"127.0.0.1", "localhost", "::1", "[::1]"}
-#: Error names (the lab's labels, or field names from the library) -> the control to highlight.
-_LABEL_TO_FIELD = {
-    **{s.label: s.name for s in CONTROL_SPECS}, **{s.name: s.name for s in CONTROL_SPECS},
-    "mode": "mode", "disturbance (SW5)": "disturbance",
-    # the timing control's fields: timing.gap_prob -> the page's box timing_gap_prob
-    **{f"timing.{k}": f"timing_{k}" for k in (*TIMING_FIELDS, "kind")}}
-
-
-def _field_of(name: str) -> str | None:
-    """The page's box of an error's name (``family.fb.kc`` -> ``family_fb_kc``), if any."""
-    if name.startswith("family."):
-        return "family_" + name[len("family."):].replace(".", "_")
-    return _LABEL_TO_FIELD.get(name)
-
-
-class _Refused(Exception):
-    """A request the server refuses with 4xx/5xx and a message."""
-
-    def __init__(self, status: int, message: str, field: str | None = None) -> None:
-        super().__init__(message)
-        self.status = status
-        self.message = message
-        self.field = field
-
-
-def _error(status: int, message: str, field: str | None = None,
-           headers: dict[str, str] | None = None) -> JSONResponse:
-    data: dict[str, Any] = {"error": message, "status": status}
-    if field:
-        data["field"] = field
-    return JSONResponse(data, status_code=status, headers={**_HEADERS, **(headers or {})})
-
-
-def _ok(data: Any) -> Response:
-    # The views are plain lists and floats already: encoding them directly saves jsonable's
-    # walk over every number (24 of 36 ms for a 180 kB answer). Anything json refuses (a NumPy
-    # integer, a nan or inf) goes through encoding.jsonable, which makes numbers and nulls.
-    try:
-        text = json.dumps(data, allow_nan=False, separators=(",", ":"))
-    except (TypeError, ValueError):
-        text = json.dumps(jsonable(data), allow_nan=False, separators=(",", ":"))
-    return Response(text.encode(), media_type="application/json", headers=_HEADERS)
-
-
-# --- request checks ---------------------------------------------------------------------------
-
-
-#: ``Host`` = host [":" port] (RFC 9110 7.2): an IP literal in brackets, or a name / IPv4
-#: address; anything after the brackets but a port (``[::1]evil.com``) is not a Host.
-_HOST = re.compile(r"(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+)(?::[0-9]{1,5})?")
-
-
-def _host_name(host: str) -> str | None:
-    """The host part of a ``Host`` header, lower-cased, or None when it is not one."""
-    m = _HOST.fullmatch(host)
-    return m.group(1).lower() if m else None
-
-
-class _Guard:
-    """ASGI middleware: Host and Origin checks before any route runs, and no 500 tracebacks.
-
-    ``Origin`` is sent by browsers on every cross-origin request and on same-origin POSTs; when
-    present it must be this server's own ``http://HOST:PORT`` (with a loopback host when bound
-    to loopback). Requests without it (curl, the tests) pass: they are not a web page acting on
-    a visitor's behalf.
-    """
-
-    def __init__(self, app: ASGIApp, loopback_only: bool) -> None:
-        self.app = app
-        self.loopback_only = loopback_only
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
-        headers = {k.decode("latin-1").lower(): v.decode("latin-1")
-                   for k, v in scope.get("headers", [])}
-        host = headers.get("host", "").strip()
-        refusal: JSONResponse | None = None
-        if self.loopback_only and _host_name(host) not in _LOOPBACK:
-            refusal = _error(403, f"Host {host[:80]!r} refused: the studio answers requests for "
-                                  "127.0.0.1 only")
-        origin = headers.get("origin")
-        if refusal is None and origin is not None and origin != f"http://{host}":
-            refusal = _error(403, f"Origin {origin[:80]!r} refused: only the studio's own page "
-                                  f"(http://{host[:80]}) may call it")
-        if refusal is not None:
-            await refusal(scope, receive, send)
-            return
-        await self.app(scope, receive, send)
-
-
-async def _read_json(request: Request) -> Any:
-    ctype = request.headers.get("content-type", "")
-    if ctype.split(";", 1)[0].strip().lower() != "application/json":
-        raise _Refused(415, f"Content-Type {ctype[:60]!r} refused: send application/json")
-    length = request.headers.get("content-length")
-    if length is not None:
-        try:
-            n = int(length)
-        except ValueError:
-            raise _Refused(400, f"Content-Length {length[:40]!r} is not a number") from None
-        if n > MAX_BODY_BYTES:  # refused unread
-            raise _Refused(413, f"request body of {n} bytes refused (at most {MAX_BODY_BYTES} "
-                                "bytes)")
-    chunks: list[bytes] = []
-    size = 0
-    try:
-        async for chunk in request.stream():  # a chunked body has no length: count it
-            size += len(chunk)
-            if size > MAX_BODY_BYTES:
-                raise _Refused(413, f"request body over {MAX_BODY_BYTES} bytes refused")
-            chunks.append(chunk)
-    except ClientDisconnect:  # the client left (or was timed out) mid-body: nobody to answer
-        raise _Refused(400, "the client disconnected before sending the whole body") from None
-    raw = b"".join(chunks)
-    if not raw.strip():
-        raise _Refused(400, "the request body is empty: send a JSON object")
-    try:
-        data = json.loads(raw.decode("utf-8"), parse_constant=_refuse_constant)
-    except RecursionError:
-        raise _Refused(400, f"the request body is not JSON this server reads: nested more than "
-                            f"{MAX_JSON_DEPTH} levels") from None
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise _Refused(400, f"the request body is not JSON: {str(exc)[:160]}") from None
-    if _depth(data) > MAX_JSON_DEPTH:
-        raise _Refused(400, f"the request body is not JSON this server reads: nested more than "
-                            f"{MAX_JSON_DEPTH} levels")
-    return data
-
-
-def _depth(obj: Any) -> int:
-    """Nesting depth of parsed JSON, iteratively (a recursive walk would itself overflow)."""
-    deepest, stack = 0, [(obj, 1)]
-    while stack:
-        o, d = stack.pop()
-        if isinstance(o, dict | list):
-            deepest = max(deepest, d)
-            if d > MAX_JSON_DEPTH:
-                return d
-            stack.extend((v, d + 1) for v in (o.values() if isinstance(o, dict) else o))
-    return deepest
-
-
-def _refuse_constant(name: str) -> float:
-    # JSON has no NaN/Infinity; Python's parser accepts them unless told otherwise.
-    raise ValueError(f"{name} is not a number JSON allows")
-
-
-# --- the jobs ---------------------------------------------------------------------------------
-
-
-def _controls_of(body: Any) -> Controls:
-    if isinstance(body, dict) and set(body) == {"controls"}:
-        body = body["controls"]
-    return parse_controls(body)
-
-
-def _api_update(body: Any) -> dict[str, Any]:
-    # {"controls": ..., "have": {"ident": KEY}} from the page, or the bare controls
-    if isinstance(body, dict) and "have" in body and set(body) == {"controls", "have"}:
-        have = body["have"]
-        if not isinstance(have, dict) or any(
-                not isinstance(k, str) or not isinstance(v, str) or len(v) > 64
-                for k, v in have.items()) or set(have) - {"ident"}:
-            raise ParameterError("have", str(have)[:40], 'must be {"ident": KEY}')
-        return update_views(parse_controls(body["controls"]), have)
-    return update_views(_controls_of(body))
-
-
-def _api_save(body: Any) -> dict[str, Any]:
-    c = _controls_of(body)
-    return {"toml": save_toml(c), "filename": f"ev3drive-{c.mode}-Kc{c.kc:g}.toml"}
-
-
-def _api_load(body: Any) -> dict[str, Any]:
-    if not isinstance(body, dict) or not isinstance(body.get("text"), str):
-        raise ParameterError("load", type(body).__name__, 'send {"text": FILE_TEXT, "name": NAME}')
-    name = body.get("name", "design.toml")
-    if not isinstance(name, str) or len(name) > 255:
-        raise ParameterError("name", str(name)[:40], "must be a file name")
-    c, notes = load_design(body["text"], name)
-    return {"controls": c.to_dict(), "notes": notes}
-
-
-_KC_SPEC = next(sp for sp in CONTROL_SPECS if sp.name == "kc")
-#: The largest factor one answer of a drag moves Kc (the pole follows its branch).
-_DRAG_RATIO = 1.5
-
-
-def _api_locus_kc(body: Any) -> dict[str, Any]:
-    from ev3drive.analysis.locus import kc_for_pole
-
-    if not isinstance(body, dict) or set(body) - {"controls", "point", "plane", "near_kc"}:
-        raise ParameterError("locus_kc", type(body).__name__,
-                             'send {"controls": {...}, "point": [re, im], "plane": "s" | "z", '
-                             '"near_kc": KC}')
-    pt = body.get("point")
-    if not isinstance(pt, list) or len(pt) != 2:
-        raise ParameterError("point", str(pt)[:40], "must be [re, im], two numbers")
-    try:
-        re_, im_ = (finite_number("point", v) for v in pt)
-    except ParameterError:
-        raise ParameterError("point", str(pt)[:40], "must be [re, im], two numbers") from None
-    plane = body.get("plane", "s")
-    near = body.get("near_kc")
-    if near is not None:
-        near = finite_number("near_kc", near)
-        if not _KC_SPEC.lo <= near <= _KC_SPEC.hi:
-            raise ParameterError("near_kc", near, f"must be in [{_KC_SPEC.lo:g}, "
-                                 f"{_KC_SPEC.hi:g}] (a gain of the Kc control)")
-    c = parse_controls(body.get("controls", {}))
-    kc = kc_for_pole(c.km, c.tm_s, c.ts_s, complex(re_, im_), plane=plane,
-                     kc_lo=_KC_SPEC.lo, kc_hi=_KC_SPEC.hi, near_kc=near, max_ratio=_DRAG_RATIO)
-    if near is not None:
-        # the gain stopped at the edge of this step's window: the pointer is further along
-        # the branch, and the page asks again from here
-        up, down = near * _DRAG_RATIO, near / _DRAG_RATIO
-        edge = ((up < _KC_SPEC.hi and kc >= up * (1 - 1e-9))
-                or (down > _KC_SPEC.lo and kc <= down * (1 + 1e-9)))
-        return {"kc": kc, "at_edge": bool(edge)}
-    return {"kc": kc}
-
-
-def _api_timing(body: Any) -> dict[str, Any]:
-    if not isinstance(body, dict) or set(body) - {"controls", "timing"} or "timing" not in body:
-        raise ParameterError("timing", type(body).__name__,
-                             'send {"controls": {...}, "timing": {"kind": ..., ...}}')
-    timing, delay = parse_timing_controls(body["timing"])
-    return timing_view(parse_controls(body.get("controls", {})), timing, delay)
-
-
-def _api_family(body: Any) -> dict[str, Any]:
-    if not isinstance(body, dict) or set(body) - {"controls", "family"} or "family" not in body:
-        raise ParameterError("family", type(body).__name__,
-                             'send {"controls": {...}, "family": {"name": ..., "params": {...}}}')
-    c = parse_controls(body.get("controls", {}))
-    return family_view(c, parse_family(body["family"], c))
-
-
-def _api_map(body: Any) -> dict[str, Any]:
-    if not isinstance(body, dict) or set(body) - {"text", "name"} or not isinstance(
-            body.get("text"), str):
-        raise ParameterError("map", type(body).__name__,
-                             'send {"text": MAP_JSON_TEXT, "name": FILE_NAME}')
-    name = body.get("name", "map.json")
-    if not isinstance(name, str) or len(name) > 255:
-        raise ParameterError("name", str(name)[:40], "must be a file name")
-    return load_map(body["text"], name)
-
-
-def _api_map_cell(body: Any) -> dict[str, Any]:
-    if not isinstance(body, dict) or set(body) - {"key", "controls", "delay"}:
-        raise ParameterError("map_cell", type(body).__name__,
-                             'send {"key": KEY, "controls": {...}, "delay": 0 | 1}')
-    delay = body.get("delay", 0)
-    if delay not in (0, 1) or isinstance(delay, bool):
-        raise ParameterError("timing.delay", delay, "must be 0 or 1 sample")
-    c = parse_controls(body.get("controls", {}))
-    return map_cell(body.get("key"), c.kc, c.ts_s, int(delay))
-
-
-def _api_programs(body: Any) -> dict[str, Any]:
-    if not isinstance(body, dict) or set(body) - {"controls", "target"}:
-        raise ParameterError("programs", type(body).__name__,
-                             'send {"controls": {...}, "target": "pybricks" | "ev3dev" | "c"}')
-    return export_programs(parse_controls(body.get("controls", {})),
-                           body.get("target", "pybricks"))
-
-
-#: path -> (job, heavy)
-_POST: dict[str, tuple[Callable[[Any], dict[str, Any]], bool]] = {
-    "/api/update": (_api_update, False),
-    "/api/interval": (lambda b: interval_view(_controls_of(b)), True),
-    "/api/identify": (lambda b: identify_view(_controls_of(b)), True),
-    "/api/locus_kc": (_api_locus_kc, False),
-    "/api/save": (_api_save, False),
-    "/api/load": (_api_load, False),
-    "/api/export": (lambda b: export_controllers(_controls_of(b)), False),
-    "/api/programs": (_api_programs, True),
-    # two runs of the verification (a few tens of ms): light, like an update
-    "/api/timing": (_api_timing, False),
-    "/api/map": (_api_map, False),
-    "/api/family": (_api_family, True),
-    "/api/map_cell": (_api_map_cell, False),
-}
-
-
-class _Sequencer:
-    """The newest sequence number seen per client (bounded: old clients are forgotten)."""
-
-    def __init__(self, size: int = 256) -> None:
-        self._latest: OrderedDict[str, int] = OrderedDict()
-        self._lock = threading.Lock()
-        self._size = size
-
-    def see(self, client: str, seq: int) -> None:
-        with self._lock:
-            if seq > self._latest.get(client, -1):
-                self._latest[client] = seq
-            self._latest.move_to_end(client)
-            while len(self._latest) > self._size:
-                self._latest.popitem(last=False)
-
-    def superseded(self, client: str, seq: int) -> bool:
-        with self._lock:
-            return self._latest.get(client, -1) > seq
-
-
-def _sequence(request: Request) -> tuple[str, int] | None:
-    client = request.headers.get("x-studio-client")
-    seq = request.headers.get("x-studio-seq")
-    if client is None or seq is None:
-        return None
-    # isdigit() alone takes Unicode digits ("\u00b2") that int() refuses: ASCII only
-    if len(client) > 64 or not (seq.isascii() and seq.isdigit()) or len(seq) > 15:
-        raise _Refused(400, "X-Studio-Client must be at most 64 characters and X-Studio-Seq a "
-                            "whole number")
-    return client, int(seq)
-
-
-class _Jobs:
-    """Runs the blocking library calls in threads: light ones on a small pool, heavy ones one
-    (:data:`HEAVY_SLOTS`) at a time with a queue limit and a time limit."""
-
-    def __init__(self) -> None:
-        self.light = anyio.CapacityLimiter(LIGHT_THREADS)
-        # a threading semaphore, held by the worker thread itself: a job whose request timed
-        # out keeps its slot until its thread really ends, so the cap bounds the CPU work
-        self.heavy = threading.BoundedSemaphore(HEAVY_SLOTS)
-        self.sequencer = _Sequencer()
-        self.heavy_limiter = anyio.CapacityLimiter(HEAVY_SLOTS + 8)  # threads waiting + running
-
-    async def run(self, job: Callable[[Any], dict[str, Any]], heavy: bool, body: Any,
-                  seq: tuple[str, int] | None) -> dict[str, Any]:
-        if seq is not None:
-            self.sequencer.see(*seq)
-
-        def work() -> dict[str, Any]:
-            if seq is not None and self.sequencer.superseded(*seq):
-                raise _Refused(409, "superseded by a newer request of the same page")
-            if not heavy:
-                return job(body)
-            if not self.heavy.acquire(timeout=HEAVY_QUEUE_S):
-                raise _Refused(503, f"busy: {HEAVY_SLOTS} heavy job(s) already running for "
-                                    f"more than {HEAVY_QUEUE_S:g} s; try again",)
-            try:
-                if seq is not None and self.sequencer.superseded(*seq):
-                    raise _Refused(409, "superseded by a newer request of the same page")
-                return job(body)
-            finally:
-                self.heavy.release()
-
-        if not heavy:
-            return await anyio.to_thread.run_sync(work, limiter=self.light)
-        try:
-            with anyio.fail_after(HEAVY_QUEUE_S + HEAVY_TIMEOUT_S):
-                return await anyio.to_thread.run_sync(work, limiter=self.heavy_limiter,
-                                                      abandon_on_cancel=True)
-        except TimeoutError:
-            raise _Refused(503, f"the job ran longer than {HEAVY_TIMEOUT_S:g} s and was "
-                                "abandoned; try a narrower model box") from None
-
 
 # --- routes -----------------------------------------------------------------------------------
 
@@ -549,76 +154,76 @@ def _answered(endpoint: _Endpoint) -> _Endpoint:
     async def wrapped(request: Request) -> Response:
         try:
             return await endpoint(request)
-        except _Refused as exc:
+        except Refused as exc:
             extra = {"Retry-After": "2"} if exc.status == 503 else None
-            return _error(exc.status, exc.message, exc.field, extra)
+            return error(exc.status, exc.message, exc.field, extra)
         except ParameterError as exc:
-            return _error(400, str(exc), _field_of(str(exc.name)))
+            return error(400, str(exc), field_of(str(exc.name)))
         except Ev3DriveError as exc:
-            return _error(400, str(exc))
+            return error(400, str(exc))
         except Exception as exc:  # a bug: answer briefly, log the details, keep serving
             log.error("studio: %s %s failed", request.method, request.url.path[:80],
                       exc_info=(type(exc), exc, exc.__traceback__))
-            return _error(500, f"internal error ({type(exc).__name__}); the server keeps "
-                               "running")
+            return error(500, f"internal error ({type(exc).__name__}); the server keeps "
+                              "running")
 
     return wrapped
 
 
 async def _not_found(request: Request, exc: Exception) -> Response:
-    return _error(404, f"no such page: {request.url.path[:80]}")
+    return error(404, f"no such page: {request.url.path[:80]}")
 
 
 async def _not_allowed(request: Request, exc: Exception) -> Response:
-    return _error(405, f"method {request.method[:20]} not allowed on {request.url.path[:80]}")
+    return error(405, f"method {request.method[:20]} not allowed on {request.url.path[:80]}")
 
 
 def create_app(loopback_only: bool = True, lab: StudioLab | None = None) -> ASGIApp:
     """Return the studio's ASGI application (wrapped in the Host/Origin guard); with ``lab``
     its controls start from the lab and Save records the design in it
     (:mod:`ev3drive.apps.studio.labstate`)."""
-    jobs = _Jobs()
-    posts = _POST if lab is None else {
-        **_POST, "/api/save": (lab_save(_api_save, _controls_of, lab), False)}
+    jobs = Jobs()
+    posts = POST_JOBS if lab is None else {
+        **POST_JOBS, "/api/save": (lab_save(api_save, controls_of, lab), False)}
 
     @_answered
     async def page(request: Request) -> Response:
         path = request.url.path
         if request.method not in ("GET", "HEAD"):
-            raise _Refused(405, f"method {request.method[:20]} not allowed on {path[:80]}")
+            raise Refused(405, f"method {request.method[:20]} not allowed on {path[:80]}")
         name = "index.html" if path in ("/", "/index.html") else path[len("/static/"):]
         if name not in _STATIC or not (path.startswith("/static/") or name == "index.html"):
-            raise _Refused(404, f"no such page: {path[:80]}")
-        return Response(_static(name), media_type=_STATIC[name], headers=_HEADERS)
+            raise Refused(404, f"no such page: {path[:80]}")
+        return Response(_static(name), media_type=_STATIC[name], headers=HEADERS)
 
     @_answered
     async def schema(request: Request) -> Response:
         if request.method not in ("GET", "HEAD"):
-            raise _Refused(405, f"method {request.method[:20]} not allowed on /api/schema")
-        return _ok(controls_schema() if lab is None else lab_schema(controls_schema(), lab))
+            raise Refused(405, f"method {request.method[:20]} not allowed on /api/schema")
+        return ok(controls_schema() if lab is None else lab_schema(controls_schema(), lab))
 
     @_answered
     async def api(request: Request) -> Response:
         path = request.url.path
         entry = posts.get(path)
         if entry is None:
-            raise _Refused(404, f"no such API: {path[:80]}")
+            raise Refused(404, f"no such API: {path[:80]}")
         if request.method != "POST":
-            raise _Refused(405, f"{path} needs POST (got {request.method[:20]})")
-        seq = _sequence(request)
-        body = await _read_json(request)
+            raise Refused(405, f"{path} needs POST (got {request.method[:20]})")
+        seq = sequence(request)
+        body = await read_json(request)
         result = await jobs.run(entry[0], entry[1], body, seq)
-        resp = _ok(result)
+        resp = ok(result)
         if seq is not None:
             resp.headers["X-Studio-Seq"] = str(seq[1])
         return resp
 
     @_answered
     async def other(request: Request) -> Response:
-        raise _Refused(404, f"no such page: {request.url.path[:80]}")
+        raise Refused(404, f"no such page: {request.url.path[:80]}")
 
     async def favicon(request: Request) -> Response:
-        return Response(b"", status_code=204, headers=_HEADERS)
+        return Response(b"", status_code=204, headers=HEADERS)
 
     every = ["GET", "HEAD", "POST", "PUT", "DELETE", "PATCH", "OPTIONS", "TRACE", "CONNECT"]
     app = Starlette(
@@ -629,7 +234,7 @@ def create_app(loopback_only: bool = True, lab: StudioLab | None = None) -> ASGI
                 Route("/api/{name:path}", api, methods=every),
                 Route("/{rest:path}", other, methods=every)],
         exception_handlers={404: _not_found, 405: _not_allowed})
-    return _Guard(app, loopback_only)
+    return Guard(app, loopback_only)
 
 
 # --- the server -------------------------------------------------------------------------------
@@ -751,7 +356,7 @@ class StudioServer:
         sock.listen(2048)
         sock.setblocking(False)
         self._sock = sock
-        self.loopback_only = host in _LOOPBACK
+        self.loopback_only = host in LOOPBACK
         self.server_address = sock.getsockname()
         protocol = type("_StudioH11", (_JSONh11,), {"read_timeout_s": float(read_timeout_s)})
         config = uvicorn.Config(
