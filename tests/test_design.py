@@ -17,31 +17,28 @@ import sympy as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from ev3drive.design.kc_check import box_points, check_kc, check_point
+from ev3drive.design.kc_interval import feasible_kc_interval, saturation_limit_kc
 from ev3drive.design.openloop import design_open_loop, ol_controller
-from ev3drive.design.proportional import (
+from ev3drive.design.proportional import design_feedback
+from ev3drive.design.recommendation import (
     HEADROOM_CONDITIONS,
     RECOMMENDATION_RULE,
-    box_points,
-    check_kc,
-    check_point,
-    design_feedback,
-    feasible_kc_interval,
     quantised_headroom,
     recommend_kc,
-    saturation_limit_kc,
     spec_headroom,
 )
 from ev3drive.errors import ParameterError
-from ev3drive.model.loop import (
+from ev3drive.model.motor import motor_tf_zoh
+from ev3drive.model.params import FeedbackSpecs, LabParams, ModelRanges
+from ev3drive.model.proportional_loop import (
     command_response,
     max_pole_radius,
     peak_command_pct,
     ramp_error_deg,
     stability_limit_kc,
-    triangle_reference,
 )
-from ev3drive.model.motor import motor_tf_zoh
-from ev3drive.model.params import FeedbackSpecs, LabParams, ModelRanges
+from ev3drive.model.reference import triangle_reference
 
 LAB_BOX = ModelRanges(6.95, 0.095, 6.5, 7.5, 0.08, 0.12)
 SPECS = FeedbackSpecs()
@@ -101,16 +98,14 @@ def test_tustin_matches_sympy_substitution(params: tuple[float, ...]) -> None:
     assert abs(sum(d.num_z)) < 1e-9 * max(abs(v) for v in d.num_z)
 
 
-def test_tustin_agrees_with_simulator_controllers() -> None:
-    # The simulator's controller module (another issue) has its own vectorised formula and
-    # takes the coefficients as a discrete-transfer-function controller.
-    controllers = pytest.importorskip("ev3drive.model.controllers")
-    d = design_open_loop(6.95, 0.095, 0.02, 0.005)
-    num, den = controllers.tustin_open_loop_coeffs(6.95, 0.095, 0.02, 0.005)
-    np.testing.assert_allclose(d.num_z, num, rtol=1e-10)
-    np.testing.assert_allclose(d.den_z, den, rtol=1e-10)
-    ctl = controllers.discrete_tf(d.num_z, d.den_z)
-    assert ctl.dc_gain() == pytest.approx(0.0, abs=1e-9)  # C_OL(0) = 0: a differentiator
+def test_old_tustin_coefficients_name_warns_and_serves_the_one_closed_form() -> None:
+    import ev3drive.design.openloop as openloop
+    from ev3drive.model.controllers import tustin_open_loop_coeffs
+
+    with pytest.warns(DeprecationWarning, match=r"design\.openloop\.tustin_coefficients is "
+                      r"deprecated .* use ev3drive\.model\.controllers\.tustin_open_loop_coeffs"):
+        old = openloop.tustin_coefficients
+    assert old is tustin_open_loop_coeffs
 
 
 def test_ol_controller_is_the_lab_col() -> None:
@@ -443,7 +438,7 @@ def test_compiled_scan_gives_the_filter_scan_bit_for_bit(monkeypatch: pytest.Mon
     the filter-only scan finds, to the last bit, including the cases where the peak is not
     monotone in Kc near the stability limit (several crossings: (0.008, 2, 12, 0.12),
     (0.005, 2, 7.5, 0.03)) and the last one where no gain below the limit saturates."""
-    import ev3drive.design.proportional as prop
+    import ev3drive.design.kc_interval as prop
 
     specs = FeedbackSpecs(ts_s=ts_s, delay_samples=delay)
     answers: list[float | None] = []

@@ -91,7 +91,7 @@ def _stage(module: str) -> str | None:
     raise AssertionError(f"{module} is in no stage: add it to a stage folder")
 
 
-def _imports(path: Path, me: str | None = None) -> list[tuple[int, str]]:
+def _imports(path: Path, me: str | None = None, aliases: bool = True) -> list[tuple[int, str]]:
     me = me or _module_name(path)
     is_pkg = path.name == "__init__.py"
     out = []
@@ -112,7 +112,7 @@ def _imports(path: Path, me: str | None = None) -> list[tuple[int, str]]:
                     known = (SRC.parent / Path(*sub.split("."))).with_suffix(".py").exists() or \
                         (SRC.parent / Path(*sub.split(".")) / "__init__.py").exists()
                     out.append((node.lineno, sub if known else mod))
-        elif isinstance(node, ast.Call):
+        elif aliases and isinstance(node, ast.Call):
             out += [(node.lineno, t) for t in _alias_targets(node)]
     return out
 
@@ -133,11 +133,21 @@ def _alias_targets(call: ast.Call) -> list[str]:
     else:
         return ["ev3drive.<unchecked alias>"]
     out = []
-    for v in values:
-        if not (isinstance(v, ast.Constant) and isinstance(v.value, str)):
+    while values:
+        v = values.pop()
+        if isinstance(v, ast.Dict):  # {**{...}, ...}
+            values += v.values
+            continue
+        if isinstance(v, ast.DictComp):  # {n: f"module:{n}" for n in (...)}
+            values.append(v.value)
+            continue
+        text = v.value if isinstance(v, ast.Constant) else (
+            v.values[0].value if isinstance(v, ast.JoinedStr) and v.values
+            and isinstance(v.values[0], ast.Constant) else None)
+        if not isinstance(text, str) or (name == "aliases" and ":" not in text):
             out.append("ev3drive.<unchecked alias>")
             continue
-        mod = v.value.partition(":")[0]
+        mod = text.partition(":")[0]
         out.append(mod if mod.startswith("ev3drive") else f"ev3drive.{mod}")
     return out
 
@@ -314,7 +324,8 @@ def test_no_import_circle() -> None:
     graph: dict[str, set[str]] = {}
     for f in FILES:
         me = _module_name(f)
-        graph[me] = {t for _, t in _imports(f) if t != me and t != "ev3drive"}
+        # an alias is looked up when an old name is used, not on import: no edge of a circle
+        graph[me] = {t for _, t in _imports(f, aliases=False) if t != me and t != "ev3drive"}
     state: dict[str, int] = {}
     stack: list[str] = []
 
@@ -419,13 +430,15 @@ def test_the_checker_sees_an_alias_against_the_flow(tmp_path: Path) -> None:
     f.write_text("from ev3drive._deprecated import aliases, moved_module\n"
                  "moved_module(__name__, 'ev3drive.sim.run')\n"
                  "__getattr__ = aliases(__name__, {'old': 'design.proportional:check_kc',\n"
-                 "                                 'fine': 'model.loop:SampledLoop'})\n"
+                 "                                 'fine': 'model.loop:SampledLoop',\n"
+                 "                                 **{n: f'sim.run:{n}' for n in ('a', 'b')}})\n"
                  "aliases(__name__, TABLE)\n")
     assert _violations(f, "ev3drive.model.fake") == [
         "ev3drive.model.fake:2 imports ev3drive.sim.run: stage model may not depend on sim",
         "ev3drive.model.fake:3 imports ev3drive.design.proportional: stage model may not "
         "depend on design",
-        "ev3drive.model.fake:5 declares an alias whose target is not a string literal"]
+        "ev3drive.model.fake:3 imports ev3drive.sim.run: stage model may not depend on sim",
+        "ev3drive.model.fake:6 declares an alias whose target is not a string literal"]
     assert len(_violations(f, "ev3drive.apps.fake")) == 1  # from apps only the unreadable one
 
 

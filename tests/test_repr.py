@@ -46,7 +46,8 @@ from ev3drive import (
     verify_robustness,
 )
 from ev3drive.analysis.derivations import closed_loop_derivation, design_bundle
-from ev3drive.design.certify import certify
+from ev3drive.design.certify import certify_box
+from ev3drive.design.comparison import compare_families, comparison_timings
 from ev3drive.design.families import (
     LeadLagDesign,
     PIDDesign,
@@ -54,7 +55,7 @@ from ev3drive.design.families import (
     ProportionalDesign,
     TwoDOFDesign,
 )
-from ev3drive.design.optimise import optimise
+from ev3drive.design.optimise import optimise_family
 from ev3drive.design.region import feasible_region
 from ev3drive.design.sync import design_sync
 from ev3drive.display import PlotMixin, Summary, freq, html_table
@@ -80,9 +81,9 @@ def objs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
                             tm_values=[0.08, 0.12])
     bundle = design_bundle(LAB_MODEL_BOX, FeedbackSpecs(), kc=4.0, to_s=0.02)
     pid = PIDDesign(0.005, kp=2.69, ti_s=0.41, td_s=0.024)
-    cert = certify(pid, LAB_MODEL_BOX, n=2, refine=False)
+    cert = certify_box(pid, LAB_MODEL_BOX, n=2, refine=False)
     from ev3drive.ident.calibrate import calibrate_log
-    from ev3drive.ident.fidelity import fidelity
+    from ev3drive.ident.fidelity import replay_fidelity
     from ev3drive.ident.logs import read_log
     from ev3drive.ident.real import analyse_log
 
@@ -107,7 +108,9 @@ def objs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         "TwoDOFDesign": TwoDOFDesign(0.005),
         "Certificate": cert,
         "PointCertificate": cert.worst,
-        "Optimum": optimise("p", LAB_MODEL_BOX, metric="margin", max_evals=2),
+        "Optimum": optimise_family("p", LAB_MODEL_BOX, metric="margin", max_evals=2),
+        "Comparison": compare_families(LAB_MODEL_BOX, comparison_timings(FeedbackSpecs()),
+                                       ["p"]),
         "SyncDesign": design_sync(proportional(kc), LAB_MODEL_BOX, FeedbackSpecs()),
         "FeasibleRegion": feasible_region(
             LeadLagDesign(0.005, k=3.6, zero_rad_s=9.5, pole_rad_s=20.3), LAB_MODEL_BOX,
@@ -155,7 +158,7 @@ def objs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         "SegmentFit": real.wheels[0].segments[0],
         "Calibration": calibrate_log(read_log(Path(__file__).parent / "data" / "real_logs"
                                               / "ev3dev_step_m50.txt"), RobotParams()),
-        "Fidelity": fidelity(read_log(Path(__file__).parent / "data" / "real_logs"
+        "Fidelity": replay_fidelity(read_log(Path(__file__).parent / "data" / "real_logs"
                                       / "ev3dev_step_m50.txt"), RobotParams()),
     }
 

@@ -17,6 +17,9 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from ev3drive._deprecated import aliases
+
+#: The one source of the version: pyproject.toml reads it (``dynamic``, setuptools ``attr``).
 __version__ = "0.1.0"
 
 # public name -> module that defines it ("module:attribute" where the names differ: a function
@@ -53,7 +56,7 @@ _EXPORTS: dict[str, str] = {
     "mode_from_switches": "sim.config",
     "SimResult": "sim.results",
     "BatchResult": "sim.results",
-    "IdentData": "ident.logs",
+    "IdentData": "ident.data",
     "read_log": "ident.logs",
     "write_log": "ident.logs",
     "identify": "ident.fit",
@@ -73,7 +76,7 @@ _EXPORTS: dict[str, str] = {
     "explain_mismatch": "ident.mismatch",
     "calibrate_log": "ident.calibrate",
     "Calibration": "ident.calibrate",
-    "fidelity": "ident.fidelity",
+    "replay_fidelity": "ident.fidelity",
     "Fidelity": "ident.fidelity",
     "MismatchReport": "ident.mismatch",
     "OpenLoopDesign": "design.openloop",
@@ -122,7 +125,7 @@ _EXPORTS: dict[str, str] = {
     "Verification": "validate.verify",
     "RobustnessResult": "validate.verify",
     "make_controller": "validate.verify",
-    "verify_controller": "validate.verify:verify",
+    "verify_controller": "validate.verify",
     "verify_robustness": "validate.verify",
     "sample_robots": "validate.verify",
     "ModelComparison": "validate.detailed_vs_linear",
@@ -145,9 +148,9 @@ _EXPORTS: dict[str, str] = {
     "PIDesign": "design.families",
     "PIDDesign": "design.families",
     "TwoDOFDesign": "design.families",
-    "certify": "design.certify",
+    "certify_box": "design.certify",
     "Certificate": "design.certify",
-    "optimise": "design.optimise",
+    "optimise_family": "design.optimise",
     "Optimum": "design.optimise",
     "feasible_region": "design.region",
     "FeasibleRegion": "design.region",
@@ -157,11 +160,18 @@ _EXPORTS: dict[str, str] = {
 
 __all__ = ["__version__", *_EXPORTS]
 
+# old public names, served with a DeprecationWarning for one release (not in __all__)
+_renamed = aliases(__name__, {
+    "certify": "design.certify:certify_box",
+    "fidelity": "ident.fidelity:replay_fidelity",
+    "optimise": "design.optimise:optimise_family",
+})
+
 
 def __getattr__(name: str) -> Any:
     target = _EXPORTS.get(name)
     if target is None:
-        raise AttributeError(f"module 'ev3drive' has no attribute {name!r}")
+        return _renamed(name)
     module, _, attr = target.partition(":")
     value = getattr(importlib.import_module(f".{module}", __name__), attr or name)
     globals()[name] = value  # cache: later lookups skip __getattr__
