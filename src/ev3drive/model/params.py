@@ -554,8 +554,8 @@ def _pr(lo: float, hi: float, unit: str, what: str, **kw: Any) -> PlausibleRange
 #: Plausible ranges by setting: ``lab.FIELD``, ``sim.FIELD``, ``robot.motor.FIELD`` (either
 #: motor), ``robot.PART.FIELD``, ``robot.push.FIELD`` (each push) and ``signal.FIELD`` (each
 #: signal). Sources: ``shared/reference.md`` section 2 (the EV3 Large Motor, 6 AA or Li-ion
-#: battery 7.0-8.3 V under load, a 0.9 kg robot on 56 mm wheels, 5 ms loops on the brick) and
-#: the studio's control ranges; a setting without an entry has only its dataclass's checks.
+#: battery 7.0-8.3 V under load, a 0.9 kg robot on 56 mm wheels, 5 ms loops on the brick); the
+#: studio's boxes read them. A setting without an entry has only its dataclass's checks.
 PLAUSIBLE_RANGES: dict[str, PlausibleRange] = {
     "lab.ts_s": _pr(1e-3, 0.1, "s", "the sample period Ts", mixups=_MS),
     "lab.sq_wave_freq_hz": _pr(0.01, 10.0, "Hz", "the square-wave frequency SqWaveFreq"),
