@@ -29,11 +29,11 @@ from ev3drive.errors import check_positive
 from ev3drive.model._roots import brentq
 from ev3drive.model.loop import (
     SampledLoop,
-    peak_command_pct,
     reference_samples,
     stability_limit_kc,
 )
 from ev3drive.model.params import FeedbackSpecs, ModelRanges
+from ev3drive.model.proportional_loop import trusted_peak_command_pct
 
 __all__ = ["Bound", "FeasibleInterval", "feasible_kc_interval", "saturation_limit_kc",
            "peak_vs_kc", "delay_assumption"]
@@ -285,7 +285,7 @@ def feasible_kc_interval(
         extra = [p for p in box_points(ranges, n_verify) if p[0] not in pts]
         checked += len(extra)
         for name, km, tm in extra:
-            if math.isfinite(up_sat.kc) and peak_command_pct(up_sat.kc, km, tm, specs) > (
+            if math.isfinite(up_sat.kc) and trusted_peak_command_pct(up_sat.kc, km, tm, specs) > (
                 specs.u_limit_pct * (1 + 1e-9)
             ):
                 s_val = _saturation_limit(km, tm, specs)
@@ -339,12 +339,12 @@ def _saturation_limit(km: float, tm_s: float, specs: FeedbackSpecs,
     if fast is not None:
         return fast
     prev = grid[0]
-    if peak_command_pct(prev, km, tm_s, specs) >= lim:
+    if trusted_peak_command_pct(prev, km, tm_s, specs) >= lim:
         return float(prev)
     for k in grid[1:]:
-        if peak_command_pct(k, km, tm_s, specs) >= lim:
-            return float(brentq(lambda x: peak_command_pct(x, km, tm_s, specs) - lim, prev, k,
-                                xtol=1e-12, rtol=1e-13, maxiter=200))
+        if trusted_peak_command_pct(k, km, tm_s, specs) >= lim:
+            return float(brentq(lambda x: trusted_peak_command_pct(x, km, tm_s, specs) - lim,
+                                prev, k, xtol=1e-12, rtol=1e-13, maxiter=200))
         prev = k
     return math.inf
 
@@ -367,7 +367,7 @@ def _bracket_saturation(grid: np.ndarray, km: float, tm_s: float, specs: Feedbac
                              grid, reference_samples(specs), float(lim)))
 
     def over(k: float) -> bool:
-        return peak_command_pct(k, km, tm_s, specs) >= lim
+        return trusted_peak_command_pct(k, km, tm_s, specs) >= lim
 
     if j < 0:
         return math.inf if not over(float(grid[-1])) else None
@@ -376,7 +376,7 @@ def _bracket_saturation(grid: np.ndarray, km: float, tm_s: float, specs: Feedbac
     lo, hi = float(grid[j - 1]), float(grid[j])
     if over(lo) or not over(hi):
         return None
-    return float(brentq(lambda x: peak_command_pct(x, km, tm_s, specs) - lim, lo, hi,
+    return float(brentq(lambda x: trusted_peak_command_pct(x, km, tm_s, specs) - lim, lo, hi,
                         xtol=1e-12, rtol=1e-13, maxiter=200))
 
 
@@ -395,6 +395,6 @@ def peak_vs_kc(
     out = {}
     for name, km, tm in box_points(ranges, 2):
         lim = stability_limit_kc(km, tm, specs.ts_s, specs.delay_samples)
-        out[name] = np.array([peak_command_pct(k, km, tm, specs) if k < lim else math.inf
+        out[name] = np.array([trusted_peak_command_pct(k, km, tm, specs) if k < lim else math.inf
                               for k in kcs])
     return out

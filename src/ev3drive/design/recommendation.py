@@ -21,11 +21,11 @@ from ev3drive.errors import ParameterError, check_positive
 from ev3drive.model._roots import brentq
 from ev3drive.model.loop import (
     SampledLoop,
-    peak_command_pct,
     reference_samples,
     stability_limit_kc,
 )
 from ev3drive.model.params import FeedbackSpecs, ModelRanges
+from ev3drive.model.proportional_loop import trusted_peak_command_pct
 
 __all__ = ["RECOMMENDATION_RULE", "HEADROOM_CONDITIONS", "Headroom", "spec_headroom",
            "quantised_headroom", "headroom_curve", "recommend_kc"]
@@ -125,7 +125,7 @@ def _headroom(kc: float, ranges: ModelRanges, specs: FeedbackSpecs, *, n: int = 
     stab = {name: stability_limit_kc(km, tm, specs.ts_s, specs.delay_samples)
             for name, km, tm in pts}
     # a diverging loop's peak over the two periods is finite but meaningless (1e27 %): inf
-    peaks = {name: peak_command_pct(kc, km, tm, specs) if kc < stab[name] else math.inf
+    peaks = {name: trusted_peak_command_pct(kc, km, tm, specs) if kc < stab[name] else math.inf
              for name, km, tm in pts}
     ramp_where = f"edge Km_min = {ranges.km_min:.4g}"
     ramp = 1.0 - specs.speed_deg_s / (kc * ranges.km_min) / lim_e

@@ -14,8 +14,9 @@ from dataclasses import dataclass
 from ev3drive.design.kc_interval import FeasibleInterval, feasible_kc_interval
 from ev3drive.display import Item, Summary, ms, num
 from ev3drive.encoding import finite_or_none as _fin
-from ev3drive.model.loop import Margins, analyze_feedback, peak_command_pct
+from ev3drive.model.loop import Margins, analyze_feedback
 from ev3drive.model.params import FeedbackSpecs, ModelRanges
+from ev3drive.model.proportional_loop import trusted_peak_command_pct
 
 __all__ = ["TsStudyRow", "ts_study"]
 
@@ -104,7 +105,7 @@ def ts_study(
         for d in delays:
             sp = dataclasses.replace(specs, ts_s=float(ts), delay_samples=int(d))
             a = analyze_feedback(kc, km, tm_s, ts, d, sp.speed_deg_s)
-            peak = peak_command_pct(kc, km, tm_s, sp) if a.stable_d else math.inf
+            peak = trusted_peak_command_pct(kc, km, tm_s, sp) if a.stable_d else math.inf
             top = where = None
             if ranges is not None:
                 iv = known.get((sp.ts_s, sp.delay_samples)) or feasible_kc_interval(ranges, sp)

@@ -28,7 +28,7 @@ from ev3drive.model.sampled_loop import (
 )
 
 __all__ = ["closed_loop_poles", "command_response", "max_pole_radius", "peak_command_pct",
-           "ramp_error_deg", "stability_limit_kc"]
+           "ramp_error_deg", "stability_limit_kc", "trusted_peak_command_pct"]
 
 _ONE = freeze([1.0])
 
@@ -73,9 +73,19 @@ def peak_command_pct(kc: float, km: float, tm_s: float, specs: FeedbackSpecs) ->
         If ``kc``, ``km`` or ``tm_s`` is not finite and positive (``specs`` is checked when
         it is built).
     """
-    check_positive("kc", kc)
-    b, a = plant_polynomials(check_positive("km", km), check_positive("tm_s", tm_s),
-                             float(specs.ts_s))
+    return trusted_peak_command_pct(check_positive("kc", kc), check_positive("km", km),
+                                    check_positive("tm_s", tm_s), specs)
+
+
+def trusted_peak_command_pct(kc: float, km: float, tm_s: float, specs: FeedbackSpecs
+                             ) -> float:
+    """:func:`peak_command_pct` for values validated where they entered.
+
+    The design's searches call it thousands of times with a corner of a checked
+    :class:`~ev3drive.model.params.ModelRanges` box and a gain of their own search, so the
+    values are not checked again here.
+    """
+    b, a = plant_polynomials(km, tm_s, float(specs.ts_s))
     n = np.array([kc], dtype=float)
     return command_peak(*command_polynomials(n, n, _ONE, b, a, specs.delay_samples),
                         reference_samples(specs))
