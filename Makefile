@@ -11,10 +11,10 @@ DEMO_STAMP := $(VENV)/.installed-demo
 DOCS_STAMP := $(VENV)/.installed-docs
 TEST_STAMP := $(VENV)/.installed-test
 OUT ?= out
-# The compiled simulator caches its machine code here, so a second process does not recompile.
-export NUMBA_CACHE_DIR ?= $(CURDIR)/.numba_cache
-# ... and the report its formula images and sizes here (keyed by content), so a rerun draws none.
-export EV3DRIVE_CACHE_DIR ?= $(CURDIR)/.ev3drive_cache
+# The compiled simulator's machine code and the report's formula images are cached in the venv
+# (.venv/var/cache/ev3drive, the package's default): no variable is set here, so a command from
+# an activated shell finds what `make demo` compiled. NUMBA_CACHE_DIR / EV3DRIVE_CACHE_DIR, if
+# the caller sets them, still move the caches.
 export MPLBACKEND := Agg
 
 .PHONY: demo test test-busy bench lint docs docs-figures clean venv

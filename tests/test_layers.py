@@ -35,8 +35,8 @@ STAGES: dict[str, int] = {
     "base": 0, "model": 1, "io": 2, "sim": 3, "specs": 4, "ident": 5, "design": 5,
     "analysis": 6, "validate": 6, "lab": 7, "plots": 8, "report": 9, "export": 10, "apps": 11,
 }
-BASE_MODULES = {"errors", "encoding", "_jitcache", "_scipy_ext", "_children", "display",
-                "_deprecated"}
+BASE_MODULES = {"errors", "encoding", "_jitcache", "_cachedir", "_scipy_ext", "_children",
+                "display", "_deprecated"}
 ENTRY_MODULES = {"ev3drive", "ev3drive.__main__"}  # the lazy public API and python -m
 #: The only import by name the package may make: (importing module, imported module).
 ALLOWED_STRING_IMPORTS = {("ev3drive.display", "ev3drive.plots.dispatch")}

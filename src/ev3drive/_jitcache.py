@@ -5,8 +5,9 @@ the files it calls into: after an edit of ``model/plant.py`` alone, the cached l
 ``sim/engine.py`` would still run the old equations. Keying the cache folder by a hash of every
 compiled module makes a changed source compile afresh, and a second process with unchanged
 sources loads the cache.
-The base folder is ``$NUMBA_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/ev3drive`` (default
-``~/.cache/ev3drive``).
+The base folder is ``$NUMBA_CACHE_DIR`` if set, else the environment's cache folder
+(:func:`ev3drive._cachedir.default_cache_base`: a virtual environment's ``var/cache/ev3drive``),
+so a command from an activated shell loads what ``make demo`` compiled.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+from ev3drive._cachedir import default_cache_base
+
 _COMPILED = ("model/lanes.py", "model/layout.py", "model/signals.py", "model/plant.py",
              "model/body.py", "model/motor.py", "model/controllers.py", "model/_quantised.py",
              "sim/engine.py", "sim/replay.py")
@@ -32,9 +35,9 @@ def cache_dir() -> Path:
     h = hashlib.sha1()
     for name in _COMPILED:
         h.update((here / name).read_bytes())
-    base = os.environ.get("NUMBA_CACHE_DIR") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "ev3drive")
-    return Path(base) / f"ev3drive-{h.hexdigest()[:12]}"
+    env = os.environ.get("NUMBA_CACHE_DIR")
+    base = Path(env) if env else default_cache_base()
+    return base / f"ev3drive-{h.hexdigest()[:12]}"
 
 
 def configure() -> None:

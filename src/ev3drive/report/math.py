@@ -16,7 +16,6 @@ import hashlib
 import json
 import os
 import re
-import tempfile
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +26,7 @@ from matplotlib.figure import Figure as MplFigure
 from matplotlib.font_manager import FontProperties
 from matplotlib.mathtext import MathTextParser
 
+from ev3drive._cachedir import default_cache_base
 from ev3drive.errors import Ev3DriveError
 
 __all__ = [
@@ -279,22 +279,13 @@ class MathImage:
 def default_cache_dir() -> Path:
     """Return the formula cache folder used when none is given.
 
-    ``$EV3DRIVE_CACHE_DIR/math`` when that variable is set (the Makefile points it into the
-    checkout), else ``$XDG_CACHE_HOME/ev3drive/math`` (``~/.cache/ev3drive/math``), else a
-    per-user folder under the temporary directory when there is no home. Entries are keyed
-    by formula, size, font set and matplotlib version, so a stale entry is never used.
+    ``$EV3DRIVE_CACHE_DIR/math`` when that variable is set, else ``math`` in the environment's
+    cache folder (:func:`ev3drive._cachedir.default_cache_base`: a virtual environment's
+    ``var/cache/ev3drive``, else ``~/.cache/ev3drive``). Entries are keyed by formula, size,
+    font set and matplotlib version, so a stale entry is never used.
     """
     env = os.environ.get("EV3DRIVE_CACHE_DIR")
-    if env:
-        return Path(env) / "math"
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    if xdg:
-        return Path(xdg) / "ev3drive" / "math"
-    home = Path.home() if "HOME" in os.environ or os.name == "nt" else None
-    if home is not None:
-        return home / ".cache" / "ev3drive" / "math"
-    uid = getattr(os, "getuid", lambda: "")()
-    return Path(tempfile.gettempdir()) / f"ev3drive-math-cache{'-' if uid != '' else ''}{uid}"
+    return (Path(env) if env else default_cache_base()) / "math"
 
 
 def render_math(
