@@ -110,3 +110,27 @@ def test_a_single_threaded_caller_forks_its_compile_child(tmp_path: Path) -> Non
         assert len(markers) == (0 if mode == "fails" else 1), mode
     assert seen == {"fork": "True 1\n", "thread": "False 1\n", "nofork": "False 1\n",
                     "fails": None}
+
+
+def test_the_default_cache_is_the_environments_own(tmp_path: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    # a venv's folder when writable (what `make demo`, an activated shell and a kernel share),
+    # else the user's; a variable moves each cache and is used as given
+    from ev3drive import _cachedir, _jitcache
+    from ev3drive.report.math import default_cache_dir
+
+    for var in ("NUMBA_CACHE_DIR", "EV3DRIVE_CACHE_DIR", "XDG_CACHE_HOME"):
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setattr(sys, "prefix", str(tmp_path / "venv"))
+    monkeypatch.setattr(sys, "base_prefix", str(tmp_path / "python"))
+    (tmp_path / "venv").mkdir()
+    base = tmp_path / "venv" / "var" / "cache" / "ev3drive"
+    assert _cachedir.default_cache_base() == base
+    assert _jitcache.cache_dir().parent == base and default_cache_dir() == base / "math"
+    monkeypatch.setattr(sys, "prefix", str(tmp_path / "python"))  # no virtual environment
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert _cachedir.default_cache_base() == tmp_path / "xdg" / "ev3drive"
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "n"))
+    monkeypatch.setenv("EV3DRIVE_CACHE_DIR", str(tmp_path / "e"))
+    assert _jitcache.cache_dir().parent == tmp_path / "n"
+    assert default_cache_dir() == tmp_path / "e" / "math"

@@ -42,9 +42,10 @@ def _start_workshop(out: Path, hash_seed: str, cache: Path | None = None
                             env=env)
 
 
-def _finish(proc: subprocess.Popen[str]) -> None:
+def _finish(proc: subprocess.Popen[str]) -> str:
     output, _ = proc.communicate(timeout=900)
     assert proc.returncode == 0, output
+    return output
 
 
 @pytest.fixture(scope="module")
@@ -62,13 +63,33 @@ def workshop(tmp_path_factory) -> Path:
     # machine's cores, which the workshop's figure processes leave partly idle), under another
     # hash seed and with an empty formula cache, so it draws every formula itself.
     procs = [_start_workshop(out, "0"), _start_workshop(again, "5", base / "fresh-cache")]
-    for proc in procs:
-        _finish(proc)
+    _OUTPUT[out] = [_finish(proc) for proc in procs][0]
     _AGAIN[out] = again
     return out
 
 
 _AGAIN: dict[Path, Path] = {}
+_OUTPUT: dict[Path, str] = {}
+
+
+def test_the_last_lines_say_where_everything_is_and_how_to_start_the_studio(workshop):
+    # what `make demo` ends with: each line names a file or folder that exists, from the
+    # folder the command ran in (here --out is absolute, so the paths are too)
+    last = _OUTPUT[workshop].rstrip("\n").splitlines()[-5:]
+    assert [ln.split(":")[0] for ln in last] == ["report", "figures", "results", "your text",
+                                                "studio"]
+    pdf, html = re.match(r"report:\s+(\S+) \((\d) pages\) and (\S+)$", last[0]).group(1, 3)
+    assert Path(pdf) == workshop / "report" / "report.pdf" and Path(pdf).is_file()
+    assert Path(html) == workshop / "report" / "report.html" and Path(html).is_file()
+    assert re.match(r"figures:\s+(\S+)/ ", last[1]).group(1) == str(workshop / "report" /
+                                                                        "figures")
+    assert any((workshop / "report" / "figures").glob("*.png"))
+    assert re.match(r"results:\s+(\S+) ", last[2]).group(1) == str(workshop / "results.json")
+    assert f"`ev3drive report --lab {workshop}`" in last[3]
+    assert any((workshop / "report" / "templates").glob("*.md.j2"))
+    # the studio's command is the one to type from that folder: it names the lab
+    assert last[4] == (f"studio:  ev3drive studio --lab {workshop} --open (the design studio, "
+                       "in your browser)")
 
 
 def _results(out: Path) -> dict:

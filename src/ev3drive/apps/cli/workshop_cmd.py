@@ -136,12 +136,14 @@ def workshop_cmd(
 def _where_lines(out: Path, res: dict[str, Any]) -> list[str]:
     """Where the run's files are and what to do next: the workshop's last lines."""
     rep = res["report"]
+    here = out.resolve() == Path.cwd().resolve()
     return [
         f"report:  {out / rep['pdf']} ({rep['pdf_pages']} pages) and {out / rep['html']}",
         f"figures: {out / 'report' / 'figures'}/ (the report's), and each stage's folder",
         f"results: {out / 'results.json'} (every number the report prints)",
         f"your text: {out / 'report' / 'templates'}/ (edit, then `ev3drive report --lab {out}`)",
-        "studio:  ev3drive studio --open (the design studio, in your browser)",
+        "studio:  ev3drive studio " + ("" if here else f"--lab {out} ")
+        + "--open (the design studio, in your browser)",
     ]
 
 
