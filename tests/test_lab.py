@@ -835,3 +835,13 @@ def test_identify_of_a_real_log_records_its_digest_and_flags_in_the_lab(tmp_path
     assert model["flags"] == [f"{f['wheel']} {f['subject']}: {f['reason']}"
                               for f in doc["flags"]]
     assert model["supported"] is (not doc["flags"])
+
+
+def test_a_lab_given_as_the_current_folder_is_shown_by_its_folders_name(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from ev3drive.lab.state import init_lab, load_lab
+
+    init_lab(tmp_path / "mylab")
+    monkeypatch.chdir(tmp_path / "mylab")
+    assert load_lab(Path(".")).shown("lab.toml") == "mylab/lab.toml"
+    assert load_lab(Path(".")).shown("/abs/ranges.json") == "/abs/ranges.json"

@@ -160,7 +160,8 @@ class LabState:
     def shown(self, rel: str) -> str:
         """A recorded path as a message shows it: the lab's folder name, then the path."""
         p = Path(rel)
-        return str(p) if p.is_absolute() else f"{self.root.name}/{p}"
+        # a lab given as "." has no name of its own: show its folder's
+        return str(p) if p.is_absolute() else f"{self.root.name or self.root.resolve().name}/{p}"
 
     def stale(self, table: str) -> bool:
         """True when choice ``table`` was made on a model that has since been identified
