@@ -30,7 +30,23 @@ different battery rescales ``Ke``. The gear efficiency sits in the same products
 
 Intervals are 95 % Student t with Newey-West standard errors (the residual of an angle fit is
 strongly autocorrelated; :func:`ev3drive.ident.fit._newey_west_cov`), propagated through the
-log and ratio parametrisations. The **identifiability diagnostics** are the correlation of the
+log and ratio parametrisations and cut to each parameter's range. They are **conditional on
+the held parameters** (:attr:`Calibration.conditional_on` names them with their values):
+another preset's resistance or battery moves Ke by more than its interval. A parameter that
+ends on a bound of its range has no interval (the curvature there says nothing about the
+spread): it reports the bound (:meth:`CalibratedParameter.interval_text`).
+
+Friction (Coulomb, static, and the driver's offset it trades with) is fitted only when the
+logs hold data to fit it from, detected from the data: two command levels or more (the speed
+lost at the lower one) or a reversal (the measured motor turning both ways within a part, at
+more than 20 deg/s each way); otherwise it is held with a note saying so.
+
+Several logs of one motor (:func:`calibrate_logs`) are fitted jointly: each is its own
+experiment (its own start from rest, its own battery where given), and each log's residual is
+divided by the spread of its measured angle, ``||y - mean(y)||``, so the fit minimises the sum
+of the logs' ``(1 - fit / 100)^2`` and a long or wide log does not drown a short one.
+
+The **identifiability diagnostics** are the correlation of the
 estimates (pairs above :data:`CORRELATED` are named: the data trade one for the other) and a
 parameter on a bound of its range.
 """
@@ -39,6 +55,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,8 +73,8 @@ from ev3drive.sim.config import SimConfig
 from ev3drive.sim.packing import pack_params
 from ev3drive.sim.replay import replay_commands
 
-__all__ = ["CORRELATED", "CalibratedParameter", "Calibration", "calibrate_log", "replay_residual",
-           "simulate_log"]
+__all__ = ["CORRELATED", "CalibratedParameter", "Calibration", "LogFit", "calibrate_log",
+           "calibrate_logs", "replay_residual", "simulate_log"]
 
 #: Estimates whose correlation exceeds this in magnitude are reported as not separated.
 CORRELATED = 0.95
@@ -87,18 +104,62 @@ HELD: dict[str, str] = {
 
 @dataclass(frozen=True)
 class CalibratedParameter:
-    """One fitted parameter: start (the preset's), estimate and 95 % interval."""
+    """One fitted parameter: start (the preset's), estimate and 95 % interval.
+
+    ``ci95`` is conditional on the held parameters (:attr:`Calibration.conditional_on`); a
+    parameter on a bound of its range has ``bound`` (the bound's value) and no interval
+    (:meth:`interval_text`): the curvature there says nothing about the spread.
+    """
 
     name: str
     start: float
     value: float
     ci95: tuple[float, float]
     at_bound: bool
+    bound: float | None = None
+
+    def interval_text(self) -> str:
+        """``[lo, hi]``, or ``at bound <value>`` for a parameter on its bound."""
+        if self.at_bound:
+            return f"at bound {self.bound:.4g}" if self.bound is not None else "at bound"
+        return f"[{self.ci95[0]:.4g}, {self.ci95[1]:.4g}]"
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (``ci95`` None at a bound)."""
+        return {"name": self.name, "start": self.start, "value": self.value,
+                "ci95": None if self.at_bound else list(self.ci95),
+                "at_bound": self.at_bound, "bound": self.bound}
+
+
+@dataclass(frozen=True)
+class LogFit:
+    """One log of a (joint) calibration: its weight and its fit figures, preset and fitted.
+
+    Attributes
+    ----------
+    source : str
+    n_samples : int
+        Samples fitted (a stretch left out is not).
+    weight : float
+        Its residual's factor: ``1 / ||y - mean(y)||`` of its measured angle (1 alone).
+    battery_v : float or None
+        Its battery voltage, V, where given.
+    fit_before_pct, fit_after_pct, rms_before_deg, rms_after_deg : float
+        Angle fit figure and RMS error, preset and calibrated.
+    """
+
+    source: str
+    n_samples: int
+    weight: float
+    battery_v: float | None
+    fit_before_pct: float
+    fit_after_pct: float
+    rms_before_deg: float
+    rms_after_deg: float
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
-        return {"name": self.name, "start": self.start, "value": self.value,
-                "ci95": list(self.ci95), "at_bound": self.at_bound}
+        return dict(self.__dict__)
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -119,6 +180,13 @@ class Calibration(Summary):
     held : dict of str to str
         Parameters kept at the preset's value, with the reason.
     source : str
+        The logs' names, comma separated.
+    preset : str
+    logs : tuple of LogFit
+        Each log's weight and fit figures.
+    conditional_on : tuple of (str, float)
+        The held parameters and the values they were held at: the intervals are conditional
+        on them (another preset's resistance gives another Ke interval).
     """
 
     robot: RobotParams
@@ -131,14 +199,21 @@ class Calibration(Summary):
     held: dict[str, str]
     source: str
     preset: str
+    logs: tuple[LogFit, ...] = ()
+    conditional_on: tuple[tuple[str, float], ...] = ()
+
+    def conditional_text(self) -> str:
+        """``conditional on: name = value, ...`` (the held parameters)."""
+        return "conditional on: " + ", ".join(f"{n} = {v:.4g}" for n, v in self.conditional_on)
 
     def _summary_items(self) -> list[Item]:
         return [Item("fit before", f"{num(self.fit_before_pct)} %"),
                 Item("fit after", f"{num(self.fit_after_pct)} %")]
 
     def _detail_items(self) -> list[Item]:
-        return [Item(p.name, f"{num(p.value, 4)} [{num(p.ci95[0], 3)}, {num(p.ci95[1], 3)}]")
-                for p in self.parameters]
+        return [Item(p.name, f"{num(p.value, 4)} " + (
+            p.interval_text() if p.at_bound else f"[{num(p.ci95[0], 3)}, {num(p.ci95[1], 3)}]"))
+            for p in self.parameters] + [Item("intervals", self.conditional_text())]
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready report (no arrays)."""
@@ -148,7 +223,11 @@ class Calibration(Summary):
                 "rms_before_deg": self.rms_before_deg, "rms_after_deg": self.rms_after_deg,
                 "correlated": [{"a": a, "b": b, "correlation": c}
                                for a, b, c in self.correlated],
-                "held": dict(self.held)}
+                "held": dict(self.held),
+                "conditional_on": {n: v for n, v in self.conditional_on},
+                "weighting": "each log's angle residual divided by ||y - mean(y)|| of its "
+                             "measured angle (the fit figure's denominator)",
+                "logs": [lg.to_dict() for lg in self.logs]}
 
     def param_file(self) -> str:
         """The calibrated robot as a TOML parameter file every command reads (``--params``)."""
@@ -163,7 +242,8 @@ class Calibration(Summary):
         # calibrated one)
         for section, new, old in (("left", self.robot.left, base.left),
                                   ("right", self.robot.right, base.right),
-                                  ("firmware", self.robot.firmware, base.firmware)):
+                                  ("firmware", self.robot.firmware, base.firmware),
+                                  ("battery", self.robot.battery, base.battery)):
             changed = [(f.name, getattr(new, f.name)) for f in dataclasses.fields(new)
                        if getattr(new, f.name) != getattr(old, f.name)]
             if changed:
@@ -234,9 +314,53 @@ def _with(robot: RobotParams, values: dict[str, float]) -> RobotParams:
     return dataclasses.replace(robot, left=left, right=left, firmware=fw)
 
 
+def _reverses(data: IdentData, wheel: int) -> bool:
+    """Whether the measured motor turns both ways within one part (a sine, a reversal): the
+    speed, over +/- 25 ms, beyond 20 deg/s in both directions (encoder noise stays below)."""
+    y = np.asarray(data.angle_deg[:, wheel], dtype=float)
+    kept = np.asarray(data.kept[:, wheel])
+    half = max(1, round(0.025 / data.ts_s))
+    for a, b in data.parts:
+        if b - a <= 2 * half:
+            continue
+        t = data.time_s[a:b]
+        v = (y[a + 2 * half:b] - y[a:b - 2 * half]) / (t[2 * half:] - t[:-2 * half])
+        ok = kept[a + 2 * half:b] & kept[a:b - 2 * half]
+        if np.any(v[ok] > 20.0) and np.any(v[ok] < -20.0):
+            return True
+    return False
+
+
+def _held_by_data(datas: Sequence[IdentData], wheel: int) -> dict[str, str]:
+    """What the logs cannot fit, with the reason: friction needs low-speed data (two command
+    levels or more: the speed lost at the lower one) or a reversal (the motor passing through
+    zero speed); the reverse gain needs both signs of the command."""
+    us = [np.asarray(d.command_pct[:, wheel], dtype=float) for d in datas]
+    both = any(bool(np.any(u > 0) and np.any(u < 0)) for u in us)
+    allu = np.concatenate(us)
+    levels = np.unique(np.round(np.abs(allu[allu != 0]), 6))
+    reversal = any(_reverses(d, wheel) for d in datas)
+    held: dict[str, str] = {}
+    if not both:
+        held["reverse_gain"] = "the command keeps one sign: nothing to compare reverse with"
+    if levels.size < 2 and not reversal:
+        # a step from rest at one level is a rise to one speed with one time constant: two
+        # numbers, so two parameters (Ke from the speed, J from the time constant)
+        lv = f"{levels[0]:g} %" if levels.size else "no command"
+        why = (f"one command level ({lv}) and no reversal: no low-speed data to fit it from")
+        held["coulomb_n_m"] = why + " (its one steady speed cannot separate it from Ke)"
+        held["pwm_offset_pct"] = why + " (its speed cannot separate the offset from the " \
+                                       "Coulomb friction)"
+        held["static_friction_n_m"] = why + " (a step starts the motor whatever the static " \
+                                            "friction below it)"
+    return held
+
+
 def calibrate_log(data: IdentData, robot: RobotParams, *, wheel: int = 0,
                   preset: str = "lab") -> Calibration:
-    """Fit the detailed motor of ``robot`` to wheel ``wheel`` of a real log.
+    """Fit the detailed motor of ``robot`` to wheel ``wheel`` of one real log.
+
+    :func:`calibrate_logs` with one log (unweighted).
 
     Parameters
     ----------
@@ -253,36 +377,62 @@ def calibrate_log(data: IdentData, robot: RobotParams, *, wheel: int = 0,
     Returns
     -------
     Calibration
+    """
+    return calibrate_logs([data], robot, wheel=wheel, preset=preset)
+
+
+def calibrate_logs(datas: Sequence[IdentData], robot: RobotParams, *, wheel: int = 0,
+                   battery_v: Sequence[float | None] | None = None, preset: str = "lab",
+                   max_nfev: int = 400) -> Calibration:
+    """Fit ONE detailed motor of ``robot`` to wheel ``wheel`` of several logs of that motor.
+
+    Each log is its own experiment: replayed from rest from its own first sample (each of its
+    parts too), on its own battery (``battery_v``, where given). The residual of log ``i`` is
+    divided by ``||y_i - mean(y_i)||``, the measured angle's spread that MATLAB's fit figure
+    divides by, so the fit minimises ``sum_i (1 - fit_i / 100)^2``: every log weighs the
+    same whatever its length and its angle's range (a long or fast log does not drown a short
+    one). One log is fitted unweighted (the same minimum).
+
+    Parameters
+    ----------
+    datas : sequence of IdentData
+        The logs (:func:`ev3drive.ident.logs.read_log`), of one motor.
+    robot : RobotParams
+        The starting robot (a preset's); its battery (unless ``battery_v``), firmware slope,
+        resistance and gears are held (module docstring).
+    wheel : int
+        Column of every log to fit.
+    battery_v : sequence of float or None, optional
+        Each log's open-circuit battery voltage, V (None: the robot's).
+    preset : str
+        The preset's name, for the parameter file.
+    max_nfev : int
+        Most evaluations of the least-squares fit.
+
+    Returns
+    -------
+    Calibration
+        ``fit_before_pct``/``fit_after_pct`` are the mean of the logs' fit figures
+        (:attr:`Calibration.logs` has each).
 
     Raises
     ------
     ParameterError
-        A wheel index the log does not have.
+        No log, a wheel index a log does not have, or ``battery_v`` not one per log.
     """
-    if not 0 <= wheel < data.angle_deg.shape[1]:
-        raise ParameterError("wheel", wheel, f"the log has {data.angle_deg.shape[1]} column(s)")
-    # each part's angle from its own first sample (its own encoder offset); a stretch left
-    # out (a stuck encoder) is no data here either
-    kept = np.asarray(data.kept[:, wheel])
-    u = data.command_pct[:, wheel]
-    both = bool(np.any(u > 0) and np.any(u < 0))
-    # one command level per direction cannot separate the friction from the driver's offset
-    # (the speed is one number per level) nor show the breakaway (a step starts the motor
-    # whatever the static friction below it): those are held then
-    levels = np.unique(np.round(np.abs(u[u != 0]), 6))
-    graded = levels.size >= 2
+    datas = list(datas)
+    if not datas:
+        raise ParameterError("--log", "", "give at least one log")
+    for d in datas:
+        if not 0 <= wheel < d.angle_deg.shape[1]:
+            raise ParameterError("wheel", wheel, f"{d.source or 'the log'} has "
+                                 f"{d.angle_deg.shape[1]} column(s)")
+    volts = list(battery_v) if battery_v is not None else [None] * len(datas)
+    if len(volts) != len(datas):
+        raise ParameterError("--battery-v", volts, f"give one value per --log ({len(datas)})")
+    robots_v = [robot if v is None else robot.with_battery(float(v)) for v in volts]
     held = dict(HELD)
-    if not both:
-        held["reverse_gain"] = "the command keeps one sign: nothing to compare reverse with"
-    if not graded:
-        # a step from rest at one level is a rise to one speed with one time constant: two
-        # numbers, so two parameters (Ke from the speed, J from the time constant)
-        held["coulomb_n_m"] = (f"one command level ({levels[0]:g} %): its one steady speed "
-                               "cannot separate the friction from Ke")
-        held["pwm_offset_pct"] = (f"one command level ({levels[0]:g} %): its speed cannot "
-                                  "separate the offset from the Coulomb friction")
-        held["static_friction_n_m"] = ("one command level: a step starts the motor whatever "
-                                       "the static friction below it")
+    held.update(_held_by_data(datas, wheel))
     names = [n for n, *_ in _PARAMS if n not in held]
     spec = {n: (where, how, b) for n, where, how, b in _PARAMS}
     start_robot = robot
@@ -312,19 +462,34 @@ def calibrate_log(data: IdentData, robot: RobotParams, *, wheel: int = 0,
             vals["static_friction_n_m"] *= vals["coulomb_n_m"]
         return vals
 
+    # each part's angle from its own first sample (its own encoder offset); a stretch left
+    # out (a stuck encoder) is no data here either
+    kepts = [np.asarray(d.kept[:, wheel]) for d in datas]
+
+    def raw(rob: list[RobotParams]) -> list[np.ndarray]:
+        return [replay_residual(simulate_log(r, d, wheel), d, wheel)[k]
+                for r, d, k in zip(rob, datas, kepts, strict=True)]
+
+    before = raw(robots_v)
+    sims0 = [simulate_log(r, d, wheel)[k] for r, d, k in zip(robots_v, datas, kepts,
+                                                              strict=True)]
+    ys = [s - e for s, e in zip(sims0, before, strict=True)]  # measured, aligned as replayed
+    spread = [float(np.linalg.norm(y - y.mean())) for y in ys]
+    for d, sp in zip(datas, spread, strict=True):
+        if sp == 0.0:
+            raise ParameterError("--log", d.source, "its angle never changes: nothing to fit")
+    weights = [1.0] if len(datas) == 1 else [1.0 / sp for sp in spread]
+
     def residual(x: np.ndarray) -> np.ndarray:
-        return replay_residual(simulate_log(_with(robot, decode(x)), data, wheel), data,
-                               wheel)[kept]
+        vals = decode(x)
+        return np.concatenate([w * e for w, e in zip(
+            weights, raw([_with(r, vals) for r in robots_v]), strict=True)])
 
     lo = np.array([spec[n][2][0] for n in names])
     hi = np.array([spec[n][2][1] for n in names])
     x0 = np.clip(encode(start_robot), lo + 1e-9, hi - 1e-9)
-    sim_full = simulate_log(robot, data, wheel)
-    sim0 = sim_full[kept]
-    before = replay_residual(sim_full, data, wheel)[kept]
-    y_before = sim0 - before  # the measured angle, aligned as the replay has it
     sol = optimize.least_squares(residual, x0, bounds=(lo, hi), x_scale="jac",
-                                 diff_step=1e-4, max_nfev=400)
+                                 diff_step=1e-4, max_nfev=max_nfev)
     r = sol.fun
     n_obs, n_par = r.size, len(names)
     cov = _newey_west_cov(sol.jac, r, n_obs - n_par)
@@ -333,27 +498,56 @@ def calibrate_log(data: IdentData, robot: RobotParams, *, wheel: int = 0,
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = np.clip(cov / np.outer(sd, sd), -1.0, 1.0)
     est = decode(sol.x)
-    y_after = simulate_log(_with(robot, est), data, wheel)[kept] - r
+    after = raw([_with(rv, est) for rv in robots_v])
     params = []
     for i, n in enumerate(names):
         how = spec[n][1]
-        a, b = sol.x[i] - tq * sd[i], sol.x[i] + tq * sd[i]
+        # the interval within the parameter's range (a static friction below the Coulomb
+        # friction, a negative offset are not motors)
+        a = max(sol.x[i] - tq * sd[i], lo[i])
+        b = min(sol.x[i] + tq * sd[i], hi[i])
         if how == "log":  # an interval that overflows is unbounded: the data do not say
             ci = (math.exp(a), math.exp(b) if b < 700.0 else math.inf)
         elif how == "ratio":  # the interval of the ratio, times the Coulomb estimate
             ci = (a * est["coulomb_n_m"], b * est["coulomb_n_m"])
         else:
             ci = (a, b)
-        at_bound = bool(min(sol.x[i] - lo[i], hi[i] - sol.x[i]) < 1e-3 * (hi[i] - lo[i]))
+        at_lo = sol.x[i] - lo[i] < 1e-3 * (hi[i] - lo[i])
+        at_hi = hi[i] - sol.x[i] < 1e-3 * (hi[i] - lo[i])
+        bound = None
+        if at_lo or at_hi:  # the bound's value in the parameter's own units
+            edge = lo[i] if at_lo else hi[i]
+            bound = (math.exp(edge) if how == "log" else
+                     edge * est["coulomb_n_m"] if how == "ratio" else float(edge))
         params.append(CalibratedParameter(n, current(robot, n), est[n],
-                                          (float(ci[0]), float(ci[1])), at_bound))
+                                          (float(ci[0]), float(ci[1])), bound is not None,
+                                          bound))
     pairs = tuple((names[i], names[j], float(corr[i, j]))
                   for i in range(n_par) for j in range(i + 1, n_par)
                   if np.isfinite(corr[i, j]) and abs(corr[i, j]) > CORRELATED)
+    logs = tuple(LogFit(d.source, int(k.sum()), w, v,
+                        fit_percent(y, y + e0), fit_percent(y, y + e1),
+                        float(np.sqrt(np.mean(e0 ** 2))), float(np.sqrt(np.mean(e1 ** 2))))
+                 for d, k, w, v, y, e0, e1 in zip(datas, kepts, weights, volts, ys, before,
+                                                  after, strict=True))
+    cal_robot = _with(robot, est)
+    if volts and all(v is not None for v in volts) and len(set(volts)) == 1:
+        cal_robot = cal_robot.with_battery(float(volts[0]))  # the logs' one battery
+    conditional = tuple((n, _held_value(cal_robot, n)) for n in held)
     return Calibration(
-        robot=_with(robot, est), parameters=tuple(params),
-        fit_before_pct=fit_percent(y_before, sim0), fit_after_pct=fit_percent(y_after,
-                                                                              r + y_after),
-        rms_before_deg=float(np.sqrt(np.mean(before ** 2))),
-        rms_after_deg=float(np.sqrt(np.mean(r ** 2))), correlated=pairs, held=held,
-        source=data.source, preset=preset)
+        robot=cal_robot, parameters=tuple(params),
+        fit_before_pct=float(np.mean([lg.fit_before_pct for lg in logs])),
+        fit_after_pct=float(np.mean([lg.fit_after_pct for lg in logs])),
+        rms_before_deg=float(np.sqrt(np.mean(np.concatenate(before) ** 2))),
+        rms_after_deg=float(np.sqrt(np.mean(np.concatenate(after) ** 2))), correlated=pairs,
+        held=held, source=", ".join(d.source for d in datas), preset=preset, logs=logs,
+        conditional_on=conditional)
+
+
+def _held_value(robot: RobotParams, name: str) -> float:
+    """The value a held parameter keeps (the calibrated robot's)."""
+    if name == "open_circuit_v":
+        return float(robot.battery.open_circuit_v)
+    if name in ("pwm_offset_pct", "pwm_slope"):
+        return float(getattr(robot.firmware, name))
+    return float(getattr(robot.left, name))

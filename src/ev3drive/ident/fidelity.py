@@ -49,8 +49,12 @@ __getattr__ = aliases(__name__, {"fidelity": "ident.fidelity:replay_fidelity"})
 SPEED_HALF_WINDOW_S = 0.025
 #: The start of a segment judged as its transient, s.
 TRANSIENT_S = 0.3
-#: A segment shorter than this is not judged on its own (s): too short for a steady speed.
+#: A constant-command level shorter than this is not judged on its own (s): too short for a
+#: steady speed.
 MIN_SEGMENT_S = 0.5
+#: The shortest half-cycle judged, s: twice the speed's difference window, so that its peak
+#: speed is a difference within the half-cycle.
+MIN_HALF_CYCLE_S = 4 * SPEED_HALF_WINDOW_S
 #: A steady-speed ratio this far from 1 (relative) is reported as a miss.
 SPEED_MISS = 0.05
 
@@ -61,16 +65,16 @@ class SegmentFidelity:
 
     Attributes
     ----------
-    kind : {"level", "half-cycle"}
+    kind : {"level", "half-cycle", "window"}
         A constant command, or (a log without one: a sine, a chirp) the stretch between two
-        sign changes of the command.
+        sign changes of the command, or a window of the length the user set.
     start_s, end_s : float
         The segment, s from the log's start.
     command_pct : float
-        The level, or the half-cycle's peak command.
+        The level, the half-cycle's peak command, or the window's mean command.
     speed_measured_deg_s, speed_simulated_deg_s : float
-        Steady speeds (the angle's slope over the segment's second half), or a half-cycle's
-        peak speeds.
+        Steady speeds (the angle's slope over the segment's second half), a half-cycle's
+        peak speeds, or a window's mean speeds (the angle's slope over it).
     speed_ratio : float
         Simulated over measured steady speed (``nan`` when the motor stands still).
     transient_rms_deg_s, steady_rms_deg_s : float
@@ -117,6 +121,11 @@ class Fidelity(Summary, PlotMixin):
         The compared angles (from the log's first sample), for plotting.
     measured_speed_deg_s, simulated_speed_deg_s : ndarray
         The compared speeds (the +/- :data:`SPEED_HALF_WINDOW_S` difference of each angle).
+    segment_note : str
+        Why the log could not be cut into segments ("" when it was): the table is then
+        empty for that reason.
+    window_s : float or None
+        The window the user set, s (None: levels or half-cycles).
     """
 
     source: str
@@ -133,6 +142,8 @@ class Fidelity(Summary, PlotMixin):
     simulated_deg: np.ndarray
     measured_speed_deg_s: np.ndarray
     simulated_speed_deg_s: np.ndarray
+    segment_note: str = ""
+    window_s: float | None = None
 
     def _summary_items(self) -> list[Item]:
         return [Item("angle fit", f"{num(self.angle_fit_pct)} %"),
@@ -140,7 +151,8 @@ class Fidelity(Summary, PlotMixin):
                 Item("segments", str(len(self.segments)))]
 
     def _detail_items(self) -> list[Item]:
-        return [Item("miss", m) for m in self.misses]
+        return ([Item("segments", self.segment_note)] if self.segment_note else []) + [
+            Item("miss", m) for m in self.misses]
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready report (no arrays)."""
@@ -150,6 +162,7 @@ class Fidelity(Summary, PlotMixin):
                 "final_drift_deg": self.final_drift_deg,
                 "speed_half_window_s": SPEED_HALF_WINDOW_S, "transient_s": TRANSIENT_S,
                 "segments": [s.to_dict() for s in self.segments],
+                "segment_note": self.segment_note, "window_s": self.window_s,
                 "misses": list(self.misses)}
 
 
@@ -161,19 +174,53 @@ def _speed(t: np.ndarray, y: np.ndarray, half: int) -> np.ndarray:
     return (y[hi] - y[lo]) / (t[hi] - t[lo])
 
 
-def _segments(t: np.ndarray, u: np.ndarray) -> tuple[str, list[tuple[int, int]]]:
-    """Constant-command levels lasting :data:`MIN_SEGMENT_S`; a log without any (a sine, a
-    chirp) is cut where its command changes sign instead (half-cycles)."""
-    def runs(edges: np.ndarray) -> list[tuple[int, int]]:
-        bounds = np.concatenate([[0], edges, [u.size]]).astype(int)
-        return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)
-                if b - a >= 2 and t[b - 1] - t[a] >= MIN_SEGMENT_S]
+def _segments(t: np.ndarray, u: np.ndarray, window_s: float | None = None
+              ) -> tuple[str, list[tuple[int, int]], str]:
+    """Cut one part into segments: ``(kind, [(a, b), ...], why none)``.
 
-    levels = runs(np.flatnonzero(np.diff(u) != 0) + 1)
+    With ``window_s``, consecutive windows of that length (the last kept when at least half
+    of one). Otherwise constant-command levels lasting :data:`MIN_SEGMENT_S`; a part without
+    any (a sine, a chirp) is cut where its command changes sign instead (half-cycles of at
+    least :data:`MIN_HALF_CYCLE_S`; a zero command continues the half-cycle it is in, as a
+    rounded sine passes zero). ``why none`` says why no segment qualifies ("" when some do).
+    """
+    n = u.size
+    if window_s is not None:
+        edges = np.searchsorted(t - t[0], np.arange(window_s, t[-1] - t[0], window_s))
+        bounds = np.unique(np.concatenate([[0], edges, [n]]).astype(int))
+        cuts = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)
+                if b - a >= 2 and t[b - 1] - t[a] >= 0.5 * window_s]
+        why = "" if cuts else (f"the part lasts {t[-1] - t[0]:.3g} s, shorter than half the "
+                               f"--window of {window_s:g} s")
+        return "window", cuts, why
+
+    def runs(edges: np.ndarray, shortest: float) -> list[tuple[int, int]]:
+        bounds = np.concatenate([[0], edges, [n]]).astype(int)
+        return [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)
+                if b - a >= 3 and t[b - 1] - t[a] >= shortest]
+
+    levels = runs(np.flatnonzero(np.diff(u) != 0) + 1, MIN_SEGMENT_S)
     if levels:
-        return "level", levels
+        return "level", levels, ""
     sign = np.sign(u)
-    return "half-cycle", runs(np.flatnonzero(np.diff(sign) != 0) + 1)
+    nz = np.flatnonzero(sign)
+    if nz.size == 0:
+        return "half-cycle", [], "the command is zero throughout"
+    # a zero takes the sign before it (the first ones the first sign after)
+    filled = sign[nz[np.clip(np.searchsorted(nz, np.arange(n), side="right") - 1, 0, None)]]
+    changes = np.flatnonzero(np.diff(filled) != 0) + 1
+    halves = runs(changes, MIN_HALF_CYCLE_S)
+    if halves:
+        return "half-cycle", halves, ""
+    dur = t[-1] - t[0]
+    if changes.size == 0:
+        return "half-cycle", [], (f"no constant command lasting {MIN_SEGMENT_S:g} s and the "
+                                  f"command never changes sign in {dur:.3g} s: set --window")
+    mean_half = dur / (changes.size + 1)
+    return "half-cycle", [], (f"no constant command lasting {MIN_SEGMENT_S:g} s, and its "
+                              f"{changes.size} sign changes leave half-cycles of "
+                              f"{mean_half:.3g} s on average, under the {MIN_HALF_CYCLE_S:g} s "
+                              "a peak speed needs: set --window")
 
 
 def _rms(x: np.ndarray) -> float:
@@ -184,7 +231,8 @@ def _slope(t: np.ndarray, y: np.ndarray) -> float:
     return float(np.polyfit(t - t[0], y, 1)[0]) if t.size >= 2 else math.nan
 
 
-def replay_fidelity(data: IdentData, robot: RobotParams, *, wheel: int = 0) -> Fidelity:
+def replay_fidelity(data: IdentData, robot: RobotParams, *, wheel: int = 0,
+                    window_s: float | None = None) -> Fidelity:
     """Compare the lifted ``robot`` with wheel ``wheel`` of a real log.
 
     Parameters
@@ -196,6 +244,9 @@ def replay_fidelity(data: IdentData, robot: RobotParams, *, wheel: int = 0) -> F
         ``calibrate``'s ``calibrated.toml``); its left motor drives the replay.
     wheel : int
         Column of ``data``.
+    window_s : float, optional
+        Cut the log into windows of this length, s, instead of command levels or
+        half-cycles.
 
     Returns
     -------
@@ -204,12 +255,14 @@ def replay_fidelity(data: IdentData, robot: RobotParams, *, wheel: int = 0) -> F
     Raises
     ------
     ParameterError
-        A wheel the log does not have.
+        A wheel the log does not have, or a window that is not a positive number.
     Ev3DriveError
         A command sequence on which the simulated motor diverges.
     """
     if not 0 <= wheel < data.angle_deg.shape[1]:
         raise ParameterError("wheel", wheel, f"the log has {data.angle_deg.shape[1]} column(s)")
+    if window_s is not None and not (math.isfinite(window_s) and window_s > 0):
+        raise ParameterError("--window", window_s, "must be a positive number of seconds")
     t = np.asarray(data.time_s - data.time_s[0], dtype=float)
     u = np.asarray(data.command_pct[:, wheel], dtype=float)
     sim = np.asarray(simulate_log(robot, data, wheel), dtype=float)
@@ -237,19 +290,32 @@ def replay_fidelity(data: IdentData, robot: RobotParams, *, wheel: int = 0) -> F
     drift = max((float(sim[k] - y[k]) for k in ends), key=abs) if ends else math.nan
     segs: list[SegmentFidelity] = []
     cuts_all: list[tuple[int, int]] = []
-    kinds = []
+    kinds, whys = [], []
     for a0, b0 in data.parts:
-        kind, cuts = _segments(t[a0:b0], u[a0:b0])
+        kind, cuts, why = _segments(t[a0:b0], u[a0:b0], window_s)
         kinds.append(kind)
+        if why:
+            whys.append(why)
         # a segment with samples left out is not judged (its angle says nothing)
-        cuts_all += [(a0 + a, a0 + b) for a, b in cuts if kept[a0 + a:a0 + b].all()]
-    kind = "level" if "level" in kinds else "half-cycle"
+        good = [(a0 + a, a0 + b) for a, b in cuts if kept[a0 + a:a0 + b].all()]
+        if cuts and not good:
+            whys.append("every segment has samples left out")
+        cuts_all += good
+    kind = ("window" if window_s is not None else "level" if "level" in kinds
+            else "half-cycle")
+    note = ""
+    if not cuts_all:
+        parts = "" if len(data.parts) == 1 else f" (in each of its {len(data.parts)} parts)"
+        note = f"no segments{parts}: " + "; ".join(dict.fromkeys(whys))
     for a, b in cuts_all:
         ts, ys, ss = t[a:b], y[a:b], sim[a:b]
         if kind == "level":
             mid = a + (b - a) // 2
             vm, vs = _slope(t[mid:b], y[mid:b]), _slope(t[mid:b], sim[mid:b])
             level = float(u[a])
+        elif kind == "window":  # the window's mean speed and mean command
+            vm, vs = _slope(ts, ys), _slope(ts, ss)
+            level = float(np.mean(u[a:b]))
         else:  # the half-cycle's peak speed and peak command, with their sign
             im, js = int(np.argmax(np.abs(v_meas[a:b]))), int(np.argmax(np.abs(v_sim[a:b])))
             vm, vs = float(v_meas[a + im]), float(v_sim[a + js])
@@ -262,7 +328,7 @@ def replay_fidelity(data: IdentData, robot: RobotParams, *, wheel: int = 0) -> F
             _rms(err_v[~tr]), _rms((ss - ss[0]) - (ys - ys[0]))))
     return Fidelity(data.source, data.wheels[wheel], angle_fit, speed_fit,
                     _rms((sim - y)[kept]), _rms((v_sim - v_meas)[ok]), drift, tuple(segs),
-                    _misses(segs, drift), t, y, sim, v_meas, v_sim)
+                    _misses(segs, drift), t, y, sim, v_meas, v_sim, note, window_s)
 
 
 def _misses(segs: list[SegmentFidelity], drift: float) -> tuple[str, ...]:
@@ -274,7 +340,8 @@ def _misses(segs: list[SegmentFidelity], drift: float) -> tuple[str, ...]:
         ratios = sorted(s.speed_ratio for s in off)
         levels = (", ".join(f"{s.command_pct:+g} %: x{s.speed_ratio:.3f}" for s in off)
                   if len(off) <= 4 else f"x{ratios[0]:.3f} to x{ratios[-1]:.3f}")
-        what = "steady speed" if moving[0].kind == "level" else "peak speed"
+        what = {"level": "steady speed", "window": "mean speed"}.get(moving[0].kind,
+                                                                      "peak speed")
         out.append(f"{what} off by more than {100 * SPEED_MISS:g} % in {len(off)} of "
                    f"{len(moving)} moving segments (simulated / measured: {levels}); worst at "
                    f"{worst.command_pct:+g} % ({worst.start_s:.2f}-{worst.end_s:.2f} s)")

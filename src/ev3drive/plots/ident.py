@@ -23,11 +23,12 @@ from ev3drive.ident.mismatch import MismatchReport
 from ev3drive.plots.common import new_figure, save_figure
 
 if TYPE_CHECKING:
+    from ev3drive.ident.crossval import CrossValidation
     from ev3drive.ident.fidelity import Fidelity
     from ev3drive.ident.sweep import SweepResult
 
-__all__ = ["plot_compare", "plot_fidelity", "plot_fit", "plot_sweep", "plot_mismatch",
-           "write_figure"]
+__all__ = ["plot_compare", "plot_cross_validation", "plot_fidelity", "plot_fit", "plot_sweep",
+           "plot_mismatch", "write_figure"]
 
 _COLORS = {"left": "tab:blue", "right": "tab:red"}
 
@@ -90,6 +91,39 @@ def plot_fidelity(fid: Fidelity) -> Figure:
     axes[1].set_ylabel(f"speed (deg/s, +/-{1000 * SPEED_HALF_WINDOW_S:g} ms difference)")
     axes[1].set_xlabel("time (s)")
     axes[1].legend(fontsize=8)
+    return fig
+
+
+def plot_cross_validation(cv: CrossValidation) -> Figure:
+    """Angle and speed fit figure of each log, replayed on the robot fitted to all the logs
+    and (leave-one-out) on the robot fitted to the others.
+
+    Parameters
+    ----------
+    cv : CrossValidation
+        From :func:`ev3drive.ident.crossval.calibrate_and_cross_validate`.
+    """
+    names = [Path(p.source).name or f"log {i + 1}" for i, p in enumerate(cv.in_sample)]
+    x = np.arange(len(names))
+    fig, axes = new_figure(1, 2, width_in=9.0, height_in=4.0, sharey=True)
+    series = [("fitted on all", cv.in_sample, "C0")]
+    if cv.left_out:
+        series.append(("left out (predicted)", cv.left_out, "C1"))
+    w = 0.8 / len(series)
+    for ax, what, attr in ((axes[0], "angle", "angle_fit_pct"),
+                           (axes[1], "speed", "speed_fit_pct")):
+        for k, (label, preds, color) in enumerate(series):
+            vals = [getattr(p, attr) for p in preds]
+            ax.bar(x + (k - (len(series) - 1) / 2) * w, vals, w, color=color, label=label)
+        ax.set_xticks(x, names, rotation=20, ha="right", fontsize=8)
+        ax.set_title(f"{what} fit figure (%)")
+        ax.axhline(0, color="k", lw=0.5)
+        ax.legend(fontsize=8)
+    axes[0].set_ylabel("fit figure (%)")
+    top = max([100.0] + [p.angle_fit_pct for p in cv.in_sample])
+    low = min([0.0] + [getattr(p, a) for _, ps, _ in series for p in ps
+                       for a in ("angle_fit_pct", "speed_fit_pct")])
+    axes[0].set_ylim(max(low, -100.0) - 5.0, top + 5.0)
     return fig
 
 
@@ -257,14 +291,15 @@ def plot_mismatch(rep: MismatchReport) -> Figure:
 
 
 def write_figure(kind: str, obj: Any, path: str | Path) -> list[Path]:
-    """Draw figure ``kind`` ("compare", "fidelity", "fit", "sweep" or "mismatch": the
-    ``plot_<kind>`` of this module) of ``obj`` and save it as the PNG ``path``.
+    """Draw figure ``kind`` ("compare", "cross_validation", "fidelity", "fit", "sweep" or
+    "mismatch": the ``plot_<kind>`` of this module) of ``obj`` and save it as the PNG ``path``.
 
     Returns
     -------
     list of Path
         The written file.
     """
-    plots = {"compare": plot_compare, "fidelity": plot_fidelity, "fit": plot_fit,
+    plots = {"compare": plot_compare, "cross_validation": plot_cross_validation,
+             "fidelity": plot_fidelity, "fit": plot_fit,
              "sweep": plot_sweep, "mismatch": plot_mismatch}
     return save_figure(plots[kind](obj), path)
