@@ -118,7 +118,7 @@ def plot_cross_validation(cv: CrossValidation) -> Figure:
         ax.set_xticks(x, names, rotation=20, ha="right", fontsize=8)
         ax.set_title(f"{what} fit figure (%)")
         ax.axhline(0, color="k", lw=0.5)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="lower right")
     axes[0].set_ylabel("fit figure (%)")
     top = max([100.0] + [p.angle_fit_pct for p in cv.in_sample])
     low = min([0.0] + [getattr(p, a) for _, ps, _ in series for p in ps

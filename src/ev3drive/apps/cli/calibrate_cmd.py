@@ -147,13 +147,14 @@ def _print_replays(cv: Any, logs: list[Path]) -> None:
     """The table of each log's angle and speed fit, in-sample and left out."""
     t = Table(title="replayed: fit figure of angle / speed, %")
     t.add_column("log")
-    t.add_column("weight")
+    t.add_column("weight")  # relative: the mean is 1
     t.add_column("fitted on all")
     if cv.left_out:
         t.add_column("left out (predicted)")
     outs = {p.source: p for p in cv.left_out}
+    mean_w = sum(lf.weight for lf in cv.calibration.logs) / len(cv.calibration.logs)
     for lg, lf, p in zip(logs, cv.calibration.logs, cv.in_sample, strict=True):
-        row = [escape(Path(lg).name), f"{lf.weight:.3g}",
+        row = [escape(Path(lg).name), f"{lf.weight / mean_w:.2f}",
                f"{p.angle_fit_pct:.2f} / {p.speed_fit_pct:.2f}"]
         if cv.left_out:
             q = outs[p.source]
@@ -162,7 +163,8 @@ def _print_replays(cv: Any, logs: list[Path]) -> None:
     out_console.print(t)
     if len(logs) > 1:
         out_console.print("weighting: each log's angle residual divided by the spread of its "
-                          "measured angle, so every log weighs the same", soft_wrap=True)
+                          "measured angle (weight, relative to the mean), so every log weighs "
+                          "the same whatever its length", soft_wrap=True)
     if cv.note:
         out_console.print(escape(f"cross-validation: {cv.note}"), soft_wrap=True)
 

@@ -43,6 +43,9 @@ def fidelity_cmd(
                       "(TOML, JSON or .m; e.g. calibrate's calibrated.toml).")] = None,
     wheel: Annotated[int, Opt("--wheel", help="Angle column of the log to compare (0 = the "
                      "first).")] = 0,
+    window: Annotated[float | None, Opt("--window", parser=number, help="Cut the log into "
+                      "windows of this many seconds for the segment table, instead of "
+                      "constant-command levels or half-cycles of the command.")] = None,
     min_fit: Annotated[float | None, Opt("--min-fit", parser=number, help="Exit 1 when the "
                        "angle's fit figure is below this, % (a check for scripts).")] = None,
     out: Annotated[str | None, Opt("--out", help="Folder for fidelity.json and fidelity.png "
@@ -53,7 +56,9 @@ def fidelity_cmd(
 ) -> None:
     """Replay a real log's commands on the simulator and compare: the fit figure (MATLAB
     compare) of the angle and the speed (deg/s, from a +/-25 ms difference of both angles), per
-    segment (steady speed ratio, start transient vs rest), and what the model misses where.
+    segment (constant-command levels; a sine's half-cycles; or --window seconds), with the
+    speed ratio, start transient vs rest, and what the model misses where; when the log
+    cannot be segmented it says why.
 
     Exits 1 with --min-fit when the angle's fit figure is below it, 2 on bad input. In a lab
     (--lab, or the current folder's) it judges the lab's robot, the calibrated one when
@@ -65,6 +70,8 @@ def fidelity_cmd(
     out_path = check_out_dir("--out", out) if out is not None else None
     if wheel < 0:
         raise ParameterError("--wheel", wheel, "must be >= 0")
+    if window is not None and not (math.isfinite(window) and window > 0):
+        raise ParameterError("--window", window, "must be a positive number of seconds")
     if min_fit is not None and not (math.isfinite(min_fit) and min_fit <= 100):
         raise ParameterError("--min-fit", min_fit, "must be a number <= 100 (%)")
     # the one resolution of the robot: --preset > --params > the lab's > built-in
@@ -78,7 +85,7 @@ def fidelity_cmd(
     if wheel >= data.angle_deg.shape[1]:
         raise ParameterError("--wheel", wheel,
                              f"the log has {data.angle_deg.shape[1]} angle column(s)")
-    fid = replay_fidelity(data, cfg.robot, wheel=wheel)
+    fid = replay_fidelity(data, cfg.robot, wheel=wheel, window_s=window)
     robot_from = f"robot {r.robot.value}" if (params or r.robot.level == "lab") else \
         f"preset {preset_name(preset) or 'lab'}"
     doc = {"kind": "ev3drive.fidelity", "versions": versions(), "robot": robot_from,
@@ -106,6 +113,8 @@ def fidelity_cmd(
                       f"{sg.speed_ratio:.3f}", f"{sg.transient_rms_deg_s:.1f}",
                       f"{sg.steady_rms_deg_s:.1f}")
         out_console.print(t)
+        if fid.segment_note:
+            out_console.print(escape(f"segments: {fid.segment_note}"), soft_wrap=True)
         out_console.print(f"fit figure: angle {fid.angle_fit_pct:.2f} %, speed "
                           f"{fid.speed_fit_pct:.2f} %; RMS {fid.angle_rms_deg:.2f} deg, "
                           f"{fid.speed_rms_deg_s:.1f} deg/s; drift {fid.final_drift_deg:+.1f} deg",
