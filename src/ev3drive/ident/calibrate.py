@@ -202,6 +202,11 @@ class Calibration(Summary):
     logs: tuple[LogFit, ...] = ()
     conditional_on: tuple[tuple[str, float], ...] = ()
 
+    def _battery_from_logs(self) -> bool:
+        """Whether the logs gave the battery (one for all): the file then carries it; else
+        the robot it is used over keeps its own."""
+        return bool(self.logs) and all(lg.battery_v is not None for lg in self.logs)
+
     def conditional_text(self) -> str:
         """``conditional on: name = value, ...`` (the held parameters)."""
         return "conditional on: " + ", ".join(f"{n} = {v:.4g}" for n, v in self.conditional_on)
@@ -243,7 +248,8 @@ class Calibration(Summary):
         for section, new, old in (("left", self.robot.left, base.left),
                                   ("right", self.robot.right, base.right),
                                   ("firmware", self.robot.firmware, base.firmware),
-                                  ("battery", self.robot.battery, base.battery)):
+                                  ) + ((("battery", self.robot.battery, base.battery),)
+                                       if self._battery_from_logs() else ()):
             changed = [(f.name, getattr(new, f.name)) for f in dataclasses.fields(new)
                        if getattr(new, f.name) != getattr(old, f.name)]
             if changed:

@@ -1,0 +1,170 @@
+"""Joint calibration over several logs, its cross-validation and its intervals
+(ident/calibrate.py, ident/crossval.py, apps/cli/calibrate_cmd.py).
+
+The three public ev3dev sine logs of one motor (0.5, 1 and 1.5 Hz, same script and setup,
+tests/data/real_logs/SOURCE.md) are fitted together and left out in turn: the reference
+figures below were measured on them, with the tolerance a change of scipy's least-squares
+path may move them by. A synthetic pair of logs on two batteries (a known motor replayed on
+the public step log's time stamps, encoder rounded to whole degrees) checks that each log's
+own battery is used.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from ev3drive.apps.cli.app import app
+from ev3drive.ident.calibrate import calibrate_logs, simulate_log
+from ev3drive.ident.crossval import calibrate_and_cross_validate, predict_log
+from ev3drive.ident.data import IdentData
+from ev3drive.ident.logs import read_log
+from ev3drive.model.presets import preset
+
+LOGS = Path(__file__).parent / "data" / "real_logs"
+SINES = [LOGS / f"ev3dev_sine_{k}pi.txt" for k in (1, 2, 3)]
+STEP = LOGS / "ev3dev_step_m50.txt"
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def sines() -> list[IdentData]:
+    return [read_log(p) for p in SINES]
+
+
+@pytest.fixture(scope="module")
+def loo(sines):
+    """The three sines fitted jointly, then each left out (four fits)."""
+    return calibrate_and_cross_validate(sines, preset("lab"), preset="lab")
+
+
+def test_two_sines_fitted_jointly_predict_the_third_above_80_percent(loo, sines):
+    left = {Path(p.source).name: p for p in loo.left_out}
+    assert [p.held_out for p in loo.left_out] == [True] * 3
+    assert all(not p.held_out for p in loo.in_sample)
+    # measured: 93.73, 96.95, 96.95 % (angle); 95.7, 96.4, 95.6 % (speed)
+    for name, angle, speed in (("ev3dev_sine_1pi.txt", 93.73, 95.73),
+                               ("ev3dev_sine_2pi.txt", 96.95, 96.40),
+                               ("ev3dev_sine_3pi.txt", 96.95, 95.64)):
+        assert left[name].angle_fit_pct == pytest.approx(angle, abs=0.5)
+        assert left[name].speed_fit_pct == pytest.approx(speed, abs=0.5)
+        assert left[name].angle_fit_pct >= 80.0
+    # the 1.5 Hz sine predicted from the 0.5 Hz one alone misses the goal (76.97 %: one slow
+    # sine trades the driver's offset for friction and inertia); with the 1 Hz one beside it
+    # the same prediction reaches 96.95 %
+    alone = calibrate_logs([sines[0]], preset("lab"))
+    one = predict_log(sines[2], alone.robot, (sines[0].source,))
+    assert one.angle_fit_pct == pytest.approx(76.97, abs=0.5)
+    assert left["ev3dev_sine_3pi.txt"].angle_fit_pct > one.angle_fit_pct + 15.0
+
+
+def test_the_joint_fit_weighs_each_log_by_the_spread_of_its_angle(loo, sines):
+    cal = loo.calibration
+    assert [lg.source for lg in cal.logs] == [d.source for d in sines]
+    for lg, d in zip(cal.logs, sines, strict=True):
+        y = d.angle_deg[:, 0] - d.angle_deg[0, 0]
+        assert lg.weight == pytest.approx(1.0 / np.linalg.norm(y - y.mean()), rel=1e-9)
+        assert lg.n_samples == d.n_samples
+        assert lg.fit_after_pct > 96.0
+        assert lg.fit_after_pct > lg.fit_before_pct + 30.0  # the lab preset: 63, 4, 3 %
+    assert cal.fit_after_pct == pytest.approx(np.mean([lg.fit_after_pct for lg in cal.logs]))
+    doc = loo.to_dict()
+    assert doc["weighting"].startswith("each log's angle residual divided by ||y - mean(y)||")
+    assert doc["cross_validation"]["method"] == "leave-one-out"
+    assert len(doc["cross_validation"]["left_out"]) == 3
+
+
+def test_intervals_say_what_they_are_conditional_on_and_a_bound_is_a_bound(loo):
+    cal = loo.calibration
+    cond = dict(cal.conditional_on)
+    assert cond == {"resistance_ohm": 5.6, "viscous_n_m_s_rad": 1e-4, "gear_efficiency": 0.6,
+                    "open_circuit_v": 7.4}
+    assert cal.conditional_text() == ("conditional on: resistance_ohm = 5.6, viscous_n_m_s_rad "
+                                      "= 0.0001, gear_efficiency = 0.6, open_circuit_v = 7.4")
+    got = {p.name: p for p in cal.parameters}
+    # the sines reverse: friction is fitted from them, not held
+    assert {"coulomb_n_m", "static_friction_n_m", "pwm_offset_pct"} <= set(got)
+    off = got["pwm_offset_pct"]  # ev3dev passes the duty through: the offset ends on 0
+    assert off.at_bound and off.bound == 0.0
+    assert off.interval_text() == "at bound 0"
+    assert off.to_dict()["ci95"] is None and off.to_dict()["bound"] == 0.0
+    for p in got.values():
+        if not p.at_bound:
+            assert p.ci95[0] <= p.value <= p.ci95[1], p
+    # the intervals stay within each parameter's range: static friction not below Coulomb
+    st = got["static_friction_n_m"]
+    assert st.ci95[0] >= got["coulomb_n_m"].value * (1 - 1e-9)
+
+
+def test_one_step_level_holds_friction_with_a_note_and_names_it():
+    cal = calibrate_logs([read_log(STEP)], preset("lab"))
+    assert {p.name for p in cal.parameters} == {"ke_v_s_rad", "inertia_kg_m2"}
+    assert cal.held["coulomb_n_m"].startswith("one command level (50 %) and no reversal: no "
+                                              "low-speed data to fit it from")
+    assert dict(cal.conditional_on)["coulomb_n_m"] == preset("lab").left.coulomb_n_m
+
+
+def test_each_log_runs_on_its_own_battery():
+    real = read_log(STEP)
+    bench = preset("bench")
+    motor = dataclasses.replace(bench.left, ke_v_s_rad=1.1 * bench.left.ke_v_s_rad)
+    truth = dataclasses.replace(bench, left=motor, right=motor)
+    # the first 2 s of the step: a short fit
+    k = int(np.searchsorted(real.time_s, real.time_s[0] + 2.0))
+    t, u = real.time_s[:k], real.command_pct[:k, 0]
+    shape = IdentData(t, u, -100.0 * (t - t[0]))  # the replay reads times and commands only
+    logs = [IdentData(t, u, np.round(simulate_log(truth.with_battery(v), shape)),
+                      source=f"{v} V") for v in (7.0, 8.2)]
+    cal = calibrate_logs(logs, bench, battery_v=[7.0, 8.2], preset="bench", max_nfev=60)
+    ke = next(p for p in cal.parameters if p.name == "ke_v_s_rad")
+    assert ke.value == pytest.approx(truth.left.ke_v_s_rad, rel=2e-3)
+    assert [lg.battery_v for lg in cal.logs] == [7.0, 8.2]
+    assert min(lg.fit_after_pct for lg in cal.logs) > 99.5
+    # without the batteries one Ke cannot serve both speeds
+    blind = calibrate_logs(logs, bench, preset="bench", max_nfev=60)
+    assert min(lg.fit_after_pct for lg in blind.logs) < 99.0
+    # different batteries: the parameter file keeps the robot's own
+    assert "[robot.battery]" not in cal.param_file()
+
+
+def test_cli_joint_calibration_prints_leave_one_out_and_conditional_intervals(tmp_path):
+    out = tmp_path / "cal"
+    res = runner.invoke(app, ["calibrate", *sum((["--log", str(p)] for p in SINES), []),
+                              "--out", str(out)], env={"COLUMNS": "100"})
+    assert res.exit_code == 0, res.output
+    text = res.stdout
+    assert "intervals conditional on: resistance_ohm = 5.6, " in text
+    assert "at bound 0" in text
+    assert "left out (predicted)" in text
+    row = next(ln for ln in text.splitlines() if "ev3dev_sine_3pi.txt" in ln and "/" in ln)
+    assert "96.9" in row or "97.0" in row
+    assert sorted(p.name for p in out.iterdir() if p.name != ".ev3drive") == [
+        "calibrated.toml", "calibration.json", "calibration.png"]
+    doc = json.loads((out / "calibration.json").read_text())
+    assert [Path(p["source"]).name for p in doc["cross_validation"]["left_out"]] == [
+        p.name for p in SINES]
+    assert doc["log_files"] == [str(p) for p in SINES]
+
+
+def test_cli_battery_v_must_match_the_logs_and_nothing_is_written(tmp_path):
+    out = tmp_path / "cal"
+    res = runner.invoke(app, ["calibrate", "--log", str(STEP), "--log", str(SINES[0]),
+                              "--battery-v", "7.9,8.0,8.1", "--out", str(out)])
+    assert res.exit_code == 2
+    assert "--battery-v = '7.9,8.0,8.1': give one value or one per --log (2)" in res.output
+    assert not out.exists()
+
+
+def test_cli_one_log_says_there_is_nothing_left_to_predict(tmp_path):
+    res = runner.invoke(app, ["calibrate", "--log", str(STEP), "--preset", "bench", "--json",
+                              "--out", str(tmp_path / "c")])
+    assert res.exit_code == 0, res.output
+    cv = json.loads(res.stdout)["cross_validation"]
+    assert cv["method"] == "none" and cv["left_out"] == []
+    assert cv["note"].startswith("one log: nothing left to predict; replay another log")
+    assert cv["in_sample"][0]["angle_fit_pct"] == pytest.approx(99.91, abs=0.01)
