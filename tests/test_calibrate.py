@@ -72,7 +72,7 @@ def test_cli_calibrate_writes_a_parameter_file_every_command_reads(tmp_path):
     assert doc["fit_before_pct"] == pytest.approx(86.98, abs=0.01)
     assert doc["fit_after_pct"] == pytest.approx(99.91, abs=0.01)
     assert sorted(p.name for p in out.iterdir() if p.name != ".ev3drive") == [
-        "calibrated.toml", "calibration.json"]
+        "calibrated.toml", "calibration.json", "calibration.png"]
     from ev3drive.apps.cli.common import build_config
     config, _ = build_config(out / "calibrated.toml")
     ke = next(p["value"] for p in doc["parameters"] if p["name"] == "ke_v_s_rad")

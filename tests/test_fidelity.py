@@ -160,3 +160,54 @@ def test_the_old_name_fidelity_warns_and_is_replay_fidelity() -> None:
             old = owner.fidelity
         assert old is replay_fidelity
     assert "fidelity" not in ev3drive.__all__ and "replay_fidelity" in ev3drive.__all__
+
+
+def test_a_fast_sine_is_judged_per_half_cycle_and_by_a_window():
+    # the 1.5 Hz sine: half-cycles of 0.33 s, under the 0.5 s a level needs
+    data = read_log(LOGS / "ev3dev_sine_3pi.txt")
+    fid = replay_fidelity(data, preset("bench"))
+    assert [s.kind for s in fid.segments] == ["half-cycle"] * 30
+    assert [s.command_pct for s in fid.segments] == [99.0, -99.0] * 15
+    assert all(0.30 < s.end_s - s.start_s < 0.34 for s in fid.segments[1:-1])
+    assert fid.segment_note == ""
+    # the half-cycles take the zero the rounded command passes through: they tile the log
+    ends = [(s.start_s, s.end_s) for s in fid.segments]
+    assert all(b < c for (_, b), (c, _) in zip(ends[:-1], ends[1:], strict=True))
+    win = replay_fidelity(data, preset("bench"), window_s=2.0)
+    assert [s.kind for s in win.segments] == ["window"] * 5
+    assert [round(s.start_s) for s in win.segments] == [0, 2, 4, 6, 8]
+    # a window's mean speed is the angle's slope over it (both, alike)
+    s0 = win.segments[0]
+    assert s0.speed_ratio == pytest.approx(s0.speed_simulated_deg_s / s0.speed_measured_deg_s)
+
+
+def test_a_sine_too_fast_to_segment_says_why_in_the_result_and_the_cli(tmp_path):
+    # 12.5 Hz at 5 ms around +20 %: half-cycles of 30-50 ms, under the 0.1 s a peak speed
+    # needs (the bias makes the motor drift, as a log's check wants a turning motor)
+    t = np.arange(0, 2.0, 0.005)
+    u = np.round(20.0 + 80.0 * np.sin(2 * np.pi * 12.5 * t + 0.3))
+    shape = IdentData(t, u, 160.0 * t, source="fast")  # the replay reads times and commands
+    made = IdentData(t, u, simulate_log(preset("bench"), shape), source="fast")
+    fid = replay_fidelity(made, preset("bench"))
+    assert fid.segments == ()
+    changes = int(np.count_nonzero(np.diff(np.sign(u)) != 0))
+    assert changes == 50
+    assert fid.segment_note == (
+        f"no segments: no constant command lasting 0.5 s, and its {changes} sign changes "
+        "leave half-cycles of 0.039 s on average, under the 0.1 s a peak speed needs: set "
+        "--window")
+    assert fid.to_dict()["segment_note"] == fid.segment_note
+    path = tmp_path / "fast.csv"
+    path.write_text("time,command,angle\n" + "".join(
+        f"{a:.3f},{b:g},{c:.0f}\n" for a, b, c in zip(t, u, np.round(made.angle_deg[:, 0]),
+                                                     strict=True)))
+    res = runner.invoke(app, ["fidelity", "--log", str(path), "--preset", "bench"],
+                        env={"COLUMNS": "200"})
+    assert res.exit_code == 0, res.output
+    assert "segments: no segments: no constant command lasting 0.5 s" in res.stdout
+    res = runner.invoke(app, ["fidelity", "--log", str(path), "--preset", "bench", "--window",
+                              "0.5", "--json"])
+    assert [s["kind"] for s in json.loads(res.stdout)["segments"]] == ["window"] * 4
+    bad = runner.invoke(app, ["fidelity", "--log", str(path), "--window", "0"])
+    assert bad.exit_code == 2
+    assert "--window = 0.0: must be a positive number of seconds" in bad.output

@@ -219,7 +219,7 @@ def _segments(t: np.ndarray, u: np.ndarray, window_s: float | None = None
     mean_half = dur / (changes.size + 1)
     return "half-cycle", [], (f"no constant command lasting {MIN_SEGMENT_S:g} s, and its "
                               f"{changes.size} sign changes leave half-cycles of "
-                              f"{mean_half:.3g} s on average, under the {MIN_HALF_CYCLE_S:g} s "
+                              f"{mean_half:.2g} s on average, under the {MIN_HALF_CYCLE_S:g} s "
                               "a peak speed needs: set --window")
 
 
