@@ -426,6 +426,30 @@ def test_fidelity_judges_the_labs_robot_and_params_wins(calibrated: tuple[Path, 
     assert g["angle_fit_pct"] < f["angle_fit_pct"]
 
 
+def test_a_joint_calibration_records_every_log_and_the_lab_says_so(tmp_path: Path) -> None:
+    import hashlib
+
+    sine = STEP.parent / "ev3dev_sine_3pi.txt"
+    lab = _walk_lab(tmp_path)
+    doc = _json(["calibrate", "--log", STEP, "--log", sine, "--lab", lab, "--preset", "bench",
+                 "--no-cross-validate"])
+    assert doc["cross_validation"]["note"] == "leave-one-out skipped (--no-cross-validate)"
+    cal = load_lab(lab).table("calibration")
+    assert cal["logs"] == [str(STEP.resolve()), str(sine.resolve())]
+    assert cal["log_digests"] == ["sha256:" + hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+                                  for p in (STEP, sine)]
+    assert cal["fit_pct"] == doc["fit_after_pct"]
+    line = "robot: calibrated on ev3dev_step_m50.txt, ev3dev_sine_3pi.txt over robot.toml ("
+    sim = _run(["simulate", "--mode", "closed-loop", "--duration", "0.05", "--no-figures",
+                "--lab", lab, "--out", tmp_path / "s"]).stdout
+    assert line in sim
+    ver = _run(["verify", "--lab", lab, "--epsilon", "0.1", "--dry-run"]).stdout
+    assert ver.splitlines()[0].startswith(line)
+    des = _json(["design", "--no-figures", "--lab", lab, "--out", tmp_path / "d"])
+    assert des["sources"]["robot"]["robot"] == ("calibrated on ev3dev_step_m50.txt, "
+                                                "ev3dev_sine_3pi.txt over robot.toml")
+
+
 def test_simulate_refuses_a_controllers_section_of_the_other_kind(tmp_path: Path) -> None:
     col = _ctrl_file(tmp_path, "[controllers.left]\nnum = [1.0, -0.9]\nden = [1.0, -0.5]\n"
                      "input = 'reference'\n[controllers.right]\nnum = [1.0, -0.9]\n"
