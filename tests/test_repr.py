@@ -82,6 +82,7 @@ def objs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     pid = PIDDesign(0.005, kp=2.69, ti_s=0.41, td_s=0.024)
     cert = certify_box(pid, LAB_MODEL_BOX, n=2, refine=False)
     from ev3drive.ident.calibrate import calibrate_log
+    from ev3drive.ident.crossval import CrossValidation
     from ev3drive.ident.fidelity import replay_fidelity
     from ev3drive.ident.logs import read_log
     from ev3drive.ident.real import analyse_log
@@ -155,8 +156,11 @@ def objs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         "WheelAnalysis": real.wheels[0],
         "DirectionFit": real.wheels[0].directions[0],
         "SegmentFit": real.wheels[0].segments[0],
-        "Calibration": calibrate_log(read_log(Path(__file__).parent / "data" / "real_logs"
-                                              / "ev3dev_step_m50.txt"), RobotParams()),
+        "Calibration": (cal := calibrate_log(read_log(Path(__file__).parent / "data"
+                                                      / "real_logs" / "ev3dev_step_m50.txt"),
+                                             RobotParams())),
+        # a cross-validation's container, without the replays (they add no repr)
+        "CrossValidation": CrossValidation(cal, (), (), "one log"),
         "Fidelity": replay_fidelity(read_log(Path(__file__).parent / "data" / "real_logs"
                                       / "ev3dev_step_m50.txt"), RobotParams()),
     }
