@@ -149,6 +149,17 @@ def test_cli_joint_calibration_prints_leave_one_out_and_conditional_intervals(tm
     assert [Path(p["source"]).name for p in doc["cross_validation"]["left_out"]] == [
         p.name for p in SINES]
     assert doc["log_files"] == [str(p) for p in SINES]
+    # fidelity on the calibrated robot tells a log it was fitted on from a prediction
+    params = str(out / "calibrated.toml")
+    for log, inside, text in ((SINES[0], True, "in-sample: the robot was calibrated on this log"),
+                              (STEP, False, "a prediction: the robot was calibrated on other "
+                                            "logs")):
+        fid = runner.invoke(app, ["fidelity", "--params", params, "--log", str(log), "--json"])
+        assert fid.exit_code == 0, fid.output
+        assert json.loads(fid.stdout)["calibrated_on_this_log"] is inside
+        fid = runner.invoke(app, ["fidelity", "--params", params, "--log", str(log)],
+                            env={"COLUMNS": "200"})
+        assert text in fid.stdout
 
 
 def test_cli_battery_v_must_match_the_logs_and_nothing_is_written(tmp_path):

@@ -73,6 +73,7 @@ def calibrate_cmd(
     from ev3drive.ident.crossval import calibrate_and_cross_validate
     from ev3drive.ident.logs import read_log
     from ev3drive.lab import find_lab, resolve
+    from ev3drive.lab.state import file_digest
 
     state = find_lab(lab)
     out_path = check_out_dir("--out", out if out is not None else (
@@ -106,6 +107,7 @@ def calibrate_cmd(
     doc = {"kind": "ev3drive.calibrate", "versions": versions(), **cv.to_dict(),
            "files": ["calibrated.toml", "calibration.json", "calibration.png"],
            "log_files": [str(lg) for lg in logs],
+           "log_digests": [file_digest(lg) for lg in logs],
            "sources": {"robot": {"robot": r.robot.value, **r.robot.to_dict()}}}
     from ev3drive.plots.common import save_figure
     from ev3drive.plots.ident import plot_cross_validation

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 from rich.table import Table
@@ -88,9 +88,19 @@ def fidelity_cmd(
     fid = replay_fidelity(data, cfg.robot, wheel=wheel, window_s=window)
     robot_from = f"robot {r.robot.value}" if (params or r.robot.level == "lab") else \
         f"preset {preset_name(preset) or 'lab'}"
+    seen = _calibrated_on(params, r, lab)
+    if seen is not None:
+        from ev3drive.lab.state import file_digest
+
+        inside = file_digest(log) in seen
+        why = ("in-sample: the robot was calibrated on this log (what the calibration explains, "
+               "not what it predicts)" if inside else
+               "a prediction: the robot was calibrated on other logs, not this one")
     doc = {"kind": "ev3drive.fidelity", "versions": versions(), "robot": robot_from,
            "sources": {"robot": {"robot": r.robot.value, **r.robot.to_dict()}},
            **fid.to_dict()}
+    if seen is not None:
+        doc["calibrated_on_this_log"] = inside
     if out_path is not None:
         from ev3drive.plots.common import save_figure
         from ev3drive.plots.ident import plot_fidelity
@@ -121,6 +131,36 @@ def fidelity_cmd(
                           soft_wrap=True)
         for m in fid.misses:
             out_console.print(escape(f"misses: {m}"), soft_wrap=True)
+        if seen is not None:
+            out_console.print(why, soft_wrap=True)
     if min_fit is not None and fid.angle_fit_pct < min_fit:
         note(f"angle fit {fid.angle_fit_pct:.2f} % is below --min-fit {min_fit:g} %")
         raise typer.Exit(1)
+
+
+def _calibrated_on(params: Path | None, r: Any, lab: Any) -> list[str] | None:
+    """The digests of the logs the judged robot was calibrated on, when it is calibrate's
+    (a --params file with calibrate's calibration.json beside it, or the lab's calibration),
+    else None."""
+    import json
+
+    if params is not None:
+        if r.robot.level == "option":  # --preset over the file: not the calibrated robot
+            return None
+        doc_path = Path(params).parent / "calibration.json"
+        try:
+            doc = json.loads(doc_path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return None
+        if doc.get("kind") != "ev3drive.calibrate" or Path(params).name not in (
+                doc.get("files") or ()):
+            return None
+        return [str(d) for d in doc.get("log_digests") or ()] or None
+    if r.robot.level != "lab" or not str(r.robot.value).startswith("calibrated on"):
+        return None
+    from ev3drive.lab import find_lab
+
+    state = find_lab(lab)
+    if state is None:
+        return None
+    return [str(d) for d in state.table("calibration").get("log_digests") or ()] or None
