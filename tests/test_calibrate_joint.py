@@ -61,6 +61,10 @@ def test_two_sines_fitted_jointly_predict_the_third_above_80_percent(loo, sines)
     one = predict_log(sines[2], alone.robot, (sines[0].source,))
     assert one.angle_fit_pct == pytest.approx(76.97, abs=0.5)
     assert left["ev3dev_sine_3pi.txt"].angle_fit_pct > one.angle_fit_pct + 15.0
+    # the slow sine alone does not separate its estimates: the pairs are named
+    assert alone.correlated and all(abs(c) > 0.95 for _, _, c in alone.correlated)
+    assert ("pwm_offset_pct", "coulomb_n_m") in {(a, b) for a, b, _ in alone.correlated} | {
+        (b, a) for a, b, _ in alone.correlated}
 
 
 def test_the_joint_fit_weighs_each_log_by_the_spread_of_its_angle(loo, sines):
