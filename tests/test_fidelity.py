@@ -211,3 +211,18 @@ def test_a_sine_too_fast_to_segment_says_why_in_the_result_and_the_cli(tmp_path)
     bad = runner.invoke(app, ["fidelity", "--log", str(path), "--window", "0"])
     assert bad.exit_code == 2
     assert "--window = 0.0: must be a positive number of seconds" in bad.output
+
+
+def test_a_part_too_short_to_judge_is_named_beside_the_judged_ones():
+    # a 1.5 s step, then (the time restarts) a 0.3 s one: the second is under a level's 0.5 s
+    t1, t2 = np.arange(0, 1.5, 0.005), np.arange(0, 0.3, 0.005)
+    t = np.concatenate([t1, t2])
+    u = np.concatenate([np.full(t1.size, 40.0), np.full(t2.size, 30.0)])
+    shape = IdentData(t, u, 100.0 * t, restarts=(t1.size,), source="two")
+    made = IdentData(t, u, simulate_log(preset("bench"), shape), restarts=(t1.size,),
+                     source="two")
+    fid = replay_fidelity(made, preset("bench"))
+    assert [s.command_pct for s in fid.segments] == [40.0]
+    assert fid.segment_note == ("no segments in 1 of 2 parts: no constant command lasting "
+                                "0.5 s and the command never changes sign in 0.295 s: set "
+                                "--window")

@@ -122,8 +122,8 @@ class Fidelity(Summary, PlotMixin):
     measured_speed_deg_s, simulated_speed_deg_s : ndarray
         The compared speeds (the +/- :data:`SPEED_HALF_WINDOW_S` difference of each angle).
     segment_note : str
-        Why the log could not be cut into segments ("" when it was): the table is then
-        empty for that reason.
+        Why the log (or some of its parts) could not be cut into segments ("" when every
+        part was): the table is then empty, or lacks those parts, for that reason.
     window_s : float or None
         The window the user set, s (None: levels or half-cycles).
     """
@@ -209,13 +209,13 @@ def _segments(t: np.ndarray, u: np.ndarray, window_s: float | None = None
     # a zero takes the sign before it (the first ones the first sign after)
     filled = sign[nz[np.clip(np.searchsorted(nz, np.arange(n), side="right") - 1, 0, None)]]
     changes = np.flatnonzero(np.diff(filled) != 0) + 1
+    dur = t[-1] - t[0]
+    if changes.size == 0:  # not a sine: a short level or a ramp of one sign
+        return "half-cycle", [], (f"no constant command lasting {MIN_SEGMENT_S:g} s and the "
+                                  f"command never changes sign in {dur:.3g} s: set --window")
     halves = runs(changes, MIN_HALF_CYCLE_S)
     if halves:
         return "half-cycle", halves, ""
-    dur = t[-1] - t[0]
-    if changes.size == 0:
-        return "half-cycle", [], (f"no constant command lasting {MIN_SEGMENT_S:g} s and the "
-                                  f"command never changes sign in {dur:.3g} s: set --window")
     mean_half = dur / (changes.size + 1)
     return "half-cycle", [], (f"no constant command lasting {MIN_SEGMENT_S:g} s, and its "
                               f"{changes.size} sign changes leave half-cycles of "
@@ -307,6 +307,9 @@ def replay_fidelity(data: IdentData, robot: RobotParams, *, wheel: int = 0,
     if not cuts_all:
         parts = "" if len(data.parts) == 1 else f" (in each of its {len(data.parts)} parts)"
         note = f"no segments{parts}: " + "; ".join(dict.fromkeys(whys))
+    elif whys:  # some parts judged, others not: say which are missing and why
+        note = (f"no segments in {len(whys)} of {len(data.parts)} parts: "
+                + "; ".join(dict.fromkeys(whys)))
     for a, b in cuts_all:
         ts, ys, ss = t[a:b], y[a:b], sim[a:b]
         if kind == "level":
