@@ -10,16 +10,15 @@ from __future__ import annotations
 
 from string import Template
 
-from ev3drive.export.program_core import IDENT_COLUMNS, header_comment
+from ev3drive.export.program_core import (
+    CONTROL_COLUMNS,
+    IDENT_COLUMNS,
+    battery_every,
+    header_comment,
+)
 from ev3drive.export.spec import PHASE_EPS, ExportSpec, c_float
 
-__all__ = ["c_programs", "CFLAGS", "C_CONTROL_COLUMNS"]
-
-#: The C control loop's columns (it logs neither the sample index nor the battery yet).
-C_CONTROL_COLUMNS = ("time", "period", "ref_left_deg", "ref_right_deg",
-                     "controller_left_pct", "controller_right_pct",
-                     "command_left_pct", "command_right_pct",
-                     "angle_left_deg", "angle_right_deg", "overrun")
+__all__ = ["c_programs", "CFLAGS"]
 
 #: The flags the SIL test compiles with (and the generated Makefile uses).
 CFLAGS = ("-std=c99", "-Wall", "-Wextra", "-Werror", "-O2")
@@ -50,16 +49,19 @@ $comment
 #define EV3_LEFT_PORT '$left'
 #define EV3_RIGHT_PORT '$right'
 /* the abort guard: |error| above EV3_ABORT_ERROR deg, or |command| at or above
- * EV3_ABORT_COMMAND %, for EV3_ABORT_STEPS samples in a row (0: that bound off) */
+ * EV3_ABORT_COMMAND %, for EV3_ABORT_AFTER s of the Ts grid on either wheel (0: that bound
+ * off) */
 #define EV3_ABORT_ERROR $abort_error
 #define EV3_ABORT_COMMAND $abort_command
-#define EV3_ABORT_STEPS $abort_steps
+#define EV3_ABORT_AFTER $abort_after
+#define EV3_BATTERY_EVERY $battery_every /* samples between battery readings in the log */
 #define EV3_LEFT_INVERSED $left_inversed /* 1: the motor is mounted mirrored */
 #define EV3_RIGHT_INVERSED $right_inversed
 #ifndef EV3_START_DELAY_S
 #define EV3_START_DELAY_S $start_delay /* countdown before the motors move, s */
 #endif
 #define EV3_MIN_BATTERY_V $min_battery /* refuse to start below this, V (0: no check) */
+#define EV3_START_BUTTON $start_button /* 1: wait for a press of a brick button first */
 
 extern const double EV3_TS; /* s */
 extern const double EV3_NUM[EV3_NB];
@@ -67,6 +69,8 @@ extern const double EV3_DEN[EV3_NA];
 extern const double EV3_FF[]; /* EV3_NF entries used (one placeholder when EV3_NF is 0) */
 extern const double EV3_AW_BETA; /* back-calculation anti-windup weight, 0: none */
 extern const double EV3_LIM;
+extern const double EV3_SYNC_KP; /* synchronisation layer, %/deg (0 and 0: off) */
+extern const double EV3_SYNC_KI; /* %/(deg s) */
 
 /* One wheel's controller state: input, output and reference histories, newest first. */
 typedef struct {
@@ -75,12 +79,23 @@ typedef struct {
     double ref[EV3_NH];
 } ev3_ctrl;
 
+/* The synchronisation layer's state: the integral of e_left - e_right, deg s. */
+typedef struct {
+    double total;
+} ev3_sync;
+
 void ev3_ctrl_init(ev3_ctrl *c);
-/* Advance one sample on input x and reference r (for the feedforward); return the unrounded
- * output u. */
-double ev3_ctrl_step(ev3_ctrl *c, double x, double r);
-/* Form the input from ref and the measured angle (deg), step; store u, return the command. */
-double ev3_ctrl_update(ev3_ctrl *c, double ref, double angle, double *u);
+/* Advance one sample on input x, reference r (for the feedforward) and v, the
+ * synchronisation layer's share; return the unrounded output u. */
+double ev3_ctrl_step(ev3_ctrl *c, double x, double r, double v);
+/* Form the input from ref and the measured angle (deg), step with the synchronisation
+ * layer's share v (0: none); store u, return the command. */
+double ev3_ctrl_update(ev3_ctrl *c, double ref, double angle, double v, double *u);
+void ev3_sync_init(ev3_sync *s);
+/* The synchronisation layer's v at sample k (kprev: the previous sample run, -1 at the
+ * start): added to the left wheel's output and taken from the right's. */
+double ev3_sync_update(ev3_sync *s, double ref, double angle_left, double angle_right, long k,
+                       long kprev);
 double ev3_round_half_away(double x);
 double ev3_saturate(double x);
 /* The angle reference at sample k (t = k * EV3_TS), deg. */
@@ -103,6 +118,8 @@ const double EV3_DEN[EV3_NA] = {$den}; /* $den_dec */
 const double EV3_FF[] = {$ff}; /* $ff_dec */
 const double EV3_AW_BETA = $aw_beta; /* $aw_beta_dec */
 const double EV3_LIM = $lim;
+const double EV3_SYNC_KP = $sync_kp; /* $sync_kp_dec */
+const double EV3_SYNC_KI = $sync_ki; /* $sync_ki_dec */
 
 static const int REF_RAMP = $ref_ramp; /* 1: ramp REF_AMP * t; 0: triangle */
 static const double REF_AMP = $ref_amp; /* $ref_amp_dec */
@@ -122,10 +139,10 @@ void ev3_ctrl_init(ev3_ctrl *c)
     }
 }
 
-double ev3_ctrl_step(ev3_ctrl *c, double x, double r)
+double ev3_ctrl_step(ev3_ctrl *c, double x, double r, double v)
 {
     int i;
-    double acc, u;
+    double acc, u_c, u;
     for (i = EV3_NH - 1; i > 0; i--) {
         c->in[i] = c->in[i - 1];
         c->out[i] = c->out[i - 1];
@@ -140,9 +157,10 @@ double ev3_ctrl_step(ev3_ctrl *c, double x, double r)
         acc += EV3_FF[i] * c->ref[i];
     for (i = 1; i < EV3_NA; i++)
         acc -= EV3_DEN[i] * c->out[i];
-    u = acc / EV3_DEN[0];
+    u_c = acc / EV3_DEN[0];
+    u = u_c + v;
     /* back-calculation anti-windup: the recursion keeps what the saturation let through */
-    c->out[0] = u + EV3_AW_BETA * (ev3_saturate(u) - u);
+    c->out[0] = u_c + EV3_AW_BETA * (ev3_saturate(u) - u);
     return u;
 }
 
@@ -162,11 +180,30 @@ double ev3_saturate(double x)
     return (EV3_LIM < y) ? EV3_LIM : y;       /* min(y, LIM) */
 }
 
-double ev3_ctrl_update(ev3_ctrl *c, double ref, double angle, double *u)
+double ev3_ctrl_update(ev3_ctrl *c, double ref, double angle, double v, double *u)
 {
     double x = EV3_INPUT_ERROR ? ref - angle : ref;
-    *u = ev3_ctrl_step(c, x, ref);
+    *u = ev3_ctrl_step(c, x, ref, v);
     return ev3_saturate(ev3_round_half_away(*u));
+}
+
+void ev3_sync_init(ev3_sync *s)
+{
+    s->total = 0.0;
+}
+
+double ev3_sync_update(ev3_sync *s, double ref, double angle_left, double angle_right, long k,
+                       long kprev)
+{
+    double e_d, dt;
+    if (EV3_SYNC_KP == 0.0 && EV3_SYNC_KI == 0.0)
+        return 0.0;
+    e_d = (ref - angle_left) - (ref - angle_right);
+    /* the time since the last sample: Ts, or the skipped grid samples' time after a late
+     * one (the simulator's schedule interval) */
+    dt = (kprev < 0 || k - kprev == 1) ? EV3_TS : (double)k * EV3_TS - (double)kprev * EV3_TS;
+    s->total += e_d * dt;
+    return EV3_SYNC_KP * e_d + EV3_SYNC_KI * s->total;
 }
 
 double ev3_reference(long k)
@@ -200,7 +237,10 @@ _SYSFS = Template('''\
 #define EV3DRIVE_SYSFS_H
 
 #include <dirent.h>
+#include <errno.h>
 #include <fcntl.h>
+#include <linux/input.h>
+#include <math.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -214,6 +254,11 @@ _SYSFS = Template('''\
 
 #ifndef EV3_BATTERY_FILE
 #define EV3_BATTERY_FILE "/sys/class/power_supply/lego-ev3-battery/voltage_now"
+#endif
+
+/* The brick's buttons (Linux input events), as python-ev3dev2's Button reads them. */
+#ifndef EV3_BUTTON_DEVICE
+#define EV3_BUTTON_DEVICE "/dev/input/by-path/platform-gpio_keys-event"
 #endif
 
 /* The signal that asked the program to stop (SIGINT: Ctrl-C, SIGTERM: a kill, SIGHUP: the SSH
@@ -240,7 +285,7 @@ typedef struct {
     char dir[512];
     int duty_fd;
     int pos_fd;
-} ev3_motor;
+} ev3_motor; /* positions count from 0 at ev3_open_both (it writes position = 0) */
 
 static int ev3_write_attr(const char *dir, const char *attr, const char *value)
 {
@@ -310,24 +355,23 @@ static void ev3_motor_duty(ev3_motor *m, int duty)
         perror("duty_cycle_sp");
 }
 
+/* CLOCK_MONOTONIC in s: the whole nanosecond count, divided once (exact until 2^53 ns, 104
+ * days of uptime), so a time is one rounding of the clock's count. */
 static double ev3_now(void)
 {
     struct timespec ts;
     clock_gettime(CLOCK_MONOTONIC, &ts);
-    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+    return (double)((long long)ts.tv_sec * 1000000000LL + (long long)ts.tv_nsec) / 1e9;
 }
 
-/* Sleep until t0 + offset_s (absolute CLOCK_MONOTONIC deadline). */
-static void ev3_sleep_until(double t0, double offset_s)
+/* Sleep until the CLOCK_MONOTONIC instant t, s, rounded to the nanosecond (a signal ends the
+ * sleep). */
+static void ev3_sleep_until(double t)
 {
     struct timespec ts;
-    double t = t0 + offset_s;
-    ts.tv_sec = (time_t)t;
-    ts.tv_nsec = (long)((t - (double)ts.tv_sec) * 1e9);
-    if (ts.tv_nsec >= 1000000000L) {
-        ts.tv_sec += 1;
-        ts.tv_nsec -= 1000000000L;
-    }
+    long long ns = llround(t * 1e9);
+    ts.tv_sec = (time_t)(ns / 1000000000LL);
+    ts.tv_nsec = (long)(ns % 1000000000LL);
     while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) != 0) {
         if (ev3_signal)
             return;
@@ -344,24 +388,77 @@ static double ev3_battery_v(void)
         return -1.0;
     ok = fscanf(f, "%ld", &uv) == 1;
     fclose(f);
-    return ok ? (double)uv * 1e-6 : -1.0;
+    return ok ? (double)uv / 1e6 : -1.0; /* python-ev3dev2's measured_volts */
 }
 
-/* Before the motors move: the battery check, then the countdown (a signal ends it). */
-static int ev3_start(const char *what)
+/* One of the keys python-ev3dev2's wait_for_bump takes: up, down, left, right, enter. */
+static int ev3_is_start_key(int code)
 {
-    double v = ev3_battery_v();
-    if (v < 0.0) {
-        fprintf(stderr, "%s: note: the battery voltage cannot be read (%s)\\n", what,
+    return code == KEY_UP || code == KEY_DOWN || code == KEY_LEFT || code == KEY_RIGHT
+           || code == KEY_ENTER;
+}
+
+/* Wait for a press and release of a brick button (0), or fail (-1: no button device, the
+ * device ended, or a signal). */
+static int ev3_wait_button(const char *what)
+{
+    struct input_event ev;
+    int pressed = -1, fd = open(EV3_BUTTON_DEVICE, O_RDONLY);
+    if (fd < 0) {
+        fprintf(stderr, "%s: the brick buttons cannot be read (%s): export with "
+                "--start-delay instead of --start-button (not starting)\\n", what,
+                EV3_BUTTON_DEVICE);
+        return -1;
+    }
+    fprintf(stderr, "%s: press a brick button to start\\n", what);
+    for (;;) {
+        ssize_t n = read(fd, &ev, sizeof ev);
+        if (n < 0 && errno == EINTR && !ev3_signal)
+            continue;
+        if (n != (ssize_t)sizeof ev)
+            break;
+        if (ev.type != EV_KEY || !ev3_is_start_key(ev.code))
+            continue;
+        if (ev.value == 1) {
+            pressed = ev.code;
+        } else if (ev.value == 0 && ev.code == pressed) {
+            close(fd);
+            return 0;
+        }
+    }
+    close(fd);
+    if (!ev3_signal)
+        fprintf(stderr, "%s: the brick buttons (%s) ended before a press and release (not "
+                "starting)\\n", what, EV3_BUTTON_DEVICE);
+    return -1;
+}
+
+/* Before the motors move: the battery check, the button (if asked for), then the countdown
+ * (a signal ends each). */
+static int ev3_start(const char *what, double *volts)
+{
+    double v = ev3_battery_v(), left_s = EV3_START_DELAY_S;
+    *volts = v < 0.0 ? NAN : v;
+    if (v < 0.0 && EV3_MIN_BATTERY_V > 0.0) {
+        fprintf(stderr, "%s: the battery voltage cannot be read (%s): export with "
+                "--min-battery 0 to run without the check (not starting)\\n", what,
                 EV3_BATTERY_FILE);
-    } else if (EV3_MIN_BATTERY_V > 0.0 && v < EV3_MIN_BATTERY_V) {
+        return -1;
+    }
+    if (EV3_MIN_BATTERY_V > 0.0 && v >= 0.0 && v < EV3_MIN_BATTERY_V) {
         fprintf(stderr, "%s: the battery reads %.2f V, below %.2f V: charge it (not "
                 "starting)\\n", what, v, EV3_MIN_BATTERY_V);
         return -1;
     }
-    if (EV3_START_DELAY_S > 0.0) {
-        fprintf(stderr, "%s: starting in %g s (Ctrl-C to cancel)\\n", what, EV3_START_DELAY_S);
-        ev3_sleep_until(ev3_now(), EV3_START_DELAY_S);
+    if (v >= 0.0)
+        fprintf(stderr, "%s: battery %.2f V\\n", what, v);
+    if (EV3_START_BUTTON && ev3_wait_button(what) != 0)
+        return -1;
+    while (left_s > 0.0 && !ev3_signal) {
+        double step = left_s >= 1.0 ? 1.0 : left_s;
+        fprintf(stderr, "%s: starting in %g s (Ctrl-C to cancel)\\n", what, left_s);
+        ev3_sleep_until(ev3_now() + step);
+        left_s -= step;
     }
     return ev3_signal ? -1 : 0;
 }
@@ -377,17 +474,20 @@ static int ev3_open_both(ev3_motor *left, ev3_motor *right)
     ev3_motor_duty(right, 0);
     ev3_write_attr(left->dir, "polarity", EV3_LEFT_INVERSED ? "inversed" : "normal");
     ev3_write_attr(right->dir, "polarity", EV3_RIGHT_INVERSED ? "inversed" : "normal");
+    ev3_write_attr(left->dir, "position", "0");
+    ev3_write_attr(right->dir, "position", "0");
     ev3_write_attr(left->dir, "command", "run-direct");
     ev3_write_attr(right->dir, "command", "run-direct");
     return 0;
 }
 
+/* Stop first, then a duty of 0 for good measure (the Python programs' order). */
 static void ev3_stop_both(ev3_motor *left, ev3_motor *right)
 {
-    ev3_motor_duty(left, 0);
-    ev3_motor_duty(right, 0);
     ev3_write_attr(left->dir, "command", "stop");
     ev3_write_attr(right->dir, "command", "stop");
+    ev3_motor_duty(left, 0);
+    ev3_motor_duty(right, 0);
 }
 
 #endif
@@ -402,16 +502,45 @@ $comment
 #include "ev3_sysfs.h"
 
 /* Control loop: both wheels follow the reference. Writes control.csv (or argv[1]) as it runs,
- * a row a sample: time and period in s (actual start of each sample, time since the previous
- * one), reference, u, command and angle per wheel, and overrun = 1 when the sample's work ended
- * after the next sample's deadline. The motors stop however the run ends (its last sample, an
- * abort, SIGINT, SIGTERM or SIGHUP), and the log's last line says how it ended. */
+ * a row a sample, in the columns of the Python programs' log: the sample index k on the Ts
+ * grid, time and period in s (the actual start of the sample and the time since the previous
+ * one), reference, controller output u, command and angle per wheel, overrun (grid samples
+ * skipped after this one: 0 on time) and the battery voltage. After a late sample the loop
+ * goes on with the first grid sample not yet begun (it never catches up in a burst). The
+ * motors stop however the run ends (its last sample, an abort, SIGINT, SIGTERM or SIGHUP), and
+ * the log's last line says how it ended. */
 
-static int ev3_abort_count(double value, double bound, int *count)
+/* The abort guard: since[bound][wheel] is when that bound was first passed (-1: it is not). */
+static int ev3_guard(double since[2][2], long k, double t, const double err[2],
+                     const double cmd[2], char *why, size_t n)
 {
-    if (bound > 0.0 && value >= bound)
-        return ++*count >= EV3_ABORT_STEPS;
-    *count = 0;
+    int w, b;
+    for (w = 0; w < 2; w++) {
+        int beyond[2];
+        beyond[0] = EV3_ABORT_ERROR > 0.0 && fabs(err[w]) > EV3_ABORT_ERROR;
+        beyond[1] = EV3_ABORT_COMMAND > 0.0 && fabs(cmd[w]) >= EV3_ABORT_COMMAND;
+        for (b = 0; b < 2; b++) {
+            const char *side = w ? "right" : "left";
+            if (!beyond[b]) {
+                since[b][w] = -1.0;
+                continue;
+            }
+            if (since[b][w] < 0.0)
+                since[b][w] = t;
+            if (t - since[b][w] < EV3_ABORT_AFTER)
+                continue;
+            if (b == 0)
+                snprintf(why, n, "at sample %ld (t = %.3f s): |error| of the %s wheel above %g "
+                         "deg for %g s (now %.0f deg: a runaway, a stall, or a motor counting "
+                         "against its drive)", k, t, side, EV3_ABORT_ERROR, EV3_ABORT_AFTER,
+                         err[w]);
+            else
+                snprintf(why, n, "at sample %ld (t = %.3f s): |command| of the %s wheel at or "
+                         "above %g %% for %g s (a stall or a runaway)", k, t, side,
+                         EV3_ABORT_COMMAND, EV3_ABORT_AFTER);
+            return 1;
+        }
+    }
     return 0;
 }
 
@@ -420,10 +549,12 @@ int main(int argc, char **argv)
     const char *path = argc > 1 ? argv[1] : "control.csv";
     ev3_motor m[2];
     ev3_ctrl c[2];
-    double held[2] = {0.0, 0.0}, t0, prev = 0.0;
-    long k, a0[2], overruns = 0, samples = 0;
-    int w, late, over_err[2] = {0, 0}, over_cmd[2] = {0, 0};
-    const char *abort_why = NULL;
+    ev3_sync sync;
+    double held[2] = {0.0, 0.0}, since[2][2] = {{-1.0, -1.0}, {-1.0, -1.0}}, t0, prev = 0.0;
+    double volts;
+    long k = 0, kprev = -1, rows = 0, skipped = 0;
+    int w, aborted = 0;
+    char why[400];
     FILE *f;
     ev3_catch_signals();
     f = fopen(path, "w");
@@ -433,7 +564,7 @@ int main(int argc, char **argv)
     }
     fprintf(f, "$columns\\n");
     fflush(f);
-    if (ev3_start("control") != 0) {
+    if (ev3_start("control", &volts) != 0) {
         fprintf(f, "# end: %s before the start\\n", ev3_signal ? "interrupted" : "refused");
         fclose(f);
         return ev3_signal ? 128 + (int)ev3_signal : 1;
@@ -443,71 +574,80 @@ int main(int argc, char **argv)
         fclose(f);
         return 1;
     }
-    for (w = 0; w < 2; w++) {
+    for (w = 0; w < 2; w++)
         ev3_ctrl_init(&c[w]);
-        a0[w] = ev3_motor_position(&m[w]);
-    }
+    ev3_sync_init(&sync);
     t0 = ev3_now();
-    for (k = 0; k <= EV3_N_STEPS && !ev3_signal && abort_why == NULL; k++) {
-        double deadline = (double)k * EV3_TS, start, ref, u[2], cmds[2];
-        long angle[2];
-        if (ev3_now() - t0 < deadline)
-            ev3_sleep_until(t0, deadline);
+    /* the arithmetic and its order are the ev3dev2 program's, so the two log the same rows */
+    while (k <= EV3_N_STEPS && !ev3_signal && !aborted) {
+        double deadline = t0 + (double)k * EV3_TS, start, done, ref, v, u[2], cmds[2], err[2];
+        long angle[2], nxt;
+        if (ev3_now() < deadline)
+            ev3_sleep_until(deadline);
         if (ev3_signal)
             break;
         start = ev3_now() - t0;
         for (w = 0; w < 2; w++)
-            angle[w] = ev3_motor_position(&m[w]) - a0[w];
+            angle[w] = ev3_motor_position(&m[w]);
         ref = ev3_reference(k);
+        v = ev3_sync_update(&sync, ref, (double)angle[0], (double)angle[1], k, kprev);
         for (w = 0; w < 2; w++) {
-            double cmd = ev3_ctrl_update(&c[w], ref, (double)angle[w], &u[w]);
+            double cmd = ev3_ctrl_update(&c[w], ref, (double)angle[w], w ? -v : v, &u[w]);
             if (EV3_DELAY) {
                 double next = cmd;
                 cmd = held[w];
                 held[w] = next;
             }
             cmds[w] = cmd;
-            ev3_motor_duty(&m[w], (int)cmd);
-            /* the first bound to trip is the reason given */
-            if (EV3_INPUT_ERROR && ev3_abort_count(fabs(ref - (double)angle[w]),
-                                                   EV3_ABORT_ERROR, &over_err[w])
-                && abort_why == NULL)
-                abort_why = w ? "right |error| stayed above the bound" :
-                                "left |error| stayed above the bound";
-            if (ev3_abort_count(fabs(cmd), EV3_ABORT_COMMAND, &over_cmd[w])
-                && abort_why == NULL)
-                abort_why = w ? "right |command| stayed at the bound" :
-                                "left |command| stayed at the bound";
         }
-        late = (ev3_now() - t0 > deadline + EV3_TS) ? 1 : 0;
-        overruns += late;
-        fprintf(f, "%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%ld,%ld,%d\\n", start,
-                k ? start - prev : 0.0, ref, ref, u[0], u[1], (int)cmds[0], (int)cmds[1],
-                angle[0], angle[1], late);
+        for (w = 0; w < 2; w++)
+            ev3_motor_duty(&m[w], (int)cmds[w]);
+        if (k % EV3_BATTERY_EVERY == 0) {
+            volts = ev3_battery_v();
+            if (volts < 0.0)
+                volts = NAN;
+        }
+        done = ev3_now() - t0;
+        nxt = k + 1;
+        if (done > (double)nxt * EV3_TS) { /* late: on to the first grid sample not yet begun */
+            nxt = (long)(done / EV3_TS);
+            if ((double)nxt * EV3_TS < done)
+                nxt += 1;
+        }
+        skipped += nxt - k - 1;
+        fprintf(f, "%ld,%.17g,%.17g,%.17g,%.17g,%.17g,%.17g,%d,%d,%ld,%ld,%ld,%.17g\\n", k,
+                start, rows ? start - prev : 0.0, ref, ref, u[0], u[1], (int)cmds[0],
+                (int)cmds[1], angle[0], angle[1], nxt - k - 1, volts);
         fflush(f); /* an interrupted run keeps its log */
+        rows++;
+        for (w = 0; w < 2; w++)
+            err[w] = ref - (double)angle[w];
+        aborted = ev3_guard(since, k, (double)k * EV3_TS, err, cmds, why, sizeof why);
         prev = start;
-        samples++;
+        kprev = k;
+        k = nxt;
     }
     ev3_stop_both(&m[0], &m[1]);
     if (ev3_signal) {
-        fprintf(f, "# end: interrupted (signal %d) after %ld samples\\n", (int)ev3_signal,
-                samples);
-    } else if (abort_why != NULL) {
-        fprintf(f, "# end: aborted: %s after %ld samples\\n", abort_why, samples);
-    } else {
-        fprintf(f, "# end: completed %ld samples, %ld overruns\\n", samples, overruns);
-    }
-    fclose(f);
-    if (ev3_signal) {
+        fprintf(f, "# end: interrupted (signal %d) after %ld samples\\n", (int)ev3_signal, rows);
+        fclose(f);
+        printf("interrupted (signal %d) after %ld samples\\n", (int)ev3_signal, rows);
         fprintf(stderr, "control: interrupted (signal %d); motors stopped, log in %s\\n",
                 (int)ev3_signal, path);
         return 128 + (int)ev3_signal;
     }
-    if (abort_why != NULL) {
-        fprintf(stderr, "control: aborted: %s; motors stopped, log in %s\\n", abort_why, path);
+    if (aborted) {
+        fprintf(f, "# end: aborted: %s\\n", why);
+        fclose(f);
+        printf("aborted: %s\\n", why);
+        fprintf(stderr, "control: aborted; motors stopped, log in %s\\n", path);
         return 1;
     }
-    printf("control: %ld samples, %ld overruns, written to %s\\n", samples, overruns, path);
+    fprintf(f, "# end: completed: %ld samples, %ld skipped after overruns, written to %s\\n",
+            rows, skipped, path);
+    fclose(f);
+    printf("completed: %ld samples, %ld skipped after overruns, written to %s\\n", rows, skipped,
+           path);
     return 0;
 }
 ''')
@@ -534,28 +674,27 @@ int main(int argc, char **argv)
     const char *path = argc > 1 ? argv[1] : "ident.csv";
     ev3_motor m[2];
     double t0;
-    long k, a0[2];
+    double volts;
+    long k;
     int w;
     FILE *f;
     long n;
     ev3_catch_signals();
-    if (ev3_start("ident") != 0)
+    if (ev3_start("ident", &volts) != 0)
         return ev3_signal ? 128 + (int)ev3_signal : 1;
     if (ev3_open_both(&m[0], &m[1]) != 0)
         return 1;
-    for (w = 0; w < 2; w++)
-        a0[w] = ev3_motor_position(&m[w]);
     t0 = ev3_now();
     for (k = 0; k <= EV3_IDENT_N_STEPS && !ev3_signal; k++) {
-        double deadline = (double)k * EV3_TS;
+        double deadline = t0 + (double)k * EV3_TS;
         row_t *r = &rows[k];
-        if (ev3_now() - t0 < deadline)
-            ev3_sleep_until(t0, deadline);
+        if (ev3_now() < deadline)
+            ev3_sleep_until(deadline);
         if (ev3_signal)
             break;
         r->t = ev3_now() - t0;
         for (w = 0; w < 2; w++)
-            r->angle[w] = ev3_motor_position(&m[w]) - a0[w];
+            r->angle[w] = ev3_motor_position(&m[w]);
         r->cmd = (int)ev3_test_command(k);
         for (w = 0; w < 2; w++)
             ev3_motor_duty(&m[w], r->cmd);
@@ -614,13 +753,7 @@ def c_programs(spec: ExportSpec) -> dict[str, str]:
 
     c = spec.controller
     ref, test = spec.reference, spec.test_signal
-    # what the C programs do not carry yet is refused, never dropped
-    if spec.sync_kp or spec.sync_ki:
-        raise ParameterError("--sync", spec.sync_kp, "the c target has no synchronisation "
-                             "layer yet: export it for pybricks or ev3dev")
-    if spec.start_button:
-        raise ParameterError("--start-button", True, "the c target reads no brick button yet: "
-                             "use --start-delay, or export for pybricks or ev3dev")
+    # what the C programs do not carry is refused, never dropped
     if ref.kind not in ("triangle", "ramp") or math.isfinite(ref.hold_s):
         raise ParameterError("signals.reference_left", ref.kind, "the c target runs a "
                              "triangle or a ramp without a hold: export this reference for "
@@ -633,9 +766,8 @@ def c_programs(spec: ExportSpec) -> dict[str, str]:
         n_steps=spec.n_steps, ident_n_steps=spec.ident_n_steps,
         left=spec.left_port, right=spec.right_port,
         abort_error=c_float(spec.abort_error_deg),
-        abort_command=c_float(spec.command_limit_pct if spec.abort_command_pct is None
-                              else spec.abort_command_pct),
-        abort_steps=max(1, math.ceil(spec.abort_after_s / spec.lab.ts_s - 1e-9)),
+        abort_command=c_float(spec.abort_command), abort_after=c_float(spec.abort_after_s),
+        battery_every=battery_every(spec), start_button=int(spec.start_button),
         left_inversed=int(spec.left_polarity == "inversed"),
         right_inversed=int(spec.right_polarity == "inversed"),
         start_delay=c_float(spec.start_delay_s), min_battery=c_float(spec.min_battery_v),
@@ -655,6 +787,8 @@ def c_programs(spec: ExportSpec) -> dict[str, str]:
         test_amp=c_float(test.amplitude), test_amp_dec=repr(test.amplitude),
         test_freq=c_float(test.freq_hz), test_freq_dec=repr(test.freq_hz),
         phase_eps=c_float(PHASE_EPS),
+        sync_kp=c_float(spec.sync_kp), sync_kp_dec=repr(spec.sync_kp),
+        sync_ki=c_float(spec.sync_ki), sync_ki_dec=repr(spec.sync_ki),
     )
     return {
         "controller.h": _H.substitute(comment=comment, **consts),
@@ -662,7 +796,7 @@ def c_programs(spec: ExportSpec) -> dict[str, str]:
         "ev3_sysfs.h": _SYSFS.substitute(version=spec.version),
         "control_loop.c": _CONTROL.substitute(
             comment=_comment(spec, "C control loop (ev3dev sysfs)"),
-            columns=_cols(C_CONTROL_COLUMNS)),
+            columns=_cols(CONTROL_COLUMNS)),
         "ident_test.c": _IDENT.substitute(
             comment=_comment(spec, "C identification test (ev3dev sysfs)"),
             columns=_cols(IDENT_COLUMNS)),

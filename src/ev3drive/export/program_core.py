@@ -3,8 +3,8 @@ the Python controller core.
 
 The controller core, :data:`CORE` filled in by :func:`core_source`, is hardware-free and the same
 text in the Pybricks and the ev3dev2 programs (:mod:`ev3drive.export.python_targets`); the C
-program (:mod:`ev3drive.export.c_target`) repeats the header and writes the same identification
-log columns.
+program (:mod:`ev3drive.export.c_target`) repeats the header and writes the same log columns,
+so :mod:`ev3drive.export.runlog` reads every program's log.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from string import Template
 
 from ev3drive.export.spec import PHASE_EPS, ExportSpec, py_float
 
-__all__ = ["CORE", "CONTROL_COLUMNS", "IDENT_COLUMNS", "END_MARK", "core_source",
-           "header_comment"]
+__all__ = ["CORE", "CONTROL_COLUMNS", "IDENT_COLUMNS", "END_MARK", "battery_every",
+           "core_source", "header_comment"]
 
 #: Columns of the control-loop log (the simulator's CSV names, plus the sample index on the Ts
 #: grid, loop timing and the battery). ``overrun`` counts the grid samples skipped after a row
@@ -29,6 +29,13 @@ IDENT_COLUMNS = ("time", "command_left_pct", "command_right_pct",
 #: The line a program writes last into its log: ``# end: completed``, ``# end: aborted ...``,
 #: ``# end: interrupted ...`` or ``# end: error ...`` (a comment to CSV readers).
 END_MARK = "# end: "
+#: How often a control loop reads the battery for its log's ``battery_v`` column, s.
+BATTERY_PERIOD_S = 0.1
+
+
+def battery_every(spec: ExportSpec) -> int:
+    """Samples between two battery readings of a control loop (every program's)."""
+    return max(1, round(BATTERY_PERIOD_S / spec.lab.ts_s))
 
 
 def header_comment(spec: ExportSpec, program: str, prefix: str) -> str:

@@ -18,6 +18,7 @@ from ev3drive.export.program_core import (
     CONTROL_COLUMNS,
     END_MARK,
     IDENT_COLUMNS,
+    battery_every,
     core_source,
     header_comment,
 )
@@ -496,7 +497,7 @@ def _columns(names: tuple[str, ...], time_unit: str) -> str:
 def _safety(spec: ExportSpec) -> dict[str, object]:
     return dict(start_delay=py_float(spec.start_delay_s), start_button=spec.start_button,
                 min_battery=py_float(spec.min_battery_v), motor=spec.motor,
-                battery_every=max(1, round(0.1 / spec.lab.ts_s)),
+                battery_every=battery_every(spec),
                 left_pol=spec.left_polarity, right_pol=spec.right_polarity,
                 end_mark=END_MARK)
 

@@ -1,6 +1,6 @@
 """A real run judged: an exported control loop's ``control.csv`` against the three specs.
 
-:func:`read_control_log` reads the log the Python programs write (columns
+:func:`read_control_log` reads the log every exported control loop writes (columns
 :data:`~ev3drive.export.program_core.CONTROL_COLUMNS`, time in s or ms, the last line
 ``# end: ...``); :func:`read_manifest` reads the ``export.json`` written beside the programs
 (controller, Ts, reference, delay, limit, synchronisation layer). :func:`judge_log` measures the
@@ -175,10 +175,7 @@ def read_control_log(path: str | Path) -> ControlLog:
     want = [f"{c}_{unit}" if c in ("time", "period") else c for c in CONTROL_COLUMNS]
     missing = [c for c in want if c not in header]
     if missing:
-        what = ("a log of the C target (no sample index)?" if "sample" in missing
-                and "overrun" in header else
-                "the columns of an exported control_loop's control.csv are "
-                + ", ".join(want))
+        what = "the columns of an exported control_loop's control.csv are " + ", ".join(want)
         raise ParameterError("--log", f"{name}:{head_no}", f"has no column {missing[0]!r}: "
                              f"{what}")
     col = {c: header.index(c) for c in want}

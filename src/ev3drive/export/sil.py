@@ -328,7 +328,12 @@ def run_python_program(program: str | Path, angles_deg: np.ndarray, workdir: str
                           text=True, timeout=timeout_s)
     if proc.returncode != 0:
         raise Ev3DriveError(f"{program} failed in the loop:\n{proc.stderr[-3000:]}")
-    rec = json.loads((wd / "_record.json").read_text())
+    return sil_run(json.loads((wd / "_record.json").read_text()), ports, proc.stdout, wd)
+
+
+def sil_run(rec: dict, ports: tuple[str, str], stdout: str, workdir: Path) -> SilRun:
+    """The :class:`SilRun` of a stand-in's record ``{"reads": {port: n}, "writes": {port:
+    [(reads so far, duty or "stop"), ...]}}`` (the C harness writes the same record)."""
     reads = tuple(int(rec["reads"].get(p, 0)) for p in ports)
     k = max(reads) if reads else 0
     cmds = np.full((k, 2), np.nan)
@@ -338,7 +343,7 @@ def run_python_program(program: str | Path, angles_deg: np.ndarray, workdir: str
                 break  # what follows the stop (a duty of 0 for good measure) is no sample's
             if n >= 1:
                 cmds[n - 1, w] = value
-    return SilRun(cmds, (reads[0], reads[1]), proc.stdout, wd)
+    return SilRun(cmds, (reads[0], reads[1]), stdout, workdir)
 
 
 _BRICK = r'''
@@ -627,7 +632,7 @@ int main(void)
             return 1;
         ref = ev3_reference(k);
         for (w = 0; w < 2; w++) {
-            cmd[w] = ev3_ctrl_update(&c[w], ref, a[w], &u[w]);
+            cmd[w] = ev3_ctrl_update(&c[w], ref, a[w], 0.0, &u[w]);
             if (EV3_DELAY) {
                 double next = cmd[w];
                 cmd[w] = held[w];
