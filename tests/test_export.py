@@ -23,7 +23,9 @@ from ev3drive.apps.cli.app import app
 from ev3drive.design.families import PIDesign, ProportionalDesign, TwoDOFDesign
 from ev3drive.export import build_spec, programs, write_programs
 from ev3drive.export.c_target import CFLAGS
-from ev3drive.export.sil import find_c_compiler, run_c_core, run_python_program
+from ev3drive.export.runlog import read_control_log
+from ev3drive.export.sil import fake_sysfs, find_c_compiler, run_c_core, run_python_program
+from ev3drive.export.sil_c import run_c_program
 from ev3drive.export.spec import PHASE_EPS, ExportSpec, c_float, py_float
 from ev3drive.ident.logs import read_log
 from ev3drive.model import signals
@@ -443,15 +445,29 @@ def test_python_programs_avoid_syntax_the_brick_lacks(target: str) -> None:
                                                     for a in node.args.args), name
 
 
-def _fake_sysfs(root: Path) -> None:
-    for n, port in ((0, "B"), (1, "C")):
-        d = root / f"motor{n}"
-        d.mkdir(parents=True)
-        (d / "address").write_text(f"ev3-ports:out{port}\n")
-        (d / "position").write_text("0\n")
-        (d / "command").write_text("")
-        (d / "duty_cycle_sp").write_text("0")
-        (d / "polarity").write_text("normal")
+def assert_same_log(c_log: Path, py_log: Path) -> None:
+    """The two logs have the same header, the same rows (every cell equal as a double: C
+    prints ``8``, Python ``8.0``) and the same end line."""
+    def parts(path: Path) -> tuple[str, np.ndarray, list[str]]:
+        lines = path.read_text().splitlines()
+        rows = np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]
+                         if not ln.startswith("#")])
+        return lines[0], rows, [ln for ln in lines if ln.startswith("#")]
+
+    (ch, cr, ce), (ph, pr, pe) = parts(c_log), parts(py_log)
+    assert ch == ph and ce == pe
+    assert cr.shape == pr.shape, (cr.shape, pr.shape)
+    bad = np.argwhere(cr != pr)
+    assert bad.size == 0, f"first difference at row {bad[0, 0]}: {cr[bad[0, 0]]} vs {pr[bad[0, 0]]}"
+
+
+def _fake_sysfs(sys_root: Path, battery_v: float = 8.0) -> tuple[Path, list[str]]:
+    """The fake tree's tacho-motor folder, and the -D options that point a C program at it."""
+    fake_sysfs(sys_root, {"B": "lego-ev3-l-motor", "C": "lego-ev3-l-motor"},
+               battery_v=battery_v)
+    root = sys_root / "tacho-motor"
+    battery = sys_root / "power_supply" / "lego-ev3-battery" / "voltage_now"
+    return root, [f'-DEV3_SYSFS_ROOT="{root}"', f'-DEV3_BATTERY_FILE="{battery}"']
 
 
 @needs_cc
@@ -460,9 +476,8 @@ def test_c_programs_run_against_a_fake_sysfs(tmp_path: Path) -> None:
     run for 20 samples on a directory laid out like /sys/class/tacho-motor."""
     d = tmp_path / "c"
     write_programs(build_spec(), "c", d)
-    root = tmp_path / "sys"
-    _fake_sysfs(root)
-    flags = [*CFLAGS, f'-DEV3_SYSFS_ROOT="{root}"', "-DEV3_N_STEPS=20", "-DEV3_IDENT_N_STEPS=20",
+    root, where = _fake_sysfs(tmp_path / "sys")
+    flags = [*CFLAGS, *where, "-DEV3_N_STEPS=20", "-DEV3_IDENT_N_STEPS=20",
              "-DEV3_START_DELAY_S=0.0"]
     for prog in ("control_loop", "ident_test"):
         r = subprocess.run([CC, *flags, "-o", str(d / prog), str(d / f"{prog}.c"),
@@ -473,9 +488,13 @@ def test_c_programs_run_against_a_fake_sysfs(tmp_path: Path) -> None:
         assert run.returncode == 0, run.stderr
         assert (root / "motor0" / "command").read_text() == "stop"
         assert (root / "motor1" / "duty_cycle_sp").read_text().startswith("0")
-    log = _read_csv(tmp_path / "control_loop.csv")
-    assert log["time_s"].size == 21 and log["time_s"][-1] >= 20 * 0.005 - 1e-9
-    assert np.array_equal(log["ref_left_deg"], build_spec().reference(np.arange(21) * 0.005))
+    # the log every control loop writes, read by the one reader; on a busy machine a late
+    # sample is skipped, so the rows and the skipped samples together count the grid
+    log = read_control_log(tmp_path / "control_loop.csv")
+    assert log.outcome == "completed" and log.sample[-1] == 20
+    assert log.n_rows + log.overrun[:-1].sum() == 21
+    assert np.array_equal(log.ref_deg[:, 0], build_spec().reference(log.sample * 0.005))
+    assert (log.battery_v == 8.0).all()
     # the identification log's columns are recognised; 0.1 s of a 1/6 Hz square wave on a motor
     # that never moves is refused by the data checks, not by the column detection
     with pytest.raises(Exception, match="command is constant"):
@@ -484,13 +503,12 @@ def test_c_programs_run_against_a_fake_sysfs(tmp_path: Path) -> None:
     assert head == "time_s,command_left_pct,command_right_pct,angle_left_deg,angle_right_deg"
 
 
-def _compile_c(tmp_path: Path, spec, n_steps: int, *extra: str) -> tuple[Path, Path]:
+def _compile_c(tmp_path: Path, spec, n_steps: int, *extra: str,
+               battery_v: float = 8.0) -> tuple[Path, Path]:
     d = tmp_path / "c"
     write_programs(spec, "c", d)
-    root = tmp_path / "sys"
-    _fake_sysfs(root)
-    flags = [*CFLAGS, f'-DEV3_SYSFS_ROOT="{root}"', f"-DEV3_N_STEPS={n_steps}",
-             "-DEV3_START_DELAY_S=0.0", *extra]
+    root, where = _fake_sysfs(tmp_path / "sys", battery_v)
+    flags = [*CFLAGS, *where, f"-DEV3_N_STEPS={n_steps}", "-DEV3_START_DELAY_S=0.0", *extra]
     r = subprocess.run([CC, *flags, "-o", str(d / "control_loop"), str(d / "control_loop.c"),
                         str(d / "controller.c"), "-lm"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
@@ -521,29 +539,36 @@ def test_the_c_loop_stops_its_motors_on_a_signal_and_keeps_its_log(tmp_path: Pat
     lines = log.read_text().splitlines()
     rows = [ln for ln in lines[1:] if not ln.startswith("#")]
     assert lines[-1] == f"# end: interrupted (signal {int(sig)}) after {len(rows)} samples"
-    assert len(rows) >= 3 and all(len(r.split(",")) == 11 for r in rows)
+    got = read_control_log(log)
+    assert got.n_rows == len(rows) >= 3 and got.outcome == "interrupted"
 
 
 @needs_cc
-def test_the_c_loop_aborts_a_stalled_motor(tmp_path: Path) -> None:
-    """The fake motors never turn: the error grows with the reference (210 deg/s), Kc = 4
-    drives the command to its 100 % limit once the error passes 25 deg, and 0.5 s (100
-    samples) later the loop aborts and stops the motors, saying why."""
-    prog, root = _compile_c(tmp_path, build_spec(), n_steps=400)
-    log = tmp_path / "control.csv"
-    run = subprocess.run([str(prog), str(log)], capture_output=True, text=True, timeout=60)
-    assert run.returncode == 1
-    assert "aborted: left |command| stayed at the bound" in run.stderr
-    assert (root / "motor0" / "command").read_text() == "stop"
-    assert (root / "motor1" / "duty_cycle_sp").read_text().startswith("0")
-    lines = log.read_text().splitlines()
-    rows = [ln for ln in lines[1:] if not ln.startswith("#")]
-    # the first sample whose command reaches the limit, then 99 more at it
-    ref = build_spec().reference(np.arange(401) * 0.005)
+def test_the_c_loop_aborts_a_stalled_motor_as_the_python_loop_does(tmp_path: Path) -> None:
+    """The motors never turn (every angle read is 0): the error grows with the reference (210
+    deg/s), Kc = 4 drives the command to its 100 % limit once the error passes 25 deg, and
+    0.5 s of the grid later the loop aborts and stops the motors, saying why, at the sample
+    and with the end line of the ev3dev2 program on the same (virtual) run."""
+    spec = build_spec(duration_s=2.0)
+    write_programs(spec, "c", tmp_path / "c")
+    stalled = np.zeros((401, 2))
+    run, rc = run_c_program(tmp_path / "c", stalled, tmp_path / "rc", cc=CC)
+    assert rc == 1
+    ref = spec.reference(np.arange(401) * 0.005)
     first = int(np.argmax(np.minimum(np.floor(4.0 * np.abs(ref) + 0.5), 100.0) >= 100.0))
-    assert len(rows) == first + 100
-    assert lines[-1] == (f"# end: aborted: left |command| stayed at the bound after "
-                         f"{len(rows)} samples")
+    log = read_control_log(tmp_path / "rc" / "control.csv")
+    k = log.sample[-1]
+    assert k * 0.005 - first * 0.005 >= 0.5 > (k - 1) * 0.005 - first * 0.005
+    assert log.end == (f"aborted: at sample {k} (t = {k * 0.005:.3f} s): |command| of the left "
+                       "wheel at or above 100 % for 0.5 s (a stall or a runaway)")
+    assert run.stdout == log.end + "\n"
+    rec = json.loads((tmp_path / "rc" / "_record.json").read_text())
+    assert rec["writes"]["B"][-2:] == [[k + 1, "stop"], [k + 1, 0]]  # stopped, then 0 %
+    # the ev3dev2 program on the same run (the stand-ins of python-ev3dev2)
+    write_programs(spec, "ev3dev", tmp_path / "py")
+    with pytest.raises(Exception, match="failed in the loop"):
+        run_python_program(tmp_path / "py" / "control_loop.py", stalled, tmp_path / "rp")
+    assert_same_log(tmp_path / "rc" / "control.csv", tmp_path / "rp" / "control.csv")
 
 
 @needs_cc
@@ -558,9 +583,8 @@ def test_the_c_loop_sets_each_motors_polarity(tmp_path: Path) -> None:
 
 @needs_cc
 def test_the_c_loop_refuses_a_low_battery_before_anything_moves(tmp_path: Path) -> None:
-    battery = tmp_path / "voltage_now"
-    battery.write_text("6000000\n")  # ev3dev's microvolts: 6.0 V, below the 6.5 V default
-    prog, root = _compile_c(tmp_path, build_spec(), 5, f'-DEV3_BATTERY_FILE="{battery}"')
+    # 6.0 V, below the 6.5 V default
+    prog, root = _compile_c(tmp_path, build_spec(), 5, battery_v=6.0)
     log = tmp_path / "c.csv"
     run = subprocess.run([str(prog), str(log)], capture_output=True, text=True, timeout=60)
     assert run.returncode == 1
@@ -570,9 +594,95 @@ def test_the_c_loop_refuses_a_low_battery_before_anything_moves(tmp_path: Path) 
     assert log.read_text().splitlines()[-1] == "# end: refused before the start"
 
 
-def test_the_c_target_refuses_the_button_start_by_name() -> None:
-    from ev3drive.errors import ParameterError
+@needs_cc
+def test_the_c_loop_equals_the_simulator_bit_for_bit(case) -> None:
+    """The whole C control loop (not only its core), on the simulated run's encoder angles:
+    every command written to the motors and every logged controller output, reference and
+    angle equal the simulation's, and the log reads back as a program log."""
+    name, spec, res, tmp = case
+    write_programs(spec, "c", tmp / "c-loop")
+    run, rc = run_c_program(tmp / "c-loop", res.angle_deg, tmp / "run-c", cc=CC)
+    k = res.time_s.size
+    assert rc == 0 and run.reads == (k, k), run.stdout
+    mismatch = np.flatnonzero((run.commands != res.command_pct).any(axis=1))
+    assert mismatch.size == 0, f"{name}/c: first mismatch at sample {mismatch[:1]}"
+    log = read_control_log(run.workdir / "control.csv")
+    assert np.array_equal(log.sample, np.arange(k)) and not log.overrun.any()
+    assert np.array_equal(log.controller_pct, res.controller_pct)
+    assert np.array_equal(log.ref_deg, res.ref_deg)
+    assert np.array_equal(log.command_pct, res.command_pct)
+    assert np.array_equal(log.angle_deg, res.angle_deg)
+    assert log.end == f"completed: {k} samples, 0 skipped after overruns, written to control.csv"
 
-    with pytest.raises(ParameterError, match=r"^--start-button = True: the c target reads no "
-                                             r"brick button yet"):
-        programs(build_spec(start_button=True), "c")
+
+@needs_cc
+@pytest.mark.parametrize("costs", [(0.003,), (0.0004, 0.0003, 0.004, 0.0011, 0.0001, 0.0072)],
+                         ids=["every-pass-late", "jitter"])
+def test_the_c_loop_skips_after_an_overrun_and_logs_the_python_loops_rows(
+        tmp_path: Path, costs: tuple[float, ...]) -> None:
+    """Late passes (angle reads that cost virtual time): the C loop goes on with the first grid
+    sample not yet begun, as the ev3dev2 program does, and the two write the same rows, cell
+    for cell (sample, time, period, u, command, overrun, battery) and the same end line, with
+    the synchronisation layer and one sample of delay on wheels that drift apart."""
+    spec = build_spec(duration_s=2.0, abort_error_deg=0.0, abort_command_pct=0.0,
+                      sync_kp=0.5, sync_ki=2.0, delay_samples=1)
+    res = _sim(spec)
+    # the right wheel lags: the layer acts (e_left - e_right is not 0)
+    angles = np.column_stack([res.angle_deg[:, 0], np.floor(0.9 * res.angle_deg[:, 1])])
+    write_programs(spec, "c", tmp_path / "c")
+    write_programs(spec, "ev3dev", tmp_path / "py")
+    run, rc = run_c_program(tmp_path / "c", angles, tmp_path / "rc", read_costs_s=costs, cc=CC)
+    assert rc == 0, run.stdout
+    py = run_python_program(tmp_path / "py" / "control_loop.py", angles, tmp_path / "rp",
+                            read_costs_s=costs)
+    assert_same_log(tmp_path / "rc" / "control.csv", tmp_path / "rp" / "control.csv")
+    assert np.array_equal(run.commands, py.commands, equal_nan=True)
+    log = read_control_log(tmp_path / "rc" / "control.csv")
+    # (the last row's overrun counts grid samples past the end too)
+    assert log.overrun.sum() > 0 and log.n_rows + log.overrun[:-1].sum() == 401
+    assert log.controller_pct[:, 0].tolist() != log.controller_pct[:, 1].tolist()  # the layer
+    if costs == (0.003,):  # 6 ms of work a 5 ms period: every other grid sample runs
+        assert np.array_equal(log.sample, np.arange(0, 401, 2)) and (log.overrun == 1).all()
+        assert log.end == "completed: 201 samples, 201 skipped after overruns, written to " \
+                          "control.csv"
+
+
+def _events(*keys: tuple[int, int, int]) -> bytes:
+    """Linux input events (struct input_event on this machine: timeval, type, code, value)."""
+    import struct
+
+    return b"".join(struct.pack("llHHi", 0, 0, t, c, v) for t, c, v in keys)
+
+
+EV_SYN, EV_KEY, KEY_ENTER, KEY_BACKSPACE = 0, 1, 28, 14
+
+
+@needs_cc
+@pytest.mark.parametrize("events,starts", [
+    # backspace is not a start key (python-ev3dev2's wait_for_bump takes the other five)
+    ([(EV_KEY, KEY_BACKSPACE, 1), (EV_KEY, KEY_BACKSPACE, 0), (EV_KEY, KEY_ENTER, 1),
+      (EV_SYN, 0, 0), (EV_KEY, KEY_ENTER, 0)], True),
+    ([(EV_KEY, KEY_ENTER, 1)], False),  # pressed, never released: the device ends
+    (None, False),  # no button device
+], ids=["press-release", "press-only", "no-device"])
+def test_the_c_loop_waits_for_a_brick_button(tmp_path: Path, events, starts: bool) -> None:
+    device = tmp_path / "gpio_keys-event"
+    if events is not None:
+        device.write_bytes(_events(*events))
+    prog, root = _compile_c(tmp_path, build_spec(start_button=True), 5,
+                            f'-DEV3_BUTTON_DEVICE="{device}"')
+    log = tmp_path / "c.csv"
+    run = subprocess.run([str(prog), str(log)], capture_output=True, text=True, timeout=60)
+    if starts:
+        assert run.returncode == 0, run.stderr
+        assert "control: press a brick button to start\n" in run.stderr
+        assert read_control_log(log).outcome == "completed"
+        return
+    assert run.returncode == 1
+    assert run.stderr.splitlines()[-1] == (
+        f"control: the brick buttons cannot be read ({device}): export with --start-delay "
+        "instead of --start-button (not starting)" if events is None else
+        f"control: the brick buttons ({device}) ended before a press and release (not "
+        "starting)")
+    assert (root / "motor0" / "command").read_text() == ""  # never opened: never moved
+    assert log.read_text().splitlines()[-1] == "# end: refused before the start"

@@ -23,7 +23,7 @@ from typer.testing import CliRunner
 from ev3drive.apps.cli.app import app
 from ev3drive.export import build_spec, programs, write_programs
 from ev3drive.export.program_core import END_MARK
-from ev3drive.export.sil import run_on_fake_brick, run_python_program
+from ev3drive.export.sil import find_c_compiler, run_on_fake_brick, run_python_program
 from ev3drive.sim.run import simulate
 
 pytest.importorskip("ev3dev2")
@@ -248,3 +248,40 @@ def test_pybricks_programs_compile_with_mpy_cross(tmp_path: Path, case: dict) ->
         r = subprocess.run([MPY, str(tmp_path / name)], capture_output=True, text=True)
         assert r.returncode == 0, (name, r.stderr)
         assert (tmp_path / name).with_suffix(".mpy").stat().st_size > 0
+
+
+@pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler (gcc, cc, clang or $CC)")
+def test_the_c_target_carries_the_parameter_file_and_logs_the_brick_runs_rows(
+        from_params, tmp_path: Path) -> None:
+    """The C program exported from the same parameter file (limit 50 %, the synchronisation
+    layer, one sample of delay) equals simulate --params sample for sample; and given the
+    encoder angles the ev3dev2 program read on the fake brick (motors 10 % apart, so the layer
+    acts), it logs that run's rows: every cell equal, the times to the nanosecond of its
+    clock."""
+    from ev3drive.apps.cli.common import build_config
+    from ev3drive.export.sil_c import run_c_program
+
+    d, _ = from_params
+    r = runner.invoke(app, ["export", "--target", "c", "--params", str(d / "p.toml"), "--out",
+                            str(tmp_path / "c")])
+    assert r.exit_code == 0, r.output
+    config, _ = build_config(d / "p.toml")
+    res = simulate(config)
+    sil, rc = run_c_program(tmp_path / "c", res.angle_deg, tmp_path / "sil")
+    assert rc == 0 and np.array_equal(sil.commands, res.command_pct)
+    brick = run_on_fake_brick(d / "prog" / "control_loop.py", tmp_path / "brick",
+                              motors={"B": {"km": 7.0}, "C": {"km": 6.3}})
+    assert brick.returncode == 0, brick.stderr
+    py, py_end = _log(tmp_path / "brick" / "control.csv")
+    assert np.abs(py["angle_left_deg"] - py["angle_right_deg"]).max() > 0
+    angles = np.column_stack([py["angle_left_deg"], py["angle_right_deg"]])
+    run, rc = run_c_program(tmp_path / "c", angles, tmp_path / "replay")
+    assert rc == 0, run.stdout
+    c, c_end = _log(tmp_path / "replay" / "control.csv")
+    assert list(c) == list(py) and c_end == py_end
+    for col in py:
+        if col in ("time_s", "period_s"):  # the fake brick's clock is a float, C's counts ns
+            assert c[col] == pytest.approx(py[col], abs=1e-9), col
+        else:
+            assert np.array_equal(c[col], py[col]), col
+    assert (c["controller_left_pct"] != c["controller_right_pct"]).any()
