@@ -3,8 +3,9 @@
 The simulator's timing model (:mod:`ev3drive.sim.timing`) runs the grid samples the exported
 programs run when their passes take given durations: sample k at k Ts, the reference at k Ts, and
 after a pass that overruns, the first grid sample not yet begun (no catch-up). Here the program
-itself (:func:`ev3drive.export.sil.run_python_program`, a virtual clock: every angle read costs
-a set virtual time, nothing sleeps) is fed the encoder angles of the simulation of the same
+itself (:func:`ev3drive.export.sil.run_python_program`, and for the C target
+:func:`ev3drive.export.sil_c.run_c_program`: a virtual clock, every angle read costs a set
+virtual time, nothing sleeps) is fed the encoder angles of the simulation of the same
 controller under a replay of the same pass durations: if it runs the same samples with the same
 commands at every one, the simulated loop is the program's loop, overruns included.
 """
@@ -16,7 +17,8 @@ import pytest
 
 from ev3drive.export import build_spec, write_programs
 from ev3drive.export.runlog import read_control_log
-from ev3drive.export.sil import run_python_program
+from ev3drive.export.sil import find_c_compiler, run_python_program
+from ev3drive.export.sil_c import run_c_program
 from ev3drive.sim.config import SimConfig
 from ev3drive.sim.run import simulate
 from ev3drive.sim.timing import Timing
@@ -30,7 +32,11 @@ READS_S = (0.0005, 0.0005, 0.0031, 0.0031, 0.0005, 0.0005, 0.0108, 0.0108, 0.005
 PASSES_S = tuple(READS_S[i] + READS_S[i + 1] for i in range(0, len(READS_S), 2))
 
 
-@pytest.mark.parametrize("target", ["ev3dev", "pybricks"])
+NEEDS_CC = pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler (gcc, cc, clang "
+                              "or $CC) on PATH")
+
+
+@pytest.mark.parametrize("target", ["ev3dev", "pybricks", pytest.param("c", marks=NEEDS_CC)])
 def test_the_timing_model_runs_the_programs_samples_and_commands_on_overruns(
         tmp_path, target: str) -> None:
     spec = build_spec(kc=4.0, duration_s=2.0, ident_duration_s=2.0, abort_error_deg=0.0,
@@ -44,8 +50,13 @@ def test_the_timing_model_runs_the_programs_samples_and_commands_on_overruns(
     steps = sorted(set(np.diff(k_sim).tolist()))
     assert steps == [1, 2, 3, 5]  # on time, and 1, 2 and 4 samples skipped
     write_programs(spec, target, tmp_path / "p")
-    run = run_python_program(tmp_path / "p" / "control_loop.py", sim.angle_deg, tmp_path / "r",
-                             read_costs_s=READS_S)
+    if target == "c":
+        run, rc = run_c_program(tmp_path / "p", sim.angle_deg, tmp_path / "r",
+                                read_costs_s=READS_S)
+        assert rc == 0, run.stdout
+    else:
+        run = run_python_program(tmp_path / "p" / "control_loop.py", sim.angle_deg,
+                                 tmp_path / "r", read_costs_s=READS_S)
     log = read_control_log(run.workdir / "control.csv")
     assert np.array_equal(log.sample, k_sim)  # the same samples ...
     assert np.array_equal(run.commands, sim.command_pct)  # ... the same commands, bit for bit

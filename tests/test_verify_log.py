@@ -20,7 +20,7 @@ from typer.testing import CliRunner
 from ev3drive.apps.cli.app import app
 from ev3drive.export import build_spec, write_programs
 from ev3drive.export.runlog import judge_log, read_control_log, read_manifest
-from ev3drive.export.sil import run_on_fake_brick
+from ev3drive.export.sil import find_c_compiler, run_on_fake_brick
 from ev3drive.validate.verify import triangle_run, verify_controller
 
 pytest.importorskip("ev3dev2")
@@ -194,3 +194,35 @@ def test_read_control_log_reads_the_programs_columns(hold_run: Path) -> None:
     assert np.array_equal(log.sample, np.arange(3001))
     assert log.outcome == "completed" and log.end.startswith("completed: 3001 samples")
     assert log.time_s[1] == pytest.approx(0.005, abs=1e-9)
+
+
+@pytest.mark.skipif(find_c_compiler() is None, reason="no C compiler (gcc, cc, clang or $CC)")
+def test_a_c_log_is_judged_as_the_python_log_of_the_same_run(hold_run: Path,
+                                                             tmp_path: Path) -> None:
+    """The C control loop, exported from the same design and fed the encoder angles the
+    ev3dev2 program read on the fake brick, writes a log that verify --log judges exactly as
+    the ev3dev2 program's: the same verdicts and measured values, the same simulation beside,
+    the same loop timing (to the clocks' resolution)."""
+    from ev3drive.export.sil_c import run_c_program
+
+    ref, length = triangle_run(build_spec().lab)
+    write_programs(build_spec(reference="triangle-hold", duration_s=length,
+                              ident_duration_s=length), "c", tmp_path / "c")
+    py = read_control_log(hold_run / "control.csv")
+    run, rc = run_c_program(tmp_path / "c", py.angle_deg, tmp_path / "run")
+    assert rc == 0, run.stdout
+    docs = []
+    for log, export in ((hold_run / "control.csv", hold_run / "export.json"),
+                        (tmp_path / "run" / "control.csv", tmp_path / "c" / "export.json")):
+        res = runner.invoke(app, ["verify", "--log", str(log), "--export", str(export),
+                                  "--json"])
+        assert res.exit_code == 0, res.output
+        doc = json.loads(res.stdout)
+        doc.pop("log"), doc.pop("export")
+        docs.append(doc)
+    # the fake brick's clock is a float, the C harness's counts nanoseconds
+    tp, tc = docs[0].pop("timing"), docs[1].pop("timing")
+    assert tc == pytest.approx(tp, abs=1e-6)
+    assert (tc["rows"], tc["late"], tc["skipped"]) == (tp["rows"], 0, 0)
+    assert docs[0] == docs[1]
+    assert docs[1]["passed"] and len(docs[1]["checks"]) == 6

@@ -121,10 +121,13 @@ const double EV3_LIM = $lim;
 const double EV3_SYNC_KP = $sync_kp; /* $sync_kp_dec */
 const double EV3_SYNC_KI = $sync_ki; /* $sync_ki_dec */
 
-static const int REF_RAMP = $ref_ramp; /* 1: ramp REF_AMP * t; 0: triangle */
+/* the reference: ev3drive.model.signals' code (0 zero, 1 step, 2 ramp, 3 square, 4
+ * triangle), amplitude, frequency, start and hold (from REF_HOLD on, the value at REF_HOLD) */
+static const int REF_CODE = $ref_code; /* $ref_kind */
 static const double REF_AMP = $ref_amp; /* $ref_amp_dec */
 static const double REF_FREQ = $ref_freq; /* Hz, $ref_freq_dec */
-static const double REF_START = $ref_start;
+static const double REF_START = $ref_start; /* s, $ref_start_dec */
+static const double REF_HOLD = $ref_hold; /* s, $ref_hold_dec */
 static const double TEST_AMP = $test_amp; /* %, $test_amp_dec */
 static const double TEST_FREQ = $test_freq; /* Hz, $test_freq_dec */
 static const double PHASE_EPS = $phase_eps; /* 1e-9 periods */
@@ -206,25 +209,40 @@ double ev3_sync_update(ev3_sync *s, double ref, double angle_left, double angle_
     return EV3_SYNC_KP * e_d + EV3_SYNC_KI * s->total;
 }
 
+/* ev3drive.model.signals.signal_value, operation for operation (tau and freq are never
+ * negative, so fmod is Python's %) */
+static double ev3_signal_value(int code, double amp, double freq, double start, double t,
+                               double hold)
+{
+    double tau, phase;
+    if (t > hold)
+        t = hold;
+    if (code == 0 || t < start)
+        return 0.0;
+    tau = t - start;
+    if (code == 1)
+        return amp;
+    if (code == 2)
+        return amp * tau;
+    if (code == 3) {
+        phase = fmod(tau * freq + PHASE_EPS, 1.0);
+        return phase < 0.5 ? amp : -amp;
+    }
+    phase = fmod(tau * freq, 1.0);
+    if (phase < 0.5)
+        return amp * phase / freq;
+    return amp * (1.0 - phase) / freq;
+}
+
 double ev3_reference(long k)
 {
-    double t = (double)k * EV3_TS, tau, phase;
-    if (t < REF_START)
-        return 0.0;
-    tau = t - REF_START;
-    if (REF_RAMP)
-        return REF_AMP * tau;
-    phase = fmod(tau * REF_FREQ, 1.0);
-    if (phase < 0.5)
-        return REF_AMP * phase / REF_FREQ;
-    return REF_AMP * (1.0 - phase) / REF_FREQ;
+    return ev3_signal_value(REF_CODE, REF_AMP, REF_FREQ, REF_START, (double)k * EV3_TS,
+                            REF_HOLD);
 }
 
 double ev3_test_command(long k)
 {
-    double t = (double)k * EV3_TS;
-    double phase = fmod(t * TEST_FREQ + PHASE_EPS, 1.0);
-    double v = phase < 0.5 ? TEST_AMP : -TEST_AMP;
+    double v = ev3_signal_value(3, TEST_AMP, TEST_FREQ, 0.0, (double)k * EV3_TS, INFINITY);
     return ev3_saturate(ev3_round_half_away(v));
 }
 ''')
@@ -749,15 +767,8 @@ def c_programs(spec: ExportSpec) -> dict[str, str]:
     """The C target's files, name -> text."""
     import math
 
-    from ev3drive.errors import ParameterError
-
     c = spec.controller
     ref, test = spec.reference, spec.test_signal
-    # what the C programs do not carry is refused, never dropped
-    if ref.kind not in ("triangle", "ramp") or math.isfinite(ref.hold_s):
-        raise ParameterError("signals.reference_left", ref.kind, "the c target runs a "
-                             "triangle or a ramp without a hold: export this reference for "
-                             "pybricks or ev3dev")
     comment = _comment(spec, "C controller core")
     consts = dict(
         nb=len(c.num), na=len(c.den), nf=len(c.ff_num),
@@ -780,10 +791,12 @@ def c_programs(spec: ExportSpec) -> dict[str, str]:
         ff=", ".join(c_float(v) for v in c.ff_num) or "0.0",
         ff_dec=" ".join(repr(v) for v in c.ff_num) or "no feedforward",
         aw_beta=c_float(c.aw_beta), aw_beta_dec=repr(c.aw_beta),
-        lim=c_float(spec.command_limit_pct), ref_ramp=1 if ref.kind == "ramp" else 0,
+        lim=c_float(spec.command_limit_pct), ref_code=ref.code, ref_kind=ref.kind,
         ref_amp=c_float(ref.amplitude), ref_amp_dec=repr(ref.amplitude),
         ref_freq=c_float(ref.freq_hz), ref_freq_dec=repr(ref.freq_hz),
-        ref_start=c_float(ref.start_s),
+        ref_start=c_float(ref.start_s), ref_start_dec=repr(ref.start_s),
+        ref_hold=c_float(ref.hold_s) if math.isfinite(ref.hold_s) else "INFINITY",
+        ref_hold_dec=repr(ref.hold_s),
         test_amp=c_float(test.amplitude), test_amp_dec=repr(test.amplitude),
         test_freq=c_float(test.freq_hz), test_freq_dec=repr(test.freq_hz),
         phase_eps=c_float(PHASE_EPS),
