@@ -235,6 +235,22 @@ def test_ident_program_log_reads_back(ident_run, tmp_path: Path, target: str) ->
     assert np.array_equal(data.command_pct, res.command_pct)
 
 
+@needs_cc
+def test_the_c_ident_test_logs_the_python_tests_rows(ident_run, tmp_path: Path) -> None:
+    """The C identification test on the same replayed angles: the ev3dev2 test's log, row for
+    row and with its end line, written as it runs; identify reads it."""
+    spec, res = ident_run
+    write_programs(spec, "c", tmp_path / "c")
+    write_programs(spec, "ev3dev", tmp_path / "py")
+    run, rc = run_c_program(tmp_path / "c", res.angle_deg, tmp_path / "rc",
+                            program="ident_test", cc=CC)
+    assert rc == 0 and np.array_equal(run.commands, res.command_pct), run.stdout
+    run_python_program(tmp_path / "py" / "ident_test.py", res.angle_deg, tmp_path / "rp")
+    assert_same_log(tmp_path / "rc" / "ident.csv", tmp_path / "rp" / "ident.csv")
+    data = read_log(tmp_path / "rc" / "ident.csv")
+    assert np.array_equal(data.angle_deg, res.angle_deg)
+
+
 def test_ident_program_log_is_identified_by_the_cli(ident_run, tmp_path: Path) -> None:
     spec, res = ident_run
     write_programs(spec, "pybricks", tmp_path / "p")
@@ -686,3 +702,24 @@ def test_the_c_loop_waits_for_a_brick_button(tmp_path: Path, events, starts: boo
         "starting)")
     assert (root / "motor0" / "command").read_text() == ""  # never opened: never moved
     assert log.read_text().splitlines()[-1] == "# end: refused before the start"
+
+
+@needs_cc
+@pytest.mark.parametrize("motor,runs", [("medium", False), ("auto", True), ("large", True)])
+def test_the_c_loop_opens_the_motor_type_it_was_exported_for(tmp_path: Path, motor: str,
+                                                             runs: bool) -> None:
+    """Large motors on B and C (their driver_name): a program exported for medium motors
+    refuses them by name before anything moves; auto takes any tacho motor."""
+    prog, root = _compile_c(tmp_path, build_spec(motor=motor), 5)
+    log = tmp_path / "c.csv"
+    run = subprocess.run([str(prog), str(log)], capture_output=True, text=True, timeout=60)
+    if runs:
+        assert run.returncode == 0, run.stderr
+        return
+    assert run.returncode == 1
+    assert run.stderr.splitlines()[-1] == ("the motor on port B is lego-ev3-l-motor, not "
+                                           "lego-ev3-m-motor: export with --motor auto or the "
+                                           "motor's type")
+    assert (root / "motor0" / "command").read_text() == ""
+    assert log.read_text().splitlines()[-1] == ("# end: error: the motors are missing or of "
+                                                "another type")

@@ -55,6 +55,8 @@ $comment
 #define EV3_ABORT_COMMAND $abort_command
 #define EV3_ABORT_AFTER $abort_after
 #define EV3_BATTERY_EVERY $battery_every /* samples between battery readings in the log */
+/* the motors' driver_name ($motor; "": any tacho motor) */
+#define EV3_MOTOR_DRIVER "$motor_driver"
 #define EV3_LEFT_INVERSED $left_inversed /* 1: the motor is mounted mirrored */
 #define EV3_RIGHT_INVERSED $right_inversed
 #ifndef EV3_START_DELAY_S
@@ -319,12 +321,27 @@ static int ev3_write_attr(const char *dir, const char *attr, const char *value)
     return n < 0 ? -1 : 0;
 }
 
-/* Find the tacho motor on output port `port` ('A'..'D'); open duty_cycle_sp and position. */
+/* The first line of the attribute `attr` of the motor in `dir` ("" when unreadable). */
+static void ev3_read_attr(const char *dir, const char *attr, char *out, size_t n)
+{
+    char path[600];
+    FILE *f;
+    snprintf(path, sizeof path, "%s/%s", dir, attr);
+    f = fopen(path, "r");
+    if (f == NULL || fgets(out, (int)n, f) == NULL)
+        out[0] = 0;
+    if (f != NULL)
+        fclose(f);
+    out[strcspn(out, "\\r\\n")] = 0;
+}
+
+/* Find the tacho motor on output port `port` ('A'..'D') and open duty_cycle_sp and position:
+ * 0, -1 (none there) or -2 (not the motor type the program was exported for). */
 static int ev3_motor_open(ev3_motor *m, char port)
 {
     DIR *d = opendir(EV3_SYSFS_ROOT);
     struct dirent *e;
-    char path[600], addr[64];
+    char path[600], addr[64], driver[64];
     if (d == NULL)
         return -1;
     while ((e = readdir(d)) != NULL) {
@@ -344,6 +361,13 @@ static int ev3_motor_open(ev3_motor *m, char port)
         addr[len] = 0;
         if (len >= 4 && addr[len - 1] == port && strncmp(addr + len - 4, "out", 3) == 0) {
             closedir(d);
+            ev3_read_attr(m->dir, "driver_name", driver, sizeof driver);
+            if (EV3_MOTOR_DRIVER[0] && strcmp(driver, EV3_MOTOR_DRIVER) != 0) {
+                fprintf(stderr, "the motor on port %c is %s, not %s: export with --motor auto "
+                        "or the motor's type\\n", port, driver[0] ? driver : "of no known type",
+                        EV3_MOTOR_DRIVER);
+                return -2;
+            }
             snprintf(path, sizeof path, "%s/duty_cycle_sp", m->dir);
             m->duty_fd = open(path, O_WRONLY);
             snprintf(path, sizeof path, "%s/position", m->dir);
@@ -483,11 +507,13 @@ static int ev3_start(const char *what, double *volts)
 
 static int ev3_open_both(ev3_motor *left, ev3_motor *right)
 {
-    if (ev3_motor_open(left, EV3_LEFT_PORT) != 0 || ev3_motor_open(right, EV3_RIGHT_PORT) != 0) {
-        fprintf(stderr, "no tacho motor on port %c and %c under %s\\n", EV3_LEFT_PORT,
+    int l = ev3_motor_open(left, EV3_LEFT_PORT), r;
+    r = l ? l : ev3_motor_open(right, EV3_RIGHT_PORT);
+    if (l == -1 || r == -1)
+        fprintf(stderr, "no tacho motor on port %c under %s\\n", l ? EV3_LEFT_PORT :
                 EV3_RIGHT_PORT, EV3_SYSFS_ROOT);
+    if (l || r)
         return -1;
-    }
     ev3_motor_duty(left, 0);
     ev3_motor_duty(right, 0);
     ev3_write_attr(left->dir, "polarity", EV3_LEFT_INVERSED ? "inversed" : "normal");
@@ -588,7 +614,7 @@ int main(int argc, char **argv)
         return ev3_signal ? 128 + (int)ev3_signal : 1;
     }
     if (ev3_open_both(&m[0], &m[1]) != 0) {
-        fprintf(f, "# end: error: no motors\\n");
+        fprintf(f, "# end: error: the motors are missing or of another type\\n");
         fclose(f);
         return 1;
     }
@@ -676,65 +702,67 @@ $comment
 #include "controller.h"
 #include "ev3_sysfs.h"
 
-/* Identification test: square wave on both motors. Writes ident.csv (or argv[1]) with time in
- * s, command % and angles deg, which `ev3drive identify --log ident.csv` reads. */
-
-typedef struct {
-    double t;
-    int cmd;
-    long angle[2];
-} row_t;
-
-static row_t rows[EV3_IDENT_N_STEPS + 1];
+/* Identification test: square wave on both motors. Writes ident.csv (or argv[1]) as it runs,
+ * a row a sample: time in s, command % and angles deg, which `ev3drive identify --log
+ * ident.csv` reads. The motors stop however the test ends, and the log's last line says how it
+ * ended. */
 
 int main(int argc, char **argv)
 {
     const char *path = argc > 1 ? argv[1] : "ident.csv";
     ev3_motor m[2];
-    double t0;
-    double volts;
-    long k;
+    double t0, volts;
+    long k, n = 0;
     int w;
     FILE *f;
-    long n;
     ev3_catch_signals();
-    if (ev3_start("ident", &volts) != 0)
-        return ev3_signal ? 128 + (int)ev3_signal : 1;
-    if (ev3_open_both(&m[0], &m[1]) != 0)
-        return 1;
-    t0 = ev3_now();
-    for (k = 0; k <= EV3_IDENT_N_STEPS && !ev3_signal; k++) {
-        double deadline = t0 + (double)k * EV3_TS;
-        row_t *r = &rows[k];
-        if (ev3_now() < deadline)
-            ev3_sleep_until(deadline);
-        if (ev3_signal)
-            break;
-        r->t = ev3_now() - t0;
-        for (w = 0; w < 2; w++)
-            r->angle[w] = ev3_motor_position(&m[w]);
-        r->cmd = (int)ev3_test_command(k);
-        for (w = 0; w < 2; w++)
-            ev3_motor_duty(&m[w], r->cmd);
-    }
-    ev3_stop_both(&m[0], &m[1]);
     f = fopen(path, "w");
     if (f == NULL) {
         perror(path);
         return 1;
     }
-    n = k; /* the samples run (fewer when a signal stopped the test) */
     fprintf(f, "$columns\\n");
-    for (k = 0; k < n; k++)
-        fprintf(f, "%.17g,%d,%d,%ld,%ld\\n", rows[k].t, rows[k].cmd, rows[k].cmd,
-                rows[k].angle[0], rows[k].angle[1]);
-    fclose(f);
+    fflush(f);
+    if (ev3_start("ident", &volts) != 0) {
+        fprintf(f, "# end: %s before the start\\n", ev3_signal ? "interrupted" : "refused");
+        fclose(f);
+        return ev3_signal ? 128 + (int)ev3_signal : 1;
+    }
+    if (ev3_open_both(&m[0], &m[1]) != 0) {
+        fprintf(f, "# end: error: the motors are missing or of another type\\n");
+        fclose(f);
+        return 1;
+    }
+    t0 = ev3_now();
+    for (k = 0; k <= EV3_IDENT_N_STEPS && !ev3_signal; k++) {
+        double deadline = t0 + (double)k * EV3_TS, start;
+        long angle[2];
+        int cmd;
+        if (ev3_now() < deadline)
+            ev3_sleep_until(deadline);
+        if (ev3_signal)
+            break;
+        start = ev3_now() - t0;
+        for (w = 0; w < 2; w++)
+            angle[w] = ev3_motor_position(&m[w]);
+        cmd = (int)ev3_test_command(k);
+        for (w = 0; w < 2; w++)
+            ev3_motor_duty(&m[w], cmd);
+        fprintf(f, "%.17g,%d,%d,%ld,%ld\\n", start, cmd, cmd, angle[0], angle[1]);
+        fflush(f); /* an interrupted test keeps its log */
+        n++;
+    }
+    ev3_stop_both(&m[0], &m[1]);
     if (ev3_signal) {
+        fprintf(f, "# end: interrupted (signal %d) after %ld samples\\n", (int)ev3_signal, n);
+        fclose(f);
         fprintf(stderr, "ident: interrupted (signal %d); motors stopped, %ld samples in %s\\n",
                 (int)ev3_signal, n, path);
         return 128 + (int)ev3_signal;
     }
-    printf("ident: %ld samples written to %s\\n", n, path);
+    fprintf(f, "# end: completed: %ld samples written to %s\\n", n, path);
+    fclose(f);
+    printf("completed: %ld samples written to %s\\n", n, path);
     return 0;
 }
 ''')
@@ -779,6 +807,8 @@ def c_programs(spec: ExportSpec) -> dict[str, str]:
         abort_error=c_float(spec.abort_error_deg),
         abort_command=c_float(spec.abort_command), abort_after=c_float(spec.abort_after_s),
         battery_every=battery_every(spec), start_button=int(spec.start_button),
+        motor=spec.motor, motor_driver={"large": "lego-ev3-l-motor",
+                                        "medium": "lego-ev3-m-motor"}.get(spec.motor, ""),
         left_inversed=int(spec.left_polarity == "inversed"),
         right_inversed=int(spec.right_polarity == "inversed"),
         start_delay=c_float(spec.start_delay_s), min_battery=c_float(spec.min_battery_v),

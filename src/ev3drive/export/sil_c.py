@@ -1,7 +1,8 @@
-"""Software in the loop for the whole C control loop: the generated program, unchanged, linked
+"""Software in the loop for the whole C programs: the generated program, unchanged, linked
 against a stand-in of the brick's clock and motors.
 
-:func:`run_c_program` builds ``control_loop.c`` as the generated ``Makefile`` does, plus
+:func:`run_c_program` builds ``control_loop.c`` (or ``ident_test.c``) as the generated
+``Makefile`` does, plus
 :data:`C_BRICK` and the linker's ``--wrap`` of ``clock_gettime``, ``clock_nanosleep``,
 ``open``, ``close``, ``pread``, ``pwrite`` and ``write``. The program finds its motors in a
 fake sysfs tree (:func:`ev3drive.export.sil.fake_sysfs`) and reads the battery there; the
@@ -265,11 +266,10 @@ _STOP = 1000  # the record's code of the stop command
 def run_c_program(c_dir: str | Path, angles_deg: np.ndarray, workdir: str | Path, *,
                   ports: tuple[str, str] = ("B", "C"), read_cost_s: float = 0.0,
                   read_costs_s: tuple[float, ...] = (), battery_v: float = 8.0,
-                  defines: tuple[str, ...] = (), cc: str | None = None,
-                  timeout_s: float = 120.0) -> tuple[SilRun, int]:
-    """Build the C target's ``control_loop.c`` against :data:`C_BRICK` and run it on
-    replayed encoder angles, as :func:`ev3drive.export.sil.run_python_program` runs a Python
-    program.
+                  defines: tuple[str, ...] = (), program: str = "control_loop",
+                  cc: str | None = None, timeout_s: float = 120.0) -> tuple[SilRun, int]:
+    """Build one of the C target's programs against :data:`C_BRICK` and run it on replayed
+    encoder angles, as :func:`ev3drive.export.sil.run_python_program` runs a Python program.
 
     Parameters
     ----------
@@ -278,8 +278,8 @@ def run_c_program(c_dir: str | Path, angles_deg: np.ndarray, workdir: str | Path
     angles_deg : ndarray, shape (K, 2)
         Integer encoder angles of the left and right wheel, one row per sample.
     workdir : path
-        Created if needed; the program runs there and writes ``control.csv`` there; the fake
-        sysfs tree is ``workdir / "sys"``.
+        Created if needed; the program runs there and writes its log (``control.csv``,
+        ``ident.csv``) there; the fake sysfs tree is ``workdir / "sys"``.
     ports : (str, str)
         Ports of the left and right motor.
     read_cost_s, read_costs_s : float, tuple of float
@@ -289,6 +289,8 @@ def run_c_program(c_dir: str | Path, angles_deg: np.ndarray, workdir: str | Path
         The battery voltage of the fake tree.
     defines : tuple of str
         More ``-D`` options (``EV3_START_DELAY_S=0.0``).
+    program : str
+        ``control_loop`` or ``ident_test``.
 
     Returns
     -------
@@ -310,16 +312,16 @@ def run_c_program(c_dir: str | Path, angles_deg: np.ndarray, workdir: str | Path
     wd.mkdir(parents=True, exist_ok=True)
     root = fake_sysfs(wd / "sys", {p: "lego-ev3-l-motor" for p in ports}, battery_v=battery_v)
     (wd / "_sil_brick.c").write_text(C_BRICK.lstrip("\n"))
-    exe = wd / "control_loop"
+    exe = wd / program
     flags = [*CFLAGS, "-U_FORTIFY_SOURCE", f'-DEV3_SYSFS_ROOT="{root / "tacho-motor"}"',
              f'-DEV3_BATTERY_FILE="{root / "power_supply/lego-ev3-battery/voltage_now"}"',
              *(f"-D{x}" for x in defines)]
-    build = subprocess.run([cc, *flags, "-o", str(exe), str(d / "control_loop.c"),
+    build = subprocess.run([cc, *flags, "-o", str(exe), str(d / f"{program}.c"),
                             str(d / "controller.c"), str(wd / "_sil_brick.c"), "-lm",
                             "-Wl," + ",".join(f"--wrap={n}" for n in WRAPPED)],
                            capture_output=True, text=True)
     if build.returncode != 0:
-        raise Ev3DriveError(f"building the C control loop failed:\n{build.stderr[-3000:]}")
+        raise Ev3DriveError(f"building the C {program} failed:\n{build.stderr[-3000:]}")
     a = np.asarray(angles_deg)
     costs = [round(c * 1e9) for c in read_costs_s] if read_costs_s else (
         [round(read_cost_s * 1e9)] if read_cost_s else [])
@@ -331,7 +333,7 @@ def run_c_program(c_dir: str | Path, angles_deg: np.ndarray, workdir: str | Path
     proc = subprocess.run([str(exe)], cwd=wd, env=env,
                           capture_output=True, text=True, timeout=timeout_s)
     if proc.returncode == 3 or not (wd / "_record.txt").exists():
-        raise Ev3DriveError(f"the C control loop failed in the loop ({proc.returncode}):\n"
+        raise Ev3DriveError(f"the C {program} failed in the loop ({proc.returncode}):\n"
                             f"{proc.stderr[-3000:]}")
     rec: dict = {"reads": {}, "writes": {}}
     for line in (wd / "_record.txt").read_text().splitlines():
