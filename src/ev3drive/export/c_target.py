@@ -534,6 +534,36 @@ static void ev3_stop_both(ev3_motor *left, ev3_motor *right)
     ev3_motor_duty(right, 0);
 }
 
+/* Every program's start: the signals caught, the log opened with its header, the battery,
+ * button and countdown, the motors opened. The log, or NULL (the log says why, *code is the
+ * exit status). */
+static FILE *ev3_begin(const char *what, const char *path, const char *columns, ev3_motor *m,
+                       double *volts, int *code)
+{
+    FILE *f;
+    ev3_catch_signals();
+    f = fopen(path, "w");
+    *code = 1;
+    if (f == NULL) {
+        perror(path);
+        return NULL;
+    }
+    fprintf(f, "%s\\n", columns);
+    fflush(f);
+    if (ev3_start(what, volts) != 0) {
+        fprintf(f, "# end: %s before the start\\n", ev3_signal ? "interrupted" : "refused");
+        fclose(f);
+        *code = ev3_signal ? 128 + (int)ev3_signal : 1;
+        return NULL;
+    }
+    if (ev3_open_both(&m[0], &m[1]) != 0) {
+        fprintf(f, "# end: error: the motors are missing or of another type\\n");
+        fclose(f);
+        return NULL;
+    }
+    return f;
+}
+
 #endif
 ''')
 
@@ -597,27 +627,12 @@ int main(int argc, char **argv)
     double held[2] = {0.0, 0.0}, since[2][2] = {{-1.0, -1.0}, {-1.0, -1.0}}, t0, prev = 0.0;
     double volts;
     long k = 0, kprev = -1, rows = 0, skipped = 0;
-    int w, aborted = 0;
+    int w, code, aborted = 0;
     char why[400];
     FILE *f;
-    ev3_catch_signals();
-    f = fopen(path, "w");
-    if (f == NULL) {
-        perror(path);
-        return 1;
-    }
-    fprintf(f, "$columns\\n");
-    fflush(f);
-    if (ev3_start("control", &volts) != 0) {
-        fprintf(f, "# end: %s before the start\\n", ev3_signal ? "interrupted" : "refused");
-        fclose(f);
-        return ev3_signal ? 128 + (int)ev3_signal : 1;
-    }
-    if (ev3_open_both(&m[0], &m[1]) != 0) {
-        fprintf(f, "# end: error: the motors are missing or of another type\\n");
-        fclose(f);
-        return 1;
-    }
+    f = ev3_begin("control", path, "$columns", m, &volts, &code);
+    if (f == NULL)
+        return code;
     for (w = 0; w < 2; w++)
         ev3_ctrl_init(&c[w]);
     ev3_sync_init(&sync);
@@ -713,26 +728,11 @@ int main(int argc, char **argv)
     ev3_motor m[2];
     double t0, volts;
     long k, n = 0;
-    int w;
+    int w, code;
     FILE *f;
-    ev3_catch_signals();
-    f = fopen(path, "w");
-    if (f == NULL) {
-        perror(path);
-        return 1;
-    }
-    fprintf(f, "$columns\\n");
-    fflush(f);
-    if (ev3_start("ident", &volts) != 0) {
-        fprintf(f, "# end: %s before the start\\n", ev3_signal ? "interrupted" : "refused");
-        fclose(f);
-        return ev3_signal ? 128 + (int)ev3_signal : 1;
-    }
-    if (ev3_open_both(&m[0], &m[1]) != 0) {
-        fprintf(f, "# end: error: the motors are missing or of another type\\n");
-        fclose(f);
-        return 1;
-    }
+    f = ev3_begin("ident", path, "$columns", m, &volts, &code);
+    if (f == NULL)
+        return code;
     t0 = ev3_now();
     for (k = 0; k <= EV3_IDENT_N_STEPS && !ev3_signal; k++) {
         double deadline = t0 + (double)k * EV3_TS, start;
