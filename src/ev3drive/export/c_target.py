@@ -2,8 +2,16 @@
 
 Files: ``controller.h``/``controller.c`` (the hardware-free controller core: coefficient arrays
 as exact hexadecimal literals, the direct-form difference equation, rounding, saturation, the
-reference and the test signal), ``ev3_sysfs.h`` (motor lookup by port address, ``run-direct``,
-``duty_cycle_sp``, ``position``), ``control_loop.c``, ``ident_test.c`` and a ``Makefile``.
+synchronisation layer, the reference and the test signal), ``ev3_sysfs.h`` (motor lookup by
+port address and type, ``run-direct``, ``duty_cycle_sp``, ``position``, the battery, the brick
+buttons, the clock, the signals that stop the motors), ``control_loop.c``, ``ident_test.c`` and
+a ``Makefile``.
+
+The programs keep the ev3dev2 programs' contract (:mod:`ev3drive.export.python_targets`) in
+the same arithmetic and order: the log columns of
+:data:`~ev3drive.export.program_core.CONTROL_COLUMNS` and its end line, the skip to the first
+grid sample not yet begun after a late one, the abort guard, the battery check, the button and
+the countdown; under :mod:`ev3drive.export.sil_c` the two write the same rows.
 """
 
 from __future__ import annotations
