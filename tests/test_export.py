@@ -208,7 +208,7 @@ def test_c_core_equals_simulator_bit_for_bit(case) -> None:
 def test_c_programs_compile_with_werror(tmp_path: Path, controller: str) -> None:
     d = tmp_path / "c"
     write_programs(build_spec(controller=controller), "c", d)
-    for prog in ("control_loop", "ident_test"):
+    for prog in ("control_loop", "ident_test", "loop_probe"):
         r = subprocess.run([CC, *CFLAGS, "-o", str(d / prog), str(d / f"{prog}.c"),
                             str(d / "controller.c"), "-lm"], capture_output=True, text=True)
         assert r.returncode == 0, r.stderr
@@ -312,7 +312,7 @@ def test_headers_name_the_provenance() -> None:
     ("pybricks", {"ident_test.py", "control_loop.py", "loop_probe.py", "export.json"}),
     ("ev3dev", {"ident_test.py", "control_loop.py", "loop_probe.py", "export.json"}),
     ("c", {"controller.h", "controller.c", "ev3_sysfs.h", "control_loop.c", "ident_test.c",
-           "Makefile", "export.json"}),
+           "loop_probe.c", "Makefile", "export.json"}),
 ])
 def test_cli_writes_the_programs(tmp_path: Path, target: str, files: set[str]) -> None:
     out = tmp_path / "o"

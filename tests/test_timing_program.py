@@ -101,3 +101,30 @@ def test_the_loop_probe_logs_what_verify_timing_replay_reads(tmp_path) -> None:
     assert doc["checks"] == [] and len(doc["not_judged"]) == 3
     assert doc["timing"]["max_ms"] == pytest.approx(25.0, abs=1e-6)
     assert doc["timing"]["skipped"] == int(log.overrun[:-1].sum() + log.overrun[-1])
+
+
+@NEEDS_CC
+def test_the_c_loop_probe_logs_the_python_probes_rows(tmp_path) -> None:
+    """The C target's loop_probe (the C control loop with a reference of 0) on the same passes
+    writes the ev3dev2 probe's log: the same samples, skipped samples and times, which verify
+    --timing replay: reads."""
+    spec = build_spec(duration_s=2.0, ident_duration_s=2.0)
+    write_programs(spec, "c", tmp_path / "c")
+    write_programs(spec, "ev3dev", tmp_path / "p")
+    assert "LOOP-TIME PROBE" in (tmp_path / "c" / "loop_probe.c").read_text()
+    still = np.zeros((401, 2))
+    run, rc = run_c_program(tmp_path / "c", still, tmp_path / "rc", read_costs_s=READS_S,
+                            program="loop_probe")
+    assert rc == 0, run.stdout
+    run_python_program(tmp_path / "p" / "loop_probe.py", still, tmp_path / "rp",
+                       read_costs_s=READS_S)
+    c_text = (tmp_path / "rc" / "probe.csv").read_text().splitlines()
+    py_text = (tmp_path / "rp" / "probe.csv").read_text().splitlines()
+    assert c_text[0] == py_text[0] and c_text[-1] == py_text[-1]  # header and end line
+    c, py = (read_control_log(tmp_path / d / "probe.csv") for d in ("rc", "rp"))
+    assert np.array_equal(c.sample, py.sample) and np.array_equal(c.overrun, py.overrun)
+    assert np.array_equal(c.time_s, py.time_s) and (c.ref_deg == 0).all()
+    want = Timing("replay", intervals_s=PASSES_S).sample_times(spec.lab.ts_s, spec.duration_s)
+    assert np.array_equal(c.sample * spec.lab.ts_s, want)
+    replay = Timing.replay(c.time_s).sample_times(spec.lab.ts_s, spec.duration_s)
+    assert np.array_equal(replay[:c.n_rows], c.sample * spec.lab.ts_s)

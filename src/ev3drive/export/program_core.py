@@ -13,8 +13,8 @@ from string import Template
 
 from ev3drive.export.spec import PHASE_EPS, ExportSpec, py_float
 
-__all__ = ["CORE", "CONTROL_COLUMNS", "IDENT_COLUMNS", "END_MARK", "battery_every",
-           "core_source", "header_comment"]
+__all__ = ["CORE", "CONTROL_COLUMNS", "IDENT_COLUMNS", "END_MARK", "PROBE_LOG", "battery_every",
+           "core_source", "header_comment", "loop_programs"]
 
 #: Columns of the control-loop log (the simulator's CSV names, plus the sample index on the Ts
 #: grid, loop timing and the battery). ``overrun`` counts the grid samples skipped after a row
@@ -36,6 +36,28 @@ BATTERY_PERIOD_S = 0.1
 def battery_every(spec: ExportSpec) -> int:
     """Samples between two battery readings of a control loop (every program's)."""
     return max(1, round(BATTERY_PERIOD_S / spec.lab.ts_s))
+
+
+#: The loop-time probe's log and what its program says it is for.
+PROBE_LOG = "probe.csv"
+_PROBE_PURPOSE = (
+    "LOOP-TIME PROBE: the control loop with a reference of 0, so the wheels hold still (lift\n"
+    "the robot to be sure), to measure how long this brick takes per pass at this Ts. Its\n"
+    "log reads back with `ev3drive verify --timing replay:" + PROBE_LOG + "` (and `verify\n"
+    "--log` gives its loop-time statistics).")
+_CONTROL_PURPOSE = "The lab's control loop."
+
+
+def loop_programs(spec: ExportSpec) -> list[tuple[str, ExportSpec, str, str]]:
+    """(program stem, spec, log, purpose) of the control loop and of its loop-time probe, in
+    every target."""
+    import dataclasses
+
+    from ev3drive.model.signals import zero
+
+    probe = dataclasses.replace(spec, reference=zero())
+    return [("control_loop", spec, "control.csv", _CONTROL_PURPOSE),
+            ("loop_probe", probe, PROBE_LOG, _PROBE_PURPOSE)]
 
 
 def header_comment(spec: ExportSpec, program: str, prefix: str) -> str:

@@ -18,9 +18,11 @@ from ev3drive.export.program_core import (
     CONTROL_COLUMNS,
     END_MARK,
     IDENT_COLUMNS,
+    PROBE_LOG,
     battery_every,
     core_source,
     header_comment,
+    loop_programs,
 )
 from ev3drive.export.spec import ExportSpec, py_float
 
@@ -502,25 +504,8 @@ def _safety(spec: ExportSpec) -> dict[str, object]:
                 end_mark=END_MARK)
 
 
-#: The loop-time probe's log and what its docstring says it is for.
-PROBE_LOG = "probe.csv"
-_PROBE_PURPOSE = (
-    "LOOP-TIME PROBE: the control loop with a reference of 0, so the wheels hold still (lift\n"
-    "the robot to be sure), to measure how long this brick takes per pass at this Ts. Its\n"
-    "log reads back with `ev3drive verify --timing replay:" + PROBE_LOG + "` (and `verify\n"
-    "--log` gives its loop-time statistics).")
-_CONTROL_PURPOSE = "The lab's control loop."
-
-
-def _loop_files(spec: ExportSpec) -> list[tuple[str, ExportSpec, str, str]]:
-    """(file, spec, log, purpose) of the control loop and of its loop-time probe."""
-    import dataclasses
-
-    from ev3drive.model.signals import zero
-
-    probe = dataclasses.replace(spec, reference=zero())
-    return [("control_loop.py", spec, "control.csv", _CONTROL_PURPOSE),
-            ("loop_probe.py", probe, PROBE_LOG, _PROBE_PURPOSE)]
+def _loop_files(spec: ExportSpec, ext: str) -> list[tuple[str, ExportSpec, str, str]]:
+    return [(stem + ext, s, log, why) for stem, s, log, why in loop_programs(spec)]
 
 
 def pybricks_programs(spec: ExportSpec) -> dict[str, str]:
@@ -532,7 +517,7 @@ def pybricks_programs(spec: ExportSpec) -> dict[str, str]:
              "Pybricks identification test")]
     runs += [(name, s, log, why, _PYB_CONTROL, s.n_steps,
               "Pybricks control loop" + (" (loop-time probe)" if log == PROBE_LOG else ""))
-             for name, s, log, why in _loop_files(spec)]
+             for name, s, log, why in _loop_files(spec, ".py")]
     for name, s, log, why, tmpl, n, what in runs:
         cols = IDENT_COLUMNS if name == "ident_test.py" else CONTROL_COLUMNS
         common = Template(_PYB_COMMON).substitute(
@@ -552,7 +537,7 @@ def ev3dev_programs(spec: ExportSpec) -> dict[str, str]:
              "ev3dev2 identification test")]
     runs += [(name, s, log, why, _EV3DEV_CONTROL, s.n_steps,
               "ev3dev2 control loop" + (" (loop-time probe)" if log == PROBE_LOG else ""))
-             for name, s, log, why in _loop_files(spec)]
+             for name, s, log, why in _loop_files(spec, ".py")]
     for name, s, log, why, tmpl, n, what in runs:
         cols = IDENT_COLUMNS if name == "ident_test.py" else CONTROL_COLUMNS
         common = Template(_EV3DEV_COMMON).substitute(
