@@ -180,10 +180,12 @@ def test_friction_is_named_with_its_numbers_only_where_the_data_show_it() -> Non
     for side, u0 in (("positive", truth["u0_pos"]), ("negative", truth["u0_neg"])):
         lo, hi = dz.evidence["per_direction"][side]["u0_ci95_pct"]["motor"]
         assert lo <= u0 <= hi
-    # one reversal, across a rest: no reversal lag measured, no gear play named
+    # one reversal, across a rest (measured from the rest's angle): the dead zone lags it as
+    # it lags every start that keeps the direction, so no gear play is named
     rev = rep.item("reversals (friction, backlash)")
     assert rev.explanation.startswith("1 reversal;")
-    assert "gear play and friction changing sign are not named" in rev.explanation
+    assert rev.evidence["reversal_lag"]["motor"]["verdict"] == "start_lag"
+    assert "so it is not gear play: every start lags alike" in rev.explanation
 
 
 def test_a_reversal_lag_is_named_with_its_number_and_what_the_test_cannot_tell() -> None:
@@ -282,3 +284,74 @@ def test_refusals_name_the_real_cause(tmp_path: Path, name: str, message: str) -
                             "--out", str(tmp_path / "o")])
     assert r.exit_code == 2, r.output
     assert message in " ".join(r.output.split())
+
+
+# --- gear play: a lag after reversals only, never the lag every start shares ----------------
+
+
+def _reversal_note(name: str):
+    d = read_log(DATA / name)
+    a = analyse_log(d)
+    w = a.wheels[0]
+    found = [n for n in w.notes if n.subject == "reversals"]
+    return d, a, w, found
+
+
+def test_the_same_lag_after_same_direction_starts_is_not_gear_play() -> None:
+    # static friction holds every start from rest (100 ms at 20 %, 50 ms at 40 %): the angle
+    # lags after a reversal and after a start that keeps the direction alike
+    d, a, w, found = _reversal_note("synthetic_start_lag.csv")
+    rl = w.reversal
+    assert rl.verdict == "start_lag" and len(rl.after_reversal) == 6 and len(rl.after_same) == 4
+    lr, ls = rl.mean("reversal"), rl.mean("same")
+    assert lr < -1.0 and ls < -1.0 and abs(rl.excess_deg) < 1.0  # both beyond one count
+    assert [n.reason for n in found] == ["not_gear_play"]
+    assert found[0].message.startswith(
+        f"after the 6 reversals the angle ends {lr:+.1f} deg (along the new direction) from the "
+        f"dead-zone model within {rl.window_s:.2f} s, after the 4 starts that keep the "
+        f"direction {ls:+.1f} deg: the same lag after both")
+    assert "gear_play" not in {n.reason for n in a.notes} | {f.reason for f in a.flags}
+    rev = explain_mismatch(identify(d), analysis=a).item("reversals (friction, backlash)")
+    assert "gear play of" not in rev.explanation
+    assert rev.evidence["reversal_lag"]["motor"]["gear_play_deg"] is None
+
+
+@pytest.mark.parametrize("name", ["synthetic_gear_play.csv", "synthetic_friction_play.csv"])
+def test_gear_play_is_credited_after_reversals_with_its_number(name: str) -> None:
+    truth = GEN.TRUTH[name]
+    d, a, w, found = _reversal_note(name)
+    rl = w.reversal
+    assert rl.verdict == "gear_play"
+    # the play: the reversal lag beyond the starts' (the generator's shaft lags by play_deg)
+    assert abs(rl.play_deg - truth["play_deg"]) <= 0.75
+    assert [n.reason for n in found] == ["gear_play"]
+    assert (f"gear play of about {rl.play_deg:.1f} +- {2 * rl.excess_se_deg:.1f} deg, crossed "
+            "at each reversal") in found[0].message
+    assert a.flags == ()  # a note: no estimate is refused for it
+    rev = explain_mismatch(identify(d), analysis=a).item("reversals (friction, backlash)")
+    assert rev.evidence["measured_in"] == "dead-zone model"
+    assert f"gear play of about {rl.play_deg:.1f} deg" in rev.explanation
+
+
+def test_friction_in_both_directions_is_not_credited_as_gear_play() -> None:
+    # friction of 6 % and 4 % with 3 degrees of play: the dead zone is identified in each
+    # direction despite the play, and only the play is credited to the reversals
+    truth = GEN.TRUTH["synthetic_friction_play.csv"]
+    _, a, w, _ = _reversal_note("synthetic_friction_play.csv")
+    for d in w.directions:
+        side = "pos" if d.direction == "+" else "neg"
+        assert d.u0_fitted and d.u0_ci95[0] <= truth[f"u0_{side}"] <= d.u0_ci95[1]
+        assert abs(d.km - truth[f"km_{side}"]) < 0.1
+    assert abs(w.reversal.play_deg - truth["play_deg"]) <= 0.75
+    # the G(s) residual has no dead zone: the same test credits more lag there, which the
+    # comparison with the starts that keep the direction brings back near the play
+    rep = explain_mismatch(identify(read_log(DATA / "synthetic_friction_play.csv")))
+    lin = rep.item("reversals (friction, backlash)").evidence["reversal_lag"]["motor"]
+    assert lin["verdict"] == "gear_play" and lin["excess_deg"] < 0
+    assert abs(lin["gear_play_deg"] - truth["play_deg"]) <= 1.5
+
+
+def test_a_motor_without_play_or_friction_credits_no_reversal_lag() -> None:
+    _, a, w, found = _reversal_note("synthetic_truth_linear.csv")
+    assert w.reversal.verdict == "none"
+    assert "gear" not in " ".join(n.reason for n in found)

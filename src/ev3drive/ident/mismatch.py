@@ -37,6 +37,7 @@ from ev3drive.display import Item, PlotMixin, Summary, num
 from ev3drive.encoding import jsonable
 from ev3drive.ident.data import IdentData
 from ev3drive.ident.fit import IdentResult, identify, t_quantile_975
+from ev3drive.ident.real.evidence import reversal_indices, reversal_lag
 from ev3drive.ident.response import simulate_model
 
 __all__ = ["MismatchItem", "Ablation", "MismatchReport", "explain_mismatch", "ABLATIONS",
@@ -228,70 +229,33 @@ def _dead_zone_interval(a: np.ndarray, s: np.ndarray, se: np.ndarray | None
     return (u0 - q * sd, u0 + q * sd)
 
 
-def _reversals(u: np.ndarray) -> np.ndarray:
-    """Samples where the command turns to the direction opposite its last nonzero one (a
-    pause at 0 in between still counts; a start after a pause in the same direction not)."""
-    su = np.sign(u)
-    nz = np.flatnonzero(su != 0)
-    if nz.size < 2:
-        return np.array([], dtype=int)
-    flips = nz[1:][su[nz[1:]] != su[nz[:-1]]]
-    return flips.astype(int)
-
-
-def _same_direction_changes(t: np.ndarray, u: np.ndarray, win: float) -> list[int]:
-    """Samples where a command held for ``win`` or longer changes to another one of the same
-    direction as the last nonzero command (a start after a pause, a level change), itself held
-    for ``win``: each a start that crosses no gear play."""
-    edges = np.flatnonzero(np.diff(u) != 0) + 1
-    bounds = np.concatenate([[0], edges, [u.size]]).astype(int)
-    out = []
-    last = 0.0
-    for j in range(1, bounds.size - 1):
-        a, k, b = int(bounds[j - 1]), int(bounds[j]), int(bounds[j + 1])
-        if u[a] != 0:
-            last = float(np.sign(u[a]))
-        held = t[k - 1] - t[a] >= win and t[b - 1] - t[k] >= win
-        if held and u[k] != 0 and np.sign(u[k]) == last and u[k] != u[a]:
-            out.append(k)
-    return out
-
-
-def _reversal_item(data: IdentData, result: IdentResult) -> tuple[MismatchItem, np.ndarray,
-                                                                   float]:
+def _reversal_item(data: IdentData, result: IdentResult, analysis: Any | None = None
+                   ) -> tuple[MismatchItem, np.ndarray, float]:
+    """The reversal lag, measured in the dead-zone model's residual where ``analysis`` (a
+    :class:`~ev3drive.ident.real.LogAnalysis` of the same data) is given, so friction, fitted
+    in each direction, is not mistaken for gear play; else in the G(s) residual, where the
+    comparison with the starts that keep the direction separates the two."""
     t = data.time_s
     tm = float(np.median([w.tm_s for w in result.wheels]))
     win = max(3.0 * tm, 5 * data.ts_s)
-    steps, same_steps, shares, fracs = [], [], [], []
-    rev_all = set()
-    part = data.part_index
+    lags, shares, fracs = [], [], []
+    rev_all: set[int] = set()
     for i, w in enumerate(result.wheels):
         u, r = data.command_pct[:, i], np.asarray(w.residual_deg)
-        rev = _reversals(u)
+        rl = None
+        if analysis is not None:  # its own measurement, the one the notes quote
+            rw = analysis.wheel(w.wheel)
+            r = np.where(rw.used, data.angle_deg[:, i] - rw.model_angle_deg, np.nan)
+            rl = rw.reversal
+            win = rl.window_s if rl is not None else win
+        if rl is None:
+            rl = reversal_lag(t, u, r, data.part_index, win, ENCODER_STEP_DEG)
+        lags.append(rl)
+        rev = reversal_indices(u)
         rev_all.update(rev.tolist())
         mask = np.zeros(t.size, bool)
-
-        def lag(k: int, u: np.ndarray = u, r: np.ndarray = r) -> float | None:
-            # the residual's step over the window, along the new direction, within one
-            # experiment: across a restart or a rest it is the next part's own offset
-            kend = int(np.searchsorted(t, t[k] + win))
-            if kend < t.size and part[k - 1] == part[kend] and np.isfinite(r[kend] - r[k - 1]):
-                return float(np.sign(u[k]) * (r[kend] - r[k - 1]))
-            return None
-
-        st = []
         for k in rev:
-            kend = int(np.searchsorted(t, t[k] + win))
-            mask[k:kend] = True
-            v = lag(int(k))
-            if v is not None:
-                st.append(v)
-        steps.append(float(np.mean(st)) if st else math.nan)
-        # the same step after a start or a level change that keeps the direction: a dead
-        # zone lags every start, gear play only a reversal
-        same = [lag(k) for k in _same_direction_changes(t, u, win)]
-        same_v = [v for v in same if v is not None]
-        same_steps.append(float(np.mean(same_v)) if same_v else math.nan)
+            mask[k:int(np.searchsorted(t, t[k] + win))] = True
         r = np.where(np.isfinite(r), r, 0.0)  # a stretch left out holds no residual
         energy = float(r @ r)
         shares.append(100 * float(r[mask] @ r[mask]) / energy if energy > 0 else math.nan)
@@ -305,40 +269,54 @@ def _reversal_item(data: IdentData, result: IdentResult) -> tuple[MismatchItem, 
     share = float(np.nanmean(shares))
     frac = float(np.mean(fracs))
     q = ENCODER_STEP_DEG
-    lag_rev = float(np.nanmean(steps)) if np.isfinite(steps).any() else math.nan
-    lag_same = float(np.nanmean(same_steps)) if np.isfinite(same_steps).any() else math.nan
     n = len(rev_t)
+    model = ("the dead-zone model (friction fitted in each direction)" if analysis is not None
+             else "the model")
     head = (f"{n} reversal{'s' if n != 1 else ''}; the {win:.2f} s after each ({frac:.0f} % "
             f"of the time) hold {share:.0f} % of the squared residual.")
-    ends = (f" The measured angle then ends {lag_rev:+.1f} deg (along the new direction) from "
-            "the model")
-    if not math.isfinite(lag_rev):
-        expl = (head + " No reversal within one experiment (each follows a restart or a "
-                "rest), so no reversal lag is measured: gear play and friction changing sign "
-                "are not named.")
-    elif abs(lag_rev) <= q:
-        expl = (head + ends + f", within one encoder count ({q:g} deg): no reversal lag shows, "
-                "so neither gear play nor friction changing sign is named.")
-    elif not math.isfinite(lag_same):
-        expl = (head + ends + f", a lag of {abs(lag_rev):.1f} encoder counts: gear play or "
-                "friction changing sign, which this test cannot tell apart (no start that keeps "
-                "the direction to compare).")
-    elif lag_rev - lag_same > q:
-        expl = (head + ends + f", {lag_rev - lag_same:.1f} deg more than after the starts "
-                f"that keep the direction ({lag_same:+.1f} deg): a reversal lag, the gears' "
-                "free play (or friction changing sign) crossed at each reversal, which a linear "
-                "model has not.")
-    else:
-        expl = (head + ends + f", as after the starts that keep the direction "
-                f"({lag_same:+.1f} deg): not a reversal effect, so no gear play is named; every "
-                "start lags the linear model alike (the dead zone item says whether friction "
-                "shows).")
+    parts = []
+    for w, rl in zip(data.wheels, lags, strict=True):
+        who = f"{w}: " if len(lags) > 1 else ""
+        lr, ls = rl.mean("reversal"), rl.mean("same")
+        nr = len(rl.after_reversal)
+        ends = (f"{who}after the {nr} reversal{'s' if nr != 1 else ''} the measured angle ends "
+                f"{lr:+.1f} deg (along the new direction) from {model}")
+        ns = len(rl.after_same)
+        same = (f"after the {ns} start{'s' if ns != 1 else ''} that keep the direction "
+                f"{ls:+.1f} deg")
+        if rl.verdict == "not_measured":
+            parts.append(f"{who}no reversal within one experiment, so no reversal lag is "
+                         "measured: gear play and friction changing sign are not named.")
+        elif rl.verdict == "none":
+            parts.append(ends + f", within one encoder count ({q:g} deg): no reversal lag "
+                         "shows, so neither gear play nor friction changing sign is named.")
+        elif rl.verdict == "cannot_tell":
+            parts.append(ends + f", a lag of {abs(lr):.1f} encoder counts: gear play or "
+                         "friction changing sign, which this test cannot tell apart (no start "
+                         "that keeps the direction to compare).")
+        elif rl.verdict == "gear_play":
+            parts.append(ends + f", {same}: gear play of about {rl.play_deg:.1f} deg (the "
+                         "reversal lag beyond the starts', per direction"
+                         + (f", +- {2 * rl.excess_se_deg:.1f}" if math.isfinite(
+                             rl.excess_se_deg) else "")
+                         + "), crossed at each reversal; the lag every start shares is "
+                         "friction or a dead zone, not gear play.")
+        else:
+            parts.append(ends + f", {same}: no reversal lag beyond the starts' (the excess per "
+                         f"direction, {rl.excess_deg:+.1f} deg, is within one count or its "
+                         "scatter), so it is not gear play: every start lags "
+                         "alike (static friction or a dead zone; the dead zone item says "
+                         "whether friction shows).")
+    expl = head + " " + " ".join(parts)
     ev = {"window_s": win, "n_reversals": len(rev_t),
           "residual_share_pct": dict(zip(data.wheels, shares, strict=True)),
           "time_share_pct": frac,
-          "step_after_reversal_deg": dict(zip(data.wheels, steps, strict=True)),
-          "step_after_same_direction_start_deg": dict(zip(data.wheels, same_steps,
-                                                          strict=True))}
+          "measured_in": "dead-zone model" if analysis is not None else "G(s)",
+          "step_after_reversal_deg": {w: rl.mean("reversal") for w, rl in
+                                      zip(data.wheels, lags, strict=True)},
+          "step_after_same_direction_start_deg": {w: rl.mean("same") for w, rl in
+                                                  zip(data.wheels, lags, strict=True)},
+          "reversal_lag": {w: rl.to_dict() for w, rl in zip(data.wheels, lags, strict=True)}}
     item = MismatchItem("reversals (friction, backlash)", share, "% of squared residual", expl,
                         ev)
     return item, rev_t, win
@@ -630,7 +608,7 @@ def _dead_zone_item(levels: np.ndarray, speeds: np.ndarray, wheels: tuple[str, .
 
 def explain_mismatch(result: IdentResult, *, config: Any | None = None,
                      dead_zone_levels_pct: tuple[float, ...] = (10, 15, 20, 30, 45, 60, 80),
-                     ) -> MismatchReport:
+                     analysis: Any | None = None) -> MismatchReport:
     """Compute the account of what G(s) misses for the test behind ``result``.
 
     Parameters
@@ -643,6 +621,9 @@ def explain_mismatch(result: IdentResult, *, config: Any | None = None,
         command levels).
     dead_zone_levels_pct : tuple of float
         Test voltages of the dead-zone batch, %.
+    analysis : LogAnalysis, optional
+        :func:`~ev3drive.ident.real.analyse_log` of the same data: the reversal lag is then
+        measured in its residual (friction fitted in each direction), not in G(s)'s.
 
     Returns
     -------
@@ -662,7 +643,7 @@ def explain_mismatch(result: IdentResult, *, config: Any | None = None,
     quant, within = _quantisation_item(result)
     if within or config is None:  # with the simulator, the ablation measures it otherwise
         items.append(quant)
-    rev_item, rev_t, win = _reversal_item(data, result)
+    rev_item, rev_t, win = _reversal_item(data, result, analysis)
     items.append(rev_item)
     robot = config.robot if config is not None else None
     speed_se = None

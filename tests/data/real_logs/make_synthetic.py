@@ -9,7 +9,9 @@ fixtures do not come from the code they test): a running dead zone per direction
 friction: no motion while ``|u| <= u0``), then ``Km / (s (Tm s + 1))`` with a dead time ``Td``,
 solved exactly on a 0.25 ms grid (the speed's first-order response to a held input, and its
 integral), sampled every 5 ms and the angle rounded to whole degrees as the EV3 encoder counts.
-``TRUTH`` holds each log's parameters.
+Gear play (``play_deg``) sits between the motor and the measured shaft: after a reversal the
+motor crosses the play before the shaft moves, while a start that keeps the direction finds the
+gears still engaged. ``TRUTH`` holds each log's parameters.
 """
 
 from __future__ import annotations
@@ -40,12 +42,28 @@ TRUTH: dict[str, dict[str, float]] = {
     # a motor that turns, then is blocked while the command stays at 40 %
     "synthetic_blocked.csv": {"km_pos": 8.0, "km_neg": 8.0, "u0_pos": 4.0, "u0_neg": 4.0,
                               "tm_s": 0.07, "delay_s": 0.0},
+    # the reversal test below: friction in both directions and static friction that holds
+    # each start from rest for stick_pct_s / |u| s (100 ms at 20 %, 50 ms at 40 %), no gear
+    # play: every start from rest lags alike, after a reversal or not
+    "synthetic_start_lag.csv": {"km_pos": 8.0, "km_neg": 7.5, "u0_pos": 6.0, "u0_neg": 4.0,
+                                "tm_s": 0.07, "delay_s": 0.0, "stick_pct_s": 2.0},
+    # the reversal test on a motor with 4 degrees of gear play and nothing else
+    "synthetic_gear_play.csv": {"km_pos": 8.0, "km_neg": 8.0, "u0_pos": 0.0, "u0_neg": 0.0,
+                                "tm_s": 0.07, "delay_s": 0.0, "play_deg": 4.0},
+    # the reversal test with friction in both directions and 3 degrees of gear play
+    "synthetic_friction_play.csv": {"km_pos": 8.0, "km_neg": 7.5, "u0_pos": 6.0,
+                                    "u0_neg": 4.0, "tm_s": 0.07, "delay_s": 0.01,
+                                    "play_deg": 3.0},
 }
 
 #: The step test of the known-truth logs: (command %, seconds held), each step followed by a
 #: rest at 0.
 STEPS = [(20.0, 1.0), (40.0, 1.0), (60.0, 1.0), (-20.0, 1.0), (-40.0, 1.0), (-60.0, 1.0)]
 REST_S = 0.5
+#: The reversal test: every level in each direction both after a reversal and after a start
+#: from rest that keeps the direction.
+REVERSAL_STEPS = [(20.0, 1.0), (40.0, 1.0), (-20.0, 1.0), (-40.0, 1.0), (20.0, 1.0), (40.0, 1.0),
+                  (-40.0, 1.0), (-20.0, 1.0), (40.0, 1.0), (-20.0, 1.0), (20.0, 1.0)]
 
 
 def steps(levels: list[tuple[float, float]], rest_s: float = REST_S) -> tuple[np.ndarray,
@@ -59,21 +77,34 @@ def steps(levels: list[tuple[float, float]], rest_s: float = REST_S) -> tuple[np
 
 def motor(u: np.ndarray, p: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
     """(angle deg, speed deg/s) at each sample of the motor ``p`` driven by ``u`` held between
-    samples, from rest at 0."""
+    samples, from rest at 0; with ``stick_pct_s`` each start from rest waits ``stick_pct_s / |u|``
+    s (static friction); with ``play_deg`` the angle is the shaft's beyond the gear play
+    (engaged for positive motion at the start)."""
     ue = np.where(u > p["u0_pos"], p["km_pos"] * (u - p["u0_pos"]), 0.0) + np.where(
         u < -p["u0_neg"], p["km_neg"] * (u + p["u0_neg"]), 0.0)  # the steady speed, deg/s
+    stick = p.get("stick_pct_s", 0.0)
+    if stick:
+        # static friction: a start from rest waits stick / |u| s before the motor turns
+        for k in np.flatnonzero((u[1:] != 0) & (u[:-1] == 0)) + 1:
+            ue[k:k + round(stick / abs(u[k]) / TS)] = 0.0
     lag = round(p["delay_s"] / (TS / FINE))
     fine = np.concatenate([np.zeros(lag), np.repeat(ue, FINE)])[:u.size * FINE]
     h = TS / FINE
     a = math.exp(-h / p["tm_s"])
     th, w = 0.0, 0.0
+    play = p.get("play_deg", 0.0)
+    # the measured shaft, within [th - play, th]: pushed only where the motor leans on one side
+    # of the play (on the lower side at the start: engaged for positive motion)
+    shaft = -play
     angle, speed = np.empty(u.size), np.empty(u.size)
     for k in range(u.size * FINE):
         if k % FINE == 0:
-            angle[k // FINE], speed[k // FINE] = th, w
+            angle[k // FINE], speed[k // FINE] = (th if not play else shaft + play, w)
         v = fine[k]
         th += v * h + (w - v) * p["tm_s"] * (1.0 - a)
         w = v + (w - v) * a
+        if play:
+            shaft = min(max(shaft, th - play), th)
     return angle, speed
 
 
@@ -90,6 +121,12 @@ def main() -> None:
     """Write every ``synthetic_*.csv``."""
     for name in ("synthetic_truth_friction_delay.csv", "synthetic_truth_linear.csv"):
         t, u = steps(STEPS)
+        y, _ = motor(u, TRUTH[name])
+        write(name, {"time_s": t, "command": u, "angle": np.round(y)})
+
+    for name in ("synthetic_start_lag.csv", "synthetic_gear_play.csv",
+                 "synthetic_friction_play.csv"):
+        t, u = steps(REVERSAL_STEPS)
         y, _ = motor(u, TRUTH[name])
         write(name, {"time_s": t, "command": u, "angle": np.round(y)})
 

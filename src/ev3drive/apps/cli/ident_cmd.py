@@ -276,15 +276,17 @@ def identify_command(
     # processes, apps/figure_worker.py, while the rest is computed here)
     with staged_output(out_path, owner="identify") as stage, stopped_on_error():
         fit_fig = draw("ident:write_figure", "fit", res, stage / "fit.png", run=figures)
-        mis = explain_mismatch(res, config=cfg)
-        mis_fig = draw("ident:write_figure", "mismatch", mis, stage / "mismatch.png",
-                       run=figures)
-        doc.update(mode="fit", fit_delay=fit_delay, **res.to_dict(), mismatch=mis.to_dict())
         real = None
         if log is not None:
             from ev3drive.ident.real import analyse_log, headline_flags
 
             real = analyse_log(data, fit_delay=fit_delay)
+        # the reversal lag is measured against the dead-zone model where there is one
+        mis = explain_mismatch(res, config=cfg, analysis=real)
+        mis_fig = draw("ident:write_figure", "mismatch", mis, stage / "mismatch.png",
+                       run=figures)
+        doc.update(mode="fit", fit_delay=fit_delay, **res.to_dict(), mismatch=mis.to_dict())
+        if real is not None:
             flags = [f.to_dict() for f in (*headline_flags(res, real), *real.flags)]
             # notes say what the test cannot show; only flags mean an estimate is not supported
             doc.update(real=real.to_dict(), flags=flags,

@@ -11,7 +11,14 @@ from scipy import optimize
 
 from ev3drive.ident.data import IdentData, command_segments
 from ev3drive.ident.fit import _newey_west_cov, _quantisation_cov
-from ev3drive.ident.real.evidence import _breakaway, _net_travel, _reversals, _stuck_and_saturated
+from ev3drive.ident.real.evidence import (
+    ReversalLag,
+    _breakaway,
+    _net_travel,
+    _reversals,
+    _stuck_and_saturated,
+    reversal_lag,
+)
 from ev3drive.ident.real.flags import (
     _ci_u,
     _dead_zone_notes,
@@ -35,6 +42,9 @@ from ev3drive.ident.real.results import DirectionFit, Flag, LogAnalysis, WheelAn
 from ev3drive.ident.response import _frozen, fit_percent
 
 _MIN_REVERSALS = 2
+#: Shortest window after a reversal in which its lag is measured, s (a gear play is crossed
+#: within it at any speed the lab uses).
+_LAG_WINDOW_S = 0.1
 
 
 
@@ -193,6 +203,11 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
                           "reversal effects (backlash, friction changing sign) are not "
                           "estimated from this test (the model has none; no estimate "
                           "depends on them)"))
+    # the lag after reversals in this model's residual (friction fitted per direction), against
+    # the starts that keep the direction: only a reversal lag beyond theirs is gear play
+    resid = np.where(used, y - yhat, np.nan)
+    rl = reversal_lag(t, u, resid, data.part_index, max(3.0 * tm, 5.0 * ts, _LAG_WINDOW_S))
+    notes += _reversal_notes(w, rl)
     seg_fits = tuple(_fit_segment(data, i, n_, a, b, d, n_ in left_out)
                      for n_, (a, b) in enumerate(segs))
     for sf in seg_fits:
@@ -203,7 +218,28 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
     d_ci = ci(nd + 1) if fit_delay else (0.0, 0.0)
     return WheelAnalysis(w, tuple(directions), tm, tm_ci, d, d_ci, fitp,
                          float(np.sqrt(np.mean(r ** 2))), nrev, seg_fits, tuple(flags),
-                         _frozen(yhat), _frozen_bool(used), tuple(notes))
+                         _frozen(yhat), _frozen_bool(used), tuple(notes), rl)
+
+
+
+def _reversal_notes(w: str, rl: ReversalLag) -> list[Flag]:
+    """The gear-play finding, with its numbers: a note (the model has no gear play; no
+    estimate is refused for it, but each absorbs some of it)."""
+    if rl.verdict not in ("gear_play", "start_lag"):
+        return []
+    lr, ls = rl.mean("reversal"), rl.mean("same")
+    head = (f"after the {len(rl.after_reversal)} reversals the angle ends {lr:+.1f} deg (along "
+            f"the new direction) from the dead-zone model within {rl.window_s:.2f} s, after the "
+            f"{len(rl.after_same)} starts that keep the direction {ls:+.1f} deg")
+    if rl.verdict == "gear_play":
+        se = (f" +- {2 * rl.excess_se_deg:.1f}" if math.isfinite(rl.excess_se_deg) else "")
+        return [Flag(w, "reversals", "gear_play",
+                     f"{head}: gear play of about {rl.play_deg:.1f}{se} deg, crossed at each "
+                     "reversal (the model has none; its estimates absorb it)")]
+    return [Flag(w, "reversals", "not_gear_play",
+                 f"{head}: the same lag after both (excess {rl.excess_deg:+.1f} deg per "
+                 "direction), so not gear play: every start lags alike (static friction, or a "
+                 "dead zone the model does not hold)")]
 
 
 

@@ -1,11 +1,13 @@
 """What a real log shows before any fit: reversals of the command, starts from rest (the
 breakaway command), a stuck encoder or a saturated sensor, travel per direction, a command of
-one frequency.
+one frequency; and, from a model's residual, the lag after reversals against the lag after
+starts that keep the direction (:func:`reversal_lag`: gear play or not).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -140,3 +142,173 @@ def one_frequency_hz(t: np.ndarray, u: np.ndarray) -> float | None:
     k = int(np.argmax(pw[1:])) + 1
     share = float(pw[max(k - 1, 1):k + 2].sum() / pw[1:].sum())
     return k / float(t[-1] - t[0]) if share >= 0.9 else None
+
+
+
+def reversal_indices(u: np.ndarray) -> np.ndarray:
+    """Samples where the command turns to the direction opposite its last nonzero one (a
+    pause at 0 in between still counts; a start after a pause in the same direction not)."""
+    su = np.sign(u)
+    nz = np.flatnonzero(su != 0)
+    if nz.size < 2:
+        return np.array([], dtype=int)
+    return nz[1:][su[nz[1:]] != su[nz[:-1]]].astype(int)
+
+
+
+def same_direction_changes(t: np.ndarray, u: np.ndarray, win: float) -> list[int]:
+    """Samples where a command held for ``win`` or longer changes to another one of the same
+    direction as the last nonzero command (a start after a pause, a level change), itself held
+    for ``win``: each a start that crosses no gear play."""
+    edges = np.flatnonzero(np.diff(u) != 0) + 1
+    bounds = np.concatenate([[0], edges, [u.size]]).astype(int)
+    out = []
+    last = 0.0
+    for j in range(1, bounds.size - 1):
+        a, k, b = int(bounds[j - 1]), int(bounds[j]), int(bounds[j + 1])
+        if u[a] != 0:
+            last = float(np.sign(u[a]))
+        held = t[k - 1] - t[a] >= win and t[b - 1] - t[k] >= win
+        if held and u[k] != 0 and np.sign(u[k]) == last and u[k] != u[a]:
+            out.append(k)
+    return out
+
+
+
+@dataclass(frozen=True)
+class ReversalLag:
+    """What a model's residual does after each reversal of the command, against after each
+    start that keeps the direction, and what that credits.
+
+    A lag is the residual's step over ``window_s`` after the command changes, along the new
+    direction (positive: the measured angle ends ahead of the model). A dead zone or static
+    friction lags every start, so it shows after both kinds; gear play shows only after a
+    reversal (a start that keeps the direction finds the gears engaged). The excess is taken
+    per new direction (friction differs between them) over the directions that have both
+    kinds, and credited to gear play only when it exceeds one encoder count and twice its
+    standard error.
+
+    Attributes
+    ----------
+    window_s : float
+        The window after each change, s.
+    after_reversal, after_same : tuple of (str, float)
+        ``(new direction "+"/"-", lag deg)`` per reversal / start that keeps the direction,
+        measured within one experiment.
+    n_reversals : int
+        Reversals of the command (measured or not).
+    excess_deg : float
+        Mean over the directions with both kinds of (reversal lag - same-direction lag), deg;
+        nan when no direction has both.
+    excess_se_deg : float
+        Its standard error from the scatter of the lags (nan with one lag of a kind).
+    verdict : str
+        ``gear_play`` (a reversal lag beyond the starts'), ``start_lag`` (the same lag after
+        the starts that keep the direction: friction or a dead zone, not gear play), ``none``
+        (no lag beyond one count), ``cannot_tell`` (a reversal lag, but no start that keeps the
+        direction to compare), ``not_measured`` (no reversal within one experiment).
+    """
+
+    window_s: float
+    after_reversal: tuple[tuple[str, float], ...]
+    after_same: tuple[tuple[str, float], ...]
+    n_reversals: int
+    excess_deg: float
+    excess_se_deg: float
+    verdict: str
+
+    def mean(self, kind: str, direction: str | None = None) -> float:
+        """Mean lag (deg) of ``kind`` (``"reversal"`` or ``"same"``), in one direction or all;
+        nan without one."""
+        rows = self.after_reversal if kind == "reversal" else self.after_same
+        v = [x for d, x in rows if direction is None or d == direction]
+        return float(np.mean(v)) if v else math.nan
+
+    @property
+    def play_deg(self) -> float:
+        """The gear play credited, deg (the magnitude of the excess), or nan if none is."""
+        return abs(self.excess_deg) if self.verdict == "gear_play" else math.nan
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready form."""
+        f = _finite
+        return {"window_s": self.window_s, "n_reversals": self.n_reversals,
+                "verdict": self.verdict,
+                "after_reversal_deg": {d: f(self.mean("reversal", d)) for d in "+-"},
+                "after_same_direction_start_deg": {d: f(self.mean("same", d)) for d in "+-"},
+                "n_after_reversal": len(self.after_reversal),
+                "n_after_same_direction_start": len(self.after_same),
+                "excess_deg": f(self.excess_deg), "excess_se_deg": f(self.excess_se_deg),
+                "gear_play_deg": f(self.play_deg)}
+
+
+
+def _finite(v: float) -> float | None:
+    return float(v) if math.isfinite(v) else None
+
+
+
+def reversal_lag(t: np.ndarray, u: np.ndarray, r: np.ndarray, part: np.ndarray, win: float,
+                 step_deg: float = 1.0) -> ReversalLag:
+    """Measure and credit the lag after reversals of ``u`` in the residual ``r`` (see
+    :class:`ReversalLag`).
+
+    Parameters
+    ----------
+    t, u, r : ndarray, shape (K,)
+        Time s, command %, the residual (measured - model) deg (nan where left out).
+    part : ndarray of int, shape (K,)
+        The experiment of each sample: a lag is measured within one (after a rest, from the
+        new experiment's first sample, which holds the rest's angle).
+    win : float
+        The window after each change, s.
+    step_deg : float
+        One encoder count, deg: no lag within it is credited.
+
+    Returns
+    -------
+    ReversalLag
+    """
+
+    def lag(k: int) -> float | None:
+        kend = int(np.searchsorted(t, t[k] + win))
+        if kend >= t.size or part[k] != part[kend]:
+            return None
+        k0 = k - 1 if part[k - 1] == part[k] else k
+        d = float(r[kend] - r[k0])
+        return float(np.sign(u[k])) * d if math.isfinite(d) else None
+
+    def rows(ks: list[int]) -> tuple[tuple[str, float], ...]:
+        out = []
+        for k in ks:
+            v = lag(int(k))
+            if v is not None:
+                out.append(("+" if u[k] > 0 else "-", v))
+        return tuple(out)
+
+    rev_k = reversal_indices(u)
+    rev, same = rows(list(rev_k)), rows(same_direction_changes(t, u, win))
+    exc, var = [], []
+    for d in "+-":
+        a = [x for s, x in rev if s == d]
+        b = [x for s, x in same if s == d]
+        if a and b:
+            exc.append(float(np.mean(a) - np.mean(b)))
+            var.append(float(np.var(a, ddof=1) / len(a) if len(a) > 1 else math.nan)
+                       + float(np.var(b, ddof=1) / len(b) if len(b) > 1 else math.nan))
+    excess = float(np.mean(exc)) if exc else math.nan
+    se = float(np.sqrt(np.sum(var)) / len(var)) if var else math.nan
+    lag_rev = float(np.mean([x for _, x in rev])) if rev else math.nan
+    lag_same = float(np.mean([x for _, x in same])) if same else math.nan
+    if not rev:
+        verdict = "not_measured"
+    elif abs(lag_rev) <= step_deg and not (abs(lag_same) > step_deg):
+        verdict = "none"
+    elif not math.isfinite(excess):
+        verdict = "cannot_tell"
+    elif (abs(excess) > step_deg and not (abs(excess) <= 2.0 * se)
+          and abs(lag_rev) > abs(lag_same)):
+        verdict = "gear_play"
+    else:
+        verdict = "start_lag" if max(abs(lag_rev), abs(lag_same)) > step_deg else "none"
+    return ReversalLag(win, rev, same, int(rev_k.size), excess, se, verdict)

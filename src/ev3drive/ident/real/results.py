@@ -6,13 +6,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ev3drive.display import Item, Summary, num
 from ev3drive.encoding import finite_or_none
 from ev3drive.ident.data import IdentData
+
+if TYPE_CHECKING:  # evidence imports this module's Flag
+    from ev3drive.ident.real.evidence import ReversalLag
 
 
 @dataclass(frozen=True)
@@ -33,8 +36,10 @@ class Flag:
         One of ``at_bound``, ``interval_includes_zero``, ``interval_changes_sign``,
         ``no_interval``, ``stuck_encoder``, ``saturated_sensor``, ``too_few_reversals``,
         ``never_leaves_dead_zone``, ``not_separable``, ``negative_estimate``,
-        ``no_measurable_dead_time`` (a note), ``models_disagree`` (the headline G(s) against
-        this model, :func:`~ev3drive.ident.real.headline_flags`).
+        ``no_measurable_dead_time`` (a note), ``gear_play`` and ``not_gear_play`` (notes: a
+        lag after reversals beyond the lag after starts that keep the direction, or the same
+        lag after both), ``models_disagree`` (the headline G(s) against this model,
+        :func:`~ev3drive.ident.real.headline_flags`).
     message : str
         The sentence with the numbers.
     """
@@ -141,6 +146,7 @@ class WheelAnalysis(Summary):
     model_angle_deg: np.ndarray = field(repr=False)
     used: np.ndarray = field(repr=False)
     notes: tuple[Flag, ...] = ()
+    reversal: ReversalLag | None = None
 
     def direction(self, sign: str) -> DirectionFit:
         """Return the fit of direction ``"+"`` or ``"-"``."""
@@ -167,7 +173,8 @@ class WheelAnalysis(Summary):
                 "samples_used": int(np.count_nonzero(self.used)),
                 "segments": [s.to_dict() for s in self.segments],
                 "flags": [fl.to_dict() for fl in self.flags],
-                "notes": [fl.to_dict() for fl in self.notes]}
+                "notes": [fl.to_dict() for fl in self.notes],
+                "reversal_lag": None if self.reversal is None else self.reversal.to_dict()}
 
 
 
