@@ -355,3 +355,48 @@ def test_a_motor_without_play_or_friction_credits_no_reversal_lag() -> None:
     _, a, w, found = _reversal_note("synthetic_truth_linear.csv")
     assert w.reversal.verdict == "none"
     assert "gear" not in " ".join(n.reason for n in found)
+
+
+# --- an estimate at a fitter bound: the bound, never a value with an interval ----------------
+
+
+def test_a_dead_time_at_its_bound_is_flagged_with_the_bound_and_not_compared() -> None:
+    from ev3drive.ident.real import headline_flags
+
+    # the truth's dead time is 15 ms; with the search limited to 10 ms both fits stop there
+    d = read_log(DATA / "synthetic_truth_friction_delay.csv")
+    res, a = identify(d, max_delay_s=0.01), analyse_log(d, max_delay_s=0.01)
+    assert dict(res.wheels[0].at_bound) == {"delay": 0.01}
+    assert dict(a.wheels[0].at_bound) == {"delay": 0.01}
+    flags = headline_flags(res, a)
+    assert [(f.subject, f.reason) for f in flags] == [("G(s) vs dead-zone model", "at_bound")]
+    assert flags[0].message == (
+        "the G(s) table's dead time sits at the fitter's bound 10 ms (not estimated) and the "
+        "dead-zone model's dead time sits at the fitter's bound 10 ms (not estimated): not "
+        "compared (an estimate at a bound says only that the data push it there)")
+    text = a.text()
+    assert "dead time (dead-zone model) at the fitter's bound 10 ms (not estimated)" in text
+    assert "dead time (dead-zone model) 10.0 ms" not in text
+    assert a.wheels[0].to_dict()["at_bound"] == {"delay": 0.01}
+    # a bound that is not reached is no bound: the same log with the default search
+    assert identify(d).wheels[0].at_bound == () and analyse_log(d).wheels[0].at_bound == ()
+
+
+def test_a_time_constant_at_its_bound_is_named_as_the_bound_in_every_flag() -> None:
+    from ev3drive.ident.real import headline_flags
+
+    # one sine: Tm and the dead time share one phase lag, and the dead-zone model's Tm runs
+    # to its lower bound (1 ms) while G(s)'s stays at 70 ms
+    d = read_log(DATA / "ev3dev_sine_1pi.txt")
+    res, a = identify(d), analyse_log(d)
+    assert dict(a.wheels[0].at_bound) == {"Tm": 0.001}
+    lin = res.wheels[0]
+    [hf] = [f for f in headline_flags(res, a) if f.subject == "G(s) vs dead-zone model"]
+    assert hf.reason == "at_bound" and hf.message.startswith(
+        f"the G(s) table's Tm = {1000 * lin.tm_s:.1f} ms ({1000 * lin.tm_ci95_s[0]:.1f}, "
+        f"{1000 * lin.tm_ci95_s[1]:.1f}) and the dead-zone model's Tm sits at the fitter's "
+        "bound 1 ms (not estimated): not compared")
+    [sep] = [f for f in a.flags if f.subject == "Tm with delay"]
+    assert "Tm at the fitter's bound 1.0 ms (not estimated), delay = " in sep.message
+    assert "Tm = " not in sep.message
+    assert "- motor: Tm at the fitter's bound 1 ms (not estimated), dead time" in a.text()

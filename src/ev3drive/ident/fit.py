@@ -151,6 +151,9 @@ class WheelFit(Summary):
     nfev: int
     model_angle_deg: np.ndarray = field(repr=False)
     residual_deg: np.ndarray = field(repr=False)
+    #: ``(name, bound)`` of each estimate that sits at a fitter bound (``"Km"``, ``"Tm"``,
+    #: ``"delay"`` at its upper bound; a delay at 0 is no measurable delay, not a bound).
+    at_bound: tuple[tuple[str, float], ...] = ()
 
     def _summary_items(self) -> list[Item]:
         items = [Item("wheel", self.wheel, False),
@@ -180,6 +183,7 @@ class WheelFit(Summary):
             "offset_deg": self.offset_deg, "speed0_deg_s": self.speed0_deg_s,
             "corr_km_tm": num(self.corr_km_tm), "fit_pct": self.fit_pct,
             "rms_residual_deg": self.rms_deg, "n_samples": self.n_samples,
+            "at_bound": {n: b for n, b in self.at_bound},
         }
 
 
@@ -535,7 +539,26 @@ def fit_wheel(data: IdentData, wheel: int | str = 0, *, fit_delay: bool = True,
         fit_pct=fit_percent(prob.y[rows], yhat[rows]), rms_deg=float(np.sqrt(np.mean(r ** 2))),
         n_samples=n, nfev=int(sol.nfev), model_angle_deg=_frozen(yhat),
         # nan where a stretch is left out: no output reads a residual there
-        residual_deg=_frozen(np.where(rows, prob.y - yhat, np.nan)))
+        residual_deg=_frozen(np.where(rows, prob.y - yhat, np.nan)),
+        at_bound=_at_bound(sol.active_mask, p, lo, hi, fit_delay))
+
+
+def _at_bound(active: np.ndarray, p: np.ndarray, lo: list[float], hi: list[float],
+              fit_delay: bool) -> tuple[tuple[str, float], ...]:
+    """``(name, bound)`` of Km, Tm and (at its upper bound) the delay where the fit stopped at
+    a bound (active, or within 0.1 % of the bound's own value: judged relative to the bound)."""
+    names = ["Km", "Tm"] + (["delay"] if fit_delay else [])
+    out = []
+    for k, name in enumerate(names):
+        near_lo = math.isfinite(lo[k]) and (active[k] < 0 or abs(p[k] - lo[k]) <= 1e-3 * abs(
+            lo[k]))
+        near_hi = math.isfinite(hi[k]) and (active[k] > 0 or abs(hi[k] - p[k]) <= 1e-3 * abs(
+            hi[k]))
+        if near_hi:
+            out.append((name, float(hi[k])))
+        elif near_lo and name != "delay":
+            out.append((name, float(lo[k])))
+    return tuple(out)
 
 
 def minimax_km(q: list[tuple[float, float, float]]) -> tuple[float, float]:

@@ -314,9 +314,12 @@ def identify_command(
         print_sources(_State.robot_line)
     rows = []
     for w in res.wheels:
-        rows.append([w.wheel, f"{w.km:.3f}", _ci(w.km_ci95, 3), f"{w.tm_s:.4f}",
-                     _ci(w.tm_ci95_s, 4), f"{w.delay_s * 1000:.1f}" if fit_delay else "-",
-                     f"{w.fit_pct:.2f}"])
+        bound = dict(w.at_bound)  # an estimate at a fitter bound is shown as the bound
+        rows.append([w.wheel, f"{w.km:.3f}" if "Km" not in bound else f"bound {bound['Km']:g}",
+                     _ci(w.km_ci95, 3), f"{w.tm_s:.4f}" if "Tm" not in bound else
+                     f"bound {bound['Tm']:g}", _ci(w.tm_ci95_s, 4),
+                     ("-" if not fit_delay else f"{w.delay_s * 1000:.1f}" if "delay" not in
+                      bound else f"bound {1000 * bound['delay']:g}"), f"{w.fit_pct:.2f}"])
     if res.shared is not None:
         sh = res.shared
         rows.append(["shared", f"{sh.km:.3f}", "-", f"{sh.tm_s:.4f}", "-", "-",

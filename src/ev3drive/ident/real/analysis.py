@@ -174,14 +174,19 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
             found, noted = _dead_zone_notes(found, ci(j), at_bound[j])
             notes += noted
         flags += found
+    def est(k: int) -> str:
+        # an estimate at a bound is named as the bound, never as a value with an interval
+        if at_bound[k] and not (names[k] == "delay" and abs(p[k] - lo[k]) <= abs(p[k] - hi[k])):
+            b = lo[k] if abs(p[k] - lo[k]) <= abs(p[k] - hi[k]) else hi[k]
+            return f"{names[k]} at the fitter's bound {_fmt(b, units[k])} (not estimated)"
+        return f"{names[k]} = {_fmt(p[k], units[k])} {_ci_u(ci(k), units[k])}"
+
     for a_, b_, why in pairs:
         ka, kb = names.index(a_), names.index(b_)
         flags.append(Flag(w, f"{a_} with {b_}", "not_separable",
                           f"{a_} and {b_} are not separable by this test ({why}; correlation "
-                          f"of the estimates {corr[ka, kb]:+.2f}): {a_} = "
-                          f"{_fmt(p[ka], units[ka])} {_ci_u(ci(ka), units[ka])}, {b_} = "
-                          f"{_fmt(p[kb], units[kb])} {_ci_u(ci(kb), units[kb])} (profile "
-                          "intervals); the data trade one for the other"))
+                          f"of the estimates {corr[ka, kb]:+.2f}): {est(ka)}, {est(kb)} "
+                          "(profile intervals); the data trade one for the other"))
     km, tm, d, u0 = prob.split(p)
     yhat = prob.model(p)
     fitp = fit_percent(y[used], yhat[used])
@@ -214,11 +219,20 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
         if sf.excluded or np.sign(sf.command_pct) not in dirs:
             continue  # a direction that never moves is flagged once, above
         flags += _segment_flags(w, sf)
+    # the estimates at a fitter bound, with the bound (a dead time at 0 is no measurable dead
+    # time, reported as such, not a bound)
+    bounds = tuple((name, float(lo[k] if abs(p[k] - lo[k]) <= abs(p[k] - hi[k]) else hi[k]))
+                   for k, name in enumerate(names)
+                   if at_bound[k] and not (name == "delay" and abs(p[k] - lo[k]) <= abs(
+                       p[k] - hi[k])))
+    if fit_delay and "delay" not in dict(bounds) and any(
+            f.subject == "delay" and f.reason == "at_bound" for f in flags):
+        bounds += (("delay", float(hi[nd + 1])),)  # its interval reaches the upper bound
     tm_ci = ci(nd)
     d_ci = ci(nd + 1) if fit_delay else (0.0, 0.0)
     return WheelAnalysis(w, tuple(directions), tm, tm_ci, d, d_ci, fitp,
                          float(np.sqrt(np.mean(r ** 2))), nrev, seg_fits, tuple(flags),
-                         _frozen(yhat), _frozen_bool(used), tuple(notes), rl)
+                         _frozen(yhat), _frozen_bool(used), tuple(notes), rl, bounds)
 
 
 

@@ -141,7 +141,8 @@ def _inseparable(names: list[str], corr: np.ndarray, data: IdentData, i: int,
 
 def linear_fit_flags(result: IdentResult) -> list[Flag]:
     """Flags for the linear fit of :func:`ev3drive.ident.fit.identify` (one Km, Tm per wheel):
-    Tm or Km at a fitter bound or without an interval, an interval that includes zero.
+    Tm or Km at a fitter bound (with the bound) or without an interval, an interval that
+    includes zero.
 
     Parameters
     ----------
@@ -155,9 +156,14 @@ def linear_fit_flags(result: IdentResult) -> list[Flag]:
     """
     out = []
     for w in result.wheels:
+        bound = dict(w.at_bound)
         for name, v, ci, unit in (("linear Km", w.km, w.km_ci95, "deg/(s %)"),
                                   ("linear Tm", w.tm_s, w.tm_ci95_s, "s")):
-            if not (math.isfinite(ci[0]) and math.isfinite(ci[1])):
+            if name[7:] in bound:
+                out.append(Flag(w.wheel, name, "at_bound", f"{name} = {v:.4g} {unit} sits at "
+                                f"the fitter's bound {bound[name[7:]]:g} {unit}: not "
+                                "estimated, no interval"))
+            elif not (math.isfinite(ci[0]) and math.isfinite(ci[1])):
                 out.append(Flag(w.wheel, name, "no_interval", f"{name} = {v:.4g} {unit} has no "
                                 "interval (at a fitter bound or unconstrained)"))
             elif ci[0] <= 0:
@@ -179,6 +185,25 @@ def _span(v: float, ci: tuple[float, float]) -> tuple[float, float]:
 
 
 
+def _bound_flag(w: str, subj: str, name: str, b1: float | None, v1: float,
+                c1: tuple[float, float], b2: float | None, v2: float, c2: tuple[float, float]
+                ) -> Flag:
+    """The flag of a comparison one side of which sits at a fitter bound: the bound, and the
+    other side as an estimate only where it is one."""
+
+    def side(who: str, b: float | None, v: float, c: tuple[float, float]) -> str:
+        if b is not None:
+            return f"{who} {name} sits at the fitter's bound {1000 * b:g} ms (not estimated)"
+        ci = (f" ({1000 * c[0]:.1f}, {1000 * c[1]:.1f})" if math.isfinite(c[0])
+              and math.isfinite(c[1]) else " (no interval)")
+        return f"{who} {name} = {1000 * v:.1f} ms{ci}"
+
+    lin, dz = side("the G(s) table's", b1, v1, c1), side("the dead-zone model's", b2, v2, c2)
+    return Flag(w, subj, "at_bound", f"{lin} and {dz}: not compared (an estimate at a bound "
+                "says only that the data push it there)")
+
+
+
 def headline_flags(result: IdentResult, analysis: LogAnalysis) -> list[Flag]:
     """:func:`linear_fit_flags`, then where the headline G(s) (no dead zone, one Km) and the
     per-direction dead-zone model of the same log disagree beyond their 95 % intervals: Tm, the
@@ -196,7 +221,8 @@ def headline_flags(result: IdentResult, analysis: LogAnalysis) -> list[Flag]:
     -------
     list of Flag
         Subjects ``linear Km`` / ``linear Tm`` (their own flags), ``G(s) vs dead-zone model``
-        (reason ``models_disagree``).
+        (reason ``models_disagree``; ``at_bound`` where either side of a comparison sits at a
+        fitter bound, which is then named with the bound and not compared).
     """
     out = linear_fit_flags(result)
     subj = "G(s) vs dead-zone model"
@@ -205,9 +231,16 @@ def headline_flags(result: IdentResult, analysis: LogAnalysis) -> list[Flag]:
             rw = analysis.wheel(lw.wheel)
         except KeyError:
             continue
-        for name, v1, c1, v2, c2 in (
-                ("Tm", lw.tm_s, lw.tm_ci95_s, rw.tm_s, rw.tm_ci95_s),
-                ("dead time", lw.delay_s, lw.delay_ci95_s, rw.delay_s, rw.delay_ci95_s)):
+        lin_b, dz_b = dict(lw.at_bound), dict(rw.at_bound)
+        for name, key, v1, c1, v2, c2 in (
+                ("Tm", "Tm", lw.tm_s, lw.tm_ci95_s, rw.tm_s, rw.tm_ci95_s),
+                ("dead time", "delay", lw.delay_s, lw.delay_ci95_s, rw.delay_s,
+                 rw.delay_ci95_s)):
+            if key in lin_b or key in dz_b:
+                # an estimate at a bound is no estimate: say so with the bound, compare nothing
+                out.append(_bound_flag(lw.wheel, subj, name, lin_b.get(key), v1, c1,
+                                       dz_b.get(key), v2, c2))
+                continue
             a, b = _span(v1, c1), _span(v2, c2)
             # only two intervals can disagree beyond each other (an estimate without one, at
             # a bound, has its own flag or note)
@@ -218,6 +251,15 @@ def headline_flags(result: IdentResult, analysis: LogAnalysis) -> list[Flag]:
                     f"({1000 * b[0]:.1f}, {1000 * b[1]:.1f}) disagree beyond their 95 % "
                     "intervals (the linear model has no dead zone: what a dead zone does to "
                     "the response it puts into its Tm, delay and Km)")))
+        km_b = sorted(n for n in dz_b if n.startswith(("Km", "u0")))
+        if "Km" in lin_b or km_b:
+            out.append(Flag(lw.wheel, subj, "at_bound", "Km is not compared: " + "; ".join(
+                ([f"the G(s) table's Km sits at the fitter's bound {lin_b['Km']:g} deg/(s %)"]
+                 if "Km" in lin_b else [])
+                + [f"the dead-zone model's {n} sits at the fitter's bound {dz_b[n]:g} "
+                   f"{'%' if n.startswith('u0') else 'deg/(s %)'}" for n in km_b])
+                + " (not estimated: no interval)"))
+            continue
         gains = []
         for d in rw.directions:
             u0 = d.u0_pct if d.u0_fitted else 0.0

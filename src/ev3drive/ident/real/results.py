@@ -147,6 +147,9 @@ class WheelAnalysis(Summary):
     used: np.ndarray = field(repr=False)
     notes: tuple[Flag, ...] = ()
     reversal: ReversalLag | None = None
+    #: ``(name, bound)`` of each estimate at a fitter bound (``Km+``, ``Tm``, ``delay``,
+    #: ``u0-``...): not an estimate, never shown as one.
+    at_bound: tuple[tuple[str, float], ...] = ()
 
     def direction(self, sign: str) -> DirectionFit:
         """Return the fit of direction ``"+"`` or ``"-"``."""
@@ -174,7 +177,8 @@ class WheelAnalysis(Summary):
                 "segments": [s.to_dict() for s in self.segments],
                 "flags": [fl.to_dict() for fl in self.flags],
                 "notes": [fl.to_dict() for fl in self.notes],
-                "reversal_lag": None if self.reversal is None else self.reversal.to_dict()}
+                "reversal_lag": None if self.reversal is None else self.reversal.to_dict(),
+                "at_bound": {n: b for n, b in self.at_bound}}
 
 
 
@@ -230,24 +234,30 @@ class LogAnalysis(Summary):
         """The account as lines: per wheel and direction the estimates, then every flag."""
         lines = []
         for w in self.wheels:
+            bound = dict(w.at_bound)
             for d in w.directions:
-                u0 = (f"running dead zone u0 {d.u0_pct:+.1f} % {_ci(d.u0_ci95, 1)}"
+                u0n = f"u0{d.direction}"
+                u0 = (f"running dead zone {_at(u0n, bound[u0n], '%')}" if u0n in bound else
+                      f"running dead zone u0 {d.u0_pct:+.1f} % {_ci(d.u0_ci95, 1)}"
                       if d.u0_fitted else "running dead zone not separable from Km (one "
                       f"command level, {d.levels_pct[1]:g} %)")
                 brk = (f"breakaway <= {d.breakaway_pct:g} % (smallest of {d.breakaway_starts} "
                        "starts from rest)" if d.breakaway_starts else "no start from rest")
                 if math.isfinite(d.held_still_pct):
                     brk += f", held still at {d.held_still_pct:g} %"
-                lines.append(f"- {w.wheel} {d.direction}: Km {d.km:.3f} {_ci(d.km_ci95, 3)} "
-                             f"deg/(s %) over |u| {d.levels_pct[0]:g}-{d.levels_pct[1]:g} %; "
-                             f"{u0}; {brk}")
-            d_ms = _ci(tuple(1000 * v for v in w.delay_ci95_s), 1)
+                kmn = f"Km{d.direction}"
+                km = (_at(kmn, bound[kmn], "deg/(s %)") if kmn in bound else
+                      f"Km {d.km:.3f} {_ci(d.km_ci95, 3)} deg/(s %)")
+                lines.append(f"- {w.wheel} {d.direction}: {km} over |u| "
+                             f"{d.levels_pct[0]:g}-{d.levels_pct[1]:g} %; {u0}; {brk}")
+            tm = (_at("Tm", bound["Tm"], "s") if "Tm" in bound else
+                  f"Tm {w.tm_s:.4f} s {_ci(w.tm_ci95_s, 4)}")
             # the dead time of this model, labelled apart from the G(s) table's delay
-            lines.append(f"- {w.wheel}: Tm {w.tm_s:.4f} s {_ci(w.tm_ci95_s, 4)}, dead time "
-                         "(dead-zone model) "
-                         f"{1000 * w.delay_s:.1f} ms {d_ms}"
-                         f", fit {w.fit_pct:.1f} %, {len(w.segments)} segments, "
-                         f"{w.n_reversals} reversals")
+            dt = ("dead time (dead-zone model) " + (
+                _at("", bound["delay"], "s").lstrip() if "delay" in bound else
+                f"{1000 * w.delay_s:.1f} ms {_ci(tuple(1000 * v for v in w.delay_ci95_s), 1)}"))
+            lines.append(f"- {w.wheel}: {tm}, {dt}, fit {w.fit_pct:.1f} %, "
+                         f"{len(w.segments)} segments, {w.n_reversals} reversals")
         for fl in self.notes:
             lines.append(f"- NOTE {fl.wheel} {fl.subject}: {fl.message}")
         for fl in self.flags:
@@ -255,6 +265,13 @@ class LogAnalysis(Summary):
         if not self.flags:
             lines.append("- every estimate is supported by the data (no flag)")
         return "\n".join(lines)
+
+
+
+def _at(name: str, bound: float, unit: str) -> str:
+    """An estimate at a fitter bound: the bound, never a value with an interval."""
+    b = f"{1000 * bound:g} ms" if unit == "s" and bound < 0.5 else f"{bound:g} {unit}"
+    return f"{name} at the fitter's bound {b} (not estimated)"
 
 
 
