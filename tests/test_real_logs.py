@@ -182,8 +182,11 @@ def test_cli_strict_exits_1_on_a_flag_and_writes_the_flags(tmp_path: Path) -> No
     assert r.exit_code == 1, r.output
     doc = json.loads(r.stdout)
     assert doc["supported"] is False
-    assert [f["reason"] for f in doc["flags"]] == [
-        "at_bound", "not_separable", "not_separable", "not_separable"]
+    # the headline comparison first: the dead-zone model's Tm at its bound is not compared
+    assert [(f["subject"], f["reason"]) for f in doc["flags"]] == [
+        ("G(s) vs dead-zone model", "at_bound"), ("Tm", "at_bound"),
+        ("Km+ with u0+", "not_separable"), ("Km- with u0-", "not_separable"),
+        ("Tm with delay", "not_separable")]
     assert [(n["subject"], n["reason"]) for n in doc["notes"]] == [
         ("u0+", "interval_changes_sign"), ("u0-", "interval_changes_sign")]
     assert json.loads((out / "identify.json").read_text())["flags"] == doc["flags"]
