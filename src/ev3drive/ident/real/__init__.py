@@ -25,11 +25,11 @@ data: the smallest |command| that started it from rest, and the largest |command
 start.
 
 Whatever the data cannot support is a :class:`Flag`, with its numbers: a parameter at a fitter
-bound, an interval that includes zero (or cannot be computed), a stuck encoder while the speed
-column moves (that segment is left out of the fit, with a fresh encoder offset after it), a
-saturated sensor, a direction whose command never leaves the dead zone, and a dead-zone interval
-through zero where that direction's Km is not supported either. ``ev3drive identify --log
---strict`` exits 1 on any flag.
+bound (named with the bound, never as a value with an interval), an interval that includes zero
+(or cannot be computed), a stuck encoder while the speed column moves (that segment is left out
+of the fit, with a fresh encoder offset after it), a saturated sensor, a direction whose command
+never leaves the dead zone, and a dead-zone interval through zero where that direction's Km is
+not supported either. ``ev3drive identify --log --strict`` exits 1 on any flag.
 
 Two findings are **notes** (same form, in ``notes``, never failing ``--strict``), because no
 estimate is wrong for them:
@@ -37,6 +37,11 @@ estimate is wrong for them:
 * too few reversals (fewer than 2, e.g. a -100..100 sweep that reverses once): the model has no
   reversal term (backlash, friction changing sign), so no estimate depends on the count; it only
   says what the test cannot show;
+* gear play (``gear_play``), or not (``not_gear_play``): the lag of the angle behind this
+  model after each reversal against after each start that keeps the direction, per new
+  direction (:class:`ReversalLag`). Friction, fitted in each direction, and static friction lag
+  every start alike; only a reversal lag beyond the starts' (by more than one encoder count and
+  twice its standard error) is credited to gear play, with its size;
 * a running dead zone whose interval changes sign while its direction's Km is supported (its
   interval excludes zero): the dead zone is then consistent with none, i.e. friction and the
   firmware's duty offset cancel to within the interval, and Km holds either way.
@@ -56,8 +61,16 @@ from ev3drive.ident.data import MIN_SEGMENT_S, STUCK_SPEED_DEG_S
 from ev3drive.ident.real.analysis import analyse_log
 from ev3drive.ident.real.flags import headline_flags, linear_fit_flags
 from ev3drive.ident.real.hammerstein import TM_BOUNDS_S, U0_BOUNDS_PCT
-from ev3drive.ident.real.results import DirectionFit, Flag, LogAnalysis, SegmentFit, WheelAnalysis
+from ev3drive.ident.real.results import (
+    DirectionFit,
+    Flag,
+    LogAnalysis,
+    ReversalLag,
+    SegmentFit,
+    WheelAnalysis,
+)
 
-__all__ = ["Flag", "SegmentFit", "DirectionFit", "WheelAnalysis", "LogAnalysis", "analyse_log",
+__all__ = ["Flag", "SegmentFit", "DirectionFit", "WheelAnalysis", "LogAnalysis", "ReversalLag",
+           "analyse_log",
            "linear_fit_flags", "headline_flags",
            "MIN_SEGMENT_S", "TM_BOUNDS_S", "U0_BOUNDS_PCT", "STUCK_SPEED_DEG_S"]

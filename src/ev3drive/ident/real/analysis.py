@@ -12,7 +12,6 @@ from scipy import optimize
 from ev3drive.ident.data import IdentData, command_segments
 from ev3drive.ident.fit import _newey_west_cov, _quantisation_cov
 from ev3drive.ident.real.evidence import (
-    ReversalLag,
     _breakaway,
     _net_travel,
     _reversals,
@@ -38,7 +37,13 @@ from ev3drive.ident.real.hammerstein import (
     _tq,
     _u0_combos,
 )
-from ev3drive.ident.real.results import DirectionFit, Flag, LogAnalysis, WheelAnalysis
+from ev3drive.ident.real.results import (
+    DirectionFit,
+    Flag,
+    LogAnalysis,
+    ReversalLag,
+    WheelAnalysis,
+)
 from ev3drive.ident.response import _frozen, fit_percent
 
 _MIN_REVERSALS = 2

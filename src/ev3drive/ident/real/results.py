@@ -1,21 +1,19 @@
 """What :func:`~ev3drive.ident.real.analyse_log` reports: the fits per wheel, direction and
-segment, and the :class:`Flag` of an estimate the data do not support.
+segment, the lag after reversals (:class:`ReversalLag`), and the :class:`Flag` of an estimate
+the data do not support.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from ev3drive.display import Item, Summary, num
 from ev3drive.encoding import finite_or_none
 from ev3drive.ident.data import IdentData
-
-if TYPE_CHECKING:  # evidence imports this module's Flag
-    from ev3drive.ident.real.evidence import ReversalLag
 
 
 @dataclass(frozen=True)
@@ -125,6 +123,74 @@ class DirectionFit(Summary):
                 "u0_fitted": self.u0_fitted, "breakaway_pct": f(self.breakaway_pct),
                 "breakaway_starts": self.breakaway_starts,
                 "held_still_pct": f(self.held_still_pct)}
+
+
+
+@dataclass(frozen=True)
+class ReversalLag:
+    """What a model's residual does after each reversal of the command, against after each
+    start that keeps the direction, and what that credits.
+
+    A lag is the residual's step over ``window_s`` after the command changes, along the new
+    direction (positive: the measured angle ends ahead of the model). A dead zone or static
+    friction lags every start, so it shows after both kinds; gear play shows only after a
+    reversal (a start that keeps the direction finds the gears engaged). The excess is taken
+    per new direction (friction differs between them) over the directions that have both
+    kinds, and credited to gear play only when it exceeds one encoder count and twice its
+    standard error.
+
+    Attributes
+    ----------
+    window_s : float
+        The window after each change, s.
+    after_reversal, after_same : tuple of (str, float)
+        ``(new direction "+"/"-", lag deg)`` per reversal / start that keeps the direction,
+        measured within one experiment.
+    n_reversals : int
+        Reversals of the command (measured or not).
+    excess_deg : float
+        Mean over the directions with both kinds of (reversal lag - same-direction lag), deg;
+        nan when no direction has both.
+    excess_se_deg : float
+        Its standard error from the scatter of the lags (nan with one lag of a kind).
+    verdict : str
+        ``gear_play`` (a reversal lag beyond the starts'), ``start_lag`` (the same lag after
+        the starts that keep the direction: friction or a dead zone, not gear play), ``none``
+        (no lag beyond one count), ``cannot_tell`` (a reversal lag, but no start that keeps the
+        direction to compare), ``not_measured`` (no reversal within one experiment).
+    """
+
+    window_s: float
+    after_reversal: tuple[tuple[str, float], ...]
+    after_same: tuple[tuple[str, float], ...]
+    n_reversals: int
+    excess_deg: float
+    excess_se_deg: float
+    verdict: str
+
+    def mean(self, kind: str, direction: str | None = None) -> float:
+        """Mean lag (deg) of ``kind`` (``"reversal"`` or ``"same"``), in one direction or all;
+        nan without one."""
+        rows = self.after_reversal if kind == "reversal" else self.after_same
+        v = [x for d, x in rows if direction is None or d == direction]
+        return float(np.mean(v)) if v else math.nan
+
+    @property
+    def play_deg(self) -> float:
+        """The gear play credited, deg (the magnitude of the excess), or nan if none is."""
+        return abs(self.excess_deg) if self.verdict == "gear_play" else math.nan
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready form."""
+        f = finite_or_none
+        return {"window_s": self.window_s, "n_reversals": self.n_reversals,
+                "verdict": self.verdict,
+                "after_reversal_deg": {d: f(self.mean("reversal", d)) for d in "+-"},
+                "after_same_direction_start_deg": {d: f(self.mean("same", d)) for d in "+-"},
+                "n_after_reversal": len(self.after_reversal),
+                "n_after_same_direction_start": len(self.after_same),
+                "excess_deg": f(self.excess_deg), "excess_se_deg": f(self.excess_se_deg),
+                "gear_play_deg": f(self.play_deg)}
 
 
 
