@@ -307,7 +307,7 @@ def _reversal_item(data: IdentData, result: IdentResult, analysis: Any | None = 
                          "scatter), so it is not gear play: every start lags "
                          "alike (static friction or a dead zone; the dead zone item says "
                          "whether friction shows).")
-    expl = head + " " + " ".join(parts)
+    expl = head + " " + " ".join(p[0].upper() + p[1:] for p in parts)
     ev = {"window_s": win, "n_reversals": len(rev_t),
           "residual_share_pct": dict(zip(data.wheels, shares, strict=True)),
           "time_share_pct": frac,
