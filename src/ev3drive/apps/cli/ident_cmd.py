@@ -275,15 +275,17 @@ def identify_command(
     # processes, apps/figure_worker.py, while the rest is computed here)
     with staged_output(out_path, owner="identify") as stage, stopped_on_error():
         fit_fig = draw("ident:write_figure", "fit", res, stage / "fit.png", run=figures)
-        mis = explain_mismatch(res, config=cfg)
-        mis_fig = draw("ident:write_figure", "mismatch", mis, stage / "mismatch.png",
-                       run=figures)
-        doc.update(mode="fit", fit_delay=fit_delay, **res.to_dict(), mismatch=mis.to_dict())
         real = None
         if log is not None:
             from ev3drive.ident.real import analyse_log, headline_flags
 
             real = analyse_log(data, fit_delay=fit_delay)
+        # the reversal lag is measured against the dead-zone model where there is one
+        mis = explain_mismatch(res, config=cfg, analysis=real)
+        mis_fig = draw("ident:write_figure", "mismatch", mis, stage / "mismatch.png",
+                       run=figures)
+        doc.update(mode="fit", fit_delay=fit_delay, **res.to_dict(), mismatch=mis.to_dict())
+        if real is not None:
             flags = [f.to_dict() for f in (*headline_flags(res, real), *real.flags)]
             # notes say what the test cannot show; only flags mean an estimate is not supported
             doc.update(real=real.to_dict(), flags=flags,
@@ -311,9 +313,12 @@ def identify_command(
         print_sources(_State.robot_line)
     rows = []
     for w in res.wheels:
-        rows.append([w.wheel, f"{w.km:.3f}", _ci(w.km_ci95, 3), f"{w.tm_s:.4f}",
-                     _ci(w.tm_ci95_s, 4), f"{w.delay_s * 1000:.1f}" if fit_delay else "-",
-                     f"{w.fit_pct:.2f}"])
+        bound = dict(w.at_bound)  # an estimate at a fitter bound is shown as the bound
+        rows.append([w.wheel, f"{w.km:.3f}" if "Km" not in bound else f"bound {bound['Km']:g}",
+                     _ci(w.km_ci95, 3), f"{w.tm_s:.4f}" if "Tm" not in bound else
+                     f"bound {bound['Tm']:g}", _ci(w.tm_ci95_s, 4),
+                     ("-" if not fit_delay else f"{w.delay_s * 1000:.1f}" if "delay" not in
+                      bound else f"bound {1000 * bound['delay']:g}"), f"{w.fit_pct:.2f}"])
     if res.shared is not None:
         sh = res.shared
         rows.append(["shared", f"{sh.km:.3f}", "-", f"{sh.tm_s:.4f}", "-", "-",

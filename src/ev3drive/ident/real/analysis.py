@@ -11,7 +11,13 @@ from scipy import optimize
 
 from ev3drive.ident.data import IdentData, command_segments
 from ev3drive.ident.fit import _newey_west_cov, _quantisation_cov
-from ev3drive.ident.real.evidence import _breakaway, _net_travel, _reversals, _stuck_and_saturated
+from ev3drive.ident.real.evidence import (
+    _breakaway,
+    _net_travel,
+    _reversals,
+    _stuck_and_saturated,
+    reversal_lag,
+)
 from ev3drive.ident.real.flags import (
     _ci_u,
     _dead_zone_notes,
@@ -31,10 +37,19 @@ from ev3drive.ident.real.hammerstein import (
     _tq,
     _u0_combos,
 )
-from ev3drive.ident.real.results import DirectionFit, Flag, LogAnalysis, WheelAnalysis
+from ev3drive.ident.real.results import (
+    DirectionFit,
+    Flag,
+    LogAnalysis,
+    ReversalLag,
+    WheelAnalysis,
+)
 from ev3drive.ident.response import _frozen, fit_percent
 
 _MIN_REVERSALS = 2
+#: Shortest window after a reversal in which its lag is measured, s (a gear play is crossed
+#: within it at any speed the lab uses).
+_LAG_WINDOW_S = 0.1
 
 
 
@@ -164,14 +179,19 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
             found, noted = _dead_zone_notes(found, ci(j), at_bound[j])
             notes += noted
         flags += found
+    def est(k: int) -> str:
+        # an estimate at a bound is named as the bound, never as a value with an interval
+        if at_bound[k] and not (names[k] == "delay" and abs(p[k] - lo[k]) <= abs(p[k] - hi[k])):
+            b = lo[k] if abs(p[k] - lo[k]) <= abs(p[k] - hi[k]) else hi[k]
+            return f"{names[k]} at the fitter's bound {_fmt(b, units[k])} (not estimated)"
+        return f"{names[k]} = {_fmt(p[k], units[k])} {_ci_u(ci(k), units[k])}"
+
     for a_, b_, why in pairs:
         ka, kb = names.index(a_), names.index(b_)
         flags.append(Flag(w, f"{a_} with {b_}", "not_separable",
                           f"{a_} and {b_} are not separable by this test ({why}; correlation "
-                          f"of the estimates {corr[ka, kb]:+.2f}): {a_} = "
-                          f"{_fmt(p[ka], units[ka])} {_ci_u(ci(ka), units[ka])}, {b_} = "
-                          f"{_fmt(p[kb], units[kb])} {_ci_u(ci(kb), units[kb])} (profile "
-                          "intervals); the data trade one for the other"))
+                          f"of the estimates {corr[ka, kb]:+.2f}): {est(ka)}, {est(kb)} "
+                          "(profile intervals); the data trade one for the other"))
     km, tm, d, u0 = prob.split(p)
     yhat = prob.model(p)
     fitp = fit_percent(y[used], yhat[used])
@@ -193,17 +213,52 @@ def _fit_wheel(data: IdentData, i: int, fit_delay: bool, max_delay_s: float
                           "reversal effects (backlash, friction changing sign) are not "
                           "estimated from this test (the model has none; no estimate "
                           "depends on them)"))
+    # the lag after reversals in this model's residual (friction fitted per direction), against
+    # the starts that keep the direction: only a reversal lag beyond theirs is gear play
+    resid = np.where(used, y - yhat, np.nan)
+    rl = reversal_lag(t, u, resid, data.part_index, max(3.0 * tm, 5.0 * ts, _LAG_WINDOW_S))
+    notes += _reversal_notes(w, rl)
     seg_fits = tuple(_fit_segment(data, i, n_, a, b, d, n_ in left_out)
                      for n_, (a, b) in enumerate(segs))
     for sf in seg_fits:
         if sf.excluded or np.sign(sf.command_pct) not in dirs:
             continue  # a direction that never moves is flagged once, above
         flags += _segment_flags(w, sf)
+    # the estimates at a fitter bound, with the bound (a dead time at 0 is no measurable dead
+    # time, reported as such, not a bound)
+    bounds = tuple((name, float(lo[k] if abs(p[k] - lo[k]) <= abs(p[k] - hi[k]) else hi[k]))
+                   for k, name in enumerate(names)
+                   if at_bound[k] and not (name == "delay" and abs(p[k] - lo[k]) <= abs(
+                       p[k] - hi[k])))
+    if fit_delay and "delay" not in dict(bounds) and any(
+            f.subject == "delay" and f.reason == "at_bound" for f in flags):
+        bounds += (("delay", float(hi[nd + 1])),)  # its interval reaches the upper bound
     tm_ci = ci(nd)
     d_ci = ci(nd + 1) if fit_delay else (0.0, 0.0)
     return WheelAnalysis(w, tuple(directions), tm, tm_ci, d, d_ci, fitp,
                          float(np.sqrt(np.mean(r ** 2))), nrev, seg_fits, tuple(flags),
-                         _frozen(yhat), _frozen_bool(used), tuple(notes))
+                         _frozen(yhat), _frozen_bool(used), tuple(notes), rl, bounds)
+
+
+
+def _reversal_notes(w: str, rl: ReversalLag) -> list[Flag]:
+    """The gear-play finding, with its numbers: a note (the model has no gear play; no
+    estimate is refused for it, but each absorbs some of it)."""
+    if rl.verdict not in ("gear_play", "start_lag"):
+        return []
+    lr, ls = rl.mean("reversal"), rl.mean("same")
+    head = (f"after the {len(rl.after_reversal)} reversals the angle ends {lr:+.1f} deg (along "
+            f"the new direction) from the dead-zone model within {rl.window_s:.2f} s, after the "
+            f"{len(rl.after_same)} starts that keep the direction {ls:+.1f} deg")
+    if rl.verdict == "gear_play":
+        se = (f" +- {2 * rl.excess_se_deg:.1f}" if math.isfinite(rl.excess_se_deg) else "")
+        return [Flag(w, "reversals", "gear_play",
+                     f"{head}: gear play of about {rl.play_deg:.1f}{se} deg, crossed at each "
+                     "reversal (the model has none; its estimates absorb it)")]
+    return [Flag(w, "reversals", "not_gear_play",
+                 f"{head}: the same lag after both (excess {rl.excess_deg:+.1f} deg per "
+                 "direction), so not gear play: every start lags alike (static friction, or a "
+                 "dead zone the model does not hold)")]
 
 
 

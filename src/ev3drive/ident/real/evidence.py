@@ -1,6 +1,7 @@
 """What a real log shows before any fit: reversals of the command, starts from rest (the
 breakaway command), a stuck encoder or a saturated sensor, travel per direction, a command of
-one frequency.
+one frequency; and, from a model's residual, the lag after reversals against the lag after
+starts that keep the direction (:func:`reversal_lag`: gear play or not).
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ import math
 import numpy as np
 
 from ev3drive.ident.data import MIN_SEGMENT_S, IdentData
-from ev3drive.ident.real.results import Flag
+from ev3drive.ident.real.results import Flag, ReversalLag
 
 _MOVE_DEG = 2.0  # encoder counts (deg) that count as motion, above 1-count jitter
 
@@ -140,3 +141,100 @@ def one_frequency_hz(t: np.ndarray, u: np.ndarray) -> float | None:
     k = int(np.argmax(pw[1:])) + 1
     share = float(pw[max(k - 1, 1):k + 2].sum() / pw[1:].sum())
     return k / float(t[-1] - t[0]) if share >= 0.9 else None
+
+
+
+def reversal_indices(u: np.ndarray) -> np.ndarray:
+    """Samples where the command turns to the direction opposite its last nonzero one (a
+    pause at 0 in between still counts; a start after a pause in the same direction not)."""
+    su = np.sign(u)
+    nz = np.flatnonzero(su != 0)
+    if nz.size < 2:
+        return np.array([], dtype=int)
+    return nz[1:][su[nz[1:]] != su[nz[:-1]]].astype(int)
+
+
+
+def same_direction_changes(t: np.ndarray, u: np.ndarray, win: float) -> list[int]:
+    """Samples where a command held for ``win`` or longer changes to another one of the same
+    direction as the last nonzero command (a start after a pause, a level change), itself held
+    for ``win``: each a start that crosses no gear play."""
+    edges = np.flatnonzero(np.diff(u) != 0) + 1
+    bounds = np.concatenate([[0], edges, [u.size]]).astype(int)
+    out = []
+    last = 0.0
+    for j in range(1, bounds.size - 1):
+        a, k, b = int(bounds[j - 1]), int(bounds[j]), int(bounds[j + 1])
+        if u[a] != 0:
+            last = float(np.sign(u[a]))
+        held = t[k - 1] - t[a] >= win and t[b - 1] - t[k] >= win
+        if held and u[k] != 0 and np.sign(u[k]) == last and u[k] != u[a]:
+            out.append(k)
+    return out
+
+
+
+def reversal_lag(t: np.ndarray, u: np.ndarray, r: np.ndarray, part: np.ndarray, win: float,
+                 step_deg: float = 1.0) -> ReversalLag:
+    """Measure and credit the lag after reversals of ``u`` in the residual ``r`` (see
+    :class:`ReversalLag`).
+
+    Parameters
+    ----------
+    t, u, r : ndarray, shape (K,)
+        Time s, command %, the residual (measured - model) deg (nan where left out).
+    part : ndarray of int, shape (K,)
+        The experiment of each sample: a lag is measured within one (after a rest, from the
+        new experiment's first sample, which holds the rest's angle).
+    win : float
+        The window after each change, s.
+    step_deg : float
+        One encoder count, deg: no lag within it is credited.
+
+    Returns
+    -------
+    ReversalLag
+    """
+
+    def lag(k: int) -> float | None:
+        kend = int(np.searchsorted(t, t[k] + win))
+        if kend >= t.size or part[k] != part[kend]:
+            return None
+        k0 = k - 1 if part[k - 1] == part[k] else k
+        d = float(r[kend] - r[k0])
+        return float(np.sign(u[k])) * d if math.isfinite(d) else None
+
+    def rows(ks: list[int]) -> tuple[tuple[str, float], ...]:
+        out = []
+        for k in ks:
+            v = lag(int(k))
+            if v is not None:
+                out.append(("+" if u[k] > 0 else "-", v))
+        return tuple(out)
+
+    rev_k = reversal_indices(u)
+    rev, same = rows(list(rev_k)), rows(same_direction_changes(t, u, win))
+    exc, var = [], []
+    for d in "+-":
+        a = [x for s, x in rev if s == d]
+        b = [x for s, x in same if s == d]
+        if a and b:
+            exc.append(float(np.mean(a) - np.mean(b)))
+            var.append(float(np.var(a, ddof=1) / len(a) if len(a) > 1 else math.nan)
+                       + float(np.var(b, ddof=1) / len(b) if len(b) > 1 else math.nan))
+    excess = float(np.mean(exc)) if exc else math.nan
+    se = float(np.sqrt(np.sum(var)) / len(var)) if var else math.nan
+    lag_rev = float(np.mean([x for _, x in rev])) if rev else math.nan
+    lag_same = float(np.mean([x for _, x in same])) if same else math.nan
+    if not rev:
+        verdict = "not_measured"
+    elif abs(lag_rev) <= step_deg and not (abs(lag_same) > step_deg):
+        verdict = "none"
+    elif not math.isfinite(excess):
+        verdict = "cannot_tell"
+    elif (abs(excess) > step_deg and not (abs(excess) <= 2.0 * se)
+          and abs(lag_rev) > abs(lag_same)):
+        verdict = "gear_play"
+    else:
+        verdict = "start_lag" if max(abs(lag_rev), abs(lag_same)) > step_deg else "none"
+    return ReversalLag(win, rev, same, int(rev_k.size), excess, se, verdict)

@@ -1,5 +1,6 @@
 """What :func:`~ev3drive.ident.real.analyse_log` reports: the fits per wheel, direction and
-segment, and the :class:`Flag` of an estimate the data do not support.
+segment, the lag after reversals (:class:`ReversalLag`), and the :class:`Flag` of an estimate
+the data do not support.
 """
 
 from __future__ import annotations
@@ -33,8 +34,10 @@ class Flag:
         One of ``at_bound``, ``interval_includes_zero``, ``interval_changes_sign``,
         ``no_interval``, ``stuck_encoder``, ``saturated_sensor``, ``too_few_reversals``,
         ``never_leaves_dead_zone``, ``not_separable``, ``negative_estimate``,
-        ``no_measurable_dead_time`` (a note), ``models_disagree`` (the headline G(s) against
-        this model, :func:`~ev3drive.ident.real.headline_flags`).
+        ``no_measurable_dead_time`` (a note), ``gear_play`` and ``not_gear_play`` (notes: a
+        lag after reversals beyond the lag after starts that keep the direction, or the same
+        lag after both), ``models_disagree`` (the headline G(s) against this model,
+        :func:`~ev3drive.ident.real.headline_flags`).
     message : str
         The sentence with the numbers.
     """
@@ -123,6 +126,74 @@ class DirectionFit(Summary):
 
 
 
+@dataclass(frozen=True)
+class ReversalLag:
+    """What a model's residual does after each reversal of the command, against after each
+    start that keeps the direction, and what that credits.
+
+    A lag is the residual's step over ``window_s`` after the command changes, along the new
+    direction (positive: the measured angle ends ahead of the model). A dead zone or static
+    friction lags every start, so it shows after both kinds; gear play shows only after a
+    reversal (a start that keeps the direction finds the gears engaged). The excess is taken
+    per new direction (friction differs between them) over the directions that have both
+    kinds, and credited to gear play only when it exceeds one encoder count and twice its
+    standard error.
+
+    Attributes
+    ----------
+    window_s : float
+        The window after each change, s.
+    after_reversal, after_same : tuple of (str, float)
+        ``(new direction "+"/"-", lag deg)`` per reversal / start that keeps the direction,
+        measured within one experiment.
+    n_reversals : int
+        Reversals of the command (measured or not).
+    excess_deg : float
+        Mean over the directions with both kinds of (reversal lag - same-direction lag), deg;
+        nan when no direction has both.
+    excess_se_deg : float
+        Its standard error from the scatter of the lags (nan with one lag of a kind).
+    verdict : str
+        ``gear_play`` (a reversal lag beyond the starts'), ``start_lag`` (the same lag after
+        the starts that keep the direction: friction or a dead zone, not gear play), ``none``
+        (no lag beyond one count), ``cannot_tell`` (a reversal lag, but no start that keeps the
+        direction to compare), ``not_measured`` (no reversal within one experiment).
+    """
+
+    window_s: float
+    after_reversal: tuple[tuple[str, float], ...]
+    after_same: tuple[tuple[str, float], ...]
+    n_reversals: int
+    excess_deg: float
+    excess_se_deg: float
+    verdict: str
+
+    def mean(self, kind: str, direction: str | None = None) -> float:
+        """Mean lag (deg) of ``kind`` (``"reversal"`` or ``"same"``), in one direction or all;
+        nan without one."""
+        rows = self.after_reversal if kind == "reversal" else self.after_same
+        v = [x for d, x in rows if direction is None or d == direction]
+        return float(np.mean(v)) if v else math.nan
+
+    @property
+    def play_deg(self) -> float:
+        """The gear play credited, deg (the magnitude of the excess), or nan if none is."""
+        return abs(self.excess_deg) if self.verdict == "gear_play" else math.nan
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready form."""
+        f = finite_or_none
+        return {"window_s": self.window_s, "n_reversals": self.n_reversals,
+                "verdict": self.verdict,
+                "after_reversal_deg": {d: f(self.mean("reversal", d)) for d in "+-"},
+                "after_same_direction_start_deg": {d: f(self.mean("same", d)) for d in "+-"},
+                "n_after_reversal": len(self.after_reversal),
+                "n_after_same_direction_start": len(self.after_same),
+                "excess_deg": f(self.excess_deg), "excess_se_deg": f(self.excess_se_deg),
+                "gear_play_deg": f(self.play_deg)}
+
+
+
 @dataclass(frozen=True, eq=False, repr=False)
 class WheelAnalysis(Summary):
     """The Hammerstein fit of one wheel, its segments, and its flags."""
@@ -141,6 +212,10 @@ class WheelAnalysis(Summary):
     model_angle_deg: np.ndarray = field(repr=False)
     used: np.ndarray = field(repr=False)
     notes: tuple[Flag, ...] = ()
+    reversal: ReversalLag | None = None
+    #: ``(name, bound)`` of each estimate at a fitter bound (``Km+``, ``Tm``, ``delay``,
+    #: ``u0-``...): not an estimate, never shown as one.
+    at_bound: tuple[tuple[str, float], ...] = ()
 
     def direction(self, sign: str) -> DirectionFit:
         """Return the fit of direction ``"+"`` or ``"-"``."""
@@ -167,7 +242,9 @@ class WheelAnalysis(Summary):
                 "samples_used": int(np.count_nonzero(self.used)),
                 "segments": [s.to_dict() for s in self.segments],
                 "flags": [fl.to_dict() for fl in self.flags],
-                "notes": [fl.to_dict() for fl in self.notes]}
+                "notes": [fl.to_dict() for fl in self.notes],
+                "reversal_lag": None if self.reversal is None else self.reversal.to_dict(),
+                "at_bound": {n: b for n, b in self.at_bound}}
 
 
 
@@ -223,24 +300,30 @@ class LogAnalysis(Summary):
         """The account as lines: per wheel and direction the estimates, then every flag."""
         lines = []
         for w in self.wheels:
+            bound = dict(w.at_bound)
             for d in w.directions:
-                u0 = (f"running dead zone u0 {d.u0_pct:+.1f} % {_ci(d.u0_ci95, 1)}"
+                u0n = f"u0{d.direction}"
+                u0 = (f"running dead zone {_at(u0n, bound[u0n], '%')}" if u0n in bound else
+                      f"running dead zone u0 {d.u0_pct:+.1f} % {_ci(d.u0_ci95, 1)}"
                       if d.u0_fitted else "running dead zone not separable from Km (one "
                       f"command level, {d.levels_pct[1]:g} %)")
                 brk = (f"breakaway <= {d.breakaway_pct:g} % (smallest of {d.breakaway_starts} "
                        "starts from rest)" if d.breakaway_starts else "no start from rest")
                 if math.isfinite(d.held_still_pct):
                     brk += f", held still at {d.held_still_pct:g} %"
-                lines.append(f"- {w.wheel} {d.direction}: Km {d.km:.3f} {_ci(d.km_ci95, 3)} "
-                             f"deg/(s %) over |u| {d.levels_pct[0]:g}-{d.levels_pct[1]:g} %; "
-                             f"{u0}; {brk}")
-            d_ms = _ci(tuple(1000 * v for v in w.delay_ci95_s), 1)
+                kmn = f"Km{d.direction}"
+                km = (_at(kmn, bound[kmn], "deg/(s %)") if kmn in bound else
+                      f"Km {d.km:.3f} {_ci(d.km_ci95, 3)} deg/(s %)")
+                lines.append(f"- {w.wheel} {d.direction}: {km} over |u| "
+                             f"{d.levels_pct[0]:g}-{d.levels_pct[1]:g} %; {u0}; {brk}")
+            tm = (_at("Tm", bound["Tm"], "s") if "Tm" in bound else
+                  f"Tm {w.tm_s:.4f} s {_ci(w.tm_ci95_s, 4)}")
             # the dead time of this model, labelled apart from the G(s) table's delay
-            lines.append(f"- {w.wheel}: Tm {w.tm_s:.4f} s {_ci(w.tm_ci95_s, 4)}, dead time "
-                         "(dead-zone model) "
-                         f"{1000 * w.delay_s:.1f} ms {d_ms}"
-                         f", fit {w.fit_pct:.1f} %, {len(w.segments)} segments, "
-                         f"{w.n_reversals} reversals")
+            dt = ("dead time (dead-zone model) " + (
+                _at("", bound["delay"], "s").lstrip() if "delay" in bound else
+                f"{1000 * w.delay_s:.1f} ms {_ci(tuple(1000 * v for v in w.delay_ci95_s), 1)}"))
+            lines.append(f"- {w.wheel}: {tm}, {dt}, fit {w.fit_pct:.1f} %, "
+                         f"{len(w.segments)} segments, {w.n_reversals} reversals")
         for fl in self.notes:
             lines.append(f"- NOTE {fl.wheel} {fl.subject}: {fl.message}")
         for fl in self.flags:
@@ -248,6 +331,13 @@ class LogAnalysis(Summary):
         if not self.flags:
             lines.append("- every estimate is supported by the data (no flag)")
         return "\n".join(lines)
+
+
+
+def _at(name: str, bound: float, unit: str) -> str:
+    """An estimate at a fitter bound: the bound, never a value with an interval."""
+    b = f"{1000 * bound:g} ms" if unit == "s" and bound < 0.5 else f"{bound:g} {unit}"
+    return f"{name} at the fitter's bound {b} (not estimated)"
 
 
 
