@@ -5,7 +5,7 @@ The stages (``shared/architecture.md``)::
 
     base (errors, JSON encoding, jit cache, child processes, notebook display)
          -> model -> io -> sim -> specs -> ident | design -> analysis | validate -> lab
-         -> plots -> report -> export -> apps
+         -> plots -> report -> export -> brick -> apps
 
 A module may import from its own stage and from any stage to its left. Imports inside functions
 count too: a lazy import against the flow is still a dependency against the flow.
@@ -33,7 +33,8 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "ev3drive"
 #: rank of each stage; equal ranks may not import each other (ident and design are siblings)
 STAGES: dict[str, int] = {
     "base": 0, "model": 1, "io": 2, "sim": 3, "specs": 4, "ident": 5, "design": 5,
-    "analysis": 6, "validate": 6, "lab": 7, "plots": 8, "report": 9, "export": 10, "apps": 11,
+    "analysis": 6, "validate": 6, "lab": 7, "plots": 8, "report": 9, "export": 10, "brick": 11,
+    "apps": 12,
 }
 BASE_MODULES = {"errors", "encoding", "_jitcache", "_scipy_ext", "_children", "display",
                 "_deprecated"}

@@ -28,7 +28,8 @@ import numpy as np
 from ev3drive.errors import Ev3DriveError
 
 __all__ = ["SilRun", "BrickRun", "STUBS", "write_stubs", "run_python_program", "run_c_core",
-           "C_DRIVER", "find_c_compiler", "fake_sysfs", "run_on_fake_brick"]
+           "C_DRIVER", "find_c_compiler", "fake_sysfs", "fake_brick_command",
+           "run_on_fake_brick"]
 
 _STATE = r'''
 """Shared state of the SIL stand-ins: virtual clock, replayed angles, recorded commands."""
@@ -555,6 +556,26 @@ def fake_sysfs(root: str | Path, motors: dict[str, str], *, battery_v: float = 8
     return r
 
 
+def fake_brick_command(program: str | Path, workdir: str | Path, root: str | Path,
+                       motors: dict[str, dict], *, events: list[dict] | None = None,
+                       args: tuple[str, ...] = (), km: float = 7.0, tm_s: float = 0.1,
+                       python: str | None = None) -> tuple[list[str], dict[str, str]]:
+    """The command line and environment that run ``program`` on the fake brick whose sysfs
+    tree :func:`fake_sysfs` laid out at ``root`` for ``motors`` (see
+    :func:`run_on_fake_brick`); the brick's record lands in ``workdir / "_brick.json"``."""
+    wd = Path(workdir).resolve()
+    (wd / "_brick_run.py").write_text(_BRICK.lstrip("\n"))
+    cfg = {"root": str(Path(root).resolve()), "record": str(wd / "_brick.json"),
+           "events": events or [],
+           "motors": [{"port": p, "dir": f"motor{n}", "km": m.get("km", km), "tm": tm_s,
+                       "reversed": bool(m.get("reversed", False))}
+                      for n, (p, m) in enumerate(sorted(motors.items()))]}
+    env = {**os.environ, "BRICK_CONFIG": json.dumps(cfg), "FAKE_SYS": "1"}
+    env.pop("PYTHONPATH", None)  # the real ev3dev2, not the SIL stand-ins
+    return [python or sys.executable, str(wd / "_brick_run.py"), str(Path(program).resolve()),
+            *args], env
+
+
 def run_on_fake_brick(program: str | Path, workdir: str | Path, *,
                       motors: dict[str, dict] | None = None, battery_v: float = 8.0,
                       events: list[dict] | None = None, args: tuple[str, ...] = (),
@@ -588,16 +609,10 @@ def run_on_fake_brick(program: str | Path, workdir: str | Path, *,
     motors = motors or {"B": {}, "C": {}}
     root = fake_sysfs(wd / "sys", {p: m.get("driver", "lego-ev3-l-motor")
                                    for p, m in motors.items()}, battery_v=battery_v)
-    (wd / "_brick_run.py").write_text(_BRICK.lstrip("\n"))
-    cfg = {"root": str(root), "record": str(wd / "_brick.json"), "events": events or [],
-           "motors": [{"port": p, "dir": f"motor{n}", "km": m.get("km", km), "tm": tm_s,
-                       "reversed": bool(m.get("reversed", False))}
-                      for n, (p, m) in enumerate(sorted(motors.items()))]}
-    env = {**os.environ, "BRICK_CONFIG": json.dumps(cfg), "FAKE_SYS": "1"}
-    env.pop("PYTHONPATH", None)  # the real ev3dev2, not the SIL stand-ins
-    proc = subprocess.run([python or sys.executable, str(wd / "_brick_run.py"),
-                           str(Path(program).resolve()), *args], cwd=wd, env=env,
-                          capture_output=True, text=True, timeout=timeout_s)
+    argv, env = fake_brick_command(program, wd, root, motors, events=events, args=args, km=km,
+                                   tm_s=tm_s, python=python)
+    proc = subprocess.run(argv, cwd=wd, env=env, capture_output=True, text=True,
+                          timeout=timeout_s)
     rec = json.loads((wd / "_brick.json").read_text()) if (wd / "_brick.json").exists() \
         else {"motors": {}, "log": [], "now_s": float("nan")}
     return BrickRun(proc.returncode, proc.stdout, proc.stderr, rec["motors"], rec["log"],
