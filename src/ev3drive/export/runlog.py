@@ -60,7 +60,8 @@ from ev3drive.specs.judge import (
 from ev3drive.validate.verify import triangle_run
 
 __all__ = ["ControlLog", "LoopTiming", "Manifest", "RunJudgement", "TRIANGLE_RAMP_WINDOW",
-           "is_program_log", "judge_log", "loop_timing", "read_control_log", "read_manifest"]
+           "beside_config", "is_program_log", "judge_log", "loop_timing", "read_control_log",
+           "read_manifest"]
 
 WHEELS = ("left", "right")
 #: Spec 2 on the triangle: the error is averaged over this last fraction of every complete
@@ -720,22 +721,9 @@ def _recognise(log: ControlLog, t: np.ndarray, lab: LabParams) -> Signal:
 
 def _simulate_beside(manifest: Manifest, lab: LabParams, robot: RobotParams,
                      specs: FeedbackSpecs, m_log: _Measured) -> tuple[tuple[SpecCheck, ...], str]:
-    from ev3drive.sim.config import SimConfig
     from ev3drive.sim.run import simulate_batch
 
-    c = manifest.controller
-    robot = dataclasses.replace(robot, firmware=dataclasses.replace(
-        robot.firmware, command_limit_pct=manifest.command_limit_pct))
-    n_steps = round(manifest.duration_s / lab.ts_s)
-    t_end = n_steps * lab.ts_s
-    # the engine's settling statistics over the window the log's are taken on
-    settle = (max(0.0, t_end - SETTLE_S) if _holds_to_the_end(manifest.reference, t_end, lab.ts_s)
-              else math.inf)
-    cfg = SimConfig(mode="closed-loop" if c.input == "error" else "open-loop", robot=robot,
-                    lab=lab, duration_s=manifest.duration_s, delay_samples=manifest.delay_samples,
-                    reference=manifest.reference, controller_left=c, controller_right=c,
-                    sync_kp=manifest.sync_kp, sync_ki=manifest.sync_ki,
-                    settle_window_start_s=settle)
+    cfg = beside_config(manifest, lab, robot)
     run = simulate_batch(cfg).run(0)  # a batch of one marks a diverged run instead of raising
     n = run.time_s.size
     k = np.arange(n)
@@ -746,3 +734,24 @@ def _simulate_beside(manifest: Manifest, lab: LabParams, robot: RobotParams,
     keep = tuple(s for s in checks if s.spec in m_log.judged)
     return keep, (f"the detailed robot, same controller, reference and Ts "
                   f"({manifest.duration_s:g} s, fixed timing)")
+
+
+def beside_config(manifest: Manifest, lab: LabParams, robot: RobotParams) -> Any:
+    """The simulation of a program's run (its controller, reference, Ts, delay, limit and
+    synchronisation layer on the detailed robot, fixed timing) that :func:`judge_log` puts
+    beside a log: a :class:`~ev3drive.sim.config.SimConfig`. ``lab`` carries the program's Ts."""
+    from ev3drive.sim.config import SimConfig
+
+    c = manifest.controller
+    robot = dataclasses.replace(robot, firmware=dataclasses.replace(
+        robot.firmware, command_limit_pct=manifest.command_limit_pct))
+    n_steps = round(manifest.duration_s / lab.ts_s)
+    t_end = n_steps * lab.ts_s
+    # the engine's settling statistics over the window the log's are taken on
+    settle = (max(0.0, t_end - SETTLE_S) if _holds_to_the_end(manifest.reference, t_end, lab.ts_s)
+              else math.inf)
+    return SimConfig(mode="closed-loop" if c.input == "error" else "open-loop", robot=robot,
+                     lab=lab, duration_s=manifest.duration_s,
+                     delay_samples=manifest.delay_samples, reference=manifest.reference,
+                     controller_left=c, controller_right=c, sync_kp=manifest.sync_kp,
+                     sync_ki=manifest.sync_ki, settle_window_start_s=settle)

@@ -302,6 +302,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "report": ("report_cmd", "Rebuild the report (HTML and PDF) from a workshop's results.json "
                "without rerunning the lab."),
     "studio": ("studio_cmd", "Serve the interactive design studio on 127.0.0.1."),
+    "brick": ("brick_cmd", "The EV3 over SSH (ev3dev): check it, identify on it, run and "
+              "verify the lab's controller; every run kept in the lab."),
     "lab": ("lab_cmd", "Your lab: one folder (lab.toml) that every command reads; start it, "
             "show it, set a choice."),
 }
