@@ -28,7 +28,7 @@ from ev3drive.apps.cli.app import (
     out_console,
     print_json,
 )
-from ev3drive.apps.cli.options import LabOpt
+from ev3drive.apps.cli.options import LabOpt, number
 from ev3drive.errors import ParameterError
 
 brick_app = typer.Typer(name="brick", help="The EV3 over SSH (ev3dev): check it, identify on "
@@ -53,6 +53,8 @@ PasswordStdinOpt = Annotated[bool, Opt("--password-stdin", help="Read the passwo
                              "first line of standard input. (default: a prompt on a terminal "
                              "when the brick asks for one; never on the command line)")]
 JsonOpt = Annotated[bool, Opt("--json", help="Print the result as JSON on stdout.")]
+DurationOpt = Annotated[float | None, Opt("--duration", parser=number, help="Length of the run "
+                        "on the brick, s, as export's --duration. (default: export's)")]
 DEFAULT_HOST = "robot@ev3dev.local"
 
 
@@ -122,6 +124,10 @@ def _sub(args: list[str], *, quiet: bool) -> None:
         code = group.main(args, standalone_mode=False)
     if code:
         raise typer.Exit(code=code)
+
+
+def _duration(duration: float | None) -> list[str]:
+    return [] if duration is None else ["--duration", repr(duration)]
 
 
 def _said(line: str) -> None:
@@ -217,7 +223,8 @@ def check_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Identi
 @handle_errors
 def identify_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: IdentityOpt = None,
                  known_hosts: KnownHostsOpt = None, accept_host_key: AcceptOpt = None,
-                 password_stdin: PasswordStdinOpt = False, lab: LabOpt = None) -> None:
+                 password_stdin: PasswordStdinOpt = False, lab: LabOpt = None,
+                 duration: DurationOpt = None) -> None:
     """Identify on the brick: deploy the identification test, run it, fetch its CSV, identify
     G(s) from it (identify --log) and record the model in the lab."""
     from ev3drive.brick.runs import new_run
@@ -226,7 +233,8 @@ def identify_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Ide
     link = _link(host, port, identity, known_hosts, accept_host_key, password_stdin)
     index, run = new_run(state.root)
     with _link_errors():
-        _deploy(state, run, "ident_test.py", "ident.csv", link, [], "identify", index)
+        _deploy(state, run, "ident_test.py", "ident.csv", link, _duration(duration),
+                "identify", index)
     _sub(["identify", "--log", str(run / "ident.csv"), "--lab", str(state.root), "--out",
           str(run / "identify")], quiet=False)
 
@@ -239,7 +247,7 @@ def run_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Identity
             reference: Annotated[str | None, Opt("--reference", help="triangle, triangle-hold "
                                  "(verify's run: all three specs judged) or ramp, as export's "
                                  "--reference. (default: the lab's, else triangle)")] = None,
-            json_out: JsonOpt = False) -> None:
+            duration: DurationOpt = None, json_out: JsonOpt = False) -> None:
     """Run the lab's controller on the brick: deploy it, run the reference, fetch the loop log
     with its measured loop times into the lab's runs/."""
     from ev3drive.brick.runs import new_run
@@ -250,8 +258,8 @@ def run_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Identity
     index, run = new_run(state.root)
     with _link_errors():
         res, end = _deploy(state, run, "control_loop.py", "control.csv", link,
-                           [] if reference is None else ["--reference", reference], "run",
-                           index)
+                           ([] if reference is None else ["--reference", reference])
+                           + _duration(duration), "run", index)
     timing = loop_timing(read_control_log(res.log), read_manifest(run / "export.json").ts_s)
     if json_out:
         print_json({"kind": "ev3drive.brick.run", "run": index, "folder": str(run),
