@@ -141,6 +141,7 @@ def _deploy(state: Any, run: Path, program: str, log_name: str, link: Any,
     from ev3drive.brick.link import BRICK_DIR, BrickLinkLost, brick_info, run_program
     from ev3drive.brick.runs import write_run
     from ev3drive.export import MANIFEST
+    from ev3drive.io.output import write_json
     from ev3drive.lab import resolve
 
     prog_dir = run / "program"
@@ -153,7 +154,7 @@ def _deploy(state: Any, run: Path, program: str, log_name: str, link: Any,
     except BaseException:
         shutil.rmtree(run)  # nothing ran on the brick: the index is free again
         raise
-    (run / "brick.json").write_text(__import__("json").dumps(info.to_dict(), indent=2) + "\n")
+    write_json(run / "brick.json", info.to_dict())
     note(f"run {index}: {program} on {info.target} ({info.kernel}), kept in {run}")
     log = run / log_name
     try:
