@@ -61,6 +61,7 @@ nav:
       - Beyond P: guide/beyond.md
       - Certificates over a population: guide/certificates.md
       - Your real motor: guide/real-robot.md
+      - The brick in the loop: guide/brick.md
       - The studio: guide/studio.md
       - Files: guide/files.md
       - Conventions: guide/conventions.md
