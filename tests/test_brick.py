@@ -119,6 +119,57 @@ def test_a_wrong_password_is_exit_2_and_the_right_one_logs_in(brick, tmp_path) -
     assert ok.exit_code == 0, ok.output
 
 
+def test_asked_on_a_terminal_the_user_decides(brick, tmp_path) -> None:
+    from ev3drive.brick.link import (
+        Credentials,
+        HostKeyPolicy,
+        HostKeyRefused,
+        LinkOptions,
+        brick_info,
+        parse_target,
+    )
+
+    asked: list[str] = []
+
+    def opts(answer: bool) -> LinkOptions:
+        def ask(question: str) -> bool:
+            asked.append(question)
+            return answer
+
+        return LinkOptions(parse_target("127.0.0.1", brick.port),
+                           HostKeyPolicy(tmp_path / "kh", None, ask),
+                           Credentials((brick.client_key,)), ssh_config=())
+
+    with pytest.raises(HostKeyRefused, match="unknown host key"):
+        brick_info(opts(False))
+    assert not (tmp_path / "kh").exists()
+    assert brick_info(opts(True)).kernel == KERNEL_RELEASE
+    assert asked == [f"robot@127.0.0.1:{brick.port}: unknown host key ssh-ed25519 "
+                     f"{brick.fingerprint()}. Trust it and add it to {tmp_path / 'kh'}?"] * 2
+    assert (tmp_path / "kh").read_text() == brick.known_hosts_line()
+    brick_info(opts(False))  # known now: not asked again
+    assert len(asked) == 2
+
+
+def test_check_fails_without_a_drive_motor(tmp_path) -> None:
+    with StandinBrick(tmp_path / "one-motor", motors={"B": {}}) as b:
+        r = runner.invoke(app, ["brick", "check", *_link(b, tmp_path)])
+    assert r.exit_code == 1
+    assert r.stdout.rstrip().endswith("check: FAIL no tacho motor on port C"), r.stdout
+
+
+def test_a_program_that_aborts_on_the_brick_is_exit_1_with_its_log(tmp_path) -> None:
+    lab = _lab(tmp_path)
+    with StandinBrick(tmp_path / "flat", battery_v=6.2) as b:
+        r = runner.invoke(app, ["brick", "run", *_link(b, tmp_path), "--lab", str(lab),
+                                "--reference", "ramp", "--duration", "1"])
+    assert r.exit_code == 1, r.stderr[-800:]
+    assert "brick: aborted: battery 6.20 V below 6.5 V" in r.stderr
+    prov = json.loads((lab / "runs" / "1" / "run.json").read_text())
+    assert prov["exit_status"] == 1 and prov["log"]["rows"] == 0
+    assert prov["log"]["end"].startswith("aborted: battery 6.20 V below 6.5 V")
+
+
 def test_a_brick_that_does_not_answer_is_exit_1(brick, tmp_path) -> None:
     import socket
 

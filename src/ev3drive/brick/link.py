@@ -8,8 +8,8 @@ log-in then runs against that file only. Keys come from ``--identity`` or the us
 configuration and agent; a password only from a prompt or standard input, never from the
 command line.
 
-A program runs as ``python3 PROGRAM /dev/stderr``: the exported programs write their log to the
-path given as their first argument, a row as it comes, so the log streams back over the
+A program runs as ``python3 -u PROGRAM /dev/stderr``: the exported programs write their log to
+the path given as their first argument, a row as it comes, so the log streams back over the
 session's standard error while the program's own words (battery, countdown, how it ended)
 arrive on standard output. What has arrived is on disk at every moment, so a link that goes
 mid-run leaves the rows that came, kept under their own name.
@@ -434,7 +434,8 @@ def run_program(opts: LinkOptions, files: list[Path], program: str, log: Path, *
             rows = 0
             lost: BaseException | None = None
             header = False
-            cmd = f"python3 {shlex.quote(posixpath.join(remote_dir, program))} /dev/stderr"
+            # -u: the program's words (battery, countdown) come as it says them, not at exit
+            cmd = f"python3 -u {shlex.quote(posixpath.join(remote_dir, program))} /dev/stderr"
             with open(log, "w") as fh, open(extra, "w") as fx:
                 try:
                     proc = await conn.create_process(cmd, encoding="utf-8", errors="replace")

@@ -243,6 +243,8 @@ class StandinBrick:
                     code = 1
             process.exit(code)
             return
+        if words[:2] == ["python3", "-u"]:  # unbuffered output: the pipes below read as it comes
+            del words[1]
         if self.faults.refuse_exec or len(words) < 2 or words[0] != "python3":
             process.stderr.write(f"stand-in: {process.command!r}: only `python3 PROGRAM` runs "
                                  "here\n".encode())

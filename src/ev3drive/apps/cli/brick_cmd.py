@@ -261,15 +261,19 @@ def run_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Identity
         res, end = _deploy(state, run, "control_loop.py", "control.csv", link,
                            ([] if reference is None else ["--reference", reference])
                            + _duration(duration), "run", index)
-    timing = loop_timing(read_control_log(res.log), read_manifest(run / "export.json").ts_s)
+    # a program that stops before its first sample (a flat battery) has no loop times
+    timing = (loop_timing(read_control_log(res.log), read_manifest(run / "export.json").ts_s)
+              if res.rows else None)
     if json_out:
         print_json({"kind": "ev3drive.brick.run", "run": index, "folder": str(run),
                     "log": str(res.log), "rows": res.rows, "end": end,
-                    "exit_status": res.exit_status, "timing": timing.to_dict()})
+                    "exit_status": res.exit_status,
+                    "timing": None if timing is None else timing.to_dict()})
     else:
         out_console.print(escape(f"run {index}: {res.rows} samples in {res.log}"),
                           highlight=False)
-        out_console.print(escape(f"timing: {timing.text()}"), highlight=False)
+        out_console.print(escape(f"timing: {'no samples' if timing is None else timing.text()}"),
+                          highlight=False)
         out_console.print(escape(f"end: {end or 'no end line'}"), highlight=False)
         typer.echo(str(res.log))
     if res.exit_status != 0:
