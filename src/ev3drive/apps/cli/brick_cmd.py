@@ -28,6 +28,7 @@ from ev3drive.apps.cli.app import (
     out_console,
     print_json,
 )
+from ev3drive.apps.cli.export_cmd import RefKind
 from ev3drive.apps.cli.options import LabOpt, number
 from ev3drive.errors import ParameterError
 
@@ -40,9 +41,9 @@ Opt = typer.Option
 HostOpt = Annotated[str, Opt("--host", help="[USER@]HOST of the brick (user robot unless "
                              "given).")]
 PortOpt = Annotated[int, Opt("--port", help="SSH port of the brick.")]
-IdentityOpt = Annotated[list[Path] | None, Opt("--identity", "-i", help="Private key to log in "
-                        "with (repeatable). (default: your SSH configuration's keys and "
-                        "agent)")]
+IdentityOpt = Annotated[list[Path] | None, Opt("--identity", "-i", metavar="KEY", help="Private "
+                        "key to log in with (repeatable). (default: your SSH configuration's "
+                        "keys and agent)")]
 KnownHostsOpt = Annotated[Path | None, Opt("--known-hosts", help="The known_hosts file the "
                           "brick's host key is checked against (and an accepted key written "
                           "to). (default ~/.ssh/known_hosts)")]
@@ -226,8 +227,10 @@ def identify_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Ide
                  known_hosts: KnownHostsOpt = None, accept_host_key: AcceptOpt = None,
                  password_stdin: PasswordStdinOpt = False, lab: LabOpt = None,
                  duration: DurationOpt = None) -> None:
-    """Identify on the brick: deploy the identification test, run it, fetch its CSV, identify
-    G(s) from it (identify --log) and record the model in the lab."""
+    """Identify G(s) on the brick and record the model in the lab.
+
+    Deploys the lab's identification test, runs it, fetches its CSV and identifies G(s) from
+    it as `identify --log` does."""
     from ev3drive.brick.runs import new_run
 
     state = _lab(lab)
@@ -245,12 +248,15 @@ def identify_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Ide
 def run_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: IdentityOpt = None,
             known_hosts: KnownHostsOpt = None, accept_host_key: AcceptOpt = None,
             password_stdin: PasswordStdinOpt = False, lab: LabOpt = None,
-            reference: Annotated[str | None, Opt("--reference", help="triangle, triangle-hold "
-                                 "(verify's run: all three specs judged) or ramp, as export's "
-                                 "--reference. (default: the lab's, else triangle)")] = None,
+            reference: Annotated[RefKind | None, Opt("--reference", help="triangle, "
+                                 "triangle-hold (verify's run: all three specs judged) or "
+                                 "ramp, as export's --reference. (default: the lab's, else "
+                                 "triangle)")] = None,
             duration: DurationOpt = None, json_out: JsonOpt = False) -> None:
-    """Run the lab's controller on the brick: deploy it, run the reference, fetch the loop log
-    with its measured loop times into the lab's runs/."""
+    """Run the lab's controller on the brick and fetch its loop log into the lab.
+
+    Deploys the lab's control loop, runs the reference and brings back the log with the loop
+    times the brick measured (runs/N/control.csv)."""
     from ev3drive.brick.runs import new_run
     from ev3drive.export.runlog import loop_timing, read_control_log, read_manifest
 
@@ -259,7 +265,7 @@ def run_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Identity
     index, run = new_run(state.root)
     with _link_errors():
         res, end = _deploy(state, run, "control_loop.py", "control.csv", link,
-                           ([] if reference is None else ["--reference", reference])
+                           ([] if reference is None else ["--reference", reference.value])
                            + _duration(duration), "run", index)
     # a program that stops before its first sample (a flat battery) has no loop times
     timing = (loop_timing(read_control_log(res.log), read_manifest(run / "export.json").ts_s)
@@ -288,8 +294,10 @@ def verify_cmd(lab: LabOpt = None,
                figures: Annotated[bool, Opt("--figures/--no-figures", help="Draw the real run "
                                   "beside the simulated one (the run's beside.png).")] = True,
                json_out: JsonOpt = False) -> None:
-    """Judge a run's log with verify --log's judge (the simulation beside it), keep the
-    verdict in the run's folder, and draw the real run beside the simulated one."""
+    """Judge a run on the brick, beside the simulation of the same controller.
+
+    The judge is `verify --log`'s; the verdict goes into the run's verify/, the figure of the
+    real run beside the simulated one into its beside.png. Exits 1 when a spec fails."""
     from ev3drive.apps.cli.verify_log import verify_log
     from ev3drive.brick.runs import latest_run, run_dir
     from ev3drive.lab import resolve
