@@ -18,12 +18,15 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app  # noqa: F401  (studio_cmd registers `studio`)
+from ev3drive.apps.studio import api as api_mod
+from ev3drive.apps.studio import jobs as jobs_mod
 from ev3drive.apps.studio import server as server_mod
 from ev3drive.apps.studio.controls import Controls, parse_controls
 from ev3drive.apps.studio.server import start_background
 from ev3drive.apps.studio.views import linear_loop
 from ev3drive.design.openloop import design_open_loop
 from ev3drive.design.proportional import feasible_kc_interval, saturation_limit_kc
+from ev3drive.errors import ParameterError
 from ev3drive.io.paramfile import load_param_file
 from ev3drive.model.controllers import open_loop_inverse
 from ev3drive.model.feedback import analyze_feedback
@@ -129,7 +132,7 @@ def test_foreign_host_header_is_refused(srv):
 
 def test_foreign_origin_is_refused_before_anything_is_computed(srv, monkeypatch):
     calls: list[Any] = []
-    monkeypatch.setattr(server_mod, "identify_view", lambda c: calls.append(c) or {})
+    monkeypatch.setattr(api_mod, "identify_view", lambda c: calls.append(c) or {})
     host, port = srv.server_address[:2]
     for origin in ("http://evil.example", f"http://localhost:{port}", "null",
                    f"http://127.0.0.1:{port + 1}"):
@@ -149,7 +152,7 @@ def test_foreign_origin_is_refused_before_anything_is_computed(srv, monkeypatch)
                                    "multipart/form-data; boundary=x", ""])
 def test_post_must_be_application_json(srv, ctype, monkeypatch):
     calls: list[Any] = []
-    monkeypatch.setattr(server_mod, "update_views", lambda c: calls.append(c) or {})
+    monkeypatch.setattr(api_mod, "update_views", lambda c: calls.append(c) or {})
     status, _, body = request(srv, "POST", "/api/update", raw=b"{}",
                               headers={"Content-Type": ctype})
     assert status == 415
@@ -242,6 +245,32 @@ def test_open_loop_ramp_error_by_final_value_theorem_matches_a_long_simulation()
 # --- bad input ----------------------------------------------------------------------------------
 
 
+def test_control_ranges_are_their_settings_plausible_ranges():
+    # the page judges a value as a parameter file is judged (model/params.PLAUSIBLE_RANGES),
+    # narrower only where NARROWER says why, and every slider lies inside its range
+    from ev3drive.apps.studio.controls import CONTROL_SPECS, NARROWER, OWNERS
+    from ev3drive.model.params import PLAUSIBLE_RANGES
+
+    assert set(OWNERS) == {sp.name for sp in CONTROL_SPECS} - {"step_deg"}
+    for sp in CONTROL_SPECS:
+        assert sp.lo <= sp.slider_lo < sp.slider_hi <= sp.hi, sp.name
+        if sp.name not in OWNERS:
+            continue
+        owner = PLAUSIBLE_RANGES[OWNERS[sp.name]]
+        want = NARROWER[sp.name][:2] if sp.name in NARROWER else (owner.lo, owner.hi)
+        assert (sp.lo, sp.hi) == want, sp.name
+        assert owner.lo <= sp.lo <= sp.hi <= owner.hi
+    assert {k: v[:2] for k, v in NARROWER.items()} == {"sq_wave_freq_hz": (0.05, 10.0)}
+    # Km in rad/(s %) (6.95 deg = 0.121 rad) is refused by the page as by the schema
+    with pytest.raises(ParameterError, match=r"Km = 0\.121: must be in \[1, 100\]"):
+        parse_controls({"km": 0.121})
+    with pytest.raises(ParameterError, match=r"Km min = 0\.5: must be in \[1, 100\]"):
+        parse_controls({"km_min": 0.5})
+    # a Ts the command line accepts (up to 0.1 s) the page accepts too
+    assert parse_controls({"ts_s": 0.08, "sq_wave_freq_hz": 0.25}).ts_s == 0.08
+
+
+
 @pytest.mark.parametrize(("body", "needle", "field"), [
     ({"kc": "abc"}, "Kc = 'abc': is not a number", "kc"),
     ({"kc": -1}, "Kc = -1: must be in [0.01, 1000]", "kc"),
@@ -319,7 +348,7 @@ def test_an_empty_body_is_refused(srv):
 
 def test_an_older_request_of_the_same_page_is_superseded(srv, monkeypatch):
     calls: list[float] = []
-    monkeypatch.setattr(server_mod, "update_views", lambda c: calls.append(c.kc) or {"kc": c.kc})
+    monkeypatch.setattr(api_mod, "update_views", lambda c: calls.append(c.kc) or {"kc": c.kc})
     hdr = {"X-Studio-Client": "page-1"}
     status, h, body = request(srv, "POST", "/api/update", {"kc": 5},
                               headers={**hdr, "X-Studio-Seq": "7"})
@@ -349,9 +378,9 @@ def test_heavy_jobs_are_capped_and_time_limited(srv, monkeypatch):
         release.wait(20)
         return {"done": True}
 
-    monkeypatch.setattr(server_mod, "identify_view", slow)
-    monkeypatch.setattr(server_mod, "HEAVY_QUEUE_S", 0.3)
-    monkeypatch.setattr(server_mod, "HEAVY_TIMEOUT_S", 0.5)
+    monkeypatch.setattr(api_mod, "identify_view", slow)
+    monkeypatch.setattr(jobs_mod, "HEAVY_QUEUE_S", 0.3)
+    monkeypatch.setattr(jobs_mod, "HEAVY_TIMEOUT_S", 0.5)
     with ThreadPoolExecutor(1) as ex:
         first = ex.submit(request, srv, "POST", "/api/identify", {})
         assert started.wait(10)
@@ -371,7 +400,7 @@ def test_an_internal_error_is_a_short_message_not_a_traceback(srv, monkeypatch):
     def boom(_c):
         raise RuntimeError("secret detail")
 
-    monkeypatch.setattr(server_mod, "update_views", boom)
+    monkeypatch.setattr(api_mod, "update_views", boom)
     status, _, data = request(srv, "POST", "/api/update", {})
     assert status == 500
     assert json.loads(data)["error"] == "internal error (RuntimeError); the server keeps running"
@@ -570,7 +599,7 @@ def test_programs_are_the_files_the_export_command_writes(srv, target, tmp_path:
 
 
 def test_locus_kc_maps_a_dragged_pole_to_the_library_gain(srv):
-    from ev3drive.analysis.root_locus import kc_for_pole
+    from ev3drive.analysis.locus import kc_for_pole
     from ev3drive.apps.studio.controls import Controls
 
     c = Controls()  # the page's defaults: Km, Tm, Ts of the locus
@@ -1118,7 +1147,7 @@ def test_a_drag_follows_the_locus_from_the_gain_shown(srv):
     """The nearest pole over the whole Kc range can be far along the locus from where the drag
     started; from ``near_kc`` the gain moves at most a factor 1.5 per answer, and ``at_edge``
     says to ask again from there."""
-    from ev3drive.analysis.root_locus import kc_for_pole
+    from ev3drive.analysis.locus import kc_for_pole
 
     c = Controls()
     _, v = post(srv, "/api/update", {"kc": 4})

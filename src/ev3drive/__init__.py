@@ -2,8 +2,8 @@
 
 The package's folders are the stages of the lab, and data flows one way through them::
 
-    model -> io -> sim -> specs -> ident | design -> analysis | validate -> plots -> report
-          -> export -> apps
+    model -> io -> sim -> specs -> ident | design -> analysis | validate -> lab -> plots
+          -> report -> export -> apps
 
 (``tests/test_layers.py`` keeps every import going down that list.)
 
@@ -76,6 +76,9 @@ _EXPORTS: dict[str, str] = {
     "explain_mismatch": "ident.mismatch",
     "calibrate_log": "ident.calibrate",
     "Calibration": "ident.calibrate",
+    "calibrate_logs": "ident.calibrate",
+    "calibrate_and_cross_validate": "ident.crossval",
+    "CrossValidation": "ident.crossval",
     "replay_fidelity": "ident.fidelity",
     "Fidelity": "ident.fidelity",
     "MismatchReport": "ident.mismatch",
@@ -103,12 +106,12 @@ _EXPORTS: dict[str, str] = {
     "FeedbackAnalysis": "model.loop",
     "FeedbackDesign": "design.proportional",
     "TsStudyRow": "design.proportional",
-    "RootLocus": "analysis.root_locus",
+    "RootLocus": "analysis.locus",
     "analyze_feedback": "model.loop",
     "design_feedback": "design.proportional",
     "ts_study": "design.proportional",
-    "root_locus": "analysis.root_locus",
-    "kc_for_pole": "analysis.root_locus",
+    "root_locus": "analysis.locus",
+    "kc_for_pole": "analysis.locus",
     "OpenLoopStepFamily": "analysis.openloop",
     "StepCase": "analysis.openloop",
     "RelativeSensitivityTFs": "analysis.openloop",
