@@ -3,7 +3,7 @@
 The package's folders are the stages of the lab, and data flows one way through them::
 
     model -> io -> sim -> specs -> ident | design -> analysis | validate -> lab -> plots
-          -> report -> export -> apps
+          -> report -> export -> brick -> apps
 
 (``tests/test_layers.py`` keeps every import going down that list.)
 
