@@ -445,7 +445,7 @@ def test_the_checker_sees_an_alias_against_the_flow(tmp_path: Path) -> None:
 
 def test_the_checker_sees_a_stage_missing_from_the_documented_flow() -> None:
     with_lab = ("    model -> io -> sim -> specs -> ident | design -> analysis | validate -> lab\n"
-                "          -> plots -> report -> export -> apps\n")
+                "          -> plots -> report -> export -> brick -> apps\n")
     assert _flow(with_lab) == _stage_order()
     without = with_lab.replace(" -> lab", "")
     assert _flow(without) != _stage_order()
