@@ -5,7 +5,7 @@ The stages (``shared/architecture.md``, and the package's own docstring, which m
 
     base (errors, JSON encoding, jit cache, child processes, notebook display, deprecations)
          -> model -> io -> sim -> specs -> ident | design -> analysis | validate -> lab
-         -> plots -> report -> export -> apps
+         -> plots -> report -> export -> brick -> apps
 
 A module may import from its own stage and from any stage to its left. Imports inside functions
 count too: a lazy import against the flow is still a dependency against the flow. A renamed
@@ -41,7 +41,8 @@ SRC = Path(__file__).resolve().parents[1] / "src" / "ev3drive"
 #: rank of each stage; equal ranks may not import each other (ident and design are siblings)
 STAGES: dict[str, int] = {
     "base": 0, "model": 1, "io": 2, "sim": 3, "specs": 4, "ident": 5, "design": 5,
-    "analysis": 6, "validate": 6, "lab": 7, "plots": 8, "report": 9, "export": 10, "apps": 11,
+    "analysis": 6, "validate": 6, "lab": 7, "plots": 8, "report": 9, "export": 10, "brick": 11,
+    "apps": 12,
 }
 BASE_MODULES = {"errors", "encoding", "_jitcache", "_cachedir", "_scipy_ext", "_children",
                 "display", "_deprecated"}
@@ -444,7 +445,7 @@ def test_the_checker_sees_an_alias_against_the_flow(tmp_path: Path) -> None:
 
 def test_the_checker_sees_a_stage_missing_from_the_documented_flow() -> None:
     with_lab = ("    model -> io -> sim -> specs -> ident | design -> analysis | validate -> lab\n"
-                "          -> plots -> report -> export -> apps\n")
+                "          -> plots -> report -> export -> brick -> apps\n")
     assert _flow(with_lab) == _stage_order()
     without = with_lab.replace(" -> lab", "")
     assert _flow(without) != _stage_order()
