@@ -653,43 +653,7 @@ def test_a_report_the_student_makes_too_long_is_written_with_a_warning(lab: Path
 
 # -- figures a marker reads ---------------------------------------------------------------------
 
-def _drawn(fig: MplFigure):
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-
-    canvas = FigureCanvasAgg(fig)
-    canvas.draw()
-    return canvas.get_renderer()
-
-
-@pytest.mark.parametrize("kc", [None, 2.0])
-def test_root_locus_legend_covers_no_pole_nor_the_feasible_segment(kc: float | None) -> None:
-    from ev3drive.analysis.locus import root_locus
-    from ev3drive.design.proportional import feasible_kc_interval
-    from ev3drive.model.params import FeedbackSpecs, LabParams, ModelRanges
-    from ev3drive.plots.paper import paper_root_locus
-
-    box = ModelRanges(7.41, 0.101, 6.10, 7.90, 0.0756, 0.108)
-    iv = feasible_kc_interval(box, FeedbackSpecs.from_lab(LabParams()))
-    rl = root_locus(box.km0, box.tm0_s, kc or iv.recommended_kc, interval=iv)
-    fig = paper_root_locus(rl)
-    renderer = _drawn(fig)
-    ax = fig.axes[0]
-    legends = [lg.get_window_extent(renderer) for lg in (*fig.legends, ax.get_legend())
-               if lg is not None]
-    assert legends
-    seg = (rl.gains >= iv.kc_min) & (rl.gains <= iv.kc_max)
-    marked = [*np.ravel(rl.poles), 0.0, -1 / rl.tm_s, *np.ravel(rl.loci[seg])]
-    box_px = ax.get_window_extent(renderer)
-    for p in marked:
-        x, y = ax.transData.transform((complex(p).real, complex(p).imag))
-        assert box_px.x0 < x < box_px.x1 and box_px.y0 < y < box_px.y1, p  # on the axes
-        for lg in legends:
-            assert not lg.padded(3).contains(x, y), p
-    # the axes are fitted to the poles: the chosen poles are not squeezed into a corner
-    xr, yr = ax.get_xlim(), ax.get_ylim()
-    spread = max(abs(complex(p).imag) for p in rl.poles) or abs(xr[0])
-    assert (yr[1] - yr[0]) < 4 * (2 * spread + 1e-9) or spread < 1e-9
-    assert xr[1] - xr[0] <= 1.5 * (max(1 / rl.tm_s, *(abs(complex(p)) for p in marked)))
+# (no legend covers a marked point: tests/test_figure_legends.py)
 
 
 def test_figure_labels_are_plain_and_both_residuals_show(lab: Path) -> None:
