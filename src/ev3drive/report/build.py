@@ -10,13 +10,17 @@ seconds.
 from __future__ import annotations
 
 import json
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ev3drive.errors import Ev3DriveError
 from ev3drive.report.content import REPORT_META_KEYS
 
-__all__ = ["write_report", "load_results", "load_compare", "load_map", "check_report_meta",
+__all__ = ["LabReport", "build_lab_report", "rebuild_report", "write_report", "load_results",
+           "load_compare", "load_map", "check_report_meta",
            "section_lengths", "REPORT_META_KEYS", "MAP_FIGURE", "PAGE_LIMIT"]
 
 #: The handout's page limit.
@@ -281,3 +285,125 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
 
 def _figs(n: int) -> str:
     return f"{n} figure" + ("" if n == 1 else "s")
+
+
+def rebuild_report(results: dict[str, Any], folder: Path, *, lab: Any = None,
+                   meta: dict[str, str] | None = None, reset: Sequence[str] = (),
+                   say: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Rebuild the report in ``folder`` from ``results`` and the lab's templates, as
+    ``ev3drive report`` does (no simulation is rerun).
+
+    The title block is the results', then the lab's ``[report]``, then ``meta`` (already
+    checked); the sections named in ``reset`` get their reference text back; a missing
+    template is written (the student's to edit); then :func:`write_report`.
+
+    Parameters
+    ----------
+    results : dict
+        The results document, its digest verified by the caller.
+    folder : Path
+        The results' folder (the lab); the report goes to ``folder/report/``.
+    lab : LabState, optional
+        The lab, whose ``[report]`` table fills the title block.
+    meta : dict, optional
+        Title-block values the user gave (they win).
+    reset : sequence of str
+        Sections whose template to restore (``I``-``V``, ``1``-``5``, a name, or ``all``).
+    say : callable, optional
+        Called with a note for each template restored or written.
+
+    Returns
+    -------
+    dict
+        What :func:`write_report` returns.
+    """
+    from ev3drive.report.templates import TEMPLATE_DIR, ensure_templates, reset_templates
+
+    title = dict(results.get("report_meta") or {})
+    if lab is not None:
+        title.update(check_report_meta(lab.table("report"), f"{lab.file} [report]"))
+    title.update(meta or {})
+    note = say or (lambda _text: None)
+    for p in reset_templates(folder, list(reset)) if reset else []:
+        note(f"restored the reference text: {p}")
+    for p in ensure_templates(folder):
+        note(f"wrote the template {p} (yours to edit)")
+    return write_report(results, folder, title, templates=folder / TEMPLATE_DIR)
+
+
+@dataclass(frozen=True)
+class LabReport:
+    """A lab's report as :func:`build_lab_report` wrote it.
+
+    Attributes
+    ----------
+    pdf, html : Path
+        The report's two files (``LAB/report/report.pdf`` and ``report.html``).
+    pages : int
+        The PDF's page count.
+    templates : Path
+        The section templates it was written from (``LAB/report/templates``; edit them and
+        build again).
+    edited : tuple of str
+        The sections whose template differs from the reference text.
+    warnings : tuple of str
+        What the build warns about (a report over the handout's 6 pages).
+    """
+
+    pdf: Path
+    html: Path
+    pages: int
+    templates: Path
+    edited: tuple[str, ...]
+    warnings: tuple[str, ...]
+
+
+def build_lab_report(lab: Any, *, author: str | None = None, group: str | None = None,
+                     date: str | None = None, reset: Sequence[str] = ()) -> LabReport:
+    """Rebuild a lab's report from its results and its section templates, as
+    ``ev3drive report --lab LAB``: in seconds, no simulation rerun; the student's edited
+    templates are kept.
+
+    Parameters
+    ----------
+    lab : LabState or path
+        The lab (``ev3drive.open_lab``); it must hold the workshop's ``results.json``
+        (``ev3drive workshop --out LAB`` writes it, validating the lab's chosen Kc).
+    author, group, date : str, optional
+        The title block (default: the lab's ``[report]`` table); ``date`` as YYYY-MM-DD.
+    reset : sequence of str
+        Sections whose template gets its reference text back first (``I``-``V``, ``1``-``5``,
+        a name such as ``conclusions``, or ``all``).
+
+    Returns
+    -------
+    LabReport
+
+    Raises
+    ------
+    ParameterError
+        No results in the lab yet, an unknown section, or a bad title block.
+    TemplateError
+        A template that names a missing result (its file and line); nothing is written.
+    """
+    from ev3drive.errors import ParameterError
+    from ev3drive.io.digest import verify_results_digest
+    from ev3drive.lab.state import LabState, load_lab
+    from ev3drive.report.templates import TEMPLATE_DIR, section_key
+
+    state = lab if isinstance(lab, LabState) else load_lab(os.fspath(lab))
+    results_path = state.root / "results.json"
+    if not results_path.is_file():
+        raise ParameterError("lab", str(state.root), "holds no results.json yet: run "
+                             f"`ev3drive workshop --out {state.root}` first")
+    for name in reset:
+        if name.strip().lower() != "all":
+            section_key(name)  # refuse a bad name before anything is read or written
+    meta = check_report_meta({"author": author, "group": group, "date": date},
+                             "author/group/date")
+    res = load_results(results_path)
+    verify_results_digest(res, results_path)
+    written = rebuild_report(res, state.root, lab=state, meta=meta, reset=reset)
+    return LabReport(pdf=state.root / written["pdf"], html=state.root / written["html"],
+                     pages=int(written["pdf_pages"]), templates=state.root / TEMPLATE_DIR,
+                     edited=tuple(written["edited"]), warnings=tuple(written["warnings"]))

@@ -345,12 +345,9 @@ def design_command(
 
 def _save_p(r: Any, box: ModelRanges, kc: float, to_s: float, how: str) -> str:
     """``design --save``: the gain and C_OL into the lab, on the box's digest."""
-    from ev3drive.lab.state import record_choice
+    from ev3drive.lab.recording import record_p_design
 
-    record_choice(r.lab.root, {"controller": {"kc": float(kc)},
-                               "open_loop": {"km0": box.km0, "tm0_s": box.tm0_s,
-                                             "to_s": float(to_s)}},
-                  set_by="design --save", model=box)
+    record_p_design(r.lab.root, box, kc=kc, to_s=to_s, set_by="design --save")
     return (f"saved in {r.lab.file}: Kc = {kc:.4g} ({how}), C_OL Km0 = {box.km0:.4g}, "
             f"Tm0 = {box.tm0_s:.4g} s, To = {to_s:g} s")
 

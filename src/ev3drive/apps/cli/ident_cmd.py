@@ -296,6 +296,8 @@ def identify_command(
             doc["files"] += ["fit.png", "mismatch.png"]
         write_json(stage / "identify.json", doc)
     if state is not None:
+        from ev3drive.lab.recording import record_model
+
         recorded = record_model(state, out_path / "identify.json", "identify" + (
             " --log" if log is not None else ""), str(log) if log is not None else data.source,
             log=log, flags=[f"{f['wheel']} {f['subject']}: {f['reason']}"
@@ -373,50 +375,6 @@ class _State:
     robot_line: list[str] = []
 
 
-def record_model(state: Any, path: Path, method: str, runs: str, *, log: Path | None = None,
-                 flags: list[str] | None = None) -> str:
-    """Record the box of the identification file ``path`` (ranges.json, identify.json) in the
-    lab, with its provenance; the one writer of the lab's ``[model]``. A fit of a real ``log``
-    records the log's SHA-256 and the fit's flags too (an empty list: every estimate
-    supported), so a later stage can say what it builds on."""
-    import dataclasses as dc
-    import hashlib
-
-    from ev3drive.lab import model_digest, read_ranges_file, update_lab
-    from ev3drive.lab.state import now_text
-
-    box, _ = read_ranges_file(path)
-    try:
-        rel = str(path.resolve().relative_to(state.root.resolve()))
-    except ValueError:
-        rel = str(path.resolve())
-    digest = model_digest(box)
-    when = now_text()
-
-    extra: dict[str, Any] = {}
-    if log is not None:
-        extra = {"log_sha256": hashlib.sha256(Path(log).read_bytes()).hexdigest(),
-                 "flags": list(flags or []), "supported": not flags}
-
-    def change(doc: dict[str, Any]) -> None:
-        doc["model"] = {**dc.asdict(box), "file": rel, "method": method, "runs": runs,
-                        "digest": digest, "date": when, **extra}
-        stages = dict(doc.get("stages") or {})
-        # the robot a simulated identification ran on (its calibration), to tell when the
-        # robot changed after it
-        stages["identify"] = {"digest": digest, "date": when,
-                              "robot": str((doc.get("calibration") or {}).get("digest", ""))}
-        doc["stages"] = stages
-
-    new = update_lab(state.root, change)
-    stale = [t for t in ("controller", "open_loop", "family") if new.stale(t)]
-    return (f"recorded the model in {state.file} (Km0 = {box.km0:.4g}, box Km "
-            f"{box.km_min:.4g}-{box.km_max:.4g}, Tm {box.tm_min_s:.4g}-{box.tm_max_s:.4g} s"
-            + (f"; flags: {', '.join(flags)}" if flags else "") + ")"
-            + (f"; the chosen {', '.join(stale)} predate it (stale): design again"
-               if stale else ""))
-
-
 def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | None,
                sweep_mass: str | None, delay: str, out: Path, json_out: bool,
                figures: bool = True, state: Any = None) -> None:
@@ -439,6 +397,8 @@ def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | 
         write_json(stage / "sweep.json", doc)
         fig.result()
     if state is not None:
+        from ev3drive.lab.recording import record_model
+
         note(record_model(state, out / "ranges.json", "identify --sweep",
                           f"sweep of {len(sw.points)} runs: Vm {sweep_vm} %, SqWaveFreq "
                           f"{sweep_freq} Hz"))

@@ -71,14 +71,9 @@ def report_cmd(
     seconds (no simulation is rerun): edit a template, run this, read again. Your edits are
     never overwritten; --reset SECTION restores the reference text."""
     from ev3drive.io.digest import verify_results_digest
-    from ev3drive.report.build import check_report_meta, load_results, write_report
+    from ev3drive.report.build import check_report_meta, load_results, rebuild_report
     from ev3drive.report.pdf import PageLimitError
-    from ev3drive.report.templates import (
-        TEMPLATE_DIR,
-        ensure_templates,
-        reset_templates,
-        section_key,
-    )
+    from ev3drive.report.templates import TEMPLATE_DIR, section_key
 
     results_path, state = _results_file(from_, lab)
     for name in reset or ():
@@ -107,17 +102,9 @@ def report_cmd(
         typer.echo("\n".join(lines))
         return
     lines = _source_lines(state, res, results_path, templates)
-    meta = dict(res.get("report_meta") or {})
-    if state is not None:
-        meta.update(check_report_meta(state.table("report"), f"{state.file} [report]"))
-    meta.update(meta_given)
-    restored = reset_templates(folder, list(reset)) if reset else []
-    for p in restored:
-        note(f"restored the reference text: {p}")
-    for p in ensure_templates(folder):
-        note(f"wrote the template {p} (yours to edit)")
     try:
-        written = write_report(res, folder, meta, templates=templates)
+        written = rebuild_report(res, folder, lab=state, meta=meta_given, reset=reset or (),
+                                 say=note)
     except PageLimitError as exc:
         added = [opt for opt, given in (("--compare", compare), ("--map", map_)) if given]
         if not added:
