@@ -835,3 +835,47 @@ def test_identify_of_a_real_log_records_its_digest_and_flags_in_the_lab(tmp_path
     assert model["flags"] == [f"{f['wheel']} {f['subject']}: {f['reason']}"
                               for f in doc["flags"]]
     assert model["supported"] is (not doc["flags"])
+
+
+def test_the_python_lab_api_leaves_the_lab_the_commands_leave(tmp_path: Path) -> None:
+    # open_lab, record_identification and record_design write what `lab init`,
+    # `identify --sweep --lab` and `design --save --lab` write; a second lab is the CLI's
+    import ev3drive
+    from ev3drive.lab.state import model_digest
+
+    sweep = ev3drive.run_sweep(vm_pct=[30, 40], freq_hz=[1 / 6])
+    lab = ev3drive.open_lab(tmp_path / "py")
+    assert ev3drive.open_lab(tmp_path / "py").data == lab.data  # opened again, not restarted
+    with pytest.raises(ev3drive.ParameterError, match="holds no identified model yet"):
+        ev3drive.record_design(lab, kc=3.5)
+    lab = ev3drive.record_identification(lab, sweep)
+    assert lab.model == sweep.ranges
+    from ev3drive.lab import read_ranges_file
+
+    assert read_ranges_file(tmp_path / "py" / "identify" / "ranges.json")[0] == sweep.ranges
+    m = lab.table("model")
+    assert (m["file"], m["digest"], m["runs"]) == (
+        "identify/ranges.json", model_digest(sweep.ranges),
+        "sweep of 2 runs: Vm 30,40 %, SqWaveFreq 0.1667 Hz")
+    lab = ev3drive.record_design(tmp_path / "py", kc=3.5, to_s=0.035)
+    assert lab.table("controller")["kc"] == 3.5 and not lab.stale("controller")
+    ol = lab.table("open_loop")
+    assert (ol["km0"], ol["tm0_s"], ol["to_s"]) == (sweep.ranges.km0, sweep.ranges.tm0_s, 0.035)
+    for bad in ({}, {"kc": 0.0}, {"to_s": float("nan")}):
+        with pytest.raises(ev3drive.ParameterError):
+            ev3drive.record_design(lab, **bad)
+    with pytest.raises(ev3drive.ParameterError, match="already holds a lab"):
+        ev3drive.open_lab(tmp_path / "py", preset="bench")
+    # the command's lab from the same ranges file: the same [model] and [controller]
+    cli = tmp_path / "cli"
+    assert runner.invoke(app, ["lab", "init", str(cli)]).exit_code == 0
+    from ev3drive.lab.recording import record_model
+
+    record_model(ev3drive.open_lab(cli), tmp_path / "py" / "identify" / "ranges.json",
+                 "identify --sweep", m["runs"])
+    res = runner.invoke(app, ["design", "--lab", str(cli), "--kc", "3.5", "--save",
+                              "--out", str(tmp_path / "d")])
+    assert res.exit_code == 0, res.output
+    theirs = ev3drive.open_lab(cli)
+    assert theirs.model == lab.model and theirs.table("controller")["kc"] == 3.5
+    assert theirs.table("controller")["model_digest"] == lab.table("controller")["model_digest"]

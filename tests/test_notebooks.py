@@ -1,14 +1,18 @@
 """The handout notebooks: committed without outputs, and they run, asserting their own numbers.
 
-Each notebook is executed in a fresh Jupyter kernel (nbclient, the kernel of this interpreter) from
-``notebooks/``; a failed ``assert`` in its last cell, or any error, fails the test with the cell.
+Each notebook is executed in a fresh Jupyter kernel (nbclient, the kernel of this interpreter), in
+order, from one copy of ``notebooks/``: they share a lab (``my_lab/``), each reading what the one
+before recorded; a failed ``assert`` in its last cell, or any error, fails the test with the cell.
 """
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import pytest
+
+from ev3drive.lab.state import load_lab
 
 nbformat = pytest.importorskip("nbformat", reason="the test extras install nbformat")
 nbclient = pytest.importorskip("nbclient", reason="the test extras install nbclient")
@@ -30,12 +34,25 @@ def test_notebooks_are_committed_without_outputs(name: str) -> None:
     assert code and all(c.outputs == [] and c.execution_count is None for c in code)
 
 
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A copy of ``notebooks/`` beside the examples, as in the repository: the notebooks'
+    lab (``my_lab/``) is written there, never into the checkout."""
+    root = tmp_path_factory.mktemp("nb")
+    (root / "notebooks").mkdir()
+    for name in NAMES:
+        shutil.copy(NOTEBOOKS / name, root / "notebooks" / name)
+    (root / "examples").symlink_to(NOTEBOOKS.parent / "examples", target_is_directory=True)
+    return root / "notebooks"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", NAMES)
-def test_notebook_runs_and_its_numbers_hold(name: str) -> None:
-    book = nbformat.read(NOTEBOOKS / name, as_version=4)
+def test_notebook_runs_and_its_numbers_hold(name: str, workdir: Path) -> None:
+    # in order on one lab: each notebook reads what the one before recorded in my_lab/
+    book = nbformat.read(workdir / name, as_version=4)
     client = nbclient.NotebookClient(book, timeout=300, kernel_name="python3",
-                                     resources={"metadata": {"path": str(NOTEBOOKS)}})
+                                     resources={"metadata": {"path": str(workdir)}})
     client.execute()  # raises CellExecutionError naming the cell on any error or failed assert
     outputs = [o for c in book.cells if c.cell_type == "code" for o in c.outputs]
     assert not [o for o in outputs if o.output_type == "error"]
@@ -45,3 +62,10 @@ def test_notebook_runs_and_its_numbers_hold(name: str) -> None:
     # results show as tables and figures inline, as in a user's Jupyter
     kinds = {k for o in outputs for k in o.get("data", {})}
     assert {"text/html", "image/png"} <= kinds
+    # every notebook works on the lab through the public API, and leaves its step there
+    code = "\n".join(c.source for c in book.cells if c.cell_type == "code")
+    assert 'LAB = open_lab("my_lab")' in code and "ev3drive." not in code.replace(
+        "import ev3drive", "")
+    state = load_lab(workdir / "my_lab")
+    recorded = {"01": "model", "02": "open_loop", "03": "controller", "04": "controller"}
+    assert state.table(recorded[name[:2]]) and not state.stale("controller")

@@ -635,6 +635,32 @@ def test_section_iv_says_what_backlash_and_quantisation_do(lab: Path) -> None:
     assert "other 80" not in text or "cannot describe" in text
 
 
+def test_build_lab_report_is_report_lab_from_python(lab: Path, tmp_path: Path) -> None:
+    import ev3drive
+
+    mine = _copy(lab, tmp_path / "mine")
+    t = mine / TEMPLATE_DIR / "5-conclusions.md.j2"
+    t.write_text(t.read_text().replace("# Conclusions\n", "# Conclusions\n\nWe chose Kc "
+                                       "{{ design.chosen.kc | kc }} in Python.\n"))
+    r = json.loads((mine / "results.json").read_text())
+    rep = ev3drive.build_lab_report(ev3drive.open_lab(mine), author="A. Student")
+    assert (rep.pdf, rep.html) == (mine / "report" / "report.pdf", mine / "report" / "report.html")
+    assert rep.pages == len(PdfReader(rep.pdf).pages) <= 6 and rep.warnings == ()
+    assert rep.edited == ("conclusions",) and rep.templates == mine / TEMPLATE_DIR
+    text = _pdf_text(rep.pdf)
+    assert f"We chose Kc {r['design']['chosen']['kc']:.3g} %/deg in Python." in text
+    assert "A. Student" in text
+    # the same refusals as the command: a bad section, a lab without results
+    with pytest.raises(Ev3DriveError, match="section"):
+        ev3drive.build_lab_report(mine, reset=["VI"])
+    with pytest.raises(Ev3DriveError, match=r"holds no results.json yet: run `ev3drive "
+                       r"workshop --out .*` first"):
+        ev3drive.build_lab_report(ev3drive.open_lab(tmp_path / "empty"))
+    # reset restores the reference text, and the report is the reference one again
+    rep = ev3drive.build_lab_report(mine, reset=["conclusions"])
+    assert rep.edited == () and "in Python" not in _pdf_text(rep.pdf)
+
+
 def test_a_report_the_student_makes_too_long_is_written_with_a_warning(lab: Path,
                                                                       tmp_path: Path) -> None:
     mine = _copy(lab, tmp_path / "mine")
