@@ -150,25 +150,10 @@ def _where_lines(out: Path, res: dict[str, Any]) -> list[str]:
 def _record_lab(out: Path, state: Any, res: dict[str, Any], params: Path | None,
                 preset: str | None, meta: dict[str, str]) -> None:
     """OUT is a lab: start it (robot, title block) if new; record the identified model."""
-    import dataclasses
-
-    from ev3drive.lab import init_lab, model_digest, update_lab
-    from ev3drive.lab.state import now_text
-    from ev3drive.model.params import ModelRanges
+    from ev3drive.lab import init_lab, load_lab
+    from ev3drive.lab.recording import record_model
 
     if state is None:
-        init_lab(out, robot_params=params if params is not None and state is None else None,
-                 preset=preset, report=meta, exist_ok=True)
-    rg = res["sweep"]["design"]["ranges"]
-    box = ModelRanges(**{k: rg[k] for k in ("km0", "tm0_s", "km_min", "km_max", "tm_min_s",
-                                             "tm_max_s")})
-    when = now_text()
-
-    def change(doc: dict[str, Any]) -> None:
-        doc["model"] = {**dataclasses.asdict(box), "file": "identify/ranges.json",
-                        "method": "workshop", "runs": "the workshop's design sweep",
-                        "digest": model_digest(box), "date": when}
-        doc["stages"] = {**(doc.get("stages") or {}),
-                         "identify": {"digest": model_digest(box), "date": when}}
-
-    update_lab(out, change)
+        init_lab(out, robot_params=params, preset=preset, report=meta, exist_ok=True)
+    record_model(load_lab(out), out / "identify" / "ranges.json", "workshop",
+                 "the workshop's design sweep")
