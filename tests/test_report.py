@@ -476,7 +476,8 @@ _NB = "\u00a0"
 
 
 def _workshop(out: Path) -> None:
-    """One workshop run into ``out`` (the lab), in a subprocess as a student runs it."""
+    """One workshop run into ``out`` (the lab), in a subprocess as a student runs it (no random
+    robots: a rerun's robustness study is not what the templates' tests look at)."""
     proc = subprocess.run([sys.executable, "-m", "ev3drive", "workshop", "--out", str(out),
                            "--robots", "0", "--no-svg"], capture_output=True, text=True,
                           env={**os.environ, "MPLBACKEND": "Agg"}, timeout=900)
@@ -489,10 +490,10 @@ def _pdf_text(pdf: Path) -> str:
 
 
 @pytest.fixture(scope="module")
-def lab(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("lab") / "lab"
-    _workshop(out)
-    return out
+def lab(finished_workshop: Path) -> Path:
+    """The lab a finished workshop wrote: the suite's shared run (tests/conftest.py), read
+    here and copied (:func:`_copy`) by every test that changes it."""
+    return finished_workshop
 
 
 def _copy(lab: Path, dest: Path) -> Path:

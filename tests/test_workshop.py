@@ -1,9 +1,10 @@
 """The whole lab in one command: verdicts read from results.json, files, reproducibility.
 
-The workshop runs in subprocesses (two in all, under different PYTHONHASHSEED values), so the
-reproducibility test compares two processes, as a grader re-running the command would: a run in
-the same process as the first cannot see anything that follows the hash seed (the sympy text of
-y(t) did, before the formulas were canonical).
+The workshop runs in subprocesses (two in all, under different PYTHONHASHSEED values: the
+suite's shared run of tests/conftest.py and one here), so the reproducibility test compares two
+processes, as a grader re-running the command would: a run in the same process as the first
+cannot see anything that follows the hash seed (the sympy text of y(t) did, before the formulas
+were canonical).
 """
 
 from __future__ import annotations
@@ -23,49 +24,25 @@ from ev3drive.apps.cli.app import app
 runner = CliRunner()
 
 
-_WARM = ("from ev3drive.sim.config import SimConfig\n"
-         "from ev3drive.sim.run import simulate, simulate_batch\n"
-         "simulate(SimConfig(duration_s=0.1))\n"
-         "simulate_batch(SimConfig(duration_s=0.1), {'Vm': [20.0, 30.0]})\n")
-
-
 def _env(hash_seed: str) -> dict[str, str]:
     return {**os.environ, "PYTHONHASHSEED": hash_seed, "MPLBACKEND": "Agg"}
 
 
-def _start_workshop(out: Path, hash_seed: str, cache: Path | None = None
-                    ) -> subprocess.Popen[str]:
-    cmd = [sys.executable, "-m", "ev3drive", "workshop", "--out", str(out), "--no-svg",
-           "--seed", "7"]
-    env = _env(hash_seed) | ({"EV3DRIVE_CACHE_DIR": str(cache)} if cache else {})
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=env)
-
-
-def _finish(proc: subprocess.Popen[str]) -> None:
-    output, _ = proc.communicate(timeout=900)
-    assert proc.returncode == 0, output
-
-
 @pytest.fixture(scope="module")
-def workshop(tmp_path_factory) -> Path:
-    # Compile (or load) the simulator once before either workshop process: numba's freshly
-    # compiled machine code and the same code loaded from its cache differ in the last bits
-    # (sim/engine.py, model/plant.py), so a cold cache would make the first run differ from the
-    # second for a reason that is not the workshop's.
-    warm = subprocess.run([sys.executable, "-c", _WARM], capture_output=True, text=True,
-                          env=_env("0"), timeout=900)
-    assert warm.returncode == 0, warm.stderr
+def workshop(finished_workshop: Path, workshop_args: tuple[str, ...], tmp_path_factory
+             ) -> Path:
+    # The first process is the suite's shared workshop (tests/conftest.py: hash seed 0, the
+    # simulator compiled before it); the second process of the reproducibility test runs here,
+    # under another hash seed and with an empty formula cache, so it draws every formula itself.
     base = tmp_path_factory.mktemp("ws")
-    out, again = base / "out", base / "again"
-    # The second process of the reproducibility test runs at the same time (the two share the
-    # machine's cores, which the workshop's figure processes leave partly idle), under another
-    # hash seed and with an empty formula cache, so it draws every formula itself.
-    procs = [_start_workshop(out, "0"), _start_workshop(again, "5", base / "fresh-cache")]
-    for proc in procs:
-        _finish(proc)
-    _AGAIN[out] = again
-    return out
+    again = base / "again"
+    cmd = [sys.executable, "-m", "ev3drive", "workshop", "--out", str(again), *workshop_args]
+    env = _env("5") | {"EV3DRIVE_CACHE_DIR": str(base / "fresh-cache")}
+    proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                          env=env, timeout=900)
+    assert proc.returncode == 0, proc.stdout
+    _AGAIN[finished_workshop] = again
+    return finished_workshop
 
 
 _AGAIN: dict[Path, Path] = {}
