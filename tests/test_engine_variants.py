@@ -84,7 +84,8 @@ def test_a_batch_with_one_stick_slip_row_runs_the_lab_rows_as_the_lab_batch():
 def test_first_run_on_a_cold_cache_gives_the_bytes_of_every_later_run(tmp_path):
     """numba's freshly compiled code and its cached copy differ in the last bits; the engine
     compiles a cold kernel in a child process and runs it from the cache, so the first run of
-    a fresh machine writes the same CSV as the second (two processes, an empty cache folder)."""
+    a fresh machine writes the same CSV as the second (two processes, an empty cache folder).
+    The runs draw no figures: they are drawn from the run and change nothing in its CSV."""
     import os
     import subprocess
     import sys
@@ -95,7 +96,7 @@ def test_first_run_on_a_cold_cache_gives_the_bytes_of_every_later_run(tmp_path):
     for i in range(2):
         out = tmp_path / f"run{i}"
         res = subprocess.run([sys.executable, "-m", "ev3drive", "simulate", "--mode",
-                              "closed-loop", "--disturbance", "--out", str(out)],
+                              "closed-loop", "--disturbance", "--no-figures", "--out", str(out)],
                              capture_output=True, text=True, env=env, timeout=900)
         assert res.returncode == 0, res.stderr
         csvs.append((out / "closed-loop-disturbance.csv").read_bytes())
