@@ -49,7 +49,9 @@ demo: $(DEMO_STAMP)
 	$(BIN)/ev3drive workshop --out $(OUT)
 
 # The suite on every core (pytest-xdist); --dist loadfile keeps a file's tests on one worker,
-# so a module's fixture (the workshop's two runs) is computed once.
+# so a module's fixture is computed once (the workshop run the files share is computed once
+# across the workers: tests/conftest.py). `pytest --cpu-report FILE` writes each file's CPU
+# seconds.
 test: $(TEST_STAMP)
 	$(BYTECODE)
 	$(BIN)/ruff check src tests benchmarks notebooks tools docs

@@ -22,13 +22,17 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 settings.register_profile("ev3drive", max_examples=25, deadline=None, derandomize=True)
 settings.load_profile("ev3drive")
 
-# The slowest files first (measured with --durations): `make test` runs the files on two workers
-# (pytest-xdist, --dist loadfile), each file going to the next free worker in collection order;
-# collected alphabetically, test_workshop.py (its fixture runs two workshops) would start last
-# and run alone at the end. Within a file the order is kept (the sort is stable).
-_SLOW_FILES = ("test_workshop.py", "test_studio_e2e.py", "test_notebooks.py",
-               "test_interrupt.py", "test_engine_variants.py", "test_fidelity.py",
-               "test_report.py", "test_map_grade.py", "test_studio_api.py")
+# The costliest files first (CPU seconds per file, measured with --cpu-report below): `make
+# test` runs the files on two workers (pytest-xdist, --dist loadfile), each file going to the
+# next free worker in collection order; collected alphabetically, test_workshop.py (the suite's
+# shared workshop run, then its second run under another hash seed) would start last and run
+# alone at the end. test_report.py reads the shared run too: it comes after the files that
+# keep the other worker busy while test_workshop.py computes that run, so it does not wait for
+# it. Within a file the order is kept (the sort is stable).
+_SLOW_FILES = ("test_workshop.py", "test_studio_e2e.py", "test_notebooks.py", "test_lab.py",
+               "test_report.py", "test_engine_variants.py", "test_interrupt.py",
+               "test_symbolic.py", "test_fidelity.py", "test_map_grade.py",
+               "test_studio_api.py")
 
 
 def pytest_collection_modifyitems(items: list) -> None:
