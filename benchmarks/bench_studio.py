@@ -16,6 +16,16 @@ targets: 100 ms for Kc, Km and Tm (:data:`FAST_CONTROLS`), 200 ms for the others
 battery change every robot run's grid or model). The machine's load average is printed before
 and after: on a shared machine the numbers move with it.
 
+The targets hold "with one other busy process on the machine" (2 cores: every process gets a
+core). The **baseline** row measures how far the machine is from that in the same run: a fixed
+single-threaded workload (:func:`_reference`, NumPy and Python, about 20 ms of CPU) run between
+the changes, its wall time over its CPU time (1.0 when it has a core to itself). The goal rows
+compare the p90 divided by that slowdown with the target: the page's work is a chain of
+single-threaded steps (the server's job, the browser's parse and drawing), each slowed by the
+same factor when every runnable thread waits its turn. The raw p90 is printed beside it, and
+the CPU time per change of the server's process and of the browser's processes (from
+``/proc``): what the page's work costs, whatever else runs.
+
 A change of ThDotRef, SqWaveFreq, Ts or the model box also recomputes the feasible-Kc interval
 over the box (about 0.1-0.2 s, cached per box and specs); the page asks for it separately, so the
 views above do not wait for it. Its arrival time is reported too (``interval_ms``), as
@@ -58,17 +68,24 @@ CONTROLS = (("kc", "closed-loop"), ("km", "closed-loop"), ("kc_new", "closed-loo
             ("mass_kg", "closed-loop"), ("km0", "open-loop"), ("sq_wave_freq_hz", "closed-loop"))
 
 
-def _poll(page: Any, expr: str, timeout_s: float = 20.0) -> Any:
-    # Playwright's wait_for_function evaluates strings with eval(), which the page's
-    # Content-Security-Policy forbids; page.evaluate goes through the debugger and is allowed.
-    t_end = time.monotonic() + timeout_s
-    while True:
-        v = page.evaluate(expr)
-        if v:
-            return v
-        if time.monotonic() > t_end:
-            raise TimeoutError(f"timed out waiting for {expr}")
-        time.sleep(0.005)
+def _poll(page: Any, name: str, above: float, timeout_s: float = 20.0) -> None:
+    """Wait until the page's counter ``window.studio[name]`` exceeds ``above``.
+
+    The page checks it itself every 4 ms (a timer in the page, no round trip): a poll from
+    here every few ms was a debugger call into the page's main thread and Python work in this
+    process, competing with the very work measured. (Playwright's wait_for_function would
+    evaluate a string with eval(), which the page's Content-Security-Policy forbids; a
+    function passed to page.evaluate is allowed.)"""
+    page.evaluate(
+        """([name, above, ms]) => new Promise((ok, fail) => {
+             const end = performance.now() + ms;
+             const f = () => {
+               if (window.studio && window.studio[name] > above) ok(true);
+               else if (performance.now() > end) fail(new Error(`timed out waiting for ${name}`));
+               else setTimeout(f, 4);
+             };
+             f();
+           })""", [name, above, timeout_s * 1e3])
 
 
 _fresh = iter(range(10**6))
@@ -103,6 +120,49 @@ def _drag(page: Any) -> list[dict[str, float]]:
     return [{k: float(v) for k, v in h.items()} for h in hist]
 
 
+def _reference() -> tuple[float, float]:
+    """A fixed single-threaded workload: (wall, CPU) seconds (the baseline's slowdown)."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    t0, c0 = time.perf_counter(), time.thread_time()
+    acc = 0.0
+    for _ in range(40):
+        a = rng.standard_normal(4000)
+        acc += float(np.sort(a)[100]) + sum(v * v for v in a[:2000].tolist())
+    return time.perf_counter() - t0, time.thread_time() - c0
+
+
+def _cpu_s() -> tuple[float, float]:
+    """CPU seconds (user + system) so far of this process (the studio's server threads, and
+    Playwright's client) and of the Chromium processes under it: unlike wall time, what the
+    page's work costs does not move with the other jobs on the machine."""
+    ticks = os.sysconf("SC_CLK_TCK")
+    procs: dict[int, tuple[int, str, float]] = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            raw = (d / "stat").read_text()
+        except OSError:
+            continue
+        comm = raw[raw.index("(") + 1:raw.rindex(")")]
+        f = raw[raw.rindex(")") + 2:].split()
+        procs[int(d.name)] = (int(f[1]), comm, (int(f[11]) + int(f[12])) / ticks)
+    me = os.getpid()
+
+    def under(pid: int) -> bool:
+        while pid > 1 and pid in procs:
+            pid = procs[pid][0]
+            if pid == me:
+                return True
+        return False
+
+    browser = sum(cpu for pid, (_, comm, cpu) in procs.items()
+                  if "chrom" in comm.lower() and under(pid))
+    return time.process_time(), browser
+
+
 def _press(page: Any, slider: str, key: str) -> dict[str, float]:
     n = page.evaluate("window.studio.updates")
     if slider == "kc_new":  # a Kc never shown before, as along a drag (no cache helps)
@@ -111,7 +171,7 @@ def _press(page: Any, slider: str, key: str) -> dict[str, float]:
     else:
         page.focus(f"#rng-{slider}")
         page.keyboard.press(key)
-    _poll(page, f"window.studio.updates > {n}")
+    _poll(page, "updates", n)
     h = page.evaluate("window.studio.history[window.studio.history.length - 1]")
     return {k: float(v) for k, v in h.items()}
 
@@ -135,7 +195,13 @@ def _start_studio_process() -> tuple[Any, str]:
     proc = subprocess.Popen([sys.executable, "-m", "ev3drive.apps.cli", "studio", "--port", "0"],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env)
     assert proc.stdout is not None
-    line = proc.stdout.readline()  # printed once the simulator is warm and the port bound
+    # the lab's source lines come first; the address is printed once the simulator is warm
+    # and the port bound
+    line = ""
+    while " at http" not in line:
+        line = proc.stdout.readline()
+        if not line:
+            raise RuntimeError("ev3drive studio ended before printing its address")
     url = line.split(" at ", 1)[1].split()[0]
     return proc, url
 
@@ -267,6 +333,7 @@ def main() -> dict[str, Any]:
     srv, _ = start_background("127.0.0.1", 0)
     profile = tempfile.mkdtemp(prefix="ev3drive-bench-chromium-")
     samples: list[dict[str, float]] = []
+    slow: list[float] = []  # the baseline: wall / CPU of the reference workload
     per_control: dict[str, list[float]] = {}
     try:
         with sync_playwright() as p:
@@ -276,28 +343,38 @@ def main() -> dict[str, Any]:
             page = ctx.new_page()
             t0 = time.perf_counter()
             page.goto(srv.url)
-            _poll(page, "window.studio && window.studio.updates >= 1")
+            _poll(page, "updates", 0)
             first_ms = (time.perf_counter() - t0) * 1e3
             mode = "closed-loop"
+            ref_cpu = 0.0  # the reference workload's own CPU, taken out of this process's
             for i in range(N_WARM + N_CHANGES):
+                if i == N_WARM:
+                    cpu0, ref_cpu = _cpu_s(), 0.0
                 slider, want = CONTROLS[i % len(CONTROLS)]
                 if want != mode:
                     n = page.evaluate("window.studio.updates")
                     page.select_option("#mode", want)
-                    _poll(page, f"window.studio.updates > {n}")
+                    _poll(page, "updates", n)
                     mode = want
                 key = "ArrowRight" if (i // len(CONTROLS)) % 2 == 0 else "ArrowLeft"
                 s = _press(page, slider, key)
+                if i % 4 == 0:
+                    w, cpu = _reference()
+                    slow.append(w / cpu if cpu > 0 else math.nan)
+                    ref_cpu += cpu
                 if i >= N_WARM:
                     samples.append(s)
                     per_control.setdefault(slider, []).append(s["total"])
+            cpu1 = _cpu_s()
+            server_cpu_ms = (cpu1[0] - cpu0[0] - ref_cpu) / N_CHANGES * 1e3
+            browser_cpu_ms = (cpu1[1] - cpu0[1]) / N_CHANGES * 1e3
             drag = _drag(page)
             # the interval after a box-changing control: time until it is drawn
             n = page.evaluate("window.studio.intervals")
             page.fill("#num-thdot_ref_deg_s", "205")
             t1 = time.perf_counter()
             page.press("#num-thdot_ref_deg_s", "Enter")
-            _poll(page, f"window.studio.intervals > {n}")
+            _poll(page, "intervals", n)
             interval_ms = (time.perf_counter() - t1) * 1e3
             ctx.close()
     finally:
@@ -312,15 +389,21 @@ def main() -> dict[str, Any]:
         return sorted(v)[int(0.9 * (len(v) - 1))]
 
     fast = [v for k, vs in per_control.items() if k in FAST_CONTROLS for v in vs]
-    slow = [v for k, vs in per_control.items() if k not in FAST_CONTROLS for v in vs]
+    slow_c = [v for k, vs in per_control.items() if k not in FAST_CONTROLS for v in vs]
     trail = [h["trail"] for h in drag]
     waits = [h["total"] for h in drag]
     drag_p90 = p90(trail) if trail else math.inf
-    ok = p90(fast) <= TARGET_MS and p90(slow) <= SLOW_TARGET_MS and drag_p90 <= DRAG_TARGET_MS
+    factor = max(1.0, statistics.median(slow))  # a core to itself at best
+    fast_n, slow_n, drag_n = p90(fast) / factor, p90(slow_c) / factor, drag_p90 / factor
+    ok = fast_n <= TARGET_MS and slow_n <= SLOW_TARGET_MS and drag_n <= DRAG_TARGET_MS
     res = {
         "case": case,
         "median_ms": med,
-        "p90_fast_ms": p90(fast), "p90_slow_ms": p90(slow),
+        "baseline_slowdown": factor, "baseline_samples": len(slow),
+        "cpu_per_change_server_ms": server_cpu_ms, "cpu_per_change_browser_ms": browser_cpu_ms,
+        "p90_fast_ms": p90(fast), "p90_slow_ms": p90(slow_c),
+        "p90_fast_at_one_busy_ms": fast_n, "p90_slow_at_one_busy_ms": slow_n,
+        "drag_trail_p90_at_one_busy_ms": drag_n,
         "p90_ms": p90(tot),
         "max_ms": max(tot),
         "server_median_ms": statistics.median(s["server"] for s in samples),
@@ -341,10 +424,14 @@ def main() -> dict[str, Any]:
     print(f"{'load average before / after (1, 5, 15 min)':46s} "
           f"{' '.join(f'{v:.2f}' for v in load_before)} / "
           f"{' '.join(f'{v:.2f}' for v in res['load_average_after'])}")
+    print(f"{'baseline: reference workload, wall / CPU':46s} {factor:8.2f} x    "
+          f"(1.00 = a core to itself; median of {len(slow)})")
     print(f"{'control change -> views painted: p90 Kc/Km/Tm':46s} {p90(fast):8.1f} ms   "
-          f"[{'PASS' if p90(fast) <= TARGET_MS else 'FAIL'} vs {TARGET_MS:g} ms]")
-    print(f"{'  p90 of the other controls':46s} {p90(slow):8.1f} ms   "
-          f"[{'PASS' if p90(slow) <= SLOW_TARGET_MS else 'FAIL'} vs {SLOW_TARGET_MS:g} ms]")
+          f"/ {factor:.2f} = {fast_n:.1f} ms  "
+          f"[{'PASS' if fast_n <= TARGET_MS else 'FAIL'} vs {TARGET_MS:g} ms]")
+    print(f"{'  p90 of the other controls':46s} {p90(slow_c):8.1f} ms   "
+          f"/ {factor:.2f} = {slow_n:.1f} ms  "
+          f"[{'PASS' if slow_n <= SLOW_TARGET_MS else 'FAIL'} vs {SLOW_TARGET_MS:g} ms]")
     print(f"{'  median / p90 / max, all':46s} {med:8.1f} / {res['p90_ms']:.1f} / "
           f"{res['max_ms']:.1f} ms")
     print(f"{'  server: views (4 robot runs + linear model)':46s} "
@@ -352,11 +439,14 @@ def main() -> dict[str, Any]:
     print(f"{'  request round trip (incl. JSON both ends)':46s} "
           f"{res['round_trip_median_ms']:8.1f} ms")
     print(f"{'  drawing every view':46s} {res['render_median_ms']:8.1f} ms")
+    print(f"{'CPU per change: this process (server, driver)':46s} {server_cpu_ms:8.1f} ms")
+    print(f"{'CPU per change: the browser (every process)':46s} {browser_cpu_ms:8.1f} ms")
     for k, v in res["per_control_median_ms"].items():
         print(f"{'  ' + k:46s} {v:8.1f} ms")
     print(f"{'60 Hz drag of Kc, 2 s: views trail, p90 / max':46s} {drag_p90:8.1f} / "
-          f"{res['drag_trail_max_ms']:.1f} ms ({len(trail)} updates painted)   "
-          f"[{'PASS' if drag_p90 <= DRAG_TARGET_MS else 'FAIL'} vs {DRAG_TARGET_MS:g} ms]")
+          f"{res['drag_trail_max_ms']:.1f} ms ({len(trail)} updates painted), / {factor:.2f} = "
+          f"{drag_n:.1f} ms  [{'PASS' if drag_n <= DRAG_TARGET_MS else 'FAIL'} vs "
+          f"{DRAG_TARGET_MS:g} ms]")
     print(f"{'  earliest input not yet shown -> painted, p90':46s} "
           f"{res['drag_input_to_paint_p90_ms']:8.1f} ms (info)")
     print(f"{'first page load to first views':46s} {first_ms:8.1f} ms")

@@ -155,3 +155,17 @@ def test_jsonable_is_idempotent(v) -> None:
     once = jsonable(v)
     assert jsonable(once) == once
     assert dumps(once) == dumps(v)
+
+
+def test_compact_bytes_is_compact_json_with_nulls_for_non_finite_values():
+    import json
+
+    from ev3drive.encoding import compact_bytes
+
+    data = {"a": [1.5, float("nan"), float("inf"), None, True, "x\u00e9"], "b": {"c": -0.1}}
+    assert json.loads(compact_bytes(data)) == {"a": [1.5, None, None, None, True, "x\u00e9"],
+                                               "b": {"c": -0.1}}
+    assert b" " not in compact_bytes(data)
+    # what orjson does not take goes through jsonable: NumPy scalars, int keys, huge integers
+    assert json.loads(compact_bytes({1: np.float64(2.5), "n": np.int64(3)})) == {"1": 2.5, "n": 3}
+    assert compact_bytes({"big": 10**30}) == b'{"big":1000000000000000000000000000000}'

@@ -348,7 +348,7 @@ def test_an_empty_body_is_refused(srv):
 
 def test_an_older_request_of_the_same_page_is_superseded(srv, monkeypatch):
     calls: list[float] = []
-    monkeypatch.setattr(api_mod, "update_views", lambda c: calls.append(c.kc) or {"kc": c.kc})
+    monkeypatch.setattr(api_mod, "update_views", lambda c, *_: calls.append(c.kc) or {"kc": c.kc})
     hdr = {"X-Studio-Client": "page-1"}
     status, h, body = request(srv, "POST", "/api/update", {"kc": 5},
                               headers={**hdr, "X-Studio-Seq": "7"})
@@ -397,7 +397,7 @@ def test_heavy_jobs_are_capped_and_time_limited(srv, monkeypatch):
 
 
 def test_an_internal_error_is_a_short_message_not_a_traceback(srv, monkeypatch):
-    def boom(_c):
+    def boom(_c, *_):
         raise RuntimeError("secret detail")
 
     monkeypatch.setattr(api_mod, "update_views", boom)
@@ -645,13 +645,15 @@ def test_update_resends_the_identification_view_only_when_it_changed(srv):
     assert d["ident"]["key"] != key and d["ident"]["vm_pct"] == 40
 
 
-@pytest.mark.parametrize("have", [[], {"ident": 3}, {"bode": "x"}, {"ident": "k" * 65}])
-def test_update_bad_have_is_400(srv, have):
+@pytest.mark.parametrize(("have", "message"), [
+    ([], 'have = []: must be {"ident": KEY}'),
+    ({"ident": 3}, 'have.ident = 3: must be {"ident": KEY}'),
+    ({"bode": "x"}, 'have.bode = \'x\': unknown field: send {"ident": KEY}'),
+    ({"ident": "k" * 65}, f'have.ident = \'{"k" * 40}...\': must be {{"ident": KEY}}')])
+def test_update_bad_have_is_400(srv, have, message):
     status, _, data = request(srv, "POST", "/api/update", {"controls": {}, "have": have})
     assert status == 400
-    err = json.loads(data)
-    assert err["status"] == 400 and 'have = ' in err["error"] and 'must be {"ident": KEY}' in \
-        err["error"], err
+    assert json.loads(data) == {"error": message, "status": 400}
 
 
 def test_ts_slider_steps_only_through_periods_the_robot_runs_accept(srv):
@@ -829,7 +831,8 @@ def test_a_bad_map_file_is_400_with_a_clear_message(srv, small_map, make, needle
     ({"key": "0123456789abcdef", "controls": {}, "delay": 0},
      "map key = '0123456789abcdef': no such map loaded: load map.json again"),
     ({"key": "k", "controls": {}, "delay": 2}, "timing.delay = 2: must be 0 or 1 sample"),
-    ({"text": "{}"}, "map_cell = 'dict'"),
+    ({"text": "{}"}, 'text = \'{}\': unknown field: send {"key": KEY, "controls": {...}, '
+                     '"delay": 0 | 1}'),
 ])
 def test_map_cell_bad_requests_are_400(srv, body, needle):
     status, err = post(srv, "/api/map_cell", body)
@@ -1180,3 +1183,74 @@ def test_a_drag_follows_the_locus_from_the_gain_shown(srv):
     assert r["kc"] == pytest.approx(12.0, rel=1e-5) and steps == 3
     status, err = post(srv, "/api/locus_kc", {"point": [0, 1], "near_kc": 0})
     assert status == 400 and "near_kc = 0.0: must be in [0.01, 1000]" in err["error"]
+
+
+# --- validation by the routes' schemas, margin targets, the ramp bound on |L| --------------------
+
+
+def test_every_route_has_its_schema():
+    from ev3drive.apps.studio.schemas import SCHEMAS
+
+    assert set(SCHEMAS) == set(api_mod.POST_JOBS)
+
+
+@pytest.mark.parametrize("kc", [1.0, 3.0, 4.0, 20.0, 60.0])
+def test_margin_targets_are_judged_on_the_sampled_loops_margins(srv, kc):
+    from ev3drive.specs.judge import judge_margin_targets
+
+    status, v = post(srv, "/api/update", {"controls": {"kc": kc}, "targets": {
+        "gain_margin_db": "6", "phase_margin_deg": 45}})
+    assert status == 200
+    loop = SampledLoop.proportional(kc, Controls.km, Controls.tm_s, Controls.ts_s)
+    want = [ch.to_dict() for ch in judge_margin_targets(
+        loop.margins(), loop.stable, gain_margin_db=6.0, phase_margin_deg=45.0)]
+    assert v["bode"]["targets"] == json.loads(json.dumps(want).replace("NaN", "null"))
+    m = v["bode"]["margins"]
+    gm, pm = v["bode"]["targets"]
+    if loop.stable:
+        assert gm["measured"] == pytest.approx(m["gain_margin_db"], rel=1e-5)
+        assert gm["passed"] is (m["gain_margin_db"] >= 6.0)
+        assert pm["passed"] is (m["phase_margin_deg"] >= 45.0)
+    else:  # past the stability limit: no margin to judge, and nothing passes
+        assert gm["status"] == pm["status"] == "not meaningful"
+    # no targets: none judged
+    _, bare = post(srv, "/api/update", {"controls": {"kc": kc}})
+    assert bare["bode"]["targets"] == []
+
+
+@pytest.mark.parametrize(("targets", "field", "message"), [
+    ({"gain_margin_db": 100}, "target_gain_margin_db",
+     "targets.gain_margin_db = 100: must be in [0, 40] dB"),
+    ({"phase_margin_deg": "x"}, "target_phase_margin_deg",
+     "targets.phase_margin_deg = 'x': is not a number"),
+    ({"phase_margin_deg": True}, "target_phase_margin_deg",
+     "targets.phase_margin_deg = True: must be a number"),
+    ({"delay_margin": 1}, None,
+     "targets.delay_margin = 1: unknown field: send {\"gain_margin_db\": DB, "
+     "\"phase_margin_deg\": DEG}"),
+])
+def test_a_refused_margin_target_names_its_box(srv, targets, field, message):
+    status, err = post(srv, "/api/update", {"controls": {}, "targets": targets})
+    assert status == 400
+    assert err == {"error": message, "status": 400, **({"field": field} if field else {})}
+
+
+@pytest.mark.parametrize("kc", [0.5, 1.0, 2.0, 2.9, 3.0, 4.0, 10.0])
+def test_the_ramp_bound_on_l_agrees_with_the_ramp_spec(srv, kc):
+    """The bound's verdict is the linear ramp spec's (for a stable loop), and the line is
+    (v / limit) / w in dB below 0 dB, where |L(s)|'s low-frequency asymptote Kc Km / w must
+    lie above it."""
+    _, v = post(srv, "/api/update", {"controls": {"kc": kc}})
+    rb, specs = v["bode"]["ramp_bound"], FeedbackSpecs()
+    kv_min = specs.speed_deg_s / specs.ramp_error_limit_deg
+    assert rb["kv_min"] == pytest.approx(kv_min, rel=1e-6)
+    assert rb["kv"] == pytest.approx(kc * Controls.km, rel=1e-6)
+    ramp = spec_row(v, "ramp")["linear"]
+    if ramp["status"] != "not meaningful":
+        assert rb["met"] is ramp["ok"]
+    w, db = np.array(rb["w"]), np.array(rb["db"])
+    assert w.size > 10 and w.max() < kv_min
+    np.testing.assert_allclose(db, 20 * np.log10(kv_min / w), atol=2e-3)
+    # at the lowest frequency |L(s)| is on its asymptote: above the bound iff the spec holds
+    lc0 = v["bode"]["lc_mag_db"][0]
+    assert bool(lc0 > db[0]) is rb["met"]

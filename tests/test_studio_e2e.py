@@ -1092,3 +1092,35 @@ def test_dragging_the_bode_magnitude_scales_kc(studio):
     settle(page, n)
     assert page.input_value("#num-kc") == "4"
     assert errors == []
+
+
+def test_save_in_a_lab_says_where_the_design_went(tmp_path):
+    """In a lab, Save records the design in lab.toml and the page says so, with the file."""
+    from ev3drive.apps.studio.labstate import studio_lab
+    from ev3drive.lab.state import LAB_FILE, init_lab, load_lab
+
+    root = tmp_path / "lab"
+    init_lab(root)
+    srv, _ = start_background("127.0.0.1", 0, warm=False, lab=studio_lab(load_lab(root)))
+    try:
+        with pw.sync_playwright() as p:
+            ctx = p.chromium.launch_persistent_context(
+                str(tmp_path / "profile"), executable_path=str(CHROMIUM), headless=True,
+                args=ARGS, accept_downloads=True, viewport={"width": 1024, "height": 768})
+            page = ctx.new_page()
+            page.goto(srv.url)
+            wait(page, "window.studio && window.studio.updates >= 1 && !window.studio.busy")
+            assert page.is_hidden("#lab-saved")
+            n = page.evaluate("window.studio.updates")
+            _type(page, "#num-kc", "3.7")
+            settle(page, n)
+            with page.expect_download():
+                page.click("#save")
+            wait(page, "window.studio.saved")
+            said = page.inner_text("#lab-saved")
+            ctx.close()
+    finally:
+        srv.shutdown()
+        srv.server_close()
+    assert said.startswith(f"saved into lab {root / LAB_FILE}: Kc = 3.7 (and downloaded ")
+    assert load_lab(root).table("controller")["kc"] == 3.7

@@ -3,7 +3,8 @@
 :func:`loop_frequency_curves` evaluates :meth:`ev3drive.model.loop.SampledLoop.frequency_response`
 of ``Kc G`` (continuous) and ``Kc Gd`` (sampled) on a grid up to the Nyquist frequency and
 returns magnitudes in dB and unwrapped phases in degrees, with both loops' margins;
-:func:`relative_sensitivity_db` the handout's relative sensitivities in dB.
+:func:`relative_sensitivity_db` the handout's relative sensitivities in dB;
+:func:`ramp_error_bound` the ramp-error spec as the low-frequency bound it puts on ``|L|``.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ import numpy as np
 
 from ev3drive.model.loop import Margins, SampledLoop
 
-__all__ = ["LoopFrequencyCurves", "loop_frequency_curves", "relative_sensitivity_db"]
+__all__ = ["LoopFrequencyCurves", "loop_frequency_curves", "relative_sensitivity_db",
+           "RampErrorBound", "ramp_error_bound"]
 
 
 def _db(x: np.ndarray) -> np.ndarray:
@@ -121,3 +123,54 @@ def relative_sensitivity_db(km: float, tm_s: float, to_s: float, kc: float,
     rs = relative_sensitivity_response(km, tm_s, to_s, kc, w_rad_s)
     return {k: _db(scale * rs[k]) for k, scale in
             (("ol_km", km), ("ol_tm", tm_s), ("cl_km", km), ("cl_tm", tm_s))}
+
+
+@dataclass(frozen=True)
+class RampErrorBound:
+    """The ramp-error spec as a bound on ``|L|`` at low frequency.
+
+    A type-1 loop follows a ramp of speed ``v`` with the steady error ``v / Kv``, where
+    ``Kv = lim_{w->0} w |L(jw)|`` is its velocity constant (``Kc Km`` for the P loop; the
+    sampled loop has the same limit, ZOH keeping the plant's DC behaviour). The spec
+    ``error < limit`` is ``Kv > v / limit``, i.e. the low-frequency asymptote ``Kv / w`` of
+    ``|L|`` must lie above the line ``(v / limit) / w``: a -20 dB/decade bound, drawn up to
+    where it crosses 0 dB (``w = v / limit``), above which it says nothing.
+
+    Attributes
+    ----------
+    w_rad_s : ndarray
+        The frequencies of the bound (those of the given grid below ``kv_min``).
+    bound_db : ndarray
+        ``20 log10(kv_min / w)``.
+    kv_min : float
+        The smallest velocity constant the spec allows, 1/s (``v / limit``).
+    kv : float
+        The loop's velocity constant, 1/s.
+    met : bool
+        ``kv > kv_min`` (the steady-state ramp error is below the limit).
+    """
+
+    w_rad_s: np.ndarray
+    bound_db: np.ndarray
+    kv_min: float
+    kv: float
+    met: bool
+
+
+def ramp_error_bound(kv: float, speed_deg_s: float, limit_deg: float,
+                     w_rad_s: np.ndarray) -> RampErrorBound:
+    """The bound the ramp-error spec puts on ``|L|`` (see :class:`RampErrorBound`).
+
+    Parameters
+    ----------
+    kv : float
+        The loop's velocity constant, 1/s (``Kc Km`` for the P loop).
+    speed_deg_s, limit_deg : float
+        The ramp's speed and the error limit (:class:`ev3drive.model.params.FeedbackSpecs`).
+    w_rad_s : ndarray
+        The frequency grid of the Bode plot the bound goes on.
+    """
+    kv_min = speed_deg_s / limit_deg
+    w = np.asarray(w_rad_s, dtype=float)
+    w = w[w < kv_min]
+    return RampErrorBound(w, 20 * np.log10(kv_min / w), kv_min, float(kv), bool(kv > kv_min))

@@ -55,7 +55,7 @@ from typing import Literal
 
 from ev3drive.display import Item, Summary, num
 from ev3drive.encoding import finite_or_none
-from ev3drive.model.loop import SampledLoop, reference_samples
+from ev3drive.model.loop import Margins, SampledLoop, reference_samples
 from ev3drive.model.params import FeedbackSpecs
 
 __all__ = [
@@ -65,6 +65,8 @@ __all__ = [
     "judge_linear",
     "judge_robot",
     "worst_by_spec",
+    "MarginTargetCheck",
+    "judge_margin_targets",
     "SCOPE_NOTE",
     "RAMP_DURATION_S",
     "RAMP_WINDOW_S",
@@ -224,6 +226,94 @@ def judge_linear(loop: SampledLoop, specs: FeedbackSpecs) -> tuple[SpecCheck, ..
                     f"max |u| {peak:.1f} % on {specs.periods} periods of the triangle from rest",
                     "linear")
     return st, ramp, sat
+
+
+# --- optional margin targets (a designer's own requirement, beside the handout's three) -----
+
+
+@dataclass(frozen=True)
+class MarginTargetCheck:
+    """A gain or phase margin target judged on the sampled loop's margins.
+
+    Attributes
+    ----------
+    target : {"gain_margin", "phase_margin"}
+    measured : float
+        The loop's margin (dB or deg; ``nan`` where the loop has none, e.g. unstable).
+    required : float
+        The target the margin must reach (``measured >= required``).
+    unit : {"dB", "deg"}
+    status : {"pass", "fail", "not meaningful"}
+    detail : str
+    """
+
+    target: str
+    measured: float
+    required: float
+    unit: str
+    status: Status
+    detail: str
+
+    @property
+    def passed(self) -> bool:
+        """True only for ``"pass"``."""
+        return self.status == "pass"
+
+    @property
+    def margin(self) -> float:
+        """``measured - required``: positive when the target is met."""
+        return self.measured - self.required
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready dict (non-finite values as None), with ``passed`` and ``margin``."""
+        d = dataclasses.asdict(self) | {"passed": self.passed, "margin": self.margin}
+        return {k: finite_or_none(v) for k, v in d.items()}
+
+
+def judge_margin_targets(margins: Margins, stable: bool, *,
+                         gain_margin_db: float | None = None,
+                         phase_margin_deg: float | None = None
+                         ) -> tuple[MarginTargetCheck, ...]:
+    """The sampled loop's gain and phase margins against optional targets.
+
+    Parameters
+    ----------
+    margins : Margins
+        Of the sampled loop (:meth:`SampledLoop.margins`).
+    stable : bool
+        Whether that loop is stable: an unstable loop's margins are distances past
+        instability, so every target is "not meaningful" there (and does not pass).
+    gain_margin_db, phase_margin_deg : float, optional
+        The targets; a target not given is not judged.
+
+    Returns
+    -------
+    tuple of MarginTargetCheck
+        One per target given, gain margin first.
+    """
+    out = []
+    for name, want, have, unit, where in (
+            ("gain_margin", gain_margin_db, margins.gain_margin_db, "dB",
+             margins.phase_crossover_rad_s),
+            ("phase_margin", phase_margin_deg, margins.phase_margin_deg, "deg",
+             margins.gain_crossover_rad_s)):
+        if want is None:
+            continue
+        label = name.replace("_", " ")
+        if not stable:
+            out.append(MarginTargetCheck(name, math.nan, want, unit, "not meaningful",
+                                         f"the loop is unstable: no {label}"))
+            continue
+        if math.isnan(have):  # no crossover: |L| never reaches 1, or the phase never -180
+            out.append(MarginTargetCheck(name, math.inf, want, unit, "pass",
+                                         f"infinite {label} (no crossover)"))
+            continue
+        ok = have >= want
+        at = f" at {where:.4g} rad/s" if math.isfinite(where) else ""
+        out.append(MarginTargetCheck(name, have, want, unit, _status(ok),
+                                     f"{label} {have:.4g} {unit}{at}, target at least "
+                                     f"{want:g} {unit}"))
+    return tuple(out)
 
 
 # --- the detailed robot ---------------------------------------------------------------------

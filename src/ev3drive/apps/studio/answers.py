@@ -3,13 +3,12 @@
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 from starlette.responses import JSONResponse, Response
 
 from ev3drive.apps.studio.controls import CONTROL_SPECS, TIMING_FIELDS
-from ev3drive.encoding import jsonable
+from ev3drive.encoding import compact_bytes
 
 __all__ = ["Refused", "error", "ok", "field_of", "HEADERS"]
 
@@ -24,7 +23,9 @@ _LABEL_TO_FIELD = {
     **{s.label: s.name for s in CONTROL_SPECS}, **{s.name: s.name for s in CONTROL_SPECS},
     "mode": "mode", "disturbance (SW5)": "disturbance",
     # the timing control's fields: timing.gap_prob -> the page's box timing_gap_prob
-    **{f"timing.{k}": f"timing_{k}" for k in (*TIMING_FIELDS, "kind")}}
+    **{f"timing.{k}": f"timing_{k}" for k in (*TIMING_FIELDS, "kind")},
+    # the margin targets' boxes
+    **{f"targets.{k}": f"target_{k}" for k in ("gain_margin_db", "phase_margin_deg")}}
 
 
 def field_of(name: str) -> str | None:
@@ -53,13 +54,8 @@ def error(status: int, message: str, field: str | None = None,
 
 
 def ok(data: Any) -> Response:
-    # The views are plain lists and floats already: encoding them directly saves jsonable's
-    # walk over every number (24 of 36 ms for a 180 kB answer). Anything json refuses (a NumPy
-    # integer, a nan or inf) goes through encoding.jsonable, which makes numbers and nulls.
-    try:
-        text = json.dumps(data, allow_nan=False, separators=(",", ":"))
-    except (TypeError, ValueError):
-        text = json.dumps(jsonable(data), allow_nan=False, separators=(",", ":"))
-    return Response(text.encode(), media_type="application/json", headers=HEADERS)
+    # the views are plain lists and floats already: encoded as they are (the standard encoder
+    # took a third of an update's server time)
+    return Response(compact_bytes(data), media_type="application/json", headers=HEADERS)
 
 

@@ -101,7 +101,7 @@ from starlette.types import ASGIApp
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from ev3drive.apps.studio.answers import HEADERS, Refused, error, field_of, ok
-from ev3drive.apps.studio.api import POST_JOBS, api_save, controls_of
+from ev3drive.apps.studio.api import POST_JOBS, api_save, controls_of, validate_body
 from ev3drive.apps.studio.controls import controls_schema
 from ev3drive.apps.studio.guard import (
     LOOPBACK,
@@ -211,7 +211,8 @@ def create_app(loopback_only: bool = True, lab: StudioLab | None = None) -> ASGI
         if request.method != "POST":
             raise Refused(405, f"{path} needs POST (got {request.method[:20]})")
         seq = sequence(request)
-        body = await read_json(request)
+        # validated into the route's model before anything is computed (schemas.py)
+        body = validate_body(path, await read_json(request))
         result = await jobs.run(entry[0], entry[1], body, seq)
         resp = ok(result)
         if seq is not None:

@@ -27,7 +27,11 @@ import time
 from collections import OrderedDict
 from typing import Any
 
-from ev3drive.analysis.frequency import loop_frequency_curves, relative_sensitivity_db
+from ev3drive.analysis.frequency import (
+    loop_frequency_curves,
+    ramp_error_bound,
+    relative_sensitivity_db,
+)
 from ev3drive.analysis.locus import locus_branches
 from ev3drive.analysis.schedule import interval_stats
 from ev3drive.analysis.step import step_characteristics, step_reference
@@ -50,7 +54,13 @@ from ev3drive.model.signals import step
 from ev3drive.sim.results import SimResult
 from ev3drive.sim.run import simulate
 from ev3drive.sim.timing import Timing
-from ev3drive.specs.judge import SPEC_TITLES, SpecCheck, judge_linear, worst_by_spec
+from ev3drive.specs.judge import (
+    SPEC_TITLES,
+    SpecCheck,
+    judge_linear,
+    judge_margin_targets,
+    worst_by_spec,
+)
 from ev3drive.validate.verify import verify_controller
 
 __all__ = ["update_views", "interval_view", "cached_interval", "ident_run", "warm_up",
@@ -81,11 +91,15 @@ def linear_loop(c: Controls) -> SampledLoop:
 # --- views -------------------------------------------------------------------------------------
 
 
-def _bode(c: Controls, lin: SampledLoop) -> dict[str, Any]:
+def _bode(c: Controls, lin: SampledLoop, targets: dict[str, float | None]) -> dict[str, Any]:
     # the feedback view, in both modes; the open-loop series' L beside it in open loop
     f = loop_frequency_curves(c.kc, c.km, c.tm_s, c.ts_s, _N_BODE,
                               series=lin if c.mode == "open-loop" else None)
     m, mc = f.margins, f.continuous_margins
+    specs = c.specs()
+    # the P loop's velocity constant Kc Km: the ramp spec as a bound on |L| below 0 dB
+    rb = ramp_error_bound(c.kc * c.km, specs.speed_deg_s, specs.ramp_error_limit_deg,
+                          f.w_rad_s)
     out: dict[str, Any] = {
         "w": _arr(f.w_rad_s, decimals=5), "nyquist_rad_s": _num(f.nyquist_rad_s),
         # the closed loop's sensitivity S = 1/(1+L) and complementary T = L/(1+L), sampled and
@@ -116,6 +130,11 @@ def _bode(c: Controls, lin: SampledLoop) -> dict[str, Any]:
         # the page prints "unstable" instead of these margins (they are then past instability)
         "unstable": not f.stable,
     }
+    out["ramp_bound"] = {"w": _arr(rb.w_rad_s, decimals=5), "db": _arr(rb.bound_db, decimals=3),
+                         "kv_min": _num(rb.kv_min), "kv": _num(rb.kv), "met": rb.met}
+    out["targets"] = [ch.to_dict() for ch in judge_margin_targets(
+        m, f.stable, gain_margin_db=targets.get("gain_margin_db"),
+        phase_margin_deg=targets.get("phase_margin_deg"))]
     out["relative_sensitivity"] = _relative_sensitivity(c, f.w_rad_s)
     return out
 
@@ -240,7 +259,8 @@ def _ident_view(key: Controls) -> dict[str, Any]:
     return view
 
 
-def update_views(c: Controls, have: dict[str, str] | None = None) -> dict[str, Any]:
+def update_views(c: Controls, have: dict[str, str] | None = None,
+                 targets: dict[str, float | None] | None = None) -> dict[str, Any]:
     """Compute every view of the page for the controls ``c``.
 
     Parameters
@@ -250,6 +270,9 @@ def update_views(c: Controls, have: dict[str, str] | None = None) -> dict[str, A
         ``{"ident": key}``: the page already holds the identification view of that key; if it
         is still current it is answered as ``{"key": key, "same": True}`` instead of resent
         (a Kc, Ts... change leaves the open-loop test alone: a fifth of the answer's bytes).
+    targets : dict, optional
+        ``gain_margin_db`` and ``phase_margin_deg``: margin targets judged on the sampled loop
+        (:func:`ev3drive.specs.judge.judge_margin_targets`), answered in ``bode.targets``.
 
     Returns
     -------
@@ -279,7 +302,7 @@ def update_views(c: Controls, have: dict[str, str] | None = None) -> dict[str, A
         for k in ("linear", "robot_left", "robot_right")}
     out = {
         "mode": c.mode,
-        "bode": _bode(c, lin),
+        "bode": _bode(c, lin, targets or {}),
         "root_locus": _root_locus(c),
         "step": step_view,
         "triangle": tri_view,

@@ -500,6 +500,7 @@
       locus: new Plot("plot-locus", { xlabel: "Re s 1/s", ylabel: "Im s rad/s", xy: true }),
       zplane: new Plot("plot-zplane", { xlabel: "Re z", ylabel: "Im z", xy: true }),
       nyquist: new Plot("plot-nyquist", { xlabel: "Re L", ylabel: "Im L", xy: true }),
+      nichols: new Plot("plot-nichols", { xlabel: "arg L deg", ylabel: "|L| dB", xy: true }),
       xy: new Plot("plot-xy", { xlabel: "x cm", ylabel: "y cm", xy: true }),
       ident: new Plot("plot-ident", { xlabel: "t s", ylabel: "angle deg" }),
       compare: new Plot("plot-compare", { xlabel: "t s", ylabel: "angle deg" }),
@@ -598,6 +599,7 @@
       }
     }
     buildTiming();
+    wireTargets();
     setValues(schema.defaults);
     $("mode").addEventListener("change", (ev) => { dimGroups(); schedule(ev.timeStamp); });
     $("disturbance").addEventListener("change", (ev) => schedule(ev.timeStamp));
@@ -911,6 +913,31 @@
   }
 
   // The raw text of every box goes to the server, which validates it (and names what is wrong).
+  // The margin targets as typed (empty: none); the server validates and judges them.
+  const TARGETS = ["gain_margin_db", "phase_margin_deg"];
+  function readTargets() {
+    const out = {};
+    for (const k of TARGETS) { const v = $("num-target_" + k).value.trim(); out[k] = v === "" ? null : v; }
+    return out;
+  }
+  function wireTargets() {
+    for (const k of TARGETS) $("num-target_" + k).addEventListener("change", (ev) => schedule(ev.timeStamp || performance.now()));
+  }
+  function renderTargets(d) {
+    const host = $("targets-verdict"), t = d.bode.targets, rb = d.bode.ramp_bound;
+    for (const k of TARGETS) { $("msg-target_" + k).hidden = true; $("num-target_" + k).classList.remove("invalid"); }
+    const rows = t.map((x) => {
+      const v = x.status === "pass" ? "PASS" : x.status === "fail" ? "FAIL" : "not meaningful";
+      return `<div data-target="${esc(x.target)}" data-verdict="${esc(v)}"><b class="${x.passed ? "pass" : "fail"}">${v}</b> ${esc(x.detail)}</div>`;
+    });
+    rows.push(`<div data-target="ramp_bound" data-verdict="${rb.met ? "PASS" : "FAIL"}"><b class="${rb.met ? "pass" : "fail"}">${rb.met ? "PASS" : "FAIL"}</b> ` +
+      `ramp error as a bound on |L|: Kv = Kc Km = ${esc(fmt(rb.kv, 4))} 1/s, at least ${esc(fmt(rb.kv_min, 4))} 1/s (the low-frequency line on the Bode magnitude)</div>`);
+    host.innerHTML = rows.join("");
+    studio.targets = t;
+  }
+  function targetOf(d, name) { return d.bode.targets.find((x) => x.target === name) || null; }
+  const verdictColor = (x) => (x && x.status === "pass" ? "#17803d" : "#c62828");
+
   function readControls() {
     const out = { mode: $("mode").value, disturbance: $("disturbance").checked };
     for (const spec of state.schema.controls) out[spec.name] = boxValue(spec.name);
@@ -1017,7 +1044,7 @@
     try {
       const tReq = performance.now();
       const have = state.data && state.data.ident.key ? { ident: state.data.ident.key } : {};
-      const data = await api("/api/update", { controls, have }, seq);
+      const data = await api("/api/update", { controls, have, targets: readTargets() }, seq);
       const tResp = performance.now();
       // the identification test did not change (a Kc change): keep the view and its plot
       const identSame = !!data.ident.same;
@@ -1132,6 +1159,8 @@
     renderLocus(d);
     renderZ(d);
     renderNyquist(d);
+    renderNichols(d);
+    renderTargets(d);
     renderXY(d);
     if (!state.identSame) renderIdent(d);
     renderInterval();
@@ -1233,13 +1262,22 @@
     ];
     const data = [b.w, NUL(b.ld_mag_db), NUL(b.lc_mag_db), NUL(b.s_mag_db), NUL(b.t_mag_db)];
     if (open && b.tol_mag_db) { mag.push({ label: "|T_OL|", stroke: c("--c-tol") }); data.push(NUL(b.tol_mag_db)); }
-    P.mag.marks = [(u, ctx) => { vline(u, ctx, m.gain_crossover_rad_s, "#c62828"); vline(u, ctx, m.phase_crossover_rad_s, "#555"); }];
+    // the ramp-error spec as a bound: |L| must stay above this line at low frequency
+    const rb = b.ramp_bound, bound = new Map(rb.w.map((w, i) => [w, rb.db[i]]));
+    mag.push({ label: "ramp bound", stroke: rb.met ? "rgba(23,128,61,0.8)" : "#c62828", dash: [2, 3], width: 2 });
+    data.push(b.w.map((w) => (bound.has(w) ? bound.get(w) : null)));
+    const gm = targetOf(d, "gain_margin"), pm = targetOf(d, "phase_margin");
+    P.mag.marks = [(u, ctx) => {
+      vline(u, ctx, m.gain_crossover_rad_s, "#c62828"); vline(u, ctx, m.phase_crossover_rad_s, "#555");
+      if (gm) hline(u, ctx, -gm.required, verdictColor(gm), [6, 4]); // |L| at the phase crossover must be below
+    }];
     P.mag.draw(mag, data, { sig: open ? "open" : "closed" });
     const ph = [{ label: "arg L(z)", stroke: c("--c-samp") }, { label: "arg L(s)", stroke: c("--c-lin"), dash: [4, 3] }];
     const pdata = [b.w, NUL(b.ld_phase_deg), NUL(b.lc_phase_deg)];
     if (open && b.tol_phase_deg) { ph.push({ label: "arg T_OL", stroke: c("--c-tol") }); pdata.push(NUL(b.tol_phase_deg)); }
     P.phase.marks = [(u, ctx) => {
       band(u, ctx, "y", -180.5, -179.5, "rgba(0,0,0,0.5)");
+      if (pm) hline(u, ctx, -180 + pm.required, verdictColor(pm), [6, 4]); // the phase at crossover must be above
       vline(u, ctx, m.gain_crossover_rad_s, "#c62828"); vline(u, ctx, m.phase_crossover_rad_s, "#555");
       if (!m.unstable && m.phase_margin_deg !== null && m.gain_crossover_rad_s !== null) {
         const x = u.valToPos(m.gain_crossover_rad_s, "x", true);
@@ -1345,6 +1383,24 @@
     const xr = [-3, 1], yr = [-2.5, 2.5];
     P.nyquist.draw([{ label: "L(e^jwTs), w > 0", stroke: c("--c-samp") }, { label: "w < 0", stroke: c("--c-samp"), dash: [4, 3] }],
       [null, [b.ld_re, b.ld_im], [b.ld_re, neg(b.ld_im)]], { ranges: equalRanges(P.nyquist.el, xr, yr) });
+  }
+
+  // Nichols: |L| in dB against its unwrapped phase, sampled and continuous; the critical point
+  // (-180 deg, 0 dB) and the margin targets: |L| at most -GM dB where the phase is -180 deg,
+  // the phase at least -180 + PM deg where |L| is 0 dB.
+  function renderNichols(d) {
+    const b = d.bode, c = (n) => css(n);
+    const gm = targetOf(d, "gain_margin"), pm = targetOf(d, "phase_margin");
+    P.nichols.marks = [(u, ctx) => {
+      mark(u, ctx, -180, 0, "plus", "#c62828", 7);
+      if (gm) hline(u, ctx, -gm.required, verdictColor(gm), [6, 4]);
+      if (pm) vline(u, ctx, -180 + pm.required, verdictColor(pm));
+    }];
+    const ph = finite([b.ld_phase_deg, b.lc_phase_deg, [-200, -90]]);
+    const xr = [Math.max(ph[0], -360), Math.min(ph[1], 0)];
+    P.nichols.draw([{ label: "L(z)", stroke: c("--c-samp") }, { label: "L(s)", stroke: c("--c-lin"), dash: [4, 3] }],
+      [null, [b.ld_phase_deg, NUL(b.ld_mag_db)], [b.lc_phase_deg, NUL(b.lc_mag_db)]],
+      { ranges: { x: xr, y: [-40, 40] } });
   }
 
   function renderXY(d) {
@@ -1487,7 +1543,15 @@
     $("save").addEventListener("click", () => withButton($("save"), async () => {
       const r = await api("/api/save", readControls());
       download(r.filename, r.toml, "application/toml");
-      $("status").textContent = `saved ${r.filename}`;
+      // in a lab the server also recorded the design in lab.toml: say where, and what
+      const lab = r.lab;
+      const said = !lab ? `saved ${r.filename}` : lab.saved ?
+        `saved into lab ${lab.file}: ${lab.saved} (and downloaded ${r.filename})` :
+        `downloaded ${r.filename}; the identification mode has no design to save into lab ${lab.file}`;
+      $("status").textContent = said;
+      studio.saved = said;
+      const note = $("lab-saved");
+      note.textContent = said; note.hidden = !lab;
     }));
     $("load").addEventListener("change", async (ev) => {
       const file = ev.target.files[0];
