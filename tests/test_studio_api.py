@@ -1254,3 +1254,42 @@ def test_the_ramp_bound_on_l_agrees_with_the_ramp_spec(srv, kc):
     # at the lowest frequency |L(s)| is on its asymptote: above the bound iff the spec holds
     lc0 = v["bode"]["lc_mag_db"][0]
     assert bool(lc0 > db[0]) is rb["met"]
+
+
+@pytest.mark.parametrize(("name", "index", "point", "param"), [
+    ("lead", 0, [-12.5, 3.0], "zero_rad_s"), ("lead", 1, [-41.0, 0.0], "pole_rad_s"),
+    ("lag", 0, [-0.8, 0.0], "zero_rad_s"), ("pi", 0, [-2.5, -1.0], "ti_s"),
+    ("pid", 0, [-3.0, 0.0], "ti_s"), ("pid", 1, [-20.0, 15.0], "td_s"),
+    ("pid", 2, [-300.0, 0.0], "n_filter")])
+def test_a_dragged_family_zero_or_pole_moves_its_parameters(srv, name, index, point, param):
+    """The answer is the library's design with that singularity moved, and the design's
+    singularity is where it was dragged (on the real axis for a real one)."""
+    from ev3drive.apps.studio.controls import parse_family
+
+    c = parse_controls({})
+    base = parse_family({"name": name}, c)
+    status, r = post(srv, "/api/family", {"controls": {}, "family": {"name": name},
+                                          "drag": {"index": index, "point": point}})
+    assert status == 200, r
+    moved = base.with_singularity_at(index, complex(*point))
+    assert r["parameters"] == pytest.approx(moved.parameters(), rel=1e-12)
+    assert r["parameters"][param] != pytest.approx(base.parameters()[param])
+    where = [complex(*sg["s"]) for sg in r["singularities"]]
+    want = complex(point[0], point[1] if name == "pid" and index < 2 else 0.0)
+    assert min(abs(w - want) for w in where) <= 1e-6 * abs(want)
+
+
+@pytest.mark.parametrize(("body", "field", "message"), [
+    ({"family": {"name": "p"}, "drag": {"index": 0, "point": [-1, 0]}}, None,
+     "drag.index = 0: p has no draggable zero or pole"),
+    ({"family": {"name": "pi"}, "drag": {"index": 0, "point": [2, 0]}}, "family_ti_s",
+     "family.ti_s = 'Re s = 2': must be in the left half-plane (Re s < 0)"),
+    ({"family": {"name": "lead"}, "drag": {"index": 5, "point": [-1, 0]}}, None,
+     "drag.index = 5: must be in [0, 1]: lead has 2 draggable zeros and poles"),
+    ({"family": {"name": "lead"}, "drag": {"index": 0, "point": [-1]}}, None,
+     "drag.point = '[-1]': must be [re, im], two numbers"),
+])
+def test_a_refused_drag_names_what_was_dragged(srv, body, field, message):
+    status, err = post(srv, "/api/family", {"controls": {}, **body})
+    assert status == 400
+    assert err == {"error": message, "status": 400, **({"field": field} if field else {})}

@@ -1124,3 +1124,68 @@ def test_save_in_a_lab_says_where_the_design_went(tmp_path):
         srv.server_close()
     assert said.startswith(f"saved into lab {root / LAB_FILE}: Kc = 3.7 (and downloaded ")
     assert load_lab(root).table("controller")["kc"] == 3.7
+
+
+def test_dragging_a_family_zero_on_the_locus_moves_its_parameter(studio):
+    page, _, errors = studio
+    page.select_option("#family-name", "lead")
+    wait(page, "window.studio.family && window.studio.family.family === 'lead' && "
+               "!window.studio.familyBusy")
+    page.locator("#plot-locus").scroll_into_view_if_needed()
+    wait(page, "!window.studio.busy")
+    z0 = float(page.input_value("#num-family_zero_rad_s"))
+    # the zero (at -zero_rad_s) on the screen, and 12 px to its left in this view
+    x0, y0, want = page.evaluate("""(() => { const u = window.studio.plots['plot-locus'].u,
+        r = u.over.getBoundingClientRect(), s = window.studio.family.singularities[0].s;
+        const px = u.valToPos(s[0], 'x'), py = u.valToPos(s[1], 'y');
+        return [r.left + px, r.top + py, -u.posToVal(px - 12, 'x')]; })()""")
+    n = page.evaluate("window.studio.familyDrags || 0")
+    page.mouse.move(x0, y0)
+    page.mouse.down()
+    page.mouse.move(x0 - 12, y0, steps=4)
+    page.mouse.up()
+    wait(page, f"(window.studio.familyDrags || 0) > {n} && !window.studio.familyDragBusy")
+    got = page.evaluate("window.studio.family.parameters.zero_rad_s")
+    assert got == pytest.approx(want, rel=1e-6) and got > z0  # further left: a faster zero
+    assert float(page.input_value("#num-family_zero_rad_s")) == pytest.approx(got, rel=1e-5)
+    assert page.evaluate("window.studio.family.singularities[0].s[0]") == pytest.approx(-got)
+    # the Kc loop is untouched: only the family's parameter moved
+    assert page.input_value("#num-kc") == "4"
+    page.select_option("#family-name", "")
+    assert errors == []
+
+
+def test_nichols_chart_and_margin_targets(studio):
+    page, _, errors = studio
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-target_gain_margin_db", "6")
+    settle(page, n)
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-target_phase_margin_deg", "80")
+    settle(page, n)
+    m = page.evaluate("window.studio.data.bode.margins")
+    gm = page.get_attribute('#targets-verdict [data-target="gain_margin"]', "data-verdict")
+    pm = page.get_attribute('#targets-verdict [data-target="phase_margin"]', "data-verdict")
+    assert gm == ("PASS" if m["gain_margin_db"] >= 6 else "FAIL")
+    assert pm == ("PASS" if m["phase_margin_deg"] >= 80 else "FAIL")
+    assert page.get_attribute('#targets-verdict [data-target="ramp_bound"]',
+                              "data-verdict") == "PASS"  # Kc 4: Kv = 27.8 > 20 1/s
+    labels = page.evaluate("window.studio.plots['plot-nichols'].series.map(s => s.label)")
+    assert labels == ["L(z)", "L(s)"]
+    # the Nichols curve is the Bode curves' (phase, magnitude)
+    b = page.evaluate("window.studio.data.bode")
+    assert page.evaluate("window.studio.plots['plot-nichols'].data[1][0]") == b["ld_phase_deg"]
+    assert "ramp bound" in page.evaluate(
+        "window.studio.plots['plot-bode-mag'].series.map(s => s.label)")
+    # a refused target is named by its box, and clearing it removes the target
+    _type(page, "#num-target_phase_margin_deg", "120")
+    wait(page, "!!window.studio.error && !window.studio.busy")
+    assert page.inner_text("#msg-target_phase_margin_deg").endswith(
+        "targets.phase_margin_deg = '120': must be in [0, 90] deg")
+    n = page.evaluate("window.studio.updates")
+    for box in ("#num-target_phase_margin_deg", "#num-target_gain_margin_db"):
+        page.fill(box, "")
+        page.press(box, "Enter")
+    settle(page, n)
+    assert page.evaluate("window.studio.data.bode.targets") == []
+    assert errors == []

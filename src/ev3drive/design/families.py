@@ -50,6 +50,7 @@ __all__ = [
     "Method",
     "discretise",
     "FamilyDesign",
+    "Singularity",
     "ProportionalDesign",
     "LeadLagDesign",
     "PIDesign",
@@ -258,6 +259,24 @@ class FamilyDesign:
         """A copy with some parameters changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
+    def singularities(self) -> tuple[Singularity, ...]:
+        """The zeros and poles of ``C(s)`` a designer may drag (none for P and 2-DOF; the
+        integrator's pole at 0 is fixed)."""
+        return ()
+
+    def with_singularity_at(self, index: int, s: complex) -> FamilyDesign:
+        """A copy whose ``index``-th :meth:`singularities` entry is moved to ``s``.
+
+        A real zero or pole takes the real part of ``s`` (it stays on the real axis); a PID's
+        zero moves the pair (with the other zero kept, or as a complex pair when the point is
+        off the axis). Raises :class:`~ev3drive.errors.ParameterError` naming the parameter when
+        no design of the family has a singularity there.
+        """
+        return _move(self, index, s)
+
+    def _moved(self, sing: Singularity, index: int, s: complex) -> FamilyDesign:
+        raise ParameterError("drag.index", index, f"{self.family} has no draggable zero or pole")
+
     def at_ts(self, ts_s: float) -> FamilyDesign:
         """The same continuous controller discretised at another sampling period."""
         return dataclasses.replace(self, ts_s=ts_s)
@@ -322,6 +341,46 @@ class FamilyDesign:
                 "continuous": {"num_s": ns.tolist(), "den_s": ds.tolist()},
                 "num_z": list(c.num), "den_z": list(c.den), "ff_num_z": list(c.ff_num),
                 "aw_beta": c.aw_beta, "difference_equation": self.difference_equation()}
+
+
+@dataclass(frozen=True)
+class Singularity:
+    """A zero or pole of ``C(s)`` that a designer may drag (its parameter follows).
+
+    Attributes
+    ----------
+    kind : {"zero", "pole"}
+    s : complex
+        Where it is, 1/s.
+    params : tuple of str
+        The parameters that move with it.
+    """
+
+    kind: str
+    s: complex
+    params: tuple[str, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: ``kind``, ``s`` as ``[re, im]``, ``params``."""
+        return {"kind": self.kind, "s": [self.s.real, self.s.imag], "params": list(self.params)}
+
+
+def _real_left(name: str, s: complex) -> float:
+    """A real singularity's new place ``-a`` from a dragged point: ``a > 0`` (left half-plane)."""
+    a = -float(s.real)
+    if not (math.isfinite(a) and a > 0.0):
+        raise ParameterError(name, f"Re s = {s.real:.4g}", "must be in the left half-plane "
+                                                           "(Re s < 0)")
+    return a
+
+
+def _move(design: FamilyDesign, index: int, s: complex) -> FamilyDesign:
+    sing = design.singularities()
+    if not 0 <= index < len(sing):
+        raise ParameterError("drag.index", index, f"must be in [0, {len(sing) - 1}]: "
+                             f"{design.family} has {len(sing)} draggable zeros and poles"
+                             if sing else f"{design.family} has no draggable zero or pole")
+    return design._moved(sing[index], index, complex(s))
 
 
 @dataclass(frozen=True, repr=False)
@@ -390,6 +449,15 @@ class LeadLagDesign(FamilyDesign, Summary):
     def continuous(self) -> tuple[np.ndarray, np.ndarray]:
         return (self.k * np.array([1.0 / self.zero_rad_s, 1.0]),
                 np.array([1.0 / self.pole_rad_s, 1.0]))
+
+    def singularities(self) -> tuple[Singularity, ...]:
+        """The zero at ``-zero_rad_s`` and the pole at ``-pole_rad_s``."""
+        return (Singularity("zero", complex(-self.zero_rad_s, 0.0), ("zero_rad_s",)),
+                Singularity("pole", complex(-self.pole_rad_s, 0.0), ("pole_rad_s",)))
+
+    def _moved(self, sing: Singularity, index: int, s: complex) -> FamilyDesign:
+        name = sing.params[0]
+        return self.with_params(**{name: _real_left(name, s)})
 
     @property
     def max_phase_deg(self) -> float:
@@ -475,6 +543,13 @@ class PIDesign(FamilyDesign, Summary):
     def continuous(self) -> tuple[np.ndarray, np.ndarray]:
         return self.kp * np.array([self.ti_s, 1.0]), np.array([self.ti_s, 0.0])
 
+    def singularities(self) -> tuple[Singularity, ...]:
+        """The zero at ``-1/Ti`` (the integrator's pole at 0 stays)."""
+        return (Singularity("zero", complex(-1.0 / self.ti_s, 0.0), ("ti_s",)),)
+
+    def _moved(self, sing: Singularity, index: int, s: complex) -> FamilyDesign:
+        return self.with_params(ti_s=1.0 / _real_left("ti_s", s))
+
     @classmethod
     def from_box(cls, ranges: ModelRanges, specs: FeedbackSpecs, *, kp_factor: float = 0.8,
                  ti_crossovers: float = 5.0, **kw: Any) -> PIDesign:
@@ -526,6 +601,41 @@ class PIDDesign(FamilyDesign, Summary):
         num = kp * np.array([ti * tf + ti * td, ti + tf, 1.0])
         den = np.array([ti * tf, ti, 0.0])
         return num, den
+
+    def singularities(self) -> tuple[Singularity, ...]:
+        """The two zeros (a real pair or a complex pair; each moves ``Ti`` and ``Td``) and the
+        derivative filter's pole at ``-N/Td`` (moves ``N``)."""
+        z = np.roots(self.continuous()[0])
+        z = sorted(z, key=lambda v: (v.real, v.imag))
+        zeros = tuple(Singularity("zero", complex(v), ("ti_s", "td_s")) for v in z)
+        return (*zeros, Singularity("pole", complex(-self.n_filter / self.td_s, 0.0),
+                                    ("n_filter",)))
+
+    def _moved(self, sing: Singularity, index: int, s: complex) -> FamilyDesign:
+        if sing.kind == "pole":
+            return self.with_params(n_filter=_real_left("n_filter", s) * self.td_s)
+        other = self.singularities()[1 - index].s
+        # off the axis the zeros are a conjugate pair; on it the other zero stays
+        z1, z2 = (s, s.conjugate()) if abs(s.imag) > 1e-9 else (complex(s.real, 0.0),
+                                                                 complex(other.real, 0.0)
+                                                                 if abs(other.imag) <= 1e-9
+                                                                 else complex(s.real, 0.0))
+        prod, total = (z1 * z2).real, (z1 + z2).real
+        if not (prod > 0.0 and total < 0.0):
+            raise ParameterError("ti_s", f"Re s = {s.real:.4g}", "no PID has zeros there: keep "
+                                                                "both in the left half-plane")
+        # num ~ Ti (Tf + Td) s^2 + (Ti + Tf) s + 1 with Tf = Td/N: its zeros fix
+        # Ti + Td/N = -(z1 + z2)/(z1 z2) and Ti Td = N / ((N + 1) z1 z2); Ti is a root of
+        # Ti^2 - a Ti + b/N = 0, the one nearer the present Ti
+        n = self.n_filter
+        a, b = -total / prod, n / ((n + 1.0) * prod)
+        disc = a * a - 4.0 * b / n
+        if disc < 0.0:
+            raise ParameterError("ti_s", f"s = {s:.4g}", f"no PID with the derivative filter "
+                                 f"N = {n:g} has these zeros")
+        roots = [(a + sign * math.sqrt(disc)) / 2.0 for sign in (1.0, -1.0)]
+        ti = min((r for r in roots if r > 0.0), key=lambda r: abs(math.log(r / self.ti_s)))
+        return self.with_params(ti_s=ti, td_s=b / ti)
 
     @classmethod
     def from_box(cls, ranges: ModelRanges, specs: FeedbackSpecs, **kw: Any) -> PIDDesign:

@@ -32,6 +32,7 @@ from ev3drive.apps.studio.schemas import (
     validate_body,
 )
 from ev3drive.apps.studio.views import family_view, interval_view, timing_view, update_views
+from ev3drive.errors import ParameterError
 
 __all__ = ["POST_JOBS", "controls_of", "api_save", "validate_body"]
 
@@ -83,7 +84,15 @@ def _api_timing(b: TimingBody) -> dict[str, Any]:
 
 
 def _api_family(b: FamilyBody) -> dict[str, Any]:
-    return family_view(b.controls, parse_family(b.family, b.controls))
+    design = parse_family(b.family, b.controls)
+    if b.drag is not None:
+        # a zero or pole dragged on the locus: the family's own parameters follow it
+        try:
+            design = design.with_singularity_at(b.drag.index, complex(*b.drag.point))
+        except ParameterError as exc:
+            name = exc.name if exc.name.startswith("drag") else f"family.{exc.name}"
+            raise ParameterError(name, exc.value, exc.reason) from None
+    return family_view(b.controls, design)
 
 
 def _api_map(b: MapBody) -> dict[str, Any]:

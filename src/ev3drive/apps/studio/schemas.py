@@ -140,13 +140,24 @@ class TimingBody(_Body):
     timing: Annotated[tuple[Any, int], BeforeValidator(parse_timing_controls)]
 
 
+class FamilyDrag(_Body):
+    """A zero or pole of the family's ``C(s)`` dragged to a point of the s-plane."""
+
+    shape: ClassVar[str] = '{"index": I, "point": [re, im]}'
+    index: Annotated[int, Field(ge=0, le=8, strict=True)]
+    point: Annotated[tuple[float, float], BeforeValidator(_point)]
+
+
 class FamilyBody(_Body):
     """``/api/family``: a controller family (validated against the controls by
-    :func:`~ev3drive.apps.studio.controls.parse_family`, which needs the box)."""
+    :func:`~ev3drive.apps.studio.controls.parse_family`, which needs the box), and optionally
+    one of its zeros or poles dragged (``drag``)."""
 
-    shape: ClassVar[str] = '{"controls": {...}, "family": {"name": ..., "params": {...}}}'
+    shape: ClassVar[str] = ('{"controls": {...}, "family": {"name": ..., "params": {...}}, '
+                            '"drag": {"index": I, "point": [re, im]}}')
     controls: _Controls = Field(default_factory=Controls)
     family: dict[str, Any]
+    drag: FamilyDrag | None = None
 
 
 _FileName = Annotated[StrictStr, Field(max_length=255)]
@@ -238,6 +249,7 @@ _REASONS = {
     "key": "must be the map's key (a string)",
     "have": 'must be {"ident": KEY}',
     "family": 'must be {"name": ..., "method": ..., "params": {...}}',
+    "drag": 'must be {"index": I, "point": [re, im]}: a zero or pole of the family',
     "text": "must be the file's text",
 }
 
@@ -247,9 +259,11 @@ def _refusal(model: type[_Body], exc: ValidationError) -> ParameterError:
     else the field's path (``targets.gain_margin_db``) and what it must be."""
     err = exc.errors(include_url=False)[0]
     cause = (err.get("ctx") or {}).get("error")
-    if isinstance(cause, ParameterError):
-        return cause
     loc = [str(p) for p in err["loc"] if not isinstance(p, int)]
+    if isinstance(cause, ParameterError):
+        if len(loc) > 1 and cause.name == loc[-1]:  # a nested field: its whole path
+            return ParameterError(".".join(loc), cause.value, cause.reason)
+        return cause
     top = loc[0] if loc else ""
     if err["type"] == "extra_forbidden":
         where = ".".join(loc)

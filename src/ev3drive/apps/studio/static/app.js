@@ -204,7 +204,7 @@
           if (!cur) return; // the views were cleared (a refused input) during the drag
           const rect = cur.over.getBoundingClientRect();
           const y = cur.posToVal(e.clientY - rect.top, "y");
-          this.poles.drag(cur.posToVal(e.clientX - rect.left, "x"), side ? side * Math.abs(y) : y, e.timeStamp);
+          this.poles.drag(cur.posToVal(e.clientX - rect.left, "x"), side ? side * Math.abs(y) : y, e.timeStamp, grabbed);
         };
         const up = () => {
           this.holdRanges = false;
@@ -455,6 +455,36 @@
     studio.poleDragBusy = true; // until the newest position's answer is applied
     if (!poleDrag.inflight) sendPoleDrag();
   }
+  // A family's zero or pole dragged on the locus: the server moves it (the family's own rule
+  // from the point to its parameters, design.families) and answers the new design; one request
+  // at a time, the newest position kept.
+  const famDrag = { next: null, inflight: false };
+  function dragSingularity(index, x, y) {
+    famDrag.next = { index, point: [x, y] };
+    studio.familyDragBusy = true;
+    if (!famDrag.inflight) sendSingularityDrag();
+  }
+  async function sendSingularityDrag() {
+    const job = famDrag.next;
+    famDrag.next = null;
+    if (!job || !isFinite(job.point[0]) || !isFinite(job.point[1]) || !$("family-name").value) { studio.familyDragBusy = false; return; }
+    famDrag.inflight = true;
+    try {
+      const family = { name: $("family-name").value, method: $("family-method").value, params: familyParams() };
+      const r = await api("/api/family", { controls: readControls(), family, drag: job });
+      studio.family = r; studio.familyViews = (studio.familyViews || 0) + 1; studio.familyError = null;
+      studio.familyDrags = (studio.familyDrags || 0) + 1;
+      $("msg-family").hidden = true;
+      renderFamily(r, true); // the boxes take the dragged parameters
+      if (state.data) renderLocus(state.data);
+    } catch (e) {
+      if (!e.offline) { $("msg-family").textContent = "Not applied: " + e.message; $("msg-family").hidden = false; }
+    } finally {
+      famDrag.inflight = false;
+      if (famDrag.next) sendSingularityDrag();
+      else studio.familyDragBusy = false;
+    }
+  }
   async function sendPoleDrag() {
     const job = poleDrag.next;
     poleDrag.next = null;
@@ -512,9 +542,11 @@
       map1: new Plot("plot-map-1", { xlabel: "Kc %/deg", ylabel: "Ts ms", xy: true }),
     };
     const closed = () => state.data && state.data.mode === "closed-loop";
+    // the family's zeros and poles of C(s), tagged with their index (dragging one moves it)
+    const famPoints = () => (studio.family ? studio.family.singularities.map((sg, i) => Object.assign([sg.s[0], sg.s[1]], { fam: i })) : []);
     P.locus.poles = { // the squares drawn: continuous and sampled poles in the s-plane
-      points: () => (closed() ? [...state.data.root_locus.poles_sampled, ...state.data.root_locus.poles_continuous] : []),
-      drag: (x, y, t) => dragPole("s", x, y, t),
+      points: () => [...famPoints(), ...(closed() ? [...state.data.root_locus.poles_sampled, ...state.data.root_locus.poles_continuous] : [])],
+      drag: (x, y, t, grabbed) => (grabbed && grabbed.fam !== undefined ? dragSingularity(grabbed.fam, x, y) : dragPole("s", x, y, t)),
     };
     const kcSpec = () => state.schema.controls.find((x) => x.name === "kc");
     P.mag.gain = { // |L(z)|, the first series: dragging it scales Kc (closed loop)
@@ -732,6 +764,7 @@
       studio.family = r; studio.familyViews = (studio.familyViews || 0) + 1; studio.familyError = null;
       $("msg-family").hidden = true;
       renderFamily(r, fresh);
+      if (state.data) renderLocus(state.data); // its zeros and poles on the locus
     } catch (e) {
       if (e.offline) return;
       studio.familyError = e.message;
@@ -1316,6 +1349,9 @@
     const xs = [0], ys = [0];
     const add = (p) => { if (p && p[0] !== null && p[1] !== null && isFinite(p[0]) && isFinite(p[1])) { xs.push(p[0]); ys.push(p[1]); } };
     for (const p of [...r.open_loop_poles, ...r.poles_continuous, ...r.poles_sampled]) add(p);
+    // the family's zeros and poles, but not a derivative filter's far pole (-N/Td): it would
+    // squeeze the poles that matter into a few pixels
+    if (studio.family) for (const sg of studio.family.singularities) if (sg.s[0] > -200) add(sg.s);
     for (const [re, im] of feasible) re.forEach((x, i) => add([x, im[i]]));
     // and room to drag: the branches up to 1.6 times the current gain
     for (const br of [...r.continuous, ...r.sampled]) br.re.forEach((x, i) => { if (r.gains[i] <= 1.6 * r.kc) add([x, br.im[i]]); });
@@ -1348,6 +1384,8 @@
       for (const p of r.open_loop_poles) mark(u, ctx, p[0], p[1], "x", "#1d232b", 6);
       for (const p of r.poles_continuous) mark(u, ctx, p[0], p[1], "square", c("--c-lin"), 4);
       for (const p of r.poles_sampled) mark(u, ctx, p[0], p[1], "square", c("--c-samp"), 4);
+      // the chosen family's C(s): zeros as circles, poles as crosses (drag them)
+      if (studio.family) for (const sg of studio.family.singularities) mark(u, ctx, sg.s[0], sg.s[1], sg.kind === "zero" ? "circle" : "x", "#8e24aa", 6);
     }];
     const rg = equalRanges(P.locus.el, ...locusView(r, data.slice(5)));
     P.locus.draw(series, data, { sig: String(!!iv) + (iv && iv.feasible), ranges: rg });
