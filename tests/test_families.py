@@ -10,6 +10,8 @@ import math
 import control
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from ev3drive.design.families import (
     FAMILIES,
@@ -282,3 +284,50 @@ def test_export_carries_the_feedforward_and_the_anti_windup(design: object) -> N
     spec = build_spec(family=design)
     assert spec.controller == design.controller()
     assert spec.design["family"] == design.family
+
+
+# --- dragging a zero or pole of C(s) ------------------------------------------------------------
+
+def _zeros_poles(d):
+    n, m = d.continuous()
+    return np.roots(n), np.roots(m)
+
+
+@given(st.floats(0.05, 500.0), st.floats(0.05, 500.0))
+def test_lead_lag_singularities_are_the_roots_and_follow_a_drag(a, b):
+    d = LeadLagDesign(0.005).with_singularity_at(0, complex(-a, 3.0)).with_singularity_at(1, -b)
+    z, p = _zeros_poles(d)
+    assert z[0] == pytest.approx(-a, rel=1e-9) and p[0] == pytest.approx(-b, rel=1e-9)
+    assert [sg.s for sg in d.singularities()] == pytest.approx([-a, -b], rel=1e-12)
+
+
+@given(st.floats(0.05, 200.0))
+def test_pi_zero_follows_a_drag(a):
+    d = PIDesign(0.005).with_singularity_at(0, -a)
+    assert d.ti_s == pytest.approx(1.0 / a, rel=1e-12)
+    assert _zeros_poles(d)[0][0] == pytest.approx(-a, rel=1e-9)
+
+
+@given(st.floats(0.2, 100.0), st.floats(-80.0, -0.2), st.booleans())
+def test_pid_zeros_follow_a_drag_at_the_same_filter(re_, im_or_other, complex_pair):
+    """The new zeros are where they were dragged (the pair, or the point and the other zero)
+    when a PID with that filter N has them; otherwise the drag is refused."""
+    base = PIDDesign(0.005)  # zeros about -43.5 and -1.02, N = 8
+    if complex_pair:
+        point, want = complex(-re_, -im_or_other), sorted([complex(-re_, im_or_other),
+                                                          complex(-re_, -im_or_other)],
+                                                         key=lambda v: v.imag)
+    else:
+        point = complex(-re_, 0.0)
+        want = sorted([point, base.singularities()[1].s], key=lambda v: v.real)
+    try:
+        d = base.with_singularity_at(0, point)
+    except ParameterError as exc:
+        assert "has these zeros" in exc.reason or "left half-plane" in exc.reason
+        return
+    assert d.n_filter == base.n_filter and d.kp == base.kp
+    got = sorted(_zeros_poles(d)[0], key=lambda v: (v.real, v.imag) if not complex_pair
+                 else (v.imag, v.real))
+    for g, w in zip(got, want, strict=True):
+        assert abs(g - w) <= 1e-6 * max(1.0, abs(w)), (got, want)
+    assert math.isclose(d.singularities()[2].s.real, -d.n_filter / d.td_s)

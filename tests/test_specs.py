@@ -122,3 +122,49 @@ def test_design_states_its_scope_and_timing(tmp_path) -> None:
     wc = doc["worst_corner"]
     assert wc["margins_sampled"]["phase_margin_deg"] <= (
         doc["recommended"]["margins_sampled"]["phase_margin_deg"])
+
+
+# --- optional margin targets ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kc", [1.0, 4.0, 20.0, 60.0])
+def test_margin_targets_pass_exactly_when_the_margin_reaches_them(kc):
+    from ev3drive.model.sampled_loop import SampledLoop
+    from ev3drive.specs.judge import judge_margin_targets
+
+    loop = SampledLoop.proportional(kc, 6.95, 0.095, 0.005)
+    m = loop.margins()
+    if not loop.stable:
+        checks = judge_margin_targets(m, False, gain_margin_db=0.0, phase_margin_deg=0.0)
+        assert [c.status for c in checks] == ["not meaningful"] * 2
+        assert not any(c.passed for c in checks)
+        return
+    for gm_t, pm_t in ((m.gain_margin_db - 0.01, m.phase_margin_deg - 0.01),
+                       (m.gain_margin_db + 0.01, m.phase_margin_deg + 0.01)):
+        gm, pm = judge_margin_targets(m, True, gain_margin_db=gm_t, phase_margin_deg=pm_t)
+        assert gm.passed is (gm_t <= m.gain_margin_db) and pm.passed is (pm_t <=
+                                                                          m.phase_margin_deg)
+        assert gm.margin == pytest.approx(m.gain_margin_db - gm_t)
+        assert gm.unit == "dB" and pm.unit == "deg"
+    assert judge_margin_targets(m, True) == ()
+
+
+@pytest.mark.parametrize("kc", [0.5, 2.0, 2.87, 2.88, 4.0, 10.0])
+def test_the_ramp_bound_on_l_is_the_linear_ramp_spec(kc):
+    """Kv = Kc Km against v / limit gives the same verdict as the final-value ramp error."""
+    import numpy as np
+
+    from ev3drive.analysis.frequency import ramp_error_bound
+    from ev3drive.model.params import FeedbackSpecs
+    from ev3drive.model.sampled_loop import SampledLoop
+    from ev3drive.specs.judge import judge_linear
+
+    specs, km = FeedbackSpecs(), 6.95
+    loop = SampledLoop.proportional(kc, km, 0.095, 0.005)
+    ramp = next(c for c in judge_linear(loop, specs) if c.spec == "ramp_error")
+    rb = ramp_error_bound(kc * km, specs.speed_deg_s, specs.ramp_error_limit_deg,
+                          np.geomspace(0.01, 600, 200))
+    assert rb.kv_min == pytest.approx(20.0)  # 5 % of the speed x 1 s: v / (0.05 v)
+    if ramp.status != "not meaningful":
+        assert rb.met is ramp.passed
+    assert rb.w_rad_s.max() < rb.kv_min and rb.bound_db.min() > 0
