@@ -1094,32 +1094,31 @@ def test_dragging_the_bode_magnitude_scales_kc(studio):
     assert errors == []
 
 
-def test_save_in_a_lab_says_where_the_design_went(tmp_path):
+def test_save_in_a_lab_says_where_the_design_went(studio, tmp_path):
     """In a lab, Save records the design in lab.toml and the page says so, with the file."""
     from ev3drive.apps.studio.labstate import studio_lab
     from ev3drive.lab.state import LAB_FILE, init_lab, load_lab
 
+    main_page, _, _ = studio
+    if main_page.viewport_size["width"] != 1024:
+        pytest.skip("one width is enough")
     root = tmp_path / "lab"
     init_lab(root)
     srv, _ = start_background("127.0.0.1", 0, warm=False, lab=studio_lab(load_lab(root)))
+    page = main_page.context.new_page()  # the same browser, another studio
     try:
-        with pw.sync_playwright() as p:
-            ctx = p.chromium.launch_persistent_context(
-                str(tmp_path / "profile"), executable_path=str(CHROMIUM), headless=True,
-                args=ARGS, accept_downloads=True, viewport={"width": 1024, "height": 768})
-            page = ctx.new_page()
-            page.goto(srv.url)
-            wait(page, "window.studio && window.studio.updates >= 1 && !window.studio.busy")
-            assert page.is_hidden("#lab-saved")
-            n = page.evaluate("window.studio.updates")
-            _type(page, "#num-kc", "3.7")
-            settle(page, n)
-            with page.expect_download():
-                page.click("#save")
-            wait(page, "window.studio.saved")
-            said = page.inner_text("#lab-saved")
-            ctx.close()
+        page.goto(srv.url)
+        wait(page, "window.studio && window.studio.updates >= 1 && !window.studio.busy")
+        assert page.is_hidden("#lab-saved")
+        n = page.evaluate("window.studio.updates")
+        _type(page, "#num-kc", "3.7")
+        settle(page, n)
+        with page.expect_download():
+            page.click("#save")
+        wait(page, "window.studio.saved")
+        said = page.inner_text("#lab-saved")
     finally:
+        page.close()
         srv.shutdown()
         srv.server_close()
     assert said.startswith(f"saved into lab {root / LAB_FILE}: Kc = 3.7 (and downloaded ")
@@ -1146,7 +1145,9 @@ def test_dragging_a_family_zero_on_the_locus_moves_its_parameter(studio):
     page.mouse.up()
     wait(page, f"(window.studio.familyDrags || 0) > {n} && !window.studio.familyDragBusy")
     got = page.evaluate("window.studio.family.parameters.zero_rad_s")
-    assert got == pytest.approx(want, rel=1e-6) and got > z0  # further left: a faster zero
+    # further left by about the pointer's travel (the exact mapping is the library's,
+    # tested on the API): a small drag is a small change
+    assert got - z0 == pytest.approx(want - z0, rel=0.15)
     assert float(page.input_value("#num-family_zero_rad_s")) == pytest.approx(got, rel=1e-5)
     assert page.evaluate("window.studio.family.singularities[0].s[0]") == pytest.approx(-got)
     # the Kc loop is untouched: only the family's parameter moved

@@ -545,7 +545,8 @@
     // the family's zeros and poles of C(s), tagged with their index (dragging one moves it)
     const famPoints = () => (studio.family ? studio.family.singularities.map((sg, i) => Object.assign([sg.s[0], sg.s[1]], { fam: i })) : []);
     P.locus.poles = { // the squares drawn: continuous and sampled poles in the s-plane
-      points: () => [...famPoints(), ...(closed() ? [...state.data.root_locus.poles_sampled, ...state.data.root_locus.poles_continuous] : [])],
+      // the loop's own poles first: they win where a family's marker is as near
+      points: () => [...(closed() ? [...state.data.root_locus.poles_sampled, ...state.data.root_locus.poles_continuous] : []), ...famPoints()],
       drag: (x, y, t, grabbed) => (grabbed && grabbed.fam !== undefined ? dragSingularity(grabbed.fam, x, y) : dragPole("s", x, y, t)),
     };
     const kcSpec = () => state.schema.controls.find((x) => x.name === "kc");
