@@ -7,7 +7,6 @@ the verdicts asserted are the ones the nominal robot and the box decide.
 from __future__ import annotations
 
 import csv
-import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -18,7 +17,7 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app
-from ev3drive.encoding import dumps, jsonable
+from ev3drive.encoding import dumps
 
 runner = CliRunner()
 DATA = Path(__file__).parent / "data"
@@ -395,27 +394,10 @@ def test_read_controller_file_refuses_what_it_cannot_use(tmp_path: Path) -> None
 # --- integrity: the digest, check and report --from --------------------------------------------
 
 def _workshop_results(tmp_path: Path) -> Path:
-    """A results document with the workshop's claims (its nominal validation), stamped."""
-    from ev3drive.io.digest import stamp_digest
-    from ev3drive.model.params import LAB_MODEL_BOX, LabParams, RobotParams
-    from ev3drive.validate.verify import make_controller, verify_controller
-
-    lab = LabParams()
-    lab_d = dataclasses.replace(lab, km0=LAB_MODEL_BOX.km0, tm0_s=LAB_MODEL_BOX.tm0_s,
-                                kc=3.6)
-    val = {}
-    for kind in ("open-loop", "closed-loop"):
-        v = verify_controller(kind, lab=lab_d, controller=make_controller(kind, lab_d))
-        val[kind] = {"nominal": v.to_dict(), "disturbance": {"passed": True},
-                     "robustness": {"passed": True}}
-    doc = jsonable({"kind": "ev3drive.workshop", "robot": dataclasses.asdict(RobotParams()),
-                    "lab": dataclasses.asdict(lab),
-                    "sweep": {"design": {"ranges": dataclasses.asdict(LAB_MODEL_BOX)}},
-                    "design": {"chosen": {"kc": 3.6}}, "validation": val,
-                    "passed": val["closed-loop"]["nominal"]["passed"], "report_figures": {}})
+    """A workshop's results file as the workshop writes it (stamped with its digest)."""
     p = tmp_path / "w" / "results.json"
     p.parent.mkdir()
-    p.write_text(dumps(stamp_digest(doc)))
+    p.write_bytes((Path(__file__).parent / "data" / "results" / "workshop.json").read_bytes())
     return p
 
 

@@ -342,10 +342,12 @@ def test_report_from_a_file_that_is_not_results(tmp_path):
     bad.write_text('{"kind": "something"}')
     res = runner.invoke(app, ["report", "--from", str(bad)])
     assert res.exit_code == 2
-    assert "not a workshop results file" in " ".join(res.output.split())
+    assert res.stderr.strip() == (f"error: --from {bad}: kind = 'something': is not a results "
+                                  "file ev3drive reads (expected 'ev3drive.workshop' or "
+                                  "'ev3drive.grade')")
     res = runner.invoke(app, ["report", "--from", str(tmp_path / "none.json")])
     assert res.exit_code == 2
-    assert "none.json: no such file" in " ".join(res.output.split()).replace("\n", "")
+    assert res.stderr.strip() == f"error: --from = {str(tmp_path / 'none.json')!r}: no such file"
 
 
 def test_report_repeats_no_sentence_and_starts_none_with_an_identifier(workshop):

@@ -13,14 +13,13 @@ give.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ev3drive.errors import Ev3DriveError, ParameterError
+from ev3drive.errors import Ev3DriveError
 from ev3drive.io.digest import DIGEST_NOTE, verify_results_digest
 
 __all__ = ["Mismatch", "ResultsCheck", "check_results", "load_results_file"]
@@ -97,22 +96,10 @@ class ResultsCheck:
 
 
 def load_results_file(path: str | Path) -> dict[str, Any]:
-    """Read a results file (any kind), naming it in every refusal."""
-    from ev3drive.io.files import read_user_text
+    """Read a results file (any kind) by its schema, naming it in every refusal."""
+    from ev3drive.io.results import read_results
 
-    p = Path(path)
-    text = read_user_text(p, option="FILE", kind="results file")
-    try:
-        doc = json.loads(text)
-    except (json.JSONDecodeError, RecursionError) as exc:
-        raise ParameterError("FILE", str(p), f"is not a JSON results file ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("kind") not in ("ev3drive.workshop",
-                                                             "ev3drive.grade"):
-        got = doc.get("kind") if isinstance(doc, dict) else type(doc).__name__
-        raise ParameterError("FILE", str(p), f"is not a results file `check` reruns (its "
-                             f"\"kind\" is {got!r}; expected 'ev3drive.workshop' or "
-                             "'ev3drive.grade')")
-    return doc
+    return read_results(path, option="FILE")
 
 
 class _Cmp:

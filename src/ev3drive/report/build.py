@@ -64,23 +64,12 @@ def check_report_meta(meta: dict[str, Any], source: str = "--author/--group/--da
     return out
 
 
-def load_results(path: str | Path) -> dict[str, Any]:
-    """Read a workshop ``results.json``, refusing anything else with a message naming it."""
-    p = Path(path)
-    if not p.is_file():
-        raise Ev3DriveError(f"--from {p}: no such file (give the workshop's results.json)")
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise Ev3DriveError(f"--from {p}: not a JSON results file ({exc})") from None
-    if not isinstance(data, dict) or data.get("kind") != "ev3drive.workshop":
-        raise Ev3DriveError(f"--from {p}: not a workshop results file (its \"kind\" is "
-                            f"{data.get('kind') if isinstance(data, dict) else None!r}, "
-                            "expected 'ev3drive.workshop')")
-    if "report_figures" not in data:
-        raise Ev3DriveError(f"--from {p}: written by an older ev3drive without the report "
-                            "figures; rerun `ev3drive workshop`")
-    return data
+def load_results(path: str | Path, option: str = "--from") -> dict[str, Any]:
+    """Read a workshop ``results.json`` by its schema (:func:`ev3drive.io.results.read_results`),
+    refusing anything else with a message naming ``option``, the file and the entry."""
+    from ev3drive.io.results import read_results
+
+    return read_results(path, option=option, kinds=("ev3drive.workshop",))
 
 
 def _compare_problem(doc: Any) -> str | None:

@@ -85,8 +85,9 @@ def report_cmd(
         if name.strip().lower() != "all":
             section_key(name)  # refuse a bad name before anything is read or written
     meta_given = check_report_meta({"author": author, "group": group, "date": date})
-    res = load_results(results_path)
-    verify_results_digest(res, f"{'--from' if from_ is not None else '--lab'} {results_path}")
+    option = "--from" if from_ is not None else "--lab"
+    res = load_results(results_path, option)  # its schema first: then its digest
+    verify_results_digest(res, f"{option} {results_path}")
     folder = results_path.parent
     if compare is not None:
         from ev3drive.report.build import load_compare
@@ -118,6 +119,14 @@ def report_cmd(
         note(f"wrote the template {p} (yours to edit)")
     try:
         written = write_report(res, folder, meta, templates=templates)
+    except (KeyError, TypeError, IndexError) as exc:
+        # the schema holds what every section reads at its top; an entry deeper down that is
+        # missing or of another type is still the file's fault, not the tool's
+        from ev3drive.io.results import ResultsFileError
+
+        raise ResultsFileError.about(f"{option} {results_path}", "an entry the report reads is "
+                             f"missing or malformed ({type(exc).__name__}: {exc}); rerun "
+                             "`ev3drive workshop`") from None
     except PageLimitError as exc:
         added = [opt for opt, given in (("--compare", compare), ("--map", map_)) if given]
         if not added:
