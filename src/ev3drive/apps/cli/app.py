@@ -46,7 +46,7 @@ from rich.console import Console
 from rich.markup import escape
 from typer.core import TyperGroup
 
-from ev3drive.errors import Ev3DriveError
+from ev3drive.errors import Ev3DriveError, ParameterError
 
 try:  # typer >= 0.26 vendors click; before, its errors are click's own
     from typer import TyperException as _CliError
@@ -423,6 +423,21 @@ class Ev3DriveGroup(TyperGroup):
                     rich_markup_mode="rich")
         return self.commands[name]
 
+    def _in_users_words(self, exc: ParameterError, argv: list[str]) -> ParameterError:
+        """``exc`` named by the option of the command that ran (:mod:`.words`)."""
+        from ev3drive.apps.cli.words import in_users_words
+
+        words = [w for w in argv if not w.startswith("-")]
+        if not words or words[0] not in COMMANDS:
+            return exc
+        cmd: click.Command = self.load(words[0])
+        rest = argv[argv.index(words[0]) + 1:]
+        subs = getattr(cmd, "commands", None) or {}
+        if len(words) > 1 and words[1] in subs:
+            cmd = subs[words[1]]
+            rest = rest[rest.index(words[1]) + 1:]
+        return in_users_words(exc, cmd.params, rest)
+
     def main(self, args: Sequence[str] | None = None, prog_name: str | None = None,
              complete_var: str | None = None, standalone_mode: bool = True,
              **extra: Any) -> Any:
@@ -433,7 +448,10 @@ class Ev3DriveGroup(TyperGroup):
 
         def body() -> None:
             with self.make_context(prog_name or "ev3drive", argv, **extra) as ctx:
-                self.invoke(ctx)
+                try:
+                    self.invoke(ctx)
+                except ParameterError as exc:
+                    raise self._in_users_words(exc, argv) from None
             sys.stdout.flush()  # a full or failing device is this command's error, not exit's
 
         code = run_guarded(body)
