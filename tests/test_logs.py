@@ -220,5 +220,5 @@ def test_bad_log_files_name_the_problem(tmp_path: Path, content: str, match: str
 
 
 def test_missing_file_is_a_parameter_error(tmp_path: Path) -> None:
-    with pytest.raises(ParameterError, match="cannot be read"):
+    with pytest.raises(ParameterError, match=r"^--log = .*nope.csv.: no such file$"):
         read_log(tmp_path / "nope.csv")

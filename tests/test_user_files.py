@@ -81,3 +81,41 @@ def test_the_commands_refuse_a_named_pipe_naming_the_option(fifo: Path, tmp_path
     assert res.stderr == (f"error: {option} = {str(fifo)!r}: is a named pipe (FIFO), not a "
                           "regular file: save the data to a file first\n")
     assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.parametrize("command", ["identify", "calibrate", "fidelity"])
+def test_a_log_that_is_a_pipe_or_a_device_is_refused_at_once(fifo: Path, tmp_path: Path,
+                                                             command: str) -> None:
+    for path, why in ((str(fifo), "is a named pipe (FIFO), not a regular file: save the data "
+                       "to a file first"), ("/dev/zero", "is a device, not a regular file")):
+        if not Path(path).exists():
+            continue
+        res = runner.invoke(app, [command, "--log", path, "--out", str(tmp_path / "o")])
+        assert res.exit_code == 2, res.output
+        assert res.stderr == f"error: --log = {path!r}: {why}\n"
+        assert not (tmp_path / "o").exists()
+
+
+def test_a_log_over_its_limit_is_refused_unread(tmp_path: Path,
+                                                monkeypatch: pytest.MonkeyPatch) -> None:
+    log = tmp_path / "big.csv"
+    log.write_text("time_s,command,angle\n" + "0.0,30,0\n" * 200_000)
+    monkeypatch.setenv(MAX_FILE_ENV, "1")
+    res = runner.invoke(app, ["identify", "--log", str(log), "--no-figures"])
+    assert res.exit_code == 2
+    assert res.stderr == (f"error: --log = {str(log)!r}: is {log.stat().st_size:,} bytes; a "
+                          f"log is read up to {1 << 20:,} bytes (set {MAX_FILE_ENV} to a larger "
+                          "size in MB to read it)\n")
+
+
+@pytest.mark.parametrize("cell", ["1_000", "\uff11\uff12", "0x10", "1e5e3", "--1"])
+def test_a_log_cell_is_a_number_as_the_options_read_one(tmp_path: Path, cell: str) -> None:
+    from ev3drive.ident.logs import read_log
+
+    lines = ["time_s,command,angle"] + [f"{0.01 * k:.2f},30,{k}" for k in range(20)]
+    lines[5] = f"0.04,30,{cell}"
+    log = tmp_path / "log.csv"
+    log.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    with pytest.raises(ParameterError) as exc:
+        read_log(log)
+    assert str(exc.value) == f"log = 'log.csv:6': non-numeric cell in ['0.04', '30', {cell!r}]"

@@ -120,12 +120,15 @@ def _classify(name: str) -> tuple[str | None, str | None, str | None]:
     return role, wheel, unit
 
 
+#: A number in a log's cell: plain ASCII decimal notation, as the options read it (``1_000`` and
+#: full-width digits, which Python's ``float`` accepts, are not numbers a logger writes);
+#: ``nan``/``inf`` match so that they are refused by name further on.
+_PLAIN_NUMBER = re.compile(r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|(?i:nan|inf|infinity))",
+                           re.ASCII)
+
+
 def _is_number(s: str) -> bool:
-    try:
-        float(s)
-    except ValueError:
-        return False
-    return True
+    return _PLAIN_NUMBER.fullmatch(s) is not None
 
 
 def _unquote(line: str) -> str:
@@ -190,11 +193,12 @@ def read_log(path: str | Path, *, columns: list[str] | None = None, time_unit: s
         Unreadable file, missing or ambiguous columns, non-numeric cells, or data that fails the
         checks of :class:`IdentData`.
     """
+    from ev3drive.io.files import read_user_text
+
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError("log", str(p), f"cannot be read ({exc.__class__.__name__})") from None
+    # the one reader of user files: regular files only (a FIFO or /dev/zero refused at once),
+    # within the size limit of a log
+    text = read_user_text(p, option="--log", kind="log")
     rows, numbers = _split_rows(text)
     has_header = not all(_is_number(c) for c in rows[0] if c)
     header = rows[0] if has_header else None
@@ -210,10 +214,9 @@ def read_log(path: str | Path, *, columns: list[str] | None = None, time_unit: s
         row = [c for c in row if c != ""] if len(row) > ncol else row
         if len(row) != ncol:
             raise ParameterError("log", f"{p.name}:{k}", f"has {len(row)} cells, header {ncol}")
-        try:
-            data.append([float(c) for c in row])
-        except ValueError:
-            raise ParameterError("log", f"{p.name}:{k}", f"non-numeric cell in {row!r}") from None
+        if not all(_is_number(c) for c in row):
+            raise ParameterError("log", f"{p.name}:{k}", f"non-numeric cell in {row!r}")
+        data.append([float(c) for c in row])
     if not data:
         raise ParameterError("log", str(p), "has a header but no data rows")
     arr = np.array(data)
