@@ -213,6 +213,9 @@ def read_log(path: str | Path, *, columns: list[str] | None = None, time_unit: s
     for k, row in zip(body_lines, body, strict=True):
         row = [c for c in row if c != ""] if len(row) > ncol else row
         if len(row) != ncol:
+            if columns is not None:
+                raise ParameterError("columns", ",".join(columns), f"names {ncol} columns; "
+                                     f"{p.name}:{k} has {len(row)} cells")
             raise ParameterError("log", f"{p.name}:{k}", f"has {len(row)} cells, header {ncol}")
         if not all(_is_number(c) for c in row):
             raise ParameterError("log", f"{p.name}:{k}", f"non-numeric cell in {row!r}")

@@ -26,6 +26,8 @@ LIMITS_BYTES: dict[str, int] = {
     "design file": 16 << 20,
     "results file": 64 << 20,
     "timing file": 64 << 20,
+    "population file": 1 << 20,
+    "conditions file": 1 << 20,
 }
 #: Environment variable: the limit, in MiB, for every kind (a larger file of a real test).
 MAX_FILE_ENV = "EV3DRIVE_MAX_FILE_MB"

@@ -70,6 +70,7 @@ __all__ = [
     "SECTIONS",
     "ALLOW_IMPLAUSIBLE",
     "check_nesting",
+    "check_plausible",
     "validate_sections",
 ]
 
@@ -477,6 +478,30 @@ def _check_range(value: int | float, rule: PlausibleRange, name: str, hint: str 
         name, value, f"implausible for {rule.what}: outside {rule.lo:g} to {rule.hi:g}{u}"
         + (f"; likely mix-up: {hint}" if hint else "")
         + f"; pass {ALLOW_IMPLAUSIBLE} to use it anyway")
+
+
+def check_plausible(key: str, value: int | float, name: str, *,
+                    allow_implausible: bool = False) -> None:
+    """Check one value against the hard limits and the plausible range of setting ``key``.
+
+    The same rule a parameter file's entry meets, for a value given another way (an entry
+    of a list option such as ``--sweep-battery``).
+
+    Parameters
+    ----------
+    key : str
+        A key of :data:`~ev3drive.model.params.PLAUSIBLE_RANGES` (``robot.battery.open_circuit_v``).
+    value : int or float
+    name : str
+        What the user wrote (``--sweep-battery``), for the message.
+    allow_implausible : bool
+        Waive the plausible range (never the hard limits).
+
+    Raises
+    ------
+    SchemaError, ImplausibleValueError
+    """
+    _check_range(value, PLAUSIBLE_RANGES[key], name, None, allow_implausible)
 
 
 def validate_sections(data: Any, *, origins: Origins | None = None,

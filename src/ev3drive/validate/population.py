@@ -522,12 +522,10 @@ def load_population(path: str | Path) -> RobotPopulation:
     Ev3DriveError
         Unreadable or malformed file, unknown parameter or law, bad range.
     """
+    from ev3drive.io.files import read_user_text
+
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise Ev3DriveError(f"population file {str(p)!r}: cannot read it ({exc.strerror})"
-                            ) from None
+    text = read_user_text(p, option="--population", kind="population file")
     try:
         data = json.loads(text) if p.suffix.lower() == ".json" else tomllib.loads(text)
     except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:

@@ -215,7 +215,7 @@ def identify_command(
 
     if sweep:
         _run_sweep(cfg.robot, sweep_vm, sweep_freq, sweep_battery, sweep_mass, delay, out_path,
-                   json_out, figures, state)
+                   json_out, figures, state, allow_implausible=allow_implausible)
         return
 
     from ev3drive.ident.fit import compare_by_hand, identify
@@ -420,14 +420,29 @@ def record_model(state: Any, path: Path, method: str, runs: str, *, log: Path | 
 
 def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | None,
                sweep_mass: str | None, delay: str, out: Path, json_out: bool,
-               figures: bool = True, state: Any = None) -> None:
+               figures: bool = True, state: Any = None, allow_implausible: bool = False
+               ) -> None:
     from ev3drive.ident.sweep import run_sweep as run
     from ev3drive.io.output import staged_output, write_json
+
+    from ev3drive.io.schema import check_plausible
+    from ev3drive.sim.bounds import check_work
 
     vms = parse_list("--sweep-vm", sweep_vm)
     freqs = parse_list("--sweep-freq", sweep_freq)
     bats = parse_list("--sweep-battery", sweep_battery) if sweep_battery else None
     masses = parse_list("--sweep-mass", sweep_mass) if sweep_mass else None
+    # each entry meets the rule of the setting it sets, as in a parameter file
+    for opt, key, values in (("--sweep-vm", "lab.vm_pct", vms),
+                             ("--sweep-freq", "lab.sq_wave_freq_hz", freqs),
+                             ("--sweep-battery", "robot.battery.open_circuit_v", bats or []),
+                             ("--sweep-mass", "robot.body.mass_kg", masses or [])):
+        for v in values:
+            check_plausible(key, v, opt, allow_implausible=allow_implausible)
+    lists = [(o, v) for o, v in (("--sweep-vm", vms), ("--sweep-freq", freqs),
+                                 ("--sweep-battery", bats), ("--sweep-mass", masses)) if v]
+    check_work("runs", math.prod(len(v) for _, v in lists),
+               " x ".join(f"{o} ({len(v)})" for o, v in lists), allow=allow_implausible)
     with progress("sweep", total=1) as update:
         sw = run(vm_pct=vms, freq_hz=freqs, battery_v=bats, mass_kg=masses, robot=robot,
                  fit_delay=delay == "fit",

@@ -96,6 +96,9 @@ def lab_init(
     from ev3drive.io.paramfile import load_param_file
     from ev3drive.lab import init_lab
 
+    from ev3drive.report.build import check_report_meta
+
+    check_report_meta({"author": author, "group": group}, "--author/--group")
     if params is not None:
         load_param_file(params)  # refused now, not when a command first reads the lab
     state = init_lab(folder, robot_params=params, preset=preset_name(preset),

@@ -104,9 +104,17 @@ def number_list(option: str, text: str | None, what: str = "value") -> list[floa
     """
     if text is None:
         return None
+    from ev3drive.sim.bounds import MAX_LIST_ENTRIES
+
+    if "," in text and any(not p.strip() for p in text.split(",")):
+        # "10,,20" or "10,": an entry left out is a slip, not a list of two
+        raise ParameterError(option, text, f"has an empty {what} between commas")
     parts = text.replace(",", " ").split()
     if not parts:
         raise ParameterError(option, text, f"needs at least one {what}")
+    if len(parts) > MAX_LIST_ENTRIES:
+        raise ParameterError(option, f"{len(parts)} entries", f"holds at most "
+                             f"{MAX_LIST_ENTRIES:,} entries")
     out = []
     for part in parts:
         try:
