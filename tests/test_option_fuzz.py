@@ -98,7 +98,9 @@ def tmp(tmp_path_factory: pytest.TempPathFactory) -> Path:
                          ids=[f"{c} {o}" for c, o, *_ in OPTIONS])
 def test_a_bad_value_is_refused_naming_its_option(tmp: Path, command: str, option: str,
                                                    kind: str, nargs: int,
-                                                   names: tuple[str, ...]) -> None:
+                                                   names: tuple[str, ...],
+                                                   monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp)  # a default output folder lands here if a value were accepted
     if (command, option) in SKIP:
         pytest.skip(SKIP[command, option])
     value = BAD.get(option, _VALUES[kind]).format(tmp=tmp)
