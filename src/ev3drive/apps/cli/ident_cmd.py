@@ -424,7 +424,6 @@ def _run_sweep(robot: Any, sweep_vm: str, sweep_freq: str, sweep_battery: str | 
                ) -> None:
     from ev3drive.ident.sweep import run_sweep as run
     from ev3drive.io.output import staged_output, write_json
-
     from ev3drive.io.schema import check_plausible
     from ev3drive.sim.bounds import check_work
 

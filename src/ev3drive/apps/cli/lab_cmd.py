@@ -95,7 +95,6 @@ def lab_init(
     title block; identify, design --save and lab set fill it."""
     from ev3drive.io.paramfile import load_param_file
     from ev3drive.lab import init_lab
-
     from ev3drive.report.build import check_report_meta
 
     check_report_meta({"author": author, "group": group}, "--author/--group")
