@@ -668,12 +668,18 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
     fb = feedback.value
     if fb is not None and fb.form == "p":
         labv["kc"] = fb.kc
+    whole_pf = pf
     if pf is not None and "controllers" in pf.data and (
             file_ctrl is not None or not _file_controllers(pf)[1]):
         pf = dataclasses.replace(pf, data={k: v for k, v in pf.data.items()
                                            if k != "controllers"})
     cfg, notes = build_config(pf, lab=labv, allow_implausible=allow_implausible,
                               base=base, **cfg_opts)
+    if whole_pf is not pf:  # the file's doubts are of all it sets, its controller included
+        from ev3drive.lab.runconfig import file_doubts
+
+        dropped = set(file_doubts(pf, cfg))
+        notes = (*(n for n in notes if n not in dropped), *file_doubts(whole_pf, cfg))
     ctrl_over: dict[str, Any] = {}
     if cfg.mode == "closed-loop" and fb is not None and fb.form != "p":
         c = fb.discrete(cfg.lab.ts_s)

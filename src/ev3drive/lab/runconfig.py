@@ -13,7 +13,7 @@ if TYPE_CHECKING:
     from ev3drive.io.paramfile import ParamFile
     from ev3drive.sim.config import SimConfig
 
-__all__ = ["OPTION_NAMES", "build_config", "merge"]
+__all__ = ["OPTION_NAMES", "build_config", "file_doubts", "merge"]
 
 
 #: The command-line option of each setting, with all its spellings, for messages that name
@@ -160,4 +160,56 @@ def build_config(params: Path | ParamFile | None, *, mode: str | None = None,
             config = config.replace(robot=config.robot.with_mass(mass_kg))
         except ParameterError as exc:
             raise origins.rename(exc) from None
+    if params is not None:
+        notes = (*notes, *file_doubts(pf, config))
     return config, notes
+
+
+def _leaves(obj: Any, path: str = "") -> list[str]:
+    if isinstance(obj, dict):
+        return [leaf for k, v in obj.items() for leaf in _leaves(v, f"{path}.{k}" if path else k)]
+    return [path]
+
+
+def file_doubts(pf: Any, config: Any) -> list[str]:
+    """Notes where a parameter file is probably not what the user meant.
+
+    It sets nothing (or, a script of another lab, almost nothing) this run uses; it sets
+    pushes that SW5 leaves off; or its controller reads a signal that is zero in this mode.
+
+    Parameters
+    ----------
+    pf : ParamFile
+        The file as read.
+    config : SimConfig
+        The run it configures.
+
+    Returns
+    -------
+    list of str
+        ``FILE: ...`` notes, none when the file looks like what the run needs.
+    """
+    name = pf.path.name
+    data = dict(pf.data)
+    settings = [k for k in _leaves(data) if not k.startswith(("versions", "provenance"))]
+    ignored = sum(1 for n in pf.notes if "ignored" in n)
+    out = []
+    if not settings:
+        out.append(f"{name}: sets nothing this run uses (no setting ev3drive recognises); "
+                   "the run uses the defaults")
+    elif len(settings) <= 2 and ignored >= 3 * len(settings):
+        out.append(f"{name}: only {', '.join(settings)} recognised, {ignored} statements "
+                   "ignored: is it this lab's script? Everything else is the default")
+    pushes = ((data.get("robot") or {}).get("disturbance") or {}).get("pushes")
+    if pushes and not config.disturbance:
+        out.append(f"{name}: sets {len(pushes)} push(es) (robot.disturbance) but SW5 is off: "
+                   "none is applied (give --sw5 up, or disturbance = true in [sim])")
+    if config.mode == "identify":
+        for wheel, c in (data.get("controllers") or {}).items():
+            reads = c.get("input", "error") if isinstance(c, dict) else None
+            if reads in ("reference", "error"):
+                then = ("its output stays zero" if reads == "reference"
+                        else "it sees only the wheel's angle")
+                out.append(f"{name}: controllers.{wheel} reads the {reads}, but the reference "
+                           f"is zero in identify mode: {then} (is --mode what you meant?)")
+    return out
