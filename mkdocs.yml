@@ -64,6 +64,7 @@ nav:
       - The studio: guide/studio.md
       - Files: guide/files.md
       - Conventions: guide/conventions.md
+      - When ev3drive refuses: guide/refusals.md
   - Guides:
       - Student: users/student.md
       - Instructor: users/instructor.md
