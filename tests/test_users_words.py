@@ -114,3 +114,20 @@ def test_a_file_that_sets_what_the_run_uses_has_no_note(tmp_path: Path) -> None:
                               "--no-figures", "--out", str(tmp_path / "o")])
     assert res.exit_code == 0, res.output
     assert "p.toml:" not in res.stderr
+
+
+# --- a store of chunks ------------------------------------------------------------------------
+
+def test_a_corrupt_chunk_of_a_store_is_refused_naming_the_chunk(tmp_path: Path) -> None:
+    store = tmp_path / "st"
+    args = ["verify", "--kc", "3.6", "--epsilon", "0.2", "--delta", "0.01", "--chunk-size", "8",
+            "--store", str(store)]
+    assert runner.invoke(app, args).exit_code == 0
+    chunk = store / "chunk-000000.parquet"
+    chunk.write_bytes(chunk.read_bytes()[: 40])  # cut short, as by a full disk
+    res = runner.invoke(app, args)
+    assert res.exit_code == 2, res.output
+    line = res.stderr.strip().splitlines()[-1]
+    assert line.startswith(f"error: --store = {str(chunk)!r}: is not a chunk this store can "
+                           "read (")
+    assert line.endswith("); delete it and rerun to compute it again")

@@ -87,8 +87,21 @@ class ChunkStore:
         """Chunks ``indices``, concatenated in that order."""
         import pyarrow.parquet as pq
 
+        import pyarrow as pa
+
         tables = []
         for i in indices:
-            t = pq.read_table(self._chunk_path(i))
-            tables.append({k: t.column(k).to_numpy() for k in t.column_names})
+            path = self._chunk_path(i)
+            try:
+                t = pq.read_table(path)
+                tables.append({k: t.column(k).to_numpy() for k in t.column_names})
+            except (pa.ArrowException, OSError) as exc:
+                # a chunk cut short (a full disk) or edited: name it, so that it can be removed
+                # and computed again, rather than end in the reader's own error
+                raise ParameterError("--store", str(path), "is not a chunk this store can "
+                                     f"read ({' '.join(str(exc).split())[:120]}); delete "
+                                     "it and rerun to compute it again") from None
+        if tables and any(set(t) != set(tables[0]) for t in tables):
+            raise ParameterError("--store", str(self.path), "holds chunks with different "
+                                 "columns; use an empty folder")
         return concat_rows(tables)
