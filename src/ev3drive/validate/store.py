@@ -85,9 +85,8 @@ class ChunkStore:
 
     def read(self, indices: Sequence[int]) -> dict[str, np.ndarray]:
         """Chunks ``indices``, concatenated in that order."""
-        import pyarrow.parquet as pq
-
         import pyarrow as pa
+        import pyarrow.parquet as pq
 
         tables = []
         for i in indices:
