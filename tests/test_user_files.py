@@ -119,3 +119,11 @@ def test_a_log_cell_is_a_number_as_the_options_read_one(tmp_path: Path, cell: st
     with pytest.raises(ParameterError) as exc:
         read_log(log)
     assert str(exc.value) == f"log = 'log.csv:6': non-numeric cell in ['0.04', '30', {cell!r}]"
+
+
+def test_verify_log_refuses_a_named_pipe_at_once(fifo: Path) -> None:
+    # the probe for a program's log header must not open the pipe (it would block forever)
+    res = runner.invoke(app, ["verify", "--log", str(fifo)])
+    assert res.exit_code == 2
+    assert res.stderr == (f"error: --log = {str(fifo)!r}: is a named pipe (FIFO), not a "
+                          "regular file: save the data to a file first\n")

@@ -33,6 +33,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -129,9 +130,13 @@ class ControlLog:
 def is_program_log(path: str | Path) -> bool:
     """Whether ``path`` starts with the header of an exported control loop's (or loop
     probe's) log (its ``sample`` and ``overrun`` columns)."""
+    import stat
+
     try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return False  # a pipe or a device: the reader of logs refuses it, naming it
         with open(path, encoding="utf-8-sig") as fh:
-            head = fh.readline()
+            head = fh.readline(4096)
     except (OSError, UnicodeDecodeError):
         return False
     cols = {c.strip() for c in head.split(",")}
@@ -158,13 +163,11 @@ def read_control_log(path: str | Path) -> ControlLog:
         not count the grid (each row's ``overrun`` is the gap to the next row's sample), time
         stamps that do not increase.
     """
+    from ev3drive.io.files import read_user_text
+
     p = Path(path)
     name = p.name
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ParameterError("--log", str(p), f"cannot be read ({exc.__class__.__name__})") \
-            from None
+    text = read_user_text(p, option="--log", kind="log")
     lines = text.splitlines()
     numbered = [(no, ln) for no, ln in enumerate(lines, 1) if ln.strip()]
     if not numbered:
