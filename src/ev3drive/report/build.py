@@ -99,12 +99,13 @@ def _compare_problem(doc: Any) -> str | None:
 def _read_option_json(option: str, p: Path, what: str) -> Any:
     """The JSON document of file ``p`` given to ``option``; a missing, unreadable or non-JSON
     file is refused naming the option, the file and ``what`` to give instead."""
-    if not p.is_file():
+    from ev3drive.io.files import read_user_bytes
+
+    if not p.exists():
         raise Ev3DriveError(f"{option} {p}: no such file (give {what})")
+    raw = read_user_bytes(p, option=option, kind="results file")  # a pipe or device: refused
     try:
-        return json.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise Ev3DriveError(f"{option} {p}: cannot be read ({exc.strerror or exc})") from None
+        return json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise Ev3DriveError(f"{option} {p}: not JSON ({exc})") from None
 
