@@ -284,7 +284,9 @@ class _Figures:
         return self
 
     def __exit__(self, *exc: object) -> None:
-        self.pipe.close()  # a failed stage: stop the drawing before the folder is removed
+        # a failed or interrupted stage: cancel the drawing (not wait for it) before the folder
+        # is removed
+        self.pipe.close(abort=exc[0] is not None)
 
     def _jobs(self, stage: str) -> list[tuple[str, Callable[[], list[Path]]]]:
         from ev3drive.plots.common import save_figure

@@ -124,27 +124,43 @@ class FigurePipeline:
         """
         ids = self._register(jobs)
         done: dict[int, list[Path]] = dict(self._serial)
+        ok = False
         try:
             if self._fork and len(ids) > 1:
-                with ProcessPoolExecutor(max_workers=min(self.workers, len(ids)),
-                                         mp_context=mp.get_context("fork"),
-                                         initializer=guard()) as pool:
-                    # chunks of 1: jobs are small and many, so both workers stay busy to the end
-                    for i, paths in zip(ids, pool.map(_run, ids, chunksize=1), strict=True):
-                        done[i] = [Path(p) for p in paths]
+                pool = ProcessPoolExecutor(max_workers=min(self.workers, len(ids)),
+                                           mp_context=mp.get_context("fork"),
+                                           initializer=guard())
+                self._executors.append(pool)  # so that an interruption stops it too
+                # chunks of 1: jobs are small and many, so both workers stay busy to the end
+                for i, paths in zip(ids, pool.map(_run, ids, chunksize=1), strict=True):
+                    done[i] = [Path(p) for p in paths]
             else:
                 for i in ids:
                     done[i] = [Path(p) for p in _run(i)]
             for batch_ids, fut in self._batches:
                 for i, paths in zip(batch_ids, fut.result(), strict=True):
                     done[i] = [Path(p) for p in paths]
+            ok = True
         finally:
-            self.close()
+            self.close(abort=not ok)
         return [done[i] for i in sorted(done)]
 
-    def close(self) -> None:
-        """Stop the background processes (waiting for a running job) and forget the jobs."""
+    def close(self, abort: bool = False) -> None:
+        """Stop the background processes and forget the jobs.
+
+        Parameters
+        ----------
+        abort : bool
+            Cancel the running jobs (their processes are terminated) rather than wait for
+            them: the run failed or was interrupted, and nothing they draw will be used.
+        """
         for ex in self._executors:
+            if abort:
+                # the executor has no public way to stop a running job; its processes are
+                # this pipeline's own, so terminating them is the cancellation
+                for proc in list(getattr(ex, "_processes", {}).values()):
+                    if proc.is_alive():
+                        proc.terminate()
             ex.shutdown(wait=True, cancel_futures=True)
         self._executors.clear()
         self._batches.clear()
@@ -158,7 +174,7 @@ class FigurePipeline:
 
     def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
                  tb: TracebackType | None) -> None:
-        self.close()
+        self.close(abort=exc_type is not None)
 
 
 def render_jobs(jobs: Sequence[Job], workers: int | None = None) -> list[list[Path]]:
