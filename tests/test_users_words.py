@@ -131,3 +131,12 @@ def test_a_corrupt_chunk_of_a_store_is_refused_naming_the_chunk(tmp_path: Path) 
     assert line.startswith(f"error: --store = {str(chunk)!r}: is not a chunk this store can "
                            "read (")
     assert line.endswith("); delete it and rerun to compute it again")
+
+
+def test_a_map_above_the_work_limit_is_refused_with_its_estimate() -> None:
+    res = runner.invoke(app, ["map", "--kc", "1:5:100", "--robots", "5000"])
+    assert res.exit_code == 2
+    assert res.stderr.strip().splitlines()[-1] == (
+        "error: --robots (5000) x cells (100: --kc x --ts x --delay): asks for 500,000 "
+        f"robot-runs, above the limit of {WORK_LIMITS['robot-runs']:,} (it would run for a "
+        "long time); give fewer values, or pass --allow-implausible to run them all")

@@ -133,6 +133,11 @@ def map_cmd(
     cells = len(kcs) * len(tss) * len(delays)
     if cells > MAX_MAP_CELLS:
         raise ParameterError("--kc", kc, f"the grid has {cells} cells, above {MAX_MAP_CELLS}")
+    from ev3drive.sim.bounds import check_work
+
+    # each robot of each cell is a verification (two detailed runs): said before it starts
+    check_work("robot-runs", cells * robots, f"--robots ({robots}) x cells ({cells}: --kc x "
+               "--ts x --delay)", allow=allow_implausible)
     pop = (load_population(population) if population is not None
            else preset_population(preset_name(preset) or "lab"))
     note(f"map: {cells} cells x {robots} robots")
