@@ -68,23 +68,12 @@ def check_report_meta(meta: dict[str, Any], source: str = "--author/--group/--da
     return out
 
 
-def load_results(path: str | Path) -> dict[str, Any]:
-    """Read a workshop ``results.json``, refusing anything else with a message naming it."""
-    p = Path(path)
-    if not p.is_file():
-        raise Ev3DriveError(f"--from {p}: no such file (give the workshop's results.json)")
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
-        raise Ev3DriveError(f"--from {p}: not a JSON results file ({exc})") from None
-    if not isinstance(data, dict) or data.get("kind") != "ev3drive.workshop":
-        raise Ev3DriveError(f"--from {p}: not a workshop results file (its \"kind\" is "
-                            f"{data.get('kind') if isinstance(data, dict) else None!r}, "
-                            "expected 'ev3drive.workshop')")
-    if "report_figures" not in data:
-        raise Ev3DriveError(f"--from {p}: written by an older ev3drive without the report "
-                            "figures; rerun `ev3drive workshop`")
-    return data
+def load_results(path: str | Path, option: str = "--from") -> dict[str, Any]:
+    """Read a workshop ``results.json`` by its schema (:func:`ev3drive.io.results.read_results`),
+    refusing anything else with a message naming ``option``, the file and the entry."""
+    from ev3drive.io.results import read_results
+
+    return read_results(path, option=option, kinds=("ev3drive.workshop",))
 
 
 def _compare_problem(doc: Any) -> str | None:
@@ -114,12 +103,13 @@ def _compare_problem(doc: Any) -> str | None:
 def _read_option_json(option: str, p: Path, what: str) -> Any:
     """The JSON document of file ``p`` given to ``option``; a missing, unreadable or non-JSON
     file is refused naming the option, the file and ``what`` to give instead."""
-    if not p.is_file():
+    from ev3drive.io.files import read_user_bytes
+
+    if not p.exists():
         raise Ev3DriveError(f"{option} {p}: no such file (give {what})")
+    raw = read_user_bytes(p, option=option, kind="results file")  # a pipe or device: refused
     try:
-        return json.loads(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise Ev3DriveError(f"{option} {p}: cannot be read ({exc.strerror or exc})") from None
+        return json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
         raise Ev3DriveError(f"{option} {p}: not JSON ({exc})") from None
 
