@@ -161,7 +161,10 @@ def _snippets(text: str) -> list[str]:
         head = block.split("\n", 1)[0]
         if "python" in head or "toml" in head:
             continue
-        out += block.split("\n")[1:-1]
+        lines = block.split("\n")[1:-1]
+        if "console" in head:  # a session: the commands are the prompted lines, not the output
+            lines = [ln[2:] for ln in lines if ln.startswith("$ ")]
+        out += lines
     prose = FENCE.sub("", text)
     out += [" ".join(span.split()) for span in re.findall(r"`([^`]+)`", prose)]
     return out

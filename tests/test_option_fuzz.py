@@ -43,6 +43,7 @@ BAD: dict[str, str] = {
     "--sweep-mass": "-1", "--columns": "time_s", "--sync": "nope", "--timing": "nope",
     "--author": "a\nb", "--group": "a\nb", "--date": "nope", "--reset": "nope",
     "--families": "nope", "--scheduler": "nope", "--host": "nope nope", "--reference": "nope",
+    "--known-hosts": "{tmp}",  # a folder: a missing file is an empty known_hosts
 }
 #: (command, option) with no value to refuse here, and why.
 SKIP: dict[tuple[str, str], str] = {

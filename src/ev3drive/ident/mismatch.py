@@ -37,7 +37,6 @@ from ev3drive.display import Item, PlotMixin, Summary, num
 from ev3drive.encoding import jsonable
 from ev3drive.ident.data import IdentData
 from ev3drive.ident.fit import IdentResult, identify, t_quantile_975
-from ev3drive.ident.real.evidence import reversal_indices, reversal_lag
 from ev3drive.ident.response import simulate_model
 
 __all__ = ["MismatchItem", "Ablation", "MismatchReport", "explain_mismatch", "ABLATIONS",
@@ -237,6 +236,10 @@ def _reversal_item(data: IdentData, result: IdentResult, analysis: Any | None = 
     comparison with the starts that keep the direction separates the two."""
     t = data.time_s
     tm = float(np.median([w.tm_s for w in result.wheels]))
+    # here, not at the top: ident.real loads scipy.optimize, which the figure processes that
+    # import this module for its result types must not wait for
+    from ev3drive.ident.real.evidence import reversal_indices, reversal_lag
+
     win = max(3.0 * tm, 5 * data.ts_s)
     lags, shares, fracs = [], [], []
     rev_all: set[int] = set()

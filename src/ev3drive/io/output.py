@@ -358,13 +358,18 @@ def staged_output(out_dir: str | Path, *, owner: str = "output", name: str = "--
     _clean_stale(target)
     existed = target.is_dir()
     created = [] if existed else _missing_parents(parent)
-    if existed:
-        (target / META_DIR).mkdir(exist_ok=True)
-        stage = _new_staging(target / META_DIR, "staging-")
-    else:
-        parent.mkdir(parents=True, exist_ok=True)
-        stage = _new_staging(parent, ".ev3drive-staging-")
+    stage: Path | None = None
     try:
+        # made with the signals held and inside the try: an interruption that arrives just
+        # after the folder exists is handled below, which removes it
+        with _signals_deferred():
+            if existed:
+                (target / META_DIR).mkdir(exist_ok=True)
+                stage = _new_staging(target / META_DIR, "staging-")
+            else:
+                parent.mkdir(parents=True, exist_ok=True)
+                stage = _new_staging(parent, ".ev3drive-staging-")
+        assert stage is not None
         yield stage
         files = _staged_files(stage)
         if existed or target.exists():
@@ -374,7 +379,8 @@ def staged_output(out_dir: str | Path, *, owner: str = "output", name: str = "--
                                      + "; ".join(bad[:3]) + ("; ..." if len(bad) > 3 else "")
                                      + ": move them away or choose another folder")
     except BaseException:
-        shutil.rmtree(stage, ignore_errors=True)
+        if stage is not None:
+            shutil.rmtree(stage, ignore_errors=True)
         for folder in created:  # deepest first; a folder someone else filled meanwhile stays
             with contextlib.suppress(OSError):
                 folder.rmdir()

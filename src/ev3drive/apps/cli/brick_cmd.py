@@ -67,6 +67,11 @@ def _link(host: str, port: int, identity: list[Path] | None, known_hosts: Path |
     for p in identity or []:
         if not p.is_file():
             raise ParameterError("--identity", str(p), "no such file")
+    if known_hosts is not None and (known_hosts.is_dir() or not known_hosts.parent.is_dir()):
+        # a missing file is an empty one (an accepted key creates it), a folder is not
+        raise ParameterError("--known-hosts", str(known_hosts),
+                             "is a folder" if known_hosts.is_dir() else "its folder does not "
+                             "exist")
     if accept is not None and not accept.startswith("SHA256:"):
         raise ParameterError("--accept-host-key", accept, "must be a SHA256 fingerprint as ssh "
                              "shows it (SHA256:...)")
@@ -128,7 +133,15 @@ def _sub(args: list[str], *, quiet: bool) -> None:
 
 
 def _duration(duration: float | None) -> list[str]:
+    if duration is not None and not 0 < duration < float("inf"):
+        raise ParameterError("--duration", duration, "must be a positive number of seconds")
     return [] if duration is None else ["--duration", repr(duration)]
+
+
+def _motor_port(option: str, port: str) -> str:
+    if port.upper() not in ("A", "B", "C", "D"):
+        raise ParameterError(option, port, "must be an output port of the brick: A, B, C or D")
+    return port.upper()
 
 
 def _said(line: str) -> None:
@@ -191,10 +204,10 @@ def check_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Identi
     Exits 1 when it is not ev3dev, has no python3, or lacks a drive motor."""
     from ev3drive.brick.link import brick_info
 
+    want = (_motor_port("--left-port", left_port), _motor_port("--right-port", right_port))
     link = _link(host, port, identity, known_hosts, accept_host_key, password_stdin)
     with _link_errors():
         info = brick_info(link)
-    want = (left_port.upper(), right_port.upper())
     problems = ([] if info.ev3dev else [f"kernel {info.kernel} is not ev3dev's"]) + (
         [] if info.python3 else ["no /usr/bin/python3"]) + [
         f"no tacho motor on port {p}" for p in want if p not in info.motors]
@@ -233,12 +246,13 @@ def identify_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Ide
     it as `identify --log` does."""
     from ev3drive.brick.runs import new_run
 
-    state = _lab(lab)
+    # the options first, then the lab: a refusal names what the user wrote
     link = _link(host, port, identity, known_hosts, accept_host_key, password_stdin)
+    args = _duration(duration)
+    state = _lab(lab)
     index, run = new_run(state.root)
     with _link_errors():
-        _deploy(state, run, "ident_test.py", "ident.csv", link, _duration(duration),
-                "identify", index)
+        _deploy(state, run, "ident_test.py", "ident.csv", link, args, "identify", index)
     _sub(["identify", "--log", str(run / "ident.csv"), "--lab", str(state.root), "--out",
           str(run / "identify")], quiet=False)
 
@@ -260,13 +274,13 @@ def run_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Identity
     from ev3drive.brick.runs import new_run
     from ev3drive.export.runlog import loop_timing, read_control_log, read_manifest
 
-    state = _lab(lab)
     link = _link(host, port, identity, known_hosts, accept_host_key, password_stdin)
+    args = ([] if reference is None else ["--reference", reference.value]) + _duration(duration)
+    state = _lab(lab)
     index, run = new_run(state.root)
     with _link_errors():
-        res, end = _deploy(state, run, "control_loop.py", "control.csv", link,
-                           ([] if reference is None else ["--reference", reference.value])
-                           + _duration(duration), "run", index)
+        res, end = _deploy(state, run, "control_loop.py", "control.csv", link, args, "run",
+                           index)
     # a program that stops before its first sample (a flat battery) has no loop times
     timing = (loop_timing(read_control_log(res.log), read_manifest(run / "export.json").ts_s)
               if res.rows else None)
@@ -302,6 +316,8 @@ def verify_cmd(lab: LabOpt = None,
     from ev3drive.brick.runs import latest_run, run_dir
     from ev3drive.lab import resolve
 
+    if run is not None and run < 1:
+        raise ParameterError("--run", run, "must be a run's index, 1 or more")
     state = _lab(lab)
     d = latest_run(state.root, "run") if run is None else run_dir(state.root, run)
     log = d / "control.csv"
