@@ -287,9 +287,11 @@ def test_a_dropped_link_keeps_the_partial_log_and_the_motors_stop(brick, tmp_pat
     assert prov["log"]["file"] == "control.partial.csv" and not prov["log"]["complete"]
     assert "the link was lost" in prov["failure"]
     # on the brick the program got SIGHUP: it stopped the motors and said so in its log
-    rec = json.loads(Path(brick.runs[-1]["record"]).read_text())
+    # (the client saw the link go before the brick's side reaped the program: wait for it)
+    ended = brick.wait_for_run(-1)
+    rec = json.loads(Path(ended["record"]).read_text())
     assert {p: m["command"] for p, m in rec["motors"].items()} == {"B": "stop", "C": "stop"}
-    assert brick.runs[-1]["exit_status"] == 143 and brick.runs[-1]["fault"] == "drop"
+    assert ended["exit_status"] == 143 and ended["fault"] == "drop"
     # verify takes the partial log when asked, and says what it cannot judge from it
     v = runner.invoke(app, ["brick", "verify", "--lab", str(lab), "--run", "2", "--json",
                             "--no-figures"])

@@ -123,6 +123,22 @@ class StandinBrick:
         self._thread: threading.Thread | None = None
         self._server: Any = None
         self._conns: set[Any] = set()
+        self._ended: list[threading.Event] = []  # one per run: set when its program has ended
+
+    def wait_for_run(self, index: int = -1, timeout_s: float = 600.0) -> dict[str, Any]:
+        """Return the record of run ``index`` once its program has ended on the stand-in.
+
+        A client sees a dropped link before the brick's side has reaped the program; a test
+        that reads what the brick recorded waits for it here (``timeout_s`` only bounds a hang).
+
+        Raises
+        ------
+        TimeoutError
+            If the program has not ended within ``timeout_s``.
+        """
+        if not self._ended[index].wait(timeout_s):
+            raise TimeoutError(f"stand-in run {index}: its program has not ended")
+        return self.runs[index]
 
     # --- the brick's life ------------------------------------------------------------------
 
@@ -259,6 +275,15 @@ class StandinBrick:
         record: dict[str, Any] = {"command": process.command, "exit_status": None,
                                   "record": str(work / "_brick.json"), "fault": None}
         self.runs.append(record)
+        ended = threading.Event()
+        self._ended.append(ended)
+        try:
+            await self._run_child(process, argv, env, record)
+        finally:
+            ended.set()
+
+    async def _run_child(self, process: Any, argv: list[str], env: dict[str, str],
+                         record: dict[str, Any]) -> None:
         child = await asyncio.create_subprocess_exec(
             *argv, cwd=self.home, env=env, stdin=asyncio.subprocess.DEVNULL,
             stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
