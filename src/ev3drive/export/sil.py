@@ -374,6 +374,20 @@ NOW = [0.0]
 MOTORS = []
 EVENTS = sorted(CFG.get("events", []), key=lambda e: e["t"])
 LOG = []  # (t, port, what, value)
+_HELD = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+
+
+def _kernel(fn):
+    """Run fn as the brick's kernel would: a signal to the program lands between two of the
+    brick's ticks, never inside one (a SIGHUP raised half-way through rewriting a position
+    file would leave it empty, and the brick's record unwritable)."""
+    def held(*args):
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+        try:
+            return fn(*args)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+    return held
 
 
 def _path(m, attr):
@@ -401,6 +415,7 @@ def _write_position(m):
     m["text"] = text
 
 
+@_kernel
 def _tick():
     for m in MOTORS:
         with open(_path(m, "position")) as fh:
@@ -435,6 +450,7 @@ def _tick():
             os.kill(os.getpid(), getattr(signal, ev["kind"]))
 
 
+@_kernel
 def _advance(dt):
     for m in MOTORS:
         running = m["command"] == "run-direct"
