@@ -11,6 +11,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from pypdf import PdfReader
 
 from ev3drive.lab.state import load_lab
 
@@ -69,3 +70,16 @@ def test_notebook_runs_and_its_numbers_hold(name: str, workdir: Path) -> None:
     state = load_lab(workdir / "my_lab")
     recorded = {"01": "model", "02": "open_loop", "03": "controller", "04": "controller"}
     assert state.table(recorded[name[:2]]) and not state.stale("controller")
+    if name.startswith("04"):
+        # the student's report, built from the notebooks' lab: notebook 1's model (its record
+        # kept) and notebook 3's Kc, printed as numbers, under the student's name
+        assert state.table("model")["method"] == "run_sweep (Python)"
+        pdf = workdir / "my_lab" / "report" / "report.pdf"
+        text = " ".join(page.extract_text() for page in PdfReader(pdf).pages)
+        box, kc = state.model, state.table("controller")["kc"]
+        assert f"= {kc:.2f} %/deg" in text and round(kc, 2) == 3.57
+        km = f"[{box.km_min:.2f}, {box.km_max:.2f}]"
+        tm = f"[{box.tm_min_s:.4f}, {box.tm_max_s:.3f}]"
+        assert (km, tm) == ("[6.10, 7.90]", "[0.0756, 0.108]") and km in text and tm in text
+        assert "A. Student" in text and "reference solution" not in text
+        assert (workdir / "my_lab" / "report" / "templates" / "5-conclusions.md.j2").is_file()

@@ -143,6 +143,7 @@ _EXPORTS: dict[str, str] = {
     "LabReport": "report.build",
     "WorkshopOutcome": "apps.workshop",
     "run_workshop": "apps.workshop",
+    "run_lab_workshop": "apps.workshop",
     "SampledLoop": "model.loop",
     "LAB_MODEL_BOX": "model.params",
     "judge_linear": "specs.judge",

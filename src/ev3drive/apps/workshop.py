@@ -42,7 +42,7 @@ from ev3drive.validate.population import RobotPopulation
 from ev3drive.validate.verify import make_controller, verify_controller, verify_robustness
 
 __all__ = ["DESIGN_VM_PCT", "DESIGN_FREQ_HZ", "ON_BRICK_TIMING", "STAGES", "WorkshopOutcome",
-           "run_workshop"]
+           "record_workshop_lab", "run_lab_workshop", "run_workshop"]
 
 DESIGN_VM_PCT: tuple[float, ...] = (20.0, 30.0, 40.0, 50.0, 60.0)
 DESIGN_FREQ_HZ: tuple[float, ...] = (1 / 12, 1 / 6, 1 / 3)
@@ -61,8 +61,9 @@ class WorkshopOutcome:
 
     @property
     def passed(self) -> bool:
-        """True when the recommended feedback controller passes every spec on the detailed
-        robot, nominal and across the robustness sample."""
+        """True when the validated feedback gain (the lab's or the given Kc, else the
+        recommended one) passes every spec on the detailed robot, nominal, pushed and across
+        the robustness sample."""
         v = self.results["validation"]["closed-loop"]
         return bool(v["nominal"]["passed"] and v["disturbance"]["passed"]
                     and v["robustness"]["passed"])
@@ -87,7 +88,7 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
                  progress: Progress | None = None,
                  population: RobotPopulation | None = None,
                  kc: float | None = None, kc_source: str = "",
-                 templates: Path | None = None) -> WorkshopOutcome:
+                 templates: Path | None = None, lab_figures: bool = True) -> WorkshopOutcome:
     """Run the lab on ``robot`` and write every result under ``out``.
 
     Parameters
@@ -119,6 +120,11 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
     templates : Path, optional
         The lab's report templates (``LAB/report/templates``): the report is written from the
         student's text where it exists (:func:`ev3drive.report.build.write_report`).
+    lab_figures : bool
+        Draw each stage's figures (``simulate/``, ``identify/``, ``design/``, ``analysis/``,
+        ``validation/``; ``results["figures"]`` lists them). False draws only the report's
+        figures (``report/figures/``), which is most of the run's saving when the figures
+        are seen elsewhere (a notebook draws its own).
 
     Returns
     -------
@@ -135,9 +141,132 @@ def run_workshop(out: Path, *, robot: RobotParams | None = None, lab: LabParams 
                            "seed": seed, "n_robots": n_robots, "versions": versions(),
                            "robot": dataclasses.asdict(robot), "lab": dataclasses.asdict(lab)}
 
-    with _Figures(out, objs, formats) as figures:
+    with _Figures(out, objs, formats, lab_figures) as figures:
         return _run(out, robot, lab, seed, n_robots, objs, res, say, figures, population,
                     kc, kc_source, templates)
+
+
+def run_lab_workshop(lab: Any, *, n_robots: int = 200, seed: int = 0,
+                     formats: tuple[str, ...] = ("png",), lab_figures: bool = True,
+                     author: str | None = None, group: str | None = None,
+                     date: str | None = None, progress: Progress | None = None,
+                     notes: Callable[[str], None] | None = None) -> WorkshopOutcome:
+    """Run the whole lab on a lab folder and write its report there, as
+    ``ev3drive workshop --out LAB --robots N``: from a script or a notebook.
+
+    What the lab holds is what is validated and reported: its robot, its chosen gain
+    (``[controller]``, e.g. :func:`ev3drive.record_design`) and its title block
+    (``[report]``). Every result goes into the lab as the command writes it (``results.json``,
+    the figures, ``report/report.pdf`` and ``.html``), the identified box is recorded as the
+    lab's model and the section templates (``report/templates/``, the student's text) are
+    written where missing and never replaced; after editing them, :func:`ev3drive.build_lab_report`
+    rebuilds the report in seconds.
+
+    Parameters
+    ----------
+    lab : LabState or path
+        The lab (:func:`ev3drive.open_lab`).
+    n_robots : int
+        Random robots of the robustness study, besides its 7 structured variations (>= 0):
+        its cost grows with them, and the report states how many were run.
+    seed : int
+        Their seed.
+    formats : tuple of str
+        Formats of the lab's figures (``("png", "svg")`` for vector copies too).
+    lab_figures : bool
+        Draw each stage's figures into the lab too (True, as the command does); False draws
+        only the report's (``report/figures/``), at a fifth of the cost, for a notebook that
+        shows its own.
+    author, group, date : str, optional
+        The report's title block (default: the lab's ``[report]`` table), as
+        :func:`ev3drive.build_lab_report` takes it; ``date`` as YYYY-MM-DD. Without an author
+        or a group, and with the reference templates, the report is the reference solution.
+    progress : callable, optional
+        Called with the name of each stage (:data:`STAGES`) as it starts.
+    notes : callable, optional
+        Called with each note (which sources were used, a model the run replaced, a report
+        over the page limit).
+
+    Returns
+    -------
+    WorkshopOutcome
+        ``results["report"]`` names the report's files (relative to the lab).
+
+    Raises
+    ------
+    ParameterError
+        No lab there, a lab whose chosen controller is not a proportional gain, or a bad
+        ``n_robots`` or ``seed``.
+    """
+    from ev3drive.errors import ParameterError
+    from ev3drive.io.output import staged_output
+    from ev3drive.lab import load_lab, resolve
+    from ev3drive.lab.state import LabState
+    from ev3drive.report.templates import TEMPLATE_DIR, ensure_templates
+
+    state = lab if isinstance(lab, LabState) else load_lab(lab)
+    for name, v in (("n_robots", n_robots), ("seed", seed)):
+        if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            raise ParameterError(name, repr(v), "must be a whole number >= 0")
+    say = notes or (lambda _text: None)
+    r = resolve(lab=state, config={})
+    for n in r.notes:
+        say(n)
+    fb = r.feedback
+    if fb.value is not None and fb.value.form != "p":
+        raise ParameterError("lab", fb.source, f"the workshop designs and validates a "
+                             f"proportional gain; {fb.value.describe()} is checked with "
+                             "`ev3drive verify`")
+    chosen = fb.value.kc if fb.level != "default" and fb.value is not None else None
+    meta = check_report_meta(dict(state.table("report")), f"{state.file} [report]")
+    meta.update(check_report_meta({"author": author, "group": group, "date": date},
+                                  "author/group/date"))
+    with staged_output(state.root, owner="workshop", name="lab") as stage:
+        outcome = run_workshop(stage, robot=r.config.robot, lab=r.config.lab, seed=seed,
+                               n_robots=n_robots, formats=formats, meta=meta, kc=chosen,
+                               kc_source=fb.source, templates=state.root / TEMPLATE_DIR,
+                               lab_figures=lab_figures, progress=progress)
+    said = record_workshop_lab(state.root, state, outcome.results)
+    if said:
+        say(said)
+    ensure_templates(state.root)
+    for w in outcome.results["report"].get("warnings", ()):
+        say(f"warning: {w}")
+    return outcome
+
+
+def record_workshop_lab(out: Path, state: Any, res: dict[str, Any], params: Path | None = None,
+                        preset: str | None = None, meta: dict[str, str] | None = None
+                        ) -> str | None:
+    """After a workshop run into ``out``: start the lab there if ``state`` is None (its robot
+    and title block), then record the run's identified box as the lab's model, unless the lab
+    already holds that very box, identified on this robot (its record, who identified it and
+    how, is kept).
+
+    Returns
+    -------
+    str or None
+        A note when the run's box replaced a different model the lab held (a design chosen
+        on it is then stale), else None.
+    """
+    from ev3drive.lab import init_lab, load_lab
+    from ev3drive.lab.files import read_ranges_file
+    from ev3drive.lab.recording import record_model
+    from ev3drive.lab.state import model_digest
+
+    if state is None:
+        init_lab(out, robot_params=params, preset=preset, report=meta or {}, exist_ok=True)
+    before = state.model if state is not None else None
+    box, _ = read_ranges_file(out / "identify" / "ranges.json")
+    if (before is not None and model_digest(before) == model_digest(box)
+            and not state.model_on_other_robot()):
+        return None
+    said = record_model(load_lab(out), out / "identify" / "ranges.json", "workshop",
+                        "the workshop's design sweep")
+    if before is not None:
+        return (f"the workshop identified its own box on the lab's robot, which replaces "
+                f"the model the lab held (Km0 = {before.km0:.4g}): {said}")
+    return None
 
 
 def _run(out: Path, robot: RobotParams, lab: LabParams, seed: int, n_robots: int,
@@ -273,10 +402,12 @@ class _Figures:
     :class:`ev3drive.plots.parallel.FigurePipeline`), the validation figures at the end.
     """
 
-    def __init__(self, out: Path, objs: dict[str, Any], formats: tuple[str, ...]) -> None:
+    def __init__(self, out: Path, objs: dict[str, Any], formats: tuple[str, ...],
+                 lab_figures: bool = True) -> None:
         from ev3drive.plots.parallel import FigurePipeline
 
         self.out, self.objs, self.formats = out, objs, formats
+        self.lab_figures = lab_figures
         self.pipe = FigurePipeline()
         self.groups: list[str] = []
 
@@ -307,7 +438,9 @@ class _Figures:
         def add(group: str, make: Callable[[], Any], path: Path) -> None:
             jobs.append((group, lambda: save_figure(make(), path, formats)))
 
-        if stage == "identification":
+        if not self.lab_figures:
+            pass  # the report's figures only (below)
+        elif stage == "identification":
             for r in objs["scenarios"]:
                 for suffix, plot in (("angles", plot_angles), ("voltages", plot_commands),
                                      ("xy", plot_xy)):

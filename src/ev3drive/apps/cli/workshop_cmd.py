@@ -58,7 +58,11 @@ def workshop_cmd(
     """Run the whole lab on the built-in robot: identification (with the sweep), design of the
     open-loop and feedback controllers from the identified ranges, analysis, validation on the
     detailed robot, and the report. Everything goes under OUT (results.json, figures, CSV)."""
-    from ev3drive.apps.workshop import STAGES, run_workshop  # heavy (sympy, control): only when run
+    from ev3drive.apps.workshop import (  # heavy (sympy, control): only when run
+        STAGES,
+        record_workshop_lab,
+        run_workshop,
+    )
     from ev3drive.lab import find_lab, resolve
     from ev3drive.report.build import check_report_meta
     from ev3drive.report.templates import TEMPLATE_DIR, ensure_templates
@@ -99,7 +103,9 @@ def workshop_cmd(
             progress=lambda name: update(STAGES.index(name), name,
                                          step=STAGES.index(name) + 1))
     res = outcome.results
-    _record_lab(out_path, state, res, params, preset_name(preset), meta)
+    replaced = record_workshop_lab(out_path, state, res, params, preset_name(preset), meta)
+    if replaced:
+        note(replaced)
     # the report's templates are the student's: written once, outside the staged output (no
     # manifest lists them, so no rerun removes or replaces them)
     ensure_templates(out_path)
@@ -145,15 +151,3 @@ def _where_lines(out: Path, res: dict[str, Any]) -> list[str]:
         "studio:  ev3drive studio " + ("" if here else f"--lab {out} ")
         + "--open (the design studio, in your browser)",
     ]
-
-
-def _record_lab(out: Path, state: Any, res: dict[str, Any], params: Path | None,
-                preset: str | None, meta: dict[str, str]) -> None:
-    """OUT is a lab: start it (robot, title block) if new; record the identified model."""
-    from ev3drive.lab import init_lab, load_lab
-    from ev3drive.lab.recording import record_model
-
-    if state is None:
-        init_lab(out, robot_params=params, preset=preset, report=meta, exist_ok=True)
-    record_model(load_lab(out), out / "identify" / "ranges.json", "workshop",
-                 "the workshop's design sweep")
