@@ -36,6 +36,8 @@ LAB_PATH: tuple[tuple[str, str, str], ...] = (
     ("4 IV validation", "ev3drive verify --lab mylab --robots 50", "the PASS/FAIL table"),
     ("deploy", "ev3drive export --target pybricks --lab mylab", "out/export-pybricks/"),
     ("report", "ev3drive workshop --out mylab", "mylab/report/report.pdf"),
+    ("report, your text", "ev3drive report --lab mylab",
+     "mylab/report/templates/"),
 )
 
 #: ``lab set KEY VALUE``: key -> (table, field, kind of value).
@@ -66,8 +68,9 @@ def _print_path() -> None:
     out_console.print(t)
     out_console.print("Each command prints first which model, controller and conditions it "
                       "used and where they came from (option > file > lab > built-in "
-                      "default). Only identify, calibrate, design --save and lab set change "
-                      "the lab.", highlight=False)
+                      "default). Only what identifies (identify, brick identify, workshop), "
+                      "calibrate, design --save, lab set and the studio's Save change the "
+                      "lab.", highlight=False)
 
 
 @lab_app.callback()
