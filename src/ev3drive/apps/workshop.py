@@ -176,7 +176,7 @@ def run_lab_workshop(lab: Any, *, n_robots: int = 200, seed: int = 0,
     lab_figures : bool
         Draw each stage's figures into the lab too (True, as the command does); False draws
         only the report's (``report/figures/``), at a fifth of the cost, for a notebook that
-        shows its own.
+        shows its own (the lab holds one run's files: those of an earlier run with them go).
     author, group, date : str, optional
         The report's title block (default: the lab's ``[report]`` table), as
         :func:`ev3drive.build_lab_report` takes it; ``date`` as YYYY-MM-DD. Without an author
