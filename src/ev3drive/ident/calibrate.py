@@ -73,11 +73,22 @@ from ev3drive.sim.config import SimConfig
 from ev3drive.sim.packing import pack_params
 from ev3drive.sim.replay import replay_commands
 
-__all__ = ["CORRELATED", "CalibratedParameter", "Calibration", "LogFit", "calibrate_log",
-           "calibrate_logs", "replay_residual", "simulate_log"]
+__all__ = ["CORRELATED", "GAMMA_MAX", "CalibratedParameter", "Calibration", "LogFit",
+           "Unidentifiable", "calibrate_log", "calibrate_logs", "replay_residual",
+           "simulate_log"]
 
 #: Estimates whose correlation exceeds this in magnitude are reported as not separated.
 CORRELATED = 0.95
+#: The largest collinearity index of the fitted parameters (Brun, Reichert and Kuensch,
+#: "Practical identifiability analysis of large environmental simulation models", Water
+#: Resources Research 37(4), 2001, who take 10 to 15): above it a change of one parameter's
+#: effect on the angle can be undone to within 1 / GAMMA_MAX (under 7 %) by the others, and
+#: the data do not fix the set.
+GAMMA_MAX = 15.0
+#: Always fitted (unless the data's content holds them): the speed scale and the time
+#: constant every log of a moving motor fixes; a set above GAMMA_MAX holds one of the others
+#: (friction, the driver's offset, the reverse gain: corrections to them).
+PRIMARY = ("ke_v_s_rad", "inertia_kg_m2")
 #: Longest RK4 sub-step of the replay, s: a free motor's wheel on its gear contact is the
 #: stiffest mode (:mod:`ev3drive.ident.bench` runs it at Ts / 8 for the same reason).
 H_MAX_S = 0.625e-3
@@ -132,6 +143,38 @@ class CalibratedParameter:
 
 
 @dataclass(frozen=True)
+class Unidentifiable:
+    """A parameter held because the logs cannot identify it beside the others.
+
+    Attributes
+    ----------
+    name : str
+    gamma : float
+        The collinearity index of the fitted set it was taken from (above
+        :data:`GAMMA_MAX`): its effect on the angle is matched to ``1 / gamma`` by the others.
+    partners : tuple of str
+        The parameters it trades with (the direction the data do not see).
+    """
+
+    name: str
+    gamma: float
+    partners: tuple[str, ...]
+
+    def reason(self) -> str:
+        """Why it is held, with the numbers."""
+        with_ = " and ".join(self.partners) or "the others"
+        verb = "undoes" if len(self.partners) == 1 else "undo"
+        return (f"not identifiable from these logs: {with_} {verb} its effect on the angle to "
+                f"within {100.0 / self.gamma:.2g} % (collinearity index {self.gamma:.3g} > "
+                f"{GAMMA_MAX:g}); held at the start's value")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return {"name": self.name, "collinearity_index": self.gamma,
+                "partners": list(self.partners)}
+
+
+@dataclass(frozen=True)
 class LogFit:
     """One log of a (joint) calibration: its weight and its fit figures, preset and fitted.
 
@@ -146,6 +189,11 @@ class LogFit:
         Its battery voltage, V, where given.
     fit_before_pct, fit_after_pct, rms_before_deg, rms_after_deg : float
         Angle fit figure and RMS error, preset and calibrated.
+    cost_share : float
+        Its share of the fit's final sum of squares (weighted), 0 to 1.
+    information_share : float
+        Its share of what fixes the fitted parameters: its samples' part of the diagonal of
+        ``J^T J``, averaged over the parameters, 0 to 1 (the logs' shares add to 1).
     """
 
     source: str
@@ -156,10 +204,13 @@ class LogFit:
     fit_after_pct: float
     rms_before_deg: float
     rms_after_deg: float
+    cost_share: float = math.nan
+    information_share: float = math.nan
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready form."""
-        return dict(self.__dict__)
+        """JSON-ready form (``nan`` as None)."""
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in self.__dict__.items()}
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -187,6 +238,11 @@ class Calibration(Summary):
     conditional_on : tuple of (str, float)
         The held parameters and the values they were held at: the intervals are conditional
         on them (another preset's resistance gives another Ke interval).
+    unidentifiable : tuple of Unidentifiable
+        Parameters held because the logs cannot identify them beside the others (also in
+        ``held``, with the reason, and in ``conditional_on``).
+    collinearity_index : float
+        Of the fitted set (at most :data:`GAMMA_MAX` unless nothing was held for it).
     """
 
     robot: RobotParams
@@ -201,6 +257,8 @@ class Calibration(Summary):
     preset: str
     logs: tuple[LogFit, ...] = ()
     conditional_on: tuple[tuple[str, float], ...] = ()
+    unidentifiable: tuple[Unidentifiable, ...] = ()
+    collinearity_index: float = math.nan
 
     def _battery_from_logs(self) -> bool:
         """Whether the logs gave the battery (one for all): the file then carries it; else
@@ -230,6 +288,10 @@ class Calibration(Summary):
                                for a, b, c in self.correlated],
                 "held": dict(self.held),
                 "conditional_on": {n: v for n, v in self.conditional_on},
+                "unidentifiable": [u.to_dict() for u in self.unidentifiable],
+                "collinearity_index": (self.collinearity_index if math.isfinite(
+                    self.collinearity_index) else None),
+                "collinearity_limit": GAMMA_MAX,
                 "weighting": "each log's angle residual divided by ||y - mean(y)|| of its "
                              "measured angle (the fit figure's denominator)",
                 "logs": [lg.to_dict() for lg in self.logs]}
@@ -389,7 +451,8 @@ def calibrate_log(data: IdentData, robot: RobotParams, *, wheel: int = 0,
 
 def calibrate_logs(datas: Sequence[IdentData], robot: RobotParams, *, wheel: int = 0,
                    battery_v: Sequence[float | None] | None = None, preset: str = "lab",
-                   max_nfev: int = 400) -> Calibration:
+                   max_nfev: int = 400, identifiable_only: bool = True,
+                   weigh: bool = True) -> Calibration:
     """Fit ONE detailed motor of ``robot`` to wheel ``wheel`` of several logs of that motor.
 
     Each log is its own experiment: replayed from rest from its own first sample (each of its
@@ -413,7 +476,16 @@ def calibrate_logs(datas: Sequence[IdentData], robot: RobotParams, *, wheel: int
     preset : str
         The preset's name, for the parameter file.
     max_nfev : int
-        Most evaluations of the least-squares fit.
+        Most evaluations of each least-squares fit.
+    identifiable_only : bool
+        Hold, one at a time, the parameters the logs cannot identify beside the others (the
+        fitted set's collinearity index above :data:`GAMMA_MAX`; :attr:`Calibration.
+        unidentifiable`), refitting the rest; False fits every parameter the logs' content
+        allows, however traded.
+    weigh : bool
+        Divide each log's residual by its angle's spread (above); False sums them unweighted,
+        as the parts of one log are (the parts of a log left out one at a time are fitted as
+        the whole log is).
 
     Returns
     -------
@@ -439,12 +511,14 @@ def calibrate_logs(datas: Sequence[IdentData], robot: RobotParams, *, wheel: int
     robots_v = [robot if v is None else robot.with_battery(float(v)) for v in volts]
     held = dict(HELD)
     held.update(_held_by_data(datas, wheel))
-    names = [n for n, *_ in _PARAMS if n not in held]
     spec = {n: (where, how, b) for n, where, how, b in _PARAMS}
     start_robot = robot
-    if "static_friction_n_m" in names and start_robot.left.static_friction_n_m == 0.0:
+    if "static_friction_n_m" not in held and start_robot.left.static_friction_n_m == 0.0:
         # a start for the ratio: static friction just above Coulomb (the fit may raise it)
         start_robot = _with(robot, {"static_friction_n_m": 1.05 * robot.left.coulomb_n_m})
+    # every parameter the data could fit, in the parametrised space; ``free`` the ones fitted
+    # (the others are held at the start's value: by the data's content, or unidentifiable)
+    cand = [n for n, *_ in _PARAMS if n not in held]
 
     def current(r: RobotParams, n: str) -> float:
         return float(r.firmware.pwm_offset_pct if n == "pwm_offset_pct" else
@@ -452,7 +526,7 @@ def calibrate_logs(datas: Sequence[IdentData], robot: RobotParams, *, wheel: int
 
     def encode(r: RobotParams) -> np.ndarray:
         x = []
-        for n in names:
+        for n in cand:
             how = spec[n][1]
             v = current(r, n)
             x.append(math.log(v) if how == "log" else
@@ -461,11 +535,11 @@ def calibrate_logs(datas: Sequence[IdentData], robot: RobotParams, *, wheel: int
 
     def decode(x: np.ndarray) -> dict[str, float]:
         vals: dict[str, float] = {}
-        for n, xi in zip(names, x, strict=True):
+        for n, xi in zip(cand, x, strict=True):
             how = spec[n][1]
             vals[n] = math.exp(xi) if how == "log" else float(xi)
         if "static_friction_n_m" in vals:
-            vals["static_friction_n_m"] *= vals["coulomb_n_m"]
+            vals["static_friction_n_m"] *= vals.get("coulomb_n_m", robot.left.coulomb_n_m)
         return vals
 
     # each part's angle from its own first sample (its own encoder offset); a stretch left
@@ -484,18 +558,74 @@ def calibrate_logs(datas: Sequence[IdentData], robot: RobotParams, *, wheel: int
     for d, sp in zip(datas, spread, strict=True):
         if sp == 0.0:
             raise ParameterError("--log", d.source, "its angle never changes: nothing to fit")
-    weights = [1.0] if len(datas) == 1 else [1.0 / sp for sp in spread]
+    weights = ([1.0 / sp for sp in spread] if weigh and len(datas) > 1 else
+               [1.0] * len(datas))
+    lo_all = np.array([spec[n][2][0] for n in cand])
+    hi_all = np.array([spec[n][2][1] for n in cand])
+    x_start = np.clip(encode(start_robot), lo_all + 1e-9, hi_all - 1e-9)
 
-    def residual(x: np.ndarray) -> np.ndarray:
-        vals = decode(x)
-        return np.concatenate([w * e for w, e in zip(
-            weights, raw([_with(r, vals) for r in robots_v]), strict=True)])
+    def fit(free: list[int], x_from: np.ndarray) -> optimize.OptimizeResult:
+        def residual(xf: np.ndarray) -> np.ndarray:
+            x = x_from.copy()
+            x[free] = xf
+            vals = decode(x)
+            return np.concatenate([w * e for w, e in zip(
+                weights, raw([_with(r, vals) for r in robots_v]), strict=True)])
 
-    lo = np.array([spec[n][2][0] for n in names])
-    hi = np.array([spec[n][2][1] for n in names])
-    x0 = np.clip(encode(start_robot), lo + 1e-9, hi - 1e-9)
-    sol = optimize.least_squares(residual, x0, bounds=(lo, hi), x_scale="jac",
-                                 diff_step=1e-4, max_nfev=max_nfev)
+        return optimize.least_squares(residual, x_from[free], bounds=(lo_all[free],
+                                      hi_all[free]), x_scale="jac", diff_step=1e-4,
+                                      max_nfev=max_nfev)
+
+    def jac_at_start(cols: Sequence[int]) -> np.ndarray:
+        # forward differences at the start, the steps least_squares takes (diff_step)
+        def res(x: np.ndarray) -> np.ndarray:
+            vals = decode(x)
+            return np.concatenate([w * e for w, e in zip(
+                weights, raw([_with(rv, vals) for rv in robots_v]), strict=True)])
+
+        f0 = res(x_start)
+        out = np.empty((f0.size, len(cols)))
+        for k, c in enumerate(cols):
+            x = x_start.copy()
+            h = 1e-4 * max(1.0, abs(x[c]))
+            x[c] = x[c] + h if x[c] + h <= hi_all[c] else x[c] - h
+            out[:, k] = (res(x) - f0) / (x[c] - x_start[c])
+        return out
+
+    free = list(range(len(cand)))
+    unidentifiable: list[Unidentifiable] = []
+
+    def hold_unidentifiable(jac: np.ndarray) -> bool:
+        """Hold the least identifiable parameter of ``free`` if the set's collinearity index
+        is above GAMMA_MAX; whether one was held."""
+        if len(free) < 2:
+            return False
+        gamma, drop, partners = _least_identifiable(
+            jac, [cand[f] not in PRIMARY for f in free])
+        if gamma <= GAMMA_MAX or drop < 0:
+            return False
+        unidentifiable.append(Unidentifiable(cand[free[drop]], gamma,
+                                             tuple(cand[free[j]] for j in partners)))
+        del free[drop]
+        return True
+
+    if identifiable_only:
+        # the parameters the logs cannot tell apart are held at the start's value, one at a
+        # time, until the rest are identifiable (collinearity index at most GAMMA_MAX):
+        # judged first at the start (a fit along a direction the data do not see wanders),
+        # then again at the fit's end, where the sensitivities may differ
+        jac0 = jac_at_start(free)  # one column per candidate
+        while hold_unidentifiable(jac0[:, free]):
+            pass
+    sol = fit(free, x_start)
+    while identifiable_only and hold_unidentifiable(sol.jac):
+        sol = fit(free, x_start)
+    for u in unidentifiable:
+        held[u.name] = u.reason()
+    x_best = x_start.copy()
+    x_best[free] = sol.x
+    names = [cand[f] for f in free]
+    lo, hi = lo_all[free], hi_all[free]
     r = sol.fun
     n_obs, n_par = r.size, len(names)
     cov = _newey_west_cov(sol.jac, r, n_obs - n_par)
@@ -503,8 +633,9 @@ def calibrate_logs(datas: Sequence[IdentData], robot: RobotParams, *, wheel: int
     tq = t_quantile_975(n_obs - n_par)
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = np.clip(cov / np.outer(sd, sd), -1.0, 1.0)
-    est = decode(sol.x)
+    est = decode(x_best)
     after = raw([_with(rv, est) for rv in robots_v])
+    gamma_final = _least_identifiable(sol.jac)[0] if n_par > 1 else 1.0
     params = []
     for i, n in enumerate(names):
         how = spec[n][1]
@@ -531,11 +662,22 @@ def calibrate_logs(datas: Sequence[IdentData], robot: RobotParams, *, wheel: int
     pairs = tuple((names[i], names[j], float(corr[i, j]))
                   for i in range(n_par) for j in range(i + 1, n_par)
                   if np.isfinite(corr[i, j]) and abs(corr[i, j]) > CORRELATED)
+    # each log's share of the fit's cost and of what fixes the parameters (its rows' share
+    # of the diagonal of J^T J, averaged over the fitted parameters): which log dominates
+    edges = np.cumsum([0] + [int(k.sum()) for k in kepts])
+    jtj = np.sum(sol.jac ** 2, axis=0)
+    cost = float(r @ r)
+    info = [float(np.mean(np.sum(sol.jac[a:b] ** 2, axis=0) / np.where(jtj > 0, jtj, 1.0)))
+            for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    costs = [float(r[a:b] @ r[a:b]) / cost if cost > 0 else math.nan
+             for a, b in zip(edges[:-1], edges[1:], strict=True)]
     logs = tuple(LogFit(d.source, int(k.sum()), w, v,
                         fit_percent(y, y + e0), fit_percent(y, y + e1),
-                        float(np.sqrt(np.mean(e0 ** 2))), float(np.sqrt(np.mean(e1 ** 2))))
-                 for d, k, w, v, y, e0, e1 in zip(datas, kepts, weights, volts, ys, before,
-                                                  after, strict=True))
+                        float(np.sqrt(np.mean(e0 ** 2))), float(np.sqrt(np.mean(e1 ** 2))),
+                        c, inf)
+                 for d, k, w, v, y, e0, e1, c, inf in zip(datas, kepts, weights, volts, ys,
+                                                          before, after, costs, info,
+                                                          strict=True))
     cal_robot = _with(robot, est)
     if volts and all(v is not None for v in volts) and len(set(volts)) == 1:
         cal_robot = cal_robot.with_battery(float(volts[0]))  # the logs' one battery
@@ -547,7 +689,43 @@ def calibrate_logs(datas: Sequence[IdentData], robot: RobotParams, *, wheel: int
         rms_before_deg=float(np.sqrt(np.mean(np.concatenate(before) ** 2))),
         rms_after_deg=float(np.sqrt(np.mean(np.concatenate(after) ** 2))), correlated=pairs,
         held=held, source=", ".join(d.source for d in datas), preset=preset, logs=logs,
-        conditional_on=conditional)
+        conditional_on=conditional, unidentifiable=tuple(unidentifiable),
+        collinearity_index=float(gamma_final))
+
+
+def _least_identifiable(jac: np.ndarray, droppable: Sequence[bool] | None = None
+                        ) -> tuple[float, int, tuple[int, ...]]:
+    """The collinearity index of the columns of ``jac``, the column (of the ``droppable``
+    ones; -1 if none) whose removal lowers it most, and the columns it trades with.
+
+    The index (Brun et al., :data:`GAMMA_MAX`) is ``1 / sqrt(min eig(S^T S))`` of the
+    sensitivities ``S`` each scaled to unit length: scale-free, 1 for orthogonal effects,
+    infinite for a parameter the others replace exactly (or one without any effect).
+    """
+    n = jac.shape[1]
+    can = [True] * n if droppable is None else list(droppable)
+    norms = np.linalg.norm(jac, axis=0)
+    if np.any(norms == 0.0):  # a parameter with no effect at all
+        dead = [j for j in range(n) if norms[j] == 0.0 and can[j]]
+        return math.inf, (dead[0] if dead else -1), ()
+
+    def gamma(cols: list[int]) -> float:
+        s = jac[:, cols] / norms[cols]
+        lam = float(np.linalg.eigvalsh(s.T @ s)[0])
+        return math.inf if lam <= 0.0 else 1.0 / math.sqrt(lam)
+
+    g_all = gamma(list(range(n)))
+    s = jac / norms
+    _, v = np.linalg.eigh(s.T @ s)
+    null = np.abs(v[:, 0])
+    # the one whose removal leaves the most identifiable set (ties: the larger share of the
+    # direction the data do not see)
+    options = [j for j in range(n) if can[j]]
+    if not options:
+        return g_all, -1, ()
+    drop = min(options, key=lambda j: (gamma([c for c in range(n) if c != j]), -null[j]))
+    partners = tuple(int(k) for k in np.argsort(-null) if k != drop and null[k] > 0.2)
+    return g_all, drop, partners
 
 
 def _held_value(robot: RobotParams, name: str) -> float:

@@ -240,6 +240,26 @@ class IdentData:
             out[a:] = j
         return out
 
+    def part_data(self, j: int) -> IdentData:
+        """Part ``j`` of :attr:`parts` as a log of its own (its time, command, angle and speed
+        column), named ``SOURCE part J (A-B s)`` with the times from the log's start.
+
+        Raises
+        ------
+        ParameterError
+            ``j`` is not a part, or the part alone is not a log (e.g. too short).
+        """
+        if not 0 <= j < len(self.parts):
+            raise ParameterError("part", j, f"the log has {len(self.parts)} part(s)")
+        a, b = self.parts[j]
+        t0 = float(self.time_s[0])
+        name = (f"{self.source or 'log'} part {j + 1} ({float(self.time_s[a]) - t0:.3g}-"
+                f"{float(self.time_s[b - 1]) - t0:.3g} s)")
+        return IdentData(self.time_s[a:b], self.command_pct[a:b], self.angle_deg[a:b],
+                         wheels=self.wheels, source=name,
+                         speed_deg_s=None if self.speed_deg_s is None else
+                         self.speed_deg_s[a:b])
+
     @property
     def n_samples(self) -> int:
         """Number of samples K."""

@@ -70,6 +70,7 @@ def calibrate_cmd(
     leave-one-out prediction of each. Exits 2 on bad input without writing. In a lab (--lab,
     or the current folder's) it starts from the lab's robot and records the calibrated robot
     in lab.toml."""
+    from ev3drive.ident.calibrate import GAMMA_MAX
     from ev3drive.ident.crossval import calibrate_and_cross_validate
     from ev3drive.ident.logs import read_log
     from ev3drive.lab import find_lab, resolve
@@ -100,7 +101,12 @@ def calibrate_cmd(
             note(f"{lg} has {data.angle_deg.shape[1]} wheels: fitting the first "
                  f"({data.wheels[0]}), both motors get its parameters")
     if len(logs) > 1 and cross_validate:
-        note(f"fitting {len(logs)} logs jointly, then {len(logs)} leave-one-out fits")
+        note(f"fitting {len(logs)} logs jointly, then {len(logs)} leave-one-out fits"
+             + (f" and {len(logs)} single fits" if len(logs) >= 3 else ""))
+    elif cross_validate and len(datas[0].parts) > 1:
+        k = len(datas[0].parts)
+        note(f"{logs[0]} holds {k} tests: {k} leave-one-part-out fits"
+             + (f" and {k} single fits" if k >= 3 else ""))
     cv = calibrate_and_cross_validate(datas, r.config.robot, battery_v=volts, preset=name,
                                       cross_validate=cross_validate)
     cal = cv.calibration
@@ -139,6 +145,10 @@ def calibrate_cmd(
     for a, b, c in cal.correlated:
         out_console.print(escape(f"not separated by these data: {a} and {b} (correlation "
                                  f"{c:+.3f})"), soft_wrap=True)
+    if cal.unidentifiable:
+        out_console.print(f"collinearity index of the fitted set {cal.collinearity_index:.3g}"
+                          f" (at most {GAMMA_MAX:g}: each parameter's effect on the angle "
+                          "is its own)", soft_wrap=True)
     for k, why in cal.held.items():
         out_console.print(escape(f"held: {k}: {why}"), soft_wrap=True)
     out_console.print(f"wrote {escape(str(out_path / 'calibrated.toml'))} (use it with "
@@ -146,27 +156,38 @@ def calibrate_cmd(
 
 
 def _print_replays(cv: Any, logs: list[Path]) -> None:
-    """The table of each log's angle and speed fit, in-sample and left out."""
+    """The table of each log's (or part's) angle and speed fit, in-sample and left out."""
+    parts = cv.method == "leave-one-part-out"
     t = Table(title="replayed: fit figure of angle / speed, %")
-    t.add_column("log")
-    t.add_column("weight")  # relative: the mean is 1
+    t.add_column("part" if parts else "log")
+    if not parts:
+        t.add_column("weight")  # relative: the mean is 1
     t.add_column("fitted on all")
     if cv.left_out:
         t.add_column("left out (predicted)")
     outs = {p.source: p for p in cv.left_out}
     mean_w = sum(lf.weight for lf in cv.calibration.logs) / len(cv.calibration.logs)
-    for lg, lf, p in zip(logs, cv.calibration.logs, cv.in_sample, strict=True):
-        row = [escape(Path(lg).name), f"{lf.weight / mean_w:.2f}",
-               f"{p.angle_fit_pct:.2f} / {p.speed_fit_pct:.2f}"]
+    weights = {lf.source: lf.weight / mean_w for lf in cv.calibration.logs}
+    for i, p in enumerate(cv.in_sample):
+        label = (p.source.rpartition(" part ")[2] if parts else
+                 Path(logs[i]).name if i < len(logs) else p.source)
+        row = [escape(label)] + ([] if parts else [f"{weights.get(p.source, 1.0):.2f}"])
+        row.append(f"{p.angle_fit_pct:.2f} / {p.speed_fit_pct:.2f}")
         if cv.left_out:
             q = outs[p.source]
             row.append(f"{q.angle_fit_pct:.2f} / {q.speed_fit_pct:.2f}")
         t.add_row(*row)
     out_console.print(t)
-    if len(logs) > 1:
+    if parts:
+        out_console.print("cross-validation part by part: each part of the log left out in "
+                          "turn, the others fitted as the whole log is, the part replayed "
+                          "from rest", soft_wrap=True)
+    elif len(logs) > 1:
         out_console.print("weighting: each log's angle residual divided by the spread of its "
                           "measured angle (weight, relative to the mean), so every log weighs "
                           "the same whatever its length", soft_wrap=True)
+    for line in cv.notes():
+        out_console.print(escape(f"joint against single: {line}"), soft_wrap=True)
     if cv.note:
         out_console.print(escape(f"cross-validation: {cv.note}"), soft_wrap=True)
 
