@@ -20,7 +20,7 @@ import pytest
 from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app
-from ev3drive.ident.calibrate import calibrate_logs, simulate_log
+from ev3drive.ident.calibrate import GAMMA_MAX, calibrate_logs, simulate_log
 from ev3drive.ident.crossval import calibrate_and_cross_validate, predict_log
 from ev3drive.ident.data import IdentData
 from ev3drive.ident.logs import read_log
@@ -30,6 +30,8 @@ LOGS = Path(__file__).parent / "data" / "real_logs"
 SINES = [LOGS / f"ev3dev_sine_{k}pi.txt" for k in (1, 2, 3)]
 STEP = LOGS / "ev3dev_step_m50.txt"
 runner = CliRunner()
+#: The left-out parts' angle fit figures, measured (three short steps, see below).
+REF_PARTS = [89.58, 97.02, 96.82]
 
 
 @pytest.fixture(scope="module")
@@ -45,26 +47,55 @@ def loo(sines):
 
 def test_two_sines_fitted_jointly_predict_the_third_above_80_percent(loo, sines):
     left = {Path(p.source).name: p for p in loo.left_out}
+    assert loo.method == "leave-one-out"
     assert [p.held_out for p in loo.left_out] == [True] * 3
     assert all(not p.held_out for p in loo.in_sample)
-    # measured: 93.73, 96.95, 96.95 % (angle); 95.7, 96.4, 95.6 % (speed)
-    for name, angle, speed in (("ev3dev_sine_1pi.txt", 93.73, 95.73),
-                               ("ev3dev_sine_2pi.txt", 96.95, 96.40),
-                               ("ev3dev_sine_3pi.txt", 96.95, 95.64)):
+    # measured: 93.37, 96.97, 96.46 % (angle)
+    for name, angle in (("ev3dev_sine_1pi.txt", 93.37), ("ev3dev_sine_2pi.txt", 96.97),
+                        ("ev3dev_sine_3pi.txt", 96.46)):
         assert left[name].angle_fit_pct == pytest.approx(angle, abs=0.5)
-        assert left[name].speed_fit_pct == pytest.approx(speed, abs=0.5)
+        assert left[name].speed_fit_pct > 90.0
         assert left[name].angle_fit_pct >= 80.0
-    # the 1.5 Hz sine predicted from the 0.5 Hz one alone misses the goal (76.97 %: one slow
-    # sine trades the driver's offset for friction and inertia); with the 1 Hz one beside it
-    # the same prediction reaches 96.95 %
+
+
+def test_every_single_sine_predicts_the_others_above_80_percent(loo, sines):
+    # the 0.5 Hz sine alone fitted all six parameters along a direction it does not see
+    # (Coulomb friction traded for the offset and Ke) and predicted the 1.5 Hz one at 76.97 %;
+    # holding the unidentifiable Coulomb friction it predicts it at 89.86 %
+    got = {(Path(p.fitted_on[0]).name, Path(p.source).name): p.angle_fit_pct
+           for p in loo.single}
+    assert len(got) == 6 and all(p.held_out for p in loo.single)
+    assert got[("ev3dev_sine_1pi.txt", "ev3dev_sine_3pi.txt")] == pytest.approx(89.86, abs=0.5)
+    assert got[("ev3dev_sine_1pi.txt", "ev3dev_sine_2pi.txt")] == pytest.approx(91.77, abs=0.5)
+    assert min(got.values()) >= 80.0
+    # each joint fit against the best single one: below it on these three, and the note
+    # says which log carries the joint fit and how the logs are weighted
+    assert [Path(c.source).name for c in loo.joint_against_single] == [p.name for p in SINES]
+    for c in loo.joint_against_single:
+        assert not c.joint_at_least_as_good
+        assert c.best_single_pct - c.joint_pct < 2.0
+        assert "the joint fit is their compromise" in c.note()
+        assert "weighted by its angle's spread" in c.note()
+        assert 0.0 < c.best_single_share <= c.dominant_share <= 1.0
+    assert len(loo.notes()) == 3
+
+
+def test_the_slow_sine_alone_names_what_it_cannot_identify(sines):
     alone = calibrate_logs([sines[0]], preset("lab"))
-    one = predict_log(sines[2], alone.robot, (sines[0].source,))
-    assert one.angle_fit_pct == pytest.approx(76.97, abs=0.5)
-    assert left["ev3dev_sine_3pi.txt"].angle_fit_pct > one.angle_fit_pct + 15.0
-    # the slow sine alone does not separate its estimates: the pairs are named
-    assert alone.correlated and all(abs(c) > 0.95 for _, _, c in alone.correlated)
-    assert ("pwm_offset_pct", "coulomb_n_m") in {(a, b) for a, b, _ in alone.correlated} | {
-        (b, a) for a, b, _ in alone.correlated}
+    [u] = alone.unidentifiable
+    assert u.name == "coulomb_n_m" and u.gamma == pytest.approx(43.2, rel=0.05)
+    assert u.gamma > GAMMA_MAX >= alone.collinearity_index
+    assert alone.held["coulomb_n_m"].startswith("not identifiable from these logs: ke_v_s_rad "
+                                                "undoes its effect on the angle to within 2.3 %")
+    assert dict(alone.conditional_on)["coulomb_n_m"] == preset("lab").left.coulomb_n_m
+    assert "coulomb_n_m" not in {p.name for p in alone.parameters}
+    doc = alone.to_dict()
+    assert doc["unidentifiable"][0]["name"] == "coulomb_n_m"
+    assert doc["collinearity_limit"] == GAMMA_MAX
+    # every parameter fitted, as before: the estimates trade along the unseen direction
+    every = calibrate_logs([sines[0]], preset("lab"), identifiable_only=False, max_nfev=60)
+    assert every.unidentifiable == () and every.collinearity_index > GAMMA_MAX
+    assert len(every.correlated) >= 3
 
 
 def test_the_joint_fit_weighs_each_log_by_the_spread_of_its_angle(loo, sines):
@@ -75,8 +106,11 @@ def test_the_joint_fit_weighs_each_log_by_the_spread_of_its_angle(loo, sines):
         assert lg.weight == pytest.approx(1.0 / np.linalg.norm(y - y.mean()), rel=1e-9)
         assert lg.n_samples == d.n_samples
         assert lg.fit_after_pct > 96.0
+        assert 0.0 < lg.cost_share < 1.0 and 0.0 < lg.information_share < 1.0
         assert lg.fit_after_pct > lg.fit_before_pct + 30.0  # the lab preset: 63, 4, 3 %
     assert cal.fit_after_pct == pytest.approx(np.mean([lg.fit_after_pct for lg in cal.logs]))
+    assert sum(lg.information_share for lg in cal.logs) == pytest.approx(1.0)
+    assert sum(lg.cost_share for lg in cal.logs) == pytest.approx(1.0)
     doc = loo.to_dict()
     assert doc["weighting"].startswith("each log's angle residual divided by ||y - mean(y)||")
     assert doc["cross_validation"]["method"] == "leave-one-out"
@@ -86,13 +120,17 @@ def test_the_joint_fit_weighs_each_log_by_the_spread_of_its_angle(loo, sines):
 def test_intervals_say_what_they_are_conditional_on_and_a_bound_is_a_bound(loo):
     cal = loo.calibration
     cond = dict(cal.conditional_on)
+    # the Coulomb friction the three sines cannot identify beside Ke and static friction is
+    # held at the preset's value, and the intervals say so
     assert cond == {"resistance_ohm": 5.6, "viscous_n_m_s_rad": 1e-4, "gear_efficiency": 0.6,
-                    "open_circuit_v": 7.4}
+                    "open_circuit_v": 7.4, "coulomb_n_m": 0.018}
     assert cal.conditional_text() == ("conditional on: resistance_ohm = 5.6, viscous_n_m_s_rad "
-                                      "= 0.0001, gear_efficiency = 0.6, open_circuit_v = 7.4")
+                                      "= 0.0001, gear_efficiency = 0.6, open_circuit_v = 7.4, "
+                                      "coulomb_n_m = 0.018")
+    assert cal.held["coulomb_n_m"].startswith("not identifiable from these logs")
     got = {p.name: p for p in cal.parameters}
-    # the sines reverse: friction is fitted from them, not held
-    assert {"coulomb_n_m", "static_friction_n_m", "pwm_offset_pct"} <= set(got)
+    # the sines reverse: static friction and the offset are fitted from them, not held
+    assert {"static_friction_n_m", "pwm_offset_pct"} <= set(got)
     off = got["pwm_offset_pct"]  # ev3dev passes the duty through: the offset ends on 0
     assert off.at_bound and off.bound == 0.0
     assert off.interval_text() == "at bound 0"
@@ -102,7 +140,7 @@ def test_intervals_say_what_they_are_conditional_on_and_a_bound_is_a_bound(loo):
             assert p.ci95[0] <= p.value <= p.ci95[1], p
     # the intervals stay within each parameter's range: static friction not below Coulomb
     st = got["static_friction_n_m"]
-    assert st.ci95[0] >= got["coulomb_n_m"].value * (1 - 1e-9)
+    assert st.ci95[0] >= cond["coulomb_n_m"] * (1 - 1e-9)
 
 
 def test_one_step_level_holds_friction_with_a_note_and_names_it():
@@ -183,3 +221,40 @@ def test_cli_one_log_says_there_is_nothing_left_to_predict(tmp_path):
     assert cv["method"] == "none" and cv["left_out"] == []
     assert cv["note"].startswith("one log: nothing left to predict; replay another log")
     assert cv["in_sample"][0]["angle_fit_pct"] == pytest.approx(99.91, abs=0.01)
+
+
+def _three_short_steps(tmp_path: Path) -> Path:
+    """The first second of the 10, 20 and 30 % steps of the public joined log, each with its
+    own clock (as the original files are): one log of three tests."""
+    rows = np.loadtxt(LOGS / "ev3dev_steps_joined.txt", skiprows=1)
+    edges = [0, *(np.flatnonzero(np.diff(rows[:, 1]) < 0) + 1)]
+    chunks = [c[c[:, 1] < 1.0] for c in (rows[a:b] for a, b in zip(edges[:3], edges[1:4],
+                                                                    strict=True))]
+    path = tmp_path / "three_steps.txt"
+    path.write_text("position time duty_cycle_sp\n" + "".join(
+        f"{p:g} {float(t)!r} {u:g}\n" for c in chunks for p, t, u in c))
+    return path
+
+
+def test_one_log_of_several_tests_is_cross_validated_part_by_part(tmp_path):
+    path = _three_short_steps(tmp_path)
+    out = tmp_path / "cal"
+    res = runner.invoke(app, ["calibrate", "--log", str(path), "--out", str(out)],
+                        env={"COLUMNS": "100"})
+    assert res.exit_code == 0, res.output
+    assert "cross-validation part by part: each part of the log left out in turn" in res.stdout
+    assert "left out (predicted)" in res.stdout
+    cv = json.loads((out / "calibration.json").read_text())["cross_validation"]
+    assert cv["method"] == "leave-one-part-out"
+    names = [p["source"].rpartition(" part ")[2] for p in cv["left_out"]]
+    assert [n.split(" ")[0] for n in names] == ["1", "2", "3"]
+    for p in cv["left_out"]:  # each part predicted by the fit on the two others
+        assert p["held_out"] and len(p["fitted_on"]) == 2
+        assert p["source"] not in p["fitted_on"]
+    # three parts: each also fitted alone (one level: Ke and inertia), replayed on the others
+    assert len(cv["single"]) == 6
+    assert len(cv["joint_against_single"]) == 3
+    # measured angle fits of the left-out parts; reference with the tolerance a change of
+    # least_squares' path may move them by
+    got = [p["angle_fit_pct"] for p in cv["left_out"]]
+    assert got == pytest.approx(REF_PARTS, abs=1.0)

@@ -634,6 +634,9 @@ def calibrate_logs(datas: Sequence[IdentData], robot: RobotParams, *, wheel: int
     with np.errstate(invalid="ignore", divide="ignore"):
         corr = np.clip(cov / np.outer(sd, sd), -1.0, 1.0)
     est = decode(x_best)
+    for u in unidentifiable:  # held: exactly the start's value (not through its log)
+        if spec[u.name][1] != "ratio":
+            est[u.name] = current(start_robot, u.name)
     after = raw([_with(rv, est) for rv in robots_v])
     gamma_final = _least_identifiable(sol.jac)[0] if n_par > 1 else 1.0
     params = []
