@@ -21,7 +21,7 @@ from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app
 from ev3drive.ident.calibrate import GAMMA_MAX, calibrate_logs, simulate_log
-from ev3drive.ident.crossval import calibrate_and_cross_validate, predict_log
+from ev3drive.ident.crossval import calibrate_and_cross_validate
 from ev3drive.ident.data import IdentData
 from ev3drive.ident.logs import read_log
 from ev3drive.model.presets import preset

@@ -123,8 +123,9 @@ class JointAgainstSingle:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
-        return {**{k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                   for k, v in self.__dict__.items()}, "joint_at_least_as_good": self.joint_at_least_as_good,
+        out = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+               for k, v in self.__dict__.items()}
+        return {**out, "joint_at_least_as_good": self.joint_at_least_as_good,
                 "note": self.note()}
 
 
