@@ -46,6 +46,15 @@ experiment (its own start from rest, its own battery where given), and each log'
 divided by the spread of its measured angle, ``||y - mean(y)||``, so the fit minimises the sum
 of the logs' ``(1 - fit / 100)^2`` and a long or wide log does not drown a short one.
 
+**What the logs cannot identify is held**: the fitted set's collinearity index (Brun et al.,
+:data:`GAMMA_MAX`: the sensitivities of the angle to each parameter, scaled to unit length) is
+computed at the start and again at the fit's end; above :data:`GAMMA_MAX` the parameter whose
+removal leaves the most identifiable set (never Ke or the inertia, :data:`PRIMARY`) is held at
+the start's value and the rest refitted, one at a time (:class:`Unidentifiable` says which, with
+the index and the parameters it trades with). A slow sine fitted with all six let the driver's
+offset trade with friction, Ke and inertia along a direction it does not see, and predicted a
+faster sine of the same motor badly; holding the Coulomb friction it cannot identify predicts it.
+
 The **identifiability diagnostics** are the correlation of the
 estimates (pairs above :data:`CORRELATED` are named: the data trade one for the other) and a
 parameter on a bound of its range.
