@@ -21,7 +21,7 @@ from typer.testing import CliRunner
 
 from ev3drive.apps.cli.app import app
 from ev3drive.ident.calibrate import GAMMA_MAX, calibrate_logs, simulate_log
-from ev3drive.ident.crossval import calibrate_and_cross_validate
+from ev3drive.ident.crossval import calibrate_and_cross_validate, extrapolation
 from ev3drive.ident.data import IdentData
 from ev3drive.ident.logs import read_log
 from ev3drive.model.presets import preset
@@ -258,3 +258,18 @@ def test_one_log_of_several_tests_is_cross_validated_part_by_part(tmp_path):
     # least_squares' path may move them by
     got = [p["angle_fit_pct"] for p in cv["left_out"]]
     assert got == pytest.approx(REF_PARTS, abs=1.0)
+
+
+def test_a_prediction_beyond_what_the_fit_saw_says_so(sines):
+    # a step at one level cannot fit friction, the offset or the reverse gain: a sine
+    # predicted from it rests on the preset's values there (from the -50 % step alone the
+    # 1 Hz sine is predicted at 17.6 %), and the prediction says so
+    step = read_log(STEP)
+    text = extrapolation(sines[1], [step])
+    assert text.startswith("the fit held reverse_gain, coulomb_n_m, pwm_offset_pct, "
+                           "static_friction_n_m at the preset's values (its logs could not "
+                           "fit them), and this log exercises them")
+    assert "; this log's command reaches 99 %, beyond the 50 % of the logs fitted" in text
+    # a sine from the other sines: nothing unseen; a log fitted on is in-sample
+    assert extrapolation(sines[1], [sines[0], sines[2]]) == ""
+    assert extrapolation(step, [step]) == ""

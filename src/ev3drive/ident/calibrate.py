@@ -83,8 +83,8 @@ from ev3drive.sim.packing import pack_params
 from ev3drive.sim.replay import replay_commands
 
 __all__ = ["CORRELATED", "GAMMA_MAX", "CalibratedParameter", "Calibration", "LogFit",
-           "Unidentifiable", "calibrate_log", "calibrate_logs", "replay_residual",
-           "simulate_log"]
+           "Unidentifiable", "calibrate_log", "calibrate_logs", "held_by_data",
+           "replay_residual", "simulate_log"]
 
 #: Estimates whose correlation exceeds this in magnitude are reported as not separated.
 CORRELATED = 0.95
@@ -408,10 +408,23 @@ def _reverses(data: IdentData, wheel: int) -> bool:
     return False
 
 
-def _held_by_data(datas: Sequence[IdentData], wheel: int) -> dict[str, str]:
+def held_by_data(datas: Sequence[IdentData], wheel: int) -> dict[str, str]:
     """What the logs cannot fit, with the reason: friction needs low-speed data (two command
     levels or more: the speed lost at the lower one) or a reversal (the motor passing through
-    zero speed); the reverse gain needs both signs of the command."""
+    zero speed); the reverse gain needs both signs of the command.
+
+    Parameters
+    ----------
+    datas : sequence of IdentData
+        The logs.
+    wheel : int
+        Their column.
+
+    Returns
+    -------
+    dict of str to str
+        Parameter name to the reason it is held (empty when the logs can fit them all).
+    """
     us = [np.asarray(d.command_pct[:, wheel], dtype=float) for d in datas]
     both = any(bool(np.any(u > 0) and np.any(u < 0)) for u in us)
     allu = np.concatenate(us)
@@ -519,7 +532,7 @@ def calibrate_logs(datas: Sequence[IdentData], robot: RobotParams, *, wheel: int
         raise ParameterError("--battery-v", volts, f"give one value per --log ({len(datas)})")
     robots_v = [robot if v is None else robot.with_battery(float(v)) for v in volts]
     held = dict(HELD)
-    held.update(_held_by_data(datas, wheel))
+    held.update(held_by_data(datas, wheel))
     spec = {n: (where, how, b) for n, where, how, b in _PARAMS}
     start_robot = robot
     if "static_friction_n_m" not in held and start_robot.left.static_friction_n_m == 0.0:

@@ -26,15 +26,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from ev3drive.display import Item, Summary, num
 from ev3drive.errors import ParameterError
-from ev3drive.ident.calibrate import Calibration, calibrate_logs
+from ev3drive.ident.calibrate import Calibration, calibrate_logs, held_by_data
 from ev3drive.ident.data import IdentData
 from ev3drive.ident.fidelity import replay_fidelity
 from ev3drive.model.params import RobotParams
 
 __all__ = ["CrossValidation", "JointAgainstSingle", "LogPrediction",
-           "calibrate_and_cross_validate", "predict_log"]
+           "calibrate_and_cross_validate", "extrapolation", "predict_log"]
 
 
 @dataclass(frozen=True)
@@ -52,6 +54,10 @@ class LogPrediction:
     angle_rms_deg : float
     segment_note : str
         Why the log's replay has no segments, or "".
+    extrapolation : str
+        What the log exercises that the fit could not see (the parameters it held for want of
+        such data, a command beyond the fitted logs' largest), or "": a prediction there
+        rests on the preset's values.
     """
 
     source: str
@@ -60,6 +66,7 @@ class LogPrediction:
     speed_fit_pct: float
     angle_rms_deg: float
     segment_note: str = ""
+    extrapolation: str = ""
 
     @property
     def held_out(self) -> bool:
@@ -70,7 +77,8 @@ class LogPrediction:
         """JSON-ready form."""
         return {"source": self.source, "fitted_on": list(self.fitted_on),
                 "held_out": self.held_out, "angle_fit_pct": self.angle_fit_pct,
-                "speed_fit_pct": self.speed_fit_pct, "angle_rms_deg": self.angle_rms_deg}
+                "speed_fit_pct": self.speed_fit_pct, "angle_rms_deg": self.angle_rms_deg,
+                "extrapolation": self.extrapolation}
 
 
 @dataclass(frozen=True)
@@ -188,12 +196,38 @@ class CrossValidation(Summary):
 
 
 def predict_log(data: IdentData, robot: RobotParams, fitted_on: Sequence[str], *,
-                wheel: int = 0, battery_v: float | None = None) -> LogPrediction:
-    """Replay ``data`` on ``robot`` (on the log's battery, where given) and keep the figures."""
+                wheel: int = 0, battery_v: float | None = None,
+                fitted: Sequence[IdentData] = ()) -> LogPrediction:
+    """Replay ``data`` on ``robot`` (on the log's battery, where given) and keep the figures.
+
+    ``fitted``, the logs the robot was calibrated on, gives the prediction's
+    :attr:`LogPrediction.extrapolation`.
+    """
     rob = robot if battery_v is None else robot.with_battery(float(battery_v))
     fid = replay_fidelity(data, rob, wheel=wheel)
     return LogPrediction(data.source, tuple(fitted_on), fid.angle_fit_pct, fid.speed_fit_pct,
-                         fid.angle_rms_deg, fid.segment_note)
+                         fid.angle_rms_deg, fid.segment_note,
+                         extrapolation(data, fitted, wheel) if fitted else "")
+
+
+def extrapolation(data: IdentData, fitted: Sequence[IdentData], wheel: int = 0) -> str:
+    """What ``data`` exercises that a calibration on ``fitted`` could not fit: the parameters
+    the fitted logs' content held (:func:`ev3drive.ident.calibrate.held_by_data`) that this
+    log's would fit, and a command beyond the fitted logs' largest ("" when neither)."""
+    if data.source in {d.source for d in fitted}:
+        return ""
+    held = held_by_data(fitted, wheel)
+    unseen = [n for n in held if n not in held_by_data([data], wheel)]
+    top = max(float(np.max(np.abs(d.command_pct[:, wheel]))) for d in fitted)
+    mine = float(np.max(np.abs(data.command_pct[:, wheel])))
+    out = []
+    if unseen:
+        out.append(f"the fit held {', '.join(unseen)} at the preset's values (its logs could "
+                   "not fit them), and this log exercises them")
+    if mine > top + 0.5:
+        out.append(f"this log's command reaches {mine:g} %, beyond the {top:g} % of the logs "
+                   "fitted")
+    return "; ".join(out)
 
 
 def calibrate_and_cross_validate(
@@ -260,9 +294,10 @@ def calibrate_and_cross_validate(
                               max_nfev=max_nfev, weigh=weigh)
 
     def replay(i: int, c: Calibration) -> LogPrediction:
+        on = tuple(lg.source for lg in c.logs)
         return predict_log(units[i], c.robot.with_battery(robot.battery.open_circuit_v),
-                           tuple(lg.source for lg in c.logs), wheel=wheel,
-                           battery_v=uvolts[i])
+                           on, wheel=wheel, battery_v=uvolts[i],
+                           fitted=[u for u in units if u.source in on])
 
     n = len(units)
     subs = [fitted([j for j in range(n) if j != i]) for i in range(n)]

@@ -188,6 +188,12 @@ def _print_replays(cv: Any, logs: list[Path]) -> None:
                           "the same whatever its length", soft_wrap=True)
     for line in cv.notes():
         out_console.print(escape(f"joint against single: {line}"), soft_wrap=True)
+    for p in (*cv.left_out, *cv.single):
+        if p.extrapolation:
+            on = ", ".join(Path(f).name for f in p.fitted_on)
+            out_console.print(escape(f"extrapolating: {Path(p.source).name} predicted from "
+                                     f"{on} at {p.angle_fit_pct:.2f} %: {p.extrapolation}"),
+                              soft_wrap=True)
     if cv.note:
         out_console.print(escape(f"cross-validation: {cv.note}"), soft_wrap=True)
 
