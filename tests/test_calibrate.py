@@ -84,6 +84,15 @@ def test_cli_calibrate_writes_a_parameter_file_every_command_reads(tmp_path):
                                    str(tmp_path / "sim")])
     assert sim.exit_code == 0, sim.output
     assert json.loads(sim.stdout)["config"]["robot"]["left"]["ke_v_s_rad"] == ke
+    # a sine replayed on the step's calibration is a prediction beyond what the step held
+    fid = CliRunner().invoke(app, ["fidelity", "--params", str(out / "calibrated.toml"),
+                                   "--log", str(LOGS / "ev3dev_sine_1pi.txt"), "--json"])
+    assert fid.exit_code == 0, fid.output
+    got = json.loads(fid.stdout)
+    assert got["calibrated_on_this_log"] is False
+    assert got["extrapolation"].startswith("the fit held reverse_gain, coulomb_n_m, "
+                                           "pwm_offset_pct, static_friction_n_m at the preset's")
+    assert doc["fitted_content"]["command_max_pct"] == 50.0
 
 
 def test_cli_calibrate_of_a_missing_log_exits_2_naming_it_and_writes_nothing(tmp_path):

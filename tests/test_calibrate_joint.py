@@ -199,6 +199,7 @@ def test_cli_joint_calibration_prints_leave_one_out_and_conditional_intervals(tm
         fid = runner.invoke(app, ["fidelity", "--params", params, "--log", str(log), "--json"])
         assert fid.exit_code == 0, fid.output
         assert json.loads(fid.stdout)["calibrated_on_this_log"] is inside
+        assert json.loads(fid.stdout)["extrapolation"] == ""  # nothing the sines held
         fid = runner.invoke(app, ["fidelity", "--params", params, "--log", str(log)],
                             env={"COLUMNS": "200"})
         assert text in fid.stdout

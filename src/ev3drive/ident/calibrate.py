@@ -252,6 +252,11 @@ class Calibration(Summary):
         ``held``, with the reason, and in ``conditional_on``).
     collinearity_index : float
         Of the fitted set (at most :data:`GAMMA_MAX` unless nothing was held for it).
+    held_for_data : tuple of str
+        The parameters held because the logs hold no data to fit them from
+        (:func:`held_by_data`): a log that has such data is a prediction beyond the fit.
+    command_max_pct : float
+        The largest command magnitude of the logs, %.
     """
 
     robot: RobotParams
@@ -268,6 +273,8 @@ class Calibration(Summary):
     conditional_on: tuple[tuple[str, float], ...] = ()
     unidentifiable: tuple[Unidentifiable, ...] = ()
     collinearity_index: float = math.nan
+    held_for_data: tuple[str, ...] = ()
+    command_max_pct: float = math.nan
 
     def _battery_from_logs(self) -> bool:
         """Whether the logs gave the battery (one for all): the file then carries it; else
@@ -301,6 +308,9 @@ class Calibration(Summary):
                 "collinearity_index": (self.collinearity_index if math.isfinite(
                     self.collinearity_index) else None),
                 "collinearity_limit": GAMMA_MAX,
+                "fitted_content": {"held_for_want_of_data": list(self.held_for_data),
+                                   "command_max_pct": (self.command_max_pct if math.isfinite(
+                                       self.command_max_pct) else None)},
                 "weighting": "each log's angle residual divided by ||y - mean(y)|| of its "
                              "measured angle (the fit figure's denominator)",
                 "logs": [lg.to_dict() for lg in self.logs]}
@@ -532,7 +542,8 @@ def calibrate_logs(datas: Sequence[IdentData], robot: RobotParams, *, wheel: int
         raise ParameterError("--battery-v", volts, f"give one value per --log ({len(datas)})")
     robots_v = [robot if v is None else robot.with_battery(float(v)) for v in volts]
     held = dict(HELD)
-    held.update(held_by_data(datas, wheel))
+    by_data = held_by_data(datas, wheel)
+    held.update(by_data)
     spec = {n: (where, how, b) for n, where, how, b in _PARAMS}
     start_robot = robot
     if "static_friction_n_m" not in held and start_robot.left.static_friction_n_m == 0.0:
@@ -715,7 +726,8 @@ def calibrate_logs(datas: Sequence[IdentData], robot: RobotParams, *, wheel: int
         rms_after_deg=float(np.sqrt(np.mean(np.concatenate(after) ** 2))), correlated=pairs,
         held=held, source=", ".join(d.source for d in datas), preset=preset, logs=logs,
         conditional_on=conditional, unidentifiable=tuple(unidentifiable),
-        collinearity_index=float(gamma_final))
+        collinearity_index=float(gamma_final), held_for_data=tuple(by_data),
+        command_max_pct=max(float(np.max(np.abs(d.command_pct[:, wheel]))) for d in datas))
 
 
 def _least_identifiable(jac: np.ndarray, droppable: Sequence[bool] | None = None

@@ -22,7 +22,7 @@ the units are weighted: the joint fit is a compromise between units that disagre
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -36,7 +36,8 @@ from ev3drive.ident.fidelity import replay_fidelity
 from ev3drive.model.params import RobotParams
 
 __all__ = ["CrossValidation", "JointAgainstSingle", "LogPrediction",
-           "calibrate_and_cross_validate", "extrapolation", "predict_log"]
+           "calibrate_and_cross_validate", "extrapolation", "extrapolation_beyond",
+           "predict_log"]
 
 
 @dataclass(frozen=True)
@@ -213,20 +214,28 @@ def predict_log(data: IdentData, robot: RobotParams, fitted_on: Sequence[str], *
 def extrapolation(data: IdentData, fitted: Sequence[IdentData], wheel: int = 0) -> str:
     """What ``data`` exercises that a calibration on ``fitted`` could not fit: the parameters
     the fitted logs' content held (:func:`ev3drive.ident.calibrate.held_by_data`) that this
-    log's would fit, and a command beyond the fitted logs' largest ("" when neither)."""
+    log's would fit, and a command beyond the fitted logs' largest ("" when neither, or when
+    ``data`` is one of them)."""
     if data.source in {d.source for d in fitted}:
         return ""
-    held = held_by_data(fitted, wheel)
-    unseen = [n for n in held if n not in held_by_data([data], wheel)]
-    top = max(float(np.max(np.abs(d.command_pct[:, wheel]))) for d in fitted)
-    mine = float(np.max(np.abs(data.command_pct[:, wheel])))
+    return extrapolation_beyond(data, held_by_data(fitted, wheel), max(
+        float(np.max(np.abs(d.command_pct[:, wheel]))) for d in fitted), wheel)
+
+
+def extrapolation_beyond(data: IdentData, held: Iterable[str], command_max_pct: float,
+                         wheel: int = 0) -> str:
+    """:func:`extrapolation` from what a calibration recorded of its logs
+    (:attr:`ev3drive.ident.calibrate.Calibration.held_for_data` and ``command_max_pct``)."""
+    mine = held_by_data([data], wheel)
+    unseen = [n for n in held if n not in mine]
+    top = float(np.max(np.abs(data.command_pct[:, wheel])))
     out = []
     if unseen:
         out.append(f"the fit held {', '.join(unseen)} at the preset's values (its logs could "
                    "not fit them), and this log exercises them")
-    if mine > top + 0.5:
-        out.append(f"this log's command reaches {mine:g} %, beyond the {top:g} % of the logs "
-                   "fitted")
+    if math.isfinite(command_max_pct) and top > command_max_pct + 0.5:
+        out.append(f"this log's command reaches {top:g} %, beyond the {command_max_pct:g} % "
+                   "of the logs fitted")
     return "; ".join(out)
 
 

@@ -89,6 +89,7 @@ def fidelity_cmd(
     robot_from = f"robot {r.robot.value}" if (params or r.robot.level == "lab") else \
         f"preset {preset_name(preset) or 'lab'}"
     seen = _calibrated_on(params, r, lab)
+    beyond = ""
     if seen is not None:
         from ev3drive.lab.state import file_digest
 
@@ -96,11 +97,17 @@ def fidelity_cmd(
         why = ("in-sample: the robot was calibrated on this log (what the calibration explains, "
                "not what it predicts)" if inside else
                "a prediction: the robot was calibrated on other logs, not this one")
+        content = _fitted_content(params) if not inside else None
+        if content is not None:
+            from ev3drive.ident.crossval import extrapolation_beyond
+
+            beyond = extrapolation_beyond(data, content[0], content[1], wheel)
     doc = {"kind": "ev3drive.fidelity", "versions": versions(), "robot": robot_from,
            "sources": {"robot": {"robot": r.robot.value, **r.robot.to_dict()}},
            **fid.to_dict()}
     if seen is not None:
         doc["calibrated_on_this_log"] = inside
+        doc["extrapolation"] = beyond
     if out_path is not None:
         from ev3drive.plots.common import save_figure
         from ev3drive.plots.ident import plot_fidelity
@@ -133,9 +140,28 @@ def fidelity_cmd(
             out_console.print(escape(f"misses: {m}"), soft_wrap=True)
         if seen is not None:
             out_console.print(why, soft_wrap=True)
+        if beyond:
+            out_console.print(escape(f"extrapolating: {beyond}"), soft_wrap=True)
     if min_fit is not None and fid.angle_fit_pct < min_fit:
         note(f"angle fit {fid.angle_fit_pct:.2f} % is below --min-fit {min_fit:g} %")
         raise typer.Exit(1)
+
+
+def _fitted_content(params: Path | None) -> tuple[list[str], float] | None:
+    """What calibrate's calibration.json beside ``params`` recorded of its logs' content (the
+    parameters held for want of data, the largest command), or None."""
+    import json
+
+    if params is None:
+        return None
+    try:
+        doc = json.loads((Path(params).parent / "calibration.json").read_text(encoding="utf-8"))
+        content = doc["fitted_content"]
+        top = content["command_max_pct"]
+        return ([str(n) for n in content["held_for_want_of_data"]],
+                math.nan if top is None else float(top))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
 
 
 def _calibrated_on(params: Path | None, r: Any, lab: Any) -> list[str] | None:
