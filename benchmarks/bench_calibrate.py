@@ -10,15 +10,16 @@ with stick-slip events).
 
 Then the multi-log cases, from :func:`ev3drive.ident.crossval.calibrate_and_cross_validate`:
 
-* **several logs** (the three sines; a step with a sine): the joint fit's figure per log, each
+* **several logs** (the three sines; a step with two sines): the joint fit's figure per log, each
   log's weight and information share, the leave-one-out prediction of each, each log alone
   predicting the others, and the note where a joint fit predicts worse than one log alone;
 * **one log of several tests** (the six joined steps): leave-one-part-out.
 
-Targets: every log (or part) a fit did not see predicted at an angle fit of at least 80 %
-(a part whose level no other part shares may miss it: then its fit holds friction, and says
-so); a joint fit at least as good as the best single log on the log left out, or its note
-saying why. Each case prints its CPU seconds.
+Targets: every log (or part) a fit did not see predicted at an angle fit of at least 80 %,
+or the prediction flagged as extrapolating (a step at one level cannot fit friction, so its
+prediction of another level rests on the preset's friction, and says so); a joint fit at least
+as good as the best single log on the log left out, or its note saying why. Each case prints
+its CPU seconds.
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ def main() -> None:
                       f"{u.gamma:.3g} > limit)")
     for title, files in (("three sines", ("ev3dev_sine_1pi.txt", "ev3dev_sine_2pi.txt",
                                           "ev3dev_sine_3pi.txt")),
-                         ("a step and a sine", ("ev3dev_step_m50.txt", "ev3dev_sine_2pi.txt",
+                         ("a step and two sines", ("ev3dev_step_m50.txt", "ev3dev_sine_2pi.txt",
                                                 "ev3dev_sine_3pi.txt")),
                          ("one log of six steps", ("ev3dev_steps_joined.txt",))):
         multi([read_log(LOGS / f) for f in files], title)
@@ -85,9 +86,12 @@ def multi(datas: list, title: str) -> None:
     for line in cv.notes():
         print(f"    note: {line}")
     low = [p for p in (*cv.left_out, *cv.single) if p.angle_fit_pct < 80.0]
-    print(f"    predictions under 80 %: {len(low)} of {len(cv.left_out) + len(cv.single)}"
+    flagged = [p for p in low if p.extrapolation]
+    print(f"    predictions under 80 %: {len(low)} of {len(cv.left_out) + len(cv.single)}, "
+          f"{len(flagged)} of them flagged as extrapolating"
           + "".join(f"\n      {Path(p.source).name} from "
                     f"{', '.join(Path(f).name for f in p.fitted_on)}: {p.angle_fit_pct:.2f} %"
+                    + ("  (flagged)" if p.extrapolation else "  (NOT flagged)")
                     for p in low))
 
 
