@@ -147,8 +147,8 @@ def calibrate_cmd(
                                  f"{c:+.3f})"), soft_wrap=True)
     if cal.unidentifiable:
         out_console.print(f"collinearity index of the fitted set {cal.collinearity_index:.3g}"
-                          f" (at most {GAMMA_MAX:g}: each parameter's effect on the angle "
-                          "is its own)", soft_wrap=True)
+                          f" (at most {GAMMA_MAX:g}: the logs tell the fitted parameters "
+                          "apart)", soft_wrap=True)
     for k, why in cal.held.items():
         out_console.print(escape(f"held: {k}: {why}"), soft_wrap=True)
     out_console.print(f"wrote {escape(str(out_path / 'calibrated.toml'))} (use it with "
