@@ -126,7 +126,9 @@ def test_workshop_in_the_lab_validates_the_students_kc(tmp_path: Path) -> None:
     from ev3drive.apps.workshop import run_workshop
 
     chosen = 3.9
-    res = run_workshop(tmp_path / "w", n_robots=0, kc=chosen, kc_source="lab.toml").results
+    # the report's figures only: the stage figures are not what the gain's path is about
+    res = run_workshop(tmp_path / "w", n_robots=0, kc=chosen, kc_source="lab.toml",
+                       lab_figures=False).results
     ch = res["design"]["chosen"]
     assert ch["kc"] == chosen and ch["users_choice"]
     assert ch["recommended_kc"] == res["design"]["interval"]["recommended_kc"] != chosen

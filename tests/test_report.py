@@ -458,9 +458,6 @@ def test_renders_are_identical_across_processes(tmp_path: Path) -> None:
 # -- the student's templates, on a lab the workshop wrote ----------------------------------------
 
 import json  # noqa: E402
-import os  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
 
 from typer.testing import CliRunner  # noqa: E402
 
@@ -476,12 +473,13 @@ _NB = "\u00a0"
 
 
 def _workshop(out: Path) -> None:
-    """One workshop run into ``out`` (the lab), in a subprocess as a student runs it (no random
-    robots: a rerun's robustness study is not what the templates' tests look at)."""
-    proc = subprocess.run([sys.executable, "-m", "ev3drive", "workshop", "--out", str(out),
-                           "--robots", "0", "--no-svg"], capture_output=True, text=True,
-                          env={**os.environ, "MPLBACKEND": "Agg"}, timeout=900)
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    """The workshop run again on the lab ``out``, from Python (the command and
+    :func:`ev3drive.run_lab_workshop` share the lab's handling; the suite's shared run is the
+    command's): no random robots and the report's figures alone, since a rerun's robustness
+    study and stage figures are not what the templates' tests look at."""
+    from ev3drive import run_lab_workshop
+
+    run_lab_workshop(out, n_robots=0, lab_figures=False)
 
 
 def _pdf_text(pdf: Path) -> str:
