@@ -246,11 +246,18 @@ def scratch(tmp_path_factory) -> Path:
 
 
 @pytest.mark.parametrize("where, command", run_blocks(), ids=[w for w, _ in run_blocks()])
-def test_the_guides_commands_run(where: str, command: str, scratch: Path) -> None:
+def test_the_guides_commands_run(where: str, command: str, scratch: Path,
+                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    # in this process (the command's own code, without a start-up per command: the start-up
+    # is the CLI's tests' subject, not the guide's)
+    from typer.testing import CliRunner
+
+    from ev3drive.apps.cli.app import app
+
     args = shlex.split(command, comments=True)[1:]
-    proc = subprocess.run([sys.executable, "-m", "ev3drive", *args], cwd=scratch, env=_env(),
-                          capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, f"{where}: {command}\n{proc.stderr[-2000:]}"
+    monkeypatch.chdir(scratch)
+    res = CliRunner().invoke(app, args, catch_exceptions=False)
+    assert res.exit_code == 0, f"{where}: {command}\n{res.stderr[-2000:]}"
 
 
 # --------------------------------------------------------------------------------------------
