@@ -2,7 +2,9 @@
 load test of the server (:func:`load_test`: a burst of 20 connections, then 20 keep-alive
 clients for 20 s against ``ev3drive studio`` in its own process; resets and p99 latency).
 
-The studio server runs in this process on an ephemeral port of 127.0.0.1; headless Chromium
+The studio server runs as ``ev3drive studio --port 0`` in its own process (as a student runs
+it: the driver's Python, pressing keys at 60 Hz, must not share the server's GIL) on an
+ephemeral port of 127.0.0.1; headless Chromium
 (Debian's ``/usr/bin/chromium``, driven by Playwright) loads the page. Each change is a real key
 press on a slider (ArrowRight/ArrowLeft, a trusted ``input`` event), cycling through Kc, Km, Tm,
 battery, mass, Km0 (open loop), SqWaveFreq and Ts (its slider steps through the periods that
@@ -71,20 +73,24 @@ CONTROLS = (("kc", "closed-loop"), ("km", "closed-loop"), ("kc_new", "closed-loo
 def _poll(page: Any, name: str, above: float, timeout_s: float = 20.0) -> None:
     """Wait until the page's counter ``window.studio[name]`` exceeds ``above``.
 
-    The page checks it itself every 4 ms (a timer in the page, no round trip): a poll from
-    here every few ms was a debugger call into the page's main thread and Python work in this
-    process, competing with the very work measured. (Playwright's wait_for_function would
-    evaluate a string with eval(), which the page's Content-Security-Policy forbids; a
-    function passed to page.evaluate is allowed.)"""
+    The page mirrors its counters in ``<body data-NAME>`` as it paints; a MutationObserver
+    on that attribute wakes this wait, so the waiting costs the page nothing between updates
+    (a poll from here was a debugger call into the page's main thread every few ms, and a
+    timer in the page woke it 250 times a second: both competed with the very work
+    measured). (Playwright's wait_for_function would evaluate a string with eval(), which the
+    page's Content-Security-Policy forbids; a function passed to page.evaluate is allowed.)"""
     page.evaluate(
         """([name, above, ms]) => new Promise((ok, fail) => {
-             const end = performance.now() + ms;
-             const f = () => {
-               if (window.studio && window.studio[name] > above) ok(true);
-               else if (performance.now() > end) fail(new Error(`timed out waiting for ${name}`));
-               else setTimeout(f, 4);
-             };
-             f();
+             const done = () => window.studio && window.studio[name] > above;
+             if (done()) { ok(true); return; }
+             const obs = new MutationObserver(() => {
+               if (done()) { obs.disconnect(); clearTimeout(timer); ok(true); }
+             });
+             const timer = setTimeout(() => {
+               obs.disconnect();
+               if (done()) ok(true); else fail(new Error(`timed out waiting for ${name}`));
+             }, ms);
+             obs.observe(document.body, { attributes: true, attributeFilter: ["data-" + name] });
            })""", [name, above, timeout_s * 1e3])
 
 
@@ -133,10 +139,10 @@ def _reference() -> tuple[float, float]:
     return time.perf_counter() - t0, time.thread_time() - c0
 
 
-def _cpu_s() -> tuple[float, float]:
-    """CPU seconds (user + system) so far of this process (the studio's server threads, and
-    Playwright's client) and of the Chromium processes under it: unlike wall time, what the
-    page's work costs does not move with the other jobs on the machine."""
+def _cpu_s(server_pid: int) -> tuple[float, float]:
+    """CPU seconds (user + system) so far of the studio's server process and of the Chromium
+    processes under this one: unlike wall time, what the page's work costs does not move with
+    the other jobs on the machine."""
     ticks = os.sysconf("SC_CLK_TCK")
     procs: dict[int, tuple[int, str, float]] = {}
     for d in Path("/proc").iterdir():
@@ -160,7 +166,7 @@ def _cpu_s() -> tuple[float, float]:
 
     browser = sum(cpu for pid, (_, comm, cpu) in procs.items()
                   if "chrom" in comm.lower() and under(pid))
-    return time.process_time(), browser
+    return procs[server_pid][2] if server_pid in procs else math.nan, browser
 
 
 def _press(page: Any, slider: str, key: str) -> dict[str, float]:
@@ -327,10 +333,8 @@ def main() -> dict[str, Any]:
         print(f"SKIP: {CHROMIUM} not found (apt-get install chromium)")
         return {"case": case, "status": "SKIP", "reason": f"{CHROMIUM} missing"}
 
-    from ev3drive.apps.studio.server import start_background
-
     load_before = os.getloadavg()
-    srv, _ = start_background("127.0.0.1", 0)
+    proc, url = _start_studio_process()
     profile = tempfile.mkdtemp(prefix="ev3drive-bench-chromium-")
     samples: list[dict[str, float]] = []
     slow: list[float] = []  # the baseline: wall / CPU of the reference workload
@@ -342,14 +346,13 @@ def main() -> dict[str, Any]:
                 viewport={"width": 1600, "height": 1400})
             page = ctx.new_page()
             t0 = time.perf_counter()
-            page.goto(srv.url)
+            page.goto(url)
             _poll(page, "updates", 0)
             first_ms = (time.perf_counter() - t0) * 1e3
             mode = "closed-loop"
-            ref_cpu = 0.0  # the reference workload's own CPU, taken out of this process's
             for i in range(N_WARM + N_CHANGES):
                 if i == N_WARM:
-                    cpu0, ref_cpu = _cpu_s(), 0.0
+                    cpu0 = _cpu_s(proc.pid)
                 slider, want = CONTROLS[i % len(CONTROLS)]
                 if want != mode:
                     n = page.evaluate("window.studio.updates")
@@ -361,12 +364,11 @@ def main() -> dict[str, Any]:
                 if i % 4 == 0:
                     w, cpu = _reference()
                     slow.append(w / cpu if cpu > 0 else math.nan)
-                    ref_cpu += cpu
                 if i >= N_WARM:
                     samples.append(s)
                     per_control.setdefault(slider, []).append(s["total"])
-            cpu1 = _cpu_s()
-            server_cpu_ms = (cpu1[0] - cpu0[0] - ref_cpu) / N_CHANGES * 1e3
+            cpu1 = _cpu_s(proc.pid)
+            server_cpu_ms = (cpu1[0] - cpu0[0]) / N_CHANGES * 1e3
             browser_cpu_ms = (cpu1[1] - cpu0[1]) / N_CHANGES * 1e3
             drag = _drag(page)
             # the interval after a box-changing control: time until it is drawn
@@ -378,8 +380,8 @@ def main() -> dict[str, Any]:
             interval_ms = (time.perf_counter() - t1) * 1e3
             ctx.close()
     finally:
-        srv.shutdown()
-        srv.server_close()
+        proc.terminate()
+        proc.wait(10)
         shutil.rmtree(profile, ignore_errors=True)
 
     tot = [s["total"] for s in samples]
@@ -438,8 +440,8 @@ def main() -> dict[str, Any]:
           f"{res['server_median_ms']:8.1f} ms")
     print(f"{'  request round trip (incl. JSON both ends)':46s} "
           f"{res['round_trip_median_ms']:8.1f} ms")
-    print(f"{'  drawing every view':46s} {res['render_median_ms']:8.1f} ms")
-    print(f"{'CPU per change: this process (server, driver)':46s} {server_cpu_ms:8.1f} ms")
+    print(f"{'  drawing the views in sight (one frame)':46s} {res['render_median_ms']:8.1f} ms")
+    print(f"{'CPU per change: the studio server process':46s} {server_cpu_ms:8.1f} ms")
     print(f"{'CPU per change: the browser (every process)':46s} {browser_cpu_ms:8.1f} ms")
     for k, v in res["per_control_median_ms"].items():
         print(f"{'  ' + k:46s} {v:8.1f} ms")

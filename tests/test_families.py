@@ -331,3 +331,60 @@ def test_pid_zeros_follow_a_drag_at_the_same_filter(re_, im_or_other, complex_pa
     for g, w in zip(got, want, strict=True):
         assert abs(g - w) <= 1e-6 * max(1.0, abs(w)), (got, want)
     assert math.isclose(d.singularities()[2].s.real, -d.n_filter / d.td_s)
+
+
+@given(st.floats(0.3, 400.0))
+def test_a_2dof_design_drags_its_feedforward_and_its_feedback(a):
+    """2-DOF: the feedback's zeros and poles (parameters fb.NAME), then C_OL's zero at -1/Tm0
+    and double pole at -1/To (the feedforward, off the loop); each follows a drag."""
+    from ev3drive.design.families import TwoDOFDesign
+
+    p = TwoDOFDesign(0.005)  # P feedback: only the feedforward's
+    assert [(sg.kind, sg.params, sg.part) for sg in p.singularities()] == [
+        ("zero", ("tm0_s",), "feedforward"), ("pole", ("to_s",), "feedforward")]
+    d = p.with_singularity_at(0, complex(-a, 2.0))
+    assert d.tm0_s == pytest.approx(1.0 / a, rel=1e-12) and d.to_s == p.to_s
+    zeros = sorted(np.roots(d.feedforward_continuous()[0]).real)
+    assert zeros == pytest.approx([-a, 0.0], abs=1e-9 * max(a, 1.0))  # the derivative's stays
+    if 1.0 / a > p.ts_s:  # To must stay above Ts
+        e = p.with_singularity_at(1, -a)
+        assert np.roots(e.feedforward_continuous()[1]) == pytest.approx([-a, -a], rel=1e-6)
+    lead = TwoDOFDesign(0.005, feedback=LeadLagDesign(0.005))
+    sg = lead.singularities()
+    assert [s.params for s in sg] == [("fb.zero_rad_s",), ("fb.pole_rad_s",), ("tm0_s",),
+                                      ("to_s",)]
+    assert [s.part for s in sg] == ["feedback", "feedback", "feedforward", "feedforward"]
+    moved = lead.with_singularity_at(1, -a)
+    assert moved.feedback.pole_rad_s == pytest.approx(a, rel=1e-12)
+    assert moved.tm0_s == lead.tm0_s
+
+
+def test_a_2dof_feedforward_pole_at_or_below_one_sample_is_refused():
+    from ev3drive.design.families import TwoDOFDesign
+
+    with pytest.raises(ParameterError, match=r"to_s = 0.005: must be > ts_s = 0.005 s"):
+        TwoDOFDesign(0.005).with_singularity_at(1, -200.0)
+    with pytest.raises(ParameterError, match=r"tm0_s = 'Re s = 3': must be in the left half"):
+        TwoDOFDesign(0.005).with_singularity_at(0, 3.0)
+
+
+@given(st.floats(-300.0, -0.01), st.floats(-600.0, 600.0), st.sampled_from([0.002, 0.005, 0.01]))
+def test_a_singularity_in_the_z_plane_is_exp_s_ts_and_back(re_, im_, ts):
+    """z = exp(s Ts) and s_of_z inverts it within the primary strip |Im s| < pi / Ts."""
+    from ev3drive.design.families import Singularity, s_of_z
+
+    im_ = math.copysign(min(abs(im_), 0.99 * math.pi / ts), im_)
+    s = complex(re_, im_)
+    z = Singularity("zero", s, ()).z(ts)
+    assert abs(z) == pytest.approx(math.exp(re_ * ts), rel=1e-12)
+    back = s_of_z(z, ts)
+    assert abs(back - s) <= 1e-9 * max(1.0, abs(s))
+    assert Singularity("pole", s, ()).to_dict(ts)["z"] == [z.real, z.imag]
+
+
+def test_z_zero_has_no_s():
+    from ev3drive.design.families import s_of_z
+
+    with pytest.raises(ParameterError,
+                       match=r"drag.point = 'z = 0\+0j': must be a finite point other than z = 0"):
+        s_of_z(0j, 0.005)

@@ -526,6 +526,44 @@ def test_the_studio_in_a_lab_starts_from_it_and_save_records_the_design(
         srv.server_close()
 
 
+def test_the_studio_saves_its_margin_targets_in_the_lab_and_reads_them_back(
+        walk_lab: Path, tmp_path: Path) -> None:
+    """Save records the page's margin targets in [targets] (none set: the table goes), a lab
+    opened in the studio starts from them, and a bad saved target is refused naming the lab."""
+    import shutil
+
+    from ev3drive.apps.studio.api import api_save, controls_of, validate_body
+    from ev3drive.apps.studio.labstate import lab_save, lab_schema, studio_lab
+    from ev3drive.errors import ParameterError
+
+    lab = tmp_path / "lab"
+    shutil.copytree(walk_lab, lab)
+    save = lab_save(api_save, controls_of, studio_lab(load_lab(lab)))
+    body = {"controls": {"kc": 3.6}, "targets": {"gain_margin_db": "6", "phase_margin_deg": "1/2"}}
+    said = save(validate_body("/api/save", body))["lab"]["saved"]
+    assert said == "Kc = 3.6, gain margin at least 6 dB, phase margin at least 0.5 deg"
+    t = load_lab(lab).table("targets")
+    assert (t["gain_margin_db"], t["phase_margin_deg"], t["set_by"]) == (6.0, 0.5, "studio save")
+    sl = studio_lab(load_lab(lab))
+    assert sl.targets == {"gain_margin_db": 6.0, "phase_margin_deg": 0.5}
+    assert lab_schema({}, sl)["lab"]["targets"] == sl.targets
+    # a save without targets leaves them; one with none set removes them
+    save(validate_body("/api/save", {"kc": 3.7}))
+    assert load_lab(lab).table("targets")["gain_margin_db"] == 6.0
+    save(validate_body("/api/save", {"controls": {"kc": 3.7}, "targets": {"gain_margin_db": None}}))
+    assert "targets" not in load_lab(lab).data
+    assert studio_lab(load_lab(lab)).targets == {"gain_margin_db": None, "phase_margin_deg": None}
+    text = (lab / LAB_FILE).read_text()
+    (lab / LAB_FILE).write_text(text + "\n[targets]\nphase_margin_deg = 95\n")
+    with pytest.raises(ParameterError) as exc:
+        studio_lab(load_lab(lab))
+    assert str(exc.value) == (f"{lab / LAB_FILE}: targets.phase_margin_deg = 95: "
+                              "must be in [0, 90] deg")
+    (lab / LAB_FILE).write_text(text + "\n[targets]\ngain_margin_db = -1\n")
+    with pytest.raises(ParameterError, match=r"targets.gain_margin_db = -1: must be a number >= 0"):
+        load_lab(lab)
+
+
 # --- the walk: every option of every command against the resolution rules --------------------
 
 #: The options that give a value the resolution resolves (a model, a controller, a condition,

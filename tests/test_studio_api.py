@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cmath
 import dataclasses
 import http.client
 import json
@@ -1293,3 +1294,31 @@ def test_a_refused_drag_names_what_was_dragged(srv, body, field, message):
     status, err = post(srv, "/api/family", {"controls": {}, **body})
     assert status == 400
     assert err == {"error": message, "status": 400, **({"field": field} if field else {})}
+
+
+@pytest.mark.parametrize(("name", "index", "point"), [
+    ("lead", 0, [-12.5, 0.0]), ("pid", 1, [-20.0, 15.0]), ("2dof", 0, [-8.0, 0.0]),
+    ("2dof", 1, [-30.0, 0.0])])
+def test_a_family_singularity_dragged_on_the_z_plane_is_the_s_plane_drag(srv, name, index,
+                                                                          point):
+    """A z-plane point stands for s = ln(z) / Ts: the same design as the s-plane drag, and
+    each singularity's z is exp(s Ts); 2-DOF's feedforward zero and pole move Tm0 and To."""
+    ts = parse_controls({}).ts_s
+    z = cmath.exp(complex(*point) * ts)
+    body = {"controls": {}, "family": {"name": name}}
+    _, by_s = post(srv, "/api/family", {**body, "drag": {"index": index, "point": point}})
+    status, by_z = post(srv, "/api/family", {**body, "drag": {"index": index, "plane": "z",
+                                                              "point": [z.real, z.imag]}})
+    assert status == 200, by_z
+    assert by_z["parameters"] == pytest.approx(by_s["parameters"], rel=1e-9)
+    for sg in by_z["singularities"]:
+        want = cmath.exp(complex(*sg["s"]) * ts)
+        assert complex(*sg["z"]) == pytest.approx(want, rel=1e-12, abs=1e-15)
+    if name == "2dof":
+        sg = by_z["singularities"][index]
+        assert (sg["part"], sg["params"]) == ("feedforward", [("tm0_s", "to_s")[index]])
+        assert by_z["parameters"][sg["params"][0]] == pytest.approx(-1.0 / point[0], rel=1e-9)
+    status, err = post(srv, "/api/family", {**body, "drag": {"index": index, "plane": "z",
+                                                             "point": [0, 0]}})
+    assert (status, err["error"]) == (400, "drag.point = 'z = 0+0j': must be a finite point "
+                                           "other than z = 0 (ln z / Ts)")

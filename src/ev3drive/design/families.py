@@ -32,6 +32,7 @@ and each integrator becomes ``Ts / (z - 1)`` (the same low-frequency asymptote a
 
 from __future__ import annotations
 
+import cmath
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -51,6 +52,7 @@ __all__ = [
     "discretise",
     "FamilyDesign",
     "Singularity",
+    "s_of_z",
     "ProportionalDesign",
     "LeadLagDesign",
     "PIDesign",
@@ -354,15 +356,47 @@ class Singularity:
         Where it is, 1/s.
     params : tuple of str
         The parameters that move with it.
+    part : {"feedback", "feedforward"}
+        Whose it is: the loop's controller on the error (on the root locus), or a 2-DOF
+        design's feedforward ``C_OL`` on the reference (off the loop: it shapes the response
+        to the reference, not the closed-loop poles).
     """
 
     kind: str
     s: complex
     params: tuple[str, ...]
+    part: str = "feedback"
 
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: ``kind``, ``s`` as ``[re, im]``, ``params``."""
-        return {"kind": self.kind, "s": [self.s.real, self.s.imag], "params": list(self.params)}
+    def z(self, ts_s: float) -> complex:
+        """Where it is in the z-plane at sampling period ``ts_s``: ``exp(s Ts)``, the mapping
+        by which the studio shows a sampled pole ``z`` at ``ln(z) / Ts`` on the s-plane."""
+        return cmath.exp(self.s * ts_s)
+
+    def to_dict(self, ts_s: float | None = None) -> dict[str, Any]:
+        """JSON-ready: ``kind``, ``s`` as ``[re, im]``, ``params``, ``part``, and with
+        ``ts_s`` its ``z`` as ``[re, im]`` (:meth:`z`)."""
+        out: dict[str, Any] = {"kind": self.kind, "s": [self.s.real, self.s.imag],
+                               "params": list(self.params), "part": self.part}
+        if ts_s is not None:
+            z = self.z(ts_s)
+            out["z"] = [z.real, z.imag]
+        return out
+
+
+def s_of_z(z: complex, ts_s: float) -> complex:
+    """The s-plane point a z-plane point stands for: ``ln(z) / Ts`` (the principal branch,
+    the inverse of :meth:`Singularity.z`).
+
+    Raises
+    ------
+    ParameterError
+        For ``z = 0`` (``ln 0`` is not a point of the s-plane) or a non-finite point.
+    """
+    z = complex(z)
+    if not (math.isfinite(z.real) and math.isfinite(z.imag)) or z == 0:
+        raise ParameterError("drag.point", f"z = {z:.4g}", "must be a finite point other than "
+                                                          "z = 0 (ln z / Ts)")
+    return cmath.log(z) / ts_s
 
 
 def _real_left(name: str, s: complex) -> float:
@@ -717,6 +751,23 @@ class TwoDOFDesign(FamilyDesign, Summary):
 
     def at_ts(self, ts_s: float) -> TwoDOFDesign:
         return dataclasses.replace(self, ts_s=ts_s, feedback=self.feedback.at_ts(ts_s))
+
+    def singularities(self) -> tuple[Singularity, ...]:
+        """The feedback's zeros and poles (its parameters named ``fb.NAME``), then the
+        feedforward's: ``C_OL``'s zero at ``-1/Tm0`` (moves ``tm0_s``) and its double pole at
+        ``-1/To`` (moves ``to_s``); its zero at 0 (the derivative) stays."""
+        fb = tuple(dataclasses.replace(sg, params=tuple(f"fb.{p}" for p in sg.params))
+                   for sg in self.feedback.singularities())
+        return (*fb,
+                Singularity("zero", complex(-1.0 / self.tm0_s, 0.0), ("tm0_s",), "feedforward"),
+                Singularity("pole", complex(-1.0 / self.to_s, 0.0), ("to_s",), "feedforward"))
+
+    def _moved(self, sing: Singularity, index: int, s: complex) -> FamilyDesign:
+        n_fb = len(self.feedback.singularities())
+        if index < n_fb:
+            return dataclasses.replace(self, feedback=self.feedback.with_singularity_at(index, s))
+        name = sing.params[0]
+        return self.with_params(**{name: 1.0 / _real_left(name, s)})
 
     def continuous(self) -> tuple[np.ndarray, np.ndarray]:
         """The feedback's ``C_fb(s)`` (the loop's); :meth:`feedforward_continuous` the other."""

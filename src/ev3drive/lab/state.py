@@ -36,6 +36,9 @@ A lab folder holds::
 ``[conditions]``
     Run conditions that replace the lab script's defaults: ``ts_s``, ``thdot_ref_deg_s``,
     ``sq_wave_freq_hz``, ``vm_pct``.
+``[targets]``
+    The optional margin targets saved with a design from the studio: ``gain_margin_db``,
+    ``phase_margin_deg`` (numbers >= 0; a target not set is absent), ``set_by``, ``date``.
 ``[report]``
     The report's title block: ``author``, ``group``, ``date``.
 
@@ -69,7 +72,7 @@ from ev3drive.model.params import ModelRanges
 
 __all__ = ["LAB_FILE", "SCHEMA_VERSION", "LabState", "find_lab", "init_lab", "load_lab",
            "migrate", "model_digest", "file_digest", "record_choice", "update_lab",
-           "write_lab", "LAB_TABLES", "now_text"]
+           "write_lab", "LAB_TABLES", "TARGET_KEYS", "now_text"]
 
 #: The lab's one file.
 LAB_FILE = "lab.toml"
@@ -87,6 +90,8 @@ LAB_TABLES: dict[str, tuple[str, ...]] = {
     "calibration": ("file", "preset", "logs", "log_digests", "fit_pct", "digest", "set_by",
                     "date"),
     "conditions": ("ts_s", "thdot_ref_deg_s", "sq_wave_freq_hz", "vm_pct"),
+    # the designer's optional margin targets, saved with the design (the studio judges them)
+    "targets": ("gain_margin_db", "phase_margin_deg", "set_by", "date"),
     "report": ("author", "group", "date"),
     "stages": (),  # stage name -> {date, digest, after}: free-form per stage
 }
@@ -243,6 +248,10 @@ def _check(doc: dict[str, Any], source: str) -> dict[str, Any]:
                 if isinstance(v, bool) or not isinstance(v, int | float) or \
                         not math.isfinite(v) or v <= 0:
                     raise ParameterError(f"{source}: {key}.{k}", v, "must be a number > 0")
+            if k in TARGET_KEYS and key == "targets" and (
+                    isinstance(v, bool) or not isinstance(v, int | float) or
+                    not math.isfinite(v) or v < 0):
+                raise ParameterError(f"{source}: {key}.{k}", v, "must be a number >= 0")
     if "model" in doc and "km0" in doc["model"]:
         m = doc["model"]
         missing = [k for k in _NUMBERS["model"] if k not in m]
@@ -388,10 +397,13 @@ def update_lab(root: str | os.PathLike[str], change: Callable[[dict[str, Any]], 
 
 #: The chosen designs; a feedback design is one of ``controller`` (a gain) or ``family``.
 CHOICES = ("controller", "open_loop", "family")
+#: The margin targets ``[targets]`` may hold (gain margin in dB, phase margin in degrees).
+TARGET_KEYS = ("gain_margin_db", "phase_margin_deg")
 
 
 def record_choice(root: str | os.PathLike[str], choices: Mapping[str, Mapping[str, Any]], *,
-                  set_by: str, model: ModelRanges) -> LabState:
+                  set_by: str, model: ModelRanges,
+                  targets: Mapping[str, float | None] | None = None) -> LabState:
     """Record designs the user chose (``design --save``, ``lab set``, the studio's Save), in
     one locked write: each table's values with who set it, when, and the digest of the model
     it was chosen on (so that a later identification marks it stale).
@@ -407,6 +419,10 @@ def record_choice(root: str | os.PathLike[str], choices: Mapping[str, Mapping[st
         The command, as ``lab show`` prints it.
     model : ModelRanges
         The model in effect when they were chosen.
+    targets : mapping, optional
+        The margin targets saved with the design (:data:`TARGET_KEYS` to a number, or
+        ``None`` for no target): they replace ``[targets]``, which goes when none is set.
+        Not given: ``[targets]`` stays as it is.
 
     Returns
     -------
@@ -416,6 +432,8 @@ def record_choice(root: str | os.PathLike[str], choices: Mapping[str, Mapping[st
     unknown = set(choices) - set(CHOICES)
     if unknown:
         raise ValueError(f"not a choice: {', '.join(sorted(unknown))}")
+    if targets is not None and set(targets) - set(TARGET_KEYS):
+        raise ValueError(f"not a target: {', '.join(sorted(set(targets) - set(TARGET_KEYS)))}")
     stamp = {"set_by": set_by, "date": now_text(), "model_digest": model_digest(model)}
 
     def change(doc: dict[str, Any]) -> None:
@@ -423,6 +441,12 @@ def record_choice(root: str | os.PathLike[str], choices: Mapping[str, Mapping[st
             doc[table] = {**dict(doc.get(table) or {}), **values, **stamp}
             if table in ("controller", "family"):  # one chosen feedback design
                 doc.pop("family" if table == "controller" else "controller", None)
+        if targets is not None:
+            given = {k: float(targets[k]) for k in TARGET_KEYS if targets.get(k) is not None}
+            if given:
+                doc["targets"] = {**given, "set_by": set_by, "date": stamp["date"]}
+            else:
+                doc.pop("targets", None)
 
     return update_lab(root, change)
 

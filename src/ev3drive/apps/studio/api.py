@@ -20,18 +20,19 @@ from ev3drive.apps.studio.controls import (
 )
 from ev3drive.apps.studio.mapview import load_map, map_cell
 from ev3drive.apps.studio.schemas import (
-    ControlsBody,
     FamilyBody,
     LoadBody,
     LocusKcBody,
     MapBody,
     MapCellBody,
     ProgramsBody,
+    SaveBody,
     TimingBody,
     UpdateBody,
     validate_body,
 )
 from ev3drive.apps.studio.views import family_view, interval_view, timing_view, update_views
+from ev3drive.design.families import s_of_z
 from ev3drive.errors import ParameterError
 
 __all__ = ["POST_JOBS", "controls_of", "api_save", "validate_body"]
@@ -47,7 +48,7 @@ def _api_update(b: UpdateBody) -> dict[str, Any]:
     return update_views(b.controls, have, b.targets.model_dump())
 
 
-def api_save(b: ControlsBody) -> dict[str, Any]:
+def api_save(b: SaveBody) -> dict[str, Any]:
     c = b.controls
     return {"toml": save_toml(c), "filename": f"ev3drive-{c.mode}-Kc{c.kc:g}.toml"}
 
@@ -88,7 +89,10 @@ def _api_family(b: FamilyBody) -> dict[str, Any]:
     if b.drag is not None:
         # a zero or pole dragged on the locus: the family's own parameters follow it
         try:
-            design = design.with_singularity_at(b.drag.index, complex(*b.drag.point))
+            point = complex(*b.drag.point)
+            if b.drag.plane == "z":  # the z-plane point stands for s = ln(z) / Ts
+                point = s_of_z(point, design.ts_s)
+            design = design.with_singularity_at(b.drag.index, point)
         except ParameterError as exc:
             name = exc.name if exc.name.startswith("drag") else f"family.{exc.name}"
             raise ParameterError(name, exc.value, exc.reason) from None

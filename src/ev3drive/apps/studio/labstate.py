@@ -7,18 +7,21 @@ feasible-Kc interval), its chosen Kc and C_OL, its conditions and its robot's ba
 ``/api/schema``'s ``lab`` says which model that is and where each value came from, the lines
 ``ev3drive lab show`` prints. ``/api/save`` then also records the design of the page's mode
 in the lab (:func:`ev3drive.lab.state.record_choice`): the gain Kc in closed loop, C_OL's
-Km0, Tm0 and To in open loop, on the lab's model; nothing else in the lab changes.
+Km0, Tm0 and To in open loop, on the lab's model, and the page's margin targets (``[targets]``;
+none set: the table goes); nothing else in the lab changes. A lab's saved targets are the
+page's starting targets (``/api/schema``'s ``lab.targets``).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from ev3drive.apps.studio.controls import Controls, parse_controls
 from ev3drive.errors import ParameterError
 from ev3drive.lab import LabState, Resolution, resolve
+from ev3drive.lab.state import TARGET_KEYS
 
 __all__ = ["StudioLab", "studio_lab", "lab_schema", "lab_save"]
 
@@ -37,12 +40,17 @@ class StudioLab:
         The page's starting values.
     notes : tuple of str
         What the studio cannot show of the lab (a family design, a calibrated motor).
+    targets : dict
+        The margin targets saved in the lab (``gain_margin_db``, ``phase_margin_deg``: a
+        number, or ``None`` when not set), checked as the page's are.
     """
 
     state: LabState
     resolution: Resolution
     controls: Controls
     notes: tuple[str, ...] = ()
+    targets: dict[str, float | None] = field(
+        default_factory=lambda: dict.fromkeys(TARGET_KEYS))
 
     def lines(self) -> list[str]:
         """Which model and controllers the studio shows, each with its source."""
@@ -85,7 +93,19 @@ def studio_lab(state: LabState) -> StudioLab:
     except ParameterError as exc:
         raise ParameterError(f"{state.file}: {exc.name}", exc.value,
                              f"{exc.reason} (a studio control)") from None
-    return StudioLab(state, r, controls, tuple(notes))
+    from pydantic import ValidationError
+
+    from ev3drive.apps.studio.schemas import MarginTargets
+
+    saved = {k: v for k, v in state.table("targets").items() if k in TARGET_KEYS}
+    try:
+        targets = MarginTargets.model_validate(saved).model_dump()
+    except ValidationError as exc:
+        cause = (exc.errors(include_url=False)[0].get("ctx") or {}).get("error")
+        if not isinstance(cause, ParameterError):  # pragma: no cover - the validator raises it
+            raise
+        raise ParameterError(f"{state.file}: {cause.name}", cause.value, cause.reason) from None
+    return StudioLab(state, r, controls, tuple(notes), targets)
 
 
 def lab_schema(schema: dict[str, Any], lab: StudioLab) -> dict[str, Any]:
@@ -93,7 +113,8 @@ def lab_schema(schema: dict[str, Any], lab: StudioLab) -> dict[str, Any]:
     are (``lab``: its folder, the resolution's lines and sources, the notes)."""
     return {**schema, "defaults": lab.controls.to_dict(),
             "lab": {"root": str(lab.state.root), "lines": lab.lines(),
-                    "sources": lab.resolution.to_dict(), "notes": list(lab.notes)}}
+                    "sources": lab.resolution.to_dict(), "notes": list(lab.notes),
+                    "targets": dict(lab.targets)}}
 
 
 def lab_save(save: Callable[[Any], dict[str, Any]], controls_of: Callable[[Any], Controls],
@@ -107,6 +128,7 @@ def lab_save(save: Callable[[Any], dict[str, Any]], controls_of: Callable[[Any],
     def job(body: Any) -> dict[str, Any]:
         answer = save(body)
         c = controls_of(body)
+        targets = body.targets.model_dump() if body.targets is not None else None
         if c.mode == "open-loop":
             choice = {"open_loop": {"km0": c.km0, "tm0_s": c.tm0_s, "to_s": c.to_s}}
             what = f"C_OL Km0 = {c.km0:.4g}, Tm0 = {c.tm0_s:.4g} s, To = {c.to_s:.4g} s"
@@ -117,7 +139,11 @@ def lab_save(save: Callable[[Any], dict[str, Any]], controls_of: Callable[[Any],
             return {**answer, "lab": {"file": str(lab.state.file), "saved": None}}
         # on the model the lab holds now (identify may have run since the studio started)
         model = load_lab(lab.state.root).model or LAB_MODEL_BOX
-        record_choice(lab.state.root, choice, set_by="studio save", model=model)
+        record_choice(lab.state.root, choice, set_by="studio save", model=model, targets=targets)
+        for k, words in (("gain_margin_db", "gain margin at least {:.4g} dB"),
+                         ("phase_margin_deg", "phase margin at least {:.4g} deg")):
+            if targets is not None and targets[k] is not None:
+                what += ", " + words.format(targets[k])
         return {**answer, "lab": {"file": str(lab.state.file), "saved": what}}
 
     return job

@@ -36,7 +36,7 @@ from ev3drive.errors import ParameterError
 
 __all__ = ["SCHEMAS", "validate_body", "UpdateBody", "ControlsBody", "LocusKcBody",
            "TimingBody", "FamilyBody", "MapBody", "MapCellBody", "ProgramsBody", "LoadBody",
-           "MarginTargets", "MARGIN_TARGET_RANGES"]
+           "MarginTargets", "MARGIN_TARGET_RANGES", "SaveBody"]
 
 _KC = next(sp for sp in CONTROL_SPECS if sp.name == "kc")
 #: The margin targets a designer may set: name -> (lowest, highest, unit).
@@ -100,6 +100,15 @@ class UpdateBody(_Body):
     targets: MarginTargets = Field(default_factory=MarginTargets)
 
 
+class SaveBody(_Body):
+    """``/api/save``: the controls (bare or as ``{"controls": {...}}``) and the margin targets
+    saved with the design in a lab (not sent: the lab's stay as they are)."""
+
+    shape: ClassVar[str] = '{"controls": {...}, "targets": {...}}'
+    controls: _Controls = Field(default_factory=Controls)
+    targets: MarginTargets | None = None
+
+
 def _finite(where: str) -> BeforeValidator:
     return BeforeValidator(lambda v: finite_number(where, v))
 
@@ -141,11 +150,13 @@ class TimingBody(_Body):
 
 
 class FamilyDrag(_Body):
-    """A zero or pole of the family's ``C(s)`` dragged to a point of the s-plane."""
+    """A zero or pole of the family's ``C(s)`` dragged to a point of the s-plane, or of the
+    z-plane (``plane: "z"``: the point ``z`` stands for ``s = ln(z) / Ts``)."""
 
-    shape: ClassVar[str] = '{"index": I, "point": [re, im]}'
+    shape: ClassVar[str] = '{"index": I, "point": [re, im], "plane": "s" | "z"}'
     index: Annotated[int, Field(ge=0, le=8, strict=True)]
     point: Annotated[tuple[float, float], BeforeValidator(_point)]
+    plane: Literal["s", "z"] = "s"
 
 
 class FamilyBody(_Body):
@@ -154,7 +165,7 @@ class FamilyBody(_Body):
     one of its zeros or poles dragged (``drag``)."""
 
     shape: ClassVar[str] = ('{"controls": {...}, "family": {"name": ..., "params": {...}}, '
-                            '"drag": {"index": I, "point": [re, im]}}')
+                            '"drag": {"index": I, "point": [re, im], "plane": "s" | "z"}}')
     controls: _Controls = Field(default_factory=Controls)
     family: dict[str, Any]
     drag: FamilyDrag | None = None
@@ -206,7 +217,7 @@ class ProgramsBody(_Body):
 #: route -> its body's model
 SCHEMAS: dict[str, type[_Body]] = {
     "/api/update": UpdateBody, "/api/interval": ControlsBody, "/api/identify": ControlsBody,
-    "/api/save": ControlsBody, "/api/export": ControlsBody, "/api/locus_kc": LocusKcBody,
+    "/api/save": SaveBody, "/api/export": ControlsBody, "/api/locus_kc": LocusKcBody,
     "/api/timing": TimingBody, "/api/family": FamilyBody, "/api/map": MapBody,
     "/api/map_cell": MapCellBody, "/api/programs": ProgramsBody, "/api/load": LoadBody,
 }
@@ -216,7 +227,7 @@ _ENVELOPES = {name: set(model.model_fields) for name, model in SCHEMAS.items()}
 
 def _bare_controls(path: str, body: Any) -> bool:
     # the routes that take controls accept them bare too ({"kc": 3} as {"controls": {"kc": 3}})
-    if SCHEMAS[path] not in (ControlsBody, UpdateBody) or not isinstance(body, dict):
+    if SCHEMAS[path] not in (ControlsBody, UpdateBody, SaveBody) or not isinstance(body, dict):
         return False
     return "controls" not in body or not set(body) <= _ENVELOPES[path]
 
@@ -249,7 +260,8 @@ _REASONS = {
     "key": "must be the map's key (a string)",
     "have": 'must be {"ident": KEY}',
     "family": 'must be {"name": ..., "method": ..., "params": {...}}',
-    "drag": 'must be {"index": I, "point": [re, im]}: a zero or pole of the family',
+    "drag": 'must be {"index": I, "point": [re, im], "plane": "s" | "z"}: a zero or pole of '
+            'the family',
     "text": "must be the file's text",
 }
 

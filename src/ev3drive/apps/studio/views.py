@@ -463,8 +463,9 @@ def family_view(c: Controls, design: Any) -> dict[str, Any]:
     out: dict[str, Any] = {
         # to_dict names a lead-lag design by its kind ("lag" when the pole is below the zero)
         "family": design.to_dict()["family"], "parameters": design.parameters(),
-        # the zeros and poles of C(s) the page draws on the root locus and lets one drag
-        "singularities": [sg.to_dict() for sg in design.singularities()],
+        # the zeros and poles of C(s) the page draws on the root locus and the z-plane (at
+        # exp(s Ts)) and lets one drag
+        "singularities": [sg.to_dict(design.ts_s) for sg in design.singularities()],
         "design": design.to_dict(),
         "certificate": {"passed": cert.passed, "unstable": cert.unstable,
                         "binding": summ["binding"], "worst_where": summ["worst_where"],

@@ -25,7 +25,16 @@
     String(parseFloat(Number(v).toPrecision(d)));
   const esc = (s) => String(s).replace(/[&<>"]/g,
     (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;" }[c]));
-  const css = (name) => getComputedStyle(document.documentElement).getPropertyValue(name).trim();
+  // the palette's custom properties, read once: getComputedStyle after a DOM write forces a
+  // style recalculation, and the renderers ask for colours many times per update
+  const cssCache = new Map();
+  const css = (name) => {
+    if (!cssCache.has(name)) cssCache.set(name, getComputedStyle(document.documentElement).getPropertyValue(name).trim());
+    return cssCache.get(name);
+  };
+  // a text written only when it changes: an unchanged view costs no layout
+  const setText = (el, t) => { if (el.textContent !== t) el.textContent = t; };
+  const setHTML = (el, h) => { if (el._html !== h) { el.innerHTML = h; el._html = h; } };
   const NUL = (a) => a.map((v) => (v === null ? null : v));
   // the text a box shows for a value: a number to 6 digits (display only), text as it is
   const shown = (v) => (typeof v === "number" ? String(parseFloat(v.toPrecision(6))) : String(v));
@@ -39,11 +48,31 @@
   // A plot keeps its uPlot instance; an update only replaces the data (fast) and keeps the
   // user's zoom. Drag: box zoom; wheel: zoom at the pointer; shift+drag: pan; double-click:
   // reset. The legend shows the values under the cursor (hover readout).
+  // Only what can be seen is drawn: a plot scrolled out of view (or in a hidden panel) keeps
+  // the newest series and data (`pending`) and draws them when it comes into view, so an
+  // update costs the plots on the screen, not all eighteen.
+  const plotOf = new Map(), plotWidth = new Map();
+  const seen = new IntersectionObserver((entries) => {
+    for (const e of entries) {
+      const p = plotOf.get(e.target);
+      if (!p) continue;
+      p.visible = e.isIntersecting;
+      if (p.visible) p.flush();
+    }
+  }, { rootMargin: "200px 0px" });
+  // widths from the layout the browser already did (no forced layout in the renderers)
+  const widths = new ResizeObserver((entries) => { for (const e of entries) plotWidth.set(e.target, e.contentRect.width); });
+  const widthOf = (el) => (plotWidth.has(el) ? plotWidth.get(el) : el.clientWidth);
+  studio.deferred = 0; // draws put off while out of view
   class Plot {
     constructor(id, cfg) {
       this.id = id; this.cfg = cfg; this.el = $(id); this.u = null; this.zoomed = false;
-      this.sig = ""; this.data = null; this.marks = [];
+      this.sig = ""; this.data = null; this.marks = []; this.pending = null;
+      this.visible = true; // until the observer's first report
       studio.plots[id] = this;
+      plotOf.set(this.el, this);
+      seen.observe(this.el);
+      widths.observe(this.el);
       const bar = document.createElement("div");
       bar.className = "plotbar";
       bar.innerHTML = `<button type="button" data-act="png" title="Download the plot as PNG">PNG</button>` +
@@ -64,18 +93,33 @@
     }
     size() {
       // the height is the plot's own (CSS class); uPlot's legend goes below it
-      const w = Math.max(this.el.clientWidth, 200);
+      const w = Math.max(widthOf(this.el), 200);
       const h = this.el.classList.contains("short") ? 170 : this.el.classList.contains("tall") ? 280 : 220;
       return { width: w, height: h };
     }
     // series: [{label, stroke, dash, width, scale, fill}], data: [x, y1, ...] (mode 1) or
     // [null, [x, y], ...] (xy)
     draw(series, data, opts = {}) {
-      const sig = JSON.stringify([series.map((s) => [s.label, s.scale || "y"]), opts.sig || ""]);
+      // what the plot shows is known at once (legend labels, data, CSV); the pixels wait
+      // until the plot can be seen
       this.data = data; this.series = series; this.opts = opts;
+      if (!this.visible) { this.pending = [series, data, opts]; studio.deferred += 1; return; }
+      this.pending = null;
+      this.paint(series, data, opts);
+    }
+    // the draw put off while the plot was out of view (also before an export of it)
+    flush() {
+      if (!this.pending) return;
+      const [series, data, opts] = this.pending;
+      this.pending = null;
+      this.paint(series, data, opts);
+    }
+    paint(series, data, opts) {
+      const sig = JSON.stringify([series.map((s) => [s.label, s.scale || "y"]), opts.sig || ""]);
       // while a pole is dragged the axes stay where they were: the view must not move under
       // the pointer (the fitted view follows the poles once the drag ends)
       const held = this.holdRanges && this.u ? { x: [this.u.scales.x.min, this.u.scales.x.max], y: [this.u.scales.y.min, this.u.scales.y.max] } : null;
+      if (this.u && this.resized) { this.resized = false; this.u.setSize(this.size()); }
       if (this.u && sig === this.sig) {
         this.u.setData(data, !this.zoomed && !held);
         if (held) this.applyRanges(held);
@@ -134,6 +178,7 @@
     }
     reset() {
       this.zoomed = false;
+      this.flush();
       if (!this.u) return;
       this.u.setData(this.data, true);
       if (this.opts && this.opts.ranges) this.applyRanges(this.opts.ranges);
@@ -260,13 +305,18 @@
         window.addEventListener("mouseup", up);
       }, true);
     }
-    resize() { if (this.u) this.u.setSize(this.size()); }
+    resize() {
+      if (!this.u) return;
+      if (this.visible) this.u.setSize(this.size());
+      else this.resized = true; // sized when it is next drawn
+    }
     // no curves the page can vouch for: the plot is emptied until the next answer draws it
     clear() {
       if (this.u) this.u.destroy();
-      this.u = null; this.sig = ""; this.data = null; this.marks = [];
+      this.u = null; this.sig = ""; this.data = null; this.marks = []; this.pending = null;
     }
     png() {
+      this.flush();
       if (!this.u) return;
       // uPlot draws axes, grid and traces on one canvas; add a white background and the title
       const src = this.u.ctx.canvas, c = document.createElement("canvas");
@@ -284,6 +334,7 @@
     // <path> (split at gaps) in the current zoom, and the canvas marks (poles, bands, margin
     // bars) replayed through SvgCtx. Coordinates are canvas pixels, as uPlot draws them.
     svgText() {
+      this.flush();
       const u = this.u, dpr = devicePixelRatio, cw = u.ctx.canvas.width, ch = u.ctx.canvas.height;
       const top = 20 * dpr, H = ch + top + 24 * dpr, b = u.bbox, f = (v) => +v.toFixed(2);
       const fs = 11 * dpr;
@@ -344,7 +395,7 @@
       out.push("</g></svg>");
       return out.join("\n") + "\n";
     }
-    svg() { if (this.u) download(`${this.id}.svg`, this.svgText(), "image/svg+xml"); }
+    svg() { this.flush(); if (this.u) download(`${this.id}.svg`, this.svgText(), "image/svg+xml"); }
     csvText() {
       const names = this.series.map((s) => s.label || "series");
       const rows = [];
@@ -440,7 +491,7 @@
     return [lo - p, hi + p];
   }
   function equalRanges(el, xr, yr) { // same units per pixel on both axes (paths, poles)
-    const w = Math.max(el.clientWidth - 70, 50), h = Math.max((el.classList.contains("tall") ? 280 : 220) - 60, 50);
+    const w = Math.max(widthOf(el) - 70, 50), h = Math.max((el.classList.contains("tall") ? 280 : 220) - 60, 50);
     const s = Math.max((xr[1] - xr[0]) / w, (yr[1] - yr[0]) / h);
     const cx = (xr[0] + xr[1]) / 2, cy = (yr[0] + yr[1]) / 2;
     return { x: [cx - s * w / 2, cx + s * w / 2], y: [cy - s * h / 2, cy + s * h / 2] };
@@ -459,8 +510,8 @@
   // from the point to its parameters, design.families) and answers the new design; one request
   // at a time, the newest position kept.
   const famDrag = { next: null, inflight: false };
-  function dragSingularity(index, x, y) {
-    famDrag.next = { index, point: [x, y] };
+  function dragSingularity(index, x, y, plane = "s") {
+    famDrag.next = { index, point: [x, y], plane };
     studio.familyDragBusy = true;
     if (!famDrag.inflight) sendSingularityDrag();
   }
@@ -476,7 +527,7 @@
       studio.familyDrags = (studio.familyDrags || 0) + 1;
       $("msg-family").hidden = true;
       renderFamily(r, true); // the boxes take the dragged parameters
-      if (state.data) renderLocus(state.data);
+      if (state.data) { renderLocus(state.data); renderZ(state.data); }
     } catch (e) {
       if (!e.offline) { $("msg-family").textContent = "Not applied: " + e.message; $("msg-family").hidden = false; }
     } finally {
@@ -543,7 +594,7 @@
     };
     const closed = () => state.data && state.data.mode === "closed-loop";
     // the family's zeros and poles of C(s), tagged with their index (dragging one moves it)
-    const famPoints = () => (studio.family ? studio.family.singularities.map((sg, i) => Object.assign([sg.s[0], sg.s[1]], { fam: i })) : []);
+    const famPoints = (plane = "s") => (studio.family ? studio.family.singularities.map((sg, i) => Object.assign([sg[plane][0], sg[plane][1]], { fam: i })) : []);
     P.locus.poles = { // the squares drawn: continuous and sampled poles in the s-plane
       // the loop's own poles first: they win where a family's marker is as near
       points: () => [...(closed() ? [...state.data.root_locus.poles_sampled, ...state.data.root_locus.poles_continuous] : []), ...famPoints()],
@@ -561,9 +612,9 @@
         schedule(t);
       },
     };
-    P.zplane.poles = {
-      points: () => (closed() ? state.data.root_locus.poles_sampled_z : []),
-      drag: (x, y, t) => dragPole("z", x, y, t),
+    P.zplane.poles = { // the sampled loop's poles, then the family's zeros and poles at exp(s Ts)
+      points: () => [...(closed() ? state.data.root_locus.poles_sampled_z : []), ...famPoints("z")],
+      drag: (x, y, t, grabbed) => (grabbed && grabbed.fam !== undefined ? dragSingularity(grabbed.fam, x, y, "z") : dragPole("z", x, y, t)),
     };
   }
 
@@ -634,6 +685,9 @@
     buildTiming();
     wireTargets();
     setValues(schema.defaults);
+    // a lab's saved margin targets are the page's starting ones
+    const saved = schema.lab && schema.lab.targets;
+    if (saved) for (const k of TARGETS) if (saved[k] !== null && saved[k] !== undefined) $("num-target_" + k).value = String(saved[k]);
     $("mode").addEventListener("change", (ev) => { dimGroups(); schedule(ev.timeStamp); });
     $("disturbance").addEventListener("change", (ev) => schedule(ev.timeStamp));
   }
@@ -752,7 +806,10 @@
   }
   async function requestFamily(reset = false) {
     const name = $("family-name").value;
-    if (!name) return;
+    if (!name) { // no family chosen: none drawn on the planes
+      if (studio.family) { clearFamily(); if (state.data) { renderLocus(state.data); renderZ(state.data); } }
+      return;
+    }
     familyJob.reset = familyJob.reset || reset;
     if (familyJob.inflight) { familyJob.again = true; return; }
     familyJob.inflight = true; familyJob.again = false;
@@ -765,7 +822,7 @@
       studio.family = r; studio.familyViews = (studio.familyViews || 0) + 1; studio.familyError = null;
       $("msg-family").hidden = true;
       renderFamily(r, fresh);
-      if (state.data) renderLocus(state.data); // its zeros and poles on the locus
+      if (state.data) { renderLocus(state.data); renderZ(state.data); } // its zeros and poles
     } catch (e) {
       if (e.offline) return;
       studio.familyError = e.message;
@@ -1057,16 +1114,11 @@
     sendUpdate();
   }
 
-  // Runs cb once the frame showing the current DOM has been painted: a message posted from
-  // an animation-frame callback is delivered after that frame's rendering steps.
-  function afterPaint(cb) {
-    requestAnimationFrame(() => {
-      const ch = new MessageChannel();
-      ch.port1.onmessage = () => cb();
-      ch.port2.postMessage(0);
-    });
-  }
-
+  // One /api/update in flight at a time. Its answer is drawn in the next animation frame (two
+  // answers arriving within one frame: only the newer is drawn), and a change made meanwhile
+  // goes out as soon as the answer arrives, before it is drawn: the server computes the next
+  // views while the browser draws these.
+  const idents = new Map(); // identification views by key (the answers that say "same")
   async function sendUpdate() {
     state.inflight = true;
     state.dirty = false;
@@ -1075,47 +1127,74 @@
     state.pendingT0 = null;
     const controls = readControls();
     const seq = ++state.seq;
+    let answer = null;
     try {
       const tReq = performance.now();
-      const have = state.data && state.data.ident.key ? { ident: state.data.ident.key } : {};
+      const key = state.data && state.data.ident.key;
+      const have = key ? { ident: key } : {};
       const data = await api("/api/update", { controls, have, targets: readTargets() }, seq);
-      const tResp = performance.now();
-      // the identification test did not change (a Kc change): keep the view and its plot
-      const identSame = !!data.ident.same;
-      if (identSame) data.ident = state.data.ident;
-      state.identSame = identSame;
-      clearError();
-      state.data = data; studio.data = data;
-      state.controls = controls;
-      recordDesign(controls);
-      if (data.interval) {
-        const fresh = !state.interval || state.interval.key !== data.interval.key;
-        state.interval = data.interval;
-        if (fresh) studio.intervals += 1;
-      }
-      renderAll(data);
-      requestTiming(); // the same design under the timing model (its own request)
-      requestMapCell(); // and its place on a loaded map
-      requestFamily(); // and the chosen family on the new box, Ts or Kc
-      const tRendered = performance.now();
-      afterPaint(() => {
-        const tPaint = performance.now();
-        studio.updates += 1;
-        studio.lastMs = tPaint - t0;
-        studio.history.push({ total: studio.lastMs, server: data.server_ms, roundTrip: tResp - tReq,
-          render: tRendered - tResp, t0, tPaint, trail: tPaint - tShown });
-        if (studio.history.length > 400) studio.history.shift();
-        document.body.dataset.updates = String(studio.updates);
-        $("status").textContent = `updated in ${studio.lastMs.toFixed(0)} ms (server ${data.server_ms.toFixed(0)} ms)`;
-      });
-      if (!data.interval && state.intervalWanted !== data.interval_key) fetchInterval(controls, data.interval_key);
+      answer = { data, controls, t0, tShown, tReq, tResp: performance.now(), have: key };
     } catch (e) {
-      if (e.status !== 409) { showError(e); if (!e.offline) clearViews(); }
+      if (e.status !== 409) {
+        state.answer = null; // an answer not drawn yet is older than this refusal
+        showError(e); if (!e.offline) clearViews();
+      }
     } finally {
       state.inflight = false;
       if (state.dirty) sendUpdate();
-      else requestAnimationFrame(() => requestAnimationFrame(() => { studio.busy = state.inflight || state.dirty; }));
     }
+    if (answer) {
+      const prev = state.answer;
+      if (prev) answer.t0 = Math.min(prev.t0, answer.t0); // its inputs are shown by this one
+      state.answer = answer;
+      if (!prev) requestAnimationFrame(drawAnswer);
+    } else settleBusy();
+  }
+  // busy until nothing is in flight, waiting or undrawn, two frames on (tests and the
+  // benchmark wait for it)
+  function settleBusy() {
+    requestAnimationFrame(() => requestAnimationFrame(() => { studio.busy = state.inflight || state.dirty || !!state.answer; }));
+  }
+  function drawAnswer() {
+    const a = state.answer;
+    state.answer = null;
+    if (!a) return;
+    const { data, controls, t0, tShown, tReq, tResp } = a;
+    const tDraw = performance.now();
+    // the identification test did not change (a Kc change): keep the view and its plot
+    const identSame = !!data.ident.same;
+    if (identSame) data.ident = idents.get(a.have) || (state.data && state.data.ident);
+    else if (data.ident.key) { idents.set(data.ident.key, data.ident); if (idents.size > 4) idents.delete(idents.keys().next().value); }
+    state.identSame = identSame && !!state.data && state.data.ident === data.ident;
+    clearError();
+    state.data = data; studio.data = data;
+    state.controls = controls;
+    recordDesign(controls);
+    if (data.interval) {
+      const fresh = !state.interval || state.interval.key !== data.interval.key;
+      state.interval = data.interval;
+      if (fresh) { studio.intervals += 1; document.body.dataset.intervals = String(studio.intervals); }
+    }
+    renderAll(data);
+    requestTiming(); // the same design under the timing model (its own request)
+    requestMapCell(); // and its place on a loaded map
+    requestFamily(); // and the chosen family on the new box, Ts or Kc
+    const tRendered = performance.now();
+    // posted from this animation frame: delivered once the frame it drew has been painted
+    const ch = new MessageChannel();
+    ch.port1.onmessage = () => {
+      const tPaint = performance.now();
+      studio.updates += 1;
+      studio.lastMs = tPaint - t0;
+      studio.history.push({ total: studio.lastMs, server: data.server_ms, roundTrip: tResp - tReq,
+        render: tRendered - tDraw, wait: tDraw - tResp, t0, tPaint, trail: tPaint - tShown });
+      if (studio.history.length > 400) studio.history.shift();
+      document.body.dataset.updates = String(studio.updates);
+      setText($("status"), `updated in ${studio.lastMs.toFixed(0)} ms (server ${data.server_ms.toFixed(0)} ms)`);
+    };
+    ch.port2.postMessage(0);
+    if (!data.interval && state.intervalWanted !== data.interval_key) fetchInterval(controls, data.interval_key);
+    settleBusy();
   }
 
   async function fetchInterval(controls, key) {
@@ -1130,7 +1209,7 @@
         document.body.dataset.intervals = String(studio.intervals);
       }
     } catch (e) {
-      $("interval-text").textContent = "feasible Kc interval: " + e.message;
+      setText($("interval-text"), "feasible Kc interval: " + e.message);
     } finally {
       if (state.intervalWanted === key) state.intervalWanted = null;
     }
@@ -1167,7 +1246,7 @@
       const el = $(id);
       if (el) { el.textContent = ""; if (id === "kc-why") el.className = "why"; }
     }
-    $("kcbar").innerHTML = "";
+    $("kcbar").replaceChildren(); $("kcbar")._marks = "";
     for (const k of MAIN_PLOTS) P[k].clear();
     studio.cleared = (studio.cleared || 0) + 1;
   }
@@ -1259,8 +1338,8 @@
       const one = (k, name) => inf[k].diverged ? `${name}: diverges` :
         `${name}: overshoot ${fmt(inf[k].overshoot_pct, 3)} %, rise ${fmt(inf[k].rise_s, 3)} s, settling (2 %) ${fmt(inf[k].settling_s, 3)} s, ` +
         `steady-state error ${fmt(inf[k].final_error_deg, 3)} deg`;
-      $("step-readout").textContent = [one("linear", "G(s)"), one("robot_left", "robot left"), one("robot_right", "robot right")].join(" | ");
-      $("step-caption").textContent = `(${fmt(v.final_deg)} deg step at ${fmt(v.start_s)} s; o peak, dashed settling time, shaded the 2 % band${apart ? "; G(s) diverges: its own axis at right" : ""})`;
+      setText($("step-readout"), [one("linear", "G(s)"), one("robot_left", "robot left"), one("robot_right", "robot right")].join(" | "));
+      setText($("step-caption"), `(${fmt(v.final_deg)} deg step at ${fmt(v.start_s)} s; o peak, dashed settling time, shaded the 2 % band${apart ? "; G(s) diverges: its own axis at right" : ""})`);
     }
   }
 
@@ -1325,12 +1404,12 @@
     const sampledText = m.unstable
       ? `Sampled loop: unstable (Kc = ${fmt(d.root_locus.kc)} is past the stability limit Kc = ${fmt(m.kc_stability_limit)}): no gain or phase margin; peak |S| not defined. `
       : null;
-    $("margins").textContent = sampledText ? sampledText +
+    setText($("margins"), sampledText ? sampledText +
       `Continuous L(s): phase margin ${fmt(m.phase_margin_continuous_deg, 3)} deg, infinite gain margin. Nyquist frequency ${fmt(b.nyquist_rad_s, 3)} rad/s.` :
       `Sampled loop: gain margin ${fmt(m.gain_margin_db, 3)} dB (x${fmt(m.gain_margin, 3)}) at ${fmt(m.phase_crossover_rad_s, 3)} rad/s ` +
       `(stable for Kc < ${fmt(m.kc_stability_limit)}); phase margin ${fmt(m.phase_margin_deg, 3)} deg at ${fmt(m.gain_crossover_rad_s, 3)} rad/s ` +
       `(red bar); peak |S| ${fmt(m.peak_sensitivity, 3)}. Continuous L(s): phase margin ${fmt(m.phase_margin_continuous_deg, 3)} deg, infinite gain margin. ` +
-      `Nyquist frequency ${fmt(b.nyquist_rad_s, 3)} rad/s.`;
+      `Nyquist frequency ${fmt(b.nyquist_rad_s, 3)} rad/s.`);
   }
 
   function renderRel(d) {
@@ -1339,8 +1418,8 @@
       { label: "closed loop, Km", stroke: c("--c-lin") }, { label: "closed loop, Tm", stroke: c("--c-samp") },
       { label: "open loop, Km", stroke: c("--c-lin"), dash: [5, 4] }, { label: "open loop, Tm", stroke: c("--c-samp"), dash: [5, 4] },
     ], [d.bode.w, NUL(r.cl_km_db), NUL(r.cl_tm_db), NUL(r.ol_km_db), NUL(r.ol_tm_db)]);
-    $("rel-caption").textContent = "Closed loop = S0 x open loop (handout 3.2): feedback divides the model's relative error by |1 + L| " +
-      "below the crossover. Evaluated at the model point Km, Tm with Kc (and To for the open loop).";
+    setText($("rel-caption"), "Closed loop = S0 x open loop (handout 3.2): feedback divides the model's relative error by |1 + L| " +
+      "below the crossover. Evaluated at the model point Km, Tm with Kc (and To for the open loop).");
   }
 
   // The locus view fitted to what a student reads on it: the open-loop poles, the current
@@ -1386,16 +1465,25 @@
       for (const p of r.poles_continuous) mark(u, ctx, p[0], p[1], "square", c("--c-lin"), 4);
       for (const p of r.poles_sampled) mark(u, ctx, p[0], p[1], "square", c("--c-samp"), 4);
       // the chosen family's C(s): zeros as circles, poles as crosses (drag them)
-      if (studio.family) for (const sg of studio.family.singularities) mark(u, ctx, sg.s[0], sg.s[1], sg.kind === "zero" ? "circle" : "x", "#8e24aa", 6);
+      famMarks(u, ctx, "s");
     }];
     const rg = equalRanges(P.locus.el, ...locusView(r, data.slice(5)));
     P.locus.draw(series, data, { sig: String(!!iv) + (iv && iv.feasible), ranges: rg });
     P.locus.el.dataset.feasibleLegend = series[4].label;
     const pz = r.poles_sampled_z.map((p) => `${fmt(p[0], 4)}${p[1] >= 0 ? "+" : "-"}${fmt(Math.abs(p[1]), 3)}j`);
-    $("locus-caption").textContent = `Closed-loop poles at Kc = ${fmt(r.kc)}: z = ${pz.join(", ")}; ` +
-      `the sampled loop crosses into Re s > 0 at Kc = ${fmt(r.kc_stability_limit)}.`;
+    setText($("locus-caption"), `Closed-loop poles at Kc = ${fmt(r.kc)}: z = ${pz.join(", ")}; ` +
+      `the sampled loop crosses into Re s > 0 at Kc = ${fmt(r.kc_stability_limit)}.`);
   }
 
+  // A family's zeros (circles) and poles (crosses) on the s- or z-plane: the loop's controller
+  // in purple, a 2-DOF design's feedforward C_OL (off the loop: it shapes the response to the
+  // reference, not these poles) in teal.
+  function famMarks(u, ctx, plane) {
+    if (!studio.family) return;
+    for (const sg of studio.family.singularities) {
+      mark(u, ctx, sg[plane][0], sg[plane][1], sg.kind === "zero" ? "circle" : "x", sg.part === "feedforward" ? css("--c-tol") : "#8e24aa", 6);
+    }
+  }
   function renderZ(d) {
     const r = d.root_locus, c = (n) => css(n);
     const th = Array.from({ length: 181 }, (_, i) => (2 * Math.PI * i) / 180);
@@ -1408,9 +1496,11 @@
     P.zplane.marks = [(u, ctx) => {
       for (const p of r.open_loop_poles_z) mark(u, ctx, p[0], p[1], "x", "#1d232b", 6);
       for (const p of r.poles_sampled_z) mark(u, ctx, p[0], p[1], "square", c("--c-samp"), 4);
+      famMarks(u, ctx, "z"); // the family's zeros and poles at z = exp(s Ts) (drag them)
     }];
-    const pts = [...r.poles_sampled_z.map((p) => p[0]), -1.1, 1.1];
-    const ptsy = [...r.poles_sampled_z.map((p) => p[1]), -1.1, 1.1];
+    const fz = studio.family ? studio.family.singularities.map((sg) => sg.z) : [];
+    const pts = [...r.poles_sampled_z.map((p) => p[0]), ...fz.map((p) => p[0]), -1.1, 1.1];
+    const ptsy = [...r.poles_sampled_z.map((p) => p[1]), ...fz.map((p) => p[1]), -1.1, 1.1];
     P.zplane.draw(series, data, { ranges: equalRanges(P.zplane.el, finite([pts]), finite([ptsy])) });
   }
 
@@ -1447,7 +1537,7 @@
     P.xy.marks = [(u, ctx) => { mark(u, ctx, xy.x_cm[0], xy.y_cm[0], "o", "#333"); mark(u, ctx, xy.x_cm[n - 1], xy.y_cm[n - 1], "x", css("--c-lin")); }];
     P.xy.draw([{ label: "path", stroke: css("--c-lin") }], [null, [xy.x_cm, xy.y_cm]],
       { ranges: equalRanges(P.xy.el, finite([xy.x_cm]), finite([xy.y_cm])) });
-    $("xy-caption").textContent = `(start o, end x; final heading ${fmt(xy.final_heading_deg, 3)} deg)`;
+    setText($("xy-caption"), `(start o, end x; final heading ${fmt(xy.final_heading_deg, 3)} deg)`);
   }
 
   function renderIdent(d) {
@@ -1455,9 +1545,9 @@
     P.ident.draw([{ label: "measured left", stroke: c("--c-left") }, { label: "measured right", stroke: c("--c-right") },
       { label: "model left", stroke: c("--c-left"), dash: [5, 3] }, { label: "model right", stroke: c("--c-right"), dash: [5, 3] }],
     [g.t, NUL(g.measured_left), NUL(g.measured_right), NUL(g.model_left), NUL(g.model_right)]);
-    $("fit").textContent = `fit of G(s) with Km = ${fmt(g.km)}, Tm = ${fmt(g.tm_s)} s at Vm = ${fmt(g.vm_pct)} %: ` +
+    setText($("fit"), `fit of G(s) with Km = ${fmt(g.km)}, Tm = ${fmt(g.tm_s)} s at Vm = ${fmt(g.vm_pct)} %: ` +
       `left ${fmt(g.fit_pct.left, 4)} %, right ${fmt(g.fit_pct.right, 4)} % (100 (1 - |y - y_model| / |y - mean y|))` +
-      (g.disturbance ? ". SW5 is up: the pushes disturb the test (the handout identifies with SW5 down)." : "");
+      (g.disturbance ? ". SW5 is up: the pushes disturb the test (the handout identifies with SW5 down)." : ""));
   }
 
   function renderInterval() {
@@ -1467,15 +1557,10 @@
     const bar = $("kcbar");
     const pct = (v) => (sliderPos(spec, v) / 10).toFixed(2) + "%";
     const iv = state.interval && state.interval.key === d.interval_key ? state.interval : null;
-    bar.innerHTML = "";
-    const add = (cls, left, width, title) => {
-      const el = document.createElement("div");
-      el.className = cls; el.style.left = left;
-      if (width) el.style.width = width;
-      el.title = title;
-      bar.appendChild(el);
-      return el;
-    };
+    // the bar's marks, rebuilt only when they change (positions through the CSSOM: the
+    // page's CSP refuses style attributes in markup)
+    const parts = [];
+    const add = (cls, left, width, title, id) => parts.push([cls, left, width, title, id]);
     if (iv && iv.feasible) {
       const a = sliderPos(spec, iv.kc_min) / 10, b = sliderPos(spec, iv.kc_max) / 10;
       add("band", a + "%", Math.max(b - a, 0.4) + "%", `feasible ${fmt(iv.kc_min)} < Kc < ${fmt(iv.kc_max)}`);
@@ -1486,14 +1571,25 @@
     if (lim.stability) add("tick stab", pct(lim.stability), null, `model point unstable above ${fmt(lim.stability)}`);
     const kc = d.root_locus.kc;
     const inside = iv && iv.feasible && kc >= iv.kc_min && kc <= iv.kc_max;
-    const cur = add("tick cur" + (iv ? (inside ? " in" : " out") : ""), pct(kc), null, `current Kc = ${fmt(kc)}`);
-    cur.id = "kc-current";
-    $("interval-text").textContent = iv ? (iv.feasible
+    add("tick cur" + (iv ? (inside ? " in" : " out") : ""), pct(kc), null, `current Kc = ${fmt(kc)}`, "kc-current");
+    const key = JSON.stringify(parts);
+    if (bar._marks !== key) {
+      bar._marks = key;
+      bar.replaceChildren(...parts.map(([cls, left, width, title, id]) => {
+        const el = document.createElement("div");
+        el.className = cls; el.style.left = left;
+        if (width) el.style.width = width;
+        el.title = title;
+        if (id) el.id = id;
+        return el;
+      }));
+    }
+    setText($("interval-text"), iv ? (iv.feasible
       ? `Feasible Kc over the box Km ${fmt(iv.box.km_min)}-${fmt(iv.box.km_max)}, Tm ${fmt(iv.box.tm_min_s)}-${fmt(iv.box.tm_max_s)} s: ` +
         `${fmt(iv.kc_min)} < Kc < ${fmt(iv.kc_max)} (lower: ${iv.lower.spec}; upper: ${iv.upper.spec} at ${iv.upper.where}); recommended ${fmt(iv.recommended_kc)}.`
-      : `No feasible Kc over the box: ${iv.conflict}`) : "Feasible Kc over the box: computing...";
-    $("kcinfo").textContent = (iv && iv.feasible ? `box: ${fmt(iv.kc_min)}-${fmt(iv.kc_max)}; ` : "") +
-      `model point: saturates > ${fmt(lim.saturation)}, unstable > ${fmt(lim.stability)}`;
+      : `No feasible Kc over the box: ${iv.conflict}`) : "Feasible Kc over the box: computing...");
+    setText($("kcinfo"), (iv && iv.feasible ? `box: ${fmt(iv.kc_min)}-${fmt(iv.kc_max)}; ` : "") +
+      `model point: saturates > ${fmt(lim.saturation)}, unstable > ${fmt(lim.stability)}`);
     // one line: why this Kc can pass on the robot and fail at a corner of the box
     const h = d.headroom, why = $("kc-why");
     if (!h) { why.textContent = "Open loop: the feasible interval and headroom are for the Kc feedback."; why.className = "why"; return; }
@@ -1580,7 +1676,8 @@
       if (i !== undefined) { setValues(state.designs[+i].controls); schedule(performance.now()); }
     });
     $("save").addEventListener("click", () => withButton($("save"), async () => {
-      const r = await api("/api/save", readControls());
+      // in a lab the margin targets are saved with the design
+      const r = await api("/api/save", { controls: readControls(), targets: readTargets() });
       download(r.filename, r.toml, "application/toml");
       // in a lab the server also recorded the design in lab.toml: say where, and what
       const lab = r.lab;
