@@ -110,9 +110,13 @@ def test_page_draws_every_view_from_its_own_server(studio):
     assert page.locator("#specs td.verdict").count() == 6
     for spec in ("stability", "ramp", "saturation"):
         assert verdict(page, spec, "linear") == "PASS" and verdict(page, spec, "robot") == "PASS"
+    # the plots out of view were not drawn: each draws the newest answer once it is seen
+    assert page.evaluate("window.studio.deferred") > 0
     for plot in PLOTS:
+        _shown(page, f"plot-{plot}")
         assert page.locator(f"#plot-{plot} .uplot canvas").count() == 1, plot
         assert page.evaluate(f"window.studio.plots['plot-{plot}'].u.series.length") >= 2, plot
+    page.evaluate("window.scrollTo(0, 0)")
     assert "gain margin" in page.inner_text("#margins")
     assert re.search(r"left \d+(\.\d+)? %", page.inner_text("#fit"))
     wait(page, "window.studio.intervals >= 1")
@@ -833,7 +837,9 @@ def test_a_refused_input_clears_the_verdicts_and_plots_it_no_longer_vouches_for(
     _type(page, "#num-kc", "4")
     settle(page, n)
     assert page.locator("#specs td.verdict").count() == 6
-    assert all(page.evaluate(f"window.studio.plots['plot-{p}'].u !== null") for p in PLOTS)
+    # drawn again, or (out of view) holding the answer to draw when seen
+    assert all(page.evaluate(f"(p => p.u !== null || (p.pending !== null && !p.visible))"
+                             f"(window.studio.plots['plot-{p}'])") for p in PLOTS)
     assert errors == []
 
 
@@ -922,6 +928,7 @@ def test_layout_fits_at_1440_1024_and_800_px(studio, tmp_path):
         assert ticks[0] == ticks[1] == pytest.approx([5.0, 10.0])
         # the locus: its axes fitted to the poles (0 and -1/Tm apart) and the feasible segment
         wait(page, "window.studio.intervals >= 1")
+        _shown(page, "plot-locus")
         loc = page.evaluate("""() => {
             const p = window.studio.plots['plot-locus'], u = p.u, sx = u.scales.x, sy = u.scales.y;
             const fe = [5, 6].flatMap((k) => p.data[k][0].map((x, i) => [x, p.data[k][1][i]]))
@@ -941,6 +948,15 @@ def test_layout_fits_at_1440_1024_and_800_px(studio, tmp_path):
 def _frames(page: Any) -> None:
     """Let the page finish a layout it started (a scroll or resize redraws the plots)."""
     page.evaluate("new Promise(r => requestAnimationFrame(() => requestAnimationFrame(r)))")
+
+
+def _shown(page: Any, plot_id: str) -> None:
+    """Scroll a plot into view and wait until it has drawn the newest data (a plot out of
+    view defers its drawing until it is seen)."""
+    page.locator(f"#{plot_id}").scroll_into_view_if_needed()
+    plot = f"window.studio.plots['{plot_id}']"
+    wait(page, f"{plot}.visible && !{plot}.pending")
+    _frames(page)
 
 
 def _drag(page: Any, plot_id: str, start: tuple[float, float], dx: float, dy: float) -> float:
@@ -972,8 +988,7 @@ def test_a_small_drag_of_a_pole_is_a_small_change_of_kc(studio):
     page, _, errors = studio
     assert page.input_value("#num-kc") == "4"
     try:
-        page.locator("#plot-locus").scroll_into_view_if_needed()
-        _frames(page)
+        _shown(page, "plot-locus")
         top = max(page.evaluate("window.studio.plots['plot-locus'].poles.points().slice(0, 2)"),
                   key=lambda p: p[1])
         kc = _drag(page, "plot-locus", top, 0, -8)  # 8 px up the branch
@@ -981,8 +996,7 @@ def test_a_small_drag_of_a_pole_is_a_small_change_of_kc(studio):
         _reset_kc(page)
         # 28 px on the z-plane, down across the real axis: along the grabbed branch (the
         # pointer mirrored), not to the conjugate branch or the 0.01 floor
-        page.locator("#plot-zplane").scroll_into_view_if_needed()
-        _frames(page)
+        _shown(page, "plot-zplane")
         ztop = max(page.evaluate("window.studio.plots['plot-zplane'].poles.points()"),
                    key=lambda p: p[1])
         kc = _drag(page, "plot-zplane", ztop, 0, 28)
@@ -1066,7 +1080,7 @@ def test_step_characteristics_are_marked_where_they_occur(studio):
 def test_dragging_the_bode_magnitude_scales_kc(studio):
     page, _, errors = studio
     assert page.input_value("#num-kc") == "4"
-    page.locator("#plot-bode-mag").scroll_into_view_if_needed()
+    _shown(page, "plot-bode-mag")
     # a point of |L(z)| a third of the way along, and what 5 px up is in dB in this view (the
     # curve follows the pointer: about 9 dB here)
     x0, y0, db = page.evaluate("""(() => { const p = window.studio.plots['plot-bode-mag'],
@@ -1095,7 +1109,8 @@ def test_dragging_the_bode_magnitude_scales_kc(studio):
 
 
 def test_save_in_a_lab_says_where_the_design_went(studio, tmp_path):
-    """In a lab, Save records the design in lab.toml and the page says so, with the file."""
+    """In a lab, Save records the design in lab.toml and the page says so, with the file; its
+    margin targets go with it, and the lab opened again starts from them."""
     from ev3drive.apps.studio.labstate import studio_lab
     from ev3drive.lab.state import LAB_FILE, init_lab, load_lab
 
@@ -1110,19 +1125,32 @@ def test_save_in_a_lab_says_where_the_design_went(studio, tmp_path):
         page.goto(srv.url)
         wait(page, "window.studio && window.studio.updates >= 1 && !window.studio.busy")
         assert page.is_hidden("#lab-saved")
-        n = page.evaluate("window.studio.updates")
-        _type(page, "#num-kc", "3.7")
-        settle(page, n)
+        for box, text in (("#num-kc", "3.7"), ("#num-target_gain_margin_db", "6")):
+            n = page.evaluate("window.studio.updates")
+            _type(page, box, text)
+            settle(page, n)
         with page.expect_download():
             page.click("#save")
         wait(page, "window.studio.saved")
         said = page.inner_text("#lab-saved")
+        srv.shutdown()
+        srv.server_close()
+        # the lab opened again: its saved design and targets are where the page starts
+        srv, _ = start_background("127.0.0.1", 0, warm=False, lab=studio_lab(load_lab(root)))
+        page.goto(srv.url)
+        wait(page, "window.studio && window.studio.updates >= 1 && !window.studio.busy")
+        again = [page.input_value(b) for b in ("#num-kc", "#num-target_gain_margin_db",
+                                               "#num-target_phase_margin_deg")]
+        judged = page.evaluate("window.studio.data.bode.targets.map(t => t.target)")
     finally:
         page.close()
         srv.shutdown()
         srv.server_close()
-    assert said.startswith(f"saved into lab {root / LAB_FILE}: Kc = 3.7 (and downloaded ")
+    assert said.startswith(f"saved into lab {root / LAB_FILE}: Kc = 3.7, gain margin at least "
+                           "6 dB (and downloaded ")
     assert load_lab(root).table("controller")["kc"] == 3.7
+    assert load_lab(root).table("targets")["gain_margin_db"] == 6.0
+    assert again == ["3.7", "6", ""] and judged == ["gain_margin"]
 
 
 def test_dragging_a_family_zero_on_the_locus_moves_its_parameter(studio):
@@ -1130,8 +1158,8 @@ def test_dragging_a_family_zero_on_the_locus_moves_its_parameter(studio):
     page.select_option("#family-name", "lead")
     wait(page, "window.studio.family && window.studio.family.family === 'lead' && "
                "!window.studio.familyBusy")
-    page.locator("#plot-locus").scroll_into_view_if_needed()
     wait(page, "!window.studio.busy")
+    _shown(page, "plot-locus")
     z0 = float(page.input_value("#num-family_zero_rad_s"))
     # the zero (at -zero_rad_s) on the screen, and 12 px to its left in this view
     x0, y0, want = page.evaluate("""(() => { const u = window.studio.plots['plot-locus'].u,
@@ -1189,4 +1217,60 @@ def test_nichols_chart_and_margin_targets(studio):
         page.press(box, "Enter")
     settle(page, n)
     assert page.evaluate("window.studio.data.bode.targets") == []
+    assert errors == []
+
+
+def _family(page: Any, name: str) -> None:
+    page.select_option("#family-name", name)
+    wait(page, f"window.studio.family && window.studio.family.family === '{name}' && "
+               "!window.studio.familyBusy && !window.studio.busy")
+
+
+def _drag_marker(page: Any, plot_id: str, index: int, dx: float) -> tuple[float, float]:
+    """Drag the family's ``index``-th zero or pole on the z-plane by ``dx`` px along the real
+    axis; return where the pointer ended (as ``s = ln(z) / Ts``, its real part) and the
+    marker's new ``s``."""
+    _shown(page, plot_id)
+    x0, y0, want = page.evaluate(f"""(() => {{ const u = window.studio.plots['{plot_id}'].u,
+        r = u.over.getBoundingClientRect(), z = window.studio.family.singularities[{index}].z;
+        const px = u.valToPos(z[0], 'x'), py = u.valToPos(z[1], 'y');
+        return [r.left + px, r.top + py, u.posToVal(px + {dx}, 'x')]; }})()""")
+    n = page.evaluate("window.studio.familyDrags || 0")
+    page.mouse.move(x0, y0)
+    page.mouse.down()
+    page.mouse.move(x0 + dx, y0, steps=4)
+    page.mouse.up()
+    wait(page, f"(window.studio.familyDrags || 0) > {n} && !window.studio.familyDragBusy")
+    ts = page.evaluate("window.studio.family.design.ts_s")
+    return math.log(want) / ts, page.evaluate(f"window.studio.family.singularities[{index}].s[0]")
+
+
+def test_a_family_s_zeros_and_poles_are_dragged_on_the_z_plane_too(studio):
+    """Lead's pole and 2-DOF's feedforward pole (To), grabbed on the z-plane at exp(s Ts) and
+    moved along the real axis: the parameter follows the pointer through s = ln(z) / Ts."""
+    page, _, errors = studio
+    try:
+        _family(page, "lead")
+        p0 = page.evaluate("window.studio.family.parameters.pole_rad_s")
+        s_want, s_got = _drag_marker(page, "plot-zplane", 1, -10)
+        got = page.evaluate("window.studio.family.parameters.pole_rad_s")
+        assert got > p0 and s_got == pytest.approx(-got)
+        # moved by about the pointer's travel (the exact mapping is the library's, tested on
+        # the API): a small drag is a small change
+        assert s_got + p0 == pytest.approx(s_want + p0, rel=0.15)
+        assert float(page.input_value("#num-family_pole_rad_s")) == pytest.approx(got, rel=1e-5)
+        _family(page, "2dof")
+        # its feedforward's zero and pole are drawn (teal), beside the loop's poles
+        parts = page.evaluate("window.studio.family.singularities.map(s => s.part)")
+        assert parts == ["feedforward", "feedforward"]
+        to0 = page.evaluate("window.studio.family.parameters.to_s")
+        s_want, s_got = _drag_marker(page, "plot-zplane", 1, 6)
+        to = page.evaluate("window.studio.family.parameters.to_s")
+        assert to > to0 and s_got == pytest.approx(-1.0 / to)
+        assert s_got + 1.0 / to0 == pytest.approx(s_want + 1.0 / to0, rel=0.15)
+        assert float(page.input_value("#num-family_to_s")) == pytest.approx(to, rel=1e-5)
+        assert page.input_value("#num-kc") == "4"  # only the family moved
+    finally:
+        page.select_option("#family-name", "")
+    wait(page, "!window.studio.family")
     assert errors == []

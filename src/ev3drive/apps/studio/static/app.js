@@ -61,8 +61,10 @@
     }
   }, { rootMargin: "200px 0px" });
   // widths from the layout the browser already did (no forced layout in the renderers)
-  const widths = new ResizeObserver((entries) => { for (const e of entries) plotWidth.set(e.target, e.contentRect.width); });
-  const widthOf = (el) => (plotWidth.has(el) ? plotWidth.get(el) : el.clientWidth);
+  // (clientWidth, padding included, as uPlot is sized; read here the layout is already done)
+  const widths = new ResizeObserver((entries) => { for (const e of entries) plotWidth.set(e.target, e.target.clientWidth); });
+  // (none yet, or 0 while hidden: a panel just shown is measured)
+  const widthOf = (el) => plotWidth.get(el) || el.clientWidth;
   studio.deferred = 0; // draws put off while out of view
   class Plot {
     constructor(id, cfg) {
@@ -107,6 +109,9 @@
       this.pending = null;
       this.paint(series, data, opts);
     }
+    // the plot's panel was just shown: draw at once (the observer says so a frame later, and
+    // puts the plot off again if the panel is out of view)
+    show() { this.visible = true; }
     // the draw put off while the plot was out of view (also before an export of it)
     flush() {
       if (!this.pending) return;
@@ -119,7 +124,6 @@
       // while a pole is dragged the axes stay where they were: the view must not move under
       // the pointer (the fitted view follows the poles once the drag ends)
       const held = this.holdRanges && this.u ? { x: [this.u.scales.x.min, this.u.scales.x.max], y: [this.u.scales.y.min, this.u.scales.y.max] } : null;
-      if (this.u && this.resized) { this.resized = false; this.u.setSize(this.size()); }
       if (this.u && sig === this.sig) {
         this.u.setData(data, !this.zoomed && !held);
         if (held) this.applyRanges(held);
@@ -187,11 +191,15 @@
       const over = u.over;
       // Dragging a closed-loop pole (this.poles: {points(), drag(x, y, timeStamp)}) instead of
       // zooming: a press within 10 px of one of the poles drawn.
-      // the pole under the pointer (within 10 px), or null
+      // the pole or marker under the pointer (within 10 px): the nearest, the loop's own poles
+      // (listed first) winning within 2 px of the nearest; or null
       const nearPole = (ev) => {
         if (!this.poles) return null;
         const rect = over.getBoundingClientRect(), x = ev.clientX - rect.left, y = ev.clientY - rect.top;
-        return this.poles.points().find((p) => Math.hypot(u.valToPos(p[0], "x") - x, u.valToPos(p[1], "y") - y) <= 10) || null;
+        const near = this.poles.points().map((p) => [p, Math.hypot(u.valToPos(p[0], "x") - x, u.valToPos(p[1], "y") - y)]).filter((e) => e[1] <= 10);
+        if (!near.length) return null;
+        const best = Math.min(...near.map((e) => e[1]));
+        return near.find((e) => e[1] <= best + 2)[0];
       };
       // the gain curve under the pointer (this.gain: {series, drag(dB)}; within 8 px), or false
       const nearGain = (ev) => {
@@ -222,7 +230,7 @@
         };
         const up = () => {
           this.holdRanges = false;
-          const done = () => { if (state.inflight || state.dirty) requestAnimationFrame(done); else if (hist.gesture === "kc") hist.gesture = null; };
+          const done = () => { if (state.inflight || state.dirty || state.answer) requestAnimationFrame(done); else if (hist.gesture === "kc") hist.gesture = null; };
           done();
           if (this.u && !this.zoomed && this.opts && this.opts.ranges) this.applyRanges(this.opts.ranges);
           window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up);
@@ -254,7 +262,7 @@
         const up = () => {
           this.holdRanges = false;
           // the drag's last answers may still come: they stay in the drag's undo step
-          const done = () => { if (poleDrag.inflight || poleDrag.next || state.inflight || state.dirty) requestAnimationFrame(done); else if (hist.gesture === "kc") hist.gesture = null; };
+          const done = () => { if (poleDrag.inflight || poleDrag.next || state.inflight || state.dirty || state.answer) requestAnimationFrame(done); else if (hist.gesture === "kc") hist.gesture = null; };
           done();
           if (this.u) { this.u.over.style.cursor = ""; if (!this.zoomed && this.opts && this.opts.ranges) this.applyRanges(this.opts.ranges); }
           window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up);
@@ -305,18 +313,22 @@
         window.addEventListener("mouseup", up);
       }, true);
     }
-    resize() {
-      if (!this.u) return;
-      if (this.visible) this.u.setSize(this.size());
-      else this.resized = true; // sized when it is next drawn
-    }
+    // every plot, in view or not: a resize is rare, and the page's layout must fit at once
+    resize() { if (this.u) this.u.setSize(this.size()); }
     // no curves the page can vouch for: the plot is emptied until the next answer draws it
     clear() {
       if (this.u) this.u.destroy();
       this.u = null; this.sig = ""; this.data = null; this.marks = []; this.pending = null;
     }
-    png() {
+    // an export of a plot out of view: its put-off draw now, committed at once (uPlot would
+    // commit in a microtask, after the export has read the scales)
+    drawNow() {
+      if (!this.pending) return;
       this.flush();
+      if (this.u) this.u.batch(() => {});
+    }
+    png() {
+      this.drawNow();
       if (!this.u) return;
       // uPlot draws axes, grid and traces on one canvas; add a white background and the title
       const src = this.u.ctx.canvas, c = document.createElement("canvas");
@@ -334,7 +346,7 @@
     // <path> (split at gaps) in the current zoom, and the canvas marks (poles, bands, margin
     // bars) replayed through SvgCtx. Coordinates are canvas pixels, as uPlot draws them.
     svgText() {
-      this.flush();
+      this.drawNow();
       const u = this.u, dpr = devicePixelRatio, cw = u.ctx.canvas.width, ch = u.ctx.canvas.height;
       const top = 20 * dpr, H = ch + top + 24 * dpr, b = u.bbox, f = (v) => +v.toFixed(2);
       const fs = 11 * dpr;
@@ -395,7 +407,7 @@
       out.push("</g></svg>");
       return out.join("\n") + "\n";
     }
-    svg() { this.flush(); if (this.u) download(`${this.id}.svg`, this.svgText(), "image/svg+xml"); }
+    svg() { this.drawNow(); if (this.u) download(`${this.id}.svg`, this.svgText(), "image/svg+xml"); }
     csvText() {
       const names = this.series.map((s) => s.label || "series");
       const rows = [];
@@ -661,7 +673,10 @@
       const rng = row.querySelector("input[type=range]");
       const num = row.querySelector("input.num");
       if (spec.snap) rng.max = String(spec.snap.length - 1);
-      rng.addEventListener("change", () => { if (hist.gesture === spec.name) hist.gesture = null; });
+      rng.addEventListener("change", () => { // the slide ends once its last answer is drawn
+        const done = () => { if (state.inflight || state.dirty || state.answer) requestAnimationFrame(done); else if (hist.gesture === spec.name) hist.gesture = null; };
+        done();
+      });
       rng.addEventListener("input", (ev) => {
         hist.gesture = spec.name; // one undo step for the whole slide
         setBox(spec.name, sliderValue(spec, +rng.value)); // the slider's value is what it shows
@@ -749,7 +764,7 @@
       const r = await api("/api/timing", { controls: readControls(), timing: readTiming() });
       clearTimingMessages();
       studio.timing = r; studio.timingChecks = (studio.timingChecks || 0) + 1;
-      $("timing-plot-wrap").hidden = false;
+      if ($("timing-plot-wrap").hidden) { $("timing-plot-wrap").hidden = false; P.timing.show(); }
       renderTiming(r);
     } catch (e) {
       if (e.offline) return;
@@ -874,7 +889,7 @@
     $("family-table").innerHTML = `<tr><th>over the box</th><th>worst value</th><th>where</th></tr>` + cert.rows.map((x) =>
       `<tr data-row="${esc(x.key)}"><th>${esc(x.label)}</th><td class="${x.ok === null ? "" : x.ok ? "pass" : "fail"}">${x.value === null ? esc(x.text.replace(/ at .*$/, "")) : esc(fmt(x.value, 4)) + " " + esc(x.unit)}</td><td>${esc(x.where || "")}</td></tr>`).join("");
     $("family-eq").textContent = `C(z) at Ts = ${fmt(r.design.ts_s * 1e3, 4)} ms (${r.design.method}): ${r.design.difference_equation}`;
-    $("family-plots").hidden = false;
+    if ($("family-plots").hidden) { $("family-plots").hidden = false; P.fstep.show(); P.ftri.show(); }
     const c = (n) => css(n);
     const inf = r.step_info;
     for (const [plot, v2, title] of [[P.fstep, r.step, "step"], [P.ftri, r.triangle, "triangle"]]) {
@@ -896,7 +911,7 @@
       state.map = r; studio.map = r; studio.mapError = null;
       studio.maps = (studio.maps || 0) + 1;
       $("map-name").textContent = name;
-      $("panel-map").hidden = false;
+      if ($("panel-map").hidden) { $("panel-map").hidden = false; P.map0.show(); P.map1.show(); }
       renderMap();
       requestMapCell();
     } catch (e) {
@@ -915,6 +930,7 @@
     $("map-colorbar").hidden = false;
     [P.map0, P.map1].forEach((plot, i) => {
       const cell = plot.el.parentElement, panel = m.panels[i];
+      if (cell.hidden && panel) plot.show();
       cell.hidden = !panel;
       if (!panel) return;
       plot.cfg.xsplits = m.kc; plot.cfg.ysplits = m.ts_ms; // the cells' centres, on both panels
@@ -1620,6 +1636,7 @@
   }
   function renderDesigns() {
     const panel = $("panel-designs");
+    if (panel.hidden && state.designs.length) P.compare.show();
     panel.hidden = state.designs.length === 0;
     if (panel.hidden) return;
     const ds = state.designs;
