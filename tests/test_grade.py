@@ -32,6 +32,14 @@ Kc = 3.6
 """
 
 
+def _workshop_doc(kc: float, **edits: object) -> dict:
+    """A workshop's results.json as the workshop writes it, with its chosen Kc set to ``kc``
+    and top-level ``edits`` (a malformed or other-version submission)."""
+    doc = json.loads((DATA / "results" / "workshop.json").read_text())
+    doc["design"]["chosen"]["kc"] = kc
+    return {**doc, **edits}
+
+
 def _class(root: Path) -> Path:
     """A class folder with every kind of submission (one folder per group, LMS style)."""
     cls = root / "class"
@@ -59,8 +67,7 @@ def _class(root: Path) -> Path:
         "parameters": {"kp": 3.9}}}))                                       # family design
     put("g08/lab/lab.toml", "schema_version = 1\n[controller]\nkc = 3.3\n"
         '[conditions]\nts_s = 0.008\n')                                    # a lab folder
-    put("g09/results.json", json.dumps({"kind": "ev3drive.workshop", "lab": {"ts_s": 0.005},
-                                        "design": {"chosen": {"kc": 3.6}}}))  # same as g01
+    put("g09/results.json", json.dumps(_workshop_doc(kc=3.6)))              # same as g01
     put("g10/broken.toml", "[lab\nKc = 3")                                 # broken
     put("g11/deep.json", "[" * 5000 + "]" * 5000)                          # hostile: nesting
     put("g12/hostile.toml", '[report]\ngroup = "{{ cycler.__init__.__globals__.os.system('
@@ -73,6 +80,8 @@ def _class(root: Path) -> Path:
     put("g17/wheels.toml", '[controllers.left]\nnum = [3.5]\nden = [1]\ninput = "error"\n'
         '[controllers.right]\nnum = [60]\nden = [1]\ninput = "error"\n')
     put("g18/binary.toml", bytes(range(256)))
+    put("g30/results.json", json.dumps(_workshop_doc(kc=3.6, schema_version=999)))  # newer
+    put("g31/results.json", json.dumps(_workshop_doc(kc=3.6, n_robots="many")))     # edited
     put("g19/notes.txt", "our report is in the PDF")
     put("g20/hostile.m", "Ts = 0.005;\nKc = 3.7;\nsystem('touch PWNED');\n!touch PWNED\n"
         "eval('delete(\\'x\\')');\n")                                     # hostile script
@@ -106,7 +115,7 @@ def test_every_submission_is_a_row_naming_its_file(graded) -> None:
         "g06/export.json", "g07/design.json", "g08/lab/", "g09/results.json",
         "g10/broken.toml", "g11/deep.json", "g12/hostile.toml", "g13/studio_export.json",
         "g14/copy.toml", "g15/week3/final/design.toml", "g16/typo.json", "g17/wheels.toml",
-        "g18/binary.toml", "g20/hostile.m"]
+        "g18/binary.toml", "g20/hostile.m", "g30/results.json", "g31/results.json"]
     assert "skipped g19/notes.txt (not .toml/.json/.m)" in res.stderr
     assert "skipped .DS_Store (hidden)" in res.stderr
     assert "skipped g21/link.toml (a symbolic link: not followed)" in res.stderr
@@ -114,7 +123,7 @@ def test_every_submission_is_a_row_naming_its_file(graded) -> None:
     assert rows["g15/week3/final/design.toml"]["group"] == "g15"
     assert rows["g04.m"]["group"] == "g04"  # a file at the top: its own name
     # counts printed, the exit code the unreadable files decide
-    assert "19 submissions: 11 pass, 2 fail, 6 unreadable; 1 cluster(s) of copies" in res.stdout
+    assert "21 submissions: 11 pass, 2 fail, 8 unreadable; 1 cluster(s) of copies" in res.stdout
 
 
 def test_the_controller_each_submission_gives_is_the_one_graded(graded) -> None:
@@ -180,6 +189,11 @@ def test_unreadable_files_say_why_in_the_users_words(graded) -> None:
         "g17/wheels.toml": "wheels.toml:1: controllers.left = 'left != right': the two "
                            "wheels' controllers differ; this command runs one controller on "
                            "both wheels",
+        # a workshop's results.json is read through the results schema, not for its Kc alone
+        "g30/results.json": "results.json: schema_version = 999: is not a version this "
+                            "ev3drive reads (written by a newer ev3drive?); it reads "
+                            "ev3drive.workshop version 2",
+        "g31/results.json": "results.json: n_robots = 'many': must be a whole number",
     }
 
 
@@ -242,11 +256,11 @@ def test_marks_feedback_and_summary_are_written(graded) -> None:
     assert "Not applied" in marks["g02/ol_tab.toml"]["feedback"]
     summary = json.loads((out / "grade.json").read_text())["summary"]
     assert (summary["submissions"], summary["passed"], summary["failed"],
-            summary["unreadable"]) == (19, 11, 2, 6)
+            summary["unreadable"]) == (21, 11, 2, 8)
     lo, hi = summary["feasible_kc"]["kc_min"], summary["feasible_kc"]["kc_max"]
     assert 2.5 < lo < 3.6 < hi < 8
     page = (out / "grade.html").read_text()
-    assert '<img src="summary.png"' in page and page.count('<tr class="unread">') == 6
+    assert '<img src="summary.png"' in page and page.count('<tr class="unread">') == 8
 
 
 def test_grade_needs_the_instructors_seed(tmp_path: Path) -> None:
@@ -346,8 +360,7 @@ def test_a_roster_names_the_groups(tmp_path: Path) -> None:
     ({"kind": "ev3drive.export", "ts_s": 0.01, "delay_samples": 1,
       "controller": {"num": [2.0, -1.5], "den": [1.0, -0.5], "input": "error"}},
      "export.json", "C(z) num = [2, -1.5], den = [1, -0.5] on the error", 0.01),
-    ({"kind": "ev3drive.workshop", "design": {"chosen": {"kc": 3.36}}},
-     "workshop results.json", "Kc = 3.36", None),
+    ("workshop", "workshop results.json", "Kc = 3.36", 0.005),
     ({"command": "design", "kc": 3.5}, "Kc design.json", "Kc = 3.5", None),
 ])
 def test_read_controller_file_reads_every_kind(tmp_path: Path, doc: dict, what: str,
@@ -355,7 +368,7 @@ def test_read_controller_file_reads_every_kind(tmp_path: Path, doc: dict, what: 
     from ev3drive.lab import read_controller_file, resolve
 
     p = tmp_path / "d.json"
-    p.write_text(json.dumps(doc))
+    p.write_text(json.dumps(_workshop_doc(kc=3.36) if doc == "workshop" else doc))
     cf = read_controller_file(p)
     assert (cf.what, cf.controller.describe(), cf.ts_s) == (what, text, ts)
     r = resolve(controller_file=p)

@@ -34,6 +34,12 @@ WITH: dict[tuple[str, str], list[str]] = {
                                               "--sweep-battery", "--sweep-mass")},
     ("identify", "--columns"): ["--log", "{tmp}/log.csv"],
     ("identify", "--command"): ["--log", "{tmp}/log.csv"],
+    **{("design", o): ["--optimise", "tracking_rms"] for o in ("--min-headroom", "--evals")},
+    ("design", "--grid"): ["--region"],
+    **{("verify", o): ["--epsilon", "0.1"] for o in ("--delta", "--workers", "--scheduler",
+                                                     "--store", "--chunk-size",
+                                                     "--population")},
+    ("verify", "--export"): ["--log", "{tmp}/log.csv"],
 }
 #: Bad values that are not of the option's type alone, and why each is bad.
 BAD: dict[str, str] = {

@@ -202,8 +202,10 @@ def test_cli_strict_exits_0_when_supported(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("args,match", [
-    (["--strict"], "--strict = True: applies to a log: give --log"),
-    (["--command", "40"], "--command = True: applies to a log: give --log"),
+    (["--strict"], "error: --strict needs --log: without it --strict would be ignored; give "
+                   "--log as well, or leave --strict out"),
+    (["--command", "40"], "error: --command needs --log: without it --command would be "
+                          "ignored; give --log as well, or leave --command out"),
     (["--log", str(DATA / "ev3dev_step_m50.txt"), "--command", "-50"],
      "the log has a command column ('duty_cycle_sp')"),
 ])

@@ -231,15 +231,16 @@ def read_controller_file(path: str | os.PathLike[str], option: str = "--design",
         kc = finite_number(f"{name}: kc", doc["kc"], positive=True)
         return ControllerFile(Controller("closed-loop", "p", kc=kc), "Kc design.json")
     if doc.get("kind") == "ev3drive.workshop":
-        chosen = (doc.get("design") or {}).get("chosen") if isinstance(
-            doc.get("design"), dict) else None
-        if not isinstance(chosen, dict) or "kc" not in chosen:
-            raise ParameterError(f"{name}: design.chosen.kc", None, "is missing: not a "
-                                 "workshop results file ev3drive wrote")
-        kc = finite_number(f"{name}: design.chosen.kc", chosen["kc"], positive=True)
-        lab = doc.get("lab") if isinstance(doc.get("lab"), dict) else {}
+        from ev3drive.io.results import validate_results
+
+        # the results file's one schema, as `report --from` and `check` read it: a malformed
+        # file or one of a version this ev3drive does not read is refused naming the entry,
+        # never read for its Kc alone
+        validate_results(doc, name)
+        kc = finite_number(f"{name}: design.chosen.kc", doc["design"]["chosen"]["kc"],
+                           positive=True)
         return ControllerFile(Controller("closed-loop", "p", kc=kc), "workshop results.json",
-                              ts_of(lab) if "ts_s" in lab else None)
+                              ts_of(doc["lab"]))
     if doc.get("kind") == "ev3drive.export":
         c, _ = _coefficient_controller(f"{name}: controller", doc.get("controller"),
                                        num_key="num", den_key="den")

@@ -19,6 +19,8 @@ The conventions, kept here once for every command:
   74 when the output could not be written (a full disk or device), with a line.
 * **Repeated options.** A single-valued option given twice (``--kc 3 --Kc 5``) is refused; an
   option documented as repeatable (``--log``) is read in full.
+* **Dependent options.** An option that only makes sense with another (``--sweep-vm`` with
+  ``--sweep``) is refused without it, naming both (:mod:`.requires`), never ignored.
 * **Encodings.** A stream that cannot encode the tables' characters (``PYTHONIOENCODING=ascii``)
   gets their ASCII spellings (:func:`plain_text_fallback`).
 * **Markup.** Text that comes from the user or the data is escaped before rich prints it, so a
@@ -361,7 +363,11 @@ def refuse_repeated_options(cmd: click.Command) -> None:
             param, values = bad[0]
             raise Ev3DriveError(f"{'/'.join(param.opts)} given {len(values)} times "
                                 f"({', '.join(values)}): give it once")
-        return original(ctx, args)
+        rest = original(ctx, args)
+        from ev3drive.apps.cli.requires import refuse_orphans
+
+        refuse_orphans(cmd, ctx)  # an option that needs another, given without it
+        return rest
 
     cmd.parse_args = parse_args  # type: ignore[method-assign]
     cmd._ev3drive_repeats_checked = True  # type: ignore[attr-defined]

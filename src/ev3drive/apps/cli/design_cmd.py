@@ -275,8 +275,6 @@ def design_command(
     if not 0.0 <= min_headroom < 1.0:
         raise ParameterError("--min-headroom", min_headroom, "must be a fraction in [0, 1)")
     box = r.model.value
-    if grid is not None and not region:
-        raise ParameterError("--grid", grid, "needs --region")
     if region and controller is Family.p:
         raise ParameterError("--controller", controller.value, "has one free parameter: its "
                              "feasible region is the Kc interval `ev3drive design` prints; "

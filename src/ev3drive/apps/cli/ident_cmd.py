@@ -192,9 +192,6 @@ def identify_command(
         raise ParameterError("--km/--tm", (km, tm), "by hand needs both --km and --tm")
     if delay not in ("auto", "fit", "none"):
         raise ParameterError("--delay", delay, "must be 'auto', 'fit' or 'none'")
-    if log is None and (strict or command is not None):
-        raise ParameterError("--strict" if strict else "--command", True,
-                             "applies to a log: give --log")
     if sweep and (log is not None or km is not None):
         raise ParameterError("--sweep", True, "runs the simulator; not with --log or --km/--tm")
     for opt, v in (("--vm", vm), ("--freq", freq)):

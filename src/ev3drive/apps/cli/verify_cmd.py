@@ -144,8 +144,7 @@ def verify_cmd(
     if log is not None or export is not None:
         from ev3drive.apps.cli.verify_log import refuse_with_log, verify_log
 
-        if log is None:
-            raise ParameterError("--export", export, "needs --log (the run to judge)")
+        # --export without --log is refused while the options are read (requires.py)
         refuse_with_log({"--kc": kc, "--num": num, "--den": den, "--Km0": km0, "--Tm0": tm0,
                          "--To": to, "--delay": delay, "--sync": sync,
                          "--disturbance": disturbance, "--robots": robots, "--timing": timing,
@@ -158,15 +157,9 @@ def verify_cmd(
         verify_log(log, export=export, config=config, json_out=json_out,
                    out_path=check_out_dir("--out", out) if out is not None else None)
         return
-    cert_opts = {"--delta": delta, "--bound": bound, "--dry-run": dry_run or None,
-                 "--workers": workers, "--scheduler": scheduler, "--store": store,
-                 "--chunk-size": chunk_size, "--population": population}
-    if epsilon is None:
-        given = [k for k, v in cert_opts.items() if v is not None]
-        if given:
-            raise ParameterError(given[0], cert_opts[given[0]], "needs --epsilon (a "
-                                 "certificate option)")
-    elif robots:
+    # the certificate's options without --epsilon are refused while the options are read
+    # (requires.py)
+    if epsilon is not None and robots:
         raise ParameterError("--robots", robots, "conflicts with --epsilon: the certificate "
                              "draws the number of robots its bound needs")
     if sync is not None and epsilon is not None:
