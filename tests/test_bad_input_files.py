@@ -71,8 +71,8 @@ CORPUS: list[tuple[str, bytes, type, str]] = [
      "--params = '{path}': is not UTF-8 text: byte 0xE9 at line 1, column 4 is not UTF-8 "
      "(binary data, or Latin-1/Windows-1252 text?); save it as UTF-8"),
     ("big.toml", b"# padding\n" * 110_000, ParameterError,
-     "--params = '{path}': is 1,100,000 bytes; a parameter file is read up to 1,048,576 bytes "
-     "(set EV3DRIVE_MAX_FILE_MB to a larger size in MB to read it)"),
+     "--params = '{path}': is 1,100,000 bytes; a parameter file is read up to 1,048,576 bytes; "
+     "give --max-file-mb with a larger size in MB (or set EV3DRIVE_MAX_FILE_MB) to read it"),
     # overflow, depth and length
     ("pow.m", b"Ts = 0.005;\nKc = 10^400;\n", ParameterError,
      "pow.m:2 = 'Kc = 10^400': Kc cannot be evaluated: 10^400 overflows (beyond 1.8e+308)"),

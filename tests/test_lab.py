@@ -565,6 +565,7 @@ NOT_RESOLVED = {
                     "submission is resolved under them (tests/test_grade.py)"),
     "--save": "writes the lab (test_the_students_lab_from_an_empty_folder)",
     "--allow-implausible": "widens what is accepted, not where a value comes from",
+    "--max-file-mb": "how large a file is read, not what it holds",
 }
 #: (command, option) walked by a test of its own, or not this walk's business, and why.
 ELSEWHERE = {

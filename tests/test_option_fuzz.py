@@ -39,7 +39,6 @@ WITH: dict[tuple[str, str], list[str]] = {
     **{("verify", o): ["--epsilon", "0.1"] for o in ("--delta", "--workers", "--scheduler",
                                                      "--store", "--chunk-size",
                                                      "--population")},
-    ("verify", "--export"): ["--log", "{tmp}/log.csv"],
 }
 #: Bad values that are not of the option's type alone, and why each is bad.
 BAD: dict[str, str] = {
@@ -122,4 +121,4 @@ def test_a_bad_value_is_refused_naming_its_option(tmp: Path, command: str, optio
 
 def test_the_walk_covers_every_command() -> None:
     walked = {c.split()[0] for c, *_ in OPTIONS}
-    assert walked == set(COMMANDS) - {"studio", "check"}  # check takes no option with a value
+    assert walked == set(COMMANDS) - {"studio"}

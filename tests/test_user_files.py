@@ -58,10 +58,21 @@ def test_the_size_limit_and_the_variable_that_lifts_it(tmp_path: Path,
         read_user_bytes(big, option="--ranges", kind="ranges file")
     assert str(exc.value) == (f"--ranges = {str(big)!r}: is {LIMITS_BYTES['ranges file'] + 1:,} "
                               f"bytes; a ranges file is read up to "
-                              f"{LIMITS_BYTES['ranges file']:,} bytes (set {MAX_FILE_ENV} to a "
-                              "larger size in MB to read it)")
+                              f"{LIMITS_BYTES['ranges file']:,} bytes; give --max-file-mb with "
+                              f"a larger size in MB (or set {MAX_FILE_ENV}) to read it")
     monkeypatch.setenv(MAX_FILE_ENV, "32")
     assert len(read_user_bytes(big, option="--ranges", kind="ranges file")) == big.stat().st_size
+    monkeypatch.setenv(MAX_FILE_ENV, "0.5")
+    with pytest.raises(ParameterError) as exc:
+        read_user_bytes(big, option="--ranges", kind="ranges file")
+    assert str(exc.value).endswith(f"over the {1 << 19:,} bytes {MAX_FILE_ENV}=0.5 allows; give "
+                                   f"a larger --max-file-mb (or raise {MAX_FILE_ENV}) to read it")
+    for bad in ("lots", "0", "-3", "nan", "1e300"):
+        monkeypatch.setenv(MAX_FILE_ENV, bad)
+        with pytest.raises(ParameterError) as exc:
+            read_user_bytes(big, option="--ranges", kind="ranges file")
+        assert str(exc.value) == (f"{MAX_FILE_ENV} = {bad!r}: must be a size in MB, > 0 and at "
+                                  "most 1.04858e+06 (or unset it)")
 
 
 def test_text_that_is_not_utf8_names_the_line(tmp_path: Path) -> None:
@@ -103,9 +114,56 @@ def test_a_log_over_its_limit_is_refused_unread(tmp_path: Path,
     monkeypatch.setenv(MAX_FILE_ENV, "1")
     res = runner.invoke(app, ["identify", "--log", str(log), "--no-figures"])
     assert res.exit_code == 2
-    assert res.stderr == (f"error: --log = {str(log)!r}: is {log.stat().st_size:,} bytes; a "
-                          f"log is read up to {1 << 20:,} bytes (set {MAX_FILE_ENV} to a larger "
-                          "size in MB to read it)\n")
+    size = log.stat().st_size
+    assert res.stderr == (f"error: --log = {str(log)!r}: is {size:,} bytes, over the "
+                          f"{1 << 20:,} bytes {MAX_FILE_ENV}=1 allows; give a larger "
+                          f"--max-file-mb (or raise {MAX_FILE_ENV}) to read it\n")
+    # the option wins over the variable, and the refusal says which set the limit
+    res = runner.invoke(app, ["identify", "--log", str(log), "--no-figures",
+                              "--max-file-mb", "0.5"])
+    assert res.exit_code == 2
+    assert res.stderr == (f"error: --log = {str(log)!r}: is {size:,} bytes, over the "
+                          f"{1 << 19:,} bytes --max-file-mb 0.5 allows; give a larger "
+                          "--max-file-mb to read it\n")
+    monkeypatch.delenv(MAX_FILE_ENV)
+    res = runner.invoke(app, ["identify", "--log", str(log), "--no-figures",
+                              "--max-file-mb", "0"])
+    assert res.exit_code == 2
+    assert res.stderr == ("error: Invalid value for '--max-file-mb': '0' is not a size in MB, "
+                          "> 0 and at most 1048576\n")
+
+
+def test_max_file_mb_reads_a_file_over_the_default_limit(tmp_path: Path) -> None:
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"# padding\n" * 110_000 + b"[lab]\nKc = 3\n")  # over the 1 MB of a .toml
+    res = runner.invoke(app, ["simulate", "--params", str(big), "--max-file-mb", "2",
+                              "--duration", "0.01", "--no-figures", "--out", str(tmp_path / "o"),
+                              "--json"])
+    assert res.exit_code == 0, res.output
+    res = runner.invoke(app, ["simulate", "--params", str(big), "--duration", "0.01",
+                              "--no-figures", "--out", str(tmp_path / "p")])
+    assert res.exit_code == 2  # the next run in the same process is back to the default
+    assert "a parameter file is read up to 1,048,576 bytes" in res.stderr
+
+
+def test_every_command_that_reads_a_user_file_takes_max_file_mb() -> None:
+    import typer.main
+
+    from ev3drive.apps.cli.app import COMMANDS
+
+    group = typer.main.get_command(app)
+    missing = []
+    for name in COMMANDS:
+        cmd = group.load(name)
+        for sub, c in (getattr(cmd, "commands", None) or {name: cmd}).items():
+            opts = {o for p in c.params for o in p.opts}
+            reads = opts & {"--params", "--log", "--ranges", "--design", "--lab", "--from",
+                            "--population", "--conditions", "--roster", "--compare", "--map",
+                            "--timing"} or any(p.param_type_name == "argument" and
+                                               p.name in ("file", "folder") for p in c.params)
+            if reads and "--max-file-mb" not in opts:
+                missing.append(f"{name} {sub}" if sub != name else name)
+    assert missing == []
 
 
 @pytest.mark.parametrize("cell", ["1_000", "\uff11\uff12", "0x10", "1e5e3", "--1"])

@@ -5,18 +5,22 @@ a results file) goes through :func:`read_user_bytes`. It refuses at once what is
 file (a folder, a named pipe that would block forever, a device such as ``/dev/zero`` that
 never ends), refuses a file larger than its kind's limit before reading it, and never reads
 more than that limit, so no input can exhaust the memory. The limits are generous for what
-each kind holds; ``EV3DRIVE_MAX_FILE_MB`` raises them all for a user with a larger file.
+each kind holds; a user with a larger file sets one limit for every kind with the command's
+``--max-file-mb`` (:func:`set_max_file_mb`), or with ``EV3DRIVE_MAX_FILE_MB``, the option's
+default source; a refusal says which of them set the limit it applies.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import stat
 from pathlib import Path
 
 from ev3drive.errors import ParameterError
 
-__all__ = ["LIMITS_BYTES", "MAX_FILE_ENV", "read_user_bytes", "read_user_text"]
+__all__ = ["LIMITS_BYTES", "MAX_FILE_ENV", "MAX_FILE_OPTION", "read_user_bytes",
+           "read_user_text", "set_max_file_mb", "size_limit"]
 
 #: The largest file of each kind read without ``EV3DRIVE_MAX_FILE_MB`` (bytes).
 LIMITS_BYTES: dict[str, int] = {
@@ -29,20 +33,73 @@ LIMITS_BYTES: dict[str, int] = {
     "population file": 1 << 20,
     "conditions file": 1 << 20,
 }
-#: Environment variable: the limit, in MiB, for every kind (a larger file of a real test).
+#: Environment variable: the limit, in MiB, for every kind (a larger file of a real test); the
+#: default of :data:`MAX_FILE_OPTION`.
 MAX_FILE_ENV = "EV3DRIVE_MAX_FILE_MB"
+#: The option of every command that reads a user file: the limit, in MiB, for every kind.
+MAX_FILE_OPTION = "--max-file-mb"
+#: The largest limit either accepts, MiB (a slip of the keyboard beyond: 1 TiB).
+MAX_FILE_MB = float(1 << 20)
+
+_state: dict[str, float | None] = {"option_mb": None}
 
 
-def _limit(kind: str) -> int:
+def set_max_file_mb(mb: float | None) -> None:
+    """Set the limit of every kind, MiB, as the user gave it with :data:`MAX_FILE_OPTION`
+    (None: back to :data:`MAX_FILE_ENV`, else :data:`LIMITS_BYTES`).
+
+    Raises
+    ------
+    ParameterError
+        ``mb`` is not a size in (0, :data:`MAX_FILE_MB`].
+    """
+    if mb is not None and not 0 < mb <= MAX_FILE_MB:
+        raise ParameterError(MAX_FILE_OPTION, mb, f"must be a size in MB, > 0 and at most "
+                             f"{MAX_FILE_MB:g}")
+    _state["option_mb"] = mb
+
+
+def size_limit(kind: str) -> tuple[int, str]:
+    """The size limit of a file of ``kind``, bytes, and what set it (for a refusal).
+
+    Returns
+    -------
+    limit : int
+    source : str
+        ``"--max-file-mb 2"``, ``"EV3DRIVE_MAX_FILE_MB=2"`` or ``""`` (the kind's default).
+
+    Raises
+    ------
+    ParameterError
+        :data:`MAX_FILE_ENV` is set to something that is not a size in MB.
+    """
+    mb = _state["option_mb"]
+    if mb is not None:
+        return int(mb * (1 << 20)), f"{MAX_FILE_OPTION} {mb:g}"
     env = os.environ.get(MAX_FILE_ENV, "").strip()
     if env:
         try:
             mb = float(env)
         except ValueError:
-            mb = 0.0
-        if mb > 0:
-            return int(mb * (1 << 20))
-    return LIMITS_BYTES.get(kind, 16 << 20)
+            mb = math.nan
+        if not (math.isfinite(mb) and 0 < mb <= MAX_FILE_MB):
+            # a value the user gave is used or refused, never replaced by the default
+            raise ParameterError(MAX_FILE_ENV, env, f"must be a size in MB, > 0 and at most "
+                                 f"{MAX_FILE_MB:g} (or unset it)")
+        return int(mb * (1 << 20)), f"{MAX_FILE_ENV}={env}"
+    return LIMITS_BYTES.get(kind, 16 << 20), ""
+
+
+def _too_large(size: int, kind: str, limit: int, source: str) -> str:
+    """Why a file of ``size`` bytes is not read, saying what set the limit and how to lift it."""
+    if source.startswith(MAX_FILE_OPTION):
+        return (f"is {size:,} bytes, over the {limit:,} bytes {source} allows; give a larger "
+                f"{MAX_FILE_OPTION} to read it")
+    if source:
+        return (f"is {size:,} bytes, over the {limit:,} bytes {source} allows; give a larger "
+                f"{MAX_FILE_OPTION} (or raise {MAX_FILE_ENV}) to read it")
+    return (f"is {size:,} bytes; a {kind} is read up to {limit:,} bytes; give "
+            f"{MAX_FILE_OPTION} with a larger size in MB (or set {MAX_FILE_ENV}) to read it")
 
 
 def _what_it_is(mode: int) -> str | None:
@@ -97,11 +154,9 @@ def read_user_bytes(path: str | os.PathLike[str], *, option: str, kind: str) -> 
         why = _what_it_is(st.st_mode)
         if why is not None:
             raise ParameterError(option, name, why)
-        limit = _limit(kind)
+        limit, source = size_limit(kind)
         if st.st_size > limit:
-            raise ParameterError(option, name, f"is {st.st_size:,} bytes; a {kind} is read up "
-                                 f"to {limit:,} bytes (set {MAX_FILE_ENV} to a larger size "
-                                 "in MB to read it)")
+            raise ParameterError(option, name, _too_large(st.st_size, kind, limit, source))
         chunks, total = [], 0
         while True:  # bounded even if the file grows while it is read
             chunk = os.read(fd, min(1 << 20, limit + 1 - total))

@@ -455,6 +455,9 @@ class Ev3DriveGroup(TyperGroup):
         plain_text_fallback()
 
         def body() -> None:
+            from ev3drive.io.files import set_max_file_mb
+
+            set_max_file_mb(None)  # --max-file-mb holds for the command that gave it, only
             with self.make_context(prog_name or "ev3drive", argv, **extra) as ctx:
                 try:
                     self.invoke(ctx)

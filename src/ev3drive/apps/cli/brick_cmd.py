@@ -29,7 +29,7 @@ from ev3drive.apps.cli.app import (
     print_json,
 )
 from ev3drive.apps.cli.export_cmd import RefKind
-from ev3drive.apps.cli.options import LabOpt, number
+from ev3drive.apps.cli.options import LabOpt, MaxFileMbOpt, number
 from ev3drive.errors import ParameterError
 
 brick_app = typer.Typer(name="brick", help="The EV3 over SSH (ev3dev): check it, identify on "
@@ -239,7 +239,8 @@ def check_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Identi
 def identify_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: IdentityOpt = None,
                  known_hosts: KnownHostsOpt = None, accept_host_key: AcceptOpt = None,
                  password_stdin: PasswordStdinOpt = False, lab: LabOpt = None,
-                 duration: DurationOpt = None) -> None:
+                 duration: DurationOpt = None,
+                 max_file_mb: MaxFileMbOpt = None) -> None:
     """Identify G(s) on the brick and record the model in the lab.
 
     Deploys the lab's identification test, runs it, fetches its CSV and identifies G(s) from
@@ -266,7 +267,8 @@ def run_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Identity
                                  "triangle-hold (verify's run: all three specs judged) or "
                                  "ramp, as export's --reference. (default: the lab's, else "
                                  "triangle)")] = None,
-            duration: DurationOpt = None, json_out: JsonOpt = False) -> None:
+            duration: DurationOpt = None, json_out: JsonOpt = False,
+            max_file_mb: MaxFileMbOpt = None) -> None:
     """Run the lab's controller on the brick and fetch its loop log into the lab.
 
     Deploys the lab's control loop, runs the reference and brings back the log with the loop
@@ -307,7 +309,8 @@ def verify_cmd(lab: LabOpt = None,
                               "runs/). (default: the newest `brick run`)")] = None,
                figures: Annotated[bool, Opt("--figures/--no-figures", help="Draw the real run "
                                   "beside the simulated one (the run's beside.png).")] = True,
-               json_out: JsonOpt = False) -> None:
+               json_out: JsonOpt = False,
+               max_file_mb: MaxFileMbOpt = None) -> None:
     """Judge a run on the brick, beside the simulation of the same controller.
 
     The judge is `verify --log`'s; the verdict goes into the run's verify/, the figure of the

@@ -26,6 +26,7 @@ from ev3drive.apps.cli.options import (
     LabOpt,
     LogColumnsOpt,
     LogCommandOpt,
+    MaxFileMbOpt,
     PresetOpt,
     number_list,
     preset_name,
@@ -58,6 +59,7 @@ def calibrate_cmd(
     json_out: Annotated[bool, Opt("--json", help="Print calibration.json on stdout.")
                         ] = False,
     lab: LabOpt = None,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Fit the detailed robot's motor parameters to one or several real logs of one motor,
     driving the simulator with each log's own commands and time stamps, and write them as a

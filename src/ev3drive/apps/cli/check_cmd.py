@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from ev3drive.apps.cli.app import app, escape, handle_errors, note, out_console, print_json
+from ev3drive.apps.cli.options import MaxFileMbOpt
 
 
 @app.command("check")
@@ -17,6 +18,7 @@ def check_cmd(
                     "the grade.json of `ev3drive grade`.")],
     json_out: Annotated[bool, typer.Option("--json", help="Print the check as JSON.")
                         ] = False,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Check a results file's digest and rerun what it claims, naming every number that does
     not reproduce; exits 1 when the digest or any number does not match."""

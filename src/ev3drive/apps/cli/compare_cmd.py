@@ -33,7 +33,7 @@ from ev3drive.apps.cli.design_cmd import (  # the box options are the same as de
     _resolve,
     _say,
 )
-from ev3drive.apps.cli.options import LabOpt, PresetOpt, number, preset_name, whole
+from ev3drive.apps.cli.options import LabOpt, MaxFileMbOpt, PresetOpt, number, preset_name, whole
 from ev3drive.errors import ParameterError, check_positive
 from ev3drive.io.output import staged_output, versions, write_json
 
@@ -71,6 +71,7 @@ def compare_command(
     out: str | None = _OUT,
     as_json: bool = _JSON,
     lab: LabOpt = None,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Put the controller families side by side: certificates, detailed robots, headline."""
     from ev3drive.design.comparison import comparison_timings

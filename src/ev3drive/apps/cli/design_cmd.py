@@ -19,7 +19,7 @@ from rich.table import Table
 
 from ev3drive.apps.cli.app import app, escape, handle_errors, out_console, print_json
 from ev3drive.apps.cli.common import print_sources
-from ev3drive.apps.cli.options import LabOpt, number, thdot_ref_opt, whole
+from ev3drive.apps.cli.options import LabOpt, MaxFileMbOpt, number, thdot_ref_opt, whole
 from ev3drive.design.families import FAMILIES
 from ev3drive.design.proportional import delay_assumption
 from ev3drive.display import headroom_text
@@ -258,6 +258,7 @@ def design_command(
     grid: int | None = _GRID,
     lab: LabOpt = None,
     save: bool = _SAVE,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Certify a controller over a (Km, Tm) box: Kc (handout 3.2) or a family beyond P."""
     from ev3drive.model.params import FeedbackSpecs
@@ -527,6 +528,7 @@ def analyze_command(
     as_json: bool = _JSON,
     figures: bool = _FIGS,
     lab: LabOpt = None,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Print the symbolic derivations (formulas, LaTeX) and write their figures."""
     from ev3drive.analysis.derivations import closed_loop_derivation, open_loop_derivation

@@ -16,6 +16,7 @@ from ev3drive.apps.cli.options import (
     KcOpt,
     Km0Opt,
     LabOpt,
+    MaxFileMbOpt,
     NumOpt,
     Tm0Opt,
     ToOpt,
@@ -197,6 +198,7 @@ def export_cmd(
     timing_check: Annotated[bool, Opt("--timing-check/--no-timing-check", help="Check the "
                             "controller under on-brick loop timing (verify's jitter with "
                             "gaps) and note a Ts or gain that passes when it fails.")] = True,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Write a self-contained program set for the brick: ident_test (square wave, logs a CSV
     that `identify --log` reads) and control_loop (the controller at Ts with the simulator's

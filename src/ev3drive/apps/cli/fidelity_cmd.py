@@ -22,6 +22,7 @@ from ev3drive.apps.cli.options import (
     LogColumnsOpt,
     LogCommandOpt,
     LogFileOpt,
+    MaxFileMbOpt,
     PresetOpt,
     number,
     preset_name,
@@ -53,6 +54,7 @@ def fidelity_cmd(
     json_out: Annotated[bool, Opt("--json", help="Print fidelity.json on stdout (no table).")
                         ] = False,
     lab: LabOpt = None,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Replay a real log's commands on the simulator and compare: the fit figure (MATLAB
     compare) of the angle and the speed (deg/s, from a +/-25 ms difference of both angles), per

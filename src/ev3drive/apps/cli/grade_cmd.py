@@ -14,7 +14,7 @@ import typer
 from rich.table import Table
 
 from ev3drive.apps.cli.app import app, escape, handle_errors, note, out_console, print_json
-from ev3drive.apps.cli.options import PresetOpt, number, preset_name, whole
+from ev3drive.apps.cli.options import MaxFileMbOpt, PresetOpt, number, preset_name, whole
 from ev3drive.apps.cli.verify_cmd import BoundKind
 from ev3drive.errors import ParameterError
 from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
@@ -95,6 +95,7 @@ def grade_cmd(
                    "grade.json and summary.png here (checked before the runs).")
                    ] = "out/grade",
     json_out: Annotated[bool, Opt("--json", help="Print grade.json on stdout.")] = False,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Grade every submission of FOLDER under the instructor's conditions: the controller
     graded, each spec's verdict and margin over the same hidden-seed robots, the box

@@ -36,6 +36,7 @@ from ev3drive.apps.cli.app import (
 from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import (
     LabOpt,
+    MaxFileMbOpt,
     PresetOpt,
     allow_implausible_opt,
     battery_opt,
@@ -173,6 +174,7 @@ def identify_command(
                                       "compare.png by hand; sweep.png with --sweep); without "
                                       "them only the numbers, and no plotting library is "
                                       "loaded."),
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Identify G(s) = Km/(s(Tm s+1)) of both drive motors: by hand, automatically, or across
     operating conditions (Vm in %, frequency in Hz, battery in V, mass in kg)."""

@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import typer
 
 from ev3drive.apps.cli.app import app, escape, handle_errors, out_console, print_json
-from ev3drive.apps.cli.options import LabOpt, PresetOpt, number, preset_name
+from ev3drive.apps.cli.options import LabOpt, MaxFileMbOpt, PresetOpt, number, preset_name
 from ev3drive.errors import ParameterError
 
 lab_app = typer.Typer(name="lab", help="Your lab: one folder (lab.toml) that every command "
@@ -90,6 +90,7 @@ def lab_init(
                       "author(s), separated by ';'.")] = None,
     group: Annotated[str | None, typer.Option("--group", help="Report title block: group.")
                      ] = None,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Start an empty lab in FOLDER: the robot (built-in, or --params) and the report's
     title block; identify, design --save and lab set fill it."""
@@ -152,6 +153,7 @@ def lab_show(
     lab: LabOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print lab.toml's tables and the "
                         "resolution as JSON.")] = False,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Print what the lab holds: robot, model with its provenance, chosen designs, report."""
     from ev3drive.lab import find_lab, resolve
@@ -173,6 +175,7 @@ def lab_set(
     key: Annotated[str, typer.Argument(help="What to set: " + ", ".join(SET_KEYS) + ".")],
     value: Annotated[str, typer.Argument(help="Its value (numbers in the commands' units).")],
     lab: LabOpt = None,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Record a choice in the lab: `lab set kc 3.8`, `lab set to 0.03`, `lab set author
     NAME`. Every command then uses it (an option on the command line still wins)."""

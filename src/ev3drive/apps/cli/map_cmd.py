@@ -15,6 +15,7 @@ from ev3drive.apps.cli.app import app, handle_errors, note, out_console, print_j
 from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import (
     LabOpt,
+    MaxFileMbOpt,
     PresetOpt,
     allow_implausible_opt,
     number,
@@ -101,6 +102,7 @@ def map_cmd(
     allow_implausible: Annotated[bool, allow_implausible_opt()] = False,
     json_out: Annotated[bool, Opt("--json", help="Print the map as JSON on stdout.")] = False,
     lab: LabOpt = None,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Pass rate of Kc feedback (and the worst value of each spec) over Kc x Ts x delay, on
     the same random robots in every cell; a heat map with the region where every robot passes

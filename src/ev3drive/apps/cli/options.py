@@ -24,7 +24,7 @@ from ev3drive.errors import Ev3DriveError, ParameterError
 
 __all__ = ["number", "number_list", "whole", "battery_opt", "mass_opt", "thdot_ref_opt",
            "allow_implausible_opt", "preset_name", "MAX_NUMBER_CHARS", "MAX_ROBOTS",
-           "PresetName", "PresetOpt", "LabOpt"]
+           "PresetName", "PresetOpt", "LabOpt", "MaxFileMbOpt"]
 
 #: Longer option values are refused unread: no number needs them, and they are how a fuzzer
 #: reaches the evaluator's recursion limit.
@@ -247,3 +247,22 @@ LogCommandOpt = Annotated[float | None, typer.Option(
 LabOpt = Annotated[Path | None, typer.Option(
     "--lab", help="The lab folder (its lab.toml: the identified model, the chosen controller, "
     "the robot). (default: the current folder when it holds a lab.toml)")]
+
+
+def _max_file_mb(value: float | None) -> float | None:
+    """Set the size limit of the files this command reads (None: the default source)."""
+    from ev3drive.io.files import MAX_FILE_MB, set_max_file_mb
+
+    if value is not None and not 0 < value <= MAX_FILE_MB:
+        raise typer.BadParameter(f"{value:g}".join("''") + f" is not a size in MB, > 0 and at "
+                                 f"most {MAX_FILE_MB:.0f}")
+    set_max_file_mb(value)
+    return value
+
+
+#: ``--max-file-mb`` of every command that reads a user file: the size limit of every file it
+#: reads, MiB (default: ``EV3DRIVE_MAX_FILE_MB``, else each kind's own limit).
+MaxFileMbOpt = Annotated[float | None, typer.Option(
+    "--max-file-mb", parser=number, callback=_max_file_mb, help="Read files up to this size, "
+    "MB, whatever their kind (a log over 256 MB, a parameter file over 1 MB). (default: "
+    "environment EV3DRIVE_MAX_FILE_MB, else each kind's limit)")]

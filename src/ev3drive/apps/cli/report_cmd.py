@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 
 from ev3drive.apps.cli.app import app, handle_errors, note, out_console, print_json
-from ev3drive.apps.cli.options import LabOpt
+from ev3drive.apps.cli.options import LabOpt, MaxFileMbOpt
 from ev3drive.errors import ParameterError
 
 
@@ -65,6 +65,7 @@ def report_cmd(
     map_: Annotated[Path | None, typer.Option("--map", help="The map.json of `ev3drive map "
                     "--out DIR`: adds the pass-rate map (figure and paragraph) to section "
                     "IV.")] = None,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Rebuild report/report.html and report/report.pdf from the lab's results, its figures
     and its section templates (report/templates/*.md.j2, written on the first build), in

@@ -12,6 +12,7 @@ from ev3drive.apps.cli.app import app, escape, handle_errors, note, out_console,
 from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import (
     LabOpt,
+    MaxFileMbOpt,
     PresetOpt,
     allow_implausible_opt,
     battery_opt,
@@ -106,6 +107,7 @@ def simulate_cmd(
     json_out: Annotated[bool, Opt("--json", help="Print the run summary and written files as "
                         "JSON on stdout.")] = False,
     lab: LabOpt = None,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Run the detailed EV3 robot once and write CSV, parameters and the lab's scopes.
 

@@ -9,7 +9,7 @@ import typer
 
 from ev3drive.apps.cli.app import Interrupted, app, err_console, escape, handle_errors, out_console
 from ev3drive.apps.cli.common import print_sources
-from ev3drive.apps.cli.options import LabOpt, whole
+from ev3drive.apps.cli.options import LabOpt, MaxFileMbOpt, whole
 from ev3drive.errors import Ev3DriveError
 
 __all__ = ["studio_cmd"]
@@ -29,6 +29,7 @@ def studio_cmd(
     open_browser: Annotated[bool, Opt("--open/--no-open", help="Open the page in the default "
                                       "web browser.")] = False,
     lab: LabOpt = None,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Serve the design studio: move Km, Tm, Km0, Tm0, To, Kc (%/deg), Ts (s), ThDotRef (deg/s),
     SqWaveFreq (Hz), battery (V) and mass (kg) and see every view update live.

@@ -26,6 +26,7 @@ from ev3drive.apps.cli.options import (
     KcOpt,
     Km0Opt,
     LabOpt,
+    MaxFileMbOpt,
     NumOpt,
     PresetOpt,
     Tm0Opt,
@@ -133,6 +134,7 @@ def verify_cmd(
     export: Annotated[Path | None, Opt("--export", help="With --log: the program's "
                       "export.json (or its folder). (default: export.json beside the log)")
                       ] = None,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Run a controller on the detailed nonlinear robot and check: stable (bounded error),
     ramp error < 5 % of ThDotRef x 1 s, no saturation on the 210 deg/s, 1/6 Hz triangle.

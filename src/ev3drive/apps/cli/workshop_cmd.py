@@ -20,6 +20,7 @@ from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import (
     MAX_ROBOTS,
     KcOpt,
+    MaxFileMbOpt,
     PresetOpt,
     allow_implausible_opt,
     preset_name,
@@ -54,6 +55,7 @@ def workshop_cmd(
     json_out: Annotated[bool, typer.Option("--json", help="Print results.json on stdout.")
                         ] = False,
     kc: KcOpt = None,
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Run the whole lab on the built-in robot: identification (with the sweep), design of the
     open-loop and feedback controllers from the identified ranges, analysis, validation on the
