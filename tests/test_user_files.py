@@ -185,3 +185,75 @@ def test_verify_log_refuses_a_named_pipe_at_once(fifo: Path) -> None:
     assert res.exit_code == 2
     assert res.stderr == (f"error: --log = {str(fifo)!r}: is a named pipe (FIFO), not a "
                           "regular file: save the data to a file first\n")
+
+
+def test_a_long_read_reports_its_progress_and_reads_what_the_whole_file_holds(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import ev3drive.io.files as files
+
+    log = tmp_path / "log.csv"
+    text = "time_s,command,angle\r\n" + "".join(f"{0.01 * k:.2f},30,{k}\r\n"
+                                                 for k in range(3000))
+    log.write_text(text, newline="")
+    monkeypatch.setattr(files, "PROGRESS_MIN_BYTES", 1000)
+    monkeypatch.setattr(files, "_BLOCK", 4096)  # lines cut by the blocks, \r\n too
+    calls: list[tuple[str, int, int]] = []
+    files.set_read_progress(lambda *a: calls.append(a))
+    try:
+        lines = [ln for block in files.iter_user_lines(log, option="--log", kind="log")
+                 for ln in block]
+    finally:
+        files.set_read_progress(None)
+    assert lines == text.splitlines()
+    size = log.stat().st_size
+    assert calls[-1] == (str(log), size, size)
+    assert [d for _, d, _ in calls] == sorted(d for _, d, _ in calls)
+    assert len(calls) >= size // 4096
+
+
+def test_the_progress_line_is_on_a_terminal_only(tmp_path: Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    import io
+
+    import ev3drive.io.files as files
+    from ev3drive.apps.cli.app import read_progress
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    tty = Tty()
+    monkeypatch.setattr("sys.stderr", tty)
+    read_progress("big.csv", 3 << 20, 12 << 20)
+    read_progress("big.csv", 12 << 20, 12 << 20)
+    assert tty.getvalue() == "\rreading big.csv: 3 of 12 MB (25 %)\r\x1b[K"
+    monkeypatch.undo()
+    # through the command line, stderr a pipe: no progress, and never on stdout
+    monkeypatch.setattr(files, "PROGRESS_MIN_BYTES", 100)
+    log = tmp_path / "log.csv"
+    log.write_text("time_s,command,angle\n" + "".join(f"{0.01 * k:.2f},{30 if k < 50 else 0},"
+                                                      f"{k if k < 50 else 50}\n"
+                                                      for k in range(100)))
+    res = runner.invoke(app, ["identify", "--log", str(log), "--no-figures", "--out",
+                              str(tmp_path / "o")])
+    assert "reading" not in res.stderr and "reading" not in res.stdout
+
+
+@pytest.mark.parametrize("name", ["ev3dev_step_m50.txt", "ev3dev_sine_1pi.txt"])
+def test_a_log_read_in_small_blocks_is_the_log_read_whole(name: str,
+                                                          monkeypatch: pytest.MonkeyPatch
+                                                          ) -> None:
+    import numpy as np
+
+    import ev3drive.ident.logs as logs
+    import ev3drive.io.files as files
+
+    path = Path(__file__).parent / "data" / "real_logs" / name
+    whole = logs.read_log(path)
+    monkeypatch.setattr(files, "_BLOCK", 333)  # lines cut by the blocks
+    monkeypatch.setattr(logs, "_CHUNK_LINES", 7)
+    small = logs.read_log(path)
+    for field in ("time_s", "command_pct", "angle_deg"):
+        np.testing.assert_array_equal(getattr(small, field), getattr(whole, field))
+    assert (small.notes, small.parts, small.restarts) == (whole.notes, whole.parts,
+                                                          whole.restarts)

@@ -39,6 +39,9 @@ STUCK_SPEED_DEG_S = 20.0
 
 
 def _frozen(a: Any) -> np.ndarray:
+    if isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.owndata \
+            and not a.flags.writeable:
+        return a  # already frozen (a log's columns): a long log's arrays are not held twice
     arr = np.array(a, dtype=float, copy=True)
     arr.flags.writeable = False
     return arr
@@ -301,6 +304,22 @@ def _find_parts(t: np.ndarray, u: np.ndarray, y: np.ndarray, restarts: tuple[int
         seg0[k:] = k
     changes = np.flatnonzero(np.any(u[1:] != u[:-1], axis=1)) + 1
     start = 0
+    # the part's travel so far, y's range over [start, scanned): extended as j grows, so a long
+    # log without rests costs one pass, not one pass per command change
+    scan_from, scanned = -1, 0
+    lo = hi = np.empty(0)
+
+    def travel(j: int) -> np.ndarray:
+        nonlocal scan_from, scanned, lo, hi
+        if scan_from != start:
+            scan_from, scanned = start, start
+            lo, hi = np.full(y.shape[1], np.inf), np.full(y.shape[1], -np.inf)
+        if j + 1 > scanned:
+            seg = y[scanned:j + 1]
+            lo, hi = np.minimum(lo, seg.min(axis=0)), np.maximum(hi, seg.max(axis=0))
+            scanned = j + 1
+        return hi - lo
+
     for k in (int(k) for k in changes):
         if k in bounds:
             start = k
@@ -312,8 +331,10 @@ def _find_parts(t: np.ndarray, u: np.ndarray, y: np.ndarray, restarts: tuple[int
         # a stuck encoder is still, but says nothing of the motor: never a rest
         still = (np.ptp(y[j:k + 1], axis=0) <= 1.0) & (True if kept is None else
                                                          kept[j:k + 1].all(axis=0))
-        moved = np.ptp(y[start:j + 1], axis=0) > _MOVE_DEG if j > start else np.zeros(1, bool)
-        if still.all() and moved.any():
+        if not still.all():
+            continue
+        moved = travel(j) > _MOVE_DEG if j > start else np.zeros(1, bool)
+        if moved.any():
             bounds.add(k)
             rests.append(k)
             start = k
@@ -331,11 +352,16 @@ def _moving_at_start(t: np.ndarray, y: np.ndarray, a: int, b: int) -> bool:
     dy = abs(float(y[w] - y[a]))
     if dy < _MOVE_DEG or t[w] <= t[a]:
         return False
-    lag = np.searchsorted(t[a:b], t[a:b] - 0.1)
-    idx = np.arange(b - a)
-    span = t[a:b][idx] - t[a:b][lag]
-    ok = span > 0
-    vmax = float(np.max(np.abs(y[a:b][idx[ok]] - y[a:b][lag[ok]]) / span[ok])) if ok.any() else 0.0
+    tp, yp = t[a:b], y[a:b]
+    vmax = 0.0
+    step = 1 << 16  # a block of the part at a time: a long log's part needs no n-sized temporaries
+    for c in range(0, b - a, step):
+        idx = np.arange(c, min(c + step, b - a))
+        lag = np.searchsorted(tp, tp[idx] - 0.1)
+        span = tp[idx] - tp[lag]
+        ok = span > 0
+        if ok.any():
+            vmax = max(vmax, float(np.max(np.abs(yp[idx[ok]] - yp[lag[ok]]) / span[ok])))
     return dy / float(t[w] - t[a]) >= 0.3 * vmax
 
 

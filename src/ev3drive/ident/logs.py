@@ -42,6 +42,7 @@ command does not change, is time going backwards within a level, still an error 
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 import re
 from pathlib import Path
@@ -139,27 +140,112 @@ def _unquote(line: str) -> str:
     return line
 
 
-def _split_rows(text: str) -> tuple[list[list[str]], list[int]]:
-    """The cells of each data line and the line's number in the file (blank and ``#`` comment
-    lines are skipped, so the two differ)."""
-    numbered = [(no, ln) for no, ln in enumerate(text.splitlines(), 1)
-                if ln.strip() and not ln.lstrip().startswith("#")]
-    if not numbered:
-        raise ParameterError("log", "empty", "no data lines")
-    numbers = [no for no, _ in numbered]
-    lines = [_unquote(ln) for _, ln in numbered]
+def _delimiter(lines: list[str]) -> str | None:
+    """The cell separator of a log's first data lines (None: blanks)."""
     sample = "\n".join(lines[:20])
-    if "," in sample:
-        delim = ","
-    elif ";" in sample:
-        delim = ";"
-    elif "\t" in sample:
-        delim = "\t"
+    for delim in (",", ";", "\t"):
+        if delim in sample:
+            return delim
+    return None
+
+
+def _cells(line: str, delim: str | None) -> list[str]:
+    """The cells of one data line (one line at a time, so a quoted cell cannot swallow line
+    breaks and shift the numbers)."""
+    if delim is None:
+        return line.split()
+    return [c.strip() for c in next(csv.reader([line], delimiter=delim), [])]
+
+
+#: Data lines parsed at a time: a block of text and its numbers, never the whole file's cells.
+_CHUNK_LINES = 1 << 14
+
+
+def _fast_block(text: str, n: int, delim: str | None, ncol: int) -> np.ndarray | None:
+    """The numbers of ``n`` data lines (``text``, each ended by ``\n``) of ``ncol`` plain
+    numbers each: the common case, checked and read a block at a time in C loops; None when
+    any line is not of that shape (the block is then read line by line, with the line-by-line
+    refusals). A cell is read as :data:`_PLAIN_NUMBER` reads it: ASCII only, no ``_`` (which
+    ``float`` would accept), anything else ``float`` refuses."""
+    if not text.isascii() or "_" in text or '"' in text:
+        return None
+    b = np.frombuffer(text.encode("ascii"), np.uint8)
+    ends = b == 10
+    if delim is None:
+        gap = np.isin(b, np.frombuffer(b" \t\n", np.uint8))
+        starts = ~gap & np.concatenate(([True], gap[:-1]))  # a cell starts after a gap
+        per_line = np.diff(np.cumsum(starts)[ends], prepend=0)
+        if not (per_line == ncol).all():
+            return None
+        cells = text.split()
     else:
-        return [ln.split() for ln in lines], numbers
-    # one line at a time, so a quoted cell cannot swallow line breaks and shift the numbers
-    rows = [[c.strip() for c in next(csv.reader([ln], delimiter=delim), [])] for ln in lines]
-    return rows, numbers
+        per_line = np.diff(np.cumsum(b == ord(delim))[ends], prepend=0)
+        if not (per_line == ncol - 1).all() or _blank_in_cell(delim).search(text):
+            return None
+        cells = text.replace(delim, " ").split()
+    if len(cells) != n * ncol:  # an empty cell
+        return None
+    try:
+        return np.array(cells, dtype=float).reshape(n, ncol)
+    except ValueError:  # a cell that is not a number: the line-by-line reading names it
+        return None
+
+
+def _blank_in_cell(delim: str) -> re.Pattern[str]:
+    """Blanks between two characters of one cell (``1 2,3``: not a number)."""
+    d = re.escape(delim)
+    return re.compile(f"[^\\s{d}][^\\S\n{d}]+[^\\s{d}]")
+
+
+class _LogBlocks:
+    """The data lines of a log, read a block at a time: header, separator, then numbers."""
+
+    def __init__(self, p: Path) -> None:
+        from ev3drive.io.files import iter_user_lines
+
+        self.p = p
+        self._blocks = iter_user_lines(p, option="--log", kind="log")
+        self._lineno = 0
+
+    def data_lines(self) -> Any:
+        """``(numbers, lines)`` of the next non-blank, non-comment lines, a block at a time."""
+        for block in self._blocks:
+            first = self._lineno + 1
+            self._lineno += len(block)
+            if all(map(str.strip, block)) and not any("#" in ln for ln in block):
+                # no blank or comment line (the common case): the numbers run on
+                nos: Any = np.arange(first, first + len(block))
+                lines = block
+            else:
+                keep = [i for i, ln in enumerate(block)
+                        if ln.strip() and not ln.lstrip().startswith("#")]
+                nos, lines = np.asarray(keep, dtype=np.int64) + first, [block[i] for i in keep]
+            if any('"' in ln for ln in lines):
+                lines = [_unquote(ln) if '"' in ln else ln for ln in lines]
+            for k in range(0, len(lines), _CHUNK_LINES):
+                yield nos[k:k + _CHUNK_LINES], lines[k:k + _CHUNK_LINES]
+
+
+def _parse_block(p: Path, nos: list[int], lines: list[str], delim: str | None, ncol: int,
+                 columns: list[str] | None) -> np.ndarray:
+    """The numbers of a block of data lines, ``(len(lines), ncol)``; a line that is not
+    ``ncol`` numbers is refused naming it."""
+    fast = _fast_block("\n".join(lines) + "\n", len(lines), delim, ncol)
+    if fast is not None:
+        return fast
+    out = np.empty((len(lines), ncol))
+    for i, (k, line) in enumerate(zip(nos, lines, strict=True)):
+        row = _cells(line, delim)
+        row = [c for c in row if c != ""] if len(row) > ncol else row
+        if len(row) != ncol:
+            if columns is not None:
+                raise ParameterError("columns", ",".join(columns), f"names {ncol} columns; "
+                                     f"{p.name}:{k} has {len(row)} cells")
+            raise ParameterError("log", f"{p.name}:{k}", f"has {len(row)} cells, header {ncol}")
+        if not all(_is_number(c) for c in row):
+            raise ParameterError("log", f"{p.name}:{k}", f"non-numeric cell in {row!r}")
+        out[i] = [float(c) for c in row]
+    return out
 
 
 def read_log(path: str | Path, *, columns: list[str] | None = None, time_unit: str = "auto",
@@ -193,47 +279,91 @@ def read_log(path: str | Path, *, columns: list[str] | None = None, time_unit: s
         Unreadable file, missing or ambiguous columns, non-numeric cells, or data that fails the
         checks of :class:`IdentData`.
     """
-    from ev3drive.io.files import read_user_text
 
     p = Path(path)
     # the one reader of user files: regular files only (a FIFO or /dev/zero refused at once),
-    # within the size limit of a log
-    text = read_user_text(p, option="--log", kind="log")
-    rows, numbers = _split_rows(text)
-    has_header = not all(_is_number(c) for c in rows[0] if c)
-    header = rows[0] if has_header else None
-    body = rows[1:] if has_header else rows
-    body_lines = numbers[1:] if has_header else numbers
+    # within the size limit of a log, read a block at a time: the text of one block and the
+    # numbers of the file are held, never the whole file's text or cells
+    blocks = _LogBlocks(p).data_lines()
+    first_nos, first = next(blocks, ([], []))
+    if not first:
+        raise ParameterError("log", str(p), "has no data lines (it is empty, or blank lines "
+                             "and # comments only)")
+    delim = _delimiter(first)
+    row0 = _cells(first[0], delim)
+    has_header = not all(_is_number(c) for c in row0 if c)
+    header = row0 if has_header else None
     if columns is not None:
         header = list(columns)
     if header is None:
         raise ParameterError("log", str(p), "has no header line: name the columns (columns=...)")
     ncol = len(header)
-    data = []
-    for k, row in zip(body_lines, body, strict=True):
-        row = [c for c in row if c != ""] if len(row) > ncol else row
-        if len(row) != ncol:
-            if columns is not None:
-                raise ParameterError("columns", ",".join(columns), f"names {ncol} columns; "
-                                     f"{p.name}:{k} has {len(row)} cells")
-            raise ParameterError("log", f"{p.name}:{k}", f"has {len(row)} cells, header {ncol}")
-        if not all(_is_number(c) for c in row):
-            raise ParameterError("log", f"{p.name}:{k}", f"non-numeric cell in {row!r}")
-        data.append([float(c) for c in row])
-    if not data:
+    parts: list[np.ndarray] = []
+    line_nos: list[np.ndarray] = []
+    skip = 1 if has_header else 0
+    # chained, not unpacked: one block of text held at a time
+    for nos, lines in itertools.chain([(first_nos[skip:], first[skip:])], blocks):
+        if lines:
+            parts.append(_parse_block(p, nos, lines, delim, ncol, columns))
+            line_nos.append(np.asarray(nos, dtype=np.int32))  # 4 bytes a line
+    if not parts:
         raise ParameterError("log", str(p), "has a header but no data rows")
-    arr = np.array(data)
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        k = int(np.flatnonzero(bad.any(axis=1))[0])
-        raise ParameterError("log", f"{p.name}:{body_lines[k]}", f"NaN or infinite value in "
-                             f"{body[k]!r}")
-    return _assemble(arr, header, time_unit, source or str(p),
-                     at=lambda k: f"{p.name}:{body_lines[k]}", command=command)
+    body_lines = line_nos[0] if len(line_nos) == 1 else np.concatenate(line_nos)
+    del line_nos
+    start = 0
+    for part in parts:
+        bad = ~np.isfinite(part)
+        if bad.any():
+            k = start + int(np.flatnonzero(bad.any(axis=1))[0])
+            raise ParameterError("log", f"{p.name}:{body_lines[k]}", f"NaN or infinite value "
+                                 f"in {_cells(_line_at(p, int(body_lines[k])), delim)!r}")
+        start += part.shape[0]
+    arr = _Table(parts)  # the blocks' numbers, joined a column at a time
+    del parts
+    held = [arr]  # handed over: _assemble drops the table once its columns are taken
+    del arr
+    return _assemble(held, header, time_unit, source or str(p),
+                     at=lambda k: f"{p.name}:{int(body_lines[k])}", command=command)
 
 
-def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str,
-              at: Any = _at_index, command: float | None = None) -> IdentData:
+def _line_at(p: Path, number: int) -> str:
+    """Line ``number`` of the log ``p`` (for a refusal that quotes it), read again a block at a
+    time."""
+    from ev3drive.io.files import iter_user_lines
+
+    seen = 0
+    for block in iter_user_lines(p, option="--log", kind="log"):
+        if seen + len(block) >= number:
+            line = block[number - seen - 1]
+            return _unquote(line) if '"' in line else line
+        seen += len(block)
+    return ""
+
+
+class _Table:
+    """A log's numbers as the blocks read them; ``table[:, j]`` is column ``j`` joined (a new
+    array), so the whole table is never held twice."""
+
+    def __init__(self, parts: list[np.ndarray]) -> None:
+        self.parts = parts
+        self.shape = (sum(q.shape[0] for q in parts), parts[0].shape[1])
+
+    def __getitem__(self, key: tuple[Any, Any]) -> np.ndarray:
+        rows, j = key
+        if rows != slice(None):
+            raise IndexError("a log's table is read a whole column at a time")
+        if isinstance(j, list):
+            return np.column_stack([self[:, i] for i in j])
+        return np.concatenate([q[:, j] for q in self.parts])
+
+
+def _assemble(table: np.ndarray | _Table | list[np.ndarray | _Table], header: list[str],
+              time_unit: str, source: str, at: Any = _at_index, command: float | None = None
+              ) -> IdentData:
+    """The :class:`IdentData` of a log's numbers ``table`` (rows x columns; or a one-element
+    list holding it, which is emptied once its columns are taken, so a long log's table is
+    not held beside them)."""
+    arr: Any = table.pop() if isinstance(table, list) else table
     found: dict[str, list[tuple[str | None, str | None, int]]] = {r: [] for r in _ROLES}
     for j, name in enumerate(header):
         role, wheel, unit = _classify(name)
@@ -245,7 +375,8 @@ def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str,
                                  f"({header[found['command'][0][2]]!r}); give one or the other")
         if not math.isfinite(command) or abs(command) > 100:
             raise ParameterError("command", command, "must be a percentage in [-100, 100]")
-        arr = np.column_stack([arr, np.full(arr.shape[0], float(command))])
+        arr = np.column_stack([arr[:, list(range(arr.shape[1]))],
+                               np.full(arr.shape[0], float(command))])
         header = [*header, "command"]
         found["command"].append((None, None, arr.shape[1] - 1))
     for role in ("time", "command", "angle"):
@@ -296,6 +427,7 @@ def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str,
         if speed is not None:
             rad = [u == "rad" for _, u, _ in found["speed"]]
             speed = speed * (180.0 / math.pi if all(rad) else 1.0)
+    del arr  # every column taken: the table goes before the checks' temporaries come
     t, rep_notes = _spread_repeats(t, at) if tunit == "ms" else (t, ())
     restarts, notes = _restarts(t, cmd, at)
     # here, on the file's own time stamps, so a bad one is named by its line and its value
@@ -303,6 +435,9 @@ def _assemble(arr: np.ndarray, header: list[str], time_unit: str, source: str,
     t = _stitch(t, restarts)
     for i, (_, _, j) in enumerate(angles):  # the channels too, naming lines and columns
         _check_channel(t, cmd[:, i], ang[:, i], names[i], restarts, at, header[j])
+    for a in (t, cmd, ang, speed):  # this function's own arrays: IdentData keeps, not copies
+        if a is not None:
+            a.flags.writeable = False
     return IdentData(t, cmd, ang, tuple(names), source, speed, restarts, rep_notes + notes)
 
 

@@ -4,23 +4,29 @@ Every file ev3drive reads on a user's behalf (a parameter file, a log, a ranges 
 a results file) goes through :func:`read_user_bytes`. It refuses at once what is not a regular
 file (a folder, a named pipe that would block forever, a device such as ``/dev/zero`` that
 never ends), refuses a file larger than its kind's limit before reading it, and never reads
-more than that limit, so no input can exhaust the memory. The limits are generous for what
-each kind holds; a user with a larger file sets one limit for every kind with the command's
-``--max-file-mb`` (:func:`set_max_file_mb`), or with ``EV3DRIVE_MAX_FILE_MB``, the option's
-default source; a refusal says which of them set the limit it applies.
+more than that limit, so no input can exhaust the memory. A log is read line by line in blocks
+(:func:`iter_user_lines`), so its reader holds a block of text at a time, never the whole file,
+and reports its progress to the hook the command line sets (:func:`set_read_progress`). The
+limits are generous for what each kind holds; a user with a larger file sets one limit for
+every kind with the command's ``--max-file-mb`` (:func:`set_max_file_mb`), or with
+``EV3DRIVE_MAX_FILE_MB``, the option's default source; a refusal says which of them set the
+limit it applies.
 """
 
 from __future__ import annotations
 
+import codecs
 import math
 import os
 import stat
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from ev3drive.errors import ParameterError
 
-__all__ = ["LIMITS_BYTES", "MAX_FILE_ENV", "MAX_FILE_OPTION", "read_user_bytes",
-           "read_user_text", "set_max_file_mb", "size_limit"]
+__all__ = ["LIMITS_BYTES", "MAX_FILE_ENV", "MAX_FILE_OPTION", "PROGRESS_MIN_BYTES",
+           "iter_user_lines", "read_user_bytes", "read_user_text", "set_max_file_mb",
+           "set_read_progress", "size_limit"]
 
 #: The largest file of each kind read without ``EV3DRIVE_MAX_FILE_MB`` (bytes).
 LIMITS_BYTES: dict[str, int] = {
@@ -102,6 +108,28 @@ def _too_large(size: int, kind: str, limit: int, source: str) -> str:
             f"{MAX_FILE_OPTION} with a larger size in MB (or set {MAX_FILE_ENV}) to read it")
 
 
+#: A file read with :func:`iter_user_lines` reports its progress from this size on (bytes).
+PROGRESS_MIN_BYTES = 4 << 20
+#: Bytes read at a time by :func:`iter_user_lines`.
+_BLOCK = 1 << 20
+#: What :meth:`str.splitlines` ends a line at.
+_LINE_ENDS = "\n\r\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029"
+
+#: ``hook(name, done_bytes, total_bytes)`` called while a long file is read (None: quiet).
+ReadProgress = Callable[[str, int, int], None]
+_progress: dict[str, ReadProgress | None] = {"hook": None}
+
+
+def set_read_progress(hook: ReadProgress | None) -> None:
+    """Report the progress of reading a file of :data:`PROGRESS_MIN_BYTES` or more to ``hook``
+    (the command line's, which writes on stderr when it is a terminal); None: no report.
+
+    ``hook(name, done, total)`` is called after each block and once with ``done == total``
+    at the end (also when the reading stops on an error).
+    """
+    _progress["hook"] = hook
+
+
 def _what_it_is(mode: int) -> str | None:
     """Why a file of ``mode`` is not read, or None for a regular file."""
     if stat.S_ISREG(mode):
@@ -139,24 +167,9 @@ def read_user_bytes(path: str | os.PathLike[str], *, option: str, kind: str) -> 
         If the file does not exist, is not a regular file, cannot be read, or is larger than
         its kind's limit; the message names ``option`` and the path.
     """
-    p = Path(path)
     name = os.fspath(path)
+    fd, _, limit = _open_checked(path, option, kind)  # no race with a file swapped after a check
     try:
-        fd = os.open(p, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0))
-    except FileNotFoundError:
-        raise ParameterError(option, name, "no such file") from None
-    except IsADirectoryError:
-        raise ParameterError(option, name, "is a folder, not a file") from None
-    except OSError as exc:
-        raise ParameterError(option, name, f"cannot be read ({exc.strerror or exc})") from None
-    try:
-        st = os.fstat(fd)  # of what was opened: no race with a file swapped after a check
-        why = _what_it_is(st.st_mode)
-        if why is not None:
-            raise ParameterError(option, name, why)
-        limit, source = size_limit(kind)
-        if st.st_size > limit:
-            raise ParameterError(option, name, _too_large(st.st_size, kind, limit, source))
         chunks, total = [], 0
         while True:  # bounded even if the file grows while it is read
             chunk = os.read(fd, min(1 << 20, limit + 1 - total))
@@ -192,3 +205,103 @@ def read_user_text(path: str | os.PathLike[str], *, option: str, kind: str,
         raise ParameterError(option, os.fspath(path), f"is not UTF-8 text (byte "
                              f"0x{raw[exc.start]:02X} on line {line}); save it as UTF-8"
                              ) from None
+
+
+def _open_checked(path: str | os.PathLike[str], option: str, kind: str
+                  ) -> tuple[int, os.stat_result, int]:
+    """Open ``path`` as :func:`read_user_bytes` does: the descriptor, its status and limit."""
+    name = os.fspath(path)
+    try:
+        fd = os.open(Path(path), os.O_RDONLY | getattr(os, "O_NONBLOCK", 0)
+                     | getattr(os, "O_CLOEXEC", 0))
+    except FileNotFoundError:
+        raise ParameterError(option, name, "no such file") from None
+    except IsADirectoryError:
+        raise ParameterError(option, name, "is a folder, not a file") from None
+    except OSError as exc:
+        raise ParameterError(option, name, f"cannot be read ({exc.strerror or exc})") from None
+    try:
+        st = os.fstat(fd)
+        why = _what_it_is(st.st_mode)
+        if why is not None:
+            raise ParameterError(option, name, why)
+        limit, source = size_limit(kind)
+        if st.st_size > limit:
+            raise ParameterError(option, name, _too_large(st.st_size, kind, limit, source))
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd, st, limit
+
+
+def iter_user_lines(path: str | os.PathLike[str], *, option: str, kind: str,
+                    encoding: str = "utf-8-sig") -> Iterator[list[str]]:
+    """The lines of the regular file ``path`` (as :meth:`str.splitlines` cuts them), a block
+    at a time: what :func:`read_user_text` reads, in bounded memory.
+
+    The file is checked as by :func:`read_user_bytes` (regular, within its kind's limit)
+    before the first block is read; a file of :data:`PROGRESS_MIN_BYTES` or more reports its
+    progress to the hook of :func:`set_read_progress`.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    option : str
+        Where the user gave it, for messages.
+    kind : str
+        What it is, a key of :data:`LIMITS_BYTES`.
+    encoding : str
+        UTF-8 with a byte-order mark dropped by default.
+
+    Yields
+    ------
+    list of str
+        The next complete lines, without their line ends; the line numbers run on from one
+        list to the next.
+
+    Raises
+    ------
+    ParameterError
+        As :func:`read_user_text`, naming the line of a byte that is not text.
+    """
+    name = os.fspath(path)
+    fd, st, limit = _open_checked(path, option, kind)
+    hook = _progress["hook"] if st.st_size >= PROGRESS_MIN_BYTES else None
+    decoder = codecs.getincrementaldecoder(encoding)()
+    total = newlines = 0
+    rest = ""
+    try:
+        while True:
+            try:
+                block = os.read(fd, min(_BLOCK, limit + 1 - total))
+            except OSError as exc:
+                raise ParameterError(option, name, f"cannot be read ({exc.strerror or exc})"
+                                     ) from None
+            total += len(block)
+            if total > limit:
+                raise ParameterError(option, name, f"grew past {limit:,} bytes while it was "
+                                     f"read; a {kind} is read up to that size")
+            try:
+                text = decoder.decode(block, final=not block)
+            except UnicodeDecodeError as exc:
+                line = newlines + exc.object.count(b"\n", 0, exc.start) + 1
+                raise ParameterError(option, name, f"is not UTF-8 text (byte "
+                                     f"0x{exc.object[exc.start]:02X} on line {line}); save "
+                                     "it as UTF-8") from None
+            newlines += block.count(b"\n")
+            parts = (rest + text).splitlines(keepends=True)
+            # the last line is cut by the block (or a \r whose \n is in the next one)
+            rest = parts.pop() if parts and block and (parts[-1][-1] not in _LINE_ENDS
+                                                        or parts[-1][-1] == "\r") else ""
+            if parts:
+                yield "".join(parts).splitlines()
+            if hook is not None:
+                hook(name, min(total, st.st_size), st.st_size)
+            if not block:
+                if rest:
+                    yield [rest]
+                break
+    finally:
+        os.close(fd)
+        if hook is not None:
+            hook(name, st.st_size, st.st_size)

@@ -11,7 +11,8 @@ The conventions, kept here once for every command:
   (:data:`err_console`, :func:`progress`, :func:`note`). ``ev3drive design > d.txt`` holds the
   table, ``--json`` stdout is JSON only.
 * **Progress.** On a terminal a transient bar; when stderr is a file or a pipe, one line per stage
-  (``[3/9] design``), so a piped run shows where it is.
+  (``[3/9] design``), so a piped run shows where it is. Reading a long file (a log of a few MB)
+  shows how far it is on a terminal only (:func:`read_progress`).
 * **Exit codes.** 0 done; 1 a spec failed (``verify``, ``workshop``); 2 bad input (an
   :class:`~ev3drive.errors.Ev3DriveError` or an option typer refuses), one line ``error: ...``;
   3 an unexpected exception, one line naming its type and a pointer to ``--debug``; 130 after
@@ -196,6 +197,25 @@ def plain_text_fallback() -> None:
         except (UnicodeEncodeError, LookupError):
             with contextlib.suppress(AttributeError, ValueError, OSError):
                 stream.reconfigure(errors="ev3drive-ascii")  # type: ignore[union-attr]
+
+
+def _stderr_is_terminal() -> bool:
+    return bool(getattr(sys.stderr, "isatty", lambda: False)())
+
+
+def read_progress(name: str, done: int, total: int) -> None:
+    """Show how far the reading of a long file is, on one line of stderr that the next update
+    overwrites and the last one clears (the hook of
+    :func:`ev3drive.io.files.set_read_progress`, set only when stderr is a terminal: never on
+    stdout, nothing in a pipe or a file)."""
+    err = sys.stderr
+    if done >= total:
+        err.write("\r\x1b[K")
+    else:
+        shown = name if len(name) <= 40 else "..." + name[-37:]
+        err.write(f"\rreading {shown}: {done / 2**20:.0f} of {total / 2**20:.0f} MB "
+                  f"({100 * done / total:.0f} %)")
+    err.flush()
 
 
 def _usage_hint(exc: BaseException) -> str:
@@ -455,9 +475,10 @@ class Ev3DriveGroup(TyperGroup):
         plain_text_fallback()
 
         def body() -> None:
-            from ev3drive.io.files import set_max_file_mb
+            from ev3drive.io.files import set_max_file_mb, set_read_progress
 
             set_max_file_mb(None)  # --max-file-mb holds for the command that gave it, only
+            set_read_progress(read_progress if _stderr_is_terminal() else None)
             with self.make_context(prog_name or "ev3drive", argv, **extra) as ctx:
                 try:
                     self.invoke(ctx)
