@@ -566,6 +566,7 @@ NOT_RESOLVED = {
     "--save": "writes the lab (test_the_students_lab_from_an_empty_folder)",
     "--allow-implausible": "widens what is accepted, not where a value comes from",
     "--max-file-mb": "how large a file is read, not what it holds",
+    "--max-steps": "how much work one run may take, not which model or controller",
 }
 #: (command, option) walked by a test of its own, or not this walk's business, and why.
 ELSEWHERE = {

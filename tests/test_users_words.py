@@ -140,3 +140,32 @@ def test_a_map_above_the_work_limit_is_refused_with_its_estimate() -> None:
         "error: --robots (5000) x cells (100: --kc x --ts x --delay): asks for 500,000 "
         f"robot-runs, above the limit of {WORK_LIMITS['robot-runs']:,} (it would run for a "
         "long time); give fewer values, or pass --allow-implausible to run them all")
+
+
+def test_one_run_is_bounded_even_with_allow_implausible(tmp_path: Path) -> None:
+    out = tmp_path / "o"
+    res = runner.invoke(app, ["simulate", "--substeps", "1000000000", "--allow-implausible",
+                              "--no-figures", "--out", str(out)])
+    assert res.exit_code == 2
+    assert res.stderr == (
+        "error: --substeps: a run of 2,000 samples x 1,000,000,000 RK4 sub-steps is "
+        "2,000,000,000,000 steps (about 200,000 s of computing), above the limit of "
+        "500,000,000 for one simulation; give fewer sub-steps or a shorter duration, or raise "
+        "the limit with --max-steps\n")
+    # --max-steps sets the bound (here lower), for this command only
+    res = runner.invoke(app, ["simulate", "--substeps", "10", "--duration", "1",
+                              "--max-steps", "1999", "--no-figures", "--out", str(out)])
+    assert res.exit_code == 2
+    assert res.stderr.startswith("error: --substeps: a run of 200 samples x 10 RK4 sub-steps "
+                                 "is 2,000 steps")
+    assert res.stderr.endswith("above the limit of 1,999 for one simulation; give fewer "
+                               "sub-steps or a shorter duration, or raise the limit with "
+                               "--max-steps\n")
+    assert not out.exists()
+    res = runner.invoke(app, ["simulate", "--substeps", "10", "--duration", "0.01",
+                              "--max-steps", "20", "--no-figures", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    # the next command in the same process is back to the default bound
+    res = runner.invoke(app, ["simulate", "--substeps", "10", "--duration", "1",
+                              "--no-figures", "--out", str(tmp_path / "p")])
+    assert res.exit_code == 0, res.output

@@ -222,6 +222,11 @@ class SimConfig:
             raise ParameterError(
                 "duration_s", self.duration_s, f"must be a whole number (>= 1) of Ts = {ts} s"
             )
+        from ev3drive.sim.bounds import check_run_steps
+
+        # one run's work, bounded even with allow_implausible (sub-steps have no plausible
+        # range then): refused with its estimate before anything is allocated
+        check_run_steps(round(n), self.n_substeps)
         for sig in (*self.references(), *self.test_signals()):
             if sig.kind in ("square", "triangle") and ts >= 0.5 / sig.freq_hz:
                 raise ParameterError(

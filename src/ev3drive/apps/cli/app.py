@@ -476,8 +476,10 @@ class Ev3DriveGroup(TyperGroup):
 
         def body() -> None:
             from ev3drive.io.files import set_max_file_mb, set_read_progress
+            from ev3drive.sim.bounds import set_max_steps
 
             set_max_file_mb(None)  # --max-file-mb holds for the command that gave it, only
+            set_max_steps(None)  # and --max-steps
             set_read_progress(read_progress if _stderr_is_terminal() else None)
             with self.make_context(prog_name or "ev3drive", argv, **extra) as ctx:
                 try:

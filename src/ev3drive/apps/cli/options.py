@@ -24,7 +24,7 @@ from ev3drive.errors import Ev3DriveError, ParameterError
 
 __all__ = ["number", "number_list", "whole", "battery_opt", "mass_opt", "thdot_ref_opt",
            "allow_implausible_opt", "preset_name", "MAX_NUMBER_CHARS", "MAX_ROBOTS",
-           "PresetName", "PresetOpt", "LabOpt", "MaxFileMbOpt"]
+           "PresetName", "PresetOpt", "LabOpt", "MaxFileMbOpt", "MaxStepsOpt"]
 
 #: Longer option values are refused unread: no number needs them, and they are how a fuzzer
 #: reaches the evaluator's recursion limit.
@@ -266,3 +266,18 @@ MaxFileMbOpt = Annotated[float | None, typer.Option(
     "--max-file-mb", parser=number, callback=_max_file_mb, help="Read files up to this size, "
     "MB, whatever their kind (a log over 256 MB, a parameter file over 1 MB). (default: "
     "environment EV3DRIVE_MAX_FILE_MB, else each kind's limit)")]
+
+
+def _max_steps(value: int | None) -> int | None:
+    """Set the most RK4 steps one simulation of this command runs (None: the default)."""
+    from ev3drive.sim.bounds import set_max_steps
+
+    set_max_steps(value)
+    return value
+
+
+#: ``--max-steps``: the most RK4 steps (samples x sub-steps) one simulation runs.
+MaxStepsOpt = Annotated[int | None, typer.Option(
+    "--max-steps", parser=whole(1, 10**15), callback=_max_steps, help="Most RK4 steps (samples "
+    "x sub-steps) one run may take, also with --allow-implausible. (default 500000000, about "
+    "a minute)")]

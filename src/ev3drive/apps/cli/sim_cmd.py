@@ -13,6 +13,7 @@ from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import (
     LabOpt,
     MaxFileMbOpt,
+    MaxStepsOpt,
     PresetOpt,
     allow_implausible_opt,
     battery_opt,
@@ -108,6 +109,7 @@ def simulate_cmd(
                         "JSON on stdout.")] = False,
     lab: LabOpt = None,
     max_file_mb: MaxFileMbOpt = None,
+    max_steps: MaxStepsOpt = None,
 ) -> None:
     """Run the detailed EV3 robot once and write CSV, parameters and the lab's scopes.
 
