@@ -11,7 +11,8 @@ The conventions, kept here once for every command:
   (:data:`err_console`, :func:`progress`, :func:`note`). ``ev3drive design > d.txt`` holds the
   table, ``--json`` stdout is JSON only.
 * **Progress.** On a terminal a transient bar; when stderr is a file or a pipe, one line per stage
-  (``[3/9] design``), so a piped run shows where it is.
+  (``[3/9] design``), so a piped run shows where it is. Reading a long file (a log of a few MB)
+  shows how far it is on a terminal only (:func:`read_progress`).
 * **Exit codes.** 0 done; 1 a spec failed (``verify``, ``workshop``); 2 bad input (an
   :class:`~ev3drive.errors.Ev3DriveError` or an option typer refuses), one line ``error: ...``;
   3 an unexpected exception, one line naming its type and a pointer to ``--debug``; 130 after
@@ -19,6 +20,8 @@ The conventions, kept here once for every command:
   74 when the output could not be written (a full disk or device), with a line.
 * **Repeated options.** A single-valued option given twice (``--kc 3 --Kc 5``) is refused; an
   option documented as repeatable (``--log``) is read in full.
+* **Dependent options.** An option that only makes sense with another (``--sweep-vm`` with
+  ``--sweep``) is refused without it, naming both (:mod:`.requires`), never ignored.
 * **Encodings.** A stream that cannot encode the tables' characters (``PYTHONIOENCODING=ascii``)
   gets their ASCII spellings (:func:`plain_text_fallback`).
 * **Markup.** Text that comes from the user or the data is escaped before rich prints it, so a
@@ -196,6 +199,25 @@ def plain_text_fallback() -> None:
                 stream.reconfigure(errors="ev3drive-ascii")  # type: ignore[union-attr]
 
 
+def _stderr_is_terminal() -> bool:
+    return bool(getattr(sys.stderr, "isatty", lambda: False)())
+
+
+def read_progress(name: str, done: int, total: int) -> None:
+    """Show how far the reading of a long file is, on one line of stderr that the next update
+    overwrites and the last one clears (the hook of
+    :func:`ev3drive.io.files.set_read_progress`, set only when stderr is a terminal: never on
+    stdout, nothing in a pipe or a file)."""
+    err = sys.stderr
+    if done >= total:
+        err.write("\r\x1b[K")
+    else:
+        shown = name if len(name) <= 40 else "..." + name[-37:]
+        err.write(f"\rreading {shown}: {done / 2**20:.0f} of {total / 2**20:.0f} MB "
+                  f"({100 * done / total:.0f} %)")
+    err.flush()
+
+
 def _usage_hint(exc: BaseException) -> str:
     ctx = getattr(exc, "ctx", None)
     if ctx is None or type(exc).__name__ == "BadParameter":
@@ -361,7 +383,11 @@ def refuse_repeated_options(cmd: click.Command) -> None:
             param, values = bad[0]
             raise Ev3DriveError(f"{'/'.join(param.opts)} given {len(values)} times "
                                 f"({', '.join(values)}): give it once")
-        return original(ctx, args)
+        rest = original(ctx, args)
+        from ev3drive.apps.cli.requires import refuse_orphans
+
+        refuse_orphans(cmd, ctx)  # an option that needs another, given without it
+        return rest
 
     cmd.parse_args = parse_args  # type: ignore[method-assign]
     cmd._ev3drive_repeats_checked = True  # type: ignore[attr-defined]
@@ -449,6 +475,12 @@ class Ev3DriveGroup(TyperGroup):
         plain_text_fallback()
 
         def body() -> None:
+            from ev3drive.io.files import set_max_file_mb, set_read_progress
+            from ev3drive.sim.bounds import set_max_steps
+
+            set_max_file_mb(None)  # --max-file-mb holds for the command that gave it, only
+            set_max_steps(None)  # and --max-steps
+            set_read_progress(read_progress if _stderr_is_terminal() else None)
             with self.make_context(prog_name or "ev3drive", argv, **extra) as ctx:
                 try:
                     self.invoke(ctx)

@@ -36,6 +36,7 @@ from ev3drive.apps.cli.app import (
 from ev3drive.apps.cli.common import print_sources
 from ev3drive.apps.cli.options import (
     LabOpt,
+    MaxFileMbOpt,
     PresetOpt,
     allow_implausible_opt,
     battery_opt,
@@ -173,6 +174,7 @@ def identify_command(
                                       "compare.png by hand; sweep.png with --sweep); without "
                                       "them only the numbers, and no plotting library is "
                                       "loaded."),
+    max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Identify G(s) = Km/(s(Tm s+1)) of both drive motors: by hand, automatically, or across
     operating conditions (Vm in %, frequency in Hz, battery in V, mass in kg)."""
@@ -192,9 +194,6 @@ def identify_command(
         raise ParameterError("--km/--tm", (km, tm), "by hand needs both --km and --tm")
     if delay not in ("auto", "fit", "none"):
         raise ParameterError("--delay", delay, "must be 'auto', 'fit' or 'none'")
-    if log is None and (strict or command is not None):
-        raise ParameterError("--strict" if strict else "--command", True,
-                             "applies to a log: give --log")
     if sweep and (log is not None or km is not None):
         raise ParameterError("--sweep", True, "runs the simulator; not with --log or --km/--tm")
     for opt, v in (("--vm", vm), ("--freq", freq)):
