@@ -16,13 +16,26 @@ program's standard error, and the program gets SIGHUP as from a closing sshd),
 ``reboot_after_lines`` (the brick loses power: the program is killed without a word, the
 connection cut, and the brick comes back with a new boot id), and a slow link
 (``chunk_bytes``: the program's output is sent in pieces that small, each a separate write and
-a yield of the server's loop).
+a yield of the server's loop), and a link that goes silent (``silent_drop_after_lines``: a
+Wi-Fi that vanishes: nothing passes either way from then on, the program gets no signal and
+runs on; the connection is cut once the program has ended).
+
+The session's standard input reaches the program's (live tuning reads it). With ``paced`` the
+virtual clock is paced by the host: the program's every sleep takes one byte of a gate the
+stand-in fills with one byte per row the host answers (its heartbeat ``h K``), written after
+what the host sent, so the program sleeps into sample k + 1 only once the host has answered
+row k, and a line the host sends after row k is in the program's input before sample k + 2
+(a paced program has no countdown: its sleeps would wait for rows that do not come). A link
+gone silent, or the host's end of input, opens the gate: the clock runs free. What the
+program writes is also kept brick-side in its run's ``_stdout.txt`` and ``_stderr.txt``,
+whatever became of the link.
 """
 
 from __future__ import annotations
 
 import asyncio
 import os
+import re
 import shlex
 import signal
 import threading
@@ -39,6 +52,7 @@ __all__ = ["KERNEL_RELEASE", "Faults", "StandinBrick"]
 #: The kernel release the stand-in reports (an ev3dev-stretch image's).
 KERNEL_RELEASE = "4.14.117-ev3dev-2.3.5-ev3"
 USER = "robot"
+_ROW_ANSWER = re.compile(rb"h \d+")  # the host's heartbeat for a row: one sleep of the clock
 
 
 @dataclass
@@ -48,6 +62,7 @@ class Faults:
 
     drop_after_lines: int | None = None
     reboot_after_lines: int | None = None
+    silent_drop_after_lines: int | None = None
     chunk_bytes: int = 0
     refuse_exec: bool = False
 
@@ -69,6 +84,10 @@ class StandinBrick:
     km, tm_s : float
         The fake motors' gain (deg/s per %) and time constant (s).
     faults : Faults
+    paced : bool
+        Pace the virtual clock by the host's lines (see the module).
+    events : list of dict
+        The fake brick's events of every run (:func:`~ev3drive.export.sil.run_on_fake_brick`).
 
     Attributes
     ----------
@@ -91,6 +110,8 @@ class StandinBrick:
     km: float = 7.0
     tm_s: float = 0.1
     faults: Faults = field(default_factory=Faults)
+    paced: bool = False
+    events: list[dict[str, Any]] = field(default_factory=list)
     port: int = 0
     boots: int = 0
     runs: list[dict[str, Any]] = field(default_factory=list)
@@ -271,9 +292,10 @@ class StandinBrick:
         work.mkdir(parents=True, exist_ok=True)
         argv, env = fake_brick_command(self._local(words[1]), work, self.root / "sys" / "class",
                                        self.motors, args=tuple(self._local(w) for w in words[2:]),
-                                       km=self.km, tm_s=self.tm_s)
+                                       km=self.km, tm_s=self.tm_s, events=self.events)
         record: dict[str, Any] = {"command": process.command, "exit_status": None,
-                                  "record": str(work / "_brick.json"), "fault": None}
+                                  "record": str(work / "_brick.json"), "fault": None,
+                                  "work": str(work)}
         self.runs.append(record)
         ended = threading.Event()
         self._ended.append(ended)
@@ -284,38 +306,91 @@ class StandinBrick:
 
     async def _run_child(self, process: Any, argv: list[str], env: dict[str, str],
                          record: dict[str, Any]) -> None:
+        gate_r, gate_w = os.pipe() if self.paced else (-1, -1)
+        if self.paced:
+            env = {**env, "BRICK_GATE_FD": str(gate_r)}
         child = await asyncio.create_subprocess_exec(
-            *argv, cwd=self.home, env=env, stdin=asyncio.subprocess.DEVNULL,
-            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE)
-        cut = asyncio.Event()
+            *argv, cwd=self.home, env=env, stdin=asyncio.subprocess.PIPE,
+            stdout=asyncio.subprocess.PIPE, stderr=asyncio.subprocess.PIPE,
+            pass_fds=(gate_r,) if self.paced else ())
+        gate = [gate_w] if self.paced else []
+        if self.paced:
+            os.close(gate_r)
 
-        async def pump(stream: Any, out: Any, count: bool) -> None:
+        def grant(n: int) -> None:
+            if gate:
+                try:
+                    os.write(gate[0], b"g" * n)
+                except OSError:  # the program has ended
+                    free()
+
+        def free() -> None:
+            if gate:
+                os.close(gate.pop())
+
+        cut = asyncio.Event()  # the link is gone: nothing passes either way
+        work = Path(record["work"])
+
+        async def feed() -> None:
+            part = b""
+            while True:
+                data = await process.stdin.read(4096)
+                if not data:
+                    break
+                if cut.is_set():
+                    continue
+                try:
+                    child.stdin.write(data)
+                    await child.stdin.drain()
+                except (BrokenPipeError, ConnectionResetError):
+                    break
+                *lines, part = (part + data).split(b"\n")
+                # after the lines: they are there when it wakes
+                grant(sum(1 for ln in lines if _ROW_ANSWER.fullmatch(ln)))
+            free()
+            if not cut.is_set() and child.stdin is not None:
+                child.stdin.close()
+
+        async def pump(stream: Any, out: Any, count: bool, kept: Path) -> None:
             lines = 0
             f = self.faults
-            limit = f.drop_after_lines if f.drop_after_lines is not None else f.reboot_after_lines
-            while True:
-                line = await stream.readline()
-                if not line:
-                    return
-                if cut.is_set():
-                    continue  # the link is gone: the program's words go nowhere
-                if count and limit is not None and lines >= limit:
-                    await self._fault(process, child, record)
-                    cut.set()
-                    continue
-                lines += count
-                step = f.chunk_bytes or len(line)
-                for i in range(0, len(line), step):
-                    out.write(line[i:i + step])
-                    await out.drain()
-                    if f.chunk_bytes:
-                        await asyncio.sleep(0)
+            limit = next((v for v in (f.drop_after_lines, f.reboot_after_lines,
+                                      f.silent_drop_after_lines) if v is not None), None)
+            with open(kept, "wb") as fk:
+                while True:
+                    line = await stream.readline()
+                    if not line:
+                        return
+                    fk.write(line)
+                    fk.flush()
+                    if cut.is_set():
+                        continue  # the link is gone: the program's words go nowhere
+                    if count and limit is not None and lines >= limit:
+                        cut.set()
+                        if f.silent_drop_after_lines is not None:
+                            record["fault"] = "silent"
+                            free()
+                        else:
+                            await self._fault(process, child, record)
+                        continue
+                    lines += count
+                    step = f.chunk_bytes or len(line)
+                    for i in range(0, len(line), step):
+                        out.write(line[i:i + step])
+                        await out.drain()
+                        if f.chunk_bytes:
+                            await asyncio.sleep(0)
 
-        await asyncio.gather(pump(child.stdout, process.stdout, False),
-                             pump(child.stderr, process.stderr, True))
+        feeder = asyncio.ensure_future(feed())
+        await asyncio.gather(pump(child.stdout, process.stdout, False, work / "_stdout.txt"),
+                             pump(child.stderr, process.stderr, True, work / "_stderr.txt"))
         code = await child.wait()
+        feeder.cancel()
+        free()
         record["exit_status"] = code
-        if not cut.is_set():
+        if record["fault"] == "silent":
+            process.channel.get_connection().abort()  # what keepalives would find in the end
+        elif not cut.is_set():
             process.exit(code if code >= 0 else 128 - code)
 
     async def _fault(self, process: Any, child: Any, record: dict[str, Any]) -> None:

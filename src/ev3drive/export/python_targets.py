@@ -27,7 +27,8 @@ from ev3drive.export.program_core import (
 from ev3drive.export.spec import ExportSpec, py_float
 
 # the shared parts are importable from here too, as before they had their module
-__all__ = ["core_source", "pybricks_programs", "ev3dev_programs", "header_comment",
+__all__ = ["core_source", "pybricks_programs", "ev3dev_programs", "ev3dev_live_program",
+           "header_comment",
            "CONTROL_COLUMNS", "IDENT_COLUMNS", "END_MARK", "PROBE_LOG"]
 
 
@@ -427,7 +428,7 @@ from ev3dev2.motor import LargeMotor, MediumMotor, Motor, $out_left, $out_right
 from ev3dev2.power import PowerSupply
 
 $core
-$common
+$common$live_code
 
 def run(fh, power, motors, path):
     left, right = motors
@@ -438,7 +439,7 @@ def run(fh, power, motors, path):
         m.run_direct()
     ctrl = (Controller(), Controller())
     sync = Sync()
-    guard = Guard()
+    guard = Guard()$live_init
     held = [0.0, 0.0]
     rows = 0
     skipped = 0
@@ -451,7 +452,7 @@ def run(fh, power, motors, path):
         now = time.monotonic()
         if now < deadline:
             time.sleep(deadline - now)
-        start = time.monotonic() - t0
+        start = time.monotonic() - t0$live_poll
         angles = (left.position, right.position)
         ref = reference(k)
         v = sync.update(ref, angles, k, kprev)
@@ -489,6 +490,201 @@ def run(fh, power, motors, path):
 
 main(run, "$log_name")
 ''')
+
+
+#: The control loop's live-tuning hooks, empty in the exported programs (see
+#: :func:`ev3dev_live_program`).
+_NO_LIVE = {"live_code": "", "live_init": "", "live_poll": ""}
+
+_EV3DEV_LIVE = Template('''
+
+# ---- live tuning: parameter lines on standard input, applied at a sample boundary ----
+import os
+import select
+
+LIVE_TIMEOUT_S = $timeout  # s of the brick's clock without a line from the host: stop
+KC_RANGE = ($kc_lo, $kc_hi)  # the certified Kc range, %/deg: a change outside needs override
+LIVE_MAX_TAPS = $max_taps  # coefficients per polynomial a change may bring
+
+
+def _hex_list(text):
+    if text == "":
+        return ()
+    return tuple(float.fromhex(v) for v in text.split(","))
+
+
+def open_keys():
+    """The brick's keys (None where there are none: then only the host can stop the run)."""
+    try:
+        from ev3dev2.button import Button
+
+        return Button()
+    except Exception:
+        return None
+
+
+class Live:
+    """The host's lines, read without blocking at the start of each sample.
+
+    h [K]: a heartbeat (the host has seen row K); set SEQ kc=X num=X,.. den=X,.. [ff=X,..]
+    [aw=X] [override] (hex floats): new coefficients from this sample on; stop: stop now.
+    No line for LIVE_TIMEOUT_S of the brick's clock: the link is gone, the motors stop. A
+    change that is malformed or outside KC_RANGE (without override) is refused and the loop
+    keeps the last good values.
+    """
+
+    def __init__(self, ctrls):
+        self.ctrls = ctrls
+        self.fd = sys.stdin.fileno()
+        self.buf = b""
+        self.eof = False
+        self.heard = None
+        self.keys = open_keys()
+        print("live: ready; Kc range %r to %r; link timeout %g s; brick keys %s"
+              % (KC_RANGE[0], KC_RANGE[1], LIVE_TIMEOUT_S,
+                 "stop the run" if self.keys is not None else "not found"))
+
+    def _lines(self):
+        while not self.eof:
+            if not select.select([self.fd], [], [], 0)[0]:
+                break
+            data = os.read(self.fd, 4096)
+            if not data:
+                self.eof = True  # the host closed its side: the timeout runs from here
+                break
+            self.buf += data
+        lines = self.buf.split(b"\\n")
+        self.buf = lines.pop()
+        return lines
+
+    def poll(self, now, k):
+        """Take the host's lines at the start of sample k (brick time now, s)."""
+        if self.heard is None:
+            self.heard = now
+        for line in self._lines():
+            self.heard = now
+            self.line(line.decode("utf-8", "replace").strip(), k)
+        if self.keys is not None and self.keys.any():
+            raise Abort("stopped by a brick key at sample %d" % k)
+        if now - self.heard > LIVE_TIMEOUT_S:
+            raise Abort("link lost: nothing from the host since t = %r s, more than %g s, "
+                        "at sample %d" % (self.heard, LIVE_TIMEOUT_S, k))
+
+    def line(self, text, k):
+        words = text.split()
+        if not words or words[0] == "h":
+            return
+        if words[0] == "stop":
+            raise Abort("stopped from the host at sample %d" % k)
+        if words[0] != "set" or len(words) < 2:
+            print("live: refused %r at sample %d: not a live command" % (text[:60], k))
+            return
+        try:
+            new = self.parse(words[2:])
+        except ValueError as exc:
+            print("live: set %s refused at sample %d: %s; keeping the last good values"
+                  % (words[1][:20], k, exc))
+            return
+        self.apply(new)
+        print("live: set %s applied at sample %d: Kc %r%s"
+              % (words[1][:20], k, new["kc"], " (override)" if new["override"] else ""))
+
+    def parse(self, words):
+        got = {"override": False, "ff": (), "aw": 0.0}
+        for w in words:
+            if w == "override":
+                got["override"] = True
+                continue
+            key, eq, val = w.partition("=")
+            if not eq or key not in ("kc", "num", "den", "ff", "aw"):
+                raise ValueError("unknown field %r" % w[:30])
+            got[key] = float.fromhex(val) if key in ("kc", "aw") else _hex_list(val)
+        for key in ("kc", "num", "den"):
+            if key not in got:
+                raise ValueError("no %s" % key)
+        taps = (got["num"], got["den"], got["ff"])
+        if not all(math.isfinite(v) for t in taps for v in t) or not all(
+                math.isfinite(got[key]) for key in ("kc", "aw")):
+            raise ValueError("a value is not finite")
+        if not got["num"] or not got["den"] or got["den"][0] == 0.0:
+            raise ValueError("num and den need a coefficient each, den[0] not 0")
+        if max(len(t) for t in taps) > LIVE_MAX_TAPS:
+            raise ValueError("more than %d coefficients" % LIVE_MAX_TAPS)
+        if not got["override"] and not KC_RANGE[0] <= got["kc"] <= KC_RANGE[1]:
+            raise ValueError("Kc %r is outside the certified range %r to %r (override to run "
+                             "it anyway)" % (got["kc"], KC_RANGE[0], KC_RANGE[1]))
+        return got
+
+    def apply(self, new):
+        global NUM, DEN, FF, NB, NA, NF, NH, AW_BETA
+        NUM, DEN, FF, AW_BETA = new["num"], new["den"], new["ff"], new["aw"]
+        NB, NA, NF = len(NUM), len(DEN), len(FF)
+        nh = max(NB, NA, NF)
+        if nh > NH:  # longer polynomials: the histories grow, their past kept
+            for c in self.ctrls:
+                for h in (c.hin, c.hout, c.href):
+                    h.extend([0.0] * (nh - NH))
+            NH = nh
+# ---- end of live tuning ---------------------------------------------------------------
+''')
+
+#: What the live program says it is for (its docstring).
+_LIVE_PURPOSE = (
+    "LIVE TUNING: the lab's control loop, taking new coefficients from the host (ev3drive's\n"
+    "studio) on standard input at a sample boundary; it stops the motors when the host is\n"
+    "silent for LIVE_TIMEOUT_S, when the host says stop, or when a brick key is pressed.")
+
+#: Most coefficients a live change may bring per polynomial (a PID with its filter has 3).
+LIVE_MAX_TAPS = 16
+
+
+def ev3dev_live_program(spec: ExportSpec, kc_range: tuple[float, float],
+                        timeout_s: float) -> str:
+    """The ev3dev2 control loop with live tuning (``live_loop.py``).
+
+    The exported ``control_loop.py`` with three hooks: at the start of every sample it reads
+    the host's lines without blocking (heartbeats, new coefficients, stop), applies a change
+    from that sample on, refuses one outside ``kc_range`` unless the line says ``override``,
+    stops on a brick key, and ends the run (motors stopped) once no line has come for
+    ``timeout_s`` s of the brick's clock. The line protocol is in the program's ``Live``.
+
+    Parameters
+    ----------
+    spec : ExportSpec
+        A feedback controller on the angle error (``controller.input == "error"``).
+    kc_range : (float, float)
+        The certified Kc range, %/deg.
+    timeout_s : float
+        How long the brick runs on the last good values without hearing the host, s.
+
+    Raises
+    ------
+    ParameterError
+        For an open-loop controller, an empty or non-finite range, or a timeout not > 0.
+    """
+    import math
+
+    from ev3drive.errors import ParameterError
+
+    if spec.controller.input != "error":
+        raise ParameterError("--controller", "open-loop", "live tuning changes a feedback "
+                             "controller on the angle error: use closed-loop")
+    lo, hi = (float(v) for v in kc_range)
+    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+        raise ParameterError("kc_range", f"{lo!r} to {hi!r}", "must be a finite range of "
+                             "positive gains, low to high")
+    if not (math.isfinite(timeout_s) and timeout_s > 0):
+        raise ParameterError("timeout", timeout_s, "must be a positive number of seconds")
+    out = dict(out_left=f"OUTPUT_{spec.left_port}", out_right=f"OUTPUT_{spec.right_port}")
+    common = Template(_EV3DEV_COMMON).substitute(
+        n_steps=spec.n_steps, columns=_columns(CONTROL_COLUMNS, "s"), **out, **_safety(spec))
+    code = _EV3DEV_LIVE.substitute(timeout=py_float(timeout_s), kc_lo=py_float(lo),
+                                   kc_hi=py_float(hi), max_taps=LIVE_MAX_TAPS)
+    return _EV3DEV_CONTROL.substitute(
+        header=header_comment(spec, "ev3dev2 control loop (live tuning)", ""),
+        core=core_source(spec), common=common, log_name="live.csv", purpose=_LIVE_PURPOSE,
+        live_code=code.rstrip("\n"), live_init="\n    live = Live(ctrl)",
+        live_poll="\n        live.poll(start, k)", **out)
 
 
 def _columns(names: tuple[str, ...], time_unit: str) -> str:
@@ -543,5 +739,6 @@ def ev3dev_programs(spec: ExportSpec) -> dict[str, str]:
         common = Template(_EV3DEV_COMMON).substitute(
             n_steps=n, columns=_columns(cols, "s"), **out, **_safety(s))
         files[name] = tmpl.substitute(header=header_comment(s, what, ""), core=core_source(s),
-                                      common=common, log_name=log, purpose=why, **out)
+                                      common=common, log_name=log, purpose=why, **out,
+                                      **_NO_LIVE)
     return files

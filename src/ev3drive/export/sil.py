@@ -440,7 +440,9 @@ def _tick():
     while EVENTS and EVENTS[0]["t"] <= NOW[0] + 1e-12:
         ev = EVENTS.pop(0)
         LOG.append((NOW[0], "", "event", ev["kind"]))
-        if ev["kind"] == "garble":
+        if ev["kind"] == "key":
+            PRESSED[0] = True
+        elif ev["kind"] == "garble":
             for m in MOTORS:
                 if m["port"] == ev.get("port", m["port"]):
                     m["garbled"] = True
@@ -473,11 +475,29 @@ def monotonic():
     return NOW[0]
 
 
+GATE = [int(os.environ["BRICK_GATE_FD"])] if os.environ.get("BRICK_GATE_FD") else []
+
+
 def sleep(dt):
     _tick()
+    if GATE and not os.read(GATE[0], 1):  # a paced clock: one byte per sleep, EOF: free
+        os.close(GATE.pop())
     if dt > 0:
         _advance(dt)
     _tick()
+
+
+class _Keys:
+    """The brick's keys on the fake brick: pressed from an event of kind "key" on."""
+
+    def __init__(self, *args, **kwargs):
+        pass
+
+    def any(self):
+        return PRESSED[0]
+
+
+PRESSED = [False]
 
 
 def _dump():
@@ -513,6 +533,10 @@ def _consumed(self, attribute, name, value):
 
 
 ev3dev2.Device._set_attribute = _consumed
+if any(e["kind"] == "key" for e in EVENTS):  # no evdev here: the keys the events press
+    import ev3dev2.button
+
+    ev3dev2.button.Button = _Keys
 time.monotonic = monotonic
 time.time = monotonic
 time.perf_counter = monotonic
@@ -617,7 +641,8 @@ def run_on_fake_brick(program: str | Path, workdir: str | Path, *,
     battery_v : float
         The battery voltage the brick reports.
     events : list of dict, optional
-        ``{"t": virtual s, "kind": "SIGINT" | "SIGTERM" | "garble", "port": "B"}``.
+        ``{"t": virtual s, "kind": "SIGINT" | "SIGTERM" | "garble" | "key", "port": "B"}``
+        (``key``: the brick's keys read pressed from then on).
     km, tm_s : float
         The motors' speed gain (deg/s per %) and time constant (s).
 
