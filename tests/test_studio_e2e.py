@@ -1190,3 +1190,56 @@ def test_nichols_chart_and_margin_targets(studio):
     settle(page, n)
     assert page.evaluate("window.studio.data.bode.targets") == []
     assert errors == []
+
+
+def test_live_panel_tunes_kc_on_the_stand_in_brick_and_stops_it(studio, tmp_path, monkeypatch):
+    """The live panel against the stand-in brick (paced, on its virtual clock): a Kc sent from
+    the page lands at the brick's next sample boundary, one outside the certified range is
+    refused, and STOP ends the run with the motors stopped."""
+    pytest.importorskip("ev3dev2")
+    pytest.importorskip("asyncssh")
+    from ev3drive.brick.standin import StandinBrick
+
+    page, _, errors = studio
+    if page.viewport_size["width"] != 1024:
+        pytest.skip("one width is enough")
+    monkeypatch.delenv("SSH_AUTH_SOCK", raising=False)  # the user's agent is not the test's
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "3.5")  # inside the box's certified range (3.08 to 3.91)
+    settle(page, n)
+    with StandinBrick(tmp_path / "brick", paced=True) as brick:
+        for box, text in (("#live-host", "robot@127.0.0.1"), ("#live-port", str(brick.port)),
+                          ("#live-identity", str(brick.client_key)),
+                          ("#live-known-hosts", str(tmp_path / "known_hosts")),
+                          ("#live-accept", brick.fingerprint()), ("#live-duration", "1"),
+                          ("#live-delay", "0")):
+            page.fill(box, text)
+        page.click("#live-start")
+        wait(page, "window.studioLive.rows >= 20 || !!window.studioLive.error")
+        assert page.evaluate("window.studioLive.error") is None
+        assert page.inner_text("#live-range") == ("certified Kc range: 3.077 to 3.914 %/deg "
+                                                  "(outside: override)")
+        page.fill("#live-kc", "3.75")
+        page.click("#live-send")
+        wait(page, "window.studioLive.acks.length >= 1")
+        ack = page.evaluate("window.studioLive.acks[0]")
+        assert ack["applied"] and ack["after"] + 1 <= ack["sample"] <= ack["after"] + 2, ack
+        assert "applied at sample" in page.inner_text("#live-acks")
+        page.fill("#live-kc", "5")
+        page.click("#live-send")
+        wait(page, "!!window.studioLive.error")
+        assert page.inner_text("#live-msg") == ("kc = 5.0: is outside the certified range "
+                                                "3.077 to 3.914 %/deg: give override to run "
+                                                "it anyway")
+        page.click("#live-stop")
+        wait(page, "window.studioLive.status === 'ended' || window.studioLive.status === 'lost'")
+        run = brick.wait_for_run()
+    assert page.evaluate("window.studioLive.end").startswith("aborted: stopped from the host")
+    assert "loop times over" in page.inner_text("#live-timing")
+    assert page.locator("#live-plot .uplot canvas").count() == 1
+    rec = json.loads(Path(run["record"]).read_text())
+    assert all(m["command"] == "stop" and m["duty"] == 0 for m in rec["motors"].values())
+    n = page.evaluate("window.studio.updates")
+    _type(page, "#num-kc", "4")
+    settle(page, n)
+    assert errors == []

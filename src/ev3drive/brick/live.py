@@ -32,7 +32,7 @@ from ev3drive.brick.link import LinkOptions, _is_log_line, _upload, _why, connec
 from ev3drive.errors import ParameterError
 
 __all__ = ["LIVE_PROGRAM", "LiveAck", "LiveSession", "LiveState", "check_change",
-           "live_change", "set_line"]
+           "live_change", "set_line", "start_live"]
 
 #: The live program's name on the brick and in a run's folder.
 LIVE_PROGRAM = "live_loop.py"
@@ -290,6 +290,21 @@ class LiveSession:
             return {"columns": list(self.columns), "rows": [list(r) for r in got],
                     "next": len(self._rows)}
 
+    def timing(self) -> dict[str, Any]:
+        """The loop times of every row so far: the longest and the mean period (s) and the
+        grid samples skipped after overruns."""
+        with self._lock:
+            cols = self.columns
+            if not self._rows or "period_s" not in cols:
+                return {"rows": len(self._rows), "max_period_s": None, "mean_period_s": None,
+                        "skipped": 0}
+            ip, io = cols.index("period_s"), cols.index("overrun")
+            periods = [r[ip] for r in self._rows[1:]]
+            return {"rows": len(self._rows),
+                    "max_period_s": max(periods) if periods else None,
+                    "mean_period_s": sum(periods) / len(periods) if periods else None,
+                    "skipped": int(sum(r[io] for r in self._rows))}
+
     # --- the session -----------------------------------------------------------------------
 
     def _row(self, line: str, proc: Any) -> None:
@@ -388,3 +403,20 @@ class LiveSession:
                 self._failure = "the session closed without an exit status"
             else:
                 self._status = "ended"
+
+
+def start_live(opts: LinkOptions, spec: Any, kc_range: tuple[float, float] | None,
+               timeout_s: float, folder: Path, remote_dir: str) -> LiveSession:
+    """Write the live program of ``spec`` into ``folder`` and start it on the brick.
+
+    ``kc_range`` is the certified range a change must lie in (checked here and on the brick;
+    None: no range, for a controller family whose changes the caller certifies). The rows
+    come into ``folder / "live.csv"``.
+    """
+    from ev3drive.export.python_targets import ev3dev_live_program
+
+    folder.mkdir(parents=True, exist_ok=True)
+    program = folder / LIVE_PROGRAM
+    program.write_text(ev3dev_live_program(spec, kc_range, timeout_s))
+    return LiveSession(opts, program, folder / "live.csv", remote_dir=remote_dir,
+                       kc_range=kc_range).start()

@@ -503,7 +503,7 @@ import os
 import select
 
 LIVE_TIMEOUT_S = $timeout  # s of the brick's clock without a line from the host: stop
-KC_RANGE = ($kc_lo, $kc_hi)  # the certified Kc range, %/deg: a change outside needs override
+KC_RANGE = $kc_range  # the certified Kc range, %/deg (None: not checked here): outside, override
 LIVE_MAX_TAPS = $max_taps  # coefficients per polynomial a change may bring
 
 
@@ -540,9 +540,9 @@ class Live:
         self.eof = False
         self.heard = None
         self.keys = open_keys()
-        print("live: ready; Kc range %r to %r; link timeout %g s; brick keys %s"
-              % (KC_RANGE[0], KC_RANGE[1], LIVE_TIMEOUT_S,
-                 "stop the run" if self.keys is not None else "not found"))
+        print("live: ready; Kc range %s; link timeout %g s; brick keys %s"
+              % ("%r to %r" % KC_RANGE if KC_RANGE is not None else "not checked here",
+                 LIVE_TIMEOUT_S, "stop the run" if self.keys is not None else "not found"))
 
     def _lines(self):
         while not self.eof:
@@ -610,7 +610,8 @@ class Live:
             raise ValueError("num and den need a coefficient each, den[0] not 0")
         if max(len(t) for t in taps) > LIVE_MAX_TAPS:
             raise ValueError("more than %d coefficients" % LIVE_MAX_TAPS)
-        if not got["override"] and not KC_RANGE[0] <= got["kc"] <= KC_RANGE[1]:
+        if KC_RANGE is not None and not got["override"] and not (
+                KC_RANGE[0] <= got["kc"] <= KC_RANGE[1]):
             raise ValueError("Kc %r is outside the certified range %r to %r (override to run "
                              "it anyway)" % (got["kc"], KC_RANGE[0], KC_RANGE[1]))
         return got
@@ -638,7 +639,7 @@ _LIVE_PURPOSE = (
 LIVE_MAX_TAPS = 16
 
 
-def ev3dev_live_program(spec: ExportSpec, kc_range: tuple[float, float],
+def ev3dev_live_program(spec: ExportSpec, kc_range: tuple[float, float] | None,
                         timeout_s: float) -> str:
     """The ev3dev2 control loop with live tuning (``live_loop.py``).
 
@@ -652,8 +653,9 @@ def ev3dev_live_program(spec: ExportSpec, kc_range: tuple[float, float],
     ----------
     spec : ExportSpec
         A feedback controller on the angle error (``controller.input == "error"``).
-    kc_range : (float, float)
-        The certified Kc range, %/deg.
+    kc_range : (float, float) or None
+        The certified Kc range, %/deg (None: the brick does not check the gain; a controller
+        family's changes, certified by the host).
     timeout_s : float
         How long the brick runs on the last good values without hearing the host, s.
 
@@ -669,8 +671,8 @@ def ev3dev_live_program(spec: ExportSpec, kc_range: tuple[float, float],
     if spec.controller.input != "error":
         raise ParameterError("--controller", "open-loop", "live tuning changes a feedback "
                              "controller on the angle error: use closed-loop")
-    lo, hi = (float(v) for v in kc_range)
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+    lo, hi = (float(v) for v in kc_range) if kc_range is not None else (0.0, 0.0)
+    if kc_range is not None and not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
         raise ParameterError("kc_range", f"{lo!r} to {hi!r}", "must be a finite range of "
                              "positive gains, low to high")
     if not (math.isfinite(timeout_s) and timeout_s > 0):
@@ -678,8 +680,9 @@ def ev3dev_live_program(spec: ExportSpec, kc_range: tuple[float, float],
     out = dict(out_left=f"OUTPUT_{spec.left_port}", out_right=f"OUTPUT_{spec.right_port}")
     common = Template(_EV3DEV_COMMON).substitute(
         n_steps=spec.n_steps, columns=_columns(CONTROL_COLUMNS, "s"), **out, **_safety(spec))
-    code = _EV3DEV_LIVE.substitute(timeout=py_float(timeout_s), kc_lo=py_float(lo),
-                                   kc_hi=py_float(hi), max_taps=LIVE_MAX_TAPS)
+    code = _EV3DEV_LIVE.substitute(
+        timeout=py_float(timeout_s), max_taps=LIVE_MAX_TAPS,
+        kc_range="None" if kc_range is None else f"({py_float(lo)}, {py_float(hi)})")
     return _EV3DEV_CONTROL.substitute(
         header=header_comment(spec, "ev3dev2 control loop (live tuning)", ""),
         core=core_source(spec), common=common, log_name="live.csv", purpose=_LIVE_PURPOSE,

@@ -113,6 +113,7 @@ from ev3drive.apps.studio.guard import (
 )
 from ev3drive.apps.studio.jobs import HEAVY_QUEUE_S, HEAVY_SLOTS, HEAVY_TIMEOUT_S, Jobs
 from ev3drive.apps.studio.labstate import StudioLab, lab_save, lab_schema
+from ev3drive.apps.studio.live import live_endpoint
 from ev3drive.apps.studio.views import warm_up
 from ev3drive.errors import Ev3DriveError, ParameterError
 
@@ -130,6 +131,7 @@ IDLE_TIMEOUT_S = 5.0
 _STATIC = {
     "index.html": "text/html; charset=utf-8",
     "app.js": "text/javascript; charset=utf-8",
+    "live.js": "text/javascript; charset=utf-8",
     "style.css": "text/css; charset=utf-8",
     "vendor/uPlot.iife.min.js": "text/javascript; charset=utf-8",
     "vendor/uPlot.min.css": "text/css; charset=utf-8",
@@ -232,6 +234,7 @@ def create_app(loopback_only: bool = True, lab: StudioLab | None = None) -> ASGI
                 Route("/static/{name:path}", page, methods=every),
                 Route("/favicon.ico", favicon, methods=["GET", "HEAD"]),
                 Route("/api/schema", schema, methods=every),
+                Route("/api/live/{name}", _answered(live_endpoint(lab)), methods=every),
                 Route("/api/{name:path}", api, methods=every),
                 Route("/{rest:path}", other, methods=every)],
         exception_handlers={404: _not_found, 405: _not_allowed})

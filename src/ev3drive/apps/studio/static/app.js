@@ -977,6 +977,7 @@
     for (const spec of state.schema.controls) out[spec.name] = boxValue(spec.name);
     return out;
   }
+  studio.readControls = readControls; // the live panel (live.js) runs the design shown
 
   // ---------------------------------------------------------------- undo and redo
   // Every design the views were computed for (the controls as sent), in order. A continuous
