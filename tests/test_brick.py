@@ -312,3 +312,43 @@ def test_a_brick_that_reboots_mid_run_is_named(brick, tmp_path) -> None:
     rows = _rows(partial)
     assert 0 < len(rows) <= 59
     assert np.all(np.diff([int(ln.split(",")[0]) for ln in rows]) == 1)
+
+
+def test_the_lab_report_carries_the_verified_brick_run(brick, finished_workshop, tmp_path
+                                                       ) -> None:
+    import shutil
+
+    import ev3drive
+    from ev3drive.lab.runs import latest_verified_run
+
+    lab = tmp_path / "lab"
+    shutil.copytree(finished_workshop, lab, ignore=shutil.ignore_patterns(".lab.lock"))
+    assert latest_verified_run(lab) is None
+    r = runner.invoke(app, ["brick", "run", *_link(brick, tmp_path), "--lab", str(lab),
+                            "--reference", "ramp", "--duration", "6"])
+    assert r.exit_code == 0, r.output
+    assert latest_verified_run(lab) is None  # run, not yet verified: not in the report
+    r = runner.invoke(app, ["brick", "verify", "--lab", str(lab), "--json"])
+    assert r.stdout, r.output
+    verdict = json.loads(r.stdout)
+    assert r.exit_code == (0 if verdict["passed"] else 1), r.output
+    entry = latest_verified_run(lab)
+    assert entry is not None
+    assert (entry["run"], entry["folder"], entry["figure"]) == (1, "runs/1", "runs/1/beside.png")
+    assert entry["passed"] == verdict["passed"]
+    assert [c["measured"] for c in entry["checks"]] == [c["measured"] for c in verdict["checks"]]
+    run = json.loads((lab / "runs" / "1" / "run.json").read_text())
+    prov = entry["provenance"]
+    assert prov["log_sha256"] == run["log"]["sha256"] == file_digest(lab / "runs/1/control.csv")
+    assert prov["log_intact"] and prov["kernel"] == KERNEL_RELEASE
+    assert prov["target"] == f"robot@127.0.0.1:{brick.port}"
+    rep = ev3drive.build_lab_report(lab)
+    assert rep.pages <= 6 and rep.warnings == ()
+    from pypdf import PdfReader
+
+    text = " ".join(" ".join(p.extract_text() for p in PdfReader(rep.pdf).pages).split())
+    assert (f"On the brick. Run 1 of the lab ran the controller on robot@127.0.0.1:{brick.port} "
+            f"({KERNEL_RELEASE}): {run['log']['rows']} samples on the") in text
+    assert f"log sha256 {run['log']['sha256'][:12]}" in text
+    html = rep.html.read_text()
+    assert "runs/1/beside.png" in html or "beside.png" in html

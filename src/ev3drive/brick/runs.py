@@ -6,33 +6,25 @@ the program set that ran (``program/``, with its ``export.json``), the log as it
 the log (so ``verify --log`` finds the program's controller and reference), what the brick was
 (:class:`~ev3drive.brick.link.BrickInfo`) and ``run.json``, the run's provenance: which brick
 (host key, kernel, boot id), which program (its digest), which log (its digest, rows, how it
-ended), the lab's resolution and the tool's versions. ``brick verify`` adds ``verify/``.
+ended), the lab's resolution and the tool's versions. ``brick verify`` adds ``verify/``. The
+layout, and the reading of a verified run for the report, is :mod:`ev3drive.lab.runs`'s.
 """
 
 from __future__ import annotations
 
 import os
-import re
 from pathlib import Path
 from typing import Any
 
 from ev3drive.errors import ParameterError
 from ev3drive.io.output import versions, write_json
 from ev3drive.lab import file_digest
+from ev3drive.lab.runs import RUN_FILE, RUNS_DIR, read_run
+from ev3drive.lab.runs import run_indices as _indices
 from ev3drive.lab.state import now_text
 
 __all__ = ["RUNS_DIR", "RUN_FILE", "latest_run", "new_run", "read_run", "run_dir",
            "write_run"]
-
-RUNS_DIR = "runs"
-RUN_FILE = "run.json"
-
-
-def _indices(root: Path) -> list[int]:
-    d = root / RUNS_DIR
-    if not d.is_dir():
-        return []
-    return sorted(int(p.name) for p in d.iterdir() if p.is_dir() and re.fullmatch(r"\d+", p.name))
 
 
 def new_run(lab_root: str | os.PathLike[str]) -> tuple[int, Path]:
@@ -69,13 +61,6 @@ def latest_run(lab_root: str | os.PathLike[str], what: str, option: str = "--run
             return d
     raise ParameterError(option, None, f"the lab {root} has no `brick {what}` run yet: run "
                          f"`ev3drive brick {what}` first")
-
-
-def read_run(d: Path) -> dict[str, Any]:
-    """A run's ``run.json``."""
-    import json
-
-    return json.loads((d / RUN_FILE).read_text())
 
 
 def write_run(d: Path, *, index: int, what: str, brick: dict[str, Any], program: Path,

@@ -194,9 +194,11 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
     results : dict
         The workshop's results document (figure paths relative to ``out_dir``); with a
         ``pass_rate_map`` entry (:func:`load_map`) the map's figure is drawn first, as
-        ``out_dir/`` :data:`MAP_FIGURE`.
+        ``out_dir/`` :data:`MAP_FIGURE`. The lab's newest run that ``ev3drive brick verify``
+        judged joins it as ``brick_run`` (:func:`ev3drive.lab.runs.latest_verified_run`):
+        section IV then carries the real run beside the simulated one.
     out_dir : str or Path
-        The workshop's output folder.
+        The workshop's output folder (the lab).
     meta : dict, optional
         ``author``, ``group``, ``date`` for the title block (see
         :func:`ev3drive.report.content.build_report`).
@@ -229,6 +231,12 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
     from ev3drive.report.pdf import render_pdf
 
     out = Path(out_dir)
+    if "brick_run" not in results:
+        from ev3drive.lab.runs import latest_verified_run
+
+        brick = latest_verified_run(out)  # the lab's real run, beside the simulated one
+        if brick is not None:
+            results = {**results, "brick_run": brick}
     for key, rel in results["report_figures"].items():
         if not (out / rel).is_file():
             raise Ev3DriveError(f"report figure {key!r} missing: {out / rel}")

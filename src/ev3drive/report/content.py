@@ -187,6 +187,8 @@ FIGURES: dict[str, tuple[str, str]] = {
     "paths": ("fig:paths", "Robot paths (XY) of open loop and feedback, without and with the "
               "pushes."),
     "map": ("fig:map", ""),  # ev3drive report --map: the caption is the map's
+    "brick": ("fig:brick", "The lab's controller on the brick (solid) beside the simulation of "
+              "the same program (dashed): angles, command, ramp error, loop times."),
 }
 
 #: The plain-language effect of each simulator effect on the wheel's angle (section IV).
@@ -263,7 +265,32 @@ def _tables(s: Sources) -> dict[str, Any]:
         _text, tab = _compare_parts(s)
         return (tab.header, tab.rows, tab.caption, tab.label)
 
-    return {"ident": ident, "head": head, "ts": ts, "verify": verify, "families": families}
+    def brick() -> tuple[Any, ...]:
+        b = ("brick_run",)
+        if "brick_run" not in s.results:
+            from ev3drive.report.templates import TemplateError
+
+            raise TemplateError("table('brick'): only when the lab has a run verified by "
+                                "`ev3drive brick verify`")
+        sim = {(c["spec"], c["wheel"]): i for i, c in enumerate(s.get(*b, "simulated"))}
+        rows = []
+        for i, c in enumerate(s.get(*b, "checks")):
+            unit = "" if c["unit"] == "reversals" else escape_markup(str(c["unit"]))
+            j = sim.get((c["spec"], c["wheel"]))
+            rows.append((_SPEC_NAMES.get(c["spec"], escape_markup(str(c["spec"]))),
+                         escape_markup(str(c["wheel"])),
+                         "n/a" if c["measured"] is None
+                         else s.num(*b, "checks", i, "measured", unit=unit),
+                         "-" if j is None or s.get(*b, "simulated", j, "measured") is None
+                         else s.num(*b, "simulated", j, "measured", unit=unit),
+                         s.num(*b, "checks", i, "limit", unit=unit),
+                         "pass" if c["passed"] else "*fail*"))
+        return (("spec", "wheel", "brick", "simulated", "limit", "brick's verdict"), rows,
+                f"Run {s.count(*b, 'run')} on the brick beside its simulation, judged by the "
+                "simulator's judge.", "tab:brick")
+
+    return {"ident": ident, "head": head, "ts": ts, "verify": verify, "families": families,
+            "brick": brick}
 
 
 def _equations(r: dict[str, Any]) -> dict[str, tuple[str, str]]:
@@ -382,6 +409,13 @@ def _functions(s: Sources, r: dict[str, Any], out: Path, blocks: list[Any],
             if "pass_rate_map" not in raw:
                 raise TemplateError("figure('map'): only with `ev3drive report --map`")
             path, default = out / raw["pass_rate_map"]["figure"], _map_parts(s)[1]
+        elif key == "brick":
+            if "brick_run" not in raw:
+                raise TemplateError("figure('brick'): only when the lab has a run verified by "
+                                    "`ev3drive brick verify`")
+            if raw["brick_run"]["figure"] is None:
+                return Raw("")  # verified with --no-figures: the paragraph says so
+            path = out / raw["brick_run"]["figure"]
         else:
             path = out / raw["report_figures"][key]
         return place(Figure(path, _caption(caller, default), 1.0, label))
@@ -441,6 +475,7 @@ def _functions(s: Sources, r: dict[str, Any], out: Path, blocks: list[Any],
         "model_difference": lambda kind="closed-loop": Raw(_model_difference(s, str(kind))),
         "mismatch_items": lambda: [Raw(m) for m in _mismatch_items(s, r)],
         "map_paragraph": lambda: Raw(_map_parts(s)[0]),
+        "brick_paragraph": lambda: Raw(_brick_paragraph(s)),
         "compare_paragraph": lambda: Raw(_compare_parts(s)[0]),
         "failed_checks": lambda: Raw(", ".join(
             k for k in ("nominal", "disturbance", "robustness")
@@ -670,6 +705,52 @@ def _push_text(s: Sources, key: str, who: str) -> str:
             f"{s.num(*m, 'push_offset_right_deg', unit='deg', digits=2)} behind for good")
 
 
+
+
+def _brick_paragraph(s: Sources) -> str:
+    """The lab's newest verified run on the brick (``results["brick_run"]``, from
+    :func:`ev3drive.lab.runs.latest_verified_run`) in section IV: what ran where, its verdict
+    beside the simulation's, spec by spec at the worse wheel, and its provenance."""
+    b = ("brick_run",)
+    r = s.get(*b)
+    p = (*b, "provenance")
+    checks, sim = r["checks"], r["simulated"]
+    failed = sorted({_SPEC_NAMES.get(c["spec"], str(c["spec"])) for c in checks
+                     if not c["passed"]})
+    verdict = ("passes every specification it judges" if not failed else
+               "fails the " + " and ".join(failed) + " specification"
+               + ("s" if len(failed) > 1 else ""))
+    sim_ok = all(c["passed"] for c in sim)
+    simi = {(c["spec"], c["wheel"]): i for i, c in enumerate(sim)}
+    side = []
+    for spec in ("stable", "ramp_error", "no_saturation"):
+        idx = [i for i, c in enumerate(checks) if c["spec"] == spec and c["measured"] is not None]
+        if not idx:
+            continue
+        i = max(idx, key=lambda k: checks[k]["measured"])  # the worse wheel
+        c = checks[i]
+        unit = "" if c["unit"] == "reversals" else escape_markup(str(c["unit"]))
+        j = simi.get((spec, c["wheel"]))
+        simulated = ("" if j is None or sim[j]["measured"] is None else
+                     f" against {s.num(*b, 'simulated', j, 'measured', unit=unit)} simulated")
+        side.append(f"{_SPEC_NAMES[spec]} {s.num(*b, 'checks', i, 'measured', unit=unit)} "
+                    f"({escape_markup(str(c['wheel']))}){simulated}, limit "
+                    f"{s.num(*b, 'checks', i, 'limit', unit=unit)}")
+    where = s.text(*p, "target") if r["provenance"]["target"] else "the brick"
+    kernel = f" ({s.text(*p, 'kernel')})" if r["provenance"]["kernel"] else ""
+    unjudged = "".join(f" Not judged by this log: {_SPEC_NAMES.get(k, escape_markup(k))} "
+                       f"({s.text(*b, 'not_judged', k)})." for k in r["not_judged"])
+    figure = " (Figure @{fig:brick})" if r["figure"] is not None else ""
+    digest = r["provenance"]["log_sha256"] or ""
+    intact = ("" if r["provenance"]["log_intact"] else
+              " *The log on disk is no longer the one the run wrote.*")
+    return (f"*On the brick.* Run {s.count(*b, 'run')} of the lab ran the controller on "
+            f"{where}{kernel}: {s.count(*p, 'rows')} samples on the "
+            f"{s.text(*b, 'reference')} reference, ended {s.text(*b, 'outcome')}; it "
+            f"{verdict} ({'; '.join(side)}), and the simulation of the same program beside it "
+            f"{'passes' if sim_ok else 'fails'}{figure}.{unjudged} The run is kept in "
+            f"{s.text(*b, 'folder')} (log {escape_markup(digest)}, verified by "
+            f"ev3drive {s.text(*p, 'verify_ev3drive')}).{intact}")
 
 
 def _axis_text(s: Sources, n_key: str, lo: str, hi: str, symbol: str, unit: str,

@@ -330,7 +330,8 @@ def verify_cmd(lab: LabOpt = None,
     config = resolve(lab=state, config={}).config
     if figures:
         from ev3drive.brick.beside import draw_beside
+        from ev3drive.lab.runs import BESIDE_FIGURE
 
-        note(f"figure: {draw_beside(log, d / 'export.json', config, d / 'beside.png')}")
+        note(f"figure: {draw_beside(log, d / 'export.json', config, d / BESIDE_FIGURE)}")
     verify_log(log, export=d / "export.json", config=config, json_out=json_out,
                out_path=d / "verify")
