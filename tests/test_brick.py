@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import re
 import tomllib
 from pathlib import Path
 
@@ -318,6 +319,8 @@ def test_the_lab_report_carries_the_verified_brick_run(brick, finished_workshop,
                                                        ) -> None:
     import shutil
 
+    from pypdf import PdfReader
+
     import ev3drive
     from ev3drive.lab.runs import latest_verified_run
 
@@ -343,12 +346,18 @@ def test_the_lab_report_carries_the_verified_brick_run(brick, finished_workshop,
     assert prov["log_intact"] and prov["kernel"] == KERNEL_RELEASE
     assert prov["target"] == f"robot@127.0.0.1:{brick.port}"
     rep = ev3drive.build_lab_report(lab)
-    assert rep.pages <= 6 and rep.warnings == ()
-    from pypdf import PdfReader
-
+    # the reference text fills the handout's six pages: the real run is written beyond them,
+    # with a warning saying what added it
+    assert rep.pages == len(PdfReader(rep.pdf).pages)
+    assert rep.pages <= 6 or rep.warnings[0].endswith(
+        "the run on the brick adds a paragraph and a figure to section IV "
+        "(report/templates/4-testing.md.j2)")
     text = " ".join(" ".join(p.extract_text() for p in PdfReader(rep.pdf).pages).split())
     assert (f"On the brick. Run 1 of the lab ran the controller on robot@127.0.0.1:{brick.port} "
             f"({KERNEL_RELEASE}): {run['log']['rows']} samples on the") in text
-    assert f"log sha256 {run['log']['sha256'][:12]}" in text
-    html = rep.html.read_text()
-    assert "runs/1/beside.png" in html or "beside.png" in html
+    assert f"(log {run['log']['sha256']}, verified by ev3drive" in text
+    fig = re.search(r"simulation of the same program beside it passes \(Figure (\d+)\)", text)
+    assert fig is not None, text
+    assert (f"Figure {fig.group(1)}: The lab's controller on the brick (solid) beside the "
+            "simulation of the same program (dashed)") in text
+    assert 'id="ref-fig_brick"' in rep.html.read_text()

@@ -259,7 +259,10 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
         # The PDF first: it refuses a report over the page limit before writing anything, so
         # a refused rebuild (report --compare/--map) leaves the previous HTML and PDF as they
         # were. Formula images go to the user's cache (keyed by content): a rerun draws none.
-        pages = render_pdf(doc, rdir / "report.pdf", over_limit=bool(edited))
+        # a real run adds to the reference text, which fills the handout's pages: written
+        # with a warning, as an edited report is, for the student to shorten
+        pages = render_pdf(doc, rdir / "report.pdf",
+                           over_limit=bool(edited) or "brick_run" in results)
         html = render_html(doc, rdir / "report.html")
     except Ev3DriveError:
         if drawn is not None:
@@ -271,7 +274,10 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
         longest = "; ".join(f"{name} ({words} words, {_figs(n)})"
                             for name, words, n in section_lengths(doc)[:2])
         warnings.append(f"the report has {pages} pages, more than the handout's limit of "
-                        f"{PAGE_LIMIT}: the longest sections are {longest}")
+                        f"{PAGE_LIMIT}: the longest sections are {longest}"
+                        + ("; the run on the brick adds a paragraph and a figure to section IV "
+                           "(report/templates/4-testing.md.j2)" if "brick_run" in results
+                           else ""))
     problems = check_report(html, rdir / "report.pdf", figures,
                             max_pages=max(pages, PAGE_LIMIT))
     if problems:
