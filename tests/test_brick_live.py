@@ -180,3 +180,35 @@ def test_what_a_live_change_is_and_what_is_refused(tmp_path) -> None:
         ev3dev_live_program(spec, KC_RANGE, 1.0)
     with pytest.raises(ParameterError, match="must be a finite range of positive gains"):
         ev3dev_live_program(build_spec(kc=1.0), (2.0, 1.0), 1.0)
+
+
+def test_a_family_change_brings_its_coefficients_and_the_histories_grow(tmp_path) -> None:
+    """From Kc to a PI (two taps where the gain had one): from the sample the brick applied it
+    at, every output is the PI's difference equation on the logged errors, bit for bit."""
+    from ev3drive.design.families import PIDesign
+
+    pi = PIDesign(TS, kp=1.5, ti_s=0.5, aw_beta=0.0)
+    ctrl, kc = live_change(family=pi)
+    assert kc == 1.5 and len(ctrl.num) == 2 and len(ctrl.den) == 2
+    with StandinBrick(tmp_path / "brick", paced=True) as brick:
+        s = _session(brick, tmp_path, _program(tmp_path, duration_s=0.6))
+        s.wait_rows(15)
+        ack = s.wait_ack(s.request(ctrl, kc))
+        st = s.wait()
+    assert ack is not None and ack.applied and st.status == "ended", (ack, st)
+    assert ack.after + 1 <= ack.sample <= ack.after + 2
+    rows, end = _log(tmp_path / "live.csv")
+    assert end.startswith("# end: completed")
+    (n0, n1), (d0, d1) = ctrl.num, ctrl.den
+    by = {int(r["sample"]): r for r in rows}
+    checked = 0
+    for k in range(ack.sample, int(rows[-1]["sample"]) + 1):
+        r, q = by[k], by[k - 1]
+        acc = 0.0
+        acc += n0 * (r["ref_left_deg"] - r["angle_left_deg"])
+        acc += n1 * (q["ref_left_deg"] - q["angle_left_deg"])
+        acc -= d1 * q["controller_left_pct"]
+        assert acc / d0 == r["controller_left_pct"], k
+        checked += 1
+    assert checked > 20
+    assert _kc_of(by[ack.sample - 1]) == 1.0
