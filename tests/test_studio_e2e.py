@@ -1207,6 +1207,8 @@ def test_live_panel_tunes_kc_on_the_stand_in_brick_and_stops_it(studio, tmp_path
     n = page.evaluate("window.studio.updates")
     _type(page, "#num-kc", "3.5")  # inside the box's certified range (3.08 to 3.91)
     settle(page, n)
+    assert page.is_hidden("#panel-live")
+    page.click("#live-open")
     with StandinBrick(tmp_path / "brick", paced=True) as brick:
         for box, text in (("#live-host", "robot@127.0.0.1"), ("#live-port", str(brick.port)),
                           ("#live-identity", str(brick.client_key)),
@@ -1239,6 +1241,8 @@ def test_live_panel_tunes_kc_on_the_stand_in_brick_and_stops_it(studio, tmp_path
     assert page.locator("#live-plot .uplot canvas").count() == 1
     rec = json.loads(Path(run["record"]).read_text())
     assert all(m["command"] == "stop" and m["duty"] == 0 for m in rec["motors"].values())
+    page.click("#live-close")
+    assert page.is_hidden("#panel-live")
     n = page.evaluate("window.studio.updates")
     _type(page, "#num-kc", "4")
     settle(page, n)

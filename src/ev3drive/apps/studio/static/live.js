@@ -19,10 +19,14 @@
   };
 
   function build() {
-    const views = document.getElementById("views");
-    if (!views) return null;
-    const p = el("div", { class: "panel wide", id: "panel-live" });
-    p.append(el("h3", {}, "Live tuning on the brick"));
+    // a panel over the page, opened from a corner button: it adds nothing to the page's
+    // layout (the views keep their place and the page its height)
+    const p = el("div", { class: "panel", id: "panel-live", role: "dialog", "aria-label": "Live tuning on the brick" });
+    const open = el("button", { type: "button", id: "live-open", title: "Run the design on the brick and tune Kc while it runs" }, "Live on the brick");
+    const close = el("button", { type: "button", id: "live-close", title: "Hide the panel (a run goes on)" }, "hide");
+    const head = el("h3", {}, "Live tuning on the brick ");
+    head.append(close);
+    p.append(head);
     const link = el("div", { class: "live-row" });
     link.append(field("live-host", "host", "robot@ev3dev.local", "[USER@]HOST of the brick (ev3dev, SSH)"),
       field("live-port", "port", "22", "SSH port"),
@@ -45,8 +49,11 @@
       el("div", { class: "msg", id: "live-msg", role: "alert" }),
       el("div", { class: "plot", id: "live-plot" }),
       el("p", { class: "readout", id: "live-timing" }), el("ul", { class: "why", id: "live-acks" }));
-    views.append(p);
+    p.hidden = true;
+    document.body.append(p, open);
     document.getElementById("live-msg").hidden = true;
+    open.addEventListener("click", () => { p.hidden = !p.hidden; if (!p.hidden) draw(); });
+    close.addEventListener("click", () => { p.hidden = true; });
     start.addEventListener("click", () => act(startRun));
     stop.addEventListener("click", () => act(() => post("stop", {})));
     send.addEventListener("click", () => act(sendKc));
@@ -107,8 +114,8 @@
 
   function draw() {
     const host = document.getElementById("live-plot");
-    if (!window.uPlot || !host) return;
-    const w = Math.max(300, host.clientWidth || 600);
+    if (!window.uPlot || !host || !data) return;
+    const w = Math.max(300, Math.min(600, host.clientWidth || 600));
     if (!plot) {
       plot = new window.uPlot({ width: w, height: 220, scales: { x: { time: false } },
         series: [{ label: "t s" }, { label: "ref deg", stroke: "#888" }, { label: "left deg", stroke: "#1f77b4" },
