@@ -30,7 +30,7 @@ settings.load_profile("ev3drive")
 # keep the other worker busy while test_workshop.py computes that run, so it does not wait for
 # it. Within a file the order is kept (the sort is stable).
 _SLOW_FILES = ("test_workshop.py", "test_studio_e2e.py", "test_notebooks.py", "test_lab.py",
-               "test_report.py", "test_engine_variants.py", "test_interrupt.py",
+               "test_report.py", "test_brick.py", "test_engine_variants.py", "test_interrupt.py",
                "test_symbolic.py", "test_fidelity.py", "test_map_grade.py",
                "test_studio_api.py")
 

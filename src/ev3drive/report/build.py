@@ -194,9 +194,11 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
     results : dict
         The workshop's results document (figure paths relative to ``out_dir``); with a
         ``pass_rate_map`` entry (:func:`load_map`) the map's figure is drawn first, as
-        ``out_dir/`` :data:`MAP_FIGURE`.
+        ``out_dir/`` :data:`MAP_FIGURE`. The lab's newest run that ``ev3drive brick verify``
+        judged joins it as ``brick_run`` (:func:`ev3drive.lab.runs.latest_verified_run`):
+        section IV then carries the real run beside the simulated one.
     out_dir : str or Path
-        The workshop's output folder.
+        The workshop's output folder (the lab).
     meta : dict, optional
         ``author``, ``group``, ``date`` for the title block (see
         :func:`ev3drive.report.content.build_report`).
@@ -229,6 +231,12 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
     from ev3drive.report.pdf import render_pdf
 
     out = Path(out_dir)
+    if "brick_run" not in results:
+        from ev3drive.lab.runs import latest_verified_run
+
+        brick = latest_verified_run(out)  # the lab's real run, beside the simulated one
+        if brick is not None:
+            results = {**results, "brick_run": brick}
     for key, rel in results["report_figures"].items():
         if not (out / rel).is_file():
             raise Ev3DriveError(f"report figure {key!r} missing: {out / rel}")
@@ -251,7 +259,10 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
         # The PDF first: it refuses a report over the page limit before writing anything, so
         # a refused rebuild (report --compare/--map) leaves the previous HTML and PDF as they
         # were. Formula images go to the user's cache (keyed by content): a rerun draws none.
-        pages = render_pdf(doc, rdir / "report.pdf", over_limit=bool(edited))
+        # a real run adds to the reference text, which fills the handout's pages: written
+        # with a warning, as an edited report is, for the student to shorten
+        pages = render_pdf(doc, rdir / "report.pdf",
+                           over_limit=bool(edited) or "brick_run" in results)
         html = render_html(doc, rdir / "report.html")
     except Ev3DriveError:
         if drawn is not None:
@@ -263,7 +274,10 @@ def write_report(results: dict[str, Any], out_dir: str | Path,
         longest = "; ".join(f"{name} ({words} words, {_figs(n)})"
                             for name, words, n in section_lengths(doc)[:2])
         warnings.append(f"the report has {pages} pages, more than the handout's limit of "
-                        f"{PAGE_LIMIT}: the longest sections are {longest}")
+                        f"{PAGE_LIMIT}: the longest sections are {longest}"
+                        + ("; the run on the brick adds a paragraph and a figure to section IV "
+                           "(report/templates/4-testing.md.j2)" if "brick_run" in results
+                           else ""))
     problems = check_report(html, rdir / "report.pdf", figures,
                             max_pages=max(pages, PAGE_LIMIT))
     if problems:
