@@ -313,6 +313,26 @@ def test_lab_set_and_stale_choices(tmp_path: Path) -> None:
     assert "results: identify/sweep.json" not in show  # no sources: not a stage with inputs
 
 
+def test_lab_show_prints_the_margin_targets(tmp_path: Path) -> None:
+    lab = tmp_path / "l"
+    _run(["lab", "init", lab])
+    assert "targets:" not in _run(["lab", "show", "--lab", lab]).stdout  # none saved
+    record_choice(lab, {"controller": {"kc": 3.8}}, set_by="studio", model=LAB_MODEL_BOX,
+                  targets={"gain_margin_db": 6.0, "phase_margin_deg": None})
+    line, = (ln for ln in _run(["lab", "show", "--lab", lab]).stdout.splitlines()
+             if ln.startswith("targets:"))
+    assert line.startswith("targets: gain margin at least 6 dB (set by studio, ")
+    record_choice(lab, {}, set_by="studio", model=LAB_MODEL_BOX,
+                  targets={"gain_margin_db": 7.5, "phase_margin_deg": 45.0})
+    show = _run(["lab", "show", "--lab", lab]).stdout
+    assert "targets: gain margin at least 7.5 dB, phase margin at least 45 deg (set by " \
+           "studio, " in show
+    # the JSON carries the table as lab.toml holds it
+    doc = json.loads(_run(["lab", "show", "--lab", lab, "--json"]).stdout)
+    assert {k: doc["lab"]["targets"][k] for k in ("gain_margin_db", "phase_margin_deg")} == \
+        {"gain_margin_db": 7.5, "phase_margin_deg": 45.0}
+
+
 def test_bare_lab_prints_the_path(tmp_path: Path) -> None:
     out = _run(["lab"]).stdout
     for step in ("2.2 identification", "3.2 feedback Kc", "design --lab", "ranges.json"):

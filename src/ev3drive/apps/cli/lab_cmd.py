@@ -120,12 +120,26 @@ def _show_lines(state: Any) -> list[str]:
     rep = state.table("report")
     lines.append("report: " + (", ".join(f"{k} {v}" for k, v in rep.items()) or
                                "no title block (lab set author NAME)"))
+    lines += _target_lines(state.table("targets"))
     for t in ("controller", "open_loop", "family"):
         if state.stale(t):
             lines.append(f"stale: [{t}] was chosen on an earlier model; design again and "
                          "--save, or keep it knowingly")
     lines += _stage_lines(state, r)
     return lines
+
+
+def _target_lines(targets: dict[str, Any]) -> list[str]:
+    """The margin targets ``[targets]`` (saved with a design from the studio), if any."""
+    from ev3drive.lab.state import TARGET_KEYS
+
+    words = {"gain_margin_db": ("gain margin", "dB"), "phase_margin_deg": ("phase margin", "deg")}
+    given = [f"{words[k][0]} at least {targets[k]:g} {words[k][1]}" for k in TARGET_KEYS
+             if isinstance(targets.get(k), (int, float))]
+    if not given:
+        return []
+    by = ", ".join(str(targets[k]) for k in ("set_by", "date") if targets.get(k))
+    return ["targets: " + ", ".join(given) + (f" (set by {by})" if by else "")]
 
 
 def _stage_lines(state: Any, r: Any) -> list[str]:
