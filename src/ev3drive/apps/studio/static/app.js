@@ -230,8 +230,7 @@
         };
         const up = () => {
           this.holdRanges = false;
-          const done = () => { if (state.inflight || state.dirty || state.answer) requestAnimationFrame(done); else if (hist.gesture === "kc") hist.gesture = null; };
-          done();
+          whenSettled("gesture", () => state.inflight || state.dirty || state.answer, () => { if (hist.gesture === "kc") hist.gesture = null; });
           if (this.u && !this.zoomed && this.opts && this.opts.ranges) this.applyRanges(this.opts.ranges);
           window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up);
         };
@@ -262,8 +261,7 @@
         const up = () => {
           this.holdRanges = false;
           // the drag's last answers may still come: they stay in the drag's undo step
-          const done = () => { if (poleDrag.inflight || poleDrag.next || state.inflight || state.dirty || state.answer) requestAnimationFrame(done); else if (hist.gesture === "kc") hist.gesture = null; };
-          done();
+          whenSettled("gesture", () => poleDrag.inflight || poleDrag.next || state.inflight || state.dirty || state.answer, () => { if (hist.gesture === "kc") hist.gesture = null; });
           if (this.u) { this.u.over.style.cursor = ""; if (!this.zoomed && this.opts && this.opts.ranges) this.applyRanges(this.opts.ranges); }
           window.removeEventListener("mousemove", move); window.removeEventListener("mouseup", up);
         };
@@ -577,7 +575,7 @@
     } finally {
       poleDrag.inflight = false;
       if (poleDrag.next) sendPoleDrag();
-      else studio.poleDragBusy = false;
+      else { studio.poleDragBusy = false; checkSettled(); }
     }
   }
 
@@ -674,8 +672,7 @@
       const num = row.querySelector("input.num");
       if (spec.snap) rng.max = String(spec.snap.length - 1);
       rng.addEventListener("change", () => { // the slide ends once its last answer is drawn
-        const done = () => { if (state.inflight || state.dirty || state.answer) requestAnimationFrame(done); else if (hist.gesture === spec.name) hist.gesture = null; };
-        done();
+        whenSettled("gesture", () => state.inflight || state.dirty || state.answer, () => { if (hist.gesture === spec.name) hist.gesture = null; });
       });
       rng.addEventListener("input", (ev) => {
         hist.gesture = spec.name; // one undo step for the whole slide
@@ -1170,7 +1167,20 @@
   // busy until nothing is in flight, waiting or undrawn, two frames on (tests and the
   // benchmark wait for it)
   function settleBusy() {
-    requestAnimationFrame(() => requestAnimationFrame(() => { studio.busy = state.inflight || state.dirty || !!state.answer; }));
+    requestAnimationFrame(() => requestAnimationFrame(() => { studio.busy = state.inflight || state.dirty || !!state.answer; checkSettled(); }));
+  }
+  // What waits for the updates to settle (a gesture's undo step ends once its last answer is
+  // drawn) is checked when they settle, not polled: a poll per animation frame, started anew
+  // by each key press of a slide, kept the page asking for frames throughout a drag, on the
+  // main thread the answers wait for. One waiter per key: a slide's key presses (a change
+  // event each) replace each other.
+  const settleWaiters = new Map();
+  function whenSettled(key, busy, fn) {
+    settleWaiters.set(key, { busy, fn });
+    checkSettled();
+  }
+  function checkSettled() {
+    for (const [key, w] of settleWaiters) if (!w.busy()) { settleWaiters.delete(key); w.fn(); }
   }
   function drawAnswer() {
     const a = state.answer;
