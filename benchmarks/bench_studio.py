@@ -97,14 +97,27 @@ def _poll(page: Any, name: str, above: float, timeout_s: float = 20.0) -> None:
 _fresh = iter(range(10**6))
 
 
-def _drag(page: Any) -> list[dict[str, float]]:
+def _drag(page: Any, where: dict[str, float] | None = None) -> list[dict[str, float]]:
     """Kc moved at 60 Hz for 2 s (a trusted key press per step, as a drag of the slider sends
     an input event per frame) and the updates painted meanwhile.
 
     The page coalesces the inputs that arrive while a request is in flight. For each painted
     update it records ``trail``, the time since the newest input it shows (how far the views
     trail the pointer: the issue's measure), and ``total``, the time since the earliest input it
-    had not shown yet (an input's wait for its effect, an upper bound of the trail)."""
+    had not shown yet (an input's wait for its effect, an upper bound of the trail).
+
+    ``where``, if given, receives where the time went (information, not part of the measure):
+    ``wall_s`` of the key presses (2 s when the page keeps up with 60 Hz), ``main_busy`` (the
+    page's main thread's task time over that wall time, Chromium's Performance domain),
+    ``net_p50_ms`` (an update request's network time, sent to last byte received, from the
+    Resource Timing entries) beside the page's own round trip."""
+    cdp = None
+    if where is not None:
+        cdp = page.context.new_cdp_session(page)
+        cdp.send("Performance.enable")
+        page.evaluate("performance.clearResourceTimings(); "
+                      "performance.setResourceTimingBufferSize(2000)")
+        task0 = _task_s(cdp)
     page.focus("#rng-kc")
     start = page.evaluate("performance.now()")
     t_start = time.perf_counter()
@@ -113,6 +126,15 @@ def _drag(page: Any) -> list[dict[str, float]]:
         wait = t_start + (k + 1) / DRAG_HZ - time.perf_counter()
         if wait > 0:
             time.sleep(wait)
+    if cdp is not None and where is not None:
+        wall = time.perf_counter() - t_start
+        where["wall_s"] = wall
+        where["main_busy"] = (_task_s(cdp) - task0) / wall
+        net = page.evaluate("performance.getEntriesByType('resource')"
+                            ".filter(e => e.name.endsWith('/api/update'))"
+                            ".map(e => e.responseEnd - e.startTime)")
+        where["net_p50_ms"] = statistics.median(net) if net else math.nan
+        cdp.detach()
     # the last input's update, then a quiet moment
     n = page.evaluate("window.studio.updates")
     deadline = time.perf_counter() + 10.0
@@ -124,6 +146,12 @@ def _drag(page: Any) -> list[dict[str, float]]:
         n = m
     hist = page.evaluate(f"window.studio.history.filter(h => h.t0 >= {start})")
     return [{k: float(v) for k, v in h.items()} for h in hist]
+
+
+def _task_s(cdp: Any) -> float:
+    """Seconds of task time so far on the page's main thread (CDP Performance.getMetrics)."""
+    return next(m["value"] for m in cdp.send("Performance.getMetrics")["metrics"]
+                if m["name"] == "TaskDuration")
 
 
 def _reference() -> tuple[float, float]:
@@ -370,7 +398,8 @@ def main() -> dict[str, Any]:
             cpu1 = _cpu_s(proc.pid)
             server_cpu_ms = (cpu1[0] - cpu0[0]) / N_CHANGES * 1e3
             browser_cpu_ms = (cpu1[1] - cpu0[1]) / N_CHANGES * 1e3
-            drag = _drag(page)
+            where: dict[str, float] = {}
+            drag = _drag(page, where)
             # the interval after a box-changing control: time until it is drawn
             n = page.evaluate("window.studio.intervals")
             page.fill("#num-thdot_ref_deg_s", "205")
@@ -418,6 +447,11 @@ def main() -> dict[str, Any]:
         "drag_trail_max_ms": max(trail) if trail else math.inf,
         "drag_input_to_paint_p90_ms": p90(waits) if waits else math.inf,
         "drag_target_ms": DRAG_TARGET_MS,
+        "drag_keys_wall_s": where.get("wall_s", math.nan),
+        "drag_main_thread_busy": where.get("main_busy", math.nan),
+        "drag_network_p50_ms": where.get("net_p50_ms", math.nan),
+        "drag_round_trip_p50_ms": statistics.median(h["roundTrip"] for h in drag)
+        if drag else math.nan,
         "interval_ms": interval_ms,
         "target_ms": TARGET_MS, "slow_target_ms": SLOW_TARGET_MS,
         "load_average_before": load_before, "load_average_after": os.getloadavg(),
@@ -451,6 +485,10 @@ def main() -> dict[str, Any]:
           f"{DRAG_TARGET_MS:g} ms]")
     print(f"{'  earliest input not yet shown -> painted, p90':46s} "
           f"{res['drag_input_to_paint_p90_ms']:8.1f} ms (info)")
+    print(f"{'  where it waits: the 120 key presses took':46s} {res['drag_keys_wall_s']:8.2f} s   "
+          f"(2 s at 60 Hz); page main thread busy {100 * res['drag_main_thread_busy']:.0f} %")
+    print(f"{'  update: network / page round trip, p50':46s} {res['drag_network_p50_ms']:8.1f} / "
+          f"{res['drag_round_trip_p50_ms']:.1f} ms (the rest waits for the main thread)")
     print(f"{'first page load to first views':46s} {first_ms:8.1f} ms")
     print(f"{'feasible-Kc interval after ThDotRef (info)':46s} {interval_ms:8.1f} ms")
     res["load"] = load_test()
