@@ -75,6 +75,7 @@ def save_figure(fig: Figure, path: str | Path, formats: Iterable[str] = ("png",)
     if print_width_in is not None:
         png_meta[PRINT_WIDTH_KEY] = f"{print_width_in:.4f}"
         png_meta[MIN_FONT_KEY] = f"{min_font_pt(fig):.2f}"
+    _lay_out_once(fig, dpi)
     written = []
     for fmt in formats:
         p = base.with_suffix(f".{fmt}")
@@ -84,6 +85,36 @@ def save_figure(fig: Figure, path: str | Path, formats: Iterable[str] = ("png",)
         fig.savefig(p, dpi=dpi, metadata=meta, **kw)
         written.append(p)
     return written
+
+
+def _lay_out_once(fig: Figure, dpi: float) -> None:
+    """Run ``fig``'s layout engine once, at the PNG's resolution, and then drop the engine.
+
+    ``savefig`` with a layout engine draws the whole figure twice, once with drawing disabled
+    to lay it out and once for real, and again for every further format; about 40 % of a
+    constrained figure's time went to that first pass. Laying it out here, with the Agg
+    renderer the PNG is drawn with, gives the same positions (the same renderer measures the
+    same text), and every format is then drawn once. The positions are figure fractions, so an
+    SVG copy uses the same layout.
+    """
+    engine = fig.get_layout_engine()
+    if engine is None:
+        return
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    if not isinstance(fig.canvas, FigureCanvasAgg):
+        FigureCanvasAgg(fig)  # attaches itself: the layout measures text with its renderer
+    old_dpi = fig.dpi
+    fig.dpi = dpi
+    try:
+        engine.execute(fig)
+    finally:
+        fig.dpi = old_dpi
+    # None, not "none": savefig lays out again (a disabled draw) with any engine, even the
+    # placeholder "none" leaves
+    fig.set_layout_engine(None)
+    if fig.get_layout_engine() is not None:  # pragma: no cover - rcParams ask for a layout
+        fig.set_layout_engine(engine)
 
 
 def warm_up() -> None:
