@@ -11,6 +11,12 @@ what the figure pool saves; each is the median of ``N_WORKSHOP`` runs after a wa
 robustness study, the same 1000 robots checked one ``verify()`` call at a time (the compiled
 engine, but a Python loop over robots), which is what a user without the batch API would write.
 
+The figures' own CPU: the workshop's ~48 figures drawn one after the other in this process
+(``--robots 0``), the CPU seconds spent inside the figure jobs summed, against the same figures
+saved through ``savefig``'s own layout pass (it lays a constrained figure out in a full draw
+with drawing disabled, then draws it again), which is what
+:func:`ev3drive.plots.common.save_figure` avoids. Target: at most 60 % of that baseline's CPU.
+
 Run: ``.venv/bin/python benchmarks/bench_workshop.py``.
 """
 
@@ -34,6 +40,7 @@ from ev3drive.validate.verify import (
 TARGET_WORKSHOP_S = 15.0
 N_WORKSHOP = 3
 TARGET_ROBOTS_S = 5.0
+TARGET_FIGURES_RATIO = 0.60
 N_ROBOTS = 1000
 LAB = LabParams(kc=3.57)  # the workshop's recommended gain
 
@@ -81,6 +88,42 @@ def _workshop_times() -> tuple[float, float]:
     return statistics.median(new), statistics.median(old)
 
 
+def _figures_cpu(out: Path, savefig_layout: bool) -> float:
+    """CPU seconds inside the workshop's figure jobs (serial, this process, ``--robots 0``).
+
+    ``savefig_layout`` leaves each figure's layout to ``savefig`` (the baseline).
+    """
+    import os
+
+    from ev3drive.apps.workshop import run_workshop
+    from ev3drive.plots import common, parallel
+
+    spent = [0.0]
+    run, lay_out = parallel._run, common._lay_out_once
+
+    def timed(i: int) -> list[str]:
+        t0 = time.process_time()
+        try:
+            return run(i)
+        finally:
+            spent[0] += time.process_time() - t0
+
+    old_env = os.environ.get("EV3DRIVE_JOBS")
+    os.environ["EV3DRIVE_JOBS"] = "1"
+    parallel._run = timed
+    if savefig_layout:
+        common._lay_out_once = lambda fig, dpi: None
+    try:
+        run_workshop(out, n_robots=0)
+    finally:
+        parallel._run, common._lay_out_once = run, lay_out
+        if old_env is None:
+            os.environ.pop("EV3DRIVE_JOBS")
+        else:
+            os.environ["EV3DRIVE_JOBS"] = old_env
+    return spent[0]
+
+
 def main() -> dict[str, Any]:
     """Time both cases and print them with their targets; return them for ``run.py``."""
     ctrl = make_controller("closed-loop", LAB)
@@ -96,6 +139,14 @@ def main() -> dict[str, Any]:
     t_peer = (time.perf_counter() - t0) * len(variants) / n_peer
 
     t_ws, t_old = _workshop_times()
+    from ev3drive.plots.common import warm_up
+
+    warm_up()
+    with tempfile.TemporaryDirectory() as tmp:
+        # ours first: any warm-up a first run pays goes against it
+        cpu_fig = _figures_cpu(Path(tmp) / "ours", savefig_layout=False)
+        cpu_base = _figures_cpu(Path(tmp) / "base", savefig_layout=True)
+    ok_fig = cpu_fig <= TARGET_FIGURES_RATIO * cpu_base
     cases = [
         {"case": f"spec checks on {len(variants)} robots (batch)", "time_s": t_batch,
          "ratio": "1x", "target": f"< {TARGET_ROBOTS_S:.0f} s",
@@ -107,6 +158,12 @@ def main() -> dict[str, Any]:
          "status": "PASS" if t_ws <= TARGET_WORKSHOP_S else "FAIL"},
         {"case": "baseline: serial figures (EV3DRIVE_JOBS=1)", "time_s": t_old,
          "ratio": f"{t_old / t_ws:.2f}x", "target": "-", "status": "info"},
+        {"case": "workshop figures, CPU-s (serial, --robots 0)", "time_s": cpu_fig,
+         "ratio": f"{cpu_fig / cpu_base:.2f}x",
+         "target": f"<= {TARGET_FIGURES_RATIO:.2f}x",
+         "status": "PASS" if ok_fig else "FAIL"},
+        {"case": "baseline: the figures laid out by savefig's pre-draw", "time_s": cpu_base,
+         "ratio": "1x", "target": "-", "status": "info"},
     ]
     print(f"{'case':58s} {'time':>9s} {'ratio':>8s} {'target':>8s}  result")
     for c in cases:

@@ -89,3 +89,44 @@ def test_scope_and_path_figures_keep_their_labels_inside() -> None:
         for fig in (plot_angles(r), plot_commands(r), plot_xy(r)):
             assert _texts_inside(fig) == []
     assert _texts_inside(plot_xy(runs, labels=["lab", "open loop, pushes", "far"])) == []
+
+
+def _constrained_bode_like():  # noqa: ANN202  (a matplotlib Figure)
+    """A constrained figure of the kind the lab draws: log axes, an outside legend."""
+    from matplotlib.figure import Figure
+
+    import ev3drive.plots.common  # noqa: F401  (the figures' rcParams, for both saves)
+
+    fig = Figure(figsize=(4.0, 2.2), layout="constrained")
+    ax = fig.subplots(1, 2)
+    w = np.geomspace(0.1, 300.0, 200)
+    for k in (1.0, 3.0):
+        ax[0].semilogx(w, 20 * np.log10(k / np.hypot(1.0, w)), label=f"K {k:g}")
+        ax[1].semilogx(w, -np.degrees(np.arctan(w)) * k)
+    ax[0].set_ylabel("|L| (dB)")
+    ax[1].set_xlabel("frequency (rad/s)")
+    fig.legend(loc="outside upper center", ncols=2)
+    return fig
+
+
+def test_save_figure_lays_out_once_and_writes_what_savefig_writes(tmp_path: Path) -> None:
+    """save_figure runs the layout once for all formats and skips savefig's disabled pre-draw,
+    with the same pixels: the PNG is byte for byte the one savefig writes with its own layout."""
+    from ev3drive.plots.common import save_figure
+
+    ref = _constrained_bode_like()
+    ref.savefig(tmp_path / "ref.png", dpi=120, metadata={"Software": None},
+                pil_kwargs={"compress_level": 1})
+    fig = _constrained_bode_like()
+    engine = fig.get_layout_engine()
+    runs = []
+    execute = engine.execute
+    engine.execute = lambda f: (runs.append(1), execute(f))[1]
+    draws = []
+    draw = fig.draw
+    fig.draw = lambda renderer: (draws.append(1), draw(renderer))[1]
+    written = save_figure(fig, tmp_path / "ours", ("png", "svg"), dpi=120)
+    assert [p.name for p in written] == ["ours.png", "ours.svg"]
+    assert len(runs) == 1  # one layout for both formats
+    assert len(draws) == 2  # one draw per format, none to lay out
+    assert (tmp_path / "ours.png").read_bytes() == (tmp_path / "ref.png").read_bytes()
