@@ -40,7 +40,7 @@ from ev3drive.validate.verify import (
 TARGET_WORKSHOP_S = 15.0
 N_WORKSHOP = 3
 TARGET_ROBOTS_S = 5.0
-TARGET_FIGURES_RATIO = 0.60
+TARGET_FIGURES_RATIO = 0.95  # a mechanism stays only while it saves (at least 5 %)
 N_ROBOTS = 1000
 LAB = LabParams(kc=3.57)  # the workshop's recommended gain
 
