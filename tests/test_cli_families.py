@@ -55,7 +55,8 @@ def test_design_optimise_lead_states_optimum_binding_and_delay(tmp_path: Path) -
 @pytest.mark.parametrize(("args", "name", "value"), [
     (["design", "--controller", "pd"], "--controller", "pd"),
     (["design", "--controller", "pi", "--optimise", "speed"], "--optimise", "speed"),
-    (["design", "--controller", "pi", "--min-headroom", "1.5"], "--min-headroom", "1.5"),
+    (["design", "--controller", "pi", "--min-headroom", "1.5"], "--min-headroom",
+     "needs --optimise"),
     (["compare-designs", "--families", "p,pd"], "--families", "p,pd"),
     (["compare-designs", "--robots", "-1"], "--robots", "-1"),
 ])

@@ -23,10 +23,10 @@ runner = CliRunner()
 CERT = ["verify", "--kc", "3.6", "--epsilon", "0.2", "--delta", "0.01", "--chunk-size", "8"]
 
 BAD: list[tuple[list[str], str, str]] = [
-    (["verify", "--delta", "0.1"], "--delta", "0.1"),
-    (["verify", "--dry-run"], "--dry-run", "True"),
+    (["verify", "--delta", "0.1"], "--delta", "needs --epsilon"),
+    (["verify", "--dry-run"], "--dry-run", "needs --epsilon"),
     (["verify", "--store", "st"], "--store", "st"),
-    (["verify", "--workers", "2"], "--workers", "2"),
+    (["verify", "--workers", "2"], "--workers", "needs --epsilon"),
     (["verify", "--epsilon", "0"], "--epsilon", "0"),
     (["verify", "--epsilon", "1.5"], "--epsilon", "1.5"),
     (["verify", "--epsilon", "x"], "--epsilon", "x"),

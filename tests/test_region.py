@@ -125,7 +125,7 @@ def test_cli_region_writes_map_and_data(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("args,option,value", [
     (["--controller", "p", "--region"], "--controller", "p"),
-    (["--controller", "lead", "--grid", "5"], "--grid", "5"),
+    (["--controller", "lead", "--grid", "5"], "--grid", "needs --region"),
     (["--controller", "lead", "--region", "--grid", "1"], "--grid", "1"),
 ])
 def test_cli_region_bad_input_exit_2_nothing_written(tmp_path: Path, args: list[str],

@@ -170,9 +170,9 @@ def test_a_results_file_over_its_limit_is_refused_unread(
     assert rep.exit_code == 2
     size = p.stat().st_size
     assert rep.stderr.strip() == (
-        f"error: --from = {str(p)!r}: is {size:,} bytes; a results file is read up to "
-        f"{int(0.01 * (1 << 20)):,} bytes (set {MAX_FILE_ENV} to a larger size in MB to read "
-        "it)")
+        f"error: --from = {str(p)!r}: is {size:,} bytes, over the {int(0.01 * (1 << 20)):,} "
+        f"bytes {MAX_FILE_ENV}=0.01 allows; give a larger --max-file-mb (or raise "
+        f"{MAX_FILE_ENV}) to read it")
 
 
 @pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="no named pipes")
