@@ -337,7 +337,9 @@ def test_the_lab_report_carries_the_verified_brick_run(brick, finished_workshop,
     assert r.exit_code == (0 if verdict["passed"] else 1), r.output
     entry = latest_verified_run(lab)
     assert entry is not None
-    assert (entry["run"], entry["folder"], entry["figure"]) == (1, "runs/1", "runs/1/beside.png")
+    assert (entry["run"], entry["folder"], entry["figure"]) == (1, "runs/1",
+                                                                "runs/1/beside-report.png")
+    assert (lab / "runs/1/beside.png").is_file()  # the full-size figure stays beside it
     assert entry["passed"] == verdict["passed"]
     assert [c["measured"] for c in entry["checks"]] == [c["measured"] for c in verdict["checks"]]
     run = json.loads((lab / "runs" / "1" / "run.json").read_text())
@@ -346,18 +348,26 @@ def test_the_lab_report_carries_the_verified_brick_run(brick, finished_workshop,
     assert prov["log_intact"] and prov["kernel"] == KERNEL_RELEASE
     assert prov["target"] == f"robot@127.0.0.1:{brick.port}"
     rep = ev3drive.build_lab_report(lab)
-    # the reference text fills the handout's six pages: the real run is written beyond them,
-    # with a warning saying what added it
-    assert rep.pages == len(PdfReader(rep.pdf).pages)
-    assert rep.pages <= 6 or rep.warnings[0].endswith(
-        "the run on the brick adds a paragraph and a figure to section IV "
-        "(report/templates/4-testing.md.j2)")
+    # the real run keeps the reference report within the handout's six pages
+    assert rep.pages == len(PdfReader(rep.pdf).pages) <= 6
+    assert rep.warnings == ()
     text = " ".join(" ".join(p.extract_text() for p in PdfReader(rep.pdf).pages).split())
     assert (f"On the brick. Run 1 of the lab ran the controller on robot@127.0.0.1:{brick.port} "
-            f"({KERNEL_RELEASE}): {run['log']['rows']} samples on the") in text
-    assert f"(log {run['log']['sha256']}, verified by ev3drive" in text
-    fig = re.search(r"simulation of the same program beside it passes \(Figure (\d+)\)", text)
+            f"({run['log']['rows']} samples, ramp ") in text
+    assert f", {KERNEL_RELEASE}): it passes every specification it judges (" in text
+    assert f"Kept in runs/1, log {run['log']['sha256']}, verified by ev3drive" in text
+    assert "Not judged by this log: no saturation, stability." in text
+    fig = re.search(r"and its simulation passes \(Figure (\d+)\)", text)
     assert fig is not None, text
-    assert (f"Figure {fig.group(1)}: The lab's controller on the brick (solid) beside the "
-            "simulation of the same program (dashed)") in text
+    assert (f"Figure {fig.group(1)}: The controller on the brick (solid) and simulated "
+            "(dashed): ramp error, loop times.") in text
+    assert 'id="ref-fig_brick"' in rep.html.read_text()
+    # a section IV of the student's own (written before the run existed) still gets the run,
+    # at its end, and keeps every word the student wrote
+    tpl = lab / "report/templates/4-testing.md.j2"
+    tpl.write_text("# Implementation and testing\n\nOur own words on the tests.\n")
+    rep = ev3drive.build_lab_report(lab)
+    text = " ".join(" ".join(p.extract_text() for p in PdfReader(rep.pdf).pages).split())
+    assert ("Implementation and testing Our own words on the tests. On the brick. Run 1 of the "
+            "lab ran the controller on") in text
     assert 'id="ref-fig_brick"' in rep.html.read_text()

@@ -115,6 +115,24 @@ def test_a_gain_change_lands_at_the_next_sample_boundary(tmp_path) -> None:
     assert rows[-1]["sample"] == stopped_at - 1
     rec = json.loads(Path(run["record"]).read_text())
     assert all(m["command"] == "stop" and m["duty"] == 0 for m in rec["motors"].values())
+    # `brick verify` of this run: two controllers ran after the first, so it is refused,
+    # naming the samples each took over at (never judged as if one gain ran)
+    from ev3drive.brick.runs import refuse_live_verdict, write_run
+
+    d = tmp_path / "runs" / "4"
+    d.mkdir(parents=True)
+    (d / "live_loop.py").write_text("")
+    (d / "live.csv").write_bytes((tmp_path / "live.csv").read_bytes())
+    write_run(d, index=4, what="live", brick={}, program=d / "live_loop.py",
+              log=d / "live.csv", rows=st.rows, end=st.end, exit_status=st.exit_status,
+              said=list(st.said), resolution=None)
+    with pytest.raises(ParameterError) as exc:
+        refuse_live_verdict(d)
+    assert str(exc.value) == (
+        f"--run = 4: is a live run whose controller changed 2 times (from sample "
+        f"{first.sample} Kc 1.5; from sample {over.sample} Kc 2.5): a verdict judges one "
+        "controller on the reference from rest, and no segment after a change is that run. "
+        "Run the gain you settled on with `ev3drive brick run` and verify that run")
 
 
 def test_a_silent_link_keeps_the_last_good_gain_then_stops_after_the_timeout(tmp_path

@@ -13,6 +13,7 @@ layout, and the reading of a verified run for the report, is :mod:`ev3drive.lab.
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -23,8 +24,8 @@ from ev3drive.lab.runs import RUN_FILE, RUNS_DIR, read_run
 from ev3drive.lab.runs import run_indices as _indices
 from ev3drive.lab.state import now_text
 
-__all__ = ["RUNS_DIR", "RUN_FILE", "latest_run", "new_run", "read_run", "run_dir",
-           "write_run"]
+__all__ = ["RUNS_DIR", "RUN_FILE", "latest_run", "new_run", "read_run", "refuse_live_verdict",
+           "run_dir", "write_run"]
 
 
 def new_run(lab_root: str | os.PathLike[str]) -> tuple[int, Path]:
@@ -75,3 +76,35 @@ def write_run(d: Path, *, index: int, what: str, brick: dict[str, Any], program:
            "exit_status": exit_status, "said": said, "failure": failure,
            "sources": resolution, "versions": versions()}
     return write_json(d / RUN_FILE, doc)
+
+
+_APPLIED = re.compile(r"live: set (\S+) applied at sample (\d+): Kc (\S+)")
+
+
+def refuse_live_verdict(d: Path) -> None:
+    """Refuse to judge a live run (``brick verify --run N``); return quietly for another run.
+
+    A live run's controller is the one it started with until a change, then each change's;
+    one verdict judges one controller on the lab's reference from rest, and a segment after a
+    change starts mid-reference from the state the last one left, so no part of it is judged
+    as if one gain ran.
+
+    Raises
+    ------
+    ParameterError
+        Naming ``--run``, the samples the controller changed at and what to run instead.
+    """
+    rec = read_run(d)
+    if rec.get("what") != "live":
+        return
+    changes = [m.groups() for m in map(_APPLIED.match, rec.get("said") or []) if m]
+    if changes:
+        seg = "; ".join(f"from sample {k} Kc {kc}" for _seq, k, kc in changes)
+        why = (f"is a live run whose controller changed {len(changes)} time"
+               f"{'s' if len(changes) > 1 else ''} ({seg}): a verdict judges one controller "
+               "on the reference from rest, and no segment after a change is that run")
+    else:
+        why = ("is a live run (live_loop.py), which keeps no export manifest for the judge; "
+               "its gain never changed")
+    raise ParameterError("--run", d.name, f"{why}. Run the gain you settled on with "
+                         "`ev3drive brick run` and verify that run")

@@ -16,8 +16,8 @@ import re
 from pathlib import Path
 from typing import Any
 
-__all__ = ["BESIDE_FIGURE", "RUNS_DIR", "RUN_FILE", "VERDICT_FILE", "latest_verified_run",
-           "read_run", "run_indices"]
+__all__ = ["BESIDE_FIGURE", "REPORT_FIGURE", "RUNS_DIR", "RUN_FILE", "VERDICT_FILE",
+           "latest_verified_run", "read_run", "run_indices"]
 
 RUNS_DIR = "runs"
 RUN_FILE = "run.json"
@@ -25,6 +25,8 @@ RUN_FILE = "run.json"
 VERDICT_FILE = "verify/verify_log.json"
 #: ``brick verify``'s figure of the real run beside the simulated one, in its folder.
 BESIDE_FIGURE = "beside.png"
+#: The same run as the report sets it: one row at the text width, drawn at its printed size.
+REPORT_FIGURE = "beside-report.png"
 
 
 def run_indices(root: str | os.PathLike[str]) -> list[int]:
@@ -79,10 +81,12 @@ def latest_verified_run(root: str | os.PathLike[str]) -> dict[str, Any] | None:
         brick = run.get("brick") or {}
         log_file = d / str(log.get("file", ""))
         sim = (verdict.get("simulation") or {}).get("checks") or []
-        figure = d / BESIDE_FIGURE
+        # the report's own figure; a run verified before it existed has only beside.png
+        figure = next((name for name in (REPORT_FIGURE, BESIDE_FIGURE) if (d / name).is_file()),
+                      None)
         return {
             "run": n, "folder": f"{RUNS_DIR}/{n}",
-            "figure": f"{RUNS_DIR}/{n}/{BESIDE_FIGURE}" if figure.is_file() else None,
+            "figure": f"{RUNS_DIR}/{n}/{figure}" if figure is not None else None,
             "passed": bool(verdict.get("passed")), "outcome": verdict.get("outcome"),
             "reference": verdict.get("reference"),
             "checks": [_check(c) for c in verdict["checks"]],

@@ -8,7 +8,7 @@ import numpy as np
 
 from ev3drive.plots.common import new_figure, save_figure
 
-__all__ = ["write_beside_figure"]
+__all__ = ["write_beside_figure", "write_report_beside_figure"]
 
 
 def write_beside_figure(path: str | Path, *, ts_s: float, real_t_s: np.ndarray,
@@ -62,3 +62,37 @@ def write_beside_figure(path: str | Path, *, ts_s: float, real_t_s: np.ndarray,
     if title:
         fig.suptitle(title)
     return save_figure(fig, path)[0]
+
+
+def write_report_beside_figure(path: str | Path, *, ts_s: float, real_t_s: np.ndarray,
+                               real_ref_deg: np.ndarray, real_angle_deg: np.ndarray,
+                               real_period_s: np.ndarray, sim_t_s: np.ndarray | None = None,
+                               sim_angle_deg: np.ndarray | None = None) -> Path:
+    """The report's figure of the same run, drawn at its printed size
+    (:mod:`ev3drive.plots.paper`) at half the text width, so that it shares a row with the
+    simulated validation's figure in section IV: reference minus angle (the brick solid, the
+    simulation dashed) and the measured loop times. The command's peak is in the text."""
+    from ev3drive.plots.paper import _DPI, HALF_WIDTH_IN, _fig, _fig_legend
+
+    fig, axes = _fig(1, 2, HALF_WIDTH_IN, 2.0)
+    ax_e, ax_h = axes[0]
+    colours = ("tab:blue", "tab:orange")
+    for w, name in enumerate(("left", "right")):
+        ax_e.plot(real_t_s, real_ref_deg[:, w] - real_angle_deg[:, w], color=colours[w],
+                  lw=0.8, label=f"{name}, brick")
+        if sim_t_s is not None and sim_angle_deg is not None:
+            n = min(sim_t_s.size, sim_angle_deg.shape[0])
+            ref_sim = np.interp(sim_t_s[:n], real_t_s, real_ref_deg[:, w])
+            ax_e.plot(sim_t_s[:n], ref_sim - sim_angle_deg[:n, w], color=colours[w], lw=0.8,
+                      ls="--", label=f"{name}, simulated")
+    periods_ms = 1e3 * np.asarray(real_period_s)[1:]
+    if periods_ms.size:
+        lo = min(float(periods_ms.min()), 0.9e3 * ts_s)
+        hi = max(float(periods_ms.max()), 1.1e3 * ts_s)
+        ax_h.hist(periods_ms, bins=30, range=(lo, hi), color="tab:green")
+    ax_h.ticklabel_format(axis="x", useOffset=False)
+    ax_h.axvline(1e3 * ts_s, color="k", ls=":", lw=0.8)
+    ax_e.set(xlabel="time (s)", ylabel="reference - angle (deg)")
+    ax_h.set(xlabel="loop period (ms)", ylabel="samples")
+    _fig_legend(fig, ax_e, ncols=2)
+    return save_figure(fig, path, ("png",), dpi=_DPI, print_width_in=fig.get_figwidth())[0]

@@ -325,8 +325,11 @@ def paper_cl_linear(interval: FeasibleInterval, kc: float) -> Figure:
 # --- IV. Implementation and testing -------------------------------------------------------------
 
 def paper_verify(nominal: Any, pushed: Any) -> Figure:
-    """Feedback on the detailed robot: command on the triangle, error on the ramp, limits."""
-    fig, ax = _fig(1, 2, FULL_WIDTH_IN, 2.0)
+    """Feedback on the detailed robot: command on the triangle, error on the ramp, limits.
+
+    Half the text width, so that a run on the brick (:mod:`ev3drive.plots.brick`) shares its
+    row in section IV."""
+    fig, ax = _fig(1, 2, HALF_WIDTH_IN, 2.0)
     lim = {c.spec: c.limit for c in nominal.checks}
     for v, ls, tag in ((nominal, "-", ""), (pushed, ":", ", pushed")):
         tri, rmp = v.triangle, v.ramp
@@ -345,7 +348,7 @@ def paper_verify(nominal: Any, pushed: Any) -> Figure:
     ax[0, 1].set_ylim(-2, 1.6 * lim["ramp_error"])
     for a in ax[0]:
         a.set_xlabel("time (s)")
-    _fig_legend(fig, ax[0, 0], ncols=4)
+    _fig_legend(fig, ax[0, 0], ncols=2)
     return fig
 
 

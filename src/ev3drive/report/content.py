@@ -187,8 +187,8 @@ FIGURES: dict[str, tuple[str, str]] = {
     "paths": ("fig:paths", "Robot paths (XY) of open loop and feedback, without and with the "
               "pushes."),
     "map": ("fig:map", ""),  # ev3drive report --map: the caption is the map's
-    "brick": ("fig:brick", "The lab's controller on the brick (solid) beside the simulation of "
-              "the same program (dashed): angles, command, ramp error, loop times."),
+    "brick": ("fig:brick", "The controller on the brick (solid) and simulated (dashed): "
+              "ramp error, loop times."),
 }
 
 #: The plain-language effect of each simulator effect on the wheel's angle (section IV).
@@ -517,7 +517,14 @@ def build_report(results: dict[str, Any], out_dir: Path,
     TemplateError
         A template that cannot be rendered, naming its file and line.
     """
-    from ev3drive.report.templates import load_templates, parse_rendered, render_template, wrap
+    from ev3drive.report.templates import (
+        brick_part,
+        load_templates,
+        parse_rendered,
+        places_brick_run,
+        render_template,
+        wrap,
+    )
 
     out = Path(out_dir)
     meta = dict(meta if meta is not None else results.get("report_meta") or {})
@@ -534,7 +541,12 @@ def build_report(results: dict[str, Any], out_dir: Path,
     sections = []
     for t in texts:
         blocks: list[Any] = []
-        rendered = render_template(t, context, _functions(s, results, out, blocks, t.name))
+        functions = _functions(s, results, out, blocks, t.name)
+        rendered = render_template(t, context, functions)
+        if t.key == "testing" and "brick_run" in results and not places_brick_run(t.text):
+            # a section IV of the student's own, written before the run: the package's part
+            # at its end, rendered with the section's blocks (the student's words kept)
+            rendered += "\n\n" + render_template(brick_part(), context, functions)
         title, body = parse_rendered(rendered, blocks, t.name, reference=reference)
         sections.append(Section(title, tuple(body)))
     version = results["versions"]["ev3drive"]
@@ -737,20 +749,21 @@ def _brick_paragraph(s: Sources) -> str:
                     f"({escape_markup(str(c['wheel']))}){simulated}, limit "
                     f"{s.num(*b, 'checks', i, 'limit', unit=unit)}")
     where = s.text(*p, "target") if r["provenance"]["target"] else "the brick"
-    kernel = f" ({s.text(*p, 'kernel')})" if r["provenance"]["kernel"] else ""
-    unjudged = "".join(f" Not judged by this log: {_SPEC_NAMES.get(k, escape_markup(k))} "
-                       f"({s.text(*b, 'not_judged', k)})." for k in r["not_judged"])
+    kernel = f", {s.text(*p, 'kernel')}" if r["provenance"]["kernel"] else ""
+    # the specs the log cannot judge by name only: the reasons are in the run's verify/
+    unjudged = (" Not judged by this log: " + ", ".join(
+        _SPEC_NAMES.get(k, escape_markup(k)) for k in r["not_judged"]) + "."
+        if r["not_judged"] else "")
     figure = " (Figure @{fig:brick})" if r["figure"] is not None else ""
     digest = r["provenance"]["log_sha256"] or ""
     intact = ("" if r["provenance"]["log_intact"] else
               " *The log on disk is no longer the one the run wrote.*")
     return (f"*On the brick.* Run {s.count(*b, 'run')} of the lab ran the controller on "
-            f"{where}{kernel}: {s.count(*p, 'rows')} samples on the "
-            f"{s.text(*b, 'reference')} reference, ended {s.text(*b, 'outcome')}; it "
-            f"{verdict} ({'; '.join(side)}), and the simulation of the same program beside it "
-            f"{'passes' if sim_ok else 'fails'}{figure}.{unjudged} The run is kept in "
-            f"{s.text(*b, 'folder')} (log {escape_markup(digest)}, verified by "
-            f"ev3drive {s.text(*p, 'verify_ev3drive')}).{intact}")
+            f"{where} ({s.count(*p, 'rows')} samples, {s.text(*b, 'reference')}, "
+            f"{s.text(*b, 'outcome')}{kernel}): it {verdict} ({'; '.join(side)}), and its "
+            f"simulation {'passes' if sim_ok else 'fails'}{figure}.{unjudged} Kept in "
+            f"{s.text(*b, 'folder')}, log {escape_markup(digest)}, verified by "
+            f"ev3drive {s.text(*p, 'verify_ev3drive')}.{intact}")
 
 
 def _axis_text(s: Sources, n_key: str, lo: str, hi: str, symbol: str, unit: str,

@@ -44,7 +44,8 @@ from ev3drive.report.document import escape_markup, fmt
 
 __all__ = ["TEMPLATE_DIR", "SECTIONS", "UNIT_FILTERS", "TemplateError", "Num", "SectionText",
            "reference_text", "section_key", "load_templates", "ensure_templates",
-           "reset_templates", "render_template", "parse_rendered"]
+           "reset_templates", "render_template", "parse_rendered", "BRICK_PART", "brick_part",
+           "places_brick_run"]
 
 #: Where a lab keeps its report templates (relative to the lab's folder).
 TEMPLATE_DIR = "report/templates"
@@ -94,6 +95,26 @@ def section_key(name: str) -> str:
 
 def _file_of(key: str) -> str:
     return next(f for k, f, _ in SECTIONS if k == key)
+
+
+#: The lab's run on the brick as a part of section IV that the package keeps (not copied into
+#: the lab): a section IV that does not place the run itself gets it at its end, so that a
+#: student's own section IV, written before the run, still carries it.
+BRICK_PART = "brick-run.md.j2"
+
+
+def brick_part() -> SectionText:
+    """The brick run's part of section IV (:data:`BRICK_PART`), as a template to render."""
+    text = (resources.files("ev3drive.report") / "reference" / BRICK_PART).read_text(
+        encoding="utf-8")
+    return SectionText("brick", text, f"<reference {BRICK_PART}>", False)
+
+
+def places_brick_run(text: str) -> bool:
+    """Whether a section's template places the run on the brick itself
+    (``brick_paragraph()`` or ``figure("brick")``)."""
+    return re.search(r"brick_paragraph\s*\(|figure\s*\(\s*['\"]brick['\"]",
+                     text) is not None
 
 
 def reference_text(key: str) -> str:

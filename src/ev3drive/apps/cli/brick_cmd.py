@@ -316,13 +316,14 @@ def verify_cmd(lab: LabOpt = None,
     The judge is `verify --log`'s; the verdict goes into the run's verify/, the figure of the
     real run beside the simulated one into its beside.png. Exits 1 when a spec fails."""
     from ev3drive.apps.cli.verify_log import verify_log
-    from ev3drive.brick.runs import latest_run, run_dir
+    from ev3drive.brick.runs import latest_run, refuse_live_verdict, run_dir
     from ev3drive.lab import resolve
 
     if run is not None and run < 1:
         raise ParameterError("--run", run, "must be a run's index, 1 or more")
     state = _lab(lab)
     d = latest_run(state.root, "run") if run is None else run_dir(state.root, run)
+    refuse_live_verdict(d)
     log = d / "control.csv"
     if not log.is_file():
         partial = sorted(d.glob("*.partial.csv"))
@@ -333,8 +334,10 @@ def verify_cmd(lab: LabOpt = None,
     config = resolve(lab=state, config={}).config
     if figures:
         from ev3drive.brick.beside import draw_beside
-        from ev3drive.lab.runs import BESIDE_FIGURE
+        from ev3drive.lab.runs import BESIDE_FIGURE, REPORT_FIGURE
 
-        note(f"figure: {draw_beside(log, d / 'export.json', config, d / BESIDE_FIGURE)}")
+        drawn = draw_beside(log, d / "export.json", config, d / BESIDE_FIGURE,
+                            d / REPORT_FIGURE)
+        note(f"figure: {drawn}")
     verify_log(log, export=d / "export.json", config=config, json_out=json_out,
                out_path=d / "verify")
