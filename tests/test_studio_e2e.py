@@ -1297,7 +1297,7 @@ def test_live_panel_tunes_kc_on_the_stand_in_brick_and_stops_it(studio, tmp_path
         for box, text in (("#live-host", "robot@127.0.0.1"), ("#live-port", str(brick.port)),
                           ("#live-identity", str(brick.client_key)),
                           ("#live-known-hosts", str(tmp_path / "known_hosts")),
-                          ("#live-accept", brick.fingerprint()), ("#live-duration", "1"),
+                          ("#live-accept", brick.fingerprint()), ("#live-duration", "30"),
                           ("#live-delay", "0")):
             page.fill(box, text)
         page.click("#live-start")
@@ -1317,6 +1317,31 @@ def test_live_panel_tunes_kc_on_the_stand_in_brick_and_stops_it(studio, tmp_path
         assert page.inner_text("#live-msg") == ("kc = 5.0: is outside the certified range "
                                                 "3.077 to 3.914 %/deg: give override to run "
                                                 "it anyway")
+        # a family design from the page: the P family at its rule's gain, which the page's
+        # certificate passes, lands at a sample boundary; one it fails is refused
+        try:
+            page.select_option("#family-name", "p")
+            wait(page, "window.studio.family && window.studio.family.family === 'p' "
+                       "&& !window.studio.familyBusy")
+            assert page.evaluate("window.studio.family.certificate.passed")
+            fam_kc = page.evaluate("window.studio.family.parameters.kc")
+            page.click("#live-send-family")
+            wait(page, "window.studioLive.acks.length >= 2 || !!window.studioLive.error")
+            assert page.evaluate("window.studioLive.error") is None
+            ack = page.evaluate("window.studioLive.acks[1]")
+            assert ack["applied"] and ack["after"] + 1 <= ack["sample"] <= ack["after"] + 2
+            assert f"Kc {fam_kc!r} (override)" in ack["text"], ack  # past the P range
+            assert page.evaluate("window.studioLive.family.certified")
+            n = page.evaluate("window.studio.familyViews")
+            _type(page, "#num-family_kc", "60")
+            wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
+            page.click("#live-send-family")
+            wait(page, "!!window.studioLive.error")
+            assert page.inner_text("#live-msg").startswith(
+                "family = p: is not certified over the page's model box (binding: ")
+            assert page.inner_text("#live-msg").endswith("give override to run it anyway")
+        finally:
+            page.select_option("#family-name", "")
         page.click("#live-stop")
         wait(page, "window.studioLive.status === 'ended' || window.studioLive.status === 'lost'")
         run = brick.wait_for_run()

@@ -3,7 +3,9 @@
 ``POST /api/live/start`` runs the page's proportional design on the brick
 (:func:`ev3drive.brick.live.start_live`) with the feasible Kc interval of the page's model box
 (:func:`ev3drive.design.kc_interval.feasible_kc_interval`) as its certified range;
-``/api/live/set`` sends a new Kc (refused outside that range without ``override``),
+``/api/live/set`` sends a new Kc (refused outside that range without ``override``) or a
+controller family's design (refused without ``override`` unless
+:func:`~ev3drive.design.certify.certify_box` passes it over the page's model box),
 ``/api/live/stop`` stops the run, ``/api/live/poll`` answers the rows from a sample on,
 decimated for the display (``every``), and what the brick said. One live run at a time; with a
 lab, each is kept in the lab's ``runs/N/`` as the brick commands keep theirs. The log-in is the
@@ -51,10 +53,13 @@ class LiveStartBody(_Body):
 
 
 class LiveSetBody(_Body):
-    """``/api/live/set``: a new gain."""
+    """``/api/live/set``: a new gain, or a controller family's design (the page's family
+    control: ``name``, ``method``, ``params``)."""
 
-    shape: ClassVar[str] = '{"kc": KC, "override": false}'
-    kc: float
+    shape: ClassVar[str] = ('{"kc": KC, "override": false} or {"family": {"name": "pi", '
+                            '"method": "tustin", "params": {...}}, "override": false}')
+    kc: float | None = None
+    family: dict[str, Any] | None = None
     override: StrictBool = False
 
 
@@ -83,6 +88,7 @@ class LiveHub:
         self.lab = lab
         self.session: Any = None
         self.kc_range: tuple[float, float] | None = None
+        self.controls: Any = None  # the page's design the run started with (its certificate)
         self.run: tuple[int, Path] | None = None
         self._recorded = False
         self._lock = threading.Lock()
@@ -137,6 +143,7 @@ class LiveHub:
                 f"{BRICK_DIR}/runs/{self.run[0]}"
             self.session = start_live(opts, spec, kc_range, b.timeout_s, folder, remote)
             self.kc_range = kc_range
+            self.controls = c
             return {"kc_range": list(kc_range), "kc": c.kc, "ts_s": c.ts_s,
                     "samples": spec.n_steps + 1, "folder": str(folder),
                     "run": None if self.run is None else self.run[0]}
@@ -150,8 +157,29 @@ class LiveHub:
         from ev3drive.brick.live import live_change
 
         s = self._need()
-        seq = s.request(*live_change(kc=b.kc), override=b.override)
-        return {"seq": seq}
+        if (b.kc is None) == (b.family is None):
+            raise ParameterError("kc", b.kc, "send either kc or family, one of the two")
+        if b.kc is not None:
+            return {"seq": s.request(*live_change(kc=b.kc), override=b.override)}
+        from ev3drive.apps.studio.controls import parse_family
+        from ev3drive.design.certify import certify_box
+
+        # a family's certificate is the page's: its design over the page's model box with its
+        # specs at the run's Ts; the Kc range (a proportional loop's) says nothing of it
+        c = self.controls
+        design = parse_family(b.family, c)
+        cert = certify_box(design, c.ranges(), c.specs())
+        name = design.to_dict()["family"]
+        if not cert.passed and not b.override:
+            summ = cert.summary()
+            raise ParameterError("family", name, f"is not certified over the page's model "
+                                 f"box (binding: {summ['binding']}, at {summ['worst_where']}):"
+                                 " give override to run it anyway")
+        controller, gain = live_change(family=design)
+        # certified over the box (or overridden): past the brick's proportional Kc range
+        seq = s.request(controller, gain, override=True)
+        return {"seq": seq, "family": name, "certified": bool(cert.passed),
+                "parameters": design.parameters()}
 
     def stop(self, b: LiveStopBody) -> dict[str, Any]:
         self._need().stop()

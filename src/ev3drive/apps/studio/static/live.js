@@ -43,7 +43,8 @@
     const over = el("label", { class: "field", title: "Send a Kc outside the certified range" });
     over.append(el("input", { type: "checkbox", id: "live-override" }), document.createTextNode(" override"));
     const send = el("button", { type: "button", id: "live-send", title: "Send Kc: the brick applies it at its next sample" }, "Send Kc");
-    ctl.append(start, stop, kc, over, send);
+    const sendFam = el("button", { type: "button", id: "live-send-family", title: "Send the page's controller family design (its parameters): the brick applies it at its next sample; without override only a design certified over the page's model box" }, "Send family");
+    ctl.append(start, stop, kc, over, send, sendFam);
     p.append(link, ctl, el("p", { class: "caption", id: "live-range" }, "certified Kc range: start a run"),
       el("p", { class: "readout", id: "live-status", role: "status" }, "not running"),
       el("div", { class: "msg", id: "live-msg", role: "alert" }),
@@ -57,6 +58,7 @@
     start.addEventListener("click", () => act(startRun));
     stop.addEventListener("click", () => act(() => post("stop", {})));
     send.addEventListener("click", () => act(sendKc));
+    sendFam.addEventListener("click", () => act(sendFamily));
     return p;
   }
 
@@ -110,6 +112,17 @@
   async function sendKc() {
     const r = await post("set", { kc: num("live-kc"), override: document.getElementById("live-override").checked });
     live.sent = r.seq;
+  }
+
+  // the page's family control as /api/family has it: the family, its method and the
+  // parameters of the design shown (the server certifies it over the run's model box)
+  async function sendFamily() {
+    const name = document.getElementById("family-name").value;
+    const f = window.studio && window.studio.family;
+    if (!name || !f) throw new Error("no controller family on the page: choose one first");
+    const family = { name, method: document.getElementById("family-method").value, params: f.parameters };
+    const r = await post("set", { family, override: document.getElementById("live-override").checked });
+    live.sent = r.seq; live.family = r;
   }
 
   function draw() {
