@@ -106,5 +106,5 @@ def refuse_live_verdict(d: Path) -> None:
     else:
         why = ("is a live run (live_loop.py), which keeps no export manifest for the judge; "
                "its gain never changed")
-    raise ParameterError("--run", d.name, f"{why}. Run the gain you settled on with "
+    raise ParameterError("--run", int(d.name), f"{why}. Run the gain you settled on with "
                          "`ev3drive brick run` and verify that run")
