@@ -1337,9 +1337,9 @@ def test_live_panel_tunes_kc_on_the_stand_in_brick_and_stops_it(studio, tmp_path
             wait(page, f"window.studio.familyViews > {n} && !window.studio.familyBusy")
             page.click("#live-send-family")
             wait(page, "!!window.studioLive.error")
-            assert page.inner_text("#live-msg").startswith(
-                "family = p: is not certified over the page's model box (binding: ")
-            assert page.inner_text("#live-msg").endswith("give override to run it anyway")
+            assert page.inner_text("#live-msg") == (
+                "family = 'p': is not certified over the page's model box (binding: stability, "
+                "at corner (Km_max, Tm_min)): give override to run it anyway")
         finally:
             page.select_option("#family-name", "")
         page.click("#live-stop")
