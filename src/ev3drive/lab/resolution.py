@@ -360,6 +360,71 @@ def _check_run_mode(ctrl: Controller, where: str, run: tuple[str, str] | None) -
                              + f"): run --mode {ctrl.kind}, or give {_a(mode)} controller")
 
 
+#: Values given as options that only some runs use: resolve's argument (a key of
+#: ``conditions`` for a condition), the option as the user types it, what the value is, the
+#: runs that use it (the scenario of a run, the kind of a judged controller), and whether only
+#: the built-in inverse C_OL(Km0, Tm0, To) reads it. A value given where the resolved run does
+#: not use it is refused by :func:`_refuse_unused`, never dropped unsaid.
+USED_ONLY_BY: tuple[tuple[str, str, str, frozenset[str], bool], ...] = (
+    ("vm_pct", "--vm", "the identification test's voltage", frozenset({"identify"}), False),
+    ("thdot_ref_deg_s", "--thdot-ref", "the speed of the triangle reference",
+     frozenset({"open-loop", "closed-loop"}), False),
+    ("kc", "--kc", "the feedback gain Kc", frozenset({"closed-loop"}), False),
+    ("num", "--num/--den", "a controller's coefficients",
+     frozenset({"open-loop", "closed-loop"}), False),
+    ("km0", "--km0", "Km0 of the open-loop inverse C_OL", frozenset({"open-loop"}), True),
+    ("tm0_s", "--tm0", "Tm0 of the open-loop inverse C_OL", frozenset({"open-loop"}), True),
+    ("to_s", "--to", "To of the open-loop inverse C_OL", frozenset({"open-loop"}), True),
+)
+#: What each scenario runs instead, for the refusal's hint.
+_RUNS_INSTEAD: dict[str, str] = {
+    "identify": "the test voltage, with no controller and no reference",
+    "open-loop": "C_OL on the reference, with no feedback",
+    "closed-loop": "the feedback on the angle error, with no C_OL and no test voltage",
+}
+
+
+def _refuse_unused(given: Mapping[str, Any], mode: str, by: str, open_loop: Controller,
+                   checked: str) -> None:
+    """Refuse a value of :data:`USED_ONLY_BY` that the user gave and the resolved run does not
+    use.
+
+    Parameters
+    ----------
+    given : mapping
+        Resolve's arguments and conditions as given (None: not given).
+    mode : str
+        What runs: the run's scenario, or the judged controller's kind.
+    by : str
+        Who chose it, as the user knows it (``--mode closed-loop``).
+    open_loop : Controller
+        The resolved C_OL (its form says whether Km0, Tm0, To are read).
+    checked : {"run", "controller"}
+        A run (simulate: its scenario) or a judged controller (verify, export: the other
+        values are the exported programs' or the command's own).
+    """
+    for arg, option, what, used_by, col_only in USED_ONLY_BY:
+        if given.get(arg) is None:
+            continue
+        if checked == "controller" and arg == "vm_pct":
+            continue  # the exported identification program runs it
+        if mode in used_by and not (col_only and open_loop.form != "col"):
+            continue
+        if mode in used_by:
+            reason = (f"the open-loop controller is {open_loop.describe()}, not the built-in "
+                      "inverse, so it is not used")
+        elif checked == "run":
+            reason = f"{by} does not use it (it runs {_RUNS_INSTEAD[mode]})"
+        else:
+            reason = f"{by} does not use it (it is " + (
+                "feedback on the angle error)" if mode == "closed-loop"
+                else "C_OL on the reference, with no feedback)")
+        flag = "--mode" if checked == "run" else "--controller"
+        want = " or ".join(f"{flag} {m}" for m in sorted(used_by))
+        hint = "leave it out" + ("" if col_only and mode in used_by else f", or give {want}")
+        raise Ev3DriveError(f"{option} is {what}: {reason}; {hint}")
+
+
 def _explicit(pf: ParamFile | None, key: str) -> Any:
     """The file's ``[lab]`` value of field ``key`` (None when the file does not write it)."""
     if pf is None:
@@ -380,7 +445,7 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
             lab: str | os.PathLike[str] | LabState | None = None,
             use_cwd_lab: bool = False, default_feedback: bool = True,
             config: Mapping[str, Any] | None = None,
-            allow_implausible: bool = False) -> Resolution:
+            allow_implausible: bool = False, uses: str | None = None) -> Resolution:
     """Resolve which model and box, which controller and which run conditions.
 
     Parameters
@@ -414,6 +479,12 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
         (``mode``, ``switches``, ``sim``, ``battery_v``, ``mass_kg``, ``preset``).
     allow_implausible : bool
         Accept physical values outside their plausible ranges.
+    uses : {"run", "controller"}, optional
+        What the command does with the resolved values, for refusing a value given where it
+        is not used (:data:`USED_ONLY_BY`): ``"run"``, the run's scenario (by default when
+        ``config`` carries ``mode`` or ``switches``: ``simulate``); ``"controller"``, the
+        controller of :attr:`Resolution.kind` alone (``verify``, ``export``); None, every
+        value (``design`` reads ``--km0``, ``--tm0`` as the box's nominal model too).
 
     Returns
     -------
@@ -427,6 +498,7 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
     """
     from ev3drive.io.paramfile import ParamFile, load_param_file
 
+    kind_given = kind
     state = lab if isinstance(lab, LabState) else (
         load_lab(lab) if lab is not None else (find_lab(None) if use_cwd_lab else None))
     pf = None
@@ -655,6 +727,13 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
     robot = _robot_options(robot, config or {})
 
     res = Resolution(kind, model, feedback, open_loop, conds, robot, state)
+    asked = {"kc": kc, "num": num, "km0": km0, "tm0_s": tm0_s, "to_s": to_s, **given}
+    if uses is None and config is not None and ("mode" in config or "switches" in config):
+        uses = "run"
+    if uses == "controller":
+        by = (f"--controller {kind}" if kind_given is not None
+              else f"the {kind} controller ({res.controller.source})")
+        _refuse_unused(asked, kind, by, open_loop.value, uses)
     if config is None:
         return res
     # ---- the run's configuration: the resolved values in the lab section, the chosen
@@ -680,6 +759,12 @@ def resolve(kind: str | None = None, *, kc: float | None = None,
 
         dropped = set(file_doubts(pf, cfg))
         notes = (*(n for n in notes if n not in dropped), *file_doubts(whole_pf, cfg))
+    if uses == "run":
+        by = ("the default scenario " + cfg.mode + " (no --mode given)" if run is None
+              else f"--mode {cfg.mode}" if run[1] == "--mode"
+              else f"the switches' {cfg.mode} ({run[1]})" if run[1].startswith("--sw")
+              else f"{run[1]} = {cfg.mode}")
+        _refuse_unused(asked, cfg.mode, by, ol, uses)
     ctrl_over: dict[str, Any] = {}
     if cfg.mode == "closed-loop" and fb is not None and fb.form != "p":
         c = fb.discrete(cfg.lab.ts_s)

@@ -237,7 +237,7 @@ def export_cmd(
                             "thdot_ref_deg_s": thdot_ref},
                 params=params, design=design, lab=lab, use_cwd_lab=True,
                 config={"sim": {"duration_s": duration, "delay_samples": delay}},
-                allow_implausible=allow_implausible)
+                allow_implausible=allow_implausible, uses="controller")
     for n in r.notes:
         note(n)
     config = r.config

@@ -282,7 +282,7 @@ def _resolution(controller: Kind | None, kc: float | None, num: str | None, den:
                    den=number_list("--den", den, "coefficient"), km0=km0, tm0_s=tm0,
                    to_s=to, conditions={"ts_s": ts}, params=params, design=design, lab=lab,
                    use_cwd_lab=True, config={"preset": preset},
-                   allow_implausible=allow_implausible)
+                   allow_implausible=allow_implausible, uses="controller")
 
 
 def _certificate(*, controller: Kind, resolution: Any, delay: int, disturbance: bool,
