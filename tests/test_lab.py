@@ -671,11 +671,35 @@ CASES: list[tuple[str, tuple[str, ...], list[str], int, dict | str]] = [
         "sources.controller.km0": 7.0, "sources.controller.tm0_s": 0.1,
         "sources.controller.to_s": 0.04, "sources.controller.level": "option",
         "config.lab.km0": 7.0, "config.lab.to_s": 0.04}),
-    ("simulate", ("--ts", "--thdot-ref", "--freq", "--vm"), [*SIM, *CONDS, "--vm", "35"], 0, {
+    ("simulate", ("--ts", "--thdot-ref", "--freq"), [*SIM, *CL, *CONDS], 0, {
         "sources.conditions.ts_s": 0.01, "sources.conditions.thdot_ref_deg_s": 150.0,
-        "sources.conditions.sq_wave_freq_hz": 0.25, "sources.conditions.vm_pct": 35.0,
-        "sources.conditions.level": "option", "config.lab.ts_s": 0.01,
-        "config.lab.vm_pct": 35.0}),
+        "sources.conditions.sq_wave_freq_hz": 0.25, "sources.conditions.level": "option",
+        "config.lab.ts_s": 0.01, "config.lab.thdot_ref_deg_s": 150.0}),
+    ("simulate", ("--vm",), [*SIM, "--mode", "identify", "--vm", "35"], 0, {
+        "sources.conditions.vm_pct": 35.0, "config.lab.vm_pct": 35.0}),
+    # a value the resolved scenario does not use is refused (USED_ONLY_BY), never dropped
+    ("simulate", ("--vm",), [*SIM, *CL, "--vm", "35"], 2,
+     "error: --vm is the identification test's voltage: --mode closed-loop does not use it "
+     "(it runs the feedback on the angle error, with no C_OL and no test voltage); leave it "
+     "out, or give --mode identify\n"),
+    ("simulate", ("--kc",), [*SIM, "--kc", "3"], 2,
+     "error: --kc is the feedback gain Kc: the default scenario identify (no --mode given) "
+     "does not use it (it runs the test voltage, with no controller and no reference); leave "
+     "it out, or give --mode closed-loop\n"),
+    ("simulate", ("--thdot-ref",), [*SIM, "--mode", "identify", "--thdot-ref", "150"], 2,
+     "error: --thdot-ref is the speed of the triangle reference: --mode identify does not use "
+     "it"),
+    ("simulate", ("--km0",), [*SIM, "--sw1", "up", "--sw2", "down", "--sw3", "up", "--sw4",
+                              "down", "--km0", "7"], 2,
+     "error: --km0 is Km0 of the open-loop inverse C_OL: the switches' closed-loop "
+     "(--sw1..--sw4) does not use it"),
+    ("simulate", ("--to",), [*SIM, *OL, "--params", "{files}/col.toml", "--to", "0.04"], 2,
+     "error: --to is To of the open-loop inverse C_OL: the open-loop controller is C(z) num = "
+     "[1, -0.9], den = [1, -0.5] on the reference, not the built-in inverse, so it is not "
+     "used; leave it out\n"),
+    ("simulate", ("--tm0", "--params"), [*SIM, "--params", "{files}/cl.toml", "--tm0", "0.1"], 2,
+     "error: --tm0 is Tm0 of the open-loop inverse C_OL: cl.toml:3: sim.mode = closed-loop "
+     "does not use it"),
     ("simulate", ("--km", "--tm"), [*SIM, "--km", "7.1", "--tm", "0.11"], 0, {
         "config.lab.km": 7.1, "config.lab.tm_s": 0.11}),
     ("simulate", ("--params",), [*SIM, *CL, "--params", "{files}/k.toml"], 0, {
@@ -701,6 +725,12 @@ CASES: list[tuple[str, tuple[str, ...], list[str], int, dict | str]] = [
         *VER, "--controller", "open-loop", *C_OL], 0, {
         "sources.kind": "open-loop", "sources.controller.km0": 7.0,
         "sources.controller.to_s": 0.04, "sources.controller.level": "option"}),
+    ("verify", ("--km0",), [*VER, "--km0", "7"], 2,
+     "error: --km0 is Km0 of the open-loop inverse C_OL: the closed-loop controller ("),
+    ("verify", ("--controller", "--to"), [*VER, "--controller", "closed-loop", "--to", "0.04"],
+     2, "error: --to is To of the open-loop inverse C_OL: --controller closed-loop does not "
+     "use it (it is feedback on the angle error); leave it out, or give --controller "
+     "open-loop\n"),
     ("verify", ("--ts",), [*VER, "--ts", "0.01"], 0, {"sources.conditions.ts_s": 0.01,
                                                       "sources.conditions.level": "option"}),
     ("verify", ("--params",), [*VER, "--params", "{files}/k.toml"], 0, {
@@ -734,6 +764,11 @@ CASES: list[tuple[str, tuple[str, ...], list[str], int, dict | str]] = [
         "design.Kc": 3.3, "sources.controller.level": "file"}),
     ("export", ("--design",), [*EXP, "--design", "{files}/design.json"], 0, {
         "design.Kc": 3.7, "sources.controller.level": "file"}),
+    ("export", ("--controller", "--tm0", "--num", "--den"), [
+        *EXP, "--controller", "open-loop", "--num", "1", "--den", "1", "--tm0", "0.1"], 2,
+     "error: --tm0 is Tm0 of the open-loop inverse C_OL: the open-loop controller is C(z) num "
+     "= [1], den = [1] on the reference, not the built-in inverse, so it is not used; leave "
+     "it out\n"),
     ("export", ("--kc", "--controller"), [*EXP, "--controller", "open-loop", "--kc", "3"], 2,
      "--kc = 3.0: Kc is for closed-loop; open-loop uses C_OL"),
     # design and analyze: the box, the gain, C_OL, the conditions
@@ -860,6 +895,7 @@ def walk_files(tmp_path_factory: pytest.TempPathFactory) -> Path:
     (d / "col.toml").write_text("".join(
         f"[controllers.{s}]\nnum = [1.0, -0.9]\nden = [1.0, -0.5]\ninput = 'reference'\n"
         for s in ("left", "right")))
+    (d / "cl.toml").write_text("# a closed-loop run\n[sim]\nmode = 'closed-loop'\n")
     (d / "design.json").write_text(json.dumps({"command": "design", "kc": 3.7}))
     (d / "ranges.json").write_text(json.dumps({
         "km0": 7.0, "tm0_s": 0.1, "km_min": 6.3, "km_max": 7.7, "tm_min_s": 0.08,
