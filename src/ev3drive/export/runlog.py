@@ -164,52 +164,17 @@ def read_control_log(path: str | Path) -> ControlLog:
         not count the grid (each row's ``overrun`` is the gap to the next row's sample), time
         stamps that do not increase.
     """
-    from ev3drive.io.files import read_user_text
-
     p = Path(path)
-    name = p.name
-    text = read_user_text(p, option="--log", kind="log")
-    lines = text.splitlines()
-    numbered = [(no, ln) for no, ln in enumerate(lines, 1) if ln.strip()]
-    if not numbered:
+    header, head_no, parts, nos_parts, end = _control_rows(p)
+    if header is None:
         raise ParameterError("--log", str(p), "is empty")
-    head_no, head = numbered[0]
-    header = [c.strip() for c in head.split(",")]
-    unit = "ms" if "time_ms" in header else "s"
-    want = [f"{c}_{unit}" if c in ("time", "period") else c for c in CONTROL_COLUMNS]
-    missing = [c for c in want if c not in header]
-    if missing:
-        what = "the columns of an exported control_loop's control.csv are " + ", ".join(want)
-        raise ParameterError("--log", f"{name}:{head_no}", f"has no column {missing[0]!r}: "
-                             f"{what}")
-    col = {c: header.index(c) for c in want}
-    rows, nos, end = [], [], ""
-    for no, ln in numbered[1:]:
-        s = ln.strip()
-        if s.startswith("#"):
-            if s.startswith(END_MARK.strip()):
-                end = s[len(END_MARK.strip()):].strip()
-            continue
-        if end:
-            raise ParameterError("--log", f"{name}:{no}", "a row after the end line "
-                                 f"({END_MARK.strip()} {end})")
-        cells = [c.strip() for c in s.split(",")]
-        if len(cells) != len(header):
-            raise ParameterError("--log", f"{name}:{no}", f"has {len(cells)} cells, the "
-                                 f"header {len(header)}")
-        try:
-            vals = [float(c) for c in cells]
-        except ValueError:
-            raise ParameterError("--log", f"{name}:{no}", f"non-numeric cell in {s!r}") \
-                from None
-        bad = [c for c in want if c != "battery_v" and not math.isfinite(vals[col[c]])]
-        if bad:
-            raise ParameterError("--log", f"{name}:{no}", f"column {bad[0]} is not finite")
-        rows.append(vals)
-        nos.append(no)
-    if not rows:
+    if not parts:
         raise ParameterError("--log", str(p), "has a header but no rows")
-    a = np.array(rows)
+    unit = "ms" if "time_ms" in header else "s"
+    col = {c: header.index(c) for c in _wanted(header)}
+    a = np.concatenate(parts)
+    nos: Any = np.concatenate(nos_parts)
+    name = p.name
     scale = 1e-3 if unit == "ms" else 1.0
     sample = a[:, col["sample"]]
     overrun = a[:, col["overrun"]]
@@ -237,7 +202,96 @@ def read_control_log(path: str | Path) -> ControlLog:
 
     return ControlLog(str(p), sample.astype(int), t, pair("ref", "deg"),
                       pair("controller", "pct"), pair("command", "pct"), pair("angle", "deg"),
-                      overrun.astype(int), a[:, col["battery_v"]], end, np.array(nos))
+                      overrun.astype(int), a[:, col["battery_v"]], end, nos)
+
+
+def _wanted(header: list[str]) -> list[str]:
+    """The columns a control log must have, with the time unit of its ``header``."""
+    unit = "ms" if "time_ms" in header else "s"
+    return [f"{c}_{unit}" if c in ("time", "period") else c for c in CONTROL_COLUMNS]
+
+
+def _control_rows(p: Path) -> tuple[list[str] | None, int, list[np.ndarray], list[np.ndarray],
+                                    str]:
+    """The header, its line, the rows' numbers and line numbers a block at a time, and the end
+    line of the control log ``p``, read through the one reader of user files (its size limit,
+    regular files only, a block of text held at a time) and parsed by the log reader's number
+    rules (plain ASCII numbers: no ``1_000``, no full-width digits)."""
+    from ev3drive.ident.logs import fast_number_block, is_plain_number
+    from ev3drive.io.files import iter_user_lines
+
+    name = p.name
+    end_mark = END_MARK.strip()
+    header: list[str] | None = None
+    head_no = lineno = 0
+    finite: list[int] = []
+    parts: list[np.ndarray] = []
+    nos_parts: list[np.ndarray] = []
+    end = ""
+    for block in iter_user_lines(p, option="--log", kind="log"):
+        first = lineno + 1
+        lineno += len(block)
+        if header is not None and not end and all(map(str.strip, block)) and \
+                not any("#" in ln for ln in block):
+            lines, nos = block, np.arange(first, first + len(block))  # rows only: the common case
+        else:
+            lines, keep = [], []
+            for i, ln in enumerate(block):
+                st = ln.strip()
+                if not st:
+                    continue
+                if header is None:
+                    header, head_no = [c.strip() for c in st.split(",")], first + i
+                    want = _wanted(header)
+                    missing = [c for c in want if c not in header]
+                    if missing:
+                        what = ("the columns of an exported control_loop's control.csv are "
+                                + ", ".join(want))
+                        raise ParameterError("--log", f"{name}:{head_no}", f"has no column "
+                                             f"{missing[0]!r}: {what}")
+                    finite = [header.index(c) for c in want if c != "battery_v"]
+                    continue
+                if st.startswith("#"):
+                    if st.startswith(end_mark):
+                        end = st[len(end_mark):].strip()
+                    continue
+                if end:
+                    raise ParameterError("--log", f"{name}:{first + i}", "a row after the end "
+                                         f"line ({end_mark} {end})")
+                lines.append(st)
+                keep.append(first + i)
+            nos = np.asarray(keep, dtype=np.int64)
+        if not lines:
+            continue
+        assert header is not None
+        ncol = len(header)
+        rows = fast_number_block("\n".join(lines) + "\n", len(lines), ",", ncol)
+        if rows is None:  # not all plain numbers in the right count: the line that is not
+            rows = np.empty((len(lines), ncol))
+            for k, (no, ln) in enumerate(zip(nos, lines, strict=True)):
+                cells = [c.strip() for c in ln.strip().split(",")]
+                if len(cells) != ncol:
+                    raise ParameterError("--log", f"{name}:{no}", f"has {len(cells)} cells, "
+                                         f"the header {ncol}")
+                if not all(map(is_plain_number, cells)):
+                    raise ParameterError("--log", f"{name}:{no}", "non-numeric cell in "
+                                         f"{ln.strip()!r}")
+                rows[k] = [float(c) for c in cells]
+                _check_finite(rows[k:k + 1], nos[k:k + 1], finite, header, name)
+        _check_finite(rows, nos, finite, header, name)
+        parts.append(rows)
+        nos_parts.append(nos)
+    return header, head_no, parts, nos_parts, end
+
+
+def _check_finite(rows: np.ndarray, nos: np.ndarray, finite: list[int], header: list[str],
+                  name: str) -> None:
+    """Refuse the first row whose columns other than ``battery_v`` are not all finite."""
+    bad = np.flatnonzero(~np.isfinite(rows[:, finite]).all(axis=1))
+    if bad.size:
+        k = int(bad[0])
+        c = next(header[j] for j in finite if not math.isfinite(rows[k, j]))
+        raise ParameterError("--log", f"{name}:{nos[k]}", f"column {c} is not finite")
 
 
 @dataclass(frozen=True)

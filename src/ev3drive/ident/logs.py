@@ -64,8 +64,9 @@ from ev3drive.ident.data import (
     rough_gain,
 )
 
-__all__ = ["IdentData", "LeftOut", "read_log", "write_log", "rough_gain", "command_segments",
-           "LOG_LAYOUTS", "RESTART_GAP_S", "REST_S", "MIN_SEGMENT_S", "STUCK_SPEED_DEG_S"]
+__all__ = ["IdentData", "LeftOut", "read_log", "write_log", "is_plain_number",
+           "fast_number_block", "rough_gain", "command_segments", "LOG_LAYOUTS", "RESTART_GAP_S",
+           "REST_S", "MIN_SEGMENT_S", "STUCK_SPEED_DEG_S"]
 
 #: Layouts :func:`write_log` writes (and :func:`read_log` reads back).
 LOG_LAYOUTS = ("pybricks", "csv")
@@ -128,7 +129,8 @@ _PLAIN_NUMBER = re.compile(r"[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|(?i:na
                            re.ASCII)
 
 
-def _is_number(s: str) -> bool:
+def is_plain_number(s: str) -> bool:
+    """Whether the cell ``s`` is a number as a logger writes it (:data:`_PLAIN_NUMBER`)."""
     return _PLAIN_NUMBER.fullmatch(s) is not None
 
 
@@ -161,7 +163,7 @@ def _cells(line: str, delim: str | None) -> list[str]:
 _CHUNK_LINES = 1 << 14
 
 
-def _fast_block(text: str, n: int, delim: str | None, ncol: int) -> np.ndarray | None:
+def fast_number_block(text: str, n: int, delim: str | None, ncol: int) -> np.ndarray | None:
     """The numbers of ``n`` data lines (``text``, each ended by ``\n``) of ``ncol`` plain
     numbers each: the common case, checked and read a block at a time in C loops; None when
     any line is not of that shape (the block is then read line by line, with the line-by-line
@@ -230,7 +232,7 @@ def _parse_block(p: Path, nos: list[int], lines: list[str], delim: str | None, n
                  columns: list[str] | None) -> np.ndarray:
     """The numbers of a block of data lines, ``(len(lines), ncol)``; a line that is not
     ``ncol`` numbers is refused naming it."""
-    fast = _fast_block("\n".join(lines) + "\n", len(lines), delim, ncol)
+    fast = fast_number_block("\n".join(lines) + "\n", len(lines), delim, ncol)
     if fast is not None:
         return fast
     out = np.empty((len(lines), ncol))
@@ -242,7 +244,7 @@ def _parse_block(p: Path, nos: list[int], lines: list[str], delim: str | None, n
                 raise ParameterError("columns", ",".join(columns), f"names {ncol} columns; "
                                      f"{p.name}:{k} has {len(row)} cells")
             raise ParameterError("log", f"{p.name}:{k}", f"has {len(row)} cells, header {ncol}")
-        if not all(_is_number(c) for c in row):
+        if not all(is_plain_number(c) for c in row):
             raise ParameterError("log", f"{p.name}:{k}", f"non-numeric cell in {row!r}")
         out[i] = [float(c) for c in row]
     return out
@@ -291,7 +293,7 @@ def read_log(path: str | Path, *, columns: list[str] | None = None, time_unit: s
                              "and # comments only)")
     delim = _delimiter(first)
     row0 = _cells(first[0], delim)
-    has_header = not all(_is_number(c) for c in row0 if c)
+    has_header = not all(is_plain_number(c) for c in row0 if c)
     header = row0 if has_header else None
     if columns is not None:
         header = list(columns)

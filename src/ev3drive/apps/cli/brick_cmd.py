@@ -121,10 +121,14 @@ def _lab(lab: Path | None) -> Any:
     return state
 
 
-def _sub(args: list[str], *, quiet: bool) -> None:
+def _sub(args: list[str], *, quiet: bool, max_file_mb: float | None) -> None:
     """Run another ev3drive command in this process, under the CLI's error convention (its
-    results on stderr when ``quiet``); exit with its code when it fails."""
+    results on stderr when ``quiet``); exit with its code when it fails. The user's
+    ``--max-file-mb`` goes on to it: each command starts from the default limit, so without it
+    the command started here would read the files the user allowed with the default's."""
     group: Any = typer.main.get_group(app)
+    if max_file_mb is not None:
+        args = [*args, "--max-file-mb", repr(max_file_mb)]
     sink = contextlib.redirect_stdout(sys.stderr) if quiet else contextlib.nullcontext()
     with sink:
         code = group.main(args, standalone_mode=False)
@@ -150,7 +154,7 @@ def _said(line: str) -> None:
 
 
 def _deploy(state: Any, run: Path, program: str, log_name: str, link: Any,
-            export_args: list[str], what: str, index: int) -> Any:
+            export_args: list[str], what: str, index: int, max_file_mb: float | None) -> Any:
     """Export the lab's programs into the run, run ``program`` on the brick, keep everything."""
     from ev3drive.brick.link import BRICK_DIR, BrickLinkLost, brick_info, run_program
     from ev3drive.brick.runs import write_run
@@ -161,7 +165,7 @@ def _deploy(state: Any, run: Path, program: str, log_name: str, link: Any,
     prog_dir = run / "program"
     try:
         _sub(["export", "--target", "ev3dev", "--lab", str(state.root), "--out", str(prog_dir),
-              *export_args], quiet=True)
+              *export_args], quiet=True, max_file_mb=max_file_mb)
         sources = resolve(lab=state, use_cwd_lab=False).to_dict()
         shutil.copy(prog_dir / MANIFEST, run / MANIFEST)  # beside the log: verify --log finds it
         info = brick_info(link)
@@ -253,9 +257,10 @@ def identify_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Ide
     state = _lab(lab)
     index, run = new_run(state.root)
     with _link_errors():
-        _deploy(state, run, "ident_test.py", "ident.csv", link, args, "identify", index)
+        _deploy(state, run, "ident_test.py", "ident.csv", link, args, "identify", index,
+                max_file_mb)
     _sub(["identify", "--log", str(run / "ident.csv"), "--lab", str(state.root), "--out",
-          str(run / "identify")], quiet=False)
+          str(run / "identify")], quiet=False, max_file_mb=max_file_mb)
 
 
 @brick_app.command("run")
@@ -282,7 +287,7 @@ def run_cmd(host: HostOpt = DEFAULT_HOST, port: PortOpt = 22, identity: Identity
     index, run = new_run(state.root)
     with _link_errors():
         res, end = _deploy(state, run, "control_loop.py", "control.csv", link, args, "run",
-                           index)
+                           index, max_file_mb)
     # a program that stops before its first sample (a flat battery) has no loop times
     timing = (loop_timing(read_control_log(res.log), read_manifest(run / "export.json").ts_s)
               if res.rows else None)
