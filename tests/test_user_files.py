@@ -257,3 +257,24 @@ def test_a_log_read_in_small_blocks_is_the_log_read_whole(name: str,
         np.testing.assert_array_equal(getattr(small, field), getattr(whole, field))
     assert (small.notes, small.parts, small.restarts) == (whole.notes, whole.parts,
                                                           whole.restarts)
+
+
+def test_brick_passes_max_file_mb_on_to_the_command_it_starts(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``brick identify`` and ``brick run`` start ``export`` and ``identify`` in this process,
+    each of which starts from the default limit: the user's --max-file-mb goes on to them."""
+    import typer
+
+    from ev3drive.apps.cli.brick_cmd import _sub
+
+    log = tmp_path / "ident.csv"
+    log.write_text("time,command,angle\n" + "".join(f"{k * 0.01:.2f},30,{k}\n"
+                                                    for k in range(20)))
+    size = log.stat().st_size
+    with pytest.raises(typer.Exit) as exc:
+        _sub(["identify", "--log", str(log), "--no-figures", "--out", str(tmp_path / "i")],
+             quiet=True, max_file_mb=0.0001)
+    assert exc.value.exit_code == 2
+    assert capsys.readouterr().err == (
+        f"error: --log = {str(log)!r}: is {size:,} bytes, over the {int(0.0001 * (1 << 20))} "
+        "bytes --max-file-mb 0.0001 allows; give a larger --max-file-mb to read it\n")

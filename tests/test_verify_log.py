@@ -226,3 +226,62 @@ def test_a_c_log_is_judged_as_the_python_log_of_the_same_run(hold_run: Path,
     assert (tc["rows"], tc["late"], tc["skipped"]) == (tp["rows"], 0, 0)
     assert docs[0] == docs[1]
     assert docs[1]["passed"] and len(docs[1]["checks"]) == 6
+
+
+@pytest.mark.parametrize("cell", ["1_000", "\uff15"])  # float() reads both; no logger writes them
+def test_a_log_cell_is_a_number_by_the_log_readers_rules(hold_run: Path, tmp_path: Path,
+                                                          cell: str) -> None:
+    log = _edit(hold_run / "control.csv", tmp_path / "control.csv",
+                lambda ls: ls[:5] + [cell + ls[5][ls[5].index(","):]] + ls[6:])
+    res = runner.invoke(app, ["verify", "--log", str(log)])
+    assert res.exit_code == 2, res.output
+    row = (tmp_path / "control.csv").read_text().splitlines()[5]
+    assert res.stderr == f"error: --log = 'control.csv:6': non-numeric cell in {row!r}\n"
+
+
+def test_a_control_log_is_read_a_block_at_a_time_with_the_same_rows(
+        hold_run: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Blocks of a few hundred bytes cut rows, comments and the end line anywhere: the rows,
+    their line numbers and the refusals are those of one block; a row after the end line is
+    refused in whichever block it lands."""
+    import ev3drive.io.files as files
+
+    whole = read_control_log(hold_run / "control.csv")
+    monkeypatch.setattr(files, "_BLOCK", 333)
+    cut = read_control_log(hold_run / "control.csv")
+    for f in ("sample", "time_s", "ref_deg", "controller_pct", "command_pct", "angle_deg",
+              "overrun", "battery_v", "lines"):
+        assert np.array_equal(getattr(cut, f), getattr(whole, f), equal_nan=True), f
+    assert cut.end == whole.end
+    log = _edit(hold_run / "control.csv", tmp_path / "control.csv",
+                lambda ls: ls[:3000] + ["# a note", ""] + [",".join(
+                    c if i != 3 else "nan" for i, c in enumerate(ls[3000].split(",")))]
+                + ls[3001:] + [ls[5]])
+    res = runner.invoke(app, ["verify", "--log", str(log)])
+    assert res.exit_code == 2
+    assert res.stderr == "error: --log = 'control.csv:3003': column ref_left_deg is not finite\n"
+    log = _edit(hold_run / "control.csv", tmp_path / "control.csv", lambda ls: ls + [ls[5]])
+    res = runner.invoke(app, ["verify", "--log", str(log)])
+    assert res.exit_code == 2
+    n = len(log.read_text().splitlines())
+    assert res.stderr == (f"error: --log = 'control.csv:{n}': a row after the end line "
+                          f"(# end: {whole.end})\n")
+
+
+def test_a_control_log_over_the_limit_or_a_pipe_is_refused_before_it_is_read(
+        hold_run: Path, tmp_path: Path) -> None:
+    import os
+
+    log = hold_run / "control.csv"
+    size = log.stat().st_size
+    res = runner.invoke(app, ["verify", "--log", str(log), "--max-file-mb", "0.01"])
+    assert res.exit_code == 2
+    assert res.stderr == (f"error: --log = {str(log)!r}: is {size:,} bytes, over the "
+                          f"{int(0.01 * (1 << 20)):,} bytes --max-file-mb 0.01 allows; give a "
+                          "larger --max-file-mb to read it\n")
+    fifo = tmp_path / "control.csv"
+    os.mkfifo(fifo)
+    res = runner.invoke(app, ["verify", "--log", str(fifo)])
+    assert res.exit_code == 2
+    assert res.stderr == (f"error: --log = {str(fifo)!r}: is a named pipe (FIFO), not a "
+                          "regular file: save the data to a file first\n")
