@@ -272,9 +272,10 @@ def test_design_redirected_to_a_file_holds_the_table(tmp_path: Path) -> None:
 # -- options: fractions everywhere, one name per quantity, stated bounds -----------------------
 
 @pytest.mark.parametrize(("args", "path", "expected"), [
-    (["simulate", "--kc", "7/2", "--duration", "1/2", "--no-figures"],
+    (["simulate", "--mode", "closed-loop", "--kc", "7/2", "--duration", "1/2", "--no-figures"],
      ("config", "lab", "kc"), 3.5),
-    (["simulate", "--thdot-ref", "420/2", "--duration", "1/2", "--no-figures"],
+    (["simulate", "--mode", "closed-loop", "--thdot-ref", "420/2", "--duration", "1/2",
+      "--no-figures"],
      ("config", "lab", "thdot_ref_deg_s"), 210.0),
     (["identify", "--Vm", "61/2", "--km", "7", "--tm", "1/10"], ("source", "config", "lab",
                                                                  "vm_pct"), 30.5),

@@ -271,9 +271,14 @@ def test_brick_passes_max_file_mb_on_to_the_command_it_starts(
     log.write_text("time,command,angle\n" + "".join(f"{k * 0.01:.2f},30,{k}\n"
                                                     for k in range(20)))
     size = log.stat().st_size
-    with pytest.raises(typer.Exit) as exc:
-        _sub(["identify", "--log", str(log), "--no-figures", "--out", str(tmp_path / "i")],
-             quiet=True, max_file_mb=0.0001)
+    from ev3drive.io.files import set_max_file_mb
+
+    try:
+        with pytest.raises(typer.Exit) as exc:
+            _sub(["identify", "--log", str(log), "--no-figures", "--out", str(tmp_path / "i")],
+                 quiet=True, max_file_mb=0.0001)
+    finally:
+        set_max_file_mb(None)  # the limit a command sets holds in this process until the next
     assert exc.value.exit_code == 2
     assert capsys.readouterr().err == (
         f"error: --log = {str(log)!r}: is {size:,} bytes, over the {int(0.0001 * (1 << 20))} "
