@@ -61,3 +61,28 @@ def test_a_dependent_option_with_its_partner_is_read() -> None:
     res = runner.invoke(app, ["identify", "--sweep", "--sweep-vm", "10,200"])
     assert res.exit_code == 2
     assert res.stderr.strip().splitlines()[-1] == "error: --sweep-vm = 200.0: must be <= 100 %"
+
+
+_LOG = Path(__file__).parent / "data" / "real_logs" / "ev3dev_step_p40_ms.txt"
+
+
+@pytest.mark.parametrize(("args", "shown"), [
+    (["--duration", "3"], "--duration = 3.0"), (["--battery-v", "8"], "--battery-v = 8.0"),
+    (["--mass-kg", "1.1"], "--mass-kg = 1.1"), (["--preset", "bench"], "--preset = 'bench'")])
+def test_identify_of_a_log_refuses_the_simulated_tests_settings(tmp_path: Path, args: list[str],
+                                                                shown: str) -> None:
+    """A real log holds its robot and its length: the simulated test's settings are refused
+    beside it, not dropped."""
+    res = runner.invoke(app, ["identify", "--log", str(_LOG), "--command", "40",
+                              "--no-figures", "--out", str(tmp_path / "i"), *args])
+    assert res.exit_code == 2
+    assert res.stderr == (f"error: {shown}: sets the simulated test; not with --log (the log "
+                          "holds the real robot's test)\n")
+    assert not (tmp_path / "i").exists()
+
+
+def test_a_sweep_refuses_duration() -> None:
+    res = runner.invoke(app, ["identify", "--sweep", "--duration", "3"])
+    assert res.exit_code == 2
+    assert res.stderr == ("error: --duration = 3.0: sets the simulated test's length; not with "
+                          "--sweep (each run of the sweep lasts its frequency's test)\n")

@@ -202,6 +202,17 @@ def identify_command(
             raise ParameterError(opt, v, "sets the simulated test's signal; not with "
                                  + ("--log (the log holds its own command)" if log is not None
                                     else f"--sweep (use --sweep-{opt[2:]})"))
+    if sweep and duration is not None:
+        raise ParameterError("--duration", duration, "sets the simulated test's length; not "
+                             "with --sweep (each run of the sweep lasts its frequency's test)")
+    if log is not None:
+        for opt, v in (("--duration", duration), ("--battery-v", battery), ("--mass-kg", mass),
+                       ("--preset", preset)):
+            if v is not None:
+                # the simulated test's settings: a real log's robot and length are its own
+                raise ParameterError(opt, v if not hasattr(v, "value") else v.value,
+                                     "sets the simulated test; not with --log (the log holds "
+                                     "the real robot's test)")
     f_hz = freq
     cfg = None
     # the simulated robot's options, checked before any work; a log never uses them, and with
