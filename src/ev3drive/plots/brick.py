@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -47,14 +48,7 @@ def write_beside_figure(path: str | Path, *, ts_s: float, real_t_s: np.ndarray,
     ax_a.set(xlabel="time, s", ylabel="angle, deg", title="encoder angles")
     ax_c.set(xlabel="time, s", ylabel="command, %", title="command")
     ax_e.set(xlabel="time, s", ylabel="error, deg", title="reference - angle")
-    periods_ms = 1e3 * np.asarray(real_period_s)[1:]
-    if periods_ms.size:
-        # at least +/-10 % of Ts wide: a clock that keeps time to the nanosecond is one bar
-        lo = min(float(periods_ms.min()), 0.9e3 * ts_s)
-        hi = max(float(periods_ms.max()), 1.1e3 * ts_s)
-        ax_h.hist(periods_ms, bins=40, range=(lo, hi), color="tab:green")
-    ax_h.ticklabel_format(axis="x", useOffset=False)
-    ax_h.axvline(1e3 * ts_s, color="k", ls=":", label=f"Ts = {1e3 * ts_s:g} ms")
+    _loop_times(ax_h, real_period_s, ts_s, bins=40, label=f"Ts = {1e3 * ts_s:g} ms")
     ax_h.set(xlabel="loop period, ms", ylabel="samples", title="measured loop times (brick)")
     for ax in (ax_a, ax_c, ax_e, ax_h):
         ax.grid(True, alpha=0.3)
@@ -85,14 +79,21 @@ def write_report_beside_figure(path: str | Path, *, ts_s: float, real_t_s: np.nd
             ref_sim = np.interp(sim_t_s[:n], real_t_s, real_ref_deg[:, w])
             ax_e.plot(sim_t_s[:n], ref_sim - sim_angle_deg[:n, w], color=colours[w], lw=0.8,
                       ls="--", label=f"{name}, simulated")
-    periods_ms = 1e3 * np.asarray(real_period_s)[1:]
-    if periods_ms.size:
-        lo = min(float(periods_ms.min()), 0.9e3 * ts_s)
-        hi = max(float(periods_ms.max()), 1.1e3 * ts_s)
-        ax_h.hist(periods_ms, bins=30, range=(lo, hi), color="tab:green")
-    ax_h.ticklabel_format(axis="x", useOffset=False)
-    ax_h.axvline(1e3 * ts_s, color="k", ls=":", lw=0.8)
+    _loop_times(ax_h, real_period_s, ts_s, bins=30, lw=0.8)
     ax_e.set(xlabel="time (s)", ylabel="reference - angle (deg)")
     ax_h.set(xlabel="loop period (ms)", ylabel="samples")
     _fig_legend(fig, ax_e, ncols=2)
     return save_figure(fig, path, ("png",), dpi=_DPI, print_width_in=fig.get_figwidth())[0]
+
+
+def _loop_times(ax: Any, real_period_s: np.ndarray, ts_s: float, *, bins: int,
+                **line: Any) -> None:
+    """The histogram of the measured loop periods (ms) with Ts marked (``line``: its style)."""
+    periods_ms = 1e3 * np.asarray(real_period_s)[1:]
+    if periods_ms.size:
+        # at least +/-10 % of Ts wide: a clock that keeps time to the nanosecond is one bar
+        lo = min(float(periods_ms.min()), 0.9e3 * ts_s)
+        hi = max(float(periods_ms.max()), 1.1e3 * ts_s)
+        ax.hist(periods_ms, bins=bins, range=(lo, hi), color="tab:green")
+    ax.ticklabel_format(axis="x", useOffset=False)
+    ax.axvline(1e3 * ts_s, color="k", ls=":", **line)
