@@ -374,20 +374,6 @@ NOW = [0.0]
 MOTORS = []
 EVENTS = sorted(CFG.get("events", []), key=lambda e: e["t"])
 LOG = []  # (t, port, what, value)
-_HELD = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
-
-
-def _kernel(fn):
-    """Run fn as the brick's kernel would: a signal to the program lands between two of the
-    brick's ticks, never inside one (a SIGHUP raised half-way through rewriting a position
-    file would leave it empty, and the brick's record unwritable)."""
-    def held(*args):
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
-        try:
-            return fn(*args)
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
-    return held
 
 
 def _path(m, attr):
@@ -410,12 +396,16 @@ def _write_position(m):
     # ev3dev2 reads the whole file; a fixed width with leading blanks lets the brick see a
     # write of the program's (position = 0) over its own text
     text = "%20d\n" % m["reported"]
-    with open(_path(m, "position"), "w") as fh:
-        fh.write(text)
+    # one write of a fixed width over the old text, never a truncation first: a signal that
+    # interrupts the brick between two calls never leaves the file empty (its record unwritable)
+    fd = os.open(_path(m, "position"), os.O_WRONLY)
+    try:
+        os.pwrite(fd, text.encode(), 0)
+    finally:
+        os.close(fd)
     m["text"] = text
 
 
-@_kernel
 def _tick():
     for m in MOTORS:
         with open(_path(m, "position")) as fh:
@@ -452,7 +442,6 @@ def _tick():
             os.kill(os.getpid(), getattr(signal, ev["kind"]))
 
 
-@_kernel
 def _advance(dt):
     for m in MOTORS:
         running = m["command"] == "run-direct"
