@@ -96,9 +96,9 @@ def test_a_gain_change_lands_at_the_next_sample_boundary(tmp_path) -> None:
         st = s.wait()
         run = brick.wait_for_run()
     assert first is not None and first.applied and refused is not None and not refused.applied
-    # the brick read each change at the first sample boundary after it arrived: the host had
-    # row `after` when it sent it, and the brick (paced by the host's answers) is at most one
-    # sample ahead of the rows the host has
+    # the brick read each change at the first sample boundary after it arrived: `after` is
+    # the last row the host had answered when the line was written, and the brick (paced by
+    # those answers) cannot sleep past sample after + 1 before the line is in its input
     for ack in (first, over):
         assert ack.after + 1 <= ack.sample <= ack.after + 2, ack
     assert "outside the certified range 0.5 to 2.0" in refused.text

@@ -198,7 +198,7 @@ class LiveSession:
         self._more = threading.Condition(self._lock)  # a row came, or the run ended
         self._done = threading.Event()
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._queue: asyncio.Queue[str] | None = None
+        self._queue: asyncio.Queue[tuple[str, int | None]] | None = None
         self._thread: threading.Thread | None = None
 
     # --- the caller's side -----------------------------------------------------------------
@@ -225,10 +225,10 @@ class LiveSession:
         ready.wait()
         return self
 
-    def _send(self, line: str) -> None:
+    def _send(self, line: str, seq: int | None = None) -> None:
         if self._loop is None or self._queue is None or self._done.is_set():
             raise ParameterError("live", "ended", "the live run has ended: start another")
-        self._loop.call_soon_threadsafe(self._queue.put_nowait, line)
+        self._loop.call_soon_threadsafe(self._queue.put_nowait, (line, seq))
 
     def request(self, controller: Any, kc: float, *, override: bool = False) -> int:
         """Send a change (checked against the certified range first); return its number.
@@ -239,8 +239,7 @@ class LiveSession:
         with self._lock:
             self._seq += 1
             seq = self._seq
-            self._sent[seq] = int(self._rows[-1][0]) if self._rows else -1
-        self._send(set_line(seq, controller, kc, override))
+        self._send(set_line(seq, controller, kc, override), seq)
         return seq
 
     def send_raw(self, line: str) -> None:
@@ -388,7 +387,13 @@ class LiveSession:
 
         async def lines_out() -> None:
             while True:
-                _tell(proc, await queue.get())
+                line, seq = await queue.get()
+                if seq is not None:
+                    # the row answered last before this line, taken as it is written: the
+                    # heartbeats are written on this loop too, so none passes it unseen
+                    with self._lock:
+                        self._sent[seq] = int(self._rows[-1][0]) if self._rows else -1
+                _tell(proc, line)
 
         sender = asyncio.ensure_future(lines_out())
         try:
