@@ -230,3 +230,21 @@ def test_a_family_change_brings_its_coefficients_and_the_histories_grow(tmp_path
         checked += 1
     assert checked > 20
     assert _kc_of(by[ack.sample - 1]) == 1.0
+
+
+def test_a_line_longer_than_the_brick_keeps_is_dropped_and_the_next_change_lands(tmp_path
+                                                                                 ) -> None:
+    """The brick's input buffer is bounded: a line over LIVE_MAX_LINE bytes (12 kB here, read
+    4 kB at a time) is refused once and skipped to its end; the change after it applies."""
+    from ev3drive.export.python_targets import LIVE_MAX_LINE
+
+    with StandinBrick(tmp_path / "brick", paced=True) as brick:
+        s = _session(brick, tmp_path, _program(tmp_path, duration_s=0.6))
+        s.wait_rows(5)
+        s.send_raw("set 7 " + "kc=0x1p+0 " * (3 * LIVE_MAX_LINE // 10))
+        ack = s.wait_ack(s.request(*live_change(kc=1.5)))
+        st = s.wait()
+    assert ack is not None and ack.applied and st.status == "ended", (ack, st)
+    assert [w for w in st.said if "refused a line" in w] == [
+        f"live: refused a line of more than {LIVE_MAX_LINE} bytes; dropped up to its end"]
+    assert [a.seq for a in st.acks] == [ack.seq]

@@ -505,6 +505,7 @@ import select
 LIVE_TIMEOUT_S = $timeout  # s of the brick's clock without a line from the host: stop
 KC_RANGE = $kc_range  # the certified Kc range, %/deg (None: not checked here): outside, override
 LIVE_MAX_TAPS = $max_taps  # coefficients per polynomial a change may bring
+LIVE_MAX_LINE = $max_line  # bytes a line may hold: past it, the line is dropped to its end
 
 
 def _hex_list(text):
@@ -537,6 +538,7 @@ class Live:
         self.ctrls = ctrls
         self.fd = sys.stdin.fileno()
         self.buf = b""
+        self.dropping = False  # inside a line longer than LIVE_MAX_LINE: skip to its end
         self.eof = False
         self.heard = None
         self.keys = open_keys()
@@ -545,16 +547,26 @@ class Live:
                  LIVE_TIMEOUT_S, "stop the run" if self.keys is not None else "not found"))
 
     def _lines(self):
-        while not self.eof:
-            if not select.select([self.fd], [], [], 0)[0]:
+        lines = []
+        for _ in range(16):  # at most 64 kB a sample: a flooding host cannot hold the loop
+            if self.eof or not select.select([self.fd], [], [], 0)[0]:
                 break
             data = os.read(self.fd, 4096)
             if not data:
                 self.eof = True  # the host closed its side: the timeout runs from here
                 break
-            self.buf += data
-        lines = self.buf.split(b"\\n")
-        self.buf = lines.pop()
+            done = (self.buf + data).split(b"\\n")
+            self.buf = done.pop()
+            if self.dropping and done:
+                done.pop(0)  # the end of the line too long to keep
+                self.dropping = False
+            lines.extend(done)
+            if len(self.buf) > LIVE_MAX_LINE:  # no newline in sight: keep no more of it
+                if not self.dropping:
+                    print("live: refused a line of more than %d bytes; dropped up to its "
+                          "end" % LIVE_MAX_LINE)
+                self.buf = b""
+                self.dropping = True
         return lines
 
     def poll(self, now, k):
@@ -637,6 +649,9 @@ _LIVE_PURPOSE = (
 
 #: Most coefficients a live change may bring per polynomial (a PID with its filter has 3).
 LIVE_MAX_TAPS = 16
+#: Longest line the live program keeps (a change of LIVE_MAX_TAPS taps per polynomial in hex
+#: floats is about 1.2 kB); the input buffer never holds more.
+LIVE_MAX_LINE = 4096
 
 
 def ev3dev_live_program(spec: ExportSpec, kc_range: tuple[float, float] | None,
@@ -681,7 +696,7 @@ def ev3dev_live_program(spec: ExportSpec, kc_range: tuple[float, float] | None,
     common = Template(_EV3DEV_COMMON).substitute(
         n_steps=spec.n_steps, columns=_columns(CONTROL_COLUMNS, "s"), **out, **_safety(spec))
     code = _EV3DEV_LIVE.substitute(
-        timeout=py_float(timeout_s), max_taps=LIVE_MAX_TAPS,
+        timeout=py_float(timeout_s), max_taps=LIVE_MAX_TAPS, max_line=LIVE_MAX_LINE,
         kc_range="None" if kc_range is None else f"({py_float(lo)}, {py_float(hi)})")
     return _EV3DEV_CONTROL.substitute(
         header=header_comment(spec, "ev3dev2 control loop (live tuning)", ""),
