@@ -8,7 +8,9 @@ would then have finished. Nothing here measures time.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import signal
+import sys
 import threading
 from pathlib import Path
 
@@ -19,6 +21,18 @@ from ev3drive.plots.parallel import FigurePipeline
 
 class _Stop(Exception):
     """Stands for the interruption (SIGTERM becomes an exception in the main thread)."""
+
+
+def _waiting_for_a_result(ident: int | None) -> bool:
+    """Whether thread ``ident`` is blocked in a future's ``result`` (concurrent.futures)."""
+    frame = sys._current_frames().get(ident) if ident is not None else None
+    while frame is not None:
+        code = frame.f_code
+        if code.co_name == "result" and code.co_filename.endswith(
+                os.path.join("concurrent", "futures", "_base.py")):
+            return True
+        frame = frame.f_back
+    return False
 
 
 @pytest.mark.skipif("fork" not in mp.get_all_start_methods(), reason="needs fork")
@@ -50,11 +64,15 @@ def test_an_interruption_cancels_a_running_figure_job(stage: str) -> None:
                 started.wait()
                 raise _Stop
             # the final stage: the job runs in finish's pool; a real signal interrupts the
-            # main thread's wait, as SIGTERM does a workshop
+            # main thread's wait, as SIGTERM does a workshop. It is sent once the main thread
+            # is seen blocked in that wait: a signal that came while it was still starting the
+            # pool could be handled inside a finalizer, where Python drops the exception
             main = threading.main_thread().ident
 
             def interrupt() -> None:
                 started.wait()
+                while not _waiting_for_a_result(main):
+                    closed.wait(0.005)  # a pause of the poll, not a bound on anything
                 signal.pthread_kill(main, signal.SIGINT)
 
             threading.Thread(target=interrupt, daemon=True).start()

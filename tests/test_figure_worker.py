@@ -154,3 +154,36 @@ def test_a_failing_block_ends_the_figure_processes_before_its_cleanup(
     with pytest.raises(KeyboardInterrupt), figure_worker.stopped_on_error():
         raise KeyboardInterrupt
     assert stopped == ["stop"]
+
+
+# A figure process that died before a drawing was sent to it: the send fails. That drawing and
+# every later one fail with the error a dead process's reply gives, and none is drawn in the
+# command's own process (a drawing that ends its process would end the command there). The
+# processes are killed and reaped before the first send, so the order is fixed.
+_GONE = """
+import os, signal
+import ev3drive.plots.common as c
+c.here = lambda: os.getpid()
+from ev3drive.apps import figure_worker as fw
+assert fw.start(("common",))
+pgid = fw._GROUP[0]
+os.killpg(pgid, signal.SIGKILL)
+os.waitpid(pgid, 0)
+for w in fw._WORKERS:  # both processes are gone once their reply pipes end
+    while os.read(w.from_child, 1 << 16):
+        pass
+for k in range(3):
+    try:
+        print("drawn", fw.draw("common:here").result() == os.getpid())
+    except RuntimeError as exc:
+        print(exc)
+"""
+
+
+def test_a_figure_process_gone_before_a_send_fails_that_drawing_and_every_later_one(
+        ) -> None:
+    res = subprocess.run([sys.executable, "-c", _GONE], capture_output=True, text=True,
+                         timeout=120, cwd=ROOT, env=dict(os.environ, EV3DRIVE_FIGURE_WORKER="1"))
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.splitlines() == ["the figure process ended without drawing its figures"
+                                       ] * 3

@@ -67,6 +67,7 @@ class _Worker:
 
 
 _WORKERS: list[_Worker] = []
+_LOST: list[bool] = []  # a figure process ended without answering: no drawing runs after it
 _GROUP: list[int] = []  # the process group of the figure processes (the first one's pid)
 
 
@@ -228,6 +229,16 @@ def start(modules: Iterable[str] = ("common",), processes: int = PROCESSES
     return True
 
 
+def _lost(cause: BaseException | None) -> RuntimeError:
+    """End the figure processes after one died; the error every drawing gives from then on
+    (one drawn here instead could end this process the same way)."""
+    _LOST[:] = [True]
+    stop()
+    err = RuntimeError("the figure process ended without drawing its figures")
+    err.__cause__ = cause
+    return err
+
+
 def processes() -> int:
     """How many figure processes draw at once: 1 (this process) without them."""
     return max(1, len(_WORKERS))
@@ -341,9 +352,7 @@ class Drawing:
             try:
                 status, payload = w.reply(self._seq)
             except (EOFError, OSError) as exc:
-                stop()
-                raise RuntimeError("the figure process ended without drawing its figures"
-                                   ) from exc
+                raise _lost(exc) from exc
             if status == "ok":
                 self._value = payload
             else:
@@ -360,10 +369,14 @@ def draw(target: str, *args: Any, run: bool = True, **kw: Any) -> Drawing:
 
     The arguments and the function's return value must pickle (the results of the library's
     computations do). With ``run`` false nothing is drawn and the result is None (a command
-    asked for no figures).
+    asked for no figures). Once a figure process has ended without answering, this drawing
+    and every later one fail with that process's error (:meth:`Drawing.result`); none is
+    drawn here instead.
     """
     if not run:
         return Drawing()
+    if _LOST:
+        return Drawing(error=_lost(None))
     if _WORKERS:
         w = min(_WORKERS, key=lambda x: x.sent - x.received)
         try:
@@ -373,8 +386,11 @@ def draw(target: str, *args: Any, run: bool = True, **kw: Any) -> Drawing:
         else:
             try:
                 _write(w.to_child, data)
-            except OSError:
-                stop()  # the figure processes are gone: draw it here
+            except OSError as exc:
+                # a figure process is gone, so one of its drawings failed: the command fails
+                # as that drawing's result() does (drawing it here could end this process the
+                # same way)
+                return Drawing(error=_lost(exc))
             else:
                 w.sent += 1
                 return Drawing(w, w.sent - 1)
