@@ -211,7 +211,7 @@ class _Controllers(_Section):
 
 class _Report(_Section):
     """The workshop report's title block (checked further by
-    :func:`ev3drive.report.build.check_report_meta`)."""
+    :func:`ev3drive.io.title_block.check_report_meta`)."""
 
     author: str = None  # type: ignore[assignment]
     group: str = None  # type: ignore[assignment]

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ev3drive.errors import Ev3DriveError
-from ev3drive.report.content import REPORT_META_KEYS
+from ev3drive.io.title_block import REPORT_META_KEYS, check_report_meta
 
 __all__ = ["LabReport", "build_lab_report", "rebuild_report", "write_report", "load_results",
            "load_compare", "load_map", "check_report_meta",
@@ -27,45 +27,6 @@ __all__ = ["LabReport", "build_lab_report", "rebuild_report", "write_report", "l
 PAGE_LIMIT = 6
 #: Where ``ev3drive report --map`` draws the map's figure (relative to the results' folder).
 MAP_FIGURE = "report/figures/map.png"
-
-
-def check_report_meta(meta: dict[str, Any], source: str = "--author/--group/--date"
-                      ) -> dict[str, str]:
-    """Validate a title block: known keys, short single-line strings, ``date`` as YYYY-MM-DD.
-
-    Parameters
-    ----------
-    meta : dict
-        ``author`` (several separated by ``;``), ``group``, ``date``; ``None`` values dropped.
-    source : str
-        Where the values came from, for the message (an option or ``FILE [report]``).
-    """
-    import datetime
-
-    if not isinstance(meta, dict):
-        raise Ev3DriveError(f"{source}: the report title block must be a table of "
-                            f"{', '.join(REPORT_META_KEYS)}, got {meta!r}")
-    out: dict[str, str] = {}
-    for k, v in meta.items():
-        if v is None:
-            continue
-        if k not in REPORT_META_KEYS:
-            raise Ev3DriveError(f"{source}: unknown report key {k!r} (known: "
-                                f"{', '.join(REPORT_META_KEYS)})")
-        if not isinstance(v, str | datetime.date) or isinstance(v, bool):
-            raise Ev3DriveError(f"{source}: report {k} = {v!r} must be text")
-        text = v.isoformat() if isinstance(v, datetime.date) else v.strip()
-        if not text or len(text) > 200 or "\n" in text or "\r" in text:
-            raise Ev3DriveError(f"{source}: report {k} = {v!r} must be one line of 1 to 200 "
-                                "characters")
-        if k == "date":
-            try:
-                datetime.date.fromisoformat(text)
-            except ValueError:
-                raise Ev3DriveError(f"{source}: report date = {text!r} is not a date "
-                                    "YYYY-MM-DD") from None
-        out[k] = text
-    return out
 
 
 def load_results(path: str | Path, option: str = "--from") -> dict[str, Any]:

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from ev3drive.io.title_block import REPORT_META_KEYS
 from ev3drive.report.document import (
     Document,
     Equation,
@@ -29,8 +30,6 @@ from ev3drive.specs.judge import SPEC_TITLES
 __all__ = ["build_report", "Sources", "REPORT_META_KEYS", "HANDOUT_ITEMS", "handout_map"]
 
 WHEELS = ("left", "right")
-#: The title-block keys (``ev3drive workshop --author/--group/--date``, or a TOML ``[report]``).
-REPORT_META_KEYS = ("author", "group", "date")
 _SPEC_NAMES = {"stable": "stability", "ramp_error": "ramp error",
                "no_saturation": "no saturation"}
 _CONDITION_TEXT = {"as designed": "as designed", "one sample of delay": "one sample of delay",

@@ -98,8 +98,8 @@ def lab_init(
     """Start an empty lab in FOLDER: the robot (built-in, or --params) and the report's
     title block; identify, design --save and lab set fill it."""
     from ev3drive.io.paramfile import load_param_file
+    from ev3drive.io.title_block import check_report_meta
     from ev3drive.lab import init_lab
-    from ev3drive.report.build import check_report_meta
 
     check_report_meta({"author": author, "group": group}, "--author/--group")
     if params is not None:
@@ -214,7 +214,7 @@ def lab_set(
         if not v > 0:
             raise ParameterError("VALUE", value, f"{key} must be > 0")
     if key == "date":
-        from ev3drive.report.build import check_report_meta
+        from ev3drive.io.title_block import check_report_meta
 
         check_report_meta({"date": value})
     if table in ("controller", "open_loop"):

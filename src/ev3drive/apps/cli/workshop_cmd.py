@@ -65,8 +65,8 @@ def workshop_cmd(
         record_workshop_lab,
         run_workshop,
     )
+    from ev3drive.io.title_block import check_report_meta
     from ev3drive.lab import find_lab, resolve
-    from ev3drive.report.build import check_report_meta
     from ev3drive.report.templates import TEMPLATE_DIR, ensure_templates
 
     out_path = check_out_dir("--out", out)
