@@ -58,7 +58,8 @@ except ImportError:  # pragma: no cover - older typer
 
 __all__ = ["app", "err_console", "out_console", "handle_errors", "print_json", "note",
            "progress", "status", "escape", "Interrupted", "EXIT_BAD_INPUT", "EXIT_UNEXPECTED",
-           "EXIT_OUTPUT_FAILED", "DEBUG_ENV", "plain_text_fallback", "refuse_repeated_options"]
+           "EXIT_OUTPUT_FAILED", "DEBUG_ENV", "plain_text_fallback", "print_error",
+           "refuse_repeated_options"]
 
 #: Exit code of bad input (an :class:`Ev3DriveError` or a refused option).
 EXIT_BAD_INPUT = 2
@@ -134,7 +135,7 @@ def _interrupts_raise() -> Iterator[None]:
             signal.signal(s, h)
 
 
-def _error(text: str) -> None:
+def print_error(text: str) -> None:
     """Print ``error: text`` on stderr as one line.
 
     Written directly, not through rich: nothing to escape, no wrapping at 80 columns in a pipe,
@@ -249,7 +250,7 @@ def run_guarded(body: Callable[[], Any]) -> int:
         if type(e).__name__ == "NoArgsIsHelpError":  # the help is already printed
             return EXIT_BAD_INPUT
         # click lists choices on indented lines: one line here
-        _error(re.sub(r"\s*\n\s*", " ", e.format_message()) + _usage_hint(e))
+        print_error(re.sub(r"\s*\n\s*", " ", e.format_message()) + _usage_hint(e))
         return e.exit_code
     except Ev3DriveError as e:
         exc = e
@@ -285,7 +286,7 @@ def run_guarded(body: Callable[[], Any]) -> int:
                 + ("" if _State.debug else " (run with --debug for the trace)"))
     if _State.debug:
         traceback.print_exception(exc, file=sys.stderr)
-    _error(line)
+    print_error(line)
     return code
 
 

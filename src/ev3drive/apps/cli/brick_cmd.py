@@ -20,12 +20,12 @@ from typing import Annotated, Any
 import typer
 
 from ev3drive.apps.cli.app import (
-    _error,
     app,
     escape,
     handle_errors,
     note,
     out_console,
+    print_error,
     print_json,
 )
 from ev3drive.apps.cli.export_cmd import RefKind
@@ -107,7 +107,7 @@ def _link_errors() -> Any:
     try:
         yield
     except BrickLinkError as exc:
-        _error(str(exc))
+        print_error(str(exc))
         raise typer.Exit(code=1) from None
 
 
