@@ -1029,14 +1029,18 @@
   }
   function renderTargets(d) {
     const host = $("targets-verdict"), t = d.bode.targets, rb = d.bode.ramp_bound;
-    for (const k of TARGETS) { $("msg-target_" + k).hidden = true; $("num-target_" + k).classList.remove("invalid"); }
+    for (const k of TARGETS) { // written only when they change: an unchanged view costs no style pass
+      const msg = $("msg-target_" + k), num = $("num-target_" + k);
+      if (!msg.hidden) msg.hidden = true;
+      if (num.classList.contains("invalid")) num.classList.remove("invalid");
+    }
     const rows = t.map((x) => {
       const v = x.status === "pass" ? "PASS" : x.status === "fail" ? "FAIL" : "not meaningful";
       return `<div data-target="${esc(x.target)}" data-verdict="${esc(v)}"><b class="${x.passed ? "pass" : "fail"}">${v}</b> ${esc(x.detail)}</div>`;
     });
     rows.push(`<div data-target="ramp_bound" data-verdict="${rb.met ? "PASS" : "FAIL"}"><b class="${rb.met ? "pass" : "fail"}">${rb.met ? "PASS" : "FAIL"}</b> ` +
       `ramp error as a bound on |L|: Kv = Kc Km = ${esc(fmt(rb.kv, 4))} 1/s, at least ${esc(fmt(rb.kv_min, 4))} 1/s (the low-frequency line on the Bode magnitude)</div>`);
-    host.innerHTML = rows.join("");
+    setHTML(host, rows.join(""));
     studio.targets = t;
   }
   function targetOf(d, name) { return d.bode.targets.find((x) => x.target === name) || null; }
@@ -1267,7 +1271,9 @@
   const MAIN_PLOTS = ["step", "tri", "cmd", "mag", "phase", "rel", "locus", "zplane", "nyquist", "xy", "ident"];
   function clearViews() {
     state.data = null; studio.data = null; state.identSame = false;
-    document.querySelector("#specs tbody").innerHTML =
+    const body = document.querySelector("#specs tbody");
+    body._shape = null;
+    body.innerHTML =
       `<tr class="cleared"><td colspan="3">No verdicts: the last input was refused (see the message by the control). The views return once it is corrected.</td></tr>`;
     for (const id of ["kc-why", "margins", "step-readout", "step-caption", "fit", "locus-caption", "rel-caption", "xy-caption", "kcinfo"]) {
       const el = $(id);
@@ -1278,13 +1284,14 @@
     studio.cleared = (studio.cleared || 0) + 1;
   }
   function clearFieldMessages() {
-    for (const el of document.querySelectorAll(".msg")) { el.hidden = true; el.textContent = ""; }
+    // called on every answer: nothing is written to what is already clear
+    for (const el of document.querySelectorAll(".msg")) { if (!el.hidden) el.hidden = true; if (el.firstChild) el.textContent = ""; }
     for (const el of document.querySelectorAll("input.num.invalid")) el.classList.remove("invalid");
-    $("general-msg").hidden = true;
+    if (!$("general-msg").hidden) $("general-msg").hidden = true;
   }
   function clearError() {
     studio.error = null;
-    $("views").classList.remove("stale");
+    if ($("views").classList.contains("stale")) $("views").classList.remove("stale");
     clearFieldMessages();
   }
 
@@ -1316,9 +1323,24 @@
     const rows = d.specs.map((s) => {
       const cell = (r, model) => `<td class="verdict ${r.ok ? "pass" : "fail"}" data-spec="${s.key}" data-model="${model}">` +
         `<b>${r.ok ? "PASS" : "FAIL"}</b><span class="margin">${esc(cellMargin(r))}</span><small>${esc(r.text)}</small></td>`;
-      return `<tr><th>${esc(s.name)}</th>${cell(s.linear, "linear")}${cell(s.robot, "robot")}</tr>`;
+      return [`<th>${esc(s.name)}</th>`, cell(s.linear, "linear"), cell(s.robot, "robot")];
     });
-    document.querySelector("#specs tbody").innerHTML = rows.join("");
+    // along a drag most cells keep their text: only the cells that changed are rewritten
+    // (rewriting the table laid out and painted all of it on every update)
+    const body = document.querySelector("#specs tbody");
+    const shape = d.specs.map((s) => s.key).join("|");
+    if (body._shape !== shape) {
+      body.innerHTML = rows.map((r) => `<tr>${r.join("")}</tr>`).join("");
+      body._shape = shape;
+      rows.forEach((r, i) => r.forEach((h, j) => { body.rows[i].cells[j]._html = h; }));
+      return;
+    }
+    rows.forEach((r, i) => r.forEach((h, j) => {
+      const tr = body.rows[i];
+      if (tr.cells[j]._html === h) return;
+      tr.cells[j].outerHTML = h;
+      tr.cells[j]._html = h;
+    }));
   }
 
   // The linear model and the robot on separate y-axes once G(s)'s range is far from the
