@@ -748,10 +748,12 @@
       clearTimingMessages();
       studio.timing = null;
       const v = $("timing-verdict");
-      v.className = "why"; v.dataset.verdict = "";
-      v.textContent = "Fixed Ts without delay is the detailed robot's column above. Choose jitter (the brick's loop times) or a delay of 1 sample to check the design under them.";
-      $("timing-table").innerHTML = "";
-      $("timing-plot-wrap").hidden = true;
+      // (on every answer: only what differs is written, else each write is layout work)
+      if (v.className !== "why") v.className = "why";
+      if (v.dataset.verdict !== "") v.dataset.verdict = "";
+      setText(v, "Fixed Ts without delay is the detailed robot's column above. Choose jitter (the brick's loop times) or a delay of 1 sample to check the design under them.");
+      if ($("timing-table").firstChild) $("timing-table").innerHTML = "";
+      if (!$("timing-plot-wrap").hidden) $("timing-plot-wrap").hidden = true;
       return;
     }
     if (timingJob.inflight) { timingJob.again = true; return; }
@@ -783,7 +785,11 @@
   }
   function clearTimingMessages() {
     studio.timingError = null;
-    for (const f of TIMING) { $("msg-timing_" + f.name).hidden = true; $("num-timing_" + f.name).classList.remove("invalid"); }
+    for (const f of TIMING) {
+      const msg = $("msg-timing_" + f.name), num = $("num-timing_" + f.name);
+      if (!msg.hidden) msg.hidden = true;
+      if (num.classList.contains("invalid")) num.classList.remove("invalid");
+    }
   }
   function renderTiming(r) {
     const sch = r.schedule, verdictOf = (x) => (x.passed ? "PASS" : "FAIL");
