@@ -456,6 +456,21 @@ def main() -> dict[str, Any]:
         "target_ms": TARGET_MS, "slow_target_ms": SLOW_TARGET_MS,
         "load_average_before": load_before, "load_average_after": os.getloadavg(),
         "status": "PASS" if ok else "FAIL",
+        # the three goals as rows of their own (the results file shows each with its verdict)
+        "goals": [
+            {"case": "single change of Kc, Km or Tm: p90 / baseline", "p90_ms": p90(fast),
+             "baseline_slowdown": factor, "p90_at_one_busy_ms": fast_n, "target_ms": TARGET_MS,
+             "status": "PASS" if fast_n <= TARGET_MS else "FAIL"},
+            {"case": "single change of the other controls: p90 / baseline",
+             "p90_ms": p90(slow_c), "baseline_slowdown": factor, "p90_at_one_busy_ms": slow_n,
+             "target_ms": SLOW_TARGET_MS,
+             "status": "PASS" if slow_n <= SLOW_TARGET_MS else "FAIL"},
+            {"case": "60 Hz drag of Kc: views trail p90 / baseline", "trail_p90_ms": drag_p90,
+             "baseline_slowdown": factor, "trail_p90_at_one_busy_ms": drag_n,
+             "updates_painted": len(trail), "main_thread_busy": where.get("main_busy", math.nan),
+             "target_ms": DRAG_TARGET_MS,
+             "status": "PASS" if drag_n <= DRAG_TARGET_MS else "FAIL"},
+        ],
     }
     print(f"{'load average before / after (1, 5, 15 min)':46s} "
           f"{' '.join(f'{v:.2f}' for v in load_before)} / "
