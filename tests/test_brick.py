@@ -214,7 +214,8 @@ def test_identify_design_run_verify_on_the_brick(brick, tmp_path) -> None:
     assert prov["program"]["sha256"] == file_digest(run1 / "program" / "ident_test.py")
     assert prov["brick"]["kernel"] == KERNEL_RELEASE and prov["log"]["rows"] == 1201
 
-    r = runner.invoke(app, ["design", "--lab", str(lab), "--save"])
+    # the design's own figures are test_design's; the brick's path needs its saved gain
+    r = runner.invoke(app, ["design", "--lab", str(lab), "--save", "--no-figures"])
     assert r.exit_code == 0, r.output
     r = runner.invoke(app, ["brick", "run", *link, "--lab", str(lab), "--reference",
                             "triangle-hold", "--json"])

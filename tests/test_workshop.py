@@ -4,7 +4,11 @@ The workshop runs in subprocesses (two in all, under different PYTHONHASHSEED va
 suite's shared run of tests/conftest.py and one here), so the reproducibility test compares two
 processes, as a grader re-running the command would: a run in the same process as the first
 cannot see anything that follows the hash seed (the sympy text of y(t) did, before the formulas
-were canonical).
+were canonical). The second process runs the same command with the same options but draws
+only the report's figures (``run_workshop(lab_figures=False)``, a fifth of the figures' cost):
+every number, the report's figures (inside the HTML and the PDF) and its formulas are what it
+compares; the stage figures' bytes are the figure processes' own case
+(tests/test_figure_worker.py).
 """
 
 from __future__ import annotations
@@ -28,15 +32,28 @@ def _env(hash_seed: str) -> dict[str, str]:
     return {**os.environ, "PYTHONHASHSEED": hash_seed, "MPLBACKEND": "Agg"}
 
 
+# The console entry with the workshop drawing only the report's figures: the same command,
+# options and output folder otherwise (the option is the library's, the command has none).
+_REPORT_FIGURES_ONLY = """
+import functools, sys
+import ev3drive.apps.workshop as w
+w.run_workshop = functools.partial(w.run_workshop, lab_figures=False)
+sys.argv = ["ev3drive", "workshop", *sys.argv[1:]]
+from ev3drive.__main__ import main
+main()
+"""
+
+
 @pytest.fixture(scope="module")
 def workshop(finished_workshop: Path, workshop_args: tuple[str, ...], tmp_path_factory
              ) -> Path:
     # The first process is the suite's shared workshop (tests/conftest.py: hash seed 0, the
     # simulator compiled before it); the second process of the reproducibility test runs here,
-    # under another hash seed and with an empty formula cache, so it draws every formula itself.
+    # under another hash seed and with an empty formula cache, so it draws every formula itself
+    # (the stage figures it leaves out are not what it compares).
     base = tmp_path_factory.mktemp("ws")
     again = base / "again"
-    cmd = [sys.executable, "-m", "ev3drive", "workshop", "--out", str(again), *workshop_args]
+    cmd = [sys.executable, "-c", _REPORT_FIGURES_ONLY, "--out", str(again), *workshop_args]
     env = _env("5") | {"EV3DRIVE_CACHE_DIR": str(base / "fresh-cache")}
     proc = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                           env=env, timeout=900)
@@ -137,14 +154,21 @@ def test_report_fits_the_page_limit_and_is_offline(workshop):
     assert f"{kc:.3g}" in text
 
 
-def test_same_seed_gives_identical_results(workshop):
+def test_same_seed_gives_identical_results(workshop, tmp_path):
     # another process, another hash seed, formulas drawn afresh: the same results.json, HTML
-    # and PDF bytes
+    # and PDF bytes (the report's figures are inside both)
+    from ev3drive.io.digest import stamp_digest
+    from ev3drive.io.output import write_json
+
     again = _AGAIN[workshop]
     assert any((again.parent / "fresh-cache" / "math").glob("*.png"))  # it drew its formulas
-    for name in ("results.json", "identify/ranges.json", "report/report.html",
-                 "report/report.pdf"):
+    for name in ("identify/ranges.json", "report/report.html", "report/report.pdf"):
         assert (again / name).read_bytes() == (workshop / name).read_bytes(), name
+    # results.json: byte for byte the first run's, but for the list of stage figures the
+    # second did not draw (and so the digest over it)
+    assert _results(again)["figures"] == {} and _results(workshop)["figures"]
+    write_json(tmp_path / "results.json", stamp_digest({**_results(workshop), "figures": {}}))
+    assert (again / "results.json").read_bytes() == (tmp_path / "results.json").read_bytes()
 
 
 def test_bad_parameter_file_leaves_nothing(tmp_path):
