@@ -193,8 +193,12 @@ def test_sigkill_during_simulate_leaves_the_target_and_the_next_run_cleans_up(
     assert proc.returncode == -signal.SIGKILL
     assert _contents(target) == before
     (left,) = _staging(target)  # SIGKILL cannot be handled: the staging folder stays...
-    rerun = subprocess.run([sys.executable, "-m", "ev3drive", *_SIMULATE, "--out", str(target)],
-                           env=_env(), capture_output=True, text=True, timeout=300)
+    # the next run: a short one without figures (the cleanup is staged_output's, not the
+    # length's)
+    rerun = subprocess.run([sys.executable, "-m", "ev3drive", "simulate", "--mode",
+                            "closed-loop", "--duration", "1", "--no-figures", "--out",
+                            str(target)], env=_env(), capture_output=True, text=True,
+                           timeout=300)
     assert rerun.returncode == 0, rerun.stderr
     assert not left.exists() and _staging(target) == []  # ...until the next run
     assert _contents(target)["keep.txt"] == b"not ours"
