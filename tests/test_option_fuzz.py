@@ -122,3 +122,24 @@ def test_a_bad_value_is_refused_naming_its_option(tmp: Path, command: str, optio
 def test_the_walk_covers_every_command() -> None:
     walked = {c.split()[0] for c, *_ in OPTIONS}
     assert walked == set(COMMANDS) - {"studio"}
+
+
+@pytest.mark.parametrize(("value", "why"), [
+    ("nope", "not a scheduler address"), ("tcp://host", "not a scheduler address"),
+    ("http://host:8786", "unknown scheme 'http'"), ("tcp://host:0", "outside 1..65535"),
+    ("tcp://host:70000", "outside 1..65535"), ("tcp://a b:1", "not a scheduler address")])
+def test_a_scheduler_address_is_refused_by_its_form_while_the_line_is_read(
+        value: str, why: str) -> None:
+    res = runner.invoke(app, ["verify", "--epsilon", "0.1", "--scheduler", value])
+    assert res.exit_code == 2, res.output
+    line = res.stderr.strip().splitlines()[-1]
+    assert "--scheduler" in line and why in line, line
+    assert "certificate:" not in res.stderr  # refused before the run was planned
+
+
+def test_a_scheduler_address_of_each_form_is_read() -> None:
+    from ev3drive.apps.cli.options import scheduler_address
+
+    for text in ("tcp://127.0.0.1:8786", "host:8786", "tls://h.example:1", "tcp://[::1]:8786",
+                 "ucx://10.0.0.2:13337"):
+        assert scheduler_address(text) == text

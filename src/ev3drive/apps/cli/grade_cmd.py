@@ -14,7 +14,14 @@ import typer
 from rich.table import Table
 
 from ev3drive.apps.cli.app import app, escape, handle_errors, note, out_console, print_json
-from ev3drive.apps.cli.options import MaxFileMbOpt, PresetOpt, number, preset_name, whole
+from ev3drive.apps.cli.options import (
+    MaxFileMbOpt,
+    PresetOpt,
+    number,
+    preset_name,
+    scheduler_address,
+    whole,
+)
 from ev3drive.apps.cli.verify_cmd import BoundKind
 from ev3drive.errors import ParameterError
 from ev3drive.io.output import check_out_dir, staged_output, versions, write_json
@@ -87,7 +94,8 @@ def grade_cmd(
                           help="Robots per chunk.")] = DEFAULT_CHUNK,
     workers: Annotated[int | None, Opt("--workers", parser=whole(1, 64), help="Run the "
                        "certificates on a local Dask cluster of N worker processes.")] = None,
-    scheduler: Annotated[str | None, Opt("--scheduler", help="Run the certificates on an "
+    scheduler: Annotated[str | None, Opt("--scheduler", parser=scheduler_address,
+                         help="Run the certificates on an "
                          "existing Dask cluster, e.g. tcp://host:8786.")] = None,
     store: Annotated[str | None, Opt("--store", help="Keep each design's chunks (Parquet) "
                      "here; a rerun resumes from them.")] = None,

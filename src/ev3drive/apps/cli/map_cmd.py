@@ -21,6 +21,7 @@ from ev3drive.apps.cli.options import (
     number,
     number_list,
     preset_name,
+    scheduler_address,
     whole,
 )
 from ev3drive.errors import ParameterError
@@ -88,7 +89,8 @@ def map_cmd(
                            "(SW5).")] = False,
     workers: Annotated[int | None, Opt("--workers", parser=whole(1, 64), help="Run on a "
                        "local Dask cluster of N worker processes.")] = None,
-    scheduler: Annotated[str | None, Opt("--scheduler", help="Run on an existing Dask "
+    scheduler: Annotated[str | None, Opt("--scheduler", parser=scheduler_address,
+                         help="Run on an existing Dask "
                          "cluster, e.g. tcp://host:8786.")] = None,
     chunk_size: Annotated[int, Opt("--chunk-size", parser=whole(1, 1_000_000),
                           help="Robots per chunk.")] = DEFAULT_CHUNK,

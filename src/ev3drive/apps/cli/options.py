@@ -12,6 +12,7 @@ lab's name as aliases.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from enum import StrEnum
 from pathlib import Path
@@ -122,6 +123,47 @@ def number_list(option: str, text: str | None, what: str = "value") -> list[floa
         except typer.BadParameter as exc:
             raise ParameterError(option, text, exc.message) from None
     return out
+
+
+#: Dask's schemes a scheduler can be reached by from another process.
+SCHEDULER_SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+_ADDRESS = re.compile(r"(?:(?P<scheme>[a-z]+)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[^\s:/\[\]]+)"
+                      r":(?P<port>[0-9]{1,5})")
+
+
+def scheduler_address(value: Any) -> str:
+    """Parse a Dask scheduler's address, ``[SCHEME://]HOST:PORT``, before anything runs.
+
+    Only its form is checked here (the connection is made when the run starts): a word
+    without a port, an unknown scheme or a port outside 1..65535 is refused while the command
+    line is read, not after the robots have been simulated.
+
+    Parameters
+    ----------
+    value : str
+        What the user typed.
+
+    Returns
+    -------
+    str
+        The address as given.
+
+    Raises
+    ------
+    typer.BadParameter
+        Not of that form; typer adds the option's name.
+    """
+    text = str(value).strip()
+    m = _ADDRESS.fullmatch(text)
+    if m is None:
+        raise typer.BadParameter(f"{_shown(value)} is not a scheduler address: give "
+                                 "[SCHEME://]HOST:PORT, e.g. tcp://127.0.0.1:8786")
+    if m["scheme"] is not None and m["scheme"] not in SCHEDULER_SCHEMES:
+        raise typer.BadParameter(f"{_shown(value)}: unknown scheme {m['scheme']!r} (one of "
+                                 f"{', '.join(SCHEDULER_SCHEMES)})")
+    if not 1 <= int(m["port"]) <= 65535:
+        raise typer.BadParameter(f"{_shown(value)}: port {int(m['port'])} is outside 1..65535")
+    return text
 
 
 def whole(lo: int | None = None, hi: int | None = None) -> Callable[[Any], int]:

@@ -35,6 +35,7 @@ from ev3drive.apps.cli.options import (
     number,
     number_list,
     preset_name,
+    scheduler_address,
     whole,
 )
 from ev3drive.errors import ParameterError
@@ -111,7 +112,8 @@ def verify_cmd(
     workers: Annotated[int | None, Opt("--workers", parser=whole(1, 64), help="Run the "
                        "certificate on a local Dask cluster of N worker processes (1 to 64).")
                        ] = None,
-    scheduler: Annotated[str | None, Opt("--scheduler", help="Run the certificate on an "
+    scheduler: Annotated[str | None, Opt("--scheduler", parser=scheduler_address,
+                         help="Run the certificate on an "
                          "existing Dask cluster, e.g. tcp://host:8786.")] = None,
     store: Annotated[str | None, Opt("--store", help="Write each chunk of the certificate "
                      "as Parquet here; a rerun resumes from the stored chunks.")] = None,
@@ -326,19 +328,20 @@ def _certificate(*, controller: Kind, resolution: Any, delay: int, disturbance: 
         raise ParameterError("--epsilon", epsilon, f"the {bound} bound needs {plan.n_robots} "
                              f"robots, above the maximum {MAX_CERT_ROBOTS}; loosen --epsilon "
                              "or --delta")
-    res = verify_controller(controller.value, robot=config.robot, lab=lab, controller=ctrl,
-                            delay_samples=delay, disturbance=disturbance)
-    design = Design(controller.value, ctrl, lab, config.robot, delay, disturbance)
     where = (f"a local Dask cluster of {workers} workers" if workers else
              f"the Dask cluster at {scheduler}" if scheduler else "this process")
-    note(f"certificate: {plan.n_robots} robots in chunks of {chunk_size} on {where}")
-    with open_client(workers, scheduler) as (client, threads), \
-            progress(f"{plan.n_robots} robots", -(-plan.n_robots // chunk_size)) as update:
-        cert = certify_population(design, epsilon=epsilon, delta=delta, bound=bound,
-                                  population=pop, seed=seed, chunk_size=chunk_size,
-                                  store=store_path, client=client, threads=threads,
-                                  on_chunk=lambda done, total: update(
-                                      done, f"chunk {done}/{total}"))
+    # connected before the nominal run: a scheduler that cannot be reached is refused at once
+    with open_client(workers, scheduler) as (client, threads):
+        res = verify_controller(controller.value, robot=config.robot, lab=lab,
+                                controller=ctrl, delay_samples=delay, disturbance=disturbance)
+        design = Design(controller.value, ctrl, lab, config.robot, delay, disturbance)
+        note(f"certificate: {plan.n_robots} robots in chunks of {chunk_size} on {where}")
+        with progress(f"{plan.n_robots} robots", -(-plan.n_robots // chunk_size)) as update:
+            cert = certify_population(design, epsilon=epsilon, delta=delta, bound=bound,
+                                      population=pop, seed=seed, chunk_size=chunk_size,
+                                      store=store_path, client=client, threads=threads,
+                                      on_chunk=lambda done, total: update(
+                                          done, f"chunk {done}/{total}"))
     passed = res.passed and cert.passed
     doc = {"kind": "ev3drive.verify", "versions": versions(), **res.to_dict(),
            "certificate": cert.to_dict(), "passed": passed,
