@@ -40,9 +40,42 @@ def sines() -> list[IdentData]:
 
 
 @pytest.fixture(scope="module")
-def loo(sines):
-    """The three sines fitted jointly, then each left out (four fits)."""
-    return calibrate_and_cross_validate(sines, preset("lab"), preset="lab")
+def cli_run(tmp_path_factory: pytest.TempPathFactory):
+    """``ev3drive calibrate`` on the three sines (in-process), with the cross-validation it
+    computed: the command's output and the library's result of one computation, asserted by
+    the tests below (the fits are the file's cost)."""
+    import ev3drive.ident.crossval as crossval
+
+    calls = []
+
+    def spy(*args, **kwargs):
+        calls.append((args, kwargs, calibrate_and_cross_validate(*args, **kwargs)))
+        return calls[-1][2]
+
+    out = tmp_path_factory.mktemp("cal") / "cal"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(crossval, "calibrate_and_cross_validate", spy)
+        res = runner.invoke(app, ["calibrate", *sum((["--log", str(p)] for p in SINES), []),
+                                  "--out", str(out)], env={"COLUMNS": "100"})
+    return res, out, calls
+
+
+@pytest.fixture(scope="module")
+def loo(cli_run, sines):
+    """The three sines fitted jointly, then each left out (four fits): the command's call of
+    ``calibrate_and_cross_validate(sines, preset("lab"), preset="lab")``, checked to be it."""
+    res, _, calls = cli_run
+    assert res.exit_code == 0, res.output
+    [(args, kwargs, cv)] = calls
+    datas, robot = args
+    assert robot == preset("lab")
+    assert [d.source for d in datas] == [d.source for d in sines]
+    for d, s in zip(datas, sines, strict=True):
+        assert np.array_equal(d.angle_deg, s.angle_deg) and np.array_equal(d.time_s, s.time_s)
+    assert kwargs.get("preset") == "lab" and kwargs.get("cross_validate", True) is True
+    assert list(kwargs.get("battery_v") or [None] * 3) == [None] * 3
+    assert kwargs.get("max_nfev", 400) == 400 and kwargs.get("wheel", 0) == 0
+    return cv
 
 
 def test_two_sines_fitted_jointly_predict_the_third_above_80_percent(loo, sines):
@@ -174,10 +207,8 @@ def test_each_log_runs_on_its_own_battery():
     assert "[robot.battery]" not in cal.param_file()
 
 
-def test_cli_joint_calibration_prints_leave_one_out_and_conditional_intervals(tmp_path):
-    out = tmp_path / "cal"
-    res = runner.invoke(app, ["calibrate", *sum((["--log", str(p)] for p in SINES), []),
-                              "--out", str(out)], env={"COLUMNS": "100"})
+def test_cli_joint_calibration_prints_leave_one_out_and_conditional_intervals(cli_run):
+    res, out, _ = cli_run
     assert res.exit_code == 0, res.output
     text = res.stdout
     assert "intervals conditional on: resistance_ohm = 5.6, " in text

@@ -19,7 +19,7 @@ from scipy.integrate import solve_ivp
 
 from ev3drive.errors import ParameterError
 from ev3drive.model import plant
-from ev3drive.model.params import MotorParams, RobotParams, SensorParams
+from ev3drive.model.params import LabParams, MotorParams, RobotParams, SensorParams
 from ev3drive.model.signals import triangle_wave
 from ev3drive.sim.config import SimConfig
 from ev3drive.sim.packing import pack_params
@@ -96,21 +96,24 @@ def _event_reference(config: SimConfig) -> tuple[np.ndarray, int]:
 
 def test_stick_slip_breakaway_matches_an_event_driven_reference_within_0p01_deg():
     # a triangle command 0 -> 40 % -> 0 twice: each motor breaks away on the way up and sticks
-    # again at the bottom, where the command is below its static torque
-    config = SimConfig(robot=_stiction_robot(), mode="identify", duration_s=8.0,
-                       test_signal=triangle_wave(20.0, 0.25))
+    # again at the bottom, where the command is below its static torque (1 s ramps: the
+    # reference's cost is its samples)
+    config = SimConfig(robot=_stiction_robot(), mode="identify", duration_s=4.0,
+                       test_signal=triangle_wave(40.0, 0.5))
     ours = simulate(config).angle_deg
     ref, n_events = _event_reference(config)
     assert n_events >= 4  # the case does exercise breakaway and sticking on both motors
     err = np.max(np.abs(ours - ref))
     assert err < 0.01, err
-    assert np.max(np.abs(ref)) > 1000.0  # and the motors did turn
+    assert np.max(np.abs(ref)) > 500.0  # and the motors did turn
 
 
 def test_stick_slip_in_closed_loop_matches_the_reference_within_0p01_deg():
     # P control on the triangle reference: the error reverses the command at every turn of
-    # the reference, so the motors stick and break away under feedback
-    config = SimConfig(robot=_stiction_robot(), mode="closed-loop", duration_s=6.0)
+    # the reference, so the motors stick and break away under feedback (the reference at
+    # 1/3 Hz: one period in 3 s)
+    config = SimConfig(robot=_stiction_robot(), mode="closed-loop", duration_s=3.0,
+                       lab=LabParams(sq_wave_freq_hz=1 / 3))
     ours = simulate(config).angle_deg
     ref, n_events = _event_reference(config)
     assert n_events >= 4
@@ -365,7 +368,6 @@ def test_the_identification_ablation_removes_each_new_effect_in_turn():
     from ev3drive.ident.fit import identify
     from ev3drive.ident.logs import IdentData
     from ev3drive.ident.mismatch import ABLATIONS, _ablation_batch, explain_mismatch
-    from ev3drive.model.params import LabParams
     cfg = SimConfig(robot=_every_effect_robot(), mode="identify", lab=LabParams(vm_pct=30),
                     duration_s=10.0)
     variants = dict(_ablation_batch(cfg))
