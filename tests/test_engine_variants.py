@@ -85,22 +85,27 @@ def test_a_batch_with_one_stick_slip_row_runs_the_lab_rows_as_the_lab_batch():
 def test_first_run_on_a_cold_cache_gives_the_bytes_of_every_later_run(tmp_path):
     """numba's freshly compiled code and its cached copy differ in the last bits; the engine
     compiles a cold kernel in a child process and runs it from the cache, so the first run of
-    a fresh machine writes the same CSV as the second (two processes, an empty cache folder).
+    a fresh machine (a process with an empty cache folder) writes the CSV of a later run (this
+    process, from the suite's cache).
     The runs draw no figures: they are drawn from the run and change nothing in its CSV."""
     import os
     import subprocess
     import sys
 
+    from typer.testing import CliRunner
+
+    from ev3drive.apps.cli.app import app
+
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "MPLBACKEND": "Agg"}
     env.pop("EV3DRIVE_COMPILING", None)
-    csvs = []
-    for i in range(2):
-        out = tmp_path / f"run{i}"
-        res = subprocess.run([sys.executable, "-m", "ev3drive", "simulate", "--mode",
-                              "closed-loop", "--disturbance", "--no-figures", "--out", str(out)],
-                             capture_output=True, text=True, env=env, timeout=900)
-        assert res.returncode == 0, res.stderr
-        csvs.append((out / "closed-loop-disturbance.csv").read_bytes())
+    args = ["simulate", "--mode", "closed-loop", "--disturbance", "--no-figures", "--out"]
+    res = subprocess.run([sys.executable, "-m", "ev3drive", *args, str(tmp_path / "run0")],
+                         capture_output=True, text=True, env=env, timeout=900)
+    assert res.returncode == 0, res.stderr
+    # a later run: this process's, from the suite's cache (compiled by a child as well)
+    later = CliRunner().invoke(app, [*args, str(tmp_path / "run1")])
+    assert later.exit_code == 0, later.output
+    csvs = [(tmp_path / f"run{i}" / "closed-loop-disturbance.csv").read_bytes() for i in (0, 1)]
     assert csvs[0] == csvs[1]
     assert list((tmp_path / "cache").glob("ev3drive-*/warm-loop-0"))  # compiled by a child
 

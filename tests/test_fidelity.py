@@ -113,21 +113,22 @@ def test_cli_exit_codes_and_nothing_written(tmp_path):
 
 def test_first_replay_on_a_cold_cache_gives_the_bytes_of_every_later_one(tmp_path):
     # the replay kernel is compiled by a child process and run from numba's cache
-    # (_jitcache.ensure_cached), as the engine's are: two processes, an empty cache folder
+    # (_jitcache.ensure_cached), as the engine's are: the first replay of a process with an
+    # empty cache folder gives the document of a later one, here this process's replay from
+    # the suite's cache (compiled by a child too)
     import os
     import subprocess
     import sys
 
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache"), "MPLBACKEND": "Agg"}
     env.pop("EV3DRIVE_COMPILING", None)
-    docs = []
-    for _ in range(2):
-        res = subprocess.run([sys.executable, "-m", "ev3drive", "fidelity", "--log",
-                              str(LOGS / "ev3dev_sine_1pi.txt"), "--json"],
-                             capture_output=True, text=True, env=env, timeout=900)
-        assert res.returncode == 0, res.stderr
-        docs.append(json.loads(res.stdout))
-    assert docs[0] == docs[1]
+    args = ["fidelity", "--log", str(LOGS / "ev3dev_sine_1pi.txt"), "--json"]
+    res = subprocess.run([sys.executable, "-m", "ev3drive", *args], capture_output=True,
+                         text=True, env=env, timeout=900)
+    assert res.returncode == 0, res.stderr
+    later = runner.invoke(app, args)
+    assert later.exit_code == 0, later.output
+    assert json.loads(res.stdout) == json.loads(later.stdout)
     assert list((tmp_path / "cache").glob("ev3drive-*/warm-replay"))
 
 
