@@ -7,6 +7,7 @@ closed-form step response of each part from rest) and the generator's own truth.
 
 from __future__ import annotations
 
+import functools
 import importlib.util
 import json
 import shutil
@@ -146,10 +147,30 @@ def test_cli_says_how_many_samples_were_dropped_and_why(tmp_path: Path) -> None:
 # --- what the model misses, honestly ---------------------------------------------------------
 
 
+# Each log is read, fitted, analysed and accounted for once for the whole file (the results
+# are frozen): the tests below assert different things of the same computations.
+@functools.cache
+def _log(name: str):
+    return read_log(DATA / name)
+
+
+@functools.cache
+def _fit(name: str):
+    return identify(_log(name))
+
+
+@functools.cache
+def _analysis(name: str):
+    return analyse_log(_log(name))
+
+
+@functools.cache
+def _explained(name: str):
+    return explain_mismatch(_fit(name))
+
+
 def _account(name: str):
-    d = read_log(DATA / name)
-    res = identify(d)
-    return d, res, explain_mismatch(res)
+    return _log(name), _fit(name), _explained(name)
 
 
 def test_a_residual_within_the_encoder_step_is_the_quantisation_and_nothing_else() -> None:
@@ -189,7 +210,7 @@ def test_friction_is_named_with_its_numbers_only_where_the_data_show_it() -> Non
 
 
 def test_a_reversal_lag_is_named_with_its_number_and_what_the_test_cannot_tell() -> None:
-    rep = explain_mismatch(identify(read_log(DATA / "ev3dev_sine_1pi.txt")))
+    rep = _explained("ev3dev_sine_1pi.txt")
     rev = rep.item("reversals (friction, backlash)")
     lag = rev.evidence["step_after_reversal_deg"]["motor"]
     assert lag > 1.0  # beyond one encoder count
@@ -217,8 +238,8 @@ def test_each_dead_time_is_labelled_with_its_model(tmp_path: Path) -> None:
 def test_headline_and_dead_zone_model_disagreeing_is_flagged_with_numbers() -> None:
     from ev3drive.ident.real import headline_flags
 
-    d = read_log(DATA / "synthetic_truth_friction_delay.csv")
-    res, a = identify(d), analyse_log(d)
+    res, a = _fit("synthetic_truth_friction_delay.csv"), _analysis(
+        "synthetic_truth_friction_delay.csv")
     lin, dz = res.wheels[0], a.wheels[0]
     # the dead zone makes the linear model's delay wrong: 56 ms against the truth's 15
     assert not (lin.delay_ci95_s[0] <= dz.delay_ci95_s[1]
@@ -230,9 +251,8 @@ def test_headline_and_dead_zone_model_disagreeing_is_flagged_with_numbers() -> N
         f"({1000 * lin.delay_ci95_s[0]:.1f}, {1000 * lin.delay_ci95_s[1]:.1f}) and the "
         f"dead-zone model's dead time = {1000 * dz.delay_s:.1f} ms")
     # where both models hold, nothing is flagged
-    for name, kw in (("synthetic_truth_linear.csv", {}), ("ev3dev_step_m50.txt", {})):
-        d = read_log(DATA / name, **kw)
-        assert headline_flags(identify(d), analyse_log(d)) == []
+    for name in ("synthetic_truth_linear.csv", "ev3dev_step_m50.txt"):
+        assert headline_flags(_fit(name), _analysis(name)) == []
 
 
 # --- known truth, recovered within the intervals ---------------------------------------------
@@ -244,7 +264,7 @@ def test_known_truth_is_recovered_within_the_intervals(name: str) -> None:
     # the 1-degree rounding alone made the intervals too tight (Tm 70.6 ms (70.2, 71.0) for
     # the truth's 70); its own share is now in them
     truth = GEN.TRUTH[name]
-    a = analyse_log(read_log(DATA / name))
+    a = _analysis(name)
     w = a.wheels[0]
     assert w.tm_ci95_s[0] <= truth["tm_s"] <= w.tm_ci95_s[1]
     assert w.delay_ci95_s[0] <= truth["delay_s"] <= w.delay_ci95_s[1]
@@ -257,7 +277,7 @@ def test_known_truth_is_recovered_within_the_intervals(name: str) -> None:
 
 
 def test_the_linear_truth_is_the_headline_fit_within_its_intervals() -> None:
-    w = identify(read_log(DATA / "synthetic_truth_linear.csv")).wheels[0]
+    w = _fit("synthetic_truth_linear.csv").wheels[0]
     assert w.km_ci95[0] <= 8.0 <= w.km_ci95[1] and w.tm_ci95_s[0] <= 0.07 <= w.tm_ci95_s[1]
 
 
@@ -290,8 +310,8 @@ def test_refusals_name_the_real_cause(tmp_path: Path, name: str, message: str) -
 
 
 def _reversal_note(name: str):
-    d = read_log(DATA / name)
-    a = analyse_log(d)
+    d = _log(name)
+    a = _analysis(name)
     w = a.wheels[0]
     found = [n for n in w.notes if n.subject == "reversals"]
     return d, a, w, found
@@ -311,7 +331,8 @@ def test_the_same_lag_after_same_direction_starts_is_not_gear_play() -> None:
         f"dead-zone model within {rl.window_s:.2f} s, after the 4 starts that keep the "
         f"direction {ls:+.1f} deg: the same lag after both")
     assert "gear_play" not in {n.reason for n in a.notes} | {f.reason for f in a.flags}
-    rev = explain_mismatch(identify(d), analysis=a).item("reversals (friction, backlash)")
+    rev = explain_mismatch(_fit("synthetic_start_lag.csv"), analysis=a).item(
+        "reversals (friction, backlash)")
     assert "gear play of" not in rev.explanation
     assert rev.evidence["reversal_lag"]["motor"]["gear_play_deg"] is None
 
@@ -328,7 +349,7 @@ def test_gear_play_is_credited_after_reversals_with_its_number(name: str) -> Non
     assert (f"gear play of about {rl.play_deg:.1f} +- {2 * rl.excess_se_deg:.1f} deg, crossed "
             "at each reversal") in found[0].message
     assert a.flags == ()  # a note: no estimate is refused for it
-    rev = explain_mismatch(identify(d), analysis=a).item("reversals (friction, backlash)")
+    rev = explain_mismatch(_fit(name), analysis=a).item("reversals (friction, backlash)")
     assert rev.evidence["measured_in"] == "dead-zone model"
     assert f"gear play of about {rl.play_deg:.1f} deg" in rev.explanation
 
@@ -345,7 +366,7 @@ def test_friction_in_both_directions_is_not_credited_as_gear_play() -> None:
     assert abs(w.reversal.play_deg - truth["play_deg"]) <= 0.75
     # the G(s) residual has no dead zone: the same test credits more lag there, which the
     # comparison with the starts that keep the direction brings back near the play
-    rep = explain_mismatch(identify(read_log(DATA / "synthetic_friction_play.csv")))
+    rep = _explained("synthetic_friction_play.csv")
     lin = rep.item("reversals (friction, backlash)").evidence["reversal_lag"]["motor"]
     assert lin["verdict"] == "gear_play" and lin["excess_deg"] < 0
     assert abs(lin["gear_play_deg"] - truth["play_deg"]) <= 1.5
@@ -379,7 +400,8 @@ def test_a_dead_time_at_its_bound_is_flagged_with_the_bound_and_not_compared() -
     assert "dead time (dead-zone model) 10.0 ms" not in text
     assert a.wheels[0].to_dict()["at_bound"] == {"delay": 0.01}
     # a bound that is not reached is no bound: the same log with the default search
-    assert identify(d).wheels[0].at_bound == () and analyse_log(d).wheels[0].at_bound == ()
+    assert _fit("synthetic_truth_friction_delay.csv").wheels[0].at_bound == ()
+    assert _analysis("synthetic_truth_friction_delay.csv").wheels[0].at_bound == ()
 
 
 def test_a_time_constant_at_its_bound_is_named_as_the_bound_in_every_flag() -> None:
@@ -387,8 +409,7 @@ def test_a_time_constant_at_its_bound_is_named_as_the_bound_in_every_flag() -> N
 
     # one sine: Tm and the dead time share one phase lag, and the dead-zone model's Tm runs
     # to its lower bound (1 ms) while G(s)'s stays at 70 ms
-    d = read_log(DATA / "ev3dev_sine_1pi.txt")
-    res, a = identify(d), analyse_log(d)
+    res, a = _fit("ev3dev_sine_1pi.txt"), _analysis("ev3dev_sine_1pi.txt")
     assert dict(a.wheels[0].at_bound) == {"Tm": 0.001}
     lin = res.wheels[0]
     [hf] = [f for f in headline_flags(res, a) if f.subject == "G(s) vs dead-zone model"]

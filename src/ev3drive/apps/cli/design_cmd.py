@@ -531,10 +531,10 @@ def analyze_command(
     max_file_mb: MaxFileMbOpt = None,
 ) -> None:
     """Print the symbolic derivations (formulas, LaTeX) and write their figures."""
-    from ev3drive.analysis.derivations import closed_loop_derivation, open_loop_derivation
-
     r = _resolve(lab, ranges, km_range, tm_range, km0, tm0, to, kc, ts)
     out_path = _out(out, r, "analysis")
+    # imported once the command line is checked: sympy's import is most of a refusal's cost
+    from ev3drive.analysis.derivations import closed_loop_derivation, open_loop_derivation
     box = r.model.value
     to, ts = r.open_loop.value.to_s, r.conditions.value["ts_s"]
     fb = r.feedback.value
