@@ -7,6 +7,7 @@ rest, ``theta = th0 + v (tau - Tm (1 - exp(-tau/Tm)))``, ``tau = max(t - Td, 0)`
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
@@ -65,10 +66,16 @@ def test_headline_fit_agrees_with_the_per_direction_fit(joined) -> None:
     assert lo <= w.tm_s <= hi and lin.tm_s < 0.2
 
 
+@functools.cache
+def _sine_analysis(name: str):
+    """A sine log's per-direction analysis, once for the file (frozen: several tests read it)."""
+    return analyse_log(read_log(DATA / name))
+
+
 @pytest.mark.parametrize("name,f_hz", [("ev3dev_sine_1pi.txt", 0.5), ("ev3dev_sine_2pi.txt", 1.0),
                                        ("ev3dev_sine_3pi.txt", 1.5)])
 def test_every_sine_is_judged_alike(name: str, f_hz: float) -> None:
-    a = analyse_log(read_log(DATA / name))
+    a = _sine_analysis(name)
     kinds = {(f.subject, f.reason) for f in a.flags}
     # a sine holds no level and has one frequency: the same three pairs, for every such log
     assert {("Km+ with u0+", "not_separable"), ("Km- with u0-", "not_separable"),
@@ -78,7 +85,7 @@ def test_every_sine_is_judged_alike(name: str, f_hz: float) -> None:
 
 
 def test_a_negative_dead_zone_is_flagged_never_supported() -> None:
-    a = analyse_log(read_log(DATA / "ev3dev_sine_3pi.txt"))
+    a = _sine_analysis("ev3dev_sine_3pi.txt")
     neg = [f for f in a.flags if f.reason == "negative_estimate"]
     assert [f.subject for f in neg] == ["u0+", "u0-"]
     assert neg[0].message.startswith("u0+ = -9.04 % with 95 % interval (-12.")
