@@ -256,7 +256,7 @@ def test_ident_program_log_is_identified_by_the_cli(ident_run, tmp_path: Path) -
     write_programs(spec, "pybricks", tmp_path / "p")
     run = run_python_program(tmp_path / "p" / "ident_test.py", res.angle_deg, tmp_path / "run")
     r = runner.invoke(app, ["identify", "--log", str(run.workdir / "ident.csv"), "--out",
-                            str(tmp_path / "id"), "--json"])
+                            str(tmp_path / "id"), "--json", "--no-figures"])
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout)
     assert doc["data"]["n_samples"] == res.time_s.size
@@ -427,7 +427,9 @@ def test_cli_design_that_is_not_a_family_design_exit_2(tmp_path: Path) -> None:
 # --- identify --log on ev3drive's own CSVs ------------------------------------------------
 
 def test_simulate_csv_is_read_back_and_identified(tmp_path: Path) -> None:
-    r = runner.invoke(app, ["simulate", "--mode", "identify", "--out", str(tmp_path / "s")])
+    # no figures: they are drawn from the run and change nothing in its CSV
+    r = runner.invoke(app, ["simulate", "--mode", "identify", "--no-figures", "--out",
+                            str(tmp_path / "s")])
     assert r.exit_code == 0, r.output
     csv = tmp_path / "s" / "identify.csv"
     header = csv.read_text().splitlines()[0]
@@ -438,7 +440,7 @@ def test_simulate_csv_is_read_back_and_identified(tmp_path: Path) -> None:
     assert np.array_equal(data.angle_deg, res.angle_deg)
     assert np.array_equal(data.command_pct, res.command_pct)
     r = runner.invoke(app, ["identify", "--log", str(csv), "--out", str(tmp_path / "i"),
-                            "--json"])
+                            "--json", "--no-figures"])
     assert r.exit_code == 0, r.output
     doc = json.loads(r.stdout)
     assert doc["data"]["n_samples"] == res.time_s.size
