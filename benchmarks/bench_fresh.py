@@ -13,8 +13,9 @@ after the other as a new user would run them:
     wall time with the install is printed beside it. This row is the suite's time the
     documentation quotes.
 
-Takes about 5 minutes; ``EV3DRIVE_BENCH_FRESH=0`` skips it (``make bench`` then prints the
-rows as skipped). Run: ``.venv/bin/python benchmarks/bench_fresh.py``.
+Takes as long as both commands on a fresh machine; ``EV3DRIVE_BENCH_FRESH=0`` skips it
+(``make bench`` then prints the rows as skipped). Run:
+``.venv/bin/python benchmarks/bench_fresh.py``.
 """
 
 from __future__ import annotations

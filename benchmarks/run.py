@@ -76,14 +76,15 @@ def jsonable(obj: Any) -> Any:
     return str(obj)
 
 
-def failures(obj: Any, where: str = "") -> list[str]:
-    """Return the names of the cases in ``obj`` whose ``status`` is ``FAIL``."""
+def failures(obj: Any, where: str = "", key: str = "?") -> list[str]:
+    """Return the names of the cases in ``obj`` whose ``status`` is ``FAIL`` (a case's
+    ``"case"``, else the key it is filed under)."""
     out: list[str] = []
     if isinstance(obj, dict):
         if obj.get("status") == "FAIL":
-            out.append(f"{where}{obj.get('case', '?')}")
-        for v in obj.values():
-            out += failures(v, where)
+            out.append(f"{where}{obj.get('case', key)}")
+        for k, v in obj.items():
+            out += failures(v, where, str(k))
     elif isinstance(obj, list):
         for v in obj:
             out += failures(v, where)

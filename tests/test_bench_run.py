@@ -204,3 +204,11 @@ def test_a_section_comment_cannot_be_ended_by_its_own_text(run_py: ModuleType) -
     text = run_py.results_markdown({"bench_x": {"meta": meta, "text": run_py.render_section(
         "bench_x", meta, "body")}})
     assert run_py.parse_results(text)["bench_x"]["meta"] == meta
+
+
+def test_a_missed_target_is_named_by_its_case_or_by_the_key_it_is_filed_under(
+        run_py: ModuleType) -> None:
+    res = {"cases": [{"case": "single change", "status": "FAIL"}, {"case": "ok",
+                                                                    "status": "PASS"}],
+           "make_demo": {"status": "PASS"}, "make_test": {"status": "FAIL"}}
+    assert run_py.failures(res, "bench_x: ") == ["bench_x: single change", "bench_x: make_test"]
