@@ -426,7 +426,21 @@ def main() -> dict[str, Any]:
     drag_p90 = p90(trail) if trail else math.inf
     factor = max(1.0, statistics.median(slow))  # a core to itself at best
     fast_n, slow_n, drag_n = p90(fast) / factor, p90(slow_c) / factor, drag_p90 / factor
-    ok = fast_n <= TARGET_MS and slow_n <= SLOW_TARGET_MS and drag_n <= DRAG_TARGET_MS
+    goals = [
+        {"case": "single change of Kc, Km or Tm: p90 / baseline", "p90_ms": p90(fast),
+         "baseline_slowdown": factor, "p90_at_one_busy_ms": fast_n, "target_ms": TARGET_MS,
+         "status": "PASS" if fast_n <= TARGET_MS else "FAIL"},
+        {"case": "single change of the other controls: p90 / baseline",
+         "p90_ms": p90(slow_c), "baseline_slowdown": factor, "p90_at_one_busy_ms": slow_n,
+         "target_ms": SLOW_TARGET_MS,
+         "status": "PASS" if slow_n <= SLOW_TARGET_MS else "FAIL"},
+        {"case": "60 Hz drag of Kc: views trail p90 / baseline", "trail_p90_ms": drag_p90,
+         "baseline_slowdown": factor, "trail_p90_at_one_busy_ms": drag_n,
+         "updates_painted": len(trail), "main_thread_busy": where.get("main_busy", math.nan),
+         "target_ms": DRAG_TARGET_MS,
+         "status": "PASS" if drag_n <= DRAG_TARGET_MS else "FAIL"},
+    ]
+    ok = all(g["status"] == "PASS" for g in goals)  # the run's verdict: each goal met
     res = {
         "case": case,
         "median_ms": med,
@@ -457,20 +471,7 @@ def main() -> dict[str, Any]:
         "load_average_before": load_before, "load_average_after": os.getloadavg(),
         "status": "PASS" if ok else "FAIL",
         # the three goals as rows of their own (the results file shows each with its verdict)
-        "goals": [
-            {"case": "single change of Kc, Km or Tm: p90 / baseline", "p90_ms": p90(fast),
-             "baseline_slowdown": factor, "p90_at_one_busy_ms": fast_n, "target_ms": TARGET_MS,
-             "status": "PASS" if fast_n <= TARGET_MS else "FAIL"},
-            {"case": "single change of the other controls: p90 / baseline",
-             "p90_ms": p90(slow_c), "baseline_slowdown": factor, "p90_at_one_busy_ms": slow_n,
-             "target_ms": SLOW_TARGET_MS,
-             "status": "PASS" if slow_n <= SLOW_TARGET_MS else "FAIL"},
-            {"case": "60 Hz drag of Kc: views trail p90 / baseline", "trail_p90_ms": drag_p90,
-             "baseline_slowdown": factor, "trail_p90_at_one_busy_ms": drag_n,
-             "updates_painted": len(trail), "main_thread_busy": where.get("main_busy", math.nan),
-             "target_ms": DRAG_TARGET_MS,
-             "status": "PASS" if drag_n <= DRAG_TARGET_MS else "FAIL"},
-        ],
+        "goals": goals,
     }
     print(f"{'load average before / after (1, 5, 15 min)':46s} "
           f"{' '.join(f'{v:.2f}' for v in load_before)} / "
