@@ -50,12 +50,14 @@ demo: $(DEMO_STAMP)
 
 # The suite on every core (pytest-xdist); --dist loadfile keeps a file's tests on one worker,
 # so a module's fixture is computed once (the workshop run the files share is computed once
-# across the workers: tests/conftest.py). `pytest --cpu-report FILE` writes each file's CPU
+# across the workers: tests/conftest.py); --no-loadscope-reorder keeps the order of the files
+# tests/conftest.py sets (the costliest first), which xdist would replace by the number of tests
+# per file. `pytest --cpu-report FILE` writes each file's CPU
 # seconds.
 test: $(TEST_STAMP)
 	$(BYTECODE)
 	$(BIN)/ruff check src tests benchmarks notebooks tools docs
-	$(BIN)/python -m pytest -n auto --dist loadfile
+	$(BIN)/python -m pytest -n auto --dist loadfile --no-loadscope-reorder
 
 # The suite with two busy processes beside it, as on a loaded CI machine: a test that passes only
 # on an idle machine fails here. Run it before stopping; the busy loops end with the target.

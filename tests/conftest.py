@@ -22,17 +22,23 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 settings.register_profile("ev3drive", max_examples=25, deadline=None, derandomize=True)
 settings.load_profile("ev3drive")
 
-# The costliest files first (CPU seconds per file, measured with --cpu-report below): `make
-# test` runs the files on two workers (pytest-xdist, --dist loadfile), each file going to the
-# next free worker in collection order; collected alphabetically, test_workshop.py (the suite's
-# shared workshop run, then its second run under another hash seed) would start last and run
-# alone at the end. test_report.py reads the shared run too: it comes after the files that
-# keep the other worker busy while test_workshop.py computes that run, so it does not wait for
-# it. Within a file the order is kept (the sort is stable).
-_SLOW_FILES = ("test_workshop.py", "test_studio_e2e.py", "test_notebooks.py", "test_lab.py",
-               "test_report.py", "test_brick.py", "test_engine_variants.py", "test_interrupt.py",
-               "test_symbolic.py", "test_fidelity.py", "test_map_grade.py",
-               "test_studio_api.py")
+# The costliest files first (CPU seconds per file on a fresh clone, measured with --cpu-report
+# below), so the last files to run are short ones and neither worker ends long before the
+# other: `make test` runs the files on two workers (pytest-xdist, --dist loadfile, with
+# --no-loadscope-reorder, since xdist otherwise orders the files by their number of tests), each
+# file going to the next free worker in this order. test_workshop.py comes first: it computes
+# the suite's shared workshop run, which test_report.py and test_brick.py read; they come after
+# files that keep the other worker busy meanwhile, so they do not wait for it. Within a file the
+# order is kept (the sort is stable); files not listed follow in collection order.
+_SLOW_FILES = ("test_workshop.py", "test_readme_tour.py", "test_lab.py", "test_studio_e2e.py",
+               "test_report.py", "test_notebooks.py", "test_studio_api.py", "test_brick.py",
+               "test_calibrate_joint.py", "test_cli_conventions.py", "test_export.py",
+               "test_physics_presets.py", "test_figure_worker.py", "test_engine_variants.py",
+               "test_option_fuzz.py", "test_real_logs.py", "test_interrupt.py",
+               "test_synthetic_logs.py", "test_docs.py", "test_cli_design.py",
+               "test_map_grade.py", "test_export_brick.py", "test_fidelity.py", "test_repr.py",
+               "test_cli_startup.py", "test_symbolic.py", "test_engine_accuracy.py",
+               "test_verify_log.py")
 
 
 def pytest_collection_modifyitems(items: list) -> None:
