@@ -52,8 +52,7 @@ demo: $(DEMO_STAMP)
 # so a module's fixture is computed once (the workshop run the files share is computed once
 # across the workers: tests/conftest.py); --no-loadscope-reorder keeps the order of the files
 # tests/conftest.py sets (the costliest first), which xdist would replace by the number of tests
-# per file. `pytest --cpu-report FILE` writes each file's CPU
-# seconds.
+# per file. `pytest --cpu-report FILE` writes each file's CPU seconds.
 test: $(TEST_STAMP)
 	$(BYTECODE)
 	$(BIN)/ruff check src tests benchmarks notebooks tools docs
